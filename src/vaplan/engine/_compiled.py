@@ -1,0 +1,120 @@
+"""The task graph as flat arrays, in reverse topological order, for the compiled kernels.
+
+Layout (all int64 / float64 NumPy arrays):
+
+- nodes ``0..N-1`` are numbered so that every node comes *after* its successors (evaluation order);
+- ``mode_auto[i]``, ``mode_man[i]``: the mode a plan uses at node ``i`` when its switch is
+  autonomous / manual (both the same for fixed steps and single-mode nodes, ``-1`` at goals);
+- ``switch[i]``: index into :attr:`CompiledTask.switchable` of the node's subtask when the node offers
+  both modes, else ``-1``;
+- modes: ``mode_cost``, groups ``mode_g0[m]:mode_g0[m+1]``;
+- groups: ``group_const[g] = sum p_o c_o + max(0, 1 - sum p_o) * failure_cost`` (Eq. 3.13-3.15 with the
+  outcome costs folded in), outcomes ``group_o0[g]:group_o0[g+1]``;
+- outcomes: ``out_to`` (node index), ``out_p``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vaplan.model import AUTONOMOUS, MANUAL, Task
+
+__all__ = ["CompiledTask", "compile_task"]
+
+
+@dataclass(frozen=True, eq=False)
+class CompiledTask:
+    ids: tuple[str, ...]  # node id per index (evaluation order)
+    index: dict[str, int]
+    start: int
+    switchable: tuple[str, ...]
+    mode_auto: np.ndarray
+    mode_man: np.ndarray
+    switch: np.ndarray
+    mode_cost: np.ndarray
+    mode_g0: np.ndarray
+    group_const: np.ndarray
+    group_o0: np.ndarray
+    out_to: np.ndarray
+    out_p: np.ndarray
+
+    @property
+    def n_nodes(self) -> int:
+        return len(self.ids)
+
+    def plan_vector(self, autonomous) -> np.ndarray:
+        """A 0/1 vector over :attr:`switchable` (1 = autonomous) from subtask ids."""
+        pos = {s: i for i, s in enumerate(self.switchable)}
+        v = np.zeros(len(self.switchable), dtype=np.int8)
+        for s in autonomous:
+            i = pos.get(s)
+            if i is not None:
+                v[i] = 1
+        return v
+
+
+def compile_task(task: Task) -> CompiledTask:
+    """Flatten ``task`` (cached on the task: the model is immutable)."""
+    try:
+        return task._cache["compiled"]
+    except KeyError:
+        pass
+    order = task.topological_order[::-1]
+    index = {nid: i for i, nid in enumerate(order)}
+    sw_pos = {s: i for i, s in enumerate(task.switchable)}
+    n = len(order)
+    mode_auto = np.full(n, -1, np.int64)
+    mode_man = np.full(n, -1, np.int64)
+    switch = np.full(n, -1, np.int64)
+    mode_cost: list[float] = []
+    mode_g0: list[int] = [0]
+    group_const: list[float] = []
+    group_o0: list[int] = [0]
+    out_to: list[int] = []
+    out_p: list[float] = []
+
+    def add_mode(m) -> int:
+        for g in m.groups:
+            psum = 0.0
+            const = 0.0
+            for o in g.outcomes:
+                out_to.append(index[o.to])
+                out_p.append(o.p)
+                psum += o.p
+                const += o.p * o.cost
+            const += max(0.0, 1.0 - psum) * g.failure_cost
+            group_const.append(const)
+            group_o0.append(len(out_to))
+        mode_cost.append(m.cost)
+        mode_g0.append(len(group_const))
+        return len(mode_cost) - 1
+
+    for i, nid in enumerate(order):
+        node = task.nodes[nid]
+        if node.kind == "goal":
+            continue
+        if node.switchable:
+            mode_auto[i] = add_mode(node.modes[AUTONOMOUS])
+            mode_man[i] = add_mode(node.modes[MANUAL])
+            switch[i] = sw_pos[node.subtask]
+        else:
+            mode_auto[i] = mode_man[i] = add_mode(next(iter(node.modes.values())))
+    ct = CompiledTask(
+        ids=tuple(order),
+        index=index,
+        start=index[task.start],
+        switchable=task.switchable,
+        mode_auto=mode_auto,
+        mode_man=mode_man,
+        switch=switch,
+        mode_cost=np.asarray(mode_cost, np.float64),
+        mode_g0=np.asarray(mode_g0, np.int64),
+        group_const=np.asarray(group_const, np.float64),
+        group_o0=np.asarray(group_o0, np.int64),
+        out_to=np.asarray(out_to, np.int64),
+        out_p=np.asarray(out_p, np.float64),
+    )
+    task._cache["compiled"] = ct
+    return ct

@@ -1,0 +1,44 @@
+"""The task-graph model: frozen dataclasses, the ``vaplan/1`` reader, validator and writer."""
+
+from __future__ import annotations
+
+import os
+
+from vaplan.model._read import MAX_FILE_BYTES, MAX_YAML_BYTES, parse_text, read_document
+from vaplan.model._task import AUTONOMOUS, FIXED, MANUAL, Group, Mode, Node, Outcome, Task
+from vaplan.model._validate import ANNOTATIONS, FORMAT, SCHEMA, lint, validate
+from vaplan.model._write import dump_task, task_to_dict, write_task
+
+__all__ = [
+    "AUTONOMOUS", "MANUAL", "FIXED", "FORMAT", "SCHEMA", "ANNOTATIONS",
+    "MAX_FILE_BYTES", "MAX_YAML_BYTES",
+    "Outcome", "Group", "Mode", "Node", "Task",
+    "load_task", "parse_task", "loads_task", "lint", "task_to_dict", "dump_task", "write_task",
+]
+
+
+def load_task(path: str | os.PathLike, *, warn: bool = True) -> Task:
+    """Load and validate a ``vaplan/1`` task file (YAML 1.2, or JSON when it ends in ``.json``).
+
+    Raises :class:`vaplan.errors.TaskFormatError` naming the file and the key path of the first
+    problem; warns (:class:`vaplan.errors.VaplanWarning`) about unreachable nodes and unused subtasks.
+
+    Examples
+    --------
+    >>> import vaplan, pathlib
+    >>> task = vaplan.load_task(pathlib.Path(vaplan.__file__).parent / "examples" / "disinfection.yaml")
+    >>> task.switchable[:2]
+    ('P1', 'P2')
+    """
+    source = os.fspath(path)
+    return validate(read_document(path, source=source), source=source, warn=warn)
+
+
+def loads_task(text: str, *, source: str = "<string>", fmt: str = "yaml", warn: bool = True) -> Task:
+    """Parse and validate a ``vaplan/1`` document held in a string."""
+    return validate(parse_text(text, source=source, fmt=fmt), source=source, warn=warn)
+
+
+def parse_task(doc: dict, *, source: str = "<dict>", warn: bool = True) -> Task:
+    """Validate an already-parsed mapping (e.g. from :func:`task_to_dict`) into a task."""
+    return validate(doc, source=source, warn=warn)

@@ -1,0 +1,335 @@
+"""The frozen task-graph model (thesis Ch. 3: the process graph T_G with modules and outcome groups)."""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterable, Iterator, Mapping
+from dataclasses import dataclass, field, replace
+from types import MappingProxyType
+from typing import Any
+
+__all__ = [
+    "AUTONOMOUS",
+    "MANUAL",
+    "FIXED",
+    "EMPTY",
+    "Outcome",
+    "Group",
+    "Mode",
+    "Node",
+    "Task",
+]
+
+AUTONOMOUS = "autonomous"
+MANUAL = "manual"
+FIXED = "fixed"
+
+EMPTY: Mapping[str, Any] = MappingProxyType({})
+
+
+def _empty() -> Mapping[str, Any]:
+    return EMPTY
+
+
+def frozen_map(d: Mapping | None) -> Mapping:
+    """A read-only view of a fresh copy of ``d``."""
+    return MappingProxyType(dict(d)) if d else EMPTY
+
+
+@dataclass(frozen=True, slots=True)
+class Outcome:
+    """One transition of an outcome group: reach ``to`` with probability ``p``, paying ``cost``."""
+
+    to: str
+    p: float
+    cost: float = 0.0
+    annotations: Mapping[str, Any] = field(default_factory=_empty)
+
+
+@dataclass(frozen=True, slots=True)
+class Group:
+    """An outcome group: outcomes whose missing mass ``1 - sum(p)`` fails at ``failure_cost``."""
+
+    outcomes: tuple[Outcome, ...]
+    failure_cost: float = 0.0
+    annotations: Mapping[str, Any] = field(default_factory=_empty)
+
+    @property
+    def success_probability(self) -> float:
+        return min(1.0, sum(o.p for o in self.outcomes))
+
+    @property
+    def failure_probability(self) -> float:
+        return max(0.0, 1.0 - sum(o.p for o in self.outcomes))
+
+
+@dataclass(frozen=True, slots=True)
+class Mode:
+    """A module (autonomous, manual or a fixed step): its cost mu and its outcome groups.
+
+    ``grouped`` records how the file wrote it: ``False`` for a single ``next:`` group (Model III),
+    ``True`` for ``groups:`` (Models I and II, the cheapest group taken).
+    """
+
+    cost: float
+    groups: tuple[Group, ...]
+    grouped: bool = False
+    annotations: Mapping[str, Any] = field(default_factory=_empty)
+
+    def targets(self) -> Iterator[str]:
+        for g in self.groups:
+            for o in g.outcomes:
+                yield o.to
+
+
+@dataclass(frozen=True, slots=True)
+class Node:
+    """A node of the task graph: a goal, a fixed step, or an assignable subtask node."""
+
+    id: str
+    kind: str  # "goal" | "fixed" | "assignable"
+    subtask: str | None = None
+    modes: Mapping[str, Mode] = field(default_factory=_empty)  # "autonomous"/"manual" (assignable) or "fixed"
+    annotations: Mapping[str, Any] = field(default_factory=_empty)
+
+    @property
+    def is_goal(self) -> bool:
+        return self.kind == "goal"
+
+    @property
+    def switchable(self) -> bool:
+        """Whether a plan can choose here: an assignable node offering both modes."""
+        return AUTONOMOUS in self.modes and MANUAL in self.modes
+
+    def mode_for(self, autonomous: bool) -> Mode | None:
+        """The mode a plan uses here: the plan's choice if offered, else the only one."""
+        if self.kind == "goal":
+            return None
+        if self.kind == "fixed":
+            return self.modes[FIXED]
+        want = AUTONOMOUS if autonomous else MANUAL
+        if want in self.modes:
+            return self.modes[want]
+        return next(iter(self.modes.values()))
+
+    def successors(self) -> list[str]:
+        seen: dict[str, None] = {}
+        for m in self.modes.values():
+            for t in m.targets():
+                seen.setdefault(t)
+        return list(seen)
+
+
+_PATH_RE = re.compile(
+    r"^nodes\.(?P<node>.+)\.(?P<mode>autonomous|manual|fixed)"
+    r"(?:\.groups\[(?P<group>\d+)\])?"
+    r"(?:\.next\[(?P<outcome>\d+)\])?"
+    r"\.(?P<field>cost|p|failure_cost)$"
+)
+
+
+@dataclass(frozen=True, slots=True)
+class Task:
+    """An immutable task graph in the ``vaplan/1`` format.
+
+    ``subtasks`` and ``nodes`` keep declaration order (the planners' tie-break order).
+    Derived structure (topological order, switchable subtasks, ...) is computed once and cached.
+    """
+
+    name: str
+    start: str
+    subtasks: Mapping[str, str]
+    nodes: Mapping[str, Node]
+    units: str | None = None
+    source: str | None = None
+    annotations: Mapping[str, Any] = field(default_factory=_empty)
+    _cache: dict = field(default_factory=dict, repr=False, compare=False, hash=False)
+
+    # -- derived structure -------------------------------------------------------------------
+    def _cached(self, key: str, fn):
+        try:
+            return self._cache[key]
+        except KeyError:
+            value = self._cache[key] = fn()
+            return value
+
+    @property
+    def switchable(self) -> tuple[str, ...]:
+        """Subtasks with at least one node offering both modes, in declaration order (the K of Alg. 3.1)."""
+
+        def compute():
+            used = {n.subtask for n in self.nodes.values() if n.switchable}
+            return tuple(s for s in self.subtasks if s in used)
+
+        return self._cached("switchable", compute)
+
+    @property
+    def fixed_subtasks(self) -> Mapping[str, str]:
+        """Non-switchable subtasks used by some node -> ``autonomous`` | ``manual`` | ``mixed``."""
+
+        def compute():
+            sw = set(self.switchable)
+            kinds: dict[str, set[str]] = {}
+            for n in self.nodes.values():
+                if n.subtask is not None and n.subtask not in sw:
+                    kinds.setdefault(n.subtask, set()).update(n.modes)
+            out = {}
+            for s in self.subtasks:
+                if s in kinds:
+                    k = kinds[s]
+                    out[s] = next(iter(k)) if len(k) == 1 else "mixed"
+            return MappingProxyType(out)
+
+        return self._cached("fixed_subtasks", compute)
+
+    @property
+    def nodes_of(self) -> Mapping[str, tuple[str, ...]]:
+        """Subtask id -> the ids of the nodes it labels, in declaration order."""
+
+        def compute():
+            out: dict[str, list[str]] = {s: [] for s in self.subtasks}
+            for n in self.nodes.values():
+                if n.subtask is not None:
+                    out[n.subtask].append(n.id)
+            return MappingProxyType({k: tuple(v) for k, v in out.items()})
+
+        return self._cached("nodes_of", compute)
+
+    @property
+    def topological_order(self) -> tuple[str, ...]:
+        """Node ids with every node before its successors (the graph is acyclic by validation)."""
+        return self._cached("topo", lambda: tuple(_topological_order(self.nodes)))
+
+    @property
+    def goals(self) -> tuple[str, ...]:
+        return tuple(n.id for n in self.nodes.values() if n.is_goal)
+
+    def reachable(self) -> set[str]:
+        """Ids of the nodes reachable from ``start`` through any mode."""
+        seen = {self.start}
+        stack = [self.start]
+        while stack:
+            for t in self.nodes[stack.pop()].successors():
+                if t not in seen:
+                    seen.add(t)
+                    stack.append(t)
+        return seen
+
+    # -- parameters by key path ----------------------------------------------------------------
+    def parameters(self) -> Iterator[tuple[str, float]]:
+        """Every numeric module parameter as ``(key path, value)``: each mode cost, outcome p and
+        cost, and failure cost, named as the error messages name them."""
+        for n in self.nodes.values():
+            for mname, m in n.modes.items():
+                base = f"nodes.{n.id}.{mname}"
+                yield f"{base}.cost", m.cost
+                for gi, g in enumerate(m.groups):
+                    gbase = f"{base}.groups[{gi}]" if m.grouped else base
+                    for oi, o in enumerate(g.outcomes):
+                        yield f"{gbase}.next[{oi}].p", o.p
+                        yield f"{gbase}.next[{oi}].cost", o.cost
+                    yield f"{gbase}.failure_cost", g.failure_cost
+
+    def get(self, path: str) -> float:
+        """The value of the parameter at ``path`` (see :meth:`parameters`)."""
+        node, mode, gi, oi, fld = self._locate(path)
+        m = self.nodes[node].modes[mode]
+        if gi is None and oi is None and fld == "cost":
+            return m.cost
+        g = m.groups[gi or 0]
+        if oi is None:
+            return g.failure_cost
+        return getattr(g.outcomes[oi], fld)
+
+    def with_values(self, values: Mapping[str, float] | Iterable[tuple[str, float]]) -> Task:
+        """A new task with the parameters at the given key paths replaced.
+
+        The result is *not* re-validated beyond the path and range checks: a ``p`` must stay in
+        ``(0, 1]`` and a group's sum within ``1 + 1e-9``; costs must stay ``>= 0``.
+        """
+        from vaplan.errors import PlanError
+
+        items = values.items() if isinstance(values, Mapping) else values
+        nodes = dict(self.nodes)
+        for path, value in items:
+            node, mode, gi, oi, fld = self._locate(path)
+            value = float(value)
+            if value != value or value in (float("inf"), float("-inf")):
+                raise PlanError(f"{path}: must be a finite number, got {value}")
+            if fld == "p" and not 0.0 < value <= 1.0:
+                raise PlanError(f"{path}: must be in (0, 1], got {value:g}")
+            if fld != "p" and value < 0:
+                raise PlanError(f"{path}: must be >= 0, got {value:g}")
+            n = nodes[node]
+            m = n.modes[mode]
+            if gi is None and oi is None and fld == "cost":
+                m = replace(m, cost=value)
+            else:
+                gidx = gi or 0
+                g = m.groups[gidx]
+                if oi is None:
+                    g = replace(g, failure_cost=value)
+                else:
+                    outs = list(g.outcomes)
+                    outs[oi] = replace(outs[oi], **{fld: value})
+                    g = replace(g, outcomes=tuple(outs))
+                    if fld == "p" and sum(o.p for o in outs) > 1 + 1e-9:
+                        raise PlanError(f"{path}: the group's probabilities would sum to more than 1")
+                groups = list(m.groups)
+                groups[gidx] = g
+                m = replace(m, groups=tuple(groups))
+            modes = dict(n.modes)
+            modes[mode] = m
+            nodes[node] = replace(n, modes=MappingProxyType(modes))
+        return replace(self, nodes=MappingProxyType(nodes), _cache={})
+
+    def _locate(self, path: str) -> tuple[str, str, int | None, int | None, str]:
+        from vaplan.errors import PlanError
+
+        m = _PATH_RE.match(path)
+        if not m:
+            raise PlanError(f"{path}: not a parameter path (e.g. nodes.n1.autonomous.next[0].p)")
+        node, mode = m["node"], m["mode"]
+        gi = None if m["group"] is None else int(m["group"])
+        oi = None if m["outcome"] is None else int(m["outcome"])
+        fld = m["field"]
+        n = self.nodes.get(node)
+        if n is None or mode not in n.modes:
+            raise PlanError(f"{path}: no such node or mode")
+        md = n.modes[mode]
+        if (gi is not None) != md.grouped and (gi is not None or oi is not None or fld == "failure_cost"):
+            raise PlanError(f"{path}: this mode is written with {'groups' if md.grouped else 'next'}")
+        if gi is not None and gi >= len(md.groups):
+            raise PlanError(f"{path}: no such group")
+        g = md.groups[gi or 0] if md.groups else None
+        if oi is not None and (g is None or oi >= len(g.outcomes)):
+            raise PlanError(f"{path}: no such outcome")
+        if oi is None and fld == "p":
+            raise PlanError(f"{path}: p belongs to an outcome")
+        if oi is None and gi is not None and fld == "cost":
+            raise PlanError(f"{path}: a group has no cost; use the mode's cost or an outcome's")
+        return node, mode, gi, oi, fld
+
+
+def _topological_order(nodes: Mapping[str, Node]) -> list[str]:
+    """Kahn-free DFS post-order reversed; assumes acyclic (validated) and all targets present."""
+    order: list[str] = []
+    state: dict[str, int] = {}
+    for root in nodes:
+        if root in state:
+            continue
+        stack = [(root, iter(nodes[root].successors()))]
+        state[root] = 1
+        while stack:
+            nid, it = stack[-1]
+            for t in it:
+                if t not in state:
+                    state[t] = 1
+                    stack.append((t, iter(nodes[t].successors())))
+                    break
+            else:
+                stack.pop()
+                state[nid] = 2
+                order.append(nid)
+    order.reverse()
+    return order

@@ -1,0 +1,386 @@
+"""Validation of a parsed ``vaplan/1`` document into a frozen :class:`~vaplan.model.Task`.
+
+Validation happens once, here; everything downstream trusts the model. Every error names the file and
+the key path (``nodes.grasp.autonomous.next[1].p: must be in (0, 1], got 1.2``). The allowed keys of
+each object are data (:data:`SCHEMA`), so the checks and the format reference share one table.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import warnings
+from types import MappingProxyType
+from typing import Any
+
+from vaplan.errors import TaskFormatError, VaplanWarning
+from vaplan.model._read import Dup, NonFinite, Raw
+from vaplan.model._task import AUTONOMOUS, FIXED, MANUAL, Group, Mode, Node, Outcome, Task
+
+__all__ = ["SCHEMA", "ANNOTATIONS", "FORMAT", "PROB_TOL", "validate"]
+
+FORMAT = "vaplan/1"
+PROB_TOL = 1e-9
+
+#: Keys each object may carry (besides annotations).
+SCHEMA: dict[str, tuple[str, ...]] = {
+    "task": ("format", "name", "units", "start", "subtasks", "nodes"),
+    "node": ("goal", "fixed", "subtask", AUTONOMOUS, MANUAL),
+    "mode": ("cost", "next", "failure_cost", "groups"),
+    "group": ("next", "failure_cost"),
+    "outcome": ("to", "p", "cost"),
+}
+
+#: Standard annotations: optional, validated, ignored by the planners. They may appear on a mode,
+#: a group or an outcome (and ``note`` anywhere). Any key starting with ``x-`` is a free-form
+#: annotation allowed on every object (task, node, mode, group, outcome) and kept verbatim.
+ANNOTATIONS: dict[str, str] = {
+    "n": "count",  # number of observed executions (int >= 0)
+    "p_ci": "interval",  # credible interval of p, [low, high] within [0, 1]
+    "cost_ci": "interval",  # interval of the cost, [low, high], low <= high, >= 0
+    "failure_cost_ci": "interval",
+    "observed": "bool",  # False when a fitting tool kept the skeleton's value
+    "source": "text",  # where the numbers came from ("measured", "skeleton", ...)
+    "note": "text",
+}
+
+
+class _V:
+    def __init__(self, source: str):
+        self.source = source
+
+    def fail(self, place: str, msg: str):
+        raise TaskFormatError(msg, source=self.source, place=place or None)
+
+    # -- primitive checks --------------------------------------------------------------------
+    def mapping(self, x: Any, place: str) -> dict:
+        if isinstance(x, Dup):
+            where = f" (line {x.line})" if x.line else ""
+            self.fail(_join(place, str(x.key)), f"duplicate key{where}")
+        if not isinstance(x, dict):
+            self.fail(place, f"must be a mapping, got {_kind(x)}")
+        return x
+
+    def seq(self, x: Any, place: str) -> list:
+        if not isinstance(x, list):
+            self.fail(place, f"must be a list, got {_kind(x)}")
+        return x
+
+    def number(self, x: Any, place: str, *, lo: float = 0.0, lo_open: bool = False, hi: float | None = None) -> float:
+        v = _num(x)
+        if v is None:
+            self.fail(place, f"must be a number, got {_kind(x)}")
+        if not math.isfinite(v):
+            self.fail(place, f"must be a finite number, got {_show(x)}")
+        if (v < lo) or (lo_open and v == lo) or (hi is not None and v > hi):
+            rng = f"in {'(' if lo_open else '['}{lo:g}, {hi:g}]" if hi is not None else f">= {lo:g}"
+            self.fail(place, f"must be {rng}, got {_show(x)}")
+        return float(v)
+
+    def ident(self, x: Any, place: str) -> str:
+        if isinstance(x, Raw):
+            if x.tag.endswith(("bool", "null")):
+                self.fail(place, f"an id must not be a {'boolean' if x.tag.endswith('bool') else 'null'}, got {str(x)!r}")
+            return str(x)
+        if isinstance(x, bool) or x is None:
+            self.fail(place, f"an id must not be a {'boolean' if isinstance(x, bool) else 'null'}, got {x!r}")
+        if isinstance(x, int):
+            return str(x)
+        if isinstance(x, str):
+            if not x:
+                self.fail(place, "an id must not be empty")
+            return str(x)
+        self.fail(place, f"an id must be a string, got {_kind(x)}")
+        raise AssertionError  # unreachable
+
+    def text(self, x: Any, place: str) -> str:
+        if isinstance(x, Raw):
+            if x.tag.endswith(("int", "float")):
+                return str(x)
+            self.fail(place, f"must be a string, got {_kind(x)}")
+        if not isinstance(x, str):
+            self.fail(place, f"must be a string, got {_kind(x)}")
+        return str(x)
+
+    def keys(self, d: dict, kind: str, place: str) -> dict[str, Any]:
+        """Check a mapping's keys against :data:`SCHEMA`; return its annotations."""
+        allowed = SCHEMA[kind]
+        extra_ok = ANNOTATIONS if kind in ("mode", "group", "outcome") else {"note": "text"}
+        notes: dict[str, Any] = {}
+        for k, v in d.items():
+            key = self.ident(k, _join(place, str(k))) if not isinstance(k, str) or isinstance(k, Raw) else k
+            if key in allowed:
+                continue
+            if key.startswith("x-"):
+                notes[key] = _plain(v)
+                continue
+            if key in extra_ok:
+                notes[key] = self.annotation(v, extra_ok[key], _join(place, key))
+                continue
+            close = difflib.get_close_matches(key, [*allowed, *extra_ok], n=1, cutoff=0.6)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            self.fail(_join(place, key), f"unknown key{hint}")
+        return notes
+
+    def annotation(self, v: Any, kind: str, place: str) -> Any:
+        if kind == "count":
+            n = _num(v)
+            if n is None or isinstance(_unraw(v), float) or n < 0 or isinstance(_unraw(v), bool):
+                self.fail(place, f"must be an integer >= 0, got {_show(v)}")
+            return int(n)
+        if kind == "interval":
+            seq = self.seq(v, place)
+            if len(seq) != 2:
+                self.fail(place, f"must be [low, high], got {len(seq)} values")
+            lo = self.number(seq[0], f"{place}[0]")
+            hi = self.number(seq[1], f"{place}[1]")
+            if hi < lo:
+                self.fail(place, f"low must be <= high, got [{lo:g}, {hi:g}]")
+            return (lo, hi)
+        if kind == "bool":
+            b = _unraw(v)
+            if not isinstance(b, bool):
+                self.fail(place, f"must be true or false, got {_show(v)}")
+            return b
+        return self.text(v, place)
+
+
+def _unraw(x):
+    return x.value if isinstance(x, Raw) else x
+
+
+def _num(x) -> float | None:
+    """The value of a number literal (NaN for JSON's NaN/Infinity), else ``None``."""
+    if isinstance(x, NonFinite):
+        return float("nan")
+    if isinstance(x, Raw):
+        x = x.value if x.tag.endswith(("int", "float")) else None
+    elif isinstance(x, str):
+        return None
+    if isinstance(x, bool) or not isinstance(x, int | float):
+        return None
+    return float(x)
+
+
+def _plain(v):
+    if isinstance(v, Raw):
+        return v.value
+    if isinstance(v, Dup):
+        return _plain(v.value)
+    if isinstance(v, dict):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_plain(x) for x in v]
+    if isinstance(v, NonFinite):
+        return v.text
+    return v
+
+
+def _kind(x) -> str:
+    if isinstance(x, Raw):
+        return {"bool": "a boolean", "null": "null", "int": "an integer", "float": "a number"}.get(
+            x.tag.rsplit(":", 1)[-1], "a value"
+        ) + f" ({str(x)!r})"
+    if isinstance(x, Dup) or isinstance(x, dict):
+        return "a mapping"
+    if isinstance(x, list):
+        return "a list"
+    if isinstance(x, bool):
+        return f"a boolean ({str(x).lower()})"
+    if x is None:
+        return "null"
+    if isinstance(x, str):
+        return f"a string ({x!r})"
+    if isinstance(x, NonFinite):
+        return x.text
+    return type(x).__name__
+
+
+def _show(x) -> str:
+    if isinstance(x, Raw):
+        return str(x)
+    if isinstance(x, NonFinite):
+        return x.text
+    if isinstance(x, float):
+        return f"{x:g}"
+    return repr(x) if isinstance(x, str) else str(x)
+
+
+def _join(place: str, key: str) -> str:
+    return f"{place}.{key}" if place else key
+
+
+# -- the document ----------------------------------------------------------------------------------
+def validate(doc: Any, *, source: str = "<task>", warn: bool = True) -> Task:
+    """Validate a parsed document and build the frozen task (the ``vaplan/1`` rules)."""
+    v = _V(source)
+    top = v.mapping(doc, "") if doc is not None else v.fail("", "empty document")
+    notes = v.keys(top, "task", "")
+    if "format" in top:
+        fmt = top["format"]
+        if str(fmt) != FORMAT or not isinstance(fmt, str) or (isinstance(fmt, Raw) and not fmt.tag.endswith("str")):
+            v.fail("format", f"must be {FORMAT!r}, got {_show(fmt)}")
+    for req in ("name", "start", "subtasks", "nodes"):
+        if req not in top:
+            v.fail(req, "required key is missing")
+    name = v.text(top["name"], "name")
+    units = v.text(top["units"], "units") if "units" in top and _unraw(top["units"]) is not None else None
+    raw_subtasks = v.mapping(top["subtasks"], "subtasks")
+    subtasks: dict[str, str] = {}
+    for k, desc in raw_subtasks.items():
+        sid = v.ident(k, f"subtasks.{k}")
+        subtasks[sid] = "" if _unraw(desc) is None else v.text(desc, f"subtasks.{sid}")
+    raw_nodes = v.mapping(top["nodes"], "nodes")
+    if not raw_nodes:
+        v.fail("nodes", "must declare at least one node")
+    ids = [v.ident(k, f"nodes.{k}") for k in raw_nodes]
+    known = set(ids)
+    nodes: dict[str, Node] = {}
+    for nid, raw in zip(ids, raw_nodes.values(), strict=True):
+        nodes[nid] = _node(v, nid, raw, known, subtasks)
+    start = v.ident(top["start"], "start")
+    if start not in known:
+        v.fail("start", f"{start!r} is not a node{_suggest(start, known)}")
+    _check_acyclic(v, nodes)
+    task = Task(
+        name=name,
+        start=start,
+        subtasks=MappingProxyType(subtasks),
+        nodes=MappingProxyType(nodes),
+        units=units,
+        source=source,
+        annotations=MappingProxyType(notes) if notes else MappingProxyType({}),
+    )
+    if warn:
+        for msg in lint(task):
+            warnings.warn(f"{source}: {msg}", VaplanWarning, stacklevel=3)
+    return task
+
+
+def lint(task: Task) -> list[str]:
+    """Non-fatal findings: unreachable nodes, declared-but-unused subtasks."""
+    out = []
+    reach = task.reachable()
+    unreachable = [n for n in task.nodes if n not in reach]
+    if unreachable:
+        out.append(f"nodes: unreachable from start: {', '.join(unreachable)}")
+    used = {n.subtask for n in task.nodes.values()}
+    unused = [s for s in task.subtasks if s not in used]
+    if unused:
+        out.append(f"subtasks: declared but not used by any node: {', '.join(unused)}")
+    return out
+
+
+def _suggest(x: str, choices) -> str:
+    close = difflib.get_close_matches(x, list(choices), n=1, cutoff=0.6)
+    return f"; did you mean {close[0]!r}?" if close else ""
+
+
+def _node(v: _V, nid: str, raw: Any, known: set[str], subtasks: dict[str, str]) -> Node:
+    place = f"nodes.{nid}"
+    d = v.mapping(raw, place)
+    notes = v.keys(d, "node", place)
+    has = {k for k in ("goal", "fixed", "subtask", AUTONOMOUS, MANUAL) if k in d}
+    if "goal" in has:
+        if has - {"goal"}:
+            v.fail(place, f"a goal node must not also have {', '.join(sorted(has - {'goal'}))}")
+        g = d["goal"]
+        if _unraw(g) is not True:
+            v.fail(f"{place}.goal", f"must be true, got {_show(g)}")
+        return Node(nid, "goal", annotations=MappingProxyType(notes))
+    if "fixed" in has:
+        if has - {"fixed"}:
+            v.fail(place, f"a fixed node must not also have {', '.join(sorted(has - {'fixed'}))}")
+        m = _mode(v, d["fixed"], f"{place}.fixed", known)
+        return Node(nid, "fixed", modes=MappingProxyType({FIXED: m}), annotations=MappingProxyType(notes))
+    if not has:
+        v.fail(place, "a node must be a goal ({goal: true}), a fixed step ({fixed: ...}) or assignable ({subtask: ..., autonomous/manual: ...})")
+    if "subtask" not in has:
+        v.fail(f"{place}.subtask", "required key is missing (an assignable node names its subtask)")
+    sid = v.ident(d["subtask"], f"{place}.subtask")
+    if sid not in subtasks:
+        v.fail(f"{place}.subtask", f"unknown subtask {sid!r}{_suggest(sid, subtasks)}")
+    modes = {}
+    for mname in (AUTONOMOUS, MANUAL):
+        if mname in d:
+            modes[mname] = _mode(v, d[mname], f"{place}.{mname}", known)
+    if not modes:
+        v.fail(place, "an assignable node needs at least one of autonomous, manual")
+    return Node(nid, "assignable", subtask=sid, modes=MappingProxyType(modes), annotations=MappingProxyType(notes))
+
+
+def _mode(v: _V, raw: Any, place: str, known: set[str]) -> Mode:
+    d = v.mapping(raw, place)
+    notes = v.keys(d, "mode", place)
+    cost = v.number(d["cost"], f"{place}.cost") if "cost" in d else 0.0
+    if ("next" in d) == ("groups" in d):
+        v.fail(place, "a mode needs exactly one of next, groups")
+    if "groups" in d:
+        if "failure_cost" in d:
+            v.fail(f"{place}.failure_cost", "not allowed beside groups; put failure_cost inside each group")
+        seq = v.seq(d["groups"], f"{place}.groups")
+        if not seq:
+            v.fail(f"{place}.groups", "must not be empty")
+        groups = tuple(_group(v, g, f"{place}.groups[{i}]", known) for i, g in enumerate(seq))
+        return Mode(cost, groups, grouped=True, annotations=MappingProxyType(notes))
+    fc = v.number(d["failure_cost"], f"{place}.failure_cost") if "failure_cost" in d else 0.0
+    outs = _outcomes(v, d["next"], place, known)
+    group_notes = {k: notes.pop(k) for k in ("failure_cost_ci",) if k in notes}
+    return Mode(cost, (Group(outs, fc, MappingProxyType(group_notes)),), grouped=False, annotations=MappingProxyType(notes))
+
+
+def _group(v: _V, raw: Any, place: str, known: set[str]) -> Group:
+    d = v.mapping(raw, place)
+    notes = v.keys(d, "group", place)
+    if "next" not in d:
+        v.fail(f"{place}.next", "required key is missing")
+    fc = v.number(d["failure_cost"], f"{place}.failure_cost") if "failure_cost" in d else 0.0
+    return Group(_outcomes(v, d["next"], place, known), fc, MappingProxyType(notes))
+
+
+def _outcomes(v: _V, raw: Any, place: str, known: set[str]) -> tuple[Outcome, ...]:
+    seq = v.seq(raw, f"{place}.next")
+    outs = []
+    total = 0.0
+    for i, r in enumerate(seq):
+        op = f"{place}.next[{i}]"
+        d = v.mapping(r, op)
+        notes = v.keys(d, "outcome", op)
+        for req in ("to", "p"):
+            if req not in d:
+                v.fail(f"{op}.{req}", "required key is missing")
+        to = v.ident(d["to"], f"{op}.to")
+        if to not in known:
+            v.fail(f"{op}.to", f"unknown node {to!r}{_suggest(to, known)}")
+        p = v.number(d["p"], f"{op}.p", lo=0.0, lo_open=True, hi=1.0)
+        c = v.number(d["cost"], f"{op}.cost") if "cost" in d else 0.0
+        total += p
+        outs.append(Outcome(to, p, c, MappingProxyType(notes)))
+    if total > 1 + PROB_TOL:
+        v.fail(f"{place}.next", f"probabilities sum to {total:.12g}, over 1")
+    return tuple(outs)
+
+
+def _check_acyclic(v: _V, nodes: dict[str, Node]) -> None:
+    """Iterative DFS; on a back edge, name the cycle ``a -> b -> a``."""
+    state: dict[str, int] = {}
+    for root in nodes:
+        if root in state:
+            continue
+        path = [root]
+        stack = [iter(nodes[root].successors())]
+        state[root] = 1
+        while stack:
+            for t in stack[-1]:
+                s = state.get(t)
+                if s == 1:
+                    cyc = path[path.index(t):] + [t]
+                    v.fail(f"nodes.{cyc[0]}", "cycle: " + " -> ".join(cyc))
+                if s is None:
+                    state[t] = 1
+                    path.append(t)
+                    stack.append(iter(nodes[t].successors()))
+                    break
+            else:
+                stack.pop()
+                state[path.pop()] = 2
