@@ -1,0 +1,121 @@
+"""Depth segmentation (Alg. 4.5) and distance to the imaging plane (section 4.1.1)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vaplan.errors import InputError, require
+
+__all__ = ["DepthSegmentation", "check_depth", "fill_depth", "depth_segmentation", "plane_distance"]
+
+
+def check_depth(depth: np.ndarray, *, source: str = "depth") -> np.ndarray:
+    """Check an ``H x W`` depth image and return it as float32 (non-finite / <= 0 = no reading)."""
+    d = np.asarray(depth)
+    if d.ndim != 2:
+        raise InputError(f"expected an H x W depth image, got shape {d.shape}", source=source)
+    if not np.issubdtype(d.dtype, np.number):
+        raise InputError(f"expected a numeric depth image, got dtype {d.dtype}", source=source)
+    return d.astype(np.float32, copy=False)
+
+
+def _valid(d: np.ndarray) -> np.ndarray:
+    return np.isfinite(d) & (d > 0)
+
+
+def plane_distance(depth: np.ndarray, *, bin_width: float = 0.005, min_fraction: float = 0.05) -> float:
+    """Camera distance to the work surface from the depth histogram (section 4.1.1).
+
+    The valid depths are binned at ``bin_width`` (0.5 cm in the thesis, "the effective statistical
+    sensitivity of the depth measurement"); of the histogram's peaks (local maxima holding at least
+    ``min_fraction`` of the largest bin's count, so that single noisy bins do not count), the one
+    at the least distance is the imaging plane. The value returned is the mean of the readings in
+    that bin and its two neighbours, in the depth image's units.
+
+    ``bin_width`` is in the depth image's units (metres for float depth).
+
+    Raises
+    ------
+    InputError
+        If the image has no valid reading.
+    """
+    d = check_depth(depth)
+    v = d[_valid(d)]
+    if v.size == 0:
+        raise InputError("no valid depth reading (all non-finite or <= 0)", source="depth")
+    lo = float(v.min())
+    idx = np.floor((v - lo) / bin_width).astype(np.int64)
+    hist = np.bincount(idx)
+    padded = np.concatenate([[0], hist, [0]])
+    peaks = np.nonzero(
+        (padded[1:-1] >= padded[:-2]) & (padded[1:-1] >= padded[2:]) & (hist >= min_fraction * hist.max())
+    )[0]
+    k = int(peaks[0])
+    sel = (idx >= k - 1) & (idx <= k + 1)
+    return float(v[sel].mean())
+
+
+def fill_depth(depth: np.ndarray) -> np.ndarray:
+    """Replace missing readings by the local median of valid neighbours (5 x 5), else the max."""
+    cv2 = require("cv2", "vision")
+    d = check_depth(depth)
+    ok = _valid(d)
+    if ok.all():
+        return d
+    far = float(d[ok].max()) if ok.any() else 1.0
+    filled = np.where(ok, d, far).astype(np.float32)
+    med = cv2.medianBlur(filled, 5)
+    return np.where(ok, d, med).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class DepthSegmentation:
+    """Result of Alg. 4.5: the edge map, the region labels (0 = boundary) and thresholds."""
+
+    edges: np.ndarray
+    labels: np.ndarray
+    n_regions: int
+    thresholds: tuple[float, float]
+
+
+def depth_segmentation(
+    depth: np.ndarray, *, ksize: int = 5, quartile: float = 0.25, close: int = 1
+) -> DepthSegmentation:
+    """Depth segmentation, Alg. 4.5.
+
+    ``D_filter = D - blur(D)``; ``D_unsharp = D_filter * D``; Canny on ``D_unsharp`` with thresholds
+    at ``quartile`` and ``1 - quartile`` of its range ``[min, max]`` (1/4 and 3/4 in the thesis);
+    the regions are the 4-connected non-boundary areas (the thesis labels them with marching
+    squares; connected-component labelling gives the same blobs).
+
+    The float map is scaled to 0..255 over ``[min, max]`` for OpenCV's 8-bit Canny, so the
+    thresholds become 64 and 191 grey levels; a gradient of (max - min) per pixel is 255 there.
+
+    Parameters
+    ----------
+    depth : (H, W) float, missing readings allowed (filled by :func:`fill_depth` first).
+    close : int
+        Our addition: the edge map is dilated ``close`` times (3 x 3) before labelling, which
+        closes the dotted boundaries that 8-bit Canny leaves on shallow depth steps. 0 = as in
+        the thesis.
+    """
+    cv2 = require("cv2", "vision")
+    d = fill_depth(depth)
+    blur = cv2.blur(d, (ksize, ksize))
+    unsharp = (d - blur) * d
+    lo, hi = float(unsharp.min()), float(unsharp.max())
+    span = hi - lo
+    if span <= 0:
+        edges = np.zeros(d.shape, bool)
+        low_t = high_t = lo
+    else:
+        u8 = np.clip((unsharp - lo) / span * 255.0 + 0.5, 0, 255).astype(np.uint8)
+        low_t = lo + quartile * span
+        high_t = hi - quartile * span
+        edges = cv2.Canny(u8, quartile * 255.0, (1 - quartile) * 255.0, L2gradient=True) > 0
+        if close > 0:
+            edges = cv2.dilate(edges.astype(np.uint8), np.ones((3, 3), np.uint8), iterations=close) > 0
+    n, labels = cv2.connectedComponents((~edges).astype(np.uint8), connectivity=4, ltype=cv2.CV_32S)
+    return DepthSegmentation(edges, labels, int(n - 1), (low_t, high_t))
