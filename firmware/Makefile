@@ -1,0 +1,65 @@
+# ROSFuse MCU library: host build, unit tests and fuzzing. Output goes to build/ (gitignored).
+#   make test   unit tests (gcc, plus an ASan/UBSan run and a no-malloc check); non-zero on failure
+#   make host   build/rosfuse_host, the host program that plays the MCU (tests, benchmarks)
+#   make fuzz   libFuzzer run of the parser for FUZZ_SECONDS (needs clang)
+#   make clean
+CC       ?= gcc
+CLANG    ?= clang
+CXX      ?= g++
+BUILD    := build
+FUZZ_SECONDS ?= 20
+WARN     := -Wall -Wextra -Wpedantic -Werror -Wshadow -Wconversion -Wno-sign-conversion
+CFLAGS   ?= -O2 -g
+LIB_CFLAGS := -std=c99 $(WARN) $(CFLAGS) -Isrc
+LIB      := src/rosfuse.c src/rosfuse.h
+
+.PHONY: test host fuzz clean check-nomalloc check-arduino
+
+test: $(BUILD)/test_rosfuse $(BUILD)/test_rosfuse_san check-nomalloc check-arduino
+	$(BUILD)/test_rosfuse_san > $(BUILD)/san.log || (cat $(BUILD)/san.log; exit 1)
+	$(BUILD)/test_rosfuse
+
+$(BUILD):
+	mkdir -p $(BUILD)
+
+$(BUILD)/rosfuse.o: $(LIB) | $(BUILD)
+	$(CC) $(LIB_CFLAGS) -c src/rosfuse.c -o $@
+
+$(BUILD)/test_rosfuse: tests/test_rosfuse.c $(BUILD)/rosfuse.o
+	$(CC) $(LIB_CFLAGS) -Wno-conversion -Wno-float-conversion tests/test_rosfuse.c $(BUILD)/rosfuse.o -lm -o $@
+
+$(BUILD)/test_rosfuse_san: tests/test_rosfuse.c $(LIB) | $(BUILD)
+	$(CC) -std=c99 $(WARN) -Wno-conversion -O1 -g -fsanitize=address,undefined -fno-sanitize-recover=all \
+	  -Isrc tests/test_rosfuse.c src/rosfuse.c -lm -o $@
+
+# The library must not allocate: its object may reference no allocator symbol.
+check-nomalloc: $(BUILD)/rosfuse.o
+	@if nm -u $(BUILD)/rosfuse.o | grep -Ew 'malloc|calloc|realloc|free|alloca|new|delete'; then \
+	  echo "rosfuse.o references an allocator"; exit 1; fi
+	@echo "rosfuse.o: no dynamic allocation"
+
+# The Arduino wrapper compiles against a minimal Stream stand-in (tests/arduino/Arduino.h).
+check-arduino: src/ROSFuse.h tests/arduino/Arduino.h tests/arduino_sketch.cpp $(BUILD)/rosfuse.o
+	$(CXX) -std=c++11 -Wall -Wextra -Werror -Isrc -Itests/arduino tests/arduino_sketch.cpp \
+	  $(BUILD)/rosfuse.o -o $(BUILD)/arduino_sketch
+	$(BUILD)/arduino_sketch
+
+host: $(BUILD)/rosfuse_host
+
+$(BUILD)/rosfuse_host: tools/rosfuse_host.c $(BUILD)/rosfuse.o
+	$(CC) -std=c99 -D_POSIX_C_SOURCE=200809L $(WARN) -Wno-conversion $(CFLAGS) -Isrc \
+	  tools/rosfuse_host.c $(BUILD)/rosfuse.o -o $@
+
+$(BUILD)/fuzz_parser: fuzz/fuzz_parser.c $(LIB) | $(BUILD)
+	@command -v $(CLANG) >/dev/null || { echo "make fuzz needs clang (apt-get install clang libclang-rt-14-dev)"; exit 1; }
+	$(CLANG) -std=c99 -g -O1 -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all -Isrc \
+	  fuzz/fuzz_parser.c src/rosfuse.c -o $@
+
+fuzz: $(BUILD)/fuzz_parser
+	mkdir -p $(BUILD)/corpus
+	cp fuzz/seeds/* $(BUILD)/corpus/
+	$(BUILD)/fuzz_parser -max_total_time=$(FUZZ_SECONDS) -max_len=4096 -rss_limit_mb=512 \
+	  -timeout=5 -print_final_stats=1 -artifact_prefix=$(BUILD)/ $(BUILD)/corpus 2>&1 | tail -n 25
+
+clean:
+	rm -rf $(BUILD)
