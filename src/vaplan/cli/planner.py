@@ -1,0 +1,308 @@
+"""Planner commands: ``levels``, ``cost``, ``optimum``, ``vap``, ``check``, ``export``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+from vaplan.errors import InputError, PlanError, VaplanError
+
+__all__ = ["register"]
+
+
+# -- shared helpers --------------------------------------------------------------------------------
+def _load(path: str):
+    from vaplan.model import load_task
+
+    return load_task(path)
+
+
+def _console():
+    from rich.console import Console
+
+    return Console(highlight=False)
+
+
+def _print_json(obj) -> None:
+    sys.stdout.write(json.dumps(obj, indent=2) + "\n")
+
+
+def _subtask_list(task, text: str | None, path: str, flag: str) -> list[str]:
+    """Parse ``a,b,c``; unknown subtasks are an error naming the file and the flag."""
+    if text is None:
+        return []
+    names = [s.strip() for s in text.split(",") if s.strip()]
+    unknown = [s for s in names if s not in task.subtasks]
+    if unknown:
+        raise InputError(
+            f"unknown subtask {unknown[0]!r} (declared: {', '.join(task.subtasks)})", source=path, place=flag
+        )
+    return names
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.4g}" if abs(x) < 1e5 else f"{x:.6g}"
+
+
+# -- levels ----------------------------------------------------------------------------------------
+def _levels(args) -> int:
+    from vaplan.planners import levels, optimum
+
+    task = _load(args.file)
+    res = levels(task)
+    if args.plot:
+        from vaplan.plots import plot_levels
+
+        best = optimum(task)
+        plot_levels(res, best, args.plot)
+    if args.json:
+        _print_json(res.to_dict())
+        return 0
+    from rich import box
+    from rich.table import Table
+
+    units = f" ({task.units})" if task.units else ""
+    unit = f" {task.units}" if task.units else ""
+    con = _console()
+    cell = max(len(_fmt(lv.expected_cost)) for lv in res.levels)
+    name_w = max(12, min(40, con.width - len(res.levels) * (cell + 3) - 3))
+    t = Table(title=f"{task.name}: VAP+ autonomy levels", title_justify="left", box=box.SIMPLE_HEAD,
+              pad_edge=False)
+    t.add_column("subtask", no_wrap=True, width=name_w, overflow="ellipsis")
+    for lv in res.levels:
+        style = "bold green" if lv.level == res.optimal_level else None
+        t.add_column(str(lv.level), justify="center", header_style=style, min_width=cell, no_wrap=True)
+    for s in task.subtasks:
+        if s in task.switchable:
+            cells = ["A" if s in lv.autonomous else "M" for lv in res.levels]
+        elif s in task.fixed_subtasks:
+            kind = task.fixed_subtasks[s]
+            cells = [{"autonomous": "a", "manual": "m"}.get(kind, "·")] * len(res.levels)
+        else:
+            cells = ["-"] * len(res.levels)
+        t.add_row(f"{s} {task.subtasks[s]}".strip(), *cells)
+    t.add_row(f"E(start){units}", *[_fmt(lv.expected_cost) for lv in res.levels], style="bold")
+    con.print(t)
+    best = optimum(task)
+    gap = res.optimal.expected_cost - best.expected_cost
+    con.print(
+        f"optimal level: [bold]{res.optimal_level}[/] (E = {_fmt(res.optimal.expected_cost)}{unit}); "
+        f"curve {'convex' if res.convex else '[yellow]not convex[/]'}; "
+        f"global optimum E = {_fmt(best.expected_cost)} ({best.method}), greedy gap {_fmt(gap)}"
+    )
+    con.print("A/M: autonomous/manual at that level; a/m: fixed (not switchable) subtasks.")
+    if args.plot:
+        con.print(f"cost curve written to {args.plot}")
+    return 0
+
+
+# -- cost ------------------------------------------------------------------------------------------
+def _cost(args) -> int:
+    from vaplan.engine import expected_cost
+
+    task = _load(args.file)
+    auto = _subtask_list(task, args.autonomous, args.file, "--autonomous")
+    res = expected_cost(task, auto)
+    if args.json:
+        _print_json(res.to_dict())
+        return 0
+    from rich.table import Table
+
+    t = Table(title=f"{task.name}: E(node) for autonomous = [{', '.join(res.autonomous)}]", title_justify="left")
+    t.add_column("node")
+    t.add_column("subtask")
+    t.add_column("mode")
+    t.add_column("E", justify="right")
+    for nid, val in res.nodes.items():
+        n = task.nodes[nid]
+        if n.is_goal:
+            mode = "goal"
+        elif n.switchable:
+            mode = "autonomous" if n.subtask in res.autonomous else "manual"
+        else:
+            mode = next(iter(n.modes))
+        t.add_row(nid, n.subtask or "", mode, _fmt(val))
+    con = _console()
+    con.print(t)
+    con.print(f"expected cost E(start) = [bold]{_fmt(res.expected_cost)}[/] {task.units or ''}")
+    return 0
+
+
+# -- optimum ---------------------------------------------------------------------------------------
+def _optimum(args) -> int:
+    from vaplan.planners import levels, optimum
+
+    task = _load(args.file)
+    try:
+        best = optimum(task, method=args.method)
+    except PlanError as exc:
+        raise InputError(str(exc), source=args.file, place="--method") from None
+    if args.json:
+        _print_json(best.to_dict())
+        return 0
+    res = levels(task)
+    con = _console()
+    con.print(f"[bold]{task.name}[/]: global optimum by {best.method}")
+    con.print(f"  autonomous: {', '.join(best.autonomous) or '(none)'}")
+    con.print(f"  expected cost: [bold]{_fmt(best.expected_cost)}[/] {task.units or ''}")
+    gap = res.optimal.expected_cost - best.expected_cost
+    con.print(f"  VAP+ optimal level {res.optimal_level}: {_fmt(res.optimal.expected_cost)} (gap {_fmt(gap)})")
+    return 0
+
+
+# -- vap -------------------------------------------------------------------------------------------
+def _vap(args) -> int:
+    from vaplan.planners import vap
+
+    task = _load(args.file)
+    res = vap(task)
+    if args.json:
+        _print_json(res.to_dict())
+        return 0
+    from rich.table import Table
+
+    t = Table(title=f"{task.name}: VAP levels (ranking: {', '.join(res.ranking)})", title_justify="left")
+    for col in ("A_L", "autonomous", "success prob. (2.6)", "total cost (2.7)", "E(start)"):
+        t.add_column(col, justify="right" if col != "autonomous" else "left")
+    for lv in res.levels:
+        t.add_row(str(lv.level), ", ".join(lv.autonomous) or "-", f"{lv.success_probability:.4f}",
+                  _fmt(lv.total_cost), _fmt(lv.expected_cost))
+    _console().print(t)
+    return 0
+
+
+# -- check -----------------------------------------------------------------------------------------
+def _check(args) -> int:
+    import warnings
+
+    from vaplan.errors import VaplanWarning
+    from vaplan.model import lint, load_task
+    from vaplan.planners.optimum import repeated_subtasks
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", VaplanWarning)
+        task = load_task(args.file)
+    from vaplan.engine import compile_task
+
+    ct = compile_task(task)
+    n_out = int(len(ct.out_to))
+    rep = [ct.switchable[i] for i in repeated_subtasks(ct)]
+    findings = lint(task)
+    summary = {
+        "file": args.file,
+        "task": task.name,
+        "units": task.units,
+        "nodes": len(task.nodes),
+        "goals": list(task.goals),
+        "outcomes": n_out,
+        "subtasks": len(task.subtasks),
+        "switchable": list(task.switchable),
+        "fixed": dict(task.fixed_subtasks),
+        "repeated": rep,
+        "warnings": findings,
+    }
+    if args.json:
+        _print_json(summary)
+        return 0
+    con = _console()
+    con.print(f"[green]ok[/] {args.file}: {task.name!r}")
+    con.print(f"  {len(task.nodes)} nodes ({len(task.goals)} goal), {n_out} outcomes, start {task.start!r}")
+    con.print(f"  {len(task.subtasks)} subtasks; K = {len(task.switchable)} switchable: {', '.join(task.switchable) or '-'}")
+    if task.fixed_subtasks:
+        con.print("  fixed: " + ", ".join(f"{s} ({k})" for s, k in task.fixed_subtasks.items()))
+    if rep:
+        con.print(f"  repeated at several switchable nodes: {', '.join(rep)} (optimum: branch_and_bound)")
+    for w in findings:
+        con.print(f"  [yellow]warning[/]: {w}")
+    return 0
+
+
+# -- export ----------------------------------------------------------------------------------------
+def _resolve_plan(task, args) -> list[str]:
+    """``--autonomous a,b`` or ``--plan`` (a comma list, ``optimum``, ``optimal-level``, ``level:N``,
+    or a JSON file with an ``autonomous`` list, such as ``vaplan optimum --json`` writes)."""
+    if args.autonomous is not None and args.plan is not None:
+        raise InputError("give --autonomous or --plan, not both", source=args.file, place="--plan")
+    if args.plan is None:
+        return _subtask_list(task, args.autonomous, args.file, "--autonomous")
+    spec = args.plan.strip()
+    from vaplan.planners import levels, optimum
+
+    if spec == "optimum":
+        return list(optimum(task).autonomous)
+    if spec == "optimal-level":
+        return list(levels(task).optimal.autonomous)
+    if spec.startswith("level:"):
+        res = levels(task)
+        try:
+            lv = int(spec[6:])
+            return list(res.levels[lv].autonomous)
+        except (ValueError, IndexError):
+            raise InputError(f"level must be 0..{len(res.levels) - 1}, got {spec[6:]!r}", source=args.file, place="--plan") from None
+    if os.path.isfile(spec):
+        try:
+            with open(spec, encoding="utf-8") as fh:
+                data = json.load(fh)
+            names = data["autonomous"]
+            if not isinstance(names, list) or not all(isinstance(s, str) for s in names):
+                raise TypeError
+        except (OSError, ValueError, KeyError, TypeError):
+            raise InputError("a plan file must be JSON with an 'autonomous' list of subtask ids", source=spec) from None
+        return _subtask_list(task, ",".join(names), spec, "autonomous")
+    return _subtask_list(task, spec, args.file, "--plan")
+
+
+def _export(args) -> int:
+    task = _load(args.file)
+    auto = _resolve_plan(task, args)
+    if args.to == "prism":
+        from vaplan.export import to_prism
+
+        text = to_prism(task, auto)
+    else:
+        try:
+            from vaplan.runtime.behaviortree import to_behaviortree_xml
+        except ImportError as exc:  # pragma: no cover - the runtime package ships with vaplan
+            raise VaplanError(f"behaviortree export is unavailable: {exc}") from None
+        text = to_behaviortree_xml(task, autonomous=auto)
+    if args.output:
+        with open(args.output, "w", encoding="utf-8") as fh:
+            fh.write(text)
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+# -- registration ----------------------------------------------------------------------------------
+def register(sub: argparse._SubParsersAction) -> None:
+    def add(name: str, help: str, handler):
+        p = sub.add_parser(name, help=help, description=help)
+        p.add_argument("file", metavar="FILE", help="task file (vaplan/1, YAML or .json)")
+        p.set_defaults(handler=handler)
+        return p
+
+    p = add("levels", "VAP+ ladder of autonomy levels (Alg. 3.1) and the optimal level", _levels)
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--plot", metavar="PNG", help="write the cost curve over the levels")
+
+    p = add("cost", "expected cost E(start) of one plan (Eq. 3.8-3.15), and E at every node", _cost)
+    p.add_argument("--autonomous", metavar="A,B,...", default="", help="subtasks run autonomously (others manual)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+
+    p = add("optimum", "exact global optimum over all 2^K plans", _optimum)
+    p.add_argument("--method", default="auto", help="auto | bellman | branch_and_bound | exhaustive")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+
+    p = add("vap", "VAP levels of a sequential task (Ch. 2, Eq. 2.5-2.7)", _vap)
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+
+    p = add("check", "validate a task file and summarise it", _check)
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+
+    p = add("export", "export a plan's model (PRISM DTMC/MDP, or BehaviorTree.CPP XML)", _export)
+    p.add_argument("--to", required=True, choices=("prism", "behaviortree"), help="target format")
+    p.add_argument("--autonomous", metavar="A,B,...", help="subtasks run autonomously (others manual)")
+    p.add_argument("--plan", help="a,b,... | optimum | optimal-level | level:N | plan.json")
+    p.add_argument("-o", "--output", metavar="FILE", help="write here instead of stdout")

@@ -1,0 +1,100 @@
+"""Export a plan's model in the PRISM language, for checking in PRISM or Storm.
+
+The plan fixes the mode at every node. The result is a DTMC when every used mode has one outcome group,
+else an MDP whose nondeterministic choices are the groups (Models I and II take the cheapest, so the
+property to check is the *minimum* expected reward). One module variable ``s`` numbers the nodes in
+declaration order; ``s = N`` is an absorbing failure state that collects each group's missing mass.
+The reward structure ``"cost"`` puts on each group's action its expected one-step cost,
+``mu + sum p_o c_o + (1 - sum p_o) * failure_cost``, which gives the same expected total reward as
+per-outcome costs (PRISM transition rewards cannot depend on the successor).
+
+Check with ``R{"cost"}=? [ F "done" ]`` (DTMC) or ``R{"cost"}min=? [ F "done" ]`` (MDP).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+from vaplan.model import Task
+
+__all__ = ["to_prism", "prism_property"]
+
+
+def _num(x: float) -> str:
+    return repr(float(x))
+
+
+def _uses_choice(task: Task, auto: set[str]) -> bool:
+    for n in task.nodes.values():
+        m = n.mode_for(n.subtask in auto)
+        if m is not None and len(m.groups) > 1:
+            return True
+    return False
+
+
+def prism_property(task: Task, autonomous: Iterable[str] = ()) -> str:
+    """The property whose value is the plan's expected cost E(start)."""
+    mdp = _uses_choice(task, set(autonomous))
+    return 'R{"cost"}min=? [ F "done" ]' if mdp else 'R{"cost"}=? [ F "done" ]'
+
+
+def to_prism(task: Task, autonomous: Iterable[str] = ()) -> str:
+    """The plan's model as PRISM source text (see the module docstring)."""
+    auto = set(autonomous)
+    ids = list(task.nodes)
+    idx = {nid: i for i, nid in enumerate(ids)}
+    fail = len(ids)
+    mdp = _uses_choice(task, auto)
+    lines = [
+        f"// vaplan export of {task.name!r}" + (f" (units: {task.units})" if task.units else ""),
+        f"// plan: autonomous = [{', '.join(s for s in task.subtasks if s in auto)}]",
+        f"// check: {prism_property(task, auto)}",
+        "mdp" if mdp else "dtmc",
+        "",
+        "module task",
+        f"  s : [0..{fail}] init {idx[task.start]};",
+    ]
+    rewards = []
+    for nid in ids:
+        i = idx[nid]
+        node = task.nodes[nid]
+        mode = node.mode_for(node.subtask in auto)
+        lines.append(f"  // {i}: {nid}" + (f" ({node.subtask}: {_which(node, auto)})" if node.subtask else ""))
+        if mode is None:
+            lines.append(f"  [] s={i} -> 1 : (s'={i});")
+            continue
+        for gi, g in enumerate(mode.groups):
+            probs: dict[int, float] = {}
+            for o in g.outcomes:
+                probs[idx[o.to]] = probs.get(idx[o.to], 0.0) + o.p
+            total = sum(probs.values())
+            if total > 1.0:
+                probs = {k: v / total for k, v in probs.items()}
+                total = 1.0
+            if 1.0 - total > 0.0:
+                probs[fail] = probs.get(fail, 0.0) + (1.0 - total)
+            upd = " + ".join(f"{_num(p)} : (s'={t})" for t, p in probs.items())
+            action = f"n{i}g{gi}"
+            lines.append(f"  [{action}] s={i} -> {upd};")
+            step = mode.cost + sum(o.p * o.cost for o in g.outcomes) + g.failure_probability * g.failure_cost
+            rewards.append(f"  [{action}] true : {_num(step)};")
+    lines.append(f"  // {fail}: failure (absorbing)")
+    lines.append(f"  [] s={fail} -> 1 : (s'={fail});")
+    lines.append("endmodule")
+    lines.append("")
+    goals = [str(idx[g]) for g in task.goals]
+    goal_expr = " | ".join(f"s={g}" for g in goals) or "false"
+    lines.append(f'label "goal" = {goal_expr};')
+    lines.append(f'label "failed" = s={fail};')
+    lines.append(f'label "done" = {goal_expr} | s={fail};')
+    lines.append("")
+    lines.append('rewards "cost"')
+    lines.extend(rewards)
+    lines.append("endrewards")
+    return "\n".join(lines) + "\n"
+
+
+def _which(node, auto: set[str]) -> str:
+    if node.switchable:
+        return "autonomous" if node.subtask in auto else "manual"
+    return next(iter(node.modes))
