@@ -1,0 +1,360 @@
+"""Reading trial logs (CSV, JSON Lines, Parquet, ROS 2 bags) and writing them (CSV, Parquet).
+
+Every reader produces raw columns and row numbers for :func:`vaplan.data.schema.normalize`; the
+import itself (:func:`import_file`) is one transaction in the store.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import os
+from typing import Any
+
+import numpy as np
+
+from vaplan.data.schema import COLUMNS, REQUIRED, normalize
+from vaplan.data.store import ImportSummary, TrialStore
+from vaplan.errors import InputError, require
+
+__all__ = [
+    "DEFAULT_TOPIC",
+    "FORMATS",
+    "detect_format",
+    "read_events",
+    "import_file",
+    "write_events",
+    "file_hash",
+]
+
+DEFAULT_TOPIC = "/vaplan/events"
+FORMATS = ("csv", "jsonl", "parquet", "rosbag")
+
+
+def file_hash(path: str) -> str:
+    """SHA-256 of a file's bytes (of every file in it, for a bag directory)."""
+    h = hashlib.sha256()
+    paths = [path]
+    if os.path.isdir(path):
+        paths = sorted(os.path.join(path, f) for f in os.listdir(path) if f != "metadata.yaml")
+    for p in paths:
+        with open(p, "rb") as fh:
+            for block in iter(lambda fh=fh: fh.read(1 << 20), b""):
+                h.update(block)
+    return h.hexdigest()
+
+
+def detect_format(path: str) -> str:
+    """``csv`` | ``jsonl`` | ``parquet`` | ``rosbag`` from the name (a directory is a rosbag2 bag)."""
+    low = path.lower()
+    if os.path.isdir(path) or low.endswith((".db3", ".mcap")):
+        return "rosbag"
+    if low.endswith((".parquet", ".pq")):
+        return "parquet"
+    if low.endswith((".jsonl", ".ndjson", ".json")):
+        return "jsonl"
+    if low.endswith((".csv", ".tsv", ".txt")):
+        return "csv"
+    raise InputError("unknown log format (use .csv, .jsonl, .parquet, or a rosbag2 directory/.db3/.mcap)", source=path)
+
+
+# -- CSV -------------------------------------------------------------------------------------------
+def _read_csv(path: str):
+    pa = require("pyarrow", "data")
+    pcsv = require("pyarrow.csv", "data")
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            header = next(csv.reader(fh), None)
+    except UnicodeDecodeError as exc:
+        raise InputError(f"not valid UTF-8 (byte {exc.start})", source=path) from None
+    except OSError as exc:
+        raise InputError(f"cannot read file: {exc.strerror}", source=path) from None
+    if not header:
+        raise InputError("empty file (no header row)", source=path)
+    header = [h.strip() for h in header]
+    _check_header(header, path)
+    bad_rows: list[int] = []
+
+    def on_invalid(row):
+        bad_rows.append(row.number)
+        return "skip"
+
+    try:
+        tbl = pcsv.read_csv(
+            path,
+            read_options=pcsv.ReadOptions(column_names=header, skip_rows=1, block_size=16 << 20),
+            parse_options=pcsv.ParseOptions(invalid_row_handler=on_invalid, newlines_in_values=False),
+            convert_options=pcsv.ConvertOptions(
+                column_types={h: pa.string() for h in header}, strings_can_be_null=False,
+                quoted_strings_can_be_null=False,
+            ),
+        )
+    except pa.ArrowInvalid as exc:
+        bad_rows.append(-1)
+        _ = exc
+    if bad_rows:
+        return _read_csv_slow(path, header)
+    cols = {h: tbl.column(h).combine_chunks() for h in header if h in COLUMNS}
+    n = tbl.num_rows
+
+    def raw(i: int) -> str:
+        return ",".join(str(tbl.column(h)[i].as_py()) for h in header)
+
+    return cols, np.arange(1, n + 1, dtype=np.int64), {}, raw
+
+
+def _read_csv_slow(path: str, header: list[str]):
+    """The exact path (Python csv module) for files with ragged rows: every row keeps its number."""
+    pa = require("pyarrow", "data")
+    want = [h for h in header if h in COLUMNS]
+    pos = {h: header.index(h) for h in want}
+    cols: dict[str, list] = {h: [] for h in want}
+    type_errors: dict[int, str] = {}
+    raws: list[str] = []
+    with open(path, newline="", encoding="utf-8-sig") as fh:
+        rd = csv.reader(fh)
+        next(rd, None)
+        for i, rec in enumerate(rd):
+            raws.append(",".join(rec))
+            if len(rec) != len(header):
+                type_errors[i] = f"wrong number of fields (expected {len(header)}, got {len(rec)})"
+            for h in want:
+                j = pos[h]
+                cols[h].append(rec[j] if j < len(rec) else "")
+    n = len(raws)
+    arrays = {h: pa.array(v, pa.string()) for h, v in cols.items()}
+    return arrays, np.arange(1, n + 1, dtype=np.int64), type_errors, raws.__getitem__
+
+
+def _check_header(header: list[str], path: str) -> None:
+    seen = set()
+    for h in header:
+        if h in seen:
+            raise InputError(f"column {h!r} appears twice", source=path, place="header")
+        seen.add(h)
+    missing = [c for c in REQUIRED if c not in seen]
+    if missing:
+        raise InputError(f"missing column(s): {', '.join(missing)}", source=path, place="header")
+
+
+# -- JSON Lines / ROS bags: a sequence of JSON texts ---------------------------------------------------
+def _from_json_texts(texts: list[str], path: str, what: str = "line"):
+    """Raw columns from JSON objects (one per entry); bad JSON / wrong types become type errors."""
+    pa = require("pyarrow", "data")
+    cols: dict[str, list] = {c: [] for c in COLUMNS}
+    type_errors: dict[int, str] = {}
+    for i, text in enumerate(texts):
+        try:
+            obj = json.loads(text)
+        except (ValueError, RecursionError) as exc:
+            type_errors[i] = f"bad JSON ({str(exc).splitlines()[0]})"
+            obj = {}
+        if not isinstance(obj, dict):
+            type_errors.setdefault(i, f"must be a JSON object, got {type(obj).__name__}")
+            obj = {}
+        for c in COLUMNS:
+            v = obj.get(c)
+            if c == "features" and isinstance(v, dict):
+                v = json.dumps(v, sort_keys=True)
+            elif c == "plan" and isinstance(v, list) and all(isinstance(x, str) for x in v):
+                v = ",".join(v)
+            if v is None or isinstance(v, str):
+                cols[c].append(v)
+            elif isinstance(v, bool) or not isinstance(v, int | float):
+                type_errors.setdefault(i, f"{c}: wrong type ({type(v).__name__})")
+                cols[c].append(None)
+            elif c in ("trial_index", "level") and isinstance(v, float):
+                if v.is_integer():
+                    cols[c].append(str(int(v)))
+                else:
+                    type_errors.setdefault(i, f"{c}: must be an integer, got {v!r}")
+                    cols[c].append(None)
+            else:
+                cols[c].append(repr(v) if isinstance(v, float) else str(v))
+    arrays = {c: pa.array(v, pa.string()) for c, v in cols.items()}
+    n = len(texts)
+    return arrays, np.arange(1, n + 1, dtype=np.int64), type_errors, texts.__getitem__
+
+
+def _read_jsonl(path: str):
+    try:
+        with open(path, encoding="utf-8-sig") as fh:
+            lines = fh.read().splitlines()
+    except UnicodeDecodeError as exc:
+        raise InputError(f"not valid UTF-8 (byte {exc.start})", source=path) from None
+    except OSError as exc:
+        raise InputError(f"cannot read file: {exc.strerror}", source=path) from None
+    # keep line numbers: blank lines are skipped but counted
+    keep = [(i + 1, s) for i, s in enumerate(lines) if s.strip()]
+    arrays, _, te, _raw = _from_json_texts([s for _, s in keep], path)
+    rows = np.array([i for i, _ in keep], dtype=np.int64)
+    return arrays, rows, te, (lambda i: keep[i][1])
+
+
+# -- Parquet -----------------------------------------------------------------------------------------
+def _read_parquet(path: str):
+    pq = require("pyarrow.parquet", "data")
+    pa = require("pyarrow", "data")
+    try:
+        tbl = pq.read_table(path)
+    except (OSError, pa.ArrowInvalid) as exc:
+        raise InputError(f"cannot read Parquet: {exc}".splitlines()[0], source=path) from None
+    _check_header(tbl.column_names, path)
+    cols: dict[str, Any] = {}
+    type_errors: dict[int, str] = {}
+    for c in tbl.column_names:
+        if c not in COLUMNS:
+            continue
+        a = tbl.column(c).combine_chunks()
+        t = a.type
+        if pa.types.is_dictionary(t):
+            a = a.dictionary_decode()
+            t = a.type
+        if c == "features" and (pa.types.is_struct(t) or pa.types.is_map(t)):
+            a = pa.array([None if v is None else json.dumps(dict(v), sort_keys=True, default=str) for v in a.to_pylist()], pa.string())
+        elif pa.types.is_boolean(t) or pa.types.is_nested(t) or pa.types.is_binary(t):
+            for i in range(len(a)):
+                type_errors.setdefault(i, f"{c}: wrong type ({t})")
+            a = pa.nulls(len(a), pa.string())
+        elif c in ("trial_index", "level") and pa.types.is_floating(t):
+            v = a.to_numpy(zero_copy_only=False)
+            bad = ~np.isnan(v) & (v != np.floor(v))
+            for i in np.flatnonzero(bad):
+                type_errors.setdefault(int(i), f"{c}: must be an integer, got {v[i]!r}")
+            a = pa.array(np.where(np.isnan(v) | bad, 0, v).astype(np.int64), mask=np.isnan(v) | bad)
+        cols[c] = a
+    n = tbl.num_rows
+
+    def raw(i: int) -> str:
+        return json.dumps({k: tbl.column(k)[i].as_py() for k in tbl.column_names}, default=str)
+
+    return cols, np.arange(1, n + 1, dtype=np.int64), type_errors, raw
+
+
+# -- ROS 2 bags ----------------------------------------------------------------------------------------
+def _read_rosbag(path: str, topic: str = DEFAULT_TOPIC):
+    require("rosbags", "data")
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    bag = path
+    if not os.path.isdir(bag):  # a bare .db3/.mcap: its directory holds metadata.yaml
+        bag = os.path.dirname(os.path.abspath(path))
+    typestore = get_typestore(Stores.ROS2_HUMBLE)
+    texts: list[str] = []
+    try:
+        with Reader(bag) as reader:
+            conns = [c for c in reader.connections if c.topic == topic]
+            if not conns:
+                have = ", ".join(sorted({c.topic for c in reader.connections})) or "none"
+                raise InputError(f"no topic {topic} in the bag (topics: {have})", source=path)
+            for conn, _t, data in reader.messages(connections=conns):
+                if conn.msgtype != "std_msgs/msg/String":
+                    raise InputError(f"topic {topic} carries {conn.msgtype}, not std_msgs/msg/String", source=path)
+                msg = typestore.deserialize_cdr(data, conn.msgtype)
+                texts.append(msg.data)
+    except InputError:
+        raise
+    except Exception as exc:  # rosbags raises its own ReaderError family
+        raise InputError(f"cannot read ROS 2 bag: {exc}".splitlines()[0], source=path) from None
+    # rows are message numbers on the topic, from 1
+    return _from_json_texts(texts, path, what="message")
+
+
+def read_events(path: str, *, fmt: str | None = None, task=None, topic: str = DEFAULT_TOPIC):
+    """Read and validate a log file: ``(valid pyarrow Table, rejects, rows read, format)``."""
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise InputError("no such file", source=path)
+    fmt = fmt or detect_format(path)
+    if fmt not in FORMATS:
+        raise InputError(f"unknown format {fmt!r} (one of {', '.join(FORMATS)})", source=path)
+    reader = {"csv": _read_csv, "jsonl": _read_jsonl, "parquet": _read_parquet}.get(fmt)
+    if fmt == "rosbag":
+        cols, rows, te, raw = _read_rosbag(path, topic)
+    else:
+        cols, rows, te, raw = reader(path)
+    table, rejects = normalize(cols, rows=rows, task=task, source=path, type_errors=te, raw_text=raw)
+    return table, rejects, len(rows), fmt
+
+
+def import_file(
+    store: TrialStore,
+    path: str,
+    *,
+    task=None,
+    fmt: str | None = None,
+    topic: str = DEFAULT_TOPIC,
+    progress: bool = False,
+) -> ImportSummary:
+    """Import one log file into ``store`` in one transaction (idempotent by the file's content hash).
+
+    Rejected rows are stored in the rejects table and listed in the summary; valid rows already in
+    the store (same content) are counted as duplicates and not added again.
+    """
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise InputError("no such file", source=path)
+    digest = file_hash(path)
+    fmt = fmt or detect_format(path)
+    if store.has_file(digest):
+        return ImportSummary(path, fmt, 0, 0, 0, 0, skipped=True)
+    table, rejects, n_read, fmt = read_events(path, fmt=fmt, task=task, topic=topic)
+    return store.add_table(
+        table, file=path, file_hash=digest, format=fmt, rows_read=n_read, rejects=rejects, progress=progress
+    )
+
+
+def write_events(table, path: str, *, fmt: str | None = None) -> int:
+    """Write an event table to CSV or Parquet (by ``fmt`` or the file name); returns the row count."""
+    pa = require("pyarrow", "data")
+    path = os.fspath(path)
+    low = path.lower()
+    fmt = fmt or ("parquet" if low.endswith((".parquet", ".pq")) else "jsonl" if low.endswith((".jsonl", ".ndjson")) else "csv")
+    tmp = f"{path}.tmp{os.getpid()}"
+    if fmt == "parquet":
+        pq = require("pyarrow.parquet", "data")
+        pq.write_table(table, tmp)
+    elif fmt == "jsonl":
+        with open(tmp, "w", encoding="utf-8") as fh:
+            for r in table.to_pylist():
+                fh.write(json.dumps({k: v for k, v in r.items() if v is not None}) + "\n")
+    elif fmt == "csv":
+        # plain text columns: numbers in shortest round-trip form, nulls empty
+        cols = []
+        for c in table.column_names:
+            v = table.column(c).to_pylist()
+            if pa.types.is_floating(table.schema.field(c).type):
+                v = ["" if x is None else repr(x) for x in v]
+            else:
+                v = ["" if x is None else str(x) for x in v]
+            cols.append(v)
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(table.column_names)
+        w.writerows(zip(*cols, strict=True))
+        with open(tmp, "w", encoding="utf-8", newline="") as fh:
+            fh.write(buf.getvalue())
+    else:
+        raise InputError(f"unknown export format {fmt!r} (csv, parquet or jsonl)", source=path)
+    os.replace(tmp, path)
+    return table.num_rows
+
+
+def write_rosbag(table, path: str, *, topic: str = DEFAULT_TOPIC, storage: str = "sqlite3") -> int:
+    """Write events as JSON strings (std_msgs/msg/String) on ``topic`` of a new rosbag2 bag."""
+    require("rosbags", "data")
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    String = ts.types["std_msgs/msg/String"]  # noqa: N806
+    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+    with Writer(path, version=9, storage_plugin=plugin) as w:
+        conn = w.add_connection(topic, String.__msgtype__, typestore=ts)
+        for i, r in enumerate(table.to_pylist()):
+            msg = String(data=json.dumps({k: v for k, v in r.items() if v is not None}))
+            w.write(conn, 1_000_000_000 + i, ts.serialize_cdr(msg, String.__msgtype__))
+    return table.num_rows

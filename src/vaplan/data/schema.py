@@ -1,0 +1,415 @@
+"""The trial-event schema and its vectorised validator (thesis sections 5.2 and 6.2: what is logged).
+
+One event is one module execution. Columns (CSV names are exactly these)::
+
+    trial_id operator condition trial_index node subtask mode start end result next_node
+    level plan features
+
+``level``, ``plan`` and ``features`` are optional. ``mode`` is ``autonomous``, ``manual``, ``fixed`` or
+``recovery`` (a *recovery row*: the time spent recovering from the fault just before it, see
+docs/trials.md); ``result`` is ``success``, ``retry`` or ``fault``.
+
+Validation works on whole columns (pyarrow/numpy), so a million rows validate in about a second.
+Each rejected row keeps its row number (data rows counted from 1) and the first reason found.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from typing import Any
+
+import numpy as np
+
+from vaplan.errors import require
+
+__all__ = [
+    "COLUMNS",
+    "REQUIRED",
+    "OPTIONAL",
+    "MODES",
+    "RESULTS",
+    "RECOVERY",
+    "Event",
+    "Reject",
+    "arrow_schema",
+    "normalize",
+    "parse_time",
+]
+
+REQUIRED: tuple[str, ...] = (
+    "trial_id", "operator", "condition", "trial_index", "node", "subtask", "mode",
+    "start", "end", "result", "next_node",
+)
+OPTIONAL: tuple[str, ...] = ("level", "plan", "features")
+COLUMNS: tuple[str, ...] = REQUIRED + OPTIONAL
+
+RECOVERY = "recovery"
+MODES: tuple[str, ...] = ("autonomous", "manual", "fixed", RECOVERY)
+RESULTS: tuple[str, ...] = ("success", "retry", "fault")
+
+#: Columns that must be non-empty on every row (``next_node`` too, on a ``success``).
+NON_EMPTY: tuple[str, ...] = ("trial_id", "trial_index", "node", "mode", "start", "end", "result")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Event:
+    """One module execution (one row of a trial log).
+
+    Times are seconds (any epoch; ISO-8601 text is converted to seconds since 1970 UTC on import).
+    ``features`` is a JSON object (a mapping here, text in the store).
+    """
+
+    trial_id: str
+    node: str
+    mode: str
+    start: float
+    end: float
+    result: str
+    operator: str = ""
+    condition: str = ""
+    trial_index: int = 1
+    subtask: str = ""
+    next_node: str = ""
+    level: int | None = None
+    plan: str = ""
+    features: Mapping[str, Any] | None = field(default=None, compare=False)
+
+    @property
+    def duration(self) -> float:
+        return self.end - self.start
+
+    def to_row(self) -> dict[str, Any]:
+        """The event as a row mapping (``features`` as JSON text)."""
+        d = {c: getattr(self, c) for c in COLUMNS}
+        if self.features is not None:
+            d["features"] = json.dumps(dict(self.features), sort_keys=True)
+        return d
+
+
+@dataclass(frozen=True, slots=True)
+class Reject:
+    """A row refused on import: where it was and why."""
+
+    file: str
+    row: int
+    reason: str
+    raw: str = ""
+
+
+def arrow_schema():
+    """The pyarrow schema of a validated event table (what ``TrialStore.events`` returns)."""
+    pa = require("pyarrow", "data")
+    return pa.schema([
+        ("trial_id", pa.string()), ("operator", pa.string()), ("condition", pa.string()),
+        ("trial_index", pa.int64()), ("node", pa.string()), ("subtask", pa.string()),
+        ("mode", pa.string()), ("start", pa.float64()), ("end", pa.float64()),
+        ("result", pa.string()), ("next_node", pa.string()), ("level", pa.int64()),
+        ("plan", pa.string()), ("features", pa.string()),
+    ])
+
+
+def parse_time(text: str) -> float:
+    """Seconds from a number or an ISO-8601 timestamp (naive times are taken as UTC)."""
+    try:
+        v = float(text)
+    except ValueError:
+        s = text.strip()
+        if s.endswith(("Z", "z")):
+            s = s[:-1] + "+00:00"
+        dt = datetime.fromisoformat(s)  # raises ValueError on bad text
+        if dt.tzinfo is None:
+            dt = dt.replace(tzinfo=UTC)
+        return dt.timestamp()
+    if not math.isfinite(v):
+        raise ValueError("not finite")
+    return v
+
+
+_NUM_RE = r"^\s*[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?\s*$"
+_INT_RE = r"^\s*\+?\d+\s*$"
+
+
+class _Reasons:
+    """First-failure bookkeeping over n rows."""
+
+    def __init__(self, n: int):
+        self.bad = np.zeros(n, dtype=bool)
+        self.why: dict[int, str] = {}
+
+    def flag(self, mask: np.ndarray, message) -> None:
+        """Flag rows in ``mask`` not already flagged; ``message(i)`` or a fixed string."""
+        new = mask & ~self.bad
+        if not new.any():
+            return
+        idx = np.flatnonzero(new)
+        self.bad |= new
+        if callable(message):
+            for i in idx:
+                self.why[int(i)] = message(int(i))
+        else:
+            for i in idx:
+                self.why[int(i)] = message
+
+
+def _strings(pa, pc, arr) -> tuple[np.ndarray, Any]:
+    """(is_empty mask, string array with nulls as "") for a column."""
+    if arr is None:
+        return None, None
+    s = arr if pa.types.is_string(arr.type) or pa.types.is_large_string(arr.type) else pc.cast(arr, pa.string())
+    s = pc.fill_null(s, "")
+    empty = np.asarray(pc.equal(pc.utf8_length(pc.utf8_trim_whitespace(s)), 0))
+    return empty, s
+
+
+def normalize(
+    columns: Mapping[str, Any],
+    *,
+    rows: np.ndarray | None = None,
+    task=None,
+    source: str = "<events>",
+    type_errors: Mapping[int, str] | None = None,
+    raw_text=None,
+):
+    """Validate raw event columns into a typed event table.
+
+    Parameters
+    ----------
+    columns
+        Column name -> pyarrow array (string, or numeric for ``trial_index``/``start``/``end``/
+        ``level``). Missing optional columns may be absent; a missing required column rejects every
+        row.
+    rows
+        Row number of each entry (default 1..n), as reported in rejects.
+    task
+        The skeleton (:class:`vaplan.model.Task`); when given, nodes, subtasks, modes, successors and
+        plan subtasks are checked against it.
+    type_errors
+        Row index -> reason, for rows the reader already knows are malformed (bad JSON, wrong types).
+    raw_text
+        Optional callable ``i -> str`` giving the row's original text for the rejects table.
+
+    Returns
+    -------
+    (pyarrow.Table, list[Reject])
+        The valid rows (schema :func:`arrow_schema`, input order) and the rejected ones.
+    """
+    pa = require("pyarrow", "data")
+    pc = require("pyarrow.compute", "data")
+    n = None
+    for v in columns.values():
+        n = len(v)
+        break
+    n = n or 0
+    if rows is None:
+        rows = np.arange(1, n + 1, dtype=np.int64)
+    R = _Reasons(n)
+    if type_errors:
+        for i, why in type_errors.items():
+            if not R.bad[i]:
+                R.bad[i] = True
+                R.why[i] = why
+    for c in REQUIRED:
+        if c not in columns:
+            R.flag(np.ones(n, dtype=bool), f"missing field '{c}' (no such column)")
+    S: dict[str, Any] = {}
+    E: dict[str, np.ndarray] = {}
+    for c in COLUMNS:
+        if c in columns:
+            E[c], S[c] = _strings(pa, pc, columns[c])
+        else:
+            E[c], S[c] = np.ones(n, dtype=bool), pa.array([""] * n, pa.string()) if n else pa.array([], pa.string())
+    for c in NON_EMPTY:
+        if c in columns:
+            R.flag(E[c], f"missing field '{c}'")
+    res = S["result"]
+    is_success = np.asarray(pc.equal(res, "success"))
+    R.flag(is_success & E["next_node"], "missing field 'next_node' (required on a success)")
+
+    # -- categorical fields ----------------------------------------------------------------------
+    mode_np = S["mode"].to_numpy(zero_copy_only=False)
+    res_np = res.to_numpy(zero_copy_only=False)
+    bad_mode = ~np.asarray(pc.is_in(S["mode"], value_set=pa.array(MODES)))
+    R.flag(bad_mode, lambda i: f"unknown mode {mode_np[i]!r} (autonomous, manual, fixed or recovery)")
+    bad_res = ~np.asarray(pc.is_in(res, value_set=pa.array(RESULTS)))
+    R.flag(bad_res, lambda i: f"unknown result {res_np[i]!r} (success, retry or fault)")
+
+    # -- numbers ---------------------------------------------------------------------------------
+    def integer(c: str, *, optional: bool) -> np.ndarray:
+        arr = columns.get(c)
+        out = np.zeros(n, dtype=np.int64)
+        if arr is None:
+            return out
+        if pa.types.is_integer(arr.type):
+            vals = np.asarray(pc.fill_null(arr, 0).cast(pa.int64()))
+            R.flag((vals < 0) & ~E[c], lambda i: f"{c}: must be a non-negative integer, got {vals[i]}")
+            return vals
+        s = pc.utf8_trim_whitespace(S[c])
+        ok = np.asarray(pc.match_substring_regex(s, _INT_RE))
+        txt = s.to_numpy(zero_copy_only=False)
+        R.flag(~ok & ~E[c], lambda i: f"{c}: must be a non-negative integer, got {txt[i]!r}")
+        if ok.any():
+            out = np.asarray(pc.cast(pc.if_else(pa.array(ok), s, "0"), pa.int64()))
+        return out
+
+    def seconds(c: str) -> np.ndarray:
+        arr = columns.get(c)
+        if arr is None:
+            return np.zeros(n)
+        if pa.types.is_integer(arr.type) or pa.types.is_floating(arr.type):
+            vals = np.asarray(pc.fill_null(pc.cast(arr, pa.float64()), 0.0))
+            R.flag(~np.isfinite(vals), f"{c}: must be a finite number")
+            return vals
+        if pa.types.is_timestamp(arr.type):
+            vals = np.asarray(pc.cast(pc.cast(arr, pa.timestamp("us", tz="UTC")), pa.int64()).fill_null(0)) / 1e6
+            return vals.astype(np.float64)
+        s = pc.utf8_trim_whitespace(S[c])
+        isnum = np.asarray(pc.match_substring_regex(s, _NUM_RE))
+        out = np.zeros(n)
+        if isnum.any():
+            out = np.asarray(pc.cast(pc.if_else(pa.array(isnum), s, "0"), pa.float64()))
+        other = np.flatnonzero(~isnum & ~E[c])
+        if len(other):
+            txt = s.to_numpy(zero_copy_only=False)
+            badmask = np.zeros(n, dtype=bool)
+            for i in other:
+                try:
+                    out[i] = parse_time(txt[i])
+                except (ValueError, OverflowError):
+                    badmask[i] = True
+            R.flag(badmask, lambda i: f"{c}: not a number of seconds or an ISO-8601 time: {txt[i]!r}")
+        R.flag(~np.isfinite(out), f"{c}: must be a finite number")
+        return out
+
+    trial_index = integer("trial_index", optional=False)
+    start = seconds("start")
+    end = seconds("end")
+    R.flag((end < start) & ~E["start"] & ~E["end"], lambda i: f"end < start ({end[i]:g} < {start[i]:g})")
+    level = integer("level", optional=True)
+    level_null = E["level"]
+
+    # -- features: a JSON object -------------------------------------------------------------------
+    feat = S["features"]
+    has_feat = ~E["features"]
+    if has_feat.any():
+        ftxt = feat.to_numpy(zero_copy_only=False)
+        badf = np.zeros(n, dtype=bool)
+        why: dict[int, str] = {}
+        for i in np.flatnonzero(has_feat):
+            try:
+                obj = json.loads(ftxt[i])
+            except (ValueError, RecursionError) as exc:
+                badf[i] = True
+                why[int(i)] = f"features: bad JSON ({exc.__class__.__name__}: {str(exc).splitlines()[0]})"
+                continue
+            if not isinstance(obj, dict):
+                badf[i] = True
+                why[int(i)] = f"features: must be a JSON object, got {type(obj).__name__}"
+        R.flag(badf, lambda i: why[i])
+
+    # -- against the skeleton ------------------------------------------------------------------------
+    if task is not None:
+        _check_task(pa, pc, np, task, S, E, R, mode_np, is_success, n)
+
+    keep = ~R.bad
+    keep_arr = pa.array(keep)
+
+    def take(a):
+        return a.filter(keep_arr)
+
+    table = pa.table(
+        {
+            "trial_id": take(pc.utf8_trim_whitespace(S["trial_id"])),
+            "operator": take(pc.utf8_trim_whitespace(S["operator"])),
+            "condition": take(pc.utf8_trim_whitespace(S["condition"])),
+            "trial_index": pa.array(trial_index[keep], pa.int64()),
+            "node": take(pc.utf8_trim_whitespace(S["node"])),
+            "subtask": take(pc.utf8_trim_whitespace(S["subtask"])),
+            "mode": take(pc.utf8_trim_whitespace(S["mode"])),
+            "start": pa.array(start[keep], pa.float64()),
+            "end": pa.array(end[keep], pa.float64()),
+            "result": take(pc.utf8_trim_whitespace(res)),
+            "next_node": take(pc.utf8_trim_whitespace(S["next_node"])),
+            "level": pa.array(level[keep], pa.int64(), mask=level_null[keep]),
+            "plan": take(S["plan"]),
+            "features": pa.array(
+                [None if e else f for e, f in zip(E["features"][keep], take(feat).to_pylist(), strict=True)],
+                pa.string(),
+            )
+            if has_feat.any()
+            else pa.nulls(int(keep.sum()), pa.string()),
+        },
+        schema=arrow_schema(),
+    )
+    rejects = [
+        Reject(source, int(rows[i]), R.why[i], raw_text(i) if raw_text is not None else "")
+        for i in sorted(R.why)
+    ]
+    return table, rejects
+
+
+def _check_task(pa, pc, np, task, S, E, R, mode_np, is_success, n):
+    """Node, subtask, mode, successor and plan checks against the skeleton."""
+    node_ids = list(task.nodes)
+    nidx = {k: i for i, k in enumerate(node_ids)}
+    node_txt = pc.utf8_trim_whitespace(S["node"])
+    ni = np.asarray(pc.fill_null(pc.index_in(node_txt, value_set=pa.array(node_ids, pa.string())), -1))
+    node_np = node_txt.to_numpy(zero_copy_only=False)
+    goal = np.array([task.nodes[k].is_goal for k in node_ids] + [False])
+    R.flag((ni < 0) & ~E["node"], lambda i: f"unknown node {node_np[i]!r}")
+    R.flag(goal[ni], lambda i: f"node {node_np[i]!r} is a goal (goals are not executed)")
+    # subtask must be the node's label (empty for fixed steps)
+    expect = np.array([task.nodes[k].subtask or "" for k in node_ids] + [""], dtype=object)
+    sub_np = pc.utf8_trim_whitespace(S["subtask"]).to_numpy(zero_copy_only=False).astype(object)
+    known_sub = set(task.subtasks)
+    sub_bad = (sub_np != expect[ni]) & (ni >= 0)
+    R.flag(
+        sub_bad,
+        lambda i: (
+            f"unknown subtask {sub_np[i]!r}" if sub_np[i] and sub_np[i] not in known_sub
+            else f"subtask {sub_np[i]!r} does not match node {node_np[i]!r} (subtask {expect[ni[i]] or '(none)'!r})"
+        ),
+    )
+    # mode offered by the node (recovery rows are allowed at any non-goal node)
+    mcode = np.asarray(pc.fill_null(pc.index_in(pc.utf8_trim_whitespace(S["mode"]), value_set=pa.array(MODES)), 0))
+    offered = np.zeros((len(node_ids) + 1, len(MODES)), dtype=bool)
+    for k, nd in task.nodes.items():
+        for m in nd.modes:
+            offered[nidx[k], MODES.index(m)] = True
+        if not nd.is_goal:
+            offered[nidx[k], MODES.index(RECOVERY)] = True
+    R.flag(
+        ~offered[ni, mcode] & (ni >= 0),
+        lambda i: f"node {node_np[i]!r} has no {mode_np[i]} mode (offers {', '.join(task.nodes[node_np[i]].modes)})",
+    )
+    # successor allowed by the node's mode
+    nxt = pc.utf8_trim_whitespace(S["next_node"])
+    xi = np.asarray(pc.fill_null(pc.index_in(nxt, value_set=pa.array(node_ids, pa.string())), -1))
+    nxt_np = nxt.to_numpy(zero_copy_only=False)
+    allowed = np.zeros((len(node_ids) + 1, len(MODES), len(node_ids) + 1), dtype=bool)
+    for k, nd in task.nodes.items():
+        for m, md in nd.modes.items():
+            for t in md.targets():
+                allowed[nidx[k], MODES.index(m), nidx[t]] = True
+    has_next = ~E["next_node"]
+    R.flag(has_next & (xi < 0), lambda i: f"unknown next_node {nxt_np[i]!r}")
+    R.flag(
+        has_next & (mcode == MODES.index(RECOVERY)),
+        lambda i: "a recovery row has no next_node",
+    )
+    R.flag(
+        has_next & ~allowed[ni, mcode, xi],
+        lambda i: f"next_node {nxt_np[i]!r} is not a successor of {node_np[i]!r} ({mode_np[i]}) in the skeleton",
+    )
+    # plan: comma-separated subtask ids of the skeleton
+    plan_np = S["plan"].to_numpy(zero_copy_only=False)
+    has_plan = ~E["plan"]
+    if has_plan.any():
+        uniq, inv = np.unique(plan_np[has_plan].astype(str), return_inverse=True)
+        bad_u = np.array([any(p.strip() not in known_sub for p in u.split(",") if p.strip()) for u in uniq])
+        mask = np.zeros(n, dtype=bool)
+        mask[np.flatnonzero(has_plan)] = bad_u[inv]
+        R.flag(mask, lambda i: f"plan {plan_np[i]!r} names a subtask the skeleton does not have")
