@@ -25,13 +25,15 @@ def _valid(d: np.ndarray) -> np.ndarray:
     return np.isfinite(d) & (d > 0)
 
 
-def plane_distance(depth: np.ndarray, *, bin_width: float = 0.005, min_fraction: float = 0.05) -> float:
+def plane_distance(depth: np.ndarray, *, bin_width: float = 0.005, min_fraction: float = 0.5) -> float:
     """Camera distance to the work surface from the depth histogram (section 4.1.1).
 
     The valid depths are binned at ``bin_width`` (0.5 cm in the thesis, "the effective statistical
     sensitivity of the depth measurement"); of the histogram's peaks (local maxima holding at least
     ``min_fraction`` of the largest bin's count, so that single noisy bins do not count), the one
-    at the least distance is the imaging plane. The value returned is the mean of the readings in
+    at the least distance is the imaging plane. ``min_fraction`` (ours; 0.5) keeps object tops
+    and flying pixels from counting as the plane unless they rival the surface's own peak,
+    while a nearer surface (the table) still wins over a farther one (the floor beyond it). The value returned is the mean of the readings in
     that bin and its two neighbours, in the depth image's units.
 
     ``bin_width`` is in the depth image's units (metres for float depth).
@@ -58,16 +60,19 @@ def plane_distance(depth: np.ndarray, *, bin_width: float = 0.005, min_fraction:
 
 
 def fill_depth(depth: np.ndarray) -> np.ndarray:
-    """Replace missing readings by the local median of valid neighbours (5 x 5), else the max."""
+    """Replace each missing reading by the nearest valid one (OpenCV labelled distance transform)."""
     cv2 = require("cv2", "vision")
     d = check_depth(depth)
     ok = _valid(d)
     if ok.all():
         return d
-    far = float(d[ok].max()) if ok.any() else 1.0
-    filled = np.where(ok, d, far).astype(np.float32)
-    med = cv2.medianBlur(filled, 5)
-    return np.where(ok, d, med).astype(np.float32)
+    if not ok.any():
+        raise InputError("no valid depth reading (all non-finite or <= 0)", source="depth")
+    _, nearest = cv2.distanceTransformWithLabels(
+        (~ok).astype(np.uint8), cv2.DIST_L2, 3, labelType=cv2.DIST_LABEL_PIXEL
+    )
+    vals = np.concatenate([[0.0], d.ravel()[np.flatnonzero(ok.ravel())]]).astype(np.float32)
+    return np.where(ok, d, vals[nearest]).astype(np.float32)
 
 
 @dataclass(frozen=True)

@@ -110,7 +110,8 @@ def min_area_box(points: np.ndarray) -> RotatedBox:
     pts = np.asarray(points, np.float64)
     if len(pts) > 16:  # OpenCV's hull for speed; convex_hull() is the plain reference
         cv2 = require("cv2", "vision")
-        hull = cv2.convexHull(pts.astype(np.float32)).reshape(-1, 2).astype(np.float64)
+        idx = cv2.convexHull(pts.astype(np.float32), returnPoints=False).ravel()
+        hull = pts[idx]
     else:
         hull = convex_hull(pts)
     if len(hull) == 1:
@@ -143,16 +144,14 @@ def contact_points(corners: np.ndarray) -> dict[str, tuple[float, float]]:
     c = np.asarray(corners, np.float64)
     tol = 1e-9 * max(1.0, float(np.abs(c).max()))
     x, y = c[:, 0], c[:, 1]
-
-    def pick(sel, key):
-        i = np.nonzero(sel)[0]
-        return c[i[np.argmax(key[i])]]
-
-    left = pick(x <= x.min() + tol, y)
-    bottom = pick(y >= y.max() - tol, x)
-    right = pick(x >= x.max() - tol, -y)
-    top = pick(y <= y.min() + tol, -x)
-    return {k: (float(p[0]), float(p[1])) for k, p in zip(("left", "bottom", "right", "top"), (left, bottom, right, top), strict=True)}
+    ctr = c.mean(axis=0)
+    # walk the corners left -> bottom -> right -> top: decreasing atan2(y - cy, x - cx), y down
+    order = np.argsort(-np.arctan2(y - ctr[1], x - ctr[0]), kind="stable")
+    cand = np.nonzero(x <= x.min() + tol)[0]
+    first = cand[np.argmax(y[cand])]
+    k = int(np.nonzero(order == first)[0][0])
+    seq = [c[order[(k + j) % 4]] for j in range(4)]
+    return {n: (float(p[0]), float(p[1])) for n, p in zip(("left", "bottom", "right", "top"), seq, strict=True)}
 
 
 def eq49_angle(corners: np.ndarray) -> tuple[float, float, float]:

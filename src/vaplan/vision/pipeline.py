@@ -58,9 +58,10 @@ class Region:
 class DetectOptions:
     """Free parameters of :func:`detect`; defaults are the thesis' values where it gives any.
 
-    ``min_height`` and ``min_area`` are ours: a region whose median depth is within
-    ``min_height`` of the plane distance is the work surface, and patches under ``min_area``
-    pixels are noise.
+    ``min_height``, ``min_area`` and ``rim`` are ours: a region whose median depth is within
+    ``min_height`` of the plane distance is the work surface, patches under ``min_area`` pixels
+    are noise, and a kept region regrows up to ``rim`` pixels into raised (above-table) pixels
+    not claimed by another region, recovering the boundary pixels the edge lines took.
     """
 
     blur_steps: int = 3
@@ -76,6 +77,7 @@ class DetectOptions:
     min_height: float = 0.008
     min_area: int = 150
     max_area_fraction: float = 0.25
+    rim: int = 2
 
 
 def region_from_mask(mask: np.ndarray, depth: np.ndarray | None = None, plane: float = math.nan) -> Region:
@@ -154,6 +156,8 @@ def detect(rgb: np.ndarray, depth: np.ndarray, options: DetectOptions | None = N
     h, w = d.shape
     cand = np.nonzero((counts >= o.min_area) & (counts <= o.max_area_fraction * h * w))[0]
     slices = ndi.find_objects(labels)
+    raised = dfill < plane - 0.5 * o.min_height
+    claimed = np.zeros((h, w), bool)
     regions = []
     for k in cand:
         sl = slices[k]
@@ -168,6 +172,10 @@ def detect(rgb: np.ndarray, depth: np.ndarray, options: DetectOptions | None = N
             continue
         mask = np.zeros((h, w), bool)
         mask[sl] = sub
+        if o.rim > 0:  # give back the rim lost to the edge lines, where the surface is raised
+            grown = cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8), iterations=o.rim) > 0
+            mask |= grown & raised & ~claimed
+        claimed |= mask
         regions.append(region_from_mask(mask, d, plane))
     cx, cy = (w - 1) / 2, (h - 1) / 2
     regions.sort(key=lambda r: math.hypot(r.centroid[0] - cx, r.centroid[1] - cy))

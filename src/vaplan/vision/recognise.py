@@ -26,7 +26,7 @@ from vaplan.errors import InputError, require
 __all__ = ["Recognition", "HistogramRecogniser", "hs_histogram"]
 
 
-def hs_histogram(rgb: np.ndarray, mask: np.ndarray | None = None, *, bins: tuple[int, int] = (30, 32)) -> np.ndarray:
+def hs_histogram(rgb: np.ndarray, mask: np.ndarray | None = None, *, bins: tuple[int, int] = (16, 8)) -> np.ndarray:
     """Normalised hue-saturation histogram (OpenCV HSV; hue 0..180, saturation 0..256)."""
     cv2 = require("cv2", "vision")
     rgb = np.asarray(rgb)
@@ -64,7 +64,7 @@ class HistogramRecogniser:
     max_distance : Bhattacharyya distance above which the best match is rejected.
     """
 
-    def __init__(self, *, bins: tuple[int, int] = (30, 32), max_distance: float = 0.6):
+    def __init__(self, *, bins: tuple[int, int] = (16, 8), max_distance: float = 0.7):
         self.bins = bins
         self.max_distance = max_distance
         self.models: dict[str, np.ndarray] = {}

@@ -26,9 +26,12 @@ import math
 import os
 from dataclasses import dataclass, field
 
-import numpy as np
+# MuJoCo picks its GL backend when it is first imported: set it before that (no display here).
+os.environ.setdefault("MUJOCO_GL", "egl")
 
-from vaplan.errors import InputError, require
+import numpy as np  # noqa: E402
+
+from vaplan.errors import InputError, require  # noqa: E402
 
 __all__ = [
     "SceneObject",

@@ -61,6 +61,12 @@ class CascadeDetector:
     def __init__(self, cascade_xml: str, *, scale_factor: float = 1.1, min_neighbors: int = 4,
                  min_size: tuple[int, int] = (24, 24)):
         cv2 = require("cv2", "vision")
+        if not hasattr(cv2, "CascadeClassifier"):  # OpenCV 5 moved cascades out of the main build
+            raise InputError(
+                f"this OpenCV ({cv2.__version__}) has no CascadeClassifier; install an OpenCV "
+                "build with objdetect cascades (e.g. opencv-python-headless<5) or use RegionDetector",
+                source=str(cascade_xml),
+            )
         self.classifier = cv2.CascadeClassifier(cascade_xml)
         if self.classifier.empty():
             raise InputError("could not load the cascade classifier", source=str(cascade_xml))
