@@ -18,7 +18,15 @@ from vaplan.errors import (
     VaplanError,
     VaplanWarning,
 )
-from vaplan.model import Task, dump_task, load_task, loads_task, parse_task, task_to_dict, write_task
+from vaplan.model import (
+    Task,
+    dump_task,
+    load_task,
+    loads_task,
+    parse_task,
+    task_to_dict,
+    write_task,
+)
 from vaplan.planners import (
     Level,
     LevelsResult,

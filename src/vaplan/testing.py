@@ -1,0 +1,146 @@
+"""Random task graphs for tests and benchmarks (like ``numpy.testing``: public, but not the core API).
+
+:func:`random_task_dict` builds a ``vaplan/1`` mapping of a random DAG; :func:`random_layered_dict` a
+layered graph at scale; :func:`tasks` is a Hypothesis strategy of small random tasks.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["random_task_dict", "random_layered_dict", "tasks"]
+
+
+def _outcomes(rng: np.random.Generator, targets: list[str], k: int, *, full: bool) -> list[dict]:
+    tos = list(rng.choice(targets, size=k, replace=True))
+    ps = rng.dirichlet(np.ones(k)) * (1.0 if full else rng.uniform(0.3, 1.0))
+    out = []
+    for t, p in zip(tos, ps, strict=True):
+        p = float(max(round(float(p), 6), 1e-6))
+        o: dict = {"to": str(t), "p": p}
+        if rng.random() < 0.3:
+            o["cost"] = round(float(rng.uniform(0, 5)), 3)
+        out.append(o)
+    total = sum(o["p"] for o in out)
+    if total > 1.0:
+        for o in out:
+            o["p"] = o["p"] / total * (1 - 1e-12)
+    return out
+
+
+def _mode(rng: np.random.Generator, targets: list[str], *, max_out: int, group_prob: float) -> dict:
+    m: dict = {"cost": round(float(rng.uniform(0, 20)), 3)}
+    if rng.random() < group_prob:
+        m["groups"] = []
+        for _ in range(int(rng.integers(1, 3)) + 1):
+            g = {"next": _outcomes(rng, targets, int(rng.integers(1, max_out + 1)), full=rng.random() < 0.3)}
+            g["failure_cost"] = round(float(rng.uniform(0, 50)), 3)
+            m["groups"].append(g)
+    else:
+        m["next"] = _outcomes(rng, targets, int(rng.integers(1, max_out + 1)), full=rng.random() < 0.3)
+        m["failure_cost"] = round(float(rng.uniform(0, 50)), 3)
+    return m
+
+
+def random_task_dict(
+    seed: int | np.random.Generator,
+    *,
+    n_nodes: int = 12,
+    n_subtasks: int = 5,
+    max_out: int = 3,
+    group_prob: float = 0.2,
+    single_mode_prob: float = 0.1,
+    fixed_prob: float = 0.1,
+) -> dict:
+    """A random acyclic ``vaplan/1`` task: node ``n{i}`` only leads to higher-numbered nodes, the
+    last node is a goal, subtasks ``s{j}`` label nodes at random (so they repeat)."""
+    rng = np.random.default_rng(seed)
+    ids = [f"n{i}" for i in range(n_nodes)]
+    subs = [f"s{j}" for j in range(n_subtasks)]
+    nodes: dict = {}
+    for i, nid in enumerate(ids):
+        later = ids[i + 1:]
+        if not later:
+            nodes[nid] = {"goal": True}
+            continue
+        r = rng.random()
+        if r < fixed_prob:
+            nodes[nid] = {"fixed": _mode(rng, later, max_out=max_out, group_prob=group_prob)}
+            continue
+        node: dict = {"subtask": str(rng.choice(subs))}
+        modes = ["autonomous", "manual"]
+        if rng.random() < single_mode_prob:
+            modes = [modes[int(rng.integers(2))]]
+        for mname in modes:
+            node[mname] = _mode(rng, later, max_out=max_out, group_prob=group_prob)
+        nodes[nid] = node
+    return {"format": "vaplan/1", "name": "random", "start": ids[0],
+            "subtasks": {s: f"subtask {s}" for s in subs}, "nodes": nodes}
+
+
+def random_layered_dict(
+    seed: int,
+    *,
+    n_nodes: int,
+    width: int = 1000,
+    n_subtasks: int = 100,
+    out_degree: float = 4.5,
+    repeat: bool = True,
+) -> dict:
+    """A layered random DAG at scale: ``n_nodes`` in layers of ``width``, each mode one group whose
+    outcomes go to the next layer (a Poisson-ish count around ``out_degree / 2`` per mode, so about
+    ``out_degree`` outcomes per node), a goal layer at the end. ``repeat=False`` gives every node
+    its own subtask."""
+    rng = np.random.default_rng(seed)
+    n_layers = max(2, n_nodes // width)
+    layers = [[f"v{li}_{j}" for j in range(width)] for li in range(n_layers - 1)]
+    layers.append(["goal"])
+    subs = [f"s{j}" for j in range(n_subtasks)] if repeat else []
+    nodes: dict = {}
+    per_mode = out_degree / 2
+    k_all = np.maximum(1, rng.poisson(per_mode - 1, size=(n_nodes, 2)) + 1)
+    costs = np.round(rng.uniform(0, 20, size=(n_nodes, 2)), 3)
+    idx = 0
+    for li, layer in enumerate(layers[:-1]):
+        nxt = layers[li + 1]
+        for nid in layer:
+            node: dict = {}
+            if repeat:
+                node["subtask"] = subs[int(rng.integers(len(subs)))]
+            else:
+                node["subtask"] = f"s{idx}"
+                subs.append(f"s{idx}")
+            for mi, mname in enumerate(("autonomous", "manual")):
+                k = int(k_all[idx, mi])
+                tos = rng.integers(0, len(nxt), size=k)
+                ps = rng.dirichlet(np.ones(k)) * rng.uniform(0.5, 0.99)
+                node[mname] = {
+                    "cost": float(costs[idx, mi]),
+                    "next": [{"to": nxt[t], "p": float(round(p, 9)) or 1e-9} for t, p in zip(tos, ps, strict=True)],
+                    "failure_cost": 30.0,
+                }
+            nodes[nid] = node
+            idx += 1
+    nodes["goal"] = {"goal": True}
+    doc = {"format": "vaplan/1", "name": f"layered-{n_nodes}", "start": "S",
+           "subtasks": {s: "" for s in subs}, "nodes": {}}
+    doc["nodes"]["S"] = {"fixed": {"next": [{"to": layers[0][j], "p": 1.0 / width} for j in range(width)]}}
+    doc["nodes"].update(nodes)
+    return doc
+
+
+def tasks(*, max_nodes: int = 9, max_subtasks: int = 4, group_prob: float = 0.2):
+    """Hypothesis strategy of small random tasks (validated :class:`~vaplan.model.Task` objects)."""
+    from hypothesis import strategies as st
+
+    from vaplan.model import parse_task
+
+    @st.composite
+    def build(draw):
+        seed = draw(st.integers(0, 2**32 - 1))
+        n = draw(st.integers(2, max_nodes))
+        k = draw(st.integers(1, max_subtasks))
+        doc = random_task_dict(seed, n_nodes=n, n_subtasks=k, group_prob=group_prob)
+        return parse_task(doc, source=f"random(seed={seed}, n={n}, k={k})", warn=False)
+
+    return build()

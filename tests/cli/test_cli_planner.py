@@ -1,0 +1,108 @@
+"""The planner commands: exact JSON shapes, tables, plots, exports and argument errors."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+import vaplan
+from vaplan.cli import main
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_levels_json_is_the_api_dict(capsys, examples_dir):
+    f = str(examples_dir / "disinfection.yaml")
+    code, out, _ = run(capsys, "levels", f, "--json")
+    assert code == 0
+    assert json.loads(out) == vaplan.levels(vaplan.load_task(f)).to_dict()
+
+
+def test_levels_table_and_plot(capsys, examples_dir, tmp_path):
+    png = tmp_path / "curve.png"
+    code, out, _ = run(capsys, "levels", str(examples_dir / "bin_picking_uncluttered.yaml"), "--plot", str(png))
+    assert code == 0
+    assert "optimal level" in out and "E(start)" in out
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_cost_json(capsys, examples_dir):
+    f = str(examples_dir / "bin_picking_cluttered.yaml")
+    code, out, _ = run(capsys, "cost", f, "--autonomous", "P4,P5", "--json")
+    d = json.loads(out)
+    task = vaplan.load_task(f)
+    assert code == 0 and list(d) == ["expected_cost", "nodes"]
+    assert set(d["nodes"]) == set(task.nodes)
+    assert d["expected_cost"] == pytest.approx(vaplan.expected_cost(task, ["P4", "P5"]).expected_cost)
+
+
+def test_cost_unknown_subtask_is_exit_2(capsys, examples_dir):
+    f = str(examples_dir / "bin_picking_cluttered.yaml")
+    code, _, err = run(capsys, "cost", f, "--autonomous", "P4,P9")
+    assert code == 2 and f in err and "--autonomous" in err and "'P9'" in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_cost_non_switchable_changes_nothing(capsys, tmp_path):
+    p = tmp_path / "t.yaml"
+    p.write_text("""
+name: t
+start: a
+subtasks: {A: only manual, B: both}
+nodes:
+  a: {subtask: A, manual: {cost: 1, next: [{to: b, p: 1}]}}
+  b: {subtask: B, autonomous: {cost: 1, next: [{to: g, p: 1}]}, manual: {cost: 4, next: [{to: g, p: 1}]}}
+  g: {goal: true}
+""")
+    a = json.loads(run(capsys, "cost", str(p), "--autonomous", "A", "--json")[1])
+    b = json.loads(run(capsys, "cost", str(p), "--json")[1])
+    assert a == b and a["expected_cost"] == 5.0
+    d = json.loads(run(capsys, "levels", str(p), "--json")[1])
+    assert d["fixed"] == {"A": "manual"}
+
+
+def test_optimum_json_and_methods(capsys, examples_dir):
+    f = str(examples_dir / "bin_picking_cluttered.yaml")
+    d = json.loads(run(capsys, "optimum", f, "--json")[1])
+    assert list(d) == ["autonomous", "expected_cost", "method"] and d["method"] == "branch_and_bound"
+    e = json.loads(run(capsys, "optimum", f, "--json", "--method", "exhaustive")[1])
+    assert e["expected_cost"] == pytest.approx(d["expected_cost"])
+    code, _, err = run(capsys, "optimum", f, "--method", "bellman")
+    assert code == 2 and "branch_and_bound" in err
+
+
+def test_vap_json(capsys, examples_dir):
+    d = json.loads(run(capsys, "vap", str(examples_dir / "pick_and_place_vap.yaml"), "--json")[1])
+    assert list(d) == ["ranking", "levels"]
+    assert list(d["levels"][0]) == ["level", "autonomous", "success_probability", "total_cost", "expected_cost"]
+    code, _, err = run(capsys, "vap", str(examples_dir / "disinfection.yaml"))
+    assert code == 2 and "disinfection.yaml" in err
+
+
+def test_check(capsys, examples_dir):
+    code, out, _ = run(capsys, "check", str(examples_dir / "bin_picking_uncluttered.yaml"), "--json")
+    d = json.loads(out)
+    assert code == 0 and d["repeated"] == ["P2", "P4"] and d["switchable"] == ["P1", "P2", "P3", "P4", "P5"]
+
+
+def test_export_prism(capsys, examples_dir, tmp_path):
+    f = str(examples_dir / "disinfection.yaml")
+    out = tmp_path / "m.prism"
+    assert run(capsys, "export", f, "--autonomous", "P3", "--to", "prism", "-o", str(out))[0] == 0
+    text = out.read_text()
+    assert text.splitlines()[3] == "mdp" and 'rewards "cost"' in text
+    code, stdout, _ = run(capsys, "export", str(examples_dir / "pick_and_place_vap.yaml"), "--plan", "optimum", "--to", "prism")
+    assert code == 0 and "\ndtmc\n" in stdout
+
+
+def test_bad_arguments_are_exit_2(capsys, examples_dir):
+    with pytest.raises(SystemExit) as exc:
+        main(["levels"])
+    assert exc.value.code == 2
+    code, _, err = run(capsys, "export", str(examples_dir / "disinfection.yaml"), "--plan", "level:99", "--to", "prism")
+    assert code == 2 and "--plan" in err

@@ -1,0 +1,188 @@
+"""VAP+ ladder, exact optimum and VAP against plainly written references."""
+
+from __future__ import annotations
+
+import itertools
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+
+import vaplan
+from vaplan.engine import ties
+from vaplan.engine.reference import reference_expected_costs
+from vaplan.planners import is_convex, optimal_level
+from vaplan.testing import random_task_dict, tasks
+
+SETTINGS = settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+def ref_cost(task, auto) -> float:
+    return reference_expected_costs(task, auto)[task.start]
+
+
+def reference_ladder(task) -> list[tuple[str | None, float]]:
+    """Alg. 3.1 read plainly: try every still-manual subtask, keep the lowest (earliest on ties)."""
+    auto: list[str] = []
+    out = [(None, ref_cost(task, auto))]
+    remaining = list(task.switchable)
+    while remaining:
+        best, best_c = None, None
+        for s in remaining:
+            c = ref_cost(task, auto + [s])
+            if best_c is None or (c < best_c and not ties(c, best_c)):
+                best, best_c = s, c
+        auto.append(best)
+        remaining.remove(best)
+        out.append((best, best_c))
+    return out
+
+
+def reference_optimum(task) -> float:
+    sw = list(task.switchable)
+    return min(ref_cost(task, [s for s, on in zip(sw, bits, strict=True) if on])
+               for bits in itertools.product((0, 1), repeat=len(sw)))
+
+
+@SETTINGS
+@given(task=tasks(max_nodes=10, max_subtasks=5))
+def test_ladder_matches_plain_alg_3_1(task):
+    res = vaplan.levels(task)
+    ref = reference_ladder(task)
+    assert len(res.levels) == len(task.switchable) + 1
+    for lv, (sw, c) in zip(res.levels, ref, strict=True):
+        assert lv.switched == sw
+        assert lv.expected_cost == pytest.approx(c, rel=1e-9, abs=1e-9)
+    # invariants: one new subtask per level, autonomous in declaration order, all at the top
+    for a, b in itertools.pairwise(res.levels):
+        assert set(b.autonomous) - set(a.autonomous) == {b.switched}
+    order = list(task.subtasks)
+    for lv in res.levels:
+        assert list(lv.autonomous) == sorted(lv.autonomous, key=order.index)
+    assert set(res.levels[-1].autonomous) == set(task.switchable)
+    naive = vaplan.levels(task, method="naive")
+    assert [lv.switched for lv in naive.levels] == [lv.switched for lv in res.levels]
+    assert naive.costs == pytest.approx(res.costs, rel=1e-9, abs=1e-9)
+
+
+@SETTINGS
+@given(task=tasks(max_nodes=10, max_subtasks=5, group_prob=0.3))
+def test_optimum_is_exact_and_below_every_level(task):
+    ref = reference_optimum(task)
+    for method in ("auto", "branch_and_bound", "exhaustive"):
+        best = vaplan.optimum(task, method=method)
+        assert best.expected_cost == pytest.approx(ref, rel=1e-9, abs=1e-9), method
+        assert ref_cost(task, best.autonomous) == pytest.approx(best.expected_cost, rel=1e-9, abs=1e-9)
+        assert best.method in (("bellman", "branch_and_bound") if method == "auto" else (method,))
+    for lv in vaplan.levels(task).levels:
+        assert best.expected_cost <= lv.expected_cost + 1e-9 * max(1, abs(lv.expected_cost))
+
+
+def test_bellman_needs_unique_subtasks():
+    doc = random_task_dict(5, n_nodes=12, n_subtasks=2, single_mode_prob=0.0, fixed_prob=0.0)
+    task = vaplan.parse_task(doc, warn=False)
+    with pytest.raises(vaplan.PlanError, match="branch_and_bound"):
+        vaplan.optimum(task, method="bellman")
+    assert vaplan.optimum(task).method == "branch_and_bound"
+    with pytest.raises(vaplan.PlanError, match="choose from"):
+        vaplan.optimum(task, method="simplex")
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_bellman_on_unique_subtasks(seed):
+    doc = random_task_dict(seed, n_nodes=14, n_subtasks=13, single_mode_prob=0.0)
+    # give every assignable node its own subtask
+    for i, (_nid, node) in enumerate(doc["nodes"].items()):
+        if "subtask" in node:
+            node["subtask"] = f"s{i % 13}"
+    task = vaplan.parse_task(doc, warn=False)
+    best = vaplan.optimum(task)
+    assert best.expected_cost == pytest.approx(reference_optimum(task), rel=1e-9)
+
+
+def test_optimal_level_and_convexity_rules():
+    assert optimal_level([5, 3, 3, 4]) == 2  # highest level among ties with the minimum
+    assert optimal_level([5, 3, 3 * (1 + 1e-12), 4]) == 2
+    assert optimal_level([1, 2, 3]) == 0
+    assert is_convex([3, 1, 0, 1, 3])
+    assert not is_convex([3, 1, 2, 1, 3])
+    assert is_convex([1.0, 1.0])
+
+
+def test_ties_go_to_the_earlier_declared_subtask():
+    t = vaplan.loads_task("""
+name: tie
+start: a
+subtasks: {B: second declared first, A: a}
+nodes:
+  a: {subtask: A, autonomous: {cost: 1, next: [{to: b, p: 1}]}, manual: {cost: 2, next: [{to: b, p: 1}]}}
+  b: {subtask: B, autonomous: {cost: 1, next: [{to: g, p: 1}]}, manual: {cost: 2, next: [{to: g, p: 1}]}}
+  g: {goal: true}
+""")
+    res = vaplan.levels(t)
+    assert [lv.switched for lv in res.levels] == [None, "B", "A"]
+    assert res.levels[2].autonomous == ("B", "A")  # declaration order
+
+
+def test_levels_json_shape(examples_dir):
+    task = vaplan.load_task(examples_dir / "bin_picking_cluttered.yaml")
+    d = vaplan.levels(task).to_dict()
+    assert list(d) == ["task", "units", "subtasks", "fixed", "levels", "optimal_level", "convex"]
+    assert d["subtasks"] == ["P1", "P2", "P3", "P4", "P5"]
+    assert d["levels"][0] == {"level": 0, "switched": None, "autonomous": [], "expected_cost": d["levels"][0]["expected_cost"]}
+
+
+# -- VAP (Ch. 2) -------------------------------------------------------------------------------
+CHAIN = """
+name: chain
+start: S
+subtasks: {X: x, Y: y, Z: z}
+nodes:
+  S: {fixed: {cost: 1, next: [{to: a, p: 1, cost: 2}]}}
+  a: {subtask: X, autonomous: {cost: 1, next: [{to: b, p: 0.8}], failure_cost: 10},
+      manual: {cost: 4, next: [{to: b, p: 0.95}], failure_cost: 10}}
+  b: {subtask: Y, autonomous: {cost: 2, next: [{to: c, p: 0.9}], failure_cost: 10},
+      manual: {cost: 5, next: [{to: c, p: 0.99}], failure_cost: 10}}
+  c: {subtask: Z, autonomous: {cost: 1, next: [{to: G, p: 0.8}], failure_cost: 10},
+      manual: {cost: 3, next: [{to: G, p: 1}], failure_cost: 10}}
+  G: {goal: true}
+"""
+
+
+def test_vap_levels_follow_eq_2_5_to_2_7():
+    task = vaplan.loads_task(CHAIN)
+    res = vaplan.vap(task)
+    assert res.ranking == ("Y", "X", "Z")  # p: Y .9, X .8 (declared before Z), Z .8
+    lv1 = res.levels[1]
+    assert lv1.autonomous == ("Y",)
+    assert lv1.success_probability == pytest.approx(0.95 * 0.9 * 1.0)
+    assert lv1.total_cost == pytest.approx(4 + 2 + 3)  # module costs only
+    assert lv1.expected_cost == pytest.approx(ref_cost(task, ["Y"]))
+    assert res.levels[3].autonomous == ("X", "Y", "Z")
+    assert res.to_dict()["levels"][0] == {"level": 0, "autonomous": [], "success_probability": pytest.approx(0.95 * 0.99),
+                                          "total_cost": pytest.approx(12.0), "expected_cost": pytest.approx(ref_cost(task, []))}
+
+
+def test_vap_selector_alg_2_1():
+    task = vaplan.loads_task(CHAIN)
+    res = vaplan.vap(task)
+    assert vaplan.select_module(res, task, "b", 1) == "autonomous"
+    assert vaplan.select_module(res, task, "a", 1) == "manual"
+    assert vaplan.select_module(res, task, "a", 2) == "autonomous"
+    assert vaplan.select_module(res, task, "S", 0) == "fixed"
+    with pytest.raises(vaplan.PlanError):
+        vaplan.select_module(res, task, "a", 4)
+
+
+@pytest.mark.parametrize("edit,rule", [
+    (("  c: {subtask: Z, autonomous:", "  c: {subtask: X, autonomous:"), "repeated"),
+    (("manual: {cost: 3, next: [{to: G, p: 1}], failure_cost: 10}}", "manual: {cost: 3, next: [{to: G, p: 1}], failure_cost: 10}}\n  d: {goal: true}"), "off the path"),
+    (("manual: {cost: 5, next: [{to: c, p: 0.99}]", "manual: {cost: 5, next: [{to: G, p: 0.99}]"), "same next node"),
+    (("autonomous: {cost: 2, next: [{to: c, p: 0.9}]", "autonomous: {cost: 2, next: [{to: c, p: 0.5}, {to: c, p: 0.4}]"), "one group with one outcome"),
+    (("  b: {subtask: Y, autonomous: {cost: 2, next: [{to: c, p: 0.9}], failure_cost: 10},\n", "  b: {subtask: Y,\n"), "both autonomous and manual"),
+])
+def test_vap_rejects_non_chains_saying_which_rule(edit, rule):
+    text = CHAIN.replace(*edit)
+    assert text != CHAIN
+    task = vaplan.loads_task(text, warn=False)
+    with pytest.raises(vaplan.NotAChainError, match=rule):
+        vaplan.vap(task)
