@@ -1,0 +1,116 @@
+"""``vaplan rosfuse``: the ROSFuse serial bridge from the command line (thesis 4.1.12).
+
+* ``vaplan rosfuse echo CONFIG [--port DEVICE]`` prints one JSON line per peripheral packet,
+  ``{"name", "floats", "strings", "ints"}``, and on SIGINT (or SIGTERM, or after ``--count``
+  packets) a last line ``{"packets": N, "malformed": M}``.
+* ``vaplan rosfuse send CONFIG --control NAME VALUES...`` writes one control packet and prints the
+  message sent as one JSON line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+
+from vaplan.errors import InputError
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("rosfuse", help="ROSFuse microcontroller bridge: echo peripherals, send controls")
+    sub = p.add_subparsers(dest="rosfuse_command", metavar="ACTION")
+    sub.required = True
+
+    e = sub.add_parser("echo", help="print peripheral packets as JSON lines")
+    e.add_argument("config", metavar="CONFIG", help="configuration file (thesis Fig. 4.13)")
+    e.add_argument("--port", metavar="DEVICE", help="serial device, overriding the file's <COM>")
+    e.add_argument("--count", type=int, metavar="N", help="stop after N valid packets")
+    e.add_argument("--wait", type=float, metavar="SECONDS", default=0.0,
+                   help="keep trying to open the device this long (default: fail at once)")
+    e.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT",
+                   help="also publish on Zenoh, listening on ENDPOINT (e.g. tcp/127.0.0.1:7447)")
+    e.set_defaults(handler=_echo)
+
+    s = sub.add_parser("send", help="write one control packet")
+    s.add_argument("config", metavar="CONFIG", help="configuration file (thesis Fig. 4.13)")
+    s.add_argument("--control", nargs="+", required=True, metavar=("NAME", "VALUES"),
+                   help="control name then its values in packet order")
+    s.add_argument("--port", metavar="DEVICE", help="serial device, overriding the file's <COM>")
+    s.set_defaults(handler=_send)
+
+
+def _open(bridge, args, *, wait_s: float = 0.0) -> None:
+    from vaplan.rosfuse.bridge import LinkError
+
+    try:
+        bridge.wait_open(wait_s) if wait_s > 0 else bridge.open()
+    except LinkError as exc:
+        raise InputError(str(exc), source=args.config, place="--port" if args.port else "<COM>") from None
+
+
+def _echo(args: argparse.Namespace) -> int:
+    from vaplan.rosfuse.bridge import Bridge
+    from vaplan.rosfuse.config import load_config
+
+    cfg = load_config(args.config)
+    if args.count is not None and args.count < 1:
+        raise InputError("--count must be at least 1", place="--count")
+    bus = None
+    if args.zenoh_listen:
+        from vaplan.rosfuse.bus import ZenohBus
+
+        bus = ZenohBus(listen=args.zenoh_listen)
+    bridge = Bridge(cfg, port=args.port, bus=bus)
+    stop = threading.Event()
+
+    def on_signal(signum, frame) -> None:
+        stop.set()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        _open(bridge, args, wait_s=args.wait)
+        seen = 0
+        out = sys.stdout
+        while not stop.is_set():
+            for m in bridge.poll():
+                out.write(json.dumps(m.to_json()) + "\n")
+                seen += 1
+                if args.count is not None and seen >= args.count:
+                    stop.set()
+                    break
+            out.flush()
+        st = bridge.stats()
+        out.write(json.dumps({"packets": st.packets, "malformed": st.malformed}) + "\n")
+        out.flush()
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        bridge.close()
+        if bus is not None:
+            bus.close()
+    return 0
+
+
+def _send(args: argparse.Namespace) -> int:
+    from vaplan.rosfuse.bridge import Bridge
+    from vaplan.rosfuse.config import load_config
+    from vaplan.rosfuse.protocol import Message, encode
+
+    cfg = load_config(args.config)
+    name, *values = args.control
+    decl = cfg.control(name)
+    try:
+        encode(decl, values)
+        msg = Message.from_values(decl, values)
+    except ValueError as exc:
+        raise InputError(str(exc), source=args.config, place=f"--control {name}") from None
+    bridge = Bridge(cfg, port=args.port)
+    try:
+        _open(bridge, args)
+        bridge.send(name, values)
+    finally:
+        bridge.close()
+    print(json.dumps(msg.to_json()), flush=True)
+    return 0

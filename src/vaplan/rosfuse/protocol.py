@@ -1,0 +1,446 @@
+"""The ROSFuse wire protocol: packets, escaping and the Fig. 4.12 message layout (thesis 4.1.9-4.1.10).
+
+A packet is ``&`` LABEL (``,`` FIELD)* EOL where EOL is ``\\n`` (``\\r\\n`` accepted), e.g.
+``&block_1,1,0,120,...\\n`` (Fig. 4.11). The full specification, including the maximum length and the
+escapes of separator characters inside string fields, is ``docs/rosfuse.md``; this module is its
+reference implementation and the C library in ``firmware/`` follows it byte for byte.
+
+Everything here is pure: :func:`parse_packet` turns one packet body into a :class:`Message` or raises
+:class:`MalformedPacket`; :class:`PacketStream` is the byte-stream framing of Algorithm 4.6 (skip to the
+next ``&``, read to EOL) with bounded memory.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+__all__ = [
+    "FLOAT",
+    "STRING",
+    "INT",
+    "TYPE_NAMES",
+    "MAX_PACKET",
+    "MAX_MEMBERS",
+    "MAX_NAME",
+    "INT_MIN",
+    "INT_MAX",
+    "Declaration",
+    "Message",
+    "MalformedPacket",
+    "Malformed",
+    "escape",
+    "unescape",
+    "format_float",
+    "encode",
+    "encode_message",
+    "parse_packet",
+    "coerce_values",
+    "PacketStream",
+]
+
+#: Type codes of Fig. 4.13.
+FLOAT, STRING, INT = 0, 1, 2
+TYPE_NAMES = {FLOAT: "float", STRING: "string", INT: "int"}
+
+#: Longest packet in bytes, from its ``&`` to its ``\n`` inclusive (a ``\r`` before it counts).
+MAX_PACKET = 256
+#: Most members (fields after the label) one packet may declare.
+MAX_MEMBERS = 32
+#: Longest label (device or peripheral name) in characters.
+MAX_NAME = 31
+INT_MIN, INT_MAX = -(2**31), 2**31 - 1
+
+START, SEP, EOL, CR, ESC = b"&"[0], b","[0], b"\n"[0], b"\r"[0], b"\\"[0]
+
+NAME_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]{0,30}\Z")
+_FLOAT_RE = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?\Z")
+_INT_RE = re.compile(r"[+-]?[0-9]+\Z")
+_CONTROL_RE = re.compile(r"[\x00-\x1f\x7f]")
+
+#: Escape letter -> character. Escaped text never contains a raw ``&``, ``,``, CR or LF, so framing
+#: and field splitting never look at escapes.
+_UNESCAPES = {"\\": "\\", "c": ",", "a": "&", "n": "\n", "r": "\r", "t": "\t"}
+_ESCAPES = {v: "\\" + k for k, v in _UNESCAPES.items()}
+_ESCAPE_RE = re.compile(r"\\(.?)", re.DOTALL)
+_NEEDS_ESCAPE_RE = re.compile(r"[\\,&\n\r\t]")
+
+
+class MalformedPacket(ValueError):
+    """A packet breaks the protocol; ``reason`` is a short fixed code, ``detail`` says more."""
+
+    def __init__(self, reason: str, detail: str = ""):
+        self.reason = reason
+        self.detail = detail
+        super().__init__(f"{reason}: {detail}" if detail else reason)
+
+
+@dataclass(frozen=True)
+class Declaration:
+    """One ``<CONTROL>`` or ``<PERIP>`` entry of the configuration file (Fig. 4.13).
+
+    Parameters
+    ----------
+    name : str
+        Packet label, ``[A-Za-z_][A-Za-z0-9_]*``, at most 31 characters.
+    data_types : tuple of int
+        Type code per member in packet order: 0 = float, 1 = string, 2 = int.
+    units : tuple of str
+        One unit label per member, or empty when the file gives none.
+    kind : str
+        ``"control"`` (host to MCU) or ``"peripheral"`` (MCU to host).
+    """
+
+    name: str
+    data_types: tuple[int, ...]
+    units: tuple[str, ...] = ()
+    kind: str = "peripheral"
+
+    def __post_init__(self) -> None:
+        if not NAME_RE.match(self.name):
+            raise ValueError(f"bad name {self.name!r}: use [A-Za-z_][A-Za-z0-9_]*, at most {MAX_NAME} characters")
+        if not 1 <= len(self.data_types) <= MAX_MEMBERS:
+            raise ValueError(f"{self.name}: needs 1 to {MAX_MEMBERS} members, got {len(self.data_types)}")
+        if any(t not in TYPE_NAMES for t in self.data_types):
+            raise ValueError(f"{self.name}: type codes must be 0, 1 or 2")
+        if self.units and len(self.units) != len(self.data_types):
+            raise ValueError(f"{self.name}: {len(self.units)} units for {len(self.data_types)} members")
+        if self.kind not in ("control", "peripheral"):
+            raise ValueError(f"kind must be 'control' or 'peripheral', got {self.kind!r}")
+
+    @property
+    def number_members(self) -> int:
+        return len(self.data_types)
+
+
+@dataclass(frozen=True)
+class Message:
+    """The Control / Peripheral message of Fig. 4.12.
+
+    ``float_members``, ``string_members`` and ``int_members`` hold the fields of that type in packet
+    order; ``data_types`` says which array each packet position goes to. ``stamp`` is the header
+    time (seconds, host clock at receipt; 0.0 when not stamped).
+    """
+
+    name: str
+    data_types: tuple[int, ...]
+    float_members: tuple[float, ...] = ()
+    string_members: tuple[str, ...] = ()
+    int_members: tuple[int, ...] = ()
+    stamp: float = 0.0
+    number_members: int = field(default=-1)
+
+    def __post_init__(self) -> None:
+        if self.number_members == -1:
+            object.__setattr__(self, "number_members", len(self.data_types))
+        if self.number_members != len(self.data_types):
+            raise ValueError("number_members must equal len(data_types)")
+        counts = [sum(1 for t in self.data_types if t == code) for code in (FLOAT, STRING, INT)]
+        have = [len(self.float_members), len(self.string_members), len(self.int_members)]
+        if counts != have:
+            raise ValueError(f"{self.name}: member arrays {have} do not match data_types {counts}")
+
+    def values(self) -> list[float | str | int]:
+        """The members in packet order."""
+        its = {FLOAT: iter(self.float_members), STRING: iter(self.string_members), INT: iter(self.int_members)}
+        return [next(its[t]) for t in self.data_types]
+
+    def to_json(self) -> dict:
+        """The ``vaplan rosfuse echo`` line: ``{"name", "floats", "strings", "ints"}``."""
+        return {
+            "name": self.name,
+            "floats": list(self.float_members),
+            "strings": list(self.string_members),
+            "ints": list(self.int_members),
+        }
+
+    def to_dict(self) -> dict:
+        """The full Fig. 4.12 layout (what the Zenoh and ROS 2 topics carry)."""
+        return {
+            "stamp": self.stamp,
+            "name": self.name,
+            "number_members": self.number_members,
+            "data_types": list(self.data_types),
+            "float_members": list(self.float_members),
+            "string_members": list(self.string_members),
+            "int_members": list(self.int_members),
+        }
+
+    @classmethod
+    def from_dict(cls, d: Mapping) -> Message:
+        return cls(
+            name=str(d["name"]),
+            data_types=tuple(int(t) for t in d["data_types"]),
+            float_members=tuple(float(x) for x in d.get("float_members", ())),
+            string_members=tuple(str(x) for x in d.get("string_members", ())),
+            int_members=tuple(int(x) for x in d.get("int_members", ())),
+            stamp=float(d.get("stamp", 0.0)),
+        )
+
+    @classmethod
+    def from_values(cls, decl: Declaration, values: Sequence, *, stamp: float = 0.0) -> Message:
+        """Build a message from values in packet order (checked with :func:`coerce_values`)."""
+        vals = coerce_values(decl, values)
+        return cls(
+            name=decl.name,
+            data_types=decl.data_types,
+            float_members=tuple(v for v, t in zip(vals, decl.data_types, strict=True) if t == FLOAT),
+            string_members=tuple(v for v, t in zip(vals, decl.data_types, strict=True) if t == STRING),
+            int_members=tuple(v for v, t in zip(vals, decl.data_types, strict=True) if t == INT),
+            stamp=stamp,
+        )
+
+
+def escape(text: str) -> str:
+    r"""Escape a string field: ``\`` -> ``\\``, ``,`` -> ``\c``, ``&`` -> ``\a``, LF -> ``\n``,
+    CR -> ``\r``, TAB -> ``\t``. Other control characters cannot be carried and raise ``ValueError``."""
+    out = _NEEDS_ESCAPE_RE.sub(lambda m: _ESCAPES[m.group(0)], text)
+    if _CONTROL_RE.search(out):
+        raise ValueError("string fields cannot carry control characters other than TAB, CR, LF")
+    return out
+
+
+def unescape(text: str) -> str:
+    """Inverse of :func:`escape`; raises :class:`MalformedPacket` on a bad or dangling escape."""
+    if "\\" not in text:
+        return text
+
+    def sub(m: re.Match) -> str:
+        try:
+            return _UNESCAPES[m.group(1)]
+        except KeyError:
+            raise MalformedPacket("bad-escape", f"\\{m.group(1)}") from None
+
+    return _ESCAPE_RE.sub(sub, text)
+
+
+def format_float(x: float) -> str:
+    """Shortest round-trip decimal of a finite float (``repr``), matching the float field grammar."""
+    if not math.isfinite(x):
+        raise ValueError(f"float fields must be finite, got {x!r}")
+    return repr(float(x))
+
+
+def coerce_values(decl: Declaration, values: Sequence) -> list[float | str | int]:
+    """Check and convert values (Python objects or their text) against a declaration.
+
+    Text is read with the packet grammar, so ``"1.5"`` is a valid float and ``"1.5"`` is not an int.
+    Raises ``ValueError`` naming the member on a count or type mismatch.
+    """
+    if len(values) != decl.number_members:
+        raise ValueError(f"{decl.name} takes {decl.number_members} values, got {len(values)}")
+    out: list[float | str | int] = []
+    for i, (v, t) in enumerate(zip(values, decl.data_types, strict=True)):
+        where = f"{decl.name} member {i} ({TYPE_NAMES[t]})"
+        if t == STRING:
+            if not isinstance(v, str):
+                raise ValueError(f"{where}: expected a string, got {v!r}")
+            escape(v)  # raises on uncarryable characters
+            out.append(v)
+        elif t == INT:
+            if isinstance(v, str):
+                if not _INT_RE.match(v):
+                    raise ValueError(f"{where}: not an integer: {v!r}")
+                v = int(v)
+            if isinstance(v, bool) or not isinstance(v, int):
+                raise ValueError(f"{where}: expected an integer, got {v!r}")
+            if not INT_MIN <= v <= INT_MAX:
+                raise ValueError(f"{where}: {v} is outside the 32-bit range")
+            out.append(v)
+        else:
+            if isinstance(v, str):
+                if not _FLOAT_RE.match(v):
+                    raise ValueError(f"{where}: not a number: {v!r}")
+                v = float(v)
+            if isinstance(v, bool) or not isinstance(v, int | float):
+                raise ValueError(f"{where}: expected a number, got {v!r}")
+            v = float(v)
+            if not math.isfinite(v):
+                raise ValueError(f"{where}: must be finite, got {v!r}")
+            out.append(v)
+    return out
+
+
+def encode(decl: Declaration, values: Sequence) -> bytes:
+    """Encode values in packet order as ``&name,v1,...\\n``; raises ``ValueError`` if they do not fit."""
+    vals = coerce_values(decl, values)
+    parts = [decl.name]
+    for v, t in zip(vals, decl.data_types, strict=True):
+        parts.append(escape(v) if t == STRING else format_float(v) if t == FLOAT else str(v))
+    packet = ("&" + ",".join(parts) + "\n").encode("utf-8")
+    if len(packet) > MAX_PACKET:
+        raise ValueError(f"{decl.name}: packet is {len(packet)} bytes, the maximum is {MAX_PACKET}")
+    return packet
+
+
+def encode_message(decl: Declaration, message: Message) -> bytes:
+    """Encode a :class:`Message` whose name and types match ``decl``."""
+    if message.name != decl.name or tuple(message.data_types) != decl.data_types:
+        raise ValueError(f"message {message.name!r} does not match declaration {decl.name!r}")
+    return encode(decl, message.values())
+
+
+def parse_packet(body: bytes, declarations: Mapping[str, Declaration], *, stamp: float = 0.0) -> Message:
+    """Parse one packet (Alg. 4.6, after framing) into a :class:`Message`.
+
+    Parameters
+    ----------
+    body : bytes
+        The bytes between ``&`` and ``\\n``; a trailing ``\\r`` is dropped. A leading ``&`` and a
+        trailing ``\\n`` are tolerated, so a whole packet may be passed too.
+    declarations : mapping of str to Declaration
+        The labels this side accepts (peripherals on the host, controls on the MCU).
+
+    Raises
+    ------
+    MalformedPacket
+        With reason ``overlong``, ``utf8``, ``control-char``, ``unknown-label``, ``field-count``,
+        ``bad-float``, ``bad-int``, ``int-range`` or ``bad-escape``.
+    """
+    if body[:1] == b"&":
+        body = body[1:]
+    if body[-1:] == b"\n":
+        body = body[:-1]
+    if body[-1:] == b"\r":
+        body = body[:-1]
+    if len(body) + 2 > MAX_PACKET:
+        raise MalformedPacket("overlong", f"{len(body) + 2} bytes > {MAX_PACKET}")
+    try:
+        text = body.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise MalformedPacket("utf8", str(exc.reason)) from None
+    if _CONTROL_RE.search(text):
+        raise MalformedPacket("control-char", "raw control character inside a packet")
+    label, *fields = text.split(",")
+    decl = declarations.get(label)
+    if decl is None:
+        raise MalformedPacket("unknown-label", repr(label[:40]))
+    if len(fields) != decl.number_members:
+        raise MalformedPacket("field-count", f"{label}: {len(fields)} fields, declared {decl.number_members}")
+    floats: list[float] = []
+    strings: list[str] = []
+    ints: list[int] = []
+    for i, (f, t) in enumerate(zip(fields, decl.data_types, strict=True)):
+        if t == FLOAT:
+            if not _FLOAT_RE.match(f):
+                raise MalformedPacket("bad-float", f"{label} member {i}: {f[:40]!r}")
+            x = float(f)
+            if not math.isfinite(x):
+                raise MalformedPacket("bad-float", f"{label} member {i}: overflows")
+            floats.append(x)
+        elif t == INT:
+            if not _INT_RE.match(f):
+                raise MalformedPacket("bad-int", f"{label} member {i}: {f[:40]!r}")
+            n = int(f)
+            if not INT_MIN <= n <= INT_MAX:
+                raise MalformedPacket("int-range", f"{label} member {i}: {f[:40]}")
+            ints.append(n)
+        else:
+            strings.append(unescape(f))
+    return Message(label, decl.data_types, tuple(floats), tuple(strings), tuple(ints), stamp)
+
+
+@dataclass(frozen=True)
+class Malformed:
+    """A packet the stream skipped: the short reason code and (at most :data:`MAX_PACKET`) raw bytes."""
+
+    reason: str
+    raw: bytes = b""
+
+
+class PacketStream:
+    """Framing and parsing of a byte stream (Algorithm 4.6) with bounded memory.
+
+    Bytes before a ``&`` are skipped (``skipped_bytes``); a packet runs to the next ``\\n``. A raw
+    ``&`` inside a packet means the packet was cut short: it is counted malformed (``truncated``) and
+    a new packet starts there. A packet that reaches :data:`MAX_PACKET` bytes without ``\\n`` is
+    counted malformed (``overlong``) and the stream resynchronises at the next ``&``. The buffer never
+    holds more than :data:`MAX_PACKET` bytes whatever is fed.
+
+    Parameters
+    ----------
+    declarations : iterable of Declaration
+        The labels this side accepts.
+    """
+
+    def __init__(self, declarations: Iterable[Declaration]):
+        self.declarations = {d.name: d for d in declarations}
+        self._buf = bytearray()
+        self._in_packet = False
+        self.packets = 0
+        self.malformed = 0
+        self.skipped_bytes = 0
+        self.reasons: dict[str, int] = {}
+
+    @property
+    def pending(self) -> int:
+        """Bytes of an unfinished packet held (always <= MAX_PACKET)."""
+        return len(self._buf)
+
+    def _bad(self, reason: str, raw: bytes, out: list) -> None:
+        self.malformed += 1
+        self.reasons[reason] = self.reasons.get(reason, 0) + 1
+        out.append(Malformed(reason, raw[:MAX_PACKET]))
+
+    def reset(self) -> list[Malformed]:
+        """Drop an unfinished packet (e.g. on disconnect); it counts as malformed (``interrupted``)."""
+        out: list = []
+        if self._in_packet:
+            self._bad("interrupted", bytes(self._buf), out)
+        self._buf.clear()
+        self._in_packet = False
+        return out
+
+    def feed(self, data: bytes, *, stamp: float = 0.0) -> list[Message | Malformed]:
+        """Consume bytes; return the messages and malformed packets completed by them, in order."""
+        out: list[Message | Malformed] = []
+        buf = self._buf
+        i, n = 0, len(data)
+        while i < n:
+            if not self._in_packet:
+                j = data.find(b"&", i)
+                if j < 0:
+                    self.skipped_bytes += n - i
+                    break
+                self.skipped_bytes += j - i
+                self._in_packet = True
+                buf.clear()
+                buf.append(START)
+                i = j + 1
+                continue
+            k_eol = data.find(b"\n", i)
+            k_amp = data.find(b"&", i)
+            k = k_eol if k_amp < 0 or (0 <= k_eol < k_amp) else k_amp
+            end = n if k < 0 else k
+            room = MAX_PACKET - len(buf)  # bytes that may still join, the EOL included
+            if (end - i) + 1 > room:
+                # overlong: the packet would pass MAX_PACKET bytes before it ends
+                buf.extend(data[i : i + room])
+                self._bad("overlong", bytes(buf), out)
+                buf.clear()
+                self._in_packet = False
+                i += room
+                continue
+            buf.extend(data[i:end])
+            if k < 0:
+                break
+            if k == k_amp:
+                self._bad("truncated", bytes(buf), out)
+                buf.clear()
+                buf.append(START)
+                i = k + 1
+                continue
+            raw = bytes(buf)
+            buf.clear()
+            self._in_packet = False
+            i = k + 1
+            try:
+                msg = parse_packet(raw[1:], self.declarations, stamp=stamp)
+            except MalformedPacket as exc:
+                self._bad(exc.reason, raw + b"\n", out)
+            else:
+                self.packets += 1
+                out.append(msg)
+        return out
