@@ -46,9 +46,10 @@ check-arduino: src/ROSFuse.h tests/arduino/Arduino.h tests/arduino_sketch.cpp $(
 
 host: $(BUILD)/rosfuse_host
 
-$(BUILD)/rosfuse_host: tools/rosfuse_host.c $(BUILD)/rosfuse.o
-	$(CC) -std=c99 -D_POSIX_C_SOURCE=200809L $(WARN) -Wno-conversion $(CFLAGS) -Isrc \
-	  tools/rosfuse_host.c $(BUILD)/rosfuse.o -o $@
+# Built with string members as long as a packet allows, so the parse mode has no MCU-only limit.
+$(BUILD)/rosfuse_host: tools/rosfuse_host.c $(LIB) | $(BUILD)
+	$(CC) -std=c99 -D_POSIX_C_SOURCE=200809L -DROSFUSE_STRING_CAP=256 $(WARN) -Wno-conversion \
+	  $(CFLAGS) -Isrc tools/rosfuse_host.c src/rosfuse.c -o $@
 
 $(BUILD)/fuzz_parser: fuzz/fuzz_parser.c $(LIB) | $(BUILD)
 	@command -v $(CLANG) >/dev/null || { echo "make fuzz needs clang (apt-get install clang libclang-rt-14-dev)"; exit 1; }
@@ -59,7 +60,8 @@ fuzz: $(BUILD)/fuzz_parser
 	mkdir -p $(BUILD)/corpus
 	cp fuzz/seeds/* $(BUILD)/corpus/
 	$(BUILD)/fuzz_parser -max_total_time=$(FUZZ_SECONDS) -max_len=4096 -rss_limit_mb=512 \
-	  -timeout=5 -print_final_stats=1 -artifact_prefix=$(BUILD)/ $(BUILD)/corpus 2>&1 | tail -n 25
+	  -timeout=5 -print_final_stats=1 -artifact_prefix=$(BUILD)/ $(BUILD)/corpus \
+	  > $(BUILD)/fuzz.log 2>&1; rc=$$?; tail -n 25 $(BUILD)/fuzz.log; exit $$rc
 
 clean:
 	rm -rf $(BUILD)
