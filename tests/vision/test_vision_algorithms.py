@@ -121,6 +121,9 @@ def test_plane_distance_nearest_major_peak_and_no_readings():
     assert plane_distance(d2) == pytest.approx(0.8, abs=1e-6)
     with pytest.raises(InputError):
         plane_distance(np.full((5, 5), np.nan, np.float32))
+    mm = np.full((20, 20), 600, np.uint16)
+    mm[:4] = 0
+    assert plane_distance(mm) == pytest.approx(600.0)
 
 
 # --- fusion (section 4.1.4) -------------------------------------------------------------------

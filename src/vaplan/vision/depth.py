@@ -25,7 +25,9 @@ def _valid(d: np.ndarray) -> np.ndarray:
     return np.isfinite(d) & (d > 0)
 
 
-def plane_distance(depth: np.ndarray, *, bin_width: float = 0.005, min_fraction: float = 0.5) -> float:
+def plane_distance(
+    depth: np.ndarray, *, bin_width: float | None = None, min_fraction: float = 0.5
+) -> float:
     """Camera distance to the work surface from the depth histogram (section 4.1.1).
 
     The valid depths are binned at ``bin_width`` (0.5 cm in the thesis, "the effective statistical
@@ -36,14 +38,18 @@ def plane_distance(depth: np.ndarray, *, bin_width: float = 0.005, min_fraction:
     while a nearer surface (the table) still wins over a farther one (the floor beyond it). The value returned is the mean of the readings in
     that bin and its two neighbours, in the depth image's units.
 
-    ``bin_width`` is in the depth image's units (metres for float depth).
+    ``bin_width`` is in the depth image's units; by default 0.005 for float depth (metres) and 5
+    for integer depth (millimetres, as RGB-D cameras' raw 16-bit streams).
 
     Raises
     ------
     InputError
         If the image has no valid reading.
     """
-    d = check_depth(depth)
+    raw = np.asarray(depth)
+    if bin_width is None:
+        bin_width = 5.0 if np.issubdtype(raw.dtype, np.integer) else 0.005
+    d = check_depth(raw).astype(np.float64)
     v = d[_valid(d)]
     if v.size == 0:
         raise InputError("no valid depth reading (all non-finite or <= 0)", source="depth")

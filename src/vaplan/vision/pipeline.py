@@ -71,7 +71,7 @@ class DetectOptions:
     depth_ksize: int = 5
     depth_quartile: float = 0.25
     depth_close: int = 1
-    bin_width: float = 0.005
+    bin_width: float | None = None
     margin: float = 2.0
     fill_gap: int = 2
     min_height: float = 0.008
