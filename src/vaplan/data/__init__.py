@@ -31,6 +31,9 @@ See docs/trials.md for the schema, the counting rules and a worked example.
 
 from __future__ import annotations
 
+from vaplan.data.compare import CompareResult, compare
+from vaplan.data.fit import FitResult, ModeFit, fit, fit_groups
+from vaplan.data.io import import_file, read_events, write_events, write_rosbag  # noqa: I001
 from vaplan.data.schema import (
     COLUMNS,
     MODES,
@@ -50,6 +53,7 @@ from vaplan.data.store import (
     open_store,
     store_url,
 )
+from vaplan.data.synth import synth
 
 __all__ = [
     "COLUMNS", "REQUIRED", "OPTIONAL", "MODES", "RESULTS", "RECOVERY", "WHERE_KEYS",
@@ -61,20 +65,3 @@ __all__ = [
     "synth",
 ]
 
-_LAZY = {
-    "import_file": "vaplan.data.io", "read_events": "vaplan.data.io", "write_events": "vaplan.data.io",
-    "write_rosbag": "vaplan.data.io",
-    "fit": "vaplan.data.fit", "fit_groups": "vaplan.data.fit", "FitResult": "vaplan.data.fit",
-    "ModeFit": "vaplan.data.fit",
-    "compare": "vaplan.data.compare", "CompareResult": "vaplan.data.compare",
-    "synth": "vaplan.data.synth",
-}
-
-
-def __getattr__(name: str):
-    mod = _LAZY.get(name)
-    if mod is None:
-        raise AttributeError(f"module 'vaplan.data' has no attribute {name!r}")
-    import importlib
-
-    return getattr(importlib.import_module(mod), name)

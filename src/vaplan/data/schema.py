@@ -227,7 +227,8 @@ def normalize(
             R.flag(E[c], f"missing field '{c}'")
     res = S["result"]
     is_success = np.asarray(pc.equal(res, "success"))
-    R.flag(is_success & E["next_node"], "missing field 'next_node' (required on a success)")
+    is_rec = np.asarray(pc.equal(pc.utf8_trim_whitespace(S["mode"]), RECOVERY))
+    R.flag(is_success & ~is_rec & E["next_node"], "missing field 'next_node' (required on a success)")
 
     # -- categorical fields ----------------------------------------------------------------------
     mode_np = S["mode"].to_numpy(zero_copy_only=False)

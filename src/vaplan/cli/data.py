@@ -1,0 +1,244 @@
+"""``vaplan trials import|export|synth``, ``vaplan fit`` and ``vaplan compare`` (trial data)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+from vaplan.errors import InputError
+
+__all__ = ["register"]
+
+
+def _where(items: list[str] | None) -> dict:
+    from vaplan.data.store import WHERE_KEYS
+
+    out: dict[str, list[str]] = {}
+    for it in items or []:
+        if "=" not in it:
+            raise InputError(f"expected KEY=VALUE, got {it!r}", place="--where")
+        k, v = it.split("=", 1)
+        k = k.strip()
+        if k not in WHERE_KEYS:
+            raise InputError(f"unknown key {k!r} (one of {', '.join(WHERE_KEYS)})", place="--where")
+        out.setdefault(k, []).append(v)
+    return out
+
+
+def _task(path: str | None):
+    if path is None:
+        return None
+    from vaplan.model import load_task
+
+    return load_task(path)
+
+
+def _cmd_import(args) -> int:
+    from vaplan.data import open_store
+    from vaplan.data.io import import_file
+
+    task = _task(args.task)
+    summaries = []
+    with open_store(args.store) as st:
+        for f in args.files:
+            s = import_file(st, f, task=task, fmt=args.format, topic=args.topic, progress=True)
+            summaries.append(s)
+    if args.json:
+        print(json.dumps({"imports": [s.to_dict() for s in summaries]}, indent=1))
+    else:
+        for s in summaries:
+            if s.skipped:
+                print(f"{s.file}: already imported (same content); nothing added")
+                continue
+            print(f"{s.file}: {s.rows} rows read, {s.added} added, {s.duplicates} duplicates, {s.rejected} rejected ({s.format})")
+            for r in s.rejects[: args.show_rejects]:
+                print(f"  {r.file}: row {r.row}: {r.reason}")
+            if len(s.rejects) > args.show_rejects:
+                print(f"  ... {len(s.rejects) - args.show_rejects} more in the store's rejects table")
+    if args.strict and any(s.rejected for s in summaries):
+        return 1
+    return 0
+
+
+def _cmd_export(args) -> int:
+    from vaplan.data import open_store
+    from vaplan.data.io import write_events
+
+    with open_store(args.store, create=False) as st:
+        tb = st.events(where=_where(args.where))
+    n = write_events(tb, args.output, fmt=args.format)
+    print(f"{args.output}: {n} events", file=sys.stderr)
+    return 0
+
+
+def _cmd_synth(args) -> int:
+    from vaplan.data import open_store, synth
+    from vaplan.data.io import write_events
+
+    task = _task(args.task)
+    op_tasks = {}
+    for it in args.operator_task or []:
+        if "=" not in it:
+            raise InputError(f"expected NAME=TASK.yaml, got {it!r}", place="--operator-task")
+        name, path = it.split("=", 1)
+        op_tasks[name] = _task(path)
+    names = [s.strip() for s in args.operator_names.split(",")] if args.operator_names else None
+    levels = None
+    if args.levels:
+        if args.levels == "all":
+            levels = "all"
+        else:
+            try:
+                levels = [int(x) for x in args.levels.split(",")]
+            except ValueError:
+                raise InputError(f"expected 'all' or level numbers like 0,2,3, got {args.levels!r}", place="--levels") from None
+    plan = [s.strip() for s in args.plan.split(",") if s.strip()] if args.plan is not None else None
+    tb = synth(
+        task, trials=args.trials, operators=args.operators, seed=args.seed, levels=levels, plan=plan,
+        cv=args.cv, skill_sd=args.skill_sd, learning=args.learning, retry_rate=args.retry_rate,
+        recovery=args.recovery, condition=args.condition, operator_names=names, operator_tasks=op_tasks,
+        trial_prefix=args.trial_prefix,
+    )
+    if args.store:
+        with open_store(args.store) as st:
+            s = st.add_table(tb, file=f"<synth {os.path.basename(args.task)} seed={args.seed}>", format="synth")
+        print(f"{args.store}: {s.added} events added ({tb.num_rows} generated)", file=sys.stderr)
+    if args.output:
+        write_events(tb, args.output)
+        print(f"{args.output}: {tb.num_rows} events from {args.trials} trials", file=sys.stderr)
+    if not args.store and not args.output:
+        raise InputError("give -o FILE and/or --store S", place="trials synth")
+    return 0
+
+
+def _cmd_fit(args) -> int:
+    from vaplan.data import open_store
+    from vaplan.data.fit import fit, fit_groups
+    from vaplan.model import write_task
+
+    task = _task(args.skeleton)
+    with open_store(args.store, create=False) as st:
+        tb = st.events(where=_where(args.where))
+    opts = dict(attribution=args.attribution, retry_as_failure=args.retry_as_failure, min_n=args.min_n,
+                level=args.credible, n_boot=args.bootstrap, seed=args.seed)
+    header = (
+        f"Fitted by vaplan fit from {args.store} ({tb.num_rows} events; attribution {args.attribution}"
+        f"{', retry as failure' if args.retry_as_failure else ''}).\n"
+        "p_ci: equal-tailed credible interval of the Beta(1 + k, 1 + n - k) posterior (uniform prior);\n"
+        "cost_ci: percentile bootstrap of the mean; observed: false = skeleton value kept."
+    )
+    if args.where:
+        header += f"\nwhere: {' '.join(args.where)}"
+    if not args.by:
+        res = fit(task, tb, **opts)
+        write_task(res.task, args.output, header=header)
+        out = {"output": args.output, **res.to_dict()}
+    else:
+        if os.path.exists(args.output) and not os.path.isdir(args.output):
+            raise InputError("with --by, -o must be a directory", source=args.output)
+        os.makedirs(args.output, exist_ok=True)
+        results = fit_groups(task, tb, by=args.by, **opts)
+        files = {}
+        for name, res in results.items():
+            path = os.path.join(args.output, f"{name}.yaml")
+            write_task(res.task, path, header=header + f"\ngroup: {name}")
+            files[name] = path
+        out = {"output": args.output, "files": files}
+    if args.json:
+        print(json.dumps(out, indent=1))
+    else:
+        print(f"{args.output}: fitted from {tb.num_rows} events", file=sys.stderr)
+    return 0
+
+
+def _cmd_compare(args) -> int:
+    from vaplan.data import open_store
+    from vaplan.data.compare import compare, plot_compare
+
+    task = _task(args.task)
+    with open_store(args.store, create=False) as st:
+        tb = st.events(where=_where(args.where))
+    res = compare(task, tb)
+    if args.plot:
+        plot_compare(res, args.plot)
+    if args.json:
+        print(json.dumps(res.to_dict(), indent=1))
+        return 0
+    u = f" ({task.units})" if task.units else ""
+    print(f"{task.name}: predicted vs measured cost per autonomy level{u}")
+    print(f"{'level':>5}  {'pred.':>9}  {'meas.':>9}  {'n':>6}  {'s.e.':>7}")
+    for r in res.levels:
+        se = "-" if r.stderr is None else f"{r.stderr:.2f}"
+        print(f"{r.level:>5}  {r.predicted:>9.2f}  {r.measured:>9.2f}  {r.n:>6}  {se:>7}")
+    err = "n/a" if res.average_error is None else f"{100 * res.average_error:+.1f}%"
+    print(f"Av. error: {err}   (mean of (measured - predicted) / measured)")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    tp = sub.add_parser("trials", help="import, export and synthesise trial logs", description="Trial logs and the trial store.")
+    tsub = tp.add_subparsers(dest="trials_command", metavar="SUBCOMMAND")
+    tsub.required = True
+
+    p = tsub.add_parser("import", help="import trial logs (CSV, JSON Lines, Parquet, ROS 2 bags) into a store")
+    p.add_argument("files", nargs="+", metavar="FILE")
+    p.add_argument("--store", required=True, help="trials.db, sqlite:///trials.db or postgresql://...")
+    p.add_argument("--task", "--skeleton", dest="task", help="check nodes/subtasks/modes/successors against this task")
+    p.add_argument("--format", choices=("csv", "jsonl", "parquet", "rosbag"), help="default: from the file name")
+    p.add_argument("--topic", default="/vaplan/events", help="ROS 2 bag topic (std_msgs/String JSON events)")
+    p.add_argument("--json", action="store_true", help="print the import summary as JSON")
+    p.add_argument("--strict", action="store_true", help="exit 1 when any row was rejected")
+    p.add_argument("--show-rejects", type=int, default=20, metavar="N", help="rejects to list (default 20)")
+    p.set_defaults(handler=_cmd_import)
+
+    p = tsub.add_parser("export", help="write stored events to CSV, Parquet or JSON Lines")
+    p.add_argument("--store", required=True)
+    p.add_argument("-o", "--output", required=True)
+    p.add_argument("--format", choices=("csv", "parquet", "jsonl"))
+    p.add_argument("--where", action="append", metavar="KEY=VALUE")
+    p.set_defaults(handler=_cmd_export)
+
+    p = tsub.add_parser("synth", help="synthetic trials sampled from a task file")
+    p.add_argument("task", metavar="TASK.yaml")
+    p.add_argument("--trials", type=int, required=True)
+    p.add_argument("--operators", type=int, default=1)
+    p.add_argument("--operator-names", help="comma-separated names (default op1, op2, ...)")
+    p.add_argument("--operator-task", action="append", metavar="NAME=TASK.yaml", help="an operator with its own task file")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--levels", help="'all' or comma-separated ladder levels (records level and plan)")
+    p.add_argument("--plan", help="comma-separated autonomous subtasks for every trial")
+    p.add_argument("--cv", type=float, default=0.3, help="coefficient of variation of Gamma durations (0.3)")
+    p.add_argument("--skill-sd", type=float, default=0.0, help="sd of log operator skill (manual time factor)")
+    p.add_argument("--learning", type=float, default=0.0, help="extra manual time/failure on trial 1, halving per trial")
+    p.add_argument("--retry-rate", type=float, default=0.0, help="probability of a soft error per manual attempt")
+    p.add_argument("--recovery", action="store_true", help="log a recovery row after each fault")
+    p.add_argument("--condition", default="")
+    p.add_argument("--trial-prefix", help="trial id prefix (default s<seed>-)")
+    p.add_argument("-o", "--output", help="write CSV/Parquet/JSONL")
+    p.add_argument("--store", help="add the events to this store")
+    p.set_defaults(handler=_cmd_synth)
+
+    p = sub.add_parser("fit", help="fit module probabilities and costs from trials", description="Fit a vaplan/1 task from trials.")
+    p.add_argument("skeleton", metavar="SKELETON.yaml")
+    p.add_argument("--store", required=True)
+    p.add_argument("--attribution", choices=("local", "thesis"), default="local")
+    p.add_argument("--retry-as-failure", action="store_true")
+    p.add_argument("--by", nargs="+", choices=("operator", "condition", "trial_index", "level"), help="one file per group")
+    p.add_argument("--where", action="append", metavar="KEY=VALUE")
+    p.add_argument("--min-n", type=int, default=10, help="warn about modes with fewer executions (10)")
+    p.add_argument("--credible", type=float, default=0.95, help="interval probability (0.95)")
+    p.add_argument("--bootstrap", type=int, default=1000, help="bootstrap resamples for cost intervals")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("-o", "--output", required=True, help="OUT.yaml, or a directory with --by")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(handler=_cmd_fit)
+
+    p = sub.add_parser("compare", help="predicted vs measured cost per autonomy level (Tables 6.3/6.4)")
+    p.add_argument("task", metavar="TASK.yaml")
+    p.add_argument("--store", required=True)
+    p.add_argument("--where", action="append", metavar="KEY=VALUE")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--plot", metavar="FILE.png", help="write the cost curves")
+    p.set_defaults(handler=_cmd_compare)

@@ -1,0 +1,395 @@
+"""Fitting module probabilities and costs from trials (thesis sections 5.2, 5.3, 6.2, 6.3).
+
+Counting rules (``attribution``):
+
+``local`` (default; the ``vaplan/1`` semantics, failure is the missing mass where it happens)
+    A ``fault`` is a failure of the execution where it occurred; a ``success`` counts towards its
+    ``next_node``; ``p`` of an outcome = its count / executions; ``cost`` = mean execution time.
+    A ``retry`` row is folded into the attempt that follows it at the same node and mode in the same
+    trial: its time is added to that execution's cost, so ``p`` is the probability that a *visit*
+    eventually succeeds. With ``retry_as_failure`` every row is an execution and a retry is a failed
+    one, so ``p`` is the per-*attempt* success probability and ``cost`` the mean attempt time.
+``thesis`` (sections 5.2 and 6.2 as published)
+    Every row is an execution; a ``retry`` is a failed execution of that module; a ``fault`` ends
+    the trial and every execution of the trial up to and including it counts as failed. This blames
+    earlier modules for later faults, biasing their ``p`` downwards.
+
+Uncertainty: each outcome's ``p`` has the equal-tailed credible interval of its Beta posterior under
+a uniform Beta(1, 1) prior, ``Beta(1 + k, 1 + n - k)``; a cost has a percentile bootstrap interval
+of the mean (``n_boot`` resamples; for n > 1000 the normal approximation of the mean is used).
+Failure costs are measured from *recovery rows* (``mode = recovery`` right after a fault of the
+same trial and node: the recovery time); otherwise they are kept from the skeleton.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+from types import MappingProxyType
+
+import numpy as np
+
+from vaplan.data.schema import MODES, RECOVERY
+from vaplan.errors import InputError, VaplanWarning, require
+
+__all__ = ["ModeFit", "OutcomeFit", "FitResult", "fit", "fit_groups", "group_file_name", "ATTRIBUTIONS"]
+
+ATTRIBUTIONS = ("local", "thesis")
+PRIOR = (1.0, 1.0)
+P_FLOOR = 1e-6
+NORMAL_ABOVE = 1000
+
+
+@dataclass(frozen=True)
+class OutcomeFit:
+    to: str
+    k: float
+    p: float
+    p_ci: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class ModeFit:
+    """What the data said about one mode of one node."""
+
+    node: str
+    mode: str
+    n: int
+    observed: bool
+    cost: float
+    cost_ci: tuple[float, float] | None
+    groups: tuple[tuple[OutcomeFit, ...], ...]
+    failure_cost: tuple[float, ...]
+    failure_cost_ci: tuple[tuple[float, float] | None, ...]
+    recovery_rows: int
+
+    @property
+    def path(self) -> str:
+        return f"nodes.{self.node}.{self.mode}"
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """A fitted task plus the per-mode numbers behind it."""
+
+    task: object
+    modes: tuple[ModeFit, ...]
+    attribution: str
+    retry_as_failure: bool
+    events: int
+    warnings: tuple[str, ...]
+
+    def to_dict(self) -> dict:
+        return {
+            "attribution": self.attribution,
+            "retry_as_failure": self.retry_as_failure,
+            "events": self.events,
+            "warnings": list(self.warnings),
+            "modes": [
+                {
+                    "path": m.path, "n": m.n, "observed": m.observed, "cost": m.cost,
+                    "cost_ci": list(m.cost_ci) if m.cost_ci else None,
+                    "recovery_rows": m.recovery_rows,
+                    "groups": [[{"to": o.to, "k": o.k, "p": o.p, "p_ci": list(o.p_ci)} for o in g] for g in m.groups],
+                }
+                for m in self.modes
+            ],
+        }
+
+
+def _beta_ci(k: np.ndarray, n: np.ndarray, level: float) -> tuple[np.ndarray, np.ndarray]:
+    """Equal-tailed credible interval of Beta(a + k, b + n - k)."""
+    stats = require("scipy.stats", "data")
+    a = PRIOR[0] + k
+    b = PRIOR[1] + np.maximum(n - k, 0.0)
+    lo = stats.beta.ppf((1 - level) / 2, a, b)
+    hi = stats.beta.ppf(1 - (1 - level) / 2, a, b)
+    return lo, hi
+
+
+def _mean_ci(x: np.ndarray, level: float, n_boot: int, rng) -> tuple[float, float]:
+    """Percentile bootstrap interval of the mean (normal approximation for large samples)."""
+    n = len(x)
+    if n == 0:
+        return (math.nan, math.nan)
+    if n == 1 or float(x.min()) == float(x.max()):
+        return (float(x[0]), float(x[0]))
+    alpha = (1 - level) / 2
+    if n > NORMAL_ABOVE:
+        from statistics import NormalDist
+
+        z = NormalDist().inv_cdf(1 - alpha)
+        se = float(x.std(ddof=1)) / math.sqrt(n)
+        m = float(x.mean())
+        return (max(0.0, m - z * se), m + z * se)
+    means = np.empty(n_boot)
+    step = max(1, 2_000_000 // n)
+    for lo in range(0, n_boot, step):
+        hi = min(n_boot, lo + step)
+        means[lo:hi] = x[rng.integers(0, n, (hi - lo, n))].mean(axis=1)
+    return (float(np.quantile(means, alpha)), float(np.quantile(means, 1 - alpha)))
+
+
+def _codes(values, universe: Sequence[str]) -> np.ndarray:
+    pa = require("pyarrow", "data")
+    pc = require("pyarrow.compute", "data")
+    return np.asarray(pc.fill_null(pc.index_in(values, value_set=pa.array(list(universe), pa.string())), -1))
+
+
+def fit(
+    task,
+    events,
+    *,
+    attribution: str = "local",
+    retry_as_failure: bool = False,
+    min_n: int = 10,
+    level: float = 0.95,
+    n_boot: int = 1000,
+    seed: int = 0,
+    label: str | None = None,
+    warn: bool = True,
+) -> FitResult:
+    """Fit every mode's outcome ``p`` and ``cost`` of ``task`` (the skeleton) from ``events``.
+
+    Parameters
+    ----------
+    task
+        The skeleton :class:`vaplan.model.Task` (structure, outcome costs, default values).
+    events
+        A pyarrow Table in the store's schema (e.g. ``TrialStore.events()``).
+    attribution
+        ``"local"`` or ``"thesis"`` (see the module docstring).
+    min_n
+        Modes with fewer executions are warned about (:class:`vaplan.errors.VaplanWarning`).
+
+    Returns
+    -------
+    FitResult
+        ``.task`` is the fitted task (validated ``vaplan/1``) with annotations ``n``, ``p_ci``,
+        ``cost_ci``, ``failure_cost_ci``, ``observed``, ``source`` and ``note``.
+    """
+    pc = require("pyarrow.compute", "data")
+    if attribution not in ATTRIBUTIONS:
+        raise InputError(f"unknown attribution {attribution!r} (local or thesis)", place="--attribution")
+    if not 0 < level < 1:
+        raise InputError(f"credible level must be in (0, 1), got {level}")
+    node_ids = list(task.nodes)
+    N = events.num_rows
+    notes: list[str] = []
+    rng = np.random.default_rng(seed)
+    if N:
+        node = _codes(events.column("node"), node_ids)
+        mode = _codes(events.column("mode"), MODES)
+        res = _codes(events.column("result"), ("success", "retry", "fault"))
+        nxt = _codes(events.column("next_node"), node_ids)
+        trial = np.asarray(pc.dictionary_encode(events.column("trial_id")).combine_chunks().indices).astype(np.int64)
+        start = np.asarray(pc.fill_null(events.column("start"), 0.0))
+        dur = np.asarray(pc.fill_null(events.column("end"), 0.0)) - start
+        order = np.lexsort((np.arange(N), start, trial))
+        node, mode, res, nxt, trial, dur = (a[order] for a in (node, mode, res, nxt, trial, dur))
+        unknown = int((node < 0).sum())
+        if unknown:
+            notes.append(f"{unknown} event(s) name nodes the skeleton does not have; ignored")
+    else:
+        node = mode = res = nxt = trial = np.zeros(0, dtype=np.int64)
+        dur = np.zeros(0)
+    REC = MODES.index(RECOVERY)
+    is_rec = mode == REC
+    pos = np.arange(len(node))
+    # recovery rows: attach to the last non-recovery row before them in the same trial
+    last_exec = np.maximum.accumulate(np.where(~is_rec, pos, -1)) if len(pos) else pos
+    rec_idx = np.flatnonzero(is_rec)
+    prev = last_exec[rec_idx] if len(rec_idx) else rec_idx
+    okrec = (prev >= 0)
+    okrec[okrec] &= (trial[prev[okrec]] == trial[rec_idx[okrec]]) & (res[prev[okrec]] == 2) & (node[prev[okrec]] == node[rec_idx[okrec]])
+    if len(rec_idx) and (~okrec).any():
+        notes.append(f"{int((~okrec).sum())} recovery row(s) do not follow a fault at their node; ignored")
+    rec_key = np.where(okrec, node[prev.clip(0)] * len(MODES) + mode[prev.clip(0)], -1) if len(rec_idx) else rec_idx
+    rec_dur = dur[rec_idx]
+
+    ex = ~is_rec & (node >= 0)
+    node, mode, res, nxt, trial, dur = (a[ex] for a in (node, mode, res, nxt, trial, dur))
+    M = len(node)
+    fail = res != 0  # retry or fault
+    cost_w = dur.copy()
+    weight = np.ones(M)  # rows that are executions
+    if attribution == "local" and not retry_as_failure and M:
+        same_next = np.zeros(M, dtype=bool)
+        same_next[:-1] = (trial[1:] == trial[:-1]) & (node[1:] == node[:-1]) & (mode[1:] == mode[:-1])
+        folded = (res == 1) & same_next  # a retry followed by its re-attempt
+        # chain ids: a row starts a new chain unless the previous row is a folded retry
+        starts = np.ones(M, dtype=bool)
+        starts[1:] = ~folded[:-1]
+        chain = np.cumsum(starts) - 1
+        chain_cost = np.bincount(chain, weights=dur)
+        cost_w = chain_cost[chain]
+        weight = (~folded).astype(float)
+    elif attribution == "thesis" and M:
+        fault_pos = np.where(res == 2, np.arange(M), M)
+        first_fault = np.full(trial.max() + 1 if M else 0, M)
+        np.minimum.at(first_fault, trial, fault_pos)
+        ff = first_fault[trial]
+        fail = fail | ((ff < M) & (np.arange(M) <= ff))  # every execution up to the fault fails
+    key = node * len(MODES) + mode
+    fitted_modes: list[ModeFit] = []
+    new_nodes = dict(task.nodes)
+    thin: list[str] = []
+    unobserved: list[str] = []
+    for nid, nd in task.nodes.items():
+        if nd.is_goal:
+            continue
+        ni = node_ids.index(nid)
+        new_modes = dict(nd.modes)
+        for mname, md in nd.modes.items():
+            kk = ni * len(MODES) + MODES.index(mname)
+            sel = (key == kk) & (weight > 0)
+            n = int(sel.sum())
+            rsel = rec_key == kk
+            rec = rec_dur[rsel] if len(rec_idx) else np.zeros(0)
+            path = f"nodes.{nid}.{mname}"
+            if n == 0:
+                unobserved.append(path)
+                ann = dict(md.annotations)
+                ann.update(n=0, observed=False, source="skeleton (no executions in the data)")
+                new_modes[mname] = replace(md, annotations=MappingProxyType(ann))
+                fitted_modes.append(ModeFit(nid, mname, 0, False, md.cost, None, (), tuple(g.failure_cost for g in md.groups), (None,) * len(md.groups), 0))
+                continue
+            costs = cost_w[sel]
+            cost = float(costs.mean())
+            cost_ci = _mean_ci(costs, level, n_boot, rng)
+            succ_next = nxt[sel & ~fail]
+            n_fail = n - len(succ_next)
+            counts = np.bincount(succ_next[succ_next >= 0], minlength=len(node_ids)).astype(float)
+            # a success to a target counts for the first group holding it; failures are shared
+            # among groups in proportion to their successes (all groups if none succeeded)
+            owner: dict[str, int] = {}
+            for gi, g in enumerate(md.groups):
+                for o in g.outcomes:
+                    owner.setdefault(o.to, gi)
+            gsucc = np.array([sum(counts[node_ids.index(o.to)] for o in g.outcomes if owner[o.to] == gi) for gi, g in enumerate(md.groups)])
+            share = gsucc / gsucc.sum() if gsucc.sum() > 0 else np.ones(len(md.groups))
+            new_groups = []
+            gfits = []
+            fcosts, fcis = [], []
+            for gi, g in enumerate(md.groups):
+                ng = gsucc[gi] + n_fail * share[gi]
+                ks = np.array([counts[node_ids.index(o.to)] if owner[o.to] == gi else 0.0 for o in g.outcomes])
+                if ng <= 0:
+                    new_groups.append(replace(g, annotations=MappingProxyType({**g.annotations, "note": "no executions attributed to this group; skeleton values kept"})))
+                    gfits.append(())
+                    fcosts.append(g.failure_cost)
+                    fcis.append(None)
+                    continue
+                ps = ks / ng
+                lo, hi = _beta_ci(ks, np.full(len(ks), ng), level)
+                ps = _floor_probs(ps)
+                outs = []
+                ofits = []
+                for o, p, k, a, b in zip(g.outcomes, ps, ks, lo, hi, strict=True):
+                    oann = {**o.annotations, "n": int(round(k)), "p_ci": [_r(a), _r(b)]}
+                    if k == 0:
+                        oann["note"] = f"never taken in {ng:g} executions; p set to {P_FLOOR:g} (the format needs p > 0)"
+                    outs.append(replace(o, p=float(p), annotations=MappingProxyType(oann)))
+                    ofits.append(OutcomeFit(o.to, float(k), float(p), (float(a), float(b))))
+                gann = dict(g.annotations)
+                if len(rec):
+                    fc = float(rec.mean())
+                    fci = _mean_ci(rec, level, n_boot, rng)
+                    gann.update({"failure_cost_ci": [_r(fci[0]), _r(fci[1])], "x-failure-cost": f"measured from {len(rec)} recovery row(s)"})
+                else:
+                    fc, fci = g.failure_cost, None
+                    gann["x-failure-cost"] = "skeleton (no recovery rows)"
+                if md.grouped:
+                    gann["n"] = int(round(ng))
+                new_groups.append(replace(g, outcomes=tuple(outs), failure_cost=_r(fc, 3), annotations=MappingProxyType(gann)))
+                gfits.append(tuple(ofits))
+                fcosts.append(fc)
+                fcis.append(fci)
+            ann = dict(md.annotations)
+            ann.update(n=n, cost_ci=[_r(max(0.0, cost_ci[0]), 3), _r(cost_ci[1], 3)], observed=True,
+                       source=f"measured ({attribution}{', retry as failure' if retry_as_failure else ''})")
+            if n < min_n:
+                thin.append(f"{path} (n={n})")
+                ann["note"] = f"thin data: only {n} executions (< {min_n}); the estimates are rough"
+            new_modes[mname] = replace(md, cost=_r(cost, 3), groups=tuple(new_groups), annotations=MappingProxyType(ann))
+            fitted_modes.append(ModeFit(nid, mname, n, True, cost, cost_ci, tuple(gfits), tuple(fcosts), tuple(fcis), int(len(rec))))
+        new_nodes[nid] = replace(nd, modes=MappingProxyType(new_modes))
+    fitted = replace(task, nodes=MappingProxyType(new_nodes), _cache={})
+    if label is not None:
+        fitted = replace(fitted, name=f"{task.name} ({label})")
+    from vaplan.model import parse_task, task_to_dict
+
+    fitted = parse_task(task_to_dict(fitted), source=task.source or "<fit>", warn=False)
+    where = f" [{label}]" if label else ""
+    if unobserved:
+        notes.append(f"{len(unobserved)} mode(s) never observed, skeleton values kept{where}: {', '.join(unobserved)}")
+    if thin:
+        notes.append(f"thin data (n < {min_n}){where}: {', '.join(thin)}")
+    if warn:
+        for msg in notes:
+            warnings.warn(msg, VaplanWarning, stacklevel=2)
+    return FitResult(fitted, tuple(fitted_modes), attribution, retry_as_failure, N, tuple(notes))
+
+
+def _r(x: float, digits: int = 6) -> float:
+    return float(round(float(x), digits))
+
+
+def _floor_probs(ps: np.ndarray) -> np.ndarray:
+    """Round to 6 decimals without exceeding 1 in sum; zero counts get :data:`P_FLOOR`."""
+    q = np.floor(ps * 1e6) / 1e6
+    q = np.where(q <= 0, P_FLOOR, q)
+    excess = q.sum() - 1.0
+    if excess > 0:
+        i = int(np.argmax(q))
+        q[i] = max(P_FLOOR, q[i] - excess - 1e-12)
+    return q
+
+
+def group_file_name(key: Mapping[str, object]) -> str:
+    """The file name (without ``.yaml``) of one ``--by`` group: values joined by ``__``."""
+    parts = []
+    for v in key.values():
+        s = re.sub(r"[^A-Za-z0-9._-]+", "_", str(v)) if str(v) != "" else "_empty_"
+        parts.append(s.strip(".") or "_")
+    return "__".join(parts)
+
+
+def fit_groups(task, events, *, by: Sequence[str], **options) -> dict[str, FitResult]:
+    """Fit one task per group of ``by`` values, plus ``"all"`` (every event).
+
+    Grouping by ``operator``: events with an empty operator (fully autonomous trials: the robot's
+    data, no operator involved) belong to every operator's group.
+    """
+    pa = require("pyarrow", "data")
+    pc = require("pyarrow.compute", "data")
+    allowed = ("operator", "condition", "trial_index", "level", "node", "subtask", "mode", "plan", "trial_id")
+    for b in by:
+        if b not in allowed:
+            raise InputError(f"cannot group by {b!r} (one of {', '.join(allowed)})", place="--by")
+    out: dict[str, FitResult] = {}
+    out["all"] = fit(task, events, label="all", **options)
+    if events.num_rows == 0:
+        return out
+    keys = [events.column(b).to_pylist() for b in by]
+    shared = np.zeros(events.num_rows, dtype=bool)
+    if "operator" in by:
+        shared = np.asarray(pc.equal(events.column("operator"), ""))
+    groups: dict[tuple, list[int]] = {}
+    for i, k in enumerate(zip(*keys, strict=True)):
+        if shared[i]:
+            continue
+        groups.setdefault(k, []).append(i)
+    shared_idx = np.flatnonzero(shared)
+    for k in sorted(groups, key=lambda t: tuple(str(x) for x in t)):
+        idx = np.sort(np.concatenate([np.array(groups[k], dtype=np.int64), shared_idx]))
+        sub = events.take(pa.array(idx))
+        label = ", ".join(f"{b}={v}" for b, v in zip(by, k, strict=True))
+        name = group_file_name(dict(zip(by, k, strict=True)))
+        if name == "all":
+            name = "all_"
+        out[name] = fit(task, sub, label=label, **options)
+    return out

@@ -1,0 +1,232 @@
+"""Synthetic trials: walk the task graph the way the executive would and log every execution.
+
+At each node the plan's mode runs (``node.mode_for(subtask in plan)``); for a mode with several
+outcome groups the engine's cheapest group under the plan is the one executed; the outcome is
+sampled by its ``p`` and the missing mass ``1 - sum(p)`` is a ``fault`` that ends the trial.
+Durations are Gamma-distributed with the file's mean ``cost`` and coefficient of variation ``cv``
+(shape ``1/cv**2``), so the fitted costs and probabilities converge to the file's values.
+
+Operators: trial ``k`` (0-based) belongs to operator ``k % operators`` and is that operator's
+``k // operators + 1``-th trial. Manual modes of operator ``j`` take ``skill_j`` times as long,
+``skill_j = exp(N(0, skill_sd))``. Learning: an operator's ``i``-th trial has manual durations and
+manual failure probabilities multiplied by ``1 + learning * 0.5 ** (i - 1)`` (the first trials are
+slower and fail more; later ones approach the file). ``operator_tasks`` maps an operator name to
+its own task file (e.g. a low performer's manual values, thesis Table 5.3).
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from vaplan.data.schema import RECOVERY, arrow_schema
+from vaplan.errors import InputError, require
+
+__all__ = ["synth", "SynthPlan"]
+
+
+@dataclass(frozen=True)
+class SynthPlan:
+    """A plan the synthetic executive runs: its autonomous subtasks and its ladder level (or None)."""
+
+    autonomous: frozenset[str]
+    level: int | None = None
+
+
+def _chosen_groups(task, autonomous: frozenset[str]) -> dict[tuple[str, str], int]:
+    """(node, mode) -> index of the group the engine takes under this plan (the cheapest)."""
+    from vaplan.engine import expected_cost
+
+    E = expected_cost(task, autonomous=sorted(autonomous & set(task.switchable))).nodes
+    out = {}
+    for nid, nd in task.nodes.items():
+        for mname, m in nd.modes.items():
+            best, bi = None, 0
+            for gi, g in enumerate(m.groups):
+                v = sum(o.p * (o.cost + E[o.to]) for o in g.outcomes) + g.failure_probability * g.failure_cost
+                if best is None or v < best - 1e-12:
+                    best, bi = v, gi
+            out[(nid, mname)] = bi
+    return out
+
+
+def synth(
+    task,
+    *,
+    trials: int,
+    operators: int = 1,
+    seed: int = 0,
+    levels: Sequence[int] | str | None = None,
+    plan: Sequence[str] | None = None,
+    cv: float = 0.3,
+    skill_sd: float = 0.0,
+    learning: float = 0.0,
+    retry_rate: float = 0.0,
+    recovery: bool = False,
+    condition: str = "",
+    operator_names: Sequence[str] | None = None,
+    operator_tasks: Mapping[str, object] | None = None,
+    trial_prefix: str | None = None,
+    max_steps: int = 10_000,
+):
+    """Sample ``trials`` synthetic trials of ``task`` as an event table (schema of the store).
+
+    Parameters
+    ----------
+    levels
+        ``None``: each switchable subtask is autonomous with probability 1/2 in each trial (the
+        thesis' data-collection phase, section 5.2: every module gets data); ``"all"``: trials cycle
+        through the VAP+ ladder levels (Alg. 3.1) and record ``level`` and ``plan``; a list of level
+        numbers: cycle through those.
+    plan
+        Run every trial with these autonomous subtasks (records ``plan``; ``level`` if on the ladder).
+    retry_rate
+        Each manual attempt is a soft error (``retry``, re-attempted) with this probability before
+        the attempt whose outcome is sampled.
+    recovery
+        After a fault, log a recovery row (mode ``recovery``) whose duration is Gamma with the
+        mean of the faulting group's ``failure_cost``.
+
+    Returns
+    -------
+    pyarrow.Table
+    """
+    pa = require("pyarrow", "data")
+    if trials < 0 or operators < 1:
+        raise InputError("need trials >= 0 and operators >= 1")
+    if not 0 <= retry_rate < 1:
+        raise InputError(f"retry rate must be in [0, 1), got {retry_rate}")
+    if cv < 0:
+        raise InputError(f"cv must be >= 0, got {cv}")
+    rng = np.random.default_rng(seed)
+    names = list(operator_names) if operator_names else [f"op{j + 1}" for j in range(operators)]
+    if len(names) < operators:
+        names += [f"op{j + 1}" for j in range(len(names), operators)]
+    names = names[:operators]
+    skill = np.exp(rng.normal(0.0, skill_sd, operators)) if skill_sd > 0 else np.ones(operators)
+    tasks = {nm: (operator_tasks or {}).get(nm, task) for nm in names}
+    prefix = trial_prefix if trial_prefix is not None else f"s{seed}-"
+
+    sw = task.switchable
+    ladder = None
+    plans: list[SynthPlan] | None = None
+    if plan is not None:
+        bad = [s for s in plan if s not in task.subtasks]
+        if bad:
+            raise InputError(f"plan names unknown subtask(s): {', '.join(bad)}")
+        a = frozenset(plan)
+        from vaplan.planners import levels as ladder_of
+
+        lv = next((x.level for x in ladder_of(task).levels if frozenset(x.autonomous) == a & set(sw)), None)
+        plans = [SynthPlan(a, lv)]
+    elif levels is not None:
+        from vaplan.planners import levels as ladder_of
+
+        ladder = ladder_of(task).levels
+        want = [x.level for x in ladder] if levels == "all" else list(levels)
+        by = {x.level: x for x in ladder}
+        for w in want:
+            if w not in by:
+                raise InputError(f"no autonomy level {w} (levels 0..{len(ladder) - 1})")
+        plans = [SynthPlan(frozenset(by[w].autonomous), w) for w in want]
+    import bisect
+    import random
+
+    prng = random.Random(seed)
+    shape = 1.0 / cv**2 if cv > 0 else None
+    gamma, uniform = prng.gammavariate, prng.random
+
+    def dur(mean: float) -> float:
+        if mean <= 0:
+            return 0.0
+        if shape is None:
+            return float(mean)
+        return gamma(shape, mean / shape)
+
+    steps_cache: dict[tuple[str, frozenset], tuple[dict, bool]] = {}
+
+    def steps_for(op: str, auto: frozenset) -> tuple[dict, bool]:
+        """Per node: what the executive does under this plan (mode, group, outcome table)."""
+        t = tasks[op]
+        chosen = _chosen_groups(t, auto)
+        steps = {}
+        uses_manual = False
+        for nid, nd in t.nodes.items():
+            if nd.is_goal:
+                continue
+            if nd.kind == "fixed":
+                mname = "fixed"
+            elif nd.switchable:
+                mname = "autonomous" if nd.subtask in auto else "manual"
+            else:
+                mname = next(iter(nd.modes))
+            uses_manual |= mname == "manual"
+            m = nd.modes[mname]
+            g = m.groups[chosen[(nid, mname)]]
+            ps = [o.p for o in g.outcomes]
+            steps[nid] = (mname, nd.subtask or "", m.cost, mname == "manual", ps,
+                          [(o.to, o.cost) for o in g.outcomes], g.failure_cost)
+        return steps, uses_manual
+
+    cols: dict[str, list] = {c: [] for c in arrow_schema().names}
+    C = [cols[c] for c in arrow_schema().names]  # noqa: N806
+
+    for k in range(trials):
+        j = k % operators
+        op = names[j]
+        tindex = k // operators + 1
+        if plans is not None:
+            sp = plans[k % len(plans)]
+        else:
+            sp = SynthPlan(frozenset(s for s in sw if prng.random() < 0.5))
+        key = (op, sp.autonomous)
+        if key not in steps_cache:
+            steps_cache[key] = steps_for(op, sp.autonomous)
+        steps, uses_manual = steps_cache[key]
+        operator = op if uses_manual else ""
+        learn = 1.0 + learning * 0.5 ** (tindex - 1)
+        rec_plan = ",".join(s for s in task.subtasks if s in sp.autonomous) if plans is not None else ""
+        head = (f"{prefix}{k + 1}", operator, condition, tindex)
+        tail = (sp.level, rec_plan, None)
+
+        def emit(nid, sub, mname, a, b, result, nxt, head=head, tail=tail):
+            for col, v in zip(C, (*head, nid, sub, mname, a, b, result, nxt, *tail), strict=True):
+                col.append(v)
+
+        clock = 0.0
+        nid = tasks[op].start
+        for _ in range(max_steps):
+            st = steps.get(nid)
+            if st is None:  # a goal
+                break
+            mname, sub, cost, manual, ps, outs, fcost = st
+            mean = cost * (skill[j] * learn if manual else 1.0)
+            while manual and retry_rate > 0 and uniform() < retry_rate:
+                d = dur(mean)
+                emit(nid, sub, mname, clock, clock + d, "retry", "")
+                clock += d
+            if manual and learning > 0:
+                f = max(0.0, 1.0 - sum(ps))
+                f2 = min(1.0, f * learn)
+                ps = [p * ((1.0 - f2) / (1.0 - f)) for p in ps] if f < 1 else ps
+            cum = list(itertools.accumulate(ps))
+            idx = bisect.bisect_right(cum, uniform())
+            d = dur(mean)
+            if idx < len(ps):
+                to, ocost = outs[idx]
+                emit(nid, sub, mname, clock, clock + d, "success", to)
+                clock += d + ocost
+                nid = to
+            else:
+                emit(nid, sub, mname, clock, clock + d, "fault", "")
+                clock += d
+                if recovery:
+                    r = dur(fcost)
+                    emit(nid, sub, RECOVERY, clock, clock + r, "success", "")
+                break
+        else:  # pragma: no cover - acyclic tasks always end
+            raise InputError(f"trial {k + 1} did not end within {max_steps} steps")
+    return pa.table({c: pa.array(v, arrow_schema().field(c).type) for c, v in cols.items()}, schema=arrow_schema())
