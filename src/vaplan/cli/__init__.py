@@ -18,6 +18,7 @@ from vaplan.errors import VaplanError, VaplanWarning
 #: Modules that contribute sub-commands, in help order. Add a line to plug a new command group in.
 COMMAND_MODULES: tuple[str, ...] = (
     "vaplan.cli.planner",
+    "vaplan.cli.data",
     "vaplan.cli.rosfuse",
 )
 
