@@ -1,0 +1,131 @@
+"""Runtime commands: ``simulate`` (Monte Carlo trials through the real executive)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from vaplan.errors import InputError
+
+__all__ = ["register"]
+
+
+def _positive(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+    return v
+
+
+def _nonneg(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
+    return v
+
+
+def _simulate(args) -> int:
+    from vaplan.model import load_task
+    from vaplan.planners import levels
+    from vaplan.runtime import FailureHandling, open_recorder
+    from vaplan.sim import PolicySpec, simulate
+
+    task = load_task(args.file)
+    if args.level is not None:
+        k = len(task.switchable)
+        if args.level > k:
+            raise InputError(f"level must be in [0, {k}] ({k} switchable subtasks), got {args.level}",
+                             source=args.file, place="--level")
+        spec = PolicySpec("level", args.level)
+    elif args.optimal:
+        spec = PolicySpec("optimal")
+    elif args.vap is not None:
+        from vaplan.planners import vap
+
+        k = len(vap(task).ranking)  # NotAChainError names the file and the rule
+        if args.vap > k:
+            raise InputError(f"A_L must be in [0, {k}], got {args.vap}", source=args.file, place="--vap")
+        spec = PolicySpec("vap", args.vap)
+    else:
+        names = [s.strip() for s in args.plan.split(",") if s.strip()]
+        unknown = [s for s in names if s not in task.subtasks]
+        if unknown:
+            raise InputError(f"unknown subtask {unknown[0]!r} (declared: {', '.join(task.subtasks)})",
+                             source=args.file, place="--plan")
+        spec = PolicySpec("plan", tuple(names))
+    failure = FailureHandling(on_fault=args.on_fault, max_attempts=args.max_attempts)
+    rec = open_recorder(args.store, durability="trial")
+    try:
+        show = not args.no_progress and sys.stderr.isatty()
+        from rich.console import Console
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeRemainingColumn,
+        )
+
+        with Progress(TextColumn("simulating"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+                      console=Console(stderr=True), disable=not show, transient=True) as bar:
+            job = bar.add_task("trials", total=args.trials)
+            res = simulate(task, spec, trials=args.trials, operators=args.operators, seed=args.seed,
+                           workers=args.workers, recorder=rec, failure=failure, duration=args.duration,
+                           cv=args.cv, retry_p=args.retry_p, condition=args.condition,
+                           progress=lambda n: bar.advance(job, n))
+    finally:
+        rec.close()
+    if args.json:
+        sys.stdout.write(json.dumps(res.to_dict(), indent=2) + "\n")
+        return 0
+    unit = f" {task.units}" if task.units else ""
+    lv = "" if res.level is None else f" level {res.level}"
+    if spec.kind == "optimal":
+        lv += f" (optimal of {len(levels(task).levels)} levels)"
+    plan = ", ".join(res.plan) or "none"
+    print(f"{task.name}: {res.policy}{lv}; autonomous: {plan}")
+    print(f"  trials {res.trials} (success {res.successes}, fault {res.faults}), {res.n_events} executions "
+          f"in {res.seconds:.2f} s")
+    print(f"  measured mean trial cost {res.mean_cost:.4g}{unit} +- {res.stderr:.2g} (standard error)")
+    print(f"  predicted E(start)       {res.predicted:.4g}{unit}   z = {res.z:+.2f}")
+    print(f"  recorded in {args.store} (run {res.run_id})")
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "simulate",
+        help="run simulated trials of a task through the executive and record them",
+        description="Sample module outcomes and durations from TASK's parameters and run N trials "
+        "through the real executive under one policy; every execution goes to the trial store.",
+    )
+    p.add_argument("file", metavar="TASK", help="a vaplan/1 task file (the simulated world)")
+    pol = p.add_mutually_exclusive_group(required=True)
+    pol.add_argument("--level", type=_nonneg, metavar="L", help="VAP+ autonomy level L (Alg. 3.1)")
+    pol.add_argument("--optimal", action="store_true", help="the optimal VAP+ level")
+    pol.add_argument("--vap", type=_nonneg, metavar="A_L", help="VAP threshold A_L (Alg. 2.1; sequential tasks)")
+    pol.add_argument("--plan", metavar="P1,P2", help="a fixed plan: the autonomous subtasks, comma-separated")
+    p.add_argument("--trials", type=_positive, required=True, metavar="N", help="number of trials")
+    p.add_argument("--operators", type=_nonneg, default=0, metavar="M",
+                   help="simulated operators with skill and learning (default 0: the file's numbers exactly)")
+    p.add_argument("--store", required=True, metavar="S", help="trial store: a SQLite file or sqlite:///path")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--workers", type=_positive, default=None, help="worker processes (default: CPU count)")
+    p.add_argument("--duration", choices=("gamma", "exponential", "lognormal", "fixed"), default="gamma",
+                   help="duration distribution, mean = the file's cost (default gamma)")
+    p.add_argument("--cv", type=float, default=0.3, help="coefficient of variation of durations (default 0.3)")
+    p.add_argument("--retry-p", type=float, default=0.0, help="probability of a manual soft error (default 0)")
+    p.add_argument("--on-fault", choices=("end", "reset", "operator"), default="end",
+                   help="what a hard fault does (default end: the model's assumption)")
+    p.add_argument("--max-attempts", type=_positive, default=3, help="cap for reset / operator hand-over")
+    p.add_argument("--condition", default=None, help="condition label recorded with every event")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(handler=_simulate)

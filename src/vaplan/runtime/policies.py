@@ -1,0 +1,339 @@
+"""Policies: which module runs at each node (thesis Alg. 2.1, Alg. 3.1, Sec. 5.1).
+
+- :class:`FixedPlan` -- a set of autonomous subtasks, fixed for the run.
+- :class:`VapThreshold` -- VAP (Alg. 2.1): the operator sets A_L before each subtask (step 4) and
+  :func:`vaplan.select_module` picks the module from the subtask's rank (step 5).
+- :class:`VapPlus` -- a level of the VAP+ ladder (Alg. 3.1), chosen or the optimal one.
+- :class:`Adaptive` -- re-plans between subtasks when probabilities or costs change (Sec. 5.1: "shift
+  the known costs and probabilities ... recalculate the expectations ... and then plan with a new
+  level"), through an online planner; with ``mixed_initiative=True`` the change is a
+  :class:`Proposal` the operator approves or declines.
+
+A policy is bound to a task by the executive (:meth:`Policy.bind`); afterwards ``modes`` maps each
+non-goal node to the mode it runs, ``plan`` is the autonomous subtasks (declaration order) and
+``level`` the autonomy level (``None`` when the plan is not a level).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+
+import vaplan
+from vaplan.engine import expected_cost, plan_vector
+from vaplan.errors import PlanError
+from vaplan.model import AUTONOMOUS, FIXED, MANUAL, Task
+
+if TYPE_CHECKING:  # pragma: no cover
+    from vaplan.runtime.executive import Executive
+
+__all__ = [
+    "Policy", "FixedPlan", "VapThreshold", "VapPlus", "Adaptive", "Proposal",
+    "Planner", "RecomputePlanner", "default_planner", "modes_for_plan",
+]
+
+
+def modes_for_plan(task: Task, plan: Iterable[str]) -> dict[str, str]:
+    """Node id -> mode name under ``plan`` (switchable nodes: autonomous iff their subtask is in the
+    plan; fixed steps ``fixed``; single-mode nodes their only mode). Goals are left out."""
+    auto = set(plan)
+    out: dict[str, str] = {}
+    for nid, n in task.nodes.items():
+        if n.is_goal:
+            continue
+        if n.kind == "fixed":
+            out[nid] = FIXED
+        elif n.switchable:
+            out[nid] = AUTONOMOUS if n.subtask in auto else MANUAL
+        else:
+            out[nid] = next(iter(n.modes))
+    return out
+
+
+def _declared(task: Task, plan: Iterable[str]) -> tuple[str, ...]:
+    s = set(plan)
+    return tuple(x for x in task.switchable if x in s)
+
+
+class Policy:
+    """Base class. Subclasses set ``name`` and implement :meth:`_initial`; dynamic policies set
+    ``dynamic = True`` and override :meth:`before_node` (called before every non-goal node)."""
+
+    name: str = "policy"
+    dynamic: bool = False
+
+    def __init__(self) -> None:
+        self.task: Task | None = None
+        self.plan: tuple[str, ...] = ()
+        self.level: int | None = None
+        self.modes: dict[str, str] = {}
+
+    def bind(self, task: Task) -> None:
+        self.task = task
+        plan, level = self._initial(task)
+        self._set(plan, level)
+
+    def _initial(self, task: Task) -> tuple[Iterable[str], int | None]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _set(self, plan: Iterable[str], level: int | None) -> None:
+        assert self.task is not None
+        self.plan = _declared(self.task, plan)
+        self.level = level
+        self.modes = modes_for_plan(self.task, self.plan)
+
+    def start_trial(self, ex: Executive) -> None:
+        """Called at the start of every trial."""
+
+    def before_node(self, ex: Executive, node: str) -> None:
+        """Called before each node when ``dynamic`` (between subtasks)."""
+
+    def describe(self) -> dict[str, Any]:
+        return {"policy": self.name, "level": self.level, "plan": list(self.plan)}
+
+
+class FixedPlan(Policy):
+    """Run ``autonomous`` subtasks autonomously, the rest manually, for the whole run."""
+
+    name = "fixed"
+
+    def __init__(self, autonomous: Iterable[str] = (), *, level: int | None = None) -> None:
+        super().__init__()
+        self._auto = tuple(autonomous)
+        self._level = level
+
+    def _initial(self, task):
+        plan_vector(task, self._auto)  # unknown subtasks -> PlanError
+        return self._auto, self._level
+
+
+class VapPlus(Policy):
+    """A level of the VAP+ ladder (Alg. 3.1): ``level`` an integer or ``"optimal"``."""
+
+    name = "vap+"
+
+    def __init__(self, level: int | str = "optimal") -> None:
+        super().__init__()
+        self._want = level
+
+    def _initial(self, task):
+        ladder = vaplan.levels(task)
+        lv = ladder.optimal_level if self._want == "optimal" else self._want
+        if isinstance(lv, bool) or not isinstance(lv, int) or not 0 <= lv < len(ladder.levels):
+            raise PlanError(f"level must be 'optimal' or an integer in [0, {len(ladder.levels) - 1}], got {lv!r}")
+        return ladder.levels[lv].autonomous, lv
+
+
+class VapThreshold(Policy):
+    """VAP (Alg. 2.1) on a sequential task: before each subtask the operator may change A_L
+    (step 4, through :meth:`OperatorInterface.autonomy_level`); :func:`vaplan.select_module` then runs
+    the autonomous module iff the subtask's rank is below A_L (step 5)."""
+
+    name = "vap"
+    dynamic = True
+
+    def __init__(self, a_l: int) -> None:
+        super().__init__()
+        self.a_l = a_l
+        self._vap = None
+
+    def _plan_of(self, a_l: int) -> tuple[str, ...]:
+        return tuple(self._vap.ranking[:a_l])
+
+    def _initial(self, task):
+        self._vap = vaplan.vap(task)
+        k = len(self._vap.ranking)
+        if isinstance(self.a_l, bool) or not isinstance(self.a_l, int) or not 0 <= self.a_l <= k:
+            raise PlanError(f"A_L must be an integer in [0, {k}], got {self.a_l!r}")
+        return self._plan_of(self.a_l), self.a_l
+
+    def before_node(self, ex, node):
+        n = self.task.nodes[node]
+        if n.kind != "assignable":
+            return
+        new = ex.operator.autonomy_level(self.a_l, maximum=len(self._vap.ranking), subtask=n.subtask)
+        if new is not None and new != self.a_l:
+            old = self.a_l
+            vaplan.select_module(self._vap, self.task, node, new)  # validates the range
+            self.a_l = new
+            self._set(self._plan_of(new), new)
+            ex.log("level", {"from": old, "to": new, "node": node, "plan": list(self.plan)})
+        mode = vaplan.select_module(self._vap, self.task, node, self.a_l)
+        self.modes[node] = mode
+
+
+@runtime_checkable
+class Planner(Protocol):
+    """What :class:`Adaptive` needs from an online planner (the analysis issue's ``OnlinePlanner``)."""
+
+    def update(self, values: Mapping[str, float]) -> Any: ...
+
+    def levels(self) -> Any: ...
+
+    def optimum(self) -> Any: ...
+
+
+class RecomputePlanner:
+    """The fallback online planner: apply the new values (``task.with_values``) and recompute the
+    ladder (:func:`vaplan.levels`) and the optimum (:func:`vaplan.optimum`) from scratch."""
+
+    def __init__(self, task: Task) -> None:
+        self.task = task
+
+    def update(self, values: Mapping[str, float]) -> RecomputePlanner:
+        self.task = self.task.with_values(dict(values))
+        return self
+
+    def levels(self):
+        return vaplan.levels(self.task)
+
+    def optimum(self):
+        return vaplan.optimum(self.task)
+
+
+def default_planner(task: Task) -> Planner:
+    """``vaplan.OnlinePlanner(task)`` when the analysis package provides it, else :class:`RecomputePlanner`."""
+    online = getattr(vaplan, "OnlinePlanner", None)
+    if online is not None:
+        try:
+            p = online(task)
+            if isinstance(p, Planner):
+                return p
+        except TypeError:  # pragma: no cover - a different constructor
+            pass
+    return RecomputePlanner(task)
+
+
+@dataclass(frozen=True)
+class Proposal:
+    """A plan change the planner proposes between subtasks (mixed initiative)."""
+
+    current_plan: tuple[str, ...]
+    proposed_plan: tuple[str, ...]
+    current_level: int | None
+    proposed_level: int | None
+    current_cost: float  # E(start) of the current plan under the new numbers
+    proposed_cost: float
+    changes: Mapping[str, float] = field(default_factory=dict)
+    node: str | None = None
+
+    def describe(self) -> str:
+        lv = "" if self.proposed_level is None else f"level {self.current_level} -> {self.proposed_level}, "
+        return (f"{lv}autonomous {{{', '.join(self.current_plan)}}} -> {{{', '.join(self.proposed_plan)}}}, "
+                f"E {self.current_cost:.4g} -> {self.proposed_cost:.4g}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"current_plan": list(self.current_plan), "proposed_plan": list(self.proposed_plan),
+                "current_level": self.current_level, "proposed_level": self.proposed_level,
+                "current_cost": self.current_cost, "proposed_cost": self.proposed_cost,
+                "changes": dict(self.changes), "node": self.node}
+
+
+class Adaptive(Policy):
+    """Re-plan between subtasks when the numbers move (Sec. 5.1).
+
+    New parameter values (key paths of :meth:`vaplan.model.Task.parameters`) arrive through
+    :meth:`update` (thread-safe; e.g. from a predictor or the operator console) or from
+    ``estimator(executive, node) -> {path: value}`` called before each node. They go to the online
+    planner; if its plan differs from the current one the change is applied -- or, with
+    ``mixed_initiative=True``, proposed to the operator (:meth:`OperatorInterface.propose`), who
+    approves or declines; an unanswered proposal (after ``proposal_timeout`` seconds) is applied when
+    ``on_timeout="apply"`` and dropped when ``"decline"`` (the default).
+
+    Parameters
+    ----------
+    target : "optimal" | "optimum" | int
+        ``optimal``: the optimal level of the VAP+ ladder; ``optimum``: the exact optimum
+        (:func:`vaplan.optimum`); an integer: that ladder level.
+    planner : Planner, optional
+        Default :func:`default_planner` (``vaplan.OnlinePlanner`` when available).
+    """
+
+    name = "adaptive"
+    dynamic = True
+
+    def __init__(self, *, target: int | str = "optimal", planner: Planner | Callable[[Task], Planner] | None = None,
+                 mixed_initiative: bool = False, proposal_timeout: float | None = 30.0,
+                 on_timeout: str = "decline", estimator: Callable[[Executive, str], Mapping[str, float] | None] | None = None,
+                 min_gain: float = 0.0) -> None:
+        super().__init__()
+        if on_timeout not in ("apply", "decline"):
+            raise PlanError(f"on_timeout must be 'apply' or 'decline', got {on_timeout!r}")
+        if target not in ("optimal", "optimum") and (isinstance(target, bool) or not isinstance(target, int)):
+            raise PlanError(f"target must be 'optimal', 'optimum' or a level number, got {target!r}")
+        self.target = target
+        self._planner_arg = planner
+        self.planner: Planner | None = None
+        self.mixed_initiative = mixed_initiative
+        self.proposal_timeout = proposal_timeout
+        self.on_timeout = on_timeout
+        self.estimator = estimator
+        self.min_gain = min_gain
+        self._pending: list[tuple[str, float]] = []
+        self._lock = threading.Lock()
+        self.proposals: list[tuple[Proposal, str]] = []  # (proposal, "approved"|"declined"|"timeout-applied"|...)
+
+    def _planned(self) -> tuple[tuple[str, ...], int | None]:
+        if self.target == "optimum":
+            return tuple(self.planner.optimum().autonomous), None
+        ladder = self.planner.levels()
+        lv = ladder.optimal_level if self.target == "optimal" else self.target
+        if not 0 <= lv < len(ladder.levels):
+            raise PlanError(f"level {lv} is not in [0, {len(ladder.levels) - 1}]")
+        return tuple(ladder.levels[lv].autonomous), lv
+
+    def _initial(self, task):
+        p = self._planner_arg
+        if p is None:
+            self.planner = default_planner(task)
+        elif isinstance(p, Planner):
+            self.planner = p
+        else:
+            self.planner = p(task)
+        return self._planned()
+
+    def update(self, values: Mapping[str, float]) -> None:
+        """Queue new parameter values; they take effect before the next node."""
+        with self._lock:
+            self._pending.extend(dict(values).items())
+
+    def before_node(self, ex, node):
+        changes: dict[str, float] = {}
+        with self._lock:
+            if self._pending:
+                changes.update(self._pending)
+                self._pending.clear()
+        if self.estimator is not None:
+            changes.update(self.estimator(ex, node) or {})
+        if not changes:
+            return
+        self.planner.update(changes)
+        self.task = self.task.with_values(changes)
+        plan, level = self._planned()
+        if plan == self.plan:
+            self._set(self.plan, level if self.level is not None else None)
+            ex.log("update", {"node": node, "changes": changes, "plan": list(plan), "replanned": False})
+            return
+        cur = expected_cost(self.task, self.plan).expected_cost
+        new = expected_cost(self.task, plan).expected_cost
+        prop = Proposal(self.plan, plan, self.level, level, cur, new, changes, node)
+        if cur - new < self.min_gain:
+            self._set(self.plan, self.level)
+            return
+        if self.mixed_initiative:
+            ans = ex.operator.propose(prop, timeout=self.proposal_timeout)
+            if ans is None:
+                verdict = "timeout-applied" if self.on_timeout == "apply" else "timeout-declined"
+                apply = self.on_timeout == "apply"
+            else:
+                verdict, apply = ("approved", True) if ans else ("declined", False)
+        else:
+            verdict, apply = "applied", True
+        self.proposals.append((prop, verdict))
+        ex.log("proposal", dict(prop.to_dict(), verdict=verdict))
+        if apply:
+            self._set(plan, level)
+        else:
+            self._set(self.plan, self.level)  # modes follow the updated task

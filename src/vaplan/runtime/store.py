@@ -1,0 +1,329 @@
+"""Recording executions: the runtime journal and its bridge to the trial store (issues 3 and 5).
+
+Every module execution becomes one event row in the trial-data schema of issue 3 (``trial_id``,
+``operator``, ``condition``, ``trial_index``, ``node``, ``subtask``, ``mode``, ``start``, ``end``,
+``result``, ``next_node``, ``level``, ``plan``, ``features``) plus runtime columns: ``policy``,
+``attempt``, ``group_index`` (the outcome group followed, Models I/II), ``reason`` (of a fault or
+retry), ``wall_start``/``wall_end`` (``time.time()``), ``mono_start``/``mono_end``
+(``time.monotonic()``), ``outcome_cost`` and ``failure_cost`` (charged at a trial-ending fault).
+
+A trial row says which policy, level and plan it ran, and its ``status``: ``running`` while the
+executive works on it, then ``finished`` or ``stopped``; a trial whose process died (kill -9, power)
+is marked ``incomplete`` by :meth:`SQLiteRecorder.recover` the next time the store is opened.
+
+Crash safety: with ``durability="event"`` (the executive's default) each completed event is committed
+before the next module starts (SQLite WAL, ``synchronous=NORMAL``: a killed process loses nothing
+committed). Simulations write whole trials in one transaction (``durability="trial"``).
+
+When the trial store of issue 3 (``vaplan.data.open_store``) is installed, :func:`open_recorder`
+forwards every event to it as well, in exactly the issue-3 columns.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import sqlite3
+import threading
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any, Protocol, runtime_checkable
+
+from vaplan.errors import InputError
+
+__all__ = [
+    "EVENT_COLUMNS",
+    "RUNTIME_COLUMNS",
+    "TRIAL_COLUMNS",
+    "Recorder",
+    "MemoryRecorder",
+    "SQLiteRecorder",
+    "open_recorder",
+    "sqlite_path",
+    "trial_event",
+]
+
+#: The issue-3 trial-event columns, in order (the CSV column names).
+EVENT_COLUMNS: tuple[str, ...] = (
+    "trial_id", "operator", "condition", "trial_index", "node", "subtask", "mode", "start", "end",
+    "result", "next_node", "level", "plan", "features",
+)
+#: Extra columns the runtime journal keeps per event.
+RUNTIME_COLUMNS: tuple[str, ...] = (
+    "policy", "attempt", "group_index", "reason", "wall_start", "wall_end", "mono_start", "mono_end",
+    "outcome_cost", "failure_cost",
+)
+TRIAL_COLUMNS: tuple[str, ...] = (
+    "trial_id", "task", "policy", "level", "plan", "operator", "condition", "trial_index", "status",
+    "result", "cost", "wall_start", "wall_end", "mono_start", "mono_end", "pid", "host", "n_events",
+)
+_ALL_EVENT = EVENT_COLUMNS + RUNTIME_COLUMNS
+
+_SCHEMA = f"""
+CREATE TABLE IF NOT EXISTS runtime_trials (
+    trial_id TEXT PRIMARY KEY, task TEXT, policy TEXT, level INTEGER, plan TEXT, operator TEXT,
+    condition TEXT, trial_index INTEGER, status TEXT NOT NULL, result TEXT, cost REAL,
+    wall_start REAL, wall_end REAL, mono_start REAL, mono_end REAL, pid INTEGER, host TEXT,
+    n_events INTEGER DEFAULT 0);
+CREATE TABLE IF NOT EXISTS runtime_events (
+    seq INTEGER PRIMARY KEY AUTOINCREMENT, {", ".join(f'"{c}"' for c in _ALL_EVENT)});
+CREATE INDEX IF NOT EXISTS runtime_events_trial ON runtime_events (trial_id);
+CREATE TABLE IF NOT EXISTS runtime_log (
+    seq INTEGER PRIMARY KEY AUTOINCREMENT, trial_id TEXT, kind TEXT, wall REAL, mono REAL, payload TEXT);
+"""
+
+
+_EMPTY_AS = {"operator": "", "condition": "", "trial_index": 1, "subtask": "", "next_node": "", "plan": ""}
+
+
+def trial_event(event: Mapping[str, Any]) -> dict[str, Any]:
+    """The issue-3 view of a runtime event: exactly :data:`EVENT_COLUMNS`, missing text as ``""``
+    (and a missing ``trial_index`` as 1), as the trial store expects."""
+    out = {c: event.get(c) for c in EVENT_COLUMNS}
+    for k, v in _EMPTY_AS.items():
+        if out[k] is None:
+            out[k] = v
+    return out
+
+
+@runtime_checkable
+class Recorder(Protocol):
+    """Where the executive writes. Implementations: :class:`MemoryRecorder`, :class:`SQLiteRecorder`."""
+
+    def begin_trial(self, trial: Mapping[str, Any]) -> None: ...
+
+    def add_event(self, event: Mapping[str, Any]) -> None: ...
+
+    def end_trial(self, trial_id: str, **fields: Any) -> None: ...
+
+    def log(self, trial_id: str | None, kind: str, payload: Mapping[str, Any], *, wall: float, mono: float) -> None: ...
+
+
+class MemoryRecorder:
+    """Keeps trials, events and log entries in lists (tests, simulation workers, the benchmark)."""
+
+    def __init__(self) -> None:
+        self.trials: dict[str, dict[str, Any]] = {}
+        self.events: list[dict[str, Any]] = []
+        self.logs: list[dict[str, Any]] = []
+
+    def begin_trial(self, trial: Mapping[str, Any]) -> None:
+        self.trials[trial["trial_id"]] = dict(trial, status="running", n_events=0)
+
+    def add_event(self, event: Mapping[str, Any]) -> None:
+        self.events.append(event)  # the executive hands over a fresh dict per event
+        self.trials[event["trial_id"]]["n_events"] += 1
+
+    def end_trial(self, trial_id: str, **fields: Any) -> None:
+        self.trials[trial_id].update(fields)
+
+    def log(self, trial_id, kind, payload, *, wall, mono) -> None:
+        self.logs.append({"trial_id": trial_id, "kind": kind, "wall": wall, "mono": mono, "payload": dict(payload)})
+
+    def close(self) -> None:
+        pass
+
+
+def sqlite_path(url: str | os.PathLike) -> str:
+    """The file of a ``sqlite:///path`` URL or a plain path."""
+    s = os.fspath(url)
+    if s.startswith("sqlite:///"):
+        return s[len("sqlite:///"):]
+    if "://" in s:
+        raise InputError("the runtime journal needs a SQLite store (a path or sqlite:///path)", source=s)
+    return s
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # pragma: no cover - someone else's live process
+        return True
+    return True
+
+
+class SQLiteRecorder:
+    """The runtime journal in a SQLite file (WAL mode), tables ``runtime_trials``, ``runtime_events``
+    and ``runtime_log``.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The database file (``sqlite:///`` prefix allowed); created if missing.
+    durability : {"event", "trial"}
+        ``event`` commits each event as it arrives (crash-safe executive); ``trial`` commits at
+        :meth:`end_trial`.
+    forward : object, optional
+        A trial store with ``add_events(list_of_dicts)`` (issue 3) that also receives every event
+        in the issue-3 columns.
+    recover : bool
+        Mark trials left ``running`` by a dead process of this host ``incomplete`` on opening.
+    """
+
+    def __init__(self, path: str | os.PathLike, *, durability: str = "event", forward: Any = None,
+                 recover: bool = True) -> None:
+        if durability not in ("event", "trial"):
+            raise InputError(f"durability must be 'event' or 'trial', got {durability!r}")
+        self.path = sqlite_path(path)
+        self.durability = durability
+        self.forward = forward
+        self._lock = threading.Lock()
+        try:
+            self._db = sqlite3.connect(self.path, check_same_thread=False, timeout=30.0)
+            self._db.execute("PRAGMA journal_mode=WAL")
+            self._db.execute("PRAGMA synchronous=NORMAL")
+            self._db.executescript(_SCHEMA)
+            self._db.commit()
+        except sqlite3.DatabaseError as exc:
+            raise InputError(f"cannot open the trial store: {exc}", source=self.path) from exc
+        self._host = socket.gethostname()
+        self._counts: dict[str, int] = {}
+        self.recovered: list[str] = self.recover() if recover else []
+
+    # -- writing -------------------------------------------------------------------------------
+    def begin_trial(self, trial: Mapping[str, Any]) -> None:
+        row = dict(trial, status="running", pid=os.getpid(), host=self._host, n_events=0)
+        cols = [c for c in TRIAL_COLUMNS if c in row]
+        with self._lock:
+            self._db.execute(
+                f"INSERT INTO runtime_trials ({', '.join(cols)}) VALUES ({', '.join('?' * len(cols))})",
+                [row[c] for c in cols])
+            self._db.commit()
+        self._counts[trial["trial_id"]] = 0
+
+    def add_event(self, event: Mapping[str, Any]) -> None:
+        with self._lock:
+            self._db.execute(_INSERT_EVENT, _event_values(event))
+            if self.durability == "event":
+                self._db.commit()
+        self._counts[event["trial_id"]] = self._counts.get(event["trial_id"], 0) + 1
+        if self.forward is not None:
+            self.forward.add_events([trial_event(event)])
+
+    def end_trial(self, trial_id: str, **fields: Any) -> None:
+        fields["n_events"] = self._counts.pop(trial_id, fields.get("n_events", 0))
+        cols = [c for c in fields if c in TRIAL_COLUMNS]
+        with self._lock:
+            self._db.execute(
+                f"UPDATE runtime_trials SET {', '.join(f'{c} = ?' for c in cols)} WHERE trial_id = ?",
+                [fields[c] for c in cols] + [trial_id])
+            self._db.commit()
+
+    def log(self, trial_id, kind, payload, *, wall, mono) -> None:
+        with self._lock:
+            self._db.execute("INSERT INTO runtime_log (trial_id, kind, wall, mono, payload) VALUES (?, ?, ?, ?, ?)",
+                             (trial_id, kind, wall, mono, json.dumps(dict(payload), default=str)))
+            if self.durability == "event":
+                self._db.commit()
+
+    def write_batch(self, trials: Sequence[Mapping[str, Any]], events: Iterable[Mapping[str, Any]],
+                    logs: Iterable[Mapping[str, Any]] = ()) -> None:
+        """Write finished trials with their events in one transaction (simulation results)."""
+        events = list(events)
+        with self._lock, self._db:
+            for t in trials:
+                row = dict(t, host=self._host, pid=os.getpid())
+                cols = [c for c in TRIAL_COLUMNS if c in row]
+                self._db.execute(
+                    f"INSERT INTO runtime_trials ({', '.join(cols)}) VALUES ({', '.join('?' * len(cols))})",
+                    [row[c] for c in cols])
+            self._db.executemany(_INSERT_EVENT, (_event_values(e) for e in events))
+            self._db.executemany(
+                "INSERT INTO runtime_log (trial_id, kind, wall, mono, payload) VALUES (?, ?, ?, ?, ?)",
+                ((g["trial_id"], g["kind"], g["wall"], g["mono"], json.dumps(g["payload"], default=str)) for g in logs))
+        if self.forward is not None and events:
+            self.forward.add_events([trial_event(e) for e in events])
+
+    def recover(self) -> list[str]:
+        """Mark ``incomplete`` every trial still ``running`` whose process (on this host) is gone."""
+        with self._lock:
+            rows = self._db.execute(
+                "SELECT trial_id, pid, host FROM runtime_trials WHERE status = 'running'").fetchall()
+            dead = [tid for tid, pid, host in rows
+                    if host == self._host and pid is not None and pid != os.getpid() and not _pid_alive(pid)]
+            for tid in dead:
+                n = self._db.execute("SELECT COUNT(*) FROM runtime_events WHERE trial_id = ?", (tid,)).fetchone()[0]
+                self._db.execute("UPDATE runtime_trials SET status = 'incomplete', n_events = ? WHERE trial_id = ?",
+                                 (n, tid))
+            self._db.commit()
+        if dead and self.forward is not None and hasattr(self.forward, "mark_incomplete"):
+            for tid in dead:
+                self.forward.mark_incomplete(tid)
+        return dead
+
+    # -- reading -------------------------------------------------------------------------------
+    def trials(self, *, status: str | None = None) -> list[dict[str, Any]]:
+        q = f"SELECT {', '.join(TRIAL_COLUMNS)} FROM runtime_trials"
+        args: tuple = ()
+        if status is not None:
+            q += " WHERE status = ?"
+            args = (status,)
+        with self._lock:
+            rows = self._db.execute(q + " ORDER BY rowid", args).fetchall()
+        return [dict(zip(TRIAL_COLUMNS, r, strict=True)) for r in rows]
+
+    def events(self, trial_id: str | None = None) -> list[dict[str, Any]]:
+        cols = ", ".join(f'"{c}"' for c in _ALL_EVENT)
+        q, args = f"SELECT {cols} FROM runtime_events", ()
+        if trial_id is not None:
+            q, args = q + " WHERE trial_id = ?", (trial_id,)
+        with self._lock:
+            rows = self._db.execute(q + " ORDER BY seq", args).fetchall()
+        return [dict(zip(_ALL_EVENT, r, strict=True)) for r in rows]
+
+    def logs(self, trial_id: str | None = None) -> list[dict[str, Any]]:
+        q, args = "SELECT trial_id, kind, wall, mono, payload FROM runtime_log", ()
+        if trial_id is not None:
+            q, args = q + " WHERE trial_id = ?", (trial_id,)
+        with self._lock:
+            rows = self._db.execute(q + " ORDER BY seq", args).fetchall()
+        return [{"trial_id": t, "kind": k, "wall": w, "mono": m, "payload": json.loads(p)} for t, k, w, m, p in rows]
+
+    def close(self) -> None:
+        with self._lock:
+            self._db.close()
+
+    def __enter__(self) -> SQLiteRecorder:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+_INSERT_EVENT = (f"INSERT INTO runtime_events ({', '.join(f'{chr(34)}{c}{chr(34)}' for c in _ALL_EVENT)}) "
+                 f"VALUES ({', '.join('?' * len(_ALL_EVENT))})")
+
+
+def _event_values(e: Mapping[str, Any]) -> list[Any]:
+    vals = [e.get(c) for c in _ALL_EVENT]
+    feats = vals[13]
+    if feats is not None and not isinstance(feats, str):
+        vals[13] = json.dumps(feats)
+    return vals
+
+
+def open_recorder(url: str | os.PathLike, *, durability: str = "event", forward: bool | Any = True,
+                  recover: bool = True) -> SQLiteRecorder:
+    """Open the runtime journal at ``url`` and, when ``vaplan.data`` provides ``open_store``, forward
+    every event to that trial store (``forward=False`` to skip, or pass a store object).
+
+    Examples
+    --------
+    >>> import tempfile, os
+    >>> rec = open_recorder(os.path.join(tempfile.mkdtemp(), "t.db"), forward=False)
+    >>> rec.trials()
+    []
+    """
+    store = None
+    if forward is True:
+        try:
+            from vaplan.data import open_store  # type: ignore[attr-defined]
+        except ImportError:
+            open_store = None
+        if open_store is not None:
+            store = open_store(os.fspath(url))
+    elif forward:
+        store = forward
+    return SQLiteRecorder(url, durability=durability, forward=store, recover=recover)

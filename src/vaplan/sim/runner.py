@@ -1,0 +1,236 @@
+"""Monte Carlo trials through the real executive, in parallel processes (issue 5).
+
+:func:`simulate` runs ``trials`` trials of one policy with :class:`SimulatedModules`; each trial is an
+:meth:`Executive.run_trial` (same loop, same recording, same fault handling as on a robot). Work is
+cut into fixed chunks of trials, each with its own seed derived from ``seed`` and the chunk's first
+trial, so the results do not depend on the number of worker processes. Finished chunks are written
+to the recorder in one transaction each.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+import uuid
+from collections.abc import Callable, Mapping
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any
+
+from vaplan.engine import expected_cost
+from vaplan.errors import PlanError
+from vaplan.model import Task, parse_task, task_to_dict
+from vaplan.runtime.executive import Executive, FailureHandling
+from vaplan.runtime.policies import FixedPlan, Policy, VapPlus, VapThreshold
+from vaplan.runtime.store import MemoryRecorder
+from vaplan.sim.modules import SimulatedModules, make_operators
+
+__all__ = ["PolicySpec", "SimulationResult", "simulate", "make_policy", "CHUNK"]
+
+#: Trials per work unit (and per store transaction).
+CHUNK = 500
+
+
+@dataclass(frozen=True)
+class PolicySpec:
+    """A picklable description of a policy: ``kind`` ``level`` (value: int), ``optimal``,
+    ``vap`` (value: A_L) or ``plan`` (value: tuple of autonomous subtasks)."""
+
+    kind: str
+    value: Any = None
+
+    def build(self) -> Policy:
+        if self.kind == "level":
+            return VapPlus(self.value)
+        if self.kind == "optimal":
+            return VapPlus("optimal")
+        if self.kind == "vap":
+            return VapThreshold(self.value)
+        if self.kind == "plan":
+            return FixedPlan(tuple(self.value))
+        raise PlanError(f"unknown policy kind {self.kind!r}; choose from level, optimal, vap, plan")
+
+
+def make_policy(spec: PolicySpec | Policy) -> Policy:
+    return spec if isinstance(spec, Policy) else spec.build()
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """Summary of a simulated run (the trial rows and events are in the recorder)."""
+
+    task: str
+    policy: str
+    level: int | None
+    plan: tuple[str, ...]
+    trials: int
+    successes: int
+    faults: int
+    n_events: int
+    mean_cost: float
+    stderr: float
+    predicted: float  # E(start) of the plan (Eq. 3.13-3.15)
+    seconds: float
+    run_id: str
+    costs: tuple[float, ...] = field(repr=False, default=())
+
+    @property
+    def z(self) -> float:
+        """(measured - predicted) / stderr."""
+        return (self.mean_cost - self.predicted) / self.stderr if self.stderr > 0 else 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"task": self.task, "policy": self.policy, "level": self.level, "plan": list(self.plan),
+                "trials": self.trials, "successes": self.successes, "faults": self.faults,
+                "n_events": self.n_events, "measured": self.mean_cost, "stderr": self.stderr,
+                "predicted": self.predicted, "z": self.z, "seconds": self.seconds, "run_id": self.run_id,
+                "executions_per_second": self.n_events / self.seconds if self.seconds > 0 else None}
+
+
+def _run_chunk(job: dict) -> dict:
+    task = job["task"] if "task" in job else parse_task(job["doc"], source=job["source"], warn=False)
+    ops = {o.name: o for o in job["operators"]}
+    mods = SimulatedModules(task, seed=f"{job['seed']}-{job['k0']}", duration=job["duration"], cv=job["cv"],
+                            operators=ops, retry_p=job["retry_p"])
+    rec = MemoryRecorder()
+    ex = Executive(task, make_policy(job["spec"]), modules=mods, recorder=rec, failure=job["failure"])
+    names = [o.name for o in job["operators"]]
+    m = len(names)
+    costs = []
+    succ = 0
+    for k in range(job["k0"], job["k1"]):
+        if m:
+            op, idx = names[k % m], k // m + 1
+        else:
+            op, idx = None, k + 1
+        r = ex.run_trial(trial_id=f"sim-{job['run_id']}-{k:07d}", operator_id=op, condition=job["condition"],
+                         trial_index=idx)
+        costs.append(r.cost)
+        succ += r.result == "success"
+    ex.close()
+    return {"k0": job["k0"], "trials": list(rec.trials.values()), "events": rec.events, "logs": rec.logs,
+            "costs": costs, "successes": succ}
+
+
+def simulate(task: Task, policy: PolicySpec | Policy, *, trials: int, operators: int = 0, seed: int = 0,
+             workers: int | None = None, recorder: Any = None, failure: FailureHandling | None = None,
+             duration: str = "gamma", cv: float = 0.3, retry_p: float = 0.0, condition: str | None = None,
+             progress: Callable[[int], None] | None = None, chunk: int = CHUNK) -> SimulationResult:
+    """Run ``trials`` simulated trials of ``task`` under ``policy`` through the executive.
+
+    Parameters
+    ----------
+    policy : PolicySpec or Policy
+        A :class:`PolicySpec` for parallel runs; a policy object runs in this process only.
+    operators : int
+        Number of simulated operators (:func:`~vaplan.sim.make_operators`), trials assigned
+        round-robin; ``0``: ideal operators (the file's numbers exactly), no operator id.
+    workers : int, optional
+        Worker processes (default: the CPU count, 1 for small runs).
+    recorder : SQLiteRecorder or MemoryRecorder, optional
+        Receives every trial and event (``write_batch`` when available).
+    progress : callable, optional
+        Called with the number of trials finished by each chunk.
+
+    Returns
+    -------
+    SimulationResult
+        The measured mean trial cost, its standard error and the predicted E(start).
+
+    Examples
+    --------
+    >>> import vaplan
+    >>> from vaplan.sim import simulate, PolicySpec
+    >>> t = vaplan.loads_task('''
+    ... name: toy
+    ... start: a
+    ... subtasks: {P1: pick}
+    ... nodes:
+    ...   a: {subtask: P1, autonomous: {cost: 2, next: [{to: g, p: 0.9}], failure_cost: 10},
+    ...       manual: {cost: 5, next: [{to: g, p: 1}]}}
+    ...   g: {goal: true}
+    ... ''')
+    >>> r = simulate(t, PolicySpec("level", 1), trials=200, seed=1)
+    >>> r.predicted, abs(r.z) < 4.5
+    (3.0, True)
+    """
+    if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
+        raise PlanError(f"trials must be a positive integer, got {trials!r}")
+    if operators < 0:
+        raise PlanError(f"operators must be >= 0, got {operators!r}")
+    failure = failure or FailureHandling()
+    probe = make_policy(policy if isinstance(policy, PolicySpec) else policy)
+    if isinstance(policy, PolicySpec):
+        probe.bind(task)
+    elif probe.task is None:
+        probe.bind(task)
+    predicted = expected_cost(task, probe.plan).expected_cost
+    run_id = uuid.uuid4().hex[:10]
+    ops = make_operators(operators, seed=seed)
+    jobs = []
+    base = {"spec": policy, "seed": seed, "duration": duration, "cv": cv, "retry_p": retry_p,
+            "failure": failure, "operators": ops, "run_id": run_id, "condition": condition}
+    n_chunks = math.ceil(trials / chunk)
+    if workers is None:
+        workers = 1 if n_chunks < 2 else min(os.cpu_count() or 1, n_chunks)
+    parallel = workers > 1 and isinstance(policy, PolicySpec)
+    doc = task_to_dict(task) if parallel else None
+    for c in range(n_chunks):
+        job = dict(base, k0=c * chunk, k1=min(trials, (c + 1) * chunk))
+        if parallel:
+            job.update(doc=doc, source=task.source or task.name)
+        else:
+            job["task"] = task
+        jobs.append(job)
+    t0 = time.perf_counter()
+    results: dict[int, dict] = {}
+
+    def take(res: dict) -> None:
+        results[res["k0"]] = {"costs": res["costs"], "successes": res["successes"], "n": len(res["events"])}
+        if recorder is not None:
+            if hasattr(recorder, "write_batch"):
+                recorder.write_batch(res["trials"], res["events"], res["logs"])
+            else:
+                for t in res["trials"]:
+                    recorder.trials[t["trial_id"]] = t
+                recorder.events.extend(res["events"])
+                recorder.logs.extend(res["logs"])
+        if progress is not None:
+            progress(len(res["costs"]))
+
+    if parallel:
+        import multiprocessing as mp
+
+        ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            for res in pool.map(_run_chunk, jobs):
+                take(res)
+    else:
+        for job in jobs:
+            take(_run_chunk(job))
+    seconds = time.perf_counter() - t0
+    costs = [c for k in sorted(results) for c in results[k]["costs"]]
+    n = len(costs)
+    mean = math.fsum(costs) / n
+    var = math.fsum((c - mean) ** 2 for c in costs) / (n - 1) if n > 1 else 0.0
+    succ = sum(r["successes"] for r in results.values())
+    return SimulationResult(task=task.name, policy=probe.name, level=probe.level, plan=probe.plan, trials=n,
+                            successes=succ, faults=n - succ, n_events=sum(r["n"] for r in results.values()),
+                            mean_cost=mean, stderr=math.sqrt(var / n), predicted=predicted, seconds=seconds,
+                            run_id=run_id, costs=tuple(costs))
+
+
+def summarize_store(rows: list[Mapping[str, Any]]) -> dict[tuple, tuple[int, float, float]]:
+    """Per (level, plan) of finished trial rows: (n, mean cost, standard error)."""
+    groups: dict[tuple, list[float]] = {}
+    for r in rows:
+        if r.get("status") == "finished" and r.get("cost") is not None:
+            groups.setdefault((r.get("level"), r.get("plan")), []).append(float(r["cost"]))
+    out = {}
+    for k, cs in groups.items():
+        n = len(cs)
+        mean = math.fsum(cs) / n
+        var = math.fsum((c - mean) ** 2 for c in cs) / (n - 1) if n > 1 else 0.0
+        out[k] = (n, mean, math.sqrt(var / n))
+    return out
