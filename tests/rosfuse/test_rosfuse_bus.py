@@ -10,11 +10,18 @@ import threading
 import time
 
 import pytest
-from conftest import write_config
 
+from conftest import write_config
 from vaplan.errors import MissingExtraError
 from vaplan.rosfuse.bridge import Bridge
-from vaplan.rosfuse.bus import FanoutBus, LocalBus, RosBus, ZenohBus, control_topic, peripheral_topic
+from vaplan.rosfuse.bus import (
+    FanoutBus,
+    LocalBus,
+    RosBus,
+    ZenohBus,
+    control_topic,
+    peripheral_topic,
+)
 from vaplan.rosfuse.config import load_config
 from vaplan.rosfuse.protocol import Declaration, Message
 
