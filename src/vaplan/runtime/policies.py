@@ -194,8 +194,13 @@ class RecomputePlanner:
 
 
 def default_planner(task: Task) -> Planner:
-    """``vaplan.OnlinePlanner(task)`` when the analysis package provides it, else :class:`RecomputePlanner`."""
+    """``vaplan.OnlinePlanner(task)`` (``vaplan.analysis.OnlinePlanner``) when available, else :class:`RecomputePlanner`."""
     online = getattr(vaplan, "OnlinePlanner", None)
+    if online is None:
+        try:
+            from vaplan.analysis import OnlinePlanner as online
+        except ImportError:  # pragma: no cover - the analysis package is optional here
+            online = None
     if online is not None:
         try:
             p = online(task)
@@ -288,9 +293,9 @@ class Adaptive(Policy):
         p = self._planner_arg
         if p is None:
             self.planner = default_planner(task)
-        elif isinstance(p, Planner):
+        elif not isinstance(p, type) and isinstance(p, Planner):
             self.planner = p
-        else:
+        else:  # a class or factory taking the task
             self.planner = p(task)
         return self._planned()
 
