@@ -271,7 +271,7 @@ def normalize(
         isnum = np.asarray(pc.match_substring_regex(s, _NUM_RE))
         out = np.zeros(n)
         if isnum.any():
-            out = np.asarray(pc.cast(pc.if_else(pa.array(isnum), s, "0"), pa.float64()))
+            out = np.array(pc.cast(pc.if_else(pa.array(isnum), s, "0"), pa.float64()))  # writable copy
         other = np.flatnonzero(~isnum & ~E[c])
         if len(other):
             txt = s.to_numpy(zero_copy_only=False)
