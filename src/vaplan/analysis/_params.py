@@ -1,0 +1,130 @@
+"""Where each parameter key path of a task sits in its compiled arrays.
+
+:class:`ParamIndex` mirrors the order in which :func:`vaplan.engine.compile_task` lays out modes,
+groups and outcomes, so a value patched here gives exactly the arrays the core would compile from
+``task.with_values(...)``. Group constants are recomputed with the core's formula and summation
+order (Eq. 3.13-3.15 with the outcome costs folded in).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vaplan.engine import compile_task
+from vaplan.engine._compiled import CompiledTask
+from vaplan.errors import PlanError
+from vaplan.model import AUTONOMOUS, MANUAL, Task
+
+__all__ = ["Param", "ParamIndex", "COST", "FAILURE", "OUT_COST", "OUT_P"]
+
+COST, FAILURE, OUT_COST, OUT_P = "cost", "failure_cost", "outcome_cost", "p"
+
+
+@dataclass(frozen=True, slots=True)
+class Param:
+    """One parameter: ``kind`` in {cost, failure_cost, outcome_cost, p}; ``node`` its evaluation
+    index; ``mode``/``group``/``outcome`` its compiled indices (-1 when not applicable)."""
+
+    path: str
+    kind: str
+    node: int
+    mode: int
+    group: int
+    outcome: int
+
+
+class ParamIndex:
+    """Path -> :class:`Param`, plus the outcome costs and failure costs the compiled arrays fold away."""
+
+    def __init__(self, task: Task, ct: CompiledTask | None = None):
+        ct = ct or compile_task(task)
+        self.ct = ct
+        params: dict[str, Param] = {}
+        out_cost: list[float] = []
+        group_fail: list[float] = []
+        m_idx = 0
+        for i, nid in enumerate(ct.ids):
+            node = task.nodes[nid]
+            if node.kind == "goal":
+                continue
+            if node.switchable:
+                names = [AUTONOMOUS, MANUAL]
+            else:
+                names = [next(iter(node.modes))]
+            for name in names:
+                mode = node.modes[name]
+                base = f"nodes.{nid}.{name}"
+                params[f"{base}.cost"] = Param(f"{base}.cost", COST, i, m_idx, -1, -1)
+                for gi, g in enumerate(mode.groups):
+                    gidx = int(ct.mode_g0[m_idx]) + gi
+                    gbase = f"{base}.groups[{gi}]" if mode.grouped else base
+                    for oi, o in enumerate(g.outcomes):
+                        oidx = int(ct.group_o0[gidx]) + oi
+                        params[f"{gbase}.next[{oi}].p"] = Param(f"{gbase}.next[{oi}].p", OUT_P, i, m_idx, gidx, oidx)
+                        params[f"{gbase}.next[{oi}].cost"] = Param(f"{gbase}.next[{oi}].cost", OUT_COST, i, m_idx,
+                                                                  gidx, oidx)
+                        out_cost.append(float(o.cost))
+                    params[f"{gbase}.failure_cost"] = Param(f"{gbase}.failure_cost", FAILURE, i, m_idx, gidx, -1)
+                    group_fail.append(float(g.failure_cost))
+                m_idx += 1
+        self.params = params
+        self.out_cost = np.asarray(out_cost, np.float64)
+        self.group_fail = np.asarray(group_fail, np.float64)
+        # paths in the task's own order (Task.parameters), for reports
+        self.order = [p for p, _ in task.parameters() if p in params]
+        self.task = task
+
+    def __getitem__(self, path: str) -> Param:
+        try:
+            return self.params[path]
+        except KeyError:
+            self.task._locate(path)  # raises the core's PlanError naming what is wrong
+            raise PlanError(f"{path}: not a parameter of this task") from None
+
+    def __contains__(self, path: str) -> bool:
+        return path in self.params
+
+
+def group_const(ct_group_o0: np.ndarray, out_p: np.ndarray, out_cost: np.ndarray, fail: float, g: int) -> float:
+    """The core's group constant (same summation order as :func:`vaplan.engine.compile_task`)."""
+    psum = 0.0
+    const = 0.0
+    for o in range(int(ct_group_o0[g]), int(ct_group_o0[g + 1])):
+        p = float(out_p[o])
+        psum += p
+        const += p * float(out_cost[o])
+    const += max(0.0, 1.0 - psum) * fail
+    return const
+
+
+def check_value(path: str, kind: str, value: float) -> float:
+    """The range rules of :meth:`vaplan.model.Task.with_values` (same messages)."""
+    value = float(value)
+    if value != value or value in (float("inf"), float("-inf")):
+        raise PlanError(f"{path}: must be a finite number, got {value}")
+    if kind == OUT_P and not 0.0 < value <= 1.0:
+        raise PlanError(f"{path}: must be in (0, 1], got {value:g}")
+    if kind != OUT_P and value < 0:
+        raise PlanError(f"{path}: must be >= 0, got {value:g}")
+    return value
+
+
+def predecessors(ct: CompiledTask) -> tuple[np.ndarray, np.ndarray]:
+    """CSR predecessor lists over every mode (an edge u -> v when some mode of u reaches v)."""
+    n = ct.n_nodes
+    src: list[int] = []
+    dst: list[int] = []
+    for i in range(n):
+        for m in {int(ct.mode_auto[i]), int(ct.mode_man[i])} - {-1}:
+            for g in range(ct.mode_g0[m], ct.mode_g0[m + 1]):
+                for o in range(ct.group_o0[g], ct.group_o0[g + 1]):
+                    src.append(i)
+                    dst.append(int(ct.out_to[o]))
+    src_a = np.asarray(src, np.int64)
+    dst_a = np.asarray(dst, np.int64)
+    order = np.argsort(dst_a, kind="stable")
+    ptr = np.zeros(n + 1, np.int64)
+    np.add.at(ptr, dst_a + 1, 1)
+    return np.cumsum(ptr), src_a[order]

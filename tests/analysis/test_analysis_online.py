@@ -1,0 +1,78 @@
+"""OnlinePlanner: incremental results equal a full recomputation (property test)."""
+
+from __future__ import annotations
+
+import pathlib
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import vaplan
+from vaplan.analysis import OnlinePlanner
+from vaplan.analysis.synth import random_task
+from vaplan.errors import PlanError
+
+EXAMPLES = pathlib.Path(vaplan.__file__).parent / "examples"
+
+
+def _new_value(path: str, old: float, factor: float) -> float:
+    return min(1.0, max(1e-6, old * factor)) if path.endswith(".p") else old * factor
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    seed=st.integers(0, 10_000),
+    one=st.booleans(),
+    grouped=st.sampled_from([0.0, 0.4]),
+    keep=st.booleans(),
+    steps=st.lists(st.tuples(st.integers(0, 10_000), st.floats(0.2, 1.8), st.integers(1, 3)), min_size=1, max_size=8),
+)
+def test_online_equals_full_recomputation(seed, one, grouped, keep, steps):
+    task = random_task(25, 5, seed=seed, one_node_per_subtask=one, grouped_fraction=grouped)
+    planner = OnlinePlanner(task, keep_rows=keep)
+    paths = [p for p, _ in task.parameters()]
+    for pick, factor, batch in steps:
+        chosen = [paths[(pick + 7 * j) % len(paths)] for j in range(batch)]
+        values = {p: _new_value(p, planner.get(p), factor) for p in chosen}
+        try:
+            expected_task = planner.task.with_values(values)
+        except PlanError:
+            with pytest.raises(PlanError):
+                planner.update(values)
+            continue
+        planner.update(values)
+        assert planner.levels() == vaplan.levels(expected_task)
+        assert planner.optimum() == vaplan.optimum(expected_task)
+        assert planner.task == expected_task
+
+
+def test_online_example_and_errors():
+    task = vaplan.load_task(EXAMPLES / "disinfection.yaml")
+    planner = OnlinePlanner(task)
+    assert planner.levels() == vaplan.levels(task)
+    path = "nodes.track.autonomous.next[0].p"
+    planner.update({path: 0.05})
+    assert planner.get(path) == 0.05
+    changed = task.with_values({path: 0.05})
+    assert planner.levels() == vaplan.levels(changed)
+    assert planner.optimum() == vaplan.optimum(changed)
+    before = planner.levels()
+    with pytest.raises(PlanError, match="must be in"):
+        planner.update({path: 1.5})
+    with pytest.raises(PlanError, match="not a parameter path|no such"):
+        planner.update({"nodes.nope.manual.cost": 1.0})
+    assert planner.levels() == before  # a rejected update changes nothing
+    # a batch with one bad entry is rejected as a whole
+    with pytest.raises(PlanError):
+        planner.update({"nodes.track.manual.cost": 3.0, "nodes.track.manual.next[0].p": -1})
+    assert planner.get("nodes.track.manual.cost") == task.get("nodes.track.manual.cost")
+
+
+def test_online_branch_and_bound_task_matches():
+    task = random_task(30, 4, seed=11, one_node_per_subtask=False)
+    planner = OnlinePlanner(task)
+    planner.update([("nodes.n3.fixed.cost", 9.0)] if "n3" in task.nodes and task.nodes["n3"].kind == "fixed"
+                   else [(next(p for p, _ in task.parameters()), 2.0)])
+    assert planner.optimum() == vaplan.optimum(planner.task)
+    assert planner.optimum(method="exhaustive") == vaplan.optimum(planner.task, method="exhaustive")
