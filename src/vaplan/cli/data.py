@@ -12,6 +12,28 @@ from vaplan.errors import InputError
 __all__ = ["register"]
 
 
+def _warnings_to_stderr(handler):
+    """Run a handler printing VaplanWarnings as ``warning: ...`` lines (whatever the filters)."""
+    import functools
+    import warnings
+
+    from vaplan.errors import VaplanWarning
+
+    @functools.wraps(handler)
+    def run(args) -> int:
+        with warnings.catch_warnings(record=True) as got:
+            warnings.simplefilter("always", VaplanWarning)
+            code = handler(args)
+        for w in got:
+            if issubclass(w.category, VaplanWarning):
+                print(f"warning: {w.message}", file=sys.stderr)
+            else:  # pragma: no cover - re-raise anything else as Python would
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+        return code
+
+    return run
+
+
 def _where(items: list[str] | None) -> dict:
     from vaplan.data.store import WHERE_KEYS
 
@@ -191,14 +213,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print the import summary as JSON")
     p.add_argument("--strict", action="store_true", help="exit 1 when any row was rejected")
     p.add_argument("--show-rejects", type=int, default=20, metavar="N", help="rejects to list (default 20)")
-    p.set_defaults(handler=_cmd_import)
+    p.set_defaults(handler=_warnings_to_stderr(_cmd_import))
 
     p = tsub.add_parser("export", help="write stored events to CSV, Parquet or JSON Lines")
     p.add_argument("--store", required=True)
     p.add_argument("-o", "--output", required=True)
     p.add_argument("--format", choices=("csv", "parquet", "jsonl"))
     p.add_argument("--where", action="append", metavar="KEY=VALUE")
-    p.set_defaults(handler=_cmd_export)
+    p.set_defaults(handler=_warnings_to_stderr(_cmd_export))
 
     p = tsub.add_parser("synth", help="synthetic trials sampled from a task file")
     p.add_argument("task", metavar="TASK.yaml")
@@ -218,7 +240,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--trial-prefix", help="trial id prefix (default s<seed>-)")
     p.add_argument("-o", "--output", help="write CSV/Parquet/JSONL")
     p.add_argument("--store", help="add the events to this store")
-    p.set_defaults(handler=_cmd_synth)
+    p.set_defaults(handler=_warnings_to_stderr(_cmd_synth))
 
     p = sub.add_parser("fit", help="fit module probabilities and costs from trials", description="Fit a vaplan/1 task from trials.")
     p.add_argument("skeleton", metavar="SKELETON.yaml")
@@ -233,7 +255,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("-o", "--output", required=True, help="OUT.yaml, or a directory with --by")
     p.add_argument("--json", action="store_true")
-    p.set_defaults(handler=_cmd_fit)
+    p.set_defaults(handler=_warnings_to_stderr(_cmd_fit))
 
     p = sub.add_parser("compare", help="predicted vs measured cost per autonomy level (Tables 6.3/6.4)")
     p.add_argument("task", metavar="TASK.yaml")
@@ -241,4 +263,4 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--where", action="append", metavar="KEY=VALUE")
     p.add_argument("--json", action="store_true")
     p.add_argument("--plot", metavar="FILE.png", help="write the cost curves")
-    p.set_defaults(handler=_cmd_compare)
+    p.set_defaults(handler=_warnings_to_stderr(_cmd_compare))
