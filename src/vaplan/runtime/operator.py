@@ -145,6 +145,10 @@ class _Lines:
         line, self.buf = self.buf.split(b"\n", 1)
         return line.decode(errors="replace").rstrip("\r")
 
+    def unread(self, line: str) -> None:
+        """Put a line back: an answer typed ahead belongs to the next prompt."""
+        self.buf = line.encode() + b"\n" + self.buf
+
 
 class TerminalOperator(OperatorInterface):
     """Prompts on a terminal.
@@ -267,8 +271,13 @@ class TerminalOperator(OperatorInterface):
             line = self._lines.readline(0.0)
         except EOFError:
             return None
-        word = (line or "").strip().lower()
-        return word if word in COMMANDS else None
+        if line is None:
+            return None
+        word = line.strip().lower()
+        if word in COMMANDS:
+            return word
+        self._lines.unread(line)
+        return None
 
     def wait_command(self, timeout):
         if self._pending:
@@ -280,7 +289,11 @@ class TerminalOperator(OperatorInterface):
         except EOFError:
             return "stop"
         word = (line or "").strip().lower()
-        return word if word in COMMANDS else None
+        if word in COMMANDS:
+            return word
+        if word:
+            self._say("  on hold: type resume or stop")
+        return None
 
     def notify(self, kind, message):
         self._say(f"[{kind}] {message}")
