@@ -2,5 +2,16 @@
 diagnostics (Ch. 3.4, Tables 5.5/5.6), probability predictors, Dask sweeps and HTML reports."""
 
 from vaplan.analysis.online import OnlinePlanner
+from vaplan.analysis.sensitivity import (
+    ParamInterval,
+    SensitivityResult,
+    Threshold,
+    handover_threshold,
+    sensitivity,
+    tornado_plot,
+)
 
-__all__ = ["OnlinePlanner"]
+__all__ = [
+    "OnlinePlanner",
+    "ParamInterval", "SensitivityResult", "Threshold", "sensitivity", "handover_threshold", "tornado_plot",
+]

@@ -347,7 +347,7 @@ def _mode_value_dir(m, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
             d += out_p[o] * Dv[out_to[o]]
             if o == po:
                 d += sdir * E[out_to[o]]
-        if v < best and not _ties(v, best):
+        if g == mode_g0[m] or (v < best and not _ties(v, best)):
             best = v
             bestd = d
         elif _ties(v, best):

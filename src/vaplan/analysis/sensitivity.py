@@ -1,0 +1,439 @@
+"""Sensitivity of the optimal plan to each module parameter (thesis 7.3: "sensitive nodes").
+
+For a parameter ``theta`` (a mode cost, an outcome ``p`` or cost, a failure cost) let ``P*`` be the
+exact optimum (:func:`vaplan.optimum`). The *optimality interval* is the widest interval
+``[low, high]`` containing the current value on which ``P*`` stays optimal when only ``theta`` moves
+(a ``p`` moves alone, its group's failure mass ``1 - sum p`` absorbing the change), clipped to the
+format's range (``p`` in ``[0, 1 - sum of the other p]``, costs ``>= 0``; ``high = inf`` when no upper
+bound is met up to ``value + 1e9 * max(1, |value|)``).
+
+Exact method. ``theta`` enters one node linearly, so under a fixed *policy* (a mode and an outcome
+group at every node) E(start) is affine in ``theta``; the optimum ``E*(theta)`` is the lower envelope
+of these lines (concave, piecewise linear) and ``E_P*(theta)`` the envelope of ``P*``'s policies.
+Walking from the value in one direction, with ``A(theta)`` the line of ``P*``'s active policy of
+smallest directional slope, ``P*`` is optimal exactly as long as ``E* >= A``; the end of that
+stretch is found by Newton (Eisner-Severance) steps: intersect ``A`` with the line of the policy
+optimal at the far end, evaluate the optimum there, repeat - finitely many steps, exact up to
+rounding. At a kink of ``A`` the walk continues while ``P*``'s directional slope does not exceed the
+optimum's. Values and directional derivatives come from one compiled pass over the parameter's
+node and its ancestors (:func:`vaplan.analysis._kernels.eval_dir`). When subtasks label several
+switchable nodes the optimum at each probe is found by the core's branch and bound; the optimum's
+slope is then that of the plan it returns (if several plans tie there, the walk may stop at the
+tie: a conservative bound).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from vaplan.analysis import _kernels as AK
+from vaplan.analysis._params import (
+    COST,
+    FAILURE,
+    OUT_P,
+    Param,
+    ParamIndex,
+    group_const,
+    predecessors,
+)
+from vaplan.engine import compile_task, kernel_args, ties
+from vaplan.errors import PlanError
+from vaplan.model import Task
+from vaplan.planners import levels as _levels
+from vaplan.planners import optimum as _optimum
+from vaplan.planners.optimum import METHODS, repeated_subtasks
+
+__all__ = ["ParamInterval", "SensitivityResult", "Threshold", "sensitivity", "handover_threshold", "tornado_plot"]
+
+UNBOUNDED_SPAN = 1e9
+MAX_STEPS = 200
+NUDGE = 1e-7  # relative step used to confirm a flip found from the slopes
+
+
+@dataclass(frozen=True)
+class ParamInterval:
+    """The optimality interval of one parameter.
+
+    ``flips_low`` / ``flips_high``: the plan stops being optimal at that end (False when the end is
+    the format's range limit or unbounded). ``margin``: the smallest move that flips the plan
+    (``inf`` if none); ``relative_margin``: ``margin / max(|value|, tiny)``.
+    """
+
+    path: str
+    value: float
+    low: float
+    high: float
+    flips_low: bool
+    flips_high: bool
+
+    @property
+    def margin(self) -> float:
+        m = math.inf
+        if self.flips_low:
+            m = min(m, self.value - self.low)
+        if self.flips_high:
+            m = min(m, self.high - self.value)
+        return m
+
+    @property
+    def relative_margin(self) -> float:
+        return self.margin / max(abs(self.value), 1e-12)
+
+    def to_dict(self) -> dict:
+        return {"path": self.path, "value": self.value, "low": self.low, "high": self.high}
+
+
+@dataclass(frozen=True)
+class SensitivityResult:
+    """Optimality intervals of every parameter; ``to_dict()`` is ``vaplan sensitivity --json``."""
+
+    plan: tuple[str, ...]
+    optimal_level: int
+    expected_cost: float
+    parameters: tuple[ParamInterval, ...]
+
+    def ranking(self) -> list[ParamInterval]:
+        """Parameters that can flip the plan, smallest relative change first."""
+        return sorted((p for p in self.parameters if p.flips_low or p.flips_high), key=lambda p: p.relative_margin)
+
+    def __getitem__(self, path: str) -> ParamInterval:
+        for p in self.parameters:
+            if p.path == path:
+                return p
+        raise KeyError(path)
+
+    def to_dict(self) -> dict:
+        return {"plan": list(self.plan), "optimal_level": self.optimal_level,
+                "parameters": [p.to_dict() for p in self.parameters]}
+
+
+@dataclass(frozen=True)
+class Threshold:
+    """Answer of :func:`handover_threshold`: at ``threshold`` the optimum starts running ``subtask``
+    autonomously (``None``: never within the format's range); ``plan`` is that optimum."""
+
+    path: str
+    subtask: str
+    value: float
+    threshold: float | None
+    plan: tuple[str, ...] | None
+
+    @property
+    def change(self) -> float | None:
+        return None if self.threshold is None else self.threshold - self.value
+
+    def to_dict(self) -> dict:
+        return {"path": self.path, "subtask": self.subtask, "value": self.value, "threshold": self.threshold,
+                "change": self.change, "plan": None if self.plan is None else list(self.plan)}
+
+
+class _Probe:
+    """Evaluates E_P(start) / E*(start) and directional derivatives with one parameter patched."""
+
+    def __init__(self, task: Task):
+        ct0 = compile_task(task)
+        self.task = task
+        self.index = ParamIndex(task, ct0)
+        self.ct = dataclasses.replace(ct0, mode_cost=ct0.mode_cost.copy(), group_const=ct0.group_const.copy(),
+                                      out_p=ct0.out_p.copy())
+        self.out_cost = self.index.out_cost.copy()
+        self.fail = self.index.group_fail.copy()
+        self.pred_ptr, self.pred_idx = predecessors(ct0)
+        self.mark = np.zeros(ct0.n_nodes, np.int8)
+        self.repeated = bool(repeated_subtasks(ct0))
+        self.k = len(ct0.switchable)
+        self.base: dict[bytes, np.ndarray] = {}
+        self.zero = np.zeros(ct0.n_nodes)
+        self.scratch_E = np.empty(ct0.n_nodes)
+        self.scratch_D = np.zeros(ct0.n_nodes)
+        self.relaxed_base = self._full(None)
+        self.sw_nodes = np.flatnonzero(ct0.switch >= 0)
+
+    # full evaluation at the unpatched values (E of a plan, or the relaxation)
+    def _full(self, plan: np.ndarray | None) -> np.ndarray:
+        n = self.ct.n_nodes
+        E = np.empty(n)
+        D = np.zeros(n)
+        p = np.zeros(self.k, np.int8) if plan is None else plan
+        AK.eval_dir(*kernel_args(self.ct), p, 1 if plan is None else 0, np.arange(n, dtype=np.int64), E, D,
+                    -1, -1, -1, 0.0, 1.0, self.ct.start)
+        return E
+
+    def plan_base(self, plan: np.ndarray) -> np.ndarray:
+        key = plan.tobytes()
+        if key not in self.base:
+            if len(self.base) > 64:
+                self.base.clear()
+            self.base[key] = self._full(plan)
+        return self.base[key]
+
+    def nodes(self, par: Param) -> np.ndarray:
+        return AK.ancestors(self.pred_ptr, self.pred_idx, np.array([par.node], np.int64), self.mark)
+
+    def patch(self, par: Param, theta: float):
+        ct = self.ct
+        if par.kind == COST:
+            old = float(ct.mode_cost[par.mode])
+            ct.mode_cost[par.mode] = theta
+            return lambda: ct.mode_cost.__setitem__(par.mode, old)
+        g = par.group
+        oldc = float(ct.group_const[g])
+        if par.kind == FAILURE:
+            old = float(self.fail[g])
+            self.fail[g] = theta
+            arr, idx = self.fail, g
+        elif par.kind == OUT_P:
+            old = float(ct.out_p[par.outcome])
+            ct.out_p[par.outcome] = theta
+            arr, idx = ct.out_p, par.outcome
+        else:
+            old = float(self.out_cost[par.outcome])
+            self.out_cost[par.outcome] = theta
+            arr, idx = self.out_cost, par.outcome
+        ct.group_const[g] = group_const(ct.group_o0, ct.out_p, self.out_cost, float(self.fail[g]), g)
+
+        def restore():
+            arr[idx] = old
+            ct.group_const[g] = oldc
+
+        return restore
+
+    def dconst(self, par: Param) -> float:
+        ct = self.ct
+        if par.kind == COST:
+            return 0.0
+        g = par.group
+        o0, o1 = int(ct.group_o0[g]), int(ct.group_o0[g + 1])
+        psum = float(ct.out_p[o0:o1].sum())
+        if par.kind == FAILURE:
+            return max(0.0, 1.0 - psum)
+        if par.kind == OUT_P:
+            return float(self.out_cost[par.outcome]) - float(self.fail[g])
+        return float(ct.out_p[par.outcome])
+
+    def _eval(self, par: Param, nodes: np.ndarray, theta: float, sdir: float, plan: np.ndarray | None):
+        restore = self.patch(par, theta)
+        try:
+            base = self.relaxed_base if plan is None else self.plan_base(plan)
+            k = int(np.searchsorted(nodes, self.ct.start))
+            if k >= nodes.shape[0] or nodes[k] != self.ct.start:
+                return float(base[self.ct.start]), 0.0
+            E, D = self.scratch_E, self.scratch_D
+            np.copyto(E, base)
+            pm = par.mode if par.kind == COST else -1
+            pg = -1 if par.kind == COST else par.group
+            po = par.outcome if par.kind == OUT_P else -1
+            p = np.zeros(self.k, np.int8) if plan is None else plan
+            v, d = AK.eval_dir(*kernel_args(self.ct), p, 1 if plan is None else 0, nodes, E, D, pm, pg, po,
+                               self.dconst(par), sdir, self.ct.start)
+            D[nodes] = 0.0
+            return float(v), float(d)
+        finally:
+            restore()
+
+    def plan_value(self, par, nodes, theta, sdir, plan):
+        return self._eval(par, nodes, theta, sdir, plan)
+
+    def opt_value(self, par, nodes, theta, sdir):
+        if not self.repeated:
+            return self._eval(par, nodes, theta, sdir, None)
+        plan = self.opt_plan(par, theta)
+        return self._eval(par, nodes, theta, sdir, plan)
+
+    def opt_plan(self, par: Param, theta: float) -> np.ndarray:
+        restore = self.patch(par, theta)
+        try:
+            ct = self.ct
+            if self.repeated:
+                res = METHODS["branch_and_bound"](dataclasses.replace(ct))
+            else:
+                res = METHODS["bellman"](dataclasses.replace(ct))
+            return ct.plan_vector(res.autonomous)
+        finally:
+            restore()
+
+
+def _range(probe: _Probe, par: Param, value: float) -> tuple[float, float]:
+    if par.kind == OUT_P:
+        ct = probe.ct
+        g = par.group
+        others = sum(float(ct.out_p[o]) for o in range(int(ct.group_o0[g]), int(ct.group_o0[g + 1])) if o != par.outcome)
+        return 0.0, max(value, 1.0 - others)
+    return 0.0, math.inf
+
+
+def _walk(probe: _Probe, par: Param, nodes: np.ndarray, plan: np.ndarray, theta0: float, sdir: float,
+          bound: float) -> tuple[float, bool]:
+    """Walk from ``theta0`` in direction ``sdir`` while ``plan`` stays optimal; returns (end, flipped)."""
+    unbounded = math.isinf(bound)
+    far = theta0 + sdir * UNBOUNDED_SPAN * max(1.0, abs(theta0)) if unbounded else bound
+    end_value = math.inf if unbounded else bound
+
+    def still_optimal_past(u: float) -> float | None:
+        """A flip at ``u`` found from slopes or a Newton step may be a kink of the plan's own curve
+        met a hair early (rounding): look just past it; the point to go on from, or None."""
+        nu = u + sdir * NUDGE * max(1.0, abs(u))
+        if (nu - far) * sdir > 0:
+            return None
+        A2, _ = probe.plan_value(par, nodes, nu, sdir, plan)
+        E2, _ = probe.opt_value(par, nodes, nu, sdir)
+        return nu if (A2 <= E2 or ties(A2, E2)) else None
+
+    u = theta0
+    for _ in range(MAX_STEPS):
+        span = abs(far - u)
+        if span <= 0.0:
+            return end_value, False
+        A, dA = probe.plan_value(par, nodes, u, sdir, plan)
+        Eo, dE = probe.opt_value(par, nodes, u, sdir)
+        if dA > dE and not ties(dA, dE) and abs(dA - dE) > 1e-12 * max(1.0, abs(A)):
+            nu = still_optimal_past(u)
+            if nu is None:
+                return u, True
+            u = nu
+            continue
+        w1 = span
+        t = None
+        for _ in range(MAX_STEPS):
+            E1, d1 = probe.opt_value(par, nodes, u + sdir * w1, sdir)
+            line = A + dA * w1
+            if E1 >= line or ties(E1, line):
+                t = w1
+                break
+            denom = dA - d1
+            w = (E1 - d1 * w1 - A) / denom if denom > 0 else w1 / 2
+            if w <= 1e-13 * max(1.0, abs(u)):  # the optimum leaves the line at once
+                t = 0.0
+                break
+            if w >= w1:
+                w = w1 / 2
+            w1 = w
+        if t is None:  # pragma: no cover - safety net
+            return u, True
+        if t >= span:
+            return end_value, False
+        nu = u + sdir * t
+        if abs(nu - u) <= 1e-13 * max(1.0, abs(u)):
+            nu = still_optimal_past(u)
+            if nu is None:
+                return u, True
+        u = nu
+    return u, True  # pragma: no cover
+
+
+def sensitivity(task: Task, *, paths: list[str] | None = None) -> SensitivityResult:
+    """Optimality intervals of the exact optimum for every parameter (or the given ``paths``).
+
+    Parameters
+    ----------
+    task : Task
+    paths : list of str, optional
+        Key paths as :meth:`vaplan.model.Task.parameters` names them; default all, in that order.
+
+    Returns
+    -------
+    SensitivityResult
+        ``plan`` (the optimum's autonomous subtasks), ``optimal_level`` (VAP+, Alg. 3.1) and one
+        :class:`ParamInterval` per parameter; see the module docstring for the exact definition.
+
+    Examples
+    --------
+    >>> import vaplan, pathlib
+    >>> from vaplan.analysis import sensitivity
+    >>> task = vaplan.load_task(pathlib.Path(vaplan.__file__).parent / "examples" / "disinfection.yaml")
+    >>> res = sensitivity(task)
+    >>> p = res["nodes.track.autonomous.next[0].p"]
+    >>> p.low <= p.value <= p.high
+    True
+    """
+    probe = _Probe(task)
+    best = _optimum(task)
+    plan = probe.ct.plan_vector(best.autonomous)
+    out = []
+    for path in (probe.index.order if paths is None else paths):
+        par = probe.index[path]
+        value = probe.index.task.get(path)
+        lo_b, hi_b = _range(probe, par, value)
+        nodes = probe.nodes(par)
+        if not np.any(nodes == probe.ct.start):
+            out.append(ParamInterval(path, value, lo_b, hi_b, False, False))
+            continue
+        hi, fh = _walk(probe, par, nodes, plan, value, 1.0, hi_b)
+        lo, fl = _walk(probe, par, nodes, plan, value, -1.0, lo_b)
+        out.append(ParamInterval(path, value, max(lo, lo_b), min(hi, hi_b), fl, fh))
+    return SensitivityResult(best.autonomous, _levels(task).optimal_level, best.expected_cost, tuple(out))
+
+
+def handover_threshold(task: Task, path: str, *, subtask: str | None = None,
+                       direction: int | None = None) -> Threshold:
+    """How far must ``path`` move before the optimum runs ``subtask`` autonomously?
+
+    "How much must the robot's grasp success improve before the operator can hand it over?":
+    ``handover_threshold(task, "nodes.grasp.autonomous.next[0].p")``. ``subtask`` defaults to the
+    subtask of the parameter's node; ``direction`` to "improving" (+1 for a ``p``, -1 for a cost).
+    The walk follows the chain of optimal plans (each by :func:`sensitivity`'s exact method) until
+    one runs the subtask autonomously, or the format's range ends (``threshold=None``).
+    """
+    probe = _Probe(task)
+    par = probe.index[path]
+    node = task.nodes[probe.ct.ids[par.node]]
+    subtask = subtask or node.subtask
+    if subtask is None or subtask not in probe.ct.switchable:
+        raise PlanError(f"{path}: its node has no switchable subtask; name one with subtask=")
+    sdir = float(direction if direction is not None else (1 if par.kind == OUT_P else -1))
+    value = task.get(path)
+    lo_b, hi_b = _range(probe, par, value)
+    bound = hi_b if sdir > 0 else lo_b
+    s_idx = probe.ct.switchable.index(subtask)
+    best = _optimum(task)
+    plan = probe.ct.plan_vector(best.autonomous)
+    if plan[s_idx]:
+        return Threshold(path, subtask, value, value, best.autonomous)
+    nodes = probe.nodes(par)
+    u = value
+    for _ in range(MAX_STEPS):
+        end, flipped = _walk(probe, par, nodes, plan, u, sdir, bound)
+        if not flipped:
+            return Threshold(path, subtask, value, None, None)
+        step = 1e-9 * max(1.0, abs(end))
+        nxt = end + sdir * step
+        if (sdir > 0 and nxt > bound) or (sdir < 0 and nxt < bound):
+            nxt = bound
+        plan = probe.opt_plan(par, nxt)
+        if plan[s_idx]:
+            auto = tuple(s for s, on in zip(probe.ct.switchable, plan, strict=True) if on)
+            return Threshold(path, subtask, value, end, auto)
+        u = nxt
+    return Threshold(path, subtask, value, None, None)  # pragma: no cover
+
+
+def tornado_plot(result: SensitivityResult, *, top: int = 15, ax=None):
+    """Tornado chart: for the ``top`` parameters that can flip the plan, the relative room
+    ``(low - value)/|value|`` and ``(high - value)/|value|`` (capped at +-100 %), smallest first."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = result.ranking()[:top][::-1]
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(8, 0.35 * max(len(rows), 3) + 1.2))
+    else:
+        fig = ax.figure
+    for i, p in enumerate(rows):
+        scale = max(abs(p.value), 1e-12)
+        lo = max(-1.0, (p.low - p.value) / scale)
+        hi = min(1.0, (p.high - p.value) / scale) if math.isfinite(p.high) else 1.0
+        ax.barh(i, lo, color="#c0392b" if p.flips_low else "#bbbbbb")
+        ax.barh(i, hi, color="#2471a3" if p.flips_high else "#bbbbbb")
+    ax.set_yticks(range(len(rows)), [p.path for p in rows], fontsize=7)
+    ax.axvline(0, color="k", lw=0.8)
+    ax.set_xlim(-1.05, 1.05)
+    ax.set_xlabel("relative change keeping the optimal plan optimal (grey: range limit, not a flip)")
+    ax.set_title("Sensitivity of the optimal plan (tornado)")
+    fig.tight_layout()
+    return fig

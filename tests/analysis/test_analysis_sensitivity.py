@@ -1,0 +1,86 @@
+"""Sensitivity intervals against brute force on small tasks; the handover query; the CLI shape."""
+
+from __future__ import annotations
+
+import json
+import math
+import pathlib
+
+import numpy as np
+import pytest
+
+import vaplan
+from vaplan.analysis import handover_threshold, sensitivity
+from vaplan.analysis.synth import random_task
+from vaplan.cli import main
+
+EXAMPLES = pathlib.Path(vaplan.__file__).parent / "examples"
+
+
+def _gap(task, plan) -> float:
+    """E(plan) - E(optimum), relative."""
+    e = vaplan.expected_cost(task, plan).expected_cost
+    o = vaplan.optimum(task, method="exhaustive").expected_cost
+    return (e - o) / max(abs(o), 1.0)
+
+
+def _check(task):
+    res = sensitivity(task)
+    assert res.plan == vaplan.optimum(task).autonomous
+    for p in res.parameters:
+        assert p.low <= p.value <= p.high
+        hi = p.high if math.isfinite(p.high) else p.value * 3 + 10
+        for x in np.linspace(p.low, hi, 6)[1:-1]:
+            assert _gap(task.with_values({p.path: float(x)}), res.plan) <= 1e-7, (p, x)
+        span = max(p.high - p.low if math.isfinite(p.high) else 1.0, 1e-6)
+        if p.flips_high:
+            x = p.high + 1e-3 * span
+            assert _gap(task.with_values({p.path: x}), res.plan) > 1e-9, (p, x)
+        if p.flips_low:
+            x = p.low - min(1e-3 * span, p.low / 2)
+            assert x > 0 and _gap(task.with_values({p.path: x}), res.plan) > 1e-9, (p, x)
+    return res
+
+
+@pytest.mark.parametrize("seed,one,grouped", [(0, True, 0.0), (1, False, 0.4), (2, True, 0.4), (5, False, 0.0)])
+def test_sensitivity_matches_brute_force_random(seed, one, grouped):
+    _check(random_task(10, 3, seed=seed, one_node_per_subtask=one, grouped_fraction=grouped))
+
+
+def test_sensitivity_disinfection_and_ranking():
+    task = vaplan.load_task(EXAMPLES / "disinfection.yaml")
+    res = _check(task)
+    assert res.optimal_level == vaplan.levels(task).optimal_level
+    ranked = res.ranking()
+    assert ranked and all(a.relative_margin <= b.relative_margin for a, b in zip(ranked, ranked[1:], strict=False))
+    # a p's range ends at 1 - (the other p of its group)
+    p = res["nodes.track.autonomous.next[0].p"]
+    assert p.high <= 1.0 and p.low >= 0.0
+
+
+def test_handover_threshold_flips_to_autonomous():
+    task = vaplan.load_task(EXAMPLES / "disinfection.yaml")
+    path = "nodes.coverage.autonomous.next[0].p"
+    assert "P7" not in vaplan.optimum(task).autonomous
+    th = handover_threshold(task, path)
+    assert th.threshold is not None and th.threshold > th.value and "P7" in th.plan
+    just_below = task.with_values({path: th.threshold - 1e-4})
+    just_above = task.with_values({path: min(1.0, th.threshold + 1e-4)})
+    assert "P7" not in vaplan.optimum(just_below).autonomous
+    assert "P7" in vaplan.optimum(just_above).autonomous
+
+
+def test_sensitivity_cli_json(capsys):
+    assert main(["sensitivity", str(EXAMPLES / "disinfection.yaml"), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert set(doc) == {"plan", "optimal_level", "parameters"}
+    assert doc["plan"] == list(vaplan.optimum(vaplan.load_task(EXAMPLES / "disinfection.yaml")).autonomous)
+    assert all(set(p) == {"path", "value", "low", "high"} for p in doc["parameters"])
+
+
+def test_sensitivity_cli_bad_file(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("format: vaplan/1\nname: x\nstart: a\nnodes: {a: {goal: tru}}\n")
+    assert main(["sensitivity", str(bad), "--json"]) == 2
+    err = capsys.readouterr().err
+    assert "bad.yaml" in err and len(err.strip().splitlines()) == 1
