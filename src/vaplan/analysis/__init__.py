@@ -10,8 +10,9 @@ from vaplan.analysis.sensitivity import (
     sensitivity,
     tornado_plot,
 )
+from vaplan.analysis.uncertainty import UncertaintyResult, uncertainty
 
 __all__ = [
-    "OnlinePlanner",
+    "OnlinePlanner", "UncertaintyResult", "uncertainty",
     "ParamInterval", "SensitivityResult", "Threshold", "sensitivity", "handover_threshold", "tornado_plot",
 ]

@@ -79,6 +79,24 @@ def _sensitivity(args) -> int:
     return 0
 
 
+def _uncertainty(args) -> int:
+    from vaplan.analysis.uncertainty import uncertainty
+
+    if args.samples < 1:
+        raise InputError("must be >= 1", source=args.file, place="--samples")
+    task = _load(args.file)
+    res = uncertainty(task, samples=args.samples, seed=args.seed)
+    if args.json:
+        _print_json(res.to_dict())
+        return 0
+    for row in res.to_dict()["levels"]:
+        print(f"level {row['level']:2d}: median {_fmt(row['median'])} [{_fmt(row['low'])}, {_fmt(row['high'])}]"
+              f"  P(optimal) {row['p_optimal']:.3f}")
+    if res.expected_regret is not None:
+        print(f"expected regret of the point-estimate optimum: {_fmt(res.expected_regret)}")
+    return 0
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("sensitivity", help="optimality intervals of every parameter (thesis 7.3)",
                        description="For every parameter, the widest interval around its value over which the "
@@ -90,3 +108,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--handover", metavar="PATH",
                    help="how far must this parameter improve before the optimum runs its subtask autonomously?")
     p.set_defaults(handler=_sensitivity)
+
+    u = sub.add_parser("uncertainty", help="Monte Carlo over the fitted posteriors (p_ci, n, cost_ci)",
+                       description="Sample parameters from their posteriors and report credible bands per level, "
+                                   "P(level optimal), P(plan optimal) and the expected regret.")
+    u.add_argument("file", help="task file (vaplan/1) with fitted annotations")
+    u.add_argument("--samples", type=int, default=2000)
+    u.add_argument("--seed", type=int, default=0)
+    u.add_argument("--json", action="store_true")
+    u.set_defaults(handler=_uncertainty)
