@@ -1,0 +1,116 @@
+"""The experiment's HTML report: Tables 6.3/6.4 and 2.1-2.3 layouts and the cost curves (inline SVG)."""
+
+from __future__ import annotations
+
+import html
+import math
+
+__all__ = ["write_report", "svg_curves"]
+
+
+def _fmt(x, d=1):
+    return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{d}f}"
+
+
+def svg_curves(series: dict[str, list[tuple[float, float]]], *, xlabel: str, ylabel: str, w: int = 420,
+               h: int = 260) -> str:
+    """A small line chart: ``series`` name -> [(x, y)]."""
+    pts = [p for s in series.values() for p in s if p[1] is not None and math.isfinite(p[1])]
+    if not pts:
+        return "<p>(no data)</p>"
+    x0, x1 = min(p[0] for p in pts), max(p[0] for p in pts)
+    y0, y1 = min(p[1] for p in pts), max(p[1] for p in pts)
+    if x1 == x0:
+        x1 = x0 + 1
+    pad = 0.1 * (y1 - y0 or 1.0)
+    y0, y1 = y0 - pad, y1 + pad
+    L, R, T, B = 50, 10, 10, 40
+
+    def X(x):
+        return L + (x - x0) / (x1 - x0) * (w - L - R)
+
+    def Y(y):
+        return T + (y1 - y) / (y1 - y0) * (h - T - B)
+
+    colours = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd"]
+    parts = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-size="11">',
+             f'<line x1="{L}" y1="{h - B}" x2="{w - R}" y2="{h - B}" stroke="black"/>',
+             f'<line x1="{L}" y1="{T}" x2="{L}" y2="{h - B}" stroke="black"/>']
+    for k in range(int(x0), int(x1) + 1):
+        parts.append(f'<text x="{X(k):.1f}" y="{h - B + 14}" text-anchor="middle">{k}</text>')
+    for j in range(5):
+        y = y0 + j * (y1 - y0) / 4
+        parts.append(f'<text x="{L - 4}" y="{Y(y) + 4:.1f}" text-anchor="end">{y:.1f}</text>')
+    parts.append(f'<text x="{(L + w - R) / 2}" y="{h - 6}" text-anchor="middle">{html.escape(xlabel)}</text>')
+    parts.append(f'<text x="12" y="{(T + h - B) / 2}" transform="rotate(-90 12 {(T + h - B) / 2})" '
+                 f'text-anchor="middle">{html.escape(ylabel)}</text>')
+    for i, (name, s) in enumerate(series.items()):
+        c = colours[i % len(colours)]
+        good = [(x, y) for x, y in s if y is not None and math.isfinite(y)]
+        if not good:
+            continue
+        parts.append('<polyline fill="none" stroke="{}" stroke-width="2" points="{}"/>'.format(
+            c, " ".join(f"{X(x):.1f},{Y(y):.1f}" for x, y in good)))
+        for x, y in good:
+            parts.append(f'<circle cx="{X(x):.1f}" cy="{Y(y):.1f}" r="3" fill="{c}"/>')
+        parts.append(f'<text x="{w - R - 120}" y="{T + 14 + 14 * i}" fill="{c}">{html.escape(name)}</text>')
+    parts.append("</svg>")
+    return "".join(parts)
+
+
+def write_report(summary: dict, path: str) -> None:
+    """Write the HTML report of one condition's :func:`~vaplan.sim.cell.experiment.run_experiment`."""
+    s = summary
+    rows = "".join(
+        f"<tr><td>{r['level']}</td><td>{html.escape(', '.join(r['autonomous']) or '-')}</td>"
+        f"<td>{_fmt(r['predicted'])}</td><td>{_fmt(r['measured'])}</td><td>{r['n']}</td></tr>"
+        for r in s["levels"])
+    err = s.get("average_error")
+    mods = "".join(
+        f"<tr><td>{k}</td><td>{_fmt(s['autonomous_success'].get(k), 2)}</td><td>{_fmt(s['autonomous_time'].get(k))}</td>"
+        f"<td>{_fmt(s['manual_success'].get(k), 2)}</td><td>{_fmt(s['manual_time'].get(k))}</td></tr>"
+        for k in sorted(set(s["autonomous_success"]) | set(s["manual_success"])))
+    curve = svg_curves({"predicted": [(r["level"], r["predicted"]) for r in s["levels"]],
+                        "measured": [(r["level"], r["measured"]) for r in s["levels"]]},
+                       xlabel="autonomy level (VAP+ ladder)", ylabel="cost (s)")
+    ch2 = ""
+    c2 = s.get("chapter2")
+    if c2:
+        a_ls = sorted(c2["table_2_1"], key=int)
+        head = "".join(f"<th>A_L {a}</th>" for a in a_ls)
+        t21 = "".join(f"<td>{_fmt(c2['table_2_1'][a]['mean'], 1)} ({_fmt(c2['table_2_1'][a]['variance'], 1)})</td>" for a in a_ls)
+        t22 = "".join(f"<td>{100 * c2['table_2_2'][a]:.0f}%</td>" for a in a_ls)
+        t23 = c2["table_2_3"]
+        ch2 = (f"<h2>Ch. 2 VAP experiment (ranking {html.escape(', '.join(c2['ranking']))}; "
+               f"A_L = {html.escape(c2['a_l_meaning'])})</h2>"
+               f"<h3>Table 2.1 layout: completion time, mean (variance)</h3><table><tr><th></th>{head}</tr>"
+               f"<tr><td>{s['condition']}</td>{t21}</tr></table>"
+               f"<h3>Table 2.2 layout: failure rates</h3><table><tr><th></th>{head}</tr>"
+               f"<tr><td>{s['condition']}</td>{t22}</tr></table>"
+               f"<h3>Table 2.3 layout: operator-chosen A_L</h3><table><tr><th>Setting</th><th>Faults</th>"
+               f"<th>Time per item</th><th>Favoured A_L</th></tr><tr><td>{s['condition']}</td>"
+               f"<td>{100 * t23['faults']:.0f}%</td><td>{_fmt(t23['time_per_item'])} s</td>"
+               f"<td>{t23['favoured_a_l']}</td></tr></table>"
+               + svg_curves({"time (s)": [(int(a), c2["table_2_1"][a]["mean"]) for a in a_ls],
+                             "failure (%)": [(int(a), 100 * c2["table_2_2"][a]) for a in a_ls]},
+                            xlabel="A_L (autonomous subtasks)", ylabel="s / %"))
+    tm = s.get("timing", {})
+    doc = f"""<!doctype html><html><head><meta charset="utf-8"><title>vaplan picking cell: {s['condition']}</title>
+<style>body{{font-family:sans-serif;max-width:60em;margin:1em auto}}table{{border-collapse:collapse;margin:.5em 0}}
+td,th{{border:1px solid #999;padding:2px 8px;text-align:right}}</style></head><body>
+<h1>Simulated bin picking, {html.escape(s['condition'])}</h1>
+<p>{s['operators']} simulated operators, {s['trials']} trials each per phase, seed {s['seed']}.
+Optimal level {s['optimal_level']} (optimum: {html.escape(', '.join(s['optimum']['autonomous']) or 'all manual')},
+E = {_fmt(s['optimum']['expected_cost'])} s).</p>
+<h2>Module performance (Tables 6.1/6.2 layout)</h2>
+<table><tr><th>Module</th><th>Auto prob.</th><th>Auto time (s)</th><th>Manual prob.</th><th>Manual time (s)</th></tr>{mods}</table>
+<h2>Predicted and measured cost per autonomy level (Tables 6.3/6.4 layout)</h2>
+<table><tr><th>Level</th><th>Autonomous</th><th>Pred.</th><th>Meas.</th><th>n</th></tr>{rows}
+<tr><td colspan="3">Av. Error</td><td>{'n/a' if err is None else f'{100 * err:+.1f}%'}</td><td></td></tr></table>
+{curve}
+{ch2}
+<p>Simulated {_fmt(tm.get('sim_seconds'), 0)} s in {_fmt(tm.get('worker_seconds'), 0)} s of worker time
+({_fmt(tm.get('real_time_factor'), 1)}x real time), {tm.get('frames')} camera frames.</p>
+</body></html>"""
+    with open(path, "w") as fh:
+        fh.write(doc)
