@@ -21,6 +21,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "vaplan.cli.data",
     "vaplan.cli.rosfuse",
     "vaplan.cli.runtime",
+    "vaplan.cli.experiment",
     "vaplan.cli.analysis",
 )
 
