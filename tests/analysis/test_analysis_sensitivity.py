@@ -84,3 +84,25 @@ def test_sensitivity_cli_bad_file(tmp_path, capsys):
     assert main(["sensitivity", str(bad), "--json"]) == 2
     err = capsys.readouterr().err
     assert "bad.yaml" in err and len(err.strip().splitlines()) == 1
+
+
+def _strict(text: str):
+    def refuse(name):
+        raise ValueError(f"non-standard JSON constant {name}")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_sensitivity_cli_json_is_strict_and_unbounded_is_null(capsys):
+    path = EXAMPLES / "disinfection.yaml"
+    assert main(["sensitivity", str(path), "--json"]) == 0
+    doc = _strict(capsys.readouterr().out)
+    res = sensitivity(vaplan.load_task(path))
+    unbounded = [p.path for p in res.parameters if math.isinf(p.high)]
+    assert unbounded, "the example has costs with no upper flip"
+    by_path = {p["path"]: p for p in doc["parameters"]}
+    for path_ in unbounded:
+        assert by_path[path_]["high"] is None
+    assert all(p["high"] is None or isinstance(p["high"], float | int) for p in doc["parameters"])
+    with pytest.raises(ValueError):
+        _strict('{"high": Infinity}')

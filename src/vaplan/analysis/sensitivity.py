@@ -84,7 +84,10 @@ class ParamInterval:
         return self.margin / max(abs(self.value), 1e-12)
 
     def to_dict(self) -> dict:
-        return {"path": self.path, "value": self.value, "low": self.low, "high": self.high}
+        """JSON-ready: an unbounded ``high`` (``inf`` here) becomes ``None`` (JSON ``null``), so the
+        output is strict JSON (``Infinity`` is not)."""
+        high = None if math.isinf(self.high) else self.high
+        return {"path": self.path, "value": self.value, "low": self.low, "high": high}
 
 
 @dataclass(frozen=True)
