@@ -22,6 +22,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "vaplan.cli.rosfuse",
     "vaplan.cli.runtime",
     "vaplan.cli.experiment",
+    "vaplan.cli.web",
     "vaplan.cli.analysis",
 )
 

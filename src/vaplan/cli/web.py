@@ -1,0 +1,57 @@
+"""Console command: ``vaplan serve`` (the operator and planning console in the browser, issue 6)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+from vaplan.errors import InputError
+
+__all__ = ["register"]
+
+
+def _port(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        v = -1
+    if not 0 <= v <= 65535:
+        raise argparse.ArgumentTypeError(f"must be a port number in [0, 65535], got {text!r}")
+    return v
+
+
+def _serve(args) -> int:
+    from vaplan.web import serve
+    from vaplan.web.security import check_bind
+
+    token = args.token if args.token is not None else os.environ.get("VAPLAN_TOKEN") or None
+    check_bind(args.host, token)  # before anything is loaded: refuse early, one line
+    for f in args.task or ():
+        if not os.path.isfile(f):
+            raise InputError("no such task file", source=f)
+    if args.max_upload < 1:
+        raise InputError("must be a positive number of bytes", place="--max-upload")
+    serve(host=args.host, port=args.port, token=token, tasks=args.task or (), store=args.store, demo=args.demo,
+          max_upload=args.max_upload, speed=args.demo_speed)
+    return 0
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "serve", help="operator and planning console in the browser",
+        description="Serve the vaplan console (Plan, Run, Data pages) over HTTP + WebSocket. Binds 127.0.0.1 "
+                    "by default; a non-loopback --host needs --token, which every HTTP call must then send as "
+                    "'Authorization: Bearer T' (or 'X-Vaplan-Token: T') and every WebSocket in its "
+                    "Sec-WebSocket-Protocol header (docs/console.md).")
+    p.add_argument("--task", action="append", metavar="FILE", help="open a task file (repeatable)")
+    p.add_argument("--store", metavar="S", help="trial store path or URL (the Run page records into it)")
+    p.add_argument("--host", default="127.0.0.1", help="interface to bind (default 127.0.0.1)")
+    p.add_argument("--port", type=_port, default=8000, help="port (default 8000)")
+    p.add_argument("--token", metavar="T", help="require this token on every call (env VAPLAN_TOKEN)")
+    p.add_argument("--demo", action="store_true",
+                   help="simulated executive and the bundled examples (and a demo trial store)")
+    p.add_argument("--max-upload", type=int, default=2 * 1024 * 1024, metavar="BYTES",
+                   help="largest task upload (default 2 MiB)")
+    p.add_argument("--demo-speed", type=float, default=None, metavar="SECONDS",
+                   help="wall seconds per simulated second of module time (demo default 0.15)")
+    p.set_defaults(handler=_serve)

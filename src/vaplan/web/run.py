@@ -1,0 +1,513 @@
+"""The Run page's back end: the executive in a worker thread, the browser operator, live push.
+
+- :class:`Hub` fans JSON messages out to every connected console (every tab sees the same state).
+- :class:`BrowserOperator` is the :class:`vaplan.runtime.OperatorInterface` of the console: a
+  manual module becomes a prompt answered with success / retry / fault; the A_L slider's value is
+  handed to the policy at the next subtask (thesis Alg. 2.1 step 4); hold / resume / stop go straight
+  to the executive, which tells the robot to hold still first (Sec. 4.1.18).
+- :class:`RunController` starts trials, keeps the snapshot a reconnecting tab restores, and holds
+  the executive when the last console disconnects.
+- :class:`OperatorLevel` is the policy for tasks VAP cannot rank (not a chain): the operator picks a
+  VAP+ ladder level (Alg. 3.1), again applied from the next subtask (the proxy of Sec. 5.1).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import itertools
+import threading
+import time
+import uuid
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+import vaplan
+from vaplan.errors import InputError, NotAChainError, PlanError
+from vaplan.model import Task
+from vaplan.runtime import (
+    RETRY,
+    Executive,
+    Fault,
+    OperatorInterface,
+    Policy,
+    Success,
+    VapThreshold,
+)
+
+__all__ = ["Hub", "BrowserOperator", "RunController", "OperatorLevel", "SimRobot", "PacedModules", "OUTCOMES"]
+
+#: What an operator may report for a manual module.
+OUTCOMES = ("success", "retry", "fault")
+
+
+class Hub:
+    """Thread-safe fan-out of messages to connected consoles (one asyncio queue per client)."""
+
+    def __init__(self, *, max_queue: int = 2000) -> None:
+        self._clients: dict[int, tuple[asyncio.AbstractEventLoop, asyncio.Queue]] = {}
+        self._ids = itertools.count(1)
+        self._lock = threading.Lock()
+        self.max_queue = max_queue
+
+    def add(self, loop: asyncio.AbstractEventLoop) -> tuple[int, asyncio.Queue]:
+        q: asyncio.Queue = asyncio.Queue(self.max_queue)
+        with self._lock:
+            cid = next(self._ids)
+            self._clients[cid] = (loop, q)
+        return cid, q
+
+    def remove(self, cid: int) -> int:
+        """Forget a client; returns how many remain."""
+        with self._lock:
+            self._clients.pop(cid, None)
+            return len(self._clients)
+
+    @property
+    def count(self) -> int:
+        with self._lock:
+            return len(self._clients)
+
+    def publish(self, msg: dict[str, Any]) -> None:
+        with self._lock:
+            clients = list(self._clients.values())
+        for loop, q in clients:
+            try:
+                loop.call_soon_threadsafe(_put, q, msg)
+            except RuntimeError:  # the client's loop is closed
+                pass
+
+
+def _put(q: asyncio.Queue, msg: dict) -> None:
+    try:
+        q.put_nowait(msg)
+    except asyncio.QueueFull:  # a stalled client: drop the oldest, keep the newest
+        try:
+            q.get_nowait()
+            q.put_nowait(msg)
+        except (asyncio.QueueEmpty, asyncio.QueueFull):
+            pass
+
+
+class SimRobot:
+    """The simulated robot side: ``hold()`` freezes the paced modules until ``resume()``."""
+
+    def __init__(self) -> None:
+        self.held = threading.Event()
+        self.calls: list[str] = []
+
+    def hold(self) -> None:
+        self.held.set()
+        self.calls.append("hold")
+
+    def resume(self) -> None:
+        self.held.clear()
+        self.calls.append("resume")
+
+
+class OperatorLevel(Policy):
+    """VAP+ level chosen by the operator at run time (Alg. 3.1 ladder; Sec. 5.1's A_L proxy).
+
+    Before each subtask the operator interface is asked for a level (``autonomy_level``); the plan of
+    that ladder level runs from then on.
+    """
+
+    name = "vap+"
+    dynamic = True
+
+    def __init__(self, level: int | str = "optimal") -> None:
+        super().__init__()
+        self._want = level
+        self._ladder = None
+
+    def _initial(self, task):
+        self._ladder = vaplan.levels(task)
+        lv = self._ladder.optimal_level if self._want == "optimal" else self._want
+        if isinstance(lv, bool) or not isinstance(lv, int) or not 0 <= lv < len(self._ladder.levels):
+            raise PlanError(f"level must be an integer in [0, {len(self._ladder.levels) - 1}], got {lv!r}")
+        return self._ladder.levels[lv].autonomous, lv
+
+    @property
+    def maximum(self) -> int:
+        return len(self._ladder.levels) - 1
+
+    def before_node(self, ex, node):
+        n = self.task.nodes[node]
+        if n.kind != "assignable":
+            return
+        new = ex.operator.autonomy_level(self.level, maximum=self.maximum, subtask=n.subtask)
+        if new is not None and new != self.level:
+            if isinstance(new, bool) or not isinstance(new, int) or not 0 <= new <= self.maximum:
+                raise PlanError(f"level must be an integer in [0, {self.maximum}], got {new!r}")
+            old = self.level
+            self._set(self._ladder.levels[new].autonomous, new)
+            ex.log("level", {"from": old, "to": new, "node": node, "plan": list(self.plan)})
+
+
+class BrowserOperator(OperatorInterface):
+    """The console's operator interface (see the module docstring)."""
+
+    def __init__(self, controller: RunController) -> None:
+        self.c = controller
+        self._last_subtask: str | None = None
+
+    def new_trial(self) -> None:
+        self._last_subtask = None
+
+    def perform(self, ctx):
+        return self.c._prompt_and_wait(ctx)
+
+    def autonomy_level(self, current, *, maximum, subtask=None):
+        first = self._last_subtask is None
+        changed = subtask != self._last_subtask
+        self._last_subtask = subtask
+        want = self.c._pending_level
+        if want is None or want == current or not (changed or first):
+            return None
+        return max(0, min(int(want), maximum))
+
+    def notify(self, kind, message):
+        self.c._log(kind, message)
+
+
+class PacedModules:
+    """Wraps a module provider for the console: announces each module (mode indicator), runs manual
+    modes through the browser operator unless the provider has one, and paces simulated executions
+    in real time (``speed`` wall seconds per unit of reported duration), pausing while the robot holds."""
+
+    def __init__(self, inner: Any, controller: RunController, *, speed: float | None) -> None:
+        self.inner = inner
+        self.c = controller
+        self.speed = speed
+
+    def module_for(self, node: str, mode: str):
+        inner = self.inner.module_for(node, mode) if self.inner is not None else None
+        c = self.c
+        if mode == "manual" and (inner is None or getattr(self.inner, "simulate_manual", False) is False):
+            def manual(ctx):
+                c._module_started(ctx)
+                return c.operator.perform(ctx)
+            return manual
+        if inner is None:
+            return None
+        speed = self.speed
+
+        def paced(ctx):
+            c._module_started(ctx)
+            out = inner(ctx)
+            dur = getattr(out, "duration", None)
+            if speed and dur:
+                if not c._sleep(min(float(dur) * speed, 30.0)):
+                    return Fault("stopped by operator", dur)
+            return out
+        return paced
+
+
+class RunController:
+    """Drives one executive at a time for the console.
+
+    Parameters
+    ----------
+    hub : Hub
+    modules_factory : callable(Task) -> provider, optional
+        A module provider (``module_for(node, mode)``) per task, e.g. ``vaplan.sim.SimulatedModules``;
+        without one the Run page cannot start. Manual modes are answered in the browser.
+    recorder : Recorder, optional
+        Where the executive records (default: kept in memory).
+    speed : float or None
+        Wall seconds per unit of a simulated module's duration (``None``: no pacing).
+    robot : optional
+        The robot side (default :class:`SimRobot`).
+    """
+
+    def __init__(self, hub: Hub, *, modules_factory: Callable[[Task], Any] | None = None, recorder: Any = None,
+                 speed: float | None = 0.1, robot: Any = None, log_size: int = 300) -> None:
+        self.hub = hub
+        self.modules_factory = modules_factory
+        self.recorder = recorder
+        self.speed = speed
+        self.robot = robot if robot is not None else SimRobot()
+        self.operator = BrowserOperator(self)
+        self._lock = threading.RLock()
+        self._log_entries: deque = deque(maxlen=log_size)
+        self._seq = itertools.count(1)
+        self._pending_level: int | None = None
+        self._prompt: dict[str, Any] | None = None
+        self._answer: Any = None
+        self._answered = threading.Event()
+        self._stop = threading.Event()
+        self.executive: Executive | None = None
+        self._thread: threading.Thread | None = None
+        self._trial_counts: dict[str, int] = {}
+        self.state: dict[str, Any] = {
+            "available": modules_factory is not None, "status": "idle", "task": None, "task_name": None,
+            "policy": None, "a_l": None, "a_l_pending": None, "a_l_max": None, "ranking": [],
+            "trial_id": None, "trial": 0, "trials": 0, "node": None, "subtask": None, "description": None,
+            "mode": None, "attempt": None, "prompt": None, "last_result": None, "operator": None, "error": None,
+        }
+
+    # -- snapshot / push ------------------------------------------------------------------------
+    def snapshot(self) -> dict[str, Any]:
+        """The whole run state plus the recent log (what a reconnecting tab restores); ``rev``
+        increases with every change so a client can drop stale copies."""
+        with self._lock:
+            return dict(self.state, log=list(self._log_entries), clients=self.hub.count)
+
+    def _push(self, **changes: Any) -> None:
+        with self._lock:
+            self.state.update(changes)
+            self.state["rev"] = self.state.get("rev", 0) + 1
+            msg = {"type": "state", "state": dict(self.state, clients=self.hub.count)}
+        self.hub.publish(msg)
+
+    def _log(self, kind: str, text: str, **data: Any) -> None:
+        entry = {"seq": next(self._seq), "t": time.time(), "kind": kind, "text": text}
+        if data:
+            entry["data"] = data
+        with self._lock:
+            self._log_entries.append(entry)
+        self.hub.publish({"type": "log", "entry": entry})
+
+    @property
+    def active(self) -> bool:
+        t = self._thread
+        return t is not None and t.is_alive()
+
+    # -- commands from the console -------------------------------------------------------------
+    def start(self, task: Task, *, task_id: str, a_l: int | None = None, trials: int = 1,
+              operator_id: str | None = None, condition: str | None = None) -> dict[str, Any]:
+        if self.modules_factory is None:
+            raise InputError("no executive attached: start the console with --demo (simulated robot) or pass "
+                             "modules to vaplan.web.create_app", place="run")
+        if isinstance(trials, bool) or not isinstance(trials, int) or not 1 <= trials <= 10_000:
+            raise InputError("trials must be an integer in [1, 10000]", place="trials")
+        with self._lock:
+            if self.active:
+                raise InputError("a run is already active; stop it first", place="run")
+            policy, ranking, maximum, a_l = self._policy(task, a_l)
+            self._stop.clear()
+            self._answered.clear()
+            self._prompt = None
+            self._pending_level = a_l
+            self.robot_resume()
+            provider = PacedModules(self.modules_factory(task), self, speed=self.speed)
+            rec = _Tap(self.recorder, self) if self.recorder is not None else _Tap(None, self)
+            ex = Executive(task, policy, modules=provider, operator=self.operator, robot=self.robot, recorder=rec)
+            self.executive = ex
+            self.state.update(status="running", task=task_id, task_name=task.name, policy=policy.name,
+                              a_l=policy.level, a_l_pending=a_l, a_l_max=maximum, ranking=list(ranking), trial=0,
+                              trials=trials, node=None, subtask=None, description=None, mode=None, prompt=None,
+                              last_result=None, operator=operator_id, error=None)
+            self._thread = threading.Thread(target=self._run, args=(ex, trials, operator_id, condition),
+                                            name="vaplan-console-executive", daemon=True)
+            self._thread.start()
+        self._log("run", f"started {trials} trial(s) of {task.name!r}, policy {policy.name}, "
+                         f"{'A_L' if policy.name == 'vap' else 'level'} {a_l}")
+        self._push()
+        return self.snapshot()
+
+    def _policy(self, task: Task, a_l: int | None):
+        try:
+            v = vaplan.vap(task)
+            k = len(v.ranking)
+            if a_l is None:
+                a_l = min(v.levels, key=lambda lv: (lv.expected_cost, lv.level)).level
+            self._check_level(a_l, k)
+            return VapThreshold(a_l), v.ranking, k, a_l
+        except NotAChainError:
+            ladder = vaplan.levels(task)
+            k = len(ladder.levels) - 1
+            if a_l is None:
+                a_l = ladder.optimal_level
+            self._check_level(a_l, k)
+            return OperatorLevel(a_l), (), k, a_l
+
+    @staticmethod
+    def _check_level(a_l: Any, k: int) -> None:
+        if isinstance(a_l, bool) or not isinstance(a_l, int) or not 0 <= a_l <= k:
+            raise InputError(f"A_L must be an integer in [0, {k}], got {a_l!r}", place="a_l")
+
+    def robot_resume(self) -> None:
+        resume = getattr(self.robot, "resume", None)
+        if resume is not None:
+            resume()
+
+    def command(self, word: str) -> dict[str, Any]:
+        if word not in ("hold", "resume", "stop"):
+            raise InputError(f"unknown command {word!r}; use hold, resume or stop", place="command")
+        ex = self.executive
+        if ex is None or not self.active:
+            raise InputError("no run is active", place="command")
+        if word == "stop":
+            self._stop.set()
+        ex.command(word)  # tells the robot to hold first (hold / stop)
+        status = {"hold": "holding", "resume": "running", "stop": "stopping"}[word]
+        self._push(status=status)
+        return self.snapshot()
+
+    def set_level(self, a_l: Any) -> dict[str, Any]:
+        k = self.state.get("a_l_max")
+        if k is None:
+            raise InputError("no run has been started", place="a_l")
+        self._check_level(a_l, k)
+        self._pending_level = a_l
+        self._log("level", f"A_L set to {a_l}: applies from the next subtask")
+        self._push(a_l_pending=a_l)
+        return self.snapshot()
+
+    def answer(self, prompt_id: str, outcome: str, *, successor: str | None = None, reason: str | None = None) -> dict[str, Any]:
+        with self._lock:
+            p = self._prompt
+            if p is None or p["id"] != prompt_id:
+                raise InputError("that prompt is no longer open", place="prompt")
+            if outcome not in OUTCOMES:
+                raise InputError(f"outcome must be one of {', '.join(OUTCOMES)}, got {outcome!r}", place="outcome")
+            if outcome == "success":
+                succ = p["successors"]
+                if successor is None and len(succ) == 1:
+                    successor = succ[0]
+                if successor not in succ:
+                    raise InputError(f"successor must be one of {', '.join(succ)}", place="successor")
+                self._answer = Success(successor)
+            elif outcome == "retry":
+                self._answer = RETRY
+            else:
+                self._answer = Fault((reason or "reported by operator")[:500])
+            self._prompt = None
+            self._answered.set()
+        self._log("operator", f"operator reported {outcome}" + (f" -> {successor}" if outcome == "success" else "")
+                  + (f": {reason}" if outcome == "fault" and reason else ""))
+        self._push(prompt=None)
+        return self.snapshot()
+
+    def disconnected(self, remaining: int) -> None:
+        """A console went away; with none left, hold the executive (the robot holds still)."""
+        if remaining == 0 and self.active and self.state["status"] == "running":
+            try:
+                self.executive.command("hold")
+            except Exception:  # noqa: BLE001 - never let a disconnect crash the server
+                return
+            self._log("hold", "console disconnected: holding until an operator resumes")
+            self._push(status="holding")
+
+    def wait(self, timeout: float = 10.0) -> bool:
+        """Wait for the worker thread to finish (tests)."""
+        t = self._thread
+        if t is not None:
+            t.join(timeout)
+        return not self.active
+
+    def shutdown(self) -> None:
+        if self.active:
+            self._stop.set()
+            try:
+                self.executive.command("stop")
+            except Exception:  # noqa: BLE001
+                pass
+            self.wait(5.0)
+
+    # -- called from the executive's thread ----------------------------------------------------
+    def _run(self, ex: Executive, trials: int, operator_id: str | None, condition: str | None) -> None:
+        try:
+            for i in range(trials):
+                if self._stop.is_set():
+                    break
+                key = operator_id or ""
+                self._trial_counts[key] = self._trial_counts.get(key, 0) + 1
+                self.operator.new_trial()
+                self._push(trial=i + 1)
+                r = ex.run_trial(operator_id=operator_id, condition=condition, trial_index=self._trial_counts[key])
+                self._push(last_result=r.to_dict())
+                if r.status == "stopped":
+                    break
+        except Exception as exc:  # noqa: BLE001 - shown in the console, the server keeps running
+            try:
+                self.robot.hold()
+            finally:
+                self._log("error", f"executive error: {type(exc).__name__}: {exc}")
+                self._push(error=f"{type(exc).__name__}: {exc}")
+        finally:
+            ex.close()
+            with self._lock:
+                self._prompt = None
+            self._push(status="idle", prompt=None, node=None, subtask=None, mode=None, description=None)
+            self._log("run", "run finished")
+
+    def _module_started(self, ctx) -> None:
+        pol = ctx.executive.policy
+        self._push(node=ctx.node, subtask=ctx.subtask, description=ctx.description, mode=ctx.mode,
+                   attempt=ctx.attempt, a_l=pol.level, trial_id=ctx.trial_id)
+        if ctx.retry == 0:
+            where = ctx.subtask or ctx.node
+            self._log("module", f"{where} at {ctx.node}: {ctx.mode.upper()}")
+
+    def _sleep(self, seconds: float) -> bool:
+        """Sleep ``seconds`` of robot time, frozen while the robot holds; ``False`` on stop."""
+        left = seconds
+        held = getattr(self.robot, "held", None)
+        while left > 0:
+            if self._stop.is_set():
+                return False
+            if held is not None and held.is_set():
+                time.sleep(0.02)
+                continue
+            dt = min(0.02, left)
+            time.sleep(dt)
+            left -= dt
+        return not self._stop.is_set()
+
+    def _prompt_and_wait(self, ctx):
+        prompt = {"id": uuid.uuid4().hex[:12], "node": ctx.node, "subtask": ctx.subtask,
+                  "description": ctx.description, "successors": list(ctx.successors), "attempt": ctx.attempt,
+                  "retry": ctx.retry, "trial_id": ctx.trial_id}
+        with self._lock:
+            self._answered.clear()
+            self._answer = None
+            self._prompt = prompt
+        self._log("prompt", f"manual: {ctx.subtask or ctx.node} at {ctx.node}: waiting for the operator")
+        self._push(prompt=prompt)
+        while not self._answered.wait(0.05):
+            if self._stop.is_set():
+                with self._lock:
+                    self._prompt = None
+                self._push(prompt=None)
+                return Fault("stopped by operator")
+        return self._answer
+
+
+class _Tap:
+    """A recorder that forwards to ``inner`` (if any) and reports to the console's log."""
+
+    def __init__(self, inner: Any, c: RunController) -> None:
+        self.inner = inner
+        self.c = c
+
+    def begin_trial(self, trial):
+        if self.inner is not None:
+            self.inner.begin_trial(trial)
+        self.c._log("trial", f"trial {trial['trial_id']} started (policy {trial['policy']}, level {trial['level']})")
+
+    def add_event(self, event):
+        if self.inner is not None:
+            self.inner.add_event(event)
+        res = event["result"]
+        nxt = f" -> {event['next_node']}" if event.get("next_node") else ""
+        why = f" ({event['reason']})" if event.get("reason") else ""
+        self.c._log("event", f"{event['node']} {event['mode']}: {res}{nxt}{why}, "
+                             f"{event['end'] - event['start']:.2f} s", result=res, node=event["node"], mode=event["mode"])
+
+    def end_trial(self, trial_id, **fields):
+        if self.inner is not None:
+            self.inner.end_trial(trial_id, **fields)
+        self.c._log("trial", f"trial {trial_id} {fields.get('status')}: {fields.get('result')}, "
+                             f"cost {fields.get('cost', 0.0):.2f}", result=fields.get("result"))
+
+    def log(self, trial_id, kind, payload, *, wall, mono):
+        if self.inner is not None:
+            self.inner.log(trial_id, kind, payload, wall=wall, mono=mono)
+        if kind == "level":
+            self.c._log("level", f"A_L {payload.get('from')} -> {payload.get('to')} at {payload.get('node')}")
+        elif kind in ("hold", "resume", "stop"):
+            self.c._log(kind, f"{kind}: the robot {'holds still' if kind != 'resume' else 'resumes'}")
+        else:
+            self.c._log(kind, f"{kind}: {payload}")

@@ -1,0 +1,544 @@
+/* vaplan console front end: vanilla JS, no dependencies, no build step. */
+(function () {
+  "use strict";
+
+  const TOKEN = sessionStorage.getItem("vaplan-token");
+  const $ = (id) => document.getElementById(id);
+  const esc = (s) => String(s == null ? "" : s).replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" }[c]));
+  const fmt = (x, d) => (x == null || !isFinite(x) ? "–" : Number(x).toFixed(d == null ? 2 : d));
+  const fmtP = (x) => (x == null ? "–" : Number(x).toFixed(3));
+
+  const S = {
+    info: null, tasks: [], page: "plan",
+    planTask: null, plan: null, changes: {}, base: {}, params: {}, whySel: null,
+    seq: 0, inflight: null, queued: false, t0: null, timings: [],
+    run: null, log: [], draggingAL: false,
+    ws: null, wsDelay: 500,
+  };
+
+  // ---------------------------------------------------------------- HTTP
+  function headers(extra) {
+    const h = Object.assign({}, extra || {});
+    if (TOKEN) h["Authorization"] = "Bearer " + TOKEN;
+    return h;
+  }
+  async function api(path, opts) {
+    opts = opts || {};
+    const init = { method: opts.method || "GET", headers: headers(opts.headers) };
+    if (opts.json !== undefined) { init.body = JSON.stringify(opts.json); init.headers["Content-Type"] = "application/json"; }
+    else if (opts.body !== undefined) init.body = opts.body;
+    const r = await fetch(path, init);
+    const ct = r.headers.get("content-type") || "";
+    const data = ct.includes("json") && !opts.raw ? await r.json() : opts.raw ? await r.blob() : await r.text();
+    if (!r.ok) throw new Error((data && data.error) || ("HTTP " + r.status));
+    return data;
+  }
+  function msg(el, text, kind) { const m = $(el); m.textContent = text || ""; m.className = "msg" + (text ? " " + (kind || "error") : ""); }
+
+  // ---------------------------------------------------------------- WebSocket
+  function b64url(s) { return btoa(unescape(encodeURIComponent(s))).replace(/\+/g, "-").replace(/\//g, "_").replace(/=+$/, ""); }
+  function connect() {
+    const proto = location.protocol === "https:" ? "wss:" : "ws:";
+    const subs = ["vaplan"];
+    if (TOKEN) subs.push("vaplan.bearer." + b64url(TOKEN));
+    let ws;
+    try { ws = new WebSocket(proto + "//" + location.host + "/ws", subs); } catch (e) { retry(); return; }
+    S.ws = ws;
+    ws.onopen = () => { S.wsDelay = 500; setConn(true); };
+    ws.onclose = () => { if (S.ws === ws) S.ws = null; setConn(false); retry(); };
+    ws.onmessage = (ev) => {
+      let m; try { m = JSON.parse(ev.data); } catch (e) { return; }
+      if (m.type === "hello") { S.log = []; $("log").innerHTML = ""; applyRun(m.state, true); }
+      else if (m.type === "state") applyRun(m.state, false);
+      else if (m.type === "log") addLog(m.entry);
+      else if (m.type === "plan") onPlan(m.seq, m.plan);
+      else if (m.type === "plan_error") onPlanError(m.seq, m.error);
+    };
+  }
+  function retry() { setTimeout(connect, S.wsDelay); S.wsDelay = Math.min(5000, S.wsDelay * 2); }
+  function setConn(on) { const c = $("conn"); c.textContent = on ? "live" : "reconnecting"; c.className = "pill " + (on ? "on" : "off"); document.body.dataset.live = on ? "1" : "0"; }
+
+  // ---------------------------------------------------------------- pages
+  function showPage() {
+    const p = (location.hash || "#plan").slice(1);
+    S.page = ["plan", "run", "data"].includes(p) ? p : "plan";
+    document.querySelectorAll("section.page").forEach((s) => { s.hidden = s.dataset.page !== S.page; });
+    document.querySelectorAll("nav a").forEach((a) => a.classList.toggle("active", a.dataset.page === S.page));
+    if (S.page === "data" && !S.dataLoaded) loadData();
+  }
+
+  function fillTaskSelect(sel, keep) {
+    const cur = keep || sel.value;
+    sel.innerHTML = S.tasks.map((t) => `<option value="${esc(t.id)}">${esc(t.name)} (${t.subtasks} subtasks, ${t.nodes} nodes)</option>`).join("");
+    if (cur && S.tasks.some((t) => t.id === cur)) sel.value = cur;
+  }
+
+  // ================================================================ PLAN
+  async function openTask(id) {
+    S.planTask = id; S.changes = {}; S.params = {}; S.whySel = null;
+    $("whatif-list").innerHTML = ""; $("why").innerHTML = '<p class="note">Click a cell of the level table to compare robot and operator at that subtask.</p>'; $("why-title").textContent = "";
+    msg("plan-msg", "");
+    try {
+      const t = await api("/api/tasks/" + encodeURIComponent(id));
+      const w = (t.warnings || []).length ? " · " + t.warnings.length + " warning(s)" : "";
+      $("plan-meta").textContent = `${t.origin} · ${t.nodes} nodes · ${t.subtasks} switchable subtasks${t.units ? " · cost in " + t.units : ""}${w}`;
+      if (t.warnings && t.warnings.length) msg("plan-msg", t.warnings.join(" · "), "info");
+      renderPlan(t.plan);
+    } catch (e) { msg("plan-msg", e.message); }
+  }
+
+  function renderPlan(p) {
+    S.plan = p;
+    const K = p.levels.length;
+    const best = p.optimal_level;
+    const opt = p.optimum ? new Set(p.optimum.autonomous) : null;
+    const sets = p.levels.map((l) => new Set(l.autonomous));
+    const out = [];
+    out.push("<thead><tr><th class=\"sub\">Subtask</th>");
+    for (let i = 0; i < K; i++) out.push(`<th class="${i === best ? "optcol" : ""}" title="level ${i}">${i}${i === best ? ' <span class="star">★</span>' : ""}</th>`);
+    if (opt) out.push('<th class="gopt" title="global optimum">G</th>');
+    out.push("</tr></thead><tbody>");
+    p.subtasks.forEach((s) => {
+      out.push(`<tr><th class="sub" title="${esc(s.description)}">${esc(s.id)}${s.description ? "<small>" + esc(s.description) + "</small>" : ""}</th>`);
+      for (let i = 0; i < K; i++) {
+        const a = sets[i].has(s.id);
+        const sel = S.whySel && S.whySel.level === i && S.whySel.subtask === s.id ? " sel" : "";
+        out.push(`<td class="c ${a ? "A" : "M"}${i === best ? " optcol" : ""}${sel}" data-l="${i}" data-s="${esc(s.id)}">${a ? "A" : "M"}</td>`);
+      }
+      if (opt) out.push(`<td class="gopt"><span class="cell ${opt.has(s.id) ? "A" : "M"}">${opt.has(s.id) ? "A" : "M"}</span></td>`);
+      out.push("</tr>");
+    });
+    out.push('<tr class="cost"><th class="sub">Cost E</th>');
+    for (let i = 0; i < K; i++) out.push(`<td class="${i === best ? "best optcol" : ""}" data-cost="${i}">${fmt(p.levels[i].cost, 1)}</td>`);
+    if (opt) out.push(`<td class="gopt">${fmt(p.optimum.cost, 1)}</td>`);
+    out.push("</tr></tbody>");
+    const tbl = $("level-table");
+    tbl.innerHTML = out.join("");
+    tbl.dataset.rev = String((+tbl.dataset.rev || 0) + 1);
+    void tbl.offsetHeight; // layout included in the measured round trip
+    drawCurve(p);
+    const units = p.units ? "(" + p.units + ")" : "";
+    $("curve-units").textContent = units;
+    const n = Object.keys(p.changes || {}).length;
+    $("curve-note").textContent = `Optimal level ${best}: E = ${fmt(p.levels[best].cost)}` +
+      (p.optimum ? ` · global optimum E = ${fmt(p.optimum.cost)} (${p.optimum.method}${p.optimum.on_ladder ? ", on the ladder" : ", off the ladder"})` : " · " + (p.optimum_note || "")) +
+      (p.convex ? " · convex" : " · not convex") + (n ? ` · ${n} what-if change(s)` : "");
+  }
+
+  function drawCurve(p) {
+    const svg = $("curve");
+    const W = 520, H = 260, L = 56, R = 16, T = 16, B = 34;
+    const ys = p.levels.map((l) => l.cost).filter((v) => isFinite(v));
+    if (p.optimum && isFinite(p.optimum.cost)) ys.push(p.optimum.cost);
+    let lo = Math.min.apply(null, ys), hi = Math.max.apply(null, ys);
+    if (hi - lo < 1e-9) { hi += 1; lo -= 1; }
+    const pad = (hi - lo) * 0.08; lo = Math.max(0, lo - pad); hi += pad;
+    const n = p.levels.length;
+    const x = (i) => L + (n === 1 ? (W - L - R) / 2 : (i * (W - L - R)) / (n - 1));
+    const y = (v) => T + (H - T - B) * (1 - (v - lo) / (hi - lo));
+    const o = [];
+    const ticks = niceTicks(lo, hi, 5);
+    ticks.forEach((t) => o.push(`<line class="gridline" x1="${L}" x2="${W - R}" y1="${y(t)}" y2="${y(t)}"/><text x="${L - 6}" y="${y(t) + 4}" text-anchor="end">${+t.toFixed(2)}</text>`));
+    o.push(`<line class="axis" x1="${L}" x2="${W - R}" y1="${H - B}" y2="${H - B}"/><line class="axis" x1="${L}" x2="${L}" y1="${T}" y2="${H - B}"/>`);
+    const step = Math.max(1, Math.ceil(n / 16));
+    for (let i = 0; i < n; i += step) o.push(`<text x="${x(i)}" y="${H - B + 15}" text-anchor="middle">${i}</text>`);
+    o.push(`<text x="${(L + W - R) / 2}" y="${H - 3}" text-anchor="middle">autonomy level</text>`);
+    o.push(`<text x="12" y="${(T + H - B) / 2}" text-anchor="middle" transform="rotate(-90 12 ${(T + H - B) / 2})">E(start)${p.units ? " [" + esc(p.units) + "]" : ""}</text>`);
+    if (p.optimum && isFinite(p.optimum.cost)) {
+      const gy = y(p.optimum.cost);
+      o.push(`<line class="gline" x1="${L}" x2="${W - R}" y1="${gy}" y2="${gy}"/><text class="glabel" x="${W - R - 4}" y="${gy - 5}" text-anchor="end">global optimum ${fmt(p.optimum.cost)}</text>`);
+    }
+    o.push(`<polyline class="curve" points="${p.levels.map((l, i) => x(i) + "," + y(l.cost)).join(" ")}"/>`);
+    const r = n > 40 ? 2 : 4;
+    p.levels.forEach((l, i) => o.push(`<circle class="pt${i === p.optimal_level ? " best" : ""}" cx="${x(i)}" cy="${y(l.cost)}" r="${i === p.optimal_level ? r + 2.5 : r}"><title>level ${i}: ${fmt(l.cost)}</title></circle>`));
+    const b = p.optimal_level;
+    o.push(`<text class="blabel" x="${x(b)}" y="${y(p.levels[b].cost) + 20}" text-anchor="middle">★ level ${b}: ${fmt(p.levels[b].cost)}</text>`);
+    svg.innerHTML = o.join("");
+  }
+  function niceTicks(lo, hi, n) {
+    const span = hi - lo, raw = span / n, mag = Math.pow(10, Math.floor(Math.log10(raw)));
+    const st = [1, 2, 5, 10].map((m) => m * mag).find((s) => s >= raw) || raw;
+    const out = []; for (let t = Math.ceil(lo / st) * st; t <= hi + 1e-9; t += st) out.push(t);
+    return out;
+  }
+
+  // what-if: coalesce slider moves, one request in flight, newest wins
+  function requestReplan() {
+    S.t0 = performance.now();
+    if (S.inflight !== null) { S.queued = true; return; }
+    sendReplan();
+  }
+  function sendReplan() {
+    S.queued = false;
+    const seq = ++S.seq;
+    S.inflight = seq;
+    S.sentAt = S.t0;
+    const body = { type: "whatif", seq: seq, task: S.planTask, changes: S.changes };
+    if (S.ws && S.ws.readyState === 1) S.ws.send(JSON.stringify(body));
+    else api("/api/tasks/" + encodeURIComponent(S.planTask) + "/plan", { method: "POST", json: { changes: S.changes } })
+      .then((p) => onPlan(seq, p)).catch((e) => onPlanError(seq, e.message));
+  }
+  function onPlan(seq, p) {
+    if (seq !== S.inflight) return;
+    S.inflight = null;
+    if (S.queued) { sendReplan(); return; }
+    if (p.task !== S.planTask) return;
+    msg("plan-msg", "");
+    renderPlan(p);
+    const dt = performance.now() - S.sentAt;
+    S.timings.push(dt);
+    $("replan-ms").textContent = `re-planned in ${dt.toFixed(0)} ms`;
+    if (S.whySel) loadWhy(S.whySel.level, S.whySel.subtask, true);
+  }
+  function onPlanError(seq, e) {
+    if (seq !== S.inflight) return;
+    S.inflight = null;
+    if (S.queued) { sendReplan(); return; }
+    msg("plan-msg", e);
+  }
+
+  function addParam(p) {
+    if (S.params[p.path]) return;
+    S.params[p.path] = p;
+    if (!(p.path in S.base)) S.base[p.path] = p.value;
+    const row = document.createElement("div");
+    row.className = "param";
+    row.dataset.path = p.path;
+    const cur = p.path in S.changes ? S.changes[p.path] : p.value;
+    row.innerHTML = `<code title="${esc(p.path)}">${esc(p.path)}</code><input type="range" min="${p.min}" max="${p.max}" step="${p.step}" value="${cur}" aria-label="${esc(p.path)}"><output>${fmtVal(p, cur)}</output><button title="reset" type="button">↺</button>`;
+    const inp = row.querySelector("input"), outp = row.querySelector("output");
+    inp.addEventListener("input", () => {
+      const v = parseFloat(inp.value);
+      outp.textContent = fmtVal(p, v);
+      if (Math.abs(v - S.base[p.path]) < 1e-12) delete S.changes[p.path]; else S.changes[p.path] = v;
+      row.classList.toggle("changed", p.path in S.changes);
+      requestReplan();
+    });
+    row.querySelector("button").addEventListener("click", () => {
+      delete S.changes[p.path]; inp.value = S.base[p.path]; outp.textContent = fmtVal(p, S.base[p.path]);
+      row.classList.remove("changed"); requestReplan();
+    });
+    $("whatif-list").appendChild(row);
+  }
+  function fmtVal(p, v) { return p.kind === "p" ? Number(v).toFixed(3) : Number(v).toFixed(2); }
+
+  let searchTimer = null;
+  function searchParams() {
+    clearTimeout(searchTimer);
+    searchTimer = setTimeout(async () => {
+      const q = $("param-q").value.trim();
+      const box = $("param-results");
+      if (!q || !S.planTask) { box.innerHTML = ""; return; }
+      try {
+        const r = await api(`/api/tasks/${encodeURIComponent(S.planTask)}/params?q=${encodeURIComponent(q)}`);
+        box.innerHTML = r.params.map((p, i) => `<div data-i="${i}">${esc(p.path)} = ${fmtVal(p, p.value)}</div>`).join("") || '<div class="note">no match</div>';
+        box.querySelectorAll("div[data-i]").forEach((d) => d.addEventListener("click", () => { addParam(r.params[+d.dataset.i]); box.innerHTML = ""; $("param-q").value = ""; }));
+      } catch (e) { box.innerHTML = ""; msg("plan-msg", e.message); }
+    }, 150);
+  }
+
+  async function loadWhy(level, subtask, quiet) {
+    S.whySel = { level: level, subtask: subtask };
+    document.querySelectorAll("#level-table td.sel").forEach((td) => td.classList.remove("sel"));
+    const td = document.querySelector(`#level-table td.c[data-l="${level}"][data-s="${CSS.escape(subtask)}"]`);
+    if (td) td.classList.add("sel");
+    try {
+      const w = await api(`/api/tasks/${encodeURIComponent(S.planTask)}/why`, { method: "POST", json: { level: level, subtask: subtask, changes: S.changes } });
+      renderWhy(w, quiet);
+    } catch (e) { $("why").innerHTML = `<p class="msg error">${esc(e.message)}</p>`; }
+  }
+  function renderWhy(w, quiet) {
+    $("why-title").textContent = `${w.subtask} at level ${w.level}`;
+    const u = w.units ? " " + esc(w.units) : "";
+    const o = [];
+    o.push(`<div><b>${esc(w.subtask)}</b> ${esc(w.description)} runs <span class="cell ${w.mode}">${w.mode === "A" ? "autonomously" : "manually"}</span> at level ${w.level}.</div>`);
+    w.nodes.forEach((n) => {
+      o.push(`<h3>node ${esc(n.node)}</h3><table><thead><tr><th></th><th>robot (A)</th><th>operator (M)</th></tr></thead><tbody>`);
+      const a = n.autonomous, m = n.manual;
+      o.push(`<tr><td>success p</td><td>${a ? fmtP(a.p) : "–"}</td><td>${m ? fmtP(m.p) : "–"}</td></tr>`);
+      o.push(`<tr><td>cost</td><td>${a ? fmt(a.cost) : "–"}</td><td>${m ? fmt(m.cost) : "–"}</td></tr>`);
+      const fc = (md) => md ? md.groups.map((g) => fmt(g.failure_cost)).join(" / ") : "–";
+      o.push(`<tr><td>failure cost</td><td>${fc(a)}</td><td>${fc(m)}</td></tr></tbody></table>`);
+    });
+    const better = w.delta < 0;
+    o.push(`<div class="verdict">E now ${fmt(w.cost)}${u}; switching to <b>${w.switch_to === "A" ? "autonomous" : "manual"}</b> gives ${fmt(w.cost_switched)}${u}: <span class="${better ? "better" : "worse"}">${w.delta >= 0 ? "+" : ""}${fmt(w.delta)}${u}</span> ${Math.abs(w.delta) < 1e-9 ? "(no change: the node is not reached under this plan)" : better ? "(better)" : "(worse)"}.</div>`);
+    o.push('<div class="note">Edit these parameters (what-if):</div><div class="row" id="why-params"></div>');
+    $("why").innerHTML = o.join("");
+    const box = $("why-params");
+    w.nodes.forEach((n) => n.params.forEach((p) => {
+      const b = document.createElement("button");
+      b.type = "button"; b.textContent = p.path.replace("nodes." + n.node + ".", n.node + ": ");
+      b.title = p.path; b.dataset.path = p.path;
+      b.addEventListener("click", () => addParam(p));
+      box.appendChild(b);
+    }));
+    if (!quiet) $("why-card").scrollIntoView({ block: "nearest" });
+  }
+
+  async function upload(file) {
+    msg("plan-msg", "");
+    if (S.info && file.size > S.info.max_upload) { msg("plan-msg", `${file.name}: ${file.size} bytes exceeds the upload limit of ${S.info.max_upload} bytes`); return; }
+    try {
+      const t = await api("/api/tasks?name=" + encodeURIComponent(file.name), { method: "POST", body: file, headers: { "Content-Type": "application/octet-stream" } });
+      await refreshTasks();
+      $("plan-task").value = t.id;
+      await openTask(t.id);
+      msg("plan-msg", `Opened ${file.name}`, "info");
+    } catch (e) { msg("plan-msg", e.message); }
+  }
+
+  async function downloadPlan() {
+    if (!S.plan) return;
+    try {
+      const blob = await api(`/api/tasks/${encodeURIComponent(S.planTask)}/plan.json`, { method: "POST", json: { changes: S.changes, level: S.plan.optimal_level }, raw: true });
+      const a = document.createElement("a");
+      a.href = URL.createObjectURL(blob);
+      a.download = (S.plan.name || "plan").replace(/[^A-Za-z0-9_-]+/g, "_") + "-plan.json";
+      document.body.appendChild(a); a.click(); a.remove();
+      setTimeout(() => URL.revokeObjectURL(a.href), 1000);
+    } catch (e) { msg("plan-msg", e.message); }
+  }
+
+  // ================================================================ RUN
+  function applyRun(s, hello) {
+    if (!hello && S.run && (s.rev || 0) < (S.run.rev || 0)) return; // a stale copy (HTTP reply after a push)
+    S.run = s;
+    if (hello && s.log) s.log.forEach(addLog);
+    const pill = $("run-pill");
+    const holding = s.status === "holding";
+    const mode = s.status === "idle" ? null : s.mode;
+    pill.textContent = s.status === "idle" ? "executive idle" : (holding ? "HOLDING" : (mode ? mode.toUpperCase() : s.status));
+    pill.className = "pill" + (holding ? " hold" : mode === "autonomous" ? " auto" : mode === "manual" ? " manual" : "");
+    const ind = $("mode-indicator");
+    const label = !mode ? (s.status === "idle" ? "IDLE" : "STARTING") : mode === "fixed" ? "FIXED STEP" : mode.toUpperCase();
+    ind.textContent = label;
+    ind.className = "mode " + (mode || "idle") + (holding ? " holding" : "");
+    ind.dataset.mode = mode || "idle";
+    $("hold-banner").hidden = !holding;
+    $("current").innerHTML = s.status === "idle" ? (s.last_result ? `Last trial: ${esc(s.last_result.result)}, cost ${fmt(s.last_result.cost)}` : "No run active.") :
+      `${esc(s.subtask || s.node || "starting…")}${s.description ? " – " + esc(s.description) : ""}<small>node ${esc(s.node || "–")} · trial ${s.trial}/${s.trials}${s.attempt > 1 ? " · attempt " + s.attempt : ""}</small>`;
+    const active = s.status !== "idle";
+    $("btn-start").disabled = active || !s.available;
+    $("btn-hold").disabled = !active || holding;
+    $("btn-resume").disabled = !holding;
+    $("btn-stop").disabled = !active;
+    if (!s.available) msg("run-msg", "No executive attached. Start the console with --demo for a simulated robot.", "info");
+    $("run-policy").textContent = s.policy ? `${s.policy}${s.policy === "vap" ? " (Alg. 2.1 threshold)" : " (operator-chosen VAP+ level)"}` : "–";
+    $("run-trial").textContent = s.trial_id ? `${s.trial_id} (${s.trial}/${s.trials})` : "–";
+    $("run-last").textContent = s.last_result ? `${s.last_result.result}, cost ${fmt(s.last_result.cost)}` : "–";
+    // A_L
+    const sl = $("al-slider");
+    if (s.a_l_max != null && active) { sl.max = s.a_l_max; $("al-max").textContent = s.a_l_max; }
+    if (!S.draggingAL && s.a_l_pending != null && active) sl.value = s.a_l_pending;
+    alText();
+    const rk = s.ranking || [];
+    $("al-ranking").innerHTML = rk.length ? "rank: " + rk.map((r, i) => `<span class="${i < (s.a_l == null ? -1 : s.a_l) ? "on" : ""}">${i + 1}. ${esc(r)}</span>`).join("") : "";
+    // prompt
+    const p = s.prompt;
+    $("prompt-body").hidden = !p; $("prompt-empty").hidden = !!p;
+    $("prompt-card").classList.toggle("waiting", !!p);
+    if (p) {
+      $("prompt-text").innerHTML = `Perform <b>${esc(p.subtask || p.node)}</b>${p.description ? " – " + esc(p.description) : ""} at node <code>${esc(p.node)}</code>${p.retry ? ` (retry ${p.retry})` : ""}, then report.`;
+      const sel = $("prompt-successor");
+      if (sel.dataset.prompt !== p.id) {
+        sel.innerHTML = p.successors.map((x) => `<option>${esc(x)}</option>`).join("");
+        sel.dataset.prompt = p.id;
+        document.dispatchEvent(new CustomEvent("vaplan:prompt", { detail: p }));
+      }
+      $("prompt-succ-label").hidden = p.successors.length < 2;
+    }
+    $("prompt-card").dataset.prompt = p ? p.id : "";
+  }
+  function alText() {
+    const s = S.run || {};
+    const v = +$("al-slider").value;
+    const active = s.status && s.status !== "idle";
+    if (!active) { $("al-text").innerHTML = `A<sub>L</sub> for the next run: <b>${v}</b>`; return; }
+    const pend = s.a_l_pending != null && s.a_l_pending !== s.a_l ? ` <span class="pending">→ ${s.a_l_pending} from the next subtask</span>` : "";
+    $("al-text").innerHTML = `A<sub>L</sub> <b>${s.a_l == null ? "–" : s.a_l}</b>${pend}`;
+  }
+  function addLog(e) {
+    if (S.log.length && e.seq <= S.log[S.log.length - 1].seq) return;
+    S.log.push(e);
+    const ol = $("log");
+    const li = document.createElement("li");
+    const r = e.data && e.data.result;
+    li.className = e.kind + (r === "fault" ? " fault" : "");
+    const t = new Date(e.t * 1000);
+    li.innerHTML = `<time>${t.toLocaleTimeString([], { hour12: false })}</time><span class="k">${esc(e.kind)}</span><span>${esc(e.text)}</span>`;
+    const stick = ol.scrollTop + ol.clientHeight >= ol.scrollHeight - 4;
+    ol.appendChild(li);
+    while (ol.children.length > 500) ol.removeChild(ol.firstChild);
+    if (S.log.length > 500) S.log.splice(0, S.log.length - 500);
+    if (stick) ol.scrollTop = ol.scrollHeight;
+    $("log-count").textContent = `${S.log.length} entries`;
+  }
+  async function runCmd(path, body) {
+    msg("run-msg", "");
+    try { const s = await api("/api/run/" + path, { method: "POST", json: body || {} }); applyRun(s, false); }
+    catch (e) { msg("run-msg", e.message); }
+  }
+  function runTaskChanged() {
+    const t = S.tasks.find((x) => x.id === $("run-task").value);
+    if (!t || (S.run && S.run.status !== "idle")) return;
+    const sl = $("al-slider"); sl.max = t.subtasks; $("al-max").textContent = t.subtasks;
+    if (+sl.value > t.subtasks) sl.value = t.subtasks;
+    alText();
+  }
+
+  // ================================================================ DATA
+  function dataQuery() {
+    const q = new URLSearchParams();
+    q.set("task", $("data-task").value || "");
+    document.querySelectorAll("[data-filter]").forEach((s) => { if (s.value !== "") q.set(s.dataset.filter, s.value); });
+    return q;
+  }
+  async function loadData() {
+    S.dataLoaded = true;
+    msg("data-msg", "");
+    if (!S.info || !S.info.store) { msg("data-msg", "No trial store: start the console with --store S (or --demo).", "info"); return; }
+    const q = dataQuery();
+    const cq = new URLSearchParams(q); cq.set("by", $("cmp-by").value); cq.set("refit", $("cmp-refit").checked ? "true" : "false");
+    const [tr, fit, ops, cmp] = await Promise.allSettled([api("/api/data/trials?" + q), api("/api/data/fit?" + q), api("/api/data/operators?" + q), api("/api/data/compare?" + cq)]);
+    const errs = [];
+    if (tr.status === "fulfilled") renderTrials(tr.value); else errs.push(tr.reason.message);
+    if (fit.status === "fulfilled") renderFit(fit.value); else errs.push(fit.reason.message);
+    if (ops.status === "fulfilled") renderOps(ops.value); else errs.push(ops.reason.message);
+    if (cmp.status === "fulfilled") renderCompare(cmp.value); else errs.push(cmp.reason.message);
+    const warns = [tr, fit, ops, cmp].filter((x) => x.status === "fulfilled").flatMap((x) => x.value.warnings || []);
+    if (errs.length) msg("data-msg", [...new Set(errs)].join(" · "));
+    else if (warns.length) {
+      const u = [...new Set(warns)];
+      msg("data-msg", u[0].slice(0, 240) + (u[0].length > 240 ? "…" : "") + (u.length > 1 ? `  (+${u.length - 1} more notes)` : ""), "info");
+      $("data-msg").title = u.join("\n");
+    }
+  }
+  function renderTrials(d) {
+    for (const k of ["operator", "condition", "trial_index", "level"]) {
+      const sel = $("f-" + k), cur = sel.value;
+      sel.innerHTML = '<option value="">any</option>' + (d.filters[k] || []).map((v) => `<option>${esc(v)}</option>`).join("");
+      sel.value = cur;
+    }
+    $("trials-count").textContent = `${d.total} trials, ${d.events} events${d.shown < d.total ? ", newest " + d.shown + " shown" : ""}`;
+    const rows = d.trials.map((t) => `<tr><td class="l">${esc(t.trial_id)}</td><td class="l">${esc(t.operator)}</td><td class="l">${esc(t.condition)}</td><td>${t.trial_index}</td><td>${t.level == null ? "–" : t.level}</td><td>${t.events}</td><td class="l">${esc(t.result)}</td><td>${fmt(t.duration, 1)}</td><td>${fmt(t.cost, 1)}</td></tr>`);
+    $("trials-table").innerHTML = '<thead><tr><th class="l">trial</th><th class="l">operator</th><th class="l">condition</th><th>#</th><th>level</th><th>events</th><th class="l">result</th><th>time</th><th>cost</th></tr></thead><tbody>' + rows.join("") + "</tbody>";
+  }
+  function ci(c, d) { return c ? `<span class="ci">[${fmt(c[0], d)}, ${fmt(c[1], d)}]</span>` : ""; }
+  function renderFit(d) {
+    const rows = d.modes.map((m) => {
+      const outs = m.groups.map((g) => g.outcomes.map((o) => `${esc(o.to)}: ${fmtP(o.p)} ${ci(o.p_ci, 3)}`).join("<br>")).join("<hr>");
+      return `<tr><td class="l">${esc(m.node)}</td><td class="l">${esc(m.subtask || "")}</td><td class="l">${esc(m.mode)}</td><td>${m.n}</td><td>${fmt(m.cost)} ${ci(m.cost_ci, 2)}</td><td class="l">${outs}</td><td>${m.observed ? "yes" : "<span class=ci>prior</span>"}</td></tr>`;
+    });
+    $("fit-table").innerHTML = '<thead><tr><th class="l">node</th><th class="l">subtask</th><th class="l">mode</th><th>n</th><th>cost [95%]</th><th class="l">outcome p [95%]</th><th>observed</th></tr></thead><tbody>' + rows.join("") + "</tbody>";
+  }
+  function renderOps(d) {
+    const subs = d.subtasks;
+    const rows = d.operators.map((o) => {
+      const a = new Set(o.autonomous);
+      const plan = subs.map((s) => `<span class="${a.has(s) ? "a" : "m"}" title="${esc(s)}">${a.has(s) ? "A" : "M"}</span>`).join("");
+      return `<tr><td class="l">${esc(o.label)}</td><td>${o.events}</td><td>${o.optimal_level}</td><td class="l plan-str">${plan}</td><td>${fmt(o.cost, 1)}</td><td>${fmt(o.manual_cost, 1)}</td><td>${fmt(o.autonomous_cost, 1)}</td></tr>`;
+    });
+    $("ops-table").innerHTML = `<thead><tr><th class="l">operator</th><th>events</th><th>best level</th><th class="l" title="${esc(subs.join(", "))}">plan (${esc(subs.join(" "))})</th><th>E best</th><th>E manual</th><th>E auto</th></tr></thead><tbody>` + rows.join("") + "</tbody>";
+  }
+  const PALETTE = ["#1f5fbf", "#c2590a", "#1b7f4c", "#7a3fc7", "#b3261e", "#0f7c8c"];
+  function renderCompare(d) {
+    const gs = d.groups;
+    if (!gs.length) { $("cmp-table").innerHTML = '<tbody><tr><td class="l note">No trials recording a level or plan.</td></tr></tbody>'; $("cmp-plot").innerHTML = ""; return; }
+    const h1 = '<tr><th class="l" rowspan="2">Autonomy level</th>' + gs.map((g) => `<th colspan="2">${esc(g.label)}</th>`).join("") + "</tr>";
+    const h2 = "<tr>" + gs.map(() => "<th>Pred.</th><th>Meas.</th>").join("") + "</tr>";
+    const body = d.levels.map((lv) => `<tr><td class="l">${lv}</td>` + gs.map((g) => {
+      const r = g.levels.find((x) => x.level === lv);
+      return r ? `<td>${fmt(r.predicted, 1)}</td><td title="n=${r.n}${r.stderr != null ? ", s.e. " + fmt(r.stderr) : ""}">${fmt(r.measured, 1)}</td>` : "<td>–</td><td>–</td>";
+    }).join("") + "</tr>");
+    const avg = '<tr class="avg"><td class="l">Av. Error</td>' + gs.map((g) => `<td colspan="2">${g.average_error == null ? "–" : (100 * g.average_error).toFixed(1) + "%"}</td>`).join("") + "</tr>";
+    $("cmp-table").innerHTML = `<thead>${h1}${h2}</thead><tbody>${body.join("")}${avg}</tbody>`;
+    // plot
+    const W = 520, H = 260, L = 52, R = 130, T = 14, B = 32;
+    const vals = [];
+    gs.forEach((g) => g.levels.forEach((r) => { vals.push(r.predicted); vals.push(r.measured + 2 * (r.stderr || 0)); vals.push(r.measured - 2 * (r.stderr || 0)); }));
+    let lo = Math.min.apply(null, vals), hi = Math.max.apply(null, vals); if (hi - lo < 1e-9) { hi += 1; lo -= 1; }
+    const pad = (hi - lo) * 0.08; lo = Math.max(0, lo - pad); hi += pad;
+    const l0 = Math.min.apply(null, d.levels), l1 = Math.max.apply(null, d.levels);
+    const x = (l) => L + (l1 === l0 ? (W - L - R) / 2 : ((l - l0) * (W - L - R)) / (l1 - l0));
+    const y = (v) => T + (H - T - B) * (1 - (v - lo) / (hi - lo));
+    const o = [];
+    niceTicks(lo, hi, 5).forEach((t) => o.push(`<line class="gridline" x1="${L}" x2="${W - R}" y1="${y(t)}" y2="${y(t)}"/><text x="${L - 6}" y="${y(t) + 4}" text-anchor="end">${+t.toFixed(2)}</text>`));
+    o.push(`<line class="axis" x1="${L}" x2="${W - R}" y1="${H - B}" y2="${H - B}"/><line class="axis" x1="${L}" x2="${L}" y1="${T}" y2="${H - B}"/>`);
+    d.levels.forEach((l) => o.push(`<text x="${x(l)}" y="${H - B + 15}" text-anchor="middle">${l}</text>`));
+    o.push(`<text x="${(L + W - R) / 2}" y="${H - 3}" text-anchor="middle">autonomy level</text>`);
+    gs.forEach((g, gi) => {
+      const c = PALETTE[gi % PALETTE.length];
+      const dx = (gi - (gs.length - 1) / 2) * 4;
+      o.push(`<polyline class="pred" stroke="${c}" points="${g.levels.map((r) => x(r.level) + "," + y(r.predicted)).join(" ")}"/>`);
+      g.levels.forEach((r) => {
+        const e = 2 * (r.stderr || 0);
+        o.push(`<line class="err" stroke="${c}" x1="${x(r.level) + dx}" x2="${x(r.level) + dx}" y1="${y(r.measured - e)}" y2="${y(r.measured + e)}"/>`);
+        o.push(`<rect x="${x(r.level) + dx - 3.5}" y="${y(r.measured) - 3.5}" width="7" height="7" fill="${c}"><title>${esc(g.label)}, level ${r.level}: measured ${fmt(r.measured)} (n=${r.n}), predicted ${fmt(r.predicted)}</title></rect>`);
+      });
+      if (gi < 10) o.push(`<line x1="${W - R + 10}" x2="${W - R + 28}" y1="${T + 10 + gi * 18}" y2="${T + 10 + gi * 18}" stroke="${c}" stroke-width="2"/><rect x="${W - R + 16}" y="${T + 6.5 + gi * 18}" width="7" height="7" fill="${c}"/><text x="${W - R + 33}" y="${T + 14 + gi * 18}">${esc(g.label)}</text>`);
+    });
+    o.push(`<text x="${W - R + 10}" y="${H - B - 16}">line: predicted</text><text x="${W - R + 10}" y="${H - B - 3}">■: measured ±2 s.e.</text>`);
+    $("cmp-plot").innerHTML = o.join("");
+  }
+
+  // ================================================================ boot
+  async function refreshTasks() {
+    const r = await api("/api/tasks");
+    S.tasks = r.tasks;
+    fillTaskSelect($("plan-task"));
+    fillTaskSelect($("run-task"));
+    fillTaskSelect($("data-task"));
+  }
+  async function boot() {
+    window.addEventListener("hashchange", showPage);
+    try {
+      S.info = await api("/api/info");
+      await refreshTasks();
+    } catch (e) { msg("plan-msg", e.message); return; }
+    // plan
+    $("plan-task").addEventListener("change", () => openTask($("plan-task").value));
+    $("upload").addEventListener("change", (e) => { const f = e.target.files[0]; if (f) upload(f); e.target.value = ""; });
+    $("download").addEventListener("click", downloadPlan);
+    $("param-q").addEventListener("input", searchParams);
+    $("whatif-reset").addEventListener("click", () => {
+      S.changes = {};
+      document.querySelectorAll("#whatif-list .param").forEach((row) => { const p = S.params[row.dataset.path]; row.querySelector("input").value = S.base[p.path]; row.querySelector("output").textContent = fmtVal(p, S.base[p.path]); row.classList.remove("changed"); });
+      requestReplan();
+    });
+    $("level-table").addEventListener("click", (e) => { const td = e.target.closest("td.c"); if (td) loadWhy(+td.dataset.l, td.dataset.s); });
+    // run
+    $("btn-start").addEventListener("click", () => runCmd("start", { task: $("run-task").value, a_l: +$("al-slider").value, trials: Math.max(1, +$("run-trials").value || 1), operator: $("run-operator").value.trim() }));
+    $("btn-hold").addEventListener("click", () => runCmd("hold"));
+    $("btn-resume").addEventListener("click", () => runCmd("resume"));
+    $("btn-stop").addEventListener("click", () => runCmd("stop"));
+    const sl = $("al-slider");
+    sl.addEventListener("input", () => { S.draggingAL = true; alText(); });
+    sl.addEventListener("change", () => { S.draggingAL = false; if (S.run && S.run.status !== "idle") runCmd("level", { a_l: +sl.value }); else alText(); });
+    $("run-task").addEventListener("change", runTaskChanged);
+    const answer = (outcome) => { const p = S.run && S.run.prompt; if (!p) return; runCmd("answer", { prompt: p.id, outcome: outcome, successor: $("prompt-successor").value, reason: $("fault-reason").value }); $("fault-reason").value = ""; };
+    $("btn-success").addEventListener("click", () => answer("success"));
+    $("btn-retry").addEventListener("click", () => answer("retry"));
+    $("btn-fault").addEventListener("click", () => answer("fault"));
+    // data
+    $("data-refresh").addEventListener("click", loadData);
+    $("data-task").addEventListener("change", loadData);
+    $("cmp-by").addEventListener("change", loadData);
+    $("cmp-refit").addEventListener("change", loadData);
+    // initial
+    const chain = S.tasks.find((t) => /vap|chain/i.test(t.name)) || S.tasks[0];
+    if (chain) { $("run-task").value = chain.id; runTaskChanged(); }
+    if (S.tasks.length) await openTask($("plan-task").value);
+    showPage();
+    connect();
+    document.body.dataset.ready = "1";
+  }
+
+  // public hooks: teleoperation widgets and tests
+  window.vaplan = {
+    state: S,
+    answer: (outcome, successor, reason) => { const p = S.run && S.run.prompt; if (p) return runCmd("answer", { prompt: p.id, outcome: outcome, successor: successor, reason: reason }); },
+    teleopSlot: () => $("teleop-slot"),
+    timings: () => S.timings.slice(),
+  };
+  boot();
+})();
