@@ -97,6 +97,73 @@ def _uncertainty(args) -> int:
     return 0
 
 
+# -- diagnostics ----------------------------------------------------------------------------------
+def _operator_files(paths) -> dict:
+    import pathlib
+
+    out = {}
+    for p in paths or ():
+        out[pathlib.Path(p).stem] = _load(p)
+    return out
+
+
+def _diagnostics(args) -> int:
+    from vaplan.analysis.diagnostics import diagnostics, plot_fh
+
+    task = _load(args.file)
+    diag = diagnostics(task, operators=_operator_files(args.operators), store=args.store, spread=args.spread,
+                       degree=args.degree, direction=args.direction)
+    if args.plot:
+        plot_fh(diag, args.plot)
+    if args.json:
+        _print_json(diag.to_dict())
+        return 0
+    print_diagnostics(diag, _console())
+    return 0
+
+
+def print_diagnostics(diag, con) -> None:
+    """Tables 5.5 and 5.6 (layouts of the thesis) and the verdicts, on a rich console."""
+    from rich.table import Table
+
+    con.print(f"[b]{diag.task}[/b]: the thesis' optimality heuristics (Ch. 3.4); greedy order "
+              f"{' '.join(diag.order)}; delta-mu from {diag.spread_source} ({diag.spread})")
+    t = Table(title="f_H points (Eq. 3.26/3.31), envelope f'_H and reductions r_j (Eq. 3.37-3.39)")
+    for c in ("j", "subtask", "mu(A_j)", "mu(M_j)", "fit f_H", "delta-mu(M_j)", "operators", "f'_H", "r_j"):
+        t.add_column(c, justify="right")
+    for p in diag.points:
+        t.add_row(str(p.j), p.subtask, _fmt(p.mu_a), _fmt(p.mu_m), _fmt(p.fit), _fmt(p.delta_mu), str(p.operators),
+                  _fmt(p.envelope), _fmt(p.r))
+    con.print(t)
+    t = Table(title="Eq. 3.36 per level (Table 5.5 layout)")
+    for c in ("A_L", "subtask", "mu'", "mu ln(f_H) int delta-mu", "difference"):
+        t.add_column(c, justify="right")
+    for r in diag.eq336:
+        mark = " *" if diag.eq336_level == r.level else ""
+        t.add_row(str(r.level), r.subtask, _fmt(r.mu_prime), _fmt(r.rhs), _fmt(r.difference) + mark)
+    con.print(t)
+    con.print(f"mu' monotone: {'yes' if diag.mu_prime_monotone else 'no'}; closest to equality at level "
+              f"{diag.eq336_level if diag.eq336_level is not None else '- (no operator spread)'}")
+    t = Table(title=f"robustness, Eq. 3.44/3.45 (Table 5.6 layout; mu(P) = {_fmt(diag.plan_cost)})")
+    for c in ("j", "subtask", "mu(M_j)", "(1 - r_j)/r_j", "sum mu(M)/mu(P)", "Eq. 3.44"):
+        t.add_column(c, justify="right")
+    for r in diag.robustness:
+        t.add_row(str(r.j), r.subtask, _fmt(r.mu_m), _fmt(r.odds), _fmt(r.ratio),
+                  "-" if r.holds is None else ("holds" if r.holds else "fails"))
+    con.print(t)
+    if diag.reductions:
+        con.print(f"Eq. 3.45: {_fmt(diag.lhs_345)} < {_fmt(diag.rhs_345)} ? {diag.verdict} "
+                  f"({diag.reductions} reduction(s), envelope {diag.direction})")
+    else:
+        con.print(f"f_H is monotone ({diag.direction}); no reduction needed")
+    lv = diag.levels
+    con.print(f"VAP+ optimal level {lv.optimal_level} (E = {_fmt(lv.levels[lv.optimal_level].expected_cost)}); "
+              f"exact optimum E = {_fmt(diag.optimum.expected_cost)} ({diag.optimum.method}), greedy gap "
+              f"{_fmt(diag.greedy_gap)}")
+    for note in diag.disagreements:
+        con.print(f"[yellow]disagreement:[/yellow] {note}")
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("sensitivity", help="optimality intervals of every parameter (thesis 7.3)",
                        description="For every parameter, the widest interval around its value over which the "
@@ -117,3 +184,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     u.add_argument("--seed", type=int, default=0)
     u.add_argument("--json", action="store_true")
     u.set_defaults(handler=_uncertainty)
+
+    d = sub.add_parser("diagnostics", help="the thesis' optimality heuristics: f_H, Eq. 3.36, Eq. 3.44/3.45",
+                       description="f_H points in the greedy order and their fit (Fig. 5.2), Eq. 3.36 per level "
+                                   "(Table 5.5), the envelope f'_H with reductions r_j and the robustness condition "
+                                   "(Table 5.6), compared with the exact optimum. These are the thesis' "
+                                   "heuristics; see docs/analysis.md for the discrete definitions.")
+    d.add_argument("file", help="task file (vaplan/1)")
+    d.add_argument("--store", metavar="S", help="trial store (path or URL) for delta-mu across operators")
+    d.add_argument("--operators", nargs="+", metavar="FILE", help="one fitted task file per operator")
+    d.add_argument("--spread", choices=("std", "range"), default="std", help="delta-mu: sample std or max - min")
+    d.add_argument("--degree", type=int, default=2, help="degree of the f_H fit (default 2)")
+    d.add_argument("--direction", choices=("auto", "non-increasing", "non-decreasing"), default="auto",
+                   help="monotonicity the envelope f'_H enforces")
+    d.add_argument("--json", action="store_true")
+    d.add_argument("--plot", metavar="PNG", help="write the f_H plot (Fig. 5.2 style)")
+    d.set_defaults(handler=_diagnostics)
