@@ -376,13 +376,14 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
             raise InputError("the request body must be a JSON object", place="request")
         return doc
 
-    def evaluate(entry, changes, *, want_optimum=None):
+    def evaluate(entry, changes, *, want_optimum=None, need_task=True):
         checked = planview.check_changes(entry.task, changes)
-        task, ladder, opt = entry.evaluate(checked, want_optimum=want_optimum)
+        task, ladder, opt = entry.evaluate(checked, want_optimum=want_optimum, need_task=need_task)
         return checked, task, ladder, opt
 
     def plan_of(entry, changes, *, want_optimum=None) -> dict[str, Any]:
-        checked, task, ladder, opt = evaluate(entry, changes, want_optimum=want_optimum)
+        # the level table needs only the structure: the base task (no with_values per slider move)
+        checked, task, ladder, opt = evaluate(entry, changes, want_optimum=want_optimum, need_task=False)
         return planview.plan_view(task, ladder, opt, entry_id=entry.id, changes=checked)
 
     # -- pages ---------------------------------------------------------------------------------

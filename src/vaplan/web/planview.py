@@ -112,7 +112,8 @@ class TaskEntry:
     """One task the console knows: its id, origin label, base task and online planner.
 
     ``evaluate(changes)`` applies a full what-if set (relative to the base task) to the planner and
-    returns ``(task, levels, optimum_or_None)``; thread-safe.
+    returns ``(task, levels, optimum_or_None)`` (``need_task=False``: the base task is returned, which
+    has the same structure -- saves building the changed task); thread-safe.
     """
 
     def __init__(self, task: Task, *, origin: str, warnings_: tuple[str, ...] = (), entry_id: str | None = None) -> None:
@@ -133,7 +134,7 @@ class TaskEntry:
             self._planner = default_planner(self.task)
         return self._planner
 
-    def evaluate(self, changes: Mapping[str, float], *, want_optimum: bool | None = None):
+    def evaluate(self, changes: Mapping[str, float], *, want_optimum: bool | None = None, need_task: bool = True):
         want = self.cheap_optimum if want_optimum is None else want_optimum
         with self._lock:
             planner = self._get_planner()
@@ -154,7 +155,7 @@ class TaskEntry:
                         self._applied.pop(p, None)
             ladder = planner.levels()
             opt = planner.optimum() if want else None
-            task = planner.task if changes else self.task
+            task = planner.task if changes and need_task else self.task
         return task, ladder, opt
 
     def summary(self) -> dict[str, Any]:
