@@ -36,6 +36,57 @@ def _fmt(x) -> str:
     return f"{x:.4g}"
 
 
+def _add_dask(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("scale-out (Dask)")
+    g.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run the jobs on an existing Dask cluster (e.g. tcp://10.0.0.5:8786); default: local")
+    g.add_argument("--local", choices=("threads", "processes", "sync"), default="threads",
+                   help="local Dask scheduler when no --scheduler is given (default threads)")
+    g.add_argument("--workers", type=int, default=None, help="local workers (default: one per core)")
+
+
+def _run(args, progress=None) -> dict:
+    return {"scheduler": args.scheduler, "local": args.local, "workers": args.workers, "progress": progress}
+
+
+def _dask_requested(args) -> bool:
+    return bool(args.scheduler) or args.local != "threads" or args.workers is not None
+
+
+class _Bar:
+    """A rich progress bar on stderr (quiet when stderr is not a terminal unless forced)."""
+
+    def __init__(self, label: str, total: int, *, enabled: bool | None = None):
+        from rich.console import Console
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+        )
+
+        con = Console(stderr=True)
+        self.enabled = con.is_terminal if enabled is None else enabled
+        self.progress = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                                 TimeElapsedColumn(), console=con, disable=not self.enabled, transient=True)
+        self.label, self.total = label, total
+
+    def __enter__(self):
+        self.progress.start()
+        self.task = self.progress.add_task(self.label, total=self.total)
+        return self
+
+    def __call__(self, done: int) -> None:
+        self.progress.update(self.task, completed=done)
+
+    def advance(self, label: str | None = None) -> None:
+        self.progress.update(self.task, advance=1, description=label or self.label)
+
+    def __exit__(self, *exc):
+        self.progress.stop()
+
+
 # -- sensitivity ----------------------------------------------------------------------------------
 def _sensitivity(args) -> int:
     from vaplan.analysis.sensitivity import handover_threshold, sensitivity, tornado_plot
@@ -59,10 +110,18 @@ def _sensitivity(args) -> int:
                 print(f"{th.path}: {_fmt(th.value)} -> {_fmt(th.threshold)} (change {_fmt(th.change)}) "
                       f"before {th.subtask} runs autonomously; plan then: {', '.join(th.plan) or '(all manual)'}")
         return 0
-    res = sensitivity(task)
+    if _dask_requested(args):
+        from vaplan.analysis.sweep import sensitivity_sweep
+
+        res = sensitivity_sweep(task, **_run(args))
+    else:
+        res = sensitivity(task)
     if args.plot:
+        import matplotlib.pyplot as plt
+
         fig = tornado_plot(res, top=args.top)
         fig.savefig(args.plot, dpi=120)
+        plt.close(fig)
     if args.json:
         _print_json(res.to_dict())
         return 0
@@ -85,7 +144,12 @@ def _uncertainty(args) -> int:
     if args.samples < 1:
         raise InputError("must be >= 1", source=args.file, place="--samples")
     task = _load(args.file)
-    res = uncertainty(task, samples=args.samples, seed=args.seed)
+    if _dask_requested(args):
+        from vaplan.analysis.sweep import monte_carlo
+
+        res = monte_carlo(task, samples=args.samples, chunk=args.chunk, seed=args.seed, **_run(args))
+    else:
+        res = uncertainty(task, samples=args.samples, seed=args.seed)
     if args.json:
         _print_json(res.to_dict())
         return 0
@@ -164,6 +228,66 @@ def print_diagnostics(diag, con) -> None:
         con.print(f"[yellow]disagreement:[/yellow] {note}")
 
 
+# -- sweep ----------------------------------------------------------------------------------------
+def _sweep(args) -> int:
+    from vaplan.analysis import sweep
+
+    tasks = {f: _load(f) for f in args.files}
+    out: dict = {}
+    if args.grid:
+        for f, t in tasks.items():
+            grid = sweep.parse_grid(args.grid, source=f)
+            try:
+                for path in grid:
+                    t.get(path)
+            except Exception as exc:
+                raise InputError(str(exc), source=f, place="--grid") from None
+            n = 1
+            for v in grid.values():
+                n *= len(v)
+            with _Bar(f"grid {f}", n) as bar:
+                out.setdefault("grid", {})[f] = sweep.grid_sweep(t, grid, **_run(args, bar))
+    if args.samples:
+        for f, t in tasks.items():
+            n = -(-args.samples // args.chunk)
+            with _Bar(f"Monte Carlo {f}", n) as bar:
+                res = sweep.monte_carlo(t, samples=args.samples, chunk=args.chunk, seed=args.seed, **_run(args, bar))
+            out.setdefault("monte_carlo", {})[f] = res.to_dict()
+    if args.store:
+        first = args.files[0]
+        rows = sweep.operator_plans(tasks[first], args.store, **_run(args))
+        out["operators"] = [r.to_dict() for r in rows]
+    if not (args.grid or args.samples or args.store):
+        with _Bar("plans", len(tasks)) as bar:
+            out["plans"] = [r.to_dict() for r in sweep.plans_sweep(tasks, **_run(args, bar))]
+    if args.json:
+        _print_json(out)
+        return 0
+    for key, val in out.items():
+        if key in ("plans", "operators"):
+            print(f"{'task' if key == 'plans' else 'operator':<24} level  E(level)    optimum E   optimum plan")
+            for r in val:
+                print(f"{r['name']:<24} {r['optimal_level']:>5}  {_fmt(r['level_cost']):>9}  "
+                      f"{_fmt(r['optimum_cost']):>10}   {', '.join(r['optimum_plan']) or '(all manual)'}")
+        elif key == "grid":
+            for f, rows in val.items():
+                print(f"grid over {f}:")
+                for r in rows:
+                    vals = " ".join(f"{k}={_fmt(v)}" for k, v in r["values"].items())
+                    if "error" in r:
+                        print(f"  {vals}: {r['error']}")
+                    else:
+                        print(f"  {vals}: level {r['optimal_level']} E {_fmt(r['level_cost'])}; optimum "
+                              f"{_fmt(r['optimum_cost'])} {{{', '.join(r['optimum_plan'])}}}")
+        else:
+            for f, d in val.items():
+                print(f"Monte Carlo over {f} ({d['samples']} samples):")
+                for row in d["levels"]:
+                    print(f"  level {row['level']:2d}: median {_fmt(row['median'])} [{_fmt(row['low'])}, "
+                          f"{_fmt(row['high'])}]  P(optimal) {row['p_optimal']:.3f}")
+    return 0
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("sensitivity", help="optimality intervals of every parameter (thesis 7.3)",
                        description="For every parameter, the widest interval around its value over which the "
@@ -174,6 +298,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--top", type=int, default=15, help="rows in the table and the plot (default 15)")
     p.add_argument("--handover", metavar="PATH",
                    help="how far must this parameter improve before the optimum runs its subtask autonomously?")
+    _add_dask(p)
     p.set_defaults(handler=_sensitivity)
 
     u = sub.add_parser("uncertainty", help="Monte Carlo over the fitted posteriors (p_ci, n, cost_ci)",
@@ -183,6 +308,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     u.add_argument("--samples", type=int, default=2000)
     u.add_argument("--seed", type=int, default=0)
     u.add_argument("--json", action="store_true")
+    u.add_argument("--chunk", type=int, default=2000, help="samples per Dask job (with --scheduler/--local)")
+    _add_dask(u)
     u.set_defaults(handler=_uncertainty)
 
     d = sub.add_parser("diagnostics", help="the thesis' optimality heuristics: f_H, Eq. 3.36, Eq. 3.44/3.45",
@@ -200,3 +327,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     d.add_argument("--json", action="store_true")
     d.add_argument("--plot", metavar="PNG", help="write the f_H plot (Fig. 5.2 style)")
     d.set_defaults(handler=_diagnostics)
+
+    w = sub.add_parser("sweep", help="plans of many task files, per-operator plans, grids, Monte Carlo (Dask)",
+                       description="Independent planning jobs on Dask: without options, the plans of every FILE; "
+                                   "--grid: plans over a parameter grid; --samples: chunked Monte Carlo; --store: "
+                                   "per-operator plans (the first FILE fitted per operator). Local threads by "
+                                   "default; --scheduler ADDRESS runs the same jobs on an existing cluster.")
+    w.add_argument("files", nargs="+", metavar="FILE", help="task files (vaplan/1)")
+    w.add_argument("--grid", action="append", metavar="PATH=V1,V2,...|PATH=LO:HI:N",
+                   help="a parameter axis (repeat for a Cartesian grid)")
+    w.add_argument("--samples", type=int, default=0, help="Monte Carlo samples per file")
+    w.add_argument("--chunk", type=int, default=2000, help="Monte Carlo samples per job")
+    w.add_argument("--seed", type=int, default=0)
+    w.add_argument("--store", metavar="S", help="trial store: per-operator plans of the first FILE")
+    w.add_argument("--json", action="store_true")
+    _add_dask(w)
+    w.set_defaults(handler=_sweep)
