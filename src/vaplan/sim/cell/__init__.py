@@ -6,7 +6,10 @@ See docs/picking_cell.md.
 
 from __future__ import annotations
 
+import os
 from importlib import resources
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # MuJoCo picks its GL backend when first imported
 
 from vaplan.sim.cell.operators import OperatorModel, make_cell_operators
 from vaplan.sim.cell.world import CONDITIONS, Cell, CellScene, generate_cell_scene

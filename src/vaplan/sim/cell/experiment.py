@@ -69,9 +69,6 @@ class LoseShiftOperator:
     subtask of a trial)."""
 
     def __init__(self, maximum: int) -> None:
-        from vaplan.runtime import OperatorInterface
-
-        self._base = OperatorInterface()
         self.maximum = maximum
         self.a_l = maximum
         self.pending: int | None = None
@@ -148,6 +145,12 @@ class _Runner:
         self.sim_seconds = 0.0
         self.wall = 0.0
         self.frames = 0
+        self.pool: ProcessPoolExecutor | None = None
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.shutdown()
+            self.pool = None
 
     def run(self, label: str, task, spec, trials: list[tuple[str, str, int]], *, rule: bool = False) -> list[dict]:
         """Run ``trials`` [(trial_id, operator, trial_index)]; ``rule``: one job per operator."""
@@ -181,12 +184,13 @@ class _Runner:
                 self.progress(label, done, len(trials))
 
         if self.workers > 1 and len(jobs) > 1:
-            import multiprocessing as mp
+            if self.pool is None:
+                import multiprocessing as mp
 
-            ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-            with ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx) as pool:
-                for res in pool.map(_run_job, jobs):
-                    take(res)
+                ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+                self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx)
+            for res in self.pool.map(_run_job, jobs):
+                take(res)
         else:
             for j in jobs:
                 take(_run_job(j))
@@ -231,6 +235,24 @@ def pool_by_subtask(task, fit_result) -> tuple[Any, dict[tuple[str, str], dict]]
             values[f"nodes.{nid}.{mode}.cost"] = round(max(got["cost"], 0.0), 6)
             values[f"nodes.{nid}.{mode}.next[0].p"] = round(min(max(got["p"], 1e-6), 1.0), 6)
     return (task.with_values(values) if values else task), pooled
+
+
+def _module_numbers(task, mode: str) -> tuple[dict[str, float], dict[str, float]]:
+    """Per subtask: success probability and time of its ``mode`` module in ``task`` (the first node
+    labelled with it, skipping the zero-cost dispatch of an autonomous P1). Subtasks never executed in
+    the data keep the skeleton's placeholder (``module_n`` in the summary is 0 for them)."""
+    rate, tm = {}, {}
+    for s in task.switchable:
+        for node in task.nodes.values():
+            md = node.modes.get(mode)
+            if node.subtask != s or md is None or node.kind != "assignable":
+                continue
+            if md.cost == 0 and any(task.nodes[o.to].subtask == "P3" for g in md.groups for o in g.outcomes):
+                continue
+            rate[s] = float(sum(o.p for o in md.groups[0].outcomes))
+            tm[s] = float(md.cost)
+            break
+    return rate, tm
 
 
 def _chain_with(chain, pooled: dict[tuple[str, str], dict]):
@@ -295,10 +317,8 @@ def run_experiment(condition: str, *, operators: int, trials: int, out: str | os
     for name, v in (("--operators", operators), ("--trials", trials)):
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
             raise InputError(f"must be a positive integer, got {v!r}", place=name)
-    import vaplan
-    from vaplan.data import compare, fit
     from vaplan.runtime import open_recorder
-    from vaplan.sim.cell import chain_skeleton, skeleton
+    from vaplan.sim.cell import skeleton
 
     out = os.fspath(out)
     os.makedirs(out, exist_ok=True)
@@ -316,6 +336,31 @@ def run_experiment(condition: str, *, operators: int, trials: int, out: str | os
 
     def ids(prefix):
         return [(f"{prefix}-{op}-{k:03d}", op, k) for k in range(1, trials + 1) for op in ops]
+
+    try:
+        summary = _phases(runner, store, sk, ids, condition=condition, operators=operators, trials=trials, seed=seed,
+                          out=out, chapter2=chapter2)
+    finally:
+        runner.close()
+    seconds = time.perf_counter() - t_start
+    summary["timing"] = {"wall_seconds": seconds, "worker_seconds": runner.wall, "sim_seconds": runner.sim_seconds,
+                         "real_time_factor": runner.sim_seconds / runner.wall if runner.wall > 0 else None,
+                         "frames": runner.frames, "workers": workers}
+    with open(os.path.join(out, "summary.json"), "w") as fh:
+        json.dump(summary, fh, indent=2, default=float)
+    from vaplan.sim.cell.report import write_report
+
+    write_report(summary, os.path.join(out, "report.html"))
+    rec.close()
+    if store is not None and hasattr(store, "close"):
+        store.close()
+    return ExperimentResult(summary, out, seconds, runner.sim_seconds)
+
+
+def _phases(runner, store, sk, ids, *, condition, operators, trials, seed, out, chapter2) -> dict:
+    import vaplan
+    from vaplan.data import compare, fit
+    from vaplan.sim.cell import chain_skeleton
 
     # (1) autonomous-only and manual-only trials
     r_auto = runner.run("autonomous-only", sk, ("plan", _AUTO_ALL), ids("data-auto"))
@@ -343,8 +388,8 @@ def run_experiment(condition: str, *, operators: int, trials: int, out: str | os
     rows = [{"level": r.level, "predicted": r.predicted, "measured": r.measured, "n": r.n,
              "stderr": r.stderr, "autonomous": list(ladder.levels[r.level].autonomous)} for r in cmp.levels]
     sub_ids = list(sk.switchable)
-    auto_rate = {s: pooled[(s, "autonomous")]["p"] for s in sub_ids if (s, "autonomous") in pooled}
-    man_rate = {s: pooled[(s, "manual")]["p"] for s in sub_ids if (s, "manual") in pooled}
+    auto_rate, auto_time = _module_numbers(fitted, "autonomous")
+    man_rate, man_time = _module_numbers(fitted, "manual")
     summary = {
         "condition": condition,
         "optimal_level": ladder.optimal_level,
@@ -352,9 +397,9 @@ def run_experiment(condition: str, *, operators: int, trials: int, out: str | os
         "average_error": cmp.average_error,
         "autonomous_success": auto_rate,
         "manual_success": man_rate,
-        "autonomous_time": {s: pooled[(s, "autonomous")]["cost"] for s in sub_ids if (s, "autonomous") in pooled},
-        "manual_time": {s: pooled[(s, "manual")]["cost"] for s in sub_ids if (s, "manual") in pooled},
-        "module_n": {f"{s}/{m}": v["n"] for (s, m), v in sorted(pooled.items())},
+        "autonomous_time": auto_time,
+        "manual_time": man_time,
+        "module_n": {f"{s}/{m}": pooled.get((s, m), {"n": 0})["n"] for s in sub_ids for m in ("autonomous", "manual")},
         "optimum": {"autonomous": list(best.autonomous), "expected_cost": best.expected_cost},
         "ladder": [{"level": lv.level, "switched": lv.switched, "autonomous": list(lv.autonomous),
                     "expected_cost": lv.expected_cost} for lv in ladder.levels],
@@ -375,19 +420,7 @@ def run_experiment(condition: str, *, operators: int, trials: int, out: str | os
             fixed[a_l] = rs
         chosen = runner.run("VAP operator-chosen A_L", chain, ("vap", k), ids("vapop"), rule=True)
         summary["chapter2"] = _chapter2(vap, fixed, chosen)
-    seconds = time.perf_counter() - t_start
-    summary["timing"] = {"wall_seconds": seconds, "worker_seconds": runner.wall, "sim_seconds": runner.sim_seconds,
-                         "real_time_factor": runner.sim_seconds / runner.wall if runner.wall > 0 else None,
-                         "frames": runner.frames, "workers": workers}
-    with open(os.path.join(out, "summary.json"), "w") as fh:
-        json.dump(summary, fh, indent=2, default=float)
-    from vaplan.sim.cell.report import write_report
-
-    write_report(summary, os.path.join(out, "report.html"))
-    rec.close()
-    if store is not None and hasattr(store, "close"):
-        store.close()
-    return ExperimentResult(summary, out, seconds, runner.sim_seconds)
+    return summary
 
 
 def _outcomes(rs: list[dict]) -> dict:

@@ -542,7 +542,7 @@ def _joystick(st: TrialState, op: OperatorModel, rng, axis: str, *, max_time: fl
         else:  # z: lower to the grasp height
             e = -togo
             calm = calm + 1 if abs(e) < op.tolerance_height else 0
-            j = np.clip(a * e / 0.04 + hn, -1, 1)
+            j = np.clip(a * e / 0.10 + hn, -1, 1)
             c.command(0.0, 0.0, JOY_SPEED * j, 0.0) if calm == 0 else c.hold()
         c.advance()
         if judge.bad_contact(st):

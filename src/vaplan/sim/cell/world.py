@@ -389,7 +389,7 @@ def _shared_model(scene: CellScene, width: int, height: int):
     sizes (``geom_size``, ``geom_rbound``, ``geom_aabb``) and poses (``qpos``), so the model is
     compiled once and reused. Per-process cache (not thread-safe: one cell per thread of use).
     """
-    key = (tuple(o.kind for o in scene.objects), width, height)
+    key = (os.getpid(), tuple(o.kind for o in scene.objects), width, height)  # a forked child builds its own
     got = _SHARED.get(key)
     if got is not None:
         return got

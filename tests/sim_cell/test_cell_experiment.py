@@ -1,0 +1,91 @@
+"""`vaplan experiment bin-picking` end to end (tiny: one condition, one operator, one trial)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import pytest  # noqa: E402
+
+pytest.importorskip("mujoco")
+pytest.importorskip("cv2")
+pytest.importorskip("pyarrow")
+
+import vaplan  # noqa: E402
+from vaplan.cli import main  # noqa: E402
+from vaplan.sim.cell import chain_skeleton, skeleton  # noqa: E402
+
+
+def test_shipped_skeletons_have_the_section_6_1_structure():
+    t = skeleton()
+    assert t.switchable == ("P1", "P2", "P3", "P4", "P5")
+    # P3 precedes an autonomous P1: the autonomous xy mode dispatches into the selection
+    assert [o.to for g in t.nodes["xy"].modes["autonomous"].groups for o in g.outcomes] == ["select"]
+    assert t.nodes["select"].subtask == "P3" and t.nodes["xy_auto"].subtask == "P1"
+    # P2/P4 in either order via a fixed step with two groups, P5 last
+    assert len(t.nodes["order"].modes["fixed"].groups) == 2
+    assert {t.nodes[n].subtask for n in ("roll_first", "height_second", "height_first", "roll_second")} == {"P2", "P4"}
+    assert [o.to for g in t.nodes["grasp"].modes["manual"].groups for o in g.outcomes] == ["G"]
+    assert len(vaplan.levels(t).levels) == 6
+    assert len(vaplan.vap(chain_skeleton()).ranking) == 5
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("exp")
+    code = main(["experiment", "bin-picking", "--condition", "cluttered", "--operators", "1", "--trials", "1",
+                 "--out", str(out), "--seed", "3"])
+    return code, out
+
+
+def test_experiment_writes_summary_report_and_store(run):
+    code, out = run
+    assert code == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["condition"] == "cluttered"
+    ladder = vaplan.levels(vaplan.load_task(out / "fitted.yaml"))
+    assert s["optimal_level"] == ladder.optimal_level
+    assert [r["level"] for r in s["levels"]] == list(range(6))
+    for r in s["levels"]:
+        assert set(r) >= {"level", "predicted", "measured", "n"}
+        assert r["n"] == 1 and r["predicted"] > 0 and r["measured"] > 0
+        assert abs(r["predicted"] - ladder.levels[r["level"]].expected_cost) < 1e-9
+    errs = [(r["measured"] - r["predicted"]) / r["measured"] for r in s["levels"]]
+    assert s["average_error"] == pytest.approx(sum(errs) / len(errs))
+    assert set(s["autonomous_success"]) == {"P1", "P2", "P3", "P4", "P5"}
+    assert set(s["manual_success"]) == {"P1", "P2", "P3", "P4", "P5"}
+    assert all(0 <= v <= 1 for v in [*s["autonomous_success"].values(), *s["manual_success"].values()])
+    c2 = s["chapter2"]
+    assert set(c2["table_2_1"]) == {str(a) for a in range(6)} and set(c2["table_2_2"]) == set(c2["table_2_1"])
+    assert c2["table_2_3"]["n"] == 1 and 0 <= c2["table_2_3"]["favoured_a_l"] <= 5
+    html = (out / "report.html").read_text()
+    assert "<svg" in html and "Av. Error" in html and "Table 2.3" in html
+    # every trial went through the store: 3 data phases + 6 levels + 6 fixed A_L + 1 chosen
+    store = vaplan.data.open_store(str(out / "trials.db"))
+    ids = set(store.events().column("trial_id").to_pylist())
+    store.close()
+    assert len(ids) == 16
+    assert s["timing"]["sim_seconds"] > 0
+
+
+@pytest.mark.parametrize("argv, place", [
+    (["--condition", "cluttered", "--operators", "0", "--trials", "1"], "--operators"),
+    (["--condition", "cluttered", "--operators", "1", "--trials", "0"], "--trials"),
+])
+def test_bad_input_is_one_line_exit_2(tmp_path, argv, place):
+    p = subprocess.run([sys.executable, "-m", "vaplan", "experiment", "bin-picking", *argv, "--out", str(tmp_path)],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and place in lines[0] and "Traceback" not in p.stderr
+
+
+def test_unknown_condition_rejected_by_the_parser(tmp_path):
+    p = subprocess.run([sys.executable, "-m", "vaplan", "experiment", "bin-picking", "--condition", "messy",
+                        "--operators", "1", "--trials", "1", "--out", str(tmp_path)], capture_output=True, text=True,
+                       timeout=60)
+    assert p.returncode == 2 and "messy" in p.stderr
