@@ -228,6 +228,30 @@ def print_diagnostics(diag, con) -> None:
         con.print(f"[yellow]disagreement:[/yellow] {note}")
 
 
+# -- report ---------------------------------------------------------------------------------------
+def _report(args) -> int:
+    import pathlib
+
+    from vaplan.analysis.report import STEPS, write_report
+
+    if args.samples < 1:
+        raise InputError("must be >= 1", source=args.file, place="--samples")
+    out = pathlib.Path(args.out)
+    if not out.parent.exists():
+        raise InputError("no such directory", source=str(out.parent), place="--out")
+    if args.store and "://" not in args.store and not pathlib.Path(args.store).exists():
+        raise InputError("no such trial store", source=args.store, place="--store")
+    task = _load(args.file)
+    run = {"scheduler": args.scheduler, "local": args.local, "workers": args.workers}
+    with _Bar("report", len(STEPS)) as bar:
+        res = write_report(task, out, store=args.store, samples=args.samples, seed=args.seed, top=args.top,
+                           progress=lambda step: bar.advance(f"report: {step}"), run=run)
+    print(res.html)
+    for img in res.images:
+        print(img)
+    return 0
+
+
 # -- sweep ----------------------------------------------------------------------------------------
 def _sweep(args) -> int:
     from vaplan.analysis import sweep
@@ -327,6 +351,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     d.add_argument("--json", action="store_true")
     d.add_argument("--plot", metavar="PNG", help="write the f_H plot (Fig. 5.2 style)")
     d.set_defaults(handler=_diagnostics)
+
+    r = sub.add_parser("report", help="one self-contained HTML report (levels, bands, f_H, Tables 5.5/5.6, tornado)",
+                       description="Write one HTML page (PNGs embedded, also written beside it): the level table, "
+                                   "the cost curve with credible bands and the global optimum, f_H and the "
+                                   "Tables 5.5/5.6-style diagnostics, the tornado plot, and per-operator plans "
+                                   "when a trial store is given.")
+    r.add_argument("file", help="task file (vaplan/1)")
+    r.add_argument("--out", required=True, metavar="HTML", help="the page to write (e.g. report.html)")
+    r.add_argument("--store", metavar="S", help="trial store (path or URL): per-operator plans and delta-mu")
+    r.add_argument("--samples", type=int, default=2000, help="posterior samples for the credible bands")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--top", type=int, default=15, help="parameters in the tornado plot")
+    _add_dask(r)
+    r.set_defaults(handler=_report)
 
     w = sub.add_parser("sweep", help="plans of many task files, per-operator plans, grids, Monte Carlo (Dask)",
                        description="Independent planning jobs on Dask: without options, the plans of every FILE; "
