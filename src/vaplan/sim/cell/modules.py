@@ -212,23 +212,33 @@ class CellModules:
         return Success(ctx.successors[0], dur)
 
     # -- perception -------------------------------------------------------------------------
-    def perceive(self, st: TrialState, rng, *, segmentation: bool = False):
-        """One noisy RGB-D frame and the detected, recognised regions ``[(region, name)]``."""
-        from vaplan.vision import detect
+    def perceive(self, st: TrialState, rng, *, segmentation: bool = False, window=None):
+        """One noisy RGB-D frame and the detected, recognised regions ``[(region, name)]``.
+
+        ``window = (x0, y0, w, h)``: detect only in that part of the image (tracking: a window of
+        half the image around the predicted target, 4x less perception work); region centroids
+        and masks are then in window coordinates, ``frame.offset`` says where the window is."""
+        from vaplan.vision import DetectOptions, detect
 
         f = st.cell.frame(segmentation=segmentation)
-        depth = f.depth + rng.normal(0.0, 0.0015, f.depth.shape).astype(np.float32)
-        depth[rng.random(depth.shape) < 0.002] = 0.0
-        rgb = np.clip(f.rgb.astype(np.float32) + rng.normal(0.0, 2.0, f.rgb.shape), 0, 255).astype(np.uint8)
+        rgb0, depth0 = f.rgb, f.depth
+        x0 = y0 = 0
+        opts = None
+        if window is not None:
+            x0, y0, w, h = window
+            rgb0, depth0 = rgb0[y0:y0 + h, x0:x0 + w], depth0[y0:y0 + h, x0:x0 + w]
+            opts = DetectOptions(max_area_fraction=0.6)
+        depth = depth0 + (0.0015 * rng.standard_normal(depth0.shape, dtype=np.float32))
+        depth[rng.random(depth.shape, dtype=np.float32) < 0.002] = 0.0
+        noise = 2.0 * rng.standard_normal(rgb0.shape, dtype=np.float32)
+        rgb = np.clip(rgb0.astype(np.float32) + noise, 0, 255).astype(np.uint8)
         try:
-            regions = detect(rgb, depth)
+            regions = detect(rgb, depth) if opts is None else detect(rgb, depth, opts)
         except Exception:  # noqa: BLE001 - a perception failure is "nothing seen"
             regions = []
         rec = recogniser(self.width, self.height)
-        out = []
-        for r in regions:
-            name = rec.recognise(rgb, r.mask).name
-            out.append((r, name))
+        out = [(r, rec.recognise(rgb, r.mask).name) for r in regions]
+        self._offset = (x0, y0)
         return f, depth, out
 
     def _unproject(self, st: TrialState, col: float, row: float, zc: float) -> np.ndarray:
@@ -240,7 +250,7 @@ class CellModules:
         cr, sr = math.cos(r), math.sin(r)
         return np.array([x + cr * u - sr * v, y + sr * u + cr * v])
 
-    def _estimate_from(self, st: TrialState, region, name, depth) -> Estimate:
+    def _estimate_from(self, st: TrialState, region, name, depth, offset=(0, 0)) -> Estimate:
         from vaplan.vision import plane_distance
 
         c = st.cell
@@ -253,14 +263,22 @@ class CellModules:
         ang = None
         if region.elongation >= 1.25 and math.isfinite(region.grasp_angle):
             ang = c.pose[3] - region.grasp_angle  # image angle -> world angle of the closing direction
-        return Estimate(name, self._unproject(st, region.centroid[0], region.centroid[1], zc), z - zc, table, ang)
+        col, row = region.centroid[0] + offset[0], region.centroid[1] + offset[1]
+        return Estimate(name, self._unproject(st, col, row, zc), z - zc, table, ang)
 
     def track(self, st: TrialState, rng) -> bool:
         """Re-detect the tracked target near its predicted image position; update the estimate."""
         est = st.estimate
-        f, depth, regions = self.perceive(st, rng)
         c = st.cell
         pu, pv, _ = c.project((est.xy[0], est.xy[1], est.top))
+        w, h = c.width // 2, c.height // 2
+        if math.isfinite(pu):
+            x0 = int(min(max(pu - w / 2, 0), c.width - w))
+            y0 = int(min(max(pv - h / 2, 0), c.height - h))
+        else:
+            x0, y0 = (c.width - w) // 2, (c.height - h) // 2
+        f, depth, regions = self.perceive(st, rng, window=(x0, y0, w, h))
+        pu, pv = pu - x0, pv - y0
         best, bd = None, 1e9
         for r, name in regions:
             if est.name is not None and name is not None and name != est.name:
@@ -274,7 +292,7 @@ class CellModules:
         if best is None or bd > gate:
             est.misses += 1
             return est.misses < 3
-        new = self._estimate_from(st, best, est.name, depth)
+        new = self._estimate_from(st, best, est.name, depth, (x0, y0))
         est.xy = new.xy
         est.top = new.top
         est.table = new.table
