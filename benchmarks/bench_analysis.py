@@ -79,6 +79,83 @@ def _uncertainty() -> dict:
             "target": "<= 10 s", "baseline": None, "ratio": None, "note": "one run (31 level plans + optimum per sample)"}
 
 
+def _diagnostics() -> dict:
+    from vaplan.analysis.diagnostics import diagnostics
+    from vaplan.analysis.synth import random_task
+
+    task = random_task(200, 20, seed=3, one_node_per_subtask=True)
+    ops = {f"op{i}": random_task(200, 20, seed=3, one_node_per_subtask=True, scale=1 + 0.05 * i) for i in range(10)}
+    times = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        diagnostics(task, operators=ops)
+        times.append(time.perf_counter() - t0)
+    return {"benchmark": "thesis diagnostics, 200 nodes, K=20, 10 operator files", "median_s": float(np.median(times)),
+            "target": "interactive (< 5 s)", "baseline": None, "ratio": None, "note": "3 repeats"}
+
+
+def _sweep() -> dict:
+    from vaplan.analysis import sweep
+    from vaplan.analysis.synth import random_task
+
+    tasks = {f"t{i}": random_task(300, 12, seed=i, one_node_per_subtask=True) for i in range(8)}
+    t0 = time.perf_counter()
+    sweep.plans_sweep(tasks, local="sync")
+    seq = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    sweep.plans_sweep(tasks, local="processes", workers=2)
+    par = time.perf_counter() - t0
+    return {"benchmark": "plans of 8 tasks (300 nodes, K=12): dask processes x2", "median_s": par,
+            "target": "faster than sequential on 2 cores", "baseline": "sequential in-process",
+            "ratio": seq / par if par else None, "note": "one run each (process start-up included)"}
+
+
+def _predictor() -> dict:
+    import random
+
+    from vaplan.analysis.predict import Predictor
+    from vaplan.data import Event
+    from vaplan.model import loads_task
+
+    task = loads_task("""
+format: vaplan/1
+name: b
+start: b
+subtasks: {PB: b}
+nodes:
+  b: {subtask: PB, autonomous: {cost: 1, next: [{to: G, p: 0.8}], failure_cost: 4},
+                   manual: {cost: 3, next: [{to: G, p: 0.95}], failure_cost: 4}}
+  G: {goal: true}
+""")
+    import tempfile
+
+    from vaplan.data import open_store
+
+    rng = random.Random(0)
+    events = []
+    for k in range(5000):
+        x = rng.uniform(-2, 2)
+        ok = rng.random() < 1 / (1 + np.exp(-2 * x))
+        events.append(Event(trial_id=f"t{k}", node="b", subtask="PB", mode="autonomous", start=0, end=1,
+                            result="success" if ok else "fault", next_node="G" if ok else "", features={"x": x}))
+    store = open_store(tempfile.mkdtemp(prefix="vaplan-bench-") + "/t.db")
+    store.add_events(events, task=task)
+    table = store.events()
+    store.close()
+    t0 = time.perf_counter()
+    pred = Predictor.fit(table, task)
+    fit_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for i in range(200):
+        pred.updates({"x": (i % 40) / 10 - 2})
+    upd = (time.perf_counter() - t0) / 200
+    cal = pred.calibration["nodes.b.autonomous"]
+    return {"benchmark": "predictor: P(success) per fresh reading (logistic regression)", "median_s": upd,
+            "target": "<= 5 ms per reading", "baseline": None, "ratio": None,
+            "note": f"fit on 5,000 executions {fit_s:.2f} s; held-out Brier {cal.brier:.3f} vs base rate "
+                    f"{cal.brier_baseline:.3f}"}
+
+
 def run() -> list[dict]:
     return [
         _online(1000, 30, one=True),
@@ -87,6 +164,9 @@ def run() -> list[dict]:
         _online(10_000, 30, one=False, updates=60),
         _sensitivity(),
         _uncertainty(),
+        _diagnostics(),
+        _sweep(),
+        _predictor(),
     ]
 
 
