@@ -3,11 +3,21 @@
 Tables
 ------
 ``events``   one row per validated execution (the :data:`~vaplan.data.schema.COLUMNS`), plus
-             ``row_hash`` (unique: a row's content hash, so the same row never lands twice),
+             ``row_hash`` (unique, 16 bytes: the row's content hash, MurmurHash3 x64 128 of its
+             canonical encoding, see :mod:`vaplan.data._hash`; the same row never lands twice),
              ``import_id`` and an autoincrement ``id`` (insertion order).
 ``imports``  one row per import: file name, ``file_hash`` (unique: the same file twice adds
              nothing), format, counts (rows read, added, duplicates, rejected), time.
 ``rejects``  every refused row: import, file, row number, reason, raw text.
+``meta``     key/value: the row-hash scheme (a store written under another scheme is refused,
+             since its hashes would not match and dedup would silently stop working).
+
+Bulk paths: SQLite inserts through the raw ``sqlite3`` connection (``INSERT OR IGNORE`` with
+``executemany`` over column lists; the unique index does the dedup) and reads each text column as
+one ``group_concat`` blob split by lengths into a pyarrow array; PostgreSQL loads a staging table
+with ``COPY ... FROM STDIN (FORMAT csv)`` (written by pyarrow) and moves it with
+``INSERT ... SELECT ... ON CONFLICT (row_hash) DO NOTHING``, and reads with ``COPY ... TO STDOUT``
+parsed by pyarrow's CSV reader.
 
 Every import is one transaction: a crash or ``kill -9`` mid-import leaves the store as it was.
 """
@@ -15,13 +25,16 @@ Every import is one transaction: a crash or ``kill -9`` mid-import leaves the st
 from __future__ import annotations
 
 import contextlib
-import hashlib
+import io
 import os
 import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
+from vaplan.data._hash import HASH_VERSION, row_hashes
 from vaplan.data.schema import COLUMNS, Event, Reject, arrow_schema, normalize
 from vaplan.errors import InputError, require
 
@@ -34,6 +47,7 @@ WHERE_KEYS: tuple[str, ...] = (
 )
 _INT_COLS = {"trial_index", "level"}
 CHUNK = 100_000
+_SQLITE_CACHE_KIB = 128 * 1024  # page cache per connection (allocated as used)
 
 
 @dataclass(frozen=True)
@@ -81,15 +95,6 @@ def open_store(store: str | os.PathLike, *, create: bool = True) -> TrialStore:
     return TrialStore(store_url(store), create=create)
 
 
-def _row_hash(table) -> list[str]:
-    cols = [table.column(c).to_pylist() for c in COLUMNS]
-    out = []
-    b2 = hashlib.blake2b
-    for r in zip(*cols, strict=True):
-        out.append(b2("\x1f".join("" if v is None else repr(v) if isinstance(v, float) else str(v) for v in r).encode(), digest_size=16).hexdigest())
-    return out
-
-
 class TrialStore:
     """A trial-event store. Use :func:`open_store`; close with :meth:`close` or a ``with`` block."""
 
@@ -111,6 +116,8 @@ class TrialStore:
                 if path:
                     cur.execute("PRAGMA journal_mode=WAL")
                 cur.execute("PRAGMA synchronous=NORMAL")
+                cur.execute(f"PRAGMA cache_size=-{_SQLITE_CACHE_KIB}")  # the row-hash index stays in memory
+                cur.execute("PRAGMA temp_store=MEMORY")
                 cur.close()
         else:
             if url.startswith("postgresql"):
@@ -135,7 +142,7 @@ class TrialStore:
         self.t_events = sa.Table(
             "events", md,
             sa.Column("id", pk, primary_key=True, autoincrement=True),
-            sa.Column("row_hash", S(32), nullable=False, unique=True),
+            sa.Column("row_hash", sa.LargeBinary(16), nullable=False, unique=True),
             sa.Column("import_id", I, nullable=True),
             sa.Column("trial_id", sa.Text, nullable=False),
             sa.Column("operator", sa.Text, nullable=False),
@@ -161,13 +168,36 @@ class TrialStore:
             sa.Column("reason", sa.Text, nullable=False),
             sa.Column("raw", sa.Text, nullable=False),
         )
+        self.t_meta = sa.Table(
+            "meta", md,
+            sa.Column("key", S(64), primary_key=True),
+            sa.Column("value", sa.Text, nullable=False),
+        )
         self.metadata = md
         try:
+            existed = sa.inspect(self.engine).has_table("events")
             md.create_all(self.engine)
+            self._check_meta(existed)
         except sa.exc.OperationalError as exc:
             raise InputError(f"cannot open trial store: {exc.orig}", source=url) from None
         except sa.exc.DatabaseError as exc:
             raise InputError(f"not a trial store: {exc.orig}", source=url) from None
+
+    def _check_meta(self, existed: bool) -> None:
+        """Record the row-hash scheme in a new store; refuse a store written under another one."""
+        sa, t = self._sa, self.t_meta
+        with self.engine.begin() as c:
+            got = c.execute(sa.select(t.c.value).where(t.c.key == "row_hash")).scalar()
+            if got is None and existed:
+                got = "blake2b-hex (vaplan before the bulk import)"
+            if got is None:
+                c.execute(t.insert().values(key="row_hash", value=HASH_VERSION))
+            elif got != HASH_VERSION:
+                raise InputError(
+                    f"trial store written with row hashes {got!r}, this vaplan uses {HASH_VERSION!r}; "
+                    "export it with the vaplan that wrote it and import the file into a new store",
+                    source=self.url,
+                )
 
     # -- context management -------------------------------------------------------------------
     def close(self) -> None:
@@ -206,8 +236,7 @@ class TrialStore:
         n_read = rows_read if rows_read is not None else table.num_rows + len(rejects)
         if file_hash is not None and self.has_file(file_hash):
             return ImportSummary(file, format, n_read, 0, 0, 0, skipped=True, seconds=time.perf_counter() - t0)
-        hashes = _row_hash(table)
-        cols = [table.column(c).to_pylist() for c in COLUMNS]
+        hashes = row_hashes(table, COLUMNS)
         n = table.num_rows
         pause = os.environ.get("VAPLAN_TEST_PAUSE_AFTER_CHUNK")  # test hook: kill-mid-import test
         bar = _progress(progress and n > CHUNK, f"importing {os.path.basename(file)}", n)
@@ -221,19 +250,17 @@ class TrialStore:
                     )
                 )
                 import_id = imp.inserted_primary_key[0]
+                loader = self._loader(conn, import_id)
                 for lo in range(0, n, CHUNK):
                     hi = min(n, lo + CHUNK)
-                    rows = [
-                        (h, import_id, *r)
-                        for h, r in zip(hashes[lo:hi], zip(*(c[lo:hi] for c in cols), strict=True), strict=True)
-                    ]
-                    added += self._bulk_insert(conn, rows)
+                    added += loader.load(table.slice(lo, hi - lo), hashes[lo:hi], lo)
                     if bar is not None:
                         bar[0].update(bar[1], advance=hi - lo)
                     if pause and lo == 0:
                         with open(pause, "w") as fh:
                             fh.write(str(os.getpid()))
                         time.sleep(120)
+                added += loader.finish()
                 if rejects:
                     conn.execute(
                         self.t_rejects.insert(),
@@ -246,6 +273,8 @@ class TrialStore:
             if file_hash is not None and self.has_file(file_hash):
                 return ImportSummary(file, format, n_read, 0, 0, 0, skipped=True)
             raise InputError(f"store refused the import: {exc.orig}", source=file) from None
+        except (sa.exc.DBAPIError, _dbapi_errors()) as exc:
+            raise InputError(f"store refused the import: {getattr(exc, 'orig', exc)}".splitlines()[0], source=file) from None
         finally:
             if bar is not None:
                 bar[0].stop()
@@ -254,43 +283,12 @@ class TrialStore:
             seconds=time.perf_counter() - t0,
         )
 
-    def _bulk_insert(self, conn, rows: list[tuple]) -> int:
-        names = ("row_hash", "import_id", *COLUMNS)
-        raw = conn.connection.dbapi_connection
+    def _loader(self, conn, import_id: int):
         if self.dialect == "sqlite":
-            cur = raw.cursor()
-            qcols = ", ".join(f'"{c}"' for c in names)
-            cur.executemany(
-                f"INSERT OR IGNORE INTO events ({qcols}) VALUES ({', '.join('?' * len(names))})", rows
-            )
-            count = cur.rowcount
-            cur.close()
-            return count
+            return _SqliteLoader(conn, import_id)
         if self.dialect == "postgresql":
-            qcols = ", ".join(f'"{c}"' for c in names)
-            with raw.cursor() as cur:
-                cur.execute(
-                    "CREATE TEMP TABLE IF NOT EXISTS _vaplan_load (LIKE events INCLUDING DEFAULTS) ON COMMIT DELETE ROWS"
-                )
-                cur.execute("TRUNCATE _vaplan_load")
-                with cur.copy(f"COPY _vaplan_load ({qcols}) FROM STDIN") as cp:
-                    for r in rows:
-                        cp.write_row(r)
-                cur.execute(
-                    f"INSERT INTO events ({qcols}) SELECT {qcols} FROM _vaplan_load "
-                    "ON CONFLICT (row_hash) DO NOTHING"
-                )
-                return cur.rowcount
-        # any other SQLAlchemy backend: row by row through Core (slow, portable)
-        count = 0
-        for r in rows:
-            try:
-                with conn.begin_nested():
-                    conn.execute(self.t_events.insert().values(dict(zip(names, r, strict=True))))
-                count += 1
-            except self._sa.exc.IntegrityError:
-                pass
-        return count
+            return _PostgresLoader(conn, import_id)
+        return _CoreLoader(conn, import_id, self)
 
     def add_events(
         self,
@@ -353,12 +351,13 @@ class TrialStore:
         rec.summary = self.add_events(rec.events, task=task, source=f"<trial {trial_id}>")
 
     # -- reading -----------------------------------------------------------------------------------
-    def _where(self, where: Mapping[str, Any] | None):
-        clauses = []
+    @staticmethod
+    def _where_items(where: Mapping[str, Any] | None) -> list[tuple[str, list]]:
+        """Validated ``(column, [values])`` pairs of a ``where`` mapping."""
+        items = []
         for k, v in (where or {}).items():
             if k not in WHERE_KEYS:
                 raise InputError(f"unknown key {k!r} (one of {', '.join(WHERE_KEYS)})", place="where")
-            col = self.t_events.c[k]
             vals = list(v) if isinstance(v, list | tuple | set | frozenset) else [v]
             if k in _INT_COLS:
                 try:
@@ -367,26 +366,41 @@ class TrialStore:
                     raise InputError(f"{k} must be an integer, got {v!r}", place="where") from None
             else:
                 vals = [str(x) for x in vals]
-            clauses.append(col.in_(vals) if len(vals) > 1 else col == vals[0])
-        return clauses
+            items.append((k, vals))
+        return items
+
+    def _where(self, where: Mapping[str, Any] | None):
+        return [
+            self.t_events.c[k].in_(vals) if len(vals) > 1 else self.t_events.c[k] == vals[0]
+            for k, vals in self._where_items(where)
+        ]
 
     def events(self, where: Mapping[str, Any] | None = None, *, columns: Sequence[str] = COLUMNS):
         """Stored events as a pyarrow Table in insertion order.
 
         ``where`` maps a column (:data:`WHERE_KEYS`) to a value or a list of values (any of them).
+        ``columns`` picks (and orders) the columns read; fewer columns load faster.
         """
-        sa = self._sa
         pa = require("pyarrow", "data")
+        columns = tuple(columns)
+        for c in columns:
+            if c not in COLUMNS:
+                raise InputError(f"unknown column {c!r} (one of {', '.join(COLUMNS)})", place="columns")
+        items = self._where_items(where)
         schema = arrow_schema()
-        cols = [self.t_events.c[c] for c in columns]
-        stmt = sa.select(*cols).where(*self._where(where)).order_by(self.t_events.c.id)
         with self.engine.connect() as conn:
-            res = conn.execute(stmt)
-            data = res.fetchall()
-        if not data:
-            return pa.table({c: pa.array([], schema.field(c).type) for c in columns})
-        tr = list(zip(*data, strict=True))
-        return pa.table({c: pa.array(v, schema.field(c).type) for c, v in zip(columns, tr, strict=True)})
+            raw = conn.connection.dbapi_connection
+            if self.dialect == "sqlite":
+                tb = _read_sqlite(raw, items, columns)
+            elif self.dialect == "postgresql":
+                tb = _read_postgres(raw, items, columns)
+            else:
+                sa = self._sa
+                stmt = sa.select(*[self.t_events.c[c] for c in columns]).where(*self._where(where)).order_by(self.t_events.c.id)
+                data = conn.execute(stmt).fetchall()
+                tr = list(zip(*data, strict=True)) if data else [[] for _ in columns]
+                tb = pa.table({c: pa.array(v, schema.field(c).type) for c, v in zip(columns, tr, strict=True)})
+        return tb.cast(pa.schema([schema.field(c) for c in columns]))
 
     def count(self, where: Mapping[str, Any] | None = None) -> int:
         sa = self._sa
@@ -456,3 +470,233 @@ def _progress(enabled: bool, label: str, total: int):
     p.start()
     return p, p.add_task(label, total=total)
 
+
+
+# -- bulk paths --------------------------------------------------------------------------------------
+_NAMES = ("row_hash", "import_id", *COLUMNS)
+
+
+def _q(names: Sequence[str]) -> str:
+    return ", ".join(f'"{c}"' for c in names)
+
+
+def _dbapi_errors() -> tuple[type[BaseException], ...]:
+    """DBAPI error classes raised by the raw-connection paths (sqlite3, psycopg)."""
+    import sqlite3
+
+    out: list[type[BaseException]] = [sqlite3.DatabaseError]
+    try:
+        import psycopg
+
+        out.append(psycopg.Error)
+    except ImportError:  # pragma: no cover - the data extra brings psycopg
+        pass
+    return tuple(out)
+
+
+class _SqliteLoader:
+    """``INSERT OR IGNORE`` through the raw sqlite3 connection: the unique ``row_hash`` index
+    drops rows already stored (or repeated within the file); ``rowcount`` counts the added ones."""
+
+    def __init__(self, conn, import_id: int):
+        self.raw = conn.connection.dbapi_connection
+        self.import_id = int(import_id)
+        self.sql = f"INSERT OR IGNORE INTO events ({_q(_NAMES)}) VALUES ({', '.join('?' * len(_NAMES))})"
+
+    def load(self, chunk, hashes: np.ndarray, lo: int) -> int:
+        import itertools
+
+        hb = hashes.tobytes()
+        keys = [hb[i : i + 16] for i in range(0, len(hb), 16)]
+        cols = [chunk.column(c).to_pylist() for c in COLUMNS]
+        cur = self.raw.cursor()
+        try:
+            cur.executemany(self.sql, zip(keys, itertools.repeat(self.import_id), *cols, strict=False))
+            return max(cur.rowcount, 0)
+        finally:
+            cur.close()
+
+    def finish(self) -> int:
+        return 0
+
+
+class _PostgresLoader:
+    """``COPY`` each chunk (CSV written by pyarrow) into a temporary staging table, then one
+    ``INSERT ... SELECT ... ORDER BY id ON CONFLICT (row_hash) DO NOTHING`` (file order kept)."""
+
+    def __init__(self, conn, import_id: int):
+        self.raw = conn.connection.dbapi_connection
+        self.import_id = int(import_id)
+        with self.raw.cursor() as cur:
+            cur.execute("CREATE TEMP TABLE IF NOT EXISTS _vaplan_load (LIKE events) ON COMMIT DELETE ROWS")
+            cur.execute("TRUNCATE _vaplan_load")
+
+    def load(self, chunk, hashes: np.ndarray, lo: int) -> int:
+        pa = require("pyarrow", "data")
+        pcsv = require("pyarrow.csv", "data")
+        m = chunk.num_rows
+        hexd = np.frombuffer(b"0123456789abcdef", dtype=np.uint8)
+        txt = np.empty((m, 34), dtype=np.uint8)
+        txt[:, 0], txt[:, 1] = ord("\\"), ord("x")
+        txt[:, 2::2] = hexd[hashes >> 4]
+        txt[:, 3::2] = hexd[hashes & 15]
+        keys = pa.StringArray.from_buffers(m, pa.py_buffer(np.arange(0, 34 * (m + 1), 34, dtype=np.int32)), pa.py_buffer(txt))
+        tb = pa.table({
+            "id": pa.array(np.arange(lo, lo + m, dtype=np.int64)),
+            "row_hash": keys,
+            "import_id": pa.array(np.full(m, self.import_id, dtype=np.int64)),
+            **{c: chunk.column(c) for c in COLUMNS},
+        })
+        sink = io.BytesIO()
+        pcsv.write_csv(tb, sink, write_options=pcsv.WriteOptions(include_header=False, quoting_style="all_valid"))
+        data = sink.getvalue()
+        with self.raw.cursor() as cur, cur.copy(f"COPY _vaplan_load ({_q(('id', *_NAMES))}) FROM STDIN (FORMAT csv)") as cp:
+            step = 8 << 20
+            for i in range(0, len(data), step):
+                cp.write(data[i : i + step])
+        return 0
+
+    def finish(self) -> int:
+        with self.raw.cursor() as cur:
+            cur.execute(
+                f"INSERT INTO events ({_q(_NAMES)}) SELECT {_q(_NAMES)} FROM _vaplan_load ORDER BY id "
+                "ON CONFLICT (row_hash) DO NOTHING"
+            )
+            return max(cur.rowcount, 0)
+
+
+class _CoreLoader:
+    """Any other SQLAlchemy backend: row by row through Core, a savepoint per row (slow, portable)."""
+
+    def __init__(self, conn, import_id: int, store: TrialStore):
+        self.conn, self.import_id, self.store = conn, import_id, store
+
+    def load(self, chunk, hashes: np.ndarray, lo: int) -> int:
+        count = 0
+        cols = [chunk.column(c).to_pylist() for c in COLUMNS]
+        for h, *vals in zip(hashes, *cols, strict=True):
+            row = {"row_hash": h.tobytes(), "import_id": self.import_id, **dict(zip(COLUMNS, vals, strict=True))}
+            try:
+                with self.conn.begin_nested():
+                    self.conn.execute(self.store.t_events.insert().values(row))
+                count += 1
+            except self.store._sa.exc.IntegrityError:
+                pass
+        return count
+
+    def finish(self) -> int:
+        return 0
+
+
+_READ_WINDOW = 1_000_000  # ids per SQLite read query (bounds the size of one group_concat blob)
+
+
+def _split_ints(text: str | None, n: int):
+    """A pyarrow int64 array from comma-separated decimals (empty entries are nulls)."""
+    pa = require("pyarrow", "data")
+    pc = require("pyarrow.compute", "data")
+    if n == 0 or text is None:
+        return pa.array([], pa.int64())
+    parts = pc.split_pattern(pa.array([text], pa.large_string()), ",").flatten()
+    if len(parts) != n:  # pragma: no cover - SQLite skipped a value: never with coalesce()
+        raise RuntimeError(f"read {len(parts)} values for {n} rows")
+    parts = pc.if_else(pc.equal(parts, ""), pa.scalar(None, pa.large_string()), parts)
+    return pc.cast(parts, pa.int64())
+
+
+def _read_sqlite(raw, items: list[tuple[str, list]], columns: Sequence[str]):
+    """Events from SQLite, column-wise: per text column one ``group_concat`` of the UTF-8 bytes
+    plus one of the byte lengths (turned into a pyarrow string array without per-value Python
+    objects); integers as decimal lists; floats through the cursor (text would round them)."""
+    pa = require("pyarrow", "data")
+    schema = arrow_schema()
+    clauses, params = [], []
+    for k, vals in items:
+        clauses.append(f'"{k}" IN ({", ".join("?" * len(vals))})')
+        params.extend(vals)
+    text = [c for c in columns if pa.types.is_string(schema.field(c).type)]
+    ints = [c for c in columns if pa.types.is_integer(schema.field(c).type)]
+    floats = [c for c in columns if pa.types.is_floating(schema.field(c).type)]
+    sel = ["count(*)", "group_concat(id)"]
+    for c in text:
+        v = f"coalesce(\"{c}\", '')"
+        sel += [f"CAST(group_concat({v}, '') AS BLOB)", f"group_concat(length(CAST({v} AS BLOB)))", f"group_concat(\"{c}\" IS NULL, '')"]
+    sel += [f"group_concat(coalesce(\"{c}\", ''))" for c in ints]
+    cur = raw.cursor()
+    try:
+        lo_id, hi_id = cur.execute("SELECT min(id), max(id) FROM events").fetchone()
+        parts = []
+        if lo_id is not None:
+            for w in range(lo_id - 1, hi_id, _READ_WINDOW):
+                cond = " AND ".join(["id > ? AND id <= ?", *clauses])
+                wp = [w, w + _READ_WINDOW, *params]
+                row = cur.execute(f"SELECT {', '.join(sel)} FROM events WHERE {cond}", wp).fetchone()
+                m = int(row[0])
+                if m == 0:
+                    continue
+                ids = np.asarray(_split_ints(row[1], m))
+                out: dict[str, Any] = {}
+                k = 2
+                for c in text:
+                    data, lens, nulls = row[k : k + 3]
+                    k += 3
+                    off = np.zeros(m + 1, dtype=np.int64)
+                    np.cumsum(np.asarray(_split_ints(lens, m)), out=off[1:])
+                    isnull = np.frombuffer(nulls.encode("ascii"), dtype=np.uint8) == ord("1")
+                    nn = int(isnull.sum())
+                    valid = pa.py_buffer(np.packbits(~isnull, bitorder="little")) if nn else None
+                    arr = pa.LargeStringArray.from_buffers(m, pa.py_buffer(off), pa.py_buffer(data), valid, nn)
+                    out[c] = arr.cast(pa.string())
+                for c in ints:
+                    out[c] = _split_ints(row[k], m)
+                    k += 1
+                if floats:
+                    fr = cur.execute(f"SELECT {_q(floats)} FROM events WHERE {cond} ORDER BY id", wp).fetchall()
+                    fa = np.array(fr, dtype=np.float64).reshape(m, len(floats))
+                    for j, c in enumerate(floats):
+                        out[c] = fa[:, j]
+                order = np.argsort(ids, kind="stable")
+                if (order != np.arange(m)).any():  # group_concat order is unspecified: sort by id
+                    # (the float query has ORDER BY id already)
+                    for c in text + ints:
+                        out[c] = out[c].take(pa.array(order))
+                parts.append(pa.table({c: out[c] for c in columns}))
+    finally:
+        cur.close()
+    if not parts:
+        return pa.table({c: pa.array([], schema.field(c).type) for c in columns})
+    return pa.concat_tables(parts) if len(parts) > 1 else parts[0]
+
+
+def _read_postgres(raw, items: list[tuple[str, list]], columns: Sequence[str]):
+    """Events from PostgreSQL: ``COPY (SELECT ... ORDER BY id) TO STDOUT (FORMAT csv)``, parsed by
+    pyarrow (PostgreSQL writes floats in shortest exact form; NULL unquoted, '' quoted)."""
+    pa = require("pyarrow", "data")
+    pcsv = require("pyarrow.csv", "data")
+    from psycopg import sql
+
+    schema = arrow_schema()
+    conds = [
+        sql.SQL("{} IN ({})").format(sql.Identifier(k), sql.SQL(", ").join(sql.Literal(v) for v in vals))
+        for k, vals in items
+    ]
+    where = sql.SQL(" WHERE ") + sql.SQL(" AND ").join(conds) if conds else sql.SQL("")
+    stmt = sql.SQL("COPY (SELECT {} FROM events{} ORDER BY id) TO STDOUT (FORMAT csv)").format(
+        sql.SQL(", ").join(sql.Identifier(c) for c in columns), where
+    )
+    buf = io.BytesIO()
+    with raw.cursor() as cur, cur.copy(stmt) as cp:
+        for block in cp:
+            buf.write(block)
+    data = buf.getvalue()
+    if not data:
+        return pa.table({c: pa.array([], schema.field(c).type) for c in columns})
+    return pcsv.read_csv(
+        pa.py_buffer(data),
+        read_options=pcsv.ReadOptions(column_names=list(columns), block_size=16 << 20),
+        parse_options=pcsv.ParseOptions(newlines_in_values=True),
+        convert_options=pcsv.ConvertOptions(
+            column_types={c: schema.field(c).type for c in columns}, null_values=[""],
+            strings_can_be_null=True, quoted_strings_can_be_null=False,
+        ),
+    )
