@@ -88,7 +88,7 @@ def _pick(cell, i, *, close=True, roll=True):
             cell.advance()
     top = judge.object_top(cell, i)
     for _ in range(120):
-        cell.command(0, 0, float(np.clip(3 * (0.35 * top + FINGER_LENGTH - cell.pose[2]), -0.2, 0.2)), 0)
+        cell.command(0, 0, float(np.clip(3 * (0.25 * top + FINGER_LENGTH - cell.pose[2]), -0.2, 0.2)), 0)
         cell.advance()
     cell.hold()
     if close:

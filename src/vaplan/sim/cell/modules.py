@@ -415,7 +415,7 @@ def auto_roll(mods: CellModules, st: TrialState, ctx, rng):
 
 def _grasp_height(est: Estimate) -> float:
     h = max(0.0, est.top - est.table)
-    return est.table + max(0.35 * h, 0.006) + FINGER_LENGTH
+    return est.table + max(0.25 * h, 0.005) + FINGER_LENGTH
 
 
 def auto_height(mods: CellModules, st: TrialState, ctx, rng):
@@ -480,7 +480,7 @@ class _Eyes:
             ang = judge.world_grasp_angle(c.scene.objects[i], R)
             a = None if ang is None else _wrap_half_pi(ang - c.pose[3] + n(0.0, self.op.angle_noise))
             top = judge.object_top(c, i)
-            togo = (c.pose[2] - FINGER_LENGTH) - 0.35 * top  # fingertip height above the grasp height
+            togo = (c.pose[2] - FINGER_LENGTH) - 0.25 * top  # fingertip height above the grasp height
             seen = (col + n(0.0, self.op.px_noise), row + n(0.0, self.op.px_noise), a,
                     togo * (1.0 + n(0.0, self.op.height_noise)))
         self.history.append((c.time, seen))

@@ -115,12 +115,12 @@ def cell_xml(scene: CellScene) -> str:
         bodies.append(
             f'<body name="{o.name}" pos="{pos}" quat="{quat}"><freejoint/>'
             f'<geom name="{o.name}" type="{o.kind}" size="{size}" rgba="{rgba}" mass="0.08" '
-            f'friction="1.2 0.02 0.001" condim="4" material="plastic"/></body>'
+            f'friction="1.2 0.1 0.001" condim="4" material="plastic"/></body>'
         )
     fz = FINGER_LENGTH / 2
     return f"""<mujoco model="picking_cell">
   <compiler angle="radian"/>
-  <option timestep="{TIMESTEP}" integrator="implicitfast" gravity="0 0 -9.81"/>
+  <option timestep="{TIMESTEP}" integrator="implicitfast" cone="elliptic" impratio="10" gravity="0 0 -9.81"/>
   <visual><global offwidth="{WIDTH}" offheight="{HEIGHT}"/><map znear="0.01" zfar="3"/>
     <headlight ambient="0.4 0.4 0.4" diffuse="0.45 0.45 0.45" specular="0 0 0"/></visual>
   <asset><material name="plastic" specular="0.2" shininess="0.3"/></asset>
@@ -140,12 +140,12 @@ def cell_xml(scene: CellScene) -> str:
         <body name="finger_l" pos="0 0 0" gravcomp="1">
           <joint name="fl" type="slide" axis="-1 0 0" range="{FINGER_CLOSED} {FINGER_OPEN}" damping="5"/>
           <geom name="finger_l" type="box" size="0.005 0.012 {fz:.4f}" pos="0 0 {-fz:.4f}" group="{_ROBOT_GROUP}"
-                mass="0.05" friction="1.5 0.02 0.001" condim="4" rgba="0.2 0.2 0.2 1"/>
+                mass="0.05" friction="1.5 0.1 0.001" condim="4" rgba="0.2 0.2 0.2 1"/>
         </body>
         <body name="finger_r" pos="0 0 0" gravcomp="1">
           <joint name="fr" type="slide" axis="1 0 0" range="{FINGER_CLOSED} {FINGER_OPEN}" damping="5"/>
           <geom name="finger_r" type="box" size="0.005 0.012 {fz:.4f}" pos="0 0 {-fz:.4f}" group="{_ROBOT_GROUP}"
-                mass="0.05" friction="1.5 0.02 0.001" condim="4" rgba="0.2 0.2 0.2 1"/>
+                mass="0.05" friction="1.5 0.1 0.001" condim="4" rgba="0.2 0.2 0.2 1"/>
         </body>
       </body>
     </body>
@@ -156,8 +156,8 @@ def cell_xml(scene: CellScene) -> str:
     <position name="ay" joint="y" kp="4000" kv="200" ctrlrange="-0.3 0.3"/>
     <position name="az" joint="z" kp="4000" kv="200" ctrlrange="0.12 0.6"/>
     <position name="aroll" joint="roll" kp="200" kv="10" ctrlrange="-3.2 3.2"/>
-    <position name="afl" joint="fl" kp="60" kv="2" ctrlrange="-0.01 {FINGER_OPEN}" forcerange="-6 6"/>
-    <position name="afr" joint="fr" kp="60" kv="2" ctrlrange="-0.01 {FINGER_OPEN}" forcerange="-6 6"/>
+    <position name="afl" joint="fl" kp="60" kv="2" ctrlrange="-0.03 {FINGER_OPEN}" forcerange="-10 10"/>
+    <position name="afr" joint="fr" kp="60" kv="2" ctrlrange="-0.03 {FINGER_OPEN}" forcerange="-10 10"/>
   </actuator>
 </mujoco>"""
 
@@ -278,7 +278,7 @@ class Cell:
         self.held_still = True
 
     def set_gripper(self, closed: bool) -> None:
-        self.gripper = -0.01 if closed else FINGER_OPEN
+        self.gripper = -0.03 if closed else FINGER_OPEN
 
     def _apply_setpoint(self) -> None:
         c = self.data.ctrl

@@ -1,0 +1,270 @@
+"""Live teleoperation of the simulated cell from a browser: the thesis' joystick control modes and HUD.
+
+Control (section 4.1.18): three axis modes -- **XY** (both stick axes move the camera in the image
+plane), **Z** (stick y raises/lowers), **roll** (stick x turns the gripper) -- plus a non-acting
+**hold** state; the first button cycles XY -> Z -> roll -> hold, the second toggles the gripper.
+Keyboard: arrows = stick, ``m`` = mode button, space = gripper button, ``h`` = hold. A gamepad works
+through the browser Gamepad API (axes 0/1, buttons 0/1).
+
+HUD (Figs. 2.5, 2.7, 4.16): the wrist-camera image, a reticle at the gripper axis, the yaw line (the
+fingers' closing direction) and the detected object's grasp axis, distance readouts at the centre,
+left and right of the image (from the depth image), the AUTONOMOUS/MANUAL indicator and the
+control-mode indicator; after a lift the outcome detector's verdict.
+
+:class:`TeleopCell` is the logic (no web); :func:`router` is a FastAPI ``APIRouter`` serving the
+widget (``GET /``), the HUD state (``GET /state``: advances the simulation by the wall time since
+the last call, at most 0.25 s) and commands (``POST /command``). Mount it into any FastAPI app,
+e.g. the console: ``app.include_router(router(), prefix="/cell")``; :func:`create_app` is a
+stand-alone app for it.
+"""
+
+from __future__ import annotations
+
+import base64
+import math
+import threading
+import time
+from typing import Any
+
+import numpy as np
+
+from vaplan.sim.cell import outcomes as judge
+from vaplan.sim.cell.modules import TrialState
+from vaplan.sim.cell.operators import JOY_ROLL, JOY_SPEED
+from vaplan.sim.cell.world import CONTROL_DT, Cell, generate_cell_scene
+
+__all__ = ["TeleopCell", "MODES", "router", "create_app", "PAGE"]
+
+MODES = ("xy", "z", "roll", "hold")
+
+
+class TeleopCell:
+    """One live operator session on a cell (thread-safe)."""
+
+    def __init__(self, condition: str = "uncluttered", *, seed: int = 0, n_clutter: int | None = None) -> None:
+        self.condition = condition
+        self.n_clutter = n_clutter
+        self._lock = threading.Lock()
+        self.reset(seed)
+
+    def reset(self, seed: int) -> None:
+        with self._lock:
+            self.seed = seed
+            self.cell = Cell(generate_cell_scene(self.condition, seed=seed, n_clutter=self.n_clutter))
+            self.state = TrialState(f"teleop-{seed}", self.cell)
+            self.mode = "xy"
+            self.axes = (0.0, 0.0)
+            self.closed = False
+            self.verdict: str | None = None
+            self._last = time.monotonic()
+
+    # -- inputs -----------------------------------------------------------------------------
+    def command(self, *, axes=None, button: str | None = None, mode: str | None = None) -> None:
+        """Stick ``axes`` (x, y in [-1, 1]); ``button`` ``mode`` (cycle) / ``gripper`` / ``hold``."""
+        with self._lock:
+            if axes is not None:
+                ax = [max(-1.0, min(1.0, float(a))) for a in axes][:2]
+                self.axes = (ax[0], ax[1] if len(ax) > 1 else 0.0)
+            if mode is not None:
+                if mode not in MODES:
+                    raise ValueError(f"unknown mode {mode!r}")
+                self.mode = mode
+            if button == "mode":
+                self.mode = MODES[(MODES.index(self.mode) + 1) % len(MODES)]
+            elif button == "hold":
+                self.mode = "hold"
+            elif button == "gripper":
+                self.closed = not self.closed
+                self.cell.set_gripper(self.closed)
+
+    # -- simulation -------------------------------------------------------------------------
+    def step(self, seconds: float) -> None:
+        """Advance ``seconds`` of simulated time under the current stick and mode."""
+        c = self.cell
+        ax, ay = self.axes
+        if self.mode == "xy":
+            c.command(JOY_SPEED * ax, JOY_SPEED * ay, 0.0, 0.0)
+        elif self.mode == "z":
+            c.command(0.0, 0.0, JOY_SPEED * ay, 0.0)
+        elif self.mode == "roll":
+            c.command(0.0, 0.0, 0.0, -JOY_ROLL * ax)
+        else:
+            c.command(0.0, 0.0, 0.0, 0.0)  # hold: keep the setpoint (no re-anchoring to a sagging pose)
+        n = max(0, int(round(seconds / CONTROL_DT)))
+        if n:
+            c.advance(n)
+
+    def tick(self) -> None:
+        with self._lock:
+            now = time.monotonic()
+            dt = min(0.25, now - self._last)
+            self._last = now
+            self.step(dt)
+
+    def _outcome(self) -> str | None:
+        c = self.cell
+        lifted = [i for i in range(len(c.scene.objects)) if c.object_position(i)[2] - c.initial_z[i] > judge.LIFT]
+        if not lifted:
+            return None
+        i = lifted[0]
+        self.state.target = i
+        if i >= c.scene.n_targets:
+            return "wrong object"
+        return "success" if c.contacts_with(i) else "drop"
+
+    def hud(self, *, image: bool = True) -> dict[str, Any]:
+        """The HUD: image (PNG data URL), distances, indicators, the detected object under the reticle."""
+        with self._lock:
+            c = self.cell
+            f = c.frame(segmentation=False)
+            h, w = f.depth.shape
+            band = slice(h // 2 - 4, h // 2 + 4)
+
+            def dist(cols):
+                d = f.depth[band, cols]
+                d = d[d > 0]
+                return float(np.median(d)) if d.size else None
+
+            det = None
+            try:
+                from vaplan.vision import detect
+
+                regions = detect(f.rgb, f.depth)
+                if regions:
+                    r = min(regions, key=lambda r: math.hypot(r.centroid[0] - (w - 1) / 2, r.centroid[1] - (h - 1) / 2))
+                    det = {"x": float(r.centroid[0]), "y": float(r.centroid[1]),
+                           "angle": float(r.grasp_angle) if r.elongation >= 1.25 else None,
+                           "depth": float(r.depth) if math.isfinite(r.depth) else None}
+            except Exception:  # noqa: BLE001 - the HUD shows no detection
+                det = None
+            collided = judge.bad_contact(self.state) if self.state.target is not None else any(
+                k == "table" for _, k in c.collisions)
+            out = self._outcome()
+            if out is not None:
+                self.verdict = out
+            elif collided and self.verdict is None:
+                self.verdict = "collision"
+            state = {
+                "mode": self.mode, "autonomous": False, "gripper": "closed" if self.closed else "open",
+                "time": c.time, "width": w, "height": h,
+                "distances": {"left": dist(slice(0, w // 6)), "center": dist(slice(w // 2 - 4, w // 2 + 4)),
+                              "right": dist(slice(w - w // 6, w))},
+                "detection": det, "verdict": self.verdict, "pose": [float(v) for v in c.pose],
+            }
+            if image:
+                cv2 = __import__("cv2")
+                ok, png = cv2.imencode(".png", f.rgb[:, :, ::-1])
+                state["image"] = "data:image/png;base64," + base64.b64encode(png.tobytes()).decode()
+            return state
+
+
+PAGE = """<!doctype html><html><head><meta charset="utf-8"><title>vaplan cell teleop</title>
+<style>body{font-family:sans-serif;background:#222;color:#eee} #hud{position:relative;width:640px;height:480px}
+#cam,#ov{position:absolute;left:0;top:0;width:640px;height:480px} .ind{display:inline-block;padding:2px 8px;margin:2px;
+border:1px solid #888} #modeind{background:#446} #auto{background:#a33}</style></head>
+<body data-ready="0"><div id="hud"><img id="cam" alt="wrist camera"><canvas id="ov" width="640" height="480"></canvas></div>
+<div><span class="ind" id="auto">MANUAL</span><span class="ind" id="modeind">XY</span>
+<span class="ind" id="grip">gripper open</span><span class="ind" id="dist">- / - / -</span>
+<span class="ind" id="verdict">-</span></div>
+<p>Arrows: stick &middot; m: mode (XY, Z, roll, hold) &middot; space: gripper &middot; h: hold &middot; gamepad: axes 0/1, buttons 0/1</p>
+<script>
+const base = location.pathname.replace(/\\/$/, "");
+const keys = {};
+let last = {axes: [0, 0]}, padButtons = [false, false];
+function post(body) { return fetch(base + "/command", {method: "POST", headers: {"content-type": "application/json"},
+  body: JSON.stringify(body)}); }
+function stick() {
+  let x = (keys.ArrowRight ? 1 : 0) - (keys.ArrowLeft ? 1 : 0), y = (keys.ArrowUp ? 1 : 0) - (keys.ArrowDown ? 1 : 0);
+  const pads = navigator.getGamepads ? navigator.getGamepads() : [];
+  for (const p of pads) { if (!p) continue;
+    if (Math.abs(p.axes[0]) > 0.1) x = p.axes[0]; if (Math.abs(p.axes[1]) > 0.1) y = -p.axes[1];
+    [0, 1].forEach(i => { const b = p.buttons[i] && p.buttons[i].pressed;
+      if (b && !padButtons[i]) post({button: i === 0 ? "mode" : "gripper"}); padButtons[i] = b; }); }
+  return [x, y];
+}
+document.addEventListener("keydown", e => {
+  if (e.key === "m") post({button: "mode"}); else if (e.key === " ") post({button: "gripper"});
+  else if (e.key === "h") post({button: "hold"}); else keys[e.key] = true; e.preventDefault(); });
+document.addEventListener("keyup", e => { keys[e.key] = false; });
+function draw(s) {
+  const c = document.getElementById("ov").getContext("2d"), k = 640 / s.width;
+  c.clearRect(0, 0, 640, 480); c.strokeStyle = "#0f0"; c.lineWidth = 2;
+  c.beginPath(); c.arc(320, 240, 12, 0, 2 * Math.PI); c.moveTo(300, 240); c.lineTo(340, 240);
+  c.moveTo(320, 220); c.lineTo(320, 260); c.stroke();
+  c.strokeStyle = "#ff0"; c.beginPath(); c.moveTo(220, 240); c.lineTo(420, 240); c.stroke();   // yaw line
+  const d = s.detection;
+  if (d) { c.strokeStyle = "#0ff"; c.beginPath(); c.arc(d.x * k, d.y * k, 6, 0, 2 * Math.PI); c.stroke();
+    if (d.angle !== null) { const dx = 60 * Math.cos(d.angle), dy = 60 * Math.sin(d.angle);
+      c.beginPath(); c.moveTo(d.x * k - dx, d.y * k - dy); c.lineTo(d.x * k + dx, d.y * k + dy); c.stroke(); } }
+}
+async function loop() {
+  const ax = stick();
+  if (ax[0] !== last.axes[0] || ax[1] !== last.axes[1]) { last.axes = ax; await post({axes: ax}); }
+  const s = await (await fetch(base + "/state")).json();
+  document.getElementById("cam").src = s.image; draw(s);
+  const fmt = v => v === null ? "-" : (100 * v).toFixed(1) + " cm";
+  document.getElementById("modeind").textContent = s.mode.toUpperCase();
+  document.getElementById("auto").textContent = s.autonomous ? "AUTONOMOUS" : "MANUAL";
+  document.getElementById("grip").textContent = "gripper " + s.gripper;
+  document.getElementById("dist").textContent = fmt(s.distances.left) + " / " + fmt(s.distances.center) + " / " + fmt(s.distances.right);
+  document.getElementById("verdict").textContent = s.verdict || "-";
+  const b = document.body; b.dataset.mode = s.mode; b.dataset.gripper = s.gripper;
+  b.dataset.center = s.distances.center; b.dataset.verdict = s.verdict || "";
+  b.dataset.detection = s.detection ? JSON.stringify(s.detection) : ""; b.dataset.width = s.width;
+  b.dataset.height = s.height; b.dataset.ready = "1";
+  setTimeout(loop, 60);
+}
+loop();
+</script></body></html>"""
+
+
+def router(session: TeleopCell | None = None, **options):
+    """A FastAPI ``APIRouter`` with the teleop widget (``/``), ``/state`` and ``/command``."""
+    from vaplan.errors import require
+
+    require("fastapi", "web")
+    from fastapi import APIRouter, HTTPException, Request
+    from fastapi.responses import HTMLResponse
+    from starlette.concurrency import run_in_threadpool
+
+    sess = session if session is not None else TeleopCell(**options)
+    r = APIRouter()
+
+    @r.get("/", response_class=HTMLResponse)
+    async def page():
+        return PAGE
+
+    @r.get("/state")
+    async def state():
+        def work():
+            sess.tick()
+            return sess.hud()
+
+        return await run_in_threadpool(work)
+
+    @r.post("/command")
+    async def command(request: Request):
+        body = await request.json()
+        if not isinstance(body, dict):
+            raise HTTPException(400, "expected a JSON object")
+        try:
+            if "reset" in body:
+                sess.reset(int(body["reset"]))
+            sess.command(axes=body.get("axes"), button=body.get("button"), mode=body.get("mode"))
+        except (TypeError, ValueError) as exc:
+            raise HTTPException(400, str(exc)) from None
+        return {"mode": sess.mode, "gripper": "closed" if sess.closed else "open"}
+
+    r.session = sess  # type: ignore[attr-defined]
+    return r
+
+
+def create_app(session: TeleopCell | None = None, **options):
+    """A stand-alone FastAPI app serving :func:`router` at ``/``."""
+    from fastapi import FastAPI
+
+    app = FastAPI(title="vaplan cell teleop")
+    rt = router(session, **options)
+    app.include_router(rt)
+    app.state.session = rt.session
+    return app
