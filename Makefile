@@ -3,6 +3,8 @@ PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+# MuJoCo renders offscreen through EGL (no display on servers and CI).
+export MUJOCO_GL ?= egl
 
 .PHONY: run test bench lint clean install
 

@@ -144,3 +144,68 @@ def tasks(*, max_nodes: int = 9, max_subtasks: int = 4, group_prob: float = 0.2)
         return parse_task(doc, source=f"random(seed={seed}, n={n}, k={k})", warn=False)
 
     return build()
+
+
+def write_layered_json(path, *, n_nodes: int, width: int = 1000, n_subtasks: int = 100,
+                       out_degree: float = 4.5, seed: int = 0, nodes_per_subtask: int | None = None,
+                       band: int = 3) -> dict:
+    """Stream a :func:`random_layered_dict`-shaped task straight to a JSON file (for graphs of a
+    million nodes, where building the dict first is slow). Returns a small summary.
+
+    By default every node is assignable and labelled by a random subtask. With
+    ``nodes_per_subtask=k``, each subtask labels ``k`` nodes placed within ``band`` consecutive layers
+    (a subtask applicable at a few nearby stages, as in thesis Fig. 6.2) and every other node is a
+    fixed step.
+    """
+    rng = np.random.default_rng(seed)
+    n_layers = max(2, n_nodes // width)
+    n_real = (n_layers - 1) * width
+    k = np.maximum(1, rng.poisson(out_degree / 2 - 1, size=(n_real, 2)) + 1)
+    costs = np.round(rng.uniform(0, 20, size=(n_real, 2)), 3)
+    sub = rng.integers(0, n_subtasks, size=n_real)
+    if nodes_per_subtask is not None:
+        sub = np.full(n_real, -1)
+        for s_ in range(n_subtasks):
+            first = int(s_ * (n_layers - 1 - band) / max(1, n_subtasks - 1)) if n_layers - 1 > band else 0
+            for _ in range(nodes_per_subtask):
+                for _try in range(100):
+                    li = first + int(rng.integers(min(band, n_layers - 1)))
+                    cand = li * width + int(rng.integers(width))
+                    if sub[cand] < 0:
+                        sub[cand] = s_
+                        break
+    total_k = int(k.sum())
+    tos = rng.integers(0, width, size=total_k)
+    raw = rng.uniform(0.05, 1.0, size=total_k)
+    scale = rng.uniform(0.5, 0.99, size=(n_real, 2))
+    pos = 0
+    n_out = 0
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write(f'{{"format":"vaplan/1","name":"layered-{n_nodes}","units":"s","start":"S","subtasks":{{')
+        fh.write(",".join(f'"s{j}":""' for j in range(n_subtasks)))
+        fh.write('},"nodes":{"S":{"fixed":{"next":[')
+        fh.write(",".join(f'{{"to":"v0_{j}","p":{1.0 / width!r}}}' for j in range(width)))
+        fh.write("]}}")
+        idx = 0
+        for li in range(n_layers - 1):
+            last = li == n_layers - 2
+            for j in range(width):
+                parts = []
+                for mi, mname in enumerate(("autonomous", "manual")):
+                    kk = int(k[idx, mi])
+                    r = raw[pos:pos + kk]
+                    ps = r / r.sum() * scale[idx, mi]
+                    if last:
+                        outs = ",".join(f'{{"to":"goal","p":{p:.9f}}}' for p in ps)
+                    else:
+                        outs = ",".join(f'{{"to":"v{li + 1}_{t}","p":{p:.9f}}}' for t, p in zip(tos[pos:pos + kk], ps, strict=True))
+                    pos += kk
+                    n_out += kk
+                    parts.append(f'"{mname}":{{"cost":{costs[idx, mi]},"next":[{outs}],"failure_cost":30}}')
+                if sub[idx] < 0:
+                    fh.write(f',"v{li}_{j}":{{"fixed":{parts[0].split(":", 1)[1]}}}')
+                else:
+                    fh.write(f',"v{li}_{j}":{{"subtask":"s{sub[idx]}",{",".join(parts)}}}')
+                idx += 1
+        fh.write(',"goal":{"goal":true}}}\n')
+    return {"nodes": n_real + 2, "outcomes": n_out + width}

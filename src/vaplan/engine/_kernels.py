@@ -131,3 +131,196 @@ def exhaustive(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, gro
             best = v
             best_mask = mask
     return best, best_mask
+
+
+@nb.njit(**_JIT)
+def reachable_any(mode_auto, mode_man, mode_g0, group_o0, out_to, start, reach):
+    """Mark nodes reachable from ``start`` through any mode and any group."""
+    reach[:] = 0
+    reach[start] = 1
+    for i in range(start, -1, -1):
+        if reach[i] == 0:
+            continue
+        for m in (mode_auto[i], mode_man[i]):
+            if m < 0:
+                continue
+            for g in range(mode_g0[m], mode_g0[m + 1]):
+                for o in range(group_o0[g], group_o0[g + 1]):
+                    reach[out_to[o]] = 1
+
+
+@nb.njit(**_JIT)
+def affected_csr(mode_auto, mode_man, switch, mode_g0, group_o0, out_to, reach, k):
+    """Per switchable subtask ``s``: its switchable nodes and their ancestors among ``reach``ed nodes,
+    ascending (CSR: ``ptr[s]:ptr[s+1]`` into ``nodes``)."""
+    n = switch.shape[0]
+    aff = np.zeros(n, np.int8)
+    counts = np.zeros(k + 1, np.int64)
+    chunks = []
+    for s in range(k):
+        total = 0
+        for i in range(n):
+            hit = 0
+            if reach[i] == 1:
+                if switch[i] == s:
+                    hit = 1
+                else:
+                    for m in (mode_auto[i], mode_man[i]):
+                        if m < 0 or hit:
+                            continue
+                        for g in range(mode_g0[m], mode_g0[m + 1]):
+                            for o in range(group_o0[g], group_o0[g + 1]):
+                                if aff[out_to[o]] == 1:
+                                    hit = 1
+                                    break
+                            if hit:
+                                break
+            aff[i] = hit
+            total += hit
+        idx = np.empty(total, np.int64)
+        j = 0
+        for i in range(n):
+            if aff[i] == 1:
+                idx[j] = i
+                j += 1
+        chunks.append(idx)
+        counts[s + 1] = counts[s] + total
+    nodes = np.empty(counts[k], np.int64)
+    for s in range(k):
+        nodes[counts[s]:counts[s + 1]] = chunks[s]
+    return counts, nodes
+
+
+@nb.njit(**_JIT)
+def visit_probabilities(mode_auto, mode_man, switch, mode_g0, group_o0, out_to, out_p, plan, start, d):
+    """Probability of reaching each node from ``start`` under the plan (first group of each mode;
+    only used where every ancestor has single-group modes, so the choice is the only one)."""
+    d[:] = 0.0
+    d[start] = 1.0
+    for i in range(start, -1, -1):
+        di = d[i]
+        if di == 0.0:
+            continue
+        s = switch[i]
+        m = mode_auto[i] if (s >= 0 and plan[s] == 1) else mode_man[i]
+        if m < 0:
+            continue
+        g = mode_g0[m]
+        for o in range(group_o0[g], group_o0[g + 1]):
+            d[out_to[o]] += di * out_p[o]
+
+
+@nb.njit(**_JIT)
+def between_csr(mode_auto, mode_man, switch, mode_g0, group_o0, out_to, aff_ptr, aff_nodes, k):
+    """Per subtask ``s``: the nodes both reachable from and leading to its switchable nodes
+    (descendants-or-self of them within their ancestors-or-self set), in start-to-goal order, and
+    whether every node of that ancestor set has single-group modes (the fast path's condition)."""
+    n = switch.shape[0]
+    inaff = np.zeros(n, np.int8)
+    desc = np.zeros(n, np.int8)
+    counts = np.zeros(k + 1, np.int64)
+    eligible = np.ones(k, np.int8)
+    chunks = []
+    for s in range(k):
+        a0, a1 = aff_ptr[s], aff_ptr[s + 1]
+        for j in range(a0, a1):
+            i = aff_nodes[j]
+            inaff[i] = 1
+            for m in (mode_auto[i], mode_man[i]):
+                if m >= 0 and mode_g0[m + 1] - mode_g0[m] > 1:
+                    eligible[s] = 0
+        total = 0
+        # forward over the ancestor set in start-to-goal order (descending index)
+        for j in range(a1 - 1, a0 - 1, -1):
+            i = aff_nodes[j]
+            if switch[i] == s:
+                desc[i] = 1
+            if desc[i] == 1:
+                total += 1
+                for m in (mode_auto[i], mode_man[i]):
+                    if m < 0:
+                        continue
+                    for g in range(mode_g0[m], mode_g0[m + 1]):
+                        for o in range(group_o0[g], group_o0[g + 1]):
+                            t = out_to[o]
+                            if inaff[t] == 1:
+                                desc[t] = 1
+        idx = np.empty(total, np.int64)
+        q = 0
+        for j in range(a1 - 1, a0 - 1, -1):
+            i = aff_nodes[j]
+            if desc[i] == 1:
+                idx[q] = i
+                q += 1
+            desc[i] = 0
+            inaff[i] = 0
+        chunks.append(idx)
+        counts[s + 1] = counts[s] + total
+    nodes = np.empty(counts[k], np.int64)
+    for s in range(k):
+        nodes[counts[s]:counts[s + 1]] = chunks[s]
+    return counts, nodes, eligible
+
+
+@nb.njit(**_JIT)
+def ladder_step_fast(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
+                     plan, cand, aff_ptr, aff_nodes, b_ptr, b_nodes, eligible, start, E, scratch, d, dd, inb, out):
+    """E(start) for each candidate switch, by the performance-difference identity where it is exact.
+
+    For a candidate ``s`` whose ancestor set has single-group modes only,
+    ``E'(start) - E(start) = sum_{n in N_s} d'(n) A(n)`` with ``A(n)`` the advantage of the
+    autonomous mode at ``n`` under the current values and ``d'`` the reach probability under the new
+    plan, obtained by propagating the change in reach over the nodes between ``N_s``'s nodes only.
+    Other candidates are re-evaluated on their ancestor sets (as :func:`ladder_step`).
+    """
+    for c in range(cand.shape[0]):
+        s = cand[c]
+        if eligible[s] == 0:
+            a0, a1 = aff_ptr[s], aff_ptr[s + 1]
+            if a1 == a0:
+                out[c] = E[start]
+                continue
+            plan[s] = 1
+            evaluate_subset(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
+                            plan, aff_nodes[a0:a1], scratch)
+            out[c] = scratch[start]
+            plan[s] = 0
+            for j in range(a0, a1):
+                scratch[aff_nodes[j]] = E[aff_nodes[j]]
+            continue
+        b0, b1 = b_ptr[s], b_ptr[s + 1]
+        for j in range(b0, b1):
+            inb[b_nodes[j]] = 1
+        total = 0.0
+        for j in range(b0, b1):  # start-to-goal order
+            i = b_nodes[j]
+            di = d[i]
+            ddi = dd[i]
+            if switch[i] == s:
+                m_new = mode_auto[i]
+                m_old = mode_man[i]
+                g = mode_g0[m_new]
+                for o in range(group_o0[g], group_o0[g + 1]):
+                    t = out_to[o]
+                    if inb[t] == 1:
+                        dd[t] += (di + ddi) * out_p[o]
+                g = mode_g0[m_old]
+                for o in range(group_o0[g], group_o0[g + 1]):
+                    t = out_to[o]
+                    if inb[t] == 1:
+                        dd[t] -= di * out_p[o]
+                adv = _mode_value(m_new, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, E) - E[i]
+                total += (di + ddi) * adv
+            elif ddi != 0.0:
+                sw = switch[i]
+                m = mode_auto[i] if (sw >= 0 and plan[sw] == 1) else mode_man[i]
+                if m >= 0:
+                    g = mode_g0[m]
+                    for o in range(group_o0[g], group_o0[g + 1]):
+                        t = out_to[o]
+                        if inb[t] == 1:
+                            dd[t] += ddi * out_p[o]
+        for j in range(b0, b1):
+            inb[b_nodes[j]] = 0
+            dd[b_nodes[j]] = 0.0
+        out[c] = E[start] + total

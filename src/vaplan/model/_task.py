@@ -244,13 +244,14 @@ class Task:
     def with_values(self, values: Mapping[str, float] | Iterable[tuple[str, float]]) -> Task:
         """A new task with the parameters at the given key paths replaced.
 
-        The result is *not* re-validated beyond the path and range checks: a ``p`` must stay in
-        ``(0, 1]`` and a group's sum within ``1 + 1e-9``; costs must stay ``>= 0``.
+        Each value is range-checked (a ``p`` in ``(0, 1]``, costs ``>= 0``, finite); each touched
+        group's sum must stay within ``1 + 1e-9`` once the whole batch is applied.
         """
         from vaplan.errors import PlanError
 
         items = values.items() if isinstance(values, Mapping) else values
         nodes = dict(self.nodes)
+        touched: dict[tuple[str, str, int], str] = {}
         for path, value in items:
             node, mode, gi, oi, fld = self._locate(path)
             value = float(value)
@@ -273,14 +274,18 @@ class Task:
                     outs = list(g.outcomes)
                     outs[oi] = replace(outs[oi], **{fld: value})
                     g = replace(g, outcomes=tuple(outs))
-                    if fld == "p" and sum(o.p for o in outs) > 1 + 1e-9:
-                        raise PlanError(f"{path}: the group's probabilities would sum to more than 1")
+                    if fld == "p":
+                        touched[(node, mode, gidx)] = path
                 groups = list(m.groups)
                 groups[gidx] = g
                 m = replace(m, groups=tuple(groups))
             modes = dict(n.modes)
             modes[mode] = m
             nodes[node] = replace(n, modes=MappingProxyType(modes))
+        # group sums are checked on the batch's final values, so several p may move together
+        for (node, mode, gidx), path in touched.items():
+            if sum(o.p for o in nodes[node].modes[mode].groups[gidx].outcomes) > 1 + 1e-9:
+                raise PlanError(f"{path}: the group's probabilities would sum to more than 1")
         return replace(self, nodes=MappingProxyType(nodes), _cache={})
 
     def _locate(self, path: str) -> tuple[str, str, int | None, int | None, str]:

@@ -84,44 +84,10 @@ def is_convex(costs) -> bool:
 def affected_sets(task: Task, ct: CompiledTask) -> tuple[np.ndarray, np.ndarray]:
     """Per switchable subtask, the nodes whose E can change when it switches: its switchable nodes
     and their ancestors, restricted to nodes reachable from start; ascending indices (CSR layout)."""
-    n = ct.n_nodes
-    preds: list[list[int]] = [[] for _ in range(n)]
-    for i in range(n):
-        ms = {int(ct.mode_auto[i]), int(ct.mode_man[i])} - {-1}
-        for m in ms:
-            for g in range(ct.mode_g0[m], ct.mode_g0[m + 1]):
-                for o in range(ct.group_o0[g], ct.group_o0[g + 1]):
-                    preds[int(ct.out_to[o])].append(i)
-    reach = np.zeros(n, np.int8)
-    reach[ct.start] = 1
-    _mark_all_modes_reachable(ct, reach)
-    ptr = [0]
-    nodes: list[np.ndarray] = []
-    for s in range(len(ct.switchable)):
-        seen = np.zeros(n, bool)
-        stack = [int(i) for i in np.flatnonzero(ct.switch == s) if reach[i]]
-        for i in stack:
-            seen[i] = True
-        while stack:
-            for p in preds[stack.pop()]:
-                if not seen[p] and reach[p]:
-                    seen[p] = True
-                    stack.append(p)
-        idx = np.flatnonzero(seen)
-        nodes.append(idx)
-        ptr.append(ptr[-1] + len(idx))
-    flat = np.concatenate(nodes) if nodes else np.zeros(0, np.int64)
-    return np.asarray(ptr, np.int64), flat.astype(np.int64)
-
-
-def _mark_all_modes_reachable(ct: CompiledTask, reach: np.ndarray) -> None:
-    """Reachability through *every* mode (the kernel follows one mode per node)."""
-    for i in range(ct.start, -1, -1):
-        if not reach[i]:
-            continue
-        for m in {int(ct.mode_auto[i]), int(ct.mode_man[i])} - {-1}:
-            for g in range(ct.mode_g0[m], ct.mode_g0[m + 1]):
-                reach[ct.out_to[ct.group_o0[g]:ct.group_o0[g + 1]]] = 1
+    reach = np.zeros(ct.n_nodes, np.int8)
+    K.reachable_any(ct.mode_auto, ct.mode_man, ct.mode_g0, ct.group_o0, ct.out_to, ct.start, reach)
+    return K.affected_csr(ct.mode_auto, ct.mode_man, ct.switch, ct.mode_g0, ct.group_o0, ct.out_to, reach,
+                          len(ct.switchable))
 
 
 def levels(task: Task, *, method: str = "incremental") -> LevelsResult:
@@ -149,6 +115,9 @@ def levels(task: Task, *, method: str = "incremental") -> LevelsResult:
         from vaplan.errors import PlanError
 
         raise PlanError(f"unknown levels method {method!r}; choose from 'incremental', 'naive'")
+    # incremental: candidates are scored by the performance-difference identity (exact where their
+    # ancestors have single-group modes) or re-evaluated on their ancestor sets; the winner's level
+    # cost is always re-evaluated, never extrapolated.
     ct = compile_task(task)
     k = len(ct.switchable)
     args = kernel_args(ct)
@@ -158,13 +127,21 @@ def levels(task: Task, *, method: str = "incremental") -> LevelsResult:
     result = [Level(0, None, (), float(E[ct.start]))]
     if method == "incremental":
         ptr, flat = affected_sets(task, ct)
+        b_ptr, b_nodes, eligible = K.between_csr(ct.mode_auto, ct.mode_man, ct.switch, ct.mode_g0, ct.group_o0,
+                                                 ct.out_to, ptr, flat, k)
         scratch = E.copy()
+        d = np.zeros(ct.n_nodes)
+        dd = np.zeros(ct.n_nodes)
+        inb = np.zeros(ct.n_nodes, np.int8)
     remaining = list(range(k))
     for lv in range(1, k + 1):
         cand = np.asarray(remaining, np.int64)
         out = np.empty(len(cand))
         if method == "incremental":
-            K.ladder_step(*args, plan, cand, ptr, flat, ct.start, E, scratch, out)
+            K.visit_probabilities(ct.mode_auto, ct.mode_man, ct.switch, ct.mode_g0, ct.group_o0, ct.out_to, ct.out_p,
+                                  plan, ct.start, d)
+            K.ladder_step_fast(*args, plan, cand, ptr, flat, b_ptr, b_nodes, eligible, ct.start, E, scratch, d, dd,
+                               inb, out)
         else:
             tmp = np.empty(ct.n_nodes)
             for c, s in enumerate(cand):
