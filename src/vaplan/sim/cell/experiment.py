@@ -204,9 +204,11 @@ class _Runner:
 
 def pool_by_subtask(task, fit_result) -> tuple[Any, dict[tuple[str, str], dict]]:
     """Pool the fitted modes of nodes labelling the same subtask and mode (n-weighted success
-    probability and cost; single-outcome groups), write them to every such node.
+    probability and cost; single-outcome groups) and write the pooled numbers to the nodes of that
+    subtask and mode the data never reached (``n = 0``); observed nodes keep their own fit (P2 at
+    the imaging height and P2 next to the object are different executions).
 
-    Returns the pooled task and ``{(subtask, mode): {"n", "p", "cost"}}``."""
+    Returns the task and ``{(subtask, mode): {"n", "p", "cost"}}``."""
     acc: dict[tuple[str, str], list] = {}
     for mf in fit_result.modes:
         node = task.nodes[mf.node]
@@ -221,11 +223,14 @@ def pool_by_subtask(task, fit_result) -> tuple[Any, dict[tuple[str, str], dict]]
     for key, rows in acc.items():
         n = sum(r[0] for r in rows)
         pooled[key] = {"n": n, "p": sum(r[0] * r[1] for r in rows) / n, "cost": sum(r[0] * r[2] for r in rows) / n}
+    seen = {(mf.node, mf.mode) for mf in fit_result.modes if mf.n > 0}
     values: dict[str, float] = {}
     for nid, node in task.nodes.items():
         if node.kind != "assignable" or node.subtask is None:
             continue
         for mode, md in node.modes.items():
+            if (nid, mode) in seen:
+                continue
             got = pooled.get((node.subtask, mode))
             if got is None or (md.cost == 0 and node.subtask == "P1" and mode == "autonomous" and len(md.groups[0].outcomes) == 1
                                and task.nodes[md.groups[0].outcomes[0].to].subtask == "P3"):
@@ -237,12 +242,22 @@ def pool_by_subtask(task, fit_result) -> tuple[Any, dict[tuple[str, str], dict]]
     return (task.with_values(values) if values else task), pooled
 
 
-def _module_numbers(task, mode: str) -> tuple[dict[str, float], dict[str, float]]:
-    """Per subtask: success probability and time of its ``mode`` module in ``task`` (the first node
-    labelled with it, skipping the zero-cost dispatch of an autonomous P1). Subtasks never executed in
-    the data keep the skeleton's placeholder (``module_n`` in the summary is 0 for them)."""
+def _order_variant(task, first: str):
+    """The skeleton with the other P2/P4 order made expensive, so the executive takes ``first``."""
+    other = "height_first" if first == "roll_first" else "roll_first"
+    return task.with_values({f"nodes.{other}.{m}.cost": 1000.0 for m in task.nodes[other].modes})
+
+
+def _module_numbers(task, mode: str, pooled) -> tuple[dict[str, float], dict[str, float]]:
+    """Per subtask: success probability and time of its ``mode`` module -- pooled over the nodes
+    labelled with it (Tables 6.1/6.2), or, never executed in the data, the skeleton's placeholder
+    in ``task`` (``module_n`` in the summary is 0 for them)."""
     rate, tm = {}, {}
     for s in task.switchable:
+        if (s, mode) in pooled:
+            rate[s] = float(pooled[(s, mode)]["p"])
+            tm[s] = float(pooled[(s, mode)]["cost"])
+            continue
         for node in task.nodes.values():
             md = node.modes.get(mode)
             if node.subtask != s or md is None or node.kind != "assignable":
@@ -362,10 +377,21 @@ def _phases(runner, store, sk, ids, *, condition, operators, trials, seed, out, 
     from vaplan.data import compare, fit
     from vaplan.sim.cell import chain_skeleton
 
-    # (1) autonomous-only and manual-only trials
-    r_auto = runner.run("autonomous-only", sk, ("plan", _AUTO_ALL), ids("data-auto"))
-    r_man = runner.run("manual-only", sk, ("plan", ()), ids("data-manual"))
-    r_sel = runner.run("operator-selects", sk, ("plan", ("P1",)), ids("data-select"))
+    # (1) autonomous-only and manual-only trials; odd rounds take P2 first, even rounds P4 first
+    # (the executive follows the cheaper order; a variant of the skeleton makes the other order
+    # expensive so both orders, i.e. every node, are observed -- the events are the cell's own)
+    def both_orders(label, plan, prefix):
+        rs = []
+        for order, pick in (("roll_first", lambda k: k % 2 == 1), ("height_first", lambda k: k % 2 == 0)):
+            trials_ = [t for t in ids(prefix) if pick(t[2])]
+            if trials_:
+                rs += runner.run(f"{label} ({order.replace('_', ' ')})", _order_variant(sk, order),
+                                 ("plan", plan), trials_)
+        return rs
+
+    r_auto = both_orders("autonomous-only", _AUTO_ALL, "data-auto")
+    r_man = both_orders("manual-only", (), "data-manual")
+    r_sel = both_orders("operator-selects", ("P1",), "data-select")
     pc = __import__("pyarrow.compute", fromlist=["compute"])
     events = store.events()
     data_events = events.filter(pc.starts_with(events.column("trial_id"), "data-"))
@@ -388,8 +414,8 @@ def _phases(runner, store, sk, ids, *, condition, operators, trials, seed, out, 
     rows = [{"level": r.level, "predicted": r.predicted, "measured": r.measured, "n": r.n,
              "stderr": r.stderr, "autonomous": list(ladder.levels[r.level].autonomous)} for r in cmp.levels]
     sub_ids = list(sk.switchable)
-    auto_rate, auto_time = _module_numbers(fitted, "autonomous")
-    man_rate, man_time = _module_numbers(fitted, "manual")
+    auto_rate, auto_time = _module_numbers(fitted, "autonomous", pooled)
+    man_rate, man_time = _module_numbers(fitted, "manual", pooled)
     summary = {
         "condition": condition,
         "optimal_level": ladder.optimal_level,
