@@ -18,7 +18,7 @@
 #     start pose; a manual P4 failure only falls back to alignment: the manual alignment time, 35 s.
 #   - The start state S is a fixed step of zero cost.
 # The thesis' published level costs (Table 5.2) are not reproducible from Table 5.1; see
-# docs/thesis-vs-vaplan.md for each published number, ours, and why they differ.
+# the README, section "Thesis vs vaplan", for each published number, ours, and why they differ.
 format: vaplan/1
 name: ARNA disinfection (average operator)
 units: s

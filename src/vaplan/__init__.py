@@ -50,4 +50,14 @@ __all__ = [
     "VapLevel", "VapResult", "vap", "select_module",
     "VaplanError", "TaskFormatError", "PlanError", "NotAChainError", "InputError",
     "MissingExtraError", "VaplanWarning",
+    "OnlinePlanner",
 ]
+
+
+def __getattr__(name: str):
+    # Heavier parts load on first use, so `import vaplan` stays light.
+    if name == "OnlinePlanner":
+        from vaplan.analysis.online import OnlinePlanner
+
+        return OnlinePlanner
+    raise AttributeError(f"module 'vaplan' has no attribute {name!r}")
