@@ -137,14 +137,26 @@ def _cmd_synth(args) -> int:
 
 def _cmd_fit(args) -> int:
     from vaplan.data import open_store
-    from vaplan.data.fit import fit, fit_groups
+    from vaplan.data._progress import stages
+    from vaplan.data.fit import FIT_COLUMNS, fit, fit_groups
     from vaplan.model import write_task
 
     task = _task(args.skeleton)
-    with open_store(args.store, create=False) as st:
-        tb = st.events(where=_where(args.where))
+    where = _where(args.where)
+    columns = FIT_COLUMNS + tuple(b for b in args.by or () if b not in FIT_COLUMNS)
     opts = dict(attribution=args.attribution, retry_as_failure=args.retry_as_failure, min_n=args.min_n,
                 level=args.credible, n_boot=args.bootstrap, seed=args.seed)
+    if args.by and os.path.exists(args.output) and not os.path.isdir(args.output):
+        raise InputError("with --by, -o must be a directory", source=args.output)
+    # a bar on a terminal for long loads and fits (stages: loading, fitting [groups])
+    with open_store(args.store, create=False) as st, stages(True, rows=st.count(where))[0] as bar:
+        bar.stage(f"loading events from {os.path.basename(args.store)}")
+        tb = st.events(where=where, columns=columns)
+        if not args.by:
+            bar.stage("fitting")
+            res = fit(task, tb, **opts)
+        else:
+            results = fit_groups(task, tb, by=args.by, progress=bar, **opts)
     header = (
         f"Fitted by vaplan fit from {args.store} ({tb.num_rows} events; attribution {args.attribution}"
         f"{', retry as failure' if args.retry_as_failure else ''}).\n"
@@ -154,14 +166,10 @@ def _cmd_fit(args) -> int:
     if args.where:
         header += f"\nwhere: {' '.join(args.where)}"
     if not args.by:
-        res = fit(task, tb, **opts)
         write_task(res.task, args.output, header=header)
         out = {"output": args.output, **res.to_dict()}
     else:
-        if os.path.exists(args.output) and not os.path.isdir(args.output):
-            raise InputError("with --by, -o must be a directory", source=args.output)
         os.makedirs(args.output, exist_ok=True)
-        results = fit_groups(task, tb, by=args.by, **opts)
         files = {}
         for name, res in results.items():
             path = os.path.join(args.output, f"{name}.yaml")

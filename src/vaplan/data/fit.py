@@ -35,7 +35,10 @@ import numpy as np
 from vaplan.data.schema import MODES, RECOVERY
 from vaplan.errors import InputError, VaplanWarning, require
 
-__all__ = ["ModeFit", "OutcomeFit", "FitResult", "fit", "fit_groups", "group_file_name", "ATTRIBUTIONS"]
+__all__ = ["ModeFit", "OutcomeFit", "FitResult", "fit", "fit_groups", "group_file_name", "ATTRIBUTIONS", "FIT_COLUMNS"]
+
+#: The event columns :func:`fit` reads (load only these, plus any ``--by`` keys, to fit faster).
+FIT_COLUMNS: tuple[str, ...] = ("trial_id", "node", "mode", "result", "next_node", "start", "end")
 
 ATTRIBUTIONS = ("local", "thesis")
 PRIOR = (1.0, 1.0)
@@ -358,8 +361,11 @@ def group_file_name(key: Mapping[str, object]) -> str:
     return "__".join(parts)
 
 
-def fit_groups(task, events, *, by: Sequence[str], **options) -> dict[str, FitResult]:
+def fit_groups(task, events, *, by: Sequence[str], progress=False, **options) -> dict[str, FitResult]:
     """Fit one task per group of ``by`` values, plus ``"all"`` (every event).
+
+    ``progress`` (True or a :class:`vaplan.data._progress.Stages`) shows a bar over the groups on a
+    terminal when there are many events.
 
     Grouping by ``operator``: events with an empty operator (fully autonomous trials: the robot's
     data, no operator involved) belong to every operator's group.
@@ -370,7 +376,19 @@ def fit_groups(task, events, *, by: Sequence[str], **options) -> dict[str, FitRe
     for b in by:
         if b not in allowed:
             raise InputError(f"cannot group by {b!r} (one of {', '.join(allowed)})", place="--by")
+    from vaplan.data._progress import stages
+
+    bar, owned = stages(progress, rows=events.num_rows)
+    try:
+        return _fit_groups(task, events, by, bar, pa, pc, options)
+    finally:
+        if owned:
+            bar.close()
+
+
+def _fit_groups(task, events, by, bar, pa, pc, options) -> dict[str, FitResult]:
     out: dict[str, FitResult] = {}
+    bar.stage("fitting all events")
     out["all"] = fit(task, events, label="all", **options)
     if events.num_rows == 0:
         return out
@@ -384,6 +402,7 @@ def fit_groups(task, events, *, by: Sequence[str], **options) -> dict[str, FitRe
             continue
         groups.setdefault(k, []).append(i)
     shared_idx = np.flatnonzero(shared)
+    bar.stage(f"fitting {len(groups)} groups", total=len(groups))
     for k in sorted(groups, key=lambda t: tuple(str(x) for x in t)):
         idx = np.sort(np.concatenate([np.array(groups[k], dtype=np.int64), shared_idx]))
         sub = events.take(pa.array(idx))
@@ -392,4 +411,5 @@ def fit_groups(task, events, *, by: Sequence[str], **options) -> dict[str, FitRe
         if name == "all":
             name = "all_"
         out[name] = fit(task, sub, label=label, **options)
+        bar.advance()
     return out

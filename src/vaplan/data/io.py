@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from vaplan.data._progress import Stages, stages
 from vaplan.data.schema import COLUMNS, REQUIRED, normalize
 from vaplan.data.store import ImportSummary, TrialStore
 from vaplan.errors import InputError, require
@@ -287,12 +288,13 @@ def import_file(
     task=None,
     fmt: str | None = None,
     topic: str = DEFAULT_TOPIC,
-    progress: bool = False,
+    progress: bool | Stages = False,
 ) -> ImportSummary:
     """Import one log file into ``store`` in one transaction (idempotent by the file's content hash).
 
     Rejected rows are stored in the rejects table and listed in the summary; valid rows already in
-    the store (same content) are counted as duplicates and not added again.
+    the store (same content) are counted as duplicates and not added again. ``progress=True``
+    shows a bar (reading, hashing, inserting) on a terminal for long files.
     """
     path = os.fspath(path)
     if not os.path.exists(path):
@@ -301,10 +303,17 @@ def import_file(
     fmt = fmt or detect_format(path)
     if store.has_file(digest):
         return ImportSummary(path, fmt, 0, 0, 0, 0, skipped=True)
-    table, rejects, n_read, fmt = read_events(path, fmt=fmt, task=task, topic=topic)
-    return store.add_table(
-        table, file=path, file_hash=digest, format=fmt, rows_read=n_read, rejects=rejects, progress=progress
-    )
+    size = sum(os.path.getsize(os.path.join(path, f)) for f in os.listdir(path)) if os.path.isdir(path) else os.path.getsize(path)
+    bar, owned = stages(progress, rows=size // 80)  # about 80 bytes a CSV row
+    try:
+        bar.stage(f"reading and validating {os.path.basename(path)}")
+        table, rejects, n_read, fmt = read_events(path, fmt=fmt, task=task, topic=topic)
+        return store.add_table(
+            table, file=path, file_hash=digest, format=fmt, rows_read=n_read, rejects=rejects, progress=bar
+        )
+    finally:
+        if owned:
+            bar.close()
 
 
 def write_events(table, path: str, *, fmt: str | None = None) -> int:

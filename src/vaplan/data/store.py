@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from vaplan.data._hash import HASH_VERSION, row_hashes
+from vaplan.data._progress import Stages, stages
 from vaplan.data.schema import COLUMNS, Event, Reject, arrow_schema, normalize
 from vaplan.errors import InputError, require
 
@@ -224,22 +225,25 @@ class TrialStore:
         format: str = "api",
         rows_read: int | None = None,
         rejects: Sequence[Reject] = (),
-        progress: bool = False,
+        progress: bool | Stages = False,
     ) -> ImportSummary:
         """Insert a validated event table (from :func:`~vaplan.data.schema.normalize`) in one
         transaction, skipping rows already stored (by content hash) and recording ``rejects``.
 
         With ``file_hash`` set, a second call with the same hash adds nothing (``skipped=True``).
+        ``progress=True`` shows a bar on a terminal for long tables.
         """
         sa = self._sa
         t0 = time.perf_counter()
         n_read = rows_read if rows_read is not None else table.num_rows + len(rejects)
         if file_hash is not None and self.has_file(file_hash):
             return ImportSummary(file, format, n_read, 0, 0, 0, skipped=True, seconds=time.perf_counter() - t0)
-        hashes = row_hashes(table, COLUMNS)
         n = table.num_rows
+        bar, owned = stages(progress, rows=n)
+        bar.stage(f"hashing {os.path.basename(file)}")
+        hashes = row_hashes(table, COLUMNS)
         pause = os.environ.get("VAPLAN_TEST_PAUSE_AFTER_CHUNK")  # test hook: kill-mid-import test
-        bar = _progress(progress and n > CHUNK, f"importing {os.path.basename(file)}", n)
+        bar.stage(f"inserting {os.path.basename(file)}", total=n)
         added = 0
         try:
             with self.engine.begin() as conn:
@@ -254,13 +258,14 @@ class TrialStore:
                 for lo in range(0, n, CHUNK):
                     hi = min(n, lo + CHUNK)
                     added += loader.load(table.slice(lo, hi - lo), hashes[lo:hi], lo)
-                    if bar is not None:
-                        bar[0].update(bar[1], advance=hi - lo)
+                    bar.advance(hi - lo)
                     if pause and lo == 0:
                         with open(pause, "w") as fh:
                             fh.write(str(os.getpid()))
                         time.sleep(120)
+                bar.stage("merging into the store")
                 added += loader.finish()
+                bar.stage("committing")
                 if rejects:
                     conn.execute(
                         self.t_rejects.insert(),
@@ -276,8 +281,8 @@ class TrialStore:
         except (sa.exc.DBAPIError, _dbapi_errors()) as exc:
             raise InputError(f"store refused the import: {getattr(exc, 'orig', exc)}".splitlines()[0], source=file) from None
         finally:
-            if bar is not None:
-                bar[0].stop()
+            if owned:
+                bar.close()
         return ImportSummary(
             file, format, n_read, added, n - added, len(rejects), rejects=tuple(rejects),
             seconds=time.perf_counter() - t0,
@@ -457,21 +462,6 @@ class TrialRecorder:
         return ev
 
 
-def _progress(enabled: bool, label: str, total: int):
-    if not enabled:
-        return None
-    import sys
-
-    if not sys.stderr.isatty():
-        return None
-    from rich.progress import Progress
-
-    p = Progress(transient=True)
-    p.start()
-    return p, p.add_task(label, total=total)
-
-
-
 # -- bulk paths --------------------------------------------------------------------------------------
 _NAMES = ("row_hash", "import_id", *COLUMNS)
 
@@ -588,6 +578,7 @@ class _CoreLoader:
         return 0
 
 
+_NULLABLE = frozenset({"level", "features"})  # the events columns that may be NULL
 _READ_WINDOW = 1_000_000  # ids per SQLite read query (bounds the size of one group_concat blob)
 
 
@@ -604,11 +595,30 @@ def _split_ints(text: str | None, n: int):
     return pc.cast(parts, pa.int64())
 
 
-def _read_sqlite(raw, items: list[tuple[str, list]], columns: Sequence[str]):
-    """Events from SQLite, column-wise: per text column one ``group_concat`` of the UTF-8 bytes
-    plus one of the byte lengths (turned into a pyarrow string array without per-value Python
-    objects); integers as decimal lists; floats through the cursor (text would round them)."""
+def _split_text(data: bytes | None, m: int):
+    """``m`` values joined by char(31) -> a large_string array, or None if a value holds char(31)."""
     pa = require("pyarrow", "data")
+    buf = np.frombuffer(data or b"", dtype=np.uint8)
+    sep = buf == 0x1F
+    pos = np.flatnonzero(sep)
+    if len(pos) != m - 1:
+        return None
+    off = np.empty(m + 1, dtype=np.int64)
+    off[0], off[-1] = 0, len(buf) - len(pos)
+    off[1:-1] = pos - np.arange(len(pos))
+    return pa.LargeStringArray.from_buffers(m, pa.py_buffer(off), pa.py_buffer(buf[~sep] if len(pos) else buf))
+
+
+def _read_sqlite(raw, items: list[tuple[str, list]], columns: Sequence[str]):
+    """Events from SQLite, column-wise, without a Python object per text value: per text column one
+    ``group_concat`` of the values joined by char(31), split by pyarrow (when a value contains
+    char(31), the byte lengths are fetched and the array built from offsets); integers as decimal
+    lists; floats through the cursor (SQLite's float-to-text would round them). All aggregates of a
+    window come from one scan, so they agree on the row order; ``id`` says what it is."""
+    import itertools
+
+    pa = require("pyarrow", "data")
+    pc = require("pyarrow.compute", "data")
     schema = arrow_schema()
     clauses, params = [], []
     for k, vals in items:
@@ -617,10 +627,12 @@ def _read_sqlite(raw, items: list[tuple[str, list]], columns: Sequence[str]):
     text = [c for c in columns if pa.types.is_string(schema.field(c).type)]
     ints = [c for c in columns if pa.types.is_integer(schema.field(c).type)]
     floats = [c for c in columns if pa.types.is_floating(schema.field(c).type)]
+    nullable = {c for c in text if c in _NULLABLE}
     sel = ["count(*)", "group_concat(id)"]
-    for c in text:
-        v = f"coalesce(\"{c}\", '')"
-        sel += [f"CAST(group_concat({v}, '') AS BLOB)", f"group_concat(length(CAST({v} AS BLOB)))", f"group_concat(\"{c}\" IS NULL, '')"]
+    for c in text:  # values joined by the unit separator (split below; lengths if a value holds one)
+        sel.append(f"CAST(group_concat(coalesce(\"{c}\", ''), '\x1f') AS BLOB)")  # a literal: char(31) costs 2x
+        if c in nullable:
+            sel.append(f"group_concat(iif(\"{c}\" IS NULL, '1', '0'), '')")
     sel += [f"group_concat(coalesce(\"{c}\", ''))" for c in ints]
     cur = raw.cursor()
     try:
@@ -638,21 +650,29 @@ def _read_sqlite(raw, items: list[tuple[str, list]], columns: Sequence[str]):
                 out: dict[str, Any] = {}
                 k = 2
                 for c in text:
-                    data, lens, nulls = row[k : k + 3]
-                    k += 3
-                    off = np.zeros(m + 1, dtype=np.int64)
-                    np.cumsum(np.asarray(_split_ints(lens, m)), out=off[1:])
-                    isnull = np.frombuffer(nulls.encode("ascii"), dtype=np.uint8) == ord("1")
-                    nn = int(isnull.sum())
-                    valid = pa.py_buffer(np.packbits(~isnull, bitorder="little")) if nn else None
-                    arr = pa.LargeStringArray.from_buffers(m, pa.py_buffer(off), pa.py_buffer(data), valid, nn)
+                    data = row[k]
+                    k += 1
+                    isnull = None
+                    if c in nullable:
+                        isnull = np.frombuffer(row[k].encode("ascii"), dtype=np.uint8) == ord("1")
+                        k += 1
+                    arr = _split_text(data, m)
+                    if arr is None:  # some value contains char(31): fetch the byte lengths instead
+                        lens = cur.execute(
+                            f"SELECT group_concat(length(CAST(coalesce(\"{c}\", '') AS BLOB))) FROM events WHERE {cond}", wp
+                        ).fetchone()[0]
+                        off = np.zeros(m + 1, dtype=np.int64)
+                        np.cumsum(np.asarray(_split_ints(lens, m)), out=off[1:])
+                        arr = pa.LargeStringArray.from_buffers(m, pa.py_buffer(off), pa.py_buffer(data or b""))
+                    if isnull is not None and isnull.any():
+                        arr = pc.if_else(pa.array(isnull), pa.scalar(None, arr.type), arr)
                     out[c] = arr.cast(pa.string())
                 for c in ints:
                     out[c] = _split_ints(row[k], m)
                     k += 1
                 if floats:
                     fr = cur.execute(f"SELECT {_q(floats)} FROM events WHERE {cond} ORDER BY id", wp).fetchall()
-                    fa = np.array(fr, dtype=np.float64).reshape(m, len(floats))
+                    fa = np.fromiter(itertools.chain.from_iterable(fr), np.float64, m * len(floats)).reshape(m, len(floats))
                     for j, c in enumerate(floats):
                         out[c] = fa[:, j]
                 order = np.argsort(ids, kind="stable")
