@@ -50,27 +50,22 @@ def evaluate_subset(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const
 
 
 @nb.njit(**_JIT)
-def ladder_step(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
-                plan, cand, aff_ptr, aff_nodes, start, E, scratch, out):
-    """For each candidate subtask ``cand[c]``, E(start) with it switched to autonomous.
-
-    Only the candidate's affected nodes ``aff_nodes[aff_ptr[s]:aff_ptr[s+1]]`` (its nodes and their
-    ancestors reachable from start, ascending) are recomputed, in ``scratch`` (a copy of ``E``),
-    which is restored afterwards.
-    """
-    for c in range(cand.shape[0]):
-        s = cand[c]
-        a0, a1 = aff_ptr[s], aff_ptr[s + 1]
-        if a1 == a0:
-            out[c] = E[start]
-            continue
-        plan[s] = 1
-        evaluate_subset(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
-                        plan, aff_nodes[a0:a1], scratch)
-        out[c] = scratch[start]
-        plan[s] = 0
-        for k in range(a0, a1):
-            scratch[aff_nodes[k]] = E[aff_nodes[k]]
+def _rescore_subset(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
+                    plan, s, aff_ptr, aff_nodes, start, E, scratch):
+    """E(start) with subtask ``s`` switched to autonomous, recomputing only its affected nodes
+    ``aff_nodes[aff_ptr[s]:aff_ptr[s+1]]`` (its nodes and their ancestors reachable from start,
+    ascending) in ``scratch`` (a copy of ``E``), which is restored afterwards."""
+    a0, a1 = aff_ptr[s], aff_ptr[s + 1]
+    if a1 == a0:
+        return E[start]
+    plan[s] = 1
+    evaluate_subset(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
+                    plan, aff_nodes[a0:a1], scratch)
+    value = scratch[start]
+    plan[s] = 0
+    for k in range(a0, a1):
+        scratch[aff_nodes[k]] = E[aff_nodes[k]]
+    return value
 
 
 @nb.njit(**_JIT)
@@ -271,22 +266,13 @@ def ladder_step_fast(mode_auto, mode_man, switch, mode_cost, mode_g0, group_cons
     ``E'(start) - E(start) = sum_{n in N_s} d'(n) A(n)`` with ``A(n)`` the advantage of the
     autonomous mode at ``n`` under the current values and ``d'`` the reach probability under the new
     plan, obtained by propagating the change in reach over the nodes between ``N_s``'s nodes only.
-    Other candidates are re-evaluated on their ancestor sets (as :func:`ladder_step`).
+    Other candidates are re-evaluated on their ancestor sets (:func:`_rescore_subset`).
     """
     for c in range(cand.shape[0]):
         s = cand[c]
         if eligible[s] == 0:
-            a0, a1 = aff_ptr[s], aff_ptr[s + 1]
-            if a1 == a0:
-                out[c] = E[start]
-                continue
-            plan[s] = 1
-            evaluate_subset(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
-                            plan, aff_nodes[a0:a1], scratch)
-            out[c] = scratch[start]
-            plan[s] = 0
-            for j in range(a0, a1):
-                scratch[aff_nodes[j]] = E[aff_nodes[j]]
+            out[c] = _rescore_subset(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to,
+                                     out_p, plan, s, aff_ptr, aff_nodes, start, E, scratch)
             continue
         b0, b1 = b_ptr[s], b_ptr[s + 1]
         for j in range(b0, b1):
