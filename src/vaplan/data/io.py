@@ -304,12 +304,13 @@ def import_file(
     if store.has_file(digest):
         return ImportSummary(path, fmt, 0, 0, 0, 0, skipped=True)
     size = sum(os.path.getsize(os.path.join(path, f)) for f in os.listdir(path)) if os.path.isdir(path) else os.path.getsize(path)
-    bar, owned = stages(progress, rows=size // 80)  # about 80 bytes a CSV row
+    bar, owned = stages(progress, rows=size // 40)  # a CSV row has 40 bytes or more
     try:
         bar.stage(f"reading and validating {os.path.basename(path)}")
         table, rejects, n_read, fmt = read_events(path, fmt=fmt, task=task, topic=topic)
         return store.add_table(
-            table, file=path, file_hash=digest, format=fmt, rows_read=n_read, rejects=rejects, progress=bar
+            table, file=path, file_hash=digest, format=fmt, rows_read=n_read, rejects=rejects,
+            progress=bar if bar.enabled else progress,  # the row count decides when the size did not
         )
     finally:
         if owned:

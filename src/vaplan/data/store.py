@@ -658,9 +658,11 @@ def _read_sqlite(raw, items: list[tuple[str, list]], columns: Sequence[str]):
                         k += 1
                     arr = _split_text(data, m)
                     if arr is None:  # some value contains char(31): fetch the byte lengths instead
-                        lens = cur.execute(
-                            f"SELECT group_concat(length(CAST(coalesce(\"{c}\", '') AS BLOB))) FROM events WHERE {cond}", wp
-                        ).fetchone()[0]
+                        v = f"coalesce(\"{c}\", '')"
+                        data, lens = cur.execute(
+                            f"SELECT CAST(group_concat({v}, '') AS BLOB), group_concat(length(CAST({v} AS BLOB))) "
+                            f"FROM events WHERE {cond}", wp
+                        ).fetchone()
                         off = np.zeros(m + 1, dtype=np.int64)
                         np.cumsum(np.asarray(_split_ints(lens, m)), out=off[1:])
                         arr = pa.LargeStringArray.from_buffers(m, pa.py_buffer(off), pa.py_buffer(data or b""))
