@@ -147,9 +147,12 @@ def test_sqlite_reads_awkward_text_exactly(tmp_path):
 
 @pytest.mark.postgres
 def test_postgres_reads_awkward_text_exactly(postgres_url):
-    with open_store(postgres_url) as st:
-        with st.engine.begin() as c:  # the fixture server is shared by the session: start empty
-            c.exec_driver_sql("DELETE FROM events")
+    import psycopg
+
+    with psycopg.connect(postgres_url, autocommit=True) as c:  # a database of its own on the shared server
+        c.execute("DROP DATABASE IF EXISTS vaplan_bulk")
+        c.execute("CREATE DATABASE vaplan_bulk")
+    with open_store(postgres_url.rsplit("/", 1)[0] + "/vaplan_bulk") as st:
         _check_read_back(st)
 
 
