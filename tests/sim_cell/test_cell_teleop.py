@@ -22,7 +22,8 @@ SEED = 7
 class HudPilot:
     """A scripted human: reads the HUD, decides a stick deflection for the current phase."""
 
-    def __init__(self):
+    def __init__(self, xy_tol: float = 1.5):
+        self.xy_tol = xy_tol
         self.phase = "xy"
         self.roll_sign = 1.0
         self.prev_angle = None
@@ -35,7 +36,7 @@ class HudPilot:
             if d is None:
                 return "xy", (0.0, 0.0)
             ex, ey = d["x"] - (w - 1) / 2, -(d["y"] - (h - 1) / 2)
-            if math.hypot(ex, ey) < 1.5:
+            if math.hypot(ex, ey) < self.xy_tol:
                 self.phase = "roll"
                 return "roll", (0.0, 0.0)
             return "xy", (max(-1, min(1, ex / 25)), max(-1, min(1, ey / 25)))

@@ -18,7 +18,6 @@ e.g. the console: ``app.include_router(router(), prefix="/cell")``; :func:`creat
 stand-alone app for it.
 """
 
-from __future__ import annotations
 
 import base64
 import math
@@ -59,8 +58,12 @@ class TeleopCell:
             self._last = time.monotonic()
 
     # -- inputs -----------------------------------------------------------------------------
-    def command(self, *, axes=None, button: str | None = None, mode: str | None = None) -> None:
-        """Stick ``axes`` (x, y in [-1, 1]); ``button`` ``mode`` (cycle) / ``gripper`` / ``hold``."""
+    def command(self, *, axes=None, button: str | None = None, mode: str | None = None, live: bool = False) -> None:
+        """Stick ``axes`` (x, y in [-1, 1]); ``button`` ``mode`` (cycle) / ``gripper`` / ``hold``.
+        ``live``: first advance the simulation to now under the previous input (web use), so a
+        stick held for t wall seconds acts for t simulated seconds."""
+        if live:
+            self.tick()
         with self._lock:
             if axes is not None:
                 ax = [max(-1.0, min(1.0, float(a))) for a in axes][:2]
@@ -82,6 +85,8 @@ class TeleopCell:
         """Advance ``seconds`` of simulated time under the current stick and mode."""
         c = self.cell
         ax, ay = self.axes
+        if seconds <= 0:
+            return
         if self.mode == "xy":
             c.command(JOY_SPEED * ax, JOY_SPEED * ay, 0.0, 0.0)
         elif self.mode == "z":
@@ -90,8 +95,10 @@ class TeleopCell:
             c.command(0.0, 0.0, 0.0, -JOY_ROLL * ax)
         else:
             c.command(0.0, 0.0, 0.0, 0.0)  # hold: keep the setpoint (no re-anchoring to a sagging pose)
-        n = max(0, int(round(seconds / CONTROL_DT)))
+        self._carry = getattr(self, "_carry", 0.0) + seconds
+        n = int(self._carry / CONTROL_DT)
         if n:
+            self._carry -= n * CONTROL_DT
             c.advance(n)
 
     def tick(self) -> None:
@@ -184,8 +191,11 @@ function stick() {
 }
 document.addEventListener("keydown", e => {
   if (e.key === "m") post({button: "mode"}); else if (e.key === " ") post({button: "gripper"});
-  else if (e.key === "h") post({button: "hold"}); else keys[e.key] = true; e.preventDefault(); });
-document.addEventListener("keyup", e => { keys[e.key] = false; });
+  else if (e.key === "h") post({button: "hold"});
+  else if (!keys[e.key]) { keys[e.key] = true; sendStick(); } e.preventDefault(); });
+document.addEventListener("keyup", e => { keys[e.key] = false; sendStick(); });
+function sendStick() { const ax = stick();
+  if (ax[0] !== last.axes[0] || ax[1] !== last.axes[1]) { last.axes = ax; post({axes: ax}); } }
 function draw(s) {
   const c = document.getElementById("ov").getContext("2d"), k = 640 / s.width;
   c.clearRect(0, 0, 640, 480); c.strokeStyle = "#0f0"; c.lineWidth = 2;
@@ -198,8 +208,7 @@ function draw(s) {
       c.beginPath(); c.moveTo(d.x * k - dx, d.y * k - dy); c.lineTo(d.x * k + dx, d.y * k + dy); c.stroke(); } }
 }
 async function loop() {
-  const ax = stick();
-  if (ax[0] !== last.axes[0] || ax[1] !== last.axes[1]) { last.axes = ax; await post({axes: ax}); }
+  sendStick();
   const s = await (await fetch(base + "/state")).json();
   document.getElementById("cam").src = s.image; draw(s);
   const fmt = v => v === null ? "-" : (100 * v).toFixed(1) + " cm";
@@ -209,7 +218,8 @@ async function loop() {
   document.getElementById("dist").textContent = fmt(s.distances.left) + " / " + fmt(s.distances.center) + " / " + fmt(s.distances.right);
   document.getElementById("verdict").textContent = s.verdict || "-";
   const b = document.body; b.dataset.mode = s.mode; b.dataset.gripper = s.gripper;
-  b.dataset.center = s.distances.center; b.dataset.verdict = s.verdict || "";
+  b.dataset.center = s.distances.center; b.dataset.left = s.distances.left; b.dataset.right = s.distances.right;
+  b.dataset.verdict = s.verdict || "";
   b.dataset.detection = s.detection ? JSON.stringify(s.detection) : ""; b.dataset.width = s.width;
   b.dataset.height = s.height; b.dataset.ready = "1";
   setTimeout(loop, 60);
@@ -250,7 +260,7 @@ def router(session: TeleopCell | None = None, **options):
         try:
             if "reset" in body:
                 sess.reset(int(body["reset"]))
-            sess.command(axes=body.get("axes"), button=body.get("button"), mode=body.get("mode"))
+            sess.command(axes=body.get("axes"), button=body.get("button"), mode=body.get("mode"), live=True)
         except (TypeError, ValueError) as exc:
             raise HTTPException(400, str(exc)) from None
         return {"mode": sess.mode, "gripper": "closed" if sess.closed else "open"}
