@@ -31,11 +31,41 @@ def load_task(path: str | os.PathLike, *, warn: bool = True) -> Task:
     ('P1', 'P2')
     """
     source = os.fspath(path)
+    if source.lower().endswith(".json"):
+        data = _json_bytes(source)
+        if data is not None:
+            from vaplan.model._fast import fast_load_json
+
+            task = fast_load_json(data, source=source, warn=warn, stacklevel=3)
+            if task is not None:
+                return task
     return validate(read_document(path, source=source), source=source, warn=warn)
+
+
+def _json_bytes(path: str) -> bytes | None:
+    """The bytes of a JSON file for the fast reader, or ``None`` (the slow reader reports why)."""
+    try:
+        if os.path.getsize(path) > MAX_FILE_BYTES:
+            return None
+        with open(path, "rb") as fh:
+            return fh.read()
+    except OSError:
+        return None
 
 
 def loads_task(text: str, *, source: str = "<string>", fmt: str = "yaml", warn: bool = True) -> Task:
     """Parse and validate a ``vaplan/1`` document held in a string."""
+    if fmt == "json" and len(text) <= MAX_FILE_BYTES and not text.startswith("\ufeff"):
+        try:
+            data = text.encode("utf-8")
+        except UnicodeEncodeError:
+            data = None
+        if data is not None:
+            from vaplan.model._fast import fast_load_json
+
+            task = fast_load_json(data, source=source, warn=warn, stacklevel=3)
+            if task is not None:
+                return task
     return validate(parse_text(text, source=source, fmt=fmt), source=source, warn=warn)
 
 

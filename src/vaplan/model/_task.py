@@ -150,7 +150,11 @@ class Task:
         try:
             return self._cache[key]
         except KeyError:
-            value = self._cache[key] = fn()
+            derived = getattr(self.nodes, "_derived", None)  # the fast JSON reader's lazy nodes
+            value = derived(key) if derived is not None else None
+            if value is None:
+                value = fn()
+            self._cache[key] = value
             return value
 
     @property
