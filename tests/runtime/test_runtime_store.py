@@ -141,11 +141,28 @@ def test_kill_9_mid_module_marks_trial_incomplete(tmp_path):
     store.close()
 
 
+def _finished_count(db) -> int:
+    import sqlite3
+
+    try:
+        con = sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=1)
+        try:
+            return con.execute("SELECT count(*) FROM runtime_trials WHERE status = 'finished'").fetchone()[0]
+        finally:
+            con.close()
+    except sqlite3.Error:
+        return 0
+
+
 def test_kill_9_at_an_arbitrary_moment_loses_no_completed_event(tmp_path):
     with _spawn(tmp_path, "loop") as proc:
         try:
             assert proc.stdout.readline().strip() == "GO"
-            time.sleep(1.0)
+            # wait (bounded) until a few trials are done, however slow the machine, then kill at once
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline and _finished_count(tmp_path / "t.db") < 3:
+                time.sleep(0.05)
+            time.sleep(0.137)
             os.kill(proc.pid, signal.SIGKILL)
             proc.wait(10)
         finally:
