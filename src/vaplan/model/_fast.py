@@ -116,7 +116,7 @@ def _build(data: bytes, source: str) -> tuple[Task, list[str]]:
     if (node_sp[:, 1] <= node_sp[:, 0]).any() or (sub_sp[:, 1] <= sub_sp[:, 0]).any():
         raise _Fallback  # an empty id
     n = len(node_sp)
-    ids = [text[s:e] for s, e in node_sp.tolist()]
+    ids = list(map(text.__getitem__, map(slice, node_sp[:, 0].tolist(), node_sp[:, 1].tolist())))
     sub_ids = [text[s:e] for s, e in sub_sp[:, :2].tolist()]
     subtasks = {k: ("" if s < 0 else text[s:e]) for k, (s, e) in zip(sub_ids, sub_sp[:, 2:].tolist(), strict=True)}
     kind = node_i[:, 0].copy()
@@ -228,7 +228,7 @@ def _compiled(a: _Arrays, order: np.ndarray, start: int, switchable: tuple[str, 
                    a.group_fc, a.group_o0, a.out_to, a.out_p, a.out_cost, mode_auto, mode_man, switch,
                    mode_cost, mode_g0, group_const, group_o0, out_to, out_p)
     ids = a.ids
-    eval_ids = tuple([ids[d] for d in order.tolist()])
+    eval_ids = tuple(map(ids.__getitem__, order.tolist()))
     index = dict(zip(eval_ids, range(n), strict=True))
     return CompiledTask(ids=eval_ids, index=index, start=int(np.flatnonzero(order == start)[0]),
                         switchable=switchable, mode_auto=mode_auto, mode_man=mode_man, switch=switch,
