@@ -39,6 +39,8 @@ from vaplan.errors import InputError
 __all__ = ["run_experiment", "ExperimentResult", "pool_by_subtask", "LoseShiftOperator", "FAILURE_COST"]
 
 FAILURE_COST = 10.0
+#: An operator re-attempts a subtask at most this often; the next re-attempt is a hard fault.
+MAX_RETRIES = 3
 _AUTO_ALL = ("P1", "P2", "P3", "P4", "P5")
 
 
@@ -97,7 +99,7 @@ def _make_rule_interface(rule: LoseShiftOperator):
 def _run_job(job: dict) -> dict:
     """Run a list of trials in this process; return the recorded rows and per-trial results."""
     from vaplan.model import parse_task
-    from vaplan.runtime import Executive, MemoryRecorder
+    from vaplan.runtime import Executive, FailureHandling, MemoryRecorder
     from vaplan.sim.cell.modules import CellModules
     from vaplan.sim.cell.operators import make_cell_operators
 
@@ -111,10 +113,12 @@ def _run_job(job: dict) -> dict:
         # one operator choosing A_L between their trials (Ch. 2)
         k = len(__import__("vaplan").vap(task).ranking)
         rule = LoseShiftOperator(k)
-        ex = Executive(task, _policy(("vap", k)), modules=mods, recorder=rec, operator=_make_rule_interface(rule))
+        ex = Executive(task, _policy(("vap", k)), modules=mods, recorder=rec, operator=_make_rule_interface(rule),
+                       failure=FailureHandling(max_retries=MAX_RETRIES))
     else:
         rule = None
-        ex = Executive(task, _policy(job["spec"]), modules=mods, recorder=rec)
+        ex = Executive(task, _policy(job["spec"]), modules=mods, recorder=rec,
+                       failure=FailureHandling(max_retries=MAX_RETRIES))
     for tid, op, idx in job["trials"]:
         a_l = rule.a_l if rule is not None else None
         n0 = len(rec.events)

@@ -233,12 +233,18 @@ def router(session: TeleopCell | None = None, **options):
     from vaplan.errors import require
 
     require("fastapi", "web")
+    import asyncio
+    from concurrent.futures import ThreadPoolExecutor
+
     from fastapi import APIRouter, HTTPException, Request
     from fastapi.responses import HTMLResponse
-    from starlette.concurrency import run_in_threadpool
 
     sess = session if session is not None else TeleopCell(**options)
     r = APIRouter()
+    sim_thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vaplan-teleop")  # one GL context
+
+    async def run_in_threadpool(fn):
+        return await asyncio.get_running_loop().run_in_executor(sim_thread, fn)
 
     @r.get("/", response_class=HTMLResponse)
     async def page():
@@ -257,10 +263,13 @@ def router(session: TeleopCell | None = None, **options):
         body = await request.json()
         if not isinstance(body, dict):
             raise HTTPException(400, "expected a JSON object")
-        try:
+        def work():
             if "reset" in body:
                 sess.reset(int(body["reset"]))
             sess.command(axes=body.get("axes"), button=body.get("button"), mode=body.get("mode"), live=True)
+
+        try:
+            await run_in_threadpool(work)
         except (TypeError, ValueError) as exc:
             raise HTTPException(400, str(exc)) from None
         return {"mode": sess.mode, "gripper": "closed" if sess.closed else "open"}

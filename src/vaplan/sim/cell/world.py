@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 from dataclasses import dataclass, replace
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -330,9 +331,11 @@ class Cell:
         """Render the wrist camera (RGB, depth and, unless ``segmentation=False``, the ground-truth
         segmentation; an empty array then) at the current state."""
         mj = self.mujoco
-        r = self._shared.get("renderer")
+        # a GL context belongs to the thread that made it: one renderer per thread
+        rs = self._shared.setdefault("renderers", {})
+        r = rs.get(threading.get_ident())
         if r is None:
-            r = self._shared["renderer"] = mj.Renderer(self.model, self.height, self.width)
+            r = rs[threading.get_ident()] = mj.Renderer(self.model, self.height, self.width)
         r.update_scene(self.data, camera="wrist", scene_option=self._opt)
         rgb = r.render().copy()
         r.enable_depth_rendering()
@@ -387,7 +390,8 @@ def _shared_model(scene: CellScene, width: int, height: int):
 
     Compiling MJCF and creating a GL context cost ~0.1 s each; a trial only changes the objects'
     sizes (``geom_size``, ``geom_rbound``, ``geom_aabb``) and poses (``qpos``), so the model is
-    compiled once and reused. Per-process cache (not thread-safe: one cell per thread of use).
+    compiled once and reused; one renderer per thread. Per-process cache; a model is not shared
+    between threads running at the same time (one cell per thread).
     """
     key = (os.getpid(), tuple(o.kind for o in scene.objects), width, height)  # a forked child builds its own
     got = _SHARED.get(key)
