@@ -89,3 +89,11 @@ def test_unknown_condition_rejected_by_the_parser(tmp_path):
                         "--operators", "1", "--trials", "1", "--out", str(tmp_path)], capture_output=True, text=True,
                        timeout=60)
     assert p.returncode == 2 and "messy" in p.stderr
+
+
+def test_out_that_is_a_file_is_one_line_exit_2(tmp_path):
+    f = tmp_path / "file"
+    f.write_text("x")
+    p = subprocess.run([sys.executable, "-m", "vaplan", "experiment", "bin-picking", "--condition", "cluttered",
+                        "--operators", "1", "--trials", "1", "--out", str(f)], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "--out" in p.stderr

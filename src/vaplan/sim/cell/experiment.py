@@ -340,7 +340,10 @@ def run_experiment(condition: str, *, operators: int, trials: int, out: str | os
     from vaplan.sim.cell import skeleton
 
     out = os.fspath(out)
-    os.makedirs(out, exist_ok=True)
+    try:
+        os.makedirs(out, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot create the output directory: {exc.strerror or exc}", source=out, place="--out") from None
     t_start = time.perf_counter()
     db = os.path.join(out, "trials.db")
     for suffix in ("", "-wal", "-shm"):
