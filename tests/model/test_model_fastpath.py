@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 import vaplan
 from vaplan.engine import compile_task, expected_cost
 from vaplan.errors import TaskFormatError
-from vaplan.model import validate
+from vaplan.model import _fast, validate
 from vaplan.model._fast import LazyNodes, fast_load_json
 from vaplan.model._read import parse_json
 from vaplan.testing import random_task_dict
@@ -35,6 +35,12 @@ GOOD_DOC = {
     },
 }
 GOOD = json.dumps(GOOD_DOC)
+
+
+@pytest.fixture(autouse=True)
+def _fast_for_small_files(monkeypatch):
+    """Small documents normally skip the fast reader; these tests want it for every size."""
+    monkeypatch.setattr(_fast, "MIN_BYTES", 0)
 
 
 def _edit(old: str, new: str) -> str:
@@ -265,7 +271,7 @@ _LITERAL = st.one_of(
 )
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(cost=_LITERAL, p=st.floats(min_value=1e-300, max_value=1.0).map(repr))
 def test_numbers_read_exactly_as_float_does(cost, p):
     text = _edit('"cost": 2,', f'"cost": {cost},').replace('"p": 0.9', f'"p": {p}')
@@ -274,3 +280,13 @@ def test_numbers_read_exactly_as_float_does(cost, p):
     m = task.nodes["a"].modes["autonomous"]
     assert m.cost == float(cost) and m.groups[0].outcomes[0].p == float(p)
     assert m == validate(parse_json(text, "<t>"), source="<t>", warn=False).nodes["a"].modes["autonomous"]
+
+
+def test_small_files_take_the_stdlib_reader(tmp_path, monkeypatch):
+    monkeypatch.setattr(_fast, "MIN_BYTES", 1 << 20)
+    path = tmp_path / "t.json"
+    path.write_text(GOOD)
+    assert not isinstance(vaplan.load_task(path).nodes, LazyNodes)
+    monkeypatch.setattr(_fast, "MIN_BYTES", len(GOOD))
+    assert isinstance(vaplan.load_task(path).nodes, LazyNodes)
+    assert isinstance(vaplan.loads_task(GOOD, fmt="json").nodes, LazyNodes)

@@ -43,9 +43,13 @@ def load_task(path: str | os.PathLike, *, warn: bool = True) -> Task:
 
 
 def _json_bytes(path: str) -> bytes | None:
-    """The bytes of a JSON file for the fast reader, or ``None`` (the slow reader reports why)."""
+    """The bytes of a JSON file for the fast reader, or ``None`` (too small to be worth the compiled
+    reader's start-up, or the slow reader reports why)."""
+    from vaplan.model import _fast
+
     try:
-        if os.path.getsize(path) > MAX_FILE_BYTES:
+        size = os.path.getsize(path)
+        if size > MAX_FILE_BYTES or size < _fast.MIN_BYTES:
             return None
         with open(path, "rb") as fh:
             return fh.read()
@@ -55,7 +59,9 @@ def _json_bytes(path: str) -> bytes | None:
 
 def loads_task(text: str, *, source: str = "<string>", fmt: str = "yaml", warn: bool = True) -> Task:
     """Parse and validate a ``vaplan/1`` document held in a string."""
-    if fmt == "json" and len(text) <= MAX_FILE_BYTES and not text.startswith("\ufeff"):
+    from vaplan.model import _fast
+
+    if fmt == "json" and _fast.MIN_BYTES <= len(text) <= MAX_FILE_BYTES and not text.startswith("\ufeff"):
         try:
             data = text.encode("utf-8")
         except UnicodeEncodeError:

@@ -31,6 +31,11 @@ __all__ = ["fast_load_json", "LazyNodes"]
 
 _BOM = b"\xef\xbb\xbf"
 
+#: Smallest JSON document (bytes) that :func:`vaplan.load_task` / :func:`vaplan.loads_task` hand to
+#: the fast reader: below it the stdlib reader is quicker than loading the compiled reader (and the
+#: first use of the compiled reader on a machine compiles it, ~20 s, cached afterwards).
+MIN_BYTES = 1 << 20
+
 
 class _Fallback(Exception):
     """The fast path does not take this document (the slow path decides)."""
