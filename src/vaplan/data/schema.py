@@ -129,6 +129,7 @@ def parse_time(text: str) -> float:
     return v
 
 
+_NUMERIC = frozenset({"trial_index", "start", "end", "level"})
 _NUM_RE = r"^\s*[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?\s*$"
 _INT_RE = r"^\s*\+?\d+\s*$"
 
@@ -155,10 +156,14 @@ class _Reasons:
                 self.why[int(i)] = message
 
 
-def _strings(pa, pc, arr) -> tuple[np.ndarray, Any]:
-    """(is_empty mask, string array with nulls as "") for a column."""
+def _strings(pa, pc, arr, *, numeric: bool = False) -> tuple[np.ndarray, Any]:
+    """(is_empty mask, string array with nulls as "") for a column; numbers and timestamps are not
+    cast to text (their readers use them as they are): their mask is the nulls, the text None."""
     if arr is None:
         return None, None
+    t = arr.type
+    if numeric and (pa.types.is_integer(t) or pa.types.is_floating(t) or pa.types.is_timestamp(t)):
+        return np.asarray(arr.is_null()), None
     s = arr if pa.types.is_string(arr.type) or pa.types.is_large_string(arr.type) else pc.cast(arr, pa.string())
     s = pc.fill_null(s, "")
     empty = np.asarray(pc.equal(pc.utf8_length(pc.utf8_trim_whitespace(s)), 0))
@@ -219,7 +224,7 @@ def normalize(
     E: dict[str, np.ndarray] = {}
     for c in COLUMNS:
         if c in columns:
-            E[c], S[c] = _strings(pa, pc, columns[c])
+            E[c], S[c] = _strings(pa, pc, columns[c], numeric=c in _NUMERIC)
         else:
             E[c], S[c] = np.ones(n, dtype=bool), pa.array([""] * n, pa.string()) if n else pa.array([], pa.string())
     for c in NON_EMPTY:
@@ -336,10 +341,7 @@ def normalize(
             "next_node": take(pc.utf8_trim_whitespace(S["next_node"])),
             "level": pa.array(level[keep], pa.int64(), mask=level_null[keep]),
             "plan": take(S["plan"]),
-            "features": pa.array(
-                [None if e else f for e, f in zip(E["features"][keep], take(feat).to_pylist(), strict=True)],
-                pa.string(),
-            )
+            "features": pc.if_else(pa.array(E["features"][keep]), pa.scalar(None, pa.string()), take(feat))
             if has_feat.any()
             else pa.nulls(int(keep.sum()), pa.string()),
         },

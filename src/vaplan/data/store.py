@@ -491,17 +491,16 @@ class _SqliteLoader:
     def __init__(self, conn, import_id: int):
         self.raw = conn.connection.dbapi_connection
         self.import_id = int(import_id)
-        self.sql = f"INSERT OR IGNORE INTO events ({_q(_NAMES)}) VALUES ({', '.join('?' * len(_NAMES))})"
+        # import_id is a literal (an int we made): one parameter less per row
+        self.sql = f"INSERT OR IGNORE INTO events ({_q(_NAMES)}) VALUES (?, {self.import_id:d}, {', '.join('?' * len(COLUMNS))})"
 
     def load(self, chunk, hashes: np.ndarray, lo: int) -> int:
-        import itertools
-
         hb = hashes.tobytes()
         keys = [hb[i : i + 16] for i in range(0, len(hb), 16)]
         cols = [chunk.column(c).to_pylist() for c in COLUMNS]
         cur = self.raw.cursor()
         try:
-            cur.executemany(self.sql, zip(keys, itertools.repeat(self.import_id), *cols, strict=False))
+            cur.executemany(self.sql, zip(keys, *cols, strict=True))
             return max(cur.rowcount, 0)
         finally:
             cur.close()
