@@ -98,3 +98,63 @@ def test_hud_driven_pick_succeeds_without_a_browser():
     s.command(mode="hold")
     s.step(0.5)
     assert s.hud(image=False)["verdict"] == "success"
+
+
+def test_live_operator_is_the_executives_manual_module():
+    """An executive trial (all manual) whose manual modules wait for the live session; a scripted
+    human drives the session from its HUD and ends each subtask with the done button."""
+    import threading
+    import time
+
+    from vaplan.runtime import Executive, FixedPlan, MemoryRecorder
+    from vaplan.sim.cell import skeleton
+    from vaplan.sim.cell.modules import CellModules
+    from vaplan.sim.cell.world import generate_cell_scene
+
+    session = TeleopCell(seed=SEED, n_clutter=0)
+    mods = CellModules("uncluttered", live=session, live_timeout=90.0,
+                       scenes=lambda tid: generate_cell_scene("uncluttered", seed=SEED, n_clutter=0))
+    rec = MemoryRecorder()
+    ex = Executive(skeleton(), FixedPlan(()), modules=mods, recorder=rec)
+    box = {}
+    th = threading.Thread(target=lambda: box.setdefault("r", ex.run_trial(trial_id="live-1")), daemon=True)
+    th.start()
+    pilot = HudPilot()
+    phases = {"P1": "xy", "P2": "roll", "P4": "z"}
+
+    def wait(seconds):  # the console's HUD polling ticks the simulation in real time
+        t_end = time.monotonic() + seconds
+        while time.monotonic() < t_end:
+            time.sleep(0.05)
+            session.tick()
+
+    deadline = time.monotonic() + 100
+    done_subtasks = []
+    while th.is_alive() and time.monotonic() < deadline:
+        time.sleep(0.05)
+        session.tick()
+        hud = session.hud(image=False)
+        sub = hud["subtask"]
+        if sub is None or hud["autonomous"] or (done_subtasks and done_subtasks[-1] == sub and session.mode == "hold"):
+            continue
+        if sub == "P5":
+            session.command(button="gripper", live=True)
+            wait(0.9)
+            session.command(mode="z", axes=(0, 1), live=True)
+            wait(1.3)
+            session.command(mode="hold", axes=(0, 0), live=True)
+            wait(0.3)
+            session.command(button="done", live=True)
+            done_subtasks.append(sub)
+            continue
+        pilot.phase = phases[sub]
+        phase, axes = pilot.decide(hud)
+        if phase != phases[sub]:  # the pilot judged this subtask finished
+            session.command(axes=(0, 0), button="done", live=True)
+            done_subtasks.append(sub)
+            continue
+        session.command(mode=phase, axes=axes, live=True)
+    th.join(5)
+    assert box["r"].result == "success", [(e["subtask"], e["result"], e["reason"]) for e in rec.events]
+    assert [e["subtask"] for e in rec.events if e["subtask"]] == ["P1", "P2", "P4", "P5"]
+    assert all(e["mode"] == "manual" and e["end"] - e["start"] > 0.2 for e in rec.events if e["subtask"])

@@ -139,13 +139,15 @@ class CellModules:
 
     def __init__(self, condition: str = "uncluttered", *, seed: int = 0,
                  operators: dict[str, OperatorModel] | None = None, width: int = 320, height: int = 240,
-                 scenes=None) -> None:
+                 scenes=None, live=None, live_timeout: float | None = 600.0) -> None:
         self.condition = condition
         self.seed = seed
         self.operators = dict(operators or {})
         self.default_operator = OperatorModel("default")
         self.width, self.height = width, height
         self.scenes = scenes
+        self.live = live
+        self.live_timeout = live_timeout
         self.state: TrialState | None = None
         self.frames = 0
         self.sim_seconds = 0.0
@@ -194,8 +196,16 @@ class CellModules:
                 return Success(nxt[0], 0.0)
         t0 = st.cell.time
         st.cell.collisions.clear()
-        if mode == "autonomous":
+        live = self.live
+        if live is not None:
+            live.attach(st, subtask=sub, autonomous=mode == "autonomous")
+        if mode == "autonomous" and live is not None:
+            with live.lock:
+                out = _AUTO[sub](self, st, ctx, rng)
+        elif mode == "autonomous":
             out = _AUTO[sub](self, st, ctx, rng)
+        elif live is not None:
+            out = self._live_manual(st, sub, rng)
         else:
             op = self.operators.get(ctx.operator_id, self.default_operator).at_trial(ctx.trial_index)
             out = _MANUAL[sub](self, st, ctx, rng, op)
@@ -210,6 +220,26 @@ class CellModules:
         if verdict == "retry":
             return Retry("operator re-attempt", dur)
         return Success(ctx.successors[0], dur)
+
+    def _live_manual(self, st: TrialState, sub: str, rng):
+        """A manual subtask done by the live operator in the teleop session."""
+        if sub == "P3":
+            ans, click = self.live.wait_manual(self.live_timeout)
+            if ans != "ok" or click is None:
+                return ans if ans != "ok" else "no click"
+            with self.live.lock:
+                return _select_at(self, st, rng, click)
+        ans, _ = self.live.wait_manual(self.live_timeout)
+        if sub == "P1" and st.target is None:
+            # the operator's intent, for the outcome detector: the target they centred
+            with self.live.lock:
+                st.target = _nearest_to_centre(st.cell)
+        if sub == "P5" and ans == "ok" and st.target is None:
+            with self.live.lock:
+                c = st.cell
+                up = [i for i in range(len(c.scene.objects)) if c.object_position(i)[2] - c.initial_z[i] > judge.LIFT]
+                st.target = up[0] if up else None
+        return ans
 
     # -- perception -------------------------------------------------------------------------
     def perceive(self, st: TrialState, rng, *, segmentation: bool = False, window=None):
@@ -627,6 +657,23 @@ def manual_select(mods, st, ctx, rng, op):
     c = st.cell
     col, row, _ = c.project(c.object_position(st.op_target))
     click = (col + rng.normal(0.0, op.px_noise), row + rng.normal(0.0, op.px_noise))
+    return _select_at(mods, st, rng, click)
+
+
+def _nearest_to_centre(cell) -> int | None:
+    """The target object whose projection is nearest the image centre (outcome detection only)."""
+    best, bd = None, 1e9
+    for i in range(cell.scene.n_targets):
+        col, row, _ = cell.project(cell.object_position(i))
+        d = math.hypot(col - (cell.width - 1) / 2, row - (cell.height - 1) / 2)
+        if math.isfinite(d) and d < bd:
+            best, bd = i, d
+    return best
+
+
+def _select_at(mods, st: TrialState, rng, click):
+    """The tracker takes the detected region under (or nearest to) an image click."""
+    c = st.cell
     f, depth, regions = mods.perceive(st, rng, segmentation=True)
     if not regions:
         return ("click selects nothing", PROCESSING_TIME)

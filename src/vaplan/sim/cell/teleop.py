@@ -11,6 +11,11 @@ fingers' closing direction) and the detected object's grasp axis, distance reado
 left and right of the image (from the depth image), the AUTONOMOUS/MANUAL indicator and the
 control-mode indicator; after a lift the outcome detector's verdict.
 
+A live operator can also be the executive's manual module: ``CellModules(live=session)`` shows
+each trial's cell in the session (AUTONOMOUS while a robot module runs), and a manual subtask
+waits for the operator to end it (``d`` / button ``done``; ``r`` / ``retry`` is a re-attempt; in
+P3 a click on the image selects the object under it).
+
 :class:`TeleopCell` is the logic (no web); :func:`router` is a FastAPI ``APIRouter`` serving the
 widget (``GET /``), the HUD state (``GET /state``: advances the simulation by the wall time since
 the last call, at most 0.25 s) and commands (``POST /command``). Mount it into any FastAPI app,
@@ -46,6 +51,10 @@ class TeleopCell:
         self._lock = threading.Lock()
         self.reset(seed)
 
+    @property
+    def lock(self) -> threading.Lock:
+        return self._lock
+
     def reset(self, seed: int) -> None:
         with self._lock:
             self.seed = seed
@@ -56,9 +65,50 @@ class TeleopCell:
             self.closed = False
             self.verdict: str | None = None
             self._last = time.monotonic()
+            self.subtask: str | None = None
+            self.autonomous = False
+            self.click: tuple[float, float] | None = None
+            self._answer: str | None = None
+            self._done = threading.Event()
+
+    # -- a live operator as the executive's manual module (vaplan.sim.cell.CellModules(live=...)) --
+    def attach(self, state: TrialState, *, subtask: str | None, autonomous: bool) -> None:
+        """Show (and, for a manual subtask, hand over) the executive's current trial cell."""
+        with self._lock:
+            if state.cell is not self.cell:
+                self.closed = False
+                self.mode = "xy"
+                self.verdict = None
+            self.cell = state.cell
+            self.state = state
+            self.subtask = subtask
+            self.autonomous = autonomous
+            self.axes = (0.0, 0.0)
+            self._last = time.monotonic()
+
+    def wait_manual(self, timeout: float | None = None) -> tuple[str, tuple[float, float] | None]:
+        """Block until the operator ends the subtask: ``("ok", click)`` (button ``done`` or, in P3, a
+        click on the image), ``("retry", None)`` (button ``retry``: a re-attempt) or
+        ``("timeout", None)``."""
+        self._done.clear()
+        with self._lock:
+            self.autonomous = False
+            self.click = None
+            self._answer = None
+            self._last = time.monotonic()
+        if not self._done.wait(timeout):
+            return "timeout", None
+        self.tick()
+        with self._lock:
+            ans, click = self._answer or "ok", self.click
+            self.axes = (0.0, 0.0)
+            self.mode = "hold"
+            self.cell.command(0.0, 0.0, 0.0, 0.0)
+        return ans, click
 
     # -- inputs -----------------------------------------------------------------------------
-    def command(self, *, axes=None, button: str | None = None, mode: str | None = None, live: bool = False) -> None:
+    def command(self, *, axes=None, button: str | None = None, mode: str | None = None, live: bool = False,
+                click=None) -> None:
         """Stick ``axes`` (x, y in [-1, 1]); ``button`` ``mode`` (cycle) / ``gripper`` / ``hold``.
         ``live``: first advance the simulation to now under the previous input (web use), so a
         stick held for t wall seconds acts for t simulated seconds."""
@@ -79,6 +129,14 @@ class TeleopCell:
             elif button == "gripper":
                 self.closed = not self.closed
                 self.cell.set_gripper(self.closed)
+            elif button in ("done", "retry"):
+                self._answer = "ok" if button == "done" else "retry"
+                self._done.set()
+            if click is not None:
+                self.click = (float(click[0]), float(click[1]))
+                if self.subtask == "P3":
+                    self._answer = "ok"
+                    self._done.set()
 
     # -- simulation -------------------------------------------------------------------------
     def step(self, seconds: float) -> None:
@@ -106,7 +164,8 @@ class TeleopCell:
             now = time.monotonic()
             dt = min(0.25, now - self._last)
             self._last = now
-            self.step(dt)
+            if not self.autonomous:  # an autonomous module steps the cell itself
+                self.step(dt)
 
     def _outcome(self) -> str | None:
         c = self.cell
@@ -152,7 +211,7 @@ class TeleopCell:
             elif collided and self.verdict is None:
                 self.verdict = "collision"
             state = {
-                "mode": self.mode, "autonomous": False, "gripper": "closed" if self.closed else "open",
+                "mode": self.mode, "autonomous": self.autonomous, "subtask": self.subtask, "gripper": "closed" if self.closed else "open",
                 "time": c.time, "width": w, "height": h,
                 "distances": {"left": dist(slice(0, w // 6)), "center": dist(slice(w // 2 - 4, w // 2 + 4)),
                               "right": dist(slice(w - w // 6, w))},
@@ -173,7 +232,8 @@ border:1px solid #888} #modeind{background:#446} #auto{background:#a33}</style><
 <div><span class="ind" id="auto">MANUAL</span><span class="ind" id="modeind">XY</span>
 <span class="ind" id="grip">gripper open</span><span class="ind" id="dist">- / - / -</span>
 <span class="ind" id="verdict">-</span></div>
-<p>Arrows: stick &middot; m: mode (XY, Z, roll, hold) &middot; space: gripper &middot; h: hold &middot; gamepad: axes 0/1, buttons 0/1</p>
+<p>Arrows: stick &middot; m: mode (XY, Z, roll, hold) &middot; space: gripper &middot; h: hold &middot; d: subtask done
+&middot; r: re-attempt &middot; click: select the object (P3) &middot; gamepad: axes 0/1, buttons 0/1</p>
 <script>
 const base = location.pathname.replace(/\\/$/, "");
 const keys = {};
@@ -191,9 +251,12 @@ function stick() {
 }
 document.addEventListener("keydown", e => {
   if (e.key === "m") post({button: "mode"}); else if (e.key === " ") post({button: "gripper"});
-  else if (e.key === "h") post({button: "hold"});
+  else if (e.key === "h") post({button: "hold"}); else if (e.key === "d") post({button: "done"});
+  else if (e.key === "r") post({button: "retry"});
   else if (!keys[e.key]) { keys[e.key] = true; sendStick(); } e.preventDefault(); });
 document.addEventListener("keyup", e => { keys[e.key] = false; sendStick(); });
+document.getElementById("ov").addEventListener("click", e => { const b = document.body.dataset;
+  post({click: [e.offsetX * b.width / 640, e.offsetY * b.height / 480]}); });
 function sendStick() { const ax = stick();
   if (ax[0] !== last.axes[0] || ax[1] !== last.axes[1]) { last.axes = ax; post({axes: ax}); } }
 function draw(s) {
@@ -213,7 +276,7 @@ async function loop() {
   document.getElementById("cam").src = s.image; draw(s);
   const fmt = v => v === null ? "-" : (100 * v).toFixed(1) + " cm";
   document.getElementById("modeind").textContent = s.mode.toUpperCase();
-  document.getElementById("auto").textContent = s.autonomous ? "AUTONOMOUS" : "MANUAL";
+  document.getElementById("auto").textContent = (s.autonomous ? "AUTONOMOUS" : "MANUAL") + (s.subtask ? " " + s.subtask : "");
   document.getElementById("grip").textContent = "gripper " + s.gripper;
   document.getElementById("dist").textContent = fmt(s.distances.left) + " / " + fmt(s.distances.center) + " / " + fmt(s.distances.right);
   document.getElementById("verdict").textContent = s.verdict || "-";
@@ -266,7 +329,8 @@ def router(session: TeleopCell | None = None, **options):
         def work():
             if "reset" in body:
                 sess.reset(int(body["reset"]))
-            sess.command(axes=body.get("axes"), button=body.get("button"), mode=body.get("mode"), live=True)
+            sess.command(axes=body.get("axes"), button=body.get("button"), mode=body.get("mode"), live=True,
+                         click=body.get("click"))
 
         try:
             await run_in_threadpool(work)
