@@ -178,5 +178,6 @@ def test_kill_9_at_an_arbitrary_moment_loses_no_completed_event(tmp_path):
         assert len(evs) == t["n_events"] == 3
     for t in trials:
         if t["status"] == "incomplete":
-            assert t["n_events"] == len(rec.events(t["trial_id"])) < 3
+            # killed after its last event but before it was marked finished: all events kept
+            assert t["n_events"] == len(rec.events(t["trial_id"])) <= 3
     rec.close()
