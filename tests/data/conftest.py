@@ -3,7 +3,13 @@
 from __future__ import annotations
 
 import os
+import signal
+import subprocess
+import sys
+import time
 
+import pyarrow as pa
+import pyarrow.csv as pcsv
 import pytest
 from data_pgserver import ServerError, postgres_server
 
@@ -56,3 +62,61 @@ def postgres_url():
             yield url
     except ServerError as exc:
         pytest.fail(str(exc))
+
+
+@pytest.fixture
+def kill_mid_import(tmp_path):
+    """``check(store, task)``: import a 1-row file, then kill -9 a CLI import of 120,000 rows after
+    its first chunk went in (test hook VAPLAN_TEST_PAUSE_AFTER_CHUNK); the store must hold the one
+    row and one import, and importing the big file again must add all of it."""
+    from vaplan.data import import_file, open_store
+
+    def check(store: str, task) -> None:
+        (tmp_path / "first.csv").write_text(
+            "trial_id,operator,condition,trial_index,node,subtask,mode,start,end,result,next_node\n"
+            "t1,ana,c,1,S,,fixed,0,1,success,a\n"
+        )
+        with open_store(store) as st:
+            import_file(st, str(tmp_path / "first.csv"), task=task)
+        n = 120_000
+        big = pa.table({
+            "trial_id": [f"k{i}" for i in range(n)], "operator": [""] * n, "condition": [""] * n,
+            "trial_index": pa.array([1] * n), "node": ["S"] * n, "subtask": [""] * n, "mode": ["fixed"] * n,
+            "start": pa.array([0.0] * n), "end": pa.array([1.0] * n), "result": ["success"] * n, "next_node": ["a"] * n,
+        })
+        pcsv.write_csv(big, str(tmp_path / "big.csv"))
+        marker = tmp_path / "paused"
+        env = {**os.environ, "VAPLAN_TEST_PAUSE_AFTER_CHUNK": str(marker)}
+        proc = subprocess.Popen([sys.executable, "-c", "import sys; from vaplan.cli import main; sys.exit(main(sys.argv[1:]))",
+                                 "trials", "import", str(tmp_path / "big.csv"), "--store", store], env=env)
+        try:
+            for _ in range(600):
+                if marker.exists() or proc.poll() is not None:
+                    break
+                time.sleep(0.05)
+            assert marker.exists(), "import never reached the pause point"
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=10)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        with open_store(store) as st:
+            assert st.count() == 1 and len(st.imports()) == 1
+            s = import_file(st, str(tmp_path / "big.csv"))
+            assert s.added == n and st.count() == n + 1
+
+    return check
+
+
+@pytest.fixture
+def fresh_postgres(postgres_url):
+    """``make(name)``: the URL of a new, empty database on the session's PostgreSQL server."""
+    import psycopg
+
+    def make(name: str) -> str:
+        with psycopg.connect(postgres_url, autocommit=True) as c:
+            c.execute(f"DROP DATABASE IF EXISTS {name}")
+            c.execute(f"CREATE DATABASE {name}")
+        return postgres_url.rsplit("/", 1)[0] + "/" + name
+
+    return make

@@ -146,14 +146,14 @@ def test_sqlite_reads_awkward_text_exactly(tmp_path):
 
 
 @pytest.mark.postgres
-def test_postgres_reads_awkward_text_exactly(postgres_url):
-    import psycopg
-
-    with psycopg.connect(postgres_url, autocommit=True) as c:  # a database of its own on the shared server
-        c.execute("DROP DATABASE IF EXISTS vaplan_bulk")
-        c.execute("CREATE DATABASE vaplan_bulk")
-    with open_store(postgres_url.rsplit("/", 1)[0] + "/vaplan_bulk") as st:
+def test_postgres_reads_awkward_text_exactly(fresh_postgres):
+    with open_store(fresh_postgres("vaplan_bulk")) as st:
         _check_read_back(st)
+
+
+@pytest.mark.postgres
+def test_postgres_kill_mid_import_leaves_store_unchanged(fresh_postgres, chain_task, kill_mid_import):
+    kill_mid_import(fresh_postgres("vaplan_kill"), chain_task)
 
 
 def test_store_with_another_hash_scheme_is_refused(tmp_path):

@@ -3,11 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
-import sys
-import time
 
 import pyarrow as pa
 import pytest
@@ -134,38 +129,8 @@ def test_python_api_trial_recorder(tmp_path, chain_task):
         assert ev.column("plan").to_pylist() == ["A", "A"] and ev.column("level").to_pylist() == [1, 1]
 
 
-def test_kill_mid_import_leaves_store_unchanged(tmp_path, chain_task):
-    db = str(tmp_path / "s.db")
-    with open_store(db) as st:
-        import_file(st, _csv(tmp_path, [GOOD], name="first.csv"), task=chain_task)
-    n = 120_000
-    big = pa.table({
-        "trial_id": [f"k{i}" for i in range(n)], "operator": [""] * n, "condition": [""] * n,
-        "trial_index": pa.array([1] * n), "node": ["S"] * n, "subtask": [""] * n, "mode": ["fixed"] * n,
-        "start": pa.array([0.0] * n), "end": pa.array([1.0] * n), "result": ["success"] * n, "next_node": ["a"] * n,
-    })
-    import pyarrow.csv as pcsv
-
-    pcsv.write_csv(big, str(tmp_path / "big.csv"))
-    marker = tmp_path / "paused"
-    env = {**os.environ, "VAPLAN_TEST_PAUSE_AFTER_CHUNK": str(marker)}
-    proc = subprocess.Popen([sys.executable, "-c", "import sys; from vaplan.cli import main; sys.exit(main(sys.argv[1:]))",
-                             "trials", "import", str(tmp_path / "big.csv"), "--store", db], env=env)
-    try:
-        for _ in range(600):
-            if marker.exists() or proc.poll() is not None:
-                break
-            time.sleep(0.05)
-        assert marker.exists(), "import never reached the pause point"
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=10)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    with open_store(db) as st:
-        assert st.count() == 1 and len(st.imports()) == 1
-        s = import_file(st, str(tmp_path / "big.csv"))
-        assert s.added == n and st.count() == n + 1
+def test_kill_mid_import_leaves_store_unchanged(tmp_path, chain_task, kill_mid_import):
+    kill_mid_import(str(tmp_path / "s.db"), chain_task)
 
 
 def test_cli_import_export_summary(tmp_path, chain_path, capsys):
