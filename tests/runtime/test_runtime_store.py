@@ -74,7 +74,7 @@ def test_trial_event_is_exactly_the_issue3_schema():
 
 
 def test_bad_store_urls(tmp_path):
-    with pytest.raises(InputError, match="needs a SQLite store"):
+    with pytest.raises(InputError, match="needs a SQLite file"):
         SQLiteRecorder("postgresql://nobody@localhost/x")
     junk = tmp_path / "junk.db"
     junk.write_bytes(b"this is not a database" * 100)

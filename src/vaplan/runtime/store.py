@@ -15,13 +15,22 @@ Crash safety: with ``durability="event"`` (the executive's default) each complet
 before the next module starts (SQLite WAL, ``synchronous=NORMAL``: a killed process loses nothing
 committed). Simulations write whole trials in one transaction (``durability="trial"``).
 
-When the trial store of issue 3 (``vaplan.data.open_store``) is installed, :func:`open_recorder`
-forwards every event to it as well, in exactly the issue-3 columns.
+Any trial store (issue 3, ``vaplan.data.open_store``: SQLite or PostgreSQL): :func:`open_recorder`
+keeps the crash-safe journal in a local SQLite file (the store itself when it is SQLite; otherwise a
+file named after the store, see :func:`journal_path`, or a path you give) and forwards every event
+to the store in exactly the issue-3 columns. The journal is the outbox: it remembers the last event
+the store took (table ``runtime_forwarded``), so events committed to the journal but not yet in the
+store (a kill -9 between the two, the database briefly down) are forwarded when the journal is next
+opened; the store drops re-sent rows by content hash, so a resend never duplicates.
+``durability="event"`` forwards each event as it is journaled; ``durability="trial"`` (simulations)
+forwards a whole trial, or a whole :meth:`SQLiteRecorder.write_batch`, in one ``add_events`` call.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import logging
 import os
 import socket
 import sqlite3
@@ -39,6 +48,8 @@ __all__ = [
     "MemoryRecorder",
     "SQLiteRecorder",
     "open_recorder",
+    "journal_path",
+    "is_sqlite_url",
     "sqlite_path",
     "trial_event",
 ]
@@ -70,7 +81,10 @@ CREATE TABLE IF NOT EXISTS runtime_events (
 CREATE INDEX IF NOT EXISTS runtime_events_trial ON runtime_events (trial_id);
 CREATE TABLE IF NOT EXISTS runtime_log (
     seq INTEGER PRIMARY KEY AUTOINCREMENT, trial_id TEXT, kind TEXT, wall REAL, mono REAL, payload TEXT);
+CREATE TABLE IF NOT EXISTS runtime_forwarded (store TEXT PRIMARY KEY, seq INTEGER NOT NULL);
 """
+
+_log = logging.getLogger("vaplan.runtime.store")
 
 
 _EMPTY_AS = {"operator": "", "condition": "", "trial_index": 1, "subtask": "", "next_node": "", "plan": ""}
@@ -124,14 +138,47 @@ class MemoryRecorder:
         pass
 
 
+def is_sqlite_url(url: str | os.PathLike) -> bool:
+    """True for a plain path or a ``sqlite:///path`` URL (a file the journal can live in)."""
+    s = os.fspath(url)
+    return "://" not in s or s.startswith("sqlite:///")
+
+
 def sqlite_path(url: str | os.PathLike) -> str:
     """The file of a ``sqlite:///path`` URL or a plain path."""
     s = os.fspath(url)
     if s.startswith("sqlite:///"):
         return s[len("sqlite:///"):]
     if "://" in s:
-        raise InputError("the runtime journal needs a SQLite store (a path or sqlite:///path)", source=s)
+        raise InputError("the runtime journal needs a SQLite file (a path or sqlite:///path); for another "
+                         "store use open_recorder(url), which journals locally and forwards", source=s)
     return s
+
+
+def _redact(url: str) -> str:
+    """``url`` without a password (for names and messages)."""
+    head, sep, rest = url.partition("://")
+    if not sep or "@" not in rest.split("/", 1)[0]:
+        return url
+    cred, at, host = rest.partition("@")
+    return f"{head}://{cred.split(':', 1)[0]}{at}{host}"
+
+
+def journal_path(url: str, *, directory: str | os.PathLike | None = None) -> str:
+    """Where :func:`open_recorder` keeps the local journal of a non-SQLite store ``url``.
+
+    A file ``journal-<database>-<hash>.db`` (the hash of the URL without its password, so the same
+    store always finds the same journal and can recover it after a crash) in ``directory``, default
+    ``$VAPLAN_JOURNAL_DIR`` or ``$XDG_STATE_HOME/vaplan`` (``~/.local/state/vaplan``).
+    """
+    clean = _redact(os.fspath(url))
+    if directory is None:
+        directory = os.environ.get("VAPLAN_JOURNAL_DIR") or os.path.join(
+            os.environ.get("XDG_STATE_HOME") or os.path.join(os.path.expanduser("~"), ".local", "state"), "vaplan")
+    name = clean.rsplit("/", 1)[-1].split("?", 1)[0] or "store"
+    name = "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in name)[:40]
+    digest = hashlib.sha256(clean.encode()).hexdigest()[:12]
+    return os.path.join(os.fspath(directory), f"journal-{name}-{digest}.db")
 
 
 def _pid_alive(pid: int) -> bool:
@@ -157,7 +204,9 @@ class SQLiteRecorder:
         :meth:`end_trial`.
     forward : object, optional
         A trial store with ``add_events(list_of_dicts)`` (issue 3) that also receives every event
-        in the issue-3 columns.
+        in the issue-3 columns: each event as it is journaled (``durability="event"``), or one call
+        per trial / per :meth:`write_batch` (``"trial"``). Events journaled but not yet forwarded
+        (a crash in between, the store unreachable) are sent on the next flush or the next opening.
     recover : bool
         Mark trials left ``running`` by a dead process of this host ``incomplete`` on opening.
     """
@@ -180,7 +229,12 @@ class SQLiteRecorder:
             raise InputError(f"cannot open the trial store: {exc}", source=self.path) from exc
         self._host = socket.gethostname()
         self._counts: dict[str, int] = {}
+        self._pending: list[tuple[int, Mapping[str, Any]]] = []  # journaled, not yet forwarded
+        self.forward_error: str | None = None  # the last forwarding failure (kept for retry)
+        self._fkey = hashlib.sha256(_redact(str(getattr(forward, "url", "store"))).encode()).hexdigest()[:16]
         self.recovered: list[str] = self.recover() if recover else []
+        if forward is not None:
+            self._resend()
 
     # -- writing -------------------------------------------------------------------------------
     def begin_trial(self, trial: Mapping[str, Any]) -> None:
@@ -195,12 +249,14 @@ class SQLiteRecorder:
 
     def add_event(self, event: Mapping[str, Any]) -> None:
         with self._lock:
-            self._db.execute(_INSERT_EVENT, _event_values(event))
+            seq = self._db.execute(_INSERT_EVENT, _event_values(event)).lastrowid
             if self.durability == "event":
                 self._db.commit()
         self._counts[event["trial_id"]] = self._counts.get(event["trial_id"], 0) + 1
         if self.forward is not None:
-            self.forward.add_events([trial_event(event)])
+            self._pending.append((seq, event))
+            if self.durability == "event":
+                self.flush()
 
     def end_trial(self, trial_id: str, **fields: Any) -> None:
         fields["n_events"] = self._counts.pop(trial_id, fields.get("n_events", 0))
@@ -210,6 +266,48 @@ class SQLiteRecorder:
                 f"UPDATE runtime_trials SET {', '.join(f'{c} = ?' for c in cols)} WHERE trial_id = ?",
                 [fields[c] for c in cols] + [trial_id])
             self._db.commit()
+        if self._pending:
+            self.flush()
+
+    # -- forwarding to the trial store ---------------------------------------------------------
+    def flush(self) -> bool:
+        """Forward the journaled events the store has not taken yet, in one ``add_events`` call.
+
+        Returns False (keeping them for the next flush, message in :attr:`forward_error`) when the
+        store refuses or is unreachable: the journal already holds them, so the run goes on.
+        The forwarded mark is committed at once (no journal transaction stays open, so other
+        writers of a SQLite store are never blocked); a crash before it only re-sends rows the
+        store drops by hash.
+        """
+        if self.forward is None or not self._pending:
+            return True
+        batch = self._pending
+        try:
+            self.forward.add_events([trial_event(e) for _, e in batch])
+        except Exception as exc:  # noqa: BLE001 - the journal keeps the events; retried later
+            self.forward_error = f"{type(exc).__name__}: {exc}".splitlines()[0]
+            _log.warning("trial store did not take %d event(s), kept in the journal: %s", len(batch),
+                         self.forward_error)
+            return False
+        self._pending = []
+        self.forward_error = None
+        with self._lock:
+            self._db.execute("INSERT INTO runtime_forwarded (store, seq) VALUES (?, ?) "
+                             "ON CONFLICT(store) DO UPDATE SET seq = excluded.seq", (self._fkey, batch[-1][0]))
+            self._db.commit()
+        return True
+
+    def _resend(self) -> None:
+        """On opening: queue and forward every journaled event past the store's mark."""
+        with self._lock:
+            row = self._db.execute("SELECT seq FROM runtime_forwarded WHERE store = ?", (self._fkey,)).fetchone()
+            mark = row[0] if row else 0
+            cols = ", ".join(f'"{c}"' for c in _ALL_EVENT)
+            rows = self._db.execute(f"SELECT seq, {cols} FROM runtime_events WHERE seq > ? ORDER BY seq",
+                                    (mark,)).fetchall()
+        if rows:
+            self._pending = [(r[0], dict(zip(_ALL_EVENT, r[1:], strict=True))) for r in rows] + self._pending
+            self.flush()
 
     def log(self, trial_id, kind, payload, *, wall, mono) -> None:
         with self._lock:
@@ -220,7 +318,8 @@ class SQLiteRecorder:
 
     def write_batch(self, trials: Sequence[Mapping[str, Any]], events: Iterable[Mapping[str, Any]],
                     logs: Iterable[Mapping[str, Any]] = ()) -> None:
-        """Write finished trials with their events in one transaction (simulation results)."""
+        """Write finished trials with their events in one transaction (simulation results) and
+        forward the events to the store in one ``add_events`` call."""
         events = list(events)
         with self._lock, self._db:
             for t in trials:
@@ -233,8 +332,11 @@ class SQLiteRecorder:
             self._db.executemany(
                 "INSERT INTO runtime_log (trial_id, kind, wall, mono, payload) VALUES (?, ?, ?, ?, ?)",
                 ((g["trial_id"], g["kind"], g["wall"], g["mono"], json.dumps(g["payload"], default=str)) for g in logs))
+            seq1 = self._db.execute("SELECT COALESCE(MAX(seq), 0) FROM runtime_events").fetchone()[0]
         if self.forward is not None and events:
-            self.forward.add_events([trial_event(e) for e in events])
+            # seq is AUTOINCREMENT under our lock: the batch took the last len(events) seqs
+            self._pending.extend(zip(range(seq1 - len(events) + 1, seq1 + 1), events, strict=True))
+            self.flush()
 
     def recover(self) -> list[str]:
         """Mark ``incomplete`` every trial still ``running`` whose process (on this host) is gone."""
@@ -282,8 +384,14 @@ class SQLiteRecorder:
         return [{"trial_id": t, "kind": k, "wall": w, "mono": m, "payload": json.loads(p)} for t, k, w, m, p in rows]
 
     def close(self) -> None:
+        """Forward what is pending, commit and close the journal (and a store it opened)."""
+        if self._pending:
+            self.flush()
         with self._lock:
+            self._db.commit()
             self._db.close()
+        if getattr(self, "_owns_forward", False):
+            self.forward.close()
 
     def __enter__(self) -> SQLiteRecorder:
         return self
@@ -305,9 +413,13 @@ def _event_values(e: Mapping[str, Any]) -> list[Any]:
 
 
 def open_recorder(url: str | os.PathLike, *, durability: str = "event", forward: bool | Any = True,
-                  recover: bool = True) -> SQLiteRecorder:
-    """Open the runtime journal at ``url`` and, when ``vaplan.data`` provides ``open_store``, forward
-    every event to that trial store (``forward=False`` to skip, or pass a store object).
+                  recover: bool = True, journal: str | os.PathLike | None = None) -> SQLiteRecorder:
+    """Record into the trial store at ``url`` (a SQLite path/URL or ``postgresql://...``).
+
+    The crash-safe journal is a local SQLite file: the store's own file when ``url`` is SQLite,
+    else ``journal`` or :func:`journal_path` ``(url)``. Every event is forwarded to the store
+    (``vaplan.data.open_store``), in the issue-3 columns; ``forward=False`` journals only (SQLite
+    only), or pass a store object to forward to it.
 
     Examples
     --------
@@ -316,14 +428,33 @@ def open_recorder(url: str | os.PathLike, *, durability: str = "event", forward:
     >>> rec.trials()
     []
     """
-    store = None
+    s = os.fspath(url)
+    sqlite = is_sqlite_url(s)
+    if journal is None:
+        journal = sqlite_path(s) if sqlite else journal_path(s)
+    jdir = os.path.dirname(os.path.abspath(os.fspath(journal)))
+    if not sqlite and journal_path(s) == os.fspath(journal):
+        os.makedirs(jdir, exist_ok=True)
+    store, owned = None, False
     if forward is True:
         try:
-            from vaplan.data import open_store  # type: ignore[attr-defined]
+            from vaplan.data import open_store
         except ImportError:
+            if not sqlite:
+                raise
             open_store = None
         if open_store is not None:
-            store = open_store(os.fspath(url))
+            store, owned = open_store(s), True
+    elif forward is False and not sqlite:
+        raise InputError("forward=False needs a SQLite store: a PostgreSQL store only receives events by "
+                         "forwarding", source=_redact(s))
     elif forward:
         store = forward
-    return SQLiteRecorder(url, durability=durability, forward=store, recover=recover)
+    try:
+        rec = SQLiteRecorder(journal, durability=durability, forward=store, recover=recover)
+    except BaseException:
+        if owned:
+            store.close()
+        raise
+    rec._owns_forward = owned
+    return rec

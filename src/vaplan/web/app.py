@@ -243,23 +243,13 @@ def vaplan_levels(task: Task):
 
 
 def _recorder_for(url: str | None):
+    """The Run page's recorder: a crash-safe journal forwarding to the trial store at ``url``
+    (SQLite or PostgreSQL, :func:`vaplan.runtime.open_recorder`)."""
     if url is None:
         return None
-    from vaplan.runtime import MemoryRecorder, open_recorder
+    from vaplan.runtime import open_recorder
 
-    if "://" not in url or url.startswith("sqlite:///"):
-        return open_recorder(url)
-    from vaplan.data import open_store
-    from vaplan.runtime.store import trial_event
-
-    store = open_store(url)
-
-    class _Forward(MemoryRecorder):
-        def add_event(self, event):
-            super().add_event(event)
-            store.add_events([trial_event(event)])
-
-    return _Forward()
+    return open_recorder(url)
 
 
 def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | None = None,
