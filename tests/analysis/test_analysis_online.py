@@ -11,9 +11,25 @@ from hypothesis import strategies as st
 import vaplan
 from vaplan.analysis import OnlinePlanner
 from vaplan.analysis.synth import random_task
+from vaplan.engine import ties
 from vaplan.errors import PlanError
 
 EXAMPLES = pathlib.Path(vaplan.__file__).parent / "examples"
+
+
+def assert_same_optimum(got, task):
+    """Bellman results are bit-equal to a fresh run; with repeated subtasks (warm-started branch and
+    bound) any optimal plan is acceptable: same expected cost within the tie rule, and the plan's own
+    cost (a full re-evaluation) is that cost."""
+    fresh = vaplan.optimum(task)
+    if fresh.method == "bellman":
+        assert got == fresh
+        return
+    assert got.method == fresh.method
+    assert ties(got.expected_cost, fresh.expected_cost), (got, fresh)
+    assert vaplan.expected_cost(task, autonomous=got.autonomous).expected_cost == got.expected_cost
+    exact = vaplan.optimum(task, method="exhaustive").expected_cost
+    assert ties(got.expected_cost, exact)
 
 
 def _new_value(path: str, old: float, factor: float) -> float:
@@ -43,7 +59,7 @@ def test_online_equals_full_recomputation(seed, one, grouped, keep, steps):
             continue
         planner.update(values)
         assert planner.levels() == vaplan.levels(expected_task)
-        assert planner.optimum() == vaplan.optimum(expected_task)
+        assert_same_optimum(planner.optimum(), expected_task)
         assert planner.task == expected_task
 
 
@@ -74,5 +90,23 @@ def test_online_branch_and_bound_task_matches():
     planner = OnlinePlanner(task)
     planner.update([("nodes.n3.fixed.cost", 9.0)] if "n3" in task.nodes and task.nodes["n3"].kind == "fixed"
                    else [(next(p for p, _ in task.parameters()), 2.0)])
-    assert planner.optimum() == vaplan.optimum(planner.task)
+    assert_same_optimum(planner.optimum(), planner.task)
     assert planner.optimum(method="exhaustive") == vaplan.optimum(planner.task, method="exhaustive")
+
+
+def test_online_repeated_optimum_skips_bounds_and_searches():
+    """Many single updates on a repeated-subtask task: every result is exact, and the three
+    incremental paths are counted (here the warm-started search does the work)."""
+    import numpy as np
+
+    task = random_task(40, 6, seed=5, one_node_per_subtask=False, switchable_fraction=0.5)
+    planner = OnlinePlanner(task)
+    paths = [p for p, _ in task.parameters()]
+    rng = np.random.default_rng(1)
+    for _ in range(60):
+        path = paths[rng.integers(len(paths))]
+        factor = float(rng.uniform(0.3, 0.99)) if path.endswith(".p") else float(rng.uniform(0.3, 1.7))
+        planner.update({path: _new_value(path, planner.get(path), factor)})
+        assert_same_optimum(planner.optimum(), planner.task)
+    stats = planner.optimum_stats
+    assert stats["searched"] > 0 and sum(stats.values()) == 60, stats

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import itertools
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import vaplan
 from vaplan.engine import ties
@@ -186,3 +188,26 @@ def test_vap_rejects_non_chains_saying_which_rule(edit, rule):
     task = vaplan.loads_task(text, warn=False)
     with pytest.raises(vaplan.NotAChainError, match=rule):
         vaplan.vap(task)
+
+
+@SETTINGS
+@given(task=tasks(max_nodes=10, max_subtasks=5, group_prob=0.3), data=st.data())
+def test_branch_and_bound_warm_start_is_exact(task, data):
+    """Any incumbent (names or a plan vector) still gives the exact optimum."""
+    sw = list(task.switchable)
+    bits = data.draw(st.lists(st.booleans(), min_size=len(sw), max_size=len(sw)))
+    ref = reference_optimum(task)
+    names = [s for s, on in zip(sw, bits, strict=True) if on]
+    for inc in (names, np.array(bits, dtype=np.int8)):
+        best = vaplan.optimum(task, method="branch_and_bound", incumbent=inc)
+        assert best.expected_cost == pytest.approx(ref, rel=1e-9, abs=1e-9)
+        assert ref_cost(task, best.autonomous) == pytest.approx(best.expected_cost, rel=1e-9, abs=1e-9)
+
+
+def test_branch_and_bound_incumbent_errors():
+    task = vaplan.parse_task(random_task_dict(5, n_nodes=12, n_subtasks=2, single_mode_prob=0.0, fixed_prob=0.0),
+                             warn=False)
+    with pytest.raises(vaplan.PlanError, match="not a switchable subtask"):
+        vaplan.optimum(task, incumbent=["nope"])
+    with pytest.raises(vaplan.PlanError, match="shape"):
+        vaplan.optimum(task, incumbent=np.zeros(len(task.switchable) + 1, np.int8))

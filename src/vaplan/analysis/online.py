@@ -30,12 +30,12 @@ import numpy as np
 from vaplan.analysis import _kernels as AK
 from vaplan.analysis._params import OUT_P, ParamIndex, check_value, group_const, predecessors
 from vaplan.engine import _kernels as K
-from vaplan.engine import compile_task, kernel_args
+from vaplan.engine import compile_task, kernel_args, ties
 from vaplan.engine._compiled import CompiledTask
 from vaplan.errors import PlanError
 from vaplan.model import Task
 from vaplan.planners import Level, LevelsResult, OptimumResult, is_convex, optimal_level
-from vaplan.planners.optimum import METHODS, repeated_subtasks
+from vaplan.planners.optimum import METHODS, _branch_and_bound, repeated_subtasks
 from vaplan.planners.vapplus import affected_sets
 
 __all__ = ["OnlinePlanner"]
@@ -102,12 +102,18 @@ class OnlinePlanner:
         self._pending_opt: set[int] = set()
         self._levels: LevelsResult | None = None
         self._optimum: OptimumResult | None = None
+        self._optimum_prev: OptimumResult | None = None
         self._sw_nodes = np.flatnonzero(ct0.switch >= 0)
         self._build_ladder(0, full=True)
         self._relaxed_E = np.empty(n)
         self._choice = np.empty(n, np.int8)
-        if not self._repeated:
-            AK.relaxed_subset(*kernel_args(self._ct), np.arange(n, dtype=np.int64), self._relaxed_E, self._choice)
+        AK.relaxed_subset(*kernel_args(self._ct), np.arange(n, dtype=np.int64), self._relaxed_E, self._choice)
+        # repeated subtasks: the last optimum (plan and its node values) warm-starts branch and bound
+        self._reach_any = np.zeros(n, np.int8)
+        K.reachable_any(ct0.mode_auto, ct0.mode_man, ct0.mode_g0, ct0.group_o0, ct0.out_to, ct0.start, self._reach_any)
+        self._opt_plan: np.ndarray | None = None
+        self._opt_E = np.empty(n)
+        self.optimum_stats = {"skipped": 0, "bound": 0, "searched": 0}
 
     # -- state ---------------------------------------------------------------------------------
     @property
@@ -199,8 +205,7 @@ class OnlinePlanner:
             return METHODS[method](self._snapshot())
         if self._optimum is None:
             if self._repeated:
-                self._pending_opt.clear()
-                self._optimum = METHODS["branch_and_bound"](self._snapshot())
+                self._optimum = self._repeated_optimum()
             else:
                 if self._pending_opt:
                     D = self._dirty(self._pending_opt)
@@ -214,6 +219,46 @@ class OnlinePlanner:
         return self._optimum
 
     # -- internals -----------------------------------------------------------------------------
+    def _repeated_optimum(self) -> OptimumResult:
+        """Branch and bound, incrementally: skip it when the change cannot matter, else warm-start it.
+
+        1. no previous optimum: a full run (:func:`vaplan.planners.optimum._branch_and_bound`);
+        2. every changed node unreachable from the start under every plan: E(start) of every plan is
+           unchanged, so the previous result stands;
+        3. otherwise the previous optimal plan is re-evaluated over the dirty nodes ``D`` and the
+           per-node relaxation (a lower bound over all plans) is refreshed over ``D``; when the plan's
+           cost ties or is below the bound it is still optimal;
+        4. else branch and bound runs with that plan as the incumbent.
+        """
+        ct = self._ct
+        args = kernel_args(ct)
+        pending = self._pending_opt
+        prev = self._optimum_prev if self._opt_plan is not None else None
+        if prev is not None and pending and not any(self._reach_any[v] for v in pending):
+            self._pending_opt.clear()
+            self.optimum_stats["skipped"] += 1
+            return prev
+        if pending:
+            D = self._dirty(pending)
+            pending.clear()
+            AK.relaxed_subset(*args, D, self._relaxed_E, self._choice)
+            if self._opt_plan is not None:
+                K.evaluate_subset(*args, self._opt_plan, D, self._opt_E)
+        if prev is not None:
+            c, lb = float(self._opt_E[ct.start]), float(self._relaxed_E[ct.start])
+            if c <= lb or ties(c, lb):
+                self.optimum_stats["bound"] += 1
+                auto = tuple(s for s, on in zip(ct.switchable, self._opt_plan, strict=True) if on)
+                res = OptimumResult(auto, c, "branch_and_bound", 1)
+                self._optimum_prev = res
+                return res
+        res = _branch_and_bound(self._snapshot(), incumbent=self._opt_plan)
+        self.optimum_stats["searched"] += 1
+        self._opt_plan = ct.plan_vector(res.autonomous)
+        K.evaluate(*args, self._opt_plan, self._opt_E)
+        self._optimum_prev = res
+        return res
+
     def _snapshot(self) -> CompiledTask:
         ct = self._ct
         return dataclasses.replace(ct, mode_cost=ct.mode_cost.copy(), group_const=ct.group_const.copy(),

@@ -17,10 +17,11 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
 from vaplan.engine import _kernels as K
-from vaplan.engine import compile_task, kernel_args, ties
+from vaplan.engine import compile_task, kernel_args
 from vaplan.engine._compiled import CompiledTask
 from vaplan.errors import PlanError
 from vaplan.model import Task
@@ -90,60 +91,132 @@ def _exhaustive(ct: CompiledTask) -> OptimumResult:
     return _result(ct, plan, "exhaustive", 1 << k)
 
 
-def _branch_and_bound(ct: CompiledTask) -> OptimumResult:
-    k = len(ct.switchable)
-    args = kernel_args(ct)
-    n = ct.n_nodes
+@nb.njit(cache=True, nogil=True, boundscheck=False)
+def _bb_kernel(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
+               k, start, sw_nodes, best_plan, best_val):
+    """Depth-first branch and bound over the repeated subtasks (see :func:`_branch_and_bound`).
+
+    ``best_plan``/``best_val`` hold the incumbent (``inf`` for none) and receive the optimum.
+    Returns ``(best_val, explored)``.
+    """
+    n = mode_auto.shape[0]
     E = np.empty(n)
     choice = np.empty(n, np.int8)
     reach = np.zeros(n, np.int8)
-    sw_nodes = np.flatnonzero(ct.switch >= 0)
-    sw_of = ct.switch[sw_nodes]
-
-    def bound(decided: np.ndarray):
-        """Relaxed value, and (subtask, preferred value) to branch on, or None if feasible."""
-        K.relaxed(*args, decided, E, choice)
-        K.reachable(ct.mode_auto, ct.mode_man, ct.switch, ct.mode_g0, ct.group_o0, ct.out_to, choice, ct.start, reach)
-        live = reach[sw_nodes] == 1
-        subs, ch = sw_of[live], choice[sw_nodes][live]
-        undec = decided[subs] < 0
-        subs, ch = subs[undec], ch[undec]
-        if len(subs) == 0:
-            return float(E[ct.start]), None
-        ones = np.bincount(subs, weights=ch, minlength=k)
-        total = np.bincount(subs, minlength=k)
-        conflict = (total > 0) & (ones > 0) & (ones < total)
-        if not conflict.any():
-            return float(E[ct.start]), None
-        # branch on the conflicting subtask with the most live nodes; try the majority value first
-        s = int(np.argmax(np.where(conflict, total, -1)))
-        return float(E[ct.start]), (s, 1 if ones[s] * 2 >= total[s] else 0)
-
-    def complete(decided: np.ndarray) -> np.ndarray:
-        K.relaxed(*args, decided, E, choice)
-        return _plan_from_choice(ct, choice, np.where(decided >= 0, decided, 0).astype(np.int8))
-
-    decided = np.full(k, -1, np.int8)
-    best_val = np.inf
-    best_plan = np.zeros(k, np.int8)
+    ones = np.zeros(k, np.int64)
+    total = np.zeros(k, np.int64)
+    # a DFS stack: each popped node pushes at most two children, so depth * 1 + 2 entries suffice
+    stack = np.empty((2 * k + 2, k), np.int8)
+    stack[0, :] = -1
+    top = 1
     explored = 0
-    # subtasks that label one switchable node are never branched on: the relaxation decides them
-    stack: list[np.ndarray] = [decided]
-    while stack:
-        d = stack.pop()
+    while top > 0:
+        top -= 1
+        d = stack[top].copy()
         explored += 1
-        val, br = bound(d)
-        if val > best_val or (best_val < np.inf and ties(val, best_val)):
+        K.relaxed(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, d, E, choice)
+        val = E[start]
+        if val > best_val or (best_val < np.inf and abs(val - best_val) <= 1e-9 * max(abs(val), abs(best_val))):
             continue
-        if br is None:
-            best_val, best_plan = val, complete(d)
+        K.reachable(mode_auto, mode_man, switch, mode_g0, group_o0, out_to, choice, start, reach)
+        ones[:] = 0
+        total[:] = 0
+        for j in range(sw_nodes.shape[0]):
+            i = sw_nodes[j]
+            s = switch[i]
+            if reach[i] == 1 and d[s] < 0:
+                total[s] += 1
+                ones[s] += choice[i]
+        # branch on the conflicting subtask with the most live nodes (first on ties)
+        bs = -1
+        for s in range(k):
+            if total[s] > 0 and 0 < ones[s] < total[s] and (bs < 0 or total[s] > total[bs]):
+                bs = s
+        if bs < 0:  # feasible: the relaxed choices agree per subtask on every reachable node
+            best_val = val
+            for s in range(k):
+                best_plan[s] = d[s] if d[s] >= 0 else 0
+            for j in range(sw_nodes.shape[0]):
+                i = sw_nodes[j]
+                if reach[i] == 1:
+                    best_plan[switch[i]] = choice[i]
             continue
-        s, first = br
+        first = 1 if ones[bs] * 2 >= total[bs] else 0
         for v in (1 - first, first):  # pushed last is explored first
-            nd = d.copy()
-            nd[s] = v
-            stack.append(nd)
-    return _result(ct, best_plan, "branch_and_bound", explored)
+            stack[top, :] = d
+            stack[top, bs] = v
+            top += 1
+    return best_val, explored
+
+
+@nb.njit(cache=True, nogil=True, boundscheck=False)
+def _local_search(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
+                  start, plan):
+    """Improve ``plan`` in place by single flips (best improvement beyond the tie rule); returns its cost."""
+    n = mode_auto.shape[0]
+    k = plan.shape[0]
+    E = np.empty(n)
+    K.evaluate(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, plan, E)
+    cur = E[start]
+    for _ in range(4 * k + 4):
+        best_s = -1
+        best = cur
+        for s in range(k):
+            plan[s] = 1 - plan[s]
+            K.evaluate(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, plan, E)
+            v = E[start]
+            plan[s] = 1 - plan[s]
+            if v < best and not abs(v - best) <= 1e-9 * max(abs(v), abs(best)):
+                best, best_s = v, s
+        if best_s < 0:
+            break
+        plan[best_s] = 1 - plan[best_s]
+        cur = best
+    return cur
+
+
+def _incumbent_vector(ct: CompiledTask, incumbent) -> np.ndarray:
+    """A plan vector from an incumbent given as a 0/1 vector over ``ct.switchable`` or subtask ids."""
+    k = len(ct.switchable)
+    if isinstance(incumbent, np.ndarray) and incumbent.dtype.kind in "biu":
+        if incumbent.shape != (k,):
+            raise PlanError(f"incumbent plan vector has shape {incumbent.shape}; expected ({k},)")
+        return np.ascontiguousarray(incumbent != 0, np.int8)
+    names = [incumbent] if isinstance(incumbent, str) else list(incumbent)
+    unknown = [s for s in names if s not in ct.switchable]
+    if unknown:
+        raise PlanError(f"incumbent: {unknown[0]!r} is not a switchable subtask")
+    return ct.plan_vector(names)
+
+
+def _branch_and_bound(ct: CompiledTask, *, incumbent=None) -> OptimumResult:
+    """Depth-first branch and bound (compiled), warm-started by an incumbent.
+
+    The incumbent is ``incumbent`` (a plan vector or autonomous subtask ids, e.g. the previous optimum
+    re-evaluated under new parameters) or, without one, the root relaxation's choices (majority vote
+    per subtask over the nodes the relaxed policy reaches); either is first improved by single-subtask
+    flips. Subtrees whose relaxation bound is not below the incumbent beyond the tie rule are pruned,
+    so a good incumbent prunes most of the tree. Any plan tying the optimum may be returned.
+    """
+    k = len(ct.switchable)
+    args = kernel_args(ct)
+    sw_nodes = np.flatnonzero(ct.switch >= 0).astype(np.int64)
+    if incumbent is not None:
+        plan = _incumbent_vector(ct, incumbent).copy()
+    else:
+        E = np.empty(ct.n_nodes)
+        choice = np.empty(ct.n_nodes, np.int8)
+        reach = np.zeros(ct.n_nodes, np.int8)
+        K.relaxed(*args, np.full(k, -1, np.int8), E, choice)
+        K.reachable(ct.mode_auto, ct.mode_man, ct.switch, ct.mode_g0, ct.group_o0, ct.out_to, choice, ct.start, reach)
+        live = sw_nodes[reach[sw_nodes] == 1]
+        ones = np.bincount(ct.switch[live], weights=choice[live], minlength=k)
+        total = np.bincount(ct.switch[live], minlength=k)
+        plan = (ones * 2 > total).astype(np.int8)
+    plan = np.ascontiguousarray(plan, np.int8)
+    best_val = _local_search(*args, ct.start, plan) if k else np.inf
+    _, explored = _bb_kernel(*args, k, ct.start, sw_nodes, plan, float(best_val))
+    return _result(ct, plan, "branch_and_bound", int(explored))
 
 
 METHODS: dict[str, Callable[[CompiledTask], OptimumResult]] = {
@@ -153,7 +226,7 @@ METHODS: dict[str, Callable[[CompiledTask], OptimumResult]] = {
 }
 
 
-def optimum(task: Task, method: str = "auto") -> OptimumResult:
+def optimum(task: Task, method: str = "auto", *, incumbent=None) -> OptimumResult:
     """The globally optimal plan over all 2^K assignments of the switchable subtasks.
 
     Parameters
@@ -161,6 +234,11 @@ def optimum(task: Task, method: str = "auto") -> OptimumResult:
     method : {"auto", "bellman", "branch_and_bound", "exhaustive"}
         ``auto`` picks ``bellman`` when no subtask labels several switchable nodes, else
         ``branch_and_bound``. The result's ``method`` says which ran.
+    incumbent : sequence of str or ndarray, optional
+        A known plan (autonomous subtask ids, or a 0/1 vector over ``task.switchable``) that warm-starts
+        ``branch_and_bound`` (e.g. the previous optimum after a parameter change): its cost is the
+        initial upper bound, so a good incumbent prunes most of the search. The result is optimal
+        either way; among tying plans any may be returned. Ignored by the other methods.
 
     Examples
     --------
@@ -177,4 +255,6 @@ def optimum(task: Task, method: str = "auto") -> OptimumResult:
         fn = METHODS[method]
     except KeyError:
         raise PlanError(f"unknown optimum method {method!r}; choose from 'auto', {', '.join(map(repr, METHODS))}") from None
+    if incumbent is not None and method == "branch_and_bound":
+        return _branch_and_bound(ct, incumbent=incumbent)
     return fn(ct)
