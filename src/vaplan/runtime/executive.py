@@ -228,8 +228,45 @@ class Executive:
         self._ids = (uuid.uuid4().hex[:12], itertools.count(1))
         self._polls = type(self.operator).poll is not OperatorInterface.poll
         self.trial_id: str | None = None
+        self._observers: list[tuple[Any, Any, Any]] = []
         self.operator.attach(self.command)
         policy.bind(task)
+
+    # -- observers -----------------------------------------------------------------------------
+    def add_observer(self, observer: Any = None, *, module_started: Callable[[ExecutionContext], Any] | None = None,
+                     module_finished: Callable[[ExecutionContext, Mapping[str, Any]], Any] | None = None) -> Any:
+        """Watch every module execution (a py_trees-visitor-style hook: status displays, mode
+        indicators, loggers), without wrapping the modules.
+
+        ``observer`` is any object with a ``module_started(ctx)`` and/or a
+        ``module_finished(ctx, event)`` method, or pass the callbacks as keywords. ``module_started``
+        runs in the executive's thread just before the module is called (after the policy chose
+        the mode; ``ctx.mode`` says AUTONOMOUS or MANUAL; once per retry, ``ctx.retry`` counts);
+        ``module_finished`` right after the execution's event was recorded (``event`` is the
+        recorded row: ``result``, ``next_node``, ``reason``, times). An observer's exception is
+        logged (kind ``observer-error``) and never stops the trial. Returns a handle for
+        :meth:`remove_observer`.
+        """
+        start = module_started if module_started is not None else getattr(observer, "module_started", None)
+        finish = module_finished if module_finished is not None else getattr(observer, "module_finished", None)
+        if start is None and finish is None:
+            raise PlanError("an observer needs module_started and/or module_finished")
+        handle = (observer, start, finish)
+        self._observers = [*self._observers, handle]  # copy on write: safe while a trial runs
+        return handle
+
+    def remove_observer(self, handle: Any) -> None:
+        """Stop calling an observer (the handle :meth:`add_observer` returned, or the object)."""
+        self._observers = [h for h in self._observers if h is not handle and h[0] is not handle]
+
+    def _notify(self, which: int, *args: Any) -> None:
+        for h in self._observers:
+            fn = h[which]
+            if fn is not None:
+                try:
+                    fn(*args)
+                except Exception as exc:  # noqa: BLE001 - a display must never stop the robot's trial
+                    self.log("observer-error", {"error": f"{type(exc).__name__}: {exc}"})
 
     # -- registration --------------------------------------------------------------------------
     def register(self, key: str, *, autonomous: Module | None = None, manual: Module | None = None,
@@ -456,6 +493,8 @@ class Executive:
                 ctx = ExecutionContext(self, cur_task, tid, node, n.subtask, subtasks.get(n.subtask) if n.subtask else None,
                                        mode, gi, succ, attempt, retries, self.operator, robot, trial_index,
                                        operator_id, condition)
+                if self._observers:
+                    self._notify(1, ctx)
                 w0 = clock()
                 m0 = mono()
                 if entry is None:
@@ -534,15 +573,18 @@ class Executive:
                             ev_fail = fail_cost
                             cost += fail_cost
                 feats = ctx.features
-                rec.add_event({
+                event = {
                     "trial_id": tid, "operator": operator_id, "condition": condition, "trial_index": trial_index,
                     "node": node, "subtask": n.subtask, "mode": mode, "start": start, "end": end, "result": res,
                     "next_node": nxt, "level": policy.level, "plan": plan_s, "features": feats or None,
                     "policy": policy.name, "attempt": attempt, "group_index": gi, "reason": reason,
                     "wall_start": w0, "wall_end": w1, "mono_start": m0, "mono_end": m1,
                     "outcome_cost": oc, "failure_cost": ev_fail,
-                })
+                }
+                rec.add_event(event)
                 n_events += 1
+                if self._observers:
+                    self._notify(2, ctx, event)
                 if res == RETRY_RESULT:
                     if self._stopping:
                         break

@@ -35,7 +35,8 @@ from vaplan.runtime import (
     VapThreshold,
 )
 
-__all__ = ["Hub", "BrowserOperator", "RunController", "OperatorLevel", "SimRobot", "PacedModules", "OUTCOMES"]
+__all__ = ["Hub", "BrowserOperator", "RunController", "OperatorLevel", "SimRobot", "PacedModules", "OUTCOMES",
+           "answers_manual"]
 
 #: What an operator may report for a manual module.
 OUTCOMES = ("success", "retry", "fault")
@@ -170,10 +171,22 @@ class BrowserOperator(OperatorInterface):
         self.c._log(kind, message)
 
 
+def answers_manual(provider: Any, node: str) -> bool:
+    """Whether a module provider answers ``node``'s manual mode itself, so the console must not
+    prompt for it: its ``answers_manual`` attribute (a bool, or a callable taking the node id), or
+    the older ``simulate_manual`` flag (simulated operators)."""
+    flag = getattr(provider, "answers_manual", None)
+    if flag is None:
+        return bool(getattr(provider, "simulate_manual", False))
+    return bool(flag(node)) if callable(flag) else bool(flag)
+
+
 class PacedModules:
-    """Wraps a module provider for the console: announces each module (mode indicator), runs manual
-    modes through the browser operator unless the provider has one, and paces simulated executions
-    in real time (``speed`` wall seconds per unit of reported duration), pausing while the robot holds."""
+    """Wraps a module provider for the console: runs manual modes through the browser operator
+    unless the provider answers them itself (see :func:`answers_manual`), and paces simulated
+    executions in real time (``speed`` wall seconds per unit of reported duration), pausing while
+    the robot holds. (The mode indicator follows the executive's observer hook,
+    :meth:`vaplan.runtime.Executive.add_observer`.)"""
 
     def __init__(self, inner: Any, controller: RunController, *, speed: float | None) -> None:
         self.inner = inner
@@ -183,17 +196,16 @@ class PacedModules:
     def module_for(self, node: str, mode: str):
         inner = self.inner.module_for(node, mode) if self.inner is not None else None
         c = self.c
-        if mode == "manual" and (inner is None or getattr(self.inner, "simulate_manual", False) is False):
-            def manual(ctx):
-                c._module_started(ctx)
-                return c.operator.perform(ctx)
-            return manual
+        if mode == "manual" and (inner is None or not answers_manual(self.inner, node)):
+            return c.operator.perform
         if inner is None:
             return None
         speed = self.speed
 
+        if not speed:
+            return inner
+
         def paced(ctx):
-            c._module_started(ctx)
             out = inner(ctx)
             dur = getattr(out, "duration", None)
             if speed and dur:
@@ -293,6 +305,7 @@ class RunController:
             provider = PacedModules(self.modules_factory(task), self, speed=self.speed)
             rec = _Tap(self.recorder, self) if self.recorder is not None else _Tap(None, self)
             ex = Executive(task, policy, modules=provider, operator=self.operator, robot=self.robot, recorder=rec)
+            ex.add_observer(module_started=self._module_started)
             self.executive = ex
             self.state.update(status="running", task=task_id, task_name=task.name, policy=policy.name,
                               a_l=policy.level, a_l_pending=a_l, a_l_max=maximum, ranking=list(ranking), trial=0,
