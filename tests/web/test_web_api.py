@@ -265,3 +265,42 @@ def test_data_endpoints(tmp_path):
         assert c.get(f"/api/data/compare?task={tid}&by=bogus").status_code == 422
         assert c.get(f"/api/data/trials?task={tid}&level=x").status_code == 422
     assert json.dumps(cmp)  # JSON-ready
+
+
+def test_run_adaptive_proposals_approve_and_timeout(tmp_path):
+    from vaplan.sim import SimulatedModules
+
+    app = create_app(tasks=[_task()], modules_factory=lambda t: SimulatedModules(t, seed=1), speed=0.0, warm=False)
+    better_b = {"nodes.b.autonomous.next[0].p": 0.99}
+    with TestClient(app) as c:
+        tid = _tid(c)
+        run = app.app.state.console.run
+        assert c.post("/api/run/update", json={"changes": better_b}).status_code == 422  # no adaptive run
+        s = c.post("/api/run/start", json={"task": tid, "trials": 4, "policy": "adaptive"}).json()
+        assert s["policy"] == "adaptive"
+        prompt = _wait(lambda: c.get("/api/run").json()["prompt"])  # optimal plan: P2 manual
+        assert prompt["node"] == "b"
+        assert c.post("/api/run/update", json={"changes": {"nodes.b.autonomous.next[0].p": 7}}).status_code == 422
+        c.post("/api/run/update", json={"changes": better_b})
+        c.post("/api/run/answer", json={"prompt": prompt["id"], "outcome": "success"})
+        prop = _wait(lambda: c.get("/api/run").json()["proposal"])  # before trial 2's first node
+        assert prop["detail"]["proposed_plan"] == ["P1", "P2"] and "E " in prop["text"]
+        assert c.post("/api/run/proposal", json={"proposal": "stale", "approve": True}).status_code == 422
+        assert c.post("/api/run/proposal", json={"proposal": prop["id"], "approve": "yes"}).status_code == 422
+        assert c.post("/api/run/proposal", json={"proposal": prop["id"], "approve": True}).json()["proposal"] is None
+        assert run.wait(10)
+        final = c.get("/api/run").json()
+        assert final["last_result"]["plan"] == ["P1", "P2"]  # approved: trial 2 ran P2 autonomously
+        assert any("approved" in e["text"] for e in final["log"] if e["kind"] == "proposal")
+        assert run.executive.policy.proposals[0][1] == "approved"
+        # unanswered: declined after the timeout, the plan stays
+        c.post("/api/run/start", json={"task": tid, "trials": 4, "policy": "adaptive", "proposal_timeout": 0.3})
+        prompt = _wait(lambda: c.get("/api/run").json()["prompt"])
+        c.post("/api/run/update", json={"changes": better_b})
+        c.post("/api/run/answer", json={"prompt": prompt["id"], "outcome": "success"})
+        assert _wait(lambda: c.get("/api/run").json()["proposal"])
+        prompt = _wait(lambda: c.get("/api/run").json()["prompt"])  # declined: P2 manual again
+        assert prompt["node"] == "b" and run.executive.policy.proposals[0][1] == "timeout-declined"
+        c.post("/api/run/stop")
+        assert run.wait(10)
+        assert c.post("/api/run/start", json={"task": tid, "policy": "greedy"}).status_code == 422

@@ -220,3 +220,25 @@ def test_token_page_and_upload_limits(browser):
     finally:
         srv.should_exit = True
         srv.thread.join(10)
+
+
+def test_run_page_adaptive_proposal_approve(browser, server):
+    console, url = server
+    page, errors = _open(browser, url + "/#run")
+    page.select_option("#run-policy-kind", "adaptive")
+    page.fill("#run-trials", "4")  # a robot fault at P1 can end a trial before P2
+    page.click("#btn-start")
+    page.wait_for_function("document.getElementById('prompt-text').textContent.includes('P2')", timeout=15000)
+    console.run.update({"nodes.b.autonomous.next[0].p": 0.999})  # the numbers move: re-plan at the next node
+    page.click("#btn-success")
+    page.wait_for_selector("#proposal-card:not([hidden])", timeout=10000)
+    assert "E " in page.inner_text("#proposal-text")
+    page.screenshot(path=str(ART / "console-run-proposal.png"), full_page=True)
+    page.click("#btn-approve")
+    page.wait_for_selector("#proposal-card[hidden]", state="attached")
+    page.wait_for_function("document.getElementById('log').textContent.includes('operator approved')")
+    page.click("#btn-stop")
+    page.wait_for_selector("#mode-indicator[data-mode='idle']", timeout=20000)
+    assert console.run.executive.policy.proposals[-1][1] == "approved"
+    assert not errors
+    page.close()

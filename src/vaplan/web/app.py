@@ -486,8 +486,10 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
         for k, v in (("operator", op), ("condition", cond)):
             if v is not None and (not isinstance(v, str) or len(v) > 100):
                 raise InputError(f"{k} must be text of at most 100 characters", place=k)
-        return await run_in_threadpool(lambda: run.start(entry.task, task_id=entry.id, a_l=doc.get("a_l"),
-                                                         trials=doc.get("trials", 1), operator_id=op, condition=cond))
+        return await run_in_threadpool(lambda: run.start(
+            entry.task, task_id=entry.id, a_l=doc.get("a_l"), trials=doc.get("trials", 1), operator_id=op,
+            condition=cond, policy=str(doc.get("policy") or "vap"), proposal_timeout=doc.get("proposal_timeout", 30.0),
+            on_timeout=doc.get("on_timeout", "decline")))
 
     @app.post("/api/run/{word}")
     async def run_command(word: str, request: Request):
@@ -503,6 +505,10 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
                 raise InputError("reason must be text", place="reason")
             return run.answer(str(doc.get("prompt", "")), str(doc.get("outcome", "")),
                               successor=succ if isinstance(succ, str) else None, reason=reason)
+        if word == "update":
+            return run.update(doc.get("changes"))
+        if word == "proposal":
+            return run.answer_proposal(str(doc.get("proposal", "")), doc.get("approve"))
         raise _NotFound(f"unknown run action {word!r}")
 
     # -- data ----------------------------------------------------------------------------------

@@ -23,10 +23,11 @@ from collections.abc import Callable
 from typing import Any
 
 import vaplan
-from vaplan.errors import InputError, NotAChainError, PlanError
+from vaplan.errors import InputError, NotAChainError, PlanError, VaplanError
 from vaplan.model import Task
 from vaplan.runtime import (
     RETRY,
+    Adaptive,
     Executive,
     Fault,
     OperatorInterface,
@@ -167,6 +168,10 @@ class BrowserOperator(OperatorInterface):
             return None
         return max(0, min(int(want), maximum))
 
+    def propose(self, proposal, *, timeout):
+        """Mixed initiative: show the planner's proposal with Approve / Decline; ``None`` on timeout."""
+        return self.c._propose_and_wait(proposal, timeout)
+
     def notify(self, kind, message):
         self.c._log(kind, message)
 
@@ -256,7 +261,11 @@ class RunController:
             "policy": None, "a_l": None, "a_l_pending": None, "a_l_max": None, "ranking": [],
             "trial_id": None, "trial": 0, "trials": 0, "node": None, "subtask": None, "description": None,
             "mode": None, "attempt": None, "prompt": None, "last_result": None, "operator": None, "error": None,
+            "proposal": None,
         }
+        self._proposal: dict[str, Any] | None = None
+        self._verdict: bool | None = None
+        self._decided = threading.Event()
 
     # -- snapshot / push ------------------------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:
@@ -287,7 +296,13 @@ class RunController:
 
     # -- commands from the console -------------------------------------------------------------
     def start(self, task: Task, *, task_id: str, a_l: int | None = None, trials: int = 1,
-              operator_id: str | None = None, condition: str | None = None) -> dict[str, Any]:
+              operator_id: str | None = None, condition: str | None = None, policy: str = "vap",
+              proposal_timeout: float | None = 30.0, on_timeout: str = "decline") -> dict[str, Any]:
+        """Start ``trials`` trials. ``policy="vap"`` (default: VAP with the A_L slider, or the
+        operator's ladder level for a non-chain task) or ``"adaptive"`` (Sec. 5.1 re-planning with
+        mixed initiative: each plan change the planner proposes after :meth:`update` is shown with
+        Approve / Decline; unanswered after ``proposal_timeout`` seconds it is declined, or applied
+        with ``on_timeout="apply"``)."""
         if self.modules_factory is None:
             raise InputError("no executive attached: start the console with --demo (simulated robot) or pass "
                              "modules to vaplan.web.create_app", place="run")
@@ -296,8 +311,14 @@ class RunController:
         with self._lock:
             if self.active:
                 raise InputError("a run is already active; stop it first", place="run")
-            policy, ranking, maximum, a_l = self._policy(task, a_l)
+            if policy == "adaptive":
+                policy, ranking, maximum, a_l = self._adaptive(task, a_l, proposal_timeout, on_timeout)
+            elif policy == "vap":
+                policy, ranking, maximum, a_l = self._policy(task, a_l)
+            else:
+                raise InputError(f"policy must be 'vap' or 'adaptive', got {policy!r}", place="policy")
             self._stop.clear()
+            self._proposal = None
             self._answered.clear()
             self._prompt = None
             self._pending_level = a_l
@@ -310,7 +331,7 @@ class RunController:
             self.state.update(status="running", task=task_id, task_name=task.name, policy=policy.name,
                               a_l=policy.level, a_l_pending=a_l, a_l_max=maximum, ranking=list(ranking), trial=0,
                               trials=trials, node=None, subtask=None, description=None, mode=None, prompt=None,
-                              last_result=None, operator=operator_id, error=None)
+                              last_result=None, operator=operator_id, error=None, proposal=None)
             self._thread = threading.Thread(target=self._run, args=(ex, trials, operator_id, condition),
                                             name="vaplan-console-executive", daemon=True)
             self._thread.start()
@@ -334,6 +355,75 @@ class RunController:
                 a_l = ladder.optimal_level
             self._check_level(a_l, k)
             return OperatorLevel(a_l), (), k, a_l
+
+    def _adaptive(self, task: Task, a_l: int | None, timeout: Any, on_timeout: Any):
+        ladder = vaplan.levels(task)
+        k = len(ladder.levels) - 1
+        target: int | str = "optimal" if a_l is None else a_l  # None: follow the optimal level as it moves
+        if a_l is None:
+            a_l = ladder.optimal_level
+        self._check_level(a_l, k)
+        if timeout is not None and (isinstance(timeout, bool) or not isinstance(timeout, int | float)
+                                    or not 0 < timeout <= 3600):
+            raise InputError("proposal_timeout must be a number of seconds in (0, 3600]", place="proposal_timeout")
+        if on_timeout not in ("apply", "decline"):
+            raise InputError(f"on_timeout must be 'apply' or 'decline', got {on_timeout!r}", place="on_timeout")
+        pol = Adaptive(target=target, mixed_initiative=True, proposal_timeout=timeout, on_timeout=on_timeout)
+        return pol, (), k, a_l
+
+    def update(self, changes: Any) -> dict[str, Any]:
+        """New parameter values (``{key path: value}``) for the adaptive policy: it re-plans before
+        the next node and, if the plan changes, proposes the change to the operator."""
+        ex = self.executive
+        if ex is None or not self.active or not isinstance(ex.policy, Adaptive):
+            raise InputError("no adaptive run is active (start one with policy 'adaptive')", place="update")
+        if not isinstance(changes, dict) or not changes:
+            raise InputError("changes must be a non-empty object {parameter path: value}", place="changes")
+        try:
+            ex.policy.task.with_values(changes)  # range and path check before it reaches the planner
+        except (KeyError, TypeError, ValueError, VaplanError) as exc:
+            raise InputError(f"bad changes: {exc}", place="changes") from None
+        ex.policy.update(changes)
+        self._log("update", f"new parameter values: {', '.join(f'{k} = {v}' for k, v in changes.items())}")
+        return self.snapshot()
+
+    def answer_proposal(self, proposal_id: str, approve: Any) -> dict[str, Any]:
+        """Approve (``True``) or decline (``False``) the open proposal."""
+        if not isinstance(approve, bool):
+            raise InputError("approve must be true or false", place="approve")
+        with self._lock:
+            p = self._proposal
+            if p is None or p["id"] != proposal_id:
+                raise InputError("that proposal is no longer open", place="proposal")
+            self._verdict = approve
+            self._proposal = None
+            self._decided.set()
+        self._log("proposal", f"operator {'approved' if approve else 'declined'}: {p['text']}")
+        self._push(proposal=None)
+        return self.snapshot()
+
+    def _propose_and_wait(self, proposal, timeout: float | None) -> bool | None:
+        deadline = None if timeout is None else time.time() + timeout
+        p = {"id": uuid.uuid4().hex[:12], "text": proposal.describe(), "detail": proposal.to_dict(),
+             "on_timeout": getattr(getattr(self.executive, "policy", None), "on_timeout", "decline"),
+             "timeout": timeout, "deadline": deadline}
+        with self._lock:
+            self._decided.clear()
+            self._verdict = None
+            self._proposal = p
+        self._log("proposal", f"the planner proposes: {p['text']}")
+        self._push(proposal=p)
+        while not self._decided.wait(0.05):
+            if self._stop.is_set() or (deadline is not None and time.time() >= deadline):
+                with self._lock:
+                    if self._decided.is_set():
+                        break
+                    self._proposal = None
+                self._log("proposal", "proposal " + ("dropped: stopping" if self._stop.is_set() else "timed out"))
+                self._push(proposal=None)
+                return None
+        with self._lock:
+            return self._verdict
 
     @staticmethod
     def _check_level(a_l: Any, k: int) -> None:
@@ -443,7 +533,8 @@ class RunController:
             ex.close()
             with self._lock:
                 self._prompt = None
-            self._push(status="idle", prompt=None, node=None, subtask=None, mode=None, description=None)
+                self._proposal = None
+            self._push(status="idle", prompt=None, proposal=None, node=None, subtask=None, mode=None, description=None)
             self._log("run", "run finished")
 
     def _module_started(self, ctx) -> None:

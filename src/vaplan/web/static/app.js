@@ -323,7 +323,7 @@
     $("btn-resume").disabled = !holding;
     $("btn-stop").disabled = !active;
     if (!s.available) msg("run-msg", "No executive attached. Start the console with --demo for a simulated robot.", "info");
-    $("run-policy").textContent = s.policy ? `${s.policy}${s.policy === "vap" ? " (Alg. 2.1 threshold)" : " (operator-chosen VAP+ level)"}` : "–";
+    $("run-policy").textContent = s.policy ? `${s.policy}${s.policy === "vap" ? " (Alg. 2.1 threshold)" : s.policy === "adaptive" ? " (re-plans; proposals need your approval)" : " (operator-chosen VAP+ level)"}` : "–";
     $("run-trial").textContent = s.trial_id ? `${s.trial_id} (${s.trial}/${s.trials})` : "–";
     $("run-last").textContent = s.last_result ? `${s.last_result.result}, cost ${fmt(s.last_result.cost)}` : "–";
     // A_L
@@ -333,6 +333,14 @@
     alText();
     const rk = s.ranking || [];
     $("al-ranking").innerHTML = rk.length ? "rank: " + rk.map((r, i) => `<span class="${i < (s.a_l == null ? -1 : s.a_l) ? "on" : ""}">${i + 1}. ${esc(r)}</span>`).join("") : "";
+    // mixed-initiative proposal
+    const pr = s.proposal;
+    $("proposal-card").hidden = !pr;
+    $("proposal-card").dataset.proposal = pr ? pr.id : "";
+    if (pr) {
+      $("proposal-text").textContent = pr.text;
+      $("proposal-left").textContent = pr.deadline ? `(${pr.on_timeout === "apply" ? "applies" : "declined"} without an answer in ${Math.max(0, Math.round(pr.deadline - Date.now() / 1000))} s)` : "";
+    }
     // prompt
     const p = s.prompt;
     $("prompt-body").hidden = !p; $("prompt-empty").hidden = !!p;
@@ -507,7 +515,7 @@
     });
     $("level-table").addEventListener("click", (e) => { const td = e.target.closest("td.c"); if (td) loadWhy(+td.dataset.l, td.dataset.s); });
     // run
-    $("btn-start").addEventListener("click", () => runCmd("start", { task: $("run-task").value, a_l: +$("al-slider").value, trials: Math.max(1, +$("run-trials").value || 1), operator: $("run-operator").value.trim() }));
+    $("btn-start").addEventListener("click", () => runCmd("start", { task: $("run-task").value, a_l: $("run-policy-kind").value === "adaptive" ? null : +$("al-slider").value, trials: Math.max(1, +$("run-trials").value || 1), operator: $("run-operator").value.trim(), policy: $("run-policy-kind").value }));
     $("btn-hold").addEventListener("click", () => runCmd("hold"));
     $("btn-resume").addEventListener("click", () => runCmd("resume"));
     $("btn-stop").addEventListener("click", () => runCmd("stop"));
@@ -519,6 +527,9 @@
     $("btn-success").addEventListener("click", () => answer("success"));
     $("btn-retry").addEventListener("click", () => answer("retry"));
     $("btn-fault").addEventListener("click", () => answer("fault"));
+    const decide = (approve) => { const pr = S.run && S.run.proposal; if (pr) runCmd("proposal", { proposal: pr.id, approve: approve }); };
+    $("btn-approve").addEventListener("click", () => decide(true));
+    $("btn-decline").addEventListener("click", () => decide(false));
     // data
     $("data-refresh").addEventListener("click", loadData);
     $("data-task").addEventListener("change", loadData);
@@ -538,6 +549,7 @@
     state: S,
     answer: (outcome, successor, reason) => { const p = S.run && S.run.prompt; if (p) return runCmd("answer", { prompt: p.id, outcome: outcome, successor: successor, reason: reason }); },
     teleopSlot: () => $("teleop-slot"),
+    proposal: (approve) => { const pr = S.run && S.run.proposal; if (pr) return runCmd("proposal", { proposal: pr.id, approve: !!approve }); },
     timings: () => S.timings.slice(),
   };
   boot();
