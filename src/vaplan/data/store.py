@@ -187,18 +187,24 @@ class TrialStore:
     def _check_meta(self, existed: bool) -> None:
         """Record the row-hash scheme in a new store; refuse a store written under another one."""
         sa, t = self._sa, self.t_meta
-        with self.engine.begin() as c:
-            got = c.execute(sa.select(t.c.value).where(t.c.key == "row_hash")).scalar()
-            if got is None and existed:
-                got = "blake2b-hex (vaplan before the bulk import)"
-            if got is None:
-                c.execute(t.insert().values(key="row_hash", value=HASH_VERSION))
-            elif got != HASH_VERSION:
-                raise InputError(
-                    f"trial store written with row hashes {got!r}, this vaplan uses {HASH_VERSION!r}; "
-                    "export it with the vaplan that wrote it and import the file into a new store",
-                    source=self.url,
-                )
+        for attempt in range(2):
+            try:
+                with self.engine.begin() as c:
+                    got = c.execute(sa.select(t.c.value).where(t.c.key == "row_hash")).scalar()
+                    if got is None and existed:
+                        got = "blake2b-hex (vaplan before the bulk import)"
+                    if got is None:
+                        c.execute(t.insert().values(key="row_hash", value=HASH_VERSION))
+                break
+            except sa.exc.IntegrityError:  # another process created the store at the same moment
+                if attempt:
+                    raise
+        if got is not None and got != HASH_VERSION:
+            raise InputError(
+                f"trial store written with row hashes {got!r}, this vaplan uses {HASH_VERSION!r}; "
+                "export it with the vaplan that wrote it and import the file into a new store",
+                source=self.url,
+            )
 
     # -- context management -------------------------------------------------------------------
     def close(self) -> None:
