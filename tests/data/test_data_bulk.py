@@ -80,7 +80,9 @@ def test_murmur_matches_reference(chunks):
     assert [bytes(r) for r in got] == [murmur_reference(c) for c in chunks]
 
 
-text = st.text(alphabet=st.characters(codec="utf-8", exclude_categories=("Cs",)), max_size=8)
+text = st.text(alphabet=st.characters(codec="utf-8", exclude_categories=("Cs",)), max_size=8) | st.sampled_from(
+    ["", "\x00", "a\x00b", "\x1f", "x\x1fy\x1f", "\xff", "\n", "é"]
+)
 row = st.fixed_dictionaries({
     "trial_id": text, "operator": text, "condition": text, "trial_index": st.integers(0, 2**40),
     "node": text, "subtask": text, "mode": st.sampled_from(["autonomous", "manual", "fixed", "recovery"]),
@@ -213,3 +215,21 @@ def test_progress_bars_on_a_terminal_only(tmp_path, chain_path):
     p = subprocess.run([sys.executable, "-m", "vaplan", "fit", chain_path, "--store", db, "-o", "f2.yaml"],
                        cwd=tmp_path, capture_output=True, text=True)
     assert p.returncode == 0 and "loading events" not in p.stderr and "fitted from 60000 events" in p.stderr
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(row, min_size=0, max_size=15))
+def test_sqlite_store_round_trips_any_rows(rows):
+    """Whatever text (control characters, char(31), NUL, non-ASCII) and floats go in come back
+    exactly, in insertion order, duplicates stored once."""
+    with open_store("sqlite://") as store:
+        tb = _table(rows)
+        s = store.add_table(tb)
+        seen, keep = set(), []
+        for i, r in enumerate(rows):
+            k = (tuple(r.items()), repr(r["start"]), repr(r["end"]))
+            if k not in seen:
+                seen.add(k)
+                keep.append(i)
+        assert s.added == len(keep) and s.duplicates == len(rows) - len(keep)
+        assert store.events().equals(tb.take(pa.array(keep, pa.int64())))
