@@ -44,10 +44,9 @@ class Stages:
     def stage(self, description: str, total: int | None = None) -> None:
         if self._p is None:
             return
-        if self._task is None:
-            self._task = self._p.add_task(description, total=total)
-        else:
-            self._p.reset(self._task, description=description, total=total, completed=0)
+        if self._task is not None:  # a fresh task: rich's reset cannot go back to "no total"
+            self._p.remove_task(self._task)
+        self._task = self._p.add_task(description, total=total)
         self._p.refresh()
 
     def advance(self, k: int = 1) -> None:
