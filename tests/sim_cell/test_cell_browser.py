@@ -137,3 +137,48 @@ def test_keyboard_teleop_picks_an_object(page, server):
     pg.wait_for_function("() => document.body.dataset.verdict === 'success'", timeout=10000)
     assert pg.inner_text("#verdict") == "success"
     assert not errors
+
+
+# -- the same widget plugged into the console's Run page (vaplan serve --cell uncluttered) ------------
+@pytest.mark.parametrize("token", [None, "s3cret"])
+def test_console_run_page_shows_the_cell_widget_in_the_teleop_slot(token, page):
+    from vaplan.cli import build_parser
+    from vaplan.cli.web import app_options
+    from vaplan.web import create_app as console_app
+
+    argv = ["serve", "--cell", "uncluttered", "--port", "0", "--demo-speed", "0"] + (["--token", token] if token else [])
+    args = build_parser().parse_args(argv)
+    app = console_app(**app_options(args), warm=False)
+    srv, url = start_in_thread(app, host="127.0.0.1", port=args.port)
+    pg = page[0].context.new_page()  # the module's browser (one sync Playwright per thread)
+    pg.set_viewport_size({"width": 1400, "height": 1000})
+    try:
+        errors = []
+        pg.on("pageerror", lambda e: errors.append(str(e)))
+        pg.goto(url + "/")
+        if token:  # the console's token page; the widget's own calls must carry the token too
+            pg.fill("#tok", token)
+            pg.click("button[type='submit']")
+        pg.wait_for_selector("body[data-ready='1']", timeout=30000)
+        pg.click("a[data-page='run']")
+        pg.wait_for_selector("#btn-start:not([disabled])", timeout=10000)
+        pg.eval_on_selector("#al-slider", "el => { el.value = '0'; }")  # level 0: every subtask manual
+        pg.click("#btn-start")
+        pg.wait_for_selector("#teleop-slot[data-active='1'] iframe#teleop-frame", timeout=20000)
+        frame = pg.frame_locator("#teleop-frame")
+        frame.locator("body[data-ready='1']").wait_for(timeout=20000)
+        assert frame.locator("#auto").inner_text().startswith("MANUAL P1")
+        assert pg.get_attribute("#teleop-slot", "data-node") == "xy"
+        assert pg.is_hidden("#prompt-body")  # the console does not prompt: the widget answers
+        frame.locator("#ov").click(position={"x": 5, "y": 5})  # focus the widget
+        frame.locator("body").press("d")  # subtask done
+        pg.wait_for_function("() => document.getElementById('teleop-slot').dataset.node === 'roll_first'",
+                             timeout=20000)
+        assert pg.is_hidden("#prompt-body")
+        pg.click("#btn-stop")
+        pg.wait_for_selector("#teleop-slot[data-active='0']", timeout=20000)
+        assert not errors, errors
+    finally:
+        pg.close()
+        srv.should_exit = True
+        srv.thread.join(10)

@@ -7,7 +7,7 @@ import os
 
 from vaplan.errors import InputError
 
-__all__ = ["register"]
+__all__ = ["register", "app_options"]
 
 
 def _port(text: str) -> int:
@@ -20,8 +20,9 @@ def _port(text: str) -> int:
     return v
 
 
-def _serve(args) -> int:
-    from vaplan.web import serve
+def app_options(args) -> dict:
+    """Check ``vaplan serve``'s arguments and return the keyword options of
+    :func:`vaplan.web.create_app` (also :func:`vaplan.web.serve`) they stand for."""
     from vaplan.web.security import check_bind
 
     token = args.token if args.token is not None else os.environ.get("VAPLAN_TOKEN") or None
@@ -31,8 +32,20 @@ def _serve(args) -> int:
             raise InputError("no such task file", source=f)
     if args.max_upload < 1:
         raise InputError("must be a positive number of bytes", place="--max-upload")
-    serve(host=args.host, port=args.port, token=token, tasks=args.task or (), store=args.store, demo=args.demo,
-          max_upload=args.max_upload, speed=args.demo_speed)
+    if args.cell and args.demo:
+        raise InputError("--cell and --demo are exclusive (both attach an executive)", place="--cell")
+    opts = {"token": token, "tasks": args.task or (), "store": args.store, "demo": args.demo,
+            "max_upload": args.max_upload, "speed": args.demo_speed}
+    if args.cell:
+        opts.update(cell=args.cell, cell_seed=args.cell_seed)
+    return opts
+
+
+def _serve(args) -> int:
+    from vaplan.web import serve
+
+    opts = app_options(args)
+    serve(host=args.host, port=args.port, **opts)
     return 0
 
 
@@ -50,8 +63,13 @@ def register(subparsers) -> None:
     p.add_argument("--token", metavar="T", help="require this token on every call (env VAPLAN_TOKEN)")
     p.add_argument("--demo", action="store_true",
                    help="simulated executive and the bundled examples (and a demo trial store)")
+    p.add_argument("--cell", choices=("uncluttered", "cluttered"), default=None,
+                   help="the simulated picking cell (MuJoCo, thesis Ch. 6): the Run page executes the bin-picking "
+                        "task on it; manual modules are done by you in the teleop widget + HUD (served under "
+                        "/cell/, same token rules), shown on the Run page while one is up")
+    p.add_argument("--cell-seed", type=int, default=0, metavar="N", help="layout seed of the cell (default 0)")
     p.add_argument("--max-upload", type=int, default=2 * 1024 * 1024, metavar="BYTES",
                    help="largest task upload (default 2 MiB)")
     p.add_argument("--demo-speed", type=float, default=None, metavar="SECONDS",
-                   help="wall seconds per simulated second of module time (demo default 0.15)")
+                   help="wall seconds per simulated second of module time (demo default 0.15, cell 0.5)")
     p.set_defaults(handler=_serve)

@@ -16,6 +16,8 @@ HTTP API (JSON; with a token every call needs ``Authorization: Bearer`` or ``X-V
                                         level|answer`` drive the executive
 ``GET  /api/data/trials|fit|operators|compare``  the Data page
 ``WS   /ws``                            push (``hello``, ``state``, ``log``) and what-if re-plans
+``GET  /cell/``, ``/cell/state``,       with ``--cell``: the teleop widget + HUD, its state, its
+``POST /cell/command``                  stick / button / click commands (vaplan.sim.cell.teleop)
 =====================================  ==========================================================
 """
 
@@ -72,6 +74,7 @@ class Console:
         self.max_upload = max_upload
         self.store_url = store
         self.demo = demo
+        self.cell: str | None = None
         self.run = run
         self.hub = hub
         self.max_tasks = max_tasks
@@ -113,7 +116,8 @@ class Console:
         return {"version": __version__, "demo": self.demo, "tasks": [e.summary() for e in self.tasks.values()],
                 "store": self.store_url is not None, "run_available": self.run.modules_factory is not None,
                 "max_upload": self.max_upload, "token": self.token is not None,
-                "filters": list(dataview.FILTER_KEYS), "group_keys": list(dataview.GROUP_KEYS)}
+                "filters": list(dataview.FILTER_KEYS), "group_keys": list(dataview.GROUP_KEYS),
+                "cell": self.cell}
 
 
 class _NotFound(VaplanError):
@@ -256,7 +260,8 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
                token: str | None = None, demo: bool = False,
                modules_factory: Callable[[Task], Any] | None = None, recorder: Any = None,
                speed: float | None = None, max_upload: int = DEFAULT_MAX_UPLOAD,
-               allowed_hosts: Iterable[str] | None = None, robot: Any = None, warm: bool = True):
+               allowed_hosts: Iterable[str] | None = None, robot: Any = None, warm: bool = True,
+               cell: str | None = None, cell_seed: int = 0):
     """Build the console app.
 
     Parameters
@@ -278,6 +283,12 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
         Largest task upload in bytes.
     allowed_hosts : iterable of str, optional
         Accepted ``Host`` header names (DNS-rebinding guard); ``None`` accepts any.
+    cell : "uncluttered" | "cluttered", optional
+        The simulated picking cell (:mod:`vaplan.web.cellview`): opens its bin-picking task first; the
+        Run page executes it on the MuJoCo cell, the manual modules done by a live human in the
+        teleop widget served under ``/cell/`` (same access rules) and shown in ``#teleop-slot``.
+    cell_seed : int
+        Layout seed of the cell.
     """
     require("fastapi", "web")
     from fastapi import FastAPI, Request, WebSocket, WebSocketDisconnect
@@ -291,6 +302,17 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
     if token is not None and not token.strip():
         raise InputError("the token must not be empty", place="--token")
     task_list = list(tasks)
+    cell_parts = None
+    if cell is not None:
+        if modules_factory is not None:
+            raise InputError("cell and modules_factory are exclusive", place="--cell")
+        from vaplan.web.cellview import cell_setup
+
+        cell_parts = cell_setup(cell, seed=cell_seed)
+        task_list = [cell_parts["task"], *task_list]
+        modules_factory = cell_parts["modules_factory"]
+        if speed is None:
+            speed = 0.5
     if demo and not task_list:
         task_list = list(demo_tasks())
     if demo and store is None:
@@ -315,6 +337,7 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
     hub = Hub()
     run = RunController(hub, modules_factory=modules_factory, recorder=recorder, speed=speed, robot=robot)
     console = Console(token=token, max_upload=max_upload, store=store, demo=demo, run=run, hub=hub)
+    console.cell = cell
     for t, origin in loaded:
         console.add_task(t, origin=origin)
 
@@ -332,6 +355,11 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
     app = FastAPI(title="vaplan console", version=vaplan.__version__, docs_url=None, redoc_url=None,
                   openapi_url=None, lifespan=lifespan)
     app.state.console = console
+    if cell_parts is not None:
+        from vaplan.web.cellview import CELL_PREFIX
+
+        app.include_router(cell_parts["router"], prefix=CELL_PREFIX)  # inside the guard: same token rules
+        app.state.cell = cell_parts["session"]
 
     @app.exception_handler(VaplanError)
     async def _vaplan_error(request, exc):

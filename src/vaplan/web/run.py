@@ -207,8 +207,8 @@ class PacedModules:
             return None
         speed = self.speed
 
-        if not speed:
-            return inner
+        if not speed or (mode == "manual" and getattr(self.inner, "live_manual", False)):
+            return inner  # a live human's manual module takes its own (wall) time
 
         def paced(ctx):
             out = inner(ctx)
@@ -261,8 +261,9 @@ class RunController:
             "policy": None, "a_l": None, "a_l_pending": None, "a_l_max": None, "ranking": [],
             "trial_id": None, "trial": 0, "trials": 0, "node": None, "subtask": None, "description": None,
             "mode": None, "attempt": None, "prompt": None, "last_result": None, "operator": None, "error": None,
-            "proposal": None,
+            "proposal": None, "teleop": None,
         }
+        self._inner: Any = None
         self._proposal: dict[str, Any] | None = None
         self._verdict: bool | None = None
         self._decided = threading.Event()
@@ -323,15 +324,16 @@ class RunController:
             self._prompt = None
             self._pending_level = a_l
             self.robot_resume()
-            provider = PacedModules(self.modules_factory(task), self, speed=self.speed)
+            self._inner = self.modules_factory(task)
+            provider = PacedModules(self._inner, self, speed=self.speed)
             rec = _Tap(self.recorder, self) if self.recorder is not None else _Tap(None, self)
             ex = Executive(task, policy, modules=provider, operator=self.operator, robot=self.robot, recorder=rec)
-            ex.add_observer(module_started=self._module_started)
+            ex.add_observer(module_started=self._module_started, module_finished=self._module_finished)
             self.executive = ex
             self.state.update(status="running", task=task_id, task_name=task.name, policy=policy.name,
                               a_l=policy.level, a_l_pending=a_l, a_l_max=maximum, ranking=list(ranking), trial=0,
                               trials=trials, node=None, subtask=None, description=None, mode=None, prompt=None,
-                              last_result=None, operator=operator_id, error=None, proposal=None)
+                              last_result=None, operator=operator_id, error=None, proposal=None, teleop=None)
             self._thread = threading.Thread(target=self._run, args=(ex, trials, operator_id, condition),
                                             name="vaplan-console-executive", daemon=True)
             self._thread.start()
@@ -443,6 +445,7 @@ class RunController:
             raise InputError("no run is active", place="command")
         if word == "stop":
             self._stop.set()
+            self._cancel_live()
         ex.command(word)  # tells the robot to hold first (hold / stop)
         status = {"hold": "holding", "resume": "running", "stop": "stopping"}[word]
         self._push(status=status)
@@ -500,9 +503,19 @@ class RunController:
             t.join(timeout)
         return not self.active
 
+    def _cancel_live(self) -> None:
+        """Stop: end a manual module the provider is running with a live human (its ``cancel()``)."""
+        cancel = getattr(self._inner, "cancel", None)
+        if cancel is not None:
+            try:
+                cancel()
+            except Exception:  # noqa: BLE001 - stopping must not fail
+                pass
+
     def shutdown(self) -> None:
         if self.active:
             self._stop.set()
+            self._cancel_live()
             try:
                 self.executive.command("stop")
             except Exception:  # noqa: BLE001
@@ -534,16 +547,26 @@ class RunController:
             with self._lock:
                 self._prompt = None
                 self._proposal = None
-            self._push(status="idle", prompt=None, proposal=None, node=None, subtask=None, mode=None, description=None)
+            self._push(status="idle", prompt=None, proposal=None, node=None, subtask=None, mode=None, description=None,
+                       teleop=None)
             self._log("run", "run finished")
 
     def _module_started(self, ctx) -> None:
         pol = ctx.executive.policy
+        teleop = None
+        url = getattr(self._inner, "teleop_url", None)
+        if ctx.mode == "manual" and url and answers_manual(self._inner, ctx.node):
+            teleop = {"url": url, "node": ctx.node, "subtask": ctx.subtask, "description": ctx.description,
+                      "retry": ctx.retry}
         self._push(node=ctx.node, subtask=ctx.subtask, description=ctx.description, mode=ctx.mode,
-                   attempt=ctx.attempt, a_l=pol.level, trial_id=ctx.trial_id)
+                   attempt=ctx.attempt, a_l=pol.level, trial_id=ctx.trial_id, teleop=teleop)
         if ctx.retry == 0:
             where = ctx.subtask or ctx.node
             self._log("module", f"{where} at {ctx.node}: {ctx.mode.upper()}")
+
+    def _module_finished(self, ctx, event) -> None:
+        if self.state.get("teleop") is not None:
+            self._push(teleop=None)
 
     def _sleep(self, seconds: float) -> bool:
         """Sleep ``seconds`` of robot time, frozen while the robot holds; ``False`` on stop."""

@@ -106,6 +106,12 @@ class TeleopCell:
             self.cell.command(0.0, 0.0, 0.0, 0.0)
         return ans, click
 
+    def cancel(self, reason: str = "stopped by operator") -> None:
+        """End a waiting manual subtask as a fault (the console's stop button)."""
+        with self._lock:
+            self._answer = reason
+            self._done.set()
+
     # -- inputs -----------------------------------------------------------------------------
     def command(self, *, axes=None, button: str | None = None, mode: str | None = None, live: bool = False,
                 click=None) -> None:
@@ -235,10 +241,12 @@ border:1px solid #888} #modeind{background:#446} #auto{background:#a33}</style><
 <p>Arrows: stick &middot; m: mode (XY, Z, roll, hold) &middot; space: gripper &middot; h: hold &middot; d: subtask done
 &middot; r: re-attempt &middot; click: select the object (P3) &middot; gamepad: axes 0/1, buttons 0/1</p>
 <script>
-const base = location.pathname.replace(/\\/$/, "");
+const base = window.VAPLAN_CELL_BASE || location.pathname.replace(/\\/$/, "");
+const token = window.VAPLAN_TOKEN || sessionStorage.getItem("vaplan-token");
+const auth = token ? {"Authorization": "Bearer " + token} : {};
 const keys = {};
 let last = {axes: [0, 0]}, padButtons = [false, false];
-function post(body) { return fetch(base + "/command", {method: "POST", headers: {"content-type": "application/json"},
+function post(body) { return fetch(base + "/command", {method: "POST", headers: Object.assign({"content-type": "application/json"}, auth),
   body: JSON.stringify(body)}); }
 function stick() {
   let x = (keys.ArrowRight ? 1 : 0) - (keys.ArrowLeft ? 1 : 0), y = (keys.ArrowUp ? 1 : 0) - (keys.ArrowDown ? 1 : 0);
@@ -272,7 +280,9 @@ function draw(s) {
 }
 async function loop() {
   sendStick();
-  const s = await (await fetch(base + "/state")).json();
+  let s;
+  try { const r = await fetch(base + "/state", {headers: auth}); if (!r.ok) throw new Error(r.status); s = await r.json(); }
+  catch (e) { setTimeout(loop, 500); return; }
   document.getElementById("cam").src = s.image; draw(s);
   const fmt = v => v === null ? "-" : (100 * v).toFixed(1) + " cm";
   document.getElementById("modeind").textContent = s.mode.toUpperCase();

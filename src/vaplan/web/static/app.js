@@ -356,6 +356,33 @@
       $("prompt-succ-label").hidden = p.successors.length < 2;
     }
     $("prompt-card").dataset.prompt = p ? p.id : "";
+    teleop(s.status === "idle" ? null : s.teleop);
+  }
+  // a provider's teleoperation widget (e.g. the picking cell's keyboard/gamepad + HUD, --cell) in
+  // #teleop-slot while its manual module is up: fetched with the token header, shown as a srcdoc
+  // frame (same origin, so its own calls carry the token too)
+  let teleopUrl = null, teleopSeq = 0;
+  async function teleop(t) {
+    const slot = $("teleop-slot");
+    const url = t ? t.url : null;
+    slot.dataset.node = t ? t.node : "";
+    if (url === teleopUrl) return;
+    teleopUrl = url;
+    const seq = ++teleopSeq;
+    slot.dataset.active = url ? "1" : "0";
+    if (!url) { slot.innerHTML = '<span class="note">Teleoperation widget slot (none plugged in)</span>'; return; }
+    slot.innerHTML = '<span class="note">loading the teleoperation widget…</span>';
+    let html;
+    try { html = await api(url); } catch (e) { if (seq === teleopSeq) slot.innerHTML = `<span class="note">teleop widget: ${esc(e.message)}</span>`; return; }
+    if (seq !== teleopSeq) return;
+    const base = url.replace(/\/$/, "");
+    const boot = `<script>window.VAPLAN_CELL_BASE=${JSON.stringify(base)};window.VAPLAN_TOKEN=${JSON.stringify(TOKEN || "")};<\/script>`;
+    const fr = document.createElement("iframe");
+    fr.id = "teleop-frame"; fr.className = "teleop-frame"; fr.title = "teleoperation widget";
+    fr.srcdoc = String(html).replace(/<head>/i, "<head>" + boot);
+    slot.innerHTML = `<div class="note">Manual module up: do it with the widget (click it, then arrows / m / space / h; <b>d</b> done, <b>r</b> re-attempt; P3: click the object).</div>`;
+    slot.appendChild(fr);
+    fr.addEventListener("load", () => { try { fr.contentWindow.focus(); } catch (e) { /* ignore */ } });
   }
   function alText() {
     const s = S.run || {};
