@@ -106,3 +106,11 @@ def test_bad_arguments_are_exit_2(capsys, examples_dir):
     assert exc.value.code == 2
     code, _, err = run(capsys, "export", str(examples_dir / "disinfection.yaml"), "--plan", "level:99", "--to", "prism")
     assert code == 2 and "--plan" in err
+
+
+def test_levels_skips_a_costly_global_optimum(capsys, examples_dir, monkeypatch):
+    from vaplan.cli import planner
+
+    monkeypatch.setattr(planner, "LEVELS_OPTIMUM_MAX_REPEATED", 1)  # bin picking repeats P2 and P4
+    code, out, _ = run(capsys, "levels", str(examples_dir / "bin_picking_cluttered.yaml"))
+    assert code == 0 and "run `vaplan optimum`" in out

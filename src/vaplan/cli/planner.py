@@ -47,15 +47,30 @@ def _fmt(x: float) -> str:
 
 
 # -- levels ----------------------------------------------------------------------------------------
+#: ``levels`` shows the global optimum beside the ladder unless more subtasks than this repeat at
+#: several switchable nodes (branch and bound is exact but can then take long; ``vaplan optimum`` runs it).
+LEVELS_OPTIMUM_MAX_REPEATED = 16
+
+
+def _global_optimum(task):
+    from vaplan.engine import compile_task
+    from vaplan.planners import optimum
+    from vaplan.planners.optimum import repeated_subtasks
+
+    if len(repeated_subtasks(compile_task(task))) > LEVELS_OPTIMUM_MAX_REPEATED:
+        return None
+    return optimum(task)
+
+
 def _levels(args) -> int:
-    from vaplan.planners import levels, optimum
+    from vaplan.planners import levels
 
     task = _load(args.file)
     res = levels(task)
+    best = _global_optimum(task)
     if args.plot:
         from vaplan.plots import plot_levels
 
-        best = optimum(task)
         plot_levels(res, best, args.plot)
     if args.json:
         _print_json(res.to_dict())
@@ -85,12 +100,14 @@ def _levels(args) -> int:
         t.add_row(f"{s} {task.subtasks[s]}".strip(), *cells)
     t.add_row(f"E(start){units}", *[_fmt(lv.expected_cost) for lv in res.levels], style="bold")
     con.print(t)
-    best = optimum(task)
-    gap = res.optimal.expected_cost - best.expected_cost
+    if best is not None:
+        gap = res.optimal.expected_cost - best.expected_cost
+        glob = f"global optimum E = {_fmt(best.expected_cost)} ({best.method}), greedy gap {_fmt(gap)}"
+    else:
+        glob = "global optimum not computed here (many repeated subtasks): run `vaplan optimum`"
     con.print(
         f"optimal level: [bold]{res.optimal_level}[/] (E = {_fmt(res.optimal.expected_cost)}{unit}); "
-        f"curve {'convex' if res.convex else '[yellow]not convex[/]'}; "
-        f"global optimum E = {_fmt(best.expected_cost)} ({best.method}), greedy gap {_fmt(gap)}"
+        f"curve {'convex' if res.convex else '[yellow]not convex[/]'}; {glob}"
     )
     con.print("A/M: autonomous/manual at that level; a/m: fixed (not switchable) subtasks.")
     if args.plot:
