@@ -45,10 +45,17 @@ def reference_optimum(task) -> float:
                for bits in itertools.product((0, 1), repeat=len(sw)))
 
 
+@pytest.mark.parametrize("dense_fraction", [0.0, float("inf")], ids=["full-scoring", "region-scoring"])
 @SETTINGS
 @given(task=tasks(max_nodes=10, max_subtasks=5))
-def test_ladder_matches_plain_alg_3_1(task):
-    res = vaplan.levels(task)
+def test_ladder_matches_plain_alg_3_1(task, dense_fraction):
+    from vaplan.planners import vapplus
+
+    old, vapplus.DENSE_FRACTION = vapplus.DENSE_FRACTION, dense_fraction
+    try:
+        res = vaplan.levels(task)
+    finally:
+        vapplus.DENSE_FRACTION = old
     ref = reference_ladder(task)
     assert len(res.levels) == len(task.switchable) + 1
     for lv, (sw, c) in zip(res.levels, ref, strict=True):

@@ -13,6 +13,10 @@ from vaplan.model import Task
 
 __all__ = ["Level", "LevelsResult", "levels", "is_convex", "optimal_level", "affected_sets"]
 
+#: ``levels(method="incremental")`` scores candidates by their regions unless those cover more than this
+#: fraction of (candidates x nodes); then full evaluations in parallel are cheaper.
+DENSE_FRACTION = 0.5
+
 
 @dataclass(frozen=True)
 class Level:
@@ -133,15 +137,23 @@ def levels(task: Task, *, method: str = "incremental") -> LevelsResult:
         d = np.zeros(ct.n_nodes)
         dd = np.zeros(ct.n_nodes)
         inb = np.zeros(ct.n_nodes, np.int8)
+        # When the candidates' regions cover most of the graph (subtasks labelling nodes all over it),
+        # scoring by region costs more than full evaluations: score them in full, on all cores.
+        work = np.where(eligible == 1, np.diff(b_ptr), np.diff(ptr)).sum() if k else 0
+        dense = work > DENSE_FRACTION * k * ct.n_nodes
+        if dense:
+            buf = np.empty((max(1, min(k, int(4e7 // max(1, ct.n_nodes)))), ct.n_nodes))
     remaining = list(range(k))
     for lv in range(1, k + 1):
         cand = np.asarray(remaining, np.int64)
         out = np.empty(len(cand))
-        if method == "incremental":
+        if method == "incremental" and not dense:
             K.visit_probabilities(ct.mode_auto, ct.mode_man, ct.switch, ct.mode_g0, ct.group_o0, ct.out_to, ct.out_p,
                                   plan, ct.start, d)
             K.ladder_step_fast(*args, plan, cand, ptr, flat, b_ptr, b_nodes, eligible, ct.start, E, scratch, d, dd,
                                inb, out)
+        elif method == "incremental":
+            K.score_candidates_full(*args, plan, cand, ct.start, buf, out)
         else:
             tmp = np.empty(ct.n_nodes)
             for c, s in enumerate(cand):
