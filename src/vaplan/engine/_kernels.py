@@ -312,24 +312,14 @@ def ladder_step_fast(mode_auto, mode_man, switch, mode_cost, mode_g0, group_cons
         out[c] = E[start] + total
 
 
-@nb.njit(cache=True, nogil=True, boundscheck=False, parallel=True)
+@nb.njit(**_JIT)
 def score_candidates_full(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
-                          plan, cand, start, buf, out):
-    """E(start) for each candidate switch by full evaluations, candidates spread over the cores
-    (``buf``: one value row per candidate in flight, ``plan``: the current plan, left unchanged)."""
-    rows = buf.shape[0]
-    k = plan.shape[0]
-    for c0 in range(0, cand.shape[0], rows):
-        c1 = min(cand.shape[0], c0 + rows)
-        for j in nb.prange(c1 - c0):
-            p = plan.copy()
-            p[cand[c0 + j]] = 1
-            E = buf[j]
-            for i in range(E.shape[0]):
-                s = switch[i]
-                m = mode_auto[i] if (s >= 0 and s < k and p[s] == 1) else mode_man[i]
-                if m < 0:
-                    E[i] = 0.0
-                else:
-                    E[i] = _mode_value(m, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, E)
-            out[c0 + j] = E[start]
+                          plan, cand, start, E, out):
+    """E(start) for each candidate switch by a full evaluation into ``E`` (``plan`` left unchanged).
+    Releases the GIL, so callers spread candidates over threads (no OpenMP: fork stays safe)."""
+    p = plan.copy()
+    for c in range(cand.shape[0]):
+        p[cand[c]] = 1
+        evaluate(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, p, E)
+        out[c] = E[start]
+        p[cand[c]] = 0

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -94,6 +96,21 @@ def affected_sets(task: Task, ct: CompiledTask) -> tuple[np.ndarray, np.ndarray]
                           len(ct.switchable))
 
 
+def _score_full(args, plan, cand, start, bufs, out, pool) -> None:
+    """Score candidates by full evaluations, split over threads (the kernel releases the GIL)."""
+    if pool is None or len(cand) < 2 * len(bufs):
+        K.score_candidates_full(*args, plan, cand, start, bufs[0], out)
+        return
+    parts = np.array_split(np.arange(len(cand)), len(bufs))
+    outs = [np.empty(len(ix)) for ix in parts]
+    futs = [pool.submit(K.score_candidates_full, *args, plan, cand[ix], start, buf, o)
+            for ix, buf, o in zip(parts, bufs, outs, strict=True)]
+    for f in futs:
+        f.result()
+    for ix, o in zip(parts, outs, strict=True):
+        out[ix] = o
+
+
 def levels(task: Task, *, method: str = "incremental") -> LevelsResult:
     """Build all K+1 VAP+ levels (Alg. 3.1).
 
@@ -142,7 +159,9 @@ def levels(task: Task, *, method: str = "incremental") -> LevelsResult:
         work = np.where(eligible == 1, np.diff(b_ptr), np.diff(ptr)).sum() if k else 0
         dense = work > DENSE_FRACTION * k * ct.n_nodes
         if dense:
-            buf = np.empty((max(1, min(k, int(4e7 // max(1, ct.n_nodes)))), ct.n_nodes))
+            threads = max(1, min(os.cpu_count() or 1, 8, k))
+            bufs = [np.empty(ct.n_nodes) for _ in range(threads)]
+            pool = ThreadPoolExecutor(threads) if threads > 1 else None
     remaining = list(range(k))
     for lv in range(1, k + 1):
         cand = np.asarray(remaining, np.int64)
@@ -153,7 +172,7 @@ def levels(task: Task, *, method: str = "incremental") -> LevelsResult:
             K.ladder_step_fast(*args, plan, cand, ptr, flat, b_ptr, b_nodes, eligible, ct.start, E, scratch, d, dd,
                                inb, out)
         elif method == "incremental":
-            K.score_candidates_full(*args, plan, cand, ct.start, buf, out)
+            _score_full(args, plan, cand, ct.start, bufs, out, pool)
         else:
             tmp = np.empty(ct.n_nodes)
             for c, s in enumerate(cand):
@@ -175,6 +194,8 @@ def levels(task: Task, *, method: str = "incremental") -> LevelsResult:
             K.evaluate(*args, plan, E)
         auto = tuple(ct.switchable[i] for i in range(k) if plan[i])
         result.append(Level(lv, ct.switchable[s], auto, float(E[ct.start])))
+    if method == "incremental" and dense and pool is not None:
+        pool.shutdown()
     costs = [r.expected_cost for r in result]
     return LevelsResult(
         task=task.name,
