@@ -96,16 +96,28 @@ def affected_sets(task: Task, ct: CompiledTask) -> tuple[np.ndarray, np.ndarray]
                           len(ct.switchable))
 
 
-def _score_full(args, plan, cand, start, bufs, out, pool) -> None:
+_POOL: tuple[int, ThreadPoolExecutor] | None = None
+
+
+def _thread_pool() -> ThreadPoolExecutor:
+    """One shared pool for candidate scoring (created on first use; threads idle between calls).
+    A forked child has none of its parent's threads, so it makes its own."""
+    global _POOL
+    if _POOL is None or _POOL[0] != os.getpid():
+        _POOL = (os.getpid(), ThreadPoolExecutor(min(os.cpu_count() or 1, 8), thread_name_prefix="vaplan-ladder"))
+    return _POOL[1]
+
+
+def _score_full(args, plan, cand, start, bufs, out) -> None:
     """Score candidates by full evaluations, split over threads (the kernel releases the GIL)."""
-    if pool is None or len(cand) < 2 * len(bufs):
+    if len(bufs) == 1 or len(cand) < 2 * len(bufs):
         K.score_candidates_full(*args, plan, cand, start, bufs[0], out)
         return
     parts = np.array_split(np.arange(len(cand)), len(bufs))
     outs = [np.empty(len(ix)) for ix in parts]
-    futs = [pool.submit(K.score_candidates_full, *args, plan, cand[ix], start, buf, o)
-            for ix, buf, o in zip(parts, bufs, outs, strict=True)]
-    for f in futs:
+    pool = _thread_pool()
+    for f in [pool.submit(K.score_candidates_full, *args, plan, cand[ix], start, buf, o)
+              for ix, buf, o in zip(parts, bufs, outs, strict=True)]:
         f.result()
     for ix, o in zip(parts, outs, strict=True):
         out[ix] = o
@@ -137,8 +149,9 @@ def levels(task: Task, *, method: str = "incremental") -> LevelsResult:
 
         raise PlanError(f"unknown levels method {method!r}; choose from 'incremental', 'naive'")
     # incremental: candidates are scored by the performance-difference identity (exact where their
-    # ancestors have single-group modes) or re-evaluated on their ancestor sets; the winner's level
-    # cost is always re-evaluated, never extrapolated.
+    # ancestors have single-group modes) or re-evaluated on their ancestor sets, or, when those regions
+    # cover most of the graph, by full evaluations over threads; the winner's level cost is always
+    # re-evaluated, never extrapolated.
     ct = compile_task(task)
     k = len(ct.switchable)
     args = kernel_args(ct)
@@ -159,9 +172,7 @@ def levels(task: Task, *, method: str = "incremental") -> LevelsResult:
         work = np.where(eligible == 1, np.diff(b_ptr), np.diff(ptr)).sum() if k else 0
         dense = work > DENSE_FRACTION * k * ct.n_nodes
         if dense:
-            threads = max(1, min(os.cpu_count() or 1, 8, k))
-            bufs = [np.empty(ct.n_nodes) for _ in range(threads)]
-            pool = ThreadPoolExecutor(threads) if threads > 1 else None
+            bufs = [np.empty(ct.n_nodes) for _ in range(max(1, min(os.cpu_count() or 1, 8, k)))]
     remaining = list(range(k))
     for lv in range(1, k + 1):
         cand = np.asarray(remaining, np.int64)
@@ -172,14 +183,9 @@ def levels(task: Task, *, method: str = "incremental") -> LevelsResult:
             K.ladder_step_fast(*args, plan, cand, ptr, flat, b_ptr, b_nodes, eligible, ct.start, E, scratch, d, dd,
                                inb, out)
         elif method == "incremental":
-            _score_full(args, plan, cand, ct.start, bufs, out, pool)
-        else:
-            tmp = np.empty(ct.n_nodes)
-            for c, s in enumerate(cand):
-                plan[s] = 1
-                K.evaluate(*args, plan, tmp)
-                out[c] = tmp[ct.start]
-                plan[s] = 0
+            _score_full(args, plan, cand, ct.start, bufs, out)
+        else:  # the plain reading of Alg. 3.1: every candidate re-evaluated on the whole graph
+            K.score_candidates_full(*args, plan, cand, ct.start, np.empty(ct.n_nodes), out)
         best = 0
         for c in range(1, len(cand)):
             if out[c] < out[best] and not ties(out[c], out[best]):
@@ -194,8 +200,6 @@ def levels(task: Task, *, method: str = "incremental") -> LevelsResult:
             K.evaluate(*args, plan, E)
         auto = tuple(ct.switchable[i] for i in range(k) if plan[i])
         result.append(Level(lv, ct.switchable[s], auto, float(E[ct.start])))
-    if method == "incremental" and dense and pool is not None:
-        pool.shutdown()
     costs = [r.expected_cost for r in result]
     return LevelsResult(
         task=task.name,
