@@ -11,7 +11,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from vaplan.engine._kernels import _mode_value, evaluate_subset
+from vaplan.engine._kernels import _mode_value, _rescore_subset, evaluate_subset
 
 _JIT = {"cache": True, "nogil": True, "boundscheck": False}
 REL_TIE = 1e-9
@@ -257,17 +257,8 @@ def ladder_update_lean(mode_auto, mode_man, switch, mode_cost, mode_g0, group_co
         for c in range(K):
             if plan[c] == 1:
                 continue
-            a0, a1 = aff_ptr[c], aff_ptr[c + 1]
-            if a1 == a0:
-                C[L, c] = E[L, start]
-                continue
-            plan[c] = 1
-            evaluate_subset(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
-                            plan, aff_nodes[a0:a1], scratch)
-            C[L, c] = scratch[start]
-            plan[c] = 0
-            for q in range(a0, a1):
-                scratch[aff_nodes[q]] = E[L, aff_nodes[q]]
+            C[L, c] = _rescore_subset(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0,
+                                      out_to, out_p, plan, c, aff_ptr, aff_nodes, start, E[L], scratch)
         best = _argmin_candidates(C, L, plan, K)
         if best != order[L]:
             return L
@@ -288,17 +279,8 @@ def ladder_build_lean(mode_auto, mode_man, switch, mode_cost, mode_g0, group_con
         for c in range(K):
             if plan[c] == 1:
                 continue
-            a0, a1 = aff_ptr[c], aff_ptr[c + 1]
-            if a1 == a0:
-                C[L, c] = E[L, start]
-                continue
-            plan[c] = 1
-            evaluate_subset(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
-                            plan, aff_nodes[a0:a1], scratch)
-            C[L, c] = scratch[start]
-            plan[c] = 0
-            for q in range(a0, a1):
-                scratch[aff_nodes[q]] = E[L, aff_nodes[q]]
+            C[L, c] = _rescore_subset(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0,
+                                      out_to, out_p, plan, c, aff_ptr, aff_nodes, start, E[L], scratch)
         best = _argmin_candidates(C, L, plan, K)
         order[L] = best
         plan[best] = 1
