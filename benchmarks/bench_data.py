@@ -63,8 +63,8 @@ def _executemany_floor(tb, path: str) -> float:
 
 
 def _pg_server():
-    path = pathlib.Path(__file__).resolve().parent.parent / "tests" / "data" / "data_pgserver.py"
-    spec = importlib.util.spec_from_file_location("data_pgserver", path)
+    path = pathlib.Path(__file__).resolve().parent.parent / "tests" / "support" / "postgres.py"
+    spec = importlib.util.spec_from_file_location("vaplan_test_postgres", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod.postgres_server()

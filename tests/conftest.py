@@ -1,13 +1,21 @@
-"""Shared fixtures: paths to the bundled examples, service requirements."""
+"""Shared fixtures: paths to the bundled examples, service requirements, one PostgreSQL server.
+
+Helpers for tests live in ``tests/support`` (``from support import require_module, wait_until``).
+"""
 
 from __future__ import annotations
 
-import os
 import pathlib
 
 import pytest
 
+from support import require
+from support.postgres import ServerError, postgres_server
+
 ROOT = pathlib.Path(__file__).resolve().parent.parent
+
+# Kept for tests that call it by this name: skip when missing locally, fail in CI.
+require_service = require
 
 
 @pytest.fixture(scope="session")
@@ -15,10 +23,26 @@ def examples_dir() -> pathlib.Path:
     return ROOT / "examples"
 
 
-def require_service(available: bool, what: str) -> None:
-    """Skip when a service is missing locally; fail in CI (VAPLAN_REQUIRE_SERVICES=1)."""
-    if available:
-        return
-    if os.environ.get("VAPLAN_REQUIRE_SERVICES") == "1":
-        pytest.fail(f"{what} is required in CI but not available")
-    pytest.skip(f"{what} not available")
+@pytest.fixture(scope="session")
+def postgres_url():
+    """The URL of one throwaway PostgreSQL server per test session (loopback, random port)."""
+    try:
+        with postgres_server() as url:
+            require(url is not None, "PostgreSQL binaries (apt-get install postgresql)")
+            yield url
+    except ServerError as exc:
+        pytest.fail(str(exc))
+
+
+@pytest.fixture
+def fresh_postgres(postgres_url):
+    """``make(name)``: the URL of a new, empty database on the session's PostgreSQL server."""
+    import psycopg
+
+    def make(name: str) -> str:
+        with psycopg.connect(postgres_url, autocommit=True) as c:
+            c.execute(f"DROP DATABASE IF EXISTS {name}")
+            c.execute(f"CREATE DATABASE {name}")
+        return postgres_url.rsplit("/", 1)[0] + "/" + name
+
+    return make

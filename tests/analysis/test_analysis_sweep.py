@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 import vaplan
+from support import require_module
 from vaplan.analysis import sensitivity, uncertainty
 from vaplan.analysis import sweep as S
 from vaplan.cli import main
@@ -85,7 +86,7 @@ def _stop(proc):
 
 @pytest.fixture
 def cluster(tmp_path):
-    pytest.importorskip("distributed")
+    require_module("distributed")
     sched_file = tmp_path / "scheduler.json"
     env = dict(os.environ, DASK_DISTRIBUTED__WORKER__DAEMON="False")
     procs = [_start([str(BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",

@@ -1,4 +1,4 @@
-"""Fixtures for the trial-data tests: small task files and a real PostgreSQL server on loopback."""
+"""Fixtures for the trial-data tests: small task files and a kill -9 mid-import check."""
 
 from __future__ import annotations
 
@@ -11,7 +11,6 @@ import time
 import pyarrow as pa
 import pyarrow.csv as pcsv
 import pytest
-from data_pgserver import ServerError, postgres_server
 
 import vaplan
 
@@ -49,19 +48,6 @@ def chain_path(tmp_path):
     path.write_text(CHAIN)
     return str(path)
 
-
-@pytest.fixture(scope="session")
-def postgres_url():
-    """A throwaway PostgreSQL server (initdb in a temp dir, random port, 127.0.0.1 only)."""
-    try:
-        with postgres_server() as url:
-            if url is None:
-                if os.environ.get("VAPLAN_REQUIRE_SERVICES") == "1":
-                    pytest.fail("PostgreSQL binaries not found and VAPLAN_REQUIRE_SERVICES=1")
-                pytest.skip("PostgreSQL binaries not installed (apt-get install postgresql)")
-            yield url
-    except ServerError as exc:
-        pytest.fail(str(exc))
 
 
 @pytest.fixture
@@ -107,16 +93,3 @@ def kill_mid_import(tmp_path):
 
     return check
 
-
-@pytest.fixture
-def fresh_postgres(postgres_url):
-    """``make(name)``: the URL of a new, empty database on the session's PostgreSQL server."""
-    import psycopg
-
-    def make(name: str) -> str:
-        with psycopg.connect(postgres_url, autocommit=True) as c:
-            c.execute(f"DROP DATABASE IF EXISTS {name}")
-            c.execute(f"CREATE DATABASE {name}")
-        return postgres_url.rsplit("/", 1)[0] + "/" + name
-
-    return make

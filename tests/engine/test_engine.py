@@ -11,6 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import vaplan
+from support import require_module
 from vaplan.engine.reference import reference_expected_costs
 from vaplan.testing import random_task_dict, tasks
 
@@ -88,10 +89,8 @@ nodes:
 
 
 # -- Storm cross-check ------------------------------------------------------------------------
-stormpy = pytest.importorskip("stormpy")
-
-
 def _storm_value(task, auto, tmp_path) -> float:
+    stormpy = require_module("stormpy")  # only the Storm tests need it
     from vaplan.export import prism_property, to_prism
 
     f = tmp_path / "m.prism"

@@ -11,11 +11,12 @@ import pytest
 from test_runtime_store import CHAIN, VICTIM
 
 import vaplan
+from support import require_module
 from vaplan.errors import InputError
 from vaplan.runtime import Executive, FixedPlan, SQLiteRecorder, Success, open_recorder
 from vaplan.runtime.store import journal_path
 
-pytest.importorskip("psycopg")
+require_module("psycopg")
 
 
 def _count(url, **where):
@@ -33,8 +34,8 @@ def _executive(task, rec):
     return ex
 
 
-def test_postgres_store_gets_every_event_and_journal_is_local(runtime_postgres, tmp_path, monkeypatch):
-    url = runtime_postgres("rt_live")
+def test_postgres_store_gets_every_event_and_journal_is_local(fresh_postgres, tmp_path, monkeypatch):
+    url = fresh_postgres("rt_live")
     monkeypatch.setenv("VAPLAN_JOURNAL_DIR", str(tmp_path / "j"))
     task = vaplan.loads_task(CHAIN)
     rec = open_recorder(url)
@@ -57,8 +58,8 @@ def test_postgres_store_gets_every_event_and_journal_is_local(runtime_postgres, 
         open_recorder(url, forward=False)
 
 
-def test_journaled_but_unforwarded_events_are_sent_on_opening(runtime_postgres, tmp_path):
-    url = runtime_postgres("rt_resend")
+def test_journaled_but_unforwarded_events_are_sent_on_opening(fresh_postgres, tmp_path):
+    url = fresh_postgres("rt_resend")
     task = vaplan.loads_task(CHAIN)
     journal = tmp_path / "journal.db"
     with SQLiteRecorder(journal) as only_journal:  # as after a crash between journal and store
@@ -76,8 +77,8 @@ def test_journaled_but_unforwarded_events_are_sent_on_opening(runtime_postgres, 
     assert _count(url) == 15
 
 
-def test_simulated_trials_forward_one_batch_per_trial(runtime_postgres, tmp_path):
-    url = runtime_postgres("rt_batch")
+def test_simulated_trials_forward_one_batch_per_trial(fresh_postgres, tmp_path):
+    url = fresh_postgres("rt_batch")
     from vaplan.data import open_store
 
     store = open_store(url)
@@ -104,8 +105,8 @@ def test_simulated_trials_forward_one_batch_per_trial(runtime_postgres, tmp_path
     assert _count(url) == 18
 
 
-def test_kill_9_mid_module_with_a_postgres_store(runtime_postgres, tmp_path):
-    url = runtime_postgres("rt_kill")
+def test_kill_9_mid_module_with_a_postgres_store(fresh_postgres, tmp_path):
+    url = fresh_postgres("rt_kill")
     env = {**os.environ, "VAPLAN_JOURNAL_DIR": str(tmp_path / "j")}
     script = tmp_path / "victim.py"
     script.write_text(VICTIM)

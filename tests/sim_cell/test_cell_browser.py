@@ -14,14 +14,16 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import pytest  # noqa: E402
 
+from support import require_module
+
 CHROMIUM = "/usr/bin/chromium"
 if not os.path.exists(CHROMIUM):
     if os.environ.get("VAPLAN_REQUIRE_SERVICES") == "1":
         raise RuntimeError(f"{CHROMIUM} is missing and VAPLAN_REQUIRE_SERVICES=1")
     pytest.skip(f"{CHROMIUM} is not installed", allow_module_level=True)
-sync_api = pytest.importorskip("playwright.sync_api")
-pytest.importorskip("fastapi")
-pytest.importorskip("mujoco")
+sync_api = require_module("playwright.sync_api")
+require_module("fastapi")
+require_module("mujoco")
 
 sys.path.insert(0, os.path.dirname(__file__))
 from test_cell_teleop import SEED, HudPilot  # noqa: E402

@@ -12,9 +12,11 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import pytest  # noqa: E402
 
-pytest.importorskip("fastapi")
-pytest.importorskip("mujoco")
-pytest.importorskip("httpx")
+from support import require_module, wait_until
+
+require_module("fastapi")
+require_module("mujoco")
+require_module("httpx")
 
 with warnings.catch_warnings():  # starlette 1.x asks for httpx2; httpx works the same here
     warnings.simplefilter("ignore")
@@ -28,13 +30,11 @@ pytestmark = [pytest.mark.timeout(90)]
 
 
 def _until(client, cond, timeout=20.0, **headers):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
+    def ready():
         s = client.get("/api/run", headers=headers).json()
-        if cond(s):
-            return s
-        time.sleep(0.03)
-    raise AssertionError(f"timed out; last state {s}")
+        return s if cond(s) else None
+
+    return wait_until(ready, timeout=timeout, interval=0.03, what="the run state")
 
 
 def _app(*argv):

@@ -11,9 +11,11 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import pytest  # noqa: E402
 
-pytest.importorskip("mujoco")
-pytest.importorskip("cv2")
-pytest.importorskip("pyarrow")
+from support import require_module
+
+require_module("mujoco")
+require_module("cv2")
+require_module("pyarrow")
 
 import vaplan  # noqa: E402
 from vaplan.cli import main  # noqa: E402

@@ -8,10 +8,11 @@ from collections import Counter, defaultdict
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import pytest  # noqa: E402
 
-pytest.importorskip("mujoco")
-pytest.importorskip("cv2")
+from support import require_module
+
+require_module("mujoco")
+require_module("cv2")
 
 from vaplan.runtime import Executive, FixedPlan, MemoryRecorder  # noqa: E402
 from vaplan.sim.cell import make_cell_operators, skeleton  # noqa: E402

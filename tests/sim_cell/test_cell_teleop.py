@@ -8,10 +8,10 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import pytest  # noqa: E402
+from support import require_module
 
-pytest.importorskip("mujoco")
-pytest.importorskip("cv2")
+require_module("mujoco")
+require_module("cv2")
 
 from vaplan.sim.cell.teleop import MODES, TeleopCell  # noqa: E402
 from vaplan.sim.cell.world import FINGER_LENGTH  # noqa: E402

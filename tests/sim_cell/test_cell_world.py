@@ -11,7 +11,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before MuJoCo is first imported
 import numpy as np
 import pytest
 
-pytest.importorskip("mujoco")
+from support import require_module
+
+require_module("mujoco")
 
 from vaplan.errors import InputError  # noqa: E402
 from vaplan.sim.cell import outcomes as judge  # noqa: E402

@@ -9,9 +9,10 @@ import cv2
 import numpy as np
 import pytest
 
+from support import require_module
 from vaplan.vision.scenes import add_sensor_noise, generate_scene, render  # sets MUJOCO_GL first
 
-pytest.importorskip("mujoco")
+require_module("mujoco")
 
 from vaplan.errors import InputError  # noqa: E402
 from vaplan.vision import angle_difference, detect, plane_distance  # noqa: E402

@@ -1,3 +1,3 @@
-import pytest
+from support import require_module
 
-pytest.importorskip("fastapi")
+require_module("fastapi")

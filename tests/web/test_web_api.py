@@ -3,11 +3,12 @@
 import json
 import subprocess
 import sys
-import time
 import warnings
 
 import pytest
 from starlette.websockets import WebSocketDisconnect
+
+from support import wait_until
 
 with warnings.catch_warnings():  # starlette 1.x asks for httpx2; httpx works the same here
     warnings.simplefilter("ignore")
@@ -184,13 +185,7 @@ def test_cli_refuses_non_loopback_without_token():
 
 
 def _wait(pred, timeout=10.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.02)
-    raise AssertionError("condition not reached")
+    return wait_until(pred, timeout=timeout, what="the console state")
 
 
 def test_run_prompt_level_and_disconnect_hold(tmp_path):

@@ -12,6 +12,7 @@ import tempfile
 import pytest
 
 import vaplan
+from support import require_module
 from vaplan.web import create_app, start_in_thread
 
 CHROMIUM = "/usr/bin/chromium"
@@ -23,7 +24,7 @@ if not os.path.exists(CHROMIUM):
     if os.environ.get("VAPLAN_REQUIRE_SERVICES") == "1":
         raise RuntimeError(f"{CHROMIUM} is missing and VAPLAN_REQUIRE_SERVICES=1")
     pytest.skip(f"{CHROMIUM} is not installed", allow_module_level=True)
-sync_api = pytest.importorskip("playwright.sync_api")
+sync_api = require_module("playwright.sync_api")
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(120)]
 

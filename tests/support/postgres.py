@@ -1,4 +1,4 @@
-"""A throwaway PostgreSQL server on loopback for the trial-data tests and benchmarks.
+"""A throwaway PostgreSQL server on loopback for the tests and the data benchmarks.
 
 ``postgres_server()`` runs initdb in a temporary directory and starts ``postgres`` on a free port
 listening on 127.0.0.1 only (as the ``postgres`` user when run as root), yields its URL and stops
