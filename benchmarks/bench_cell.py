@@ -1,4 +1,4 @@
-"""Simulated picking cell benchmarks (issue 8): real-time factor of the MuJoCo cell, headless.
+"""Simulated picking cell benchmarks: real-time factor of the MuJoCo cell, headless.
 
 Rows:
 - ``cell.real_time.<plan>.<condition>``: simulated seconds per wall second of whole trials through

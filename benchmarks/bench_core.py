@@ -1,4 +1,4 @@
-"""Core planner benchmarks (issue 2): engine, loader, greedy ladder, exact optimum.
+"""Core planner benchmarks: engine, loader, greedy ladder, exact optimum.
 
 Targets on the 2-core machine:
 - one E(start) on a layered random graph of 1,000,000 nodes (~4.5 outcomes each) <= 0.2 s, and >= 10x

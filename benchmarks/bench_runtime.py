@@ -1,5 +1,5 @@
 """Runtime benchmarks: simulated subtask executions per second through the real executive, and the
-N = 10,000 convergence check of every level of every bundled example (issue 5).
+N = 10,000 convergence check of every level of every bundled example.
 
 Rows:
 - ``runtime.executions_per_s.<task>``: one process, SimulatedModules, MemoryRecorder; target >= 20,000

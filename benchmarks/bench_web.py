@@ -1,4 +1,4 @@
-"""Console benchmark (issue 6): what-if re-plan round trip in a real browser.
+"""Console benchmark: what-if re-plan round trip in a real browser.
 
 A 1,002-node task (``vaplan.testing.random_layered_dict``, 10 layers of 100, every node its own
 subtask, then all but 30 nodes turned into fixed steps so the level table stays readable: 30

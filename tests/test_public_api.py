@@ -1,4 +1,4 @@
-"""The curated public API: every name in ``__all__`` exists, and the fixed names of issue 2."""
+"""The curated public API: every name in ``__all__`` exists, and the names the documentation fixes."""
 
 import vaplan
 

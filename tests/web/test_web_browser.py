@@ -1,4 +1,4 @@
-"""End-to-end tests in a real browser: Debian's chromium driven by Playwright (issue 6).
+"""End-to-end tests in a real browser: Debian's chromium driven by Playwright.
 
 Skipped when /usr/bin/chromium is missing, unless VAPLAN_REQUIRE_SERVICES=1 (then they fail).
 Screenshots go to test-artifacts/ (gitignored).

@@ -1,4 +1,4 @@
-"""Analysis and adaptivity (issue 4): online re-planning, sensitivity, uncertainty, the thesis'
+"""Analysis and adaptivity: online re-planning, sensitivity, uncertainty, the thesis'
 diagnostics (Ch. 3.4, Tables 5.5/5.6), probability predictors, Dask sweeps and HTML reports."""
 
 from vaplan.analysis.online import OnlinePlanner

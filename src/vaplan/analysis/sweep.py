@@ -1,4 +1,4 @@
-"""Sweeps on Dask (issue 4, part 5): per-task / per-operator plans, Monte Carlo and sensitivity grids.
+"""Sweeps on Dask: per-task / per-operator plans, Monte Carlo and sensitivity grids.
 
 Every sweep is a list of independent jobs, each a pure function of plain data (tasks travel as
 their ``vaplan/1`` text, since :class:`~vaplan.model.Task` holds read-only mappings that do not

@@ -1,4 +1,4 @@
-"""``vaplan experiment bin-picking``: the thesis' Ch. 6 experiment in the simulated cell (issue 8)."""
+"""``vaplan experiment bin-picking``: the thesis' Ch. 6 experiment in the simulated cell."""
 
 from __future__ import annotations
 

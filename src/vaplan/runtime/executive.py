@@ -1,4 +1,4 @@
-"""The executive: runs a task the way the policy says and records every execution (issue 5).
+"""The executive: runs a task the way the policy says and records every execution.
 
 The thesis' planner "acts as a direct augmentation on an existing state machine" (Sec. 2.2): at each
 node the policy says whether the robot (autonomous module) or the operator (manual module) acts,

@@ -1,6 +1,6 @@
-"""Recording executions: the runtime journal and its bridge to the trial store (issues 3 and 5).
+"""Recording executions: the runtime journal and its bridge to the trial store.
 
-Every module execution becomes one event row in the trial-data schema of issue 3 (``trial_id``,
+Every module execution becomes one event row in the trial-data schema (``trial_id``,
 ``operator``, ``condition``, ``trial_index``, ``node``, ``subtask``, ``mode``, ``start``, ``end``,
 ``result``, ``next_node``, ``level``, ``plan``, ``features``) plus runtime columns: ``policy``,
 ``attempt``, ``group_index`` (the outcome group followed, Models I/II), ``reason`` (of a fault or
@@ -15,7 +15,7 @@ Crash safety: with ``durability="event"`` (the executive's default) each complet
 before the next module starts (SQLite WAL, ``synchronous=NORMAL``: a killed process loses nothing
 committed). Simulations write whole trials in one transaction (``durability="trial"``).
 
-Any trial store (issue 3, ``vaplan.data.open_store``: SQLite or PostgreSQL): :func:`open_recorder`
+Any trial store (``vaplan.data.open_store``: SQLite or PostgreSQL): :func:`open_recorder`
 keeps the crash-safe journal in a local SQLite file (the store itself when it is SQLite; otherwise a
 file named after the store, see :func:`journal_path`, or a path you give) and forwards every event
 to the store in exactly the issue-3 columns. The journal is the outbox: it remembers the last event
@@ -203,7 +203,7 @@ class SQLiteRecorder:
         ``event`` commits each event as it arrives (crash-safe executive); ``trial`` commits at
         :meth:`end_trial`.
     forward : object, optional
-        A trial store with ``add_events(list_of_dicts)`` (issue 3) that also receives every event
+        A trial store with ``add_events(list_of_dicts)`` that also receives every event
         in the issue-3 columns: each event as it is journaled (``durability="event"``), or one call
         per trial / per :meth:`write_batch` (``"trial"``). Events journaled but not yet forwarded
         (a crash in between, the store unreachable) are sent on the next flush or the next opening.

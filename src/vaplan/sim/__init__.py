@@ -1,5 +1,5 @@
 """Simulation: modules and operators sampled from a task file, Monte Carlo trials through the
-real executive (issue 5). ``vaplan.sim.cell`` (the MuJoCo picking cell) is a separate issue."""
+real executive. ``vaplan.sim.cell`` (the MuJoCo picking cell) is documented in docs/picking_cell.md."""
 
 from vaplan.sim.modules import (
     DURATIONS,

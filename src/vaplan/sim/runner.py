@@ -1,4 +1,4 @@
-"""Monte Carlo trials through the real executive, in parallel processes (issue 5).
+"""Monte Carlo trials through the real executive, in parallel processes.
 
 :func:`simulate` runs ``trials`` trials of one policy with :class:`SimulatedModules`; each trial is an
 :meth:`Executive.run_trial` (same loop, same recording, same fault handling as on a robot). Work is

@@ -1,4 +1,4 @@
-"""The console's ASGI app (FastAPI + WebSocket push) and :func:`serve` (issue 6).
+"""The console's ASGI app (FastAPI + WebSocket push) and :func:`serve`.
 
 HTTP API (JSON; with a token every call needs ``Authorization: Bearer`` or ``X-Vaplan-Token``):
 

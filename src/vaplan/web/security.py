@@ -1,4 +1,4 @@
-"""Access rules of the console: loopback by default, a bearer token otherwise (issue 6).
+"""Access rules of the console: loopback by default, a bearer token otherwise.
 
 - :func:`check_bind` refuses a non-loopback host unless a token is set.
 - With a token, every HTTP request must carry it in a header, ``Authorization: Bearer <token>``

@@ -1,4 +1,4 @@
-"""The simulated picking cell of thesis Ch. 6 (issue 8): MuJoCo world, P1-P5 modules, operators,
+"""The simulated picking cell of thesis Ch. 6: MuJoCo world, P1-P5 modules, operators,
 outcome detection and the end-to-end experiment (:mod:`vaplan.sim.cell.experiment`).
 
 See docs/picking_cell.md.
