@@ -129,7 +129,7 @@ def uncertainty(task: Task, *, samples: int = 1000, seed: int = 0, chunk: int = 
     >>> from vaplan.analysis import uncertainty
     >>> task = vaplan.load_task(pathlib.Path(vaplan.__file__).parent / "examples" / "disinfection.yaml")
     >>> res = uncertainty(task, samples=200)
-    >>> abs(res.p_level_optimal.sum() - 1) < 1e-9
+    >>> bool(abs(res.p_level_optimal.sum() - 1) < 1e-9)
     True
     """
     ct = compile_task(task)
