@@ -1,14 +1,15 @@
 """Random task graphs for tests and benchmarks (like ``numpy.testing``: public, but not the core API).
 
 :func:`random_task_dict` builds a ``vaplan/1`` mapping of a random DAG; :func:`random_layered_dict` a
-layered graph at scale; :func:`tasks` is a Hypothesis strategy of small random tasks.
+layered graph at scale; :func:`tasks` is a Hypothesis strategy of small random tasks; :func:`toy_task`
+is a small named task for examples and docstrings (the README's pick, a three-step chain).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["random_task_dict", "random_layered_dict", "tasks"]
+__all__ = ["random_task_dict", "random_layered_dict", "tasks", "toy_task", "TOY_TASKS"]
 
 
 def _outcomes(rng: np.random.Generator, targets: list[str], k: int, *, full: bool) -> list[dict]:
@@ -209,3 +210,74 @@ def write_layered_json(path, *, n_nodes: int, width: int = 1000, n_subtasks: int
                 idx += 1
         fh.write(',"goal":{"goal":true}}}\n')
     return {"nodes": n_real + 2, "outcomes": n_out + width}
+
+
+#: The YAML text of each toy task, by name (``pick``: the README tutorial; ``chain``: three steps,
+#: one fixed, with a manual branch).
+TOY_TASKS: dict[str, str] = {
+    "pick": """\
+format: vaplan/1
+name: Pick
+units: s
+start: S
+subtasks:
+  locate: Find the object
+  grasp: Grasp and lift
+nodes:
+  S: {fixed: {next: [{to: find, p: 1}]}}
+  find:
+    subtask: locate
+    autonomous: {cost: 2, next: [{to: take, p: 0.9}], failure_cost: 15}
+    manual: {cost: 6, next: [{to: take, p: 0.99}], failure_cost: 15}
+  take:
+    subtask: grasp
+    autonomous: {cost: 1, next: [{to: G, p: 0.6}], failure_cost: 15}
+    manual: {cost: 5, next: [{to: G, p: 0.97}], failure_cost: 15}
+  G: {goal: true}
+""",
+    "chain": """\
+format: vaplan/1
+name: two-step chain
+units: s
+start: S
+subtasks: {A: first step, B: second step}
+nodes:
+  S: {fixed: {cost: 1, next: [{to: a, p: 1}]}}
+  a:
+    subtask: A
+    autonomous: {cost: 5, next: [{to: b, p: 0.7}], failure_cost: 20}
+    manual: {cost: 8, next: [{to: b, p: 0.6, cost: 0.5}], failure_cost: 10}
+  b:
+    subtask: B
+    autonomous: {cost: 3, next: [{to: G, p: 0.8}], failure_cost: 15}
+    manual: {cost: 4, next: [{to: G, p: 0.5}, {to: c, p: 0.4}], failure_cost: 12}
+  c: {fixed: {cost: 2, next: [{to: G, p: 0.9}], failure_cost: 5}}
+  G: {goal: true}
+""",
+}
+
+
+def toy_task(name: str = "pick"):
+    """A small named :class:`~vaplan.model.Task` for examples, docstrings and tests.
+
+    Parameters
+    ----------
+    name : {"pick", "chain"}
+        ``pick`` is the README tutorial's two-subtask pick; ``chain`` a three-step chain.
+
+    Examples
+    --------
+    >>> import vaplan
+    >>> from vaplan.testing import toy_task
+    >>> task = toy_task("pick")
+    >>> task.switchable
+    ('locate', 'grasp')
+    >>> round(vaplan.expected_cost(task, autonomous=["locate"]).expected_cost, 3)
+    8.405
+    """
+    from vaplan.errors import InputError
+    from vaplan.model import loads_task
+
+    if name not in TOY_TASKS:
+        raise InputError(f"unknown toy task {name!r} (choices: {', '.join(TOY_TASKS)})")
+    return loads_task(TOY_TASKS[name], source=f"<toy task {name}>")

@@ -13,26 +13,9 @@ import pyarrow.csv as pcsv
 import pytest
 
 import vaplan
+from vaplan.testing import TOY_TASKS
 
-CHAIN = """
-format: vaplan/1
-name: two-step chain
-units: s
-start: S
-subtasks: {A: first step, B: second step}
-nodes:
-  S: {fixed: {cost: 1, next: [{to: a, p: 1}]}}
-  a:
-    subtask: A
-    autonomous: {cost: 5, next: [{to: b, p: 0.7}], failure_cost: 20}
-    manual: {cost: 8, next: [{to: b, p: 0.6, cost: 0.5}], failure_cost: 10}
-  b:
-    subtask: B
-    autonomous: {cost: 3, next: [{to: G, p: 0.8}], failure_cost: 15}
-    manual: {cost: 4, next: [{to: G, p: 0.5}, {to: c, p: 0.4}], failure_cost: 12}
-  c: {fixed: {cost: 2, next: [{to: G, p: 0.9}], failure_cost: 5}}
-  G: {goal: true}
-"""
+CHAIN = TOY_TASKS["chain"]
 
 
 @pytest.fixture
