@@ -1,0 +1,147 @@
+"""Argument checks shared by every layer: one message format, one place (scikit-learn style).
+
+Each check returns the value converted to its plain Python type, or raises ``error`` (a
+:class:`~vaplan.errors.VaplanError` subclass; :class:`~vaplan.errors.InputError` by default, which
+also takes ``place=``) with the message ``"<name> must be <constraint>, got <value>"``, e.g.
+``A_L must be an integer in [0, 7], got 9``. Booleans are never integers here, and an integral
+float such as ``3.0`` is accepted as ``3`` (JSON numbers often arrive that way).
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import numbers
+from collections.abc import Iterable
+from typing import Any
+
+from vaplan.errors import InputError, VaplanError
+
+__all__ = [
+    "check_int",
+    "check_level",
+    "check_number",
+    "check_probability",
+    "check_choice",
+    "nearest",
+]
+
+
+def _raise(error: type[VaplanError], message: str, place: str | None) -> None:
+    if place is not None and issubclass(error, InputError):
+        raise error(message, place=place)
+    raise error(message)
+
+
+def _range_text(low: float | None, high: float | None) -> str:
+    if low is not None and high is not None:
+        return f"in [{low}, {high}]"
+    if low is not None:
+        return f">= {low}"
+    if high is not None:
+        return f"<= {high}"
+    return ""
+
+
+def check_int(
+    value: Any,
+    name: str,
+    *,
+    low: int | None = None,
+    high: int | None = None,
+    allow_none: bool = False,
+    error: type[VaplanError] = InputError,
+    place: str | None = None,
+) -> int | None:
+    """An integer in ``[low, high]`` (either bound optional); ``None`` passes if ``allow_none``.
+
+    Examples
+    --------
+    >>> from vaplan._checks import check_int
+    >>> check_int(3.0, "trials", low=1)
+    3
+    >>> check_int(True, "trials", low=1)
+    Traceback (most recent call last):
+    ...
+    vaplan.errors.InputError: trials must be an integer >= 1, got True
+    """
+    if value is None and allow_none:
+        return None
+    constraint = " ".join(filter(None, ["an integer", _range_text(low, high)]))
+    if allow_none:
+        constraint += " or None"
+    ok = False
+    if isinstance(value, numbers.Integral) and not isinstance(value, bool):
+        ivalue, ok = int(value), True
+    elif isinstance(value, float) and math.isfinite(value) and value.is_integer():
+        ivalue, ok = int(value), True
+    if ok and (low is None or ivalue >= low) and (high is None or ivalue <= high):
+        return ivalue
+    _raise(error, f"{name} must be {constraint}, got {value!r}", place)
+    raise AssertionError("unreachable")
+
+
+def check_level(
+    value: Any, maximum: int, *, name: str = "level", error: type[VaplanError] = InputError,
+    place: str | None = None,
+) -> int:
+    """An autonomy level (or A_L) in ``[0, maximum]``."""
+    out = check_int(value, name, low=0, high=maximum, error=error, place=place)
+    assert out is not None
+    return out
+
+
+def check_number(
+    value: Any,
+    name: str,
+    *,
+    low: float | None = None,
+    high: float | None = None,
+    low_open: bool = False,
+    error: type[VaplanError] = InputError,
+    place: str | None = None,
+) -> float:
+    """A finite real number in the given range (``low_open``: ``value > low``)."""
+    if low is not None and high is not None:
+        constraint = f"in {'(' if low_open else '['}{low:g}, {high:g}]"
+    elif low is not None:
+        constraint = f"{'>' if low_open else '>='} {low:g}"
+    elif high is not None:
+        constraint = f"<= {high:g}"
+    else:
+        constraint = "finite"
+    constraint = "a number" + (f" {constraint}" if constraint != "finite" else " (finite)")
+    if isinstance(value, numbers.Real) and not isinstance(value, bool):
+        x = float(value)
+        if (math.isfinite(x) and (low is None or (x > low if low_open else x >= low))
+                and (high is None or x <= high)):
+            return x
+    _raise(error, f"{name} must be {constraint}, got {value!r}", place)
+    raise AssertionError("unreachable")
+
+
+def check_probability(
+    value: Any, name: str, *, zero: bool = False, error: type[VaplanError] = InputError,
+    place: str | None = None,
+) -> float:
+    """A probability in ``(0, 1]`` (``[0, 1]`` with ``zero=True``)."""
+    return check_number(value, name, low=0.0, high=1.0, low_open=not zero, error=error, place=place)
+
+
+def nearest(word: str, choices: Iterable[str]) -> str:
+    """``" (did you mean 'x'?)"`` for the closest choice, or ``""``."""
+    close = difflib.get_close_matches(str(word), list(choices), n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def check_choice(
+    value: Any, name: str, choices: Iterable[str], *, error: type[VaplanError] = InputError,
+    place: str | None = None,
+) -> str:
+    """One of ``choices``; the error suggests the nearest and lists them."""
+    options = list(choices)
+    if isinstance(value, str) and value in options:
+        return value
+    _raise(error, f"{name} must be one of {', '.join(map(repr, options))}, got {value!r}"
+           f"{nearest(str(value), options)}", place)
+    raise AssertionError("unreachable")

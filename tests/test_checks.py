@@ -1,0 +1,66 @@
+"""The shared argument checks: conversions, bounds, one message format."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from vaplan._checks import check_choice, check_int, check_level, check_number, check_probability
+from vaplan.errors import InputError, PlanError
+
+
+@given(st.integers(-10**6, 10**6), st.integers(-100, 100), st.integers(0, 200))
+def test_check_int_accepts_exactly_the_range(v, low, span):
+    high = low + span
+    if low <= v <= high:
+        assert check_int(v, "x", low=low, high=high) == v
+        assert check_int(float(v), "x", low=low, high=high) == v
+        assert check_int(np.int64(v), "x", low=low, high=high) == v
+    else:
+        with pytest.raises(InputError, match=rf"^x must be an integer in \[{low}, {high}\], got "):
+            check_int(v, "x", low=low, high=high)
+
+
+@pytest.mark.parametrize("bad", [True, False, 1.5, "3", math.nan, math.inf, None, [1]])
+def test_check_int_refuses_non_integers(bad):
+    with pytest.raises(InputError, match="must be an integer"):
+        check_int(bad, "trials", low=1)
+
+
+def test_check_int_none_error_class_and_place():
+    assert check_int(None, "cap", low=0, allow_none=True) is None
+    with pytest.raises(PlanError, match=r"^cap must be an integer >= 0 or None, got -1$"):
+        check_int(-1, "cap", low=0, allow_none=True, error=PlanError)
+    with pytest.raises(InputError) as err:
+        check_int(0, "trials", low=1, place="--trials")
+    assert str(err.value) == "--trials: trials must be an integer >= 1, got 0"
+
+
+def test_check_level_message():
+    assert check_level(7, 7, name="A_L") == 7
+    with pytest.raises(InputError, match=r"^A_L must be an integer in \[0, 7\], got 9$"):
+        check_level(9, 7, name="A_L")
+
+
+@given(st.floats(allow_nan=True, allow_infinity=True))
+def test_check_probability_is_the_open_unit_interval(p):
+    if math.isfinite(p) and 0 < p <= 1:
+        assert check_probability(p, "p") == p
+    else:
+        with pytest.raises(InputError, match=r"^p must be a number in \(0, 1\], got "):
+            check_probability(p, "p")
+
+
+def test_check_number_and_choice():
+    assert check_number(0, "cost", low=0) == 0.0
+    with pytest.raises(InputError, match=r"cost must be a number >= 0, got -1"):
+        check_number(-1, "cost", low=0)
+    with pytest.raises(InputError, match=r"x must be a number \(finite\), got inf"):
+        check_number(math.inf, "x")
+    assert check_choice("auto", "method", ["auto", "bellman"]) == "auto"
+    with pytest.raises(InputError, match=r"did you mean 'bellman'\?"):
+        check_choice("belman", "method", ["auto", "bellman"])
