@@ -1,8 +1,8 @@
-/* ROSFuse MCU library (thesis Algorithm 4.6); see rosfuse.h and docs/rosfuse.md. No malloc. */
+/* ROSFuse MCU library (thesis Algorithm 4.6); see rosfuse.h and docs/rosfuse.md. No malloc.
+ * Of the C library it uses only memcpy, memset, strcmp and strlen (no strtod: newlib's allocates). */
 #include "rosfuse.h"
 
 #include <float.h>
-#include <stdlib.h> /* strtod only */
 #include <string.h>
 
 static const char *const error_names[] = {
@@ -144,6 +144,63 @@ static int float_grammar(const char *s) {
   return s[i] == '\0';
 }
 
+/* Value of a field that passed float_grammar(), as a float, without strtod (newlib's strtod
+ * allocates from the heap and pulls in stdio and locale code). Up to 19 significant digits are kept
+ * exactly in a 64-bit integer and scaled by powers of ten in double, so the result is within a few
+ * double ulps of the correctly rounded value, far below the float it is stored in (on AVR, where
+ * double is float, within a few float ulps). Returns 0 if the value is past +-FLT_MAX (by more than
+ * 2^-50 relative, the scaling error); values below the smallest float come out as a signed zero. */
+static int decimal_to_float(const char *s, float *out) {
+  static const double p10[] = {1e1, 1e2, 1e4, 1e8, 1e16};
+  uint64_t mant = 0;
+  int digits = 0, neg = 0, i;
+  long exp10 = 0, e = 0, k;
+  double v, scale = 1.0;
+  if (*s == '+' || *s == '-') neg = *s++ == '-';
+  for (; is_digit((uint8_t)*s); s++) {
+    if (digits < 19) {
+      mant = mant * 10u + (uint64_t)(*s - '0');
+      if (mant) digits++;
+    } else {
+      exp10++; /* digits past the 19th significant one only scale */
+    }
+  }
+  if (*s == '.') {
+    for (s++; is_digit((uint8_t)*s); s++) {
+      if (digits < 19) {
+        mant = mant * 10u + (uint64_t)(*s - '0');
+        if (mant) digits++;
+        exp10--;
+      }
+    }
+  }
+  if (*s == 'e' || *s == 'E') {
+    int eneg = 0;
+    s++;
+    if (*s == '+' || *s == '-') eneg = *s++ == '-';
+    for (; is_digit((uint8_t)*s); s++)
+      if (e < 100000L) e = e * 10 + (*s - '0');
+    exp10 += eneg ? -e : e;
+  }
+  /* mant < 10^digits, so the value lies in [10^(exp10+digits-1), 10^(exp10+digits)) */
+  if (mant == 0 || exp10 + digits < -46) { /* below half the smallest float: rounds to zero */
+    *out = neg ? -0.0f : 0.0f;
+    return 1;
+  }
+  if (exp10 + digits > 39) return 0; /* at least 1e39 */
+  v = (double)mant;
+  k = exp10 < 0 ? -exp10 : exp10;
+  for (; k >= 32; k -= 32) v = exp10 < 0 ? v / 1e32 : v * 1e32;
+  for (i = 0; k; i++, k >>= 1)
+    if (k & 1) scale *= p10[i];
+  v = exp10 < 0 ? v / scale : v * scale;
+  /* the scaling may land a few double ulps above a text meaning exactly FLT_MAX */
+  if (!(v <= (double)FLT_MAX * (1.0 + 1.0 / 1125899906842624.0))) return 0; /* 1 + 2^-50 */
+  *out = v > (double)FLT_MAX ? FLT_MAX : (float)v;
+  if (neg) *out = -*out;
+  return 1;
+}
+
 /* [+-]?[0-9]+ within int32; returns ROSFUSE_OK, _E_BAD_INT or _E_INT_RANGE */
 static rosfuse_error_t parse_int(const char *s, int32_t *out) {
   size_t i = 0;
@@ -222,14 +279,9 @@ static rosfuse_error_t parse_body(rosfuse_t *ctx) {
     uint8_t s = msg->slot[m];
     rosfuse_error_t e;
     switch (msg->data_types[m]) {
-      case ROSFUSE_FLOAT: {
-        double d;
-        if (!float_grammar(f)) return ROSFUSE_E_BAD_FLOAT;
-        d = strtod(f, 0);
-        if (!(d <= FLT_MAX && d >= -FLT_MAX)) return ROSFUSE_E_BAD_FLOAT;
-        ctx->s_floats[s] = (float)d;
+      case ROSFUSE_FLOAT:
+        if (!float_grammar(f) || !decimal_to_float(f, &ctx->s_floats[s])) return ROSFUSE_E_BAD_FLOAT;
         break;
-      }
       case ROSFUSE_INT:
         e = parse_int(f, &ctx->s_ints[s]);
         if (e != ROSFUSE_OK) return e;

@@ -1,6 +1,8 @@
 /* Host unit tests of the ROSFuse MCU library: `make -C firmware test`. */
+#include <float.h>
 #include <math.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 
 #include "rosfuse.h"
@@ -260,6 +262,78 @@ static void test_format_roundtrip(void) {
   CHECK(memcmp(out, "&mixed,2.5,a\\cb\\ac\\\\d\\n,-2147483648,\n", n) == 0);
 }
 
+/* The library's own decimal conversion against the host's strtod (glibc: correctly rounded) on
+ * random float fields: the same accept/reject decision, and the float within one ulp. */
+static unsigned long lcg_state = 12345u;
+static unsigned lcg(unsigned n) {
+  lcg_state = lcg_state * 1103515245u + 12345u;
+  return (unsigned)((lcg_state >> 8) % n);
+}
+
+static void test_float_conversion(void) {
+  char field[96], pkt[160];
+  int i, exact = 0, within = 0, cases = 0, accepted = 0, rejected = 0, in_range = 0;
+  static const char *const fixed[] = {"0", "-0", "0.0000", "000123.4500", "3.4028234e38",
+                                      "3.4028236e38", "-3.4028234663852886e38", "1.17549435e-38",
+                                      "1.4e-45", "7e-46", "1e-47", "0.000000000000000000001e-30",
+                                      "123456789012345678901234567890", "1e39", ".1e40", "9.99e38",
+                                      "100000000000000000000000000000000000000e0", "1e-400", "1e+400"};
+  setup();
+  for (i = 0; i < 20000; i++) {
+    size_t n = 0;
+    unsigned k, nint, nfrac;
+    if (i < (int)(sizeof fixed / sizeof fixed[0])) {
+      strcpy(field, fixed[i]);
+    } else {
+      if (lcg(3) == 0) field[n++] = lcg(2) ? '-' : '+';
+      nint = lcg(4) == 0 ? 0 : lcg(24);
+      nfrac = lcg(3) == 0 ? 0 : lcg(24);
+      if (nint + nfrac == 0) nint = 1;
+      for (k = 0; k < nint; k++) field[n++] = (char)('0' + (k == 0 && lcg(4) ? 1 + lcg(9) : lcg(10)));
+      if (nfrac || lcg(2)) field[n++] = '.';
+      for (k = 0; k < nfrac; k++) field[n++] = (char)('0' + lcg(10));
+      if (lcg(2)) n += (size_t)sprintf(field + n, "%c%d", lcg(2) ? 'e' : 'E', (int)lcg(100) - 60);
+      field[n] = '\0';
+    }
+    {
+      double want = strtod(field, 0);
+      int ok_want = fabs(want) <= FLT_MAX;
+      in_range += ok_want;
+      rosfuse_event_t ev;
+      snprintf(pkt, sizeof pkt, "&mixed,%s,a,1,b\n", field);
+      ev = feed(pkt);
+      cases++;
+      if (!ok_want) {
+        if (ev == ROSFUSE_MALFORMED && ctx.last_error == ROSFUSE_E_BAD_FLOAT) {
+          rejected++;
+        } else {
+          fprintf(stderr, "  %s accepted (strtod %.17g)\n", field, want);
+        }
+        continue;
+      }
+      if (ev != ROSFUSE_PACKET) {
+        fprintf(stderr, "  %s rejected (strtod %.17g)\n", field, want);
+        continue;
+      }
+      accepted++;
+      {
+        float got = rosfuse_get_float(&mixed, 0), ref = (float)want;
+        if (got == ref && signbit(got) == signbit(ref)) exact++;
+        if (got == ref || nextafterf(ref, INFINITY) == got || nextafterf(ref, -INFINITY) == got) {
+          within++;
+        } else {
+          fprintf(stderr, "  %s -> %.9g, strtod %.9g\n", field, (double)got, (double)ref);
+        }
+      }
+    }
+  }
+  CHECK(in_range > cases / 2 && rejected == cases - in_range); /* same decisions as strtod */
+  CHECK(accepted == in_range && within == accepted);
+  CHECK(exact >= accepted - accepted / 1000); /* off by one ulp in at most 0.1 % */
+  printf("float conversion: %d cases, %d in range, %d exact, %d within one ulp\n", cases, accepted,
+         exact, within);
+}
+
 /* a byte FIFO playing the serial port */
 static uint8_t fifo[1024];
 static size_t fifo_head, fifo_tail;
@@ -324,6 +398,7 @@ int main(void) {
   test_length_limit();
   test_malformed();
   test_format_roundtrip();
+  test_float_conversion();
   test_port();
   printf("firmware: %d passed, %d failed\n", passed, failed);
   return failed ? 1 : 0;
