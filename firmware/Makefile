@@ -2,6 +2,11 @@
 #   make test   unit tests (gcc, plus an ASan/UBSan run and a no-malloc check); non-zero on failure
 #   make host   build/rosfuse_host, the host program that plays the MCU (tests, benchmarks)
 #   make fuzz   libFuzzer run of the parser for FUZZ_SECONDS (needs clang)
+#   make mcu    library + demo firmware for the Cortex-M4F (Teensy 3.6 core), bare metal for QEMU's
+#               mps2-an386: build/cortex-m4/rosfuse_demo.elf; prints the footprint and fails on heap
+#               use or a RAM budget overrun (needs gcc-arm-none-eabi, libnewlib-arm-none-eabi)
+#   make qemu-test  boots that ELF in qemu-system-arm, UART on a pty, and runs the host end-to-end
+#               test against it (tests/rosfuse/test_rosfuse_qemu.py; needs qemu-system-arm)
 #   make clean
 CC       ?= gcc
 CLANG    ?= clang
@@ -13,7 +18,7 @@ CFLAGS   ?= -O2 -g
 LIB_CFLAGS := -std=c99 $(WARN) $(CFLAGS) -Isrc
 LIB      := src/rosfuse.c src/rosfuse.h
 
-.PHONY: test host fuzz clean check-nomalloc check-arduino
+.PHONY: test host fuzz clean check-nomalloc check-arduino mcu qemu-test
 
 test: $(BUILD)/test_rosfuse $(BUILD)/test_rosfuse_san check-nomalloc check-arduino
 	$(BUILD)/test_rosfuse_san > $(BUILD)/san.log || (cat $(BUILD)/san.log; exit 1)
@@ -62,6 +67,49 @@ fuzz: $(BUILD)/fuzz_parser
 	$(BUILD)/fuzz_parser -max_total_time=$(FUZZ_SECONDS) -max_len=4096 -rss_limit_mb=512 \
 	  -timeout=5 -print_final_stats=1 -artifact_prefix=$(BUILD)/ $(BUILD)/corpus \
 	  > $(BUILD)/fuzz.log 2>&1; rc=$$?; tail -n 25 $(BUILD)/fuzz.log; exit $$rc
+
+# ---- Cortex-M4F (Teensy 3.6: NXP K66, thesis 4.1.13), run under QEMU's mps2-an386 ----------------
+ARM_PREFIX ?= arm-none-eabi-
+MCU_BUILD  := $(BUILD)/cortex-m4
+MCU_ARCH   := -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16
+MCU_OPT    ?= -O2
+MCU_CFLAGS := -std=c99 -g $(MCU_OPT) -ffunction-sections -fdata-sections $(MCU_ARCH)
+# RAM budgets: every library function's stack frame, and the demo's .data + .bss (the Teensy 3.6
+# has 256 KB; the demo holds 1 context and 10 messages). The stack is reserved on top of that.
+MCU_FRAME_BUDGET ?= 256
+MCU_RAM_BUDGET   ?= 16384
+MCU_STACK        ?= 4096
+MCU_ELF    := $(MCU_BUILD)/rosfuse_demo.elf
+MCU_BOARD  := mcu/cortex-m4
+PYTHON     ?= $(shell test -x ../.venv/bin/python && echo ../.venv/bin/python || echo python3)
+
+$(MCU_BUILD):
+	mkdir -p $(MCU_BUILD)
+
+$(MCU_BUILD)/rosfuse.o: $(LIB) | $(MCU_BUILD)
+	$(ARM_PREFIX)gcc $(MCU_CFLAGS) $(WARN) -fstack-usage -Wstack-usage=$(MCU_FRAME_BUDGET) -Isrc \
+	  -c src/rosfuse.c -o $@
+
+$(MCU_BUILD)/%.o: mcu/%.c mcu/board.h $(LIB) | $(MCU_BUILD)
+	$(ARM_PREFIX)gcc $(MCU_CFLAGS) $(WARN) -Isrc -Imcu -c $< -o $@
+
+$(MCU_BUILD)/board_%.o: $(MCU_BOARD)/%.c mcu/board.h $(LIB) | $(MCU_BUILD)
+	$(ARM_PREFIX)gcc $(MCU_CFLAGS) -Wall -Wextra -Werror -Isrc -Imcu -c $< -o $@
+
+# No start files and no syscall stubs: a C library function that needs an OS (or sbrk) fails to link.
+$(MCU_ELF): $(MCU_BUILD)/rosfuse.o $(MCU_BUILD)/demo.o $(MCU_BUILD)/board_board.o \
+            $(MCU_BUILD)/board_startup.o $(MCU_BOARD)/mps2_an386.ld
+	$(ARM_PREFIX)gcc $(MCU_ARCH) -nostartfiles --specs=nano.specs -T $(MCU_BOARD)/mps2_an386.ld \
+	  -Wl,--defsym=STACK_SIZE=$(MCU_STACK) -Wl,--gc-sections -Wl,-Map=$(MCU_BUILD)/rosfuse_demo.map \
+	  $(filter %.o,$^) -o $@
+
+mcu: $(MCU_ELF)
+	$(ARM_PREFIX)size $(MCU_BUILD)/rosfuse.o $(MCU_ELF)
+	sh mcu/footprint.sh cortex-m4 $(ARM_PREFIX)size $(ARM_PREFIX)nm $(MCU_BUILD)/rosfuse.o $(MCU_ELF) \
+	  $(MCU_RAM_BUDGET) $(MCU_STACK) $(MCU_BUILD)/rosfuse.su
+
+qemu-test: mcu
+	cd .. && $(PYTHON) -m pytest -q tests/rosfuse/test_rosfuse_qemu.py
 
 clean:
 	rm -rf $(BUILD)

@@ -75,3 +75,36 @@ BLOCKS_AND_ECHO = """
   <NUM_READINGS>4
   <DATA_TYPES>2,2,2,1
 """
+
+
+def _qemu_mcu_module():
+    """firmware/tools/qemu_mcu.py (QEMU launcher of the demo firmware), imported by path."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("qemu_mcu", FIRMWARE / "tools" / "qemu_mcu.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+qemu_mcu = _qemu_mcu_module()
+
+
+@pytest.fixture(scope="session")
+def mcu_elf() -> Path:
+    """firmware/build/cortex-m4/rosfuse_demo.elf, built by ``make -C firmware mcu``."""
+    if not qemu_mcu.available():
+        _need("arm-none-eabi-gcc and qemu-system-arm (Debian: gcc-arm-none-eabi libnewlib-arm-none-eabi "
+              "qemu-system-arm)")
+    try:
+        return qemu_mcu.build()
+    except subprocess.CalledProcessError as exc:
+        pytest.fail(f"make -C firmware mcu failed:\n{exc.stdout}\n{exc.stderr}")
+
+
+@pytest.fixture
+def qemu_board(mcu_elf):
+    """The demo firmware running in qemu-system-arm; ``.path`` is its UART's pty."""
+    with qemu_mcu.QemuMcu(mcu_elf) as board:
+        yield board
+        assert board.alive(), "qemu exited during the test"

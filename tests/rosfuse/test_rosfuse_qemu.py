@@ -1,0 +1,147 @@
+"""End to end against the ROSFuse firmware on an emulated MCU: the C library cross-compiled for the
+Cortex-M4F (``make -C firmware mcu``), booted in qemu-system-arm (mps2-an386) with its UART on a
+pseudo-terminal, its controls parsed in the UART receive interrupt. The host side is the same as in
+test_rosfuse_e2e.py: ``vaplan rosfuse echo``/``send`` and :class:`vaplan.rosfuse.bridge.Bridge`."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import subprocess
+import tty
+
+import pytest
+from test_rosfuse_e2e import VAPLAN, poll_until
+
+from conftest import qemu_mcu
+from vaplan.rosfuse.bridge import Bridge
+from vaplan.rosfuse.config import load_config
+from vaplan.rosfuse.protocol import Declaration, PacketStream
+
+MCU_CONTROLS = [Declaration("relays", (2, 2, 2)), Declaration("rate", (2,)), Declaration("bench", (2,))]
+
+
+def demo_config(tmp_path, port: str):
+    path = tmp_path / "mcu.cfg"
+    path.write_text(f"<SERIAL>\n<COM>{port}\n<BAUD>115200\n" + qemu_mcu.DEMO_SECTIONS)
+    return path
+
+
+def stats(msg) -> dict:
+    return dict(zip(qemu_mcu.STATS_FIELDS, msg.int_members, strict=True))
+
+
+def check_block(name: str, ints, floats) -> int:
+    """Every value of a block packet is the demo's reading for its round; returns the round."""
+    b, rnd = int(name.removeprefix("block_")) - 1, ints[7]
+    assert list(ints[:7]) == [qemu_mcu.reading(b, k, rnd) for k in range(7)], (name, ints)
+    want = [qemu_mcu.reading(b, k, rnd) for k in range(7, 13)]
+    assert list(floats) == pytest.approx(want, rel=1e-6, abs=1e-9), (name, rnd, floats)
+    return rnd
+
+
+def send_cli(cfg, name: str, *values) -> None:
+    res = subprocess.run([*VAPLAN, "rosfuse", "send", str(cfg), "--control", name, *map(str, values)],
+                         capture_output=True, text=True, timeout=30)
+    assert res.returncode == 0, res.stderr
+
+
+def latest(got, name):
+    return [m for m in got if m.name == name][-1]
+
+
+def test_echo_receives_the_demo_packets_with_their_values(qemu_board, tmp_path):
+    cfg = demo_config(tmp_path, qemu_board.path)
+    res = subprocess.run([*VAPLAN, "rosfuse", "echo", str(cfg), "--count", "60"],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    *packets, last = [json.loads(line) for line in res.stdout.splitlines()]
+    assert len(packets) == 60 and last["packets"] >= 60 and last["malformed"] == 0  # a poll may read past 60
+    blocks = [p for p in packets if p["name"].startswith("block_")]
+    assert {p["name"] for p in blocks} == {"block_1", "block_2"} and len(blocks) >= 50
+    rounds = {name: [check_block(name, p["ints"], p["floats"]) for p in blocks if p["name"] == name]
+              for name in ("block_1", "block_2")}
+    for r in rounds.values():  # nothing lost or reordered between the emulated UART and the host
+        assert r == list(range(r[0], r[0] + len(r)))
+    mcu = [p for p in packets if p["name"] == "mcu_stats"]
+    assert mcu and all(p["ints"][3] == 0 and p["ints"][6] == 10 for p in mcu)  # no malformed, 10 ms
+
+
+def test_controls_from_vaplan_send_change_the_mcu_state(qemu_board, tmp_path):
+    cfg_path = demo_config(tmp_path, qemu_board.path)
+    with Bridge(load_config(cfg_path)) as bridge:
+        bridge.open()
+        poll_until(bridge, lambda g: any(m.name == "mcu_stats" for m in g), timeout=20)
+        for values in ([1, 0, 7], [2147483647, -2147483648, 0]):
+            send_cli(cfg_path, "relays", *values)
+            got = poll_until(bridge, lambda g: any(m.name == "relays_state" for m in g), timeout=20)
+            assert [m.int_members for m in got if m.name == "relays_state"] == [tuple(values)]
+        # a second control: the round period, echoed in mcu_stats and visible in the round rate
+        send_cli(cfg_path, "rate", 50)
+        got = poll_until(bridge, lambda g: sum(m.name == "mcu_stats" and m.int_members[6] == 50 for m in g) >= 3,
+                         timeout=30)
+        s = [stats(m) for m in got if m.name == "mcu_stats" and m.int_members[6] == 50]
+        assert s[-1]["controls"] == 3 and s[-1]["malformed"] == 0
+        per_s = (s[-1]["round"] - s[1]["round"]) / (s[-1]["uptime_ms"] - s[1]["uptime_ms"]) * 1000
+        assert per_s == pytest.approx(20.0, rel=0.1)  # MCU time: 1000 / 50 ms rounds per second
+    assert qemu_board.alive()
+
+
+def malformed_stream(seed: int) -> bytes:
+    rnd = random.Random(seed)
+    pieces = [b"&relays,1,2\n", b"&relays,1,2,x\n", b"&" + b"9" * 400 + b"\n", b"&relays,1,&", b"&rate,99999999999\n",
+              b"&relays,\xff,1,1\n", b"&nobody,1\n", b"&relays,1,2,3\r\r\n", b"\x00\x7f&&&\n\n", b"&relays,1,\x002,3\n",
+              b"&bench,1.5\n", b"&relays_state,1,2,3\n"]
+    pieces += [rnd.randbytes(rnd.randrange(1, 300)) for _ in range(6)]
+    rnd.shuffle(pieces)
+    return b"".join(pieces)
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_malformed_bytes_do_not_wedge_the_mcu(qemu_board, tmp_path, seed):
+    cfg_path = demo_config(tmp_path, qemu_board.path)
+    stream = malformed_stream(seed) + b"&relays,5,6,7\n"
+    ref = PacketStream(MCU_CONTROLS)
+    events = ref.feed(stream)
+    valid = [e for e in events if hasattr(e, "int_members")]
+    assert [(e.name, e.int_members) for e in valid] == [("relays", (5, 6, 7))]
+    with Bridge(load_config(cfg_path)) as bridge:
+        bridge.open()
+        got = poll_until(bridge, lambda g: any(m.name == "mcu_stats" for m in g), timeout=20)
+        before = stats(latest(got, "mcu_stats"))
+        fd = os.open(qemu_board.path, os.O_RDWR | os.O_NOCTTY)
+        try:
+            tty.setraw(fd)
+            os.write(fd, stream)
+        finally:
+            os.close(fd)
+        got = poll_until(bridge, lambda g: any(m.name == "relays_state" for m in g), timeout=30)
+        assert latest(got, "relays_state").int_members == (5, 6, 7)
+        got += poll_until(bridge, lambda g: sum(m.name == "mcu_stats" for m in g) >= 2, timeout=20)
+        after = stats(latest(got, "mcu_stats"))
+        # the MCU parser counted exactly what the Python reference counts in the same bytes
+        assert after["malformed"] - before["malformed"] == ref.malformed > 10
+        assert after["skipped_bytes"] - before["skipped_bytes"] == ref.skipped_bytes
+        assert after["packets"] - before["packets"] == 1 and after["controls"] - before["controls"] == 1
+        assert after["round"] > before["round"]  # still streaming its sensor blocks
+        blocks = [m for m in got if m.name == "block_1"]
+        check_block("block_1", blocks[-1].int_members, blocks[-1].float_members)
+    assert qemu_board.alive()
+
+
+def test_bench_counts_instructions_per_packet(qemu_board, tmp_path):
+    cfg_path = demo_config(tmp_path, qemu_board.path)
+    per = {}
+    with Bridge(load_config(cfg_path)) as bridge:
+        bridge.open()
+        poll_until(bridge, lambda g: any(m.name == "mcu_stats" for m in g), timeout=20)
+        for n in (100, 400):
+            bridge.send("bench", [n])
+            got = poll_until(bridge, lambda g: any(m.name == "bench_result" for m in g), timeout=30)
+            done, fmt, parse, hz, length = latest(got, "bench_result").int_members
+            assert done == n and 60 <= length <= 120  # every parse of the formatted block_1 succeeded
+            per[n] = (qemu_mcu.instructions(fmt, hz) / n, qemu_mcu.instructions(parse, hz) / n)
+    for k in (0, 1):  # the per-packet count does not depend on how many were timed
+        assert per[400][k] == pytest.approx(per[100][k], rel=0.05)
+        assert 100 < per[400][k] < 100_000
