@@ -131,9 +131,117 @@ def loss_rows(seconds: float = 3.0) -> list[dict]:
     return rows
 
 
+def _roundtrips(bridge, n: int, wide: bool = False) -> list[float]:
+    """Seconds from writing control ``relays`` to receiving the MCU's ``relays_state`` echo; with
+    ``wide`` the three values have 11 characters each (a 44 byte control, 50 byte echo) instead of
+    1-2 (14-15 and 20-21 bytes)."""
+    out = []
+    for i in range(n):
+        t0 = time.perf_counter()
+        bridge.send("relays", [i - 2**31, -(2**31), -(2**31)] if wide else [i, 0, 1])
+        end = t0 + 5.0
+        while time.perf_counter() < end:
+            if any(m.name == "relays_state" and m.int_members[0] in (i, i - 2**31) for m in bridge.poll()):
+                out.append(time.perf_counter() - t0)
+                break
+    return out
+
+
+def qemu_rows(n: int = 60, bench_n: int = 200, repeats: int = 5, stream_s: float = 2.0) -> list[dict]:
+    """The firmware cross-compiled for the Cortex-M4F under qemu-system-arm (mps2-an386, -icount):
+    instructions per block_1 format and parse (the MCU's own ``bench`` control), the control ->
+    echo round trip over pty + QEMU against the host-built MCU on a pty, and the stream rate."""
+    import importlib.util
+
+    from vaplan.rosfuse.bridge import Bridge
+    from vaplan.rosfuse.config import parse_config
+
+    spec = importlib.util.spec_from_file_location("qemu_mcu", ROOT / "firmware" / "tools" / "qemu_mcu.py")
+    qm = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(qm)
+    if not qm.available():
+        return []
+    qm.build()
+    rows = []
+    # baseline: the same round trip with the host-built MCU program on a pty
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    mcu = subprocess.Popen([str(HOST), "mcu", "--fd", str(master), "--blocks", "0", "--rate", "1", "--count", "1000",
+                            "--linger", "0"], pass_fds=[master], stderr=subprocess.PIPE, text=True)
+    try:
+        with Bridge(parse_config(CONFIG.format(port=os.ttyname(slave))), read_timeout_s=0.001) as bridge:
+            bridge.open()
+            host_rt = _roundtrips(bridge, n)
+    finally:
+        mcu.kill()
+        mcu.communicate()
+        os.close(master)
+        os.close(slave)
+    host_med = statistics.median(host_rt)
+    with qm.QemuMcu() as board:
+        cfg = parse_config(f"<SERIAL>\n<COM>{board.path}\n<BAUD>115200\n" + qm.DEMO_SECTIONS)
+        with Bridge(cfg, read_timeout_s=0.001) as bridge:
+            bridge.open()
+            _roundtrips(bridge, 3)  # QEMU notices the opened pty within its 1 s reconnect poll
+            qemu_rt = _roundtrips(bridge, n)
+            qemu_wide = _roundtrips(bridge, n, wide=True)
+            fmt, parse, length = [], [], 0
+            for _ in range(repeats):
+                bridge.send("bench", [bench_n])
+                got, end = [], time.monotonic() + 30
+                while time.monotonic() < end and not any(m.name == "bench_result" for m in got):
+                    got += bridge.poll()
+                done, f_ticks, p_ticks, hz, length = [m for m in got if m.name == "bench_result"][-1].int_members
+                fmt.append(qm.instructions(f_ticks, hz) / done)
+                parse.append(qm.instructions(p_ticks, hz) / done)
+            bridge.send("rate", [0])  # back to back: as fast as the emulated UART and the host take them
+            got, t0 = [], time.perf_counter()
+            while time.perf_counter() - t0 < stream_s:
+                got += bridge.poll()
+            wall = time.perf_counter() - t0
+            bridge.send("rate", [10])
+    blocks = sum(m.name.startswith("block_") for m in got)
+    mhz = 180e6  # Teensy 3.6 core clock; at best one instruction per cycle
+    uart_s = length * 10 / 115200
+    for name, per in (("format", fmt), ("parse", parse)):
+        med = statistics.median(per)
+        rows.append({"benchmark": f"rosfuse_qemu_m4_{name}_{length}B", "median_s": med / mhz,
+                     "target": "instruction-count bound", "baseline": None, "ratio": None,
+                     "note": f"{med:.0f} instructions per packet (median of {repeats} x {bench_n}) -> at most "
+                             f"{mhz / med:,.0f} packets/s at 180 MHz; a 115200 baud UART carries "
+                             f"{1 / uart_s:.0f}/s ({uart_s * 1e3:.2f} ms per packet)"})
+    rows.append({"benchmark": "rosfuse_qemu_m4_roundtrip", "median_s": statistics.median(qemu_rt),
+                 "target": "control -> echo", "baseline": "rosfuse_pty_host_roundtrip",
+                 "ratio": statistics.median(qemu_rt) / host_med,
+                 "note": f"{len(qemu_rt)}/{n} round trips, p90 {np_percentile(qemu_rt, 90) * 1e6:.0f} us; "
+                         f"pty + QEMU chardev + RX interrupt + main loop"})
+    extra = (44 + 50) - (14 + 20)  # bytes more in the wide control and echo
+    slope = (statistics.median(qemu_wide) - statistics.median(qemu_rt)) / extra
+    rows.append({"benchmark": "rosfuse_qemu_m4_roundtrip_wide", "median_s": statistics.median(qemu_wide),
+                 "target": "linear in bytes", "baseline": "rosfuse_qemu_m4_roundtrip",
+                 "ratio": statistics.median(qemu_wide) / statistics.median(qemu_rt),
+                 "note": f"{len(qemu_wide)}/{n} round trips with {extra} bytes more: {slope * 1e6:.1f} us per byte "
+                         f"(a 115200 baud UART: {10 / 115200 * 1e6:.1f} us per byte)"})
+    rows.append({"benchmark": "rosfuse_pty_host_roundtrip", "median_s": host_med, "target": "control -> echo",
+                 "baseline": None, "ratio": None,
+                 "note": f"{len(host_rt)}/{n} round trips, p90 {np_percentile(host_rt, 90) * 1e6:.0f} us; "
+                         f"host-built MCU program"})
+    rows.append({"benchmark": "rosfuse_qemu_m4_stream", "median_s": wall / max(blocks, 1),
+                 "target": "emulator-bound", "baseline": None, "ratio": None,
+                 "note": f"{blocks / wall:.0f} block packets/s received back to back over {wall:.1f} s "
+                         f"(bounded by QEMU's 1-byte UART model and the host, not by the MCU)"})
+    return rows
+
+
+def np_percentile(values, q: float) -> float:
+    import numpy as np
+
+    return float(np.percentile(values, q))
+
+
 def run() -> list[dict]:
     _build()
-    return latency_rows() + loss_rows()
+    return latency_rows() + loss_rows() + qemu_rows()
 
 
 if __name__ == "__main__":  # pragma: no cover
