@@ -21,6 +21,7 @@ from __future__ import annotations
 import os
 import statistics
 import subprocess
+import sys
 import tempfile
 import time
 import tty
@@ -147,23 +148,11 @@ def _roundtrips(bridge, n: int, wide: bool = False) -> list[float]:
     return out
 
 
-def qemu_rows(n: int = 60, bench_n: int = 200, repeats: int = 5, stream_s: float = 2.0) -> list[dict]:
-    """The firmware cross-compiled for the Cortex-M4F under qemu-system-arm (mps2-an386, -icount):
-    instructions per block_1 format and parse (the MCU's own ``bench`` control), the control ->
-    echo round trip over pty + QEMU against the host-built MCU on a pty, and the stream rate."""
-    import importlib.util
-
+def _host_roundtrips(n: int) -> list[float]:
+    """Control -> echo round trips with the host-built MCU program on a pty (the baseline)."""
     from vaplan.rosfuse.bridge import Bridge
     from vaplan.rosfuse.config import parse_config
 
-    spec = importlib.util.spec_from_file_location("qemu_mcu", ROOT / "firmware" / "tools" / "qemu_mcu.py")
-    qm = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(qm)
-    if not qm.available():
-        return []
-    qm.build()
-    rows = []
-    # baseline: the same round trip with the host-built MCU program on a pty
     master, slave = os.openpty()
     tty.setraw(slave)
     mcu = subprocess.Popen([str(HOST), "mcu", "--fd", str(master), "--blocks", "0", "--rate", "1", "--count", "1000",
@@ -171,65 +160,91 @@ def qemu_rows(n: int = 60, bench_n: int = 200, repeats: int = 5, stream_s: float
     try:
         with Bridge(parse_config(CONFIG.format(port=os.ttyname(slave))), read_timeout_s=0.001) as bridge:
             bridge.open()
-            host_rt = _roundtrips(bridge, n)
+            return _roundtrips(bridge, n)
     finally:
         mcu.kill()
         mcu.communicate()
         os.close(master)
         os.close(slave)
-    host_med = statistics.median(host_rt)
-    with qm.QemuMcu() as board:
-        cfg = parse_config(f"<SERIAL>\n<COM>{board.path}\n<BAUD>115200\n" + qm.DEMO_SECTIONS)
+
+
+def _emulated(em, target, n: int, bench_n: int, repeats: int, stream_s: float) -> dict:
+    """Round trips (short, wide), bench counts and the back-to-back stream rate of one target."""
+    from vaplan.rosfuse.bridge import Bridge
+    from vaplan.rosfuse.config import parse_config
+
+    out = {"format": [], "parse": []}
+    with em.EmulatedMcu(target) as board:
+        cfg = parse_config(f"<SERIAL>\n<COM>{board.path}\n<BAUD>115200\n" + em.DEMO_SECTIONS)
         with Bridge(cfg, read_timeout_s=0.001) as bridge:
             bridge.open()
             _roundtrips(bridge, 3)  # QEMU notices the opened pty within its 1 s reconnect poll
-            qemu_rt = _roundtrips(bridge, n)
-            qemu_wide = _roundtrips(bridge, n, wide=True)
-            fmt, parse, length = [], [], 0
+            out["rt"] = _roundtrips(bridge, n)
+            out["wide"] = _roundtrips(bridge, n, wide=True)
             for _ in range(repeats):
                 bridge.send("bench", [bench_n])
-                got, end = [], time.monotonic() + 30
+                got, end = [], time.monotonic() + 60
                 while time.monotonic() < end and not any(m.name == "bench_result" for m in got):
                     got += bridge.poll()
-                done, f_ticks, p_ticks, hz, length = [m for m in got if m.name == "bench_result"][-1].int_members
-                fmt.append(qm.instructions(f_ticks, hz) / done)
-                parse.append(qm.instructions(p_ticks, hz) / done)
+                done, f_ticks, p_ticks, hz, out["length"] = [m for m in got if m.name == "bench_result"][-1].int_members
+                out["format"].append(f_ticks * target.per_tick(hz) / done)
+                out["parse"].append(p_ticks * target.per_tick(hz) / done)
             bridge.send("rate", [0])  # back to back: as fast as the emulated UART and the host take them
             got, t0 = [], time.perf_counter()
             while time.perf_counter() - t0 < stream_s:
                 got += bridge.poll()
-            wall = time.perf_counter() - t0
-            bridge.send("rate", [10])
-    blocks = sum(m.name.startswith("block_") for m in got)
-    mhz = 180e6  # Teensy 3.6 core clock; at best one instruction per cycle
-    uart_s = length * 10 / 115200
-    for name, per in (("format", fmt), ("parse", parse)):
-        med = statistics.median(per)
-        rows.append({"benchmark": f"rosfuse_qemu_m4_{name}_{length}B", "median_s": med / mhz,
-                     "target": "instruction-count bound", "baseline": None, "ratio": None,
-                     "note": f"{med:.0f} instructions per packet (median of {repeats} x {bench_n}) -> at most "
-                             f"{mhz / med:,.0f} packets/s at 180 MHz; a 115200 baud UART carries "
-                             f"{1 / uart_s:.0f}/s ({uart_s * 1e3:.2f} ms per packet)"})
-    rows.append({"benchmark": "rosfuse_qemu_m4_roundtrip", "median_s": statistics.median(qemu_rt),
-                 "target": "control -> echo", "baseline": "rosfuse_pty_host_roundtrip",
-                 "ratio": statistics.median(qemu_rt) / host_med,
-                 "note": f"{len(qemu_rt)}/{n} round trips, p90 {np_percentile(qemu_rt, 90) * 1e6:.0f} us; "
-                         f"pty + QEMU chardev + RX interrupt + main loop"})
-    extra = (44 + 50) - (14 + 20)  # bytes more in the wide control and echo
-    slope = (statistics.median(qemu_wide) - statistics.median(qemu_rt)) / extra
-    rows.append({"benchmark": "rosfuse_qemu_m4_roundtrip_wide", "median_s": statistics.median(qemu_wide),
-                 "target": "linear in bytes", "baseline": "rosfuse_qemu_m4_roundtrip",
-                 "ratio": statistics.median(qemu_wide) / statistics.median(qemu_rt),
-                 "note": f"{len(qemu_wide)}/{n} round trips with {extra} bytes more: {slope * 1e6:.1f} us per byte "
-                         f"(a 115200 baud UART: {10 / 115200 * 1e6:.1f} us per byte)"})
-    rows.append({"benchmark": "rosfuse_pty_host_roundtrip", "median_s": host_med, "target": "control -> echo",
-                 "baseline": None, "ratio": None,
-                 "note": f"{len(host_rt)}/{n} round trips, p90 {np_percentile(host_rt, 90) * 1e6:.0f} us; "
-                         f"host-built MCU program"})
-    rows.append({"benchmark": "rosfuse_qemu_m4_stream", "median_s": wall / max(blocks, 1),
-                 "target": "emulator-bound", "baseline": None, "ratio": None,
-                 "note": f"{blocks / wall:.0f} block packets/s received back to back over {wall:.1f} s "
-                         f"(bounded by QEMU's 1-byte UART model and the host, not by the MCU)"})
+            out["wall"] = time.perf_counter() - t0
+            out["blocks"] = sum(m.name.startswith("block_") for m in got)
+    return out
+
+
+def mcu_rows(n: int = 60, bench_n: int = 100, repeats: int = 3, stream_s: float = 2.0) -> list[dict]:
+    """The firmware cross-compiled for the Cortex-M4F (qemu-system-arm, mps2-an386, -icount) and the
+    ATmega2560 (simavr): instructions (QEMU) or cycles (simavr) per block_1 format and parse (the
+    MCU's own ``bench`` control), the control -> echo round trip against the host-built MCU on a
+    pty, its growth with packet length, and the back-to-back stream rate."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("mcu_emulator", ROOT / "firmware" / "tools" / "mcu_emulator.py")
+    em = sys.modules.setdefault("mcu_emulator", importlib.util.module_from_spec(spec))
+    spec.loader.exec_module(em)
+    targets = [t for t in em.TARGETS.values() if t.available()]
+    if not targets:
+        return []
+    host_rt = _host_roundtrips(n)
+    host_med = statistics.median(host_rt)
+    rows = [{"benchmark": "rosfuse_pty_host_roundtrip", "median_s": host_med, "target": "control -> echo",
+             "baseline": None, "ratio": None,
+             "note": f"{len(host_rt)}/{n} round trips, p90 {np_percentile(host_rt, 90) * 1e6:.0f} us; "
+                     f"host-built MCU program"}]
+    clock = {"cortex-m4": (180e6, "180 MHz (Teensy 3.6), at best 1 instruction per cycle"),
+             "atmega2560": (16e6, "16 MHz")}
+    for target in targets:
+        target.build()
+        r = _emulated(em, target, n, bench_n, repeats, stream_s)
+        hz, clock_note = clock[target.name]
+        uart_s = r["length"] * 10 / 115200
+        for name in ("format", "parse"):
+            med = statistics.median(r[name])
+            rows.append({"benchmark": f"rosfuse_{target.name}_{name}_{r['length']}B", "median_s": med / hz,
+                         "target": f"{target.tick_unit}-count bound", "baseline": None, "ratio": None,
+                         "note": f"{med:.0f} {target.tick_unit} per packet (median of {repeats} x {bench_n}) -> at "
+                                 f"most {hz / med:,.0f} packets/s at {clock_note}; a 115200 baud UART carries "
+                                 f"{1 / uart_s:.0f}/s ({uart_s * 1e3:.2f} ms per packet)"})
+        rt, wide = statistics.median(r["rt"]), statistics.median(r["wide"])
+        extra = (44 + 50) - (14 + 20)  # bytes more in the wide control and echo
+        rows.append({"benchmark": f"rosfuse_{target.name}_roundtrip", "median_s": rt, "target": "control -> echo",
+                     "baseline": "rosfuse_pty_host_roundtrip", "ratio": rt / host_med,
+                     "note": f"{len(r['rt'])}/{n} round trips, p90 {np_percentile(r['rt'], 90) * 1e6:.0f} us; pty + "
+                             f"emulated UART + RX interrupt + main loop"})
+        rows.append({"benchmark": f"rosfuse_{target.name}_roundtrip_wide", "median_s": wide,
+                     "target": "linear in bytes", "baseline": f"rosfuse_{target.name}_roundtrip", "ratio": wide / rt,
+                     "note": f"{len(r['wide'])}/{n} round trips with {extra} bytes more: {(wide - rt) / extra * 1e6:.1f} "
+                             f"us per byte (a 115200 baud UART: {10 / 115200 * 1e6:.1f} us per byte)"})
+        rows.append({"benchmark": f"rosfuse_{target.name}_stream", "median_s": r["wall"] / max(r["blocks"], 1),
+                     "target": "emulator-bound", "baseline": None, "ratio": None,
+                     "note": f"{r['blocks'] / r['wall']:.0f} block packets/s received back to back over "
+                             f"{r['wall']:.1f} s"})
     return rows
 
 
@@ -241,7 +256,7 @@ def np_percentile(values, q: float) -> float:
 
 def run() -> list[dict]:
     _build()
-    return latency_rows() + loss_rows() + qemu_rows()
+    return latency_rows() + loss_rows() + mcu_rows()
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -5,6 +5,8 @@
 #   make mcu    library + demo firmware for the Cortex-M4F (Teensy 3.6 core), bare metal for QEMU's
 #               mps2-an386: build/cortex-m4/rosfuse_demo.elf; prints the footprint and fails on heap
 #               use or a RAM budget overrun (needs gcc-arm-none-eabi, libnewlib-arm-none-eabi)
+#   make mcu-avr  the same for the ATmega2560 (Arduino Mega), build/atmega2560/rosfuse_demo.elf, plus
+#               build/simavr_pty (simavr with USART0 on a pty; needs gcc-avr avr-libc libsimavr-dev)
 #   make qemu-test  boots that ELF in qemu-system-arm, UART on a pty, and runs the host end-to-end
 #               test against it (tests/rosfuse/test_rosfuse_qemu.py; needs qemu-system-arm)
 #   make clean
@@ -18,7 +20,7 @@ CFLAGS   ?= -O2 -g
 LIB_CFLAGS := -std=c99 $(WARN) $(CFLAGS) -Isrc
 LIB      := src/rosfuse.c src/rosfuse.h
 
-.PHONY: test host fuzz clean check-nomalloc check-arduino mcu qemu-test
+.PHONY: test host fuzz clean check-nomalloc check-arduino mcu mcu-avr qemu-test
 
 test: $(BUILD)/test_rosfuse $(BUILD)/test_rosfuse_san check-nomalloc check-arduino
 	$(BUILD)/test_rosfuse_san > $(BUILD)/san.log || (cat $(BUILD)/san.log; exit 1)
@@ -107,6 +109,40 @@ mcu: $(MCU_ELF)
 	$(ARM_PREFIX)size $(MCU_BUILD)/rosfuse.o $(MCU_ELF)
 	sh mcu/footprint.sh cortex-m4 $(ARM_PREFIX)size $(ARM_PREFIX)nm $(MCU_BUILD)/rosfuse.o $(MCU_ELF) \
 	  $(MCU_RAM_BUDGET) $(MCU_STACK) $(MCU_BUILD)/rosfuse.su
+
+# ---- ATmega2560 (Arduino Mega, 8 KB RAM: the tightest case), run under simavr --------------------
+AVR_BUILD  := $(BUILD)/atmega2560
+AVR_ARCH   := -mmcu=atmega2560 -DF_CPU=16000000UL
+# the demo carries no strings: one 16-byte string slot per message instead of 8 x 64
+AVR_LIMITS := -DROSFUSE_MAX_STRINGS=1 -DROSFUSE_STRING_CAP=16
+AVR_CFLAGS := -std=c99 -g -Os -ffunction-sections -fdata-sections $(AVR_ARCH) $(AVR_LIMITS)
+AVR_RAM_BUDGET ?= 6144
+AVR_STACK      ?= 2048
+AVR_ELF    := $(AVR_BUILD)/rosfuse_demo.elf
+
+$(AVR_BUILD):
+	mkdir -p $(AVR_BUILD)
+
+$(AVR_BUILD)/rosfuse.o: $(LIB) | $(AVR_BUILD)
+	avr-gcc $(AVR_CFLAGS) $(WARN) -fstack-usage -Wstack-usage=$(MCU_FRAME_BUDGET) -Isrc -c src/rosfuse.c -o $@
+
+$(AVR_BUILD)/demo.o: mcu/demo.c mcu/board.h $(LIB) | $(AVR_BUILD)
+	avr-gcc $(AVR_CFLAGS) $(WARN) -Isrc -Imcu -c $< -o $@
+
+$(AVR_BUILD)/board.o: mcu/avr/board.c mcu/board.h $(LIB) | $(AVR_BUILD)
+	avr-gcc $(AVR_CFLAGS) -Wall -Wextra -Werror -Isrc -Imcu -c $< -o $@
+
+$(AVR_ELF): $(AVR_BUILD)/rosfuse.o $(AVR_BUILD)/demo.o $(AVR_BUILD)/board.o
+	avr-gcc $(AVR_ARCH) -Wl,--gc-sections -Wl,-Map=$(AVR_BUILD)/rosfuse_demo.map $^ -o $@
+
+# simavr with USART0 on a pty (libsimavr-dev); the tests boot the AVR demo with it
+$(BUILD)/simavr_pty: tools/simavr_pty.c | $(BUILD)
+	$(CC) -std=gnu99 -O2 -Wall -Wextra -Werror -I/usr/include/simavr tools/simavr_pty.c -lsimavr -o $@
+
+mcu-avr: $(AVR_ELF) $(BUILD)/simavr_pty
+	avr-size $(AVR_BUILD)/rosfuse.o $(AVR_ELF)
+	sh mcu/footprint.sh atmega2560 avr-size avr-nm $(AVR_BUILD)/rosfuse.o $(AVR_ELF) \
+	  $(AVR_RAM_BUDGET) $(AVR_STACK) $(AVR_BUILD)/rosfuse.su
 
 qemu-test: mcu
 	cd .. && $(PYTHON) -m pytest -q tests/rosfuse/test_rosfuse_qemu.py

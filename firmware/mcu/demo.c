@@ -32,7 +32,7 @@ static rosfuse_message_t blocks[DEMO_BLOCKS], relays_state, stats, bench_result;
 static rosfuse_message_t relays, rate, bench;                                   /* controls */
 static rosfuse_message_t copy;
 static int32_t relay_out[3];
-static uint32_t round_no, controls, period_ms = 10;
+static uint32_t round_no, controls, period_ms = 10, next_round;
 
 /* The simulated reading of member k of block b in round r: ints are bumpers, ranges and cliff
  * sensors as small counts, member 13 (temperature in Fig. 4.13) carries the round so the host can
@@ -103,6 +103,7 @@ static void take_controls(void) {
   if (rate.updated && rosfuse_snapshot(&rate, &copy)) {
     int32_t p = rosfuse_get_int(&copy, 0);
     period_ms = p < 0 ? 0u : p > 10000 ? 10000u : (uint32_t)p;
+    next_round = board_millis(); /* the new period starts now, with no backlog to catch up */
     controls++;
     send_stats();
   }
@@ -113,7 +114,7 @@ static void take_controls(void) {
 }
 
 int main(void) {
-  uint32_t b, next;
+  uint32_t b;
   rosfuse_init(&ctx, board_uart_available, board_uart_read, board_uart_write, 0);
   for (b = 0; b < DEMO_BLOCKS; b++) {
     rosfuse_message_init(&blocks[b], BLOCK_NAMES[b], 14, BLOCK_TYPES);
@@ -132,20 +133,20 @@ int main(void) {
   rosfuse_add_control(&ctx, &rate);
   rosfuse_add_control(&ctx, &bench);
   board_init(&ctx, DEMO_BAUD);
-  next = board_millis();
+  next_round = board_millis();
   for (;;) {
     uint32_t now;
     take_controls();
     now = board_millis();
-    if (period_ms == 0 || (int32_t)(now - next) >= 0) {
+    if (period_ms == 0 || (int32_t)(now - next_round) >= 0) {
       for (b = 0; b < DEMO_BLOCKS; b++) {
         fill_block(&blocks[b], b, round_no);
         rosfuse_write_message(&ctx, &blocks[b]);
       }
       round_no++;
       if (round_no % 10u == 0) send_stats();
-      next += period_ms;
-      if ((int32_t)(now - next) > (int32_t)(10u * period_ms)) next = now + period_ms; /* fell behind */
+      next_round += period_ms;
+      if ((int32_t)(now - next_round) > (int32_t)(10u * period_ms)) next_round = now + period_ms; /* behind */
       continue;
     }
     board_irq_off(); /* sleep only if no control came in since take_controls() */

@@ -12,6 +12,7 @@ sect() { # sum of the sizes of sections matching $2 in `size -A` of $1
   "$size" -A "$1" | awk -v re="$2" '$1 ~ re { s += $2 } END { print s + 0 }'
 }
 lib_text=$(sect "$lib" '^\.(text|rodata|progmem)')
+lib_const=$(sect "$lib" '^\.rodata')
 lib_ram=$(sect "$lib" '^\.(data|bss)')
 elf_text=$(sect "$elf" '^\.(text|rodata|ARM\.exidx|isr_vector)')
 elf_data=$(sect "$elf" '^\.data')
@@ -25,7 +26,7 @@ msg_size=$(symsize relays)
 frame=$(awk -F'\t' '{ if ($2 + 0 > m) { m = $2 + 0; f = $1 } } END { sub(/.*:/, "", f); print m " (" f ")" }' "$su")
 
 echo "$target footprint (bytes):"
-echo "  library  rosfuse.o        flash $lib_text  static RAM $lib_ram  largest stack frame $frame"
+echo "  library  rosfuse.o        flash $lib_text (constants $lib_const; AVR copies them to RAM)  static RAM $lib_ram  largest stack frame $frame"
 echo "  library  per instance     rosfuse_t $ctx_size  rosfuse_message_t $msg_size"
 echo "  demo     rosfuse_demo.elf flash $((elf_text + elf_data))  RAM data+bss $((elf_data + elf_bss)) (budget $budget) + stack $stack"
 echo "  undefined symbols of rosfuse.o: $("$nm" -u "$lib" | awk '{ printf "%s ", $2 }')"

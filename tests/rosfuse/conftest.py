@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
+import sys
 import tty
 from pathlib import Path
 
@@ -77,34 +78,41 @@ BLOCKS_AND_ECHO = """
 """
 
 
-def _qemu_mcu_module():
-    """firmware/tools/qemu_mcu.py (QEMU launcher of the demo firmware), imported by path."""
+
+def _mcu_emulator_module():
+    """firmware/tools/mcu_emulator.py (boots the demo firmware in QEMU / simavr), imported by path."""
     import importlib.util
 
-    spec = importlib.util.spec_from_file_location("qemu_mcu", FIRMWARE / "tools" / "qemu_mcu.py")
-    mod = importlib.util.module_from_spec(spec)
+    spec = importlib.util.spec_from_file_location("mcu_emulator", FIRMWARE / "tools" / "mcu_emulator.py")
+    mod = sys.modules.setdefault("mcu_emulator", importlib.util.module_from_spec(spec))
     spec.loader.exec_module(mod)
     return mod
 
 
-qemu_mcu = _qemu_mcu_module()
+mcu_emulator = _mcu_emulator_module()
+NEEDS = {"cortex-m4": "arm-none-eabi-gcc and qemu-system-arm (Debian: gcc-arm-none-eabi libnewlib-arm-none-eabi "
+                      "qemu-system-arm)",
+         "atmega2560": "avr-gcc and simavr's library (Debian: gcc-avr avr-libc libsimavr-dev)"}
+_built: dict[str, Path] = {}
 
 
-@pytest.fixture(scope="session")
-def mcu_elf() -> Path:
-    """firmware/build/cortex-m4/rosfuse_demo.elf, built by ``make -C firmware mcu``."""
-    if not qemu_mcu.available():
-        _need("arm-none-eabi-gcc and qemu-system-arm (Debian: gcc-arm-none-eabi libnewlib-arm-none-eabi "
-              "qemu-system-arm)")
-    try:
-        return qemu_mcu.build()
-    except subprocess.CalledProcessError as exc:
-        pytest.fail(f"make -C firmware mcu failed:\n{exc.stdout}\n{exc.stderr}")
+@pytest.fixture(params=sorted(NEEDS), scope="module")
+def mcu_target(request):
+    """An emulated MCU target with its demo firmware built (``make -C firmware mcu`` / ``mcu-avr``)."""
+    target = mcu_emulator.TARGETS[request.param]
+    if not target.available():
+        _need(NEEDS[target.name])
+    if target.name not in _built:
+        try:
+            _built[target.name] = target.build()
+        except subprocess.CalledProcessError as exc:
+            pytest.fail(f"make -C firmware {target.make_target} failed:\n{exc.stdout}\n{exc.stderr}")
+    return target
 
 
 @pytest.fixture
-def qemu_board(mcu_elf):
-    """The demo firmware running in qemu-system-arm; ``.path`` is its UART's pty."""
-    with qemu_mcu.QemuMcu(mcu_elf) as board:
+def mcu_board(mcu_target):
+    """The demo firmware running on the emulated MCU; ``.path`` is its UART's pty."""
+    with mcu_emulator.EmulatedMcu(mcu_target) as board:
         yield board
-        assert board.alive(), "qemu exited during the test"
+        assert board.alive(), f"the emulator exited during the test: {bytes(board.log)[-2000:]!r}"

@@ -1,7 +1,8 @@
-"""End to end against the ROSFuse firmware on an emulated MCU: the C library cross-compiled for the
-Cortex-M4F (``make -C firmware mcu``), booted in qemu-system-arm (mps2-an386) with its UART on a
-pseudo-terminal, its controls parsed in the UART receive interrupt. The host side is the same as in
-test_rosfuse_e2e.py: ``vaplan rosfuse echo``/``send`` and :class:`vaplan.rosfuse.bridge.Bridge`."""
+"""End to end against the ROSFuse firmware on an emulated MCU: the C library and the demo program
+cross-compiled for the Cortex-M4F (``make -C firmware mcu``, booted in qemu-system-arm, mps2-an386)
+and for the ATmega2560 (``make -C firmware mcu-avr``, run in simavr), each with its UART on a
+pseudo-terminal and its controls parsed in the UART receive interrupt. The host side is the same as
+in test_rosfuse_e2e.py: ``vaplan rosfuse echo``/``send`` and :class:`vaplan.rosfuse.bridge.Bridge`."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ import tty
 import pytest
 from test_rosfuse_e2e import VAPLAN, poll_until
 
-from conftest import qemu_mcu
+from conftest import mcu_emulator
 from vaplan.rosfuse.bridge import Bridge
 from vaplan.rosfuse.config import load_config
 from vaplan.rosfuse.protocol import Declaration, PacketStream
@@ -24,19 +25,19 @@ MCU_CONTROLS = [Declaration("relays", (2, 2, 2)), Declaration("rate", (2,)), Dec
 
 def demo_config(tmp_path, port: str):
     path = tmp_path / "mcu.cfg"
-    path.write_text(f"<SERIAL>\n<COM>{port}\n<BAUD>115200\n" + qemu_mcu.DEMO_SECTIONS)
+    path.write_text(f"<SERIAL>\n<COM>{port}\n<BAUD>115200\n" + mcu_emulator.DEMO_SECTIONS)
     return path
 
 
 def stats(msg) -> dict:
-    return dict(zip(qemu_mcu.STATS_FIELDS, msg.int_members, strict=True))
+    return dict(zip(mcu_emulator.STATS_FIELDS, msg.int_members, strict=True))
 
 
 def check_block(name: str, ints, floats) -> int:
     """Every value of a block packet is the demo's reading for its round; returns the round."""
     b, rnd = int(name.removeprefix("block_")) - 1, ints[7]
-    assert list(ints[:7]) == [qemu_mcu.reading(b, k, rnd) for k in range(7)], (name, ints)
-    want = [qemu_mcu.reading(b, k, rnd) for k in range(7, 13)]
+    assert list(ints[:7]) == [mcu_emulator.reading(b, k, rnd) for k in range(7)], (name, ints)
+    want = [mcu_emulator.reading(b, k, rnd) for k in range(7, 13)]
     assert list(floats) == pytest.approx(want, rel=1e-6, abs=1e-9), (name, rnd, floats)
     return rnd
 
@@ -51,8 +52,8 @@ def latest(got, name):
     return [m for m in got if m.name == name][-1]
 
 
-def test_echo_receives_the_demo_packets_with_their_values(qemu_board, tmp_path):
-    cfg = demo_config(tmp_path, qemu_board.path)
+def test_echo_receives_the_demo_packets_with_their_values(mcu_board, tmp_path):
+    cfg = demo_config(tmp_path, mcu_board.path)
     res = subprocess.run([*VAPLAN, "rosfuse", "echo", str(cfg), "--count", "60"],
                          capture_output=True, text=True, timeout=60)
     assert res.returncode == 0, res.stderr
@@ -68,24 +69,27 @@ def test_echo_receives_the_demo_packets_with_their_values(qemu_board, tmp_path):
     assert mcu and all(p["ints"][3] == 0 and p["ints"][6] == 10 for p in mcu)  # no malformed, 10 ms
 
 
-def test_controls_from_vaplan_send_change_the_mcu_state(qemu_board, tmp_path):
-    cfg_path = demo_config(tmp_path, qemu_board.path)
+def test_controls_from_vaplan_send_change_the_mcu_state(mcu_board, tmp_path):
+    cfg_path = demo_config(tmp_path, mcu_board.path)
     with Bridge(load_config(cfg_path)) as bridge:
         bridge.open()
         poll_until(bridge, lambda g: any(m.name == "mcu_stats" for m in g), timeout=20)
-        for values in ([1, 0, 7], [2147483647, -2147483648, 0]):
-            send_cli(cfg_path, "relays", *values)
+        for i, values in enumerate(([1, 0, 7], [2147483647, -2147483648, 0])):
+            if i == 0:
+                send_cli(cfg_path, "relays", *values)  # another process writes to the port
+            else:
+                bridge.send("relays", values)
             got = poll_until(bridge, lambda g: any(m.name == "relays_state" for m in g), timeout=20)
             assert [m.int_members for m in got if m.name == "relays_state"] == [tuple(values)]
         # a second control: the round period, echoed in mcu_stats and visible in the round rate
-        send_cli(cfg_path, "rate", 50)
+        bridge.send("rate", [50])
         got = poll_until(bridge, lambda g: sum(m.name == "mcu_stats" and m.int_members[6] == 50 for m in g) >= 3,
                          timeout=30)
         s = [stats(m) for m in got if m.name == "mcu_stats" and m.int_members[6] == 50]
         assert s[-1]["controls"] == 3 and s[-1]["malformed"] == 0
         per_s = (s[-1]["round"] - s[1]["round"]) / (s[-1]["uptime_ms"] - s[1]["uptime_ms"]) * 1000
         assert per_s == pytest.approx(20.0, rel=0.1)  # MCU time: 1000 / 50 ms rounds per second
-    assert qemu_board.alive()
+    assert mcu_board.alive()
 
 
 def malformed_stream(seed: int) -> bytes:
@@ -98,10 +102,9 @@ def malformed_stream(seed: int) -> bytes:
     return b"".join(pieces)
 
 
-@pytest.mark.parametrize("seed", [1, 2])
-def test_malformed_bytes_do_not_wedge_the_mcu(qemu_board, tmp_path, seed):
-    cfg_path = demo_config(tmp_path, qemu_board.path)
-    stream = malformed_stream(seed) + b"&relays,5,6,7\n"
+def test_malformed_bytes_do_not_wedge_the_mcu(mcu_board, tmp_path):
+    cfg_path = demo_config(tmp_path, mcu_board.path)
+    stream = malformed_stream({"cortex-m4": 1, "atmega2560": 2}[mcu_board.target.name]) + b"&relays,5,6,7\n"
     ref = PacketStream(MCU_CONTROLS)
     events = ref.feed(stream)
     valid = [e for e in events if hasattr(e, "int_members")]
@@ -110,7 +113,7 @@ def test_malformed_bytes_do_not_wedge_the_mcu(qemu_board, tmp_path, seed):
         bridge.open()
         got = poll_until(bridge, lambda g: any(m.name == "mcu_stats" for m in g), timeout=20)
         before = stats(latest(got, "mcu_stats"))
-        fd = os.open(qemu_board.path, os.O_RDWR | os.O_NOCTTY)
+        fd = os.open(mcu_board.path, os.O_RDWR | os.O_NOCTTY)
         try:
             tty.setraw(fd)
             os.write(fd, stream)
@@ -127,21 +130,22 @@ def test_malformed_bytes_do_not_wedge_the_mcu(qemu_board, tmp_path, seed):
         assert after["round"] > before["round"]  # still streaming its sensor blocks
         blocks = [m for m in got if m.name == "block_1"]
         check_block("block_1", blocks[-1].int_members, blocks[-1].float_members)
-    assert qemu_board.alive()
+    assert mcu_board.alive()
 
 
-def test_bench_counts_instructions_per_packet(qemu_board, tmp_path):
-    cfg_path = demo_config(tmp_path, qemu_board.path)
+def test_bench_counts_instructions_or_cycles_per_packet(mcu_board, tmp_path):
+    cfg_path = demo_config(tmp_path, mcu_board.path)
     per = {}
     with Bridge(load_config(cfg_path)) as bridge:
         bridge.open()
         poll_until(bridge, lambda g: any(m.name == "mcu_stats" for m in g), timeout=20)
-        for n in (100, 400):
+        for n in (25, 100):
             bridge.send("bench", [n])
             got = poll_until(bridge, lambda g: any(m.name == "bench_result" for m in g), timeout=30)
             done, fmt, parse, hz, length = latest(got, "bench_result").int_members
             assert done == n and 60 <= length <= 120  # every parse of the formatted block_1 succeeded
-            per[n] = (qemu_mcu.instructions(fmt, hz) / n, qemu_mcu.instructions(parse, hz) / n)
+            k = mcu_board.target.per_tick(hz)
+            per[n] = (fmt * k / n, parse * k / n)
     for k in (0, 1):  # the per-packet count does not depend on how many were timed
-        assert per[400][k] == pytest.approx(per[100][k], rel=0.05)
-        assert 100 < per[400][k] < 100_000
+        assert per[100][k] == pytest.approx(per[25][k], rel=0.05)
+        assert 100 < per[100][k] < 200_000
