@@ -195,6 +195,10 @@ def _emulated(em, target, n: int, bench_n: int, repeats: int, stream_s: float) -
                 got += bridge.poll()
             out["wall"] = time.perf_counter() - t0
             out["blocks"] = sum(m.name.startswith("block_") for m in got)
+            st = [m.int_members for m in got if m.name == "mcu_stats" and m.int_members[6] == 0]
+            # rounds (2 blocks each) per second of the MCU's own clock: cycle-exact under simavr
+            out["mcu_rate"] = (2 * (st[-1][1] - st[0][1]) / (st[-1][0] - st[0][0]) * 1000
+                               if len(st) > 1 and st[-1][0] > st[0][0] else float("nan"))
     return out
 
 
@@ -244,7 +248,7 @@ def mcu_rows(n: int = 60, bench_n: int = 100, repeats: int = 3, stream_s: float 
         rows.append({"benchmark": f"rosfuse_{target.name}_stream", "median_s": r["wall"] / max(r["blocks"], 1),
                      "target": "emulator-bound", "baseline": None, "ratio": None,
                      "note": f"{r['blocks'] / r['wall']:.0f} block packets/s received back to back over "
-                             f"{r['wall']:.1f} s"})
+                             f"{r['wall']:.1f} s of wall time; {r['mcu_rate']:.0f}/s by the MCU's clock"})
     return rows
 
 
