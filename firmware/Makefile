@@ -5,6 +5,7 @@
 #   make mcu    library + demo firmware for the Cortex-M4F (Teensy 3.6 core), bare metal for QEMU's
 #               mps2-an386: build/cortex-m4/rosfuse_demo.elf; prints the footprint and fails on heap
 #               use or a RAM budget overrun (needs gcc-arm-none-eabi, libnewlib-arm-none-eabi)
+#   make mcu-unit  the unit tests for the Cortex-M4F (run under QEMU by qemu-test)
 #   make mcu-avr  the same for the ATmega2560 (Arduino Mega), build/atmega2560/rosfuse_demo.elf, plus
 #               build/simavr_pty (simavr with USART0 on a pty; needs gcc-avr avr-libc libsimavr-dev)
 #   make qemu-test  boots that ELF in qemu-system-arm, UART on a pty, and runs the host end-to-end
@@ -20,7 +21,7 @@ CFLAGS   ?= -O2 -g
 LIB_CFLAGS := -std=c99 $(WARN) $(CFLAGS) -Isrc
 LIB      := src/rosfuse.c src/rosfuse.h
 
-.PHONY: test host fuzz clean check-nomalloc check-arduino mcu mcu-avr qemu-test
+.PHONY: test host fuzz clean check-nomalloc check-arduino mcu mcu-unit mcu-avr qemu-test
 
 test: $(BUILD)/test_rosfuse $(BUILD)/test_rosfuse_san check-nomalloc check-arduino
 	$(BUILD)/test_rosfuse_san > $(BUILD)/san.log || (cat $(BUILD)/san.log; exit 1)
@@ -105,6 +106,19 @@ $(MCU_ELF): $(MCU_BUILD)/rosfuse.o $(MCU_BUILD)/demo.o $(MCU_BUILD)/board_board.
 	  -Wl,--defsym=STACK_SIZE=$(MCU_STACK) -Wl,--gc-sections -Wl,-Map=$(MCU_BUILD)/rosfuse_demo.map \
 	  $(filter %.o,$^) -o $@
 
+# The unit tests on the target: build/cortex-m4/test_rosfuse.elf, run with QEMU semihosting
+# (qemu-system-arm -M mps2-an386 -semihosting-config enable=on,target=native -kernel ...).
+MCU_UNIT := $(MCU_BUILD)/test_rosfuse.elf
+$(MCU_UNIT): tests/test_rosfuse.c $(MCU_BOARD)/unit_main.c $(MCU_BUILD)/rosfuse.o $(MCU_BUILD)/board_startup.o \
+             $(MCU_BOARD)/mps2_an386.ld
+	$(ARM_PREFIX)gcc $(MCU_CFLAGS) -Isrc -Dmain=test_main -c tests/test_rosfuse.c -o $(MCU_BUILD)/test_rosfuse.o
+	$(ARM_PREFIX)gcc $(MCU_CFLAGS) -c $(MCU_BOARD)/unit_main.c -o $(MCU_BUILD)/unit_main.o
+	$(ARM_PREFIX)gcc $(MCU_ARCH) --specs=rdimon.specs -nostartfiles -T $(MCU_BOARD)/mps2_an386.ld \
+	  -Wl,--defsym=STACK_SIZE=65536 -Wl,--defsym=end=_ebss -Wl,--gc-sections $(MCU_BUILD)/test_rosfuse.o \
+	  $(MCU_BUILD)/unit_main.o $(MCU_BUILD)/rosfuse.o $(MCU_BUILD)/board_startup.o -lm -o $@
+
+mcu-unit: $(MCU_UNIT)
+
 mcu: $(MCU_ELF)
 	$(ARM_PREFIX)size $(MCU_BUILD)/rosfuse.o $(MCU_ELF)
 	sh mcu/footprint.sh cortex-m4 $(ARM_PREFIX)size $(ARM_PREFIX)nm $(MCU_BUILD)/rosfuse.o $(MCU_ELF) \
@@ -144,7 +158,7 @@ mcu-avr: $(AVR_ELF) $(BUILD)/simavr_pty
 	sh mcu/footprint.sh atmega2560 avr-size avr-nm $(AVR_BUILD)/rosfuse.o $(AVR_ELF) \
 	  $(AVR_RAM_BUDGET) $(AVR_STACK) $(AVR_BUILD)/rosfuse.su
 
-qemu-test: mcu
+qemu-test: mcu mcu-unit
 	cd .. && $(PYTHON) -m pytest -q tests/rosfuse/test_rosfuse_qemu.py
 
 clean:

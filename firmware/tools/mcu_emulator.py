@@ -72,6 +72,16 @@ TARGETS = {
 }
 CORTEX_M4 = TARGETS["cortex-m4"]
 
+
+def run_unit_tests(timeout: float = 300.0) -> subprocess.CompletedProcess:
+    """Build (``make -C firmware mcu-unit``) and run the library's unit tests on the Cortex-M4F in
+    QEMU; their output comes back through semihosting."""
+    subprocess.run(["make", "-s", "-C", str(FIRMWARE), "mcu-unit"], check=True, capture_output=True, text=True)
+    return subprocess.run(["qemu-system-arm", "-M", "mps2-an386", "-nodefaults", "-nic", "none", "-display", "none",
+                           "-monitor", "none", "-semihosting-config", "enable=on,target=native", "-kernel",
+                           str(BUILD / "cortex-m4" / "test_rosfuse.elf")],
+                          capture_output=True, text=True, timeout=timeout)
+
 # The demo's packets, as a Fig. 4.13 configuration (append to a <SERIAL> section).
 DEMO_SECTIONS = "".join(
     f"<CONTROL>\n<DEVICE_NAME>{name}\n<NUM_PARAMETERS>{len(types)}\n<DATA_TYPES>{','.join(types)}\n"

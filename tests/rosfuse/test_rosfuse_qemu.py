@@ -15,7 +15,7 @@ import tty
 import pytest
 from test_rosfuse_e2e import VAPLAN, poll_until
 
-from conftest import mcu_emulator
+from conftest import NEEDS, _need, mcu_emulator
 from vaplan.rosfuse.bridge import Bridge
 from vaplan.rosfuse.config import load_config
 from vaplan.rosfuse.protocol import Declaration, PacketStream
@@ -149,3 +149,14 @@ def test_bench_counts_instructions_or_cycles_per_packet(mcu_board, tmp_path):
     for k in (0, 1):  # the per-packet count does not depend on how many were timed
         assert per[100][k] == pytest.approx(per[25][k], rel=0.05)
         assert 100 < per[100][k] < 200_000
+
+
+def test_the_unit_tests_pass_on_the_cortex_m4():
+    """The host unit tests (tests/test_rosfuse.c) cross-compiled and run on the emulated Cortex-M4F:
+    32-bit ints and pointers, single-precision FPU with software double, newlib."""
+    if not mcu_emulator.CORTEX_M4.available():
+        _need(NEEDS["cortex-m4"])
+    res = mcu_emulator.run_unit_tests()
+    last = res.stdout.strip().splitlines()[-1] if res.stdout.strip() else ""
+    assert last.startswith("firmware: ") and last.endswith(" passed, 0 failed"), res.stdout[-3000:] + res.stderr
+    assert int(last.split()[1]) > 200 and res.returncode == 0
