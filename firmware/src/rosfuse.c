@@ -399,18 +399,20 @@ const char *rosfuse_get_string(const rosfuse_message_t *msg, uint8_t member) {
   return msg->string_members[msg->slot[member]];
 }
 
+/* The flag is taken and cleared before the copy, and a commit that lands in between shows as a
+ * changed sequence number, so a packet received while the main loop snapshots is never lost (at
+ * worst reported twice). */
 int rosfuse_snapshot(rosfuse_message_t *msg, rosfuse_message_t *out) {
-  uint32_t before, after;
-  int fresh;
+  uint32_t start = msg->seq, before, after;
+  int fresh = msg->updated ? 1 : 0;
+  msg->updated = 0;
   do {
     before = msg->seq;
     memcpy(out, (const void *)msg, sizeof(*out));
     after = msg->seq;
   } while ((before & 1u) || before != after);
-  fresh = msg->updated ? 1 : 0;
-  msg->updated = 0;
   out->updated = 0;
-  return fresh;
+  return fresh || after != start;
 }
 
 /* ---- writing -------------------------------------------------------------------------------- */

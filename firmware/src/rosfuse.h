@@ -148,7 +148,8 @@ int32_t rosfuse_get_int(const rosfuse_message_t *msg, uint8_t member);
 const char *rosfuse_get_string(const rosfuse_message_t *msg, uint8_t member);
 
 /* Copy a message consistently even while an interrupt may be writing it; clears msg->updated.
- * Returns 1 if the copy holds a packet not seen by a previous snapshot, else 0. */
+ * Returns 1 if the copy holds a packet not seen by a previous snapshot, else 0 (a packet that
+ * arrives during the call may be reported by this call and the next). */
 int rosfuse_snapshot(rosfuse_message_t *msg, rosfuse_message_t *out);
 
 /* Format msg as a packet into out (cap bytes). Returns the length, or 0 if it does not fit in
