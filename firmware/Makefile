@@ -122,7 +122,7 @@ mcu-unit: $(MCU_UNIT)
 mcu: $(MCU_ELF)
 	$(ARM_PREFIX)size $(MCU_BUILD)/rosfuse.o $(MCU_ELF)
 	sh mcu/footprint.sh cortex-m4 $(ARM_PREFIX)size $(ARM_PREFIX)nm $(MCU_BUILD)/rosfuse.o $(MCU_ELF) \
-	  $(MCU_RAM_BUDGET) $(MCU_STACK) $(MCU_BUILD)/rosfuse.su
+	  $(MCU_RAM_BUDGET) $(MCU_STACK) $(MCU_BUILD)/rosfuse.su $(MCU_BUILD)/rosfuse_demo.map
 
 # ---- ATmega2560 (Arduino Mega, 8 KB RAM: the tightest case), run under simavr --------------------
 AVR_BUILD  := $(BUILD)/atmega2560
@@ -156,7 +156,7 @@ $(BUILD)/simavr_pty: tools/simavr_pty.c | $(BUILD)
 mcu-avr: $(AVR_ELF) $(BUILD)/simavr_pty
 	avr-size $(AVR_BUILD)/rosfuse.o $(AVR_ELF)
 	sh mcu/footprint.sh atmega2560 avr-size avr-nm $(AVR_BUILD)/rosfuse.o $(AVR_ELF) \
-	  $(AVR_RAM_BUDGET) $(AVR_STACK) $(AVR_BUILD)/rosfuse.su
+	  $(AVR_RAM_BUDGET) $(AVR_STACK) $(AVR_BUILD)/rosfuse.su $(AVR_BUILD)/rosfuse_demo.map
 
 qemu-test: mcu mcu-unit
 	cd .. && $(PYTHON) -m pytest -q tests/rosfuse/test_rosfuse_qemu.py

@@ -3,9 +3,9 @@
 # `make mcu`: the library holds no static RAM, references no allocator and the linked program pulls
 # in none (no malloc, no sbrk), every library stack frame is within the budget (compile time,
 # -Wstack-usage), and the demo's static RAM is within RAM_BUDGET.
-#   footprint.sh TARGET SIZE NM LIB_OBJ ELF RAM_BUDGET STACK_RESERVED SU_FILE
+#   footprint.sh TARGET SIZE NM LIB_OBJ ELF RAM_BUDGET STACK_RESERVED SU_FILE [MAP_FILE]
 set -eu
-target=$1 size=$2 nm=$3 lib=$4 elf=$5 budget=$6 stack=$7 su=$8
+target=$1 size=$2 nm=$3 lib=$4 elf=$5 budget=$6 stack=$7 su=$8 map=${9:-}
 fail=0
 
 sect() { # sum of the sizes of sections matching $2 in `size -A` of $1
@@ -42,6 +42,10 @@ if "$nm" -u "$lib" | awk '{ print $2 }' | grep -Eq "$alloc"; then
 fi
 if "$nm" "$elf" | awk '{ print $NF }' | grep -Eq "$alloc"; then
   echo "FAIL: the linked program contains heap code: $("$nm" "$elf" | awk '{ print $NF }' | grep -E "$alloc" | tr '\n' ' ')"
+  if [ -n "$map" ] && [ -f "$map" ]; then
+    echo "  pulled in by (link map: member, then the file and symbol that needed it):"
+    grep -B1 -E '\((_?malloc|_malloc_r|_calloc_r|_sbrk_r|_sbrk)\)$' "$map" | sed 's/^ */    /' || true
+  fi
   fail=1
 fi
 if [ $((elf_data + elf_bss)) -gt "$budget" ]; then

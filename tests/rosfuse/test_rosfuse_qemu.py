@@ -160,3 +160,13 @@ def test_the_unit_tests_pass_on_the_cortex_m4():
     last = res.stdout.strip().splitlines()[-1] if res.stdout.strip() else ""
     assert last.startswith("firmware: ") and last.endswith(" passed, 0 failed"), res.stdout[-3000:] + res.stderr
     assert int(last.split()[1]) > 200 and res.returncode == 0
+
+
+@pytest.mark.parametrize("budget, words", [("MCU_RAM_BUDGET=4096", "over the budget of 4096"),
+                                           ("MCU_FRAME_BUDGET=64", "stack usage")])
+def test_make_mcu_fails_past_a_ram_budget(tmp_path, budget, words):
+    if not mcu_emulator.CORTEX_M4.available():
+        _need(NEEDS["cortex-m4"])
+    res = subprocess.run(["make", "-s", "-C", str(mcu_emulator.FIRMWARE), "mcu", f"BUILD={tmp_path}", budget],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode != 0 and words in res.stdout + res.stderr, res.stdout + res.stderr
