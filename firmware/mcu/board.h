@@ -26,7 +26,9 @@ uint32_t board_millis(void);
 uint32_t board_ticks(void);
 uint32_t board_tick_hz(void);
 
-/* Sleep until the next interrupt (WFI / sleep mode); returns at once if one is pending. */
+/* Called with interrupts masked (board_irq_off): sleep until the next interrupt (WFI / AVR idle
+ * mode), returning at once if one is already pending, so a wake-up cannot be missed between the
+ * caller's last check and the sleep. The interrupt's handler runs before or after the return. */
 void board_idle(void);
 
 /* Mask / unmask interrupts around a short critical section. */
