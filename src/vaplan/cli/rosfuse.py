@@ -5,6 +5,10 @@
   packets) a last line ``{"packets": N, "malformed": M}``.
 * ``vaplan rosfuse send CONFIG --control NAME VALUES...`` writes one control packet and prints the
   message sent as one JSON line.
+* ``vaplan rosfuse bridge CONFIG [--port DEVICE] --bus ros1|ros2`` runs the bridge as a ROS node
+  (``/rosfuse/peripheral/<name>``, ``/rosfuse/control/<name>``) until SIGINT or SIGTERM, then prints
+  the ``echo`` summary line.
+* ``vaplan rosfuse ros-env`` prints the ``export`` lines that let ROS 1 tools decode the messages.
 """
 
 from __future__ import annotations
@@ -39,6 +43,23 @@ def register(subparsers) -> None:
                    help="control name then its values in packet order")
     s.add_argument("--port", metavar="DEVICE", help="serial device, overriding the file's <COM>")
     s.set_defaults(handler=_send)
+
+    b = sub.add_parser("bridge", help="run the bridge as a ROS 1 node or on ROS 2's DDS topics")
+    b.add_argument("config", metavar="CONFIG", help="configuration file (thesis Fig. 4.13)")
+    b.add_argument("--port", metavar="DEVICE", help="serial device, overriding the file's <COM>")
+    b.add_argument("--bus", choices=("ros1", "ros2"), default="ros1",
+                   help="ros1: rospy and ROS_MASTER_URI (default); ros2: DDS topics rt/rosfuse/...")
+    b.add_argument("--wait", type=float, metavar="SECONDS", default=0.0,
+                   help="keep trying to open the device this long (default: fail at once)")
+    b.add_argument("--node", default="rosfuse_bridge", metavar="NAME", help="ROS 1 node name")
+    b.add_argument("--domain", type=int, default=None, metavar="ID",
+                   help="ROS 2 / DDS domain (default ROS_DOMAIN_ID or 0)")
+    b.add_argument("--cyclone-config", metavar="FILE|XML",
+                   help="Cyclone DDS configuration (default CYCLONEDDS_URI, else loopback only)")
+    b.set_defaults(handler=_bridge)
+
+    r = sub.add_parser("ros-env", help="print export lines so rostopic/rosbag decode rosfuse_msgs")
+    r.set_defaults(handler=_ros_env)
 
 
 def _open(bridge, args, *, wait_s: float = 0.0) -> None:
@@ -90,6 +111,59 @@ def _echo(args: argparse.Namespace) -> int:
         bridge.close()
         if bus is not None:
             bus.close()
+    return 0
+
+
+def _signals(stop: threading.Event) -> dict:
+    def on_signal(signum, frame) -> None:
+        stop.set()
+
+    return {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+
+
+def _bridge(args: argparse.Namespace) -> int:
+    from vaplan.rosfuse.bridge import Bridge
+    from vaplan.rosfuse.config import load_config
+
+    cfg = load_config(args.config)
+    stop = threading.Event()
+    old = _signals(stop)
+    bus = None
+    try:
+        if args.bus == "ros1":
+            from vaplan.ros.ros1 import Ros1Bus, master_uri
+
+            bus = Ros1Bus(args.node, stop=stop)
+            where = f"ros1 master {master_uri()}"
+        else:
+            from vaplan.ros.ros2 import Ros2Bus
+
+            bus = Ros2Bus(domain=args.domain, config=args.cyclone_config)
+            where = f"ros2 domain {bus.domain}"
+        bridge = Bridge(cfg, port=args.port, bus=bus)
+        try:
+            _open(bridge, args, wait_s=args.wait)
+            print(f"vaplan rosfuse bridge: {bridge.port} <-> {where}", file=sys.stderr, flush=True)
+            bridge.run(stop)
+            st = bridge.stats()
+            print(json.dumps({"packets": st.packets, "malformed": st.malformed}), flush=True)
+        finally:
+            bridge.close()
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        if bus is not None:
+            bus.close()
+    return 0
+
+
+def _ros_env(args: argparse.Namespace) -> int:
+    import shlex
+
+    from vaplan.ros.msgs import ros1_env
+
+    for k, v in ros1_env().items():
+        print(f"export {k}={shlex.quote(v)}")
     return 0
 
 

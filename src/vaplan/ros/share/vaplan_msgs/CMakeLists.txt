@@ -1,0 +1,7 @@
+cmake_minimum_required(VERSION 3.0.2)
+project(vaplan_msgs)
+find_package(catkin REQUIRED COMPONENTS message_generation std_msgs actionlib_msgs)
+add_message_files(FILES State.msg Event.msg)
+add_action_files(FILES Module.action)
+generate_messages(DEPENDENCIES std_msgs actionlib_msgs)
+catkin_package(CATKIN_DEPENDS message_runtime std_msgs actionlib_msgs)
