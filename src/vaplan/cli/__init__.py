@@ -20,6 +20,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "vaplan.cli.planner",
     "vaplan.cli.data",
     "vaplan.cli.rosfuse",
+    "vaplan.cli.ros",
     "vaplan.cli.runtime",
     "vaplan.cli.experiment",
     "vaplan.cli.web",

@@ -8,7 +8,6 @@
 * ``vaplan rosfuse bridge CONFIG [--port DEVICE] --bus ros1|ros2`` runs the bridge as a ROS node
   (``/rosfuse/peripheral/<name>``, ``/rosfuse/control/<name>``) until SIGINT or SIGTERM, then prints
   the ``echo`` summary line.
-* ``vaplan rosfuse ros-env`` prints the ``export`` lines that let ROS 1 tools decode the messages.
 """
 
 from __future__ import annotations
@@ -57,9 +56,6 @@ def register(subparsers) -> None:
     b.add_argument("--cyclone-config", metavar="FILE|XML",
                    help="Cyclone DDS configuration (default CYCLONEDDS_URI, else loopback only)")
     b.set_defaults(handler=_bridge)
-
-    r = sub.add_parser("ros-env", help="print export lines so rostopic/rosbag decode rosfuse_msgs")
-    r.set_defaults(handler=_ros_env)
 
 
 def _open(bridge, args, *, wait_s: float = 0.0) -> None:
@@ -154,16 +150,6 @@ def _bridge(args: argparse.Namespace) -> int:
             signal.signal(s, h)
         if bus is not None:
             bus.close()
-    return 0
-
-
-def _ros_env(args: argparse.Namespace) -> int:
-    import shlex
-
-    from vaplan.ros.msgs import ros1_env
-
-    for k, v in ros1_env().items():
-        print(f"export {k}={shlex.quote(v)}")
     return 0
 
 

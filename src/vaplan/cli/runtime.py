@@ -30,13 +30,10 @@ _positive = _int_at_least(1)
 _nonneg = _int_at_least(0)
 
 
-def _simulate(args) -> int:
-    from vaplan.model import load_task
-    from vaplan.planners import levels
-    from vaplan.runtime import FailureHandling, open_recorder
-    from vaplan.sim import PolicySpec, simulate
+def policy_spec(args, task):
+    """The policy of ``--level`` / ``--optimal`` / ``--vap`` / ``--plan`` (checked against ``task``)."""
+    from vaplan.sim import PolicySpec
 
-    task = load_task(args.file)
     if args.level is not None:
         k = len(task.switchable)
         if args.level > k:
@@ -59,6 +56,17 @@ def _simulate(args) -> int:
             raise InputError(f"unknown subtask {unknown[0]!r} (declared: {', '.join(task.subtasks)})",
                              source=args.file, place="--plan")
         spec = PolicySpec("plan", tuple(names))
+    return spec
+
+
+def _simulate(args) -> int:
+    from vaplan.model import load_task
+    from vaplan.planners import levels
+    from vaplan.runtime import FailureHandling, open_recorder
+    from vaplan.sim import simulate
+
+    task = load_task(args.file)
+    spec = policy_spec(args, task)
     failure = FailureHandling(on_fault=args.on_fault, max_attempts=args.max_attempts)
     rec = open_recorder(args.store, durability="trial")
     try:
@@ -98,6 +106,15 @@ def _simulate(args) -> int:
     return 0
 
 
+def add_policy_args(p) -> None:
+    """``--level L | --optimal | --vap A_L | --plan P1,P2`` (one required); see :func:`policy_spec`."""
+    pol = p.add_mutually_exclusive_group(required=True)
+    pol.add_argument("--level", type=_nonneg, metavar="L", help="VAP+ autonomy level L (Alg. 3.1)")
+    pol.add_argument("--optimal", action="store_true", help="the optimal VAP+ level")
+    pol.add_argument("--vap", type=_nonneg, metavar="A_L", help="VAP threshold A_L (Alg. 2.1; sequential tasks)")
+    pol.add_argument("--plan", metavar="P1,P2", help="a fixed plan: the autonomous subtasks, comma-separated")
+
+
 def register(sub) -> None:
     p = sub.add_parser(
         "simulate",
@@ -106,11 +123,7 @@ def register(sub) -> None:
         "through the real executive under one policy; every execution goes to the trial store.",
     )
     p.add_argument("file", metavar="TASK", help="a vaplan/1 task file (the simulated world)")
-    pol = p.add_mutually_exclusive_group(required=True)
-    pol.add_argument("--level", type=_nonneg, metavar="L", help="VAP+ autonomy level L (Alg. 3.1)")
-    pol.add_argument("--optimal", action="store_true", help="the optimal VAP+ level")
-    pol.add_argument("--vap", type=_nonneg, metavar="A_L", help="VAP threshold A_L (Alg. 2.1; sequential tasks)")
-    pol.add_argument("--plan", metavar="P1,P2", help="a fixed plan: the autonomous subtasks, comma-separated")
+    add_policy_args(p)
     p.add_argument("--trials", type=_positive, required=True, metavar="N", help="number of trials")
     p.add_argument("--operators", type=_nonneg, default=0, metavar="M",
                    help="simulated operators with skill and learning (default 0: the file's numbers exactly)")

@@ -22,7 +22,7 @@ from vaplan.ros._debian import enable
 from vaplan.ros.msgs import ros1_messages
 from vaplan.rosfuse.protocol import Message
 
-__all__ = ["Ros1Bus", "MasterWatch", "init_node", "to_ros", "from_ros", "master_uri"]
+__all__ = ["Ros1Bus", "MasterWatch", "init_node", "shutdown", "to_ros", "from_ros", "master_uri"]
 
 _node_lock = threading.Lock()
 _watch: MasterWatch | None = None
@@ -61,6 +61,12 @@ def init_node(name: str, *, timeout: float | None = None, stop: threading.Event 
             return False
     w.start()
     return True
+
+
+def shutdown(reason: str = "done") -> None:
+    """Shut this process' rospy node down (actionlib servers run non-daemon threads until then)."""
+    if "rospy" in sys.modules:
+        sys.modules["rospy"].signal_shutdown(reason)
 
 
 def to_ros(message: Message, cls: type) -> Any:

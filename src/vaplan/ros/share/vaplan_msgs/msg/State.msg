@@ -13,3 +13,4 @@ string[] plan         # the autonomous subtasks
 string[] proposals    # pending planner proposals, each a JSON object
 string prompt         # what a manual module asks the operator ("" when nothing is asked)
 string[] successors   # the answers the prompt accepts
+float32 progress      # feedback of the running module, 0 .. 1

@@ -1,0 +1,99 @@
+"""``vaplan ros``: vaplan's executive as a ROS 1 node, and the environment ROS tools need.
+
+* ``vaplan ros executive TASK (--level L | --optimal | --vap A_L | --plan P1,P2) [--trials N]
+  [--store S]`` runs trials whose modules are actionlib actions ``/vaplan/modules/<subtask>/<mode>``,
+  publishing ``/vaplan/state`` and ``/vaplan/events`` and taking operator input on ``/vaplan/...``
+  topics (``docs/ros.md``); prints one JSON line per trial.
+* ``vaplan ros env`` prints ``export ROS_PACKAGE_PATH=...`` so ``rostopic echo`` and ``rosbag``
+  decode ``rosfuse_msgs`` and ``vaplan_msgs``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import signal
+import threading
+
+from vaplan.cli.runtime import _positive, add_policy_args, policy_spec
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("ros", help="the executive as a ROS 1 node; ROS environment")
+    sub = p.add_subparsers(dest="ros_command", metavar="ACTION")
+    sub.required = True
+
+    e = sub.add_parser("executive", help="run trials with actionlib modules, state and events on ROS 1")
+    e.add_argument("file", metavar="TASK", help="a vaplan/1 task file")
+    add_policy_args(e)
+    e.add_argument("--trials", type=_positive, default=1, metavar="N", help="trials to run (default 1)")
+    e.add_argument("--store", metavar="S", help="trial store to record into (SQLite path or URL)")
+    e.add_argument("--namespace", default="/vaplan", help="topics' namespace (default /vaplan)")
+    e.add_argument("--modules", default="/vaplan/modules", metavar="NS",
+                   help="namespace of the module actions (default /vaplan/modules)")
+    e.add_argument("--server-timeout", type=float, default=10.0, metavar="S",
+                   help="how long a module waits for its action server (default 10 s)")
+    e.add_argument("--operator-id", default=None, help="operator recorded with every event")
+    e.add_argument("--condition", default=None, help="condition label recorded with every event")
+    e.add_argument("--on-fault", choices=("end", "reset", "operator"), default="end")
+    e.add_argument("--node", default="vaplan_executive", help="ROS node name")
+    e.add_argument("--linger", type=float, default=0.5, metavar="S",
+                   help="keep the node up this long after the last trial (latched state; default 0.5 s)")
+    e.set_defaults(handler=_executive)
+
+    v = sub.add_parser("env", help="print export lines so rostopic/rosbag decode vaplan's messages")
+    v.set_defaults(handler=_env)
+
+
+def _executive(args: argparse.Namespace) -> int:
+    import time
+
+    from vaplan.model import load_task
+    from vaplan.ros.executive import ActionModules, RosExecutive, RosOperator
+    from vaplan.ros.ros1 import init_node, shutdown
+    from vaplan.runtime import Executive, FailureHandling, open_recorder
+    from vaplan.sim.runner import make_policy
+
+    task = load_task(args.file)
+    policy = make_policy(policy_spec(args, task))
+    stop = threading.Event()
+    op = RosOperator()
+    rec = open_recorder(args.store) if args.store else None
+    ex = Executive(task, policy, modules=ActionModules(task, namespace=args.modules,
+                                                       server_timeout=args.server_timeout),
+                   operator=op, recorder=rec, failure=FailureHandling(on_fault=args.on_fault))
+
+    def on_signal(signum, frame) -> None:
+        stop.set()
+        ex.stop()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        if not init_node(args.node, stop=stop):
+            return 0
+        node = RosExecutive(ex, namespace=args.namespace)
+        node.wait_for_subscribers(1.0)
+        for i in range(args.trials):
+            if stop.is_set():
+                break
+            r = node.run_trial(operator_id=args.operator_id, condition=args.condition, trial_index=i + 1)
+            print(json.dumps(r.to_dict()), flush=True)
+        time.sleep(args.linger)
+        node.close()
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        ex.close()
+        if rec is not None:
+            rec.close()
+        shutdown()
+    return 0
+
+
+def _env(args: argparse.Namespace) -> int:
+    from vaplan.ros.msgs import ros1_env
+
+    for k, v in ros1_env().items():
+        print(f"export {k}={shlex.quote(v)}")
+    return 0
