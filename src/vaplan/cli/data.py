@@ -212,12 +212,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     tsub = tp.add_subparsers(dest="trials_command", metavar="SUBCOMMAND")
     tsub.required = True
 
-    p = tsub.add_parser("import", help="import trial logs (CSV, JSON Lines, Parquet, ROS 2 bags) into a store")
+    p = tsub.add_parser("import", help="import trial logs (CSV, JSON Lines, Parquet, ROS 1/ROS 2 bags) into a store")
     p.add_argument("files", nargs="+", metavar="FILE")
     p.add_argument("--store", required=True, help="trials.db, sqlite:///trials.db or postgresql://...")
     p.add_argument("--task", "--skeleton", dest="task", help="check nodes/subtasks/modes/successors against this task")
     p.add_argument("--format", choices=("csv", "jsonl", "parquet", "rosbag"), help="default: from the file name")
-    p.add_argument("--topic", default="/vaplan/events", help="ROS 2 bag topic (std_msgs/String JSON events)")
+    p.add_argument("--topic", default="/vaplan/events", help="bag topic: vaplan_msgs/Event (ROS 1) or std_msgs/String JSON events")
     p.add_argument("--json", action="store_true", help="print the import summary as JSON")
     p.add_argument("--strict", action="store_true", help="exit 1 when any row was rejected")
     p.add_argument("--show-rejects", type=int, default=20, metavar="N", help="rejects to list (default 20)")

@@ -119,6 +119,7 @@ def _signals(stop: threading.Event) -> dict:
 
 def _bridge(args: argparse.Namespace) -> int:
     from vaplan.rosfuse.bridge import Bridge
+    from vaplan.rosfuse.bus import peripheral_topic
     from vaplan.rosfuse.config import load_config
 
     cfg = load_config(args.config)
@@ -126,6 +127,11 @@ def _bridge(args: argparse.Namespace) -> int:
     old = _signals(stop)
     bus = None
     try:
+        probe = Bridge(cfg, port=args.port)  # a missing device is bad input before any node starts
+        try:
+            _open(probe, args, wait_s=args.wait)
+        finally:
+            probe.close()
         if args.bus == "ros1":
             from vaplan.ros.ros1 import Ros1Bus, master_uri
 
@@ -138,7 +144,9 @@ def _bridge(args: argparse.Namespace) -> int:
             where = f"ros2 domain {bus.domain}"
         bridge = Bridge(cfg, port=args.port, bus=bus)
         try:
-            _open(bridge, args, wait_s=args.wait)
+            _open(bridge, args, wait_s=max(args.wait, 2.0))
+            for d in cfg.peripherals:
+                bus.advertise(peripheral_topic(d.name))
             print(f"vaplan rosfuse bridge: {bridge.port} <-> {where}", file=sys.stderr, flush=True)
             bridge.run(stop)
             st = bridge.stats()

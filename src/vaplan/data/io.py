@@ -48,9 +48,10 @@ def file_hash(path: str) -> str:
 
 
 def detect_format(path: str) -> str:
-    """``csv`` | ``jsonl`` | ``parquet`` | ``rosbag`` from the name (a directory is a rosbag2 bag)."""
+    """``csv`` | ``jsonl`` | ``parquet`` | ``rosbag`` from the name (a directory is a rosbag2 bag,
+    a ``.bag`` file a ROS 1 bag)."""
     low = path.lower()
-    if os.path.isdir(path) or low.endswith((".db3", ".mcap")):
+    if os.path.isdir(path) or low.endswith((".db3", ".mcap", ".bag")):
         return "rosbag"
     if low.endswith((".parquet", ".pq")):
         return "parquet"
@@ -58,7 +59,8 @@ def detect_format(path: str) -> str:
         return "jsonl"
     if low.endswith((".csv", ".tsv", ".txt")):
         return "csv"
-    raise InputError("unknown log format (use .csv, .jsonl, .parquet, or a rosbag2 directory/.db3/.mcap)", source=path)
+    raise InputError("unknown log format (use .csv, .jsonl, .parquet, a ROS 1 .bag, or a rosbag2 directory/.db3/.mcap)",
+                     source=path)
 
 
 # -- CSV -------------------------------------------------------------------------------------------
@@ -234,9 +236,41 @@ def _read_parquet(path: str):
     return cols, np.arange(1, n + 1, dtype=np.int64), type_errors, raw
 
 
-# -- ROS 2 bags ----------------------------------------------------------------------------------------
+# -- ROS bags ----------------------------------------------------------------------------------------
+def _read_rosbag1(path: str, topic: str):
+    """JSON texts of the executions in a ROS 1 bag: ``vaplan_msgs/Event`` (kind ``execution``, the
+    row in ``json``, as ``vaplan ros executive`` publishes it) or ``std_msgs/String`` JSON."""
+    from pathlib import Path
+
+    from rosbags.highlevel import AnyReader
+
+    texts: list[str] = []
+    try:
+        with AnyReader([Path(path)]) as reader:
+            conns = [c for c in reader.connections if c.topic == topic]
+            if not conns:
+                have = ", ".join(sorted({c.topic for c in reader.connections})) or "none"
+                raise InputError(f"no topic {topic} in the bag (topics: {have})", source=path)
+            for conn, _t, data in reader.messages(connections=conns):
+                if conn.msgtype not in ("vaplan_msgs/msg/Event", "std_msgs/msg/String"):
+                    raise InputError(f"topic {topic} carries {conn.msgtype}, not vaplan_msgs/Event or "
+                                     "std_msgs/String", source=path)
+                msg = reader.deserialize(data, conn.msgtype)
+                if conn.msgtype == "std_msgs/msg/String":
+                    texts.append(msg.data)
+                elif msg.kind == "execution":
+                    texts.append(msg.json)
+    except InputError:
+        raise
+    except Exception as exc:  # rosbags raises its own ReaderError family
+        raise InputError(f"cannot read ROS 1 bag: {exc}".splitlines()[0], source=path) from None
+    return _from_json_texts(texts, path, what="message")
+
+
 def _read_rosbag(path: str, topic: str = DEFAULT_TOPIC):
     require("rosbags", "data")
+    if os.path.isfile(path) and path.lower().endswith(".bag"):
+        return _read_rosbag1(path, topic)
     from rosbags.rosbag2 import Reader
     from rosbags.typesys import Stores, get_typestore
 

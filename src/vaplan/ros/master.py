@@ -49,7 +49,8 @@ class RosMaster:
     def pid(self) -> int | None:
         """The running master's PID as it reports it, or ``None`` when it does not answer."""
         try:
-            code, _msg, pid = xmlrpc.client.ServerProxy(self.uri).getPid("/vaplan_test")
+            with xmlrpc.client.ServerProxy(self.uri) as proxy:
+                code, _msg, pid = proxy.getPid("/vaplan_test")
             return int(pid) if code == 1 else None
         except (OSError, xmlrpc.client.Error):
             return None

@@ -49,7 +49,10 @@ def init_node(name: str, *, timeout: float | None = None, stop: threading.Event 
             ready = threading.Event()
 
             def start() -> None:
-                rospy.init_node(name, anonymous=False, disable_signals=True, log_level=rospy.WARN)
+                try:
+                    rospy.init_node(name, anonymous=False, disable_signals=True, log_level=rospy.WARN)
+                except rospy.exceptions.ROSInitException:  # the process is exiting before a master came
+                    return
                 ready.set()
 
             threading.Thread(target=start, name="vaplan-rospy-init", daemon=True).start()
@@ -113,8 +116,8 @@ class MasterWatch:
     @staticmethod
     def _master_pid() -> int | None:
         try:
-            proxy = xmlrpc.client.ServerProxy(master_uri())
-            code, _msg, pid = proxy.getPid("/vaplan_watch")
+            with xmlrpc.client.ServerProxy(master_uri()) as proxy:
+                code, _msg, pid = proxy.getPid("/vaplan_watch")
             return int(pid) if code == 1 else None
         except (OSError, xmlrpc.client.Error):
             return None
@@ -140,16 +143,15 @@ class MasterWatch:
         import rospy
         from rospy.impl.registration import get_topic_manager
 
-        master = xmlrpc.client.ServerProxy(master_uri())
         me, uri = rospy.get_name(), rospy.get_node_uri()
         tm = get_topic_manager()
-        for topic, type_ in tm.get_publications():
-            master.registerPublisher(me, topic, type_, uri)
-        node = xmlrpc.client.ServerProxy(uri)
-        for topic, type_ in tm.get_subscriptions():
-            code, _msg, pubs = master.registerSubscriber(me, topic, type_, uri)
-            if code == 1:
-                node.publisherUpdate("/master", topic, pubs)
+        with xmlrpc.client.ServerProxy(master_uri()) as master, xmlrpc.client.ServerProxy(uri) as node:
+            for topic, type_ in tm.get_publications():
+                master.registerPublisher(me, topic, type_, uri)
+            for topic, type_ in tm.get_subscriptions():
+                code, _msg, pubs = master.registerSubscriber(me, topic, type_, uri)
+                if code == 1:
+                    node.publisherUpdate("/master", topic, pubs)
 
 
 class _Sub:
@@ -195,6 +197,7 @@ class Ros1Bus:
         self._pubs: dict[str, Any] = {}
         self._subs: list[_Sub] = []
         self._pending: list[tuple[str, Callable[[Message], None], _Sub]] = []
+        self._advertise: list[str] = []
         self._lock = threading.Lock()
         self.up = init_node(node_name, timeout=wait if wait is not None else 0.0, stop=stop)
         if not self.up:
@@ -205,6 +208,9 @@ class Ros1Bus:
             with self._lock:
                 self.up = True
                 pending, self._pending = self._pending, []
+                ads, self._advertise = self._advertise, []
+            for topic in ads:
+                self._publisher(topic)
             for topic, cb, handle in pending:
                 if not handle.closed:
                     self._attach(topic, cb, handle)
@@ -212,15 +218,26 @@ class Ros1Bus:
     def _cls(self, topic: str) -> type:
         return self._types["control" if topic.split("/")[1:2] == ["control"] else "peripheral"]
 
-    def publish(self, topic: str, message: Message) -> None:
-        if not self.up:
-            self.dropped += 1
-            return
+    def advertise(self, topic: str) -> None:
+        """Register the publisher of ``topic`` now (subscribers can connect before the first message)."""
+        with self._lock:
+            if not self.up:
+                self._advertise.append(topic)
+                return
+        self._publisher(topic)
+
+    def _publisher(self, topic: str) -> Any:
         pub = self._pubs.get(topic)
         if pub is None:
             pub = self._pubs[topic] = self._rospy.Publisher(
                 "/" + topic, self._cls(topic), queue_size=self.queue_size, tcp_nodelay=True)
-        pub.publish(to_ros(message, self._cls(topic)))
+        return pub
+
+    def publish(self, topic: str, message: Message) -> None:
+        if not self.up:
+            self.dropped += 1
+            return
+        self._publisher(topic).publish(to_ros(message, self._cls(topic)))
 
     def subscribe(self, topic: str, callback: Callable[[Message], None]) -> _Sub:
         handle = _Sub()

@@ -153,13 +153,17 @@ class Ros2Bus:
             t = self._topics[topic] = Topic(self.participant, dds_topic(topic), self._cls(topic), qos=self.qos)
         return t
 
-    def publish(self, topic: str, message: Message) -> None:
+    def advertise(self, topic: str) -> Any:
+        """Create the writer of ``topic`` now (discovery starts before the first message)."""
         from cyclonedds.pub import DataWriter
 
         w = self._writers.get(topic)
         if w is None:
             w = self._writers[topic] = DataWriter(self.participant, self._topic(topic), qos=self.qos)
-        w.write(to_ros2(message, self._cls(topic)))
+        return w
+
+    def publish(self, topic: str, message: Message) -> None:
+        self.advertise(topic).write(to_ros2(message, self._cls(topic)))
 
     def subscribe(self, topic: str, callback: Callable[[Message], None]) -> _Sub:
         from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState, WaitSet
@@ -194,11 +198,8 @@ class Ros2Bus:
     def wait_matched(self, topic: str, timeout: float = 10.0) -> bool:
         """Wait until a reader of ``topic`` (on another participant) has matched this bus' writer."""
         from cyclonedds.core import DDSException
-        from cyclonedds.pub import DataWriter
 
-        w = self._writers.get(topic)
-        if w is None:
-            w = self._writers[topic] = DataWriter(self.participant, self._topic(topic), qos=self.qos)
+        w = self.advertise(topic)
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             try:
