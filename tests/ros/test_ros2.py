@@ -1,0 +1,143 @@
+"""ROS 2 on the DDS wire without rclpy: names, CDR bytes against a plain encoder, and the bridge
+between real processes over a loopback-only Cyclone DDS configuration."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import struct
+import subprocess
+import time
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from conftest import HERE, PY, VAPLAN, _need, stop, write_config
+from test_ros1_bridge import LED, read_packet
+
+
+
+def _have_cyclone() -> bool:
+    try:
+        import cyclonedds  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+@pytest.fixture(autouse=True)
+def _cyclone():
+    _need(_have_cyclone(), "cyclonedds (pip install 'vaplan[ros]')")
+
+
+@pytest.fixture
+def dds_env(msgs_dir):
+    """A DDS domain of its own per test, this tree's vaplan."""
+    from conftest import SRC
+
+    return {**os.environ, "ROS_DOMAIN_ID": str(random.randint(20, 200)), "VAPLAN_ROS1_MSGS_DIR": msgs_dir,
+            "PYTHONPATH": str(SRC), "CYCLONEDDS_URI": ""}
+
+
+def test_names_follow_rmw_cyclonedds():
+    from vaplan.ros.ros2 import cyclone_config, dds_topic, ros2_qos, ros2_types
+
+    t = ros2_types()
+    assert t["Peripheral"].__idl_typename__ == "rosfuse_msgs::msg::dds_::Peripheral_"
+    assert t["Control"].__idl_typename__ == "rosfuse_msgs::msg::dds_::Control_"
+    assert t["Header"].__idl_typename__ == "std_msgs::msg::dds_::Header_"
+    assert t["Time"].__idl_typename__ == "builtin_interfaces::msg::dds_::Time_"
+    assert dds_topic("rosfuse/peripheral/block_1") == "rt/rosfuse/peripheral/block_1"
+    assert dds_topic("/rosfuse/control/relays") == "rt/rosfuse/control/relays"
+    q = str(ros2_qos())
+    assert "Reliable" in q and "Volatile" in q and "KeepLast(depth=10)" in q
+    cfg = cyclone_config()
+    assert "<AllowMulticast>false</AllowMulticast>" in cfg and 'Peer Address="127.0.0.1"' in cfg
+
+
+def _cdr(stamp_sec, stamp_nsec, frame, name, types, floats, strings, ints) -> bytes:
+    """Plain XCDR1 little-endian encoder of the Fig. 4.12 message (the reference)."""
+    body = bytearray()
+
+    def put(fmt: str, v) -> None:  # 4-byte primitives, aligned to 4 from the body's start
+        body.extend(b"\x00" * (-len(body) % 4))
+        body.extend(struct.pack(fmt, v))
+
+    def string(s: str) -> None:
+        b = s.encode() + b"\x00"
+        put("<I", len(b))
+        body.extend(b)
+
+    put("<i", stamp_sec)
+    put("<I", stamp_nsec)
+    string(frame)
+    string(name)
+    put("<i", len(types))
+    for seq, fmt in ((types, "<i"), (floats, "<f")):
+        put("<I", len(seq))
+        for v in seq:
+            put(fmt, v)
+    put("<I", len(strings))
+    for x in strings:
+        string(x)
+    put("<I", len(ints))
+    for v in ints:
+        put("<i", v)
+    return b"\x00\x01\x00\x00" + bytes(body)  # encapsulation CDR_LE, options 0
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.sampled_from([0, 1, 2]), max_size=8),
+       st.data(), st.integers(0, 2**31 - 1), st.integers(0, 999_999_999))
+def test_cdr_bytes_equal_a_plain_encoder(types, data, sec, nsec):
+    from vaplan.ros.ros2 import ros2_types
+
+    t = ros2_types()
+    f32 = st.floats(width=32, allow_nan=False)
+    floats = [data.draw(f32) for c in types if c == 0]
+    strings = [data.draw(st.text(max_size=6)) for c in types if c == 1]
+    ints = [data.draw(st.integers(-(2**31), 2**31 - 1)) for c in types if c == 2]
+    name = data.draw(st.from_regex(r"[A-Za-z_][A-Za-z0-9_]{0,10}", fullmatch=True))
+    msg = t["Peripheral"](header=t["Header"](stamp=t["Time"](sec=sec, nanosec=nsec), frame_id=""), name=name,
+                          number_members=len(types), data_types=types, float_members=floats,
+                          string_members=strings, int_members=ints)
+    ref = _cdr(sec, nsec, "", name, types, floats, strings, ints)
+    assert msg.serialize() == ref
+    back = t["Peripheral"].deserialize(ref)
+    assert back.int_members == ints and back.string_members == strings and back.name == name
+
+
+def test_bridge_ros2_between_processes(pty_pair, tmp_path, dds_env):
+    cfg = write_config(tmp_path, pty_pair.path, LED)
+    bridge = subprocess.Popen([*VAPLAN, "rosfuse", "bridge", str(cfg), "--bus", "ros2"], env=dds_env,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    sub = subprocess.Popen([PY, str(HERE / "dds_peer.py"), "listen", "rosfuse/peripheral/block_1", "3"],
+                           env=dds_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert sub.stderr.readline().strip() == "subscribed"
+        packet = b"&block_1,1,0,120,33,40,512,600,0.5,-1.25,90,0.25,0.125,9.5,25\n"
+        end = time.monotonic() + 40
+        while sub.poll() is None and time.monotonic() < end:
+            os.write(pty_pair.master, packet)
+            time.sleep(0.05)
+        out = sub.communicate(timeout=10)[0]
+        msgs = [json.loads(line) for line in out.splitlines()]
+        assert len(msgs) == 3
+        for m in msgs:
+            assert m["name"] == "block_1" and m["number_members"] == 14
+            assert m["int_members"] == [1, 0, 120, 33, 40, 512, 600, 25]
+            assert m["float_members"] == [0.5, -1.25, 90.0, 0.25, 0.125, 9.5] and m["stamp"] > 1e9
+        ctl = {"name": "led", "data_types": [0, 1, 2], "float_members": [0.75], "string_members": ["x,y"],
+               "int_members": [3]}
+        pub = subprocess.run([PY, str(HERE / "dds_peer.py"), "publish", "rosfuse/control/led", json.dumps(ctl)],
+                             env=dds_env, capture_output=True, text=True, timeout=60)
+        assert pub.returncode == 0, pub.stderr
+        assert read_packet(pty_pair.master) == b"&led,0.75,x\\cy,3\n"
+    finally:
+        if sub.poll() is None:
+            sub.kill()
+        out, err = stop(bridge)
+    assert bridge.returncode == 0, err
+    assert json.loads(out.strip().splitlines()[-1])["malformed"] == 0
