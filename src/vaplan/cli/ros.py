@@ -32,12 +32,17 @@ def register(subparsers) -> None:
     e.add_argument("--namespace", default="/vaplan", help="topics' namespace (default /vaplan)")
     e.add_argument("--modules", default="/vaplan/modules", metavar="NS",
                    help="namespace of the module actions (default /vaplan/modules)")
+    e.add_argument("--manual", choices=("action", "operator"), default="action",
+                   help="manual modes: actions like the others (default), or answered by the operator "
+                        "on <namespace>/answer")
     e.add_argument("--server-timeout", type=float, default=10.0, metavar="S",
                    help="how long a module waits for its action server (default 10 s)")
     e.add_argument("--operator-id", default=None, help="operator recorded with every event")
     e.add_argument("--condition", default=None, help="condition label recorded with every event")
     e.add_argument("--on-fault", choices=("end", "reset", "operator"), default="end")
     e.add_argument("--node", default="vaplan_executive", help="ROS node name")
+    e.add_argument("--wait-subscribers", type=float, default=1.0, metavar="S",
+                   help="wait up to S seconds for a subscriber of the state or events (default 1)")
     e.add_argument("--linger", type=float, default=0.5, metavar="S",
                    help="keep the node up this long after the last trial (latched state; default 0.5 s)")
     e.set_defaults(handler=_executive)
@@ -61,7 +66,7 @@ def _executive(args: argparse.Namespace) -> int:
     op = RosOperator()
     rec = open_recorder(args.store) if args.store else None
     ex = Executive(task, policy, modules=ActionModules(task, namespace=args.modules,
-                                                       server_timeout=args.server_timeout),
+                                                       server_timeout=args.server_timeout, manual=args.manual),
                    operator=op, recorder=rec, failure=FailureHandling(on_fault=args.on_fault))
 
     def on_signal(signum, frame) -> None:
@@ -73,7 +78,7 @@ def _executive(args: argparse.Namespace) -> int:
         if not init_node(args.node, stop=stop):
             return 0
         node = RosExecutive(ex, namespace=args.namespace)
-        node.wait_for_subscribers(1.0)
+        node.wait_for_subscribers(args.wait_subscribers)
         for i in range(args.trials):
             if stop.is_set():
                 break

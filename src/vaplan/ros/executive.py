@@ -64,10 +64,16 @@ class ActionModules:
         How long a module waits for its action server before it reports a fault.
     progress : callable, optional
         ``progress(ctx, fraction, message)`` on every feedback (the node puts it in its state).
+    manual : {"action", "operator"}
+        ``operator``: manual modes are not actions but :func:`~vaplan.runtime.operator_module`
+        (the operator reports on ``/vaplan/answer`` through :class:`RosOperator`).
     """
 
     def __init__(self, task, *, namespace: str = "/vaplan/modules", server_timeout: float = 10.0,
-                 progress=None):
+                 progress=None, manual: str = "action"):
+        if manual not in ("action", "operator"):
+            raise ValueError(f"manual must be 'action' or 'operator', got {manual!r}")
+        self.manual = manual
         enable()
         ros1_messages()
         self.task = task
@@ -91,9 +97,14 @@ class ActionModules:
         """Create the action clients of every (node, mode) now, so they connect in parallel."""
         for nid, n in self.task.nodes.items():
             for mode in n.modes:
-                self.client(action_name(self.task, nid, mode, self.namespace))
+                if not (mode == "manual" and self.manual == "operator"):
+                    self.client(action_name(self.task, nid, mode, self.namespace))
 
     def module_for(self, node: str, mode: str):
+        if mode == "manual" and self.manual == "operator":
+            from vaplan.runtime.operator import operator_module
+
+            return operator_module
         name = action_name(self.task, node, mode, self.namespace)
 
         def module(ctx):
@@ -385,11 +396,13 @@ class RosExecutive:
         """:meth:`Executive.run_trial`, with the state published as it goes."""
         return self.executive.run_trial(**kwargs)
 
-    def wait_for_subscribers(self, timeout: float = 5.0) -> bool:
-        """Wait until ``/vaplan/events`` has a subscriber (a bag recorder, the console)."""
+    def wait_for_subscribers(self, timeout: float = 5.0, *, settle: float = 0.3) -> bool:
+        """Wait until ``/vaplan/events`` or ``/vaplan/state`` has a subscriber (a bag recorder, the
+        console), then ``settle`` seconds for latched operator input to arrive."""
         end = time.monotonic() + timeout
         while time.monotonic() < end:
-            if self._event_pub.get_num_connections() > 0:
+            if self._event_pub.get_num_connections() > 0 or self._state_pub.get_num_connections() > 0:
+                time.sleep(settle)
                 return True
             time.sleep(0.05)
         return False
