@@ -29,6 +29,26 @@ rosfuse_host = _rosfuse.rosfuse_host
 pty_pair = _rosfuse.pty_pair
 
 
+LED = """
+<CONTROL>
+  <DEVICE_NAME>led
+  <NUM_PARAMETERS>3
+  <DATA_TYPES>0,1,2
+"""
+
+
+def read_packet(fd: int, timeout: float = 20.0) -> bytes:
+    """Bytes the bridge wrote to the device side of a pty, up to the first LF."""
+    import select
+
+    data = b""
+    end = time.monotonic() + timeout
+    while b"\n" not in data and time.monotonic() < end:
+        if select.select([fd], [], [], 0.1)[0]:
+            data += os.read(fd, 256)
+    return data
+
+
 def _need(available: bool, what: str) -> None:
     """Skip when missing locally, fail in CI (``VAPLAN_REQUIRE_SERVICES``)."""
     if not available:

@@ -4,6 +4,7 @@
 """
 
 import json
+import os
 import sys
 import threading
 import time
@@ -13,7 +14,7 @@ from vaplan.ros.ros1 import init_node, shutdown
 
 def main() -> int:
     topic, count = sys.argv[1], int(sys.argv[2])
-    init_node("test_listener_%d" % __import__("os").getpid())
+    init_node(f"test_listener_{os.getpid()}")
     import rospy
     from rosfuse_msgs.msg import Control, Peripheral
 

@@ -6,22 +6,25 @@ from __future__ import annotations
 
 import json
 import os
-import select
 import subprocess
 import time
 
 import numpy as np
 import pytest
 
-from conftest import HERE, PY, VAPLAN, Pty, stop, topic_publishers, wait_for, write_config
+from conftest import (
+    HERE,
+    LED,
+    PY,
+    VAPLAN,
+    Pty,
+    read_packet,
+    stop,
+    topic_publishers,
+    wait_for,
+    write_config,
+)
 from vaplan.rosfuse.protocol import Declaration, encode
-
-LED = """
-<CONTROL>
-  <DEVICE_NAME>led
-  <NUM_PARAMETERS>3
-  <DATA_TYPES>0,1,2
-"""
 
 
 def start_bridge(cfg, env, *extra: str) -> subprocess.Popen:
@@ -41,17 +44,8 @@ def expected_block(i: int, rnd: int) -> tuple[list[int], list[float]]:
     floats = []
     for k in range(7, 13):
         f32 = np.float32(np.float32(rnd % 1000) * np.float32(0.01)) - np.float32(k)
-        floats.append(float(np.float32(float("%.7g" % float(f32)))))
+        floats.append(float(np.float32(float(f"{float(f32):.7g}"))))
     return ints, floats
-
-
-def read_packet(fd: int, timeout: float = 20.0) -> bytes:
-    data = b""
-    end = time.monotonic() + timeout
-    while b"\n" not in data and time.monotonic() < end:
-        if select.select([fd], [], [], 0.1)[0]:
-            data += os.read(fd, 256)
-    return data
 
 
 def test_mcu_to_rospy_subscriber_values_equal(rosfuse_host, pty_pair, tmp_path, ros_env, rosmaster):

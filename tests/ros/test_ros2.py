@@ -14,9 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conftest import HERE, PY, VAPLAN, _need, stop, write_config
-from test_ros1_bridge import LED, read_packet
-
+from conftest import HERE, LED, PY, VAPLAN, _need, read_packet, stop, write_config
 
 
 def _have_cyclone() -> bool:
