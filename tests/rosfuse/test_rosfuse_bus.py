@@ -1,23 +1,18 @@
-"""Publish/subscribe: in-process, Zenoh on loopback for real, ROS 2 only when rclpy imports."""
+"""Publish/subscribe: in-process, and Zenoh on loopback for real (the ROS buses: tests/ros)."""
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import select
 import socket
 import threading
 import time
 
-import pytest
-
 from conftest import write_config
-from vaplan.errors import MissingExtraError
 from vaplan.rosfuse.bridge import Bridge
 from vaplan.rosfuse.bus import (
     FanoutBus,
     LocalBus,
-    RosBus,
     ZenohBus,
     control_topic,
     peripheral_topic,
@@ -89,9 +84,3 @@ def test_zenoh_loopback_bridge(pty_pair, tmp_path):
     finally:
         client.close()
         server.close()
-
-
-@pytest.mark.skipif(importlib.util.find_spec("rclpy") is not None, reason="rclpy is installed")
-def test_ros_bus_needs_rclpy():
-    with pytest.raises(MissingExtraError, match="rclpy"):
-        RosBus()

@@ -16,12 +16,19 @@ from __future__ import annotations
 
 import importlib.abc
 import importlib.machinery
+import importlib.util
 import os
 import sys
 
-__all__ = ["ROS_MODULES", "enable", "ros_path"]
+from vaplan.errors import VaplanError
+
+__all__ = ["ROS_MODULES", "APT_PACKAGES", "Ros1Missing", "enable", "require_ros1", "ros_path"]
 
 DEBIAN_DIST = "/usr/lib/python3/dist-packages"
+
+#: The Debian 12 packages vaplan's ROS 1 code needs.
+APT_PACKAGES = ("python3-rospy", "python3-rosmaster", "python3-rostopic", "python3-genpy", "python3-actionlib",
+                "python3-actionlib-msgs", "python3-std-msgs", "python3-rosbag")
 
 #: Top-level modules the finder serves: ROS 1 itself, its message packages and the pure-Python
 #: helpers it imports that a virtualenv usually lacks.
@@ -49,6 +56,20 @@ class _RosFinder(importlib.abc.MetaPathFinder):
         if "." in fullname or fullname not in ROS_MODULES:
             return None  # submodules are found through their package's __path__
         return importlib.machinery.PathFinder.find_spec(fullname, self.path)
+
+
+class Ros1Missing(VaplanError, ImportError):
+    """ROS 1's Python packages are not installed (the message says how to install them)."""
+
+
+def require_ros1() -> None:
+    """:func:`enable`, then raise :class:`Ros1Missing` unless rospy, genpy and actionlib import."""
+    enable()
+    missing = [m for m in ("rospy", "genpy", "actionlib", "std_msgs", "actionlib_msgs")
+               if importlib.util.find_spec(m) is None]
+    if missing:
+        raise Ros1Missing(f"ROS 1 is not installed ({', '.join(missing)} missing): "
+                          f"apt-get install {' '.join(APT_PACKAGES)}")
 
 
 def enable() -> None:

@@ -25,7 +25,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from vaplan.ros._debian import enable
+from vaplan.ros._debian import enable, require_ros1
 
 __all__ = ["SHARE", "PACKAGES", "ros1_messages", "ros1_env", "msgs_dir"]
 
@@ -141,7 +141,7 @@ def ros1_messages() -> Path:
     >>> Peripheral._type
     'rosfuse_msgs/Peripheral'
     """
-    enable()
+    require_ros1()
     target = msgs_dir()
     if not (target / "python" / "vaplan_msgs" / "msg" / "__init__.py").is_file():
         target.parent.mkdir(parents=True, exist_ok=True)

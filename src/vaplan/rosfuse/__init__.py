@@ -3,7 +3,7 @@
 * :mod:`~vaplan.rosfuse.protocol` - packets ``&label,v1,v2,...\\n``, escaping, the Fig. 4.12 message;
 * :mod:`~vaplan.rosfuse.config` - the Fig. 4.13 configuration file, errors by line;
 * :mod:`~vaplan.rosfuse.bridge` - the pyserial host bridge (reconnects, counts malformed packets);
-* :mod:`~vaplan.rosfuse.bus` - publish/subscribe: in-process, Zenoh, ROS 2 (when rclpy imports);
+* :mod:`~vaplan.rosfuse.bus` - publish/subscribe: in-process and Zenoh (ROS 1 and ROS 2: :mod:`vaplan.ros`);
 * :mod:`~vaplan.rosfuse.features` - sliding-window features for the probability predictors.
 
 The MCU side is the C library in ``firmware/``; the specification is ``docs/rosfuse.md``.

@@ -1,15 +1,15 @@
-"""Publish/subscribe for ROSFuse messages: in-process, Zenoh, and ROS 2 (thesis 4.1.12).
+"""Publish/subscribe for ROSFuse messages (thesis 4.1.12): the :class:`Bus` protocol and the
+non-ROS buses.
 
 The bridge publishes each peripheral on ``rosfuse/peripheral/<name>`` and listens for controls on
-``rosfuse/control/<name>``. Every bus carries :class:`~vaplan.rosfuse.protocol.Message` objects; on
-the wire (Zenoh, ROS 2) a message is the JSON of its Fig. 4.12 layout (:meth:`Message.to_dict`).
+``rosfuse/control/<name>``. Every bus carries :class:`~vaplan.rosfuse.protocol.Message` objects.
 
 * :class:`LocalBus` - callbacks in this process (tests, an embedded executive).
-* :class:`ZenohBus` - ``eclipse-zenoh`` peers, so non-ROS processes (the executive, the console) can
-  subscribe; :func:`zenoh_config` builds a loopback-only configuration without multicast scouting.
-* :class:`RosBus` - ``rclpy`` topics of ``std_msgs/msg/String`` holding the same JSON, only when
-  ``rclpy`` is importable (a ROS 2 install); a custom ``.msg`` per Fig. 4.12 needs a ROS package build
-  and is left to that install.
+* :class:`ZenohBus` - ``eclipse-zenoh`` peers carrying the JSON of the Fig. 4.12 layout
+  (:meth:`Message.to_dict`), so non-ROS processes can subscribe; :func:`zenoh_config` builds a
+  loopback-only configuration without multicast scouting.
+* ROS: :class:`vaplan.ros.ros1.Ros1Bus` (``rosfuse_msgs/Peripheral`` and ``Control`` through rospy)
+  and :class:`vaplan.ros.ros2.Ros2Bus` (the same messages on ROS 2's DDS topics), ``docs/ros.md``.
 """
 
 from __future__ import annotations
@@ -28,7 +28,6 @@ __all__ = [
     "LocalBus",
     "FanoutBus",
     "ZenohBus",
-    "RosBus",
     "zenoh_config",
     "peripheral_topic",
     "control_topic",
@@ -192,42 +191,3 @@ class _ZenohSub:
             self._sub.undeclare()
         except Exception:  # noqa: BLE001 - already undeclared
             pass
-
-
-class RosBus:
-    """ROS 2 topics through ``rclpy`` (optional, thin): ``std_msgs/msg/String`` carrying the JSON.
-
-    Raises :class:`~vaplan.errors.MissingExtraError` when ``rclpy`` is not importable.
-    """
-
-    def __init__(self, node_name: str = "rosfuse_bridge"):
-        rclpy = require("rclpy", "rosfuse (and a ROS 2 install providing rclpy)")
-        std_msgs = require("std_msgs.msg", "rosfuse (and a ROS 2 install providing std_msgs)")
-        if not rclpy.ok():
-            rclpy.init()
-        self._rclpy, self._String = rclpy, std_msgs.String
-        self.node = rclpy.create_node(node_name)
-        self._pubs: dict = {}
-        self._spin = threading.Thread(target=rclpy.spin, args=(self.node,), daemon=True)
-        self._spin.start()
-
-    def publish(self, topic: str, message: Message) -> None:
-        pub = self._pubs.get(topic)
-        if pub is None:
-            pub = self._pubs[topic] = self.node.create_publisher(self._String, "/" + topic, 10)
-        pub.publish(self._String(data=json.dumps(message.to_dict())))
-
-    def subscribe(self, topic: str, callback: Callback) -> Subscription:
-        sub = self.node.create_subscription(
-            self._String, "/" + topic, lambda m: callback(Message.from_dict(json.loads(m.data))), 10
-        )
-        node = self.node
-
-        class _S:
-            def close(self) -> None:
-                node.destroy_subscription(sub)
-
-        return _S()
-
-    def close(self) -> None:
-        self.node.destroy_node()
