@@ -100,6 +100,22 @@ def ros_env(rosmaster, msgs_dir):
     return env
 
 
+TASK = ROOT / "examples" / "pick_and_place_vap.yaml"
+SERVER = ROOT / "examples" / "ros_module_server.py"
+
+
+@pytest.fixture
+def module_server(ros_env):
+    """examples/ros_module_server.py serving every module of TASK, in its own process."""
+    proc = subprocess.Popen([PY, str(SERVER), str(TASK), "--speed", "0.002", "--seed", "3"], env=ros_env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    line = proc.stdout.readline()
+    assert line.startswith("serving 8 module actions"), proc.stderr.read() if proc.poll() is not None else line
+    yield proc
+    _, err = stop(proc, timeout=30)
+    assert proc.returncode == 0, err
+
+
 def wait_for(cond, timeout: float = 20.0, what: str = "condition") -> None:
     end = time.monotonic() + timeout
     while time.monotonic() < end:

@@ -11,21 +11,7 @@ import time
 
 import pytest
 
-from conftest import HERE, PY, ROOT, VAPLAN, stop, wait_for
-
-TASK = ROOT / "examples" / "pick_and_place_vap.yaml"
-SERVER = ROOT / "examples" / "ros_module_server.py"
-
-
-@pytest.fixture
-def module_server(ros_env):
-    proc = subprocess.Popen([PY, str(SERVER), str(TASK), "--speed", "0.002", "--seed", "3"], env=ros_env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    line = proc.stdout.readline()
-    assert line.startswith("serving 8 module actions"), proc.stderr.read() if proc.poll() is not None else line
-    yield proc
-    _, err = stop(proc, timeout=30)
-    assert proc.returncode == 0, err
+from conftest import HERE, PY, TASK, VAPLAN, stop, wait_for
 
 
 def _subscribers(master, topic: str) -> list[str]:

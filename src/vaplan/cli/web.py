@@ -38,6 +38,8 @@ def app_options(args) -> dict:
             "max_upload": args.max_upload, "speed": args.demo_speed}
     if args.cell:
         opts.update(cell=args.cell, cell_seed=args.cell_seed)
+    if getattr(args, "ros1", False):
+        opts["ros1"] = True
     return opts
 
 
@@ -67,6 +69,9 @@ def register(subparsers) -> None:
                    help="the simulated picking cell (MuJoCo, thesis Ch. 6): the Run page executes the bin-picking "
                         "task on it; manual modules are done by you in the teleop widget + HUD (served under "
                         "/cell/, same token rules), shown on the Run page while one is up")
+    p.add_argument("--ros1", action="store_true",
+                   help="show and drive a running ROS 1 executive (vaplan ros executive; ROS_MASTER_URI) "
+                        "under /ros/")
     p.add_argument("--cell-seed", type=int, default=0, metavar="N", help="layout seed of the cell (default 0)")
     p.add_argument("--max-upload", type=int, default=2 * 1024 * 1024, metavar="BYTES",
                    help="largest task upload (default 2 MiB)")

@@ -261,7 +261,7 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
                modules_factory: Callable[[Task], Any] | None = None, recorder: Any = None,
                speed: float | None = None, max_upload: int = DEFAULT_MAX_UPLOAD,
                allowed_hosts: Iterable[str] | None = None, robot: Any = None, warm: bool = True,
-               cell: str | None = None, cell_seed: int = 0):
+               cell: str | None = None, cell_seed: int = 0, ros1: bool = False):
     """Build the console app.
 
     Parameters
@@ -289,6 +289,8 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
         teleop widget served under ``/cell/`` (same access rules) and shown in ``#teleop-slot``.
     cell_seed : int
         Layout seed of the cell.
+    ros1 : bool
+        Show and drive a running ROS 1 executive under ``/ros/`` (:mod:`vaplan.web.rosview`).
     """
     require("fastapi", "web")
     from fastapi import FastAPI, Request, WebSocket, WebSocketDisconnect
@@ -360,6 +362,10 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
 
         app.include_router(cell_parts["router"], prefix=CELL_PREFIX)  # inside the guard: same token rules
         app.state.cell = cell_parts["session"]
+    if ros1:
+        from vaplan.web import rosview
+
+        app.include_router(rosview.router(), prefix=rosview.ROS_PREFIX)  # inside the guard: same token rules
 
     @app.exception_handler(VaplanError)
     async def _vaplan_error(request, exc):
