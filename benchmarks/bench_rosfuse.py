@@ -12,12 +12,19 @@ pty; the host is :class:`vaplan.rosfuse.bridge.Bridge` (pyserial) on the slave s
   received valid / packets the MCU had to send (a write that would block counts as dropped, like a
   full UART FIFO).
 
+* Through ROS (thesis 4.1.10: the variables "in the ROS namespace"): the same probes, MCU -> pty ->
+  ``vaplan rosfuse bridge --bus ros1`` (a real ``rosmaster``) or ``--bus ros2`` (Cyclone DDS,
+  loopback) -> a subscriber in another process, which takes CLOCK_MONOTONIC on receipt; median and
+  p99 latency and loss at 100 Hz and 1 kHz.
+
 A pty has no baud rate: these numbers are the software path (C writer, kernel tty, pyserial, Python
-parser), not the USB link of the thesis. Run: ``python -m benchmarks.bench_rosfuse``.
+parser, and for the ROS rows TCPROS or DDS), not the USB link of the thesis.
+Run: ``python -m benchmarks.bench_rosfuse`` (``--ros`` for the ROS rows only).
 """
 
 from __future__ import annotations
 
+import json
 import os
 import statistics
 import subprocess
@@ -131,12 +138,116 @@ def loss_rows(seconds: float = 3.0) -> list[dict]:
     return rows
 
 
+_ROS1_LISTENER = """
+import json, sys, time
+from vaplan.ros.ros1 import init_node, shutdown
+init_node('bench_listener')
+import rospy
+from rosfuse_msgs.msg import Peripheral
+out = []
+def on(m):
+    out.append((time.monotonic(), m.int_members[0], m.int_members[1], m.int_members[2]))
+sub = rospy.Subscriber('/rosfuse/peripheral/lat', Peripheral, on, queue_size=100000, tcp_nodelay=True)
+while sub.get_num_connections() == 0:
+    time.sleep(0.02)
+print('connected', flush=True)
+sys.stdin.readline()
+shutdown()
+print(json.dumps(out), flush=True)
+"""
+
+_ROS2_LISTENER = """
+import json, sys, time
+from vaplan.ros.ros2 import Ros2Bus
+bus = Ros2Bus()
+out = []
+sub = bus.subscribe('rosfuse/peripheral/lat', lambda m: out.append(
+    (time.monotonic(), m.int_members[0], m.int_members[1], m.int_members[2])))
+while not sub.reader.get_matched_publications():
+    time.sleep(0.02)
+print('connected', flush=True)
+sys.stdin.readline()
+bus.close()
+print(json.dumps(out), flush=True)
+"""
+
+
+def _ros_session(bus: str, rate: float, count: int, env: dict) -> tuple[list[float], int, str]:
+    """One probe run through ``vaplan rosfuse bridge --bus BUS``: (latencies s, received, MCU stderr)."""
+    import sys
+
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    with tempfile.TemporaryDirectory() as d:
+        cfg = Path(d) / "rosfuse.cfg"
+        cfg.write_text(CONFIG.format(port=os.ttyname(slave)))
+        bridge = subprocess.Popen([sys.executable, "-m", "vaplan", "rosfuse", "bridge", str(cfg), "--bus", bus],
+                                  env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        listener = subprocess.Popen([sys.executable, "-c", _ROS1_LISTENER if bus == "ros1" else _ROS2_LISTENER],
+                                    env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        try:
+            if listener.stdout.readline().strip() != "connected":
+                raise RuntimeError(f"{bus} listener did not connect")
+            mcu = subprocess.Popen([str(HOST), "mcu", "--fd", str(master), "--blocks", "0", "--pad", "0", "--rate",
+                                    str(rate), "--count", str(count), "--linger", "0.5"], pass_fds=[master],
+                                   stderr=subprocess.PIPE, text=True)
+            _, err = mcu.communicate(timeout=count / rate + 30)
+            time.sleep(1.0)
+            out, _ = listener.communicate("done\n", timeout=60)
+        finally:
+            for p in (listener, bridge):
+                if p.poll() is None:
+                    p.send_signal(2)
+                    try:
+                        p.wait(20)
+                    except subprocess.TimeoutExpired:
+                        p.kill()
+            os.close(master)
+            os.close(slave)
+    got = json.loads(out.strip().splitlines()[-1])
+    lat = [t - (sec + nsec * 1e-9) for t, _seq, sec, nsec in got]
+    return lat, len({seq for _t, seq, _s, _n in got}), err
+
+
+def ros_rows(seconds: float = 3.0, buses: tuple[str, ...] = ("ros1", "ros2")) -> list[dict]:
+    """Latency (median, p99) and loss pty -> ROS subscriber at 100 Hz and 1 kHz, per bus."""
+    import numpy as np
+
+    from vaplan.ros.master import RosMaster
+
+    rows = []
+    with RosMaster() as m:
+        env = {**os.environ, **m.env, "ROS_DOMAIN_ID": str(100 + os.getpid() % 100)}
+        src = str(ROOT / "src")
+        env["PYTHONPATH"] = src + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        for bus in buses:
+            base = None
+            for label, rate in (("100Hz", 100.0), ("1kHz", 1000.0)):
+                count = int(rate * seconds)
+                lat, received, err = _ros_session(bus, rate, count, env)
+                fields = dict(kv.split("=") for kv in err.split())
+                sent = int(fields.get("sent", count))
+                loss = 1.0 - received / sent if sent else float("nan")
+                med = statistics.median(lat) if lat else float("nan")
+                p99 = float(np.percentile(lat, 99)) if lat else float("nan")
+                rows.append({"benchmark": f"rosfuse_{bus}_latency_{label}", "median_s": med,
+                             "target": "loss 0 %", "baseline": f"rosfuse_{bus}_latency_100Hz" if base else None,
+                             "ratio": med / base if base else None,
+                             "note": f"p99 {p99 * 1e6:.0f} us, loss {loss * 100:.2f}% ({received}/{sent} probes, "
+                                     f"MCU dropped {fields.get('dropped')})"})
+                base = base or med
+    return rows
+
+
 def run() -> list[dict]:
     _build()
-    return latency_rows() + loss_rows()
+    return latency_rows() + loss_rows() + ros_rows()
 
 
 if __name__ == "__main__":  # pragma: no cover
-    with tempfile.TemporaryDirectory():
-        for r in run():
-            print(f"{r['benchmark']:32s} {r['median_s'] * 1e6:12.1f} us  {r['note']}")
+    import sys
+
+    _build()
+    rows = ros_rows(seconds=float(sys.argv[2]) if len(sys.argv) > 2 else 3.0) if "--ros" in sys.argv else run()
+    for r in rows:
+        print(f"{r['benchmark']:32s} {r['median_s'] * 1e6:12.1f} us  {r['note']}")

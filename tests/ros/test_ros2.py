@@ -102,7 +102,8 @@ def test_cdr_bytes_equal_a_plain_encoder(types, data, sec, nsec):
                           number_members=len(types), data_types=types, float_members=floats,
                           string_members=strings, int_members=ints)
     ref = _cdr(sec, nsec, "", name, types, floats, strings, ints)
-    assert msg.serialize() == ref
+    assert msg.serialize() == ref  # vaplan's struct encoder (what the writer sends)
+    assert msg.__idl__.serialize(msg, use_version_2=False) == ref  # cyclonedds' own serializer
     back = t["Peripheral"].deserialize(ref)
     assert back.int_members == ints and back.string_members == strings and back.name == name
 

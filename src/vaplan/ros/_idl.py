@@ -3,6 +3,7 @@
 No ``from __future__ import annotations`` here: cyclonedds reads the field annotations as types.
 """
 
+import struct
 from dataclasses import dataclass, field
 
 from cyclonedds.idl import IdlStruct
@@ -21,6 +22,38 @@ class Time(IdlStruct, typename="builtin_interfaces::msg::dds_::Time_"):
 class Header(IdlStruct, typename="std_msgs::msg::dds_::Header_"):
     stamp: Time = field(default_factory=Time)
     frame_id: str = ""
+
+
+def _string(out: bytearray, s: str) -> None:
+    out.extend(b"\x00" * (-len(out) % 4))
+    b = s.encode()
+    out.extend(struct.pack("<I", len(b) + 1))
+    out.extend(b)
+    out.append(0)
+
+
+def _encode_fig412(m) -> bytes:
+    """XCDR1 little-endian bytes of a Fig. 4.12 message, with ``struct`` (several times faster than
+    cyclonedds' generic serializer; the tests check both give the same bytes)."""
+    out = bytearray(struct.pack("<iI", m.header.stamp.sec, m.header.stamp.nanosec))
+    _string(out, m.header.frame_id)
+    _string(out, m.name)
+    out.extend(b"\x00" * (-len(out) % 4))
+    n, f = len(m.data_types), len(m.float_members)
+    out.extend(struct.pack(f"<iI{n}iI{f}f", m.number_members, n, *m.data_types, f, *m.float_members))
+    out.extend(struct.pack("<I", len(m.string_members)))
+    for x in m.string_members:
+        _string(out, x)
+    out.extend(b"\x00" * (-len(out) % 4))
+    k = len(m.int_members)
+    out.extend(struct.pack(f"<I{k}i", k, *m.int_members))
+    return b"\x00\x01\x00\x00" + bytes(out)
+
+
+def _serialize(self, buffer=None, endianness=None, use_version_2=None) -> bytes:
+    if buffer is None and endianness is None and not use_version_2:
+        return _encode_fig412(self)
+    return IdlStruct.serialize(self, buffer=buffer, endianness=endianness, use_version_2=use_version_2)
 
 
 @dataclass
@@ -43,3 +76,8 @@ class Control(IdlStruct, typename="rosfuse_msgs::msg::dds_::Control_"):
     float_members: sequence[float32] = field(default_factory=list)
     string_members: sequence[str] = field(default_factory=list)
     int_members: sequence[int32] = field(default_factory=list)
+
+
+# set after the classes are built: a base class would become part of the XTypes type description
+Peripheral.serialize = _serialize
+Control.serialize = _serialize

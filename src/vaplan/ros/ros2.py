@@ -74,13 +74,13 @@ def ros2_types() -> dict[str, Any]:
     return _TYPES
 
 
-def ros2_qos():
-    """ROS 2's default QoS profile: reliable, volatile, keep-last 10, XCDR1 data."""
+def ros2_qos(depth: int = 10):
+    """ROS 2's default QoS profile: reliable, volatile, keep-last ``depth`` (10), XCDR1 data."""
     from cyclonedds.core import Policy, Qos
     from cyclonedds.util import duration
 
     return Qos(Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.Durability.Volatile,
-               Policy.History.KeepLast(10), Policy.DataRepresentation(use_cdrv0_representation=True))
+               Policy.History.KeepLast(depth), Policy.DataRepresentation(use_cdrv0_representation=True))
 
 
 def to_ros2(message: Message, cls: type) -> Any:
@@ -121,9 +121,13 @@ class Ros2Bus:
     config : str, optional
         Cyclone configuration: XML text or a file path; default ``CYCLONEDDS_URI`` when set, else
         :func:`cyclone_config` (loopback only).
+    reader_depth : int
+        History kept by this bus' readers. Writers use ROS 2's default (keep-last 10); history is
+        not part of QoS matching, and a deeper reader history lets a briefly stalled Python process
+        (GC, a loaded machine) catch up at 1 kHz without losing samples.
     """
 
-    def __init__(self, *, domain: int | None = None, config: str | None = None):
+    def __init__(self, *, domain: int | None = None, config: str | None = None, reader_depth: int = 1000):
         require("cyclonedds", "ros")
         from cyclonedds.domain import Domain, DomainParticipant
 
@@ -137,6 +141,7 @@ class Ros2Bus:
                 _DOMAINS[self.domain] = Domain(self.domain, config)
         self.participant = DomainParticipant(self.domain)
         self.qos = ros2_qos()
+        self.reader_qos = ros2_qos(reader_depth)
         self._topics: dict[str, Any] = {}
         self._writers: dict[str, Any] = {}
         self._subs: list[_Sub] = []
@@ -170,7 +175,7 @@ class Ros2Bus:
         from cyclonedds.sub import DataReader
         from cyclonedds.util import duration
 
-        reader = DataReader(self.participant, self._topic(topic), qos=self.qos)
+        reader = DataReader(self.participant, self._topic(topic), qos=self.reader_qos)
         cond = ReadCondition(reader, SampleState.Any | ViewState.Any | InstanceState.Any)
         ws = WaitSet(self.participant)
         ws.attach(cond)
@@ -179,7 +184,7 @@ class Ros2Bus:
         def loop() -> None:
             while not stop.is_set():
                 ws.wait(duration(milliseconds=100))
-                for s in reader.take(N=64):
+                for s in reader.take(N=256):
                     if not hasattr(s, "data_types"):  # an InvalidSample: a writer went away
                         continue
                     try:
