@@ -104,8 +104,10 @@ def test_cdr_bytes_equal_a_plain_encoder(types, data, sec, nsec):
     ref = _cdr(sec, nsec, "", name, types, floats, strings, ints)
     assert msg.serialize() == ref  # vaplan's struct encoder (what the writer sends)
     assert msg.__idl__.serialize(msg, use_version_2=False) == ref  # cyclonedds' own serializer
-    back = t["Peripheral"].deserialize(ref)
+    back = t["Peripheral"].deserialize(ref)  # vaplan's struct decoder (what the reader uses)
+    assert back == t["Peripheral"].__idl__.deserialize(ref)  # cyclonedds' own
     assert back.int_members == ints and back.string_members == strings and back.name == name
+    assert back.float_members == floats and back.header.stamp.nanosec == nsec
 
 
 def test_bridge_ros2_between_processes(pty_pair, tmp_path, dds_env):

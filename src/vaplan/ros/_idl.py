@@ -50,6 +50,46 @@ def _encode_fig412(m) -> bytes:
     return b"\x00\x01\x00\x00" + bytes(out)
 
 
+def _read_string(data: bytes, pos: int) -> tuple[str, int]:
+    pos += -pos % 4
+    (n,) = struct.unpack_from("<I", data, pos)
+    return data[pos + 4:pos + 3 + n].decode(), pos + 4 + n
+
+
+def _decode_fig412(cls, data: bytes):
+    """The inverse of :func:`_encode_fig412` (``data`` with its 4-byte encapsulation header)."""
+    body = memoryview(data)[4:].tobytes()
+    sec, nsec = struct.unpack_from("<iI", body, 0)
+    frame, pos = _read_string(body, 8)
+    name, pos = _read_string(body, pos)
+    pos += -pos % 4
+    number, n = struct.unpack_from("<iI", body, pos)
+    pos += 8
+    types = list(struct.unpack_from(f"<{n}i", body, pos))
+    pos += 4 * n
+    (f,) = struct.unpack_from("<I", body, pos)
+    floats = list(struct.unpack_from(f"<{f}f", body, pos + 4))
+    pos += 4 + 4 * f
+    (k,) = struct.unpack_from("<I", body, pos)
+    pos += 4
+    strings = []
+    for _ in range(k):
+        x, pos = _read_string(body, pos)
+        strings.append(x)
+    pos += -pos % 4
+    (k,) = struct.unpack_from("<I", body, pos)
+    ints = list(struct.unpack_from(f"<{k}i", body, pos + 4))
+    return cls(header=Header(stamp=Time(sec=sec, nanosec=nsec), frame_id=frame), name=name,
+               number_members=number, data_types=types, float_members=floats, string_members=strings,
+               int_members=ints)
+
+
+def _deserialize(cls, data: bytes, has_header: bool = True, use_version_2=None):
+    if has_header and not use_version_2 and data[:2] == b"\x00\x01":
+        return _decode_fig412(cls, data)
+    return IdlStruct.deserialize.__func__(cls, data, has_header=has_header, use_version_2=use_version_2)
+
+
 def _serialize(self, buffer=None, endianness=None, use_version_2=None) -> bytes:
     if buffer is None and endianness is None and not use_version_2:
         return _encode_fig412(self)
@@ -79,5 +119,6 @@ class Control(IdlStruct, typename="rosfuse_msgs::msg::dds_::Control_"):
 
 
 # set after the classes are built: a base class would become part of the XTypes type description
-Peripheral.serialize = _serialize
-Control.serialize = _serialize
+for _cls in (Peripheral, Control):
+    _cls.serialize = _serialize
+    _cls.deserialize = classmethod(_deserialize)
