@@ -172,7 +172,7 @@ print(json.dumps(out), flush=True)
 """
 
 
-def _ros_session(bus: str, rate: float, count: int, env: dict) -> tuple[list[float], int, str]:
+def _ros_session(bus: str, rate: float, count: int, env: dict, pad: int = 0) -> tuple[list[float], int, str]:
     """One probe run through ``vaplan rosfuse bridge --bus BUS``: (latencies s, received, MCU stderr)."""
     import sys
 
@@ -188,7 +188,7 @@ def _ros_session(bus: str, rate: float, count: int, env: dict) -> tuple[list[flo
         try:
             if listener.stdout.readline().strip() != "connected":
                 raise RuntimeError(f"{bus} listener did not connect")
-            mcu = subprocess.Popen([str(HOST), "mcu", "--fd", str(master), "--blocks", "0", "--pad", "0", "--rate",
+            mcu = subprocess.Popen([str(HOST), "mcu", "--fd", str(master), "--blocks", "0", "--pad", str(pad), "--rate",
                                     str(rate), "--count", str(count), "--linger", "0.5"], pass_fds=[master],
                                    stderr=subprocess.PIPE, text=True)
             _, err = mcu.communicate(timeout=count / rate + 30)
@@ -236,7 +236,34 @@ def ros_rows(seconds: float = 3.0, buses: tuple[str, ...] = ("ros1", "ros2")) ->
                              "note": f"p99 {p99 * 1e6:.0f} us, loss {loss * 100:.2f}% ({received}/{sent} probes, "
                                      f"MCU dropped {fields.get('dropped')})"})
                 base = base or med
+        if "ros1" in buses:
+            rows.append(_ros_length_fit(env, count=int(100 * seconds)))
     return rows
+
+
+def _ros_length_fit(env: dict, count: int, pads: tuple[int, ...] = (0, 20, 40, 62)) -> dict:
+    """Thesis 4.1.8's "strict linear relation between packet length and delay", through ROS 1:
+    median latency per probe length at 100 Hz, least-squares line and R^2."""
+    import numpy as np
+
+    from vaplan.rosfuse.protocol import Declaration, encode
+
+    decl = Declaration("lat", (2, 2, 2, 1))
+    xs, ys = [], []
+    for pad in pads:
+        lat, _received, _err = _ros_session("ros1", 100.0, count, env, pad=pad)
+        if lat:
+            xs.append(len(encode(decl, [count // 2, 1_000_000, 500_000_000, "x" * pad])))
+            ys.append(statistics.median(lat) * 1e6)
+    x, y = np.array(xs, float), np.array(ys)
+    slope, intercept = np.polyfit(x, y, 1)
+    pred = slope * x + intercept
+    ss_tot = float(((y - y.mean()) ** 2).sum())
+    r2 = 1.0 - float(((y - pred) ** 2).sum()) / ss_tot if ss_tot > 0 else float("nan")
+    return {"benchmark": "rosfuse_ros1_latency_fit", "median_s": intercept * 1e-6, "target": "R^2 near 1 (thesis)",
+            "baseline": None, "ratio": None,
+            "note": f"slope {slope:.3f} us/byte, intercept {intercept:.1f} us, R^2 {r2:.3f} over {len(x)} lengths "
+                    f"{int(x.min())}-{int(x.max())} B; medians " + ", ".join(f"{v:.0f}" for v in y) + " us"}
 
 
 def run() -> list[dict]:
