@@ -84,13 +84,12 @@ class ActionModules:
         self._lock = threading.Lock()
 
     def client(self, name: str):
-        import actionlib
         from vaplan_msgs.msg import ModuleAction
 
         with self._lock:
             c = self._clients.get(name)
             if c is None:
-                c = self._clients[name] = actionlib.SimpleActionClient(name, ModuleAction)
+                c = self._clients[name] = _client_class()(name, ModuleAction)
         return c
 
     def prepare(self) -> None:
@@ -157,6 +156,28 @@ class ActionModules:
         if res.result == "fault":
             return Fault(res.reason or "reported by the module", dur)
         return Fault(f"action {name} returned result {res.result!r}, not success, retry or fault")
+
+
+_CLIENT: list[type] = []
+
+
+def _client_class() -> type:
+    """``SimpleActionClient`` that ignores late callbacks of its previous goal quietly (one client
+    runs many goals in turn; actionlib logs each late status of the last one as an error)."""
+    if not _CLIENT:
+        import actionlib
+
+        class Client(actionlib.SimpleActionClient):
+            def _handle_transition(self, gh):
+                if gh == self.gh:
+                    super()._handle_transition(gh)
+
+            def _handle_feedback(self, gh, feedback):
+                if self.gh and gh == self.gh:
+                    super()._handle_feedback(gh, feedback)
+
+        _CLIENT.append(Client)
+    return _CLIENT[0]
 
 
 class RosOperator(OperatorInterface):
