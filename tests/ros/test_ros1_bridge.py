@@ -26,6 +26,8 @@ from conftest import (
 )
 from vaplan.rosfuse.protocol import Declaration, encode
 
+pytestmark = pytest.mark.slow
+
 
 def start_bridge(cfg, env, *extra: str) -> subprocess.Popen:
     return subprocess.Popen([*VAPLAN, "rosfuse", "bridge", str(cfg), "--bus", "ros1", *extra], env=env,

@@ -110,6 +110,7 @@ def test_cdr_bytes_equal_a_plain_encoder(types, data, sec, nsec):
     assert back.float_members == floats and back.header.stamp.nanosec == nsec
 
 
+@pytest.mark.slow
 def test_bridge_ros2_between_processes(pty_pair, tmp_path, dds_env):
     cfg = write_config(tmp_path, pty_pair.path, LED)
     bridge = subprocess.Popen([*VAPLAN, "rosfuse", "bridge", str(cfg), "--bus", "ros2"], env=dds_env,

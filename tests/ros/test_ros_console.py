@@ -9,8 +9,12 @@ import time
 import urllib.error
 import urllib.request
 
+import pytest
+
 from conftest import TASK, VAPLAN, stop, wait_for
 from vaplan.ros.master import free_port
+
+pytestmark = pytest.mark.slow
 
 
 def _get(base: str, path: str):

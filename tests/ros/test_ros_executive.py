@@ -13,6 +13,8 @@ import pytest
 
 from conftest import HERE, PY, TASK, VAPLAN, stop, wait_for
 
+pytestmark = pytest.mark.slow
+
 
 def _subscribers(master, topic: str) -> list[str]:
     import xmlrpc.client
