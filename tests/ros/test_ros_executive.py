@@ -6,6 +6,7 @@ imported again with ``vaplan trials import``; an operator process answers over t
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import time
 
@@ -94,3 +95,23 @@ def test_operator_over_topics_sets_level_answers_and_holds(module_server, ros_en
         modes = {e["subtask"]: e["mode"] for e in st.events().to_pylist() if e["subtask"]}
     # A_L = 2 from the operator: the two best-ranked subtasks autonomous, the third manual
     assert sorted(modes.values()).count("autonomous") == min(2, len(modes))
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["ros", "executive", str(TASK), "--plan", "NOPE"], "unknown subtask 'NOPE'"),
+    (["ros", "executive", str(TASK), "--level", "9"], "level must be in [0, 3]"),
+])
+def test_executive_bad_input_is_one_line(argv, words, msgs_dir):
+    r = subprocess.run([*VAPLAN, *argv], capture_output=True, text=True, timeout=60,
+                       env={**os.environ, "PYTHONPATH": str(TASK.parents[1] / "src")})
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and words in r.stderr, r.stderr
+
+
+def test_import_of_a_broken_bag_is_one_line(tmp_path):
+    bad = tmp_path / "broken.bag"
+    bad.write_bytes(b"#ROSBAG V2.0\nnot really a bag")
+    r = subprocess.run([*VAPLAN, "trials", "import", str(bad), "--store", str(tmp_path / "t.db")],
+                       capture_output=True, text=True, timeout=60,
+                       env={**os.environ, "PYTHONPATH": str(TASK.parents[1] / "src")})
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "broken.bag" in r.stderr, r.stderr
+    assert "cannot read ROS 1 bag" in r.stderr
