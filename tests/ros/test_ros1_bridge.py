@@ -11,8 +11,7 @@ import time
 
 import numpy as np
 import pytest
-
-from conftest import (
+from ros_helpers import (
     HERE,
     LED,
     PY,
@@ -24,6 +23,7 @@ from conftest import (
     wait_for,
     write_config,
 )
+
 from vaplan.rosfuse.protocol import Declaration, encode
 
 pytestmark = pytest.mark.slow

@@ -13,8 +13,7 @@ import time
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from conftest import HERE, LED, PY, VAPLAN, _need, read_packet, stop, write_config
+from ros_helpers import HERE, LED, PY, VAPLAN, _need, read_packet, stop, write_config
 
 
 def _have_cyclone() -> bool:
@@ -33,7 +32,7 @@ def _cyclone():
 @pytest.fixture
 def dds_env(msgs_dir):
     """A DDS domain of its own per test, this tree's vaplan."""
-    from conftest import SRC
+    from ros_helpers import SRC
 
     return {**os.environ, "ROS_DOMAIN_ID": str(random.randint(20, 200)), "VAPLAN_ROS1_MSGS_DIR": msgs_dir,
             "PYTHONPATH": str(SRC), "CYCLONEDDS_URI": ""}

@@ -10,8 +10,8 @@ import urllib.error
 import urllib.request
 
 import pytest
+from ros_helpers import TASK, VAPLAN, stop, wait_for
 
-from conftest import TASK, VAPLAN, stop, wait_for
 from vaplan.ros.master import free_port
 
 pytestmark = pytest.mark.slow

@@ -11,8 +11,7 @@ import subprocess
 import time
 
 import pytest
-
-from conftest import HERE, PY, TASK, VAPLAN, stop, wait_for
+from ros_helpers import HERE, PY, TASK, VAPLAN, stop, wait_for
 
 pytestmark = pytest.mark.slow
 

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from ros_helpers import PY, SRC, _need, ros1_available
 
-from conftest import PY, SRC, _need, ros1_available
 from vaplan.rosfuse.protocol import Message
 
 FIG_4_12 = ["header", "name", "number_members", "data_types", "float_members", "string_members", "int_members"]
