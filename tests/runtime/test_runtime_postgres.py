@@ -8,12 +8,12 @@ import subprocess
 import sys
 
 import pytest
-from test_runtime_store import CHAIN, VICTIM
+from test_runtime_journal import CHAIN, VICTIM
 
 import vaplan
 from vaplan.errors import InputError
 from vaplan.runtime import Executive, FixedPlan, SQLiteRecorder, Success, open_recorder
-from vaplan.runtime.store import journal_path
+from vaplan.runtime.journal import journal_path
 
 pytest.importorskip("psycopg")
 

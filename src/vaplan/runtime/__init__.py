@@ -34,7 +34,7 @@ from vaplan.runtime.policies import (
     modes_for_plan,
 )
 from vaplan.runtime.robot import NullRobot, RecordingRobot, Robot
-from vaplan.runtime.store import (
+from vaplan.runtime.journal import (
     EVENT_COLUMNS,
     MemoryRecorder,
     Recorder,

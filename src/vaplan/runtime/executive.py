@@ -38,7 +38,7 @@ from vaplan.runtime.operator import OperatorInterface
 from vaplan.runtime.outcomes import FAULT, RETRY_RESULT, SUCCESS, Fault, Retry, Success
 from vaplan.runtime.policies import Policy
 from vaplan.runtime.robot import NullRobot, Robot
-from vaplan.runtime.store import MemoryRecorder, Recorder
+from vaplan.runtime.journal import MemoryRecorder, Recorder
 
 __all__ = ["Executive", "ExecutionContext", "FailureHandling", "TrialResult", "choose_groups", "Module"]
 
@@ -178,7 +178,7 @@ class Executive:
     robot : Robot, optional
         Told to ``hold()`` on hold, stop, exception and timeout, before anything else.
     recorder : Recorder, optional
-        Default a :class:`~vaplan.runtime.store.MemoryRecorder` (``executive.recorder``).
+        Default a :class:`~vaplan.runtime.journal.MemoryRecorder` (``executive.recorder``).
     failure : FailureHandling, optional
     timeout : float, optional
         Default per-execution timeout in seconds (``None``: none).

@@ -1,4 +1,4 @@
-"""What a module returns: the successor node taken, a retry, or a fault (issue 5, thesis Sec. 6.2).
+"""What a module returns: the successor node taken, a retry, or a fault (thesis Sec. 6.2).
 
 A module (autonomous, manual or a fixed step) is a plain or ``async`` callable taking an
 :class:`~vaplan.runtime.executive.ExecutionContext`. It returns one of

@@ -166,7 +166,7 @@ class VapThreshold(Policy):
 
 @runtime_checkable
 class Planner(Protocol):
-    """What :class:`Adaptive` needs from an online planner (the analysis issue's ``OnlinePlanner``)."""
+    """What :class:`Adaptive` needs from an online planner (``vaplan.analysis.OnlinePlanner``)."""
 
     def update(self, values: Mapping[str, float]) -> Any: ...
 

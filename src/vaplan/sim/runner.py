@@ -23,7 +23,7 @@ from vaplan.errors import PlanError
 from vaplan.model import Task, parse_task, task_to_dict
 from vaplan.runtime.executive import Executive, FailureHandling
 from vaplan.runtime.policies import FixedPlan, Policy, VapPlus, VapThreshold
-from vaplan.runtime.store import MemoryRecorder
+from vaplan.runtime.journal import MemoryRecorder
 from vaplan.sim.modules import SimulatedModules, make_operators
 
 __all__ = ["PolicySpec", "SimulationResult", "simulate", "make_policy", "CHUNK"]

@@ -1,11 +1,12 @@
-"""Recording executions: the runtime journal and its bridge to the trial store (issues 3 and 5).
+"""The runtime journal: recording executions crash-safely and forwarding them to the trial store.
 
-Every module execution becomes one event row in the trial-data schema of issue 3 (``trial_id``,
-``operator``, ``condition``, ``trial_index``, ``node``, ``subtask``, ``mode``, ``start``, ``end``,
-``result``, ``next_node``, ``level``, ``plan``, ``features``) plus runtime columns: ``policy``,
+Every module execution becomes one event row in the trial-data schema (:data:`vaplan.data.schema.COLUMNS`:
+``trial_id``, ``operator``, ``condition``, ``trial_index``, ``node``, ``subtask``, ``mode``, ``start``,
+``end``, ``result``, ``next_node``, ``level``, ``plan``, ``features``) plus runtime columns: ``policy``,
 ``attempt``, ``group_index`` (the outcome group followed, Models I/II), ``reason`` (of a fault or
 retry), ``wall_start``/``wall_end`` (``time.time()``), ``mono_start``/``mono_end``
-(``time.monotonic()``), ``outcome_cost`` and ``failure_cost`` (charged at a trial-ending fault).
+(``time.monotonic()``), ``outcome_cost`` and ``failure_cost`` (charged at a fault: a trial-ending one, or a failure transition that
+continues at the group's ``failure_to``).
 
 A trial row says which policy, level and plan it ran, and its ``status``: ``running`` while the
 executive works on it, then ``finished`` or ``stopped``; a trial whose process died (kill -9, power)
@@ -15,10 +16,10 @@ Crash safety: with ``durability="event"`` (the executive's default) each complet
 before the next module starts (SQLite WAL, ``synchronous=NORMAL``: a killed process loses nothing
 committed). Simulations write whole trials in one transaction (``durability="trial"``).
 
-Any trial store (issue 3, ``vaplan.data.open_store``: SQLite or PostgreSQL): :func:`open_recorder`
+Any trial store (``vaplan.data.open_store``: SQLite or PostgreSQL): :func:`open_recorder`
 keeps the crash-safe journal in a local SQLite file (the store itself when it is SQLite; otherwise a
 file named after the store, see :func:`journal_path`, or a path you give) and forwards every event
-to the store in exactly the issue-3 columns. The journal is the outbox: it remembers the last event
+to the store in exactly the trial-store columns. The journal is the outbox: it remembers the last event
 the store took (table ``runtime_forwarded``), so events committed to the journal but not yet in the
 store (a kill -9 between the two, the database briefly down) are forwarded when the journal is next
 opened; the store drops re-sent rows by content hash, so a resend never duplicates.
@@ -38,6 +39,7 @@ import threading
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any, Protocol, runtime_checkable
 
+from vaplan.data.schema import COLUMNS
 from vaplan.errors import InputError
 
 __all__ = [
@@ -54,11 +56,8 @@ __all__ = [
     "trial_event",
 ]
 
-#: The issue-3 trial-event columns, in order (the CSV column names).
-EVENT_COLUMNS: tuple[str, ...] = (
-    "trial_id", "operator", "condition", "trial_index", "node", "subtask", "mode", "start", "end",
-    "result", "next_node", "level", "plan", "features",
-)
+#: The trial-event columns, in order (the CSV column names): the trial store's schema.
+EVENT_COLUMNS: tuple[str, ...] = COLUMNS
 #: Extra columns the runtime journal keeps per event.
 RUNTIME_COLUMNS: tuple[str, ...] = (
     "policy", "attempt", "group_index", "reason", "wall_start", "wall_end", "mono_start", "mono_end",
@@ -69,6 +68,7 @@ TRIAL_COLUMNS: tuple[str, ...] = (
     "result", "cost", "wall_start", "wall_end", "mono_start", "mono_end", "pid", "host", "n_events",
 )
 _ALL_EVENT = EVENT_COLUMNS + RUNTIME_COLUMNS
+_FEATURES = _ALL_EVENT.index("features")
 
 _SCHEMA = f"""
 CREATE TABLE IF NOT EXISTS runtime_trials (
@@ -84,14 +84,14 @@ CREATE TABLE IF NOT EXISTS runtime_log (
 CREATE TABLE IF NOT EXISTS runtime_forwarded (store TEXT PRIMARY KEY, seq INTEGER NOT NULL);
 """
 
-_log = logging.getLogger("vaplan.runtime.store")
+_log = logging.getLogger("vaplan.runtime.journal")
 
 
 _EMPTY_AS = {"operator": "", "condition": "", "trial_index": 1, "subtask": "", "next_node": "", "plan": ""}
 
 
 def trial_event(event: Mapping[str, Any]) -> dict[str, Any]:
-    """The issue-3 view of a runtime event: exactly :data:`EVENT_COLUMNS`, missing text as ``""``
+    """The trial-store view of a runtime event: exactly :data:`EVENT_COLUMNS`, missing text as ``""``
     (and a missing ``trial_index`` as 1), as the trial store expects."""
     out = {c: event.get(c) for c in EVENT_COLUMNS}
     for k, v in _EMPTY_AS.items():
@@ -203,8 +203,8 @@ class SQLiteRecorder:
         ``event`` commits each event as it arrives (crash-safe executive); ``trial`` commits at
         :meth:`end_trial`.
     forward : object, optional
-        A trial store with ``add_events(list_of_dicts)`` (issue 3) that also receives every event
-        in the issue-3 columns: each event as it is journaled (``durability="event"``), or one call
+        A trial store with ``add_events(list_of_dicts)`` that also receives every event
+        in the trial-store columns: each event as it is journaled (``durability="event"``), or one call
         per trial / per :meth:`write_batch` (``"trial"``). Events journaled but not yet forwarded
         (a crash in between, the store unreachable) are sent on the next flush or the next opening.
     recover : bool
@@ -406,9 +406,9 @@ _INSERT_EVENT = (f"INSERT INTO runtime_events ({', '.join(f'{chr(34)}{c}{chr(34)
 
 def _event_values(e: Mapping[str, Any]) -> list[Any]:
     vals = [e.get(c) for c in _ALL_EVENT]
-    feats = vals[13]
+    feats = vals[_FEATURES]
     if feats is not None and not isinstance(feats, str):
-        vals[13] = json.dumps(feats)
+        vals[_FEATURES] = json.dumps(feats)
     return vals
 
 
@@ -418,7 +418,7 @@ def open_recorder(url: str | os.PathLike, *, durability: str = "event", forward:
 
     The crash-safe journal is a local SQLite file: the store's own file when ``url`` is SQLite,
     else ``journal`` or :func:`journal_path` ``(url)``. Every event is forwarded to the store
-    (``vaplan.data.open_store``), in the issue-3 columns; ``forward=False`` journals only (SQLite
+    (``vaplan.data.open_store``), in the trial-store columns; ``forward=False`` journals only (SQLite
     only), or pass a store object to forward to it.
 
     Examples
