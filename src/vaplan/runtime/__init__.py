@@ -13,6 +13,14 @@ from vaplan.runtime.executive import (
     TrialResult,
     choose_groups,
 )
+from vaplan.runtime.journal import (
+    EVENT_COLUMNS,
+    MemoryRecorder,
+    Recorder,
+    SQLiteRecorder,
+    open_recorder,
+    trial_event,
+)
 from vaplan.runtime.operator import (
     COMMANDS,
     OperatorInterface,
@@ -34,14 +42,6 @@ from vaplan.runtime.policies import (
     modes_for_plan,
 )
 from vaplan.runtime.robot import NullRobot, RecordingRobot, Robot
-from vaplan.runtime.journal import (
-    EVENT_COLUMNS,
-    MemoryRecorder,
-    Recorder,
-    SQLiteRecorder,
-    open_recorder,
-    trial_event,
-)
 
 __all__ = [
     "Executive", "ExecutionContext", "FailureHandling", "TrialResult", "Module", "choose_groups",

@@ -1,22 +1,30 @@
-"""The executive: runs a task the way the policy says and records every execution (issue 5).
+"""The executive: runs a task the way the policy says and records every execution.
 
 The thesis' planner "acts as a direct augmentation on an existing state machine" (Sec. 2.2): at each
 node the policy says whether the robot (autonomous module) or the operator (manual module) acts,
 the module reports the successor it reached, and the loop moves on until a goal. The executive owns
 that loop; modules are small callables; the recorder and the operator interface attach to it.
 
-Semantics (what the expected-cost model assumes, Eq. 3.13-3.15):
+Semantics (what the expected-cost model assumes, Eq. 3.13-3.15, with failure transitions):
 
 - A module returns a successor (success), a retry (re-run, soft error) or a fault (hard fault).
   A module exception or timeout is a fault; the robot is told to hold still first.
+- A successor may be an earlier node (a loop: regrasp, re-detect); the executive simply goes there.
 - Where a mode has several outcome groups (Models I/II, Sec. 3.3), the executive follows the group
   with the lowest expected cost under the current plan (the one the planner took) and records it.
-- With ``FailureHandling(on_fault="end")`` (default) a fault ends the trial and the group's
-  ``failure_cost`` is charged: the measured trial cost is the sum of the execution durations, the
-  outcome costs of the successors taken and that failure cost -- the quantity whose mean is E(start).
-  ``"reset"`` restarts from the start node (as the thesis' experiments did, Sec. 6.2) and
-  ``"operator"`` hands the node to the manual module, each at most ``max_attempts`` times; the
-  re-run's measured time then stands in for the failure cost.
+- A fault in a group with ``failure_to`` pays the group's ``failure_cost`` (the recovery, e.g. back
+  to the imaging pose) and continues at that node: a restart when it is the start node (Sec. 5.2's
+  Models I/II resets, Model III's "transition to earlier states"; Sec. 6.2's hard-fault restart).
+- A fault in a group without ``failure_to`` is terminal: with ``FailureHandling(on_fault="end")``
+  (default) it ends the trial, charged the group's ``failure_cost``. ``"reset"`` restarts from the
+  start node instead and ``"operator"`` hands the node to the manual module, each at most
+  ``max_attempts`` times; the re-run's measured time then stands in for the failure cost.
+- Caps per trial (:class:`FailureHandling`): ``max_failures`` failure transitions and
+  ``max_visits`` executions of one node. Past a cap the trial ends as an abort (result
+  ``"aborted"``), the reason written into the last event's ``reason`` and the runtime log.
+
+The measured trial cost is the sum of the execution durations, the outcome costs of the successors
+taken and the failure costs charged: the time to finish, restarts included, whose mean is E(start).
 """
 
 from __future__ import annotations
@@ -28,17 +36,18 @@ import threading
 import time
 import uuid
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any
 
 from vaplan.engine import expected_cost
 from vaplan.errors import PlanError
 from vaplan.model import MANUAL, Task
+from vaplan.runtime.journal import MemoryRecorder, Recorder
 from vaplan.runtime.operator import OperatorInterface
-from vaplan.runtime.outcomes import FAULT, RETRY_RESULT, SUCCESS, Fault, Retry, Success
+from vaplan.runtime.outcomes import ABORTED, FAULT, RETRY_RESULT, SUCCESS, Fault, Retry, Success
 from vaplan.runtime.policies import Policy
 from vaplan.runtime.robot import NullRobot, Robot
-from vaplan.runtime.journal import MemoryRecorder, Recorder
 
 __all__ = ["Executive", "ExecutionContext", "FailureHandling", "TrialResult", "choose_groups", "Module"]
 
@@ -47,40 +56,64 @@ Module = Callable[["ExecutionContext"], Any]
 _FAULT_MODES = ("end", "reset", "operator")
 
 
+def _check_cap(name: str, value: Any, minimum: int, allow_none: bool) -> None:
+    if value is None and allow_none:
+        return
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        extra = " or None" if allow_none else ""
+        raise PlanError(f"{name} must be an integer >= {minimum}{extra}, got {value!r}")
+
+
 @dataclass(frozen=True)
 class FailureHandling:
-    """What a hard fault does.
+    """What a hard fault does, and the per-trial caps that turn a loop into an abort.
 
     Parameters
     ----------
     on_fault : {"end", "reset", "operator"}
+        For a fault in a group *without* ``failure_to`` (a terminal failure in the task file):
         ``end`` (default): the trial ends, charged the failure cost. ``reset``: start again from the
         start node (a new attempt of the same trial). ``operator``: re-run the node with its manual
-        module (the operator takes over).
+        module (the operator takes over). A group with ``failure_to`` always follows it.
     max_attempts : int
         Cap on resets per trial (``reset``) or hand-overs per node (``operator``); past it the fault
         ends the trial.
     max_retries : int or None
         Retries allowed for one execution before the next retry counts as a fault (``None``: no cap).
+    max_failures : int or None
+        Failure transitions (faults that continue at a ``failure_to`` node) allowed per trial; the
+        next fault past it is terminal, charged its failure cost, and the trial is ``aborted``.
+    max_visits : int or None
+        Executions of one node allowed per trial (retries excluded): a success or failure
+        transition into a node already run this often ends the trial ``aborted`` instead (loops
+        through successors, such as a regrasp, included).
     """
 
     on_fault: str = "end"
     max_attempts: int = 3
     max_retries: int | None = 100
+    max_failures: int | None = 100
+    max_visits: int | None = 1000
 
     def __post_init__(self) -> None:
         if self.on_fault not in _FAULT_MODES:
             raise PlanError(f"on_fault must be one of {', '.join(_FAULT_MODES)}, got {self.on_fault!r}")
-        if not isinstance(self.max_attempts, int) or self.max_attempts < 1:
-            raise PlanError(f"max_attempts must be an integer >= 1, got {self.max_attempts!r}")
-        if self.max_retries is not None and (not isinstance(self.max_retries, int) or self.max_retries < 0):
-            raise PlanError(f"max_retries must be an integer >= 0 or None, got {self.max_retries!r}")
+        _check_cap("max_attempts", self.max_attempts, 1, False)
+        _check_cap("max_retries", self.max_retries, 0, True)
+        _check_cap("max_failures", self.max_failures, 0, True)
+        _check_cap("max_visits", self.max_visits, 1, True)
 
 
 @dataclass(frozen=True)
 class TrialResult:
-    """One trial: ``status`` ``finished`` | ``stopped``; ``result`` ``success`` (a goal reached),
-    ``fault`` or ``stopped``; ``cost`` the measured trial cost (see the module docstring)."""
+    """One trial.
+
+    ``status`` ``finished`` | ``stopped``; ``result`` ``success`` (a goal reached), ``fault`` (a
+    terminal failure), ``aborted`` (a per-trial cap of :class:`FailureHandling` reached; ``reason``
+    says which) or ``stopped``; ``cost`` the measured trial cost (see the module docstring);
+    ``attempts`` 1 + the restarts (resets and failure transitions to the start node); ``visits``
+    executions per node (retries excluded); ``failures`` the failure transitions followed.
+    """
 
     trial_id: str
     status: str
@@ -92,26 +125,33 @@ class TrialResult:
     policy: str
     level: int | None
     plan: tuple[str, ...]
+    visits: Mapping[str, int] = field(default_factory=dict)
+    failures: int = 0
+    reason: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {"trial_id": self.trial_id, "status": self.status, "result": self.result, "cost": self.cost,
                 "node": self.node, "n_events": self.n_events, "attempts": self.attempts, "policy": self.policy,
-                "level": self.level, "plan": list(self.plan)}
+                "level": self.level, "plan": list(self.plan), "visits": dict(self.visits),
+                "failures": self.failures, "reason": self.reason}
 
 
 class ExecutionContext:
     """What a module sees: where it runs, which outcome group it follows, and the interfaces.
 
     ``successors`` are the nodes the module may report (the outcomes of the followed group);
-    ``features`` is a dict the module may fill with sensor readings (recorded as JSON).
+    ``attempt`` is 1 + the trial's restarts so far; ``visit`` counts this node's executions in the
+    trial (1 on the first; a loop or a failure transition back here makes it 2, ...); ``retry``
+    counts the retries of this execution; ``features`` is a dict the module may fill with sensor
+    readings (recorded as JSON).
     """
 
     __slots__ = ("executive", "task", "trial_id", "node", "subtask", "description", "mode", "group",
                  "successors", "attempt", "retry", "operator", "robot", "features", "trial_index",
-                 "operator_id", "condition")
+                 "operator_id", "condition", "visit")
 
     def __init__(self, executive, task, trial_id, node, subtask, description, mode, group, successors,
-                 attempt, retry, operator, robot, trial_index, operator_id, condition):
+                 attempt, retry, operator, robot, trial_index, operator_id, condition, visit=1):
         self.executive = executive
         self.task = task
         self.trial_id = trial_id
@@ -129,9 +169,11 @@ class ExecutionContext:
         self.trial_index = trial_index
         self.operator_id = operator_id
         self.condition = condition
+        self.visit = visit
 
     def __repr__(self) -> str:
-        return f"ExecutionContext(node={self.node!r}, subtask={self.subtask!r}, mode={self.mode!r}, group={self.group})"
+        return (f"ExecutionContext(node={self.node!r}, subtask={self.subtask!r}, mode={self.mode!r}, "
+                f"group={self.group}, visit={self.visit})")
 
 
 def choose_groups(task: Task, plan) -> dict[tuple[str, str], int]:
@@ -144,13 +186,59 @@ def choose_groups(task: Task, plan) -> dict[tuple[str, str], int]:
     out = {}
     for nid, m in multi:
         md = task.nodes[nid].modes[m]
-        vals = [sum(o.p * (o.cost + E[o.to]) for o in g.outcomes) + g.failure_probability * g.failure_cost
-                for g in md.groups]
+        vals = []
+        for g in md.groups:
+            dest = getattr(g, "failure_to", None)
+            fail = g.failure_cost + (E[dest] if dest is not None else 0.0)
+            vals.append(sum(o.p * (o.cost + E[o.to]) for o in g.outcomes) + g.failure_probability * fail)
         out[(nid, m)] = min(range(len(vals)), key=lambda i: (vals[i], i))
     return out
 
 
 _PLAIN = frozenset((str, Success, Retry, Fault))
+_wall = time.time
+_mono = time.monotonic
+
+
+class _Row:
+    """What the loop needs of one (node, mode, group): successors, their costs, the failure path."""
+
+    __slots__ = ("successors", "out_cost", "failure_cost", "failure_to")
+
+    def __init__(self, successors, out_cost, failure_cost, failure_to):
+        self.successors = successors
+        self.out_cost = out_cost
+        self.failure_cost = failure_cost
+        self.failure_to = failure_to
+
+
+class _TrialState:
+    """The mutable state of one running trial."""
+
+    __slots__ = ("policy_name", "tid", "operator_id", "condition", "trial_index", "node", "task", "table", "plan_s", "attempt",
+                 "visits", "failures", "handovers", "override", "cost", "cursor", "n_events", "status", "result",
+                 "reason")
+
+    def __init__(self, tid, operator_id, condition, trial_index, node, task, table, plan_s):
+        self.tid = tid
+        self.operator_id = operator_id
+        self.condition = condition
+        self.trial_index = trial_index
+        self.node = node
+        self.task = task
+        self.table = table
+        self.plan_s = plan_s
+        self.attempt = 1
+        self.visits: dict[str, int] = {}
+        self.failures = 0
+        self.handovers: dict[str, int] = {}
+        self.override: str | None = None
+        self.cost = 0.0
+        self.cursor = 0.0
+        self.n_events = 0
+        self.status = "finished"
+        self.result = SUCCESS
+        self.reason: str | None = None
 
 
 class _Entry:
@@ -228,6 +316,8 @@ class Executive:
         self._ids = (uuid.uuid4().hex[:12], itertools.count(1))
         self._polls = type(self.operator).poll is not OperatorInterface.poll
         self.trial_id: str | None = None
+        self._nodes = task.nodes
+        self._desc = {nid: task.subtasks.get(n.subtask) if n.subtask else None for nid, n in task.nodes.items()}
         self._observers: list[tuple[Any, Any, Any]] = []
         self.operator.attach(self.command)
         policy.bind(task)
@@ -344,7 +434,7 @@ class Executive:
 
     # -- tables --------------------------------------------------------------------------------
     def _table(self, task: Task) -> dict:
-        """(node, mode, group) -> (successors, {to: outcome cost}, failure cost), per task version."""
+        """(node, mode, group) -> :class:`_Row`, per task version."""
         key = id(task)
         t = self._tables.get(key)
         if t is None:
@@ -352,8 +442,8 @@ class Executive:
             for nid, n in task.nodes.items():
                 for m, md in n.modes.items():
                     for gi, g in enumerate(md.groups):
-                        t[(nid, m, gi)] = (tuple(o.to for o in g.outcomes), {o.to: o.cost for o in g.outcomes},
-                                           g.failure_cost)
+                        t[(nid, m, gi)] = _Row(tuple(o.to for o in g.outcomes), {o.to: o.cost for o in g.outcomes},
+                                               g.failure_cost, getattr(g, "failure_to", None))
             if len(self._tables) > 64:
                 self._tables.clear()
             self._tables[key] = (t, task)  # keep the task alive so id() stays unique
@@ -435,186 +525,214 @@ class Executive:
     # -- the loop ------------------------------------------------------------------------------
     def run_trial(self, *, trial_id: str | None = None, operator_id: str | None = None,
                   condition: str | None = None, trial_index: int | None = None) -> TrialResult:
-        """Run one trial from the start node to a goal, a trial-ending fault or a stop."""
-        task = self.task
-        nodes = task.nodes
-        subtasks = task.subtasks
-        policy = self.policy
-        rec = self.recorder
-        robot = self.robot
-        failure = self.failure
-        max_retries = failure.max_retries
+        """Run one trial from the start node to a goal, a terminal fault, an abort (a cap) or a stop."""
+        st = self._begin(trial_id, operator_id, condition, trial_index)
+        while self._step(st):
+            pass
+        return self._finish(st)
+
+    def _begin(self, trial_id, operator_id, condition, trial_index) -> _TrialState:
+        """Open the trial: its id, the policy's start, the recorder's trial row."""
+        task, policy = self.task, self.policy
         tid = trial_id if trial_id is not None else f"{self._ids[0]}-{next(self._ids[1])}"
         self.trial_id = tid
         self._stopping = False
         policy.start_trial(self)
-        dynamic = policy.dynamic
-        plan_s = ",".join(policy.plan)
-        wall0, mono0 = time.time(), time.monotonic()
-        rec.begin_trial({"trial_id": tid, "task": task.name, "policy": policy.name, "level": policy.level,
-                         "plan": plan_s, "operator": operator_id, "condition": condition,
-                         "trial_index": trial_index, "wall_start": wall0, "mono_start": mono0})
-        clock = time.time
-        mono = time.monotonic
-        node = task.start
-        attempt = 1
-        handovers: dict[str, int] = {}
-        override: str | None = None
-        cost = 0.0
-        cursor = wall0
-        n_events = 0
-        status, result = "finished", SUCCESS
-        ctl = self._polls
-        cur_task = task
-        table = self._table(task)
-        multi = self._multi
-        timeout = self.timeout
-        while True:
-            n = nodes[node]
-            if n.kind == "goal":
-                break
-            if ctl or self._holding or self._stopping:
-                self._control()
-                if self._stopping:
-                    status = result = "stopped"
-                    break
-            if dynamic:
-                policy.before_node(self, node)
-                plan_s = ",".join(policy.plan)
-                cur_task = policy.task
-                table = self._table(cur_task)
-            mode = override or policy.modes[node]
-            override = None
-            gi = self._group(cur_task, node, mode) if multi else 0
-            succ, out_cost, fail_cost = table[(node, mode, gi)]
-            entry = self._entry(node, mode)
-            retries = 0
-            while True:  # retries of this execution
-                ctx = ExecutionContext(self, cur_task, tid, node, n.subtask, subtasks.get(n.subtask) if n.subtask else None,
-                                       mode, gi, succ, attempt, retries, self.operator, robot, trial_index,
-                                       operator_id, condition)
-                if self._observers:
-                    self._notify(1, ctx)
-                w0 = clock()
-                m0 = mono()
-                if entry is None:
-                    robot.hold()
-                    out = Fault(f"no {mode} module registered for node {node!r}")
-                else:
-                    try:
-                        if entry.fast and timeout is None:
-                            out = entry.fn(ctx)
-                            if type(out) not in _PLAIN:
-                                out = self._resolve(out, entry, timeout)
-                        else:
-                            out = self._call(entry, ctx)
-                    except _Timeout as exc:
-                        robot.hold()
-                        out = Fault(f"timeout after {exc.seconds:g} s")
-                    except Exception as exc:  # noqa: BLE001 - a module exception is a recorded fault
-                        robot.hold()
-                        out = Fault(f"exception: {type(exc).__name__}: {exc}")
-                w1 = clock()
-                m1 = mono()
-                tp = type(out)
-                if tp is str:
-                    out = Success(out)
-                    tp = Success
-                if tp is Success:
-                    if out.to not in out_cost:
-                        robot.hold()
-                        out = Fault(f"module returned {out.to!r}, not a successor of {node!r} "
-                                    f"(expected one of {', '.join(succ)})", out.duration)
-                        tp = Fault
-                elif tp is not Retry and tp is not Fault:
-                    robot.hold()
-                    out = Fault(f"module returned {type(out).__name__}, not a successor, Retry or Fault")
-                    tp = Fault
-                dur = out.duration
-                if dur is None:
-                    dur = m1 - m0
-                start = cursor
-                cursor = end = start + dur
-                cost += dur
-                ev_fail = None
-                nxt = None
-                reason = None
-                if tp is Success:
-                    res = SUCCESS
-                    nxt = out.to
-                    oc = out_cost[nxt]
-                    cost += oc
-                elif tp is Retry:
-                    retries += 1
-                    oc = None
-                    reason = out.reason or None
-                    if max_retries is not None and retries > max_retries:
-                        tp = Fault
-                        reason = f"more than {max_retries} retries"
-                        res = FAULT
-                    else:
-                        res = RETRY_RESULT
-                else:
-                    res = FAULT
-                    oc = None
-                    reason = out.reason
-                ends = False
-                if tp is Fault:
-                    if self._stopping:
-                        ends = True
-                    else:
-                        how = failure.on_fault
-                        if how == "reset" and attempt < failure.max_attempts:
-                            pass
-                        elif how == "operator" and MANUAL in n.modes and handovers.get(node, 0) < failure.max_attempts:
-                            pass
-                        else:
-                            ends = True
-                            ev_fail = fail_cost
-                            cost += fail_cost
-                feats = ctx.features
-                event = {
-                    "trial_id": tid, "operator": operator_id, "condition": condition, "trial_index": trial_index,
-                    "node": node, "subtask": n.subtask, "mode": mode, "start": start, "end": end, "result": res,
-                    "next_node": nxt, "level": policy.level, "plan": plan_s, "features": feats or None,
-                    "policy": policy.name, "attempt": attempt, "group_index": gi, "reason": reason,
-                    "wall_start": w0, "wall_end": w1, "mono_start": m0, "mono_end": m1,
-                    "outcome_cost": oc, "failure_cost": ev_fail,
-                }
-                rec.add_event(event)
-                n_events += 1
-                if self._observers:
-                    self._notify(2, ctx, event)
-                if res == RETRY_RESULT:
-                    if self._stopping:
-                        break
-                    continue
-                break
-            if self._stopping:
-                status = result = "stopped"
-                break
-            if tp is Success:
-                node = nxt
-                continue
-            if tp is Retry:  # stopped during retries
-                status = result = "stopped"
-                break
-            if ends:
-                result = FAULT
-                break
-            if failure.on_fault == "reset":
-                attempt += 1
-                node = task.start
-                self.log("reset", {"attempt": attempt, "fault_node": n.id, "reason": reason})
-            else:
-                handovers[node] = handovers.get(node, 0) + 1
-                override = MANUAL
-                self.log("handover", {"node": node, "count": handovers[node], "reason": reason})
-        rec.end_trial(tid, status=status, result=result, cost=cost, wall_end=time.time(), mono_end=time.monotonic(),
-                      n_events=n_events)
+        st = _TrialState(tid, operator_id, condition, trial_index, task.start, task, self._table(task),
+                         ",".join(policy.plan))
+        st.policy_name = policy.name
+        st.cursor = wall0 = time.time()
+        self.recorder.begin_trial({"trial_id": tid, "task": task.name, "policy": policy.name, "level": policy.level,
+                                   "plan": st.plan_s, "operator": operator_id, "condition": condition,
+                                   "trial_index": trial_index, "wall_start": wall0, "mono_start": time.monotonic()})
+        return st
+
+    def _finish(self, st: _TrialState) -> TrialResult:
+        """Close the trial row and return its result."""
+        policy = self.policy
+        self.recorder.end_trial(st.tid, status=st.status, result=st.result, cost=st.cost, wall_end=time.time(),
+                                mono_end=time.monotonic(), n_events=st.n_events)
         self.trial_id = None
-        return TrialResult(tid, status, result, cost, node, n_events, attempt, policy.name, policy.level,
-                           tuple(policy.plan))
+        return TrialResult(st.tid, st.status, st.result, st.cost, st.node, st.n_events, st.attempt, policy.name,
+                           policy.level, tuple(policy.plan), MappingProxyType(st.visits), st.failures, st.reason)
+
+    def _step(self, st: _TrialState) -> bool:
+        """One visit of the current node (its retries included); False once the trial has ended."""
+        node = st.node
+        n = self._nodes[node]
+        if n.kind == "goal":
+            return False
+        if self._polls or self._holding or self._stopping:
+            self._control()
+            if self._stopping:
+                st.status = st.result = "stopped"
+                return False
+        policy = self.policy
+        if policy.dynamic:
+            policy.before_node(self, node)
+            st.plan_s = ",".join(policy.plan)
+            st.task = policy.task
+            st.table = self._table(st.task)
+        mode = st.override or policy.modes[node]
+        st.override = None
+        gi = self._group(st.task, node, mode) if self._multi else 0
+        row = st.table[(node, mode, gi)]
+        entry = self._entry(node, mode)
+        visit = st.visits.get(node, 0) + 1
+        st.visits[node] = visit
+        max_retries = self.failure.max_retries
+        retries = 0
+        while True:
+            ctx = ExecutionContext(self, st.task, st.tid, node, n.subtask, self._desc[node], mode, gi, row.successors,
+                                   st.attempt, retries, self.operator, self.robot, st.trial_index, st.operator_id,
+                                   st.condition, visit)
+            if self._observers:
+                self._notify(1, ctx)
+            out, times = self._execute(entry, ctx, row)
+            tp = type(out)
+            if tp is Retry:
+                retries += 1
+                if max_retries is None or retries <= max_retries:
+                    self._record(st, ctx, out.duration, times, RETRY_RESULT, None, out.reason or None, None, None)
+                    if self._stopping:
+                        st.status = st.result = "stopped"
+                        return False
+                    continue
+                out = Fault(f"more than {max_retries} retries", out.duration)
+            if tp is Success:
+                return self._succeeded(st, ctx, out, row, times)
+            return self._faulted(st, ctx, n, out, row, times)
+
+    def _execute(self, entry: _Entry | None, ctx: ExecutionContext, row: _Row) -> tuple[Any, tuple]:
+        """Call the module; every answer becomes a Success, Retry or Fault (the robot told to hold on
+        anything that is not a clean answer). Returns it with (wall0, wall1, mono0, mono1)."""
+        w0 = _wall()
+        m0 = _mono()
+        robot = self.robot
+        if entry is None:
+            robot.hold()
+            out = Fault(f"no {ctx.mode} module registered for node {ctx.node!r}")
+        else:
+            timeout = self.timeout
+            try:
+                if entry.fast and timeout is None:
+                    out = entry.fn(ctx)
+                    if type(out) not in _PLAIN:
+                        out = self._resolve(out, entry, timeout)
+                else:
+                    out = self._call(entry, ctx)
+            except _Timeout as exc:
+                robot.hold()
+                out = Fault(f"timeout after {exc.seconds:g} s")
+            except Exception as exc:  # noqa: BLE001 - a module exception is a recorded fault
+                robot.hold()
+                out = Fault(f"exception: {type(exc).__name__}: {exc}")
+        times = (w0, _wall(), m0, _mono())
+        tp = type(out)
+        if tp is str:
+            out = Success(out)
+            tp = Success
+        if tp is Success:
+            if out.to not in row.out_cost:
+                robot.hold()
+                out = Fault(f"module returned {out.to!r}, not a successor of {ctx.node!r} "
+                            f"(expected one of {', '.join(row.successors)})", out.duration)
+        elif tp is not Retry and tp is not Fault:
+            robot.hold()
+            out = Fault(f"module returned {type(out).__name__}, not a successor, Retry or Fault")
+        return out, times
+
+    def _succeeded(self, st: _TrialState, ctx: ExecutionContext, out: Success, row: _Row, times) -> bool:
+        """Record a success and move to its successor, unless that node's visit cap is reached."""
+        nxt = out.to
+        oc = row.out_cost[nxt]
+        reason = None
+        cap = self.failure.max_visits
+        if cap is not None and st.visits.get(nxt, 0) >= cap and not self.task.nodes[nxt].is_goal:
+            reason = self._abort(st, f"attempt cap: node {nxt!r} already ran {cap} times in this trial")
+        self._record(st, ctx, out.duration, times, SUCCESS, nxt, reason, oc, None)
+        st.cost += oc
+        if self._stopping:
+            st.status = st.result = "stopped"
+            return False
+        if reason is not None:
+            return False
+        st.node = nxt
+        return True
+
+    def _faulted(self, st: _TrialState, ctx: ExecutionContext, n, out: Fault, row: _Row, times) -> bool:
+        """Record a fault and follow it: the group's ``failure_to``, a reset, a hand-over, or the end."""
+        reason = out.reason
+        if self._stopping:
+            self._record(st, ctx, out.duration, times, FAULT, None, reason, None, None)
+            st.status = st.result = "stopped"
+            return False
+        failure = self.failure
+        node = n.id
+        dest = row.failure_to
+        if dest is not None:
+            cap = failure.max_failures
+            if cap is not None and st.failures >= cap:
+                reason = self._abort(st, f"{reason}; attempt cap: {cap} failure transitions in this trial")
+            elif (failure.max_visits is not None and st.visits.get(dest, 0) >= failure.max_visits
+                  and not self.task.nodes[dest].is_goal):
+                reason = self._abort(st, f"{reason}; attempt cap: node {dest!r} already ran "
+                                         f"{failure.max_visits} times in this trial")
+            self._record(st, ctx, out.duration, times, FAULT, None, reason, None, row.failure_cost)
+            st.cost += row.failure_cost
+            if st.result == ABORTED:
+                return False
+            st.failures += 1
+            st.node = dest
+            if dest == self.task.start:
+                st.attempt += 1
+            self.log("failure-transition", {"node": node, "to": dest, "count": st.failures, "reason": reason})
+            return True
+        how = failure.on_fault
+        if how == "reset" and st.attempt < failure.max_attempts:
+            self._record(st, ctx, out.duration, times, FAULT, None, reason, None, None)
+            st.attempt += 1
+            st.node = self.task.start
+            self.log("reset", {"attempt": st.attempt, "fault_node": node, "reason": reason})
+            return True
+        if how == "operator" and MANUAL in n.modes and st.handovers.get(node, 0) < failure.max_attempts:
+            self._record(st, ctx, out.duration, times, FAULT, None, reason, None, None)
+            st.handovers[node] = st.handovers.get(node, 0) + 1
+            st.override = MANUAL
+            self.log("handover", {"node": node, "count": st.handovers[node], "reason": reason})
+            return True
+        self._record(st, ctx, out.duration, times, FAULT, None, reason, None, row.failure_cost)
+        st.cost += row.failure_cost
+        st.result = FAULT
+        return False
+
+    def _abort(self, st: _TrialState, reason: str) -> str:
+        """End the trial as an abort (a cap reached); the reason goes to the event and the log."""
+        st.result = ABORTED
+        st.reason = reason
+        self.log("abort", {"node": st.node, "reason": reason})
+        return reason
+
+    def _record(self, st: _TrialState, ctx: ExecutionContext, duration, times, res, nxt, reason, oc, fc) -> None:
+        """Write one execution's event (on the trial's timeline) and tell the observers."""
+        w0, w1, m0, m1 = times
+        dur = duration if duration is not None else m1 - m0
+        start = st.cursor
+        st.cursor = end = start + dur
+        st.cost += dur
+        policy = self.policy
+        event = {
+            "trial_id": st.tid, "operator": st.operator_id, "condition": st.condition,
+            "trial_index": st.trial_index, "node": ctx.node, "subtask": ctx.subtask, "mode": ctx.mode,
+            "start": start, "end": end, "result": res, "next_node": nxt, "level": policy.level, "plan": st.plan_s,
+            "features": ctx.features or None, "policy": st.policy_name, "attempt": st.attempt,
+            "group_index": ctx.group, "reason": reason, "wall_start": w0, "wall_end": w1, "mono_start": m0,
+            "mono_end": m1, "outcome_cost": oc, "failure_cost": fc,
+        }
+        self.recorder.add_event(event)
+        st.n_events += 1
+        if self._observers:
+            self._notify(2, ctx, event)
 
     async def arun_trial(self, **kwargs) -> TrialResult:
         """:meth:`run_trial` from inside a running event loop (runs in a worker thread)."""

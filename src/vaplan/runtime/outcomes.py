@@ -16,11 +16,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["Success", "Retry", "Fault", "RETRY", "fault", "SUCCESS", "RETRY_RESULT", "FAULT"]
+__all__ = ["Success", "Retry", "Fault", "RETRY", "fault", "SUCCESS", "RETRY_RESULT", "FAULT", "ABORTED"]
 
 SUCCESS = "success"
 RETRY_RESULT = "retry"
 FAULT = "fault"
+#: A trial result (never a module's): a per-trial attempt cap ended the trial.
+ABORTED = "aborted"
 
 
 @dataclass(frozen=True, slots=True)

@@ -22,8 +22,8 @@ from vaplan.engine import expected_cost
 from vaplan.errors import PlanError
 from vaplan.model import Task, parse_task, task_to_dict
 from vaplan.runtime.executive import Executive, FailureHandling
-from vaplan.runtime.policies import FixedPlan, Policy, VapPlus, VapThreshold
 from vaplan.runtime.journal import MemoryRecorder
+from vaplan.runtime.policies import FixedPlan, Policy, VapPlus, VapThreshold
 from vaplan.sim.modules import SimulatedModules, make_operators
 
 __all__ = ["PolicySpec", "SimulationResult", "simulate", "make_policy", "CHUNK"]
