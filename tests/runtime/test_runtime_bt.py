@@ -10,8 +10,8 @@ import pytest
 
 import vaplan
 from vaplan.errors import PlanError
+from vaplan.export.behaviortree import bt_id, to_behaviortree_xml
 from vaplan.runtime import Executive, ScriptedOperator, VapThreshold
-from vaplan.runtime.behaviortree import bt_id, to_behaviortree_xml
 from vaplan.runtime.bt import PlanSwitch, task_sequence
 
 EXAMPLES = pathlib.Path(vaplan.__file__).parent / "examples"

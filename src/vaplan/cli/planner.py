@@ -280,7 +280,7 @@ def _export(args) -> int:
         text = to_prism(task, auto)
     else:
         try:
-            from vaplan.runtime.behaviortree import to_behaviortree_xml
+            from vaplan.export.behaviortree import to_behaviortree_xml
         except ImportError as exc:  # pragma: no cover - the runtime package ships with vaplan
             raise VaplanError(f"behaviortree export is unavailable: {exc}") from None
         text = to_behaviortree_xml(task, autonomous=auto)

@@ -1,0 +1,258 @@
+"""Export a plan as BehaviorTree.CPP (v4) XML.
+
+Layout:
+
+- the main tree sets one blackboard entry per switchable subtask, ``<S>_mode`` = ``autonomous`` |
+  ``manual`` as the plan says (a ``Script`` node), then runs the start node's subtree;
+- each subtask ``S`` is a subtree ``S``: a ``Fallback`` whose first child is a ``Switch2`` on
+  ``{S_mode}`` between the actions ``SAutonomous`` and ``SManual`` (so changing the blackboard entry
+  re-plans without reloading the XML), followed by the operator fallback: the subtask's other modules
+  ordered by estimated success probability, highest first (the priority fallback). A subtask run
+  manually by the plan has no fallback;
+- each graph node ``n`` is a subtree ``node_n``: a ``Sequence`` of its subtask (or its fixed step,
+  action ``Fixed_n``) and its successors. Several successors (alternative outcomes) become a
+  ``Fallback`` ordered by their outcome probability under the plan, highest first; a goal is
+  ``AlwaysSuccess``.
+
+Loops (a group's ``failure_to``, an outcome back to an earlier node) become decorators where the
+tree's structure allows it:
+
+- ``failure_to`` the node itself (a retry): its subtask is wrapped in ``RetryUntilSuccessful``;
+- ``failure_to`` the start node, or an outcome back to the start node (a restart): the start
+  node's subtree runs inside a root ``RetryUntilSuccessful``; the back edge is an ``AlwaysFailure``
+  leaf (``restart``). Terminal failures (groups without ``failure_to``, and retries past their
+  cap) then set the blackboard entry ``vaplan_abort`` (``_onFailure``), and the retried body
+  fails at once while it is set (``_failureIf``), so an abort is not restarted;
+- any other loop (``failure_to`` or an outcome to an intermediate earlier node) has no decorator
+  form in a tree without jumps: the XML says so in a comment at that node, the exporter warns
+  (:class:`~vaplan.errors.VaplanWarning`), and the tree treats that transition as a failure.
+
+``num_attempts`` of every retry decorator is ``max_attempts`` (default 100, the executive's
+``FailureHandling.max_failures``): past it the retry fails, as the executive aborts.
+
+Outcome groups (Models I/II) follow the group the planner takes (:func:`choose_groups`).
+Every action ID is declared in ``TreeNodesModel`` (Groot loads the file as is).
+"""
+
+from __future__ import annotations
+
+import re
+import warnings
+from collections.abc import Iterable
+from xml.etree import ElementTree as ET
+
+from vaplan.engine import plan_vector
+from vaplan.errors import PlanError, VaplanWarning
+from vaplan.model import AUTONOMOUS, MANUAL, Task
+from vaplan.runtime.executive import choose_groups
+from vaplan.runtime.policies import modes_for_plan
+
+__all__ = ["to_behaviortree_xml", "bt_id", "ABORT_KEY"]
+
+#: The blackboard entry a terminal failure sets when the tree restarts on other failures.
+ABORT_KEY = "vaplan_abort"
+
+
+def bt_id(text: str) -> str:
+    """A BehaviorTree.CPP identifier from a task id (non-alphanumerics become ``_``)."""
+    s = re.sub(r"[^0-9A-Za-z_]", "_", text)
+    return s if s and not s[0].isdigit() else f"_{s}"
+
+
+def _success(task: Task, subtask: str, mode: str, groups) -> float:
+    """Estimated success probability of a subtask's mode: the mean over its nodes of the followed
+    group's success probability."""
+    ps = []
+    for nid in task.nodes_of.get(subtask, ()):
+        md = task.nodes[nid].modes.get(mode)
+        if md is not None:
+            ps.append(md.groups[groups.get((nid, mode), 0)].success_probability)
+    return sum(ps) / len(ps) if ps else 0.0
+
+
+def _followed(task: Task, modes, groups) -> dict:
+    """node -> the outcome group the plan follows there (goals excluded)."""
+    return {nid: n.modes[modes[nid]].groups[groups.get((nid, modes[nid]), 0)]
+            for nid, n in task.nodes.items() if not n.is_goal}
+
+
+def _walk(task: Task, followed) -> tuple[list[str], set[tuple[str, str]]]:
+    """Nodes reachable from the start along the followed outcomes (depth-first preorder) and the
+    back edges (an outcome to a node on the current path): what a tree cannot nest."""
+    order: list[str] = []
+    back: set[tuple[str, str]] = set()
+    on_path: set[str] = set()
+    seen: set[str] = set()
+
+    def targets(nid):
+        g = followed.get(nid)
+        return [o.to for o in g.outcomes] if g is not None else []
+
+    stack = [(task.start, iter(targets(task.start)))]
+    seen.add(task.start)
+    on_path.add(task.start)
+    order.append(task.start)
+    while stack:
+        nid, it = stack[-1]
+        for t in it:
+            if t in on_path:
+                back.add((nid, t))
+            elif t not in seen:
+                seen.add(t)
+                on_path.add(t)
+                order.append(t)
+                stack.append((t, iter(targets(t))))
+                break
+        else:
+            stack.pop()
+            on_path.discard(nid)
+    return order, back
+
+
+def to_behaviortree_xml(task: Task, autonomous: Iterable[str] = (), *, max_attempts: int = 100) -> str:
+    """BehaviorTree.CPP v4 XML running ``task`` under the plan ``autonomous`` (see module docstring).
+
+    Parameters
+    ----------
+    task : Task
+    autonomous : iterable of str
+        The plan's autonomous subtasks.
+    max_attempts : int
+        ``num_attempts`` of the retry and restart decorators (``-1``: unbounded).
+
+    Examples
+    --------
+    >>> import vaplan
+    >>> t = vaplan.loads_task('''
+    ... name: toy
+    ... start: a
+    ... subtasks: {P1: pick}
+    ... nodes:
+    ...   a: {subtask: P1, autonomous: {cost: 2, next: [{to: g, p: 0.9}], failure_cost: 10},
+    ...       manual: {cost: 5, next: [{to: g, p: 1}]}}
+    ...   g: {goal: true}
+    ... ''')
+    >>> xml = to_behaviortree_xml(t, autonomous=["P1"])
+    >>> "P1_mode:=&apos;autonomous&apos;" in xml or "P1_mode:='autonomous'" in xml
+    True
+    """
+    if isinstance(max_attempts, bool) or not isinstance(max_attempts, int) or not (max_attempts >= 1 or max_attempts == -1):
+        raise PlanError(f"max_attempts must be an integer >= 1 or -1 (unbounded), got {max_attempts!r}")
+    plan = list(autonomous)
+    plan_vector(task, plan)  # unknown subtasks -> PlanError
+    auto = set(plan)
+    modes = modes_for_plan(task, plan)
+    groups = choose_groups(task, tuple(s for s in task.switchable if s in auto))
+    followed = _followed(task, modes, groups)
+    order, back = _walk(task, followed)
+    start = task.start
+    restarts = any(t == start for _, t in back) or any(
+        nid != start and _failure_to(followed[nid]) == start for nid in order if nid in followed)
+    notes: list[str] = []
+    attempts = str(max_attempts)
+
+    main_id = bt_id(task.name)
+    root = ET.Element("root", BTCPP_format="4", main_tree_to_execute=main_id)
+    actions: list[str] = []
+    main = ET.SubElement(root, "BehaviorTree", ID=main_id)
+    seq = ET.SubElement(main, "Sequence", name=f"{task.name} (autonomous: {', '.join(s for s in task.switchable if s in auto) or 'none'})")
+    code = [f"{bt_id(s)}_mode:='{AUTONOMOUS if s in auto else MANUAL}'" for s in task.switchable]
+    if restarts:
+        code.append(f"{ABORT_KEY}:=false")
+    if code:
+        ET.SubElement(seq, "Script", name="plan", code="; ".join(code))
+    body = seq
+    if restarts:
+        retry = ET.SubElement(seq, "RetryUntilSuccessful", num_attempts=attempts,
+                              name=f"restart from {start} on a failure that restarts")
+        body = ET.SubElement(retry, "Sequence", name="attempt", _failureIf=ABORT_KEY)
+    ET.SubElement(body, "SubTree", ID=f"node_{bt_id(start)}", _autoremap="true")
+
+    used_subtasks: list[str] = []
+    for nid in order:
+        n = task.nodes[nid]
+        if n.is_goal:
+            continue
+        tree = ET.SubElement(root, "BehaviorTree", ID=f"node_{bt_id(nid)}")
+        node_seq = ET.SubElement(tree, "Sequence", name=nid)
+        g = followed[nid]
+        dest = _failure_to(g)
+        parent = node_seq
+        if dest == nid:
+            parent = ET.SubElement(node_seq, "RetryUntilSuccessful", num_attempts=attempts,
+                                   name=f"retry {nid} (failure_to itself, failure cost {g.failure_cost:g})")
+        if n.kind == "fixed":
+            aid = f"Fixed_{bt_id(nid)}"
+            actions.append(aid)
+            step = ET.SubElement(parent, aid, name=f"fixed step {nid}")
+        else:
+            if n.subtask not in used_subtasks:
+                used_subtasks.append(n.subtask)
+            step = ET.SubElement(parent, "SubTree", ID=bt_id(n.subtask), _autoremap="true")
+        terminal = step if parent is node_seq else parent
+        if dest is not None and dest != nid and dest != start:
+            msg = (f"{nid}: the failure transition to {dest} (failure_to) has no decorator form here "
+                   f"(only retries of the node itself and restarts from {start} do); this tree treats "
+                   f"that failure as terminal")
+            notes.append(msg)
+            node_seq.insert(0, ET.Comment(f" vaplan: {msg} "))
+        if restarts and (dest != start or dest == nid):  # terminal here: do not restart
+            terminal.set("_onFailure", f"{ABORT_KEY}:=true")
+        outs = sorted(g.outcomes, key=lambda o: -o.p)
+        succ = node_seq
+        if len(outs) > 1:
+            succ = ET.SubElement(node_seq, "Fallback", name=f"{nid} successors by probability")
+        for o in outs:
+            if (nid, o.to) in back:
+                if o.to == start:
+                    ET.SubElement(succ, "AlwaysFailure", name=f"restart: back to {o.to} (p={o.p:.3g})")
+                else:
+                    msg = (f"{nid}: the outcome back to {o.to} (a loop) has no decorator form here "
+                           f"(only restarts from {start} do); this tree treats it as a failure")
+                    notes.append(msg)
+                    succ.append(ET.Comment(f" vaplan: {msg} "))
+                    ET.SubElement(succ, "AlwaysFailure", name=f"loop back to {o.to} (p={o.p:.3g}): not expressible")
+            elif task.nodes[o.to].is_goal:
+                ET.SubElement(succ, "AlwaysSuccess", name=f"goal {o.to} (p={o.p:.3g})")
+            else:
+                ET.SubElement(succ, "SubTree", ID=f"node_{bt_id(o.to)}", _autoremap="true",
+                              name=f"{o.to} (p={o.p:.3g})")
+
+    for s in used_subtasks:
+        _subtask_tree(root, task, s, auto, groups, actions)
+
+    model = ET.SubElement(root, "TreeNodesModel")
+    for aid in dict.fromkeys(actions):
+        ET.SubElement(model, "Action", ID=aid)
+    ET.indent(root, space="  ")
+    for msg in notes:
+        warnings.warn(f"behaviortree export: {msg}", VaplanWarning, stacklevel=2)
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def _failure_to(group) -> str | None:
+    return getattr(group, "failure_to", None)
+
+
+def _subtask_tree(root, task: Task, s: str, auto: set[str], groups, actions: list[str]) -> None:
+    """The subtree of subtask ``s``: the plan's switch between its modules, then the operator fallback."""
+    sid = bt_id(s)
+    tree = ET.SubElement(root, "BehaviorTree", ID=sid)
+    offered = sorted({m for nid in task.nodes_of[s] for m in task.nodes[nid].modes})
+    fb = ET.SubElement(tree, "Fallback", name=f"{s}: {task.subtasks[s]}")
+    names = {AUTONOMOUS: f"{sid}Autonomous", MANUAL: f"{sid}Manual"}
+    for m in offered:
+        actions.append(names[m])
+    if s in task.switchable:
+        sw = ET.SubElement(fb, "Switch2", variable=f"{{{sid}_mode}}", case_1=AUTONOMOUS, case_2=MANUAL)
+        for m in (AUTONOMOUS, MANUAL):
+            ET.SubElement(sw, names[m], name=f"{names[m]} (p={_success(task, s, m, groups):.3g})")
+        ET.SubElement(sw, "AlwaysFailure", name="unknown mode")
+        chosen = AUTONOMOUS if s in auto else MANUAL
+    else:
+        chosen = offered[0]
+        ET.SubElement(fb, names[chosen], name=f"{names[chosen]} (p={_success(task, s, chosen, groups):.3g})")
+    if chosen == AUTONOMOUS:
+        rest = sorted((m for m in offered if m != chosen), key=lambda m: -_success(task, s, m, groups))
+        for m in rest:
+            ET.SubElement(fb, names[m], name=f"operator fallback (p={_success(task, s, m, groups):.3g})")

@@ -1,0 +1,95 @@
+"""The exported BehaviorTree.CPP XML loads and ticks in BehaviorTree.CPP v4 itself (behaviortreepy).
+
+Every action of the exported tree is registered with a scripted callback; the ticked actions are
+compared with the path the plan takes through the task graph (a plain walk of the graph).
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+from xml.etree import ElementTree as ET
+
+import pytest
+
+import vaplan
+from vaplan.export.behaviortree import bt_id, to_behaviortree_xml
+from vaplan.runtime import choose_groups
+
+try:
+    import behaviortreepy as btcpp
+except ImportError:  # pragma: no cover - installed with vaplan[bt]
+    btcpp = None
+
+EXAMPLES = pathlib.Path(vaplan.__file__).parent / "examples"
+
+
+def _need_btcpp():
+    if btcpp is not None:
+        return
+    if os.environ.get("VAPLAN_REQUIRE_SERVICES") == "1":
+        pytest.fail("behaviortreepy (BehaviorTree.CPP v4 bindings, vaplan[bt]) is required in CI")
+    pytest.skip("behaviortreepy not installed (pip install 'vaplan[bt]')")
+
+
+def run_tree(xml: str, script=None):
+    """Load ``xml`` in BehaviorTree.CPP, tick it to the end; ``script(action_id, call_no)`` -> True
+    for SUCCESS (default: always). Returns (final status, ticked action ids in order)."""
+    _need_btcpp()
+    root = ET.fromstring(xml)
+    factory = btcpp.BehaviorTreeFactory()
+    calls: list[str] = []
+    counts: dict[str, int] = {}
+
+    def make(aid):
+        def tick(_node):
+            counts[aid] = counts.get(aid, 0) + 1
+            calls.append(aid)
+            ok = True if script is None else script(aid, counts[aid])
+            return btcpp.NodeStatus.SUCCESS if ok else btcpp.NodeStatus.FAILURE
+        return tick
+
+    for a in root.find("TreeNodesModel"):
+        factory.register_simple_action(a.get("ID"), make(a.get("ID")))
+    factory.register_behavior_tree_from_text(xml)
+    tree = factory.create_tree(root.get("main_tree_to_execute"))
+    status = tree.tick_while_running()
+    return status, calls
+
+
+def plan_path(task, autonomous):
+    """The actions a plan runs when every module succeeds and takes its most likely outcome."""
+    auto = set(autonomous)
+    chosen = choose_groups(task, tuple(s for s in task.switchable if s in auto))
+    node, out = task.start, []
+    while not task.nodes[node].is_goal:
+        n = task.nodes[node]
+        if n.kind == "fixed":
+            mode = "fixed"
+            out.append(f"Fixed_{bt_id(node)}")
+        else:
+            mode = ("autonomous" if n.subtask in auto else "manual") if n.switchable else next(iter(n.modes))
+            out.append(f"{bt_id(n.subtask)}{mode.capitalize()}")
+        g = n.modes[mode].groups[chosen.get((node, mode), 0)]
+        node = max(g.outcomes, key=lambda o: o.p).to
+    return out
+
+
+@pytest.mark.parametrize("name", ["pick_and_place_vap", "bin_picking_uncluttered", "disinfection"])
+def test_exported_trees_load_and_tick_in_behaviortree_cpp(name):
+    task = vaplan.load_task(EXAMPLES / f"{name}.yaml")
+    for lv in vaplan.levels(task).levels:
+        status, calls = run_tree(to_behaviortree_xml(task, autonomous=lv.autonomous))
+        assert status == btcpp.NodeStatus.SUCCESS
+        assert calls == plan_path(task, lv.autonomous)
+
+
+def test_a_failing_autonomous_module_falls_back_to_the_operator():
+    task = vaplan.load_task(EXAMPLES / "pick_and_place_vap.yaml")
+    first = task.switchable[0]
+    aid = f"{bt_id(first)}Autonomous"
+    status, calls = run_tree(to_behaviortree_xml(task, autonomous=[first]), lambda a, k: a != aid)
+    assert status == btcpp.NodeStatus.SUCCESS
+    manual = f"{bt_id(first)}Manual"
+    want = [x for a in plan_path(task, [first]) for x in ([a, manual] if a == aid else [a])]
+    assert calls == want
