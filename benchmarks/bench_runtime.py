@@ -1,5 +1,5 @@
 """Runtime benchmarks: simulated subtask executions per second through the real executive, and the
-N = 10,000 convergence check of every level of every bundled example (issue 5).
+N = 10,000 convergence check of every level of every bundled example.
 
 Rows:
 - ``runtime.executions_per_s.<task>``: one process, SimulatedModules, MemoryRecorder; target >= 20,000
@@ -57,7 +57,7 @@ def run() -> list[dict]:
         task = vaplan.load_task(EXAMPLES / f"{name}.yaml")
         for lv in vaplan.levels(task).levels:
             r = simulate(task, PolicySpec("level", lv.level), trials=10_000, seed=lv.level)
-            worst = max(worst, abs(r.z))
+            worst = max(worst, abs(r.z) if r.z is not None else float("inf"))
             runs += 1
     rows.append({"benchmark": "runtime.convergence.10k", "median_s": time.perf_counter() - t0,
                  "target": "|measured - E(start)| <= 4.5 stderr on every level", "baseline": None, "ratio": None,

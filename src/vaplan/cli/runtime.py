@@ -59,7 +59,8 @@ def _simulate(args) -> int:
             raise InputError(f"unknown subtask {unknown[0]!r} (declared: {', '.join(task.subtasks)})",
                              source=args.file, place="--plan")
         spec = PolicySpec("plan", tuple(names))
-    failure = FailureHandling(on_fault=args.on_fault, max_attempts=args.max_attempts)
+    failure = FailureHandling(on_fault=args.on_fault, max_attempts=args.max_attempts,
+                              max_failures=args.max_failures)
     rec = open_recorder(args.store, durability="trial")
     try:
         show = not args.no_progress and sys.stderr.isatty()
@@ -90,10 +91,20 @@ def _simulate(args) -> int:
         lv += f" (optimal of {len(levels(task).levels)} levels)"
     plan = ", ".join(res.plan) or "none"
     print(f"{task.name}: {res.policy}{lv}; autonomous: {plan}")
-    print(f"  trials {res.trials} (success {res.successes}, fault {res.faults}), {res.n_events} executions "
-          f"in {res.seconds:.2f} s")
-    print(f"  measured mean trial cost {res.mean_cost:.4g}{unit} +- {res.stderr:.2g} (standard error)")
-    print(f"  predicted E(start)       {res.predicted:.4g}{unit}   z = {res.z:+.2f}")
+    capped = f", aborted at a cap {res.aborted}" if res.aborted else ""
+    print(f"  trials {res.trials} (success {res.successes}, fault {res.faults}{capped}), {res.n_events} "
+          f"executions in {res.seconds:.2f} s")
+    if res.measured is not None:
+        print(f"  measured mean trial cost {res.mean_cost:.4g}{unit} +- {res.stderr:.2g} (standard error)")
+    elif res.finishes:
+        print(f"  measured mean trial cost unknown: {res.aborted} trial(s) did not finish within the caps "
+              "(--max-failures)")
+    else:
+        print("  measured mean trial cost never finishes")
+    pred = f"{res.predicted:.4g}{unit}   z = {res.z:+.2f}" if res.z is not None else (
+        f"{res.predicted:.4g}{unit}" if res.finishes else "never finishes")
+    print(f"  predicted E(start)       {pred}")
+    print(f"  success probability      {res.success_probability:.4g} predicted, {res.measured_success:.4g} measured")
     print(f"  recorded in {args.store} (run {res.run_id})")
     return 0
 
@@ -124,6 +135,8 @@ def register(sub) -> None:
     p.add_argument("--on-fault", choices=("end", "reset", "operator"), default="end",
                    help="what a hard fault does (default end: the model's assumption)")
     p.add_argument("--max-attempts", type=_positive, default=3, help="cap for reset / operator hand-over")
+    p.add_argument("--max-failures", type=_nonneg, default=100, metavar="N",
+                   help="failure transitions (failure_to) per trial before it is aborted (default 100)")
     p.add_argument("--condition", default=None, help="condition label recorded with every event")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

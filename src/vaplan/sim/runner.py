@@ -1,10 +1,16 @@
-"""Monte Carlo trials through the real executive, in parallel processes (issue 5).
+"""Monte Carlo trials through the real executive, in parallel processes.
 
 :func:`simulate` runs ``trials`` trials of one policy with :class:`SimulatedModules`; each trial is an
 :meth:`Executive.run_trial` (same loop, same recording, same fault handling as on a robot). Work is
 cut into fixed chunks of trials, each with its own seed derived from ``seed`` and the chunk's first
 trial, so the results do not depend on the number of worker processes. Finished chunks are written
 to the recorder in one transaction each.
+
+On a task with loops a trial runs until it finishes (a goal or a terminal failure), following every
+failure transition, so the measured cost is the time to finish, restarts included. A trial that
+reaches one of the executive's per-trial caps ends ``aborted``; its time to finish is unknown, so
+the measured mean is not reported (JSON ``null``) when any trial was aborted, and a plan whose
+predicted E(start) is infinite (it may never finish) is reported as such, never as a number.
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ from vaplan.errors import PlanError
 from vaplan.model import Task, parse_task, task_to_dict
 from vaplan.runtime.executive import Executive, FailureHandling
 from vaplan.runtime.journal import MemoryRecorder
+from vaplan.runtime.outcomes import ABORTED, SUCCESS
 from vaplan.runtime.policies import FixedPlan, Policy, VapPlus, VapThreshold
 from vaplan.sim.modules import SimulatedModules, make_operators
 
@@ -70,21 +77,47 @@ class SimulationResult:
     n_events: int
     mean_cost: float
     stderr: float
-    predicted: float  # E(start) of the plan (Eq. 3.13-3.15)
+    predicted: float  # E(start) of the plan (Eq. 3.13-3.15); inf: the plan may never finish
     seconds: float
     run_id: str
     costs: tuple[float, ...] = field(repr=False, default=())
+    success_probability: float = 1.0  # predicted P(reach a goal) of the plan
+    aborted: int = 0  # trials ended by a per-trial cap of FailureHandling
 
     @property
-    def z(self) -> float:
-        """(measured - predicted) / stderr."""
+    def finishes(self) -> bool:
+        """Whether the plan ends with probability 1 (finite predicted E(start))."""
+        return math.isfinite(self.predicted)
+
+    @property
+    def measured(self) -> float | None:
+        """The measured mean time to finish; ``None`` when a trial hit a cap (its time to finish is
+        unknown) or the plan never finishes."""
+        return self.mean_cost if self.aborted == 0 and self.finishes else None
+
+    @property
+    def measured_success(self) -> float:
+        """The share of trials that reached a goal."""
+        return self.successes / self.trials if self.trials else 0.0
+
+    @property
+    def z(self) -> float | None:
+        """(measured - predicted) / stderr (``None`` without a measured mean)."""
+        if self.measured is None:
+            return None
         return (self.mean_cost - self.predicted) / self.stderr if self.stderr > 0 else 0.0
 
     def to_dict(self) -> dict[str, Any]:
+        """The JSON of ``vaplan simulate --json`` (``predicted``, ``measured``, ``stderr``, ``z``:
+        ``null`` when the plan never finishes or a trial was aborted by a cap)."""
+        measured = self.measured
         return {"task": self.task, "policy": self.policy, "level": self.level, "plan": list(self.plan),
                 "trials": self.trials, "successes": self.successes, "faults": self.faults,
-                "n_events": self.n_events, "measured": self.mean_cost, "stderr": self.stderr,
-                "predicted": self.predicted, "z": self.z, "seconds": self.seconds, "run_id": self.run_id,
+                "aborted": self.aborted, "n_events": self.n_events, "measured": measured,
+                "stderr": self.stderr if measured is not None else None,
+                "predicted": self.predicted if self.finishes else None,
+                "success_probability": self.success_probability, "measured_success": self.measured_success,
+                "z": self.z, "seconds": self.seconds, "run_id": self.run_id,
                 "executions_per_second": self.n_events / self.seconds if self.seconds > 0 else None}
 
 
@@ -98,7 +131,7 @@ def _run_chunk(job: dict) -> dict:
     names = [o.name for o in job["operators"]]
     m = len(names)
     costs = []
-    succ = 0
+    succ = aborted = 0
     for k in range(job["k0"], job["k1"]):
         if m:
             op, idx = names[k % m], k // m + 1
@@ -107,10 +140,11 @@ def _run_chunk(job: dict) -> dict:
         r = ex.run_trial(trial_id=f"sim-{job['run_id']}-{k:07d}", operator_id=op, condition=job["condition"],
                          trial_index=idx)
         costs.append(r.cost)
-        succ += r.result == "success"
+        succ += r.result == SUCCESS
+        aborted += r.result == ABORTED
     ex.close()
     return {"k0": job["k0"], "trials": list(rec.trials.values()), "events": rec.events, "logs": rec.logs,
-            "costs": costs, "successes": succ}
+            "costs": costs, "successes": succ, "aborted": aborted}
 
 
 def simulate(task: Task, policy: PolicySpec | Policy, *, trials: int, operators: int = 0, seed: int = 0,
@@ -136,7 +170,8 @@ def simulate(task: Task, policy: PolicySpec | Policy, *, trials: int, operators:
     Returns
     -------
     SimulationResult
-        The measured mean trial cost, its standard error and the predicted E(start).
+        The measured mean trial cost (the time to finish), its standard error, the predicted
+        E(start) and success probability, and the trials that ended by an attempt cap.
 
     Examples
     --------
@@ -165,7 +200,8 @@ def simulate(task: Task, policy: PolicySpec | Policy, *, trials: int, operators:
         probe.bind(task)
     elif probe.task is None:
         probe.bind(task)
-    predicted = expected_cost(task, probe.plan).expected_cost
+    pred = expected_cost(task, probe.plan)
+    predicted = float(pred.expected_cost)
     run_id = uuid.uuid4().hex[:10]
     ops = make_operators(operators, seed=seed)
     jobs = []
@@ -187,7 +223,8 @@ def simulate(task: Task, policy: PolicySpec | Policy, *, trials: int, operators:
     results: dict[int, dict] = {}
 
     def take(res: dict) -> None:
-        results[res["k0"]] = {"costs": res["costs"], "successes": res["successes"], "n": len(res["events"])}
+        results[res["k0"]] = {"costs": res["costs"], "successes": res["successes"], "aborted": res["aborted"],
+                              "n": len(res["events"])}
         if recorder is not None:
             if hasattr(recorder, "write_batch"):
                 recorder.write_batch(res["trials"], res["events"], res["logs"])
@@ -215,10 +252,12 @@ def simulate(task: Task, policy: PolicySpec | Policy, *, trials: int, operators:
     mean = math.fsum(costs) / n
     var = math.fsum((c - mean) ** 2 for c in costs) / (n - 1) if n > 1 else 0.0
     succ = sum(r["successes"] for r in results.values())
+    aborted = sum(r["aborted"] for r in results.values())
     return SimulationResult(task=task.name, policy=probe.name, level=probe.level, plan=probe.plan, trials=n,
-                            successes=succ, faults=n - succ, n_events=sum(r["n"] for r in results.values()),
+                            successes=succ, faults=n - succ - aborted, n_events=sum(r["n"] for r in results.values()),
                             mean_cost=mean, stderr=math.sqrt(var / n), predicted=predicted, seconds=seconds,
-                            run_id=run_id, costs=tuple(costs))
+                            run_id=run_id, costs=tuple(costs),
+                            success_probability=float(getattr(pred, "success_probability", 1.0)), aborted=aborted)
 
 
 def summarize_store(rows: list[Mapping[str, Any]]) -> dict[tuple, tuple[int, float, float]]:
