@@ -51,9 +51,14 @@ def random_task_dict(
     group_prob: float = 0.2,
     single_mode_prob: float = 0.1,
     fixed_prob: float = 0.1,
+    loop_prob: float = 0.0,
 ) -> dict:
-    """A random acyclic ``vaplan/1`` task: node ``n{i}`` only leads to higher-numbered nodes, the
-    last node is a goal, subtasks ``s{j}`` label nodes at random (so they repeat)."""
+    """A random ``vaplan/1`` task: node ``n{i}`` only leads to higher-numbered nodes, the last node is
+    a goal, subtasks ``s{j}`` label nodes at random (so they repeat).
+
+    With ``loop_prob > 0`` the graph gets loops: each group's failure goes, with that probability, to a
+    node at or before its own (``failure_to``: a retry or a restart), and each outcome, with half that
+    probability, back to such a node. (The acyclic part is the same graph as with ``loop_prob=0``.)"""
     rng = np.random.default_rng(seed)
     ids = [f"n{i}" for i in range(n_nodes)]
     subs = [f"s{j}" for j in range(n_subtasks)]
@@ -74,8 +79,25 @@ def random_task_dict(
         for mname in modes:
             node[mname] = _mode(rng, later, max_out=max_out, group_prob=group_prob)
         nodes[nid] = node
+    if loop_prob > 0:
+        _add_loops(np.random.default_rng([int(rng.integers(2**32)), 1]), ids, nodes, loop_prob)
     return {"format": "vaplan/1", "name": "random", "start": ids[0],
             "subtasks": {s: f"subtask {s}" for s in subs}, "nodes": nodes}
+
+
+def _add_loops(rng: np.random.Generator, ids: list[str], nodes: dict, loop_prob: float) -> None:
+    for i, nid in enumerate(ids):
+        node = nodes[nid]
+        for key in ("fixed", "autonomous", "manual"):
+            m = node.get(key)
+            if m is None:
+                continue
+            for g in m.get("groups", [m]):
+                if rng.random() < loop_prob:
+                    g["failure_to"] = ids[int(rng.integers(i + 1))]
+                for o in g["next"]:
+                    if rng.random() < loop_prob / 2:
+                        o["to"] = ids[int(rng.integers(i + 1))]
 
 
 def random_layered_dict(
@@ -129,8 +151,9 @@ def random_layered_dict(
     return doc
 
 
-def tasks(*, max_nodes: int = 9, max_subtasks: int = 4, group_prob: float = 0.2):
-    """Hypothesis strategy of small random tasks (validated :class:`~vaplan.model.Task` objects)."""
+def tasks(*, max_nodes: int = 9, max_subtasks: int = 4, group_prob: float = 0.2, loop_prob: float = 0.0):
+    """Hypothesis strategy of small random tasks (validated :class:`~vaplan.model.Task` objects);
+    ``loop_prob > 0`` gives graphs with loops (see :func:`random_task_dict`)."""
     from hypothesis import strategies as st
 
     from vaplan.model import parse_task
@@ -140,7 +163,7 @@ def tasks(*, max_nodes: int = 9, max_subtasks: int = 4, group_prob: float = 0.2)
         seed = draw(st.integers(0, 2**32 - 1))
         n = draw(st.integers(2, max_nodes))
         k = draw(st.integers(1, max_subtasks))
-        doc = random_task_dict(seed, n_nodes=n, n_subtasks=k, group_prob=group_prob)
+        doc = random_task_dict(seed, n_nodes=n, n_subtasks=k, group_prob=group_prob, loop_prob=loop_prob)
         return parse_task(doc, source=f"random(seed={seed}, n={n}, k={k})", warn=False)
 
     return build()

@@ -36,7 +36,7 @@ def test_cost_json(capsys, examples_dir):
     code, out, _ = run(capsys, "cost", f, "--autonomous", "P4,P5", "--json")
     d = json.loads(out)
     task = vaplan.load_task(f)
-    assert code == 0 and list(d) == ["expected_cost", "nodes"]
+    assert code == 0 and list(d) == ["expected_cost", "success_probability", "nodes"]
     assert set(d["nodes"]) == set(task.nodes)
     assert d["expected_cost"] == pytest.approx(vaplan.expected_cost(task, ["P4", "P5"]).expected_cost)
 

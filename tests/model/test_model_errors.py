@@ -61,7 +61,12 @@ BAD = [
     ("next-and-groups", _edit("manual: {cost: 3, next: [{to: g, p: 1}]}", "manual: {cost: 3, next: [{to: g, p: 1}], groups: [{next: []}]}"), "nodes.b.manual", "exactly one of next, groups"),
     ("no-modes", _edit("    manual: {cost: 3, next: [{to: g, p: 1}]}\n", "").replace("    autonomous: {cost: 1, groups: [{next: [{to: g, p: 0.5}], failure_cost: 3}]}\n", ""), "nodes.b", "at least one of autonomous, manual"),
     ("start-not-node", _edit("start: s", "start: x"), "start", "'x' is not a node"),
-    ("cycle", _edit("manual: {cost: 3, next: [{to: g, p: 1}]}", "manual: {cost: 3, next: [{to: a, p: 1}]}"), "nodes.a", "cycle: a -> b -> a"),
+    ("loop-never-left", _edit("manual: {cost: 3, next: [{to: g, p: 1}]}", "manual: {cost: 3, next: [{to: b, p: 1}]}")
+     .replace("groups: [{next: [{to: g, p: 0.5}], failure_cost: 3}]", "groups: [{next: [{to: b, p: 1}]}]"), "nodes.b",
+     "no plan ever leaves (no goal or abort reachable): b"),
+    ("failure-to-unknown", _edit("failure_cost: 10", "failure_cost: 10, failure_to: aa"), "nodes.a.autonomous.failure_to", "unknown node 'aa'; did you mean 'a'?"),
+    ("failure-to-beside-groups", _edit("cost: 1, groups:", "cost: 1, failure_to: a, groups:"), "nodes.b.autonomous.failure_to", "beside groups"),
+    ("failure-to-in-group-unknown", _edit("failure_cost: 3}]", "failure_cost: 3, failure_to: x}]"), "nodes.b.autonomous.groups[0].failure_to", "unknown node 'x'"),
     ("missing-name", GOOD.replace("name: t\n", ""), "name", "required"),
     ("bad-format", "format: vaplan/2\n" + GOOD, "format", "must be 'vaplan/1'"),
     ("not-a-mapping", "- a\n- b\n", "", "must be a mapping"),

@@ -91,8 +91,7 @@ BAD = [
     ("outcome-without-p", _edit('{"to": "b", "p": 0.9}', '{"to": "b"}'), "next[0].p", "required key is missing"),
     ("no-modes", _edit(', "autonomous": {"cost": 1, "groups": [{"next": [{"to": "g", "p": 0.5}], "failure_cost": 3}]}, "manual": {"cost": 3, "next": [{"to": "g", "p": 1}]}', ''), "nodes.b", "at least one of autonomous, manual"),
     ("start-not-node", _edit('"start": "s"', '"start": "x"'), "start", "'x' is not a node"),
-    ("cycle", _edit('"manual": {"cost": 3, "next": [{"to": "g", "p": 1}]}', '"manual": {"cost": 3, "next": [{"to": "a", "p": 1}]}'), "nodes.a", "cycle: a -> b -> a"),
-    ("self-loop", _edit('"manual": {"cost": 3, "next": [{"to": "g", "p": 1}]}', '"manual": {"cost": 3, "next": [{"to": "b", "p": 1}]}'), "nodes.b", "cycle: b -> b"),
+    ("failure-to-unknown", _edit('"failure_cost": 10', '"failure_cost": 10, "failure_to": "aa"'), "nodes.a.autonomous.failure_to", "unknown node 'aa'"),
     ("missing-name", _edit('"name": "t", ', ''), "name", "required"),
     ("missing-nodes-empty", _edit(GOOD[GOOD.index('"nodes"'):-1], '"nodes": {}'), "nodes", "at least one node"),
     ("bad-format", '{"format": "vaplan/2", ' + GOOD[1:], "format", "must be 'vaplan/1'"),
@@ -110,6 +109,9 @@ BAD = [
 # valid documents the fast reader leaves to the slow path (or takes): the result must be the same
 VALID = [
     ("plain", GOOD),
+    ("loop", _edit('"manual": {"cost": 3, "next": [{"to": "g", "p": 1}]}', '"manual": {"cost": 3, "next": [{"to": "a", "p": 1}]}')),
+    ("self-loop", _edit('"manual": {"cost": 3, "next": [{"to": "g", "p": 1}]}', '"manual": {"cost": 3, "next": [{"to": "b", "p": 0.5}, {"to": "g", "p": 0.5}]}')),
+    ("failure-to", _edit('"failure_cost": 10', '"failure_cost": 10, "failure_to": "s"')),
     ("annotations", _edit('"cost": 2,', '"cost": 2, "n": 12, "cost_ci": [1.5, 2.5], "x-lab": {"rig": 3},')),
     ("note-on-task", _edit('"name": "t"', '"name": "t", "note": "hello", "x-k": [1]')),
     ("escaped-id", _edit('"to": "b", "p": 0.9', '"to": "\\u0062", "p": 0.9')),

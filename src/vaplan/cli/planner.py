@@ -43,6 +43,9 @@ def _subtask_list(task, text: str | None, path: str, flag: str) -> list[str]:
 
 
 def _fmt(x: float) -> str:
+    """A cost for the tables: ``+inf`` (a plan that may never finish) is "never finishes"."""
+    if x == float("inf"):
+        return "never finishes"
     return f"{x:.4g}" if abs(x) < 1e5 else f"{x:.6g}"
 
 
@@ -143,7 +146,9 @@ def _cost(args) -> int:
         t.add_row(nid, n.subtask or "", mode, _fmt(val))
     con = _console()
     con.print(t)
-    con.print(f"expected cost E(start) = [bold]{_fmt(res.expected_cost)}[/] {task.units or ''}")
+    unit = f" {task.units}" if task.units and res.finishes else ""
+    con.print(f"expected cost E(start) = [bold]{_fmt(res.expected_cost)}[/]{unit}; "
+              f"success probability {res.success_probability:.6g}")
     return 0
 
 
@@ -202,11 +207,23 @@ def _check(args) -> int:
         warnings.simplefilter("ignore", VaplanWarning)
         task = load_task(args.file)
     from vaplan.engine import compile_task
+    from vaplan.engine._traps import never_ending_loops, trapped_plan
+    from vaplan.errors import TaskFormatError
 
+    loops = never_ending_loops(task)
+    if loops:
+        nodes = loops[0]
+        raise TaskFormatError(f"a loop that no plan ever leaves (no goal or abort reachable): {', '.join(nodes)}",
+                              source=args.file, place=f"nodes.{nodes[0]}")
     ct = compile_task(task)
-    n_out = int(len(ct.out_to))
+    n_out = int(len(ct.out_to) - (ct.fail_out >= 0).sum())
     rep = [ct.switchable[i] for i in repeated_subtasks(ct)]
     findings = lint(task)
+    trap = trapped_plan(task)
+    if trap is not None:
+        auto, where = trap
+        findings.append(f"loops: the plan autonomous=[{', '.join(auto)}] may never finish "
+                        f"(trapped in a loop at {', '.join(where[:8])}{', ...' if len(where) > 8 else ''})")
     summary = {
         "file": args.file,
         "task": task.name,
@@ -218,6 +235,7 @@ def _check(args) -> int:
         "switchable": list(task.switchable),
         "fixed": dict(task.fixed_subtasks),
         "repeated": rep,
+        "cyclic": bool(task.cyclic),
         "warnings": findings,
     }
     if args.json:

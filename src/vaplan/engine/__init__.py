@@ -1,4 +1,9 @@
-"""Expected-cost engine: E(start) of a plan (thesis Eq. 3.8, 3.9, 3.11, 3.13-3.15)."""
+"""Expected-cost engine: E(start) of a plan (thesis Eq. 3.8, 3.9, 3.11, 3.13-3.15), on graphs with
+or without loops, and the plan's success probability P(reach a goal).
+
+With loops the plan is an absorbing Markov chain (a stochastic shortest-path problem where modes have
+several groups); E is ``+inf`` at every node from which the task may never end (see
+:mod:`vaplan.engine.reference` for the exact definitions)."""
 
 from __future__ import annotations
 
@@ -12,14 +17,15 @@ from vaplan.engine._compiled import CompiledTask, compile_task
 from vaplan.errors import PlanError
 from vaplan.model import Task
 
-__all__ = ["CostResult", "expected_cost", "compile_task", "CompiledTask", "plan_vector", "evaluate_vector", "ties"]
+__all__ = ["CostResult", "expected_cost", "compile_task", "CompiledTask", "plan_vector", "evaluate_vector", "ties",
+           "evaluate_plan", "cheapest_group", "chosen_groups", "REL_TIE"]
 
-REL_TIE = 1e-9
+REL_TIE = K.REL_TIE
 
 
 def ties(a: float, b: float) -> bool:
-    """Two costs tie when ``|a - b| <= 1e-9 * max(|a|, |b|)``."""
-    return abs(a - b) <= REL_TIE * max(abs(a), abs(b))
+    """Two costs tie when ``|a - b| <= 1e-9 * max(|a|, |b|)`` (two infinite costs tie too)."""
+    return a == b or abs(a - b) <= REL_TIE * max(abs(a), abs(b))
 
 
 def kernel_args(ct: CompiledTask) -> tuple:
@@ -39,21 +45,98 @@ def plan_vector(task: Task, autonomous: Iterable[str]) -> np.ndarray:
 
 def evaluate_vector(task: Task, plan: np.ndarray) -> np.ndarray:
     """E at every node (evaluation order) for a 0/1 plan vector over ``task.switchable``."""
-    ct = compile_task(task)
+    return evaluate_plan(compile_task(task), plan, task=task)[0]
+
+
+def evaluate_plan(ct: CompiledTask, plan: np.ndarray, *, task: Task | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``(E, P)`` at every node (evaluation order) for a 0/1 plan vector: the expected cost until the
+    task ends (``inf`` where it may never end) and the probability of reaching a goal."""
+    plan = np.ascontiguousarray(plan, dtype=np.int8)
     E = np.empty(ct.n_nodes)
-    K.evaluate(*kernel_args(ct), np.ascontiguousarray(plan, dtype=np.int8), E)
-    return E
+    P = np.empty(ct.n_nodes)
+    if not ct.cyclic:
+        K.evaluate(*kernel_args(ct), plan, E)
+        K.success(ct.mode_auto, ct.mode_man, ct.switch, ct.mode_g0, ct.group_const, ct.group_o0, ct.out_to,
+                  ct.out_p, plan, E, P)
+        return E, P
+    from vaplan.engine import _loops
+
+    return _loops.evaluate(ct, plan)
+
+
+def cheapest_group(values) -> int:
+    """The group a mode with several groups follows (Models I/II, Sec. 3.3): the first, in declaration
+    order, whose value ties the minimum (:func:`ties`, relative ``1e-9``).
+
+    ``values`` are the groups' values ``sum_o p_o (c_o + E(o.to)) + f (c_f + E(failure_to))``
+    (``inf`` for a group that may never end). Every part of vaplan that picks a group uses this rule.
+    """
+    vals = [float(v) for v in values]
+    best = min(vals)
+    return next(i for i, v in enumerate(vals) if v == best or ties(v, best))
+
+
+def chosen_groups(task: Task, autonomous: Iterable[str] = (), *, every_mode: bool = False) -> dict[tuple[str, str], int]:
+    """``(node, mode) -> group index`` each mode follows under the plan (:func:`cheapest_group` of its
+    groups' values under the plan's E).
+
+    By default only modes with several groups are listed; ``every_mode=True`` lists every mode of
+    every node (single-group modes map to 0). Modes the plan does not use are rated with the plan's E
+    all the same (what a switch at run time would follow).
+    """
+    res = expected_cost(task, autonomous)
+    E = res.nodes
+    out: dict[tuple[str, str], int] = {}
+    for nid, node in task.nodes.items():
+        for mname, m in node.modes.items():
+            if len(m.groups) == 1:
+                if every_mode:
+                    out[(nid, mname)] = 0
+                continue
+            out[(nid, mname)] = cheapest_group(_group_value(g, E) for g in m.groups)
+    return out
+
+
+def _group_value(g, E: Mapping[str, float]) -> float:
+    fail = g.failure_probability
+    after = E[g.failure_to] if (g.failure_to is not None and fail > 0.0) else 0.0
+    return sum(o.p * (o.cost + E[o.to]) for o in g.outcomes) + fail * (g.failure_cost + after)
+
+
+def _json_number(x: float) -> float | None:
+    """A value for JSON: ``+inf`` (never finishes) is ``null``."""
+    return None if x == np.inf else float(x)
 
 
 @dataclass(frozen=True)
 class CostResult:
-    """The expected cost of one plan: ``expected_cost`` = E(start), ``values`` per node."""
+    """The expected cost of one plan.
+
+    Attributes
+    ----------
+    autonomous : tuple of str
+        The switchable subtasks the plan runs autonomously (declaration order).
+    expected_cost : float
+        E(start): the expected cost until the task ends (a goal or an abort); ``inf`` when the plan
+        may never finish (a loop it does not leave with probability 1).
+    values : ndarray
+        E at every node, in evaluation order (see :attr:`nodes` for ids).
+    success_probability : float
+        P(reach a goal) from the start under the plan.
+    """
 
     autonomous: tuple[str, ...]
     expected_cost: float
     values: np.ndarray = field(repr=False)
     _ids: tuple[str, ...] = field(repr=False, default=())
     _order: tuple[str, ...] = field(repr=False, default=())
+    success_probability: float = 1.0
+    success_values: np.ndarray | None = field(repr=False, default=None)
+
+    @property
+    def finishes(self) -> bool:
+        """Whether the plan ends with probability 1 (``expected_cost`` is finite)."""
+        return bool(np.isfinite(self.expected_cost))
 
     @property
     def nodes(self) -> Mapping[str, float]:
@@ -61,8 +144,18 @@ class CostResult:
         pos = {nid: i for i, nid in enumerate(self._ids)}
         return {nid: float(self.values[pos[nid]]) for nid in self._order}
 
+    @property
+    def node_success(self) -> Mapping[str, float]:
+        """Node id -> P(reach a goal from the node), in the task's node declaration order."""
+        pos = {nid: i for i, nid in enumerate(self._ids)}
+        vals = self.success_values
+        return {nid: float(vals[pos[nid]]) for nid in self._order} if vals is not None else {}
+
     def to_dict(self) -> dict:
-        return {"expected_cost": self.expected_cost, "nodes": dict(self.nodes)}
+        """The JSON of ``vaplan cost --json``; an infinite E (never finishes) is ``null``."""
+        return {"expected_cost": _json_number(self.expected_cost),
+                "success_probability": float(self.success_probability),
+                "nodes": {k: _json_number(v) for k, v in self.nodes.items()}}
 
 
 def expected_cost(task: Task, autonomous: Iterable[str] = ()) -> CostResult:
@@ -92,6 +185,6 @@ def expected_cost(task: Task, autonomous: Iterable[str] = ()) -> CostResult:
     """
     ct = compile_task(task)
     vec = plan_vector(task, autonomous)
-    E = evaluate_vector(task, vec)
+    E, P = evaluate_plan(ct, vec, task=task)
     auto = tuple(s for s, on in zip(ct.switchable, vec, strict=True) if on)
-    return CostResult(auto, float(E[ct.start]), E, ct.ids, tuple(task.nodes))
+    return CostResult(auto, float(E[ct.start]), E, ct.ids, tuple(task.nodes), float(P[ct.start]), P)

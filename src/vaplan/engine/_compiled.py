@@ -10,7 +10,12 @@ Layout (all int64 / float64 NumPy arrays):
 - modes: ``mode_cost``, groups ``mode_g0[m]:mode_g0[m+1]``;
 - groups: ``group_const[g] = sum p_o c_o + max(0, 1 - sum p_o) * failure_cost`` (Eq. 3.13-3.15 with the
   outcome costs folded in), outcomes ``group_o0[g]:group_o0[g+1]``;
-- outcomes: ``out_to`` (node index), ``out_p``.
+- outcomes: ``out_to`` (node index), ``out_p``; a group with ``failure_to`` has one more outcome at
+  the end of its range, its failure transition (``p`` = the failure mass, ``fail_out[g]`` its index;
+  ``-1`` for groups whose failure ends the task);
+- ``cyclic``: whether some outcome goes to a node at or after its own index (a loop); the evaluation
+  order is then the reverse depth-first post-order, and the sweeps of :mod:`vaplan.engine._kernels`
+  do not apply (the loop solver of :mod:`vaplan.engine._loops` does).
 """
 
 from __future__ import annotations
@@ -39,6 +44,8 @@ class CompiledTask:
     group_o0: np.ndarray
     out_to: np.ndarray
     out_p: np.ndarray
+    fail_out: np.ndarray = None  # type: ignore[assignment]
+    cyclic: bool = False
 
     @property
     def n_nodes(self) -> int:
@@ -74,6 +81,7 @@ def compile_task(task: Task) -> CompiledTask:
     group_o0: list[int] = [0]
     out_to: list[int] = []
     out_p: list[float] = []
+    fail_out: list[int] = []
 
     def add_mode(m) -> int:
         for g in m.groups:
@@ -84,7 +92,14 @@ def compile_task(task: Task) -> CompiledTask:
                 out_p.append(o.p)
                 psum += o.p
                 const += o.p * o.cost
-            const += max(0.0, 1.0 - psum) * g.failure_cost
+            fail = max(0.0, 1.0 - psum)
+            const += fail * g.failure_cost
+            if g.failure_to is None:
+                fail_out.append(-1)
+            else:
+                fail_out.append(len(out_to))
+                out_to.append(index[g.failure_to])
+                out_p.append(fail)
             group_const.append(const)
             group_o0.append(len(out_to))
         mode_cost.append(m.cost)
@@ -101,6 +116,9 @@ def compile_task(task: Task) -> CompiledTask:
             switch[i] = sw_pos[node.subtask]
         else:
             mode_auto[i] = mode_man[i] = add_mode(next(iter(node.modes.values())))
+    out_to_a = np.asarray(out_to, np.int64)
+    group_o0_a = np.asarray(group_o0, np.int64)
+    mode_g0_a = np.asarray(mode_g0, np.int64)
     ct = CompiledTask(
         ids=tuple(order),
         index=index,
@@ -110,11 +128,30 @@ def compile_task(task: Task) -> CompiledTask:
         mode_man=mode_man,
         switch=switch,
         mode_cost=np.asarray(mode_cost, np.float64),
-        mode_g0=np.asarray(mode_g0, np.int64),
+        mode_g0=mode_g0_a,
         group_const=np.asarray(group_const, np.float64),
-        group_o0=np.asarray(group_o0, np.int64),
-        out_to=np.asarray(out_to, np.int64),
+        group_o0=group_o0_a,
+        out_to=out_to_a,
         out_p=np.asarray(out_p, np.float64),
+        fail_out=np.asarray(fail_out, np.int64),
+        cyclic=has_loop(mode_auto, mode_man, mode_g0_a, group_o0_a, out_to_a),
     )
     task._cache["compiled"] = ct
     return ct
+
+
+def has_loop(mode_auto, mode_man, mode_g0, group_o0, out_to) -> bool:
+    """Whether some node's mode reaches a node at or after its own index (in evaluation order)."""
+    if not len(out_to):
+        return False
+    src = np.full(len(out_to), -1, np.int64)
+    for modes in (mode_auto, mode_man):
+        live = np.flatnonzero(modes >= 0)
+        m = modes[live]
+        o0 = group_o0[mode_g0[m]]
+        o1 = group_o0[mode_g0[m + 1]]
+        counts = o1 - o0
+        rows = np.repeat(live, counts)
+        offs = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+        src[np.repeat(o0, counts) + offs] = rows
+    return bool((out_to >= src).any())

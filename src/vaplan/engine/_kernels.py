@@ -323,3 +323,52 @@ def score_candidates_full(mode_auto, mode_man, switch, mode_cost, mode_g0, group
         evaluate(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, p, E)
         out[c] = E[start]
         p[cand[c]] = 0
+
+
+REL_TIE = 1e-9
+
+
+@nb.njit(**_JIT)
+def group_value(g, group_const, group_o0, out_to, out_p, E):
+    """The value of group ``g`` without the mode cost: ``const_g + sum_o p_o E(o.to)``."""
+    v = group_const[g]
+    for o in range(group_o0[g], group_o0[g + 1]):
+        p = out_p[o]
+        if p != 0.0:
+            v += p * E[out_to[o]]
+    return v
+
+
+@nb.njit(**_JIT)
+def chosen_group(m, mode_g0, group_const, group_o0, out_to, out_p, E):
+    """The group mode ``m`` follows: the first whose value ties the minimum (relative ``1e-9``)."""
+    g0, g1 = mode_g0[m], mode_g0[m + 1]
+    if g1 - g0 == 1:
+        return g0
+    best = np.inf
+    for g in range(g0, g1):
+        v = group_value(g, group_const, group_o0, out_to, out_p, E)
+        if v < best:
+            best = v
+    for g in range(g0, g1):
+        v = group_value(g, group_const, group_o0, out_to, out_p, E)
+        if v == best or abs(v - best) <= REL_TIE * max(abs(v), abs(best)):
+            return g
+    return g0
+
+
+@nb.njit(**_JIT)
+def success(mode_auto, mode_man, switch, mode_g0, group_const, group_o0, out_to, out_p, plan, E, P):
+    """Fill ``P`` (length N), the probability of reaching a goal, for the plan vector ``plan``, each
+    node following its :func:`chosen_group` under the values ``E`` (acyclic graphs)."""
+    for i in range(P.shape[0]):
+        s = switch[i]
+        m = mode_auto[i] if (s >= 0 and plan[s] == 1) else mode_man[i]
+        if m < 0:
+            P[i] = 1.0
+            continue
+        g = chosen_group(m, mode_g0, group_const, group_o0, out_to, out_p, E)
+        v = 0.0
+        for o in range(group_o0[g], group_o0[g + 1]):
+            v += out_p[o] * P[out_to[o]]
+        P[i] = v

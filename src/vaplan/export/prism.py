@@ -3,12 +3,16 @@
 The plan fixes the mode at every node. The result is a DTMC when every used mode has one outcome group,
 else an MDP whose nondeterministic choices are the groups (Models I and II take the cheapest, so the
 property to check is the *minimum* expected reward). One module variable ``s`` numbers the nodes in
-declaration order; ``s = N`` is an absorbing failure state that collects each group's missing mass.
+declaration order; ``s = N`` is an absorbing failure state that collects each group's missing mass
+unless the group names ``failure_to``, whose node then receives it (loops and restarts: the model is a
+cyclic DTMC/MDP).
 The reward structure ``"cost"`` puts on each group's action its expected one-step cost,
 ``mu + sum p_o c_o + (1 - sum p_o) * failure_cost``, which gives the same expected total reward as
 per-outcome costs (PRISM transition rewards cannot depend on the successor).
 
-Check with ``R{"cost"}=? [ F "done" ]`` (DTMC) or ``R{"cost"}min=? [ F "done" ]`` (MDP).
+Check with ``R{"cost"}=? [ F "done" ]`` (DTMC) or ``R{"cost"}min=? [ F "done" ]`` (MDP); Storm
+answers ``inf`` where the plan may never finish, as vaplan does. The success probability is
+``P=? [ F "goal" ]`` (DTMC).
 """
 
 from __future__ import annotations
@@ -72,7 +76,8 @@ def to_prism(task: Task, autonomous: Iterable[str] = ()) -> str:
                 probs = {k: v / total for k, v in probs.items()}
                 total = 1.0
             if 1.0 - total > 0.0:
-                probs[fail] = probs.get(fail, 0.0) + (1.0 - total)
+                dest = fail if g.failure_to is None else idx[g.failure_to]
+                probs[dest] = probs.get(dest, 0.0) + (1.0 - total)
             upd = " + ".join(f"{_num(p)} : (s'={t})" for t, p in probs.items())
             action = f"n{i}g{gi}"
             lines.append(f"  [{action}] s={i} -> {upd};")

@@ -238,7 +238,7 @@ def _compiled(a: _Arrays, order: np.ndarray, start: int, switchable: tuple[str, 
     return CompiledTask(ids=eval_ids, index=index, start=int(np.flatnonzero(order == start)[0]),
                         switchable=switchable, mode_auto=mode_auto, mode_man=mode_man, switch=switch,
                         mode_cost=mode_cost, mode_g0=mode_g0, group_const=group_const, group_o0=group_o0,
-                        out_to=out_to, out_p=out_p)
+                        out_to=out_to, out_p=out_p, fail_out=np.full(n_groups, -1, np.int64), cyclic=False)
 
 
 class LazyNodes(Mapping):
@@ -297,7 +297,7 @@ class LazyNodes(Mapping):
             o0, o1 = int(a.group_o0[g]), int(a.group_o0[g + 1])
             outs = tuple(Outcome(ids[t], p, c, MappingProxyType({})) for t, p, c in zip(
                 a.out_to[o0:o1].tolist(), a.out_p[o0:o1].tolist(), a.out_cost[o0:o1].tolist(), strict=True))
-            groups.append(Group(outs, float(a.group_fc[g]), MappingProxyType({})))
+            groups.append(Group(outs, float(a.group_fc[g]), None, MappingProxyType({})))
         return Mode(float(a.mode_cost[m]), tuple(groups), grouped=bool(a.grouped[m]),
                     annotations=MappingProxyType({}))
 

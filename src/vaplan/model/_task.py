@@ -48,10 +48,16 @@ class Outcome:
 
 @dataclass(frozen=True, slots=True)
 class Group:
-    """An outcome group: outcomes whose missing mass ``1 - sum(p)`` fails at ``failure_cost``."""
+    """An outcome group: outcomes whose missing mass ``1 - sum(p)`` fails at ``failure_cost``.
+
+    Without ``failure_to`` a failure ends the task (an abort that costs ``failure_cost``); with it,
+    the failure mass pays ``failure_cost`` (the recovery itself) and then continues at the node
+    ``failure_to`` (for a restart, the start node).
+    """
 
     outcomes: tuple[Outcome, ...]
     failure_cost: float = 0.0
+    failure_to: str | None = None
     annotations: Mapping[str, Any] = field(default_factory=_empty)
 
     @property
@@ -77,9 +83,12 @@ class Mode:
     annotations: Mapping[str, Any] = field(default_factory=_empty)
 
     def targets(self) -> Iterator[str]:
+        """Every node a group of this mode may continue at: outcome targets, then ``failure_to``."""
         for g in self.groups:
             for o in g.outcomes:
                 yield o.to
+            if g.failure_to is not None:
+                yield g.failure_to
 
 
 @dataclass(frozen=True, slots=True)
@@ -201,8 +210,21 @@ class Task:
 
     @property
     def topological_order(self) -> tuple[str, ...]:
-        """Node ids with every node before its successors (the graph is acyclic by validation)."""
+        """Node ids with every node before its successors.
+
+        On a graph with loops this is the reverse depth-first post-order: every node comes before its
+        successors except along the loops' back edges."""
         return self._cached("topo", lambda: tuple(_topological_order(self.nodes)))
+
+    @property
+    def cyclic(self) -> bool:
+        """Whether the graph has a loop (an outcome or ``failure_to`` back to an earlier node)."""
+
+        def compute():
+            pos = {nid: i for i, nid in enumerate(self.topological_order)}
+            return any(pos[t] <= pos[nid] for nid in pos for t in self.nodes[nid].successors())
+
+        return self._cached("cyclic", compute)
 
     @property
     def goals(self) -> tuple[str, ...]:
@@ -321,7 +343,7 @@ class Task:
 
 
 def _topological_order(nodes: Mapping[str, Node]) -> list[str]:
-    """Kahn-free DFS post-order reversed; assumes acyclic (validated) and all targets present."""
+    """DFS post-order reversed (a topological order when the graph is acyclic); all targets present."""
     order: list[str] = []
     state: dict[str, int] = {}
     for root in nodes:

@@ -26,8 +26,8 @@ PROB_TOL = 1e-9
 SCHEMA: dict[str, tuple[str, ...]] = {
     "task": ("format", "name", "units", "start", "subtasks", "nodes"),
     "node": ("goal", "fixed", "subtask", AUTONOMOUS, MANUAL),
-    "mode": ("cost", "next", "failure_cost", "groups"),
-    "group": ("next", "failure_cost"),
+    "mode": ("cost", "next", "failure_cost", "failure_to", "groups"),
+    "group": ("next", "failure_cost", "failure_to"),
     "outcome": ("to", "p", "cost"),
 }
 
@@ -241,7 +241,6 @@ def validate(doc: Any, *, source: str = "<task>", warn: bool = True) -> Task:
     start = v.ident(top["start"], "start")
     if start not in known:
         v.fail("start", f"{start!r} is not a node{_suggest(start, known)}")
-    _check_acyclic(v, nodes)
     task = Task(
         name=name,
         start=start,
@@ -316,8 +315,9 @@ def _mode(v: _V, raw: Any, place: str, known: set[str]) -> Mode:
     if ("next" in d) == ("groups" in d):
         v.fail(place, "a mode needs exactly one of next, groups")
     if "groups" in d:
-        if "failure_cost" in d:
-            v.fail(f"{place}.failure_cost", "not allowed beside groups; put failure_cost inside each group")
+        for key in ("failure_cost", "failure_to"):
+            if key in d:
+                v.fail(f"{place}.{key}", f"not allowed beside groups; put {key} inside each group")
         seq = v.seq(d["groups"], f"{place}.groups")
         if not seq:
             v.fail(f"{place}.groups", "must not be empty")
@@ -325,8 +325,10 @@ def _mode(v: _V, raw: Any, place: str, known: set[str]) -> Mode:
         return Mode(cost, groups, grouped=True, annotations=MappingProxyType(notes))
     fc = v.number(d["failure_cost"], f"{place}.failure_cost") if "failure_cost" in d else 0.0
     outs = _outcomes(v, d["next"], place, known)
+    fto = _failure_to(v, d, place, known)
     group_notes = {k: notes.pop(k) for k in ("failure_cost_ci",) if k in notes}
-    return Mode(cost, (Group(outs, fc, MappingProxyType(group_notes)),), grouped=False, annotations=MappingProxyType(notes))
+    return Mode(cost, (Group(outs, fc, fto, MappingProxyType(group_notes)),), grouped=False,
+                annotations=MappingProxyType(notes))
 
 
 def _group(v: _V, raw: Any, place: str, known: set[str]) -> Group:
@@ -335,7 +337,18 @@ def _group(v: _V, raw: Any, place: str, known: set[str]) -> Group:
     if "next" not in d:
         v.fail(f"{place}.next", "required key is missing")
     fc = v.number(d["failure_cost"], f"{place}.failure_cost") if "failure_cost" in d else 0.0
-    return Group(_outcomes(v, d["next"], place, known), fc, MappingProxyType(notes))
+    outs = _outcomes(v, d["next"], place, known)
+    return Group(outs, fc, _failure_to(v, d, place, known), MappingProxyType(notes))
+
+
+def _failure_to(v: _V, d: dict, place: str, known: set[str]) -> str | None:
+    """The node a group's failure mass continues at (``None``: failure ends the task)."""
+    if "failure_to" not in d:
+        return None
+    to = v.ident(d["failure_to"], f"{place}.failure_to")
+    if to not in known:
+        v.fail(f"{place}.failure_to", f"unknown node {to!r}{_suggest(to, known)}")
+    return to
 
 
 def _outcomes(v: _V, raw: Any, place: str, known: set[str]) -> tuple[Outcome, ...]:
@@ -359,28 +372,3 @@ def _outcomes(v: _V, raw: Any, place: str, known: set[str]) -> tuple[Outcome, ..
     if total > 1 + PROB_TOL:
         v.fail(f"{place}.next", f"probabilities sum to {total:.12g}, over 1")
     return tuple(outs)
-
-
-def _check_acyclic(v: _V, nodes: dict[str, Node]) -> None:
-    """Iterative DFS; on a back edge, name the cycle ``a -> b -> a``."""
-    state: dict[str, int] = {}
-    for root in nodes:
-        if root in state:
-            continue
-        path = [root]
-        stack = [iter(nodes[root].successors())]
-        state[root] = 1
-        while stack:
-            for t in stack[-1]:
-                s = state.get(t)
-                if s == 1:
-                    cyc = path[path.index(t):] + [t]
-                    v.fail(f"nodes.{cyc[0]}", "cycle: " + " -> ".join(cyc))
-                if s is None:
-                    state[t] = 1
-                    path.append(t)
-                    stack.append(iter(nodes[t].successors()))
-                    break
-            else:
-                stack.pop()
-                state[path.pop()] = 2

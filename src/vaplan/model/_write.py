@@ -24,6 +24,8 @@ def _group(g: Group) -> dict:
     d: dict[str, Any] = {"next": [_outcome(o) for o in g.outcomes]}
     if g.failure_cost:
         d["failure_cost"] = g.failure_cost
+    if g.failure_to is not None:
+        d["failure_to"] = g.failure_to
     d.update(_notes(g.annotations))
     return d
 
