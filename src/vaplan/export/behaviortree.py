@@ -30,7 +30,7 @@ tree's structure allows it:
 ``num_attempts`` of every retry decorator is ``max_attempts`` (default 100, the executive's
 ``FailureHandling.max_failures``): past it the retry fails, as the executive aborts.
 
-Outcome groups (Models I/II) follow the group the planner takes (:func:`choose_groups`).
+Outcome groups (Models I/II) follow the group the planner takes (:func:`vaplan.engine.chosen_groups`).
 Every action ID is declared in ``TreeNodesModel`` (Groot loads the file as is).
 """
 
@@ -41,10 +41,9 @@ import warnings
 from collections.abc import Iterable
 from xml.etree import ElementTree as ET
 
-from vaplan.engine import plan_vector
+from vaplan.engine import chosen_groups, plan_vector
 from vaplan.errors import PlanError, VaplanWarning
 from vaplan.model import AUTONOMOUS, MANUAL, Task
-from vaplan.runtime.executive import choose_groups
 from vaplan.runtime.policies import modes_for_plan
 
 __all__ = ["to_behaviortree_xml", "bt_id", "ABORT_KEY"]
@@ -142,12 +141,12 @@ def to_behaviortree_xml(task: Task, autonomous: Iterable[str] = (), *, max_attem
     plan_vector(task, plan)  # unknown subtasks -> PlanError
     auto = set(plan)
     modes = modes_for_plan(task, plan)
-    groups = choose_groups(task, tuple(s for s in task.switchable if s in auto))
+    groups = chosen_groups(task, tuple(s for s in task.switchable if s in auto))
     followed = _followed(task, modes, groups)
     order, back = _walk(task, followed)
     start = task.start
     restarts = any(t == start for _, t in back) or any(
-        nid != start and _failure_to(followed[nid]) == start for nid in order if nid in followed)
+        nid != start and followed[nid].failure_to == start for nid in order if nid in followed)
     notes: list[str] = []
     attempts = str(max_attempts)
 
@@ -176,7 +175,7 @@ def to_behaviortree_xml(task: Task, autonomous: Iterable[str] = (), *, max_attem
         tree = ET.SubElement(root, "BehaviorTree", ID=f"node_{bt_id(nid)}")
         node_seq = ET.SubElement(tree, "Sequence", name=nid)
         g = followed[nid]
-        dest = _failure_to(g)
+        dest = g.failure_to
         parent = node_seq
         if dest == nid:
             parent = ET.SubElement(node_seq, "RetryUntilSuccessful", num_attempts=attempts,
@@ -228,10 +227,6 @@ def to_behaviortree_xml(task: Task, autonomous: Iterable[str] = (), *, max_attem
     for msg in notes:
         warnings.warn(f"behaviortree export: {msg}", VaplanWarning, stacklevel=2)
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
-
-
-def _failure_to(group) -> str | None:
-    return getattr(group, "failure_to", None)
 
 
 def _subtask_tree(root, task: Task, s: str, auto: set[str], groups, actions: list[str]) -> None:

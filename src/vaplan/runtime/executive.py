@@ -40,7 +40,8 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
 
-from vaplan.engine import expected_cost
+from vaplan.data.schema import RECOVERY
+from vaplan.engine import chosen_groups
 from vaplan.errors import PlanError
 from vaplan.model import MANUAL, Task
 from vaplan.runtime.journal import MemoryRecorder, Recorder
@@ -178,21 +179,9 @@ class ExecutionContext:
 
 def choose_groups(task: Task, plan) -> dict[tuple[str, str], int]:
     """``(node, mode) -> group index`` the planner takes (the cheapest, Models I/II, Sec. 3.3) for the
-    modes with several groups, under ``plan``; ties go to the first group."""
-    multi = [(nid, m) for nid, n in task.nodes.items() for m, md in n.modes.items() if len(md.groups) > 1]
-    if not multi:
-        return {}
-    E = expected_cost(task, plan).nodes
-    out = {}
-    for nid, m in multi:
-        md = task.nodes[nid].modes[m]
-        vals = []
-        for g in md.groups:
-            dest = getattr(g, "failure_to", None)
-            fail = g.failure_cost + (E[dest] if dest is not None else 0.0)
-            vals.append(sum(o.p * (o.cost + E[o.to]) for o in g.outcomes) + g.failure_probability * fail)
-        out[(nid, m)] = min(range(len(vals)), key=lambda i: (vals[i], i))
-    return out
+    modes with several groups, under ``plan``: the engine's one rule,
+    :func:`vaplan.engine.chosen_groups` (ties go to the first group)."""
+    return chosen_groups(task, plan)
 
 
 _PLAIN = frozenset((str, Success, Retry, Fault))
@@ -261,7 +250,9 @@ class Executive:
         :class:`~vaplan.runtime.policies.FixedPlan`, ``VapThreshold``, ``VapPlus`` or ``Adaptive``.
     modules : mapping or provider, optional
         ``{(subtask_or_node, mode): callable}`` or an object with ``module_for(node, mode)``
-        (e.g. :class:`vaplan.sim.SimulatedModules`); :meth:`register` adds more.
+        (e.g. :class:`vaplan.sim.SimulatedModules`); :meth:`register` adds more. Mode
+        ``"recovery"`` is a recovery module (see :meth:`register`); a provider is asked for
+        recovery modules only when it has ``provides_recovery = True``.
     operator : OperatorInterface, optional
     robot : Robot, optional
         Told to ``hold()`` on hold, stop, exception and timeout, before anything else.
@@ -302,10 +293,14 @@ class Executive:
         self.failure = failure if failure is not None else FailureHandling()
         self.timeout = timeout
         self._provider = modules if modules is not None and hasattr(modules, "module_for") else None
+        # a provider's recovery modules only when it says it has them (others answer every mode)
+        self._provider_recovers = bool(getattr(self._provider, "provides_recovery", False))
+        self._recovers = self._provider_recovers
         self._registered: dict[tuple[str, str], _Entry] = {}
         if modules is not None and self._provider is None:
             for (key, mode), fn in dict(modules).items():
                 self._add(key, mode, fn, None)
+                self._recovers |= mode == RECOVERY
         self._resolved: dict[tuple[str, str], _Entry | None] = {}
         self._tables: dict[int, dict] = {}
         self._groups_cache: dict[tuple[int, tuple[str, ...]], dict] = {}
@@ -360,13 +355,22 @@ class Executive:
 
     # -- registration --------------------------------------------------------------------------
     def register(self, key: str, *, autonomous: Module | None = None, manual: Module | None = None,
-                 fixed: Module | None = None, timeout: float | None = None) -> Executive:
-        """Register the implementations of a subtask (all its nodes) or of one node (overrides)."""
+                 fixed: Module | None = None, recovery: Module | None = None,
+                 timeout: float | None = None) -> Executive:
+        """Register the implementations of a subtask (all its nodes) or of one node (overrides).
+
+        ``recovery`` runs after a fault the task charges a failure cost for (a failure transition or
+        a terminal failure), e.g. returning the arm to the imaging pose: its measured time (or the
+        ``duration`` it reports) is recorded as a ``recovery`` row and charged instead of the group's
+        ``failure_cost``; a recovery returning :class:`Fault` or raising ends the trial.
+        """
         if key not in self.task.subtasks and key not in self.task.nodes:
             raise PlanError(f"{key!r} is neither a subtask nor a node of {self.task.name!r}")
-        for mode, fn in (("autonomous", autonomous), ("manual", manual), ("fixed", fixed)):
+        for mode, fn in (("autonomous", autonomous), ("manual", manual), ("fixed", fixed), (RECOVERY, recovery)):
             if fn is not None:
                 self._add(key, mode, fn, timeout)
+        if recovery is not None:
+            self._recovers = True
         self._resolved.clear()
         return self
 
@@ -385,7 +389,7 @@ class Executive:
         if e is None:
             sub = self.task.nodes[node].subtask
             e = self._registered.get((sub, mode)) if sub is not None else None
-        if e is None and self._provider is not None:
+        if e is None and self._provider is not None and (mode != RECOVERY or self._provider_recovers):
             fn = self._provider.module_for(node, mode)
             e = _Entry(fn, None) if fn is not None else None
         self._resolved[k] = e
@@ -443,7 +447,7 @@ class Executive:
                 for m, md in n.modes.items():
                     for gi, g in enumerate(md.groups):
                         t[(nid, m, gi)] = _Row(tuple(o.to for o in g.outcomes), {o.to: o.cost for o in g.outcomes},
-                                               g.failure_cost, getattr(g, "failure_to", None))
+                                               g.failure_cost, g.failure_to)
             if len(self._tables) > 64:
                 self._tables.clear()
             self._tables[key] = (t, task)  # keep the task alive so id() stays unique
@@ -670,41 +674,66 @@ class Executive:
         failure = self.failure
         node = n.id
         dest = row.failure_to
-        if dest is not None:
-            cap = failure.max_failures
-            if cap is not None and st.failures >= cap:
-                reason = self._abort(st, f"{reason}; attempt cap: {cap} failure transitions in this trial")
-            elif (failure.max_visits is not None and st.visits.get(dest, 0) >= failure.max_visits
-                  and not self.task.nodes[dest].is_goal):
-                reason = self._abort(st, f"{reason}; attempt cap: node {dest!r} already ran "
-                                         f"{failure.max_visits} times in this trial")
-            self._record(st, ctx, out.duration, times, FAULT, None, reason, None, row.failure_cost)
-            st.cost += row.failure_cost
-            if st.result == ABORTED:
-                return False
-            st.failures += 1
-            st.node = dest
-            if dest == self.task.start:
+        if dest is None:
+            how = failure.on_fault
+            if how == "reset" and st.attempt < failure.max_attempts:
+                self._record(st, ctx, out.duration, times, FAULT, None, reason, None, None)
                 st.attempt += 1
-            self.log("failure-transition", {"node": node, "to": dest, "count": st.failures, "reason": reason})
-            return True
-        how = failure.on_fault
-        if how == "reset" and st.attempt < failure.max_attempts:
-            self._record(st, ctx, out.duration, times, FAULT, None, reason, None, None)
+                st.node = self.task.start
+                self.log("reset", {"attempt": st.attempt, "fault_node": node, "reason": reason})
+                return True
+            if how == "operator" and MANUAL in n.modes and st.handovers.get(node, 0) < failure.max_attempts:
+                self._record(st, ctx, out.duration, times, FAULT, None, reason, None, None)
+                st.handovers[node] = st.handovers.get(node, 0) + 1
+                st.override = MANUAL
+                self.log("handover", {"node": node, "count": st.handovers[node], "reason": reason})
+                return True
+            st.result = FAULT
+        elif failure.max_failures is not None and st.failures >= failure.max_failures:
+            reason = self._abort(st, f"{reason}; attempt cap: {failure.max_failures} failure transitions in this trial")
+        elif (failure.max_visits is not None and st.visits.get(dest, 0) >= failure.max_visits
+              and not self.task.nodes[dest].is_goal):
+            reason = self._abort(st, f"{reason}; attempt cap: node {dest!r} already ran {failure.max_visits} "
+                                     "times in this trial")
+        # the recovery: a registered recovery module's measured time, else the group's failure cost
+        recovery = self._entry(node, RECOVERY) if self._recovers else None
+        self._record(st, ctx, out.duration, times, FAULT, None, reason, None,
+                     row.failure_cost if recovery is None else None)
+        if recovery is None:
+            st.cost += row.failure_cost
+        elif not self._recover(st, ctx, recovery):
+            return False
+        if st.result == FAULT or st.result == ABORTED:
+            return False
+        st.failures += 1
+        st.node = dest
+        if dest == self.task.start:
             st.attempt += 1
-            st.node = self.task.start
-            self.log("reset", {"attempt": st.attempt, "fault_node": node, "reason": reason})
-            return True
-        if how == "operator" and MANUAL in n.modes and st.handovers.get(node, 0) < failure.max_attempts:
-            self._record(st, ctx, out.duration, times, FAULT, None, reason, None, None)
-            st.handovers[node] = st.handovers.get(node, 0) + 1
-            st.override = MANUAL
-            self.log("handover", {"node": node, "count": st.handovers[node], "reason": reason})
-            return True
-        self._record(st, ctx, out.duration, times, FAULT, None, reason, None, row.failure_cost)
-        st.cost += row.failure_cost
-        st.result = FAULT
-        return False
+        self.log("failure-transition", {"node": node, "to": dest, "count": st.failures, "reason": reason})
+        return True
+
+    def _recover(self, st: _TrialState, ctx: ExecutionContext, entry: _Entry) -> bool:
+        """Run the node's recovery module after a fault and record its ``recovery`` row; a recovery
+        that faults (or raises, or times out) ends the trial with result ``fault``."""
+        rctx = ExecutionContext(self, st.task, st.tid, ctx.node, ctx.subtask, ctx.description, RECOVERY, ctx.group,
+                                (), st.attempt, 0, self.operator, self.robot, st.trial_index, st.operator_id,
+                                st.condition, ctx.visit)
+        w0, m0 = _wall(), _mono()
+        try:
+            out = self._call(entry, rctx)
+        except _Timeout as exc:
+            out = Fault(f"timeout after {exc.seconds:g} s")
+        except Exception as exc:  # noqa: BLE001 - a failed recovery is recorded, never raised
+            out = Fault(f"exception: {type(exc).__name__}: {exc}")
+        times = (w0, _wall(), m0, _mono())
+        ok = not isinstance(out, Fault)
+        if not ok:
+            self.robot.hold()
+            st.result = FAULT
+            st.reason = f"recovery failed: {out.reason}"
+        self._record(st, rctx, getattr(out, "duration", None), times, SUCCESS if ok else FAULT, None,
+                     None if ok else st.reason, None, None)
+        return ok
 
     def _abort(self, st: _TrialState, reason: str) -> str:
         """End the trial as an abort (a cap reached); the reason goes to the event and the log."""
