@@ -93,3 +93,61 @@ def test_a_failing_autonomous_module_falls_back_to_the_operator():
     manual = f"{bt_id(first)}Manual"
     want = [x for a in plan_path(task, [first]) for x in ([a, manual] if a == aid else [a])]
     assert calls == want
+
+
+LOOPS = """
+name: loops
+start: a
+subtasks: {P1: find, P2: grasp, P3: place}
+nodes:
+  a: {subtask: P1, autonomous: {cost: 2, next: [{to: b, p: 0.9}], failure_cost: 1, failure_to: a}}
+  b: {subtask: P2, autonomous: {cost: 3, next: [{to: c, p: 0.8}], failure_cost: 4, failure_to: a}}
+  c: {subtask: P3, autonomous: {cost: 1, next: [{to: g, p: 0.9}], failure_cost: 30}}
+  g: {goal: true}
+"""
+
+
+def fails_first(times: dict[str, int]):
+    """Each action in ``times`` fails that many times (counted over the whole run), then succeeds."""
+    return lambda aid, k: k > times.get(aid, 0)
+
+
+def test_retries_and_restarts_tick_in_behaviortree_cpp():
+    task = vaplan.loads_task(LOOPS)
+    xml = to_behaviortree_xml(task, autonomous=["P1", "P2", "P3"], max_attempts=5)
+    root = ET.fromstring(xml)
+    assert root.find(".//RetryUntilSuccessful[@name]") is not None
+    ok = btcpp.NodeStatus.SUCCESS if btcpp else None
+    # a retry of a itself (failure_to: a): two failures, then on
+    status, calls = run_tree(xml, fails_first({"P1Autonomous": 2}))
+    assert status == ok and calls == ["P1Autonomous"] * 3 + ["P2Autonomous", "P3Autonomous"]
+    # b fails once: a restart from a
+    status, calls = run_tree(xml, fails_first({"P2Autonomous": 1}))
+    assert status == ok and calls == ["P1Autonomous", "P2Autonomous", "P1Autonomous", "P2Autonomous", "P3Autonomous"]
+    # c's failure is terminal: the tree fails without restarting
+    status, calls = run_tree(xml, fails_first({"P3Autonomous": 1}))
+    assert status == btcpp.NodeStatus.FAILURE and calls == ["P1Autonomous", "P2Autonomous", "P3Autonomous"]
+    # restarts are capped by max_attempts, then the tree fails
+    status, calls = run_tree(xml, fails_first({"P2Autonomous": 99}))
+    assert status == btcpp.NodeStatus.FAILURE and calls.count("P2Autonomous") == 5
+
+
+MIDDLE = """
+name: middle loop
+start: a
+subtasks: {P1: find, P2: grasp, P3: place}
+nodes:
+  a: {subtask: P1, autonomous: {cost: 2, next: [{to: b, p: 1}]}}
+  b: {subtask: P2, autonomous: {cost: 3, next: [{to: c, p: 0.8}], failure_cost: 1}}
+  c: {subtask: P3, autonomous: {cost: 1, next: [{to: g, p: 0.9}], failure_cost: 2, failure_to: b}}
+  g: {goal: true}
+"""
+
+
+def test_a_loop_without_a_decorator_form_is_named_in_the_xml_and_a_warning():
+    task = vaplan.loads_task(MIDDLE)
+    with pytest.warns(vaplan.errors.VaplanWarning, match="c: the failure transition to b"):
+        xml = to_behaviortree_xml(task, autonomous=["P1", "P2", "P3"])
+    assert "<!-- vaplan: c: the failure transition to b (failure_to) has no decorator form" in xml
+    status, calls = run_tree(xml, fails_first({"P3Autonomous": 1}))
+    assert status == btcpp.NodeStatus.FAILURE and calls == ["P1Autonomous", "P2Autonomous", "P3Autonomous"]
