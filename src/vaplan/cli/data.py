@@ -198,12 +198,16 @@ def _cmd_compare(args) -> int:
         return 0
     u = f" ({task.units})" if task.units else ""
     print(f"{task.name}: predicted vs measured cost per autonomy level{u}")
-    print(f"{'level':>5}  {'pred.':>9}  {'meas.':>9}  {'n':>6}  {'s.e.':>7}")
+    print(f"{'level':>5}  {'pred.':>9}  {'meas.':>9}  {'n':>6}  {'s.e.':>7}  {'P(goal) pred./meas.':>19}")
     for r in res.levels:
         se = "-" if r.stderr is None else f"{r.stderr:.2f}"
-        print(f"{r.level:>5}  {r.predicted:>9.2f}  {r.measured:>9.2f}  {r.n:>6}  {se:>7}")
+        pred = f"{r.predicted:>9.2f}" if r.predicted != float("inf") else f"{'never':>9}"
+        ps = f"{r.success_probability:.3f}/{r.measured_success:.3f}"
+        print(f"{r.level:>5}  {pred}  {r.measured:>9.2f}  {r.n:>6}  {se:>7}  {ps:>19}")
     err = "n/a" if res.average_error is None else f"{100 * res.average_error:+.1f}%"
     print(f"Av. error: {err}   (mean of (measured - predicted) / measured)")
+    if any(r.predicted == float("inf") for r in res.levels):
+        print("never: the level never finishes (a loop it may not leave); left out of the Av. error")
     return 0
 
 

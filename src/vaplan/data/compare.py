@@ -1,10 +1,15 @@
 """Predicted vs measured cost per autonomy level (thesis Tables 6.3 and 6.4, "Av. Error").
 
 A trial's measured cost is the sum of its execution durations (retries and recovery rows included)
-and the outcome costs of the transitions it took, plus the failure cost of the group where it ended
-in a fault, unless a recovery row logged the recovery time (then that time is already in the sum).
+and the outcome costs of the transitions it took, plus the failure cost of every fault it paid for:
+the fault that ended it and each fault its group continues from (``failure_to``: restarts, loops
+back), unless a recovery row logged that recovery (then its time is already in the sum). A fault
+followed by more executions in a group without ``failure_to`` (the executive's ``reset`` or
+hand-over) costs only the re-run's time. That is the time to finish, restarts included.
 Trials are grouped by their ``level``; trials with only a ``plan`` are placed at the ladder level
-with that plan's autonomous subtasks. The prediction is the planner's E(start) at that level.
+with that plan's autonomous subtasks. The prediction is the planner's E(start) at that level (``inf``
+when the level never finishes: JSON ``null``), beside its success probability P(reach a goal) and
+the measured share of trials that reached a goal.
 """
 
 from __future__ import annotations
@@ -23,15 +28,25 @@ __all__ = ["LevelComparison", "CompareResult", "compare", "trial_costs", "plot_c
 
 @dataclass(frozen=True)
 class LevelComparison:
+    """One level: predicted E(start) (``inf``: never finishes) and success probability, against the
+    measured mean trial cost, its standard error and the measured share of successful trials."""
+
     level: int
     predicted: float
     measured: float
     n: int
     stderr: float | None
+    success_probability: float = 1.0
+    measured_success: float | None = None
 
     def to_dict(self) -> dict:
-        return {"level": self.level, "predicted": self.predicted, "measured": self.measured, "n": self.n,
-                "stderr": self.stderr}
+        """One entry of ``levels`` in ``vaplan compare --json`` (``predicted`` ``null``: never finishes)."""
+        return {"level": self.level, "predicted": _finite_or_none(self.predicted), "measured": self.measured,
+                "n": self.n, "stderr": self.stderr}
+
+
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
 
 
 @dataclass(frozen=True)
@@ -49,7 +64,12 @@ class CompareResult:
 
 def trial_costs(task, events) -> dict[str, tuple[float, int | None, str]]:
     """trial_id -> (measured cost, level or None, plan text) for trials recording a level or plan."""
-    from vaplan.data.synth import _chosen_groups
+    return {tid: (c, lv, plan) for tid, (c, lv, plan, _) in _trials(task, events).items()}
+
+
+def _trials(task, events) -> dict[str, tuple[float, int | None, str, bool]]:
+    """trial_id -> (measured cost, level or None, plan text, reached a goal)."""
+    from vaplan.engine import chosen_groups
 
     rows = events.select(["trial_id", "node", "mode", "start", "end", "result", "next_node", "level", "plan"]).to_pylist()
     trials: dict[str, list[dict]] = {}
@@ -60,7 +80,8 @@ def trial_costs(task, events) -> dict[str, tuple[float, int | None, str]]:
     from vaplan.planners import levels as ladder_of
 
     ladder = ladder_of(task).levels
-    out: dict[str, tuple[float, int | None, str]] = {}
+    sw = set(task.switchable)
+    out: dict[str, tuple[float, int | None, str, bool]] = {}
     groups_cache: dict[frozenset, dict] = {}
     for tid, rs in trials.items():
         rs.sort(key=lambda r: r["start"])
@@ -70,39 +91,49 @@ def trial_costs(task, events) -> dict[str, tuple[float, int | None, str]]:
             frozenset(ladder[level].autonomous) if level is not None and 0 <= level < len(ladder) else frozenset()
         )
         if auto not in groups_cache:
-            groups_cache[auto] = _chosen_groups(task, auto)
-        chosen = groups_cache[auto]
-        total = 0.0
-        for r in rs:
-            total += r["end"] - r["start"]
-            nd = task.nodes.get(r["node"])
-            if r["result"] == "success" and nd is not None and r["mode"] in nd.modes:
-                g = nd.modes[r["mode"]].groups[chosen[(r["node"], r["mode"])]]
-                o = next((o for o in g.outcomes if o.to == r["next_node"]), None)
-                if o is None:
-                    o = next((o for gg in nd.modes[r["mode"]].groups for o in gg.outcomes if o.to == r["next_node"]), None)
-                total += o.cost if o is not None else 0.0
-        last = next((r for r in reversed(rs) if r["mode"] != RECOVERY), None)
-        recovered = rs[-1]["mode"] == RECOVERY
-        if last is not None and last["result"] == "fault" and not recovered:
-            nd = task.nodes.get(last["node"])
-            if nd is not None and last["mode"] in nd.modes:
-                total += nd.modes[last["mode"]].groups[chosen[(last["node"], last["mode"])]].failure_cost
-        out[tid] = (total, level, plan)
+            groups_cache[auto] = chosen_groups(task, sorted(auto & sw), every_mode=True)
+        cost, reached = _trial_cost(task, rs, groups_cache[auto])
+        out[tid] = (cost, level, plan, reached)
     return out
+
+
+def _trial_cost(task, rs: list[dict], chosen) -> tuple[float, bool]:
+    """The measured cost of one trial's rows (in time order) and whether it reached a goal."""
+    total = 0.0
+    last_exec = max((i for i, r in enumerate(rs) if r["mode"] != RECOVERY), default=-1)
+    for i, r in enumerate(rs):
+        total += r["end"] - r["start"]
+        nd = task.nodes.get(r["node"])
+        if nd is None or r["mode"] not in nd.modes:
+            continue
+        md = nd.modes[r["mode"]]
+        g = md.groups[chosen.get((r["node"], r["mode"]), 0)]
+        if r["result"] == "success":
+            o = next((o for o in g.outcomes if o.to == r["next_node"]), None)
+            if o is None:
+                o = next((o for gg in md.groups for o in gg.outcomes if o.to == r["next_node"]), None)
+            total += o.cost if o is not None else 0.0
+        elif r["result"] == "fault":
+            recovered = i + 1 < len(rs) and rs[i + 1]["mode"] == RECOVERY
+            if not recovered and (i == last_exec or g.failure_to is not None):
+                total += g.failure_cost
+    last = rs[last_exec] if last_exec >= 0 else None
+    reached = (last is not None and last["result"] == "success" and last["next_node"] in task.nodes
+               and task.nodes[last["next_node"]].is_goal)
+    return total, reached
 
 
 def compare(task, events) -> CompareResult:
     """Measured mean trial cost per autonomy level against the planner's prediction."""
+    from vaplan.engine import expected_cost
     from vaplan.planners import levels as ladder_of
 
     ladder = ladder_of(task).levels
     by_plan = {frozenset(lv.autonomous): lv.level for lv in ladder}
     sw = set(task.switchable)
-    costs = trial_costs(task, events)
-    per: dict[int, list[float]] = {}
+    per: dict[int, list[tuple[float, bool]]] = {}
     off = 0
-    for total, level, plan in costs.values():
+    for total, level, plan, reached in _trials(task, events).values():
         if level is None:
             level = by_plan.get(frozenset(p.strip() for p in plan.split(",") if p.strip()) & sw)
             if level is None:
@@ -111,15 +142,17 @@ def compare(task, events) -> CompareResult:
         if not 0 <= level < len(ladder):
             off += 1
             continue
-        per.setdefault(level, []).append(total)
+        per.setdefault(level, []).append((total, reached))
     if off:
         warnings.warn(f"{off} trial(s) ran a level or plan not on the task's ladder; left out", VaplanWarning, stacklevel=2)
     rows = []
     for lv in sorted(per):
-        x = np.asarray(per[lv])
+        x = np.asarray([c for c, _ in per[lv]])
         se = float(x.std(ddof=1) / math.sqrt(len(x))) if len(x) > 1 else None
-        rows.append(LevelComparison(lv, float(ladder[lv].expected_cost), float(x.mean()), len(x), se))
-    errs = [(r.measured - r.predicted) / r.measured for r in rows if r.measured > 0]
+        pred = expected_cost(task, ladder[lv].autonomous)
+        rows.append(LevelComparison(lv, float(pred.expected_cost), float(x.mean()), len(x), se,
+                                    float(pred.success_probability), sum(r for _, r in per[lv]) / len(x)))
+    errs = [(r.measured - r.predicted) / r.measured for r in rows if r.measured > 0 and math.isfinite(r.predicted)]
     avg = float(np.mean(errs)) if errs else None
     return CompareResult(tuple(rows), avg, task.name, task.units)
 
@@ -136,7 +169,8 @@ def plot_compare(result: CompareResult, path: str) -> None:
         raise InputError("no trials with a level or plan to plot", source=path)
     lv = [r.level for r in result.levels]
     fig, ax = plt.subplots(figsize=(6, 4))
-    ax.plot(lv, [r.predicted for r in result.levels], "o-", label="predicted E(start)")
+    ax.plot(lv, [r.predicted if math.isfinite(r.predicted) else np.nan for r in result.levels], "o-",
+            label="predicted E(start)")
     ax.errorbar(lv, [r.measured for r in result.levels], yerr=[2 * (r.stderr or 0) for r in result.levels],
                 fmt="s--", capsize=3, label="measured (±2 s.e.)")
     ax.set_xlabel("autonomy level")

@@ -19,6 +19,15 @@ a uniform Beta(1, 1) prior, ``Beta(1 + k, 1 + n - k)``; a cost has a percentile 
 of the mean (``n_boot`` resamples; for n > 1000 the normal approximation of the mean is used).
 Failure costs are measured from *recovery rows* (``mode = recovery`` right after a fault of the
 same trial and node: the recovery time); otherwise they are kept from the skeleton.
+
+Failure destinations: after a ``fault`` the process went to the node of the trial's next execution
+(recovery rows skipped); a fault that is the trial's last execution was terminal (an abort). Per
+mode the destinations are counted and each group's ``failure_to`` becomes the most frequent one
+(``None`` when most faults ended the trial); the annotation ``x-failure-destinations`` keeps every
+destination seen with its count ``n``, share ``p`` and the Beta credible interval ``p_ci`` of that
+share (terminal failures under the key ``(abort)``), and a ``note`` says when several destinations
+were seen: a group has one ``failure_to``, so a second frequent destination is a modelling decision
+(a group of its own, Models I/II), not something a fit invents.
 """
 
 from __future__ import annotations
@@ -27,7 +36,7 @@ import math
 import re
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from types import MappingProxyType
 
 import numpy as np
@@ -41,6 +50,8 @@ __all__ = ["ModeFit", "OutcomeFit", "FitResult", "fit", "fit_groups", "group_fil
 FIT_COLUMNS: tuple[str, ...] = ("trial_id", "node", "mode", "result", "next_node", "start", "end")
 
 ATTRIBUTIONS = ("local", "thesis")
+#: The key of terminal failures (aborts) in ``x-failure-destinations``.
+ABORT_KEY = "(abort)"
 PRIOR = (1.0, 1.0)
 P_FLOOR = 1e-6
 NORMAL_ABOVE = 1000
@@ -68,6 +79,8 @@ class ModeFit:
     failure_cost: tuple[float, ...]
     failure_cost_ci: tuple[tuple[float, float] | None, ...]
     recovery_rows: int
+    failure_destinations: Mapping[str | None, int] = field(default_factory=dict)
+    failure_to: str | None = None
 
     @property
     def path(self) -> str:
@@ -96,6 +109,8 @@ class FitResult:
                     "path": m.path, "n": m.n, "observed": m.observed, "cost": m.cost,
                     "cost_ci": list(m.cost_ci) if m.cost_ci else None,
                     "recovery_rows": m.recovery_rows,
+                    "failure_to": m.failure_to,
+                    "failure_destinations": {ABORT_KEY if d is None else d: k for d, k in m.failure_destinations.items()},
                     "groups": [[{"to": o.to, "k": o.k, "p": o.p, "p_ci": list(o.p_ci)} for o in g] for g in m.groups],
                 }
                 for m in self.modes
@@ -216,6 +231,11 @@ def fit(
     ex = ~is_rec & (node >= 0)
     node, mode, res, nxt, trial, dur = (a[ex] for a in (node, mode, res, nxt, trial, dur))
     M = len(node)
+    # where each execution's trial went next (-1: the trial ended there)
+    after = np.full(M, -1, dtype=np.int64)
+    if M > 1:
+        after[:-1] = np.where(trial[1:] == trial[:-1], node[1:], -1)
+    is_fault = res == 2
     fail = res != 0  # retry or fault
     cost_w = dur.copy()
     weight = np.ones(M)  # rows that are executions
@@ -260,6 +280,8 @@ def fit(
                 new_modes[mname] = replace(md, annotations=MappingProxyType(ann))
                 fitted_modes.append(ModeFit(nid, mname, 0, False, md.cost, None, (), tuple(g.failure_cost for g in md.groups), (None,) * len(md.groups), 0))
                 continue
+            dest_counts = np.bincount(after[(key == kk) & is_fault] + 1, minlength=len(node_ids) + 1)
+            fto, dest_ann, dest_note = _destinations(dest_counts, node_ids, md.groups[0].failure_to, level)
             costs = cost_w[sel]
             cost = float(costs.mean())
             cost_ci = _mean_ci(costs, level, n_boot, rng)
@@ -307,7 +329,15 @@ def fit(
                     gann["x-failure-cost"] = "skeleton (no recovery rows)"
                 if md.grouped:
                     gann["n"] = int(round(ng))
-                new_groups.append(replace(g, outcomes=tuple(outs), failure_cost=_r(fc, 3), annotations=MappingProxyType(gann)))
+                g_to = g.failure_to
+                if dest_ann:
+                    g_to = fto
+                    if md.grouped:  # a single-group mode keeps them on the mode (as the file writes them)
+                        gann["x-failure-destinations"] = dest_ann
+                        if dest_note:
+                            gann["note"] = f"{gann['note']}; {dest_note}" if gann.get("note") else dest_note
+                new_groups.append(replace(g, outcomes=tuple(outs), failure_cost=_r(fc, 3), failure_to=g_to,
+                                          annotations=MappingProxyType(gann)))
                 gfits.append(tuple(ofits))
                 fcosts.append(fc)
                 fcis.append(fci)
@@ -317,8 +347,14 @@ def fit(
             if n < min_n:
                 thin.append(f"{path} (n={n})")
                 ann["note"] = f"thin data: only {n} executions (< {min_n}); the estimates are rough"
+            if dest_ann and not md.grouped:
+                ann["x-failure-destinations"] = dest_ann
+                if dest_note:
+                    ann["note"] = f"{ann['note']}; {dest_note}" if ann.get("note") else dest_note
             new_modes[mname] = replace(md, cost=_r(cost, 3), groups=tuple(new_groups), annotations=MappingProxyType(ann))
-            fitted_modes.append(ModeFit(nid, mname, n, True, cost, cost_ci, tuple(gfits), tuple(fcosts), tuple(fcis), int(len(rec))))
+            dests = {None if i == 0 else node_ids[i - 1]: int(k) for i, k in enumerate(dest_counts) if k > 0}
+            fitted_modes.append(ModeFit(nid, mname, n, True, cost, cost_ci, tuple(gfits), tuple(fcosts), tuple(fcis),
+                                        int(len(rec)), MappingProxyType(dests), fto if dests else md.groups[0].failure_to))
         new_nodes[nid] = replace(nd, modes=MappingProxyType(new_modes))
     fitted = replace(task, nodes=MappingProxyType(new_nodes), _cache={})
     if label is not None:
@@ -335,6 +371,35 @@ def fit(
         for msg in notes:
             warnings.warn(msg, VaplanWarning, stacklevel=2)
     return FitResult(fitted, tuple(fitted_modes), attribution, retry_as_failure, N, tuple(notes))
+
+
+def _destinations(counts: np.ndarray, node_ids: Sequence[str], skeleton: str | None, level: float):
+    """From fault-destination counts (index 0: the trial ended, i + 1: node i) -> the fitted
+    ``failure_to`` (the most frequent; the skeleton's on a tie), the ``x-failure-destinations``
+    annotation and a note when several destinations were seen. No faults: ``(skeleton, {}, None)``."""
+    total = int(counts.sum())
+    if total == 0 or (skeleton is None and counts[0] == total):
+        return skeleton, {}, None  # nothing new: no faults, or terminal ones where the skeleton says so
+    names = [None, *node_ids]
+    top = counts.max()
+    best = int(np.argmax(counts))
+    if skeleton is not None and counts[names.index(skeleton)] == top:
+        best = names.index(skeleton)
+    elif skeleton is None and counts[0] == top:
+        best = 0
+    seen = np.flatnonzero(counts)
+    lo, hi = _beta_ci(counts[seen].astype(float), np.full(len(seen), float(total)), level)
+    ann = {}
+    for i, a, b in zip(seen, lo, hi, strict=True):
+        ann[ABORT_KEY if i == 0 else names[i]] = {"n": int(counts[i]), "p": _r(counts[i] / total), "p_ci": [_r(a), _r(b)]}
+    note = None
+    if len(seen) > 1:
+        chosen = ABORT_KEY if best == 0 else names[best]
+        parts = ", ".join(f"{k} {v['n']}" for k, v in ann.items())
+        note = (f"failures went to several places ({parts} of {total}); failure_to is the most frequent, "
+                f"{chosen} ({counts[best] / total:.0%}); a group has one destination, so model a frequent "
+                "second one as a group of its own")
+    return names[best], ann, note
 
 
 def _r(x: float, digits: int = 6) -> float:

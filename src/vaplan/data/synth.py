@@ -1,8 +1,13 @@
 """Synthetic trials: walk the task graph the way the executive would and log every execution.
 
 At each node the plan's mode runs (``node.mode_for(subtask in plan)``); for a mode with several
-outcome groups the engine's cheapest group under the plan is the one executed; the outcome is
-sampled by its ``p`` and the missing mass ``1 - sum(p)`` is a ``fault`` that ends the trial.
+outcome groups the engine's cheapest group under the plan is the one executed
+(:func:`vaplan.engine.chosen_groups`, the rule the executive follows); the outcome is sampled by its
+``p`` and the missing mass ``1 - sum(p)`` is a ``fault``. A fault in a group with ``failure_to``
+continues at that node after the recovery (a recovery row when ``recovery``, else a gap of
+``failure_cost`` on the trial's clock, as outcome costs are); without ``failure_to`` it ends the
+trial. Outcomes back to earlier nodes are followed like any other. As in the executive, a trial
+past ``max_failures`` failure transitions or ``max_steps`` executions ends there (an abort).
 Durations are Gamma-distributed with the file's mean ``cost`` and coefficient of variation ``cv``
 (shape ``1/cv**2``), so the fitted costs and probabilities converge to the file's values.
 
@@ -38,19 +43,9 @@ class SynthPlan:
 
 def _chosen_groups(task, autonomous: frozenset[str]) -> dict[tuple[str, str], int]:
     """(node, mode) -> index of the group the engine takes under this plan (the cheapest)."""
-    from vaplan.engine import expected_cost
+    from vaplan.engine import chosen_groups
 
-    E = expected_cost(task, autonomous=sorted(autonomous & set(task.switchable))).nodes
-    out = {}
-    for nid, nd in task.nodes.items():
-        for mname, m in nd.modes.items():
-            best, bi = None, 0
-            for gi, g in enumerate(m.groups):
-                v = sum(o.p * (o.cost + E[o.to]) for o in g.outcomes) + g.failure_probability * g.failure_cost
-                if best is None or v < best - 1e-12:
-                    best, bi = v, gi
-            out[(nid, mname)] = bi
-    return out
+    return chosen_groups(task, sorted(autonomous & set(task.switchable)), every_mode=True)
 
 
 def synth(
@@ -71,6 +66,7 @@ def synth(
     operator_tasks: Mapping[str, object] | None = None,
     trial_prefix: str | None = None,
     max_steps: int = 10_000,
+    max_failures: int = 100,
 ):
     """Sample ``trials`` synthetic trials of ``task`` as an event table (schema of the store).
 
@@ -89,6 +85,8 @@ def synth(
     recovery
         After a fault, log a recovery row (mode ``recovery``) whose duration is Gamma with the
         mean of the faulting group's ``failure_cost``.
+    max_steps, max_failures
+        Per-trial caps (executions, failure transitions): a trial reaching one ends there.
 
     Returns
     -------
@@ -168,7 +166,7 @@ def synth(
             g = m.groups[chosen[(nid, mname)]]
             ps = [o.p for o in g.outcomes]
             steps[nid] = (mname, nd.subtask or "", m.cost, mname == "manual", ps,
-                          [(o.to, o.cost) for o in g.outcomes], g.failure_cost)
+                          [(o.to, o.cost) for o in g.outcomes], g.failure_cost, g.failure_to)
         return steps, uses_manual
 
     cols: dict[str, list] = {c: [] for c in arrow_schema().names}
@@ -198,11 +196,12 @@ def synth(
 
         clock = 0.0
         nid = tasks[op].start
+        failures = 0
         for _ in range(max_steps):
             st = steps.get(nid)
             if st is None:  # a goal
                 break
-            mname, sub, cost, manual, ps, outs, fcost = st
+            mname, sub, cost, manual, ps, outs, fcost, fto = st
             mean = cost * (skill[j] * learn if manual else 1.0)
             while manual and retry_rate > 0 and uniform() < retry_rate:
                 d = dur(mean)
@@ -226,7 +225,11 @@ def synth(
                 if recovery:
                     r = dur(fcost)
                     emit(nid, sub, RECOVERY, clock, clock + r, "success", "")
-                break
-        else:  # pragma: no cover - acyclic tasks always end
-            raise InputError(f"trial {k + 1} did not end within {max_steps} steps")
+                    clock += r
+                elif fto is not None:
+                    clock += fcost
+                if fto is None or failures >= max_failures:
+                    break
+                failures += 1
+                nid = fto
     return pa.table({c: pa.array(v, arrow_schema().field(c).type) for c, v in cols.items()}, schema=arrow_schema())
