@@ -69,7 +69,7 @@ nodes:
 def test_optimum_json_and_methods(capsys, examples_dir):
     f = str(examples_dir / "bin_picking_cluttered.yaml")
     d = json.loads(run(capsys, "optimum", f, "--json")[1])
-    assert list(d) == ["autonomous", "expected_cost", "method"] and d["method"] == "branch_and_bound"
+    assert list(d) == ["autonomous", "expected_cost", "success_probability", "method"] and d["method"] == "branch_and_bound"
     e = json.loads(run(capsys, "optimum", f, "--json", "--method", "exhaustive")[1])
     assert e["expected_cost"] == pytest.approx(d["expected_cost"])
     code, _, err = run(capsys, "optimum", f, "--method", "bellman")

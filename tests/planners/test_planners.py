@@ -137,7 +137,8 @@ def test_levels_json_shape(examples_dir):
     d = vaplan.levels(task).to_dict()
     assert list(d) == ["task", "units", "subtasks", "fixed", "levels", "optimal_level", "convex"]
     assert d["subtasks"] == ["P1", "P2", "P3", "P4", "P5"]
-    assert d["levels"][0] == {"level": 0, "switched": None, "autonomous": [], "expected_cost": d["levels"][0]["expected_cost"]}
+    assert d["levels"][0] == {"level": 0, "switched": None, "autonomous": [], "expected_cost": d["levels"][0]["expected_cost"],
+                              "success_probability": vaplan.expected_cost(task).success_probability}
 
 
 # -- VAP (Ch. 2) -------------------------------------------------------------------------------

@@ -18,14 +18,17 @@ from vaplan.errors import PlanError
 from vaplan.model import Task
 
 __all__ = ["CostResult", "expected_cost", "compile_task", "CompiledTask", "plan_vector", "evaluate_vector", "ties",
-           "evaluate_plan", "cheapest_group", "chosen_groups", "REL_TIE"]
+           "evaluate_plan", "cheapest_group", "chosen_groups", "REL_TIE", "json_number"]
 
 REL_TIE = K.REL_TIE
 
 
 def ties(a: float, b: float) -> bool:
-    """Two costs tie when ``|a - b| <= 1e-9 * max(|a|, |b|)`` (two infinite costs tie too)."""
-    return a == b or abs(a - b) <= REL_TIE * max(abs(a), abs(b))
+    """Two costs tie when ``|a - b| <= 1e-9 * max(|a|, |b|)``; an infinite cost ties only itself."""
+    if a == b:
+        return True
+    d = abs(a - b)
+    return d != np.inf and d <= REL_TIE * max(abs(a), abs(b))
 
 
 def kernel_args(ct: CompiledTask) -> tuple:
@@ -103,7 +106,7 @@ def _group_value(g, E: Mapping[str, float]) -> float:
     return sum(o.p * (o.cost + E[o.to]) for o in g.outcomes) + fail * (g.failure_cost + after)
 
 
-def _json_number(x: float) -> float | None:
+def json_number(x: float) -> float | None:
     """A value for JSON: ``+inf`` (never finishes) is ``null``."""
     return None if x == np.inf else float(x)
 
@@ -153,9 +156,9 @@ class CostResult:
 
     def to_dict(self) -> dict:
         """The JSON of ``vaplan cost --json``; an infinite E (never finishes) is ``null``."""
-        return {"expected_cost": _json_number(self.expected_cost),
+        return {"expected_cost": json_number(self.expected_cost),
                 "success_probability": float(self.success_probability),
-                "nodes": {k: _json_number(v) for k, v in self.nodes.items()}}
+                "nodes": {k: json_number(v) for k, v in self.nodes.items()}}
 
 
 def expected_cost(task: Task, autonomous: Iterable[str] = ()) -> CostResult:

@@ -329,6 +329,15 @@ REL_TIE = 1e-9
 
 
 @nb.njit(**_JIT)
+def ties(a, b):
+    """The tie rule: ``|a - b| <= 1e-9 * max(|a|, |b|)``; an infinite value ties only itself."""
+    if a == b:
+        return True
+    d = abs(a - b)
+    return d != np.inf and d <= REL_TIE * max(abs(a), abs(b))
+
+
+@nb.njit(**_JIT)
 def group_value(g, group_const, group_o0, out_to, out_p, E):
     """The value of group ``g`` without the mode cost: ``const_g + sum_o p_o E(o.to)``."""
     v = group_const[g]
@@ -352,7 +361,7 @@ def chosen_group(m, mode_g0, group_const, group_o0, out_to, out_p, E):
             best = v
     for g in range(g0, g1):
         v = group_value(g, group_const, group_o0, out_to, out_p, E)
-        if v == best or abs(v - best) <= REL_TIE * max(abs(v), abs(best)):
+        if ties(v, best):
             return g
     return g0
 

@@ -26,6 +26,7 @@ import numba as nb
 import numpy as np
 
 from vaplan.engine._compiled import CompiledTask
+from vaplan.engine._kernels import ties
 
 __all__ = ["evaluate", "proper_set", "solve_chain", "DENSE_MAX", "F_MAX"]
 
@@ -35,7 +36,6 @@ _JIT = {"cache": True, "nogil": True, "boundscheck": False}
 DENSE_MAX = 192
 #: At most this many re-entry nodes are cut in a bigger component before the sparse LU takes over.
 F_MAX = 16
-REL_TIE = 1e-9
 
 
 @nb.njit(**_JIT)
@@ -484,7 +484,7 @@ def _improve(modes, gsel, mode_cost, mode_g0, group_const, group_o0, out_to, out
                 for o in range(group_o0[g], group_o0[g + 1]):
                     if out_p[o] > 0.0:
                         v += out_p[o] * E[out_to[o]]
-                if v == best or abs(v - best) <= REL_TIE * max(abs(v), abs(best)):
+                if ties(v, best):
                     if g != gsel[i]:
                         gsel[i] = g
                         changed += 1
@@ -495,7 +495,7 @@ def _improve(modes, gsel, mode_cost, mode_g0, group_const, group_o0, out_to, out
         for o in range(group_o0[g], group_o0[g + 1]):
             if out_p[o] > 0.0:
                 cur += out_p[o] * E[out_to[o]]
-        if best < cur and not abs(best - cur) <= REL_TIE * max(abs(best), abs(cur)):
+        if best < cur and not ties(best, cur):
             gsel[i] = bg
             changed += 1
     return changed
@@ -624,3 +624,95 @@ def evaluate_full(ct: CompiledTask, plan: np.ndarray, *, dense_max: int = DENSE_
     solve_chain(gsel, zero, ct, p_active, P, dense_max=dense_max, f_max=f_max)
     gsel[goal] = -1
     return E, P, gsel
+
+
+# -- the per-node relaxation (optimum, branch and bound) ------------------------------------------
+def relaxed(ct: CompiledTask, decided: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The independent-per-node relaxation on a graph with loops: decided subtasks (0/1) fixed,
+    every switchable node of an undecided one (-1) free to take either mode, each node its cheapest
+    group; solved exactly as one stochastic shortest-path problem whose actions are (mode, group)
+    pairs. A lower bound over the consistent plans (it optimises over a superset of them).
+
+    Returns ``(E, choice, reach)``: E at every node, the mode taken at each switchable node (1
+    autonomous, 0 manual; manual on ties), and the nodes the relaxed policy reaches from the start.
+    """
+    n = ct.n_nodes
+    decided = np.asarray(decided, np.int8)
+    free = (ct.switch >= 0) & (decided[np.maximum(ct.switch, 0)] < 0) if len(decided) else np.zeros(n, bool)
+    plan = np.where(decided > 0, 1, 0).astype(np.int8)
+    modes = plan_modes(ct.mode_auto, ct.mode_man, ct.switch, plan)
+    # the groups of each node's action set, manual first (ties go to manual), with the mode cost folded in
+    first = np.where(free, ct.mode_man, modes)
+    second = np.where(free, ct.mode_auto, -1)
+    ga0 = np.where(first >= 0, ct.mode_g0[np.maximum(first, 0)], 0)
+    ga1 = np.where(first >= 0, ct.mode_g0[np.maximum(first, 0) + 1], 0)
+    gb0 = np.where(second >= 0, ct.mode_g0[np.maximum(second, 0)], 0)
+    gb1 = np.where(second >= 0, ct.mode_g0[np.maximum(second, 0) + 1], 0)
+    na, nb_ = ga1 - ga0, gb1 - gb0
+    per = na + nb_
+    gl = np.concatenate([_ranges(ga0, na), _ranges(gb0, nb_)])
+    owner = np.concatenate([np.repeat(np.arange(n), na), np.repeat(np.arange(n), nb_)])
+    order = np.argsort(owner, kind="stable")
+    gl = gl[order]
+    mode_of_group = np.repeat(np.concatenate([first, second]), np.concatenate([na, nb_]))[order]
+    mcost = np.where(mode_of_group >= 0, ct.mode_cost[np.maximum(mode_of_group, 0)], 0.0)
+    new_mode_g0 = np.zeros(n + 1, np.int64)
+    np.cumsum(per, out=new_mode_g0[1:])
+    o0 = ct.group_o0[gl]
+    cnt = ct.group_o0[gl + 1] - o0
+    eidx = _ranges(o0, cnt)
+    new_group_o0 = np.zeros(len(gl) + 1, np.int64)
+    np.cumsum(cnt, out=new_group_o0[1:])
+    fo = ct.fail_out[gl]
+    new_fail = np.where(fo >= 0, new_group_o0[:-1] + (fo - o0), -1)
+    rct = CompiledTask(ids=ct.ids, index=ct.index, start=ct.start, switchable=(),
+                       mode_auto=np.where(modes >= 0, np.arange(n), -1), mode_man=np.where(modes >= 0, np.arange(n), -1),
+                       switch=np.full(n, -1, np.int64), mode_cost=np.zeros(n), mode_g0=new_mode_g0,
+                       group_const=ct.group_const[gl] + mcost, group_o0=new_group_o0, out_to=ct.out_to[eidx],
+                       out_p=ct.out_p[eidx], fail_out=new_fail, cyclic=True)
+    E, _, gsel = evaluate_full(rct, np.zeros(0, np.int8))
+    choice = np.full(n, -1, np.int8)
+    sw = ct.switch >= 0
+    live = sw & (gsel >= 0)
+    g_orig_auto = np.zeros(n, bool)
+    g_orig_auto[live] = _in_mode(gl[gsel[live]], ct.mode_auto[live], ct.mode_g0)
+    choice[sw] = np.where(free[sw], g_orig_auto[sw], plan[ct.switch[sw]]).astype(np.int8)
+    reach = np.zeros(n, np.int8)
+    _forward(gsel, new_group_o0, rct.out_to, rct.out_p, ct.start, reach)
+    return E, choice, reach
+
+
+def _in_mode(groups: np.ndarray, modes: np.ndarray, mode_g0: np.ndarray) -> np.ndarray:
+    return (groups >= mode_g0[modes]) & (groups < mode_g0[modes + 1])
+
+
+def _ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """``concat(arange(s, s + c))`` over the pairs."""
+    counts = np.asarray(counts, np.int64)
+    total = int(counts.sum())
+    if total == 0:
+        return np.zeros(0, np.int64)
+    offs = np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
+    return np.repeat(np.asarray(starts, np.int64), counts) + offs
+
+
+@nb.njit(**_JIT)
+def _forward(gsel, group_o0, out_to, out_p, start, reach):
+    """Mark the nodes the chain of ``gsel`` reaches from ``start``."""
+    n = reach.shape[0]
+    stack = np.empty(n, np.int64)
+    reach[start] = 1
+    stack[0] = start
+    top = 1
+    while top > 0:
+        top -= 1
+        v = stack[top]
+        g = gsel[v]
+        if g < 0:
+            continue
+        for o in range(group_o0[g], group_o0[g + 1]):
+            w = out_to[o]
+            if out_p[o] > 0.0 and reach[w] == 0:
+                reach[w] = 1
+                stack[top] = w
+                top += 1

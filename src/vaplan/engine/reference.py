@@ -47,7 +47,10 @@ REL_TIE = 1e-9
 
 
 def _ties(a: float, b: float) -> bool:
-    return a == b or abs(a - b) <= REL_TIE * max(abs(a), abs(b))
+    if a == b:
+        return True
+    d = abs(a - b)
+    return d != math.inf and d <= REL_TIE * max(abs(a), abs(b))
 
 
 def _actions(task: Task, auto: set[str]) -> dict[str, list[tuple[float, dict[str, float], float]]]:

@@ -10,6 +10,14 @@ Methods (a registry, as ``scipy.optimize``):
   subtask, on every node the relaxed policy can reach is feasible and closes its subtree.
 - ``exhaustive``: evaluates every plan (the reference; refuses K > 30).
 - ``auto``: ``bellman`` when it applies, else ``branch_and_bound``.
+
+On a graph with loops the same methods run on the loop solver (:mod:`vaplan.engine._loops`):
+``bellman`` solves the per-node relaxation exactly as one stochastic shortest-path problem whose
+actions are (mode, group) pairs (policy iteration over proper policies: with unique subtasks its
+choices form a plan, so it is the optimum); ``branch_and_bound`` uses that relaxation as its bound,
+which stays a lower bound on loops (an optimum over a superset of the plans); ``exhaustive``
+evaluates every plan. A plan that may never finish costs ``inf``; when every plan does, the
+all-manual plan is returned with ``inf``.
 """
 
 from __future__ import annotations
@@ -21,7 +29,7 @@ import numba as nb
 import numpy as np
 
 from vaplan.engine import _kernels as K
-from vaplan.engine import compile_task, kernel_args
+from vaplan.engine import _loops, compile_task, evaluate_plan, json_number, kernel_args, ties
 from vaplan.engine._compiled import CompiledTask
 from vaplan.errors import PlanError
 from vaplan.model import Task
@@ -36,12 +44,14 @@ class OptimumResult:
     """A globally optimal plan. ``to_dict()`` is the JSON of ``vaplan optimum --json``."""
 
     autonomous: tuple[str, ...]
-    expected_cost: float
+    expected_cost: float  # inf when even the best plan may never finish
     method: str
     nodes_explored: int = 1
+    success_probability: float = 1.0  # P(reach a goal) under the plan
 
     def to_dict(self) -> dict:
-        return {"autonomous": list(self.autonomous), "expected_cost": self.expected_cost, "method": self.method}
+        return {"autonomous": list(self.autonomous), "expected_cost": json_number(self.expected_cost),
+                "success_probability": self.success_probability, "method": self.method}
 
 
 def repeated_subtasks(ct: CompiledTask) -> list[int]:
@@ -51,11 +61,10 @@ def repeated_subtasks(ct: CompiledTask) -> list[int]:
 
 
 def _result(ct: CompiledTask, plan: np.ndarray, method: str, explored: int = 1) -> OptimumResult:
-    E = np.empty(ct.n_nodes)
     plan = np.ascontiguousarray(plan, np.int8)
-    K.evaluate(*kernel_args(ct), plan, E)
+    E, P = evaluate_plan(ct, plan)
     auto = tuple(s for s, on in zip(ct.switchable, plan, strict=True) if on)
-    return OptimumResult(auto, float(E[ct.start]), method, explored)
+    return OptimumResult(auto, float(E[ct.start]), method, explored, float(P[ct.start]))
 
 
 def _plan_from_choice(ct: CompiledTask, choice: np.ndarray, base: np.ndarray) -> np.ndarray:
@@ -71,6 +80,12 @@ def _plan_from_choice(ct: CompiledTask, choice: np.ndarray, base: np.ndarray) ->
 def _bellman(ct: CompiledTask) -> OptimumResult:
     if repeated_subtasks(ct):
         raise PlanError("method 'bellman' needs every subtask to label at most one switchable node; use 'branch_and_bound'")
+    if ct.cyclic:
+        _, choice, _ = _loops.relaxed(ct, np.full(len(ct.switchable), -1, np.int8))
+        plan = np.zeros(len(ct.switchable), np.int8)
+        sw = np.flatnonzero(ct.switch >= 0)
+        plan[ct.switch[sw]] = choice[sw]
+        return _result(ct, plan, "bellman")
     E = np.empty(ct.n_nodes)
     choice = np.empty(ct.n_nodes, np.int8)
     undecided = np.full(len(ct.switchable), -1, np.int8)
@@ -85,6 +100,15 @@ def _exhaustive(ct: CompiledTask) -> OptimumResult:
     k = len(ct.switchable)
     if k > EXHAUSTIVE_MAX_K:
         raise PlanError(f"method 'exhaustive' would evaluate 2^{k} plans; it is limited to K <= {EXHAUSTIVE_MAX_K}")
+    if ct.cyclic:
+        best, best_mask = np.inf, 0
+        for mask in range(1 << k):
+            plan = np.array([(mask >> i) & 1 for i in range(k)], np.int8)
+            v = float(evaluate_plan(ct, plan)[0][ct.start])
+            if mask == 0 or (v < best and not ties(v, best)):
+                best, best_mask = v, mask
+        plan = np.array([(best_mask >> i) & 1 for i in range(k)], np.int8)
+        return _result(ct, plan, "exhaustive", 1 << k)
     E = np.empty(ct.n_nodes)
     _, mask = K.exhaustive(*kernel_args(ct), k, ct.start, E)
     plan = np.array([(mask >> i) & 1 for i in range(k)], np.int8)
@@ -198,6 +222,8 @@ def _branch_and_bound(ct: CompiledTask, *, incumbent=None) -> OptimumResult:
     flips. Subtrees whose relaxation bound is not below the incumbent beyond the tie rule are pruned,
     so a good incumbent prunes most of the tree. Any plan tying the optimum may be returned.
     """
+    if ct.cyclic:
+        return _branch_and_bound_loops(ct, incumbent=incumbent)
     k = len(ct.switchable)
     args = kernel_args(ct)
     sw_nodes = np.flatnonzero(ct.switch >= 0).astype(np.int64)
@@ -217,6 +243,46 @@ def _branch_and_bound(ct: CompiledTask, *, incumbent=None) -> OptimumResult:
     best_val = _local_search(*args, ct.start, plan) if k else np.inf
     _, explored = _bb_kernel(*args, k, ct.start, sw_nodes, plan, float(best_val))
     return _result(ct, plan, "branch_and_bound", int(explored))
+
+
+def _branch_and_bound_loops(ct: CompiledTask, *, incumbent=None) -> OptimumResult:
+    """Branch and bound on a graph with loops: the bound is :func:`vaplan.engine._loops.relaxed`
+    (exact per-node relaxation, a lower bound over the consistent plans, loops included); a
+    relaxation whose choices agree per subtask on every node its policy reaches is feasible (its plan
+    then costs exactly the bound) and closes its subtree. Depth first, incumbent-pruned."""
+    k = len(ct.switchable)
+    sw_nodes = np.flatnonzero(ct.switch >= 0)
+    if incumbent is not None:
+        best_plan = _incumbent_vector(ct, incumbent).copy()
+    else:
+        best_plan = np.zeros(k, np.int8)
+    best_val = float(evaluate_plan(ct, best_plan)[0][ct.start])
+    stack = [np.full(k, -1, np.int8)]
+    explored = 0
+    while stack:
+        d = stack.pop()
+        explored += 1
+        E, choice, reach = _loops.relaxed(ct, d)
+        val = float(E[ct.start])
+        if val == np.inf or val > best_val or ties(val, best_val):
+            continue
+        live = sw_nodes[(reach[sw_nodes] == 1) & (d[ct.switch[sw_nodes]] < 0)]
+        subs = ct.switch[live]
+        ones = np.bincount(subs, weights=choice[live], minlength=k)
+        total = np.bincount(subs, minlength=k)
+        conflict = (ones > 0) & (ones < total)
+        if not conflict.any():
+            plan = np.where(d >= 0, d, 0).astype(np.int8)
+            plan[subs] = choice[live]
+            best_plan, best_val = plan, val
+            continue
+        bs = int(np.argmax(np.where(conflict, total, -1)))
+        first = 1 if ones[bs] * 2 >= total[bs] else 0
+        for v in (1 - first, first):  # pushed last is explored first
+            child = d.copy()
+            child[bs] = v
+            stack.append(child)
+    return _result(ct, best_plan, "branch_and_bound", explored)
 
 
 METHODS: dict[str, Callable[[CompiledTask], OptimumResult]] = {

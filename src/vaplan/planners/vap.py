@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from vaplan.engine import expected_cost
+from vaplan.engine import expected_cost, json_number
 from vaplan.errors import NotAChainError, PlanError
 from vaplan.model import AUTONOMOUS, MANUAL, Task
 
@@ -22,7 +22,7 @@ __all__ = ["VapLevel", "VapResult", "vap", "chain", "select_module"]
 class VapLevel:
     level: int
     autonomous: tuple[str, ...]  # declaration order
-    success_probability: float  # Eq. 2.6
+    success_probability: float  # P(reach a goal); Eq. 2.6 on a chain without loops
     total_cost: float  # Eq. 2.7
     expected_cost: float  # E(start), Eq. 3.13-3.15
 
@@ -32,7 +32,7 @@ class VapLevel:
             "autonomous": list(self.autonomous),
             "success_probability": self.success_probability,
             "total_cost": self.total_cost,
-            "expected_cost": self.expected_cost,
+            "expected_cost": json_number(self.expected_cost),
         }
 
 
@@ -92,8 +92,10 @@ def vap(task: Task) -> VapResult:
 
     Level ``L`` runs the ``L`` subtasks with the highest autonomous success probability autonomously.
     ``success_probability`` is the product of the chosen modes' outcome probabilities over the
-    assignable chain nodes (Eq. 2.6); ``total_cost`` the sum of their module costs (Eq. 2.7; outcome
-    costs and fixed steps excluded); ``expected_cost`` is E(start).
+    assignable chain nodes (Eq. 2.6) -- computed as P(reach a goal) by the engine, which is the same on
+    a chain without loops whose fixed steps always succeed, and stays right when failures restart
+    (``failure_to``); ``total_cost`` the sum of their module costs (Eq. 2.7; outcome costs and fixed
+    steps excluded); ``expected_cost`` is E(start) (``inf`` when the plan may never finish).
 
     Examples
     --------
@@ -111,13 +113,12 @@ def vap(task: Task) -> VapResult:
     out = []
     for lv in range(len(ranking) + 1):
         auto = set(ranking[:lv])
-        prob, cost = 1.0, 0.0
+        cost = 0.0
         for n in assignable:
-            m = n.modes[AUTONOMOUS if n.subtask in auto else MANUAL]
-            prob *= m.groups[0].outcomes[0].p
-            cost += m.cost
+            cost += n.modes[AUTONOMOUS if n.subtask in auto else MANUAL].cost
         declared = tuple(s for s in task.subtasks if s in auto)
-        out.append(VapLevel(lv, declared, prob, cost, expected_cost(task, declared).expected_cost))
+        res = expected_cost(task, declared)
+        out.append(VapLevel(lv, declared, res.success_probability, cost, res.expected_cost))
     return VapResult(ranking, tuple(out))
 
 

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vaplan.engine import _kernels as K
-from vaplan.engine import compile_task, kernel_args, ties
+from vaplan.engine import compile_task, evaluate_plan, json_number, kernel_args, ties
 from vaplan.engine._compiled import CompiledTask
 from vaplan.model import Task
 
@@ -27,14 +27,16 @@ class Level:
     level: int
     switched: str | None
     autonomous: tuple[str, ...]  # switchable subtasks run autonomously, declaration order
-    expected_cost: float
+    expected_cost: float  # E(start); inf when the level's plan may never finish
+    success_probability: float = 1.0  # P(reach a goal) under the level's plan
 
     def to_dict(self) -> dict:
         return {
             "level": self.level,
             "switched": self.switched,
             "autonomous": list(self.autonomous),
-            "expected_cost": self.expected_cost,
+            "expected_cost": json_number(self.expected_cost),
+            "success_probability": self.success_probability,
         }
 
 
@@ -82,8 +84,12 @@ def optimal_level(costs) -> int:
 
 
 def is_convex(costs) -> bool:
-    """Every second difference ``c[L-1] - 2 c[L] + c[L+1] >= -1e-9 * max(1, |c[L]|)`` (Lemma 1, checked)."""
+    """Every second difference ``c[L-1] - 2 c[L] + c[L+1] >= -1e-9 * max(1, |c[L]|)`` (Lemma 1, checked).
+
+    A curve with an infinite cost (a level that may never finish) is not convex."""
     c = list(costs)
+    if not all(np.isfinite(c)):
+        return False
     return all(c[i - 1] - 2 * c[i] + c[i + 1] >= -1e-9 * max(1.0, abs(c[i])) for i in range(1, len(c) - 1))
 
 
@@ -153,12 +159,15 @@ def levels(task: Task, *, method: str = "incremental") -> LevelsResult:
     # cover most of the graph, by full evaluations over threads; the winner's level cost is always
     # re-evaluated, never extrapolated.
     ct = compile_task(task)
+    if ct.cyclic:
+        return _result(task, _ladder_loops(ct))
     k = len(ct.switchable)
     args = kernel_args(ct)
     plan = np.zeros(k, np.int8)
     E = np.empty(ct.n_nodes)
+    P = np.empty(ct.n_nodes)
     K.evaluate(*args, plan, E)
-    result = [Level(0, None, (), float(E[ct.start]))]
+    result = [Level(0, None, (), float(E[ct.start]), _success(ct, plan, E, P))]
     if method == "incremental":
         ptr, flat = affected_sets(task, ct)
         b_ptr, b_nodes, eligible = K.between_csr(ct.mode_auto, ct.mode_man, ct.switch, ct.mode_g0, ct.group_o0,
@@ -199,7 +208,43 @@ def levels(task: Task, *, method: str = "incremental") -> LevelsResult:
         else:
             K.evaluate(*args, plan, E)
         auto = tuple(ct.switchable[i] for i in range(k) if plan[i])
-        result.append(Level(lv, ct.switchable[s], auto, float(E[ct.start])))
+        result.append(Level(lv, ct.switchable[s], auto, float(E[ct.start]), _success(ct, plan, E, P)))
+    return _result(task, result)
+
+
+def _success(ct: CompiledTask, plan: np.ndarray, E: np.ndarray, P: np.ndarray) -> float:
+    """P(reach a goal) from the start under ``plan`` given its values ``E`` (graphs without loops)."""
+    K.success(ct.mode_auto, ct.mode_man, ct.switch, ct.mode_g0, ct.group_const, ct.group_o0, ct.out_to, ct.out_p,
+              plan, E, P)
+    return float(P[ct.start])
+
+
+def _ladder_loops(ct: CompiledTask) -> list[Level]:
+    """Alg. 3.1 on a graph with loops: every candidate scored by an exact evaluation of its plan
+    (:func:`vaplan.engine.evaluate_plan`); the same greedy choice and tie rule."""
+    k = len(ct.switchable)
+    plan = np.zeros(k, np.int8)
+    E, P = evaluate_plan(ct, plan)
+    result = [Level(0, None, (), float(E[ct.start]), float(P[ct.start]))]
+    remaining = list(range(k))
+    for lv in range(1, k + 1):
+        best = None
+        for s in remaining:
+            plan[s] = 1
+            E, P = evaluate_plan(ct, plan)
+            plan[s] = 0
+            v = float(E[ct.start])
+            if best is None or (v < best[0] and not ties(v, best[0])):
+                best = (v, s, float(P[ct.start]))
+        v, s, p = best
+        plan[s] = 1
+        remaining.remove(s)
+        auto = tuple(ct.switchable[i] for i in range(k) if plan[i])
+        result.append(Level(lv, ct.switchable[s], auto, v, p))
+    return result
+
+
+def _result(task: Task, result: list[Level]) -> LevelsResult:
     costs = [r.expected_cost for r in result]
     return LevelsResult(
         task=task.name,
