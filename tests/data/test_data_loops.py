@@ -58,10 +58,9 @@ def test_synthetic_trials_follow_failure_transitions(task):
 
 
 def test_compare_on_loops_measures_the_time_to_finish(task):
-    # levels 0 and K (every subtask manual / autonomous) are the same on every ladder
-    ev = synth(task, trials=3000, seed=11, levels=[0, 3], cv=0.3)
+    ev = synth(task, trials=3000, seed=11, levels="all", cv=0.3)
     res = compare(task, ev)
-    assert [lv.level for lv in res.levels] == [0, 3]
+    assert [lv.level for lv in res.levels] == [0, 1, 2, 3]
     for lv in res.levels:
         assert abs(lv.measured - lv.predicted) <= 4.5 * lv.stderr, lv
         assert lv.success_probability == pytest.approx(vaplan.expected_cost(
