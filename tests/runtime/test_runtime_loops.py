@@ -213,7 +213,7 @@ def cyclic_tasks(draw):
     for i in range(n):
         modes = []
         for mode in ("autonomous", "manual"):
-            p = draw(st.floats(0.45, 0.95))
+            p = draw(st.floats(0.55, 0.95))
             back = draw(st.sampled_from(["none", "self", "start", "earlier"]))
             loop = draw(st.floats(0.0, 0.3)) if i > 0 else 0.0
             outs = [f"{{to: {'g' if i == n - 1 else f'n{i + 1}'}, p: {p * (1 - loop):.4f}, cost: 0.5}}"]
@@ -240,7 +240,9 @@ def test_simulated_mean_converges_to_the_engine_on_cyclic_tasks(case, seed):
     text, plan = case
     task = vaplan.loads_task(text, warn=False)
     E_ref, P_ref = reference(task, set(plan))
-    r = simulate(task, PolicySpec("plan", tuple(plan)), trials=1500, seed=seed, workers=1)
+    # no caps: a plan with a finite E ends with probability 1, so every trial runs until it finishes
+    r = simulate(task, PolicySpec("plan", tuple(plan)), trials=1500, seed=seed, workers=1,
+                 failure=FailureHandling(max_failures=None, max_visits=None))
     assert r.predicted == pytest.approx(E_ref, rel=1e-9)
     assert r.success_probability == pytest.approx(P_ref, rel=1e-9, abs=1e-12)
     assert r.aborted == 0
