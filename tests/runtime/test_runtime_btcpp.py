@@ -151,3 +151,27 @@ def test_a_loop_without_a_decorator_form_is_named_in_the_xml_and_a_warning():
     assert "<!-- vaplan: c: the failure transition to b (failure_to) has no decorator form" in xml
     status, calls = run_tree(xml, fails_first({"P3Autonomous": 1}))
     assert status == btcpp.NodeStatus.FAILURE and calls == ["P1Autonomous", "P2Autonomous", "P3Autonomous"]
+
+
+REGRASP = """
+name: regrasp
+start: a
+subtasks: {P1: find, P2: grasp}
+nodes:
+  a: {subtask: P1, autonomous: {cost: 2, next: [{to: b, p: 1}]}}
+  b: {subtask: P2, autonomous: {cost: 3, next: [{to: g, p: 0.3}, {to: a, p: 0.6}], failure_cost: 1}}
+  g: {goal: true}
+"""
+
+
+def test_an_outcome_back_to_the_start_is_a_restart_leaf():
+    task = vaplan.loads_task(REGRASP)
+    xml = to_behaviortree_xml(task, autonomous=["P1", "P2"], max_attempts=3)
+    root = ET.fromstring(xml)
+    assert root.find(".//BehaviorTree[@ID='node_b']//AlwaysFailure").get("name").startswith("restart: back to a")
+    assert root.find(".//BehaviorTree[@ID='node_b']//Fallback/SubTree") is None  # no recursive subtree
+    fb = root.find(".//BehaviorTree[@ID='node_b']//Fallback")
+    assert [c.tag for c in fb] == ["AlwaysSuccess", "AlwaysFailure"]  # the loop back comes last
+    assert root.find(".//RetryUntilSuccessful") is not None
+    status, calls = run_tree(xml)
+    assert status == btcpp.NodeStatus.SUCCESS and calls == ["P1Autonomous", "P2Autonomous"]

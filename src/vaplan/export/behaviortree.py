@@ -20,7 +20,8 @@ tree's structure allows it:
 - ``failure_to`` the node itself (a retry): its subtask is wrapped in ``RetryUntilSuccessful``;
 - ``failure_to`` the start node, or an outcome back to the start node (a restart): the start
   node's subtree runs inside a root ``RetryUntilSuccessful``; the back edge is an ``AlwaysFailure``
-  leaf (``restart``). Terminal failures (groups without ``failure_to``, and retries past their
+  leaf (``restart``) after the node's other successors, so the tree restarts when they fail (a
+  tree cannot see which outcome a module reached). Terminal failures (groups without ``failure_to``, and retries past their
   cap) then set the blackboard entry ``vaplan_abort`` (``_onFailure``), and the retried body
   fails at once while it is set (``_failureIf``), so an abort is not restarted;
 - any other loop (``failure_to`` or an outcome to an intermediate earlier node) has no decorator
@@ -197,7 +198,8 @@ def to_behaviortree_xml(task: Task, autonomous: Iterable[str] = (), *, max_attem
             node_seq.insert(0, ET.Comment(f" vaplan: {msg} "))
         if restarts and (dest != start or dest == nid):  # terminal here: do not restart
             terminal.set("_onFailure", f"{ABORT_KEY}:=true")
-        outs = sorted(g.outcomes, key=lambda o: -o.p)
+        # successors by probability; loops back come last (a leaf that fails: the tree cannot jump)
+        outs = sorted(g.outcomes, key=lambda o: ((nid, o.to) in back, -o.p))
         succ = node_seq
         if len(outs) > 1:
             succ = ET.SubElement(node_seq, "Fallback", name=f"{nid} successors by probability")
