@@ -28,7 +28,7 @@ from vaplan.runtime.operator import (
     TerminalOperator,
     operator_module,
 )
-from vaplan.runtime.outcomes import RETRY, Fault, Retry, Success, fault
+from vaplan.runtime.outcomes import ABORTED, RETRY, Fault, Retry, Success, fault
 from vaplan.runtime.policies import (
     Adaptive,
     FixedPlan,
@@ -45,7 +45,7 @@ from vaplan.runtime.robot import NullRobot, RecordingRobot, Robot
 
 __all__ = [
     "Executive", "ExecutionContext", "FailureHandling", "TrialResult", "Module", "choose_groups",
-    "Success", "Retry", "Fault", "RETRY", "fault",
+    "Success", "Retry", "Fault", "RETRY", "fault", "ABORTED",
     "Policy", "FixedPlan", "VapThreshold", "VapPlus", "Adaptive", "Proposal", "Planner",
     "RecomputePlanner", "default_planner", "modes_for_plan",
     "OperatorInterface", "TerminalOperator", "ScriptedOperator", "operator_module", "COMMANDS",
