@@ -249,3 +249,11 @@ def test_simulated_mean_converges_to_the_engine_on_cyclic_tasks(case, seed):
     assert abs(r.mean_cost - E_ref) <= 4.5 * r.stderr, (text, plan, r.mean_cost, E_ref, r.stderr)
     se_p = math.sqrt(max(P_ref * (1 - P_ref), 1e-4) / r.trials)
     assert abs(r.measured_success - P_ref) <= 4.5 * se_p
+
+
+def test_trial_results_pickle(task):
+    import pickle
+
+    _, r = run(task, P1=lambda ctx: Success("b", 2.0), P2=lambda ctx: Success("c", 3.0),
+               P3=lambda ctx: Success("g", 1.0))
+    assert pickle.loads(pickle.dumps(r)) == r

@@ -37,7 +37,6 @@ import time
 import uuid
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from types import MappingProxyType
 from typing import Any
 
 from vaplan.data.schema import RECOVERY
@@ -558,7 +557,7 @@ class Executive:
                                 mono_end=time.monotonic(), n_events=st.n_events)
         self.trial_id = None
         return TrialResult(st.tid, st.status, st.result, st.cost, st.node, st.n_events, st.attempt, policy.name,
-                           policy.level, tuple(policy.plan), MappingProxyType(st.visits), st.failures, st.reason)
+                           policy.level, tuple(policy.plan), st.visits, st.failures, st.reason)
 
     def _step(self, st: _TrialState) -> bool:
         """One visit of the current node (its retries included); False once the trial has ended."""
