@@ -8,13 +8,13 @@ import subprocess
 import sys
 
 import pytest
-from test_runtime_store import CHAIN, VICTIM
+from test_runtime_journal import CHAIN, VICTIM
 
 import vaplan
 from support import require_module
 from vaplan.errors import InputError
 from vaplan.runtime import Executive, FixedPlan, SQLiteRecorder, Success, open_recorder
-from vaplan.runtime.store import journal_path
+from vaplan.runtime.journal import journal_path
 
 require_module("psycopg")
 

@@ -13,6 +13,14 @@ from vaplan.runtime.executive import (
     TrialResult,
     choose_groups,
 )
+from vaplan.runtime.journal import (
+    EVENT_COLUMNS,
+    MemoryRecorder,
+    Recorder,
+    SQLiteRecorder,
+    open_recorder,
+    trial_event,
+)
 from vaplan.runtime.operator import (
     COMMANDS,
     OperatorInterface,
@@ -20,7 +28,7 @@ from vaplan.runtime.operator import (
     TerminalOperator,
     operator_module,
 )
-from vaplan.runtime.outcomes import RETRY, Fault, Retry, Success, fault
+from vaplan.runtime.outcomes import ABORTED, RETRY, Fault, Retry, Success, fault
 from vaplan.runtime.policies import (
     Adaptive,
     FixedPlan,
@@ -34,18 +42,10 @@ from vaplan.runtime.policies import (
     modes_for_plan,
 )
 from vaplan.runtime.robot import NullRobot, RecordingRobot, Robot
-from vaplan.runtime.store import (
-    EVENT_COLUMNS,
-    MemoryRecorder,
-    Recorder,
-    SQLiteRecorder,
-    open_recorder,
-    trial_event,
-)
 
 __all__ = [
     "Executive", "ExecutionContext", "FailureHandling", "TrialResult", "Module", "choose_groups",
-    "Success", "Retry", "Fault", "RETRY", "fault",
+    "Success", "Retry", "Fault", "RETRY", "fault", "ABORTED",
     "Policy", "FixedPlan", "VapThreshold", "VapPlus", "Adaptive", "Proposal", "Planner",
     "RecomputePlanner", "default_planner", "modes_for_plan",
     "OperatorInterface", "TerminalOperator", "ScriptedOperator", "operator_module", "COMMANDS",
