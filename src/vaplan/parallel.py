@@ -26,8 +26,9 @@ processes the compiled kernels were loaded (or, without a cache, compiled: ~10 s
 of each process. So:
 
 - the shared data is a :class:`Shared`: pickled once, addressed by its content hash, sent to each
-  worker once (``Client.scatter(broadcast=True)``) and turned into a :class:`~vaplan.model.Task`
-  once per process (1.4 s for that task from its dict; the client's own Task is reused in-process);
+  worker once (as a worker plugin, so workers that join or restart mid-sweep get it too; jobs
+  carry only the key) and turned into a :class:`~vaplan.model.Task` once per process (1.4 s for
+  that task from its dict; the client's own Task is reused in-process);
 - a worker plugin (:class:`WarmUp`) loads every compiled kernel from numba's on-disk cache
   (``cache=True``) on a tiny task when the worker starts, before the first job arrives;
 - each job runs numba's parallel kernels on one thread (:data:`COMPUTE_THREADS`): the workers are
@@ -54,7 +55,7 @@ from typing import Any
 from vaplan.errors import InputError, require
 
 __all__ = ["LOCAL", "Shared", "task_shared", "imap", "run_jobs", "client", "WarmUp", "warm_up", "shutdown",
-           "COMPUTE_THREADS", "RECEIVED"]
+           "received", "COMPUTE_THREADS", "RECEIVED"]
 
 LOCAL = ("threads", "processes", "sync")
 
@@ -111,6 +112,42 @@ class Shared:
             v = self.payload if self.build is None else self.build(self.payload)
             _remember(self.key, v)
             return v
+
+
+class Ref:
+    """What a job carries instead of the shared data: its content key; the worker resolves it from
+    the copy :class:`_Install` left in the process."""
+
+    __slots__ = ("key",)
+
+    def __init__(self, key: str):
+        self.key = key
+
+    def __getstate__(self):
+        return self.key
+
+    def __setstate__(self, key) -> None:
+        self.key = key
+
+    def value(self) -> Any:
+        with _BUILD:
+            if self.key in _VALUES:
+                _VALUES.move_to_end(self.key)
+                return _VALUES[self.key]
+            shared = _PAYLOADS.get(self.key)
+        if shared is None:  # pragma: no cover - the plugin reaches every worker before its jobs
+            raise RuntimeError(f"shared data {self.key} is not installed on this worker")
+        return shared.value()
+
+
+_PAYLOADS: dict[str, Shared] = {}  # content key -> payload installed on this worker
+
+
+def received() -> dict[str, int]:
+    """How many times each :class:`Shared` payload arrived in this process (``client.run(received)``
+    asks every worker: once per worker per sweep is the design)."""
+    with _BUILD:
+        return dict(RECEIVED)
 
 
 def _remember(key: str, value: Any) -> None:
@@ -193,6 +230,25 @@ class WarmUp(_PluginBase):
         warm_up()
 
 
+class _Install(_PluginBase):
+    """Worker plugin carrying one :class:`Shared`: the scheduler sends it to every worker once,
+    including workers that join or restart later; removed again when the sweep ends."""
+
+    idempotent = True
+
+    def __init__(self, shared: Shared):
+        self.shared = shared
+        self.name = f"vaplan-shared-{shared.key}"
+
+    def setup(self, worker=None) -> None:
+        with _BUILD:
+            _PAYLOADS[self.shared.key] = self.shared
+
+    def teardown(self, worker=None) -> None:
+        with _BUILD:
+            _PAYLOADS.pop(self.shared.key, None)
+
+
 def _one_thread() -> None:
     if COMPUTE_THREADS:
         import numba
@@ -200,7 +256,7 @@ def _one_thread() -> None:
         numba.set_num_threads(min(COMPUTE_THREADS, numba.config.NUMBA_NUM_THREADS))
 
 
-def _call(func: Callable, shared: Shared | None, job: Any) -> Any:
+def _call(func: Callable, shared: Ref | None, job: Any) -> Any:
     """What a Dask worker runs: one job, the shared value from this process's cache."""
     _one_thread()
     return func(job) if shared is None else func(shared.value(), job)
@@ -319,7 +375,13 @@ def imap(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = None, s
         return
     distributed = require("distributed", "dask")
     with client(scheduler, local, workers) as c:
-        remote = None if shared is None else c.scatter(shared, broadcast=True, hash=True)
+        remote = None
+        if shared is not None:
+            # not Client.scatter: the active memory manager drops "superfluous" replicas of
+            # scattered data between jobs, and the next job on that worker fetches it again
+            plugin = _Install(shared)
+            c.register_plugin(plugin)
+            remote = Ref(shared.key)
         window = max(1, window or 2 * _slots(c) + 2)
         token = uuid.uuid4().hex[:12]
         name = getattr(func, "__name__", "job").strip("_") or "job"
@@ -354,7 +416,7 @@ def imap(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = None, s
             for f in list(running.futures) if hasattr(running, "futures") else ():
                 f.cancel()
             if remote is not None:
-                remote.release()
+                c.unregister_worker_plugin(plugin.name)
 
 
 def run_jobs(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = None, scheduler: str | None = None,

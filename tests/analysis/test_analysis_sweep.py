@@ -3,6 +3,7 @@ and two workers on 127.0.0.1 (subprocesses) give the same results; the CLI."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import pathlib
@@ -15,6 +16,7 @@ import numpy as np
 import pytest
 
 import vaplan
+from conftest import require_service
 from vaplan.analysis import sensitivity, uncertainty
 from vaplan.analysis import sweep as S
 from vaplan.cli import main
@@ -85,7 +87,7 @@ def _stop(proc):
 
 @pytest.fixture
 def cluster(tmp_path):
-    pytest.importorskip("distributed")
+    require_service(importlib.util.find_spec("distributed") is not None, "dask.distributed")
     sched_file = tmp_path / "scheduler.json"
     env = dict(os.environ, DASK_DISTRIBUTED__WORKER__DAEMON="False")
     procs = [_start([str(BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",

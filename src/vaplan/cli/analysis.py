@@ -111,9 +111,11 @@ def _sensitivity(args) -> int:
                       f"before {th.subtask} runs autonomously; plan then: {', '.join(th.plan) or '(all manual)'}")
         return 0
     if _dask_requested(args):
+        from vaplan.analysis._params import ParamIndex
         from vaplan.analysis.sweep import sensitivity_sweep
 
-        res = sensitivity_sweep(task, **_run(args))
+        with _Bar("sensitivity", -(-len(ParamIndex(task).order) // 64)) as bar:
+            res = sensitivity_sweep(task, **_run(args, bar))
     else:
         res = sensitivity(task)
     if args.plot:
@@ -143,11 +145,15 @@ def _uncertainty(args) -> int:
 
     if args.samples < 1:
         raise InputError("must be >= 1", source=args.file, place="--samples")
+    if args.chunk < 1:
+        raise InputError("must be >= 1", source=args.file, place="--chunk")
     task = _load(args.file)
     if _dask_requested(args):
         from vaplan.analysis.sweep import monte_carlo
 
-        res = monte_carlo(task, samples=args.samples, chunk=args.chunk, seed=args.seed, **_run(args))
+        with _Bar("Monte Carlo", -(-args.samples // args.chunk)) as bar:
+            res = monte_carlo(task, samples=args.samples, chunk=args.chunk, seed=args.seed, keep_samples=False,
+                              **_run(args, bar))
     else:
         res = uncertainty(task, samples=args.samples, seed=args.seed)
     if args.json:
@@ -256,6 +262,8 @@ def _report(args) -> int:
 def _sweep(args) -> int:
     from vaplan.analysis import sweep
 
+    if args.samples and args.chunk < 1:
+        raise InputError("must be >= 1", source=args.files[0], place="--chunk")
     tasks = {f: _load(f) for f in args.files}
     out: dict = {}
     if args.grid:
@@ -275,7 +283,8 @@ def _sweep(args) -> int:
         for f, t in tasks.items():
             n = -(-args.samples // args.chunk)
             with _Bar(f"Monte Carlo {f}", n) as bar:
-                res = sweep.monte_carlo(t, samples=args.samples, chunk=args.chunk, seed=args.seed, **_run(args, bar))
+                res = sweep.monte_carlo(t, samples=args.samples, chunk=args.chunk, seed=args.seed,
+                                        keep_samples=False, **_run(args, bar))
             out.setdefault("monte_carlo", {})[f] = res.to_dict()
     if args.store:
         first = args.files[0]

@@ -78,7 +78,7 @@ def _simulate(args) -> int:
             res = simulate(task, spec, trials=args.trials, operators=args.operators, seed=args.seed,
                            workers=args.workers, recorder=rec, failure=failure, duration=args.duration,
                            cv=args.cv, retry_p=args.retry_p, condition=args.condition,
-                           progress=lambda n: bar.advance(job, n))
+                           progress=lambda n: bar.advance(job, n), scheduler=args.scheduler)
     finally:
         rec.close()
     if args.json:
@@ -117,6 +117,8 @@ def register(sub) -> None:
     p.add_argument("--store", required=True, metavar="S", help="trial store: a SQLite file or sqlite:///path")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--workers", type=_positive, default=None, help="worker processes (default: CPU count)")
+    p.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="run the trial chunks on an existing Dask cluster (e.g. tcp://10.0.0.5:8786)")
     p.add_argument("--duration", choices=("gamma", "exponential", "lognormal", "fixed"), default="gamma",
                    help="duration distribution, mean = the file's cost (default gamma)")
     p.add_argument("--cv", type=float, default=0.3, help="coefficient of variation of durations (default 0.3)")

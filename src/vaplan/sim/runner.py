@@ -1,10 +1,12 @@
-"""Monte Carlo trials through the real executive, in parallel processes (issue 5).
+"""Monte Carlo trials through the real executive, in parallel Dask worker processes.
 
 :func:`simulate` runs ``trials`` trials of one policy with :class:`SimulatedModules`; each trial is an
 :meth:`Executive.run_trial` (same loop, same recording, same fault handling as on a robot). Work is
 cut into fixed chunks of trials, each with its own seed derived from ``seed`` and the chunk's first
-trial, so the results do not depend on the number of worker processes. Finished chunks are written
-to the recorder in one transaction each.
+trial, so the results do not depend on the number of workers. Chunks run as Dask jobs
+(:mod:`vaplan.parallel`: local worker processes, or an existing cluster with ``scheduler=``), the
+task shipped once per worker; finished chunks stream back and are written to the recorder in one
+transaction each (the trial rows and events travel only when there is a recorder).
 """
 
 from __future__ import annotations
@@ -14,13 +16,12 @@ import os
 import time
 import uuid
 from collections.abc import Callable, Mapping
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
 from vaplan.engine import expected_cost
 from vaplan.errors import PlanError
-from vaplan.model import Task, parse_task, task_to_dict
+from vaplan.model import Task, parse_task
 from vaplan.runtime.executive import Executive, FailureHandling
 from vaplan.runtime.policies import FixedPlan, Policy, VapPlus, VapThreshold
 from vaplan.runtime.store import MemoryRecorder
@@ -113,10 +114,22 @@ def _run_chunk(job: dict) -> dict:
             "costs": costs, "successes": succ}
 
 
+def _sim_job(task: Task, job: tuple[dict, int, int]) -> dict:
+    """One chunk on a Dask worker (``task`` from the worker's cache); the trial rows and events
+    only travel back when the caller records them."""
+    base, k0, k1 = job
+    res = _run_chunk(dict(base, task=task, k0=k0, k1=k1))
+    res["n_events"] = len(res["events"])
+    if not base["record"]:
+        res["trials"], res["events"], res["logs"] = [], [], []
+    return res
+
+
 def simulate(task: Task, policy: PolicySpec | Policy, *, trials: int, operators: int = 0, seed: int = 0,
              workers: int | None = None, recorder: Any = None, failure: FailureHandling | None = None,
              duration: str = "gamma", cv: float = 0.3, retry_p: float = 0.0, condition: str | None = None,
-             progress: Callable[[int], None] | None = None, chunk: int = CHUNK) -> SimulationResult:
+             progress: Callable[[int], None] | None = None, chunk: int = CHUNK,
+             scheduler: str | None = None) -> SimulationResult:
     """Run ``trials`` simulated trials of ``task`` under ``policy`` through the executive.
 
     Parameters
@@ -127,7 +140,10 @@ def simulate(task: Task, policy: PolicySpec | Policy, *, trials: int, operators:
         Number of simulated operators (:func:`~vaplan.sim.make_operators`), trials assigned
         round-robin; ``0``: ideal operators (the file's numbers exactly), no operator id.
     workers : int, optional
-        Worker processes (default: the CPU count, 1 for small runs).
+        Local Dask worker processes (default: the CPU count, 1 for small runs); 1 runs in this
+        process. The local cluster is started once per Python session and reused.
+    scheduler : str, optional
+        Address of an existing Dask cluster (``tcp://host:8786``) to run the chunks on.
     recorder : SQLiteRecorder or MemoryRecorder, optional
         Receives every trial and event (``write_batch`` when available).
     progress : callable, optional
@@ -168,26 +184,20 @@ def simulate(task: Task, policy: PolicySpec | Policy, *, trials: int, operators:
     predicted = expected_cost(task, probe.plan).expected_cost
     run_id = uuid.uuid4().hex[:10]
     ops = make_operators(operators, seed=seed)
-    jobs = []
     base = {"spec": policy, "seed": seed, "duration": duration, "cv": cv, "retry_p": retry_p,
-            "failure": failure, "operators": ops, "run_id": run_id, "condition": condition}
+            "failure": failure, "operators": ops, "run_id": run_id, "condition": condition,
+            "record": recorder is not None}
     n_chunks = math.ceil(trials / chunk)
     if workers is None:
         workers = 1 if n_chunks < 2 else min(os.cpu_count() or 1, n_chunks)
-    parallel = workers > 1 and isinstance(policy, PolicySpec)
-    doc = task_to_dict(task) if parallel else None
-    for c in range(n_chunks):
-        job = dict(base, k0=c * chunk, k1=min(trials, (c + 1) * chunk))
-        if parallel:
-            job.update(doc=doc, source=task.source or task.name)
-        else:
-            job["task"] = task
-        jobs.append(job)
+    parallel = (workers > 1 or scheduler is not None) and isinstance(policy, PolicySpec)
+    ranges = [(c * chunk, min(trials, (c + 1) * chunk)) for c in range(n_chunks)]
     t0 = time.perf_counter()
     results: dict[int, dict] = {}
 
     def take(res: dict) -> None:
-        results[res["k0"]] = {"costs": res["costs"], "successes": res["successes"], "n": len(res["events"])}
+        n = res["n_events"] if "n_events" in res else len(res["events"])
+        results[res["k0"]] = {"costs": res["costs"], "successes": res["successes"], "n": n}
         if recorder is not None:
             if hasattr(recorder, "write_batch"):
                 recorder.write_batch(res["trials"], res["events"], res["logs"])
@@ -200,15 +210,14 @@ def simulate(task: Task, policy: PolicySpec | Policy, *, trials: int, operators:
             progress(len(res["costs"]))
 
     if parallel:
-        import multiprocessing as mp
+        from vaplan.parallel import imap, task_shared
 
-        ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            for res in pool.map(_run_chunk, jobs):
-                take(res)
+        for _, res in imap(_sim_job, [(base, k0, k1) for k0, k1 in ranges], shared=task_shared(task),
+                           scheduler=scheduler, local="processes", workers=workers):
+            take(res)
     else:
-        for job in jobs:
-            take(_run_chunk(job))
+        for k0, k1 in ranges:
+            take(_run_chunk(dict(base, task=task, k0=k0, k1=k1)))
     seconds = time.perf_counter() - t0
     costs = [c for k in sorted(results) for c in results[k]["costs"]]
     n = len(costs)

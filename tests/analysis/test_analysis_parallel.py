@@ -1,0 +1,206 @@
+"""Scale-out (vaplan.parallel): seeded results equal across 1, 2 and 4 workers (local, and a real
+``dask scheduler`` + ``dask worker`` processes on 127.0.0.1), the task sent once per worker, and a
+worker killed mid-sweep rescheduled by Dask without losing or duplicating a result."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import vaplan
+from conftest import require_service
+from vaplan import parallel as P
+from vaplan.analysis import sweep as S
+from vaplan.analysis import uncertainty
+from vaplan.model import parse_task, task_to_dict
+from vaplan.sim import PolicySpec, simulate
+
+EXAMPLES = pathlib.Path(vaplan.__file__).parent / "examples"
+BIN = pathlib.Path(sys.executable).parent
+
+
+def _annotated(name="disinfection.yaml", n=20):
+    d = task_to_dict(vaplan.load_task(EXAMPLES / name))
+    for node in d["nodes"].values():
+        for m in node.values():
+            if isinstance(m, dict) and "next" in m:
+                c = m.get("cost", 0)
+                m["n"] = n
+                m["cost_ci"] = [c * 0.8, c * 1.2]
+    return parse_task(d)
+
+
+def _reference(task, samples, chunk, seed):
+    """The plain computation: one uncertainty() per chunk, chunk i seeded seed + i, in order."""
+    sizes = [min(chunk, samples - i) for i in range(0, samples, chunk)]
+    return np.vstack([uncertainty(task, samples=m, seed=seed + i).level_costs for i, m in enumerate(sizes)])
+
+
+def _same(a, b):
+    assert a.samples == b.samples and a.levels == b.levels
+    assert np.array_equal(a.level_costs, b.level_costs) and np.array_equal(a.bands, b.bands)
+    assert np.array_equal(a.p_level_optimal, b.p_level_optimal)
+    assert a.p_plan_optimal == b.p_plan_optimal and a.expected_regret == b.expected_regret
+
+
+def _need_distributed():
+    require_service(importlib.util.find_spec("distributed") is not None, "dask.distributed")
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(samples=st.integers(1, 300), chunk=st.integers(1, 120), seed=st.integers(0, 10_000))
+def test_threads_equal_the_plain_computation(samples, chunk, seed):
+    _need_distributed()
+    task = _annotated()
+    mc = S.monte_carlo(task, samples=samples, chunk=chunk, seed=seed, local="threads", workers=3)
+    assert np.array_equal(mc.level_costs, _reference(task, samples, chunk, seed))
+    _same(mc, S.monte_carlo(task, samples=samples, chunk=chunk, seed=seed, local="sync"))
+
+
+def test_local_results_equal_across_1_2_4_workers():
+    _need_distributed()
+    task = _annotated()
+    ref = S.monte_carlo(task, samples=900, chunk=100, seed=3, local="sync")
+    assert np.array_equal(ref.level_costs, _reference(task, 900, 100, 3))
+    for local, n in (("threads", 1), ("processes", 2), ("threads", 4)):
+        _same(ref, S.monte_carlo(task, samples=900, chunk=100, seed=3, local=local, workers=n))
+    summary = S.monte_carlo(task, samples=900, chunk=100, seed=3, local="threads", workers=2, keep_samples=False)
+    assert summary.level_costs.shape[0] == 0 and summary.to_dict() == ref.to_dict()
+    sens = S.sensitivity_sweep(task, chunk=9, local="sync")
+    assert S.sensitivity_sweep(task, chunk=9, local="processes", workers=2) == sens
+    assert S.sensitivity_sweep(task, chunk=9, local="threads", workers=4) == sens
+    sims = [simulate(task, PolicySpec("optimal"), trials=900, seed=4, workers=w, chunk=100).costs for w in (1, 2)]
+    assert sims[0] == sims[1] and len(sims[0]) == 900
+
+
+def test_task_sent_once_per_local_worker():
+    _need_distributed()
+    task = _annotated("disinfection_low_performer.yaml")
+    key = P.task_shared(task).key
+    S.monte_carlo(task, samples=1200, chunk=50, seed=1, local="processes", workers=2)  # 24 chunks
+    with P.client(local="processes", workers=2) as c:
+        got = c.run(P.received)
+    assert len(got) == 2 and all(r.get(key) == 1 for r in got.values()), got
+
+
+# -- a real loopback cluster ----------------------------------------------------------------------
+def _start(cmd, log: pathlib.Path):
+    env = dict(os.environ, DASK_DISTRIBUTED__WORKER__DAEMON="False")
+    with open(log, "wb") as fh:
+        return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=fh, start_new_session=True, env=env)
+
+
+def _stop(proc, sig=signal.SIGTERM):
+    if proc.poll() is None:
+        os.killpg(proc.pid, sig)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(5)
+
+
+class Loopback:
+    """``dask scheduler`` and ``dask worker`` subprocesses on 127.0.0.1 (one thread each)."""
+
+    def __init__(self, tmp: pathlib.Path):
+        self.tmp = tmp
+        sched_file = tmp / "scheduler.json"
+        self.procs = [_start([str(BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", "0",
+                              "--no-dashboard", "--scheduler-file", str(sched_file)], tmp / "scheduler.log")]
+        self.workers: list[subprocess.Popen] = []
+        t0 = time.monotonic()
+        while not sched_file.exists() or not sched_file.read_text().strip():
+            assert self.procs[0].poll() is None, (tmp / "scheduler.log").read_text()[-2000:]
+            assert time.monotonic() - t0 < 60, "scheduler did not start"
+            time.sleep(0.2)
+        self.address = json.loads(sched_file.read_text())["address"]
+        assert self.address.startswith("tcp://127.0.0.1:")
+        from distributed import Client
+
+        self.client = Client(self.address, timeout="30s", set_as_default=False)
+
+    def grow(self, n: int) -> None:
+        while sum(p.poll() is None for p in self.workers) < n:
+            i = len(self.workers)
+            self.workers.append(_start([str(BIN / "dask"), "worker", self.address, "--host", "127.0.0.1",
+                                        "--nthreads", "1", "--no-dashboard", "--no-nanny"],
+                                       self.tmp / f"worker{i}.log"))
+        self.client.wait_for_workers(n, timeout=120)
+
+    def pids(self) -> dict[str, int]:
+        return self.client.run(os.getpid)
+
+    def close(self) -> None:
+        self.client.close()
+        for p in reversed(self.workers + self.procs):
+            _stop(p)
+
+
+@pytest.fixture(scope="module")
+def loopback(tmp_path_factory):
+    _need_distributed()
+    lb = Loopback(tmp_path_factory.mktemp("dask"))
+    try:
+        yield lb
+    finally:
+        lb.close()
+
+
+def test_cluster_results_equal_across_1_2_4_workers(loopback):
+    task = _annotated()
+    ref = S.monte_carlo(task, samples=800, chunk=100, seed=7, local="sync")
+    grid = {"nodes.coverage.autonomous.next[0].p": [0.1, 0.3, 0.6]}
+    grid_ref = S.grid_sweep(task, grid, local="sync")
+    sim_ref = simulate(task, PolicySpec("level", 2), trials=600, seed=8, workers=1, chunk=100)
+    for n in (1, 2, 4):
+        loopback.grow(n)
+        assert len(loopback.client.nthreads()) == n
+        _same(ref, S.monte_carlo(task, samples=800, chunk=100, seed=7, scheduler=loopback.address))
+        assert S.grid_sweep(task, grid, scheduler=loopback.address) == grid_ref
+        sim = simulate(task, PolicySpec("level", 2), trials=600, seed=8, chunk=100, scheduler=loopback.address)
+        assert sim.costs == sim_ref.costs and sim.n_events == sim_ref.n_events
+
+
+def test_task_sent_once_per_cluster_worker(loopback):
+    loopback.grow(2)
+    task = _annotated("disinfection_low_performer.yaml", n=30)
+    key = P.task_shared(task).key
+    before = loopback.client.run(P.received)
+    S.monte_carlo(task, samples=2000, chunk=50, seed=1, scheduler=loopback.address)  # 40 chunks
+    after = loopback.client.run(P.received)
+    sent = {w: after[w].get(key, 0) - before.get(w, {}).get(key, 0) for w in after}
+    assert len(sent) >= 2 and all(v == 1 for v in sent.values()), sent
+
+
+def test_worker_killed_mid_sweep_is_rescheduled(loopback):
+    loopback.grow(2)
+    task = _annotated(n=40)
+    jobs = [(50, 11 + i) for i in range(40)]
+    ref = dict(P.imap(S._mc_job, jobs, shared=P.task_shared(task), local="sync"))
+    victim = max(loopback.pids().values())
+    killed = []
+
+    def kill(done: int) -> None:
+        if done == 3:
+            os.kill(victim, signal.SIGKILL)
+            killed.append(done)
+
+    seen = []
+    for i, res in P.imap(S._mc_job, jobs, shared=P.task_shared(task), scheduler=loopback.address, progress=kill):
+        seen.append(i)
+        assert np.array_equal(res["level_costs"], ref[i]["level_costs"]) and res["regret"] == ref[i]["regret"]
+    assert killed == [3]
+    assert sorted(seen) == list(range(len(jobs)))  # every chunk once: none lost, none twice
+    assert victim not in loopback.pids().values()
