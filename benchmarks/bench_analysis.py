@@ -94,20 +94,144 @@ def _diagnostics() -> dict:
             "target": "interactive (< 5 s)", "baseline": None, "ratio": None, "note": "3 repeats"}
 
 
-def _sweep() -> dict:
+def _scale() -> float:
+    """``VAPLAN_BENCH_SCALE`` (default 1) shrinks the scale-out jobs for a quick check."""
+    import os
+
+    return float(os.environ.get("VAPLAN_BENCH_SCALE", "1"))
+
+
+def _big_task():
+    """3,000 nodes, 20 subtasks on many nodes (repeated subtasks), fitted-looking annotations."""
+    from vaplan.analysis.synth import random_task
+    from vaplan.model import parse_task, task_to_dict
+
+    d = task_to_dict(random_task(3000, 20, seed=1))
+    for node in d["nodes"].values():
+        for m in node.values():
+            if isinstance(m, dict) and "next" in m:
+                c = m.get("cost", 0)
+                m["n"] = 20
+                m["cost_ci"] = [c * 0.8, c * 1.2]
+    return parse_task(d)
+
+
+def _timed(fn):
+    t0 = time.perf_counter()
+    out = fn()
+    return time.perf_counter() - t0, out
+
+
+def _cpu_timed(fn, client=None):
+    """(wall seconds, CPU seconds of this process and, with ``client`` (a callable returning the
+    client afterwards), of every worker process, result)."""
+    from vaplan import parallel
+
+    def workers():
+        c = client() if client is not None else None
+        return sum(c.run(parallel.cpu_seconds).values()) if c is not None else 0.0
+
+    w0 = workers() if client is not None and client.__name__ != "_fresh" else 0.0
+    c0 = time.process_time()
+    wall, out = _timed(fn)
+    cpu = time.process_time() - c0 + (workers() - w0 if client is not None else 0.0)
+    return wall, cpu, out
+
+
+def _sweep() -> list[dict]:
+    """``sweep --samples`` side by side: sequential, threads x2, local processes x2 (start-up
+    included), a real ``dask scheduler`` + 2 ``dask worker`` processes on loopback; Dask overhead
+    per job; per-worker start-up; sensitivity over many parameters."""
+    import os
+
+    from vaplan import parallel
     from vaplan.analysis import sweep
     from vaplan.analysis.synth import random_task
 
-    tasks = {f"t{i}": random_task(300, 12, seed=i, one_node_per_subtask=True) for i in range(8)}
+    load = os.getloadavg()[0]
+    task = _big_task()
+    samples = max(40, int(10_000 * _scale()))
+    chunk = 250
+    run = {"samples": samples, "chunk": chunk, "seed": 0, "keep_samples": False}
+    sweep.monte_carlo(task, samples=50, chunk=50)  # this process's kernels warm, as in a long session
+    seq, seq_cpu, ref = _cpu_timed(lambda: sweep.monte_carlo(task, local="sync", **run))
+    thr, thr_cpu, r_thr = _cpu_timed(lambda: sweep.monte_carlo(task, local="threads", workers=2, **run))
+    parallel.shutdown()
+
+    def _fresh():
+        return parallel._local_client("processes", 2)
+
+    proc, proc_cpu, r_proc = _cpu_timed(lambda: sweep.monte_carlo(task, local="processes", workers=2, **run),
+                                        _fresh)
+    with parallel.LoopbackCluster(2) as lb:
+        loop, loop_cpu, r_loop = _cpu_timed(lambda: sweep.monte_carlo(task, scheduler=lb.address, **run),
+                                            lambda: lb.client)
+    same = all(r.to_dict() == ref.to_dict() for r in (r_thr, r_proc, r_loop))
+    what = f"sweep --samples {samples} --chunk {chunk}, 3,000 nodes, K=20 (repeated subtasks)"
+    note = f"sequential {seq:.1f} s ({seq / samples * 1e3:.2f} ms/sample, {seq_cpu:.1f} CPU s); identical " \
+           f"results: {same}; load average {load:.1f} at start"
+    rows = [
+        {"benchmark": f"{what}: 2 local process workers", "median_s": proc, "target": ">= 1.8x sequential",
+         "baseline": "local=sync", "ratio": seq / proc,
+         "note": note + f"; cluster start-up included; {proc_cpu:.1f} CPU s in all processes"},
+        {"benchmark": f"{what}: dask scheduler + 2 dask worker processes on loopback", "median_s": loop,
+         "target": ">= 1.7x sequential", "baseline": "local=sync", "ratio": seq / loop,
+         "note": note + f"; {loop_cpu:.1f} CPU s in client + workers"},
+        {"benchmark": f"{what}: threads x2", "median_s": thr, "target": "never slower than sequential",
+         "baseline": "local=sync", "ratio": seq / thr,
+         "note": f"sampling is Python (GIL), kernels nogil; {thr_cpu:.1f} CPU s"},
+    ]
+    # Dask overhead per job and per-worker start-up (compiled cache present)
+    with parallel.client(local="processes", workers=2) as c:
+        n = 200
+        t0 = time.perf_counter()
+        parallel.run_jobs(abs, list(range(n)), local="processes", workers=2)
+        per_job = (time.perf_counter() - t0) / n * c.nthreads().__len__()
+    rows.append({"benchmark": "Dask overhead per job (2 local processes, 200 no-op jobs)", "median_s": per_job,
+                 "target": "< 5 % of a chunk", "baseline": None, "ratio": None,
+                 "note": f"one {chunk}-sample chunk ~ {seq / samples * chunk:.2f} s: "
+                         f"{100 * per_job / (seq / samples * chunk):.2f} % overhead"})
+    parallel.shutdown()
     t0 = time.perf_counter()
-    sweep.plans_sweep(tasks, local="sync")
-    seq = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    sweep.plans_sweep(tasks, local="processes", workers=2)
-    par = time.perf_counter() - t0
-    return {"benchmark": "plans of 8 tasks (300 nodes, K=12): dask processes x2", "median_s": par,
-            "target": "faster than sequential on 2 cores", "baseline": "sequential in-process",
-            "ratio": seq / par if par else None, "note": "one run each (process start-up included)"}
+    parallel.run_jobs(abs, [-1, -2], local="processes", workers=1)
+    start = time.perf_counter() - t0
+    rows.append({"benchmark": "per-worker start-up to first result (compiled cache present)", "median_s": start,
+                 "target": "<= 2 s", "baseline": None, "ratio": None,
+                 "note": "a fresh 1-process LocalCluster: spawn, imports, kernel warm-up, first job"})
+    parallel.shutdown()
+    stask = random_task(200, 10, seed=1, one_node_per_subtask=True, grouped_fraction=0.2)
+    s_seq, a = _timed(lambda: sweep.sensitivity_sweep(stask, chunk=64, local="sync"))
+    s_par, b = _timed(lambda: sweep.sensitivity_sweep(stask, chunk=64, local="processes", workers=2))
+    parallel.shutdown()
+    rows.append({"benchmark": f"sensitivity of {len(a.parameters)} parameters, 200 nodes: 2 local processes",
+                 "median_s": s_par, "target": "faster than sequential", "baseline": "local=sync",
+                 "ratio": s_seq / s_par, "note": f"identical: {a == b}; start-up included"})
+    return rows
+
+
+def _simulate() -> dict:
+    import os
+
+    import vaplan
+    from vaplan import parallel
+    from vaplan.sim import PolicySpec, simulate
+
+    task = vaplan.load_task(__import__("pathlib").Path(vaplan.__file__).parent / "examples" / "disinfection.yaml")
+    trials = max(2000, int(1_000_000 * _scale()))
+    load = os.getloadavg()[0]
+    one, one_cpu, a = _cpu_timed(lambda: simulate(task, PolicySpec("optimal"), trials=trials, seed=1, workers=1))
+    parallel.shutdown()
+
+    def _fresh():
+        return parallel._local_client("processes", 2)
+
+    two, two_cpu, b = _cpu_timed(lambda: simulate(task, PolicySpec("optimal"), trials=trials, seed=1, workers=2),
+                                 _fresh)
+    parallel.shutdown()
+    return {"benchmark": f"simulate {trials:,} trials (disinfection, optimal level): 2 workers", "median_s": two,
+            "target": ">= 1.8x one worker", "baseline": "workers=1", "ratio": one / two,
+            "note": f"one worker {one:.1f} s ({one_cpu:.1f} CPU s), two {two_cpu:.1f} CPU s in all processes; "
+                    f"identical costs: {a.costs == b.costs}; start-up included; load average {load:.1f}"}
 
 
 def _predictor() -> dict:
@@ -165,7 +289,8 @@ def run() -> list[dict]:
         _sensitivity(),
         _uncertainty(),
         _diagnostics(),
-        _sweep(),
+        *_sweep(),
+        _simulate(),
         _predictor(),
     ]
 

@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import atexit
 import hashlib
+import math
 import pickle
 import threading
 import uuid
@@ -55,12 +56,15 @@ from typing import Any
 from vaplan.errors import InputError, require
 
 __all__ = ["LOCAL", "Shared", "task_shared", "imap", "run_jobs", "client", "WarmUp", "warm_up", "shutdown",
-           "received", "COMPUTE_THREADS", "RECEIVED"]
+           "received", "cpu_seconds", "LoopbackCluster", "COMPUTE_THREADS", "TASK_SECONDS", "RECEIVED"]
 
 LOCAL = ("threads", "processes", "sync")
 
 #: numba threads per job run under Dask (the Dask workers are the parallelism).
 COMPUTE_THREADS = 1
+
+#: seconds of work a batch of jobs aims at (one Dask task), see :func:`imap`.
+TASK_SECONDS = 1.0
 
 #: content key -> how many times a :class:`Shared` payload was unpickled in this process.
 RECEIVED: dict[str, int] = {}
@@ -148,6 +152,15 @@ def received() -> dict[str, int]:
     asks every worker: once per worker per sweep is the design)."""
     with _BUILD:
         return dict(RECEIVED)
+
+
+def cpu_seconds() -> float:
+    """User + system CPU seconds of this process so far (all its threads); ``client.run`` it to
+    account for the workers' CPU (load-independent overhead measurements)."""
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
 
 
 def _remember(key: str, value: Any) -> None:
@@ -256,10 +269,19 @@ def _one_thread() -> None:
         numba.set_num_threads(min(COMPUTE_THREADS, numba.config.NUMBA_NUM_THREADS))
 
 
-def _call(func: Callable, shared: Ref | None, job: Any) -> Any:
-    """What a Dask worker runs: one job, the shared value from this process's cache."""
+def _call(func: Callable, shared: Ref | None, jobs: list) -> tuple[list, float]:
+    """What a Dask worker runs: a batch of consecutive jobs (the shared value from this process's
+    cache); the results and the seconds they took."""
+    import time
+
     _one_thread()
-    return func(job) if shared is None else func(shared.value(), job)
+    t0 = time.perf_counter()
+    if shared is None:
+        out = [func(job) for job in jobs]
+    else:
+        value = shared.value()
+        out = [func(value, job) for job in jobs]
+    return out, time.perf_counter() - t0
 
 
 # -- clients ---------------------------------------------------------------------------------------
@@ -357,9 +379,14 @@ def imap(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = None, s
     """Yield ``(i, func(shared.value(), jobs[i]))`` (or ``func(jobs[i])`` without ``shared``) as
     jobs finish, in completion order; ``progress(done)`` after each.
 
-    At most ``window`` jobs (default two per worker thread, plus two) are submitted at a time;
-    a job lost with its worker is rescheduled by Dask on another worker, and each index is
-    yielded exactly once. ``func`` must be importable (module level) for processes and clusters.
+    Consecutive jobs are batched into one Dask task once their cost is measured (the first
+    ``window`` tasks hold one job each): a batch holds about :data:`TASK_SECONDS` of work, so the
+    per-task overhead (measured 4-40 ms, see ``docs/analysis.md``) stays under ~5 %, but no more
+    than a quarter of what is left per worker thread, so the last tasks stay balanced. Batching
+    changes nothing in the results (each job is the same pure call). At most ``window`` tasks
+    (default two per worker thread, plus two) are in flight; a task lost with its worker is
+    rescheduled by Dask on another one, and each index is yielded exactly once. ``func`` must be
+    importable (module level) for processes and clusters.
     """
     jobs = list(jobs)
     if not jobs:
@@ -382,19 +409,25 @@ def imap(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = None, s
             plugin = _Install(shared)
             c.register_plugin(plugin)
             remote = Ref(shared.key)
-        window = max(1, window or 2 * _slots(c) + 2)
+        slots = _slots(c)
+        window = max(1, window or 2 * slots + 2)
         token = uuid.uuid4().hex[:12]
         name = getattr(func, "__name__", "job").strip("_") or "job"
         index: dict[str, int] = {}
-        todo = iter(enumerate(jobs))
+        nxt = 0
+        cost = [0.0, 0]  # measured seconds, jobs
 
         def submit():
-            nxt = next(todo, None)
-            if nxt is None:
+            nonlocal nxt
+            if nxt >= len(jobs):
                 return None
-            i, job = nxt
-            f = c.submit(_call, func, remote, job, key=f"vaplan-{name}-{token}-{i}", pure=False)
-            index[f.key] = i
+            b = 1
+            if cost[1]:
+                per_job = max(cost[0] / cost[1], 1e-9)
+                b = max(1, min(math.ceil(TASK_SECONDS / per_job), (len(jobs) - nxt) // (4 * slots)))
+            i0, nxt = nxt, min(len(jobs), nxt + b)
+            f = c.submit(_call, func, remote, jobs[i0:nxt], key=f"vaplan-{name}-{token}-{i0}", pure=False)
+            index[f.key] = i0
             return f
 
         first = [f for f in (submit() for _ in range(window)) if f is not None]
@@ -402,13 +435,16 @@ def imap(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = None, s
         done = 0
         try:
             for f in running:
-                res = f.result()
-                i = index.pop(f.key)
+                out, seconds = f.result()
+                i0 = index.pop(f.key)
                 f.release()
-                done += 1
-                yield i, res
-                if progress is not None:
-                    progress(done)
+                cost[0] += seconds
+                cost[1] += len(out)
+                for k, res in enumerate(out):
+                    done += 1
+                    yield i0 + k, res
+                    if progress is not None:
+                        progress(done)
                 f = submit()
                 if f is not None:
                     running.add(f)
@@ -430,3 +466,86 @@ def run_jobs(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = Non
                        progress=progress):
         out[i] = res
     return out
+
+
+# -- a real cluster on this machine (tests, benchmarks, trying the multi-machine recipe) --------
+class LoopbackCluster:
+    """``dask scheduler`` and ``dask worker`` subprocesses on 127.0.0.1, exactly as on several
+    machines (one thread per worker, no nanny: a killed worker stays dead). ``grow(n)`` starts
+    workers until ``n`` are alive; :meth:`close` stops them all. A context manager."""
+
+    def __init__(self, workers: int = 0, *, logdir=None, timeout: float = 120.0):
+        import json
+        import pathlib
+        import sys
+        import tempfile
+        import time
+
+        self._bin = pathlib.Path(sys.executable).parent / "dask"
+        self.logdir = pathlib.Path(logdir or tempfile.mkdtemp(prefix="vaplan-dask-"))
+        self.timeout = timeout
+        self.workers: list = []
+        sched_file = self.logdir / "scheduler.json"
+        self.scheduler = self._start(["scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                                      "--scheduler-file", str(sched_file)], "scheduler.log")
+        t0 = time.monotonic()
+        try:
+            while not sched_file.exists() or not sched_file.read_text().strip():
+                if self.scheduler.poll() is not None:
+                    raise RuntimeError((self.logdir / "scheduler.log").read_text()[-2000:])
+                if time.monotonic() - t0 > timeout:
+                    raise RuntimeError("the Dask scheduler did not start")
+                time.sleep(0.1)
+            self.address = json.loads(sched_file.read_text())["address"]
+            distributed = require("distributed", "dask")
+            self.client = distributed.Client(self.address, timeout="30s", set_as_default=False)
+            if workers:
+                self.grow(workers)
+        except BaseException:
+            self.close()
+            raise
+
+    def _start(self, args: list[str], log: str):
+        import os
+        import subprocess
+
+        env = dict(os.environ, DASK_DISTRIBUTED__WORKER__DAEMON="False")
+        with open(self.logdir / log, "wb") as fh:  # the child keeps its own copy of the descriptor
+            return subprocess.Popen([str(self._bin), *args], stdout=subprocess.DEVNULL, stderr=fh,
+                                    start_new_session=True, env=env)
+
+    def grow(self, n: int) -> None:
+        """Start workers until ``n`` are alive and wait until they have registered."""
+        while sum(p.poll() is None for p in self.workers) < n:
+            self.workers.append(self._start(["worker", self.address, "--host", "127.0.0.1", "--nthreads", "1",
+                                             "--no-dashboard", "--no-nanny"], f"worker{len(self.workers)}.log"))
+        self.client.wait_for_workers(n, timeout=self.timeout)
+
+    def pids(self) -> dict[str, int]:
+        """Worker address -> process id."""
+        import os
+
+        return self.client.run(os.getpid)
+
+    def close(self) -> None:
+        import os
+        import signal
+        import subprocess
+
+        client = getattr(self, "client", None)
+        if client is not None:
+            client.close()
+        for p in reversed([self.scheduler, *self.workers]):
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGTERM)
+                try:
+                    p.wait(10)
+                except subprocess.TimeoutExpired:
+                    os.killpg(p.pid, signal.SIGKILL)
+                    p.wait(5)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -5,13 +5,10 @@ worker killed mid-sweep rescheduled by Dask without losing or duplicating a resu
 from __future__ import annotations
 
 import importlib.util
-import json
 import os
 import pathlib
 import signal
-import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -95,67 +92,12 @@ def test_task_sent_once_per_local_worker():
 
 
 # -- a real loopback cluster ----------------------------------------------------------------------
-def _start(cmd, log: pathlib.Path):
-    env = dict(os.environ, DASK_DISTRIBUTED__WORKER__DAEMON="False")
-    with open(log, "wb") as fh:
-        return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=fh, start_new_session=True, env=env)
-
-
-def _stop(proc, sig=signal.SIGTERM):
-    if proc.poll() is None:
-        os.killpg(proc.pid, sig)
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(5)
-
-
-class Loopback:
-    """``dask scheduler`` and ``dask worker`` subprocesses on 127.0.0.1 (one thread each)."""
-
-    def __init__(self, tmp: pathlib.Path):
-        self.tmp = tmp
-        sched_file = tmp / "scheduler.json"
-        self.procs = [_start([str(BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", "0",
-                              "--no-dashboard", "--scheduler-file", str(sched_file)], tmp / "scheduler.log")]
-        self.workers: list[subprocess.Popen] = []
-        t0 = time.monotonic()
-        while not sched_file.exists() or not sched_file.read_text().strip():
-            assert self.procs[0].poll() is None, (tmp / "scheduler.log").read_text()[-2000:]
-            assert time.monotonic() - t0 < 60, "scheduler did not start"
-            time.sleep(0.2)
-        self.address = json.loads(sched_file.read_text())["address"]
-        assert self.address.startswith("tcp://127.0.0.1:")
-        from distributed import Client
-
-        self.client = Client(self.address, timeout="30s", set_as_default=False)
-
-    def grow(self, n: int) -> None:
-        while sum(p.poll() is None for p in self.workers) < n:
-            i = len(self.workers)
-            self.workers.append(_start([str(BIN / "dask"), "worker", self.address, "--host", "127.0.0.1",
-                                        "--nthreads", "1", "--no-dashboard", "--no-nanny"],
-                                       self.tmp / f"worker{i}.log"))
-        self.client.wait_for_workers(n, timeout=120)
-
-    def pids(self) -> dict[str, int]:
-        return self.client.run(os.getpid)
-
-    def close(self) -> None:
-        self.client.close()
-        for p in reversed(self.workers + self.procs):
-            _stop(p)
-
-
 @pytest.fixture(scope="module")
 def loopback(tmp_path_factory):
+    """``dask scheduler`` + ``dask worker`` subprocesses on 127.0.0.1 (workers added per test)."""
     _need_distributed()
-    lb = Loopback(tmp_path_factory.mktemp("dask"))
-    try:
+    with P.LoopbackCluster(logdir=tmp_path_factory.mktemp("dask")) as lb:
         yield lb
-    finally:
-        lb.close()
 
 
 def test_cluster_results_equal_across_1_2_4_workers(loopback):

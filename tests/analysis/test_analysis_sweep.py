@@ -5,12 +5,8 @@ from __future__ import annotations
 
 import importlib.util
 import json
-import os
 import pathlib
-import signal
-import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -70,48 +66,15 @@ def test_local_sweeps_equal_plain_calls():
     assert "must be in" in bad[0]["error"]
 
 
-def _start(cmd, log: pathlib.Path, **kw):
-    with open(log, "wb") as fh:  # the child keeps its own copy of the descriptor
-        return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=fh, start_new_session=True, **kw)
-
-
-def _stop(proc):
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGTERM)
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(5)
-
-
 @pytest.fixture
 def cluster(tmp_path):
+    """A real ``dask scheduler`` and two ``dask worker`` subprocesses on 127.0.0.1."""
     require_service(importlib.util.find_spec("distributed") is not None, "dask.distributed")
-    sched_file = tmp_path / "scheduler.json"
-    env = dict(os.environ, DASK_DISTRIBUTED__WORKER__DAEMON="False")
-    procs = [_start([str(BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-                     "--scheduler-file", str(sched_file)], tmp_path / "scheduler.log", env=env)]
-    try:
-        t0 = time.monotonic()
-        while not sched_file.exists() or not sched_file.read_text().strip():
-            assert procs[0].poll() is None, (tmp_path / "scheduler.log").read_text()[-2000:]
-            assert time.monotonic() - t0 < 60, "scheduler did not start"
-            time.sleep(0.2)
-        address = json.loads(sched_file.read_text())["address"]
-        assert address.startswith("tcp://127.0.0.1:")
-        for i in range(2):
-            procs.append(_start([str(BIN / "dask"), "worker", address, "--host", "127.0.0.1", "--nthreads", "1",
-                                 "--no-dashboard", "--no-nanny"], tmp_path / f"worker{i}.log", env=env))
-        from distributed import Client
+    from vaplan.parallel import LoopbackCluster
 
-        with Client(address, timeout="30s") as c:
-            c.wait_for_workers(2, timeout=60)
-            assert len(c.scheduler_info()["workers"]) == 2
-        yield address
-    finally:
-        for p in reversed(procs):
-            _stop(p)
+    with LoopbackCluster(2, logdir=tmp_path) as lb:
+        assert lb.address.startswith("tcp://127.0.0.1:") and len(lb.client.nthreads()) == 2
+        yield lb.address
 
 
 def test_cluster_results_equal_local_run(cluster, tmp_path, capsys):
