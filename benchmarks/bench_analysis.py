@@ -60,17 +60,9 @@ def _sensitivity() -> dict:
 
 def _uncertainty() -> dict:
     from vaplan.analysis import uncertainty
-    from vaplan.analysis.synth import random_task
-    from vaplan.model import parse_task, task_to_dict
+    from vaplan.analysis.synth import annotated, random_task
 
-    d = task_to_dict(random_task(1000, 30, seed=1, one_node_per_subtask=True))
-    for node in d["nodes"].values():
-        for m in node.values():
-            if isinstance(m, dict) and "next" in m:
-                c = m.get("cost", 0)
-                m["n"] = 20
-                m["cost_ci"] = [c * 0.8, c * 1.2]
-    task = parse_task(d)
+    task = annotated(random_task(1000, 30, seed=1, one_node_per_subtask=True))
     uncertainty(task, samples=50)
     t0 = time.perf_counter()
     uncertainty(task, samples=10_000)
@@ -103,17 +95,9 @@ def _scale() -> float:
 
 def _big_task():
     """3,000 nodes, 20 subtasks on many nodes (repeated subtasks), fitted-looking annotations."""
-    from vaplan.analysis.synth import random_task
-    from vaplan.model import parse_task, task_to_dict
+    from vaplan.analysis.synth import annotated, random_task
 
-    d = task_to_dict(random_task(3000, 20, seed=1))
-    for node in d["nodes"].values():
-        for m in node.values():
-            if isinstance(m, dict) and "next" in m:
-                c = m.get("cost", 0)
-                m["n"] = 20
-                m["cost_ci"] = [c * 0.8, c * 1.2]
-    return parse_task(d)
+    return annotated(random_task(3000, 20, seed=1))
 
 
 def _timed(fn):

@@ -31,8 +31,10 @@ of each process. So:
   that task from its dict; the client's own Task is reused in-process);
 - a worker plugin (:class:`WarmUp`) loads every compiled kernel from numba's on-disk cache
   (``cache=True``) on a tiny task when the worker starts, before the first job arrives;
-- each job runs numba's parallel kernels on one thread (:data:`COMPUTE_THREADS`): the workers are
-  the parallelism, nested thread pools would only oversubscribe the cores;
+- each job in a worker process runs numba's parallel kernels on one thread
+  (:data:`COMPUTE_THREADS`): the workers are the parallelism, nested thread pools would only
+  oversubscribe the cores (in-process threads keep numba's pool: there only the GIL-bound
+  Python parts serialise, the kernels are all ``nogil``);
 - results stream back (``as_completed``) with at most ``window`` jobs in flight, so neither the
   client nor the cluster holds more than a few chunks' results at a time.
 
@@ -218,6 +220,7 @@ def warm_up() -> None:
         from vaplan.analysis.uncertainty import uncertainty
         from vaplan.model import loads_task
         from vaplan.planners import levels, optimum
+        from vaplan.sim import runner  # noqa: F401 - the executive's modules, for simulate's jobs
 
         t = loads_task(_TINY, source="<warm-up>")
         levels(t)
@@ -262,19 +265,21 @@ class _Install(_PluginBase):
             _PAYLOADS.pop(self.shared.key, None)
 
 
-def _one_thread() -> None:
-    if COMPUTE_THREADS:
+def _one_thread(n: int | None = None) -> None:
+    n = COMPUTE_THREADS if n is None else n
+    if n:
         import numba
 
-        numba.set_num_threads(min(COMPUTE_THREADS, numba.config.NUMBA_NUM_THREADS))
+        numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
 
 
-def _call(func: Callable, shared: Ref | None, jobs: list) -> tuple[list, float]:
+def _call(func: Callable, shared: Ref | None, jobs: list, threads: int) -> tuple[list, float]:
     """What a Dask worker runs: a batch of consecutive jobs (the shared value from this process's
-    cache); the results and the seconds they took."""
+    cache) with numba on ``threads`` threads (0: numba's default); the results and the seconds
+    they took."""
     import time
 
-    _one_thread()
+    _one_thread(threads)
     t0 = time.perf_counter()
     if shared is None:
         out = [func(job) for job in jobs]
@@ -285,6 +290,14 @@ def _call(func: Callable, shared: Ref | None, jobs: list) -> tuple[list, float]:
 
 
 # -- clients ---------------------------------------------------------------------------------------
+#: Dask settings of the local clusters (and the recipe's ``dask worker``/``dask scheduler``, see
+#: docs/analysis.md): no statistical profiler sampling every worker thread every 10 ms, a 100 ms
+#: event-loop watchdog tick (not 20 ms), a slower host-wide system monitor without disk
+#: counters; measured, the defaults cost more CPU than the scheduling itself.
+LEAN = {"distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "100ms",
+        "distributed.admin.system-monitor.disk": False,
+        "distributed.admin.system-monitor.interval": "2s"}
+
 _CLUSTERS: dict[tuple[str, int], Any] = {}
 _CLUSTER_LOCK = threading.Lock()
 
@@ -308,11 +321,15 @@ def _local_client(local: str, workers: int | None):
         # no dashboard; the scheduler's HTTP endpoint on a free loopback port (not 8787)
         quiet = {"dashboard_address": None, "silence_logs": logging.ERROR,
                  "scheduler_kwargs": {"dashboard": False, "dashboard_address": "127.0.0.1:0"}}
-        if local == "processes":
-            cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                               host="127.0.0.1", **quiet)
-        else:
-            cluster = distributed.LocalCluster(n_workers=1, threads_per_worker=n, processes=False, **quiet)
+        import dask
+
+        with dask.config.set(LEAN):
+            if local == "processes":
+                cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                                   host="127.0.0.1", **quiet)
+            else:
+                cluster = distributed.LocalCluster(n_workers=1, threads_per_worker=n, processes=False,
+                                                   **quiet)
         c = distributed.Client(cluster, set_as_default=False)
         c.register_plugin(WarmUp())
         c._vaplan_cluster = cluster
@@ -410,6 +427,9 @@ def imap(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = None, s
             c.register_plugin(plugin)
             remote = Ref(shared.key)
         slots = _slots(c)
+        # in-process threads share the cores with numba's own pool: only the GIL-bound parts
+        # serialise, so the kernels keep numba's threads there; elsewhere one thread per job
+        threads = 0 if (not scheduler and local == "threads") else COMPUTE_THREADS
         window = max(1, window or 2 * slots + 2)
         token = uuid.uuid4().hex[:12]
         name = getattr(func, "__name__", "job").strip("_") or "job"
@@ -426,7 +446,8 @@ def imap(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = None, s
                 per_job = max(cost[0] / cost[1], 1e-9)
                 b = max(1, min(math.ceil(TASK_SECONDS / per_job), (len(jobs) - nxt) // (4 * slots)))
             i0, nxt = nxt, min(len(jobs), nxt + b)
-            f = c.submit(_call, func, remote, jobs[i0:nxt], key=f"vaplan-{name}-{token}-{i0}", pure=False)
+            f = c.submit(_call, func, remote, jobs[i0:nxt], threads, key=f"vaplan-{name}-{token}-{i0}",
+                         pure=False)
             index[f.key] = i0
             return f
 

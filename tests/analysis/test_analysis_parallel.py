@@ -20,7 +20,7 @@ from conftest import require_service
 from vaplan import parallel as P
 from vaplan.analysis import sweep as S
 from vaplan.analysis import uncertainty
-from vaplan.model import parse_task, task_to_dict
+from vaplan.analysis.synth import annotated
 from vaplan.sim import PolicySpec, simulate
 
 EXAMPLES = pathlib.Path(vaplan.__file__).parent / "examples"
@@ -28,14 +28,7 @@ BIN = pathlib.Path(sys.executable).parent
 
 
 def _annotated(name="disinfection.yaml", n=20):
-    d = task_to_dict(vaplan.load_task(EXAMPLES / name))
-    for node in d["nodes"].values():
-        for m in node.values():
-            if isinstance(m, dict) and "next" in m:
-                c = m.get("cost", 0)
-                m["n"] = n
-                m["cost_ci"] = [c * 0.8, c * 1.2]
-    return parse_task(d)
+    return annotated(vaplan.load_task(EXAMPLES / name), n=n)
 
 
 def _reference(task, samples, chunk, seed):

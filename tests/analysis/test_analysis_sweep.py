@@ -15,22 +15,15 @@ import vaplan
 from conftest import require_service
 from vaplan.analysis import sensitivity, uncertainty
 from vaplan.analysis import sweep as S
+from vaplan.analysis.synth import annotated
 from vaplan.cli import main
-from vaplan.model import parse_task, task_to_dict
 
 EXAMPLES = pathlib.Path(vaplan.__file__).parent / "examples"
 BIN = pathlib.Path(sys.executable).parent
 
 
 def _annotated(n=20):
-    d = task_to_dict(vaplan.load_task(EXAMPLES / "disinfection.yaml"))
-    for node in d["nodes"].values():
-        for m in node.values():
-            if isinstance(m, dict) and "next" in m:
-                c = m.get("cost", 0)
-                m["n"] = n
-                m["cost_ci"] = [c * 0.8, c * 1.2]
-    return parse_task(d)
+    return annotated(vaplan.load_task(EXAMPLES / "disinfection.yaml"), n=n)
 
 
 def _same_mc(a, b):

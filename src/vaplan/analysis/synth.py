@@ -12,7 +12,7 @@ import numpy as np
 
 from vaplan.model import Task, parse_task
 
-__all__ = ["random_task"]
+__all__ = ["random_task", "annotated"]
 
 
 def _mode(rng: np.random.Generator, i: int, n: int, window: int, grouped: bool, scale: float) -> dict:
@@ -85,3 +85,18 @@ def random_task(n_nodes: int, k: int, *, seed: int = 0, window: int = 5, switcha
         "nodes": nodes,
     }
     return parse_task(doc, source=f"<random_task seed={seed}>")
+
+
+def annotated(task: Task, *, n: int = 20, spread: float = 0.2) -> Task:
+    """``task`` with fitted-looking annotations on every mode: execution count ``n`` and a
+    ``cost_ci`` of +-``spread`` around the cost (what :func:`vaplan.analysis.uncertainty` samples)."""
+    from vaplan.model import task_to_dict
+
+    d = task_to_dict(task)
+    for node in d["nodes"].values():
+        for m in node.values():
+            if isinstance(m, dict) and ("next" in m or "groups" in m):
+                c = m.get("cost", 0)
+                m["n"] = n
+                m["cost_ci"] = [c * (1 - spread), c * (1 + spread)]
+    return parse_task(d, source=task.source)
