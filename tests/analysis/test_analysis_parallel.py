@@ -5,10 +5,10 @@ worker killed mid-sweep rescheduled by Dask without losing or duplicating a resu
 from __future__ import annotations
 
 import importlib.util
+import json
 import os
 import pathlib
 import signal
-import sys
 
 import numpy as np
 import pytest
@@ -24,7 +24,6 @@ from vaplan.analysis.synth import annotated
 from vaplan.sim import PolicySpec, simulate
 
 EXAMPLES = pathlib.Path(vaplan.__file__).parent / "examples"
-BIN = pathlib.Path(sys.executable).parent
 
 
 def _annotated(name="disinfection.yaml", n=20):
@@ -139,3 +138,19 @@ def test_worker_killed_mid_sweep_is_rescheduled(loopback):
     assert killed == [3]
     assert sorted(seen) == list(range(len(jobs)))  # every chunk once: none lost, none twice
     assert victim not in loopback.pids().values()
+
+
+def test_cli_simulate_and_uncertainty_on_the_cluster(loopback, tmp_path, capsys):
+    from vaplan.cli import main
+
+    loopback.grow(2)
+    f = str(EXAMPLES / "disinfection.yaml")
+    args = ["simulate", f, "--level", "1", "--trials", "1200", "--seed", "3", "--json", "--no-progress"]
+    assert main(args + ["--store", str(tmp_path / "a.db"), "--workers", "1"]) == 0
+    here = json.loads(capsys.readouterr().out)
+    assert main(args + ["--store", str(tmp_path / "b.db"), "--scheduler", loopback.address]) == 0
+    there = json.loads(capsys.readouterr().out)
+    for k in ("trials", "successes", "n_events", "measured", "stderr"):
+        assert here[k] == there[k], k
+    assert main(["uncertainty", f, "--samples", "50", "--chunk", "0", "--local", "sync"]) == 2
+    assert "--chunk" in capsys.readouterr().err

@@ -6,7 +6,6 @@ from __future__ import annotations
 import importlib.util
 import json
 import pathlib
-import sys
 
 import numpy as np
 import pytest
@@ -19,7 +18,6 @@ from vaplan.analysis.synth import annotated
 from vaplan.cli import main
 
 EXAMPLES = pathlib.Path(vaplan.__file__).parent / "examples"
-BIN = pathlib.Path(sys.executable).parent
 
 
 def _annotated(n=20):
