@@ -139,6 +139,11 @@ def _sweep() -> list[dict]:
     run = {"samples": samples, "chunk": chunk, "seed": 0, "keep_samples": False}
     sweep.monte_carlo(task, samples=50, chunk=50)  # this process's kernels warm, as in a long session
     seq, seq_cpu, ref = _cpu_timed(lambda: sweep.monte_carlo(task, local="sync", **run))
+    import numba
+
+    numba.set_num_threads(1)  # one worker as the workers run: the kernels on one thread too
+    one, _, r_one = _cpu_timed(lambda: sweep.monte_carlo(task, local="sync", **run))
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
     thr, thr_cpu, r_thr = _cpu_timed(lambda: sweep.monte_carlo(task, local="threads", workers=2, **run))
     parallel.shutdown()
 
@@ -150,17 +155,19 @@ def _sweep() -> list[dict]:
     with parallel.LoopbackCluster(2) as lb:
         loop, loop_cpu, r_loop = _cpu_timed(lambda: sweep.monte_carlo(task, scheduler=lb.address, **run),
                                             lambda: lb.client)
-    same = all(r.to_dict() == ref.to_dict() for r in (r_thr, r_proc, r_loop))
+    same = all(r.to_dict() == ref.to_dict() for r in (r_one, r_thr, r_proc, r_loop))
     what = f"sweep --samples {samples} --chunk {chunk}, 3,000 nodes, K=20 (repeated subtasks)"
-    note = f"sequential {seq:.1f} s ({seq / samples * 1e3:.2f} ms/sample, {seq_cpu:.1f} CPU s); identical " \
-           f"results: {same}; load average {load:.1f} at start"
+    note = f"sequential {seq:.1f} s ({seq / samples * 1e3:.2f} ms/sample, {seq_cpu:.1f} CPU s; kernels on " \
+           f"one thread {one:.1f} s); identical results: {same}; load average {load:.1f} at start"
     rows = [
         {"benchmark": f"{what}: 2 local process workers", "median_s": proc, "target": ">= 1.8x sequential",
          "baseline": "local=sync", "ratio": seq / proc,
-         "note": note + f"; cluster start-up included; {proc_cpu:.1f} CPU s in all processes"},
+         "note": note + f"; cluster start-up included; {proc_cpu:.1f} CPU s in all processes; "
+                        f"{one / proc:.2f}x the one-thread sequential run"},
         {"benchmark": f"{what}: dask scheduler + 2 dask worker processes on loopback", "median_s": loop,
          "target": ">= 1.7x sequential", "baseline": "local=sync", "ratio": seq / loop,
-         "note": note + f"; {loop_cpu:.1f} CPU s in client + workers"},
+         "note": note + f"; {loop_cpu:.1f} CPU s in client + workers; {one / loop:.2f}x the one-thread "
+                        f"sequential run"},
         {"benchmark": f"{what}: threads x2", "median_s": thr, "target": "never slower than sequential",
          "baseline": "local=sync", "ratio": seq / thr,
          "note": f"sampling is Python (GIL), kernels nogil; {thr_cpu:.1f} CPU s"},
