@@ -27,15 +27,17 @@ of each process. So:
 
 - the shared data is a :class:`Shared`: pickled once, addressed by its content hash, sent to each
   worker once (as a worker plugin, so workers that join or restart mid-sweep get it too; jobs
-  carry only the key) and turned into a :class:`~vaplan.model.Task` once per process (1.4 s for
-  that task from its dict; the client's own Task is reused in-process);
+  carry only the key) and turned into a :class:`~vaplan.model.Task` once per process (0.35 CPU s
+  for that task from its dict; the client's own Task is reused in-process);
 - a worker plugin (:class:`WarmUp`) loads every compiled kernel from numba's on-disk cache
   (``cache=True``) on a tiny task when the worker starts, before the first job arrives;
 - each job in a worker process runs numba's parallel kernels on one thread
   (:data:`COMPUTE_THREADS`): the workers are the parallelism, nested thread pools would only
   oversubscribe the cores (in-process threads keep numba's pool: there only the GIL-bound
   Python parts serialise, the kernels are all ``nogil``);
-- results stream back (``as_completed``) with at most ``window`` jobs in flight, so neither the
+- consecutive jobs are batched into Dask tasks of about :data:`TASK_SECONDS` of measured work, so
+  the per-task overhead stays under ~5 %;
+- results stream back (``as_completed``) with at most ``window`` tasks in flight, so neither the
   client nor the cluster holds more than a few chunks' results at a time.
 
 Results never depend on the number of workers: chunking is fixed by the caller (never by the
