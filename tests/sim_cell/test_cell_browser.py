@@ -26,7 +26,8 @@ pytest.importorskip("mujoco")
 sys.path.insert(0, os.path.dirname(__file__))
 from test_cell_teleop import SEED, HudPilot  # noqa: E402
 
-from vaplan.sim.cell.teleop import TeleopCell, create_app  # noqa: E402
+from vaplan.sim.cell.teleop import TeleopCell  # noqa: E402
+from vaplan.web.routers.teleop import create_app  # noqa: E402
 from vaplan.web import start_in_thread  # noqa: E402
 
 pytestmark = [pytest.mark.timeout(180)]

@@ -12,12 +12,10 @@ Tables
 ``meta``     key/value: the row-hash scheme (a store written under another scheme is refused,
              since its hashes would not match and dedup would silently stop working).
 
-Bulk paths: SQLite inserts through the raw ``sqlite3`` connection (``INSERT OR IGNORE`` with
-``executemany`` over column lists; the unique index does the dedup) and reads each text column as
-one ``group_concat`` blob split by lengths into a pyarrow array; PostgreSQL loads a staging table
-with ``COPY ... FROM STDIN (FORMAT csv)`` (written by pyarrow) and moves it with
-``INSERT ... SELECT ... ON CONFLICT (row_hash) DO NOTHING``, and reads with ``COPY ... TO STDOUT``
-parsed by pyarrow's CSV reader.
+This module is the store's API (:class:`TrialStore`, :func:`open_store`, :class:`TrialRecorder`);
+the tables are defined in :mod:`vaplan.data._tables` and the per-database bulk paths (SQLite's
+``INSERT OR IGNORE`` and ``group_concat`` reads, PostgreSQL's ``COPY``) in
+:mod:`vaplan.data.backends`.
 
 Every import is one transaction: a crash or ``kill -9`` mid-import leaves the store as it was.
 """
@@ -25,17 +23,16 @@ Every import is one transaction: a crash or ``kill -9`` mid-import leaves the st
 from __future__ import annotations
 
 import contextlib
-import io
 import os
 import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from vaplan.data._hash import HASH_VERSION, row_hashes
 from vaplan.data._progress import Stages, stages
+from vaplan.data._tables import define_tables
+from vaplan.data.backends import backend_for
 from vaplan.data.schema import COLUMNS, Event, Reject, arrow_schema, normalize
 from vaplan.errors import InputError, require
 
@@ -48,7 +45,6 @@ WHERE_KEYS: tuple[str, ...] = (
 )
 _INT_COLS = {"trial_index", "level"}
 CHUNK = 100_000
-_SQLITE_CACHE_KIB = 128 * 1024  # page cache per connection (allocated as used)
 
 
 @dataclass(frozen=True)
@@ -103,81 +99,15 @@ class TrialStore:
         sa = require("sqlalchemy", "data")
         self.url = url
         self._sa = sa
-        if url.startswith("sqlite"):
-            path = url.split("sqlite:///", 1)[1] if "sqlite:///" in url else ""
-            if path and not create and not os.path.exists(path):
-                raise InputError("no such trial store", source=path)
-            if path and os.path.dirname(path) and not os.path.isdir(os.path.dirname(path)):
-                raise InputError("directory does not exist", source=path)
-            self.engine = sa.create_engine(url)
-
-            @sa.event.listens_for(self.engine, "connect")
-            def _pragmas(dbapi_conn, _rec):  # WAL: readers never block the writer
-                cur = dbapi_conn.cursor()
-                if path:
-                    cur.execute("PRAGMA journal_mode=WAL")
-                cur.execute("PRAGMA synchronous=NORMAL")
-                cur.execute(f"PRAGMA cache_size=-{_SQLITE_CACHE_KIB}")  # the row-hash index stays in memory
-                cur.execute("PRAGMA temp_store=MEMORY")
-                cur.close()
-        else:
-            if url.startswith("postgresql"):
-                require("psycopg", "data")
-            self.engine = sa.create_engine(url)
+        self.backend = backend_for(url)
+        self.engine = self.backend.create_engine(sa, url, create=create)
         self.dialect = self.engine.dialect.name
-        md = sa.MetaData()
-        S, F, I = sa.String, sa.Float, sa.BigInteger  # noqa: E741, N806
-        pk = sa.BigInteger().with_variant(sa.Integer, "sqlite")
-        self.t_imports = sa.Table(
-            "imports", md,
-            sa.Column("id", pk, primary_key=True, autoincrement=True),
-            sa.Column("file", sa.Text, nullable=False),
-            sa.Column("file_hash", S(64), nullable=True, unique=True),
-            sa.Column("format", S(16), nullable=False),
-            sa.Column("rows", I, nullable=False),
-            sa.Column("added", I, nullable=False),
-            sa.Column("duplicates", I, nullable=False),
-            sa.Column("rejected", I, nullable=False),
-            sa.Column("imported_at", F, nullable=False),
-        )
-        self.t_events = sa.Table(
-            "events", md,
-            sa.Column("id", pk, primary_key=True, autoincrement=True),
-            sa.Column("row_hash", sa.LargeBinary(16), nullable=False, unique=True),
-            sa.Column("import_id", I, nullable=True),
-            sa.Column("trial_id", sa.Text, nullable=False),
-            sa.Column("operator", sa.Text, nullable=False),
-            sa.Column("condition", sa.Text, nullable=False),
-            sa.Column("trial_index", I, nullable=False),
-            sa.Column("node", sa.Text, nullable=False),
-            sa.Column("subtask", sa.Text, nullable=False),
-            sa.Column("mode", S(16), nullable=False),
-            sa.Column("start", F, nullable=False),
-            sa.Column("end", F, nullable=False),
-            sa.Column("result", S(16), nullable=False),
-            sa.Column("next_node", sa.Text, nullable=False),
-            sa.Column("level", I, nullable=True),
-            sa.Column("plan", sa.Text, nullable=False),
-            sa.Column("features", sa.Text, nullable=True),
-        )
-        self.t_rejects = sa.Table(
-            "rejects", md,
-            sa.Column("id", pk, primary_key=True, autoincrement=True),
-            sa.Column("import_id", I, nullable=True),
-            sa.Column("file", sa.Text, nullable=False),
-            sa.Column("row", I, nullable=False),
-            sa.Column("reason", sa.Text, nullable=False),
-            sa.Column("raw", sa.Text, nullable=False),
-        )
-        self.t_meta = sa.Table(
-            "meta", md,
-            sa.Column("key", S(64), primary_key=True),
-            sa.Column("value", sa.Text, nullable=False),
-        )
-        self.metadata = md
+        self.metadata, tables = define_tables(sa)
+        self.t_imports, self.t_events, self.t_rejects, self.t_meta = (
+            tables[k] for k in ("imports", "events", "rejects", "meta"))
         try:
             existed = sa.inspect(self.engine).has_table("events")
-            md.create_all(self.engine)
+            self.metadata.create_all(self.engine)
             self._check_meta(existed)
         except sa.exc.OperationalError as exc:
             raise InputError(f"cannot open trial store: {exc.orig}", source=url) from None
@@ -284,7 +214,7 @@ class TrialStore:
             if file_hash is not None and self.has_file(file_hash):
                 return ImportSummary(file, format, n_read, 0, 0, 0, skipped=True)
             raise InputError(f"store refused the import: {exc.orig}", source=file) from None
-        except (sa.exc.DBAPIError, _dbapi_errors()) as exc:
+        except (sa.exc.DBAPIError, *self.backend.errors) as exc:
             raise InputError(f"store refused the import: {getattr(exc, 'orig', exc)}".splitlines()[0], source=file) from None
         finally:
             if owned:
@@ -295,11 +225,7 @@ class TrialStore:
         )
 
     def _loader(self, conn, import_id: int):
-        if self.dialect == "sqlite":
-            return _SqliteLoader(conn, import_id)
-        if self.dialect == "postgresql":
-            return _PostgresLoader(conn, import_id)
-        return _CoreLoader(conn, import_id, self)
+        return self.backend.loader(conn, import_id, self)
 
     def add_events(
         self,
@@ -400,17 +326,7 @@ class TrialStore:
         items = self._where_items(where)
         schema = arrow_schema()
         with self.engine.connect() as conn:
-            raw = conn.connection.dbapi_connection
-            if self.dialect == "sqlite":
-                tb = _read_sqlite(raw, items, columns)
-            elif self.dialect == "postgresql":
-                tb = _read_postgres(raw, items, columns)
-            else:
-                sa = self._sa
-                stmt = sa.select(*[self.t_events.c[c] for c in columns]).where(*self._where(where)).order_by(self.t_events.c.id)
-                data = conn.execute(stmt).fetchall()
-                tr = list(zip(*data, strict=True)) if data else [[] for _ in columns]
-                tb = pa.table({c: pa.array(v, schema.field(c).type) for c, v in zip(columns, tr, strict=True)})
+            tb = self.backend.read(conn, self, items, columns, where)
         return tb.cast(pa.schema([schema.field(c) for c in columns]))
 
     def count(self, where: Mapping[str, Any] | None = None) -> int:
@@ -466,264 +382,3 @@ class TrialRecorder:
         )
         self.events.append(ev)
         return ev
-
-
-# -- bulk paths --------------------------------------------------------------------------------------
-_NAMES = ("row_hash", "import_id", *COLUMNS)
-
-
-def _q(names: Sequence[str]) -> str:
-    return ", ".join(f'"{c}"' for c in names)
-
-
-def _dbapi_errors() -> tuple[type[BaseException], ...]:
-    """DBAPI error classes raised by the raw-connection paths (sqlite3, psycopg)."""
-    import sqlite3
-
-    out: list[type[BaseException]] = [sqlite3.DatabaseError]
-    try:
-        import psycopg
-
-        out.append(psycopg.Error)
-    except ImportError:  # pragma: no cover - the data extra brings psycopg
-        pass
-    return tuple(out)
-
-
-class _SqliteLoader:
-    """``INSERT OR IGNORE`` through the raw sqlite3 connection: the unique ``row_hash`` index
-    drops rows already stored (or repeated within the file); ``rowcount`` counts the added ones."""
-
-    def __init__(self, conn, import_id: int):
-        self.raw = conn.connection.dbapi_connection
-        self.import_id = int(import_id)
-        # import_id is a literal (an int we made): one parameter less per row
-        self.sql = f"INSERT OR IGNORE INTO events ({_q(_NAMES)}) VALUES (?, {self.import_id:d}, {', '.join('?' * len(COLUMNS))})"
-
-    def load(self, chunk, hashes: np.ndarray, lo: int) -> int:
-        hb = hashes.tobytes()
-        keys = [hb[i : i + 16] for i in range(0, len(hb), 16)]
-        cols = [chunk.column(c).to_pylist() for c in COLUMNS]
-        cur = self.raw.cursor()
-        try:
-            cur.executemany(self.sql, zip(keys, *cols, strict=True))
-            return max(cur.rowcount, 0)
-        finally:
-            cur.close()
-
-    def finish(self) -> int:
-        return 0
-
-
-class _PostgresLoader:
-    """``COPY`` each chunk (CSV written by pyarrow) into a temporary staging table, then one
-    ``INSERT ... SELECT ... ORDER BY id ON CONFLICT (row_hash) DO NOTHING`` (file order kept)."""
-
-    def __init__(self, conn, import_id: int):
-        self.raw = conn.connection.dbapi_connection
-        self.import_id = int(import_id)
-        with self.raw.cursor() as cur:
-            cur.execute("CREATE TEMP TABLE IF NOT EXISTS _vaplan_load (LIKE events) ON COMMIT DELETE ROWS")
-            cur.execute("TRUNCATE _vaplan_load")
-
-    def load(self, chunk, hashes: np.ndarray, lo: int) -> int:
-        pa = require("pyarrow", "data")
-        pcsv = require("pyarrow.csv", "data")
-        m = chunk.num_rows
-        hexd = np.frombuffer(b"0123456789abcdef", dtype=np.uint8)
-        txt = np.empty((m, 34), dtype=np.uint8)
-        txt[:, 0], txt[:, 1] = ord("\\"), ord("x")
-        txt[:, 2::2] = hexd[hashes >> 4]
-        txt[:, 3::2] = hexd[hashes & 15]
-        keys = pa.StringArray.from_buffers(m, pa.py_buffer(np.arange(0, 34 * (m + 1), 34, dtype=np.int32)), pa.py_buffer(txt))
-        tb = pa.table({
-            "id": pa.array(np.arange(lo, lo + m, dtype=np.int64)),
-            "row_hash": keys,
-            "import_id": pa.array(np.full(m, self.import_id, dtype=np.int64)),
-            **{c: chunk.column(c) for c in COLUMNS},
-        })
-        sink = io.BytesIO()
-        pcsv.write_csv(tb, sink, write_options=pcsv.WriteOptions(include_header=False, quoting_style="all_valid"))
-        data = sink.getvalue()
-        with self.raw.cursor() as cur, cur.copy(f"COPY _vaplan_load ({_q(('id', *_NAMES))}) FROM STDIN (FORMAT csv)") as cp:
-            step = 8 << 20
-            for i in range(0, len(data), step):
-                cp.write(data[i : i + step])
-        return 0
-
-    def finish(self) -> int:
-        with self.raw.cursor() as cur:
-            cur.execute(
-                f"INSERT INTO events ({_q(_NAMES)}) SELECT {_q(_NAMES)} FROM _vaplan_load ORDER BY id "
-                "ON CONFLICT (row_hash) DO NOTHING"
-            )
-            return max(cur.rowcount, 0)
-
-
-class _CoreLoader:
-    """Any other SQLAlchemy backend: row by row through Core, a savepoint per row (slow, portable)."""
-
-    def __init__(self, conn, import_id: int, store: TrialStore):
-        self.conn, self.import_id, self.store = conn, import_id, store
-
-    def load(self, chunk, hashes: np.ndarray, lo: int) -> int:
-        count = 0
-        cols = [chunk.column(c).to_pylist() for c in COLUMNS]
-        for h, *vals in zip(hashes, *cols, strict=True):
-            row = {"row_hash": h.tobytes(), "import_id": self.import_id, **dict(zip(COLUMNS, vals, strict=True))}
-            try:
-                with self.conn.begin_nested():
-                    self.conn.execute(self.store.t_events.insert().values(row))
-                count += 1
-            except self.store._sa.exc.IntegrityError:
-                pass
-        return count
-
-    def finish(self) -> int:
-        return 0
-
-
-_NULLABLE = frozenset({"level", "features"})  # the events columns that may be NULL
-_READ_WINDOW = 1_000_000  # ids per SQLite read query (bounds the size of one group_concat blob)
-
-
-def _split_ints(text: str | None, n: int):
-    """A pyarrow int64 array from comma-separated decimals (empty entries are nulls)."""
-    pa = require("pyarrow", "data")
-    pc = require("pyarrow.compute", "data")
-    if n == 0 or text is None:
-        return pa.array([], pa.int64())
-    parts = pc.split_pattern(pa.array([text], pa.large_string()), ",").flatten()
-    if len(parts) != n:  # pragma: no cover - SQLite skipped a value: never with coalesce()
-        raise RuntimeError(f"read {len(parts)} values for {n} rows")
-    parts = pc.if_else(pc.equal(parts, ""), pa.scalar(None, pa.large_string()), parts)
-    return pc.cast(parts, pa.int64())
-
-
-def _split_text(data: bytes | None, m: int):
-    """``m`` values joined by char(31) -> a large_string array, or None if a value holds char(31)."""
-    pa = require("pyarrow", "data")
-    buf = np.frombuffer(data or b"", dtype=np.uint8)
-    sep = buf == 0x1F
-    pos = np.flatnonzero(sep)
-    if len(pos) != m - 1:
-        return None
-    off = np.empty(m + 1, dtype=np.int64)
-    off[0], off[-1] = 0, len(buf) - len(pos)
-    off[1:-1] = pos - np.arange(len(pos))
-    return pa.LargeStringArray.from_buffers(m, pa.py_buffer(off), pa.py_buffer(buf[~sep] if len(pos) else buf))
-
-
-def _read_sqlite(raw, items: list[tuple[str, list]], columns: Sequence[str]):
-    """Events from SQLite, column-wise, without a Python object per text value: per text column one
-    ``group_concat`` of the values joined by char(31), split by pyarrow (when a value contains
-    char(31), the byte lengths are fetched and the array built from offsets); integers as decimal
-    lists; floats through the cursor (SQLite's float-to-text would round them). All aggregates of a
-    window come from one scan, so they agree on the row order; ``id`` says what it is."""
-    import itertools
-
-    pa = require("pyarrow", "data")
-    pc = require("pyarrow.compute", "data")
-    schema = arrow_schema()
-    clauses, params = [], []
-    for k, vals in items:
-        clauses.append(f'"{k}" IN ({", ".join("?" * len(vals))})')
-        params.extend(vals)
-    text = [c for c in columns if pa.types.is_string(schema.field(c).type)]
-    ints = [c for c in columns if pa.types.is_integer(schema.field(c).type)]
-    floats = [c for c in columns if pa.types.is_floating(schema.field(c).type)]
-    nullable = {c for c in text if c in _NULLABLE}
-    sel = ["count(*)", "group_concat(id)"]
-    for c in text:  # values joined by the unit separator (split below; lengths if a value holds one)
-        sel.append(f"CAST(group_concat(coalesce(\"{c}\", ''), '\x1f') AS BLOB)")  # a literal: char(31) costs 2x
-        if c in nullable:
-            sel.append(f"group_concat(iif(\"{c}\" IS NULL, '1', '0'), '')")
-    sel += [f"group_concat(coalesce(\"{c}\", ''))" for c in ints]
-    cur = raw.cursor()
-    try:
-        lo_id, hi_id = cur.execute("SELECT min(id), max(id) FROM events").fetchone()
-        parts = []
-        if lo_id is not None:
-            for w in range(lo_id - 1, hi_id, _READ_WINDOW):
-                cond = " AND ".join(["id > ? AND id <= ?", *clauses])
-                wp = [w, w + _READ_WINDOW, *params]
-                row = cur.execute(f"SELECT {', '.join(sel)} FROM events WHERE {cond}", wp).fetchone()
-                m = int(row[0])
-                if m == 0:
-                    continue
-                ids = np.asarray(_split_ints(row[1], m))
-                out: dict[str, Any] = {}
-                k = 2
-                for c in text:
-                    data = row[k]
-                    k += 1
-                    isnull = None
-                    if c in nullable:
-                        isnull = np.frombuffer(row[k].encode("ascii"), dtype=np.uint8) == ord("1")
-                        k += 1
-                    arr = _split_text(data, m)
-                    if arr is None:  # some value contains char(31): fetch the byte lengths instead
-                        v = f"coalesce(\"{c}\", '')"
-                        data, lens = cur.execute(
-                            f"SELECT CAST(group_concat({v}, '') AS BLOB), group_concat(length(CAST({v} AS BLOB))) "
-                            f"FROM events WHERE {cond}", wp
-                        ).fetchone()
-                        off = np.zeros(m + 1, dtype=np.int64)
-                        np.cumsum(np.asarray(_split_ints(lens, m)), out=off[1:])
-                        arr = pa.LargeStringArray.from_buffers(m, pa.py_buffer(off), pa.py_buffer(data or b""))
-                    if isnull is not None and isnull.any():
-                        arr = pc.if_else(pa.array(isnull), pa.scalar(None, arr.type), arr)
-                    out[c] = arr.cast(pa.string())
-                for c in ints:
-                    out[c] = _split_ints(row[k], m)
-                    k += 1
-                if floats:
-                    fr = cur.execute(f"SELECT {_q(floats)} FROM events WHERE {cond} ORDER BY id", wp).fetchall()
-                    fa = np.fromiter(itertools.chain.from_iterable(fr), np.float64, m * len(floats)).reshape(m, len(floats))
-                    for j, c in enumerate(floats):
-                        out[c] = fa[:, j]
-                order = np.argsort(ids, kind="stable")
-                if (order != np.arange(m)).any():  # group_concat order is unspecified: sort by id
-                    # (the float query has ORDER BY id already)
-                    for c in text + ints:
-                        out[c] = out[c].take(pa.array(order))
-                parts.append(pa.table({c: out[c] for c in columns}))
-    finally:
-        cur.close()
-    if not parts:
-        return pa.table({c: pa.array([], schema.field(c).type) for c in columns})
-    return pa.concat_tables(parts) if len(parts) > 1 else parts[0]
-
-
-def _read_postgres(raw, items: list[tuple[str, list]], columns: Sequence[str]):
-    """Events from PostgreSQL: ``COPY (SELECT ... ORDER BY id) TO STDOUT (FORMAT csv)``, parsed by
-    pyarrow (PostgreSQL writes floats in shortest exact form; NULL unquoted, '' quoted)."""
-    pa = require("pyarrow", "data")
-    pcsv = require("pyarrow.csv", "data")
-    from psycopg import sql
-
-    schema = arrow_schema()
-    conds = [
-        sql.SQL("{} IN ({})").format(sql.Identifier(k), sql.SQL(", ").join(sql.Literal(v) for v in vals))
-        for k, vals in items
-    ]
-    where = sql.SQL(" WHERE ") + sql.SQL(" AND ").join(conds) if conds else sql.SQL("")
-    stmt = sql.SQL("COPY (SELECT {} FROM events{} ORDER BY id) TO STDOUT (FORMAT csv)").format(
-        sql.SQL(", ").join(sql.Identifier(c) for c in columns), where
-    )
-    buf = io.BytesIO()
-    with raw.cursor() as cur, cur.copy(stmt) as cp:
-        for block in cp:
-            buf.write(block)
-    data = buf.getvalue()
-    if not data:
-        return pa.table({c: pa.array([], schema.field(c).type) for c in columns})
-    return pcsv.read_csv(
-        pa.py_buffer(data),
-        read_options=pcsv.ReadOptions(column_names=list(columns), block_size=16 << 20),
-        parse_options=pcsv.ParseOptions(newlines_in_values=True),
-        convert_options=pcsv.ConvertOptions(
-            column_types={c: schema.field(c).type for c in columns}, null_values=[""],
-            strings_can_be_null=True, quoted_strings_can_be_null=False,
-        ),
-    )

@@ -24,6 +24,7 @@ from vaplan.runtime.outcomes import RETRY, Fault, Retry, Success, fault
 from vaplan.runtime.policies import (
     Adaptive,
     FixedPlan,
+    OperatorLevel,
     Planner,
     Policy,
     Proposal,
@@ -33,7 +34,7 @@ from vaplan.runtime.policies import (
     default_planner,
     modes_for_plan,
 )
-from vaplan.runtime.robot import NullRobot, RecordingRobot, Robot
+from vaplan.runtime.robot import NullRobot, RecordingRobot, Robot, SimRobot
 from vaplan.runtime.store import (
     EVENT_COLUMNS,
     MemoryRecorder,
@@ -46,9 +47,9 @@ from vaplan.runtime.store import (
 __all__ = [
     "Executive", "ExecutionContext", "FailureHandling", "TrialResult", "Module", "choose_groups",
     "Success", "Retry", "Fault", "RETRY", "fault",
-    "Policy", "FixedPlan", "VapThreshold", "VapPlus", "Adaptive", "Proposal", "Planner",
+    "Policy", "FixedPlan", "VapThreshold", "VapPlus", "OperatorLevel", "Adaptive", "Proposal", "Planner",
     "RecomputePlanner", "default_planner", "modes_for_plan",
     "OperatorInterface", "TerminalOperator", "ScriptedOperator", "operator_module", "COMMANDS",
-    "Robot", "NullRobot", "RecordingRobot",
+    "Robot", "NullRobot", "RecordingRobot", "SimRobot",
     "Recorder", "MemoryRecorder", "SQLiteRecorder", "open_recorder", "trial_event", "EVENT_COLUMNS",
 ]

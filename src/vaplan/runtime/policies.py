@@ -30,7 +30,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from vaplan.runtime.executive import Executive
 
 __all__ = [
-    "Policy", "FixedPlan", "VapThreshold", "VapPlus", "Adaptive", "Proposal",
+    "Policy", "FixedPlan", "VapThreshold", "VapPlus", "OperatorLevel", "Adaptive", "Proposal",
     "Planner", "RecomputePlanner", "default_planner", "modes_for_plan",
 ]
 
@@ -117,13 +117,44 @@ class VapPlus(Policy):
     def __init__(self, level: int | str = "optimal") -> None:
         super().__init__()
         self._want = level
+        self._ladder = None
 
     def _initial(self, task):
-        ladder = vaplan.levels(task)
-        lv = ladder.optimal_level if self._want == "optimal" else self._want
-        if isinstance(lv, bool) or not isinstance(lv, int) or not 0 <= lv < len(ladder.levels):
-            raise PlanError(f"level must be 'optimal' or an integer in [0, {len(ladder.levels) - 1}], got {lv!r}")
-        return ladder.levels[lv].autonomous, lv
+        self._ladder = vaplan.levels(task)
+        lv = self._ladder.optimal_level if self._want == "optimal" else self._want
+        self._check_level(lv)
+        return self._ladder.levels[lv].autonomous, lv
+
+    @property
+    def maximum(self) -> int:
+        """The highest level of the bound task's ladder."""
+        return len(self._ladder.levels) - 1
+
+    def _check_level(self, lv: Any) -> None:
+        if isinstance(lv, bool) or not isinstance(lv, int) or not 0 <= lv <= self.maximum:
+            raise PlanError(f"level must be 'optimal' or an integer in [0, {self.maximum}], got {lv!r}")
+
+
+class OperatorLevel(VapPlus):
+    """VAP+ level chosen by the operator at run time (Alg. 3.1 ladder; Sec. 5.1's A_L proxy).
+
+    The policy for tasks VAP cannot rank (not a chain): before each subtask the operator interface
+    is asked for a level (:meth:`OperatorInterface.autonomy_level`); the plan of that ladder level
+    runs from then on. Levels are checked as :class:`VapPlus` checks them.
+    """
+
+    dynamic = True
+
+    def before_node(self, ex, node):
+        n = self.task.nodes[node]
+        if n.kind != "assignable":
+            return
+        new = ex.operator.autonomy_level(self.level, maximum=self.maximum, subtask=n.subtask)
+        if new is not None and new != self.level:
+            self._check_level(new)
+            old = self.level
+            self._set(self._ladder.levels[new].autonomous, new)
+            ex.log("level", {"from": old, "to": new, "node": node, "plan": list(self.plan)})
 
 
 class VapThreshold(Policy):

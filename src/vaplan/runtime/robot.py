@@ -10,7 +10,7 @@ from __future__ import annotations
 import threading
 from typing import Protocol, runtime_checkable
 
-__all__ = ["Robot", "NullRobot", "RecordingRobot"]
+__all__ = ["Robot", "NullRobot", "RecordingRobot", "SimRobot"]
 
 
 @runtime_checkable
@@ -44,3 +44,20 @@ class RecordingRobot:
     def resume(self) -> None:
         with self._lock:
             self.calls.append("resume")
+
+
+class SimRobot:
+    """A simulated robot side whose ``hold()`` freezes paced simulated modules until ``resume()``
+    (``held`` is the event they wait on; ``calls`` lists ``"hold"``/``"resume"``)."""
+
+    def __init__(self) -> None:
+        self.held = threading.Event()
+        self.calls: list[str] = []
+
+    def hold(self) -> None:
+        self.held.set()
+        self.calls.append("hold")
+
+    def resume(self) -> None:
+        self.held.clear()
+        self.calls.append("resume")

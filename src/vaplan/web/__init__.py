@@ -14,6 +14,7 @@ Python::
     serve(host="127.0.0.1", port=8000, demo=True)                        # what `vaplan serve` runs
 """
 
+from vaplan.runtime import OperatorLevel, SimRobot
 from vaplan.web.app import (
     DEFAULT_MAX_UPLOAD,
     Console,
@@ -22,7 +23,7 @@ from vaplan.web.app import (
     serve,
     start_in_thread,
 )
-from vaplan.web.run import BrowserOperator, Hub, OperatorLevel, RunController, SimRobot
+from vaplan.web.run import BrowserOperator, Hub, RunController
 from vaplan.web.security import check_bind, encode_subprotocol, is_loopback
 
 __all__ = [

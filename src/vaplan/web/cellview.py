@@ -81,7 +81,8 @@ def cell_setup(condition: str, *, seed: int = 0, live_timeout: float | None = 60
     task = cell_task(condition)
     os.environ.setdefault("MUJOCO_GL", "egl")  # before MuJoCo's first import (as vaplan.sim.cell does)
     require("mujoco", "sim")
-    from vaplan.sim.cell.teleop import TeleopCell, router
+    from vaplan.sim.cell.teleop import TeleopCell
+    from vaplan.web.routers.teleop import router
 
     session = TeleopCell(condition, seed=seed, n_clutter=n_clutter)
 

@@ -7,8 +7,8 @@
   to the executive, which tells the robot to hold still first (Sec. 4.1.18).
 - :class:`RunController` starts trials, keeps the snapshot a reconnecting tab restores, and holds
   the executive when the last console disconnects.
-- :class:`OperatorLevel` is the policy for tasks VAP cannot rank (not a chain): the operator picks a
-  VAP+ ladder level (Alg. 3.1), again applied from the next subtask (the proxy of Sec. 5.1).
+- For tasks VAP cannot rank (not a chain) the policy is :class:`vaplan.runtime.OperatorLevel`: the
+  operator picks a VAP+ ladder level (Alg. 3.1), again applied from the next subtask.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from collections.abc import Callable
 from typing import Any
 
 import vaplan
-from vaplan.errors import InputError, NotAChainError, PlanError, VaplanError
+from vaplan.errors import InputError, NotAChainError, VaplanError
 from vaplan.model import Task
 from vaplan.runtime import (
     RETRY,
@@ -31,13 +31,13 @@ from vaplan.runtime import (
     Executive,
     Fault,
     OperatorInterface,
-    Policy,
+    OperatorLevel,
+    SimRobot,
     Success,
     VapThreshold,
 )
 
-__all__ = ["Hub", "BrowserOperator", "RunController", "OperatorLevel", "SimRobot", "PacedModules", "OUTCOMES",
-           "answers_manual"]
+__all__ = ["Hub", "BrowserOperator", "RunController", "PacedModules", "OUTCOMES", "answers_manual"]
 
 #: What an operator may report for a manual module.
 OUTCOMES = ("success", "retry", "fault")
@@ -89,61 +89,6 @@ def _put(q: asyncio.Queue, msg: dict) -> None:
             q.put_nowait(msg)
         except (asyncio.QueueEmpty, asyncio.QueueFull):
             pass
-
-
-class SimRobot:
-    """The simulated robot side: ``hold()`` freezes the paced modules until ``resume()``."""
-
-    def __init__(self) -> None:
-        self.held = threading.Event()
-        self.calls: list[str] = []
-
-    def hold(self) -> None:
-        self.held.set()
-        self.calls.append("hold")
-
-    def resume(self) -> None:
-        self.held.clear()
-        self.calls.append("resume")
-
-
-class OperatorLevel(Policy):
-    """VAP+ level chosen by the operator at run time (Alg. 3.1 ladder; Sec. 5.1's A_L proxy).
-
-    Before each subtask the operator interface is asked for a level (``autonomy_level``); the plan of
-    that ladder level runs from then on.
-    """
-
-    name = "vap+"
-    dynamic = True
-
-    def __init__(self, level: int | str = "optimal") -> None:
-        super().__init__()
-        self._want = level
-        self._ladder = None
-
-    def _initial(self, task):
-        self._ladder = vaplan.levels(task)
-        lv = self._ladder.optimal_level if self._want == "optimal" else self._want
-        if isinstance(lv, bool) or not isinstance(lv, int) or not 0 <= lv < len(self._ladder.levels):
-            raise PlanError(f"level must be an integer in [0, {len(self._ladder.levels) - 1}], got {lv!r}")
-        return self._ladder.levels[lv].autonomous, lv
-
-    @property
-    def maximum(self) -> int:
-        return len(self._ladder.levels) - 1
-
-    def before_node(self, ex, node):
-        n = self.task.nodes[node]
-        if n.kind != "assignable":
-            return
-        new = ex.operator.autonomy_level(self.level, maximum=self.maximum, subtask=n.subtask)
-        if new is not None and new != self.level:
-            if isinstance(new, bool) or not isinstance(new, int) or not 0 <= new <= self.maximum:
-                raise PlanError(f"level must be an integer in [0, {self.maximum}], got {new!r}")
-            old = self.level
-            self._set(self._ladder.levels[new].autonomous, new)
-            ex.log("level", {"from": old, "to": new, "node": node, "plan": list(self.plan)})
 
 
 class BrowserOperator(OperatorInterface):
@@ -234,7 +179,7 @@ class RunController:
     speed : float or None
         Wall seconds per unit of a simulated module's duration (``None``: no pacing).
     robot : optional
-        The robot side (default :class:`SimRobot`).
+        The robot side (default :class:`vaplan.runtime.SimRobot`).
     """
 
     def __init__(self, hub: Hub, *, modules_factory: Callable[[Task], Any] | None = None, recorder: Any = None,

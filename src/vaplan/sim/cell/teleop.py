@@ -16,11 +16,8 @@ each trial's cell in the session (AUTONOMOUS while a robot module runs), and a m
 waits for the operator to end it (``d`` / button ``done``; ``r`` / ``retry`` is a re-attempt; in
 P3 a click on the image selects the object under it).
 
-:class:`TeleopCell` is the logic (no web); :func:`router` is a FastAPI ``APIRouter`` serving the
-widget (``GET /``), the HUD state (``GET /state``: advances the simulation by the wall time since
-the last call, at most 0.25 s) and commands (``POST /command``). Mount it into any FastAPI app,
-e.g. the console: ``app.include_router(router(), prefix="/cell")``; :func:`create_app` is a
-stand-alone app for it.
+:class:`TeleopCell` is the logic (no web); :func:`vaplan.web.routers.teleop.router` serves it
+over HTTP (the widget, the HUD state and commands).
 """
 
 
@@ -37,7 +34,7 @@ from vaplan.sim.cell.modules import TrialState
 from vaplan.sim.cell.operators import JOY_ROLL, JOY_SPEED
 from vaplan.sim.cell.world import CONTROL_DT, Cell, generate_cell_scene
 
-__all__ = ["TeleopCell", "MODES", "router", "create_app", "PAGE"]
+__all__ = ["TeleopCell", "MODES"]
 
 MODES = ("xy", "z", "roll", "hold")
 
@@ -228,136 +225,3 @@ class TeleopCell:
                 ok, png = cv2.imencode(".png", f.rgb[:, :, ::-1])
                 state["image"] = "data:image/png;base64," + base64.b64encode(png.tobytes()).decode()
             return state
-
-
-PAGE = """<!doctype html><html><head><meta charset="utf-8"><title>vaplan cell teleop</title>
-<style>body{font-family:sans-serif;background:#222;color:#eee} #hud{position:relative;width:640px;height:480px}
-#cam,#ov{position:absolute;left:0;top:0;width:640px;height:480px} .ind{display:inline-block;padding:2px 8px;margin:2px;
-border:1px solid #888} #modeind{background:#446} #auto{background:#a33}</style></head>
-<body data-ready="0"><div id="hud"><img id="cam" alt="wrist camera"><canvas id="ov" width="640" height="480"></canvas></div>
-<div><span class="ind" id="auto">MANUAL</span><span class="ind" id="modeind">XY</span>
-<span class="ind" id="grip">gripper open</span><span class="ind" id="dist">- / - / -</span>
-<span class="ind" id="verdict">-</span></div>
-<p>Arrows: stick &middot; m: mode (XY, Z, roll, hold) &middot; space: gripper &middot; h: hold &middot; d: subtask done
-&middot; r: re-attempt &middot; click: select the object (P3) &middot; gamepad: axes 0/1, buttons 0/1</p>
-<script>
-const base = window.VAPLAN_CELL_BASE || location.pathname.replace(/\\/$/, "");
-const token = window.VAPLAN_TOKEN || sessionStorage.getItem("vaplan-token");
-const auth = token ? {"Authorization": "Bearer " + token} : {};
-const keys = {};
-let last = {axes: [0, 0]}, padButtons = [false, false];
-function post(body) { return fetch(base + "/command", {method: "POST", headers: Object.assign({"content-type": "application/json"}, auth),
-  body: JSON.stringify(body)}); }
-function stick() {
-  let x = (keys.ArrowRight ? 1 : 0) - (keys.ArrowLeft ? 1 : 0), y = (keys.ArrowUp ? 1 : 0) - (keys.ArrowDown ? 1 : 0);
-  const pads = navigator.getGamepads ? navigator.getGamepads() : [];
-  for (const p of pads) { if (!p) continue;
-    if (Math.abs(p.axes[0]) > 0.1) x = p.axes[0]; if (Math.abs(p.axes[1]) > 0.1) y = -p.axes[1];
-    [0, 1].forEach(i => { const b = p.buttons[i] && p.buttons[i].pressed;
-      if (b && !padButtons[i]) post({button: i === 0 ? "mode" : "gripper"}); padButtons[i] = b; }); }
-  return [x, y];
-}
-document.addEventListener("keydown", e => {
-  if (e.key === "m") post({button: "mode"}); else if (e.key === " ") post({button: "gripper"});
-  else if (e.key === "h") post({button: "hold"}); else if (e.key === "d") post({button: "done"});
-  else if (e.key === "r") post({button: "retry"});
-  else if (!keys[e.key]) { keys[e.key] = true; sendStick(); } e.preventDefault(); });
-document.addEventListener("keyup", e => { keys[e.key] = false; sendStick(); });
-document.getElementById("ov").addEventListener("click", e => { const b = document.body.dataset;
-  post({click: [e.offsetX * b.width / 640, e.offsetY * b.height / 480]}); });
-function sendStick() { const ax = stick();
-  if (ax[0] !== last.axes[0] || ax[1] !== last.axes[1]) { last.axes = ax; post({axes: ax}); } }
-function draw(s) {
-  const c = document.getElementById("ov").getContext("2d"), k = 640 / s.width;
-  c.clearRect(0, 0, 640, 480); c.strokeStyle = "#0f0"; c.lineWidth = 2;
-  c.beginPath(); c.arc(320, 240, 12, 0, 2 * Math.PI); c.moveTo(300, 240); c.lineTo(340, 240);
-  c.moveTo(320, 220); c.lineTo(320, 260); c.stroke();
-  c.strokeStyle = "#ff0"; c.beginPath(); c.moveTo(220, 240); c.lineTo(420, 240); c.stroke();   // yaw line
-  const d = s.detection;
-  if (d) { c.strokeStyle = "#0ff"; c.beginPath(); c.arc(d.x * k, d.y * k, 6, 0, 2 * Math.PI); c.stroke();
-    if (d.angle !== null) { const dx = 60 * Math.cos(d.angle), dy = 60 * Math.sin(d.angle);
-      c.beginPath(); c.moveTo(d.x * k - dx, d.y * k - dy); c.lineTo(d.x * k + dx, d.y * k + dy); c.stroke(); } }
-}
-async function loop() {
-  sendStick();
-  let s;
-  try { const r = await fetch(base + "/state", {headers: auth}); if (!r.ok) throw new Error(r.status); s = await r.json(); }
-  catch (e) { setTimeout(loop, 500); return; }
-  document.getElementById("cam").src = s.image; draw(s);
-  const fmt = v => v === null ? "-" : (100 * v).toFixed(1) + " cm";
-  document.getElementById("modeind").textContent = s.mode.toUpperCase();
-  document.getElementById("auto").textContent = (s.autonomous ? "AUTONOMOUS" : "MANUAL") + (s.subtask ? " " + s.subtask : "");
-  document.getElementById("grip").textContent = "gripper " + s.gripper;
-  document.getElementById("dist").textContent = fmt(s.distances.left) + " / " + fmt(s.distances.center) + " / " + fmt(s.distances.right);
-  document.getElementById("verdict").textContent = s.verdict || "-";
-  const b = document.body; b.dataset.mode = s.mode; b.dataset.gripper = s.gripper;
-  b.dataset.center = s.distances.center; b.dataset.left = s.distances.left; b.dataset.right = s.distances.right;
-  b.dataset.verdict = s.verdict || "";
-  b.dataset.detection = s.detection ? JSON.stringify(s.detection) : ""; b.dataset.width = s.width;
-  b.dataset.height = s.height; b.dataset.ready = "1";
-  setTimeout(loop, 60);
-}
-loop();
-</script></body></html>"""
-
-
-def router(session: TeleopCell | None = None, **options):
-    """A FastAPI ``APIRouter`` with the teleop widget (``/``), ``/state`` and ``/command``."""
-    from vaplan.errors import require
-
-    require("fastapi", "web")
-    import asyncio
-    from concurrent.futures import ThreadPoolExecutor
-
-    from fastapi import APIRouter, HTTPException, Request
-    from fastapi.responses import HTMLResponse
-
-    sess = session if session is not None else TeleopCell(**options)
-    r = APIRouter()
-    sim_thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vaplan-teleop")  # one GL context
-
-    async def run_in_threadpool(fn):
-        return await asyncio.get_running_loop().run_in_executor(sim_thread, fn)
-
-    @r.get("/", response_class=HTMLResponse)
-    async def page():
-        return PAGE
-
-    @r.get("/state")
-    async def state():
-        def work():
-            sess.tick()
-            return sess.hud()
-
-        return await run_in_threadpool(work)
-
-    @r.post("/command")
-    async def command(request: Request):
-        body = await request.json()
-        if not isinstance(body, dict):
-            raise HTTPException(400, "expected a JSON object")
-        def work():
-            if "reset" in body:
-                sess.reset(int(body["reset"]))
-            sess.command(axes=body.get("axes"), button=body.get("button"), mode=body.get("mode"), live=True,
-                         click=body.get("click"))
-
-        try:
-            await run_in_threadpool(work)
-        except (TypeError, ValueError) as exc:
-            raise HTTPException(400, str(exc)) from None
-        return {"mode": sess.mode, "gripper": "closed" if sess.closed else "open"}
-
-    r.session = sess  # type: ignore[attr-defined]
-    return r
-
-
-def create_app(session: TeleopCell | None = None, **options):
-    """A stand-alone FastAPI app serving :func:`router` at ``/``."""
-    from fastapi import FastAPI
-
-    app = FastAPI(title="vaplan cell teleop")
-    rt = router(session, **options)
-    app.include_router(rt)
-    app.state.session = rt.session
-    return app

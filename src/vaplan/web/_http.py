@@ -1,0 +1,212 @@
+"""HTTP plumbing of the console: the access guard, bounded request bodies, the multipart parser.
+
+- :class:`Guard` is pure ASGI (it covers HTTP and WebSocket alike): ``Host`` (DNS rebinding),
+  ``Origin`` (cross-site requests) and the token (header only, constant time,
+  :mod:`vaplan.web.security`). An unauthenticated browser asking for ``/`` gets the token page
+  (``static/token.html``), which keeps the token in the tab and sends it as a header.
+- :func:`body_of` / :func:`json_of` read a request body up to a limit (413 past it), whatever the
+  ``Content-Length`` claims; :func:`multipart_file` takes the file part of an upload.
+- :func:`install_errors` maps :class:`~vaplan.errors.VaplanError` to a one-line JSON error
+  (404 :class:`NotFound`, 413 :class:`TooLarge`, 422 otherwise).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from importlib import resources
+from typing import Any
+from urllib.parse import urlsplit
+
+from vaplan.errors import InputError, VaplanError, require
+from vaplan.web.security import token_from_headers, token_from_subprotocols, token_ok
+
+__all__ = ["DEFAULT_MAX_UPLOAD", "MAX_JSON", "STATIC", "NotFound", "TooLarge", "Guard", "same_origin",
+           "body_of", "json_of", "multipart_file", "safe_name", "install_errors", "console_of"]
+
+#: Largest accepted task upload (bytes).
+DEFAULT_MAX_UPLOAD = 2 * 1024 * 1024
+#: Largest JSON request body (bytes); also the WebSocket message limit.
+MAX_JSON = 1024 * 1024
+#: The console's static files (page, script, style, token page).
+STATIC = resources.files("vaplan.web") / "static"
+_NAME_RE = re.compile(r"[^A-Za-z0-9._ -]+")
+
+
+class NotFound(VaplanError):
+    """No such task / action / store (HTTP 404)."""
+
+
+class TooLarge(VaplanError):
+    """A request body over its limit (HTTP 413)."""
+
+
+def console_of(conn) -> Any:
+    """The :class:`vaplan.web.console.Console` of the app serving ``conn`` (a request or WebSocket)."""
+    return conn.app.state.console
+
+
+def safe_name(name: str | None) -> str:
+    """A display label from a client-supplied file name: base name only, tame characters."""
+    base = (name or "upload.yaml").replace("\\", "/").rsplit("/", 1)[-1]
+    base = _NAME_RE.sub("_", base).strip(" .") or "upload.yaml"
+    return base[:80]
+
+
+def install_errors(app) -> None:
+    """One-line JSON errors for :class:`VaplanError` (404 / 413 / 422)."""
+    from fastapi.responses import JSONResponse
+
+    @app.exception_handler(VaplanError)
+    async def _vaplan_error(request, exc):
+        status = 404 if isinstance(exc, NotFound) else 413 if isinstance(exc, TooLarge) else 422
+        return JSONResponse({"error": str(exc)}, status_code=status)
+
+
+async def body_of(request, limit: int) -> bytes:
+    """The request body, refused (:class:`TooLarge`) past ``limit`` bytes, claimed or streamed."""
+    n = request.headers.get("content-length")
+    if n is not None:
+        try:
+            if int(n) > limit:
+                raise TooLarge(f"request body of {int(n)} bytes exceeds the limit of {limit} bytes")
+        except ValueError:
+            raise InputError("bad Content-Length", place="request") from None
+    chunks, size = [], 0
+    async for chunk in request.stream():
+        size += len(chunk)
+        if size > limit:
+            raise TooLarge(f"request body exceeds the limit of {limit} bytes")
+        chunks.append(chunk)
+    return b"".join(chunks)
+
+
+async def json_of(request, limit: int = MAX_JSON) -> dict[str, Any]:
+    """The request body as a JSON object (``{}`` when empty)."""
+    raw = await body_of(request, limit)
+    if not raw:
+        return {}
+    try:
+        doc = json.loads(raw)
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"the request body is not valid JSON: {exc}", place="request") from None
+    if not isinstance(doc, dict):
+        raise InputError("the request body must be a JSON object", place="request")
+    return doc
+
+
+class Guard:
+    """Token (header only, constant time), Host (DNS rebinding) and Origin (cross-site) checks."""
+
+    def __init__(self, app, *, token: str | None, allowed_hosts: frozenset[str] | None) -> None:
+        self.app = app
+        self.token = token
+        self.allowed_hosts = allowed_hosts
+        self._loader: bytes | None = None
+
+    def _token_page(self) -> bytes:
+        if self._loader is None:
+            self._loader = (STATIC / "token.html").read_bytes()
+        return self._loader
+
+    async def __call__(self, scope, receive, send):
+        from vaplan.web.security import host_allowed
+
+        kind = scope["type"]
+        if kind not in ("http", "websocket"):
+            return await self.app(scope, receive, send)
+        headers = {k.decode("latin-1").lower(): v.decode("latin-1") for k, v in scope.get("headers", [])}
+        problem = None
+        if not host_allowed(headers.get("host"), self.allowed_hosts):
+            problem = (403, "host not allowed")
+        elif (kind == "websocket" or scope.get("method") not in ("GET", "HEAD")) and not same_origin(headers):
+            problem = (403, "cross-origin request refused")
+        elif self.token is not None:
+            given = token_from_headers(headers)
+            if given is None and kind == "websocket":
+                given = token_from_subprotocols(headers.get("sec-websocket-protocol"))
+            if not token_ok(given, self.token):
+                problem = (401, "missing or wrong token (send Authorization: Bearer <token> or X-Vaplan-Token)")
+        if problem is None:
+            return await self.app(scope, receive, send)
+        if kind == "websocket":
+            await send({"type": "websocket.close", "code": 1008, "reason": problem[1]})
+            return
+        status, text = problem
+        path = scope.get("path", "")
+        if status == 401 and scope.get("method") == "GET" and path in ("/", "/index.html") \
+                and "text/html" in headers.get("accept", ""):
+            body, ctype = self._token_page(), b"text/html; charset=utf-8"
+        else:
+            body, ctype = json.dumps({"error": text}).encode(), b"application/json"
+        hdrs = [(b"content-type", ctype), (b"content-length", str(len(body)).encode()),
+                (b"cache-control", b"no-store")]
+        if status == 401:
+            hdrs.append((b"www-authenticate", b'Bearer realm="vaplan"'))
+        await send({"type": "http.response.start", "status": status, "headers": hdrs})
+        await send({"type": "http.response.body", "body": body})
+
+
+def same_origin(headers: dict[str, str]) -> bool:
+    """Whether a request's ``Origin`` (if any) names the host it was sent to."""
+    origin = headers.get("origin")
+    if not origin:
+        return True
+    if origin == "null":
+        return False
+    try:
+        netloc = urlsplit(origin).netloc.lower()
+    except ValueError:
+        return False
+    return netloc == headers.get("host", "").lower()
+
+
+def multipart_file(raw: bytes, ctype: str) -> tuple[str | None, bytes]:
+    """The first file part of a multipart/form-data body (python-multipart's parser)."""
+    require("python_multipart", "web")
+    from python_multipart.multipart import parse_options_header
+
+    _, params = parse_options_header(ctype)
+    boundary = params.get(b"boundary")
+    if not boundary:
+        raise InputError("multipart upload without a boundary", place="upload")
+    from python_multipart import MultipartParser
+
+    parts: list[dict] = []
+    cur: dict = {}
+
+    def on_part_begin():
+        cur.clear()
+        cur.update(headers={}, data=[], hname=b"", hval=b"")
+
+    def on_header_field(data, start, end):
+        cur["hname"] += data[start:end]
+
+    def on_header_value(data, start, end):
+        cur["hval"] += data[start:end]
+
+    def on_header_end():
+        cur["headers"][cur["hname"].lower()] = cur["hval"]
+        cur["hname"], cur["hval"] = b"", b""
+
+    def on_part_data(data, start, end):
+        cur["data"].append(data[start:end])
+
+    def on_part_end():
+        parts.append({"headers": dict(cur["headers"]), "data": b"".join(cur["data"])})
+
+    parser = MultipartParser(boundary, {"on_part_begin": on_part_begin, "on_header_field": on_header_field,
+                                        "on_header_value": on_header_value, "on_header_end": on_header_end,
+                                        "on_part_data": on_part_data, "on_part_end": on_part_end})
+    try:
+        parser.write(raw)
+        parser.finalize()
+    except Exception as exc:  # noqa: BLE001 - malformed multipart is bad input
+        raise InputError(f"malformed multipart upload: {exc}", place="upload") from None
+    for p in parts:
+        disp = p["headers"].get(b"content-disposition", b"")
+        _, dp = parse_options_header(disp)
+        if b"filename" in dp or dp.get(b"name") == b"file":
+            fn = dp.get(b"filename")
+            return (fn.decode("utf-8", "replace") if fn else None), p["data"]
+    raise InputError("no file part in the multipart upload (field 'file')", place="upload")

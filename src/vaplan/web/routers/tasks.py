@@ -1,0 +1,138 @@
+"""The Plan page's routes: the console page, ``/api/info`` and ``/api/tasks/...``."""
+
+from __future__ import annotations
+
+import json
+import re
+
+from fastapi import APIRouter, Request
+from fastapi.responses import FileResponse, JSONResponse, Response
+from starlette.concurrency import run_in_threadpool
+
+from vaplan.errors import InputError
+from vaplan.web import planview
+from vaplan.web._http import (
+    STATIC,
+    TooLarge,
+    body_of,
+    console_of,
+    json_of,
+    multipart_file,
+    safe_name,
+)
+
+__all__ = ["router"]
+
+router = APIRouter()
+
+
+@router.get("/", include_in_schema=False)
+async def index():
+    return FileResponse(str(STATIC / "index.html"), media_type="text/html",
+                        headers={"cache-control": "no-store"})
+
+
+@router.get("/api/info")
+async def info(request: Request):
+    return console_of(request).info()
+
+
+@router.get("/api/tasks")
+async def list_tasks(request: Request):
+    return {"tasks": [e.summary() for e in console_of(request).tasks.values()]}
+
+
+@router.post("/api/tasks")
+async def upload(request: Request, name: str | None = None):
+    console = console_of(request)
+    ctype = request.headers.get("content-type", "")
+    if ctype.startswith("multipart/form-data"):
+        if request.headers.get("content-length") is None:
+            raise InputError("a multipart upload needs a Content-Length", place="upload")
+        raw = await body_of(request, console.max_upload + 64 * 1024)
+        fname, data = multipart_file(raw, ctype)
+        name = name or fname
+    else:
+        data = await body_of(request, console.max_upload)
+    if len(data) > console.max_upload:
+        raise TooLarge(f"the task file is {len(data)} bytes; the limit is {console.max_upload} bytes")
+    label = safe_name(name)
+    if not data.strip():
+        raise InputError("the uploaded file is empty", source=label)
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"not UTF-8 text (byte {exc.start})", source=label) from None
+    task, warns = await run_in_threadpool(planview.load_uploaded, text, name=label)
+    entry = console.add_task(task, origin=f"upload: {label}", warnings_=warns)
+    view = await run_in_threadpool(console.plan_of, entry, {})
+    return JSONResponse(dict(entry.summary(), plan=view), status_code=201)
+
+
+@router.get("/api/tasks/{task_id}")
+async def get_task(task_id: str, request: Request):
+    console = console_of(request)
+    entry = console.entry(task_id)
+    return dict(entry.summary(), plan=await run_in_threadpool(console.plan_of, entry, {}))
+
+
+@router.post("/api/tasks/{task_id}/plan")
+async def replan(task_id: str, request: Request):
+    console = console_of(request)
+    entry = console.entry(task_id)
+    doc = await json_of(request)
+    return await run_in_threadpool(console.plan_of, entry, doc.get("changes"))
+
+
+@router.post("/api/tasks/{task_id}/optimum")
+async def force_optimum(task_id: str, request: Request):
+    console = console_of(request)
+    entry = console.entry(task_id)
+    doc = await json_of(request)
+    return await run_in_threadpool(lambda: console.plan_of(entry, doc.get("changes"), want_optimum=True))
+
+
+@router.post("/api/tasks/{task_id}/why")
+async def why(task_id: str, request: Request):
+    console = console_of(request)
+    entry = console.entry(task_id)
+    doc = await json_of(request)
+
+    def work():
+        _, task, ladder, _ = console.evaluate(entry, doc.get("changes"), want_optimum=False)
+        return planview.why_cell(task, ladder, doc.get("level"), doc.get("subtask"), base=entry.task)
+    return await run_in_threadpool(work)
+
+
+@router.get("/api/tasks/{task_id}/params")
+async def params(task_id: str, request: Request, q: str = "", node: str | None = None):
+    entry = console_of(request).entry(task_id)
+    if node is not None:
+        if node not in entry.task.nodes:
+            raise InputError(f"no node {node!r}", place="node")
+        return {"params": planview.parameters_of(entry.task, node)}
+    return {"params": planview.search_parameters(entry.task, q[:200])}
+
+
+async def _plan_file(console, entry, changes, level):
+    def work():
+        checked, task, ladder, opt = console.evaluate(entry, changes, want_optimum=None)
+        return planview.plan_document(task, ladder, opt, level=level, changes=checked, origin=entry.origin)
+    doc = await run_in_threadpool(work)
+    fname = re.sub(r"[^A-Za-z0-9_-]+", "_", entry.task.name).strip("_") or "plan"
+    return Response(json.dumps(doc, indent=2), media_type="application/json",
+                    headers={"content-disposition": f'attachment; filename="{fname}-plan.json"'})
+
+
+@router.get("/api/tasks/{task_id}/plan.json")
+async def plan_json_get(task_id: str, request: Request, level: int | None = None):
+    console = console_of(request)
+    return await _plan_file(console, console.entry(task_id), {}, level)
+
+
+@router.post("/api/tasks/{task_id}/plan.json")
+async def plan_json_post(task_id: str, request: Request):
+    console = console_of(request)
+    entry = console.entry(task_id)
+    doc = await json_of(request)
+    return await _plan_file(console, entry, doc.get("changes"), doc.get("level"))

@@ -1,0 +1,93 @@
+"""The picking cell's teleop widget over HTTP: the page (``GET /``), the HUD state (``GET /state``:
+advances the simulation by the wall time since the last call, at most 0.25 s) and commands
+(``POST /command``) of one :class:`vaplan.sim.cell.teleop.TeleopCell` session.
+
+Mount :func:`router` into any FastAPI app -- the console does, under ``/cell`` inside its token
+guard (``app.include_router(router(session), prefix="/cell")``); :func:`create_app` is a
+stand-alone app for it.
+"""
+
+import asyncio
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+from vaplan.errors import require
+
+__all__ = ["router", "create_app", "page"]
+
+
+def page() -> str:
+    """The widget's HTML (``static/teleop.html``)."""
+    from vaplan.web._http import STATIC
+
+    return (STATIC / "teleop.html").read_text(encoding="utf-8")
+
+
+def router(session: Any = None, **options: Any):
+    """A FastAPI ``APIRouter`` with the teleop widget (``/``), ``/state`` and ``/command``.
+
+    Parameters
+    ----------
+    session : TeleopCell, optional
+        The live session; default a new ``TeleopCell(**options)``.
+    """
+    require("fastapi", "web")
+    from fastapi import APIRouter, HTTPException, Request
+    from fastapi.responses import HTMLResponse
+
+    if session is None:
+        from vaplan.sim.cell.teleop import TeleopCell
+
+        session = TeleopCell(**options)
+    sess = session
+    html = page()
+    r = APIRouter()
+    sim_thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vaplan-teleop")  # one GL context
+
+    async def in_sim_thread(fn):
+        return await asyncio.get_running_loop().run_in_executor(sim_thread, fn)
+
+    @r.get("/", response_class=HTMLResponse)
+    async def widget():
+        return html
+
+    @r.get("/state")
+    async def state():
+        def work():
+            sess.tick()
+            return sess.hud()
+
+        return await in_sim_thread(work)
+
+    @r.post("/command")
+    async def command(request: Request):
+        body = await request.json()
+        if not isinstance(body, dict):
+            raise HTTPException(400, "expected a JSON object")
+
+        def work():
+            if "reset" in body:
+                sess.reset(int(body["reset"]))
+            sess.command(axes=body.get("axes"), button=body.get("button"), mode=body.get("mode"), live=True,
+                         click=body.get("click"))
+
+        try:
+            await in_sim_thread(work)
+        except (TypeError, ValueError) as exc:
+            raise HTTPException(400, str(exc)) from None
+        return {"mode": sess.mode, "gripper": "closed" if sess.closed else "open"}
+
+    r.session = sess  # type: ignore[attr-defined]
+    return r
+
+
+def create_app(session: Any = None, **options: Any):
+    """A stand-alone FastAPI app serving :func:`router` at ``/``."""
+    require("fastapi", "web")
+    from fastapi import FastAPI
+
+    app = FastAPI(title="vaplan cell teleop")
+    rt = router(session, **options)
+    app.include_router(rt)
+    app.state.session = rt.session
+    return app
