@@ -46,6 +46,8 @@ def plot_levels(res, best=None, path: str | os.PathLike = "levels.png", *, band=
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(os.fspath(path))
+    from vaplan._files import save_figure
+
+    save_figure(fig, path)
     plt.close(fig)
     return os.fspath(path)

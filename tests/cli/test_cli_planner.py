@@ -20,7 +20,12 @@ def test_levels_json_is_the_api_dict(capsys, examples_dir):
     f = str(examples_dir / "disinfection.yaml")
     code, out, _ = run(capsys, "levels", f, "--json")
     assert code == 0
-    assert json.loads(out) == vaplan.levels(vaplan.load_task(f)).to_dict()
+    task = vaplan.load_task(f)
+    doc = json.loads(out)
+    ladder = vaplan.levels(task)
+    best = vaplan.optimum(task)
+    assert doc == {**ladder.to_dict(), "global_optimum": best.to_dict(),
+                   "greedy_gap": ladder.optimal.expected_cost - best.expected_cost}
 
 
 def test_levels_table_and_plot(capsys, examples_dir, tmp_path):

@@ -270,6 +270,8 @@ def reliability_plot(predictor: Predictor, path) -> str:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(os.fspath(path))
+    from vaplan._files import save_figure
+
+    save_figure(fig, path)
     plt.close(fig)
     return os.fspath(path)

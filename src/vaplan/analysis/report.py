@@ -170,8 +170,8 @@ def write_report(task: Task, out, *, store=None, samples: int = 2000, seed: int 
             parts.append("<p>The store has no operator data.</p>")
     page = (f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(task.name)}</title>"
             f"<style>{CSS}</style></head><body>{''.join(parts)}</body></html>\n")
-    tmp = out.with_name(out.name + ".tmp")
-    tmp.write_text(page, encoding="utf-8")
-    os.replace(tmp, out)
+    from vaplan._files import atomic_write
+
+    atomic_write(out, page)
     step("page")
     return ReportResult(os.fspath(out), tuple(images))

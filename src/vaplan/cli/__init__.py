@@ -57,6 +57,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     warnings.showwarning = _show_warning
     try:
+        from vaplan.cli._output import check_outputs
+
+        check_outputs(args)  # output paths first: a bad one costs nothing and leaves nothing behind
         code = args.handler(args)
     except VaplanError as exc:
         print(f"vaplan: error: {exc}", file=sys.stderr)

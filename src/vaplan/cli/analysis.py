@@ -120,7 +120,9 @@ def _sensitivity(args) -> int:
         import matplotlib.pyplot as plt
 
         fig = tornado_plot(res, top=args.top)
-        fig.savefig(args.plot, dpi=120)
+        from vaplan._files import save_figure
+
+        save_figure(fig, args.plot, dpi=120)
         plt.close(fig)
     if args.json:
         _print_json(res.to_dict())

@@ -26,7 +26,9 @@ def _console():
 
 
 def _print_json(obj) -> None:
-    sys.stdout.write(json.dumps(obj, indent=2) + "\n")
+    from vaplan.cli._output import print_json
+
+    print_json(obj)
 
 
 def _subtask_list(task, text: str | None, path: str, flag: str) -> list[str]:
@@ -73,22 +75,24 @@ def _levels(args) -> int:
 
         plot_levels(res, best, args.plot)
     if args.json:
-        _print_json(res.to_dict())
+        doc = res.to_dict()
+        # everything the text shows: the global optimum beside the ladder and the greedy gap
+        doc["global_optimum"] = None if best is None else best.to_dict()
+        doc["greedy_gap"] = None if best is None else res.optimal.expected_cost - best.expected_cost
+        _print_json(doc)
         return 0
     from rich import box
+    from rich.markup import escape
     from rich.table import Table
+
+    from vaplan.cli._output import print_table
 
     units = f" ({task.units})" if task.units else ""
     unit = f" {task.units}" if task.units else ""
     con = _console()
     cell = max(len(_fmt(lv.expected_cost)) for lv in res.levels)
-    name_w = max(12, min(40, con.width - len(res.levels) * (cell + 3) - 3))
-    t = Table(title=f"{task.name}: VAP+ autonomy levels", title_justify="left", box=box.SIMPLE_HEAD,
-              pad_edge=False)
-    t.add_column("subtask", no_wrap=True, width=name_w, overflow="ellipsis")
-    for lv in res.levels:
-        style = "bold green" if lv.level == res.optimal_level else None
-        t.add_column(str(lv.level), justify="center", header_style=style, min_width=cell, no_wrap=True)
+    name_w = max(12, min(40, max(len(f"{s} {task.subtasks[s]}".strip()) for s in task.subtasks)))
+    rows = []
     for s in task.subtasks:
         if s in task.switchable:
             cells = ["A" if s in lv.autonomous else "M" for lv in res.levels]
@@ -97,9 +101,21 @@ def _levels(args) -> int:
             cells = [{"autonomous": "a", "manual": "m"}.get(kind, "·")] * len(res.levels)
         else:
             cells = ["-"] * len(res.levels)
-        t.add_row(f"{s} {task.subtasks[s]}".strip(), *cells)
-    t.add_row(f"E(start){units}", *[_fmt(lv.expected_cost) for lv in res.levels], style="bold")
-    con.print(t)
+        rows.append((escape(f"{s} {task.subtasks[s]}".strip()), cells))
+
+    def make_table(lo, hi):
+        t = Table(title=escape(f"{task.name}: VAP+ autonomy levels"), title_justify="left", box=box.SIMPLE_HEAD,
+                  pad_edge=False)
+        t.add_column("subtask", no_wrap=True, max_width=name_w, overflow="ellipsis")
+        for lv in res.levels[lo:hi]:
+            style = "bold green" if lv.level == res.optimal_level else None
+            t.add_column(str(lv.level), justify="center", header_style=style, min_width=cell, no_wrap=True)
+        for name, cells in rows:
+            t.add_row(name, *cells[lo:hi])
+        t.add_row(escape(f"E(start){units}"), *[_fmt(lv.expected_cost) for lv in res.levels[lo:hi]], style="bold")
+        return t
+
+    print_table(con, make_table, len(res.levels))
     if best is not None:
         gap = res.optimal.expected_cost - best.expected_cost
         glob = f"global optimum E = {_fmt(best.expected_cost)} ({best.method}), greedy gap {_fmt(gap)}"
@@ -125,9 +141,11 @@ def _cost(args) -> int:
     if args.json:
         _print_json(res.to_dict())
         return 0
+    from rich.markup import escape
     from rich.table import Table
 
-    t = Table(title=f"{task.name}: E(node) for autonomous = [{', '.join(res.autonomous)}]", title_justify="left")
+    t = Table(title=escape(f"{task.name}: E(node) for autonomous = [{', '.join(res.autonomous)}]"),
+              title_justify="left")
     t.add_column("node")
     t.add_column("subtask")
     t.add_column("mode")
@@ -140,9 +158,11 @@ def _cost(args) -> int:
             mode = "autonomous" if n.subtask in res.autonomous else "manual"
         else:
             mode = next(iter(n.modes))
-        t.add_row(nid, n.subtask or "", mode, _fmt(val))
+        t.add_row(escape(nid), escape(n.subtask or ""), mode, _fmt(val))
     con = _console()
-    con.print(t)
+    from vaplan.cli._output import print_table
+
+    print_table(con, lambda lo, hi: t, 1)
     con.print(f"expected cost E(start) = [bold]{_fmt(res.expected_cost)}[/] {task.units or ''}")
     return 0
 
@@ -285,8 +305,9 @@ def _export(args) -> int:
             raise VaplanError(f"behaviortree export is unavailable: {exc}") from None
         text = to_behaviortree_xml(task, autonomous=auto)
     if args.output:
-        with open(args.output, "w", encoding="utf-8") as fh:
-            fh.write(text)
+        from vaplan._files import atomic_write
+
+        atomic_write(args.output, text)
     else:
         sys.stdout.write(text)
     return 0

@@ -145,5 +145,7 @@ def plot_compare(result: CompareResult, path: str) -> None:
     ax.set_title(f"{result.task}: Av. error {err}")
     ax.legend()
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    from vaplan._files import save_figure
+
+    save_figure(fig, path, dpi=110)
     plt.close(fig)

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from vaplan._files import atomic_output, check_regular
 from vaplan.data._progress import Stages, stages
 from vaplan.data.schema import COLUMNS, REQUIRED, normalize
 from vaplan.data.store import ImportSummary, TrialStore
@@ -41,6 +42,7 @@ def file_hash(path: str) -> str:
     if os.path.isdir(path):
         paths = sorted(os.path.join(path, f) for f in os.listdir(path) if f != "metadata.yaml")
     for p in paths:
+        check_regular(p)  # never hash /dev/zero or wait on a FIFO
         with open(p, "rb") as fh:
             for block in iter(lambda fh=fh: fh.read(1 << 20), b""):
                 h.update(block)
@@ -297,8 +299,7 @@ def import_file(
     shows a bar (reading, hashing, inserting) on a terminal for long files.
     """
     path = os.fspath(path)
-    if not os.path.exists(path):
-        raise InputError("no such file", source=path)
+    check_regular(path, allow_dir=True)
     digest = file_hash(path)
     fmt = fmt or detect_format(path)
     if store.has_file(digest):
@@ -323,33 +324,32 @@ def write_events(table, path: str, *, fmt: str | None = None) -> int:
     path = os.fspath(path)
     low = path.lower()
     fmt = fmt or ("parquet" if low.endswith((".parquet", ".pq")) else "jsonl" if low.endswith((".jsonl", ".ndjson")) else "csv")
-    tmp = f"{path}.tmp{os.getpid()}"
-    if fmt == "parquet":
-        pq = require("pyarrow.parquet", "data")
-        pq.write_table(table, tmp)
-    elif fmt == "jsonl":
-        with open(tmp, "w", encoding="utf-8") as fh:
-            for r in table.to_pylist():
-                fh.write(json.dumps({k: v for k, v in r.items() if v is not None}) + "\n")
-    elif fmt == "csv":
-        # plain text columns: numbers in shortest round-trip form, nulls empty
-        cols = []
-        for c in table.column_names:
-            v = table.column(c).to_pylist()
-            if pa.types.is_floating(table.schema.field(c).type):
-                v = ["" if x is None else repr(x) for x in v]
-            else:
-                v = ["" if x is None else str(x) for x in v]
-            cols.append(v)
-        buf = io.StringIO()
-        w = csv.writer(buf, lineterminator="\n")
-        w.writerow(table.column_names)
-        w.writerows(zip(*cols, strict=True))
-        with open(tmp, "w", encoding="utf-8", newline="") as fh:
-            fh.write(buf.getvalue())
-    else:
+    if fmt not in ("parquet", "jsonl", "csv"):
         raise InputError(f"unknown export format {fmt!r} (csv, parquet or jsonl)", source=path)
-    os.replace(tmp, path)
+    with atomic_output(path) as tmp:
+        if fmt == "parquet":
+            pq = require("pyarrow.parquet", "data")
+            pq.write_table(table, tmp)
+        elif fmt == "jsonl":
+            with open(tmp, "w", encoding="utf-8") as fh:
+                for r in table.to_pylist():
+                    fh.write(json.dumps({k: v for k, v in r.items() if v is not None}) + "\n")
+        elif fmt == "csv":
+            # plain text columns: numbers in shortest round-trip form, nulls empty
+            cols = []
+            for c in table.column_names:
+                v = table.column(c).to_pylist()
+                if pa.types.is_floating(table.schema.field(c).type):
+                    v = ["" if x is None else repr(x) for x in v]
+                else:
+                    v = ["" if x is None else str(x) for x in v]
+                cols.append(v)
+            buf = io.StringIO()
+            w = csv.writer(buf, lineterminator="\n")
+            w.writerow(table.column_names)
+            w.writerows(zip(*cols, strict=True))
+            with open(tmp, "w", encoding="utf-8", newline="") as fh:
+                fh.write(buf.getvalue())
     return table.num_rows
 
 

@@ -57,22 +57,13 @@ def read_document(path: str | os.PathLike, *, source: str | None = None) -> Any:
     """Read a task document from ``path`` (``.json`` as JSON, anything else as YAML 1.2)."""
     path = os.fspath(path)
     source = source or path
-    try:
-        size = os.path.getsize(path)
-    except OSError as exc:
-        raise TaskFormatError(f"cannot read file: {exc.strerror}", source=source) from None
+    from vaplan._files import read_regular
+
     is_json = path.lower().endswith(".json")
     limit = MAX_FILE_BYTES if is_json else MAX_YAML_BYTES
-    if size > limit:
-        raise TaskFormatError(
-            f"file is {size} bytes, over the {limit >> 20} MiB limit for {'JSON' if is_json else 'YAML'}",
-            source=source,
-        )
-    try:
-        with open(path, "rb") as fh:
-            data = fh.read()
-    except OSError as exc:
-        raise TaskFormatError(f"cannot read file: {exc.strerror}", source=source) from None
+    # a regular file only (not /dev/zero, a FIFO, a link to them), read with a hard cap
+    data = read_regular(path, limit=limit, source=source, what="JSON file" if is_json else "YAML file",
+                        error=TaskFormatError)
     try:
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:

@@ -92,7 +92,6 @@ def write_task(task: Task, path: str | os.PathLike, *, header: str | None = None
     """Write ``task`` to ``path`` atomically (JSON when the name ends in ``.json``, else YAML)."""
     path = os.fspath(path)
     text = dump_task(task, fmt="json" if path.lower().endswith(".json") else "yaml", header=header)
-    tmp = f"{path}.tmp{os.getpid()}"
-    with open(tmp, "w", encoding="utf-8") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
+    from vaplan._files import atomic_write
+
+    atomic_write(path, text)

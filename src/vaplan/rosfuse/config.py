@@ -34,6 +34,9 @@ from pathlib import Path
 from vaplan.errors import InputError
 from vaplan.rosfuse.protocol import MAX_MEMBERS, NAME_RE, TYPE_NAMES, Declaration
 
+#: Largest configuration file read (bytes).
+MAX_CONFIG_BYTES = 1 << 20
+
 __all__ = ["SerialConfig", "Config", "parse_config", "load_config"]
 
 _SECTIONS = {
@@ -204,12 +207,12 @@ def parse_config(text: str, *, source: str = "<config>") -> Config:
 
 def load_config(path: str | Path) -> Config:
     """Read and parse a configuration file; unreadable or non-UTF-8 files raise ``InputError``."""
-    p = Path(path)
+    from vaplan._files import read_regular
+
+    data = read_regular(path, limit=MAX_CONFIG_BYTES, source=str(path), what="configuration file")
     try:
-        text = p.read_bytes().decode("utf-8")
-    except OSError as exc:
-        raise InputError(f"cannot read: {exc.strerror or exc}", source=str(path)) from None
+        text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
-        line = p.read_bytes()[: exc.start].count(b"\n") + 1
+        line = data[: exc.start].count(b"\n") + 1
         raise InputError("not valid UTF-8", source=str(path), place=f"line {line}") from None
     return parse_config(text, source=str(path))

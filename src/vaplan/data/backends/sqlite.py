@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from vaplan._files import check_regular
 from vaplan.data.backends import Backend
 from vaplan.data.backends._common import NAMES as _NAMES
 from vaplan.data.backends._common import NULLABLE as _NULLABLE
@@ -38,6 +39,8 @@ class SqliteBackend(Backend):
         path = url.split("sqlite:///", 1)[1] if "sqlite:///" in url else ""
         if path and not create and not os.path.exists(path):
             raise InputError("no such trial store", source=path)
+        if path and os.path.exists(path):
+            check_regular(path)  # not a directory, device or FIFO (nor a link to one)
         if path and os.path.dirname(path) and not os.path.isdir(os.path.dirname(path)):
             raise InputError("directory does not exist", source=path)
         engine = sa.create_engine(url)

@@ -1,0 +1,174 @@
+"""Safe file edges shared by every reader and writer of vaplan.
+
+Threat model: a user (or someone who can place files next to them) points vaplan at paths that
+are not what they look like -- ``/dev/zero`` as a task file, a FIFO as a log, a symlink planted
+where an output will be written, a directory or a device as the output. vaplan must never hang,
+read without bound, write through a planted link, or leave half-written files behind.
+
+- :func:`check_regular` / :func:`read_regular`: inputs must be regular files (after following
+  symlinks) and are read with a hard cap, so a file growing while read cannot exceed it either.
+- :func:`check_output`: an output's directory exists, the path is not a directory, device or FIFO,
+  and its extension is one the writer supports -- one line naming the path otherwise.
+- :func:`atomic_output`: writes go to a temporary file created exclusively (``O_EXCL``, a random
+  name, same directory, never through a symlink) and renamed over the target, which replaces a
+  symlink itself rather than the file it points to; on any error the temporary file is removed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import secrets
+import stat
+from collections.abc import Iterable, Iterator
+
+from vaplan.errors import InputError
+
+__all__ = ["check_regular", "read_regular", "check_output", "atomic_output", "atomic_write", "save_figure"]
+
+_SPECIAL = {stat.S_IFCHR: "a character device", stat.S_IFBLK: "a block device", stat.S_IFIFO: "a FIFO",
+            stat.S_IFSOCK: "a socket", stat.S_IFDIR: "a directory"}
+
+
+def _kind(mode: int) -> str | None:
+    """What a non-regular file is (``None`` for a regular file)."""
+    return None if stat.S_ISREG(mode) else _SPECIAL.get(stat.S_IFMT(mode), "not a regular file")
+
+
+def check_regular(path: str | os.PathLike, *, source: str | None = None, allow_dir: bool = False,
+                  error: type[InputError] = InputError) -> int:
+    """Refuse anything but a regular file (symlinks followed); returns its size in bytes.
+
+    Raises :class:`~vaplan.errors.InputError` naming ``source`` (default ``path``).
+    """
+    src = source or os.fspath(path)
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise error("cannot read file: no such file", source=src) from None
+    except OSError as exc:
+        raise error(f"cannot read file: {exc.strerror or exc}", source=src) from None
+    kind = _kind(st.st_mode)
+    if kind is not None and not (allow_dir and stat.S_ISDIR(st.st_mode)):
+        raise error(f"not a regular file ({kind})", source=src)
+    return st.st_size
+
+
+def read_regular(path: str | os.PathLike, *, limit: int, source: str | None = None,
+                 what: str = "file", error: type[InputError] = InputError) -> bytes:
+    """The bytes of a regular file of at most ``limit`` bytes (checked before and while reading).
+
+    The file is opened with ``O_NONBLOCK`` so a FIFO swapped in after the check cannot block the
+    open, and re-checked on the open descriptor.
+    """
+    src = source or os.fspath(path)
+    size = check_regular(path, source=src, error=error)
+    if size > limit:
+        raise error(f"{what} is {size} bytes, over the limit of {limit} bytes", source=src)
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+    except OSError as exc:
+        raise error(f"cannot read file: {exc.strerror or exc}", source=src) from None
+    with os.fdopen(fd, "rb") as fh:
+        kind = _kind(os.fstat(fd).st_mode)
+        if kind is not None:
+            raise error(f"not a regular file ({kind})", source=src)
+        data = fh.read(limit + 1)
+    if len(data) > limit:
+        raise error(f"{what} grew past the limit of {limit} bytes while being read", source=src)
+    return data
+
+
+def check_output(path: str | os.PathLike, *, exts: Iterable[str] | None = None, place: str | None = None,
+                 directory: bool = False) -> str:
+    """Check an output path before any work is done; returns it as a string.
+
+    Parameters
+    ----------
+    exts : iterable of str, optional
+        Accepted extensions (lower case, with the dot); ``None`` accepts any.
+    directory : bool
+        The output is a directory (created if missing; its parent must exist).
+    """
+    p = os.fspath(path)
+    if not p:
+        raise InputError("empty output path", place=place)
+    parent = os.path.dirname(os.path.abspath(p))
+    if not os.path.isdir(parent):
+        raise InputError(f"directory {os.path.dirname(p) or parent!r} does not exist", source=p, place=place)
+    try:
+        st = os.stat(p)
+    except FileNotFoundError:
+        st = None
+    except OSError as exc:
+        raise InputError(f"cannot write: {exc.strerror or exc}", source=p, place=place) from None
+    if directory:
+        if st is not None and not stat.S_ISDIR(st.st_mode):
+            raise InputError("exists and is not a directory", source=p, place=place)
+        return p
+    if st is not None:
+        kind = _kind(st.st_mode)
+        if kind is not None:
+            raise InputError(f"is {kind}; give a file name", source=p, place=place)
+    if exts is not None:
+        exts = tuple(exts)
+        low = p.lower()
+        if not low.endswith(exts):
+            raise InputError(f"unsupported extension (use {', '.join(exts)})", source=p, place=place)
+    return p
+
+
+@contextlib.contextmanager
+def atomic_output(path: str | os.PathLike, *, suffix: str | None = None) -> Iterator[str]:
+    """Yield a fresh temporary path next to ``path``; on success it is renamed over ``path``.
+
+    The temporary file is created with ``O_CREAT | O_EXCL`` under a random name in the target's
+    directory (so the rename is atomic and a pre-placed symlink is never followed); it keeps the
+    target's extension (``suffix``) for writers that pick a format from the name. A target that is
+    a directory, device, FIFO or socket is refused. On an exception the temporary file is removed.
+    """
+    p = check_output(path)
+    d = os.path.dirname(os.path.abspath(p))
+    base = os.path.basename(p)
+    ext = suffix if suffix is not None else os.path.splitext(base)[1]
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+    for _ in range(100):
+        tmp = os.path.join(d, f".{base[:100]}.{secrets.token_hex(8)}.tmp{ext}")
+        try:
+            os.close(os.open(tmp, flags, 0o666))  # the umask applies, as for a plain open()
+            break
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            raise InputError(f"cannot write: {exc.strerror or exc}", source=p) from None
+    else:  # pragma: no cover - 100 collisions of 64 random bits
+        raise InputError("cannot create a temporary file", source=p)
+    try:
+        yield tmp
+        try:
+            st = os.lstat(p)
+        except FileNotFoundError:
+            st = None
+        if st is not None and not stat.S_ISLNK(st.st_mode) and _kind(st.st_mode) is not None:
+            raise InputError(f"is {_kind(st.st_mode)}; refusing to replace it", source=p)
+        os.replace(tmp, p)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_write(path: str | os.PathLike, data: str | bytes, *, encoding: str = "utf-8") -> None:
+    """Write ``data`` to ``path`` atomically (:func:`atomic_output`)."""
+    with atomic_output(path) as tmp:
+        mode = "wb" if isinstance(data, bytes) else "w"
+        with open(tmp, mode, **({} if isinstance(data, bytes) else {"encoding": encoding, "newline": ""})) as fh:
+            fh.write(data)
+
+
+def save_figure(fig, path: str | os.PathLike, **options) -> None:
+    """``fig.savefig`` through :func:`atomic_output` (the format from ``path``'s extension)."""
+    p = os.fspath(path)
+    ext = os.path.splitext(p)[1].lstrip(".").lower() or None
+    with atomic_output(p) as tmp:
+        fig.savefig(tmp, format=ext, **options)

@@ -1,0 +1,128 @@
+"""What every command shares for its output: checked output paths, JSON that is valid JSON, tables
+that do not lose columns, text that rich does not reinterpret.
+
+:func:`check_outputs` runs before any command does work (``vaplan.cli.main``): every output option
+(``--plot``, ``-o/--output``, ``--out``) must be in an existing directory, must not be a directory
+(unless the command writes one), a device or a FIFO, and must have an extension its writer supports
+-- else one line naming the path, exit 2, and nothing written.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from typing import Any
+
+from vaplan._files import check_output
+
+__all__ = ["IMAGE_EXTS", "check_outputs", "dumps", "print_json", "escape", "print_table"]
+
+#: Image formats the plots can be written in (matplotlib's Agg, PDF, SVG and PS back ends).
+IMAGE_EXTS = (".png", ".pdf", ".svg", ".svgz", ".jpg", ".jpeg", ".eps", ".ps", ".tif", ".tiff", ".webp")
+#: Event tables (``trials export``, ``trials synth -o``).
+EVENT_EXTS = (".csv", ".parquet", ".pq", ".jsonl", ".ndjson")
+#: Task files (``fit -o``).
+TASK_EXTS = (".yaml", ".yml", ".json")
+HTML_EXTS = (".html", ".htm")
+
+
+def _command(args) -> tuple[str, ...]:
+    words = [getattr(args, "command", None)]
+    for sub in ("trials_command", "experiment"):
+        if getattr(args, sub, None):
+            words.append(getattr(args, sub))
+    return tuple(w for w in words if w)
+
+
+def check_outputs(args) -> None:
+    """Check the output options of a parsed command line (see the module docstring)."""
+    cmd = _command(args)
+    plot = getattr(args, "plot", None)
+    if isinstance(plot, str):
+        check_output(plot, exts=IMAGE_EXTS, place="--plot")
+    out = getattr(args, "output", None)
+    if isinstance(out, str):
+        if cmd[:2] in (("trials", "export"), ("trials", "synth")):
+            check_output(out, exts=None if getattr(args, "format", None) else EVENT_EXTS, place="--output")
+        elif cmd[:1] == ("fit",):
+            if getattr(args, "by", None):
+                check_output(out, directory=True, place="--output")
+            else:
+                check_output(out, exts=TASK_EXTS, place="--output")
+        else:
+            check_output(out, place="--output")
+    dest = getattr(args, "out", None)
+    if isinstance(dest, str):
+        if cmd[:1] == ("report",):
+            check_output(dest, exts=HTML_EXTS, place="--out")
+        elif cmd[:1] == ("experiment",):
+            check_output(dest, directory=True, place="--out")
+        else:
+            check_output(dest, place="--out")
+
+
+def _finite(obj: Any) -> Any:
+    """``obj`` with every non-finite float replaced by ``None`` (JSON has no Infinity or NaN)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite(v) for v in obj]
+    return obj
+
+
+def dumps(obj: Any, *, indent: int | None = 2) -> str:
+    """Strict JSON: non-finite numbers become ``null``, never ``Infinity`` / ``NaN``."""
+    try:
+        return json.dumps(obj, indent=indent, allow_nan=False)
+    except ValueError:
+        return json.dumps(_finite(obj), indent=indent, allow_nan=False)
+
+
+def print_json(obj: Any, *, indent: int | None = 2) -> None:
+    """Print :func:`dumps` of ``obj`` to stdout."""
+    sys.stdout.write(dumps(obj, indent=indent) + "\n")
+
+
+def escape(text: Any) -> str:
+    """``text`` safe to embed in rich markup (``[locate,grasp]`` stays text)."""
+    from rich.markup import escape as _escape
+
+    return _escape(str(text))
+
+
+def print_table(console, make_table, n_columns: int) -> None:
+    """Print a table of ``n_columns`` data columns without ever dropping one.
+
+    ``make_table(lo, hi)`` builds a rich table of data columns ``lo..hi-1`` (plus any label
+    columns). In a pipe (not a terminal) the whole table is printed at its natural width; on a
+    terminal too narrow for it, it is printed as consecutive tables of as many columns as fit,
+    each saying which columns it holds.
+    """
+    from rich.console import Console
+    from rich.measure import Measurement
+
+    if not console.is_terminal:
+        wide = Console(file=console.file, width=100_000, highlight=False, color_system=None,
+                       force_terminal=False, soft_wrap=False)
+        wide.print(make_table(0, n_columns), crop=False)
+        return
+
+    def fits(lo, hi):
+        wide = console.options.update_width(100_000)
+        return Measurement.get(console, wide, make_table(lo, hi)).maximum <= console.width
+
+    if n_columns == 0 or fits(0, n_columns):
+        console.print(make_table(0, n_columns))
+        return
+    lo = 0
+    while lo < n_columns:
+        hi = lo + 1
+        while hi < n_columns and fits(lo, hi + 1):
+            hi += 1
+        t = make_table(lo, hi)
+        t.caption = f"columns {lo + 1}-{hi} of {n_columns}"
+        console.print(t)
+        lo = hi
