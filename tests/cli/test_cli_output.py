@@ -228,3 +228,35 @@ def test_json_never_carries_infinity_or_nan():
     text = dumps({"a": float("inf"), "b": [float("nan"), 1.0], "c": -float("inf")})
     assert json.loads(text) == {"a": None, "b": [None, 1.0], "c": None}
     assert "Infinity" not in text and "NaN" not in text
+
+
+# -- one vocabulary ------------------------------------------------------------------------------------
+def test_every_option_has_help_with_its_default():
+    import argparse
+
+    from vaplan.cli import build_parser, iter_parsers
+
+    missing, undocumented = [], []
+    for p in iter_parsers(build_parser()):
+        for a in p._actions:
+            if isinstance(a, argparse._HelpAction | argparse._VersionAction | argparse._SubParsersAction):
+                continue
+            name = f"{p.prog} {'/'.join(a.option_strings) or a.dest}"
+            if not a.help:
+                missing.append(name)
+            elif a.option_strings and a.default not in (None, False, [], argparse.SUPPRESS) \
+                    and "default" not in a.help.lower():
+                undocumented.append(name)
+            if not a.option_strings and a.dest in ("file", "task", "skeleton") and a.nargs is None:
+                assert a.metavar == "TASK", name
+    assert not missing and not undocumented, (missing, undocumented)
+
+
+def test_quiet_means_no_progress_everywhere():
+    from vaplan.cli import build_parser
+
+    parser = build_parser()
+    for argv in (["simulate", "t.yaml", "--optimal", "--trials", "1", "--store", "s.db", "--quiet"],
+                 ["experiment", "bin-picking", "--condition", "cluttered", "--out", "d", "--quiet"]):
+        args = parser.parse_args(argv)
+        assert getattr(args, "no_progress", None) or getattr(args, "quiet", None)

@@ -27,8 +27,8 @@ sys.path.insert(0, os.path.dirname(__file__))
 from test_cell_teleop import SEED, HudPilot  # noqa: E402
 
 from vaplan.sim.cell.teleop import TeleopCell  # noqa: E402
-from vaplan.web.routers.teleop import create_app  # noqa: E402
 from vaplan.web import start_in_thread  # noqa: E402
+from vaplan.web.routers.teleop import create_app  # noqa: E402
 
 pytestmark = [pytest.mark.timeout(180)]
 ARGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-background-networking"]

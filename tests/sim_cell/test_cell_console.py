@@ -83,3 +83,17 @@ def test_the_cell_widget_is_behind_the_console_token():
         assert c.get("/cell/state", headers=ok).json()["mode"] in ("xy", "z", "roll", "hold")
         assert c.post("/cell/command", json={"button": "hold"}, headers=ok).json()["mode"] == "hold"
         assert c.get("/cell/state", headers={"X-Vaplan-Token": "wrong"}).status_code == 401
+
+
+def test_teleop_command_bodies_are_capped_and_checked():
+    from vaplan.web.routers.teleop import MAX_COMMAND
+    from vaplan.web.routers.teleop import create_app as teleop_app
+
+    with TestClient(teleop_app(seed=0)) as c:
+        big = b'{"axes": [0, 0], "pad": "' + b"x" * (MAX_COMMAND + 10) + b'"}'
+        assert c.post("/command", content=big, headers={"content-type": "application/json"}).status_code == 413
+        for body in (b"[" * 2000 + b"]" * 2000, b"{not json", b'"not an object"'):
+            r = c.post("/command", content=body, headers={"content-type": "application/json"})
+            assert r.status_code in (400, 413), (body[:20], r.status_code)
+        r = c.post("/command", json={"button": "mode"})
+        assert r.status_code == 200 and r.json()["mode"] == "z"  # the session still answers

@@ -50,9 +50,9 @@ def test_plan_matches_core_planner(client):
     tid = _tid(client)
     plan = client.get(f"/api/tasks/{tid}").json()["plan"]
     ladder = vaplan.levels(_task())
-    assert [lv["cost"] for lv in plan["levels"]] == [lv.expected_cost for lv in ladder.levels]
+    assert [lv["expected_cost"] for lv in plan["levels"]] == [lv.expected_cost for lv in ladder.levels]
     assert plan["optimal_level"] == ladder.optimal_level
-    assert plan["optimum"]["cost"] == vaplan.optimum(_task()).expected_cost
+    assert plan["optimum"]["expected_cost"] == vaplan.optimum(_task()).expected_cost
     assert [s["id"] for s in plan["subtasks"]] == ["P1", "P2"]
 
 
@@ -62,10 +62,10 @@ def test_whatif_replans_like_with_values(client):
     got = client.post(f"/api/tasks/{tid}/plan", json={"changes": ch}).json()
     want = vaplan.levels(_task().with_values(ch))
     assert [lv["autonomous"] for lv in got["levels"]] == [list(lv.autonomous) for lv in want.levels]
-    assert [lv["cost"] for lv in got["levels"]] == pytest.approx([lv.expected_cost for lv in want.levels], rel=1e-12)
+    assert [lv["expected_cost"] for lv in got["levels"]] == pytest.approx([lv.expected_cost for lv in want.levels], rel=1e-12)
     # dropping the change restores the task as loaded
     back = client.post(f"/api/tasks/{tid}/plan", json={"changes": {}}).json()
-    assert [lv["cost"] for lv in back["levels"]] == [lv.expected_cost for lv in vaplan.levels(_task()).levels]
+    assert [lv["expected_cost"] for lv in back["levels"]] == [lv.expected_cost for lv in vaplan.levels(_task()).levels]
 
 
 @pytest.mark.parametrize("changes, word", [
@@ -263,7 +263,7 @@ def test_data_endpoints(tmp_path):
         cmp = c.get(f"/api/data/compare?task={tid}&by=operator").json()
         assert {"op1", "op2"} <= {g["key"] for g in cmp["groups"]} and cmp["levels"] == [0, 1, 2]
         assert c.get(f"/api/data/compare?task={tid}&by=bogus").status_code == 422
-        assert c.get(f"/api/data/trials?task={tid}&level=x").status_code == 422
+        assert c.get(f"/api/data/trials?task={tid}&level=x").status_code == 400
     assert json.dumps(cmp)  # JSON-ready
 
 

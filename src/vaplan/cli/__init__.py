@@ -41,7 +41,32 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
+    for p in iter_parsers(parser):
+        _document_defaults(p)
     return parser
+
+
+def iter_parsers(parser: argparse.ArgumentParser):
+    """``parser`` and every sub-command parser below it."""
+    yield parser
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for p in dict.fromkeys(action.choices.values()):
+                yield from iter_parsers(p)
+
+
+def _document_defaults(parser: argparse.ArgumentParser) -> None:
+    """Every option's help says its default, and a task-file positional is called ``TASK``
+    (one place, so no command can forget)."""
+    for a in parser._actions:
+        if not a.option_strings and a.dest in ("file", "task", "skeleton") and a.nargs is None:
+            a.metavar = "TASK"
+        if not a.option_strings or a.help in (None, argparse.SUPPRESS):
+            continue
+        d = a.default
+        if d is None or d is False or d == argparse.SUPPRESS or d == [] or "default" in a.help.lower():
+            continue
+        a.help = f"{a.help} (default {d})"
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None):

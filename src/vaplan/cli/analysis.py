@@ -146,6 +146,14 @@ def _uncertainty(args) -> int:
     if args.samples < 1:
         raise InputError("must be >= 1", source=args.file, place="--samples")
     task = _load(args.file)
+    if not _has_posteriors(task):
+        import warnings
+
+        from vaplan.errors import VaplanWarning
+
+        warnings.warn(f"{args.file}: no fitted annotations (n, p_ci, cost_ci): its numbers are taken as exact, "
+                      "so the bands have zero width and P(optimal) is 0 or 1; fit it from trials first "
+                      "(vaplan fit)", VaplanWarning, stacklevel=1)
     if _dask_requested(args):
         from vaplan.analysis.sweep import monte_carlo
 
@@ -158,9 +166,29 @@ def _uncertainty(args) -> int:
     for row in res.to_dict()["levels"]:
         print(f"level {row['level']:2d}: median {_fmt(row['median'])} [{_fmt(row['low'])}, {_fmt(row['high'])}]"
               f"  P(optimal) {row['p_optimal']:.3f}")
+    plans = res.to_dict().get("plans")
+    if plans is None:
+        print("P(plan optimal): not computed (subtasks label several nodes; the exact optimum per sample is skipped)")
+    for plan in plans or []:
+        auto = ", ".join(plan["autonomous"]) or "(all manual)"
+        print(f"P(plan optimal) {plan['p_optimal']:.3f}: autonomous {{{auto}}}")
     if res.expected_regret is not None:
         print(f"expected regret of the point-estimate optimum: {_fmt(res.expected_regret)}")
     return 0
+
+
+def _has_posteriors(task) -> bool:
+    """Whether any mode, group or outcome carries a fitted annotation the sampler draws from."""
+    keys = ("n", "p_ci", "cost_ci", "failure_cost_ci")
+    for n in task.nodes.values():
+        for m in n.modes.values():
+            if any(k in m.annotations for k in keys):
+                return True
+            for g in m.groups:
+                if any(k in g.annotations for k in keys) or any(
+                        any(k in o.annotations for k in keys) for o in g.outcomes):
+                    return True
+    return False
 
 
 # -- diagnostics ----------------------------------------------------------------------------------
@@ -331,9 +359,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Sample parameters from their posteriors and report credible bands per level, "
                                    "P(level optimal), P(plan optimal) and the expected regret.")
     u.add_argument("file", help="task file (vaplan/1) with fitted annotations")
-    u.add_argument("--samples", type=int, default=2000)
-    u.add_argument("--seed", type=int, default=0)
-    u.add_argument("--json", action="store_true")
+    u.add_argument("--samples", type=int, default=2000, help="posterior samples")
+    u.add_argument("--seed", type=int, default=0, help="random seed")
+    u.add_argument("--json", action="store_true", help="print the result as JSON")
     u.add_argument("--chunk", type=int, default=2000, help="samples per Dask job (with --scheduler/--local)")
     _add_dask(u)
     u.set_defaults(handler=_uncertainty)
@@ -350,7 +378,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     d.add_argument("--degree", type=int, default=2, help="degree of the f_H fit (default 2)")
     d.add_argument("--direction", choices=("auto", "non-increasing", "non-decreasing"), default="auto",
                    help="monotonicity the envelope f'_H enforces")
-    d.add_argument("--json", action="store_true")
+    d.add_argument("--json", action="store_true", help="print the diagnostics as JSON")
     d.add_argument("--plot", metavar="PNG", help="write the f_H plot (Fig. 5.2 style)")
     d.set_defaults(handler=_diagnostics)
 
@@ -363,7 +391,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--out", required=True, metavar="HTML", help="the page to write (e.g. report.html)")
     r.add_argument("--store", metavar="S", help="trial store (path or URL): per-operator plans and delta-mu")
     r.add_argument("--samples", type=int, default=2000, help="posterior samples for the credible bands")
-    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--seed", type=int, default=0, help="random seed")
     r.add_argument("--top", type=int, default=15, help="parameters in the tornado plot")
     _add_dask(r)
     r.set_defaults(handler=_report)
@@ -378,8 +406,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="a parameter axis (repeat for a Cartesian grid)")
     w.add_argument("--samples", type=int, default=0, help="Monte Carlo samples per file")
     w.add_argument("--chunk", type=int, default=2000, help="Monte Carlo samples per job")
-    w.add_argument("--seed", type=int, default=0)
+    w.add_argument("--seed", type=int, default=0, help="random seed")
     w.add_argument("--store", metavar="S", help="trial store: per-operator plans of the first FILE")
-    w.add_argument("--json", action="store_true")
+    w.add_argument("--json", action="store_true", help="print the results as JSON")
     _add_dask(w)
     w.set_defaults(handler=_sweep)

@@ -34,6 +34,13 @@ def _warnings_to_stderr(handler):
     return run
 
 
+def redact_url(url: str) -> str:
+    """The store URL without its password (:func:`vaplan.data.store.redact_url`)."""
+    from vaplan.data.store import redact_url as redact
+
+    return redact(url)
+
+
 def _where(items: list[str] | None) -> dict:
     from vaplan.data.store import WHERE_KEYS
 
@@ -47,6 +54,24 @@ def _where(items: list[str] | None) -> dict:
             raise InputError(f"unknown key {k!r} (one of {', '.join(WHERE_KEYS)})", place="--where")
         out.setdefault(k, []).append(v)
     return out
+
+
+def _of_task(args, task):
+    """Which trials a command uses: those of the task in hand (by name), or of ``--task-id``, or
+    all with ``--all-tasks`` (trials whose task was never recorded are always used)."""
+    if getattr(args, "all_tasks", False):
+        return None
+    if getattr(args, "task_id", None):
+        return {"task_id": args.task_id}
+    return task
+
+
+def _add_task_choice(p) -> None:
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--all-tasks", action="store_true",
+                   help="use the trials of every task in the store (default: only the trials recorded as "
+                        "trials of a task of the same name, and trials of unknown task)")
+    g.add_argument("--task-id", metavar="ID", help="use only the trials recorded with this task id")
 
 
 def _task(path: str | None):
@@ -65,7 +90,8 @@ def _cmd_import(args) -> int:
     summaries = []
     with open_store(args.store) as st:
         for f in args.files:
-            s = import_file(st, f, task=task, fmt=args.format, topic=args.topic, progress=True)
+            s = import_file(st, f, task=task, fmt=args.format, topic=args.topic, progress=True,
+                            task_id=args.task_id)
             summaries.append(s)
     if args.json:
         print(json.dumps({"imports": [s.to_dict() for s in summaries]}, indent=1))
@@ -79,8 +105,11 @@ def _cmd_import(args) -> int:
                 print(f"  {r.file}: row {r.row}: {r.reason}")
             if len(s.rejects) > args.show_rejects:
                 print(f"  ... {len(s.rejects) - args.show_rejects} more in the store's rejects table")
-    if args.strict and any(s.rejected for s in summaries):
-        return 1
+    rejected = sum(s.rejected for s in summaries)
+    if args.strict and rejected:
+        raise InputError(f"{rejected} row(s) rejected (the valid rows were imported; the rejects are in the "
+                         "store's rejects table)", source=", ".join(s.file for s in summaries if s.rejected),
+                         place="--strict")
     return 0
 
 
@@ -126,7 +155,7 @@ def _cmd_synth(args) -> int:
     if args.store:
         with open_store(args.store) as st:
             s = st.add_table(tb, file=f"<synth {os.path.basename(args.task)} seed={args.seed}>", format="synth")
-        print(f"{args.store}: {s.added} events added ({tb.num_rows} generated)", file=sys.stderr)
+        print(f"{redact_url(args.store)}: {s.added} events added ({tb.num_rows} generated)", file=sys.stderr)
     if args.output:
         write_events(tb, args.output)
         print(f"{args.output}: {tb.num_rows} events from {args.trials} trials", file=sys.stderr)
@@ -150,15 +179,18 @@ def _cmd_fit(args) -> int:
         raise InputError("with --by, -o must be a directory", source=args.output)
     # a bar on a terminal for long loads and fits (stages: loading, fitting [groups])
     with open_store(args.store, create=False) as st, stages(True, rows=st.count(where))[0] as bar:
-        bar.stage(f"loading events from {os.path.basename(args.store)}")
-        tb = st.events(where=where, columns=columns)
+        bar.stage(f"loading events from {os.path.basename(redact_url(args.store))}")
+        tb = st.events(where=where, columns=columns, task=_of_task(args, task))
+        if tb.num_rows == 0:
+            what = f"no events match --where {' '.join(args.where)}" if args.where else "the store holds no events"
+            raise InputError(f"{what}: nothing to fit from", source=redact_url(args.store))
         if not args.by:
             bar.stage("fitting")
             res = fit(task, tb, **opts)
         else:
             results = fit_groups(task, tb, by=args.by, progress=bar, **opts)
     header = (
-        f"Fitted by vaplan fit from {args.store} ({tb.num_rows} events; attribution {args.attribution}"
+        f"Fitted by vaplan fit from {redact_url(args.store)} ({tb.num_rows} events; attribution {args.attribution}"
         f"{', retry as failure' if args.retry_as_failure else ''}).\n"
         "p_ci: equal-tailed credible interval of the Beta(1 + k, 1 + n - k) posterior (uniform prior);\n"
         "cost_ci: percentile bootstrap of the mean; observed: false = skeleton value kept."
@@ -189,8 +221,12 @@ def _cmd_compare(args) -> int:
 
     task = _task(args.task)
     with open_store(args.store, create=False) as st:
-        tb = st.events(where=_where(args.where))
+        tb = st.events(where=_where(args.where), task=_of_task(args, task))
     res = compare(task, tb)
+    if not res.levels:
+        why = "no events" if tb.num_rows == 0 else "no events with a recorded autonomy level (column 'level')"
+        raise InputError(f"{why}{' matching --where' if args.where and tb.num_rows == 0 else ''}: nothing to "
+                         "compare per level", source=redact_url(args.store))
     if args.plot:
         plot_compare(res, args.plot)
     if args.json:
@@ -213,30 +249,34 @@ def register(sub: argparse._SubParsersAction) -> None:
     tsub.required = True
 
     p = tsub.add_parser("import", help="import trial logs (CSV, JSON Lines, Parquet, ROS 2 bags) into a store")
-    p.add_argument("files", nargs="+", metavar="FILE")
+    p.add_argument("files", nargs="+", metavar="FILE", help="log files (.csv, .jsonl, .parquet) or rosbag2 bags")
     p.add_argument("--store", required=True, help="trials.db, sqlite:///trials.db or postgresql://...")
     p.add_argument("--task", "--skeleton", dest="task", help="check nodes/subtasks/modes/successors against this task")
     p.add_argument("--format", choices=("csv", "jsonl", "parquet", "rosbag"), help="default: from the file name")
-    p.add_argument("--topic", default="/vaplan/events", help="ROS 2 bag topic (std_msgs/String JSON events)")
+    p.add_argument("--topic", default="/vaplan/events",
+                   help="ROS 2 bag topic (std_msgs/String JSON events; default /vaplan/events)")
+    p.add_argument("--task-id", metavar="ID",
+                   help="record the file's trials as trials of this task id (default with --task: its name "
+                        "and content hash; without either: task unknown)")
     p.add_argument("--json", action="store_true", help="print the import summary as JSON")
-    p.add_argument("--strict", action="store_true", help="exit 1 when any row was rejected")
+    p.add_argument("--strict", action="store_true", help="exit 2 (bad input) when any row was rejected (default: exit 0)")
     p.add_argument("--show-rejects", type=int, default=20, metavar="N", help="rejects to list (default 20)")
     p.set_defaults(handler=_warnings_to_stderr(_cmd_import))
 
     p = tsub.add_parser("export", help="write stored events to CSV, Parquet or JSON Lines")
-    p.add_argument("--store", required=True)
-    p.add_argument("-o", "--output", required=True)
-    p.add_argument("--format", choices=("csv", "parquet", "jsonl"))
-    p.add_argument("--where", action="append", metavar="KEY=VALUE")
+    p.add_argument("--store", required=True, help="trial store path or URL (required)")
+    p.add_argument("-o", "--output", required=True, help="the file to write (.csv, .parquet, .jsonl; required)")
+    p.add_argument("--format", choices=("csv", "parquet", "jsonl"), help="default: from the file name")
+    p.add_argument("--where", action="append", metavar="KEY=VALUE", help="keep only events with this column value (repeatable; KEY one of the store's columns)")
     p.set_defaults(handler=_warnings_to_stderr(_cmd_export))
 
     p = tsub.add_parser("synth", help="synthetic trials sampled from a task file")
-    p.add_argument("task", metavar="TASK.yaml")
-    p.add_argument("--trials", type=int, required=True)
-    p.add_argument("--operators", type=int, default=1)
+    p.add_argument("task", metavar="TASK", help="the task file to sample from (vaplan/1)")
+    p.add_argument("--trials", type=int, required=True, help="number of trials (required)")
+    p.add_argument("--operators", type=int, default=1, help="number of operators")
     p.add_argument("--operator-names", help="comma-separated names (default op1, op2, ...)")
     p.add_argument("--operator-task", action="append", metavar="NAME=TASK.yaml", help="an operator with its own task file")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="random seed")
     p.add_argument("--levels", help="'all' or comma-separated ladder levels (records level and plan)")
     p.add_argument("--plan", help="comma-separated autonomous subtasks for every trial")
     p.add_argument("--cv", type=float, default=0.3, help="coefficient of variation of Gamma durations (0.3)")
@@ -244,31 +284,34 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--learning", type=float, default=0.0, help="extra manual time/failure on trial 1, halving per trial")
     p.add_argument("--retry-rate", type=float, default=0.0, help="probability of a soft error per manual attempt")
     p.add_argument("--recovery", action="store_true", help="log a recovery row after each fault")
-    p.add_argument("--condition", default="")
+    p.add_argument("--condition", default="", help="condition label of every event (default empty)")
     p.add_argument("--trial-prefix", help="trial id prefix (default s<seed>-)")
     p.add_argument("-o", "--output", help="write CSV/Parquet/JSONL")
     p.add_argument("--store", help="add the events to this store")
     p.set_defaults(handler=_warnings_to_stderr(_cmd_synth))
 
     p = sub.add_parser("fit", help="fit module probabilities and costs from trials", description="Fit a vaplan/1 task from trials.")
-    p.add_argument("skeleton", metavar="SKELETON.yaml")
-    p.add_argument("--store", required=True)
-    p.add_argument("--attribution", choices=("local", "thesis"), default="local")
-    p.add_argument("--retry-as-failure", action="store_true")
+    p.add_argument("skeleton", metavar="TASK", help="the skeleton task file (structure and prior numbers)")
+    p.add_argument("--store", required=True, help="trial store path or URL (required)")
+    p.add_argument("--attribution", choices=("local", "thesis"), default="local",
+                   help="how a failure is attributed to modules (docs/trials.md)")
+    p.add_argument("--retry-as-failure", action="store_true", help="count a retry as a failed execution")
     p.add_argument("--by", nargs="+", choices=("operator", "condition", "trial_index", "level"), help="one file per group")
-    p.add_argument("--where", action="append", metavar="KEY=VALUE")
+    p.add_argument("--where", action="append", metavar="KEY=VALUE", help="keep only events with this column value (repeatable; KEY one of the store's columns)")
     p.add_argument("--min-n", type=int, default=10, help="warn about modes with fewer executions (10)")
     p.add_argument("--credible", type=float, default=0.95, help="interval probability (0.95)")
     p.add_argument("--bootstrap", type=int, default=1000, help="bootstrap resamples for cost intervals")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="bootstrap random seed")
     p.add_argument("-o", "--output", required=True, help="OUT.yaml, or a directory with --by")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print the result as JSON (default: a summary line)")
+    _add_task_choice(p)
     p.set_defaults(handler=_warnings_to_stderr(_cmd_fit))
 
     p = sub.add_parser("compare", help="predicted vs measured cost per autonomy level (Tables 6.3/6.4)")
-    p.add_argument("task", metavar="TASK.yaml")
-    p.add_argument("--store", required=True)
-    p.add_argument("--where", action="append", metavar="KEY=VALUE")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("task", metavar="TASK", help="the task file whose predictions are compared")
+    p.add_argument("--store", required=True, help="trial store path or URL (required)")
+    p.add_argument("--where", action="append", metavar="KEY=VALUE", help="keep only events with this column value (repeatable; KEY one of the store's columns)")
+    p.add_argument("--json", action="store_true", help="print the comparison as JSON")
     p.add_argument("--plot", metavar="FILE.png", help="write the cost curves")
+    _add_task_choice(p)
     p.set_defaults(handler=_warnings_to_stderr(_cmd_compare))

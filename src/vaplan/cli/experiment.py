@@ -1,8 +1,9 @@
-"""``vaplan experiment bin-picking``: the thesis' Ch. 6 experiment in the simulated cell (issue 8)."""
+"""``vaplan experiment bin-picking``: the thesis' Ch. 6 experiment in the simulated cell."""
 
 from __future__ import annotations
 
 import json
+import sys
 
 __all__ = ["register"]
 
@@ -11,14 +12,16 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("experiment", help="run an end-to-end experiment in a simulated cell")
     sub = p.add_subparsers(dest="experiment", metavar="EXPERIMENT", required=True)
     b = sub.add_parser("bin-picking", help="Ch. 6 bin picking in the MuJoCo cell: trials, fit, plan, validate")
-    b.add_argument("--condition", choices=("uncluttered", "cluttered"), required=True)
+    b.add_argument("--condition", choices=("uncluttered", "cluttered"), required=True,
+                   help="the cell's condition (required)")
     b.add_argument("--operators", type=int, default=3, metavar="M", help="simulated operators (default 3)")
     b.add_argument("--trials", type=int, default=5, metavar="N", help="trials per operator and phase (default 5)")
     b.add_argument("--out", required=True, metavar="DIR", help="output directory")
-    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     b.add_argument("--workers", type=int, default=None, help="worker processes (default min(2, CPUs))")
     b.add_argument("--no-chapter2", action="store_true", help="skip the Ch. 2 VAP experiment")
-    b.add_argument("--quiet", action="store_true", help="no progress bars")
+    b.add_argument("--quiet", action="store_true", help="no progress bars (they are drawn only on a terminal)")
+    b.add_argument("--json", action="store_true", help="print the summary as JSON on stdout (default: text)")
     b.set_defaults(handler=_bin_picking)
 
 
@@ -30,10 +33,19 @@ def _bin_picking(args) -> int:
         raise InputError(f"must be a positive integer, got {args.workers}", place="--workers")
     res = run_experiment(args.condition, operators=args.operators, trials=args.trials, out=args.out,
                          seed=args.seed, workers=args.workers, chapter2=not args.no_chapter2,
-                         progress=None if args.quiet else print_progress)
+                         progress=None if args.quiet or not sys.stderr.isatty() else print_progress)
     s = res.summary
+    if args.json:
+        from vaplan.cli._output import print_json
+
+        print_json(json.loads(json.dumps(s, default=float)))
+        return 0
     err = s["average_error"]
     print(f"{s['condition']}: optimal level {s['optimal_level']}, average error "
           f"{'n/a' if err is None else f'{100 * err:+.1f}%'}; wrote {args.out}/summary.json and report.html")
-    print(json.dumps({"levels": s["levels"]}, default=float))
+    for row in s["levels"]:
+        if isinstance(row, dict):
+            print("  " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()))
+        else:
+            print(f"  {row}")
     return 0

@@ -94,7 +94,9 @@ def _simulate(args) -> int:
           f"in {res.seconds:.2f} s")
     print(f"  measured mean trial cost {res.mean_cost:.4g}{unit} +- {res.stderr:.2g} (standard error)")
     print(f"  predicted E(start)       {res.predicted:.4g}{unit}   z = {res.z:+.2f}")
-    print(f"  recorded in {args.store} (run {res.run_id})")
+    from vaplan.data.store import redact_url
+
+    print(f"  recorded in {redact_url(args.store)} (run {res.run_id})")
     return 0
 
 
@@ -126,5 +128,6 @@ def register(sub) -> None:
     p.add_argument("--max-attempts", type=_positive, default=3, help="cap for reset / operator hand-over")
     p.add_argument("--condition", default=None, help="condition label recorded with every event")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--quiet", "--no-progress", dest="no_progress", action="store_true",
+                   help="no progress bar (it is drawn only on a terminal)")
     p.set_defaults(handler=_simulate)

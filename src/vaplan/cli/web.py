@@ -1,4 +1,4 @@
-"""Console command: ``vaplan serve`` (the operator and planning console in the browser, issue 6)."""
+"""Console command: ``vaplan serve`` (the operator and planning console in the browser)."""
 
 from __future__ import annotations
 

@@ -5,7 +5,10 @@
              autoincrement ``id`` (insertion order).
 ``imports``  one row per import: file name, ``file_hash`` (unique), format, counts, time.
 ``rejects``  every refused row: import, file, row number, reason, raw text.
-``meta``     key/value: the row-hash scheme.
+``meta``     key/value: the row-hash scheme and the schema version.
+``trial_tasks``  which task each trial ran: ``trial_id``, ``task_id`` (an explicit id, or
+             ``name#hash``), the task's name and content hash (schema version 2; older stores gain
+             the table when opened and keep their trials as "task unknown").
 """
 
 from __future__ import annotations
@@ -66,4 +69,13 @@ def define_tables(sa) -> tuple[Any, dict[str, Any]]:
         sa.Column("key", S(64), primary_key=True),
         sa.Column("value", sa.Text, nullable=False),
     )
-    return md, {"imports": t_imports, "events": t_events, "rejects": t_rejects, "meta": t_meta}
+    t_trial_tasks = sa.Table(
+        "trial_tasks", md,
+        sa.Column("trial_id", sa.Text, primary_key=True),
+        sa.Column("task_id", sa.Text, primary_key=True),
+        sa.Column("task_name", sa.Text, nullable=False),
+        sa.Column("task_hash", S(64), nullable=True),
+        sa.Column("recorded_at", F, nullable=False),
+    )
+    return md, {"imports": t_imports, "events": t_events, "rejects": t_rejects, "meta": t_meta,
+                "trial_tasks": t_trial_tasks}

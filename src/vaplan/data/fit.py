@@ -353,12 +353,31 @@ def _floor_probs(ps: np.ndarray) -> np.ndarray:
 
 
 def group_file_name(key: Mapping[str, object]) -> str:
-    """The file name (without ``.yaml``) of one ``--by`` group: values joined by ``__``."""
+    """The file name (without ``.yaml``) of one ``--by`` group: values joined by ``__``.
+
+    Distinct groups get distinct names: a value that had to be changed to be a safe file name
+    (``op 1``, ``op/1``) gets a short hash of itself (``op 1`` and ``op_1`` do not collide), and
+    a name past :data:`MAX_GROUP_NAME` bytes is cut and hashed (file systems allow 255).
+    """
+    import hashlib
+
     parts = []
     for v in key.values():
-        s = re.sub(r"[^A-Za-z0-9._-]+", "_", str(v)) if str(v) != "" else "_empty_"
-        parts.append(s.strip(".") or "_")
-    return "__".join(parts)
+        raw = str(v)
+        s = re.sub(r"[^A-Za-z0-9._-]+", "_", raw) if raw != "" else "_empty_"
+        s = s.strip(".") or "_"
+        if raw != "" and s != raw:
+            s = f"{s[:60]}-{hashlib.sha256(raw.encode('utf-8', 'surrogatepass')).hexdigest()[:8]}"
+        parts.append(s)
+    name = "__".join(parts)
+    if len(name.encode()) > MAX_GROUP_NAME:
+        digest = hashlib.sha256(name.encode()).hexdigest()[:12]
+        name = f"{name[: MAX_GROUP_NAME - 13]}-{digest}"
+    return name
+
+
+#: Longest group file name (bytes, without ``.yaml``).
+MAX_GROUP_NAME = 200
 
 
 def fit_groups(task, events, *, by: Sequence[str], progress=False, **options) -> dict[str, FitResult]:

@@ -291,12 +291,14 @@ def import_file(
     fmt: str | None = None,
     topic: str = DEFAULT_TOPIC,
     progress: bool | Stages = False,
+    task_id: str | None = None,
 ) -> ImportSummary:
     """Import one log file into ``store`` in one transaction (idempotent by the file's content hash).
 
     Rejected rows are stored in the rejects table and listed in the summary; valid rows already in
     the store (same content) are counted as duplicates and not added again. ``progress=True``
-    shows a bar (reading, hashing, inserting) on a terminal for long files.
+    shows a bar (reading, hashing, inserting) on a terminal for long files. The file's trials are
+    recorded as trials of ``task`` (the task the rows are checked against) and/or ``task_id``.
     """
     path = os.fspath(path)
     check_regular(path, allow_dir=True)
@@ -310,7 +312,8 @@ def import_file(
         bar.stage(f"reading and validating {os.path.basename(path)}")
         table, rejects, n_read, fmt = read_events(path, fmt=fmt, task=task, topic=topic)
         return store.add_table(
-            table, file=path, file_hash=digest, format=fmt, rows_read=n_read, rejects=rejects,
+            table, file=path, file_hash=digest, format=fmt, rows_read=n_read, rejects=rejects, task=task,
+            task_id=task_id,
             progress=bar if bar.enabled else progress,  # the row count decides when the size did not
         )
     finally:

@@ -130,6 +130,36 @@ def parse_time(text: str) -> float:
 
 
 _NUMERIC = frozenset({"trial_index", "start", "end", "level"})
+#: The largest integer a store column holds (SQLite INTEGER, PostgreSQL BIGINT, Arrow int64).
+INT64_MAX = 2**63 - 1
+
+
+def short(value: Any, limit: int = 40) -> str:
+    """``repr(value)`` cut to ``limit`` characters (a 5,000-digit number is not echoed whole)."""
+    text = repr(value) if isinstance(value, str) else str(value)
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
+
+
+def check_int64(value: Any, *, name: str, place: str | None = None) -> int:
+    """``value`` (an int or decimal text) as an integer within the 64-bit range, else one-line
+    :class:`~vaplan.errors.InputError` naming ``name``."""
+    from vaplan.errors import InputError
+
+    if isinstance(value, bool):
+        raise InputError(f"{name} must be an integer, got {value!r}", place=place)
+    if isinstance(value, int):
+        v = value
+    else:
+        text = str(value).strip()
+        digits = text.lstrip("+-").lstrip("0")
+        if not text.lstrip("+-").isdigit() or len(digits) > 19:
+            if text.lstrip("+-").isdigit():
+                raise InputError(f"{name}: {short(text)} is past the 64-bit integer range", place=place)
+            raise InputError(f"{name} must be an integer, got {short(text)}", place=place)
+        v = int(text)
+    if not -INT64_MAX - 1 <= v <= INT64_MAX:
+        raise InputError(f"{name}: {short(v)} is past the 64-bit integer range", place=place)
+    return v
 _NUM_RE = r"^\s*[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?\s*$"
 _INT_RE = r"^\s*\+?\d+\s*$"
 
@@ -250,13 +280,22 @@ def normalize(
         if arr is None:
             return out
         if pa.types.is_integer(arr.type):
+            if pa.types.is_unsigned_integer(arr.type) and arr.type.bit_width == 64:
+                big = np.asarray(pc.fill_null(pc.greater(arr, pa.scalar(INT64_MAX, pa.uint64())), False))
+                R.flag(big & ~E[c], lambda i: f"{c}: {arr[i].as_py()} is past the 64-bit integer range")
+                arr = pc.if_else(pa.array(big), pa.scalar(0, arr.type), arr)
             vals = np.asarray(pc.fill_null(arr, 0).cast(pa.int64()))
             R.flag((vals < 0) & ~E[c], lambda i: f"{c}: must be a non-negative integer, got {vals[i]}")
             return vals
         s = pc.utf8_trim_whitespace(S[c])
         ok = np.asarray(pc.match_substring_regex(s, _INT_RE))
         txt = s.to_numpy(zero_copy_only=False)
-        R.flag(~ok & ~E[c], lambda i: f"{c}: must be a non-negative integer, got {txt[i]!r}")
+        R.flag(~ok & ~E[c], lambda i: f"{c}: must be a non-negative integer, got {short(txt[i])}")
+        digits = pc.utf8_ltrim(pc.utf8_ltrim(s, "+"), "0")
+        n_dig = np.asarray(pc.utf8_length(digits))
+        big = ok & ((n_dig > 19) | ((n_dig == 19) & np.asarray(pc.greater(digits, str(INT64_MAX)))))
+        R.flag(big, lambda i: f"{c}: {short(txt[i])} is past the 64-bit integer range")
+        ok = ok & ~big
         if ok.any():
             out = np.asarray(pc.cast(pc.if_else(pa.array(ok), s, "0"), pa.int64()))
         return out
@@ -354,6 +393,14 @@ def normalize(
     return table, rejects
 
 
+def _nearest(name: str, choices) -> str:
+    """``; did you mean 'x'?`` for the closest of ``choices`` (as task files suggest), else ``""``."""
+    import difflib
+
+    close = difflib.get_close_matches(str(name), [str(c) for c in choices], n=1, cutoff=0.6)
+    return f"; did you mean {close[0]!r}?" if close else ""
+
+
 def _check_task(pa, pc, np, task, S, E, R, mode_np, is_success, n):
     """Node, subtask, mode, successor and plan checks against the skeleton."""
     node_ids = list(task.nodes)
@@ -362,7 +409,7 @@ def _check_task(pa, pc, np, task, S, E, R, mode_np, is_success, n):
     ni = np.asarray(pc.fill_null(pc.index_in(node_txt, value_set=pa.array(node_ids, pa.string())), -1))
     node_np = node_txt.to_numpy(zero_copy_only=False)
     goal = np.array([task.nodes[k].is_goal for k in node_ids] + [False])
-    R.flag((ni < 0) & ~E["node"], lambda i: f"unknown node {node_np[i]!r}")
+    R.flag((ni < 0) & ~E["node"], lambda i: f"unknown node {node_np[i]!r}{_nearest(node_np[i], node_ids)}")
     R.flag(goal[ni], lambda i: f"node {node_np[i]!r} is a goal (goals are not executed)")
     # subtask must be the node's label (empty for fixed steps)
     expect = np.array([task.nodes[k].subtask or "" for k in node_ids] + [""], dtype=object)
@@ -372,7 +419,7 @@ def _check_task(pa, pc, np, task, S, E, R, mode_np, is_success, n):
     R.flag(
         sub_bad,
         lambda i: (
-            f"unknown subtask {sub_np[i]!r}" if sub_np[i] and sub_np[i] not in known_sub
+            f"unknown subtask {sub_np[i]!r}{_nearest(sub_np[i], task.subtasks)}" if sub_np[i] and sub_np[i] not in known_sub
             else f"subtask {sub_np[i]!r} does not match node {node_np[i]!r} (subtask {expect[ni[i]] or '(none)'!r})"
         ),
     )
@@ -398,7 +445,7 @@ def _check_task(pa, pc, np, task, S, E, R, mode_np, is_success, n):
             for t in md.targets():
                 allowed[nidx[k], MODES.index(m), nidx[t]] = True
     has_next = ~E["next_node"]
-    R.flag(has_next & (xi < 0), lambda i: f"unknown next_node {nxt_np[i]!r}")
+    R.flag(has_next & (xi < 0), lambda i: f"unknown next_node {nxt_np[i]!r}{_nearest(nxt_np[i], node_ids)}")
     R.flag(
         has_next & (mcode == MODES.index(RECOVERY)),
         lambda i: "a recovery row has no next_node",

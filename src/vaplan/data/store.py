@@ -33,10 +33,11 @@ from vaplan.data._hash import HASH_VERSION, row_hashes
 from vaplan.data._progress import Stages, stages
 from vaplan.data._tables import define_tables
 from vaplan.data.backends import backend_for
-from vaplan.data.schema import COLUMNS, Event, Reject, arrow_schema, normalize
+from vaplan.data.schema import COLUMNS, Event, Reject, arrow_schema, check_int64, normalize
 from vaplan.errors import InputError, require
 
-__all__ = ["TrialStore", "ImportSummary", "open_store", "store_url", "WHERE_KEYS"]
+__all__ = ["TrialStore", "ImportSummary", "open_store", "store_url", "redact_url", "task_hash", "WHERE_KEYS",
+           "SCHEMA_VERSION"]
 
 #: Columns ``events(where=...)`` and ``--where`` accept.
 WHERE_KEYS: tuple[str, ...] = (
@@ -45,6 +46,8 @@ WHERE_KEYS: tuple[str, ...] = (
 )
 _INT_COLS = {"trial_index", "level"}
 CHUNK = 100_000
+#: Version of the store's tables (1: events, imports, rejects, meta; 2: + trial_tasks).
+SCHEMA_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -79,8 +82,43 @@ def store_url(store: str | os.PathLike) -> str:
     return s
 
 
-def open_store(store: str | os.PathLike, *, create: bool = True) -> TrialStore:
+def redact_url(url: str | os.PathLike, text: str | None = None) -> str:
+    """``url`` with its password replaced by ``***`` -- or, given ``text``, ``text`` with every
+    occurrence of that password (and of the full URL) replaced. Paths come back unchanged.
+
+    >>> redact_url("postgresql://ana:s3cret@db:5432/trials")
+    'postgresql://ana:***@db:5432/trials'
+    """
+    from urllib.parse import unquote, urlsplit
+
+    s = os.fspath(url)
+    password = None
+    clean = s
+    if "://" in s:
+        try:
+            parts = urlsplit(s)
+            password = parts.password
+        except ValueError:
+            parts = None
+        if parts is not None and password is not None:
+            user = parts.username or ""
+            host = parts.netloc.rsplit("@", 1)[-1]
+            clean = parts._replace(netloc=f"{user}:***@{host}").geturl()
+    if text is None:
+        return clean
+    out = text.replace(s, clean)
+    if password:
+        for secret in {password, unquote(password)}:
+            if secret:
+                out = out.replace(secret, "***")
+    return out
+
+
+def open_store(store: str | os.PathLike, *, create: bool = True, busy_timeout: float = 60.0) -> TrialStore:
     """Open (and create if needed) the trial store at a path or URL.
+
+    ``busy_timeout`` is how long a write waits for another process writing the same SQLite store
+    (a concurrent import) before it fails with one line.
 
     Examples
     --------
@@ -89,33 +127,37 @@ def open_store(store: str | os.PathLike, *, create: bool = True) -> TrialStore:
     >>> st.count()
     0
     """
-    return TrialStore(store_url(store), create=create)
+    return TrialStore(store_url(store), create=create, busy_timeout=busy_timeout)
 
 
 class TrialStore:
     """A trial-event store. Use :func:`open_store`; close with :meth:`close` or a ``with`` block."""
 
-    def __init__(self, url: str, *, create: bool = True):
+    def __init__(self, url: str, *, create: bool = True, busy_timeout: float = 60.0):
         sa = require("sqlalchemy", "data")
         self.url = url
         self._sa = sa
         self.backend = backend_for(url)
-        self.engine = self.backend.create_engine(sa, url, create=create)
+        self.engine = self.backend.create_engine(sa, url, create=create, busy_timeout=busy_timeout)
         self.dialect = self.engine.dialect.name
         self.metadata, tables = define_tables(sa)
-        self.t_imports, self.t_events, self.t_rejects, self.t_meta = (
-            tables[k] for k in ("imports", "events", "rejects", "meta"))
+        self.t_imports, self.t_events, self.t_rejects, self.t_meta, self.t_trial_tasks = (
+            tables[k] for k in ("imports", "events", "rejects", "meta", "trial_tasks"))
         try:
             existed = sa.inspect(self.engine).has_table("events")
             self.metadata.create_all(self.engine)
             self._check_meta(existed)
         except sa.exc.OperationalError as exc:
-            raise InputError(f"cannot open trial store: {exc.orig}", source=url) from None
+            raise InputError(redact_url(url, f"cannot open trial store: {_first_line(exc.orig)}"),
+                             source=redact_url(url)) from None
         except sa.exc.DatabaseError as exc:
-            raise InputError(f"not a trial store: {exc.orig}", source=url) from None
+            raise InputError(redact_url(url, f"not a trial store: {_first_line(exc.orig)}"),
+                             source=redact_url(url)) from None
 
     def _check_meta(self, existed: bool) -> None:
-        """Record the row-hash scheme in a new store; refuse a store written under another one."""
+        """Record the row-hash scheme and the schema version in a new store; refuse a store written
+        under another row-hash scheme; migrate an older schema in place (``create_all`` has added
+        the missing tables; the version is recorded)."""
         sa, t = self._sa, self.t_meta
         for attempt in range(2):
             try:
@@ -125,6 +167,14 @@ class TrialStore:
                         got = "blake2b-hex (vaplan before the bulk import)"
                     if got is None:
                         c.execute(t.insert().values(key="row_hash", value=HASH_VERSION))
+                    version = c.execute(sa.select(t.c.value).where(t.c.key == "schema")).scalar()
+                    if version is None:
+                        c.execute(t.insert().values(key="schema", value=str(SCHEMA_VERSION)))
+                    elif int(version) > SCHEMA_VERSION:
+                        raise InputError(f"trial store schema {version} is newer than this vaplan's "
+                                         f"({SCHEMA_VERSION}); upgrade vaplan", source=redact_url(self.url))
+                    elif int(version) < SCHEMA_VERSION:
+                        c.execute(t.update().where(t.c.key == "schema").values(value=str(SCHEMA_VERSION)))
                 break
             except sa.exc.IntegrityError:  # another process created the store at the same moment
                 if attempt:
@@ -133,7 +183,7 @@ class TrialStore:
             raise InputError(
                 f"trial store written with row hashes {got!r}, this vaplan uses {HASH_VERSION!r}; "
                 "export it with the vaplan that wrote it and import the file into a new store",
-                source=self.url,
+                source=redact_url(self.url),
             )
 
     # -- context management -------------------------------------------------------------------
@@ -162,12 +212,16 @@ class TrialStore:
         rows_read: int | None = None,
         rejects: Sequence[Reject] = (),
         progress: bool | Stages = False,
+        task=None,
+        task_id: str | None = None,
     ) -> ImportSummary:
         """Insert a validated event table (from :func:`~vaplan.data.schema.normalize`) in one
         transaction, skipping rows already stored (by content hash) and recording ``rejects``.
 
         With ``file_hash`` set, a second call with the same hash adds nothing (``skipped=True``).
-        ``progress=True`` shows a bar on a terminal for long tables.
+        ``progress=True`` shows a bar on a terminal for long tables. With ``task`` (a
+        :class:`~vaplan.model.Task`) and/or ``task_id``, every trial of the table is recorded as a
+        trial of that task (:meth:`tag_trials`), in the same transaction.
         """
         sa = self._sa
         t0 = time.perf_counter()
@@ -210,12 +264,17 @@ class TrialStore:
                 conn.execute(
                     self.t_imports.update().where(self.t_imports.c.id == import_id).values(added=added, duplicates=n - added)
                 )
+                if (task is not None or task_id is not None) and n:
+                    trial_ids = table.column("trial_id").unique().to_pylist()
+                    self._tag(conn, trial_ids, task, task_id)
         except sa.exc.IntegrityError as exc:  # pragma: no cover - a concurrent import of the same file
             if file_hash is not None and self.has_file(file_hash):
                 return ImportSummary(file, format, n_read, 0, 0, 0, skipped=True)
-            raise InputError(f"store refused the import: {exc.orig}", source=file) from None
+            raise InputError(redact_url(self.url, f"store refused the import: {_first_line(exc.orig)}"),
+                             source=file) from None
         except (sa.exc.DBAPIError, *self.backend.errors) as exc:
-            raise InputError(f"store refused the import: {getattr(exc, 'orig', exc)}".splitlines()[0], source=file) from None
+            raise InputError(redact_url(self.url, f"store refused the import: {_first_line(getattr(exc, 'orig', exc))}"),
+                             source=file) from None
         finally:
             if owned:
                 bar.close()
@@ -233,8 +292,12 @@ class TrialStore:
         *,
         task=None,
         source: str = "<api>",
+        task_id: str | None = None,
     ) -> ImportSummary:
         """Validate and insert events (``Event`` objects or row mappings) in one transaction.
+
+        With ``task`` the events are checked against it and their trials recorded as trials of
+        that task (``task_id`` names it explicitly; default ``name#content-hash``).
 
         Invalid events are not inserted; they are recorded in the rejects table and returned in the
         summary (``row`` = 1-based position in ``events``). Re-adding stored events adds nothing.
@@ -260,7 +323,7 @@ class TrialStore:
                     cols[c].append(repr(float(v)) if isinstance(v, float) else str(v))
         arrays = {c: pa.array(v, pa.string()) for c, v in cols.items()}
         table, rejects = normalize(arrays, task=task, source=source, type_errors=type_errors)
-        return self.add_table(table, file=source, format="api", rejects=rejects)
+        return self.add_table(table, file=source, format="api", rejects=rejects, task=task, task_id=task_id)
 
     @contextlib.contextmanager
     def trial(
@@ -297,10 +360,7 @@ class TrialStore:
                 raise InputError(f"unknown key {k!r} (one of {', '.join(WHERE_KEYS)})", place="where")
             vals = list(v) if isinstance(v, list | tuple | set | frozenset) else [v]
             if k in _INT_COLS:
-                try:
-                    vals = [int(x) for x in vals]
-                except (TypeError, ValueError):
-                    raise InputError(f"{k} must be an integer, got {v!r}", place="where") from None
+                vals = [check_int64(x, name=k, place="where") for x in vals]
             else:
                 vals = [str(x) for x in vals]
             items.append((k, vals))
@@ -312,14 +372,21 @@ class TrialStore:
             for k, vals in self._where_items(where)
         ]
 
-    def events(self, where: Mapping[str, Any] | None = None, *, columns: Sequence[str] = COLUMNS):
+    def events(self, where: Mapping[str, Any] | None = None, *, columns: Sequence[str] = COLUMNS,
+               task=None):
         """Stored events as a pyarrow Table in insertion order.
 
         ``where`` maps a column (:data:`WHERE_KEYS`) to a value or a list of values (any of them).
-        ``columns`` picks (and orders) the columns read; fewer columns load faster.
+        ``columns`` picks (and orders) the columns read; fewer columns load faster. ``task`` (a
+        :class:`~vaplan.model.Task`, a task name, or ``{"task_id": ...}``) keeps only the trials
+        recorded as trials of that task, plus trials whose task was never recorded.
         """
         pa = require("pyarrow", "data")
         columns = tuple(columns)
+        if task is not None:
+            extra = () if "trial_id" in columns else ("trial_id",)
+            table = self._of_task(self.events(where, columns=columns + extra), task)
+            return table.select(list(columns))
         for c in columns:
             if c not in COLUMNS:
                 raise InputError(f"unknown column {c!r} (one of {', '.join(COLUMNS)})", place="columns")
@@ -328,6 +395,51 @@ class TrialStore:
         with self.engine.connect() as conn:
             tb = self.backend.read(conn, self, items, columns, where)
         return tb.cast(pa.schema([schema.field(c) for c in columns]))
+
+    # -- trials and their tasks ---------------------------------------------------------------------
+    def tag_trials(self, trial_ids: Iterable[str], task=None, *, task_id: str | None = None) -> None:
+        """Record ``trial_ids`` as trials of ``task`` (and/or the explicit ``task_id``)."""
+        with self.engine.begin() as conn:
+            self._tag(conn, list(trial_ids), task, task_id)
+
+    def _tag(self, conn, trial_ids: list, task, task_id: str | None) -> None:
+        sa, t = self._sa, self.t_trial_tasks
+        name, digest = (task.name, task_hash(task)) if task is not None else (task_id or "", None)
+        tid = task_id or f"{name}#{digest[:16]}"
+        have = {r[0] for r in conn.execute(sa.select(t.c.trial_id).where(t.c.task_id == tid))}
+        new = [x for x in dict.fromkeys(trial_ids) if x not in have]
+        now = time.time()
+        for lo in range(0, len(new), 10_000):
+            conn.execute(t.insert(), [{"trial_id": x, "task_id": tid, "task_name": name, "task_hash": digest,
+                                       "recorded_at": now} for x in new[lo:lo + 10_000]])
+
+    def trial_tasks(self) -> list[dict]:
+        """Every recorded (trial, task) pair: ``trial_id``, ``task_id``, ``task_name``, ``task_hash``."""
+        sa, t = self._sa, self.t_trial_tasks
+        with self.engine.connect() as conn:
+            rows = conn.execute(sa.select(t.c.trial_id, t.c.task_id, t.c.task_name, t.c.task_hash)).mappings()
+            return [dict(r) for r in rows]
+
+    def _of_task(self, table, task):
+        """Rows of ``table`` whose trial ran ``task`` (by task name, or an explicit ``task_id``),
+        plus rows of trials whose task was never recorded (stores written before tasks were)."""
+        pa = require("pyarrow", "data")
+        pc = require("pyarrow.compute", "data")
+        if table.num_rows == 0:
+            return table
+        if isinstance(task, Mapping):
+            key, want = "task_id", str(task["task_id"])
+        else:
+            key, want = "task_name", task if isinstance(task, str) else task.name
+        pairs = self.trial_tasks()
+        if not pairs:
+            return table
+        mine = {p["trial_id"] for p in pairs if p[key] == want}
+        known = {p["trial_id"] for p in pairs}
+        ids = table.column("trial_id")
+        keep = pc.or_(pc.is_in(ids, value_set=pa.array(sorted(mine), pa.string())),
+                      pc.invert(pc.is_in(ids, value_set=pa.array(sorted(known), pa.string()))))
+        return table.filter(keep)
 
     def count(self, where: Mapping[str, Any] | None = None) -> int:
         sa = self._sa
@@ -382,3 +494,19 @@ class TrialRecorder:
         )
         self.events.append(ev)
         return ev
+
+
+def _first_line(exc: object) -> str:
+    return (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+
+
+def task_hash(task) -> str:
+    """SHA-256 of a task's canonical JSON document (:func:`vaplan.model.task_to_dict`): the same
+    task gives the same hash whichever file format or key order it was written in."""
+    import hashlib
+    import json
+
+    from vaplan.model import task_to_dict
+
+    doc = json.dumps(task_to_dict(task), sort_keys=True, separators=(",", ":"), ensure_ascii=False)
+    return hashlib.sha256(doc.encode("utf-8")).hexdigest()

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import math
 import os
 
+from vaplan.errors import TaskFormatError
 from vaplan.model._read import MAX_FILE_BYTES, MAX_YAML_BYTES, parse_text, read_document
 from vaplan.model._task import AUTONOMOUS, FIXED, MANUAL, Group, Mode, Node, Outcome, Task
 from vaplan.model._validate import ANNOTATIONS, FORMAT, SCHEMA, lint, validate
@@ -38,8 +40,26 @@ def load_task(path: str | os.PathLike, *, warn: bool = True) -> Task:
 
             task = fast_load_json(data, source=source, warn=warn, stacklevel=3)
             if task is not None:
-                return task
-    return validate(read_document(path, source=source), source=source, warn=warn)
+                return _finite_costs(task, source)
+    return _finite_costs(validate(read_document(path, source=source), source=source, warn=warn), source)
+
+
+def _finite_costs(task: Task, source: str) -> Task:
+    """Refuse a task whose costs add up past the largest float: its expected costs could overflow
+    to infinity (each E is at most the sum of the costs on its paths in an acyclic task)."""
+    total = 0.0
+    for n in task.nodes.values():
+        for m in n.modes.values():
+            total += m.cost
+            for g in m.groups:
+                total += g.failure_cost
+                for o in g.outcomes:
+                    total += o.cost
+    if not math.isfinite(total):
+        path, value = max(((k, v) for k, v in task.parameters() if not k.endswith(".p")), key=lambda kv: kv[1])
+        raise TaskFormatError(f"the costs add up past the largest float ({value:.4g} at {path}), so expected "
+                              "costs would overflow to infinity: use a larger cost unit", source=source)
+    return task
 
 
 def _json_bytes(path: str) -> bytes | None:
@@ -71,8 +91,8 @@ def loads_task(text: str, *, source: str = "<string>", fmt: str = "yaml", warn: 
 
             task = fast_load_json(data, source=source, warn=warn, stacklevel=3)
             if task is not None:
-                return task
-    return validate(parse_text(text, source=source, fmt=fmt), source=source, warn=warn)
+                return _finite_costs(task, source)
+    return _finite_costs(validate(parse_text(text, source=source, fmt=fmt), source=source, warn=warn), source)
 
 
 def parse_task(doc: dict, *, source: str = "<dict>", warn: bool = True) -> Task:

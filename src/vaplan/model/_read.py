@@ -98,6 +98,8 @@ def parse_json(text: str, source: str) -> Any:
         raise TaskFormatError(f"invalid JSON: {exc.msg}", source=source, place=f"line {exc.lineno}") from None
     except RecursionError:
         raise TaskFormatError("JSON nested too deeply", source=source) from None
+    except ValueError as exc:  # e.g. an integer of thousands of digits
+        raise TaskFormatError(f"invalid JSON: {str(exc).split(';')[0]}", source=source) from None
 
 
 # -- YAML ------------------------------------------------------------------------------------------

@@ -234,6 +234,13 @@ class Task:
                         yield f"{gbase}.next[{oi}].cost", o.cost
                     yield f"{gbase}.failure_cost", g.failure_cost
 
+    def _nearest(self, path: str) -> str:
+        """``; did you mean '...'?`` for the closest parameter path (as task files suggest keys)."""
+        import difflib
+
+        close = difflib.get_close_matches(str(path), [p for p, _ in self.parameters()], n=1, cutoff=0.6)
+        return f"; did you mean {close[0]!r}?" if close else ""
+
     def get(self, path: str) -> float:
         """The value of the parameter at ``path`` (see :meth:`parameters`)."""
         node, mode, gi, oi, fld = self._locate(path)
@@ -295,16 +302,16 @@ class Task:
     def _locate(self, path: str) -> tuple[str, str, int | None, int | None, str]:
         from vaplan.errors import PlanError
 
-        m = _PATH_RE.match(path)
+        m = _PATH_RE.match(path) if isinstance(path, str) else None
         if not m:
-            raise PlanError(f"{path}: not a parameter path (e.g. nodes.n1.autonomous.next[0].p)")
+            raise PlanError(f"{path}: not a parameter path (e.g. nodes.n1.autonomous.next[0].p){self._nearest(path)}")
         node, mode = m["node"], m["mode"]
         gi = None if m["group"] is None else int(m["group"])
         oi = None if m["outcome"] is None else int(m["outcome"])
         fld = m["field"]
         n = self.nodes.get(node)
         if n is None or mode not in n.modes:
-            raise PlanError(f"{path}: no such node or mode")
+            raise PlanError(f"{path}: no such node or mode{self._nearest(path)}")
         md = n.modes[mode]
         if (gi is not None) != md.grouped and (gi is not None or oi is not None or fld == "failure_cost"):
             raise PlanError(f"{path}: this mode is written with {'groups' if md.grouped else 'next'}")

@@ -1,4 +1,4 @@
-"""The operator and planning console in the browser: ``vaplan serve`` (issue 6).
+"""The operator and planning console in the browser: ``vaplan serve``.
 
 Pages: **Plan** (level table in the thesis' Table 5.2 layout, cost curve with the optimal level and
 the global optimum, what-if sliders that re-plan live, the plan as JSON, the "why" of each cell),

@@ -7,7 +7,8 @@
 - :func:`body_of` / :func:`json_of` read a request body up to a limit (413 past it), whatever the
   ``Content-Length`` claims; :func:`multipart_file` takes the file part of an upload.
 - :func:`install_errors` maps :class:`~vaplan.errors.VaplanError` to a one-line JSON error
-  (404 :class:`NotFound`, 413 :class:`TooLarge`, 422 otherwise).
+  (404 :class:`NotFound`, 413 :class:`TooLarge`, 400 :class:`BadRequest`, 429 :class:`Busy`,
+  422 otherwise).
 """
 
 from __future__ import annotations
@@ -21,8 +22,8 @@ from urllib.parse import urlsplit
 from vaplan.errors import InputError, VaplanError, require
 from vaplan.web.security import token_from_headers, token_from_subprotocols, token_ok
 
-__all__ = ["DEFAULT_MAX_UPLOAD", "MAX_JSON", "STATIC", "NotFound", "TooLarge", "Guard", "same_origin",
-           "body_of", "json_of", "multipart_file", "safe_name", "install_errors", "console_of"]
+__all__ = ["DEFAULT_MAX_UPLOAD", "MAX_JSON", "STATIC", "NotFound", "TooLarge", "BadRequest", "Busy", "Guard", "same_origin",
+           "body_of", "json_of", "parse_json", "multipart_file", "safe_name", "install_errors", "console_of"]
 
 #: Largest accepted task upload (bytes).
 DEFAULT_MAX_UPLOAD = 2 * 1024 * 1024
@@ -41,6 +42,14 @@ class TooLarge(VaplanError):
     """A request body over its limit (HTTP 413)."""
 
 
+class BadRequest(InputError):
+    """A malformed request parameter, e.g. a filter past the 64-bit range (HTTP 400)."""
+
+
+class Busy(VaplanError):
+    """Too many concurrent requests of one kind (HTTP 429)."""
+
+
 def console_of(conn) -> Any:
     """The :class:`vaplan.web.console.Console` of the app serving ``conn`` (a request or WebSocket)."""
     return conn.app.state.console
@@ -54,12 +63,13 @@ def safe_name(name: str | None) -> str:
 
 
 def install_errors(app) -> None:
-    """One-line JSON errors for :class:`VaplanError` (404 / 413 / 422)."""
+    """One-line JSON errors for :class:`VaplanError` (404 / 413 / 400 / 429 / 422)."""
     from fastapi.responses import JSONResponse
 
     @app.exception_handler(VaplanError)
     async def _vaplan_error(request, exc):
-        status = 404 if isinstance(exc, NotFound) else 413 if isinstance(exc, TooLarge) else 422
+        status = (404 if isinstance(exc, NotFound) else 413 if isinstance(exc, TooLarge)
+                  else 400 if isinstance(exc, BadRequest) else 429 if isinstance(exc, Busy) else 422)
         return JSONResponse({"error": str(exc)}, status_code=status)
 
 
@@ -86,13 +96,23 @@ async def json_of(request, limit: int = MAX_JSON) -> dict[str, Any]:
     raw = await body_of(request, limit)
     if not raw:
         return {}
-    try:
-        doc = json.loads(raw)
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"the request body is not valid JSON: {exc}", place="request") from None
+    doc = parse_json(raw, place="request")
     if not isinstance(doc, dict):
         raise InputError("the request body must be a JSON object", place="request")
     return doc
+
+
+def parse_json(raw: bytes | str, *, place: str) -> Any:
+    """JSON from a client: malformed text, numbers past Python's digit limit and nesting too deep
+    for the parser are one-line input errors (never a 500 or a dropped connection)."""
+    try:
+        return json.loads(raw)
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"not valid JSON: {str(exc)[:200]}", place=place) from None
+    except RecursionError:
+        raise InputError("not valid JSON: nested too deeply", place=place) from None
+    except ValueError as exc:  # e.g. an integer of thousands of digits
+        raise InputError(f"not valid JSON: {str(exc).split(';')[0][:200]}", place=place) from None
 
 
 class Guard:

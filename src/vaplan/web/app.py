@@ -36,7 +36,7 @@ from vaplan.model import Task
 from vaplan.web._http import DEFAULT_MAX_UPLOAD, MAX_JSON, STATIC, Guard, install_errors
 from vaplan.web.console import Console, demo_tasks, recorder_for, seed_demo_store
 from vaplan.web.run import Hub, RunController
-from vaplan.web.security import check_bind
+from vaplan.web.security import check_bind, check_token
 
 __all__ = ["create_app", "serve", "start_in_thread", "Console", "DEFAULT_MAX_UPLOAD", "demo_tasks"]
 
@@ -86,8 +86,7 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
     from vaplan.web.routers import tasks as task_routes
     from vaplan.web.routers import ws as ws_routes
 
-    if token is not None and not token.strip():
-        raise InputError("the token must not be empty", place="--token")
+    check_token(token)
     task_list = list(tasks)
     cell_parts = None
     if cell is not None:
@@ -125,6 +124,8 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
     run = RunController(hub, modules_factory=modules_factory, recorder=recorder, speed=speed, robot=robot)
     console = Console(token=token, max_upload=max_upload, store=store, demo=demo, run=run, hub=hub)
     console.cell = cell
+    if store is not None:  # the Data page shows each task its own trials
+        run.on_trial = lambda trial_id, task: console.store().tag_trials([trial_id], task)
     for t, origin in loaded:
         console.add_task(t, origin=origin)
 

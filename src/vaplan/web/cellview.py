@@ -1,4 +1,4 @@
-"""The simulated picking cell on the console's Run page (``vaplan serve --cell``; issues 6 and 8).
+"""The simulated picking cell on the console's Run page (``vaplan serve --cell``).
 
 The Run page executes the bin-picking task (thesis Ch. 6, ``vaplan/examples/bin_picking_<condition>.yaml``)
 through the executive on the MuJoCo cell: the autonomous modules are

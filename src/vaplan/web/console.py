@@ -5,6 +5,7 @@ The routers (:mod:`vaplan.web.routers`) reach it as ``request.app.state.console`
 
 from __future__ import annotations
 
+import math
 import threading
 from importlib import resources
 from pathlib import Path
@@ -23,7 +24,8 @@ class Console:
     """The server-side state shared by every request and tab."""
 
     def __init__(self, *, token: str | None, max_upload: int, store: str | None, demo: bool,
-                 run: RunController, hub: Hub, max_tasks: int = 50) -> None:
+                 run: RunController, hub: Hub, max_tasks: int = 50, max_concurrent_uploads: int = 4,
+                 parse_timeout: float = 10.0) -> None:
         self.token = token
         self.max_upload = max_upload
         self.store_url = store
@@ -33,6 +35,11 @@ class Console:
         self.hub = hub
         self.max_tasks = max_tasks
         self.tasks: dict[str, planview.TaskEntry] = {}
+        self.max_concurrent_uploads = max_concurrent_uploads
+        #: Seconds an upload may take to parse and validate before the client gets a 422.
+        self.parse_timeout = parse_timeout
+        #: Uploads parse in worker threads: a few at a time, the rest get 429.
+        self.upload_slots = threading.BoundedSemaphore(max_concurrent_uploads)
         self._store = None
         self._store_lock = threading.Lock()
         self._lock = threading.Lock()
@@ -80,6 +87,10 @@ class Console:
         """``(checked changes, task, ladder, optimum)`` of ``entry`` under what-if ``changes``."""
         checked = planview.check_changes(entry.task, changes)
         task, ladder, opt = entry.evaluate(checked, want_optimum=want_optimum, need_task=need_task)
+        costs = [lv.expected_cost for lv in ladder.levels] + ([opt.expected_cost] if opt is not None else [])
+        if not all(math.isfinite(c) for c in costs):
+            raise InputError("these values make the expected cost overflow to infinity "
+                             "(costs too large to add up in floating point)", place="changes")
         return checked, task, ladder, opt
 
     def plan_of(self, entry: planview.TaskEntry, changes: Any, *, want_optimum: bool | None = None) -> dict[str, Any]:

@@ -39,18 +39,19 @@ def parse_filters(params: Mapping[str, str]) -> dict[str, Any]:
         if v is None or v == "":
             continue
         if k in ("trial_index", "level"):
-            try:
-                out[k] = int(v)
-            except ValueError:
-                raise InputError(f"{k} must be an integer, got {v!r}", place=k) from None
+            from vaplan.data.schema import check_int64
+
+            out[k] = check_int64(v, name=k, place=k)
         else:
             out[k] = str(v)[:200]
     return out
 
 
-def _events(store, where: Mapping[str, Any]):
+def _events(store, where: Mapping[str, Any], task: Task | None = None):
+    """The events matching ``where``; with ``task``, only the trials of that task (by name) and
+    those whose task was never recorded."""
     w = {k: v for k, v in where.items() if k != "result"}
-    table = store.events(where=w or None)
+    table = store.events(where=w or None, task=task)
     if "result" in where and table.num_rows:
         import pyarrow as pa
         import pyarrow.compute as pc
@@ -78,7 +79,7 @@ def _distinct(store, col: str, limit: int = 200) -> list[Any]:
 
 def trials_view(store, task: Task | None, where: Mapping[str, Any], *, limit: int = 500) -> dict[str, Any]:
     """One row per trial: who, condition, index, level/plan, events, result, duration and cost."""
-    table = _events(store, where)
+    table = _events(store, where, task)
     rows: dict[str, dict[str, Any]] = {}
     cols = {c: table.column(c).to_pylist() for c in ("trial_id", "operator", "condition", "trial_index", "mode",
                                                        "start", "end", "result", "level", "plan")}
@@ -154,7 +155,7 @@ def fit_view(store, task: Task, where: Mapping[str, Any], *, attribution: str = 
 
     if attribution not in ("local", "thesis"):
         raise InputError("attribution must be 'local' or 'thesis'", place="attribution")
-    table = _events(store, where)
+    table = _events(store, where, task)
     fr, warn = _caught(fit, task, table, attribution=attribution, n_boot=300)
     return {"attribution": attribution, "events": table.num_rows, "modes": _mode_rows(fr),
             "warnings": list(fr.warnings) + warn}
@@ -164,7 +165,7 @@ def operator_plans(store, task: Task, where: Mapping[str, Any]) -> dict[str, Any
     """Per operator: the task fitted to that operator's trials, its optimal VAP+ level and plan."""
     from vaplan.data import fit_groups
 
-    table = _events(store, {k: v for k, v in where.items() if k != "operator"})
+    table = _events(store, {k: v for k, v in where.items() if k != "operator"}, task)
     groups, warn = _caught(fit_groups, task, table, by=["operator"], n_boot=100)
     rows = []
     for name, fr in groups.items():
@@ -173,7 +174,7 @@ def operator_plans(store, task: Task, where: Mapping[str, Any]) -> dict[str, Any
         label = fr.label if hasattr(fr, "label") else name
         rows.append({"group": name, "label": label if name != "all" else "all operators",
                      "events": fr.events, "optimal_level": ladder.optimal_level,
-                     "autonomous": list(best.autonomous), "cost": _f(best.expected_cost),
+                     "autonomous": list(best.autonomous), "expected_cost": _f(best.expected_cost),
                      "manual_cost": _f(ladder.levels[0].expected_cost),
                      "autonomous_cost": _f(ladder.levels[-1].expected_cost),
                      "costs": [_f(lv.expected_cost) for lv in ladder.levels]})
@@ -194,7 +195,7 @@ def compare_view(store, task: Task, where: Mapping[str, Any], *, by: str = "tria
         raise InputError(f"by must be one of {', '.join(GROUP_KEYS)}", place="by")
     import pyarrow.compute as pc
 
-    table = _events(store, where)
+    table = _events(store, where, task)
     warn: list[str] = []
     groups = []
     if table.num_rows:

@@ -92,13 +92,19 @@ def check_changes(task: Task, changes: Any) -> dict[str, float]:
     for path, value in changes.items():
         if not isinstance(path, str):
             raise InputError("a key path must be text", place="changes")
+        shown = path if len(path) <= 120 else path[:120] + "..."
         try:
             task.get(path)
         except (VaplanError, KeyError, IndexError, ValueError, TypeError, AttributeError):
-            raise InputError(f"{path!r} is not a parameter of {task.name!r}", place=f"changes.{path}") from None
-        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-            raise InputError(f"value must be a finite number, got {value!r}", place=f"changes.{path}")
-        out[path] = float(value)
+            raise InputError(f"{shown!r} is not a parameter of {task.name!r}", place=f"changes.{shown}") from None
+        try:
+            number = None if isinstance(value, bool) or not isinstance(value, int | float) else float(value)
+        except OverflowError:  # an integer past the float range
+            number = math.inf
+        if number is None or not math.isfinite(number):
+            text = repr(value) if not isinstance(value, int) or abs(value) < 10**40 else "an integer past the float range"
+            raise InputError(f"value must be a finite number, got {text}", place=f"changes.{shown}")
+        out[path] = number
     return out
 
 
@@ -168,7 +174,7 @@ def plan_view(task: Task, ladder, opt, *, entry_id: str = "", changes: Mapping[s
     """The level table (Table 5.2 layout: subtasks down, levels across, cost row) and cost curve."""
     subs = [{"id": s, "description": task.subtasks.get(s, "")} for s in task.switchable]
     levels = [{"level": lv.level, "switched": lv.switched, "autonomous": list(lv.autonomous),
-               "cost": lv.expected_cost} for lv in ladder.levels]
+               "expected_cost": lv.expected_cost} for lv in ladder.levels]
     out: dict[str, Any] = {
         "task": entry_id, "name": task.name, "units": task.units, "n_nodes": len(task.nodes),
         "subtasks": subs, "levels": levels, "optimal_level": ladder.optimal_level,
@@ -176,7 +182,7 @@ def plan_view(task: Task, ladder, opt, *, entry_id: str = "", changes: Mapping[s
         "optimum": None, "optimum_note": None,
     }
     if opt is not None:
-        out["optimum"] = {"autonomous": list(opt.autonomous), "cost": opt.expected_cost, "method": opt.method,
+        out["optimum"] = {"autonomous": list(opt.autonomous), "expected_cost": opt.expected_cost, "method": opt.method,
                           "on_ladder": any(set(lv.autonomous) == set(opt.autonomous) for lv in ladder.levels)}
     else:
         out["optimum_note"] = (f"{len(task.switchable)} subtasks labelling several nodes: the global optimum "

@@ -41,6 +41,10 @@ __all__ = ["Hub", "BrowserOperator", "RunController", "PacedModules", "OUTCOMES"
 
 #: What an operator may report for a manual module.
 OUTCOMES = ("success", "retry", "fault")
+#: Longest fault reason an operator may give (characters; longer ones are cut once).
+MAX_REASON = 500
+#: Longest log entry text kept and pushed (characters).
+MAX_LOG_TEXT = 2000
 
 
 class Hub:
@@ -189,6 +193,8 @@ class RunController:
         self.recorder = recorder
         self.speed = speed
         self.robot = robot if robot is not None else SimRobot()
+        #: ``on_trial(trial_id, task)`` when a trial starts (the console records the trial's task).
+        self.on_trial: Callable[[str, Task], None] | None = None
         self.operator = BrowserOperator(self)
         self._lock = threading.RLock()
         self._log_entries: deque = deque(maxlen=log_size)
@@ -228,6 +234,8 @@ class RunController:
         self.hub.publish(msg)
 
     def _log(self, kind: str, text: str, **data: Any) -> None:
+        if len(text) > MAX_LOG_TEXT:  # cut once, here: the log keeps and broadcasts the short form
+            text = text[:MAX_LOG_TEXT] + f"... ({len(text)} characters)"
         entry = {"seq": next(self._seq), "t": time.time(), "kind": kind, "text": text}
         if data:
             entry["data"] = data
@@ -407,6 +415,8 @@ class RunController:
         return self.snapshot()
 
     def answer(self, prompt_id: str, outcome: str, *, successor: str | None = None, reason: str | None = None) -> dict[str, Any]:
+        if reason is not None and len(reason) > MAX_REASON:  # cut once: the fault and the log get the same text
+            reason = reason[:MAX_REASON] + "..."
         with self._lock:
             p = self._prompt
             if p is None or p["id"] != prompt_id:
@@ -423,7 +433,7 @@ class RunController:
             elif outcome == "retry":
                 self._answer = RETRY
             else:
-                self._answer = Fault((reason or "reported by operator")[:500])
+                self._answer = Fault(reason or "reported by operator")
             self._prompt = None
             self._answered.set()
         self._log("operator", f"operator reported {outcome}" + (f" -> {successor}" if outcome == "success" else "")
@@ -496,6 +506,16 @@ class RunController:
                        teleop=None)
             self._log("run", "run finished")
 
+    def _trial_begun(self, trial_id: str) -> None:
+        """Tell ``on_trial`` (e.g. the trial store's task registry) which task the trial runs."""
+        hook, ex = self.on_trial, self.executive
+        if hook is None or ex is None:
+            return
+        try:
+            hook(trial_id, ex.task)
+        except Exception as exc:  # noqa: BLE001 - the trial runs on; the log says what failed
+            self._log("error", f"could not record the task of trial {trial_id}: {type(exc).__name__}: {exc}")
+
     def _module_started(self, ctx) -> None:
         pol = ctx.executive.policy
         teleop = None
@@ -557,6 +577,7 @@ class _Tap:
     def begin_trial(self, trial):
         if self.inner is not None:
             self.inner.begin_trial(trial)
+        self.c._trial_begun(trial["trial_id"])
         self.c._log("trial", f"trial {trial['trial_id']} started (policy {trial['policy']}, level {trial['level']})")
 
     def add_event(self, event):

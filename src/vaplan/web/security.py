@@ -1,6 +1,8 @@
-"""Access rules of the console: loopback by default, a bearer token otherwise (issue 6).
+"""Access rules of the console: loopback by default, a bearer token otherwise.
 
-- :func:`check_bind` refuses a non-loopback host unless a token is set.
+- :func:`check_bind` refuses a non-loopback host unless a token is set; :func:`check_token`
+  refuses at start-up a token no HTTP request could carry (surrounding spaces, control characters,
+  characters outside Latin-1).
 - With a token, every HTTP request must carry it in a header, ``Authorization: Bearer <token>``
   or ``X-Vaplan-Token: <token>`` (never a cookie, never the query string), compared in constant
   time (:func:`hmac.compare_digest`).
@@ -22,7 +24,7 @@ from collections.abc import Mapping
 from vaplan.errors import InputError
 
 __all__ = [
-    "SUBPROTOCOL", "TOKEN_PREFIX", "check_bind", "is_loopback", "token_from_headers",
+    "SUBPROTOCOL", "TOKEN_PREFIX", "check_bind", "check_token", "is_loopback", "token_from_headers",
     "token_from_subprotocols", "encode_subprotocol", "token_ok", "host_allowed",
 ]
 
@@ -49,10 +51,31 @@ def is_loopback(host: str) -> bool:
     return bool(addrs) and all(ipaddress.ip_address(a.split("%")[0]).is_loopback for a in addrs)
 
 
-def check_bind(host: str, token: str | None) -> None:
-    """Raise :class:`InputError` when ``host`` is not loopback and no token protects it."""
-    if token is not None and not token.strip():
+def check_token(token: str | None) -> None:
+    """Refuse a token that no HTTP client could present: empty, with leading or trailing
+    whitespace (header values are trimmed), with control characters, or with characters outside
+    Latin-1 (header bytes are Latin-1)."""
+    if token is None:
+        return
+    if not token.strip():
         raise InputError("the token must not be empty", place="--token")
+    if token != token.strip():
+        raise InputError("the token has leading or trailing whitespace, which HTTP strips from header "
+                         "values, so no request could ever match it", place="--token")
+    bad = next((c for c in token if ord(c) > 0xFF), None)
+    if bad is not None:
+        raise InputError(f"the token contains {bad!r} (U+{ord(bad):04X}), outside Latin-1: an HTTP header "
+                         "cannot carry it, so no request could ever match", place="--token")
+    ctrl = next((c for c in token if ord(c) < 0x20 or 0x7F <= ord(c) < 0xA0), None)
+    if ctrl is not None:
+        raise InputError(f"the token contains the control character U+{ord(ctrl):04X}, which an HTTP header "
+                         "cannot carry", place="--token")
+
+
+def check_bind(host: str, token: str | None) -> None:
+    """Raise :class:`InputError` when ``host`` is not loopback and no token protects it, or when
+    the token could never match (:func:`check_token`)."""
+    check_token(token)
     if not is_loopback(host) and not token:
         raise InputError(f"refusing to listen on non-loopback host {host!r} without --token "
                          "(every HTTP and WebSocket call must then present it)", place="--host")
@@ -64,7 +87,18 @@ def token_ok(given: str | None, token: str | None) -> bool:
         return True
     if given is None:
         return False
-    return hmac.compare_digest(given.encode("utf-8", "surrogateescape"), token.encode("utf-8", "surrogateescape"))
+    # the header's bytes (headers are decoded as Latin-1) against the token written in Latin-1, as
+    # browsers send it, and in UTF-8, as curl or httpx send it; both comparisons always run
+    try:
+        raw = given.encode("latin-1")
+    except UnicodeEncodeError:  # decoded from the WebSocket subprotocol (UTF-8 inside base64)
+        raw = given.encode("utf-8", "surrogateescape")
+    forms = [token.encode("utf-8", "surrogateescape")]
+    try:
+        forms.append(token.encode("latin-1"))
+    except UnicodeEncodeError:
+        forms.append(forms[0])
+    return bool(sum(hmac.compare_digest(raw, f) for f in forms))
 
 
 def token_from_headers(headers: Mapping[str, str]) -> str | None:

@@ -33,8 +33,8 @@ class Backend:
     #: DBAPI error classes raised by the raw-connection paths.
     errors: tuple[type[BaseException], ...] = ()
 
-    def create_engine(self, sa, url: str, *, create: bool):
-        """An SQLAlchemy engine for ``url``."""
+    def create_engine(self, sa, url: str, *, create: bool, busy_timeout: float = 60.0):
+        """An SQLAlchemy engine for ``url`` (``busy_timeout``: seconds to wait for another writer)."""
         return sa.create_engine(url)
 
     def loader(self, conn, import_id: int, store) -> Any:

@@ -35,7 +35,7 @@ class SqliteBackend(Backend):
     dialect = "sqlite"
     errors = (sqlite3.DatabaseError,)
 
-    def create_engine(self, sa, url: str, *, create: bool):
+    def create_engine(self, sa, url: str, *, create: bool, busy_timeout: float = 60.0):
         path = url.split("sqlite:///", 1)[1] if "sqlite:///" in url else ""
         if path and not create and not os.path.exists(path):
             raise InputError("no such trial store", source=path)
@@ -43,7 +43,8 @@ class SqliteBackend(Backend):
             check_regular(path)  # not a directory, device or FIFO (nor a link to one)
         if path and os.path.dirname(path) and not os.path.isdir(os.path.dirname(path)):
             raise InputError("directory does not exist", source=path)
-        engine = sa.create_engine(url)
+        # a concurrent writer (another import) holds the lock: wait for it up to busy_timeout seconds
+        engine = sa.create_engine(url, connect_args={"timeout": float(busy_timeout)})
 
         @sa.event.listens_for(engine, "connect")
         def _pragmas(dbapi_conn, _rec):

@@ -8,11 +8,19 @@ from starlette.concurrency import run_in_threadpool
 from vaplan.errors import InputError
 from vaplan.model import Task
 from vaplan.web import dataview
-from vaplan.web._http import console_of
+from vaplan.web._http import BadRequest, console_of
 
 __all__ = ["router"]
 
 router = APIRouter()
+
+
+def _filters(request: Request):
+    """The Data page's filters; a malformed one is a 400 (e.g. ``level`` past the 64-bit range)."""
+    try:
+        return dataview.parse_filters(request.query_params)
+    except InputError as exc:
+        raise BadRequest(str(exc)) from None
 
 
 def _task(request: Request) -> Task:
@@ -25,7 +33,7 @@ def _task(request: Request) -> Task:
 @router.get("/api/data/trials")
 async def data_trials(request: Request):
     console = console_of(request)
-    where = dataview.parse_filters(request.query_params)
+    where = _filters(request)
     tid = request.query_params.get("task")
     task = console.entry(tid).task if tid else None
     return await run_in_threadpool(dataview.trials_view, console.store(), task, where)
@@ -34,7 +42,7 @@ async def data_trials(request: Request):
 @router.get("/api/data/fit")
 async def data_fit(request: Request, attribution: str = "local"):
     task = _task(request)
-    where = dataview.parse_filters(request.query_params)
+    where = _filters(request)
     store = console_of(request).store()
     return await run_in_threadpool(lambda: dataview.fit_view(store, task, where, attribution=attribution))
 
@@ -42,13 +50,13 @@ async def data_fit(request: Request, attribution: str = "local"):
 @router.get("/api/data/operators")
 async def data_operators(request: Request):
     task = _task(request)
-    where = dataview.parse_filters(request.query_params)
+    where = _filters(request)
     return await run_in_threadpool(dataview.operator_plans, console_of(request).store(), task, where)
 
 
 @router.get("/api/data/compare")
 async def data_compare(request: Request, by: str = "trial_index", refit: bool = False):
     task = _task(request)
-    where = dataview.parse_filters(request.query_params)
+    where = _filters(request)
     store = console_of(request).store()
     return await run_in_threadpool(lambda: dataview.compare_view(store, task, where, by=by, refit=refit))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
 import re
 
@@ -13,6 +14,7 @@ from vaplan.errors import InputError
 from vaplan.web import planview
 from vaplan.web._http import (
     STATIC,
+    Busy,
     TooLarge,
     body_of,
     console_of,
@@ -45,6 +47,32 @@ async def list_tasks(request: Request):
 @router.post("/api/tasks")
 async def upload(request: Request, name: str | None = None):
     console = console_of(request)
+    if not console.upload_slots.acquire(blocking=False):
+        raise Busy(f"at most {console.max_concurrent_uploads} uploads at a time; retry shortly")
+    held = [True]  # a parse that outlives its deadline keeps its slot until its thread ends
+    try:
+        return await _upload(console, request, name, held)
+    finally:
+        if held[0]:
+            console.upload_slots.release()
+
+
+async def _parse(console, text: str, label: str, held: list):
+    """Parse and validate an upload in a worker thread, answering after at most
+    ``console.parse_timeout`` seconds (a thread cannot be killed: an overlong parse keeps its upload
+    slot until it ends, so at most ``max_concurrent_uploads`` parses ever run)."""
+    loop = asyncio.get_running_loop()
+    fut = loop.run_in_executor(None, lambda: planview.load_uploaded(text, name=label))
+    try:
+        return await asyncio.wait_for(asyncio.shield(fut), timeout=console.parse_timeout)
+    except TimeoutError:
+        held[0] = False
+        fut.add_done_callback(lambda _f: console.upload_slots.release())
+        raise InputError(f"took longer than {console.parse_timeout:g} s to parse; simplify the file",
+                         source=label) from None
+
+
+async def _upload(console, request: Request, name: str | None, held: list):
     ctype = request.headers.get("content-type", "")
     if ctype.startswith("multipart/form-data"):
         if request.headers.get("content-length") is None:
@@ -63,7 +91,7 @@ async def upload(request: Request, name: str | None = None):
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise InputError(f"not UTF-8 text (byte {exc.start})", source=label) from None
-    task, warns = await run_in_threadpool(planview.load_uploaded, text, name=label)
+    task, warns = await _parse(console, text, label, held)
     entry = console.add_task(task, origin=f"upload: {label}", warnings_=warns)
     view = await run_in_threadpool(console.plan_of, entry, {})
     return JSONResponse(dict(entry.summary(), plan=view), status_code=201)

@@ -13,7 +13,10 @@ from typing import Any
 
 from vaplan.errors import require
 
-__all__ = ["router", "create_app", "page"]
+__all__ = ["router", "create_app", "page", "MAX_COMMAND"]
+
+#: Largest ``POST /command`` body (bytes): a command is a few numbers.
+MAX_COMMAND = 4096
 
 
 def page() -> str:
@@ -34,6 +37,9 @@ def router(session: Any = None, **options: Any):
     require("fastapi", "web")
     from fastapi import APIRouter, HTTPException, Request
     from fastapi.responses import HTMLResponse
+
+    from vaplan.errors import InputError
+    from vaplan.web._http import TooLarge, body_of, parse_json
 
     if session is None:
         from vaplan.sim.cell.teleop import TeleopCell
@@ -61,7 +67,10 @@ def router(session: Any = None, **options: Any):
 
     @r.post("/command")
     async def command(request: Request):
-        body = await request.json()
+        try:
+            body = parse_json(await body_of(request, MAX_COMMAND), place="command")
+        except (InputError, TooLarge) as exc:
+            raise HTTPException(413 if isinstance(exc, TooLarge) else 400, str(exc)) from None
         if not isinstance(body, dict):
             raise HTTPException(400, "expected a JSON object")
 

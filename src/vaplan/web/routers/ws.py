@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import asyncio
-import json
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from starlette.concurrency import run_in_threadpool
 
-from vaplan.errors import VaplanError
-from vaplan.web._http import console_of
+from vaplan.errors import InputError, VaplanError
+from vaplan.web._http import console_of, parse_json
 from vaplan.web.security import SUBPROTOCOL
 
 __all__ = ["router"]
@@ -35,9 +34,11 @@ async def ws(websocket: WebSocket):
     try:
         while True:
             try:
-                msg = await websocket.receive_json()
-            except (json.JSONDecodeError, UnicodeDecodeError, KeyError):
-                await websocket.send_json({"type": "error", "error": "messages must be JSON objects"})
+                text = await websocket.receive_text()
+                msg = parse_json(text, place="message")
+            except (InputError, KeyError) as exc:
+                why = str(exc) if isinstance(exc, InputError) else "messages must be JSON text"
+                await websocket.send_json({"type": "error", "error": f"messages must be JSON objects ({why})"})
                 continue
             if not isinstance(msg, dict):
                 continue

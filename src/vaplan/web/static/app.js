@@ -109,8 +109,8 @@
       out.push("</tr>");
     });
     out.push('<tr class="cost"><th class="sub">Cost E</th>');
-    for (let i = 0; i < K; i++) out.push(`<td class="${i === best ? "best optcol" : ""}" data-cost="${i}">${fmt(p.levels[i].cost, 1)}</td>`);
-    if (opt) out.push(`<td class="gopt">${fmt(p.optimum.cost, 1)}</td>`);
+    for (let i = 0; i < K; i++) out.push(`<td class="${i === best ? "best optcol" : ""}" data-cost="${i}">${fmt(p.levels[i].expected_cost, 1)}</td>`);
+    if (opt) out.push(`<td class="gopt">${fmt(p.optimum.expected_cost, 1)}</td>`);
     out.push("</tr></tbody>");
     const tbl = $("level-table");
     tbl.innerHTML = out.join("");
@@ -120,16 +120,16 @@
     const units = p.units ? "(" + p.units + ")" : "";
     $("curve-units").textContent = units;
     const n = Object.keys(p.changes || {}).length;
-    $("curve-note").textContent = `Optimal level ${best}: E = ${fmt(p.levels[best].cost)}` +
-      (p.optimum ? ` · global optimum E = ${fmt(p.optimum.cost)} (${p.optimum.method}${p.optimum.on_ladder ? ", on the ladder" : ", off the ladder"})` : " · " + (p.optimum_note || "")) +
+    $("curve-note").textContent = `Optimal level ${best}: E = ${fmt(p.levels[best].expected_cost)}` +
+      (p.optimum ? ` · global optimum E = ${fmt(p.optimum.expected_cost)} (${p.optimum.method}${p.optimum.on_ladder ? ", on the ladder" : ", off the ladder"})` : " · " + (p.optimum_note || "")) +
       (p.convex ? " · convex" : " · not convex") + (n ? ` · ${n} what-if change(s)` : "");
   }
 
   function drawCurve(p) {
     const svg = $("curve");
     const W = 520, H = 260, L = 56, R = 16, T = 16, B = 34;
-    const ys = p.levels.map((l) => l.cost).filter((v) => isFinite(v));
-    if (p.optimum && isFinite(p.optimum.cost)) ys.push(p.optimum.cost);
+    const ys = p.levels.map((l) => l.expected_cost).filter((v) => isFinite(v));
+    if (p.optimum && isFinite(p.optimum.expected_cost)) ys.push(p.optimum.expected_cost);
     let lo = Math.min.apply(null, ys), hi = Math.max.apply(null, ys);
     if (hi - lo < 1e-9) { hi += 1; lo -= 1; }
     const pad = (hi - lo) * 0.08; lo = Math.max(0, lo - pad); hi += pad;
@@ -144,15 +144,15 @@
     for (let i = 0; i < n; i += step) o.push(`<text x="${x(i)}" y="${H - B + 15}" text-anchor="middle">${i}</text>`);
     o.push(`<text x="${(L + W - R) / 2}" y="${H - 3}" text-anchor="middle">autonomy level</text>`);
     o.push(`<text x="12" y="${(T + H - B) / 2}" text-anchor="middle" transform="rotate(-90 12 ${(T + H - B) / 2})">E(start)${p.units ? " [" + esc(p.units) + "]" : ""}</text>`);
-    if (p.optimum && isFinite(p.optimum.cost)) {
-      const gy = y(p.optimum.cost);
-      o.push(`<line class="gline" x1="${L}" x2="${W - R}" y1="${gy}" y2="${gy}"/><text class="glabel" x="${W - R - 4}" y="${gy - 5}" text-anchor="end">global optimum ${fmt(p.optimum.cost)}</text>`);
+    if (p.optimum && isFinite(p.optimum.expected_cost)) {
+      const gy = y(p.optimum.expected_cost);
+      o.push(`<line class="gline" x1="${L}" x2="${W - R}" y1="${gy}" y2="${gy}"/><text class="glabel" x="${W - R - 4}" y="${gy - 5}" text-anchor="end">global optimum ${fmt(p.optimum.expected_cost)}</text>`);
     }
-    o.push(`<polyline class="curve" points="${p.levels.map((l, i) => x(i) + "," + y(l.cost)).join(" ")}"/>`);
+    o.push(`<polyline class="curve" points="${p.levels.map((l, i) => x(i) + "," + y(l.expected_cost)).join(" ")}"/>`);
     const r = n > 40 ? 2 : 4;
-    p.levels.forEach((l, i) => o.push(`<circle class="pt${i === p.optimal_level ? " best" : ""}" cx="${x(i)}" cy="${y(l.cost)}" r="${i === p.optimal_level ? r + 2.5 : r}"><title>level ${i}: ${fmt(l.cost)}</title></circle>`));
+    p.levels.forEach((l, i) => o.push(`<circle class="pt${i === p.optimal_level ? " best" : ""}" cx="${x(i)}" cy="${y(l.expected_cost)}" r="${i === p.optimal_level ? r + 2.5 : r}"><title>level ${i}: ${fmt(l.expected_cost)}</title></circle>`));
     const b = p.optimal_level;
-    o.push(`<text class="blabel" x="${x(b)}" y="${y(p.levels[b].cost) + 20}" text-anchor="middle">★ level ${b}: ${fmt(p.levels[b].cost)}</text>`);
+    o.push(`<text class="blabel" x="${x(b)}" y="${y(p.levels[b].expected_cost) + 20}" text-anchor="middle">★ level ${b}: ${fmt(p.levels[b].expected_cost)}</text>`);
     svg.innerHTML = o.join("");
   }
   function niceTicks(lo, hi, n) {
@@ -471,7 +471,7 @@
     const rows = d.operators.map((o) => {
       const a = new Set(o.autonomous);
       const plan = subs.map((s) => `<span class="${a.has(s) ? "a" : "m"}" title="${esc(s)}">${a.has(s) ? "A" : "M"}</span>`).join("");
-      return `<tr><td class="l">${esc(o.label)}</td><td>${o.events}</td><td>${o.optimal_level}</td><td class="l plan-str">${plan}</td><td>${fmt(o.cost, 1)}</td><td>${fmt(o.manual_cost, 1)}</td><td>${fmt(o.autonomous_cost, 1)}</td></tr>`;
+      return `<tr><td class="l">${esc(o.label)}</td><td>${o.events}</td><td>${o.optimal_level}</td><td class="l plan-str">${plan}</td><td>${fmt(o.expected_cost, 1)}</td><td>${fmt(o.manual_cost, 1)}</td><td>${fmt(o.autonomous_cost, 1)}</td></tr>`;
     });
     $("ops-table").innerHTML = `<thead><tr><th class="l">operator</th><th>events</th><th>best level</th><th class="l" title="${esc(subs.join(", "))}">plan (${esc(subs.join(" "))})</th><th>E best</th><th>E manual</th><th>E auto</th></tr></thead><tbody>` + rows.join("") + "</tbody>";
   }
