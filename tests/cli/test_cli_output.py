@@ -7,6 +7,7 @@ import json
 import os
 import re
 import stat
+from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
@@ -260,3 +261,74 @@ def test_quiet_means_no_progress_everywhere():
                  ["experiment", "bin-picking", "--condition", "cluttered", "--out", "d", "--quiet"]):
         args = parser.parse_args(argv)
         assert getattr(args, "no_progress", None) or getattr(args, "quiet", None)
+
+
+# -- hostile task files, plan vocabulary, names ----------------------------------------------------------
+def _big_task(tmp_path, cost_text: str) -> str:
+    doc = ('{"format": "vaplan/1", "name": "Big", "start": "a", "subtasks": {"A": "a", "B": "b"}, "nodes": {'
+           '"a": {"subtask": "A", "autonomous": {"cost": COST, "next": [{"to": "b", "p": 1}]},'
+           ' "manual": {"cost": 1e308, "next": [{"to": "b", "p": 1}]}},'
+           '"b": {"subtask": "B", "autonomous": {"cost": 1e308, "next": [{"to": "G", "p": 1}]},'
+           ' "manual": {"cost": 1e308, "next": [{"to": "G", "p": 1}]}}, "G": {"goal": true}}}')
+    path = tmp_path / "big.json"
+    path.write_text(doc.replace("COST", cost_text))
+    return str(path)
+
+
+@pytest.mark.parametrize("make, needle", [
+    (lambda d: _big_task(d, "1e308"), "overflow"),
+    (lambda d: _big_task(d, "9" * 5000), "digits"),
+    (lambda d: (d / "deep.json").write_text('{"a":' * 100_000 + "1" + "}" * 100_000) and str(d / "deep.json"),
+     "nested too deeply"),
+])
+def test_hostile_task_files_are_one_line_errors(capsys, tmp_path, make, needle):
+    path = make(tmp_path)
+    for cmd in (["levels", path, "--json"], ["cost", path, "--json"], ["check", path]):
+        code, out, err = run(capsys, *cmd)
+        one_line_error(code, err, needle)
+        assert "Infinity" not in out and "NaN" not in out
+
+
+def test_plan_flags_are_the_same_everywhere(capsys, tmp_path):
+    import vaplan
+
+    path = chain_file(tmp_path, 4)
+    ladder = vaplan.levels(vaplan.load_task(path))
+    for flags, want in ((["--level", "2"], ladder.levels[2]), (["--optimal"], ladder.optimal),
+                        (["--plan", "level:3"], ladder.levels[3])):
+        code, out, _ = run(capsys, "cost", path, *flags, "--json")
+        assert code == 0 and json.loads(out)["expected_cost"] == pytest.approx(want.expected_cost)
+        code, out, _ = run(capsys, "export", path, "--to", "prism", *flags)
+        assert code == 0 and out
+    with pytest.raises(SystemExit) as info:  # argparse: one line, exit 2
+        main(["cost", path, "--level", "2", "--optimal"])
+    assert info.value.code == 2 and "not allowed with" in capsys.readouterr().err
+
+
+def test_names_in_brackets_are_printed_as_text(capsys, tmp_path):
+    path = tmp_path / "b.yaml"
+    src = Path(chain_file(tmp_path, 2)).read_text()
+    path.write_text(src.replace("name: Chain 2", "name: '[bold]Chain[/bold] [x]'"))
+    for cmd in (["levels", path], ["optimum", path], ["check", path], ["cost", path, "--autonomous", "P0"]):
+        code, out, _ = run(capsys, *cmd)
+        assert code == 0 and "[bold]Chain[/bold] [x]" in out, (cmd, out)
+
+
+def test_unknown_parameter_paths_suggest_the_nearest(tmp_path):
+    import vaplan
+    from vaplan.analysis import OnlinePlanner
+    from vaplan.errors import PlanError
+
+    planner = OnlinePlanner(vaplan.load_task(chain_file(tmp_path, 3)))
+    with pytest.raises(PlanError, match=r"did you mean 'nodes\.n1\.manual\.cost'"):
+        planner.update({"nodes.n1.manul.cost": 3.0})
+    with pytest.raises(PlanError, match=r"did you mean 'nodes\.n[0-9]\.manual\.cost'"):
+        planner.update({"nodes.nx.manual.cost": 3.0})
+
+
+def test_uncertainty_text_has_plan_probabilities_and_warns_on_unfitted(capsys, tmp_path):
+    path = chain_file(tmp_path, 3)
+    code, out, err = run(capsys, "uncertainty", path, "--samples", "50")
+    assert code == 0
+    assert "P(plan optimal)" in out
+    assert "warning:" in err and "no fitted annotations" in err

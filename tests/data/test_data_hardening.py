@@ -251,3 +251,14 @@ def test_an_old_store_migrates_in_place(tmp_path, chain_task):
     with sqlite3.connect(db) as c:
         assert c.execute("SELECT value FROM meta WHERE key = 'schema'").fetchone() == ("2",)
         assert c.execute("SELECT name FROM sqlite_master WHERE name = 'trial_tasks'").fetchone()
+
+
+def test_unknown_names_in_trial_rows_suggest_the_nearest(capsys, tmp_path, chain_path):
+    f = tmp_path / "typo.csv"
+    f.write_text(_rows(["t1,ana,c,1,aa,A,manual,0,1,success,b,1", "t2,ana,c,1,a,AA,manual,0,1,success,b,1",
+                        "t3,ana,c,1,a,A,manual,0,1,success,bb,1"]))
+    code, out, err = run(capsys, "trials", "import", f, "--store", tmp_path / "s.db", "--task", chain_path, "--json")
+    reasons = [r["reason"] for r in json.loads(out)["imports"][0]["rejects"]]
+    assert code == 0 and len(reasons) == 3, err
+    assert "did you mean 'a'?" in reasons[0] and "did you mean 'A'?" in reasons[1]
+    assert "did you mean 'b'?" in reasons[2]

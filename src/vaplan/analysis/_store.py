@@ -10,14 +10,15 @@ from vaplan.errors import InputError, require
 __all__ = ["events_of", "operator_fits"]
 
 
-def events_of(source, *, where: Mapping | None = None):
+def events_of(source, *, where: Mapping | None = None, task=None):
     """The event table of ``source``: a :class:`pyarrow.Table` (returned as is), an open
-    :class:`vaplan.data.TrialStore`, or a store path / URL (opened read-only, closed afterwards)."""
+    :class:`vaplan.data.TrialStore`, or a store path / URL (opened read-only, closed afterwards).
+    From a store, ``task`` keeps only that task's trials (and those of unknown task)."""
     pa = require("pyarrow", "data")
     if isinstance(source, pa.Table):
         return source
     if hasattr(source, "events"):
-        return source.events(where=where)
+        return source.events(where=where, task=task)
     from vaplan.data import open_store
 
     text = os.fspath(source)
@@ -25,7 +26,7 @@ def events_of(source, *, where: Mapping | None = None):
         raise InputError("no such trial store", source=text)
     store = open_store(text, create=False)
     try:
-        return store.events(where=where)
+        return store.events(where=where, task=task)
     finally:
         store.close()
 
@@ -37,7 +38,7 @@ def operator_fits(task, source, *, n_boot: int = 200, seed: int = 0) -> dict:
     robot's own data, belong to every operator)."""
     from vaplan.data import fit_groups
 
-    table = events_of(source)
+    table = events_of(source, task=task)
     if table.num_rows == 0:
         return {}
     groups = fit_groups(task, table, by=["operator"], warn=False, n_boot=n_boot, seed=seed)

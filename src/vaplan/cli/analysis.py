@@ -147,13 +147,11 @@ def _uncertainty(args) -> int:
         raise InputError("must be >= 1", source=args.file, place="--samples")
     task = _load(args.file)
     if not _has_posteriors(task):
-        import warnings
+        import sys
 
-        from vaplan.errors import VaplanWarning
-
-        warnings.warn(f"{args.file}: no fitted annotations (n, p_ci, cost_ci): its numbers are taken as exact, "
-                      "so the bands have zero width and P(optimal) is 0 or 1; fit it from trials first "
-                      "(vaplan fit)", VaplanWarning, stacklevel=1)
+        print(f"warning: {args.file}: no fitted annotations (n, p_ci, cost_ci): its numbers are taken as exact, "
+              "so the bands have zero width and P(optimal) is 0 or 1; fit it from trials first (vaplan fit)",
+              file=sys.stderr)
     if _dask_requested(args):
         from vaplan.analysis.sweep import monte_carlo
 

@@ -22,7 +22,10 @@ def _load(path: str):
 def _console():
     from rich.console import Console
 
-    return Console(highlight=False)
+    con = Console(highlight=False)
+    if not con.is_terminal:  # in a pipe: lines are never wrapped (tables print at full width)
+        con.soft_wrap = True
+    return con
 
 
 def _print_json(obj) -> None:
@@ -136,7 +139,7 @@ def _cost(args) -> int:
     from vaplan.engine import expected_cost
 
     task = _load(args.file)
-    auto = _subtask_list(task, args.autonomous, args.file, "--autonomous")
+    auto = _resolve_plan(task, args)
     res = expected_cost(task, auto)
     if args.json:
         _print_json(res.to_dict())
@@ -181,8 +184,10 @@ def _optimum(args) -> int:
         return 0
     res = levels(task)
     con = _console()
-    con.print(f"[bold]{task.name}[/]: global optimum by {best.method}")
-    con.print(f"  autonomous: {', '.join(best.autonomous) or '(none)'}")
+    from rich.markup import escape
+
+    con.print(f"[bold]{escape(task.name)}[/]: global optimum by {best.method}")
+    con.print(escape(f"  autonomous: {', '.join(best.autonomous) or '(none)'}"))
     con.print(f"  expected cost: [bold]{_fmt(best.expected_cost)}[/] {task.units or ''}")
     gap = res.optimal.expected_cost - best.expected_cost
     con.print(f"  VAP+ optimal level {res.optimal_level}: {_fmt(res.optimal.expected_cost)} (gap {_fmt(gap)})")
@@ -198,9 +203,10 @@ def _vap(args) -> int:
     if args.json:
         _print_json(res.to_dict())
         return 0
+    from rich.markup import escape
     from rich.table import Table
 
-    t = Table(title=f"{task.name}: VAP levels (ranking: {', '.join(res.ranking)})", title_justify="left")
+    t = Table(title=escape(f"{task.name}: VAP levels (ranking: {', '.join(res.ranking)})"), title_justify="left")
     for col in ("A_L", "autonomous", "success prob. (2.6)", "total cost (2.7)", "E(start)"):
         t.add_column(col, justify="right" if col != "autonomous" else "left")
     for lv in res.levels:
@@ -244,22 +250,39 @@ def _check(args) -> int:
         _print_json(summary)
         return 0
     con = _console()
-    con.print(f"[green]ok[/] {args.file}: {task.name!r}")
-    con.print(f"  {len(task.nodes)} nodes ({len(task.goals)} goal), {n_out} outcomes, start {task.start!r}")
-    con.print(f"  {len(task.subtasks)} subtasks; K = {len(task.switchable)} switchable: {', '.join(task.switchable) or '-'}")
+    from rich.markup import escape
+
+    con.print(f"[green]ok[/] {escape(f'{args.file}: {task.name!r}')}")
+    con.print(f"  {len(task.nodes)} nodes ({len(task.goals)} goal), {n_out} outcomes, start {task.start!r}", markup=False)
+    con.print(f"  {len(task.subtasks)} subtasks; K = {len(task.switchable)} switchable: {', '.join(task.switchable) or '-'}", markup=False)
     if task.fixed_subtasks:
-        con.print("  fixed: " + ", ".join(f"{s} ({k})" for s, k in task.fixed_subtasks.items()))
+        con.print("  fixed: " + ", ".join(f"{s} ({k})" for s, k in task.fixed_subtasks.items()), markup=False)
     if rep:
-        con.print(f"  repeated at several switchable nodes: {', '.join(rep)} (optimum: branch_and_bound)")
+        con.print(f"  repeated at several switchable nodes: {', '.join(rep)} (optimum: branch_and_bound)", markup=False)
     for w in findings:
-        con.print(f"  [yellow]warning[/]: {w}")
+        con.print(f"  [yellow]warning[/]: {escape(str(w))}")
     return 0
 
 
 # -- export ----------------------------------------------------------------------------------------
+def _plan_options(p) -> None:
+    """The plan choice every command shares: ``--autonomous``, ``--plan``, ``--level``, ``--optimal``."""
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--autonomous", metavar="A,B,...",
+                   help="subtasks run autonomously, the others manually (default: all manual)")
+    g.add_argument("--plan", help="a,b,... | optimum | optimal-level | level:N | plan.json")
+    g.add_argument("--level", type=int, metavar="L", help="the plan of VAP+ ladder level L (Alg. 3.1)")
+    g.add_argument("--optimal", action="store_true", help="the plan of the optimal VAP+ level")
+
+
 def _resolve_plan(task, args) -> list[str]:
-    """``--autonomous a,b`` or ``--plan`` (a comma list, ``optimum``, ``optimal-level``, ``level:N``,
-    or a JSON file with an ``autonomous`` list, such as ``vaplan optimum --json`` writes)."""
+    """``--autonomous a,b``, ``--level L``, ``--optimal`` or ``--plan`` (a comma list, ``optimum``,
+    ``optimal-level``, ``level:N``, or a JSON file with an ``autonomous`` list, such as ``vaplan
+    optimum --json`` writes)."""
+    if getattr(args, "level", None) is not None:
+        args.plan = f"level:{args.level}"
+    elif getattr(args, "optimal", False):
+        args.plan = "optimal-level"
     if args.autonomous is not None and args.plan is not None:
         raise InputError("give --autonomous or --plan, not both", source=args.file, place="--plan")
     if args.plan is None:
@@ -326,7 +349,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--plot", metavar="PNG", help="write the cost curve over the levels")
 
     p = add("cost", "expected cost E(start) of one plan (Eq. 3.8-3.15), and E at every node", _cost)
-    p.add_argument("--autonomous", metavar="A,B,...", default="", help="subtasks run autonomously (others manual)")
+    _plan_options(p)
     p.add_argument("--json", action="store_true", help="print the result as JSON")
 
     p = add("optimum", "exact global optimum over all 2^K plans", _optimum)
@@ -341,6 +364,5 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = add("export", "export a plan's model (PRISM DTMC/MDP, or BehaviorTree.CPP XML)", _export)
     p.add_argument("--to", required=True, choices=("prism", "behaviortree"), help="target format")
-    p.add_argument("--autonomous", metavar="A,B,...", help="subtasks run autonomously (others manual)")
-    p.add_argument("--plan", help="a,b,... | optimum | optimal-level | level:N | plan.json")
+    _plan_options(p)
     p.add_argument("-o", "--output", metavar="FILE", help="write here instead of stdout")

@@ -112,7 +112,8 @@ def register(sub) -> None:
     pol.add_argument("--level", type=_nonneg, metavar="L", help="VAP+ autonomy level L (Alg. 3.1)")
     pol.add_argument("--optimal", action="store_true", help="the optimal VAP+ level")
     pol.add_argument("--vap", type=_nonneg, metavar="A_L", help="VAP threshold A_L (Alg. 2.1; sequential tasks)")
-    pol.add_argument("--plan", metavar="P1,P2", help="a fixed plan: the autonomous subtasks, comma-separated")
+    pol.add_argument("--plan", "--autonomous", metavar="P1,P2",
+                     help="a fixed plan: the autonomous subtasks, comma-separated")
     p.add_argument("--trials", type=_positive, required=True, metavar="N", help="number of trials")
     p.add_argument("--operators", type=_nonneg, default=0, metavar="M",
                    help="simulated operators with skill and learning (default 0: the file's numbers exactly)")
