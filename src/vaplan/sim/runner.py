@@ -203,7 +203,10 @@ def simulate(task: Task, policy: PolicySpec | Policy, *, trials: int, operators:
         import multiprocessing as mp
 
         ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        from vaplan._process import die_with_parent
+
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=die_with_parent,
+                                 initargs=(os.getpid(),)) as pool:
             for res in pool.map(_run_chunk, jobs):
                 take(res)
     else:
