@@ -262,3 +262,15 @@ def test_unknown_names_in_trial_rows_suggest_the_nearest(capsys, tmp_path, chain
     assert code == 0 and len(reasons) == 3, err
     assert "did you mean 'a'?" in reasons[0] and "did you mean 'A'?" in reasons[1]
     assert "did you mean 'b'?" in reasons[2]
+
+
+def test_degenerate_thesis_attribution_fit_is_flagged(capsys, tmp_path, examples_dir):
+    db = tmp_path / "t.db"
+    task = examples_dir / "disinfection.yaml"
+    code, _, err = run(capsys, "trials", "import", examples_dir / "trials" / "disinfection_trials.csv", "--store", db,
+                       "--task", task)
+    assert code == 0, err
+    code, _, err = run(capsys, "fit", task, "--store", db, "--attribution", "thesis", "-o", tmp_path / "t.yaml")
+    assert code == 0 and "looks degenerate" in err and "--attribution local" in err
+    code, _, err = run(capsys, "fit", task, "--store", db, "-o", tmp_path / "l.yaml")
+    assert code == 0 and "looks degenerate" not in err

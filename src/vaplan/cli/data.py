@@ -197,6 +197,7 @@ def _cmd_fit(args) -> int:
     )
     if args.where:
         header += f"\nwhere: {' '.join(args.where)}"
+    _check_plausible(task, res.task if not args.by else results["all"].task, args.attribution)
     if not args.by:
         write_task(res.task, args.output, header=header)
         out = {"output": args.output, **res.to_dict()}
@@ -213,6 +214,26 @@ def _cmd_fit(args) -> int:
     else:
         print(f"{args.output}: fitted from {tb.num_rows} events", file=sys.stderr)
     return 0
+
+
+def _check_plausible(skeleton, fitted, attribution: str) -> None:
+    """Warn when a fit looks degenerate: its optimal expected cost is under 1 % of the skeleton's
+    (e.g. the thesis attribution, blaming every earlier module for a later fault, drives success
+    probabilities towards 0 and with them E(start) towards 0)."""
+    import warnings
+
+    import vaplan
+    from vaplan.errors import VaplanWarning
+
+    before = vaplan.levels(skeleton).optimal.expected_cost
+    after = vaplan.levels(fitted).optimal.expected_cost
+    if not (before > 0 and after < 0.01 * before):
+        return
+    low = min(((path, v) for path, v in fitted.parameters() if path.endswith(".p")), key=lambda kv: kv[1])
+    why = (" -- the thesis attribution counts every execution before a fault as failed; try "
+           "--attribution local") if attribution == "thesis" else ""
+    warnings.warn(f"the fit looks degenerate: optimal E(start) = {after:.3g} against {before:.3g} in the "
+                  f"skeleton, smallest p = {low[1]:.3g} at {low[0]}{why}", VaplanWarning, stacklevel=2)
 
 
 def _cmd_compare(args) -> int:
