@@ -279,8 +279,9 @@ def _resolve_plan(task, args) -> list[str]:
     """``--autonomous a,b``, ``--level L``, ``--optimal`` or ``--plan`` (a comma list, ``optimum``,
     ``optimal-level``, ``level:N``, or a JSON file with an ``autonomous`` list, such as ``vaplan
     optimum --json`` writes)."""
+    flag = "--plan"
     if getattr(args, "level", None) is not None:
-        args.plan = f"level:{args.level}"
+        args.plan, flag = f"level:{args.level}", "--level"
     elif getattr(args, "optimal", False):
         args.plan = "optimal-level"
     if args.autonomous is not None and args.plan is not None:
@@ -300,7 +301,8 @@ def _resolve_plan(task, args) -> list[str]:
             lv = int(spec[6:])
             return list(res.levels[lv].autonomous)
         except (ValueError, IndexError):
-            raise InputError(f"level must be 0..{len(res.levels) - 1}, got {spec[6:]!r}", source=args.file, place="--plan") from None
+            raise InputError(f"level must be 0..{len(res.levels) - 1}, got {spec[6:]!r}", source=args.file,
+                             place=flag) from None
     if os.path.isfile(spec):
         try:
             with open(spec, encoding="utf-8") as fh:
