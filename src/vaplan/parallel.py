@@ -267,6 +267,27 @@ class _Install(_PluginBase):
             _PAYLOADS.pop(self.shared.key, None)
 
 
+class _DieWithParent(_PluginBase):
+    """Dask worker plugin of the local process clusters: a worker ends when the process that
+    started the cluster dies, even by ``kill -9`` (:func:`vaplan._process.die_with_parent`), so a
+    killed ``vaplan simulate --workers N`` leaves no orphans. Workers of a cluster the user
+    started (``--scheduler``) are not its children and are left alone."""
+
+    idempotent = True
+    name = "vaplan-die-with-parent"
+
+    def __init__(self, parent_pid: int):
+        self.parent_pid = parent_pid
+
+    def setup(self, worker=None) -> None:
+        import os
+
+        if os.getppid() == self.parent_pid:
+            from vaplan._process import die_with_parent
+
+            die_with_parent(self.parent_pid)
+
+
 def _one_thread(n: int | None = None) -> None:
     n = COMPUTE_THREADS if n is None else n
     if n:
@@ -333,6 +354,10 @@ def _local_client(local: str, workers: int | None):
                 cluster = distributed.LocalCluster(n_workers=1, threads_per_worker=n, processes=False,
                                                    **quiet)
         c = distributed.Client(cluster, set_as_default=False)
+        if local == "processes":
+            import os
+
+            c.register_plugin(_DieWithParent(os.getpid()))
         c.register_plugin(WarmUp())
         c._vaplan_cluster = cluster
         _CLUSTERS[(local, n)] = c

@@ -22,11 +22,16 @@ def _load(path: str):
 def _console():
     from rich.console import Console
 
-    return Console(highlight=False)
+    con = Console(highlight=False)
+    if not con.is_terminal:  # in a pipe: lines are never wrapped (tables print at full width)
+        con.soft_wrap = True
+    return con
 
 
 def _print_json(obj) -> None:
-    sys.stdout.write(json.dumps(obj, indent=2) + "\n")
+    from vaplan.cli._output import print_json
+
+    print_json(obj)
 
 
 def _subtask_list(task, text: str | None, path: str, flag: str) -> list[str]:
@@ -76,22 +81,24 @@ def _levels(args) -> int:
 
         plot_levels(res, best, args.plot)
     if args.json:
-        _print_json(res.to_dict())
+        doc = res.to_dict()
+        # everything the text shows: the global optimum beside the ladder and the greedy gap
+        doc["global_optimum"] = None if best is None else best.to_dict()
+        doc["greedy_gap"] = None if best is None else res.optimal.expected_cost - best.expected_cost
+        _print_json(doc)
         return 0
     from rich import box
+    from rich.markup import escape
     from rich.table import Table
+
+    from vaplan.cli._output import print_table
 
     units = f" ({task.units})" if task.units else ""
     unit = f" {task.units}" if task.units else ""
     con = _console()
     cell = max(len(_fmt(lv.expected_cost)) for lv in res.levels)
-    name_w = max(12, min(40, con.width - len(res.levels) * (cell + 3) - 3))
-    t = Table(title=f"{task.name}: VAP+ autonomy levels", title_justify="left", box=box.SIMPLE_HEAD,
-              pad_edge=False)
-    t.add_column("subtask", no_wrap=True, width=name_w, overflow="ellipsis")
-    for lv in res.levels:
-        style = "bold green" if lv.level == res.optimal_level else None
-        t.add_column(str(lv.level), justify="center", header_style=style, min_width=cell, no_wrap=True)
+    name_w = max(12, min(40, max(len(f"{s} {task.subtasks[s]}".strip()) for s in task.subtasks)))
+    rows = []
     for s in task.subtasks:
         if s in task.switchable:
             cells = ["A" if s in lv.autonomous else "M" for lv in res.levels]
@@ -100,9 +107,21 @@ def _levels(args) -> int:
             cells = [{"autonomous": "a", "manual": "m"}.get(kind, "·")] * len(res.levels)
         else:
             cells = ["-"] * len(res.levels)
-        t.add_row(f"{s} {task.subtasks[s]}".strip(), *cells)
-    t.add_row(f"E(start){units}", *[_fmt(lv.expected_cost) for lv in res.levels], style="bold")
-    con.print(t)
+        rows.append((escape(f"{s} {task.subtasks[s]}".strip()), cells))
+
+    def make_table(lo, hi):
+        t = Table(title=escape(f"{task.name}: VAP+ autonomy levels"), title_justify="left", box=box.SIMPLE_HEAD,
+                  pad_edge=False)
+        t.add_column("subtask", no_wrap=True, max_width=name_w, overflow="ellipsis")
+        for lv in res.levels[lo:hi]:
+            style = "bold green" if lv.level == res.optimal_level else None
+            t.add_column(str(lv.level), justify="center", header_style=style, min_width=cell, no_wrap=True)
+        for name, cells in rows:
+            t.add_row(name, *cells[lo:hi])
+        t.add_row(escape(f"E(start){units}"), *[_fmt(lv.expected_cost) for lv in res.levels[lo:hi]], style="bold")
+        return t
+
+    print_table(con, make_table, len(res.levels))
     if best is not None:
         gap = res.optimal.expected_cost - best.expected_cost
         glob = f"global optimum E = {_fmt(best.expected_cost)} ({best.method}), greedy gap {_fmt(gap)}"
@@ -123,14 +142,16 @@ def _cost(args) -> int:
     from vaplan.engine import expected_cost
 
     task = _load(args.file)
-    auto = _subtask_list(task, args.autonomous, args.file, "--autonomous")
+    auto = _resolve_plan(task, args)
     res = expected_cost(task, auto)
     if args.json:
         _print_json(res.to_dict())
         return 0
+    from rich.markup import escape
     from rich.table import Table
 
-    t = Table(title=f"{task.name}: E(node) for autonomous = [{', '.join(res.autonomous)}]", title_justify="left")
+    t = Table(title=escape(f"{task.name}: E(node) for autonomous = [{', '.join(res.autonomous)}]"),
+              title_justify="left")
     t.add_column("node")
     t.add_column("subtask")
     t.add_column("mode")
@@ -143,9 +164,11 @@ def _cost(args) -> int:
             mode = "autonomous" if n.subtask in res.autonomous else "manual"
         else:
             mode = next(iter(n.modes))
-        t.add_row(nid, n.subtask or "", mode, _fmt(val))
+        t.add_row(escape(nid), escape(n.subtask or ""), mode, _fmt(val))
     con = _console()
-    con.print(t)
+    from vaplan.cli._output import print_table
+
+    print_table(con, lambda lo, hi: t, 1)
     unit = f" {task.units}" if task.units and res.finishes else ""
     con.print(f"expected cost E(start) = [bold]{_fmt(res.expected_cost)}[/]{unit}; "
               f"success probability {res.success_probability:.6g}")
@@ -166,8 +189,10 @@ def _optimum(args) -> int:
         return 0
     res = levels(task)
     con = _console()
-    con.print(f"[bold]{task.name}[/]: global optimum by {best.method}")
-    con.print(f"  autonomous: {', '.join(best.autonomous) or '(none)'}")
+    from rich.markup import escape
+
+    con.print(f"[bold]{escape(task.name)}[/]: global optimum by {best.method}")
+    con.print(escape(f"  autonomous: {', '.join(best.autonomous) or '(none)'}"))
     con.print(f"  expected cost: [bold]{_fmt(best.expected_cost)}[/] {task.units or ''}")
     gap = res.optimal.expected_cost - best.expected_cost
     con.print(f"  VAP+ optimal level {res.optimal_level}: {_fmt(res.optimal.expected_cost)} (gap {_fmt(gap)})")
@@ -183,9 +208,10 @@ def _vap(args) -> int:
     if args.json:
         _print_json(res.to_dict())
         return 0
+    from rich.markup import escape
     from rich.table import Table
 
-    t = Table(title=f"{task.name}: VAP levels (ranking: {', '.join(res.ranking)})", title_justify="left")
+    t = Table(title=escape(f"{task.name}: VAP levels (ranking: {', '.join(res.ranking)})"), title_justify="left")
     for col in ("A_L", "autonomous", "success prob. (2.6)", "total cost (2.7)", "E(start)"):
         t.add_column(col, justify="right" if col != "autonomous" else "left")
     for lv in res.levels:
@@ -242,22 +268,40 @@ def _check(args) -> int:
         _print_json(summary)
         return 0
     con = _console()
-    con.print(f"[green]ok[/] {args.file}: {task.name!r}")
-    con.print(f"  {len(task.nodes)} nodes ({len(task.goals)} goal), {n_out} outcomes, start {task.start!r}")
-    con.print(f"  {len(task.subtasks)} subtasks; K = {len(task.switchable)} switchable: {', '.join(task.switchable) or '-'}")
+    from rich.markup import escape
+
+    con.print(f"[green]ok[/] {escape(f'{args.file}: {task.name!r}')}")
+    con.print(f"  {len(task.nodes)} nodes ({len(task.goals)} goal), {n_out} outcomes, start {task.start!r}", markup=False)
+    con.print(f"  {len(task.subtasks)} subtasks; K = {len(task.switchable)} switchable: {', '.join(task.switchable) or '-'}", markup=False)
     if task.fixed_subtasks:
-        con.print("  fixed: " + ", ".join(f"{s} ({k})" for s, k in task.fixed_subtasks.items()))
+        con.print("  fixed: " + ", ".join(f"{s} ({k})" for s, k in task.fixed_subtasks.items()), markup=False)
     if rep:
-        con.print(f"  repeated at several switchable nodes: {', '.join(rep)} (optimum: branch_and_bound)")
+        con.print(f"  repeated at several switchable nodes: {', '.join(rep)} (optimum: branch_and_bound)", markup=False)
     for w in findings:
-        con.print(f"  [yellow]warning[/]: {w}")
+        con.print(f"  [yellow]warning[/]: {escape(str(w))}")
     return 0
 
 
 # -- export ----------------------------------------------------------------------------------------
+def _plan_options(p) -> None:
+    """The plan choice every command shares: ``--autonomous``, ``--plan``, ``--level``, ``--optimal``."""
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--autonomous", metavar="A,B,...",
+                   help="subtasks run autonomously, the others manually (default: all manual)")
+    g.add_argument("--plan", help="a,b,... | optimum | optimal-level | level:N | plan.json")
+    g.add_argument("--level", type=int, metavar="L", help="the plan of VAP+ ladder level L (Alg. 3.1)")
+    g.add_argument("--optimal", action="store_true", help="the plan of the optimal VAP+ level")
+
+
 def _resolve_plan(task, args) -> list[str]:
-    """``--autonomous a,b`` or ``--plan`` (a comma list, ``optimum``, ``optimal-level``, ``level:N``,
-    or a JSON file with an ``autonomous`` list, such as ``vaplan optimum --json`` writes)."""
+    """``--autonomous a,b``, ``--level L``, ``--optimal`` or ``--plan`` (a comma list, ``optimum``,
+    ``optimal-level``, ``level:N``, or a JSON file with an ``autonomous`` list, such as ``vaplan
+    optimum --json`` writes)."""
+    flag = "--plan"
+    if getattr(args, "level", None) is not None:
+        args.plan, flag = f"level:{args.level}", "--level"
+    elif getattr(args, "optimal", False):
+        args.plan = "optimal-level"
     if args.autonomous is not None and args.plan is not None:
         raise InputError("give --autonomous or --plan, not both", source=args.file, place="--plan")
     if args.plan is None:
@@ -275,7 +319,8 @@ def _resolve_plan(task, args) -> list[str]:
             lv = int(spec[6:])
             return list(res.levels[lv].autonomous)
         except (ValueError, IndexError):
-            raise InputError(f"level must be 0..{len(res.levels) - 1}, got {spec[6:]!r}", source=args.file, place="--plan") from None
+            raise InputError(f"level must be 0..{len(res.levels) - 1}, got {spec[6:]!r}", source=args.file,
+                             place=flag) from None
     if os.path.isfile(spec):
         try:
             with open(spec, encoding="utf-8") as fh:
@@ -303,8 +348,9 @@ def _export(args) -> int:
             raise VaplanError(f"behaviortree export is unavailable: {exc}") from None
         text = to_behaviortree_xml(task, autonomous=auto)
     if args.output:
-        with open(args.output, "w", encoding="utf-8") as fh:
-            fh.write(text)
+        from vaplan._files import atomic_write
+
+        atomic_write(args.output, text)
     else:
         sys.stdout.write(text)
     return 0
@@ -323,7 +369,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--plot", metavar="PNG", help="write the cost curve over the levels")
 
     p = add("cost", "expected cost E(start) of one plan (Eq. 3.8-3.15), and E at every node", _cost)
-    p.add_argument("--autonomous", metavar="A,B,...", default="", help="subtasks run autonomously (others manual)")
+    _plan_options(p)
     p.add_argument("--json", action="store_true", help="print the result as JSON")
 
     p = add("optimum", "exact global optimum over all 2^K plans", _optimum)
@@ -338,6 +384,5 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = add("export", "export a plan's model (PRISM DTMC/MDP, or BehaviorTree.CPP XML)", _export)
     p.add_argument("--to", required=True, choices=("prism", "behaviortree"), help="target format")
-    p.add_argument("--autonomous", metavar="A,B,...", help="subtasks run autonomously (others manual)")
-    p.add_argument("--plan", help="a,b,... | optimum | optimal-level | level:N | plan.json")
+    _plan_options(p)
     p.add_argument("-o", "--output", metavar="FILE", help="write here instead of stdout")

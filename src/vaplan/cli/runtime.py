@@ -113,7 +113,9 @@ def _simulate(args) -> int:
         f"{res.predicted:.4g}{unit}" if res.finishes else "never finishes")
     print(f"  predicted E(start)       {pred}")
     print(f"  success probability      {res.success_probability:.4g} predicted, {res.measured_success:.4g} measured")
-    print(f"  recorded in {args.store} (run {res.run_id})")
+    from vaplan.data.store import redact_url
+
+    print(f"  recorded in {redact_url(args.store)} (run {res.run_id})")
     return 0
 
 
@@ -123,7 +125,8 @@ def add_policy_args(p) -> None:
     pol.add_argument("--level", type=_nonneg, metavar="L", help="VAP+ autonomy level L (Alg. 3.1)")
     pol.add_argument("--optimal", action="store_true", help="the optimal VAP+ level")
     pol.add_argument("--vap", type=_nonneg, metavar="A_L", help="VAP threshold A_L (Alg. 2.1; sequential tasks)")
-    pol.add_argument("--plan", metavar="P1,P2", help="a fixed plan: the autonomous subtasks, comma-separated")
+    pol.add_argument("--plan", "--autonomous", metavar="P1,P2",
+                     help="a fixed plan: the autonomous subtasks, comma-separated")
 
 
 def register(sub) -> None:
@@ -154,5 +157,6 @@ def register(sub) -> None:
                    help="failure transitions (failure_to) per trial before it is aborted (default 100)")
     p.add_argument("--condition", default=None, help="condition label recorded with every event")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--quiet", "--no-progress", dest="no_progress", action="store_true",
+                   help="no progress bar (it is drawn only on a terminal)")
     p.set_defaults(handler=_simulate)

@@ -32,6 +32,7 @@ from vaplan.runtime.outcomes import ABORTED, RETRY, Fault, Retry, Success, fault
 from vaplan.runtime.policies import (
     Adaptive,
     FixedPlan,
+    OperatorLevel,
     Planner,
     Policy,
     Proposal,
@@ -41,14 +42,14 @@ from vaplan.runtime.policies import (
     default_planner,
     modes_for_plan,
 )
-from vaplan.runtime.robot import NullRobot, RecordingRobot, Robot
+from vaplan.runtime.robot import NullRobot, RecordingRobot, Robot, SimRobot
 
 __all__ = [
     "Executive", "ExecutionContext", "FailureHandling", "TrialResult", "Module", "choose_groups",
     "Success", "Retry", "Fault", "RETRY", "fault", "ABORTED",
-    "Policy", "FixedPlan", "VapThreshold", "VapPlus", "Adaptive", "Proposal", "Planner",
+    "Policy", "FixedPlan", "VapThreshold", "VapPlus", "OperatorLevel", "Adaptive", "Proposal", "Planner",
     "RecomputePlanner", "default_planner", "modes_for_plan",
     "OperatorInterface", "TerminalOperator", "ScriptedOperator", "operator_module", "COMMANDS",
-    "Robot", "NullRobot", "RecordingRobot",
+    "Robot", "NullRobot", "RecordingRobot", "SimRobot",
     "Recorder", "MemoryRecorder", "SQLiteRecorder", "open_recorder", "trial_event", "EVENT_COLUMNS",
 ]

@@ -7,8 +7,8 @@
   to the executive, which tells the robot to hold still first (Sec. 4.1.18).
 - :class:`RunController` starts trials, keeps the snapshot a reconnecting tab restores, and holds
   the executive when the last console disconnects.
-- :class:`OperatorLevel` is the policy for tasks VAP cannot rank (not a chain): the operator picks a
-  VAP+ ladder level (Alg. 3.1), again applied from the next subtask (the proxy of Sec. 5.1).
+- For tasks VAP cannot rank (not a chain) the policy is :class:`vaplan.runtime.OperatorLevel`: the
+  operator picks a VAP+ ladder level (Alg. 3.1), again applied from the next subtask.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from collections.abc import Callable
 from typing import Any
 
 import vaplan
-from vaplan.errors import InputError, NotAChainError, PlanError, VaplanError
+from vaplan.errors import InputError, NotAChainError, VaplanError
 from vaplan.model import Task
 from vaplan.runtime import (
     RETRY,
@@ -31,16 +31,20 @@ from vaplan.runtime import (
     Executive,
     Fault,
     OperatorInterface,
-    Policy,
+    OperatorLevel,
+    SimRobot,
     Success,
     VapThreshold,
 )
 
-__all__ = ["Hub", "BrowserOperator", "RunController", "OperatorLevel", "SimRobot", "PacedModules", "OUTCOMES",
-           "answers_manual"]
+__all__ = ["Hub", "BrowserOperator", "RunController", "PacedModules", "OUTCOMES", "answers_manual"]
 
 #: What an operator may report for a manual module.
 OUTCOMES = ("success", "retry", "fault")
+#: Longest fault reason an operator may give (characters; longer ones are cut once).
+MAX_REASON = 500
+#: Longest log entry text kept and pushed (characters).
+MAX_LOG_TEXT = 2000
 
 
 class Hub:
@@ -89,61 +93,6 @@ def _put(q: asyncio.Queue, msg: dict) -> None:
             q.put_nowait(msg)
         except (asyncio.QueueEmpty, asyncio.QueueFull):
             pass
-
-
-class SimRobot:
-    """The simulated robot side: ``hold()`` freezes the paced modules until ``resume()``."""
-
-    def __init__(self) -> None:
-        self.held = threading.Event()
-        self.calls: list[str] = []
-
-    def hold(self) -> None:
-        self.held.set()
-        self.calls.append("hold")
-
-    def resume(self) -> None:
-        self.held.clear()
-        self.calls.append("resume")
-
-
-class OperatorLevel(Policy):
-    """VAP+ level chosen by the operator at run time (Alg. 3.1 ladder; Sec. 5.1's A_L proxy).
-
-    Before each subtask the operator interface is asked for a level (``autonomy_level``); the plan of
-    that ladder level runs from then on.
-    """
-
-    name = "vap+"
-    dynamic = True
-
-    def __init__(self, level: int | str = "optimal") -> None:
-        super().__init__()
-        self._want = level
-        self._ladder = None
-
-    def _initial(self, task):
-        self._ladder = vaplan.levels(task)
-        lv = self._ladder.optimal_level if self._want == "optimal" else self._want
-        if isinstance(lv, bool) or not isinstance(lv, int) or not 0 <= lv < len(self._ladder.levels):
-            raise PlanError(f"level must be an integer in [0, {len(self._ladder.levels) - 1}], got {lv!r}")
-        return self._ladder.levels[lv].autonomous, lv
-
-    @property
-    def maximum(self) -> int:
-        return len(self._ladder.levels) - 1
-
-    def before_node(self, ex, node):
-        n = self.task.nodes[node]
-        if n.kind != "assignable":
-            return
-        new = ex.operator.autonomy_level(self.level, maximum=self.maximum, subtask=n.subtask)
-        if new is not None and new != self.level:
-            if isinstance(new, bool) or not isinstance(new, int) or not 0 <= new <= self.maximum:
-                raise PlanError(f"level must be an integer in [0, {self.maximum}], got {new!r}")
-            old = self.level
-            self._set(self._ladder.levels[new].autonomous, new)
-            ex.log("level", {"from": old, "to": new, "node": node, "plan": list(self.plan)})
 
 
 class BrowserOperator(OperatorInterface):
@@ -234,7 +183,7 @@ class RunController:
     speed : float or None
         Wall seconds per unit of a simulated module's duration (``None``: no pacing).
     robot : optional
-        The robot side (default :class:`SimRobot`).
+        The robot side (default :class:`vaplan.runtime.SimRobot`).
     """
 
     def __init__(self, hub: Hub, *, modules_factory: Callable[[Task], Any] | None = None, recorder: Any = None,
@@ -244,6 +193,8 @@ class RunController:
         self.recorder = recorder
         self.speed = speed
         self.robot = robot if robot is not None else SimRobot()
+        #: ``on_trial(trial_id, task)`` when a trial starts (the console records the trial's task).
+        self.on_trial: Callable[[str, Task], None] | None = None
         self.operator = BrowserOperator(self)
         self._lock = threading.RLock()
         self._log_entries: deque = deque(maxlen=log_size)
@@ -283,6 +234,8 @@ class RunController:
         self.hub.publish(msg)
 
     def _log(self, kind: str, text: str, **data: Any) -> None:
+        if len(text) > MAX_LOG_TEXT:  # cut once, here: the log keeps and broadcasts the short form
+            text = text[:MAX_LOG_TEXT] + f"... ({len(text)} characters)"
         entry = {"seq": next(self._seq), "t": time.time(), "kind": kind, "text": text}
         if data:
             entry["data"] = data
@@ -462,6 +415,8 @@ class RunController:
         return self.snapshot()
 
     def answer(self, prompt_id: str, outcome: str, *, successor: str | None = None, reason: str | None = None) -> dict[str, Any]:
+        if reason is not None and len(reason) > MAX_REASON:  # cut once: the fault and the log get the same text
+            reason = reason[:MAX_REASON] + "..."
         with self._lock:
             p = self._prompt
             if p is None or p["id"] != prompt_id:
@@ -478,7 +433,7 @@ class RunController:
             elif outcome == "retry":
                 self._answer = RETRY
             else:
-                self._answer = Fault((reason or "reported by operator")[:500])
+                self._answer = Fault(reason or "reported by operator")
             self._prompt = None
             self._answered.set()
         self._log("operator", f"operator reported {outcome}" + (f" -> {successor}" if outcome == "success" else "")
@@ -551,6 +506,16 @@ class RunController:
                        teleop=None)
             self._log("run", "run finished")
 
+    def _trial_begun(self, trial_id: str) -> None:
+        """Tell ``on_trial`` (e.g. the trial store's task registry) which task the trial runs."""
+        hook, ex = self.on_trial, self.executive
+        if hook is None or ex is None:
+            return
+        try:
+            hook(trial_id, ex.task)
+        except Exception as exc:  # noqa: BLE001 - the trial runs on; the log says what failed
+            self._log("error", f"could not record the task of trial {trial_id}: {type(exc).__name__}: {exc}")
+
     def _module_started(self, ctx) -> None:
         pol = ctx.executive.policy
         teleop = None
@@ -612,6 +577,7 @@ class _Tap:
     def begin_trial(self, trial):
         if self.inner is not None:
             self.inner.begin_trial(trial)
+        self.c._trial_begun(trial["trial_id"])
         self.c._log("trial", f"trial {trial['trial_id']} started (policy {trial['policy']}, level {trial['level']})")
 
     def add_event(self, event):
