@@ -39,7 +39,8 @@ def register(subparsers) -> None:
                    help="how long a module waits for its action server (default 10 s)")
     e.add_argument("--operator-id", default=None, help="operator recorded with every event")
     e.add_argument("--condition", default=None, help="condition label recorded with every event")
-    e.add_argument("--on-fault", choices=("end", "reset", "operator"), default="end")
+    e.add_argument("--on-fault", choices=("end", "reset", "operator"), default="end",
+                   help="what a hard fault without a failure transition does (default end)")
     e.add_argument("--node", default="vaplan_executive", help="ROS node name")
     e.add_argument("--wait-subscribers", type=float, default=1.0, metavar="S",
                    help="wait up to S seconds for a subscriber of the state or events (default 1)")
