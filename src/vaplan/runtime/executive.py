@@ -545,6 +545,9 @@ class Executive:
                          ",".join(policy.plan))
         st.policy_name = policy.name
         st.cursor = wall0 = time.time()
+        bind = getattr(self.recorder, "bind_task", None)
+        if bind is not None:
+            bind(tid, task)
         self.recorder.begin_trial({"trial_id": tid, "task": task.name, "policy": policy.name, "level": policy.level,
                                    "plan": st.plan_s, "operator": operator_id, "condition": condition,
                                    "trial_index": trial_index, "wall_start": wall0, "mono_start": time.monotonic()})
@@ -553,8 +556,11 @@ class Executive:
     def _finish(self, st: _TrialState) -> TrialResult:
         """Close the trial row and return its result."""
         policy = self.policy
+        # the trial row ends with the level and plan the trial finished under (A_L may change
+        # between subtasks); every event keeps the level and plan it ran under
         self.recorder.end_trial(st.tid, status=st.status, result=st.result, cost=st.cost, wall_end=time.time(),
-                                mono_end=time.monotonic(), n_events=st.n_events)
+                                mono_end=time.monotonic(), n_events=st.n_events, level=policy.level,
+                                plan=",".join(policy.plan))
         self.trial_id = None
         return TrialResult(st.tid, st.status, st.result, st.cost, st.node, st.n_events, st.attempt, policy.name,
                            policy.level, tuple(policy.plan), st.visits, st.failures, st.reason)

@@ -230,6 +230,7 @@ class SQLiteRecorder:
         self._host = socket.gethostname()
         self._counts: dict[str, int] = {}
         self._pending: list[tuple[int, Mapping[str, Any]]] = []  # journaled, not yet forwarded
+        self._tasks: dict[str, Any] = {}  # trial id -> the Task it ran (recorded with its events)
         self.forward_error: str | None = None  # the last forwarding failure (kept for retry)
         self._fkey = hashlib.sha256(_redact(str(getattr(forward, "url", "store"))).encode()).hexdigest()[:16]
         self.recovered: list[str] = self.recover() if recover else []
@@ -237,6 +238,13 @@ class SQLiteRecorder:
             self._resend()
 
     # -- writing -------------------------------------------------------------------------------
+    def bind_task(self, trial_id: str, task: Any) -> None:
+        """Say which :class:`~vaplan.model.Task` trial ``trial_id`` runs: the trial store records
+        it (name and content hash) with the trial's events, so ``fit``/``compare`` keep trials
+        of different tasks apart."""
+        if self.forward is not None and task is not None:
+            self._tasks[trial_id] = task
+
     def begin_trial(self, trial: Mapping[str, Any]) -> None:
         row = dict(trial, status="running", pid=os.getpid(), host=self._host, n_events=0)
         cols = [c for c in TRIAL_COLUMNS if c in row]
@@ -291,11 +299,29 @@ class SQLiteRecorder:
             return False
         self._pending = []
         self.forward_error = None
+        self._tag_tasks({e["trial_id"] for _, e in batch})
         with self._lock:
             self._db.execute("INSERT INTO runtime_forwarded (store, seq) VALUES (?, ?) "
                              "ON CONFLICT(store) DO UPDATE SET seq = excluded.seq", (self._fkey, batch[-1][0]))
             self._db.commit()
         return True
+
+    def _tag_tasks(self, trial_ids: set[str]) -> None:
+        """Record the bound task of each forwarded trial in the store (``tag_trials``)."""
+        tag = getattr(self.forward, "tag_trials", None)
+        if tag is None:
+            return
+        by_task: dict[int, tuple[Any, list[str]]] = {}
+        for tid in trial_ids:
+            task = self._tasks.pop(tid, None)  # tagged once, with the trial's first forwarded events
+            if task is not None:
+                by_task.setdefault(id(task), (task, []))[1].append(tid)
+        for task, ids in by_task.values():
+            try:
+                tag(ids, task)
+            except Exception as exc:  # noqa: BLE001 - the events are in; only the tag is missing
+                _log.warning("trial store did not record the task of %d trial(s): %s", len(ids),
+                             f"{type(exc).__name__}: {exc}".splitlines()[0])
 
     def _resend(self) -> None:
         """On opening: queue and forward every journaled event past the store's mark."""
@@ -317,10 +343,13 @@ class SQLiteRecorder:
                 self._db.commit()
 
     def write_batch(self, trials: Sequence[Mapping[str, Any]], events: Iterable[Mapping[str, Any]],
-                    logs: Iterable[Mapping[str, Any]] = ()) -> None:
+                    logs: Iterable[Mapping[str, Any]] = (), *, task: Any = None) -> None:
         """Write finished trials with their events in one transaction (simulation results) and
-        forward the events to the store in one ``add_events`` call."""
+        forward the events to the store in one ``add_events`` call (``task``: the Task they ran,
+        recorded with them; see :meth:`bind_task`)."""
         events = list(events)
+        for t in trials:
+            self.bind_task(t["trial_id"], task)
         with self._lock, self._db:
             for t in trials:
                 row = dict(t, host=self._host, pid=os.getpid())

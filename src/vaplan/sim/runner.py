@@ -237,7 +237,7 @@ def simulate(task: Task, policy: PolicySpec | Policy, *, trials: int, operators:
                               "n": n}
         if recorder is not None:
             if hasattr(recorder, "write_batch"):
-                recorder.write_batch(res["trials"], res["events"], res["logs"])
+                recorder.write_batch(res["trials"], res["events"], res["logs"], task=task)
             else:
                 for t in res["trials"]:
                     recorder.trials[t["trial_id"]] = t
