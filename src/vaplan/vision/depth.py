@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from vaplan.errors import InputError, require
+from vaplan.vision.plane import DEFAULT_FOVY_DEG, PlaneFit, fit_plane
 
-__all__ = ["DepthSegmentation", "check_depth", "fill_depth", "depth_segmentation", "plane_distance"]
+__all__ = ["DepthSegmentation", "PlaneDistance", "check_depth", "fill_depth", "depth_segmentation",
+           "plane_distance"]
 
 
 def check_depth(depth: np.ndarray, *, source: str = "depth") -> np.ndarray:
@@ -22,30 +25,91 @@ def check_depth(depth: np.ndarray, *, source: str = "depth") -> np.ndarray:
 
 
 def _valid(d: np.ndarray) -> np.ndarray:
-    return np.isfinite(d) & (d > 0)
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(d) & (d > 0)
+
+
+class PlaneDistance(float):
+    """The camera's distance to the work surface (a float, depth units) that also reports the tilt.
+
+    Attributes
+    ----------
+    tilt : radians between the optical axis and the surface normal (``nan`` for the histogram).
+    normal_distance : perpendicular distance (depth units).
+    method : ``"ransac"`` or ``"histogram"``.
+    fit : the :class:`~vaplan.vision.plane.PlaneFit` (``None`` for the histogram).
+    """
+
+    tilt: float
+    normal_distance: float
+    method: str
+    fit: PlaneFit | None
+
+    def __new__(cls, value: float, *, tilt: float = math.nan, normal_distance: float = math.nan,
+                method: str = "histogram", fit: PlaneFit | None = None):
+        obj = super().__new__(cls, value)
+        obj.tilt = tilt
+        obj.normal_distance = normal_distance if not math.isnan(normal_distance) else float(value)
+        obj.method = method
+        obj.fit = fit
+        return obj
+
+    def __repr__(self) -> str:
+        tilt = "nan" if math.isnan(self.tilt) else f"{math.degrees(self.tilt):.2f} deg"
+        return f"PlaneDistance({float(self)!r}, tilt={tilt}, method={self.method!r})"
 
 
 def plane_distance(
-    depth: np.ndarray, *, bin_width: float | None = None, min_fraction: float = 0.5
-) -> float:
-    """Camera distance to the work surface from the depth histogram (section 4.1.1).
+    depth: np.ndarray,
+    *,
+    method: str = "ransac",
+    bin_width: float | None = None,
+    min_fraction: float = 0.5,
+    focal: float | None = None,
+    fovy_deg: float = DEFAULT_FOVY_DEG,
+) -> PlaneDistance:
+    """Camera distance to the work surface along the optical axis (section 4.1.1).
 
-    The valid depths are binned at ``bin_width`` (0.5 cm in the thesis, "the effective statistical
-    sensitivity of the depth measurement"); of the histogram's peaks (local maxima holding at least
-    ``min_fraction`` of the largest bin's count, so that single noisy bins do not count), the one
-    at the least distance is the imaging plane. ``min_fraction`` (ours; 0.5) keeps object tops
-    and flying pixels from counting as the plane unless they rival the surface's own peak,
-    while a nearer surface (the table) still wins over a farther one (the floor beyond it). The value returned is the mean of the readings in
-    that bin and its two neighbours, in the depth image's units.
+    Parameters
+    ----------
+    depth : (H, W) depth image; invalid readings (0, negative, NaN, +/-inf) anywhere.
+    method : {"ransac", "histogram"}
+        ``"ransac"`` (default): the robust plane fit of :func:`vaplan.vision.plane.fit_plane`; the
+        distance at the image centre, right for a tilted camera, which it reports (``.tilt``).
+        ``"histogram"``: the thesis' rule -- the valid depths binned at ``bin_width`` (0.5 cm,
+        "the effective statistical sensitivity of the depth measurement"); of the histogram's
+        peaks (local maxima holding at least ``min_fraction`` of the largest bin's count, ours, so
+        that single noisy bins do not count) the one at the least distance is the imaging plane;
+        the value is the mean of the readings in that bin and its two neighbours. A tilted camera
+        spreads the surface over several bins, and the nearest peak then lies short of the centre.
+    bin_width : histogram bins in depth units; by default 0.005 for float depth (metres) and 5
+        for integer depth (millimetres, as RGB-D cameras' raw 16-bit streams).
+    focal, fovy_deg : the camera's focal length (pixels) or vertical field of view, for the tilt.
 
-    ``bin_width`` is in the depth image's units; by default 0.005 for float depth (metres) and 5
-    for integer depth (millimetres, as RGB-D cameras' raw 16-bit streams).
+    Returns
+    -------
+    PlaneDistance
+        A float (depth units) carrying ``tilt``, ``normal_distance``, ``method`` and ``fit``.
 
     Raises
     ------
     InputError
-        If the image has no valid reading.
+        If the image has no valid reading or ``method`` is unknown.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> d = np.full((60, 80), 0.5, np.float32); d[:5] = 0.0; d[20:30, 20:40] = 0.47
+    >>> round(float(plane_distance(d)), 4), round(float(plane_distance(d, method="histogram")), 4)
+    (0.5, 0.5)
     """
+    if method == "ransac":
+        fit = fit_plane(depth, focal=focal, fovy_deg=fovy_deg)
+        return PlaneDistance(fit.distance, tilt=fit.tilt, normal_distance=fit.normal_distance,
+                             method="ransac", fit=fit)
+    if method != "histogram":
+        raise InputError(f"unknown plane_distance method {method!r}; choose from 'ransac', 'histogram'",
+                         place="method")
     raw = np.asarray(depth)
     if bin_width is None:
         bin_width = 5.0 if np.issubdtype(raw.dtype, np.integer) else 0.005
@@ -62,7 +126,7 @@ def plane_distance(
     )[0]
     k = int(peaks[0])
     sel = (idx >= k - 1) & (idx <= k + 1)
-    return float(v[sel].mean())
+    return PlaneDistance(float(v[sel].mean()), method="histogram")
 
 
 def fill_depth(depth: np.ndarray) -> np.ndarray:

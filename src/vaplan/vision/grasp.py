@@ -118,16 +118,17 @@ def min_area_box(points: np.ndarray) -> RotatedBox:
         c = hull[0]
         return RotatedBox(np.repeat(c[None], 4, 0), (float(c[0]), float(c[1])), 0.0, 0.0, 0.0)
     edges = np.roll(hull, -1, axis=0) - hull
-    ang = np.arctan2(edges[:, 1], edges[:, 0])
-    best = None
-    for a in np.unique(np.mod(ang, np.pi / 2)):
-        u = np.array([math.cos(a), math.sin(a)])
-        v = np.array([-u[1], u[0]])
-        pu, pv = hull @ u, hull @ v
-        area = (pu.max() - pu.min()) * (pv.max() - pv.min())
-        if best is None or area < best[0] - 1e-9:
-            best = (area, a, u, v, pu.min(), pu.max(), pv.min(), pv.max())
-    _, a, u, v, u0, u1, v0, v1 = best
+    ang = np.unique(np.mod(np.arctan2(edges[:, 1], edges[:, 0]), np.pi / 2))
+    # every candidate direction at once: projections (N, K) on u = (cos a, sin a), v = u rotated
+    cu, su = np.cos(ang), np.sin(ang)
+    pu = hull[:, :1] * cu + hull[:, 1:] * su
+    pv = -hull[:, :1] * su + hull[:, 1:] * cu
+    area = (pu.max(axis=0) - pu.min(axis=0)) * (pv.max(axis=0) - pv.min(axis=0))
+    k = int(np.flatnonzero(area <= area.min() + 1e-9)[0])  # the first of the (near-)tying minima
+    a = float(ang[k])
+    u = np.array([cu[k], su[k]])
+    v = np.array([-u[1], u[0]])
+    u0, u1, v0, v1 = pu[:, k].min(), pu[:, k].max(), pv[:, k].min(), pv[:, k].max()
     corners = np.array([u0 * u + v0 * v, u1 * u + v0 * v, u1 * u + v1 * v, u0 * u + v1 * v])
     c = corners.mean(axis=0)
     return RotatedBox(corners, (float(c[0]), float(c[1])), float(u1 - u0), float(v1 - v0), float(a))

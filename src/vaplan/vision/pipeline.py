@@ -1,8 +1,16 @@
-"""The full bin-picking perception of thesis section 4.1.1: regions, plane distance, grasp angles.
+"""Bin-picking perception: ``detect(rgb, depth, method=...)`` -> regions with grasp angles.
 
-``detect(rgb, depth)`` = colour segmentation (Alg. 4.1-4.4) + depth segmentation (Alg. 4.5) ->
-colour-depth fusion (section 4.1.4) -> drop the work surface and specks -> region properties
-(centroid, area, bounding box via contours) -> grasp angle (Eq. 4.3-4.9).
+Methods (:data:`METHODS`; the result's ``method`` says which ran):
+
+- ``"height"`` (default): robust plane fit of the work surface, height-above-plane map, objects as
+  raised regions split at colour / height edges, rims and invalid pixels given by a colour
+  watershed (:mod:`vaplan.vision.height`);
+- ``"thesis"``: thesis section 4.1.1 as published -- colour segmentation (Alg. 4.1-4.4) + depth
+  segmentation (Alg. 4.5) -> colour-depth fusion (section 4.1.4) -> drop the work surface
+  (histogram plane distance) and specks.
+
+Both end in the same region properties (centroid, area, bounding box via contours) and grasp angle
+(Eq. 4.3-4.9).
 """
 
 from __future__ import annotations
@@ -17,8 +25,11 @@ from vaplan.vision.color import color_segmentation
 from vaplan.vision.depth import check_depth, depth_segmentation, fill_depth, plane_distance
 from vaplan.vision.fusion import fuse
 from vaplan.vision.grasp import RotatedBox, grasp_from_box, mask_points, min_area_box
+from vaplan.vision.height import HeightOptions, detect_height
+from vaplan.vision.plane import PlaneFit
 
-__all__ = ["Region", "DetectOptions", "detect", "select_target", "region_from_mask"]
+__all__ = ["Region", "Detections", "DetectOptions", "HeightOptions", "METHODS", "detect", "select_target",
+           "region_from_mask"]
 
 
 @dataclass(frozen=True)
@@ -35,7 +46,8 @@ class Region:
     bbox : (x0, y0, x1, y1) inclusive pixel bounds.
     box : the minimal (rotated) bounding box.
     depth : median depth of the region (depth units), ``nan`` without depth.
-    height : plane distance minus ``depth``: how far the surface stands above the work surface.
+    height : how far the surface stands above the work surface: the median height above the
+        fitted plane (``"height"``) or the plane distance minus ``depth`` (``"thesis"``).
     """
 
     mask: np.ndarray = field(repr=False)
@@ -56,7 +68,7 @@ class Region:
 
 @dataclass(frozen=True, kw_only=True)
 class DetectOptions:
-    """Free parameters of :func:`detect`; defaults are the thesis' values where it gives any.
+    """Free parameters of the ``"thesis"`` method; defaults are the thesis' values where it gives any.
 
     ``min_height``, ``min_area`` and ``rim`` are ours: a region whose median depth is within
     ``min_height`` of the plane distance is the work surface, patches under ``min_area`` pixels
@@ -81,55 +93,42 @@ class DetectOptions:
 
 
 def region_from_mask(mask: np.ndarray, depth: np.ndarray | None = None, plane: float = math.nan) -> Region:
-    """Region properties of one mask: centroid, area, bbox, minimal box, grasp angle."""
-    ys, xs = np.nonzero(mask)
-    if xs.size == 0:
+    """Region properties of one mask: centroid, area, bbox, minimal box, grasp angle.
+
+    The work is done on the mask's bounding crop (the minimal box of its outer contour, Eq.
+    4.3-4.9 for the angle), so many small regions of a large image stay cheap."""
+    mask = np.asarray(mask, bool)
+    rows = np.flatnonzero(mask.any(axis=1))
+    if rows.size == 0:
         raise InputError("empty region mask", source="mask")
-    box = min_area_box(mask_points(mask))
+    cols = np.flatnonzero(mask.any(axis=0))
+    y0, y1, x0, x1 = int(rows[0]), int(rows[-1]), int(cols[0]), int(cols[-1])
+    sub = mask[y0:y1 + 1, x0:x1 + 1]
+    ys, xs = np.nonzero(sub)
+    pts = mask_points(sub) + np.array([x0, y0], np.float64)
+    box = min_area_box(pts)
     d = math.nan
     if depth is not None:
-        vals = depth[mask]
-        vals = vals[np.isfinite(vals) & (vals > 0)]
+        vals = depth[y0:y1 + 1, x0:x1 + 1][sub]
+        with np.errstate(invalid="ignore"):
+            vals = vals[np.isfinite(vals) & (vals > 0)]
         if vals.size:
             d = float(np.median(vals))
     return Region(
         mask=mask,
-        centroid=(float(xs.mean()), float(ys.mean())),
+        centroid=(float(xs.mean()) + x0, float(ys.mean()) + y0),
         area=int(xs.size),
         grasp_angle=grasp_from_box(box.corners),
-        bbox=(int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max())),
+        bbox=(x0, y0, x1, y1),
         box=box,
         depth=d,
         height=plane - d if not math.isnan(plane) else math.nan,
     )
 
 
-def detect(rgb: np.ndarray, depth: np.ndarray, options: DetectOptions | None = None) -> list[Region]:
-    """Detect graspable object surfaces in an RGB-D frame (thesis section 4.1.1-4.1.5).
-
-    Parameters
-    ----------
-    rgb : (H, W, 3) uint8
-    depth : (H, W) float32, metres along the optical axis; non-finite or <= 0 = no reading.
-    options : DetectOptions, optional
-
-    Returns
-    -------
-    list of Region
-        Sorted by distance of the centroid to the image centre (nearest first, the order
-        :func:`select_target` uses).
-
-    Raises
-    ------
-    InputError
-        If the shapes or dtypes are wrong, or the depth image has no valid reading.
-    """
+def _detect_thesis(rgb: np.ndarray, d: np.ndarray, o: DetectOptions) -> tuple[list[Region], PlaneFit | None]:
+    """Thesis section 4.1.1-4.1.5 as published (module docstring); regions unsorted."""
     cv2 = require("cv2", "vision")
-    o = options or DetectOptions()
-    d = check_depth(depth)
-    rgb = np.asarray(rgb)
-    if rgb.shape[:2] != d.shape:
-        raise InputError(f"rgb is {rgb.shape[:2]} but depth is {d.shape}", source="depth")
     cseg = color_segmentation(
         rgb,
         blur_steps=o.blur_steps,
@@ -137,7 +136,7 @@ def detect(rgb: np.ndarray, depth: np.ndarray, options: DetectOptions | None = N
         complexity_window=o.complexity_window,
         unsharp_ksize=o.unsharp_ksize,
     )
-    plane = plane_distance(d, bin_width=o.bin_width)
+    plane = float(plane_distance(d, method="histogram", bin_width=o.bin_width))
     dfill = fill_depth(d)
     dseg = depth_segmentation(
         dfill, ksize=o.depth_ksize, quartile=o.depth_quartile, close=o.depth_close
@@ -150,7 +149,7 @@ def detect(rgb: np.ndarray, depth: np.ndarray, options: DetectOptions | None = N
     )
     labels, m = fuse(cells, int(n_cells - 1), dseg.labels, margin=o.margin, fill_gap=o.fill_gap)
     if m == 0:
-        return []
+        return [], None
     ndi = require("scipy.ndimage", "vision")
     counts = np.bincount(labels.ravel(), minlength=m + 1)[1:]
     h, w = d.shape
@@ -177,9 +176,104 @@ def detect(rgb: np.ndarray, depth: np.ndarray, options: DetectOptions | None = N
             mask |= grown & raised & ~claimed
         claimed |= mask
         regions.append(region_from_mask(mask, d, plane))
+    return regions, None
+
+
+class Detections(list):
+    """The regions :func:`detect` found (a list of :class:`Region`, nearest the image centre first)
+    and how: ``method`` (the method that ran) and ``plane`` (the fitted work surface,
+    :class:`~vaplan.vision.plane.PlaneFit`, or ``None`` for ``"thesis"``, which uses the histogram
+    distance only)."""
+
+    def __init__(self, regions=(), *, method: str, plane: PlaneFit | None = None) -> None:
+        super().__init__(regions)
+        self.method = method
+        self.plane = plane
+
+    def __repr__(self) -> str:
+        return f"Detections({len(self)} regions, method={self.method!r})"
+
+
+#: ``name -> (implementation, options class)``; a new method is a private function plus an entry.
+METHODS = {
+    "height": (detect_height, HeightOptions),
+    "thesis": (_detect_thesis, DetectOptions),
+}
+
+
+def detect(
+    rgb: np.ndarray,
+    depth: np.ndarray,
+    method: str | DetectOptions | HeightOptions | None = "height",
+    *,
+    options: DetectOptions | HeightOptions | None = None,
+) -> Detections:
+    """Detect graspable object surfaces in an RGB-D frame.
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) uint8
+    depth : (H, W) float, metres along the optical axis (integer depth: millimetres, which
+        ``"height"`` converts to metres for its regions' ``depth``); invalid readings
+        (0, negative, NaN, +/-inf) allowed anywhere: they are masked, never filled with a value.
+    method : {"height", "thesis"}
+        ``"height"`` (default): plane fit + height above it + colour watershed
+        (:mod:`vaplan.vision.height`); ``"thesis"``: Alg. 4.1-4.5 + fusion (section 4.1.1-4.1.5).
+        An options object may stand here for its method (``detect(rgb, depth, DetectOptions())``
+        runs ``"thesis"``); ``None`` = the method of ``options``, else ``"height"``.
+    options : HeightOptions or DetectOptions, optional
+        The chosen method's parameters (its defaults when omitted).
+
+    Returns
+    -------
+    Detections
+        A list of :class:`Region`, sorted by distance of the centroid to the image centre (nearest
+        first, the order :func:`select_target` uses), with ``.method`` and ``.plane``.
+
+    Raises
+    ------
+    InputError
+        If the shapes or dtypes are wrong, the depth image has no valid reading, the method is
+        unknown or the options belong to another method.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> depth = np.full((120, 160), 0.6, np.float32); depth[40:70, 50:110] = 0.57
+    >>> rgb = np.full((120, 160, 3), 200, np.uint8); rgb[40:70, 50:110] = (200, 30, 30)
+    >>> found = detect(rgb, depth)
+    >>> found.method, len(found), found[0].bbox, round(found[0].height, 3)
+    ('height', 1, (50, 40, 109, 69), 0.03)
+    """
+    if isinstance(method, (DetectOptions, HeightOptions)):
+        options, method = method, None
+    if method is None:  # the options' method, else the default
+        method = "thesis" if isinstance(options, DetectOptions) else "height"
+    try:
+        fn, opt_cls = METHODS[method]
+    except (KeyError, TypeError):
+        raise InputError(f"unknown detect method {method!r}; choose from {', '.join(map(repr, METHODS))}",
+                         place="method") from None
+    if options is None:
+        options = opt_cls()
+    elif not isinstance(options, opt_cls):
+        raise InputError(f"method {method!r} takes {opt_cls.__name__}, got {type(options).__name__}",
+                         place="options")
+    d = check_depth(depth)
+    if not np.asarray(rgb).ndim == 3:
+        raise InputError(f"expected an H x W x 3 image, got shape {np.asarray(rgb).shape}", source="rgb")
+    rgb = np.asarray(rgb)
+    if rgb.dtype != np.uint8:
+        raise InputError(f"expected dtype uint8, got {rgb.dtype}", source="rgb")
+    if rgb.shape[:2] != d.shape:
+        raise InputError(f"rgb is {rgb.shape[:2]} but depth is {d.shape}", source="depth")
+    if method == "height" and np.issubdtype(np.asarray(depth).dtype, np.integer):
+        d = d * np.float32(0.001)  # integer depth is millimetres; this method works in metres
+    regions, plane = fn(rgb, d, options)
+    h, w = d.shape
     cx, cy = (w - 1) / 2, (h - 1) / 2
     regions.sort(key=lambda r: math.hypot(r.centroid[0] - cx, r.centroid[1] - cy))
-    return regions
+    return Detections(regions, method=method, plane=plane)
 
 
 def select_target(regions: list[Region], image_shape: tuple[int, ...]) -> Region | None:

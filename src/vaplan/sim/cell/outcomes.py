@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from vaplan.vision.scenes import _extents, _gt_grasp_angle
+from vaplan.sim.scenes import object_extents, short_axis
 
 __all__ = ["check", "object_of_region", "world_grasp_angle", "object_top", "LIFT", "FAULTS"]
 
@@ -56,15 +56,18 @@ def object_of_region(frame, mask: np.ndarray, *, purity: float = 0.6, coverage: 
 def world_grasp_angle(obj, rot: np.ndarray) -> float | None:
     """World angle of the direction the fingers must close along (the short horizontal side), or
     ``None`` for a round or tilted top view."""
-    a = _gt_grasp_angle(obj, rot)
-    return None if a is None else -a  # the vision generator's image y points down
+    d = short_axis(obj, rot)
+    if d is None:
+        return None
+    a = (math.atan2(d[1], d[0]) + math.pi / 2) % math.pi - math.pi / 2
+    return math.pi / 2 if a <= -math.pi / 2 + 1e-12 else a
 
 
 def object_top(cell, i: int) -> float:
     """World z of the top of object ``i``."""
     o = cell.scene.objects[i]
     R = cell.object_yaw_axes(i)
-    ext = _extents(o)
+    ext = object_extents(o)
     return float(cell.object_position(i)[2] + np.abs(R[2, :]) @ ext)
 
 

@@ -8,7 +8,7 @@ at the palm looking straight down, co-linear with the gripper axis, so the camer
 transform is a constant in-image offset (zero here). The robot's own geoms are in geom group 3,
 which the camera does not render (the fingers sit outside its view in a real cell).
 
-Objects: four *targets* (distinct colours and shapes, :mod:`vaplan.vision.scenes`) and *clutter*
+Objects: four *targets* (distinct colours and shapes, :mod:`vaplan.sim.scenes`) and *clutter*
 objects (other colours). ``uncluttered``: all on a jittered grid, separated; ``cluttered``: dropped
 into a small area and settled by physics, touching and occluding each other. All are free bodies.
 
@@ -28,7 +28,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 
 from vaplan.errors import InputError, require  # noqa: E402
-from vaplan.vision.scenes import PALETTE, Scene, SceneObject, generate_scene  # noqa: E402
+from vaplan.sim.scenes import PALETTE, Scene, SceneObject, generate_scene  # noqa: E402
 
 __all__ = [
     "CONDITIONS",
@@ -82,7 +82,7 @@ class CellScene:
 
 def generate_cell_scene(condition: str = "uncluttered", *, seed: int | None = None, n_clutter: int | None = None) -> CellScene:
     """Random layout for ``condition`` (``uncluttered`` | ``cluttered``), reusing
-    :func:`vaplan.vision.scenes.generate_scene` for shapes, sizes, colours and poses.
+    :func:`vaplan.sim.scenes.generate_scene` (classic object sizes) for shapes, sizes, colours and poses.
 
     Uncluttered: 4 targets + 2 clutter objects on a jittered grid (+-22 cm), separated.
     Cluttered: 4 targets + 4 clutter objects dropped at staggered heights into a +-12 cm square
@@ -94,7 +94,7 @@ def generate_cell_scene(condition: str = "uncluttered", *, seed: int | None = No
     k = n_clutter if n_clutter is not None else (4 if cluttered else 2)
     if not 0 <= k <= len(PALETTE) - N_TARGETS:
         raise InputError(f"n_clutter must be in [0, {len(PALETTE) - N_TARGETS}], got {k}", place="n_clutter")
-    sc: Scene = generate_scene(N_TARGETS + k, cluttered=cluttered, seed=seed, spread=0.22)
+    sc: Scene = generate_scene(N_TARGETS + k, cluttered=cluttered, seed=seed, spread=0.22, heights=None)
     objs = []
     for i, o in enumerate(sc.objects):
         name = f"target{i}" if i < N_TARGETS else f"clutter{i - N_TARGETS}"

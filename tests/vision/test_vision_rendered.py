@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from vaplan.vision.scenes import add_sensor_noise, generate_scene, render  # sets MUJOCO_GL first
+from vaplan.sim.scenes import add_sensor_noise, generate_scene, render  # sets MUJOCO_GL first
 
 pytest.importorskip("mujoco")
 
