@@ -16,7 +16,9 @@ What a bin-picking engineer builds on an RGB-D camera looking down at a table:
    the seed whose colour flood reaches them first. An invalid reading never becomes a value: it is
    a pixel of unknown height that the colour decides, so an invalid cluster on the table goes to
    the table, and one on an object to that object;
-6. **regions** -- per object label the largest 8-connected piece with its holes filled, at least
+6. **merge and rims** -- touching labels of one colour are joined (the thesis' fusion rule, union-find);
+   each object regrows a few pixels into table-height pixels of its own colour (thin-rim recovery);
+7. **regions** -- per object label the largest 8-connected piece with its holes filled, at least
    ``min_area`` pixels and at most ``max_area_fraction`` of the image; then the region properties
    and the grasp angle along the short side of the minimal box (Eq. 4.3-4.9), as the thesis'
    pipeline computes them.
@@ -32,7 +34,8 @@ import numpy as np
 from vaplan.errors import require
 from vaplan.vision.plane import PlaneFit, fit_plane, height_map, valid_depth
 
-__all__ = ["HeightOptions", "detect_height", "split_seeds", "color_edges"]
+__all__ = ["HeightOptions", "detect_height", "split_seeds", "color_edges", "chromaticity", "merge_similar",
+           "grow_rims"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -45,8 +48,9 @@ class HeightOptions:
     image area). ``min_core``: the smallest piece that splits a raised blob (scaled likewise).
     ``chroma_edge`` / ``height_edge``: edge thresholds, chromaticity change per pixel and height
     change per pixel (metres, on a 5 x 5 median of the heights). ``merge_chroma``: touching
-    regions whose mean chromaticities differ less are one object. ``plane_threshold``: RANSAC
-    inlier band.
+    regions whose mean chromaticities differ less are one object. ``rim``: an object regrows up
+    to this many pixels into table-height pixels of its own colour (the lowest part of its rim,
+    which height cannot tell from the table). ``plane_threshold``: RANSAC inlier band.
     ``focal``: focal length in pixels for the reported tilt (None: a 58 degree vertical view).
     """
 
@@ -58,6 +62,7 @@ class HeightOptions:
     chroma_edge: float = 0.05
     height_edge: float = 0.006
     merge_chroma: float = 0.06
+    rim: int = 3
     plane_threshold: float | None = None
     focal: float | None = None
 
@@ -156,6 +161,35 @@ def split_seeds(raised: np.ndarray, edges: np.ndarray, min_core: int) -> tuple[n
     return seeds, n
 
 
+def grow_rims(labels: np.ndarray, n: int, chroma, *, steps: int, max_chroma: float,
+              min_intensity: float = 40.0) -> np.ndarray:
+    """Thin-rim recovery: each object label (1..n) grows ``steps`` times by one pixel into table
+    pixels (label 0) whose chromaticity is within ``max_chroma`` of the object's mean colour."""
+    cv2 = require("cv2", "vision")
+    if n == 0 or steps <= 0:
+        return labels
+    ch, inten = chroma
+    flat = labels.ravel()
+    counts = np.maximum(np.bincount(flat, minlength=n + 1), 1).astype(np.float64)
+    mean = np.stack([np.bincount(flat, weights=ch[..., c].ravel(), minlength=n + 1) for c in range(2)],
+                    axis=1) / counts[:, None]
+    k3 = np.ones((3, 3), np.uint8)
+    bright = inten > min_intensity
+    lab = labels.copy()
+    for _ in range(steps):
+        nb = cv2.dilate(lab.astype(np.float32), k3).astype(np.int32)  # a neighbouring object's label
+        cand = (lab == 0) & (nb > 0) & bright
+        if not cand.any():
+            break
+        m = mean[nb[cand]]
+        close = np.hypot(ch[..., 0][cand] - m[:, 0], ch[..., 1][cand] - m[:, 1]) < max_chroma
+        idx = np.flatnonzero(cand.ravel())[close]
+        if idx.size == 0:
+            break
+        lab.ravel()[idx] = nb.ravel()[idx]
+    return lab
+
+
 def _scaled(px: int, shape: tuple[int, int]) -> int:
     return max(1, int(round(px * shape[0] * shape[1] / (640 * 480))))
 
@@ -208,13 +242,18 @@ def detect_height(rgb: np.ndarray, depth: np.ndarray, o: HeightOptions) -> tuple
     markers[border & (seeds == 0)] = 1
     img = cv2.GaussianBlur(c_rgb[:, :, ::-1].copy(), (3, 3), 0)
     cv2.watershed(img, markers)
-    # watershed lines (-1) go to the neighbouring object (the max label of the 3 x 3 neighbourhood)
+    # watershed lines (-1): a line pixel low over the plane is table, any other goes to the
+    # neighbouring object (the max label of its 3 x 3 neighbourhood)
     lines = markers == -1
     if lines.any():
         grown = cv2.dilate(np.maximum(markers, 0).astype(np.float32), k3).astype(np.int32)
-        markers[lines] = grown[lines]
+        with np.errstate(invalid="ignore"):
+            low = c_ok & (c_hm < o.min_height)
+        markers[lines] = np.where(low[lines], 1, grown[lines])
     lab = markers - 1  # 0 table, 1..n objects
     lab, n = merge_similar(lab, n, c_rgb, max_chroma=o.merge_chroma, chroma=chroma)
+    if o.rim > 0:
+        lab = grow_rims(lab, n, chroma, steps=o.rim, max_chroma=o.merge_chroma)
     min_area = _scaled(o.min_area, (h, w))
     ndi = require("scipy.ndimage", "vision")
     slices = ndi.find_objects(np.maximum(lab, 0))

@@ -6,9 +6,11 @@ plane), **Z** (stick y raises/lowers), **roll** (stick x turns the gripper) -- p
 Keyboard: arrows = stick, ``m`` = mode button, space = gripper button, ``h`` = hold. A gamepad works
 through the browser Gamepad API (axes 0/1, buttons 0/1).
 
-HUD (Figs. 2.5, 2.7, 4.16): the wrist-camera image, a reticle at the gripper axis, the yaw line (the
-fingers' closing direction) and the detected object's grasp axis, distance readouts at the centre,
-left and right of the image (from the depth image), the AUTONOMOUS/MANUAL indicator and the
+HUD (Figs. 2.5, 2.7, 4.16): the wrist-camera image with the fingers in view and the camera's
+artefacts (:func:`vaplan.sim.cell.perception.hud_frame`, the same frame the simulated operators
+look at), a reticle at the gripper axis, the yaw line (the fingers' closing direction) and the
+robot's detected object's grasp axis, distance readouts at the centre and at the left and right
+edges (upper quarter, clear of the fingers; from that frame's depth), the AUTONOMOUS/MANUAL indicator and the
 control-mode indicator; after a lift the outcome detector's verdict.
 
 A live operator can also be the executive's manual module: ``CellModules(live=session)`` shows
@@ -35,6 +37,7 @@ import numpy as np
 from vaplan.sim.cell import outcomes as judge
 from vaplan.sim.cell.modules import TrialState
 from vaplan.sim.cell.operators import JOY_ROLL, JOY_SPEED
+from vaplan.sim.cell.perception import hud_frame
 from vaplan.sim.cell.world import CONTROL_DT, Cell, generate_cell_scene
 
 __all__ = ["TeleopCell", "MODES", "router", "create_app", "PAGE"]
@@ -188,15 +191,10 @@ class TeleopCell:
         """The HUD: image (PNG data URL), distances, indicators, the detected object under the reticle."""
         with self._lock:
             c = self.cell
-            f = c.frame(segmentation=False)
+            self._hud_rng = getattr(self, "_hud_rng", None) or np.random.default_rng(self.seed)
+            hud = hud_frame(c, self._hud_rng)  # what the operator sees: fingers in view, artefacts
+            f = c.frame(segmentation=False)  # the robot's view, for the detection overlay
             h, w = f.depth.shape
-            band = slice(h // 2 - 4, h // 2 + 4)
-
-            def dist(cols):
-                d = f.depth[band, cols]
-                d = d[d > 0]
-                return float(np.median(d)) if d.size else None
-
             det = None
             try:
                 from vaplan.vision import detect
@@ -219,13 +217,12 @@ class TeleopCell:
             state = {
                 "mode": self.mode, "autonomous": self.autonomous, "subtask": self.subtask, "gripper": "closed" if self.closed else "open",
                 "time": c.time, "width": w, "height": h,
-                "distances": {"left": dist(slice(0, w // 6)), "center": dist(slice(w // 2 - 4, w // 2 + 4)),
-                              "right": dist(slice(w - w // 6, w))},
+                "distances": hud.readouts(),
                 "detection": det, "verdict": self.verdict, "pose": [float(v) for v in c.pose],
             }
             if image:
                 cv2 = __import__("cv2")
-                ok, png = cv2.imencode(".png", f.rgb[:, :, ::-1])
+                ok, png = cv2.imencode(".png", hud.rgb[:, :, ::-1])
                 state["image"] = "data:image/png;base64," + base64.b64encode(png.tobytes()).decode()
             return state
 

@@ -5,8 +5,9 @@ roll about the vertical axis, each driven by a stiff position servo that integra
 velocity (a velocity-controlled arm, as Eq. 4.14 commands it); a two-finger parallel gripper
 (two slide joints, position servos) whose fingers close along the image x axis; and a wrist camera
 at the palm looking straight down, co-linear with the gripper axis, so the camera-to-gripper
-transform is a constant in-image offset (zero here). The robot's own geoms are in geom group 3,
-which the camera does not render (the fingers sit outside its view in a real cell).
+transform is a constant in-image offset (zero here). The robot's own geoms are in geom groups 3
+(gantry, palm) and 4 (fingers); the robot's perception renders neither, the operator's HUD image
+shows the fingers (:meth:`Cell.frame` ``gripper=True``).
 
 Objects: four *targets* (distinct colours and shapes, :mod:`vaplan.sim.scenes`) and *clutter*
 objects (other colours). ``uncluttered``: all on a jittered grid, separated; ``cluttered``: dropped
@@ -60,6 +61,9 @@ WIDTH, HEIGHT, FOVY = 320, 240, 58.0
 N_TARGETS = 4
 
 _ROBOT_GROUP = 3
+#: The fingers' geom group: hidden from the robot's perception (which knows its own gripper), shown
+#: in the operator's HUD image (:meth:`Cell.frame` with ``gripper=True``).
+_FINGER_GROUP = 4
 
 
 @dataclass(frozen=True)
@@ -140,12 +144,12 @@ def cell_xml(scene: CellScene) -> str:
         <camera name="wrist" pos="0 0 0" xyaxes="1 0 0 0 1 0" fovy="{FOVY}"/>
         <body name="finger_l" pos="0 0 0" gravcomp="1">
           <joint name="fl" type="slide" axis="-1 0 0" range="{FINGER_CLOSED} {FINGER_OPEN}" damping="5"/>
-          <geom name="finger_l" type="box" size="0.005 0.012 {fz:.4f}" pos="0 0 {-fz:.4f}" group="{_ROBOT_GROUP}"
+          <geom name="finger_l" type="box" size="0.005 0.012 {fz:.4f}" pos="0 0 {-fz:.4f}" group="{_FINGER_GROUP}"
                 mass="0.05" friction="1.5 0.1 0.001" condim="4" rgba="0.2 0.2 0.2 1"/>
         </body>
         <body name="finger_r" pos="0 0 0" gravcomp="1">
           <joint name="fr" type="slide" axis="1 0 0" range="{FINGER_CLOSED} {FINGER_OPEN}" damping="5"/>
-          <geom name="finger_r" type="box" size="0.005 0.012 {fz:.4f}" pos="0 0 {-fz:.4f}" group="{_ROBOT_GROUP}"
+          <geom name="finger_r" type="box" size="0.005 0.012 {fz:.4f}" pos="0 0 {-fz:.4f}" group="{_FINGER_GROUP}"
                 mass="0.05" friction="1.5 0.1 0.001" condim="4" rgba="0.2 0.2 0.2 1"/>
         </body>
       </body>
@@ -206,6 +210,7 @@ class Cell:
         self._fingers = sh["fingers"]
         self._robot = sh["robot"]
         self._opt = sh["opt"]
+        self._opt_hud = sh["opt_hud"]
         self.focal = 0.5 * height / math.tan(math.radians(FOVY) / 2)
         self.setpoint = np.array([0.0, 0.0, IMAGING_HEIGHT, 0.0])
         self.gripper = FINGER_OPEN
@@ -327,34 +332,42 @@ class Cell:
         return out
 
     # -- camera -----------------------------------------------------------------------------
-    def frame(self, *, segmentation: bool = True) -> CameraFrame:
+    def frame(self, *, segmentation: bool = True, gripper: bool = False, depth: bool = True) -> CameraFrame:
         """Render the wrist camera (RGB, depth and, unless ``segmentation=False``, the ground-truth
-        segmentation; an empty array then) at the current state."""
+        segmentation; an empty array then) at the current state.
+
+        ``gripper=True`` renders the fingers too (the operator's HUD image: they occlude part of the
+        view, as on a real wrist camera); the robot's perception renders without them (a real
+        pipeline masks its own gripper). ``depth=False`` skips the depth pass (an empty array)."""
         mj = self.mujoco
+        opt = self._opt_hud if gripper else self._opt
         # a GL context belongs to the thread that made it: one renderer per thread
         rs = self._shared.setdefault("renderers", {})
         r = rs.get(threading.get_ident())
         if r is None:
             r = rs[threading.get_ident()] = mj.Renderer(self.model, self.height, self.width)
-        r.update_scene(self.data, camera="wrist", scene_option=self._opt)
+        r.update_scene(self.data, camera="wrist", scene_option=opt)
         rgb = r.render().copy()
-        r.enable_depth_rendering()
-        r.update_scene(self.data, camera="wrist", scene_option=self._opt)
-        depth = r.render().astype(np.float32)
-        r.disable_depth_rendering()
+        if depth:
+            r.enable_depth_rendering()
+            r.update_scene(self.data, camera="wrist", scene_option=opt)
+            d = r.render().astype(np.float32)
+            r.disable_depth_rendering()
+        else:
+            d = np.zeros((0, 0), np.float32)
         self.frames_rendered += 1
         if not segmentation:
-            return CameraFrame(rgb, depth, np.zeros((0, 0), np.int32), self.time, self.focal)
+            return CameraFrame(rgb, d, np.zeros((0, 0), np.int32), self.time, self.focal)
         r.enable_segmentation_rendering()
-        r.update_scene(self.data, camera="wrist", scene_option=self._opt)
+        r.update_scene(self.data, camera="wrist", scene_option=opt)
         raw = r.render()
         r.disable_segmentation_rendering()
-        seg = np.full(depth.shape, -1, np.int32)
+        seg = np.full(rgb.shape[:2], -1, np.int32)
         is_geom = raw[..., 1] == int(mj.mjtObj.mjOBJ_GEOM)
         ids = raw[..., 0]
         for i, g in enumerate(self._obj_geoms):
             seg[is_geom & (ids == g)] = i
-        return CameraFrame(rgb, depth, seg, self.time, self.focal)
+        return CameraFrame(rgb, d, seg, self.time, self.focal)
 
     def project(self, world_xyz) -> tuple[float, float, float]:
         """Image position ``(col, row)`` and depth of a world point in the wrist camera (pinhole)."""
@@ -406,6 +419,10 @@ def _shared_model(scene: CellScene, width: int, height: int):
     fingers = {mj.mj_name2id(m, G, n) for n in ("finger_l", "finger_r")}
     opt = mj.MjvOption()
     opt.geomgroup[_ROBOT_GROUP] = 0
+    opt.geomgroup[_FINGER_GROUP] = 0
+    opt_hud = mj.MjvOption()
+    opt_hud.geomgroup[_ROBOT_GROUP] = 0
+    opt_hud.geomgroup[_FINGER_GROUP] = 1
     sh = {
         "qadr": {n: int(m.jnt_qposadr[j]) for n, j in jid.items()},
         "obj_geoms": obj_geoms,
@@ -416,6 +433,7 @@ def _shared_model(scene: CellScene, width: int, height: int):
         "fingers": fingers,
         "robot": fingers | {mj.mj_name2id(m, G, "palm")},
         "opt": opt,
+        "opt_hud": opt_hud,
     }
     if len(_SHARED) > 16:
         _SHARED.clear()

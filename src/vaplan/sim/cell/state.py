@@ -1,0 +1,47 @@
+"""What one trial of the picking cell carries between its modules."""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vaplan.sim.cell.world import Cell
+
+__all__ = ["Estimate", "TrialState", "seed_of"]
+
+
+@dataclass
+class Estimate:
+    """The robot's estimate of the tracked target, in world coordinates."""
+
+    name: str | None
+    xy: np.ndarray
+    top: float  # world z of the target's top surface
+    table: float  # world z of the work surface
+    angle: float | None  # world angle of the closing direction (None: round)
+    misses: int = 0
+
+
+@dataclass
+class TrialState:
+    """What persists between the modules of one trial.
+
+    ``target`` is the object being picked as the *judge* knows it (a ground-truth index, set by
+    the outcome detector from what the robot or the operator selected); ``estimate`` is the
+    robot's track; ``operator`` the simulated operator's memory of their target (what it looks
+    like and where they last saw it, :class:`vaplan.sim.cell.operators.Sight`)."""
+
+    trial_id: str
+    cell: Cell
+    target: int | None = None
+    estimate: Estimate | None = None
+    operator: object | None = None
+    lifted: bool = False
+    log: list = field(default_factory=list)
+
+
+def seed_of(*parts) -> int:
+    """A 64-bit seed from any parts (reproducible per trial, node, mode, attempt)."""
+    return int.from_bytes(hashlib.sha256("/".join(map(str, parts)).encode()).digest()[:8], "little")
