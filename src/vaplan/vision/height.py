@@ -250,7 +250,7 @@ def detect_height(rgb: np.ndarray, depth: np.ndarray, o: HeightOptions) -> tuple
         with np.errstate(invalid="ignore"):
             low = c_ok & (c_hm < o.min_height)
         markers[lines] = np.where(low[lines], 1, grown[lines])
-    lab = markers - 1  # 0 table, 1..n objects
+    lab = np.maximum(markers - 1, 0)  # 0 table, 1..n objects
     lab, n = merge_similar(lab, n, c_rgb, max_chroma=o.merge_chroma, chroma=chroma)
     if o.rim > 0:
         lab = grow_rims(lab, n, chroma, steps=o.rim, max_chroma=o.merge_chroma)
