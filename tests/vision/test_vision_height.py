@@ -17,8 +17,8 @@ from scipy import ndimage
 from vaplan.errors import InputError
 from vaplan.vision import (
     METHODS,
-    DetectOptions,
     Detections,
+    DetectOptions,
     HeightOptions,
     angle_difference,
     detect,
