@@ -10,9 +10,10 @@ colours, as a person is told what to pick). At every *glance* (each ``glance`` s
 
 - **where**: the pixels of their target's colour (normalised chromaticity within
   :data:`COLOUR_TOLERANCE` of the remembered one), the connected blob nearest where they last saw
-  it; its centroid + ``N(0, px_noise)`` pixels. No such blob (out of view, hidden): no estimate;
+  it; its centroid + an error of standard deviation ``px_noise`` pixels that drifts from glance to
+  glance (AR(1), correlation :data:`PERSISTENCE`). No such blob (out of view, hidden): no estimate;
 - **which way**: the blob's principal axis (second moments); the short side's angle to the yaw
-  line + ``N(0, angle_noise)``; a blob whose axes are within 25 % of each other looks round (any
+  line + a drifting error of standard deviation ``angle_noise``; a blob whose axes are within 25 % of each other looks round (any
   angle will do);
 - **how far**: the HUD's readouts -- the table's distance (the larger of the left / right
   readouts), the centre distance (the target's top once centred) -- give the fingertips' height
@@ -107,6 +108,10 @@ def make_cell_operators(m: int, *, seed: int = 0) -> list[OperatorModel]:
     return out
 
 
+#: Correlation of an operator's perception error from one glance to the next: a person misjudges a
+#: position persistently for a while (about half a second at 0.1 s glances), not afresh each glance.
+PERSISTENCE = 0.8
+
 #: Largest chromaticity difference (normalised r, g) at which a pixel looks like the target's colour.
 COLOUR_TOLERANCE = 0.06
 
@@ -165,6 +170,15 @@ class HumanEyes:
         self.op, self.rng = op, rng
         self.items = [tuple(c) for c in item_colours]  # normalised (r, g) of each item as seen before
         self.finger_length = finger_length
+        self._err = np.zeros(3)  # the slowly drifting misjudgement: col, row (px), angle (rad)
+
+    def _misjudge(self) -> np.ndarray:
+        """This glance's perception error: AR(1) over glances (correlation :data:`PERSISTENCE`),
+        stationary standard deviations ``px_noise`` and ``angle_noise``."""
+        sd = np.array([self.op.px_noise, self.op.px_noise, self.op.angle_noise])
+        rho = PERSISTENCE
+        self._err = rho * self._err + math.sqrt(1 - rho * rho) * self.rng.normal(0.0, 1.0, 3) * sd
+        return self._err
 
     def choose(self, hud) -> tuple[Sight, np.ndarray] | None:
         """The item blob nearest the image centre: ``(sight, blob mask)`` or ``None``."""
@@ -187,13 +201,14 @@ class HumanEyes:
         mask = lab == k
         sight.col, sight.row = col, row
         n = self.rng.normal
+        err = self._misjudge()
         ys, xs = np.nonzero(mask)
         cov = np.cov(np.c_[xs, ys].T.astype(np.float64)) if xs.size > 2 else np.eye(2)
         vals, vecs = np.linalg.eigh(cov)
         angle = None
         if vals[0] > 0 and math.sqrt(vals[1] / vals[0]) >= 1.25:
             major = math.atan2(vecs[1, 1], vecs[0, 1])
-            a = -(major + math.pi / 2) + n(0.0, self.op.angle_noise)  # image y down -> roll sense
+            a = -(major + math.pi / 2) + err[2]  # image y down -> roll sense
             angle = (a + math.pi / 2) % math.pi - math.pi / 2
         r = hud.readouts()
         togo = None
@@ -203,4 +218,4 @@ class HumanEyes:
             centre = r["center"] if r["center"] is not None else table
             aim = max(0.25 * max(0.0, table - centre), self.op.clearance)
             togo = ((table - self.finger_length) - aim) * (1.0 + n(0.0, self.op.height_noise))
-        return Seen(col + n(0.0, self.op.px_noise), row + n(0.0, self.op.px_noise), angle, togo, mask)
+        return Seen(col + err[0], row + err[1], angle, togo, mask)
