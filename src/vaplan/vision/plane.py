@@ -126,10 +126,10 @@ def fit_plane(
 
     Examples
     --------
-    >>> import numpy as np
+    >>> import math, numpy as np
     >>> d = np.full((120, 160), 0.6, np.float32); d[40:60, 50:90] = 0.55; d[0, :40] = np.nan
     >>> p = fit_plane(d)
-    >>> round(p.distance, 4), round(np.degrees(p.tilt), 2)
+    >>> round(p.distance, 4), round(math.degrees(p.tilt), 2)
     (0.6, 0.0)
     """
     raw = np.asarray(depth)
