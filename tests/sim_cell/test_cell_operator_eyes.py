@@ -7,11 +7,12 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before MuJoCo is first imported
 
+import importlib.util
+
 import numpy as np
 import pytest
 
-pytest.importorskip("mujoco")
-
+from conftest import require_service
 from vaplan.sim.cell import outcomes as judge  # noqa: E402
 from vaplan.sim.cell.operators import HumanEyes, OperatorModel, Sight, colour_blobs  # noqa: E402
 from vaplan.sim.cell.perception import hud_frame, item_colours  # noqa: E402
@@ -20,6 +21,7 @@ from vaplan.sim.cell.world import FINGER_LENGTH, Cell, generate_cell_scene  # no
 
 @pytest.fixture(scope="module")
 def cell():
+    require_service(importlib.util.find_spec("mujoco") is not None, "mujoco (the sim extra)")
     c = Cell(generate_cell_scene("uncluttered", seed=1000, n_clutter=0))
     yield c
     c.close()
