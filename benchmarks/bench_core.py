@@ -7,7 +7,10 @@ Targets on the 2-core machine:
 - the greedy ladder on 10,000 nodes with K = 100 subtasks repeated at several (4) nodes <= 1 s, with
   the ratio to the naive Alg. 3.1 (every candidate re-evaluated on the whole graph);
 - exact optimum: K = 40 unique subtasks on 1,000 nodes <= 0.1 s; K = 24 repeated subtasks on 200 nodes
-  <= 10 s (ratio to exhaustive search).
+  <= 10 s (ratio to exhaustive search);
+- loops: E(start) on 1,000,000 nodes with retry loops at ~10 % of the nodes and restarts to the start
+  at another ~10 %, >= 10x faster than Storm's build + solve of the same chain, same value to 1e-9 rel;
+  the VAP+ ladder on 10,000 nodes / K = 100 with restarts <= 2x the acyclic ladder's time.
 
 ``VAPLAN_BENCH_NODES`` shrinks the million-node graph for a quick run. Generated graphs are cached
 in ``bench-results/`` (gitignored).
@@ -84,7 +87,8 @@ def _drn(ct) -> str:
         reward = float(ct.mode_cost[m] + ct.group_const[g])
         probs: dict[int, float] = {}
         for o in range(o0, o1):
-            probs[int(ct.out_to[o])] = probs.get(int(ct.out_to[o]), 0.0) + float(ct.out_p[o])
+            if ct.out_p[o] > 0:
+                probs[int(ct.out_to[o])] = probs.get(int(ct.out_to[o]), 0.0) + float(ct.out_p[o])
         rest = 1.0 - sum(probs.values())
         if rest > 0:
             probs[fail] = rest
@@ -213,8 +217,127 @@ def bench_optimum() -> list[dict]:
     return rows
 
 
+def loop_chain(n_nodes: int, *, width: int = 1000, seed: int = 5, retry: float = 0.1, restart: float = 0.1):
+    """A layered chain with loops as compiled arrays (all-manual plan, one group per node): each node
+    leads to ~2.25 random nodes of the next layer (success 0.5-0.99); its failure aborts (cost 30),
+    or, at ``retry`` of the nodes, retries (itself or a node of the previous layer, cost 5), or, at
+    ``restart`` of them, restarts at the start (cost 5). Evaluation order: goal 0, last layer first."""
+    from vaplan.engine import CompiledTask
+
+    rng = np.random.default_rng(seed)
+    n_layers = max(2, (n_nodes - 2) // width)
+    n_real = n_layers * width
+    n = n_real + 2
+    start = n - 1
+    layer = np.repeat(np.arange(n_layers), width)  # node d = layer * width + j, d in start-to-goal order
+    j = np.tile(np.arange(width), n_layers)
+    index = 1 + (n_layers - 1 - layer) * width + j  # evaluation index
+    k = np.maximum(1, rng.poisson(1.25, size=n_real) + 1)
+    raw = rng.uniform(0.05, 1.0, size=int(k.sum()))
+    owner = np.repeat(np.arange(n_real), k)
+    scale = rng.uniform(0.5, 0.99, size=n_real)
+    p = raw / np.bincount(owner, weights=raw)[owner] * scale[owner]
+    nxt = rng.integers(0, width, size=len(raw))
+    to = np.where(layer[owner] == n_layers - 1, 0, 1 + (n_layers - 2 - layer[owner]) * width + nxt)
+    fail = np.clip(1.0 - np.bincount(owner, weights=p, minlength=n_real), 0.0, None)
+    kind = rng.random(n_real)
+    back = np.where((rng.random(n_real) < 0.5) | (layer == 0), index,
+                    1 + (n_layers - layer) * width + rng.integers(0, width, size=n_real))
+    dest = np.where(kind < retry, back, np.where(kind < retry + restart, start, -1))
+    costs = np.round(rng.uniform(0, 20, size=n_real), 3)
+    # groups in evaluation order (group id = evaluation index - 1 for real nodes, then the start)
+    order = np.argsort(index)
+    n_out = k + (dest >= 0)
+    cnt = np.zeros(n - 1, np.int64)
+    cnt[index[order] - 1] = n_out[order]
+    cnt[start - 1] = width
+    group_o0 = np.zeros(n, np.int64)
+    np.cumsum(cnt, out=group_o0[1:])
+    out_to = np.empty(group_o0[-1], np.int64)
+    out_p = np.empty(group_o0[-1])
+    base = group_o0[index - 1]
+    first = np.repeat(base, k) + (np.arange(len(raw)) - np.repeat(np.cumsum(k) - k, k))
+    out_to[first], out_p[first] = to, p
+    fo = np.where(dest >= 0, base + k, -1)
+    has = dest >= 0
+    out_to[fo[has]], out_p[fo[has]] = dest[has], fail[has]
+    s0 = group_o0[start - 1]
+    out_to[s0:s0 + width] = 1 + (n_layers - 1) * width + np.arange(width)
+    out_p[s0:s0 + width] = 1.0 / width
+    fail_out = np.full(n - 1, -1, np.int64)
+    fail_out[index - 1] = fo
+    const = np.zeros(n - 1)
+    const[index - 1] = np.where(has, 5.0, 30.0) * fail
+    mode_cost = np.zeros(n - 1)
+    mode_cost[index - 1] = costs
+    mode = np.concatenate([[-1], np.arange(n - 1)]).astype(np.int64)
+    return CompiledTask(ids=tuple(map(str, range(n))), index={}, start=start, switchable=(), mode_auto=mode,
+                        mode_man=mode, switch=np.full(n, -1, np.int64), mode_cost=mode_cost,
+                        mode_g0=np.arange(n, dtype=np.int64), group_const=const, group_o0=group_o0, out_to=out_to,
+                        out_p=out_p, fail_out=fail_out, cyclic=True)
+
+
+def bench_loops() -> list[dict]:
+    from vaplan.engine import evaluate_plan
+
+    ct = loop_chain(BIG)
+    plan = np.zeros(0, np.int8)
+    E, P = evaluate_plan(ct, plan)  # warm the compiled kernels
+    ours = _median(lambda: evaluate_plan(ct, plan), 5)
+    n_loops = int((ct.fail_out >= 0).sum())
+    rows = [_row(f"E(start) with loops, {ct.n_nodes:,} nodes ({n_loops:,} retry/restart failures)", ours,
+                 ">= 10x faster than Storm", None, None, f"E = {E[ct.start]:.10g}, P(goal) = {P[ct.start]:.3g}")]
+    try:
+        import stormpy
+        from stormpy.environments import Environment, EquationSolverType
+    except ImportError:  # pragma: no cover
+        return rows
+    with tempfile.TemporaryDirectory() as tmp:
+        drn = pathlib.Path(tmp) / "m.drn"
+        drn.write_text(_drn(ct))
+        prop = stormpy.parse_properties('R{"cost"}=? [ F "done" ]')
+        env = Environment()  # Storm's default (gmm++, 1e-6) is too coarse to compare to 1e-9
+        env.solver().set_linear_equation_solver_type(EquationSolverType.NATIVE)
+        env.solver().native().precision = stormpy.Rational("1e-12")
+
+        def storm():
+            model = stormpy.build_model_from_drn(str(drn))
+            res = stormpy.model_checking(model, prop[0], environment=env)
+            return res.get_value(model.initial_states[0])
+
+        ts = []
+        for _ in range(2):
+            t0 = time.perf_counter()
+            value = storm()
+            ts.append(time.perf_counter() - t0)
+        storm_s = statistics.median(ts)
+    rel = abs(value - E[ct.start]) / max(1.0, abs(value))
+    rows.append(_row("Storm build (DRN) + solve, same chain with loops", storm_s, ">= 10x slower than ours", "ours",
+                     storm_s / ours, f"relative difference {rel:.2g} (target <= 1e-9)"))
+    # the ladder with restarts against the acyclic ladder on the same graph
+    import vaplan
+    from vaplan.testing import random_layered_dict
+
+    doc = random_layered_dict(7, n_nodes=10_000, width=100, n_subtasks=100)
+    flat = vaplan.parse_task(doc, warn=False)
+    rng = np.random.default_rng(8)
+    for node in doc["nodes"].values():
+        for key in ("autonomous", "manual"):
+            if key in node and rng.random() < 0.2:
+                node[key]["failure_to"] = "S"
+                node[key]["failure_cost"] = 5.0
+    loops = vaplan.parse_task(doc, warn=False)
+    vaplan.levels(flat)
+    vaplan.levels(loops)
+    t_flat = _median(lambda: vaplan.levels(flat), 3)
+    t_loops = _median(lambda: vaplan.levels(loops), 3)
+    rows.append(_row("VAP+ ladder, 10k nodes, K=100, restarts at 20 % of modes", t_loops, "<= 2x the acyclic ladder",
+                     "same graph without restarts", t_loops / t_flat, f"acyclic {t_flat:.3g} s"))
+    return rows
+
+
 def run() -> list[dict]:
-    return bench_ladder() + bench_optimum() + bench_engine_and_load()
+    return bench_ladder() + bench_optimum() + bench_engine_and_load() + bench_loops()
 
 
 if __name__ == "__main__":

@@ -10,12 +10,13 @@ from types import MappingProxyType
 
 import pytest
 from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import vaplan
 from vaplan.engine import compile_task, ties
 from vaplan.engine.reference import reference_values
 from vaplan.planners.optimum import repeated_subtasks
-from vaplan.testing import tasks
+from vaplan.testing import random_task_dict, tasks
 
 SETTINGS = settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -167,3 +168,27 @@ nodes:
     for lv in res.levels:
         assert lv.success_probability == pytest.approx(1.0)  # every failure restarts: it finishes
         assert lv.expected_cost == pytest.approx(ref(task, lv.autonomous)[0])
+
+
+@SETTINGS
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(3, 10), k=st.integers(1, 4))
+def test_ladder_with_restarts_and_retries_matches_plain_alg_3_1(seed, n, k):
+    """Restarts to the start and retries in place: the ladder's cut-at-the-start scoring."""
+    import numpy as np
+
+    from vaplan.planners.vapplus import restart_cut
+
+    doc = random_task_dict(seed, n_nodes=n, n_subtasks=k, group_prob=0.0)
+    rng = np.random.default_rng(seed)
+    for nid, node in doc["nodes"].items():
+        for key in ("fixed", "autonomous", "manual"):
+            if key in node and rng.random() < 0.6:
+                node[key]["failure_to"] = doc["start"] if rng.random() < 0.6 else nid
+    task = vaplan.parse_task(doc, warn=False)
+    assert restart_cut(compile_task(task)) is not None or not task.cyclic
+    res = vaplan.levels(task)
+    for lv, (sw, c, p) in zip(res.levels, reference_ladder(task), strict=True):
+        assert lv.switched == sw
+        assert _same(lv.expected_cost, c) and _same(lv.success_probability, p)
+    naive = vaplan.levels(task, method="naive")
+    assert [lv.switched for lv in naive.levels] == [lv.switched for lv in res.levels]

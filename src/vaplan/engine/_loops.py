@@ -218,44 +218,45 @@ def _tarjan(nodes, gsel, group_o0, out_to, out_p, member, cut, comp_nodes, comp_
 
 
 @nb.njit(**_JIT)
-def _row(v, gsel, cvec, group_o0, out_to, out_p, active, val, loc, cut, fpos, done, A, R, rhs):
-    """The right-hand side of node ``v``'s equation over known values: ``rhs[0]`` the constant,
-    ``rhs[1 + j]`` the coefficient of ``x_{F_j}``. Edges to nodes of the current block (``loc >= 0``,
-    not ``done``) are left out (the caller puts them in the matrix)."""
+def _row(v, gsel, cvec, group_o0, out_to, out_p, active, val, loc, cut, fpos, done, A, C, R, rhs):
+    """The right-hand side of node ``v``'s equation over known values: ``rhs[:C]`` the constants of the
+    ``C`` value columns, ``rhs[C + j]`` the coefficient of ``x_{F_j}``. Edges into the current block
+    (``loc >= 0``, not ``done``, not cut) are left out (the caller puts them in the matrix)."""
     for r in range(R):
         rhs[r] = 0.0
-    rhs[0] = cvec[v]
+    for c in range(C):
+        rhs[c] = cvec[v, c]
     g = gsel[v]
     for e in range(group_o0[g], group_o0[g + 1]):
         p = out_p[e]
         if p <= 0.0:
             continue
         w = out_to[e]
-        if active[w] == 0:
-            rhs[0] += p * val[w]
-        elif loc[w] < 0:  # active, outside this block: already solved
-            rhs[0] += p * val[w]
+        lw = loc[w]
+        if active[w] == 0 or lw < 0:  # a fixed value, or solved before this block
+            for c in range(C):
+                rhs[c] += p * val[w, c]
         elif cut[w] == 1:
-            rhs[1 + fpos[loc[w]]] += p
-        elif done[loc[w]] == 1:
-            lw = loc[w]
+            rhs[C + fpos[lw]] += p
+        elif done[lw] == 1:
             for r in range(R):
                 rhs[r] += p * A[lw, r]
 
 
 @nb.njit(**_JIT)
-def _solve_block(comp, gsel, cvec, group_o0, out_to, out_p, active, val, loc, cut, fpos, done, A, R, sub):
-    """Rows of ``A`` (local positions) for the nodes of one component ``comp`` of the cut graph."""
+def _solve_block(comp, gsel, cvec, group_o0, out_to, out_p, active, val, loc, cut, fpos, done, A, C, R, sub, rhs):
+    """Rows of ``A`` (local positions ``loc``) for the nodes of one component ``comp`` of the cut graph:
+    one node directly (a self-loop divides by ``1 - p_self``), several by a dense solve."""
     s = comp.shape[0]
-    rhs = np.empty(R)
     if s == 1:
         v = comp[0]
-        _row(v, gsel, cvec, group_o0, out_to, out_p, active, val, loc, cut, fpos, done, A, R, rhs)
+        _row(v, gsel, cvec, group_o0, out_to, out_p, active, val, loc, cut, fpos, done, A, C, R, rhs)
         self_p = 0.0
-        g = gsel[v]
-        for e in range(group_o0[g], group_o0[g + 1]):
-            if out_to[e] == v and cut[v] == 0:
-                self_p += out_p[e]
+        if cut[v] == 0:
+            g = gsel[v]
+            for e in range(group_o0[g], group_o0[g + 1]):
+                if out_to[e] == v:
+                    self_p += out_p[e]
         lv = loc[v]
         d = 1.0 - self_p
         for r in range(R):
@@ -269,7 +270,7 @@ def _solve_block(comp, gsel, cvec, group_o0, out_to, out_p, active, val, loc, cu
     for j in range(s):
         v = comp[j]
         M[j, j] = 1.0
-        _row(v, gsel, cvec, group_o0, out_to, out_p, active, val, loc, cut, fpos, done, A, R, rhs)
+        _row(v, gsel, cvec, group_o0, out_to, out_p, active, val, loc, cut, fpos, done, A, C, R, rhs)
         for r in range(R):
             B[j, r] = rhs[r]
         g = gsel[v]
@@ -286,40 +287,16 @@ def _solve_block(comp, gsel, cvec, group_o0, out_to, out_p, active, val, loc, cu
 
 
 @nb.njit(**_JIT)
-def solve_components(k0, comp_nodes, comp_ptr, nc, gsel, cvec, group_o0, out_to, out_p, active, val,
-                     dense_max, f_max):
-    """Solve the chain's components ``k0..nc-1`` in order into ``val``; return ``-1`` when done, or
-    the index of a component left to the sparse solver (resume at the next one)."""
-    n = val.shape[0]
-    loc = np.full(n, -1, np.int64)
-    sub = np.empty(n, np.int64)
-    cut0 = np.zeros(n, np.int8)
-    fpos0 = np.zeros(1, np.int64)
-    for k in range(k0, nc):
-        comp = comp_nodes[comp_ptr[k]:comp_ptr[k + 1]]
-        s = comp.shape[0]
-        if s <= dense_max:
-            A = np.empty((s, 1))
-            done = np.zeros(s, np.int8)
-            for j in range(s):
-                loc[comp[j]] = j
-            _solve_block(comp, gsel, cvec, group_o0, out_to, out_p, active, val, loc, cut0, fpos0, done, A, 1,
-                         sub)
-            for j in range(s):
-                val[comp[j]] = A[j, 0]
-                loc[comp[j]] = -1
-            continue
-        if not _affine(comp, gsel, cvec, group_o0, out_to, out_p, active, val, loc, sub, dense_max, f_max):
-            return k
-    return -1
-
-
-@nb.njit(**_JIT)
-def _affine(S, gsel, cvec, group_o0, out_to, out_p, active, val, loc, sub, dense_max, f_max):
-    """Solve one big component ``S`` by cutting re-entry nodes (see the module docstring); ``False``
-    when ``f_max`` cuts do not break it into components of at most ``dense_max`` nodes."""
+def _affine(S, F0, gsel, cvec, group_o0, out_to, out_p, active, val, loc, dense_max, f_max):
+    """Solve the equations of the node set ``S`` (successors outside it solved) by cutting the edges
+    into re-entry nodes: ``F0`` first, then, while a component of the cut graph is bigger than
+    ``dense_max``, its most entered node, up to ``f_max`` cuts. Every value is affine in the cut
+    nodes' values ``x_F``; one sweep over the components in topological order (small ones solved
+    densely) gives the coefficients, a ``|F| x |F|`` solve gives ``x_F``. Returns ``False`` (nothing
+    written) when ``f_max`` cuts do not suffice."""
     s = S.shape[0]
     n = val.shape[0]
+    C = val.shape[1]
     inS = np.zeros(n, np.int8)
     for j in range(s):
         loc[S[j]] = j
@@ -330,12 +307,19 @@ def _affine(S, gsel, cvec, group_o0, out_to, out_p, active, val, loc, sub, dense
         g = gsel[v]
         for e in range(group_o0[g], group_o0[g + 1]):
             w = out_to[e]
-            if out_p[e] > 0.0 and w != v and loc[w] >= 0:
+            if out_p[e] > 0.0 and w != v and inS[w] == 1:
                 indeg[loc[w]] += 1
     cut = np.zeros(n, np.int8)
     fpos = np.full(s, -1, np.int64)
-    F = np.empty(f_max, np.int64)
+    F = np.empty(max(f_max, F0.shape[0]), np.int64)
     nf = 0
+    for q in range(F0.shape[0]):
+        v = F0[q]
+        if inS[v] == 1 and cut[v] == 0:
+            cut[v] = 1
+            fpos[loc[v]] = nf
+            F[nf] = v
+            nf += 1
     comp_nodes = np.empty(s, np.int64)
     comp_ptr = np.empty(s + 1, np.int64)
     idx = np.full(n, -1, np.int64)
@@ -344,24 +328,8 @@ def _affine(S, gsel, cvec, group_o0, out_to, out_p, active, val, loc, sub, dense
     stk = np.empty(s, np.int64)
     cs_node = np.empty(s, np.int64)
     cs_ptr = np.empty(s, np.int64)
-    big = S
     nc = 0
     while True:
-        # cut the most entered node of the biggest remaining component
-        best = -1
-        for j in range(big.shape[0]):
-            lj = loc[big[j]]
-            if cut[big[j]] == 0 and (best < 0 or indeg[lj] > indeg[loc[big[best]]]):
-                best = j
-        if best < 0 or nf == f_max:
-            for j in range(s):
-                loc[S[j]] = -1
-            return False
-        v = big[best]
-        cut[v] = 1
-        fpos[loc[v]] = nf
-        F[nf] = v
-        nf += 1
         for j in range(s):
             idx[S[j]] = -1
         nc = _tarjan(S, gsel, group_o0, out_to, out_p, inS, cut, comp_nodes, comp_ptr, idx, low, onst, stk,
@@ -372,44 +340,146 @@ def _affine(S, gsel, cvec, group_o0, out_to, out_p, active, val, loc, sub, dense
                 largest = k
         if comp_ptr[largest + 1] - comp_ptr[largest] <= dense_max:
             break
-        big = comp_nodes[comp_ptr[largest]:comp_ptr[largest + 1]].copy()
-    R = nf + 1
+        if nf >= f_max:
+            for j in range(s):
+                loc[S[j]] = -1
+            return False
+        # cut the most entered node of the biggest component
+        best = -1
+        for j in range(comp_ptr[largest], comp_ptr[largest + 1]):
+            v = comp_nodes[j]
+            if cut[v] == 0 and (best < 0 or indeg[loc[v]] > indeg[loc[best]]):
+                best = v
+        cut[best] = 1
+        fpos[loc[best]] = nf
+        F[nf] = best
+        nf += 1
+    R = C + nf
     A = np.empty((s, R))
     done = np.zeros(s, np.int8)
+    sub = np.empty(n, np.int64)
+    rhs = np.empty(R)
     for k in range(nc):
         _solve_block(comp_nodes[comp_ptr[k]:comp_ptr[k + 1]], gsel, cvec, group_o0, out_to, out_p, active, val,
-                     loc, cut, fpos, done, A, R, sub)
-    M = np.eye(nf)
-    b = np.empty(nf)
-    for j in range(nf):
-        lf = loc[F[j]]
-        b[j] = A[lf, 0]
-        for q in range(nf):
-            M[j, q] -= A[lf, 1 + q]
-    x = np.linalg.solve(M, b)
+                     loc, cut, fpos, done, A, C, R, sub, rhs)
+    if nf > 0:
+        M = np.eye(nf)
+        B = np.empty((nf, C))
+        for j in range(nf):
+            lf = loc[F[j]]
+            for c in range(C):
+                B[j, c] = A[lf, c]
+            for q in range(nf):
+                M[j, q] -= A[lf, C + q]
+        X = np.linalg.solve(M, B)
+    else:
+        X = np.zeros((0, C))
     for j in range(s):
         v = S[j]
-        acc = A[j, 0]
-        for q in range(nf):
-            acc += A[j, 1 + q] * x[q]
-        val[v] = acc
+        for c in range(C):
+            acc = A[j, c]
+            for q in range(nf):
+                acc += A[j, C + q] * X[q, c]
+            val[v, c] = acc
         loc[v] = -1
     return True
+
+
+@nb.njit(**_JIT)
+def _reentry(nodes, gsel, group_o0, out_to, out_p, active, f_max):
+    """Re-entry candidates of the whole chain: nodes entered by many back edges of the evaluation order
+    (edges to a node at a higher index: restarts, retries to an earlier step), at least 2 and at least
+    ``1 / (4 f_max)`` of all back edges each, the most entered first, at most ``f_max``."""
+    n = active.shape[0]
+    if f_max <= 0:
+        return np.zeros(0, np.int64)
+    cnt = np.zeros(n, np.int64)
+    total = 0
+    for k in range(nodes.shape[0]):
+        v = nodes[k]
+        g = gsel[v]
+        for e in range(group_o0[g], group_o0[g + 1]):
+            w = out_to[e]
+            if out_p[e] > 0.0 and w > v and active[w] == 1:
+                cnt[w] += 1
+                total += 1
+    thresh = max(2, total // (4 * max(f_max, 1)))
+    picked = np.empty(f_max, np.int64)
+    m = 0
+    for k in range(nodes.shape[0]):
+        v = nodes[k]
+        if cnt[v] >= thresh:
+            if m < f_max:
+                picked[m] = v
+                m += 1
+            else:  # keep the f_max most entered
+                lo = 0
+                for q in range(1, m):
+                    if cnt[picked[q]] < cnt[picked[lo]]:
+                        lo = q
+                if cnt[v] > cnt[picked[lo]]:
+                    picked[lo] = v
+    return picked[:m]
+
+
+@nb.njit(**_JIT)
+def solve_components(k0, comp_nodes, comp_ptr, nc, gsel, cvec, group_o0, out_to, out_p, active, val,
+                     dense_max, f_max):
+    """The fallback: solve the chain's components ``k0..nc-1`` (successors first) one by one into
+    ``val``, big ones by :func:`_affine`; return ``-1`` when done, or the index of a component left to
+    the sparse solver (resume at the next one)."""
+    n = val.shape[0]
+    C = val.shape[1]
+    loc = np.full(n, -1, np.int64)
+    sub = np.empty(n, np.int64)
+    cut0 = np.zeros(n, np.int8)
+    fpos0 = np.zeros(1, np.int64)
+    none = np.zeros(0, np.int64)
+    rhs = np.empty(C)
+    for k in range(k0, nc):
+        comp = comp_nodes[comp_ptr[k]:comp_ptr[k + 1]]
+        s = comp.shape[0]
+        if s <= dense_max:
+            A = np.empty((s, C))
+            done = np.zeros(s, np.int8)
+            for j in range(s):
+                loc[comp[j]] = j
+            _solve_block(comp, gsel, cvec, group_o0, out_to, out_p, active, val, loc, cut0, fpos0, done, A, C, C,
+                         sub, rhs)
+            for j in range(s):
+                for c in range(C):
+                    val[comp[j], c] = A[j, c]
+                loc[comp[j]] = -1
+            continue
+        if not _affine(comp, none, gsel, cvec, group_o0, out_to, out_p, active, val, loc, dense_max, f_max):
+            return k
+    return -1
 
 
 def solve_chain(gsel: np.ndarray, cvec: np.ndarray, ct: CompiledTask, active: np.ndarray, val: np.ndarray, *,
                 dense_max: int = DENSE_MAX, f_max: int = F_MAX) -> None:
     """Solve ``v_i = c_i + sum_o p_o v_{o.to}`` for the ``active`` nodes (each following group
-    ``gsel[i]``; the chain must leave the active set with probability 1), in place in ``val``, whose
-    other entries are the given values of the inactive nodes."""
+    ``gsel[i]``; the chain must leave the active set with probability 1), in place in ``val`` (N x C:
+    ``C`` value columns solved at once, e.g. E and P), whose other rows are the given values of the
+    inactive nodes; ``cvec`` (N x C) holds the constants.
+
+    First the whole chain is cut at its most entered re-entry nodes (:func:`_reentry`) and solved in
+    one sweep (:func:`_affine`); where that leaves a component above ``dense_max`` nodes, component by
+    component (:func:`solve_components`), the sparse LU for any that no ``f_max`` cuts break up."""
     n = ct.n_nodes
+    g = np.where(gsel >= 0, gsel, 0).astype(np.int64)
     nodes = np.flatnonzero(active).astype(np.int64)
+    if not len(nodes):
+        return
+    loc = np.full(n, -1, np.int64)
+    F0 = _reentry(nodes, g, ct.group_o0, ct.out_to, ct.out_p, active, f_max)
+    if _affine(nodes, F0, g, cvec, ct.group_o0, ct.out_to, ct.out_p, active, val, loc, dense_max, f_max):
+        return
     comp_nodes = np.empty(len(nodes), np.int64)
     comp_ptr = np.empty(len(nodes) + 1, np.int64)
     idx = np.full(n, -1, np.int64)
     work = [np.empty(n, np.int64), np.zeros(n, np.int8), np.empty(n, np.int64), np.empty(n, np.int64),
             np.empty(n, np.int64)]
-    g = np.where(gsel >= 0, gsel, 0).astype(np.int64)
     nc = _tarjan(nodes, g, ct.group_o0, ct.out_to, ct.out_p, active, np.zeros(n, np.int8), comp_nodes, comp_ptr,
                  idx, *work)
     k = 0
@@ -432,19 +502,19 @@ def _sparse_component(comp: np.ndarray, g: np.ndarray, cvec: np.ndarray, ct: Com
     loc = np.full(ct.n_nodes, -1, np.int64)
     loc[comp] = np.arange(s)
     o0 = ct.group_o0[g[comp]]
-    o1 = ct.group_o0[g[comp] + 1]
-    counts = o1 - o0
+    counts = ct.group_o0[g[comp] + 1] - o0
     rows = np.repeat(np.arange(s), counts)
-    eidx = np.repeat(o0, counts) + (np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts))
+    eidx = _ranges(o0, counts)
     keep = ct.out_p[eidx] > 0.0
     rows, eidx = rows[keep], eidx[keep]
     to = ct.out_to[eidx]
     p = ct.out_p[eidx]
     inside = loc[to] >= 0
     b = cvec[comp].astype(np.float64).copy()
-    np.add.at(b, rows[~inside], p[~inside] * val[to[~inside]])
+    np.add.at(b, rows[~inside], p[~inside, None] * val[to[~inside]])
     M = sp.identity(s, format="csr") - sp.csr_matrix((p[inside], (rows[inside], loc[to[inside]])), shape=(s, s))
-    val[comp] = spla.spsolve(M.tocsc(), b)
+    x = spla.splu(M.tocsc()).solve(b)
+    val[comp] = x.reshape(s, -1)
 
 
 @nb.njit(**_JIT)
@@ -594,34 +664,40 @@ def evaluate_full(ct: CompiledTask, plan: np.ndarray, *, dense_max: int = DENSE_
     active = ((inU == 1) & ~goal).astype(np.int8)
     allowed = np.zeros(len(ct.group_const), np.int8)
     multi = _allowed_groups(modes, ct.mode_g0, ct.group_o0, ct.out_to, ct.out_p, inU, allowed)
-    cvec = np.empty(n)
-    E = np.where(inU == 1, 0.0, np.inf)
+    # two value columns solved together on U: E (cost constants, 0 at goals), P (1 at goals)
+    cvec = np.zeros((n, 2))
+    V = np.zeros((n, 2))
+    V[goal, 1] = 1.0
 
     def solve():
-        _costs(modes, gsel, ct.mode_cost, ct.group_const, cvec)
-        E[active == 1] = 0.0
-        solve_chain(gsel, cvec, ct, active, E, dense_max=dense_max, f_max=f_max)
+        _costs(modes, gsel, ct.mode_cost, ct.group_const, cvec[:, 0])
+        solve_chain(gsel, cvec, ct, active, V, dense_max=dense_max, f_max=f_max)
 
     solve()
     if multi:
         while _improve(modes, gsel, ct.mode_cost, ct.mode_g0, ct.group_const, ct.group_o0, ct.out_to, ct.out_p, inU,
-                       allowed, E, 0):
+                       allowed, np.ascontiguousarray(V[:, 0]), 0):
             solve()
         # the tie rule, where it keeps the chain ending with probability 1
         tied = gsel.copy()
         if _improve(modes, tied, ct.mode_cost, ct.mode_g0, ct.group_const, ct.group_o0, ct.out_to, ct.out_p, inU,
-                    allowed, E, 1):
+                    allowed, np.ascontiguousarray(V[:, 0]), 1):
             mark = np.empty(n, np.int8)
             _can_reach(modes, tied, ct.group_o0, ct.out_to, ct.out_p, ct.fail_out, goal.astype(np.int8), True, mark)
             if np.all(mark[active == 1] == 1):
                 gsel = tied
-    # P: reach a goal, on the nodes that can reach one under the choice
-    mark = np.empty(n, np.int8)
-    _can_reach(modes, gsel, ct.group_o0, ct.out_to, ct.out_p, ct.fail_out, goal.astype(np.int8), False, mark)
-    P = np.where(goal, 1.0, 0.0)
-    p_active = ((mark == 1) & ~goal).astype(np.int8)
-    zero = np.zeros(n)
-    solve_chain(gsel, zero, ct, p_active, P, dense_max=dense_max, f_max=f_max)
+                solve()
+    E = np.where(inU == 1, V[:, 0], np.inf)
+    P = V[:, 1].copy()
+    if (outside).any():
+        # P where the task may never end: on the nodes that can reach a goal under the choice
+        mark = np.empty(n, np.int8)
+        _can_reach(modes, gsel, ct.group_o0, ct.out_to, ct.out_p, ct.fail_out, goal.astype(np.int8), False, mark)
+        p_active = ((mark == 1) & outside).astype(np.int8)
+        if p_active.any():
+            W = P.reshape(n, 1).copy()
+            solve_chain(gsel, np.zeros((n, 1)), ct, p_active, W, dense_max=dense_max, f_max=f_max)
+            P = W[:, 0]
     gsel[goal] = -1
     return E, P, gsel
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -160,56 +161,168 @@ def levels(task: Task, *, method: str = "incremental") -> LevelsResult:
     # re-evaluated, never extrapolated.
     ct = compile_task(task)
     if ct.cyclic:
-        return _result(task, _ladder_loops(ct))
+        cut = restart_cut(ct)
+        return _result(task, _ladder_loops(ct) if cut is None else _ladder_restarts(ct, cut, method))
     k = len(ct.switchable)
-    args = kernel_args(ct)
     plan = np.zeros(k, np.int8)
-    E = np.empty(ct.n_nodes)
     P = np.empty(ct.n_nodes)
-    K.evaluate(*args, plan, E)
-    result = [Level(0, None, (), float(E[ct.start]), _success(ct, plan, E, P))]
-    if method == "incremental":
-        ptr, flat = affected_sets(task, ct)
-        b_ptr, b_nodes, eligible = K.between_csr(ct.mode_auto, ct.mode_man, ct.switch, ct.mode_g0, ct.group_o0,
-                                                 ct.out_to, ptr, flat, k)
-        scratch = E.copy()
-        d = np.zeros(ct.n_nodes)
-        dd = np.zeros(ct.n_nodes)
-        inb = np.zeros(ct.n_nodes, np.int8)
-        # When the candidates' regions cover most of the graph (subtasks labelling nodes all over it),
-        # scoring by region costs more than full evaluations: score them in full, on all cores.
-        work = np.where(eligible == 1, np.diff(b_ptr), np.diff(ptr)).sum() if k else 0
-        dense = work > DENSE_FRACTION * k * ct.n_nodes
-        if dense:
-            bufs = [np.empty(ct.n_nodes) for _ in range(max(1, min(os.cpu_count() or 1, 8, k)))]
+    sc = _Scorer(ct, method)
+    result = [Level(0, None, (), sc.value, _success(ct, plan, sc.E, P))]
     remaining = list(range(k))
     for lv in range(1, k + 1):
         cand = np.asarray(remaining, np.int64)
-        out = np.empty(len(cand))
-        if method == "incremental" and not dense:
-            K.visit_probabilities(ct.mode_auto, ct.mode_man, ct.switch, ct.mode_g0, ct.group_o0, ct.out_to, ct.out_p,
-                                  plan, ct.start, d)
-            K.ladder_step_fast(*args, plan, cand, ptr, flat, b_ptr, b_nodes, eligible, ct.start, E, scratch, d, dd,
-                               inb, out)
-        elif method == "incremental":
-            _score_full(args, plan, cand, ct.start, bufs, out)
-        else:  # the plain reading of Alg. 3.1: every candidate re-evaluated on the whole graph
-            K.score_candidates_full(*args, plan, cand, ct.start, np.empty(ct.n_nodes), out)
-        best = 0
-        for c in range(1, len(cand)):
-            if out[c] < out[best] and not ties(out[c], out[best]):
-                best = c
-        s = int(cand[best])
+        out = sc.scores(plan, cand)
+        s = int(cand[_first_lowest(out)])
         plan[s] = 1
         remaining.remove(s)
-        if method == "incremental":
-            K.evaluate_subset(*args, plan, flat[ptr[s]:ptr[s + 1]], E)
-            scratch[:] = E
-        else:
-            K.evaluate(*args, plan, E)
+        sc.commit(plan, s)
         auto = tuple(ct.switchable[i] for i in range(k) if plan[i])
-        result.append(Level(lv, ct.switchable[s], auto, float(E[ct.start]), _success(ct, plan, E, P)))
+        result.append(Level(lv, ct.switchable[s], auto, sc.value, _success(ct, plan, sc.E, P)))
     return _result(task, result)
+
+
+def _first_lowest(out) -> int:
+    """The greedy choice (Eq. 3.25): the first candidate unless a later one is lower beyond the tie rule."""
+    best = 0
+    for c in range(1, len(out)):
+        if out[c] < out[best] and not ties(out[c], out[best]):
+            best = c
+    return best
+
+
+class _Scorer:
+    """Alg. 3.1's candidate scores on a graph without loops: E(start) with each candidate switched,
+    given the plan, and the values E of the plan itself (kept current by :meth:`commit`)."""
+
+    def __init__(self, ct: CompiledTask, method: str):
+        self.ct = ct
+        self.method = method
+        k = len(ct.switchable)
+        self.args = kernel_args(ct)
+        self.E = np.empty(ct.n_nodes)
+        K.evaluate(*self.args, np.zeros(k, np.int8), self.E)
+        self.dense = False
+        if method == "incremental":
+            self.ptr, self.flat = affected_sets(None, ct)
+            self.b_ptr, self.b_nodes, self.eligible = K.between_csr(
+                ct.mode_auto, ct.mode_man, ct.switch, ct.mode_g0, ct.group_o0, ct.out_to, self.ptr, self.flat, k)
+            self.scratch = self.E.copy()
+            self.d = np.zeros(ct.n_nodes)
+            self.dd = np.zeros(ct.n_nodes)
+            self.inb = np.zeros(ct.n_nodes, np.int8)
+            # When the candidates' regions cover most of the graph (subtasks labelling nodes all over it),
+            # scoring by region costs more than full evaluations: score them in full, on all cores.
+            work = np.where(self.eligible == 1, np.diff(self.b_ptr), np.diff(self.ptr)).sum() if k else 0
+            self.dense = work > DENSE_FRACTION * k * ct.n_nodes
+            if self.dense:
+                self.bufs = [np.empty(ct.n_nodes) for _ in range(max(1, min(os.cpu_count() or 1, 8, k)))]
+
+    @property
+    def value(self) -> float:
+        return float(self.E[self.ct.start])
+
+    def scores(self, plan: np.ndarray, cand: np.ndarray) -> np.ndarray:
+        ct, args = self.ct, self.args
+        out = np.empty(len(cand))
+        if self.method == "incremental" and not self.dense:
+            K.visit_probabilities(ct.mode_auto, ct.mode_man, ct.switch, ct.mode_g0, ct.group_o0, ct.out_to, ct.out_p,
+                                  plan, ct.start, self.d)
+            K.ladder_step_fast(*args, plan, cand, self.ptr, self.flat, self.b_ptr, self.b_nodes, self.eligible,
+                               ct.start, self.E, self.scratch, self.d, self.dd, self.inb, out)
+        elif self.method == "incremental":
+            _score_full(args, plan, cand, ct.start, self.bufs, out)
+        else:  # the plain reading of Alg. 3.1: every candidate re-evaluated on the whole graph
+            K.score_candidates_full(*args, plan, cand, ct.start, np.empty(ct.n_nodes), out)
+        return out
+
+    def commit(self, plan: np.ndarray, s: int) -> None:
+        """``plan`` now has ``s`` switched: bring E up to date."""
+        if self.method == "incremental":
+            K.evaluate_subset(*self.args, plan, self.flat[self.ptr[s]:self.ptr[s + 1]], self.E)
+            self.scratch[:] = self.E
+        else:
+            K.evaluate(*self.args, plan, self.E)
+
+
+def restart_cut(ct: CompiledTask) -> CompiledTask | None:
+    """The graph with loops cut at the start, when its only loops are restarts and retries in place.
+
+    Every edge into the start goes to a new fixed node (index 0, no outcomes) whose cost stands for
+    ``x = E(start)``; a retry in place (a self-loop with probability ``s``) is folded into its group
+    (its constant becomes ``(mu + c) / (1 - s) - mu``, its other outcomes scaled by ``1 / (1 - s)``).
+    The result has no loops, so under any plan ``E(start) = f(x)`` with ``f`` affine (single-group
+    modes): two evaluations give ``f`` and ``E(start) = f(0) / (1 - f'(x))``. ``None`` when another
+    loop remains, a mode has several groups or a group only retries itself."""
+    if ct.n_nodes == 0 or (np.diff(ct.mode_g0) != 1).any():
+        return None
+    n_modes = len(ct.mode_cost)
+    n_groups = len(ct.group_const)
+    owner = np.repeat(np.arange(n_groups), np.diff(ct.group_o0))
+    # the node of each group, to find self-loops
+    gnode = np.full(n_groups, -1, np.int64)
+    for modes in (ct.mode_auto, ct.mode_man):
+        live = np.flatnonzero(modes >= 0)
+        gnode[ct.mode_g0[modes[live]]] = live
+    to, p = ct.out_to, ct.out_p
+    selfl = (to == gnode[owner]) & (to != ct.start) & (p > 0)
+    s_mass = np.bincount(owner[selfl], weights=p[selfl], minlength=n_groups)
+    if (s_mass >= 1.0).any():
+        return None
+    keep = ~selfl & (p > 0)
+    scale = 1.0 / (1.0 - s_mass)
+    new_to = np.where(to == ct.start, -1, to) + 1
+    gmode = np.repeat(np.arange(n_modes), np.diff(ct.mode_g0))
+    mu = ct.mode_cost[gmode]
+    const = np.where(s_mass > 0, (mu + ct.group_const) * scale - mu, ct.group_const)
+    counts = np.bincount(owner[keep], minlength=n_groups)
+    group_o0 = np.zeros(n_groups + 2, np.int64)
+    np.cumsum(counts, out=group_o0[1:n_groups + 1])
+    group_o0[-1] = group_o0[-2]
+    mode_auto = np.concatenate([[n_modes], ct.mode_auto]).astype(np.int64)
+    mode_man = np.concatenate([[n_modes], ct.mode_man]).astype(np.int64)
+    out = CompiledTask(
+        ids=("<restart>", *ct.ids), index={}, start=ct.start + 1, switchable=ct.switchable,
+        mode_auto=mode_auto, mode_man=mode_man, switch=np.concatenate([[-1], ct.switch]).astype(np.int64),
+        mode_cost=np.append(ct.mode_cost, 0.0), mode_g0=np.append(ct.mode_g0, ct.mode_g0[-1] + 1),
+        group_const=np.append(const, 0.0), group_o0=group_o0, out_to=new_to[keep],
+        out_p=(p * scale[owner])[keep], fail_out=np.full(n_groups + 1, -1, np.int64), cyclic=False)
+    from vaplan.engine._compiled import has_loop
+
+    if has_loop(out.mode_auto, out.mode_man, out.mode_g0, out.group_o0, out.out_to):
+        return None
+    return out
+
+
+def _ladder_restarts(ct: CompiledTask, cut: CompiledTask, method: str) -> list[Level]:
+    """Alg. 3.1 on a graph whose loops are restarts (and retries in place): the acyclic scorer runs
+    on :func:`restart_cut` twice, with the restart node worth 0 and ``X``; per candidate
+    ``f(0) = a``, ``f(X) = a + b X`` and ``E(start) = a / (1 - b)`` (``inf`` when ``b >= 1``: it
+    never finishes). Each level's own cost and success probability are the loop solver's, exact."""
+    k = len(ct.switchable)
+    scale = float(np.max(ct.mode_cost, initial=0.0) + np.max(ct.group_const, initial=0.0))
+    X = 2.0 ** 20 * max(1.0, scale)
+    cut_x = dataclasses.replace(cut, mode_cost=cut.mode_cost.copy())
+    cut_x.mode_cost[-1] = X
+    s0, s1 = _Scorer(cut, method), _Scorer(cut_x, method)
+    plan = np.zeros(k, np.int8)
+    E, P = evaluate_plan(ct, plan)
+    result = [Level(0, None, (), float(E[ct.start]), float(P[ct.start]))]
+    remaining = list(range(k))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for lv in range(1, k + 1):
+            cand = np.asarray(remaining, np.int64)
+            a = s0.scores(plan, cand)
+            b = (s1.scores(plan, cand) - a) / X
+            out = np.where(np.isfinite(a) & (b < 1.0), a / (1.0 - b), np.inf)
+            s = int(cand[_first_lowest(out)])
+            plan[s] = 1
+            remaining.remove(s)
+            s0.commit(plan, s)
+            s1.commit(plan, s)
+            E, P = evaluate_plan(ct, plan)
+            auto = tuple(ct.switchable[i] for i in range(k) if plan[i])
+            result.append(Level(lv, ct.switchable[s], auto, float(E[ct.start]), float(P[ct.start])))
+    return result
 
 
 def _success(ct: CompiledTask, plan: np.ndarray, E: np.ndarray, P: np.ndarray) -> float:
