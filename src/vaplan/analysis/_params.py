@@ -42,7 +42,7 @@ class ParamIndex:
         ct = ct or compile_task(task)
         self.ct = ct
         params: dict[str, Param] = {}
-        out_cost: list[float] = []
+        out_cost = np.zeros(len(ct.out_p), np.float64)  # 0 for the failure transitions (failure_to)
         group_fail: list[float] = []
         m_idx = 0
         for i, nid in enumerate(ct.ids):
@@ -65,12 +65,12 @@ class ParamIndex:
                         params[f"{gbase}.next[{oi}].p"] = Param(f"{gbase}.next[{oi}].p", OUT_P, i, m_idx, gidx, oidx)
                         params[f"{gbase}.next[{oi}].cost"] = Param(f"{gbase}.next[{oi}].cost", OUT_COST, i, m_idx,
                                                                   gidx, oidx)
-                        out_cost.append(float(o.cost))
+                        out_cost[oidx] = float(o.cost)
                     params[f"{gbase}.failure_cost"] = Param(f"{gbase}.failure_cost", FAILURE, i, m_idx, gidx, -1)
                     group_fail.append(float(g.failure_cost))
                 m_idx += 1
         self.params = params
-        self.out_cost = np.asarray(out_cost, np.float64)
+        self.out_cost = out_cost
         self.group_fail = np.asarray(group_fail, np.float64)
         # paths in the task's own order (Task.parameters), for reports
         self.order = [p for p, _ in task.parameters() if p in params]
@@ -87,15 +87,26 @@ class ParamIndex:
         return path in self.params
 
 
-def group_const(ct_group_o0: np.ndarray, out_p: np.ndarray, out_cost: np.ndarray, fail: float, g: int) -> float:
-    """The core's group constant (same summation order as :func:`vaplan.engine.compile_task`)."""
+def group_const(ct_group_o0: np.ndarray, out_p: np.ndarray, out_cost: np.ndarray, fail: float, g: int,
+                fail_out: np.ndarray | None = None) -> float:
+    """The core's group constant (same summation order as :func:`vaplan.engine.compile_task`).
+
+    With ``fail_out`` (the compiled failure-transition index per group), a group that continues at
+    ``failure_to`` has its failure transition's probability set to the new failure mass in ``out_p``.
+    """
     psum = 0.0
     const = 0.0
+    fo = -1 if fail_out is None else int(fail_out[g])
     for o in range(int(ct_group_o0[g]), int(ct_group_o0[g + 1])):
+        if o == fo:
+            continue
         p = float(out_p[o])
         psum += p
         const += p * float(out_cost[o])
-    const += max(0.0, 1.0 - psum) * fail
+    miss = max(0.0, 1.0 - psum)
+    const += miss * fail
+    if fo >= 0:
+        out_p[fo] = miss
     return const
 
 

@@ -30,13 +30,22 @@ import numpy as np
 from vaplan.analysis import _kernels as AK
 from vaplan.analysis._params import OUT_P, ParamIndex, check_value, group_const, predecessors
 from vaplan.engine import _kernels as K
-from vaplan.engine import compile_task, kernel_args, ties
+from vaplan.engine import compile_task, evaluate_plan, kernel_args, ties
 from vaplan.engine._compiled import CompiledTask
 from vaplan.errors import PlanError
 from vaplan.model import Task
-from vaplan.planners import Level, LevelsResult, OptimumResult, is_convex, optimal_level
-from vaplan.planners.optimum import METHODS, _branch_and_bound, repeated_subtasks
-from vaplan.planners.vapplus import affected_sets
+from vaplan.planners import (
+    METHODS,
+    Level,
+    LevelsResult,
+    OptimumResult,
+    affected_sets,
+    is_convex,
+    ladder,
+    optimal_level,
+    optimum,
+    repeated_subtasks,
+)
 
 __all__ = ["OnlinePlanner"]
 
@@ -94,6 +103,7 @@ class OnlinePlanner:
             self._scratch = np.empty(n)
         self._costs = np.empty(k + 1)
         self._meta = None
+        self._cyclic = bool(ct0.cyclic)
         self._subtasks = tuple(task.subtasks)
         self._fixed = dict(task.fixed_subtasks)
         self._order = np.zeros(k, np.int64)
@@ -104,6 +114,9 @@ class OnlinePlanner:
         self._optimum: OptimumResult | None = None
         self._optimum_prev: OptimumResult | None = None
         self._sw_nodes = np.flatnonzero(ct0.switch >= 0)
+        if self._cyclic:  # loops: each result from the planners on the patched arrays
+            self.optimum_stats = {"skipped": 0, "bound": 0, "searched": 0}
+            return
         self._build_ladder(0, full=True)
         self._relaxed_E = np.empty(n)
         self._choice = np.empty(n, np.int8)
@@ -160,7 +173,8 @@ class OnlinePlanner:
             if par.kind == OUT_P:
                 p_view[par.outcome] = v
                 g = par.group
-                total = sum(p_view.get(o, float(ct.out_p[o])) for o in range(int(ct.group_o0[g]), int(ct.group_o0[g + 1])))
+                total = sum(p_view.get(o, float(ct.out_p[o])) for o in range(int(ct.group_o0[g]), int(ct.group_o0[g + 1]))
+                            if o != ct.fail_out[g])
                 if total > 1 + 1e-9:
                     raise PlanError(f"{path}: the group's probabilities would sum to more than 1")
             staged.append((path, par, v))
@@ -181,14 +195,21 @@ class OnlinePlanner:
             self._pending_ladder.add(par.node)
             self._pending_opt.add(par.node)
         for g in touched_groups:
-            ct.group_const[g] = group_const(ct.group_o0, ct.out_p, self._out_cost, float(self._fail[g]), g)
+            ct.group_const[g] = group_const(ct.group_o0, ct.out_p, self._out_cost, float(self._fail[g]), g,
+                                            ct.fail_out)
         self._task_cache = None
         self._levels = None
         self._optimum = None
 
     # -- results -------------------------------------------------------------------------------
     def levels(self) -> LevelsResult:
-        """The VAP+ ladder of the current task (equal to ``vaplan.levels(planner.task)``)."""
+        """The VAP+ ladder of the current task (equal to ``vaplan.levels(planner.task)``).
+
+        On a graph with loops it is recomputed on the current arrays by :func:`vaplan.planners.ladder`
+        (not incrementally)."""
+        if self._levels is None and self._cyclic:
+            self._pending_ladder.clear()
+            self._levels = self._result(ladder(self._snapshot()))
         if self._levels is None:
             if self._pending_ladder:
                 D = self._dirty(self._pending_ladder)
@@ -203,6 +224,9 @@ class OnlinePlanner:
             if method not in METHODS:
                 raise PlanError(f"unknown optimum method {method!r}; choose from 'auto', {', '.join(map(repr, METHODS))}")
             return METHODS[method](self._snapshot())
+        if self._optimum is None and self._cyclic:
+            self._pending_opt.clear()
+            self._optimum = optimum(self._snapshot())
         if self._optimum is None:
             if self._repeated:
                 self._optimum = self._repeated_optimum()
@@ -215,14 +239,15 @@ class OnlinePlanner:
                 plan = np.zeros(self._k, np.int8)
                 plan[ct.switch[self._sw_nodes]] = self._choice[self._sw_nodes]
                 auto = tuple(s for s, on in zip(ct.switchable, plan, strict=True) if on)
-                self._optimum = OptimumResult(auto, float(self._relaxed_E[ct.start]), "bellman", 1)
+                self._optimum = OptimumResult(auto, float(self._relaxed_E[ct.start]), "bellman", 1,
+                                              float(evaluate_plan(ct, plan)[1][ct.start]))
         return self._optimum
 
     # -- internals -----------------------------------------------------------------------------
     def _repeated_optimum(self) -> OptimumResult:
         """Branch and bound, incrementally: skip it when the change cannot matter, else warm-start it.
 
-        1. no previous optimum: a full run (:func:`vaplan.planners.optimum._branch_and_bound`);
+        1. no previous optimum: a full run (:func:`vaplan.planners.optimum`, branch and bound);
         2. every changed node unreachable from the start under every plan: E(start) of every plan is
            unchanged, so the previous result stands;
         3. otherwise the previous optimal plan is re-evaluated over the dirty nodes ``D`` and the
@@ -249,10 +274,11 @@ class OnlinePlanner:
             if c <= lb or ties(c, lb):
                 self.optimum_stats["bound"] += 1
                 auto = tuple(s for s, on in zip(ct.switchable, self._opt_plan, strict=True) if on)
-                res = OptimumResult(auto, c, "branch_and_bound", 1)
+                res = OptimumResult(auto, c, "branch_and_bound", 1,
+                                    float(evaluate_plan(ct, self._opt_plan)[1][ct.start]))
                 self._optimum_prev = res
                 return res
-        res = _branch_and_bound(self._snapshot(), incumbent=self._opt_plan)
+        res = optimum(self._snapshot(), "branch_and_bound", incumbent=self._opt_plan)
         self.optimum_stats["searched"] += 1
         self._opt_plan = ct.plan_vector(res.autonomous)
         K.evaluate(*args, self._opt_plan, self._opt_E)
@@ -303,7 +329,6 @@ class OnlinePlanner:
 
     def _levels_result(self) -> LevelsResult:
         ct = self._ct
-        task = self._task0
         k = self._k
         costs = self._level_costs()
         key = self._order.tobytes()
@@ -315,13 +340,23 @@ class OnlinePlanner:
                 plan[s] = 1
                 meta.append((ct.switchable[s], tuple(ct.switchable[i] for i in range(k) if plan[i])))
             self._meta = (key, meta)
-        levels = tuple(Level(L, sw, auto, c) for L, ((sw, auto), c) in enumerate(zip(self._meta[1], costs, strict=True)))
+        levels = []
+        plan = np.zeros(k, np.int8)
+        for L, ((sw, auto), c) in enumerate(zip(self._meta[1], costs, strict=True)):
+            if L:
+                plan[int(self._order[L - 1])] = 1
+            levels.append(Level(L, sw, auto, c, float(evaluate_plan(ct, plan)[1][ct.start])))
+        return self._result(levels)
+
+    def _result(self, levels) -> LevelsResult:
+        task = self._task0
+        costs = [lv.expected_cost for lv in levels]
         return LevelsResult(
             task=task.name,
             units=task.units,
             subtasks=self._subtasks,
             fixed=dict(self._fixed),
-            levels=levels,
+            levels=tuple(levels),
             optimal_level=optimal_level(costs),
             convex=is_convex(costs),
         )

@@ -292,11 +292,14 @@ METHODS: dict[str, Callable[[CompiledTask], OptimumResult]] = {
 }
 
 
-def optimum(task: Task, method: str = "auto", *, incumbent=None) -> OptimumResult:
+def optimum(task: Task | CompiledTask, method: str = "auto", *, incumbent=None) -> OptimumResult:
     """The globally optimal plan over all 2^K assignments of the switchable subtasks.
 
     Parameters
     ----------
+    task : Task or CompiledTask
+        The task, or its compiled arrays (for callers that patch arrays of their own, such as
+        :class:`vaplan.analysis.OnlinePlanner`).
     method : {"auto", "bellman", "branch_and_bound", "exhaustive"}
         ``auto`` picks ``bellman`` when no subtask labels several switchable nodes, else
         ``branch_and_bound``. The result's ``method`` says which ran.
@@ -314,7 +317,7 @@ def optimum(task: Task, method: str = "auto", *, incumbent=None) -> OptimumResul
     >>> best.expected_cost <= min(lv.expected_cost for lv in vaplan.levels(task).levels) + 1e-9
     True
     """
-    ct = compile_task(task)
+    ct = task if isinstance(task, CompiledTask) else compile_task(task)
     if method == "auto":
         method = "branch_and_bound" if repeated_subtasks(ct) else "bellman"
     try:

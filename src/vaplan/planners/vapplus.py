@@ -14,7 +14,7 @@ from vaplan.engine import compile_task, evaluate_plan, json_number, kernel_args,
 from vaplan.engine._compiled import CompiledTask
 from vaplan.model import Task
 
-__all__ = ["Level", "LevelsResult", "levels", "is_convex", "optimal_level", "affected_sets"]
+__all__ = ["Level", "LevelsResult", "levels", "ladder", "is_convex", "optimal_level", "affected_sets"]
 
 #: ``levels(method="incremental")`` scores candidates by their regions unless those cover more than this
 #: fraction of (candidates x nodes); then full evaluations in parallel are cheaper.
@@ -159,10 +159,19 @@ def levels(task: Task, *, method: str = "incremental") -> LevelsResult:
     # ancestors have single-group modes) or re-evaluated on their ancestor sets, or, when those regions
     # cover most of the graph, by full evaluations over threads; the winner's level cost is always
     # re-evaluated, never extrapolated.
-    ct = compile_task(task)
+    return _result(task, ladder(compile_task(task), method=method))
+
+
+def ladder(ct: CompiledTask, *, method: str = "incremental") -> list[Level]:
+    """The K+1 levels of Alg. 3.1 on a compiled task (what :func:`levels` lists; for callers that keep
+    compiled arrays of their own, such as :class:`vaplan.analysis.OnlinePlanner`).
+
+    Graphs without loops use the incremental scorer; graphs whose loops are restarts to the start
+    and retries in place are cut at the start (:func:`restart_cut`); other loops score every
+    candidate by an exact evaluation."""
     if ct.cyclic:
         cut = restart_cut(ct)
-        return _result(task, _ladder_loops(ct) if cut is None else _ladder_restarts(ct, cut, method))
+        return _ladder_loops(ct) if cut is None else _ladder_restarts(ct, cut, method)
     k = len(ct.switchable)
     plan = np.zeros(k, np.int8)
     P = np.empty(ct.n_nodes)
@@ -178,7 +187,7 @@ def levels(task: Task, *, method: str = "incremental") -> LevelsResult:
         sc.commit(plan, s)
         auto = tuple(ct.switchable[i] for i in range(k) if plan[i])
         result.append(Level(lv, ct.switchable[s], auto, sc.value, _success(ct, plan, sc.E, P)))
-    return _result(task, result)
+    return result
 
 
 def _first_lowest(out) -> int:
