@@ -12,8 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vaplan.engine import compile_task
-from vaplan.engine._compiled import CompiledTask
+from vaplan.engine import CompiledTask, compile_task
 from vaplan.errors import PlanError
 from vaplan.model import AUTONOMOUS, MANUAL, Task
 

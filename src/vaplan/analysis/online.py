@@ -27,11 +27,10 @@ from collections.abc import Iterable, Mapping
 
 import numpy as np
 
-from vaplan.analysis import _kernels as AK
 from vaplan.analysis._params import OUT_P, ParamIndex, check_value, group_const, predecessors
-from vaplan.engine import _kernels as K
-from vaplan.engine import compile_task, evaluate_plan, kernel_args, ties
-from vaplan.engine._compiled import CompiledTask
+from vaplan.engine import CompiledTask, compile_task, evaluate_plan, kernel_args, ties
+from vaplan.engine import kernels as AK
+from vaplan.engine import kernels as K
 from vaplan.errors import PlanError
 from vaplan.model import Task
 from vaplan.planners import (

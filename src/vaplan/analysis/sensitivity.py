@@ -16,7 +16,7 @@ stretch is found by Newton (Eisner-Severance) steps: intersect ``A`` with the li
 optimal at the far end, evaluate the optimum there, repeat - finitely many steps, exact up to
 rounding. At a kink of ``A`` the walk continues while ``P*``'s directional slope does not exceed the
 optimum's. Values and directional derivatives come from one compiled pass over the parameter's
-node and its ancestors (:func:`vaplan.analysis._kernels.eval_dir`). When subtasks label several
+node and its ancestors (:func:`vaplan.engine.kernels.eval_dir`). When subtasks label several
 switchable nodes the optimum at each probe is found by the core's branch and bound; the optimum's
 slope is then that of the plan it returns (if several plans tie there, the walk may stop at the
 tie: a conservative bound).
@@ -30,7 +30,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vaplan.analysis import _kernels as AK
 from vaplan.analysis._params import (
     COST,
     FAILURE,
@@ -41,6 +40,7 @@ from vaplan.analysis._params import (
     predecessors,
 )
 from vaplan.engine import compile_task, kernel_args, ties
+from vaplan.engine import kernels as AK
 from vaplan.errors import PlanError
 from vaplan.model import Task
 from vaplan.planners import levels as _levels

@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vaplan.analysis import _kernels as AK
 from vaplan.engine import compile_task
+from vaplan.engine import kernels as AK
 from vaplan.model import AUTONOMOUS, MANUAL, Task
 from vaplan.planners import levels as _levels
 from vaplan.planners import optimum as _optimum

@@ -206,8 +206,7 @@ def _check(args) -> int:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", VaplanWarning)
         task = load_task(args.file)
-    from vaplan.engine import compile_task
-    from vaplan.engine._traps import never_ending_loops, trapped_plan
+    from vaplan.engine import compile_task, never_ending_loops, trapped_plan
     from vaplan.errors import TaskFormatError
 
     loops = never_ending_loops(task)

@@ -14,11 +14,13 @@ import numpy as np
 
 from vaplan.engine import _kernels as K
 from vaplan.engine._compiled import CompiledTask, compile_task
+from vaplan.engine._traps import never_ending_loops, trapped_plan
 from vaplan.errors import PlanError
 from vaplan.model import Task
 
 __all__ = ["CostResult", "expected_cost", "compile_task", "CompiledTask", "plan_vector", "evaluate_vector", "ties",
-           "evaluate_plan", "cheapest_group", "chosen_groups", "REL_TIE", "json_number"]
+           "evaluate_plan", "cheapest_group", "chosen_groups", "REL_TIE", "json_number",
+           "never_ending_loops", "trapped_plan", "kernel_args"]
 
 REL_TIE = K.REL_TIE
 

@@ -68,6 +68,10 @@ def compile_task(task: Task) -> CompiledTask:
         return task._cache["compiled"]
     except KeyError:
         pass
+    fast = task._cache.get("fast_arrays")
+    if fast is not None:
+        ct = task._cache["compiled"] = _compile_fast(fast)
+        return ct
     order = task.topological_order[::-1]
     index = {nid: i for i, nid in enumerate(order)}
     sw_pos = {s: i for i, s in enumerate(task.switchable)}
@@ -155,3 +159,34 @@ def has_loop(mode_auto, mode_man, mode_g0, group_o0, out_to) -> bool:
         offs = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
         src[np.repeat(o0, counts) + offs] = rows
     return bool((out_to >= src).any())
+
+
+def _compile_fast(f) -> CompiledTask:
+    """Compile the fast JSON reader's raw arrays (:class:`vaplan.model._fast.FastArrays`): the same
+    arrays, in the same evaluation order and float arithmetic, as :func:`compile_task` builds."""
+    from vaplan.engine._kernels import compile_arrays
+
+    a, order, switchable = f.arrays, f.order, f.switchable
+    n = order.shape[0]
+    sw_pos = np.full(len(a.sub_ids), -1, np.int64)
+    pos = {s: j for j, s in enumerate(a.sub_ids)}
+    for k, s in enumerate(switchable):
+        sw_pos[pos[s]] = k
+    n_modes, n_groups, n_out = len(a.mode_cost), len(a.group_fc), len(a.out_p)
+    mode_auto = np.empty(n, np.int64)
+    mode_man = np.empty(n, np.int64)
+    switch = np.empty(n, np.int64)
+    mode_cost = np.empty(n_modes, np.float64)
+    mode_g0 = np.empty(n_modes + 1, np.int64)
+    group_const = np.empty(n_groups, np.float64)
+    group_o0 = np.empty(n_groups + 1, np.int64)
+    out_to = np.empty(n_out, np.int64)
+    out_p = np.empty(n_out, np.float64)
+    compile_arrays(order, a.node_m0, a.node_auto, a.node_man, a.node_sub, sw_pos, a.mode_cost, a.mode_g0,
+                   a.group_fc, a.group_o0, a.out_to, a.out_p, a.out_cost, mode_auto, mode_man, switch,
+                   mode_cost, mode_g0, group_const, group_o0, out_to, out_p)
+    return CompiledTask(ids=f.eval_ids, index=dict(zip(f.eval_ids, range(n), strict=True)),
+                        start=int(np.flatnonzero(order == f.start)[0]), switchable=switchable,
+                        mode_auto=mode_auto, mode_man=mode_man, switch=switch, mode_cost=mode_cost,
+                        mode_g0=mode_g0, group_const=group_const, group_o0=group_o0, out_to=out_to,
+                        out_p=out_p, fail_out=np.full(n_groups, -1, np.int64), cyclic=False)

@@ -9,10 +9,10 @@ accepts with the validator's rules (the module docstring and :data:`~vaplan.mode
 there), so the task equals the slow path's.
 
 The returned :class:`~vaplan.model.Task` holds a :class:`LazyNodes` mapping that builds a
-:class:`~vaplan.model.Node` only when asked, and carries its compiled form
-(:class:`vaplan.engine._compiled.CompiledTask`, the same arrays :func:`vaplan.engine.compile_task`
-builds, evaluation order = the validator's DFS post-order) in its cache, so a million-node graph
-loads without building ten million small objects.
+:class:`~vaplan.model.Node` only when asked, and carries the parsed arrays (declaration order, with the
+evaluation order = the validator's DFS post-order) in its cache under ``"fast_arrays"``;
+:func:`vaplan.engine.compile_task` compiles them without building the nodes, so a million-node graph
+loads without building ten million small objects. The model imports nothing of the engine.
 """
 
 from __future__ import annotations
@@ -172,14 +172,14 @@ def _build(data: bytes, source: str) -> tuple[Task, list[str]]:
     arrays = _Arrays(ids, kind, sub_ids, node_sub, node_auto, node_man, node_m0, mode_cost, mode_kind == 2,
                      mode_g0, group_fc, group_o0, out_to, out_p, out_cost)
     sw = _switchable(arrays)
-    compiled = _compiled(arrays, order, start, sw)
-    arrays.index = compiled.index
+    eval_ids = tuple(map(ids.__getitem__, order.tolist()))
+    arrays.index = dict(zip(eval_ids, range(n), strict=True))
     arrays.order = order
     task = Task(name=name, start=start_id, subtasks=MappingProxyType(subtasks), nodes=LazyNodes(arrays),
                 units=units, source=source, annotations=MappingProxyType({}))
     task._cache["switchable"] = sw
-    task._cache["compiled"] = compiled
-    task._cache["topo"] = compiled.ids[::-1]
+    task._cache["fast_arrays"] = FastArrays(arrays, order, start, sw, eval_ids)
+    task._cache["topo"] = eval_ids[::-1]
 
     notes = []
     reach = K.reachable_from(start, node_o0, out_to)
@@ -210,35 +210,18 @@ def _switchable(a: _Arrays) -> tuple[str, ...]:
     return tuple(a.sub_ids[j] for j in np.flatnonzero(used))
 
 
-def _compiled(a: _Arrays, order: np.ndarray, start: int, switchable: tuple[str, ...]):
-    from vaplan.engine._compiled import CompiledTask
-    from vaplan.model._fastkernels import compile_arrays
+class FastArrays:
+    """What the fast reader hands to :func:`vaplan.engine.compile_task`: the parsed arrays in
+    declaration order (``arrays``: node kinds, modes ``node_m0``/``node_auto``/``node_man``/``node_sub``,
+    ``mode_cost``, ``mode_g0``, ``group_fc``, ``group_o0``, ``out_to``, ``out_p``, ``out_cost``), the
+    evaluation ``order`` (declaration index per evaluation position), the ``start`` declaration index,
+    the switchable subtasks and the node ids in evaluation order."""
 
-    n = order.shape[0]
-    sw_pos = np.full(len(a.sub_ids), -1, np.int64)
-    pos = {s: j for j, s in enumerate(a.sub_ids)}
-    for k, s in enumerate(switchable):
-        sw_pos[pos[s]] = k
-    n_modes, n_groups, n_out = len(a.mode_cost), len(a.group_fc), len(a.out_p)
-    mode_auto = np.empty(n, np.int64)
-    mode_man = np.empty(n, np.int64)
-    switch = np.empty(n, np.int64)
-    mode_cost = np.empty(n_modes, np.float64)
-    mode_g0 = np.empty(n_modes + 1, np.int64)
-    group_const = np.empty(n_groups, np.float64)
-    group_o0 = np.empty(n_groups + 1, np.int64)
-    out_to = np.empty(n_out, np.int64)
-    out_p = np.empty(n_out, np.float64)
-    compile_arrays(order, a.node_m0, a.node_auto, a.node_man, a.node_sub, sw_pos, a.mode_cost, a.mode_g0,
-                   a.group_fc, a.group_o0, a.out_to, a.out_p, a.out_cost, mode_auto, mode_man, switch,
-                   mode_cost, mode_g0, group_const, group_o0, out_to, out_p)
-    ids = a.ids
-    eval_ids = tuple(map(ids.__getitem__, order.tolist()))
-    index = dict(zip(eval_ids, range(n), strict=True))
-    return CompiledTask(ids=eval_ids, index=index, start=int(np.flatnonzero(order == start)[0]),
-                        switchable=switchable, mode_auto=mode_auto, mode_man=mode_man, switch=switch,
-                        mode_cost=mode_cost, mode_g0=mode_g0, group_const=group_const, group_o0=group_o0,
-                        out_to=out_to, out_p=out_p, fail_out=np.full(n_groups, -1, np.int64), cyclic=False)
+    __slots__ = ("arrays", "order", "start", "switchable", "eval_ids")
+
+    def __init__(self, arrays, order, start, switchable, eval_ids):
+        self.arrays, self.order, self.start = arrays, order, start
+        self.switchable, self.eval_ids = switchable, eval_ids
 
 
 class LazyNodes(Mapping):

@@ -10,9 +10,10 @@
   :func:`vaplan.model._task._topological_order`, giving the same post-order (= the compiled
   evaluation order) or reporting a cycle;
 - :func:`reachable_from`: the nodes reachable from start (for the unreachable-node warning);
-- :func:`compile_arrays`: the flat arrays of :class:`vaplan.engine._compiled.CompiledTask` in
-  evaluation order, with the same sequential float arithmetic as :func:`vaplan.engine.compile_task`
-  (group sums, Eq. 3.13-3.15 constants), and the group-sum check of the validator.
+- :func:`group_sums_ok`: the group-sum check of the validator.
+
+The reader returns raw arrays in declaration order; :func:`vaplan.engine.compile_task` lays them out
+for the engine (``vaplan.engine._kernels.compile_arrays``), so the model imports nothing of the engine.
 """
 
 from __future__ import annotations
@@ -100,67 +101,6 @@ def group_sums_ok(group_o0, out_p, tol):
         if total > 1.0 + tol:
             return False
     return True
-
-
-@nb.njit(**_JIT)
-def compile_arrays(order, node_m0, node_auto, node_man, node_sub, sw_pos, mode_cost, mode_g0, group_fc,
-                   group_o0, out_to, out_p, out_cost, c_mode_auto, c_mode_man, c_switch, c_mode_cost,
-                   c_mode_g0, c_group_const, c_group_o0, c_out_to, c_out_p):
-    """Lay the declaration-order arrays out in evaluation order (``order``), as compile_task does.
-
-    ``node_m0[d]:node_m0[d+1]`` are node ``d``'s modes; ``node_auto`` / ``node_man`` its autonomous
-    and manual mode (``-1`` when absent; for a fixed step both are -1 and its one mode is
-    ``node_m0[d]``). Output arrays are preallocated to the declared totals.
-    """
-    n = order.shape[0]
-    pos = np.empty(n, np.int64)
-    for i in range(n):
-        pos[order[i]] = i
-    nm = 0
-    ng = 0
-    no = 0
-    c_mode_g0[0] = 0
-    c_group_o0[0] = 0
-    for i in range(n):
-        d = order[i]
-        m0 = node_m0[d]
-        m1 = node_m0[d + 1]
-        if m1 == m0:  # goal
-            c_mode_auto[i] = -1
-            c_mode_man[i] = -1
-            c_switch[i] = -1
-            continue
-        both = node_auto[d] >= 0 and node_man[d] >= 0
-        for which in range(2 if both else 1):
-            if both:
-                m = node_auto[d] if which == 0 else node_man[d]
-            else:
-                m = m0
-            for g in range(mode_g0[m], mode_g0[m + 1]):
-                psum = 0.0
-                const = 0.0
-                for o in range(group_o0[g], group_o0[g + 1]):
-                    p = out_p[o]
-                    c_out_to[no] = pos[out_to[o]]
-                    c_out_p[no] = p
-                    no += 1
-                    psum += p
-                    const += p * out_cost[o]
-                miss = 1.0 - psum
-                if miss < 0.0:
-                    miss = 0.0
-                const += miss * group_fc[g]
-                c_group_const[ng] = const
-                ng += 1
-                c_group_o0[ng] = no
-            c_mode_cost[nm] = mode_cost[m]
-            nm += 1
-            c_mode_g0[nm] = ng
-            if which == 0:
-                c_mode_auto[i] = nm - 1
-            if which == 1 or not both:
-                c_mode_man[i] = nm - 1
-        c_switch[i] = sw_pos[node_sub[d]] if both else -1
 
 
 # -- the strict JSON reader ----------------------------------------------------------------------

@@ -11,7 +11,7 @@ Methods (a registry, as ``scipy.optimize``):
 - ``exhaustive``: evaluates every plan (the reference; refuses K > 30).
 - ``auto``: ``bellman`` when it applies, else ``branch_and_bound``.
 
-On a graph with loops the same methods run on the loop solver (:mod:`vaplan.engine._loops`):
+On a graph with loops the same methods run on the loop solver (:mod:`vaplan.engine.kernels`):
 ``bellman`` solves the per-node relaxation exactly as one stochastic shortest-path problem whose
 actions are (mode, group) pairs (policy iteration over proper policies: with unique subtasks its
 choices form a plan, so it is the optimum); ``branch_and_bound`` uses that relaxation as its bound,
@@ -28,9 +28,8 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from vaplan.engine import _kernels as K
-from vaplan.engine import _loops, compile_task, evaluate_plan, json_number, kernel_args, ties
-from vaplan.engine._compiled import CompiledTask
+from vaplan.engine import CompiledTask, compile_task, evaluate_plan, json_number, kernel_args, ties
+from vaplan.engine import kernels as K
 from vaplan.errors import PlanError
 from vaplan.model import Task
 
@@ -81,7 +80,7 @@ def _bellman(ct: CompiledTask) -> OptimumResult:
     if repeated_subtasks(ct):
         raise PlanError("method 'bellman' needs every subtask to label at most one switchable node; use 'branch_and_bound'")
     if ct.cyclic:
-        _, choice, _ = _loops.relaxed(ct, np.full(len(ct.switchable), -1, np.int8))
+        _, choice, _ = K.loop_relaxed(ct, np.full(len(ct.switchable), -1, np.int8))
         plan = np.zeros(len(ct.switchable), np.int8)
         sw = np.flatnonzero(ct.switch >= 0)
         plan[ct.switch[sw]] = choice[sw]
@@ -246,7 +245,7 @@ def _branch_and_bound(ct: CompiledTask, *, incumbent=None) -> OptimumResult:
 
 
 def _branch_and_bound_loops(ct: CompiledTask, *, incumbent=None) -> OptimumResult:
-    """Branch and bound on a graph with loops: the bound is :func:`vaplan.engine._loops.relaxed`
+    """Branch and bound on a graph with loops: the bound is :func:`vaplan.engine.kernels.loop_relaxed`
     (exact per-node relaxation, a lower bound over the consistent plans, loops included); a
     relaxation whose choices agree per subtask on every node its policy reaches is feasible (its plan
     then costs exactly the bound) and closes its subtree. Depth first, incumbent-pruned."""
@@ -262,7 +261,7 @@ def _branch_and_bound_loops(ct: CompiledTask, *, incumbent=None) -> OptimumResul
     while stack:
         d = stack.pop()
         explored += 1
-        E, choice, reach = _loops.relaxed(ct, d)
+        E, choice, reach = K.loop_relaxed(ct, d)
         val = float(E[ct.start])
         if val == np.inf or val > best_val or ties(val, best_val):
             continue

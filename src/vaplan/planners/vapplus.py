@@ -9,9 +9,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vaplan.engine import _kernels as K
-from vaplan.engine import compile_task, evaluate_plan, json_number, kernel_args, ties
-from vaplan.engine._compiled import CompiledTask
+from vaplan.engine import CompiledTask, compile_task, evaluate_plan, json_number, kernel_args, ties
+from vaplan.engine import kernels as K
 from vaplan.model import Task
 
 __all__ = ["Level", "LevelsResult", "levels", "ladder", "is_convex", "optimal_level", "affected_sets"]
@@ -295,9 +294,7 @@ def restart_cut(ct: CompiledTask) -> CompiledTask | None:
         mode_cost=np.append(ct.mode_cost, 0.0), mode_g0=np.append(ct.mode_g0, ct.mode_g0[-1] + 1),
         group_const=np.append(const, 0.0), group_o0=group_o0, out_to=new_to[keep],
         out_p=(p * scale[owner])[keep], fail_out=np.full(n_groups + 1, -1, np.int64), cyclic=False)
-    from vaplan.engine._compiled import has_loop
-
-    if has_loop(out.mode_auto, out.mode_man, out.mode_g0, out.group_o0, out.out_to):
+    if K.has_loop(out.mode_auto, out.mode_man, out.mode_g0, out.group_o0, out.out_to):
         return None
     return out
 

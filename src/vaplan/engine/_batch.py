@@ -1,5 +1,7 @@
-"""Numba kernels of the analysis package, over the flat arrays of
-:class:`vaplan.engine.CompiledTask` (nodes in evaluation order: successors first).
+"""Numba kernels for the analysis package (online ladder, sensitivity, Monte Carlo), over the flat
+arrays of :class:`vaplan.engine.CompiledTask` (nodes in evaluation order: successors first). They
+live in the engine, which owns every compiled kernel; callers reach them through
+:mod:`vaplan.engine.kernels`.
 
 They reuse the engine's per-node formula :func:`vaplan.engine._kernels._mode_value`
 (``E_g(n) = mu + const_g + sum_o p_o E(o.to)``, ``E(n) = min_g E_g(n)``, Eq. 3.13-3.15), so a value
