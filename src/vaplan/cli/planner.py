@@ -42,6 +42,11 @@ def _subtask_list(task, text: str | None, path: str, flag: str) -> list[str]:
     return names
 
 
+def _gap(a: float, b: float) -> str:
+    """The greedy gap ``a - b`` (0 when both plans never finish)."""
+    return _fmt(0.0 if a == b else a - b)
+
+
 def _fmt(x: float) -> str:
     """A cost for the tables: ``+inf`` (a plan that may never finish) is "never finishes"."""
     if x == float("inf"):
@@ -102,10 +107,11 @@ def _levels(args) -> int:
             cells = ["-"] * len(res.levels)
         t.add_row(f"{s} {task.subtasks[s]}".strip(), *cells)
     t.add_row(f"E(start){units}", *[_fmt(lv.expected_cost) for lv in res.levels], style="bold")
+    t.add_row("P(goal)", *[f"{lv.success_probability:.3g}" for lv in res.levels])
     con.print(t)
     if best is not None:
-        gap = res.optimal.expected_cost - best.expected_cost
-        glob = f"global optimum E = {_fmt(best.expected_cost)} ({best.method}), greedy gap {_fmt(gap)}"
+        glob = (f"global optimum E = {_fmt(best.expected_cost)} ({best.method}), "
+                f"greedy gap {_gap(res.optimal.expected_cost, best.expected_cost)}")
     else:
         glob = "global optimum not computed here (many repeated subtasks): run `vaplan optimum`"
     con.print(
@@ -169,8 +175,9 @@ def _optimum(args) -> int:
     con.print(f"[bold]{task.name}[/]: global optimum by {best.method}")
     con.print(f"  autonomous: {', '.join(best.autonomous) or '(none)'}")
     con.print(f"  expected cost: [bold]{_fmt(best.expected_cost)}[/] {task.units or ''}")
-    gap = res.optimal.expected_cost - best.expected_cost
-    con.print(f"  VAP+ optimal level {res.optimal_level}: {_fmt(res.optimal.expected_cost)} (gap {_fmt(gap)})")
+    con.print(f"  success probability: {best.success_probability:.6g}")
+    con.print(f"  VAP+ optimal level {res.optimal_level}: {_fmt(res.optimal.expected_cost)} "
+              f"(gap {_gap(res.optimal.expected_cost, best.expected_cost)})")
     return 0
 
 
@@ -186,7 +193,7 @@ def _vap(args) -> int:
     from rich.table import Table
 
     t = Table(title=f"{task.name}: VAP levels (ranking: {', '.join(res.ranking)})", title_justify="left")
-    for col in ("A_L", "autonomous", "success prob. (2.6)", "total cost (2.7)", "E(start)"):
+    for col in ("A_L", "autonomous", "P(goal) (2.6)", "total cost (2.7)", "E(start)"):
         t.add_column(col, justify="right" if col != "autonomous" else "left")
     for lv in res.levels:
         t.add_row(str(lv.level), ", ".join(lv.autonomous) or "-", f"{lv.success_probability:.4f}",
