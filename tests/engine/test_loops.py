@@ -212,3 +212,10 @@ def test_storm_agrees_on_random_cyclic_chains(seed, tmp_path):
 def test_the_dense_limits_are_sane():
     assert _loops.DENSE_MAX >= 2 and _loops.F_MAX >= 1
     assert np.isfinite(vaplan.expected_cost(_restart(0.3, 1.0)).expected_cost)
+
+
+def test_a_numerically_singular_restart_is_an_error_not_a_number():
+    # a chance of 1e-300 per attempt: E is finite but far beyond double precision
+    t = _restart(1e-300, 1.0)
+    with pytest.raises(vaplan.PlanError, match="numerically singular"):
+        vaplan.expected_cost(t)

@@ -27,6 +27,7 @@ import numpy as np
 
 from vaplan.engine._compiled import CompiledTask
 from vaplan.engine._kernels import ties
+from vaplan.errors import PlanError
 
 __all__ = ["evaluate", "proper_set", "solve_chain", "DENSE_MAX", "F_MAX"]
 
@@ -260,7 +261,7 @@ def _solve_block(comp, gsel, cvec, group_o0, out_to, out_p, active, val, loc, cu
         lv = loc[v]
         d = 1.0 - self_p
         for r in range(R):
-            A[lv, r] = rhs[r] / d
+            A[lv, r] = rhs[r] / d if d > 0.0 else np.inf  # inf: singular (the caller reports it)
         done[lv] = 1
         return
     for j in range(s):
@@ -649,6 +650,11 @@ def evaluate(ct: CompiledTask, plan: np.ndarray, *, dense_max: int = DENSE_MAX,
     return E, P
 
 
+def _singular() -> PlanError:
+    return PlanError("the plan's loops are numerically singular: it finishes with probability 1, but the "
+                     "chance to leave a loop per pass is below double precision (E would exceed ~1e16 passes)")
+
+
 def evaluate_full(ct: CompiledTask, plan: np.ndarray, *, dense_max: int = DENSE_MAX,
                   f_max: int = F_MAX) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(E, P, gsel)``: also the group each node follows (``-1`` at goals)."""
@@ -671,7 +677,10 @@ def evaluate_full(ct: CompiledTask, plan: np.ndarray, *, dense_max: int = DENSE_
 
     def solve():
         _costs(modes, gsel, ct.mode_cost, ct.group_const, cvec[:, 0])
-        solve_chain(gsel, cvec, ct, active, V, dense_max=dense_max, f_max=f_max)
+        try:
+            solve_chain(gsel, cvec, ct, active, V, dense_max=dense_max, f_max=f_max)
+        except np.linalg.LinAlgError:
+            raise _singular() from None
 
     solve()
     if multi:
@@ -687,6 +696,8 @@ def evaluate_full(ct: CompiledTask, plan: np.ndarray, *, dense_max: int = DENSE_
             if np.all(mark[active == 1] == 1):
                 gsel = tied
                 solve()
+    if not np.isfinite(V).all() or (V[:, 0] < -1e-9 * (1.0 + np.abs(V[:, 0]).max())).any():
+        raise _singular()  # costs are >= 0: a negative or non-finite value is a singular solve
     E = np.where(inU == 1, V[:, 0], np.inf)
     P = V[:, 1].copy()
     if (outside).any():
