@@ -156,8 +156,41 @@ nodes:
                     f"{cal.brier_baseline:.3f}"}
 
 
+def _online_restarts(n_nodes: int = 1000, k: int = 30, updates: int = 60) -> dict:
+    """OnlinePlanner update + levels on a graph whose failures restart at the start (1 % of the groups)."""
+    import dataclasses
+    from types import MappingProxyType
+
+    from vaplan.analysis import OnlinePlanner
+    from vaplan.analysis.synth import random_task
+
+    task = random_task(n_nodes, k, seed=2, one_node_per_subtask=True)
+    rng = np.random.default_rng(1)
+    nodes = {}
+    for nid, node in task.nodes.items():
+        modes = {name: dataclasses.replace(m, groups=tuple(
+            dataclasses.replace(g, failure_to=task.start) if rng.random() < 0.01 else g for g in m.groups))
+            for name, m in node.modes.items()}
+        nodes[nid] = dataclasses.replace(node, modes=MappingProxyType(modes))
+    task = dataclasses.replace(task, nodes=MappingProxyType(nodes), _cache={})
+    planner = OnlinePlanner(task)
+    paths = [p for p, _ in task.parameters()]
+    times = []
+    for _ in range(updates):
+        path = paths[rng.integers(len(paths))]
+        value = planner.get(path) * 0.9
+        t0 = time.perf_counter()
+        planner.update({path: value})
+        planner.levels()
+        times.append(time.perf_counter() - t0)
+    return {"benchmark": f"online update + levels() with restarts, {n_nodes} nodes, K={k}",
+            "median_s": float(np.median(times)), "target": "<= 1 ms", "baseline": None, "ratio": None,
+            "note": "on loops the ladder is recomputed on the patched arrays (not incrementally)"}
+
+
 def run() -> list[dict]:
     return [
+        _online_restarts(),
         _online(1000, 30, one=True),
         _online(1000, 30, one=False),
         _online(10_000, 30, one=True, updates=60),
