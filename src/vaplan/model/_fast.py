@@ -180,6 +180,7 @@ def _build(data: bytes, source: str) -> tuple[Task, list[str]]:
     task._cache["switchable"] = sw
     task._cache["fast_arrays"] = FastArrays(arrays, order, start, sw, eval_ids)
     task._cache["topo"] = eval_ids[::-1]
+    task._cache["cyclic"] = False  # the reader takes no file with loops or failure_to
 
     notes = []
     reach = K.reachable_from(start, node_o0, out_to)
