@@ -47,6 +47,11 @@ def _subtask_list(task, text: str | None, path: str, flag: str) -> list[str]:
     return names
 
 
+def _gap(a: float, b: float) -> str:
+    """The greedy gap ``a - b`` (0 when both plans never finish)."""
+    return _fmt(0.0 if a == b else a - b)
+
+
 def _fmt(x: float) -> str:
     """A cost for the tables: ``+inf`` (a plan that may never finish) is "never finishes"."""
     if x == float("inf"):
@@ -119,12 +124,13 @@ def _levels(args) -> int:
         for name, cells in rows:
             t.add_row(name, *cells[lo:hi])
         t.add_row(escape(f"E(start){units}"), *[_fmt(lv.expected_cost) for lv in res.levels[lo:hi]], style="bold")
+        t.add_row("P(goal)", *[f"{lv.success_probability:.3g}" for lv in res.levels[lo:hi]])
         return t
 
     print_table(con, make_table, len(res.levels))
     if best is not None:
-        gap = res.optimal.expected_cost - best.expected_cost
-        glob = f"global optimum E = {_fmt(best.expected_cost)} ({best.method}), greedy gap {_fmt(gap)}"
+        glob = (f"global optimum E = {_fmt(best.expected_cost)} ({best.method}), "
+                f"greedy gap {_gap(res.optimal.expected_cost, best.expected_cost)}")
     else:
         glob = "global optimum not computed here (many repeated subtasks): run `vaplan optimum`"
     con.print(
@@ -194,8 +200,9 @@ def _optimum(args) -> int:
     con.print(f"[bold]{escape(task.name)}[/]: global optimum by {best.method}")
     con.print(escape(f"  autonomous: {', '.join(best.autonomous) or '(none)'}"))
     con.print(f"  expected cost: [bold]{_fmt(best.expected_cost)}[/] {task.units or ''}")
-    gap = res.optimal.expected_cost - best.expected_cost
-    con.print(f"  VAP+ optimal level {res.optimal_level}: {_fmt(res.optimal.expected_cost)} (gap {_fmt(gap)})")
+    con.print(f"  success probability: {best.success_probability:.6g}")
+    con.print(f"  VAP+ optimal level {res.optimal_level}: {_fmt(res.optimal.expected_cost)} "
+              f"(gap {_gap(res.optimal.expected_cost, best.expected_cost)})")
     return 0
 
 
@@ -212,7 +219,7 @@ def _vap(args) -> int:
     from rich.table import Table
 
     t = Table(title=escape(f"{task.name}: VAP levels (ranking: {', '.join(res.ranking)})"), title_justify="left")
-    for col in ("A_L", "autonomous", "success prob. (2.6)", "total cost (2.7)", "E(start)"):
+    for col in ("A_L", "autonomous", "P(goal) (2.6)", "total cost (2.7)", "E(start)"):
         t.add_column(col, justify="right" if col != "autonomous" else "left")
     for lv in res.levels:
         t.add_row(str(lv.level), ", ".join(lv.autonomous) or "-", f"{lv.success_probability:.4f}",
@@ -232,8 +239,7 @@ def _check(args) -> int:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", VaplanWarning)
         task = load_task(args.file)
-    from vaplan.engine import compile_task
-    from vaplan.engine._traps import never_ending_loops, trapped_plan
+    from vaplan.engine import compile_task, never_ending_loops, trapped_plan
     from vaplan.errors import TaskFormatError
 
     loops = never_ending_loops(task)
