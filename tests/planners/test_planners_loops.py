@@ -186,9 +186,17 @@ def test_ladder_with_restarts_and_retries_matches_plain_alg_3_1(seed, n, k):
                 node[key]["failure_to"] = doc["start"] if rng.random() < 0.6 else nid
     task = vaplan.parse_task(doc, warn=False)
     assert restart_cut(compile_task(task)) is not None or not task.cyclic
-    res = vaplan.levels(task)
-    for lv, (sw, c, p) in zip(res.levels, reference_ladder(task), strict=True):
-        assert lv.switched == sw
-        assert _same(lv.expected_cost, c) and _same(lv.success_probability, p)
+    from vaplan.planners import vapplus
+
+    expect = reference_ladder(task)
+    for dense in (0.0, float("inf")):  # full-evaluation scoring (both x in one sweep), region scoring
+        old, vapplus.DENSE_FRACTION = vapplus.DENSE_FRACTION, dense
+        try:
+            res = vaplan.levels(task)
+        finally:
+            vapplus.DENSE_FRACTION = old
+        for lv, (sw, c, p) in zip(res.levels, expect, strict=True):
+            assert lv.switched == sw
+            assert _same(lv.expected_cost, c) and _same(lv.success_probability, p)
     naive = vaplan.levels(task, method="naive")
     assert [lv.switched for lv in naive.levels] == [lv.switched for lv in res.levels]

@@ -443,3 +443,37 @@ def compile_arrays(order, node_m0, node_auto, node_man, node_sub, sw_pos, mode_c
             if which == 1 or not both:
                 c_mode_man[i] = nm - 1
         c_switch[i] = sw_pos[node_sub[d]] if both else -1
+
+
+@nb.njit(**_JIT)
+def score_candidates_pair(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
+                          plan, cand, start, X, E0, E1, out0, out1):
+    """:func:`score_candidates_full` on a graph cut at the start (node 0 stands for ``x = E(start)``,
+    single-group modes only): each candidate's E(start) for ``x = 0`` and ``x = X`` in one sweep
+    (``plan`` left unchanged)."""
+    p = plan.copy()
+    n = E0.shape[0]
+    for c in range(cand.shape[0]):
+        p[cand[c]] = 1
+        E0[0] = 0.0
+        E1[0] = X
+        for i in range(1, n):
+            s = switch[i]
+            m = mode_auto[i] if (s >= 0 and p[s] == 1) else mode_man[i]
+            if m < 0:
+                E0[i] = 0.0
+                E1[i] = 0.0
+                continue
+            g = mode_g0[m]
+            v0 = group_const[g]
+            v1 = v0
+            for o in range(group_o0[g], group_o0[g + 1]):
+                q = out_p[o]
+                t = out_to[o]
+                v0 += q * E0[t]
+                v1 += q * E1[t]
+            E0[i] = mode_cost[m] + v0
+            E1[i] = mode_cost[m] + v1
+        out0[c] = E0[start]
+        out1[c] = E1[start]
+        p[cand[c]] = 0

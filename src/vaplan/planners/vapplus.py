@@ -299,6 +299,28 @@ def restart_cut(ct: CompiledTask) -> CompiledTask | None:
     return out
 
 
+def _score_pair(sc: _Scorer, plan: np.ndarray, cand: np.ndarray, X: float) -> tuple[np.ndarray, np.ndarray]:
+    """Each candidate's E(start) on the cut graph for ``x = 0`` and ``x = X``, split over threads."""
+    out0, out1 = np.empty(len(cand)), np.empty(len(cand))
+    n = sc.ct.n_nodes
+    parts = np.array_split(np.arange(len(cand)), len(sc.bufs)) if len(cand) >= 2 * len(sc.bufs) else [
+        np.arange(len(cand))]
+    results = [(ix, np.empty(len(ix)), np.empty(len(ix))) for ix in parts]
+
+    def job(ix, o0, o1):
+        K.score_candidates_pair(*sc.args, plan, cand[ix], sc.ct.start, X, np.empty(n), np.empty(n), o0, o1)
+
+    if len(results) == 1:
+        job(*results[0])
+    else:
+        pool = _thread_pool()
+        for f in [pool.submit(job, *r) for r in results]:
+            f.result()
+    for ix, o0, o1 in results:
+        out0[ix], out1[ix] = o0, o1
+    return out0, out1
+
+
 def _ladder_restarts(ct: CompiledTask, cut: CompiledTask, method: str) -> list[Level]:
     """Alg. 3.1 on a graph whose loops are restarts (and retries in place): the acyclic scorer runs
     on :func:`restart_cut` twice, with the restart node worth 0 and ``X``; per candidate
@@ -317,8 +339,11 @@ def _ladder_restarts(ct: CompiledTask, cut: CompiledTask, method: str) -> list[L
     with np.errstate(invalid="ignore", divide="ignore"):
         for lv in range(1, k + 1):
             cand = np.asarray(remaining, np.int64)
-            a = s0.scores(plan, cand)
-            b = (s1.scores(plan, cand) - a) / X
+            if s0.dense:  # full evaluations: both values of x in one sweep per candidate
+                a, f1 = _score_pair(s0, plan, cand, X)
+            else:
+                a, f1 = s0.scores(plan, cand), s1.scores(plan, cand)
+            b = (f1 - a) / X
             out = np.where(np.isfinite(a) & (b < 1.0), a / (1.0 - b), np.inf)
             s = int(cand[_first_lowest(out)])
             plan[s] = 1
