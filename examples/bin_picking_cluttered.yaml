@@ -1,4 +1,5 @@
-# Bin picking with VAP+, thesis Ch. 6, cluttered workspace (Table 6.2: third trial, after learning).
+# Bin picking with VAP+, thesis Ch. 6, cluttered workspace (Table 6.2: third trial, after learning):
+# the expected time to *finish* a pick, restarts included.
 #
 # Sources
 #   - Module probabilities and times: Table 6.2, "Cluttered" columns. "Prob." is read as the
@@ -8,10 +9,13 @@
 #     `select`, followed by the autonomous XY module at `xy_auto`. P2 (roll) and P4 (height) may come in
 #     either order: the fixed step `order` offers both orders as outcome groups, the cheaper one taken
 #     (Model II), so P2 and P4 each label two nodes. P5 (grasp and lift) is last.
+#   - Failures: every failure is a hard fault ("physical situations in which the entire process must
+#     be restarted", section 6.2): the arm goes back to the imaging pose, then the pick starts again
+#     (`failure_to: S`).
 # Assumptions (not in the thesis)
-#   - Every failure is a hard fault (section 6.2: the process restarts); its cost is RESET = 10 s,
-#     the time to return the arm to the imaging pose. Soft errors (operator re-attempts) are folded
-#     into the manual modules' times and probabilities, as the thesis counted them.
+#   - Going back to the imaging pose costs RESET = 10 s (the failure cost, paid before the restart).
+#     Soft errors (operator re-attempts) are folded into the manual modules' times and
+#     probabilities, as the thesis counted them.
 #   - The start state and the order choice are fixed steps of zero cost.
 format: vaplan/1
 name: Bin picking (cluttered)
@@ -28,15 +32,15 @@ nodes:
     fixed: {next: [{to: xy, p: 1}]}
   xy:
     subtask: P1
-    manual: {cost: 4.3, next: [{to: order, p: 0.8}], failure_cost: 10}
+    manual: {cost: 4.3, next: [{to: order, p: 0.8}], failure_cost: 10, failure_to: S}
     autonomous: {next: [{to: select, p: 1}]}
   select:
     subtask: P3
-    autonomous: {cost: 3.0, next: [{to: xy_auto, p: 0.5}], failure_cost: 10}
-    manual: {cost: 5.0, next: [{to: xy_auto, p: 0.8}], failure_cost: 10}
+    autonomous: {cost: 3.0, next: [{to: xy_auto, p: 0.5}], failure_cost: 10, failure_to: S}
+    manual: {cost: 5.0, next: [{to: xy_auto, p: 0.8}], failure_cost: 10, failure_to: S}
   xy_auto:
     subtask: P1
-    autonomous: {cost: 5.9, next: [{to: order, p: 0.7}], failure_cost: 10}
+    autonomous: {cost: 5.9, next: [{to: order, p: 0.7}], failure_cost: 10, failure_to: S}
   order:
     fixed:
       groups:
@@ -44,22 +48,22 @@ nodes:
         - next: [{to: height_first, p: 1}]
   roll_first:
     subtask: P2
-    autonomous: {cost: 3.1, next: [{to: height_second, p: 0.6}], failure_cost: 10}
-    manual: {cost: 2.6, next: [{to: height_second, p: 0.8}], failure_cost: 10}
+    autonomous: {cost: 3.1, next: [{to: height_second, p: 0.6}], failure_cost: 10, failure_to: S}
+    manual: {cost: 2.6, next: [{to: height_second, p: 0.8}], failure_cost: 10, failure_to: S}
   height_second:
     subtask: P4
-    autonomous: {cost: 2.5, next: [{to: grasp, p: 0.6}], failure_cost: 10}
-    manual: {cost: 4.7, next: [{to: grasp, p: 0.9}], failure_cost: 10}
+    autonomous: {cost: 2.5, next: [{to: grasp, p: 0.6}], failure_cost: 10, failure_to: S}
+    manual: {cost: 4.7, next: [{to: grasp, p: 0.9}], failure_cost: 10, failure_to: S}
   height_first:
     subtask: P4
-    autonomous: {cost: 2.5, next: [{to: roll_second, p: 0.6}], failure_cost: 10}
-    manual: {cost: 4.7, next: [{to: roll_second, p: 0.9}], failure_cost: 10}
+    autonomous: {cost: 2.5, next: [{to: roll_second, p: 0.6}], failure_cost: 10, failure_to: S}
+    manual: {cost: 4.7, next: [{to: roll_second, p: 0.9}], failure_cost: 10, failure_to: S}
   roll_second:
     subtask: P2
-    autonomous: {cost: 3.1, next: [{to: grasp, p: 0.6}], failure_cost: 10}
-    manual: {cost: 2.6, next: [{to: grasp, p: 0.8}], failure_cost: 10}
+    autonomous: {cost: 3.1, next: [{to: grasp, p: 0.6}], failure_cost: 10, failure_to: S}
+    manual: {cost: 2.6, next: [{to: grasp, p: 0.8}], failure_cost: 10, failure_to: S}
   grasp:
     subtask: P5
-    autonomous: {cost: 2.9, next: [{to: G, p: 0.7}], failure_cost: 10}
-    manual: {cost: 4.5, next: [{to: G, p: 0.7}], failure_cost: 10}
+    autonomous: {cost: 2.9, next: [{to: G, p: 0.7}], failure_cost: 10, failure_to: S}
+    manual: {cost: 4.5, next: [{to: G, p: 0.7}], failure_cost: 10, failure_to: S}
   G: {goal: true}

@@ -6,7 +6,8 @@
 #   - Numbers: illustrative (Tables 2.1-2.3 report whole-task times and failure rates per A_L, not
 #     per-module ones): autonomous modules fast but fallible, manual ones slow but sure.
 # Assumptions
-#   - A failure restarts the pick: failure cost 15 s.
+#   - A failure restarts the pick (`failure_to: S`) after returning the arm to its start pose, which
+#     costs 5 s (the failure cost); E(start) is the expected time to finish, restarts included.
 #   - The grasp is a fixed autonomous step (cost 3 s, success 0.95).
 format: vaplan/1
 name: Pick and place (VAP chain)
@@ -21,16 +22,16 @@ nodes:
     fixed: {next: [{to: identify, p: 1}]}
   identify:
     subtask: ID
-    autonomous: {cost: 1.5, next: [{to: position, p: 0.80}], failure_cost: 15}
-    manual: {cost: 6.0, next: [{to: position, p: 0.98}], failure_cost: 15}
+    autonomous: {cost: 1.5, next: [{to: position, p: 0.80}], failure_cost: 5, failure_to: S}
+    manual: {cost: 6.0, next: [{to: position, p: 0.98}], failure_cost: 5, failure_to: S}
   position:
     subtask: XY
-    autonomous: {cost: 2.0, next: [{to: align, p: 0.92}], failure_cost: 15}
-    manual: {cost: 7.5, next: [{to: align, p: 0.97}], failure_cost: 15}
+    autonomous: {cost: 2.0, next: [{to: align, p: 0.92}], failure_cost: 5, failure_to: S}
+    manual: {cost: 7.5, next: [{to: align, p: 0.97}], failure_cost: 5, failure_to: S}
   align:
     subtask: YAW
-    autonomous: {cost: 1.0, next: [{to: grasp, p: 0.70}], failure_cost: 15}
-    manual: {cost: 4.0, next: [{to: grasp, p: 0.99}], failure_cost: 15}
+    autonomous: {cost: 1.0, next: [{to: grasp, p: 0.70}], failure_cost: 5, failure_to: S}
+    manual: {cost: 4.0, next: [{to: grasp, p: 0.99}], failure_cost: 5, failure_to: S}
   grasp:
-    fixed: {cost: 3.0, next: [{to: G, p: 0.95}], failure_cost: 15}
+    fixed: {cost: 3.0, next: [{to: G, p: 0.95}], failure_cost: 5, failure_to: S}
   G: {goal: true}

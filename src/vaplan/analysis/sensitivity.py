@@ -20,6 +20,20 @@ node and its ancestors (:func:`vaplan.analysis._kernels.eval_dir`). When subtask
 switchable nodes the optimum at each probe is found by the core's branch and bound; the optimum's
 slope is then that of the plan it returns (if several plans tie there, the walk may stop at the
 tie: a conservative bound).
+
+Tasks with loops (a cycle or a ``failure_to``). E is no longer piecewise linear in a ``p``: a
+geometric restart gives ``E = c / p``. Under a fixed choice of mode and group at every node, E of
+every node is a ratio of affine functions of the parameter (Sherman-Morrison on the one row it
+enters), with no pole inside the parameter's range; the optimum switches choice only where a
+Bellman gap - a quadratic over a positive denominator - changes sign. The exact method
+(:mod:`vaplan.analysis._loops`) walks from root to root of those quadratics (parametric policy
+iteration), for the plan (its modes fixed, groups free) and for the optimum over plans (every mode
+free when each subtask labels one switchable node; else every plan, walked one by one, once the
+relaxation shows a possible flip), and ends the interval where the optimum drops below the plan
+beyond the tie rule. A plan that never finishes is never optimal: where the plan's E becomes +inf
+(only at an end of a ``p``'s range, where the support of the chain changes) the interval stops
+with ``stops_finishing_low/high``; if no plan finishes at all, ``expected_cost`` is +inf and no
+interval is reported.
 """
 
 from __future__ import annotations
@@ -31,6 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vaplan.analysis import _kernels as AK
+from vaplan.analysis import _loops
 from vaplan.analysis._params import (
     COST,
     FAILURE,
@@ -59,8 +74,10 @@ class ParamInterval:
     """The optimality interval of one parameter.
 
     ``flips_low`` / ``flips_high``: the plan stops being optimal at that end (False when the end is
-    the format's range limit or unbounded). ``margin``: the smallest move that flips the plan
-    (``inf`` if none); ``relative_margin``: ``margin / max(|value|, tiny)``.
+    the format's range limit or unbounded). ``stops_finishing_low`` / ``_high``: at that end the
+    plan's expected cost becomes +inf (it no longer finishes with probability 1; the end is then
+    excluded: a plan that never finishes is never optimal). ``margin``: the smallest move that flips
+    the plan (``inf`` if none); ``relative_margin``: ``margin / max(|value|, tiny)``.
     """
 
     path: str
@@ -69,6 +86,8 @@ class ParamInterval:
     high: float
     flips_low: bool
     flips_high: bool
+    stops_finishing_low: bool = False
+    stops_finishing_high: bool = False
 
     @property
     def margin(self) -> float:
@@ -87,7 +106,11 @@ class ParamInterval:
         """JSON-ready: an unbounded ``high`` (``inf`` here) becomes ``None`` (JSON ``null``), so the
         output is strict JSON (``Infinity`` is not)."""
         high = None if math.isinf(self.high) else self.high
-        return {"path": self.path, "value": self.value, "low": self.low, "high": high}
+        out = {"path": self.path, "value": self.value, "low": self.low, "high": high}
+        if self.stops_finishing_low or self.stops_finishing_high:
+            out["stops_finishing_low"] = self.stops_finishing_low
+            out["stops_finishing_high"] = self.stops_finishing_high
+        return out
 
 
 @dataclass(frozen=True)
@@ -98,6 +121,8 @@ class SensitivityResult:
     optimal_level: int
     expected_cost: float
     parameters: tuple[ParamInterval, ...]
+    success_probability: float | None = None
+    loops: bool = False
 
     def ranking(self) -> list[ParamInterval]:
         """Parameters that can flip the plan, smallest relative change first."""
@@ -110,8 +135,15 @@ class SensitivityResult:
         raise KeyError(path)
 
     def to_dict(self) -> dict:
-        return {"plan": list(self.plan), "optimal_level": self.optimal_level,
-                "parameters": [p.to_dict() for p in self.parameters]}
+        out = {"plan": list(self.plan), "optimal_level": self.optimal_level,
+               "parameters": [p.to_dict() for p in self.parameters]}
+        if self.loops:  # acyclic files keep their JSON as it was
+            out["expected_cost"] = None if math.isinf(self.expected_cost) else self.expected_cost
+            out["success_probability"] = self.success_probability
+            for p in out["parameters"]:
+                p.setdefault("stops_finishing_low", False)
+                p.setdefault("stops_finishing_high", False)
+        return out
 
 
 @dataclass(frozen=True)
@@ -353,6 +385,8 @@ def sensitivity(task: Task, *, paths: list[str] | None = None) -> SensitivityRes
     >>> p.low <= p.value <= p.high
     True
     """
+    if _loops.has_loops(task):
+        return _sensitivity_loops(task, paths)
     probe = _Probe(task)
     best = _optimum(task)
     plan = probe.ct.plan_vector(best.autonomous)
@@ -368,7 +402,57 @@ def sensitivity(task: Task, *, paths: list[str] | None = None) -> SensitivityRes
         hi, fh = _walk(probe, par, nodes, plan, value, 1.0, hi_b)
         lo, fl = _walk(probe, par, nodes, plan, value, -1.0, lo_b)
         out.append(ParamInterval(path, value, max(lo, lo_b), min(hi, hi_b), fl, fh))
-    return SensitivityResult(best.autonomous, _levels(task).optimal_level, best.expected_cost, tuple(out))
+    return SensitivityResult(best.autonomous, _levels(task).optimal_level, best.expected_cost, tuple(out),
+                             getattr(best, "success_probability", None))
+
+
+def _loop_setup(task: Task):
+    lm = _loops.build(task)
+    params = _loops.loop_params(task)
+    per_subtask: dict[str, int] = {}
+    for node in task.nodes.values():
+        if node.switchable:
+            per_subtask[node.subtask] = per_subtask.get(node.subtask, 0) + 1
+    repeated = any(c > 1 for c in per_subtask.values())
+    return lm, params, repeated
+
+
+def _loop_param(task: Task, params: dict, path: str):
+    try:
+        return params[path]
+    except KeyError:
+        task._locate(path)  # raises the core's PlanError naming what is wrong
+        raise PlanError(f"{path}: not a parameter of this task") from None
+
+
+def _plan_vec(lm, autonomous) -> np.ndarray:
+    pos = {s: i for i, s in enumerate(lm.switchable)}
+    v = np.zeros(len(lm.switchable), np.int8)
+    for s in autonomous:
+        if s in pos:
+            v[pos[s]] = 1
+    return v
+
+
+def _sensitivity_loops(task: Task, paths: list[str] | None) -> SensitivityResult:
+    """:func:`sensitivity` on a task with loops (module docstring, last paragraph)."""
+    lm, params, repeated = _loop_setup(task)
+    best = _optimum(task)
+    plan = _plan_vec(lm, best.autonomous)
+    e0, succ = _loops.plan_value(lm, plan)
+    level = _levels(task).optimal_level
+    if not math.isfinite(e0):
+        return SensitivityResult(best.autonomous, level, math.inf, (), succ, True)
+    order = [p for p, _ in task.parameters() if p in params] if paths is None else list(paths)
+    out = []
+    for path in order:
+        par = _loop_param(task, params, path)
+        value = float(task.get(path))
+        lo_b, hi_b = _loops.param_range(task, par, value)
+        hi, fh, ih = _loops.interval_end(task, lm, par, value, plan, 1.0, hi_b, repeated)
+        lo, fl, il = _loops.interval_end(task, lm, par, value, plan, -1.0, lo_b, repeated)
+        out.append(ParamInterval(path, value, max(lo, lo_b), min(hi, hi_b), fl, fh, il, ih))
+    return SensitivityResult(best.autonomous, level, e0, tuple(out), succ, True)
 
 
 def handover_threshold(task: Task, path: str, *, subtask: str | None = None,
@@ -381,6 +465,8 @@ def handover_threshold(task: Task, path: str, *, subtask: str | None = None,
     The walk follows the chain of optimal plans (each by :func:`sensitivity`'s exact method) until
     one runs the subtask autonomously, or the format's range ends (``threshold=None``).
     """
+    if _loops.has_loops(task):
+        return _handover_loops(task, path, subtask, direction)
     probe = _Probe(task)
     par = probe.index[path]
     node = task.nodes[probe.ct.ids[par.node]]
@@ -409,6 +495,45 @@ def handover_threshold(task: Task, path: str, *, subtask: str | None = None,
         plan = probe.opt_plan(par, nxt)
         if plan[s_idx]:
             auto = tuple(s for s, on in zip(probe.ct.switchable, plan, strict=True) if on)
+            return Threshold(path, subtask, value, end, auto)
+        u = nxt
+    return Threshold(path, subtask, value, None, None)  # pragma: no cover
+
+
+def _handover_loops(task: Task, path: str, subtask: str | None, direction: int | None) -> Threshold:
+    """:func:`handover_threshold` on a task with loops: the same chain of optimal plans, each
+    interval from the exact walk of :func:`_loops.interval_end`."""
+    lm, params, repeated = _loop_setup(task)
+    par = _loop_param(task, params, path)
+    subtask = subtask or task.nodes[par.node].subtask
+    if subtask is None or subtask not in lm.switchable:
+        raise PlanError(f"{path}: its node has no switchable subtask; name one with subtask=")
+    sdir = float(direction if direction is not None else (1 if par.kind == "p" else -1))
+    value = float(task.get(path))
+    lo_b, hi_b = _loops.param_range(task, par, value)
+    bound = hi_b if sdir > 0 else lo_b
+    s_idx = lm.switchable.index(subtask)
+    best = _optimum(task)
+    plan = _plan_vec(lm, best.autonomous)
+    if plan[s_idx]:
+        return Threshold(path, subtask, value, value, best.autonomous)
+    u, t_u, lm_u = value, task, lm
+    for _ in range(MAX_STEPS):
+        end, flipped, _stops = _loops.interval_end(t_u, lm_u, par, u, plan, sdir, bound, repeated)
+        if not flipped:
+            return Threshold(path, subtask, value, None, None)
+        nxt = end + sdir * 1e-9 * max(1.0, abs(end))
+        if (sdir > 0 and nxt > bound) or (sdir < 0 and nxt < bound):
+            nxt = bound
+        if nxt <= 0.0 and par.kind == "p":
+            return Threshold(path, subtask, value, None, None)
+        t_u = task.with_values({path: nxt})
+        lm_u = _loops.build(t_u)
+        plan = _loops.best_plan(lm_u, repeated)
+        if plan is None:
+            return Threshold(path, subtask, value, None, None)
+        if plan[s_idx]:
+            auto = tuple(s for s, on in zip(lm.switchable, plan, strict=True) if on)
             return Threshold(path, subtask, value, end, auto)
         u = nxt
     return Threshold(path, subtask, value, None, None)  # pragma: no cover

@@ -14,15 +14,26 @@ Posteriors (from the annotations a fitting tool writes, see the core format):
   interval.
 
 Every sample is evaluated by a compiled kernel over all nodes (parallel over samples).
+
+Tasks with loops (a cycle or a ``failure_to``): each sample is solved exactly as a stochastic
+shortest-path problem (:mod:`vaplan.analysis._loops`: policy iteration, dense solves), per level
+plan and for the relaxed optimum. A sample in which a plan never finishes gives it E = +inf; the
+bands are then the quantiles of the extended numbers (an infinite quantile is JSON ``null``),
+``p_finishes`` is the share of samples in which the level's plan finishes with probability 1 and a
+sample in which no level finishes counts for no level (``p_level_optimal`` sums to less than 1).
+Every result carries the success probability P(reach a goal) of each level's plan per sample, with
+its bands.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from vaplan.analysis import _kernels as AK
+from vaplan.analysis import _loops
 from vaplan.engine import compile_task
 from vaplan.model import AUTONOMOUS, MANUAL, Task
 from vaplan.planners import levels as _levels
@@ -47,10 +58,14 @@ def _gamma(rng, mean: float, ci, n: int) -> np.ndarray:
 def sample_arrays(task: Task, n: int, *, seed: int = 0):
     """``n`` posterior samples of the compiled arrays: (mode_cost, out_p, out_cost, group_fail),
     each of shape (n, ...), in :func:`vaplan.engine.compile_task` order."""
-    ct = compile_task(task)
+    return _draw(task, compile_task(task).ids, n, seed)
+
+
+def _draw(task: Task, ids, n: int, seed: int):
+    """:func:`sample_arrays` over the nodes in ``ids`` order."""
     rng = np.random.default_rng(seed)
     mode_cost, out_p, out_cost, group_fail = [], [], [], []
-    for nid in ct.ids:
+    for nid in ids:
         node = task.nodes[nid]
         if node.kind == "goal":
             continue
@@ -105,18 +120,36 @@ class UncertaintyResult:
     p_plan_optimal: dict | None
     expected_regret: float | None
     level_costs: np.ndarray
+    level_success: np.ndarray | None = None
+
+    @property
+    def success_bands(self) -> np.ndarray | None:
+        """Per level (2.5 %, 50 %, 97.5 %) quantiles of the plan's success probability."""
+        if self.level_success is None:
+            return None
+        return np.quantile(self.level_success, [0.025, 0.5, 0.975], axis=0).T
+
+    @property
+    def p_finishes(self) -> np.ndarray:
+        """Per level: the share of samples in which its plan finishes with probability 1."""
+        return np.isfinite(self.level_costs).mean(axis=0)
 
     def to_dict(self) -> dict:
+        sb = self.success_bands
+        fin = self.p_finishes
+        levels = []
+        for L, (a, b, p) in enumerate(zip(self.levels, self.bands, self.p_level_optimal, strict=True)):
+            row = {"level": L, "autonomous": list(a), "low": _num(b[0]), "median": _num(b[1]), "high": _num(b[2]),
+                   "p_optimal": float(p), "p_finishes": float(fin[L])}
+            row["success_probability"] = None if sb is None else {
+                "low": float(sb[L, 0]), "median": float(sb[L, 1]), "high": float(sb[L, 2])}
+            levels.append(row)
         return {
             "samples": self.samples,
-            "levels": [
-                {"level": L, "autonomous": list(a), "low": float(b[0]), "median": float(b[1]), "high": float(b[2]),
-                 "p_optimal": float(p)}
-                for L, (a, b, p) in enumerate(zip(self.levels, self.bands, self.p_level_optimal, strict=True))
-            ],
+            "levels": levels,
             "plans": None if self.p_plan_optimal is None else [
                 {"autonomous": list(k), "p_optimal": v} for k, v in self.p_plan_optimal.items()],
-            "expected_regret": self.expected_regret,
+            "expected_regret": None if self.expected_regret is None else _num(self.expected_regret),
         }
 
 
@@ -132,6 +165,8 @@ def uncertainty(task: Task, *, samples: int = 1000, seed: int = 0, chunk: int = 
     >>> abs(res.p_level_optimal.sum() - 1) < 1e-9
     True
     """
+    if _loops.has_loops(task):
+        return _uncertainty_loops(task, samples=samples, seed=seed, chunk=chunk)
     ct = compile_task(task)
     lv = _levels(task)
     k = len(ct.switchable)
@@ -173,5 +208,141 @@ def uncertainty(task: Task, *, samples: int = 1000, seed: int = 0, chunk: int = 
         p_plan = {tuple(s for s, on in zip(ct.switchable, key, strict=True) if on): float(c) / samples
                   for key, c in sorted(zip(keys.tolist(), counts, strict=True), key=lambda kc: -kc[1])}
         regret = float(np.mean(C[:, -1] - R))
+    success = _acyclic_success(task, ct, plans[:-1], seed, samples, chunk)
     return UncertaintyResult(samples, tuple(level.autonomous for level in lv.levels), bands, p_level, p_plan,
-                             regret, level_costs)
+                             regret, level_costs, success)
+
+
+#: Above this many nodes the acyclic path skips the success-probability bands (a Python pass).
+SUCCESS_MAX_NODES = 5000
+
+
+def _num(x) -> float | None:
+    x = float(x)
+    return None if math.isinf(x) or math.isnan(x) else x
+
+
+def _acyclic_success(task: Task, ct, plans: np.ndarray, seed: int, samples: int, chunk: int) -> np.ndarray | None:
+    """P(goal) of each plan per sample on an acyclic task (the same samples as the costs): one pass
+    in evaluation order, vectorised over samples, each node taking the group the kernel takes (the
+    first cheapest). ``None`` above :data:`SUCCESS_MAX_NODES` nodes."""
+    if ct.n_nodes > SUCCESS_MAX_NODES:
+        return None
+    out = []
+    done = sub = 0
+    goal = np.array([task.nodes[nid].kind == "goal" for nid in ct.ids])
+    while done < samples:
+        m = min(chunk, samples - done)
+        mc, op, oc, gf = sample_arrays(task, m, seed=seed * 1_000_003 + sub)
+        gc = np.empty((m, len(ct.group_const)))
+        AK.group_constants(op, oc, gf, ct.group_o0, gc)
+        res = np.empty((m, plans.shape[0]))
+        for j, plan in enumerate(plans):
+            E = np.zeros((ct.n_nodes, m))
+            S = np.zeros((ct.n_nodes, m))
+            for i in range(ct.n_nodes):
+                if goal[i]:
+                    S[i] = 1.0
+                    continue
+                sw = ct.switch[i]
+                md = ct.mode_auto[i] if (sw >= 0 and plan[sw] == 1) else ct.mode_man[i]
+                best = None
+                for g in range(ct.mode_g0[md], ct.mode_g0[md + 1]):
+                    v = gc[:, g].copy()
+                    sp = np.zeros(m)
+                    for o in range(ct.group_o0[g], ct.group_o0[g + 1]):
+                        v += op[:, o] * E[ct.out_to[o]]
+                        sp += op[:, o] * S[ct.out_to[o]]
+                    if best is None:
+                        best, bs = v, sp
+                    else:
+                        take = v < best
+                        best = np.where(take, v, best)
+                        bs = np.where(take, sp, bs)
+                E[i] = mc[:, md] + best
+                S[i] = bs
+            res[:, j] = S[ct.start]
+        out.append(res)
+        done += m
+        sub += 1
+    return np.clip(np.vstack(out), 0.0, 1.0)
+
+
+def _quantiles(x: np.ndarray, qs) -> np.ndarray:
+    """Column quantiles with NumPy's linear rule, exact on +inf (an infinite neighbour gives +inf)."""
+    if np.all(np.isfinite(x)):
+        return np.quantile(x, qs, axis=0).T
+    xs = np.sort(x, axis=0)
+    n = xs.shape[0]
+    out = np.empty((x.shape[1], len(qs)))
+    for j, q in enumerate(qs):
+        h = (n - 1) * q
+        lo = int(math.floor(h))
+        hi = min(lo + 1, n - 1)
+        w = h - lo
+        a, b = xs[lo], xs[hi]
+        fin = np.isfinite(a) & np.isfinite(b)
+        out[:, j] = np.where(fin, a + w * np.where(fin, b - a, 0.0), np.where(w == 0, a, np.maximum(a, b)))
+    return out
+
+
+def _uncertainty_loops(task: Task, *, samples: int, seed: int, chunk: int) -> UncertaintyResult:
+    """:func:`uncertainty` on a task with loops (module docstring)."""
+    lm = _loops.build(task)
+    lv = _levels(task)
+    k = len(lm.switchable)
+    pos = {s: i for i, s in enumerate(lm.switchable)}
+
+    def vec(auto):
+        v = np.zeros(k, np.int8)
+        for s in auto:
+            if s in pos:
+                v[pos[s]] = 1
+        return v
+
+    plans = [vec(level.autonomous) for level in lv.levels]
+    best = _optimum(task)
+    plans.append(vec(best.autonomous))
+    per_subtask: dict[str, int] = {}
+    for node in task.nodes.values():
+        if node.switchable:
+            per_subtask[node.subtask] = per_subtask.get(node.subtask, 0) + 1
+    decomposable = all(c == 1 for c in per_subtask.values())
+    ids = list(task.nodes)
+    rep = _loops.Repricer(task, lm, ids)
+    C = np.empty((samples, len(plans)))
+    S = np.empty((samples, len(plans)))
+    R = np.empty(samples)
+    CH = np.zeros((samples, k), np.int8)
+    done = sub = 0
+    while done < samples:
+        m = min(chunk, samples - done)
+        mc, op, oc, gf = _draw(task, ids, m, seed * 1_000_003 + sub)
+        for r in range(m):
+            lm_s = rep.model(mc[r], op[r], oc[r], gf[r])
+            for j, plan in enumerate(plans):
+                C[done + r, j], S[done + r, j] = _loops.plan_value(lm_s, plan)
+            if decomposable:
+                choice = _loops.best_plan(lm_s, False)
+                R[done + r] = _loops.plan_value(lm_s, None)[0]
+                if choice is not None:
+                    CH[done + r] = choice
+        done += m
+        sub += 1
+    level_costs = C[:, :-1]
+    finite_any = np.isfinite(level_costs).any(axis=1)
+    winners = level_costs.shape[1] - 1 - np.argmin(level_costs[:, ::-1], axis=1)
+    p_level = np.bincount(winners[finite_any], minlength=level_costs.shape[1]) / samples
+    bands = _quantiles(level_costs, [0.025, 0.5, 0.975])
+    p_plan = regret = None
+    if decomposable:
+        ok = np.isfinite(R)
+        keys, counts = np.unique(CH[ok], axis=0, return_counts=True) if ok.any() else (np.zeros((0, k)), [])
+        p_plan = {tuple(s for s, on in zip(lm.switchable, key, strict=True) if on): float(c) / samples
+                  for key, c in sorted(zip(np.asarray(keys).tolist(), counts, strict=True), key=lambda kc: -kc[1])}
+        gaps = C[ok, -1] - R[ok]
+        regret = float(np.mean(gaps)) if gaps.size else None
+        if regret is not None and not math.isfinite(regret):
+            regret = math.inf
+    return UncertaintyResult(samples, tuple(level.autonomous for level in lv.levels), bands, p_level, p_plan,
+                             regret, level_costs, S[:, :-1])

@@ -164,11 +164,26 @@ class TaskEntry:
                 "subtasks": len(t.switchable), "units": t.units, "warnings": list(self.warnings)}
 
 
+def _cost(x) -> float | None:
+    """A cost for JSON: a plan that never finishes (E = +inf) is ``None``, never a huge number."""
+    return None if x is None or math.isinf(x) or math.isnan(x) else float(x)
+
+
+def _success(result) -> float | None:
+    """P(reach a goal) of a plan, as the planner's result reports it (``None`` if it does not)."""
+    sp = getattr(result, "success_probability", None)
+    return None if sp is None else float(sp)
+
+
 def plan_view(task: Task, ladder, opt, *, entry_id: str = "", changes: Mapping[str, float] | None = None) -> dict[str, Any]:
-    """The level table (Table 5.2 layout: subtasks down, levels across, cost row) and cost curve."""
+    """The level table (Table 5.2 layout: subtasks down, levels across, cost row) and cost curve.
+
+    Per level ``cost`` is E(start) (``None`` when the plan never finishes: E = +inf), ``finishes``
+    says which, and ``success_probability`` is P(reach a goal) under the plan."""
     subs = [{"id": s, "description": task.subtasks.get(s, "")} for s in task.switchable]
     levels = [{"level": lv.level, "switched": lv.switched, "autonomous": list(lv.autonomous),
-               "cost": lv.expected_cost} for lv in ladder.levels]
+               "cost": _cost(lv.expected_cost), "finishes": _cost(lv.expected_cost) is not None,
+               "success_probability": _success(lv)} for lv in ladder.levels]
     out: dict[str, Any] = {
         "task": entry_id, "name": task.name, "units": task.units, "n_nodes": len(task.nodes),
         "subtasks": subs, "levels": levels, "optimal_level": ladder.optimal_level,
@@ -176,7 +191,9 @@ def plan_view(task: Task, ladder, opt, *, entry_id: str = "", changes: Mapping[s
         "optimum": None, "optimum_note": None,
     }
     if opt is not None:
-        out["optimum"] = {"autonomous": list(opt.autonomous), "cost": opt.expected_cost, "method": opt.method,
+        out["optimum"] = {"autonomous": list(opt.autonomous), "cost": _cost(opt.expected_cost), "method": opt.method,
+                          "finishes": _cost(opt.expected_cost) is not None,
+                          "success_probability": _success(opt),
                           "on_ladder": any(set(lv.autonomous) == set(opt.autonomous) for lv in ladder.levels)}
     else:
         out["optimum_note"] = (f"{len(task.switchable)} subtasks labelling several nodes: the global optimum "
@@ -216,7 +233,9 @@ def why_cell(task: Task, ladder, level: int, subtask: str, *, base: Task | None 
                       "params": parameters_of(task, nid, base=base)})
     return {"level": level, "subtask": subtask, "description": task.subtasks.get(subtask, ""),
             "mode": "A" if now_auto else "M", "switch_to": "M" if now_auto else "A",
-            "cost": e_now, "cost_switched": e_other, "delta": e_other - e_now, "nodes": nodes,
+            "cost": _cost(e_now), "cost_switched": _cost(e_other),
+            "delta": _cost(e_other - e_now) if math.isfinite(e_now) and math.isfinite(e_other) else None,
+            "nodes": nodes,
             "units": task.units}
 
 
@@ -231,7 +250,8 @@ def plan_document(task: Task, ladder, opt, *, level: int | None, changes: Mappin
         "format": "vaplan-plan/1", "task": task.name, "origin": origin, "units": task.units,
         "level": lv, "autonomous": list(chosen.autonomous),
         "manual": [s for s in task.switchable if s not in set(chosen.autonomous)],
-        "expected_cost": chosen.expected_cost, "optimal_level": ladder.optimal_level,
+        "expected_cost": _cost(chosen.expected_cost), "success_probability": _success(chosen),
+        "optimal_level": ladder.optimal_level,
         "changes": dict(changes), "levels": ladder.to_dict(),
         "optimum": opt.to_dict() if opt is not None else None,
     }

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import asyncio
 import itertools
+import math
 import threading
 import time
 import uuid
@@ -261,7 +262,7 @@ class RunController:
             "policy": None, "a_l": None, "a_l_pending": None, "a_l_max": None, "ranking": [],
             "trial_id": None, "trial": 0, "trials": 0, "node": None, "subtask": None, "description": None,
             "mode": None, "attempt": None, "prompt": None, "last_result": None, "operator": None, "error": None,
-            "proposal": None, "teleop": None,
+            "proposal": None, "teleop": None, "predicted": [],
         }
         self._inner: Any = None
         self._proposal: dict[str, Any] | None = None
@@ -333,7 +334,8 @@ class RunController:
             self.state.update(status="running", task=task_id, task_name=task.name, policy=policy.name,
                               a_l=policy.level, a_l_pending=a_l, a_l_max=maximum, ranking=list(ranking), trial=0,
                               trials=trials, node=None, subtask=None, description=None, mode=None, prompt=None,
-                              last_result=None, operator=operator_id, error=None, proposal=None, teleop=None)
+                              last_result=None, operator=operator_id, error=None, proposal=None, teleop=None,
+                              predicted=_predicted(task, policy.name == "vap"))
             self._thread = threading.Thread(target=self._run, args=(ex, trials, operator_id, condition),
                                             name="vaplan-console-executive", daemon=True)
             self._thread.start()
@@ -638,3 +640,19 @@ class _Tap:
             self.c._log(kind, f"{kind}: the robot {'holds still' if kind != 'resume' else 'resumes'}")
         else:
             self.c._log(kind, f"{kind}: {payload}")
+
+
+def _predicted(task: Task, vap: bool) -> list[dict[str, Any]]:
+    """Per level (A_L for VAP, the VAP+ level otherwise) the planner's E(start) -- ``None`` when the
+    plan never finishes (E = +inf) -- and its success probability P(reach a goal), for the Run page."""
+    try:
+        levels = vaplan.vap(task).levels if vap else vaplan.levels(task).levels
+    except VaplanError:
+        return []
+    out = []
+    for lv in levels:
+        e = lv.expected_cost
+        sp = getattr(lv, "success_probability", None)
+        out.append({"level": lv.level, "cost": None if e is None or not math.isfinite(e) else float(e),
+                    "success_probability": None if sp is None else float(sp)})
+    return out

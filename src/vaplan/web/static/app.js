@@ -6,6 +6,9 @@
   const $ = (id) => document.getElementById(id);
   const esc = (s) => String(s == null ? "" : s).replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" }[c]));
   const fmt = (x, d) => (x == null || !isFinite(x) ? "–" : Number(x).toFixed(d == null ? 2 : d));
+  // an expected cost: null (JSON for +inf) is a plan that never finishes, never a number
+  const fmtE = (x, d) => (x == null || !Number.isFinite(+x) ? "never finishes" : Number(x).toFixed(d == null ? 2 : d));
+  const fmtS = (x) => (x == null ? "–" : (100 * Number(x)).toFixed(1) + "%");
   const fmtP = (x) => (x == null ? "–" : Number(x).toFixed(3));
 
   const S = {
@@ -109,8 +112,12 @@
       out.push("</tr>");
     });
     out.push('<tr class="cost"><th class="sub">Cost E</th>');
-    for (let i = 0; i < K; i++) out.push(`<td class="${i === best ? "best optcol" : ""}" data-cost="${i}">${fmt(p.levels[i].cost, 1)}</td>`);
-    if (opt) out.push(`<td class="gopt">${fmt(p.optimum.cost, 1)}</td>`);
+    for (let i = 0; i < K; i++) out.push(`<td class="${i === best ? "best optcol" : ""}${p.levels[i].cost == null ? " never" : ""}" data-cost="${i}">${p.levels[i].cost == null ? "∞" : fmt(p.levels[i].cost, 1)}</td>`);
+    if (opt) out.push(`<td class="gopt">${p.optimum.cost == null ? "∞" : fmt(p.optimum.cost, 1)}</td>`);
+    out.push("</tr>");
+    out.push('<tr class="success"><th class="sub" title="P(reach a goal) under the plan">P(success)</th>');
+    for (let i = 0; i < K; i++) out.push(`<td class="${i === best ? "optcol" : ""}" data-success="${i}">${fmtS(p.levels[i].success_probability)}</td>`);
+    if (opt) out.push(`<td class="gopt">${fmtS(p.optimum.success_probability)}</td>`);
     out.push("</tr></tbody>");
     const tbl = $("level-table");
     tbl.innerHTML = out.join("");
@@ -120,16 +127,20 @@
     const units = p.units ? "(" + p.units + ")" : "";
     $("curve-units").textContent = units;
     const n = Object.keys(p.changes || {}).length;
-    $("curve-note").textContent = `Optimal level ${best}: E = ${fmt(p.levels[best].cost)}` +
-      (p.optimum ? ` · global optimum E = ${fmt(p.optimum.cost)} (${p.optimum.method}${p.optimum.on_ladder ? ", on the ladder" : ", off the ladder"})` : " · " + (p.optimum_note || "")) +
-      (p.convex ? " · convex" : " · not convex") + (n ? ` · ${n} what-if change(s)` : "");
+    const never = p.levels.filter((l) => l.cost == null).map((l) => l.level);
+    $("curve-note").textContent = `Optimal level ${best}: E = ${fmtE(p.levels[best].cost)}` +
+      (p.optimum ? ` · global optimum E = ${fmtE(p.optimum.cost)} (${p.optimum.method}${p.optimum.on_ladder ? ", on the ladder" : ", off the ladder"})` : " · " + (p.optimum_note || "")) +
+      (p.convex ? " · convex" : " · not convex") + (n ? ` · ${n} what-if change(s)` : "") +
+      (never.length ? ` · never finishes (E = ∞): level${never.length > 1 ? "s" : ""} ${never.join(", ")}` : "");
   }
 
   function drawCurve(p) {
     const svg = $("curve");
     const W = 520, H = 260, L = 56, R = 16, T = 16, B = 34;
-    const ys = p.levels.map((l) => l.cost).filter((v) => isFinite(v));
-    if (p.optimum && isFinite(p.optimum.cost)) ys.push(p.optimum.cost);
+    const fin = (v) => v != null && Number.isFinite(+v);
+    const ys = p.levels.map((l) => l.cost).filter(fin);
+    if (p.optimum && fin(p.optimum.cost)) ys.push(p.optimum.cost);
+    if (!ys.length) ys.push(0, 1);
     let lo = Math.min.apply(null, ys), hi = Math.max.apply(null, ys);
     if (hi - lo < 1e-9) { hi += 1; lo -= 1; }
     const pad = (hi - lo) * 0.08; lo = Math.max(0, lo - pad); hi += pad;
@@ -144,15 +155,24 @@
     for (let i = 0; i < n; i += step) o.push(`<text x="${x(i)}" y="${H - B + 15}" text-anchor="middle">${i}</text>`);
     o.push(`<text x="${(L + W - R) / 2}" y="${H - 3}" text-anchor="middle">autonomy level</text>`);
     o.push(`<text x="12" y="${(T + H - B) / 2}" text-anchor="middle" transform="rotate(-90 12 ${(T + H - B) / 2})">E(start)${p.units ? " [" + esc(p.units) + "]" : ""}</text>`);
-    if (p.optimum && isFinite(p.optimum.cost)) {
+    if (p.optimum && fin(p.optimum.cost)) {
       const gy = y(p.optimum.cost);
       o.push(`<line class="gline" x1="${L}" x2="${W - R}" y1="${gy}" y2="${gy}"/><text class="glabel" x="${W - R - 4}" y="${gy - 5}" text-anchor="end">global optimum ${fmt(p.optimum.cost)}</text>`);
     }
-    o.push(`<polyline class="curve" points="${p.levels.map((l, i) => x(i) + "," + y(l.cost)).join(" ")}"/>`);
+    // a plan that never finishes has no point on the curve: a mark at the top edge instead
+    const seg = [];
+    let cur = [];
+    p.levels.forEach((l, i) => { if (fin(l.cost)) cur.push(x(i) + "," + y(l.cost)); else { if (cur.length) seg.push(cur); cur = []; } });
+    if (cur.length) seg.push(cur);
+    seg.forEach((pts) => o.push(`<polyline class="curve" points="${pts.join(" ")}"/>`));
     const r = n > 40 ? 2 : 4;
-    p.levels.forEach((l, i) => o.push(`<circle class="pt${i === p.optimal_level ? " best" : ""}" cx="${x(i)}" cy="${y(l.cost)}" r="${i === p.optimal_level ? r + 2.5 : r}"><title>level ${i}: ${fmt(l.cost)}</title></circle>`));
+    p.levels.forEach((l, i) => {
+      if (!fin(l.cost)) { o.push(`<text class="never" x="${x(i)}" y="${T + 10}" text-anchor="middle">∞<title>level ${i}: never finishes</title></text>`); return; }
+      o.push(`<circle class="pt${i === p.optimal_level ? " best" : ""}" cx="${x(i)}" cy="${y(l.cost)}" r="${i === p.optimal_level ? r + 2.5 : r}"><title>level ${i}: ${fmt(l.cost)}${l.success_probability != null ? ", P(success) " + fmtS(l.success_probability) : ""}</title></circle>`);
+    });
     const b = p.optimal_level;
-    o.push(`<text class="blabel" x="${x(b)}" y="${y(p.levels[b].cost) + 20}" text-anchor="middle">★ level ${b}: ${fmt(p.levels[b].cost)}</text>`);
+    const by = fin(p.levels[b].cost) ? y(p.levels[b].cost) + 20 : T + 24;
+    o.push(`<text class="blabel" x="${x(b)}" y="${by}" text-anchor="middle">★ level ${b}: ${fmtE(p.levels[b].cost)}</text>`);
     svg.innerHTML = o.join("");
   }
   function niceTicks(lo, hi, n) {
@@ -261,7 +281,11 @@
       o.push(`<tr><td>failure cost</td><td>${fc(a)}</td><td>${fc(m)}</td></tr></tbody></table>`);
     });
     const better = w.delta < 0;
-    o.push(`<div class="verdict">E now ${fmt(w.cost)}${u}; switching to <b>${w.switch_to === "A" ? "autonomous" : "manual"}</b> gives ${fmt(w.cost_switched)}${u}: <span class="${better ? "better" : "worse"}">${w.delta >= 0 ? "+" : ""}${fmt(w.delta)}${u}</span> ${Math.abs(w.delta) < 1e-9 ? "(no change: the node is not reached under this plan)" : better ? "(better)" : "(worse)"}.</div>`);
+    if (w.delta == null) {
+      o.push(`<div class="verdict">E now ${fmtE(w.cost)}${w.cost == null ? "" : u}; switching to <b>${w.switch_to === "A" ? "autonomous" : "manual"}</b> gives ${fmtE(w.cost_switched)}${w.cost_switched == null ? "" : u}.</div>`);
+    } else {
+      o.push(`<div class="verdict">E now ${fmt(w.cost)}${u}; switching to <b>${w.switch_to === "A" ? "autonomous" : "manual"}</b> gives ${fmt(w.cost_switched)}${u}: <span class="${better ? "better" : "worse"}">${w.delta >= 0 ? "+" : ""}${fmt(w.delta)}${u}</span> ${Math.abs(w.delta) < 1e-9 ? "(no change: the node is not reached under this plan)" : better ? "(better)" : "(worse)"}.</div>`);
+    }
     o.push('<div class="note">Edit these parameters (what-if):</div><div class="row" id="why-params"></div>');
     $("why").innerHTML = o.join("");
     const box = $("why-params");
@@ -390,7 +414,9 @@
     const active = s.status && s.status !== "idle";
     if (!active) { $("al-text").innerHTML = `A<sub>L</sub> for the next run: <b>${v}</b>`; return; }
     const pend = s.a_l_pending != null && s.a_l_pending !== s.a_l ? ` <span class="pending">→ ${s.a_l_pending} from the next subtask</span>` : "";
-    $("al-text").innerHTML = `A<sub>L</sub> <b>${s.a_l == null ? "–" : s.a_l}</b>${pend}`;
+    const pr = (s.predicted || []).find((r) => r.level === s.a_l);
+    const pred = pr ? ` <span class="pred">predicted E ${esc(fmtE(pr.cost))}${pr.success_probability != null ? ", P(success) " + fmtS(pr.success_probability) : ""}</span>` : "";
+    $("al-text").innerHTML = `A<sub>L</sub> <b>${s.a_l == null ? "–" : s.a_l}</b>${pend}${pred}`;
   }
   function addLog(e) {
     if (S.log.length && e.seq <= S.log[S.log.length - 1].seq) return;
