@@ -1,4 +1,4 @@
-"""What a module returns: the successor node taken, a retry, or a fault (issue 5, thesis Sec. 6.2).
+"""What a module returns: the successor node taken, a retry, or a fault (thesis Sec. 6.2).
 
 A module (autonomous, manual or a fixed step) is a plain or ``async`` callable taking an
 :class:`~vaplan.runtime.executive.ExecutionContext`. It returns one of
@@ -16,11 +16,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["Success", "Retry", "Fault", "RETRY", "fault", "SUCCESS", "RETRY_RESULT", "FAULT"]
+__all__ = ["Success", "Retry", "Fault", "RETRY", "fault", "SUCCESS", "RETRY_RESULT", "FAULT", "ABORTED"]
 
 SUCCESS = "success"
 RETRY_RESULT = "retry"
 FAULT = "fault"
+#: A trial result (never a module's): a per-trial attempt cap ended the trial.
+ABORTED = "aborted"
 
 
 @dataclass(frozen=True, slots=True)
