@@ -593,7 +593,7 @@ def first_flip(pieces_a: list[Piece], pieces_b: list[Piece], s: float, theta0: f
     Returns ``(theta, kind)`` with ``kind`` ``"flip"`` or ``"infinite"``.
     """
     cuts = sorted({p.hi for p in pieces_a} | {p.hi for p in pieces_b} | {theta0, bound}, key=lambda z: s * z)
-    cuts = [z for z in cuts if s * (z - theta0) >= 0 and s * (bound - z) >= 0]
+    cuts = [z for z in cuts if s * (z - theta0) >= 0 and (z == bound or s * (bound - z) >= 0)]
 
     def at(pieces, z):
         for p in pieces:

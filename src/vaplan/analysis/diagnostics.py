@@ -11,7 +11,8 @@ Greedy order (Eq. 3.26)
 Module cost ``mu(A_j)``, ``mu(M_j)``
     The expected cost of *one execution* of the subtask's module, its successors excluded: summed
     over the subtask's nodes that offer the mode, ``cost + sum_o p_o cost_o + (1 - sum_o p_o)
-    failure_cost`` of the outcome group the engine takes there (the cheapest, Eq. 3.13-3.15). ``A_j``
+    failure_cost`` of the outcome group the engine takes there (the cheapest, Eq. 3.13-3.15; on loops
+    the group's failure continues at ``failure_to``, whose E enters the choice, not the price). ``A_j``
     is priced under the plan of level ``j`` (where it is switched on), ``M_j`` under level ``j-1``
     (the last level where it runs manually); the plan matters only through the group choice.
 f_H (Eq. 3.26, 3.31)
@@ -81,7 +82,9 @@ def module_cost(task: Task, subtask: str, mode: str, autonomous: Sequence[str]) 
         best = local = None
         for g in m.groups:
             fail = g.failure_probability
-            v = sum(o.p * (o.cost + E[o.to]) for o in g.outcomes) + fail * g.failure_cost
+            back = getattr(g, "failure_to", None)  # on loops the failure continues somewhere
+            v = (sum(o.p * (o.cost + E[o.to]) for o in g.outcomes)
+                 + fail * (g.failure_cost + (E[back] if back is not None and fail > 0 else 0.0)))
             if best is None or v < best:
                 best = v
                 local = m.cost + sum(o.p * o.cost for o in g.outcomes) + fail * g.failure_cost

@@ -2,6 +2,8 @@
 # P3 (selection) comes first, so an autonomous P1 always has a target (Ch. 2's decomposition
 # "Object Identification, Position, Orientation, Placement, Collection"). Placeholder numbers
 # (Table 6.2, uncluttered) are replaced by the experiment's fitted per-subtask values.
+# Failures stay terminal here (a flat failure cost, no `failure_to`): the Ch. 2 experiment counts
+# the trials that end in a fault per A_L (Tables 2.1-2.3), it does not run them to the finish.
 format: vaplan/1
 name: Bin picking chain (simulated cell, VAP)
 units: s

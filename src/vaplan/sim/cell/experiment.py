@@ -11,6 +11,13 @@
    give one number per module);
 3. **plan**: the VAP+ ladder (Alg. 3.1) and the optimum of the fitted task;
 4. **validate**: every level's plan run ``N`` times by each operator;
+
+Every trial of steps 1 and 4 runs until it *finishes* (section 6.2's hard fault: the arm goes back to
+the imaging pose, then the pick starts again): a fault continues at the skeleton's ``home`` node,
+whose execution is the simulated return to the imaging pose and is timed like any module, so the
+measured cost of a trial is its time to finish and nothing assumed is charged to it; the fit
+prices ``home`` from those times. A trial that reaches :data:`MAX_RESTARTS` failures ends as an
+abort (counted in the summary's ``capped``).
 5. **compare** (:func:`vaplan.data.compare`): predicted vs measured per level, Tables 6.3/6.4;
 6. **Ch. 2**: the chain form of the task under VAP (Alg. 2.1) with fixed A_L (Tables 2.1, 2.2)
    against operators choosing A_L between trials by the observed rule (Table 2.3; see
@@ -36,9 +43,15 @@ from typing import Any
 
 from vaplan.errors import InputError
 
-__all__ = ["run_experiment", "ExperimentResult", "pool_by_subtask", "LoseShiftOperator", "FAILURE_COST"]
+__all__ = ["run_experiment", "ExperimentResult", "pool_by_subtask", "LoseShiftOperator", "FAILURE_COST",
+           "MAX_RESTARTS", "return_to_imaging_pose"]
 
+#: The Ch. 2 chain's flat failure cost (its trials end at a fault; Tables 2.1-2.3 count them).
 FAILURE_COST = 10.0
+#: Failure transitions (restarts) allowed per trial before it ends as an abort.
+MAX_RESTARTS = 25
+#: The arm's speeds while returning to the imaging pose (m/s, rad/s).
+HOME_SPEED, HOME_ROLL_SPEED = 0.2, 1.0
 #: An operator re-attempts a subtask at most this often; the next re-attempt is a hard fault.
 MAX_RETRIES = 3
 _AUTO_ALL = ("P1", "P2", "P3", "P4", "P5")
@@ -96,6 +109,54 @@ def _make_rule_interface(rule: LoseShiftOperator):
     return _Rule()
 
 
+def return_to_imaging_pose(st) -> float:
+    """Bring the arm of trial state ``st`` back to the imaging pose (gripper open, up to the imaging
+    height, roll back to 0, then across to the centre) in the simulator; forget the trial's target
+    and track (the pick starts again). Returns the simulated seconds it took."""
+    from vaplan.sim.cell.world import CONTROL_DT, IMAGING_HEIGHT
+
+    cell = st.cell
+    t0 = cell.time
+    cell.set_gripper(False)
+    cell.hold()
+    cell.advance(max(1, int(round(0.5 / CONTROL_DT))))
+
+    def servo(axis: int, goal: float, speed: float, tol: float) -> None:
+        for _ in range(int(60.0 / CONTROL_DT)):
+            err = goal - cell.pose[axis]
+            if abs(err) <= tol:
+                break
+            v = max(-speed, min(speed, 4.0 * err))
+            cmd = [0.0, 0.0, 0.0, 0.0]
+            cmd[axis] = v
+            cell.command(*cmd)
+            cell.advance(1)
+
+    servo(2, IMAGING_HEIGHT, HOME_SPEED, 2e-3)
+    servo(3, 0.0, HOME_ROLL_SPEED, 1e-2)
+    servo(0, 0.0, HOME_SPEED, 2e-3)  # roll 0: the camera frame is the world frame
+    servo(1, 0.0, HOME_SPEED, 2e-3)
+    cell.hold()
+    st.target = st.estimate = st.op_target = None
+    st.lifted = False
+    return cell.time - t0
+
+
+def _homing(mods_cls):
+    """``mods_cls`` (the cell's module provider) whose ``home`` node is the timed return to the
+    imaging pose."""
+    from vaplan.runtime import Success
+
+    class HomingCellModules(mods_cls):
+        def execute(self, ctx, mode: str):
+            if ctx.node == "home":
+                st = self._state(ctx)
+                return Success(ctx.successors[0], return_to_imaging_pose(st))
+            return super().execute(ctx, mode)
+
+    return HomingCellModules
+
+
 def _run_job(job: dict) -> dict:
     """Run a list of trials in this process; return the recorded rows and per-trial results."""
     from vaplan.model import parse_task
@@ -105,7 +166,9 @@ def _run_job(job: dict) -> dict:
 
     task = parse_task(job["task"], source=job["source"], warn=False)
     ops = {o.name: o for o in make_cell_operators(job["m"], seed=job["seed"])}
-    mods = CellModules(job["condition"], seed=job["seed"], operators=ops)
+    provider = _homing(CellModules) if "home" in task.nodes else CellModules
+    mods = provider(job["condition"], seed=job["seed"], operators=ops)
+    failure = FailureHandling(max_retries=MAX_RETRIES, max_failures=MAX_RESTARTS)
     rec = MemoryRecorder()
     results = []
     t0 = time.perf_counter()
@@ -114,21 +177,22 @@ def _run_job(job: dict) -> dict:
         k = len(__import__("vaplan").vap(task).ranking)
         rule = LoseShiftOperator(k)
         ex = Executive(task, _policy(("vap", k)), modules=mods, recorder=rec, operator=_make_rule_interface(rule),
-                       failure=FailureHandling(max_retries=MAX_RETRIES))
+                       failure=failure)
     else:
         rule = None
-        ex = Executive(task, _policy(job["spec"]), modules=mods, recorder=rec,
-                       failure=FailureHandling(max_retries=MAX_RETRIES))
+        ex = Executive(task, _policy(job["spec"]), modules=mods, recorder=rec, failure=failure)
     for tid, op, idx in job["trials"]:
         a_l = rule.a_l if rule is not None else None
         n0 = len(rec.events)
         r = ex.run_trial(trial_id=tid, operator_id=op, condition=job["condition"], trial_index=idx)
         last = rec.events[-1] if len(rec.events) > n0 else None
-        fault_mode = last["mode"] if last is not None and r.result == "fault" else None
+        fault_mode = last["mode"] if last is not None and r.result in ("fault", "aborted") else None
         fault_sub = last["subtask"] if fault_mode else None
         results.append({"trial_id": tid, "operator": op, "trial_index": idx, "result": r.result, "cost": r.cost,
                         "level": r.level, "plan": list(r.plan), "a_l": a_l, "fault_mode": fault_mode,
-                        "fault_subtask": fault_sub, "fault_reason": last["reason"] if fault_mode else None})
+                        "fault_subtask": fault_sub, "fault_reason": last["reason"] if fault_mode else None,
+                        "restarts": int(getattr(r, "failures", 0) or 0),
+                        "reasons": [e["reason"] for e in rec.events[n0:] if e["result"] == "fault" and e["reason"]]})
         if rule is not None:
             rule.after(fault_mode)
     mods.close()
@@ -440,7 +504,11 @@ def _phases(runner, store, sk, ids, *, condition, operators, trials, seed, out, 
         "trials": trials,
         "seed": seed,
         "data_trials": {"autonomous": _outcomes(r_auto), "manual": _outcomes(r_man), "operator_selects": _outcomes(r_sel)},
-        "faults": dict(Counter(r["fault_reason"] for rs in (r_auto, r_man, r_sel) for r in rs if r["fault_reason"])),
+        "faults": dict(Counter(x for rs in (r_auto, r_man, r_sel) for r in rs for x in r["reasons"])),
+        "restarts": {"data": sum(r["restarts"] for rs in (r_auto, r_man, r_sel) for r in rs),
+                     "levels": sum(r["restarts"] for rs in level_results.values() for r in rs)},
+        "capped": sum(r["result"] == "aborted" for rs in (r_auto, r_man, r_sel, *level_results.values()) for r in rs),
+        "home_time": _home_time(fitted),
     }
     # (6) Chapter 2: VAP with fixed A_L vs operators choosing A_L
     if chapter2:
@@ -456,10 +524,17 @@ def _phases(runner, store, sk, ids, *, condition, operators, trials, seed, out, 
     return summary
 
 
+def _home_time(task) -> float | None:
+    """The fitted cost of the return to the imaging pose (None without a ``home`` node)."""
+    node = task.nodes.get("home")
+    return None if node is None else float(next(iter(node.modes.values())).cost)
+
+
 def _outcomes(rs: list[dict]) -> dict:
     n = len(rs)
     ok = sum(r["result"] == "success" for r in rs)
-    return {"n": n, "success": ok, "mean_cost": _mean([r["cost"] for r in rs])}
+    return {"n": n, "success": ok, "mean_cost": _mean([r["cost"] for r in rs]),
+            "first_attempt_success": sum(r["result"] == "success" and r["restarts"] == 0 for r in rs)}
 
 
 def _chapter2(vap, fixed: dict[int, list[dict]], chosen: list[dict]) -> dict:
