@@ -79,7 +79,7 @@ def _ref_plan(task, auto: frozenset) -> tuple[float, float]:
         sol = np.linalg.solve(A, np.column_stack([c[r], goal[r]]))
         e = float(sol[r.index(idx[task.start]), 0])
         s = float(sol[r.index(idx[task.start]), 1])
-        if e < best[0] and not ties(e, best[0]):
+        if e < best[0] and (math.isinf(best[0]) or not ties(e, best[0])):
             best = (e, s)
     return best
 
@@ -92,7 +92,8 @@ def _ref_optimum(task) -> float:
 
 def _optimal(task, plan) -> bool:
     e = _ref_plan(task, frozenset(plan))[0]
-    return math.isfinite(e) and (e <= _ref_optimum(task) or ties(e, _ref_optimum(task)))
+    o = _ref_optimum(task)
+    return math.isfinite(e) and (e <= o or ties(e, o))
 
 
 # -- random tasks with loops ------------------------------------------------------------------------
@@ -209,32 +210,44 @@ def test_geometric_restart_is_c_over_p_and_flips_at_one_third():
 
 
 def test_plan_that_stops_finishing_is_reported():
-    # the only way on loops back at failure: as p -> 0 it never finishes, and no other plan does
-    text = RESTART.replace("manual: {cost: 6, next: [{to: g, p: 1}]}",
-                           "manual: {cost: 6, next: [{to: g, p: 0.5}], failure_to: a}")
-    res = sensitivity(vaplan.loads_task(text))
+    # the manual plan loops forever; the autonomous one stops finishing as its p -> 0
+    text = RESTART.replace("manual: {cost: 6, next: [{to: g, p: 1}]}", "manual: {cost: 6, next: [{to: a, p: 1}]}")
+    res = sensitivity(vaplan.loads_task(text, warn=False))
+    assert res.plan == ("P1",) and res.to_dict()["success_probability"] == pytest.approx(1.0)
     p = res["nodes.a.autonomous.next[0].p"]
     assert p.low == 0.0 and p.stops_finishing_low and not p.flips_low
-    assert p.to_dict()["stops_finishing_low"] is True
+    assert p.to_dict()["stops_finishing_low"] is True and p.high == 1.0
+
+
+NEVER = """
+format: vaplan/1
+name: never finishes
+start: a
+subtasks: {P1: pick}
+nodes:
+  a:
+    subtask: P1
+    autonomous: {cost: 2, next: [{to: a, p: 0.5}], failure_to: a}
+    manual: {cost: 6, next: [{to: a, p: 1}]}
+  g: {goal: true}
+"""
 
 
 def test_never_finishing_task_is_reported_by_sensitivity_and_uncertainty():
-    text = RESTART.replace("{cost: 6, next: [{to: g, p: 1}]}", "{cost: 6, next: [{to: a, p: 1}]}")
-    text = text.replace("next: [{to: g, p: 0.5}], failure_to: a", "next: [{to: a, p: 0.5}], failure_to: a")
-    text = text.replace("  g: {goal: true}", "  g: {goal: true}\n  z: {fixed: {next: [{to: g, p: 1}]}}")
-    task = parse_task(vaplan.loads_task(text, warn=False).to_dict() if hasattr(vaplan.Task, "to_dict") else
-                      __import__("vaplan.model", fromlist=["task_to_dict"]).task_to_dict(
-                          vaplan.loads_task(text, warn=False)), warn=False)
+    task = vaplan.loads_task(NEVER, warn=False)
     res = sensitivity(task)
-    assert math.isinf(res.expected_cost) and res.to_dict()["expected_cost"] is None
+    assert math.isinf(res.expected_cost) and res.parameters == ()
+    assert res.to_dict()["expected_cost"] is None
     unc = uncertainty(task, samples=20).to_dict()
     assert all(lv["median"] is None and lv["p_finishes"] == 0.0 for lv in unc["levels"])
+    assert sum(lv["p_optimal"] for lv in unc["levels"]) == 0.0
 
 
 def test_tiny_autonomous_p_is_never_optimal_once_failure_restarts():
     task = vaplan.load_task(EXAMPLES / "bin_picking_cluttered.yaml")
     paths = [p for p, _ in task.parameters() if p.startswith("nodes.select.autonomous.next[0].p")]
     tiny = task.with_values({paths[0]: 0.000001})
+    assert "P3" not in sensitivity(tiny, paths=paths).plan
     best = vaplan.optimum(tiny)
     assert "P3" not in best.autonomous
     assert best.expected_cost < 100

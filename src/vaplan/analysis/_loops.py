@@ -48,6 +48,13 @@ __all__ = ["LoopModel", "build", "has_loops", "solve", "walk", "Piece", "Moebius
 
 REL = 1e-9
 MAX_STEPS = 10_000
+
+
+def cheaper(a: float, b: float) -> bool:
+    """``a < b`` beyond the tie rule; any finite cost is cheaper than +inf (which ties nothing)."""
+    if math.isinf(b):
+        return a < b
+    return a < b and not ties(a, b)
 ABORT = -1
 GOAL = -2
 
@@ -303,7 +310,7 @@ def solve(lm: LoopModel, plan: np.ndarray | None = None, *, c: np.ndarray | None
             cur = E[v]
             b = best.get(v)
             ref = cur if b is None else b[1]
-            if q < ref and not ties(q, ref):
+            if cheaper(q, ref):
                 best[v] = (a, q)
         for v, (a, _) in best.items():
             if pol[v] != a:
@@ -576,7 +583,10 @@ def _first_break_from(wk: _Walker, pol, u: float, inner: float, s: float, bound:
             continue
         for r in _roots(m0[j], m1[j], m2[j]):
             tr = s * r
-            if not (0.0 < tr < span) or tr >= best:
+            # a root at the range's end is the pole of a choice that stops finishing there (the
+            # gap times a vanishing denominator), not a change of choice
+            edge = span - 1e-9 * max(1.0, span) if math.isfinite(span) else math.inf
+            if not (0.0 < tr < edge) or tr >= best:
                 continue
             if tr <= 1e-12 * max(1.0, abs(u)):
                 continue
@@ -623,7 +633,7 @@ def first_flip(pieces_a: list[Piece], pieces_b: list[Piece], s: float, theta0: f
             tm = t0 + (t1 - t0) / 2 if math.isfinite(t1) else t0 + max(1.0, abs(lo) + t0)
             z = lo + s * tm
             va, vb = pa.f(z), pb.f(z)
-            if vb < va and not ties(va, vb):
+            if cheaper(vb, va):
                 return lo + s * t0, "flip"
     return None
 
@@ -743,7 +753,7 @@ def best_plan(lm: LoopModel, repeated: bool) -> np.ndarray | None:
     best, best_e = None, math.inf
     for q in all_plans(k):
         e, _ = plan_value(lm, q)
-        if e < best_e and not ties(e, best_e):
+        if cheaper(e, best_e):
             best, best_e = q, e
     return best
 

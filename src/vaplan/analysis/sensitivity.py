@@ -437,12 +437,11 @@ def _plan_vec(lm, autonomous) -> np.ndarray:
 def _sensitivity_loops(task: Task, paths: list[str] | None) -> SensitivityResult:
     """:func:`sensitivity` on a task with loops (module docstring, last paragraph)."""
     lm, params, repeated = _loop_setup(task)
-    best = _optimum(task)
-    plan = _plan_vec(lm, best.autonomous)
+    auto, plan = _loop_optimum(task, lm, repeated)
     e0, succ = _loops.plan_value(lm, plan)
     level = _levels(task).optimal_level
     if not math.isfinite(e0):
-        return SensitivityResult(best.autonomous, level, math.inf, (), succ, True)
+        return SensitivityResult(auto, level, math.inf, (), succ, True)
     order = [p for p, _ in task.parameters() if p in params] if paths is None else list(paths)
     out = []
     for path in order:
@@ -452,7 +451,23 @@ def _sensitivity_loops(task: Task, paths: list[str] | None) -> SensitivityResult
         hi, fh, ih = _loops.interval_end(task, lm, par, value, plan, 1.0, hi_b, repeated)
         lo, fl, il = _loops.interval_end(task, lm, par, value, plan, -1.0, lo_b, repeated)
         out.append(ParamInterval(path, value, max(lo, lo_b), min(hi, hi_b), fl, fh, il, ih))
-    return SensitivityResult(best.autonomous, level, e0, tuple(out), succ, True)
+    return SensitivityResult(auto, level, e0, tuple(out), succ, True)
+
+
+def _loop_optimum(task: Task, lm, repeated: bool) -> tuple[tuple[str, ...], np.ndarray]:
+    """The exact optimum's plan, checked on the loop model: :func:`vaplan.optimum`'s when it is
+    optimal there (ties included), else the model's own (so the intervals are those of a plan that
+    is optimal)."""
+    best = _optimum(task)
+    plan = _plan_vec(lm, best.autonomous)
+    mine = _loops.best_plan(lm, repeated)
+    if mine is not None:
+        e, _ = _loops.plan_value(lm, plan)
+        e_star, _ = _loops.plan_value(lm, mine)
+        if _loops.cheaper(e_star, e):
+            plan = mine
+            return tuple(s for s, on in zip(lm.switchable, plan, strict=True) if on), plan
+    return best.autonomous, plan
 
 
 def handover_threshold(task: Task, path: str, *, subtask: str | None = None,
@@ -513,10 +528,9 @@ def _handover_loops(task: Task, path: str, subtask: str | None, direction: int |
     lo_b, hi_b = _loops.param_range(task, par, value)
     bound = hi_b if sdir > 0 else lo_b
     s_idx = lm.switchable.index(subtask)
-    best = _optimum(task)
-    plan = _plan_vec(lm, best.autonomous)
+    auto, plan = _loop_optimum(task, lm, repeated)
     if plan[s_idx]:
-        return Threshold(path, subtask, value, value, best.autonomous)
+        return Threshold(path, subtask, value, value, auto)
     u, t_u, lm_u = value, task, lm
     for _ in range(MAX_STEPS):
         end, flipped, _stops = _loops.interval_end(t_u, lm_u, par, u, plan, sdir, bound, repeated)

@@ -282,7 +282,8 @@ def _quantiles(x: np.ndarray, qs) -> np.ndarray:
         w = h - lo
         a, b = xs[lo], xs[hi]
         fin = np.isfinite(a) & np.isfinite(b)
-        out[:, j] = np.where(fin, a + w * np.where(fin, b - a, 0.0), np.where(w == 0, a, np.maximum(a, b)))
+        diff = np.subtract(b, a, out=np.zeros_like(a), where=fin)
+        out[:, j] = np.where(fin, a + w * diff, a if w == 0 else np.maximum(a, b))
     return out
 
 
