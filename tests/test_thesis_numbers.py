@@ -67,10 +67,10 @@ def test_av_error_rows(table, printed):
 
 
 @pytest.mark.parametrize("name,costs,opt,convex", [
-    ("disinfection", [95.2, 86.0, 85.3, 85.3, 85.3, 85.4, 86.4, 97.5], 4, True),
-    ("disinfection_low_performer", [79.6, 75.9, 75.9, 75.9, 76.5, 76.6, 79.6, 98.9], 3, False),
-    ("bin_picking_uncluttered", [16.9, 15.3, 13.8, 13.8, 15.3, 19.1], 3, True),
-    ("bin_picking_cluttered", [17.9, 16.6, 16.0, 16.0, 16.6, 17.0], 3, False),
+    ("disinfection", [371.3, 327.2, 327.2, 327.2, 334.2, 365.7, 962.8, 3505.9], 3, True),
+    ("disinfection_low_performer", [8636.5, 1335.3, 935.3, 643.5, 643.5, 643.5, 1303.8, 3505.9], 5, True),
+    ("bin_picking_uncluttered", [32.5, 29.5, 26.6, 26.6, 29.4, 60.2], 3, True),
+    ("bin_picking_cluttered", [44.5, 42.2, 42.2, 57.1, 82.4, 192.3], 2, True),
 ])
 def test_our_numbers_in_the_readme_table(examples_dir, name, costs, opt, convex):
     task = vaplan.load_task(examples_dir / f"{name}.yaml")
@@ -79,3 +79,21 @@ def test_our_numbers_in_the_readme_table(examples_dir, name, costs, opt, convex)
     assert res.optimal_level == opt and res.convex is convex
     assert 0 < res.optimal_level < len(res.levels) - 1  # optimum in the interior
     assert vaplan.optimum(task).expected_cost == pytest.approx(res.optimal.expected_cost)  # greedy gap 0
+    # every failure goes somewhere: each plan of the ladder finishes with probability 1
+    assert all(vaplan.expected_cost(task, lv.autonomous).success_probability == pytest.approx(1.0)
+               for lv in res.levels)
+
+
+def test_published_level_costs_are_below_one_pass():
+    """Table 5.2's all-autonomous cost and Table 6.3's level-6 cost are below the time of a single
+    pass through the autonomous modules of Tables 5.1 / 6.2: not expected times to finish."""
+    assert TABLE_5_2[-1] < 24 + 17 + 13 + 15 + 24 + 11 + 21
+    assert TABLE_6_3[-1][4] < 5.4 + 2.8 + 4.9 + 4.1 + 1.9
+
+
+def test_the_p_one_millionth_robot_is_never_optimal(examples_dir):
+    task = vaplan.load_task(examples_dir / "bin_picking_cluttered.yaml")
+    tiny = task.with_values({"nodes.select.autonomous.next[0].p": 0.000001})
+    best = vaplan.optimum(tiny)
+    assert "P3" not in best.autonomous and round(best.expected_cost, 1) == 42.2
+    assert vaplan.expected_cost(tiny, ["P1", "P3", "P4", "P5"]).expected_cost > 5e7

@@ -18,6 +18,8 @@ def register(subparsers) -> None:
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--workers", type=int, default=None, help="worker processes (default min(2, CPUs))")
     b.add_argument("--no-chapter2", action="store_true", help="skip the Ch. 2 VAP experiment")
+    b.add_argument("--max-restarts", type=int, default=None, metavar="R",
+                   help="restarts per trial before it ends as an abort (default 10)")
     b.add_argument("--quiet", action="store_true", help="no progress bars")
     b.set_defaults(handler=_bin_picking)
 
@@ -30,7 +32,8 @@ def _bin_picking(args) -> int:
         raise InputError(f"must be a positive integer, got {args.workers}", place="--workers")
     res = run_experiment(args.condition, operators=args.operators, trials=args.trials, out=args.out,
                          seed=args.seed, workers=args.workers, chapter2=not args.no_chapter2,
-                         progress=None if args.quiet else print_progress)
+                         progress=None if args.quiet else print_progress,
+                         **({} if args.max_restarts is None else {"max_restarts": args.max_restarts}))
     s = res.summary
     err = s["average_error"]
     print(f"{s['condition']}: optimal level {s['optimal_level']}, average error "

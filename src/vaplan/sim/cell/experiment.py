@@ -48,8 +48,8 @@ __all__ = ["run_experiment", "ExperimentResult", "pool_by_subtask", "LoseShiftOp
 
 #: The Ch. 2 chain's flat failure cost (its trials end at a fault; Tables 2.1-2.3 count them).
 FAILURE_COST = 10.0
-#: Failure transitions (restarts) allowed per trial before it ends as an abort.
-MAX_RESTARTS = 25
+#: Failure transitions (restarts) allowed per trial before it ends as an abort (``--max-restarts``).
+MAX_RESTARTS = 10
 #: The arm's speeds while returning to the imaging pose (m/s, rad/s).
 HOME_SPEED, HOME_ROLL_SPEED = 0.2, 1.0
 #: An operator re-attempts a subtask at most this often; the next re-attempt is a hard fault.
@@ -113,6 +113,8 @@ def return_to_imaging_pose(st) -> float:
     """Bring the arm of trial state ``st`` back to the imaging pose (gripper open, up to the imaging
     height, roll back to 0, then across to the centre) in the simulator; forget the trial's target
     and track (the pick starts again). Returns the simulated seconds it took."""
+    import numpy as np
+
     from vaplan.sim.cell.world import CONTROL_DT, IMAGING_HEIGHT
 
     cell = st.cell
@@ -137,6 +139,11 @@ def return_to_imaging_pose(st) -> float:
     servo(0, 0.0, HOME_SPEED, 2e-3)  # roll 0: the camera frame is the world frame
     servo(1, 0.0, HOME_SPEED, 2e-3)
     cell.hold()
+    cell.advance(max(1, int(round(0.5 / CONTROL_DT))))  # what fell settles
+    # the pick starts again from the scene as it now lies: the outcome detector's reference too
+    n_obj = len(cell.scene.objects)
+    cell.initial_z = np.array([cell.object_position(i)[2] for i in range(n_obj)])
+    cell.initial_xy = np.array([cell.object_position(i)[:2] for i in range(n_obj)])
     st.target = st.estimate = st.op_target = None
     st.lifted = False
     return cell.time - t0
@@ -148,11 +155,24 @@ def _homing(mods_cls):
     from vaplan.runtime import Success
 
     class HomingCellModules(mods_cls):
+        homes: dict[str, int] = {}
+
         def execute(self, ctx, mode: str):
             if ctx.node == "home":
                 st = self._state(ctx)
+                self.homes = {ctx.trial_id: self.homes.get(ctx.trial_id, 0) + 1}
                 return Success(ctx.successors[0], return_to_imaging_pose(st))
-            return super().execute(ctx, mode)
+            # a restarted pick is a new attempt: fresh sensor and operator noise (the provider draws
+            # it from the context's attempt number, which counts restarts at the start node only)
+            k = self.homes.get(ctx.trial_id, 0)
+            if not k:
+                return super().execute(ctx, mode)
+            attempt = ctx.attempt
+            ctx.attempt = attempt + k
+            try:
+                return super().execute(ctx, mode)
+            finally:
+                ctx.attempt = attempt
 
     return HomingCellModules
 
@@ -168,7 +188,7 @@ def _run_job(job: dict) -> dict:
     ops = {o.name: o for o in make_cell_operators(job["m"], seed=job["seed"])}
     provider = _homing(CellModules) if "home" in task.nodes else CellModules
     mods = provider(job["condition"], seed=job["seed"], operators=ops)
-    failure = FailureHandling(max_retries=MAX_RETRIES, max_failures=MAX_RESTARTS)
+    failure = FailureHandling(max_retries=MAX_RETRIES, max_failures=job.get("max_restarts", MAX_RESTARTS))
     rec = MemoryRecorder()
     results = []
     t0 = time.perf_counter()
@@ -203,8 +223,9 @@ def _run_job(job: dict) -> dict:
 
 class _Runner:
     def __init__(self, recorder, *, condition: str, m: int, seed: int, workers: int,
-                 progress: Callable[[str, int, int], None] | None) -> None:
+                 progress: Callable[[str, int, int], None] | None, max_restarts: int = MAX_RESTARTS) -> None:
         self.recorder = recorder
+        self.max_restarts = max_restarts
         self.condition = condition
         self.m = m
         self.seed = seed
@@ -225,7 +246,7 @@ class _Runner:
         from vaplan.model import task_to_dict
 
         base = {"task": task_to_dict(task), "source": task.source or task.name, "m": self.m, "seed": self.seed,
-                "condition": self.condition, "spec": spec, "rule": rule}
+                "condition": self.condition, "spec": spec, "rule": rule, "max_restarts": self.max_restarts}
         if rule:
             by_op: dict[str, list] = {}
             for t in trials:
@@ -380,7 +401,7 @@ def _var(xs):
 
 def run_experiment(condition: str, *, operators: int, trials: int, out: str | os.PathLike, seed: int = 0,
                    workers: int | None = None, progress: Callable[[str, int, int], None] | None = None,
-                   chapter2: bool = True) -> ExperimentResult:
+                   chapter2: bool = True, max_restarts: int = MAX_RESTARTS) -> ExperimentResult:
     """Run the Ch. 6 (and Ch. 2) experiment for ``condition`` (see the module docstring).
 
     Parameters
@@ -390,6 +411,8 @@ def run_experiment(condition: str, *, operators: int, trials: int, out: str | os
         Simulated operators M >= 1 (:func:`vaplan.sim.cell.make_cell_operators`).
     trials : int
         N >= 1 trials per operator in each phase (data rounds, each level, each A_L).
+    max_restarts : int
+        Restarts (failure transitions) per trial before it ends as an abort (>= 0).
     out : path
         Output directory (created).
     """
@@ -400,6 +423,8 @@ def run_experiment(condition: str, *, operators: int, trials: int, out: str | os
     for name, v in (("--operators", operators), ("--trials", trials)):
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
             raise InputError(f"must be a positive integer, got {v!r}", place=name)
+    if isinstance(max_restarts, bool) or not isinstance(max_restarts, int) or max_restarts < 0:
+        raise InputError(f"must be an integer >= 0, got {max_restarts!r}", place="--max-restarts")
     from vaplan.runtime import open_recorder
     from vaplan.sim.cell import skeleton
 
@@ -416,7 +441,8 @@ def run_experiment(condition: str, *, operators: int, trials: int, out: str | os
     rec = open_recorder(db, durability="trial")
     store = rec.forward
     workers = workers if workers is not None else max(1, min(2, os.cpu_count() or 1))
-    runner = _Runner(rec, condition=condition, m=operators, seed=seed, workers=workers, progress=progress)
+    runner = _Runner(rec, condition=condition, m=operators, seed=seed, workers=workers, progress=progress,
+                     max_restarts=max_restarts)
     ops = [f"op{i + 1}" for i in range(operators)]
     sk = skeleton()
 
