@@ -70,11 +70,20 @@ def test_handover_threshold_flips_to_autonomous():
     assert "P7" in vaplan.optimum(just_above).autonomous
 
 
-def test_sensitivity_cli_json(capsys):
+def test_sensitivity_cli_json(capsys, tmp_path):
+    # a task with loops: the plan's E and success probability, and where it stops finishing
     assert main(["sensitivity", str(EXAMPLES / "disinfection.yaml"), "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
-    assert set(doc) == {"plan", "optimal_level", "parameters"}
+    assert set(doc) == {"plan", "optimal_level", "parameters", "expected_cost", "success_probability"}
     assert doc["plan"] == list(vaplan.optimum(vaplan.load_task(EXAMPLES / "disinfection.yaml")).autonomous)
+    assert all(set(p) == {"path", "value", "low", "high", "stops_finishing_low", "stops_finishing_high"}
+               for p in doc["parameters"])
+    # an acyclic file keeps its JSON as it was
+    flat = tmp_path / "flat.yaml"
+    vaplan.write_task(random_task(8, 3, seed=4), flat)
+    assert main(["sensitivity", str(flat), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert set(doc) == {"plan", "optimal_level", "parameters"}
     assert all(set(p) == {"path", "value", "low", "high"} for p in doc["parameters"])
 
 

@@ -32,13 +32,21 @@ def test_shipped_skeletons_have_the_section_6_1_structure():
     assert [o.to for g in t.nodes["grasp"].modes["manual"].groups for o in g.outcomes] == ["G"]
     assert len(vaplan.levels(t).levels) == 6
     assert len(vaplan.vap(chain_skeleton()).ranking) == 5
+    # a hard fault goes back to the imaging pose (`home`, a timed fixed step), then restarts at S;
+    # the failure itself costs nothing (no assumed restart cost)
+    assert [o.to for g in t.nodes["home"].modes["fixed"].groups for o in g.outcomes] == ["S"]
+    for nid, node in t.nodes.items():
+        for mode in node.modes.values():
+            for g in mode.groups:
+                if g.failure_probability > 0:
+                    assert g.failure_to == "home" and g.failure_cost == 0, nid
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("exp")
     code = main(["experiment", "bin-picking", "--condition", "cluttered", "--operators", "1", "--trials", "1",
-                 "--out", str(out), "--seed", "3"])
+                 "--out", str(out), "--seed", "3", "--max-restarts", "3"])
     return code, out
 
 
@@ -66,9 +74,21 @@ def test_experiment_writes_summary_report_and_store(run):
     assert "<svg" in html and "Av. Error" in html and "Table 2.3" in html
     # every trial went through the store: 3 data phases + 6 levels + 6 fixed A_L + 1 chosen
     store = vaplan.data.open_store(str(out / "trials.db"))
-    ids = set(store.events().column("trial_id").to_pylist())
+    ev = store.events()
+    ids = set(ev.column("trial_id").to_pylist())
     store.close()
     assert len(ids) == 16
+    # trials run until they finish (or hit the cap): a level trial ends at the goal unless capped
+    rows = ev.to_pylist()
+    for tid in {r["trial_id"] for r in rows if r["trial_id"].startswith("level")}:
+        mine = sorted((r for r in rows if r["trial_id"] == tid), key=lambda r: r["start"])
+        assert mine[-1]["next_node"] == "G" or mine[-1]["result"] != "success"
+        # the measured cost is the time to finish: every execution, the returns home included
+        homes = [r for r in mine if r["node"] == "home"]
+        faults = [r for r in mine if r["result"] == "fault"]
+        assert len(homes) >= len(faults) - 1
+    assert s["capped"] >= 0 and s["restarts"]["levels"] >= 0
+    assert s["home_time"] is not None and s["home_time"] >= 0
     assert s["timing"]["sim_seconds"] > 0
 
 

@@ -767,7 +767,7 @@ class Repricer:
     def __init__(self, task, lm: LoopModel, ids):
         from vaplan.model import AUTONOMOUS, MANUAL
 
-        mode_col, out_act, out_to, grp_act, grp_to = [], [], [], [], []
+        mode_col, out_act, out_to, grp_act, grp_to, keep = [], [], [], [], [], []
         act_mode = np.zeros(len(lm.node), np.int64)
         for nid in ids:
             node = task.nodes[nid]
@@ -784,6 +784,11 @@ class Repricer:
                     for o in g.outcomes:
                         out_act.append(a)
                         out_to.append(_target(task, lm.index, o.to))
+                        keep.append(True)
+                    if _failure_to(g) is not None:  # the sampler's failure column: derived, skipped
+                        out_act.append(a)
+                        out_to.append(ABORT)
+                        keep.append(False)
                     grp_act.append(a)
                     grp_to.append(_target(task, lm.index, _failure_to(g)))
         self.lm = lm
@@ -792,6 +797,8 @@ class Repricer:
         self.out_to = np.asarray(out_to, np.int64)
         self.grp_act = np.asarray(grp_act, np.int64)
         self.grp_to = np.asarray(grp_to, np.int64)
+        self.keep = np.asarray(keep, bool)
+        self.out_act, self.out_to = self.out_act[self.keep], self.out_to[self.keep]
 
     def model(self, mc: np.ndarray, op: np.ndarray, oc: np.ndarray, gf: np.ndarray) -> LoopModel:
         """The model with one sample's numbers (1-D arrays in the sampler's column order)."""
@@ -799,6 +806,7 @@ class Repricer:
 
         lm = self.lm
         na = len(lm.node)
+        op, oc = op[self.keep], oc[self.keep]
         psum = np.bincount(self.out_act, weights=op, minlength=na)
         pc = np.bincount(self.out_act, weights=op * oc, minlength=na)
         fail = np.maximum(0.0, 1.0 - psum)

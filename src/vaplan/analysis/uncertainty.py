@@ -57,7 +57,9 @@ def _gamma(rng, mean: float, ci, n: int) -> np.ndarray:
 
 def sample_arrays(task: Task, n: int, *, seed: int = 0):
     """``n`` posterior samples of the compiled arrays: (mode_cost, out_p, out_cost, group_fail),
-    each of shape (n, ...), in :func:`vaplan.engine.compile_task` order."""
+    each of shape (n, ...), in :func:`vaplan.engine.compile_task` order (a group with
+    ``failure_to`` has its failure transition as the last outcome column: p = the sampled failure
+    mass, cost 0)."""
     return _draw(task, compile_task(task).ids, n, seed)
 
 
@@ -90,15 +92,21 @@ def _draw(task: Task, ids, n: int, seed: int):
                 elif count:
                     alpha = np.append(ps, fail) * float(count) + 0.5
                 if alpha is None:
-                    out_p.append(np.tile(ps, (n, 1)))
+                    block = np.tile(ps, (n, 1))
                 else:
                     if fail == 0.0:
                         alpha = alpha[:-1]
                     alpha = np.maximum(alpha, 1e-6)
                     draw = rng.dirichlet(alpha, n)
-                    out_p.append(draw[:, : len(ps)])
+                    block = draw[:, : len(ps)]
+                back = getattr(g, "failure_to", None) is not None
+                if back:  # the compiled layout's failure transition: its p is the failure mass
+                    block = np.column_stack([block, np.maximum(0.0, 1.0 - block.sum(axis=1))])
+                out_p.append(block)
                 for o in g.outcomes:
                     out_cost.append(_gamma(rng, o.cost, o.annotations.get("cost_ci"), n))
+                if back:
+                    out_cost.append(np.zeros(n))
                 group_fail.append(_gamma(rng, g.failure_cost, g.annotations.get("failure_cost_ci"), n))
     stack = lambda xs: np.ascontiguousarray(np.column_stack(xs)) if xs else np.zeros((n, 0))  # noqa: E731
     return (stack(mode_cost), np.ascontiguousarray(np.hstack(out_p)) if out_p else np.zeros((n, 0)),
@@ -309,7 +317,7 @@ def _uncertainty_loops(task: Task, *, samples: int, seed: int, chunk: int) -> Un
         if node.switchable:
             per_subtask[node.subtask] = per_subtask.get(node.subtask, 0) + 1
     decomposable = all(c == 1 for c in per_subtask.values())
-    ids = list(task.nodes)
+    ids = compile_task(task).ids  # the draws of sample_arrays, whatever the task
     rep = _loops.Repricer(task, lm, ids)
     C = np.empty((samples, len(plans)))
     S = np.empty((samples, len(plans)))
