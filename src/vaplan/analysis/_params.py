@@ -66,8 +66,6 @@ class ParamIndex:
                         params[f"{gbase}.next[{oi}].cost"] = Param(f"{gbase}.next[{oi}].cost", OUT_COST, i, m_idx,
                                                                   gidx, oidx)
                         out_cost.append(float(o.cost))
-                    if getattr(g, "failure_to", None) is not None:
-                        out_cost.append(0.0)  # the compiled failure transition (no cost of its own)
                     params[f"{gbase}.failure_cost"] = Param(f"{gbase}.failure_cost", FAILURE, i, m_idx, gidx, -1)
                     group_fail.append(float(g.failure_cost))
                 m_idx += 1
