@@ -16,7 +16,9 @@ Every trial of steps 1 and 4 runs until it *finishes* (section 6.2's hard fault:
 the imaging pose, then the pick starts again): a fault continues at the skeleton's ``home`` node,
 whose execution is the simulated return to the imaging pose and is timed like any module, so the
 measured cost of a trial is its time to finish and nothing assumed is charged to it; the fit
-prices ``home`` from those times. A trial that reaches :data:`MAX_RESTARTS` failures ends as an
+prices ``home`` from those times. After the return the workspace is laid out again (a new layout of
+the condition, as an experimenter resets the items after a hard fault), so restarted picks are
+independent attempts, the assumption of the geometric restart the model makes. A trial that reaches :data:`MAX_RESTARTS` failures ends as an
 abort (counted in the summary's ``capped``).
 5. **compare** (:func:`vaplan.data.compare`): predicted vs measured per level, Tables 6.3/6.4;
 6. **Ch. 2**: the chain form of the task under VAP (Alg. 2.1) with fixed A_L (Tables 2.1, 2.2)
@@ -152,7 +154,10 @@ def return_to_imaging_pose(st) -> float:
 def _homing(mods_cls):
     """``mods_cls`` (the cell's module provider) whose ``home`` node is the timed return to the
     imaging pose."""
+    import hashlib
+
     from vaplan.runtime import Success
+    from vaplan.sim.cell import Cell, generate_cell_scene
 
     class HomingCellModules(mods_cls):
         homes: dict[str, int] = {}
@@ -160,8 +165,17 @@ def _homing(mods_cls):
         def execute(self, ctx, mode: str):
             if ctx.node == "home":
                 st = self._state(ctx)
-                self.homes = {ctx.trial_id: self.homes.get(ctx.trial_id, 0) + 1}
-                return Success(ctx.successors[0], return_to_imaging_pose(st))
+                k = self.homes.get(ctx.trial_id, 0) + 1
+                self.homes = {ctx.trial_id: k}
+                took = return_to_imaging_pose(st)
+                # the experimenter lays the workspace out again after a hard fault (a new layout
+                # of the condition), so a restarted pick is an independent attempt
+                self._finish(st)
+                seed = int.from_bytes(hashlib.sha256(f"{self.seed}/{ctx.trial_id}/restart/{k}".encode()).digest()[:4],
+                                      "little")
+                scene = generate_cell_scene(self.condition, seed=seed % 2**31)
+                self.state = type(st)(ctx.trial_id, Cell(scene, width=self.width, height=self.height))
+                return Success(ctx.successors[0], took)
             # a restarted pick is a new attempt: fresh sensor and operator noise (the provider draws
             # it from the context's attempt number, which counts restarts at the start node only)
             k = self.homes.get(ctx.trial_id, 0)

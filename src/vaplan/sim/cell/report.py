@@ -58,6 +58,11 @@ def svg_curves(series: dict[str, list[tuple[float, float]]], *, xlabel: str, yla
     return "".join(parts)
 
 
+def _restarts(s: dict) -> str:
+    r = s.get("restarts") or {}
+    return f"{r.get('data', 0)} in the data phase, {r.get('levels', 0)} in the level trials"
+
+
 def write_report(summary: dict, path: str) -> None:
     """Write the HTML report of one condition's :func:`~vaplan.sim.cell.experiment.run_experiment`."""
     s = summary
@@ -107,6 +112,9 @@ E = {_fmt(s['optimum']['expected_cost'])} s).</p>
 <h2>Predicted and measured cost per autonomy level (Tables 6.3/6.4 layout)</h2>
 <table><tr><th>Level</th><th>Autonomous</th><th>Pred.</th><th>Meas.</th><th>n</th></tr>{rows}
 <tr><td colspan="3">Av. Error</td><td>{'n/a' if err is None else f'{100 * err:+.1f}%'}</td><td></td></tr></table>
+<p>Measured = time to finish: every trial ran until the pick succeeded, a hard fault sending the arm
+back to the imaging pose (fitted {_fmt(s.get('home_time'))} s) and restarting; restarts: {_restarts(s)};
+trials that hit the restart cap (an abort): {s.get('capped', 0)}.</p>
 {curve}
 {ch2}
 <p>Simulated {_fmt(tm.get('sim_seconds'), 0)} s in {_fmt(tm.get('worker_seconds'), 0)} s of worker time
