@@ -682,8 +682,17 @@ def param_range(task, par: LoopParam, value: float) -> tuple[float, float]:
     return 0.0, math.inf
 
 
+#: With subtasks labelling several nodes the exact loop analysis walks every plan: up to 2^K.
+MAX_ENUMERATED = 16
+
+
 def all_plans(k: int):
-    """Every 0/1 plan vector over ``k`` switchable subtasks."""
+    """Every 0/1 plan vector over ``k`` switchable subtasks (refused above :data:`MAX_ENUMERATED`)."""
+    if k > MAX_ENUMERATED:
+        from vaplan.errors import PlanError
+
+        raise PlanError(f"{k} switchable subtasks labelling several nodes of a task with loops: the exact "
+                        f"analysis walks every plan, at most 2^{MAX_ENUMERATED}")
     for bits in range(1 << k):
         yield np.array([(bits >> j) & 1 for j in range(k)], np.int8)
 
