@@ -22,6 +22,8 @@ def register(subparsers) -> None:
     b.add_argument("--no-chapter2", action="store_true", help="skip the Ch. 2 VAP experiment")
     b.add_argument("--quiet", action="store_true", help="no progress bars (they are drawn only on a terminal)")
     b.add_argument("--json", action="store_true", help="print the summary as JSON on stdout (default: text)")
+    b.add_argument("--max-restarts", type=int, default=None, metavar="R",
+                   help="restarts per trial before it ends as an abort (default 10)")
     b.set_defaults(handler=_bin_picking)
 
 
@@ -33,7 +35,8 @@ def _bin_picking(args) -> int:
         raise InputError(f"must be a positive integer, got {args.workers}", place="--workers")
     res = run_experiment(args.condition, operators=args.operators, trials=args.trials, out=args.out,
                          seed=args.seed, workers=args.workers, chapter2=not args.no_chapter2,
-                         progress=None if args.quiet or not sys.stderr.isatty() else print_progress)
+                         progress=None if args.quiet or not sys.stderr.isatty() else print_progress,
+                         **({} if args.max_restarts is None else {"max_restarts": args.max_restarts}))
     s = res.summary
     if args.json:
         from vaplan.cli._output import print_json
