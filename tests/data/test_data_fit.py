@@ -108,8 +108,10 @@ def test_fit_recovers_disinfection_parameters():
     tb = synth(task, trials=3000, seed=9, recovery=True)
     res = fit(task, tb, warn=False)
     m = _mode(res, "nodes.align.manual")
-    assert m.groups[0][0].p_ci[0] <= 0.32 <= m.groups[0][0].p_ci[1]
-    assert abs(m.failure_cost[0] - 35) < 2
+    g = task.nodes["align"].modes["manual"].groups[0]
+    assert m.groups[0][0].p_ci[0] <= g.outcomes[0].p <= m.groups[0][0].p_ci[1]
+    assert abs(m.failure_cost[0] - g.failure_cost) < 2
+    assert m.failure_to == g.failure_to  # where the process went after each failure
 
 
 def test_compare_converges(chain_task):

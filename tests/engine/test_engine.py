@@ -11,7 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import vaplan
-from support import require_module
+from support.storm import storm_value
 from vaplan.engine.reference import reference_expected_costs
 from vaplan.testing import random_task_dict, tasks
 
@@ -90,16 +90,9 @@ nodes:
 
 # -- Storm cross-check ------------------------------------------------------------------------
 def _storm_value(task, auto, tmp_path) -> float:
-    stormpy = require_module("stormpy")  # only the Storm tests need it
-    from vaplan.export import prism_property, to_prism
+    from vaplan.export import prism_property
 
-    f = tmp_path / "m.prism"
-    f.write_text(to_prism(task, auto))
-    prog = stormpy.parse_prism_program(str(f))
-    props = stormpy.parse_properties(prism_property(task, auto), prog)
-    model = stormpy.build_model(prog, props)
-    res = stormpy.model_checking(model, props[0])
-    return res.get_value(model.initial_states[0])
+    return storm_value(task, auto, prism_property(task, auto), tmp_path)
 
 
 @pytest.mark.parametrize("seed", range(12))

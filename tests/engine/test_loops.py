@@ -3,7 +3,6 @@ and Storm."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 
@@ -11,9 +10,9 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from tests.conftest import require_service
 
 import vaplan
+from support.storm import storm_value
 from vaplan.engine import _loops, compile_task
 from vaplan.engine.reference import reference_values
 from vaplan.testing import random_task_dict, tasks
@@ -168,29 +167,8 @@ nodes:
 
 
 # -- Storm -------------------------------------------------------------------------------------------
-def _storm():
-    require_service(importlib.util.find_spec("stormpy") is not None, "stormpy")
-    import stormpy
-
-    return stormpy
-
-
 def _storm_check(task, auto, prop: str, tmp_path) -> float:
-    stormpy = _storm()
-    from vaplan.export import to_prism
-
-    f = tmp_path / "m.prism"
-    f.write_text(to_prism(task, auto))
-    prog = stormpy.parse_prism_program(str(f))
-    props = stormpy.parse_properties(prop, prog)
-    model = stormpy.build_model(prog, props)
-    from stormpy.environments import Environment, MinMaxMethod
-
-    env = Environment()
-    env.solver().native().precision = stormpy.Rational(1e-12) if hasattr(stormpy, "Rational") else 1e-12
-    env.solver().min_max().method = MinMaxMethod.POLICY_ITERATION
-    res = stormpy.model_checking(model, props[0], environment=env)
-    return float(res.get_value(model.initial_states[0]))
+    return storm_value(task, auto, prop, tmp_path)
 
 
 @pytest.mark.parametrize("seed", range(16))

@@ -98,9 +98,21 @@ def _parse(xml):
 
 @pytest.mark.parametrize("name", ["disinfection", "bin_picking_cluttered", "pick_and_place_vap"])
 def test_behaviortree_xml_follows_the_plan(name):
+    import warnings
+
+    from vaplan.errors import VaplanWarning
+
     task = vaplan.load_task(EXAMPLES / f"{name}.yaml")
     for lv in vaplan.levels(task).levels:
-        root, trees = _parse(to_behaviortree_xml(task, autonomous=lv.autonomous))
+        with warnings.catch_warnings(record=True) as seen:
+            warnings.simplefilter("always", VaplanWarning)
+            xml = to_behaviortree_xml(task, autonomous=lv.autonomous)
+        # a failure transition to an intermediate earlier node (the disinfection task's manual P4
+        # falls back to alignment) has no decorator form: the export says so, naming it
+        for w in seen:
+            assert "no decorator form" in str(w.message) and "failure_to" in str(w.message)
+        assert ("<!-- vaplan:" in xml) == bool(seen)
+        root, trees = _parse(xml)
         assert root.get("BTCPP_format") == "4"
         main = trees[root.get("main_tree_to_execute")]
         code = main.find("Sequence/Script").get("code")

@@ -13,7 +13,7 @@ import pytest
 import vaplan
 from vaplan.cli import main
 from vaplan.errors import PlanError
-from vaplan.runtime import Executive, FixedPlan, MemoryRecorder, SQLiteRecorder
+from vaplan.runtime import Executive, FailureHandling, FixedPlan, MemoryRecorder, SQLiteRecorder
 from vaplan.sim import (
     PolicySpec,
     SimulatedModules,
@@ -31,13 +31,21 @@ N_UNIT = int(os.environ.get("VAPLAN_SIM_TRIALS", "1500"))
 
 @pytest.mark.parametrize("name", NAMES)
 def test_mean_trial_cost_converges_to_expected_cost(name):
-    """Every level of every bundled example: |measured - E(start)| <= 4.5 standard errors."""
+    """Every level of every bundled example: |measured - E(start)| <= 4.5 standard errors.
+
+    Trials run until they finish (no attempt caps: a plan with finite E ends with probability 1);
+    plans whose time to finish is long (many restarts per trial) get fewer trials, so the check
+    stays a few seconds per example."""
     task = vaplan.load_task(EXAMPLES / f"{name}.yaml")
     ladder = vaplan.levels(task)
+    uncapped = FailureHandling(max_failures=None, max_visits=None)
     for lv in ladder.levels:
-        r = simulate(task, PolicySpec("level", lv.level), trials=N_UNIT, seed=100 + lv.level, workers=1)
+        n = N_UNIT if lv.expected_cost < 300 else max(150, N_UNIT // 10)
+        r = simulate(task, PolicySpec("level", lv.level), trials=n, seed=100 + lv.level, workers=1,
+                     failure=uncapped)
         assert r.predicted == pytest.approx(lv.expected_cost)
         assert r.plan == lv.autonomous and r.level == lv.level
+        assert r.aborted == 0 and r.measured is not None
         assert abs(r.mean_cost - r.predicted) <= 4.5 * r.stderr, (name, lv.level, r.mean_cost, r.predicted)
 
 
