@@ -186,9 +186,11 @@ def to_behaviortree_xml(task: Task, autonomous: Iterable[str] = (), *, max_attem
             actions.append(aid)
             step = ET.SubElement(parent, aid, name=f"fixed step {nid}")
         else:
-            if n.subtask not in used_subtasks:
-                used_subtasks.append(n.subtask)
-            step = ET.SubElement(parent, "SubTree", ID=bt_id(n.subtask), _autoremap="true")
+            sub = n.subtask
+            assert sub is not None  # an assignable node always names its subtask
+            if sub not in used_subtasks:
+                used_subtasks.append(sub)
+            step = ET.SubElement(parent, "SubTree", ID=bt_id(sub), _autoremap="true")
         terminal = step if parent is node_seq else parent
         if dest is not None and dest != nid and dest != start:
             msg = (f"{nid}: the failure transition to {dest} (failure_to) has no decorator form here "
