@@ -19,8 +19,10 @@ truth): a collision of the robot with the door, wall or handle, the handle lost 
 base misaligned, bounds or coverage model wrong for the real handle, the nozzle not at the start,
 coverage below :data:`~vaplan.sim.disinfection.coverage.COVERAGE_THRESHOLD`. A failed module returns
 :class:`~vaplan.runtime.Fault`; where the process goes next is the task graph's ``failure_to``.
-Re-entering the start node after a fault is a **reset**: the robot parks the arm and drives back
-to where the trial started, in simulated time (the recovery's cost is measured, not assumed).
+After a fault the executive runs this provider's **recovery** module: a failure that goes to
+the start node is a **reset** (the robot parks the arm and drives back to where the trial started),
+any other failure transition backs the nozzle off; both in simulated time, so the recovery's cost
+is measured, not assumed.
 
 Durations are simulated seconds: physics time plus the robot's per-frame processing
 (:data:`PROCESS_S`) or the operator's decision and reaction times.
@@ -76,7 +78,7 @@ class TrialState:
     centre: np.ndarray | None = None  # P4: grip centre (world)
     half: np.ndarray | None = None  # P4: half extents along world x, y, z
     model: str | None = None  # P5: the coverage model
-    entries: int = 0  # times the start node ran (> 1: resets)
+    last: tuple[str, str] | None = None  # the (node, mode) executed last
     coverage: list[float] = field(default_factory=list)  # after each P7 execution
 
 
@@ -179,12 +181,34 @@ class DoorModules:
         self.sim_seconds = 0.0
         self.coverages: list[float] = []
 
+    #: The executive asks this provider for recovery modules (run after a fault the task graph
+    #: sends somewhere): their simulated time is the measured recovery cost.
+    provides_recovery = True
+
     # -- provider ---------------------------------------------------------------------------
     def module_for(self, node: str, mode: str):
+        if mode == "recovery":
+            return self.recover
+
         def run(ctx, _mode=mode):
             return self.execute(ctx, _mode)
 
         return run
+
+    def recover(self, ctx):
+        """After a fault: a reset (the failure goes to the start node) parks the arm and drives
+        back to where the trial started; any other failure transition stops the spray and backs
+        the nozzle off the door."""
+        st = self._state(ctx)
+        last = st.last
+        dest = None
+        if last is not None and last[0] == ctx.node:
+            groups = ctx.task.nodes[ctx.node].modes[last[1]].groups
+            g = groups[min(ctx.group or 0, len(groups) - 1)]
+            dest = g.failure_to
+        if dest == ctx.task.start:
+            return Success(ctx.task.start, _reset(st))
+        return Success(dest or ctx.node, _back_off(st))
 
     def _state(self, ctx) -> TrialState:
         st = self.state
@@ -213,13 +237,12 @@ class DoorModules:
         """Run the module of ``ctx.node`` in ``mode`` on this trial's cell."""
         node = ctx.task.nodes[ctx.node]
         st = self._state(ctx)
+        st.last = (ctx.node, mode)
         if node.kind == "fixed" or mode == "fixed":
-            st.entries += 1
-            if ctx.node == ctx.task.start and st.entries > 1:
-                return Success(ctx.successors[0], _reset(st))
             return Success(ctx.successors[0], 0.0)
         sub = ctx.subtask
-        rng = np.random.default_rng(_seed_of(self.seed, ctx.trial_id, ctx.node, mode, ctx.retry, ctx.attempt))
+        rng = np.random.default_rng(_seed_of(self.seed, ctx.trial_id, ctx.node, mode, ctx.retry, ctx.attempt,
+                                             getattr(ctx, "visit", 0)))
         succ = list(ctx.successors)
         if sub == "P2" and mode == "autonomous" and st.target is None and len(succ) == 1 \
                 and ctx.task.nodes[succ[0]].subtask == "P1":
@@ -286,6 +309,19 @@ def _reset(st: TrialState) -> float:
     st.target = st.centre = st.half = None
     st.model = None
     return c.time - t0 + extra
+
+
+def _back_off(st: TrialState) -> float:
+    """Stop the spray and pull the nozzle 8 cm back from the door (the recovery of a failure that
+    continues at an earlier node); return the seconds."""
+    c = st.cell
+    t0 = c.time
+    c.hold()
+    goal = c.nozzle - np.array([0.08 * math.cos(c.base_pose[2]), 0.08 * math.sin(c.base_pose[2]), 0.0])
+    _servo_nozzle(st, goal, c.nozzle + 0.3 * c.nozzle_axis, tol=0.01, timeout=3.0)
+    c.hold()
+    c.collisions.clear()
+    return c.time - t0 + 0.5
 
 
 def _look(st: TrialState):
