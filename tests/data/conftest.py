@@ -1,4 +1,4 @@
-"""Fixtures for the trial-data tests: small task files and a real PostgreSQL server on loopback."""
+"""Fixtures for the trial-data tests: small task files and a kill -9 mid-import check."""
 
 from __future__ import annotations
 
@@ -11,29 +11,11 @@ import time
 import pyarrow as pa
 import pyarrow.csv as pcsv
 import pytest
-from data_pgserver import ServerError, postgres_server
 
 import vaplan
+from vaplan.testing import TOY_TASKS
 
-CHAIN = """
-format: vaplan/1
-name: two-step chain
-units: s
-start: S
-subtasks: {A: first step, B: second step}
-nodes:
-  S: {fixed: {cost: 1, next: [{to: a, p: 1}]}}
-  a:
-    subtask: A
-    autonomous: {cost: 5, next: [{to: b, p: 0.7}], failure_cost: 20}
-    manual: {cost: 8, next: [{to: b, p: 0.6, cost: 0.5}], failure_cost: 10}
-  b:
-    subtask: B
-    autonomous: {cost: 3, next: [{to: G, p: 0.8}], failure_cost: 15}
-    manual: {cost: 4, next: [{to: G, p: 0.5}, {to: c, p: 0.4}], failure_cost: 12}
-  c: {fixed: {cost: 2, next: [{to: G, p: 0.9}], failure_cost: 5}}
-  G: {goal: true}
-"""
+CHAIN = TOY_TASKS["chain"]
 
 
 @pytest.fixture
@@ -49,19 +31,6 @@ def chain_path(tmp_path):
     path.write_text(CHAIN)
     return str(path)
 
-
-@pytest.fixture(scope="session")
-def postgres_url():
-    """A throwaway PostgreSQL server (initdb in a temp dir, random port, 127.0.0.1 only)."""
-    try:
-        with postgres_server() as url:
-            if url is None:
-                if os.environ.get("VAPLAN_REQUIRE_SERVICES") == "1":
-                    pytest.fail("PostgreSQL binaries not found and VAPLAN_REQUIRE_SERVICES=1")
-                pytest.skip("PostgreSQL binaries not installed (apt-get install postgresql)")
-            yield url
-    except ServerError as exc:
-        pytest.fail(str(exc))
 
 
 @pytest.fixture
@@ -107,16 +76,3 @@ def kill_mid_import(tmp_path):
 
     return check
 
-
-@pytest.fixture
-def fresh_postgres(postgres_url):
-    """``make(name)``: the URL of a new, empty database on the session's PostgreSQL server."""
-    import psycopg
-
-    def make(name: str) -> str:
-        with psycopg.connect(postgres_url, autocommit=True) as c:
-            c.execute(f"DROP DATABASE IF EXISTS {name}")
-            c.execute(f"CREATE DATABASE {name}")
-        return postgres_url.rsplit("/", 1)[0] + "/" + name
-
-    return make
