@@ -1,0 +1,188 @@
+"""The disinfection cell: coverage geometry, dose map, perception, and each module on easy scenes."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from support import require_module
+
+from vaplan.sim.disinfection.coverage import COVERAGE_MODELS, coverage_path
+
+pytestmark = [pytest.mark.timeout(300)]
+
+
+@settings(max_examples=60, deadline=None)
+@given(model=st.sampled_from(COVERAGE_MODELS), hy=st.floats(0.01, 0.15), hz=st.floats(0.01, 0.2),
+       standoff=st.floats(0.05, 0.2))
+def test_coverage_loops_surround_the_grip_in_front_of_it(model, hy, hz, standoff):
+    c = np.array([2.5, 0.1, 1.0])
+    half = np.array([0.012, hy, hz])
+    pos, aims = coverage_path(c, half, model, standoff=standoff)
+    assert np.all(pos[:, 0] < c[0] - half[0])  # never behind the grip's front face
+    # the first ring passes outside the grip's extent along the model's long axis
+    ring = pos[: len(pos) // 2]
+    if model == "lever":
+        assert np.max(np.abs(ring[:, 1] - c[1])) >= hy
+    elif model == "bar":
+        assert np.max(np.abs(ring[:, 2] - c[2])) >= hz
+    else:
+        assert np.max(np.hypot(ring[:, 1] - c[1], ring[:, 2] - c[2])) >= max(hy, hz)
+    # aims lie on the grip's axis segment, within its extent
+    assert np.all(np.abs(aims[:, 1] - c[1]) <= hy + 1e-9) and np.all(np.abs(aims[:, 2] - c[2]) <= hz + 1e-9)
+    assert np.allclose(aims[:, 0], c[0])
+
+
+def test_unknown_coverage_model_is_one_line():
+    from vaplan.errors import InputError
+
+    with pytest.raises(InputError, match="unknown coverage model 'disc'"):
+        coverage_path([0, 0, 0], [0.01, 0.01, 0.01], "disc")
+
+
+@pytest.fixture(scope="module")
+def mujoco():
+    return require_module("mujoco")
+
+
+def _cell(kind="lever", seed=0, distance=1.6, **kw):
+    from vaplan.sim.disinfection.world import DOOR_X, DoorCell, generate_door_scene
+
+    sc = generate_door_scene(kind, seed=seed)
+    sc = replace(sc, start=(DOOR_X - distance, 0.0, 0.0), handle_y=0.0, **kw)  # straight in front: easy
+    return DoorCell(sc, seed=seed)
+
+
+def test_dose_map_reaches_only_what_the_spray_sees(mujoco):
+    from vaplan.sim.disinfection import modules as M
+    from vaplan.sim.disinfection.world import STANDOFF
+
+    cell = _cell("knob", distance=STANDOFF)
+    st_ = M.TrialState("t", cell)
+    d = cell.dose
+    assert len(d.points) > 50 and np.all(d.normals[:, 0] < math.cos(math.radians(80)))
+    assert d.coverage() == 0.0
+    # nozzle pointed away from the handle: nothing exposed
+    assert not d.exposed(cell).any()
+    # in front of the knob, pointing at it: only front-facing points, none facing the door
+    centre = cell.handle_center()
+    M._servo_nozzle(st_, centre - np.array([0.10, 0.0, 0.0]), centre, tol=0.01, timeout=20.0)
+    hit = d.exposed(cell)
+    assert hit.any() and np.all(d.normals[hit, 0] < 0.5)
+    assert np.all(np.linalg.norm(d.points[hit] - cell.nozzle, axis=1) <= 0.30)
+
+
+def test_perception_measures_plane_yaw_and_finds_the_handle(mujoco):
+    from vaplan.sim.disinfection import perception as vis
+    from vaplan.sim.disinfection.world import DOOR_X, DoorCell, generate_door_scene
+
+    for seed, yaw in ((1, 0.15), (2, -0.1), (3, 0.0)):
+        sc = replace(generate_door_scene("bar", seed=seed), start=(DOOR_X - 1.5, 0.0, yaw), handle_y=0.0)
+        cell = DoorCell(sc, seed=seed)
+        f = cell.frame()
+        plane = vis.door_plane(f.depth, f.focal)
+        assert plane is not None and abs(plane.yaw + yaw) < math.radians(1.0)
+        true_distance = (DOOR_X - cell.base_pose[0] - 0.09 * math.cos(yaw)) * math.cos(yaw)
+        assert abs(plane.distance - true_distance) < 0.03
+        det = vis.find_handle(f.depth, f.focal, plane)
+        col, row, _ = cell.project(cell.handle_center())
+        assert det is not None and abs(det.centroid[0] - col) < 6 and abs(det.centroid[1] - row) < 12
+    # invalid depth is masked, never filled: a frame with no valid depth has no plane
+    assert vis.door_plane(np.zeros((240, 320), np.float32), f.focal) is None
+    junk = np.full((240, 320), np.nan, np.float32)
+    junk[::2] = -1.0
+    assert vis.door_plane(junk, f.focal) is None
+
+
+@pytest.mark.parametrize("kind", ["lever", "knob", "bar"])
+def test_autonomous_modules_do_the_task_on_an_easy_scene(mujoco, kind):
+    from vaplan.sim.disinfection import modules as M
+    from vaplan.sim.disinfection.coverage import COVERAGE_THRESHOLD
+
+    cell = _cell(kind, seed=4)
+    st_ = M.TrialState("t", cell)
+    rng = np.random.default_rng(0)
+    for sub in ("P1", "P2", "P3", "P4", "P5", "P6", "P7"):
+        cell.collisions.clear()
+        verdict, extra = M._AUTO[sub](st_, rng)
+        cell.hold()
+        cell.advance(2)
+        assert verdict == "ok", (sub, verdict)
+        assert M.JUDGE.after(st_, sub) is None, (sub, M.JUDGE.after(st_, sub))
+    assert st_.model == kind
+    assert cell.dose.coverage() >= COVERAGE_THRESHOLD
+
+
+def test_manual_modules_decide_from_the_hud_only(mujoco, monkeypatch):
+    """A skilled operator does the task; their modules never read the simulator's ground truth."""
+    from vaplan.sim.disinfection import modules as M
+    from vaplan.sim.disinfection.operators import OperatorModel
+    from vaplan.sim.disinfection.world import DoorCell
+
+    op = OperatorModel("steady", px_noise=1.0, height_noise=0.02, latency=0.2, hand_noise=0.03,
+                       tolerance_px=3.0, tolerance_height=0.015, tolerance_angle=math.radians(2.0), think=1.0,
+                       novice=1.0)
+    cell = _cell("bar", seed=5)
+    st_ = M.TrialState("t", cell)
+    rng = np.random.default_rng(1)
+
+    def forbidden(self, *a, **k):
+        raise AssertionError("a manual module read the ground truth")
+
+    for sub in ("P1", "P2", "P3", "P4", "P5", "P6", "P7"):
+        cell.collisions.clear()
+        with monkeypatch.context() as mp:
+            mp.setattr(DoorCell, "handle_center", forbidden)
+            verdict, extra = M._MANUAL[sub](st_, rng, op)
+        cell.hold()
+        cell.advance(2)
+        assert verdict in ("ok", "retry"), (sub, verdict)
+        assert extra > 0  # decision and reaction time
+        assert M.JUDGE.after(st_, sub) is None, (sub, M.JUDGE.after(st_, sub))
+
+
+def test_collision_is_a_fault_from_the_physics(mujoco):
+    from vaplan.sim.disinfection import modules as M
+
+    cell = _cell("knob")
+    st_ = M.TrialState("t", cell)
+    cell.drive(0.4, 0.0, 0.0)  # straight into the door
+    for _ in range(200):
+        cell.advance(1)
+        if cell.collisions:
+            break
+    assert cell.collisions and "collision" in M.JUDGE.after(st_, "P2")
+
+
+def test_executive_runs_the_skeleton_and_recovers_through_failure_transitions(mujoco):
+    """A trial through the real executive: every fault continues where the task graph's
+    failure_to says, after a measured recovery row, and the trial finishes."""
+    from vaplan.runtime import Executive, FailureHandling, FixedPlan, MemoryRecorder
+    from vaplan.sim.disinfection import DoorModules, skeleton
+    from vaplan.sim.disinfection.world import DOOR_X, generate_door_scene
+
+    task = skeleton()
+
+    def scenes(tid):
+        # a knob the default P5 rule reads right, and a start the camera sees
+        return replace(generate_door_scene("knob", seed=7), start=(DOOR_X - 1.6, 0.0, 0.0), handle_y=0.0)
+
+    mods = DoorModules(seed=3, scenes=scenes)
+    rec = MemoryRecorder()
+    ex = Executive(task, FixedPlan(task.switchable), modules=mods, recorder=rec,
+                   failure=FailureHandling(max_failures=6))
+    r = ex.run_trial(trial_id="a1")
+    mods.close()
+    assert r.result == "success", r
+    nodes = [e["node"] for e in rec.events]
+    assert nodes[0] == "S" and nodes[-1] == "coverage"
+    for i, e in enumerate(rec.events):
+        if e["result"] == "fault":  # followed by its recovery, then the failure_to node
+            assert rec.events[i + 1]["mode"] == "recovery"
+            g = task.nodes[e["node"]].modes[e["mode"]].groups[0]
+            assert rec.events[i + 2]["node"] == g.failure_to
+    assert mods.sim_seconds > 0 and mods.coverages and mods.coverages[-1] >= 0.9
