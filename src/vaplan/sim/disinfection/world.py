@@ -134,7 +134,7 @@ def door_xml(scene: DoorScene) -> str:
     return f"""<mujoco model="disinfection_cell">
   <compiler angle="radian"/>
   <option timestep="{TIMESTEP}" integrator="implicitfast" gravity="0 0 -9.81"/>
-  <visual><global offwidth="{WIDTH}" offheight="{HEIGHT}"/><map znear="0.02" zfar="6"/>
+  <visual><global offwidth="640" offheight="480"/><map znear="0.02" zfar="6"/>
     <headlight ambient="0.35 0.35 0.35" diffuse="0.35 0.35 0.35" specular="0 0 0"/></visual>
   <asset>
     <material name="metal" specular="0.6" shininess="0.7"/>
@@ -431,6 +431,22 @@ class DoorCell:
                 z[max(0, rr - 2):rr + 3, max(0, cc - 3):cc + 3] = 0.0
         z[depth >= 5.9] = 0.0  # beyond the sensor's range
         return z
+
+    def overview(self, *, width: int = 480, height: int = 360, azimuth: float = 135.0,
+                 elevation: float = -25.0, distance: float = 2.6) -> np.ndarray:
+        """An RGB picture of the whole cell from a free camera looking at the door (docs, console)."""
+        mj = self.mujoco
+        r = mj.Renderer(self.model, height, width)
+        try:
+            cam = mj.MjvCamera()
+            cam.type = mj.mjtCamera.mjCAMERA_FREE
+            x, y, _ = self.base_pose
+            cam.lookat[:] = [(x + DOOR_X) / 2, 0.5 * (y + self.scene.handle_y), 0.8]
+            cam.azimuth, cam.elevation, cam.distance = azimuth, elevation, distance
+            r.update_scene(self.data, camera=cam)
+            return r.render().copy()
+        finally:
+            r.close()
 
     def project(self, p_world) -> tuple[float, float, float]:
         """Image ``(col, row)`` and depth of a world point in the mast camera (pinhole)."""
