@@ -164,7 +164,8 @@ class DoorModules:
     scenes : callable, optional
         ``scenes(trial_id) -> DoorScene`` overriding the random layouts (tests, ``--perturb``).
     glare : float
-        Extra invalid-depth fraction on the handle's finish (the ``--perturb`` condition).
+        Glare on the handle's finish: that fraction of its pixels return no depth and its colour
+        washes out (the ``--perturb`` condition; :meth:`DoorCell._apply_glare`).
     """
 
     def __init__(self, *, seed: int = 0, operators: dict[str, OperatorModel] | None = None,
@@ -218,7 +219,7 @@ class DoorModules:
             seed = _seed_of(self.seed, ctx.trial_id) % 2**31
             sc: DoorScene = self.scenes(ctx.trial_id) if self.scenes is not None else generate_door_scene(seed=seed)
             st = self.state = TrialState(ctx.trial_id, DoorCell(sc, width=self.width, height=self.height, seed=seed,
-                                                                dropout=0.02 + self.glare))
+                                                                glare=self.glare))
         return st
 
     def _finish(self, st: TrialState) -> None:

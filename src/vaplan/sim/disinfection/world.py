@@ -223,13 +223,14 @@ class DoorCell:
     """
 
     def __init__(self, scene: DoorScene, *, width: int = WIDTH, height: int = HEIGHT,
-                 dropout: float = 0.02, seed: int = 0) -> None:
+                 dropout: float = 0.02, glare: float = 0.0, seed: int = 0) -> None:
         self.mujoco = mj = require("mujoco", "sim")
         self.scene = scene
         self.model = mj.MjModel.from_xml_string(door_xml(scene))
         self.data = mj.MjData(self.model)
         self.width, self.height = width, height
         self.dropout = dropout
+        self.glare = glare
         self.rng = np.random.default_rng(seed)
         m = self.model
         J, G, S = mj.mjtObj.mjOBJ_JOINT, mj.mjtObj.mjOBJ_GEOM, mj.mjtObj.mjOBJ_SITE
@@ -414,7 +415,25 @@ class DoorCell:
         depth = r.render().astype(np.float32)
         r.disable_depth_rendering()
         self.frames_rendered += 1
-        return DoorFrame(rgb, self._artefacts(depth), self.time, self.focal)
+        z = self._artefacts(depth)
+        if self.glare > 0:
+            self._apply_glare(r, rgb, z)
+        return DoorFrame(rgb, z, self.time, self.focal)
+
+    def _apply_glare(self, r, rgb: np.ndarray, z: np.ndarray) -> None:
+        """Glare on the handle's finish (a shiny handle under a strong light): that fraction of its
+        pixels return no depth and its colour washes out towards white (what the robot's depth
+        and the operator's eyes both suffer). The handle's pixels come from the renderer's
+        segmentation: this is the simulated sensor, not a module's knowledge."""
+        mj = self.mujoco
+        r.enable_segmentation_rendering()
+        r.update_scene(self.data, camera="rgbd")
+        seg = r.render()
+        r.disable_segmentation_rendering()
+        on = (seg[..., 1] == int(mj.mjtObj.mjOBJ_GEOM)) & np.isin(seg[..., 0], list(self.handle_geoms))
+        z[on & (self.rng.random(z.shape) < self.glare)] = 0.0
+        w = min(0.85, 1.5 * self.glare)
+        rgb[on] = (rgb[on] * (1 - w) + 255 * w).astype(np.uint8)
 
     def _artefacts(self, depth: np.ndarray) -> np.ndarray:
         rng = self.rng
