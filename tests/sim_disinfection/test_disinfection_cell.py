@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from support import require_module
 
+from support import require_module
 from vaplan.sim.disinfection.coverage import COVERAGE_MODELS, coverage_path
 
 pytestmark = [pytest.mark.timeout(300)]
