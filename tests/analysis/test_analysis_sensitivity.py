@@ -115,3 +115,20 @@ def test_sensitivity_cli_json_is_strict_and_unbounded_is_null(capsys):
     assert all(p["high"] is None or isinstance(p["high"], float | int) for p in doc["parameters"])
     with pytest.raises(ValueError):
         _strict('{"high": Infinity}')
+
+
+def test_handover_on_a_manual_parameter_moves_in_the_robots_favour(tmp_path, capsys):
+    """A manual module getting slower (or less sure) hands its subtask over: the answer agrees with
+    the sensitivity table's interval end for the same parameter."""
+    from vaplan.testing import TOY_TASKS, toy_task
+
+    task = toy_task("pick")
+    for path in ("nodes.take.manual.cost", "nodes.take.manual.next[0].p"):
+        th = handover_threshold(task, path)
+        row = sensitivity(task)[path]
+        end = row.high if path.endswith("cost") else row.low
+        assert th.threshold == pytest.approx(end) and "grasp" in th.plan
+    f = tmp_path / "pick.yaml"
+    f.write_text(TOY_TASKS["pick"])
+    assert main(["sensitivity", str(f), "--handover", "nodes.take.manual.cost"]) == 0
+    assert "6.55" in capsys.readouterr().out

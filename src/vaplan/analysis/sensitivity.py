@@ -476,10 +476,15 @@ def handover_threshold(task: Task, path: str, *, subtask: str | None = None,
 
     "How much must the robot's grasp success improve before the operator can hand it over?":
     ``handover_threshold(task, "nodes.grasp.autonomous.next[0].p")``. ``subtask`` defaults to the
-    subtask of the parameter's node; ``direction`` to "improving" (+1 for a ``p``, -1 for a cost).
+    subtask of the parameter's node; ``direction`` to "improving" (see below).
     The walk follows the chain of optimal plans (each by :func:`sensitivity`'s exact method) until
     one runs the subtask autonomously, or the format's range ends (``threshold=None``).
+
+    "Improving" is in the robot's favour: an autonomous module's ``p`` up or cost down, a manual
+    module's ``p`` down or cost up (the operator slower or less sure hands the subtask over).
     """
+    if direction is None and ".manual." in path:
+        direction = -1 if path.endswith(".p") else 1
     if _loops.has_loops(task):
         return _handover_loops(task, path, subtask, direction)
     probe = _Probe(task)
