@@ -26,7 +26,24 @@ REL_TIE = K.REL_TIE
 
 
 def ties(a: float, b: float) -> bool:
-    """Two costs tie when ``|a - b| <= 1e-9 * max(|a|, |b|)``; an infinite cost ties only itself."""
+    """Whether two costs tie: ``|a - b| <= 1e-9 * max(|a|, |b|)``; an infinite cost ties only itself.
+
+    Parameters
+    ----------
+    a, b : float
+        The costs to compare.
+
+    Returns
+    -------
+    bool
+        True when the costs are equal up to the relative tolerance :data:`REL_TIE`.
+
+    Examples
+    --------
+    >>> from vaplan.engine import ties
+    >>> ties(1.0, 1.0 + 1e-12), ties(1.0, 1.001), ties(float("inf"), 1e300)
+    (True, False, False)
+    """
     if a == b:
         return True
     d = abs(a - b)
@@ -34,13 +51,49 @@ def ties(a: float, b: float) -> bool:
 
 
 def kernel_args(ct: CompiledTask) -> tuple:
+    """The nine arrays of a compiled task in the order the Numba kernels take them.
+
+    Parameters
+    ----------
+    ct : CompiledTask
+        The compiled task.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p)``.
+    """
     return (ct.mode_auto, ct.mode_man, ct.switch, ct.mode_cost, ct.mode_g0, ct.group_const,
             ct.group_o0, ct.out_to, ct.out_p)
 
 
 def plan_vector(task: Task, autonomous: Iterable[str]) -> np.ndarray:
-    """The plan as a 0/1 vector over ``task.switchable``; unknown subtasks are an error, declared
-    but non-switchable ones change nothing."""
+    """The plan as a 0/1 vector over ``task.switchable``.
+
+    Parameters
+    ----------
+    task : Task
+        The task.
+    autonomous : iterable of str
+        The subtasks done autonomously; declared but non-switchable ones change nothing.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``int8``, one entry per switchable subtask (1: autonomous).
+
+    Raises
+    ------
+    vaplan.errors.PlanError
+        For a subtask the task does not declare.
+
+    Examples
+    --------
+    >>> from vaplan.engine import plan_vector
+    >>> from vaplan.testing import toy_task
+    >>> plan_vector(toy_task(), ["grasp"]).tolist()
+    [0, 1]
+    """
     autonomous = list(autonomous)
     unknown = [s for s in autonomous if s not in task.subtasks]
     if unknown:
@@ -49,13 +102,43 @@ def plan_vector(task: Task, autonomous: Iterable[str]) -> np.ndarray:
 
 
 def evaluate_vector(task: Task, plan: np.ndarray) -> np.ndarray:
-    """E at every node (evaluation order) for a 0/1 plan vector over ``task.switchable``."""
+    """E at every node (evaluation order) for a 0/1 plan vector over ``task.switchable`` (Eq. 3.8).
+
+    Parameters
+    ----------
+    task : Task
+        The task.
+    plan : numpy.ndarray
+        A 0/1 vector over ``task.switchable`` (see :func:`plan_vector`).
+
+    Returns
+    -------
+    numpy.ndarray
+        The expected cost until the task ends at every node, in the compiled evaluation order
+        (``inf`` where it may never end).
+    """
     return evaluate_plan(compile_task(task), plan, task=task)[0]
 
 
 def evaluate_plan(ct: CompiledTask, plan: np.ndarray, *, task: Task | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """``(E, P)`` at every node (evaluation order) for a 0/1 plan vector: the expected cost until the
-    task ends (``inf`` where it may never end) and the probability of reaching a goal."""
+    """``(E, P)`` at every node (evaluation order) for a 0/1 plan vector (Eq. 3.8).
+
+    Parameters
+    ----------
+    ct : CompiledTask
+        The compiled task (:func:`compile_task`).
+    plan : numpy.ndarray
+        A 0/1 vector over the switchable subtasks.
+    task : Task or None, default None
+        The task ``ct`` was compiled from; needed only for graphs with loops.
+
+    Returns
+    -------
+    E : numpy.ndarray
+        The expected cost until the task ends (``inf`` where it may never end).
+    P : numpy.ndarray
+        The probability of reaching a goal.
+    """
     plan = np.ascontiguousarray(plan, dtype=np.int8)
     E = np.empty(ct.n_nodes)
     P = np.empty(ct.n_nodes)
@@ -82,12 +165,26 @@ def cheapest_group(values) -> int:
 
 
 def chosen_groups(task: Task, autonomous: Iterable[str] = (), *, every_mode: bool = False) -> dict[tuple[str, str], int]:
-    """``(node, mode) -> group index`` each mode follows under the plan (:func:`cheapest_group` of its
-    groups' values under the plan's E).
+    """``(node, mode) -> group index`` each mode follows under the plan.
 
-    By default only modes with several groups are listed; ``every_mode=True`` lists every mode of
-    every node (single-group modes map to 0). Modes the plan does not use are rated with the plan's E
-    all the same (what a switch at run time would follow).
+    The group is :func:`cheapest_group` of its groups' values under the plan's E (Models I/II,
+    Sec. 3.3). Modes the plan does not use are rated with the plan's E all the same (what a switch
+    at run time would follow).
+
+    Parameters
+    ----------
+    task : Task
+        The task.
+    autonomous : iterable of str, default ()
+        The plan's autonomous subtasks.
+    every_mode : bool, default False
+        List every mode of every node (single-group modes map to 0); by default only modes with
+        several groups are listed.
+
+    Returns
+    -------
+    dict of (str, str) to int
+        The chosen group index per ``(node id, mode name)``.
     """
     res = expected_cost(task, autonomous)
     E = res.nodes

@@ -22,8 +22,22 @@ __all__ = [
 def load_task(path: str | os.PathLike, *, warn: bool = True) -> Task:
     """Load and validate a ``vaplan/1`` task file (YAML 1.2, or JSON when it ends in ``.json``).
 
-    Raises :class:`vaplan.errors.TaskFormatError` naming the file and the key path of the first
-    problem; warns (:class:`vaplan.errors.VaplanWarning`) about unreachable nodes and unused subtasks.
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The task file; a name ending in ``.json`` is read as JSON, anything else as YAML.
+    warn : bool, default True
+        Emit :class:`vaplan.errors.VaplanWarning` about unreachable nodes and unused subtasks.
+
+    Returns
+    -------
+    Task
+        The frozen, validated task graph.
+
+    Raises
+    ------
+    vaplan.errors.TaskFormatError
+        Naming the file and the key path of the first problem.
 
     Examples
     --------
@@ -78,7 +92,36 @@ def _json_bytes(path: str) -> bytes | None:
 
 
 def loads_task(text: str, *, source: str = "<string>", fmt: str = "yaml", warn: bool = True) -> Task:
-    """Parse and validate a ``vaplan/1`` document held in a string."""
+    """Parse and validate a ``vaplan/1`` document held in a string.
+
+    Parameters
+    ----------
+    text : str
+        The document text.
+    source : str, default "<string>"
+        The name error messages give the document (in place of a file name).
+    fmt : {"yaml", "json"}, default "yaml"
+        How ``text`` is written.
+    warn : bool, default True
+        Warn about unreachable nodes and unused subtasks.
+
+    Returns
+    -------
+    Task
+        The frozen, validated task graph.
+
+    Raises
+    ------
+    vaplan.errors.TaskFormatError
+        Naming ``source`` and the key path of the first problem.
+
+    Examples
+    --------
+    >>> from vaplan.model import dump_task, loads_task
+    >>> from vaplan.testing import toy_task
+    >>> loads_task(dump_task(toy_task())).switchable
+    ('locate', 'grasp')
+    """
     from vaplan.model import _fast
 
     if fmt == "json" and _fast.MIN_BYTES <= len(text) <= MAX_FILE_BYTES and not text.startswith("\ufeff"):
@@ -96,5 +139,32 @@ def loads_task(text: str, *, source: str = "<string>", fmt: str = "yaml", warn: 
 
 
 def parse_task(doc: dict, *, source: str = "<dict>", warn: bool = True) -> Task:
-    """Validate an already-parsed mapping (e.g. from :func:`task_to_dict`) into a task."""
+    """Validate an already-parsed mapping (e.g. from :func:`task_to_dict`) into a task.
+
+    Parameters
+    ----------
+    doc : dict
+        A ``vaplan/1`` document as plain Python data.
+    source : str, default "<dict>"
+        The name error messages give the document.
+    warn : bool, default True
+        Warn about unreachable nodes and unused subtasks.
+
+    Returns
+    -------
+    Task
+        The frozen, validated task graph.
+
+    Raises
+    ------
+    vaplan.errors.TaskFormatError
+        Naming ``source`` and the key path of the first problem.
+
+    Examples
+    --------
+    >>> from vaplan.model import parse_task, task_to_dict
+    >>> from vaplan.testing import toy_task
+    >>> parse_task(task_to_dict(toy_task())).switchable
+    ('locate', 'grasp')
+    """
     return validate(doc, source=source, warn=warn)

@@ -72,7 +72,29 @@ def task_to_dict(task: Task) -> dict:
 
 
 def dump_task(task: Task, *, fmt: str = "yaml", header: str | None = None) -> str:
-    """The task as ``vaplan/1`` text; ``header`` becomes a leading comment block in YAML."""
+    """The task as ``vaplan/1`` text.
+
+    Parameters
+    ----------
+    task : Task
+        The task to write.
+    fmt : {"yaml", "json"}, default "yaml"
+        The output format.
+    header : str or None, default None
+        In YAML, a leading comment block (one ``#`` line per line of ``header``).
+
+    Returns
+    -------
+    str
+        The document; :func:`loads_task` reads it back to an equal task.
+
+    Examples
+    --------
+    >>> from vaplan.model import dump_task
+    >>> from vaplan.testing import toy_task
+    >>> dump_task(toy_task(), fmt="json").startswith("{")
+    True
+    """
     d = task_to_dict(task)
     if fmt == "json":
         return json.dumps(d, indent=1) + "\n"
@@ -91,7 +113,21 @@ def dump_task(task: Task, *, fmt: str = "yaml", header: str | None = None) -> st
 
 
 def write_task(task: Task, path: str | os.PathLike, *, header: str | None = None) -> None:
-    """Write ``task`` to ``path`` atomically (JSON when the name ends in ``.json``, else YAML)."""
+    """Write ``task`` to ``path`` atomically (JSON when the name ends in ``.json``, else YAML).
+
+    Parameters
+    ----------
+    task : Task
+        The task to write.
+    path : str or os.PathLike
+        The destination; it is replaced in one rename, never left half written.
+    header : str or None, default None
+        In YAML, a leading comment block.
+
+    Returns
+    -------
+    None
+    """
     path = os.fspath(path)
     text = dump_task(task, fmt="json" if path.lower().endswith(".json") else "yaml", header=header)
     from vaplan._files import atomic_write

@@ -40,7 +40,21 @@ EXHAUSTIVE_MAX_K = 30
 
 @dataclass(frozen=True)
 class OptimumResult:
-    """A globally optimal plan. ``to_dict()`` is the JSON of ``vaplan optimum --json``."""
+    """A globally optimal plan. ``to_dict()`` is the JSON of ``vaplan optimum --json``.
+
+    Attributes
+    ----------
+    autonomous : tuple of str
+        The subtasks the optimal plan does autonomously.
+    expected_cost : float
+        Its E(start) (``inf``: no plan finishes).
+    method : str
+        The method that ran (after ``auto`` resolved).
+    nodes_explored : int
+        Search nodes visited (1 for closed-form methods).
+    success_probability : float
+        The probability of reaching a goal under the plan.
+    """
 
     autonomous: tuple[str, ...]
     expected_cost: float  # inf when even the best plan may never finish
@@ -49,6 +63,14 @@ class OptimumResult:
     success_probability: float = 1.0  # P(reach a goal) under the plan
 
     def to_dict(self) -> dict:
+        """The JSON of ``vaplan optimum --json``.
+
+        Returns
+        -------
+        dict
+            Keys ``autonomous``, ``expected_cost`` (``null`` when infinite), ``success_probability``
+            and ``method``.
+        """
         return {"autonomous": list(self.autonomous), "expected_cost": json_number(self.expected_cost),
                 "success_probability": self.success_probability, "method": self.method}
 

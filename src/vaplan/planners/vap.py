@@ -20,6 +20,21 @@ __all__ = ["VapLevel", "VapResult", "vap", "chain", "select_module"]
 
 @dataclass(frozen=True)
 class VapLevel:
+    """One VAP level (Alg. 2.1): the ``level`` highest-ranked subtasks autonomous.
+
+    Attributes
+    ----------
+    level : int
+        The operator's autonomy level ``A_L``.
+    autonomous : tuple of str
+        The subtasks autonomous at this level.
+    success_probability : float
+        P(reach a goal) under the plan (Eq. 2.6 on a chain without loops).
+    total_cost : float
+        The sum of the chosen modules' costs (Eq. 2.7).
+    expected_cost : float
+        E(start) of the plan (``inf``: it may never finish).
+    """
     level: int
     autonomous: tuple[str, ...]  # declaration order
     success_probability: float  # P(reach a goal); Eq. 2.6 on a chain without loops
@@ -27,6 +42,14 @@ class VapLevel:
     expected_cost: float  # E(start), Eq. 3.13-3.15
 
     def to_dict(self) -> dict:
+        """One entry of ``levels`` in ``vaplan vap --json``.
+
+        Returns
+        -------
+        dict
+            Keys ``level``, ``autonomous``, ``success_probability``, ``total_cost`` and
+            ``expected_cost`` (``null`` when infinite).
+        """
         return {
             "level": self.level,
             "autonomous": list(self.autonomous),
@@ -38,12 +61,27 @@ class VapLevel:
 
 @dataclass(frozen=True)
 class VapResult:
-    """``ranking``: subtasks by autonomous success probability, highest first (ties: declaration)."""
+    """The VAP ranking and its levels (Alg. 2.1).
+
+    Attributes
+    ----------
+    ranking : tuple of str
+        Subtasks by autonomous success probability, highest first (ties: declaration order).
+    levels : tuple of VapLevel
+        One level per prefix of ``ranking``, level 0 first.
+    """
 
     ranking: tuple[str, ...]
     levels: tuple[VapLevel, ...]
 
     def to_dict(self) -> dict:
+        """The JSON of ``vaplan vap --json``.
+
+        Returns
+        -------
+        dict
+            Keys ``ranking`` and ``levels`` (a list of :meth:`VapLevel.to_dict`).
+        """
         return {"ranking": list(self.ranking), "levels": [lv.to_dict() for lv in self.levels]}
 
     def rank(self, subtask: str) -> int:
@@ -125,8 +163,27 @@ def vap(task: Task) -> VapResult:
 def select_module(result: VapResult, task: Task, node: str, a_l: int) -> str:
     """Alg. 2.1's run-time selector: which module runs at ``node`` under the operator's ``A_L``.
 
-    Returns ``"autonomous"`` or ``"manual"`` for a chain node (autonomous exactly when the subtask's
-    rank is below ``A_L``), ``"fixed"`` for a fixed step; a goal or unknown node is a :class:`PlanError`.
+    Parameters
+    ----------
+    result : VapResult
+        The ranking (:func:`vap`).
+    task : Task
+        The task ``result`` was computed for.
+    node : str
+        The node about to run.
+    a_l : int
+        The operator's autonomy level.
+
+    Returns
+    -------
+    str
+        ``"autonomous"`` or ``"manual"`` for a chain node (autonomous exactly when the subtask's
+        rank is below ``A_L``), ``"fixed"`` for a fixed step.
+
+    Raises
+    ------
+    vaplan.errors.PlanError
+        For a goal or unknown node.
     """
     if not isinstance(a_l, int) or isinstance(a_l, bool) or not 0 <= a_l <= len(result.ranking):
         raise PlanError(f"A_L must be an integer in [0, {len(result.ranking)}], got {a_l!r}")

@@ -22,7 +22,21 @@ DENSE_FRACTION = 0.5
 
 @dataclass(frozen=True)
 class Level:
-    """One autonomy level: ``switched`` is the subtask made autonomous to reach it (None at 0)."""
+    """One autonomy level of the VAP+ ladder (Alg. 3.1).
+
+    Attributes
+    ----------
+    level : int
+        The level, 0 (everything manual) to K.
+    switched : str or None
+        The subtask made autonomous to reach this level (None at level 0).
+    autonomous : tuple of str
+        The subtasks autonomous at this level.
+    expected_cost : float
+        E(start) of the level's plan (``inf``: it may never finish).
+    success_probability : float
+        The probability of reaching a goal under the plan.
+    """
 
     level: int
     switched: str | None
@@ -31,6 +45,14 @@ class Level:
     success_probability: float = 1.0  # P(reach a goal) under the level's plan
 
     def to_dict(self) -> dict:
+        """One entry of ``levels`` in ``vaplan levels --json``.
+
+        Returns
+        -------
+        dict
+            Keys ``level``, ``switched``, ``autonomous``, ``expected_cost`` (``null`` when infinite)
+            and ``success_probability``.
+        """
         return {
             "level": self.level,
             "switched": self.switched,
@@ -42,7 +64,25 @@ class Level:
 
 @dataclass(frozen=True)
 class LevelsResult:
-    """The VAP+ ladder. ``to_dict()`` is the JSON of ``vaplan levels --json``."""
+    """The VAP+ ladder (Alg. 3.1). ``to_dict()`` is the JSON of ``vaplan levels --json``.
+
+    Attributes
+    ----------
+    task : str
+        The task's name.
+    units : str or None
+        The cost units the task declares.
+    subtasks : tuple of str
+        The switchable subtasks the ladder ranges over.
+    fixed : dict of str to str
+        Subtasks held fixed (name -> ``"autonomous"`` or ``"manual"``).
+    levels : tuple of Level
+        The K+1 levels, level 0 first.
+    optimal_level : int
+        The level with the lowest expected cost.
+    convex : bool
+        Whether the expected cost falls then rises along the ladder (one minimum).
+    """
 
     task: str
     units: str | None
@@ -61,6 +101,14 @@ class LevelsResult:
         return self.levels[self.optimal_level]
 
     def to_dict(self) -> dict:
+        """The JSON of ``vaplan levels --json``.
+
+        Returns
+        -------
+        dict
+            Keys ``task``, ``units``, ``subtasks``, ``fixed``, ``levels`` (a list of
+            :meth:`Level.to_dict`), ``optimal_level`` and ``convex``.
+        """
         return {
             "task": self.task,
             "units": self.units,
@@ -94,8 +142,25 @@ def is_convex(costs) -> bool:
 
 
 def affected_sets(task: Task, ct: CompiledTask) -> tuple[np.ndarray, np.ndarray]:
-    """Per switchable subtask, the nodes whose E can change when it switches: its switchable nodes
-    and their ancestors, restricted to nodes reachable from start; ascending indices (CSR layout)."""
+    """Per switchable subtask, the nodes whose E can change when it switches.
+
+    These are its switchable nodes and their ancestors, restricted to nodes reachable from start
+    (what the incremental scorer of Alg. 3.1 re-evaluates).
+
+    Parameters
+    ----------
+    task : Task
+        The task.
+    ct : CompiledTask
+        ``task`` compiled.
+
+    Returns
+    -------
+    indptr : numpy.ndarray
+        CSR row pointers, one row per switchable subtask.
+    indices : numpy.ndarray
+        Node indices (evaluation order), ascending within each row.
+    """
     reach = np.zeros(ct.n_nodes, np.int8)
     K.reachable_any(ct.mode_auto, ct.mode_man, ct.mode_g0, ct.group_o0, ct.out_to, ct.start, reach)
     return K.affected_csr(ct.mode_auto, ct.mode_man, ct.switch, ct.mode_g0, ct.group_o0, ct.out_to, reach,
@@ -162,12 +227,25 @@ def levels(task: Task, *, method: str = "incremental") -> LevelsResult:
 
 
 def ladder(ct: CompiledTask, *, method: str = "incremental") -> list[Level]:
-    """The K+1 levels of Alg. 3.1 on a compiled task (what :func:`levels` lists; for callers that keep
-    compiled arrays of their own, such as :class:`vaplan.analysis.OnlinePlanner`).
+    """The K+1 levels of Alg. 3.1 on a compiled task.
 
-    Graphs without loops use the incremental scorer; graphs whose loops are restarts to the start
-    and retries in place are cut at the start (:func:`restart_cut`); other loops score every
-    candidate by an exact evaluation."""
+    What :func:`levels` lists, for callers that keep compiled arrays of their own, such as
+    :class:`vaplan.analysis.OnlinePlanner`. Graphs without loops use the incremental scorer;
+    graphs whose loops are restarts to the start and retries in place are cut at the start
+    (:func:`restart_cut`); other loops score every candidate by an exact evaluation.
+
+    Parameters
+    ----------
+    ct : CompiledTask
+        The compiled task.
+    method : {"incremental", "naive"}, default "incremental"
+        How candidates are scored (see :func:`levels`).
+
+    Returns
+    -------
+    list of Level
+        Level 0 (all manual) to level K.
+    """
     if ct.cyclic:
         cut = restart_cut(ct)
         return _ladder_loops(ct) if cut is None else _ladder_restarts(ct, cut, method)
