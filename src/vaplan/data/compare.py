@@ -51,7 +51,22 @@ def _finite_or_none(x: float) -> float | None:
 
 @dataclass(frozen=True)
 class CompareResult:
-    """``to_dict()`` is the JSON of ``vaplan compare --json``."""
+    """Measured trial cost per autonomy level against the planner's prediction.
+
+    ``to_dict()`` is the JSON of ``vaplan compare --json``.
+
+    Attributes
+    ----------
+    levels : tuple of LevelComparison
+        One comparison per level with data.
+    average_error : float or None
+        The mean of ``(measured - predicted) / measured`` over levels with a finite prediction
+        (None when there is none).
+    task : str
+        The task's name.
+    units : str or None
+        The task's cost units.
+    """
 
     levels: tuple[LevelComparison, ...]
     average_error: float | None
@@ -59,6 +74,13 @@ class CompareResult:
     units: str | None = None
 
     def to_dict(self) -> dict:
+        """The JSON of ``vaplan compare --json``.
+
+        Returns
+        -------
+        dict
+            Keys ``levels`` (a list of :meth:`LevelComparison.to_dict`) and ``average_error``.
+        """
         return {"levels": [lv.to_dict() for lv in self.levels], "average_error": self.average_error}
 
 
@@ -124,7 +146,21 @@ def _trial_cost(task, rs: list[dict], chosen) -> tuple[float, bool]:
 
 
 def compare(task, events) -> CompareResult:
-    """Measured mean trial cost per autonomy level against the planner's prediction."""
+    """Measured mean trial cost per autonomy level against the planner's prediction.
+
+    Parameters
+    ----------
+    task : Task
+        The task the trials ran.
+    events : pyarrow.Table
+        Events in the store's schema.
+
+    Returns
+    -------
+    CompareResult
+        Per level of the task's VAP+ ladder (Alg. 3.1) with trials, the predicted E(start)
+        against the measured mean trial cost.
+    """
     from vaplan.engine import expected_cost
     from vaplan.planners import levels as ladder_of
 

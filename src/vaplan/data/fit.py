@@ -89,7 +89,23 @@ class ModeFit:
 
 @dataclass(frozen=True)
 class FitResult:
-    """A fitted task plus the per-mode numbers behind it."""
+    """A fitted task plus the per-mode numbers behind it.
+
+    Attributes
+    ----------
+    task : Task
+        The fitted task (validated ``vaplan/1``).
+    modes : tuple of ModeFit
+        What the data said about each mode of each node.
+    attribution : str
+        ``"local"`` or ``"thesis"`` (how failure costs are attributed).
+    retry_as_failure : bool
+        Whether retries were counted as failures.
+    events : int
+        The number of events fitted.
+    warnings : tuple of str
+        Problems found in the data (few executions, unobserved modes, ...).
+    """
 
     task: object
     modes: tuple[ModeFit, ...]
@@ -99,6 +115,15 @@ class FitResult:
     warnings: tuple[str, ...]
 
     def to_dict(self) -> dict:
+        """The JSON of ``vaplan fit --json`` (beside its ``output`` key).
+
+        Returns
+        -------
+        dict
+            Keys ``attribution``, ``retry_as_failure``, ``events``, ``warnings`` and ``modes``: per mode
+            ``path``, ``n``, ``observed``, ``cost``, ``cost_ci``, ``recovery_rows``, ``failure_to``,
+            ``failure_destinations`` and ``groups`` (lists of ``{"to", "k", "p", "p_ci"}``).
+        """
         return {
             "attribution": self.attribution,
             "retry_as_failure": self.retry_as_failure,
@@ -448,11 +473,32 @@ MAX_GROUP_NAME = 200
 def fit_groups(task, events, *, by: Sequence[str], progress=False, **options) -> dict[str, FitResult]:
     """Fit one task per group of ``by`` values, plus ``"all"`` (every event).
 
-    ``progress`` (True or a :class:`vaplan.data._progress.Stages`) shows a bar over the groups on a
-    terminal when there are many events.
-
     Grouping by ``operator``: events with an empty operator (fully autonomous trials: the robot's
     data, no operator involved) belong to every operator's group.
+
+    Parameters
+    ----------
+    task : Task
+        The skeleton task (see :func:`fit`).
+    events : pyarrow.Table
+        Events in the store's schema.
+    by : sequence of str
+        Columns to group by: ``operator``, ``condition``, ``trial_index``, ``level``, ``node``,
+        ``subtask``, ``mode``, ``plan`` or ``trial_id``.
+    progress : bool or Stages, default False
+        Show a bar over the groups on a terminal when there are many events.
+    **options
+        Passed to :func:`fit` (``attribution``, ``min_n``, ...).
+
+    Returns
+    -------
+    dict of str to FitResult
+        ``"all"`` plus one entry per group, keyed by :func:`group_file_name`.
+
+    Raises
+    ------
+    vaplan.errors.InputError
+        For a column that cannot be grouped by.
     """
     pa = require("pyarrow", "data")
     pc = require("pyarrow.compute", "data")

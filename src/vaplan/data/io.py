@@ -301,7 +301,25 @@ def _read_rosbag(path: str, topic: str = DEFAULT_TOPIC):
 
 
 def read_events(path: str, *, fmt: str | None = None, task=None, topic: str = DEFAULT_TOPIC):
-    """Read and validate a log file: ``(valid pyarrow Table, rejects, rows read, format)``."""
+    """Read and validate a log file.
+
+    Parameters
+    ----------
+    path : str
+        The log file.
+    fmt : {"csv", "jsonl", "parquet", "rosbag"}, optional
+        The file's format; by default guessed from the name.
+    task : Task, optional
+        Check the rows against this task (node, mode and outcome names).
+    topic : str, default "/vaplan/events"
+        The topic read from a rosbag.
+
+    Returns
+    -------
+    tuple
+        ``(table, rejects, rows, format)``: the valid rows as a pyarrow Table, the rejected rows, the
+        number of rows read and the format read.
+    """
     path = os.fspath(path)
     if not os.path.exists(path):
         raise InputError("no such file", source=path)
@@ -330,9 +348,34 @@ def import_file(
     """Import one log file into ``store`` in one transaction (idempotent by the file's content hash).
 
     Rejected rows are stored in the rejects table and listed in the summary; valid rows already in
-    the store (same content) are counted as duplicates and not added again. ``progress=True``
-    shows a bar (reading, hashing, inserting) on a terminal for long files. The file's trials are
-    recorded as trials of ``task`` (the task the rows are checked against) and/or ``task_id``.
+    the store (same content) are counted as duplicates and not added again.
+
+    Parameters
+    ----------
+    store : TrialStore
+        The destination (:func:`open_store`).
+    path : str
+        The log file.
+    task : Task, optional
+        The task the rows are checked against; the file's trials are recorded as its trials.
+    fmt : {"csv", "jsonl", "parquet", "rosbag"}, optional
+        The file's format; by default guessed from the name.
+    topic : str, default "/vaplan/events"
+        The topic read from a rosbag.
+    progress : bool or Stages, default False
+        ``True`` shows a bar (reading, hashing, inserting) on a terminal for long files.
+    task_id : str, optional
+        The task id the trials are recorded under (instead of, or besides, ``task``).
+
+    Returns
+    -------
+    ImportSummary
+        What the import did.
+
+    Raises
+    ------
+    vaplan.errors.InputError
+        For an unknown format or an unreadable file.
     """
     path = os.fspath(path)
     check_regular(path, allow_dir=True)
@@ -356,7 +399,22 @@ def import_file(
 
 
 def write_events(table, path: str, *, fmt: str | None = None) -> int:
-    """Write an event table to CSV or Parquet (by ``fmt`` or the file name); returns the row count."""
+    """Write an event table to CSV, JSON Lines or Parquet.
+
+    Parameters
+    ----------
+    table : pyarrow.Table
+        Events in the trial-store schema.
+    path : str
+        The destination.
+    fmt : {"csv", "jsonl", "parquet"}, optional
+        The format; by default taken from the file name.
+
+    Returns
+    -------
+    int
+        The number of rows written.
+    """
     pa = require("pyarrow", "data")
     path = os.fspath(path)
     low = path.lower()
@@ -391,7 +449,24 @@ def write_events(table, path: str, *, fmt: str | None = None) -> int:
 
 
 def write_rosbag(table, path: str, *, topic: str = DEFAULT_TOPIC, storage: str = "sqlite3") -> int:
-    """Write events as JSON strings (std_msgs/msg/String) on ``topic`` of a new rosbag2 bag."""
+    """Write events as JSON strings (``std_msgs/msg/String``) on ``topic`` of a new rosbag2 bag.
+
+    Parameters
+    ----------
+    table : pyarrow.Table
+        Events in the trial-store schema.
+    path : str
+        The bag directory to create.
+    topic : str, default "/vaplan/events"
+        The topic the messages go on.
+    storage : {"sqlite3", "mcap"}, default "sqlite3"
+        The bag's storage plugin.
+
+    Returns
+    -------
+    int
+        The number of messages written.
+    """
     require("rosbags", "data")
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore

@@ -52,7 +52,29 @@ SCHEMA_VERSION = 2
 
 @dataclass(frozen=True)
 class ImportSummary:
-    """What one import did. ``skipped`` is True when the same file (by content hash) was already in."""
+    """What one import did.
+
+    Attributes
+    ----------
+    file : str
+        The imported file.
+    format : str
+        Its format (``csv``, ``jsonl``, ``parquet`` or ``rosbag``).
+    rows : int
+        Rows read.
+    added : int
+        Valid rows added to the store.
+    duplicates : int
+        Valid rows already in the store (same content), not added again.
+    rejected : int
+        Rows that failed validation (stored in the rejects table).
+    skipped : bool
+        True when the same file (by content hash) was already in; nothing was read.
+    rejects : tuple of Reject
+        The rejected rows (file, row, reason).
+    seconds : float
+        Wall time of the import.
+    """
 
     file: str
     format: str
@@ -65,6 +87,14 @@ class ImportSummary:
     seconds: float = 0.0
 
     def to_dict(self) -> dict:
+        """One entry of ``imports`` in the JSON of ``vaplan trials import --json``.
+
+        Returns
+        -------
+        dict
+            Keys ``file``, ``format``, ``rows``, ``added``, ``duplicates``, ``rejected``, ``skipped``
+            and ``rejects`` (a list of ``{"file", "row", "reason"}``).
+        """
         return {
             "file": self.file, "format": self.format, "rows": self.rows, "added": self.added,
             "duplicates": self.duplicates, "rejected": self.rejected, "skipped": self.skipped,
@@ -117,8 +147,20 @@ def redact_url(url: str | os.PathLike, text: str | None = None) -> str:
 def open_store(store: str | os.PathLike, *, create: bool = True, busy_timeout: float = 60.0) -> TrialStore:
     """Open (and create if needed) the trial store at a path or URL.
 
-    ``busy_timeout`` is how long a write waits for another process writing the same SQLite store
-    (a concurrent import) before it fails with one line.
+    Parameters
+    ----------
+    store : str or os.PathLike
+        A SQLite file, ``sqlite:///path``, ``sqlite://`` (in memory) or ``postgresql://...``.
+    create : bool, default True
+        Create the database and its tables when missing.
+    busy_timeout : float, default 60.0
+        Seconds a write waits for another process writing the same SQLite store (a concurrent
+        import) before it fails with one line.
+
+    Returns
+    -------
+    TrialStore
+        The open store.
 
     Examples
     --------

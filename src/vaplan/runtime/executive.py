@@ -106,13 +106,37 @@ class FailureHandling:
 
 @dataclass(frozen=True)
 class TrialResult:
-    """One trial.
+    """One trial run by the executive.
 
-    ``status`` ``finished`` | ``stopped``; ``result`` ``success`` (a goal reached), ``fault`` (a
-    terminal failure), ``aborted`` (a per-trial cap of :class:`FailureHandling` reached; ``reason``
-    says which) or ``stopped``; ``cost`` the measured trial cost (see the module docstring);
-    ``attempts`` 1 + the restarts (resets and failure transitions to the start node); ``visits``
-    executions per node (retries excluded); ``failures`` the failure transitions followed.
+    Attributes
+    ----------
+    trial_id : str
+        The trial's id in the journal.
+    status : str
+        ``finished`` or ``stopped``.
+    result : str
+        ``success`` (a goal reached), ``fault`` (a terminal failure), ``aborted`` (a per-trial cap
+        of :class:`FailureHandling` reached; ``reason`` says which) or ``stopped``.
+    cost : float
+        The measured trial cost (see the module docstring).
+    node : str
+        The node the trial ended at.
+    n_events : int
+        Events recorded.
+    attempts : int
+        1 + the restarts (resets and failure transitions to the start node).
+    policy : str
+        The policy that chose the modes.
+    level : int or None
+        The autonomy level, when the policy has one.
+    plan : tuple of str
+        The autonomous subtasks at the end of the trial.
+    visits : Mapping of str to int
+        Executions per node (retries excluded).
+    failures : int
+        The failure transitions followed.
+    reason : str or None
+        Why the trial aborted or faulted.
     """
 
     trial_id: str
@@ -130,6 +154,15 @@ class TrialResult:
     reason: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
+        """The JSON of one trial (a line of ``vaplan ros executive``; the web run page's
+        result).
+
+        Returns
+        -------
+        dict
+            Keys ``trial_id``, ``status``, ``result``, ``cost``, ``node``, ``n_events``, ``attempts``,
+            ``policy``, ``level``, ``plan``, ``visits``, ``failures`` and ``reason``.
+        """
         return {"trial_id": self.trial_id, "status": self.status, "result": self.result, "cost": self.cost,
                 "node": self.node, "n_events": self.n_events, "attempts": self.attempts, "policy": self.policy,
                 "level": self.level, "plan": list(self.plan), "visits": dict(self.visits),
@@ -177,9 +210,23 @@ class ExecutionContext:
 
 
 def choose_groups(task: Task, plan) -> dict[tuple[str, str], int]:
-    """``(node, mode) -> group index`` the planner takes (the cheapest, Models I/II, Sec. 3.3) for the
-    modes with several groups, under ``plan``: the engine's one rule,
-    :func:`vaplan.engine.chosen_groups` (ties go to the first group)."""
+    """``(node, mode) -> group index`` the planner takes for the modes with several groups.
+
+    The cheapest group (Models I/II, Sec. 3.3) under ``plan``: the engine's one rule,
+    :func:`vaplan.engine.chosen_groups` (ties go to the first group).
+
+    Parameters
+    ----------
+    task : Task
+        The task.
+    plan : iterable of str
+        The autonomous subtasks.
+
+    Returns
+    -------
+    dict of (str, str) to int
+        The chosen group index per ``(node id, mode name)``.
+    """
     return chosen_groups(task, plan)
 
 

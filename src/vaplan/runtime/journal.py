@@ -446,9 +446,26 @@ def open_recorder(url: str | os.PathLike, *, durability: str = "event", forward:
     """Record into the trial store at ``url`` (a SQLite path/URL or ``postgresql://...``).
 
     The crash-safe journal is a local SQLite file: the store's own file when ``url`` is SQLite,
-    else ``journal`` or :func:`journal_path` ``(url)``. Every event is forwarded to the store
-    (``vaplan.data.open_store``), in the trial-store columns; ``forward=False`` journals only (SQLite
-    only), or pass a store object to forward to it.
+    else ``journal`` or :func:`journal_path` ``(url)``.
+
+    Parameters
+    ----------
+    url : str or os.PathLike
+        The trial store.
+    durability : {"event", "trial"}, default "event"
+        ``event`` commits each event as it arrives; ``trial`` commits whole trials.
+    forward : bool or store, default True
+        ``True`` forwards every event to the store (``vaplan.data.open_store``) in the trial-store
+        columns; ``False`` journals only (SQLite only); a store object is forwarded to directly.
+    recover : bool, default True
+        Mark trials left ``running`` by a dead process of this host ``incomplete`` on opening.
+    journal : str or os.PathLike, optional
+        The journal file for a non-SQLite store.
+
+    Returns
+    -------
+    SQLiteRecorder
+        The recorder (close it when done).
 
     Examples
     --------

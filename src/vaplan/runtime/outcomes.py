@@ -54,5 +54,18 @@ RETRY = Retry()
 
 
 def fault(reason: str, *, duration: float | None = None) -> Fault:
-    """A hard fault with ``reason`` (shorthand for :class:`Fault`)."""
+    """A hard fault with ``reason`` (shorthand for :class:`Fault`).
+
+    Parameters
+    ----------
+    reason : str
+        Why the execution failed (recorded with the event).
+    duration : float or None, default None
+        Seconds the execution took on the module's own clock.
+
+    Returns
+    -------
+    Fault
+        The outcome to return from a module.
+    """
     return Fault(str(reason), duration)

@@ -36,8 +36,23 @@ __all__ = [
 
 
 def modes_for_plan(task: Task, plan: Iterable[str]) -> dict[str, str]:
-    """Node id -> mode name under ``plan`` (switchable nodes: autonomous iff their subtask is in the
-    plan; fixed steps ``fixed``; single-mode nodes their only mode). Goals are left out."""
+    """Node id -> mode name under ``plan``.
+
+    Switchable nodes are autonomous iff their subtask is in the plan, fixed steps ``fixed``,
+    single-mode nodes their only mode. Goals are left out.
+
+    Parameters
+    ----------
+    task : Task
+        The task.
+    plan : iterable of str
+        The autonomous subtasks.
+
+    Returns
+    -------
+    dict of str to str
+        The mode each non-goal node runs.
+    """
     auto = set(plan)
     out: dict[str, str] = {}
     for nid, n in task.nodes.items():
@@ -244,7 +259,27 @@ def default_planner(task: Task) -> Planner:
 
 @dataclass(frozen=True)
 class Proposal:
-    """A plan change the planner proposes between subtasks (mixed initiative)."""
+    """A plan change the planner proposes between subtasks (mixed initiative).
+
+    Attributes
+    ----------
+    current_plan : tuple of str
+        The autonomous subtasks now.
+    proposed_plan : tuple of str
+        The autonomous subtasks proposed.
+    current_level : int or None
+        The current plan's autonomy level, when it is one of the ladder's.
+    proposed_level : int or None
+        The proposed plan's level, likewise.
+    current_cost : float
+        E from here under the current plan.
+    proposed_cost : float
+        E from here under the proposed plan.
+    changes : Mapping of str to float
+        The parameter changes that led to the proposal.
+    node : str or None
+        The node the proposal was made at.
+    """
 
     current_plan: tuple[str, ...]
     proposed_plan: tuple[str, ...]
@@ -261,6 +296,14 @@ class Proposal:
                 f"E {self.current_cost:.4g} -> {self.proposed_cost:.4g}")
 
     def to_dict(self) -> dict[str, Any]:
+        """The JSON of a proposal (the ``detail`` of a proposal on the web run page).
+
+        Returns
+        -------
+        dict
+            Keys ``current_plan``, ``proposed_plan``, ``current_level``, ``proposed_level``,
+            ``current_cost``, ``proposed_cost``, ``changes`` and ``node``.
+        """
         return {"current_plan": list(self.current_plan), "proposed_plan": list(self.proposed_plan),
                 "current_level": self.current_level, "proposed_level": self.proposed_level,
                 "current_cost": self.current_cost, "proposed_cost": self.proposed_cost,

@@ -54,8 +54,22 @@ class SimulatedOperator:
 
 
 def make_operators(m: int, *, seed: int = 0) -> list[SimulatedOperator]:
-    """``m`` operators ``op1..opm`` with skills drawn from a fixed seed: initial time factors in
-    [1.0, 1.8], fault factors in [1.0, 2.5], learning rates in [0.3, 1.0]."""
+    """``m`` simulated operators ``op1..opm`` with skills drawn from a fixed seed.
+
+    Initial time factors are in [1.0, 1.8], fault factors in [1.0, 2.5], learning rates in
+    [0.3, 1.0].
+
+    Parameters
+    ----------
+    m : int
+        The number of operators.
+    seed : int, default 0
+        The seed their skills are drawn from.
+
+    Returns
+    -------
+    list of SimulatedOperator
+    """
     rng = random.Random(f"operators-{seed}")
     return [SimulatedOperator(f"op{i + 1}", rng.uniform(1.0, 1.8), rng.uniform(1.0, 2.5), rng.uniform(0.3, 1.0))
             for i in range(m)]
@@ -67,9 +81,31 @@ def _stream(draw: Callable[[int], Any], block: int = 4096) -> Iterator[float]:
 
 
 def duration_sampler(kind: str, cv: float, rng: np.random.Generator) -> Callable[[], float] | None:
-    """A function returning unit-mean samples of the named distribution (a duration is ``cost *``
-    a sample; all four are scale families), or ``None`` for ``fixed``. Samples are drawn from ``rng``
-    in blocks (NumPy), so one draw costs well under a microsecond."""
+    """A function returning unit-mean samples of the named distribution.
+
+    A duration is ``cost *`` a sample (all four are scale families). Samples are drawn from
+    ``rng`` in blocks (NumPy), so one draw costs well under a microsecond.
+
+    Parameters
+    ----------
+    kind : {"gamma", "exponential", "lognormal", "fixed"}
+        The distribution.
+    cv : float
+        Its coefficient of variation, a positive number (ignored by ``exponential``, whose CV
+        is 1, and ``fixed``).
+    rng : numpy.random.Generator
+        The source of randomness.
+
+    Returns
+    -------
+    callable or None
+        A no-argument sampler, or ``None`` for ``fixed``.
+
+    Raises
+    ------
+    vaplan.errors.PlanError
+        For an unknown distribution or a ``cv`` that is not a positive number.
+    """
     if kind not in DURATIONS:
         raise PlanError(f"unknown duration distribution {kind!r}; choose from {', '.join(DURATIONS)}")
     if kind == "fixed":

@@ -61,12 +61,59 @@ class PolicySpec:
 
 
 def make_policy(spec: PolicySpec | Policy) -> Policy:
+    """The policy a spec describes (a :class:`Policy` passes through unchanged).
+
+    Parameters
+    ----------
+    spec : PolicySpec or Policy
+        What to build.
+
+    Returns
+    -------
+    Policy
+    """
     return spec if isinstance(spec, Policy) else spec.build()
 
 
 @dataclass(frozen=True)
 class SimulationResult:
-    """Summary of a simulated run (the trial rows and events are in the recorder)."""
+    """Summary of a simulated run (the trial rows and events are in the recorder).
+
+    Attributes
+    ----------
+    task : str
+        The task's name.
+    policy : str
+        The policy simulated.
+    level : int or None
+        Its autonomy level, when it has one.
+    plan : tuple of str
+        The autonomous subtasks.
+    trials : int
+        Trials run.
+    successes : int
+        Trials that reached a goal.
+    faults : int
+        Trials that ended in a terminal failure.
+    n_events : int
+        Events recorded.
+    mean_cost : float
+        The mean measured trial cost.
+    stderr : float
+        Its standard error.
+    predicted : float
+        The engine's E(start) for the plan (Eq. 3.8; ``inf``: it may never finish).
+    seconds : float
+        Wall time of the run.
+    run_id : str
+        The run's id in the recorder.
+    costs : tuple of float
+        Every trial's cost.
+    success_probability : float
+        The predicted probability of reaching a goal.
+    aborted : int
+        Trials stopped by a per-trial cap.
+    """
 
     task: str
     policy: str
