@@ -391,8 +391,27 @@ atexit.register(_at_exit)
 
 @contextmanager
 def client(scheduler: str | None = None, local: str = "threads", workers: int | None = None):
-    """A ``distributed.Client``: connected to ``scheduler`` (closed afterwards, the cluster keeps
-    running) or to this session's local cluster (``local`` ``threads`` or ``processes``)."""
+    """A ``distributed.Client`` (a context manager).
+
+    Parameters
+    ----------
+    scheduler : str or None, default None
+        A Dask scheduler address to connect to (the client is closed afterwards, the cluster keeps
+        running); None uses this session's local cluster.
+    local : {"threads", "processes"}, default "threads"
+        The kind of local cluster.
+    workers : int or None, default None
+        Local workers (default: the CPUs this process may use).
+
+    Yields
+    ------
+    distributed.Client
+
+    Raises
+    ------
+    vaplan.errors.InputError
+        When the scheduler cannot be reached or ``local`` is unknown.
+    """
     if scheduler:
         distributed = require("distributed", "dask")
         import dask
@@ -421,16 +440,38 @@ def imap(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = None, s
          local: str = "threads", workers: int | None = None, progress: Callable[[int], None] | None = None,
          window: int | None = None) -> Iterator[tuple[int, Any]]:
     """Yield ``(i, func(shared.value(), jobs[i]))`` (or ``func(jobs[i])`` without ``shared``) as
-    jobs finish, in completion order; ``progress(done)`` after each.
+    jobs finish.
 
     Consecutive jobs are batched into one Dask task once their cost is measured (the first
     ``window`` tasks hold one job each): a batch holds about :data:`TASK_SECONDS` of work, so the
     per-task overhead (measured 4-40 ms, see ``docs/analysis.md``) stays under ~5 %, but no more
     than a quarter of what is left per worker thread, so the last tasks stay balanced. Batching
-    changes nothing in the results (each job is the same pure call). At most ``window`` tasks
-    (default two per worker thread, plus two) are in flight; a task lost with its worker is
-    rescheduled by Dask on another one, and each index is yielded exactly once. ``func`` must be
-    importable (module level) for processes and clusters.
+    changes nothing in the results (each job is the same pure call). A task lost with its worker
+    is rescheduled by Dask on another one, and each index is yielded exactly once.
+
+    Parameters
+    ----------
+    func : callable
+        The job function; it must be importable (module level) for processes and clusters.
+    jobs : sequence
+        The jobs' arguments.
+    shared : Shared or None, default None
+        Data every job needs, shipped once per worker (passed as ``func``'s first argument).
+    scheduler : str or None, default None
+        A Dask scheduler address (see :func:`client`).
+    local : {"threads", "processes"}, default "threads"
+        The local cluster's kind when there is no ``scheduler``.
+    workers : int or None, default None
+        Local workers.
+    progress : callable or None, default None
+        Called with the number of jobs done after each.
+    window : int or None, default None
+        Tasks in flight at most (default two per worker thread, plus two).
+
+    Yields
+    ------
+    tuple of (int, object)
+        ``(job index, result)`` in completion order.
     """
     jobs = list(jobs)
     if not jobs:
@@ -506,8 +547,30 @@ def imap(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = None, s
 def run_jobs(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = None, scheduler: str | None = None,
              local: str = "threads", workers: int | None = None, progress: Callable[[int], None] | None = None
              ) -> list:
-    """``[func(job) for job in jobs]`` (``func(shared.value(), job)`` with ``shared``) on Dask, in
-    job order (see :func:`imap`)."""
+    """``[func(job) for job in jobs]`` (``func(shared.value(), job)`` with ``shared``) on Dask.
+
+    Parameters
+    ----------
+    func : callable
+        The job function (module level for processes and clusters).
+    jobs : sequence
+        The jobs' arguments.
+    shared : Shared or None, default None
+        Data every job needs (see :func:`imap`).
+    scheduler : str or None, default None
+        A Dask scheduler address.
+    local : {"threads", "processes"}, default "threads"
+        The local cluster's kind.
+    workers : int or None, default None
+        Local workers.
+    progress : callable or None, default None
+        Called with the number of jobs done.
+
+    Returns
+    -------
+    list
+        The results in job order.
+    """
     jobs = list(jobs)
     out: list = [None] * len(jobs)
     for i, res in imap(func, jobs, shared=shared, scheduler=scheduler, local=local, workers=workers,

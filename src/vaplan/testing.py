@@ -54,12 +54,45 @@ def random_task_dict(
     fixed_prob: float = 0.1,
     loop_prob: float = 0.0,
 ) -> dict:
-    """A random ``vaplan/1`` task: node ``n{i}`` only leads to higher-numbered nodes, the last node is
-    a goal, subtasks ``s{j}`` label nodes at random (so they repeat).
+    """A random ``vaplan/1`` task as a mapping.
 
-    With ``loop_prob > 0`` the graph gets loops: each group's failure goes, with that probability, to a
-    node at or before its own (``failure_to``: a retry or a restart), and each outcome, with half that
-    probability, back to such a node. (The acyclic part is the same graph as with ``loop_prob=0``.)"""
+    Node ``n{i}`` only leads to higher-numbered nodes, the last node is a goal, subtasks ``s{j}``
+    label nodes at random (so they repeat). With ``loop_prob > 0`` the graph gets loops: each
+    group's failure goes, with that probability, to a node at or before its own (``failure_to``:
+    a retry or a restart), and each outcome, with half that probability, back to such a node.
+    (The acyclic part is the same graph as with ``loop_prob=0``.)
+
+    Parameters
+    ----------
+    seed : int or numpy.random.Generator
+        The seed or generator.
+    n_nodes : int, default 12
+        Nodes, the goal included.
+    n_subtasks : int, default 5
+        Subtasks declared.
+    max_out : int, default 3
+        Outcomes per group at most.
+    group_prob : float, default 0.2
+        Probability a mode has several outcome groups (two or three).
+    single_mode_prob : float, default 0.1
+        Probability a node has one mode only.
+    fixed_prob : float, default 0.1
+        Probability a node is a fixed step.
+    loop_prob : float, default 0.0
+        Probability of a looping failure or outcome (see above).
+
+    Returns
+    -------
+    dict
+        A document :func:`vaplan.model.parse_task` accepts.
+
+    Examples
+    --------
+    >>> from vaplan.model import parse_task
+    >>> from vaplan.testing import random_task_dict
+    >>> len(parse_task(random_task_dict(0, n_nodes=6), warn=False).nodes)
+    6
+    """
     rng = np.random.default_rng(seed)
     ids = [f"n{i}" for i in range(n_nodes)]
     subs = [f"s{j}" for j in range(n_subtasks)]
@@ -110,10 +143,32 @@ def random_layered_dict(
     out_degree: float = 4.5,
     repeat: bool = True,
 ) -> dict:
-    """A layered random DAG at scale: ``n_nodes`` in layers of ``width``, each mode one group whose
-    outcomes go to the next layer (a Poisson-ish count around ``out_degree / 2`` per mode, so about
-    ``out_degree`` outcomes per node), a goal layer at the end. ``repeat=False`` gives every node
-    its own subtask."""
+    """A layered random DAG at scale, as a ``vaplan/1`` mapping.
+
+    ``n_nodes`` in layers of ``width``, each mode one group whose outcomes go to the next layer (a
+    Poisson-ish count around ``out_degree / 2`` per mode, so about ``out_degree`` outcomes per
+    node), a goal layer at the end.
+
+    Parameters
+    ----------
+    seed : int
+        The seed.
+    n_nodes : int
+        Nodes in all.
+    width : int, default 1000
+        Nodes per layer.
+    n_subtasks : int, default 100
+        Subtasks declared (with ``repeat``).
+    out_degree : float, default 4.5
+        Mean outcomes per node.
+    repeat : bool, default True
+        Subtasks label many nodes; ``False`` gives every node its own subtask.
+
+    Returns
+    -------
+    dict
+        A document :func:`vaplan.model.parse_task` accepts.
+    """
     rng = np.random.default_rng(seed)
     n_layers = max(2, n_nodes // width)
     layers = [[f"v{li}_{j}" for j in range(width)] for li in range(n_layers - 1)]
@@ -153,8 +208,24 @@ def random_layered_dict(
 
 
 def tasks(*, max_nodes: int = 9, max_subtasks: int = 4, group_prob: float = 0.2, loop_prob: float = 0.0):
-    """Hypothesis strategy of small random tasks (validated :class:`~vaplan.model.Task` objects);
-    ``loop_prob > 0`` gives graphs with loops (see :func:`random_task_dict`)."""
+    """Hypothesis strategy of small random tasks (validated :class:`~vaplan.model.Task` objects).
+
+    Parameters
+    ----------
+    max_nodes : int, default 9
+        Nodes at most.
+    max_subtasks : int, default 4
+        Subtasks at most.
+    group_prob : float, default 0.2
+        Probability a mode has several outcome groups (two or three).
+    loop_prob : float, default 0.0
+        Probability of loops (see :func:`random_task_dict`).
+
+    Returns
+    -------
+    hypothesis.strategies.SearchStrategy
+        A strategy drawing :class:`~vaplan.model.Task` objects.
+    """
     from hypothesis import strategies as st
 
     from vaplan.model import parse_task

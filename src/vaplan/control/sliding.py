@@ -54,15 +54,53 @@ _CM = 100.0
 
 
 def kinetic_energy(velocity, mass: float) -> float:
-    """``1/2 m |v|^2`` in joules for a linear velocity vector (m/s) and mass (kg)."""
+    """Kinetic energy ``1/2 m |v|^2`` of a moving mass.
+
+    Parameters
+    ----------
+    velocity : array_like
+        A linear velocity vector (m/s).
+    mass : float
+        The mass (kg).
+
+    Returns
+    -------
+    float
+        The energy in joules.
+
+    Examples
+    --------
+    >>> from vaplan.control.sliding import kinetic_energy
+    >>> kinetic_energy([0.3, 0.4], 2.0)
+    0.25
+    """
     v = np.asarray(velocity, np.float64)
     return 0.5 * float(mass) * float(v @ v)
 
 
 def check_kinetic_energy(mass: float, v_lim: float = V_LIM, limit: float = INJURY_THRESHOLD_J) -> float:
-    """Energy at ``v_lim`` for ``mass``; raises :class:`InputError` if it is not below ``limit``.
+    """Energy at ``v_lim`` for ``mass``, checked against ``limit``.
 
     With ``V_LIM = 0.40`` m/s the moving robot/object mass must stay under 12.5 kg.
+
+    Parameters
+    ----------
+    mass : float
+        The moving mass (kg).
+    v_lim : float, default 0.4
+        The speed limit (m/s).
+    limit : float, default 1.0
+        The energy the motion must stay below (J).
+
+    Returns
+    -------
+    float
+        The energy at ``v_lim`` in joules.
+
+    Raises
+    ------
+    vaplan.errors.InputError
+        When the energy is not below ``limit``.
     """
     if mass <= 0 or v_lim <= 0:
         raise InputError(f"mass and v_lim must be positive, got {mass}, {v_lim}", place="moving_mass")

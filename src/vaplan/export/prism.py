@@ -37,13 +37,40 @@ def _uses_choice(task: Task, auto: set[str]) -> bool:
 
 
 def prism_property(task: Task, autonomous: Iterable[str] = ()) -> str:
-    """The property whose value is the plan's expected cost E(start)."""
+    """The property whose value is the plan's expected cost E(start) (Eq. 3.8).
+
+    Parameters
+    ----------
+    task : Task
+        The task.
+    autonomous : iterable of str, default ()
+        The plan's autonomous subtasks.
+
+    Returns
+    -------
+    str
+        ``R{"cost"}=? [ F "done" ]``, or the ``min`` form for an MDP (see :func:`to_prism`).
+    """
     mdp = _uses_choice(task, set(autonomous))
     return 'R{"cost"}min=? [ F "done" ]' if mdp else 'R{"cost"}=? [ F "done" ]'
 
 
 def to_prism(task: Task, autonomous: Iterable[str] = ()) -> str:
-    """The plan's model as PRISM source text (see the module docstring)."""
+    """The plan's model as PRISM source text (see the module docstring).
+
+    Parameters
+    ----------
+    task : Task
+        The task.
+    autonomous : iterable of str, default ()
+        The plan's autonomous subtasks.
+
+    Returns
+    -------
+    str
+        A PRISM DTMC (an MDP when a used mode has several groups) whose :func:`prism_property`
+        value is the plan's E(start) (Eq. 3.8).
+    """
     auto = set(autonomous)
     ids = list(task.nodes)
     idx = {nid: i for i, nid in enumerate(ids)}

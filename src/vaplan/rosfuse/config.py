@@ -138,6 +138,18 @@ def _finish(sec: _Section, source: str) -> tuple[str, object]:
 def parse_config(text: str, *, source: str = "<config>") -> Config:
     """Parse the text of a Fig. 4.13 configuration file.
 
+    Parameters
+    ----------
+    text : str
+        The file's text.
+    source : str, default "<config>"
+        The name error messages give the file.
+
+    Returns
+    -------
+    Config
+        The declarations and settings the file holds.
+
     Raises
     ------
     InputError

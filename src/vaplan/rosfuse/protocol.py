@@ -119,9 +119,22 @@ class Declaration:
 class Message:
     """The Control / Peripheral message of Fig. 4.12.
 
-    ``float_members``, ``string_members`` and ``int_members`` hold the fields of that type in packet
-    order; ``data_types`` says which array each packet position goes to. ``stamp`` is the header
-    time (seconds, host clock at receipt; 0.0 when not stamped).
+    Attributes
+    ----------
+    name : str
+        The packet label.
+    data_types : tuple of int
+        Which array each packet position goes to (0 = float, 1 = string, 2 = int).
+    float_members : tuple of float
+        The float fields in packet order.
+    string_members : tuple of str
+        The string fields in packet order.
+    int_members : tuple of int
+        The int fields in packet order.
+    stamp : float
+        The header time (seconds, host clock at receipt; 0.0 when not stamped).
+    number_members : int
+        The member count (-1: not set; the length of ``data_types``).
     """
 
     name: str
@@ -157,7 +170,14 @@ class Message:
         }
 
     def to_dict(self) -> dict:
-        """The full Fig. 4.12 layout (what the Zenoh and ROS 2 topics carry)."""
+        """The full Fig. 4.12 layout (what the Zenoh and ROS 2 topics carry, as JSON).
+
+        Returns
+        -------
+        dict
+            Keys ``stamp``, ``name``, ``number_members``, ``data_types``, ``float_members``,
+            ``string_members`` and ``int_members``.
+        """
         return {
             "stamp": self.stamp,
             "name": self.name,
@@ -264,7 +284,25 @@ def coerce_values(decl: Declaration, values: Sequence) -> list[float | str | int
 
 
 def encode(decl: Declaration, values: Sequence) -> bytes:
-    """Encode values in packet order as ``&name,v1,...\\n``; raises ``ValueError`` if they do not fit."""
+    r"""Encode values in packet order as ``&name,v1,...\n``.
+
+    Parameters
+    ----------
+    decl : Declaration
+        The packet's declaration (name and member types).
+    values : sequence
+        One value per member, in packet order.
+
+    Returns
+    -------
+    bytes
+        The UTF-8 packet, at most :data:`MAX_PACKET` bytes.
+
+    Raises
+    ------
+    ValueError
+        When the values do not fit the declaration or the packet is too long.
+    """
     vals = coerce_values(decl, values)
     parts = [decl.name]
     for v, t in zip(vals, decl.data_types, strict=True):

@@ -36,7 +36,25 @@ def wrap_half_pi(a: float) -> float:
 
 
 def angle_difference(a: float, b: float) -> float:
-    """Smallest absolute difference between two line angles (modulo pi), radians in [0, pi/2]."""
+    """Smallest absolute difference between two line angles (modulo pi).
+
+    Parameters
+    ----------
+    a, b : float
+        Line angles in radians.
+
+    Returns
+    -------
+    float
+        The difference in radians, in [0, pi/2].
+
+    Examples
+    --------
+    >>> import math
+    >>> from vaplan.vision.grasp import angle_difference
+    >>> round(angle_difference(0.1, math.pi - 0.1), 6)
+    0.2
+    """
     d = abs(wrap_half_pi(a - b))
     return min(d, math.pi - d)
 

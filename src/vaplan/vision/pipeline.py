@@ -277,7 +277,20 @@ def detect(
 
 
 def select_target(regions: list[Region], image_shape: tuple[int, ...]) -> Region | None:
-    """Target selection (section 4.1.1): the region whose centroid is nearest the image centre."""
+    """Target selection (Sec. 4.1.1): the region whose centroid is nearest the image centre.
+
+    Parameters
+    ----------
+    regions : list of Region
+        The candidate regions.
+    image_shape : tuple of int
+        The image's shape, ``(height, width, ...)``.
+
+    Returns
+    -------
+    Region or None
+        The target, or None when there are no regions.
+    """
     if not regions:
         return None
     h, w = image_shape[:2]

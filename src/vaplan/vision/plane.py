@@ -199,9 +199,21 @@ def fit_plane(
 
 
 def height_map(depth: np.ndarray, plane: PlaneFit) -> np.ndarray:
-    """Height of every pixel above the fitted surface (depth units, float32; NaN = no reading).
+    """Height of every pixel above the fitted surface.
 
     ``h = d (1 - Z / Z_plane)`` with ``d`` the perpendicular distance: positive above the surface.
+
+    Parameters
+    ----------
+    depth : numpy.ndarray
+        The depth image (depth units; 0 or NaN: no reading).
+    plane : PlaneFit
+        The fitted work surface (:func:`fit_plane`).
+
+    Returns
+    -------
+    numpy.ndarray
+        float32 heights in depth units, the shape of ``depth`` (NaN: no reading).
     """
     d = np.asarray(depth, np.float32)
     if d.shape != tuple(plane.shape):

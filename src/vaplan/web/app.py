@@ -171,8 +171,31 @@ def _loopback_names(host: str) -> frozenset[str] | None:
 
 
 def start_in_thread(app, *, host: str = "127.0.0.1", port: int = 0, token: str | None = None):
-    """Run ``app`` with uvicorn in a daemon thread; returns ``(server, base_url)`` once listening
-    (``server.should_exit = True`` stops it). For tests and benchmarks."""
+    """Run ``app`` with uvicorn in a daemon thread, for tests and benchmarks.
+
+    Parameters
+    ----------
+    app : ASGI application
+        The app (:func:`create_app`).
+    host : str, default "127.0.0.1"
+        The address to listen on (bind rules of :func:`check_bind`).
+    port : int, default 0
+        The port; 0 picks a free one.
+    token : str or None, default None
+        The app's access token (for the bind check).
+
+    Returns
+    -------
+    server : uvicorn.Server
+        The running server; ``server.should_exit = True`` stops it.
+    base_url : str
+        ``http://host:port``, once it is listening.
+
+    Raises
+    ------
+    vaplan.errors.InputError
+        When the server does not start within 20 s.
+    """
     uvicorn = require("uvicorn", "web")
     check_bind(host, token)
     config = uvicorn.Config(app, host=host, port=port, log_level="warning", ws_max_size=MAX_JSON,
@@ -196,7 +219,36 @@ def start_in_thread(app, *, host: str = "127.0.0.1", port: int = 0, token: str |
 def serve(*, host: str = "127.0.0.1", port: int = 8000, token: str | None = None,
           tasks: Sequence[str | os.PathLike] = (), store: str | None = None, demo: bool = False,
           print_fn: Callable[[str], None] = print, **options: Any) -> None:
-    """Check the bind rules, build the app and serve it until interrupted (``vaplan serve``)."""
+    """Check the bind rules, build the app and serve it until interrupted (``vaplan serve``).
+
+    Parameters
+    ----------
+    host : str, default "127.0.0.1"
+        The address to listen on; a non-loopback one needs ``token`` (:func:`check_bind`).
+    port : int, default 8000
+        The port.
+    token : str or None, default None
+        The access token every HTTP and WebSocket call must present.
+    tasks : sequence of path-like, default ()
+        Task files to offer.
+    store : str or None, default None
+        The trial store runs are recorded into.
+    demo : bool, default False
+        Run against a simulated robot.
+    print_fn : callable, default print
+        Where the startup line goes.
+    **options
+        Passed to :func:`create_app`.
+
+    Returns
+    -------
+    None
+
+    Raises
+    ------
+    vaplan.errors.InputError
+        When the bind rules refuse ``host`` / ``token``.
+    """
     uvicorn = require("uvicorn", "web")
     check_bind(host, token)
     app = create_app(tasks=tasks, store=store, token=token, demo=demo,

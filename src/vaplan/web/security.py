@@ -73,8 +73,30 @@ def check_token(token: str | None) -> None:
 
 
 def check_bind(host: str, token: str | None) -> None:
-    """Raise :class:`InputError` when ``host`` is not loopback and no token protects it, or when
-    the token could never match (:func:`check_token`)."""
+    """Check that serving on ``host`` with ``token`` is allowed.
+
+    Parameters
+    ----------
+    host : str
+        The address to listen on.
+    token : str or None
+        The access token, if any.
+
+    Returns
+    -------
+    None
+
+    Raises
+    ------
+    vaplan.errors.InputError
+        When ``host`` is not loopback and no token protects it, or when the token could never
+        match (:func:`check_token`).
+
+    Examples
+    --------
+    >>> from vaplan.web.security import check_bind
+    >>> check_bind("127.0.0.1", None)
+    """
     check_token(token)
     if not is_loopback(host) and not token:
         raise InputError(f"refusing to listen on non-loopback host {host!r} without --token "
