@@ -182,8 +182,20 @@ def _parse(doc: dict):
 
 
 def task_shared(task) -> Shared:
-    """A :class:`Shared` holding ``task`` (as its plain dict: a Task holds read-only mappings that
-    do not pickle; parsing the dict is ~15x faster than parsing the YAML text)."""
+    """A :class:`Shared` holding ``task`` for a sweep's jobs.
+
+    It travels as the task's plain dict: a Task holds read-only mappings that do not pickle, and
+    parsing the dict is ~15x faster than parsing the YAML text.
+
+    Parameters
+    ----------
+    task : Task
+        The task every job needs.
+
+    Returns
+    -------
+    Shared
+    """
     from vaplan.model import task_to_dict
 
     return Shared(task_to_dict(task), _parse, value=task)

@@ -103,7 +103,18 @@ class ImportSummary:
 
 
 def store_url(store: str | os.PathLike) -> str:
-    """An SQLAlchemy URL for ``store``: a path means SQLite; ``postgresql://`` uses psycopg 3."""
+    """An SQLAlchemy URL for ``store``: a path means SQLite; ``postgresql://`` uses psycopg 3.
+
+    Parameters
+    ----------
+    store : str or os.PathLike
+        A file path, ``sqlite://...`` or ``postgresql://...`` URL.
+
+    Returns
+    -------
+    str
+        The SQLAlchemy URL.
+    """
     s = os.fspath(store)
     if "://" not in s:
         return f"sqlite:///{s}"

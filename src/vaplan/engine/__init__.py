@@ -153,11 +153,27 @@ def evaluate_plan(ct: CompiledTask, plan: np.ndarray, *, task: Task | None = Non
 
 
 def cheapest_group(values) -> int:
-    """The group a mode with several groups follows (Models I/II, Sec. 3.3): the first, in declaration
-    order, whose value ties the minimum (:func:`ties`, relative ``1e-9``).
+    """The group a mode with several groups follows (Models I/II, Sec. 3.3).
 
-    ``values`` are the groups' values ``sum_o p_o (c_o + E(o.to)) + f (c_f + E(failure_to))``
-    (``inf`` for a group that may never end). Every part of vaplan that picks a group uses this rule.
+    The first, in declaration order, whose value ties the minimum (:func:`ties`, relative
+    ``1e-9``). Every part of vaplan that picks a group uses this rule.
+
+    Parameters
+    ----------
+    values : sequence of float
+        The groups' values ``sum_o p_o (c_o + E(o.to)) + f (c_f + E(failure_to))`` (``inf`` for a
+        group that may never end).
+
+    Returns
+    -------
+    int
+        The chosen group's index.
+
+    Examples
+    --------
+    >>> from vaplan.engine import cheapest_group
+    >>> cheapest_group([3.0, 2.0, 2.0 + 1e-12])
+    1
     """
     vals = [float(v) for v in values]
     best = min(vals)
@@ -206,7 +222,18 @@ def _group_value(g, E: Mapping[str, float]) -> float:
 
 
 def json_number(x: float) -> float | None:
-    """A value for JSON: ``+inf`` (never finishes) is ``null``."""
+    """A value for JSON: ``+inf`` (never finishes) is ``null``.
+
+    Parameters
+    ----------
+    x : float
+        A cost.
+
+    Returns
+    -------
+    float or None
+        ``x``, or None when it is infinite.
+    """
     return None if x == np.inf else float(x)
 
 

@@ -63,7 +63,30 @@ class CompiledTask:
 
 
 def compile_task(task: Task) -> CompiledTask:
-    """Flatten ``task`` (cached on the task: the model is immutable)."""
+    """Flatten ``task`` into the arrays the engine's kernels evaluate (Eq. 3.8).
+
+    The result is cached on the task: the model is immutable.
+
+    Parameters
+    ----------
+    task : Task
+        The task.
+
+    Returns
+    -------
+    CompiledTask
+        Nodes in evaluation order with their modes, groups and outcomes as flat arrays.
+
+    Examples
+    --------
+    >>> from vaplan.engine import compile_task
+    >>> from vaplan.testing import toy_task
+    >>> task = toy_task()
+    >>> compile_task(task) is compile_task(task)
+    True
+    >>> compile_task(task).n_nodes == len(task.nodes)
+    True
+    """
     try:
         return task._cache["compiled"]
     except KeyError:

@@ -19,8 +19,18 @@ def _abort_possible(g) -> bool:
 
 
 def never_ending_loops(task: Task) -> list[list[str]]:
-    """The loops (as node lists, declaration order) from which no goal and no abort is reachable
-    through any mode and any group; each is a strongly connected part of those nodes."""
+    """The loops from which no goal and no abort is reachable through any mode and any group.
+
+    Parameters
+    ----------
+    task : Task
+        The task.
+
+    Returns
+    -------
+    list of list of str
+        Each loop as its node ids (declaration order): a strongly connected part of those nodes.
+    """
     preds: dict[str, set[str]] = {nid: set() for nid in task.nodes}
     ends: set[str] = set()
     for nid, node in task.nodes.items():
@@ -106,8 +116,19 @@ def _sccs(nodes: list[str], succ: dict[str, list[str]]) -> list[list[str]]:
 
 
 def trapped_plan(task: Task) -> tuple[tuple[str, ...], list[str]] | None:
-    """A plan (autonomous subtasks) that may never finish, with the nodes where it is trapped
-    (E infinite, reachable from the start), or ``None`` when none of the checked plans is."""
+    """A plan that may never finish, with the nodes where it is trapped.
+
+    Parameters
+    ----------
+    task : Task
+        The task.
+
+    Returns
+    -------
+    tuple of (tuple of str, list of str) or None
+        The plan's autonomous subtasks and the nodes where it is trapped (E infinite, reachable
+        from the start), or ``None`` when none of the checked plans is.
+    """
     if not task.cyclic:
         return None
     from vaplan.engine import expected_cost

@@ -54,7 +54,18 @@ ABORT_KEY = "vaplan_abort"
 
 
 def bt_id(text: str) -> str:
-    """A BehaviorTree.CPP identifier from a task id (non-alphanumerics become ``_``)."""
+    """A BehaviorTree.CPP identifier from a task id (non-alphanumerics become ``_``).
+
+    Parameters
+    ----------
+    text : str
+        A node or subtask id.
+
+    Returns
+    -------
+    str
+        The identifier.
+    """
     s = re.sub(r"[^0-9A-Za-z_]", "_", text)
     return s if s and not s[0].isdigit() else f"_{s}"
 

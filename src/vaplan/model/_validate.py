@@ -257,7 +257,18 @@ def validate(doc: Any, *, source: str = "<task>", warn: bool = True) -> Task:
 
 
 def lint(task: Task) -> list[str]:
-    """Non-fatal findings: unreachable nodes, declared-but-unused subtasks."""
+    """Non-fatal findings: unreachable nodes, declared-but-unused subtasks.
+
+    Parameters
+    ----------
+    task : Task
+        The task.
+
+    Returns
+    -------
+    list of str
+        One message per finding (empty when there is none).
+    """
     out = []
     reach = task.reachable()
     unreachable = [n for n in task.nodes if n not in reach]

@@ -60,7 +60,18 @@ def _notes(notes) -> dict:
 
 
 def task_to_dict(task: Task) -> dict:
-    """The task as a plain ``vaplan/1`` mapping (what :func:`vaplan.load_task` reads back)."""
+    """The task as a plain ``vaplan/1`` mapping (what :func:`vaplan.load_task` reads back).
+
+    Parameters
+    ----------
+    task : Task
+        The task.
+
+    Returns
+    -------
+    dict
+        Plain dicts, lists, strings and numbers (ready for YAML or JSON).
+    """
     d: dict[str, Any] = {"format": "vaplan/1", "name": task.name}
     if task.units is not None:
         d["units"] = task.units

@@ -76,7 +76,18 @@ class OptimumResult:
 
 
 def repeated_subtasks(ct: CompiledTask) -> list[int]:
-    """Indices of switchable subtasks labelling more than one switchable node."""
+    """Indices of switchable subtasks labelling more than one switchable node.
+
+    Parameters
+    ----------
+    ct : CompiledTask
+        The compiled task.
+
+    Returns
+    -------
+    list of int
+        Indices into the switchable subtasks, ascending.
+    """
     counts = np.bincount(ct.switch[ct.switch >= 0], minlength=len(ct.switchable))
     return [int(s) for s in np.flatnonzero(counts > 1)]
 

@@ -89,11 +89,26 @@ class VapResult:
 
 
 def chain(task: Task) -> list[str]:
-    """The node ids of a sequential task, start to goal, or :class:`NotAChainError` naming the rule.
+    """The node ids of a sequential task, start to goal.
 
     Rules: the one path from start to a goal covers every node; each non-goal node is a fixed step or
     an assignable node offering both modes; each mode is one group with one outcome; both modes of a
     node lead to the same next node; no subtask labels two nodes.
+
+    Parameters
+    ----------
+    task : Task
+        The task.
+
+    Returns
+    -------
+    list of str
+        The chain's node ids in order.
+
+    Raises
+    ------
+    NotAChainError
+        Naming the rule the task breaks.
     """
     src = task.source or task.name
     path = [task.start]
@@ -126,7 +141,7 @@ def chain(task: Task) -> list[str]:
 
 
 def vap(task: Task) -> VapResult:
-    """All K+1 VAP levels of a sequential task (Eq. 2.5-2.7).
+    """All K+1 VAP levels of a sequential task (Alg. 2.1, Eq. 2.5-2.7).
 
     Level ``L`` runs the ``L`` subtasks with the highest autonomous success probability autonomously.
     ``success_probability`` is the product of the chosen modes' outcome probabilities over the
@@ -134,6 +149,21 @@ def vap(task: Task) -> VapResult:
     a chain without loops whose fixed steps always succeed, and stays right when failures restart
     (``failure_to``); ``total_cost`` the sum of their module costs (Eq. 2.7; outcome costs and fixed
     steps excluded); ``expected_cost`` is E(start) (``inf`` when the plan may never finish).
+
+    Parameters
+    ----------
+    task : Task
+        A sequential task (see :func:`chain`).
+
+    Returns
+    -------
+    VapResult
+        The ranking and the K+1 levels.
+
+    Raises
+    ------
+    NotAChainError
+        When the task is not a chain.
 
     Examples
     --------

@@ -125,16 +125,50 @@ class LevelsResult:
 
 
 def optimal_level(costs) -> int:
-    """The lowest-cost level; among levels tying it, the highest."""
+    """The lowest-cost level; among levels tying it, the highest.
+
+    Parameters
+    ----------
+    costs : sequence of float
+        E(start) per level, level 0 first.
+
+    Returns
+    -------
+    int
+        The optimal level.
+
+    Examples
+    --------
+    >>> from vaplan.planners import optimal_level
+    >>> optimal_level([10.0, 6.0, 6.0, 7.0])
+    2
+    """
     costs = list(costs)
     best = min(costs)
     return max(i for i, c in enumerate(costs) if ties(c, best) or c <= best)
 
 
 def is_convex(costs) -> bool:
-    """Every second difference ``c[L-1] - 2 c[L] + c[L+1] >= -1e-9 * max(1, |c[L]|)`` (Lemma 1, checked).
+    """Whether a level curve is convex (Lemma 1, checked).
 
-    A curve with an infinite cost (a level that may never finish) is not convex."""
+    Every second difference must satisfy ``c[L-1] - 2 c[L] + c[L+1] >= -1e-9 * max(1, |c[L]|)``;
+    a curve with an infinite cost (a level that may never finish) is not convex.
+
+    Parameters
+    ----------
+    costs : sequence of float
+        E(start) per level, level 0 first.
+
+    Returns
+    -------
+    bool
+
+    Examples
+    --------
+    >>> from vaplan.planners import is_convex
+    >>> is_convex([10.0, 6.0, 5.0, 7.0]), is_convex([10.0, 6.0, 8.0, 7.0])
+    (True, False)
+    """
     c = list(costs)
     if not all(np.isfinite(c)):
         return False

@@ -218,7 +218,23 @@ def parse_config(text: str, *, source: str = "<config>") -> Config:
 
 
 def load_config(path: str | Path) -> Config:
-    """Read and parse a configuration file; unreadable or non-UTF-8 files raise ``InputError``."""
+    """Read and parse a configuration file (Fig. 4.13).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The file.
+
+    Returns
+    -------
+    Config
+        What :func:`parse_config` returns for its text.
+
+    Raises
+    ------
+    InputError
+        For an unreadable or non-UTF-8 file, or the first problem in it.
+    """
     from vaplan._files import read_regular
 
     data = read_regular(path, limit=MAX_CONFIG_BYTES, source=str(path), what="configuration file")

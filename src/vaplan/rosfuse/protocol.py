@@ -214,8 +214,26 @@ class Message:
 
 
 def escape(text: str) -> str:
-    r"""Escape a string field: ``\`` -> ``\\``, ``,`` -> ``\c``, ``&`` -> ``\a``, LF -> ``\n``,
-    CR -> ``\r``, TAB -> ``\t``. Other control characters cannot be carried and raise ``ValueError``."""
+    r"""Escape a string field of a packet.
+
+    ``\`` -> ``\\``, ``,`` -> ``\c``, ``&`` -> ``\a``, LF -> ``\n``, CR -> ``\r``,
+    TAB -> ``\t``.
+
+    Parameters
+    ----------
+    text : str
+        The field's value.
+
+    Returns
+    -------
+    str
+        The escaped text.
+
+    Raises
+    ------
+    ValueError
+        For other control characters, which cannot be carried.
+    """
     out = _NEEDS_ESCAPE_RE.sub(lambda m: _ESCAPES[m.group(0)], text)
     if _CONTROL_RE.search(out):
         raise ValueError("string fields cannot carry control characters other than TAB, CR, LF")
@@ -223,7 +241,23 @@ def escape(text: str) -> str:
 
 
 def unescape(text: str) -> str:
-    """Inverse of :func:`escape`; raises :class:`MalformedPacket` on a bad or dangling escape."""
+    """Inverse of :func:`escape`.
+
+    Parameters
+    ----------
+    text : str
+        An escaped string field.
+
+    Returns
+    -------
+    str
+        The original text.
+
+    Raises
+    ------
+    MalformedPacket
+        On a bad or dangling escape.
+    """
     if "\\" not in text:
         return text
 

@@ -91,8 +91,19 @@ _EMPTY_AS = {"operator": "", "condition": "", "trial_index": 1, "subtask": "", "
 
 
 def trial_event(event: Mapping[str, Any]) -> dict[str, Any]:
-    """The trial-store view of a runtime event: exactly :data:`EVENT_COLUMNS`, missing text as ``""``
-    (and a missing ``trial_index`` as 1), as the trial store expects."""
+    """The trial-store view of a runtime event.
+
+    Parameters
+    ----------
+    event : Mapping
+        An event as the executive records it.
+
+    Returns
+    -------
+    dict
+        Exactly :data:`EVENT_COLUMNS`, missing text as ``""`` (and a missing ``trial_index`` as 1),
+        as the trial store expects.
+    """
     out = {c: event.get(c) for c in EVENT_COLUMNS}
     for k, v in _EMPTY_AS.items():
         if out[k] is None:

@@ -69,7 +69,18 @@ class OperatorInterface:
 
 
 def operator_module(ctx: ExecutionContext) -> Any:
-    """A ready-made manual module: hand the subtask to ``ctx.operator`` and return what they report."""
+    """A ready-made manual module: hand the subtask to ``ctx.operator`` and return what they report.
+
+    Parameters
+    ----------
+    ctx : ExecutionContext
+        The execution's context (node, subtask, operator).
+
+    Returns
+    -------
+    outcome
+        What the operator reports (an outcome id, :class:`Retry` or :class:`Fault`).
+    """
     return ctx.operator.perform(ctx)
 
 

@@ -240,7 +240,19 @@ class RecomputePlanner:
 
 
 def default_planner(task: Task) -> Planner:
-    """``vaplan.OnlinePlanner(task)`` (``vaplan.analysis.OnlinePlanner``) when available, else :class:`RecomputePlanner`."""
+    """The planner a mixed-initiative policy uses by default.
+
+    Parameters
+    ----------
+    task : Task
+        The task.
+
+    Returns
+    -------
+    Planner
+        ``vaplan.OnlinePlanner(task)`` (``vaplan.analysis.OnlinePlanner``) when available, else
+        :class:`RecomputePlanner`.
+    """
     online = getattr(vaplan, "OnlinePlanner", None)
     if online is None:
         try:

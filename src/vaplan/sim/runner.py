@@ -317,7 +317,18 @@ def simulate(task: Task, policy: PolicySpec | Policy, *, trials: int, operators:
 
 
 def summarize_store(rows: list[Mapping[str, Any]]) -> dict[tuple, tuple[int, float, float]]:
-    """Per (level, plan) of finished trial rows: (n, mean cost, standard error)."""
+    """Per (level, plan) of finished trial rows: (n, mean cost, standard error).
+
+    Parameters
+    ----------
+    rows : list of Mapping
+        Trial rows of the store (``level``, ``plan``, ``status``, ``cost``).
+
+    Returns
+    -------
+    dict of tuple to tuple of (int, float, float)
+        ``(level, plan) -> (n, mean cost, standard error)``.
+    """
     groups: dict[tuple, list[float]] = {}
     for r in rows:
         if r.get("status") == "finished" and r.get("cost") is not None:

@@ -30,7 +30,25 @@ __all__ = [
 
 
 def wrap_half_pi(a: float) -> float:
-    """Wrap an angle (radians) of a line to (-pi/2, pi/2]."""
+    """Wrap an angle (radians) of a line to (-pi/2, pi/2].
+
+    Parameters
+    ----------
+    a : float
+        A line angle in radians.
+
+    Returns
+    -------
+    float
+        The same line's angle in (-pi/2, pi/2].
+
+    Examples
+    --------
+    >>> import math
+    >>> from vaplan.vision.grasp import wrap_half_pi
+    >>> round(wrap_half_pi(math.pi * 0.75), 6) == round(-math.pi / 4, 6)
+    True
+    """
     a = (float(a) + math.pi / 2) % math.pi - math.pi / 2
     return math.pi / 2 if a <= -math.pi / 2 + 1e-12 else a
 
@@ -227,5 +245,16 @@ def grasp_from_box(corners: np.ndarray) -> float:
 
 
 def grasp_angle(mask: np.ndarray) -> float:
-    """Grasp angle of a region mask: minimal box of its boundary, then Eq. 4.3-4.9."""
+    """Grasp angle of a region mask: minimal box of its boundary, then Eq. 4.3-4.9.
+
+    Parameters
+    ----------
+    mask : numpy.ndarray
+        A boolean region mask.
+
+    Returns
+    -------
+    float
+        The grasp angle in radians, in (-pi/2, pi/2] (along the box's short side).
+    """
     return grasp_from_box(min_area_box(mask_points(mask)).corners)

@@ -35,7 +35,25 @@ TOKEN_PREFIX = "vaplan.bearer."
 
 
 def is_loopback(host: str) -> bool:
-    """``True`` for ``localhost``, ``127.0.0.0/8`` and ``::1`` (names resolved, all results loopback)."""
+    """Whether ``host`` is a loopback address.
+
+    Parameters
+    ----------
+    host : str
+        A host name or address.
+
+    Returns
+    -------
+    bool
+        ``True`` for ``localhost``, ``127.0.0.0/8`` and ``::1`` (names resolved, all results
+        loopback).
+
+    Examples
+    --------
+    >>> from vaplan.web.security import is_loopback
+    >>> is_loopback("127.0.0.1"), is_loopback("::1"), is_loopback("10.0.0.1")
+    (True, True, False)
+    """
     h = host.strip().strip("[]")
     if h.lower() == "localhost":
         return True
@@ -135,7 +153,18 @@ def token_from_headers(headers: Mapping[str, str]) -> str | None:
 
 
 def encode_subprotocol(token: str) -> str:
-    """The ``Sec-WebSocket-Protocol`` entry carrying ``token`` (base64url without padding)."""
+    """The ``Sec-WebSocket-Protocol`` entry carrying ``token`` (base64url without padding).
+
+    Parameters
+    ----------
+    token : str
+        The access token.
+
+    Returns
+    -------
+    str
+        The subprotocol entry.
+    """
     return TOKEN_PREFIX + base64.urlsafe_b64encode(token.encode()).decode().rstrip("=")
 
 
