@@ -359,6 +359,16 @@ def toy_task(name: str = "pick"):
     name : {"pick", "chain"}
         ``pick`` is the README tutorial's two-subtask pick; ``chain`` a three-step chain.
 
+    Returns
+    -------
+    Task
+        The validated task.
+
+    Raises
+    ------
+    vaplan.errors.InputError
+        For an unknown name.
+
     Examples
     --------
     >>> import vaplan

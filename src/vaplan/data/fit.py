@@ -120,9 +120,9 @@ class FitResult:
         Returns
         -------
         dict
-            Keys ``attribution``, ``retry_as_failure``, ``events``, ``warnings`` and ``modes``: per mode
-            ``path``, ``n``, ``observed``, ``cost``, ``cost_ci``, ``recovery_rows``, ``failure_to``,
-            ``failure_destinations`` and ``groups`` (lists of ``{"to", "k", "p", "p_ci"}``).
+            Keys ``attribution``, ``retry_as_failure``, ``events``, ``warnings`` and ``modes``:
+            per mode ``path``, ``n``, ``observed``, ``cost``, ``cost_ci``, ``recovery_rows``,
+            ``failure_to``, ``failure_destinations`` and ``groups`` (lists of ``{"to", "k", "p", "p_ci"}``).
         """
         return {
             "attribution": self.attribution,
@@ -205,8 +205,21 @@ def fit(
         A pyarrow Table in the store's schema (e.g. ``TrialStore.events()``).
     attribution
         ``"local"`` or ``"thesis"`` (see the module docstring).
+    retry_as_failure
+        Count every ``retry`` row as a failed execution (``p`` per attempt) instead of folding it
+        into the attempt that follows (``p`` per visit); see the module docstring.
     min_n
         Modes with fewer executions are warned about (:class:`vaplan.errors.VaplanWarning`).
+    level
+        The credible / confidence level of the intervals, in (0, 1).
+    n_boot
+        Bootstrap resamples for a cost's interval.
+    seed
+        Seed of the bootstrap.
+    label
+        Appended to the fitted task's name in parentheses (a group's label).
+    warn
+        Emit the warnings (they are in the result's ``warnings`` either way).
 
     Returns
     -------

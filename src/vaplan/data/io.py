@@ -317,8 +317,8 @@ def read_events(path: str, *, fmt: str | None = None, task=None, topic: str = DE
     Returns
     -------
     tuple
-        ``(table, rejects, rows, format)``: the valid rows as a pyarrow Table, the rejected rows, the
-        number of rows read and the format read.
+        ``(table, rejects, rows, format)``: the valid rows as a pyarrow Table, the rejected
+        rows, the number of rows read and the format read.
     """
     path = os.fspath(path)
     if not os.path.exists(path):

@@ -222,6 +222,8 @@ def normalize(
     task
         The skeleton (:class:`vaplan.model.Task`); when given, nodes, subtasks, modes, successors and
         plan subtasks are checked against it.
+    source
+        The file name the rejects are reported under.
     type_errors
         Row index -> reason, for rows the reader already knows are malformed (bad JSON, wrong types).
     raw_text

@@ -92,8 +92,8 @@ class ImportSummary:
         Returns
         -------
         dict
-            Keys ``file``, ``format``, ``rows``, ``added``, ``duplicates``, ``rejected``, ``skipped``
-            and ``rejects`` (a list of ``{"file", "row", "reason"}``).
+            Keys ``file``, ``format``, ``rows``, ``added``, ``duplicates``, ``rejected``,
+            ``skipped`` and ``rejects`` (a list of ``{"file", "row", "reason"}``).
         """
         return {
             "file": self.file, "format": self.format, "rows": self.rows, "added": self.added,

@@ -72,6 +72,14 @@ def synth(
 
     Parameters
     ----------
+    task
+        The :class:`vaplan.model.Task` whose numbers the trials follow.
+    trials
+        Trials to sample.
+    operators
+        Operators the trials are dealt to round-robin (see the module docstring).
+    seed
+        Seed of the sampling; it also names the trials (``s{seed}-k``) unless ``trial_prefix``.
     levels
         ``None``: each switchable subtask is autonomous with probability 1/2 in each trial (the
         thesis' data-collection phase, section 5.2: every module gets data); ``"all"``: trials cycle
@@ -79,12 +87,27 @@ def synth(
         numbers: cycle through those.
     plan
         Run every trial with these autonomous subtasks (records ``plan``; ``level`` if on the ladder).
+    cv
+        Coefficient of variation of the Gamma durations (0: the file's costs exactly).
+    skill_sd
+        Spread of the operators' manual speed, ``skill_j = exp(N(0, skill_sd))``.
+    learning
+        Extra manual time and failure of an operator's first trials: factor
+        ``1 + learning * 0.5 ** (i - 1)`` on its ``i``-th trial.
     retry_rate
         Each manual attempt is a soft error (``retry``, re-attempted) with this probability before
         the attempt whose outcome is sampled.
     recovery
         After a fault, log a recovery row (mode ``recovery``) whose duration is Gamma with the
         mean of the faulting group's ``failure_cost``.
+    condition
+        The ``condition`` column of every row.
+    operator_names
+        The operators' names (default ``op1..opN``).
+    operator_tasks
+        Operator name -> that operator's own task (e.g. a low performer's manual values).
+    trial_prefix
+        Trial ids are this prefix plus a number (default ``s{seed}-``).
     max_steps, max_failures
         Per-trial caps (executions, failure transitions): a trial reaching one ends there.
 

@@ -26,7 +26,7 @@ REL_TIE = K.REL_TIE
 
 
 def ties(a: float, b: float) -> bool:
-    """Whether two costs tie: ``|a - b| <= 1e-9 * max(|a|, |b|)``; an infinite cost ties only itself.
+    """Whether two costs tie: ``|a - b| <= 1e-9 * max(|a|, |b|)``; ``inf`` ties only itself.
 
     Parameters
     ----------
@@ -293,9 +293,16 @@ def expected_cost(task: Task, autonomous: Iterable[str] = ()) -> CostResult:
     Parameters
     ----------
     task : Task
-    autonomous : iterable of str
+        The task.
+    autonomous : iterable of str, default ()
         Subtask ids to run autonomously. Other switchable subtasks run manually; naming a
         non-switchable subtask changes nothing; an undeclared subtask is a :class:`PlanError`.
+
+    Returns
+    -------
+    CostResult
+        E(start) of the plan (Eq. 3.8; ``inf`` when it may never finish), E at every node and the
+        probability of reaching a goal.
 
     Examples
     --------

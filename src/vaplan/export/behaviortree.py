@@ -131,6 +131,11 @@ def to_behaviortree_xml(task: Task, autonomous: Iterable[str] = (), *, max_attem
     max_attempts : int
         ``num_attempts`` of the retry and restart decorators (``-1``: unbounded).
 
+    Returns
+    -------
+    str
+        The XML document.
+
     Examples
     --------
     >>> import vaplan

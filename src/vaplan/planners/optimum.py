@@ -341,6 +341,11 @@ def optimum(task: Task | CompiledTask, method: str = "auto", *, incumbent=None) 
         initial upper bound, so a good incumbent prunes most of the search. The result is optimal
         either way; among tying plans any may be returned. Ignored by the other methods.
 
+    Returns
+    -------
+    OptimumResult
+        The optimal plan, its expected cost and the method that ran.
+
     Examples
     --------
     >>> import vaplan, pathlib

@@ -237,9 +237,17 @@ def levels(task: Task, *, method: str = "incremental") -> LevelsResult:
 
     Parameters
     ----------
-    method : {"incremental", "naive"}
+    task : Task
+        The task.
+    method : {"incremental", "naive"}, default "incremental"
         ``incremental`` re-evaluates only the nodes a candidate's switch can affect; ``naive``
         re-evaluates the whole graph for every candidate (the plain reading of Alg. 3.1).
+
+    Returns
+    -------
+    LevelsResult
+        The K+1 levels, the optimal level and whether the curve is convex; ``to_dict()`` is the
+        JSON of ``vaplan levels --json``.
 
     Examples
     --------

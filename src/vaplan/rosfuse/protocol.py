@@ -364,6 +364,13 @@ def parse_packet(body: bytes, declarations: Mapping[str, Declaration], *, stamp:
         trailing ``\\n`` are tolerated, so a whole packet may be passed too.
     declarations : mapping of str to Declaration
         The labels this side accepts (peripherals on the host, controls on the MCU).
+    stamp : float, default 0.0
+        The header time to give the message (seconds, host clock at receipt).
+
+    Returns
+    -------
+    Message
+        The packet's fields by type, in packet order.
 
     Raises
     ------

@@ -160,8 +160,8 @@ class TrialResult:
         Returns
         -------
         dict
-            Keys ``trial_id``, ``status``, ``result``, ``cost``, ``node``, ``n_events``, ``attempts``,
-            ``policy``, ``level``, ``plan``, ``visits``, ``failures`` and ``reason``.
+            Keys ``trial_id``, ``status``, ``result``, ``cost``, ``node``, ``n_events``,
+            ``attempts``, ``policy``, ``level``, ``plan``, ``visits``, ``failures`` and ``reason``.
         """
         return {"trial_id": self.trial_id, "status": self.status, "result": self.result, "cost": self.cost,
                 "node": self.node, "n_events": self.n_events, "attempts": self.attempts, "policy": self.policy,

@@ -215,8 +215,14 @@ def simulate(task: Task, policy: PolicySpec | Policy, *, trials: int, operators:
 
     Parameters
     ----------
+    task : Task
+        The task to run.
     policy : PolicySpec or Policy
         A :class:`PolicySpec` for parallel runs; a policy object runs in this process only.
+    trials : int
+        Trials to run.
+    seed : int, default 0
+        Seed of the run; each chunk of trials gets its own seed derived from it.
     operators : int
         Number of simulated operators (:func:`~vaplan.sim.make_operators`), trials assigned
         round-robin; ``0``: ideal operators (the file's numbers exactly), no operator id.
@@ -227,8 +233,20 @@ def simulate(task: Task, policy: PolicySpec | Policy, *, trials: int, operators:
         Address of an existing Dask cluster (``tcp://host:8786``) to run the chunks on.
     recorder : SQLiteRecorder or MemoryRecorder, optional
         Receives every trial and event (``write_batch`` when available).
+    failure : FailureHandling, optional
+        What the executive does on faults and its per-trial caps (default ``FailureHandling()``).
+    duration : {"gamma", "exponential", "lognormal", "fixed"}, default "gamma"
+        The distribution of module durations around their ``cost`` (:func:`duration_sampler`).
+    cv : float, default 0.3
+        Its coefficient of variation.
+    retry_p : float, default 0.0
+        Probability that a manual execution is a soft error (a retry) before its outcome is drawn.
+    condition : str, optional
+        The ``condition`` recorded with every trial.
     progress : callable, optional
         Called with the number of trials finished by each chunk.
+    chunk : int, default 500
+        Trials per chunk (one Dask task each).
 
     Returns
     -------

@@ -72,7 +72,8 @@ def plane_distance(
 
     Parameters
     ----------
-    depth : (H, W) depth image; invalid readings (0, negative, NaN, +/-inf) anywhere.
+    depth : numpy.ndarray
+        The (H, W) depth image; invalid readings (0, negative, NaN, +/-inf) anywhere.
     method : {"ransac", "histogram"}
         ``"ransac"`` (default): the robust plane fit of :func:`vaplan.vision.plane.fit_plane`; the
         distance at the image centre, right for a tilted camera, which it reports (``.tilt``).
@@ -82,9 +83,15 @@ def plane_distance(
         that single noisy bins do not count) the one at the least distance is the imaging plane;
         the value is the mean of the readings in that bin and its two neighbours. A tilted camera
         spreads the surface over several bins, and the nearest peak then lies short of the centre.
-    bin_width : histogram bins in depth units; by default 0.005 for float depth (metres) and 5
-        for integer depth (millimetres, as RGB-D cameras' raw 16-bit streams).
-    focal, fovy_deg : the camera's focal length (pixels) or vertical field of view, for the tilt.
+    bin_width : float, optional
+        Histogram bins in depth units; by default 0.005 for float depth (metres) and 5 for
+        integer depth (millimetres, as RGB-D cameras' raw 16-bit streams).
+    min_fraction : float, default 0.5
+        A histogram peak's least count, as a fraction of the largest bin's.
+    focal : float, optional
+        The camera's focal length (pixels), for the tilt.
+    fovy_deg : float, default 58.0
+        The camera's vertical field of view (degrees), when ``focal`` is not given.
 
     Returns
     -------

@@ -62,12 +62,19 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
         ``store`` a temporary one pre-filled with synthetic trials.
     modules_factory : callable(Task) -> module provider, optional
         The executive's modules for a task (manual modes are answered in the browser).
+    recorder : recorder, optional
+        Where runs are recorded (default: one for ``store``).
     speed : float, optional
         Wall seconds per unit of simulated duration (demo default 0.15).
     max_upload : int
         Largest task upload in bytes.
     allowed_hosts : iterable of str, optional
         Accepted ``Host`` header names (DNS-rebinding guard); ``None`` accepts any.
+    robot : optional
+        The robot side of the Run page (default :class:`vaplan.runtime.SimRobot`).
+    warm : bool
+        Compile the Numba kernels and build the planners in a background thread at start, before
+        the first click.
     cell : "uncluttered" | "cluttered", optional
         The simulated picking cell (:mod:`vaplan.web.cellview`): opens its bin-picking task first; the
         Run page executes it on the MuJoCo cell, the manual modules done by a live human in the
@@ -76,6 +83,11 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
         Layout seed of the cell.
     ros1 : bool
         Show and drive a running ROS 1 executive under ``/ros/`` (:mod:`vaplan.web.rosview`).
+
+    Returns
+    -------
+    ASGI application
+        The console app behind its guard (token, ``Host`` and ``Origin`` checks).
     """
     require("fastapi", "web")
     from fastapi import FastAPI
