@@ -61,6 +61,35 @@ class Event:
 
     Times are seconds (any epoch; ISO-8601 text is converted to seconds since 1970 UTC on import).
     ``features`` is a JSON object (a mapping here, text in the store).
+
+    Attributes
+    ----------
+    trial_id : str
+        The trial the execution belongs to.
+    node : str
+        The node executed.
+    mode : str
+        ``autonomous``, ``manual``, ``fixed`` or ``recovery``.
+    start, end : float
+        Start and end time (seconds).
+    result : str
+        ``success``, ``fault`` or ``retry``.
+    operator : str
+        The operator's id (empty: no operator involved).
+    condition : str
+        The experimental condition.
+    trial_index : int
+        The operator's trial number (1-based).
+    subtask : str
+        The node's subtask.
+    next_node : str
+        The successor reached on success.
+    level : int or None
+        The trial's autonomy level.
+    plan : str
+        The trial's autonomous subtasks, comma-separated.
+    features : Mapping or None
+        Extra measurements as a JSON object.
     """
 
     trial_id: str
@@ -92,7 +121,19 @@ class Event:
 
 @dataclass(frozen=True, slots=True)
 class Reject:
-    """A row refused on import: where it was and why."""
+    """A row refused on import: where it was and why.
+
+    Attributes
+    ----------
+    file : str
+        The file the row came from.
+    row : int
+        Its row number.
+    reason : str
+        Why it was refused.
+    raw : str
+        The row's original text, when known.
+    """
 
     file: str
     row: int

@@ -38,7 +38,19 @@ def frozen_map(d: Mapping | None) -> Mapping:
 
 @dataclass(frozen=True, slots=True)
 class Outcome:
-    """One transition of an outcome group: reach ``to`` with probability ``p``, paying ``cost``."""
+    """One transition of an outcome group: reach ``to`` with probability ``p``, paying ``cost``.
+
+    Attributes
+    ----------
+    to : str
+        The successor node's id.
+    p : float
+        The outcome's probability, in (0, 1].
+    cost : float
+        The outcome's own cost, paid on taking it.
+    annotations : Mapping
+        Extra keys of the file (``x-...``, fit annotations), carried through unchanged.
+    """
 
     to: str
     p: float
@@ -53,6 +65,17 @@ class Group:
     Without ``failure_to`` a failure ends the task (an abort that costs ``failure_cost``); with it,
     the failure mass pays ``failure_cost`` (the recovery itself) and then continues at the node
     ``failure_to`` (for a restart, the start node).
+
+    Attributes
+    ----------
+    outcomes : tuple of Outcome
+        The group's outcomes.
+    failure_cost : float
+        The cost of the failure mass ``1 - sum(p)``.
+    failure_to : str or None
+        Where a failure continues (None: it ends the task).
+    annotations : Mapping
+        Extra keys of the file (``x-...``, fit annotations), carried through unchanged.
     """
 
     outcomes: tuple[Outcome, ...]
@@ -75,6 +98,17 @@ class Mode:
 
     ``grouped`` records how the file wrote it: ``False`` for a single ``next:`` group (Model III),
     ``True`` for ``groups:`` (Models I and II, the cheapest group taken).
+
+    Attributes
+    ----------
+    cost : float
+        The module's cost mu.
+    groups : tuple of Group
+        Its outcome groups (one for Model III).
+    grouped : bool
+        Whether the file wrote ``groups:`` (Models I and II).
+    annotations : Mapping
+        Extra keys of the file (``x-...``, fit annotations), carried through unchanged.
     """
 
     cost: float
@@ -93,7 +127,21 @@ class Mode:
 
 @dataclass(frozen=True, slots=True)
 class Node:
-    """A node of the task graph: a goal, a fixed step, or an assignable subtask node."""
+    """A node of the task graph: a goal, a fixed step, or an assignable subtask node.
+
+    Attributes
+    ----------
+    id : str
+        The node's id.
+    kind : {"goal", "fixed", "assignable"}
+        What the node is.
+    subtask : str or None
+        The subtask an assignable node belongs to.
+    modes : Mapping of str to Mode
+        ``autonomous`` and ``manual`` (assignable), ``fixed`` (a fixed step); empty for a goal.
+    annotations : Mapping
+        Extra keys of the file (``x-...``, fit annotations), carried through unchanged.
+    """
 
     id: str
     kind: str  # "goal" | "fixed" | "assignable"
@@ -143,6 +191,23 @@ class Task:
 
     ``subtasks`` and ``nodes`` keep declaration order (the planners' tie-break order).
     Derived structure (topological order, switchable subtasks, ...) is computed once and cached.
+
+    Attributes
+    ----------
+    name : str
+        The task's name.
+    start : str
+        The start node's id.
+    subtasks : Mapping of str to str
+        Subtask id -> description.
+    nodes : Mapping of str to Node
+        Node id -> node, in declaration order.
+    units : str or None
+        The cost units (e.g. ``s``).
+    source : str or None
+        Where the task was read from (error messages name it).
+    annotations : Mapping
+        Extra keys of the file (``x-...``, fit annotations), carried through unchanged.
     """
 
     name: str

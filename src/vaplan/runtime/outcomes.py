@@ -27,7 +27,15 @@ ABORTED = "aborted"
 
 @dataclass(frozen=True, slots=True)
 class Success:
-    """The module reached successor node ``to``."""
+    """The module reached successor node ``to``.
+
+    Attributes
+    ----------
+    to : str
+        The successor node's id.
+    duration : float or None
+        Seconds the execution took on the module's own clock (None: the executive's wall clock).
+    """
 
     to: str
     duration: float | None = None
@@ -35,7 +43,15 @@ class Success:
 
 @dataclass(frozen=True, slots=True)
 class Retry:
-    """A soft error: the executive re-runs the module (counted against the retry cap)."""
+    """A soft error: the executive re-runs the module (counted against the retry cap).
+
+    Attributes
+    ----------
+    reason : str
+        Why the attempt failed softly.
+    duration : float or None
+        Seconds the execution took on the module's own clock (None: the executive's wall clock).
+    """
 
     reason: str = ""
     duration: float | None = None
@@ -43,7 +59,15 @@ class Retry:
 
 @dataclass(frozen=True, slots=True)
 class Fault:
-    """A hard fault: by default it ends the trial, the task's failure cost standing for the loss."""
+    """A hard fault: by default it ends the trial, the task's failure cost standing for the loss.
+
+    Attributes
+    ----------
+    reason : str
+        Why the execution failed.
+    duration : float or None
+        Seconds the execution took on the module's own clock (None: the executive's wall clock).
+    """
 
     reason: str = "fault"
     duration: float | None = None

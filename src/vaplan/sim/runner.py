@@ -43,7 +43,15 @@ CHUNK = 500
 @dataclass(frozen=True)
 class PolicySpec:
     """A picklable description of a policy: ``kind`` ``level`` (value: int), ``optimal``,
-    ``vap`` (value: A_L) or ``plan`` (value: tuple of autonomous subtasks)."""
+    ``vap`` (value: A_L) or ``plan`` (value: tuple of autonomous subtasks).
+
+    Attributes
+    ----------
+    kind : {"level", "optimal", "vap", "plan"}
+        The policy's kind.
+    value : object
+        Its argument (None for ``optimal``).
+    """
 
     kind: str
     value: Any = None
