@@ -89,6 +89,15 @@ class Shared:
     worker the first time a job needs the value and is cached under the content hash ``key``.
     ``value=`` seeds this process's cache (the client's own object, so in-process runs build
     nothing).
+
+    Parameters
+    ----------
+    payload : object
+        The picklable data shipped to the workers.
+    build : callable or None, default None
+        ``build(payload)`` gives the value the jobs receive (None: the payload itself).
+    value : object, optional
+        This process's value, seeding its cache.
     """
 
     __slots__ = ("key", "build", "payload")

@@ -110,7 +110,15 @@ class Policy:
 
 
 class FixedPlan(Policy):
-    """Run ``autonomous`` subtasks autonomously, the rest manually, for the whole run."""
+    """Run ``autonomous`` subtasks autonomously, the rest manually, for the whole run.
+
+    Parameters
+    ----------
+    autonomous : iterable of str, default ()
+        The plan's autonomous subtasks.
+    level : int or None, default None
+        The ladder level this plan is, recorded with the trials.
+    """
 
     name = "fixed"
 
@@ -125,7 +133,13 @@ class FixedPlan(Policy):
 
 
 class VapPlus(Policy):
-    """A level of the VAP+ ladder (Alg. 3.1): ``level`` an integer or ``"optimal"``."""
+    """A level of the VAP+ ladder (Alg. 3.1): ``level`` an integer or ``"optimal"``.
+
+    Parameters
+    ----------
+    level : int or "optimal", default "optimal"
+        The ladder level to run (0 to K), or the optimal one.
+    """
 
     name = "vap+"
 
@@ -156,6 +170,11 @@ class OperatorLevel(VapPlus):
     The policy for tasks VAP cannot rank (not a chain): before each subtask the operator interface
     is asked for a level (:meth:`OperatorInterface.autonomy_level`); the plan of that ladder level
     runs from then on. Levels are checked as :class:`VapPlus` checks them.
+
+    Parameters
+    ----------
+    level : int or "optimal", default "optimal"
+        The level run until the operator first chooses one.
     """
 
     dynamic = True
@@ -175,7 +194,13 @@ class OperatorLevel(VapPlus):
 class VapThreshold(Policy):
     """VAP (Alg. 2.1) on a sequential task: before each subtask the operator may change A_L
     (step 4, through :meth:`OperatorInterface.autonomy_level`); :func:`vaplan.select_module` then runs
-    the autonomous module iff the subtask's rank is below A_L (step 5)."""
+    the autonomous module iff the subtask's rank is below A_L (step 5).
+
+    Parameters
+    ----------
+    a_l : int
+        The operator's initial autonomy level ``A_L``.
+    """
 
     name = "vap"
     dynamic = True
@@ -223,7 +248,13 @@ class Planner(Protocol):
 
 class RecomputePlanner:
     """The fallback online planner: apply the new values (``task.with_values``) and recompute the
-    ladder (:func:`vaplan.levels`) and the optimum (:func:`vaplan.optimum`) from scratch."""
+    ladder (:func:`vaplan.levels`) and the optimum (:func:`vaplan.optimum`) from scratch.
+
+    Parameters
+    ----------
+    task : Task
+        The task planned for.
+    """
 
     def __init__(self, task: Task) -> None:
         self.task = task
