@@ -67,7 +67,33 @@ class OutcomeFit:
 
 @dataclass(frozen=True)
 class ModeFit:
-    """What the data said about one mode of one node."""
+    """What the data said about one mode of one node.
+
+    Attributes
+    ----------
+    node, mode : str
+        The node and the mode.
+    n : int
+        Executions observed.
+    observed : bool
+        Whether the data held any execution (else the file's values were kept).
+    cost : float
+        The fitted mean cost mu.
+    cost_ci : tuple of float or None
+        Its bootstrap interval (None without data).
+    groups : tuple of tuple of OutcomeFit
+        Per outcome group, each outcome's count ``k``, share ``p`` and Beta interval ``p_ci``.
+    failure_cost : tuple of float
+        Per group, the fitted failure cost.
+    failure_cost_ci : tuple of (tuple of float or None)
+        Per group, its interval.
+    recovery_rows : int
+        Recovery rows the failure costs were measured from.
+    failure_destinations : Mapping of str or None to int
+        Where failures continued, with counts (None: the trial ended).
+    failure_to : str or None
+        The fitted ``failure_to`` (the most frequent destination; the skeleton's without data).
+    """
 
     node: str
     mode: str

@@ -49,7 +49,15 @@ _TAG_RE = re.compile(r"<([A-Za-z_]+)>(.*)\Z")
 
 @dataclass(frozen=True)
 class SerialConfig:
-    """The ``<SERIAL>`` section: device path (``<COM>``) and ``<BAUD>`` rate."""
+    """The ``<SERIAL>`` section: device path (``<COM>``) and ``<BAUD>`` rate.
+
+    Attributes
+    ----------
+    port : str
+        The serial device path.
+    baud : int
+        The baud rate.
+    """
 
     port: str
     baud: int
@@ -57,7 +65,19 @@ class SerialConfig:
 
 @dataclass(frozen=True)
 class Config:
-    """A parsed configuration file: the serial link, the controls and the peripherals."""
+    """A parsed configuration file: the serial link, the controls and the peripherals.
+
+    Attributes
+    ----------
+    serial : SerialConfig
+        The serial link.
+    controls : tuple of Declaration
+        The ``<CONTROL>`` entries (host -> MCU).
+    peripherals : tuple of Declaration
+        The ``<PERIP>`` entries (MCU -> host).
+    source : str
+        The file's name, for error messages.
+    """
 
     serial: SerialConfig
     controls: tuple[Declaration, ...]

@@ -37,7 +37,21 @@ DURATIONS = ("gamma", "exponential", "lognormal", "fixed")
 
 @dataclass(frozen=True)
 class SimulatedOperator:
-    """A simulated human operator: initial slowness/fault factors that decay towards 1 with practice."""
+    """A simulated human operator: initial slowness/fault factors that decay towards 1 with practice.
+
+    On trial ``t`` a factor ``f0`` is ``1 + (f0 - 1) exp(-learning_rate (t - 1))``.
+
+    Attributes
+    ----------
+    name : str
+        The operator's id.
+    time_factor0 : float
+        Manual durations are multiplied by this on the first trial.
+    fault_factor0 : float
+        Manual failure probabilities are multiplied by this on the first trial.
+    learning_rate : float
+        How fast both factors decay towards 1.
+    """
 
     name: str
     time_factor0: float = 1.0
