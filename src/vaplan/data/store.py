@@ -184,7 +184,24 @@ def open_store(store: str | os.PathLike, *, create: bool = True, busy_timeout: f
 
 
 class TrialStore:
-    """A trial-event store. Use :func:`open_store`; close with :meth:`close` or a ``with`` block."""
+    """A trial-event store. Use :func:`open_store`; close with :meth:`close` or a ``with`` block.
+
+    Parameters
+    ----------
+    url : str
+        The SQLAlchemy URL (:func:`store_url`).
+    create : bool, default True
+        Create the database and its tables when missing.
+    busy_timeout : float, default 60.0
+        Seconds a SQLite write waits for another writer.
+
+    Examples
+    --------
+    >>> from vaplan.data import open_store
+    >>> with open_store("sqlite://") as st:
+    ...     st.count()
+    0
+    """
 
     def __init__(self, url: str, *, create: bool = True, busy_timeout: float = 60.0):
         sa = require("sqlalchemy", "data")
