@@ -67,7 +67,33 @@ class OutcomeFit:
 
 @dataclass(frozen=True)
 class ModeFit:
-    """What the data said about one mode of one node."""
+    """What the data said about one mode of one node.
+
+    Attributes
+    ----------
+    node, mode : str
+        The node and the mode.
+    n : int
+        Executions observed.
+    observed : bool
+        Whether the data held any execution (else the file's values were kept).
+    cost : float
+        The fitted mean cost mu.
+    cost_ci : tuple of float or None
+        Its bootstrap interval (None without data).
+    groups : tuple of tuple of OutcomeFit
+        Per outcome group, each outcome's count ``k``, share ``p`` and Beta interval ``p_ci``.
+    failure_cost : tuple of float
+        Per group, the fitted failure cost.
+    failure_cost_ci : tuple of (tuple of float or None)
+        Per group, its interval.
+    recovery_rows : int
+        Recovery rows the failure costs were measured from.
+    failure_destinations : Mapping of str or None to int
+        Where failures continued, with counts (None: the trial ended).
+    failure_to : str or None
+        The fitted ``failure_to`` (the most frequent destination; the skeleton's without data).
+    """
 
     node: str
     mode: str
@@ -89,7 +115,23 @@ class ModeFit:
 
 @dataclass(frozen=True)
 class FitResult:
-    """A fitted task plus the per-mode numbers behind it."""
+    """A fitted task plus the per-mode numbers behind it.
+
+    Attributes
+    ----------
+    task : Task
+        The fitted task (validated ``vaplan/1``).
+    modes : tuple of ModeFit
+        What the data said about each mode of each node.
+    attribution : str
+        ``"local"`` or ``"thesis"`` (how failure costs are attributed).
+    retry_as_failure : bool
+        Whether retries were counted as failures.
+    events : int
+        The number of events fitted.
+    warnings : tuple of str
+        Problems found in the data (few executions, unobserved modes, ...).
+    """
 
     task: object
     modes: tuple[ModeFit, ...]
@@ -99,6 +141,15 @@ class FitResult:
     warnings: tuple[str, ...]
 
     def to_dict(self) -> dict:
+        """The JSON of ``vaplan fit --json`` (beside its ``output`` key).
+
+        Returns
+        -------
+        dict
+            Keys ``attribution``, ``retry_as_failure``, ``events``, ``warnings`` and ``modes``:
+            per mode ``path``, ``n``, ``observed``, ``cost``, ``cost_ci``, ``recovery_rows``,
+            ``failure_to``, ``failure_destinations`` and ``groups`` (lists of ``{"to", "k", "p", "p_ci"}``).
+        """
         return {
             "attribution": self.attribution,
             "retry_as_failure": self.retry_as_failure,
@@ -180,8 +231,21 @@ def fit(
         A pyarrow Table in the store's schema (e.g. ``TrialStore.events()``).
     attribution
         ``"local"`` or ``"thesis"`` (see the module docstring).
+    retry_as_failure
+        Count every ``retry`` row as a failed execution (``p`` per attempt) instead of folding it
+        into the attempt that follows (``p`` per visit); see the module docstring.
     min_n
         Modes with fewer executions are warned about (:class:`vaplan.errors.VaplanWarning`).
+    level
+        The credible / confidence level of the intervals, in (0, 1).
+    n_boot
+        Bootstrap resamples for a cost's interval.
+    seed
+        Seed of the bootstrap.
+    label
+        Appended to the fitted task's name in parentheses (a group's label).
+    warn
+        Emit the warnings (they are in the result's ``warnings`` either way).
 
     Returns
     -------
@@ -448,11 +512,32 @@ MAX_GROUP_NAME = 200
 def fit_groups(task, events, *, by: Sequence[str], progress=False, **options) -> dict[str, FitResult]:
     """Fit one task per group of ``by`` values, plus ``"all"`` (every event).
 
-    ``progress`` (True or a :class:`vaplan.data._progress.Stages`) shows a bar over the groups on a
-    terminal when there are many events.
-
     Grouping by ``operator``: events with an empty operator (fully autonomous trials: the robot's
     data, no operator involved) belong to every operator's group.
+
+    Parameters
+    ----------
+    task : Task
+        The skeleton task (see :func:`fit`).
+    events : pyarrow.Table
+        Events in the store's schema.
+    by : sequence of str
+        Columns to group by: ``operator``, ``condition``, ``trial_index``, ``level``, ``node``,
+        ``subtask``, ``mode``, ``plan`` or ``trial_id``.
+    progress : bool or Stages, default False
+        Show a bar over the groups on a terminal when there are many events.
+    **options
+        Passed to :func:`fit` (``attribution``, ``min_n``, ...).
+
+    Returns
+    -------
+    dict of str to FitResult
+        ``"all"`` plus one entry per group, keyed by :func:`group_file_name`.
+
+    Raises
+    ------
+    vaplan.errors.InputError
+        For a column that cannot be grouped by.
     """
     pa = require("pyarrow", "data")
     pc = require("pyarrow.compute", "data")

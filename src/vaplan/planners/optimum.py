@@ -40,7 +40,21 @@ EXHAUSTIVE_MAX_K = 30
 
 @dataclass(frozen=True)
 class OptimumResult:
-    """A globally optimal plan. ``to_dict()`` is the JSON of ``vaplan optimum --json``."""
+    """A globally optimal plan. ``to_dict()`` is the JSON of ``vaplan optimum --json``.
+
+    Attributes
+    ----------
+    autonomous : tuple of str
+        The subtasks the optimal plan does autonomously.
+    expected_cost : float
+        Its E(start) (``inf``: no plan finishes).
+    method : str
+        The method that ran (after ``auto`` resolved).
+    nodes_explored : int
+        Search nodes visited (1 for closed-form methods).
+    success_probability : float
+        The probability of reaching a goal under the plan.
+    """
 
     autonomous: tuple[str, ...]
     expected_cost: float  # inf when even the best plan may never finish
@@ -49,12 +63,31 @@ class OptimumResult:
     success_probability: float = 1.0  # P(reach a goal) under the plan
 
     def to_dict(self) -> dict:
+        """The JSON of ``vaplan optimum --json``.
+
+        Returns
+        -------
+        dict
+            Keys ``autonomous``, ``expected_cost`` (``null`` when infinite), ``success_probability``
+            and ``method``.
+        """
         return {"autonomous": list(self.autonomous), "expected_cost": json_number(self.expected_cost),
                 "success_probability": self.success_probability, "method": self.method}
 
 
 def repeated_subtasks(ct: CompiledTask) -> list[int]:
-    """Indices of switchable subtasks labelling more than one switchable node."""
+    """Indices of switchable subtasks labelling more than one switchable node.
+
+    Parameters
+    ----------
+    ct : CompiledTask
+        The compiled task.
+
+    Returns
+    -------
+    list of int
+        Indices into the switchable subtasks, ascending.
+    """
     counts = np.bincount(ct.switch[ct.switch >= 0], minlength=len(ct.switchable))
     return [int(s) for s in np.flatnonzero(counts > 1)]
 
@@ -307,6 +340,11 @@ def optimum(task: Task | CompiledTask, method: str = "auto", *, incumbent=None) 
         ``branch_and_bound`` (e.g. the previous optimum after a parameter change): its cost is the
         initial upper bound, so a good incumbent prunes most of the search. The result is optimal
         either way; among tying plans any may be returned. Ignored by the other methods.
+
+    Returns
+    -------
+    OptimumResult
+        The optimal plan, its expected cost and the method that ran.
 
     Examples
     --------

@@ -22,7 +22,21 @@ DENSE_FRACTION = 0.5
 
 @dataclass(frozen=True)
 class Level:
-    """One autonomy level: ``switched`` is the subtask made autonomous to reach it (None at 0)."""
+    """One autonomy level of the VAP+ ladder (Alg. 3.1).
+
+    Attributes
+    ----------
+    level : int
+        The level, 0 (everything manual) to K.
+    switched : str or None
+        The subtask made autonomous to reach this level (None at level 0).
+    autonomous : tuple of str
+        The subtasks autonomous at this level.
+    expected_cost : float
+        E(start) of the level's plan (``inf``: it may never finish).
+    success_probability : float
+        The probability of reaching a goal under the plan.
+    """
 
     level: int
     switched: str | None
@@ -31,6 +45,14 @@ class Level:
     success_probability: float = 1.0  # P(reach a goal) under the level's plan
 
     def to_dict(self) -> dict:
+        """One entry of ``levels`` in ``vaplan levels --json``.
+
+        Returns
+        -------
+        dict
+            Keys ``level``, ``switched``, ``autonomous``, ``expected_cost`` (``null`` when infinite)
+            and ``success_probability``.
+        """
         return {
             "level": self.level,
             "switched": self.switched,
@@ -42,7 +64,25 @@ class Level:
 
 @dataclass(frozen=True)
 class LevelsResult:
-    """The VAP+ ladder. ``to_dict()`` is the JSON of ``vaplan levels --json``."""
+    """The VAP+ ladder (Alg. 3.1). ``to_dict()`` is the JSON of ``vaplan levels --json``.
+
+    Attributes
+    ----------
+    task : str
+        The task's name.
+    units : str or None
+        The cost units the task declares.
+    subtasks : tuple of str
+        The switchable subtasks the ladder ranges over.
+    fixed : dict of str to str
+        Subtasks held fixed (name -> ``"autonomous"`` or ``"manual"``).
+    levels : tuple of Level
+        The K+1 levels, level 0 first.
+    optimal_level : int
+        The level with the lowest expected cost.
+    convex : bool
+        Whether the expected cost falls then rises along the ladder (one minimum).
+    """
 
     task: str
     units: str | None
@@ -61,6 +101,14 @@ class LevelsResult:
         return self.levels[self.optimal_level]
 
     def to_dict(self) -> dict:
+        """The JSON of ``vaplan levels --json``.
+
+        Returns
+        -------
+        dict
+            Keys ``task``, ``units``, ``subtasks``, ``fixed``, ``levels`` (a list of
+            :meth:`Level.to_dict`), ``optimal_level`` and ``convex``.
+        """
         return {
             "task": self.task,
             "units": self.units,
@@ -77,16 +125,50 @@ class LevelsResult:
 
 
 def optimal_level(costs) -> int:
-    """The lowest-cost level; among levels tying it, the highest."""
+    """The lowest-cost level; among levels tying it, the highest.
+
+    Parameters
+    ----------
+    costs : sequence of float
+        E(start) per level, level 0 first.
+
+    Returns
+    -------
+    int
+        The optimal level.
+
+    Examples
+    --------
+    >>> from vaplan.planners import optimal_level
+    >>> optimal_level([10.0, 6.0, 6.0, 7.0])
+    2
+    """
     costs = list(costs)
     best = min(costs)
     return max(i for i, c in enumerate(costs) if ties(c, best) or c <= best)
 
 
 def is_convex(costs) -> bool:
-    """Every second difference ``c[L-1] - 2 c[L] + c[L+1] >= -1e-9 * max(1, |c[L]|)`` (Lemma 1, checked).
+    """Whether a level curve is convex (Lemma 1, checked).
 
-    A curve with an infinite cost (a level that may never finish) is not convex."""
+    Every second difference must satisfy ``c[L-1] - 2 c[L] + c[L+1] >= -1e-9 * max(1, |c[L]|)``;
+    a curve with an infinite cost (a level that may never finish) is not convex.
+
+    Parameters
+    ----------
+    costs : sequence of float
+        E(start) per level, level 0 first.
+
+    Returns
+    -------
+    bool
+
+    Examples
+    --------
+    >>> from vaplan.planners import is_convex
+    >>> is_convex([10.0, 6.0, 5.0, 7.0]), is_convex([10.0, 6.0, 8.0, 7.0])
+    (True, False)
+    """
     c = list(costs)
     if not all(np.isfinite(c)):
         return False
@@ -94,8 +176,25 @@ def is_convex(costs) -> bool:
 
 
 def affected_sets(task: Task, ct: CompiledTask) -> tuple[np.ndarray, np.ndarray]:
-    """Per switchable subtask, the nodes whose E can change when it switches: its switchable nodes
-    and their ancestors, restricted to nodes reachable from start; ascending indices (CSR layout)."""
+    """Per switchable subtask, the nodes whose E can change when it switches.
+
+    These are its switchable nodes and their ancestors, restricted to nodes reachable from start
+    (what the incremental scorer of Alg. 3.1 re-evaluates).
+
+    Parameters
+    ----------
+    task : Task
+        The task.
+    ct : CompiledTask
+        ``task`` compiled.
+
+    Returns
+    -------
+    indptr : numpy.ndarray
+        CSR row pointers, one row per switchable subtask.
+    indices : numpy.ndarray
+        Node indices (evaluation order), ascending within each row.
+    """
     reach = np.zeros(ct.n_nodes, np.int8)
     K.reachable_any(ct.mode_auto, ct.mode_man, ct.mode_g0, ct.group_o0, ct.out_to, ct.start, reach)
     return K.affected_csr(ct.mode_auto, ct.mode_man, ct.switch, ct.mode_g0, ct.group_o0, ct.out_to, reach,
@@ -138,9 +237,17 @@ def levels(task: Task, *, method: str = "incremental") -> LevelsResult:
 
     Parameters
     ----------
-    method : {"incremental", "naive"}
+    task : Task
+        The task.
+    method : {"incremental", "naive"}, default "incremental"
         ``incremental`` re-evaluates only the nodes a candidate's switch can affect; ``naive``
         re-evaluates the whole graph for every candidate (the plain reading of Alg. 3.1).
+
+    Returns
+    -------
+    LevelsResult
+        The K+1 levels, the optimal level and whether the curve is convex; ``to_dict()`` is the
+        JSON of ``vaplan levels --json``.
 
     Examples
     --------
@@ -162,12 +269,25 @@ def levels(task: Task, *, method: str = "incremental") -> LevelsResult:
 
 
 def ladder(ct: CompiledTask, *, method: str = "incremental") -> list[Level]:
-    """The K+1 levels of Alg. 3.1 on a compiled task (what :func:`levels` lists; for callers that keep
-    compiled arrays of their own, such as :class:`vaplan.analysis.OnlinePlanner`).
+    """The K+1 levels of Alg. 3.1 on a compiled task.
 
-    Graphs without loops use the incremental scorer; graphs whose loops are restarts to the start
-    and retries in place are cut at the start (:func:`restart_cut`); other loops score every
-    candidate by an exact evaluation."""
+    What :func:`levels` lists, for callers that keep compiled arrays of their own, such as
+    :class:`vaplan.analysis.OnlinePlanner`. Graphs without loops use the incremental scorer;
+    graphs whose loops are restarts to the start and retries in place are cut at the start
+    (:func:`restart_cut`); other loops score every candidate by an exact evaluation.
+
+    Parameters
+    ----------
+    ct : CompiledTask
+        The compiled task.
+    method : {"incremental", "naive"}, default "incremental"
+        How candidates are scored (see :func:`levels`).
+
+    Returns
+    -------
+    list of Level
+        Level 0 (all manual) to level K.
+    """
     if ct.cyclic:
         cut = restart_cut(ct)
         return _ladder_loops(ct) if cut is None else _ladder_restarts(ct, cut, method)

@@ -49,7 +49,15 @@ _TAG_RE = re.compile(r"<([A-Za-z_]+)>(.*)\Z")
 
 @dataclass(frozen=True)
 class SerialConfig:
-    """The ``<SERIAL>`` section: device path (``<COM>``) and ``<BAUD>`` rate."""
+    """The ``<SERIAL>`` section: device path (``<COM>``) and ``<BAUD>`` rate.
+
+    Attributes
+    ----------
+    port : str
+        The serial device path.
+    baud : int
+        The baud rate.
+    """
 
     port: str
     baud: int
@@ -57,7 +65,19 @@ class SerialConfig:
 
 @dataclass(frozen=True)
 class Config:
-    """A parsed configuration file: the serial link, the controls and the peripherals."""
+    """A parsed configuration file: the serial link, the controls and the peripherals.
+
+    Attributes
+    ----------
+    serial : SerialConfig
+        The serial link.
+    controls : tuple of Declaration
+        The ``<CONTROL>`` entries (host -> MCU).
+    peripherals : tuple of Declaration
+        The ``<PERIP>`` entries (MCU -> host).
+    source : str
+        The file's name, for error messages.
+    """
 
     serial: SerialConfig
     controls: tuple[Declaration, ...]
@@ -138,6 +158,18 @@ def _finish(sec: _Section, source: str) -> tuple[str, object]:
 def parse_config(text: str, *, source: str = "<config>") -> Config:
     """Parse the text of a Fig. 4.13 configuration file.
 
+    Parameters
+    ----------
+    text : str
+        The file's text.
+    source : str, default "<config>"
+        The name error messages give the file.
+
+    Returns
+    -------
+    Config
+        The declarations and settings the file holds.
+
     Raises
     ------
     InputError
@@ -206,7 +238,23 @@ def parse_config(text: str, *, source: str = "<config>") -> Config:
 
 
 def load_config(path: str | Path) -> Config:
-    """Read and parse a configuration file; unreadable or non-UTF-8 files raise ``InputError``."""
+    """Read and parse a configuration file (Fig. 4.13).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The file.
+
+    Returns
+    -------
+    Config
+        What :func:`parse_config` returns for its text.
+
+    Raises
+    ------
+    InputError
+        For an unreadable or non-UTF-8 file, or the first problem in it.
+    """
     from vaplan._files import read_regular
 
     data = read_regular(path, limit=MAX_CONFIG_BYTES, source=str(path), what="configuration file")

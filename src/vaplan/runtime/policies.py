@@ -36,8 +36,23 @@ __all__ = [
 
 
 def modes_for_plan(task: Task, plan: Iterable[str]) -> dict[str, str]:
-    """Node id -> mode name under ``plan`` (switchable nodes: autonomous iff their subtask is in the
-    plan; fixed steps ``fixed``; single-mode nodes their only mode). Goals are left out."""
+    """Node id -> mode name under ``plan``.
+
+    Switchable nodes are autonomous iff their subtask is in the plan, fixed steps ``fixed``,
+    single-mode nodes their only mode. Goals are left out.
+
+    Parameters
+    ----------
+    task : Task
+        The task.
+    plan : iterable of str
+        The autonomous subtasks.
+
+    Returns
+    -------
+    dict of str to str
+        The mode each non-goal node runs.
+    """
     auto = set(plan)
     out: dict[str, str] = {}
     for nid, n in task.nodes.items():
@@ -95,7 +110,15 @@ class Policy:
 
 
 class FixedPlan(Policy):
-    """Run ``autonomous`` subtasks autonomously, the rest manually, for the whole run."""
+    """Run ``autonomous`` subtasks autonomously, the rest manually, for the whole run.
+
+    Parameters
+    ----------
+    autonomous : iterable of str, default ()
+        The plan's autonomous subtasks.
+    level : int or None, default None
+        The ladder level this plan is, recorded with the trials.
+    """
 
     name = "fixed"
 
@@ -110,7 +133,13 @@ class FixedPlan(Policy):
 
 
 class VapPlus(Policy):
-    """A level of the VAP+ ladder (Alg. 3.1): ``level`` an integer or ``"optimal"``."""
+    """A level of the VAP+ ladder (Alg. 3.1): ``level`` an integer or ``"optimal"``.
+
+    Parameters
+    ----------
+    level : int or "optimal", default "optimal"
+        The ladder level to run (0 to K), or the optimal one.
+    """
 
     name = "vap+"
 
@@ -141,6 +170,11 @@ class OperatorLevel(VapPlus):
     The policy for tasks VAP cannot rank (not a chain): before each subtask the operator interface
     is asked for a level (:meth:`OperatorInterface.autonomy_level`); the plan of that ladder level
     runs from then on. Levels are checked as :class:`VapPlus` checks them.
+
+    Parameters
+    ----------
+    level : int or "optimal", default "optimal"
+        The level run until the operator first chooses one.
     """
 
     dynamic = True
@@ -160,7 +194,13 @@ class OperatorLevel(VapPlus):
 class VapThreshold(Policy):
     """VAP (Alg. 2.1) on a sequential task: before each subtask the operator may change A_L
     (step 4, through :meth:`OperatorInterface.autonomy_level`); :func:`vaplan.select_module` then runs
-    the autonomous module iff the subtask's rank is below A_L (step 5)."""
+    the autonomous module iff the subtask's rank is below A_L (step 5).
+
+    Parameters
+    ----------
+    a_l : int
+        The operator's initial autonomy level ``A_L``.
+    """
 
     name = "vap"
     dynamic = True
@@ -208,7 +248,13 @@ class Planner(Protocol):
 
 class RecomputePlanner:
     """The fallback online planner: apply the new values (``task.with_values``) and recompute the
-    ladder (:func:`vaplan.levels`) and the optimum (:func:`vaplan.optimum`) from scratch."""
+    ladder (:func:`vaplan.levels`) and the optimum (:func:`vaplan.optimum`) from scratch.
+
+    Parameters
+    ----------
+    task : Task
+        The task planned for.
+    """
 
     def __init__(self, task: Task) -> None:
         self.task = task
@@ -225,7 +271,19 @@ class RecomputePlanner:
 
 
 def default_planner(task: Task) -> Planner:
-    """``vaplan.OnlinePlanner(task)`` (``vaplan.analysis.OnlinePlanner``) when available, else :class:`RecomputePlanner`."""
+    """The planner a mixed-initiative policy uses by default.
+
+    Parameters
+    ----------
+    task : Task
+        The task.
+
+    Returns
+    -------
+    Planner
+        ``vaplan.OnlinePlanner(task)`` (``vaplan.analysis.OnlinePlanner``) when available, else
+        :class:`RecomputePlanner`.
+    """
     online = getattr(vaplan, "OnlinePlanner", None)
     if online is None:
         try:
@@ -244,7 +302,27 @@ def default_planner(task: Task) -> Planner:
 
 @dataclass(frozen=True)
 class Proposal:
-    """A plan change the planner proposes between subtasks (mixed initiative)."""
+    """A plan change the planner proposes between subtasks (mixed initiative).
+
+    Attributes
+    ----------
+    current_plan : tuple of str
+        The autonomous subtasks now.
+    proposed_plan : tuple of str
+        The autonomous subtasks proposed.
+    current_level : int or None
+        The current plan's autonomy level, when it is one of the ladder's.
+    proposed_level : int or None
+        The proposed plan's level, likewise.
+    current_cost : float
+        E from here under the current plan.
+    proposed_cost : float
+        E from here under the proposed plan.
+    changes : Mapping of str to float
+        The parameter changes that led to the proposal.
+    node : str or None
+        The node the proposal was made at.
+    """
 
     current_plan: tuple[str, ...]
     proposed_plan: tuple[str, ...]
@@ -261,6 +339,14 @@ class Proposal:
                 f"E {self.current_cost:.4g} -> {self.proposed_cost:.4g}")
 
     def to_dict(self) -> dict[str, Any]:
+        """The JSON of a proposal (the ``detail`` of a proposal on the web run page).
+
+        Returns
+        -------
+        dict
+            Keys ``current_plan``, ``proposed_plan``, ``current_level``, ``proposed_level``,
+            ``current_cost``, ``proposed_cost``, ``changes`` and ``node``.
+        """
         return {"current_plan": list(self.current_plan), "proposed_plan": list(self.proposed_plan),
                 "current_level": self.current_level, "proposed_level": self.proposed_level,
                 "current_cost": self.current_cost, "proposed_cost": self.proposed_cost,

@@ -43,7 +43,15 @@ CHUNK = 500
 @dataclass(frozen=True)
 class PolicySpec:
     """A picklable description of a policy: ``kind`` ``level`` (value: int), ``optimal``,
-    ``vap`` (value: A_L) or ``plan`` (value: tuple of autonomous subtasks)."""
+    ``vap`` (value: A_L) or ``plan`` (value: tuple of autonomous subtasks).
+
+    Attributes
+    ----------
+    kind : {"level", "optimal", "vap", "plan"}
+        The policy's kind.
+    value : object
+        Its argument (None for ``optimal``).
+    """
 
     kind: str
     value: Any = None
@@ -61,12 +69,59 @@ class PolicySpec:
 
 
 def make_policy(spec: PolicySpec | Policy) -> Policy:
+    """The policy a spec describes (a :class:`Policy` passes through unchanged).
+
+    Parameters
+    ----------
+    spec : PolicySpec or Policy
+        What to build.
+
+    Returns
+    -------
+    Policy
+    """
     return spec if isinstance(spec, Policy) else spec.build()
 
 
 @dataclass(frozen=True)
 class SimulationResult:
-    """Summary of a simulated run (the trial rows and events are in the recorder)."""
+    """Summary of a simulated run (the trial rows and events are in the recorder).
+
+    Attributes
+    ----------
+    task : str
+        The task's name.
+    policy : str
+        The policy simulated.
+    level : int or None
+        Its autonomy level, when it has one.
+    plan : tuple of str
+        The autonomous subtasks.
+    trials : int
+        Trials run.
+    successes : int
+        Trials that reached a goal.
+    faults : int
+        Trials that ended in a terminal failure.
+    n_events : int
+        Events recorded.
+    mean_cost : float
+        The mean measured trial cost.
+    stderr : float
+        Its standard error.
+    predicted : float
+        The engine's E(start) for the plan (Eq. 3.8; ``inf``: it may never finish).
+    seconds : float
+        Wall time of the run.
+    run_id : str
+        The run's id in the recorder.
+    costs : tuple of float
+        Every trial's cost.
+    success_probability : float
+        The predicted probability of reaching a goal.
+    aborted : int
+        Trials stopped by a per-trial cap.
+    """
 
     task: str
     policy: str
@@ -168,8 +223,14 @@ def simulate(task: Task, policy: PolicySpec | Policy, *, trials: int, operators:
 
     Parameters
     ----------
+    task : Task
+        The task to run.
     policy : PolicySpec or Policy
         A :class:`PolicySpec` for parallel runs; a policy object runs in this process only.
+    trials : int
+        Trials to run.
+    seed : int, default 0
+        Seed of the run; each chunk of trials gets its own seed derived from it.
     operators : int
         Number of simulated operators (:func:`~vaplan.sim.make_operators`), trials assigned
         round-robin; ``0``: ideal operators (the file's numbers exactly), no operator id.
@@ -180,8 +241,20 @@ def simulate(task: Task, policy: PolicySpec | Policy, *, trials: int, operators:
         Address of an existing Dask cluster (``tcp://host:8786``) to run the chunks on.
     recorder : SQLiteRecorder or MemoryRecorder, optional
         Receives every trial and event (``write_batch`` when available).
+    failure : FailureHandling, optional
+        What the executive does on faults and its per-trial caps (default ``FailureHandling()``).
+    duration : {"gamma", "exponential", "lognormal", "fixed"}, default "gamma"
+        The distribution of module durations around their ``cost`` (:func:`duration_sampler`).
+    cv : float, default 0.3
+        Its coefficient of variation.
+    retry_p : float, default 0.0
+        Probability that a manual execution is a soft error (a retry) before its outcome is drawn.
+    condition : str, optional
+        The ``condition`` recorded with every trial.
     progress : callable, optional
         Called with the number of trials finished by each chunk.
+    chunk : int, default 500
+        Trials per chunk (one Dask task each).
 
     Returns
     -------
@@ -270,7 +343,18 @@ def simulate(task: Task, policy: PolicySpec | Policy, *, trials: int, operators:
 
 
 def summarize_store(rows: list[Mapping[str, Any]]) -> dict[tuple, tuple[int, float, float]]:
-    """Per (level, plan) of finished trial rows: (n, mean cost, standard error)."""
+    """Per (level, plan) of finished trial rows: (n, mean cost, standard error).
+
+    Parameters
+    ----------
+    rows : list of Mapping
+        Trial rows of the store (``level``, ``plan``, ``status``, ``cost``).
+
+    Returns
+    -------
+    dict of tuple to tuple of (int, float, float)
+        ``(level, plan) -> (n, mean cost, standard error)``.
+    """
     groups: dict[tuple, list[float]] = {}
     for r in rows:
         if r.get("status") == "finished" and r.get("cost") is not None:

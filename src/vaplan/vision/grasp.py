@@ -30,13 +30,49 @@ __all__ = [
 
 
 def wrap_half_pi(a: float) -> float:
-    """Wrap an angle (radians) of a line to (-pi/2, pi/2]."""
+    """Wrap an angle (radians) of a line to (-pi/2, pi/2].
+
+    Parameters
+    ----------
+    a : float
+        A line angle in radians.
+
+    Returns
+    -------
+    float
+        The same line's angle in (-pi/2, pi/2].
+
+    Examples
+    --------
+    >>> import math
+    >>> from vaplan.vision.grasp import wrap_half_pi
+    >>> round(wrap_half_pi(math.pi * 0.75), 6) == round(-math.pi / 4, 6)
+    True
+    """
     a = (float(a) + math.pi / 2) % math.pi - math.pi / 2
     return math.pi / 2 if a <= -math.pi / 2 + 1e-12 else a
 
 
 def angle_difference(a: float, b: float) -> float:
-    """Smallest absolute difference between two line angles (modulo pi), radians in [0, pi/2]."""
+    """Smallest absolute difference between two line angles (modulo pi).
+
+    Parameters
+    ----------
+    a, b : float
+        Line angles in radians.
+
+    Returns
+    -------
+    float
+        The difference in radians, in [0, pi/2].
+
+    Examples
+    --------
+    >>> import math
+    >>> from vaplan.vision.grasp import angle_difference
+    >>> round(angle_difference(0.1, math.pi - 0.1), 6)
+    0.2
+    """
     d = abs(wrap_half_pi(a - b))
     return min(d, math.pi - d)
 
@@ -209,5 +245,16 @@ def grasp_from_box(corners: np.ndarray) -> float:
 
 
 def grasp_angle(mask: np.ndarray) -> float:
-    """Grasp angle of a region mask: minimal box of its boundary, then Eq. 4.3-4.9."""
+    """Grasp angle of a region mask: minimal box of its boundary, then Eq. 4.3-4.9.
+
+    Parameters
+    ----------
+    mask : numpy.ndarray
+        A boolean region mask.
+
+    Returns
+    -------
+    float
+        The grasp angle in radians, in (-pi/2, pi/2] (along the box's short side).
+    """
     return grasp_from_box(min_area_box(mask_points(mask)).corners)

@@ -62,12 +62,19 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
         ``store`` a temporary one pre-filled with synthetic trials.
     modules_factory : callable(Task) -> module provider, optional
         The executive's modules for a task (manual modes are answered in the browser).
+    recorder : recorder, optional
+        Where runs are recorded (default: one for ``store``).
     speed : float, optional
         Wall seconds per unit of simulated duration (demo default 0.15).
     max_upload : int
         Largest task upload in bytes.
     allowed_hosts : iterable of str, optional
         Accepted ``Host`` header names (DNS-rebinding guard); ``None`` accepts any.
+    robot : optional
+        The robot side of the Run page (default :class:`vaplan.runtime.SimRobot`).
+    warm : bool
+        Compile the Numba kernels and build the planners in a background thread at start, before
+        the first click.
     cell : "uncluttered" | "cluttered", optional
         The simulated picking cell (:mod:`vaplan.web.cellview`): opens its bin-picking task first; the
         Run page executes it on the MuJoCo cell, the manual modules done by a live human in the
@@ -76,6 +83,11 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
         Layout seed of the cell.
     ros1 : bool
         Show and drive a running ROS 1 executive under ``/ros/`` (:mod:`vaplan.web.rosview`).
+
+    Returns
+    -------
+    ASGI application
+        The console app behind its guard (token, ``Host`` and ``Origin`` checks).
     """
     require("fastapi", "web")
     from fastapi import FastAPI
@@ -171,8 +183,31 @@ def _loopback_names(host: str) -> frozenset[str] | None:
 
 
 def start_in_thread(app, *, host: str = "127.0.0.1", port: int = 0, token: str | None = None):
-    """Run ``app`` with uvicorn in a daemon thread; returns ``(server, base_url)`` once listening
-    (``server.should_exit = True`` stops it). For tests and benchmarks."""
+    """Run ``app`` with uvicorn in a daemon thread, for tests and benchmarks.
+
+    Parameters
+    ----------
+    app : ASGI application
+        The app (:func:`create_app`).
+    host : str, default "127.0.0.1"
+        The address to listen on (bind rules of :func:`check_bind`).
+    port : int, default 0
+        The port; 0 picks a free one.
+    token : str or None, default None
+        The app's access token (for the bind check).
+
+    Returns
+    -------
+    server : uvicorn.Server
+        The running server; ``server.should_exit = True`` stops it.
+    base_url : str
+        ``http://host:port``, once it is listening.
+
+    Raises
+    ------
+    vaplan.errors.InputError
+        When the server does not start within 20 s.
+    """
     uvicorn = require("uvicorn", "web")
     check_bind(host, token)
     config = uvicorn.Config(app, host=host, port=port, log_level="warning", ws_max_size=MAX_JSON,
@@ -196,7 +231,36 @@ def start_in_thread(app, *, host: str = "127.0.0.1", port: int = 0, token: str |
 def serve(*, host: str = "127.0.0.1", port: int = 8000, token: str | None = None,
           tasks: Sequence[str | os.PathLike] = (), store: str | None = None, demo: bool = False,
           print_fn: Callable[[str], None] = print, **options: Any) -> None:
-    """Check the bind rules, build the app and serve it until interrupted (``vaplan serve``)."""
+    """Check the bind rules, build the app and serve it until interrupted (``vaplan serve``).
+
+    Parameters
+    ----------
+    host : str, default "127.0.0.1"
+        The address to listen on; a non-loopback one needs ``token`` (:func:`check_bind`).
+    port : int, default 8000
+        The port.
+    token : str or None, default None
+        The access token every HTTP and WebSocket call must present.
+    tasks : sequence of path-like, default ()
+        Task files to offer.
+    store : str or None, default None
+        The trial store runs are recorded into.
+    demo : bool, default False
+        Run against a simulated robot.
+    print_fn : callable, default print
+        Where the startup line goes.
+    **options
+        Passed to :func:`create_app`.
+
+    Returns
+    -------
+    None
+
+    Raises
+    ------
+    vaplan.errors.InputError
+        When the bind rules refuse ``host`` / ``token``.
+    """
     uvicorn = require("uvicorn", "web")
     check_bind(host, token)
     app = create_app(tasks=tasks, store=store, token=token, demo=demo,
