@@ -17,24 +17,11 @@ def test_fixed_api_names():
 import importlib  # noqa: E402
 import inspect  # noqa: E402
 
-import pytest  # noqa: E402
-
 DOCUMENTED_PACKAGES = (
     "vaplan", "vaplan.model", "vaplan.engine", "vaplan.planners", "vaplan.analysis", "vaplan.data",
     "vaplan.runtime", "vaplan.sim", "vaplan.vision", "vaplan.control", "vaplan.rosfuse", "vaplan.ros",
     "vaplan.export", "vaplan.web", "vaplan.parallel", "vaplan.testing", "vaplan.errors",
 )
-
-# Public names whose docstrings still lack a numpydoc section (their modules are being reworked).
-# This set must only shrink: a name that becomes documented has to be removed from it.
-PENDING = frozenset({
-    "vaplan.analysis.sensitivity.SensitivityResult.to_dict",
-    "vaplan.analysis.sensitivity.Threshold.to_dict",
-    "vaplan.analysis.sensitivity.handover_threshold",
-    "vaplan.analysis.sensitivity.tornado_plot",
-    "vaplan.analysis.uncertainty.UncertaintyResult.to_dict",
-    "vaplan.analysis.uncertainty.uncertainty",
-})
 
 
 def _public_objects():
@@ -67,10 +54,6 @@ def _docstring_problems():
 
 
 def test_public_api_has_numpydoc_docstrings():
-    problems = {k: v for k, v in _docstring_problems().items() if k not in PENDING}
+    problems = _docstring_problems()
     assert not problems, "\n".join(f"{k}: {v}" for k, v in sorted(problems.items()))
 
-
-@pytest.mark.parametrize("qname", sorted(PENDING))
-def test_pending_docstrings_still_pending(qname):
-    assert qname in _docstring_problems(), f"{qname} is documented now: remove it from PENDING"

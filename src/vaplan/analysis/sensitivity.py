@@ -135,6 +135,9 @@ class SensitivityResult:
         raise KeyError(path)
 
     def to_dict(self) -> dict:
+        """The JSON of ``vaplan sensitivity --json``: ``plan``, ``optimal_level``, ``parameters``
+        (one :meth:`ParamInterval.to_dict` each); on a task with loops also ``expected_cost``
+        (``null`` when no plan finishes) and ``success_probability``."""
         out = {"plan": list(self.plan), "optimal_level": self.optimal_level,
                "parameters": [p.to_dict() for p in self.parameters]}
         if self.loops:  # acyclic files keep their JSON as it was
@@ -162,6 +165,9 @@ class Threshold:
         return None if self.threshold is None else self.threshold - self.value
 
     def to_dict(self) -> dict:
+        """The JSON of ``vaplan sensitivity --handover PATH --json``: ``path``, ``subtask``,
+        ``value``, ``threshold`` and ``change`` (``null`` when no value in range hands it over),
+        ``plan`` (the optimum at the threshold)."""
         return {"path": self.path, "subtask": self.subtask, "value": self.value, "threshold": self.threshold,
                 "change": self.change, "plan": None if self.plan is None else list(self.plan)}
 
@@ -382,7 +388,7 @@ def sensitivity(task: Task, *, paths: list[str] | None = None) -> SensitivityRes
     >>> task = vaplan.load_task(pathlib.Path(vaplan.__file__).parent / "examples" / "disinfection.yaml")
     >>> res = sensitivity(task)
     >>> p = res["nodes.track.autonomous.next[0].p"]
-    >>> p.low <= p.value <= p.high
+    >>> bool(p.low <= p.value <= p.high)
     True
     """
     if _loops.has_loops(task):
@@ -474,6 +480,23 @@ def handover_threshold(task: Task, path: str, *, subtask: str | None = None,
                        direction: int | None = None) -> Threshold:
     """How far must ``path`` move before the optimum runs ``subtask`` autonomously?
 
+    Parameters
+    ----------
+    task : Task
+        The task (acyclic or with loops).
+    path : str
+        A parameter path, e.g. ``nodes.grasp.autonomous.next[0].p`` (:meth:`Task.parameters`).
+    subtask : str, optional
+        The subtask to hand over; default the subtask of the parameter's node.
+    direction : {+1, -1}, optional
+        Which way the parameter moves; default "improving" in the robot's favour (below).
+
+    Returns
+    -------
+    Threshold
+        The value at which the optimum starts running the subtask autonomously (``threshold=None``
+        when no value in the format's range does) and the optimum there.
+
     "How much must the robot's grasp success improve before the operator can hand it over?":
     ``handover_threshold(task, "nodes.grasp.autonomous.next[0].p")``. ``subtask`` defaults to the
     subtask of the parameter's node; ``direction`` to "improving" (see below).
@@ -560,7 +583,22 @@ def _handover_loops(task: Task, path: str, subtask: str | None, direction: int |
 
 def tornado_plot(result: SensitivityResult, *, top: int = 15, ax=None):
     """Tornado chart: for the ``top`` parameters that can flip the plan, the relative room
-    ``(low - value)/|value|`` and ``(high - value)/|value|`` (capped at +-100 %), smallest first."""
+    ``(low - value)/|value|`` and ``(high - value)/|value|`` (capped at +-100 %), smallest first.
+
+    Parameters
+    ----------
+    result : SensitivityResult
+        What :func:`sensitivity` returned.
+    top : int, default 15
+        How many parameters to draw (the most sensitive first).
+    ax : matplotlib Axes, optional
+        Draw into these axes; a new figure otherwise.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure drawn into.
+    """
     import matplotlib
 
     matplotlib.use("Agg")

@@ -143,6 +143,10 @@ class UncertaintyResult:
         return np.isfinite(self.level_costs).mean(axis=0)
 
     def to_dict(self) -> dict:
+        """The JSON of ``vaplan uncertainty --json``: ``samples``, ``levels`` (per level its
+        ``autonomous`` plan, the ``low``/``median``/``high`` 95 % band of E(start), ``p_optimal``,
+        ``p_finishes`` and the success-probability band), ``p_plan_optimal`` and
+        ``expected_regret``; infinite quantiles are ``null``."""
         sb = self.success_bands
         fin = self.p_finishes
         levels = []
@@ -163,6 +167,23 @@ class UncertaintyResult:
 
 def uncertainty(task: Task, *, samples: int = 1000, seed: int = 0, chunk: int = 2000) -> UncertaintyResult:
     """Propagate parameter posteriors (module docstring) through the ladder and the optimum.
+
+    Parameters
+    ----------
+    task : Task
+        A fitted task (its ``n`` annotations set the posteriors; an unfitted file gets vague ones).
+    samples : int, default 1000
+        Posterior samples.
+    seed : int, default 0
+        Seed of the sampling (results are identical for a seed).
+    chunk : int, default 2000
+        Samples evaluated per batch (memory).
+
+    Returns
+    -------
+    UncertaintyResult
+        Bands of every level's E(start) and success probability, P(level optimal), P(plan
+        optimal) and the expected regret.
 
     Examples
     --------
