@@ -85,8 +85,8 @@ def test_why_reports_switch_effect(client):
     tid = _tid(client)
     w = client.post(f"/api/tasks/{tid}/why", json={"level": 0, "subtask": "P2"}).json()
     assert w["mode"] == "M" and w["switch_to"] == "A"
-    assert w["cost_switched"] == pytest.approx(vaplan.expected_cost(_task(), ["P2"]).expected_cost)
-    assert w["delta"] == pytest.approx(w["cost_switched"] - w["cost"])
+    assert w["expected_cost_switched"] == pytest.approx(vaplan.expected_cost(_task(), ["P2"]).expected_cost)
+    assert w["delta"] == pytest.approx(w["expected_cost_switched"] - w["expected_cost"])
     node = w["nodes"][0]
     assert node["autonomous"]["p"] == pytest.approx(0.6) and node["manual"]["cost"] == 3
     assert {p["path"] for p in node["params"]} >= {"nodes.b.autonomous.next[0].p", "nodes.b.manual.cost"}

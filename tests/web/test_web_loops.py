@@ -74,7 +74,7 @@ def test_why_on_a_never_finishing_cell_is_null_not_nan(client):
     tid = client.get("/api/tasks").json()["tasks"][0]["id"]
     r = client.post(f"/api/tasks/{tid}/why", json={"level": 0, "subtask": "P1"})
     w = _strict(r.text)
-    assert w["cost"] is None and w["delta"] is None and w["cost_switched"] is not None
+    assert w["expected_cost"] is None and w["delta"] is None and w["expected_cost_switched"] is not None
 
 
 def test_run_page_predictions_mark_never_finishing_levels():

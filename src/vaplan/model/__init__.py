@@ -61,15 +61,7 @@ def load_task(path: str | os.PathLike, *, warn: bool = True) -> Task:
 def _finite_costs(task: Task, source: str) -> Task:
     """Refuse a task whose costs add up past the largest float: its expected costs could overflow
     to infinity (each E is at most the sum of the costs on its paths in an acyclic task)."""
-    total = 0.0
-    for n in task.nodes.values():
-        for m in n.modes.values():
-            total += m.cost
-            for g in m.groups:
-                total += g.failure_cost
-                for o in g.outcomes:
-                    total += o.cost
-    if not math.isfinite(total):
+    if not math.isfinite(task.total_cost):
         path, value = max(((k, v) for k, v in task.parameters() if not k.endswith(".p")), key=lambda kv: kv[1])
         raise TaskFormatError(f"the costs add up past the largest float ({value:.4g} at {path}), so expected "
                               "costs would overflow to infinity: use a larger cost unit", source=source)

@@ -306,6 +306,24 @@ class Task:
                     stack.append(t)
         return seen
 
+    @property
+    def total_cost(self) -> float:
+        """The sum of every cost in the task (module, outcome and failure costs): an acyclic task's
+        expected costs are at most this, so a finite total means no E overflows to infinity."""
+
+        def compute():
+            total = 0.0
+            for n in self.nodes.values():
+                for m in n.modes.values():
+                    total += m.cost
+                    for g in m.groups:
+                        total += g.failure_cost
+                        for o in g.outcomes:
+                            total += o.cost
+            return total
+
+        return self._cached("total_cost", compute)
+
     # -- parameters by key path ----------------------------------------------------------------
     def parameters(self) -> Iterator[tuple[str, float]]:
         """Every numeric module parameter as ``(key path, value)``: each mode cost, outcome p and

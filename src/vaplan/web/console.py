@@ -87,8 +87,10 @@ class Console:
         """``(checked changes, task, ladder, optimum)`` of ``entry`` under what-if ``changes``."""
         checked = planview.check_changes(entry.task, changes)
         task, ladder, opt = entry.evaluate(checked, want_optimum=want_optimum, need_task=need_task)
-        costs = [lv.expected_cost for lv in ladder.levels] + ([opt.expected_cost] if opt is not None else [])
-        if not all(math.isfinite(c) for c in costs):
+        # the costs must still add up in floating point (E = +inf of a plan that never finishes,
+        # on a task with loops, is an answer, not an overflow)
+        added = sum(v for k, v in checked.items() if not k.endswith(".p"))
+        if checked and not math.isfinite(entry.task.total_cost + added):
             raise InputError("these values make the expected cost overflow to infinity "
                              "(costs too large to add up in floating point)", place="changes")
         return checked, task, ladder, opt

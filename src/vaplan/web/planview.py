@@ -239,7 +239,7 @@ def why_cell(task: Task, ladder, level: int, subtask: str, *, base: Task | None 
                       "params": parameters_of(task, nid, base=base)})
     return {"level": level, "subtask": subtask, "description": task.subtasks.get(subtask, ""),
             "mode": "A" if now_auto else "M", "switch_to": "M" if now_auto else "A",
-            "cost": _cost(e_now), "cost_switched": _cost(e_other),
+            "expected_cost": _cost(e_now), "expected_cost_switched": _cost(e_other),
             "delta": _cost(e_other - e_now) if math.isfinite(e_now) and math.isfinite(e_other) else None,
             "nodes": nodes,
             "units": task.units}

@@ -282,9 +282,9 @@
     });
     const better = w.delta < 0;
     if (w.delta == null) {
-      o.push(`<div class="verdict">E now ${fmtE(w.cost)}${w.cost == null ? "" : u}; switching to <b>${w.switch_to === "A" ? "autonomous" : "manual"}</b> gives ${fmtE(w.cost_switched)}${w.cost_switched == null ? "" : u}.</div>`);
+      o.push(`<div class="verdict">E now ${fmtE(w.expected_cost)}${w.expected_cost == null ? "" : u}; switching to <b>${w.switch_to === "A" ? "autonomous" : "manual"}</b> gives ${fmtE(w.expected_cost_switched)}${w.expected_cost_switched == null ? "" : u}.</div>`);
     } else {
-      o.push(`<div class="verdict">E now ${fmt(w.cost)}${u}; switching to <b>${w.switch_to === "A" ? "autonomous" : "manual"}</b> gives ${fmt(w.cost_switched)}${u}: <span class="${better ? "better" : "worse"}">${w.delta >= 0 ? "+" : ""}${fmt(w.delta)}${u}</span> ${Math.abs(w.delta) < 1e-9 ? "(no change: the node is not reached under this plan)" : better ? "(better)" : "(worse)"}.</div>`);
+      o.push(`<div class="verdict">E now ${fmt(w.expected_cost)}${u}; switching to <b>${w.switch_to === "A" ? "autonomous" : "manual"}</b> gives ${fmt(w.expected_cost_switched)}${u}: <span class="${better ? "better" : "worse"}">${w.delta >= 0 ? "+" : ""}${fmt(w.delta)}${u}</span> ${Math.abs(w.delta) < 1e-9 ? "(no change: the node is not reached under this plan)" : better ? "(better)" : "(worse)"}.</div>`);
     }
     o.push('<div class="note">Edit these parameters (what-if):</div><div class="row" id="why-params"></div>');
     $("why").innerHTML = o.join("");
