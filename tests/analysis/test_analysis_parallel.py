@@ -16,7 +16,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import vaplan
-from conftest import require_service
+from support import require as require_service
 from vaplan import parallel as P
 from vaplan.analysis import sweep as S
 from vaplan.analysis import uncertainty

@@ -12,7 +12,7 @@ import importlib.util
 import numpy as np
 import pytest
 
-from conftest import require_service
+from support import require as require_service
 from vaplan.sim.cell import outcomes as judge  # noqa: E402
 from vaplan.sim.cell.operators import HumanEyes, OperatorModel, Sight, colour_blobs  # noqa: E402
 from vaplan.sim.cell.perception import hud_frame, item_colours  # noqa: E402
