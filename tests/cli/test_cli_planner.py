@@ -36,7 +36,7 @@ def test_cost_json(capsys, examples_dir):
     code, out, _ = run(capsys, "cost", f, "--autonomous", "P4,P5", "--json")
     d = json.loads(out)
     task = vaplan.load_task(f)
-    assert code == 0 and list(d) == ["expected_cost", "nodes"]
+    assert code == 0 and list(d) == ["expected_cost", "success_probability", "nodes"]
     assert set(d["nodes"]) == set(task.nodes)
     assert d["expected_cost"] == pytest.approx(vaplan.expected_cost(task, ["P4", "P5"]).expected_cost)
 
@@ -69,7 +69,7 @@ nodes:
 def test_optimum_json_and_methods(capsys, examples_dir):
     f = str(examples_dir / "bin_picking_cluttered.yaml")
     d = json.loads(run(capsys, "optimum", f, "--json")[1])
-    assert list(d) == ["autonomous", "expected_cost", "method"] and d["method"] == "branch_and_bound"
+    assert list(d) == ["autonomous", "expected_cost", "success_probability", "method"] and d["method"] == "branch_and_bound"
     e = json.loads(run(capsys, "optimum", f, "--json", "--method", "exhaustive")[1])
     assert e["expected_cost"] == pytest.approx(d["expected_cost"])
     code, _, err = run(capsys, "optimum", f, "--method", "bellman")
