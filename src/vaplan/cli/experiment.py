@@ -1,4 +1,5 @@
-"""``vaplan experiment bin-picking``: the thesis' Ch. 6 experiment in the simulated cell (issue 8)."""
+"""``vaplan experiment bin-picking`` and ``disinfection``: the thesis' Ch. 6 and Ch. 5 experiments in
+the simulated cells."""
 
 from __future__ import annotations
 
@@ -20,6 +21,18 @@ def register(subparsers) -> None:
     b.add_argument("--no-chapter2", action="store_true", help="skip the Ch. 2 VAP experiment")
     b.add_argument("--quiet", action="store_true", help="no progress bars")
     b.set_defaults(handler=_bin_picking)
+    d = sub.add_parser("disinfection", help="Ch. 5 door-handle disinfection in the MuJoCo cell: data, fit, plan, validate")
+    d.add_argument("--operators", type=int, default=3, metavar="M", help="simulated operators (default 3)")
+    d.add_argument("--trials", type=int, default=3, metavar="N", help="trials per operator and phase (default 3)")
+    d.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    d.add_argument("--operator-set", choices=("average", "low"), default="average",
+                   help="the main run's operators (default average; the low performer also runs)")
+    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--workers", type=int, default=None, help="worker processes (default min(2, CPUs))")
+    d.add_argument("--perturb", metavar="NODE", default=None,
+                   help="glare on NODE's autonomous module from half-way: fixed plan vs adaptive re-planning")
+    d.add_argument("--quiet", action="store_true", help="no progress bars")
+    d.set_defaults(handler=_disinfection)
 
 
 def _bin_picking(args) -> int:
@@ -34,6 +47,20 @@ def _bin_picking(args) -> int:
     s = res.summary
     err = s["average_error"]
     print(f"{s['condition']}: optimal level {s['optimal_level']}, average error "
+          f"{'n/a' if err is None else f'{100 * err:+.1f}%'}; wrote {args.out}/summary.json and report.html")
+    print(json.dumps({"levels": s["levels"]}, default=float))
+    return 0
+
+
+def _disinfection(args) -> int:
+    from vaplan.sim.disinfection.experiment import print_progress, run_experiment
+
+    res = run_experiment(operators=args.operators, trials=args.trials, out=args.out, operator_set=args.operator_set,
+                         seed=args.seed, workers=args.workers, perturb=args.perturb,
+                         progress=None if args.quiet else print_progress)
+    s = res.summary
+    err = s["average_error"]
+    print(f"disinfection ({s['operator_set']}): optimal level {s['optimal_level']}, average error "
           f"{'n/a' if err is None else f'{100 * err:+.1f}%'}; wrote {args.out}/summary.json and report.html")
     print(json.dumps({"levels": s["levels"]}, default=float))
     return 0

@@ -1,0 +1,83 @@
+"""Simulated disinfection cell benchmarks: real-time factor of the MuJoCo door cell, headless.
+
+Rows:
+- ``disinfection.real_time.<plan>``: simulated task seconds (the trials' recorded time: physics
+  plus the robot's processing and the operators' decision times) per wall second of whole trials
+  through the executive (scene build, physics, RGB-D rendering at 320x240, perception, dose map,
+  outcome detection, failure transitions), one process; median over repeats of a few trials each.
+  Target >= 5x real time. Plans: all autonomous (camera-heavy), all manual (operators on the HUD).
+- baseline: physics only, the cell stepped for the same simulated physics time with the robot
+  holding still (ratio = trial wall time / physics-only wall time: the overhead of rendering,
+  perception and the modules).
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import time
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from vaplan.runtime import Executive, FailureHandling, FixedPlan, MemoryRecorder  # noqa: E402
+from vaplan.sim.disinfection import skeleton  # noqa: E402
+from vaplan.sim.disinfection.experiment import MAX_FAILURES, MAX_RETRIES  # noqa: E402
+from vaplan.sim.disinfection.modules import DoorModules  # noqa: E402
+from vaplan.sim.disinfection.operators import make_disinfection_operators  # noqa: E402
+from vaplan.sim.disinfection.world import DoorCell, generate_door_scene  # noqa: E402
+
+PLANS = {"autonomous": ("P1", "P2", "P3", "P4", "P5", "P6", "P7"), "manual": ()}
+
+
+def _trials(plan, n: int, seed: int) -> tuple[float, float, float]:
+    ops = {o.name: o for o in make_disinfection_operators(2, seed=seed)}
+    mods = DoorModules(seed=seed, operators=ops)
+    ex = Executive(skeleton(), FixedPlan(plan), modules=mods, recorder=MemoryRecorder(),
+                   failure=FailureHandling(max_retries=MAX_RETRIES, max_failures=MAX_FAILURES))
+    task_s = 0.0
+    t0 = time.perf_counter()
+    for k in range(n):
+        task_s += ex.run_trial(trial_id=f"b{seed}-{k}", operator_id=f"op{k % 2 + 1}", trial_index=k // 2 + 1).cost
+    mods.close()
+    ex.close()
+    return task_s, mods.sim_seconds, time.perf_counter() - t0
+
+
+def _physics_only(sim_seconds: float, seed: int) -> float:
+    cell = DoorCell(generate_door_scene(seed=seed))
+    t0 = time.perf_counter()
+    cell.advance(max(1, int(sim_seconds / 0.05)))
+    wall = time.perf_counter() - t0
+    cell.close()
+    return wall
+
+
+def run(repeats: int = 3, trials: int = 2) -> list[dict]:
+    rows = []
+    _trials(PLANS["autonomous"], 1, 99)  # warm-up: numba, renderer
+    for name, plan in PLANS.items():
+        factors, walls, physics, base = [], [], [], []
+        for r in range(repeats):
+            task_s, sim, wall = _trials(plan, trials, seed=r)
+            factors.append(task_s / wall)
+            walls.append(wall)
+            physics.append(sim / wall)
+            base.append(_physics_only(sim, seed=r))
+        f = statistics.median(factors)
+        w = statistics.median(walls)
+        b = statistics.median(base)
+        rows.append({
+            "benchmark": f"disinfection.real_time.{name}",
+            "median_s": w / trials,
+            "target": ">= 5x real time (task s / wall s)",
+            "baseline": "physics only, same simulated physics time",
+            "ratio": w / b if b > 0 else None,
+            "note": f"{f:.1f}x real time (physics alone {statistics.median(physics):.1f}x); "
+                    f"median_s = wall s per trial; {'meets' if f >= 5 else 'MISSES'} target",
+        })
+    return rows
+
+
+if __name__ == "__main__":  # pragma: no cover
+    for row in run():
+        print(row)

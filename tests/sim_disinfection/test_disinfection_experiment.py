@@ -1,0 +1,119 @@
+"""`vaplan experiment disinfection` end to end at a tiny size, its summary keys and its bad input."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import pytest  # noqa: E402
+
+from support import require_module  # noqa: E402
+
+require_module("mujoco", hint="pip install 'vaplan[sim]'")
+require_module("pyarrow")
+
+import vaplan  # noqa: E402
+import vaplan.data  # noqa: E402
+from vaplan.sim.disinfection import skeleton  # noqa: E402
+from vaplan.sim.disinfection.experiment import DATA_PLANS, RunningFit, run_experiment  # noqa: E402
+
+PICKING_KEYS = {"optimal_level", "levels", "average_error", "autonomous_success", "manual_success",
+                "autonomous_time", "manual_time", "module_n", "optimum", "faults", "timing"}
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("dis")
+    res = run_experiment(operators=1, trials=1, out=out, seed=5, workers=1, low_performer=False)
+    return res, out
+
+
+def test_summary_has_the_picking_keys_and_the_chapter_5_ones(run):
+    res, out = run
+    s = json.loads((out / "summary.json").read_text())
+    assert set(s) >= PICKING_KEYS | {"coverage", "table_5_5", "table_5_6", "low_performer"}
+    assert (out / "report.html").read_text().startswith("<!doctype html>")
+    fitted = vaplan.load_task(out / "fitted.yaml")
+    ladder = vaplan.levels(fitted)
+    assert s["optimal_level"] == ladder.optimal_level
+    assert [r["level"] for r in s["levels"]] == list(range(len(ladder.levels)))
+    for r in s["levels"]:
+        assert set(r) >= {"level", "predicted", "measured", "n", "stderr", "autonomous"}
+        assert r["n"] == 1 and r["measured"] > 0
+        assert r["predicted"] == pytest.approx(ladder.levels[r["level"]].expected_cost)
+        assert r["autonomous"] == list(ladder.levels[r["level"]].autonomous)
+    errs = [(r["measured"] - r["predicted"]) / r["measured"] for r in s["levels"]]
+    assert s["average_error"] == pytest.approx(sum(errs) / len(errs))
+    assert s["optimum"]["expected_cost"] == pytest.approx(vaplan.optimum(fitted).expected_cost)
+    assert len(s["table_5_5"]["rows"]) == len(skeleton().switchable)
+    assert s["table_5_6"]["verdict"] in ("monotone", "holds", "fails")
+    cov = s["coverage"]
+    assert cov["mean"] is None or 0 <= cov["mean"] <= 1
+    assert set(cov["per_level"]) == {str(r["level"]) for r in s["levels"]}
+    t = s["timing"]
+    assert t["task_seconds"] > 0 and t["worker_seconds"] > 0
+    assert t["real_time_factor"] == pytest.approx(t["task_seconds"] / t["worker_seconds"])
+
+
+def test_every_module_is_sampled_and_the_store_holds_every_trial(run):
+    res, out = run
+    s = res.summary
+    # phase 1's three plans reach every module of P1-P7 in both modes (section 5.2)
+    assert all(n > 0 for n in s["module_n"].values()), s["module_n"]
+    store = vaplan.data.open_store(str(out / "trials.db"))
+    ids = set(store.events().column("trial_id").to_pylist())
+    store.close()
+    assert len(ids) == len(DATA_PLANS) + len(s["levels"])
+
+
+def test_running_fit_follows_a_module_that_got_worse():
+    task = skeleton()
+    fit = RunningFit(task, prior=4.0, forget=0.8)
+    first = fit.estimate()
+    assert first["nodes.kinematics.autonomous.next[0].p"] == pytest.approx(0.5)
+    assert fit.estimate() == {}  # nothing moved: nothing re-sent
+    for _ in range(10):
+        fit.observe({"node": "kinematics", "mode": "autonomous", "result": "fault", "start": 0.0, "end": 7.0})
+    got = fit.estimate()
+    p = got["nodes.kinematics.autonomous.next[0].p"]
+    w = 4.0 * 0.8**10 + sum(0.8**k for k in range(10))
+    assert p == pytest.approx(max(4.0 * 0.8**10 * 0.5 / w, 0.02), abs=1e-4)
+    assert got["nodes.kinematics.autonomous.cost"] == pytest.approx(
+        (4.0 * 0.8**10 * 1.0 + 7.0 * sum(0.8**k for k in range(10))) / w, abs=1e-4)
+    assert not math.isnan(p)
+
+
+def _cli(*argv, tmp_path):
+    return subprocess.run([sys.executable, "-m", "vaplan", "experiment", "disinfection", *argv, "--out",
+                           str(tmp_path)], capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.parametrize("argv, place", [
+    (["--operators", "0", "--trials", "1"], "--operators"),
+    (["--operators", "1", "--trials", "0"], "--trials"),
+    (["--operators", "1", "--trials", "1", "--workers", "0"], "--workers"),
+    (["--operators", "1", "--trials", "1", "--perturb", "nosuch"], "--perturb"),
+    (["--operators", "1", "--trials", "1", "--perturb", "S"], "--perturb"),
+])
+def test_bad_input_is_one_line_exit_2(tmp_path, argv, place):
+    p = _cli(*argv, tmp_path=tmp_path)
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and place in lines[0] and "Traceback" not in p.stderr
+
+
+def test_unknown_operator_set_rejected_by_the_parser(tmp_path):
+    p = _cli("--operators", "1", "--trials", "1", "--operator-set", "expert", tmp_path=tmp_path)
+    assert p.returncode == 2 and "expert" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_out_that_is_a_file_is_one_line_exit_2(tmp_path):
+    f = tmp_path / "file"
+    f.write_text("x")
+    p = _cli("--operators", "1", "--trials", "1", tmp_path=f)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "--out" in p.stderr
