@@ -1,4 +1,4 @@
-"""End-to-end tests in a real browser: Debian's chromium driven by Playwright (issue 6).
+"""End-to-end tests in a real browser: Debian's chromium driven by Playwright.
 
 Skipped when /usr/bin/chromium is missing, unless VAPLAN_REQUIRE_SERVICES=1 (then they fail).
 Screenshots go to test-artifacts/ (gitignored).
@@ -12,6 +12,7 @@ import tempfile
 import pytest
 
 import vaplan
+from support import require_module
 from vaplan.web import create_app, start_in_thread
 
 CHROMIUM = "/usr/bin/chromium"
@@ -23,7 +24,7 @@ if not os.path.exists(CHROMIUM):
     if os.environ.get("VAPLAN_REQUIRE_SERVICES") == "1":
         raise RuntimeError(f"{CHROMIUM} is missing and VAPLAN_REQUIRE_SERVICES=1")
     pytest.skip(f"{CHROMIUM} is not installed", allow_module_level=True)
-sync_api = pytest.importorskip("playwright.sync_api")
+sync_api = require_module("playwright.sync_api")
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(120)]
 

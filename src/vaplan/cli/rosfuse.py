@@ -5,6 +5,9 @@
   packets) a last line ``{"packets": N, "malformed": M}``.
 * ``vaplan rosfuse send CONFIG --control NAME VALUES...`` writes one control packet and prints the
   message sent as one JSON line.
+* ``vaplan rosfuse bridge CONFIG [--port DEVICE] --bus ros1|ros2`` runs the bridge as a ROS node
+  (``/rosfuse/peripheral/<name>``, ``/rosfuse/control/<name>``) until SIGINT or SIGTERM, then prints
+  the ``echo`` summary line.
 """
 
 from __future__ import annotations
@@ -39,6 +42,20 @@ def register(subparsers) -> None:
                    help="control name then its values in packet order")
     s.add_argument("--port", metavar="DEVICE", help="serial device, overriding the file's <COM>")
     s.set_defaults(handler=_send)
+
+    b = sub.add_parser("bridge", help="run the bridge as a ROS 1 node or on ROS 2's DDS topics")
+    b.add_argument("config", metavar="CONFIG", help="configuration file (thesis Fig. 4.13)")
+    b.add_argument("--port", metavar="DEVICE", help="serial device, overriding the file's <COM>")
+    b.add_argument("--bus", choices=("ros1", "ros2"), default="ros1",
+                   help="ros1: rospy and ROS_MASTER_URI (default); ros2: DDS topics rt/rosfuse/...")
+    b.add_argument("--wait", type=float, metavar="SECONDS", default=0.0,
+                   help="keep trying to open the device this long (default: fail at once)")
+    b.add_argument("--node", default="rosfuse_bridge", metavar="NAME", help="ROS 1 node name")
+    b.add_argument("--domain", type=int, default=None, metavar="ID",
+                   help="ROS 2 / DDS domain (default ROS_DOMAIN_ID or 0)")
+    b.add_argument("--cyclone-config", metavar="FILE|XML",
+                   help="Cyclone DDS configuration (default CYCLONEDDS_URI, else loopback only)")
+    b.set_defaults(handler=_bridge)
 
 
 def _open(bridge, args, *, wait_s: float = 0.0) -> None:
@@ -88,6 +105,57 @@ def _echo(args: argparse.Namespace) -> int:
         for s, h in old.items():
             signal.signal(s, h)
         bridge.close()
+        if bus is not None:
+            bus.close()
+    return 0
+
+
+def _signals(stop: threading.Event) -> dict:
+    def on_signal(signum, frame) -> None:
+        stop.set()
+
+    return {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+
+
+def _bridge(args: argparse.Namespace) -> int:
+    from vaplan.rosfuse.bridge import Bridge
+    from vaplan.rosfuse.bus import peripheral_topic
+    from vaplan.rosfuse.config import load_config
+
+    cfg = load_config(args.config)
+    stop = threading.Event()
+    old = _signals(stop)
+    bus = None
+    try:
+        probe = Bridge(cfg, port=args.port)  # a missing device is bad input before any node starts
+        try:
+            _open(probe, args, wait_s=args.wait)
+        finally:
+            probe.close()
+        if args.bus == "ros1":
+            from vaplan.ros.ros1 import Ros1Bus, master_uri
+
+            bus = Ros1Bus(args.node, stop=stop)
+            where = f"ros1 master {master_uri()}"
+        else:
+            from vaplan.ros.ros2 import Ros2Bus
+
+            bus = Ros2Bus(domain=args.domain, config=args.cyclone_config)
+            where = f"ros2 domain {bus.domain}"
+        bridge = Bridge(cfg, port=args.port, bus=bus)
+        try:
+            _open(bridge, args, wait_s=max(args.wait, 2.0))
+            for d in cfg.peripherals:
+                bus.advertise(peripheral_topic(d.name))
+            print(f"vaplan rosfuse bridge: {bridge.port} <-> {where}", file=sys.stderr, flush=True)
+            bridge.run(stop)
+            st = bridge.stats()
+            print(json.dumps({"packets": st.packets, "malformed": st.malformed}), flush=True)
+        finally:
+            bridge.close()
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
         if bus is not None:
             bus.close()
     return 0

@@ -134,7 +134,7 @@ def door_xml(scene: DoorScene) -> str:
     return f"""<mujoco model="disinfection_cell">
   <compiler angle="radian"/>
   <option timestep="{TIMESTEP}" integrator="implicitfast" gravity="0 0 -9.81"/>
-  <visual><global offwidth="{WIDTH}" offheight="{HEIGHT}"/><map znear="0.02" zfar="6"/>
+  <visual><global offwidth="640" offheight="480"/><map znear="0.02" zfar="6"/>
     <headlight ambient="0.35 0.35 0.35" diffuse="0.35 0.35 0.35" specular="0 0 0"/></visual>
   <asset>
     <material name="metal" specular="0.6" shininess="0.7"/>
@@ -223,13 +223,14 @@ class DoorCell:
     """
 
     def __init__(self, scene: DoorScene, *, width: int = WIDTH, height: int = HEIGHT,
-                 dropout: float = 0.02, seed: int = 0) -> None:
+                 dropout: float = 0.02, glare: float = 0.0, seed: int = 0) -> None:
         self.mujoco = mj = require("mujoco", "sim")
         self.scene = scene
         self.model = mj.MjModel.from_xml_string(door_xml(scene))
         self.data = mj.MjData(self.model)
         self.width, self.height = width, height
         self.dropout = dropout
+        self.glare = glare
         self.rng = np.random.default_rng(seed)
         m = self.model
         J, G, S = mj.mjtObj.mjOBJ_JOINT, mj.mjtObj.mjOBJ_GEOM, mj.mjtObj.mjOBJ_SITE
@@ -414,7 +415,25 @@ class DoorCell:
         depth = r.render().astype(np.float32)
         r.disable_depth_rendering()
         self.frames_rendered += 1
-        return DoorFrame(rgb, self._artefacts(depth), self.time, self.focal)
+        z = self._artefacts(depth)
+        if self.glare > 0:
+            self._apply_glare(r, rgb, z)
+        return DoorFrame(rgb, z, self.time, self.focal)
+
+    def _apply_glare(self, r, rgb: np.ndarray, z: np.ndarray) -> None:
+        """Glare on the handle's finish (a shiny handle under a strong light): that fraction of its
+        pixels return no depth and its colour washes out towards white (what the robot's depth
+        and the operator's eyes both suffer). The handle's pixels come from the renderer's
+        segmentation: this is the simulated sensor, not a module's knowledge."""
+        mj = self.mujoco
+        r.enable_segmentation_rendering()
+        r.update_scene(self.data, camera="rgbd")
+        seg = r.render()
+        r.disable_segmentation_rendering()
+        on = (seg[..., 1] == int(mj.mjtObj.mjOBJ_GEOM)) & np.isin(seg[..., 0], list(self.handle_geoms))
+        z[on & (self.rng.random(z.shape) < self.glare)] = 0.0
+        w = min(0.85, 1.5 * self.glare)
+        rgb[on] = (rgb[on] * (1 - w) + 255 * w).astype(np.uint8)
 
     def _artefacts(self, depth: np.ndarray) -> np.ndarray:
         rng = self.rng
@@ -431,6 +450,22 @@ class DoorCell:
                 z[max(0, rr - 2):rr + 3, max(0, cc - 3):cc + 3] = 0.0
         z[depth >= 5.9] = 0.0  # beyond the sensor's range
         return z
+
+    def overview(self, *, width: int = 480, height: int = 360, azimuth: float = 135.0,
+                 elevation: float = -25.0, distance: float = 2.6) -> np.ndarray:
+        """An RGB picture of the whole cell from a free camera looking at the door (docs, console)."""
+        mj = self.mujoco
+        r = mj.Renderer(self.model, height, width)
+        try:
+            cam = mj.MjvCamera()
+            cam.type = mj.mjtCamera.mjCAMERA_FREE
+            x, y, _ = self.base_pose
+            cam.lookat[:] = [(x + DOOR_X) / 2, 0.5 * (y + self.scene.handle_y), 0.8]
+            cam.azimuth, cam.elevation, cam.distance = azimuth, elevation, distance
+            r.update_scene(self.data, camera=cam)
+            return r.render().copy()
+        finally:
+            r.close()
 
     def project(self, p_world) -> tuple[float, float, float]:
         """Image ``(col, row)`` and depth of a world point in the mast camera (pinhole)."""
