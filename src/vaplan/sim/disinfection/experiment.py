@@ -34,7 +34,7 @@ import time
 from collections import Counter
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from vaplan.errors import InputError
 
@@ -45,8 +45,9 @@ __all__ = ["run_experiment", "ExperimentResult", "RunningFit", "MAX_FAILURES", "
 MAX_RETRIES = 3
 #: Failure transitions allowed per trial; past it the trial is aborted (the cap of a looping trial).
 MAX_FAILURES = 30
-#: Extra invalid-depth fraction on the perturbed module's frames (``--perturb``).
-GLARE = 0.35
+#: Glare on the handle while the perturbed module runs (``--perturb``): the share of the handle's
+#: pixels without depth, its colour washed out (:class:`~vaplan.sim.disinfection.world.DoorCell`).
+GLARE = 0.6
 _ALL = ("P1", "P2", "P3", "P4", "P5", "P6", "P7")
 #: Phase 1 plans: all autonomous, all manual, and the mixed plan reaching a manual P1.
 DATA_PLANS = {"auto": _ALL, "manual": (), "mixed": ("P2",)}
@@ -129,7 +130,7 @@ def _run_job(job: dict) -> dict:
     from vaplan.runtime import Executive, FailureHandling, MemoryRecorder
     from vaplan.sim.disinfection.modules import DoorModules, _seed_of
     from vaplan.sim.disinfection.operators import make_disinfection_operators
-    from vaplan.sim.disinfection.world import generate_door_scene
+    from vaplan.sim.disinfection.world import DOOR_X, generate_door_scene
 
     task = parse_task(job["task"], source=job["source"], warn=False)
     ops = {o.name: o for o in make_disinfection_operators(job["m"], seed=job["seed"], operator_set=job["set"])}
@@ -138,7 +139,10 @@ def _run_job(job: dict) -> dict:
     def scene(trial_id: str):
         # the scene depends on the operator and trial number only: paired across policies
         key = trial_id.split("-", 1)[1] if job.get("paired") else trial_id
-        return generate_door_scene(seed=_seed_of(seed, key) % 2**31)
+        sc = generate_door_scene(seed=_seed_of(seed, key) % 2**31)
+        if job.get("scenes") == "easy":  # straight in front of the door, the handle centred
+            sc = replace(sc, start=(DOOR_X - 1.6, 0.0, 0.0), handle_y=0.0)
+        return sc
 
     mods = DoorModules(seed=seed, operators=ops, scenes=scene)
     policy, running = _policy(job["spec"], task)
@@ -189,20 +193,20 @@ class _Perturbed:
 
         def run(ctx):
             cell = self.mods._state(ctx).cell
-            before = cell.dropout
-            cell.dropout = before + self.glare
+            before = cell.glare
+            cell.glare = max(before, self.glare)
             try:
                 return inner(ctx)
             finally:
-                cell.dropout = before
+                cell.glare = before
 
         return run
 
 
 class _Runner:
     def __init__(self, recorder, *, m: int, seed: int, operator_set: str, workers: int,
-                 progress: Callable[[str, int, int], None] | None) -> None:
-        self.recorder, self.m, self.seed, self.set = recorder, m, seed, operator_set
+                 progress: Callable[[str, int, int], None] | None, scenes: str = "random") -> None:
+        self.recorder, self.m, self.seed, self.set, self.scenes = recorder, m, seed, operator_set, scenes
         self.workers, self.progress = workers, progress
         self.sim_seconds = self.wall = self.task_seconds = 0.0
         self.frames = 0
@@ -218,7 +222,7 @@ class _Runner:
         from vaplan.model import task_to_dict
 
         base = {"task": task_to_dict(task), "source": task.source or task.name, "m": self.m, "seed": self.seed,
-                "set": self.set, "spec": spec, **extra}
+                "set": self.set, "scenes": self.scenes, "spec": spec, **extra}
         if spec[0] == "adaptive":  # one running fit per operator, trials in order
             by_op: dict[str, list] = {}
             for t in trials:
@@ -281,8 +285,8 @@ def _positive(name: str, v) -> None:
 
 def run_experiment(*, operators: int, trials: int, out: str | os.PathLike, operator_set: str = "average",
                    seed: int = 0, workers: int | None = None, perturb: str | None = None,
-                   low_performer: bool = True, progress: Callable[[str, int, int], None] | None = None
-                   ) -> ExperimentResult:
+                   low_performer: bool = True, scenes: str = "random",
+                   progress: Callable[[str, int, int], None] | None = None) -> ExperimentResult:
     """Run the Ch. 5 experiment (see the module docstring).
 
     Parameters
@@ -299,6 +303,9 @@ def run_experiment(*, operators: int, trials: int, out: str | os.PathLike, opera
         unless it is the main set.
     perturb : str, optional
         A node of the task graph with an autonomous module, made worse half-way (glare).
+    scenes : "random" | "easy"
+        ``random``: the cell's random layouts (section 5.1.1: a random pose facing the door);
+        ``easy``: the robot straight in front of the door, the handle centred (quick runs, tests).
     """
     from vaplan.sim.disinfection import skeleton
     from vaplan.sim.disinfection.operators import OPERATOR_SETS
@@ -309,6 +316,8 @@ def run_experiment(*, operators: int, trials: int, out: str | os.PathLike, opera
         _positive("--workers", workers)
     if operator_set not in OPERATOR_SETS:
         raise InputError(f"unknown operator set {operator_set!r}; expected average or low", place="--operator-set")
+    if scenes not in ("random", "easy"):
+        raise InputError(f"unknown scenes {scenes!r}; expected random or easy", place="scenes")
     sk = skeleton()
     if perturb is not None:
         node = sk.nodes.get(perturb)
@@ -334,17 +343,22 @@ def run_experiment(*, operators: int, trials: int, out: str | os.PathLike, opera
     workers = workers if workers is not None else max(1, min(2, os.cpu_count() or 1))
     runners = []
     try:
-        main = _Runner(rec, m=operators, seed=seed, operator_set=operator_set, workers=workers, progress=progress)
+        main = _Runner(rec, m=operators, seed=seed, operator_set=operator_set, workers=workers, progress=progress,
+                       scenes=scenes)
         runners.append(main)
-        summary = _phases(main, store, sk, "", operators=operators, trials=trials, out=out, perturb=perturb)
+        summary, fitted, ladder, ids = _phases(main, store, sk, "", operators=operators, trials=trials, out=out)
         summary.update(operator_set=operator_set, seed=seed)
+        _dump(summary, out)  # a long run's main result survives an interruption of the rest
+        if perturb:
+            summary["perturbation"] = _perturbation(main, fitted, ladder, perturb, ids, trials)
+            _dump(summary, out)
         if low_performer and operator_set != "low":
             m_low = max(2, operators // 2)
-            low = _Runner(rec, m=m_low, seed=seed, operator_set="low", workers=workers, progress=progress)
+            low = _Runner(rec, m=m_low, seed=seed, operator_set="low", workers=workers, progress=progress,
+                          scenes=scenes)
             runners.append(low)
             n_low = max(1, trials // 2)
-            summary["low_performer"] = _phases(low, store, sk, "low-", operators=m_low, trials=n_low, out=None,
-                                               perturb=None)
+            summary["low_performer"] = _phases(low, store, sk, "low-", operators=m_low, trials=n_low, out=None)[0]
         elif operator_set == "low":
             summary["low_performer"] = {k: summary[k] for k in _CORE}
         else:
@@ -361,8 +375,7 @@ def run_experiment(*, operators: int, trials: int, out: str | os.PathLike, opera
                          "real_time_factor": task_s / wall if wall > 0 else None,
                          "physics_real_time_factor": sim_s / wall if wall > 0 else None,
                          "frames": sum(r.frames for r in runners), "workers": workers}
-    with open(os.path.join(out, "summary.json"), "w") as fh:
-        json.dump(summary, fh, indent=2, default=float)
+    _dump(summary, out)
     from vaplan.sim.disinfection.report import write_report
 
     write_report(summary, os.path.join(out, "report.html"))
@@ -372,12 +385,17 @@ def run_experiment(*, operators: int, trials: int, out: str | os.PathLike, opera
     return ExperimentResult(summary, out, seconds)
 
 
+def _dump(summary: dict, out: str) -> None:
+    with open(os.path.join(out, "summary.json"), "w") as fh:
+        json.dump(summary, fh, indent=2, default=float)
+
+
 _CORE = ("optimal_level", "levels", "average_error", "autonomous_success", "manual_success", "autonomous_time",
          "manual_time", "module_n", "optimum", "faults", "coverage", "table_5_5", "table_5_6", "operators")
 
 
-def _phases(runner, store, sk, prefix: str, *, operators: int, trials: int, out: str | None,
-            perturb: str | None) -> dict:
+def _phases(runner, store, sk, prefix: str, *, operators: int, trials: int, out: str | None):
+    """Data, fit, ladder, every level, compare, diagnostics; returns (summary, fitted, ladder, ids)."""
     import pyarrow.compute as pc
 
     import vaplan
@@ -441,9 +459,7 @@ def _phases(runner, store, sk, prefix: str, *, operators: int, trials: int, out:
         "operators": operators,
         "trials": trials,
     }
-    if perturb:
-        summary["perturbation"] = _perturbation(runner, fitted, ladder, perturb, ids, trials)
-    return summary
+    return summary, fitted, ladder, ids
 
 
 def _perturbation(runner, fitted, ladder, node: str, ids, trials: int) -> dict:
