@@ -29,7 +29,8 @@ PICKING_KEYS = {"optimal_level", "levels", "average_error", "autonomous_success"
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("dis")
-    res = run_experiment(operators=1, trials=1, out=out, seed=5, workers=1, low_performer=False, scenes="easy")
+    res = run_experiment(operators=1, trials=1, out=out, seed=5, workers=1, low_performer=False, scenes="easy",
+                         max_failures=1)
     return res, out
 
 

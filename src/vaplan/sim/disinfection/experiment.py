@@ -19,8 +19,9 @@
 7. optionally **perturbation** (``perturb=NODE``, beyond the thesis: its section 5.2 plan, never
    run): from half-way through the phase, NODE's autonomous module runs with glare on the handle
    (extra invalid depth); the optimal level's fixed plan against the :class:`vaplan.runtime.Adaptive`
-   policy re-planning online (:class:`vaplan.analysis.OnlinePlanner`) from a running fit of the
-   trials it sees. Both policies see the same scenes (paired by trial number).
+   policy re-planning online from a running fit (:class:`RunningFit`) of the trials it sees (the
+   ladder recomputed on every change: :class:`vaplan.analysis.OnlinePlanner` is for acyclic task
+   graphs, and this one has failure transitions). Both policies see the same scenes (paired by trial number).
 
 Writes ``DIR/summary.json``, ``DIR/report.html``, ``DIR/fitted.yaml`` and ``DIR/trials.db``.
 """
@@ -110,6 +111,15 @@ class RunningFit:
 # ---------------------------------------------------------------------------------------------
 
 
+def _planner_for(task):
+    """:class:`vaplan.analysis.OnlinePlanner` for a task without failure transitions; for one with
+    loops the recomputing planner (the incremental planner's kernels assume an acyclic graph)."""
+    from vaplan.runtime.policies import RecomputePlanner, default_planner
+
+    loops = any(g.failure_to for n in task.nodes.values() for md in n.modes.values() for g in md.groups)
+    return RecomputePlanner(task) if loops else default_planner(task)
+
+
 def _policy(spec, task):
     from vaplan.runtime import Adaptive, FixedPlan, VapPlus
 
@@ -120,7 +130,7 @@ def _policy(spec, task):
         return VapPlus(int(value)), None
     if kind == "adaptive":
         fit = RunningFit(task)
-        return Adaptive(target="optimal", estimator=lambda ex, node: fit.estimate()), fit
+        return Adaptive(target="optimal", planner=_planner_for, estimator=lambda ex, node: fit.estimate()), fit
     raise InputError(f"unknown policy spec {spec!r}")
 
 
@@ -158,7 +168,7 @@ def _run_job(job: dict) -> dict:
     rec = _Rec()
     provider = _Perturbed(mods, perturb) if perturb else mods
     ex = Executive(task, policy, modules=provider, recorder=rec,
-                   failure=FailureHandling(max_retries=MAX_RETRIES, max_failures=MAX_FAILURES))
+                   failure=FailureHandling(max_retries=MAX_RETRIES, max_failures=job.get("max_failures", MAX_FAILURES)))
     results = []
     t0 = time.perf_counter()
     for tid, op, idx in job["trials"]:
@@ -205,8 +215,10 @@ class _Perturbed:
 
 class _Runner:
     def __init__(self, recorder, *, m: int, seed: int, operator_set: str, workers: int,
-                 progress: Callable[[str, int, int], None] | None, scenes: str = "random") -> None:
+                 progress: Callable[[str, int, int], None] | None, scenes: str = "random",
+                 max_failures: int = MAX_FAILURES) -> None:
         self.recorder, self.m, self.seed, self.set, self.scenes = recorder, m, seed, operator_set, scenes
+        self.max_failures = max_failures
         self.workers, self.progress = workers, progress
         self.sim_seconds = self.wall = self.task_seconds = 0.0
         self.frames = 0
@@ -222,7 +234,7 @@ class _Runner:
         from vaplan.model import task_to_dict
 
         base = {"task": task_to_dict(task), "source": task.source or task.name, "m": self.m, "seed": self.seed,
-                "set": self.set, "scenes": self.scenes, "spec": spec, **extra}
+                "set": self.set, "scenes": self.scenes, "max_failures": self.max_failures, "spec": spec, **extra}
         if spec[0] == "adaptive":  # one running fit per operator, trials in order
             by_op: dict[str, list] = {}
             for t in trials:
@@ -285,7 +297,7 @@ def _positive(name: str, v) -> None:
 
 def run_experiment(*, operators: int, trials: int, out: str | os.PathLike, operator_set: str = "average",
                    seed: int = 0, workers: int | None = None, perturb: str | None = None,
-                   low_performer: bool = True, scenes: str = "random",
+                   low_performer: bool = True, scenes: str = "random", max_failures: int = MAX_FAILURES,
                    progress: Callable[[str, int, int], None] | None = None) -> ExperimentResult:
     """Run the Ch. 5 experiment (see the module docstring).
 
@@ -306,6 +318,9 @@ def run_experiment(*, operators: int, trials: int, out: str | os.PathLike, opera
     scenes : "random" | "easy"
         ``random``: the cell's random layouts (section 5.1.1: a random pose facing the door);
         ``easy``: the robot straight in front of the door, the handle centred (quick runs, tests).
+    max_failures : int
+        Failure transitions allowed per trial before it is aborted (:data:`MAX_FAILURES`); an
+        aborted trial's time counts as measured, so a small cap is for quick runs only.
     """
     from vaplan.sim.disinfection import skeleton
     from vaplan.sim.disinfection.operators import OPERATOR_SETS
@@ -316,6 +331,8 @@ def run_experiment(*, operators: int, trials: int, out: str | os.PathLike, opera
         _positive("--workers", workers)
     if operator_set not in OPERATOR_SETS:
         raise InputError(f"unknown operator set {operator_set!r}; expected average or low", place="--operator-set")
+    if isinstance(max_failures, bool) or not isinstance(max_failures, int) or max_failures < 0:
+        raise InputError(f"must be a non-negative integer, got {max_failures!r}", place="max_failures")
     if scenes not in ("random", "easy"):
         raise InputError(f"unknown scenes {scenes!r}; expected random or easy", place="scenes")
     sk = skeleton()
@@ -344,7 +361,7 @@ def run_experiment(*, operators: int, trials: int, out: str | os.PathLike, opera
     runners = []
     try:
         main = _Runner(rec, m=operators, seed=seed, operator_set=operator_set, workers=workers, progress=progress,
-                       scenes=scenes)
+                       scenes=scenes, max_failures=max_failures)
         runners.append(main)
         summary, fitted, ladder, ids = _phases(main, store, sk, "", operators=operators, trials=trials, out=out)
         summary.update(operator_set=operator_set, seed=seed)
@@ -355,7 +372,7 @@ def run_experiment(*, operators: int, trials: int, out: str | os.PathLike, opera
         if low_performer and operator_set != "low":
             m_low = max(2, operators // 2)
             low = _Runner(rec, m=m_low, seed=seed, operator_set="low", workers=workers, progress=progress,
-                          scenes=scenes)
+                          scenes=scenes, max_failures=max_failures)
             runners.append(low)
             n_low = max(1, trials // 2)
             summary["low_performer"] = _phases(low, store, sk, "low-", operators=m_low, trials=n_low, out=None)[0]
