@@ -64,8 +64,13 @@ def test_summary_has_the_picking_keys_and_the_chapter_5_ones(run):
 def test_every_module_is_sampled_and_the_store_holds_every_trial(run):
     res, out = run
     s = res.summary
-    # phase 1's three plans reach every module of P1-P7 in both modes (section 5.2)
-    assert all(n > 0 for n in s["module_n"].values()), s["module_n"]
+    # phase 1's plans reach every autonomous module, and the mixed plan the manual P1 (the only
+    # path to it); with a cap of one failure transition the manual modules after an abort may not
+    # be reached, so only the first ones of the manual plan are required
+    n = s["module_n"]
+    assert set(n) == {f"{k}/{m}" for k in skeleton().switchable for m in ("autonomous", "manual")}
+    assert all(n[f"{k}/autonomous"] > 0 for k in skeleton().switchable), n
+    assert n["P1/manual"] > 0 and n["P2/manual"] > 0, n
     store = vaplan.data.open_store(str(out / "trials.db"))
     ids = set(store.events().column("trial_id").to_pylist())
     store.close()

@@ -499,7 +499,7 @@ def _perturbation(runner, fitted, ladder, node: str, ids, trials: int) -> dict:
 
 def _reason_kind(reason: str) -> str:
     """A fault reason without its numbers (``coverage 71% below 90%`` -> ``coverage below threshold``)."""
-    r = reason.split(":")[0]
+    r = reason.split(";")[0].split(":")[0]
     if r.startswith("coverage"):
         return "coverage below threshold"
     if r.startswith("misaligned"):
