@@ -21,19 +21,21 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from vaplan.runtime import Executive, FailureHandling, FixedPlan, MemoryRecorder  # noqa: E402
 from vaplan.sim.disinfection import skeleton  # noqa: E402
-from vaplan.sim.disinfection.experiment import MAX_FAILURES, MAX_RETRIES  # noqa: E402
+from vaplan.sim.disinfection.experiment import MAX_RETRIES  # noqa: E402
 from vaplan.sim.disinfection.modules import DoorModules  # noqa: E402
 from vaplan.sim.disinfection.operators import make_disinfection_operators  # noqa: E402
 from vaplan.sim.disinfection.world import DoorCell, generate_door_scene  # noqa: E402
 
 PLANS = {"autonomous": ("P1", "P2", "P3", "P4", "P5", "P6", "P7"), "manual": ()}
+#: Failure transitions per trial before an abort: a speed measurement, so long loops are cut short.
+BENCH_FAILURES = 5
 
 
 def _trials(plan, n: int, seed: int) -> tuple[float, float, float]:
     ops = {o.name: o for o in make_disinfection_operators(2, seed=seed)}
     mods = DoorModules(seed=seed, operators=ops)
     ex = Executive(skeleton(), FixedPlan(plan), modules=mods, recorder=MemoryRecorder(),
-                   failure=FailureHandling(max_retries=MAX_RETRIES, max_failures=MAX_FAILURES))
+                   failure=FailureHandling(max_retries=MAX_RETRIES, max_failures=BENCH_FAILURES))
     task_s = 0.0
     t0 = time.perf_counter()
     for k in range(n):
