@@ -432,7 +432,7 @@ def _phases(runner, store, sk, prefix: str, *, operators: int, trials: int, out:
 
     data = {name: runner.run(f"{tag}data {name}", sk, ("plan", plan), ids(f"data{name}"))
             for name, plan in DATA_PLANS.items()}
-    data_events = events_of(f"{prefix}data")
+    data_events = _without_aborts(events_of(f"{prefix}data"), [r for rs in data.values() for r in rs])
     fr = fit(sk, data_events, warn=False)
     fitted, pooled = pool_by_subtask(fr.task, fr)
     if out is not None:
@@ -495,6 +495,23 @@ def _perturbation(runner, fitted, ladder, node: str, ids, trials: int) -> dict:
                      "n_after": len(after), "aborted": sum(r["result"] != "success" for r in rs),
                      "plans_after": dict(Counter(",".join(r["plan"]) for r in rs if r["glare"]))}
     return res
+
+
+def _without_aborts(events, results: list[dict]):
+    """The events without the last fault (and what follows it) of each aborted trial, in store
+    order: a trial stopped at the experiment's
+    cap of failure transitions ends in a fault with no destination, which the fit would read as a
+    terminal failure of that module (the cell itself would have followed its failure transition)."""
+    import pyarrow as pa
+
+    aborted = {r["trial_id"] for r in results if r["result"] == "aborted"}
+    if not aborted:
+        return events
+    ids = events.column("trial_id").to_pylist()
+    res = events.column("result").to_pylist()
+    cut = {t: i for i, t in enumerate(ids) if t in aborted and res[i] == "fault"}  # the last fault
+    keep = [t not in cut or i < cut[t] for i, t in enumerate(ids)]  # it and its recovery row go
+    return events.filter(pa.array(keep))
 
 
 def _reason_kind(reason: str) -> str:
