@@ -32,11 +32,13 @@ def register(subparsers) -> None:
     d.add_argument("--out", required=True, metavar="DIR", help="output directory")
     d.add_argument("--operator-set", choices=("average", "low"), default="average",
                    help="the main run's operators (default average; the low performer also runs)")
-    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     d.add_argument("--workers", type=int, default=None, help="worker processes (default min(2, CPUs))")
     d.add_argument("--perturb", metavar="NODE", default=None,
-                   help="glare on NODE's autonomous module from half-way: fixed plan vs adaptive re-planning")
-    d.add_argument("--quiet", action="store_true", help="no progress bars")
+                   help="glare on NODE's autonomous module from half-way: fixed plan vs adaptive re-planning "
+                        "(default: no perturbation)")
+    d.add_argument("--quiet", action="store_true", help="no progress bars (they are drawn only on a terminal)")
+    d.add_argument("--json", action="store_true", help="print the summary as JSON on stdout (default: text)")
     d.set_defaults(handler=_disinfection)
 
 
@@ -72,10 +74,16 @@ def _disinfection(args) -> int:
 
     res = run_experiment(operators=args.operators, trials=args.trials, out=args.out, operator_set=args.operator_set,
                          seed=args.seed, workers=args.workers, perturb=args.perturb,
-                         progress=None if args.quiet else print_progress)
+                         progress=None if args.quiet or not sys.stderr.isatty() else print_progress)
     s = res.summary
+    if args.json:
+        from vaplan.cli._output import print_json
+
+        print_json(json.loads(json.dumps(s, default=float)))
+        return 0
     err = s["average_error"]
     print(f"disinfection ({s['operator_set']}): optimal level {s['optimal_level']}, average error "
           f"{'n/a' if err is None else f'{100 * err:+.1f}%'}; wrote {args.out}/summary.json and report.html")
-    print(json.dumps({"levels": s["levels"]}, default=float))
+    for row in s["levels"]:
+        print("  " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()))
     return 0

@@ -138,7 +138,7 @@ class Judge:
         elif sub == "P7":
             cov = st.cell.dose.coverage()
             if cov < COVERAGE_THRESHOLD:
-                return f"coverage {100 * cov:.0f}% below {100 * COVERAGE_THRESHOLD:.0f}%"
+                return f"coverage {100 * cov:.1f}% below {100 * COVERAGE_THRESHOLD:.0f}%"
         return None
 
     @staticmethod
