@@ -81,26 +81,33 @@ def test_optimum_on_loops_is_exact(task):
     json.dumps(vaplan.optimum(task).to_dict(), allow_nan=False)
 
 
-def _restarting(task: vaplan.Task) -> vaplan.Task:
-    """Every failure restarts the task (``failure_to: start``); the failure cost is the recovery."""
+def _restarting(task: vaplan.Task, *, to: str | None = "start", cost: float | None = None) -> vaplan.Task:
+    """Every failure restarts the task (``failure_to: start``; ``to=None``: every failure ends the
+    task, the flat model); the failure cost (``cost``, default as in the file) is the recovery."""
+    dest = task.start if to == "start" else to
     nodes = {}
     for nid, node in task.nodes.items():
         modes = {}
         for name, m in node.modes.items():
-            groups = tuple(dataclasses.replace(g, failure_to=task.start) for g in m.groups)
+            groups = tuple(dataclasses.replace(g, failure_to=dest, failure_cost=g.failure_cost if cost is None else cost)
+                           for g in m.groups)
             modes[name] = dataclasses.replace(m, groups=groups)
         nodes[nid] = dataclasses.replace(node, modes=MappingProxyType(modes))
     return dataclasses.replace(task, nodes=MappingProxyType(nodes), _cache={})
 
 
 def test_failing_fast_is_never_optimal_once_failure_restarts(examples_dir):
-    flat = vaplan.load_task(examples_dir / "bin_picking_cluttered.yaml")
-    flat = flat.with_values({"nodes.select.autonomous.next[0].p": 0.000001})
+    example = vaplan.load_task(examples_dir / "bin_picking_cluttered.yaml")
+    example = example.with_values({"nodes.select.autonomous.next[0].p": 0.000001})
+    # the file as it was before failures went somewhere: every failure ends the task at 10 s
+    flat = _restarting(example, to=None, cost=10.0)
     # with a flat failure cost, failing fast at P3 looks cheap (the planner rewards failure) ...
     assert "P3" in vaplan.optimum(flat).autonomous
     # ... once failure restarts, the time to finish counts and P3 autonomous never pays
     task = _restarting(flat)
     assert task.cyclic
+    # ... and so with the file's own failure transitions (back to the imaging pose, then S)
+    assert "P3" not in vaplan.optimum(example).autonomous
     best = vaplan.optimum(task)
     assert "P3" not in best.autonomous
     assert best.success_probability == pytest.approx(1.0)
