@@ -145,9 +145,10 @@ def monte_carlo(task: Task, *, samples: int, chunk: int = 2000, seed: int = 0, k
                 counts[k] = counts.get(k, 0.0) + v * m
         p_plan = {k: v / samples for k, v in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))}
         regret = float(sum(regrets[i] * m for i, m in enumerate(sizes)) / samples)
+    finishes = np.isfinite(C).mean(axis=0)
     if not keep_samples:
         C = np.empty((0, C.shape[1]))
-    return UncertaintyResult(samples, levels, bands, p_level, p_plan, regret, C)
+    return UncertaintyResult(samples, levels, bands, p_level, p_plan, regret, C, finishes=finishes)
 
 
 # -- sensitivity ----------------------------------------------------------------------------------

@@ -129,6 +129,7 @@ class UncertaintyResult:
     expected_regret: float | None
     level_costs: np.ndarray
     level_success: np.ndarray | None = None
+    finishes: np.ndarray | None = None  # p_finishes, kept when the samples are not (summary only)
 
     @property
     def success_bands(self) -> np.ndarray | None:
@@ -140,6 +141,8 @@ class UncertaintyResult:
     @property
     def p_finishes(self) -> np.ndarray:
         """Per level: the share of samples in which its plan finishes with probability 1."""
+        if self.finishes is not None:
+            return self.finishes
         return np.isfinite(self.level_costs).mean(axis=0)
 
     def to_dict(self) -> dict:
