@@ -77,9 +77,16 @@ def plan_path(task, autonomous):
 
 @pytest.mark.parametrize("name", ["pick_and_place_vap", "bin_picking_uncluttered", "disinfection"])
 def test_exported_trees_load_and_tick_in_behaviortree_cpp(name):
+    import warnings
+
+    from vaplan.errors import VaplanWarning
+
     task = vaplan.load_task(EXAMPLES / f"{name}.yaml")
     for lv in vaplan.levels(task).levels:
-        status, calls = run_tree(to_behaviortree_xml(task, autonomous=lv.autonomous))
+        with warnings.catch_warnings():  # a failure_to an intermediate node is named, then dropped
+            warnings.simplefilter("ignore", VaplanWarning)
+            xml = to_behaviortree_xml(task, autonomous=lv.autonomous)
+        status, calls = run_tree(xml)
         assert status == btcpp.NodeStatus.SUCCESS
         assert calls == plan_path(task, lv.autonomous)
 

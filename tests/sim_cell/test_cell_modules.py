@@ -14,7 +14,7 @@ from support import require_module
 require_module("mujoco")
 require_module("cv2")
 
-from vaplan.runtime import Executive, FixedPlan, MemoryRecorder  # noqa: E402
+from vaplan.runtime import Executive, FailureHandling, FixedPlan, MemoryRecorder  # noqa: E402
 from vaplan.sim.cell import make_cell_operators, skeleton  # noqa: E402
 from vaplan.sim.cell.modules import CellModules  # noqa: E402
 from vaplan.sim.cell.operators import OperatorModel  # noqa: E402
@@ -33,7 +33,8 @@ def _run(plan, n, *, operators=None, scenes=_easy):
     ops = {o.name: o for o in (operators or make_cell_operators(2, seed=3))}
     mods = CellModules("uncluttered", seed=5, operators=ops, scenes=scenes)
     rec = MemoryRecorder()
-    ex = Executive(skeleton(), FixedPlan(plan), modules=mods, recorder=rec)
+    # module behaviour, not time to finish: a trial restarts (failure_to) at most twice here
+    ex = Executive(skeleton(), FixedPlan(plan), modules=mods, recorder=rec, failure=FailureHandling(max_failures=2))
     names = sorted(ops)
     res = [ex.run_trial(trial_id=f"t-{k}", operator_id=names[k % len(names)], trial_index=k // len(names) + 1)
            for k in range(n)]
