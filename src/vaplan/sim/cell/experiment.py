@@ -261,14 +261,9 @@ class _Runner:
 
         base = {"task": task_to_dict(task), "source": task.source or task.name, "m": self.m, "seed": self.seed,
                 "condition": self.condition, "spec": spec, "rule": rule, "max_restarts": self.max_restarts}
-        if rule:
-            by_op: dict[str, list] = {}
-            for t in trials:
-                by_op.setdefault(t[1], []).append(t)
-            chunks = list(by_op.values())
-        else:
-            size = max(1, min(8, math.ceil(len(trials) / max(1, self.workers))))
-            chunks = [trials[i:i + size] for i in range(0, len(trials), size)]
+        from vaplan.sim._batches import trial_chunks
+
+        chunks = trial_chunks(trials, per_operator=rule, workers=self.workers, max_size=8)
         jobs = [dict(base, trials=c) for c in chunks]
         out: list[dict] = []
         done = 0

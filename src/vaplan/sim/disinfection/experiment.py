@@ -235,14 +235,10 @@ class _Runner:
 
         base = {"task": task_to_dict(task), "source": task.source or task.name, "m": self.m, "seed": self.seed,
                 "set": self.set, "scenes": self.scenes, "max_failures": self.max_failures, "spec": spec, **extra}
-        if spec[0] == "adaptive":  # one running fit per operator, trials in order
-            by_op: dict[str, list] = {}
-            for t in trials:
-                by_op.setdefault(t[1], []).append(t)
-            chunks = list(by_op.values())
-        else:
-            size = max(1, min(4, math.ceil(len(trials) / max(1, self.workers))))
-            chunks = [trials[i:i + size] for i in range(0, len(trials), size)]
+        from vaplan.sim._batches import trial_chunks
+
+        # adaptive: one running fit per operator, trials in order
+        chunks = trial_chunks(trials, per_operator=spec[0] == "adaptive", workers=self.workers, max_size=4)
         jobs = [dict(base, trials=c) for c in chunks]
         out: list[dict] = []
         if self.progress:
