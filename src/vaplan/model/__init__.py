@@ -159,4 +159,4 @@ def parse_task(doc: dict, *, source: str = "<dict>", warn: bool = True) -> Task:
     >>> parse_task(task_to_dict(toy_task())).switchable
     ('locate', 'grasp')
     """
-    return validate(doc, source=source, warn=warn)
+    return _finite_costs(validate(doc, source=source, warn=warn), source)
