@@ -6,6 +6,8 @@ import json
 import pathlib
 
 import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import vaplan
 from vaplan.analysis import uncertainty
@@ -71,3 +73,49 @@ def test_uncertainty_cli_json(tmp_path, capsys):
     doc = json.loads(capsys.readouterr().out)
     assert len(doc["levels"]) == len(vaplan.load_task(path).switchable) + 1
     assert main(["uncertainty", str(path), "--samples", "0"]) == 2
+
+
+def _success_reference(ct, mc, gc, op, plan):
+    """P(goal) of ``plan`` for one sample, plainly: nodes in evaluation order, each taking its first
+    cheapest group (values compared to 1e-9 relative)."""
+    E = [0.0] * ct.n_nodes
+    P = [0.0] * ct.n_nodes
+    for i in range(ct.n_nodes):
+        sw = int(ct.switch[i])
+        m = int(ct.mode_auto[i] if (sw >= 0 and plan[sw] == 1) else ct.mode_man[i])
+        if m < 0:
+            P[i] = 1.0
+            continue
+        vals = []
+        for g in range(ct.mode_g0[m], ct.mode_g0[m + 1]):
+            outs = range(ct.group_o0[g], ct.group_o0[g + 1])
+            vals.append((gc[g] + sum(op[o] * E[ct.out_to[o]] for o in outs),
+                         sum(op[o] * P[ct.out_to[o]] for o in outs)))
+        low = min(v for v, _ in vals)
+        v, p = next((v, p) for v, p in vals if abs(v - low) <= 1e-9 * max(abs(v), abs(low)))
+        E[i] = mc[m] + v
+        P[i] = p
+    return P[ct.start]
+
+
+@settings(max_examples=8, deadline=None)
+@given(seed=st.integers(0, 10_000), grouped=st.sampled_from([0.0, 0.5]))
+def test_success_bands_match_a_plain_per_sample_pass(seed, grouped):
+    """Each sample's success probability per level equals a plain pass over that sample's arrays."""
+    from vaplan.analysis.synth import annotated, random_task
+    from vaplan.engine import kernels as AK
+
+    task = annotated(random_task(30, 4, seed=seed, grouped_fraction=grouped))
+    res = uncertainty(task, samples=12, seed=seed % 7, chunk=5)
+    ct = vaplan.engine.compile_task(task)
+    lv = vaplan.levels(task)
+    got = []
+    for sub, (lo, hi) in enumerate([(0, 5), (5, 10), (10, 12)]):
+        mc, op, oc, gf = sample_arrays(task, hi - lo, seed=(seed % 7) * 1_000_003 + sub)
+        gc = np.empty((hi - lo, len(ct.group_const)))
+        AK.group_constants(op, oc, gf, ct.group_o0, gc)
+        for s in range(hi - lo):
+            got.append([_success_reference(ct, mc[s], gc[s], op[s], ct.plan_vector(level.autonomous))
+                        for level in lv.levels])
+    assert res.level_success.shape == (12, len(lv.levels))
+    assert np.allclose(res.level_success, np.array(got), rtol=1e-12, atol=1e-12)

@@ -45,28 +45,53 @@ __all__ = ["UncertaintyResult", "sample_arrays", "uncertainty"]
 Z95 = 3.92
 
 
-def _gamma(rng, mean: float, ci, n: int) -> np.ndarray:
+def _gamma_params(mean: float, ci) -> tuple[float, float]:
+    """(shape, scale) of the cost posterior, or (0, mean) for a fixed cost (no interval)."""
     if ci is None or mean <= 0:
-        return np.full(n, mean)
+        return 0.0, mean
     sd = (float(ci[1]) - float(ci[0])) / Z95
     if sd <= 0:
-        return np.full(n, mean)
-    shape = (mean / sd) ** 2
-    return rng.gamma(shape, sd * sd / mean, n)
+        return 0.0, mean
+    return (mean / sd) ** 2, sd * sd / mean
 
 
-def sample_arrays(task: Task, n: int, *, seed: int = 0):
-    """``n`` posterior samples of the compiled arrays: (mode_cost, out_p, out_cost, group_fail),
-    each of shape (n, ...), in :func:`vaplan.engine.compile_task` order (a group with
-    ``failure_to`` has its failure transition as the last outcome column: p = the sampled failure
-    mass, cost 0)."""
-    return _draw(task, compile_task(task).ids, n, seed)
+@dataclass(frozen=True)
+class _Posterior:
+    """The posteriors of one task's compiled arrays, laid out for drawing every sample at once.
+
+    Dirichlet groups draw one Gamma(alpha_c, 1) variate per category ``c`` (``alpha``; categories
+    ``cat0[d]:cat0[d+1]`` belong to Dirichlet ``d``) and normalise; outcome column ``j`` takes
+    category ``col_cat[j]`` (``-1``: the fixed ``col_p[j]``); a failure-transition column takes the
+    failure mass ``1 - sum`` of its group's outcome columns (``fail_cols``, ``fail_g0``/``fail_g1``).
+    Costs are Gamma(shape, scale) per entry (shape 0: the fixed value ``scale``)."""
+
+    alpha: np.ndarray
+    cat0: np.ndarray
+    col_cat: np.ndarray
+    col_p: np.ndarray
+    fail_cols: np.ndarray
+    fail_g0: np.ndarray
+    fail_g1: np.ndarray
+    mode_cost: tuple[np.ndarray, np.ndarray]
+    out_cost: tuple[np.ndarray, np.ndarray]
+    group_fail: tuple[np.ndarray, np.ndarray]
 
 
-def _draw(task: Task, ids, n: int, seed: int):
-    """:func:`sample_arrays` over the nodes in ``ids`` order."""
-    rng = np.random.default_rng(seed)
-    mode_cost, out_p, out_cost, group_fail = [], [], [], []
+def _posterior(task: Task, ids) -> _Posterior:
+    """The task's :class:`_Posterior` over the nodes in ``ids`` order (cached on the task)."""
+    key = ("posterior", tuple(ids))
+    if key in task._cache:
+        return task._cache[key]
+    alpha: list[float] = []
+    cat0 = [0]
+    col_cat: list[int] = []
+    col_p: list[float] = []
+    fail_cols: list[int] = []
+    fail_g0: list[int] = []
+    fail_g1: list[int] = []
+    mc: list[tuple[float, float]] = []
+    oc: list[tuple[float, float]] = []
+    gf: list[tuple[float, float]] = []
     for nid in ids:
         node = task.nodes[nid]
         if node.kind == "goal":
@@ -74,7 +99,7 @@ def _draw(task: Task, ids, n: int, seed: int):
         names = [AUTONOMOUS, MANUAL] if node.switchable else [next(iter(node.modes))]
         for name in names:
             mode = node.modes[name]
-            mode_cost.append(_gamma(rng, mode.cost, mode.annotations.get("cost_ci"), n))
+            mc.append(_gamma_params(mode.cost, mode.annotations.get("cost_ci")))
             for g in mode.groups:
                 ps = np.array([o.p for o in g.outcomes])
                 fail = max(0.0, 1.0 - ps.sum())
@@ -86,31 +111,85 @@ def _draw(task: Task, ids, n: int, seed: int):
                         if sd > 0:
                             neffs.append(o.p * (1 - o.p) / sd**2 - 1)
                 count = g.annotations.get("n", mode.annotations.get("n"))
-                alpha = None
+                a = None
                 if neffs:
-                    alpha = np.append(ps, fail) * max(float(np.median(neffs)), 1e-3)
+                    a = np.append(ps, fail) * max(float(np.median(neffs)), 1e-3)
                 elif count:
-                    alpha = np.append(ps, fail) * float(count) + 0.5
-                if alpha is None:
-                    block = np.tile(ps, (n, 1))
+                    a = np.append(ps, fail) * float(count) + 0.5
+                first = len(col_cat)
+                if a is None:
+                    col_cat.extend([-1] * len(ps))
                 else:
                     if fail == 0.0:
-                        alpha = alpha[:-1]
-                    alpha = np.maximum(alpha, 1e-6)
-                    draw = rng.dirichlet(alpha, n)
-                    block = draw[:, : len(ps)]
-                back = getattr(g, "failure_to", None) is not None
-                if back:  # the compiled layout's failure transition: its p is the failure mass
-                    block = np.column_stack([block, np.maximum(0.0, 1.0 - block.sum(axis=1))])
-                out_p.append(block)
+                        a = a[:-1]
+                    c0 = len(alpha)
+                    alpha.extend(np.maximum(a, 1e-6).tolist())
+                    cat0.append(len(alpha))
+                    col_cat.extend(range(c0, c0 + len(ps)))
+                col_p.extend(ps.tolist())
                 for o in g.outcomes:
-                    out_cost.append(_gamma(rng, o.cost, o.annotations.get("cost_ci"), n))
-                if back:
-                    out_cost.append(np.zeros(n))
-                group_fail.append(_gamma(rng, g.failure_cost, g.annotations.get("failure_cost_ci"), n))
-    stack = lambda xs: np.ascontiguousarray(np.column_stack(xs)) if xs else np.zeros((n, 0))  # noqa: E731
-    return (stack(mode_cost), np.ascontiguousarray(np.hstack(out_p)) if out_p else np.zeros((n, 0)),
-            stack(out_cost), stack(group_fail))
+                    oc.append(_gamma_params(o.cost, o.annotations.get("cost_ci")))
+                if getattr(g, "failure_to", None) is not None:  # the compiled failure transition
+                    fail_cols.append(len(col_cat))
+                    fail_g0.append(first)
+                    fail_g1.append(len(col_cat))
+                    col_cat.append(-1)
+                    col_p.append(fail)
+                    oc.append((0.0, 0.0))
+                gf.append(_gamma_params(g.failure_cost, g.annotations.get("failure_cost_ci")))
+
+    def pair(xs):
+        arr = np.array(xs, dtype=float).reshape(-1, 2)
+        return np.ascontiguousarray(arr[:, 0]), np.ascontiguousarray(arr[:, 1])
+
+    post = _Posterior(np.array(alpha), np.array(cat0, np.int64), np.array(col_cat, np.int64), np.array(col_p),
+                      np.array(fail_cols, np.int64), np.array(fail_g0, np.int64), np.array(fail_g1, np.int64),
+                      pair(mc), pair(oc), pair(gf))
+    task._cache[key] = post
+    return post
+
+
+def _draw_costs(rng, params: tuple[np.ndarray, np.ndarray], n: int) -> np.ndarray:
+    shape, scale = params
+    out = np.empty((n, len(shape)))
+    rand = shape > 0
+    out[:, ~rand] = scale[~rand]
+    if rand.any():
+        out[:, rand] = rng.gamma(shape[rand], scale[rand], size=(n, int(rand.sum())))
+    return out
+
+
+def sample_arrays(task: Task, n: int, *, seed: int = 0):
+    """``n`` posterior samples of the compiled arrays: (mode_cost, out_p, out_cost, group_fail),
+    each of shape (n, ...), in :func:`vaplan.engine.compile_task` order (a group with
+    ``failure_to`` has its failure transition as the last outcome column: p = the sampled failure
+    mass, cost 0)."""
+    return _draw(task, compile_task(task).ids, n, seed)
+
+
+def _draw(task: Task, ids, n: int, seed: int):
+    """:func:`sample_arrays` over the nodes in ``ids`` order: a Dirichlet per group as normalised
+    Gamma variates, every sample of every array drawn in one call each (a sample whose Gamma
+    variates all underflow to 0 keeps the point values)."""
+    post = _posterior(task, ids)
+    rng = np.random.default_rng(seed)
+    out_p = np.empty((n, len(post.col_cat)))
+    out_p[:] = post.col_p
+    if len(post.alpha):
+        G = rng.standard_gamma(post.alpha, size=(n, len(post.alpha)))
+        sums = np.add.reduceat(G, post.cat0[:-1], axis=1)
+        owner = np.repeat(np.arange(len(post.cat0) - 1), np.diff(post.cat0))
+        denom = sums[:, owner]
+        ok = denom > 0
+        D = np.divide(G, denom, out=np.zeros_like(G), where=ok)
+        rand = post.col_cat >= 0
+        cats = post.col_cat[rand]
+        out_p[:, rand] = np.where(ok[:, cats], D[:, cats], post.col_p[rand])
+    if len(post.fail_cols):
+        csum = np.concatenate([np.zeros((n, 1)), np.cumsum(out_p, axis=1)], axis=1)
+        out_p[:, post.fail_cols] = np.maximum(0.0, 1.0 - (csum[:, post.fail_g1] - csum[:, post.fail_g0]))
+    return (_draw_costs(rng, post.mode_cost, n), out_p, _draw_costs(rng, post.out_cost, n),
+            _draw_costs(rng, post.group_fail, n))
 
 
 @dataclass(frozen=True)
@@ -208,7 +287,7 @@ def uncertainty(task: Task, *, samples: int = 1000, seed: int = 0, chunk: int = 
     best = _optimum(task)
     plans[-1] = ct.plan_vector(best.autonomous)
     decomposable = not repeated_subtasks(ct)
-    costs, relaxed, choices = [], [], []
+    costs, relaxed, choices, succ = [], [], [], []
     done = 0
     sub = 0
     while done < samples:
@@ -219,9 +298,11 @@ def uncertainty(task: Task, *, samples: int = 1000, seed: int = 0, chunk: int = 
         out = np.empty((m, plans.shape[0]))
         rel = np.empty(m)
         ch = np.zeros((m, k), np.int8)
+        sp = np.empty((m, plans.shape[0]))
         AK.sample_costs(ct.mode_auto, ct.mode_man, ct.switch, mc, ct.mode_g0, gc, ct.group_o0, ct.out_to, op,
-                        plans, ct.start, ct.n_nodes, out, rel, ch)
+                        plans, ct.start, ct.n_nodes, out, rel, ch, sp)
         costs.append(out)
+        succ.append(sp[:, :-1])
         relaxed.append(rel)
         choices.append(ch)
         done += m
@@ -240,64 +321,13 @@ def uncertainty(task: Task, *, samples: int = 1000, seed: int = 0, chunk: int = 
         p_plan = {tuple(s for s, on in zip(ct.switchable, key, strict=True) if on): float(c) / samples
                   for key, c in sorted(zip(keys.tolist(), counts, strict=True), key=lambda kc: -kc[1])}
         regret = float(np.mean(C[:, -1] - R))
-    success = _acyclic_success(task, ct, plans[:-1], seed, samples, chunk)
     return UncertaintyResult(samples, tuple(level.autonomous for level in lv.levels), bands, p_level, p_plan,
-                             regret, level_costs, success)
-
-
-#: Above this many nodes the acyclic path skips the success-probability bands (a Python pass).
-SUCCESS_MAX_NODES = 5000
+                             regret, level_costs, np.vstack(succ))
 
 
 def _num(x) -> float | None:
     x = float(x)
     return None if math.isinf(x) or math.isnan(x) else x
-
-
-def _acyclic_success(task: Task, ct, plans: np.ndarray, seed: int, samples: int, chunk: int) -> np.ndarray | None:
-    """P(goal) of each plan per sample on an acyclic task (the same samples as the costs): one pass
-    in evaluation order, vectorised over samples, each node taking the group the kernel takes (the
-    first cheapest). ``None`` above :data:`SUCCESS_MAX_NODES` nodes."""
-    if ct.n_nodes > SUCCESS_MAX_NODES:
-        return None
-    out = []
-    done = sub = 0
-    goal = np.array([task.nodes[nid].kind == "goal" for nid in ct.ids])
-    while done < samples:
-        m = min(chunk, samples - done)
-        mc, op, oc, gf = sample_arrays(task, m, seed=seed * 1_000_003 + sub)
-        gc = np.empty((m, len(ct.group_const)))
-        AK.group_constants(op, oc, gf, ct.group_o0, gc)
-        res = np.empty((m, plans.shape[0]))
-        for j, plan in enumerate(plans):
-            E = np.zeros((ct.n_nodes, m))
-            S = np.zeros((ct.n_nodes, m))
-            for i in range(ct.n_nodes):
-                if goal[i]:
-                    S[i] = 1.0
-                    continue
-                sw = ct.switch[i]
-                md = ct.mode_auto[i] if (sw >= 0 and plan[sw] == 1) else ct.mode_man[i]
-                best = None
-                for g in range(ct.mode_g0[md], ct.mode_g0[md + 1]):
-                    v = gc[:, g].copy()
-                    sp = np.zeros(m)
-                    for o in range(ct.group_o0[g], ct.group_o0[g + 1]):
-                        v += op[:, o] * E[ct.out_to[o]]
-                        sp += op[:, o] * S[ct.out_to[o]]
-                    if best is None:
-                        best, bs = v, sp
-                    else:
-                        take = v < best
-                        best = np.where(take, v, best)
-                        bs = np.where(take, sp, bs)
-                E[i] = mc[:, md] + best
-                S[i] = bs
-            res[:, j] = S[ct.start]
-        out.append(res)
-        done += m
-        sub += 1
-    return np.clip(np.vstack(out), 0.0, 1.0)
 
 
 def _quantiles(x: np.ndarray, qs) -> np.ndarray:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from vaplan.engine._kernels import _mode_value, _rescore_subset, evaluate_subset
+from vaplan.engine._kernels import _mode_value, _rescore_subset, evaluate_subset, success
 
 _JIT = {"cache": True, "nogil": True, "boundscheck": False}
 REL_TIE = 1e-9
@@ -387,15 +387,17 @@ def eval_dir(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group
 
 @nb.njit(parallel=True, cache=True, nogil=True, boundscheck=False)
 def sample_costs(mode_auto, mode_man, switch, mode_cost_s, mode_g0, group_const_s, group_o0, out_to, out_p_s,
-                 plans, start, n_nodes, out, best_relaxed, relaxed_choice):
+                 plans, start, n_nodes, out, best_relaxed, relaxed_choice, success_out):
     """For every sample ``s`` (rows of ``mode_cost_s``, ``group_const_s``, ``out_p_s``): E(start) of
-    each plan (rows of ``plans``) into ``out[s, j]``, and the Bellman-relaxed optimum into
-    ``best_relaxed[s]`` with the chosen mode per switchable subtask in ``relaxed_choice[s]``
-    (meaningful when every subtask labels one switchable node)."""
+    each plan (rows of ``plans``) into ``out[s, j]`` and its probability of reaching a goal (each node
+    following its :func:`~vaplan.engine._kernels.chosen_group`) into ``success_out[s, j]``, and the
+    Bellman-relaxed optimum into ``best_relaxed[s]`` with the chosen mode per switchable subtask in
+    ``relaxed_choice[s]`` (meaningful when every subtask labels one switchable node). Acyclic graphs."""
     S = mode_cost_s.shape[0]
     P = plans.shape[0]
     for s in nb.prange(S):
         E = np.empty(n_nodes)
+        Pr = np.empty(n_nodes)
         mc = mode_cost_s[s]
         gc = group_const_s[s]
         op = out_p_s[s]
@@ -409,6 +411,8 @@ def sample_costs(mode_auto, mode_man, switch, mode_cost_s, mode_g0, group_const_
                 else:
                     E[i] = _mode_value(m, mc, mode_g0, gc, group_o0, out_to, op, E)
             out[s, j] = E[start]
+            success(mode_auto, mode_man, switch, mode_g0, gc, group_o0, out_to, op, plan, E, Pr)
+            success_out[s, j] = min(1.0, max(0.0, Pr[start]))
         for i in range(n_nodes):
             sw = switch[i]
             if mode_man[i] < 0:
