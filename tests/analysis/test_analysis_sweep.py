@@ -28,6 +28,7 @@ def _same_mc(a, b):
     assert np.array_equal(a.level_costs, b.level_costs)
     assert np.array_equal(a.bands, b.bands) and np.array_equal(a.p_level_optimal, b.p_level_optimal)
     assert a.p_plan_optimal == b.p_plan_optimal and a.expected_regret == b.expected_regret
+    assert np.array_equal(a.success_bands, b.success_bands) and np.array_equal(a.p_finishes, b.p_finishes)
 
 
 def test_local_sweeps_equal_plain_calls():
@@ -37,6 +38,11 @@ def test_local_sweeps_equal_plain_calls():
     # each chunk is uncertainty() with its own seed, in order
     ref = np.vstack([uncertainty(task, samples=m, seed=5 + i).level_costs for i, m in enumerate([250, 250, 100])])
     assert np.array_equal(mc.level_costs, ref)
+    succ = np.vstack([uncertainty(task, samples=m, seed=5 + i).level_success for i, m in enumerate([250, 250, 100])])
+    assert np.array_equal(mc.level_success, succ)
+    assert np.array_equal(mc.success_bands, np.quantile(succ, [0.025, 0.5, 0.975], axis=0).T)
+    summary = S.monte_carlo(task, samples=600, chunk=250, seed=5, keep_samples=False)
+    assert summary.level_success is None and np.array_equal(summary.success_bands, mc.success_bands)
     _same_mc(mc, S.monte_carlo(task, samples=600, chunk=250, seed=5, local="sync"))
     assert abs(mc.p_level_optimal.sum() - 1) < 1e-12 and abs(sum(mc.p_plan_optimal.values()) - 1) < 1e-12
     assert S.sensitivity_sweep(task, chunk=7) == sensitivity(task)

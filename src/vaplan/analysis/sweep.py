@@ -105,8 +105,8 @@ def _mc_job(task: Task, job: tuple[int, int]) -> dict:
 
     m, seed = job
     res = uncertainty(task, samples=m, seed=seed)
-    return {"level_costs": res.level_costs, "plans": res.p_plan_optimal, "regret": res.expected_regret,
-            "levels": res.levels, "m": m}
+    return {"level_costs": res.level_costs, "level_success": res.level_success, "plans": res.p_plan_optimal,
+            "regret": res.expected_regret, "levels": res.levels, "m": m}
 
 
 def monte_carlo(task: Task, *, samples: int, chunk: int = 2000, seed: int = 0, keep_samples: bool = True,
@@ -124,7 +124,7 @@ def monte_carlo(task: Task, *, samples: int, chunk: int = 2000, seed: int = 0, k
         raise InputError("samples and chunk must be >= 1", place="--samples")
     sizes = [min(chunk, samples - i) for i in range(0, samples, chunk)]
     starts = np.concatenate([[0], np.cumsum(sizes)])
-    C = None
+    C = S = None
     levels = None
     plans: dict[int, dict | None] = {}
     regrets: dict[int, float | None] = {}
@@ -133,6 +133,10 @@ def monte_carlo(task: Task, *, samples: int, chunk: int = 2000, seed: int = 0, k
             C = np.empty((samples, part["level_costs"].shape[1]))
             levels = part["levels"]
         C[starts[i]: starts[i + 1]] = part["level_costs"]
+        if part["level_success"] is not None:
+            if S is None:
+                S = np.full(C.shape, np.nan)
+            S[starts[i]: starts[i + 1]] = part["level_success"]
         plans[i], regrets[i] = part["plans"], part["regret"]
     winners = C.shape[1] - 1 - np.argmin(C[:, ::-1], axis=1)
     p_level = np.bincount(winners, minlength=C.shape[1]) / samples
@@ -146,9 +150,14 @@ def monte_carlo(task: Task, *, samples: int, chunk: int = 2000, seed: int = 0, k
         p_plan = {k: v / samples for k, v in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))}
         regret = float(sum(regrets[i] * m for i, m in enumerate(sizes)) / samples)
     finishes = np.isfinite(C).mean(axis=0)
+    if S is not None and np.isnan(S).any():  # a chunk without success probabilities: none at all
+        S = None
+    summary = None if S is None else np.quantile(S, [0.025, 0.5, 0.975], axis=0).T
     if not keep_samples:
         C = np.empty((0, C.shape[1]))
-    return UncertaintyResult(samples, levels, bands, p_level, p_plan, regret, C, finishes=finishes)
+        S = None
+    return UncertaintyResult(samples, levels, bands, p_level, p_plan, regret, C, S, finishes=finishes,
+                             success_summary=summary)
 
 
 # -- sensitivity ----------------------------------------------------------------------------------

@@ -209,12 +209,13 @@ class UncertaintyResult:
     level_costs: np.ndarray
     level_success: np.ndarray | None = None
     finishes: np.ndarray | None = None  # p_finishes, kept when the samples are not (summary only)
+    success_summary: np.ndarray | None = None  # success_bands, kept when the samples are not
 
     @property
     def success_bands(self) -> np.ndarray | None:
         """Per level (2.5 %, 50 %, 97.5 %) quantiles of the plan's success probability."""
         if self.level_success is None:
-            return None
+            return self.success_summary
         return np.quantile(self.level_success, [0.025, 0.5, 0.975], axis=0).T
 
     @property
@@ -279,13 +280,8 @@ def uncertainty(task: Task, *, samples: int = 1000, seed: int = 0, chunk: int = 
     if _loops.has_loops(task):
         return _uncertainty_loops(task, samples=samples, seed=seed, chunk=chunk)
     ct = compile_task(task)
-    lv = _levels(task)
+    lv, plans = _point_plans(task, ct)
     k = len(ct.switchable)
-    plans = np.zeros((len(lv.levels) + 1, k), np.int8)
-    for i, level in enumerate(lv.levels):
-        plans[i] = ct.plan_vector(level.autonomous)
-    best = _optimum(task)
-    plans[-1] = ct.plan_vector(best.autonomous)
     decomposable = not repeated_subtasks(ct)
     costs, relaxed, choices, succ = [], [], [], []
     done = 0
@@ -323,6 +319,19 @@ def uncertainty(task: Task, *, samples: int = 1000, seed: int = 0, chunk: int = 
         regret = float(np.mean(C[:, -1] - R))
     return UncertaintyResult(samples, tuple(level.autonomous for level in lv.levels), bands, p_level, p_plan,
                              regret, level_costs, np.vstack(succ))
+
+
+def _point_plans(task: Task, ct):
+    """The point-estimate ladder and its plan vectors, the exact optimum's plan last (cached on the
+    immutable task: a sweep calls :func:`uncertainty` once per chunk on the same task)."""
+    if "uncertainty_plans" not in task._cache:
+        lv = _levels(task)
+        plans = np.zeros((len(lv.levels) + 1, len(ct.switchable)), np.int8)
+        for i, level in enumerate(lv.levels):
+            plans[i] = ct.plan_vector(level.autonomous)
+        plans[-1] = ct.plan_vector(_optimum(task).autonomous)
+        task._cache["uncertainty_plans"] = (lv, plans)
+    return task._cache["uncertainty_plans"]
 
 
 def _num(x) -> float | None:
