@@ -7,6 +7,9 @@ import os
 
 from vaplan.errors import InputError
 
+#: ``--cell`` values (vaplan.web.cellview.CELLS; spelled here so parsing imports no web stack).
+CELLS = ("uncluttered", "cluttered", "disinfection")
+
 __all__ = ["register", "app_options"]
 
 
@@ -65,10 +68,11 @@ def register(subparsers) -> None:
     p.add_argument("--token", metavar="T", help="require this token on every call (env VAPLAN_TOKEN)")
     p.add_argument("--demo", action="store_true",
                    help="simulated executive and the bundled examples (and a demo trial store)")
-    p.add_argument("--cell", choices=("uncluttered", "cluttered"), default=None,
-                   help="the simulated picking cell (MuJoCo, thesis Ch. 6): the Run page executes the bin-picking "
-                        "task on it; manual modules are done by you in the teleop widget + HUD (served under "
-                        "/cell/, same token rules), shown on the Run page while one is up")
+    p.add_argument("--cell", choices=CELLS, default=None,
+                   help="a simulated MuJoCo cell: uncluttered | cluttered, the picking cell (thesis Ch. 6, the "
+                        "bin-picking task), or disinfection, the door cell (Ch. 5, the disinfection task); the Run "
+                        "page executes the task on it; manual modules are done by you in the teleop widget + HUD "
+                        "(served under /cell/, same token rules), shown on the Run page while one is up")
     p.add_argument("--ros1", action="store_true",
                    help="show and drive a running ROS 1 executive (vaplan ros executive; ROS_MASTER_URI) "
                         "under /ros/")

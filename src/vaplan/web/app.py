@@ -75,10 +75,11 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
     warm : bool
         Compile the Numba kernels and build the planners in a background thread at start, before
         the first click.
-    cell : "uncluttered" | "cluttered", optional
-        The simulated picking cell (:mod:`vaplan.web.cellview`): opens its bin-picking task first; the
-        Run page executes it on the MuJoCo cell, the manual modules done by a live human in the
-        teleop widget served under ``/cell/`` (same access rules) and shown in ``#teleop-slot``.
+    cell : "uncluttered" | "cluttered" | "disinfection", optional
+        A simulated cell (:mod:`vaplan.web.cellview`): the picking cell's condition or the door cell;
+        opens its task first; the Run page executes it on the MuJoCo cell, the manual modules done by
+        a live human in the teleop widget served under ``/cell/`` (same access rules) and shown in
+        ``#teleop-slot``.
     cell_seed : int
         Layout seed of the cell.
     ros1 : bool

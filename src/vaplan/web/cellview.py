@@ -1,13 +1,18 @@
-"""The simulated picking cell on the console's Run page (``vaplan serve --cell``).
+"""A simulated cell on the console's Run page (``vaplan serve --cell``).
 
-The Run page executes the bin-picking task (thesis Ch. 6, ``vaplan/examples/bin_picking_<condition>.yaml``)
-through the executive on the MuJoCo cell: the autonomous modules are
-:class:`vaplan.sim.cell.CellModules`' perception and sliding-mode control; the manual modules are
-answered by a live human in one :class:`vaplan.sim.cell.teleop.TeleopCell` session -- the keyboard /
-gamepad widget with the HUD (Figs. 2.5, 2.7, 4.16), mounted under :data:`CELL_PREFIX` behind the
-console's own access rules (the token guard wraps every route of the app). The provider says so with
-``answers_manual = True`` (:func:`vaplan.web.run.answers_manual`), so the console does not prompt; it
-shows the widget in ``#teleop-slot`` while a manual cell module is up (``state.teleop``).
+``--cell uncluttered|cluttered``: the bin-picking task (thesis Ch. 6,
+``vaplan/examples/bin_picking_<condition>.yaml``) on the MuJoCo picking cell, the autonomous modules
+:class:`vaplan.sim.cell.CellModules`' perception and sliding-mode control, the manual ones done by a
+live human in one :class:`vaplan.sim.cell.teleop.TeleopCell` session. ``--cell disinfection``: the
+disinfection task (thesis Ch. 5, ``vaplan/examples/disinfection.yaml``, Table 5.1 values) on the
+MuJoCo door cell, the autonomous modules :class:`vaplan.sim.disinfection.DoorModules`' own, the
+manual ones done in one :class:`vaplan.sim.disinfection.teleop.TeleopDoor` session.
+
+Either session is served by the same router and widget (:mod:`vaplan.web.routers.teleop`: the HUD
+and the subtask's controls), mounted under :data:`CELL_PREFIX` behind the console's own access rules
+(the token guard wraps every route of the app). The provider says so with ``answers_manual = True``
+(:func:`vaplan.web.run.answers_manual`), so the console does not prompt; it shows the widget in
+``#teleop-slot`` while a manual cell module is up (``state.teleop``).
 """
 
 from __future__ import annotations
@@ -17,25 +22,29 @@ from typing import Any
 
 from vaplan.errors import InputError
 
-__all__ = ["CELL_PREFIX", "CONDITIONS", "LiveCellModules", "cell_task", "cell_setup"]
+__all__ = ["CELL_PREFIX", "CONDITIONS", "CELLS", "LiveCellModules", "cell_task", "cell_setup"]
 
 #: Where the teleop router is mounted.
 CELL_PREFIX = "/cell"
+#: The picking cell's conditions.
 CONDITIONS = ("uncluttered", "cluttered")
+#: Every ``--cell`` value: the picking cell's conditions and the disinfection cell.
+CELLS = (*CONDITIONS, "disinfection")
 
 
 class LiveCellModules:
-    """Module provider: the cell's autonomous modules, manual modes done in the live teleop session.
+    """Module provider: a cell's autonomous modules, its manual modes done in the live teleop session.
 
     Parameters
     ----------
-    session : TeleopCell
+    session : TeleopCell or TeleopDoor
         The live operator's session (shared by every browser tab).
-    condition : "uncluttered" | "cluttered"
+    condition : str
+        One of :data:`CELLS`.
     seed : int
-        Layout seed of :class:`~vaplan.sim.cell.CellModules`.
+        Layout seed of the cell's modules.
     live_timeout : float
-        Seconds a manual subtask may wait for the operator (then a hard fault).
+        Seconds a manual subtask may wait for the operator (then a fault).
     """
 
     #: The console must not prompt for manual modes: the teleop session answers them.
@@ -47,10 +56,20 @@ class LiveCellModules:
 
     def __init__(self, session: Any, *, condition: str = "uncluttered", seed: int = 0,
                  live_timeout: float | None = 600.0) -> None:
-        from vaplan.sim.cell import CellModules
-
         self.session = session
-        self.inner = CellModules(condition, seed=seed, live=session, live_timeout=live_timeout)
+        if condition == "disinfection":
+            from vaplan.sim.disinfection.teleop import LiveDoorModules
+
+            self.inner = LiveDoorModules(session, seed=seed, live_timeout=live_timeout)
+        else:
+            from vaplan.sim.cell import CellModules
+
+            self.inner = CellModules(condition, seed=seed, live=session, live_timeout=live_timeout)
+
+    @property
+    def provides_recovery(self) -> bool:
+        """Whether the cell's modules have recovery modules (the door cell's reset and back-off)."""
+        return bool(getattr(self.inner, "provides_recovery", False))
 
     def module_for(self, node: str, mode: str):
         return self.inner.module_for(node, mode)
@@ -60,31 +79,43 @@ class LiveCellModules:
         self.session.cancel("stopped by operator")
 
 
+def _check(cell: str) -> None:
+    if cell not in CELLS:
+        raise InputError(f"must be one of {', '.join(CELLS)}, got {cell!r}", place="--cell")
+
+
 def cell_task(condition: str):
-    """The bundled fitted bin-picking task of ``condition`` (Table 6.2 values)."""
+    """The bundled task of ``condition``: the fitted bin-picking task (Table 6.2 values) or the
+    disinfection task (Table 5.1 values)."""
     from importlib import resources
 
     from vaplan.model import load_task
 
-    if condition not in CONDITIONS:
-        raise InputError(f"must be one of {', '.join(CONDITIONS)}, got {condition!r}", place="--cell")
-    path = resources.files("vaplan") / "examples" / f"bin_picking_{condition}.yaml"
-    return load_task(str(path))
+    _check(condition)
+    name = "disinfection" if condition == "disinfection" else f"bin_picking_{condition}"
+    return load_task(str(resources.files("vaplan") / "examples" / f"{name}.yaml"))
 
 
 def cell_setup(condition: str, *, seed: int = 0, live_timeout: float | None = 600.0,
-               n_clutter: int | None = None) -> dict[str, Any]:
+               n_clutter: int | None = None, scene: Any = None) -> dict[str, Any]:
     """What :func:`vaplan.web.create_app` needs for ``--cell``: the task, a modules factory, the
-    teleop router (mounted at :data:`CELL_PREFIX`) and the session."""
+    teleop router (mounted at :data:`CELL_PREFIX`) and the session. ``n_clutter`` (picking) and
+    ``scene`` (the door cell's stand-alone layout) are for tests."""
     from vaplan.errors import require
 
     task = cell_task(condition)
-    os.environ.setdefault("MUJOCO_GL", "egl")  # before MuJoCo's first import (as vaplan.sim.cell does)
+    os.environ.setdefault("MUJOCO_GL", "egl")  # before MuJoCo's first import (as the sim packages do)
     require("mujoco", "sim")
-    from vaplan.sim.cell.teleop import TeleopCell
     from vaplan.web.routers.teleop import router
 
-    session = TeleopCell(condition, seed=seed, n_clutter=n_clutter)
+    if condition == "disinfection":
+        from vaplan.sim.disinfection.teleop import TeleopDoor
+
+        session: Any = TeleopDoor(seed=seed, scene=scene)
+    else:
+        from vaplan.sim.cell.teleop import TeleopCell
+
+        session = TeleopCell(condition, seed=seed, n_clutter=n_clutter)
 
     def factory(_task):
         return LiveCellModules(session, condition=condition, seed=seed, live_timeout=live_timeout)

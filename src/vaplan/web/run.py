@@ -148,6 +148,11 @@ class PacedModules:
         self.c = controller
         self.speed = speed
 
+    @property
+    def provides_recovery(self) -> bool:
+        """The wrapped provider's recovery modules (e.g. the door cell's reset) reach the executive."""
+        return bool(getattr(self.inner, "provides_recovery", False))
+
     def module_for(self, node: str, mode: str):
         inner = self.inner.module_for(node, mode) if self.inner is not None else None
         c = self.c

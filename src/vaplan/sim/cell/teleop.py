@@ -40,10 +40,24 @@ from vaplan.sim.cell.world import CONTROL_DT, Cell, generate_cell_scene
 __all__ = ["TeleopCell", "MODES"]
 
 MODES = ("xy", "z", "roll", "hold")
+_DONE = {"d": {"button": "done"}, "r": {"button": "retry"}}
+#: What the widget binds (the teleop-session protocol, see vaplan.web.routers.teleop): arrows held are
+#: the stick, m / space / h the buttons; a gamepad's buttons 0 and 1 are mode and gripper.
+CONTROLS = {
+    "hold": {"ArrowRight": [0, 1], "ArrowLeft": [0, -1], "ArrowUp": [1, 1], "ArrowDown": [1, -1]},
+    "keys": {"m": {"button": "mode"}, " ": {"button": "gripper"}, "h": {"button": "hold"}, **_DONE},
+    "pad": [{"button": "mode"}, {"button": "gripper"}], "click": "point",
+    "help": "Arrows: stick · m: mode (XY, Z, roll, hold) · space: gripper · h: hold · "
+            "d: subtask done · r: re-attempt · click: select the object (P3) · gamepad: axes 0/1, "
+            "buttons 0/1",
+}
 
 
 class TeleopCell:
     """One live operator session on a cell (thread-safe)."""
+
+    #: The router's ``POST /command`` keys this session takes.
+    inputs = ("axes", "button", "mode", "click")
 
     def __init__(self, condition: str = "uncluttered", *, seed: int = 0, n_clutter: int | None = None) -> None:
         self.condition = condition
@@ -216,9 +230,14 @@ class TeleopCell:
                 "time": c.time, "width": w, "height": h,
                 "distances": hud.readouts(),
                 "detection": det, "verdict": self.verdict, "pose": [float(v) for v in c.pose],
+                "controls": CONTROLS,
             }
             if image:
                 cv2 = __import__("cv2")
                 ok, png = cv2.imencode(".png", hud.rgb[:, :, ::-1])
                 state["image"] = "data:image/png;base64," + base64.b64encode(png.tobytes()).decode()
             return state
+
+    def status(self) -> dict[str, Any]:
+        """The reply to a command."""
+        return {"mode": self.mode, "gripper": "closed" if self.closed else "open"}

@@ -234,6 +234,11 @@ class DoorModules:
             self._finish(self.state)
             self.state = None
 
+    def manual_module(self, sub: str):
+        """The manual module of subtask ``sub``, ``(state, rng, operator) -> (verdict, extra seconds)``:
+        the simulated operator's (a live provider answers with a person instead)."""
+        return _MANUAL[sub]
+
     def execute(self, ctx, mode: str):
         """Run the module of ``ctx.node`` in ``mode`` on this trial's cell."""
         node = ctx.task.nodes[ctx.node]
@@ -255,7 +260,7 @@ class DoorModules:
             verdict, extra = _AUTO[sub](st, rng)
         else:
             op = self.operators.get(ctx.operator_id, self.default_operator).at_trial(ctx.trial_index)
-            verdict, extra = _MANUAL[sub](st, rng, op)
+            verdict, extra = self.manual_module(sub)(st, rng, op)
         c.hold()
         c.advance(2)
         dur = c.time - t0 + extra

@@ -399,15 +399,16 @@ class DoorCell:
                 self.collided_parts.append(self._names[mine] or "robot")
 
     # -- camera -----------------------------------------------------------------------------
-    def frame(self) -> DoorFrame:
+    def frame(self, renderer=None) -> DoorFrame:
         """Render the mast camera. Depth carries RealSense-like artefacts: no return (0) at depth
         edges and in random clusters covering about ``dropout`` of the frame, and noise growing
-        with the square of the distance."""
+        with the square of the distance. ``renderer``: a ``mujoco.Renderer`` of this model to use
+        instead of the cell's own (a viewer rendering from another thread, e.g. a live HUD)."""
         mj = self.mujoco
-        if self._renderer is None or self._thread != threading.get_ident():
+        if renderer is None and (self._renderer is None or self._thread != threading.get_ident()):
             self._renderer = mj.Renderer(self.model, self.height, self.width)
             self._thread = threading.get_ident()
-        r = self._renderer
+        r = renderer if renderer is not None else self._renderer
         r.update_scene(self.data, camera="rgbd")
         rgb = r.render().copy()
         r.enable_depth_rendering()

@@ -1,6 +1,7 @@
-"""The picking cell's teleop widget over HTTP: the page (``GET /``), the HUD state (``GET /state``:
-advances the simulation by the wall time since the last call, at most 0.25 s) and commands
-(``POST /command``) of one :class:`vaplan.sim.cell.teleop.TeleopCell` session.
+"""A cell's teleop widget over HTTP: the page (``GET /``), the HUD state (``GET /state``: advances the
+simulation by the wall time since the last call, at most 0.25 s) and commands (``POST /command``) of
+one live teleop session -- the picking cell's :class:`vaplan.sim.cell.teleop.TeleopCell` or the
+disinfection cell's :class:`vaplan.sim.disinfection.teleop.TeleopDoor`, both :class:`TeleopSession`.
 
 Mount :func:`router` into any FastAPI app -- the console does, under ``/cell`` inside its token
 guard (``app.include_router(router(session), prefix="/cell")``); :func:`create_app` is a
@@ -9,14 +10,42 @@ stand-alone app for it.
 
 import asyncio
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any
+from typing import Any, Protocol
 
 from vaplan.errors import require
 
-__all__ = ["router", "create_app", "page", "MAX_COMMAND"]
+__all__ = ["router", "create_app", "page", "MAX_COMMAND", "TeleopSession"]
 
 #: Largest ``POST /command`` body (bytes): a command is a few numbers.
 MAX_COMMAND = 4096
+
+
+class TeleopSession(Protocol):
+    """What the router and the widget need of a live teleop session.
+
+    ``hud()`` returns the widget's state: ``image`` (PNG data URL), ``width`` / ``height`` (image
+    pixels), ``autonomous``, ``subtask``, ``mode``, ``distances`` (``left`` / ``center`` /
+    ``right``, m or ``None``), ``verdict`` and ``controls`` -- what the widget binds: ``hold``
+    (key -> ``[axis, sign]``: held keys are the stick's deflection), ``keys`` (key -> command
+    body), ``pad`` (gamepad button i -> command body), ``click`` (``"point"``, ``"box"`` or
+    ``None``), ``help``; optionally ``marks`` (overlay shapes in image pixels: ``point``,
+    ``target``, ``box``, ``vline``) and ``readouts`` (text lines). ``command(**inputs, live=True)``
+    takes the ``POST /command`` keys listed in ``inputs``; ``status()`` is its reply.
+    """
+
+    inputs: tuple[str, ...]
+
+    def reset(self, seed: int) -> None: ...
+
+    def tick(self) -> None: ...
+
+    def hud(self, *, image: bool = True) -> dict[str, Any]: ...
+
+    def command(self, *, live: bool = False, **inputs: Any) -> None: ...
+
+    def status(self) -> dict[str, Any]: ...
+
+    def cancel(self, reason: str = "stopped by operator") -> None: ...
 
 
 def page() -> str:
@@ -26,13 +55,13 @@ def page() -> str:
     return (STATIC / "teleop.html").read_text(encoding="utf-8")
 
 
-def router(session: Any = None, **options: Any):
+def router(session: TeleopSession | None = None, **options: Any):
     """A FastAPI ``APIRouter`` with the teleop widget (``/``), ``/state`` and ``/command``.
 
     Parameters
     ----------
-    session : TeleopCell, optional
-        The live session; default a new ``TeleopCell(**options)``.
+    session : TeleopSession, optional
+        The live session; default a new picking-cell ``TeleopCell(**options)``.
     """
     require("fastapi", "web")
     from fastapi import APIRouter, HTTPException, Request
@@ -73,24 +102,24 @@ def router(session: Any = None, **options: Any):
             raise HTTPException(413 if isinstance(exc, TooLarge) else 400, str(exc)) from None
         if not isinstance(body, dict):
             raise HTTPException(400, "expected a JSON object")
+        inputs = {k: body[k] for k in sess.inputs if body.get(k) is not None}
 
         def work():
             if "reset" in body:
                 sess.reset(int(body["reset"]))
-            sess.command(axes=body.get("axes"), button=body.get("button"), mode=body.get("mode"), live=True,
-                         click=body.get("click"))
+            sess.command(live=True, **inputs)
+            return sess.status()
 
         try:
-            await in_sim_thread(work)
+            return await in_sim_thread(work)
         except (TypeError, ValueError) as exc:
             raise HTTPException(400, str(exc)) from None
-        return {"mode": sess.mode, "gripper": "closed" if sess.closed else "open"}
 
     r.session = sess  # type: ignore[attr-defined]
     return r
 
 
-def create_app(session: Any = None, **options: Any):
+def create_app(session: TeleopSession | None = None, **options: Any):
     """A stand-alone FastAPI app serving :func:`router` at ``/``."""
     require("fastapi", "web")
     from fastapi import FastAPI

@@ -1,0 +1,179 @@
+"""The disinfection cell's live teleop session (TeleopDoor) on an easy scene: commands move the base and
+the arm in the physics, and a scripted person reading the HUD completes manual modules (P1 click,
+P2 drive, P4 box, P5 choice, P7 spray along the loop with the coverage on the HUD)."""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+from dataclasses import replace
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from support import require_module, wait_until  # noqa: E402
+
+require_module("mujoco")
+require_module("cv2")
+require_module("scipy")
+
+from vaplan.sim.disinfection import modules as door  # noqa: E402
+from vaplan.sim.disinfection.teleop import CONTROLS, LiveDoorModules, TeleopDoor  # noqa: E402
+from vaplan.sim.disinfection.world import DOOR_X, generate_door_scene  # noqa: E402
+
+pytestmark = [pytest.mark.timeout(240)]
+
+
+def _easy(kind="lever", distance=1.6):
+    sc = generate_door_scene(kind, seed=4)
+    return replace(sc, start=(DOOR_X - distance, 0.0, 0.0), handle_y=0.0)  # straight in front of the handle
+
+
+def _drive(s: TeleopDoor, seconds: float) -> None:
+    with s.lock:
+        s.step(seconds)
+
+
+class _Manual:
+    """``session.perform(state, sub)`` in a thread, as the executive calls it; ``result`` when done."""
+
+    def __init__(self, s: TeleopDoor, sub: str) -> None:
+        self.result = None
+        self.thread = threading.Thread(target=self._run, args=(s, sub), daemon=True)
+        self.thread.start()
+        wait_until(lambda: s.subtask == sub and not s.autonomous, what=f"{sub} handed to the person")
+
+    def _run(self, s, sub):
+        self.result = s.perform(s.state, sub, timeout=60)
+
+    def join(self):
+        self.thread.join(30)
+        assert not self.thread.is_alive(), "the manual module did not end"
+        return self.result
+
+
+def test_stick_moves_the_base_and_the_arm_in_the_physics():
+    s = TeleopDoor(scene=_easy())
+    hud = s.hud()
+    assert hud["image"].startswith("data:image/png") and hud["controls"] == CONTROLS[None]
+    assert hud["subtask"] is None and hud["autonomous"] is False
+    x0, y0, yaw0 = s.cell.base_pose
+    s.command(axes=(1, 0, 0))
+    _drive(s, 1.0)
+    x1, y1, _ = s.cell.base_pose
+    assert 0.15 < x1 - x0 < 0.35 and abs(y1 - y0) < 0.01  # 0.25 m/s forward for 1 s
+    s.command(axes=(0, 1, 0))
+    _drive(s, 1.0)
+    assert s.cell.base_pose[1] - y1 > 0.15  # sideways (left)
+    s.command(axes=(0, 0, -1))
+    _drive(s, 1.0)
+    assert s.cell.base_pose[2] - yaw0 < -math.radians(10)  # turned right
+    s.command(button="hold")
+    _drive(s, 0.5)  # the servos settle on the set point the stick left
+    pose = s.cell.base_pose.copy()
+    _drive(s, 0.5)
+    assert np.abs(s.cell.base_pose - pose).max() < 5e-3
+    # P6's arm jog: the nozzle moves in the base frame, towards the door on w (axis 0)
+    s.attach(s.state, subtask="P6", autonomous=False)
+    s.state.centre = s.cell.handle_center()
+    n0 = s.cell.to_base(s.cell.nozzle)
+    s.command(axes=(0, 0, 1))
+    _drive(s, 1.0)
+    n1 = s.cell.to_base(s.cell.nozzle)
+    assert n1[2] - n0[2] > 0.03  # up
+    s.command(axes=(1, 0, 0))
+    _drive(s, 1.0)
+    assert s.cell.to_base(s.cell.nozzle)[0] - n1[0] > 0.03  # forward
+    s.close()
+
+
+def test_a_person_clicks_the_handle_names_its_type_and_marks_its_bounds():
+    s = TeleopDoor(scene=_easy("knob", distance=1.0))
+    st = s.state
+    job = _Manual(s, "P1")
+    hud = s.hud()
+    assert hud["controls"]["click"] == "point" and hud["mode"] == "image"
+    handle, _ = door._patches(s._seen().rgb)  # what a person sees: the patch standing out from the door
+    rr, cc = np.nonzero(handle)
+    s.command(click=(cc.mean(), rr.mean()))  # the click ends P1
+    assert job.join() == ("ok", 0.0)
+    assert door.JUDGE.after(st, "P1") is None  # the marked point is on the handle
+    assert any(m["label"] == "handle" for m in s.hud()["marks"])
+    # P4: two clicks on opposite corners become the kinematic bounds; done ends it
+    job = _Manual(s, "P4")
+    s.hud()
+    s.command(click=(cc.min() - 1, rr.min() - 1))
+    assert s.corner is not None
+    s.command(click=(cc.max() + 1, rr.max() + 1))
+    s.command(button="done")
+    assert job.join() == ("ok", 0.0)
+    assert door.JUDGE.after(st, "P4") is None and st.model is None  # no model named: P5 next
+    # P5: the choice ends it
+    job = _Manual(s, "P5")
+    s.command(choice="knob")
+    assert job.join() == ("ok", 0.0) and st.model == "knob" and door.JUDGE.after(st, "P5") is None
+    with pytest.raises(ValueError, match="choice must be one of"):
+        s.command(choice="door knocker")
+    s.close()
+
+
+def test_a_person_aligns_the_base_from_the_readouts():
+    s = TeleopDoor(scene=_easy(distance=1.7))
+    st = s.state
+    job = _Manual(s, "P2")
+    for _ in range(200):
+        d = s.hud(image=False)["distances"]
+        if d["center"] is None:
+            s.command(axes=(0.3, 0, 0))
+        else:
+            err = d["center"] - door.CAMERA_STANDOFF
+            if abs(err) < 0.01:
+                break
+            s.command(axes=(float(np.clip(err / 0.2, -1, 1)), 0, 0))
+        _drive(s, 0.1)
+    s.command(button="done")
+    verdict, _ = job.join()
+    assert verdict == "ok" and door.JUDGE.after(st, "P2") is None
+    assert s.autonomous  # handed back to the robot: the HUD polling no longer steps the physics
+
+
+def test_coverage_on_the_hud_as_the_person_sprays_along_the_loop():
+    s = TeleopDoor(scene=_easy("knob"))
+    st = s.state
+    # the robot's P1-P6 (autonomous modules) bring the nozzle to the coverage start
+    rng = np.random.default_rng(0)
+    for sub in ("P1", "P2", "P3", "P4", "P5", "P6"):
+        with s.lock:  # as DoorModules.execute runs them
+            st.cell.collisions.clear()
+            assert door._AUTO[sub](st, rng)[0] == "ok", sub
+            st.cell.hold()
+            st.cell.advance(2)
+    job = _Manual(s, "P7")
+    hud = s.hud(image=False)
+    assert hud["coverage"] == 0.0 and "spray off" in hud["readouts"]
+    s.command(axes=(1, 0))  # along the loop, spray still off: no dose
+    _drive(s, 1.0)
+    assert s.hud(image=False)["coverage"] == 0.0
+    s.command(button="spray")
+    for _ in range(200):
+        _drive(s, 0.5)
+        if s.loop.s >= s.loop.total:
+            break
+    hud = s.hud(image=False)
+    assert hud["coverage"] >= 0.5 and f"coverage {100 * hud['coverage']:.1f} %" in hud["readouts"]
+    s.command(button="done")
+    assert job.join() == ("ok", 0.0)
+    assert door.JUDGE.after(st, "P7") is None, st.cell.dose.coverage()
+
+
+def test_cancel_ends_a_waiting_manual_module_as_a_fault_and_live_modules_hand_over():
+    s = TeleopDoor(scene=_easy())
+    job = _Manual(s, "P3")
+    s.cancel("stopped by operator")
+    assert job.join() == ("stopped by operator", 0.0)
+    mods = LiveDoorModules(s, scenes=lambda _tid: _easy())
+    assert mods.manual_module("P2") is not door._MANUAL["P2"]  # a person, not the simulated operator
+    assert mods.provides_recovery
