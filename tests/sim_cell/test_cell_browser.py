@@ -15,6 +15,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import pytest  # noqa: E402
 
 from support import require_module
+from support.console_page import start_all_manual, stop_run
 
 CHROMIUM = "/usr/bin/chromium"
 if not os.path.exists(CHROMIUM):
@@ -158,18 +159,7 @@ def test_console_run_page_shows_the_cell_widget_in_the_teleop_slot(token, page):
     try:
         errors = []
         pg.on("pageerror", lambda e: errors.append(str(e)))
-        pg.goto(url + "/")
-        if token:  # the console's token page; the widget's own calls must carry the token too
-            pg.fill("#tok", token)
-            pg.click("button[type='submit']")
-        pg.wait_for_selector("body[data-ready='1']", timeout=30000)
-        pg.click("a[data-page='run']")
-        pg.wait_for_selector("#btn-start:not([disabled])", timeout=10000)
-        pg.eval_on_selector("#al-slider", "el => { el.value = '0'; }")  # level 0: every subtask manual
-        pg.click("#btn-start")
-        pg.wait_for_selector("#teleop-slot[data-active='1'] iframe#teleop-frame", timeout=20000)
-        frame = pg.frame_locator("#teleop-frame")
-        frame.locator("body[data-ready='1']").wait_for(timeout=20000)
+        frame = start_all_manual(pg, url, token, timeout_ms=30000)
         assert frame.locator("#auto").inner_text().startswith("MANUAL P1")
         assert pg.get_attribute("#teleop-slot", "data-node") == "xy"
         assert pg.is_hidden("#prompt-body")  # the console does not prompt: the widget answers
@@ -178,9 +168,7 @@ def test_console_run_page_shows_the_cell_widget_in_the_teleop_slot(token, page):
         pg.wait_for_function("() => document.getElementById('teleop-slot').dataset.node === 'roll_first'",
                              timeout=20000)
         assert pg.is_hidden("#prompt-body")
-        pg.click("#btn-stop")
-        pg.wait_for_selector("#teleop-slot[data-active='0']", timeout=20000)
-        assert not errors, errors
+        stop_run(pg, errors, timeout_ms=20000)
     finally:
         pg.close()
         srv.should_exit = True

@@ -16,6 +16,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from support import require, require_module, wait_until  # noqa: E402
+from support.console_page import start_all_manual, stop_run  # noqa: E402
 
 CHROMIUM = "/usr/bin/chromium"
 sync_api = require_module("playwright.sync_api")
@@ -97,17 +98,7 @@ def test_console_run_page_hands_a_door_module_to_the_widget(browser):
     try:
         errors = []
         pg.on("pageerror", lambda e: errors.append(str(e)))
-        pg.goto(url + "/")
-        pg.fill("#tok", token)  # the console's token page; the widget's own calls carry the token too
-        pg.click("button[type='submit']")
-        pg.wait_for_selector("body[data-ready='1']", timeout=60000)
-        pg.click("a[data-page='run']")
-        pg.wait_for_selector("#btn-start:not([disabled])", timeout=10000)
-        pg.eval_on_selector("#al-slider", "el => { el.value = '0'; }")  # level 0: every subtask manual
-        pg.click("#btn-start")
-        pg.wait_for_selector("#teleop-slot[data-active='1'] iframe#teleop-frame", timeout=120000)
-        frame = pg.frame_locator("#teleop-frame")
-        frame.locator("body[data-ready='1']").wait_for(timeout=30000)
+        frame = start_all_manual(pg, url, token)
         assert frame.locator("#auto").inner_text().startswith("MANUAL P2")
         assert pg.get_attribute("#teleop-slot", "data-node") == "align"
         assert pg.is_hidden("#prompt-body")  # the console does not prompt: the widget answers
@@ -119,9 +110,7 @@ def test_console_run_page_hands_a_door_module_to_the_widget(browser):
             return any(e["text"].startswith("align manual: ") for e in s["log"])
 
         wait_until(logged, timeout=60, interval=0.2, what="the manual P2 recorded")
-        pg.click("#btn-stop")
-        pg.wait_for_selector("#teleop-slot[data-active='0']", timeout=60000)
-        assert not errors, errors
+        stop_run(pg, errors)
     finally:
         pg.close()
         srv.should_exit = True
