@@ -177,3 +177,43 @@ def test_cancel_ends_a_waiting_manual_module_as_a_fault_and_live_modules_hand_ov
     mods = LiveDoorModules(s, scenes=lambda _tid: _easy())
     assert mods.manual_module("P2") is not door._MANUAL["P2"]  # a person, not the simulated operator
     assert mods.provides_recovery
+
+
+def test_a_trial_through_the_executive_robot_modules_and_a_person_at_p5():
+    """LiveDoorModules in the real executive: the robot's modules hold the cell (the polled HUD says
+    AUTONOMOUS meanwhile, from another thread, with its own renderer), the person names the model
+    at P5 from the widget's side, and the trial reaches the goal."""
+    from vaplan.runtime import Executive, FailureHandling, FixedPlan, MemoryRecorder
+    from vaplan.sim.disinfection import skeleton
+
+    task = skeleton()
+    s = TeleopDoor(scene=_easy("knob"))
+    mods = LiveDoorModules(s, seed=3, scenes=lambda _tid: replace(generate_door_scene("knob", seed=7),
+                                                                  start=(DOOR_X - 1.6, 0.0, 0.0), handle_y=0.0))
+    seen: set[tuple[str | None, bool]] = set()
+    done = threading.Event()
+
+    def person():
+        while not done.is_set():
+            s.tick()
+            hud = s.hud(image=False)
+            seen.add((hud["subtask"], hud["autonomous"]))
+            if hud["subtask"] == "P5" and not hud["autonomous"]:
+                s.command(choice="knob")
+        s.close()  # a GL context is freed in the thread that made it
+
+    t = threading.Thread(target=person, daemon=True)
+    t.start()
+    rec = MemoryRecorder()
+    ex = Executive(task, FixedPlan([p for p in task.switchable if p != "P5"]), modules=mods, recorder=rec,
+                   failure=FailureHandling(max_failures=6))
+    try:
+        r = ex.run_trial(trial_id="live1")
+    finally:
+        done.set()
+        t.join(10)
+    assert r.result == "success", r
+    p5 = [e for e in rec.events if e["node"] == "tracking_mode"]
+    assert p5 and p5[-1]["mode"] == "manual" and p5[-1]["result"] == "success"
+    assert any(auto for _, auto in seen) and ("P5", False) in seen
+    assert mods.state.coverage and mods.state.coverage[-1] >= 0.9

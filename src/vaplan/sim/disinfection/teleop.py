@@ -441,6 +441,7 @@ class TeleopDoor:
         return {"subtask": self.subtask, "mode": _mode_of(self.subtask), "spray": self.spraying}
 
     def close(self) -> None:
+        """Free the HUD's renderer (from the thread that renders the HUD: a GL context is that thread's)."""
         with self._lock:
             if self._renderer is not None:
                 self._renderer.close()
