@@ -22,7 +22,8 @@ P7    space: spray on/off; hold the up arrow to    the nozzle along the bounded 
 ====  ==========================================  =============================================
 
 Every subtask ends with ``d`` (done) or ``r`` (a re-attempt); P1 ends on its click and P5 on the
-choice. A collision ends the subtask as that fault, as it does for a simulated operator. The
+choice; a gamepad's stick is the arrows' axes, its buttons 0 and 1 done and re-attempt (P7: spray and
+done). A collision ends the subtask as that fault, as it does for a simulated operator. The
 simulated time is the person's wall time: the HUD polling advances the physics in real time
 (:meth:`TeleopDoor.tick`, at most 0.25 s per call).
 
@@ -95,6 +96,8 @@ CONTROLS: dict[str | None, dict[str, Any]] = {
     "P7": {"hold": {"ArrowUp": [0, 1]}, "keys": {**_DONE, " ": {"button": "spray"}}, "click": None,
            "help": "space: spray on/off; hold the up arrow: along the coverage loop; d: done"},
 }
+for _sub, _c in CONTROLS.items():  # a gamepad's buttons 0 and 1 (its stick is the arrows' axes)
+    _c["pad"] = [{"button": "spray"}, _DONE["d"]] if _sub == "P7" else [_DONE["d"], _DONE["r"]]
 #: The command keys this session takes (the router passes these and nothing else).
 INPUTS = ("axes", "button", "click", "box", "choice")
 
