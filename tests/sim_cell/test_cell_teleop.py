@@ -158,3 +158,23 @@ def test_live_operator_is_the_executives_manual_module():
     assert box["r"].result == "success", [(e["subtask"], e["result"], e["reason"]) for e in rec.events]
     assert [e["subtask"] for e in rec.events if e["subtask"]] == ["P1", "P2", "P4", "P5"]
     assert all(e["mode"] == "manual" and e["end"] - e["start"] > 0.2 for e in rec.events if e["subtask"])
+
+
+def test_stop_never_waits_for_the_cell_and_ends_the_next_manual_subtask():
+    """The console's stop may come while a robot module holds the cell: it returns at once, and the
+    next manual subtask of the run ends with its reason; a new run forgets it."""
+    import threading
+    import time
+
+    s = TeleopCell(seed=SEED)
+    with s.lock:  # a robot module holds the cell
+        t0 = time.monotonic()
+        worker = threading.Thread(target=s.cancel, args=("stopped by operator",))
+        worker.start()
+        worker.join(2.0)
+        assert not worker.is_alive() and time.monotonic() - t0 < 2.0
+    assert s.wait_manual(timeout=5.0) == ("stopped by operator", None)
+    assert s.wait_manual(timeout=0.05) == ("timeout", None)  # taken once
+    s.cancel("stopped by operator")
+    s.clear_cancel()
+    assert s.wait_manual(timeout=0.05) == ("timeout", None)

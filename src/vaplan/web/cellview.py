@@ -57,6 +57,7 @@ class LiveCellModules:
     def __init__(self, session: Any, *, condition: str = "uncluttered", seed: int = 0,
                  live_timeout: float | None = 600.0) -> None:
         self.session = session
+        session.clear_cancel()  # a stop of an earlier run ends none of this run's subtasks
         if condition == "disinfection":
             from vaplan.sim.disinfection.teleop import LiveDoorModules
 

@@ -63,6 +63,7 @@ class TeleopCell:
         self.condition = condition
         self.n_clutter = n_clutter
         self._lock = threading.Lock()
+        self._cancelled: str | None = None
         self.reset(seed)
 
     @property
@@ -110,21 +111,26 @@ class TeleopCell:
             self.click = None
             self._answer = None
             self._last = time.monotonic()
-        if not self._done.wait(timeout):
+        if self._cancelled is None and not self._done.wait(timeout):
             return "timeout", None
         self.tick()
         with self._lock:
-            ans, click = self._answer or "ok", self.click
+            ans, click = self._cancelled or self._answer or "ok", self.click
+            self._cancelled = None
             self.axes = (0.0, 0.0)
             self.mode = "hold"
             self.cell.command(0.0, 0.0, 0.0, 0.0)
         return ans, click
 
     def cancel(self, reason: str = "stopped by operator") -> None:
-        """End a waiting manual subtask as a fault (the console's stop button)."""
-        with self._lock:
-            self._answer = reason
-            self._done.set()
+        """End the manual subtask being performed, or else the next one, as a fault (the console's
+        stop: it may come while a robot module holds the cell, so it never waits for the lock)."""
+        self._cancelled = reason
+        self._done.set()
+
+    def clear_cancel(self) -> None:
+        """Forget a cancel no manual subtask took (a new run starts)."""
+        self._cancelled = None
 
     # -- inputs -----------------------------------------------------------------------------
     def command(self, *, axes=None, button: str | None = None, mode: str | None = None, live: bool = False,

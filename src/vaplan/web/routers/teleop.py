@@ -47,6 +47,8 @@ class TeleopSession(Protocol):
 
     def cancel(self, reason: str = "stopped by operator") -> None: ...
 
+    def clear_cancel(self) -> None: ...
+
 
 def page() -> str:
     """The widget's HTML (``static/teleop.html``)."""
