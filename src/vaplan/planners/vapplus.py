@@ -372,18 +372,26 @@ class _Scorer:
             K.evaluate(*self.args, plan, self.E)
 
 
-def restart_cut(ct: CompiledTask) -> CompiledTask | None:
-    """The graph with loops cut at the start, when its only loops are restarts and retries in place.
+def restart_layout(ct: CompiledTask, *, drop_zero: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Which outcomes :func:`restart_cut` folds and which it keeps.
 
-    Every edge into the start goes to a new fixed node (index 0, no outcomes) whose cost stands for
-    ``x = E(start)``; a retry in place (a self-loop with probability ``s``) is folded into its group
-    (its constant becomes ``(mu + c) / (1 - s) - mu``, its other outcomes scaled by ``1 / (1 - s)``).
-    The result has no loops, so under any plan ``E(start) = f(x)`` with ``f`` affine (single-group
-    modes): two evaluations give ``f`` and ``E(start) = f(0) / (1 - f'(x))``. ``None`` when another
-    loop remains, a mode has several groups or a group only retries itself."""
+    Parameters
+    ----------
+    ct : CompiledTask
+        The compiled task.
+    drop_zero : bool, default True
+        Leave out outcomes of probability 0 (what :func:`restart_cut` does). ``False`` keeps them
+        (retries in place are then found by their target alone): a layout that stays valid while
+        probabilities change, for callers that patch the cut's arrays.
+
+    Returns
+    -------
+    (owner, retry, keep) or None
+        Per outcome of ``ct``: its group, whether it is a retry in place, whether the cut keeps it;
+        ``None`` when a mode has several groups (or there are no nodes).
+    """
     if ct.n_nodes == 0 or (np.diff(ct.mode_g0) != 1).any():
         return None
-    n_modes = len(ct.mode_cost)
     n_groups = len(ct.group_const)
     owner = np.repeat(np.arange(n_groups), np.diff(ct.group_o0))
     # the node of each group, to find self-loops
@@ -392,16 +400,64 @@ def restart_cut(ct: CompiledTask) -> CompiledTask | None:
         live = np.flatnonzero(modes >= 0)
         gnode[ct.mode_g0[modes[live]]] = live
     to, p = ct.out_to, ct.out_p
-    selfl = (to == gnode[owner]) & (to != ct.start) & (p > 0)
-    s_mass = np.bincount(owner[selfl], weights=p[selfl], minlength=n_groups)
+    retry = (to == gnode[owner]) & (to != ct.start)
+    if not drop_zero:
+        return owner, retry, ~retry
+    retry &= p > 0
+    return owner, retry, ~retry & (p > 0)
+
+
+def restart_values(ct: CompiledTask, owner: np.ndarray, retry: np.ndarray) -> tuple[np.ndarray, np.ndarray,
+                                                                                     np.ndarray]:
+    """The values :func:`restart_cut` gives its groups and outcomes, retries in place folded.
+
+    Parameters
+    ----------
+    ct : CompiledTask
+        The compiled task.
+    owner, retry : numpy.ndarray
+        From :func:`restart_layout`.
+
+    Returns
+    -------
+    retry_mass : numpy.ndarray
+        Per group, the probability ``s`` of its retries in place (the cut exists only if all are < 1).
+    group_const : numpy.ndarray
+        Per group, ``(mu + c) / (1 - s) - mu`` where ``s > 0``, else its constant ``c``.
+    out_p : numpy.ndarray
+        Per outcome of ``ct``, ``p / (1 - s)`` (the cut keeps those :func:`restart_layout` keeps).
+    """
+    n_groups = len(ct.group_const)
+    p = ct.out_p
+    s_mass = np.bincount(owner[retry], weights=p[retry], minlength=n_groups)
+    gmode = np.repeat(np.arange(len(ct.mode_cost)), np.diff(ct.mode_g0))
+    mu = ct.mode_cost[gmode]
+    with np.errstate(divide="ignore", invalid="ignore"):  # a group that only retries itself: no cut
+        scale = 1.0 / (1.0 - s_mass)
+        const = np.where(s_mass > 0, (mu + ct.group_const) * scale - mu, ct.group_const)
+        return s_mass, const, p * scale[owner]
+
+
+def restart_cut(ct: CompiledTask, *, drop_zero: bool = True) -> CompiledTask | None:
+    """The graph with loops cut at the start, when its only loops are restarts and retries in place.
+
+    Every edge into the start goes to a new fixed node (index 0, no outcomes) whose cost stands for
+    ``x = E(start)``; a retry in place (a self-loop with probability ``s``) is folded into its group
+    (its constant becomes ``(mu + c) / (1 - s) - mu``, its other outcomes scaled by ``1 / (1 - s)``).
+    The result has no loops, so under any plan ``E(start) = f(x)`` with ``f`` affine (single-group
+    modes): two evaluations give ``f`` and ``E(start) = f(0) / (1 - f'(x))``. ``None`` when another
+    loop remains, a mode has several groups or a group only retries itself. With
+    ``drop_zero=False`` outcomes of probability 0 stay in the cut (see :func:`restart_layout`)."""
+    layout = restart_layout(ct, drop_zero=drop_zero)
+    if layout is None:
+        return None
+    owner, retry, keep = layout
+    s_mass, const, out_p = restart_values(ct, owner, retry)
     if (s_mass >= 1.0).any():
         return None
-    keep = ~selfl & (p > 0)
-    scale = 1.0 / (1.0 - s_mass)
-    new_to = np.where(to == ct.start, -1, to) + 1
-    gmode = np.repeat(np.arange(n_modes), np.diff(ct.mode_g0))
-    mu = ct.mode_cost[gmode]
-    const = np.where(s_mass > 0, (mu + ct.group_const) * scale - mu, ct.group_const)
+    n_modes = len(ct.mode_cost)
+    n_groups = len(ct.group_const)
+    new_to = np.where(ct.out_to == ct.start, -1, ct.out_to) + 1
     counts = np.bincount(owner[keep], minlength=n_groups)
     group_o0 = np.zeros(n_groups + 2, np.int64)
     np.cumsum(counts, out=group_o0[1:n_groups + 1])
@@ -413,7 +469,7 @@ def restart_cut(ct: CompiledTask) -> CompiledTask | None:
         mode_auto=mode_auto, mode_man=mode_man, switch=np.concatenate([[-1], ct.switch]).astype(np.int64),
         mode_cost=np.append(ct.mode_cost, 0.0), mode_g0=np.append(ct.mode_g0, ct.mode_g0[-1] + 1),
         group_const=np.append(const, 0.0), group_o0=group_o0, out_to=new_to[keep],
-        out_p=(p * scale[owner])[keep], fail_out=np.full(n_groups + 1, -1, np.int64), cyclic=False)
+        out_p=out_p[keep], fail_out=np.full(n_groups + 1, -1, np.int64), cyclic=False)
     if K.has_loop(out.mode_auto, out.mode_man, out.mode_g0, out.group_o0, out.out_to):
         return None
     return out
