@@ -300,7 +300,10 @@ def _online_restarts(n_nodes: int = 1000, k: int = 30, updates: int = 60) -> dic
         times.append(time.perf_counter() - t0)
     return {"benchmark": f"online update + levels() with restarts, {n_nodes} nodes, K={k}",
             "median_s": float(np.median(times)), "target": "<= 1 ms", "baseline": None, "ratio": None,
-            "note": "on loops the ladder is recomputed on the patched arrays (not incrementally)"}
+            "note": f"{updates} random single-parameter updates; the ladder kept on the graph cut at the start "
+                    "(per level: values, restart and reach probabilities; candidates by the "
+                    "performance-difference identity, E = a / (1 - b)), recomputed at the changed node's "
+                    "ancestors"}
 
 
 def run() -> list[dict]:

@@ -18,6 +18,22 @@ computed by the core's per-node formula on the same inputs, so the results are b
 
 When a subtask labels several switchable nodes the optimum needs branch and bound; it is then
 recomputed in full (by the core's method, on the patched arrays) when asked for, not incrementally.
+
+Loops. When the only loops are restarts to the start and retries in place, every subtask labels one
+switchable node and every mode has one group, the ladder is kept on the graph cut at the start
+(:func:`vaplan.planners.vapplus.restart_cut`, probability-0 outcomes kept so the layout survives
+updates): per level ``L`` the node values ``a`` (the restart node worth 0), the restart
+probabilities ``b`` and the reach probabilities ``d`` under ``plan_L``. E(start) is affine in
+``x = E(start)``, so a plan costs ``a / (1 - b)``; each candidate (switchable node ``w``) is scored by
+the performance-difference identity ``a' = a + d(w) (a_auto(w) - a(w))``, ``b'`` likewise (what the
+batch ladder's scorer computes for such candidates). An update recomputes ``a`` (and, if a ``p``
+changed, ``b`` and ``d``) at the changed nodes' ancestors on the cut graph in every level; choices
+and the rebuild above a changed one are as without loops. The results are those of
+``vaplan.levels`` up to rounding (same greedy order; costs and success probabilities to ~1e-12
+relative), not bit for bit; a level within :data:`CUT_MARGIN` of never finishing takes its cost and
+success probability from the loop solver. Other loops, repeated subtasks on such graphs and a group
+that only retries itself recompute the ladder on the patched arrays (:func:`vaplan.planners.ladder`);
+``optimum()`` on any graph with loops is recomputed by :func:`vaplan.optimum`.
 """
 
 from __future__ import annotations
@@ -28,7 +44,7 @@ from collections.abc import Iterable, Mapping
 import numpy as np
 
 from vaplan.analysis._params import OUT_P, ParamIndex, check_value, group_const, predecessors
-from vaplan.engine import CompiledTask, compile_task, evaluate_plan, kernel_args, ties
+from vaplan.engine import REL_TIE, CompiledTask, compile_task, evaluate_plan, kernel_args, ties
 from vaplan.engine import kernels as AK
 from vaplan.engine import kernels as K
 from vaplan.errors import PlanError
@@ -45,11 +61,17 @@ from vaplan.planners import (
     optimum,
     repeated_subtasks,
 )
+from vaplan.planners.vapplus import restart_cut, restart_layout
 
 __all__ = ["OnlinePlanner"]
 
 #: Keep the candidate rows ``S`` (K(K+1)/2 x N floats) up to this many floats (~256 MB).
 S_BUDGET = 32_000_000
+
+#: On a graph cut at the start a level costs ``a / (1 - b)``, which loses about ``eps / (1 - b)``
+#: (relative); a level with ``1 - b`` below this takes its cost and success probability from the
+#: loop solver instead.
+CUT_MARGIN = 1e-3
 
 
 class OnlinePlanner:
@@ -113,7 +135,11 @@ class OnlinePlanner:
         self._optimum: OptimumResult | None = None
         self._optimum_prev: OptimumResult | None = None
         self._sw_nodes = np.flatnonzero(ct0.switch >= 0)
-        if self._cyclic:  # loops: each result from the planners on the patched arrays
+        self._pending_p = False
+        # restarts and retries in place: the ladder on the cut graph; other loops: each result from
+        # the planners on the patched arrays
+        self._restart = _RestartLadder.build(self._ct) if self._cyclic else None
+        if self._cyclic:
             self.optimum_stats = {"skipped": 0, "bound": 0, "searched": 0}
             return
         self._build_ladder(0, full=True)
@@ -187,6 +213,7 @@ class OnlinePlanner:
             elif par.kind == OUT_P:
                 ct.out_p[par.outcome] = v
                 touched_groups.add(par.group)
+                self._pending_p = True
             else:
                 self._out_cost[par.outcome] = v
                 touched_groups.add(par.group)
@@ -204,11 +231,18 @@ class OnlinePlanner:
     def levels(self) -> LevelsResult:
         """The VAP+ ladder of the current task (equal to ``vaplan.levels(planner.task)``).
 
-        On a graph with loops it is recomputed on the current arrays by :func:`vaplan.planners.ladder`
-        (not incrementally)."""
+        On a graph whose loops are restarts and retries in place it is kept on the cut graph (equal up
+        to rounding, see the module docstring); on other loops it is recomputed on the current arrays
+        by :func:`vaplan.planners.ladder`."""
         if self._levels is None and self._cyclic:
+            rl = self._restart
+            if rl is not None and rl.refresh(self._pending_ladder, self._pending_p):
+                costs, success = rl.results()
+                self._levels = self._ladder_levels(rl.order, costs, success)
+            else:
+                self._levels = self._result(ladder(self._snapshot()))
             self._pending_ladder.clear()
-            self._levels = self._result(ladder(self._snapshot()))
+            self._pending_p = False
         if self._levels is None:
             if self._pending_ladder:
                 D = self._dirty(self._pending_ladder)
@@ -327,15 +361,19 @@ class OnlinePlanner:
         return self._E[:, self._ct.start].tolist()
 
     def _levels_result(self) -> LevelsResult:
+        return self._ladder_levels(self._order, self._level_costs(), None)
+
+    def _ladder_levels(self, order: np.ndarray, costs: list[float], success: list[float] | None) -> LevelsResult:
+        """The levels of the greedy ``order`` with their costs; ``success`` (per level) when known,
+        else each level's plan is evaluated for it."""
         ct = self._ct
         k = self._k
-        costs = self._level_costs()
-        key = self._order.tobytes()
+        key = order.tobytes()
         if self._meta is None or self._meta[0] != key:
             plan = np.zeros(k, np.int8)
             meta = [(None, ())]
             for L in range(k):
-                s = int(self._order[L])
+                s = int(order[L])
                 plan[s] = 1
                 meta.append((ct.switchable[s], tuple(ct.switchable[i] for i in range(k) if plan[i])))
             self._meta = (key, meta)
@@ -343,8 +381,9 @@ class OnlinePlanner:
         plan = np.zeros(k, np.int8)
         for L, ((sw, auto), c) in enumerate(zip(self._meta[1], costs, strict=True)):
             if L:
-                plan[int(self._order[L - 1])] = 1
-            levels.append(Level(L, sw, auto, c, float(evaluate_plan(ct, plan)[1][ct.start])))
+                plan[int(order[L - 1])] = 1
+            p = float(evaluate_plan(ct, plan)[1][ct.start]) if success is None else success[L]
+            levels.append(Level(L, sw, auto, c, p))
         return self._result(levels)
 
     def _result(self, levels) -> LevelsResult:
@@ -359,3 +398,208 @@ class OnlinePlanner:
             optimal_level=optimal_level(costs),
             convex=is_convex(costs),
         )
+
+
+class _RestartLadder:
+    """The ladder of a graph whose only loops are restarts to the start and retries in place, kept on
+    the graph cut at the start (see the module docstring; ``ct`` is the planner's patched arrays).
+
+    Columns ``L = 0..K`` of ``V`` (node values, restart node 0 worth 0) and ``R`` (probability of
+    reaching the restart node) and rows of ``d`` (reach probabilities from the start) belong to
+    ``plan_L``, the first ``L`` subtasks of ``order`` autonomous. The cut graph gets one extra node per
+    subtask after all others, running that subtask's autonomous mode (its switchable node's
+    successors, nobody's successor): its values are the autonomous mode's value at the switchable
+    node under each plan, which the candidates' scores need.
+    """
+
+    @classmethod
+    def build(cls, ct: CompiledTask) -> _RestartLadder | None:
+        """The state for ``ct``, or ``None`` when its loops, groups or subtasks do not allow it."""
+        layout = restart_layout(ct, drop_zero=False)
+        if layout is None:
+            return None
+        counts = np.bincount(ct.switch[ct.switch >= 0], minlength=len(ct.switchable))
+        if (counts != 1).any():
+            return None
+        cut = restart_cut(ct, drop_zero=False)
+        return None if cut is None else cls(ct, cut, layout)
+
+    def __init__(self, ct: CompiledTask, cut: CompiledTask, layout: tuple):
+        owner, retry, keep = layout
+        self.k = k = len(ct.switchable)
+        n0 = cut.n_nodes
+        # each subtask's switchable node (cut index), and its autonomous stand-in at n0 + subtask
+        self.w = np.argsort(np.where(cut.switch >= 0, cut.switch, k), kind="stable")[:k]
+        self.shadow = np.arange(n0, n0 + k)
+        auto = cut.mode_auto[self.w]
+        cut = dataclasses.replace(
+            cut, ids=cut.ids + tuple(f"<autonomous {s}>" for s in cut.switchable),
+            mode_auto=np.append(cut.mode_auto, auto), mode_man=np.append(cut.mode_man, auto),
+            switch=np.append(cut.switch, np.full(k, -1, np.int64)))
+        self.ct, self.cut = ct, cut
+        n = cut.n_nodes
+        self.args = kernel_args(cut)
+        # the restart probability: no costs, the restart node worth 1 (its row is set below)
+        self.args_r = (cut.mode_auto, cut.mode_man, cut.switch, np.zeros_like(cut.mode_cost), cut.mode_g0,
+                       np.zeros_like(cut.group_const), cut.group_o0, cut.out_to, cut.out_p)
+        self.pred_ptr, self.pred_idx = predecessors(cut)
+        self.mark = np.zeros(n, np.int8)
+        self.nodes = np.arange(1, n, dtype=np.int64)  # all but the restart node, whose values are fixed
+        self.shadow_of = dict(zip((self.w - 1).tolist(), self.shadow.tolist(), strict=True))
+        # per group of ct: its mode, retry outcomes and kept outcomes (ct index, cut index)
+        pos = np.full(len(owner), -1, np.int64)
+        pos[keep] = np.arange(int(keep.sum()))
+        self.g_mode = np.repeat(np.arange(len(ct.mode_cost)), np.diff(ct.mode_g0)).tolist()
+        o0 = ct.group_o0.tolist()
+        retry_l, pos_l = retry.tolist(), pos.tolist()
+        self.g_retry = [[o for o in range(o0[g], o0[g + 1]) if retry_l[o]] for g in range(len(o0) - 1)]
+        self.g_keep = [[(o, pos_l[o]) for o in range(o0[g], o0[g + 1]) if pos_l[o] >= 0] for g in range(len(o0) - 1)]
+        self.only_retry: set[int] = set()
+        self.order = np.zeros(k, np.int64)
+        self.plans = np.zeros((k + 1, k), np.int8)
+        self.plan_T = np.zeros((k, k + 1), np.int8)
+        self.V = np.zeros((n, k + 1))
+        self.R = np.zeros((n, k + 1))
+        self.R[0] = 1.0
+        self.d = np.zeros((k + 1, n))
+        self.va, self.vm, self.gt = np.empty(k + 1), np.empty(k + 1), np.empty(k + 1)
+        self.goals = np.flatnonzero(cut.mode_man < 0)
+        self.stale = True
+
+    def _patch(self, nodes: set[int]) -> None:
+        """The cut's values at ``nodes`` (of ``ct``) from ``ct``'s: :func:`restart_values`, group by group."""
+        ct, cut = self.ct, self.cut
+        mc, gc, p = ct.mode_cost, ct.group_const, ct.out_p
+        for v in nodes:
+            for m in {int(ct.mode_auto[v]), int(ct.mode_man[v])} - {-1}:
+                cut.mode_cost[m] = mc[m]
+                for g in range(int(ct.mode_g0[m]), int(ct.mode_g0[m + 1])):
+                    s = 0.0
+                    for o in self.g_retry[g]:
+                        s += float(p[o])
+                    if s >= 1.0:
+                        self.only_retry.add(g)
+                        continue
+                    self.only_retry.discard(g)
+                    scale = 1.0 / (1.0 - s)
+                    mu = float(mc[self.g_mode[g]])
+                    cut.group_const[g] = (mu + float(gc[g])) * scale - mu if s > 0 else gc[g]
+                    for o, j in self.g_keep[g]:
+                        cut.out_p[j] = float(p[o]) * scale
+
+    def refresh(self, seeds: set[int], p_changed: bool) -> bool:
+        """Bring the state up to date after changes at the nodes ``seeds`` (of ``ct``); ``False`` when
+        a group only retries itself (no cut: the caller recomputes, and the state is rebuilt once the
+        cut exists again)."""
+        self._patch(seeds)
+        if self.only_retry:
+            self.stale = True
+            return False
+        if self.stale:
+            self.stale = False
+            self._choose(rebuild=True)
+            return True
+        if seeds:
+            cut_seeds = [v + 1 for v in seeds] + [self.shadow_of[v] for v in seeds if v in self.shadow_of]
+            D = AK.ancestors(self.pred_ptr, self.pred_idx, np.asarray(cut_seeds, np.int64), self.mark)
+            cols = self.k + 1
+            AK.eval_rows(*self.args, self.V, D, 0, cols, self.plan_T, self.va, self.vm, self.gt)
+            if p_changed:
+                AK.eval_rows(*self.args_r, self.R, D, 0, cols, self.plan_T, self.va, self.vm, self.gt)
+                for L in range(cols):
+                    self._reach(L)
+        self._choose(rebuild=False)
+        return True
+
+    def results(self) -> tuple[list[float], list[float]]:
+        """E(start) and P(reach a goal) of every level."""
+        s = self.cut.start
+        a, b = self.V[s], self.R[s]
+        g = self.d[:, self.goals].sum(axis=1)
+        costs, success = [], []
+        for L, (aL, bL, gL) in enumerate(zip(a.tolist(), b.tolist(), g.tolist(), strict=True)):
+            if 1.0 - bL >= CUT_MARGIN:
+                costs.append(aL / (1.0 - bL))
+                success.append(gL / (1.0 - bL))
+            else:  # (nearly) never finishes: the loop solver decides, exactly
+                E, P = evaluate_plan(self.ct, self.plans[L])
+                costs.append(float(E[self.ct.start]))
+                success.append(float(P[self.ct.start]))
+        return costs, success
+
+    def _reach(self, L: int) -> None:
+        cut = self.cut
+        K.visit_probabilities(cut.mode_auto, cut.mode_man, cut.switch, cut.mode_g0, cut.group_o0, cut.out_to,
+                              cut.out_p, self.plans[L], cut.start, self.d[L])
+
+    def _column(self, L: int) -> None:
+        """Level ``L``'s plan from ``order[:L]`` and its values over every node."""
+        plan = self.plans[L]
+        plan[:] = 0
+        plan[self.order[:L]] = 1
+        self.plan_T[:, L] = plan
+        AK.eval_rows(*self.args, self.V, self.nodes, L, L + 1, self.plan_T, self.va, self.vm, self.gt)
+        AK.eval_rows(*self.args_r, self.R, self.nodes, L, L + 1, self.plan_T, self.va, self.vm, self.gt)
+        self._reach(L)
+
+    def _scores(self, l0: int, l1: int) -> np.ndarray:
+        """``E(start)`` of ``plan_L + {c}`` for every subtask ``c`` (rows) and level ``l0 <= L < l1``
+        (columns), by the performance-difference identity (exact here: single groups, no loops)."""
+        s, w, x = self.cut.start, self.w, self.shadow
+        V, R = self.V[:, l0:l1], self.R[:, l0:l1]
+        dw = self.d[l0:l1, w].T
+        a = V[s] + dw * (V[x] - V[w])
+        rest = 1.0 - (R[s] + dw * (R[x] - R[w]))  # 1 - b: not restarting (costs are finite, so a is)
+        out = np.full(a.shape, np.inf)
+        return np.divide(a, rest, out=out, where=rest > 0.0)
+
+    def _choose(self, *, rebuild: bool) -> None:
+        """Re-take every level's greedy choice (Eq. 3.25, the batch ladder's tie rule); the columns
+        above a changed choice (all of them with ``rebuild``) are rebuilt first."""
+        k = self.k
+        order = self.order
+        first = 0 if rebuild else self._first_changed()
+        if first == 0:
+            self._column(0)
+        for L in range(first, k):
+            done = set(order[:L].tolist())
+            cand = [c for c in range(k) if c not in done]
+            row = self._scores(L, L + 1)[:, 0].tolist()
+            order[L] = _first_lowest(row, cand)
+            self._column(L + 1)
+
+    def _first_changed(self) -> int:
+        """The first level whose greedy choice differs from ``order`` (``K`` if none), all levels'
+        candidates scored at once. Where the lowest score of a level is unique beyond the tie rule it
+        is the choice; otherwise the level's candidates are taken in order (:func:`_first_lowest`)."""
+        k = self.k
+        if not k:
+            return 0
+        order = self.order
+        S = self._scores(0, k).T  # level x subtask
+        pos = np.empty(k, np.int64)
+        pos[order] = np.arange(k)
+        used = pos[None, :] < np.arange(k)[:, None]
+        S = np.where(used, np.inf, S)
+        m = S.min(axis=1)
+        clear = np.isfinite(m) & ((S <= m[:, None] / (1.0 - 4 * REL_TIE)).sum(axis=1) == 1)
+        best = S.argmin(axis=1)
+        for L in np.flatnonzero(~clear).tolist():
+            best[L] = _first_lowest(S[L].tolist(), np.flatnonzero(~used[L]).tolist())
+        diff = np.flatnonzero(best != order)
+        if not len(diff):
+            return k
+        L = int(diff[0])
+        order[L] = best[L]
+        self._column(L + 1)
+        return L + 1
+
+
+def _first_lowest(row: list[float], cand: list[int]) -> int:
+    """The greedy choice among ``cand`` (ascending): the first unless a later one is lower beyond the
+    tie rule (as :func:`vaplan.planners.vapplus.ladder`)."""
+    best = cand[0]
+    for c in cand[1:]:
+        if row[c] < row[best] and not ties(row[c], row[best]):
+            best = c
+    return best
