@@ -35,7 +35,10 @@ def test_online_follows_updates_on_loops(seed, loops):
         except vaplan.PlanError:
             continue
         expected = planner.task
-        assert planner.levels() == vaplan.levels(expected)
+        if planner._restart is None:  # recomputed by the planners: bit for bit
+            assert planner.levels() == vaplan.levels(expected)
+        else:  # kept on the graph cut at the start: up to rounding
+            assert_same_ladder(planner.levels(), vaplan.levels(expected))
         got, fresh = planner.optimum(), vaplan.optimum(expected)
         assert ties(got.expected_cost, fresh.expected_cost)
 
@@ -138,3 +141,23 @@ def test_online_restarts_never_finishing_level_and_lone_retry():
         planner.update({"nodes.t.autonomous.next[0].p": p})
         assert_same_ladder(planner.levels(), vaplan.levels(planner.task))
         assert planner._restart.stale == (p == 1.0)
+
+
+@settings(max_examples=300, deadline=None)
+@given(data=st.data(), k=st.integers(1, 8))
+def test_online_vectorised_greedy_choice_is_the_tie_rule(data, k):
+    """The levels' choices taken at once equal the batch ladder's pass (first candidate unless a
+    later one is lower beyond the tie rule), on scores clustered around the tie tolerance."""
+    from vaplan.analysis.online import _choices
+    from vaplan.planners.vapplus import _first_lowest
+
+    base = data.draw(st.sampled_from([1.0, 47.3]))
+    value = st.one_of(st.just(np.inf), st.just(0.0), st.sampled_from(
+        [0.0, 1e-16, 3e-13, 4e-10, 9e-10, 1e-9, 1.1e-9, 2e-9, 2.5e-9, 3.3e-9, 3.9e-9, 4.1e-9, 1e-6, 1.0]).map(lambda r: base * (1 + r)))
+    S = np.array([[data.draw(value) for _ in range(k)] for _ in range(k)])
+    used = np.array([[data.draw(st.booleans()) for _ in range(k)] for _ in range(k)])
+    used[np.arange(k), np.array([data.draw(st.integers(0, k - 1)) for _ in range(k)])] = False
+    got = _choices(S, used)
+    for L in range(k):
+        cand = np.flatnonzero(~used[L])
+        assert got[L] == cand[_first_lowest(S[L, cand])], (S[L], used[L])

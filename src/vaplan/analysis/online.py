@@ -570,22 +570,15 @@ class _RestartLadder:
 
     def _first_changed(self) -> int:
         """The first level whose greedy choice differs from ``order`` (``K`` if none), all levels'
-        candidates scored at once. Where the lowest score of a level is unique beyond the tie rule it
-        is the choice; otherwise the level's candidates are taken in order (:func:`_first_lowest`)."""
+        candidates scored at once (:func:`_choices`); that level's choice is taken and the column
+        above it rebuilt."""
         k = self.k
         if not k:
             return 0
         order = self.order
-        S = self._scores(0, k).T  # level x subtask
         pos = np.empty(k, np.int64)
         pos[order] = np.arange(k)
-        used = pos[None, :] < np.arange(k)[:, None]
-        S = np.where(used, np.inf, S)
-        m = S.min(axis=1)
-        clear = np.isfinite(m) & ((S <= m[:, None] / (1.0 - 4 * REL_TIE)).sum(axis=1) == 1)
-        best = S.argmin(axis=1)
-        for L in np.flatnonzero(~clear).tolist():
-            best[L] = _first_lowest(S[L].tolist(), np.flatnonzero(~used[L]).tolist())
+        best = _choices(self._scores(0, k).T, pos[None, :] < np.arange(k)[:, None])
         diff = np.flatnonzero(best != order)
         if not len(diff):
             return k
@@ -593,6 +586,31 @@ class _RestartLadder:
         order[L] = best[L]
         self._column(L + 1)
         return L + 1
+
+
+def _choices(S: np.ndarray, used: np.ndarray) -> np.ndarray:
+    """Per row of the scores ``S`` (level x subtask), the greedy choice among the subtasks not
+    ``used``: :func:`_first_lowest` over them, vectorised where that is safe.
+
+    When a row's scores near its lowest ``m`` (within ``4 REL_TIE``) all lie within ``REL_TIE / 2`` of
+    ``m``, they tie one another and no other score ties any of them, so the pass picks the first of
+    them. Otherwise the pass runs over the near scores alone when no other score ties one of them
+    (the first near score is then taken when reached, and only near scores can displace it), else
+    over all candidates.
+    """
+    S = np.where(used, np.inf, S)
+    m = S.min(axis=1)
+    near = S <= m[:, None] / (1.0 - 4 * REL_TIE)
+    clear = np.isfinite(m) & (np.where(near, S, -np.inf).max(axis=1) <= m + 0.5 * REL_TIE * m)
+    best = near.argmax(axis=1)  # the first near score
+    for L in np.flatnonzero(~clear).tolist():
+        row = S[L]
+        cand = np.flatnonzero(near[L]) if np.isfinite(m[L]) else np.flatnonzero(~used[L])
+        others = row[~near[L]]
+        if len(others) and np.isfinite(m[L]) and ties(float(others.min()), float(row[cand].max())):
+            cand = np.flatnonzero(~used[L])  # a score outside the near ones ties one of them
+        best[L] = _first_lowest(row.tolist(), cand.tolist())
+    return best
 
 
 def _first_lowest(row: list[float], cand: list[int]) -> int:
