@@ -377,14 +377,15 @@ class OnlinePlanner:
                 plan[s] = 1
                 meta.append((ct.switchable[s], tuple(ct.switchable[i] for i in range(k) if plan[i])))
             self._meta = (key, meta)
-        levels = []
-        plan = np.zeros(k, np.int8)
-        for L, ((sw, auto), c) in enumerate(zip(self._meta[1], costs, strict=True)):
-            if L:
-                plan[int(order[L - 1])] = 1
-            p = float(evaluate_plan(ct, plan)[1][ct.start]) if success is None else success[L]
-            levels.append(Level(L, sw, auto, c, p))
-        return self._result(levels)
+        if success is None:
+            success = []
+            plan = np.zeros(k, np.int8)
+            for L in range(k + 1):
+                if L:
+                    plan[int(order[L - 1])] = 1
+                success.append(float(evaluate_plan(ct, plan)[1][ct.start]))
+        return self._result([Level(L, sw, auto, c, p)
+                             for L, ((sw, auto), c, p) in enumerate(zip(self._meta[1], costs, success, strict=True))])
 
     def _result(self, levels) -> LevelsResult:
         task = self._task0
@@ -431,6 +432,7 @@ class _RestartLadder:
         # each subtask's switchable node (cut index), and its autonomous stand-in at n0 + subtask
         self.w = np.argsort(np.where(cut.switch >= 0, cut.switch, k), kind="stable")[:k]
         self.shadow = np.arange(n0, n0 + k)
+        self.x = slice(n0, n0 + k)  # the stand-ins' rows
         auto = cut.mode_auto[self.w]
         cut = dataclasses.replace(
             cut, ids=cut.ids + tuple(f"<autonomous {s}>" for s in cut.switchable),
@@ -464,6 +466,7 @@ class _RestartLadder:
         self.d = np.zeros((k + 1, n))
         self.va, self.vm, self.gt = np.empty(k + 1), np.empty(k + 1), np.empty(k + 1)
         self.goals = np.flatnonzero(cut.mode_man < 0)
+        self.used: tuple[bytes, np.ndarray] = (b"", np.zeros((k, k), bool))
         self.stale = True
 
     def _patch(self, nodes: set[int]) -> None:
@@ -543,13 +546,13 @@ class _RestartLadder:
         self._reach(L)
 
     def _scores(self, l0: int, l1: int) -> np.ndarray:
-        """``E(start)`` of ``plan_L + {c}`` for every subtask ``c`` (rows) and level ``l0 <= L < l1``
+        """``E(start)`` of ``plan_L + {c}`` for every level ``l0 <= L < l1`` (rows) and subtask ``c``
         (columns), by the performance-difference identity (exact here: single groups, no loops)."""
-        s, w, x = self.cut.start, self.w, self.shadow
+        s, w, x = self.cut.start, self.w, self.x
         V, R = self.V[:, l0:l1], self.R[:, l0:l1]
-        dw = self.d[l0:l1, w].T
-        a = V[s] + dw * (V[x] - V[w])
-        rest = 1.0 - (R[s] + dw * (R[x] - R[w]))  # 1 - b: not restarting (costs are finite, so a is)
+        dw = self.d[l0:l1][:, w]
+        a = V[s][:, None] + dw * (V[x] - V[w]).T
+        rest = 1.0 - (R[s][:, None] + dw * (R[x] - R[w]).T)  # 1 - b: not restarting (a is finite)
         out = np.full(a.shape, np.inf)
         return np.divide(a, rest, out=out, where=rest > 0.0)
 
@@ -564,7 +567,7 @@ class _RestartLadder:
         for L in range(first, k):
             done = set(order[:L].tolist())
             cand = [c for c in range(k) if c not in done]
-            row = self._scores(L, L + 1)[:, 0].tolist()
+            row = self._scores(L, L + 1)[0].tolist()
             order[L] = _first_lowest(row, cand)
             self._column(L + 1)
 
@@ -576,9 +579,12 @@ class _RestartLadder:
         if not k:
             return 0
         order = self.order
-        pos = np.empty(k, np.int64)
-        pos[order] = np.arange(k)
-        best = _choices(self._scores(0, k).T, pos[None, :] < np.arange(k)[:, None])
+        key = order.tobytes()
+        if self.used[0] != key:  # level x subtask: switched below the level
+            pos = np.empty(k, np.int64)
+            pos[order] = np.arange(k)
+            self.used = (key, pos[None, :] < np.arange(k)[:, None])
+        best = _choices(self._scores(0, k), self.used[1])
         diff = np.flatnonzero(best != order)
         if not len(diff):
             return k
