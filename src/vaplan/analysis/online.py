@@ -561,9 +561,11 @@ class _RestartLadder:
         above a changed choice (all of them with ``rebuild``) are rebuilt first."""
         k = self.k
         order = self.order
-        first = 0 if rebuild else self._first_changed()
-        if first == 0:
+        if rebuild:
             self._column(0)
+            first = 0
+        else:
+            first = self._first_changed()
         for L in range(first, k):
             done = set(order[:L].tolist())
             cand = [c for c in range(k) if c not in done]
