@@ -167,14 +167,17 @@ def _homing(mods_cls):
                 st = self._state(ctx)
                 k = self.homes.get(ctx.trial_id, 0) + 1
                 self.homes = {ctx.trial_id: k}
+                t0 = st.clock0 + st.cell.time
                 took = return_to_imaging_pose(st)
+                ctx.features.update(clock=[round(t0, 4), round(t0 + took, 4)], processing=0.0)
                 # the experimenter lays the workspace out again after a hard fault (a new layout
                 # of the condition), so a restarted pick is an independent attempt
                 self._finish(st)
                 seed = int.from_bytes(hashlib.sha256(f"{self.seed}/{ctx.trial_id}/restart/{k}".encode()).digest()[:4],
                                       "little")
                 scene = generate_cell_scene(self.condition, seed=seed % 2**31)
-                self.state = type(st)(ctx.trial_id, Cell(scene, width=self.width, height=self.height))
+                self.state = type(st)(ctx.trial_id, Cell(scene, width=self.width, height=self.height),
+                                      clock0=t0 + took)
                 return Success(ctx.successors[0], took)
             # a restarted pick is a new attempt: fresh sensor and operator noise (the provider draws
             # it from the context's attempt number, which counts restarts at the start node only)

@@ -131,7 +131,11 @@ class CellModules:
         else:
             op = self.operators.get(ctx.operator_id, self.default_operator).at_trial(ctx.trial_index)
             out = MANUAL[sub](self, st, ctx, rng, op)
-        dur = st.cell.time - t0 + (out[1] if isinstance(out, tuple) else 0.0)
+        processing = out[1] if isinstance(out, tuple) else 0.0
+        dur = st.cell.time - t0 + processing
+        # the trial's simulated clock around the module: trials.db shows that the durations cover it
+        ctx.features.update(clock=[round(st.clock0 + t0, 4), round(st.clock0 + st.cell.time, 4)],
+                            processing=processing)
         verdict = out[0] if isinstance(out, tuple) else out
         st.cell.hold()
         if isinstance(verdict, str) and verdict not in ("ok", "retry"):

@@ -31,7 +31,9 @@ class TrialState:
     ``target`` is the object being picked as the *judge* knows it (a ground-truth index, set by
     the outcome detector from what the robot or the operator selected); ``estimate`` is the
     robot's track; ``operator`` the simulated operator's memory of their target (what it looks
-    like and where they last saw it, :class:`vaplan.sim.cell.operators.Sight`)."""
+    like and where they last saw it, :class:`vaplan.sim.cell.operators.Sight`); ``clock0`` the
+    trial's simulated time when this cell was laid out (the cells before it, restarts included), so
+    ``clock0 + cell.time`` is the trial's simulated clock."""
 
     trial_id: str
     cell: Cell
@@ -39,6 +41,7 @@ class TrialState:
     estimate: Estimate | None = None
     operator: object | None = None
     lifted: bool = False
+    clock0: float = 0.0
     log: list = field(default_factory=list)
 
 
