@@ -74,12 +74,19 @@ def test_experiment_writes_summary_report_and_store(run):
     assert c2["table_2_3"]["n"] == 1 and 0 <= c2["table_2_3"]["favoured_a_l"] <= 5
     html = (out / "report.html").read_text()
     assert "<svg" in html and "Av. Error" in html and "Table 2.3" in html
-    # every trial went through the store: 3 data phases + 6 levels + 6 fixed A_L + 1 chosen
+    # every trial went through the store: 3 data phases in both P2/P4 orders + 6 levels + 6 fixed A_L
+    # + 1 chosen
     store = vaplan.data.open_store(str(out / "trials.db"))
     ev = store.events()
     ids = set(ev.column("trial_id").to_pylist())
     store.close()
-    assert len(ids) == 16
+    assert len(ids) == 19
+    # each round ran in both orders at the same trial index (the fit sees the whole learning curve)
+    data = {t for t in ids if t.startswith("data-")}
+    assert {t.replace("-p2first-", "-").replace("-p4first-", "-") for t in data} == {
+        "data-auto-op1-001", "data-manual-op1-001", "data-select-op1-001"}
+    assert {r["node"] for r in ev.to_pylist() if r["trial_id"].startswith("data-auto-")} >= {
+        "roll_first", "height_second", "height_first", "roll_second"}
     # trials run until they finish (or hit the cap): a level trial ends at the goal unless capped
     rows = ev.to_pylist()
     for tid in {r["trial_id"] for r in rows if r["trial_id"].startswith("level")}:

@@ -4,8 +4,10 @@
 
 1. **data**: each of ``M`` simulated operators does ``N`` rounds of an autonomous-only trial, a
    manual-only trial and an "operator selects" trial (P3 manual, P1 autonomous, the rest manual:
-   the only way a manual P3 is reached, since P3 precedes only an autonomous P1, section 6.1), all
-   through the real executive into the trial store (``DIR/trials.db``);
+   the only way a manual P3 is reached, since P3 precedes only an autonomous P1, section 6.1), each
+   round in both P2/P4 orders at the same trial index (so every node is fitted over the operators'
+   whole learning curve, as the levels run it), all through the real executive into the trial
+   store (``DIR/trials.db``);
 2. **fit** (:func:`vaplan.data.fit`, local attribution), then per subtask and mode the nodes that
    label the same module (P2/P4 before or after each other) are pooled, n-weighted (Tables 6.1/6.2
    give one number per module);
@@ -422,7 +424,8 @@ def run_experiment(condition: str, *, operators: int, trials: int, out: str | os
     operators : int
         Simulated operators M >= 1 (:func:`vaplan.sim.cell.make_cell_operators`).
     trials : int
-        N >= 1 trials per operator in each phase (data rounds, each level, each A_L).
+        N >= 1 trials per operator in each phase (data rounds, each in both P2/P4 orders; each level;
+        each A_L).
     max_restarts : int
         Restarts (failure transitions) per trial before it ends as an abort (>= 0).
     out : path
@@ -486,16 +489,18 @@ def _phases(runner, store, sk, ids, *, condition, operators, trials, seed, out, 
     from vaplan.data import compare, fit
     from vaplan.sim.cell import chain_skeleton
 
-    # (1) autonomous-only and manual-only trials; odd rounds take P2 first, even rounds P4 first
-    # (the executive follows the cheaper order; a variant of the skeleton makes the other order
-    # expensive so both orders, i.e. every node, are observed -- the events are the cell's own)
+    # (1) autonomous-only, manual-only and operator-selects trials, every round in both orders (P2
+    # first, P4 first: the executive follows the cheaper order; a variant of the skeleton makes the
+    # other order expensive, so every node is observed -- the events are the cell's own). Both
+    # orders are run at every trial index of every operator, as each level runs them: with one order
+    # in the odd rounds and the other in the even ones, the nodes of the order seen later on the
+    # learning curve looked cheaper, the Model II choice took that order, and the levels then ran it
+    # from the operators' first trial on, measured above the prediction wherever P2 or P4 was manual.
     def both_orders(label, plan, prefix):
         rs = []
-        for order, pick in (("roll_first", lambda k: k % 2 == 1), ("height_first", lambda k: k % 2 == 0)):
-            trials_ = [t for t in ids(prefix) if pick(t[2])]
-            if trials_:
-                rs += runner.run(f"{label} ({order.replace('_', ' ')})", _order_variant(sk, order),
-                                 ("plan", plan), trials_)
+        for order, tag in (("roll_first", "p2first"), ("height_first", "p4first")):
+            rs += runner.run(f"{label} ({order.replace('_', ' ')})", _order_variant(sk, order), ("plan", plan),
+                             ids(f"{prefix}-{tag}"))
         return rs
 
     r_auto = both_orders("autonomous-only", _AUTO_ALL, "data-auto")
