@@ -64,3 +64,16 @@ def test_check_number_and_choice():
     assert check_choice("auto", "method", ["auto", "bellman"]) == "auto"
     with pytest.raises(InputError, match=r"did you mean 'bellman'\?"):
         check_choice("belman", "method", ["auto", "bellman"])
+
+
+def test_source_place_and_long_values():
+    with pytest.raises(InputError) as err:
+        check_level(9, 7, source="pick.yaml", place="--level")
+    assert str(err.value) == "pick.yaml: --level: level must be an integer in [0, 7], got 9"
+    with pytest.raises(InputError) as err:
+        check_int(10**60, "trials", high=10)
+    assert str(err.value) == f"trials must be an integer <= 10, got {str(10**60)[:40]}... (61 characters)"
+    with pytest.raises(InputError, match=r"got an integer of more than 4300 digits$"):
+        check_int(10**5000, "trials", high=10)
+    with pytest.raises(PlanError, match=r"^trials must be an integer >= 1, got 0$"):  # no place on a PlanError
+        check_int(0, "trials", low=1, error=PlanError, place="--trials")

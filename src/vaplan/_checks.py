@@ -2,9 +2,10 @@
 
 Each check returns the value converted to its plain Python type, or raises ``error`` (a
 :class:`~vaplan.errors.VaplanError` subclass; :class:`~vaplan.errors.InputError` by default, which
-also takes ``place=``) with the message ``"<name> must be <constraint>, got <value>"``, e.g.
-``A_L must be an integer in [0, 7], got 9``. Booleans are never integers here, and an integral
-float such as ``3.0`` is accepted as ``3`` (JSON numbers often arrive that way).
+also takes ``place=`` and ``source=``) with the message ``"<name> must be <constraint>, got
+<value>"``, e.g. ``A_L must be an integer in [0, 7], got 9``. Booleans are never integers here, and
+an integral float such as ``3.0`` is accepted as ``3`` (JSON numbers often arrive that way). The
+value is echoed cut to 40 characters (:func:`short`): a 5,000-digit number is not echoed whole.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import difflib
 import math
 import numbers
 from collections.abc import Iterable
-from typing import Any
+from typing import Any, Literal, NoReturn, overload
 
 from vaplan.errors import InputError, VaplanError
 
@@ -24,12 +25,24 @@ __all__ = [
     "check_probability",
     "check_choice",
     "nearest",
+    "short",
 ]
 
 
-def _raise(error: type[VaplanError], message: str, place: str | None) -> None:
-    if place is not None and issubclass(error, InputError):
-        raise error(message, place=place)
+def short(value: Any, limit: int = 40) -> str:
+    """``repr(value)`` cut to ``limit`` characters (a 5,000-digit number is not echoed whole)."""
+    try:
+        text = repr(value) if isinstance(value, str) else str(value)
+    except ValueError:  # an int past Python's digit limit for str()
+        return "an integer of more than 4300 digits"
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
+
+
+def _raise(
+    error: type[VaplanError], message: str, place: str | None, source: str | None,
+) -> NoReturn:
+    if (place is not None or source is not None) and issubclass(error, InputError):
+        raise error(message, source=source, place=place)
     raise error(message)
 
 
@@ -43,6 +56,21 @@ def _range_text(low: float | None, high: float | None) -> str:
     return ""
 
 
+@overload
+def check_int(
+    value: Any, name: str, *, low: int | None = ..., high: int | None = ...,
+    allow_none: Literal[False] = ..., error: type[VaplanError] = ..., place: str | None = ...,
+    source: str | None = ...,
+) -> int: ...
+
+
+@overload
+def check_int(
+    value: Any, name: str, *, low: int | None = ..., high: int | None = ..., allow_none: bool,
+    error: type[VaplanError] = ..., place: str | None = ..., source: str | None = ...,
+) -> int | None: ...
+
+
 def check_int(
     value: Any,
     name: str,
@@ -52,6 +80,7 @@ def check_int(
     allow_none: bool = False,
     error: type[VaplanError] = InputError,
     place: str | None = None,
+    source: str | None = None,
 ) -> int | None:
     """An integer in ``[low, high]`` (either bound optional); ``None`` passes if ``allow_none``.
 
@@ -77,18 +106,15 @@ def check_int(
         ivalue, ok = int(value), True
     if ok and (low is None or ivalue >= low) and (high is None or ivalue <= high):
         return ivalue
-    _raise(error, f"{name} must be {constraint}, got {value!r}", place)
-    raise AssertionError("unreachable")
+    _raise(error, f"{name} must be {constraint}, got {short(value)}", place, source)
 
 
 def check_level(
     value: Any, maximum: int, *, name: str = "level", error: type[VaplanError] = InputError,
-    place: str | None = None,
+    place: str | None = None, source: str | None = None,
 ) -> int:
     """An autonomy level (or A_L) in ``[0, maximum]``."""
-    out = check_int(value, name, low=0, high=maximum, error=error, place=place)
-    assert out is not None
-    return out
+    return check_int(value, name, low=0, high=maximum, error=error, place=place, source=source)
 
 
 def check_number(
@@ -100,6 +126,7 @@ def check_number(
     low_open: bool = False,
     error: type[VaplanError] = InputError,
     place: str | None = None,
+    source: str | None = None,
 ) -> float:
     """A finite real number in the given range (``low_open``: ``value > low``)."""
     if low is not None and high is not None:
@@ -116,16 +143,16 @@ def check_number(
         if (math.isfinite(x) and (low is None or (x > low if low_open else x >= low))
                 and (high is None or x <= high)):
             return x
-    _raise(error, f"{name} must be {constraint}, got {value!r}", place)
-    raise AssertionError("unreachable")
+    _raise(error, f"{name} must be {constraint}, got {short(value)}", place, source)
 
 
 def check_probability(
     value: Any, name: str, *, zero: bool = False, error: type[VaplanError] = InputError,
-    place: str | None = None,
+    place: str | None = None, source: str | None = None,
 ) -> float:
     """A probability in ``(0, 1]`` (``[0, 1]`` with ``zero=True``)."""
-    return check_number(value, name, low=0.0, high=1.0, low_open=not zero, error=error, place=place)
+    return check_number(value, name, low=0.0, high=1.0, low_open=not zero, error=error, place=place,
+                        source=source)
 
 
 def nearest(word: str, choices: Iterable[str]) -> str:
@@ -136,12 +163,11 @@ def nearest(word: str, choices: Iterable[str]) -> str:
 
 def check_choice(
     value: Any, name: str, choices: Iterable[str], *, error: type[VaplanError] = InputError,
-    place: str | None = None,
+    place: str | None = None, source: str | None = None,
 ) -> str:
     """One of ``choices``; the error suggests the nearest and lists them."""
     options = list(choices)
     if isinstance(value, str) and value in options:
         return value
-    _raise(error, f"{name} must be one of {', '.join(map(repr, options))}, got {value!r}"
-           f"{nearest(str(value), options)}", place)
-    raise AssertionError("unreachable")
+    _raise(error, f"{name} must be one of {', '.join(map(repr, options))}, got {short(value)}"
+           f"{nearest(str(value), options)}", place, source)

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from vaplan._checks import short
 from vaplan.errors import require
 
 __all__ = [
@@ -173,12 +174,6 @@ def parse_time(text: str) -> float:
 _NUMERIC = frozenset({"trial_index", "start", "end", "level"})
 #: The largest integer a store column holds (SQLite INTEGER, PostgreSQL BIGINT, Arrow int64).
 INT64_MAX = 2**63 - 1
-
-
-def short(value: Any, limit: int = 40) -> str:
-    """``repr(value)`` cut to ``limit`` characters (a 5,000-digit number is not echoed whole)."""
-    text = repr(value) if isinstance(value, str) else str(value)
-    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
 
 
 def check_int64(value: Any, *, name: str, place: str | None = None) -> int:
