@@ -131,6 +131,13 @@ def test_bad_caps_are_refused(kw, msg):
         FailureHandling(**kw)
 
 
+def test_caps_message_and_integral_numbers():
+    with pytest.raises(vaplan.errors.PlanError, match=r"^max_visits must be an integer >= 1 or None, got True$"):
+        FailureHandling(max_visits=True)
+    caps = FailureHandling(max_attempts=2.0, max_retries=None)  # a JSON number
+    assert caps.max_attempts == 2 and type(caps.max_attempts) is int and caps.max_retries is None
+
+
 GEOMETRIC = """
 name: geometric restart
 start: a

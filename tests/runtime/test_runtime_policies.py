@@ -54,8 +54,14 @@ def test_vapplus_levels_run_the_ladder_plan(name):
     p = VapPlus("optimal")
     p.bind(task)
     assert p.level == ladder.optimal_level
-    with pytest.raises(PlanError, match="level must be"):
-        VapPlus(len(ladder.levels)).bind(task)
+    k = len(ladder.levels) - 1
+    with pytest.raises(PlanError, match=rf"^level must be an integer in \[0, {k}\], got {k + 1}$"):
+        VapPlus(k + 1).bind(task)
+    with pytest.raises(PlanError, match=r"^level must be one of 'optimal', got 'optimum' \(did you mean 'optimal'\?\)$"):
+        VapPlus("optimum").bind(task)
+    p = VapPlus(float(k))  # an integral number (JSON) is the level
+    p.bind(task)
+    assert p.level == k and type(p.level) is int and p.plan == ladder.levels[k].autonomous
 
 
 def test_vap_threshold_follows_operator_a_l_between_subtasks():
@@ -79,8 +85,14 @@ def test_vap_threshold_follows_operator_a_l_between_subtasks():
             assert e["plan"] == ",".join(s for s in task.subtasks if s in res.ranking[:a_l])
     assert seen > 1
     assert any(g["kind"] == "level" for g in ex.recorder.logs)
-    with pytest.raises(PlanError, match="A_L must be"):
+    with pytest.raises(PlanError, match=rf"^A_L must be an integer in \[0, {k}\], got {k + 1}$"):
         VapThreshold(k + 1).bind(task)
+    with pytest.raises(PlanError, match=rf"^A_L must be an integer in \[0, {k}\], got True$"):
+        VapThreshold(True).bind(task)
+    ex, _ = run(task, VapThreshold(1), operator=ScriptedOperator(levels=[float(k)]))  # an operator's 2.0
+    assert ex.policy.a_l == k and type(ex.policy.a_l) is int
+    with pytest.raises(PlanError, match=rf"^A_L must be an integer in \[0, {k}\], got 1.5$"):
+        run(task, VapThreshold(1), operator=ScriptedOperator(levels=[1.5]))
 
 
 def test_fixed_plan_and_plain_modes():

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from vaplan._checks import check_level
 from vaplan.engine import expected_cost, json_number
 from vaplan.errors import NotAChainError, PlanError
 from vaplan.model import AUTONOMOUS, MANUAL, Task
@@ -213,10 +214,9 @@ def select_module(result: VapResult, task: Task, node: str, a_l: int) -> str:
     Raises
     ------
     vaplan.errors.PlanError
-        For a goal or unknown node.
+        For a goal or unknown node, or an ``A_L`` outside ``[0, K]``.
     """
-    if not isinstance(a_l, int) or isinstance(a_l, bool) or not 0 <= a_l <= len(result.ranking):
-        raise PlanError(f"A_L must be an integer in [0, {len(result.ranking)}], got {a_l!r}")
+    a_l = check_level(a_l, len(result.ranking), name="A_L", error=PlanError)
     n = task.nodes.get(node)
     if n is None or n.is_goal:
         raise PlanError(f"{node!r} is not a chain step of {task.name!r}")

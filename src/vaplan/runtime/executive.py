@@ -39,6 +39,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from vaplan._checks import check_int
 from vaplan.data.schema import RECOVERY
 from vaplan.engine import chosen_groups
 from vaplan.errors import PlanError
@@ -54,14 +55,6 @@ __all__ = ["Executive", "ExecutionContext", "FailureHandling", "TrialResult", "c
 Module = Callable[["ExecutionContext"], Any]
 
 _FAULT_MODES = ("end", "reset", "operator")
-
-
-def _check_cap(name: str, value: Any, minimum: int, allow_none: bool) -> None:
-    if value is None and allow_none:
-        return
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        extra = " or None" if allow_none else ""
-        raise PlanError(f"{name} must be an integer >= {minimum}{extra}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -98,10 +91,10 @@ class FailureHandling:
     def __post_init__(self) -> None:
         if self.on_fault not in _FAULT_MODES:
             raise PlanError(f"on_fault must be one of {', '.join(_FAULT_MODES)}, got {self.on_fault!r}")
-        _check_cap("max_attempts", self.max_attempts, 1, False)
-        _check_cap("max_retries", self.max_retries, 0, True)
-        _check_cap("max_failures", self.max_failures, 0, True)
-        _check_cap("max_visits", self.max_visits, 1, True)
+        for name, low, allow_none in (("max_attempts", 1, False), ("max_retries", 0, True),
+                                      ("max_failures", 0, True), ("max_visits", 1, True)):
+            value = check_int(getattr(self, name), name, low=low, allow_none=allow_none, error=PlanError)
+            object.__setattr__(self, name, value)  # 3.0 (a JSON number) is stored as 3
 
 
 @dataclass(frozen=True)

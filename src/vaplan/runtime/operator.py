@@ -16,6 +16,8 @@ from collections import deque
 from collections.abc import Callable, Iterable
 from typing import IO, TYPE_CHECKING, Any
 
+from vaplan._checks import check_level
+from vaplan.errors import InputError
 from vaplan.runtime.outcomes import RETRY, Fault, Success
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -252,9 +254,10 @@ class TerminalOperator(OperatorInterface):
                 if ans == "stop":
                     return None
                 continue
-            if ans.isdigit() and 0 <= int(ans) <= maximum:
-                return int(ans)
-            self._say(f"  A_L must be an integer in [0, {maximum}]")
+            try:
+                return check_level(int(ans) if ans.isascii() and ans.isdigit() else ans, maximum, name="A_L")
+            except InputError as exc:
+                self._say(f"  {exc}")
 
     def propose(self, proposal, *, timeout):
         self._say(f"[planner] proposes: {proposal.describe()}")

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import vaplan
+from vaplan._checks import check_choice, check_level
 from vaplan.engine import expected_cost, plan_vector
 from vaplan.errors import PlanError
 from vaplan.model import AUTONOMOUS, FIXED, MANUAL, Task
@@ -150,8 +151,11 @@ class VapPlus(Policy):
 
     def _initial(self, task):
         self._ladder = vaplan.levels(task)
-        lv = self._ladder.optimal_level if self._want == "optimal" else self._want
-        self._check_level(lv)
+        if isinstance(self._want, str):
+            check_choice(self._want, "level", ["optimal"], error=PlanError)
+            lv = self._ladder.optimal_level
+        else:
+            lv = self._check_level(self._want)
         return self._ladder.levels[lv].autonomous, lv
 
     @property
@@ -159,9 +163,8 @@ class VapPlus(Policy):
         """The highest level of the bound task's ladder."""
         return len(self._ladder.levels) - 1
 
-    def _check_level(self, lv: Any) -> None:
-        if isinstance(lv, bool) or not isinstance(lv, int) or not 0 <= lv <= self.maximum:
-            raise PlanError(f"level must be 'optimal' or an integer in [0, {self.maximum}], got {lv!r}")
+    def _check_level(self, lv: Any) -> int:
+        return check_level(lv, self.maximum, error=PlanError)
 
 
 class OperatorLevel(VapPlus):
@@ -185,7 +188,7 @@ class OperatorLevel(VapPlus):
             return
         new = ex.operator.autonomy_level(self.level, maximum=self.maximum, subtask=n.subtask)
         if new is not None and new != self.level:
-            self._check_level(new)
+            new = self._check_level(new)
             old = self.level
             self._set(self._ladder.levels[new].autonomous, new)
             ex.log("level", {"from": old, "to": new, "node": node, "plan": list(self.plan)})
@@ -216,8 +219,7 @@ class VapThreshold(Policy):
     def _initial(self, task):
         self._vap = vaplan.vap(task)
         k = len(self._vap.ranking)
-        if isinstance(self.a_l, bool) or not isinstance(self.a_l, int) or not 0 <= self.a_l <= k:
-            raise PlanError(f"A_L must be an integer in [0, {k}], got {self.a_l!r}")
+        self.a_l = check_level(self.a_l, k, name="A_L", error=PlanError)
         return self._plan_of(self.a_l), self.a_l
 
     def before_node(self, ex, node):
@@ -226,8 +228,8 @@ class VapThreshold(Policy):
             return
         new = ex.operator.autonomy_level(self.a_l, maximum=len(self._vap.ranking), subtask=n.subtask)
         if new is not None and new != self.a_l:
+            new = check_level(new, len(self._vap.ranking), name="A_L", error=PlanError)
             old = self.a_l
-            vaplan.select_module(self._vap, self.task, node, new)  # validates the range
             self.a_l = new
             self._set(self._plan_of(new), new)
             ex.log("level", {"from": old, "to": new, "node": node, "plan": list(self.plan)})
