@@ -93,6 +93,21 @@ def test_why_reports_switch_effect(client):
     assert client.post(f"/api/tasks/{tid}/why", json={"level": 9, "subtask": "P2"}).status_code == 422
 
 
+@pytest.mark.parametrize("route, doc, error", [
+    ("why", {"level": 9, "subtask": "P2"}, "level: level must be an integer in [0, 2], got 9"),
+    ("why", {"level": True, "subtask": "P2"}, "level: level must be an integer in [0, 2], got True"),
+    ("plan.json", {"level": "x"}, "level: level must be an integer in [0, 2], got 'x'"),
+])
+def test_level_errors_name_the_range_and_the_value(client, route, doc, error):
+    r = client.post(f"/api/tasks/{_tid(client)}/{route}", json=doc)
+    assert r.status_code == 422 and r.json()["error"] == error
+
+
+def test_plan_json_takes_an_integral_number_as_a_level(client):
+    r = client.post(f"/api/tasks/{_tid(client)}/plan.json", json={"level": 1.0})
+    assert r.status_code == 200 and r.json()["level"] == 1 and isinstance(r.json()["level"], int)
+
+
 def test_plan_json_download(client):
     tid = _tid(client)
     r = client.post(f"/api/tasks/{tid}/plan.json", json={"level": 1, "changes": {"nodes.a.manual.cost": 7}})
@@ -184,8 +199,35 @@ def test_cli_refuses_non_loopback_without_token():
     assert p.returncode == 2 and "no/such.yaml" in p.stderr
 
 
+def test_cli_max_upload_is_checked_before_serving(capsys):
+    from vaplan.cli import main
+
+    assert main(["serve", "--max-upload", "0"]) == 2
+    assert capsys.readouterr().err.strip() == (
+        "vaplan: error: --max-upload: max_upload (bytes) must be an integer >= 1, got 0")
+
+
 def _wait(pred, timeout=10.0):
     return wait_until(pred, timeout=timeout, what="the console state")
+
+
+@pytest.mark.parametrize("doc, error", [
+    ({"trials": 0}, "trials: trials must be an integer in [1, 10000], got 0"),
+    ({"trials": 2.5}, "trials: trials must be an integer in [1, 10000], got 2.5"),
+    ({"a_l": 3}, "a_l: A_L must be an integer in [0, 2], got 3"),
+    ({"a_l": False}, "a_l: A_L must be an integer in [0, 2], got False"),
+    ({"policy": "adaptive", "a_l": -1}, "a_l: A_L must be an integer in [0, 2], got -1"),
+    ({"policy": "adaptive", "proposal_timeout": 0},
+     "proposal_timeout: proposal_timeout must be a number in (0, 3600], got 0"),
+])
+def test_run_start_errors_name_the_range_and_the_value(doc, error):
+    from vaplan.sim import SimulatedModules
+
+    app = create_app(tasks=[_task()], modules_factory=lambda t: SimulatedModules(t, seed=1), speed=0.0, warm=False)
+    with TestClient(app) as c:
+        r = c.post("/api/run/start", json={"task": _tid(c), **doc})
+        assert r.status_code == 422 and r.json()["error"] == error
+        assert not app.app.state.console.run.active
 
 
 def test_run_prompt_level_and_disconnect_hold(tmp_path):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 
+from vaplan._checks import check_int
 from vaplan.errors import InputError
 
 __all__ = ["register", "app_options"]
@@ -30,8 +31,7 @@ def app_options(args) -> dict:
     for f in args.task or ():
         if not os.path.isfile(f):
             raise InputError("no such task file", source=f)
-    if args.max_upload < 1:
-        raise InputError("must be a positive number of bytes", place="--max-upload")
+    check_int(args.max_upload, "max_upload (bytes)", low=1, place="--max-upload")
     if args.cell and args.demo:
         raise InputError("--cell and --demo are exclusive (both attach an executive)", place="--cell")
     opts = {"token": token, "tasks": args.task or (), "store": args.store, "demo": args.demo,

@@ -15,6 +15,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import vaplan
+from vaplan._checks import check_level
 from vaplan.engine import compile_task, expected_cost
 from vaplan.errors import InputError, PlanError, VaplanError
 from vaplan.model import Task
@@ -220,8 +221,7 @@ def _mode_summary(task: Task, node: str, mode: str) -> dict[str, Any] | None:
 def why_cell(task: Task, ladder, level: int, subtask: str, *, base: Task | None = None) -> dict[str, Any]:
     """Why a cell of the level table reads A or M: robot vs operator success probability and cost at
     each node of ``subtask``, and the expected cost (Eq. 3.13-3.15) if the cell were switched."""
-    if isinstance(level, bool) or not isinstance(level, int) or not 0 <= level < len(ladder.levels):
-        raise InputError(f"level must be an integer in [0, {len(ladder.levels) - 1}]", place="level")
+    level = check_level(level, len(ladder.levels) - 1, place="level")
     if subtask not in task.switchable:
         raise InputError(f"{subtask!r} is not a switchable subtask of {task.name!r}", place="subtask")
     plan = set(ladder.levels[level].autonomous)
@@ -249,8 +249,7 @@ def plan_document(task: Task, ladder, opt, *, level: int | None, changes: Mappin
     """The downloadable plan: chosen level (default the optimal one), its autonomous/manual subtasks,
     E(start), the whole ladder and the global optimum, plus the what-if changes it was made under."""
     lv = ladder.optimal_level if level is None else level
-    if isinstance(lv, bool) or not isinstance(lv, int) or not 0 <= lv < len(ladder.levels):
-        raise InputError(f"level must be an integer in [0, {len(ladder.levels) - 1}]", place="level")
+    lv = check_level(lv, len(ladder.levels) - 1, place="level")
     chosen = ladder.levels[lv]
     return {
         "format": "vaplan-plan/1", "task": task.name, "origin": origin, "units": task.units,

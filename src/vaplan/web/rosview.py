@@ -23,6 +23,7 @@ import json
 import threading
 from typing import Any
 
+from vaplan._checks import check_int
 from vaplan.errors import InputError, require
 from vaplan.runtime.operator import COMMANDS
 
@@ -165,9 +166,7 @@ def router(link: RosLink | None = None, **options: Any):
 
     @r.post("/level")
     async def level(request: Request):
-        v = await body(request, "level")
-        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-            raise InputError(f"level must be an integer >= 0, got {v!r}", place="level")
+        v = check_int(await body(request, "level"), "level", low=0, place="level")
         ln.send("autonomy_level", v)
         return {"sent": v}
 

@@ -24,6 +24,7 @@ from collections.abc import Callable
 from typing import Any
 
 import vaplan
+from vaplan._checks import check_int, check_level, check_number
 from vaplan.errors import InputError, NotAChainError, VaplanError
 from vaplan.model import Task
 from vaplan.runtime import (
@@ -261,8 +262,7 @@ class RunController:
         if self.modules_factory is None:
             raise InputError("no executive attached: start the console with --demo (simulated robot) or pass "
                              "modules to vaplan.web.create_app", place="run")
-        if isinstance(trials, bool) or not isinstance(trials, int) or not 1 <= trials <= 10_000:
-            raise InputError("trials must be an integer in [1, 10000]", place="trials")
+        trials = check_int(trials, "trials", low=1, high=10_000, place="trials")
         with self._lock:
             if self.active:
                 raise InputError("a run is already active; stop it first", place="run")
@@ -303,26 +303,27 @@ class RunController:
             k = len(v.ranking)
             if a_l is None:
                 a_l = min(v.levels, key=lambda lv: (lv.expected_cost, lv.level)).level
-            self._check_level(a_l, k)
+            a_l = check_level(a_l, k, name="A_L", place="a_l")
             return VapThreshold(a_l), v.ranking, k, a_l
         except NotAChainError:
             ladder = vaplan.levels(task)
             k = len(ladder.levels) - 1
             if a_l is None:
                 a_l = ladder.optimal_level
-            self._check_level(a_l, k)
+            a_l = check_level(a_l, k, name="A_L", place="a_l")
             return OperatorLevel(a_l), (), k, a_l
 
     def _adaptive(self, task: Task, a_l: int | None, timeout: Any, on_timeout: Any):
         ladder = vaplan.levels(task)
         k = len(ladder.levels) - 1
-        target: int | str = "optimal" if a_l is None else a_l  # None: follow the optimal level as it moves
-        if a_l is None:
-            a_l = ladder.optimal_level
-        self._check_level(a_l, k)
-        if timeout is not None and (isinstance(timeout, bool) or not isinstance(timeout, int | float)
-                                    or not 0 < timeout <= 3600):
-            raise InputError("proposal_timeout must be a number of seconds in (0, 3600]", place="proposal_timeout")
+        target: int | str
+        if a_l is None:  # follow the optimal level as it moves
+            target, a_l = "optimal", ladder.optimal_level
+        else:
+            target = a_l = check_level(a_l, k, name="A_L", place="a_l")
+        if timeout is not None:  # seconds
+            timeout = check_number(timeout, "proposal_timeout", low=0, high=3600, low_open=True,
+                                   place="proposal_timeout")
         if on_timeout not in ("apply", "decline"):
             raise InputError(f"on_timeout must be 'apply' or 'decline', got {on_timeout!r}", place="on_timeout")
         pol = Adaptive(target=target, mixed_initiative=True, proposal_timeout=timeout, on_timeout=on_timeout)
@@ -382,11 +383,6 @@ class RunController:
         with self._lock:
             return self._verdict
 
-    @staticmethod
-    def _check_level(a_l: Any, k: int) -> None:
-        if isinstance(a_l, bool) or not isinstance(a_l, int) or not 0 <= a_l <= k:
-            raise InputError(f"A_L must be an integer in [0, {k}], got {a_l!r}", place="a_l")
-
     def robot_resume(self) -> None:
         resume = getattr(self.robot, "resume", None)
         if resume is not None:
@@ -410,7 +406,7 @@ class RunController:
         k = self.state.get("a_l_max")
         if k is None:
             raise InputError("no run has been started", place="a_l")
-        self._check_level(a_l, k)
+        a_l = check_level(a_l, k, name="A_L", place="a_l")
         self._pending_level = a_l
         self._log("level", f"A_L set to {a_l}: applies from the next subtask")
         self._push(a_l_pending=a_l)
