@@ -142,7 +142,7 @@ def test_cli_simulate_json_and_store(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("argv, msg", [
-    (["--level", "99"], "--level: level must be in [0, 5]"),
+    (["--level", "99"], "--level: level must be an integer in [0, 5], got 99"),
     (["--vap", "1"], "nodes."),  # VAP needs a chain
     (["--plan", "P1,Q9"], "--plan: unknown subtask 'Q9'"),
 ])
@@ -164,3 +164,19 @@ def test_cli_simulate_argument_errors(tmp_path, capsys):
     code = main(["simulate", str(tmp_path / "missing.yaml"), "--optimal", "--trials", "3", "--store",
                  str(tmp_path / "x.db")])
     assert code == 2 and "missing.yaml" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("kw, error", [
+    ({"trials": 0}, "trials must be an integer >= 1, got 0"),
+    ({"trials": True}, "trials must be an integer >= 1, got True"),
+    ({"operators": -1}, "operators must be an integer >= 0, got -1"),
+    ({"operators": 1.5}, "operators must be an integer >= 0, got 1.5"),
+    ({"chunk": 0}, "chunk must be an integer >= 1, got 0"),
+    ({"workers": 0}, "workers must be an integer >= 1 or None, got 0"),
+])
+def test_simulate_arguments_are_checked(kw, error):
+    task = vaplan.load_task(EXAMPLES / "pick_and_place_vap.yaml")
+    with pytest.raises(PlanError) as err:
+        simulate(task, PolicySpec("level", 0), **{"trials": 2, **kw})
+    assert str(err.value) == error
+    assert simulate(task, PolicySpec("level", 0), trials=3.0, workers=1).trials == 3  # a JSON number

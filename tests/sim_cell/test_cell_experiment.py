@@ -96,7 +96,11 @@ def test_experiment_writes_summary_report_and_store(run):
 
 @pytest.mark.parametrize("argv, place", [
     (["--condition", "cluttered", "--operators", "0", "--trials", "1"], "--operators"),
-    (["--condition", "cluttered", "--operators", "1", "--trials", "0"], "--trials"),
+    (["--condition", "cluttered", "--operators", "1", "--trials", "0"], "--trials: trials must be an integer >= 1, got 0"),
+    (["--condition", "cluttered", "--operators", "1", "--trials", "1", "--workers", "0"],
+     "--workers: workers must be an integer >= 1, got 0"),
+    (["--condition", "cluttered", "--operators", "1", "--trials", "1", "--max-restarts", "-1"],
+     "--max-restarts: max_restarts must be an integer >= 0, got -1"),
 ])
 def test_bad_input_is_one_line_exit_2(tmp_path, argv, place):
     p = subprocess.run([sys.executable, "-m", "vaplan", "experiment", "bin-picking", *argv, "--out", str(tmp_path)],

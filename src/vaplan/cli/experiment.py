@@ -43,11 +43,8 @@ def register(subparsers) -> None:
 
 
 def _bin_picking(args) -> int:
-    from vaplan.errors import InputError
     from vaplan.sim.cell.experiment import print_progress, run_experiment
 
-    if args.workers is not None and args.workers < 1:
-        raise InputError(f"must be a positive integer, got {args.workers}", place="--workers")
     res = run_experiment(args.condition, operators=args.operators, trials=args.trials, out=args.out,
                          seed=args.seed, workers=args.workers, chapter2=not args.no_chapter2,
                          progress=None if args.quiet or not sys.stderr.isatty() else print_progress,

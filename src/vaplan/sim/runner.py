@@ -25,6 +25,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from vaplan._checks import check_int
 from vaplan.engine import expected_cost
 from vaplan.errors import PlanError
 from vaplan.model import Task, parse_task
@@ -279,10 +280,10 @@ def simulate(task: Task, policy: PolicySpec | Policy, *, trials: int, operators:
     >>> r.predicted, abs(r.z) < 4.5
     (3.0, True)
     """
-    if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
-        raise PlanError(f"trials must be a positive integer, got {trials!r}")
-    if operators < 0:
-        raise PlanError(f"operators must be >= 0, got {operators!r}")
+    trials = check_int(trials, "trials", low=1, error=PlanError)
+    operators = check_int(operators, "operators", low=0, error=PlanError)
+    chunk = check_int(chunk, "chunk", low=1, error=PlanError)
+    workers = check_int(workers, "workers", low=1, allow_none=True, error=PlanError)
     failure = failure or FailureHandling()
     probe = make_policy(policy if isinstance(policy, PolicySpec) else policy)
     if isinstance(policy, PolicySpec):

@@ -43,6 +43,7 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
+from vaplan._checks import check_int
 from vaplan.errors import InputError
 
 __all__ = ["run_experiment", "ExperimentResult", "pool_by_subtask", "LoseShiftOperator", "FAILURE_COST",
@@ -422,6 +423,8 @@ def run_experiment(condition: str, *, operators: int, trials: int, out: str | os
         N >= 1 trials per operator in each phase (data rounds, each level, each A_L).
     max_restarts : int
         Restarts (failure transitions) per trial before it ends as an abort (>= 0).
+    workers : int or None
+        Worker processes (>= 1; default ``min(2, CPUs)``).
     out : path
         Output directory (created).
     """
@@ -429,11 +432,10 @@ def run_experiment(condition: str, *, operators: int, trials: int, out: str | os
 
     if condition not in CONDITIONS:
         raise InputError(f"unknown condition {condition!r}; expected uncluttered or cluttered", place="--condition")
-    for name, v in (("--operators", operators), ("--trials", trials)):
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise InputError(f"must be a positive integer, got {v!r}", place=name)
-    if isinstance(max_restarts, bool) or not isinstance(max_restarts, int) or max_restarts < 0:
-        raise InputError(f"must be an integer >= 0, got {max_restarts!r}", place="--max-restarts")
+    operators = check_int(operators, "operators", low=1, place="--operators")
+    trials = check_int(trials, "trials", low=1, place="--trials")
+    max_restarts = check_int(max_restarts, "max_restarts", low=0, place="--max-restarts")
+    workers = check_int(workers, "workers", low=1, allow_none=True, place="--workers")
     from vaplan.runtime import open_recorder
     from vaplan.sim.cell import skeleton
 
