@@ -213,3 +213,4 @@ def test_diagnostics_cli_bad_input(tmp_path, capsys):
     assert main(["diagnostics", str(bad)]) == 2
     assert "bad.yaml" in capsys.readouterr().err
     assert main(["diagnostics", str(EXAMPLES / "disinfection.yaml"), "--degree", "-1"]) == 2
+    assert capsys.readouterr().err.strip().endswith("--degree: degree must be an integer >= 0, got -1")

@@ -71,3 +71,21 @@ def test_uncertainty_cli_json(tmp_path, capsys):
     doc = json.loads(capsys.readouterr().out)
     assert len(doc["levels"]) == len(vaplan.load_task(path).switchable) + 1
     assert main(["uncertainty", str(path), "--samples", "0"]) == 2
+
+
+def test_samples_and_chunk_are_checked(tmp_path, capsys):
+    import pytest
+
+    from vaplan.errors import InputError
+
+    task = _annotated()
+    for kw, error in (({"samples": 0}, "samples must be an integer >= 1, got 0"),
+                      ({"chunk": 0}, "chunk must be an integer >= 1, got 0"),
+                      ({"samples": 10.5}, "samples must be an integer >= 1, got 10.5")):
+        with pytest.raises(InputError) as err:
+            uncertainty(task, **kw)
+        assert str(err.value) == error
+    path = tmp_path / "t.yaml"
+    vaplan.write_task(task, path)
+    assert main(["uncertainty", str(path), "--chunk", "0"]) == 2
+    assert capsys.readouterr().err.strip().endswith(f"{path}: --chunk: chunk must be an integer >= 1, got 0")

@@ -110,7 +110,11 @@ def test_bad_arguments_are_exit_2(capsys, examples_dir):
         main(["levels"])
     assert exc.value.code == 2
     code, _, err = run(capsys, "export", str(examples_dir / "disinfection.yaml"), "--plan", "level:99", "--to", "prism")
-    assert code == 2 and "--plan" in err
+    assert code == 2 and "--plan: level must be an integer in [0, 7], got 99" in err
+    for bad, shown in (("-1", "-1"), ("x", "'x'")):  # -1 is not the last level
+        code, _, err = run(capsys, "export", str(examples_dir / "disinfection.yaml"), "--plan", f"level:{bad}",
+                           "--to", "prism")
+        assert code == 2 and f"--plan: level must be an integer in [0, 7], got {shown}" in err
 
 
 def test_levels_skips_a_costly_global_optimum(capsys, examples_dir, monkeypatch):

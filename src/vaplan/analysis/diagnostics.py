@@ -54,6 +54,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vaplan._checks import check_int
 from vaplan.engine import expected_cost, ties
 from vaplan.errors import InputError
 from vaplan.model import AUTONOMOUS, MANUAL, Task
@@ -271,8 +272,7 @@ def diagnostics(task: Task, *, operators: Mapping[str, Task] | None = None, stor
         raise InputError(f"spread must be one of {', '.join(SPREADS)}, got {spread!r}", place="--spread")
     if direction not in DIRECTIONS:
         raise InputError(f"direction must be one of {', '.join(DIRECTIONS)}, got {direction!r}", place="--direction")
-    if degree < 0:
-        raise InputError(f"degree must be >= 0, got {degree}", place="--degree")
+    degree = check_int(degree, "degree", low=0, place="--degree")
     lv = _levels(task)
     best = _optimum(task)
     K = len(lv.levels) - 1

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vaplan._checks import check_int
 from vaplan.errors import InputError, PlanError
 from vaplan.model import Task
 from vaplan.parallel import LOCAL, imap, run_jobs, task_shared
@@ -120,8 +121,8 @@ def monte_carlo(task: Task, *, samples: int, chunk: int = 2000, seed: int = 0, k
     array too and returns an empty ``level_costs``."""
     from vaplan.analysis.uncertainty import UncertaintyResult
 
-    if samples < 1 or chunk < 1:
-        raise InputError("samples and chunk must be >= 1", place="--samples")
+    samples = check_int(samples, "samples", low=1, place="--samples")
+    chunk = check_int(chunk, "chunk", low=1, place="--chunk")
     sizes = [min(chunk, samples - i) for i in range(0, samples, chunk)]
     starts = np.concatenate([[0], np.cumsum(sizes)])
     C = None

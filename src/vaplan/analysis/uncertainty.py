@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vaplan._checks import check_int
 from vaplan.analysis import _loops
 from vaplan.engine import compile_task
 from vaplan.engine import kernels as AK
@@ -197,6 +198,8 @@ def uncertainty(task: Task, *, samples: int = 1000, seed: int = 0, chunk: int = 
     >>> bool(abs(res.p_level_optimal.sum() - 1) < 1e-9)
     True
     """
+    samples = check_int(samples, "samples", low=1)
+    chunk = check_int(chunk, "chunk", low=1)
     if _loops.has_loops(task):
         return _uncertainty_loops(task, samples=samples, seed=seed, chunk=chunk)
     ct = compile_task(task)

@@ -7,6 +7,7 @@ import json
 import math
 import sys
 
+from vaplan._checks import check_int
 from vaplan.errors import InputError
 
 __all__ = ["register"]
@@ -145,10 +146,8 @@ def _sensitivity(args) -> int:
 def _uncertainty(args) -> int:
     from vaplan.analysis.uncertainty import uncertainty
 
-    if args.samples < 1:
-        raise InputError("must be >= 1", source=args.file, place="--samples")
-    if args.chunk < 1:
-        raise InputError("must be >= 1", source=args.file, place="--chunk")
+    check_int(args.samples, "samples", low=1, source=args.file, place="--samples")
+    check_int(args.chunk, "chunk", low=1, source=args.file, place="--chunk")
     task = _load(args.file)
     if not _has_posteriors(task):
         import sys
@@ -268,8 +267,7 @@ def _report(args) -> int:
 
     from vaplan.analysis.report import STEPS, write_report
 
-    if args.samples < 1:
-        raise InputError("must be >= 1", source=args.file, place="--samples")
+    check_int(args.samples, "samples", low=1, source=args.file, place="--samples")
     out = pathlib.Path(args.out)
     if not out.parent.exists():
         raise InputError("no such directory", source=str(out.parent), place="--out")
@@ -290,8 +288,8 @@ def _report(args) -> int:
 def _sweep(args) -> int:
     from vaplan.analysis import sweep
 
-    if args.samples and args.chunk < 1:
-        raise InputError("must be >= 1", source=args.files[0], place="--chunk")
+    if args.samples:
+        check_int(args.chunk, "chunk", low=1, source=args.files[0], place="--chunk")
     tasks = {f: _load(f) for f in args.files}
     out: dict = {}
     if args.grid:

@@ -7,6 +7,7 @@ import json
 import os
 import sys
 
+from vaplan._checks import check_level
 from vaplan.errors import InputError, PlanError, VaplanError
 
 __all__ = ["register"]
@@ -322,11 +323,10 @@ def _resolve_plan(task, args) -> list[str]:
     if spec.startswith("level:"):
         res = levels(task)
         try:
-            lv = int(spec[6:])
-            return list(res.levels[lv].autonomous)
-        except (ValueError, IndexError):
-            raise InputError(f"level must be 0..{len(res.levels) - 1}, got {spec[6:]!r}", source=args.file,
-                             place=flag) from None
+            value: object = int(spec[6:])
+        except ValueError:
+            value = spec[6:]
+        return list(res.levels[check_level(value, len(res.levels) - 1, source=args.file, place=flag)].autonomous)
     if os.path.isfile(spec):
         try:
             with open(spec, encoding="utf-8") as fh:

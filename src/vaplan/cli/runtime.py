@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 
+from vaplan._checks import check_level
 from vaplan.errors import InputError
 
 __all__ = ["register"]
@@ -35,20 +36,15 @@ def policy_spec(args, task):
     from vaplan.sim import PolicySpec
 
     if args.level is not None:
-        k = len(task.switchable)
-        if args.level > k:
-            raise InputError(f"level must be in [0, {k}] ({k} switchable subtasks), got {args.level}",
-                             source=args.file, place="--level")
-        spec = PolicySpec("level", args.level)
+        k = len(task.switchable)  # levels 0..K, one per switchable subtask added
+        spec = PolicySpec("level", check_level(args.level, k, source=args.file, place="--level"))
     elif args.optimal:
         spec = PolicySpec("optimal")
     elif args.vap is not None:
         from vaplan.planners import vap
 
         k = len(vap(task).ranking)  # NotAChainError names the file and the rule
-        if args.vap > k:
-            raise InputError(f"A_L must be in [0, {k}], got {args.vap}", source=args.file, place="--vap")
-        spec = PolicySpec("vap", args.vap)
+        spec = PolicySpec("vap", check_level(args.vap, k, name="A_L", source=args.file, place="--vap"))
     else:
         names = [s.strip() for s in args.plan.split(",") if s.strip()]
         unknown = [s for s in names if s not in task.subtasks]
