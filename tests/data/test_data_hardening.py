@@ -274,3 +274,18 @@ def test_degenerate_thesis_attribution_fit_is_flagged(capsys, tmp_path, examples
     assert code == 0 and "looks degenerate" in err and "--attribution local" in err
     code, _, err = run(capsys, "fit", task, "--store", db, "-o", tmp_path / "l.yaml")
     assert code == 0 and "looks degenerate" not in err
+
+
+@pytest.mark.parametrize("kw, error", [
+    ({"trials": -1}, "trials must be an integer >= 0, got -1"),
+    ({"trials": 2.5}, "trials must be an integer >= 0, got 2.5"),
+    ({"operators": 0}, "operators must be an integer >= 1, got 0"),
+    ({"max_steps": 0}, "max_steps must be an integer >= 1, got 0"),
+    ({"retry_rate": 1.0}, "retry_rate must be a number in [0, 1), got 1"),
+    ({"retry_rate": -0.1}, "retry_rate must be a number in [0, 1], got -0.1"),
+    ({"cv": float("nan")}, "cv must be a number >= 0, got nan"),
+])
+def test_synth_arguments_are_checked(chain_task, kw, error):
+    with pytest.raises(InputError) as err:
+        synth(chain_task, **{"trials": 3, **kw})
+    assert str(err.value) == error

@@ -52,3 +52,10 @@ def test_matches_plain_reference(xs, window):
     assert f["p.m0.mean"] == pytest.approx(mean, abs=1e-6)
     assert f["p.m0.min"] == min(w) and f["p.m0.max"] == max(w) and f["p.m0.delta"] == w[-1] - w[0]
     assert f["p.m0.std"] == pytest.approx(math.sqrt(sum((x - mean) ** 2 for x in w) / len(w)), abs=1e-6)
+
+
+@pytest.mark.parametrize("bad", [0, -3, 2.5, True])
+def test_window_is_a_positive_integer(bad):
+    with pytest.raises(ValueError, match=rf"^window must be an integer >= 1, got {bad}$"):
+        FeatureExtractor([BLOCK], window=bad)
+    assert FeatureExtractor([BLOCK], window=4.0).window == 4

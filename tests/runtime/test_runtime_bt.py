@@ -160,3 +160,29 @@ def test_successor_fallback_is_ordered_by_probability():
         assert [c.get("ID") for c in fb] == order
     with pytest.raises(PlanError, match="unknown subtask"):
         to_behaviortree_xml(task, autonomous=["P9"])
+
+
+RETRY_IN_PLACE = """
+name: retry in place
+start: a
+subtasks: {P1: pick}
+nodes:
+  a: {subtask: P1, autonomous: {cost: 2, next: [{to: g, p: 0.9}], failure_cost: 1, failure_to: a},
+      manual: {cost: 5, next: [{to: g, p: 1}]}}
+  g: {goal: true}
+"""
+
+
+@pytest.mark.parametrize("bad, error", [
+    (0, "max_attempts other than -1 (unbounded) must be an integer >= 1, got 0"),
+    (-2, "max_attempts other than -1 (unbounded) must be an integer >= 1, got -2"),
+    (True, "max_attempts must be an integer, got True"),
+    (2.5, "max_attempts must be an integer, got 2.5"),
+])
+def test_max_attempts_is_checked(bad, error):
+    task = vaplan.loads_task(RETRY_IN_PLACE)
+    with pytest.raises(PlanError) as err:
+        to_behaviortree_xml(task, ["P1"], max_attempts=bad)
+    assert str(err.value) == error
+    for ok, shown in ((-1, "-1"), (3.0, "3")):
+        assert f'num_attempts="{shown}"' in to_behaviortree_xml(task, ["P1"], max_attempts=ok)

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vaplan._checks import check_int, check_number
 from vaplan.data.schema import RECOVERY, arrow_schema
 from vaplan.errors import InputError, require
 
@@ -116,12 +117,13 @@ def synth(
     pyarrow.Table
     """
     pa = require("pyarrow", "data")
-    if trials < 0 or operators < 1:
-        raise InputError("need trials >= 0 and operators >= 1")
-    if not 0 <= retry_rate < 1:
-        raise InputError(f"retry rate must be in [0, 1), got {retry_rate}")
-    if cv < 0:
-        raise InputError(f"cv must be >= 0, got {cv}")
+    trials = check_int(trials, "trials", low=0)
+    operators = check_int(operators, "operators", low=1)
+    max_steps = check_int(max_steps, "max_steps", low=1)
+    max_failures = check_int(max_failures, "max_failures", low=0)
+    if check_number(retry_rate, "retry_rate", low=0, high=1) == 1:  # every attempt a retry: no end
+        raise InputError("retry_rate must be a number in [0, 1), got 1")
+    cv = check_number(cv, "cv", low=0)
     rng = np.random.default_rng(seed)
     names = list(operator_names) if operator_names else [f"op{j + 1}" for j in range(operators)]
     if len(names) < operators:

@@ -42,6 +42,7 @@ import warnings
 from collections.abc import Iterable
 from xml.etree import ElementTree as ET
 
+from vaplan._checks import check_int
 from vaplan.engine import chosen_groups, plan_vector
 from vaplan.errors import PlanError, VaplanWarning
 from vaplan.model import AUTONOMOUS, MANUAL, Task
@@ -152,8 +153,9 @@ def to_behaviortree_xml(task: Task, autonomous: Iterable[str] = (), *, max_attem
     >>> "P1_mode:=&apos;autonomous&apos;" in xml or "P1_mode:='autonomous'" in xml
     True
     """
-    if isinstance(max_attempts, bool) or not isinstance(max_attempts, int) or not (max_attempts >= 1 or max_attempts == -1):
-        raise PlanError(f"max_attempts must be an integer >= 1 or -1 (unbounded), got {max_attempts!r}")
+    attempts_cap = check_int(max_attempts, "max_attempts", error=PlanError)
+    if attempts_cap != -1:  # -1: unbounded
+        check_int(attempts_cap, "max_attempts other than -1 (unbounded)", low=1, error=PlanError)
     plan = list(autonomous)
     plan_vector(task, plan)  # unknown subtasks -> PlanError
     auto = set(plan)
@@ -165,7 +167,7 @@ def to_behaviortree_xml(task: Task, autonomous: Iterable[str] = (), *, max_attem
     restarts = any(t == start for _, t in back) or any(
         nid != start and followed[nid].failure_to == start for nid in order if nid in followed)
     notes: list[str] = []
-    attempts = str(max_attempts)
+    attempts = str(attempts_cap)
 
     main_id = bt_id(task.name)
     root = ET.Element("root", BTCPP_format="4", main_tree_to_execute=main_id)

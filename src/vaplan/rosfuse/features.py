@@ -21,6 +21,7 @@ import math
 from collections import deque
 from collections.abc import Iterable
 
+from vaplan._checks import check_int
 from vaplan.rosfuse.protocol import FLOAT, INT, STRING, Declaration, Message
 
 __all__ = ["FeatureExtractor", "member_labels", "STATS"]
@@ -58,9 +59,7 @@ class FeatureExtractor:
     """
 
     def __init__(self, declarations: Iterable[Declaration], *, window: int = 10):
-        if window < 1:
-            raise ValueError("window must be >= 1")
-        self.window = window
+        self.window = check_int(window, "window", low=1)  # an InputError, so also a ValueError
         self._decls = {d.name: d for d in declarations}
         self._labels = {n: member_labels(d) for n, d in self._decls.items()}
         self._hist: dict[str, list[deque]] = {}
