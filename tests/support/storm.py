@@ -5,9 +5,9 @@ from __future__ import annotations
 from support import require_module
 
 
-def storm_value(task, autonomous, prop: str, tmp_path) -> float:
-    """``prop`` checked by Storm on the plan's model (:func:`vaplan.export.to_prism`), from the
-    initial state. Storm's native solver at precision 1e-12 and policy iteration for minima: its
+def storm_value(task, autonomous, prop: str, tmp_path, *, groups: str = "all") -> float:
+    """``prop`` checked by Storm on the plan's model (:func:`vaplan.export.to_prism` with
+    ``groups``), from the initial state. Storm's native solver at precision 1e-12 and policy iteration for minima: its
     default precision (1e-6) is too coarse for the loops of the bundled examples."""
     stormpy = require_module("stormpy")
     from stormpy.environments import Environment, MinMaxMethod
@@ -15,7 +15,7 @@ def storm_value(task, autonomous, prop: str, tmp_path) -> float:
     from vaplan.export import to_prism
 
     f = tmp_path / "m.prism"
-    f.write_text(to_prism(task, autonomous))
+    f.write_text(to_prism(task, autonomous, groups=groups))
     prog = stormpy.parse_prism_program(str(f))
     props = stormpy.parse_properties(prop, prog)
     model = stormpy.build_model(prog, props)

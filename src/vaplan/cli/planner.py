@@ -346,7 +346,10 @@ def _export(args) -> int:
     if args.to == "prism":
         from vaplan.export import to_prism
 
-        text = to_prism(task, auto)
+        text = to_prism(task, auto, groups=args.groups or "all")
+    elif args.groups is not None:
+        raise InputError("--groups applies to --to prism (a behavior tree runs the followed groups)",
+                         place="--groups")
     else:
         try:
             from vaplan.export.behaviortree import to_behaviortree_xml
@@ -390,5 +393,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = add("export", "export a plan's model (PRISM DTMC/MDP, or BehaviorTree.CPP XML)", _export)
     p.add_argument("--to", required=True, choices=("prism", "behaviortree"), help="target format")
+    p.add_argument("--groups", choices=("all", "followed"), default=None,
+                   help="prism: every group a choice (an MDP; default) or only the group each mode "
+                        "follows (a DTMC whose P=? [ F \"goal\" ] is the success probability)")
     _plan_options(p)
     p.add_argument("-o", "--output", metavar="FILE", help="write here instead of stdout")

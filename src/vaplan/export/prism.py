@@ -13,12 +13,20 @@ per-outcome costs (PRISM transition rewards cannot depend on the successor).
 Check with ``R{"cost"}=? [ F "done" ]`` (DTMC) or ``R{"cost"}min=? [ F "done" ]`` (MDP); Storm
 answers ``inf`` where the plan may never finish, as vaplan does. The success probability is
 ``P=? [ F "goal" ]`` (DTMC).
+
+Which group a mode follows is the engine's one rule (:func:`vaplan.engine.chosen_groups`: the first
+group whose value ties the cheapest, relative tolerance ``REL_TIE``), the group the executive runs
+and the success probability counts: in an MDP its action is marked ``// followed``, and
+``groups="followed"`` exports only those groups, a DTMC whose ``P=? [ F "goal" ]`` is the plan's
+success probability as vaplan computes it (the MDP's minimum reward is E(start) either way).
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable
 
+from vaplan._checks import check_choice
+from vaplan.engine import chosen_groups
 from vaplan.model import Task
 
 __all__ = ["to_prism", "prism_property"]
@@ -28,7 +36,12 @@ def _num(x: float) -> str:
     return repr(float(x))
 
 
-def _uses_choice(task: Task, auto: set[str]) -> bool:
+GROUPS = ("all", "followed")
+
+
+def _uses_choice(task: Task, auto: set[str], groups: str = "all") -> bool:
+    if check_choice(groups, "groups", GROUPS) == "followed":
+        return False
     for n in task.nodes.values():
         m = n.mode_for(n.subtask in auto)
         if m is not None and len(m.groups) > 1:
@@ -36,7 +49,7 @@ def _uses_choice(task: Task, auto: set[str]) -> bool:
     return False
 
 
-def prism_property(task: Task, autonomous: Iterable[str] = ()) -> str:
+def prism_property(task: Task, autonomous: Iterable[str] = (), *, groups: str = "all") -> str:
     """The property whose value is the plan's expected cost E(start) (Eq. 3.8).
 
     Parameters
@@ -45,17 +58,19 @@ def prism_property(task: Task, autonomous: Iterable[str] = ()) -> str:
         The task.
     autonomous : iterable of str, default ()
         The plan's autonomous subtasks.
+    groups : {"all", "followed"}, default "all"
+        As in :func:`to_prism`.
 
     Returns
     -------
     str
         ``R{"cost"}=? [ F "done" ]``, or the ``min`` form for an MDP (see :func:`to_prism`).
     """
-    mdp = _uses_choice(task, set(autonomous))
+    mdp = _uses_choice(task, set(autonomous), groups)
     return 'R{"cost"}min=? [ F "done" ]' if mdp else 'R{"cost"}=? [ F "done" ]'
 
 
-def to_prism(task: Task, autonomous: Iterable[str] = ()) -> str:
+def to_prism(task: Task, autonomous: Iterable[str] = (), *, groups: str = "all") -> str:
     """The plan's model as PRISM source text (see the module docstring).
 
     Parameters
@@ -64,22 +79,28 @@ def to_prism(task: Task, autonomous: Iterable[str] = ()) -> str:
         The task.
     autonomous : iterable of str, default ()
         The plan's autonomous subtasks.
+    groups : {"all", "followed"}, default "all"
+        ``"all"``: every group of a mode is a choice (Models I/II, Sec. 3.3), the followed one
+        marked. ``"followed"``: only the group :func:`vaplan.engine.chosen_groups` picks.
 
     Returns
     -------
     str
-        A PRISM DTMC (an MDP when a used mode has several groups) whose :func:`prism_property`
-        value is the plan's E(start) (Eq. 3.8).
+        A PRISM DTMC (an MDP when a used mode has several groups and ``groups="all"``) whose
+        :func:`prism_property` value is the plan's E(start) (Eq. 3.8).
     """
     auto = set(autonomous)
     ids = list(task.nodes)
     idx = {nid: i for i, nid in enumerate(ids)}
     fail = len(ids)
-    mdp = _uses_choice(task, auto)
+    mdp = _uses_choice(task, auto, groups)
+    used = [n.mode_for(n.subtask in auto) for n in task.nodes.values()]
+    several = any(m is not None and len(m.groups) > 1 for m in used)
+    followed = chosen_groups(task, sorted(auto & set(task.switchable))) if several else {}
     lines = [
         f"// vaplan export of {task.name!r}" + (f" (units: {task.units})" if task.units else ""),
         f"// plan: autonomous = [{', '.join(s for s in task.subtasks if s in auto)}]",
-        f"// check: {prism_property(task, auto)}",
+        f"// check: {prism_property(task, auto, groups=groups)}",
         "mdp" if mdp else "dtmc",
         "",
         "module task",
@@ -94,7 +115,10 @@ def to_prism(task: Task, autonomous: Iterable[str] = ()) -> str:
         if mode is None:
             lines.append(f"  [] s={i} -> 1 : (s'={i});")
             continue
+        chosen = followed.get((nid, _which(node, auto)), 0)
         for gi, g in enumerate(mode.groups):
+            if not mdp and gi != chosen:
+                continue
             probs: dict[int, float] = {}
             for o in g.outcomes:
                 probs[idx[o.to]] = probs.get(idx[o.to], 0.0) + o.p
@@ -107,7 +131,8 @@ def to_prism(task: Task, autonomous: Iterable[str] = ()) -> str:
                 probs[dest] = probs.get(dest, 0.0) + (1.0 - total)
             upd = " + ".join(f"{_num(p)} : (s'={t})" for t, p in probs.items())
             action = f"n{i}g{gi}"
-            lines.append(f"  [{action}] s={i} -> {upd};")
+            mark = " // followed" if mdp and len(mode.groups) > 1 and gi == chosen else ""
+            lines.append(f"  [{action}] s={i} -> {upd};{mark}")
             step = mode.cost + sum(o.p * o.cost for o in g.outcomes) + g.failure_probability * g.failure_cost
             rewards.append(f"  [{action}] true : {_num(step)};")
     lines.append(f"  // {fail}: failure (absorbing)")
