@@ -1,5 +1,6 @@
 """Analysis and adaptivity: online re-planning, sensitivity, uncertainty, the thesis'
-diagnostics (Ch. 3.4, Tables 5.5/5.6), probability predictors, Dask sweeps and HTML reports."""
+diagnostics (Ch. 3.4, Tables 5.5/5.6), probability predictors, Dask sweeps, HTML reports and
+random tasks for tests and benchmarks (``synth``)."""
 
 from vaplan.analysis.online import OnlinePlanner
 from vaplan.analysis.sensitivity import (

@@ -3,7 +3,16 @@ or without loops, and the plan's success probability P(reach a goal).
 
 With loops the plan is an absorbing Markov chain (a stochastic shortest-path problem where modes have
 several groups); E is ``+inf`` at every node from which the task may never end (see
-:mod:`vaplan.engine.reference` for the exact definitions)."""
+:mod:`vaplan.engine.reference` for the exact definitions).
+
+The engine owns the compiled cost kernels (the optimum's branch-and-bound search in
+:mod:`vaplan.planners.optimum` is built on them): ``_compiled`` lays the task out as flat arrays
+(:class:`CompiledTask`), ``_kernels`` holds the acyclic sweeps and the group rule, ``_batch`` the
+analysis kernels, ``_loops`` the loop solver and ``_traps`` the never-ending-loop checks; the
+planners and the analysis package reach them through :mod:`vaplan.engine.kernels`, everything else
+through the names below. :mod:`vaplan.engine.reference` is the plain evaluator they are tested
+against.
+"""
 
 from __future__ import annotations
 

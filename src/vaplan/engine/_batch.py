@@ -1,6 +1,6 @@
 """Numba kernels for the analysis package (online ladder, sensitivity, Monte Carlo), over the flat
 arrays of :class:`vaplan.engine.CompiledTask` (nodes in evaluation order: successors first). They
-live in the engine, which owns every compiled kernel; callers reach them through
+live in the engine, which owns the cost kernels; callers reach them through
 :mod:`vaplan.engine.kernels`.
 
 They reuse the engine's per-node formula :func:`vaplan.engine._kernels._mode_value`

@@ -1,8 +1,7 @@
 """The engine's compiled kernels: the internal API the planners and the analysis package call.
 
-Every Numba kernel of vaplan lives in :mod:`vaplan.engine` and works on the flat arrays of one
-:class:`~vaplan.engine.CompiledTask` (``kernel_args(ct)`` gives the nine arrays the sweeps take, in
-their documented order):
+The engine's Numba kernels work on the flat arrays of one :class:`~vaplan.engine.CompiledTask`
+(``kernel_args(ct)`` gives the nine arrays the sweeps take, in their documented order):
 
 - the acyclic sweeps (``evaluate``, ``evaluate_subset``, ``relaxed``, ``success``, the ladder's
   ``ladder_step_fast`` / ``score_candidates_full`` / ``affected_csr`` / ``between_csr``, ...), and
@@ -12,7 +11,9 @@ their documented order):
   ``loop_relaxed`` (the per-node relaxation on loops, the branch-and-bound bound).
 
 Not a stable public API: names may change with the engine; the public functions are those of
-:mod:`vaplan.engine`.
+:mod:`vaplan.engine`. The other compiled code of vaplan is the optimum's branch-and-bound search
+(``planners/optimum.py``, built on these sweeps), the fast JSON loader (``model/_fastkernels.py``)
+and the trial store's row hash (``data/_hash.py``).
 """
 
 from vaplan.engine._batch import *  # noqa: F403

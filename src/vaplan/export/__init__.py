@@ -1,4 +1,11 @@
-"""Exporters: a plan's model for other tools (PRISM/Storm, BehaviorTree.CPP v4 XML)."""
+"""Exporters: a plan's model for other tools.
+
+- :mod:`~vaplan.export.prism` - PRISM DTMC/MDP for checking in PRISM or Storm;
+- :mod:`~vaplan.export.behaviortree` - BehaviorTree.CPP v4 XML.
+
+Both follow the outcome group the engine's rule picks (:func:`vaplan.engine.chosen_groups`), as the
+executive does.
+"""
 
 from vaplan.export.behaviortree import bt_id, to_behaviortree_xml
 from vaplan.export.prism import prism_property, to_prism
