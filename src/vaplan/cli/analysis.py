@@ -109,7 +109,7 @@ def _sensitivity(args) -> int:
                 print(f"{th.path}: no value in range makes the optimum run {th.subtask} autonomously")
             else:
                 print(f"{th.path}: {_fmt(th.value)} -> {_fmt(th.threshold)} (change {_fmt(th.change)}) "
-                      f"before {th.subtask} runs autonomously; plan then: {', '.join(th.plan) or '(all manual)'}")
+                      f"before {th.subtask} runs autonomously; plan then: {', '.join(th.plan or ()) or '(all manual)'}")
         return 0
     if _dask_requested(args):
         from vaplan.analysis._params import ParamIndex

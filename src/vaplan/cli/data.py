@@ -136,7 +136,7 @@ def _cmd_synth(args) -> int:
         name, path = it.split("=", 1)
         op_tasks[name] = _task(path)
     names = [s.strip() for s in args.operator_names.split(",")] if args.operator_names else None
-    levels = None
+    levels: str | list[int] | None = None
     if args.levels:
         if args.levels == "all":
             levels = "all"
@@ -204,9 +204,9 @@ def _cmd_fit(args) -> int:
     else:
         os.makedirs(args.output, exist_ok=True)
         files = {}
-        for name, res in results.items():
+        for name, group in results.items():
             path = os.path.join(args.output, f"{name}.yaml")
-            write_task(res.task, path, header=header + f"\ngroup: {name}")
+            write_task(group.task, path, header=header + f"\ngroup: {name}")
             files[name] = path
         out = {"output": args.output, "files": files}
     if args.json:

@@ -17,8 +17,13 @@ import json
 import signal
 import sys
 import threading
+from typing import TYPE_CHECKING
 
 from vaplan.errors import InputError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from vaplan.ros.ros1 import Ros1Bus
+    from vaplan.ros.ros2 import Ros2Bus
 
 
 def register(subparsers) -> None:
@@ -125,7 +130,7 @@ def _bridge(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     stop = threading.Event()
     old = _signals(stop)
-    bus = None
+    bus: Ros1Bus | Ros2Bus | None = None
     try:
         probe = Bridge(cfg, port=args.port)  # a missing device is bad input before any node starts
         try:
@@ -140,8 +145,8 @@ def _bridge(args: argparse.Namespace) -> int:
         else:
             from vaplan.ros.ros2 import Ros2Bus
 
-            bus = Ros2Bus(domain=args.domain, config=args.cyclone_config)
-            where = f"ros2 domain {bus.domain}"
+            ros2 = Ros2Bus(domain=args.domain, config=args.cyclone_config)
+            bus, where = ros2, f"ros2 domain {ros2.domain}"
         bridge = Bridge(cfg, port=args.port, bus=bus)
         try:
             _open(bridge, args, wait_s=max(args.wait, 2.0))

@@ -38,11 +38,15 @@ import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from types import MappingProxyType
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from vaplan.data.schema import MODES, RECOVERY
 from vaplan.errors import InputError, VaplanWarning, require
+
+if TYPE_CHECKING:  # pragma: no cover
+    from vaplan.model import Task
 
 __all__ = ["ModeFit", "OutcomeFit", "FitResult", "fit", "fit_groups", "group_file_name", "ATTRIBUTIONS", "FIT_COLUMNS"]
 
@@ -133,7 +137,7 @@ class FitResult:
         Problems found in the data (few executions, unobserved modes, ...).
     """
 
-    task: object
+    task: Task
     modes: tuple[ModeFit, ...]
     attribution: str
     retry_as_failure: bool

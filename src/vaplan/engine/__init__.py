@@ -59,7 +59,12 @@ def ties(a: float, b: float) -> bool:
     return d != np.inf and d <= REL_TIE * max(abs(a), abs(b))
 
 
-def kernel_args(ct: CompiledTask) -> tuple:
+#: The nine arrays of :func:`kernel_args` (fixed length, so a type checker counts a kernel's arguments).
+KernelArgs = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                   np.ndarray, np.ndarray]
+
+
+def kernel_args(ct: CompiledTask) -> KernelArgs:
     """The nine arrays of a compiled task in the order the Numba kernels take them.
 
     Parameters

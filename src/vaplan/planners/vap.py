@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from vaplan._checks import check_level
 from vaplan.engine import expected_cost, json_number
 from vaplan.errors import NotAChainError, PlanError
-from vaplan.model import AUTONOMOUS, MANUAL, Task
+from vaplan.model import AUTONOMOUS, MANUAL, Node, Task
 
 __all__ = ["VapLevel", "VapResult", "vap", "chain", "select_module"]
 
@@ -122,11 +122,10 @@ def chain(task: Task) -> list[str]:
         if node.kind == "assignable":
             if not node.switchable:
                 raise NotAChainError(f"{src}: nodes.{nid}: a chain node must offer both autonomous and manual modes")
-            if node.subtask in seen_sub:
-                raise NotAChainError(
-                    f"{src}: nodes.{nid}: subtask {node.subtask!r} is repeated (also at {seen_sub[node.subtask]})"
-                )
-            seen_sub[node.subtask] = nid
+            sub = _subtask(node)
+            if sub in seen_sub:
+                raise NotAChainError(f"{src}: nodes.{nid}: subtask {sub!r} is repeated (also at {seen_sub[sub]})")
+            seen_sub[sub] = nid
         targets = []
         for mname, m in node.modes.items():
             if len(m.groups) != 1 or len(m.groups[0].outcomes) != 1:
@@ -177,7 +176,7 @@ def vap(task: Task) -> VapResult:
     path = chain(task)
     assignable = [task.nodes[n] for n in path if task.nodes[n].kind == "assignable"]
     order = {s: i for i, s in enumerate(task.subtasks)}
-    p_auto = {n.subtask: n.modes[AUTONOMOUS].groups[0].outcomes[0].p for n in assignable}
+    p_auto = {_subtask(n): n.modes[AUTONOMOUS].groups[0].outcomes[0].p for n in assignable}
     ranking = tuple(sorted(p_auto, key=lambda s: (-p_auto[s], order[s])))
     out = []
     for lv in range(len(ranking) + 1):
@@ -222,5 +221,11 @@ def select_module(result: VapResult, task: Task, node: str, a_l: int) -> str:
         raise PlanError(f"{node!r} is not a chain step of {task.name!r}")
     if n.kind == "fixed":
         return "fixed"
-    return AUTONOMOUS if result.rank(n.subtask) < a_l else MANUAL
+    return AUTONOMOUS if result.rank(_subtask(n)) < a_l else MANUAL
+
+
+def _subtask(node: Node) -> str:
+    """The subtask of an assignable node (the model gives every assignable node one)."""
+    assert node.subtask is not None, node
+    return node.subtask
 

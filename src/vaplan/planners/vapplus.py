@@ -9,7 +9,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vaplan.engine import CompiledTask, compile_task, evaluate_plan, json_number, kernel_args, ties
+from vaplan.engine import (
+    CompiledTask,
+    KernelArgs,
+    compile_task,
+    evaluate_plan,
+    json_number,
+    kernel_args,
+    ties,
+)
 from vaplan.engine import kernels as K
 from vaplan.model import Task
 
@@ -175,7 +183,7 @@ def is_convex(costs) -> bool:
     return all(c[i - 1] - 2 * c[i] + c[i + 1] >= -1e-9 * max(1.0, abs(c[i])) for i in range(1, len(c) - 1))
 
 
-def affected_sets(task: Task, ct: CompiledTask) -> tuple[np.ndarray, np.ndarray]:
+def affected_sets(task: Task | None, ct: CompiledTask) -> tuple[np.ndarray, np.ndarray]:
     """Per switchable subtask, the nodes whose E can change when it switches.
 
     These are its switchable nodes and their ancestors, restricted to nodes reachable from start
@@ -183,8 +191,8 @@ def affected_sets(task: Task, ct: CompiledTask) -> tuple[np.ndarray, np.ndarray]
 
     Parameters
     ----------
-    task : Task
-        The task.
+    task : Task or None
+        The task (not read: ``ct`` holds all that is needed).
     ct : CompiledTask
         ``task`` compiled.
 
@@ -213,7 +221,7 @@ def _thread_pool() -> ThreadPoolExecutor:
     return _POOL[1]
 
 
-def _score_full(args, plan, cand, start, bufs, out) -> None:
+def _score_full(args: KernelArgs, plan, cand, start, bufs, out) -> None:
     """Score candidates by full evaluations, split over threads (the kernel releases the GIL)."""
     if len(bufs) == 1 or len(cand) < 2 * len(bufs):
         K.score_candidates_full(*args, plan, cand, start, bufs[0], out)
@@ -221,8 +229,11 @@ def _score_full(args, plan, cand, start, bufs, out) -> None:
     parts = np.array_split(np.arange(len(cand)), len(bufs))
     outs = [np.empty(len(ix)) for ix in parts]
     pool = _thread_pool()
-    for f in [pool.submit(K.score_candidates_full, *args, plan, cand[ix], start, buf, o)
-              for ix, buf, o in zip(parts, bufs, outs, strict=True)]:
+
+    def part(ix: np.ndarray, buf: np.ndarray, o: np.ndarray) -> None:
+        K.score_candidates_full(*args, plan, cand[ix], start, buf, o)
+
+    for f in [pool.submit(part, ix, buf, o) for ix, buf, o in zip(parts, bufs, outs, strict=True)]:
         f.result()
     for ix, o in zip(parts, outs, strict=True):
         out[ix] = o
@@ -500,6 +511,7 @@ def _ladder_loops(ct: CompiledTask) -> list[Level]:
             v = float(E[ct.start])
             if best is None or (v < best[0] and not ties(v, best[0])):
                 best = (v, s, float(P[ct.start]))
+        assert best is not None  # remaining is not empty
         v, s, p = best
         plan[s] = 1
         remaining.remove(s)

@@ -13,6 +13,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from vaplan.errors import VaplanError, require
 from vaplan.rosfuse.bus import Bus, Subscription, control_topic, peripheral_topic
@@ -79,7 +80,7 @@ class Bridge:
         self.clock = clock
         self.stream = PacketStream(config.peripherals)
         self._controls = {d.name: d for d in config.controls}
-        self._ser = None
+        self._ser: Any = None  # a serial.Serial while the link is up (pyserial has no type stubs)
         self._write_lock = threading.Lock()
         self._next_attempt = 0.0
         self._ever_connected = False

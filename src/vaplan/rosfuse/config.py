@@ -110,7 +110,7 @@ def _split_list(value: str) -> list[str]:
     return [p.strip() for p in value.split(",")] if value.strip() else []
 
 
-def _finish(sec: _Section, source: str) -> tuple[str, object]:
+def _finish(sec: _Section, source: str) -> tuple[str, SerialConfig | tuple[Declaration, int]]:
     def err(msg: str, line: int = sec.line) -> InputError:
         return InputError(msg, source=source, place=f"line {line}")
 
@@ -220,12 +220,12 @@ def parse_config(text: str, *, source: str = "<config>") -> Config:
     seen: dict[str, int] = {}
     for sec in sections:
         kind, result = _finish(sec, source)
-        if kind == "SERIAL":
+        if isinstance(result, SerialConfig):
             if serial is not None:
                 raise InputError("a second <SERIAL> section", source=source, place=f"line {sec.line}")
-            serial = result  # type: ignore[assignment]
+            serial = result
             continue
-        decl, name_line = result  # type: ignore[misc]
+        decl, name_line = result
         if decl.name in seen:
             raise InputError(
                 f"name {decl.name!r} already declared on line {seen[decl.name]}", source=source, place=f"line {name_line}"

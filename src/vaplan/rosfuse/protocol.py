@@ -14,8 +14,9 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import cast
 
 __all__ = [
     "FLOAT",
@@ -157,7 +158,8 @@ class Message:
 
     def values(self) -> list[float | str | int]:
         """The members in packet order."""
-        its = {FLOAT: iter(self.float_members), STRING: iter(self.string_members), INT: iter(self.int_members)}
+        its: dict[int, Iterator[float | str | int]] = {
+            FLOAT: iter(self.float_members), STRING: iter(self.string_members), INT: iter(self.int_members)}
         return [next(its[t]) for t in self.data_types]
 
     def to_json(self) -> dict:
@@ -202,13 +204,13 @@ class Message:
     @classmethod
     def from_values(cls, decl: Declaration, values: Sequence, *, stamp: float = 0.0) -> Message:
         """Build a message from values in packet order (checked with :func:`coerce_values`)."""
-        vals = coerce_values(decl, values)
-        return cls(
+        pairs = list(zip(coerce_values(decl, values), decl.data_types, strict=True))
+        return cls(  # coerce_values gives a float, str or int by the member's type code
             name=decl.name,
             data_types=decl.data_types,
-            float_members=tuple(v for v, t in zip(vals, decl.data_types, strict=True) if t == FLOAT),
-            string_members=tuple(v for v, t in zip(vals, decl.data_types, strict=True) if t == STRING),
-            int_members=tuple(v for v, t in zip(vals, decl.data_types, strict=True) if t == INT),
+            float_members=tuple(cast(float, v) for v, t in pairs if t == FLOAT),
+            string_members=tuple(cast(str, v) for v, t in pairs if t == STRING),
+            int_members=tuple(cast(int, v) for v, t in pairs if t == INT),
             stamp=stamp,
         )
 
@@ -340,7 +342,7 @@ def encode(decl: Declaration, values: Sequence) -> bytes:
     vals = coerce_values(decl, values)
     parts = [decl.name]
     for v, t in zip(vals, decl.data_types, strict=True):
-        parts.append(escape(v) if t == STRING else format_float(v) if t == FLOAT else str(v))
+        parts.append(escape(cast(str, v)) if t == STRING else format_float(cast(float, v)) if t == FLOAT else str(v))
     packet = ("&" + ",".join(parts) + "\n").encode("utf-8")
     if len(packet) > MAX_PACKET:
         raise ValueError(f"{decl.name}: packet is {len(packet)} bytes, the maximum is {MAX_PACKET}")

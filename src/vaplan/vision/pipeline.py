@@ -16,7 +16,9 @@ Both end in the same region properties (centroid, area, bounding box via contour
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -195,7 +197,7 @@ class Detections(list):
 
 
 #: ``name -> (implementation, options class)``; a new method is a private function plus an entry.
-METHODS = {
+METHODS: dict[str, tuple[Callable[..., Any], type]] = {
     "height": (detect_height, HeightOptions),
     "thesis": (_detect_thesis, DetectOptions),
 }

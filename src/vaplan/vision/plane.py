@@ -163,8 +163,8 @@ def fit_plane(
         det = np.linalg.det(A)
         good = np.abs(det) > 1e-6 * (w * h)
         if good.any():
-            coef = np.linalg.solve(A[good], inv[idx[good]][..., None])[..., 0]  # (k', 3)
-            pred = coef[:, 0:1] * u[None] + coef[:, 1:2] * v[None] + coef[:, 2:3]
+            coefs = np.linalg.solve(A[good], inv[idx[good]][..., None])[..., 0]  # (k', 3)
+            pred = coefs[:, 0:1] * u[None] + coefs[:, 1:2] * v[None] + coefs[:, 2:3]
             inl = np.abs(pred - inv[None]) < tol_inv[None]
             counts = inl.sum(axis=1)
             k = int(np.argmax(counts))

@@ -82,7 +82,7 @@ class CascadeDetector:
             minSize=self.min_size, outputRejectLevels=True,
         )
         return [
-            Detection(tuple(int(v) for v in b), float(s))
+            Detection((int(b[0]), int(b[1]), int(b[2]), int(b[3])), float(s))
             for b, s in zip(np.reshape(boxes, (-1, 4)), np.ravel(weights), strict=True)
         ]
 
