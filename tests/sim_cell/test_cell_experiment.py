@@ -98,7 +98,7 @@ def test_experiment_writes_summary_report_and_store(run):
     (["--condition", "cluttered", "--operators", "0", "--trials", "1"], "--operators"),
     (["--condition", "cluttered", "--operators", "1", "--trials", "0"], "--trials: trials must be an integer >= 1, got 0"),
     (["--condition", "cluttered", "--operators", "1", "--trials", "1", "--workers", "0"],
-     "--workers: workers must be an integer >= 1, got 0"),
+     "--workers: workers must be an integer >= 1 or None, got 0"),
     (["--condition", "cluttered", "--operators", "1", "--trials", "1", "--max-restarts", "-1"],
      "--max-restarts: max_restarts must be an integer >= 0, got -1"),
 ])
