@@ -40,15 +40,30 @@ from vaplan.sim.cell.world import CONTROL_DT, Cell, generate_cell_scene
 __all__ = ["TeleopCell", "MODES"]
 
 MODES = ("xy", "z", "roll", "hold")
+_DONE = {"d": {"button": "done"}, "r": {"button": "retry"}}
+#: What the widget binds (the teleop-session protocol, see vaplan.web.routers.teleop): arrows held are
+#: the stick, m / space / h the buttons; a gamepad's buttons 0 and 1 are mode and gripper.
+CONTROLS = {
+    "hold": {"ArrowRight": [0, 1], "ArrowLeft": [0, -1], "ArrowUp": [1, 1], "ArrowDown": [1, -1]},
+    "keys": {"m": {"button": "mode"}, " ": {"button": "gripper"}, "h": {"button": "hold"}, **_DONE},
+    "pad": [{"button": "mode"}, {"button": "gripper"}], "click": "point",
+    "help": "Arrows: stick · m: mode (XY, Z, roll, hold) · space: gripper · h: hold · "
+            "d: subtask done · r: re-attempt · click: select the object (P3) · gamepad: axes 0/1, "
+            "buttons 0/1",
+}
 
 
 class TeleopCell:
     """One live operator session on a cell (thread-safe)."""
 
+    #: The router's ``POST /command`` keys this session takes.
+    inputs = ("axes", "button", "mode", "click")
+
     def __init__(self, condition: str = "uncluttered", *, seed: int = 0, n_clutter: int | None = None) -> None:
         self.condition = condition
         self.n_clutter = n_clutter
         self._lock = threading.Lock()
+        self._cancelled: str | None = None
         self.reset(seed)
 
     @property
@@ -96,21 +111,26 @@ class TeleopCell:
             self.click = None
             self._answer = None
             self._last = time.monotonic()
-        if not self._done.wait(timeout):
+        if self._cancelled is None and not self._done.wait(timeout):
             return "timeout", None
         self.tick()
         with self._lock:
-            ans, click = self._answer or "ok", self.click
+            ans, click = self._cancelled or self._answer or "ok", self.click
+            self._cancelled = None
             self.axes = (0.0, 0.0)
             self.mode = "hold"
             self.cell.command(0.0, 0.0, 0.0, 0.0)
         return ans, click
 
     def cancel(self, reason: str = "stopped by operator") -> None:
-        """End a waiting manual subtask as a fault (the console's stop button)."""
-        with self._lock:
-            self._answer = reason
-            self._done.set()
+        """End the manual subtask being performed, or else the next one, as a fault (the console's
+        stop: it may come while a robot module holds the cell, so it never waits for the lock)."""
+        self._cancelled = reason
+        self._done.set()
+
+    def clear_cancel(self) -> None:
+        """Forget a cancel no manual subtask took (a new run starts)."""
+        self._cancelled = None
 
     # -- inputs -----------------------------------------------------------------------------
     def command(self, *, axes=None, button: str | None = None, mode: str | None = None, live: bool = False,
@@ -216,9 +236,14 @@ class TeleopCell:
                 "time": c.time, "width": w, "height": h,
                 "distances": hud.readouts(),
                 "detection": det, "verdict": self.verdict, "pose": [float(v) for v in c.pose],
+                "controls": CONTROLS,
             }
             if image:
                 cv2 = __import__("cv2")
                 ok, png = cv2.imencode(".png", hud.rgb[:, :, ::-1])
                 state["image"] = "data:image/png;base64," + base64.b64encode(png.tobytes()).decode()
             return state
+
+    def status(self) -> dict[str, Any]:
+        """The reply to a command."""
+        return {"mode": self.mode, "gripper": "closed" if self.closed else "open"}
