@@ -119,3 +119,21 @@ def test_success_bands_match_a_plain_per_sample_pass(seed, grouped):
                         for level in lv.levels])
     assert res.level_success.shape == (12, len(lv.levels))
     assert np.allclose(res.level_success, np.array(got), rtol=1e-12, atol=1e-12)
+
+
+def test_samples_and_chunk_are_checked(tmp_path, capsys):
+    import pytest
+
+    from vaplan.errors import InputError
+
+    task = _annotated()
+    for kw, error in (({"samples": 0}, "samples must be an integer >= 1, got 0"),
+                      ({"chunk": 0}, "chunk must be an integer >= 1, got 0"),
+                      ({"samples": 10.5}, "samples must be an integer >= 1, got 10.5")):
+        with pytest.raises(InputError) as err:
+            uncertainty(task, **kw)
+        assert str(err.value) == error
+    path = tmp_path / "t.yaml"
+    vaplan.write_task(task, path)
+    assert main(["uncertainty", str(path), "--chunk", "0"]) == 2
+    assert capsys.readouterr().err.strip().endswith(f"{path}: --chunk: chunk must be an integer >= 1, got 0")

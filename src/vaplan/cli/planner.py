@@ -7,6 +7,7 @@ import json
 import os
 import sys
 
+from vaplan._checks import check_level
 from vaplan.errors import InputError, PlanError, VaplanError
 
 __all__ = ["register"]
@@ -322,11 +323,10 @@ def _resolve_plan(task, args) -> list[str]:
     if spec.startswith("level:"):
         res = levels(task)
         try:
-            lv = int(spec[6:])
-            return list(res.levels[lv].autonomous)
-        except (ValueError, IndexError):
-            raise InputError(f"level must be 0..{len(res.levels) - 1}, got {spec[6:]!r}", source=args.file,
-                             place=flag) from None
+            value: object = int(spec[6:])
+        except ValueError:
+            value = spec[6:]
+        return list(res.levels[check_level(value, len(res.levels) - 1, source=args.file, place=flag)].autonomous)
     if os.path.isfile(spec):
         try:
             with open(spec, encoding="utf-8") as fh:
@@ -346,7 +346,10 @@ def _export(args) -> int:
     if args.to == "prism":
         from vaplan.export import to_prism
 
-        text = to_prism(task, auto)
+        text = to_prism(task, auto, groups=args.groups or "all")
+    elif args.groups is not None:
+        raise InputError("--groups applies to --to prism (a behavior tree runs the followed groups)",
+                         place="--groups")
     else:
         try:
             from vaplan.export.behaviortree import to_behaviortree_xml
@@ -390,5 +393,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = add("export", "export a plan's model (PRISM DTMC/MDP, or BehaviorTree.CPP XML)", _export)
     p.add_argument("--to", required=True, choices=("prism", "behaviortree"), help="target format")
+    p.add_argument("--groups", choices=("all", "followed"), default=None,
+                   help="prism: every group a choice (an MDP; default) or only the group each mode "
+                        "follows (a DTMC whose P=? [ F \"goal\" ] is the success probability)")
     _plan_options(p)
     p.add_argument("-o", "--output", metavar="FILE", help="write here instead of stdout")
