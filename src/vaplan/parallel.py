@@ -516,9 +516,10 @@ def imap(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = None, s
             c.register_plugin(plugin)
             remote = Ref(shared.key)
         slots = _slots(c)
-        # in-process threads share the cores with numba's own pool: only the GIL-bound parts
-        # serialise, so the kernels keep numba's threads there; elsewhere one thread per job
-        threads = 0 if (not scheduler and local == "threads") else COMPUTE_THREADS
+        # one numba thread per job everywhere, in-process threads too: two jobs' parallel regions
+        # at once each start an OpenMP team (2 x cores threads, spinning between regions), which
+        # measured slower than the sequential run; the jobs' threads are the parallelism
+        threads = COMPUTE_THREADS
         window = max(1, window or 2 * slots + 2)
         token = uuid.uuid4().hex[:12]
         name = getattr(func, "__name__", "job").strip("_") or "job"
