@@ -262,6 +262,8 @@ def test_random_tasks_fast_equals_slow(tmp_path, seed, n, k, group_prob, indent)
     for plan in _plans(slow, rng):
         a, b = expected_cost(fast, plan), expected_cost(slow, plan)
         assert a.expected_cost == b.expected_cost and a.nodes == b.nodes
+    # the fast reader's total cost comes from its arrays, without building the lazy nodes
+    assert fast.total_cost == pytest.approx(slow.total_cost, rel=1e-12, abs=1e-12)
 
 
 _LITERAL = st.one_of(
@@ -292,3 +294,14 @@ def test_small_files_take_the_stdlib_reader(tmp_path, monkeypatch):
     monkeypatch.setattr(_fast, "MIN_BYTES", len(GOOD))
     assert isinstance(vaplan.load_task(path).nodes, LazyNodes)
     assert isinstance(vaplan.loads_task(GOOD, fmt="json").nodes, LazyNodes)
+
+
+def test_costs_adding_up_past_the_largest_float_are_refused_on_the_fast_path(tmp_path):
+    doc = json.loads(GOOD)
+    doc["nodes"]["a"]["manual"]["cost"] = 1e308
+    doc["nodes"]["b"]["manual"]["cost"] = 1e308
+    text = json.dumps(doc) + " " * _fast.MIN_BYTES  # large enough for the compiled reader
+    path = tmp_path / "big.json"
+    path.write_text(text)
+    with pytest.raises(TaskFormatError, match="add up past the largest float"):
+        vaplan.load_task(path)

@@ -181,6 +181,9 @@ def _build(data: bytes, source: str) -> tuple[Task, list[str]]:
     task._cache["fast_arrays"] = FastArrays(arrays, order, start, sw, eval_ids)
     task._cache["topo"] = eval_ids[::-1]
     task._cache["cyclic"] = False  # the reader takes no file with loops or failure_to
+    # Task.total_cost from the arrays (iterating the lazy nodes would build every Node object)
+    with np.errstate(over="ignore"):  # an infinite total is refused by the caller, with its message
+        task._cache["total_cost"] = float(mode_cost.sum() + group_fc.sum() + out_cost.sum())
 
     notes = []
     reach = K.reachable_from(start, node_o0, out_to)
