@@ -138,23 +138,23 @@ def _run_job(job: dict) -> dict:
     """Run a list of trials in this process; return the recorded rows and per-trial results."""
     from vaplan.model import parse_task
     from vaplan.runtime import Executive, FailureHandling, MemoryRecorder
-    from vaplan.sim.disinfection.modules import DoorModules, _seed_of
+    from vaplan.sim.disinfection.modules import DoorModules
     from vaplan.sim.disinfection.operators import make_disinfection_operators
     from vaplan.sim.disinfection.world import DOOR_X, generate_door_scene
 
     task = parse_task(job["task"], source=job["source"], warn=False)
     ops = {o.name: o for o in make_disinfection_operators(job["m"], seed=job["seed"], operator_set=job["set"])}
-    seed = job["seed"]
+    mods = DoorModules(seed=job["seed"], operators=ops)
 
     def scene(trial_id: str):
         # the scene depends on the operator and trial number only: paired across policies
         key = trial_id.split("-", 1)[1] if job.get("paired") else trial_id
-        sc = generate_door_scene(seed=_seed_of(seed, key) % 2**31)
+        sc = generate_door_scene(seed=mods.layout_seed(key))
         if job.get("scenes") == "easy":  # straight in front of the door, the handle centred
             sc = replace(sc, start=(DOOR_X - 1.6, 0.0, 0.0), handle_y=0.0)
         return sc
 
-    mods = DoorModules(seed=seed, operators=ops, scenes=scene)
+    mods.scenes = scene
     policy, running = _policy(job["spec"], task)
     perturb = job.get("perturb")
     glare_from = job.get("glare_from")
@@ -202,7 +202,7 @@ class _Perturbed:
             return inner
 
         def run(ctx):
-            cell = self.mods._state(ctx).cell
+            cell = self.mods.cell(ctx)
             before = cell.glare
             cell.glare = max(before, self.glare)
             try:

@@ -7,10 +7,13 @@ on one simulated :class:`~vaplan.sim.disinfection.world.DoorCell` per trial.
 **Autonomous modules** use the robot's perception (:mod:`vaplan.sim.disinfection.perception` on the
 rendered RGB-D frame) and the thesis' sliding-mode controllers (:mod:`vaplan.control`, Eq.
 4.15-4.25). **Manual modules** are simulated operators who decide only from the HUD (the RGB frame,
-the left/centre/right distance readouts, the tool's range readout and the system's overlay marker
-of the coverage start), through a simple human-like perception: they find the handle as the patch
-that differs in colour from the door around it and the nozzle as the blue patch, with their own
-noise, latency and decision time (:mod:`vaplan.sim.disinfection.operators`). In manual P6/P7 the
+the left/centre/right distance readouts, the tool's range readout and the system's overlays: the
+marker of the coverage start and the tool reticle), through a simple human-like perception: they
+find the handle as the patch that differs in colour from the door around it, with their own
+noise, latency and decision time (:mod:`vaplan.sim.disinfection.operators`). The HUD picture is
+rendered only at a glance that looks at the picture, RGB only: the distance readouts (P2, P3) and
+the depth under a click are ray casts of the depth camera at those pixels, P6's overlays need no
+picture, and while the robot stands still the last picture is reused. In manual P6/P7 the
 kinematic bounds reduce the operator's degrees of freedom (Fig. 4.8): the tool keeps pointing at
 the handle and P7's joystick moves the nozzle along the coverage loop.
 
@@ -38,6 +41,7 @@ import numpy as np
 
 from vaplan.control import V_LIM
 from vaplan.runtime import Fault, Retry, Success
+from vaplan.sim.cell.operators import PERSISTENCE
 from vaplan.sim.disinfection import perception as vis
 from vaplan.sim.disinfection.coverage import COVERAGE_THRESHOLD, coverage_path
 from vaplan.sim.disinfection.operators import OperatorModel
@@ -46,6 +50,7 @@ from vaplan.sim.disinfection.world import (
     DOOR_X,
     STANDOFF,
     DoorCell,
+    DoorFrame,
     DoorScene,
     generate_door_scene,
 )
@@ -80,6 +85,8 @@ class TrialState:
     model: str | None = None  # P5: the coverage model
     last: tuple[str, str] | None = None  # the (node, mode) executed last
     coverage: list[float] = field(default_factory=list)  # after each P7 execution
+    hud: DoorFrame | None = None  # the HUD image the operator looked at last
+    hud_pose: np.ndarray | None = None  # the robot's joint positions when it was rendered
 
 
 class Judge:
@@ -211,12 +218,21 @@ class DoorModules:
             return Success(ctx.task.start, _reset(st))
         return Success(dest or ctx.node, _back_off(st))
 
+    def layout_seed(self, key: str) -> int:
+        """The seed of trial ``key``'s random layout and sensor noise (``generate_door_scene(seed=)``)."""
+        return _seed_of(self.seed, key) % 2**31
+
+    def cell(self, ctx) -> DoorCell:
+        """The cell of ``ctx``'s trial, built at the trial's first module (a new trial closes the
+        previous trial's cell)."""
+        return self._state(ctx).cell
+
     def _state(self, ctx) -> TrialState:
         st = self.state
         if st is None or st.trial_id != ctx.trial_id:
             if st is not None:
                 self._finish(st)
-            seed = _seed_of(self.seed, ctx.trial_id) % 2**31
+            seed = self.layout_seed(ctx.trial_id)
             sc: DoorScene = self.scenes(ctx.trial_id) if self.scenes is not None else generate_door_scene(seed=seed)
             st = self.state = TrialState(ctx.trial_id, DoorCell(sc, width=self.width, height=self.height, seed=seed,
                                                                 glare=self.glare))
@@ -571,9 +587,14 @@ def _patches(rgb: np.ndarray):
     img = rgb.astype(np.float32)
     h, w, _ = img.shape
     local = ndimage.uniform_filter(img, size=(31, 31, 1), mode="nearest")
-    diff = np.linalg.norm(img - local, axis=2)
+    d = img - local
+    diff2 = np.einsum("ijk,ijk->ij", d, d)
     blue = (img[..., 2] > img[..., 0] + 40) & (img[..., 2] > img[..., 1] + 10)
-    cand = (diff > 28) & ~ndimage.binary_dilation(blue, iterations=3)
+    cand = diff2 > 28.0 * 28.0
+    rr, cc = np.nonzero(blue)
+    if len(rr):  # the nozzle and 3 px around it are not a handle (dilated within its box)
+        r0, r1, c0, c1 = max(0, rr.min() - 3), min(h, rr.max() + 4), max(0, cc.min() - 3), min(w, cc.max() + 4)
+        cand[r0:r1, c0:c1] &= ~ndimage.binary_dilation(blue[r0:r1, c0:c1], iterations=3)
     cand[int(h * 0.85):, :] = False
     lab, n = ndimage.label(cand)
     handle = np.zeros(cand.shape, bool)
@@ -593,36 +614,77 @@ def _patches(rgb: np.ndarray):
     return handle, blue
 
 
-def _seen_handle(st: TrialState, op: OperatorModel, rng):
-    """The operator's glance: the handle's image centre and box as they judge them, or None."""
-    f = st.cell.frame()
+#: Joint motion (m, rad) below which the HUD picture is the one the operator saw last.
+STILL = 1e-4
+
+
+def _glance(st: TrialState, *, rgb: bool = True, depth: bool = True) -> DoorFrame:
+    """The HUD picture at the operator's glance: a new render only if the robot moved since the
+    last one (its own joint readings; a still robot in a still room shows the same picture) or
+    the last one lacks an image this glance needs. What the operator then judges is theirs."""
+    c = st.cell
+    q = np.array(c.data.qpos)
+    f = st.hud
+    if (f is not None and st.hud_pose is not None and (f.rgb is not None or not rgb)
+            and (f.depth is not None or not depth) and float(np.max(np.abs(q - st.hud_pose))) < STILL):
+        return f
+    f = c.frame(rgb=rgb, depth=depth)
+    st.hud, st.hud_pose = f, q
+    return f
+
+
+def _seen_handle(st: TrialState, op: OperatorModel, rng, bias: np.ndarray | None = None):
+    """The operator's glance: the handle's image centre and box as they judge them, or None.
+    ``bias`` (4 pixels: the box's corners) is a misjudgement they keep from look to look; the rest
+    of their error is fresh at each look (together ``px_noise``)."""
+    f = _glance(st, depth=False)
     handle, _ = _patches(f.rgb)
     if not handle.any():
         return f, None, None
     rr, cc = np.nonzero(handle)
-    centre = np.array([cc.mean(), rr.mean()]) + rng.normal(0, op.px_noise, 2)
-    box = np.array([cc.min(), rr.min(), cc.max(), rr.max()], float) + rng.normal(0, op.px_noise, 4)
+    fresh = op.px_noise if bias is None else op.px_noise * math.sqrt(1 - PERSISTENCE**2)
+    centre = np.array([cc.mean(), rr.mean()]) + rng.normal(0, fresh, 2)
+    box = np.array([cc.min(), rr.min(), cc.max(), rr.max()], float) + rng.normal(0, fresh, 4)
+    if bias is not None:
+        centre, box = centre + (bias[:2] + bias[2:]) / 2, box + bias
     return f, centre, box
 
 
-def _hud_readouts(f, op: OperatorModel, rng):
-    left, centre, right = vis.hud_distances(f.depth)
+def _readouts(st: TrialState) -> tuple[float, float, float]:
+    """The HUD's left, centre and right distance readouts (:func:`perception.hud_distances`'s
+    windows), sampled from the depth camera every 4th pixel without rendering a frame."""
+    c = st.cell
+    wins = vis.hud_window_pixels(c.height, c.width, stride=4)
+    z = c.depth_at(np.concatenate([w[0] for w in wins]), np.concatenate([w[1] for w in wins]))
+    out = []
+    for part in np.split(z, np.cumsum([len(w[0]) for w in wins])[:-1]):
+        ok = part > 0.05
+        out.append(float(np.median(part[ok])) if ok.any() else math.nan)
+    return out[0], out[1], out[2]
+
+
+def _hud_readouts(st: TrialState, op: OperatorModel, rng):
+    left, centre, right = _readouts(st)
     noisy = [v * (1 + rng.normal(0, op.height_noise * 0.3)) if math.isfinite(v) else math.nan
              for v in (left, centre, right)]
     return noisy
 
 
-def _click_to_world(st: TrialState, f, col: float, row: float) -> np.ndarray | None:
-    """The system turns the operator's click into a point: depth around the click (valid only)."""
-    h, w = f.depth.shape
+def _click_to_world(st: TrialState, col: float, row: float) -> np.ndarray | None:
+    """The system turns the operator's click into a point: the nearest valid depth in the 7 x 7
+    pixels around it (the handle, not the door behind it)."""
+    c = st.cell
     c0, r0 = int(round(col)), int(round(row))
-    win = f.depth[max(0, r0 - 3):r0 + 4, max(0, c0 - 3):c0 + 4]
-    ok = np.isfinite(win) & (win > 0.05)
-    if not ok.any() or not (0 <= c0 < w and 0 <= r0 < h):
+    if not (0 <= c0 < c.width and 0 <= r0 < c.height):
         return None
-    z = float(np.min(win[ok]))  # the nearest surface under the cursor: the handle, not the door
-    cx, cy = (w - 1) / 2, (h - 1) / 2
-    return _cam_to_world(st.cell, [(col - cx) / f.focal * z, (cy - row) / f.focal * z, z])
+    rr, cc = np.mgrid[max(0, r0 - 3):min(c.height, r0 + 4), max(0, c0 - 3):min(c.width, c0 + 4)]
+    win = c.depth_at(cc.ravel(), rr.ravel())
+    ok = np.isfinite(win) & (win > 0.05)
+    if not ok.any():
+        return None
+    z = float(np.min(win[ok]))
+    cx, cy = (c.width - 1) / 2, (c.height - 1) / 2
+    return _cam_to_world(c, [(col - cx) / c.focal * z, (cy - row) / c.focal * z, z])
 
 
 def manual_target(st: TrialState, rng, op: OperatorModel):
@@ -632,7 +694,7 @@ def manual_target(st: TrialState, rng, op: OperatorModel):
         f, centre, _box = _seen_handle(st, op, rng)
         extra += op.latency + 1.0  # searching the picture
         if centre is not None:
-            p = _click_to_world(st, f, *centre)
+            p = _click_to_world(st, *centre)
             if p is not None:
                 st.target = p
                 return "ok", extra
@@ -647,8 +709,7 @@ def manual_align(st: TrialState, rng, op: OperatorModel):
     steps = max(1, int(round(op.glance / 0.05)))
     pending = []
     for _ in range(int(MODULE_TIMEOUT / (0.05 * steps))):
-        f = c.frame()
-        left, centre, right = _hud_readouts(f, op, rng)
+        left, centre, right = _hud_readouts(st, op, rng)  # P2 is done on the readouts: no picture
         pending.append((left, centre, right))
         lag = int(round(op.latency / (0.05 * steps)))
         if len(pending) <= lag:
@@ -663,7 +724,7 @@ def manual_align(st: TrialState, rng, op: OperatorModel):
         if abs(e_d) < op.tolerance_height and abs(e_y) < op.tolerance_height:
             c.hold()
             # one more look: a re-attempt if it looks off after stopping
-            l2, c2, r2 = _hud_readouts(c.frame(), op, rng)
+            l2, c2, r2 = _hud_readouts(st, op, rng)
             if all(math.isfinite(v) for v in (l2, c2, r2)) and abs(c2 - CAMERA_STANDOFF) > op.recheck * op.tolerance_height * 2:
                 return "retry", extra
             return "ok", extra
@@ -702,13 +763,13 @@ def manual_track(st: TrialState, rng, op: OperatorModel):
         seen = (seen + [centre[0] - want_col])[-3:]
         e_px = float(np.mean(seen))
         last_side = float(np.sign(e_px))
-        _l, dist, _r = _hud_readouts(f, op, rng)
+        _l, dist, _r = _hud_readouts(st, op, rng)
         e_d = (dist - CAMERA_STANDOFF) if math.isfinite(dist) else 0.0
         if abs(e_d) < 2 * op.tolerance_height:
             e_d = 0.0  # P2 set the distance; only a clear error is corrected here
         if len(seen) == 3 and abs(e_px) < op.tolerance_px and e_d == 0.0:
             c.hold()
-            p = _click_to_world(st, f, *centre)
+            p = _click_to_world(st, *centre)
             st.target = p if p is not None else st.target
             return "ok", extra + op.latency
         left = -JOY_BASE * 0.5 * float(np.clip(a * e_px / 60 + rng.normal(0, op.hand_noise), -1, 1))
@@ -721,16 +782,29 @@ def manual_track(st: TrialState, rng, op: OperatorModel):
 
 
 def manual_bounds(st: TrialState, rng, op: OperatorModel):
-    """P4: the operator marks the handle's corners on the HUD; the system turns them into bounds.
-    A confident operator also names the coverage model while doing so (the manual P4 -> P6 path)."""
+    """P4: the operator marks the handle's corners on the HUD (a still picture: the robot is held)
+    and the system draws the box; while the drawn box looks off the handle by more than their
+    tolerance they mark it again (at most twice more), the box being the mean of their marks. The
+    system turns the box into bounds: its centre clicked (depth under it), its size at that
+    depth. A confident operator also names the coverage model while doing so (the manual P4 -> P6
+    path)."""
     extra = _think(st, op, rng) + 2.0  # two clicks
-    f, centre, box = _seen_handle(st, op, rng)
+    bias = rng.normal(0, op.px_noise * PERSISTENCE, 4)  # how they misjudge this picture's corners
+    f, centre, box = _seen_handle(st, op, rng, bias)
     if centre is None:
         return "operator found no handle", extra
-    p = _click_to_world(st, f, *centre)
+    marks = [box]
+    for _ in range(2):
+        _f, _c, now = _seen_handle(st, op, rng, bias)  # the same picture, a fresh look
+        drawn = np.mean(marks, axis=0)
+        if now is None or np.hypot(*((drawn[:2] + drawn[2:]) / 2 - (now[:2] + now[2:]) / 2)) <= op.tolerance_px:
+            break
+        marks.append(now)
+        extra += 2.0 + op.latency
+    c0, r0, c1, r1 = np.mean(marks, axis=0)
+    p = _click_to_world(st, (c0 + c1) / 2, (r0 + r1) / 2)
     if p is None:
         return "bounds click on no depth", extra
-    c0, r0, c1, r1 = box
     depth = float(st.cell.to_base(p)[0] - 0.09)
     half_w = max(abs(c1 - c0) / 2 / f.focal * depth, 0.008)
     half_h = max(abs(r1 - r0) / 2 / f.focal * depth, 0.008)
@@ -756,19 +830,12 @@ def manual_mode(st: TrialState, rng, op: OperatorModel):
     return "ok", extra
 
 
-def _nozzle_seen(st: TrialState, f, op: OperatorModel, rng):
-    _, blue = _patches(f.rgb)
-    if not blue.any():
-        return None
-    rr, cc = np.nonzero(blue)
-    # the tip: the blue pixels nearest the handle's side of the picture (the top of the patch)
-    top = rr <= np.percentile(rr, 20)
-    return np.array([cc[top].mean(), rr[top].mean()]) + rng.normal(0, op.px_noise, 2)
-
-
 def manual_place(st: TrialState, rng, op: OperatorModel):
     """P6: the operator moves the nozzle (the tool keeps aiming at the bounds' centre, Fig. 4.8)
-    onto the HUD's marker of the coverage start, watching the tool's range readout."""
+    until the HUD's tool reticle (the nozzle tip, drawn from the arm's kinematics) sits on its
+    marker of the coverage start and the tool's range readout to the start shows zero. Both marks
+    are overlays the system draws, so the glance renders no picture; the operator judges their
+    positions with their own noise, acts on a glance ``latency`` old and eases off near the mark."""
     c = st.cell
     start = Judge.start_point(st)
     if start is None:
@@ -776,22 +843,34 @@ def manual_place(st: TrialState, rng, op: OperatorModel):
     extra = _think(st, op, rng)
     steps = max(1, int(round(op.glance / 0.05)))
     aim = st.centre
+    lag = int(round(op.latency / (0.05 * steps)))
+    pending: list[tuple[np.ndarray, float]] = []
+    fresh = math.sqrt(1 - PERSISTENCE**2)
+    b_px, b_r = rng.normal(0, op.px_noise, 2), rng.normal()  # misjudgements drifting from glance to glance
     for _ in range(int(MODULE_TIMEOUT / (0.05 * steps))):
-        f = c.frame()
-        tip = _nozzle_seen(st, f, op, rng)
-        mark = np.array(c.project(start)[:2]) + rng.normal(0, op.px_noise * 0.5, 2)
-        # the tool's range readout against the planned stand-off (the HUD shows both)
-        rng_err = (c.to_base(start)[0] - c.to_base(c.nozzle)[0]) * (1 + rng.normal(0, op.height_noise))
-        if tip is None:
-            e = np.zeros(2)
-        else:
-            e = mark - tip
-        if np.all(np.abs(e) < op.tolerance_px) and abs(rng_err) < op.tolerance_height * 0.5 and tip is not None:
-            return "ok", extra
+        mark = np.array(c.project(start)[:2])
+        tip = np.array(c.project(c.nozzle)[:2])
+        # the tool's range readout: how much nearer the door the start lies than the tip, read
+        # against the tip's distance to the bounds (relative error height_noise)
+        rng_err = float(c.to_base(start)[0] - c.to_base(c.nozzle)[0])
+        reach = abs(float(c.to_base(st.centre)[0] - c.to_base(c.nozzle)[0]))
+        if not np.all(np.isfinite(mark)) or not np.all(np.isfinite(tip)):
+            return "coverage start out of view", extra
+        b_px = PERSISTENCE * b_px + rng.normal(0, op.px_noise * fresh, 2)
+        b_r = PERSISTENCE * b_r + rng.normal(0, fresh)
+        pending.append((mark - tip + b_px, rng_err + b_r * op.height_noise * reach))
+        if len(pending) <= lag:
+            c.advance(steps)
+            continue
+        e, r_err = pending[-1 - lag]
+        if np.all(np.abs(e) < op.tolerance_px) and abs(r_err) < op.tolerance_height * 0.5:
+            c.hold()
+            return "ok", extra + op.latency
         a = op.aggressiveness
-        v_left = -JOY_ARM * float(np.clip(a * e[0] / 40 + rng.normal(0, op.hand_noise), -1, 1))
-        v_up = -JOY_ARM * float(np.clip(a * e[1] / 40 + rng.normal(0, op.hand_noise), -1, 1))
-        v_fwd = JOY_ARM * float(np.clip(a * rng_err / 0.1 + rng.normal(0, op.hand_noise * 0.5), -1, 1))
+        near = 0.5 if float(np.max(np.abs(e))) < 4 * op.tolerance_px else 1.0  # easing off near the mark
+        v_left = -JOY_ARM * near * float(np.clip(a * e[0] / 40 + rng.normal(0, op.hand_noise), -1, 1))
+        v_up = -JOY_ARM * near * float(np.clip(a * e[1] / 40 + rng.normal(0, op.hand_noise), -1, 1))
+        v_fwd = JOY_ARM * near * float(np.clip(a * r_err / 0.1 + rng.normal(0, op.hand_noise * 0.5), -1, 1))
         c.reach((v_fwd, v_left, v_up), aim)
         c.advance(steps)
         if c.collisions:

@@ -42,8 +42,13 @@ def make_disinfection_operators(m: int, *, seed: int = 0, operator_set: str = "a
 
 
 def low_performer(op: OperatorModel) -> OperatorModel:
-    """The Table 5.3 operator: slower to decide and react, noisier hands and eyes (the table's
-    manual times are 1.3-3x the average operator's, its success rates mixed)."""
+    """The Table 5.3 operator, read as error rates (``examples/disinfection_low_performer.yaml``):
+    they fail more often at every manual module and are slower at most. Modelled as slower to
+    decide and react (x2.5 think time, x1.7 latency), noisier eyes and hands, and sloppier: they
+    stop at twice the average operator's tolerances and re-attempt only a gross error (``recheck``
+    x1.5), so more of what they hand on is off and the judge sees it."""
     return replace(op, px_noise=op.px_noise * 1.6, angle_noise=op.angle_noise * 1.5, height_noise=op.height_noise * 1.5,
                    latency=op.latency * 1.7, hand_noise=op.hand_noise * 1.8, think=op.think * 2.5,
-                   aggressiveness=op.aggressiveness * 0.7, novice=max(op.novice, 1.8))
+                   aggressiveness=op.aggressiveness * 0.7, novice=max(op.novice, 1.8),
+                   tolerance_px=op.tolerance_px * 2.0, tolerance_height=op.tolerance_height * 2.0,
+                   tolerance_angle=op.tolerance_angle * 2.0, recheck=op.recheck * 1.5)

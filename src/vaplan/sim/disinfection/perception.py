@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["Plane", "HandleDetection", "door_plane", "find_handle", "handle_bounds", "classify_handle",
-           "hud_distances", "camera_points"]
+           "hud_distances", "hud_window_pixels", "HUD_WINDOWS", "camera_points"]
 
 
 @dataclass(frozen=True)
@@ -150,13 +150,31 @@ def classify_handle(half_width: float, half_height: float, *, ratio: float = 1.6
     return "knob"
 
 
+#: The HUD's distance readout windows (Fig. 4.16): rows and columns as fractions of the frame,
+#: left, centre, right in the frame's middle band.
+HUD_WINDOWS = tuple(((0.30, 0.45), (c0, c0 + 0.10)) for c0 in (0.08, 0.45, 0.82))
+
+
+def hud_window_pixels(height: int, width: int, *, stride: int = 1):
+    """The ``(cols, rows)`` pixel grids of the three :data:`HUD_WINDOWS` (every ``stride``-th)."""
+    out = []
+    for (r0, r1), (c0, c1) in HUD_WINDOWS:
+        rr, cc = np.mgrid[int(height * r0):int(height * r1):stride, int(width * c0):int(width * c1):stride]
+        out.append((cc.ravel(), rr.ravel()))
+    return out
+
+
 def hud_distances(depth: np.ndarray) -> tuple[float, float, float]:
-    """Left, centre and right distance readouts (m): the median valid depth in three windows of
-    the frame's middle band (Fig. 4.16); NaN where a window has no valid depth."""
+    """Left, centre and right distance readouts (m): the median valid depth in the three
+    :data:`HUD_WINDOWS` of the frame; NaN where a window has no valid depth."""
     h, w = depth.shape
     out = []
-    for c0 in (0.08, 0.45, 0.82):
-        win = depth[int(h * 0.30):int(h * 0.45), int(w * c0):int(w * (c0 + 0.10))]
-        ok = _valid(win)
-        out.append(float(np.median(win[ok])) if ok.any() else math.nan)
+    for (r0, r1), (c0, c1) in HUD_WINDOWS:
+        win = depth[int(h * r0):int(h * r1), int(w * c0):int(w * c1)]
+        out.append(_median_valid(win))
     return out[0], out[1], out[2]
+
+
+def _median_valid(z: np.ndarray) -> float:
+    ok = _valid(z)
+    return float(np.median(z[ok])) if ok.any() else math.nan

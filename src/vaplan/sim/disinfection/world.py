@@ -200,16 +200,17 @@ def door_xml(scene: DoorScene) -> str:
 @dataclass(frozen=True)
 class DoorFrame:
     """An RGB-D frame of the mast camera: RGB (uint8), depth (m along the optical axis, float32,
-    with the camera's artefacts: 0 where the sensor returned nothing), the time it was taken."""
+    with the camera's artefacts: 0 where the sensor returned nothing), the time it was taken.
+    ``rgb`` or ``depth`` is None when :meth:`DoorCell.frame` was asked to skip it."""
 
-    rgb: np.ndarray
-    depth: np.ndarray
+    rgb: np.ndarray | None
+    depth: np.ndarray | None
     time: float
     focal: float
 
     @property
     def shape(self) -> tuple[int, int]:
-        return self.depth.shape  # type: ignore[return-value]
+        return (self.depth if self.depth is not None else self.rgb).shape[:2]  # type: ignore[union-attr]
 
 
 class DoorCell:
@@ -237,6 +238,7 @@ class DoorCell:
         self._qadr = {n: int(m.jnt_qposadr[mj.mj_name2id(m, J, n)]) for n in ("bx", "by", "byaw", "j1", "j2", "j3", "j4", "j5", "j6")}
         self._dof = {n: int(m.jnt_dofadr[mj.mj_name2id(m, J, n)]) for n in ("j1", "j2", "j3", "j4", "j5", "j6")}
         self._site = mj.mj_name2id(m, S, "nozzle")
+        self._cam = mj.mj_name2id(m, mj.mjtObj.mjOBJ_CAMERA, "rgbd")
         names = [mj.mj_id2name(m, G, g) for g in range(m.ngeom)]
         self.handle_geoms = {g for g, n in enumerate(names) if n and n.startswith("handle_")}
         self._env = {g for g, n in enumerate(names) if n in ("door", "wall_l", "wall_r", "lintel")} | self.handle_geoms
@@ -399,26 +401,56 @@ class DoorCell:
                 self.collided_parts.append(self._names[mine] or "robot")
 
     # -- camera -----------------------------------------------------------------------------
-    def frame(self) -> DoorFrame:
+    def frame(self, *, rgb: bool = True, depth: bool = True) -> DoorFrame:
         """Render the mast camera. Depth carries RealSense-like artefacts: no return (0) at depth
         edges and in random clusters covering about ``dropout`` of the frame, and noise growing
-        with the square of the distance."""
+        with the square of the distance. ``rgb=False`` / ``depth=False`` skip that image (its
+        field is None): a reader that needs one of them pays for one render."""
         mj = self.mujoco
         if self._renderer is None or self._thread != threading.get_ident():
-            self._renderer = mj.Renderer(self.model, self.height, self.width)
+            # no multisampling: a camera's pixels are not anti-aliased, and software GL renders
+            # a multisampled buffer at twice the cost
+            q = self.model.vis.quality
+            samples, q.offsamples = q.offsamples, 0
+            try:
+                self._renderer = mj.Renderer(self.model, self.height, self.width)
+            finally:
+                q.offsamples = samples
             self._thread = threading.get_ident()
         r = self._renderer
         r.update_scene(self.data, camera="rgbd")
-        rgb = r.render().copy()
-        r.enable_depth_rendering()
-        r.update_scene(self.data, camera="rgbd")
-        depth = r.render().astype(np.float32)
-        r.disable_depth_rendering()
+        img = r.render().copy() if rgb or self.glare > 0 else None
+        z = None
+        if depth or self.glare > 0:
+            r.enable_depth_rendering()
+            raw = r.render().astype(np.float32)
+            r.disable_depth_rendering()
+            z = self._artefacts(raw)
         self.frames_rendered += 1
-        z = self._artefacts(depth)
         if self.glare > 0:
-            self._apply_glare(r, rgb, z)
-        return DoorFrame(rgb, z, self.time, self.focal)
+            self._apply_glare(r, img, z)
+        return DoorFrame(img if rgb else None, z if depth else None, self.time, self.focal)
+
+    def depth_at(self, cols, rows) -> np.ndarray:
+        """The depth camera at pixels ``(cols, rows)`` without rendering a frame: optical-axis
+        depth (m) by ray casts from the camera through those pixels, with the frame's distance
+        noise; 0 where the sensor returns nothing (no surface within its range). For readers of a
+        few pixels (the HUD's distance readouts, the depth under a click)."""
+        mj = self.mujoco
+        cols = np.asarray(cols, float).ravel()
+        rows = np.asarray(rows, float).ravel()
+        cx, cy = (self.width - 1) / 2, (self.height - 1) / 2
+        d_cam = np.stack([(cols - cx) / self.focal, (cy - rows) / self.focal, -np.ones(len(cols))], axis=1)
+        n = np.linalg.norm(d_cam, axis=1)
+        dirs = (d_cam / n[:, None]) @ self.data.cam_xmat[self._cam].reshape(3, 3).T
+        geomid = np.full(len(cols), -1, np.int32)
+        dist = np.zeros(len(cols))
+        mj.mj_multiRay(self.model, self.data, self.data.cam_xpos[self._cam].copy(), np.ascontiguousarray(dirs).ravel(),
+                       None, 1, -1, geomid, dist, None, len(cols), 6.0)
+        z = np.where(geomid >= 0, dist / n, 0.0)
+        z = z + self.rng.normal(0.0, 1.0, z.shape) * (0.002 * z * z)
+        z[(geomid < 0) | (z >= 5.9)] = 0.0
+        return z.astype(np.float32)
 
     def _apply_glare(self, r, rgb: np.ndarray, z: np.ndarray) -> None:
         """Glare on the handle's finish (a shiny handle under a strong light): that fraction of its
