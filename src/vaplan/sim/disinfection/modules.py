@@ -687,17 +687,45 @@ def _click_to_world(st: TrialState, col: float, row: float) -> np.ndarray | None
     return _cam_to_world(c, [(col - cx) / c.focal * z, (cy - row) / c.focal * z, z])
 
 
+#: P1's search when the operator sees no handle: turn (rad) and step forward (m) before the next look.
+SEARCH = ((-0.17, 0.0), (0.34, 0.0), (-0.17, 0.2))
+
+
 def manual_target(st: TrialState, rng, op: OperatorModel):
-    """P1: the operator finds the handle on the HUD and clicks it."""
+    """P1: the operator finds the handle on the HUD and clicks it; the system marks the click, and
+    while the mark looks off the handle by more than their tolerance they click again (at most
+    twice more; their misjudgement of the picture partly persists). Seeing no handle, they search:
+    turn the robot right, then left, then step closer (:data:`SEARCH`) and look again."""
+    c = st.cell
     extra = _think(st, op, rng)
-    for _ in range(3):
-        f, centre, _box = _seen_handle(st, op, rng)
+    for turn, step in (*SEARCH, (None, 0.0)):
+        bias = rng.normal(0, op.px_noise * PERSISTENCE, 4)
+        f, centre, _box = _seen_handle(st, op, rng, bias)
         extra += op.latency + 1.0  # searching the picture
         if centre is not None:
-            p = _click_to_world(st, *centre)
+            clicks = [centre]
+            for _ in range(2):
+                _f, now, _b = _seen_handle(st, op, rng, bias)
+                if now is None or np.hypot(*(np.mean(clicks, axis=0) - now)) <= op.tolerance_px:
+                    break
+                clicks.append(now)
+                extra += op.latency + 1.0
+            p = _click_to_world(st, *np.mean(clicks, axis=0))
             if p is not None:
                 st.target = p
                 return "ok", extra
+        if turn is None:
+            break
+        for _ in range(int(round(abs(turn) / JOY_YAW / 0.05))):  # the turn at full joystick
+            c.drive(0.0, 0.0, math.copysign(JOY_YAW, turn))
+            c.advance(1)
+        for _ in range(int(round(step / JOY_BASE / 0.05))):
+            c.drive(JOY_BASE, 0.0, 0.0)
+            c.advance(1)
+        c.hold()
+        c.advance(4)
+        if c.collisions:
+            return JUDGE.collision(st), extra
     return "operator found no handle", extra
 
 
