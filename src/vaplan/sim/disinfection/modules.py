@@ -607,7 +607,7 @@ def _patches(rgb: np.ndarray):
         if r0 <= 1 or c0 <= 1 or r1 >= h - 1 or c1 >= w - 1 or bh > 0.6 * h or bw > 0.6 * w:
             continue  # door edges, the floor line, the frame's border: not a handle
         area = float((lab[sl] == k).sum())
-        if area < 6 or max(bh, bw) > 12 * max(1, min(bh, bw)):
+        if area < 6 or max(bh, bw) > 20 * max(1, min(bh, bw)):  # a pull bar near is 13:1
             continue
         if area > best:
             best, handle = area, lab == k
