@@ -3,8 +3,10 @@
 Rows:
 - ``disinfection.real_time.<plan>``: simulated task seconds (the trials' recorded time: physics
   plus the robot's processing and the operators' decision times) per wall second of whole trials
-  through the executive (scene build, physics, RGB-D rendering at 320x240, perception, dose map,
-  outcome detection, failure transitions), one process; median over repeats of a few trials each.
+  through the executive (scene build, physics, the mast camera at 320x240: full RGB-D frames for
+  the robot's perception, RGB glances and ray-cast distance readouts for the operators' HUD,
+  perception, dose map, outcome detection, failure transitions), one process; median over repeats
+  of a few trials each.
   Target >= 5x real time. Plans: all autonomous (camera-heavy), all manual (operators on the HUD).
 - baseline: physics only, the cell stepped for the same simulated physics time with the robot
   holding still (ratio = trial wall time / physics-only wall time: the overhead of rendering,
