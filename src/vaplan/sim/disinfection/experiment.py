@@ -193,6 +193,10 @@ def _run_job(job: dict) -> dict:
 class _Perturbed:
     """The cell's modules with glare on the handle while ``node`` runs autonomously."""
 
+    #: The wrapped provider's recovery modules run too (without it the executive skips recovery:
+    #: a reset would leave the robot where the fault happened).
+    provides_recovery = True
+
     def __init__(self, mods, node: str) -> None:
         self.mods, self.node, self.glare = mods, node, 0.0
 
