@@ -123,3 +123,14 @@ def test_out_that_is_a_file_is_one_line_exit_2(tmp_path):
     f.write_text("x")
     p = _cli("--operators", "1", "--trials", "1", tmp_path=f)
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "--out" in p.stderr
+
+
+def test_perturbed_provider_still_recovers():
+    """Under --perturb the executive must still run the cell's recovery (a reset drives back)."""
+    from vaplan.sim.disinfection.experiment import _Perturbed
+    from vaplan.sim.disinfection.modules import DoorModules
+
+    mods = DoorModules(seed=1)
+    wrapped = _Perturbed(mods, "kinematics")
+    assert getattr(wrapped, "provides_recovery", False) is True
+    assert wrapped.module_for("kinematics", "recovery") == mods.recover
