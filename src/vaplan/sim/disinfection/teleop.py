@@ -281,7 +281,7 @@ class TeleopDoor:
                 else:
                     box, self.corner = (*self.corner, col, row), None
             elif sub in ("P1", "P3", None):
-                p = door._click_to_world(st, self._seen(), col, row)
+                p = door._click_to_world(st, col, row)
                 if p is not None:
                     st.target = p
                     if sub == "P1":
@@ -301,7 +301,7 @@ class TeleopDoor:
         """The box's centre and extent on the door, as the system turns a manual P4's two clicks
         into kinematic bounds (the simulated operator's :func:`~vaplan.sim.disinfection.modules.manual_bounds`)."""
         st, f = self.state, self._seen()
-        p = door._click_to_world(st, f, (c0 + c1) / 2, (r0 + r1) / 2)
+        p = door._click_to_world(st, (c0 + c1) / 2, (r0 + r1) / 2)
         if p is None:
             raise ValueError("the box's centre has no depth: mark the handle")
         depth = float(st.cell.to_base(p)[0] - 0.09)
