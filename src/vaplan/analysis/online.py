@@ -145,7 +145,7 @@ class OnlinePlanner:
         self._build_ladder(0, full=True)
         self._relaxed_E = np.empty(n)
         self._choice = np.empty(n, np.int8)
-        AK.relaxed_subset(*kernel_args(self._ct), np.arange(n, dtype=np.int64), self._relaxed_E, self._choice)
+        AK.relaxed_subset(kernel_args(self._ct), np.arange(n, dtype=np.int64), self._relaxed_E, self._choice)
         # repeated subtasks: the last optimum (plan and its node values) warm-starts branch and bound
         self._reach_any = np.zeros(n, np.int8)
         K.reachable_any(ct0.mode_auto, ct0.mode_man, ct0.mode_g0, ct0.group_o0, ct0.out_to, ct0.start, self._reach_any)
@@ -267,7 +267,7 @@ class OnlinePlanner:
                 if self._pending_opt:
                     D = self._dirty(self._pending_opt)
                     self._pending_opt.clear()
-                    AK.relaxed_subset(*kernel_args(self._ct), D, self._relaxed_E, self._choice)
+                    AK.relaxed_subset(kernel_args(self._ct), D, self._relaxed_E, self._choice)
                 ct = self._ct
                 plan = np.zeros(self._k, np.int8)
                 plan[ct.switch[self._sw_nodes]] = self._choice[self._sw_nodes]
@@ -299,9 +299,9 @@ class OnlinePlanner:
         if pending:
             D = self._dirty(pending)
             pending.clear()
-            AK.relaxed_subset(*args, D, self._relaxed_E, self._choice)
+            AK.relaxed_subset(args, D, self._relaxed_E, self._choice)
             if self._opt_plan is not None:
-                K.evaluate_subset(*args, self._opt_plan, D, self._opt_E)
+                K.evaluate_subset(args, self._opt_plan, D, self._opt_E)
         if prev is not None:
             c, lb = float(self._opt_E[ct.start]), float(self._relaxed_E[ct.start])
             if c <= lb or ties(c, lb):
@@ -314,7 +314,7 @@ class OnlinePlanner:
         res = optimum(self._snapshot(), "branch_and_bound", incumbent=self._opt_plan)
         self.optimum_stats["searched"] += 1
         self._opt_plan = ct.plan_vector(res.autonomous)
-        K.evaluate(*args, self._opt_plan, self._opt_E)
+        K.evaluate(args, self._opt_plan, self._opt_E)
         self._optimum_prev = res
         return res
 
@@ -330,25 +330,25 @@ class OnlinePlanner:
     def _build_ladder(self, L0: int, *, full: bool = False) -> None:
         args = kernel_args(self._ct)
         if self._keep_rows:
-            AK.ladder_rows_build(*args, L0, self._order, self._ST, self._plan_T, self._all_nodes, self._ct.start,
+            AK.ladder_rows_build(args, L0, self._order, self._ST, self._plan_T, self._all_nodes, self._ct.start,
                                  self._va, self._vm, self._gt)
             return
         if full:
-            K.evaluate(*args, np.zeros(self._k, np.int8), self._E[0])
+            K.evaluate(args, np.zeros(self._k, np.int8), self._E[0])
         if self._k:
-            AK.ladder_build_lean(*args, L0, self._order, self._E, self._aff_ptr, self._aff_nodes, self._ct.start,
+            AK.ladder_build_lean(args, L0, self._order, self._E, self._aff_ptr, self._aff_nodes, self._ct.start,
                                  self._C, self._scratch)
 
     def _refresh_ladder(self, D: np.ndarray) -> None:
         args = kernel_args(self._ct)
         if self._keep_rows:
-            AK.ladder_rows_update(*args, self._order, self._ST, self._plan_T, D, self._all_nodes, self._ct.start,
+            AK.ladder_rows_update(args, self._order, self._ST, self._plan_T, D, self._all_nodes, self._ct.start,
                                   self._va, self._vm, self._gt)
             return
         if self._k == 0:
-            K.evaluate_subset(*args, np.zeros(0, np.int8), D, self._E[0])
+            K.evaluate_subset(args, np.zeros(0, np.int8), D, self._E[0])
             return
-        changed = AK.ladder_update_lean(*args, self._order, self._E, D, self._aff_ptr, self._aff_nodes,
+        changed = AK.ladder_update_lean(args, self._order, self._E, D, self._aff_ptr, self._aff_nodes,
                                         self._ct.start, self._C, self._scratch)
         if changed < self._k:
             # level `changed` is current (E and candidates); its choice and everything above is new
@@ -442,8 +442,8 @@ class _RestartLadder:
         n = cut.n_nodes
         self.args = kernel_args(cut)
         # the restart probability: no costs, the restart node worth 1 (its row is set below)
-        self.args_r = (cut.mode_auto, cut.mode_man, cut.switch, np.zeros_like(cut.mode_cost), cut.mode_g0,
-                       np.zeros_like(cut.group_const), cut.group_o0, cut.out_to, cut.out_p)
+        self.args_r = self.args._replace(mode_cost=np.zeros_like(cut.mode_cost),
+                                         group_const=np.zeros_like(cut.group_const))
         self.pred_ptr, self.pred_idx = predecessors(cut)
         self.mark = np.zeros(n, np.int8)
         self.nodes = np.arange(1, n, dtype=np.int64)  # all but the restart node, whose values are fixed
@@ -506,9 +506,9 @@ class _RestartLadder:
             cut_seeds = [v + 1 for v in seeds] + [self.shadow_of[v] for v in seeds if v in self.shadow_of]
             D = AK.ancestors(self.pred_ptr, self.pred_idx, np.asarray(cut_seeds, np.int64), self.mark)
             cols = self.k + 1
-            AK.eval_rows(*self.args, self.V, D, 0, cols, self.plan_T, self.va, self.vm, self.gt)
+            AK.eval_rows(self.args, self.V, D, 0, cols, self.plan_T, self.va, self.vm, self.gt)
             if p_changed:
-                AK.eval_rows(*self.args_r, self.R, D, 0, cols, self.plan_T, self.va, self.vm, self.gt)
+                AK.eval_rows(self.args_r, self.R, D, 0, cols, self.plan_T, self.va, self.vm, self.gt)
                 for L in range(cols):
                     self._reach(L)
         self._choose(rebuild=False)
@@ -541,8 +541,8 @@ class _RestartLadder:
         plan[:] = 0
         plan[self.order[:L]] = 1
         self.plan_T[:, L] = plan
-        AK.eval_rows(*self.args, self.V, self.nodes, L, L + 1, self.plan_T, self.va, self.vm, self.gt)
-        AK.eval_rows(*self.args_r, self.R, self.nodes, L, L + 1, self.plan_T, self.va, self.vm, self.gt)
+        AK.eval_rows(self.args, self.V, self.nodes, L, L + 1, self.plan_T, self.va, self.vm, self.gt)
+        AK.eval_rows(self.args_r, self.R, self.nodes, L, L + 1, self.plan_T, self.va, self.vm, self.gt)
         self._reach(L)
 
     def _scores(self, l0: int, l1: int) -> np.ndarray:

@@ -295,8 +295,8 @@ def uncertainty(task: Task, *, samples: int = 1000, seed: int = 0, chunk: int = 
         rel = np.empty(m)
         ch = np.zeros((m, k), np.int8)
         sp = np.empty((m, plans.shape[0]))
-        AK.sample_costs(ct.mode_auto, ct.mode_man, ct.switch, mc, ct.mode_g0, gc, ct.group_o0, ct.out_to, op,
-                        plans, ct.start, ct.n_nodes, out, rel, ch, sp)
+        AK.sample_costs(ct.arrays._replace(mode_cost=mc, group_const=gc, out_p=op), plans, ct.start, ct.n_nodes,
+                        out, rel, ch, sp)
         costs.append(out)
         succ.append(sp[:, :-1])
         relaxed.append(rel)

@@ -13,14 +13,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vaplan.engine import _kernels as K
-from vaplan.engine._compiled import CompiledTask, compile_task
+from vaplan.engine._compiled import CompiledTask, KernelArrays, compile_task
 from vaplan.engine._traps import never_ending_loops, trapped_plan
 from vaplan.errors import PlanError
 from vaplan.model import Task
 
 __all__ = ["CostResult", "expected_cost", "compile_task", "CompiledTask", "plan_vector", "evaluate_vector", "ties",
            "evaluate_plan", "cheapest_group", "chosen_groups", "REL_TIE", "json_number",
-           "never_ending_loops", "trapped_plan", "kernel_args"]
+           "never_ending_loops", "trapped_plan", "kernel_args", "KernelArrays"]
 
 REL_TIE = K.REL_TIE
 
@@ -50,8 +50,8 @@ def ties(a: float, b: float) -> bool:
     return d != np.inf and d <= REL_TIE * max(abs(a), abs(b))
 
 
-def kernel_args(ct: CompiledTask) -> tuple:
-    """The nine arrays of a compiled task in the order the Numba kernels take them.
+def kernel_args(ct: CompiledTask) -> KernelArrays:
+    """The arrays of a compiled task the Numba kernels take, as one argument (:attr:`CompiledTask.arrays`).
 
     Parameters
     ----------
@@ -60,11 +60,11 @@ def kernel_args(ct: CompiledTask) -> tuple:
 
     Returns
     -------
-    tuple of numpy.ndarray
-        ``(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p)``.
+    KernelArrays
+        The named tuple ``(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0,
+        out_to, out_p)`` of ``ct``'s arrays as they are now.
     """
-    return (ct.mode_auto, ct.mode_man, ct.switch, ct.mode_cost, ct.mode_g0, ct.group_const,
-            ct.group_o0, ct.out_to, ct.out_p)
+    return ct.arrays
 
 
 def plan_vector(task: Task, autonomous: Iterable[str]) -> np.ndarray:
@@ -143,7 +143,7 @@ def evaluate_plan(ct: CompiledTask, plan: np.ndarray, *, task: Task | None = Non
     E = np.empty(ct.n_nodes)
     P = np.empty(ct.n_nodes)
     if not ct.cyclic:
-        K.evaluate(*kernel_args(ct), plan, E)
+        K.evaluate(kernel_args(ct), plan, E)
         K.success(ct.mode_auto, ct.mode_man, ct.switch, ct.mode_g0, ct.group_const, ct.group_o0, ct.out_to,
                   ct.out_p, plan, E, P)
         return E, P

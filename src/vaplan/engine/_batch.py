@@ -1,5 +1,6 @@
 """Numba kernels for the analysis package (online ladder, sensitivity, Monte Carlo), over the flat
-arrays of :class:`vaplan.engine.CompiledTask` (nodes in evaluation order: successors first). They
+arrays of :class:`vaplan.engine.CompiledTask` (nodes in evaluation order: successors first), taken as
+one :class:`~vaplan.engine._compiled.KernelArrays` ``t`` like the core's sweeps. They
 live in the engine, which owns every compiled kernel; callers reach them through
 :mod:`vaplan.engine.kernels`.
 
@@ -117,10 +118,10 @@ def _mode_vec(m, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, ST, r
 
 
 @nb.njit(**_JIT)
-def eval_rows(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
-              ST, nodes, r0, r1, plan_T, va, vm, gt):
+def eval_rows(t, ST, nodes, r0, r1, plan_T, va, vm, gt):
     """Recompute ``ST[u, r0:r1]`` for every ``u`` in ``nodes`` (ascending); row ``r`` runs subtask
     ``s`` autonomously when ``plan_T[s, r] == 1``."""
+    mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p = t
     for k in range(nodes.shape[0]):
         u = nodes[k]
         mm = mode_man[u]
@@ -184,30 +185,25 @@ def _choose(ST, start, r0, cand):
 
 
 @nb.njit(**_JIT)
-def ladder_rows_build(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
-                      L0, order, ST, plan_T, all_nodes, start, va, vm, gt):
+def ladder_rows_build(t, L0, order, ST, plan_T, all_nodes, start, va, vm, gt):
     """(Re)build the ladder (Alg. 3.1) from level ``L0`` up, given ``order[:L0]``: for each level, all
     candidate rows over every node, then the greedy choice (Eq. 3.25)."""
     K = order.shape[0]
     if L0 == 0:
-        eval_rows(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
-                  ST, all_nodes, 0, 1, plan_T, va, vm, gt)
+        eval_rows(t, ST, all_nodes, 0, 1, plan_T, va, vm, gt)
     for L in range(L0, K):
         r0, r1, cand = _setup_level(L, K, order, plan_T)
-        eval_rows(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
-                  ST, all_nodes, r0, r1, plan_T, va, vm, gt)
+        eval_rows(t, ST, all_nodes, r0, r1, plan_T, va, vm, gt)
         order[L] = cand[_choose(ST, start, r0, cand)]
 
 
 @nb.njit(**_JIT)
-def ladder_rows_update(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
-                       order, ST, plan_T, D, all_nodes, start, va, vm, gt):
+def ladder_rows_update(t, order, ST, plan_T, D, all_nodes, start, va, vm, gt):
     """After parameter changes affecting nodes ``D`` (changed nodes and ancestors): recompute ``D`` in
     every row, re-take each level's choice, and rebuild above the first level whose choice changed."""
     K = order.shape[0]
     R = ST.shape[1]
-    eval_rows(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
-              ST, D, 0, R, plan_T, va, vm, gt)
+    eval_rows(t, ST, D, 0, R, plan_T, va, vm, gt)
     used = np.zeros(K, np.int8)
     for L in range(K):
         r0 = _level_rows(L, K)
@@ -221,8 +217,7 @@ def ladder_rows_update(mode_auto, mode_man, switch, mode_cost, mode_g0, group_co
         if best != order[L]:
             order[L] = best
             if L + 1 < K:
-                ladder_rows_build(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to,
-                                  out_p, L + 1, order, ST, plan_T, all_nodes, start, va, vm, gt)
+                ladder_rows_build(t, L + 1, order, ST, plan_T, all_nodes, start, va, vm, gt)
             return L
         used[best] = 1
     return K
@@ -244,23 +239,20 @@ def ladder_rows_costs(ST, order, start, out):
 
 
 @nb.njit(**_JIT)
-def ladder_update_lean(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
-                       order, E, D, aff_ptr, aff_nodes, start, C, scratch):
+def ladder_update_lean(t, order, E, D, aff_ptr, aff_nodes, start, C, scratch):
     """As :func:`ladder_update` without candidate rows (for ladders too big to keep ``S``): each
     candidate is re-evaluated over its affected set in ``scratch``. Returns the first changed level."""
     K = order.shape[0]
     plan = np.zeros(K, np.int8)
     for L in range(K + 1):
-        evaluate_subset(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
-                        plan, D, E[L])
+        evaluate_subset(t, plan, D, E[L])
         if L == K:
             break
         scratch[:] = E[L, :]
         for c in range(K):
             if plan[c] == 1:
                 continue
-            C[L, c] = _rescore_subset(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0,
-                                      out_to, out_p, plan, c, aff_ptr, aff_nodes, start, E[L], scratch)
+            C[L, c] = _rescore_subset(t, plan, c, aff_ptr, aff_nodes, start, E[L], scratch)
         best = _argmin_candidates(C, L, plan, K)
         if best != order[L]:
             return L
@@ -269,8 +261,7 @@ def ladder_update_lean(mode_auto, mode_man, switch, mode_cost, mode_g0, group_co
 
 
 @nb.njit(**_JIT)
-def ladder_build_lean(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
-                      L0, order, E, aff_ptr, aff_nodes, start, C, scratch):
+def ladder_build_lean(t, L0, order, E, aff_ptr, aff_nodes, start, C, scratch):
     """:func:`ladder_build` without candidate rows."""
     K = order.shape[0]
     plan = np.zeros(K, np.int8)
@@ -281,21 +272,19 @@ def ladder_build_lean(mode_auto, mode_man, switch, mode_cost, mode_g0, group_con
         for c in range(K):
             if plan[c] == 1:
                 continue
-            C[L, c] = _rescore_subset(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0,
-                                      out_to, out_p, plan, c, aff_ptr, aff_nodes, start, E[L], scratch)
+            C[L, c] = _rescore_subset(t, plan, c, aff_ptr, aff_nodes, start, E[L], scratch)
         best = _argmin_candidates(C, L, plan, K)
         order[L] = best
         plan[best] = 1
         E[L + 1, :] = E[L, :]
-        evaluate_subset(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
-                        plan, aff_nodes[aff_ptr[best]:aff_ptr[best + 1]], E[L + 1])
+        evaluate_subset(t, plan, aff_nodes[aff_ptr[best]:aff_ptr[best + 1]], E[L + 1])
 
 
 @nb.njit(**_JIT)
-def relaxed_subset(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
-                   nodes, E, choice):
+def relaxed_subset(t, nodes, E, choice):
     """The core's per-node relaxation (every switchable node takes its cheaper mode, manual on ties),
     recomputed only at ``nodes`` (ascending)."""
+    mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p = t
     for k in range(nodes.shape[0]):
         i = nodes[k]
         s = switch[i]
@@ -345,8 +334,7 @@ def _mode_value_dir(m, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
 
 
 @nb.njit(**_JIT)
-def eval_dir(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
-             plan, relaxed, nodes, E, Dv, pm, pg, po, dconst, sdir, start):
+def eval_dir(t, plan, relaxed, nodes, E, Dv, pm, pg, po, dconst, sdir, start):
     """E(start) and its derivative in direction ``sdir`` (+1/-1) of one parameter, recomputing only
     ``nodes`` (the parameter's node and its ancestors, ascending) in the scratch ``E``/``Dv``.
 
@@ -355,6 +343,7 @@ def eval_dir(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group
     is, else -1). ``relaxed`` = 1 takes the cheaper mode at every switchable node (the Bellman
     optimum), else ``plan``'s modes.
     """
+    mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p = t
     for k in range(nodes.shape[0]):
         i = nodes[k]
         s = switch[i]
@@ -386,13 +375,14 @@ def eval_dir(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group
 # -- batch evaluation over parameter samples (uncertainty) -------------------------------------------
 
 @nb.njit(parallel=True, cache=True, nogil=True, boundscheck=False)
-def sample_costs(mode_auto, mode_man, switch, mode_cost_s, mode_g0, group_const_s, group_o0, out_to, out_p_s,
-                 plans, start, n_nodes, out, best_relaxed, relaxed_choice, success_out):
-    """For every sample ``s`` (rows of ``mode_cost_s``, ``group_const_s``, ``out_p_s``): E(start) of
+def sample_costs(t, plans, start, n_nodes, out, best_relaxed, relaxed_choice, success_out):
+    """For every sample ``s`` (``t`` is a :class:`~vaplan.engine.KernelArrays` whose ``mode_cost``,
+    ``group_const`` and ``out_p`` hold one row per sample): E(start) of
     each plan (rows of ``plans``) into ``out[s, j]`` and its probability of reaching a goal (each node
     following its :func:`~vaplan.engine._kernels.chosen_group`) into ``success_out[s, j]``, and the
     Bellman-relaxed optimum into ``best_relaxed[s]`` with the chosen mode per switchable subtask in
     ``relaxed_choice[s]`` (meaningful when every subtask labels one switchable node). Acyclic graphs."""
+    mode_auto, mode_man, switch, mode_cost_s, mode_g0, group_const_s, group_o0, out_to, out_p_s = t
     S = mode_cost_s.shape[0]
     P = plans.shape[0]
     for s in nb.prange(S):

@@ -16,17 +16,58 @@ Layout (all int64 / float64 NumPy arrays):
 - ``cyclic``: whether some outcome goes to a node at or after its own index (a loop); the evaluation
   order is then the reverse depth-first post-order, and the sweeps of :mod:`vaplan.engine._kernels`
   do not apply (the loop solver of :mod:`vaplan.engine._loops` does).
+
+The kernels take the nine arrays as one :class:`KernelArrays` (:attr:`CompiledTask.arrays`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from vaplan.model import AUTONOMOUS, MANUAL, Task
 
-__all__ = ["CompiledTask", "compile_task"]
+__all__ = ["CompiledTask", "KernelArrays", "compile_task"]
+
+
+class KernelArrays(NamedTuple):
+    """The nine arrays of a :class:`CompiledTask` the Numba kernels take, as one argument.
+
+    Nodes are in evaluation order (successors first); see the module docstring for the layout.
+
+    Attributes
+    ----------
+    mode_auto, mode_man : numpy.ndarray
+        int64 per node: the mode a plan uses when the node's switch is autonomous / manual (the same
+        for fixed steps and single-mode nodes, ``-1`` at goals).
+    switch : numpy.ndarray
+        int64 per node: the index of its subtask among the switchable ones, ``-1`` when the node
+        does not offer both modes.
+    mode_cost : numpy.ndarray
+        float64 per mode: its cost ``mu``.
+    mode_g0 : numpy.ndarray
+        int64, one more than the modes: mode ``m``'s groups are ``mode_g0[m]:mode_g0[m+1]``.
+    group_const : numpy.ndarray
+        float64 per group: ``sum p_o c_o + max(0, 1 - sum p_o) * failure_cost`` (Eq. 3.13-3.15).
+    group_o0 : numpy.ndarray
+        int64, one more than the groups: group ``g``'s outcomes are ``group_o0[g]:group_o0[g+1]``.
+    out_to : numpy.ndarray
+        int64 per outcome: the node it leads to.
+    out_p : numpy.ndarray
+        float64 per outcome: its probability.
+    """
+
+    mode_auto: np.ndarray
+    mode_man: np.ndarray
+    switch: np.ndarray
+    mode_cost: np.ndarray
+    mode_g0: np.ndarray
+    group_const: np.ndarray
+    group_o0: np.ndarray
+    out_to: np.ndarray
+    out_p: np.ndarray
 
 
 @dataclass(frozen=True, eq=False)
@@ -50,6 +91,12 @@ class CompiledTask:
     @property
     def n_nodes(self) -> int:
         return len(self.ids)
+
+    @property
+    def arrays(self) -> KernelArrays:
+        """The arrays the kernels take, as they are now (a copy with patched arrays gives its own)."""
+        return KernelArrays(self.mode_auto, self.mode_man, self.switch, self.mode_cost, self.mode_g0,
+                            self.group_const, self.group_o0, self.out_to, self.out_p)
 
     def plan_vector(self, autonomous) -> np.ndarray:
         """A 0/1 vector over :attr:`switchable` (1 = autonomous) from subtask ids."""

@@ -2,6 +2,9 @@
 
 Each is a plain loop over nodes in evaluation order (successors first), so each node is visited once:
 ``E_g(n) = mu + const_g + sum_o p_o E(o.to)``, ``E(n) = min_g E_g(n)`` (Eq. 3.13-3.15).
+
+The sweeps take the task's arrays as one :class:`~vaplan.engine._compiled.KernelArrays` ``t`` and
+unpack it first; the small helpers take only the arrays they read.
 """
 
 from __future__ import annotations
@@ -25,8 +28,9 @@ def _mode_value(m, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, E):
 
 
 @nb.njit(**_JIT)
-def evaluate(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, plan, E):
+def evaluate(t, plan, E):
     """Fill ``E`` (length N) for the plan vector ``plan`` (1 = autonomous per switchable subtask)."""
+    mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p = t
     for i in range(E.shape[0]):
         s = switch[i]
         m = mode_auto[i] if (s >= 0 and plan[s] == 1) else mode_man[i]
@@ -37,8 +41,9 @@ def evaluate(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group
 
 
 @nb.njit(**_JIT)
-def evaluate_subset(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, plan, nodes, E):
+def evaluate_subset(t, plan, nodes, E):
     """Recompute ``E`` only at ``nodes`` (ascending indices); the other entries are taken as given."""
+    mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p = t
     for k in range(nodes.shape[0]):
         i = nodes[k]
         s = switch[i]
@@ -50,8 +55,7 @@ def evaluate_subset(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const
 
 
 @nb.njit(**_JIT)
-def _rescore_subset(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
-                    plan, s, aff_ptr, aff_nodes, start, E, scratch):
+def _rescore_subset(t, plan, s, aff_ptr, aff_nodes, start, E, scratch):
     """E(start) with subtask ``s`` switched to autonomous, recomputing only its affected nodes
     ``aff_nodes[aff_ptr[s]:aff_ptr[s+1]]`` (its nodes and their ancestors reachable from start,
     ascending) in ``scratch`` (a copy of ``E``), which is restored afterwards."""
@@ -59,8 +63,7 @@ def _rescore_subset(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const
     if a1 == a0:
         return E[start]
     plan[s] = 1
-    evaluate_subset(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
-                    plan, aff_nodes[a0:a1], scratch)
+    evaluate_subset(t, plan, aff_nodes[a0:a1], scratch)
     value = scratch[start]
     plan[s] = 0
     for k in range(a0, a1):
@@ -69,11 +72,12 @@ def _rescore_subset(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const
 
 
 @nb.njit(**_JIT)
-def relaxed(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, decided, E, choice):
+def relaxed(t, decided, E, choice):
     """Lower bound: decided switches (0/1) fixed, undecided (-1) chosen per node (min over modes).
 
     ``choice[i]`` gets the mode used at switchable node ``i`` (1 autonomous, 0 manual; manual on ties).
     """
+    mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p = t
     for i in range(E.shape[0]):
         s = switch[i]
         if s < 0:
@@ -112,7 +116,7 @@ def reachable(mode_auto, mode_man, switch, mode_g0, group_o0, out_to, choice, st
 
 
 @nb.njit(**_JIT)
-def exhaustive(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, K, start, E):
+def exhaustive(t, K, start, E):
     """Evaluate all 2^K plans; return (best cost, best mask, first in mask order among ties)."""
     plan = np.zeros(K, np.int8)
     best = np.inf
@@ -120,7 +124,7 @@ def exhaustive(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, gro
     for mask in range(1 << K):
         for k in range(K):
             plan[k] = (mask >> k) & 1
-        evaluate(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, plan, E)
+        evaluate(t, plan, E)
         v = E[start]
         if mask == 0 or v < best - 1e-9 * max(abs(v), abs(best)):
             best = v
@@ -258,8 +262,7 @@ def between_csr(mode_auto, mode_man, switch, mode_g0, group_o0, out_to, aff_ptr,
 
 
 @nb.njit(**_JIT)
-def ladder_step_fast(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
-                     plan, cand, aff_ptr, aff_nodes, b_ptr, b_nodes, eligible, start, E, scratch, d, dd, inb, out):
+def ladder_step_fast(t, plan, cand, aff_ptr, aff_nodes, b_ptr, b_nodes, eligible, start, E, scratch, d, dd, inb, out):
     """E(start) for each candidate switch, by the performance-difference identity where it is exact.
 
     For a candidate ``s`` whose ancestor set has single-group modes only,
@@ -268,11 +271,11 @@ def ladder_step_fast(mode_auto, mode_man, switch, mode_cost, mode_g0, group_cons
     plan, obtained by propagating the change in reach over the nodes between ``N_s``'s nodes only.
     Other candidates are re-evaluated on their ancestor sets (:func:`_rescore_subset`).
     """
+    mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p = t
     for c in range(cand.shape[0]):
         s = cand[c]
         if eligible[s] == 0:
-            out[c] = _rescore_subset(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to,
-                                     out_p, plan, s, aff_ptr, aff_nodes, start, E, scratch)
+            out[c] = _rescore_subset(t, plan, s, aff_ptr, aff_nodes, start, E, scratch)
             continue
         b0, b1 = b_ptr[s], b_ptr[s + 1]
         for j in range(b0, b1):
@@ -287,14 +290,14 @@ def ladder_step_fast(mode_auto, mode_man, switch, mode_cost, mode_g0, group_cons
                 m_old = mode_man[i]
                 g = mode_g0[m_new]
                 for o in range(group_o0[g], group_o0[g + 1]):
-                    t = out_to[o]
-                    if inb[t] == 1:
-                        dd[t] += (di + ddi) * out_p[o]
+                    to = out_to[o]
+                    if inb[to] == 1:
+                        dd[to] += (di + ddi) * out_p[o]
                 g = mode_g0[m_old]
                 for o in range(group_o0[g], group_o0[g + 1]):
-                    t = out_to[o]
-                    if inb[t] == 1:
-                        dd[t] -= di * out_p[o]
+                    to = out_to[o]
+                    if inb[to] == 1:
+                        dd[to] -= di * out_p[o]
                 adv = _mode_value(m_new, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, E) - E[i]
                 total += (di + ddi) * adv
             elif ddi != 0.0:
@@ -303,9 +306,9 @@ def ladder_step_fast(mode_auto, mode_man, switch, mode_cost, mode_g0, group_cons
                 if m >= 0:
                     g = mode_g0[m]
                     for o in range(group_o0[g], group_o0[g + 1]):
-                        t = out_to[o]
-                        if inb[t] == 1:
-                            dd[t] += ddi * out_p[o]
+                        to = out_to[o]
+                        if inb[to] == 1:
+                            dd[to] += ddi * out_p[o]
         for j in range(b0, b1):
             inb[b_nodes[j]] = 0
             dd[b_nodes[j]] = 0.0
@@ -313,14 +316,13 @@ def ladder_step_fast(mode_auto, mode_man, switch, mode_cost, mode_g0, group_cons
 
 
 @nb.njit(**_JIT)
-def score_candidates_full(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
-                          plan, cand, start, E, out):
+def score_candidates_full(t, plan, cand, start, E, out):
     """E(start) for each candidate switch by a full evaluation into ``E`` (``plan`` left unchanged).
     Releases the GIL, so callers spread candidates over threads (no OpenMP: fork stays safe)."""
     p = plan.copy()
     for c in range(cand.shape[0]):
         p[cand[c]] = 1
-        evaluate(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, p, E)
+        evaluate(t, p, E)
         out[c] = E[start]
         p[cand[c]] = 0
 
@@ -446,11 +448,11 @@ def compile_arrays(order, node_m0, node_auto, node_man, node_sub, sw_pos, mode_c
 
 
 @nb.njit(**_JIT)
-def score_candidates_pair(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
-                          plan, cand, start, X, E0, E1, out0, out1):
+def score_candidates_pair(t, plan, cand, start, X, E0, E1, out0, out1):
     """:func:`score_candidates_full` on a graph cut at the start (node 0 stands for ``x = E(start)``,
     single-group modes only): each candidate's E(start) for ``x = 0`` and ``x = X`` in one sweep
     (``plan`` left unchanged)."""
+    mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p = t
     p = plan.copy()
     n = E0.shape[0]
     for c in range(cand.shape[0]):
@@ -469,9 +471,9 @@ def score_candidates_pair(mode_auto, mode_man, switch, mode_cost, mode_g0, group
             v1 = v0
             for o in range(group_o0[g], group_o0[g + 1]):
                 q = out_p[o]
-                t = out_to[o]
-                v0 += q * E0[t]
-                v1 += q * E1[t]
+                to = out_to[o]
+                v0 += q * E0[to]
+                v1 += q * E1[to]
             E0[i] = mode_cost[m] + v0
             E1[i] = mode_cost[m] + v1
         out0[c] = E0[start]

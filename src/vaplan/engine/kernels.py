@@ -1,8 +1,9 @@
 """The engine's compiled kernels: the internal API the planners and the analysis package call.
 
 Every Numba kernel of vaplan lives in :mod:`vaplan.engine` and works on the flat arrays of one
-:class:`~vaplan.engine.CompiledTask` (``kernel_args(ct)`` gives the nine arrays the sweeps take, in
-their documented order):
+:class:`~vaplan.engine.CompiledTask`. The sweeps take those arrays as one named structure, their first
+argument ``t``: a :class:`~vaplan.engine.KernelArrays` (``ct.arrays``, which ``kernel_args(ct)``
+returns); small helpers take only the arrays they read. The kernels:
 
 - the acyclic sweeps (``evaluate``, ``evaluate_subset``, ``relaxed``, ``success``, the ladder's
   ``ladder_step_fast`` / ``score_candidates_full`` / ``affected_csr`` / ``between_csr``, ...), and
@@ -28,7 +29,7 @@ from vaplan.engine._batch import (  # noqa: F401
     relaxed_subset,
     sample_costs,
 )
-from vaplan.engine._compiled import CompiledTask, compile_task, has_loop  # noqa: F401
+from vaplan.engine._compiled import CompiledTask, KernelArrays, compile_task, has_loop  # noqa: F401
 from vaplan.engine._kernels import *  # noqa: F403
 from vaplan.engine._kernels import REL_TIE, chosen_group, group_value, success, ties  # noqa: F401
 from vaplan.engine._loops import evaluate_full as loop_evaluate  # noqa: F401

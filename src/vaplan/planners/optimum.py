@@ -121,7 +121,7 @@ def _bellman(ct: CompiledTask) -> OptimumResult:
     E = np.empty(ct.n_nodes)
     choice = np.empty(ct.n_nodes, np.int8)
     undecided = np.full(len(ct.switchable), -1, np.int8)
-    K.relaxed(*kernel_args(ct), undecided, E, choice)
+    K.relaxed(kernel_args(ct), undecided, E, choice)
     plan = np.zeros(len(ct.switchable), np.int8)
     for i in np.flatnonzero(ct.switch >= 0):
         plan[ct.switch[i]] = choice[i]
@@ -142,19 +142,19 @@ def _exhaustive(ct: CompiledTask) -> OptimumResult:
         plan = np.array([(best_mask >> i) & 1 for i in range(k)], np.int8)
         return _result(ct, plan, "exhaustive", 1 << k)
     E = np.empty(ct.n_nodes)
-    _, mask = K.exhaustive(*kernel_args(ct), k, ct.start, E)
+    _, mask = K.exhaustive(kernel_args(ct), k, ct.start, E)
     plan = np.array([(mask >> i) & 1 for i in range(k)], np.int8)
     return _result(ct, plan, "exhaustive", 1 << k)
 
 
 @nb.njit(cache=True, nogil=True, boundscheck=False)
-def _bb_kernel(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
-               k, start, sw_nodes, best_plan, best_val):
+def _bb_kernel(t, k, start, sw_nodes, best_plan, best_val):
     """Depth-first branch and bound over the repeated subtasks (see :func:`_branch_and_bound`).
 
     ``best_plan``/``best_val`` hold the incumbent (``inf`` for none) and receive the optimum.
     Returns ``(best_val, explored)``.
     """
+    mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p = t
     n = mode_auto.shape[0]
     E = np.empty(n)
     choice = np.empty(n, np.int8)
@@ -170,7 +170,7 @@ def _bb_kernel(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, gro
         top -= 1
         d = stack[top].copy()
         explored += 1
-        K.relaxed(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, d, E, choice)
+        K.relaxed(t, d, E, choice)
         val = E[start]
         if val > best_val or (best_val < np.inf and abs(val - best_val) <= 1e-9 * max(abs(val), abs(best_val))):
             continue
@@ -206,20 +206,19 @@ def _bb_kernel(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, gro
 
 
 @nb.njit(cache=True, nogil=True, boundscheck=False)
-def _local_search(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
-                  start, plan):
+def _local_search(t, start, plan):
     """Improve ``plan`` in place by single flips (best improvement beyond the tie rule); returns its cost."""
-    n = mode_auto.shape[0]
+    n = t.mode_auto.shape[0]
     k = plan.shape[0]
     E = np.empty(n)
-    K.evaluate(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, plan, E)
+    K.evaluate(t, plan, E)
     cur = E[start]
     for _ in range(4 * k + 4):
         best_s = -1
         best = cur
         for s in range(k):
             plan[s] = 1 - plan[s]
-            K.evaluate(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, plan, E)
+            K.evaluate(t, plan, E)
             v = E[start]
             plan[s] = 1 - plan[s]
             if v < best and not abs(v - best) <= 1e-9 * max(abs(v), abs(best)):
@@ -265,15 +264,15 @@ def _branch_and_bound(ct: CompiledTask, *, incumbent=None) -> OptimumResult:
         E = np.empty(ct.n_nodes)
         choice = np.empty(ct.n_nodes, np.int8)
         reach = np.zeros(ct.n_nodes, np.int8)
-        K.relaxed(*args, np.full(k, -1, np.int8), E, choice)
+        K.relaxed(args, np.full(k, -1, np.int8), E, choice)
         K.reachable(ct.mode_auto, ct.mode_man, ct.switch, ct.mode_g0, ct.group_o0, ct.out_to, choice, ct.start, reach)
         live = sw_nodes[reach[sw_nodes] == 1]
         ones = np.bincount(ct.switch[live], weights=choice[live], minlength=k)
         total = np.bincount(ct.switch[live], minlength=k)
         plan = (ones * 2 > total).astype(np.int8)
     plan = np.ascontiguousarray(plan, np.int8)
-    best_val = _local_search(*args, ct.start, plan) if k else np.inf
-    _, explored = _bb_kernel(*args, k, ct.start, sw_nodes, plan, float(best_val))
+    best_val = _local_search(args, ct.start, plan) if k else np.inf
+    _, explored = _bb_kernel(args, k, ct.start, sw_nodes, plan, float(best_val))
     return _result(ct, plan, "branch_and_bound", int(explored))
 
 

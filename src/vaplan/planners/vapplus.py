@@ -216,12 +216,12 @@ def _thread_pool() -> ThreadPoolExecutor:
 def _score_full(args, plan, cand, start, bufs, out) -> None:
     """Score candidates by full evaluations, split over threads (the kernel releases the GIL)."""
     if len(bufs) == 1 or len(cand) < 2 * len(bufs):
-        K.score_candidates_full(*args, plan, cand, start, bufs[0], out)
+        K.score_candidates_full(args, plan, cand, start, bufs[0], out)
         return
     parts = np.array_split(np.arange(len(cand)), len(bufs))
     outs = [np.empty(len(ix)) for ix in parts]
     pool = _thread_pool()
-    for f in [pool.submit(K.score_candidates_full, *args, plan, cand[ix], start, buf, o)
+    for f in [pool.submit(K.score_candidates_full, args, plan, cand[ix], start, buf, o)
               for ix, buf, o in zip(parts, bufs, outs, strict=True)]:
         f.result()
     for ix, o in zip(parts, outs, strict=True):
@@ -328,7 +328,7 @@ class _Scorer:
         k = len(ct.switchable)
         self.args = kernel_args(ct)
         self.E = np.empty(ct.n_nodes)
-        K.evaluate(*self.args, np.zeros(k, np.int8), self.E)
+        K.evaluate(self.args, np.zeros(k, np.int8), self.E)
         self.dense = False
         if method == "incremental":
             self.ptr, self.flat = affected_sets(None, ct)
@@ -355,21 +355,21 @@ class _Scorer:
         if self.method == "incremental" and not self.dense:
             K.visit_probabilities(ct.mode_auto, ct.mode_man, ct.switch, ct.mode_g0, ct.group_o0, ct.out_to, ct.out_p,
                                   plan, ct.start, self.d)
-            K.ladder_step_fast(*args, plan, cand, self.ptr, self.flat, self.b_ptr, self.b_nodes, self.eligible,
+            K.ladder_step_fast(args, plan, cand, self.ptr, self.flat, self.b_ptr, self.b_nodes, self.eligible,
                                ct.start, self.E, self.scratch, self.d, self.dd, self.inb, out)
         elif self.method == "incremental":
             _score_full(args, plan, cand, ct.start, self.bufs, out)
         else:  # the plain reading of Alg. 3.1: every candidate re-evaluated on the whole graph
-            K.score_candidates_full(*args, plan, cand, ct.start, np.empty(ct.n_nodes), out)
+            K.score_candidates_full(args, plan, cand, ct.start, np.empty(ct.n_nodes), out)
         return out
 
     def commit(self, plan: np.ndarray, s: int) -> None:
         """``plan`` now has ``s`` switched: bring E up to date."""
         if self.method == "incremental":
-            K.evaluate_subset(*self.args, plan, self.flat[self.ptr[s]:self.ptr[s + 1]], self.E)
+            K.evaluate_subset(self.args, plan, self.flat[self.ptr[s]:self.ptr[s + 1]], self.E)
             self.scratch[:] = self.E
         else:
-            K.evaluate(*self.args, plan, self.E)
+            K.evaluate(self.args, plan, self.E)
 
 
 def restart_layout(ct: CompiledTask, *, drop_zero: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
@@ -484,7 +484,7 @@ def _score_pair(sc: _Scorer, plan: np.ndarray, cand: np.ndarray, X: float) -> tu
     results = [(ix, np.empty(len(ix)), np.empty(len(ix))) for ix in parts]
 
     def job(ix, o0, o1):
-        K.score_candidates_pair(*sc.args, plan, cand[ix], sc.ct.start, X, np.empty(n), np.empty(n), o0, o1)
+        K.score_candidates_pair(sc.args, plan, cand[ix], sc.ct.start, X, np.empty(n), np.empty(n), o0, o1)
 
     if len(results) == 1:
         job(*results[0])
