@@ -143,9 +143,7 @@ def evaluate_plan(ct: CompiledTask, plan: np.ndarray, *, task: Task | None = Non
     E = np.empty(ct.n_nodes)
     P = np.empty(ct.n_nodes)
     if not ct.cyclic:
-        K.evaluate(kernel_args(ct), plan, E)
-        K.success(ct.mode_auto, ct.mode_man, ct.switch, ct.mode_g0, ct.group_const, ct.group_o0, ct.out_to,
-                  ct.out_p, plan, E, P)
+        K.evaluate_success(ct.arrays, plan, E, P)
         return E, P
     from vaplan.engine import _loops
 

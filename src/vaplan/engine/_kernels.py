@@ -385,6 +385,14 @@ def success(mode_auto, mode_man, switch, mode_g0, group_const, group_o0, out_to,
         P[i] = v
 
 
+@nb.njit(**_JIT)
+def evaluate_success(t, plan, E, P):
+    """:func:`evaluate` then :func:`success`: ``E`` and ``P`` for ``plan`` in one call (Eq. 3.8)."""
+    mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p = t
+    evaluate(t, plan, E)
+    success(mode_auto, mode_man, switch, mode_g0, group_const, group_o0, out_to, out_p, plan, E, P)
+
+
 # -- the fast JSON reader's raw arrays, laid out in evaluation order --------------------------------
 @nb.njit(**_JIT)
 def compile_arrays(order, node_m0, node_auto, node_man, node_sub, sw_pos, mode_cost, mode_g0, group_fc,

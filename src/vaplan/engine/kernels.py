@@ -5,8 +5,9 @@ Every Numba kernel of vaplan lives in :mod:`vaplan.engine` and works on the flat
 argument ``t``: a :class:`~vaplan.engine.KernelArrays` (``ct.arrays``, which ``kernel_args(ct)``
 returns); small helpers take only the arrays they read. The kernels:
 
-- the acyclic sweeps (``evaluate``, ``evaluate_subset``, ``relaxed``, ``success``, the ladder's
-  ``ladder_step_fast`` / ``score_candidates_full`` / ``affected_csr`` / ``between_csr``, ...), and
+- the acyclic sweeps (``evaluate``, ``evaluate_subset``, ``relaxed``, ``success``, both at once
+  ``evaluate_success``, the ladder's ``ladder_step_fast`` / ``score_candidates_full`` /
+  ``affected_csr`` / ``between_csr``, ...), and
   the group rule ``chosen_group`` / ``ties`` (one tie tolerance, ``REL_TIE``);
 - the analysis kernels (the online ladder rows, directional derivatives, batch sampling);
 - the loop solver: ``loop_evaluate`` (E, P and the group followed, on graphs with loops) and
