@@ -1,10 +1,13 @@
 """The engine's compiled kernels: the internal API the planners and the analysis package call.
 
-The engine's Numba kernels work on the flat arrays of one :class:`~vaplan.engine.CompiledTask`
-(``kernel_args(ct)`` gives the nine arrays the sweeps take, in their documented order):
+The engine's Numba kernels work on the flat arrays of one :class:`~vaplan.engine.CompiledTask`.
+The sweeps take those arrays as one named structure, their first argument ``t``: a
+:class:`~vaplan.engine.KernelArrays` (``ct.arrays``, which ``kernel_args(ct)`` returns); small
+helpers take only the arrays they read. The kernels:
 
-- the acyclic sweeps (``evaluate``, ``evaluate_subset``, ``relaxed``, ``success``, the ladder's
-  ``ladder_step_fast`` / ``score_candidates_full`` / ``affected_csr`` / ``between_csr``, ...), and
+- the acyclic sweeps (``evaluate``, ``evaluate_subset``, ``relaxed``, ``success``, both at once
+  ``evaluate_success``, the ladder's ``ladder_step_fast`` / ``score_candidates_full`` /
+  ``affected_csr`` / ``between_csr``, ...), and
   the group rule ``chosen_group`` / ``ties`` (one tie tolerance, ``REL_TIE``);
 - the analysis kernels (the online ladder rows, directional derivatives, batch sampling);
 - the loop solver: ``loop_evaluate`` (E, P and the group followed, on graphs with loops) and
@@ -29,7 +32,7 @@ from vaplan.engine._batch import (  # noqa: F401
     relaxed_subset,
     sample_costs,
 )
-from vaplan.engine._compiled import CompiledTask, compile_task, has_loop  # noqa: F401
+from vaplan.engine._compiled import CompiledTask, KernelArrays, compile_task, has_loop  # noqa: F401
 from vaplan.engine._kernels import *  # noqa: F403
 from vaplan.engine._kernels import REL_TIE, chosen_group, group_value, success, ties  # noqa: F401
 from vaplan.engine._loops import evaluate_full as loop_evaluate  # noqa: F401
