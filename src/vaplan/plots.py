@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import os
 
-__all__ = ["plot_levels"]
+__all__ = ["plot_levels", "pyplot"]
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib's ``pyplot`` on the Agg backend (files only, no display): what every vaplan plot
+    draws with."""
     import matplotlib
 
     matplotlib.use("Agg", force=True)
@@ -23,7 +25,7 @@ def plot_levels(res, best=None, path: str | os.PathLike = "levels.png", *, band=
     the global optimum as a dashed line. ``band`` optionally gives ``(low, high)`` arrays of a
     credible band per level.
     """
-    plt = _pyplot()
+    plt = pyplot()
     xs = [lv.level for lv in res.levels]
     ys = [lv.expected_cost for lv in res.levels]
     fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)

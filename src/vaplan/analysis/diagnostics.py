@@ -401,9 +401,9 @@ def plot_fh(diag: Diagnostics, path, *, title: str | None = None) -> str:
     fitted curve and the envelope points f'_H where a reduction lowers a point."""
     import os
 
-    from vaplan.plots import _pyplot
+    from vaplan.plots import pyplot
 
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=120)
     xa = np.array([p.mu_a for p in diag.points])
     ym = np.array([p.mu_m for p in diag.points])

@@ -253,9 +253,9 @@ def reliability_plot(predictor: Predictor, path) -> str:
     """Reliability diagram (observed success rate vs mean predicted P(success), per module)."""
     import os
 
-    from vaplan.plots import _pyplot
+    from vaplan.plots import pyplot
 
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(5.2, 5.0), dpi=120)
     ax.plot([0, 1], [0, 1], "--", color="0.6", lw=1, label="perfect calibration")
     for name, cal in predictor.calibration.items():

@@ -71,7 +71,7 @@ def write_report(task: Task, out, *, store=None, samples: int = 2000, seed: int 
     from vaplan.analysis.sweep import operator_plans
     from vaplan.analysis.uncertainty import uncertainty
     from vaplan.planners import levels, optimum
-    from vaplan.plots import _pyplot, plot_levels
+    from vaplan.plots import plot_levels, pyplot
 
     step = progress or (lambda s: None)
     out = pathlib.Path(out)
@@ -95,7 +95,7 @@ def write_report(task: Task, out, *, store=None, samples: int = 2000, seed: int 
     step("diagnostics")
 
     sens = sensitivity(task)
-    plt = _pyplot()
+    plt = pyplot()
     fig = tornado_plot(sens, top=top)
     tornado = os.fspath(stem) + "_tornado.png"
     fig.savefig(tornado, dpi=110)

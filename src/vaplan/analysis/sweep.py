@@ -22,7 +22,7 @@ from vaplan.errors import InputError, PlanError
 from vaplan.model import Task
 from vaplan.parallel import LOCAL, imap, run_jobs, task_shared
 
-__all__ = ["run_jobs", "plans_sweep", "operator_plans", "grid_sweep", "monte_carlo", "sensitivity_sweep",
+__all__ = ["run_jobs", "plans_sweep", "operator_plans", "grid_sweep", "monte_carlo", "sensitivity_sweep", "sensitivity_jobs",
            "PlanRow", "LOCAL"]
 
 
@@ -168,15 +168,21 @@ def _sens_job(task: Task, paths: tuple[str, ...]):
     return sensitivity(task, paths=list(paths))
 
 
+def sensitivity_jobs(task: Task, *, chunk: int = 64) -> list[tuple[str, ...]]:
+    """The jobs of :func:`sensitivity_sweep`: the task's parameters in their order, ``chunk`` key
+    paths a job (one empty job for a task without parameters)."""
+    from vaplan.analysis._params import ParamIndex
+
+    paths = ParamIndex(task).order
+    return [tuple(paths[i: i + chunk]) for i in range(0, len(paths), chunk)] or [()]
+
+
 def sensitivity_sweep(task: Task, *, chunk: int = 64, **run):
     """:func:`vaplan.analysis.sensitivity` with the parameters split into jobs of ``chunk`` paths,
     merged in the task's parameter order (the same result as one call)."""
     import dataclasses
 
-    from vaplan.analysis._params import ParamIndex
-
-    paths = ParamIndex(task).order
-    jobs = [tuple(paths[i: i + chunk]) for i in range(0, len(paths), chunk)] or [()]
+    jobs = sensitivity_jobs(task, chunk=chunk)
     parts = run_jobs(_sens_job, jobs, shared=task_shared(task), **run)
     params = tuple(itertools.chain.from_iterable(p.parameters for p in parts))
     return dataclasses.replace(parts[0], parameters=params)

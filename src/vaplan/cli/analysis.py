@@ -112,10 +112,9 @@ def _sensitivity(args) -> int:
                       f"before {th.subtask} runs autonomously; plan then: {', '.join(th.plan or ()) or '(all manual)'}")
         return 0
     if _dask_requested(args):
-        from vaplan.analysis._params import ParamIndex
-        from vaplan.analysis.sweep import sensitivity_sweep
+        from vaplan.analysis.sweep import sensitivity_jobs, sensitivity_sweep
 
-        with _Bar("sensitivity", -(-len(ParamIndex(task).order) // 64)) as bar:
+        with _Bar("sensitivity", len(sensitivity_jobs(task))) as bar:
             res = sensitivity_sweep(task, **_run(args, bar))
     else:
         res = sensitivity(task)

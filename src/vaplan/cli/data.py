@@ -166,8 +166,8 @@ def _cmd_synth(args) -> int:
 
 def _cmd_fit(args) -> int:
     from vaplan.data import open_store
-    from vaplan.data._progress import stages
     from vaplan.data.fit import FIT_COLUMNS, fit, fit_groups
+    from vaplan.data.progress import stages
     from vaplan.model import write_task
 
     task = _task(args.skeleton)

@@ -26,6 +26,7 @@ Events with the same content are stored once (content hash), so re-sending is ha
 Files: :func:`import_file` (CSV, JSON Lines, Parquet, ROS 2 bags), :func:`write_events`
 (CSV/Parquet/JSONL), :func:`write_rosbag`. Fitting: :func:`fit` / :func:`fit_groups` (thesis
 sections 5.2, 6.2), :func:`compare` (Tables 6.3/6.4), :func:`synth` (synthetic trials).
+Long imports and fits show a rich progress bar on a terminal (:mod:`vaplan.data.progress`).
 See docs/trials.md for the schema, the counting rules and a worked example.
 """
 

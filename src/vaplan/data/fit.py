@@ -549,7 +549,7 @@ def fit_groups(task, events, *, by: Sequence[str], progress=False, **options) ->
     for b in by:
         if b not in allowed:
             raise InputError(f"cannot group by {b!r} (one of {', '.join(allowed)})", place="--by")
-    from vaplan.data._progress import stages
+    from vaplan.data.progress import stages
 
     bar, owned = stages(progress, rows=events.num_rows)
     try:

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from vaplan._files import atomic_output, check_regular
-from vaplan.data._progress import Stages, stages
+from vaplan.data.progress import Stages, stages
 from vaplan.data.schema import COLUMNS, REQUIRED, normalize
 from vaplan.data.store import ImportSummary, TrialStore
 from vaplan.errors import InputError, require

@@ -30,9 +30,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from vaplan.data._hash import HASH_VERSION, row_hashes
-from vaplan.data._progress import Stages, stages
 from vaplan.data._tables import define_tables
 from vaplan.data.backends import backend_for
+from vaplan.data.progress import Stages, stages
 from vaplan.data.schema import COLUMNS, Event, Reject, arrow_schema, check_int64, normalize
 from vaplan.errors import InputError, require
 
