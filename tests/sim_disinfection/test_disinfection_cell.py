@@ -186,3 +186,51 @@ def test_executive_runs_the_skeleton_and_recovers_through_failure_transitions(mu
             g = task.nodes[e["node"]].modes[e["mode"]].groups[0]
             assert rec.events[i + 2]["node"] == g.failure_to
     assert mods.sim_seconds > 0 and mods.coverages and mods.coverages[-1] >= 0.9
+
+
+@settings(max_examples=40, deadline=None)
+@given(big=st.tuples(st.integers(30, 120), st.integers(30, 90)), small=st.tuples(st.integers(160, 280), st.integers(130, 180)),
+       look=st.tuples(st.floats(0, 319), st.floats(0, 239)))
+def test_handle_patch_is_the_largest_or_the_one_nearest_the_look(big, small, look):
+    """Two compact patches on a plain door: without a look the larger one is the handle, with one
+    the patch whose centre is nearest the look (a plain distance comparison)."""
+    require_module("scipy")
+    from vaplan.sim.disinfection import modules as M
+
+    img = np.full((240, 320, 3), (140, 150, 115), np.uint8)
+    patches = {"big": (big, 7), "small": (small, 3)}
+    for (c, r), half in patches.values():
+        img[r - half:r + half + 1, c - half:c + half + 1] = (190, 190, 200)
+    handle, _ = M._patches(img)
+    assert handle[big[1], big[0]] and not handle[small[1], small[0]]
+    handle, _ = M._patches(img, near=look)
+    nearest = min(patches, key=lambda k: math.hypot(patches[k][0][0] - look[0], patches[k][0][1] - look[1]))
+    (c, r), _ = patches[nearest]
+    assert handle[r, c] and handle.sum() == (2 * patches[nearest][1] + 1) ** 2
+
+
+def test_manual_tracking_does_not_fail_the_same_way_again(mujoco):
+    """A layout of the measured run where manual P3 timed out on every attempt (the robot's arm in
+    the picture taken for the handle, the knob small): after P1 and P2, repeated manual P3
+    attempts (a reset between them) reach the judge's arm line, and the operator counts them."""
+    from vaplan.sim.disinfection import modules as M
+    from vaplan.sim.disinfection.operators import make_disinfection_operators
+    from vaplan.sim.disinfection.world import DoorCell, generate_door_scene
+
+    op = make_disinfection_operators(3, seed=0)[2]
+    seed = M.DoorModules(seed=0).layout_seed("datamixed-op3-002")
+    cell = DoorCell(generate_door_scene(seed=seed), seed=seed)
+    st_ = M.TrialState("t", cell)
+    verdicts = []
+    try:
+        for k in range(3):
+            rng = np.random.default_rng(k)
+            assert M.manual_target(st_, rng, op)[0] == "ok" and M.JUDGE.after(st_, "P1") is None
+            assert M._AUTO["P2"](st_, rng)[0] == "ok" and M.JUDGE.after(st_, "P2") is None
+            verdict, _ = M.manual_track(st_, rng, op)
+            verdicts.append(M.JUDGE.after(st_, "P3") if verdict == "ok" else verdict)
+            M._reset(st_)
+    finally:
+        cell.close()
+    assert verdicts.count(None) >= 2, verdicts
+    assert st_.tracks == 3

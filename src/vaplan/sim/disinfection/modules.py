@@ -87,6 +87,7 @@ class TrialState:
     coverage: list[float] = field(default_factory=list)  # after each P7 execution
     hud: DoorFrame | None = None  # the HUD image the operator looked at last
     hud_pose: np.ndarray | None = None  # the robot's joint positions when it was rendered
+    tracks: int = 0  # manual P3 attempts so far in this trial (the operator remembers a failure)
 
 
 class Judge:
@@ -583,10 +584,11 @@ def _think(st: TrialState, op: OperatorModel, rng) -> float:
     return float(op.think * rng.lognormal(-0.125, 0.5))
 
 
-def _patches(rgb: np.ndarray):
+def _patches(rgb: np.ndarray, near=None):
     """What a person sees: the handle is a compact patch that stands out from what surrounds it
     (local contrast, not a colour they were told), away from the picture's border; the nozzle is
-    the blue patch. Returns (handle region mask, nozzle mask)."""
+    the blue patch. The handle is the largest such patch, or with ``near`` (an image point: where
+    they saw it last) the one nearest that point. Returns (handle region mask, nozzle mask)."""
     from scipy import ndimage
 
     img = rgb.astype(np.float32)
@@ -602,7 +604,7 @@ def _patches(rgb: np.ndarray):
         cand[r0:r1, c0:c1] &= ~ndimage.binary_dilation(blue[r0:r1, c0:c1], iterations=3)
     cand[int(h * 0.85):, :] = False
     lab, n = ndimage.label(cand)
-    handle = np.zeros(cand.shape, bool)
+    handle = None
     best = 0.0
     for k, sl in enumerate(ndimage.find_objects(lab), start=1):
         if sl is None:
@@ -611,12 +613,17 @@ def _patches(rgb: np.ndarray):
         bh, bw = r1 - r0, c1 - c0
         if r0 <= 1 or c0 <= 1 or r1 >= h - 1 or c1 >= w - 1 or bh > 0.6 * h or bw > 0.6 * w:
             continue  # door edges, the floor line, the frame's border: not a handle
-        area = float((lab[sl] == k).sum())
+        mask = lab[sl] == k
+        area = float(mask.sum())
         if area < 6 or max(bh, bw) > 20 * max(1, min(bh, bw)):  # a pull bar near is 13:1
             continue
-        if area > best:
-            best, handle = area, lab == k
-    return handle, blue
+        score = area
+        if near is not None:
+            pr, pc = np.nonzero(mask)
+            score = -math.hypot(pc.mean() + c0 - near[0], pr.mean() + r0 - near[1])
+        if handle is None or score > best:
+            best, handle = score, lab == k
+    return (np.zeros(cand.shape, bool) if handle is None else handle), blue
 
 
 #: Joint motion (m, rad) below which the HUD picture is the one the operator saw last.
@@ -638,12 +645,13 @@ def _glance(st: TrialState, *, rgb: bool = True, depth: bool = True) -> DoorFram
     return f
 
 
-def _seen_handle(st: TrialState, op: OperatorModel, rng, bias: np.ndarray | None = None):
+def _seen_handle(st: TrialState, op: OperatorModel, rng, bias: np.ndarray | None = None, near=None):
     """The operator's glance: the handle's image centre and box as they judge them, or None.
     ``bias`` (4 pixels: the box's corners) is a misjudgement they keep from look to look; the rest
-    of their error is fresh at each look (together ``px_noise``)."""
+    of their error is fresh at each look (together ``px_noise``); ``near`` (an image point) is
+    where they look for it (:func:`_patches`)."""
     f = _glance(st, depth=False)
-    handle, _ = _patches(f.rgb)
+    handle, _ = _patches(f.rgb, near)
     if not handle.any():
         return f, None, None
     rr, cc = np.nonzero(handle)
@@ -771,21 +779,51 @@ def manual_align(st: TrialState, rng, op: OperatorModel):
     return "operator ran out of time", extra
 
 
+#: Manual P3: a patch further than this from where the operator saw the handle last is something
+#: else (pixels; the handle moves a few pixels between glances).
+TRACK_GATE = 40.0
+
+
 def manual_track(st: TrialState, rng, op: OperatorModel):
     """P3: the operator slides the base sideways until the handle sits on the HUD's centre line
     (where the arm works), judging from their last few glances; a handle out of the picture is
-    looked for on the side they last saw it."""
+    looked for on the side they last saw it. They keep their eyes on the handle: each glance looks
+    for it near where they saw it last (the P1 mark at first), a patch further than
+    :data:`TRACK_GATE` is something else (the robot's own arm), and after three such glances they
+    look at the whole picture again. A repeated attempt in the trial (the last one failed) starts
+    with another correction: one slide by the P1 mark's offset from the arm's line (the system's
+    readout of the clicked point), then the fine tracking."""
     c = st.cell
     extra = _think(st, op, rng)
+    st.tracks += 1
     steps = max(1, int(round(op.glance / 0.05)))
     want_col = (c.width - 1) / 2
     seen: list[float] = []
     last_side = 0.0
+    anchor = None
     if st.target is not None:
         last_side = float(np.sign(-c.to_base(st.target)[1]))
+        if st.tracks > 1:  # the slide they judge from the mark's offset, at half joystick
+            offset = float(c.to_base(st.target)[1]) * (1 + rng.normal(0, op.height_noise))
+            for _ in range(int(round(abs(offset) / (JOY_BASE * 0.5) / 0.05))):
+                c.drive(0.0, math.copysign(JOY_BASE * 0.5, offset), 0.0)
+                c.advance(1)
+            c.hold()
+            c.advance(4)
+            extra += op.latency
+            if c.collisions:
+                return JUDGE.collision(st), extra
+        col, row, z = c.project(st.target)
+        anchor = np.array([col, row]) if z > 0 else None
+    missed = 0
     for _ in range(int(MODULE_TIMEOUT / (0.05 * steps))):
-        f, centre, _ = _seen_handle(st, op, rng)
+        f, centre, _ = _seen_handle(st, op, rng, near=anchor)
         a = op.aggressiveness
+        if centre is not None and anchor is not None and np.hypot(*(centre - anchor)) > TRACK_GATE:
+            centre = None  # not the handle they were following
+            missed += 1
+            if missed >= 3:
+                anchor, missed = None, 0
         if centre is None:
             seen.clear()
             c.drive(0.0, -JOY_BASE * 0.3 * last_side, 0.0)  # towards where it was
@@ -793,6 +831,7 @@ def manual_track(st: TrialState, rng, op: OperatorModel):
             if c.collisions:
                 return JUDGE.collision(st), extra
             continue
+        anchor, missed = centre, 0
         seen = (seen + [centre[0] - want_col])[-3:]
         e_px = float(np.mean(seen))
         last_side = float(np.sign(e_px))
