@@ -234,3 +234,25 @@ def test_manual_tracking_does_not_fail_the_same_way_again(mujoco):
         cell.close()
     assert verdicts.count(None) >= 2, verdicts
     assert st_.tracks == 3
+
+
+@pytest.mark.parametrize("side", [-1.0, 1.0])
+def test_manual_tracking_looks_for_a_handle_out_of_the_picture(mujoco, side):
+    """Aligned but half a metre beside the handle, no P1 mark (the all-manual path after a P2
+    that lost the handle): the operator looks around, finds it and centres it before the time-out
+    instead of waiting for it to appear."""
+    from vaplan.sim.disinfection import modules as M
+    from vaplan.sim.disinfection.operators import make_disinfection_operators
+    from vaplan.sim.disinfection.world import DOOR_X, STANDOFF, DoorCell, generate_door_scene
+
+    op = make_disinfection_operators(3, seed=0)[1]
+    sc = replace(generate_door_scene("knob", seed=9), start=(DOOR_X - STANDOFF, -0.39 * side, 0.0), handle_y=0.13 * side)
+    cell = DoorCell(sc, seed=9)
+    st_ = M.TrialState("t", cell)
+    try:
+        assert not M.JUDGE.in_view(st_)
+        verdict, _ = M.manual_track(st_, np.random.default_rng(0), op)
+        assert verdict == "ok" and M.JUDGE.after(st_, "P3") is None, verdict
+        assert cell.time < M.MODULE_TIMEOUT
+    finally:
+        cell.close()

@@ -779,6 +779,16 @@ def manual_align(st: TrialState, rng, op: OperatorModel):
     return "operator ran out of time", extra
 
 
+def _turn(st: TrialState, angle: float) -> None:
+    """Turn the base on the spot by ``angle`` (rad) at full joystick, then hold."""
+    c = st.cell
+    for _ in range(int(round(abs(angle) / JOY_YAW / 0.05))):
+        c.drive(0.0, 0.0, math.copysign(JOY_YAW, angle))
+        c.advance(1)
+    c.hold()
+    c.advance(4)
+
+
 #: Manual P3: a patch further than this from where the operator saw the handle last is something
 #: else (pixels; the handle moves a few pixels between glances).
 TRACK_GATE = 40.0
@@ -790,7 +800,9 @@ def manual_track(st: TrialState, rng, op: OperatorModel):
     looked for on the side they last saw it. They keep their eyes on the handle: each glance looks
     for it near where they saw it last (the P1 mark at first), a patch further than
     :data:`TRACK_GATE` is something else (the robot's own arm), and after three such glances they
-    look at the whole picture again. A repeated attempt in the trial (the last one failed) starts
+    look at the whole picture again. Seeing no handle and knowing no side, they turn the robot
+    right, then left (:data:`SEARCH`'s turns); seen while turned, they turn back and slide that
+    way, else they sweep sideways (right 2 s, left 4 s, ...). A repeated attempt in the trial (the last one failed) starts
     with another correction: one slide by the P1 mark's offset from the arm's line (the system's
     readout of the clicked point), then the fine tracking."""
     c = st.cell
@@ -816,6 +828,9 @@ def manual_track(st: TrialState, rng, op: OperatorModel):
         col, row, z = c.project(st.target)
         anchor = np.array([col, row]) if z > 0 else None
     missed = 0
+    search = [turn for turn, _step in SEARCH if turn]
+    turned = 0.0
+    sweep = left_in = 0
     for _ in range(int(MODULE_TIMEOUT / (0.05 * steps))):
         f, centre, _ = _seen_handle(st, op, rng, near=anchor)
         a = op.aggressiveness
@@ -824,14 +839,33 @@ def manual_track(st: TrialState, rng, op: OperatorModel):
             missed += 1
             if missed >= 3:
                 anchor, missed = None, 0
+        if turned and (centre is not None or not search):
+            # seen while turned (or not at all): turn back, then slide the way it was
+            last_side = -math.copysign(1.0, turned) if centre is not None else 1.0
+            sweep = left_in = 0 if centre is not None else int(2.0 / (0.05 * steps))
+            _turn(st, -turned)
+            turned, centre, anchor = 0.0, None, None
+            extra += op.latency
+        if centre is None and last_side == 0.0 and search:
+            turn = search.pop(0)  # nowhere in the picture and no side known: look around
+            _turn(st, turn)
+            turned += turn
+            if c.collisions:
+                return JUDGE.collision(st), extra
+            continue
         if centre is None:
             seen.clear()
+            if sweep:  # not found by looking around: sweep sideways, each leg twice as long
+                left_in -= 1
+                if left_in <= 0:
+                    last_side, sweep = -last_side, 2 * sweep
+                    left_in = sweep
             c.drive(0.0, -JOY_BASE * 0.3 * last_side, 0.0)  # towards where it was
             c.advance(steps)
             if c.collisions:
                 return JUDGE.collision(st), extra
             continue
-        anchor, missed = centre, 0
+        anchor, missed, sweep = centre, 0, 0
         seen = (seen + [centre[0] - want_col])[-3:]
         e_px = float(np.mean(seen))
         last_side = float(np.sign(e_px))
