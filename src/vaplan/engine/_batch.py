@@ -14,7 +14,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from vaplan.engine._kernels import _mode_value, _rescore_subset, evaluate_subset, success
+from vaplan.engine._kernels import _mode_value, _rescore_subset, evaluate_subset, ties
 
 _JIT = {"cache": True, "nogil": True, "boundscheck": False}
 REL_TIE = 1e-9
@@ -393,15 +393,42 @@ def sample_costs(t, plans, start, n_nodes, out, best_relaxed, relaxed_choice, su
         op = out_p_s[s]
         for j in range(P):
             plan = plans[j]
-            for i in range(n_nodes):
+            for i in range(n_nodes):  # E and P in one pass (success's chosen group, fused)
                 sw = switch[i]
                 m = mode_auto[i] if (sw >= 0 and plan[sw] == 1) else mode_man[i]
                 if m < 0:
                     E[i] = 0.0
-                else:
-                    E[i] = _mode_value(m, mc, mode_g0, gc, group_o0, out_to, op, E)
+                    Pr[i] = 1.0
+                    continue
+                g0, g1 = mode_g0[m], mode_g0[m + 1]
+                if g1 - g0 == 1:
+                    v = gc[g0]
+                    pr = 0.0
+                    for o in range(group_o0[g0], group_o0[g0 + 1]):
+                        v += op[o] * E[out_to[o]]
+                        pr += op[o] * Pr[out_to[o]]
+                    E[i] = mc[m] + v
+                    Pr[i] = pr
+                    continue
+                best = np.inf
+                for g in range(g0, g1):
+                    v = gc[g]
+                    for o in range(group_o0[g], group_o0[g + 1]):
+                        v += op[o] * E[out_to[o]]
+                    if v < best:
+                        best = v
+                E[i] = mc[m] + best
+                pr = 0.0
+                for g in range(g0, g1):
+                    v = gc[g]
+                    for o in range(group_o0[g], group_o0[g + 1]):
+                        v += op[o] * E[out_to[o]]
+                    if ties(v, best):
+                        for o in range(group_o0[g], group_o0[g + 1]):
+                            pr += op[o] * Pr[out_to[o]]
+                        break
+                Pr[i] = pr
             out[s, j] = E[start]
-            success(mode_auto, mode_man, switch, mode_g0, gc, group_o0, out_to, op, plan, E, Pr)
             success_out[s, j] = min(1.0, max(0.0, Pr[start]))
         for i in range(n_nodes):
             sw = switch[i]
