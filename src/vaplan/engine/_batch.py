@@ -393,7 +393,9 @@ def sample_costs(t, plans, start, n_nodes, out, best_relaxed, relaxed_choice, su
         op = out_p_s[s]
         for j in range(P):
             plan = plans[j]
-            for i in range(n_nodes):  # E and P in one pass (success's chosen group, fused)
+            # E and P in one pass, each node following its chosen group (chosen_group's rule, written
+            # out: calling _mode_value and chosen_group per node made this loop 2.7x slower, measured)
+            for i in range(n_nodes):
                 sw = switch[i]
                 m = mode_auto[i] if (sw >= 0 and plan[sw] == 1) else mode_man[i]
                 if m < 0:
