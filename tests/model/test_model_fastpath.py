@@ -303,5 +303,7 @@ def test_costs_adding_up_past_the_largest_float_are_refused_on_the_fast_path(tmp
     text = json.dumps(doc) + " " * _fast.MIN_BYTES  # large enough for the compiled reader
     path = tmp_path / "big.json"
     path.write_text(text)
+    fast = fast_load_json(path.read_bytes(), source=str(path), warn=False)
+    assert fast is not None and fast.total_cost == float("inf")  # the compiled reader took it
     with pytest.raises(TaskFormatError, match="add up past the largest float"):
         vaplan.load_task(path)
