@@ -31,10 +31,10 @@ of each process. So:
   for that task from its dict; the client's own Task is reused in-process);
 - a worker plugin (:class:`WarmUp`) loads every compiled kernel from numba's on-disk cache
   (``cache=True``) on a tiny task when the worker starts, before the first job arrives;
-- each job in a worker process runs numba's parallel kernels on one thread
-  (:data:`COMPUTE_THREADS`): the workers are the parallelism, nested thread pools would only
-  oversubscribe the cores (in-process threads keep numba's pool: there only the GIL-bound
-  Python parts serialise, the kernels are all ``nogil``);
+- each job runs numba's parallel kernels on one thread (:data:`COMPUTE_THREADS`), in worker
+  processes and in-process threads alike: the workers are the parallelism, nested thread pools
+  would only oversubscribe the cores (the kernels are all ``nogil``, so in-process threads
+  serialise only on the Python parts);
 - consecutive jobs are batched into Dask tasks of about :data:`TASK_SECONDS` of measured work, so
   the per-task overhead stays under ~5 %;
 - results stream back (``as_completed``) with at most ``window`` tasks in flight, so neither the
@@ -309,21 +309,20 @@ class _DieWithParent(_PluginBase):
             die_with_parent(self.parent_pid)
 
 
-def _one_thread(n: int | None = None) -> None:
-    n = COMPUTE_THREADS if n is None else n
-    if n:
-        import numba
+def _one_thread() -> None:
+    """numba's parallel kernels on :data:`COMPUTE_THREADS` threads in this thread (numba's
+    setting is per thread)."""
+    import numba
 
-        numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
+    numba.set_num_threads(min(COMPUTE_THREADS, numba.config.NUMBA_NUM_THREADS))
 
 
-def _call(func: Callable, shared: Ref | None, jobs: list, threads: int) -> tuple[list, float]:
+def _call(func: Callable, shared: Ref | None, jobs: list) -> tuple[list, float]:
     """What a Dask worker runs: a batch of consecutive jobs (the shared value from this process's
-    cache) with numba on ``threads`` threads (0: numba's default); the results and the seconds
-    they took."""
+    cache) with numba on :data:`COMPUTE_THREADS` threads; the results and the seconds they took."""
     import time
 
-    _one_thread(threads)
+    _one_thread()
     t0 = time.perf_counter()
     if shared is None:
         out = [func(job) for job in jobs]
@@ -516,10 +515,9 @@ def imap(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = None, s
             c.register_plugin(plugin)
             remote = Ref(shared.key)
         slots = _slots(c)
-        # one numba thread per job everywhere, in-process threads too: two jobs' parallel regions
-        # at once each start an OpenMP team (2 x cores threads, spinning between regions), which
-        # measured slower than the sequential run; the jobs' threads are the parallelism
-        threads = COMPUTE_THREADS
+        # _call runs numba on one thread per job, in-process threads too: two jobs' parallel
+        # regions at once each start an OpenMP team (2 x cores threads, spinning between
+        # regions), which measured slower than the sequential run
         window = max(1, window or 2 * slots + 2)
         token = uuid.uuid4().hex[:12]
         name = getattr(func, "__name__", "job").strip("_") or "job"
@@ -536,7 +534,7 @@ def imap(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = None, s
                 per_job = max(cost[0] / cost[1], 1e-9)
                 b = max(1, min(math.ceil(TASK_SECONDS / per_job), (len(jobs) - nxt) // (4 * slots)))
             i0, nxt = nxt, min(len(jobs), nxt + b)
-            f = c.submit(_call, func, remote, jobs[i0:nxt], threads, key=f"vaplan-{name}-{token}-{i0}",
+            f = c.submit(_call, func, remote, jobs[i0:nxt], key=f"vaplan-{name}-{token}-{i0}",
                          pure=False)
             index[f.key] = i0
             return f
