@@ -49,21 +49,7 @@ def _bin_picking(args) -> int:
                          seed=args.seed, workers=args.workers, chapter2=not args.no_chapter2,
                          progress=None if args.quiet or not sys.stderr.isatty() else print_progress,
                          **({} if args.max_restarts is None else {"max_restarts": args.max_restarts}))
-    s = res.summary
-    if args.json:
-        from vaplan.cli._output import print_json
-
-        print_json(json.loads(json.dumps(s, default=float)))
-        return 0
-    err = s["average_error"]
-    print(f"{s['condition']}: optimal level {s['optimal_level']}, average error "
-          f"{'n/a' if err is None else f'{100 * err:+.1f}%'}; wrote {args.out}/summary.json and report.html")
-    for row in s["levels"]:
-        if isinstance(row, dict):
-            print("  " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()))
-        else:
-            print(f"  {row}")
-    return 0
+    return _print_summary(args, res.summary, res.summary["condition"])
 
 
 def _disinfection(args) -> int:
@@ -72,15 +58,23 @@ def _disinfection(args) -> int:
     res = run_experiment(operators=args.operators, trials=args.trials, out=args.out, operator_set=args.operator_set,
                          seed=args.seed, workers=args.workers, perturb=args.perturb,
                          progress=None if args.quiet or not sys.stderr.isatty() else print_progress)
-    s = res.summary
+    return _print_summary(args, res.summary, f"disinfection ({res.summary['operator_set']})")
+
+
+def _print_summary(args, s: dict, label: str) -> int:
+    """An experiment's summary: its JSON with ``--json``, else the optimal level, the average error and
+    one line per level."""
     if args.json:
         from vaplan.cli._output import print_json
 
         print_json(json.loads(json.dumps(s, default=float)))
         return 0
     err = s["average_error"]
-    print(f"disinfection ({s['operator_set']}): optimal level {s['optimal_level']}, average error "
+    print(f"{label}: optimal level {s['optimal_level']}, average error "
           f"{'n/a' if err is None else f'{100 * err:+.1f}%'}; wrote {args.out}/summary.json and report.html")
     for row in s["levels"]:
-        print("  " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()))
+        if isinstance(row, dict):
+            print("  " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()))
+        else:
+            print(f"  {row}")
     return 0
