@@ -1,10 +1,33 @@
-"""How the simulated cells' experiments cut a phase's trials into worker jobs."""
+"""What the simulated cells' experiments share: the run directory with its trial store, and how a
+phase's trials are cut into worker jobs."""
 
 from __future__ import annotations
 
 import math
+import os
 
-__all__ = ["trial_chunks"]
+from vaplan.errors import InputError
+
+__all__ = ["open_run", "trial_chunks"]
+
+
+def open_run(out) -> tuple[str, object]:
+    """Create the output directory ``out`` (the ``--out`` of an experiment) and open a fresh
+    ``out/trials.db`` recorder (an earlier run's database and its WAL files are removed), each
+    trial committed as a unit; ``(out as str, recorder)``."""
+    from vaplan.runtime import open_recorder
+
+    out = os.fspath(out)
+    try:
+        os.makedirs(out, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot create the output directory: {exc.strerror or exc}", source=out,
+                         place="--out") from None
+    db = os.path.join(out, "trials.db")
+    for suffix in ("", "-wal", "-shm"):
+        if os.path.exists(db + suffix):
+            os.remove(db + suffix)
+    return out, open_recorder(db, durability="trial")
 
 
 def trial_chunks(trials: list[tuple[str, str, int]], *, per_operator: bool, workers: int,

@@ -267,7 +267,7 @@ class _Runner:
 
         base = {"task": task_to_dict(task), "source": task.source or task.name, "m": self.m, "seed": self.seed,
                 "condition": self.condition, "spec": spec, "rule": rule, "max_restarts": self.max_restarts}
-        from vaplan.sim._batches import trial_chunks
+        from vaplan.sim._experiment import trial_chunks
 
         chunks = trial_chunks(trials, per_operator=rule, workers=self.workers, max_size=8)
         jobs = [dict(base, trials=c) for c in chunks]
@@ -442,20 +442,11 @@ def run_experiment(condition: str, *, operators: int, trials: int, out: str | os
     trials = check_int(trials, "trials", low=1, place="--trials")
     max_restarts = check_int(max_restarts, "max_restarts", low=0, place="--max-restarts")
     workers = check_int(workers, "workers", low=1, allow_none=True, place="--workers")
-    from vaplan.runtime import open_recorder
+    from vaplan.sim._experiment import open_run
     from vaplan.sim.cell import skeleton
 
-    out = os.fspath(out)
-    try:
-        os.makedirs(out, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"cannot create the output directory: {exc.strerror or exc}", source=out, place="--out") from None
+    out, rec = open_run(out)
     t_start = time.perf_counter()
-    db = os.path.join(out, "trials.db")
-    for suffix in ("", "-wal", "-shm"):
-        if os.path.exists(db + suffix):
-            os.remove(db + suffix)
-    rec = open_recorder(db, durability="trial")
     store = rec.forward
     workers = workers if workers is not None else max(1, min(2, os.cpu_count() or 1))
     runner = _Runner(rec, condition=condition, m=operators, seed=seed, workers=workers, progress=progress,

@@ -239,7 +239,7 @@ class _Runner:
 
         base = {"task": task_to_dict(task), "source": task.source or task.name, "m": self.m, "seed": self.seed,
                 "set": self.set, "scenes": self.scenes, "max_failures": self.max_failures, "spec": spec, **extra}
-        from vaplan.sim._batches import trial_chunks
+        from vaplan.sim._experiment import trial_chunks
 
         # adaptive: one running fit per operator, trials in order
         chunks = trial_chunks(trials, per_operator=spec[0] == "adaptive", workers=self.workers, max_size=4)
@@ -342,20 +342,10 @@ def run_experiment(*, operators: int, trials: int, out: str | os.PathLike, opera
             choices = ", ".join(n for n, v in sk.nodes.items() if v.kind == "assignable" and "autonomous" in v.modes)
             raise InputError(f"unknown node {perturb!r} with an autonomous module; expected one of {choices}",
                              place="--perturb")
-    from vaplan.runtime import open_recorder
+    from vaplan.sim._experiment import open_run
 
-    out = os.fspath(out)
-    try:
-        os.makedirs(out, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"cannot create the output directory: {exc.strerror or exc}", source=out,
-                         place="--out") from None
+    out, rec = open_run(out)
     t_start = time.perf_counter()
-    db = os.path.join(out, "trials.db")
-    for suffix in ("", "-wal", "-shm"):
-        if os.path.exists(db + suffix):
-            os.remove(db + suffix)
-    rec = open_recorder(db, durability="trial")
     store = rec.forward
     workers = workers if workers is not None else max(1, min(2, os.cpu_count() or 1))
     runners = []
