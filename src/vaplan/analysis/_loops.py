@@ -774,32 +774,24 @@ class Repricer:
     ``ids`` with the autonomous mode first) onto a :class:`LoopModel`'s actions."""
 
     def __init__(self, task, lm: LoopModel, ids):
-        from vaplan.model import AUTONOMOUS, MANUAL
+        from vaplan.analysis._params import sampled_modes
 
-        mode_col, out_act, out_to, grp_act, grp_to, keep = [], [], [], [], [], []
+        out_act, out_to, grp_act, grp_to, keep = [], [], [], [], []
         act_mode = np.zeros(len(lm.node), np.int64)
-        for nid in ids:
-            node = task.nodes[nid]
-            if node.kind == "goal":
-                continue
-            names = [AUTONOMOUS, MANUAL] if node.switchable else [next(iter(node.modes))]
-            for name in names:
-                md = node.modes[name]
-                col = len(mode_col)
-                mode_col.append((nid, name))
-                for gi, g in enumerate(md.groups):
-                    a = lm.where[(nid, name, gi)]
-                    act_mode[a] = col
-                    for o in g.outcomes:
-                        out_act.append(a)
-                        out_to.append(_target(task, lm.index, o.to))
-                        keep.append(True)
-                    if _failure_to(g) is not None:  # the sampler's failure column: derived, skipped
-                        out_act.append(a)
-                        out_to.append(ABORT)
-                        keep.append(False)
-                    grp_act.append(a)
-                    grp_to.append(_target(task, lm.index, _failure_to(g)))
+        for col, (nid, name, md) in enumerate(sampled_modes(task, ids)):
+            for gi, g in enumerate(md.groups):
+                a = lm.where[(nid, name, gi)]
+                act_mode[a] = col
+                for o in g.outcomes:
+                    out_act.append(a)
+                    out_to.append(_target(task, lm.index, o.to))
+                    keep.append(True)
+                if _failure_to(g) is not None:  # the sampler's failure column: derived, skipped
+                    out_act.append(a)
+                    out_to.append(ABORT)
+                    keep.append(False)
+                grp_act.append(a)
+                grp_to.append(_target(task, lm.index, _failure_to(g)))
         self.lm = lm
         self.act_mode = act_mode
         self.out_act = np.asarray(out_act, np.int64)

@@ -16,7 +16,7 @@ from vaplan.engine import CompiledTask, compile_task
 from vaplan.errors import PlanError
 from vaplan.model import AUTONOMOUS, MANUAL, Task
 
-__all__ = ["Param", "ParamIndex", "COST", "FAILURE", "OUT_COST", "OUT_P"]
+__all__ = ["Param", "ParamIndex", "COST", "FAILURE", "OUT_COST", "OUT_P", "sampled_modes"]
 
 COST, FAILURE, OUT_COST, OUT_P = "cost", "failure_cost", "outcome_cost", "p"
 
@@ -138,3 +138,14 @@ def predecessors(ct: CompiledTask) -> tuple[np.ndarray, np.ndarray]:
     ptr = np.zeros(n + 1, np.int64)
     np.add.at(ptr, dst_a + 1, 1)
     return np.cumsum(ptr), src_a[order]
+
+
+def sampled_modes(task: Task, ids):
+    """``(node id, mode name, Mode)`` in the posterior sampler's column order: the nodes of ``ids``
+    in that order (goals skipped), a switchable node's autonomous mode before its manual one."""
+    for nid in ids:
+        node = task.nodes[nid]
+        if node.kind == "goal":
+            continue
+        for name in ([AUTONOMOUS, MANUAL] if node.switchable else [next(iter(node.modes))]):
+            yield nid, name, node.modes[name]

@@ -34,9 +34,10 @@ import numpy as np
 
 from vaplan._checks import check_int
 from vaplan.analysis import _loops
+from vaplan.analysis._params import sampled_modes
 from vaplan.engine import compile_task
 from vaplan.engine import kernels as AK
-from vaplan.model import AUTONOMOUS, MANUAL, Task
+from vaplan.model import Task
 from vaplan.planners import levels as _levels
 from vaplan.planners import optimum as _optimum
 from vaplan.planners.optimum import repeated_subtasks
@@ -93,51 +94,45 @@ def _posterior(task: Task, ids) -> _Posterior:
     mc: list[tuple[float, float]] = []
     oc: list[tuple[float, float]] = []
     gf: list[tuple[float, float]] = []
-    for nid in ids:
-        node = task.nodes[nid]
-        if node.kind == "goal":
-            continue
-        names = [AUTONOMOUS, MANUAL] if node.switchable else [next(iter(node.modes))]
-        for name in names:
-            mode = node.modes[name]
-            mc.append(_gamma_params(mode.cost, mode.annotations.get("cost_ci")))
-            for g in mode.groups:
-                ps = np.array([o.p for o in g.outcomes])
-                fail = max(0.0, 1.0 - ps.sum())
-                neffs = []
-                for o in g.outcomes:
-                    ci = o.annotations.get("p_ci")
-                    if ci is not None and 0 < o.p < 1:
-                        sd = (float(ci[1]) - float(ci[0])) / Z95
-                        if sd > 0:
-                            neffs.append(o.p * (1 - o.p) / sd**2 - 1)
-                count = g.annotations.get("n", mode.annotations.get("n"))
-                a = None
-                if neffs:
-                    a = np.append(ps, fail) * max(float(np.median(neffs)), 1e-3)
-                elif count:
-                    a = np.append(ps, fail) * float(count) + 0.5
-                first = len(col_cat)
-                if a is None:
-                    col_cat.extend([-1] * len(ps))
-                else:
-                    if fail == 0.0:
-                        a = a[:-1]
-                    c0 = len(alpha)
-                    alpha.extend(np.maximum(a, 1e-6).tolist())
-                    cat0.append(len(alpha))
-                    col_cat.extend(range(c0, c0 + len(ps)))
-                col_p.extend(ps.tolist())
-                for o in g.outcomes:
-                    oc.append(_gamma_params(o.cost, o.annotations.get("cost_ci")))
-                if getattr(g, "failure_to", None) is not None:  # the compiled failure transition
-                    fail_cols.append(len(col_cat))
-                    fail_g0.append(first)
-                    fail_g1.append(len(col_cat))
-                    col_cat.append(-1)
-                    col_p.append(fail)
-                    oc.append((0.0, 0.0))
-                gf.append(_gamma_params(g.failure_cost, g.annotations.get("failure_cost_ci")))
+    for _nid, _name, mode in sampled_modes(task, ids):
+        mc.append(_gamma_params(mode.cost, mode.annotations.get("cost_ci")))
+        for g in mode.groups:
+            ps = np.array([o.p for o in g.outcomes])
+            fail = max(0.0, 1.0 - ps.sum())
+            neffs = []
+            for o in g.outcomes:
+                ci = o.annotations.get("p_ci")
+                if ci is not None and 0 < o.p < 1:
+                    sd = (float(ci[1]) - float(ci[0])) / Z95
+                    if sd > 0:
+                        neffs.append(o.p * (1 - o.p) / sd**2 - 1)
+            count = g.annotations.get("n", mode.annotations.get("n"))
+            a = None
+            if neffs:
+                a = np.append(ps, fail) * max(float(np.median(neffs)), 1e-3)
+            elif count:
+                a = np.append(ps, fail) * float(count) + 0.5
+            first = len(col_cat)
+            if a is None:
+                col_cat.extend([-1] * len(ps))
+            else:
+                if fail == 0.0:
+                    a = a[:-1]
+                c0 = len(alpha)
+                alpha.extend(np.maximum(a, 1e-6).tolist())
+                cat0.append(len(alpha))
+                col_cat.extend(range(c0, c0 + len(ps)))
+            col_p.extend(ps.tolist())
+            for o in g.outcomes:
+                oc.append(_gamma_params(o.cost, o.annotations.get("cost_ci")))
+            if getattr(g, "failure_to", None) is not None:  # the compiled failure transition
+                fail_cols.append(len(col_cat))
+                fail_g0.append(first)
+                fail_g1.append(len(col_cat))
+                col_cat.append(-1)
+                col_p.append(fail)
+                oc.append((0.0, 0.0))
+            gf.append(_gamma_params(g.failure_cost, g.annotations.get("failure_cost_ci")))
 
     def pair(xs):
         arr = np.array(xs, dtype=float).reshape(-1, 2)
