@@ -132,12 +132,10 @@ def monte_carlo(task: Task, *, samples: int, chunk: int = 2000, seed: int = 0, k
     for i, part in imap(_mc_job, [(m, seed + i) for i, m in enumerate(sizes)], shared=task_shared(task), **run):
         if C is None:
             C = np.empty((samples, part["level_costs"].shape[1]))
+            S = np.empty_like(C)
             levels = part["levels"]
         C[starts[i]: starts[i + 1]] = part["level_costs"]
-        if part["level_success"] is not None:
-            if S is None:
-                S = np.full(C.shape, np.nan)
-            S[starts[i]: starts[i + 1]] = part["level_success"]
+        S[starts[i]: starts[i + 1]] = part["level_success"]
         plans[i], regrets[i] = part["plans"], part["regret"]
     winners = C.shape[1] - 1 - np.argmin(C[:, ::-1], axis=1)
     p_level = np.bincount(winners, minlength=C.shape[1]) / samples
@@ -151,9 +149,7 @@ def monte_carlo(task: Task, *, samples: int, chunk: int = 2000, seed: int = 0, k
         p_plan = {k: v / samples for k, v in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))}
         regret = float(sum(regrets[i] * m for i, m in enumerate(sizes)) / samples)
     finishes = np.isfinite(C).mean(axis=0)
-    if S is not None and np.isnan(S).any():  # a chunk without success probabilities: none at all
-        S = None
-    summary = None if S is None else np.quantile(S, [0.025, 0.5, 0.975], axis=0).T
+    summary = np.quantile(S, [0.025, 0.5, 0.975], axis=0).T
     if not keep_samples:
         C = np.empty((0, C.shape[1]))
         S = None
