@@ -8,7 +8,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from vaplan.engine import KernelArrays, compile_task, evaluate_plan, kernel_args
+from vaplan.engine import KernelArrays, compile_task, evaluate_plan
 from vaplan.engine import kernels as K
 from vaplan.testing import tasks
 
@@ -19,7 +19,6 @@ SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[Healt
 @given(task=tasks())
 def test_fields_are_the_compiled_tasks_arrays_by_name(task):
     ct = compile_task(task)
-    assert kernel_args(ct) == ct.arrays
     for name, arr in zip(KernelArrays._fields, ct.arrays, strict=True):
         assert arr is getattr(ct, name), name
 

@@ -44,7 +44,7 @@ from collections.abc import Iterable, Mapping
 import numpy as np
 
 from vaplan.analysis._params import OUT_P, ParamIndex, check_value, group_const, predecessors
-from vaplan.engine import REL_TIE, CompiledTask, compile_task, evaluate_plan, kernel_args, ties
+from vaplan.engine import REL_TIE, CompiledTask, compile_task, evaluate_plan, ties
 from vaplan.engine import kernels as AK
 from vaplan.engine import kernels as K
 from vaplan.errors import PlanError
@@ -145,7 +145,7 @@ class OnlinePlanner:
         self._build_ladder(0, full=True)
         self._relaxed_E = np.empty(n)
         self._choice = np.empty(n, np.int8)
-        AK.relaxed_subset(kernel_args(self._ct), np.arange(n, dtype=np.int64), self._relaxed_E, self._choice)
+        AK.relaxed_subset(self._ct.arrays, np.arange(n, dtype=np.int64), self._relaxed_E, self._choice)
         # repeated subtasks: the last optimum (plan and its node values) warm-starts branch and bound
         self._reach_any = np.zeros(n, np.int8)
         K.reachable_any(ct0.mode_auto, ct0.mode_man, ct0.mode_g0, ct0.group_o0, ct0.out_to, ct0.start, self._reach_any)
@@ -267,7 +267,7 @@ class OnlinePlanner:
                 if self._pending_opt:
                     D = self._dirty(self._pending_opt)
                     self._pending_opt.clear()
-                    AK.relaxed_subset(kernel_args(self._ct), D, self._relaxed_E, self._choice)
+                    AK.relaxed_subset(self._ct.arrays, D, self._relaxed_E, self._choice)
                 ct = self._ct
                 plan = np.zeros(self._k, np.int8)
                 plan[ct.switch[self._sw_nodes]] = self._choice[self._sw_nodes]
@@ -289,7 +289,7 @@ class OnlinePlanner:
         4. else branch and bound runs with that plan as the incumbent.
         """
         ct = self._ct
-        args = kernel_args(ct)
+        args = ct.arrays
         pending = self._pending_opt
         prev = self._optimum_prev if self._opt_plan is not None else None
         if prev is not None and pending and not any(self._reach_any[v] for v in pending):
@@ -328,7 +328,7 @@ class OnlinePlanner:
         return AK.ancestors(self._pred_ptr, self._pred_idx, seeds, self._mark)
 
     def _build_ladder(self, L0: int, *, full: bool = False) -> None:
-        args = kernel_args(self._ct)
+        args = self._ct.arrays
         if self._keep_rows:
             AK.ladder_rows_build(args, L0, self._order, self._ST, self._plan_T, self._all_nodes, self._ct.start,
                                  self._va, self._vm, self._gt)
@@ -340,7 +340,7 @@ class OnlinePlanner:
                                  self._C, self._scratch)
 
     def _refresh_ladder(self, D: np.ndarray) -> None:
-        args = kernel_args(self._ct)
+        args = self._ct.arrays
         if self._keep_rows:
             AK.ladder_rows_update(args, self._order, self._ST, self._plan_T, D, self._all_nodes, self._ct.start,
                                   self._va, self._vm, self._gt)
@@ -440,7 +440,7 @@ class _RestartLadder:
             switch=np.append(cut.switch, np.full(k, -1, np.int64)))
         self.ct, self.cut = ct, cut
         n = cut.n_nodes
-        self.args = kernel_args(cut)
+        self.args = cut.arrays
         # the restart probability: no costs, the restart node worth 1 (its row is set below)
         self.args_r = self.args._replace(mode_cost=np.zeros_like(cut.mode_cost),
                                          group_const=np.zeros_like(cut.group_const))

@@ -54,7 +54,7 @@ from vaplan.analysis._params import (
     group_const,
     predecessors,
 )
-from vaplan.engine import compile_task, kernel_args, ties
+from vaplan.engine import compile_task, ties
 from vaplan.engine import kernels as AK
 from vaplan.errors import PlanError
 from vaplan.model import Task
@@ -200,7 +200,7 @@ class _Probe:
         E = np.empty(n)
         D = np.zeros(n)
         p = np.zeros(self.k, np.int8) if plan is None else plan
-        AK.eval_dir(kernel_args(self.ct), p, 1 if plan is None else 0, np.arange(n, dtype=np.int64), E, D,
+        AK.eval_dir(self.ct.arrays, p, 1 if plan is None else 0, np.arange(n, dtype=np.int64), E, D,
                     -1, -1, -1, 0.0, 1.0, self.ct.start)
         return E
 
@@ -269,7 +269,7 @@ class _Probe:
             pg = -1 if par.kind == COST else par.group
             po = par.outcome if par.kind == OUT_P else -1
             p = np.zeros(self.k, np.int8) if plan is None else plan
-            v, d = AK.eval_dir(kernel_args(self.ct), p, 1 if plan is None else 0, nodes, E, D, pm, pg, po,
+            v, d = AK.eval_dir(self.ct.arrays, p, 1 if plan is None else 0, nodes, E, D, pm, pg, po,
                                self.dconst(par), sdir, self.ct.start)
             D[nodes] = 0.0
             return float(v), float(d)

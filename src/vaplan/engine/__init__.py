@@ -29,7 +29,7 @@ from vaplan.model import Task
 
 __all__ = ["CostResult", "expected_cost", "compile_task", "CompiledTask", "plan_vector", "evaluate_vector", "ties",
            "evaluate_plan", "cheapest_group", "chosen_groups", "REL_TIE", "json_number",
-           "never_ending_loops", "trapped_plan", "kernel_args", "KernelArrays"]
+           "never_ending_loops", "trapped_plan", "KernelArrays"]
 
 REL_TIE = K.REL_TIE
 
@@ -57,23 +57,6 @@ def ties(a: float, b: float) -> bool:
         return True
     d = abs(a - b)
     return d != np.inf and d <= REL_TIE * max(abs(a), abs(b))
-
-
-def kernel_args(ct: CompiledTask) -> KernelArrays:
-    """The arrays of a compiled task the Numba kernels take, as one argument (:attr:`CompiledTask.arrays`).
-
-    Parameters
-    ----------
-    ct : CompiledTask
-        The compiled task.
-
-    Returns
-    -------
-    KernelArrays
-        The named tuple ``(mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0,
-        out_to, out_p)`` of ``ct``'s arrays as they are now.
-    """
-    return ct.arrays
 
 
 def plan_vector(task: Task, autonomous: Iterable[str]) -> np.ndarray:

@@ -2,7 +2,7 @@
 
 The engine's Numba kernels work on the flat arrays of one :class:`~vaplan.engine.CompiledTask`.
 The sweeps take those arrays as one named structure, their first argument ``t``: a
-:class:`~vaplan.engine.KernelArrays` (``ct.arrays``, which ``kernel_args(ct)`` returns); small
+:class:`~vaplan.engine.KernelArrays` (``ct.arrays``); small
 helpers take only the arrays they read. The kernels:
 
 - the acyclic sweeps (``evaluate``, ``evaluate_subset``, ``relaxed``, ``success``, both at once

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from vaplan.engine import CompiledTask, compile_task, evaluate_plan, json_number, kernel_args, ties
+from vaplan.engine import CompiledTask, compile_task, evaluate_plan, json_number, ties
 from vaplan.engine import kernels as K
 from vaplan.errors import PlanError
 from vaplan.model import Task
@@ -121,7 +121,7 @@ def _bellman(ct: CompiledTask) -> OptimumResult:
     E = np.empty(ct.n_nodes)
     choice = np.empty(ct.n_nodes, np.int8)
     undecided = np.full(len(ct.switchable), -1, np.int8)
-    K.relaxed(kernel_args(ct), undecided, E, choice)
+    K.relaxed(ct.arrays, undecided, E, choice)
     plan = np.zeros(len(ct.switchable), np.int8)
     for i in np.flatnonzero(ct.switch >= 0):
         plan[ct.switch[i]] = choice[i]
@@ -142,7 +142,7 @@ def _exhaustive(ct: CompiledTask) -> OptimumResult:
         plan = np.array([(best_mask >> i) & 1 for i in range(k)], np.int8)
         return _result(ct, plan, "exhaustive", 1 << k)
     E = np.empty(ct.n_nodes)
-    _, mask = K.exhaustive(kernel_args(ct), k, ct.start, E)
+    _, mask = K.exhaustive(ct.arrays, k, ct.start, E)
     plan = np.array([(mask >> i) & 1 for i in range(k)], np.int8)
     return _result(ct, plan, "exhaustive", 1 << k)
 
@@ -256,7 +256,7 @@ def _branch_and_bound(ct: CompiledTask, *, incumbent=None) -> OptimumResult:
     if ct.cyclic:
         return _branch_and_bound_loops(ct, incumbent=incumbent)
     k = len(ct.switchable)
-    args = kernel_args(ct)
+    args = ct.arrays
     sw_nodes = np.flatnonzero(ct.switch >= 0).astype(np.int64)
     if incumbent is not None:
         plan = _incumbent_vector(ct, incumbent).copy()

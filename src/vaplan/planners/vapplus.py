@@ -15,7 +15,6 @@ from vaplan.engine import (
     compile_task,
     evaluate_plan,
     json_number,
-    kernel_args,
     ties,
 )
 from vaplan.engine import kernels as K
@@ -337,7 +336,7 @@ class _Scorer:
         self.ct = ct
         self.method = method
         k = len(ct.switchable)
-        self.args = kernel_args(ct)
+        self.args = ct.arrays
         self.E = np.empty(ct.n_nodes)
         K.evaluate(self.args, np.zeros(k, np.int8), self.E)
         self.dense = False
