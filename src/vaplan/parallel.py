@@ -516,8 +516,8 @@ def imap(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = None, s
             remote = Ref(shared.key)
         slots = _slots(c)
         # _call runs numba on one thread per job, in-process threads too: two jobs' parallel
-        # regions at once each start an OpenMP team (2 x cores threads, spinning between
-        # regions), which measured slower than the sequential run
+        # regions at once would each start an OpenMP team (2 x cores threads, spinning between
+        # regions)
         window = max(1, window or 2 * slots + 2)
         token = uuid.uuid4().hex[:12]
         name = getattr(func, "__name__", "job").strip("_") or "job"
