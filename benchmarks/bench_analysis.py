@@ -123,27 +123,25 @@ def _cpu_timed(fn, client=None):
 
 
 def _sweep() -> list[dict]:
-    """``sweep --samples`` side by side: sequential, threads x2, local processes x2 (start-up
-    included), a real ``dask scheduler`` + 2 ``dask worker`` processes on loopback; Dask overhead
-    per job; per-worker start-up; sensitivity over many parameters."""
+    """``sweep --samples`` side by side: sequential (one core), threads x2, local processes x2
+    (start-up included, then again on the started cluster), a real ``dask scheduler`` + 2
+    ``dask worker`` processes on loopback; the in-process ``uncertainty()`` call (numba's threads on
+    every core) for reference; Dask overhead per job; per-worker start-up; sensitivity over many
+    parameters."""
     import os
 
     from vaplan import parallel
-    from vaplan.analysis import sweep
+    from vaplan.analysis import sweep, uncertainty
     from vaplan.analysis.synth import random_task
 
     load = os.getloadavg()[0]
     task = _big_task()
-    samples = max(40, int(10_000 * _scale()))
+    samples = max(40, int(16_000 * _scale()))
     chunk = 250
     run = {"samples": samples, "chunk": chunk, "seed": 0, "keep_samples": False}
     sweep.monte_carlo(task, samples=50, chunk=50)  # this process's kernels warm, as in a long session
     seq, seq_cpu, ref = _cpu_timed(lambda: sweep.monte_carlo(task, local="sync", **run))
-    import numba
-
-    numba.set_num_threads(1)  # one worker as the workers run: the kernels on one thread too
-    one, _, r_one = _cpu_timed(lambda: sweep.monte_carlo(task, local="sync", **run))
-    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    inproc, _, _ = _cpu_timed(lambda: uncertainty(task, samples=samples, chunk=chunk))
     thr, thr_cpu, r_thr = _cpu_timed(lambda: sweep.monte_carlo(task, local="threads", workers=2, **run))
     parallel.shutdown()
 
@@ -152,22 +150,28 @@ def _sweep() -> list[dict]:
 
     proc, proc_cpu, r_proc = _cpu_timed(lambda: sweep.monte_carlo(task, local="processes", workers=2, **run),
                                         _fresh)
+    warm, warm_cpu, r_warm = _cpu_timed(lambda: sweep.monte_carlo(task, local="processes", workers=2, **run),
+                                        _fresh)
+    parallel.shutdown()
     with parallel.LoopbackCluster(2) as lb:
         loop, loop_cpu, r_loop = _cpu_timed(lambda: sweep.monte_carlo(task, scheduler=lb.address, **run),
                                             lambda: lb.client)
-    same = all(r.to_dict() == ref.to_dict() for r in (r_one, r_thr, r_proc, r_loop))
+    same = all(r.to_dict() == ref.to_dict() for r in (r_thr, r_proc, r_warm, r_loop))
     what = f"sweep --samples {samples} --chunk {chunk}, 3,000 nodes, K=20 (repeated subtasks)"
-    note = f"sequential {seq:.1f} s ({seq / samples * 1e3:.2f} ms/sample, {seq_cpu:.1f} CPU s; kernels on " \
-           f"one thread {one:.1f} s); identical results: {same}; load average {load:.1f} at start"
+    note = f"sequential {seq:.1f} s ({seq / samples * 1e3:.2f} ms/sample on one core, {seq_cpu:.1f} CPU s); " \
+           f"in-process uncertainty() on numba's threads {inproc:.1f} s; identical results: {same}; " \
+           f"load average {load:.1f} at start"
     rows = [
-        {"benchmark": f"{what}: 2 local process workers", "median_s": proc, "target": ">= 1.8x sequential",
-         "baseline": "local=sync", "ratio": seq / proc,
-         "note": note + f"; cluster start-up included; {proc_cpu:.1f} CPU s in all processes; "
-                        f"{one / proc:.2f}x the one-thread sequential run"},
+        {"benchmark": f"{what}: 2 local process workers, cluster start-up included", "median_s": proc,
+         "target": ">= 1.8x sequential", "baseline": "local=sync", "ratio": seq / proc,
+         "note": note + f"; {proc_cpu:.1f} CPU s in all processes; {inproc / proc:.2f}x the in-process call"},
+        {"benchmark": f"{what}: 2 local process workers, cluster started (the task built on the workers)",
+         "median_s": warm, "target": ">= 1.8x sequential", "baseline": "local=sync", "ratio": seq / warm,
+         "note": f"{warm_cpu:.1f} CPU s in all processes; {inproc / warm:.2f}x the in-process call"},
         {"benchmark": f"{what}: dask scheduler + 2 dask worker processes on loopback", "median_s": loop,
          "target": ">= 1.7x sequential", "baseline": "local=sync", "ratio": seq / loop,
-         "note": note + f"; {loop_cpu:.1f} CPU s in client + workers; {one / loop:.2f}x the one-thread "
-                        f"sequential run"},
+         "note": f"workers started before; {loop_cpu:.1f} CPU s in client + workers; "
+                 f"{inproc / loop:.2f}x the in-process call"},
         {"benchmark": f"{what}: threads x2", "median_s": thr, "target": "never slower than sequential",
          "baseline": "local=sync", "ratio": seq / thr,
          "note": f"sampling is Python (GIL), kernels nogil; {thr_cpu:.1f} CPU s"},

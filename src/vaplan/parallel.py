@@ -16,7 +16,8 @@ Where the jobs run (``scheduler`` / ``local``):
   worker processes (default one per core), started once per Python session and reused.
 - ``local="threads"``: an in-process cluster of ``workers`` threads; worthwhile where the time
   goes into the compiled kernels (all ``nogil``), not into Python.
-- ``local="sync"``: the jobs one after the other in this thread (the sequential reference).
+- ``local="sync"``: the jobs one after the other in this thread, numba on one thread (the
+  sequential reference: one core, as each worker runs them).
 
 Why workers used to make sweeps slower (measured on the 3,000-node, K=20 task of the benchmark):
 the task travelled as YAML text in *every* job and was parsed again wherever the per-process cache
@@ -60,7 +61,7 @@ from typing import Any
 from vaplan.errors import InputError, require
 
 __all__ = ["LOCAL", "Shared", "task_shared", "imap", "run_jobs", "client", "WarmUp", "warm_up", "shutdown",
-           "received", "cpu_seconds", "LoopbackCluster", "COMPUTE_THREADS", "TASK_SECONDS", "RECEIVED"]
+           "received", "cpu_seconds", "LoopbackCluster", "dask_setup", "COMPUTE_THREADS", "TASK_SECONDS", "RECEIVED"]
 
 LOCAL = ("threads", "processes", "sync")
 
@@ -253,6 +254,13 @@ def warm_up() -> None:
         _WARM = True
 
 
+def dask_setup(worker=None) -> None:
+    """Dask preload hook: ``dask worker --preload vaplan.parallel`` runs :func:`warm_up` while the
+    worker starts, before it registers with the scheduler, so a cluster's workers are warm before
+    the first client connects (the :class:`WarmUp` plugin then finds nothing left to do)."""
+    warm_up()
+
+
 try:  # the plugin base class; vaplan works without distributed (sync runs)
     from distributed.diagnostics.plugin import WorkerPlugin as _PluginBase
 except ImportError:  # pragma: no cover - distributed is a declared dependency of the dask extra
@@ -315,6 +323,23 @@ def _one_thread() -> None:
     import numba
 
     numba.set_num_threads(min(COMPUTE_THREADS, numba.config.NUMBA_NUM_THREADS))
+
+
+@contextmanager
+def _compute_threads(n: int | None):
+    """numba's parallel kernels on ``n`` threads in this thread for the block (None: unchanged),
+    restoring the previous setting afterwards."""
+    if n is None:
+        yield
+        return
+    import numba
+
+    before = numba.get_num_threads()
+    numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
+    try:
+        yield
+    finally:
+        numba.set_num_threads(before)
 
 
 def _call(func: Callable, shared: Ref | None, jobs: list) -> tuple[list, float]:
@@ -499,9 +524,13 @@ def imap(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = None, s
     if not scheduler and local not in LOCAL:
         raise InputError(f"local scheduler must be one of {', '.join(LOCAL)}, got {local!r}", place="--local")
     if not scheduler and (local == "sync" or len(jobs) == 1):
+        # sync is the sequential reference: one job after the other on one core, as each worker
+        # runs them; a lone job of the other modes keeps numba's threads
         value = None if shared is None else shared.value()
         for i, job in enumerate(jobs):
-            yield i, (func(job) if shared is None else func(value, job))
+            with _compute_threads(COMPUTE_THREADS if local == "sync" else None):
+                res = func(job) if shared is None else func(value, job)
+            yield i, res
             if progress is not None:
                 progress(i + 1)
         return
@@ -602,7 +631,8 @@ def run_jobs(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = Non
 # -- a real cluster on this machine (tests, benchmarks, trying the multi-machine recipe) --------
 class LoopbackCluster:
     """``dask scheduler`` and ``dask worker`` subprocesses on 127.0.0.1, exactly as on several
-    machines (one thread per worker, no nanny: a killed worker stays dead). ``grow(n)`` starts
+    machines (one thread per worker, warmed by ``--preload vaplan.parallel``, no nanny: a killed
+    worker stays dead). ``grow(n)`` starts
     workers until ``n`` are alive; :meth:`close` stops them all. A context manager."""
 
     def __init__(self, workers: int = 0, *, logdir=None, timeout: float = 120.0):
@@ -649,7 +679,8 @@ class LoopbackCluster:
         """Start workers until ``n`` are alive and wait until they have registered."""
         while sum(p.poll() is None for p in self.workers) < n:
             self.workers.append(self._start(["worker", self.address, "--host", "127.0.0.1", "--nthreads", "1",
-                                             "--no-dashboard", "--no-nanny"], f"worker{len(self.workers)}.log"))
+                                             "--no-dashboard", "--no-nanny", "--preload", "vaplan.parallel"],
+                                            f"worker{len(self.workers)}.log"))
         self.client.wait_for_workers(n, timeout=self.timeout)
 
     def pids(self) -> dict[str, int]:

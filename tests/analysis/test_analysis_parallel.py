@@ -92,6 +92,31 @@ def loopback(tmp_path_factory):
         yield lb
 
 
+def test_cluster_workers_are_warm_before_any_client(tmp_path):
+    """``dask worker --preload vaplan.parallel`` warms the kernels while the worker starts."""
+    _need_distributed()
+    with P.LoopbackCluster(1, logdir=tmp_path) as lb:
+        # a lambda travels by value (this test module is not importable on the worker)
+        warm = lb.client.run(lambda: __import__("vaplan.parallel", fromlist=["_WARM"])._WARM)
+        assert list(warm.values()) == [True]
+
+
+def _threads_of_job(job):
+    import numba
+
+    return numba.get_num_threads()
+
+
+def test_sync_runs_each_job_on_one_core_and_restores_the_callers_threads():
+    import numba
+
+    before = numba.get_num_threads()
+    assert P.run_jobs(_threads_of_job, [0, 1, 2], local="sync") == [P.COMPUTE_THREADS] * 3
+    assert numba.get_num_threads() == before
+    # a lone job of the other modes runs in-process on numba's threads as set by the caller
+    assert P.run_jobs(_threads_of_job, [0], local="threads") == [before]
+
+
 def test_cluster_results_equal_across_1_2_4_workers(loopback):
     task = _annotated()
     ref = S.monte_carlo(task, samples=800, chunk=100, seed=7, local="sync")
