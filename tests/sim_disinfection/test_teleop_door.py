@@ -1,6 +1,7 @@
 """The disinfection cell's live teleop session (TeleopDoor) on an easy scene: commands move the base and
 the arm in the physics, and a scripted person reading the HUD completes manual modules (P1 click,
-P2 drive, P4 box, P5 choice, P7 spray along the loop with the coverage on the HUD)."""
+P2 drive, P3 the handle onto the centre line and a re-mark, P4 box, P5 choice, P6 the tool reticle onto the
+start marker, P7 spray along the loop with the coverage on the HUD)."""
 
 from __future__ import annotations
 
@@ -217,3 +218,80 @@ def test_a_trial_through_the_executive_robot_modules_and_a_person_at_p5():
     assert p5 and p5[-1]["mode"] == "manual" and p5[-1]["result"] == "success"
     assert any(auto for _, auto in seen) and ("P5", False) in seen
     assert mods.state.coverage and mods.state.coverage[-1] >= 0.9
+
+
+def _robot_does(s: TeleopDoor, *subs: str) -> None:
+    """The robot's own (autonomous) modules run ``subs``, as DoorModules.execute runs them."""
+    rng = np.random.default_rng(0)
+    st = s.state
+    for sub in subs:
+        with s.lock:
+            st.cell.collisions.clear()
+            assert door._AUTO[sub](st, rng)[0] == "ok", sub
+            st.cell.hold()
+            st.cell.advance(2)
+
+
+def _mark(hud: dict, label: str) -> np.ndarray | None:
+    at = [m["at"] for m in hud["marks"] if m.get("label") == label]
+    return np.array(at[0][:2]) if at else None
+
+
+def test_a_person_brings_the_handle_onto_the_centre_line_and_re_marks_it():
+    sc = replace(generate_door_scene("lever", seed=4), start=(DOOR_X - 1.6, 0.0, 0.0), handle_y=0.12)
+    s = TeleopDoor(scene=sc)
+    st = s.state
+    _robot_does(s, "P1", "P2")
+    assert door.JUDGE.after(st, "P3") is not None  # the handle is off the arm's line
+    job = _Manual(s, "P3")
+    hud = s.hud()
+    line = [m["at"][0] for m in hud["marks"] if m["kind"] == "vline"]
+    assert line and hud["controls"]["click"] == "point"
+    for _ in range(150):  # sideways until the handle patch sits on the centre line
+        handle, _ = door._patches(s._seen().rgb)
+        rr, cc = np.nonzero(handle)
+        err = cc.mean() - line[0]
+        if abs(err) < 2:
+            break
+        s.command(axes=(0, float(np.clip(-err / 40, -1, 1)), 0))  # image right = the base's right
+        _drive(s, 0.1)
+        s.hud()
+    s.command(button="hold")
+    _drive(s, 0.3)
+    s.hud()
+    handle, _ = door._patches(s._seen().rgb)
+    rr, cc = np.nonzero(handle)
+    s.command(click=(cc.mean(), rr.mean()))  # re-mark: the click does not end P3
+    assert not job.thread.join(0.2) and job.thread.is_alive()
+    s.command(button="done")
+    assert job.join() == ("ok", 0.0)
+    assert door.JUDGE.after(st, "P3") is None, st.cell.to_base(st.cell.handle_center())
+    assert np.linalg.norm(st.target - st.cell.handle_center()) < 0.08  # the new mark is on the handle
+    s.close()
+
+
+def test_a_person_puts_the_tool_reticle_on_the_start_marker():
+    s = TeleopDoor(scene=_easy("knob"))
+    st = s.state
+    _robot_does(s, "P1", "P2", "P3", "P4", "P5")
+    assert door.JUDGE.after(st, "P6") is not None  # the nozzle is not at the start yet
+    job = _Manual(s, "P6")
+    hud = s.hud(image=False)
+    assert _mark(hud, "start") is not None and _mark(hud, "tool") is not None
+    assert any(r.startswith("range") for r in hud["readouts"])
+    for _ in range(400):
+        hud = s.hud(image=False)
+        e = _mark(hud, "start") - _mark(hud, "tool")  # pixels: right and down
+        rng_cm = float(next(r for r in hud["readouts"] if r.startswith("range")).split()[1])
+        if np.all(np.abs(e) < 1.0) and abs(rng_cm) < 0.5:
+            break
+        near = 0.3 if np.abs(e).max() < 6 and abs(rng_cm) < 3 else 1.0
+        s.command(axes=(near * float(np.clip(rng_cm / 10, -1, 1)), near * float(np.clip(-e[0] / 40, -1, 1)),
+                        near * float(np.clip(-e[1] / 40, -1, 1))))
+        _drive(s, 0.05)
+    s.command(button="hold")
+    _drive(s, 0.2)
+    s.command(button="done")
+    assert job.join() == ("ok", 0.0)
+    assert door.JUDGE.after(st, "P6") is None, np.linalg.norm(st.cell.nozzle - door.Judge.start_point(st))
+    s.close()

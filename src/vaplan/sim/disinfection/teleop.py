@@ -14,7 +14,7 @@ P3    base (as P2); a click marks the handle       the handle on the HUD's centr
 P4    two clicks: the handle's box corners;        the box becomes the kinematic bounds; naming the
       ``l`` / ``k`` / ``b`` names the model         model too is the manual P4 -> P6 path
 P5    ``l`` / ``k`` / ``b``: lever, knob, bar        the coverage model
-P6    arm: arrows left/right and up/down,          the nozzle onto the coverage-start marker, the
+P6    arm: arrows left/right and up/down,          the tool reticle onto the start marker, the
       ``w`` / ``s`` towards / away from the door    range readout at 0; the tool keeps aiming at
                                                    the bounds' centre (Fig. 4.8)
 P7    space: spray on/off; hold the up arrow to    the nozzle along the bounded coverage loop; the
@@ -413,6 +413,9 @@ class TeleopDoor:
             at = self._pixel(start)
             if at is not None:
                 marks.append({"kind": "target", "at": at, "label": "start"})
+            tip = self._pixel(c.nozzle)  # the tool reticle, drawn from the arm's kinematics
+            if tip is not None:
+                marks.append({"kind": "point", "at": tip, "label": "tool"})
             rng_err = c.to_base(start)[0] - c.to_base(c.nozzle)[0]
             readouts.append(f"range {100 * rng_err:+.1f} cm")
         coverage = None
