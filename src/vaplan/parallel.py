@@ -61,7 +61,7 @@ from typing import Any
 from vaplan.errors import InputError, require
 
 __all__ = ["LOCAL", "Shared", "task_shared", "imap", "run_jobs", "client", "WarmUp", "warm_up", "shutdown",
-           "received", "cpu_seconds", "LoopbackCluster", "dask_setup", "COMPUTE_THREADS", "TASK_SECONDS", "RECEIVED"]
+           "received", "cpu_seconds", "LoopbackCluster", "dask_setup", "restore_malloc", "COMPUTE_THREADS", "TASK_SECONDS", "RECEIVED"]
 
 LOCAL = ("threads", "processes", "sync")
 
@@ -230,6 +230,38 @@ nodes:
 """
 
 
+#: glibc's mallopt parameters (malloc.h) and the values :func:`restore_malloc` sets: the largest
+#: mmap threshold glibc's own dynamic rule reaches on 64-bit, and twice that as the trim threshold
+#: (the same rule).
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+_MMAP_THRESHOLD = 32 << 20
+
+
+def restore_malloc() -> bool:
+    """Undo Dask's ``MALLOC_TRIM_THRESHOLD_`` in this process (glibc only); True if it was set.
+
+    A Dask nanny starts its worker with ``MALLOC_TRIM_THRESHOLD_=65536`` (to hand freed memory back
+    to the OS at once). Setting it also turns off glibc's dynamic mmap threshold, so every array of
+    more than 128 kB is a fresh ``mmap`` whose pages fault in again on first touch, and the Monte
+    Carlo's per-batch draws cost far more CPU than in a plain process (measured in
+    docs/analysis.md). This sets the thresholds glibc's dynamic rule would reach. Called by :func:`warm_up`, so by every
+    worker vaplan warms, on any deployment."""
+    import os
+    import sys
+
+    if "MALLOC_TRIM_THRESHOLD_" not in os.environ or not sys.platform.startswith("linux"):
+        return False
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None)
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):  # pragma: no cover - not glibc
+        return False
+    mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
+    return bool(mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD)) and bool(mallopt(_M_TRIM_THRESHOLD, 2 * _MMAP_THRESHOLD))
+
+
 def warm_up() -> None:
     """Load every compiled kernel of the analysis paths (from numba's on-disk cache when it exists)
     by running them once on a tiny task; once per process."""
@@ -240,6 +272,7 @@ def warm_up() -> None:
         if _WARM:
             return
         _one_thread()
+        restore_malloc()
         from vaplan.analysis.sensitivity import sensitivity
         from vaplan.analysis.uncertainty import uncertainty
         from vaplan.model import loads_task
@@ -364,7 +397,11 @@ def _call(func: Callable, shared: Ref | None, jobs: list) -> tuple[list, float]:
 #: counters; measured, the defaults cost more CPU than the scheduling itself.
 LEAN = {"distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "100ms",
         "distributed.admin.system-monitor.disk": False,
-        "distributed.admin.system-monitor.interval": "2s"}
+        "distributed.admin.system-monitor.interval": "2s",
+        # Dask's default without MALLOC_TRIM_THRESHOLD_ (see restore_malloc); the nanny would also
+        # leave it in this process's environment, for every subprocess it starts later
+        "distributed.nanny.pre-spawn-environ": {"OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1,
+                                                "OPENBLAS_NUM_THREADS": 1}}
 
 _CLUSTERS: dict[tuple[str, int], Any] = {}
 _CLUSTER_LOCK = threading.Lock()

@@ -83,6 +83,50 @@ def test_task_sent_once_per_local_worker():
     assert len(got) == 2 and all(r.get(key) == 1 for r in got.values()), got
 
 
+def test_local_workers_and_this_process_keep_glibcs_dynamic_malloc():
+    """Dask's nanny would start workers with MALLOC_TRIM_THRESHOLD_ (and leave it in this process's
+    environment): vaplan's local clusters do not."""
+    _need_distributed()
+    with P.client(local="processes", workers=2) as c:
+        got = c.run(lambda: __import__("os").environ.get("MALLOC_TRIM_THRESHOLD_"))
+    assert list(got.values()) == [None, None]
+    assert "MALLOC_TRIM_THRESHOLD_" not in os.environ
+
+
+_FAULTS = """
+import json, resource, numpy as np
+from vaplan import parallel
+def faults():
+    f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for _ in range(50):
+        a = np.ones(1 << 19)  # 4 MB, freed again
+        del a
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0
+before = faults()
+restored = parallel.restore_malloc()
+faults()
+print(json.dumps([before, restored, faults()]))
+"""
+
+
+@pytest.mark.parametrize("env", ["65536", None])
+def test_restore_malloc_undoes_dasks_trim_threshold(env):
+    """With Dask's MALLOC_TRIM_THRESHOLD_ every 4 MB array faults its pages in again; after
+    restore_malloc (which warm_up calls on every worker) a reused one does not."""
+    import subprocess
+    import sys
+
+    environ = {k: v for k, v in os.environ.items() if k != "MALLOC_TRIM_THRESHOLD_"}
+    if env is not None:
+        environ["MALLOC_TRIM_THRESHOLD_"] = env
+    out = subprocess.run([sys.executable, "-c", _FAULTS], env=environ, capture_output=True, text=True, timeout=120)
+    before, restored, after = json.loads(out.stdout)
+    assert restored is (env is not None)
+    if env is not None:
+        assert before > 10_000  # 50 x 1,024 pages
+    assert after < 100
+
+
 # -- a real loopback cluster ----------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def loopback(tmp_path_factory):

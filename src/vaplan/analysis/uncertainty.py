@@ -79,6 +79,12 @@ class _Posterior:
     group_fail: tuple[np.ndarray, np.ndarray]
 
 
+#: Bytes of the widest drawn array per batch of samples: the draws are a few passes over
+#: (batch, parameters) arrays, faster per sample while those stay in the CPU's cache, and processes
+#: drawing side by side then do not queue on the memory bus (measured in docs/analysis.md).
+BATCH_BYTES = 4 << 20
+
+
 def _posterior(task: Task, ids) -> _Posterior:
     """The task's :class:`_Posterior` over the nodes in ``ids`` order (cached on the task)."""
     key = ("posterior", tuple(ids))
@@ -256,7 +262,8 @@ def uncertainty(task: Task, *, samples: int = 1000, seed: int = 0, chunk: int = 
     seed : int, default 0
         Seed of the sampling (results are identical for a seed).
     chunk : int, default 2000
-        Samples evaluated per batch (memory).
+        Samples evaluated per batch at most (memory). On large tasks a batch is smaller, so that
+        its widest drawn array stays near :data:`BATCH_BYTES` and in the CPU's cache.
 
     Returns
     -------
@@ -284,6 +291,9 @@ def uncertainty(task: Task, *, samples: int = 1000, seed: int = 0, chunk: int = 
     costs, relaxed, choices, succ = [], [], [], []
     done = 0
     sub = 0
+    post = _posterior(task, ct.ids)
+    width = max(len(post.alpha), len(post.col_cat), len(post.mode_cost[0]), 1)
+    chunk = max(1, min(chunk, BATCH_BYTES // (8 * width)))
     while done < samples:
         m = min(chunk, samples - done)
         mc, op, oc, gf = sample_arrays(task, m, seed=seed * 1_000_003 + sub)
