@@ -266,3 +266,34 @@ def test_uncertainty_on_loops_agrees_with_the_engine_and_reports_success():
         assert row["median"] == pytest.approx(level.expected_cost)
         assert row["success_probability"]["median"] == pytest.approx(1.0)
         assert row["p_finishes"] == 1.0
+
+
+ABORT_OFF_ONE = """
+format: vaplan/1
+name: a p moving off 1 lets the other plan end the trial
+start: n0
+subtasks: {P1: one}
+nodes:
+  n0: {fixed: {cost: 0, next: [{to: n1, p: 1}]}}
+  n1:
+    subtask: P1
+    autonomous: {cost: 0.5, next: [{to: G, p: 0.1}], failure_to: n0}
+    manual: {cost: 0, next: [{to: n0, p: 0.1}], failure_to: n0}
+  n2:
+    subtask: P1
+    autonomous: {cost: 0, next: [{to: n0, p: 0.1}], failure_to: n0}
+    manual: {cost: 0, next: [{to: n0, p: 0.1}], failure_to: n0}
+  G: {goal: true}
+"""
+
+
+def test_a_plan_that_starts_to_end_the_trial_past_the_value_flips_there():
+    """At p = 1 the manual plan loops for ever; below 1 n0 aborts with 1 - p, the manual plan then
+    ends (for free) and beats the robot's 5 s: the interval is [1, 1], flipped below (found by the
+    brute-force property above, on a task where P1 labels two nodes)."""
+    task = vaplan.loads_task(ABORT_OFF_ONE, warn=False)  # n2 is unreachable, as in the example found
+    res = sensitivity(task, paths=["nodes.n0.fixed.next[0].p"])
+    (p,) = res.parameters
+    assert res.plan == ("P1",) and res.expected_cost == pytest.approx(5.0)
+    assert (p.low, p.high, p.flips_low) == (1.0, 1.0, True)
+    assert not _optimal(task.with_values({p.path: 0.999}), res.plan)

@@ -214,12 +214,15 @@ def build(task, values: dict | None = None) -> LoopModel:
 
 # -- finite-cost region and policy iteration -----------------------------------------------------
 
-def winning_region(lm: LoopModel, allowed: np.ndarray, support: np.ndarray | None = None) -> np.ndarray:
+def winning_region(lm: LoopModel, allowed: np.ndarray, support: np.ndarray | None = None,
+                   exits: np.ndarray | None = None) -> np.ndarray:
     """Nodes that can finish with probability 1 using ``allowed`` actions (``support``: the
-    transition pattern to use, default ``P > 0``), and the actions that stay inside (bool pair)."""
+    transition pattern to use, default ``P > 0``; ``exits``: the actions that end the trial with
+    positive probability there, default ``goal + abort > 0``), and the actions that stay inside
+    (bool pair)."""
     n = lm.n
     sup = (lm.P > 0) if support is None else support
-    exits = (lm.goal + lm.abort) > 0
+    exits = ((lm.goal + lm.abort) > 0) if exits is None else exits
     inside = np.ones(n, bool)
     while True:
         ok = allowed & ~np.any(sup & ~inside[None, :], axis=1)
@@ -236,13 +239,15 @@ def winning_region(lm: LoopModel, allowed: np.ndarray, support: np.ndarray | Non
         inside = reach
 
 
-def proper_policy(lm: LoopModel, W: np.ndarray, ok: np.ndarray, support: np.ndarray | None = None) -> np.ndarray:
+def proper_policy(lm: LoopModel, W: np.ndarray, ok: np.ndarray, support: np.ndarray | None = None,
+                  exits: np.ndarray | None = None) -> np.ndarray:
     """A proper policy on ``W`` (action per node, -1 outside): each node takes an action that
-    reaches an exit or an earlier-placed node with positive probability (an attractor order)."""
+    reaches an exit or an earlier-placed node with positive probability (an attractor order);
+    ``support`` and ``exits`` as :func:`winning_region`."""
     sup = (lm.P > 0) if support is None else support
     pol = np.full(lm.n, -1, np.int64)
     placed = np.zeros(lm.n, bool)
-    exits = (lm.goal + lm.abort) > 0
+    exits = ((lm.goal + lm.abort) > 0) if exits is None else exits
     frontier = ok & exits
     for a in np.flatnonzero(frontier):
         v = lm.node[a]
@@ -326,7 +331,7 @@ def solve(lm: LoopModel, plan: np.ndarray | None = None, *, c: np.ndarray | None
 @dataclass(frozen=True)
 class Derivative:
     """How one parameter moves the actions it enters: ``dc[a]`` and ``dP[a]`` (rows over transient
-    nodes), ``dgoal[a]``; ``acts`` the actions it enters."""
+    nodes; what a row gains, the action's goal and abort mass lose); ``acts`` the actions it enters."""
 
     acts: np.ndarray
     dc: np.ndarray
@@ -403,11 +408,16 @@ class Piece:
 
 
 def _patched(lm: LoopModel, der: Derivative, t: float):
+    """Costs, transient transitions and the actions that can end the trial with the parameter moved
+    by ``t``: what the parameter moves into the transient rows comes out of (or goes into) the
+    goal and abort mass, so an action can start or stop ending the trial (a p moving off 1)."""
     c = lm.c.copy()
     P = lm.P.copy()
     c[der.acts] += t * der.dc
     P[der.acts] += t * der.dP
-    return c, P
+    ending = lm.goal + lm.abort
+    ending[der.acts] -= t * der.dP.sum(axis=1)
+    return c, P, ending > 0
 
 
 def _sign_after(n0: float, n1: float, n2: float, s: float, scale: float) -> int:
@@ -425,11 +435,12 @@ def _sign_after(n0: float, n1: float, n2: float, s: float, scale: float) -> int:
 class _Walker:
     """Parametric policy iteration in one parameter (module docstring)."""
 
-    def __init__(self, lm: LoopModel, der: Derivative, theta0: float, allowed: np.ndarray, support: np.ndarray):
+    def __init__(self, lm: LoopModel, der: Derivative, theta0: float, allowed: np.ndarray, support: np.ndarray,
+                 exits: np.ndarray | None = None):
         self.lm = lm
         self.der = der
         self.theta0 = theta0
-        self.W, self.ok = winning_region(lm, allowed, support)
+        self.W, self.ok = winning_region(lm, allowed, support, exits)
         self.okidx = np.flatnonzero(self.ok)
         self.support = support
         self.dc = np.zeros(len(lm.node))
@@ -517,16 +528,16 @@ def walk(lm: LoopModel, der: Derivative, theta0: float, s: float, bound: float, 
     is that of the whole stretch). A stretch where the start cannot finish is one infinite piece.
     """
     allowed = lm.mask(plan)
-    c, P = _patched(lm, der, support_at - theta0)
+    c, P, exits = _patched(lm, der, support_at - theta0)
     support = P > 0
-    wk = _Walker(lm, der, theta0, allowed, support)
+    wk = _Walker(lm, der, theta0, allowed, support, exits)
     start = lm.start
     if start == GOAL:
         return [Piece(theta0, bound, Moebius(theta0, 0.0, 0.0, 0.0), ())]
     if not wk.W[start]:
         return [Piece(theta0, bound, Moebius(theta0, math.inf, 0.0, 0.0, finite=False), ())]
     # a proper policy, then optimal just past theta0; the expansion base is an interior point
-    pol = proper_policy(lm, wk.W, wk.ok, support)
+    pol = proper_policy(lm, wk.W, wk.ok, support, exits)
     pieces: list[Piece] = []
     u = theta0
     for _ in range(MAX_STEPS):
