@@ -36,6 +36,8 @@ of each process. So:
   processes and in-process threads alike: the workers are the parallelism, nested thread pools
   would only oversubscribe the cores (the kernels are all ``nogil``, so in-process threads
   serialise only on the Python parts);
+- worker processes keep glibc's dynamic malloc thresholds (:func:`restore_malloc`): the
+  ``MALLOC_TRIM_THRESHOLD_`` a Dask nanny sets makes every large array fault its pages in again;
 - consecutive jobs are batched into Dask tasks of about :data:`TASK_SECONDS` of measured work, so
   the per-task overhead stays under ~5 %;
 - results stream back (``as_completed``) with at most ``window`` tasks in flight, so neither the
