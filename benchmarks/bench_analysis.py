@@ -151,7 +151,7 @@ def _sweep() -> list[dict]:
     proc, proc_cpu, r_proc = _cpu_timed(lambda: sweep.monte_carlo(task, local="processes", workers=2, **run),
                                         _fresh)
     warm, warm_cpu, r_warm = _cpu_timed(lambda: sweep.monte_carlo(task, local="processes", workers=2, **run),
-                                        _fresh)
+                                        lambda: parallel._local_client("processes", 2))  # this run's CPU only
     parallel.shutdown()
     with parallel.LoopbackCluster(2) as lb:
         loop, loop_cpu, r_loop = _cpu_timed(lambda: sweep.monte_carlo(task, scheduler=lb.address, **run),
