@@ -42,7 +42,8 @@ def _add_dask(p: argparse.ArgumentParser) -> None:
     g.add_argument("--scheduler", metavar="ADDRESS",
                    help="run the jobs on an existing Dask cluster (e.g. tcp://10.0.0.5:8786); default: local")
     g.add_argument("--local", choices=("threads", "processes", "sync"), default="threads",
-                   help="local Dask scheduler when no --scheduler is given (default threads)")
+                   help="local Dask scheduler when no --scheduler is given (default threads; sync: the jobs "
+                        "one after the other on one core)")
     g.add_argument("--workers", type=int, default=None, help="local workers (default: one per core)")
 
 
