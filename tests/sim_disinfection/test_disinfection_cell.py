@@ -53,7 +53,7 @@ def _cell(kind="lever", seed=0, distance=1.6, **kw):
     from vaplan.sim.disinfection.world import DOOR_X, DoorCell, generate_door_scene
 
     sc = generate_door_scene(kind, seed=seed)
-    sc = replace(sc, start=(DOOR_X - distance, 0.0, 0.0), handle_y=0.0, **kw)  # straight in front: easy
+    sc = replace(sc, start=(DOOR_X - distance, 0.0, 0.0), **{"handle_y": 0.0, **kw})  # straight in front: easy
     return DoorCell(sc, seed=seed)
 
 
@@ -115,6 +115,34 @@ def test_autonomous_modules_do_the_task_on_an_easy_scene(mujoco, kind):
         assert M.JUDGE.after(st_, sub) is None, (sub, M.JUDGE.after(st_, sub))
     assert st_.model == kind
     assert cell.dose.coverage() >= COVERAGE_THRESHOLD
+
+
+def test_arm_holds_still_while_the_base_drives_after_a_back_off(mujoco):
+    """A P1 fault's recovery backs the nozzle off and the process goes on at P3, which drives the
+    base about 0.7 m to the door: the arm keeps its joints meanwhile (it does not go on turning the
+    tool towards the back-off's aim point, winding the wrist onto its limits), and the autonomous
+    P4-P6 then bring the nozzle to the coverage start."""
+    from vaplan.sim.disinfection import modules as M
+
+    cell = _cell("knob", seed=0, handle_y=0.1)
+    st_ = M.TrialState("t", cell)
+    rng = np.random.default_rng(0)
+    assert M._AUTO["P1"](st_, rng)[0] == "ok"
+    M._back_off(st_)
+    arm = slice(cell._qadr["j1"], cell._qadr["j1"] + 6)
+    q = np.array(cell.data.qpos[arm])
+    start = cell.base_pose
+    for sub in ("P3", "P4", "P5", "P6"):
+        cell.collisions.clear()
+        verdict, _extra = M._AUTO[sub](st_, rng)
+        cell.hold()
+        cell.advance(2)
+        if sub == "P3":
+            assert cell.base_pose[0] - start[0] > 0.5  # the base did drive
+            assert np.max(np.abs(np.array(cell.data.qpos[arm]) - q)) < 0.05
+        assert verdict == "ok", (sub, verdict)
+        assert M.JUDGE.after(st_, sub) is None, (sub, M.JUDGE.after(st_, sub))
+    cell.close()
 
 
 def test_manual_modules_decide_from_the_hud_only(mujoco, monkeypatch):

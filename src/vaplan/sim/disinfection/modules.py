@@ -336,13 +336,16 @@ def _reset(st: TrialState) -> float:
 
 def _back_off(st: TrialState) -> float:
     """Stop the spray and pull the nozzle 8 cm back from the door (the recovery of a failure that
-    continues at an earlier node); return the seconds."""
+    continues at an earlier node), then let go of the aim point: kept, the arm would go on turning
+    the tool towards that world point while the base drives, winding the wrist onto its limits;
+    return the seconds."""
     c = st.cell
     t0 = c.time
     c.hold()
     goal = c.nozzle - np.array([0.08 * math.cos(c.base_pose[2]), 0.08 * math.sin(c.base_pose[2]), 0.0])
     _servo_nozzle(st, goal, c.nozzle + 0.3 * c.nozzle_axis, tol=0.01, timeout=3.0)
     c.hold()
+    c.aim = None  # the arm holds its joints: the next node may drive the base (P1, P2 -> P3; P4 -> P2)
     c.collisions.clear()
     return c.time - t0 + 0.5
 
