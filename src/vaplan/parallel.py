@@ -292,7 +292,13 @@ def warm_up() -> None:
 def dask_setup(worker=None) -> None:
     """Dask preload hook: ``dask worker --preload vaplan.parallel`` runs :func:`warm_up` while the
     worker starts, before it registers with the scheduler, so a cluster's workers are warm before
-    the first client connects (the :class:`WarmUp` plugin then finds nothing left to do)."""
+    the first client connects (the :class:`WarmUp` plugin then finds nothing left to do).
+
+    Parameters
+    ----------
+    worker : distributed.Worker or None, default None
+        The starting worker (Dask passes it; unused).
+    """
     warm_up()
 
 
