@@ -23,6 +23,7 @@ The kernels take the nine arrays as one :class:`KernelArrays` (:attr:`CompiledTa
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import NamedTuple
 
 import numpy as np
@@ -92,11 +93,11 @@ class CompiledTask:
     def n_nodes(self) -> int:
         return len(self.ids)
 
-    @property
+    @cached_property
     def arrays(self) -> KernelArrays:
-        """The arrays the kernels take, as they are now (a copy with patched arrays gives its own)."""
-        return KernelArrays(self.mode_auto, self.mode_man, self.switch, self.mode_cost, self.mode_g0,
-                            self.group_const, self.group_o0, self.out_to, self.out_p)
+        """The arrays the kernels take, the fields of the same names (the same array objects, so
+        in-place updates show; a ``dataclasses.replace`` copy gives its own)."""
+        return KernelArrays(*(getattr(self, name) for name in KernelArrays._fields))
 
     def plan_vector(self, autonomous) -> np.ndarray:
         """A 0/1 vector over :attr:`switchable` (1 = autonomous) from subtask ids."""
