@@ -77,6 +77,13 @@ class _Posterior:
     mode_cost: tuple[np.ndarray, np.ndarray]
     out_cost: tuple[np.ndarray, np.ndarray]
     group_fail: tuple[np.ndarray, np.ndarray]
+    owner: np.ndarray  # per category: its Dirichlet
+    rand_cols: np.ndarray  # bool per outcome column: drawn (col_cat >= 0)
+
+    @property
+    def width(self) -> int:
+        """Floats per sample in the widest drawn array."""
+        return max(len(self.alpha), len(self.col_cat), len(self.mode_cost[0]), 1)
 
 
 #: Bytes of the widest drawn array per batch of samples: the draws are a few passes over
@@ -144,9 +151,11 @@ def _posterior(task: Task, ids) -> _Posterior:
         arr = np.array(xs, dtype=float).reshape(-1, 2)
         return np.ascontiguousarray(arr[:, 0]), np.ascontiguousarray(arr[:, 1])
 
-    post = _Posterior(np.array(alpha), np.array(cat0, np.int64), np.array(col_cat, np.int64), np.array(col_p),
+    cat0_a, col_cat_a = np.array(cat0, np.int64), np.array(col_cat, np.int64)
+    post = _Posterior(np.array(alpha), cat0_a, col_cat_a, np.array(col_p),
                       np.array(fail_cols, np.int64), np.array(fail_g0, np.int64), np.array(fail_g1, np.int64),
-                      pair(mc), pair(oc), pair(gf))
+                      pair(mc), pair(oc), pair(gf), np.repeat(np.arange(len(cat0_a) - 1), np.diff(cat0_a)),
+                      col_cat_a >= 0)
     task._cache[key] = post
     return post
 
@@ -180,11 +189,10 @@ def _draw(task: Task, ids, n: int, seed: int):
     if len(post.alpha):
         G = rng.standard_gamma(post.alpha, size=(n, len(post.alpha)))
         sums = np.add.reduceat(G, post.cat0[:-1], axis=1)
-        owner = np.repeat(np.arange(len(post.cat0) - 1), np.diff(post.cat0))
-        denom = sums[:, owner]
+        denom = sums[:, post.owner]
         ok = denom > 0
         D = np.divide(G, denom, out=np.zeros_like(G), where=ok)
-        rand = post.col_cat >= 0
+        rand = post.rand_cols
         cats = post.col_cat[rand]
         out_p[:, rand] = np.where(ok[:, cats], D[:, cats], post.col_p[rand])
     if len(post.fail_cols):
@@ -291,12 +299,10 @@ def uncertainty(task: Task, *, samples: int = 1000, seed: int = 0, chunk: int = 
     costs, relaxed, choices, succ = [], [], [], []
     done = 0
     sub = 0
-    post = _posterior(task, ct.ids)
-    width = max(len(post.alpha), len(post.col_cat), len(post.mode_cost[0]), 1)
-    chunk = max(1, min(chunk, BATCH_BYTES // (8 * width)))
+    chunk = max(1, min(chunk, BATCH_BYTES // (8 * _posterior(task, ct.ids).width)))
     while done < samples:
         m = min(chunk, samples - done)
-        mc, op, oc, gf = sample_arrays(task, m, seed=seed * 1_000_003 + sub)
+        mc, op, oc, gf = _draw(task, ct.ids, m, seed * 1_000_003 + sub)
         gc = np.empty((m, len(ct.group_const)))
         AK.group_constants(op, oc, gf, ct.group_o0, gc)
         out = np.empty((m, plans.shape[0]))
