@@ -246,8 +246,8 @@ def restore_malloc() -> bool:
     to the OS at once). Setting it also turns off glibc's dynamic mmap threshold, so every array of
     more than 128 kB is a fresh ``mmap`` whose pages fault in again on first touch, and the Monte
     Carlo's per-batch draws cost far more CPU than in a plain process (measured in
-    docs/analysis.md). This sets the thresholds glibc's dynamic rule would reach. Called by :func:`warm_up`, so by every
-    worker vaplan warms, on any deployment."""
+    docs/analysis.md). This sets the thresholds glibc's dynamic rule would reach. Called by
+    :func:`warm_up`, so by every worker vaplan warms, on any deployment."""
     import os
     import sys
 
@@ -273,7 +273,6 @@ def warm_up() -> None:
     with _BUILD:
         if _WARM:
             return
-        _one_thread()
         restore_malloc()
         from vaplan.analysis.sensitivity import sensitivity
         from vaplan.analysis.uncertainty import uncertainty
@@ -282,10 +281,11 @@ def warm_up() -> None:
         from vaplan.sim import runner  # noqa: F401 - the executive's modules, for simulate's jobs
 
         t = loads_task(_TINY, source="<warm-up>")
-        levels(t)
-        optimum(t)
-        uncertainty(t, samples=4)
-        sensitivity(t)
+        with _compute_threads(COMPUTE_THREADS):
+            levels(t)
+            optimum(t)
+            uncertainty(t, samples=4)
+            sensitivity(t)
         _WARM = True
 
 
@@ -358,14 +358,6 @@ class _DieWithParent(_PluginBase):
             die_with_parent(self.parent_pid)
 
 
-def _one_thread() -> None:
-    """numba's parallel kernels on :data:`COMPUTE_THREADS` threads in this thread (numba's
-    setting is per thread)."""
-    import numba
-
-    numba.set_num_threads(min(COMPUTE_THREADS, numba.config.NUMBA_NUM_THREADS))
-
-
 @contextmanager
 def _compute_threads(n: int | None):
     """numba's parallel kernels on ``n`` threads in this thread for the block (None: unchanged),
@@ -388,13 +380,13 @@ def _call(func: Callable, shared: Ref | None, jobs: list) -> tuple[list, float]:
     cache) with numba on :data:`COMPUTE_THREADS` threads; the results and the seconds they took."""
     import time
 
-    _one_thread()
     t0 = time.perf_counter()
-    if shared is None:
-        out = [func(job) for job in jobs]
-    else:
-        value = shared.value()
-        out = [func(value, job) for job in jobs]
+    with _compute_threads(COMPUTE_THREADS):
+        if shared is None:
+            out = [func(job) for job in jobs]
+        else:
+            value = shared.value()
+            out = [func(value, job) for job in jobs]
     return out, time.perf_counter() - t0
 
 
