@@ -122,6 +122,77 @@ def _cpu_timed(fn, client=None):
     return wall, cpu, out
 
 
+def _batches() -> dict:
+    """``uncertainty()``'s cache-sized batches (``BATCH_BYTES``) against one batch of every sample,
+    on one core, alternating, CPU seconds."""
+    import importlib
+
+    import numba
+
+    U = importlib.import_module("vaplan.analysis.uncertainty")
+    task = _big_task()
+    n = max(50, int(1000 * _scale()))
+    default = U.BATCH_BYTES
+    U.uncertainty(task, samples=20)
+    before = numba.get_num_threads()
+    numba.set_num_threads(1)
+    got: dict[int, list[float]] = {default: [], 1 << 40: []}
+    try:
+        for rep in range(5):
+            for b in got:
+                U.BATCH_BYTES = b
+                c0 = time.process_time()
+                U.uncertainty(task, samples=n, seed=rep, chunk=n)
+                got[b].append(time.process_time() - c0)
+    finally:
+        U.BATCH_BYTES = default
+        numba.set_num_threads(before)
+    small, one = float(np.median(got[default])), float(np.median(got[1 << 40]))
+    return {"benchmark": f"uncertainty {n} samples, 3,000 nodes, one core: batches of ~{default >> 20} MB arrays",
+            "median_s": small, "target": "faster than one batch", "baseline": f"one batch of {n} samples",
+            "ratio": one / small, "note": "CPU seconds, median of 5 alternating runs"}
+
+
+def _malloc_job(doc: dict, n: int) -> float:
+    """CPU seconds of ``n`` Monte Carlo samples of the task ``doc`` in this (worker) process."""
+    from vaplan import parallel
+    from vaplan.analysis import uncertainty
+
+    task = parallel._parse(doc)
+    uncertainty(task, samples=20)
+    c0 = time.process_time()
+    uncertainty(task, samples=n, seed=1)
+    return time.process_time() - c0
+
+
+def _malloc() -> dict:
+    """The same Monte Carlo job in a worker of a plain ``distributed.LocalCluster`` (Dask's nanny
+    sets ``MALLOC_TRIM_THRESHOLD_``; no vaplan plugin, so ``restore_malloc`` never runs) and in a
+    worker of vaplan's local cluster."""
+    import dask
+    import distributed
+
+    from vaplan import parallel
+    from vaplan.model import task_to_dict
+
+    doc = task_to_dict(_big_task())
+    n = max(50, int(1000 * _scale()))
+    parallel.shutdown()
+    lean = {k: v for k, v in parallel.LEAN.items() if k != "distributed.nanny.pre-spawn-environ"}
+    with dask.config.set(lean), distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                                          host="127.0.0.1", dashboard_address=None) as cl, \
+            distributed.Client(cl, set_as_default=False) as c:
+        trimmed = [c.submit(_malloc_job, doc, n, pure=False).result() for _ in range(3)]
+    c = parallel._local_client("processes", 1)
+    plain = [c.submit(_malloc_job, doc, n, pure=False).result() for _ in range(3)]
+    parallel.shutdown()
+    t, p_ = float(np.median(trimmed)), float(np.median(plain))
+    return {"benchmark": f"Monte Carlo {n} samples in a Dask worker: vaplan's local cluster", "median_s": p_,
+            "target": "faster than Dask's MALLOC_TRIM_THRESHOLD_ worker", "baseline": "Dask's default nanny environment",
+            "ratio": t / p_, "note": "worker CPU seconds, median of 3; the baseline worker is not warmed, so "
+                                     "restore_malloc never runs in it"}
+
+
 def _sweep() -> list[dict]:
     """``sweep --samples`` side by side: sequential (one core), threads x2, local processes x2
     (start-up included, then again on the started cluster), a real ``dask scheduler`` + 2
@@ -320,6 +391,8 @@ def run() -> list[dict]:
         _sensitivity(),
         _uncertainty(),
         _diagnostics(),
+        _batches(),
+        _malloc(),
         *_sweep(),
         _simulate(),
         _predictor(),
