@@ -243,14 +243,16 @@ def tasks(*, max_nodes: int = 9, max_subtasks: int = 4, group_prob: float = 0.2,
 
 def write_layered_json(path, *, n_nodes: int, width: int = 1000, n_subtasks: int = 100,
                        out_degree: float = 4.5, seed: int = 0, nodes_per_subtask: int | None = None,
-                       band: int = 3) -> dict:
+                       band: int = 3, retry: float = 0.0, restart: float = 0.0) -> dict:
     """Stream a :func:`random_layered_dict`-shaped task straight to a JSON file (for graphs of a
     million nodes, where building the dict first is slow). Returns a small summary.
 
     By default every node is assignable and labelled by a random subtask. With
     ``nodes_per_subtask=k``, each subtask labels ``k`` nodes placed within ``band`` consecutive layers
     (a subtask applicable at a few nearby stages, as in thesis Fig. 6.2) and every other node is a
-    fixed step.
+    fixed step. With ``retry`` / ``restart``, that fraction of the modes sends its failure back
+    (``failure_to``, failure cost 5 instead of 30): a retry to the node itself or to a node of the
+    previous layer, a restart to the start.
     """
     rng = np.random.default_rng(seed)
     n_layers = max(2, n_nodes // width)
@@ -273,6 +275,9 @@ def write_layered_json(path, *, n_nodes: int, width: int = 1000, n_subtasks: int
     tos = rng.integers(0, width, size=total_k)
     raw = rng.uniform(0.05, 1.0, size=total_k)
     scale = rng.uniform(0.5, 0.99, size=(n_real, 2))
+    loop_rng = np.random.default_rng([seed, 1])  # the acyclic part is the same graph as without loops
+    kind = loop_rng.random((n_real, 2))
+    back = loop_rng.integers(-1, width, size=(n_real, 2))  # -1: the node itself
     pos = 0
     n_out = 0
     with open(path, "w", encoding="utf-8") as fh:
@@ -296,7 +301,13 @@ def write_layered_json(path, *, n_nodes: int, width: int = 1000, n_subtasks: int
                         outs = ",".join(f'{{"to":"v{li + 1}_{t}","p":{p:.9f}}}' for t, p in zip(tos[pos:pos + kk], ps, strict=True))
                     pos += kk
                     n_out += kk
-                    parts.append(f'"{mname}":{{"cost":{costs[idx, mi]},"next":[{outs}],"failure_cost":30}}')
+                    fail = '"failure_cost":30'
+                    if kind[idx, mi] < retry:
+                        b = back[idx, mi]
+                        fail = f'"failure_cost":5,"failure_to":"{f"v{li - 1}_{b}" if li and b >= 0 else f"v{li}_{j}"}"'
+                    elif kind[idx, mi] < retry + restart:
+                        fail = '"failure_cost":5,"failure_to":"S"'
+                    parts.append(f'"{mname}":{{"cost":{costs[idx, mi]},"next":[{outs}],{fail}}}')
                 if sub[idx] < 0:
                     fh.write(f',"v{li}_{j}":{{"fixed":{parts[0].split(":", 1)[1]}}}')
                 else:

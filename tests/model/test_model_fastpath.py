@@ -112,6 +112,9 @@ VALID = [
     ("loop", _edit('"manual": {"cost": 3, "next": [{"to": "g", "p": 1}]}', '"manual": {"cost": 3, "next": [{"to": "a", "p": 1}]}')),
     ("self-loop", _edit('"manual": {"cost": 3, "next": [{"to": "g", "p": 1}]}', '"manual": {"cost": 3, "next": [{"to": "b", "p": 0.5}, {"to": "g", "p": 0.5}]}')),
     ("failure-to", _edit('"failure_cost": 10', '"failure_cost": 10, "failure_to": "s"')),
+    ("failure-to-in-groups", _edit('"failure_cost": 3}', '"failure_to": "b", "failure_cost": 3}')),
+    ("restart-fixed", _edit('"s": {"fixed": {"next": [{"to": "a", "p": 1}]}}',
+                            '"s": {"fixed": {"failure_to": "g", "next": [{"to": "a", "p": 0.5}]}}')),
     ("annotations", _edit('"cost": 2,', '"cost": 2, "n": 12, "cost_ci": [1.5, 2.5], "x-lab": {"rig": 3},')),
     ("note-on-task", _edit('"name": "t"', '"name": "t", "note": "hello", "x-k": [1]')),
     ("escaped-id", _edit('"to": "b", "p": 0.9', '"to": "\\u0062", "p": 0.9')),
@@ -160,9 +163,11 @@ def _fast_file(path):
 def _same_compiled(a, b) -> None:
     ca, cb = compile_task(a), compile_task(b)
     assert ca.ids == cb.ids and ca.index == cb.index and ca.start == cb.start and ca.switchable == cb.switchable
-    for f in ("mode_auto", "mode_man", "switch", "mode_cost", "mode_g0", "group_const", "group_o0", "out_to", "out_p"):
+    for f in ("mode_auto", "mode_man", "switch", "mode_cost", "mode_g0", "group_const", "group_o0", "out_to", "out_p",
+              "fail_out"):
         x, y = getattr(ca, f), getattr(cb, f)
         assert x.dtype == y.dtype and np.array_equal(x, y), f
+    assert ca.cyclic == cb.cyclic
 
 
 def _same_task(fast, slow) -> None:
@@ -176,6 +181,8 @@ def _same_task(fast, slow) -> None:
     assert dict(fast.fixed_subtasks) == dict(slow.fixed_subtasks)
     assert dict(fast.nodes_of) == dict(slow.nodes_of)
     assert fast.topological_order == slow.topological_order
+    assert fast.cyclic == slow.cyclic
+    assert fast.reachable() == slow.reachable()
     assert list(fast.parameters()) == list(slow.parameters())
     _same_compiled(fast, slow)
 
@@ -206,8 +213,9 @@ def test_valid_json_gives_the_slow_paths_task(tmp_path, case, text):
     assert fast_warn == slow_warn
     for autonomous in ([], list(slow.switchable)):
         assert expected_cost(fast, autonomous).expected_cost == expected_cost(slow, autonomous).expected_cost
-    if case in ("plain", "units", "numbers", "negative-zero", "empty-next", "whitespace", "bom",
-                "null-units-and-desc", "outcome-cost-first", "group-sum-within-tolerance", "unreachable-and-unused"):
+    if case in ("plain", "loop", "self-loop", "failure-to", "manual-first", "units", "numbers", "negative-zero",
+                "empty-next", "whitespace", "bom", "null-units-and-desc", "outcome-cost-first",
+                "group-sum-within-tolerance", "unreachable-and-unused", "failure-to-in-groups", "restart-fixed"):
         assert isinstance(fast.nodes, LazyNodes), "the fast reader should take this document"
     if case == "unreachable-and-unused":
         assert any("unreachable from start: orphan, o2" in w for w in fast_warn)
@@ -245,11 +253,12 @@ def _plans(task, rng):
         yield [s for s, on in zip(task.switchable, rng.integers(0, 2, size=k), strict=True) if on]
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 14), k=st.integers(1, 5),
-       group_prob=st.sampled_from([0.0, 0.3]), indent=st.sampled_from([None, 1]))
-def test_random_tasks_fast_equals_slow(tmp_path, seed, n, k, group_prob, indent):
-    doc = random_task_dict(seed, n_nodes=n, n_subtasks=k, group_prob=group_prob)
+       group_prob=st.sampled_from([0.0, 0.3]), indent=st.sampled_from([None, 1]),
+       loop_prob=st.sampled_from([0.0, 0.2, 0.6]))
+def test_random_tasks_fast_equals_slow(tmp_path, seed, n, k, group_prob, indent, loop_prob):
+    doc = random_task_dict(seed, n_nodes=n, n_subtasks=k, group_prob=group_prob, loop_prob=loop_prob)
     text = json.dumps(doc, indent=indent)
     path = tmp_path / "r.json"
     path.write_text(text)

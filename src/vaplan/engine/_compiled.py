@@ -243,21 +243,61 @@ def _compile_fast(f) -> CompiledTask:
     pos = {s: j for j, s in enumerate(a.sub_ids)}
     for k, s in enumerate(switchable):
         sw_pos[pos[s]] = k
-    n_modes, n_groups, n_out = len(a.mode_cost), len(a.group_fc), len(a.out_p)
+    group_fc, group_o0, out_to, out_p, out_cost = _with_failure_outcomes(a)
+    n_modes, n_groups, n_out = len(a.mode_cost), len(group_fc), len(out_p)
     mode_auto = np.empty(n, np.int64)
     mode_man = np.empty(n, np.int64)
     switch = np.empty(n, np.int64)
     mode_cost = np.empty(n_modes, np.float64)
     mode_g0 = np.empty(n_modes + 1, np.int64)
     group_const = np.empty(n_groups, np.float64)
-    group_o0 = np.empty(n_groups + 1, np.int64)
-    out_to = np.empty(n_out, np.int64)
-    out_p = np.empty(n_out, np.float64)
+    c_group_o0 = np.empty(n_groups + 1, np.int64)
+    c_out_to = np.empty(n_out, np.int64)
+    c_out_p = np.empty(n_out, np.float64)
     compile_arrays(order, a.node_m0, a.node_auto, a.node_man, a.node_sub, sw_pos, a.mode_cost, a.mode_g0,
-                   a.group_fc, a.group_o0, a.out_to, a.out_p, a.out_cost, mode_auto, mode_man, switch,
-                   mode_cost, mode_g0, group_const, group_o0, out_to, out_p)
-    return CompiledTask(ids=f.eval_ids, index=dict(zip(f.eval_ids, range(n), strict=True)),
-                        start=int(np.flatnonzero(order == f.start)[0]), switchable=switchable,
-                        mode_auto=mode_auto, mode_man=mode_man, switch=switch, mode_cost=mode_cost,
-                        mode_g0=mode_g0, group_const=group_const, group_o0=group_o0, out_to=out_to,
-                        out_p=out_p, fail_out=np.full(n_groups, -1, np.int64), cyclic=False)
+                   group_fc, group_o0, out_to, out_p, out_cost, mode_auto, mode_man, switch,
+                   mode_cost, mode_g0, group_const, c_group_o0, c_out_to, c_out_p)
+    fail_out = np.full(n_groups, -1, np.int64)
+    if (a.group_to >= 0).any():
+        fails = a.group_to[_groups_in_order(a, order)] >= 0
+        fail_out[fails] = c_group_o0[1:][fails] - 1
+    return CompiledTask(ids=f.eval_ids, index=a.index, start=int(np.flatnonzero(order == f.start)[0]),
+                        switchable=switchable, mode_auto=mode_auto, mode_man=mode_man, switch=switch,
+                        mode_cost=mode_cost, mode_g0=mode_g0, group_const=group_const, group_o0=c_group_o0,
+                        out_to=c_out_to, out_p=c_out_p, fail_out=fail_out, cyclic=f.cyclic)
+
+
+def _with_failure_outcomes(a):
+    """The raw groups and outcomes with each ``failure_to`` as one more outcome at the end of its
+    group (p = the failure mass, cost = the failure cost, the group's own failure cost then 0): the
+    layout and the sums of :func:`compile_task`."""
+    has = a.group_to >= 0
+    if not has.any():
+        return a.group_fc, a.group_o0, a.out_to, a.out_p, a.out_cost
+    shift = np.zeros(len(has) + 1, np.int64)
+    np.cumsum(has, out=shift[1:])
+    group_o0 = a.group_o0 + shift
+    owner = np.repeat(np.arange(len(has)), np.diff(a.group_o0))
+    moved = np.arange(len(a.out_to)) + shift[owner]
+    extra = group_o0[1:][has] - 1
+    out = []
+    for old, new in ((a.out_to, a.group_to[has]), (a.out_p, a.group_fail[has]), (a.out_cost, a.group_fc[has])):
+        x = np.empty(len(old) + len(new), old.dtype)
+        x[moved] = old
+        x[extra] = new
+        out.append(x)
+    return (np.where(has, 0.0, a.group_fc), group_o0, *out)
+
+
+def _groups_in_order(a, order) -> np.ndarray:
+    """The raw group of each compiled group: nodes in evaluation order, a switchable node's
+    autonomous then manual mode (another node's one mode), each mode's groups."""
+    both = (a.node_auto[order] >= 0) & (a.node_man[order] >= 0)
+    live = a.node_m0[order + 1] > a.node_m0[order]
+    first = np.where(both, a.node_auto[order], a.node_m0[order])
+    second = np.where(both, a.node_man[order], -1)
+    modes = np.stack([np.where(live, first, -1), np.where(live, second, -1)], axis=1).ravel()
+    modes = modes[modes >= 0]
+    g0 = a.mode_g0[modes]
+    counts = a.mode_g0[modes + 1] - g0
+    return np.repeat(g0, counts) + (np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts))

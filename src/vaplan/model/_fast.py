@@ -1,12 +1,12 @@
 """Fast path of the JSON reader: a strict Numba reader into flat arrays, lazily built nodes.
 
 :func:`fast_load_json` accepts exactly the plain ``vaplan/1`` JSON documents (no annotations, ids
-written as ASCII strings without escapes, an assignable node's ``autonomous`` mode before its
-``manual`` one) and returns ``None`` for anything else -- a syntax error, a duplicate key, a rule
-broken, a feature it does not handle -- so that the caller falls back to the stdlib reader and
-:func:`vaplan.model._validate.validate`, which produce the error messages. Whatever it accepts, it
-accepts with the validator's rules (the module docstring and :data:`~vaplan.model._validate.SCHEMA`
-there), so the task equals the slow path's.
+written as ASCII strings without escapes; loops and ``failure_to`` included) and returns ``None`` for
+anything else -- a syntax error, a duplicate key, a rule broken, a feature it does not handle -- so
+that the caller falls back to the stdlib reader and :func:`vaplan.model._validate.validate`, which
+produce the error messages. Whatever it accepts, it accepts with the validator's rules (the module
+docstring and :data:`~vaplan.model._validate.SCHEMA` there), checked on the arrays, so the task
+equals the slow path's.
 
 The returned :class:`~vaplan.model.Task` holds a :class:`LazyNodes` mapping that builds a
 :class:`~vaplan.model.Node` only when asked, and carries the parsed arrays (declaration order, with the
@@ -60,150 +60,174 @@ def fast_load_json(data: bytes, *, source: str, warn: bool = True, stacklevel: i
     return task
 
 
-def _parse(data: bytes):
+def _parse(buf: np.ndarray):
+    """The document read by the compiled reader (:class:`~vaplan.model._fastkernels.ParseArrays`,
+    each array cut to the rows used)."""
     from vaplan.model import _fastkernels as K
 
-    buf = np.frombuffer(data, dtype=np.uint8)
-    n_obj = data.count(b"{") + 1
-    n_col = data.count(b":") + 1
-    # upper bounds; np.empty pages that are never written cost no memory
-    top = np.empty(8, np.int64)
-    sub_sp = np.empty((n_col, 4), np.int64)
-    node_sp = np.empty((n_obj, 2), np.int64)
-    node_i = np.empty((n_obj, 6), np.int64)
-    mode_f = np.empty((n_obj, 2), np.float64)
-    mode_i = np.empty((n_obj, 2), np.int64)
-    grp_f = np.empty((n_obj, 1), np.float64)
-    grp_i = np.empty(n_obj, np.int64)
-    out_sp = np.empty((n_obj, 2), np.int64)
-    out_f = np.empty((n_obj, 2), np.float64)
+    n_obj, n_col = K.count_bytes(buf)
     for cap in (1 << 16, n_col):
-        deferred = np.empty((cap, 4), np.int64)
-        C = np.zeros(6, np.int64)
-        status = K.parse_json_task(buf, top, sub_sp, node_sp, node_i, mode_f, mode_i, grp_f, grp_i, out_sp,
-                                   out_f, deferred, C)
+        A = K.parse_arrays(n_obj, n_col, cap)
+        status = K.parse_json_task(buf, A)
         if status != K.PARSE_MORE_ROOM:
             break
     if status != K.PARSE_OK:
         raise _Fallback
-    ns, nn, nm, ng, no, nd = C.tolist()
-    return (buf, top, sub_sp[:ns], node_sp[:nn], node_i[:nn], mode_f[:nm], mode_i[:nm], grp_f[:ng, 0],
-            grp_i[:ng], out_sp[:no], out_f[:no], deferred[:nd])
+    ns, nn, nm, ng, no, nd = A.count.tolist()
+    return A._replace(sub_sp=A.sub_sp[:ns], node_sp=A.node_sp[:nn], node_i=A.node_i[:nn], mode_f=A.mode_f[:nm],
+                      mode_i=A.mode_i[:nm], grp_f=A.grp_f[:ng], grp_i=A.grp_i[:ng],
+                      out_sp=A.out_sp[:no], out_f=A.out_f[:no], deferred=A.deferred[:nd])
+
+
+def _strings(buf: np.ndarray, sp: np.ndarray) -> list[str]:
+    """The ASCII strings at the spans ``sp[:, 0:2]`` (decoded at once, not one by one)."""
+    from vaplan.model import _fastkernels as K
+
+    if not len(sp):
+        return []
+    return K.gather_spans(buf, np.ascontiguousarray(sp[:, :2])).tobytes().decode("ascii").split("\n")[:-1]
+
+
+def _text(data: bytes, s: int, e: int) -> str:
+    return data[s:e].decode("ascii")
+
+
+class _Numbers:
+    """The parsed numbers (own copies), deferred ones converted by Python's ``float()``."""
+
+    def __init__(self, data: bytes, A):
+        self.mode_cost = A.mode_f[:, 0].copy()
+        self.mode_fc = A.mode_f[:, 1].copy()
+        self.group_fc = A.grp_f[:, 0].copy()
+        self.out_p = A.out_f[:, 0].copy()
+        self.out_cost = A.out_f[:, 1].copy()
+        if len(A.deferred):
+            targets = (self.mode_cost, self.mode_fc, self.group_fc, self.out_p, self.out_cost)
+            for tgt, idx, s, e in A.deferred.tolist():
+                targets[tgt][idx] = float(_text(data, s, e))
+
+
+def _resolve(buf: np.ndarray, key_sp: np.ndarray, *queries: np.ndarray) -> list[np.ndarray]:
+    """Each array of query spans (rows ``[start, end)``, ``-1`` = none) -> key index (``-1`` for
+    none); gives up on a repeated key or an unknown id."""
+    from vaplan.model import _fastkernels as K
+
+    table, dup = K.index_ids(buf, key_sp)
+    if dup >= 0:
+        raise _Fallback  # a repeated id: the slow path names it
+    out = []
+    for q in queries:
+        res = np.empty(len(q), np.int64)
+        if K.lookup_ids(buf, table, q, res):
+            raise _Fallback  # an unknown id
+        out.append(res)
+    return out
 
 
 def _build(data: bytes, source: str) -> tuple[Task, list[str]]:
     from vaplan.model import _fastkernels as K
     from vaplan.model._validate import FORMAT, PROB_TOL
 
-    buf, top, sub_sp, node_sp, node_i, mode_f, mode_i, grp_f, grp_i, out_sp, out_f, deferred = _parse(data)
-    try:
-        text = data.decode("ascii")  # the reader took ASCII bytes only
-    except UnicodeDecodeError:
-        raise _Fallback from None
-    top = top.tolist()
-    if top[0] >= 0 and text[top[0]:top[1]] != FORMAT:
+    buf = np.frombuffer(data, dtype=np.uint8)
+    A = _parse(buf)
+    top = A.top.tolist()
+    if top[0] >= 0 and _text(data, top[0], top[1]) != FORMAT:
         raise _Fallback
-    name = text[top[2]:top[3]]
-    units = text[top[4]:top[5]] if top[4] >= 0 else None
-    start_id = text[top[6]:top[7]]
-
-    mode_cost = mode_f[:, 0].copy()
-    mode_fc = mode_f[:, 1].copy()
-    group_fc = grp_f.copy()
-    out_p = out_f[:, 0].copy()
-    out_cost = out_f[:, 1].copy()
-    if len(deferred):
-        targets = (mode_cost, mode_fc, group_fc, out_p, out_cost)
-        for tgt, idx, s, e in deferred.tolist():
-            targets[tgt][idx] = float(text[s:e])
+    name = _text(data, top[2], top[3])
+    units = _text(data, top[4], top[5]) if top[4] >= 0 else None
+    start_id = _text(data, top[6], top[7])
 
     # -- ids --------------------------------------------------------------------------------------
+    node_sp, sub_sp = A.node_sp, A.sub_sp
     if (node_sp[:, 1] <= node_sp[:, 0]).any() or (sub_sp[:, 1] <= sub_sp[:, 0]).any():
         raise _Fallback  # an empty id
-    n = len(node_sp)
-    ids = list(map(text.__getitem__, map(slice, node_sp[:, 0].tolist(), node_sp[:, 1].tolist())))
-    sub_ids = [text[s:e] for s, e in sub_sp[:, :2].tolist()]
-    subtasks = {k: ("" if s < 0 else text[s:e]) for k, (s, e) in zip(sub_ids, sub_sp[:, 2:].tolist(), strict=True)}
-    kind = node_i[:, 0].copy()
-    node_sub = np.empty(n, np.int64)
-    if not K.resolve_ids(buf, np.ascontiguousarray(sub_sp[:, :2]), node_i[:, 1].copy(), node_i[:, 2].copy(),
-                         node_sub):
-        raise _Fallback  # a repeated subtask id
-    if ((kind == 2) & (node_sub < 0)).any():
-        raise _Fallback  # an unknown subtask
-    no = len(out_sp)
-    q_s = np.append(out_sp[:, 0], top[6])
-    q_e = np.append(out_sp[:, 1], top[7])
-    res = np.empty(no + 1, np.int64)
-    if not K.resolve_ids(buf, np.ascontiguousarray(node_sp), q_s, q_e, res):
-        raise _Fallback  # a repeated node id
-    out_to = res[:no].copy()
-    start = int(res[no])
-    if start < 0 or (no and out_to.min() < 0):
-        raise _Fallback  # unknown start or target
+    ids = _strings(buf, node_sp)
+    sub_ids = _strings(buf, sub_sp)
+    descs = _strings(buf, np.where(sub_sp[:, 2:] < 0, 0, sub_sp[:, 2:]))
+    subtasks = {k: ("" if s < 0 else d) for k, d, s in zip(sub_ids, descs, sub_sp[:, 2].tolist(), strict=True)}
+    kind = A.node_i[:, 0].copy()
+    assignable = kind == K.ASSIGNABLE
+    (node_sub,) = _resolve(buf, sub_sp, np.where(assignable[:, None], A.node_i[:, 1:3], -1))
+    n, no = len(ids), len(A.out_sp)
+    out_to, group_to, start = _resolve(buf, node_sp, A.out_sp, A.grp_i[:, 1:3], np.array([top[6:8]]))
+    start = int(start[0])
 
     # -- numbers and structure --------------------------------------------------------------------
-    mode_kind = mode_i[:, 0]
-    mode_ng = mode_i[:, 1].copy()
+    num = _Numbers(data, A)
     node_m0 = np.zeros(n + 1, np.int64)
-    np.cumsum(node_i[:, 3], out=node_m0[1:])
-    n_modes = len(mode_cost)
-    mode_g0 = np.zeros(n_modes + 1, np.int64)
-    np.cumsum(mode_ng, out=mode_g0[1:])
-    nx = mode_kind == 1
-    fc_next = mode_fc[nx]
-    group_fc[mode_g0[:-1][nx]] = np.where(np.isnan(fc_next), 0.0, fc_next)
-    group_o0 = np.zeros(len(group_fc) + 1, np.int64)
-    np.cumsum(grp_i, out=group_o0[1:])
-    if not (_nonneg(mode_cost) and _nonneg(group_fc) and _nonneg(out_cost)):
+    np.cumsum(A.node_i[:, 3], out=node_m0[1:])
+    mode_g0 = np.zeros(len(num.mode_cost) + 1, np.int64)
+    np.cumsum(A.mode_i[:, 1], out=mode_g0[1:])
+    one_group = A.mode_i[:, 0] == 1
+    fc_next = num.mode_fc[one_group]
+    num.group_fc[mode_g0[:-1][one_group]] = np.where(np.isnan(fc_next), 0.0, fc_next)
+    group_o0 = np.zeros(len(num.group_fc) + 1, np.int64)
+    np.cumsum(A.grp_i[:, 0], out=group_o0[1:])
+    if not (_nonneg(num.mode_cost) and _nonneg(num.group_fc) and _nonneg(num.out_cost)):
         raise _Fallback
+    out_p = num.out_p
     if no and not (np.isfinite(out_p).all() and (out_p > 0).all() and (out_p <= 1).all()):
         raise _Fallback
-    if not K.group_sums_ok(group_o0, out_p, PROB_TOL):
+    psum = K.group_sums(group_o0, out_p)
+    if (psum > 1 + PROB_TOL).any():
         raise _Fallback
-    node_o0 = np.ascontiguousarray(group_o0[mode_g0[node_m0]])
+    node_auto = A.node_i[:, 4].copy()
+    node_man = A.node_i[:, 5].copy()
+    succ_0, succ = K.successors(kind, node_m0, node_auto, node_man, mode_g0, group_o0, out_to, group_to)
     order = np.empty(n, np.int64)
-    if K.dfs_order(node_o0, out_to, order) != n:
-        raise _Fallback  # a cycle: the slow path names it
+    cyclic = bool(K.dfs_order(succ_0, succ, order))
 
-    node_sub[kind != 2] = -1
-    node_auto = node_i[:, 4].copy()
-    node_man = node_i[:, 5].copy()
-    arrays = _Arrays(ids, kind, sub_ids, node_sub, node_auto, node_man, node_m0, mode_cost, mode_kind == 2,
-                     mode_g0, group_fc, group_o0, out_to, out_p, out_cost)
+    node_sub[~assignable] = -1
+    arrays = _Arrays(ids=ids, kind=kind, sub_ids=sub_ids, node_sub=node_sub, node_auto=node_auto,
+                     node_man=node_man, node_m0=node_m0, mode_cost=num.mode_cost, grouped=A.mode_i[:, 0] == 2,
+                     mode_g0=mode_g0, group_fc=num.group_fc, group_to=group_to,
+                     group_fail=np.maximum(0.0, 1.0 - psum), group_o0=group_o0, out_to=out_to, out_p=out_p,
+                     out_cost=num.out_cost)
     sw = _switchable(arrays)
-    eval_ids = tuple(map(ids.__getitem__, order.tolist()))
-    arrays.index = dict(zip(eval_ids, range(n), strict=True))
+    by_decl = np.empty(n, object)
+    by_decl[:] = ids
+    eval_ids = tuple(by_decl[order].tolist())
+    arrays.index = EvalIndex(eval_ids)
     arrays.order = order
     task = Task(name=name, start=start_id, subtasks=MappingProxyType(subtasks), nodes=LazyNodes(arrays),
                 units=units, source=source, annotations=MappingProxyType({}))
     task._cache["switchable"] = sw
-    task._cache["fast_arrays"] = FastArrays(arrays, order, start, sw, eval_ids)
+    task._cache["fast_arrays"] = FastArrays(arrays, order, start, sw, eval_ids, cyclic)
     task._cache["topo"] = eval_ids[::-1]
-    task._cache["cyclic"] = False  # the reader takes no file with loops or failure_to
+    task._cache["cyclic"] = cyclic
     # Task.total_cost from the arrays (iterating the lazy nodes would build every Node object)
     with np.errstate(over="ignore"):  # an infinite total is refused by the caller, with its message
-        task._cache["total_cost"] = float(mode_cost.sum() + group_fc.sum() + out_cost.sum())
+        task._cache["total_cost"] = float(num.mode_cost.sum() + num.group_fc.sum() + num.out_cost.sum())
+    reach = K.reachable_from(start, succ_0, succ)
+    return task, _notes(arrays, reach)
 
+
+def _notes(a: _Arrays, reach: np.ndarray) -> list[str]:
+    """The warnings of :func:`vaplan.model.lint`, from the arrays."""
     notes = []
-    reach = K.reachable_from(start, node_o0, out_to)
     if not reach.all():
-        notes.append(f"nodes: unreachable from start: {', '.join(ids[i] for i in np.flatnonzero(~reach))}")
-    used = np.bincount(node_sub[node_sub >= 0], minlength=len(sub_ids))
+        notes.append(f"nodes: unreachable from start: {', '.join(a.ids[i] for i in np.flatnonzero(~reach))}")
+    used = np.bincount(a.node_sub[a.node_sub >= 0], minlength=len(a.sub_ids))
     if (used == 0).any():
         notes.append(f"subtasks: declared but not used by any node: "
-                     f"{', '.join(sub_ids[j] for j in np.flatnonzero(used == 0))}")
-    return task, notes
+                     f"{', '.join(a.sub_ids[j] for j in np.flatnonzero(used == 0))}")
+    return notes
 
 
 class _Arrays:
-    """The parsed task in declaration order (nodes, their modes, groups, outcomes)."""
+    """The parsed task in declaration order: nodes (``ids``, ``kind``, subtask ``node_sub``, modes
+    ``node_m0:node_m0[d+1]``, ``node_auto`` / ``node_man`` or -1), modes (``mode_cost``,
+    ``grouped``, groups ``mode_g0``), groups (``group_fc``, ``failure_to`` node ``group_to`` or -1,
+    failure probability ``group_fail``, outcomes ``group_o0``), outcomes (``out_to``, ``out_p``,
+    ``out_cost``); ``index`` (id -> evaluation position) and ``order`` (evaluation position ->
+    declaration index) once known."""
 
     __slots__ = ("ids", "kind", "sub_ids", "node_sub", "node_auto", "node_man", "node_m0", "mode_cost",
-                 "grouped", "mode_g0", "group_fc", "group_o0", "out_to", "out_p", "out_cost", "index", "order")
+                 "grouped", "mode_g0", "group_fc", "group_to", "group_fail", "group_o0", "out_to", "out_p",
+                 "out_cost", "index", "order")
 
-    def __init__(self, *values):
-        for name, v in zip(self.__slots__, values, strict=False):
+    def __init__(self, **values):
+        for name, v in values.items():
             setattr(self, name, v)
 
 
@@ -215,17 +239,44 @@ def _switchable(a: _Arrays) -> tuple[str, ...]:
 
 
 class FastArrays:
-    """What the fast reader hands to :func:`vaplan.engine.compile_task`: the parsed arrays in
-    declaration order (``arrays``: node kinds, modes ``node_m0``/``node_auto``/``node_man``/``node_sub``,
-    ``mode_cost``, ``mode_g0``, ``group_fc``, ``group_o0``, ``out_to``, ``out_p``, ``out_cost``), the
-    evaluation ``order`` (declaration index per evaluation position), the ``start`` declaration index,
-    the switchable subtasks and the node ids in evaluation order."""
+    """What the fast reader hands to :func:`vaplan.engine.compile_task`: the parsed ``arrays`` in
+    declaration order (:class:`_Arrays`), the evaluation ``order`` (declaration index per evaluation
+    position), the ``start`` declaration index, the switchable subtasks, the node ids in evaluation
+    order, and whether the graph has a loop."""
 
-    __slots__ = ("arrays", "order", "start", "switchable", "eval_ids")
+    __slots__ = ("arrays", "order", "start", "switchable", "eval_ids", "cyclic")
 
-    def __init__(self, arrays, order, start, switchable, eval_ids):
+    def __init__(self, arrays, order, start, switchable, eval_ids, cyclic):
         self.arrays, self.order, self.start = arrays, order, start
-        self.switchable, self.eval_ids = switchable, eval_ids
+        self.switchable, self.eval_ids, self.cyclic = switchable, eval_ids, cyclic
+
+
+class EvalIndex(Mapping):
+    """Node id -> evaluation position, the dict built on first use (a million-node task that is
+    only evaluated never needs it)."""
+
+    __slots__ = ("_ids", "_index")
+
+    def __init__(self, eval_ids: tuple[str, ...]):
+        self._ids = eval_ids
+        self._index: dict[str, int] | None = None
+
+    def _dict(self) -> dict[str, int]:
+        if self._index is None:
+            self._index = dict(zip(self._ids, range(len(self._ids)), strict=True))
+        return self._index
+
+    def __getitem__(self, key: str) -> int:
+        return self._dict()[key]
+
+    def __contains__(self, key: object) -> bool:
+        return key in self._dict()
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._ids)
+
+    def __len__(self) -> int:
+        return len(self._ids)
 
 
 class LazyNodes(Mapping):
@@ -284,7 +335,8 @@ class LazyNodes(Mapping):
             o0, o1 = int(a.group_o0[g]), int(a.group_o0[g + 1])
             outs = tuple(Outcome(ids[t], p, c, MappingProxyType({})) for t, p, c in zip(
                 a.out_to[o0:o1].tolist(), a.out_p[o0:o1].tolist(), a.out_cost[o0:o1].tolist(), strict=True))
-            groups.append(Group(outs, float(a.group_fc[g]), None, MappingProxyType({})))
+            to = int(a.group_to[g])
+            groups.append(Group(outs, float(a.group_fc[g]), None if to < 0 else ids[to], MappingProxyType({})))
         return Mode(float(a.mode_cost[m]), tuple(groups), grouped=bool(a.grouped[m]),
                     annotations=MappingProxyType({}))
 

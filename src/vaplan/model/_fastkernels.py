@@ -1,65 +1,110 @@
 """Numba kernels of the fast JSON loader (:mod:`vaplan.model._fast`).
 
 - :func:`parse_json_task`: a strict one-pass reader of plain ``vaplan/1`` JSON into flat arrays
-  (anything it does not take -- escapes or non-ASCII in strings, unknown or repeated keys, wrong
-  types, a manual mode written before the autonomous one -- makes it give up, and the caller falls back
-  to the stdlib reader and the validator, which name the problem);
-- :func:`resolve_ids`: id spans -> declaration index through an open-addressing hash table (FNV-1a),
-  finding repeated ids;
-- :func:`dfs_order`: the iterative depth-first search of the slow validator's cycle check and of
-  :func:`vaplan.model._task._topological_order`, giving the same post-order (= the compiled
-  evaluation order) or reporting a cycle;
+  (:class:`ParseArrays`); anything it does not take -- escapes or non-ASCII in strings, unknown or
+  repeated keys, wrong types -- makes it give up, and the caller falls back to the stdlib reader and
+  the validator, which name the problem;
+- :func:`count_bytes`: upper bounds of the objects and members, to size the arrays;
+- :func:`gather_spans`: byte spans joined by newlines (the ids, decoded by Python at once);
+- :func:`index_ids`, :func:`lookup_ids`: id spans -> declaration index through an open-addressing
+  hash table (FNV-1a), finding repeated and unknown ids;
+- :func:`successors`: every node's successors in the order of
+  :meth:`vaplan.model.Node.successors` (modes autonomous then manual, each group's outcomes then
+  its ``failure_to``), as a CSR list;
+- :func:`dfs_order`: the iterative depth-first search of :func:`vaplan.model._task._topological_order`,
+  giving the same post-order (= the compiled evaluation order) and whether a back edge (a loop) exists;
 - :func:`reachable_from`: the nodes reachable from start (for the unreachable-node warning);
-- :func:`group_sums_ok`: the group-sum check of the validator.
+- :func:`group_sums`: each group's probability sum, added left to right as the validator adds it.
 
 The reader returns raw arrays in declaration order; :func:`vaplan.engine.compile_task` lays them out
-for the engine (``vaplan.engine._kernels.compile_arrays``), so the model imports nothing of the engine.
+for the engine, so the model imports nothing of the engine.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
 
 _JIT = {"cache": True, "nogil": True, "boundscheck": False}
+#: the reader's helpers allocate nothing: without reference counting their array arguments, each
+#: call is a plain call (with it, every call pays atomic increments on every array it is given)
+_NO_NRT = {**_JIT, "_nrt": False}
 
 _FNV_OFFSET = np.uint64(14695981039346656037)
 _FNV_PRIME = np.uint64(1099511628211)
 
 
+# -- graph structure -----------------------------------------------------------------------------
 @nb.njit(**_JIT)
-def dfs_order(node_o0, out_to, order):
-    """Fill ``order`` with the DFS post-order (roots in declaration order, successors in outcome
-    order); return the number of nodes written, or ``-1 - t`` when a back edge reaches node ``t``."""
-    n = node_o0.shape[0] - 1
+def successors(kind, node_m0, node_auto, node_man, mode_g0, group_o0, out_to, group_to):
+    """``(succ_0, succ)``: node ``d``'s successors are ``succ[succ_0[d]:succ_0[d+1]]`` (declaration
+    indices, repeats kept), in the order of :meth:`vaplan.model.Node.successors`."""
+    n = kind.shape[0]
+    succ_0 = np.empty(n + 1, np.int64)
+    cap = out_to.shape[0]
+    for g in range(group_to.shape[0]):
+        if group_to[g] >= 0:
+            cap += 1
+    succ = np.empty(cap, np.int64)
+    k = 0
+    succ_0[0] = 0
+    for d in range(n):
+        for which in range(2):
+            if kind[d] == 0:
+                break
+            if kind[d] == 1:
+                m = node_m0[d] if which == 0 else -1
+            else:
+                m = node_auto[d] if which == 0 else node_man[d]
+            if m < 0:
+                continue
+            for g in range(mode_g0[m], mode_g0[m + 1]):
+                for o in range(group_o0[g], group_o0[g + 1]):
+                    succ[k] = out_to[o]
+                    k += 1
+                if group_to[g] >= 0:
+                    succ[k] = group_to[g]
+                    k += 1
+        succ_0[d + 1] = k
+    return succ_0, succ
+
+
+@nb.njit(**_JIT)
+def dfs_order(succ_0, succ, order):
+    """Fill ``order`` with the DFS post-order (roots in declaration order, successors in order,
+    nodes already seen skipped); return whether a back edge (a loop) was met."""
+    n = succ_0.shape[0] - 1
     state = np.zeros(n, np.int8)
     stack = np.empty(n, np.int64)
     ptr = np.empty(n, np.int64)
     k = 0
+    loop = False
     for root in range(n):
         if state[root] != 0:
             continue
         top = 0
         stack[0] = root
-        ptr[0] = node_o0[root]
+        ptr[0] = succ_0[root]
         state[root] = 1
         while top >= 0:
             v = stack[top]
             p = ptr[top]
-            end = node_o0[v + 1]
+            end = succ_0[v + 1]
             pushed = False
             while p < end:
-                t = out_to[p]
+                t = succ[p]
                 p += 1
                 s = state[t]
                 if s == 1:
-                    return -1 - t
-                if s == 0:
+                    loop = True
+                elif s == 0:
                     ptr[top] = p
                     state[t] = 1
                     top += 1
                     stack[top] = t
-                    ptr[top] = node_o0[t]
+                    ptr[top] = succ_0[t]
                     pushed = True
                     break
             if not pushed:
@@ -67,13 +112,13 @@ def dfs_order(node_o0, out_to, order):
                 order[k] = v
                 k += 1
                 top -= 1
-    return k
+    return loop
 
 
 @nb.njit(**_JIT)
-def reachable_from(start, node_o0, out_to):
+def reachable_from(start, succ_0, succ):
     """Boolean mask of the nodes reachable from ``start``."""
-    n = node_o0.shape[0] - 1
+    n = succ_0.shape[0] - 1
     seen = np.zeros(n, np.bool_)
     stack = np.empty(n, np.int64)
     seen[start] = True
@@ -82,8 +127,8 @@ def reachable_from(start, node_o0, out_to):
     while top > 0:
         top -= 1
         v = stack[top]
-        for p in range(node_o0[v], node_o0[v + 1]):
-            t = out_to[p]
+        for p in range(succ_0[v], succ_0[v + 1]):
+            t = succ[p]
             if not seen[t]:
                 seen[t] = True
                 stack[top] = t
@@ -92,15 +137,16 @@ def reachable_from(start, node_o0, out_to):
 
 
 @nb.njit(**_JIT)
-def group_sums_ok(group_o0, out_p, tol):
-    """Whether every group's probabilities, summed left to right, stay within ``1 + tol``."""
-    for g in range(group_o0.shape[0] - 1):
+def group_sums(group_o0, out_p):
+    """Each group's probabilities summed left to right from 0 (as ``sum`` and the validator do)."""
+    n = group_o0.shape[0] - 1
+    out = np.empty(n, np.float64)
+    for g in range(n):
         total = 0.0
         for o in range(group_o0[g], group_o0[g + 1]):
             total += out_p[o]
-        if total > 1.0 + tol:
-            return False
-    return True
+        out[g] = total
+    return out
 
 
 # -- the strict JSON reader ----------------------------------------------------------------------
@@ -109,10 +155,14 @@ PARSE_OK = 0
 PARSE_GIVE_UP = 1
 PARSE_MORE_ROOM = 2  # the deferred-number table is full: call again with a bigger one
 
+# positions returned by the readers below: >= 0 on success, else one of these
+_GIVE_UP = -1
+_MORE_ROOM = -2
+
 _KEYS = ("format", "name", "units", "start", "subtasks", "nodes", "goal", "fixed", "subtask", "autonomous",
-         "manual", "cost", "next", "failure_cost", "groups", "to", "p")
+         "manual", "cost", "next", "failure_cost", "failure_to", "groups", "to", "p")
 (K_FORMAT, K_NAME, K_UNITS, K_START, K_SUBTASKS, K_NODES, K_GOAL, K_FIXED, K_SUBTASK, K_AUTO, K_MAN,
- K_COST, K_NEXT, K_FC, K_GROUPS, K_TO, K_P) = range(len(_KEYS))
+ K_COST, K_NEXT, K_FC, K_FTO, K_GROUPS, K_TO, K_P) = range(len(_KEYS))
 _KEY_BYTES = np.frombuffer("".join(_KEYS).encode(), np.uint8).copy()
 _KEY_OFF = np.cumsum(np.array([0] + [len(k) for k in _KEYS], np.int64))
 _POW10 = np.array([10.0 ** k for k in range(23)], np.float64)
@@ -120,9 +170,65 @@ _TWO53 = 1 << 53
 
 #: deferred-number targets (numbers not read exactly here are converted by Python's float())
 D_MODE_COST, D_MODE_FC, D_GROUP_FC, D_OUT_P, D_OUT_COST = range(5)
+#: counters in :attr:`ParseArrays.count`
+C_SUB, C_NODE, C_MODE, C_GROUP, C_OUT, C_DEFER = range(6)
+#: node kinds in ``node_i[:, 0]``
+GOAL, FIXED_STEP, ASSIGNABLE = range(3)
+
+
+class ParseArrays(NamedTuple):
+    """What :func:`parse_json_task` fills, in declaration order (spans are byte offsets
+    ``[start, end)`` into the document, ``-1`` for absent).
+
+    ``top``: spans of format, name, units, start (units ``-2`` = null); ``sub_sp[j]``: key span,
+    description span; ``node_sp[d]``: id span, value span; ``node_i[d]``: kind (:data:`GOAL`,
+    :data:`FIXED_STEP`, :data:`ASSIGNABLE`), subtask span, number of modes, autonomous and manual
+    mode index; ``mode_f[m]``: cost, failure cost (NaN when absent); ``mode_i[m]``: 1 next /
+    2 groups, number of groups, ``failure_to`` span; ``grp_f[g]``: failure cost; ``grp_i[g]``:
+    number of outcomes, ``failure_to`` span; ``out_sp[o]``: target span;
+    ``out_f[o]``: p, cost; ``deferred[k]``: (target, index, span) of a number Python converts;
+    ``count``: rows used of each (:data:`C_SUB` ... :data:`C_DEFER`).
+    """
+
+    top: np.ndarray
+    sub_sp: np.ndarray
+    node_sp: np.ndarray
+    node_i: np.ndarray
+    mode_f: np.ndarray
+    mode_i: np.ndarray
+    grp_f: np.ndarray
+    grp_i: np.ndarray
+    out_sp: np.ndarray
+    out_f: np.ndarray
+    deferred: np.ndarray
+    count: np.ndarray
+
+
+def parse_arrays(n_objects: int, n_members: int, n_deferred: int) -> ParseArrays:
+    """Arrays for a document of at most ``n_objects`` objects and ``n_members`` members (pages
+    never written cost no memory)."""
+    return ParseArrays(top=np.full(8, -1, np.int64), sub_sp=np.empty((n_members, 4), np.int64),
+                       node_sp=np.empty((n_objects, 4), np.int64), node_i=np.empty((n_objects, 6), np.int64),
+                       mode_f=np.empty((n_objects, 2), np.float64), mode_i=np.empty((n_objects, 4), np.int64),
+                       grp_f=np.empty((n_objects, 1), np.float64), grp_i=np.empty((n_objects, 3), np.int64),
+                       out_sp=np.empty((n_objects, 2), np.int64),
+                       out_f=np.empty((n_objects, 2), np.float64), deferred=np.empty((n_deferred, 4), np.int64),
+                       count=np.zeros(6, np.int64))
 
 
 @nb.njit(**_JIT)
+def count_bytes(buf):
+    """``(objects, members)``: the number of ``{`` and ``:`` bytes plus one (upper bounds)."""
+    a = 1
+    b = 1
+    for i in range(buf.shape[0]):
+        c = buf[i]
+        a += c == 123
+        b += c == 58
+    return a, b
+
+
+@nb.njit(**_NO_NRT)
 def _ws(buf, i):
     n = buf.shape[0]
     while i < n:
@@ -134,7 +240,7 @@ def _ws(buf, i):
     return i
 
 
-@nb.njit(**_JIT)
+@nb.njit(**_NO_NRT)
 def _string_end(buf, i):
     """``buf[i]`` opens a string: the index of its closing quote, or -1 (escape, control or
     non-ASCII byte, or no end)."""
@@ -152,7 +258,22 @@ def _string_end(buf, i):
     return -1
 
 
-@nb.njit(**_JIT)
+@nb.njit(**_NO_NRT)
+def _literal(buf, i, word):
+    """Whether the bytes at ``buf[i]`` spell ``word`` (``null``, ``true``)."""
+    if i + word.shape[0] > buf.shape[0]:
+        return False
+    for t in range(word.shape[0]):
+        if buf[i + t] != word[t]:
+            return False
+    return True
+
+
+_NULL = np.frombuffer(b"null", np.uint8).copy()
+_TRUE = np.frombuffer(b"true", np.uint8).copy()
+
+
+@nb.njit(**_NO_NRT)
 def _key_code(buf, s, e):
     ln = e - s
     for k in range(_KEY_OFF.shape[0] - 1):
@@ -169,7 +290,7 @@ def _key_code(buf, s, e):
     return -1
 
 
-@nb.njit(**_JIT)
+@nb.njit(**_NO_NRT)
 def _key(buf, i):
     """An object key and its colon at ``buf[i]``: ``(key code, position of the value)``; the code is
     -1 for a key not in :data:`_KEYS` and -2 when the bytes are not a key and a colon."""
@@ -183,7 +304,7 @@ def _key(buf, i):
     return k, _ws(buf, j + 1)
 
 
-@nb.njit(**_JIT)
+@nb.njit(**_NO_NRT)
 def _next(buf, i, close):
     """After a member: ``(1, next member)`` at a comma, ``(0, i)`` at ``close``, else ``(-1, i)``."""
     i = _ws(buf, i)
@@ -195,7 +316,17 @@ def _next(buf, i, close):
     return -1, i
 
 
-@nb.njit(**_JIT)
+@nb.njit(**_NO_NRT)
+def _open(buf, i, brace):
+    """``buf[i]`` opens an object (``brace`` 123) or list (91): the position of its first member,
+    or -1; ``(position, empty)``."""
+    if i >= buf.shape[0] or buf[i] != brace:
+        return -1, False
+    i = _ws(buf, i + 1)
+    return i, i < buf.shape[0] and buf[i] == brace + 2
+
+
+@nb.njit(**_NO_NRT)
 def _number(buf, i):
     """A JSON number at ``buf[i]``: ``(end, value, exact)``; ``end = -1`` if it is not one.
     ``exact`` is False when the value must come from Python's ``float()`` of the text."""
@@ -271,389 +402,397 @@ def _number(buf, i):
     return j, (-v if neg else v), True
 
 
-@nb.njit(**_JIT)
-def _value_number(buf, i, target, idx, arr, row, col, deferred, C):
-    """Read a number into ``arr[row, col]`` (or defer it); the end position, -1 to give up, -2 if the
-    deferred table is full."""
+@nb.njit(**_NO_NRT)
+def _value_number(buf, i, target, arr, row, col, deferred, C):
+    """Read a number into ``arr[row, col]`` (or defer it as ``target``, ``row``): the end position,
+    :data:`_GIVE_UP`, or :data:`_MORE_ROOM` when the deferred table is full."""
     end, v, exact = _number(buf, i)
     if end < 0:
-        return -1
+        return _GIVE_UP
     if exact:
         arr[row, col] = v
     else:
-        k = C[5]
+        k = C[C_DEFER]
         if k >= deferred.shape[0]:
-            return -2
+            return _MORE_ROOM
         deferred[k, 0] = target
-        deferred[k, 1] = idx
+        deferred[k, 1] = row
         deferred[k, 2] = i
         deferred[k, 3] = end
-        C[5] = k + 1
+        C[C_DEFER] = k + 1
         arr[row, col] = 0.0
     return end
 
 
-@nb.njit(**_JIT)
+@nb.njit(**_NO_NRT)
+def _span(buf, i, sp, row, col):
+    """A string value at ``buf[i]`` into ``sp[row, col:col+2]`` (its inner span): the end position."""
+    e = _string_end(buf, i)
+    if e < 0:
+        return _GIVE_UP
+    sp[row, col] = i + 1
+    sp[row, col + 1] = e
+    return e + 1
+
+
+@nb.njit(**_NO_NRT)
 def _outcomes(buf, i, out_sp, out_f, deferred, C):
-    """A list of outcomes at ``buf[i]``; ``(end, count)``."""
-    n = buf.shape[0]
-    if i >= n or buf[i] != 91:
-        return -1, 0
-    i = _ws(buf, i + 1)
-    count = 0
-    if i < n and buf[i] == 93:
+    """A list of outcome objects at ``buf[i]`` (from index ``C[C_OUT]`` on): ``(end position,
+    count)``. One function for the list and its objects: the hottest loop of the reader."""
+    i, empty = _open(buf, i, 91)
+    if i < 0:
+        return _GIVE_UP, 0
+    if empty:
         return i + 1, 0
+    cnt = 0
     while True:
-        if i >= n or buf[i] != 123:
-            return -1, 0
-        o = C[4]
-        if o >= out_sp.shape[0]:
-            return -1, 0
+        i, empty = _open(buf, i, 123)
+        o = C[C_OUT]
+        if i < 0 or empty or o >= out_sp.shape[0]:
+            return _GIVE_UP, 0
         out_sp[o, 0] = -1
-        out_f[o, 0] = np.nan
         out_f[o, 1] = 0.0
         seen = 0
-        i = _ws(buf, i + 1)
-        if i < n and buf[i] == 125:
-            return -1, 0
         while True:
             k, i = _key(buf, i)
             if k < 0 or (seen >> k) & 1:
-                return -1, 0
+                return _GIVE_UP, 0
             seen |= 1 << k
             if k == K_TO:
                 e = _string_end(buf, i)
                 if e < 0:
-                    return -1, 0
+                    return _GIVE_UP, 0
                 out_sp[o, 0] = i + 1
                 out_sp[o, 1] = e
                 i = e + 1
             elif k == K_P:
-                i = _value_number(buf, i, D_OUT_P, o, out_f, o, 0, deferred, C)
+                i = _value_number(buf, i, D_OUT_P, out_f, o, 0, deferred, C)
             elif k == K_COST:
-                i = _value_number(buf, i, D_OUT_COST, o, out_f, o, 1, deferred, C)
+                i = _value_number(buf, i, D_OUT_COST, out_f, o, 1, deferred, C)
             else:
-                return -1, 0
+                return _GIVE_UP, 0
             if i < 0:
                 return i, 0
             more, i = _next(buf, i, 125)
-            if more > 0:
-                continue
             if more == 0:
                 break
-            return -1, 0
+            if more < 0:
+                return _GIVE_UP, 0
         if not ((seen >> K_TO) & 1 and (seen >> K_P) & 1):
-            return -1, 0
-        C[4] = o + 1
-        count += 1
+            return _GIVE_UP, 0
+        C[C_OUT] = o + 1
+        cnt += 1
         more, i = _next(buf, i + 1, 93)
-        if more > 0:
-            continue
         if more == 0:
-            return i + 1, count
-        return -1, 0
+            return i + 1, cnt
+        if more < 0:
+            return _GIVE_UP, 0
 
 
-@nb.njit(**_JIT)
-def _group(buf, i, grp_f, grp_i, out_sp, out_f, deferred, C):
-    n = buf.shape[0]
-    if i >= n or buf[i] != 123:
-        return -1
-    g = C[3]
+@nb.njit(**_NO_NRT)
+def _new_group(grp_f, grp_i, C):
+    """The index of a new group (failure cost 0, no outcomes, no ``failure_to``), or -1 when out
+    of room."""
+    g = C[C_GROUP]
     if g >= grp_f.shape[0]:
         return -1
-    C[3] = g + 1
+    C[C_GROUP] = g + 1
     grp_f[g, 0] = 0.0
-    grp_i[g] = 0
+    grp_i[g, 0] = 0
+    grp_i[g, 1] = -1
+    grp_i[g, 2] = -1
+    return g
+
+
+@nb.njit(**_NO_NRT)
+def _group(buf, i, grp_f, grp_i, out_sp, out_f, deferred, C):
+    """One group object of ``groups`` at ``buf[i]``: the end position."""
+    i, empty = _open(buf, i, 123)
+    if i < 0 or empty:
+        return _GIVE_UP
+    g = _new_group(grp_f, grp_i, C)
+    if g < 0:
+        return _GIVE_UP
     seen = 0
-    i = _ws(buf, i + 1)
-    if i < n and buf[i] == 125:
-        return -1
     while True:
         k, i = _key(buf, i)
         if k < 0 or (seen >> k) & 1:
-            return -1
+            return _GIVE_UP
         seen |= 1 << k
         if k == K_NEXT:
-            i, cnt = _outcomes(buf, i, out_sp, out_f, deferred, C)
-            grp_i[g] = cnt
+            i, grp_i[g, 0] = _outcomes(buf, i, out_sp, out_f, deferred, C)
         elif k == K_FC:
-            i = _value_number(buf, i, D_GROUP_FC, g, grp_f, g, 0, deferred, C)
+            i = _value_number(buf, i, D_GROUP_FC, grp_f, g, 0, deferred, C)
+        elif k == K_FTO:
+            i = _span(buf, i, grp_i, g, 1)
         else:
-            return -1
+            return _GIVE_UP
         if i < 0:
             return i
         more, i = _next(buf, i, 125)
-        if more > 0:
-            continue
         if more == 0:
             break
-        return -1
+        if more < 0:
+            return _GIVE_UP
     if not (seen >> K_NEXT) & 1:
-        return -1
+        return _GIVE_UP
     return i + 1
 
 
-@nb.njit(**_JIT)
+@nb.njit(**_NO_NRT)
+def _groups(buf, i, grp_f, grp_i, out_sp, out_f, deferred, C):
+    """A non-empty ``groups`` list at ``buf[i]``: ``(end position, number of groups)``."""
+    i, empty = _open(buf, i, 91)
+    if i < 0 or empty:
+        return _GIVE_UP, 0  # empty groups: the validator names it
+    cnt = 0
+    while True:
+        i = _group(buf, i, grp_f, grp_i, out_sp, out_f, deferred, C)
+        if i < 0:
+            return i, 0
+        cnt += 1
+        more, i = _next(buf, i, 93)
+        if more == 0:
+            return i + 1, cnt
+        if more < 0:
+            return _GIVE_UP, 0
+
+
+@nb.njit(**_NO_NRT)
 def _mode(buf, i, mode_f, mode_i, grp_f, grp_i, out_sp, out_f, deferred, C):
-    """A mode object at ``buf[i]`` (index ``C[2]``); the end position or -1 / -2."""
-    n = buf.shape[0]
-    if i >= n or buf[i] != 123:
-        return -1
-    m = C[2]
+    """A mode object at ``buf[i]`` (index ``C[C_MODE]``): the end position."""
+    i, empty = _open(buf, i, 123)
+    if i < 0 or empty:
+        return _GIVE_UP
+    m = C[C_MODE]
     if m >= mode_f.shape[0]:
-        return -1
-    C[2] = m + 1
+        return _GIVE_UP
+    C[C_MODE] = m + 1
     mode_f[m, 0] = 0.0
     mode_f[m, 1] = np.nan
     mode_i[m, 0] = 0
     mode_i[m, 1] = 0
+    mode_i[m, 2] = -1
+    mode_i[m, 3] = -1
     seen = 0
-    next_group = -1
-    i = _ws(buf, i + 1)
-    if i < n and buf[i] == 125:
-        return -1
+    one = -1  # the group of `next`
     while True:
         k, i = _key(buf, i)
         if k < 0 or (seen >> k) & 1:
-            return -1
+            return _GIVE_UP
         seen |= 1 << k
         if k == K_COST:
-            i = _value_number(buf, i, D_MODE_COST, m, mode_f, m, 0, deferred, C)
+            i = _value_number(buf, i, D_MODE_COST, mode_f, m, 0, deferred, C)
         elif k == K_FC:
-            i = _value_number(buf, i, D_MODE_FC, m, mode_f, m, 1, deferred, C)
+            i = _value_number(buf, i, D_MODE_FC, mode_f, m, 1, deferred, C)
+        elif k == K_FTO:
+            i = _span(buf, i, mode_i, m, 2)
         elif k == K_NEXT:
-            if (seen >> K_GROUPS) & 1:
-                return -1
-            g = C[3]
-            if g >= grp_f.shape[0]:
-                return -1
-            C[3] = g + 1
-            next_group = g
-            i, cnt = _outcomes(buf, i, out_sp, out_f, deferred, C)
-            grp_i[g] = cnt
+            one = _new_group(grp_f, grp_i, C)
+            if one < 0:
+                return _GIVE_UP
+            i, grp_i[one, 0] = _outcomes(buf, i, out_sp, out_f, deferred, C)
             mode_i[m, 0] = 1
             mode_i[m, 1] = 1
         elif k == K_GROUPS:
-            if (seen >> K_NEXT) & 1:
-                return -1
-            if i >= n or buf[i] != 91:
-                return -1
-            i = _ws(buf, i + 1)
-            cnt = 0
-            if i < n and buf[i] == 93:
-                return -1  # empty groups
-            while True:
-                i = _group(buf, i, grp_f, grp_i, out_sp, out_f, deferred, C)
-                if i < 0:
-                    return i
-                cnt += 1
-                i = _ws(buf, i)
-                if i < n and buf[i] == 44:
-                    i = _ws(buf, i + 1)
-                    continue
-                if i < n and buf[i] == 93:
-                    i += 1
-                    break
-                return -1
+            i, mode_i[m, 1] = _groups(buf, i, grp_f, grp_i, out_sp, out_f, deferred, C)
             mode_i[m, 0] = 2
-            mode_i[m, 1] = cnt
         else:
-            return -1
+            return _GIVE_UP
         if i < 0:
             return i
         more, i = _next(buf, i, 125)
-        if more > 0:
-            continue
         if more == 0:
             break
-        return -1
-    if mode_i[m, 0] == 0:
-        return -1
-    if mode_i[m, 0] == 2 and (seen >> K_FC) & 1:
-        return -1
-    if next_group >= 0:
+        if more < 0:
+            return _GIVE_UP
+    if ((seen >> K_NEXT) & 1) == ((seen >> K_GROUPS) & 1):
+        return _GIVE_UP  # not exactly one of next, groups
+    if (seen >> K_GROUPS) & 1 and ((seen >> K_FC) & 1 or (seen >> K_FTO) & 1):
+        return _GIVE_UP  # failure_cost / failure_to beside groups
+    if one >= 0:
         fc = mode_f[m, 1]
-        grp_f[next_group, 0] = 0.0 if np.isnan(fc) else fc
-        # a deferred mode failure cost is copied to its group by the caller (D_MODE_FC)
-        mode_i[m, 1] = 1
+        grp_f[one, 0] = 0.0 if np.isnan(fc) else fc  # a deferred one is copied by the caller
+        grp_i[one, 1] = mode_i[m, 2]
+        grp_i[one, 2] = mode_i[m, 3]
     return i + 1
 
 
-@nb.njit(**_JIT)
-def parse_json_task(buf, top, sub_sp, node_sp, node_i, mode_f, mode_i, grp_f, grp_i, out_sp, out_f, deferred, C):
-    """Read a plain ``vaplan/1`` JSON document into the given arrays (see module doc).
+@nb.njit(**_NO_NRT)
+def _node_kind(nseen, n_modes):
+    """The kind of a node object with the keys ``nseen`` (a bit set) and modes, or -1."""
+    if (nseen >> K_GOAL) & 1:
+        return GOAL if nseen == (1 << K_GOAL) else -1
+    if (nseen >> K_FIXED) & 1:
+        return FIXED_STEP if nseen == (1 << K_FIXED) else -1
+    if (nseen >> K_SUBTASK) & 1 and n_modes > 0:
+        return ASSIGNABLE
+    return -1
 
-    ``top``: spans of format, name, units, start (``-1`` = absent; units ``-2`` = null);
-    ``sub_sp[j]``: key span, description span (``-1`` = null); ``node_sp[d]``: id span;
-    ``node_i[d]``: kind (0 goal, 1 fixed, 2 assignable), subtask span, number of modes, autonomous and
-    manual mode index (or -1); modes ``mode_f`` (cost, failure cost or NaN) and ``mode_i`` (1 next /
-    2 groups, number of groups); groups ``grp_f`` (failure cost), ``grp_i`` (number of outcomes);
-    outcomes ``out_sp`` (target span) and ``out_f`` (p, cost). ``C``: counts of subtasks, nodes,
-    modes, groups, outcomes, deferred numbers. Returns a PARSE_* status.
-    """
+
+@nb.njit(**_NO_NRT)
+def _node(buf, i, d, node_i, mode_f, mode_i, grp_f, grp_i, out_sp, out_f, deferred, C):
+    """The body of node ``d`` at ``buf[i]``: the end position."""
+    i, empty = _open(buf, i, 123)
+    if i < 0 or empty:
+        return _GIVE_UP
+    node_i[d, 1] = -1
+    node_i[d, 2] = -1
+    node_i[d, 3] = 0
+    node_i[d, 4] = -1
+    node_i[d, 5] = -1
+    nseen = 0
+    while True:
+        nk, i = _key(buf, i)
+        if nk < K_GOAL or nk > K_MAN or (nseen >> nk) & 1:
+            return _GIVE_UP
+        nseen |= 1 << nk
+        if nk == K_GOAL:
+            if not _literal(buf, i, _TRUE):
+                return _GIVE_UP  # only `true`
+            i += 4
+        elif nk == K_SUBTASK:
+            i = _span(buf, i, node_i, d, 1)
+        else:
+            mi = C[C_MODE]
+            i = _mode(buf, i, mode_f, mode_i, grp_f, grp_i, out_sp, out_f, deferred, C)
+            if i < 0:
+                return i
+            node_i[d, 3] += 1
+            if nk == K_AUTO:
+                node_i[d, 4] = mi
+            elif nk == K_MAN:
+                node_i[d, 5] = mi
+        if i < 0:
+            return i
+        more, i = _next(buf, i, 125)
+        if more == 0:
+            break
+        if more < 0:
+            return _GIVE_UP
+    node_i[d, 0] = _node_kind(nseen, node_i[d, 3])
+    if node_i[d, 0] < 0:
+        return _GIVE_UP
+    return i + 1
+
+
+@nb.njit(**_NO_NRT)
+def _nodes(buf, i, A):
+    """The non-empty ``nodes`` object at ``buf[i]``: the end position."""
+    i, empty = _open(buf, i, 123)
+    if i < 0 or empty:
+        return _GIVE_UP  # no nodes: the validator names it
+    node_sp, node_i, C = A.node_sp, A.node_i, A.count
+    while True:
+        d = C[C_NODE]
+        if d >= node_sp.shape[0]:
+            return _GIVE_UP
+        k, i = _id_colon(buf, i, node_sp, d)
+        if k < 0:
+            return _GIVE_UP
+        node_sp[d, 2] = i
+        i = _node(buf, i, d, node_i, A.mode_f, A.mode_i, A.grp_f, A.grp_i, A.out_sp, A.out_f, A.deferred, C)
+        if i < 0:
+            return i
+        node_sp[d, 3] = i
+        C[C_NODE] = d + 1
+        more, i = _next(buf, i, 125)
+        if more == 0:
+            return i + 1
+        if more < 0:
+            return _GIVE_UP
+
+
+@nb.njit(**_NO_NRT)
+def _id_colon(buf, i, sp, row):
+    """An id key and its colon at ``buf[i]`` into ``sp[row, 0:2]``: ``(0, value position)`` or
+    ``(-1, i)``."""
+    e = _string_end(buf, i)
+    if e < 0:
+        return -1, i
+    sp[row, 0] = i + 1
+    sp[row, 1] = e
+    i = _ws(buf, e + 1)
+    if i >= buf.shape[0] or buf[i] != 58:
+        return -1, i
+    return 0, _ws(buf, i + 1)
+
+
+@nb.njit(**_NO_NRT)
+def _subtasks(buf, i, sub_sp, C):
+    """The ``subtasks`` object at ``buf[i]`` (descriptions strings or null): the end position."""
+    i, empty = _open(buf, i, 123)
+    if i < 0:
+        return _GIVE_UP
+    if empty:
+        return i + 1
+    while True:
+        j = C[C_SUB]
+        if j >= sub_sp.shape[0]:
+            return _GIVE_UP
+        k, i = _id_colon(buf, i, sub_sp, j)
+        if k < 0:
+            return _GIVE_UP
+        if _literal(buf, i, _NULL):
+            sub_sp[j, 2] = -1
+            sub_sp[j, 3] = -1
+            i += 4
+        else:
+            i = _span(buf, i, sub_sp, j, 2)
+            if i < 0:
+                return i
+        C[C_SUB] = j + 1
+        more, i = _next(buf, i, 125)
+        if more == 0:
+            return i + 1
+        if more < 0:
+            return _GIVE_UP
+
+
+@nb.njit(**_NO_NRT)
+def _top_text(buf, i, top, slot, nullable):
+    """A string member of the document (format, name, units, start) into ``top[2 slot:2 slot+2]``;
+    ``null`` (units only) is ``-2``: the end position."""
+    if nullable and _literal(buf, i, _NULL):
+        top[2 * slot] = -2
+        return i + 4
+    e = _string_end(buf, i)
+    if e < 0:
+        return _GIVE_UP
+    top[2 * slot] = i + 1
+    top[2 * slot + 1] = e
+    return e + 1
+
+
+@nb.njit(**_NO_NRT)
+def parse_json_task(buf, A):
+    """Read a plain ``vaplan/1`` JSON document into the arrays ``A`` (a :class:`ParseArrays`, see
+    there); a ``PARSE_*`` status."""
     n = buf.shape[0]
-    for t in range(8):
-        top[t] = -1
-    i = _ws(buf, 0)
-    if i >= n or buf[i] != 123:
+    i, empty = _open(buf, _ws(buf, 0), 123)
+    if i < 0 or empty:
         return PARSE_GIVE_UP
-    i = _ws(buf, i + 1)
     seen = 0
-    if i < n and buf[i] == 125:
-        return PARSE_GIVE_UP
     while True:
         k, i = _key(buf, i)
         if k < 0 or k > K_NODES or (seen >> k) & 1:
             return PARSE_GIVE_UP
         seen |= 1 << k
-        if k == K_FORMAT or k == K_NAME or k == K_START or k == K_UNITS:
-            slot = 0 if k == K_FORMAT else (1 if k == K_NAME else (2 if k == K_UNITS else 3))
-            if k == K_UNITS and i + 4 <= n and buf[i] == 110 and buf[i + 1] == 117 and buf[i + 2] == 108 \
-                    and buf[i + 3] == 108:
-                top[2 * slot] = -2
-                i += 4
-            else:
-                e = _string_end(buf, i)
-                if e < 0:
-                    return PARSE_GIVE_UP
-                top[2 * slot] = i + 1
-                top[2 * slot + 1] = e
-                i = e + 1
-        elif k == K_SUBTASKS:
-            if i >= n or buf[i] != 123:
-                return PARSE_GIVE_UP
-            i = _ws(buf, i + 1)
-            if not (i < n and buf[i] == 125):
-                while True:
-                    e = _string_end(buf, i)
-                    if e < 0:
-                        return PARSE_GIVE_UP
-                    j = C[0]
-                    if j >= sub_sp.shape[0]:
-                        return PARSE_GIVE_UP
-                    sub_sp[j, 0] = i + 1
-                    sub_sp[j, 1] = e
-                    i = _ws(buf, e + 1)
-                    if i >= n or buf[i] != 58:
-                        return PARSE_GIVE_UP
-                    i = _ws(buf, i + 1)
-                    if i + 4 <= n and buf[i] == 110 and buf[i + 1] == 117 and buf[i + 2] == 108 and buf[i + 3] == 108:
-                        sub_sp[j, 2] = -1
-                        sub_sp[j, 3] = -1
-                        i += 4
-                    else:
-                        e = _string_end(buf, i)
-                        if e < 0:
-                            return PARSE_GIVE_UP
-                        sub_sp[j, 2] = i + 1
-                        sub_sp[j, 3] = e
-                        i = e + 1
-                    C[0] = j + 1
-                    more, i = _next(buf, i, 125)
-                    if more > 0:
-                        continue
-                    if more == 0:
-                        break
-                    return PARSE_GIVE_UP
-            i += 1
-        else:  # nodes
-            if i >= n or buf[i] != 123:
-                return PARSE_GIVE_UP
-            i = _ws(buf, i + 1)
-            if i < n and buf[i] == 125:
-                return PARSE_GIVE_UP  # no nodes
-            while True:
-                e = _string_end(buf, i)
-                if e < 0:
-                    return PARSE_GIVE_UP
-                d = C[1]
-                if d >= node_sp.shape[0]:
-                    return PARSE_GIVE_UP
-                node_sp[d, 0] = i + 1
-                node_sp[d, 1] = e
-                i = _ws(buf, e + 1)
-                if i >= n or buf[i] != 58:
-                    return PARSE_GIVE_UP
-                i = _ws(buf, i + 1)
-                if i >= n or buf[i] != 123:
-                    return PARSE_GIVE_UP
-                i = _ws(buf, i + 1)
-                nseen = 0
-                node_i[d, 1] = -1
-                node_i[d, 2] = -1
-                node_i[d, 3] = 0
-                node_i[d, 4] = -1
-                node_i[d, 5] = -1
-                if i < n and buf[i] == 125:
-                    return PARSE_GIVE_UP
-                while True:
-                    nk, i = _key(buf, i)
-                    if nk < K_GOAL or nk > K_MAN or (nseen >> nk) & 1:
-                        return PARSE_GIVE_UP
-                    nseen |= 1 << nk
-                    if nk == K_GOAL:
-                        if not (i + 4 <= n and buf[i] == 116 and buf[i + 1] == 114 and buf[i + 2] == 117
-                                and buf[i + 3] == 101):
-                            return PARSE_GIVE_UP  # only `true`
-                        i += 4
-                    elif nk == K_SUBTASK:
-                        e = _string_end(buf, i)
-                        if e < 0:
-                            return PARSE_GIVE_UP
-                        node_i[d, 1] = i + 1
-                        node_i[d, 2] = e
-                        i = e + 1
-                    else:
-                        if nk == K_AUTO and (nseen >> K_MAN) & 1:
-                            return PARSE_GIVE_UP  # manual written first: the slow path keeps the order
-                        mi = C[2]
-                        i = _mode(buf, i, mode_f, mode_i, grp_f, grp_i, out_sp, out_f, deferred, C)
-                        if i == -2:
-                            return PARSE_MORE_ROOM
-                        if i < 0:
-                            return PARSE_GIVE_UP
-                        node_i[d, 3] += 1
-                        if nk == K_AUTO:
-                            node_i[d, 4] = mi
-                        elif nk == K_MAN:
-                            node_i[d, 5] = mi
-                    if i < 0:
-                        return PARSE_GIVE_UP
-                    more, i = _next(buf, i, 125)
-                    if more > 0:
-                        continue
-                    if more == 0:
-                        break
-                    return PARSE_GIVE_UP
-                goal = (nseen >> K_GOAL) & 1
-                fixed = (nseen >> K_FIXED) & 1
-                if goal:
-                    if nseen != (1 << K_GOAL):
-                        return PARSE_GIVE_UP
-                    node_i[d, 0] = 0
-                elif fixed:
-                    if nseen != (1 << K_FIXED):
-                        return PARSE_GIVE_UP
-                    node_i[d, 0] = 1
-                else:
-                    if not (nseen >> K_SUBTASK) & 1 or node_i[d, 3] == 0:
-                        return PARSE_GIVE_UP
-                    node_i[d, 0] = 2
-                C[1] = d + 1
-                more, i = _next(buf, i + 1, 125)
-                if more > 0:
-                    continue
-                if more == 0:
-                    break
-                return PARSE_GIVE_UP
-            i += 1
+        if k == K_SUBTASKS:
+            i = _subtasks(buf, i, A.sub_sp, A.count)
+        elif k == K_NODES:
+            i = _nodes(buf, i, A)
+        else:  # format, name, units, start: slots 0-3
+            i = _top_text(buf, i, A.top, k, k == K_UNITS)
+        if i == _MORE_ROOM:
+            return PARSE_MORE_ROOM
+        if i < 0:
+            return PARSE_GIVE_UP
         more, i = _next(buf, i, 125)
-        if more > 0:
-            continue
         if more == 0:
             break
-        return PARSE_GIVE_UP
+        if more < 0:
+            return PARSE_GIVE_UP
     if _ws(buf, i + 1) != n:
         return PARSE_GIVE_UP  # trailing data
     for req in (K_NAME, K_START, K_SUBTASKS, K_NODES):
@@ -662,7 +801,26 @@ def parse_json_task(buf, top, sub_sp, node_sp, node_i, mode_f, mode_i, grp_f, gr
     return PARSE_OK
 
 
+# -- ids -----------------------------------------------------------------------------------------
 @nb.njit(**_JIT)
+def gather_spans(buf, sp):
+    """The bytes of the spans ``sp[:, 0:2]``, each followed by a newline (ids hold no control
+    bytes, so Python splits the decoded text back into the ids)."""
+    total = 0
+    for r in range(sp.shape[0]):
+        total += sp[r, 1] - sp[r, 0] + 1
+    out = np.empty(total, np.uint8)
+    k = 0
+    for r in range(sp.shape[0]):
+        for t in range(sp[r, 0], sp[r, 1]):
+            out[k] = buf[t]
+            k += 1
+        out[k] = 10
+        k += 1
+    return out
+
+
+@nb.njit(**_NO_NRT)
 def _span_hash(buf, s, e):
     h = _FNV_OFFSET
     for t in range(s, e):
@@ -670,7 +828,7 @@ def _span_hash(buf, s, e):
     return h
 
 
-@nb.njit(**_JIT)
+@nb.njit(**_NO_NRT)
 def _span_eq(buf, a0, a1, b0, b1):
     if a1 - a0 != b1 - b0:
         return False
@@ -681,38 +839,54 @@ def _span_eq(buf, a0, a1, b0, b1):
 
 
 @nb.njit(**_JIT)
-def resolve_ids(buf, key_sp, q_s, q_e, out):
-    """Index the ids ``key_sp[:, 0:2]`` (byte spans) and look up the query spans ``q_s, q_e`` into
-    ``out`` (-1 when unknown or the span is -1). Returns False if an id repeats."""
+def index_ids(buf, key_sp):
+    """An open-addressing table of the ids at the spans ``key_sp[:, 0:2]``, one row per slot
+    (key index or -1, hash, span), and the first key that repeats an earlier one (-1 when none
+    does)."""
     nk = key_sp.shape[0]
     size = 1
     while size < 2 * nk + 2:
         size *= 2
     mask = np.uint64(size - 1)
-    table = np.full(size, -1, np.int64)
+    table = np.empty((size, 4), np.int64)
+    table[:, 0] = -1
     for k in range(nk):
         s, e = key_sp[k, 0], key_sp[k, 1]
-        slot = _span_hash(buf, s, e) & mask
+        h = _span_hash(buf, s, e)
+        slot = h & mask
         while True:
-            t = table[slot]
+            t = table[slot, 0]
             if t < 0:
-                table[slot] = k
+                table[slot, 0] = k
+                table[slot, 1] = np.int64(h)
+                table[slot, 2] = s
+                table[slot, 3] = e
                 break
-            if _span_eq(buf, s, e, key_sp[t, 0], key_sp[t, 1]):
-                return False
+            if table[slot, 1] == np.int64(h) and _span_eq(buf, s, e, table[slot, 2], table[slot, 3]):
+                return table, k
             slot = (slot + np.uint64(1)) & mask
-    for q in range(q_s.shape[0]):
-        s, e = q_s[q], q_e[q]
-        out[q] = -1
-        if s < 0:
-            continue
-        slot = _span_hash(buf, s, e) & mask
-        while True:
-            t = table[slot]
+    return table, -1
+
+
+@nb.njit(parallel=True, **_JIT)
+def lookup_ids(buf, table, q_sp, out):
+    """The key index of each query span ``q_sp[:, 0:2]`` into ``out`` (-1 when unknown or the span
+    is -1); the number of unknown ids."""
+    mask = np.uint64(table.shape[0] - 1)
+    unknown = 0
+    for q in nb.prange(q_sp.shape[0]):
+        s, e = q_sp[q, 0], q_sp[q, 1]
+        t = -1
+        if s >= 0:
+            h = _span_hash(buf, s, e)
+            slot = h & mask
+            while True:
+                t = table[slot, 0]
+                if t < 0 or (table[slot, 1] == np.int64(h)
+                             and _span_eq(buf, s, e, table[slot, 2], table[slot, 3])):
+                    break
+                slot = (slot + np.uint64(1)) & mask
             if t < 0:
-                break
-            if _span_eq(buf, s, e, key_sp[t, 0], key_sp[t, 1]):
-                out[q] = t
-                break
-            slot = (slot + np.uint64(1)) & mask
-    return True
+                unknown += 1
+        out[q] = t
+    return unknown
