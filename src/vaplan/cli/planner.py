@@ -1,4 +1,4 @@
-"""Planner commands: ``levels``, ``cost``, ``optimum``, ``vap``, ``check``, ``export``."""
+"""Planner commands: ``levels``, ``cost``, ``optimum``, ``vap``, ``check``, ``export``, ``convert``."""
 
 from __future__ import annotations
 
@@ -365,11 +365,23 @@ def _export(args) -> int:
     return 0
 
 
+# -- convert ---------------------------------------------------------------------------------------
+def _convert(args) -> int:
+    from vaplan._files import check_output
+    from vaplan.model import write_task
+
+    out = check_output(args.output, exts=(".json", ".yaml", ".yml", ".npz"), place="OUTPUT")
+    task = _load(args.file)
+    write_task(task, out)
+    print(f"{args.file} -> {out}: {len(task.nodes)} nodes")
+    return 0
+
+
 # -- registration ----------------------------------------------------------------------------------
 def register(sub: argparse._SubParsersAction) -> None:
     def add(name: str, help: str, handler):
         p = sub.add_parser(name, help=help, description=help)
-        p.add_argument("file", metavar="FILE", help="task file (vaplan/1, YAML or .json)")
+        p.add_argument("file", metavar="FILE", help="task file (vaplan/1: YAML, .json or .vaplan.npz)")
         p.set_defaults(handler=handler)
         return p
 
@@ -398,3 +410,6 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "follows (a DTMC whose P=? [ F \"goal\" ] is the success probability)")
     _plan_options(p)
     p.add_argument("-o", "--output", metavar="FILE", help="write here instead of stdout")
+
+    p = add("convert", "write a task file in another format (.json, .yaml, or the binary .vaplan.npz)", _convert)
+    p.add_argument("output", metavar="OUTPUT", help="the new file; its name ending chooses the format")

@@ -20,12 +20,14 @@ __all__ = [
 
 
 def load_task(path: str | os.PathLike, *, warn: bool = True) -> Task:
-    """Load and validate a ``vaplan/1`` task file (YAML 1.2, or JSON when it ends in ``.json``).
+    """Load and validate a ``vaplan/1`` task file (YAML 1.2; JSON when it ends in ``.json``; the
+    binary ``.vaplan.npz`` form when it ends in ``.npz``).
 
     Parameters
     ----------
     path : str or os.PathLike
-        The task file; a name ending in ``.json`` is read as JSON, anything else as YAML.
+        The task file; a name ending in ``.json`` is read as JSON, one ending in ``.npz`` as the
+        binary form (:mod:`vaplan.model._npz`, written by ``vaplan convert``), anything else as YAML.
     warn : bool, default True
         Emit :class:`vaplan.errors.VaplanWarning` about unreachable nodes and unused subtasks.
 
@@ -47,6 +49,10 @@ def load_task(path: str | os.PathLike, *, warn: bool = True) -> Task:
     ('P1', 'P2')
     """
     source = os.fspath(path)
+    if source.lower().endswith(".npz"):
+        from vaplan.model._npz import read_npz
+
+        return _finite_costs(read_npz(source, source=source, warn=warn, stacklevel=3), source)
     if source.lower().endswith(".json"):
         data = _json_bytes(source)
         if data is not None:

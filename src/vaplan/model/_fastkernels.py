@@ -27,6 +27,8 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
+from vaplan.model._arrays import ASSIGNABLE, FIXED_STEP, GOAL
+
 _JIT = {"cache": True, "nogil": True, "boundscheck": False}
 #: the reader's helpers allocate nothing: without reference counting their array arguments, each
 #: call is a plain call (with it, every call pays atomic increments on every array it is given)
@@ -172,8 +174,6 @@ _TWO53 = 1 << 53
 D_MODE_COST, D_MODE_FC, D_GROUP_FC, D_OUT_P, D_OUT_COST = range(5)
 #: counters in :attr:`ParseArrays.count`
 C_SUB, C_NODE, C_MODE, C_GROUP, C_OUT, C_DEFER = range(6)
-#: node kinds in ``node_i[:, 0]``
-GOAL, FIXED_STEP, ASSIGNABLE = range(3)
 
 
 class ParseArrays(NamedTuple):

@@ -297,14 +297,18 @@ class Task:
 
     def reachable(self) -> set[str]:
         """Ids of the nodes reachable from ``start`` through any mode."""
-        seen = {self.start}
-        stack = [self.start]
-        while stack:
-            for t in self.nodes[stack.pop()].successors():
-                if t not in seen:
-                    seen.add(t)
-                    stack.append(t)
-        return seen
+
+        def compute():
+            seen = {self.start}
+            stack = [self.start]
+            while stack:
+                for t in self.nodes[stack.pop()].successors():
+                    if t not in seen:
+                        seen.add(t)
+                        stack.append(t)
+            return frozenset(seen)
+
+        return set(self._cached("reachable", compute))
 
     @property
     def total_cost(self) -> float:

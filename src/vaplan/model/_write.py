@@ -124,7 +124,8 @@ def dump_task(task: Task, *, fmt: str = "yaml", header: str | None = None) -> st
 
 
 def write_task(task: Task, path: str | os.PathLike, *, header: str | None = None) -> None:
-    """Write ``task`` to ``path`` atomically (JSON when the name ends in ``.json``, else YAML).
+    """Write ``task`` to ``path`` atomically (JSON when the name ends in ``.json``, the binary
+    ``.vaplan.npz`` form when it ends in ``.npz``, else YAML).
 
     Parameters
     ----------
@@ -140,6 +141,11 @@ def write_task(task: Task, path: str | os.PathLike, *, header: str | None = None
     None
     """
     path = os.fspath(path)
+    if path.lower().endswith(".npz"):
+        from vaplan.model._npz import write_npz
+
+        write_npz(task, path)
+        return
     text = dump_task(task, fmt="json" if path.lower().endswith(".json") else "yaml", header=header)
     from vaplan._files import atomic_write
 
