@@ -106,6 +106,14 @@ def _timed(fn):
     return time.perf_counter() - t0, out
 
 
+def _local_client(n: int):
+    """This session's local cluster of ``n`` process workers (started on first use)."""
+    from vaplan import parallel
+
+    with parallel.client(local="processes", workers=n) as c:
+        return c
+
+
 def _cpu_timed(fn, client=None):
     """(wall seconds, CPU seconds of this process and, with ``client`` (a callable returning the
     client afterwards), of every worker process, result)."""
@@ -155,10 +163,10 @@ def _batches() -> dict:
 
 def _malloc_job(doc: dict, n: int) -> float:
     """CPU seconds of ``n`` Monte Carlo samples of the task ``doc`` in this (worker) process."""
-    from vaplan import parallel
     from vaplan.analysis import uncertainty
+    from vaplan.model import parse_task
 
-    task = parallel._parse(doc)
+    task = parse_task(doc, warn=False)
     uncertainty(task, samples=20)
     c0 = time.process_time()
     uncertainty(task, samples=n, seed=1)
@@ -183,7 +191,7 @@ def _malloc() -> dict:
                                                           host="127.0.0.1", dashboard_address=None) as cl, \
             distributed.Client(cl, set_as_default=False) as c:
         trimmed = [c.submit(_malloc_job, doc, n, pure=False).result() for _ in range(3)]
-    c = parallel._local_client("processes", 1)
+    c = _local_client(1)
     plain = [c.submit(_malloc_job, doc, n, pure=False).result() for _ in range(3)]
     parallel.shutdown()
     t, p_ = float(np.median(trimmed)), float(np.median(plain))
@@ -217,12 +225,12 @@ def _sweep() -> list[dict]:
     parallel.shutdown()
 
     def _fresh():
-        return parallel._local_client("processes", 2)
+        return _local_client(2)
 
     proc, proc_cpu, r_proc = _cpu_timed(lambda: sweep.monte_carlo(task, local="processes", workers=2, **run),
                                         _fresh)
     warm, warm_cpu, r_warm = _cpu_timed(lambda: sweep.monte_carlo(task, local="processes", workers=2, **run),
-                                        lambda: parallel._local_client("processes", 2))  # this run's CPU only
+                                        lambda: _local_client(2))  # this run's CPU only
     parallel.shutdown()
     with parallel.LoopbackCluster(2) as lb:
         loop, loop_cpu, r_loop = _cpu_timed(lambda: sweep.monte_carlo(task, scheduler=lb.address, **run),
@@ -289,7 +297,7 @@ def _simulate() -> dict:
     parallel.shutdown()
 
     def _fresh():
-        return parallel._local_client("processes", 2)
+        return _local_client(2)
 
     two, two_cpu, b = _cpu_timed(lambda: simulate(task, PolicySpec("optimal"), trials=trials, seed=1, workers=2),
                                  _fresh)

@@ -2,7 +2,8 @@
 
 :func:`random_task_dict` builds a ``vaplan/1`` mapping of a random DAG; :func:`random_layered_dict` a
 layered graph at scale; :func:`tasks` is a Hypothesis strategy of small random tasks; :func:`toy_task`
-is a small named task for examples and docstrings (the README's pick, a three-step chain).
+is a small named task for examples, docstrings and warm-ups (the README's pick, a three-step chain,
+a fitted task).
 """
 
 from __future__ import annotations
@@ -318,7 +319,8 @@ def write_layered_json(path, *, n_nodes: int, width: int = 1000, n_subtasks: int
 
 
 #: The YAML text of each toy task, by name (``pick``: the README tutorial; ``chain``: three steps,
-#: one fixed, with a manual branch).
+#: one fixed, with a manual branch; ``fitted``: a repeated subtask and fit annotations, ``n``,
+#: ``p_ci``, ``cost_ci``, for the posterior of :func:`vaplan.analysis.uncertainty`).
 TOY_TASKS: dict[str, str] = {
     "pick": """\
 format: vaplan/1
@@ -359,6 +361,20 @@ nodes:
   c: {fixed: {cost: 2, next: [{to: G, p: 0.9}], failure_cost: 5}}
   G: {goal: true}
 """,
+    "fitted": """\
+format: vaplan/1
+name: fitted
+start: a
+subtasks: {P1: one, P2: two}
+nodes:
+  a: {subtask: P1, autonomous: {cost: 2, next: [{to: b, p: 0.9, p_ci: [0.8, 0.95]}], failure_cost: 10, n: 20},
+      manual: {cost: 5, cost_ci: [4, 6], next: [{to: b, p: 1}]}}
+  b: {subtask: P2, autonomous: {cost: 1, next: [{to: c, p: 0.7}, {to: g, p: 0.2}], failure_cost: 8, n: 10},
+      manual: {cost: 3, next: [{to: c, p: 1}]}}
+  c: {subtask: P1, autonomous: {cost: 1, next: [{to: g, p: 0.8}], failure_cost: 5},
+      manual: {cost: 2, next: [{to: g, p: 1}]}}
+  g: {goal: true}
+""",
 }
 
 
@@ -367,8 +383,9 @@ def toy_task(name: str = "pick"):
 
     Parameters
     ----------
-    name : {"pick", "chain"}
-        ``pick`` is the README tutorial's two-subtask pick; ``chain`` a three-step chain.
+    name : {"pick", "chain", "fitted"}
+        ``pick`` is the README tutorial's two-subtask pick; ``chain`` a three-step chain;
+        ``fitted`` carries fit annotations.
 
     Returns
     -------

@@ -137,12 +137,39 @@ def loopback(tmp_path_factory):
 
 
 def test_cluster_workers_are_warm_before_any_client(tmp_path):
-    """``dask worker --preload vaplan.parallel`` warms the kernels while the worker starts."""
+    """``dask worker --preload vaplan.analysis ... --preload vaplan.parallel`` runs the warm-ups the
+    earlier preloads registered while the worker starts."""
     _need_distributed()
+    assert {"vaplan.planners:_warm_up", "vaplan.analysis.uncertainty:_warm_up",
+            "vaplan.sim.runner:_warm_up"} <= set(P.registered())
     with P.LoopbackCluster(1, logdir=tmp_path) as lb:
-        # a lambda travels by value (this test module is not importable on the worker)
-        warm = lb.client.run(lambda: __import__("vaplan.parallel", fromlist=["_WARM"])._WARM)
-        assert list(warm.values()) == [True]
+        # the scheduler's view, before this client registered any plugin
+        assert not any(name.startswith("vaplan-warm-up") for name in lb.client.run_on_scheduler(
+            lambda dask_scheduler: list(dask_scheduler.worker_plugins)))
+        warm = lb.client.run(P.warmed)
+        assert list(warm.values()) == [list(P.registered())]
+
+
+def test_a_client_warms_its_registered_warmups_on_every_worker(tmp_path):
+    """A worker started without preloads is warmed by the WarmUp plugin before the first job."""
+    _need_distributed()
+    from vaplan.parallel._plugins import WarmUp
+
+    with P.LoopbackCluster(logdir=tmp_path) as lb:
+        lb.workers.append(lb._start(["worker", lb.address, "--host", "127.0.0.1", "--nthreads", "1", "--no-dashboard",
+                                     "--no-nanny"], "bare.log"))
+        lb.client.wait_for_workers(1, timeout=120)
+        assert list(lb.client.run(P.warmed).values()) == [[]]
+        lb.client.register_plugin(WarmUp())
+        assert list(lb.client.run(P.warmed).values()) == [list(P.registered())]
+
+
+def test_warmups_must_be_module_level():
+    def inner():
+        pass
+
+    with pytest.raises(ValueError, match="module-level"):
+        P.register_warmup(inner)
 
 
 def _threads_of_job(job):

@@ -58,6 +58,7 @@ from vaplan.engine import compile_task, ties
 from vaplan.engine import kernels as AK
 from vaplan.errors import PlanError
 from vaplan.model import Task
+from vaplan.parallel import register_warmup
 from vaplan.planners import levels as _levels
 from vaplan.planners import optimum as _optimum
 from vaplan.planners.optimum import METHODS, repeated_subtasks
@@ -622,3 +623,11 @@ def tornado_plot(result: SensitivityResult, *, top: int = 15, ax=None):
     ax.set_title("Sensitivity of the optimal plan (tornado)")
     fig.tight_layout()
     return fig
+
+
+@register_warmup
+def _warm_up() -> None:
+    """The sensitivity of a fitted toy task (loads its compiled kernels)."""
+    from vaplan.testing import toy_task
+
+    sensitivity(toy_task("fitted"))

@@ -38,6 +38,7 @@ from vaplan.analysis._params import sampled_modes
 from vaplan.engine import compile_task
 from vaplan.engine import kernels as AK
 from vaplan.model import Task
+from vaplan.parallel import register_warmup
 from vaplan.planners import levels as _levels
 from vaplan.planners import optimum as _optimum
 from vaplan.planners.optimum import repeated_subtasks
@@ -432,3 +433,11 @@ def _uncertainty_loops(task: Task, *, samples: int, seed: int, chunk: int) -> Un
             regret = math.inf
     return UncertaintyResult(samples, tuple(level.autonomous for level in lv.levels), bands, p_level, p_plan,
                              regret, level_costs, S[:, :-1])
+
+
+@register_warmup
+def _warm_up() -> None:
+    """A few Monte Carlo samples of a fitted toy task (loads the sampling kernels)."""
+    from vaplan.testing import toy_task
+
+    uncertainty(toy_task("fitted"), samples=4)

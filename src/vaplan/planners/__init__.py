@@ -1,5 +1,6 @@
 """Planners: VAP+ levels (Alg. 3.1), the exact optimum, VAP (Alg. 2.1)."""
 
+from vaplan.parallel import register_warmup
 from vaplan.planners.optimum import METHODS, OptimumResult, optimum, repeated_subtasks
 from vaplan.planners.vap import VapLevel, VapResult, chain, select_module, vap
 from vaplan.planners.vapplus import (
@@ -17,3 +18,13 @@ __all__ = [
     "OptimumResult", "optimum", "METHODS", "repeated_subtasks",
     "VapLevel", "VapResult", "vap", "chain", "select_module",
 ]
+
+
+@register_warmup
+def _warm_up() -> None:
+    """The ladder and the exact optimum once on a toy task (loads their compiled kernels)."""
+    from vaplan.testing import toy_task
+
+    task = toy_task("fitted")
+    levels(task)
+    optimum(task)

@@ -29,6 +29,7 @@ from vaplan._checks import check_int
 from vaplan.engine import expected_cost
 from vaplan.errors import PlanError
 from vaplan.model import Task, parse_task
+from vaplan.parallel import imap, register_warmup, task_shared
 from vaplan.runtime.executive import Executive, FailureHandling
 from vaplan.runtime.journal import MemoryRecorder
 from vaplan.runtime.outcomes import ABORTED, SUCCESS
@@ -321,8 +322,6 @@ def simulate(task: Task, policy: PolicySpec | Policy, *, trials: int, operators:
             progress(len(res["costs"]))
 
     if parallel:
-        from vaplan.parallel import imap, task_shared
-
         for _, res in imap(_sim_job, [(base, k0, k1) for k0, k1 in ranges], shared=task_shared(task),
                            scheduler=scheduler, local="processes", workers=workers):
             take(res)
@@ -367,3 +366,11 @@ def summarize_store(rows: list[Mapping[str, Any]]) -> dict[tuple, tuple[int, flo
         var = math.fsum((c - mean) ** 2 for c in cs) / (n - 1) if n > 1 else 0.0
         out[k] = (n, mean, math.sqrt(var / n))
     return out
+
+
+@register_warmup
+def _warm_up() -> None:
+    """Two simulated trials of a toy task (imports the executive and loads its kernels)."""
+    from vaplan.testing import toy_task
+
+    simulate(toy_task(), PolicySpec("optimal"), trials=2, workers=1)
