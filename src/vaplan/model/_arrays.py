@@ -13,16 +13,17 @@ compiles without building the nodes. The model imports nothing of the engine.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator, Mapping
 from types import MappingProxyType
 from typing import Any
 
 import numpy as np
 
-from vaplan.model._task import AUTONOMOUS, FIXED, MANUAL, Group, Mode, Node, Outcome, Task
+from vaplan.model._task import AUTONOMOUS, EMPTY, FIXED, MANUAL, Group, Mode, Node, Outcome, Task
 
-__all__ = ["TaskArrays", "FastArrays", "EvalIndex", "LazyNodes", "check_values", "build_task", "GOAL",
-           "FIXED_STEP", "ASSIGNABLE"]
+__all__ = ["TaskArrays", "FastArrays", "EvalIndex", "LazyNodes", "arrays_of", "check_values", "build_task",
+           "GOAL", "FIXED_STEP", "ASSIGNABLE"]
 
 #: node kinds in :attr:`TaskArrays.kind`
 GOAL, FIXED_STEP, ASSIGNABLE = 0, 1, 2
@@ -32,16 +33,112 @@ class TaskArrays:
     ``node_m0:node_m0[d+1]``, ``node_auto`` / ``node_man`` or -1), modes (``mode_cost``,
     ``grouped``, groups ``mode_g0``), groups (``group_fc``, ``failure_to`` node ``group_to`` or -1,
     failure probability ``group_fail``, outcomes ``group_o0``), outcomes (``out_to``, ``out_p``,
-    ``out_cost``); ``index`` (id -> evaluation position), ``order`` (evaluation position ->
-    declaration index) and ``reach`` (reachable from start) once known."""
+    ``out_cost``), and ``notes``: the annotations, sparse (``("node", d)``, ``("mode", m)``,
+    ``("group", g)``, ``("outcome", o)`` -> a dict; absent: none); ``index`` (id -> evaluation
+    position), ``order`` (evaluation position -> declaration index) and ``reach`` (reachable from
+    start) once known. Pickles as the declaration-order fields (what :func:`build_task` needs)."""
 
-    __slots__ = ("ids", "kind", "sub_ids", "node_sub", "node_auto", "node_man", "node_m0", "mode_cost",
-                 "grouped", "mode_g0", "group_fc", "group_to", "group_fail", "group_o0", "out_to", "out_p",
-                 "out_cost", "index", "order", "reach")
+    FIELDS = ("ids", "kind", "sub_ids", "node_sub", "node_auto", "node_man", "node_m0", "mode_cost", "grouped",
+              "mode_g0", "group_fc", "group_to", "group_o0", "out_to", "out_p", "out_cost", "notes")
+    __slots__ = (*FIELDS, "group_fail", "index", "order", "reach")
 
     def __init__(self, **values):
+        self.notes: dict = {}
         for name, v in values.items():
             setattr(self, name, v)
+
+    def __getstate__(self):
+        return {name: getattr(self, name) for name in self.FIELDS}
+
+    def __setstate__(self, state) -> None:
+        for name, v in state.items():
+            setattr(self, name, v)
+
+    def note(self, kind: str, i: int) -> Mapping[str, Any]:
+        """The annotations of object ``i`` of ``kind`` (node, mode, group, outcome), read-only."""
+        notes = self.notes.get((kind, i)) if self.notes else None
+        return MappingProxyType(notes) if notes else EMPTY
+
+
+def arrays_of(task: Task) -> TaskArrays:
+    """The arrays of ``task`` in declaration order, annotations included (the fast readers' own,
+    or built from the nodes once)."""
+    fast = task._cache.get("fast_arrays")
+    if fast is not None:
+        return fast.arrays
+    built = task._cache.get("arrays")
+    if built is None:
+        built = task._cache["arrays"] = _build_arrays(task)
+    return built
+
+
+def reduce_task(task: Task) -> tuple:
+    """``Task.__reduce__``: a task pickles as its arrays (numpy buffers, no per-node objects) and
+    unpickles as an equal task whose nodes are built when asked."""
+    a = arrays_of(task)
+    start = a.ids.index(task.start)
+    return task_from_arrays, (a, task.name, start, task.units, dict(task.subtasks), dict(task.annotations),
+                              task.source)
+
+
+def task_from_arrays(a: TaskArrays, name: str, start: int, units: str | None, subtasks: dict,
+                     annotations: dict, source: str | None) -> Task:
+    """The task of arrays that were a task's (unpickling: nothing to report, the values checked
+    when that task was made)."""
+    if check_values(a, math.inf) is not None:
+        raise ValueError("the pickled task's numbers are not valid")
+    return build_task(a, name=name, start=start, units=units, subtasks=subtasks, source=source,
+                      annotations=annotations)[0]
+
+
+def _build_arrays(task: Task) -> TaskArrays:
+    ids = list(task.nodes)
+    pos = {nid: d for d, nid in enumerate(ids)}
+    sub_pos = {s: j for j, s in enumerate(task.subtasks)}
+    kind, node_sub, node_auto, node_man, node_m0 = [], [], [], [], [0]
+    mode_cost, grouped, mode_g0 = [], [], [0]
+    group_fc, group_to, group_o0 = [], [], [0]
+    out_to, out_p, out_cost = [], [], []
+    notes: dict = {}
+
+    def keep(kind_: str, i: int, ann) -> None:
+        if ann:
+            notes[(kind_, i)] = dict(ann)
+
+    for d, node in enumerate(task.nodes.values()):
+        kind.append({"goal": GOAL, "fixed": FIXED_STEP}.get(node.kind, ASSIGNABLE))
+        node_sub.append(sub_pos[node.subtask] if node.kind == "assignable" else -1)
+        keep("node", d, node.annotations)
+        slots = {AUTONOMOUS: -1, MANUAL: -1}
+        for name, m in node.modes.items():
+            if name in slots:
+                slots[name] = len(mode_cost)
+            keep("mode", len(mode_cost), m.annotations)
+            mode_cost.append(m.cost)
+            grouped.append(m.grouped)
+            for g in m.groups:
+                keep("group", len(group_fc), g.annotations)
+                group_fc.append(g.failure_cost)
+                group_to.append(-1 if g.failure_to is None else pos[g.failure_to])
+                for o in g.outcomes:
+                    keep("outcome", len(out_to), o.annotations)
+                    out_to.append(pos[o.to])
+                    out_p.append(o.p)
+                    out_cost.append(o.cost)
+                group_o0.append(len(out_to))
+            mode_g0.append(len(group_fc))
+        node_auto.append(slots[AUTONOMOUS])
+        node_man.append(slots[MANUAL])
+        node_m0.append(len(mode_cost))
+    i8 = np.int64
+    return TaskArrays(ids=ids, kind=np.asarray(kind, i8), sub_ids=list(task.subtasks),
+                      node_sub=np.asarray(node_sub, i8), node_auto=np.asarray(node_auto, i8),
+                      node_man=np.asarray(node_man, i8), node_m0=np.asarray(node_m0, i8),
+                      mode_cost=np.asarray(mode_cost, np.float64), grouped=np.asarray(grouped, np.bool_),
+                      mode_g0=np.asarray(mode_g0, i8), group_fc=np.asarray(group_fc, np.float64),
+                      group_to=np.asarray(group_to, i8), group_o0=np.asarray(group_o0, i8),
+                      out_to=np.asarray(out_to, i8), out_p=np.asarray(out_p, np.float64),
+                      out_cost=np.asarray(out_cost, np.float64), notes=notes)
 
 
 def _switchable(a: TaskArrays) -> tuple[str, ...]:
@@ -98,9 +195,9 @@ def _outcome_place(a: TaskArrays, o: int) -> str:
 
 
 def build_task(a: TaskArrays, *, name: str, start: int, units: str | None, subtasks: Mapping[str, str],
-               source: str | None) -> tuple[Task, list[str]]:
+               source: str | None, annotations: Mapping[str, Any] | None = None) -> tuple[Task, list[str]]:
     """The task of the checked arrays ``a`` (:func:`check_values` passed) and its lint warnings;
-    ``start`` is the start node's declaration index."""
+    ``start`` is the start node's declaration index, ``annotations`` the task's own."""
     from vaplan.model import _fastkernels as K
 
     n = len(a.ids)
@@ -113,10 +210,12 @@ def build_task(a: TaskArrays, *, name: str, start: int, units: str | None, subta
     fast = FastArrays(a, order, start, sw, cyclic)
     a.index = EvalIndex(fast)
     task = Task(name=name, start=a.ids[start], subtasks=MappingProxyType(dict(subtasks)), nodes=LazyNodes(a),
-                units=units, source=source, annotations=MappingProxyType({}))
+                units=units, source=source, annotations=MappingProxyType(dict(annotations or {})))
     task._cache["switchable"] = sw
     task._cache["fast_arrays"] = fast
     task._cache["cyclic"] = cyclic
+    # analysis' has_loops from the arrays (its walk over the lazy nodes would build every Node object)
+    task._cache["has_loops"] = cyclic or bool((a.group_to >= 0).any())
     # Task.total_cost from the arrays (iterating the lazy nodes would build every Node object)
     with np.errstate(over="ignore"):  # an infinite total is refused by the caller, with its message
         task._cache["total_cost"] = float(a.mode_cost.sum() + a.group_fc.sum() + a.out_cost.sum())
@@ -228,31 +327,37 @@ class LazyNodes(Mapping):
         a = self._a
         nid = a.ids[d]
         m0 = int(a.node_m0[d])
+        notes = a.note("node", d)
         if a.kind[d] == 0:
-            return Node(nid, "goal", annotations=MappingProxyType({}))
+            return Node(nid, "goal", annotations=notes)
         if a.kind[d] == 1:
-            return Node(nid, "fixed", modes=MappingProxyType({FIXED: self._mode(m0)}),
-                        annotations=MappingProxyType({}))
+            return Node(nid, "fixed", modes=MappingProxyType({FIXED: self._mode(m0)}), annotations=notes)
         modes: dict[str, Mode] = {}
         if a.node_auto[d] >= 0:
             modes[AUTONOMOUS] = self._mode(int(a.node_auto[d]))
         if a.node_man[d] >= 0:
             modes[MANUAL] = self._mode(int(a.node_man[d]))
         return Node(nid, "assignable", subtask=a.sub_ids[a.node_sub[d]], modes=MappingProxyType(modes),
-                    annotations=MappingProxyType({}))
+                    annotations=notes)
 
     def _mode(self, m: int) -> Mode:
         a = self._a
         ids = a.ids
+        note = a.note
         groups = []
-        for g in range(int(a.mode_g0[m]), int(a.mode_g0[m + 1])):
-            o0, o1 = int(a.group_o0[g]), int(a.group_o0[g + 1])
-            outs = tuple(Outcome(ids[t], p, c, MappingProxyType({})) for t, p, c in zip(
-                a.out_to[o0:o1].tolist(), a.out_p[o0:o1].tolist(), a.out_cost[o0:o1].tolist(), strict=True))
+        g0, g1 = int(a.mode_g0[m]), int(a.mode_g0[m + 1])
+        o_first, o_last = int(a.group_o0[g0]), int(a.group_o0[g1])
+        to_l = a.out_to[o_first:o_last].tolist()
+        p_l = a.out_p[o_first:o_last].tolist()
+        c_l = a.out_cost[o_first:o_last].tolist()
+        bounds = a.group_o0[g0:g1 + 1].tolist()
+        for k, g in enumerate(range(g0, g1)):
+            o0, o1 = bounds[k], bounds[k + 1]
+            outs = tuple(Outcome(ids[to_l[o - o_first]], p_l[o - o_first], c_l[o - o_first], note("outcome", o))
+                         for o in range(o0, o1))
             to = int(a.group_to[g])
-            groups.append(Group(outs, float(a.group_fc[g]), None if to < 0 else ids[to], MappingProxyType({})))
-        return Mode(float(a.mode_cost[m]), tuple(groups), grouped=bool(a.grouped[m]),
-                    annotations=MappingProxyType({}))
+            groups.append(Group(outs, float(a.group_fc[g]), None if to < 0 else ids[to], note("group", g)))
+        return Mode(float(a.mode_cost[m]), tuple(groups), grouped=bool(a.grouped[m]), annotations=note("mode", m))
 
     def _derived(self, key: str) -> Any:
         """Derived structure of :class:`~vaplan.model.Task` computed from the arrays (or ``None``)."""

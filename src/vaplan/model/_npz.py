@@ -34,13 +34,23 @@ import os
 import struct
 import zipfile
 import zlib
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
 from vaplan.errors import TaskFormatError
-from vaplan.model._arrays import ASSIGNABLE, FIXED_STEP, GOAL, TaskArrays, build_task, check_values
-from vaplan.model._task import AUTONOMOUS, MANUAL, Task
+from vaplan.model._arrays import (
+    ASSIGNABLE,
+    GOAL,
+    TaskArrays,
+    _group_place,
+    _mode_place,
+    _outcome_place,
+    arrays_of,
+    build_task,
+    check_values,
+)
+from vaplan.model._task import Task
 
 __all__ = ["LAYOUT", "MEMBERS", "SUFFIX", "read_npz", "write_npz", "task_arrays"]
 
@@ -66,71 +76,27 @@ MEMBERS: dict[str, np.dtype] = {
 
 # -- writing ----------------------------------------------------------------------------------------
 def task_arrays(task: Task) -> TaskArrays:
-    """The arrays of ``task`` in declaration order (the fast readers' own, or built from the nodes).
+    """The arrays of ``task`` (:func:`vaplan.model._arrays.arrays_of`) for this format.
 
     Raises
     ------
     vaplan.errors.TaskFormatError
         When the task carries annotations (the binary format has no place for them).
     """
-    fast = task._cache.get("fast_arrays")
-    if fast is not None and not task.annotations:
-        return fast.arrays
-    _refuse_annotations(task)
-    ids = list(task.nodes)
-    pos = {nid: d for d, nid in enumerate(ids)}
-    sub_pos = {s: j for j, s in enumerate(task.subtasks)}
-    kind, node_sub, node_auto, node_man, node_m0 = [], [], [], [], [0]
-    mode_cost, grouped, mode_g0 = [], [], [0]
-    group_fc, group_to, group_o0 = [], [], [0]
-    out_to, out_p, out_cost = [], [], []
-    for node in task.nodes.values():
-        kind.append({"goal": GOAL, "fixed": FIXED_STEP}.get(node.kind, ASSIGNABLE))
-        node_sub.append(sub_pos[node.subtask] if node.kind == "assignable" else -1)
-        slots = {AUTONOMOUS: -1, MANUAL: -1}
-        for name, m in node.modes.items():
-            if name in slots:
-                slots[name] = len(mode_cost)
-            mode_cost.append(m.cost)
-            grouped.append(m.grouped)
-            for g in m.groups:
-                group_fc.append(g.failure_cost)
-                group_to.append(-1 if g.failure_to is None else pos[g.failure_to])
-                for o in g.outcomes:
-                    out_to.append(pos[o.to])
-                    out_p.append(o.p)
-                    out_cost.append(o.cost)
-                group_o0.append(len(out_to))
-            mode_g0.append(len(group_fc))
-        node_auto.append(slots[AUTONOMOUS])
-        node_man.append(slots[MANUAL])
-        node_m0.append(len(mode_cost))
-    i8 = np.int64
-    return TaskArrays(ids=ids, kind=np.asarray(kind, np.int8), sub_ids=list(task.subtasks),
-                      node_sub=np.asarray(node_sub, i8), node_auto=np.asarray(node_auto, i8),
-                      node_man=np.asarray(node_man, i8), node_m0=np.asarray(node_m0, i8),
-                      mode_cost=np.asarray(mode_cost, np.float64), grouped=np.asarray(grouped, np.bool_),
-                      mode_g0=np.asarray(mode_g0, i8), group_fc=np.asarray(group_fc, np.float64),
-                      group_to=np.asarray(group_to, i8), group_o0=np.asarray(group_o0, i8),
-                      out_to=np.asarray(out_to, i8), out_p=np.asarray(out_p, np.float64),
-                      out_cost=np.asarray(out_cost, np.float64))
-
-
-def _refuse_annotations(task: Task) -> None:
-    def refuse(place: str):
-        raise TaskFormatError("annotations (n, p_ci, cost_ci, x-...) are not kept in a .vaplan.npz file: "
-                              "write this task as JSON or YAML", source=task.source, place=place)
-
+    a = arrays_of(task)
     if task.annotations:
-        refuse(next(iter(task.annotations)))
-    for nid, node in task.nodes.items():
-        if node.annotations:
-            refuse(f"nodes.{nid}")
-        for name, m in node.modes.items():
-            notes = [m.annotations, *(g.annotations for g in m.groups),
-                     *(o.annotations for g in m.groups for o in g.outcomes)]
-            if any(notes):
-                refuse(f"nodes.{nid}.{name}")
+        _refuse(task, next(iter(task.annotations)))
+    if a.notes:
+        kind, i = next(iter(a.notes))  # the first annotated object in declaration order
+        places = {"node": lambda: f"nodes.{a.ids[i]}", "mode": lambda: _mode_place(a, i),
+                  "group": lambda: _group_place(a, i), "outcome": lambda: _outcome_place(a, i)}
+        _refuse(task, places[kind]())
+    return a
+
+
+def _refuse(task: Task, place: str) -> NoReturn:
+    raise TaskFormatError("annotations (n, p_ci, cost_ci, x-...) are not kept in a .vaplan.npz file: "
+                          "write this task as JSON or YAML", source=task.source, place=place)
 
 
 def _blob(strings: list[str]) -> tuple[np.ndarray, np.ndarray]:

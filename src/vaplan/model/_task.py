@@ -219,6 +219,13 @@ class Task:
     annotations: Mapping[str, Any] = field(default_factory=_empty)
     _cache: dict = field(default_factory=dict, repr=False, compare=False, hash=False)
 
+    def __reduce__(self):
+        # as arrays (:func:`vaplan.model._arrays.reduce_task`): the read-only mappings do not pickle,
+        # and a million small objects would pickle slowly
+        from vaplan.model._arrays import reduce_task
+
+        return reduce_task(self)
+
     # -- derived structure -------------------------------------------------------------------
     def _cached(self, key: str, fn):
         try:
