@@ -2,9 +2,9 @@
 
 A :class:`Shared` is pickled once and addressed by its content hash; a worker plugin installs it on
 every worker (also those that join or restart mid-sweep) and jobs carry only a :class:`Ref` to it.
-Each process builds the value (e.g. the :class:`~vaplan.model.Task` from its dict) the first time a
-job needs it and keeps it (a small LRU cache); the client's own value seeds its cache, so in-process
-runs build nothing.
+Each process builds the value (when a ``build`` function is given) the first time a job needs it and
+keeps it (a small LRU cache); the client's own value seeds its cache, so in-process runs build
+nothing.
 """
 
 from __future__ import annotations
@@ -141,17 +141,13 @@ def _remember(key: str, value: Any) -> None:
             _VALUES.popitem(last=False)
 
 
-def _parse(doc: dict):
-    from vaplan.model import parse_task
-
-    return parse_task(doc, source="<shared task>", warn=False)
-
-
 def task_shared(task) -> Shared:
     """A :class:`Shared` holding ``task`` for a sweep's jobs.
 
-    It travels as the task's plain dict: a Task holds read-only mappings that do not pickle, and
-    parsing the dict is ~15x faster than parsing the YAML text.
+    A :class:`~vaplan.model.Task` pickles as its flat arrays (annotations included), and unpickles
+    as an equal task whose nodes are built when asked and whose compiled form needs no Python pass
+    over the nodes: for the 3,000-node task of the benchmarks ~0.03 s against ~0.3 s to validate
+    its plain dict, and the worker's first compile ~0.01 s instead of ~0.5 s.
 
     Parameters
     ----------
@@ -162,6 +158,4 @@ def task_shared(task) -> Shared:
     -------
     Shared
     """
-    from vaplan.model import task_to_dict
-
-    return Shared(task_to_dict(task), _parse, value=task)
+    return Shared(task, value=task)

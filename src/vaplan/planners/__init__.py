@@ -22,9 +22,13 @@ __all__ = [
 
 @register_warmup
 def _warm_up() -> None:
-    """The ladder and the exact optimum once on a toy task (loads their compiled kernels)."""
+    """The ladder and the exact optimum once on a toy task, as read from a file and as unpickled
+    from its arrays (as a worker receives a task): loads their compiled kernels and the model's."""
+    import pickle
+
     from vaplan.testing import toy_task
 
     task = toy_task("fitted")
-    levels(task)
-    optimum(task)
+    for t in (task, pickle.loads(pickle.dumps(task))):
+        levels(t)
+        optimum(t)
