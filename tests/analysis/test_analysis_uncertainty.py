@@ -137,3 +137,12 @@ def test_samples_and_chunk_are_checked(tmp_path, capsys):
     vaplan.write_task(task, path)
     assert main(["uncertainty", str(path), "--chunk", "0"]) == 2
     assert capsys.readouterr().err.strip().endswith(f"{path}: --chunk: chunk must be an integer >= 1, got 0")
+
+
+@settings(max_examples=200, deadline=None)
+@given(xs=st.lists(st.floats(0, 1e6, allow_nan=False) | st.floats(0, 1, allow_nan=False), min_size=1, max_size=40))
+def test_the_posteriors_sum_and_median_are_numpys(xs):
+    from vaplan.analysis.uncertainty import _median, _sum
+
+    assert _sum(xs) == float(np.sum(np.array(xs)))
+    assert _median(xs) == float(np.median(np.array(xs)))

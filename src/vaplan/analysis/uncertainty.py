@@ -93,6 +93,43 @@ class _Posterior:
 BATCH_BYTES = 4 << 20
 
 
+def _sum(xs: list[float]) -> float:
+    """``numpy.sum`` of the floats ``xs`` (left to right below eight, numpy's pairwise sum above)."""
+    if len(xs) < 8:
+        total = 0.0
+        for x in xs:
+            total += x
+        return total
+    return float(np.sum(np.array(xs)))
+
+
+def _median(xs: list[float]) -> float:
+    """``numpy.median`` of the floats ``xs`` (the middle one, or the mean of the two middle ones)."""
+    s = sorted(xs)
+    k = len(s) // 2
+    return s[k] if len(s) % 2 else (s[k - 1] + s[k]) / 2
+
+
+def _dirichlet(g, mode, ps: list[float], fail: float) -> list[float] | None:
+    """The Dirichlet parameters of a group's outcomes and failure (``None``: the p are fixed): from
+    the outcomes' ``p_ci`` (an effective sample size each, their median), else from ``n``."""
+    neffs = []
+    for o in g.outcomes:
+        ci = o.annotations.get("p_ci")
+        if ci is not None and 0 < o.p < 1:
+            sd = (float(ci[1]) - float(ci[0])) / Z95
+            if sd > 0:
+                neffs.append(o.p * (1 - o.p) / sd**2 - 1)
+    if neffs:
+        scale = max(_median(neffs), 1e-3)
+        return [x * scale for x in (*ps, fail)]
+    count = g.annotations.get("n", mode.annotations.get("n"))
+    if count:
+        c = float(count)
+        return [x * c + 0.5 for x in (*ps, fail)]
+    return None
+
+
 def _posterior(task: Task, ids) -> _Posterior:
     """The task's :class:`_Posterior` over the nodes in ``ids`` order (cached on the task)."""
     key = ("posterior", tuple(ids))
@@ -111,21 +148,9 @@ def _posterior(task: Task, ids) -> _Posterior:
     for _nid, _name, mode in sampled_modes(task, ids):
         mc.append(_gamma_params(mode.cost, mode.annotations.get("cost_ci")))
         for g in mode.groups:
-            ps = np.array([o.p for o in g.outcomes])
-            fail = max(0.0, 1.0 - ps.sum())
-            neffs = []
-            for o in g.outcomes:
-                ci = o.annotations.get("p_ci")
-                if ci is not None and 0 < o.p < 1:
-                    sd = (float(ci[1]) - float(ci[0])) / Z95
-                    if sd > 0:
-                        neffs.append(o.p * (1 - o.p) / sd**2 - 1)
-            count = g.annotations.get("n", mode.annotations.get("n"))
-            a = None
-            if neffs:
-                a = np.append(ps, fail) * max(float(np.median(neffs)), 1e-3)
-            elif count:
-                a = np.append(ps, fail) * float(count) + 0.5
+            ps = [o.p for o in g.outcomes]
+            fail = max(0.0, 1.0 - _sum(ps))
+            a = _dirichlet(g, mode, ps, fail)
             first = len(col_cat)
             if a is None:
                 col_cat.extend([-1] * len(ps))
@@ -133,10 +158,10 @@ def _posterior(task: Task, ids) -> _Posterior:
                 if fail == 0.0:
                     a = a[:-1]
                 c0 = len(alpha)
-                alpha.extend(np.maximum(a, 1e-6).tolist())
+                alpha.extend([x if x > 1e-6 else 1e-6 for x in a])
                 cat0.append(len(alpha))
                 col_cat.extend(range(c0, c0 + len(ps)))
-            col_p.extend(ps.tolist())
+            col_p.extend(ps)
             for o in g.outcomes:
                 oc.append(_gamma_params(o.cost, o.annotations.get("cost_ci")))
             if getattr(g, "failure_to", None) is not None:  # the compiled failure transition
