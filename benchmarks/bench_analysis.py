@@ -266,13 +266,6 @@ def _sweep() -> list[dict]:
                  "note": f"one {chunk}-sample chunk ~ {seq / samples * chunk:.2f} s: "
                          f"{100 * per_job / (seq / samples * chunk):.2f} % overhead"})
     parallel.shutdown()
-    t0 = time.perf_counter()
-    parallel.run_jobs(abs, [-1, -2], local="processes", workers=1)
-    start = time.perf_counter() - t0
-    rows.append({"benchmark": "per-worker start-up to first result (compiled cache present)", "median_s": start,
-                 "target": "<= 2 s", "baseline": None, "ratio": None,
-                 "note": "a fresh 1-process LocalCluster: spawn, imports, kernel warm-up, first job"})
-    parallel.shutdown()
     stask = random_task(200, 10, seed=1, one_node_per_subtask=True, grouped_fraction=0.2)
     s_seq, a = _timed(lambda: sweep.sensitivity_sweep(stask, chunk=64, local="sync"))
     s_par, b = _timed(lambda: sweep.sensitivity_sweep(stask, chunk=64, local="processes", workers=2))
@@ -281,6 +274,119 @@ def _sweep() -> list[dict]:
                  "median_s": s_par, "target": "faster than sequential", "baseline": "local=sync",
                  "ratio": s_seq / s_par, "note": f"identical: {a == b}; start-up included"})
     return rows
+
+
+_PER_CORE_CHILD = """
+import json, sys, time, warnings
+
+
+def main():
+    warnings.simplefilter("ignore")
+    import vaplan
+    from vaplan import parallel
+    from vaplan.analysis import sweep, uncertainty
+
+    mode, path, samples, chunk = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+    task = vaplan.load_task(path)
+    run = dict(samples=samples, chunk=chunk, seed=0, keep_samples=False)
+    if mode == "started":  # the cluster up and warm before the sweep (as in a long session)
+        with parallel.client(local="processes", workers=2):
+            pass
+    t0 = time.perf_counter()
+    if mode == "inprocess":
+        uncertainty(task, samples=samples, chunk=chunk, seed=0)
+        summary = None
+    else:
+        local = "sync" if mode == "one-core" else "processes"
+        summary = sweep.monte_carlo(task, local=local, workers=2, **run).to_dict()
+    print(json.dumps({"seconds": time.perf_counter() - t0, "summary": summary}))
+
+
+if __name__ == "__main__":
+    main()
+"""
+
+
+def _per_core() -> list[dict]:
+    """Per-core scaling of a 2,000-sample sweep of the 3,000-node task with 20 repeated subtasks: the
+    same script in fresh processes, on one core (``taskset -c 0``, one numba thread, ``local=sync``)
+    against two local process workers on both cores (cluster start-up included, and on a cluster
+    started before), and the in-process ``uncertainty()`` call on both cores (numba's threads);
+    alternating, median of 3. Timed from the loaded task to the summary."""
+    import json
+    import os
+    import pathlib
+    import shutil
+    import statistics
+    import subprocess
+    import sys
+    import tempfile
+
+    from vaplan.model import write_task
+
+    path = pathlib.Path(__file__).resolve().parent.parent / "bench-results" / "per_core_3000.json"
+    path.parent.mkdir(exist_ok=True)
+    if not path.exists():
+        write_task(_big_task(), path)
+    samples, chunk = max(250, int(2000 * _scale())), 250
+    with tempfile.TemporaryDirectory() as tmp:
+        child = pathlib.Path(tmp) / "per_core_child.py"
+        child.write_text(_PER_CORE_CHILD)
+        taskset = shutil.which("taskset")
+
+        def run(mode: str) -> dict:
+            env = dict(os.environ)
+            cmd = [sys.executable, str(child), mode, str(path), str(samples), str(chunk)]
+            if mode == "one-core":
+                env["NUMBA_NUM_THREADS"] = "1"
+                if taskset:
+                    cmd = [taskset, "-c", "0", *cmd]
+            out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True, timeout=1800)
+            return json.loads(out.stdout.strip().splitlines()[-1])
+
+        modes = ("one-core", "fresh", "started", "inprocess")
+        got: dict[str, list[dict]] = {m: [] for m in modes}
+        load = os.getloadavg()[0]
+        for _ in range(3):
+            for m in modes:
+                got[m].append(run(m))
+    med = {m: statistics.median(r["seconds"] for r in got[m]) for m in modes}
+    ref = got["one-core"][0]["summary"]
+    same = all(r["summary"] == ref for m in ("one-core", "fresh", "started") for r in got[m])
+    what = f"per-core scaling, sweep --samples {samples} --chunk {chunk}, 3,000 nodes, K=20 (repeated)"
+    note = (f"one core {med['one-core']:.2f} s (taskset -c 0{'' if taskset else ' unavailable'}, 1 numba "
+            f"thread), in-process uncertainty() on both cores {med['inprocess']:.2f} s; identical summaries: "
+            f"{same}; median of 3 alternating fresh processes; load average {load:.1f} at start")
+    return [
+        {"benchmark": f"{what}: 2 process workers, cluster started before", "median_s": med["started"],
+         "target": ">= 1.7x one core", "baseline": "one core (taskset)", "ratio": med["one-core"] / med["started"],
+         "note": note + f"; {med['inprocess'] / med['started']:.2f}x the in-process run on both cores"},
+        {"benchmark": f"{what}: 2 process workers, cluster start-up included", "median_s": med["fresh"],
+         "target": "never slower than the sequential run on both cores", "baseline": "in-process uncertainty()",
+         "ratio": med["inprocess"] / med["fresh"],
+         "note": f"{med['one-core'] / med['fresh']:.2f}x one core"},
+    ]
+
+
+def _worker_start() -> dict:
+    """A fresh one-process local cluster to its first result (spawn, imports, warm-ups, first job),
+    median of 3."""
+    import statistics
+
+    from vaplan import parallel
+
+    times = []
+    for _ in range(3):
+        parallel.shutdown()
+        t0 = time.perf_counter()
+        parallel.run_jobs(abs, [-1, -2], local="processes", workers=1)
+        times.append(time.perf_counter() - t0)
+    parallel.shutdown()
+    return {"benchmark": "per-worker start-up to first result (compiled cache present)",
+            "median_s": statistics.median(times), "target": "<= 2 s (it was 2.25 s)", "baseline": None,
+            "ratio": None, "note": f"a fresh 1-process LocalCluster: spawn, imports, the registered warm-ups "
+                                   f"({len(parallel.registered())}), first job; median of 3, "
+                                   f"{min(times):.2f}-{max(times):.2f} s"}
 
 
 def _simulate() -> dict:
@@ -401,6 +507,8 @@ def run() -> list[dict]:
         _diagnostics(),
         _batches(),
         _malloc(),
+        *_per_core(),
+        _worker_start(),
         *_sweep(),
         _simulate(),
         _predictor(),
