@@ -54,9 +54,10 @@ check-arduino: src/ROSFuse.h tests/arduino/Arduino.h tests/arduino_sketch.cpp $(
 
 host: $(BUILD)/rosfuse_host
 
-# Built with string members as long as a packet allows, so the parse mode has no MCU-only limit.
+# Built with string members as long as a packet allows, at any position, so the parse mode has no
+# MCU-only limit.
 $(BUILD)/rosfuse_host: tools/rosfuse_host.c $(LIB) | $(BUILD)
-	$(CC) -std=c99 -D_POSIX_C_SOURCE=200809L -DROSFUSE_STRING_CAP=256 $(WARN) -Wno-conversion \
+	$(CC) -std=c99 -D_POSIX_C_SOURCE=200809L -DROSFUSE_STRING_CAP=256 -DROSFUSE_STRING_SLOTS=32 $(WARN) -Wno-conversion \
 	  $(CFLAGS) -Isrc tools/rosfuse_host.c src/rosfuse.c -o $@
 
 $(BUILD)/fuzz_parser: fuzz/fuzz_parser.c $(LIB) | $(BUILD)
@@ -128,7 +129,7 @@ mcu: $(MCU_ELF)
 AVR_BUILD  := $(BUILD)/atmega2560
 AVR_ARCH   := -mmcu=atmega2560 -DF_CPU=16000000UL
 # the demo carries no strings: one 16-byte string slot per message instead of 8 x 64
-AVR_LIMITS := -DROSFUSE_MAX_STRINGS=1 -DROSFUSE_STRING_CAP=16
+AVR_LIMITS := -DROSFUSE_STRING_SLOTS=1 -DROSFUSE_STRING_CAP=16
 AVR_CFLAGS := -std=c99 -g -Os -ffunction-sections -fdata-sections $(AVR_ARCH) $(AVR_LIMITS)
 AVR_RAM_BUDGET ?= 6144
 AVR_STACK      ?= 2048

@@ -1,7 +1,8 @@
 /* libFuzzer harness of the ROSFuse C parser: `make -C firmware fuzz`.
  * Feeds arbitrary bytes and checks, besides what ASan/UBSan catch, that
  *   - the receive buffer never passes ROSFUSE_MAX_PACKET and the counters add up;
- *   - every accepted packet re-formats to a packet that parses back to the same members. */
+ *   - every accepted packet re-formats to a packet that parses back to the same members, both held
+ *     in the Fig. 4.12 layout (member k at index k of its type's array, 0 / "" in the others). */
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
@@ -22,17 +23,22 @@ static void declare(rosfuse_t *ctx, rosfuse_message_t *m) {
   rosfuse_add_control(ctx, &m[2]);
 }
 
+/* The same members, and the Fig. 4.12 layout in both: member k at index k of its type's array,
+ * 0 / "" at index k of the others. */
 static void same_members(const rosfuse_message_t *a, const rosfuse_message_t *b) {
   uint8_t k;
-  if (strcmp(a->name, b->name) != 0) abort();
-  for (k = 0; k < a->n_ints; k++)
-    if (a->int_members[k] != b->int_members[k]) abort();
-  for (k = 0; k < a->n_strings; k++)
-    if (strcmp(a->string_members[k], b->string_members[k]) != 0) abort();
-  for (k = 0; k < a->n_floats; k++) {
+  if (strcmp(a->name, b->name) != 0 || a->number_members != b->number_members) abort();
+  for (k = 0; k < a->number_members; k++) {
+    uint8_t t = a->data_types[k];
     float x = a->float_members[k], y = b->float_members[k];
     float d = x > y ? x - y : y - x, ax = x < 0 ? -x : x;
-    if (d > 1e-6f * ax + 1e-30f) abort();
+    if (a->int_members[k] != b->int_members[k] || d > 1e-6f * ax + 1e-30f) abort();
+    if (t != ROSFUSE_INT && (a->int_members[k] != 0 || b->int_members[k] != 0)) abort();
+    if (t != ROSFUSE_FLOAT && (x != 0.0f || y != 0.0f)) abort();
+    if (k < ROSFUSE_STRING_SLOTS) {
+      if (strcmp(a->string_members[k], b->string_members[k]) != 0) abort();
+      if (t != ROSFUSE_STRING && a->string_members[k][0] != '\0') abort();
+    }
   }
 }
 

@@ -38,7 +38,7 @@ static int valid_name(const char *name) {
 
 int rosfuse_message_init(rosfuse_message_t *msg, const char *name, uint8_t number_members,
                          const uint8_t *data_types) {
-  uint8_t i, counts[3] = {0, 0, 0};
+  uint8_t i;
   if (!msg || !valid_name(name) || !data_types || number_members < 1 ||
       number_members > ROSFUSE_MAX_MEMBERS)
     return -1;
@@ -48,13 +48,9 @@ int rosfuse_message_init(rosfuse_message_t *msg, const char *name, uint8_t numbe
   for (i = 0; i < number_members; i++) {
     uint8_t t = data_types[i];
     if (t > ROSFUSE_INT) return -1;
-    if (t == ROSFUSE_STRING && counts[t] >= ROSFUSE_MAX_STRINGS) return -1;
+    if (t == ROSFUSE_STRING && i >= ROSFUSE_STRING_SLOTS) return -1;
     msg->data_types[i] = t;
-    msg->slot[i] = counts[t]++;
   }
-  msg->n_floats = counts[ROSFUSE_FLOAT];
-  msg->n_strings = counts[ROSFUSE_STRING];
-  msg->n_ints = counts[ROSFUSE_INT];
   return 0;
 }
 
@@ -274,29 +270,34 @@ static rosfuse_error_t parse_body(rosfuse_t *ctx) {
   }
   if (!msg) return ROSFUSE_E_UNKNOWN_LABEL;
   if (n_fields != msg->number_members) return ROSFUSE_E_FIELD_COUNT;
+  /* into scratch storage, member m at index m of its type's array and 0 / "" in the others */
   for (m = 0; m < msg->number_members; m++) {
     const char *f = fields[m];
-    uint8_t s = msg->slot[m];
     rosfuse_error_t e;
+    ctx->s_floats[m] = 0.0f;
+    ctx->s_ints[m] = 0;
+    if (m < ROSFUSE_STRING_SLOTS) ctx->s_strings[m][0] = '\0';
     switch (msg->data_types[m]) {
       case ROSFUSE_FLOAT:
-        if (!float_grammar(f) || !decimal_to_float(f, &ctx->s_floats[s])) return ROSFUSE_E_BAD_FLOAT;
+        if (!float_grammar(f) || !decimal_to_float(f, &ctx->s_floats[m])) return ROSFUSE_E_BAD_FLOAT;
         break;
       case ROSFUSE_INT:
-        e = parse_int(f, &ctx->s_ints[s]);
+        e = parse_int(f, &ctx->s_ints[m]);
         if (e != ROSFUSE_OK) return e;
         break;
-      default:
-        e = unescape(f, ctx->s_strings[s], ROSFUSE_STRING_CAP);
+      default: /* rosfuse_message_init() keeps string members below ROSFUSE_STRING_SLOTS */
+        e = unescape(f, ctx->s_strings[m], ROSFUSE_STRING_CAP);
         if (e != ROSFUSE_OK) return e;
         break;
     }
   }
   /* commit under the sequence lock */
+  m = msg->number_members;
   msg->seq++;
-  memcpy(msg->float_members, ctx->s_floats, sizeof(float) * msg->n_floats);
-  memcpy(msg->int_members, ctx->s_ints, sizeof(int32_t) * msg->n_ints);
-  memcpy(msg->string_members, ctx->s_strings, sizeof(ctx->s_strings[0]) * msg->n_strings);
+  memcpy(msg->float_members, ctx->s_floats, sizeof(float) * m);
+  memcpy(msg->int_members, ctx->s_ints, sizeof(int32_t) * m);
+  memcpy(msg->string_members, ctx->s_strings,
+         sizeof(ctx->s_strings[0]) * (m < ROSFUSE_STRING_SLOTS ? m : ROSFUSE_STRING_SLOTS));
   msg->updated = 1;
   msg->seq++;
   ctx->last_message = msg;
@@ -364,13 +365,13 @@ void rosfuse_reset(rosfuse_t *ctx) {
 
 int rosfuse_set_float(rosfuse_message_t *msg, uint8_t member, float value) {
   if (member >= msg->number_members || msg->data_types[member] != ROSFUSE_FLOAT) return -1;
-  msg->float_members[msg->slot[member]] = value;
+  msg->float_members[member] = value;
   return 0;
 }
 
 int rosfuse_set_int(rosfuse_message_t *msg, uint8_t member, int32_t value) {
   if (member >= msg->number_members || msg->data_types[member] != ROSFUSE_INT) return -1;
-  msg->int_members[msg->slot[member]] = value;
+  msg->int_members[member] = value;
   return 0;
 }
 
@@ -380,23 +381,23 @@ int rosfuse_set_string(rosfuse_message_t *msg, uint8_t member, const char *value
     return -1;
   n = strlen(value);
   if (n >= ROSFUSE_STRING_CAP) return -1;
-  memcpy(msg->string_members[msg->slot[member]], value, n + 1);
+  memcpy(msg->string_members[member], value, n + 1);
   return 0;
 }
 
 float rosfuse_get_float(const rosfuse_message_t *msg, uint8_t member) {
   if (member >= msg->number_members || msg->data_types[member] != ROSFUSE_FLOAT) return 0.0f;
-  return msg->float_members[msg->slot[member]];
+  return msg->float_members[member];
 }
 
 int32_t rosfuse_get_int(const rosfuse_message_t *msg, uint8_t member) {
   if (member >= msg->number_members || msg->data_types[member] != ROSFUSE_INT) return 0;
-  return msg->int_members[msg->slot[member]];
+  return msg->int_members[member];
 }
 
 const char *rosfuse_get_string(const rosfuse_message_t *msg, uint8_t member) {
   if (member >= msg->number_members || msg->data_types[member] != ROSFUSE_STRING) return "";
-  return msg->string_members[msg->slot[member]];
+  return msg->string_members[member];
 }
 
 /* The flag is taken and cleared before the copy, and a commit that lands in between shows as a
@@ -527,12 +528,11 @@ size_t rosfuse_format(const rosfuse_message_t *msg, uint8_t *out, size_t cap) {
   put(&s, '&');
   for (c = msg->name; *c; c++) put(&s, *c);
   for (m = 0; m < msg->number_members; m++) {
-    uint8_t k = msg->slot[m];
     put(&s, ',');
     switch (msg->data_types[m]) {
-      case ROSFUSE_FLOAT: put_float(&s, msg->float_members[k]); break;
-      case ROSFUSE_INT: put_int(&s, msg->int_members[k]); break;
-      default: put_escaped(&s, msg->string_members[k]); break;
+      case ROSFUSE_FLOAT: put_float(&s, msg->float_members[m]); break;
+      case ROSFUSE_INT: put_int(&s, msg->int_members[m]); break;
+      default: put_escaped(&s, msg->string_members[m]); break;
     }
   }
   put(&s, '\n');

@@ -28,8 +28,11 @@ extern "C" {
 #define ROSFUSE_MAX_NAME 31    /* characters of a label */
 
 /* Storage limits of this library (an MCU choice, not part of the protocol). */
-#ifndef ROSFUSE_MAX_STRINGS
-#define ROSFUSE_MAX_STRINGS 8 /* string members per message */
+#ifndef ROSFUSE_STRING_SLOTS
+#define ROSFUSE_STRING_SLOTS 8 /* member positions 0 .. SLOTS-1 can hold a string */
+#endif
+#if ROSFUSE_STRING_SLOTS < 1 || ROSFUSE_STRING_SLOTS > ROSFUSE_MAX_MEMBERS
+#error "ROSFUSE_STRING_SLOTS must be 1 .. ROSFUSE_MAX_MEMBERS"
 #endif
 #ifndef ROSFUSE_STRING_CAP
 #define ROSFUSE_STRING_CAP 64 /* bytes per string member, NUL included */
@@ -70,16 +73,18 @@ typedef enum {
   ROSFUSE_E_STRING_CAP /* an MCU storage limit, not a protocol error */
 } rosfuse_error_t;
 
-/* The Control / Peripheral message of Fig. 4.12. float_members, string_members and int_members
- * hold the fields of that type in packet order; slot[i] is the index of member i in its array. */
+/* The Control / Peripheral message of Fig. 4.12 (thesis 4.1.10): member i sits at index i of the
+ * array its data_types[i] selects ("if the 4th member of a packet is an integer, then it will be
+ * stored in the 4th element of the integer member array"); the other arrays hold 0 / "" at index
+ * i. string_members has ROSFUSE_STRING_SLOTS entries, so a string member must sit at a position
+ * below it (rosfuse_message_init() refuses others): the default keeps the string storage at 8 x 64
+ * bytes, ROSFUSE_STRING_SLOTS=ROSFUSE_MAX_MEMBERS allows a string anywhere. */
 typedef struct rosfuse_message {
   const char *name;
   uint8_t number_members;
   uint8_t data_types[ROSFUSE_MAX_MEMBERS];
-  uint8_t slot[ROSFUSE_MAX_MEMBERS];
-  uint8_t n_floats, n_strings, n_ints;
   float float_members[ROSFUSE_MAX_MEMBERS];
-  char string_members[ROSFUSE_MAX_STRINGS][ROSFUSE_STRING_CAP];
+  char string_members[ROSFUSE_STRING_SLOTS][ROSFUSE_STRING_CAP];
   int32_t int_members[ROSFUSE_MAX_MEMBERS];
   volatile uint32_t seq;     /* odd while the reader is writing; +2 per received packet */
   volatile uint8_t updated;  /* set on receipt; cleared by rosfuse_snapshot() */
@@ -107,7 +112,7 @@ typedef struct rosfuse {
   /* scratch for a packet being parsed, committed to the message only when valid */
   float s_floats[ROSFUSE_MAX_MEMBERS];
   int32_t s_ints[ROSFUSE_MAX_MEMBERS];
-  char s_strings[ROSFUSE_MAX_STRINGS][ROSFUSE_STRING_CAP];
+  char s_strings[ROSFUSE_STRING_SLOTS][ROSFUSE_STRING_CAP];
   uint8_t tx[ROSFUSE_MAX_PACKET];
   /* counters */
   uint32_t packets, malformed, skipped_bytes;
@@ -119,8 +124,9 @@ typedef struct rosfuse {
 void rosfuse_init(rosfuse_t *ctx, rosfuse_available_fn available, rosfuse_read_fn read,
                   rosfuse_write_fn write, void *user);
 
-/* Declare a message: name (kept by pointer; must outlive msg), member count and type codes.
- * Returns 0, or -1 if the name, count, types or storage limits are invalid. */
+/* Declare a message: name (kept by pointer; must outlive msg), member count and type codes; every
+ * member starts at 0 / "". Returns 0, or -1 if the name, count or types are invalid or a string
+ * member sits at a position >= ROSFUSE_STRING_SLOTS. */
 int rosfuse_message_init(rosfuse_message_t *msg, const char *name, uint8_t number_members,
                          const uint8_t *data_types);
 
@@ -139,7 +145,8 @@ int rosfuse_read(rosfuse_t *ctx);
 /* Drop a half-received packet (e.g. after the link was lost); counts as malformed if one was open. */
 void rosfuse_reset(rosfuse_t *ctx);
 
-/* Setters and getters by member index (packet position). Setters return -1 on a type mismatch. */
+/* Setters and getters by member index (packet position), the same as msg->int_members[member] and
+ * so on, with checks. Setters return -1 on a type mismatch; getters then return 0 / "". */
 int rosfuse_set_float(rosfuse_message_t *msg, uint8_t member, float value);
 int rosfuse_set_int(rosfuse_message_t *msg, uint8_t member, int32_t value);
 int rosfuse_set_string(rosfuse_message_t *msg, uint8_t member, const char *value);

@@ -62,8 +62,9 @@ static void expect_bad(const char *packet, rosfuse_error_t err) {
 static void test_message_init(void) {
   rosfuse_message_t m;
   uint8_t bad_types[] = {0, 3};
-  uint8_t many_strings[ROSFUSE_MAX_STRINGS + 1];
-  memset(many_strings, 1, sizeof many_strings);
+  uint8_t late_string[ROSFUSE_MAX_MEMBERS];
+  uint8_t k;
+  memset(late_string, 2, sizeof late_string);
   CHECK(rosfuse_message_init(&m, "ok_1", 2, bad_types) == -1);
   CHECK(rosfuse_message_init(&m, "1bad", 3, relay_types) == -1);
   CHECK(rosfuse_message_init(&m, "bad-name", 3, relay_types) == -1);
@@ -71,10 +72,46 @@ static void test_message_init(void) {
   CHECK(rosfuse_message_init(&m, "abcdefghijabcdefghijabcdefghijab", 3, relay_types) == -1);
   CHECK(rosfuse_message_init(&m, "abcdefghijabcdefghijabcdefghija", 3, relay_types) == 0);
   CHECK(rosfuse_message_init(&m, "zero", 0, relay_types) == -1);
-  CHECK(rosfuse_message_init(&m, "many", ROSFUSE_MAX_STRINGS + 1, many_strings) == -1);
+  /* a string member must sit below ROSFUSE_STRING_SLOTS (its index in string_members) */
+  late_string[ROSFUSE_STRING_SLOTS - 1] = 1;
+  CHECK(rosfuse_message_init(&m, "late", ROSFUSE_MAX_MEMBERS, late_string) == 0);
+  if (ROSFUSE_STRING_SLOTS < ROSFUSE_MAX_MEMBERS) {
+    late_string[ROSFUSE_STRING_SLOTS] = 1;
+    CHECK(rosfuse_message_init(&m, "late", ROSFUSE_MAX_MEMBERS, late_string) == -1);
+  }
   CHECK(rosfuse_message_init(&m, "mixed", 4, mixed_types) == 0);
-  CHECK(m.n_floats == 1 && m.n_strings == 2 && m.n_ints == 1);
-  CHECK(m.slot[0] == 0 && m.slot[1] == 0 && m.slot[2] == 0 && m.slot[3] == 1);
+  for (k = 0; k < ROSFUSE_MAX_MEMBERS; k++) /* every member starts at 0 / "" */
+    CHECK(m.float_members[k] == 0.0f && m.int_members[k] == 0 &&
+          (k >= ROSFUSE_STRING_SLOTS || m.string_members[k][0] == '\0'));
+}
+
+/* Fig. 4.12 (thesis 4.1.10): "if the 4th member of a packet is an integer, then it will be stored in
+ * the 4th element of the integer member array"; the other arrays hold 0 / "" there. */
+static void test_thesis_layout(void) {
+  static const uint8_t types[] = {0, 1, 0, 2, 1};
+  static rosfuse_message_t p;
+  uint8_t k;
+  setup();
+  CHECK(rosfuse_message_init(&p, "p", 5, types) == 0);
+  CHECK(rosfuse_add_control(&ctx, &p) == 0);
+  CHECK(feed("&p,1.5,a,2.5,42,b\n") == ROSFUSE_PACKET && ctx.last_message == &p);
+  CHECK(p.int_members[3] == 42);
+  CHECK(p.float_members[0] == 1.5f && p.float_members[2] == 2.5f);
+  CHECK(strcmp(p.string_members[1], "a") == 0 && strcmp(p.string_members[4], "b") == 0);
+  for (k = 0; k < 5; k++) {
+    CHECK((types[k] == ROSFUSE_INT) == (p.int_members[k] != 0));
+    CHECK((types[k] == ROSFUSE_FLOAT) == (p.float_members[k] != 0.0f));
+    CHECK((types[k] == ROSFUSE_STRING) == (p.string_members[k][0] != '\0'));
+  }
+  /* a second packet overwrites every position, the other arrays' zeros included */
+  CHECK(feed("&p,0,,-0.0,7,\n") == ROSFUSE_PACKET);
+  CHECK(p.int_members[3] == 7 && p.float_members[0] == 0.0f && p.string_members[1][0] == '\0');
+  CHECK(p.int_members[0] == 0 && p.float_members[3] == 0.0f && p.string_members[3][0] == '\0');
+  /* the block of Fig. 4.13: ints at 0-6 and 13, floats at 7-12, each array 14 long */
+  CHECK(feed("&block_1,1,0,120,33,40,512,600,0.5,-1.25,90,0.01,0.02,9.81,25\n") == ROSFUSE_PACKET);
+  CHECK(block.int_members[2] == 120 && block.int_members[13] == 25 && block.int_members[7] == 0);
+  CHECK(block.float_members[7] == 0.5f && block.float_members[9] == 90.0f && block.float_members[13] == 0.0f);
+  CHECK(block.float_members[0] == 0.0f && block.int_members[12] == 0);
 }
 
 static void test_registry(void) {
@@ -392,6 +429,7 @@ static void test_port(void) {
 
 int main(void) {
   test_message_init();
+  test_thesis_layout();
   test_registry();
   test_valid_packets();
   test_framing();

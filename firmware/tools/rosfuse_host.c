@@ -3,8 +3,10 @@
  *   rosfuse_host parse NAME:TYPES...
  *       Feed stdin to the parser with these labels declared as controls (TYPES is a string of type
  *       codes, e.g. relays:222) and print one line per event:
- *         ok NAME i:<int> f:<%.9g> s:<hex bytes> ...      (members in packet order)
+ *         ok NAME f=F0,F1,... s=S0,S1,... i=I0,I1,...    (the message's three arrays, Fig. 4.12)
  *         bad REASON
+ *       Fk is float_members[k] (%.9g), Sk string_members[k] (hex bytes), Ik int_members[k], read
+ *       from the struct itself for every member position k.
  *       then "end packets=N malformed=M skipped=S". Used to test the C and Python parsers against
  *       each other.
  *
@@ -61,18 +63,16 @@ static int cmd_parse(int argc, char **argv) {
     } else if (ev == ROSFUSE_PACKET) {
       const rosfuse_message_t *m = ctx.last_message;
       uint8_t k;
-      printf("ok %s", m->name);
+      printf("ok %s f=", m->name);
+      for (k = 0; k < m->number_members; k++) printf("%s%.9g", k ? "," : "", (double)m->float_members[k]);
+      printf(" s=");
       for (k = 0; k < m->number_members; k++) {
-        if (m->data_types[k] == ROSFUSE_INT) {
-          printf(" i:%ld", (long)rosfuse_get_int(m, k));
-        } else if (m->data_types[k] == ROSFUSE_FLOAT) {
-          printf(" f:%.9g", (double)rosfuse_get_float(m, k));
-        } else {
-          const unsigned char *s = (const unsigned char *)rosfuse_get_string(m, k);
-          printf(" s:");
-          for (; *s; s++) printf("%02x", *s);
-        }
+        const unsigned char *s = (const unsigned char *)m->string_members[k];
+        if (k) printf(",");
+        for (; *s; s++) printf("%02x", *s);
       }
+      printf(" i=");
+      for (k = 0; k < m->number_members; k++) printf("%s%ld", k ? "," : "", (long)m->int_members[k]);
       printf("\n");
     }
   }
