@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from ros_helpers import PY, SRC, _need, ros1_available
+from ros_helpers import PY, SRC, ros1_available
 
+from support import require
 from vaplan.rosfuse.protocol import Message
 
 FIG_4_12 = ["header", "name", "number_members", "data_types", "float_members", "string_members", "int_members"]
@@ -21,7 +22,7 @@ TYPES_4_12 = ["std_msgs/Header", "string", "int32", "int32[]", "float32[]", "str
 
 @pytest.fixture(autouse=True)
 def _ros1(msgs_dir):
-    _need(ros1_available(), "ROS 1 (python3-rospy, python3-genpy, python3-actionlib)")
+    require(ros1_available(), "ROS 1 (python3-rospy, python3-genpy, python3-actionlib)")
     from vaplan.ros.msgs import ros1_messages
 
     return ros1_messages()
@@ -81,25 +82,52 @@ def test_message_round_trips_through_the_ros_wire(values, stamp):
     from vaplan.ros.ros1 import from_ros, to_ros
 
     types = tuple(0 if isinstance(v, float) else 1 if isinstance(v, str) else 2 for v in values)
-    m = Message("block_1", types, tuple(v for v in values if isinstance(v, float)),
-                tuple(v for v in values if isinstance(v, str)),
-                tuple(v for v in values if isinstance(v, int)), stamp=stamp)
+    m = Message("block_1", types, tuple(v if t == 0 else 0.0 for v, t in zip(values, types, strict=True)),
+                tuple(v if t == 1 else "" for v, t in zip(values, types, strict=True)),
+                tuple(v if t == 2 else 0 for v, t in zip(values, types, strict=True)), stamp=stamp)
+    ros = to_ros(m, Peripheral)
+    n = len(values)
+    assert len(ros.float_members) == len(ros.string_members) == len(ros.int_members) == ros.number_members == n
     buf = io.BytesIO()
-    to_ros(m, Peripheral).serialize(buf)
+    ros.serialize(buf)
     back = from_ros(Peripheral().deserialize(buf.getvalue()))
-    assert back.values() == m.values()  # the float32 members are float32 already
-    assert back.data_types == types and back.number_members == len(values)
+    assert back == Message(m.name, types, m.float_members, m.string_members, m.int_members, back.stamp)
+    assert back.values() == values  # the float32 members are float32 already
+    assert back.data_types == types and back.number_members == n
     assert abs(back.stamp - stamp) < 1e-6 * max(1.0, stamp) + 1e-9
     assert all(np.float32(x) == x for x in back.float_members)
 
 
-def test_from_ros_rejects_arrays_that_do_not_fit():
+def test_the_4th_member_is_the_4th_element_on_the_ros_wire():
+    from rosfuse_msgs.msg import Control
+
+    from vaplan.ros.ros1 import from_ros, to_ros
+    from vaplan.rosfuse.protocol import Declaration
+
+    decl = Declaration("led", (0, 1, 0, 2), kind="control")
+    ros = to_ros(Message.from_values(decl, [0.5, "on", -2.0, 7]), Control)
+    assert list(ros.int_members) == [0, 0, 0, 7] and list(ros.string_members) == ["", "on", "", ""]
+    assert list(ros.float_members) == [0.5, 0.0, -2.0, 0.0]
+    buf = io.BytesIO()
+    ros.serialize(buf)
+    raw = buf.getvalue()
+    # the serialized int_members array (the last field): uint32 length 4, then 0, 0, 0, 7 (int32 LE)
+    assert raw.endswith(b"\x04\x00\x00\x00" + b"\x00" * 12 + b"\x07\x00\x00\x00")
+    assert from_ros(Control().deserialize(raw)).values() == [0.5, "on", -2.0, 7]
+
+
+@pytest.mark.parametrize("arrays, words", [
+    ({"int_members": [1]}, "int_members has 1 elements, number_members is 3"),
+    ({"int_members": [1, 0, 1], "float_members": [0.0, 2.5, 0.0]}, "float_members[1] is 2.5 but member 1 is int"),
+])
+def test_from_ros_rejects_arrays_that_do_not_fit(arrays, words):
     from rosfuse_msgs.msg import Control
 
     from vaplan.ros.ros1 import from_ros
 
-    with pytest.raises(ValueError, match="do not match"):
-        from_ros(Control(name="relays", number_members=3, data_types=[2, 2, 2], int_members=[1]))
+    with pytest.raises(ValueError) as info:
+        from_ros(Control(name="relays", number_members=3, data_types=[2, 2, 2], **arrays))
+    assert words in str(info.value)
 
 
 def test_concurrent_generation_is_atomic(tmp_path):

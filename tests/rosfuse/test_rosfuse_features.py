@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from vaplan.rosfuse.features import FeatureExtractor, member_labels
+from vaplan.rosfuse.features import FeatureExtractor
 from vaplan.rosfuse.protocol import Declaration, Message
 
 BLOCK = Declaration(
@@ -19,9 +19,14 @@ TAGGED = Declaration("tag", (1, 0))
 
 
 def test_labels():
-    assert member_labels(BLOCK)[:8] == ("bool_0", "bool_1", "range_0", "range_1", "range_2", "adc_raw_0",
-                                        "adc_raw_1", "roll")
-    assert member_labels(TAGGED) == ("m0", "m1")
+    assert BLOCK.member_names[:8] == ("bool_0", "bool_1", "range_0", "range_1", "range_2", "adc_raw_0",
+                                      "adc_raw_1", "roll")
+    assert TAGGED.member_names == ("m0", "m1")
+
+
+def test_names_that_would_collide_are_refused():
+    with pytest.raises(ValueError, match="members 0 and 2 would both be named 'range_0'"):
+        Declaration("b", (2, 2, 2), ("range", "range", "range_0"))
 
 
 def test_window_statistics():

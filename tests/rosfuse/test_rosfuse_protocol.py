@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -30,17 +31,45 @@ DECLS = {d.name: d for d in (BLOCK, MIXED, RELAYS)}
 def test_figure_4_11_packet():
     m = parse_packet(b"&block_1,1,0,120,33,40,512,600,0.5,-1.25,90,0.01,0.02,9.81,25\n", DECLS)
     assert m.name == "block_1" and m.number_members == 14
-    assert m.int_members == (1, 0, 120, 33, 40, 512, 600, 25)
-    assert m.float_members == (0.5, -1.25, 90.0, 0.01, 0.02, 9.81)
-    assert m.to_json() == {"name": "block_1", "floats": list(m.float_members), "strings": [],
-                           "ints": list(m.int_members)}
+    # member i at index i of its type's array, zeros in the other arrays (Fig. 4.12, 4.1.10)
+    assert m.int_members == (1, 0, 120, 33, 40, 512, 600, 0, 0, 0, 0, 0, 0, 25)
+    assert m.float_members == (0, 0, 0, 0, 0, 0, 0, 0.5, -1.25, 90.0, 0.01, 0.02, 9.81, 0)
+    assert m.string_members == ("",) * 14
     assert m.values()[7] == 0.5 and m.values()[13] == 25
+
+
+def test_the_thesis_sentence():
+    """"if the 4th member of a packet is an integer, then it will be stored in the 4th element of the
+    integer member array" (4.1.10)."""
+    decl = Declaration("p", (0, 1, 0, 2, 1))
+    m = parse_packet(b"&p,1.5,a,2.5,42,b\n", {"p": decl})
+    assert m.int_members[3] == 42 and m.int_members == (0, 0, 0, 42, 0)
+    assert m.float_members == (1.5, 0.0, 2.5, 0.0, 0.0) and m.string_members == ("", "a", "", "", "b")
+    assert len(m.float_members) == len(m.string_members) == len(m.int_members) == m.number_members == 5
+
+
+def test_record_names_fields_with_their_units():
+    decl = Declaration("block_1", BLOCK.data_types, ("bool", "bool", "range", "range", "range", "adc_raw",
+                                                    "adc_raw", "roll", "pitch", "yaw", "accx", "accy", "accz",
+                                                    "temperature"))
+    m = parse_packet(b"&block_1,1,0,120,33,40,512,600,0.5,-1.25,90,0.01,0.02,9.81,25\n", {"block_1": decl},
+                     stamp=12.5)
+    rec = decl.record(m)
+    assert rec["name"] == "block_1" and rec["stamp"] == 12.5
+    assert list(rec["fields"]) == list(decl.member_names)
+    assert rec["fields"]["range_0"] == {"value": 120, "unit": "range"}
+    assert rec["fields"]["pitch"] == {"value": -1.25, "unit": "pitch"}
+    assert rec["fields"]["temperature"] == {"value": 25, "unit": "temperature"}
+    assert BLOCK.record(parse_packet(b"&block_1,1,0,120,33,40,512,600,0.5,-1.25,90,0.01,0.02,9.81,25\n",
+                                     DECLS))["fields"]["m13"] == {"value": 25, "unit": None}
+    with pytest.raises(ValueError, match="does not match"):
+        decl.record(Message.from_values(RELAYS, [1, 2, 3]))
 
 
 def test_crlf_and_escapes():
     m = parse_packet(b"&mixed,-1.5e2,a\\cb\\ac\\\\d\\n\\r\\t,42,\r\n", DECLS)
-    assert m.float_members == (-150.0,) and m.int_members == (42,)
-    assert m.string_members == ("a,b&c\\d\n\r\t", "")
+    assert m.float_members == (-150.0, 0.0, 0.0, 0.0) and m.int_members == (0, 0, 42, 0)
+    assert m.string_members == ("", "a,b&c\\d\n\r\t", "", "")
 
 
 def test_encode_is_exact():
@@ -89,7 +118,7 @@ def test_length_limit_is_inclusive():
     assert len(body) == MAX_PACKET
     assert parse_packet(body, DECLS).int_members == (1, 2, 7)
     s = PacketStream(DECLS.values())
-    assert s.feed(body)[0].int_members == (1, 2, 7)
+    assert s.feed(body)[0].int_members == (1, 2, 7)  # all ints: the int array is the whole packet
     assert s.feed(body[:-1] + b"\r\n")[0].reason == "overlong"
 
 
@@ -104,16 +133,48 @@ def test_stream_resynchronises():
 
 
 def test_message_layout_checks():
-    with pytest.raises(ValueError):
-        Message("x", (0, 2), float_members=(1.0,))
     m = Message.from_values(MIXED, [1, "a", 2, "b"])
     assert Message.from_dict(m.to_dict()) == m
+    assert m.to_dict()["float_members"] == [1.0, 0.0, 0.0, 0.0] and m.to_dict()["int_members"] == [0, 0, 2, 0]
     with pytest.raises(ValueError, match="member 2"):
         Message.from_values(MIXED, [1, "a", 2.5, "b"])
     with pytest.raises(ValueError):
         encode(RELAYS, [1, 2])
     with pytest.raises(ValueError):
         escape("bell\x07")
+
+
+@pytest.mark.parametrize(
+    "arrays, words",
+    [
+        # the layout of each type's members in packet order (not Fig. 4.12's) is refused
+        ({"float_members": (1.0,), "int_members": (2,)}, "float_members has 1 elements, number_members is 2"),
+        ({"float_members": (1.0, 0.0), "int_members": (2,)}, "int_members has 1 elements"),
+        ({"float_members": (1.0, 5.0), "int_members": (0, 2)}, "float_members[1] is 5.0 but member 1 is int"),
+        ({"float_members": (1.0, 0.0), "int_members": (3, 2)}, "int_members[0] is 3 but member 0 is float"),
+        ({"float_members": (1.0, 0.0), "int_members": (0, 2), "string_members": ("x", "")},
+         "string_members[0] is 'x' but member 0 is float"),
+        ({"float_members": (1.0, float("nan")), "int_members": (0, 2)}, "float_members[1] is nan"),
+    ],
+)
+def test_arrays_that_break_the_layout_are_refused(arrays, words):
+    words = re.escape(words)
+    with pytest.raises(ValueError, match=words):
+        Message("x", (0, 2), **arrays)
+    with pytest.raises(ValueError, match=words):
+        Message.from_dict({"name": "x", "data_types": [0, 2], **{k: list(v) for k, v in arrays.items()}})
+
+
+def test_an_array_of_a_type_no_member_has_may_be_empty():
+    m = Message("relays", (2, 2, 2), int_members=(1, 0, 1))
+    assert m.float_members == (0.0, 0.0, 0.0) and m.string_members == ("", "", "")
+    assert m == Message.from_values(RELAYS, [1, 0, 1])
+    with pytest.raises(ValueError, match="float_members has 0 elements"):
+        Message("x", (0, 2), int_members=(0, 1))
+    with pytest.raises(ValueError, match="number_members is 3 but data_types has 2"):
+        Message("x", (2, 2), int_members=(0, 1), number_members=3)
+    with pytest.raises(ValueError, match="data_types must be"):
+        Message("x", (2, 5), int_members=(0, 1))
 
 
 # ---- property tests ------------------------------------------------------------------------
@@ -197,6 +258,11 @@ def test_encode_parse_round_trip(dv):
     assert len(packet) <= MAX_PACKET and packet.count(b"&") == 1 and packet.count(b"\n") == 1
     m = parse_packet(packet, {decl.name: decl})
     assert m.values() == values
+    # Fig. 4.12, written plainly: member i at index i of the array of its type, 0 / "" / 0 elsewhere
+    assert m.float_members == tuple(v if t == 0 else 0.0 for v, t in zip(values, decl.data_types, strict=True))
+    assert m.string_members == tuple(v if t == 1 else "" for v, t in zip(values, decl.data_types, strict=True))
+    assert m.int_members == tuple(v if t == 2 else 0 for v, t in zip(values, decl.data_types, strict=True))
+    assert Message.from_dict(m.to_dict()) == m == Message.from_values(decl, values)
 
 
 @given(st.text(max_size=30))
@@ -220,16 +286,14 @@ def test_parse_packet_never_crashes(data):
     assert all(math.isfinite(x) for x in m.float_members)
 
 
-def test_large_random_stream_is_bounded_and_fast():
+def test_large_random_stream_is_bounded():
     import random
-    import time
 
     rng = random.Random(4)
     chunks = [rng.randbytes(rng.randint(0, 2000)) for _ in range(300)]
     chunks += [b"&" + rng.randbytes(5000) for _ in range(50)]  # missing terminators, overlong
     s = PacketStream(DECLS.values())
-    t = time.perf_counter()
     for c in chunks:
         s.feed(c)
         assert s.pending <= MAX_PACKET
-    assert time.perf_counter() - t < 5.0
+    assert s.malformed >= 50

@@ -89,7 +89,8 @@ def to_ros(message: Message, cls: type) -> Any:
 
 def from_ros(msg: Any) -> Message:
     """A ``rosfuse_msgs/Peripheral`` or ``Control`` as a :class:`~vaplan.rosfuse.protocol.Message`
-    (``ValueError`` when its arrays do not fit its ``data_types``)."""
+    (``ValueError`` when its arrays break the Fig. 4.12 layout: ``number_members`` elements each,
+    member *i* at index *i* of its type's array, 0 / "" elsewhere)."""
     return Message(name=msg.name, data_types=tuple(msg.data_types),
                    float_members=tuple(float(x) for x in msg.float_members),
                    string_members=tuple(msg.string_members), int_members=tuple(msg.int_members),

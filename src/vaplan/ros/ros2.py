@@ -94,6 +94,8 @@ def to_ros2(message: Message, cls: type) -> Any:
 
 
 def from_ros2(msg: Any) -> Message:
+    """A ROS 2 ``Peripheral`` or ``Control`` sample as a :class:`~vaplan.rosfuse.protocol.Message`
+    (``ValueError`` when its arrays break the Fig. 4.12 layout)."""
     return Message(name=msg.name, data_types=tuple(msg.data_types),
                    float_members=tuple(float(x) for x in msg.float_members),
                    string_members=tuple(msg.string_members), int_members=tuple(msg.int_members),

@@ -9,8 +9,9 @@ peripheral and maps them to a flat ``dict[str, float]``::
 
 Keys are ``<peripheral>.<member>.<stat>`` with stat in ``last``, ``mean``, ``min``, ``max``,
 ``std`` (population), ``delta`` (last minus oldest in the window), plus ``<peripheral>.count``
-(messages seen). A member is named by its ``<UNITS>`` label, suffixed ``_0``, ``_1``, ... when the
-label repeats (``bool_0``, ``bool_1``, ``range_0`` ...), or ``m<i>`` (packet position) without units.
+(messages seen). A member is named by :attr:`Declaration.member_names
+<vaplan.rosfuse.protocol.Declaration.member_names>`: its ``<UNITS>`` label, suffixed ``_0``, ``_1``,
+... when the label repeats (``bool_0``, ``bool_1``, ``range_0`` ...), or ``m<i>`` without units.
 String members are not features. Every update returns the features of all peripherals seen so far,
 so a predictor always receives the same keys once each peripheral has reported.
 """
@@ -24,27 +25,9 @@ from collections.abc import Iterable
 from vaplan._checks import check_int
 from vaplan.rosfuse.protocol import FLOAT, INT, STRING, Declaration, Message
 
-__all__ = ["FeatureExtractor", "member_labels", "STATS"]
+__all__ = ["FeatureExtractor", "STATS"]
 
 STATS = ("last", "mean", "min", "max", "std", "delta")
-
-
-def member_labels(decl: Declaration) -> tuple[str, ...]:
-    """Feature names of a declaration's members, in packet order (strings included)."""
-    if not decl.units:
-        return tuple(f"m{i}" for i in range(decl.number_members))
-    totals: dict[str, int] = {}
-    for u in decl.units:
-        totals[u] = totals.get(u, 0) + 1
-    seen: dict[str, int] = {}
-    out = []
-    for u in decl.units:
-        if totals[u] > 1:
-            out.append(f"{u}_{seen.get(u, 0)}")
-            seen[u] = seen.get(u, 0) + 1
-        else:
-            out.append(u)
-    return tuple(out)
 
 
 class FeatureExtractor:
@@ -61,7 +44,7 @@ class FeatureExtractor:
     def __init__(self, declarations: Iterable[Declaration], *, window: int = 10):
         self.window = check_int(window, "window", low=1)  # an InputError, so also a ValueError
         self._decls = {d.name: d for d in declarations}
-        self._labels = {n: member_labels(d) for n, d in self._decls.items()}
+        self._labels = {n: d.member_names for n, d in self._decls.items()}
         self._hist: dict[str, list[deque]] = {}
         self._count: dict[str, int] = {}
         self._features: dict[str, float] = {}

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import cast
 
@@ -30,6 +30,7 @@ __all__ = [
     "INT_MAX",
     "Declaration",
     "Message",
+    "member_names",
     "MalformedPacket",
     "Malformed",
     "escape",
@@ -78,6 +79,57 @@ class MalformedPacket(ValueError):
         super().__init__(f"{reason}: {detail}" if detail else reason)
 
 
+def member_names(units: Sequence[str], number_members: int) -> tuple[str, ...]:
+    """Names of a declaration's members in packet order, from its ``<UNITS>`` labels.
+
+    A label names its member; a label given more than once is suffixed ``_0``, ``_1``, ... in packet
+    order (``bool_0``, ``bool_1``); without units the members are ``m0``, ``m1``, ...
+
+    Parameters
+    ----------
+    units : sequence of str
+        One label per member, or empty.
+    number_members : int
+        The member count.
+
+    Returns
+    -------
+    tuple of str
+        One name per member (not checked for uniqueness: :class:`Declaration` does that).
+
+    Examples
+    --------
+    >>> member_names(("bool", "bool", "range"), 3)
+    ('bool_0', 'bool_1', 'range')
+    >>> member_names((), 2)
+    ('m0', 'm1')
+    """
+    if not units:
+        return tuple(f"m{i}" for i in range(number_members))
+    totals: dict[str, int] = {}
+    for u in units:
+        totals[u] = totals.get(u, 0) + 1
+    seen: dict[str, int] = {}
+    out = []
+    for u in units:
+        if totals[u] > 1:
+            out.append(f"{u}_{seen.get(u, 0)}")
+            seen[u] = seen.get(u, 0) + 1
+        else:
+            out.append(u)
+    return tuple(out)
+
+
+def duplicate_name(names: Sequence[str]) -> tuple[int, int] | None:
+    """The packet positions of the first two members that share a name, or None."""
+    first: dict[str, int] = {}
+    for i, n in enumerate(names):
+        if n in first:
+            return first[n], i
+        first[n] = i
+    return None
+
+
 @dataclass(frozen=True)
 class Declaration:
     """One ``<CONTROL>`` or ``<PERIP>`` entry of the configuration file (Fig. 4.13).
@@ -92,12 +144,16 @@ class Declaration:
         One unit label per member, or empty when the file gives none.
     kind : str
         ``"control"`` (host to MCU) or ``"peripheral"`` (MCU to host).
+    names : tuple of str
+        One name per member (``<NAMES>``, a vaplan addition to Fig. 4.13), or empty: the members are
+        then named after their units (:func:`member_names`).
     """
 
     name: str
     data_types: tuple[int, ...]
     units: tuple[str, ...] = ()
     kind: str = "peripheral"
+    names: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if not NAME_RE.match(self.name):
@@ -108,6 +164,16 @@ class Declaration:
             raise ValueError(f"{self.name}: type codes must be 0, 1 or 2")
         if self.units and len(self.units) != len(self.data_types):
             raise ValueError(f"{self.name}: {len(self.units)} units for {len(self.data_types)} members")
+        if self.names and len(self.names) != len(self.data_types):
+            raise ValueError(f"{self.name}: {len(self.names)} names for {len(self.data_types)} members")
+        bad = next((n for n in self.names if not NAME_RE.match(n)), None)
+        if bad is not None:
+            raise ValueError(f"{self.name}: member name {bad!r} must match [A-Za-z_][A-Za-z0-9_]* "
+                             f"(at most {MAX_NAME} characters)")
+        clash = duplicate_name(self.member_names)
+        if clash is not None:
+            i, j = clash
+            raise ValueError(f"{self.name}: members {i} and {j} would both be named {self.member_names[i]!r}")
         if self.kind not in ("control", "peripheral"):
             raise ValueError(f"kind must be 'control' or 'peripheral', got {self.kind!r}")
 
@@ -115,10 +181,54 @@ class Declaration:
     def number_members(self) -> int:
         return len(self.data_types)
 
+    @property
+    def member_names(self) -> tuple[str, ...]:
+        """The members' names in packet order: ``names``, else :func:`member_names` of the units."""
+        return self.names or member_names(self.units, self.number_members)
+
+    def record(self, message: Message) -> dict:
+        """The ``vaplan rosfuse echo`` line of a message of this declaration.
+
+        Parameters
+        ----------
+        message : Message
+            A message with this declaration's name and types.
+
+        Returns
+        -------
+        dict
+            ``{"name", "stamp", "fields"}``; ``fields`` maps each member's name, in packet order,
+            to ``{"value": ..., "unit": ...}`` (``unit`` is None when the file gives no units).
+
+        Examples
+        --------
+        >>> d = Declaration("arm", (0, 2), units=("deg", "count"), names=("elbow", "grips"))
+        >>> d.record(Message.from_values(d, [12.5, 3]))["fields"]
+        {'elbow': {'value': 12.5, 'unit': 'deg'}, 'grips': {'value': 3, 'unit': 'count'}}
+        """
+        if message.name != self.name or tuple(message.data_types) != self.data_types:
+            raise ValueError(f"message {message.name!r} does not match declaration {self.name!r}")
+        units: Sequence[str | None] = self.units or [None] * self.number_members
+        fields = {n: {"value": v, "unit": u}
+                  for n, v, u in zip(self.member_names, message.values(), units, strict=True)}
+        return {"name": self.name, "stamp": message.stamp, "fields": fields}
+
+
+_FILLERS: tuple[float | str | int, ...] = (0.0, "", 0)  # by type code: FLOAT, STRING, INT
+_ARRAYS = ("float_members", "string_members", "int_members")
+
 
 @dataclass(frozen=True)
 class Message:
-    """The Control / Peripheral message of Fig. 4.12.
+    """The Control / Peripheral message of Fig. 4.12 (thesis 4.1.10).
+
+    Each of ``float_members``, ``string_members`` and ``int_members`` has ``number_members``
+    elements, and member *i* sits at index *i* of the array its ``data_types[i]`` selects: "if the
+    4th member of a packet is an integer, then it will be stored in the 4th element of the integer
+    member array". The other two arrays hold ``0.0`` / ``""`` / ``0`` at that index; a message
+    whose arrays have another length, or a non-zero (non-empty) value where its member has another
+    type, is a ``ValueError``. An array may be given empty when no member has its type (it is then
+    filled), so ``Message("relays", (2, 2, 2), int_members=(1, 0, 1))`` is complete.
 
     Attributes
     ----------
@@ -127,15 +237,23 @@ class Message:
     data_types : tuple of int
         Which array each packet position goes to (0 = float, 1 = string, 2 = int).
     float_members : tuple of float
-        The float fields in packet order.
+        Member *i* at index *i* where ``data_types[i]`` is 0, else 0.0.
     string_members : tuple of str
-        The string fields in packet order.
+        Member *i* at index *i* where ``data_types[i]`` is 1, else "".
     int_members : tuple of int
-        The int fields in packet order.
+        Member *i* at index *i* where ``data_types[i]`` is 2, else 0.
     stamp : float
         The header time (seconds, host clock at receipt; 0.0 when not stamped).
     number_members : int
         The member count (-1: not set; the length of ``data_types``).
+
+    Examples
+    --------
+    >>> m = Message.from_values(Declaration("mixed", (0, 1, 2, 1)), [2.5, "a", 7, "b"])
+    >>> m.float_members, m.string_members, m.int_members
+    ((2.5, 0.0, 0.0, 0.0), ('', 'a', '', 'b'), (0, 0, 7, 0))
+    >>> m.values()
+    [2.5, 'a', 7, 'b']
     """
 
     name: str
@@ -147,29 +265,32 @@ class Message:
     number_members: int = field(default=-1)
 
     def __post_init__(self) -> None:
+        types = tuple(self.data_types)
+        object.__setattr__(self, "data_types", types)
         if self.number_members == -1:
-            object.__setattr__(self, "number_members", len(self.data_types))
-        if self.number_members != len(self.data_types):
-            raise ValueError("number_members must equal len(data_types)")
-        counts = [sum(1 for t in self.data_types if t == code) for code in (FLOAT, STRING, INT)]
-        have = [len(self.float_members), len(self.string_members), len(self.int_members)]
-        if counts != have:
-            raise ValueError(f"{self.name}: member arrays {have} do not match data_types {counts}")
+            object.__setattr__(self, "number_members", len(types))
+        n = self.number_members
+        if n != len(types):
+            raise ValueError(f"{self.name}: number_members is {n} but data_types has {len(types)} entries")
+        if any(t not in TYPE_NAMES for t in types):
+            raise ValueError(f"{self.name}: data_types must be 0 (float), 1 (string) or 2 (int), got {list(types)}")
+        for code, attr in enumerate(_ARRAYS):
+            arr = tuple(getattr(self, attr))
+            if not arr and code not in types:
+                arr = (_FILLERS[code],) * n
+            if len(arr) != n:
+                raise ValueError(f"{self.name}: {attr} has {len(arr)} elements, number_members is {n} "
+                                 "(every array holds one element per member)")
+            for i, (v, t) in enumerate(zip(arr, types, strict=True)):
+                if t != code and v != _FILLERS[code]:
+                    raise ValueError(f"{self.name}: {attr}[{i}] is {v!r} but member {i} is {TYPE_NAMES[t]} "
+                                     f"({attr} holds {_FILLERS[code]!r} there)")
+            object.__setattr__(self, attr, arr)
 
     def values(self) -> list[float | str | int]:
         """The members in packet order."""
-        its: dict[int, Iterator[float | str | int]] = {
-            FLOAT: iter(self.float_members), STRING: iter(self.string_members), INT: iter(self.int_members)}
-        return [next(its[t]) for t in self.data_types]
-
-    def to_json(self) -> dict:
-        """The ``vaplan rosfuse echo`` line: ``{"name", "floats", "strings", "ints"}``."""
-        return {
-            "name": self.name,
-            "floats": list(self.float_members),
-            "strings": list(self.string_members),
-            "ints": list(self.int_members),
-        }
+        arrays: tuple[tuple, ...] = (self.float_members, self.string_members, self.int_members)
+        return [arrays[t][i] for i, t in enumerate(self.data_types)]
 
     def to_dict(self) -> dict:
         """The full Fig. 4.12 layout (what the Zenoh and ROS 2 topics carry, as JSON).
@@ -192,6 +313,7 @@ class Message:
 
     @classmethod
     def from_dict(cls, d: Mapping) -> Message:
+        """The inverse of :meth:`to_dict` (``ValueError`` when the arrays do not fit ``data_types``)."""
         return cls(
             name=str(d["name"]),
             data_types=tuple(int(t) for t in d["data_types"]),
@@ -199,18 +321,20 @@ class Message:
             string_members=tuple(str(x) for x in d.get("string_members", ())),
             int_members=tuple(int(x) for x in d.get("int_members", ())),
             stamp=float(d.get("stamp", 0.0)),
+            number_members=int(d.get("number_members", -1)),
         )
 
     @classmethod
     def from_values(cls, decl: Declaration, values: Sequence, *, stamp: float = 0.0) -> Message:
         """Build a message from values in packet order (checked with :func:`coerce_values`)."""
-        pairs = list(zip(coerce_values(decl, values), decl.data_types, strict=True))
+        vals = coerce_values(decl, values)
+        types = decl.data_types
         return cls(  # coerce_values gives a float, str or int by the member's type code
             name=decl.name,
-            data_types=decl.data_types,
-            float_members=tuple(cast(float, v) for v, t in pairs if t == FLOAT),
-            string_members=tuple(cast(str, v) for v, t in pairs if t == STRING),
-            int_members=tuple(cast(int, v) for v, t in pairs if t == INT),
+            data_types=types,
+            float_members=tuple(cast(float, v) if t == FLOAT else 0.0 for v, t in zip(vals, types, strict=True)),
+            string_members=tuple(cast(str, v) if t == STRING else "" for v, t in zip(vals, types, strict=True)),
+            int_members=tuple(cast(int, v) if t == INT else 0 for v, t in zip(vals, types, strict=True)),
             stamp=stamp,
         )
 
@@ -279,6 +403,14 @@ def format_float(x: float) -> str:
     return repr(float(x))
 
 
+def _shown(v: object) -> str:
+    """``repr(v)`` cut to 40 characters (an int too long for ``repr`` is described by its size)."""
+    if isinstance(v, int) and v.bit_length() > 128:
+        return f"<an integer of about {int(v.bit_length() * 0.30103) + 1} digits>"
+    text = repr(v)
+    return text if len(text) <= 40 else text[:40] + "..."
+
+
 def coerce_values(decl: Declaration, values: Sequence) -> list[float | str | int]:
     """Check and convert values (Python objects or their text) against a declaration.
 
@@ -292,30 +424,34 @@ def coerce_values(decl: Declaration, values: Sequence) -> list[float | str | int
         where = f"{decl.name} member {i} ({TYPE_NAMES[t]})"
         if t == STRING:
             if not isinstance(v, str):
-                raise ValueError(f"{where}: expected a string, got {v!r}")
+                raise ValueError(f"{where}: expected a string, got {_shown(v)}")
             escape(v)  # raises on uncarryable characters
             out.append(v)
         elif t == INT:
             if isinstance(v, str):
                 if not _INT_RE.match(v):
-                    raise ValueError(f"{where}: not an integer: {v!r}")
+                    raise ValueError(f"{where}: not an integer: {_shown(v)}")
+                if len(v.lstrip("+-").lstrip("0")) > 10:  # past int32 (and maybe past int()'s digit limit)
+                    raise ValueError(f"{where}: {_shown(v)} is outside the 32-bit range")
                 v = int(v)
             if isinstance(v, bool) or not isinstance(v, int):
-                raise ValueError(f"{where}: expected an integer, got {v!r}")
+                raise ValueError(f"{where}: expected an integer, got {_shown(v)}")
             if not INT_MIN <= v <= INT_MAX:
-                raise ValueError(f"{where}: {v} is outside the 32-bit range")
+                raise ValueError(f"{where}: {_shown(v)} is outside the 32-bit range")
             out.append(v)
         else:
             if isinstance(v, str):
                 if not _FLOAT_RE.match(v):
-                    raise ValueError(f"{where}: not a number: {v!r}")
-                v = float(v)
-            if isinstance(v, bool) or not isinstance(v, int | float):
-                raise ValueError(f"{where}: expected a number, got {v!r}")
-            v = float(v)
-            if not math.isfinite(v):
-                raise ValueError(f"{where}: must be finite, got {v!r}")
-            out.append(v)
+                    raise ValueError(f"{where}: not a number: {_shown(v)}")
+            elif isinstance(v, bool) or not isinstance(v, int | float):
+                raise ValueError(f"{where}: expected a number, got {_shown(v)}")
+            try:
+                x = float(v)
+            except OverflowError:
+                x = math.inf
+            if not math.isfinite(x):
+                raise ValueError(f"{where}: must be a finite float, got {_shown(v)}")
+            out.append(x)
     return out
 
 
@@ -372,7 +508,7 @@ def parse_packet(body: bytes, declarations: Mapping[str, Declaration], *, stamp:
     Returns
     -------
     Message
-        The packet's fields by type, in packet order.
+        The packet's members, member *i* at index *i* of its type's array (Fig. 4.12).
 
     Raises
     ------
@@ -400,9 +536,10 @@ def parse_packet(body: bytes, declarations: Mapping[str, Declaration], *, stamp:
         raise MalformedPacket("unknown-label", repr(label[:40]))
     if len(fields) != decl.number_members:
         raise MalformedPacket("field-count", f"{label}: {len(fields)} fields, declared {decl.number_members}")
-    floats: list[float] = []
-    strings: list[str] = []
-    ints: list[int] = []
+    n = decl.number_members
+    floats: list[float] = [0.0] * n
+    strings: list[str] = [""] * n
+    ints: list[int] = [0] * n
     for i, (f, t) in enumerate(zip(fields, decl.data_types, strict=True)):
         if t == FLOAT:
             if not _FLOAT_RE.match(f):
@@ -410,16 +547,16 @@ def parse_packet(body: bytes, declarations: Mapping[str, Declaration], *, stamp:
             x = float(f)
             if not math.isfinite(x):
                 raise MalformedPacket("bad-float", f"{label} member {i}: overflows")
-            floats.append(x)
+            floats[i] = x
         elif t == INT:
             if not _INT_RE.match(f):
                 raise MalformedPacket("bad-int", f"{label} member {i}: {f[:40]!r}")
-            n = int(f)
-            if not INT_MIN <= n <= INT_MAX:
+            v = int(f)
+            if not INT_MIN <= v <= INT_MAX:
                 raise MalformedPacket("int-range", f"{label} member {i}: {f[:40]}")
-            ints.append(n)
+            ints[i] = v
         else:
-            strings.append(unescape(f))
+            strings[i] = unescape(f)
     return Message(label, decl.data_types, tuple(floats), tuple(strings), tuple(ints), stamp)
 
 
