@@ -103,7 +103,7 @@ class Bridge:
         serial = self._serial_mod
         try:
             ser = serial.Serial(self.port, self.baud, timeout=self.read_timeout_s, write_timeout=1.0)
-        except (serial.SerialException, OSError, ValueError) as exc:
+        except (serial.SerialException, OSError, ValueError, OverflowError) as exc:
             raise LinkError(f"{self.port}: cannot open: {exc}") from None
         self._ser = ser
         if self._ever_connected:
