@@ -34,8 +34,10 @@ def main() -> int:
         if not bus.wait_matched(topic, 30):
             return 1
         bus.publish(topic, m)
-        time.sleep(1.0)  # reliable: let the sample be acknowledged
-        return 0
+        from cyclonedds.util import duration
+
+        # reliable: stay until the matched reader has acknowledged the sample
+        return 0 if bus.advertise(topic).wait_for_acks(duration(seconds=30)) else 1
     finally:
         bus.close()
 

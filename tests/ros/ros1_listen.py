@@ -1,6 +1,9 @@
 """A rospy subscriber in its own process: print each rosfuse_msgs message on TOPIC as a JSON line.
 
     python ros1_listen.py TOPIC COUNT
+
+On stderr it says "subscribed" once registered with the master and "connected" once connected to a
+publisher of the topic.
 """
 
 import json
@@ -33,8 +36,12 @@ def main() -> int:
         if seen[0] >= count:
             done.set()
 
-    rospy.Subscriber(topic, cls, on, queue_size=10000, tcp_nodelay=True)
+    sub = rospy.Subscriber(topic, cls, on, queue_size=10000, tcp_nodelay=True)
     print("subscribed", file=sys.stderr, flush=True)
+    deadline = time.monotonic() + 60
+    while not sub.get_num_connections() and time.monotonic() < deadline and not done.is_set():
+        time.sleep(0.01)
+    print("connected" if sub.get_num_connections() or done.is_set() else "not connected", file=sys.stderr, flush=True)
     done.wait(120)
     shutdown()
     return 0 if done.is_set() else 1

@@ -16,6 +16,8 @@ from pathlib import Path
 
 import pytest
 
+from support import require
+
 ROOT = Path(__file__).resolve().parents[2]
 SRC = ROOT / "src"
 HERE = Path(__file__).resolve().parent
@@ -26,6 +28,7 @@ _spec = importlib.util.spec_from_file_location("_rosfuse_fixtures", ROOT / "test
 _rosfuse = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(_rosfuse)
 Pty = _rosfuse.Pty
+FakeDevice = _rosfuse.FakeDevice
 write_config = _rosfuse.write_config
 rosfuse_host = _rosfuse.rosfuse_host
 pty_pair = _rosfuse.pty_pair
@@ -49,12 +52,6 @@ def read_packet(fd: int, timeout: float = 20.0) -> bytes:
         if select.select([fd], [], [], 0.1)[0]:
             data += os.read(fd, 256)
     return data
-
-
-def _need(available: bool, what: str) -> None:
-    """Skip when missing locally, fail in CI (``VAPLAN_REQUIRE_SERVICES``)."""
-    if not available:
-        _rosfuse._need(what)
 
 
 def ros1_available() -> bool:
@@ -86,7 +83,7 @@ def msgs_dir():
 @pytest.fixture
 def rosmaster(msgs_dir):
     """A fresh ``rosmaster --core`` on 127.0.0.1:<free port>, stopped afterwards."""
-    _need(ros1_available(), "ROS 1 (rosmaster, python3-rospy, python3-actionlib)")
+    require(ros1_available(), "ROS 1 (rosmaster, python3-rospy, python3-actionlib)")
     from vaplan.ros.master import RosMaster
 
     with RosMaster() as m:
@@ -116,15 +113,6 @@ def module_server(ros_env):
     yield proc
     _, err = stop(proc, timeout=30)
     assert proc.returncode == 0, err
-
-
-def wait_for(cond, timeout: float = 20.0, what: str = "condition") -> None:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if cond():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def topic_publishers(master, topic: str) -> list[str]:

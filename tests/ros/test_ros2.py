@@ -8,12 +8,16 @@ import os
 import random
 import struct
 import subprocess
-import time
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from ros_helpers import HERE, LED, PY, VAPLAN, _need, read_packet, stop, write_config
+from ros_helpers import HERE, LED, PY, VAPLAN, FakeDevice, stop, write_config
+
+from support import require
+from vaplan.rosfuse.config import load_config
+from vaplan.rosfuse.fake import fake_values
 
 
 def _have_cyclone() -> bool:
@@ -26,7 +30,7 @@ def _have_cyclone() -> bool:
 
 @pytest.fixture(autouse=True)
 def _cyclone():
-    _need(_have_cyclone(), "cyclonedds (pip install 'vaplan[ros]')")
+    require(_have_cyclone(), "cyclonedds (pip install 'vaplan[ros]')")
 
 
 @pytest.fixture
@@ -93,9 +97,10 @@ def test_cdr_bytes_equal_a_plain_encoder(types, data, sec, nsec):
 
     t = ros2_types()
     f32 = st.floats(width=32, allow_nan=False)
-    floats = [data.draw(f32) for c in types if c == 0]
-    strings = [data.draw(st.text(max_size=6)) for c in types if c == 1]
-    ints = [data.draw(st.integers(-(2**31), 2**31 - 1)) for c in types if c == 2]
+    # Fig. 4.12: every array has one element per member, member i at index i of its type's array
+    floats = [data.draw(f32) if c == 0 else 0.0 for c in types]
+    strings = [data.draw(st.text(max_size=6)) if c == 1 else "" for c in types]
+    ints = [data.draw(st.integers(-(2**31), 2**31 - 1)) if c == 2 else 0 for c in types]
     name = data.draw(st.from_regex(r"[A-Za-z_][A-Za-z0-9_]{0,10}", fullmatch=True))
     msg = t["Peripheral"](header=t["Header"](stamp=t["Time"](sec=sec, nanosec=nsec), frame_id=""), name=name,
                           number_members=len(types), data_types=types, float_members=floats,
@@ -107,38 +112,53 @@ def test_cdr_bytes_equal_a_plain_encoder(types, data, sec, nsec):
     assert back == t["Peripheral"].__idl__.deserialize(ref)  # cyclonedds' own
     assert back.int_members == ints and back.string_members == strings and back.name == name
     assert back.float_members == floats and back.header.stamp.nanosec == nsec
+    from vaplan.ros.ros2 import from_ros2, to_ros2
+
+    m = from_ros2(back)  # refuses anything but the Fig. 4.12 layout
+    again = to_ros2(m, t["Peripheral"])
+    assert (again.float_members, again.string_members, again.int_members) == (floats, strings, ints)
 
 
 @pytest.mark.slow
-def test_bridge_ros2_between_processes(pty_pair, tmp_path, dds_env):
-    cfg = write_config(tmp_path, pty_pair.path, LED)
+def test_bridge_ros2_between_processes(tmp_path, dds_env):
+    link = tmp_path / "ttyFAKE"
+    cfg = write_config(tmp_path, str(link), LED)
+    device = FakeDevice(cfg, "--link", str(link), "--rate", "20", env=dds_env)
     bridge = subprocess.Popen([*VAPLAN, "rosfuse", "bridge", str(cfg), "--bus", "ros2"], env=dds_env,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    sub = subprocess.Popen([PY, str(HERE / "dds_peer.py"), "listen", "rosfuse/peripheral/block_1", "3"],
-                           env=dds_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        assert sub.stderr.readline().strip() == "subscribed"
-        packet = b"&block_1,1,0,120,33,40,512,600,0.5,-1.25,90,0.25,0.125,9.5,25\n"
-        end = time.monotonic() + 40
-        while sub.poll() is None and time.monotonic() < end:
-            os.write(pty_pair.master, packet)
-            time.sleep(0.05)
-        out = sub.communicate(timeout=10)[0]
-        msgs = [json.loads(line) for line in out.splitlines()]
+        sub = subprocess.run([PY, str(HERE / "dds_peer.py"), "listen", "rosfuse/peripheral/block_1", "3"],
+                             env=dds_env, capture_output=True, text=True, timeout=90)
+        assert sub.returncode == 0, sub.stderr
+        msgs = [json.loads(line) for line in sub.stdout.splitlines()]
         assert len(msgs) == 3
+        decl = load_config(cfg).peripheral("block_1")
+        rounds = []
         for m in msgs:
-            assert m["name"] == "block_1" and m["number_members"] == 14
-            assert m["int_members"] == [1, 0, 120, 33, 40, 512, 600, 25]
-            assert m["float_members"] == [0.5, -1.25, 90.0, 0.25, 0.125, 9.5] and m["stamp"] > 1e9
-        ctl = {"name": "led", "data_types": [0, 1, 2], "float_members": [0.75], "string_members": ["x,y"],
-               "int_members": [3]}
+            assert m["name"] == "block_1" and m["number_members"] == 14 and m["stamp"] > 1e9
+            # Fig. 4.12 on the DDS wire: one element per member in every array
+            assert len(m["int_members"]) == len(m["float_members"]) == len(m["string_members"]) == 14
+            rnd = next(r for r in range(100_000) if fake_values(decl, 0, r)[0] == m["int_members"][0]
+                       and np.float32(fake_values(decl, 0, r)[7]) == np.float32(m["float_members"][7]))
+            want = fake_values(decl, 0, rnd)
+            assert m["int_members"] == [v if t == 2 else 0 for v, t in zip(want, decl.data_types, strict=True)]
+            assert m["float_members"] == [float(np.float32(v)) if t == 0 else 0.0
+                                          for v, t in zip(want, decl.data_types, strict=True)]
+            rounds.append(rnd)
+        assert rounds == list(range(rounds[0], rounds[0] + 3))
+        ctl = {"name": "led", "data_types": [0, 1, 2], "float_members": [0.75, 0, 0],
+               "string_members": ["", "x,y", ""], "int_members": [0, 0, 3]}
         pub = subprocess.run([PY, str(HERE / "dds_peer.py"), "publish", "rosfuse/control/led", json.dumps(ctl)],
                              env=dds_env, capture_output=True, text=True, timeout=60)
         assert pub.returncode == 0, pub.stderr
-        assert read_packet(pty_pair.master) == b"&led,0.75,x\\cy,3\n"
+        device.next_control()
     finally:
-        if sub.poll() is None:
-            sub.kill()
         out, err = stop(bridge)
+        controls, summary = device.stop()
     assert bridge.returncode == 0, err
     assert json.loads(out.strip().splitlines()[-1])["malformed"] == 0
+    # the device received the control as its packet, every field where the declaration puts it
+    assert [c["fields"] for c in controls] == [{"m0": {"value": 0.75, "unit": None},
+                                                "m1": {"value": "x,y", "unit": None},
+                                                "m2": {"value": 3, "unit": None}}]
+    assert summary["controls"] == 1 and summary["malformed"] == 0

@@ -1,34 +1,86 @@
-"""Fixtures of the ROSFuse tests: the host-built C program and pseudo-terminal pairs."""
+"""Fixtures of the ROSFuse tests: the host-built C program, pseudo-terminal pairs and the fake
+device (``vaplan rosfuse fake-device``) in its own process."""
 
 from __future__ import annotations
 
+import json
 import os
+import select
 import shutil
+import signal
 import subprocess
 import sys
+import threading
 import tty
 from pathlib import Path
 
 import pytest
 
+from support import require
+
 ROOT = Path(__file__).resolve().parents[2]
 FIRMWARE = ROOT / "firmware"
 HERE = Path(__file__).resolve().parent
-
-
-def _need(what: str) -> None:
-    if os.environ.get("VAPLAN_REQUIRE_SERVICES"):
-        pytest.fail(f"{what} is required in CI")
-    pytest.skip(f"{what} not available")
+EXAMPLE = ROOT / "examples" / "rosfuse" / "sensor_blocks.cfg"
+VAPLAN = [sys.executable, "-m", "vaplan"]
 
 
 @pytest.fixture(scope="session")
 def rosfuse_host() -> Path:
     """firmware/build/rosfuse_host, built with make and gcc."""
-    if not shutil.which("make") or not shutil.which(os.environ.get("CC", "cc")):
-        _need("make and a C compiler")
+    require(bool(shutil.which("make") and shutil.which(os.environ.get("CC", "cc"))), "make and a C compiler")
     subprocess.run(["make", "-s", "-C", str(FIRMWARE), "host"], check=True, capture_output=True)
     return FIRMWARE / "build" / "rosfuse_host"
+
+
+class FakeDevice:
+    """``vaplan rosfuse fake-device CONFIG ARGS...`` in its own process; ``port`` is its pty (or the
+    ``--link`` given). :meth:`stop` unplugs it and returns the control lines it printed and its
+    counters."""
+
+    def __init__(self, config: Path | str, *args: str, env: dict | None = None):
+        self.proc = subprocess.Popen([*VAPLAN, "rosfuse", "fake-device", str(config), *args], env=env,
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        first = self.proc.stdout.readline()
+        if not first:
+            _, err = self.proc.communicate(timeout=30)
+            pytest.fail(f"fake-device did not start: {err[-2000:]}")
+        info = json.loads(first)
+        self.pty, self.link = info["port"], info["link"]
+        self.port = self.link or self.pty
+        self.controls: list[dict] = []
+        self.summary: dict = {}
+
+    def next_control(self, timeout: float = 30.0) -> dict:
+        """The next control the device received (the JSON line it printed), waiting for it."""
+        if not select.select([self.proc.stdout], [], [], timeout)[0]:
+            pytest.fail(f"the fake device received no control within {timeout:g} s")
+        line = json.loads(self.proc.stdout.readline())
+        self.controls.append(line)
+        return line
+
+    def stop(self, timeout: float = 20.0) -> tuple[list[dict], dict]:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+        deadline = threading.Timer(timeout, self.proc.kill)
+        deadline.start()
+        try:  # through the file objects: next_control()'s readline() may hold part of the output
+            with self.proc.stdout, self.proc.stderr:
+                out, err = self.proc.stdout.read(), self.proc.stderr.read()
+            self.proc.wait()
+        finally:
+            deadline.cancel()
+        assert self.proc.returncode == 0, err[-2000:]
+        *rest, self.summary = [json.loads(line) for line in out.splitlines()]
+        self.controls += rest
+        return self.controls, self.summary
+
+    def __enter__(self) -> FakeDevice:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.proc.poll() is None:
+            self.stop()
 
 
 class Pty:
@@ -100,8 +152,7 @@ _built: dict[str, Path] = {}
 def mcu_target(request):
     """An emulated MCU target with its demo firmware built (``make -C firmware mcu`` / ``mcu-avr``)."""
     target = mcu_emulator.TARGETS[request.param]
-    if not target.available():
-        _need(NEEDS[target.name])
+    require(target.available(), NEEDS[target.name])
     if target.name not in _built:
         try:
             _built[target.name] = target.build()

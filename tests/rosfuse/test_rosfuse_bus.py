@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import os
-import select
 import socket
 import threading
 import time
 
 from conftest import write_config
+from support import wait_until
 from vaplan.rosfuse.bridge import Bridge
 from vaplan.rosfuse.bus import (
     FanoutBus,
@@ -18,6 +17,7 @@ from vaplan.rosfuse.bus import (
     peripheral_topic,
 )
 from vaplan.rosfuse.config import load_config
+from vaplan.rosfuse.fake import FakeDevice, fake_values
 from vaplan.rosfuse.protocol import Declaration, Message
 
 RELAYS = Declaration("relays", (2, 2, 2), kind="control")
@@ -47,9 +47,9 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_zenoh_loopback_bridge(pty_pair, tmp_path):
+def test_zenoh_loopback_bridge(tmp_path):
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
-    cfg = load_config(write_config(tmp_path, pty_pair.path))
+    cfg = load_config(write_config(tmp_path, "/dev/null-not-used"))
     server = ZenohBus(listen=[endpoint])
     client = ZenohBus(connect=[endpoint])
     got: list[Message] = []
@@ -61,26 +61,24 @@ def test_zenoh_loopback_bridge(pty_pair, tmp_path):
 
     try:
         client.subscribe(peripheral_topic("block_1"), on)
-        with Bridge(cfg, bus=server) as bridge:
+        with FakeDevice(cfg) as device, Bridge(cfg, bus=server, port=device.path) as bridge:
             bridge.open()
-            packet = b"&block_1,1,0,120,33,40,512,600,0.5,-1.25,90,0.01,0.02,9.81,25\n"
             deadline = time.monotonic() + 15
             while not ev.is_set() and time.monotonic() < deadline:  # until the peers have met
-                os.write(pty_pair.master, packet)
+                device.play_round()
                 bridge.poll()
                 ev.wait(0.1)
             assert got, "no message crossed zenoh"
             m = got[0]
-            assert m.name == "block_1" and m.int_members[2] == 120 and m.float_members[-1] == 9.81
-            assert m.stamp > 0 and m.number_members == 14
+            decl = cfg.peripheral("block_1")
+            assert m.name == "block_1" and m.stamp > 0 and m.number_members == 14
+            assert any(m == Message.from_values(decl, fake_values(decl, 0, r), stamp=m.stamp)
+                       for r in range(device.rounds))  # the Fig. 4.12 arrays crossed as they were
             # a control published by a non-ROS process reaches the serial port
             client.publish(control_topic("relays"), Message.from_values(RELAYS, [1, 1, 0]))
-            data = b""
-            deadline = time.monotonic() + 10
-            while b"\n" not in data and time.monotonic() < deadline:
-                if select.select([pty_pair.master], [], [], 0.1)[0]:
-                    data += os.read(pty_pair.master, 256)
-            assert data == b"&relays,1,1,0\n"
+            controls: list[Message] = []
+            wait_until(lambda: controls.extend(device.receive(0.1)) or controls, timeout=10, what="the control")
+            assert [c.values() for c in controls] == [[1, 1, 0]] and device.stream.malformed == 0
     finally:
         client.close()
         server.close()

@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from conftest import BLOCKS_AND_ECHO, Pty, write_config
+from support import wait_until
 from vaplan.rosfuse.bridge import Bridge, LinkError
 from vaplan.rosfuse.bus import LocalBus, control_topic
 from vaplan.rosfuse.config import load_config
@@ -50,8 +51,9 @@ def test_peripherals_and_controls_round_trip(rosfuse_host, pty_pair, tmp_path):
         blocks = [m for m in got if m.name.startswith("block")]
         assert len(blocks) == 60 and {m.name for m in blocks} == {"block_1", "block_2"}
         first = next(m for m in blocks if m.name == "block_1")
-        assert len(first.int_members) == 8 and len(first.float_members) == 6
-        assert first.int_members[0] == 0 and first.float_members[0] == -7.0  # round 0, member 7
+        assert len(first.int_members) == len(first.float_members) == 14  # Fig. 4.12: one per member
+        assert first.int_members[0] == 0 and first.float_members[7] == -7.0  # round 0, member 7
+        assert first.float_members[:7] == (0.0,) * 7 and first.int_members[7:13] == (0,) * 6
         # host -> MCU: a control published on the bus is written; the MCU answers with relays_state
         bus.publish(control_topic("relays"), Message.from_values(cfg.control("relays"), [1, 0, 7]))
         bridge.send("relays", [0, 1, -5])
@@ -98,24 +100,38 @@ def test_unplug_replug_reconnects(rosfuse_host, tmp_path):
         bridge.close()
 
 
-def test_cli_echo_prints_json_lines_and_stats_on_sigint(rosfuse_host, pty_pair, tmp_path):
+UNITS = ("bool", "bool", "range", "range", "range", "adc_raw", "adc_raw", "roll", "pitch", "yaw", "accx", "accy",
+         "accz", "temperature")
+NAMES = ("bool_0", "bool_1", "range_0", "range_1", "range_2", "adc_raw_0", "adc_raw_1", "roll", "pitch", "yaw",
+         "accx", "accy", "accz", "temperature")
+
+
+def test_cli_echo_prints_named_fields_and_stats_on_sigint(rosfuse_host, pty_pair, tmp_path):
     cfg = write_config(tmp_path, "/dev/null-not-used")
     mcu = start_mcu(rosfuse_host, pty_pair, "--blocks", "1", "--rate", "100", "--count", "1000", "--linger", "0")
-    os.write(pty_pair.master, b"")  # master stays open in this process too
     echo = subprocess.Popen([*VAPLAN, "rosfuse", "echo", str(cfg), "--port", pty_pair.path],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    lines = []
+    lines: list[str] = []
+
+    def printed() -> int:
+        if select.select([echo.stdout], [], [], 0.2)[0]:
+            lines.append(echo.stdout.readline())
+        return len(lines)
+
+    def marker_printed() -> bool:
+        printed()
+        return json.loads(lines[-1])["fields"]["temperature"]["value"] == 5000
+
     try:
-        deadline = time.monotonic() + 20
-        while len(lines) < 5 and time.monotonic() < deadline:
-            r, _, _ = select.select([echo.stdout], [], [], 1.0)
-            if r:
-                lines.append(echo.stdout.readline())
-        # a malformed packet in the stream is counted, not printed
-        os.write(pty_pair.master, b"&block_1,x\n")
-        time.sleep(0.3)
+        wait_until(lambda: printed() >= 5, timeout=20, what="5 packets")
+        # a malformed packet in the stream is counted, not printed; the marker packet after it
+        # (temperature 5000, which the MCU never sends) shows that echo has read past it
+        os.write(pty_pair.master, b"&block_1,x\n&block_1,1,0,120,33,40,512,600,0.5,-1.25,90,0.01,0.02,9.81,5000\n")
+        wait_until(marker_printed, timeout=20, what="the marker packet")
         echo.send_signal(signal.SIGINT)
-        out, err = echo.communicate(timeout=10)
+        with echo.stdout, echo.stderr:  # through the file objects: readline() may hold part of it
+            out, err = echo.stdout.read(), echo.stderr.read()
+        echo.wait(10)
     finally:
         mcu.kill()
         mcu.communicate()
@@ -125,12 +141,34 @@ def test_cli_echo_prints_json_lines_and_stats_on_sigint(rosfuse_host, pty_pair, 
     assert echo.returncode == 0, err
     records = [json.loads(x) for x in lines]
     *packets, last = records
-    assert len(packets) >= 5
+    assert len(packets) >= 6
     for p in packets:
-        assert set(p) == {"name", "floats", "strings", "ints"}
-        assert p["name"] == "block_1" and len(p["ints"]) == 8 and len(p["floats"]) == 6 and p["strings"] == []
+        assert set(p) == {"name", "stamp", "fields"} and p["name"] == "block_1" and p["stamp"] > 1e9
+        assert list(p["fields"]) == list(NAMES)  # named by the configuration, in packet order
+        assert [f["unit"] for f in p["fields"].values()] == list(UNITS)
+        values = [f["value"] for f in p["fields"].values()]
+        assert all(isinstance(v, int) for v in values[:7] + values[13:])
+        assert all(isinstance(v, float) for v in values[7:13])
     assert set(last) == {"packets", "malformed"}
     assert last["packets"] == len(packets) and last["malformed"] >= 1
+
+
+def test_cli_echo_layout_prints_the_fig_4_12_message(rosfuse_host, pty_pair, tmp_path):
+    cfg = write_config(tmp_path, pty_pair.path)
+    mcu = start_mcu(rosfuse_host, pty_pair, "--blocks", "1", "--rate", "100", "--count", "300", "--linger", "0")
+    try:
+        res = subprocess.run([*VAPLAN, "rosfuse", "echo", str(cfg), "--layout", "--count", "2"],
+                             capture_output=True, text=True, timeout=60)
+    finally:
+        mcu.kill()
+        mcu.communicate()
+    assert res.returncode == 0, res.stderr
+    first = json.loads(res.stdout.splitlines()[0])
+    assert set(first) == {"stamp", "name", "number_members", "data_types", "float_members", "string_members",
+                          "int_members"}
+    assert first["number_members"] == 14 and first["string_members"] == [""] * 14
+    assert first["int_members"][7:13] == [0] * 6 and first["float_members"][:7] == [0.0] * 7
+    assert first["float_members"][13] == 0.0
 
 
 def test_cli_send_writes_the_control_packet(pty_pair, tmp_path):
@@ -138,7 +176,10 @@ def test_cli_send_writes_the_control_packet(pty_pair, tmp_path):
     res = subprocess.run([*VAPLAN, "rosfuse", "send", str(cfg), "--control", "relays", "1", "0", "-1"],
                          capture_output=True, text=True, timeout=30)
     assert res.returncode == 0, res.stderr
-    assert json.loads(res.stdout) == {"name": "relays", "floats": [], "strings": [], "ints": [1, 0, -1]}
+    sent = json.loads(res.stdout)
+    assert sent["name"] == "relays" and sent["stamp"] > 1e9
+    assert sent["fields"] == {"m0": {"value": 1, "unit": None}, "m1": {"value": 0, "unit": None},
+                              "m2": {"value": -1, "unit": None}}
     data = b""
     while select.select([pty_pair.master], [], [], 0.5)[0]:
         data += os.read(pty_pair.master, 1024)
@@ -176,9 +217,7 @@ def test_bridge_thread_run_and_stop(rosfuse_host, pty_pair, tmp_path):
         t.start()
         mcu = start_mcu(rosfuse_host, pty_pair, "--blocks", "1", "--rate", "200", "--count", "10", "--linger", "0.1")
         mcu.communicate(timeout=10)
-        end = time.monotonic() + 5
-        while len(got) < 10 and time.monotonic() < end:
-            time.sleep(0.02)
+        wait_until(lambda: len(got) >= 10, timeout=10, what="10 packets")
         stop.set()
         t.join(5)
         assert len(got) == 10 and not t.is_alive()

@@ -15,7 +15,8 @@ import tty
 import pytest
 from test_rosfuse_e2e import VAPLAN, poll_until
 
-from conftest import NEEDS, _need, mcu_emulator
+from conftest import NEEDS, mcu_emulator
+from support import require
 from vaplan.rosfuse.bridge import Bridge
 from vaplan.rosfuse.config import load_config
 from vaplan.rosfuse.protocol import Declaration, PacketStream
@@ -33,13 +34,19 @@ def stats(msg) -> dict:
     return dict(zip(mcu_emulator.STATS_FIELDS, msg.int_members, strict=True))
 
 
-def check_block(name: str, ints, floats) -> int:
-    """Every value of a block packet is the demo's reading for its round; returns the round."""
-    b, rnd = int(name.removeprefix("block_")) - 1, ints[7]
-    assert list(ints[:7]) == [mcu_emulator.reading(b, k, rnd) for k in range(7)], (name, ints)
+def check_block(name: str, values) -> int:
+    """Every value of a block packet (in packet order) is the demo's reading for its round; returns
+    the round."""
+    b, rnd = int(name.removeprefix("block_")) - 1, values[13]
+    assert list(values[:7]) == [mcu_emulator.reading(b, k, rnd) for k in range(7)], (name, values)
     want = [mcu_emulator.reading(b, k, rnd) for k in range(7, 13)]
-    assert list(floats) == pytest.approx(want, rel=1e-6, abs=1e-9), (name, rnd, floats)
+    assert list(values[7:13]) == pytest.approx(want, rel=1e-6, abs=1e-9), (name, rnd, values)
     return rnd
+
+
+def echoed(record: dict) -> list:
+    """The values of an ``echo`` line in packet order."""
+    return [f["value"] for f in record["fields"].values()]
 
 
 def send_cli(cfg, name: str, *values) -> None:
@@ -61,12 +68,12 @@ def test_echo_receives_the_demo_packets_with_their_values(mcu_board, tmp_path):
     assert len(packets) == 60 and last["packets"] >= 60 and last["malformed"] == 0  # a poll may read past 60
     blocks = [p for p in packets if p["name"].startswith("block_")]
     assert {p["name"] for p in blocks} == {"block_1", "block_2"} and len(blocks) >= 50
-    rounds = {name: [check_block(name, p["ints"], p["floats"]) for p in blocks if p["name"] == name]
+    rounds = {name: [check_block(name, echoed(p)) for p in blocks if p["name"] == name]
               for name in ("block_1", "block_2")}
     for r in rounds.values():  # nothing lost or reordered between the emulated UART and the host
         assert r == list(range(r[0], r[0] + len(r)))
     mcu = [p for p in packets if p["name"] == "mcu_stats"]
-    assert mcu and all(p["ints"][3] == 0 and p["ints"][6] == 10 for p in mcu)  # no malformed, 10 ms
+    assert mcu and all(echoed(p)[3] == 0 and echoed(p)[6] == 10 for p in mcu)  # no malformed, 10 ms
 
 
 def test_controls_from_vaplan_send_change_the_mcu_state(mcu_board, tmp_path):
@@ -129,7 +136,9 @@ def test_malformed_bytes_do_not_wedge_the_mcu(mcu_board, tmp_path):
         assert after["packets"] - before["packets"] == 1 and after["controls"] - before["controls"] == 1
         assert after["round"] > before["round"]  # still streaming its sensor blocks
         blocks = [m for m in got if m.name == "block_1"]
-        check_block("block_1", blocks[-1].int_members, blocks[-1].float_members)
+        check_block("block_1", blocks[-1].values())
+        # the Fig. 4.12 arrays: member k at index k of its type's array, 0 in the other
+        assert blocks[-1].int_members[7:13] == (0,) * 6 and blocks[-1].float_members[:7] == (0.0,) * 7
     assert mcu_board.alive()
 
 
@@ -154,8 +163,7 @@ def test_bench_counts_instructions_or_cycles_per_packet(mcu_board, tmp_path):
 def test_the_unit_tests_pass_on_the_cortex_m4():
     """The host unit tests (tests/test_rosfuse.c) cross-compiled and run on the emulated Cortex-M4F:
     32-bit ints and pointers, single-precision FPU with software double, newlib."""
-    if not mcu_emulator.CORTEX_M4.available():
-        _need(NEEDS["cortex-m4"])
+    require(mcu_emulator.CORTEX_M4.available(), NEEDS["cortex-m4"])
     res = mcu_emulator.run_unit_tests()
     last = res.stdout.strip().splitlines()[-1] if res.stdout.strip() else ""
     assert last.startswith("firmware: ") and last.endswith(" passed, 0 failed"), res.stdout[-3000:] + res.stderr
@@ -165,8 +173,19 @@ def test_the_unit_tests_pass_on_the_cortex_m4():
 @pytest.mark.parametrize("budget, words", [("MCU_RAM_BUDGET=4096", "over the budget of 4096"),
                                            ("MCU_FRAME_BUDGET=64", "stack usage")])
 def test_make_mcu_fails_past_a_ram_budget(tmp_path, budget, words):
-    if not mcu_emulator.CORTEX_M4.available():
-        _need(NEEDS["cortex-m4"])
+    require(mcu_emulator.CORTEX_M4.available(), NEEDS["cortex-m4"])
     res = subprocess.run(["make", "-s", "-C", str(mcu_emulator.FIRMWARE), "mcu", f"BUILD={tmp_path}", budget],
                          capture_output=True, text=True, timeout=300)
     assert res.returncode != 0 and words in res.stdout + res.stderr, res.stdout + res.stderr
+
+
+@pytest.mark.slow
+def test_make_qemu_test_runs_from_any_directory(tmp_path):
+    """``make -C firmware qemu-test`` (documented in docs/rosfuse.md) finds the interpreter, the tests
+    and this tree's code wherever make is started; here it runs one test of this file."""
+    require(mcu_emulator.CORTEX_M4.available(), NEEDS["cortex-m4"])
+    res = subprocess.run(["make", "-s", "-C", str(mcu_emulator.FIRMWARE), "qemu-test",
+                          "QEMU_TEST_ARGS=-p no:cacheprovider -k test_the_unit_tests_pass_on_the_cortex_m4"],
+                         cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    assert "1 passed" in res.stdout

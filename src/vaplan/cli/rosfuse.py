@@ -1,13 +1,17 @@
 """``vaplan rosfuse``: the ROSFuse serial bridge from the command line (thesis 4.1.12).
 
 * ``vaplan rosfuse echo CONFIG [--port DEVICE]`` prints one JSON line per peripheral packet,
-  ``{"name", "floats", "strings", "ints"}``, and on SIGINT (or SIGTERM, or after ``--count``
+  ``{"name", "stamp", "fields"}`` with each member named and its unit from the configuration
+  (``--layout``: the Fig. 4.12 message instead), and on SIGINT (or SIGTERM, or after ``--count``
   packets) a last line ``{"packets": N, "malformed": M}``.
 * ``vaplan rosfuse send CONFIG --control NAME VALUES...`` writes one control packet and prints the
-  message sent as one JSON line.
+  message sent as one JSON line of the same shape.
 * ``vaplan rosfuse bridge CONFIG [--port DEVICE] --bus ros1|ros2`` runs the bridge as a ROS node
   (``/rosfuse/peripheral/<name>``, ``/rosfuse/control/<name>``) until SIGINT or SIGTERM, then prints
   the ``echo`` summary line.
+* ``vaplan rosfuse fake-device CONFIG [--link PATH]`` plays the configuration's device on a
+  pseudo-terminal: a first line ``{"port", "link"}``, one line per control received, and on SIGINT
+  (or SIGTERM, or after ``--count`` rounds) a last line of counters.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ import json
 import signal
 import sys
 import threading
+import time
 from typing import TYPE_CHECKING
 
 from vaplan.errors import InputError
@@ -39,6 +44,8 @@ def register(subparsers) -> None:
                    help="keep trying to open the device this long (default: fail at once)")
     e.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT",
                    help="also publish on Zenoh, listening on ENDPOINT (e.g. tcp/127.0.0.1:7447)")
+    e.add_argument("--layout", action="store_true",
+                   help="print the Fig. 4.12 message (the arrays the ROS topics carry) instead of named fields")
     e.set_defaults(handler=_echo)
 
     s = sub.add_parser("send", help="write one control packet")
@@ -62,6 +69,15 @@ def register(subparsers) -> None:
                    help="Cyclone DDS configuration (default CYCLONEDDS_URI, else loopback only)")
     b.set_defaults(handler=_bridge)
 
+    f = sub.add_parser("fake-device", help="play the configuration's device on a pseudo-terminal (no hardware)")
+    f.add_argument("config", metavar="CONFIG", help="configuration file (thesis Fig. 4.13)")
+    f.add_argument("--rate", type=float, default=10.0, metavar="HZ",
+                   help="rounds per second, each sending every peripheral once (default 10)")
+    f.add_argument("--count", type=int, metavar="N", help="stop after N rounds (default: run until SIGINT)")
+    f.add_argument("--link", metavar="PATH",
+                   help="also make PATH a symlink to the pty, e.g. the configuration's <COM> (removed at exit)")
+    f.set_defaults(handler=_fake_device)
+
 
 def _open(bridge, args, *, wait_s: float = 0.0) -> None:
     from vaplan.rosfuse.bridge import LinkError
@@ -79,6 +95,7 @@ def _echo(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     if args.count is not None and args.count < 1:
         raise InputError("--count must be at least 1", place="--count")
+    decls = {d.name: d for d in cfg.peripherals}
     bus = None
     if args.zenoh_listen:
         from vaplan.rosfuse.bus import ZenohBus
@@ -86,18 +103,14 @@ def _echo(args: argparse.Namespace) -> int:
         bus = ZenohBus(listen=args.zenoh_listen)
     bridge = Bridge(cfg, port=args.port, bus=bus)
     stop = threading.Event()
-
-    def on_signal(signum, frame) -> None:
-        stop.set()
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    old = _signals(stop)
     try:
         _open(bridge, args, wait_s=args.wait)
         seen = 0
         out = sys.stdout
         while not stop.is_set():
             for m in bridge.poll():
-                out.write(json.dumps(m.to_json()) + "\n")
+                out.write(json.dumps(m.to_dict() if args.layout else decls[m.name].record(m)) + "\n")
                 seen += 1
                 if args.count is not None and seen >= args.count:
                     stop.set()
@@ -112,6 +125,31 @@ def _echo(args: argparse.Namespace) -> int:
         bridge.close()
         if bus is not None:
             bus.close()
+    return 0
+
+
+def _fake_device(args: argparse.Namespace) -> int:
+    from vaplan.rosfuse.config import load_config
+    from vaplan.rosfuse.fake import FakeDevice
+
+    cfg = load_config(args.config)
+    if args.count is not None and args.count < 1:
+        raise InputError("--count must be at least 1", place="--count")
+    controls = {d.name: d for d in cfg.controls}
+    stop = threading.Event()
+    old = _signals(stop)
+    try:
+        with FakeDevice(cfg, rate=args.rate, link=args.link) as dev:
+            print(json.dumps({"port": dev.path, "link": dev.link}), flush=True)
+            names = ", ".join(d.name for d in cfg.peripherals) or "no peripherals"
+            print(f"vaplan rosfuse fake-device: {dev.path}{f' (linked from {dev.link})' if dev.link else ''}: "
+                  f"{names} at {args.rate:g} Hz; stop with Ctrl-C", file=sys.stderr, flush=True)
+            dev.run(stop, count=args.count,
+                    on_control=lambda m: print(json.dumps(controls[m.name].record(m)), flush=True))
+            print(json.dumps(dev.stats().to_dict()), flush=True)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
     return 0
 
 
@@ -176,7 +214,7 @@ def _send(args: argparse.Namespace) -> int:
     decl = cfg.control(name)
     try:
         encode(decl, values)
-        msg = Message.from_values(decl, values)
+        msg = Message.from_values(decl, values, stamp=time.time())
     except ValueError as exc:
         raise InputError(str(exc), source=args.config, place=f"--control {name}") from None
     bridge = Bridge(cfg, port=args.port)
@@ -185,5 +223,5 @@ def _send(args: argparse.Namespace) -> int:
         bridge.send(name, values)
     finally:
         bridge.close()
-    print(json.dumps(msg.to_json()), flush=True)
+    print(json.dumps(decl.record(msg)), flush=True)
     return 0
