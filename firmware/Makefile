@@ -8,8 +8,10 @@
 #   make mcu-unit  the unit tests for the Cortex-M4F (run under QEMU by qemu-test)
 #   make mcu-avr  the same for the ATmega2560 (Arduino Mega), build/atmega2560/rosfuse_demo.elf, plus
 #               build/simavr_pty (simavr with USART0 on a pty; needs gcc-avr avr-libc libsimavr-dev)
-#   make qemu-test  boots that ELF in qemu-system-arm, UART on a pty, and runs the host end-to-end
-#               test against it (tests/rosfuse/test_rosfuse_qemu.py; needs qemu-system-arm)
+#   make qemu-test  runs tests/rosfuse/test_rosfuse_qemu.py from the repository root: boots the
+#               demo ELFs in qemu-system-arm and simavr, UART on a pty, drives them from the host,
+#               and runs the unit tests on the Cortex-M4F (needs qemu-system-arm; the AVR part
+#               skips without avr-gcc and simavr, fails in CI)
 #   make clean
 CC       ?= gcc
 CLANG    ?= clang
@@ -85,7 +87,9 @@ MCU_RAM_BUDGET   ?= 16384
 MCU_STACK        ?= 4096
 MCU_ELF    := $(MCU_BUILD)/rosfuse_demo.elf
 MCU_BOARD  := mcu/cortex-m4
-PYTHON     ?= $(shell test -x ../.venv/bin/python && echo ../.venv/bin/python || echo python3)
+# qemu-test runs pytest from the repository root, so every path it uses is absolute
+ROOT       := $(abspath $(CURDIR)/..)
+PYTHON     ?= $(shell test -x $(ROOT)/.venv/bin/python && echo $(ROOT)/.venv/bin/python || echo python3)
 
 $(MCU_BUILD):
 	mkdir -p $(MCU_BUILD)
@@ -159,8 +163,11 @@ mcu-avr: $(AVR_ELF) $(BUILD)/simavr_pty
 	sh mcu/footprint.sh atmega2560 avr-size avr-nm $(AVR_BUILD)/rosfuse.o $(AVR_ELF) \
 	  $(AVR_RAM_BUDGET) $(AVR_STACK) $(AVR_BUILD)/rosfuse.su $(AVR_BUILD)/rosfuse_demo.map
 
+# QEMU_TEST_ARGS: more pytest arguments, e.g. QEMU_TEST_ARGS='-k cortex' (this tree's src/ first on
+# the path, so a worktree tests its own code)
 qemu-test: mcu mcu-unit
-	cd .. && $(PYTHON) -m pytest -q tests/rosfuse/test_rosfuse_qemu.py
+	cd $(ROOT) && PYTHONPATH=$(ROOT)/src$${PYTHONPATH:+:$$PYTHONPATH} $(PYTHON) -m pytest -q \
+	  tests/rosfuse/test_rosfuse_qemu.py $(QEMU_TEST_ARGS)
 
 clean:
 	rm -rf $(BUILD)
