@@ -10,8 +10,9 @@ import urllib.error
 import urllib.request
 
 import pytest
-from ros_helpers import TASK, VAPLAN, stop, wait_for
+from ros_helpers import TASK, VAPLAN, stop
 
+from support import wait_until
 from vaplan.ros.master import free_port
 
 pytestmark = pytest.mark.slow
@@ -45,7 +46,7 @@ def test_console_shows_and_drives_the_ros_executive(module_server, ros_env, tmp_
             except OSError:
                 return False
 
-        wait_for(up, timeout=60, what="the console")
+        wait_until(up, timeout=60, what="the console")
         assert "ROS executive" in urllib.request.urlopen(base, timeout=10).read().decode()
         code, doc = _post(base, "command", {"command": "jump"})
         assert code == 422 and "command must be one of hold, resume, stop" in doc["error"]
@@ -54,7 +55,7 @@ def test_console_shows_and_drives_the_ros_executive(module_server, ros_env, tmp_
         ex = subprocess.Popen([*VAPLAN, "ros", "executive", str(TASK), "--vap", "0", "--manual", "operator",
                                "--store", str(tmp_path / "t.db"), "--wait-subscribers", "10"], env=ros_env,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        wait_for(lambda: _get(base, "state")["connected"], timeout=60, what="the executive's state")
+        wait_until(lambda: _get(base, "state")["connected"], timeout=60, what="the executive's state")
         answered, held = set(), False
         end = time.monotonic() + 90
         while ex.poll() is None and time.monotonic() < end:
@@ -64,7 +65,7 @@ def test_console_shows_and_drives_the_ros_executive(module_server, ros_env, tmp_
                 if not held:
                     held = True
                     assert _post(base, "command", {"command": "hold"}) == (200, {"sent": "hold"})
-                    wait_for(lambda: _get(base, "state")["status"] == "holding", what="holding")
+                    wait_until(lambda: _get(base, "state")["status"] == "holding", what="holding", timeout=20)
                     _post(base, "command", {"command": "resume"})
                 answered.add((s["trial_id"], s["node"]))
                 assert _post(base, "answer", {"answer": "ok"})[0] == 200
@@ -73,7 +74,7 @@ def test_console_shows_and_drives_the_ros_executive(module_server, ros_env, tmp_
         assert ex.returncode == 0, err
         trial = json.loads(out.splitlines()[0])
         assert trial["result"] == "success" and len(answered) == 3  # A_L 0: all three subtasks manual
-        wait_for(lambda: _get(base, "state")["status"] == "finished", what="the final state")
+        wait_until(lambda: _get(base, "state")["status"] == "finished", what="the final state", timeout=20)
         kinds = [e["kind"] for e in _get(base, "events")]
         assert kinds[0] == "trial-begin" and kinds[-1] == "trial-end"
         assert kinds.count("execution") == trial["n_events"] and "hold" in kinds and "resume" in kinds

@@ -11,7 +11,9 @@ import subprocess
 import time
 
 import pytest
-from ros_helpers import HERE, PY, TASK, VAPLAN, stop, wait_for
+from ros_helpers import HERE, PY, TASK, VAPLAN, stop
+
+from support import wait_until
 
 pytestmark = pytest.mark.slow
 
@@ -31,7 +33,7 @@ def test_pick_and_place_with_action_servers_recorded_and_bag_imported(module_ser
     rec = subprocess.Popen(["rosbag", "record", "-q", "-O", str(bag), "/vaplan/events"], env=ros_env,
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
-        wait_for(lambda: _subscribers(rosmaster, "/vaplan/events"), what="rosbag record")
+        wait_until(lambda: _subscribers(rosmaster, "/vaplan/events"), what="rosbag record", timeout=20)
         store = tmp_path / "trials.db"
         run = subprocess.run([*VAPLAN, "ros", "executive", str(TASK), "--optimal", "--trials", "4", "--store",
                               str(store), "--operator-id", "ana", "--condition", "ros", "--wait-subscribers", "5"],
