@@ -82,8 +82,8 @@ def test_mcu_to_rospy_subscriber_values_equal(rosfuse_host, pty_pair, tmp_path, 
         assert rounds == list(range(rounds[0], rounds[0] + 30))  # in order, none lost
     finally:
         out, err = stop(bridge)
-        if sub is not None and sub.poll() is None:
-            sub.kill()
+        if sub is not None:
+            stop(sub, timeout=10)
     assert bridge.returncode == 0, err
     summary = json.loads(out.strip().splitlines()[-1])
     assert summary["packets"] >= 30 and summary["malformed"] == 0
@@ -195,8 +195,7 @@ def test_bridge_survives_master_restart_and_replug(tmp_path, ros_env, rosmaster)
         try:
             out = sub.communicate(timeout=60)[0]
         finally:
-            if sub.poll() is None:
-                sub.kill()
+            stop(sub, timeout=10)
         return [json.loads(line) for line in out.splitlines()]
 
     try:

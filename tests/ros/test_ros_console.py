@@ -79,6 +79,6 @@ def test_console_shows_and_drives_the_ros_executive(module_server, ros_env, tmp_
         assert kinds[0] == "trial-begin" and kinds[-1] == "trial-end"
         assert kinds.count("execution") == trial["n_events"] and "hold" in kinds and "resume" in kinds
     finally:
-        if ex is not None and ex.poll() is None:
-            ex.kill()
+        if ex is not None:
+            stop(ex, timeout=10)  # reaped and its pipes closed even when the test failed
         stop(console, timeout=30)

@@ -34,9 +34,9 @@ def rosfuse_host() -> Path:
 
 
 class FakeDevice:
-    """``vaplan rosfuse fake-device CONFIG ARGS...`` in its own process; ``port`` is its pty (or the
-    ``--link`` given). :meth:`stop` unplugs it and returns the control lines it printed and its
-    counters."""
+    """``vaplan rosfuse fake-device CONFIG ARGS...`` in its own process; ``port`` is the path it
+    printed first (its ``--link``, else its pty). :meth:`stop` unplugs it and returns the control
+    lines it printed and its counters."""
 
     def __init__(self, config: Path | str, *args: str, env: dict | None = None):
         self.proc = subprocess.Popen([*VAPLAN, "rosfuse", "fake-device", str(config), *args], env=env,
@@ -45,9 +45,7 @@ class FakeDevice:
         if not first:
             _, err = self.proc.communicate(timeout=30)
             pytest.fail(f"fake-device did not start: {err[-2000:]}")
-        info = json.loads(first)
-        self.pty, self.link = info["port"], info["link"]
-        self.port = self.link or self.pty
+        self.port = first.strip()
         self.controls: list[dict] = []
         self.summary: dict = {}
 

@@ -184,12 +184,14 @@ def test_cli_refuses_hostile_counts_in_one_line(tmp_path):
     import subprocess
     import sys
 
-    for key, text in (("BAUD", "<SERIAL>\n<COM>/dev/x\n<BAUD>" + HUGE + "\n"),
-                      ("NUM_READINGS", SERIAL + "<PERIP>\n<PERIP_NAME>b\n<NUM_READINGS>" + HUGE + "\n<DATA_TYPES>2\n")):
+    texts = {"BAUD": "<SERIAL>\n<COM>/dev/x\n<BAUD>" + HUGE + "\n",
+             "NUM_READINGS": SERIAL + "<PERIP>\n<PERIP_NAME>b\n<NUM_READINGS>" + HUGE + "\n<DATA_TYPES>2\n",
+             "NUM_PARAMETERS": SERIAL + "<CONTROL>\n<DEVICE_NAME>b\n<NUM_PARAMETERS>" + HUGE + "\n<DATA_TYPES>2\n"}
+    for (key, text), action in zip(texts.items(), (["echo"], ["fake-device"], ["send", "--control", "b", "1"]),
+                                   strict=True):
         path = tmp_path / f"{key}.cfg"
         path.write_text(text)
-        for action in (["echo", str(path)], ["fake-device", str(path)], ["send", str(path), "--control", "b", "1"]):
-            res = subprocess.run([sys.executable, "-m", "vaplan", "rosfuse", *action], capture_output=True, text=True,
-                                 timeout=60)
-            assert res.returncode == 2 and "Traceback" not in res.stderr, res.stderr[-2000:]
-            assert res.stderr.count("\n") == 1 and f"{key}.cfg: line " in res.stderr and f"<{key}>" in res.stderr
+        res = subprocess.run([sys.executable, "-m", "vaplan", "rosfuse", action[0], str(path), *action[1:]],
+                             capture_output=True, text=True, timeout=60)
+        assert res.returncode == 2 and "Traceback" not in res.stderr, res.stderr[-2000:]
+        assert res.stderr.count("\n") == 1 and f"{key}.cfg: line " in res.stderr and f"<{key}>" in res.stderr

@@ -54,7 +54,7 @@ def test_the_documented_session(tmp_path):
     link = tmp_path / "rosfuse-tty"
     argv = shlex.split(SESSION["device"].format(link=link))
     with FakeDevice(ROOT / argv[3], *argv[4:]) as device:
-        assert device.link == str(link) and os.readlink(link) == device.pty
+        assert device.port == str(link) and os.readlink(link).startswith("/dev/pts/")
         echo = run(SESSION["echo"], link)
         assert echo.returncode == 0, echo.stderr
         *records, last = [json.loads(line) for line in echo.stdout.splitlines()]
@@ -134,7 +134,8 @@ def test_link_is_refused_over_a_file_and_replaces_a_stale_link(tmp_path):
     stale = tmp_path / "stale"
     os.symlink("/dev/pts/999999", stale)  # left by a device that was killed
     with FakeDevice(cfg, "--link", str(stale)) as device:
-        assert os.readlink(stale) == device.pty
+        assert device.port == str(stale) and os.readlink(stale).startswith("/dev/pts/")
+        assert os.path.exists(stale)
     assert not stale.is_symlink()
 
 

@@ -10,8 +10,8 @@
   (``/rosfuse/peripheral/<name>``, ``/rosfuse/control/<name>``) until SIGINT or SIGTERM, then prints
   the ``echo`` summary line.
 * ``vaplan rosfuse fake-device CONFIG [--link PATH]`` plays the configuration's device on a
-  pseudo-terminal: a first line ``{"port", "link"}``, one line per control received, and on SIGINT
-  (or SIGTERM, or after ``--count`` rounds) a last line of counters.
+  pseudo-terminal: a first line with the path to open (the link, else the pty), one JSON line per
+  control received, and on SIGINT (or SIGTERM, or after ``--count`` rounds) a JSON line of counters.
 """
 
 from __future__ import annotations
@@ -140,7 +140,7 @@ def _fake_device(args: argparse.Namespace) -> int:
     old = _signals(stop)
     try:
         with FakeDevice(cfg, rate=args.rate, link=args.link) as dev:
-            print(json.dumps({"port": dev.path, "link": dev.link}), flush=True)
+            print(dev.link or dev.path, flush=True)  # what to open: give it to --port
             names = ", ".join(d.name for d in cfg.peripherals) or "no peripherals"
             print(f"vaplan rosfuse fake-device: {dev.path}{f' (linked from {dev.link})' if dev.link else ''}: "
                   f"{names} at {args.rate:g} Hz; stop with Ctrl-C", file=sys.stderr, flush=True)
