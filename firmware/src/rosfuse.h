@@ -47,7 +47,7 @@ extern "C" {
 #define ROSFUSE_READ_BUDGET 64 /* most bytes one rosfuse_read() call consumes */
 #endif
 
-/* Type codes of Fig. 4.13. */
+/* Type codes of Fig. 4.13 (0 and 2 by its example; 1 = string is inferred from Fig. 4.12's order). */
 enum { ROSFUSE_FLOAT = 0, ROSFUSE_STRING = 1, ROSFUSE_INT = 2 };
 
 /* Results of rosfuse_feed(). */

@@ -43,7 +43,8 @@ __all__ = [
     "PacketStream",
 ]
 
-#: Type codes of Fig. 4.13.
+#: Type codes of Fig. 4.13 (0 and 2 by its example; 1 = string is inferred from the order of the
+#: arrays in Fig. 4.12: float, string, int).
 FLOAT, STRING, INT = 0, 1, 2
 TYPE_NAMES = {FLOAT: "float", STRING: "string", INT: "int"}
 
@@ -286,6 +287,17 @@ class Message:
                     raise ValueError(f"{self.name}: {attr}[{i}] is {v!r} but member {i} is {TYPE_NAMES[t]} "
                                      f"({attr} holds {_FILLERS[code]!r} there)")
             object.__setattr__(self, attr, arr)
+
+    @classmethod
+    def _laid_out(cls, name: str, data_types: tuple[int, ...], float_members: tuple[float, ...],
+                  string_members: tuple[str, ...], int_members: tuple[int, ...], stamp: float) -> Message:
+        """A message whose arrays are in the layout by construction (the parser's): no checks."""
+        m = object.__new__(cls)
+        for attr, value in (("name", name), ("data_types", data_types), ("float_members", float_members),
+                            ("string_members", string_members), ("int_members", int_members),
+                            ("stamp", stamp), ("number_members", len(data_types))):
+            object.__setattr__(m, attr, value)
+        return m
 
     def values(self) -> list[float | str | int]:
         """The members in packet order."""
@@ -557,7 +569,7 @@ def parse_packet(body: bytes, declarations: Mapping[str, Declaration], *, stamp:
             ints[i] = v
         else:
             strings[i] = unescape(f)
-    return Message(label, decl.data_types, tuple(floats), tuple(strings), tuple(ints), stamp)
+    return Message._laid_out(label, decl.data_types, tuple(floats), tuple(strings), tuple(ints), stamp)
 
 
 @dataclass(frozen=True)
