@@ -7,6 +7,7 @@ import json
 import pytest
 
 import vaplan
+from support.thesis import REGRASP
 from vaplan.cli import main
 
 
@@ -41,7 +42,7 @@ def test_cost_json(capsys, examples_dir):
     code, out, _ = run(capsys, "cost", f, "--autonomous", "P4,P5", "--json")
     d = json.loads(out)
     task = vaplan.load_task(f)
-    assert code == 0 and list(d) == ["expected_cost", "success_probability", "nodes"]
+    assert code == 0 and list(d) == ["expected_cost", "success_probability", "nodes", "semantics"]
     assert set(d["nodes"]) == set(task.nodes)
     assert d["expected_cost"] == pytest.approx(vaplan.expected_cost(task, ["P4", "P5"]).expected_cost)
 
@@ -74,7 +75,8 @@ nodes:
 def test_optimum_json_and_methods(capsys, examples_dir):
     f = str(examples_dir / "bin_picking_cluttered.yaml")
     d = json.loads(run(capsys, "optimum", f, "--json")[1])
-    assert list(d) == ["autonomous", "expected_cost", "success_probability", "method"] and d["method"] == "branch_and_bound"
+    assert list(d) == ["autonomous", "expected_cost", "success_probability", "method", "semantics"]
+    assert d["method"] == "branch_and_bound" and d["semantics"] == "finish"
     e = json.loads(run(capsys, "optimum", f, "--json", "--method", "exhaustive")[1])
     assert e["expected_cost"] == pytest.approx(d["expected_cost"])
     code, _, err = run(capsys, "optimum", f, "--method", "bellman")
@@ -83,8 +85,9 @@ def test_optimum_json_and_methods(capsys, examples_dir):
 
 def test_vap_json(capsys, examples_dir):
     d = json.loads(run(capsys, "vap", str(examples_dir / "pick_and_place_vap.yaml"), "--json")[1])
-    assert list(d) == ["ranking", "levels"]
-    assert list(d["levels"][0]) == ["level", "autonomous", "success_probability", "total_cost", "expected_cost"]
+    assert list(d) == ["ranking", "levels", "mislabel", "semantics"]
+    assert list(d["levels"][0]) == ["level", "autonomous", "one_pass_probability", "success_probability", "total_cost",
+                                    "expected_cost"]
     code, _, err = run(capsys, "vap", str(examples_dir / "disinfection.yaml"))
     assert code == 2 and "disinfection.yaml" in err
 
@@ -123,3 +126,64 @@ def test_levels_skips_a_costly_global_optimum(capsys, examples_dir, monkeypatch)
     monkeypatch.setattr(planner, "LEVELS_OPTIMUM_MAX_REPEATED", 1)  # bin picking repeats P2 and P4
     code, out, _ = run(capsys, "levels", str(examples_dir / "bin_picking_cluttered.yaml"))
     assert code == 0 and "run `vaplan optimum`" in out
+
+
+# -- the two readings (--semantics) ------------------------------------------------------------------
+@pytest.mark.parametrize("semantics", ["finish", "thesis"])
+def test_semantics_json_is_the_api_dict(capsys, examples_dir, semantics):
+    f = str(examples_dir / "pick_with_resets.yaml")
+    task = vaplan.load_task(f)
+    d = json.loads(run(capsys, "levels", f, "--json", "--semantics", semantics)[1])
+    ladder, best = vaplan.levels(task, semantics=semantics), vaplan.optimum(task, semantics=semantics)
+    assert d == {**ladder.to_dict(), "global_optimum": best.to_dict(),
+                 "greedy_gap": ladder.optimal.expected_cost - best.expected_cost}
+    assert d["semantics"] == d["global_optimum"]["semantics"] == semantics
+    assert json.loads(run(capsys, "optimum", f, "--json", "--semantics", semantics)[1]) == best.to_dict()
+    c = json.loads(run(capsys, "cost", f, "--optimal", "--json", "--semantics", semantics)[1])
+    assert c["semantics"] == semantics
+    assert c["expected_cost"] == pytest.approx(ladder.optimal.expected_cost)  # --optimal: that reading's level
+    assert ("failure_costs" in c) == (semantics == "thesis")
+    v = json.loads(run(capsys, "vap", str(examples_dir / "pick_and_place_vap.yaml"), "--json", "--semantics", semantics)[1])
+    assert v["semantics"] == semantics
+
+
+def test_cost_names_the_thesis_failure_costs(capsys, examples_dir):
+    f = str(examples_dir / "pick_with_resets.yaml")
+    d = json.loads(run(capsys, "cost", f, "--autonomous", "locate,grasp", "--json", "--semantics", "thesis")[1])
+    assert d["failure_costs"] == [
+        {"path": "nodes.find.autonomous.failure_cost", "failure_probability": pytest.approx(0.1), "cost": 10.0,
+         "rule": "given", "to": None},
+        {"path": "nodes.take.autonomous.failure_cost", "failure_probability": pytest.approx(0.4), "cost": 10.0,
+         "rule": "given", "to": None}]
+    code, out, _ = run(capsys, "cost", f, "--autonomous", "locate,grasp", "--semantics", "thesis")
+    assert code == 0 and "C_F" in out and "the file's failure_cost" in out and "thesis reading" in out
+
+
+def test_the_default_reading_is_finish(capsys, examples_dir):
+    f = str(examples_dir / "pick_with_resets.yaml")
+    assert run(capsys, "levels", f, "--json")[1] == run(capsys, "levels", f, "--json", "--semantics", "finish")[1]
+    with pytest.raises(SystemExit) as exc:
+        main(["levels", f, "--semantics", "thesys"])
+    assert exc.value.code == 2
+    assert "--semantics" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", ["levels", "cost", "optimum"])
+def test_an_outcome_cycle_has_no_thesis_reading(capsys, tmp_path, command):
+    p = tmp_path / "regrasp.yaml"
+    p.write_text(REGRASP)
+    code, out, err = run(capsys, command, str(p), "--semantics", "thesis")
+    assert code == 2 and out == ""
+    assert len(err.strip().splitlines()) == 1
+    assert "regrasp.yaml" in err and "no thesis reading" in err and "grasp -> check -> grasp" in err
+    assert "--method" not in err
+    assert run(capsys, command, str(p))[0] == 0  # the finish reading solves it
+
+
+def test_vap_prints_eq_2_6_and_the_finish_probability(capsys, examples_dir):
+    f = str(examples_dir / "pick_and_place_vap.yaml")
+    code, out, _ = run(capsys, "vap", f)
+    res = vaplan.vap(vaplan.load_task(f))
+    assert code == 0 and "P(goal) (2.6)" in out and "P(goal) finish" in out and "(2.4)" in out
+    assert f"{res.levels[3].one_pass_probability:.4f}" in out  # the one-pass product, not 1.0
+    assert res.levels[3].one_pass_probability < 0.6 and res.levels[3].success_probability == pytest.approx(1.0)

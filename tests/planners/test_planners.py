@@ -135,7 +135,8 @@ nodes:
 def test_levels_json_shape(examples_dir):
     task = vaplan.load_task(examples_dir / "bin_picking_cluttered.yaml")
     d = vaplan.levels(task).to_dict()
-    assert list(d) == ["task", "units", "subtasks", "fixed", "levels", "optimal_level", "convex"]
+    assert list(d) == ["task", "units", "subtasks", "fixed", "levels", "optimal_level", "convex", "semantics"]
+    assert d["semantics"] == "finish"
     assert d["subtasks"] == ["P1", "P2", "P3", "P4", "P5"]
     assert d["levels"][0] == {"level": 0, "switched": None, "autonomous": [], "expected_cost": d["levels"][0]["expected_cost"],
                               "success_probability": vaplan.expected_cost(task).success_probability}
@@ -168,7 +169,9 @@ def test_vap_levels_follow_eq_2_5_to_2_7():
     assert lv1.total_cost == pytest.approx(4 + 2 + 3)  # module costs only
     assert lv1.expected_cost == pytest.approx(ref_cost(task, ["Y"]))
     assert res.levels[3].autonomous == ("X", "Y", "Z")
-    assert res.to_dict()["levels"][0] == {"level": 0, "autonomous": [], "success_probability": pytest.approx(0.95 * 0.99),
+    assert lv1.one_pass_probability == pytest.approx(0.95 * 0.9 * 1.0)  # Eq. 2.6 over the subtasks
+    assert res.to_dict()["levels"][0] == {"level": 0, "autonomous": [], "one_pass_probability": pytest.approx(0.95 * 0.99),
+                                          "success_probability": pytest.approx(0.95 * 0.99),
                                           "total_cost": pytest.approx(12.0), "expected_cost": pytest.approx(ref_cost(task, []))}
 
 
@@ -219,3 +222,48 @@ def test_branch_and_bound_incumbent_errors():
         vaplan.optimum(task, incumbent=["nope"])
     with pytest.raises(vaplan.PlanError, match="shape"):
         vaplan.optimum(task, incumbent=np.zeros(len(task.switchable) + 1, np.int8))
+
+
+# -- Eq. 2.3-2.4: the probability that the ranking is wrong -----------------------------------------
+@pytest.mark.parametrize("a", [0.5, 1.0, 3.0, 17.0])
+def test_mislabel_probability_closed_form(a):
+    """X ~ Beta(a, 1) has F(x) = x^a; against Y uniform, P(Y > X) = 1 - E[X] = 1 / (a + 1)."""
+    from vaplan.planners import mislabel_probability
+
+    assert mislabel_probability((a, 1.0), (1.0, 1.0)) == pytest.approx(1.0 / (a + 1.0), abs=2e-5)
+    assert mislabel_probability((1.0, 1.0), (a, 1.0)) == pytest.approx(a / (a + 1.0), abs=2e-5)
+
+
+@settings(max_examples=30, deadline=None)
+@given(a=st.tuples(st.floats(0.5, 400), st.floats(0.5, 400)), b=st.tuples(st.floats(0.5, 400), st.floats(0.5, 400)))
+def test_mislabel_probability_against_sampling(a, b):
+    from vaplan.planners import mislabel_probability
+
+    rng = np.random.default_rng(0)
+    n = 400_000
+    est = float((rng.beta(*b, n) > rng.beta(*a, n)).mean())
+    sd = max(np.sqrt(est * (1 - est) / n), 1 / n)
+    assert abs(mislabel_probability(a, b) - est) <= 5 * sd + 1e-4
+    assert mislabel_probability(a, b) + mislabel_probability(b, a) == pytest.approx(1.0, abs=1e-5)
+
+
+def test_vap_reports_eq_2_4_from_the_files_annotations():
+    from vaplan.planners import mislabel_probability, success_posterior
+
+    text = CHAIN.replace("autonomous: {cost: 1, next: [{to: b, p: 0.8}]", "autonomous: {cost: 1, n: 20, next: [{to: b, p: 0.8}]")
+    text = text.replace("autonomous: {cost: 2, next: [{to: c, p: 0.9}]", "autonomous: {cost: 2, next: [{to: c, p: 0.9, p_ci: [0.75, 0.97]}]")
+    task = vaplan.loads_task(text)
+    res = vaplan.vap(task)
+    assert res.ranking == ("Y", "X", "Z")
+    x = success_posterior(task.nodes["a"].modes["autonomous"])
+    y = success_posterior(task.nodes["b"].modes["autonomous"])
+    assert x == pytest.approx((20 * 0.8 + 0.5, 20 * 0.2 + 0.5))
+    sd = 0.22 / 3.92
+    n_eff = 0.9 * 0.1 / sd**2 - 1
+    assert y == pytest.approx((0.9 * n_eff, 0.1 * n_eff))
+    assert res.mislabel[0] == pytest.approx(mislabel_probability(y, x))  # Y ranked above X
+    assert 0.0 < res.mislabel[0] < 0.5
+    assert res.mislabel[1] is None  # Z has no posterior: a point value
+    assert res.to_dict()["mislabel"] == [{"higher": "Y", "lower": "X", "probability": res.mislabel[0]},
+                                         {"higher": "X", "lower": "Z", "probability": None}]
+    assert vaplan.vap(vaplan.loads_task(CHAIN)).mislabel == (None, None)

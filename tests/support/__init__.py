@@ -3,6 +3,8 @@
 - :func:`require` / :func:`require_module`: skip when a service or module is missing on a developer's
   machine, fail in CI (``VAPLAN_REQUIRE_SERVICES=1``), where every test must run.
 - :func:`wait_until`: poll a condition with a deadline (for tests that drive real processes).
+- :mod:`support.thesis`: random tasks with failures that go somewhere and a plain thesis-reading
+  evaluator.
 - :mod:`support.postgres`: one throwaway PostgreSQL server on loopback (the ``postgres_url`` and
   ``fresh_postgres`` fixtures of ``tests/conftest.py``).
 """

@@ -66,22 +66,22 @@ def _fmt(x: float) -> str:
 LEVELS_OPTIMUM_MAX_REPEATED = 16
 
 
-def _global_optimum(task):
+def _global_optimum(task, semantics: str = "finish"):
     from vaplan.engine import compile_task
     from vaplan.planners import optimum
     from vaplan.planners.optimum import repeated_subtasks
 
     if len(repeated_subtasks(compile_task(task))) > LEVELS_OPTIMUM_MAX_REPEATED:
         return None
-    return optimum(task)
+    return optimum(task, semantics=semantics)
 
 
 def _levels(args) -> int:
     from vaplan.planners import levels
 
     task = _load(args.file)
-    res = levels(task)
-    best = _global_optimum(task)
+    res = levels(task, semantics=args.semantics)
+    best = _global_optimum(task, args.semantics)
     if args.plot:
         from vaplan.plots import plot_levels
 
@@ -116,8 +116,9 @@ def _levels(args) -> int:
         rows.append((escape(f"{s} {task.subtasks[s]}".strip()), cells))
 
     def make_table(lo, hi):
-        t = Table(title=escape(f"{task.name}: VAP+ autonomy levels"), title_justify="left", box=box.SIMPLE_HEAD,
-                  pad_edge=False)
+        reading = " (thesis reading)" if res.semantics == "thesis" else ""
+        t = Table(title=escape(f"{task.name}: VAP+ autonomy levels{reading}"), title_justify="left",
+                  box=box.SIMPLE_HEAD, pad_edge=False)
         t.add_column("subtask", no_wrap=True, max_width=name_w, overflow="ellipsis")
         for lv in res.levels[lo:hi]:
             style = "bold green" if lv.level == res.optimal_level else None
@@ -150,9 +151,15 @@ def _cost(args) -> int:
 
     task = _load(args.file)
     auto = _resolve_plan(task, args)
-    res = expected_cost(task, auto)
+    res = expected_cost(task, auto, semantics=args.semantics)
+    from vaplan.engine.thesis import thesis_failure_costs
+
+    constants = thesis_failure_costs(task, auto) if args.semantics == "thesis" else ()
     if args.json:
-        _print_json(res.to_dict())
+        doc = res.to_dict()
+        if args.semantics == "thesis":
+            doc["failure_costs"] = [c.to_dict() for c in constants]
+        _print_json(doc)
         return 0
     from rich.markup import escape
     from rich.table import Table
@@ -177,8 +184,19 @@ def _cost(args) -> int:
 
     print_table(con, lambda lo, hi: t, 1)
     unit = f" {task.units}" if task.units and res.finishes else ""
+    if constants:
+        ft = Table(title="failure costs C_F of the thesis reading (each failure ends the task)", title_justify="left")
+        for col in ("group", "P(fail)", "C_F", "from"):
+            ft.add_column(col, justify="left" if col in ("group", "from") else "right")
+        for c in constants:
+            where = {"given": "the file's failure_cost", "abort": "no failure cost: an abort",
+                     "forward": f"E({c.to}), ahead: the feedforward cost",
+                     "back": f"E({c.to}), back: the cost to go from there"}
+            ft.add_row(escape(c.path), f"{c.failure_probability:.4g}", _fmt(c.cost), escape(where[c.rule]))
+        print_table(con, lambda lo, hi: ft, 1)
     con.print(f"expected cost E(start) = [bold]{_fmt(res.expected_cost)}[/]{unit}; "
-              f"success probability {res.success_probability:.6g}")
+              f"success probability {res.success_probability:.6g}"
+              + ("; thesis reading" if args.semantics == "thesis" else ""))
     return 0
 
 
@@ -187,18 +205,22 @@ def _optimum(args) -> int:
     from vaplan.planners import levels, optimum
 
     task = _load(args.file)
+    from vaplan.engine import thesis
+
+    thesis.reading(task, args.semantics)  # a file with no thesis reading is refused as itself, not as --method
     try:
-        best = optimum(task, method=args.method)
+        best = optimum(task, method=args.method, semantics=args.semantics)
     except PlanError as exc:
         raise InputError(str(exc), source=args.file, place="--method") from None
     if args.json:
         _print_json(best.to_dict())
         return 0
-    res = levels(task)
+    res = levels(task, semantics=args.semantics)
     con = _console()
     from rich.markup import escape
 
-    con.print(f"[bold]{escape(task.name)}[/]: global optimum by {best.method}")
+    reading = " (thesis reading)" if args.semantics == "thesis" else ""
+    con.print(f"[bold]{escape(task.name)}[/]: global optimum by {best.method}{reading}")
     con.print(escape(f"  autonomous: {', '.join(best.autonomous) or '(none)'}"))
     con.print(f"  expected cost: [bold]{_fmt(best.expected_cost)}[/] {task.units or ''}")
     con.print(f"  success probability: {best.success_probability:.6g}")
@@ -212,20 +234,28 @@ def _vap(args) -> int:
     from vaplan.planners import vap
 
     task = _load(args.file)
-    res = vap(task)
+    res = vap(task, semantics=args.semantics)
     if args.json:
         _print_json(res.to_dict())
         return 0
     from rich.markup import escape
     from rich.table import Table
 
+    reading = "P(goal) thesis" if res.semantics == "thesis" else "P(goal) finish"
     t = Table(title=escape(f"{task.name}: VAP levels (ranking: {', '.join(res.ranking)})"), title_justify="left")
-    for col in ("A_L", "autonomous", "P(goal) (2.6)", "total cost (2.7)", "E(start)"):
+    for col in ("A_L", "autonomous", "P(goal) (2.6)", reading, "total cost (2.7)", "E(start)"):
         t.add_column(col, justify="right" if col != "autonomous" else "left")
     for lv in res.levels:
-        t.add_row(str(lv.level), ", ".join(lv.autonomous) or "-", f"{lv.success_probability:.4f}",
-                  _fmt(lv.total_cost), _fmt(lv.expected_cost))
-    _console().print(t)
+        t.add_row(str(lv.level), ", ".join(lv.autonomous) or "-", f"{lv.one_pass_probability:.4f}",
+                  f"{lv.success_probability:.4f}", _fmt(lv.total_cost), _fmt(lv.expected_cost))
+    con = _console()
+    con.print(t)
+    con.print("P(goal) (2.6): one pass through the subtasks succeeds (the product of the modules' p); "
+              f"{reading}: P(reach the goal) in the {res.semantics} reading.")
+    if res.mislabel:
+        pairs = ", ".join(f"{a} > {b}: {'n/a' if p is None else f'{p:.3g}'}"
+                          for a, b, p in zip(res.ranking, res.ranking[1:], res.mislabel, strict=False))
+        con.print(escape(f"P(adjacent pair ranked wrong) (2.4): {pairs}"))
     return 0
 
 
@@ -316,12 +346,13 @@ def _resolve_plan(task, args) -> list[str]:
     spec = args.plan.strip()
     from vaplan.planners import levels, optimum
 
+    semantics = getattr(args, "semantics", "finish")
     if spec == "optimum":
-        return list(optimum(task).autonomous)
+        return list(optimum(task, semantics=semantics).autonomous)
     if spec == "optimal-level":
-        return list(levels(task).optimal.autonomous)
+        return list(levels(task, semantics=semantics).optimal.autonomous)
     if spec.startswith("level:"):
-        res = levels(task)
+        res = levels(task, semantics=semantics)
         try:
             value: object = int(spec[6:])
         except ValueError:
@@ -366,6 +397,14 @@ def _export(args) -> int:
 
 
 # -- registration ----------------------------------------------------------------------------------
+def _semantics_option(p) -> None:
+    """``--semantics thesis|finish``: the reading of the task file (docs/planners.md)."""
+    p.add_argument("--semantics", choices=("finish", "thesis"), default="finish",
+                   help="finish: a failure with failure_to continues there, E is the expected cost to finish; "
+                        "thesis: every failure ends the task at a constant cost, Eq. 3.11-3.15 as printed "
+                        "(default: finish)")
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     def add(name: str, help: str, handler):
         p = sub.add_parser(name, help=help, description=help)
@@ -376,17 +415,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = add("levels", "VAP+ ladder of autonomy levels (Alg. 3.1) and the optimal level", _levels)
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--plot", metavar="PNG", help="write the cost curve over the levels")
+    _semantics_option(p)
 
     p = add("cost", "expected cost E(start) of one plan (Eq. 3.8-3.15), and E at every node", _cost)
     _plan_options(p)
     p.add_argument("--json", action="store_true", help="print the result as JSON")
+    _semantics_option(p)
 
     p = add("optimum", "exact global optimum over all 2^K plans", _optimum)
     p.add_argument("--method", default="auto", help="auto | bellman | branch_and_bound | exhaustive")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
+    _semantics_option(p)
 
-    p = add("vap", "VAP levels of a sequential task (Ch. 2, Eq. 2.5-2.7)", _vap)
+    p = add("vap", "VAP levels of a sequential task (Ch. 2, Eq. 2.3-2.7)", _vap)
     p.add_argument("--json", action="store_true", help="print the result as JSON")
+    _semantics_option(p)
 
     p = add("check", "validate a task file and summarise it", _check)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")

@@ -242,6 +242,8 @@ class CostResult:
         E at every node, in evaluation order (see :attr:`nodes` for ids).
     success_probability : float
         P(reach a goal) from the start under the plan.
+    semantics : {"finish", "thesis"}
+        The reading of the task file that produced it (:mod:`vaplan.engine.thesis`).
     """
 
     autonomous: tuple[str, ...]
@@ -251,6 +253,7 @@ class CostResult:
     _order: tuple[str, ...] = field(repr=False, default=())
     success_probability: float = 1.0
     success_values: np.ndarray | None = field(repr=False, default=None)
+    semantics: str = "finish"
 
     @property
     def finishes(self) -> bool:
@@ -274,10 +277,11 @@ class CostResult:
         """The JSON of ``vaplan cost --json``; an infinite E (never finishes) is ``null``."""
         return {"expected_cost": json_number(self.expected_cost),
                 "success_probability": float(self.success_probability),
-                "nodes": {k: json_number(v) for k, v in self.nodes.items()}}
+                "nodes": {k: json_number(v) for k, v in self.nodes.items()},
+                "semantics": self.semantics}
 
 
-def expected_cost(task: Task, autonomous: Iterable[str] = ()) -> CostResult:
+def expected_cost(task: Task, autonomous: Iterable[str] = (), *, semantics: str = "finish") -> CostResult:
     """Expected cost of the plan that runs ``autonomous`` subtasks autonomously, the rest manually.
 
     Parameters
@@ -287,6 +291,10 @@ def expected_cost(task: Task, autonomous: Iterable[str] = ()) -> CostResult:
     autonomous : iterable of str, default ()
         Subtask ids to run autonomously. Other switchable subtasks run manually; naming a
         non-switchable subtask changes nothing; an undeclared subtask is a :class:`PlanError`.
+    semantics : {"finish", "thesis"}, default "finish"
+        The reading of the file: ``finish``, a failure with ``failure_to`` continues there (E is the
+        expected cost to finish); ``thesis``, every failure ends the task at a constant cost
+        (Eq. 3.11-3.15 as printed; :mod:`vaplan.engine.thesis`).
 
     Returns
     -------
@@ -309,8 +317,13 @@ def expected_cost(task: Task, autonomous: Iterable[str] = ()) -> CostResult:
     >>> vaplan.expected_cost(t, autonomous=["P1"]).expected_cost
     7.0
     """
+    if semantics != "finish":
+        from vaplan.engine.thesis import reading
+
+        task = reading(task, semantics)
     ct = compile_task(task)
     vec = plan_vector(task, autonomous)
     E, P = evaluate_plan(ct, vec, task=task)
     auto = tuple(s for s, on in zip(ct.switchable, vec, strict=True) if on)
-    return CostResult(auto, float(E[ct.start]), E, ct.ids, tuple(task.nodes), float(P[ct.start]), P)
+    return CostResult(auto, float(E[ct.start]), E, ct.ids, tuple(task.nodes), float(P[ct.start]), P,
+                      semantics=semantics)

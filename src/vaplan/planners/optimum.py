@@ -22,6 +22,7 @@ all-manual plan is returned with ``inf``.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -30,6 +31,7 @@ import numpy as np
 
 from vaplan.engine import CompiledTask, compile_task, evaluate_plan, json_number, ties
 from vaplan.engine import kernels as K
+from vaplan.engine.thesis import FINISH, check_semantics, reading
 from vaplan.errors import PlanError
 from vaplan.model import Task
 
@@ -54,6 +56,8 @@ class OptimumResult:
         Search nodes visited (1 for closed-form methods).
     success_probability : float
         The probability of reaching a goal under the plan.
+    semantics : {"finish", "thesis"}
+        The reading of the task file that produced it (:mod:`vaplan.engine.thesis`).
     """
 
     autonomous: tuple[str, ...]
@@ -61,6 +65,7 @@ class OptimumResult:
     method: str
     nodes_explored: int = 1
     success_probability: float = 1.0  # P(reach a goal) under the plan
+    semantics: str = "finish"
 
     def to_dict(self) -> dict:
         """The JSON of ``vaplan optimum --json``.
@@ -68,11 +73,12 @@ class OptimumResult:
         Returns
         -------
         dict
-            Keys ``autonomous``, ``expected_cost`` (``null`` when infinite), ``success_probability``
-            and ``method``.
+            Keys ``autonomous``, ``expected_cost`` (``null`` when infinite), ``success_probability``,
+            ``method`` and ``semantics``.
         """
         return {"autonomous": list(self.autonomous), "expected_cost": json_number(self.expected_cost),
-                "success_probability": self.success_probability, "method": self.method}
+                "success_probability": self.success_probability, "method": self.method,
+                "semantics": self.semantics}
 
 
 def repeated_subtasks(ct: CompiledTask) -> list[int]:
@@ -323,7 +329,8 @@ METHODS: dict[str, Callable[[CompiledTask], OptimumResult]] = {
 }
 
 
-def optimum(task: Task | CompiledTask, method: str = "auto", *, incumbent=None) -> OptimumResult:
+def optimum(task: Task | CompiledTask, method: str = "auto", *, incumbent=None,
+            semantics: str = "finish") -> OptimumResult:
     """The globally optimal plan over all 2^K assignments of the switchable subtasks.
 
     Parameters
@@ -339,6 +346,9 @@ def optimum(task: Task | CompiledTask, method: str = "auto", *, incumbent=None) 
         ``branch_and_bound`` (e.g. the previous optimum after a parameter change): its cost is the
         initial upper bound, so a good incumbent prunes most of the search. The result is optimal
         either way; among tying plans any may be returned. Ignored by the other methods.
+    semantics : {"finish", "thesis"}, default "finish"
+        The reading of the file (see :func:`vaplan.expected_cost`; :mod:`vaplan.engine.thesis`).
+        A compiled task is evaluated as compiled: ``thesis`` needs a :class:`Task`.
 
     Returns
     -------
@@ -353,6 +363,11 @@ def optimum(task: Task | CompiledTask, method: str = "auto", *, incumbent=None) 
     >>> best.expected_cost <= min(lv.expected_cost for lv in vaplan.levels(task).levels) + 1e-9
     True
     """
+    if check_semantics(semantics) != FINISH:
+        if isinstance(task, CompiledTask):
+            raise PlanError("semantics 'thesis' reads a task file: pass the Task, not its compiled arrays")
+        best = optimum(reading(task, semantics), method, incumbent=incumbent)
+        return dataclasses.replace(best, semantics=semantics)
     ct = task if isinstance(task, CompiledTask) else compile_task(task)
     if method == "auto":
         method = "branch_and_bound" if repeated_subtasks(ct) else "bellman"

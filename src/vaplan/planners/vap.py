@@ -1,22 +1,32 @@
-"""VAP (thesis Ch. 2, Eq. 2.5-2.7, Alg. 2.1) on sequential tasks.
+"""VAP (thesis Ch. 2, Eq. 2.3-2.7, Alg. 2.1) on sequential tasks.
 
 The thesis states the threshold rule twice, inconsistently: Eq. 2.5 runs module ``i`` autonomously
 when ``i < A_L``; Alg. 2.1 runs it manually when ``r_i < A_L``. We follow Eq. 2.5 and the level
 definition: subtasks are ranked by autonomous success probability (highest first) and level ``A_L``
 runs the ``A_L`` highest-ranked ones autonomously, so :func:`select_module` runs the autonomous module
 exactly when the subtask's rank (0-based) is below ``A_L``.
+
+Eq. 2.3-2.4 (the probability that two adjacent subtasks are ranked in the wrong order, given the
+uncertainty of their autonomous success probabilities) are computed from the posteriors a fitted
+file's annotations give (:func:`mislabel_probability`): Beta distributions with the conventions of
+:mod:`vaplan.analysis.uncertainty`.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+
+import numpy as np
 
 from vaplan._checks import check_level
 from vaplan.engine import expected_cost, json_number
+from vaplan.engine.thesis import reading
 from vaplan.errors import NotAChainError, PlanError
-from vaplan.model import AUTONOMOUS, MANUAL, Node, Task
+from vaplan.model import AUTONOMOUS, MANUAL, Mode, Node, Task
 
-__all__ = ["VapLevel", "VapResult", "vap", "chain", "select_module"]
+__all__ = ["VapLevel", "VapResult", "vap", "chain", "select_module", "mislabel_probability",
+           "success_posterior"]
 
 
 @dataclass(frozen=True)
@@ -30,17 +40,22 @@ class VapLevel:
     autonomous : tuple of str
         The subtasks autonomous at this level.
     success_probability : float
-        P(reach a goal) under the plan (Eq. 2.6 on a chain without loops).
+        P(reach a goal) under the plan, in the reading that produced the result (to finish:
+        1 when every failure restarts).
     total_cost : float
         The sum of the chosen modules' costs (Eq. 2.7).
     expected_cost : float
         E(start) of the plan (``inf``: it may never finish).
+    one_pass_probability : float
+        Eq. 2.6: the product of the chosen modules' success probabilities over the chain's
+        subtasks, the probability that one pass through them succeeds (fixed steps are not in it).
     """
     level: int
     autonomous: tuple[str, ...]  # declaration order
-    success_probability: float  # P(reach a goal); Eq. 2.6 on a chain without loops
+    success_probability: float  # P(reach a goal)
     total_cost: float  # Eq. 2.7
     expected_cost: float  # E(start), Eq. 3.13-3.15
+    one_pass_probability: float = 1.0  # Eq. 2.6
 
     def to_dict(self) -> dict:
         """One entry of ``levels`` in ``vaplan vap --json``.
@@ -48,12 +63,13 @@ class VapLevel:
         Returns
         -------
         dict
-            Keys ``level``, ``autonomous``, ``success_probability``, ``total_cost`` and
-            ``expected_cost`` (``null`` when infinite).
+            Keys ``level``, ``autonomous``, ``one_pass_probability`` (Eq. 2.6),
+            ``success_probability``, ``total_cost`` and ``expected_cost`` (``null`` when infinite).
         """
         return {
             "level": self.level,
             "autonomous": list(self.autonomous),
+            "one_pass_probability": self.one_pass_probability,
             "success_probability": self.success_probability,
             "total_cost": self.total_cost,
             "expected_cost": json_number(self.expected_cost),
@@ -70,10 +86,19 @@ class VapResult:
         Subtasks by autonomous success probability, highest first (ties: declaration order).
     levels : tuple of VapLevel
         One level per prefix of ``ranking``, level 0 first.
+    mislabel : tuple of (float or None)
+        Eq. 2.4 per adjacent pair of ``ranking`` (``ranking[r]``, ``ranking[r + 1]``): the
+        probability that their autonomous success probabilities are in the other order, from the
+        posteriors of the file's annotations (:func:`success_posterior`); None when one of the two
+        has none.
+    semantics : {"finish", "thesis"}
+        The reading of the task file that produced it (:mod:`vaplan.engine.thesis`).
     """
 
     ranking: tuple[str, ...]
     levels: tuple[VapLevel, ...]
+    mislabel: tuple[float | None, ...] = ()
+    semantics: str = "finish"
 
     def to_dict(self) -> dict:
         """The JSON of ``vaplan vap --json``.
@@ -81,9 +106,14 @@ class VapResult:
         Returns
         -------
         dict
-            Keys ``ranking`` and ``levels`` (a list of :meth:`VapLevel.to_dict`).
+            Keys ``ranking``, ``levels`` (a list of :meth:`VapLevel.to_dict`), ``mislabel`` (a list
+            of ``{"higher", "lower", "probability"}``, Eq. 2.4; ``probability`` ``null`` without
+            posteriors) and ``semantics``.
         """
-        return {"ranking": list(self.ranking), "levels": [lv.to_dict() for lv in self.levels]}
+        pairs = [{"higher": a, "lower": b, "probability": p}
+                 for a, b, p in zip(self.ranking, self.ranking[1:], self.mislabel, strict=False)]
+        return {"ranking": list(self.ranking), "levels": [lv.to_dict() for lv in self.levels],
+                "mislabel": pairs, "semantics": self.semantics}
 
     def rank(self, subtask: str) -> int:
         return self.ranking.index(subtask)
@@ -140,20 +170,24 @@ def chain(task: Task) -> list[str]:
     return path
 
 
-def vap(task: Task) -> VapResult:
-    """All K+1 VAP levels of a sequential task (Alg. 2.1, Eq. 2.5-2.7).
+def vap(task: Task, *, semantics: str = "finish") -> VapResult:
+    """All K+1 VAP levels of a sequential task (Alg. 2.1, Eq. 2.3-2.7).
 
     Level ``L`` runs the ``L`` subtasks with the highest autonomous success probability autonomously.
-    ``success_probability`` is the product of the chosen modes' outcome probabilities over the
-    assignable chain nodes (Eq. 2.6) -- computed as P(reach a goal) by the engine, which is the same on
-    a chain without loops whose fixed steps always succeed, and stays right when failures restart
-    (``failure_to``); ``total_cost`` the sum of their module costs (Eq. 2.7; outcome costs and fixed
-    steps excluded); ``expected_cost`` is E(start) (``inf`` when the plan may never finish).
+    ``one_pass_probability`` is Eq. 2.6, the product of the chosen modes' outcome probabilities over
+    the chain's subtasks; ``success_probability`` is P(reach a goal) computed by the engine (the same
+    as Eq. 2.6 times the fixed steps' probabilities when every failure ends the task, 1 when every
+    failure restarts); ``total_cost`` the sum of the chosen module costs (Eq. 2.7; outcome costs and
+    fixed steps excluded); ``expected_cost`` is E(start) (``inf`` when the plan may never finish).
+    ``mislabel`` is Eq. 2.4 for each adjacent pair of the ranking.
 
     Parameters
     ----------
     task : Task
         A sequential task (see :func:`chain`).
+    semantics : {"finish", "thesis"}, default "finish"
+        The reading of the file for ``success_probability`` and ``expected_cost`` (see
+        :func:`vaplan.expected_cost`; :mod:`vaplan.engine.thesis`).
 
     Returns
     -------
@@ -174,6 +208,7 @@ def vap(task: Task) -> VapResult:
     ()
     """
     path = chain(task)
+    evaluated = reading(task, semantics)
     assignable = [task.nodes[n] for n in path if task.nodes[n].kind == "assignable"]
     order = {s: i for i, s in enumerate(task.subtasks)}
     p_auto = {_subtask(n): n.modes[AUTONOMOUS].groups[0].outcomes[0].p for n in assignable}
@@ -182,12 +217,102 @@ def vap(task: Task) -> VapResult:
     for lv in range(len(ranking) + 1):
         auto = set(ranking[:lv])
         cost = 0.0
+        one_pass = 1.0
         for n in assignable:
-            cost += n.modes[AUTONOMOUS if n.subtask in auto else MANUAL].cost
+            mode = n.modes[AUTONOMOUS if n.subtask in auto else MANUAL]
+            cost += mode.cost
+            one_pass *= mode.groups[0].outcomes[0].p
         declared = tuple(s for s in task.subtasks if s in auto)
-        res = expected_cost(task, declared)
-        out.append(VapLevel(lv, declared, res.success_probability, cost, res.expected_cost))
-    return VapResult(ranking, tuple(out))
+        res = expected_cost(evaluated, declared)
+        out.append(VapLevel(lv, declared, res.success_probability, cost, res.expected_cost, one_pass))
+    posterior = {_subtask(n): success_posterior(n.modes[AUTONOMOUS]) for n in assignable}
+    mislabel = []
+    for hi, lo in zip(ranking, ranking[1:], strict=False):
+        a, b = posterior[hi], posterior[lo]
+        mislabel.append(None if a is None or b is None else mislabel_probability(a, b))
+    return VapResult(ranking, tuple(out), tuple(mislabel), semantics)
+
+
+def success_posterior(mode: Mode) -> tuple[float, float] | None:
+    """The Beta posterior ``(alpha, beta)`` of a one-outcome mode's success probability.
+
+    The conventions of :mod:`vaplan.analysis.uncertainty`: from the outcome's ``p_ci`` by moment
+    matching (a 95 % interval of width ``w`` has ``sd = w / 3.92``, ``n_eff = p (1 - p) / sd^2 - 1``,
+    ``alpha = p n_eff``), else from the execution count ``n`` of the group or the mode
+    (``alpha = n p + 0.5``, ``beta = n (1 - p) + 0.5``).
+
+    Parameters
+    ----------
+    mode : Mode
+        A mode with one group and one outcome (a chain mode).
+
+    Returns
+    -------
+    (float, float) or None
+        ``(alpha, beta)``, or None when the annotations give no uncertainty (a point value).
+    """
+    g = mode.groups[0]
+    o = g.outcomes[0]
+    ci = o.annotations.get("p_ci")
+    if ci is not None and 0.0 < o.p < 1.0:
+        sd = (float(ci[1]) - float(ci[0])) / 3.92
+        n_eff = o.p * (1.0 - o.p) / sd**2 - 1.0 if sd > 0 else 0.0
+        if n_eff > 0:
+            n_eff = max(n_eff, 1e-3)
+            return o.p * n_eff, (1.0 - o.p) * n_eff
+    count = g.annotations.get("n", mode.annotations.get("n"))
+    if count:
+        return float(count) * o.p + 0.5, float(count) * (1.0 - o.p) + 0.5
+    return None
+
+
+def mislabel_probability(higher: tuple[float, float], lower: tuple[float, float], *, points: int = 4001) -> float:
+    """Eq. 2.4: the probability that two subtasks are ranked in the wrong order.
+
+    With the autonomous success probabilities ``X ~ Beta(*higher)`` (ranked first) and
+    ``Y ~ Beta(*lower)`` (ranked next), the ranking is wrong when ``Y > X``:
+    ``P(Err) = int f_Y(y) F_X(y) dy`` (Eq. 2.4's double integral of the two densities over the
+    region where the order flips). Eq. 2.3 (the uncertainties span the gap between the two means)
+    always holds for Beta distributions, whose supports overlap; Eq. 2.4 says how much it matters.
+
+    Parameters
+    ----------
+    higher, lower : (float, float)
+        The ``(alpha, beta)`` of the two Beta distributions, the higher-ranked one first.
+    points : int, default 4001
+        Grid points per piece: each distribution's mean +- 12 sd, and geometric grids towards 0
+        and 1.
+
+    Returns
+    -------
+    float
+        ``P(Y > X)`` in [0, 1].
+
+    Examples
+    --------
+    >>> from vaplan.planners import mislabel_probability
+    >>> round(mislabel_probability((3.0, 1.0), (1.0, 1.0)), 4)   # P(U > X), X ~ Beta(3, 1): 1 / 4
+    0.25
+    """
+    eps = 1e-12
+    edge = np.geomspace(eps, 0.5, points)  # dense near 0 and 1, where a density with alpha < 1 peaks
+    pieces = [edge, 1.0 - edge]
+    for a, b in (higher, lower):
+        mean = a / (a + b)
+        sd = math.sqrt(a * b / ((a + b) ** 2 * (a + b + 1.0)))
+        pieces.append(np.linspace(max(eps, mean - 12 * sd), min(1.0 - eps, mean + 12 * sd), points))
+    x = np.unique(np.concatenate(pieces))
+    dx = np.diff(x)
+
+    def density(a: float, b: float) -> np.ndarray:
+        log = (a - 1.0) * np.log(x) + (b - 1.0) * np.log1p(-x) + math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b)
+        f = np.exp(log)
+        return f / np.sum((f[1:] + f[:-1]) * dx / 2.0)
+
+    fx, fy = density(*higher), density(*lower)
+    Fx = np.concatenate([[0.0], np.cumsum((fx[1:] + fx[:-1]) * dx / 2.0)])
+    g = fy * Fx
+    return float(min(1.0, max(0.0, np.sum((g[1:] + g[:-1]) * dx / 2.0))))
 
 
 def select_module(result: VapResult, task: Task, node: str, a_l: int) -> str:

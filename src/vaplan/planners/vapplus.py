@@ -18,6 +18,7 @@ from vaplan.engine import (
     ties,
 )
 from vaplan.engine import kernels as K
+from vaplan.engine.thesis import reading
 from vaplan.model import Task
 
 __all__ = ["Level", "LevelsResult", "levels", "ladder", "is_convex", "optimal_level", "affected_sets"]
@@ -89,6 +90,8 @@ class LevelsResult:
         The level with the lowest expected cost.
     convex : bool
         Whether the expected cost falls then rises along the ladder (one minimum).
+    semantics : {"finish", "thesis"}
+        The reading of the task file that produced it (:mod:`vaplan.engine.thesis`).
     """
 
     task: str
@@ -98,6 +101,7 @@ class LevelsResult:
     levels: tuple[Level, ...]
     optimal_level: int
     convex: bool
+    semantics: str = "finish"
 
     @property
     def costs(self) -> np.ndarray:
@@ -114,7 +118,7 @@ class LevelsResult:
         -------
         dict
             Keys ``task``, ``units``, ``subtasks``, ``fixed``, ``levels`` (a list of
-            :meth:`Level.to_dict`), ``optimal_level`` and ``convex``.
+            :meth:`Level.to_dict`), ``optimal_level``, ``convex`` and ``semantics``.
         """
         return {
             "task": self.task,
@@ -124,6 +128,7 @@ class LevelsResult:
             "levels": [lv.to_dict() for lv in self.levels],
             "optimal_level": self.optimal_level,
             "convex": self.convex,
+            "semantics": self.semantics,
         }
 
     def __repr__(self) -> str:
@@ -238,7 +243,7 @@ def _score_full(args: KernelArrays, plan, cand, start, bufs, out) -> None:
         out[ix] = o
 
 
-def levels(task: Task, *, method: str = "incremental") -> LevelsResult:
+def levels(task: Task, *, method: str = "incremental", semantics: str = "finish") -> LevelsResult:
     """Build all K+1 VAP+ levels (Alg. 3.1).
 
     Level 0 runs every switchable subtask manually. Level L+1 switches to autonomous the still-manual
@@ -252,6 +257,9 @@ def levels(task: Task, *, method: str = "incremental") -> LevelsResult:
     method : {"incremental", "naive"}, default "incremental"
         ``incremental`` re-evaluates only the nodes a candidate's switch can affect; ``naive``
         re-evaluates the whole graph for every candidate (the plain reading of Alg. 3.1).
+    semantics : {"finish", "thesis"}, default "finish"
+        The reading of the file (see :func:`vaplan.expected_cost`): ``thesis`` ends every failure
+        at a constant cost, as Eq. 3.11-3.15 are printed (:mod:`vaplan.engine.thesis`).
 
     Returns
     -------
@@ -275,7 +283,8 @@ def levels(task: Task, *, method: str = "incremental") -> LevelsResult:
     # ancestors have single-group modes) or re-evaluated on their ancestor sets, or, when those regions
     # cover most of the graph, by full evaluations over threads; the winner's level cost is always
     # re-evaluated, never extrapolated.
-    return _result(task, ladder(compile_task(task), method=method))
+    task = reading(task, semantics)
+    return _result(task, ladder(compile_task(task), method=method), semantics)
 
 
 def ladder(ct: CompiledTask, *, method: str = "incremental") -> list[Level]:
@@ -575,7 +584,7 @@ def _ladder_loops(ct: CompiledTask) -> list[Level]:
     return result
 
 
-def _result(task: Task, result: list[Level]) -> LevelsResult:
+def _result(task: Task, result: list[Level], semantics: str = "finish") -> LevelsResult:
     costs = [r.expected_cost for r in result]
     return LevelsResult(
         task=task.name,
@@ -585,4 +594,5 @@ def _result(task: Task, result: list[Level]) -> LevelsResult:
         levels=tuple(result),
         optimal_level=optimal_level(costs),
         convex=is_convex(costs),
+        semantics=semantics,
     )
