@@ -1,5 +1,4 @@
-# Bin picking with VAP+, thesis Ch. 6, uncluttered workspace (Table 6.2: third trial, after learning):
-# the expected time to *finish* a pick, restarts included.
+# Bin picking with VAP+, thesis Ch. 6, uncluttered workspace (Table 6.2: third trial, after learning).
 #
 # Sources
 #   - Module probabilities and times: Table 6.2, "Uncluttered" columns. "Prob." is read as the
@@ -14,9 +13,15 @@
 #     (`failure_to: S`).
 # Assumptions (not in the thesis)
 #   - Going back to the imaging pose costs RESET = 10 s (the failure cost, paid before the restart).
-#     Soft errors (operator re-attempts) are folded into the manual modules' times and
-#     probabilities, as the thesis counted them.
+#   - Table 6.2's probabilities count an operator's re-attempt of a subtask (a soft error) as a
+#     failure of that module, as section 6.2 says; the table does not separate soft errors from
+#     hard faults, so here every failure restarts.
 #   - The start state and the order choice are fixed steps of zero cost.
+# Two readings (docs/planners.md): `--semantics finish` (the default) gives the expected time to finish a
+# pick, restarts included; `--semantics thesis` ends every failure at the 10 s reset (Eq. 3.11-3.15):
+# the expected time of one pass, which succeeds with probability 0.32-0.52 (uncluttered) or 0.09-0.40
+# (cluttered) depending on the plan. The README, section "Thesis vs vaplan", puts the published
+# predicted costs (Tables 6.3, 6.4) beside both.
 format: vaplan/1
 name: Bin picking (uncluttered)
 units: s

@@ -1,14 +1,18 @@
-# ARNA disinfection task, thesis Ch. 5, the low-performing operator of Table 5.3: the expected time to *finish*.
+# ARNA disinfection task, thesis Ch. 5, the low-performing operator of Table 5.3.
 #
 # Sources
 #   - Same structure, failure models and autonomous modules as disinfection.yaml (Table 5.1);
 #     manual modules from Table 5.3 (one low-performing user).
-#     "Prob." is read as the probability that the module FAILS (an error rate): with failures that
-#     go back and run modules again, the other reading (success) makes the average operator's
-#     expected time to finish over 7 hours, and it would make Table 5.3's "low-performing" user
-#     more reliable than the average at every manual module; as error rates, that user fails more
-#     often at every one of them (e.g. object tracking 0.57 vs 0.16), as the prose says. Each `p`
-#     below is 1 - Prob.; "Time" is the module's cost mu in seconds.
+#   - "Prob.": section 5.1 calls the data "the probabilities of successful completion of each
+#     subtask". This file departs from that and reads "Prob." as the probability that the module
+#     FAILS (each `p` below is 1 - Prob.): under the finish reading, success rates (modules that
+#     succeed 13-90 % of the time, failures restarting) make the average operator's expected time to
+#     finish over 7 hours. Under the thesis reading success rates come near Table 5.2 (README,
+#     "Thesis vs vaplan"). Which module looks more reliable turns on this choice (Coverage's
+#     autonomous module, 0.13, fails less often than the manual one, 0.15, as a failure rate, and
+#     succeeds less often as a success rate), and so does the comparison with Table 5.3's user, of
+#     whom the text says only that the "manual performance had a total cost of 120.1, fully 40%
+#     greater than the average user". "Time" is the module's cost mu in seconds.
 #   - Structure: the prose of section 5.2 and Fig. 5.1 (the figure itself is missing):
 #       * target identification (P1) is needed only before autonomous alignment (P2): the `align`
 #         node's autonomous mode is a zero-cost dispatch into `target_id`, followed by the autonomous
@@ -16,20 +20,29 @@
 #       * manual kinematic bounds (P4) may skip tracking-mode selection (P5) and go straight to
 #         placement (P6); after autonomous P4, P5 is required.
 #   - Failure models, section 5.2's list, as transitions (`failure_to`):
-#       * Model III (P1, P2: "rectifiable with intervention"; P7: "all failures must transition to
-#         earlier states"): P1 and P2 go back to the state before the failed module and run it again;
-#         a failed coverage (P7) goes back to placement (P6), on which it is contingent;
+#       * Model III forward (P1: "a failure can be rectified at a later point ... allowing for a
+#         transition to the object tracking state"; P2: "as with identification, rectifiable",
+#         "the feedforward cost"): a failed P1 or P2 continues at object tracking (P3, `track`) with
+#         no failure cost of its own (the correction is P3's measured time);
+#       * Model III back (P7: "all failures must transition to earlier states"): a failed coverage
+#         goes back to placement (P6), on which it is contingent;
 #       * Model I (P3, P5: "failure results in a process reset"): back to the start S;
-#       * Model II (P4, P6, "mixed"): an autonomous failure resets (back to S), a manual failure
-#         "need only fail back to target alignment" (back to `align`).
+#       * Model II (P4: "the autonomous process failure requires a reset, but a manual failure need
+#         only fail back to target alignment"): autonomous back to S, manual back to `align`;
+#       * Model II (P6: "a mixed class problem"; the thesis names no destination): an autonomous
+#         failure resets (back to S); a manual failure falls back to kinematic bounding (P4,
+#         `kinematics`). Our choice: placement starts the coverage plan from the bounds P4 computes,
+#         so a misplaced end-effector is re-bounded rather than re-aligned; the simulated cell
+#         (sim/disinfection) makes the same choice.
 # Assumptions (the thesis gives no numbers for these)
-#   - A reset costs RESET = 60 s (bringing the robot back to the start pose), paid as the failure cost
-#     before the process starts again; going back to an earlier state (Model III, a manual Model II
-#     failure) costs nothing itself: the modules run again and their times are charged again.
+#   - A reset costs RESET = 60 s (bringing the robot back to the start pose), the failure cost paid
+#     before the process starts again; any other failure costs nothing itself: the modules it goes
+#     to run again and their times are charged again.
 #   - The start state S is a fixed step of zero cost.
-# With these loops E(start) is the expected time to finish the task, restarts included; the thesis'
-# published level costs (Table 5.2) are not reproducible from Table 5.1; see the README, section
-# "Thesis vs vaplan", for each published number, ours, and why they differ.
+# Two readings (docs/planners.md): `--semantics finish` (the default) gives the expected time to finish,
+# restarts included; `--semantics thesis` ends every failure at a constant (Eq. 3.11-3.15): the 60 s of
+# a reset, E(destination) for the others. The README, section "Thesis vs vaplan", puts the published
+# level costs (Table 5.2) beside both.
 format: vaplan/1
 name: ARNA disinfection (low-performing operator)
 units: s
@@ -47,15 +60,15 @@ nodes:
     fixed: {cost: 0, next: [{to: align, p: 1}]}
   align:
     subtask: P2
-    manual: {cost: 22, next: [{to: track, p: 0.45}], failure_to: align}
+    manual: {cost: 22, next: [{to: track, p: 0.45}], failure_to: track}
     autonomous: {cost: 0, next: [{to: target_id, p: 1}]}
   target_id:
     subtask: P1
-    autonomous: {cost: 24, next: [{to: align_auto, p: 0.10}], failure_to: target_id}
-    manual: {cost: 107, next: [{to: align_auto, p: 0.51}], failure_to: target_id}
+    autonomous: {cost: 24, next: [{to: align_auto, p: 0.10}], failure_to: track}
+    manual: {cost: 107, next: [{to: align_auto, p: 0.51}], failure_to: track}
   align_auto:
     subtask: P2
-    autonomous: {cost: 17, next: [{to: track, p: 0.50}], failure_to: align_auto}
+    autonomous: {cost: 17, next: [{to: track, p: 0.50}], failure_to: track}
   track:
     subtask: P3
     autonomous: {cost: 13, next: [{to: kinematics, p: 0.59}], failure_cost: 60, failure_to: S}
@@ -84,7 +97,7 @@ nodes:
     manual:
       cost: 17
       groups:
-        - {next: [{to: coverage, p: 0.23}], failure_to: align}
+        - {next: [{to: coverage, p: 0.23}], failure_to: kinematics}
   coverage:
     subtask: P7
     autonomous: {cost: 21, next: [{to: G, p: 0.87}], failure_to: placement}

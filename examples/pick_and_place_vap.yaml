@@ -1,4 +1,4 @@
-# A sequential pick-and-place task for VAP (thesis Ch. 2, Eq. 2.5-2.7, Alg. 2.1).
+# A sequential pick-and-place task for VAP (thesis Ch. 2, Eq. 2.3-2.7, Alg. 2.1).
 #
 # Sources
 #   - Subtasks: the Baxter pick-and-place decomposition of section 2.4 (object identification,
@@ -7,8 +7,10 @@
 #     per-module ones): autonomous modules fast but fallible, manual ones slow but sure.
 # Assumptions
 #   - A failure restarts the pick (`failure_to: S`) after returning the arm to its start pose, which
-#     costs 5 s (the failure cost); E(start) is the expected time to finish, restarts included.
-#   - The grasp is a fixed autonomous step (cost 3 s, success 0.95).
+#     costs 5 s (the failure cost); E(start) is the expected time to finish, restarts included
+#     (`--semantics thesis` ends the task at the failure instead: one pass, Eq. 3.11-3.15).
+#   - The grasp is a fixed autonomous step (cost 3 s, success 0.95); Eq. 2.6's one-pass product
+#     (`vaplan vap`, "P(goal) (2.6)") is over the three subtasks and leaves it out.
 format: vaplan/1
 name: Pick and place (VAP chain)
 units: s

@@ -42,12 +42,22 @@ def test_failures_go_somewhere(name):
                     assert g.failure_to is not None, (name, nid)
 
 
-def test_disinfection_failure_models():
-    task = vaplan.load_task(ROOT / "disinfection.yaml")
+@pytest.mark.parametrize("name", ["disinfection.yaml", "disinfection_low_performer.yaml"])
+def test_disinfection_failure_models(name):
+    """Section 5.2's list: Model III forward (P1, P2 to object tracking), Model III back (P7 to
+    placement), Model I (reset), Model II (P4: reset or back to alignment; P6: reset or, our choice,
+    back to kinematic bounding, which the file states)."""
+    task = vaplan.load_task(ROOT / name)
 
     def dest(node, mode, group=0):
         return task.nodes[node].modes[mode].groups[group].failure_to
 
     assert dest("track", "autonomous") == "S" and dest("tracking_mode", "manual") == "S"  # Model I
     assert dest("kinematics", "autonomous") == "S" and dest("kinematics", "manual", 1) == "align"  # II
-    assert dest("target_id", "autonomous") == "target_id" and dest("coverage", "manual") == "placement"  # III
+    assert dest("placement", "autonomous") == "S" and dest("placement", "manual") == "kinematics"  # II
+    for node, mode in (("target_id", "autonomous"), ("target_id", "manual"), ("align", "manual"),
+                       ("align_auto", "autonomous")):  # Model III forward, at the feedforward cost
+        assert dest(node, mode) == "track" and task.nodes[node].modes[mode].groups[0].failure_cost == 0
+    assert dest("coverage", "manual") == dest("coverage", "autonomous") == "placement"  # Model III back
+    header = (ROOT / name).read_text().split("format: vaplan/1")[0]
+    assert "P6" in header and "Our choice" in header and "`kinematics`" in header
