@@ -44,7 +44,8 @@ def plot_levels(res, best=None, path: str | os.PathLike = "levels.png", *, band=
     ax.set_xlabel("autonomy level (subtasks switched to autonomous)")
     ax.set_ylabel(f"expected cost{units}")
     ax.set_xticks(xs)
-    ax.set_title(title or f"{res.task}: VAP+ cost curve{'' if res.convex else ' (not convex)'}")
+    reading = " (thesis reading)" if getattr(res, "semantics", "finish") == "thesis" else ""
+    ax.set_title(title or f"{res.task}: VAP+ cost curve{reading}{'' if res.convex else ' (not convex)'}")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()

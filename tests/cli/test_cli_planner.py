@@ -187,3 +187,16 @@ def test_vap_prints_eq_2_6_and_the_finish_probability(capsys, examples_dir):
     assert code == 0 and "P(goal) (2.6)" in out and "P(goal) finish" in out and "(2.4)" in out
     assert f"{res.levels[3].one_pass_probability:.4f}" in out  # the one-pass product, not 1.0
     assert res.levels[3].one_pass_probability < 0.6 and res.levels[3].success_probability == pytest.approx(1.0)
+
+
+def test_export_under_the_thesis_reading(capsys, examples_dir):
+    """A failure with a cost goes back to the start in the finish model, to the absorbing failure
+    state in the thesis model."""
+    f = str(examples_dir / "pick_with_resets.yaml")
+    args = ("export", f, "--autonomous", "locate,grasp", "--to", "prism")
+    finish = run(capsys, *args)[1]
+    thesis = run(capsys, *args, "--semantics", "thesis")[1]
+    find = [ln for ln in finish.splitlines() if ln.startswith("  [n1g0]")]
+    assert find and "(s'=0)" in find[0]
+    find = [ln for ln in thesis.splitlines() if ln.startswith("  [n1g0]")]
+    assert find and "(s'=0)" not in find[0] and "(s'=4)" in find[0]

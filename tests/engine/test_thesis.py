@@ -148,3 +148,18 @@ def test_both_readings_agree_without_failures_that_go_somewhere():
     for auto in ([], ["A"], ["A", "B"]):
         assert vaplan.expected_cost(task, auto, semantics="thesis").expected_cost == \
             vaplan.expected_cost(task, auto).expected_cost
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_storm_agrees_with_the_thesis_reading(seed, tmp_path):
+    """The thesis reading's model (:func:`thesis_task`, exported to PRISM) checked by Storm: failures
+    with a cost end in the absorbing failure state, the others keep their transition."""
+    from support.storm import storm_value
+    from vaplan.export import prism_property
+
+    task = with_failures(seed, 9, 3, back_absent=True)
+    thesis = thesis_task(task)
+    for auto in ((), tuple(task.subtasks)):
+        ours = vaplan.expected_cost(task, auto, semantics="thesis").expected_cost
+        theirs = storm_value(thesis, auto, prism_property(thesis, auto), tmp_path)
+        assert _close(ours, theirs, 1e-6), (auto, ours, theirs)

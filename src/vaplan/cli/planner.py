@@ -372,8 +372,11 @@ def _resolve_plan(task, args) -> list[str]:
 
 
 def _export(args) -> int:
+    from vaplan.engine.thesis import reading
+
     task = _load(args.file)
     auto = _resolve_plan(task, args)
+    task = reading(task, args.semantics)  # the thesis reading exports the task whose failures end there
     if args.to == "prism":
         from vaplan.export import to_prism
 
@@ -441,3 +444,4 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "follows (a DTMC whose P=? [ F \"goal\" ] is the success probability)")
     _plan_options(p)
     p.add_argument("-o", "--output", metavar="FILE", help="write here instead of stdout")
+    _semantics_option(p)
