@@ -39,9 +39,12 @@ def test_thesis_reading_equals_the_plain_evaluator(seed, n, k, data):
     for nid in task.nodes:
         assert _close(res.nodes[nid], ref[nid]), (nid, res.nodes[nid], ref[nid])
     assert res.semantics == "thesis" and res.to_dict()["semantics"] == "thesis"
-    # the thesis reading never continues after a failure with a cost: P(goal) is a one-pass number
     fin = vaplan.expected_cost(task, auto)
-    assert fin.semantics == "finish" and res.success_probability <= fin.success_probability + 1e-9
+    assert fin.semantics == "finish"
+    if all(len(m.groups) == 1 for node in task.nodes.values() for m in node.modes.values()):
+        # a failure with a cost ends the pass where the finish reading goes on (with several groups
+        # the readings may follow different groups, so no such order holds)
+        assert res.success_probability <= fin.success_probability + 1e-9
 
 
 @SETTINGS

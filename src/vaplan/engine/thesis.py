@@ -182,9 +182,19 @@ def thesis_task(task: Task) -> Task:
     """
     from vaplan.engine import compile_task
 
+    cached = task._cache.get("thesis_task")
+    if cached is not None:
+        return cached
     ct = compile_task(task)
     if not ct.cyclic and not (ct.fail_out >= 0).any():
         return task  # no failure goes anywhere and no loop: both readings agree
+    out = _without_costed_destinations(task)
+    task._cache["thesis_task"] = out  # the model is immutable, as compile_task's cache assumes
+    return out
+
+
+def _without_costed_destinations(task: Task) -> Task:
+    """:func:`thesis_task` once it is known that some failure goes somewhere."""
     cycle = outcome_cycle(task)
     if cycle is not None:
         src = task.source or task.name
