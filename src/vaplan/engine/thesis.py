@@ -24,8 +24,9 @@ Two readings (``semantics=``) of the same ``vaplan/1`` file:
   0 and the model keeps the number only (the writer leaves a zero out), so the two cannot be told
   apart once a file is loaded, and a failure that goes somewhere at no cost at all is what the
   derived constant stands for. ``E(t)`` for a failure that goes back depends on the failure itself
-  (a restart's cost to go includes the next restart): it is the fixed point, taken from the exact
-  solution once (put back as the constant, Eq. 3.8 gives the same E). So the thesis reading is the
+  (a restart's cost to go includes the next restart): it is the fixed point of this reading (the
+  other failures with a cost ending where they occur), taken from the exact solution once (put back
+  as the constant, Eq. 3.8 gives the same E). So the thesis reading is the
   finish reading of :func:`thesis_task`, the task whose failures with a failure cost end there.
 
 A file whose *outcomes* (not its failures) form a cycle has no thesis reading: Eq. 3.8's
