@@ -40,7 +40,7 @@
 #   - The start state S is a fixed step of zero cost.
 # Two readings (docs/planners.md): `--semantics finish` (the default) gives the expected time to finish,
 # restarts included; `--semantics thesis` ends every failure at a constant (Eq. 3.11-3.15): the 60 s of
-# a reset, E(destination) for the others. The README, section "Thesis vs vaplan", puts the published
+# a reset, E(destination) of the finish reading for the others. The README, section "Thesis vs vaplan", puts the published
 # level costs (Table 5.2) beside both.
 format: vaplan/1
 name: ARNA disinfection (average operator)

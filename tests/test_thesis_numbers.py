@@ -72,8 +72,8 @@ def test_av_error_rows(table, printed):
     ("disinfection_low_performer", "finish", [4864.6, 1058.2, 723.5, 489.2, 489.2, 489.2, 510.4, 1077.0], 5, True),
     ("bin_picking_uncluttered", "finish", [32.5, 29.5, 26.6, 26.6, 29.4, 60.2], 3, True),
     ("bin_picking_cluttered", "finish", [44.5, 42.2, 42.2, 57.1, 82.4, 192.3], 2, True),
-    ("disinfection", "thesis", [225.0, 152.0, 117.9, 115.4, 115.4, 106.1, 107.3, 110.1], 5, False),
-    ("disinfection_low_performer", "thesis", [155.5, 118.2, 113.9, 111.9, 107.3, 106.4, 106.4, 110.1], 6, False),
+    ("disinfection", "thesis", [255.1, 218.4, 211.3, 211.3, 211.3, 216.0, 289.4, 1028.8], 4, True),
+    ("disinfection_low_performer", "thesis", [3428.9, 767.0, 529.9, 391.4, 391.4, 391.4, 499.1, 1028.8], 5, True),
     ("bin_picking_uncluttered", "thesis", [16.9, 15.3, 13.8, 13.8, 15.3, 19.1], 3, True),
     ("bin_picking_cluttered", "thesis", [17.9, 16.6, 16.0, 16.0, 16.6, 17.0], 3, False),
 ])
@@ -91,7 +91,7 @@ def test_our_numbers_in_the_readme_table(examples_dir, name, semantics, costs, o
 
 
 @pytest.mark.parametrize("name,finish,thesis", [
-    ("disinfection", ["P1", "P2", "P5", "P7", "P6", "P3", "P4"], ["P3", "P4", "P6", "P1", "P2", "P7", "P5"]),
+    ("disinfection", ["P1", "P2", "P5", "P7", "P6", "P3", "P4"], ["P3", "P6", "P1", "P5", "P7", "P2", "P4"]),
 ])
 def test_greedy_orders_in_the_readme_table(examples_dir, name, finish, thesis):
     task = vaplan.load_task(examples_dir / f"{name}.yaml")

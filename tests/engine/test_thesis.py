@@ -10,8 +10,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import vaplan
-from support.thesis import REGRASP, thesis_reference, with_failures
+from support.thesis import REGRASP, finish_constants, thesis_reference, with_failures
 from vaplan.engine.thesis import outcome_cycle, thesis_failure_costs, thesis_task
+from vaplan.engine.reference import reference_expected_costs
 from vaplan.errors import PlanError
 from vaplan.model import dump_task, loads_task
 
@@ -35,7 +36,7 @@ def test_thesis_reading_equals_the_plain_evaluator(seed, n, k, data):
     task = with_failures(seed, n, k, back_absent=False)
     auto = _plan(task, data)
     res = vaplan.expected_cost(task, auto, semantics="thesis")
-    ref = thesis_reference(task, set(auto))
+    ref = thesis_reference(task, set(auto), finish_constants(task, auto))
     for nid in task.nodes:
         assert _close(res.nodes[nid], ref[nid]), (nid, res.nodes[nid], ref[nid])
     assert res.semantics == "thesis" and res.to_dict()["semantics"] == "thesis"
@@ -50,22 +51,30 @@ def test_thesis_reading_equals_the_plain_evaluator(seed, n, k, data):
 @SETTINGS
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 10), k=st.integers(1, 4), data=st.data())
 def test_derived_constants_are_the_loop_solvers_values(seed, n, k, data):
-    """A failure without a cost that goes back (a restart, a retry, a fall-back) costs the thesis'
-    constant E(failure_to), taken from the loop solver's solution once: put back as constants into
-    the plain, loop-free Eq. 3.8, they give the loop solver's E at every node."""
+    """A failure without a cost that goes somewhere (ahead, or back: a restart, a retry, a
+    fall-back) costs the thesis' constant E(failure_to) of the finish reading of the same plan,
+    computed once by the loop solver (checked against the plain reference solver here): put into
+    the plain, loop-free Eq. 3.8, they give the thesis reading at every node. Where no failure that
+    goes somewhere has a cost, that is the finish reading's E itself."""
     task = with_failures(seed, n, k, back_absent=True)
     auto = _plan(task, data)
     res = vaplan.expected_cost(task, auto, semantics="thesis")
-    back = {g.failure_to for node in task.nodes.values() for m in node.modes.values() for g in m.groups
-            if g.failure_to is not None and g.failure_cost == 0}
-    constants = {t: res.nodes[t] for t in back}
+    constants = finish_constants(task, auto)
+    ref_finish = reference_expected_costs(task, auto)
+    for t, v in constants.items():
+        assert _close(v, ref_finish[t], 1e-7), (t, v, ref_finish[t])
     ref = thesis_reference(task, set(auto), constants)
     for nid in task.nodes:
         assert _close(res.nodes[nid], ref[nid], 1e-7), (nid, res.nodes[nid], ref[nid])
+    if not any(g.failure_to is not None and g.failure_cost > 0
+               for node in task.nodes.values() for m in node.modes.values() for g in m.groups):
+        fin = vaplan.expected_cost(task, auto)
+        for nid in task.nodes:
+            assert _close(res.nodes[nid], fin.nodes[nid], 1e-7), (nid, res.nodes[nid], fin.nodes[nid])
     # and the constants the reading reports are those values
     for c in thesis_failure_costs(task, auto):
         if c.rule in ("forward", "back"):
-            assert _close(c.cost, res.nodes[c.to])
+            assert _close(c.cost, constants[c.to])
         elif c.rule == "given":
             assert c.cost == task.get(c.path) > 0
 
@@ -116,7 +125,11 @@ nodes:
     for t in (absent, zero, loads_task(dump_task(zero))):
         assert vaplan.expected_cost(t, ["s"], semantics="thesis").expected_cost == pytest.approx(2.0)
     assert vaplan.expected_cost(tiny, ["s"], semantics="thesis").expected_cost == pytest.approx(1.0)
-    assert thesis_task(absent) is absent  # nothing to change: the failure keeps its destination
+    # no cost: the constant is E(a) of the finish reading (2), so E agrees; the pass that fails
+    # does not reach the goal, so P(goal) is the one-pass probability
+    res = vaplan.expected_cost(absent, ["s"], semantics="thesis")
+    assert res.success_probability == pytest.approx(0.5)
+    assert vaplan.expected_cost(absent, ["s"]).success_probability == pytest.approx(1.0)
 
 
 def test_outcome_cycles_have_no_thesis_reading():

@@ -11,14 +11,14 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import vaplan
-from support.thesis import thesis_reference, with_failures
+from support.thesis import finish_constants, thesis_reference, with_failures
 from vaplan.engine import ties
 
 SETTINGS = settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
 def _cost(task, auto) -> float:
-    return thesis_reference(task, set(auto))[task.start]
+    return thesis_reference(task, set(auto), finish_constants(task, auto))[task.start]
 
 
 @SETTINGS

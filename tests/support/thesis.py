@@ -11,7 +11,7 @@ import vaplan
 from vaplan.model import parse_task
 from vaplan.testing import random_task_dict
 
-__all__ = ["with_failures", "thesis_reference", "REGRASP"]
+__all__ = ["with_failures", "thesis_reference", "finish_constants", "REGRASP"]
 
 #: A regrasp loop made of outcomes: a task with no thesis reading.
 REGRASP = """\
@@ -83,3 +83,12 @@ def thesis_reference(task: vaplan.Task, auto: set[str], constants: dict[str, flo
     for nid in task.nodes:
         value(nid)
     return E
+
+
+def finish_constants(task: vaplan.Task, auto) -> dict[str, float]:
+    """The thesis' derived constants of a plan: E(t) of its finish reading (the engine's loop solver,
+    itself checked against Storm and the plain reference) at every target t of a failure without a
+    failure cost."""
+    fin = vaplan.expected_cost(task, list(auto)).nodes
+    return {g.failure_to: fin[g.failure_to] for node in task.nodes.values() for m in node.modes.values()
+            for g in m.groups if g.failure_to is not None and g.failure_cost == 0}

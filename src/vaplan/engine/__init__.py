@@ -317,6 +317,7 @@ def expected_cost(task: Task, autonomous: Iterable[str] = (), *, semantics: str 
     >>> vaplan.expected_cost(t, autonomous=["P1"]).expected_cost
     7.0
     """
+    names = tuple(task.nodes)  # a reading may add nodes of its own: the result shows the file's
     if semantics != "finish":
         from vaplan.engine.thesis import reading
 
@@ -325,5 +326,5 @@ def expected_cost(task: Task, autonomous: Iterable[str] = (), *, semantics: str 
     vec = plan_vector(task, autonomous)
     E, P = evaluate_plan(ct, vec, task=task)
     auto = tuple(s for s, on in zip(ct.switchable, vec, strict=True) if on)
-    return CostResult(auto, float(E[ct.start]), E, ct.ids, tuple(task.nodes), float(P[ct.start]), P,
+    return CostResult(auto, float(E[ct.start]), E, ct.ids, names, float(P[ct.start]), P,
                       semantics=semantics)

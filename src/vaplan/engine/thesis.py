@@ -23,11 +23,15 @@ Two readings (``semantics=``) of the same ``vaplan/1`` file:
   "No failure cost" means a ``failure_cost`` of 0, written or left out: the format defaults it to
   0 and the model keeps the number only (the writer leaves a zero out), so the two cannot be told
   apart once a file is loaded, and a failure that goes somewhere at no cost at all is what the
-  derived constant stands for. ``E(t)`` for a failure that goes back depends on the failure itself
-  (a restart's cost to go includes the next restart): it is the fixed point of this reading (the
-  other failures with a cost ending where they occur), taken from the exact solution once (put back
-  as the constant, Eq. 3.8 gives the same E). So the thesis reading is the
-  finish reading of :func:`thesis_task`, the task whose failures with a failure cost end there.
+  derived constant stands for. ``E(t)`` is the *finish* reading's expected cost to go from ``t``
+  under the same plan (restarts included), computed once by the loop solver: where no failure that
+  goes somewhere has a cost, the two readings give the same E (one step of the finish reading's
+  Bellman equation), and P(goal) is the probability that the pass succeeds (a failure ends it).
+
+  :func:`thesis_task` builds that reading as one task, so every planner runs on it unchanged: the
+  file's nodes with each failure that has a cost ending there, and each failure without one going
+  to a *copy* of ``t`` (ids ending ``~finish``) in a copy of the graph that keeps the finish
+  reading (its goals end at no cost without counting as reached, so P(goal) is the pass's).
 
 A file whose *outcomes* (not its failures) form a cycle has no thesis reading: Eq. 3.8's
 back-to-front tiers need an acyclic graph; :func:`thesis_task` refuses it naming the cycle.
@@ -41,7 +45,7 @@ from types import MappingProxyType
 
 from vaplan._checks import check_choice
 from vaplan.errors import PlanError
-from vaplan.model import Task
+from vaplan.model import FIXED, Group, Mode, Node, Task
 
 __all__ = ["SEMANTICS", "FINISH", "THESIS", "check_semantics", "outcome_cycle", "thesis_task",
            "ThesisFailureCost", "thesis_failure_costs", "reading"]
@@ -145,8 +149,9 @@ def thesis_task(task: Task) -> Task:
     """The task whose finish reading is ``task``'s thesis reading (see the module docstring).
 
     Every group with a failure cost and a ``failure_to`` loses its ``failure_to``: its failure
-    ends the task at that cost. Groups without a failure cost keep theirs (the thesis' derived
-    constant ``E(failure_to)``, computed exactly); everything else is unchanged.
+    ends the task at that cost. A group without a failure cost sends its failure to the finish-copy
+    of ``failure_to``, where E is the finish reading's: the thesis' derived constant. Results of
+    the planners list the file's nodes only.
 
     Parameters
     ----------
@@ -156,7 +161,7 @@ def thesis_task(task: Task) -> Task:
     Returns
     -------
     Task
-        ``task`` itself when no group has both, else a new task.
+        ``task`` itself when no failure goes anywhere and there is no loop, else a new task.
 
     Raises
     ------
@@ -201,20 +206,63 @@ def _without_costed_destinations(task: Task) -> Task:
         src = task.source or task.name
         raise PlanError(f"{src}: no thesis reading: the outcomes form a cycle {' -> '.join(cycle)} (Eq. 3.8 "
                         "needs an acyclic graph; the finish reading solves it)")
-    nodes = dict(task.nodes)
-    changed = False
-    for nid, node in task.nodes.items():
-        modes = dict(node.modes)
-        for name, mode in node.modes.items():
-            if any(g.failure_to is not None and g.failure_cost > 0 for g in mode.groups):
-                groups = tuple(replace(g, failure_to=None) if g.failure_cost > 0 else g for g in mode.groups)
-                modes[name] = replace(mode, groups=groups)
-        if modes != dict(node.modes):
-            nodes[nid] = replace(node, modes=MappingProxyType(modes))
-            changed = True
-    if not changed:
-        return task
+    derived = [g.failure_to for n in task.nodes.values() for m in n.modes.values() for g in m.groups
+               if g.failure_to is not None and g.failure_cost <= 0]
+    copy = _finish_copy_ids(task, derived)
+
+    def thesis_group(g: Group) -> Group:
+        if g.failure_to is None:
+            return g
+        if g.failure_cost > 0:
+            return replace(g, failure_to=None)  # a measured constant: the failure ends there
+        return replace(g, failure_to=copy[g.failure_to])  # C_F = E(failure_to) of the finish reading
+
+    nodes = {nid: _map_groups(n, thesis_group) for nid, n in task.nodes.items()}
+    for nid, cid in copy.items():
+        nodes[cid] = _finish_copy(task.nodes[nid], cid, copy)
     return replace(task, nodes=MappingProxyType(nodes), _cache={})
+
+
+def _finish_copy_ids(task: Task, roots: list[str]) -> dict[str, str]:
+    """Fresh ids for the copies of the nodes the finish reading visits from ``roots``."""
+    succ = {nid: [*n.successors(), *(g.failure_to for m in n.modes.values() for g in m.groups
+                                     if g.failure_to is not None)] for nid, n in task.nodes.items()}
+    seen: dict[str, None] = {}
+    stack = list(dict.fromkeys(roots))
+    while stack:
+        nid = stack.pop()
+        if nid not in seen:
+            seen[nid] = None
+            stack.extend(t for t in succ[nid] if t not in seen)
+    suffix = "~finish"
+    while any(nid + suffix in task.nodes for nid in seen):
+        suffix += "~"
+    return {nid: nid + suffix for nid in task.nodes if nid in seen}
+
+
+def _map_groups(node: Node, fn) -> Node:
+    """``node`` with ``fn`` applied to every group of every mode (``node`` itself when none changes)."""
+    modes = {name: replace(mode, groups=tuple(fn(g) for g in mode.groups)) for name, mode in node.modes.items()}
+    if modes == dict(node.modes):
+        return node
+    return replace(node, modes=MappingProxyType(modes))
+
+
+def _finish_copy(node: Node, cid: str, copy: dict[str, str]) -> Node:
+    """The copy of ``node`` under id ``cid`` in which the finish reading prices a derived constant.
+
+    Its outcomes and failures lead to copies, so E there is the finish reading's E (the plan applies
+    to it as to the original, through the same subtask). A goal becomes a step that ends at no cost
+    without reaching a goal: E is 0 as at a goal, but the pass that failed is not counted in P(goal).
+    """
+    if node.is_goal:
+        return Node(cid, "fixed", modes=MappingProxyType({FIXED: Mode(0.0, (Group(()),))}))
+
+    def to_copy(g: Group) -> Group:
+        return replace(g, outcomes=tuple(replace(o, to=copy[o.to]) for o in g.outcomes),
+                       failure_to=None if g.failure_to is None else copy[g.failure_to])
+
+    return replace(_map_groups(node, to_copy), id=cid)
 
 
 def reading(task: Task, semantics: str) -> Task:
@@ -310,13 +358,13 @@ def thesis_failure_costs(task: Task, autonomous: Iterable[str] = ()) -> tuple[Th
     ...   g: {goal: true}
     ... ''')
     >>> [(c.path, c.rule, c.cost) for c in thesis_failure_costs(t, ["s"])]
-    [('nodes.a.autonomous.failure_cost', 'back', 6.5), ('nodes.b.fixed.failure_cost', 'given', 7.0)]
+    [('nodes.a.autonomous.failure_cost', 'back', 13.0), ('nodes.b.fixed.failure_cost', 'given', 7.0)]
     """
     from vaplan.engine import expected_cost
 
     autonomous = list(autonomous)
-    thesis = thesis_task(task)
-    res = expected_cost(thesis, autonomous)
+    thesis_task(task)  # refuses a task without a thesis reading
+    res = expected_cost(task, autonomous)  # the constants come from the finish reading of the plan
     E = res.nodes
     auto = set(res.autonomous)
     found: list[tuple[str, ThesisFailureCost]] = []
