@@ -11,8 +11,8 @@ from hypothesis import strategies as st
 
 import vaplan
 from support.thesis import REGRASP, finish_constants, thesis_reference, with_failures
-from vaplan.engine.thesis import outcome_cycle, thesis_failure_costs, thesis_task
 from vaplan.engine.reference import reference_expected_costs
+from vaplan.engine.thesis import outcome_cycle, thesis_failure_costs, thesis_task
 from vaplan.errors import PlanError
 from vaplan.model import dump_task, loads_task
 
