@@ -13,16 +13,13 @@ Rows:
 
 from __future__ import annotations
 
-import os
 import statistics
 import time
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-
-from vaplan.runtime import Executive, FixedPlan, MemoryRecorder  # noqa: E402
-from vaplan.sim.cell import make_cell_operators, skeleton  # noqa: E402
-from vaplan.sim.cell.modules import CellModules  # noqa: E402
-from vaplan.sim.cell.world import CONTROL_DT, Cell, generate_cell_scene  # noqa: E402
+from vaplan.runtime import Executive, FixedPlan, MemoryRecorder
+from vaplan.sim.picking import make_cell_operators, skeleton
+from vaplan.sim.picking.pick_modules import CellModules
+from vaplan.sim.picking.pick_world import CONTROL_DT, Cell, generate_cell_scene
 
 PLANS = {"autonomous": ("P1", "P2", "P3", "P4", "P5"), "manual": ()}
 

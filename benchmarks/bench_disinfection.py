@@ -15,18 +15,15 @@ Rows:
 
 from __future__ import annotations
 
-import os
 import statistics
 import time
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-
-from vaplan.runtime import Executive, FailureHandling, FixedPlan, MemoryRecorder  # noqa: E402
-from vaplan.sim.disinfection import skeleton  # noqa: E402
-from vaplan.sim.disinfection.experiment import MAX_RETRIES  # noqa: E402
-from vaplan.sim.disinfection.modules import DoorModules  # noqa: E402
-from vaplan.sim.disinfection.operators import make_disinfection_operators  # noqa: E402
-from vaplan.sim.disinfection.world import DoorCell, generate_door_scene  # noqa: E402
+from vaplan.runtime import Executive, FailureHandling, FixedPlan, MemoryRecorder
+from vaplan.sim.disinfection import skeleton
+from vaplan.sim.disinfection.door_experiment import MAX_RETRIES
+from vaplan.sim.disinfection.door_modules import DoorModules
+from vaplan.sim.disinfection.door_operators import make_disinfection_operators
+from vaplan.sim.disinfection.door_world import DoorCell, generate_door_scene
 
 PLANS = {"autonomous": ("P1", "P2", "P3", "P4", "P5", "P6", "P7"), "manual": ()}
 #: Failure transitions per trial before an abort: a speed measurement, so long loops are cut short.

@@ -9,6 +9,7 @@ import pathlib
 
 import pytest
 
+import vaplan.sim  # noqa: F401 - sets MUJOCO_GL (offscreen rendering) before any test imports MuJoCo
 from support import require
 from support.postgres import ServerError, postgres_server
 

@@ -18,7 +18,7 @@ from vaplan.control import (
     check_kinetic_energy,
     kinetic_energy,
 )
-from vaplan.control.sim import RGBD_NOISE, simulate_arm, simulate_base
+from vaplan.control.plant import RGBD_NOISE, simulate_arm, simulate_base
 from vaplan.errors import InputError
 
 

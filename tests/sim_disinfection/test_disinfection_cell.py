@@ -11,7 +11,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from support import require_module
+from vaplan.sim import OperatorModel
 from vaplan.sim.disinfection.coverage import COVERAGE_MODELS, coverage_path
+from vaplan.sim.disinfection.door_autonomous import AUTONOMOUS
+from vaplan.sim.disinfection.door_judge import JUDGE
+from vaplan.sim.disinfection.door_manual import MANUAL, manual_target, manual_track
+from vaplan.sim.disinfection.door_modules import DoorModules
+from vaplan.sim.disinfection.door_motion import back_off, reset, servo_nozzle
+from vaplan.sim.disinfection.door_operators import make_disinfection_operators
+from vaplan.sim.disinfection.door_state import MODULE_TIMEOUT, TrialState
 
 pytestmark = [pytest.mark.timeout(300)]
 
@@ -50,7 +58,7 @@ def mujoco():
 
 
 def _cell(kind="lever", seed=0, distance=1.6, **kw):
-    from vaplan.sim.disinfection.world import DOOR_X, DoorCell, generate_door_scene
+    from vaplan.sim.disinfection.door_world import DOOR_X, DoorCell, generate_door_scene
 
     sc = generate_door_scene(kind, seed=seed)
     sc = replace(sc, start=(DOOR_X - distance, 0.0, 0.0), **{"handle_y": 0.0, **kw})  # straight in front: easy
@@ -58,11 +66,10 @@ def _cell(kind="lever", seed=0, distance=1.6, **kw):
 
 
 def test_dose_map_reaches_only_what_the_spray_sees(mujoco):
-    from vaplan.sim.disinfection import modules as M
-    from vaplan.sim.disinfection.world import STANDOFF
+    from vaplan.sim.disinfection.door_world import STANDOFF
 
     cell = _cell("knob", distance=STANDOFF)
-    st_ = M.TrialState("t", cell)
+    st_ = TrialState("t", cell)
     d = cell.dose
     assert len(d.points) > 50 and np.all(d.normals[:, 0] < math.cos(math.radians(80)))
     assert d.coverage() == 0.0
@@ -70,15 +77,15 @@ def test_dose_map_reaches_only_what_the_spray_sees(mujoco):
     assert not d.exposed(cell).any()
     # in front of the knob, pointing at it: only front-facing points, none facing the door
     centre = cell.handle_center()
-    M._servo_nozzle(st_, centre - np.array([0.10, 0.0, 0.0]), centre, tol=0.01, timeout=20.0)
+    servo_nozzle(st_, centre - np.array([0.10, 0.0, 0.0]), centre, tol=0.01, timeout=20.0)
     hit = d.exposed(cell)
     assert hit.any() and np.all(d.normals[hit, 0] < 0.5)
     assert np.all(np.linalg.norm(d.points[hit] - cell.nozzle, axis=1) <= 0.30)
 
 
 def test_perception_measures_plane_yaw_and_finds_the_handle(mujoco):
-    from vaplan.sim.disinfection import perception as vis
-    from vaplan.sim.disinfection.world import DOOR_X, DoorCell, generate_door_scene
+    from vaplan.sim.disinfection import door_perception as vis
+    from vaplan.sim.disinfection.door_world import DOOR_X, DoorCell, generate_door_scene
 
     for seed, yaw in ((1, 0.15), (2, -0.1), (3, 0.0)):
         sc = replace(generate_door_scene("bar", seed=seed), start=(DOOR_X - 1.5, 0.0, yaw), handle_y=0.0)
@@ -100,19 +107,18 @@ def test_perception_measures_plane_yaw_and_finds_the_handle(mujoco):
 
 @pytest.mark.parametrize("kind", ["lever", "knob", "bar"])
 def test_autonomous_modules_do_the_task_on_an_easy_scene(mujoco, kind):
-    from vaplan.sim.disinfection import modules as M
     from vaplan.sim.disinfection.coverage import COVERAGE_THRESHOLD
 
     cell = _cell(kind, seed=4)
-    st_ = M.TrialState("t", cell)
+    st_ = TrialState("t", cell)
     rng = np.random.default_rng(0)
     for sub in ("P1", "P2", "P3", "P4", "P5", "P6", "P7"):
         cell.collisions.clear()
-        verdict, extra = M._AUTO[sub](st_, rng)
+        verdict, extra = AUTONOMOUS[sub](st_, rng)
         cell.hold()
         cell.advance(2)
         assert verdict == "ok", (sub, verdict)
-        assert M.JUDGE.after(st_, sub) is None, (sub, M.JUDGE.after(st_, sub))
+        assert JUDGE.after(st_, sub) is None, (sub, JUDGE.after(st_, sub))
     assert st_.model == kind
     assert cell.dose.coverage() >= COVERAGE_THRESHOLD
 
@@ -122,40 +128,37 @@ def test_arm_holds_still_while_the_base_drives_after_a_back_off(mujoco):
     base about 0.7 m to the door: the arm keeps its joints meanwhile (it does not go on turning the
     tool towards the back-off's aim point, winding the wrist onto its limits), and the autonomous
     P4-P6 then bring the nozzle to the coverage start."""
-    from vaplan.sim.disinfection import modules as M
 
     cell = _cell("knob", seed=0, handle_y=0.1)
-    st_ = M.TrialState("t", cell)
+    st_ = TrialState("t", cell)
     rng = np.random.default_rng(0)
-    assert M._AUTO["P1"](st_, rng)[0] == "ok"
-    M._back_off(st_)
+    assert AUTONOMOUS["P1"](st_, rng)[0] == "ok"
+    back_off(st_)
     arm = slice(cell._qadr["j1"], cell._qadr["j1"] + 6)
     q = np.array(cell.data.qpos[arm])
     start = cell.base_pose
     for sub in ("P3", "P4", "P5", "P6"):
         cell.collisions.clear()
-        verdict, _extra = M._AUTO[sub](st_, rng)
+        verdict, _extra = AUTONOMOUS[sub](st_, rng)
         cell.hold()
         cell.advance(2)
         if sub == "P3":
             assert cell.base_pose[0] - start[0] > 0.5  # the base did drive
             assert np.max(np.abs(np.array(cell.data.qpos[arm]) - q)) < 0.05
         assert verdict == "ok", (sub, verdict)
-        assert M.JUDGE.after(st_, sub) is None, (sub, M.JUDGE.after(st_, sub))
+        assert JUDGE.after(st_, sub) is None, (sub, JUDGE.after(st_, sub))
     cell.close()
 
 
 def test_manual_modules_decide_from_the_hud_only(mujoco, monkeypatch):
     """A skilled operator does the task; their modules never read the simulator's ground truth."""
-    from vaplan.sim.disinfection import modules as M
-    from vaplan.sim.disinfection.operators import OperatorModel
-    from vaplan.sim.disinfection.world import DoorCell
+    from vaplan.sim.disinfection.door_world import DoorCell
 
     op = OperatorModel("steady", px_noise=1.0, height_noise=0.02, latency=0.2, hand_noise=0.03,
                        tolerance_px=3.0, tolerance_height=0.015, tolerance_angle=math.radians(2.0), think=1.0,
                        novice=1.0)
     cell = _cell("bar", seed=5)
-    st_ = M.TrialState("t", cell)
+    st_ = TrialState("t", cell)
     rng = np.random.default_rng(1)
 
     def forbidden(self, *a, **k):
@@ -165,25 +168,24 @@ def test_manual_modules_decide_from_the_hud_only(mujoco, monkeypatch):
         cell.collisions.clear()
         with monkeypatch.context() as mp:
             mp.setattr(DoorCell, "handle_center", forbidden)
-            verdict, extra = M._MANUAL[sub](st_, rng, op)
+            verdict, extra = MANUAL[sub](st_, rng, op)
         cell.hold()
         cell.advance(2)
         assert verdict in ("ok", "retry"), (sub, verdict)
         assert extra > 0  # decision and reaction time
-        assert M.JUDGE.after(st_, sub) is None, (sub, M.JUDGE.after(st_, sub))
+        assert JUDGE.after(st_, sub) is None, (sub, JUDGE.after(st_, sub))
 
 
 def test_collision_is_a_fault_from_the_physics(mujoco):
-    from vaplan.sim.disinfection import modules as M
 
     cell = _cell("knob")
-    st_ = M.TrialState("t", cell)
+    st_ = TrialState("t", cell)
     cell.drive(0.4, 0.0, 0.0)  # straight into the door
     for _ in range(200):
         cell.advance(1)
         if cell.collisions:
             break
-    assert cell.collisions and "collision" in M.JUDGE.after(st_, "P2")
+    assert cell.collisions and "collision" in JUDGE.after(st_, "P2")
 
 
 def test_executive_runs_the_skeleton_and_recovers_through_failure_transitions(mujoco):
@@ -191,7 +193,7 @@ def test_executive_runs_the_skeleton_and_recovers_through_failure_transitions(mu
     failure_to says, after a measured recovery row, and the trial finishes."""
     from vaplan.runtime import Executive, FailureHandling, FixedPlan, MemoryRecorder
     from vaplan.sim.disinfection import DoorModules, skeleton
-    from vaplan.sim.disinfection.world import DOOR_X, generate_door_scene
+    from vaplan.sim.disinfection.door_world import DOOR_X, generate_door_scene
 
     task = skeleton()
 
@@ -223,15 +225,14 @@ def test_handle_patch_is_the_largest_or_the_one_nearest_the_look(big, small, loo
     """Two compact patches on a plain door: without a look the larger one is the handle, with one
     the patch whose centre is nearest the look (a plain distance comparison)."""
     require_module("scipy")
-    from vaplan.sim.disinfection import modules as M
 
     img = np.full((240, 320, 3), (140, 150, 115), np.uint8)
     patches = {"big": (big, 7), "small": (small, 3)}
     for (c, r), half in patches.values():
         img[r - half:r + half + 1, c - half:c + half + 1] = (190, 190, 200)
-    handle, _ = M._patches(img)
+    handle, _ = patches(img)
     assert handle[big[1], big[0]] and not handle[small[1], small[0]]
-    handle, _ = M._patches(img, near=look)
+    handle, _ = patches(img, near=look)
     nearest = min(patches, key=lambda k: math.hypot(patches[k][0][0] - look[0], patches[k][0][1] - look[1]))
     (c, r), _ = patches[nearest]
     assert handle[r, c] and handle.sum() == (2 * patches[nearest][1] + 1) ** 2
@@ -241,23 +242,21 @@ def test_manual_tracking_does_not_fail_the_same_way_again(mujoco):
     """A layout of the measured run where manual P3 timed out on every attempt (the robot's arm in
     the picture taken for the handle, the knob small): after P1 and P2, repeated manual P3
     attempts (a reset between them) reach the judge's arm line, and the operator counts them."""
-    from vaplan.sim.disinfection import modules as M
-    from vaplan.sim.disinfection.operators import make_disinfection_operators
-    from vaplan.sim.disinfection.world import DoorCell, generate_door_scene
+    from vaplan.sim.disinfection.door_world import DoorCell, generate_door_scene
 
     op = make_disinfection_operators(3, seed=0)[2]
-    seed = M.DoorModules(seed=0).layout_seed("datamixed-op3-002")
+    seed = DoorModules(seed=0).layout_seed("datamixed-op3-002")
     cell = DoorCell(generate_door_scene(seed=seed), seed=seed)
-    st_ = M.TrialState("t", cell)
+    st_ = TrialState("t", cell)
     verdicts = []
     try:
         for k in range(3):
             rng = np.random.default_rng(k)
-            assert M.manual_target(st_, rng, op)[0] == "ok" and M.JUDGE.after(st_, "P1") is None
-            assert M._AUTO["P2"](st_, rng)[0] == "ok" and M.JUDGE.after(st_, "P2") is None
-            verdict, _ = M.manual_track(st_, rng, op)
-            verdicts.append(M.JUDGE.after(st_, "P3") if verdict == "ok" else verdict)
-            M._reset(st_)
+            assert manual_target(st_, rng, op)[0] == "ok" and JUDGE.after(st_, "P1") is None
+            assert AUTONOMOUS["P2"](st_, rng)[0] == "ok" and JUDGE.after(st_, "P2") is None
+            verdict, _ = manual_track(st_, rng, op)
+            verdicts.append(JUDGE.after(st_, "P3") if verdict == "ok" else verdict)
+            reset(st_)
     finally:
         cell.close()
     assert verdicts.count(None) >= 2, verdicts
@@ -269,18 +268,16 @@ def test_manual_tracking_looks_for_a_handle_out_of_the_picture(mujoco, side):
     """Aligned but half a metre beside the handle, no P1 mark (the all-manual path after a P2
     that lost the handle): the operator looks around, finds it and centres it before the time-out
     instead of waiting for it to appear."""
-    from vaplan.sim.disinfection import modules as M
-    from vaplan.sim.disinfection.operators import make_disinfection_operators
-    from vaplan.sim.disinfection.world import DOOR_X, STANDOFF, DoorCell, generate_door_scene
+    from vaplan.sim.disinfection.door_world import DOOR_X, STANDOFF, DoorCell, generate_door_scene
 
     op = make_disinfection_operators(3, seed=0)[1]
     sc = replace(generate_door_scene("knob", seed=9), start=(DOOR_X - STANDOFF, -0.39 * side, 0.0), handle_y=0.13 * side)
     cell = DoorCell(sc, seed=9)
-    st_ = M.TrialState("t", cell)
+    st_ = TrialState("t", cell)
     try:
-        assert not M.JUDGE.in_view(st_)
-        verdict, _ = M.manual_track(st_, np.random.default_rng(0), op)
-        assert verdict == "ok" and M.JUDGE.after(st_, "P3") is None, verdict
-        assert cell.time < M.MODULE_TIMEOUT
+        assert not JUDGE.in_view(st_)
+        verdict, _ = manual_track(st_, np.random.default_rng(0), op)
+        assert verdict == "ok" and JUDGE.after(st_, "P3") is None, verdict
+        assert cell.time < MODULE_TIMEOUT
     finally:
         cell.close()

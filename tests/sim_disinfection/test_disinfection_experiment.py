@@ -4,11 +4,8 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import subprocess
 import sys
-
-os.environ.setdefault("MUJOCO_GL", "egl")
 
 import pytest  # noqa: E402
 
@@ -20,7 +17,7 @@ require_module("pyarrow")
 import vaplan  # noqa: E402
 import vaplan.data  # noqa: E402
 from vaplan.sim.disinfection import skeleton  # noqa: E402
-from vaplan.sim.disinfection.experiment import DATA_PLANS, RunningFit, run_experiment  # noqa: E402
+from vaplan.sim.disinfection.door_experiment import DATA_PLANS, RunningFit, run_experiment  # noqa: E402
 
 PICKING_KEYS = {"optimal_level", "levels", "average_error", "autonomous_success", "manual_success",
                 "autonomous_time", "manual_time", "module_n", "optimum", "faults", "timing"}
@@ -127,10 +124,8 @@ def test_out_that_is_a_file_is_one_line_exit_2(tmp_path):
 
 def test_perturbed_provider_still_recovers():
     """Under --perturb the executive must still run the cell's recovery (a reset drives back)."""
-    from vaplan.sim.disinfection.experiment import _Perturbed
-    from vaplan.sim.disinfection.modules import DoorModules
+    from vaplan.sim.disinfection.door_modules import DoorModules
 
-    mods = DoorModules(seed=1)
-    wrapped = _Perturbed(mods, "kinematics")
-    assert getattr(wrapped, "provides_recovery", False) is True
-    assert wrapped.module_for("kinematics", "recovery") == mods.recover
+    mods = DoorModules(seed=1, glare_node="kinematics", node_glare=0.6)
+    assert mods.provides_recovery is True
+    assert mods.module_for("kinematics", "recovery") == mods.recover

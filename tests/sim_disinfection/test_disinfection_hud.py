@@ -12,6 +12,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from support import require_module
+from vaplan.sim.disinfection.door_modules import DoorModules
+from vaplan.sim.disinfection.door_operators import glance, make_disinfection_operators
+from vaplan.sim.disinfection.door_state import TrialState
 
 pytestmark = [pytest.mark.timeout(300)]
 
@@ -20,7 +23,7 @@ pytestmark = [pytest.mark.timeout(300)]
 @given(seed=st.integers(0, 2**31 - 1), holes=st.floats(0.0, 0.9))
 def test_readout_windows_are_the_hud_distances_windows(seed, holes):
     """Every pixel of hud_window_pixels' windows, medianed, is hud_distances (plain reference)."""
-    from vaplan.sim.disinfection import perception as vis
+    from vaplan.sim.disinfection import door_perception as vis
 
     rng = np.random.default_rng(seed)
     depth = rng.uniform(0.3, 3.0, (240, 320)).astype(np.float32)
@@ -38,7 +41,7 @@ def mujoco():
 
 
 def _cell(kind="knob", seed=0, yaw=0.0):
-    from vaplan.sim.disinfection.world import DOOR_X, DoorCell, generate_door_scene
+    from vaplan.sim.disinfection.door_world import DOOR_X, DoorCell, generate_door_scene
 
     sc = replace(generate_door_scene(kind, seed=seed), start=(DOOR_X - 1.2, 0.1, yaw))
     return DoorCell(sc, seed=seed)
@@ -60,19 +63,18 @@ def test_depth_by_ray_casts_matches_the_rendered_depth(mujoco, kind, yaw):
 
 
 def test_a_still_robot_shows_the_same_picture_a_moving_one_a_new_one(mujoco):
-    from vaplan.sim.disinfection import modules as M
 
     cell = _cell()
-    st_ = M.TrialState("t", cell)
-    f1 = M._glance(st_, depth=False)
+    st_ = TrialState("t", cell)
+    f1 = glance(st_, depth=False)
     assert f1.depth is None and f1.rgb is not None
     cell.hold()
-    assert M._glance(st_, depth=False) is f1 and cell.frames_rendered == 1
-    f2 = M._glance(st_)  # needs depth: the cached picture has none
+    assert glance(st_, depth=False) is f1 and cell.frames_rendered == 1
+    f2 = glance(st_)  # needs depth: the cached picture has none
     assert f2.depth is not None and cell.frames_rendered == 2
     cell.drive(0.2, 0.0, 0.0)
     cell.advance(2)
-    f3 = M._glance(st_, depth=False)
+    f3 = glance(st_, depth=False)
     assert f3 is not f2 and cell.frames_rendered == 3
     cell.close()
 
@@ -81,8 +83,7 @@ def test_experiment_scenes_are_the_providers_own(mujoco):
     """layout_seed is the seed DoorModules builds a trial's layout from; cell() is that layout."""
     from types import SimpleNamespace
 
-    from vaplan.sim.disinfection.modules import DoorModules
-    from vaplan.sim.disinfection.world import generate_door_scene
+    from vaplan.sim.disinfection.door_world import generate_door_scene
 
     mods = DoorModules(seed=11)
     ctx = SimpleNamespace(trial_id="dataauto-op1-001")
@@ -94,7 +95,6 @@ def test_experiment_scenes_are_the_providers_own(mujoco):
 
 
 def test_low_performer_is_worse_at_every_skill():
-    from vaplan.sim.disinfection.operators import make_disinfection_operators
 
     avg = make_disinfection_operators(3, seed=2)
     low = make_disinfection_operators(3, seed=2, operator_set="low")

@@ -6,11 +6,8 @@ start marker, P7 spray along the loop with the coverage on the HUD)."""
 from __future__ import annotations
 
 import math
-import os
 import threading
 from dataclasses import replace
-
-os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
@@ -21,9 +18,17 @@ require_module("mujoco")
 require_module("cv2")
 require_module("scipy")
 
-from vaplan.sim.disinfection import modules as door  # noqa: E402
-from vaplan.sim.disinfection.teleop import CONTROLS, LiveDoorModules, TeleopDoor  # noqa: E402
-from vaplan.sim.disinfection.world import DOOR_X, generate_door_scene  # noqa: E402
+from vaplan.sim.disinfection.door_autonomous import AUTONOMOUS  # noqa: E402
+from vaplan.sim.disinfection.door_judge import JUDGE, Judge  # noqa: E402
+from vaplan.sim.disinfection.door_manual import MANUAL  # noqa: E402
+from vaplan.sim.disinfection.door_modules import DoorModules  # noqa: E402
+from vaplan.sim.disinfection.door_operators import patches  # noqa: E402
+from vaplan.sim.disinfection.door_teleop import CONTROLS, TeleopDoor  # noqa: E402
+from vaplan.sim.disinfection.door_world import (  # noqa: E402
+    CAMERA_STANDOFF,  # noqa: E402
+    DOOR_X,
+    generate_door_scene,
+)
 
 pytestmark = [pytest.mark.timeout(240)]
 
@@ -97,11 +102,11 @@ def test_a_person_clicks_the_handle_names_its_type_and_marks_its_bounds():
     job = _Manual(s, "P1")
     hud = s.hud()
     assert hud["controls"]["click"] == "point" and hud["mode"] == "image"
-    handle, _ = door._patches(s._seen().rgb)  # what a person sees: the patch standing out from the door
+    handle, _ = patches(s._seen().rgb)  # what a person sees: the patch standing out from the door
     rr, cc = np.nonzero(handle)
     s.command(click=(cc.mean(), rr.mean()))  # the click ends P1
     assert job.join() == ("ok", 0.0)
-    assert door.JUDGE.after(st, "P1") is None  # the marked point is on the handle
+    assert JUDGE.after(st, "P1") is None  # the marked point is on the handle
     assert any(m["label"] == "handle" for m in s.hud()["marks"])
     # P4: two clicks on opposite corners become the kinematic bounds; done ends it
     job = _Manual(s, "P4")
@@ -111,11 +116,11 @@ def test_a_person_clicks_the_handle_names_its_type_and_marks_its_bounds():
     s.command(click=(cc.max() + 1, rr.max() + 1))
     s.command(button="done")
     assert job.join() == ("ok", 0.0)
-    assert door.JUDGE.after(st, "P4") is None and st.model is None  # no model named: P5 next
+    assert JUDGE.after(st, "P4") is None and st.model is None  # no model named: P5 next
     # P5: the choice ends it
     job = _Manual(s, "P5")
     s.command(choice="knob")
-    assert job.join() == ("ok", 0.0) and st.model == "knob" and door.JUDGE.after(st, "P5") is None
+    assert job.join() == ("ok", 0.0) and st.model == "knob" and JUDGE.after(st, "P5") is None
     with pytest.raises(ValueError, match="choice must be one of"):
         s.command(choice="door knocker")
     s.close()
@@ -130,14 +135,14 @@ def test_a_person_aligns_the_base_from_the_readouts():
         if d["center"] is None:
             s.command(axes=(0.3, 0, 0))
         else:
-            err = d["center"] - door.CAMERA_STANDOFF
+            err = d["center"] - CAMERA_STANDOFF
             if abs(err) < 0.01:
                 break
             s.command(axes=(float(np.clip(err / 0.2, -1, 1)), 0, 0))
         _drive(s, 0.1)
     s.command(button="done")
     verdict, _ = job.join()
-    assert verdict == "ok" and door.JUDGE.after(st, "P2") is None
+    assert verdict == "ok" and JUDGE.after(st, "P2") is None
     assert s.autonomous  # handed back to the robot: the HUD polling no longer steps the physics
 
 
@@ -149,7 +154,7 @@ def test_coverage_on_the_hud_as_the_person_sprays_along_the_loop():
     for sub in ("P1", "P2", "P3", "P4", "P5", "P6"):
         with s.lock:  # as DoorModules.execute runs them
             st.cell.collisions.clear()
-            assert door._AUTO[sub](st, rng)[0] == "ok", sub
+            assert AUTONOMOUS[sub](st, rng)[0] == "ok", sub
             st.cell.hold()
             st.cell.advance(2)
     job = _Manual(s, "P7")
@@ -167,7 +172,7 @@ def test_coverage_on_the_hud_as_the_person_sprays_along_the_loop():
     assert hud["coverage"] >= 0.5 and f"coverage {100 * hud['coverage']:.1f} %" in hud["readouts"]
     s.command(button="done")
     assert job.join() == ("ok", 0.0)
-    assert door.JUDGE.after(st, "P7") is None, st.cell.dose.coverage()
+    assert JUDGE.after(st, "P7") is None, st.cell.dose.coverage()
 
 
 def test_cancel_ends_a_waiting_manual_module_as_a_fault_and_live_modules_hand_over():
@@ -175,13 +180,13 @@ def test_cancel_ends_a_waiting_manual_module_as_a_fault_and_live_modules_hand_ov
     job = _Manual(s, "P3")
     s.cancel("stopped by operator")
     assert job.join() == ("stopped by operator", 0.0)
-    mods = LiveDoorModules(s, scenes=lambda _tid: _easy())
-    assert mods.manual_module("P2") is not door._MANUAL["P2"]  # a person, not the simulated operator
+    mods = DoorModules(live=s, scenes=lambda _tid: _easy())
+    assert mods.manual_module("P2") is not MANUAL["P2"]  # a person, not the simulated operator
     assert mods.provides_recovery
 
 
 def test_a_trial_through_the_executive_robot_modules_and_a_person_at_p5():
-    """LiveDoorModules in the real executive: the robot's modules hold the cell (the polled HUD says
+    """DoorModules(live=session) in the real executive: the robot's modules hold the cell (the polled HUD says
     AUTONOMOUS meanwhile, from another thread, with its own renderer), the person names the model
     at P5 from the widget's side, and the trial reaches the goal."""
     from vaplan.runtime import Executive, FailureHandling, FixedPlan, MemoryRecorder
@@ -189,7 +194,7 @@ def test_a_trial_through_the_executive_robot_modules_and_a_person_at_p5():
 
     task = skeleton()
     s = TeleopDoor(scene=_easy("knob"))
-    mods = LiveDoorModules(s, seed=3, scenes=lambda _tid: replace(generate_door_scene("knob", seed=7),
+    mods = DoorModules(live=s, seed=3, scenes=lambda _tid: replace(generate_door_scene("knob", seed=7),
                                                                   start=(DOOR_X - 1.6, 0.0, 0.0), handle_y=0.0))
     seen: set[tuple[str | None, bool]] = set()
     done = threading.Event()
@@ -227,7 +232,7 @@ def _robot_does(s: TeleopDoor, *subs: str) -> None:
     for sub in subs:
         with s.lock:
             st.cell.collisions.clear()
-            assert door._AUTO[sub](st, rng)[0] == "ok", sub
+            assert AUTONOMOUS[sub](st, rng)[0] == "ok", sub
             st.cell.hold()
             st.cell.advance(2)
 
@@ -242,13 +247,13 @@ def test_a_person_brings_the_handle_onto_the_centre_line_and_re_marks_it():
     s = TeleopDoor(scene=sc)
     st = s.state
     _robot_does(s, "P1", "P2")
-    assert door.JUDGE.after(st, "P3") is not None  # the handle is off the arm's line
+    assert JUDGE.after(st, "P3") is not None  # the handle is off the arm's line
     job = _Manual(s, "P3")
     hud = s.hud()
     line = [m["at"][0] for m in hud["marks"] if m["kind"] == "vline"]
     assert line and hud["controls"]["click"] == "point"
     for _ in range(150):  # sideways until the handle patch sits on the centre line
-        handle, _ = door._patches(s._seen().rgb)
+        handle, _ = patches(s._seen().rgb)
         rr, cc = np.nonzero(handle)
         err = cc.mean() - line[0]
         if abs(err) < 2:
@@ -259,13 +264,13 @@ def test_a_person_brings_the_handle_onto_the_centre_line_and_re_marks_it():
     s.command(button="hold")
     _drive(s, 0.3)
     s.hud()
-    handle, _ = door._patches(s._seen().rgb)
+    handle, _ = patches(s._seen().rgb)
     rr, cc = np.nonzero(handle)
     s.command(click=(cc.mean(), rr.mean()))  # re-mark: the click does not end P3
     assert not job.thread.join(0.2) and job.thread.is_alive()
     s.command(button="done")
     assert job.join() == ("ok", 0.0)
-    assert door.JUDGE.after(st, "P3") is None, st.cell.to_base(st.cell.handle_center())
+    assert JUDGE.after(st, "P3") is None, st.cell.to_base(st.cell.handle_center())
     assert np.linalg.norm(st.target - st.cell.handle_center()) < 0.08  # the new mark is on the handle
     s.close()
 
@@ -274,7 +279,7 @@ def test_a_person_puts_the_tool_reticle_on_the_start_marker():
     s = TeleopDoor(scene=_easy("knob"))
     st = s.state
     _robot_does(s, "P1", "P2", "P3", "P4", "P5")
-    assert door.JUDGE.after(st, "P6") is not None  # the nozzle is not at the start yet
+    assert JUDGE.after(st, "P6") is not None  # the nozzle is not at the start yet
     job = _Manual(s, "P6")
     hud = s.hud(image=False)
     assert _mark(hud, "start") is not None and _mark(hud, "tool") is not None
@@ -293,5 +298,5 @@ def test_a_person_puts_the_tool_reticle_on_the_start_marker():
     _drive(s, 0.2)
     s.command(button="done")
     assert job.join() == ("ok", 0.0)
-    assert door.JUDGE.after(st, "P6") is None, np.linalg.norm(st.cell.nozzle - door.Judge.start_point(st))
+    assert JUDGE.after(st, "P6") is None, np.linalg.norm(st.cell.nozzle - Judge.start_point(st))
     s.close()

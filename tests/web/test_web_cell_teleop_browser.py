@@ -10,8 +10,6 @@ import sys
 import tempfile
 from dataclasses import replace
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
@@ -28,9 +26,10 @@ httpx = require_module("httpx")
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "sim_disinfection"))
 from test_teleop_door import _Manual  # noqa: E402
 
-from vaplan.sim.disinfection import modules as door  # noqa: E402
-from vaplan.sim.disinfection.teleop import TeleopDoor  # noqa: E402
-from vaplan.sim.disinfection.world import DOOR_X, generate_door_scene  # noqa: E402
+from vaplan.sim.disinfection.door_judge import JUDGE  # noqa: E402
+from vaplan.sim.disinfection.door_operators import patches  # noqa: E402
+from vaplan.sim.disinfection.door_teleop import TeleopDoor  # noqa: E402
+from vaplan.sim.disinfection.door_world import DOOR_X, generate_door_scene  # noqa: E402
 from vaplan.web import start_in_thread  # noqa: E402
 from vaplan.web.routers.teleop import create_app  # noqa: E402
 
@@ -70,12 +69,12 @@ def test_keys_drive_the_base_and_a_click_marks_the_handle(browser):
         # P1 handed to the person: a click on the handle in the page ends it
         job = _Manual(s, "P1")
         pg.wait_for_function("() => document.body.dataset.subtask === 'P1'", timeout=10000)
-        handle, _ = door._patches(s._seen().rgb)
+        handle, _ = patches(s._seen().rgb)
         rr, cc = np.nonzero(handle)
         k = 640 / s.cell.width
         pg.locator("#ov").click(position={"x": float(cc.mean() * k), "y": float(rr.mean() * k)})
         assert job.join() == ("ok", 0.0)
-        assert door.JUDGE.after(s.state, "P1") is None
+        assert JUDGE.after(s.state, "P1") is None
         assert not errors, errors
     finally:
         pg.close()

@@ -6,9 +6,6 @@ the widget (pushed over the WebSocket, never the console prompt) and answered th
 from __future__ import annotations
 
 import json
-import os
-
-os.environ.setdefault("MUJOCO_GL", "egl")
 
 import pytest  # noqa: E402
 
@@ -20,7 +17,7 @@ httpx = require_module("httpx")
 ws_client = require_module("websockets.sync.client")
 
 from vaplan.cli import build_parser  # noqa: E402
-from vaplan.cli.web import CELLS, app_options  # noqa: E402
+from vaplan.cli.web import app_options  # noqa: E402
 from vaplan.web import create_app, encode_subprotocol, start_in_thread  # noqa: E402
 
 pytestmark = [pytest.mark.timeout(180)]
@@ -28,9 +25,11 @@ TOKEN = "s3cret"
 
 
 def test_cli_parses_the_disinfection_cell():
+    from vaplan.sim import CELLS
     from vaplan.web import cellview
 
-    assert CELLS == cellview.CELLS  # the parser's choices are the console's cells
+    for name in CELLS:  # the parser's choices are the registry's cells
+        assert build_parser().parse_args(["serve", "--cell", name]).cell == name
     args = build_parser().parse_args(["serve", "--cell", "disinfection", "--cell-seed", "4"])
     opts = app_options(args)
     assert opts["cell"] == "disinfection" and opts["cell_seed"] == 4

@@ -43,7 +43,7 @@ def register(subparsers) -> None:
 
 
 def _bin_picking(args) -> int:
-    from vaplan.sim.cell.experiment import print_progress, run_experiment
+    from vaplan.sim.picking.pick_experiment import print_progress, run_experiment
 
     res = run_experiment(args.condition, operators=args.operators, trials=args.trials, out=args.out,
                          seed=args.seed, workers=args.workers, chapter2=not args.no_chapter2,
@@ -53,7 +53,7 @@ def _bin_picking(args) -> int:
 
 
 def _disinfection(args) -> int:
-    from vaplan.sim.disinfection.experiment import print_progress, run_experiment
+    from vaplan.sim.disinfection.door_experiment import print_progress, run_experiment
 
     res = run_experiment(operators=args.operators, trials=args.trials, out=args.out, operator_set=args.operator_set,
                          seed=args.seed, workers=args.workers, perturb=args.perturb,

@@ -8,9 +8,6 @@ import os
 from vaplan._checks import check_int
 from vaplan.errors import InputError
 
-#: ``--cell`` values (vaplan.web.cellview.CELLS; spelled here so parsing imports no web stack).
-CELLS = ("uncluttered", "cluttered", "disinfection")
-
 __all__ = ["register", "app_options"]
 
 
@@ -68,7 +65,9 @@ def register(subparsers) -> None:
     p.add_argument("--token", metavar="T", help="require this token on every call (env VAPLAN_TOKEN)")
     p.add_argument("--demo", action="store_true",
                    help="simulated executive and the bundled examples (and a demo trial store)")
-    p.add_argument("--cell", choices=CELLS, default=None,
+    from vaplan.sim.cells import CELLS  # the registry imports no cell and no web stack
+
+    p.add_argument("--cell", choices=tuple(CELLS), default=None,
                    help="a simulated MuJoCo cell: uncluttered | cluttered, the picking cell (thesis Ch. 6, the "
                         "bin-picking task), or disinfection, the door cell (Ch. 5, the disinfection task); the Run "
                         "page executes the task on it; manual modules are done by you in the teleop widget + HUD "

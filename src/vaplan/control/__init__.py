@@ -3,7 +3,7 @@
 - :class:`BinPickingController` — the 4-DOF arm controller (x, y, z, theta_z) of Eq. 4.10-4.14
   (the disinfection arm, Eq. 4.20-4.23 and 4.25, uses the same switching functions);
 - :class:`DisinfectionBaseController` — the base controller of Eq. 4.15-4.19 and 4.24;
-- :mod:`vaplan.control.sim` — a kinematic plant with measurement noise, latency and disturbances
+- :mod:`vaplan.control.plant` — a kinematic plant with measurement noise, latency and disturbances
   for closed-loop tests.
 
 Units: errors in metres and radians at the API; the thesis' switching thresholds are in cm and

@@ -33,7 +33,7 @@ from vaplan.runtime.executive import Executive, FailureHandling
 from vaplan.runtime.journal import MemoryRecorder
 from vaplan.runtime.outcomes import ABORTED, SUCCESS
 from vaplan.runtime.policies import FixedPlan, Policy, VapPlus, VapThreshold
-from vaplan.sim.modules import SimulatedModules, make_operators
+from vaplan.sim.sampled import SimulatedModules, make_operators
 
 __all__ = ["PolicySpec", "SimulationResult", "simulate", "make_policy", "CHUNK"]
 

@@ -19,9 +19,8 @@ What makes the frames realistic (the perception benchmark's conditions):
   pixels (0, NaN, +/-inf or negative) in clusters at depth edges and on dark objects, a few
   scattered ones, depth noise growing with the square of the distance -- and RGB noise.
 
-Rendering is offscreen. ``MUJOCO_GL`` defaults to ``egl`` (Mesa's software EGL, Debian packages
-``libegl1 libegl-mesa0 libgl1-mesa-dri``); set ``MUJOCO_GL=osmesa`` before the first import to use
-OSMesa (``libosmesa6``) instead.
+Rendering is offscreen (``MUJOCO_GL``, set by :mod:`vaplan.sim`: ``egl`` by default, Mesa's software
+EGL, Debian packages ``libegl1 libegl-mesa0 libgl1-mesa-dri``; ``osmesa`` with ``libosmesa6``).
 
 Example
 -------
@@ -35,15 +34,11 @@ Example
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass, field
 
-# MuJoCo picks its GL backend when it is first imported: set it before that (no display here).
-os.environ.setdefault("MUJOCO_GL", "egl")
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from vaplan.errors import InputError, require  # noqa: E402
+from vaplan.errors import InputError, require
 
 __all__ = [
     "SceneObject",
@@ -428,7 +423,6 @@ def render(
     Frame
         RGB, depth (metres along the optical axis), segmentation (-1 = table) and ground truth.
     """
-    os.environ.setdefault("MUJOCO_GL", "egl")
     mujoco = require("mujoco", "sim")
     assets = {"table.png": _table_texture(scene.texture_seed)} if scene.table == "textured" else {}
     model = mujoco.MjModel.from_xml_string(scene_xml(scene), assets)

@@ -2,11 +2,11 @@
 
 ``--cell uncluttered|cluttered``: the bin-picking task (thesis Ch. 6,
 ``vaplan/examples/bin_picking_<condition>.yaml``) on the MuJoCo picking cell, the autonomous modules
-:class:`vaplan.sim.cell.CellModules`' perception and sliding-mode control, the manual ones done by a
-live human in one :class:`vaplan.sim.cell.teleop.TeleopCell` session. ``--cell disinfection``: the
+:class:`vaplan.sim.picking.CellModules`' perception and sliding-mode control, the manual ones done by a
+live human in one :class:`vaplan.sim.picking.pick_teleop.TeleopCell` session. ``--cell disinfection``: the
 disinfection task (thesis Ch. 5, ``vaplan/examples/disinfection.yaml``, Table 5.1 values) on the
 MuJoCo door cell, the autonomous modules :class:`vaplan.sim.disinfection.DoorModules`' own, the
-manual ones done in one :class:`vaplan.sim.disinfection.teleop.TeleopDoor` session.
+manual ones done in one :class:`vaplan.sim.disinfection.door_teleop.TeleopDoor` session.
 
 Either session is served by the same router and widget (:mod:`vaplan.web.routers.teleop`: the HUD
 and the subtask's controls), mounted under :data:`CELL_PREFIX` behind the console's own access rules
@@ -17,19 +17,12 @@ and the subtask's controls), mounted under :data:`CELL_PREFIX` behind the consol
 
 from __future__ import annotations
 
-import os
 from typing import Any
 
-from vaplan.errors import InputError
-
-__all__ = ["CELL_PREFIX", "CONDITIONS", "CELLS", "LiveCellModules", "cell_task", "cell_setup"]
+__all__ = ["CELL_PREFIX", "LiveCellModules", "cell_task", "cell_setup"]
 
 #: Where the teleop router is mounted.
 CELL_PREFIX = "/cell"
-#: The picking cell's conditions.
-CONDITIONS = ("uncluttered", "cluttered")
-#: Every ``--cell`` value: the picking cell's conditions and the disinfection cell.
-CELLS = (*CONDITIONS, "disinfection")
 
 
 class LiveCellModules:
@@ -40,7 +33,7 @@ class LiveCellModules:
     session : TeleopCell or TeleopDoor
         The live operator's session (shared by every browser tab).
     condition : str
-        One of :data:`CELLS`.
+        One of :data:`vaplan.sim.CELLS`.
     seed : int
         Layout seed of the cell's modules.
     live_timeout : float
@@ -58,14 +51,9 @@ class LiveCellModules:
                  live_timeout: float | None = 600.0) -> None:
         self.session = session
         session.clear_cancel()  # a stop of an earlier run ends none of this run's subtasks
-        if condition == "disinfection":
-            from vaplan.sim.disinfection.teleop import LiveDoorModules
+        from vaplan.sim.cells import cell_entry
 
-            self.inner = LiveDoorModules(session, seed=seed, live_timeout=live_timeout)
-        else:
-            from vaplan.sim.cell import CellModules
-
-            self.inner = CellModules(condition, seed=seed, live=session, live_timeout=live_timeout)
+        self.inner = cell_entry(condition).live_modules(session, seed=seed, live_timeout=live_timeout)
 
     @property
     def provides_recovery(self) -> bool:
@@ -80,21 +68,12 @@ class LiveCellModules:
         self.session.cancel("stopped by operator")
 
 
-def _check(cell: str) -> None:
-    if cell not in CELLS:
-        raise InputError(f"must be one of {', '.join(CELLS)}, got {cell!r}", place="--cell")
-
-
 def cell_task(condition: str):
-    """The bundled task of ``condition``: the fitted bin-picking task (Table 6.2 values) or the
-    disinfection task (Table 5.1 values)."""
-    from importlib import resources
+    """The bundled task of ``condition`` (:data:`vaplan.sim.CELLS`): the fitted bin-picking task
+    (Table 6.2 values) or the disinfection task (Table 5.1 values)."""
+    from vaplan.sim.cells import cell_entry
 
-    from vaplan.model import load_task
-
-    _check(condition)
-    name = "disinfection" if condition == "disinfection" else f"bin_picking_{condition}"
-    return load_task(str(resources.files("vaplan") / "examples" / f"{name}.yaml"))
+    return cell_entry(condition).task()
 
 
 def cell_setup(condition: str, *, seed: int = 0, live_timeout: float | None = 600.0,
@@ -103,20 +82,16 @@ def cell_setup(condition: str, *, seed: int = 0, live_timeout: float | None = 60
     teleop router (mounted at :data:`CELL_PREFIX`) and the session. ``n_clutter`` (picking) and
     ``scene`` (the door cell's stand-alone layout) are for tests."""
     from vaplan.errors import require
+    from vaplan.sim.cells import cell_entry  # importing vaplan.sim sets MUJOCO_GL
 
-    task = cell_task(condition)
-    os.environ.setdefault("MUJOCO_GL", "egl")  # before MuJoCo's first import (as the sim packages do)
+
+    entry = cell_entry(condition)
+    task = entry.task()
     require("mujoco", "sim")
     from vaplan.web.routers.teleop import router
 
-    if condition == "disinfection":
-        from vaplan.sim.disinfection.teleop import TeleopDoor
-
-        session: Any = TeleopDoor(seed=seed, scene=scene)
-    else:
-        from vaplan.sim.cell.teleop import TeleopCell
-
-        session = TeleopCell(condition, seed=seed, n_clutter=n_clutter)
+    options = {k: v for k, v in (("n_clutter", n_clutter), ("scene", scene)) if v is not None}
+    session: Any = entry.session(seed=seed, **options)
 
     def factory(_task):
         return LiveCellModules(session, condition=condition, seed=seed, live_timeout=live_timeout)

@@ -1,20 +1,24 @@
-"""The simulated disinfection cell of thesis Ch. 5: a mobile manipulator sprays a door handle.
+"""The simulated disinfection cell of thesis Ch. 5, one cell of :mod:`vaplan.sim`'s framework: a
+mobile manipulator sprays a door handle.
 
-MuJoCo world (:mod:`~vaplan.sim.disinfection.world`), perception
-(:mod:`~vaplan.sim.disinfection.perception`), the conic-prism coverage trajectory and dose map
-(:mod:`~vaplan.sim.disinfection.coverage`), P1-P7 as executive modules, autonomous and manual
-(:mod:`~vaplan.sim.disinfection.modules`), simulated operators
-(:mod:`~vaplan.sim.disinfection.operators`). See docs/disinfection_cell.md.
+The MuJoCo world (:mod:`~vaplan.sim.disinfection.door_world`), the robot's perception
+(:mod:`~vaplan.sim.disinfection.door_perception`), the conic-prism coverage trajectory and dose map
+(:mod:`~vaplan.sim.disinfection.coverage`), P1-P7 as executive modules
+(:mod:`~vaplan.sim.disinfection.door_modules`: autonomous
+:mod:`~vaplan.sim.disinfection.door_autonomous`, manual :mod:`~vaplan.sim.disinfection.door_manual`,
+their motions :mod:`~vaplan.sim.disinfection.door_motion`), the judge
+(:mod:`~vaplan.sim.disinfection.door_judge`), the simulated operators and their perception of the
+HUD (:mod:`~vaplan.sim.disinfection.door_operators`), live teleoperation
+(:mod:`~vaplan.sim.disinfection.door_teleop`) and the experiment
+(:mod:`~vaplan.sim.disinfection.door_experiment`). See docs/disinfection_cell.md.
 """
 
 from __future__ import annotations
 
-import os
 from importlib import resources
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # MuJoCo picks its GL backend when first imported
-
-__all__ = ["skeleton", "DoorCell", "DoorScene", "generate_door_scene", "DoorModules", "HANDLE_TYPES"]
+__all__ = ["skeleton", "DoorCell", "DoorScene", "generate_door_scene", "DoorModules", "HANDLE_TYPES",
+           "teleop_session", "live_modules"]
 
 
 def skeleton():
@@ -25,13 +29,27 @@ def skeleton():
     return vaplan.loads_task(text, source="disinfection_skeleton.yaml")
 
 
+def teleop_session(*, seed: int = 0, scene=None):
+    """A live teleop session on the door cell (:data:`vaplan.sim.CELLS`)."""
+    from vaplan.sim.disinfection.door_teleop import TeleopDoor
+
+    return TeleopDoor(seed=seed, scene=scene)
+
+
+def live_modules(session, *, seed: int = 0, live_timeout: float | None = 600.0):
+    """The cell's modules with the manual ones done by the person in ``session`` (:data:`vaplan.sim.CELLS`)."""
+    from vaplan.sim.disinfection.door_modules import DoorModules
+
+    return DoorModules(seed=seed, live=session, live_timeout=live_timeout)
+
+
 def __getattr__(name):
     if name in ("DoorCell", "DoorScene", "generate_door_scene", "HANDLE_TYPES"):
-        from vaplan.sim.disinfection import world
+        from vaplan.sim.disinfection import door_world
 
-        return getattr(world, name)
+        return getattr(door_world, name)
     if name == "DoorModules":
-        from vaplan.sim.disinfection.modules import DoorModules
+        from vaplan.sim.disinfection.door_modules import DoorModules
 
         return DoorModules
     raise AttributeError(name)

@@ -6,13 +6,18 @@
 #     alignment module at `align_auto`;
 #   - a manual kinematic bounding (P4) may go straight to placement (P6) when the operator names
 #     the coverage model while bounding; after an autonomous P4, tracking-mode selection (P5) is
-#     required.
+#     required;
+#   - P5, P6 and P7 compute from P4's bounds, and whether a person or the robot drew them changes
+#     how they fare (a hidden modality, section 5.2: the node is split): `tracking_mode`,
+#     `placement` and `coverage` follow an autonomous P4, `tracking_mode_mb`, `placement_mb` and
+#     `coverage_mb` a manual one (P7 too, so that its failure returns to the placement of the same
+#     bounds).
 # Failure models (section 5.2), as transitions of the cell (`failure_to`):
 #   - P1, P2: Model III, rectifiable later: a failure continues at object tracking (P3);
 #   - P3, P5: Model I, a failure resets the process: back to the start (the cell drives back);
 #   - P4: Model II, an autonomous failure resets, a manual one falls back to alignment;
 #   - P6: Model II (mixed): an autonomous failure resets, a manual one falls back to bounding;
-#   - P7: Model III, back to an earlier state: placement (P6).
+#   - P7: Model III, back to an earlier state: placement (P6) of the same bounds.
 # Numbers: placeholders (1 s, p = 0.5; failure costs 0: the recovery itself is the next module's
 # measured time, the reset the start node's); `vaplan experiment disinfection` measures and fits them.
 format: vaplan/1
@@ -48,7 +53,7 @@ nodes:
   kinematics:
     subtask: P4
     autonomous: {cost: 1, next: [{to: tracking_mode, p: 0.5}], failure_to: S}
-    manual: {cost: 1, next: [{to: tracking_mode, p: 0.3}, {to: placement, p: 0.2}], failure_to: align}
+    manual: {cost: 1, next: [{to: tracking_mode_mb, p: 0.3}, {to: placement_mb, p: 0.2}], failure_to: align}
   tracking_mode:
     subtask: P5
     autonomous: {cost: 1, next: [{to: placement, p: 0.5}], failure_to: S}
@@ -61,4 +66,16 @@ nodes:
     subtask: P7
     autonomous: {cost: 1, next: [{to: G, p: 0.5}], failure_to: placement}
     manual: {cost: 1, next: [{to: G, p: 0.5}], failure_to: placement}
+  tracking_mode_mb:
+    subtask: P5
+    autonomous: {cost: 1, next: [{to: placement_mb, p: 0.5}], failure_to: S}
+    manual: {cost: 1, next: [{to: placement_mb, p: 0.5}], failure_to: S}
+  placement_mb:
+    subtask: P6
+    autonomous: {cost: 1, next: [{to: coverage_mb, p: 0.5}], failure_to: S}
+    manual: {cost: 1, next: [{to: coverage_mb, p: 0.5}], failure_to: kinematics}
+  coverage_mb:
+    subtask: P7
+    autonomous: {cost: 1, next: [{to: G, p: 0.5}], failure_to: placement_mb}
+    manual: {cost: 1, next: [{to: G, p: 0.5}], failure_to: placement_mb}
   G: {goal: true}

@@ -1,7 +1,7 @@
 """A cell's teleop widget over HTTP: the page (``GET /``), the HUD state (``GET /state``: advances the
 simulation by the wall time since the last call, at most 0.25 s) and commands (``POST /command``) of
-one live teleop session -- the picking cell's :class:`vaplan.sim.cell.teleop.TeleopCell` or the
-disinfection cell's :class:`vaplan.sim.disinfection.teleop.TeleopDoor`, both :class:`TeleopSession`.
+one live teleop session -- the picking cell's :class:`vaplan.sim.picking.pick_teleop.TeleopCell` or the
+disinfection cell's :class:`vaplan.sim.disinfection.door_teleop.TeleopDoor`, both :class:`TeleopSession`.
 
 Mount :func:`router` into any FastAPI app -- the console does, under ``/cell`` inside its token
 guard (``app.include_router(router(session), prefix="/cell")``); :func:`create_app` is a
@@ -63,7 +63,8 @@ def router(session: TeleopSession | None = None, **options: Any):
     Parameters
     ----------
     session : TeleopSession, optional
-        The live session; default a new picking-cell ``TeleopCell(**options)``.
+        The live session; default a new one of the cell ``options["cell"]`` (a name of
+        :data:`vaplan.sim.CELLS`, default ``uncluttered``) with the rest of ``options``.
     """
     require("fastapi", "web")
     from fastapi import APIRouter, HTTPException, Request
@@ -73,9 +74,10 @@ def router(session: TeleopSession | None = None, **options: Any):
     from vaplan.web._http import TooLarge, body_of, parse_json
 
     if session is None:
-        from vaplan.sim.cell.teleop import TeleopCell
+        from vaplan.sim.cells import cell_entry
 
-        session = TeleopCell(**options)
+        name = options.pop("cell", None) or options.pop("condition", "uncluttered")
+        session = cell_entry(name).session(**options)
     sess = session
     html = page()
     r = APIRouter()

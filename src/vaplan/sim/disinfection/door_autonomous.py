@@ -1,0 +1,166 @@
+"""The autonomous modules P1-P7 of the disinfection cell (section 5.2): the robot's perception of the
+RGB-D frame (:mod:`~vaplan.sim.disinfection.door_perception`) and the thesis' sliding-mode
+controllers (:mod:`vaplan.control`, Eq. 4.15-4.25).
+
+Each ``auto_*(st, rng)`` returns ``(verdict, seconds)``: ``"ok"`` or a fault's reason, and the
+robot's processing time (:data:`PROCESS_S` per analysed frame) on top of the physics time; the
+judge decides what happened after.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from vaplan.sim.disinfection import door_perception as vis
+from vaplan.sim.disinfection.coverage import coverage_path
+from vaplan.sim.disinfection.door_judge import JUDGE, Judge
+from vaplan.sim.disinfection.door_motion import cam_to_world, follow, run_for, servo_nozzle
+from vaplan.sim.disinfection.door_state import MODULE_TIMEOUT, TrialState
+from vaplan.sim.disinfection.door_world import CAMERA_STANDOFF, SPRAY_STANDOFF
+
+__all__ = ["AUTONOMOUS", "PROCESS_S", "look"]
+
+#: Robot processing time per analysed frame, seconds.
+PROCESS_S = 0.15
+
+
+def look(st: TrialState):
+    """The robot's analysis of a fresh frame: (frame, plane, handle detection)."""
+    c = st.cell
+    f = c.frame()
+    plane = vis.door_plane(f.depth, f.focal)
+    det = vis.find_handle(f.depth, f.focal, plane) if plane is not None else None
+    return f, plane, det
+
+def base_errors(st: TrialState, f, plane):
+    """Thesis base-controller errors (m): lateral offset of the target (right positive), the
+    distance still to go, and the left/right edge distances minus the stand-off (the δH proxy)."""
+    left, _centre, right = vis.hud_distances(f.depth)
+    ex = 0.0
+    if st.target is not None:
+        ex = -float(st.cell.to_base(st.target)[1])
+    ey = plane.distance - CAMERA_STANDOFF
+    ey1 = (left if math.isfinite(left) else plane.distance) - CAMERA_STANDOFF
+    ey2 = (right if math.isfinite(right) else plane.distance) - CAMERA_STANDOFF
+    return ex, ey, ey1, ey2
+
+def auto_target(st: TrialState, rng):
+    """P1: find the handle in up to three frames."""
+    extra = 0.0
+    for _ in range(3):
+        f, plane, det = look(st)
+        extra += PROCESS_S
+        if det is not None:
+            cen, _ = vis.handle_bounds(det)
+            st.target = cam_to_world(st.cell, cen)
+            return "ok", extra
+        run_for(st, 0.3)
+    return "target not found", extra
+
+def auto_align(st: TrialState, rng):
+    """P2: align the base parallel to the door at the stand-off (Eq. 4.15-4.19, 4.24)."""
+    from vaplan.control import DisinfectionBaseController
+
+    ctl = DisinfectionBaseController(moving_mass=3.0)
+    c = st.cell
+    extra = 0.0
+    for _ in range(int(MODULE_TIMEOUT / 0.2)):
+        f, plane, det = look(st)
+        extra += PROCESS_S * 0.3
+        if plane is None:
+            return "door plane lost", extra
+        if det is not None:
+            cen, _ = vis.handle_bounds(det)
+            st.target = cam_to_world(c, cen)
+        ex, ey, ey1, ey2 = base_errors(st, f, plane)
+        if abs(ey) < 0.02 and abs(plane.yaw) < math.radians(1.0):
+            return "ok", extra
+        cmd = ctl.command(ex, ey, ey1, ey2)
+        fwd = cmd.vy if abs(ey) > 0.05 else float(np.clip(1.0 * ey, -0.05, 0.05))
+        yaw_rate = -cmd.wz if abs(ey) < 0.25 else 0.0
+        if abs(ey) < 0.25 and abs(plane.yaw) > math.radians(1.0) and abs(yaw_rate) < 0.02:
+            yaw_rate = 0.02 * math.copysign(1.0, plane.yaw)
+        c.drive(fwd, -cmd.vx, yaw_rate)
+        c.advance(4)
+        if c.collisions:
+            return JUDGE.collision(st), extra
+    return "alignment timeout", extra
+
+def auto_track(st: TrialState, rng):
+    """P3: centre the handle on the arm's line at the working distance."""
+    c = st.cell
+    extra = 0.0
+    lost = 0
+    for _ in range(int(MODULE_TIMEOUT / 0.2)):
+        f, plane, det = look(st)
+        extra += PROCESS_S * 0.3
+        if det is None:
+            lost += 1
+            if lost >= 5:
+                return "tracking lost", extra
+            c.hold()
+            c.advance(4)
+            continue
+        lost = 0
+        cen, _ = vis.handle_bounds(det)
+        st.target = cam_to_world(c, cen)
+        b = c.to_base(st.target)
+        e_lat = float(b[1])
+        e_fwd = float(plane.distance - CAMERA_STANDOFF) if plane is not None else 0.0
+        yaw = plane.yaw if plane is not None else 0.0
+        if abs(e_lat) < 0.015 and abs(e_fwd) < 0.02:
+            return "ok", extra
+        c.drive(float(np.clip(1.2 * e_fwd, -0.15, 0.15)), float(np.clip(1.2 * e_lat, -0.15, 0.15)),
+                float(np.clip(0.8 * yaw, -0.1, 0.1)))
+        c.advance(4)
+        if c.collisions:
+            return JUDGE.collision(st), extra
+    return "tracking timeout", extra
+
+def auto_bounds(st: TrialState, rng):
+    """P4: the handle's extent and pose from the depth region (two frames, pooled)."""
+    pts = []
+    for _ in range(2):
+        f, plane, det = look(st)
+        if det is not None:
+            pts.append(det.points)
+        run_for(st, 0.1)
+    if not pts:
+        return "handle not found for bounds", 2 * PROCESS_S
+    det = vis.HandleDetection((0.0, 0.0), (0, 0, 0, 0), 0, np.concatenate(pts))
+    cen, half = vis.handle_bounds(det)
+    st.centre = cam_to_world(st.cell, cen)
+    st.half = np.array([half[2], half[0], half[1]])  # world x (depth), y (width), z (height)
+    return "ok", 2 * PROCESS_S
+
+def auto_mode(st: TrialState, rng):
+    """P5: the coverage model by the bounds' aspect ratio."""
+    if st.half is None:
+        return "no kinematic bounds", PROCESS_S
+    st.model = vis.classify_handle(st.half[1], st.half[2])
+    return "ok", PROCESS_S
+
+def auto_place(st: TrialState, rng):
+    """P6: the nozzle to the coverage start, aimed at the handle."""
+    start = Judge.start_point(st)
+    if start is None:
+        return "no coverage plan", 0.0
+    aim = st.centre
+    ok = servo_nozzle(st, start, aim, timeout=20.0)
+    if st.cell.collisions:
+        return JUDGE.collision(st), PROCESS_S
+    return ("ok" if ok else "placement timeout"), PROCESS_S
+
+def auto_cover(st: TrialState, rng):
+    """P7: the conic-prism loop with the spray on."""
+    if st.centre is None or st.half is None:
+        return "no coverage plan", 0.0
+    pos, aims = coverage_path(st.centre, st.half, st.model or "knob", standoff=SPRAY_STANDOFF)
+    if not follow(st, pos, aims, speed=0.06):
+        return JUDGE.collision(st), 0.0
+    return "ok", 0.0
+
+AUTONOMOUS = {"P1": auto_target, "P2": auto_align, "P3": auto_track, "P4": auto_bounds, "P5": auto_mode,
+         "P6": auto_place, "P7": auto_cover}

@@ -1,0 +1,357 @@
+"""What every simulated cell's experiment does after its data phase, and what its summary holds.
+
+:func:`fit_and_validate` is the thesis' pipeline on the cell's data (Ch. 5/6): fit the skeleton
+(:func:`vaplan.data.fit`, local attribution), pool each subtask's modes over the nodes labelling it
+(:func:`pool_by_subtask`: Tables 5.1/6.2 give one number per module), the VAP+ ladder (Alg. 3.1)
+and the optimum of the fitted task, every level's plan run by every operator, predicted vs
+measured (:func:`vaplan.data.compare`). :meth:`Validation.summary` gives the keys every cell's
+``summary.json`` starts with; :func:`write_summary`, :func:`print_progress`, :func:`mean`,
+:func:`variance` and :func:`trial_outcomes` are the rest both experiments share.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+__all__ = ["ExperimentResult", "Validation", "fit_and_validate", "pool_by_subtask", "module_numbers", "mean",
+           "variance", "trial_outcomes", "write_summary", "print_progress", "is_dispatch"]
+
+
+@dataclass(frozen=True)
+class ExperimentResult:
+    """What an experiment measured.
+
+    Attributes
+    ----------
+    summary : dict
+        ``DIR/summary.json``.
+    out : str
+        The output directory.
+    seconds : float
+        Wall seconds of the whole run.
+    sim_seconds : float
+        Simulated physics seconds of its trials.
+    """
+
+    summary: dict
+    out: str
+    seconds: float
+    sim_seconds: float = 0.0
+
+
+def mean(xs) -> float | None:
+    """The mean of the values that are not None (None without any).
+
+    Parameters
+    ----------
+    xs : iterable of float or None
+
+    Returns
+    -------
+    float or None
+    """
+    vals = [x for x in xs if x is not None]
+    return math.fsum(vals) / len(vals) if vals else None
+
+
+def variance(xs) -> float | None:
+    """The sample variance (0 for one value, None for none).
+
+    Parameters
+    ----------
+    xs : sequence of float
+
+    Returns
+    -------
+    float or None
+    """
+    if len(xs) < 2:
+        return 0.0 if xs else None
+    m = math.fsum(xs) / len(xs)
+    return math.fsum((x - m) ** 2 for x in xs) / (len(xs) - 1)
+
+
+def trial_outcomes(results: list[dict]) -> dict:
+    """Trials, successes and the mean cost of a phase's per-trial results.
+
+    Parameters
+    ----------
+    results : list of dict
+        The phase's results (``result``, ``cost``).
+
+    Returns
+    -------
+    dict
+        ``{"n", "success", "mean_cost"}``.
+    """
+    return {"n": len(results), "success": sum(r["result"] == "success" for r in results),
+            "mean_cost": mean([r["cost"] for r in results])}
+
+
+def is_dispatch(task, node_id: str, mode: str) -> bool:
+    """Whether ``node_id``'s ``mode`` is a zero-cost dispatch into another subtask's node (a module
+    that needs another subtask's result first, e.g. the picking cell's autonomous P1 into P3).
+
+    Parameters
+    ----------
+    task : Task
+        The task.
+    node_id : str
+        The node.
+    mode : str
+        Its mode.
+
+    Returns
+    -------
+    bool
+    """
+    node = task.nodes[node_id]
+    md = node.modes[mode]
+    if md.cost != 0 or len(md.groups) != 1 or len(md.groups[0].outcomes) != 1:
+        return False
+    return task.nodes[md.groups[0].outcomes[0].to].subtask not in (None, node.subtask)
+
+
+def pool_by_subtask(task, fit_result) -> tuple[Any, dict[tuple[str, str], dict]]:
+    """Pool the fitted modes of nodes labelling the same subtask and mode (n-weighted success
+    probability and cost; single-outcome groups) and write the pooled numbers to the nodes of that
+    subtask and mode the data never reached (``n = 0``); observed nodes keep their own fit (a module
+    after another module's output is another execution).
+
+    Parameters
+    ----------
+    task : Task
+        The fitted task.
+    fit_result : vaplan.data.FitResult
+        Its fit.
+
+    Returns
+    -------
+    tuple of (Task, dict)
+        The task and ``{(subtask, mode): {"n", "p", "cost"}}``.
+    """
+    acc: dict[tuple[str, str], list] = {}
+    for mf in fit_result.modes:
+        node = task.nodes[mf.node]
+        if node.subtask is None or node.kind != "assignable" or mf.n == 0:
+            continue
+        md = node.modes[mf.mode]
+        if md.cost == 0 and len(md.groups[0].outcomes) == 1 and mf.cost == 0:
+            continue  # a zero-cost dispatch into another subtask's module
+        p = sum(o.p for o in mf.groups[0]) if mf.groups else 0.0
+        acc.setdefault((node.subtask, mf.mode), []).append((mf.n, p, mf.cost))
+    pooled = {}
+    for key, rows in acc.items():
+        n = sum(r[0] for r in rows)
+        pooled[key] = {"n": n, "p": sum(r[0] * r[1] for r in rows) / n, "cost": sum(r[0] * r[2] for r in rows) / n}
+    seen = {(mf.node, mf.mode) for mf in fit_result.modes if mf.n > 0}
+    values: dict[str, float] = {}
+    for nid, node in task.nodes.items():
+        if node.kind != "assignable" or node.subtask is None:
+            continue
+        for mode, md in node.modes.items():
+            if (nid, mode) in seen:
+                continue
+            got = pooled.get((node.subtask, mode))
+            if got is None or is_dispatch(task, nid, mode):
+                continue
+            if len(md.groups) != 1 or len(md.groups[0].outcomes) != 1:
+                continue
+            values[f"nodes.{nid}.{mode}.cost"] = round(max(got["cost"], 0.0), 6)
+            values[f"nodes.{nid}.{mode}.next[0].p"] = round(min(max(got["p"], 1e-6), 1.0), 6)
+    return (task.with_values(values) if values else task), pooled
+
+
+def module_numbers(task, mode: str, pooled: dict, *, placeholders: bool = False) -> tuple[dict, dict]:
+    """Per subtask: the success probability and time of its ``mode`` module, pooled over the nodes
+    labelled with it (Tables 5.1/6.2); ``placeholders``: a module the data never ran gets the first
+    of its nodes' numbers in ``task`` (the skeleton's placeholder; its ``module_n`` is 0).
+
+    Parameters
+    ----------
+    task : Task
+        The fitted task.
+    mode : str
+        ``autonomous`` or ``manual``.
+    pooled : dict
+        :func:`pool_by_subtask`'s pooled numbers.
+    placeholders : bool, default False
+        Whether unmeasured modules are listed.
+
+    Returns
+    -------
+    tuple of (dict, dict)
+        ``{subtask: probability}``, ``{subtask: seconds}``.
+    """
+    rate, tm = {}, {}
+    for s in task.switchable:
+        if (s, mode) in pooled:
+            rate[s] = float(pooled[(s, mode)]["p"])
+            tm[s] = float(pooled[(s, mode)]["cost"])
+            continue
+        if not placeholders:
+            continue
+        for nid, node in task.nodes.items():
+            md = node.modes.get(mode)
+            if node.subtask != s or md is None or node.kind != "assignable" or is_dispatch(task, nid, mode):
+                continue
+            rate[s] = float(sum(o.p for o in md.groups[0].outcomes))
+            tm[s] = float(md.cost)
+            break
+    return rate, tm
+
+
+@dataclass(frozen=True)
+class Validation:
+    """The fitted task, its ladder and optimum, and every level's validation trials.
+
+    Attributes
+    ----------
+    fitted : Task
+        The fitted task, pooled (:func:`pool_by_subtask`).
+    pooled : dict
+        ``{(subtask, mode): {"n", "p", "cost"}}``.
+    ladder : vaplan.planners.Levels
+        The VAP+ ladder of the fitted task.
+    best : vaplan.planners.Optimum
+        Its optimum.
+    level_results : dict of int to list of dict
+        The per-trial results of each level.
+    comparison : vaplan.data.Comparison
+        Predicted vs measured per level.
+    """
+
+    fitted: Any
+    pooled: dict
+    ladder: Any
+    best: Any
+    level_results: dict
+    comparison: Any = field(repr=False)
+
+    def rows(self) -> list[dict]:
+        """Per level: ``level``, ``predicted``, ``measured``, ``n``, ``stderr``, ``autonomous``."""
+        return [{"level": r.level, "predicted": r.predicted, "measured": r.measured, "n": r.n, "stderr": r.stderr,
+                 "autonomous": list(self.ladder.levels[r.level].autonomous)} for r in self.comparison.levels]
+
+    def summary(self, skeleton, *, placeholders: bool = False, rows: list[dict] | None = None) -> dict:
+        """The keys every cell's ``summary.json`` has: ``optimal_level``, ``levels``,
+        ``average_error``, ``autonomous_success``, ``manual_success``, ``autonomous_time``,
+        ``manual_time``, ``module_n``, ``optimum``, ``ladder``.
+
+        Parameters
+        ----------
+        skeleton : Task
+            The cell's skeleton (its subtasks).
+        placeholders : bool, default False
+            Unmeasured modules listed with the skeleton's numbers (:func:`module_numbers`).
+        rows : list of dict, optional
+            The ``levels`` rows (default :meth:`rows`).
+
+        Returns
+        -------
+        dict
+        """
+        auto_rate, auto_time = module_numbers(self.fitted, "autonomous", self.pooled, placeholders=placeholders)
+        man_rate, man_time = module_numbers(self.fitted, "manual", self.pooled, placeholders=placeholders)
+        return {
+            "optimal_level": self.ladder.optimal_level,
+            "levels": self.rows() if rows is None else rows,
+            "average_error": self.comparison.average_error,
+            "autonomous_success": auto_rate,
+            "manual_success": man_rate,
+            "autonomous_time": auto_time,
+            "manual_time": man_time,
+            "module_n": {f"{s}/{m}": self.pooled.get((s, m), {"n": 0})["n"] for s in skeleton.switchable
+                         for m in ("autonomous", "manual")},
+            "optimum": {"autonomous": list(self.best.autonomous), "expected_cost": self.best.expected_cost},
+            "ladder": [{"level": lv.level, "switched": lv.switched, "autonomous": list(lv.autonomous),
+                        "expected_cost": lv.expected_cost} for lv in self.ladder.levels],
+        }
+
+
+def fit_and_validate(runner, store, skeleton, data_events, ids: Callable[[str], list], *, prefix: str = "",
+                     label: str = "", fitted_path: str | None = None, header: str = "") -> Validation:
+    """Fit ``skeleton`` to ``data_events``, pool, plan, and run every level's plan.
+
+    Parameters
+    ----------
+    runner : TrialRunner
+        The experiment's runner.
+    store : vaplan.data.TrialStore
+        The experiment's store (the level trials' events are read back from it).
+    skeleton : Task
+        The cell's task graph.
+    data_events : pyarrow.Table
+        The data phase's events.
+    ids : callable
+        ``ids(name)``: the phase's trials ``[(trial_id, operator, trial_index)]``, the ids
+        ``prefix + name + ...``.
+    prefix : str, default ""
+        The trial-id prefix of this operator set's trials.
+    label : str, default ""
+        Prepended to the progress labels.
+    fitted_path : str, optional
+        Where to write the fitted task (YAML).
+    header : str, default ""
+        Its header comment.
+
+    Returns
+    -------
+    Validation
+    """
+    import vaplan
+    from vaplan.data import compare, fit
+    from vaplan.sim.trial_runner import events_of
+
+    fr = fit(skeleton, data_events, warn=False)
+    fitted, pooled = pool_by_subtask(fr.task, fr)
+    if fitted_path is not None:
+        vaplan.write_task(fitted, fitted_path, header=header)
+    ladder = vaplan.levels(fitted)
+    best = vaplan.optimum(fitted)
+    level_results = {lv.level: runner.run(f"{label}level {lv.level}", fitted, ("level", lv.level),
+                                          ids(f"level{lv.level}"))
+                     for lv in ladder.levels}
+    cmp = compare(fitted, events_of(store, f"{prefix}level"))
+    return Validation(fitted, pooled, ladder, best, level_results, cmp)
+
+
+def write_summary(summary: dict, out: str) -> None:
+    """Write ``out/summary.json``.
+
+    Parameters
+    ----------
+    summary : dict
+        The summary.
+    out : str
+        The output directory.
+    """
+    with open(os.path.join(out, "summary.json"), "w") as fh:
+        json.dump(summary, fh, indent=2, default=float)
+
+
+def print_progress(label: str, done: int, total: int, *, stream=None) -> None:
+    """A one-line text progress bar on stderr (``\\r``-updated), an experiment's ``progress``.
+
+    Parameters
+    ----------
+    label : str
+        The phase.
+    done, total : int
+        Trials done, of.
+    stream : file, optional
+        Where to draw (default stderr).
+    """
+    stream = stream or sys.stderr
+    width = 24
+    fill = int(width * done / total) if total else width
+    stream.write(f"\r{label:<26} [{'#' * fill}{'.' * (width - fill)}] {done}/{total}")
+    if done >= total:
+        stream.write("\n")
+    stream.flush()

@@ -1,0 +1,439 @@
+"""The MuJoCo picking cell of thesis Ch. 6: table, 4-DoF Cartesian arm, gripper, wrist RGB-D camera.
+
+Model (section 4.1.16, Fig. 4.15): a Cartesian gantry with slide joints X, Y, Z and a hinge for the
+roll about the vertical axis, each driven by a stiff position servo that integrates the commanded
+velocity (a velocity-controlled arm, as Eq. 4.14 commands it); a two-finger parallel gripper
+(two slide joints, position servos) whose fingers close along the image x axis; and a wrist camera
+at the palm looking straight down, co-linear with the gripper axis, so the camera-to-gripper
+transform is a constant in-image offset (zero here). The robot's own geoms are in geom groups 3
+(gantry, palm) and 4 (fingers); the robot's perception renders neither, the operator's HUD image
+shows the fingers (:meth:`Cell.frame` ``gripper=True``).
+
+Objects: four *targets* (distinct colours and shapes, :mod:`vaplan.sim.scenes`) and *clutter*
+objects (other colours). ``uncluttered``: all on a jittered grid, separated; ``cluttered``: dropped
+into a small area and settled by physics, touching and occluding each other. All are free bodies.
+
+Cheap physics: ``timestep = 0.01`` s (implicit-fast integrator), control at 20 Hz
+(:data:`CONTROL_DT`), the camera rendered only when a module asks for a frame, at 320x240.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from vaplan.errors import InputError, require
+from vaplan.sim.scenes import PALETTE, Scene, SceneObject, generate_scene
+
+__all__ = [
+    "CONDITIONS",
+    "CONTROL_DT",
+    "TIMESTEP",
+    "IMAGING_HEIGHT",
+    "FINGER_LENGTH",
+    "CellScene",
+    "CameraFrame",
+    "Cell",
+    "generate_cell_scene",
+    "cell_xml",
+]
+
+CONDITIONS = ("uncluttered", "cluttered")
+#: Physics step, seconds.
+TIMESTEP = 0.01
+#: Control period (commands are held this long), seconds.
+CONTROL_DT = 0.05
+#: Camera (palm) height above the table in the imaging pose, metres (Fig. 6.1).
+IMAGING_HEIGHT = 0.55
+#: Palm to fingertip, metres.
+FINGER_LENGTH = 0.24
+#: Finger opening limits (each finger's offset from the axis), metres.
+FINGER_OPEN = 0.06
+FINGER_CLOSED = 0.0
+#: Camera resolution (columns, rows) and vertical field of view.
+WIDTH, HEIGHT, FOVY = 320, 240, 58.0
+N_TARGETS = 4
+
+_ROBOT_GROUP = 3
+#: The fingers' geom group: hidden from the robot's perception (which knows its own gripper), shown
+#: in the operator's HUD image (:meth:`Cell.frame` with ``gripper=True``).
+_FINGER_GROUP = 4
+
+
+@dataclass(frozen=True)
+class CellScene:
+    """A cell layout: ``objects[:n_targets]`` are the targets, the rest clutter."""
+
+    objects: tuple[SceneObject, ...]
+    condition: str
+    n_targets: int = N_TARGETS
+    seed: int | None = None
+
+    @property
+    def targets(self) -> tuple[SceneObject, ...]:
+        return self.objects[: self.n_targets]
+
+    @property
+    def clutter(self) -> tuple[SceneObject, ...]:
+        return self.objects[self.n_targets:]
+
+
+def generate_cell_scene(condition: str = "uncluttered", *, seed: int | None = None, n_clutter: int | None = None) -> CellScene:
+    """Random layout for ``condition`` (``uncluttered`` | ``cluttered``), reusing
+    :func:`vaplan.sim.scenes.generate_scene` (classic object sizes) for shapes, sizes, colours and poses.
+
+    Uncluttered: 4 targets + 2 clutter objects on a jittered grid (+-22 cm), separated.
+    Cluttered: 4 targets + 4 clutter objects dropped at staggered heights into a +-12 cm square
+    (the vision generator's +-6 cm square scaled by 2), settled by :meth:`Cell.reset`.
+    """
+    if condition not in CONDITIONS:
+        raise InputError(f"unknown condition {condition!r}; expected uncluttered or cluttered", place="--condition")
+    cluttered = condition == "cluttered"
+    k = n_clutter if n_clutter is not None else (4 if cluttered else 2)
+    if not 0 <= k <= len(PALETTE) - N_TARGETS:
+        raise InputError(f"n_clutter must be in [0, {len(PALETTE) - N_TARGETS}], got {k}", place="n_clutter")
+    sc: Scene = generate_scene(N_TARGETS + k, cluttered=cluttered, seed=seed, spread=0.22, heights=None)
+    objs = []
+    for i, o in enumerate(sc.objects):
+        name = f"target{i}" if i < N_TARGETS else f"clutter{i - N_TARGETS}"
+        pos = o.pos
+        if cluttered:
+            pos = (2.0 * pos[0], 2.0 * pos[1], pos[2])
+        objs.append(replace(o, name=name, pos=pos))
+    return CellScene(tuple(objs), condition, N_TARGETS, seed)
+
+
+def cell_xml(scene: CellScene) -> str:
+    """MJCF of the cell with ``scene``'s objects (free bodies)."""
+    bodies = []
+    for o in scene.objects:
+        size = " ".join(f"{s:.5f}" for s in o.size)
+        pos = " ".join(f"{p:.5f}" for p in o.pos)
+        quat = " ".join(f"{q:.6f}" for q in o.quat)
+        rgba = " ".join(f"{c:.3f}" for c in o.rgb) + " 1"
+        bodies.append(
+            f'<body name="{o.name}" pos="{pos}" quat="{quat}"><freejoint/>'
+            f'<geom name="{o.name}" type="{o.kind}" size="{size}" rgba="{rgba}" mass="0.08" '
+            f'friction="1.2 0.1 0.001" condim="4" material="plastic"/></body>'
+        )
+    fz = FINGER_LENGTH / 2
+    return f"""<mujoco model="picking_cell">
+  <compiler angle="radian"/>
+  <option timestep="{TIMESTEP}" integrator="implicitfast" cone="elliptic" impratio="10" gravity="0 0 -9.81"/>
+  <visual><global offwidth="{WIDTH}" offheight="{HEIGHT}"/><map znear="0.01" zfar="3"/>
+    <headlight ambient="0.4 0.4 0.4" diffuse="0.45 0.45 0.45" specular="0 0 0"/></visual>
+  <asset><material name="plastic" specular="0.2" shininess="0.3"/></asset>
+  <default><geom solref="0.02 1" solimp="0.9 0.95 0.001"/></default>
+  <worldbody>
+    <light pos="0.1 -0.1 1.2" dir="-0.1 0.1 -1" diffuse="0.45 0.45 0.45" castshadow="false"/>
+    <geom name="table" type="plane" size="1 1 0.05" rgba="0.78 0.76 0.72 1" friction="1 0.01 0.001"/>
+    <body name="carriage" pos="0 0 0" gravcomp="1">
+      <joint name="x" type="slide" axis="1 0 0" range="-0.3 0.3" damping="20" armature="1"/>
+      <joint name="y" type="slide" axis="0 1 0" range="-0.3 0.3" damping="20" armature="1"/>
+      <joint name="z" type="slide" axis="0 0 1" range="0.12 0.6" damping="20" armature="1"/>
+      <geom name="gantry" type="box" size="0.01 0.01 0.01" group="{_ROBOT_GROUP}" contype="0" conaffinity="0" mass="2"/>
+      <body name="wrist" gravcomp="1">
+        <joint name="roll" type="hinge" axis="0 0 1" range="-3.2 3.2" damping="2" armature="0.05"/>
+        <geom name="palm" type="box" size="0.06 0.02 0.008" pos="0 0 0.01" group="{_ROBOT_GROUP}" mass="0.3" rgba="0.3 0.3 0.3 1"/>
+        <camera name="wrist" pos="0 0 0" xyaxes="1 0 0 0 1 0" fovy="{FOVY}"/>
+        <body name="finger_l" pos="0 0 0" gravcomp="1">
+          <joint name="fl" type="slide" axis="-1 0 0" range="{FINGER_CLOSED} {FINGER_OPEN}" damping="5"/>
+          <geom name="finger_l" type="box" size="0.005 0.012 {fz:.4f}" pos="0 0 {-fz:.4f}" group="{_FINGER_GROUP}"
+                mass="0.05" friction="1.5 0.1 0.001" condim="4" rgba="0.2 0.2 0.2 1"/>
+        </body>
+        <body name="finger_r" pos="0 0 0" gravcomp="1">
+          <joint name="fr" type="slide" axis="1 0 0" range="{FINGER_CLOSED} {FINGER_OPEN}" damping="5"/>
+          <geom name="finger_r" type="box" size="0.005 0.012 {fz:.4f}" pos="0 0 {-fz:.4f}" group="{_FINGER_GROUP}"
+                mass="0.05" friction="1.5 0.1 0.001" condim="4" rgba="0.2 0.2 0.2 1"/>
+        </body>
+      </body>
+    </body>
+    {''.join(bodies)}
+  </worldbody>
+  <actuator>
+    <position name="ax" joint="x" kp="4000" kv="200" ctrlrange="-0.3 0.3"/>
+    <position name="ay" joint="y" kp="4000" kv="200" ctrlrange="-0.3 0.3"/>
+    <position name="az" joint="z" kp="4000" kv="200" ctrlrange="0.12 0.6"/>
+    <position name="aroll" joint="roll" kp="200" kv="10" ctrlrange="-3.2 3.2"/>
+    <position name="afl" joint="fl" kp="60" kv="2" ctrlrange="-0.03 {FINGER_OPEN}" forcerange="-10 10"/>
+    <position name="afr" joint="fr" kp="60" kv="2" ctrlrange="-0.03 {FINGER_OPEN}" forcerange="-10 10"/>
+  </actuator>
+</mujoco>"""
+
+
+@dataclass(frozen=True)
+class CameraFrame:
+    """A wrist-camera frame: RGB (uint8), depth (metres along the optical axis), segmentation
+    (object index, -1 for the table; ground truth, used by outcome detection and tests only)."""
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    segmentation: np.ndarray
+    time: float
+    focal: float
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.depth.shape  # type: ignore[return-value]
+
+
+class Cell:
+    """One simulated picking cell (model, data, lazy renderer) with the arm's command interface.
+
+    Command interface (what both the autonomous modules and the simulated/live operators use):
+    :meth:`command` sets the arm velocity ``(vx, vy, vz, wz)`` in the *camera frame* (x right,
+    y up in the image, z up; roll rate about the vertical) and :meth:`set_gripper`; :meth:`advance`
+    runs the physics for a number of control periods. Readings: :meth:`frame` (camera), the arm
+    pose (:attr:`pose`, the robot's own odometry), :attr:`time`.
+    """
+
+    def __init__(self, scene: CellScene, *, width: int = WIDTH, height: int = HEIGHT, settle: float = 1.0) -> None:
+        self.mujoco = require("mujoco", "sim")
+        mj = self.mujoco
+        self.scene = scene
+        self.model, self._shared = _shared_model(scene, width, height)
+        self.data = mj.MjData(self.model)
+        self.width, self.height = width, height
+        m = self.model
+        sh = self._shared
+        self._qadr = sh["qadr"]
+        self._obj_geoms = sh["obj_geoms"]
+        self._obj_bodies = sh["obj_bodies"]
+        self._geom_to_obj = sh["geom_to_obj"]
+        self._table = sh["table"]
+        self._fingers = sh["fingers"]
+        self._robot = sh["robot"]
+        self._opt = sh["opt"]
+        self._opt_hud = sh["opt_hud"]
+        self.focal = 0.5 * height / math.tan(math.radians(FOVY) / 2)
+        self.setpoint = np.array([0.0, 0.0, IMAGING_HEIGHT, 0.0])
+        self.gripper = FINGER_OPEN
+        self.velocity = np.zeros(4)
+        self.frames_rendered = 0
+        self.steps = 0
+        self.held_still = False
+        # this layout's sizes and poses into the shared model (same geom types at each index)
+        for o, g, j in zip(scene.objects, self._obj_geoms, sh["obj_qadr"], strict=True):
+            size = np.zeros(3)
+            size[: len(o.size)] = o.size
+            m.geom_size[g] = size
+            ext = _half_extents(o.kind, size)
+            m.geom_rbound[g] = float(np.linalg.norm(ext)) if o.kind == "box" else (
+                size[0] + size[1] if o.kind == "capsule" else math.hypot(size[0], size[1]))
+            m.geom_aabb[g] = np.concatenate([np.zeros(3), ext])
+            self.data.qpos[j:j + 3] = o.pos
+            self.data.qpos[j + 3:j + 7] = o.quat
+        # imaging pose, objects settled with the arm parked above them
+        d = self.data
+        d.qpos[self._qadr["z"]] = IMAGING_HEIGHT
+        d.qpos[self._qadr["fl"]] = d.qpos[self._qadr["fr"]] = FINGER_OPEN
+        self._apply_setpoint()
+        mj.mj_forward(m, d)
+        n = int(round(settle / TIMESTEP)) if scene.condition == "cluttered" else 5
+        mj.mj_step(m, d, nstep=n)
+        d.qvel[:] = 0.0
+        mj.mj_forward(m, d)
+        self.time0 = float(d.time)
+        self.initial_z = np.array([d.xpos[b][2] for b in self._obj_bodies])
+        self.initial_xy = np.array([d.xpos[b][:2] for b in self._obj_bodies])
+        self.collisions: list[tuple[int, str]] = []
+
+    # -- state ------------------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        """Simulated seconds since the trial started (after settling)."""
+        return float(self.data.time) - self.time0
+
+    @property
+    def pose(self) -> np.ndarray:
+        """Arm pose ``(x, y, z, roll)`` (metres, radians; z = camera/palm height above the table)."""
+        q = self.data.qpos
+        a = self._qadr
+        return np.array([q[a["x"]], q[a["y"]], q[a["z"]], q[a["roll"]]])
+
+    @property
+    def finger_opening(self) -> float:
+        q = self.data.qpos
+        return float(q[self._qadr["fl"]] + q[self._qadr["fr"]])
+
+    def object_position(self, i: int) -> np.ndarray:
+        """World position of object ``i`` (simulator ground truth: outcome detection only)."""
+        return self.data.xpos[self._obj_bodies[i]].copy()
+
+    def object_yaw_axes(self, i: int) -> np.ndarray:
+        return self.data.xmat[self._obj_bodies[i]].reshape(3, 3).copy()
+
+    # -- commands ---------------------------------------------------------------------------
+    def command(self, vx: float = 0.0, vy: float = 0.0, vz: float = 0.0, wz: float = 0.0) -> None:
+        """Arm velocity in the camera frame (m/s, rad/s); rotated into the world by the roll."""
+        r = self.pose[3]
+        c, s = math.cos(r), math.sin(r)
+        self.velocity = np.array([c * vx - s * vy, s * vx + c * vy, vz, wz])
+        self.held_still = False
+
+    def hold(self) -> None:
+        """Stop the arm where it is (the hold state of section 4.1.18)."""
+        self.velocity = np.zeros(4)
+        self.setpoint = self.pose.copy()
+        self.held_still = True
+
+    def set_gripper(self, closed: bool) -> None:
+        self.gripper = -0.03 if closed else FINGER_OPEN
+
+    def _apply_setpoint(self) -> None:
+        c = self.data.ctrl
+        c[0], c[1], c[2], c[3] = self.setpoint
+        c[4] = c[5] = self.gripper
+
+    def advance(self, periods: int = 1) -> None:
+        """Run ``periods`` control periods (:data:`CONTROL_DT` each) under the current command,
+        recording collisions (robot geoms touching the table or a non-target object)."""
+        mj = self.mujoco
+        sub = int(round(CONTROL_DT / TIMESTEP))
+        lo = np.array([-0.3, -0.3, 0.12, -3.1])
+        hi = np.array([0.3, 0.3, 0.6, 3.1])
+        for _ in range(periods):
+            self.setpoint = np.clip(self.setpoint + self.velocity * CONTROL_DT, lo, hi)
+            self._apply_setpoint()
+            mj.mj_step(self.model, self.data, nstep=sub)
+            self.steps += sub
+            self._check_contacts()
+
+    def _check_contacts(self) -> None:
+        d = self.data
+        for k in range(d.ncon):
+            c = d.contact[k]
+            g1, g2 = int(c.geom1), int(c.geom2)
+            if g1 in self._robot or g2 in self._robot:
+                other = g2 if g1 in self._robot else g1
+                if other == self._table:
+                    self.collisions.append((-1, "table"))
+                elif other in self._geom_to_obj:
+                    self.collisions.append((self._geom_to_obj[other], "object"))
+
+    def contacts_with(self, i: int) -> set[int]:
+        """Finger geoms touching object ``i`` now."""
+        d = self.data
+        g = self._obj_geoms[i]
+        out = set()
+        for k in range(d.ncon):
+            c = d.contact[k]
+            g1, g2 = int(c.geom1), int(c.geom2)
+            if g1 == g and g2 in self._fingers:
+                out.add(g2)
+            elif g2 == g and g1 in self._fingers:
+                out.add(g1)
+        return out
+
+    # -- camera -----------------------------------------------------------------------------
+    def frame(self, *, segmentation: bool = True, gripper: bool = False, depth: bool = True) -> CameraFrame:
+        """Render the wrist camera (RGB, depth and, unless ``segmentation=False``, the ground-truth
+        segmentation; an empty array then) at the current state.
+
+        ``gripper=True`` renders the fingers too (the operator's HUD image: they occlude part of the
+        view, as on a real wrist camera); the robot's perception renders without them (a real
+        pipeline masks its own gripper). ``depth=False`` skips the depth pass (an empty array)."""
+        mj = self.mujoco
+        opt = self._opt_hud if gripper else self._opt
+        # a GL context belongs to the thread that made it: one renderer per thread
+        rs = self._shared.setdefault("renderers", {})
+        r = rs.get(threading.get_ident())
+        if r is None:
+            r = rs[threading.get_ident()] = mj.Renderer(self.model, self.height, self.width)
+        r.update_scene(self.data, camera="wrist", scene_option=opt)
+        rgb = r.render().copy()
+        if depth:
+            r.enable_depth_rendering()
+            r.update_scene(self.data, camera="wrist", scene_option=opt)
+            d = r.render().astype(np.float32)
+            r.disable_depth_rendering()
+        else:
+            d = np.zeros((0, 0), np.float32)
+        self.frames_rendered += 1
+        if not segmentation:
+            return CameraFrame(rgb, d, np.zeros((0, 0), np.int32), self.time, self.focal)
+        r.enable_segmentation_rendering()
+        r.update_scene(self.data, camera="wrist", scene_option=opt)
+        raw = r.render()
+        r.disable_segmentation_rendering()
+        seg = np.full(rgb.shape[:2], -1, np.int32)
+        is_geom = raw[..., 1] == int(mj.mjtObj.mjOBJ_GEOM)
+        ids = raw[..., 0]
+        for i, g in enumerate(self._obj_geoms):
+            seg[is_geom & (ids == g)] = i
+        return CameraFrame(rgb, d, seg, self.time, self.focal)
+
+    def project(self, world_xyz) -> tuple[float, float, float]:
+        """Image position ``(col, row)`` and depth of a world point in the wrist camera (pinhole)."""
+        x, y, z, r = self.pose
+        p = np.asarray(world_xyz, float)
+        dx, dy = p[0] - x, p[1] - y
+        c, s = math.cos(r), math.sin(r)
+        u, v = c * dx + s * dy, -s * dx + c * dy
+        zc = z - p[2]
+        if zc <= 1e-6:
+            return (math.nan, math.nan, zc)
+        cx, cy = (self.width - 1) / 2, (self.height - 1) / 2
+        return (cx + self.focal * u / zc, cy - self.focal * v / zc, zc)
+
+    def close(self) -> None:
+        """Nothing to free per cell: the compiled model and its renderer are shared (see
+        :func:`_shared_model`)."""
+
+
+_SHARED: dict[tuple, tuple] = {}
+
+
+def _half_extents(kind: str, size: np.ndarray) -> np.ndarray:
+    if kind == "box":
+        return np.array(size[:3], float)
+    if kind == "capsule":
+        return np.array([size[0], size[0], size[1] + size[0]])
+    return np.array([size[0], size[0], size[1]])
+
+
+def _shared_model(scene: CellScene, width: int, height: int):
+    """One compiled model (and lazily one renderer) per object-type signature and resolution.
+
+    Compiling MJCF and creating a GL context cost ~0.1 s each; a trial only changes the objects'
+    sizes (``geom_size``, ``geom_rbound``, ``geom_aabb``) and poses (``qpos``), so the model is
+    compiled once and reused; one renderer per thread. Per-process cache; a model is not shared
+    between threads running at the same time (one cell per thread).
+    """
+    key = (os.getpid(), tuple(o.kind for o in scene.objects), width, height)  # a forked child builds its own
+    got = _SHARED.get(key)
+    if got is not None:
+        return got
+    mj = require("mujoco", "sim")
+    m = mj.MjModel.from_xml_string(cell_xml(scene))
+    G, B, J = mj.mjtObj.mjOBJ_GEOM, mj.mjtObj.mjOBJ_BODY, mj.mjtObj.mjOBJ_JOINT
+    jid = {n: mj.mj_name2id(m, J, n) for n in ("x", "y", "z", "roll", "fl", "fr")}
+    obj_geoms = [mj.mj_name2id(m, G, o.name) for o in scene.objects]
+    obj_bodies = [mj.mj_name2id(m, B, o.name) for o in scene.objects]
+    fingers = {mj.mj_name2id(m, G, n) for n in ("finger_l", "finger_r")}
+    opt = mj.MjvOption()
+    opt.geomgroup[_ROBOT_GROUP] = 0
+    opt.geomgroup[_FINGER_GROUP] = 0
+    opt_hud = mj.MjvOption()
+    opt_hud.geomgroup[_ROBOT_GROUP] = 0
+    opt_hud.geomgroup[_FINGER_GROUP] = 1
+    sh = {
+        "qadr": {n: int(m.jnt_qposadr[j]) for n, j in jid.items()},
+        "obj_geoms": obj_geoms,
+        "obj_bodies": obj_bodies,
+        "obj_qadr": [int(m.jnt_qposadr[m.body_jntadr[b]]) for b in obj_bodies],
+        "geom_to_obj": {g: i for i, g in enumerate(obj_geoms)},
+        "table": mj.mj_name2id(m, G, "table"),
+        "fingers": fingers,
+        "robot": fingers | {mj.mj_name2id(m, G, "palm")},
+        "opt": opt,
+        "opt_hud": opt_hud,
+    }
+    if len(_SHARED) > 16:
+        _SHARED.clear()
+    _SHARED[key] = (m, sh)
+    return m, sh
