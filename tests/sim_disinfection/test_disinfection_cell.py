@@ -18,7 +18,7 @@ from vaplan.sim.disinfection.door_judge import JUDGE
 from vaplan.sim.disinfection.door_manual import MANUAL, manual_target, manual_track
 from vaplan.sim.disinfection.door_modules import DoorModules
 from vaplan.sim.disinfection.door_motion import back_off, reset, servo_nozzle
-from vaplan.sim.disinfection.door_operators import make_disinfection_operators
+from vaplan.sim.disinfection.door_operators import make_disinfection_operators, patches
 from vaplan.sim.disinfection.door_state import MODULE_TIMEOUT, TrialState
 
 pytestmark = [pytest.mark.timeout(300)]
@@ -227,15 +227,15 @@ def test_handle_patch_is_the_largest_or_the_one_nearest_the_look(big, small, loo
     require_module("scipy")
 
     img = np.full((240, 320, 3), (140, 150, 115), np.uint8)
-    patches = {"big": (big, 7), "small": (small, 3)}
-    for (c, r), half in patches.values():
+    spots = {"big": (big, 7), "small": (small, 3)}
+    for (c, r), half in spots.values():
         img[r - half:r + half + 1, c - half:c + half + 1] = (190, 190, 200)
     handle, _ = patches(img)
     assert handle[big[1], big[0]] and not handle[small[1], small[0]]
     handle, _ = patches(img, near=look)
-    nearest = min(patches, key=lambda k: math.hypot(patches[k][0][0] - look[0], patches[k][0][1] - look[1]))
-    (c, r), _ = patches[nearest]
-    assert handle[r, c] and handle.sum() == (2 * patches[nearest][1] + 1) ** 2
+    nearest = min(spots, key=lambda k: math.hypot(spots[k][0][0] - look[0], spots[k][0][1] - look[1]))
+    (c, r), _ = spots[nearest]
+    assert handle[r, c] and handle.sum() == (2 * spots[nearest][1] + 1) ** 2
 
 
 def test_manual_tracking_does_not_fail_the_same_way_again(mujoco):

@@ -129,3 +129,32 @@ def test_perturbed_provider_still_recovers():
     mods = DoorModules(seed=1, glare_node="kinematics", node_glare=0.6)
     assert mods.provides_recovery is True
     assert mods.module_for("kinematics", "recovery") == mods.recover
+
+
+def test_p5_to_p7_are_split_by_the_mode_of_p4():
+    t = skeleton()
+    after = {m: {o.to for g in t.nodes["kinematics"].modes[m].groups for o in g.outcomes} for m in ("autonomous", "manual")}
+    assert after == {"autonomous": {"tracking_mode"}, "manual": {"tracking_mode_mb", "placement_mb"}}
+    for a, b in (("tracking_mode", "placement"), ("placement", "coverage"), ("tracking_mode_mb", "placement_mb"),
+                 ("placement_mb", "coverage_mb")):
+        assert int(t.nodes[b].subtask[1:]) == int(t.nodes[a].subtask[1:]) + 1  # P5 -> P6 -> P7
+        assert {o.to for md in t.nodes[a].modes.values() for g in md.groups for o in g.outcomes} == {b}
+    # a failed coverage goes back to the placement of the same bounds
+    assert {g.failure_to for md in t.nodes["coverage_mb"].modes.values() for g in md.groups} == {"placement_mb"}
+    assert {g.failure_to for md in t.nodes["coverage"].modes.values() for g in md.groups} == {"placement"}
+
+
+def test_the_data_plans_run_every_module_after_both_modes_of_its_predecessor():
+    from vaplan.sim.disinfection.door_experiment import plan_transitions, uncovered_transitions
+
+    t = skeleton()
+    assert uncovered_transitions(t, DATA_PLANS.values()) == set()
+    for name in DATA_PLANS:  # none is redundant
+        assert uncovered_transitions(t, [p for k, p in DATA_PLANS.items() if k != name]), name
+    # the three plans of a skeleton without the split leave, e.g., P6 after a manual P5 unsampled
+    old = [("P1", "P2", "P3", "P4", "P5", "P6", "P7"), (), ("P2",)]
+    assert ("tracking_mode", "manual", "placement", "autonomous") in uncovered_transitions(t, old)
+    # a plain reference: the all-manual plan's path, by hand
+    assert ("kinematics", "manual", "placement_mb", "manual") in plan_transitions(t, ())
+    assert ("align", "manual", "track", "manual") in plan_transitions(t, ())
+    assert not any(a == "target_id" for a, *_ in plan_transitions(t, ()))

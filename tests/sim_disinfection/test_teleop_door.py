@@ -20,7 +20,6 @@ require_module("scipy")
 
 from vaplan.sim.disinfection.door_autonomous import AUTONOMOUS  # noqa: E402
 from vaplan.sim.disinfection.door_judge import JUDGE, Judge  # noqa: E402
-from vaplan.sim.disinfection.door_manual import MANUAL  # noqa: E402
 from vaplan.sim.disinfection.door_modules import DoorModules  # noqa: E402
 from vaplan.sim.disinfection.door_operators import patches  # noqa: E402
 from vaplan.sim.disinfection.door_teleop import CONTROLS, TeleopDoor  # noqa: E402
@@ -181,8 +180,7 @@ def test_cancel_ends_a_waiting_manual_module_as_a_fault_and_live_modules_hand_ov
     s.cancel("stopped by operator")
     assert job.join() == ("stopped by operator", 0.0)
     mods = DoorModules(live=s, scenes=lambda _tid: _easy())
-    assert mods.manual_module("P2") is not MANUAL["P2"]  # a person, not the simulated operator
-    assert mods.provides_recovery
+    assert mods.live is s and mods.provides_recovery  # manual modules go to the person (next test)
 
 
 def test_a_trial_through_the_executive_robot_modules_and_a_person_at_p5():

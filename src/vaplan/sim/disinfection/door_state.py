@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import field
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -15,6 +15,7 @@ __all__ = ["TrialState", "MODULE_TIMEOUT"]
 MODULE_TIMEOUT = 40.0
 
 
+@dataclass
 class TrialState(_TrialState):
     """What persists between the modules of one trial (the robot's beliefs and the judge's facts;
     ``cell``: its :class:`~vaplan.sim.disinfection.door_world.DoorCell`)."""

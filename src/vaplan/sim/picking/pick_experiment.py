@@ -100,19 +100,6 @@ def _make_rule_interface(rule: LoseShiftOperator):
     return _Rule()
 
 
-def _make_rule_interface(rule: LoseShiftOperator):
-    from vaplan.runtime import OperatorInterface
-
-    class _Rule(OperatorInterface):
-        def autonomy_level(self, current, *, maximum, subtask=None):
-            if rule.pending is not None:
-                v, rule.pending = rule.pending, None
-                return v
-            return None
-
-    return _Rule()
-
-
 @dataclass
 class PickingBatch(TrialBatch):
     """A job of the picking experiment: trials of one phase in the cell of ``condition``.
