@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 import vaplan
 from button_cell import button_judge
 from button_cell.button_world import CONTROL_DT, PARK_Z, ButtonWorld
@@ -67,7 +69,7 @@ def _press(w: ButtonWorld, speed: float) -> str:
 
 class ButtonModules(CellProvider):
     def new_trial(self, trial_id):
-        rng = __import__("numpy").random.default_rng(self.layout_seed(trial_id))
+        rng = np.random.default_rng(self.layout_seed(trial_id))
         x = self.scenes(trial_id) if self.scenes is not None else float(rng.uniform(-0.15, 0.15))
         return ButtonState(trial_id, ButtonWorld(x))
 

@@ -431,7 +431,7 @@ class TeleopDoor:
             "nozzle": [float(v) for v in c.nozzle],
         }
         if image:
-            cv2 = __import__("cv2")
+            import cv2
             ok, png = cv2.imencode(".png", f.rgb[:, :, ::-1])
             state["image"] = "data:image/png;base64," + base64.b64encode(png.tobytes()).decode()
         self._last_hud = state

@@ -239,7 +239,7 @@ class TeleopCell:
                 "controls": CONTROLS,
             }
             if image:
-                cv2 = __import__("cv2")
+                import cv2
                 ok, png = cv2.imencode(".png", hud.rgb[:, :, ::-1])
                 state["image"] = "data:image/png;base64," + base64.b64encode(png.tobytes()).decode()
             return state
