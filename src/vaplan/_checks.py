@@ -24,6 +24,8 @@ __all__ = [
     "check_number",
     "check_probability",
     "check_choice",
+    "closest",
+    "did_you_mean",
     "nearest",
     "short",
 ]
@@ -155,10 +157,37 @@ def check_probability(
                         source=source)
 
 
+def closest(word: str, choices: Iterable[str], *, cutoff: float = 0.6) -> str | None:
+    """The choice nearest to ``word``, ignoring case, or ``None``.
+
+    A choice equal to ``word`` but for case wins (``s`` -> ``S``); otherwise the closest by
+    :func:`difflib.get_close_matches` on the case-folded texts (``manaul`` -> ``manual``).
+
+    >>> closest("s", ["S", "G"]), closest("Manaul", ["autonomous", "manual"]), closest("xyz", ["a"])
+    ('S', 'manual', None)
+    """
+    options = [str(c) for c in choices]
+    w = str(word).casefold()
+    folded: dict[str, str] = {}
+    for c in options:
+        folded.setdefault(c.casefold(), c)
+    if w in folded:
+        return folded[w]
+    close = difflib.get_close_matches(w, list(folded), n=1, cutoff=cutoff)
+    return folded[close[0]] if close else None
+
+
+def did_you_mean(word: str, choices: Iterable[str]) -> str:
+    """``"; did you mean 'x'?"`` for the closest choice (:func:`closest`), or ``""`` (the task
+    files' and trial logs' form)."""
+    close = closest(word, choices)
+    return f"; did you mean {close!r}?" if close is not None else ""
+
+
 def nearest(word: str, choices: Iterable[str]) -> str:
-    """``" (did you mean 'x'?)"`` for the closest choice, or ``""``."""
-    close = difflib.get_close_matches(str(word), list(choices), n=1)
-    return f" (did you mean {close[0]!r}?)" if close else ""
+    """``" (did you mean 'x'?)"`` for the closest choice (:func:`closest`), or ``""``."""
+    close = closest(word, choices)
+    return f" (did you mean {close!r}?)" if close is not None else ""
 
 
 def check_choice(

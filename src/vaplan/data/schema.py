@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from vaplan._checks import short
+from vaplan._checks import did_you_mean, short
 from vaplan.errors import require
 
 __all__ = [
@@ -307,9 +307,10 @@ def normalize(
     mode_np = S["mode"].to_numpy(zero_copy_only=False)
     res_np = res.to_numpy(zero_copy_only=False)
     bad_mode = ~np.asarray(pc.is_in(S["mode"], value_set=pa.array(MODES)))
-    R.flag(bad_mode, lambda i: f"unknown mode {mode_np[i]!r} (autonomous, manual, fixed or recovery)")
+    R.flag(bad_mode, lambda i: f"unknown mode {mode_np[i]!r} (autonomous, manual, fixed or recovery)"
+                               f"{_nearest(mode_np[i], MODES)}")
     bad_res = ~np.asarray(pc.is_in(res, value_set=pa.array(RESULTS)))
-    R.flag(bad_res, lambda i: f"unknown result {res_np[i]!r} (success, retry or fault)")
+    R.flag(bad_res, lambda i: f"unknown result {res_np[i]!r} (success, retry or fault){_nearest(res_np[i], RESULTS)}")
 
     # -- numbers ---------------------------------------------------------------------------------
     def integer(c: str, *, optional: bool) -> np.ndarray:
@@ -433,10 +434,7 @@ def normalize(
 
 def _nearest(name: str, choices) -> str:
     """``; did you mean 'x'?`` for the closest of ``choices`` (as task files suggest), else ``""``."""
-    import difflib
-
-    close = difflib.get_close_matches(str(name), [str(c) for c in choices], n=1, cutoff=0.6)
-    return f"; did you mean {close[0]!r}?" if close else ""
+    return did_you_mean(str(name), choices)
 
 
 def _check_task(pa, pc, np, task, S, E, R, mode_np, is_success, n):

@@ -341,10 +341,9 @@ class Task:
 
     def _nearest(self, path: str) -> str:
         """``; did you mean '...'?`` for the closest parameter path (as task files suggest keys)."""
-        import difflib
+        from vaplan._checks import did_you_mean
 
-        close = difflib.get_close_matches(str(path), [p for p, _ in self.parameters()], n=1, cutoff=0.6)
-        return f"; did you mean {close[0]!r}?" if close else ""
+        return did_you_mean(str(path), [p for p, _ in self.parameters()])
 
     def get(self, path: str) -> float:
         """The value of the parameter at ``path`` (see :meth:`parameters`)."""
