@@ -112,6 +112,11 @@ def chain(task: Task) -> list[str]:
         Naming the rule the task breaks.
     """
     src = task.source or task.name
+
+    def broken(place: str, rule: str) -> NotAChainError:
+        return NotAChainError(f"{src}: {place}: VAP needs a chain (Ch. 2): {rule}; "
+                              "`vaplan levels` (VAP+, Ch. 3) plans any task")
+
     path = [task.start]
     seen_sub: dict[str, str] = {}
     while True:
@@ -121,22 +126,22 @@ def chain(task: Task) -> list[str]:
             break
         if node.kind == "assignable":
             if not node.switchable:
-                raise NotAChainError(f"{src}: nodes.{nid}: a chain node must offer both autonomous and manual modes")
+                raise broken(f"nodes.{nid}", "a chain node must offer both autonomous and manual modes")
             sub = _subtask(node)
             if sub in seen_sub:
-                raise NotAChainError(f"{src}: nodes.{nid}: subtask {sub!r} is repeated (also at {seen_sub[sub]})")
+                raise broken(f"nodes.{nid}", f"subtask {sub!r} is repeated (also at {seen_sub[sub]})")
             seen_sub[sub] = nid
         targets = []
         for mname, m in node.modes.items():
             if len(m.groups) != 1 or len(m.groups[0].outcomes) != 1:
-                raise NotAChainError(f"{src}: nodes.{nid}.{mname}: a chain mode must have one group with one outcome")
+                raise broken(f"nodes.{nid}.{mname}", "a chain mode must have one group with one outcome")
             targets.append(m.groups[0].outcomes[0].to)
         if len(set(targets)) != 1:
-            raise NotAChainError(f"{src}: nodes.{nid}: both modes must lead to the same next node")
+            raise broken(f"nodes.{nid}", "both modes must lead to the same next node")
         path.append(targets[0])
     off = [n for n in task.nodes if n not in set(path)]
     if off:
-        raise NotAChainError(f"{src}: nodes.{off[0]}: node is off the path from start to the goal")
+        raise broken(f"nodes.{off[0]}", "node is off the path from start to the goal")
     return path
 
 
