@@ -9,7 +9,9 @@
     ├── InputError(ValueError)       any other bad input (CLI arguments, data files, configs)
     └── MissingExtraError(ImportError) an optional extra is not installed; says what to pip install
 
-Anything else escaping to the CLI is a bug (exit 1).
+Anything else escaping to the CLI is a bug (exit 1). An error may stand for several problems
+(:attr:`VaplanError.problems`, e.g. every broken place of a task file): ``str(err)`` is the first one
+plus how many more there are; :meth:`VaplanError.lines` is one line per problem, then the count.
 """
 
 from __future__ import annotations
@@ -22,11 +24,32 @@ __all__ = [
     "InputError",
     "MissingExtraError",
     "VaplanWarning",
+    "MAX_SHOWN",
 ]
+
+
+#: Most problems of one input listed one per line (the rest are counted).
+MAX_SHOWN = 20
 
 
 class VaplanError(Exception):
     """Root of every error vaplan raises on purpose."""
+
+    #: The problems this error stands for (itself alone unless several were found; at most
+    #: :data:`MAX_SHOWN` are kept) and how many there were in all.
+    problems: tuple[VaplanError, ...] = ()
+    count: int = 1
+
+    def lines(self) -> list[str]:
+        """One line per problem (at most :data:`MAX_SHOWN`), then ``"<source>: N problems"`` when
+        there are several; a single problem is its one line."""
+        if self.count <= 1 or not self.problems:
+            return [str(self)]
+        out = [_one(p) for p in self.problems[:MAX_SHOWN]]
+        shown = f" (the first {MAX_SHOWN} shown)" if self.count > MAX_SHOWN else ""
+        source = getattr(self, "source", None)
+        out.append(f"{source + ': ' if source else ''}{self.count} problems{shown}")
+        return out
 
 
 class _Located(VaplanError):
@@ -40,7 +63,27 @@ class _Located(VaplanError):
 
     def __str__(self) -> str:
         parts = [p for p in (self.source, self.place) if p]
-        return ": ".join([*parts, self.message])
+        first = ": ".join([*parts, self.message])
+        if self.count > 1:
+            return f"{first} (and {self.count - 1} more problem{'s' if self.count > 2 else ''})"
+        return first
+
+    @classmethod
+    def several(cls, problems: list, count: int):
+        """One error standing for ``problems`` (the first ones found, in order) of ``count`` in all."""
+        first = problems[0]
+        err = cls(first.message, source=first.source, place=first.place)
+        err.problems = tuple(problems[:MAX_SHOWN])
+        err.count = count
+        err.args = (str(err),)
+        return err
+
+
+def _one(err: VaplanError) -> str:
+    """A problem's own line (without the count of the others)."""
+    if isinstance(err, _Located):
+        return ": ".join([*(p for p in (err.source, err.place) if p), err.message])
+    return str(err)
 
 
 class TaskFormatError(_Located, ValueError):

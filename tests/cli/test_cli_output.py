@@ -277,7 +277,7 @@ def _big_task(tmp_path, cost_text: str) -> str:
 
 @pytest.mark.parametrize("make, needle", [
     (lambda d: _big_task(d, "1e308"), "overflow"),
-    (lambda d: _big_task(d, "9" * 5000), "digits"),
+    (lambda d: _big_task(d, "9" * 5000), "must be a finite number"),
     (lambda d: (d / "deep.json").write_text('{"a":' * 100_000 + "1" + "}" * 100_000) and str(d / "deep.json"),
      "nested too deeply"),
 ])

@@ -2,7 +2,9 @@
 
 Each command group lives in its own module exposing ``register(subparsers)``; a command's handler
 takes the parsed ``argparse.Namespace`` and returns an exit code. ``VaplanError`` becomes one line on
-stderr and exit 2; anything else is a bug (exit 1, traceback kept for the report).
+stderr per problem (several for a file with several broken places: at most 20, then their count) and
+exit 2; anything else is a bug (exit 1, traceback kept for the report). Control characters in
+messages are escaped (:func:`vaplan.cli._output.printable`).
 """
 
 from __future__ import annotations
@@ -72,9 +74,19 @@ def _document_defaults(parser: argparse.ArgumentParser) -> None:
 
 def _show_warning(message, category, filename, lineno, file=None, line=None):
     if issubclass(category, VaplanWarning):
-        print(f"warning: {message}", file=sys.stderr)
+        from vaplan.cli._output import printable
+
+        print(f"warning: {printable(message)}", file=sys.stderr)
     else:  # pragma: no cover
         print(warnings.formatwarning(message, category, filename, lineno, line), file=sys.stderr, end="")
+
+
+def print_error(exc: VaplanError) -> None:
+    """``vaplan: error: ...`` on stderr: one line per problem of ``exc``, then their count when
+    there are several (:meth:`vaplan.errors.VaplanError.lines`)."""
+    from vaplan.cli._output import printable
+
+    sys.stderr.write("".join(f"vaplan: error: {printable(line)}\n" for line in exc.lines()))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -88,7 +100,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         check_outputs(args)  # output paths first: a bad one costs nothing and leaves nothing behind
         code = args.handler(args)
     except VaplanError as exc:
-        print(f"vaplan: error: {exc}", file=sys.stderr)
+        print_error(exc)
         return 2
     except KeyboardInterrupt:
         return 130

@@ -1,5 +1,7 @@
-"""What every command shares for its output: checked output paths, JSON that is valid JSON, tables
-that do not lose columns, text that rich does not reinterpret.
+r"""What every command shares for its output: checked output paths, JSON that is valid JSON, tables
+that do not lose columns, text that rich does not reinterpret, and text from files (task names and
+ids, file names, trial fields) that cannot drive the terminal: :func:`printable` escapes control
+characters (``\x1b[2J`` is printed as those eight characters, a newline in a file name as ``\n``).
 
 :func:`check_outputs` runs before any command does work (``vaplan.cli.main``): every output option
 (``--plot``, ``-o/--output``, ``--out``) must be in an existing directory, must not be a directory
@@ -11,12 +13,13 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import sys
 from typing import Any
 
 from vaplan._files import check_output
 
-__all__ = ["IMAGE_EXTS", "check_outputs", "dumps", "print_json", "escape", "print_table"]
+__all__ = ["IMAGE_EXTS", "check_outputs", "dumps", "print_json", "escape", "printable", "print_table"]
 
 #: Image formats the plots can be written in (matplotlib's Agg, PDF, SVG and PS back ends).
 IMAGE_EXTS = (".png", ".pdf", ".svg", ".svgz", ".jpg", ".jpeg", ".eps", ".ps", ".tif", ".tiff", ".webp")
@@ -86,11 +89,33 @@ def print_json(obj: Any, *, indent: int | None = 2) -> None:
     sys.stdout.write(dumps(obj, indent=indent) + "\n")
 
 
+#: Characters that move the cursor, clear the screen, end a line or reorder text on a terminal: C0
+#: and C1 controls, DEL, the Unicode line and paragraph separators, the bidirectional overrides.
+_CONTROL = re.compile("[\x00-\x1f\x7f-\x9f\u2028\u2029\u200e\u200f\u202a-\u202e\u2066-\u2069]")
+
+
+def _escaped(m: re.Match) -> str:
+    c = m.group()
+    return {"\n": "\\n", "\r": "\\r", "\t": "\\t"}.get(c) or (f"\\x{ord(c):02x}" if ord(c) < 0x100 else f"\\u{ord(c):04x}")
+
+
+def printable(text: Any) -> str:
+    r"""``text`` with control characters escaped as Python writes them (``\x1b``, ``\n``,
+    ``\u202e``): one line, and nothing a terminal would act on.
+
+    >>> print(printable("a\x1b[2Jb\nc"))
+    a\x1b[2Jb\nc
+    """
+    s = str(text)
+    return _CONTROL.sub(_escaped, s) if _CONTROL.search(s) else s
+
+
 def escape(text: Any) -> str:
-    """``text`` safe to embed in rich markup (``[locate,grasp]`` stays text)."""
+    """``text`` safe to embed in rich markup (``[locate,grasp]`` stays text) and on a terminal
+    (:func:`printable`)."""
     from rich.markup import escape as _escape
 
-    return _escape(str(text))
+    return _escape(printable(text))
 
 
 def print_table(console, make_table, n_columns: int) -> None:

@@ -26,7 +26,9 @@ def _warnings_to_stderr(handler):
             code = handler(args)
         for w in got:
             if issubclass(w.category, VaplanWarning):
-                print(f"warning: {w.message}", file=sys.stderr)
+                from vaplan.cli._output import printable
+
+                print(f"warning: {printable(w.message)}", file=sys.stderr)
             else:  # pragma: no cover - re-raise anything else as Python would
                 warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
         return code

@@ -94,10 +94,9 @@ def _levels(args) -> int:
         _print_json(doc)
         return 0
     from rich import box
-    from rich.markup import escape
     from rich.table import Table
 
-    from vaplan.cli._output import print_table
+    from vaplan.cli._output import escape, print_table
 
     units = f" ({task.units})" if task.units else ""
     unit = f" {task.units}" if task.units else ""
@@ -154,8 +153,9 @@ def _cost(args) -> int:
     if args.json:
         _print_json(res.to_dict())
         return 0
-    from rich.markup import escape
     from rich.table import Table
+
+    from vaplan.cli._output import escape
 
     t = Table(title=escape(f"{task.name}: E(node) for autonomous = [{', '.join(res.autonomous)}]"),
               title_justify="left")
@@ -196,7 +196,7 @@ def _optimum(args) -> int:
         return 0
     res = levels(task)
     con = _console()
-    from rich.markup import escape
+    from vaplan.cli._output import escape
 
     con.print(f"[bold]{escape(task.name)}[/]: global optimum by {best.method}")
     con.print(escape(f"  autonomous: {', '.join(best.autonomous) or '(none)'}"))
@@ -216,8 +216,9 @@ def _vap(args) -> int:
     if args.json:
         _print_json(res.to_dict())
         return 0
-    from rich.markup import escape
     from rich.table import Table
+
+    from vaplan.cli._output import escape
 
     t = Table(title=escape(f"{task.name}: VAP levels (ranking: {', '.join(res.ranking)})"), title_justify="left")
     for col in ("A_L", "autonomous", "P(goal) (2.6)", "total cost (2.7)", "E(start)"):
@@ -275,7 +276,7 @@ def _check(args) -> int:
         _print_json(summary)
         return 0
     con = _console()
-    from rich.markup import escape
+    from vaplan.cli._output import escape
 
     con.print(f"[green]ok[/] {escape(f'{args.file}: {task.name!r}')}")
     con.print(f"  {len(task.nodes)} nodes ({len(task.goals)} goal), {n_out} outcomes, start {task.start!r}", markup=False)

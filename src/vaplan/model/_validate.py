@@ -3,16 +3,22 @@
 Validation happens once, here; everything downstream trusts the model. Every error names the file and
 the key path (``nodes.grasp.autonomous.next[1].p: must be in (0, 1], got 1.2``). The allowed keys of
 each object are data (:data:`SCHEMA`), so the checks and the format reference share one table.
+
+Validation goes on after a problem: each key, node, mode and outcome is checked on its own, so one
+run finds every broken place of a file (the part a problem is in is skipped; parts depending on a
+broken one, e.g. the nodes' subtasks when ``subtasks`` is not a mapping, are not checked). The error
+raised stands for all of them (:attr:`vaplan.errors.VaplanError.problems`, in document order).
+Suggestions for a misspelt name ignore case (``failure_to: s`` -> ``'S'``).
 """
 
 from __future__ import annotations
 
-import difflib
 import math
 import warnings
 from types import MappingProxyType
 from typing import Any
 
+from vaplan._checks import did_you_mean
 from vaplan.errors import TaskFormatError, VaplanWarning
 from vaplan.model._read import Dup, NonFinite, Raw
 from vaplan.model._task import AUTONOMOUS, FIXED, MANUAL, Group, Mode, Node, Outcome, Task
@@ -48,15 +54,33 @@ ANNOTATIONS: dict[str, str] = {
 class _V:
     def __init__(self, source: str):
         self.source = source
+        self.problems: list[TaskFormatError] = []
+        self.count = 0
 
     def fail(self, place: str, msg: str):
         raise TaskFormatError(msg, source=self.source, place=place or None)
 
+    def note(self, exc: TaskFormatError) -> None:
+        """Record a problem and go on (:meth:`raise_problems` raises them all at the end)."""
+        self.count += 1
+        if len(self.problems) < 100:
+            self.problems.append(exc)
+
+    def error(self, place: str, msg: str) -> None:
+        self.note(TaskFormatError(msg, source=self.source, place=place or None))
+
+    def raise_problems(self) -> None:
+        if self.count == 1:
+            raise self.problems[0]
+        if self.count:
+            raise TaskFormatError.several(self.problems, self.count)
+
     # -- primitive checks --------------------------------------------------------------------
     def mapping(self, x: Any, place: str) -> dict:
-        if isinstance(x, Dup):
+        if isinstance(x, Dup):  # reported, then checked as written (the last value of the key)
             where = f" (line {x.line})" if x.line else ""
-            self.fail(_join(place, str(x.key)), f"duplicate key{where}")
+            self.error(_join(place, _cut(str(x.key), 100)), f"duplicate key{where}")
+            x = x.value
         if not isinstance(x, dict):
             self.fail(place, f"must be a mapping, got {_kind(x)}")
         return x
@@ -70,6 +94,7 @@ class _V:
         v = _num(x)
         if v is None:
             self.fail(place, f"must be a number, got {_kind(x)}")
+        assert v is not None
         if not math.isfinite(v):
             self.fail(place, f"must be a finite number, got {_show(x)}")
         if (v < lo) or (lo_open and v == lo) or (hi is not None and v > hi):
@@ -103,23 +128,25 @@ class _V:
         return str(x)
 
     def keys(self, d: dict, kind: str, place: str) -> dict[str, Any]:
-        """Check a mapping's keys against :data:`SCHEMA`; return its annotations."""
+        """Check a mapping's keys against :data:`SCHEMA` (each unknown key or bad annotation is a
+        problem of its own); return its annotations."""
         allowed = SCHEMA[kind]
         extra_ok = ANNOTATIONS if kind in ("mode", "group", "outcome") else {"note": "text"}
         notes: dict[str, Any] = {}
         for k, v in d.items():
-            key = self.ident(k, _join(place, str(k))) if not isinstance(k, str) or isinstance(k, Raw) else k
-            if key in allowed:
-                continue
-            if key.startswith("x-"):
-                notes[key] = _plain(v)
-                continue
-            if key in extra_ok:
-                notes[key] = self.annotation(v, extra_ok[key], _join(place, key))
-                continue
-            close = difflib.get_close_matches(key, [*allowed, *extra_ok], n=1, cutoff=0.6)
-            hint = f"; did you mean {close[0]!r}?" if close else ""
-            self.fail(_join(place, key), f"unknown key{hint}")
+            try:
+                key = self.ident(k, _join(place, _cut(str(k), 100))) if not isinstance(k, str) or isinstance(k, Raw) else k
+                if key in allowed:
+                    continue
+                if key.startswith("x-"):
+                    notes[key] = _plain(v)
+                    continue
+                if key in extra_ok:
+                    notes[key] = self.annotation(v, extra_ok[key], _join(place, key))
+                    continue
+                self.fail(_join(place, _cut(key, 100)), f"unknown key{did_you_mean(key, [*allowed, *extra_ok])}")
+            except TaskFormatError as exc:
+                self.note(exc)
         return notes
 
     def annotation(self, v: Any, kind: str, place: str) -> Any:
@@ -150,16 +177,25 @@ def _unraw(x):
 
 
 def _num(x) -> float | None:
-    """The value of a number literal (NaN for JSON's NaN/Infinity), else ``None``."""
+    """The value of a number literal (NaN or +-inf for JSON's NaN/Infinity and integers past the
+    float range), else ``None``."""
     if isinstance(x, NonFinite):
-        return float("nan")
+        return x.value
     if isinstance(x, Raw):
         x = x.value if x.tag.endswith(("int", "float")) else None
     elif isinstance(x, str):
         return None
     if isinstance(x, bool) or not isinstance(x, int | float):
         return None
-    return float(x)
+    try:
+        return float(x)
+    except OverflowError:  # an integer past the largest float
+        return math.inf if x > 0 else -math.inf
+
+
+def _cut(text: str, limit: int = 40) -> str:
+    """``text`` cut to ``limit`` characters (a 5,000-digit literal is not echoed whole)."""
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
 
 
 def _plain(v):
@@ -180,7 +216,7 @@ def _kind(x) -> str:
     if isinstance(x, Raw):
         return {"bool": "a boolean", "null": "null", "int": "an integer", "float": "a number"}.get(
             x.tag.rsplit(":", 1)[-1], "a value"
-        ) + f" ({str(x)!r})"
+        ) + f" ({_cut(str(x))!r})"
     if isinstance(x, Dup) or isinstance(x, dict):
         return "a mapping"
     if isinstance(x, list):
@@ -190,20 +226,23 @@ def _kind(x) -> str:
     if x is None:
         return "null"
     if isinstance(x, str):
-        return f"a string ({x!r})"
+        return f"a string ({_cut(x)!r})"
     if isinstance(x, NonFinite):
-        return x.text
+        return _cut(x.text)
     return type(x).__name__
 
 
 def _show(x) -> str:
+    """A value as the file wrote it, cut to 40 characters."""
     if isinstance(x, Raw):
-        return str(x)
+        return _cut(str(x))
     if isinstance(x, NonFinite):
-        return x.text
+        return _cut(x.text)
     if isinstance(x, float):
         return f"{x:g}"
-    return repr(x) if isinstance(x, str) else str(x)
+    if isinstance(x, str):
+        return repr(_cut(x))
+    return _cut(str(x))
 
 
 def _join(place: str, key: str) -> str:
@@ -212,35 +251,45 @@ def _join(place: str, key: str) -> str:
 
 # -- the document ----------------------------------------------------------------------------------
 def validate(doc: Any, *, source: str = "<task>", warn: bool = True) -> Task:
-    """Validate a parsed document and build the frozen task (the ``vaplan/1`` rules)."""
+    """Validate a parsed document and build the frozen task (the ``vaplan/1`` rules).
+
+    Raises :class:`~vaplan.errors.TaskFormatError` standing for every problem found (see the
+    module docstring).
+    """
     v = _V(source)
     top = v.mapping(doc, "") if doc is not None else v.fail("", "empty document")
     notes = v.keys(top, "task", "")
     if "format" in top:
         fmt = top["format"]
         if str(fmt) != FORMAT or not isinstance(fmt, str) or (isinstance(fmt, Raw) and not fmt.tag.endswith("str")):
-            v.fail("format", f"must be {FORMAT!r}, got {_show(fmt)}")
+            v.error("format", f"must be {FORMAT!r}, got {_show(fmt)}")
     for req in ("name", "start", "subtasks", "nodes"):
         if req not in top:
-            v.fail(req, "required key is missing")
-    name = v.text(top["name"], "name")
-    units = v.text(top["units"], "units") if "units" in top and _unraw(top["units"]) is not None else None
-    raw_subtasks = v.mapping(top["subtasks"], "subtasks")
-    subtasks: dict[str, str] = {}
-    for k, desc in raw_subtasks.items():
-        sid = v.ident(k, f"subtasks.{k}")
-        subtasks[sid] = "" if _unraw(desc) is None else v.text(desc, f"subtasks.{sid}")
-    raw_nodes = v.mapping(top["nodes"], "nodes")
-    if not raw_nodes:
-        v.fail("nodes", "must declare at least one node")
-    ids = [v.ident(k, f"nodes.{k}") for k in raw_nodes]
-    known = set(ids)
+            v.error(req, "required key is missing")
+    name = _try(v, lambda: v.text(top["name"], "name")) if "name" in top else None
+    units = None
+    if "units" in top and _unraw(top["units"]) is not None:
+        units = _try(v, lambda: v.text(top["units"], "units"))
+    subtasks = _subtasks(v, top["subtasks"]) if "subtasks" in top else None
     nodes: dict[str, Node] = {}
-    for nid, raw in zip(ids, raw_nodes.values(), strict=True):
-        nodes[nid] = _node(v, nid, raw, known, subtasks)
-    start = v.ident(top["start"], "start")
-    if start not in known:
-        v.fail("start", f"{start!r} is not a node{_suggest(start, known)}")
+    known: set[str] = set()
+    raw_nodes = _try(v, lambda: v.mapping(top["nodes"], "nodes")) if "nodes" in top else None
+    if raw_nodes is not None:
+        if not raw_nodes:
+            v.error("nodes", "must declare at least one node")
+        ids = [_try(v, lambda k=k: v.ident(k, f"nodes.{_cut(str(k), 100)}")) for k in raw_nodes]
+        known = {i for i in ids if i is not None}
+        for nid, raw in zip(ids, raw_nodes.values(), strict=True):
+            if nid is None:
+                continue
+            node = _try(v, lambda nid=nid, raw=raw: _node(v, nid, raw, known, subtasks))
+            if node is not None:
+                nodes[nid] = node
+    start = _try(v, lambda: v.ident(top["start"], "start")) if "start" in top else None
+    if start is not None and raw_nodes is not None and start not in known:
+        v.error("start", f"{_cut(start)!r} is not a node{did_you_mean(start, known)}")
+    v.raise_problems()
+    assert name is not None and start is not None and subtasks is not None
     task = Task(
         name=name,
         start=start,
@@ -254,6 +303,30 @@ def validate(doc: Any, *, source: str = "<task>", warn: bool = True) -> Task:
         for msg in lint(task):
             warnings.warn(f"{source}: {msg}", VaplanWarning, stacklevel=3)
     return task
+
+
+def _try(v: _V, check):
+    """``check()``, or ``None`` after recording the problem it raised."""
+    try:
+        return check()
+    except TaskFormatError as exc:
+        v.note(exc)
+        return None
+
+
+def _subtasks(v: _V, raw: Any) -> dict[str, str] | None:
+    """The ``subtasks`` mapping (``None`` when it is not one: the nodes' subtasks go unchecked)."""
+    d = _try(v, lambda: v.mapping(raw, "subtasks"))
+    if d is None:
+        return None
+    subtasks: dict[str, str] = {}
+    for k, desc in d.items():
+        sid = _try(v, lambda k=k: v.ident(k, f"subtasks.{_cut(str(k), 100)}"))
+        if sid is None:
+            continue
+        text = "" if _unraw(desc) is None else _try(v, lambda sid=sid, desc=desc: v.text(desc, f"subtasks.{_cut(sid, 100)}"))
+        subtasks[sid] = text or ""
+    return subtasks
 
 
 def lint(task: Task) -> list[str]:
@@ -281,13 +354,8 @@ def lint(task: Task) -> list[str]:
     return out
 
 
-def _suggest(x: str, choices) -> str:
-    close = difflib.get_close_matches(x, list(choices), n=1, cutoff=0.6)
-    return f"; did you mean {close[0]!r}?" if close else ""
-
-
-def _node(v: _V, nid: str, raw: Any, known: set[str], subtasks: dict[str, str]) -> Node:
-    place = f"nodes.{nid}"
+def _node(v: _V, nid: str, raw: Any, known: set[str], subtasks: dict[str, str] | None) -> Node:
+    place = f"nodes.{_cut(nid, 100)}"
     d = v.mapping(raw, place)
     notes = v.keys(d, "node", place)
     has = {k for k in ("goal", "fixed", "subtask", AUTONOMOUS, MANUAL) if k in d}
@@ -307,36 +375,46 @@ def _node(v: _V, nid: str, raw: Any, known: set[str], subtasks: dict[str, str]) 
         v.fail(place, "a node must be a goal ({goal: true}), a fixed step ({fixed: ...}) or assignable ({subtask: ..., autonomous/manual: ...})")
     if "subtask" not in has:
         v.fail(f"{place}.subtask", "required key is missing (an assignable node names its subtask)")
-    sid = v.ident(d["subtask"], f"{place}.subtask")
-    if sid not in subtasks:
-        v.fail(f"{place}.subtask", f"unknown subtask {sid!r}{_suggest(sid, subtasks)}")
+    sid = _try(v, lambda: v.ident(d["subtask"], f"{place}.subtask"))
+    if sid is not None and subtasks is not None and sid not in subtasks:
+        v.error(f"{place}.subtask", f"unknown subtask {_cut(sid)!r}{did_you_mean(sid, subtasks)}")
     modes = {}
     for mname in (AUTONOMOUS, MANUAL):
         if mname in d:
-            modes[mname] = _mode(v, d[mname], f"{place}.{mname}", known)
-    if not modes:
+            m = _try(v, lambda mname=mname: _mode(v, d[mname], f"{place}.{mname}", known))
+            if m is not None:
+                modes[mname] = m
+    if not (has & {AUTONOMOUS, MANUAL}):
         v.fail(place, "an assignable node needs at least one of autonomous, manual")
-    return Node(nid, "assignable", subtask=sid, modes=MappingProxyType(modes), annotations=MappingProxyType(notes))
+    return Node(nid, "assignable", subtask=sid or "", modes=MappingProxyType(modes), annotations=MappingProxyType(notes))
+
+
+def _number(v: _V, d: dict, key: str, place: str) -> float:
+    """``d[key]`` as a cost (>= 0, default 0); a bad one is recorded and read as 0."""
+    if key not in d:
+        return 0.0
+    got = _try(v, lambda: v.number(d[key], f"{place}.{key}"))
+    return 0.0 if got is None else got
 
 
 def _mode(v: _V, raw: Any, place: str, known: set[str]) -> Mode:
     d = v.mapping(raw, place)
     notes = v.keys(d, "mode", place)
-    cost = v.number(d["cost"], f"{place}.cost") if "cost" in d else 0.0
+    cost = _number(v, d, "cost", place)
     if ("next" in d) == ("groups" in d):
         v.fail(place, "a mode needs exactly one of next, groups")
     if "groups" in d:
         for key in ("failure_cost", "failure_to"):
             if key in d:
-                v.fail(f"{place}.{key}", f"not allowed beside groups; put {key} inside each group")
+                v.error(f"{place}.{key}", f"not allowed beside groups; put {key} inside each group")
         seq = v.seq(d["groups"], f"{place}.groups")
         if not seq:
             v.fail(f"{place}.groups", "must not be empty")
-        groups = tuple(_group(v, g, f"{place}.groups[{i}]", known) for i, g in enumerate(seq))
-        return Mode(cost, groups, grouped=True, annotations=MappingProxyType(notes))
-    fc = v.number(d["failure_cost"], f"{place}.failure_cost") if "failure_cost" in d else 0.0
+        groups = [_try(v, lambda i=i, g=g: _group(v, g, f"{place}.groups[{i}]", known)) for i, g in enumerate(seq)]
+        return Mode(cost, tuple(g for g in groups if g is not None), grouped=True, annotations=MappingProxyType(notes))
+    fc = _number(v, d, "failure_cost", place)
     outs = _outcomes(v, d["next"], place, known)
-    fto = _failure_to(v, d, place, known)
+    fto = _try(v, lambda: _failure_to(v, d, place, known))
     group_notes = {k: notes.pop(k) for k in ("failure_cost_ci",) if k in notes}
     return Mode(cost, (Group(outs, fc, fto, MappingProxyType(group_notes)),), grouped=False,
                 annotations=MappingProxyType(notes))
@@ -347,9 +425,9 @@ def _group(v: _V, raw: Any, place: str, known: set[str]) -> Group:
     notes = v.keys(d, "group", place)
     if "next" not in d:
         v.fail(f"{place}.next", "required key is missing")
-    fc = v.number(d["failure_cost"], f"{place}.failure_cost") if "failure_cost" in d else 0.0
+    fc = _number(v, d, "failure_cost", place)
     outs = _outcomes(v, d["next"], place, known)
-    return Group(outs, fc, _failure_to(v, d, place, known), MappingProxyType(notes))
+    return Group(outs, fc, _try(v, lambda: _failure_to(v, d, place, known)), MappingProxyType(notes))
 
 
 def _failure_to(v: _V, d: dict, place: str, known: set[str]) -> str | None:
@@ -358,7 +436,7 @@ def _failure_to(v: _V, d: dict, place: str, known: set[str]) -> str | None:
         return None
     to = v.ident(d["failure_to"], f"{place}.failure_to")
     if to not in known:
-        v.fail(f"{place}.failure_to", f"unknown node {to!r}{_suggest(to, known)}")
+        v.fail(f"{place}.failure_to", f"unknown node {_cut(to)!r}{did_you_mean(to, known)}")
     return to
 
 
@@ -367,19 +445,27 @@ def _outcomes(v: _V, raw: Any, place: str, known: set[str]) -> tuple[Outcome, ..
     outs = []
     total = 0.0
     for i, r in enumerate(seq):
-        op = f"{place}.next[{i}]"
-        d = v.mapping(r, op)
-        notes = v.keys(d, "outcome", op)
-        for req in ("to", "p"):
-            if req not in d:
-                v.fail(f"{op}.{req}", "required key is missing")
-        to = v.ident(d["to"], f"{op}.to")
-        if to not in known:
-            v.fail(f"{op}.to", f"unknown node {to!r}{_suggest(to, known)}")
-        p = v.number(d["p"], f"{op}.p", lo=0.0, lo_open=True, hi=1.0)
-        c = v.number(d["cost"], f"{op}.cost") if "cost" in d else 0.0
-        total += p
-        outs.append(Outcome(to, p, c, MappingProxyType(notes)))
+        try:
+            out = _outcome(v, r, f"{place}.next[{i}]", known)
+        except TaskFormatError as exc:
+            v.note(exc)
+            continue
+        total += out.p
+        outs.append(out)
     if total > 1 + PROB_TOL:
         v.fail(f"{place}.next", f"probabilities sum to {total:.12g}, over 1")
     return tuple(outs)
+
+
+def _outcome(v: _V, raw: Any, place: str, known: set[str]) -> Outcome:
+    d = v.mapping(raw, place)
+    notes = v.keys(d, "outcome", place)
+    for req in ("to", "p"):
+        if req not in d:
+            v.fail(f"{place}.{req}", "required key is missing")
+    to = v.ident(d["to"], f"{place}.to")
+    if to not in known:
+        v.error(f"{place}.to", f"unknown node {_cut(to)!r}{did_you_mean(to, known)}")
+    p = v.number(d["p"], f"{place}.p", lo=0.0, lo_open=True, hi=1.0)
+    c = _number(v, d, "cost", place)
+    return Outcome(to, p, c, MappingProxyType(notes))
