@@ -91,8 +91,9 @@ def test_sensitivity_cli_bad_file(tmp_path, capsys):
     bad = tmp_path / "bad.yaml"
     bad.write_text("format: vaplan/1\nname: x\nstart: a\nnodes: {a: {goal: tru}}\n")
     assert main(["sensitivity", str(bad), "--json"]) == 2
-    err = capsys.readouterr().err
-    assert "bad.yaml" in err and len(err.strip().splitlines()) == 1
+    lines = capsys.readouterr().err.strip().splitlines()  # two problems: a line each, then the count
+    assert len(lines) == 3 and all(ln.startswith("vaplan: error: ") and "bad.yaml" in ln for ln in lines)
+    assert lines[-1].endswith("bad.yaml: 2 problems")
 
 
 def _strict(text: str):

@@ -8,6 +8,7 @@ import math
 import sys
 
 from vaplan._checks import check_int
+from vaplan.cli._output import escape, printable
 from vaplan.errors import InputError
 
 __all__ = ["register"]
@@ -107,10 +108,11 @@ def _sensitivity(args) -> int:
             _print_json(th.to_dict())
         else:
             if th.threshold is None:
-                print(f"{th.path}: no value in range makes the optimum run {th.subtask} autonomously")
+                print(printable(f"{th.path}: no value in range makes the optimum run {th.subtask} autonomously"))
             else:
-                print(f"{th.path}: {_fmt(th.value)} -> {_fmt(th.threshold)} (change {_fmt(th.change)}) "
-                      f"before {th.subtask} runs autonomously; plan then: {', '.join(th.plan or ()) or '(all manual)'}")
+                print(printable(f"{th.path}: {_fmt(th.value)} -> {_fmt(th.threshold)} (change {_fmt(th.change)}) "
+                                f"before {th.subtask} runs autonomously; plan then: "
+                                f"{', '.join(th.plan or ()) or '(all manual)'}"))
         return 0
     if _dask_requested(args):
         from vaplan.analysis.sweep import sensitivity_jobs, sensitivity_sweep
@@ -133,12 +135,12 @@ def _sensitivity(args) -> int:
     from rich.table import Table
 
     con = _console()
-    con.print(f"optimal plan (exact): {', '.join(res.plan) or '(all manual)'}; VAP+ optimal level {res.optimal_level}")
+    con.print(f"optimal plan (exact): {escape(', '.join(res.plan) or '(all manual)')}; VAP+ optimal level {res.optimal_level}")
     table = Table(title="most sensitive parameters (smallest relative change that flips the plan)")
     for col in ("parameter", "value", "low", "high", "margin"):
         table.add_column(col, justify="left" if col == "parameter" else "right")
     for p in res.ranking()[: args.top]:
-        table.add_row(p.path, _fmt(p.value), _fmt(p.low), _fmt(p.high), f"{100 * p.relative_margin:.3g} %")
+        table.add_row(escape(p.path), _fmt(p.value), _fmt(p.low), _fmt(p.high), f"{100 * p.relative_margin:.3g} %")
     con.print(table)
     return 0
 
@@ -223,13 +225,13 @@ def print_diagnostics(diag, con) -> None:
     """Tables 5.5 and 5.6 (layouts of the thesis) and the verdicts, on a rich console."""
     from rich.table import Table
 
-    con.print(f"[b]{diag.task}[/b]: the thesis' optimality heuristics (Ch. 3.4); greedy order "
-              f"{' '.join(diag.order)}; delta-mu from {diag.spread_source} ({diag.spread})")
+    con.print(f"[b]{escape(diag.task)}[/b]: the thesis' optimality heuristics (Ch. 3.4); greedy order "
+              f"{escape(' '.join(diag.order))}; delta-mu from {diag.spread_source} ({diag.spread})")
     t = Table(title="f_H points (Eq. 3.26/3.31), envelope f'_H and reductions r_j (Eq. 3.37-3.39)")
     for c in ("j", "subtask", "mu(A_j)", "mu(M_j)", "fit f_H", "delta-mu(M_j)", "operators", "f'_H", "r_j"):
         t.add_column(c, justify="right")
     for p in diag.points:
-        t.add_row(str(p.j), p.subtask, _fmt(p.mu_a), _fmt(p.mu_m), _fmt(p.fit), _fmt(p.delta_mu), str(p.operators),
+        t.add_row(str(p.j), escape(p.subtask), _fmt(p.mu_a), _fmt(p.mu_m), _fmt(p.fit), _fmt(p.delta_mu), str(p.operators),
                   _fmt(p.envelope), _fmt(p.r))
     con.print(t)
     t = Table(title="Eq. 3.36 per level (Table 5.5 layout)")
@@ -237,7 +239,7 @@ def print_diagnostics(diag, con) -> None:
         t.add_column(c, justify="right")
     for r in diag.eq336:
         mark = " *" if diag.eq336_level == r.level else ""
-        t.add_row(str(r.level), r.subtask, _fmt(r.mu_prime), _fmt(r.rhs), _fmt(r.difference) + mark)
+        t.add_row(str(r.level), escape(r.subtask), _fmt(r.mu_prime), _fmt(r.rhs), _fmt(r.difference) + mark)
     con.print(t)
     con.print(f"mu' monotone: {'yes' if diag.mu_prime_monotone else 'no'}; closest to equality at level "
               f"{diag.eq336_level if diag.eq336_level is not None else '- (no operator spread)'}")
@@ -245,7 +247,7 @@ def print_diagnostics(diag, con) -> None:
     for c in ("j", "subtask", "mu(M_j)", "(1 - r_j)/r_j", "sum mu(M)/mu(P)", "Eq. 3.44"):
         t.add_column(c, justify="right")
     for r in diag.robustness:
-        t.add_row(str(r.j), r.subtask, _fmt(r.mu_m), _fmt(r.odds), _fmt(r.ratio),
+        t.add_row(str(r.j), escape(r.subtask), _fmt(r.mu_m), _fmt(r.odds), _fmt(r.ratio),
                   "-" if r.holds is None else ("holds" if r.holds else "fails"))
     con.print(t)
     if diag.reductions:
@@ -258,7 +260,7 @@ def print_diagnostics(diag, con) -> None:
               f"exact optimum E = {_fmt(diag.optimum.expected_cost)} ({diag.optimum.method}), greedy gap "
               f"{_fmt(diag.greedy_gap)}")
     for note in diag.disagreements:
-        con.print(f"[yellow]disagreement:[/yellow] {note}")
+        con.print(f"[yellow]disagreement:[/yellow] {escape(note)}")
 
 
 # -- report ---------------------------------------------------------------------------------------
@@ -326,15 +328,15 @@ def _sweep(args) -> int:
         if key in ("plans", "operators"):
             print(f"{'task' if key == 'plans' else 'operator':<24} level  E(level)    optimum E   optimum plan")
             for r in val:
-                print(f"{r['name']:<24} {r['optimal_level']:>5}  {_fmt(r['level_cost']):>9}  "
-                      f"{_fmt(r['optimum_cost']):>10}   {', '.join(r['optimum_plan']) or '(all manual)'}")
+                print(printable(f"{r['name']:<24} {r['optimal_level']:>5}  {_fmt(r['level_cost']):>9}  "
+                                f"{_fmt(r['optimum_cost']):>10}   {', '.join(r['optimum_plan']) or '(all manual)'}"))
         elif key == "grid":
             for f, rows in val.items():
                 print(f"grid over {f}:")
                 for r in rows:
                     vals = " ".join(f"{k}={_fmt(v)}" for k, v in r["values"].items())
                     if "error" in r:
-                        print(f"  {vals}: {r['error']}")
+                        print(printable(f"  {vals}: {r['error']}"))
                     else:
                         print(f"  {vals}: level {r['optimal_level']} E {_fmt(r['level_cost'])}; optimum "
                               f"{_fmt(r['optimum_cost'])} {{{', '.join(r['optimum_plan'])}}}")

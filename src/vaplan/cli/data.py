@@ -7,6 +7,7 @@ import json
 import os
 import sys
 
+from vaplan.cli._output import printable
 from vaplan.errors import InputError
 
 __all__ = ["register"]
@@ -26,8 +27,6 @@ def _warnings_to_stderr(handler):
             code = handler(args)
         for w in got:
             if issubclass(w.category, VaplanWarning):
-                from vaplan.cli._output import printable
-
                 print(f"warning: {printable(w.message)}", file=sys.stderr)
             else:  # pragma: no cover - re-raise anything else as Python would
                 warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
@@ -100,11 +99,12 @@ def _cmd_import(args) -> int:
     else:
         for s in summaries:
             if s.skipped:
-                print(f"{s.file}: already imported (same content); nothing added")
+                print(printable(f"{s.file}: already imported (same content); nothing added"))
                 continue
-            print(f"{s.file}: {s.rows} rows read, {s.added} added, {s.duplicates} duplicates, {s.rejected} rejected ({s.format})")
+            print(printable(f"{s.file}: {s.rows} rows read, {s.added} added, {s.duplicates} duplicates, "
+                            f"{s.rejected} rejected ({s.format})"))
             for r in s.rejects[: args.show_rejects]:
-                print(f"  {r.file}: row {r.row}: {r.reason}")
+                print(printable(f"  {r.file}: row {r.row}: {r.reason}"))
             if len(s.rejects) > args.show_rejects:
                 print(f"  ... {len(s.rejects) - args.show_rejects} more in the store's rejects table")
     rejected = sum(s.rejected for s in summaries)
@@ -122,7 +122,7 @@ def _cmd_export(args) -> int:
     with open_store(args.store, create=False) as st:
         tb = st.events(where=_where(args.where))
     n = write_events(tb, args.output, fmt=args.format)
-    print(f"{args.output}: {n} events", file=sys.stderr)
+    print(printable(f"{args.output}: {n} events"), file=sys.stderr)
     return 0
 
 
@@ -256,7 +256,7 @@ def _cmd_compare(args) -> int:
         print(json.dumps(res.to_dict(), indent=1))
         return 0
     u = f" ({task.units})" if task.units else ""
-    print(f"{task.name}: predicted vs measured cost per autonomy level{u}")
+    print(printable(f"{task.name}: predicted vs measured cost per autonomy level{u}"))
     print(f"{'level':>5}  {'pred.':>9}  {'meas.':>9}  {'n':>6}  {'s.e.':>7}  {'P(goal) pred./meas.':>19}")
     for r in res.levels:
         se = "-" if r.stderr is None else f"{r.stderr:.2f}"

@@ -94,7 +94,9 @@ def _simulate(args) -> int:
     if spec.kind == "optimal":
         lv += f" (optimal of {len(levels(task).levels)} levels)"
     plan = ", ".join(res.plan) or "none"
-    print(f"{task.name}: {res.policy}{lv}; autonomous: {plan}")
+    from vaplan.cli._output import printable
+
+    print(printable(f"{task.name}: {res.policy}{lv}; autonomous: {plan}"))
     capped = f", aborted at a cap {res.aborted}" if res.aborted else ""
     print(f"  trials {res.trials} (success {res.successes}, fault {res.faults}{capped}), {res.n_events} "
           f"executions in {res.seconds:.2f} s")
@@ -111,7 +113,7 @@ def _simulate(args) -> int:
     print(f"  success probability      {res.success_probability:.4g} predicted, {res.measured_success:.4g} measured")
     from vaplan.data.store import redact_url
 
-    print(f"  recorded in {redact_url(args.store)} (run {res.run_id})")
+    print(printable(f"  recorded in {redact_url(args.store)} (run {res.run_id})"))
     return 0
 
 
