@@ -96,7 +96,9 @@ def test_strict_failure_exits_2(capsys, tmp_path):
     f.write_text(_rows(["t1,ana,c,1,a,A,teleop,0,1,success,b,1", "t2,ana,c,1,a,A,manual,0,1,success,b,1"]))
     code, out, err = run(capsys, "trials", "import", f, "--store", tmp_path / "s.db", "--strict")
     assert code == 2 and "--strict" in err and "1 row(s) rejected" in err and "Traceback" not in err
-    assert open_store(tmp_path / "s.db").count() == 1
+    st = open_store(tmp_path / "s.db")
+    assert st.count() == 0 and st.imports() == [] and st.rejects() == []  # all or nothing
+    st.close()
 
 
 def test_concurrent_import_waits_for_the_writer(tmp_path, chain_task):

@@ -139,7 +139,7 @@ def test_cli_import_export_summary(tmp_path, chain_path, capsys):
     assert main(["trials", "import", path, "--store", db, "--task", chain_path, "--json"]) == 0
     out = json.loads(capsys.readouterr().out)["imports"][0]
     assert (out["rows"], out["added"], out["rejected"]) == (2, 1, 1) and out["rejects"][0]["row"] == 2
-    assert main(["trials", "import", path, "--store", db, "--strict"]) == 0  # skipped: nothing new
+    assert main(["trials", "import", path, "--store", db, "--strict"]) == 2  # skipped, but it had a reject
     assert main(["trials", "export", "--store", db, "-o", str(tmp_path / "o.parquet")]) == 0
     import pyarrow.parquet as pq
 

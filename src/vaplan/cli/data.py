@@ -85,33 +85,34 @@ def _task(path: str | None):
 
 def _cmd_import(args) -> int:
     from vaplan.data import open_store
-    from vaplan.data.io import import_file
+    from vaplan.data.io import import_files
 
     task = _task(args.task)
-    summaries = []
     with open_store(args.store) as st:
-        for f in args.files:
-            s = import_file(st, f, task=task, fmt=args.format, topic=args.topic, progress=True,
-                            task_id=args.task_id)
-            summaries.append(s)
+        summaries = import_files(st, args.files, task=task, fmt=args.format, topic=args.topic, progress=True,
+                                 task_id=args.task_id, strict=args.strict)
     if args.json:
         print(json.dumps({"imports": [s.to_dict() for s in summaries]}, indent=1))
     else:
         for s in summaries:
             if s.skipped:
-                print(printable(f"{s.file}: already imported (same content); nothing added"))
+                had = f", when {s.rejected} row(s) were rejected" if s.rejected else ""
+                print(printable(f"{s.file}: already imported (same content{had}); nothing added"))
                 continue
             print(printable(f"{s.file}: {s.rows} rows read, {s.added} added, {s.duplicates} duplicates, "
                             f"{s.rejected} rejected ({s.format})"))
             for r in s.rejects[: args.show_rejects]:
                 print(printable(f"  {r.file}: row {r.row}: {r.reason}"))
             if len(s.rejects) > args.show_rejects:
-                print(f"  ... {len(s.rejects) - args.show_rejects} more in the store's rejects table")
+                print(f"  ... {len(s.rejects) - args.show_rejects} more" + ("" if args.strict else " in the store's rejects table"))
     rejected = sum(s.rejected for s in summaries)
     if args.strict and rejected:
-        raise InputError(f"{rejected} row(s) rejected (the valid rows were imported; the rejects are in the "
-                         "store's rejects table)", source=", ".join(s.file for s in summaries if s.rejected),
-                         place="--strict")
+        before = sum(s.rejected for s in summaries if s.skipped)
+        why = [f"{rejected - before} row(s) rejected: nothing was imported"] if rejected > before else []
+        if before:
+            why.append(f"{before} row(s) were rejected when the file was first imported (they are in the store's "
+                       f"rejects table){'' if why else '; nothing new was imported'}")
+        raise InputError("; ".join(why), source=", ".join(s.file for s in summaries if s.rejected), place="--strict")
     return 0
 
 
@@ -287,7 +288,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="record the file's trials as trials of this task id (default with --task: its name "
                         "and content hash; without either: task unknown)")
     p.add_argument("--json", action="store_true", help="print the import summary as JSON")
-    p.add_argument("--strict", action="store_true", help="exit 2 (bad input) when any row was rejected (default: exit 0)")
+    p.add_argument("--strict", action="store_true",
+                   help="all or nothing: when any row of any file is rejected, import nothing and exit 2 "
+                        "(default: import the valid rows, keep the rejects, exit 0)")
     p.add_argument("--show-rejects", type=int, default=20, metavar="N", help="rejects to list (default 20)")
     p.set_defaults(handler=_warnings_to_stderr(_cmd_import))
 

@@ -2,6 +2,12 @@
 
 Every reader produces raw columns and row numbers for :func:`vaplan.data.schema.normalize`; the
 import itself (:func:`import_file`) is one transaction in the store.
+
+CSV written here is safe to open in a spreadsheet: a text cell that starts like a formula (``=``,
+``+``, ``-``, ``@``, a tab or a carriage return: the OWASP CSV-injection rule) is written with a
+leading ``'``, which spreadsheets show as text; a text cell that already starts with quotes before
+such a character gets one more. The CSV reader removes exactly one such quote, so an exported file
+imports back to the same events.
 """
 
 from __future__ import annotations
@@ -11,6 +17,7 @@ import hashlib
 import io
 import json
 import os
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -27,12 +34,28 @@ __all__ = [
     "detect_format",
     "read_events",
     "import_file",
+    "import_files",
     "write_events",
     "file_hash",
 ]
 
 DEFAULT_TOPIC = "/vaplan/events"
 FORMATS = ("csv", "jsonl", "parquet", "rosbag")
+#: A CSV text cell a spreadsheet would take for a formula (OWASP), behind any quotes already added.
+_FORMULA = "^'*[=+\\-@\t\r]"
+#: The text columns of the event schema (numbers are never quoted, nor unquoted).
+_TEXT = ("trial_id", "operator", "condition", "node", "subtask", "mode", "result", "next_node", "plan", "features")
+
+
+def _unquote_formulas(cols: dict) -> dict:
+    """CSV text columns with the quote that :func:`write_events` put before a formula-like cell
+    removed (once)."""
+    pc = require("pyarrow.compute", "data")
+    out = dict(cols)
+    for c in _TEXT:
+        if c in out and out[c] is not None:
+            out[c] = pc.replace_substring_regex(out[c], pattern="^'('*[=+\\-@\t\r])", replacement="\\1")
+    return out
 
 
 def file_hash(path: str) -> str:
@@ -101,7 +124,7 @@ def _read_csv(path: str):
         _ = exc
     if bad_rows:
         return _read_csv_slow(path, header)
-    cols = {h: tbl.column(h).combine_chunks() for h in header if h in COLUMNS}
+    cols = _unquote_formulas({h: tbl.column(h).combine_chunks() for h in header if h in COLUMNS})
     n = tbl.num_rows
 
     def raw(i: int) -> str:
@@ -129,7 +152,7 @@ def _read_csv_slow(path: str, header: list[str]):
                 j = pos[h]
                 cols[h].append(rec[j] if j < len(rec) else "")
     n = len(raws)
-    arrays = {h: pa.array(v, pa.string()) for h, v in cols.items()}
+    arrays = _unquote_formulas({h: pa.array(v, pa.string()) for h, v in cols.items()})
     return arrays, np.arange(1, n + 1, dtype=np.int64), type_errors, raws.__getitem__
 
 
@@ -344,6 +367,7 @@ def import_file(
     topic: str = DEFAULT_TOPIC,
     progress: bool | Stages = False,
     task_id: str | None = None,
+    strict: bool = False,
 ) -> ImportSummary:
     """Import one log file into ``store`` in one transaction (idempotent by the file's content hash).
 
@@ -366,36 +390,109 @@ def import_file(
         ``True`` shows a bar (reading, hashing, inserting) on a terminal for long files.
     task_id : str, optional
         The task id the trials are recorded under (instead of, or besides, ``task``).
+    strict : bool, default False
+        All or nothing: with any rejected row nothing is written (the summary lists the rejects,
+        ``added`` is 0 and the file is not recorded, so importing it again finds them again).
 
     Returns
     -------
     ImportSummary
-        What the import did.
+        What the import did. A file imported before (same content) is ``skipped``, with the
+        ``rows`` and ``rejected`` counts of that first import.
 
     Raises
     ------
     vaplan.errors.InputError
         For an unknown format or an unreadable file.
     """
-    path = os.fspath(path)
+    return import_files(store, [path], task=task, fmt=fmt, topic=topic, progress=progress, task_id=task_id,
+                        strict=strict)[0]
+
+
+def import_files(
+    store: TrialStore,
+    paths,
+    *,
+    task=None,
+    fmt: str | None = None,
+    topic: str = DEFAULT_TOPIC,
+    progress: bool | Stages = False,
+    task_id: str | None = None,
+    strict: bool = False,
+) -> list[ImportSummary]:
+    """Import log files into ``store`` (:func:`import_file` for each, one transaction per file).
+
+    With ``strict`` the import is all or nothing: every file is read and validated first, and when
+    any row of any file is rejected nothing at all is written (each summary lists its rejects, with
+    ``added`` 0). A file imported before whose first import had rejected rows counts as rejected.
+    """
+    def read(p) -> ImportSummary | _Read:
+        return _read_for_import(store, os.fspath(p), task=task, fmt=fmt, topic=topic, progress=progress)
+
+    if strict:
+        first = [read(p) for p in paths]
+        if any(r.rejected if isinstance(r, ImportSummary) else r.rejects for r in first):
+            for r in first:
+                if isinstance(r, _Read):
+                    r.close()
+            return [r if isinstance(r, ImportSummary) else
+                    ImportSummary(r.path, r.fmt, r.rows, 0, 0, len(r.rejects), rejects=tuple(r.rejects))
+                    for r in first]
+        pending = iter(first)
+    out = []
+    for p in paths:
+        r = next(pending) if strict else read(p)
+        if isinstance(r, ImportSummary):
+            out.append(r)
+            continue
+        try:
+            out.append(store.add_table(
+                r.table, file=r.path, file_hash=r.digest, format=r.fmt, rows_read=r.rows, rejects=r.rejects,
+                task=task, task_id=task_id,
+                progress=r.bar if r.bar.enabled else progress,  # the row count decides when the size did not
+            ))
+        finally:
+            r.close()
+    return out
+
+
+@dataclass
+class _Read:
+    """A log file read and validated for import (its progress bar still open)."""
+
+    path: str
+    table: Any
+    rejects: list
+    rows: int
+    fmt: str
+    digest: str
+    bar: Any
+    owned: bool
+
+    def close(self) -> None:
+        if self.owned:
+            self.bar.close()
+
+
+def _read_for_import(store: TrialStore, path: str, *, task, fmt, topic, progress) -> ImportSummary | _Read:
+    """Read and validate ``path`` for import, or the ``skipped`` summary of a file imported before
+    (its rows and rejects counted as they were then)."""
     check_regular(path, allow_dir=True)
     digest = file_hash(path)
     fmt = fmt or detect_format(path)
-    if store.has_file(digest):
-        return ImportSummary(path, fmt, 0, 0, 0, 0, skipped=True)
+    before = store.import_record(digest)
+    if before is not None:
+        return ImportSummary(path, fmt, int(before["rows"]), 0, 0, int(before["rejected"]), skipped=True)
     size = sum(os.path.getsize(os.path.join(path, f)) for f in os.listdir(path)) if os.path.isdir(path) else os.path.getsize(path)
     bar, owned = stages(progress, rows=size // 40)  # a CSV row has 40 bytes or more
     try:
         bar.stage(f"reading and validating {os.path.basename(path)}")
         table, rejects, n_read, fmt = read_events(path, fmt=fmt, task=task, topic=topic)
-        return store.add_table(
-            table, file=path, file_hash=digest, format=fmt, rows_read=n_read, rejects=rejects, task=task,
-            task_id=task_id,
-            progress=bar if bar.enabled else progress,  # the row count decides when the size did not
-        )
-    finally:
+    except BaseException:
         if owned:
             bar.close()
+        raise
+    return _Read(path, table, rejects, n_read, fmt, digest, bar, owned)
 
 
 def write_events(table, path: str, *, fmt: str | None = None) -> int:
@@ -431,10 +528,17 @@ def write_events(table, path: str, *, fmt: str | None = None) -> int:
                     fh.write(json.dumps({k: v for k, v in r.items() if v is not None}) + "\n")
         elif fmt == "csv":
             # plain text columns: numbers in shortest round-trip form, nulls empty
+            pc = require("pyarrow.compute", "data")
             cols = []
+            carriage = False  # the csv writer quotes a \n in a value, not a \r
             for c in table.column_names:
-                v = table.column(c).to_pylist()
-                if pa.types.is_floating(table.schema.field(c).type):
+                t = table.schema.field(c).type
+                a = table.column(c)
+                if pa.types.is_string(t) or pa.types.is_large_string(t):  # formula-like text is quoted
+                    a = pc.if_else(pc.match_substring_regex(a, _FORMULA), pc.binary_join_element_wise("'", a, ""), a)
+                    carriage = carriage or bool(pc.any(pc.match_substring(a, "\r")).as_py())
+                v = a.to_pylist()
+                if pa.types.is_floating(t):
                     v = ["" if x is None else repr(x) for x in v]
                 else:
                     v = ["" if x is None else str(x) for x in v]
@@ -442,7 +546,14 @@ def write_events(table, path: str, *, fmt: str | None = None) -> int:
             buf = io.StringIO()
             w = csv.writer(buf, lineterminator="\n")
             w.writerow(table.column_names)
-            w.writerows(zip(*cols, strict=True))
+            if carriage:  # rows with a \r in a value are written (quoted) by hand
+                for row in zip(*cols, strict=True):
+                    if any("\r" in x for x in row):
+                        buf.write(",".join('"' + x.replace('"', '""') + '"' for x in row) + "\n")
+                    else:
+                        w.writerow(row)
+            else:
+                w.writerows(zip(*cols, strict=True))
             with open(tmp, "w", encoding="utf-8", newline="") as fh:
                 fh.write(buf.getvalue())
     return table.num_rows

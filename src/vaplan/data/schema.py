@@ -7,7 +7,10 @@ One event is one module execution. Columns (CSV names are exactly these)::
 
 ``level``, ``plan`` and ``features`` are optional. ``mode`` is ``autonomous``, ``manual``, ``fixed`` or
 ``recovery`` (a *recovery row*: the time spent recovering from the fault just before it, see
-docs/trials.md); ``result`` is ``success``, ``retry`` or ``fault``.
+docs/trials.md); ``result`` is ``success``, ``retry`` or ``fault``. Text is kept exactly as written,
+except that ASCII blanks (spaces, tabs) around names and numbers (``node``, ``subtask``, ``mode``,
+``result``, ``next_node``, the numeric columns) are dropped; ``trial_id``, ``operator`` and
+``condition`` are free text and kept whole (``" lead"`` stays ``" lead"``).
 
 Validation works on whole columns (pyarrow/numpy), so a million rows validate in about a second.
 Each rejected row keeps its row number (data rows counted from 1) and the first reason found.
@@ -222,6 +225,16 @@ class _Reasons:
                 self.why[int(i)] = message
 
 
+#: What the reader trims around names and numbers: ASCII blanks only (free text -- trial_id, operator,
+#: condition -- is kept exactly as written; other white space and control characters are data).
+_BLANKS = " \t"
+
+
+def _trim(pc, arr):
+    """``arr`` without leading and trailing :data:`_BLANKS`."""
+    return pc.utf8_trim(arr, characters=_BLANKS)
+
+
 def _strings(pa, pc, arr, *, numeric: bool = False) -> tuple[np.ndarray, Any]:
     """(is_empty mask, string array with nulls as "") for a column; numbers and timestamps are not
     cast to text (their readers use them as they are): their mask is the nulls, the text None."""
@@ -232,7 +245,7 @@ def _strings(pa, pc, arr, *, numeric: bool = False) -> tuple[np.ndarray, Any]:
         return np.asarray(arr.is_null()), None
     s = arr if pa.types.is_string(arr.type) or pa.types.is_large_string(arr.type) else pc.cast(arr, pa.string())
     s = pc.fill_null(s, "")
-    empty = np.asarray(pc.equal(pc.utf8_length(pc.utf8_trim_whitespace(s)), 0))
+    empty = np.asarray(pc.equal(pc.utf8_length(_trim(pc, s)), 0))
     return empty, s
 
 
@@ -298,15 +311,15 @@ def normalize(
     for c in NON_EMPTY:
         if c in columns:
             R.flag(E[c], f"missing field '{c}'")
-    res = S["result"]
+    res = _trim(pc, S["result"])
     is_success = np.asarray(pc.equal(res, "success"))
-    is_rec = np.asarray(pc.equal(pc.utf8_trim_whitespace(S["mode"]), RECOVERY))
+    is_rec = np.asarray(pc.equal(_trim(pc, S["mode"]), RECOVERY))
     R.flag(is_success & ~is_rec & E["next_node"], "missing field 'next_node' (required on a success)")
 
     # -- categorical fields ----------------------------------------------------------------------
-    mode_np = S["mode"].to_numpy(zero_copy_only=False)
+    mode_np = _trim(pc, S["mode"]).to_numpy(zero_copy_only=False)
     res_np = res.to_numpy(zero_copy_only=False)
-    bad_mode = ~np.asarray(pc.is_in(S["mode"], value_set=pa.array(MODES)))
+    bad_mode = ~np.asarray(pc.is_in(_trim(pc, S["mode"]), value_set=pa.array(MODES)))
     R.flag(bad_mode, lambda i: f"unknown mode {mode_np[i]!r} (autonomous, manual, fixed or recovery)"
                                f"{_nearest(mode_np[i], MODES)}")
     bad_res = ~np.asarray(pc.is_in(res, value_set=pa.array(RESULTS)))
@@ -326,7 +339,7 @@ def normalize(
             vals = np.asarray(pc.fill_null(arr, 0).cast(pa.int64()))
             R.flag((vals < 0) & ~E[c], lambda i: f"{c}: must be a non-negative integer, got {vals[i]}")
             return vals
-        s = pc.utf8_trim_whitespace(S[c])
+        s = _trim(pc, S[c])
         ok = np.asarray(pc.match_substring_regex(s, _INT_RE))
         txt = s.to_numpy(zero_copy_only=False)
         R.flag(~ok & ~E[c], lambda i: f"{c}: must be a non-negative integer, got {short(txt[i])}")
@@ -350,7 +363,7 @@ def normalize(
         if pa.types.is_timestamp(arr.type):
             vals = np.asarray(pc.cast(pc.cast(arr, pa.timestamp("us", tz="UTC")), pa.int64()).fill_null(0)) / 1e6
             return vals.astype(np.float64)
-        s = pc.utf8_trim_whitespace(S[c])
+        s = _trim(pc, S[c])
         isnum = np.asarray(pc.match_substring_regex(s, _NUM_RE))
         out = np.zeros(n)
         if isnum.any():
@@ -406,17 +419,17 @@ def normalize(
 
     table = pa.table(
         {
-            "trial_id": take(pc.utf8_trim_whitespace(S["trial_id"])),
-            "operator": take(pc.utf8_trim_whitespace(S["operator"])),
-            "condition": take(pc.utf8_trim_whitespace(S["condition"])),
+            "trial_id": take(S["trial_id"]),
+            "operator": take(S["operator"]),
+            "condition": take(S["condition"]),
             "trial_index": pa.array(trial_index[keep], pa.int64()),
-            "node": take(pc.utf8_trim_whitespace(S["node"])),
-            "subtask": take(pc.utf8_trim_whitespace(S["subtask"])),
-            "mode": take(pc.utf8_trim_whitespace(S["mode"])),
+            "node": take(_trim(pc, S["node"])),
+            "subtask": take(_trim(pc, S["subtask"])),
+            "mode": take(_trim(pc, S["mode"])),
             "start": pa.array(start[keep], pa.float64()),
             "end": pa.array(end[keep], pa.float64()),
-            "result": take(pc.utf8_trim_whitespace(res)),
-            "next_node": take(pc.utf8_trim_whitespace(S["next_node"])),
+            "result": take(_trim(pc, res)),
+            "next_node": take(_trim(pc, S["next_node"])),
             "level": pa.array(level[keep], pa.int64(), mask=level_null[keep]),
             "plan": take(S["plan"]),
             "features": pc.if_else(pa.array(E["features"][keep]), pa.scalar(None, pa.string()), take(feat))
@@ -441,7 +454,7 @@ def _check_task(pa, pc, np, task, S, E, R, mode_np, is_success, n):
     """Node, subtask, mode, successor and plan checks against the skeleton."""
     node_ids = list(task.nodes)
     nidx = {k: i for i, k in enumerate(node_ids)}
-    node_txt = pc.utf8_trim_whitespace(S["node"])
+    node_txt = _trim(pc, S["node"])
     ni = np.asarray(pc.fill_null(pc.index_in(node_txt, value_set=pa.array(node_ids, pa.string())), -1))
     node_np = node_txt.to_numpy(zero_copy_only=False)
     goal = np.array([task.nodes[k].is_goal for k in node_ids] + [False])
@@ -449,7 +462,7 @@ def _check_task(pa, pc, np, task, S, E, R, mode_np, is_success, n):
     R.flag(goal[ni], lambda i: f"node {node_np[i]!r} is a goal (goals are not executed)")
     # subtask must be the node's label (empty for fixed steps)
     expect = np.array([task.nodes[k].subtask or "" for k in node_ids] + [""], dtype=object)
-    sub_np = pc.utf8_trim_whitespace(S["subtask"]).to_numpy(zero_copy_only=False).astype(object)
+    sub_np = _trim(pc, S["subtask"]).to_numpy(zero_copy_only=False).astype(object)
     known_sub = set(task.subtasks)
     sub_bad = (sub_np != expect[ni]) & (ni >= 0)
     R.flag(
@@ -460,7 +473,7 @@ def _check_task(pa, pc, np, task, S, E, R, mode_np, is_success, n):
         ),
     )
     # mode offered by the node (recovery rows are allowed at any non-goal node)
-    mcode = np.asarray(pc.fill_null(pc.index_in(pc.utf8_trim_whitespace(S["mode"]), value_set=pa.array(MODES)), 0))
+    mcode = np.asarray(pc.fill_null(pc.index_in(_trim(pc, S["mode"]), value_set=pa.array(MODES)), 0))
     offered = np.zeros((len(node_ids) + 1, len(MODES)), dtype=bool)
     for k, nd in task.nodes.items():
         for m in nd.modes:
@@ -472,7 +485,7 @@ def _check_task(pa, pc, np, task, S, E, R, mode_np, is_success, n):
         lambda i: f"node {node_np[i]!r} has no {mode_np[i]} mode (offers {', '.join(task.nodes[node_np[i]].modes)})",
     )
     # successor allowed by the node's mode
-    nxt = pc.utf8_trim_whitespace(S["next_node"])
+    nxt = _trim(pc, S["next_node"])
     xi = np.asarray(pc.fill_null(pc.index_in(nxt, value_set=pa.array(node_ids, pa.string())), -1))
     nxt_np = nxt.to_numpy(zero_copy_only=False)
     allowed = np.zeros((len(node_ids) + 1, len(MODES), len(node_ids) + 1), dtype=bool)

@@ -29,6 +29,7 @@ from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from vaplan._urls import check_url, redact_url
 from vaplan.data._hash import HASH_VERSION, row_hashes
 from vaplan.data._tables import define_tables
 from vaplan.data.backends import backend_for
@@ -116,43 +117,12 @@ def store_url(store: str | os.PathLike) -> str:
         The SQLAlchemy URL.
     """
     s = os.fspath(store)
+    check_url(s)
     if "://" not in s:
         return f"sqlite:///{s}"
     if s.startswith(("postgresql://", "postgres://")):
         return "postgresql+psycopg://" + s.split("://", 1)[1]
     return s
-
-
-def redact_url(url: str | os.PathLike, text: str | None = None) -> str:
-    """``url`` with its password replaced by ``***`` -- or, given ``text``, ``text`` with every
-    occurrence of that password (and of the full URL) replaced. Paths come back unchanged.
-
-    >>> redact_url("postgresql://ana:s3cret@db:5432/trials")
-    'postgresql://ana:***@db:5432/trials'
-    """
-    from urllib.parse import unquote, urlsplit
-
-    s = os.fspath(url)
-    password = None
-    clean = s
-    if "://" in s:
-        try:
-            parts = urlsplit(s)
-            password = parts.password
-        except ValueError:
-            parts = None
-        if parts is not None and password is not None:
-            user = parts.username or ""
-            host = parts.netloc.rsplit("@", 1)[-1]
-            clean = parts._replace(netloc=f"{user}:***@{host}").geturl()
-    if text is None:
-        return clean
-    out = text.replace(s, clean)
-    if password:
-        for secret in {password, unquote(password)}:
-            if secret:
-                out = out.replace(secret, "***")
-    return out
 
 
 def open_store(store: str | os.PathLike, *, create: bool = True, busy_timeout: float = 60.0) -> TrialStore:
@@ -208,13 +178,17 @@ class TrialStore:
         self.url = url
         self._sa = sa
         self.backend = backend_for(url)
-        self.engine = self.backend.create_engine(sa, url, create=create, busy_timeout=busy_timeout)
+        try:
+            self.engine = self.backend.create_engine(sa, url, create=create, busy_timeout=busy_timeout)
+        except (ImportError, sa.exc.NoSuchModuleError, sa.exc.ArgumentError, ValueError) as exc:
+            raise InputError(_no_driver(url, exc), source=redact_url(url)) from None
         self.dialect = self.engine.dialect.name
         self.metadata, tables = define_tables(sa)
         self.t_imports, self.t_events, self.t_rejects, self.t_meta, self.t_trial_tasks = (
             tables[k] for k in ("imports", "events", "rejects", "meta", "trial_tasks"))
         try:
-            existed = sa.inspect(self.engine).has_table("events")
+            existed = self._check_existing()  # read only: a store refused is a store untouched
+            self.backend.ready(self.engine)
             self.metadata.create_all(self.engine)
             self._check_meta(existed)
         except sa.exc.OperationalError as exc:
@@ -223,6 +197,38 @@ class TrialStore:
         except sa.exc.DatabaseError as exc:
             raise InputError(redact_url(url, f"not a trial store: {_first_line(exc.orig)}"),
                              source=redact_url(url)) from None
+
+    def _check_existing(self) -> bool:
+        """Refuse, before anything is written, a database that is not a trial store this vaplan can
+        use: a foreign ``events`` table, or a store of another row-hash scheme or a newer schema.
+        Returns whether the store's tables exist already."""
+        sa = self._sa
+        insp = sa.inspect(self.engine)
+        tables = set(insp.get_table_names())
+        if "events" not in tables:
+            return False
+        if "row_hash" not in {c["name"] for c in insp.get_columns("events")}:  # every vaplan store has it
+            raise InputError("not a vaplan trial store: it has a table 'events' of its own (no row_hash column); "
+                             "nothing was changed", source=redact_url(self.url))
+        got, version = "blake2b-hex (vaplan before the bulk import)", None
+        if "meta" in tables:
+            t = self.t_meta
+            with self.engine.connect() as c:
+                rows = dict(c.execute(sa.select(t.c.key, t.c.value).where(t.c.key.in_(("row_hash", "schema")))).all())
+            got, version = rows.get("row_hash", got), rows.get("schema")
+        self._refuse_scheme(got, version)
+        return True
+
+    def _refuse_scheme(self, got: str | None, version: str | None) -> None:
+        if version is not None and (not str(version).isdigit() or int(version) > SCHEMA_VERSION):
+            raise InputError(f"trial store schema {version} is newer than this vaplan's "
+                             f"({SCHEMA_VERSION}); upgrade vaplan", source=redact_url(self.url))
+        if got is not None and got != HASH_VERSION:
+            raise InputError(
+                f"trial store written with row hashes {got!r}, this vaplan uses {HASH_VERSION!r}; "
+                "export it with the vaplan that wrote it and import the file into a new store",
+                source=redact_url(self.url),
+            )
 
     def _check_meta(self, existed: bool) -> None:
         """Record the row-hash scheme and the schema version in a new store; refuse a store written
@@ -238,23 +244,15 @@ class TrialStore:
                     if got is None:
                         c.execute(t.insert().values(key="row_hash", value=HASH_VERSION))
                     version = c.execute(sa.select(t.c.value).where(t.c.key == "schema")).scalar()
+                    self._refuse_scheme(got, version)  # (another process may have just created it)
                     if version is None:
                         c.execute(t.insert().values(key="schema", value=str(SCHEMA_VERSION)))
-                    elif int(version) > SCHEMA_VERSION:
-                        raise InputError(f"trial store schema {version} is newer than this vaplan's "
-                                         f"({SCHEMA_VERSION}); upgrade vaplan", source=redact_url(self.url))
                     elif int(version) < SCHEMA_VERSION:
                         c.execute(t.update().where(t.c.key == "schema").values(value=str(SCHEMA_VERSION)))
                 break
             except sa.exc.IntegrityError:  # another process created the store at the same moment
                 if attempt:
                     raise
-        if got is not None and got != HASH_VERSION:
-            raise InputError(
-                f"trial store written with row hashes {got!r}, this vaplan uses {HASH_VERSION!r}; "
-                "export it with the vaplan that wrote it and import the file into a new store",
-                source=redact_url(self.url),
-            )
 
     # -- context management -------------------------------------------------------------------
     def close(self) -> None:
@@ -268,9 +266,14 @@ class TrialStore:
 
     # -- writing ----------------------------------------------------------------------------------
     def has_file(self, file_hash: str) -> bool:
+        return self.import_record(file_hash) is not None
+
+    def import_record(self, file_hash: str) -> dict | None:
+        """The ``imports`` row of the file with this content hash (``None``: never imported)."""
         sa = self._sa
         with self.engine.connect() as c:
-            return c.execute(sa.select(self.t_imports.c.id).where(self.t_imports.c.file_hash == file_hash)).first() is not None
+            row = c.execute(sa.select(self.t_imports).where(self.t_imports.c.file_hash == file_hash)).mappings().first()
+            return None if row is None else dict(row)
 
     def add_table(
         self,
@@ -343,6 +346,9 @@ class TrialStore:
             raise InputError(redact_url(self.url, f"store refused the import: {_first_line(exc.orig)}"),
                              source=file) from None
         except (sa.exc.DBAPIError, *self.backend.errors) as exc:
+            damaged = self.backend.damage(getattr(exc, "orig", exc))
+            if damaged is not None:
+                raise damaged from None
             raise InputError(redact_url(self.url, f"store refused the import: {_first_line(getattr(exc, 'orig', exc))}"),
                              source=file) from None
         finally:
@@ -564,6 +570,14 @@ class TrialRecorder:
         )
         self.events.append(ev)
         return ev
+
+
+def _no_driver(url: str, exc: BaseException) -> str:
+    """Why SQLAlchemy cannot open ``url`` (a driver not installed, a dialect it does not know)."""
+    scheme = url.split("://", 1)[0]
+    why = exc.name if isinstance(exc, ImportError) and exc.name else _first_line(exc)
+    return redact_url(url, f"cannot open a {scheme} store: no driver ({why}); vaplan's stores are SQLite files "
+                           "and PostgreSQL through psycopg 3 (postgresql://user@host/database)")
 
 
 def _first_line(exc: object) -> str:

@@ -39,6 +39,7 @@ import threading
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any, Protocol, runtime_checkable
 
+from vaplan._urls import redact_url
 from vaplan.data.schema import COLUMNS
 from vaplan.errors import InputError
 
@@ -166,13 +167,11 @@ def sqlite_path(url: str | os.PathLike) -> str:
     return s
 
 
-def _redact(url: str) -> str:
-    """``url`` without a password (for names and messages)."""
-    head, sep, rest = url.partition("://")
-    if not sep or "@" not in rest.split("/", 1)[0]:
-        return url
-    cred, at, host = rest.partition("@")
-    return f"{head}://{cred.split(':', 1)[0]}{at}{host}"
+def _url_key(url: str) -> str:
+    """The store URL as journals name and hash it: every password-bearing part redacted (the user
+    info's password dropped, query passwords as ``***``), so neither a password nor its change
+    shows."""
+    return redact_url(url).replace(":***@", "@", 1)
 
 
 def journal_path(url: str, *, directory: str | os.PathLike | None = None) -> str:
@@ -182,7 +181,7 @@ def journal_path(url: str, *, directory: str | os.PathLike | None = None) -> str
     store always finds the same journal and can recover it after a crash) in ``directory``, default
     ``$VAPLAN_JOURNAL_DIR`` or ``$XDG_STATE_HOME/vaplan`` (``~/.local/state/vaplan``).
     """
-    clean = _redact(os.fspath(url))
+    clean = _url_key(os.fspath(url))
     if directory is None:
         directory = os.environ.get("VAPLAN_JOURNAL_DIR") or os.path.join(
             os.environ.get("XDG_STATE_HOME") or os.path.join(os.path.expanduser("~"), ".local", "state"), "vaplan")
@@ -243,7 +242,7 @@ class SQLiteRecorder:
         self._pending: list[tuple[int, Mapping[str, Any]]] = []  # journaled, not yet forwarded
         self._tasks: dict[str, Any] = {}  # trial id -> the Task it ran (recorded with its events)
         self.forward_error: str | None = None  # the last forwarding failure (kept for retry)
-        self._fkey = hashlib.sha256(_redact(str(getattr(forward, "url", "store"))).encode()).hexdigest()[:16]
+        self._fkey = hashlib.sha256(_url_key(str(getattr(forward, "url", "store"))).encode()).hexdigest()[:16]
         self.recovered: list[str] = self.recover() if recover else []
         if forward is not None:
             self._resend()
@@ -504,7 +503,7 @@ def open_recorder(url: str | os.PathLike, *, durability: str = "event", forward:
             store, owned = open_store(s), True
     elif forward is False and not sqlite:
         raise InputError("forward=False needs a SQLite store: a PostgreSQL store only receives events by "
-                         "forwarding", source=_redact(s))
+                         "forwarding", source=redact_url(s))
     elif forward:
         store = forward
     try:

@@ -37,6 +37,13 @@ class Backend:
         """An SQLAlchemy engine for ``url`` (``busy_timeout``: seconds to wait for another writer)."""
         return sa.create_engine(url)
 
+    def damage(self, exc: BaseException) -> Exception | None:
+        """The one-line error for ``exc`` when it says the database is damaged (else ``None``)."""
+        return None
+
+    def ready(self, engine) -> None:
+        """Called once the database is known to be a trial store (or new), before the store writes."""
+
     def loader(self, conn, import_id: int, store) -> Any:
         """A bulk loader writing into ``events`` inside the transaction of ``conn``."""
         return _CoreLoader(conn, import_id, store)

@@ -35,8 +35,13 @@ class SqliteBackend(Backend):
     dialect = "sqlite"
     errors = (sqlite3.DatabaseError,)
 
+    def __init__(self) -> None:
+        self._ready: dict[int, bool] = {}  # engine id -> checked (WAL from then on)
+        self._path = ""
+
     def create_engine(self, sa, url: str, *, create: bool, busy_timeout: float = 60.0):
         path = url.split("sqlite:///", 1)[1] if "sqlite:///" in url else ""
+        self._path = path or url
         if path and not create and not os.path.exists(path):
             raise InputError("no such trial store", source=path)
         if path and os.path.exists(path):
@@ -46,10 +51,15 @@ class SqliteBackend(Backend):
         # a concurrent writer (another import) holds the lock: wait for it up to busy_timeout seconds
         engine = sa.create_engine(url, connect_args={"timeout": float(busy_timeout)})
 
+        @sa.event.listens_for(engine, "handle_error")
+        def _damaged(ctx):  # a damaged file is one line naming it, wherever the store reads it
+            if _is_damage(ctx.original_exception):
+                raise damaged(path or url, ctx.original_exception) from None
+
         @sa.event.listens_for(engine, "connect")
         def _pragmas(dbapi_conn, _rec):
             cur = dbapi_conn.cursor()
-            if path:
+            if path and self._ready.get(id(engine)):  # a file not yet checked is not changed
                 cur.execute("PRAGMA journal_mode=WAL")
             cur.execute("PRAGMA synchronous=NORMAL")
             cur.execute(f"PRAGMA cache_size=-{_SQLITE_CACHE_KIB}")  # the row-hash index stays in memory
@@ -58,12 +68,37 @@ class SqliteBackend(Backend):
 
         return engine
 
+    def damage(self, exc: BaseException) -> Exception | None:
+        return damaged(self._path, exc) if _is_damage(exc) else None
+
+    def ready(self, engine) -> None:
+        """The file is a trial store (or new): switch it to WAL, on every connection from now."""
+        self._ready[id(engine)] = True
+        engine.dispose()  # connections opened for the checks were not in WAL mode
+
     def loader(self, conn, import_id: int, store) -> Any:
         return _SqliteLoader(conn, import_id)
 
     def read(self, conn, store, items: list[tuple[str, list]], columns: Sequence[str],
              where: Mapping[str, Any] | None):
-        return _read_sqlite(conn.connection.dbapi_connection, items, columns)
+        try:
+            return _read_sqlite(conn.connection.dbapi_connection, items, columns)
+        except sqlite3.DatabaseError as exc:
+            if _is_damage(exc):
+                raise damaged(store.url.split("sqlite:///", 1)[-1], exc) from None
+            raise
+
+
+def _is_damage(exc: BaseException) -> bool:
+    """Whether SQLite says its file is damaged or not a database (``SQLITE_CORRUPT``,
+    ``SQLITE_NOTADB``: the plain ``DatabaseError``, not one of its subclasses)."""
+    return type(exc) is sqlite3.DatabaseError
+
+
+def damaged(path: str, exc: BaseException) -> InputError:
+    """The one-line error of a damaged SQLite store (the store is left as it is)."""
+    return InputError(f"the trial store is damaged ({str(exc).strip()}); it was left as it is: restore it from a "
+                      "backup, or recover what is readable with sqlite3's .recover", source=path)
 
 
 class _SqliteLoader:
