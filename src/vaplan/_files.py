@@ -7,11 +7,15 @@ read without bound, write through a planted link, or leave half-written files be
 
 - :func:`check_regular` / :func:`read_regular`: inputs must be regular files (after following
   symlinks) and are read with a hard cap, so a file growing while read cannot exceed it either.
-- :func:`check_output`: an output's directory exists, the path is not a directory, device or FIFO,
-  and its extension is one the writer supports -- one line naming the path otherwise.
+- :func:`check_output`: an output's directory exists, the path is not a directory, device or FIFO
+  (nor ends with ``/``), and its extension is one the writer supports -- one line naming the path
+  otherwise.
 - :func:`atomic_output`: writes go to a temporary file created exclusively (``O_EXCL``, a random
-  name, same directory, never through a symlink) and renamed over the target, which replaces a
-  symlink itself rather than the file it points to; on any error the temporary file is removed.
+  name no longer than the directory allows, same directory, never through a symlink) and renamed
+  over the target, which replaces a symlink itself rather than the file it points to; a file
+  replaced keeps its permission bits (and owner, where the user may set it). On any error the
+  temporary file is removed; a failed write (disk full, quota, a file-size limit) is one line naming
+  the target.
 """
 
 from __future__ import annotations
@@ -93,6 +97,8 @@ def check_output(path: str | os.PathLike, *, exts: Iterable[str] | None = None, 
     p = os.fspath(path)
     if not p:
         raise InputError("empty output path", place=place)
+    if not directory and p.endswith((os.sep, "/")):
+        raise InputError("names a directory (it ends with '/'); give a file name", source=p, place=place)
     parent = os.path.dirname(os.path.abspath(p))
     if not os.path.isdir(parent):
         raise InputError(f"directory {os.path.dirname(p) or parent!r} does not exist", source=p, place=place)
@@ -131,9 +137,10 @@ def atomic_output(path: str | os.PathLike, *, suffix: str | None = None) -> Iter
     d = os.path.dirname(os.path.abspath(p))
     base = os.path.basename(p)
     ext = suffix if suffix is not None else os.path.splitext(base)[1]
+    prefix, ext = _temporary_parts(d, base, ext)
     flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
     for _ in range(100):
-        tmp = os.path.join(d, f".{base[:100]}.{secrets.token_hex(8)}.tmp{ext}")
+        tmp = os.path.join(d, f".{prefix}.{secrets.token_hex(8)}.tmp{ext}")
         try:
             os.close(os.open(tmp, flags, 0o666))  # the umask applies, as for a plain open()
             break
@@ -151,11 +158,42 @@ def atomic_output(path: str | os.PathLike, *, suffix: str | None = None) -> Iter
             st = None
         if st is not None and not stat.S_ISLNK(st.st_mode) and _kind(st.st_mode) is not None:
             raise InputError(f"is {_kind(st.st_mode)}; refusing to replace it", source=p)
+        if st is not None and stat.S_ISREG(st.st_mode):
+            _keep_mode(tmp, st)
         os.replace(tmp, p)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
+        if isinstance(exc, OSError):  # disk full, quota, file-size limit, I/O error: nothing written
+            raise InputError(f"cannot write: {exc.strerror or exc}", source=p) from None
         raise
+
+
+def _temporary_parts(directory: str, base: str, ext: str) -> tuple[str, str]:
+    """The name prefix and extension of a temporary file beside ``base``, cut so that
+    ``.<prefix>.<16 hex>.tmp<ext>`` fits the directory's longest file name (in bytes); an
+    extension too long to fit is dropped (no writer picks its format from such a name)."""
+    try:
+        name_max = os.pathconf(directory, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        name_max = 255
+    fixed = len(".") + len(".") + 16 + len(".tmp")
+
+    def size(s: str) -> int:
+        return len(os.fsencode(s))
+
+    if fixed + size(ext) > name_max:
+        ext = ""
+    room = min(100, name_max - fixed - size(ext))
+    return os.fsdecode(os.fsencode(base)[:max(room, 0)]), ext  # a cut character stays its bytes
+
+
+def _keep_mode(tmp: str, st: os.stat_result) -> None:
+    """Give ``tmp`` the permission bits of the file it replaces, and its owner where allowed."""
+    os.chmod(tmp, stat.S_IMODE(st.st_mode))
+    if hasattr(os, "chown") and (st.st_uid, st.st_gid) != (os.getuid(), os.getgid()):
+        with contextlib.suppress(OSError):  # only root may give a file away
+            os.chown(tmp, st.st_uid, st.st_gid)
 
 
 def atomic_write(path: str | os.PathLike, data: str | bytes, *, encoding: str = "utf-8") -> None:
