@@ -165,8 +165,21 @@ def atomic_output(path: str | os.PathLike, *, suffix: str | None = None) -> Iter
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         if isinstance(exc, OSError):  # disk full, quota, file-size limit, I/O error: nothing written
-            raise InputError(f"cannot write: {exc.strerror or exc}", source=p) from None
+            raise InputError(f"cannot write: {_why(exc)}", source=p) from None
         raise
+
+
+def _why(exc: OSError) -> str:
+    """What an ``OSError`` says, in the system's words (pyarrow's carry the errno in their text)."""
+    import re
+
+    code = exc.errno
+    if code is None:
+        m = re.search(r"\[errno (\d+)\]", str(exc), re.IGNORECASE)
+        code = int(m.group(1)) if m else None
+    if code is not None:
+        return os.strerror(code)
+    return (str(exc).strip().splitlines() or [type(exc).__name__])[0]
 
 
 def _temporary_parts(directory: str, base: str, ext: str) -> tuple[str, str]:

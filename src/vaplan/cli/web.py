@@ -27,9 +27,14 @@ def _port(text: str) -> int:
 def app_options(args) -> dict:
     """Check ``vaplan serve``'s arguments and return the keyword options of
     :func:`vaplan.web.create_app` (also :func:`vaplan.web.serve`) they stand for."""
-    from vaplan.web.security import check_bind
+    from vaplan.web.security import check_bind, check_token
 
-    token = args.token if args.token is not None else os.environ.get("VAPLAN_TOKEN") or None
+    # VAPLAN_TOKEN set but empty is a mistake, as --token '' is: refused, never taken for "no token"
+    token = args.token if args.token is not None else os.environ.get("VAPLAN_TOKEN")
+    try:
+        check_token(token)
+    except InputError as exc:
+        raise InputError(exc.message, place="--token" if args.token is not None else "VAPLAN_TOKEN") from None
     check_bind(args.host, token)  # before anything is loaded: refuse early, one line
     for f in args.task or ():
         if not os.path.isfile(f):

@@ -25,6 +25,7 @@ multipart parsing in :mod:`vaplan.web._http`, the shared state in :mod:`vaplan.w
 """
 
 import contextlib
+import errno
 import os
 import tempfile
 import threading
@@ -264,11 +265,30 @@ def serve(*, host: str = "127.0.0.1", port: int = 8000, token: str | None = None
     """
     uvicorn = require("uvicorn", "web")
     check_bind(host, token)
-    app = create_app(tasks=tasks, store=store, token=token, demo=demo,
-                     allowed_hosts=_loopback_names(host), **options)
+    sock = listen(host, port)  # before the app is built: a port in use is one line, and costs nothing
+    try:
+        app = create_app(tasks=tasks, store=store, token=token, demo=demo,
+                         allowed_hosts=_loopback_names(host), **options)
+    except BaseException:
+        sock.close()
+        raise
     h = f"[{host}]" if ":" in host else host
-    print_fn(f"vaplan console on http://{h}:{port}/" + (" (token required)" if token else "")
+    print_fn(f"vaplan console on http://{h}:{sock.getsockname()[1]}/" + (" (token required)" if token else "")
              + (" -- demo: simulated robot" if demo else ""))
     config = uvicorn.Config(app, host=host, port=port, log_level="warning", ws_max_size=MAX_JSON,
                             lifespan="on", access_log=False)
-    uvicorn.Server(config).run()
+    uvicorn.Server(config).run(sockets=[sock])
+
+
+def listen(host: str, port: int):
+    """A listening TCP socket on ``host:port`` (0: a free port), or one line saying why not (the
+    port is in use, the address is not this machine's, ...)."""
+    import socket
+
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    try:
+        return socket.create_server((host.strip("[]"), port), family=family, backlog=2048)
+    except OSError as exc:
+        why = os.strerror(exc.errno) if exc.errno else str(exc)
+        hint = "; stop the other server or choose another --port" if exc.errno == errno.EADDRINUSE else ""
+        raise InputError(f"cannot listen: {why.lower()}{hint}", place=f"{host}:{port}") from None
