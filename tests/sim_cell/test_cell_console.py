@@ -50,7 +50,7 @@ def test_manual_cell_module_is_answered_through_the_teleop_widget():
         task = info["tasks"][0]
         assert task["name"] == "Bin picking (uncluttered)"
         assert c.get("/api/run").json()["teleop"] is None  # nothing up before a run
-        c.post("/api/run/start", json={"task": task["id"], "a_l": 0}).raise_for_status()  # level 0: all manual
+        c.post("/api/run/start", json={"task": task["id"], "a_l": 0, "unattended": True}).raise_for_status()  # all manual
         s = _until(c, lambda s: s["teleop"] is not None)
         assert s["teleop"]["url"] == "/cell/" and s["teleop"]["node"] == "xy" and s["teleop"]["subtask"] == "P1"
         assert s["mode"] == "manual" and s["prompt"] is None

@@ -263,9 +263,9 @@ def test_run_prompt_level_and_disconnect_hold(tmp_path):
         trials = c.get(f"/api/data/trials?task={tid}").json()
         assert trials["total"] == 1 and trials["trials"][0]["operator"] == "ana"
         # a dropped console holds the executive; reconnecting restores the prompt
-        c.post("/api/run/start", json={"task": tid, "a_l": 0})
         with c.websocket_connect("/ws", subprotocols=["vaplan"]) as ws:
             ws.receive_json()
+            c.post("/api/run/start", json={"task": tid, "a_l": 0})
             _wait(lambda: c.get("/api/run").json()["prompt"])
         held = _wait(lambda: (s := c.get("/api/run").json())["status"] == "holding" and s)
         assert "hold" in app_run.robot.calls
@@ -313,7 +313,7 @@ def test_run_adaptive_proposals_approve_and_timeout(tmp_path):
         tid = _tid(c)
         run = app.app.state.console.run
         assert c.post("/api/run/update", json={"changes": better_b}).status_code == 422  # no adaptive run
-        s = c.post("/api/run/start", json={"task": tid, "trials": 4, "policy": "adaptive"}).json()
+        s = c.post("/api/run/start", json={"task": tid, "trials": 4, "policy": "adaptive", "unattended": True}).json()
         assert s["policy"] == "adaptive"
         prompt = _wait(lambda: c.get("/api/run").json()["prompt"])  # optimal plan: P2 manual
         assert prompt["node"] == "b"
@@ -331,7 +331,8 @@ def test_run_adaptive_proposals_approve_and_timeout(tmp_path):
         assert any("approved" in e["text"] for e in final["log"] if e["kind"] == "proposal")
         assert run.executive.policy.proposals[0][1] == "approved"
         # unanswered: declined after the timeout, the plan stays
-        c.post("/api/run/start", json={"task": tid, "trials": 4, "policy": "adaptive", "proposal_timeout": 0.3})
+        c.post("/api/run/start", json={"task": tid, "trials": 4, "policy": "adaptive", "proposal_timeout": 0.3,
+                                       "unattended": True})
         prompt = _wait(lambda: c.get("/api/run").json()["prompt"])
         c.post("/api/run/update", json={"changes": better_b})
         c.post("/api/run/answer", json={"prompt": prompt["id"], "outcome": "success"})

@@ -113,7 +113,7 @@ def test_fault_reason_and_log_entries_are_cut_once(tmp_path):
     app = create_app(tasks=[_task()], modules_factory=lambda t: SimulatedModules(t, seed=1), speed=0.0, warm=False)
     with TestClient(app) as c:
         tid = _tid(c)
-        c.post("/api/run/start", json={"task": tid, "a_l": 0})
+        c.post("/api/run/start", json={"task": tid, "a_l": 0, "unattended": True})
         prompt = _wait(lambda: c.get("/api/run").json()["prompt"])
         c.post("/api/run/answer", json={"prompt": prompt["id"], "outcome": "fault", "reason": "r" * 200_000})
         assert app.app.state.console.run.wait(10)
@@ -148,7 +148,7 @@ def test_console_runs_record_their_task(tmp_path):
     app = create_app(tasks=[_task(), _task(OTHER)], store=store, speed=0.0, warm=False,
                      modules_factory=lambda t: SimulatedModules(t, seed=1))
     with TestClient(app) as c:
-        c.post("/api/run/start", json={"task": _tid(c, "other"), "a_l": 2, "trials": 2})
+        c.post("/api/run/start", json={"task": _tid(c, "other"), "a_l": 2, "trials": 2, "unattended": True})
         assert app.app.state.console.run.wait(20)
         assert c.get(f"/api/data/trials?task={_tid(c, 'chain')}").json()["total"] == 0
         assert c.get(f"/api/data/trials?task={_tid(c, 'other')}").json()["total"] == 2

@@ -11,8 +11,6 @@ characters (``\x1b[2J`` is printed as those eight characters, a newline in a fil
 
 from __future__ import annotations
 
-import json
-import math
 import re
 import sys
 from typing import Any
@@ -65,23 +63,11 @@ def check_outputs(args) -> None:
             check_output(dest, place="--out")
 
 
-def _finite(obj: Any) -> Any:
-    """``obj`` with every non-finite float replaced by ``None`` (JSON has no Infinity or NaN)."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_finite(v) for v in obj]
-    return obj
-
-
 def dumps(obj: Any, *, indent: int | None = 2) -> str:
     """Strict JSON: non-finite numbers become ``null``, never ``Infinity`` / ``NaN``."""
-    try:
-        return json.dumps(obj, indent=indent, allow_nan=False)
-    except ValueError:
-        return json.dumps(_finite(obj), indent=indent, allow_nan=False)
+    from vaplan._json import dumps as strict
+
+    return strict(obj, indent=indent)
 
 
 def print_json(obj: Any, *, indent: int | None = 2) -> None:

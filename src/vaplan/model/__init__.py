@@ -6,14 +6,20 @@ import math
 import os
 
 from vaplan.errors import TaskFormatError
-from vaplan.model._read import MAX_FILE_BYTES, MAX_YAML_BYTES, parse_text, read_document
+from vaplan.model._read import (
+    MAX_FILE_BYTES,
+    MAX_YAML_BYTES,
+    MAX_YAML_EVENTS,
+    parse_text,
+    read_document,
+)
 from vaplan.model._task import AUTONOMOUS, FIXED, MANUAL, Group, Mode, Node, Outcome, Task
 from vaplan.model._validate import ANNOTATIONS, FORMAT, SCHEMA, lint, validate
 from vaplan.model._write import dump_task, task_to_dict, write_task
 
 __all__ = [
     "AUTONOMOUS", "MANUAL", "FIXED", "FORMAT", "SCHEMA", "ANNOTATIONS",
-    "MAX_FILE_BYTES", "MAX_YAML_BYTES",
+    "MAX_FILE_BYTES", "MAX_YAML_BYTES", "MAX_YAML_EVENTS",
     "Outcome", "Group", "Mode", "Node", "Task",
     "load_task", "parse_task", "loads_task", "lint", "task_to_dict", "dump_task", "write_task",
 ]
@@ -37,7 +43,7 @@ def load_task(path: str | os.PathLike, *, warn: bool = True) -> Task:
     Raises
     ------
     vaplan.errors.TaskFormatError
-        Naming the file and the key path of the first problem.
+        Naming the file and the key path of every problem (the first, and how many more).
 
     Examples
     --------
@@ -83,7 +89,8 @@ def _json_bytes(path: str) -> bytes | None:
         return None
 
 
-def loads_task(text: str, *, source: str = "<string>", fmt: str = "yaml", warn: bool = True) -> Task:
+def loads_task(text: str, *, source: str = "<string>", fmt: str = "yaml", warn: bool = True,
+               deadline: float | None = None) -> Task:
     """Parse and validate a ``vaplan/1`` document held in a string.
 
     Parameters
@@ -96,6 +103,10 @@ def loads_task(text: str, *, source: str = "<string>", fmt: str = "yaml", warn: 
         How ``text`` is written.
     warn : bool, default True
         Warn about unreachable nodes and unused subtasks.
+    deadline : float, optional
+        A :func:`time.monotonic` time at which a YAML parse still running stops with an error
+        (a server's bound on an upload; the parse is also capped at
+        :data:`~vaplan.model.MAX_YAML_EVENTS` events).
 
     Returns
     -------
@@ -105,7 +116,7 @@ def loads_task(text: str, *, source: str = "<string>", fmt: str = "yaml", warn: 
     Raises
     ------
     vaplan.errors.TaskFormatError
-        Naming ``source`` and the key path of the first problem.
+        Naming ``source`` and the key path of every problem (the first, and how many more).
 
     Examples
     --------
@@ -127,7 +138,8 @@ def loads_task(text: str, *, source: str = "<string>", fmt: str = "yaml", warn: 
             task = fast_load_json(data, source=source, warn=warn, stacklevel=3)
             if task is not None:
                 return _finite_costs(task, source)
-    return _finite_costs(validate(parse_text(text, source=source, fmt=fmt), source=source, warn=warn), source)
+    doc = parse_text(text, source=source, fmt=fmt, deadline=deadline)
+    return _finite_costs(validate(doc, source=source, warn=warn), source)
 
 
 def parse_task(doc: dict, *, source: str = "<dict>", warn: bool = True) -> Task:
@@ -150,7 +162,7 @@ def parse_task(doc: dict, *, source: str = "<dict>", warn: bool = True) -> Task:
     Raises
     ------
     vaplan.errors.TaskFormatError
-        Naming ``source`` and the key path of the first problem.
+        Naming ``source`` and the key path of every problem (the first, and how many more).
 
     Examples
     --------

@@ -270,17 +270,16 @@ def _budget_parser():
 
         class BudgetParser(Parser):
             def get_event(self):
-                b = self.loader.vaplan_budget
+                b = self.loader.vaplan_budget  # [events left, the limit, deadline]
                 b[0] -= 1
-                if b[0] & 255 == 0 or b[0] < 0:
+                if b[0] < 0 or (b[2] is not None and time.monotonic() > b[2]):  # ~0.1 % of an event's cost
                     event = self.peek_event()
                     line = event.start_mark.line + 1 if event is not None and event.start_mark else None
                     if b[0] < 0:
                         raise _YamlError(f"more than {b[1]:,} YAML events: too big to parse as YAML in "
                                          "reasonable time (write large tasks as JSON)", line)
-                    if b[2] is not None and time.monotonic() > b[2]:
-                        raise _YamlError("YAML parse stopped at its deadline (the file is too big or "
-                                         "too complex to parse in time)", line)
+                    raise _YamlError("YAML parse stopped at its deadline (the file is too big or too "
+                                     "complex to parse in time)", line)
                 return super().get_event()
 
         _PARSER = BudgetParser

@@ -38,6 +38,10 @@ class Console:
         self.max_concurrent_uploads = max_concurrent_uploads
         #: Seconds an upload may take to parse and validate before the client gets a 422.
         self.parse_timeout = parse_timeout
+        #: An upload's body must arrive within this many seconds plus its size at
+        #: :attr:`min_upload_rate` bytes/s (else 408): slow clients hold no parse slot, and not for long.
+        self.upload_grace = 10.0
+        self.min_upload_rate = 32 * 1024
         #: Uploads parse in worker threads: a few at a time, the rest get 429.
         self.upload_slots = threading.BoundedSemaphore(max_concurrent_uploads)
         self._store = None

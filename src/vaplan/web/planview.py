@@ -262,10 +262,11 @@ def plan_document(task: Task, ladder, opt, *, level: int | None, changes: Mappin
     }
 
 
-def load_uploaded(text: str, *, name: str) -> tuple[Task, tuple[str, ...]]:
-    """Parse and validate an uploaded task (safe YAML or JSON, by name or content); warnings kept."""
+def load_uploaded(text: str, *, name: str, deadline: float | None = None) -> tuple[Task, tuple[str, ...]]:
+    """Parse and validate an uploaded task (safe YAML or JSON, by name or content); warnings kept.
+    A YAML parse still running at ``deadline`` (:func:`time.monotonic`) stops with an error."""
     fmt = "json" if name.lower().endswith(".json") or text.lstrip().startswith("{") else "yaml"
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        task = vaplan.loads_task(text, source=name, fmt=fmt)
+        task = vaplan.loads_task(text, source=name, fmt=fmt, deadline=deadline)
     return task, tuple(str(w.message) for w in caught)

@@ -6,7 +6,10 @@
   handed to the policy at the next subtask (thesis Alg. 2.1 step 4); hold / resume / stop go straight
   to the executive, which tells the robot to hold still first (Sec. 4.1.18).
 - :class:`RunController` starts trials, keeps the snapshot a reconnecting tab restores, and holds
-  the executive when the last console disconnects.
+  the executive when the last console disconnects. So that the hold can engage at all, a run starts
+  only while a console is connected (its WebSocket, ``/ws``); ``unattended=True`` starts one
+  without, on purpose (a script driving the API): then nothing holds the robot until a console has
+  connected and gone again.
 - For tasks VAP cannot rank (not a chain) the policy is :class:`vaplan.runtime.OperatorLevel`: the
   operator picks a VAP+ ladder level (Alg. 3.1), again applied from the next subtask.
 """
@@ -258,12 +261,14 @@ class RunController:
     # -- commands from the console -------------------------------------------------------------
     def start(self, task: Task, *, task_id: str, a_l: int | None = None, trials: int = 1,
               operator_id: str | None = None, condition: str | None = None, policy: str = "vap",
-              proposal_timeout: float | None = 30.0, on_timeout: str = "decline") -> dict[str, Any]:
+              proposal_timeout: float | None = 30.0, on_timeout: str = "decline",
+              unattended: bool = False) -> dict[str, Any]:
         """Start ``trials`` trials. ``policy="vap"`` (default: VAP with the A_L slider, or the
         operator's ladder level for a non-chain task) or ``"adaptive"`` (Sec. 5.1 re-planning with
         mixed initiative: each plan change the planner proposes after :meth:`update` is shown with
         Approve / Decline; unanswered after ``proposal_timeout`` seconds it is declined, or applied
-        with ``on_timeout="apply"``)."""
+        with ``on_timeout="apply"``). With no console connected the start is refused
+        (:class:`~vaplan.web._http.Conflict`) unless ``unattended`` (see the module docstring)."""
         if self.modules_factory is None:
             raise InputError("no executive attached: start the console with --demo (simulated robot) or pass "
                              "modules to vaplan.web.create_app", place="run")
@@ -277,6 +282,12 @@ class RunController:
                 policy, ranking, maximum, a_l = self._policy(task, a_l)
             else:
                 raise InputError(f"policy must be 'vap' or 'adaptive', got {policy!r}", place="policy")
+            if self.hub.count == 0 and not unattended:  # the request is good, but nothing could hold the robot
+                from vaplan.web._http import Conflict
+
+                raise Conflict("run: no console is connected, so the safety hold (the robot holds still when "
+                               "the last console goes away) could not engage; open the console first, or start "
+                               'with "unattended": true to run without it')
             self._stop.clear()
             self._proposal = None
             self._answered.clear()

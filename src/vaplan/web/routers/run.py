@@ -28,10 +28,13 @@ async def run_start(request: Request):
     for k, v in (("operator", op), ("condition", cond)):
         if v is not None and (not isinstance(v, str) or len(v) > 100):
             raise InputError(f"{k} must be text of at most 100 characters", place=k)
+    unattended = doc.get("unattended", False)
+    if not isinstance(unattended, bool):
+        raise InputError("unattended must be true or false", place="unattended")
     return await run_in_threadpool(lambda: console.run.start(
         entry.task, task_id=entry.id, a_l=doc.get("a_l"), trials=doc.get("trials", 1), operator_id=op,
         condition=cond, policy=str(doc.get("policy") or "vap"), proposal_timeout=doc.get("proposal_timeout", 30.0),
-        on_timeout=doc.get("on_timeout", "decline")))
+        on_timeout=doc.get("on_timeout", "decline"), unattended=unattended))
 
 
 @router.post("/api/run/{word}")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import json
 import re
+import time
 
 from fastapi import APIRouter, Request
 from fastapi.responses import FileResponse, JSONResponse, Response
@@ -46,44 +47,11 @@ async def list_tasks(request: Request):
 
 @router.post("/api/tasks")
 async def upload(request: Request, name: str | None = None):
+    """Upload a task: the body is read first (within the console's time allowance, holding no parse
+    slot, so slow clients block nobody), then parsed in one of a few parse slots, the YAML parse
+    stopping itself at the console's deadline."""
     console = console_of(request)
-    if not console.upload_slots.acquire(blocking=False):
-        raise Busy(f"at most {console.max_concurrent_uploads} uploads at a time; retry shortly")
-    held = [True]  # a parse that outlives its deadline keeps its slot until its thread ends
-    try:
-        return await _upload(console, request, name, held)
-    finally:
-        if held[0]:
-            console.upload_slots.release()
-
-
-async def _parse(console, text: str, label: str, held: list):
-    """Parse and validate an upload in a worker thread, answering after at most
-    ``console.parse_timeout`` seconds (a thread cannot be killed: an overlong parse keeps its upload
-    slot until it ends, so at most ``max_concurrent_uploads`` parses ever run)."""
-    loop = asyncio.get_running_loop()
-    fut = loop.run_in_executor(None, lambda: planview.load_uploaded(text, name=label))
-    try:
-        return await asyncio.wait_for(asyncio.shield(fut), timeout=console.parse_timeout)
-    except TimeoutError:
-        held[0] = False
-        fut.add_done_callback(lambda _f: console.upload_slots.release())
-        raise InputError(f"took longer than {console.parse_timeout:g} s to parse; simplify the file",
-                         source=label) from None
-
-
-async def _upload(console, request: Request, name: str | None, held: list):
-    ctype = request.headers.get("content-type", "")
-    if ctype.startswith("multipart/form-data"):
-        if request.headers.get("content-length") is None:
-            raise InputError("a multipart upload needs a Content-Length", place="upload")
-        raw = await body_of(request, console.max_upload + 64 * 1024)
-        fname, data = multipart_file(raw, ctype)
-        name = name or fname
-    else:
-        data = await body_of(request, console.max_upload)
-    if len(data) > console.max_upload:
-        raise TooLarge(f"the task file is {len(data)} bytes; the limit is {console.max_upload} bytes")
+    data, name = await _read_upload(console, request, name)
     label = safe_name(name)
     if not data.strip():
         raise InputError("the uploaded file is empty", source=label)
@@ -91,10 +59,56 @@ async def _upload(console, request: Request, name: str | None, held: list):
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise InputError(f"not UTF-8 text (byte {exc.start})", source=label) from None
-    task, warns = await _parse(console, text, label, held)
+    if not console.upload_slots.acquire(blocking=False):
+        raise Busy(f"at most {console.max_concurrent_uploads} uploads at a time; retry shortly")
+    held = [True]  # a parse that outlives even the backstop keeps its slot until its thread ends
+    try:
+        task, warns = await _parse(console, text, label, held)
+    finally:
+        if held[0]:
+            console.upload_slots.release()
     entry = console.add_task(task, origin=f"upload: {label}", warnings_=warns)
     view = await run_in_threadpool(console.plan_of, entry, {})
     return JSONResponse(dict(entry.summary(), plan=view), status_code=201)
+
+
+async def _read_upload(console, request: Request, name: str | None) -> tuple[bytes, str | None]:
+    """The uploaded file's bytes and name (raw body or multipart ``file``), read within
+    ``console.upload_grace`` s plus its size at ``console.min_upload_rate`` bytes/s."""
+    timing = {"grace": console.upload_grace, "min_rate": console.min_upload_rate}
+    ctype = request.headers.get("content-type", "")
+    if ctype.startswith("multipart/form-data"):
+        if request.headers.get("content-length") is None:
+            raise InputError("a multipart upload needs a Content-Length", place="upload")
+        raw = await body_of(request, console.max_upload + 64 * 1024, **timing)
+        fname, data = multipart_file(raw, ctype)
+        name = name or fname
+    else:
+        data = await body_of(request, console.max_upload, **timing)
+    if len(data) > console.max_upload:
+        raise TooLarge(f"the task file is {len(data)} bytes; the limit is {console.max_upload} bytes")
+    return data, name
+
+
+#: Seconds past the parse deadline after which the request gives up on a parse that did not stop
+#: itself (a thread cannot be killed: it keeps its slot until it ends).
+PARSE_BACKSTOP = 5.0
+
+
+async def _parse(console, text: str, label: str, held: list):
+    """Parse and validate an upload in a worker thread; the YAML parse stops itself at
+    ``console.parse_timeout`` seconds (:func:`vaplan.loads_task`'s ``deadline``), so its slot is
+    free when the client gets the answer."""
+    loop = asyncio.get_running_loop()
+    deadline = time.monotonic() + console.parse_timeout
+    fut = loop.run_in_executor(None, lambda: planview.load_uploaded(text, name=label, deadline=deadline))
+    try:
+        return await asyncio.wait_for(asyncio.shield(fut), timeout=console.parse_timeout + PARSE_BACKSTOP)
+    except TimeoutError:
+        held[0] = False
+        fut.add_done_callback(lambda _f: console.upload_slots.release())
+        raise InputError(f"took longer than {console.parse_timeout:g} s to parse; simplify the file",
+                         source=label) from None
 
 
 @router.get("/api/tasks/{task_id}")

@@ -1,6 +1,7 @@
-"""A cell's teleop widget over HTTP: the page (``GET /``), the HUD state (``GET /state``: advances the
-simulation by the wall time since the last call, at most 0.25 s) and commands (``POST /command``) of
-one live teleop session -- the picking cell's :class:`vaplan.sim.cell.teleop.TeleopCell` or the
+"""A cell's teleop widget over HTTP: the page (``GET /``), the HUD state (``POST /state`` advances the
+simulation by the wall time since the last call, at most 0.25 s, and returns it; ``GET /state`` only
+reads it: no GET changes anything) and commands (``POST /command``: each input checked, a
+non-finite or malformed one is a 400) of one live teleop session -- the picking cell's :class:`vaplan.sim.cell.teleop.TeleopCell` or the
 disinfection cell's :class:`vaplan.sim.disinfection.teleop.TeleopDoor`, both :class:`TeleopSession`.
 
 Mount :func:`router` into any FastAPI app -- the console does, under ``/cell`` inside its token
@@ -14,10 +15,46 @@ from typing import Any, Protocol
 
 from vaplan.errors import require
 
-__all__ = ["router", "create_app", "page", "MAX_COMMAND", "TeleopSession"]
+__all__ = ["router", "create_app", "page", "check_command", "MAX_COMMAND", "TeleopSession"]
 
 #: Largest ``POST /command`` body (bytes): a command is a few numbers.
 MAX_COMMAND = 4096
+#: ``POST /command`` inputs that are lists of finite numbers: (fewest, most) entries.
+NUMBERS = {"axes": (1, 3), "click": (2, 2), "box": (4, 4)}
+#: ``POST /command`` inputs that are names (``button``, ``mode``, ``choice``): at most this long.
+MAX_NAME = 64
+
+
+def check_command(body: Any, inputs: tuple[str, ...]) -> dict[str, Any]:
+    """The inputs of a ``POST /command`` body a session takes, checked (``ValueError`` naming the
+    input otherwise): :data:`NUMBERS` lists of finite numbers, names as short text, ``reset`` an
+    integer seed in [0, 2**32)."""
+    import math
+
+    if not isinstance(body, dict):
+        raise ValueError("expected a JSON object")
+    out: dict[str, Any] = {}
+    for k in inputs:
+        v = body.get(k)
+        if v is None:
+            continue
+        if k in NUMBERS:
+            lo, hi = NUMBERS[k]
+            ok = (isinstance(v, list) and lo <= len(v) <= hi and all(
+                isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) for x in v))
+            if not ok:
+                n = f"{lo}" if lo == hi else f"{lo} to {hi}"
+                raise ValueError(f"{k}: must be a list of {n} finite numbers")
+            out[k] = [float(x) for x in v]
+        elif not isinstance(v, str) or len(v) > MAX_NAME:
+            raise ValueError(f"{k}: must be a name of at most {MAX_NAME} characters")
+        else:
+            out[k] = v
+    if "reset" in body:
+        seed = body["reset"]
+        if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32:
+            raise ValueError("reset: must be an integer seed in [0, 2**32)")
+    return out
 
 
 class TeleopSession(Protocol):
@@ -90,6 +127,10 @@ def router(session: TeleopSession | None = None, **options: Any):
 
     @r.get("/state")
     async def state():
+        return await in_sim_thread(sess.hud)
+
+    @r.post("/state")
+    async def advance():
         def work():
             sess.tick()
             return sess.hud()
@@ -102,9 +143,10 @@ def router(session: TeleopSession | None = None, **options: Any):
             body = parse_json(await body_of(request, MAX_COMMAND), place="command")
         except (InputError, TooLarge) as exc:
             raise HTTPException(413 if isinstance(exc, TooLarge) else 400, str(exc)) from None
-        if not isinstance(body, dict):
-            raise HTTPException(400, "expected a JSON object")
-        inputs = {k: body[k] for k in sess.inputs if body.get(k) is not None}
+        try:
+            inputs = check_command(body, sess.inputs)
+        except ValueError as exc:
+            raise HTTPException(400, f"command: {exc}") from None
 
         def work():
             if "reset" in body:
@@ -126,7 +168,10 @@ def create_app(session: TeleopSession | None = None, **options: Any):
     require("fastapi", "web")
     from fastapi import FastAPI
 
+    from vaplan.web._http import install_errors
+
     app = FastAPI(title="vaplan cell teleop")
+    install_errors(app)
     rt = router(session, **options)
     app.include_router(rt)
     app.state.session = rt.session

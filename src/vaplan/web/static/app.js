@@ -48,10 +48,10 @@
     try { ws = new WebSocket(proto + "//" + location.host + "/ws", subs); } catch (e) { retry(); return; }
     S.ws = ws;
     ws.onopen = () => { S.wsDelay = 500; setConn(true); };
-    ws.onclose = () => { if (S.ws === ws) S.ws = null; setConn(false); retry(); };
+    ws.onclose = () => { if (S.ws === ws) S.ws = null; S.live = false; $("btn-start").disabled = true; setConn(false); retry(); };
     ws.onmessage = (ev) => {
       let m; try { m = JSON.parse(ev.data); } catch (e) { return; }
-      if (m.type === "hello") { S.log = []; $("log").innerHTML = ""; applyRun(m.state, true); }
+      if (m.type === "hello") { S.live = true; S.log = []; $("log").innerHTML = ""; applyRun(m.state, true); }
       else if (m.type === "state") applyRun(m.state, false);
       else if (m.type === "log") addLog(m.entry);
       else if (m.type === "plan") onPlan(m.seq, m.plan);
@@ -342,7 +342,7 @@
     $("current").innerHTML = s.status === "idle" ? (s.last_result ? `Last trial: ${esc(s.last_result.result)}, cost ${fmt(s.last_result.cost)}` : "No run active.") :
       `${esc(s.subtask || s.node || "starting…")}${s.description ? " – " + esc(s.description) : ""}<small>node ${esc(s.node || "–")} · trial ${s.trial}/${s.trials}${s.attempt > 1 ? " · attempt " + s.attempt : ""}</small>`;
     const active = s.status !== "idle";
-    $("btn-start").disabled = active || !s.available;
+    $("btn-start").disabled = active || !s.available || !S.live; // the server starts a run only with a console connected
     $("btn-hold").disabled = !active || holding;
     $("btn-resume").disabled = !holding;
     $("btn-stop").disabled = !active;
