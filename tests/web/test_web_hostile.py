@@ -14,6 +14,7 @@ import time
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import pytest  # noqa: E402
+from test_web_api import CHAIN  # noqa: E402
 
 from support import require_module, wait_until  # noqa: E402
 
@@ -26,17 +27,6 @@ from vaplan.web import create_app, start_in_thread  # noqa: E402
 
 pytestmark = [pytest.mark.timeout(300)]
 
-CHAIN = """\
-name: chain
-start: a
-subtasks: {P1: first, P2: second}
-nodes:
-  a: {subtask: P1, autonomous: {cost: 2, next: [{to: b, p: 0.9}], failure_cost: 10},
-      manual: {cost: 5, next: [{to: b, p: 1}]}}
-  b: {subtask: P2, autonomous: {cost: 1, next: [{to: G, p: 0.8}], failure_cost: 8},
-      manual: {cost: 4, next: [{to: G, p: 1}]}}
-  G: {goal: true}
-"""
 SECRET = "s3cr3t-Pw"
 
 
@@ -87,7 +77,7 @@ def _one_line_error(r, status):
 def test_numbers_past_the_float_range_in_an_upload_are_422(console, literal):
     app, url = console
     with httpx.Client(base_url=url, timeout=60) as c:
-        r = c.post("/api/tasks?name=big.yaml", content=CHAIN.replace("cost: 5,", f"cost: {literal},").encode())
+        r = c.post("/api/tasks?name=big.yaml", content=CHAIN.replace("cost: 4,", f"cost: {literal},").encode())
         err = _one_line_error(r, 422)
         assert "big.yaml: nodes.a.manual.cost: must be a finite number" in err and len(err) < 300
         d = _plain_doc()
@@ -111,18 +101,18 @@ def test_lone_surrogates_in_an_upload_are_422(console):
         assert "name: not valid Unicode text (a lone surrogate \\ud800)" in err
         text = CHAIN.replace("name: chain", 'name: "ch\\udfffain"')
         err = _one_line_error(c.post("/api/tasks?name=s.yaml", content=text.encode()), 422)
-        assert "s.yaml: line 1: not valid Unicode text" in err
+        assert "s.yaml: line 3: not valid Unicode text" in err
 
 
 def test_several_problems_of_an_upload_are_all_listed(console):
     app, url = console
-    bad = CHAIN.replace("p: 0.9", "p: 1.9").replace("cost: 4,", "cost: -4,")
+    bad = CHAIN.replace("p: 0.9}", "p: 1.9}").replace("cost: 3,", "cost: -3,")
     with httpx.Client(base_url=url, timeout=60) as c:
         r = c.post("/api/tasks?name=two.yaml", content=bad.encode())
         assert r.status_code == 422
         body = r.json()
         assert body["error"].endswith("(and 1 more problem)") and len(body["problems"]) == 2
-        assert body["problems"][1] == "two.yaml: nodes.b.manual.cost: must be >= 0, got -4"
+        assert body["problems"][1] == "two.yaml: nodes.b.manual.cost: must be >= 0, got -3"
 
 
 def _slow_upload(url: str, length: int = 100_000) -> socket.socket:
