@@ -7,6 +7,7 @@ import json
 import os
 import sys
 
+from vaplan.cli._output import printable
 from vaplan.errors import InputError
 
 __all__ = ["register"]
@@ -26,7 +27,7 @@ def _warnings_to_stderr(handler):
             code = handler(args)
         for w in got:
             if issubclass(w.category, VaplanWarning):
-                print(f"warning: {w.message}", file=sys.stderr)
+                print(f"warning: {printable(w.message)}", file=sys.stderr)
             else:  # pragma: no cover - re-raise anything else as Python would
                 warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
         return code
@@ -84,32 +85,34 @@ def _task(path: str | None):
 
 def _cmd_import(args) -> int:
     from vaplan.data import open_store
-    from vaplan.data.io import import_file
+    from vaplan.data.io import import_files
 
     task = _task(args.task)
-    summaries = []
     with open_store(args.store) as st:
-        for f in args.files:
-            s = import_file(st, f, task=task, fmt=args.format, topic=args.topic, progress=True,
-                            task_id=args.task_id)
-            summaries.append(s)
+        summaries = import_files(st, args.files, task=task, fmt=args.format, topic=args.topic, progress=True,
+                                 task_id=args.task_id, strict=args.strict)
     if args.json:
         print(json.dumps({"imports": [s.to_dict() for s in summaries]}, indent=1))
     else:
         for s in summaries:
             if s.skipped:
-                print(f"{s.file}: already imported (same content); nothing added")
+                had = f", when {s.rejected} row(s) were rejected" if s.rejected else ""
+                print(printable(f"{s.file}: already imported (same content{had}); nothing added"))
                 continue
-            print(f"{s.file}: {s.rows} rows read, {s.added} added, {s.duplicates} duplicates, {s.rejected} rejected ({s.format})")
+            print(printable(f"{s.file}: {s.rows} rows read, {s.added} added, {s.duplicates} duplicates, "
+                            f"{s.rejected} rejected ({s.format})"))
             for r in s.rejects[: args.show_rejects]:
-                print(f"  {r.file}: row {r.row}: {r.reason}")
+                print(printable(f"  {r.file}: row {r.row}: {r.reason}"))
             if len(s.rejects) > args.show_rejects:
-                print(f"  ... {len(s.rejects) - args.show_rejects} more in the store's rejects table")
+                print(f"  ... {len(s.rejects) - args.show_rejects} more" + ("" if args.strict else " in the store's rejects table"))
     rejected = sum(s.rejected for s in summaries)
     if args.strict and rejected:
-        raise InputError(f"{rejected} row(s) rejected (the valid rows were imported; the rejects are in the "
-                         "store's rejects table)", source=", ".join(s.file for s in summaries if s.rejected),
-                         place="--strict")
+        before = sum(s.rejected for s in summaries if s.skipped)
+        why = [f"{rejected - before} row(s) rejected: nothing was imported"] if rejected > before else []
+        if before:
+            why.append(f"{before} row(s) were rejected when the file was first imported (they are in the store's "
+                       f"rejects table){'' if why else '; nothing new was imported'}")
+        raise InputError("; ".join(why), source=", ".join(s.file for s in summaries if s.rejected), place="--strict")
     return 0
 
 
@@ -120,7 +123,7 @@ def _cmd_export(args) -> int:
     with open_store(args.store, create=False) as st:
         tb = st.events(where=_where(args.where))
     n = write_events(tb, args.output, fmt=args.format)
-    print(f"{args.output}: {n} events", file=sys.stderr)
+    print(printable(f"{args.output}: {n} events"), file=sys.stderr)
     return 0
 
 
@@ -254,7 +257,7 @@ def _cmd_compare(args) -> int:
         print(json.dumps(res.to_dict(), indent=1))
         return 0
     u = f" ({task.units})" if task.units else ""
-    print(f"{task.name}: predicted vs measured cost per autonomy level{u}")
+    print(printable(f"{task.name}: predicted vs measured cost per autonomy level{u}"))
     print(f"{'level':>5}  {'pred.':>9}  {'meas.':>9}  {'n':>6}  {'s.e.':>7}  {'P(goal) pred./meas.':>19}")
     for r in res.levels:
         se = "-" if r.stderr is None else f"{r.stderr:.2f}"
@@ -285,7 +288,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="record the file's trials as trials of this task id (default with --task: its name "
                         "and content hash; without either: task unknown)")
     p.add_argument("--json", action="store_true", help="print the import summary as JSON")
-    p.add_argument("--strict", action="store_true", help="exit 2 (bad input) when any row was rejected (default: exit 0)")
+    p.add_argument("--strict", action="store_true",
+                   help="all or nothing: when any row of any file is rejected, import nothing and exit 2 "
+                        "(default: import the valid rows, keep the rejects, exit 0)")
     p.add_argument("--show-rejects", type=int, default=20, metavar="N", help="rejects to list (default 20)")
     p.set_defaults(handler=_warnings_to_stderr(_cmd_import))
 
