@@ -3,6 +3,18 @@
 Each command group lives in its own module exposing ``register(subparsers)``; a command's handler
 takes the parsed ``argparse.Namespace`` and returns an exit code. ``VaplanError`` becomes one line on
 stderr and exit 2; anything else is a bug (exit 1, traceback kept for the report).
+
+Start-up is kept short by two rules:
+
+- a command module imports, at its top, only the standard library and vaplan's light modules
+  (:mod:`vaplan.errors`, :mod:`vaplan._checks`, :mod:`vaplan._files`); its handlers import what they
+  need (numpy, rich, matplotlib, the web stack, MuJoCo, Dask) when they run;
+- :data:`COMMANDS` says which module registers each command, so ``vaplan levels ...`` builds only
+  the parsers of :mod:`vaplan.cli.planner`; ``vaplan --help`` and an unknown command build them all.
+
+Adding a command: write its ``register`` part and handler in a module (a new one, or the group it
+belongs to) and add one line to :data:`COMMANDS` (a new module goes where its first command should
+appear in ``vaplan --help``). ``tests/cli/test_cli_imports.py`` checks both rules.
 """
 
 from __future__ import annotations
@@ -15,17 +27,31 @@ from collections.abc import Sequence
 
 from vaplan.errors import VaplanError, VaplanWarning
 
-#: Modules that contribute sub-commands, in help order. Add a line to plug a new command group in.
-COMMAND_MODULES: tuple[str, ...] = (
-    "vaplan.cli.planner",
-    "vaplan.cli.data",
-    "vaplan.cli.rosfuse",
-    "vaplan.cli.ros",
-    "vaplan.cli.runtime",
-    "vaplan.cli.experiment",
-    "vaplan.cli.web",
-    "vaplan.cli.analysis",
-)
+#: Top-level command -> the module whose ``register(subparsers)`` adds it. Modules register in the
+#: order they first appear here (the order of ``vaplan --help``).
+COMMANDS: dict[str, str] = {
+    "levels": "vaplan.cli.planner",
+    "cost": "vaplan.cli.planner",
+    "optimum": "vaplan.cli.planner",
+    "vap": "vaplan.cli.planner",
+    "check": "vaplan.cli.planner",
+    "export": "vaplan.cli.planner",
+    "trials": "vaplan.cli.data",
+    "fit": "vaplan.cli.data",
+    "compare": "vaplan.cli.data",
+    "rosfuse": "vaplan.cli.rosfuse",
+    "ros": "vaplan.cli.ros",
+    "simulate": "vaplan.cli.runtime",
+    "experiment": "vaplan.cli.experiment",
+    "serve": "vaplan.cli.web",
+    "sensitivity": "vaplan.cli.analysis",
+    "uncertainty": "vaplan.cli.analysis",
+    "diagnostics": "vaplan.cli.analysis",
+    "report": "vaplan.cli.analysis",
+    "sweep": "vaplan.cli.analysis",
+}
+#: The command modules, in help order.
+COMMAND_MODULES: tuple[str, ...] = tuple(dict.fromkeys(COMMANDS.values()))
 
 
 class _Parser(argparse.ArgumentParser):
@@ -33,14 +59,17 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``vaplan`` parser: every command, or only the commands of the module that registers
+    ``command`` (what :func:`main` builds to run one command; an unknown name builds them all)."""
     from vaplan import __version__
 
     parser = _Parser(prog="vaplan", description="Variable autonomy planning for human-robot teams.")
     parser.add_argument("--version", action="version", version=f"vaplan {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
-    for name in COMMAND_MODULES:
+    modules = (COMMANDS[command],) if command in COMMANDS else COMMAND_MODULES
+    for name in modules:
         importlib.import_module(name).register(sub)
     for p in iter_parsers(parser):
         _document_defaults(p)
@@ -79,7 +108,8 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``vaplan`` console script."""
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(argv[0] if argv else None)
     args = parser.parse_args(argv)
     warnings.showwarning = _show_warning
     try:
