@@ -233,30 +233,25 @@ def _vap(args) -> int:
 def _check(args) -> int:
     import warnings
 
-    from vaplan.errors import VaplanWarning
-    from vaplan.model import lint, load_task
-    from vaplan.planners.optimum import repeated_subtasks
+    from vaplan.errors import TaskFormatError, VaplanWarning
+    from vaplan.model import lint, load_task, never_ending_loops, trapped_plan
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", VaplanWarning)
         task = load_task(args.file)
-    from vaplan.engine import compile_task, never_ending_loops, trapped_plan
-    from vaplan.errors import TaskFormatError
-
+    findings = lint(task)
     loops = never_ending_loops(task)
     if loops:
         nodes = loops[0]
         raise TaskFormatError(f"a loop that no plan ever leaves (no goal or abort reachable): {', '.join(nodes)}",
                               source=args.file, place=f"nodes.{nodes[0]}")
-    ct = compile_task(task)
-    n_out = int(len(ct.out_to) - (ct.fail_out >= 0).sum())
-    rep = [ct.switchable[i] for i in repeated_subtasks(ct)]
-    findings = lint(task)
     trap = trapped_plan(task)
     if trap is not None:
         auto, where = trap
         findings.append(f"loops: the plan autonomous=[{', '.join(auto)}] may never finish "
                         f"(trapped in a loop at {', '.join(where[:8])}{', ...' if len(where) > 8 else ''})")
+    n_out = sum(len(g.outcomes) for n in task.nodes.values() for m in n.modes.values() for g in m.groups)
+    rep = [s for s in task.switchable if sum(task.nodes[n].switchable for n in task.nodes_of[s]) > 1]
     summary = {
         "file": args.file,
         "task": task.name,

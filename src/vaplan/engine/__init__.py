@@ -8,8 +8,8 @@ several groups); E is ``+inf`` at every node from which the task may never end (
 The engine owns the compiled cost kernels (the optimum's branch-and-bound search in
 :mod:`vaplan.planners.optimum` is built on them): ``_compiled`` lays the task out as flat arrays
 (:class:`CompiledTask`), ``_kernels`` holds the acyclic sweeps and the group rule, ``_batch`` the
-analysis kernels, ``_loops`` the loop solver and ``_traps`` the never-ending-loop checks; the
-planners and the analysis package reach them through :mod:`vaplan.engine.kernels`, everything else
+analysis kernels, ``_loops`` the loop solver (the never-ending-loop checks are the model's,
+:mod:`vaplan.model._ending`, re-exported here); the planners and the analysis package reach them through :mod:`vaplan.engine.kernels`, everything else
 through the names below. :mod:`vaplan.engine.reference` is the plain evaluator they are tested
 against.
 """
@@ -23,9 +23,8 @@ import numpy as np
 
 from vaplan.engine import _kernels as K
 from vaplan.engine._compiled import CompiledTask, KernelArrays, compile_task
-from vaplan.engine._traps import never_ending_loops, trapped_plan
 from vaplan.errors import PlanError
-from vaplan.model import Task
+from vaplan.model import Task, never_ending_loops, trapped_plan
 
 __all__ = ["CostResult", "expected_cost", "compile_task", "CompiledTask", "plan_vector", "evaluate_vector", "ties",
            "evaluate_plan", "cheapest_group", "chosen_groups", "REL_TIE", "json_number",
