@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import os
 import pathlib
+import resource
 import statistics
 import subprocess
 import sys
@@ -27,6 +28,9 @@ REPEATS = int(os.environ.get("VAPLAN_BENCH_CLI_REPEATS", "7"))
 
 #: command -> target (s) on a bundled example (``--help`` and ``check`` on any task).
 TARGETS = {"--help": 0.15, "check": 0.25, "levels": 0.4, "cost": 0.4, "optimum": 0.4}
+
+
+NUMPY = "python -c 'import numpy'"
 
 
 def _vaplan() -> list[str]:
@@ -51,7 +55,7 @@ def commands() -> dict[str, list[str]]:
     """Row name -> argv, baselines first."""
     exe = _vaplan()
     out = {"python -c pass": [sys.executable, "-c", "pass"],
-           "python -c 'import numpy'": [sys.executable, "-c", "import numpy"],
+           NUMPY: [sys.executable, "-c", "import numpy"],
            "vaplan --help": [*exe, "--help"]}
     files = [task_20(), *sorted(EXAMPLES.glob("*.yaml"))]
     for cmd in ("check", "levels", "cost", "optimum"):
@@ -60,26 +64,32 @@ def commands() -> dict[str, list[str]]:
     return out
 
 
-def _time(argv: list[str]) -> float:
+def _time(argv: list[str]) -> tuple[float, float]:
+    """Wall and CPU seconds (user + system) of one process running ``argv``."""
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True)
-    return time.perf_counter() - t
+    wall = time.perf_counter() - t
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
 
 
 def run(repeats: int = REPEATS) -> list[dict]:
     cmds = commands()
     for argv in cmds.values():  # warm: file caches, byte code, numba's on-disk cache
         _time(argv)
-    times: dict[str, list[float]] = {k: [] for k in cmds}
+    times: dict[str, list[tuple[float, float]]] = {k: [] for k in cmds}
     for _ in range(repeats):
         for name, argv in cmds.items():
             times[name].append(_time(argv))
-    med = {k: statistics.median(v) for k, v in times.items()}
-    t_pass, t_numpy = med["python -c pass"], med["python -c 'import numpy'"]
+    med = {k: statistics.median(w for w, _ in v) for k, v in times.items()}
+    cpu = {k: statistics.median(c for _, c in v) for k, v in times.items()}
+    t_pass, t_numpy = med["python -c pass"], med[NUMPY]
     rows = [{"benchmark": "cli: python -c pass", "median_s": t_pass, "target": None, "baseline": None,
-             "ratio": None, "note": "interpreter start-up"},
+             "ratio": None, "note": f"cpu {cpu['python -c pass']:.3f} s"},
             {"benchmark": "cli: python -c 'import numpy'", "median_s": t_numpy, "target": None,
-             "baseline": "python -c pass", "ratio": t_numpy / t_pass, "note": ""}]
+             "baseline": "python -c pass", "ratio": t_numpy / t_pass,
+             "note": f"cpu {cpu[NUMPY]:.3f} s"}]
     for name, t in med.items():
         if not name.startswith("vaplan"):
             continue
@@ -89,7 +99,7 @@ def run(repeats: int = REPEATS) -> list[dict]:
         rows.append({"benchmark": f"cli: {name}", "median_s": t,
                      "target": f"<= {target} s" if on_example else None,
                      "baseline": "python -c 'import numpy'", "ratio": t / t_numpy,
-                     "note": f"{t - t_pass:.3f} s over python -c pass"
+                     "note": f"{t - t_pass:.3f} s over python -c pass; cpu {cpu[name]:.3f} s"
                              + ("" if t <= target or not on_example else "; OVER TARGET")})
     return rows
 
@@ -101,8 +111,8 @@ def import_breakdown(argv: list[str]) -> dict[str, float]:
     err = subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env).stderr
     out: dict[str, float] = {}
     for line in err.splitlines():  # "import time: <self us> | <cumulative us> | <indent><module>"
-        head, _, name = line.partition("|")[0], None, line.rpartition("|")[2].strip()
-        self_us = head.removeprefix("import time:").strip()
+        self_us = line.partition("|")[0].removeprefix("import time:").strip()
+        name = line.rpartition("|")[2].strip()
         if not self_us.isdigit():  # the header line, or a command's own stderr
             continue
         parts = name.split(".")

@@ -87,14 +87,16 @@ def _simulate(args) -> int:
     finally:
         rec.close()
     if args.json:
-        sys.stdout.write(json.dumps(res.to_dict(), indent=2) + "\n")
+        from vaplan.cli._output import print_json
+
+        print_json(res.to_dict())
         return 0
     unit = f" {task.units}" if task.units else ""
     lv = "" if res.level is None else f" level {res.level}"
     if spec.kind == "optimal":
         lv += f" (optimal of {len(levels(task).levels)} levels)"
     plan = ", ".join(res.plan) or "none"
-    print(f"{task.name}: {res.policy}{lv}; autonomous: {plan}")
+    print(f"{task.name}: {res.policy}{lv}; autonomous: {plan}; seed {args.seed}")
     capped = f", aborted at a cap {res.aborted}" if res.aborted else ""
     print(f"  trials {res.trials} (success {res.successes}, fault {res.faults}{capped}), {res.n_events} "
           f"executions in {res.seconds:.2f} s")
@@ -105,9 +107,10 @@ def _simulate(args) -> int:
               "(--max-failures)")
     else:
         print("  measured mean trial cost never finishes")
-    pred = f"{res.predicted:.4g}{unit}   z = {res.z:+.2f}" if res.z is not None else (
-        f"{res.predicted:.4g}{unit}" if res.finishes else "never finishes")
-    print(f"  predicted E(start)       {pred}")
+    print(f"  predicted E(start)       {f'{res.predicted:.4g}{unit}' if res.finishes else 'never finishes'}")
+    if res.z is not None:
+        print(f"  z = {res.z:+.2f}                a sampling statistic, (measured - predicted) / s.e.: "
+              f"two-sided p = {res.z_p_value:.2g} under the model")
     print(f"  success probability      {res.success_probability:.4g} predicted, {res.measured_success:.4g} measured")
     from vaplan.data.store import redact_url
 

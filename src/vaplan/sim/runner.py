@@ -122,6 +122,8 @@ class SimulationResult:
         The predicted probability of reaching a goal.
     aborted : int
         Trials stopped by a per-trial cap.
+    seed : int or None
+        The run's seed (None when not recorded).
     """
 
     task: str
@@ -140,6 +142,7 @@ class SimulationResult:
     costs: tuple[float, ...] = field(repr=False, default=())
     success_probability: float = 1.0  # predicted P(reach a goal) of the plan
     aborted: int = 0  # trials ended by a per-trial cap of FailureHandling
+    seed: int | None = None
 
     @property
     def finishes(self) -> bool:
@@ -164,6 +167,13 @@ class SimulationResult:
             return None
         return (self.mean_cost - self.predicted) / self.stderr if self.stderr > 0 else 0.0
 
+    @property
+    def z_p_value(self) -> float | None:
+        """The two-sided p-value of :attr:`z` under the model (``P(|Z| >= |z|)``, Z standard normal):
+        how often sampling alone gives a mean this far from the prediction."""
+        z = self.z
+        return None if z is None else math.erfc(abs(z) / math.sqrt(2.0))
+
     def to_dict(self) -> dict[str, Any]:
         """The JSON of ``vaplan simulate --json`` (``predicted``, ``measured``, ``stderr``, ``z``:
         ``null`` when the plan never finishes or a trial was aborted by a cap)."""
@@ -174,7 +184,8 @@ class SimulationResult:
                 "stderr": self.stderr if measured is not None else None,
                 "predicted": self.predicted if self.finishes else None,
                 "success_probability": self.success_probability, "measured_success": self.measured_success,
-                "z": self.z, "seconds": self.seconds, "run_id": self.run_id,
+                "z": self.z, "z_p_value": self.z_p_value, "seed": self.seed, "seconds": self.seconds,
+                "run_id": self.run_id,
                 "executions_per_second": self.n_events / self.seconds if self.seconds > 0 else None}
 
 
@@ -340,7 +351,8 @@ def simulate(task: Task, policy: PolicySpec | Policy, *, trials: int, operators:
                             successes=succ, faults=n - succ - aborted, n_events=sum(r["n"] for r in results.values()),
                             mean_cost=mean, stderr=math.sqrt(var / n), predicted=predicted, seconds=seconds,
                             run_id=run_id, costs=tuple(costs),
-                            success_probability=float(getattr(pred, "success_probability", 1.0)), aborted=aborted)
+                            success_probability=float(getattr(pred, "success_probability", 1.0)), aborted=aborted,
+                            seed=seed)
 
 
 def summarize_store(rows: list[Mapping[str, Any]]) -> dict[tuple, tuple[int, float, float]]:
