@@ -18,6 +18,9 @@ Where the jobs run (``scheduler`` / ``local``):
   goes into the compiled kernels (all ``nogil``), not into Python.
 - ``local="sync"``: the jobs one after the other in this thread, numba on one thread (the
   sequential reference: one core, as each worker runs them).
+- ``local=None``: no Dask at all, the jobs one after the other in this thread with numba's threads
+  as they are (what the CLI does without ``--scheduler``, ``--local`` or ``--workers``: a small
+  sweep must not pay a cluster's start-up).
 
 Why workers used to make sweeps slower (measured on the 3,000-node, K=20 task of the benchmark):
 the task travelled as YAML text in *every* job and was parsed again wherever the per-process cache
@@ -58,9 +61,12 @@ import uuid
 from collections import OrderedDict
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from vaplan.errors import InputError, require
+
+if TYPE_CHECKING:  # pragma: no cover - loaded on first use (module __getattr__)
+    from vaplan._dask_plugins import WarmUp
 
 __all__ = ["LOCAL", "Shared", "task_shared", "imap", "run_jobs", "client", "WarmUp", "warm_up", "shutdown",
            "received", "cpu_seconds", "LoopbackCluster", "dask_setup", "restore_malloc", "COMPUTE_THREADS", "TASK_SECONDS", "RECEIVED"]
@@ -302,60 +308,13 @@ def dask_setup(worker=None) -> None:
     warm_up()
 
 
-try:  # the plugin base class; vaplan works without distributed (sync runs)
-    from distributed.diagnostics.plugin import WorkerPlugin as _PluginBase
-except ImportError:  # pragma: no cover - distributed is a declared dependency of the dask extra
-    _PluginBase = object
+def __getattr__(name: str):
+    # the worker plugins subclass distributed's WorkerPlugin, so they load with Dask, not with this module
+    if name == "WarmUp":
+        from vaplan._dask_plugins import WarmUp
 
-
-class WarmUp(_PluginBase):
-    """Dask worker plugin: :func:`warm_up` once when a worker (or a restarted one) starts."""
-
-    idempotent = True
-    name = "vaplan-warm-up"
-
-    def setup(self, worker=None) -> None:
-        warm_up()
-
-
-class _Install(_PluginBase):
-    """Worker plugin carrying one :class:`Shared`: the scheduler sends it to every worker once,
-    including workers that join or restart later; removed again when the sweep ends."""
-
-    idempotent = True
-
-    def __init__(self, shared: Shared):
-        self.shared = shared
-        self.name = f"vaplan-shared-{shared.key}"
-
-    def setup(self, worker=None) -> None:
-        with _BUILD:
-            _PAYLOADS[self.shared.key] = self.shared
-
-    def teardown(self, worker=None) -> None:
-        with _BUILD:
-            _PAYLOADS.pop(self.shared.key, None)
-
-
-class _DieWithParent(_PluginBase):
-    """Dask worker plugin of the local process clusters: a worker ends when the process that
-    started the cluster dies, even by ``kill -9`` (:func:`vaplan._process.die_with_parent`), so a
-    killed ``vaplan simulate --workers N`` leaves no orphans. Workers of a cluster the user
-    started (``--scheduler``) are not its children and are left alone."""
-
-    idempotent = True
-    name = "vaplan-die-with-parent"
-
-    def __init__(self, parent_pid: int):
-        self.parent_pid = parent_pid
-
-    def setup(self, worker=None) -> None:
-        import os
-
-        if os.getppid() == self.parent_pid:
-            from vaplan._process import die_with_parent
-
-            die_with_parent(self.parent_pid)
+        return WarmUp
+    raise AttributeError(f"module 'vaplan.parallel' has no attribute {name!r}")
 
 
 @contextmanager
@@ -417,6 +376,8 @@ def _local_client(local: str, workers: int | None):
     """A client of this session's local cluster of that kind and size (started on first use)."""
     distributed = require("distributed", "dask")
     import logging
+
+    from vaplan._dask_plugins import WarmUp, _DieWithParent
 
     n = workers or _default_workers()
     with _CLUSTER_LOCK:
@@ -498,6 +459,8 @@ def client(scheduler: str | None = None, local: str = "threads", workers: int | 
         distributed = require("distributed", "dask")
         import dask
 
+        from vaplan._dask_plugins import WarmUp
+
         timeout = dask.config.get("distributed.comm.timeouts.connect", "30s")
         try:
             c = distributed.Client(scheduler, timeout=timeout, set_as_default=False)
@@ -519,7 +482,7 @@ def _slots(c) -> int:
 
 
 def imap(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = None, scheduler: str | None = None,
-         local: str = "threads", workers: int | None = None, progress: Callable[[int], None] | None = None,
+         local: str | None = "threads", workers: int | None = None, progress: Callable[[int], None] | None = None,
          window: int | None = None) -> Iterator[tuple[int, Any]]:
     """Yield ``(i, func(shared.value(), jobs[i]))`` (or ``func(jobs[i])`` without ``shared``) as
     jobs finish.
@@ -541,8 +504,9 @@ def imap(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = None, s
         Data every job needs, shipped once per worker (passed as ``func``'s first argument).
     scheduler : str or None, default None
         A Dask scheduler address (see :func:`client`).
-    local : {"threads", "processes"}, default "threads"
-        The local cluster's kind when there is no ``scheduler``.
+    local : {"threads", "processes", "sync"} or None, default "threads"
+        The local cluster's kind when there is no ``scheduler``; ``"sync"`` and None run the jobs
+        in this thread (``"sync"`` with numba on one thread, None with its threads unchanged).
     workers : int or None, default None
         Local workers.
     progress : callable or None, default None
@@ -558,9 +522,9 @@ def imap(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = None, s
     jobs = list(jobs)
     if not jobs:
         return
-    if not scheduler and local not in LOCAL:
+    if not scheduler and local is not None and local not in LOCAL:
         raise InputError(f"local scheduler must be one of {', '.join(LOCAL)}, got {local!r}", place="--local")
-    if not scheduler and (local == "sync" or len(jobs) == 1):
+    if not scheduler and (local in (None, "sync") or len(jobs) == 1):
         # sync is the sequential reference: one job after the other on one core, as each worker
         # runs them; a lone job of the other modes keeps numba's threads
         value = None if shared is None else shared.value()
@@ -572,6 +536,8 @@ def imap(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = None, s
                 progress(i + 1)
         return
     distributed = require("distributed", "dask")
+    from vaplan._dask_plugins import _Install
+
     with client(scheduler, local, workers) as c:
         remote = None
         if shared is not None:
@@ -631,7 +597,7 @@ def imap(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = None, s
 
 
 def run_jobs(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = None, scheduler: str | None = None,
-             local: str = "threads", workers: int | None = None, progress: Callable[[int], None] | None = None
+             local: str | None = "threads", workers: int | None = None, progress: Callable[[int], None] | None = None
              ) -> list:
     """``[func(job) for job in jobs]`` (``func(shared.value(), job)`` with ``shared``) on Dask.
 
@@ -645,8 +611,8 @@ def run_jobs(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = Non
         Data every job needs (see :func:`imap`).
     scheduler : str or None, default None
         A Dask scheduler address.
-    local : {"threads", "processes"}, default "threads"
-        The local cluster's kind.
+    local : {"threads", "processes", "sync"} or None, default "threads"
+        The local cluster's kind (see :func:`imap`).
     workers : int or None, default None
         Local workers.
     progress : callable or None, default None

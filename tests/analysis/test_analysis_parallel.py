@@ -99,7 +99,7 @@ from vaplan import parallel
 def faults():
     f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
     for _ in range(50):
-        a = np.ones(1 << 19)  # 4 MB, freed again
+        a = np.ones(1 << 18)  # 2 MB, freed again (under numpy's 4 MB huge-page threshold)
         del a
     return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0
 before = faults()
@@ -111,8 +111,10 @@ print(json.dumps([before, restored, faults()]))
 
 @pytest.mark.parametrize("env", ["65536", None])
 def test_restore_malloc_undoes_dasks_trim_threshold(env):
-    """With Dask's MALLOC_TRIM_THRESHOLD_ every 4 MB array faults its pages in again; after
-    restore_malloc (which warm_up calls on every worker) a reused one does not."""
+    """With Dask's MALLOC_TRIM_THRESHOLD_ every 2 MB array faults its pages in again; after
+    restore_malloc (which warm_up calls on every worker) a reused one does not. (Arrays of 4 MB and
+    more get huge pages when the mapping happens to be aligned, which depends on what else the
+    process has mapped, so they would make the count a matter of luck.)"""
     import subprocess
     import sys
 
@@ -123,7 +125,7 @@ def test_restore_malloc_undoes_dasks_trim_threshold(env):
     before, restored, after = json.loads(out.stdout)
     assert restored is (env is not None)
     if env is not None:
-        assert before > 10_000  # 50 x 1,024 pages
+        assert before > 10_000  # 50 x 512 pages
     assert after < 100
 
 
