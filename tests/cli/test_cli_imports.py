@@ -15,7 +15,8 @@ from vaplan.model import parse_task, write_task
 from vaplan.testing import random_task_dict
 
 #: vaplan modules the parser may import: the command modules and what their tops import.
-LIGHT = {"vaplan", "vaplan.cli", "vaplan.errors", "vaplan._checks", "vaplan._files", *COMMAND_MODULES}
+LIGHT = {"vaplan", "vaplan.cli", "vaplan.cli._output", "vaplan.errors", "vaplan._checks", "vaplan._files",
+         *COMMAND_MODULES}
 #: Third-party packages only a command that needs them may import.
 EXTRAS = ("numpy", "numba", "llvmlite", "scipy", "matplotlib", "fastapi", "starlette", "uvicorn", "mujoco",
           "dask", "distributed", "pyarrow", "pandas", "sqlalchemy", "psycopg", "rospy", "cyclonedds", "zenoh",
@@ -94,3 +95,10 @@ def test_planner_commands_load_no_extra_they_do_not_use(cmd, examples_dir):
     mods = _modules(cmd, str(examples_dir / "pick_and_place_vap.yaml"))
     extras = {m.split(".")[0] for m in mods} & set(EXTRAS)
     assert extras <= {"numpy", "numba", "llvmlite", "scipy", "yaml"}, extras  # the engine's own
+
+
+def test_a_small_sweep_runs_in_process_without_dask(examples_dir):
+    files = [str(examples_dir / "disinfection.yaml"), str(examples_dir / "disinfection_low_performer.yaml")]
+    for argv in (["sweep", *files], ["sweep", files[0], "--grid", "nodes.align.manual.cost=30,40"]):
+        mods = _modules(*argv)
+        assert not {m.split(".")[0] for m in mods} & {"dask", "distributed"}, argv

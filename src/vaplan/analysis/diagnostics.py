@@ -163,6 +163,29 @@ class Diagnostics:
     def optimal_level(self) -> int:
         return self.levels.optimal_level
 
+    @property
+    def eq336_unknown(self) -> str | None:
+        """Why :attr:`eq336_level` is None, in words (None when it is known)."""
+        if self.eq336_level is not None:
+            return None
+        if not self.eq336:
+            return "no switchable subtask"
+        if self.spread_source == "none":
+            return "no operator spread (give a trial store or one task file per operator)"
+        missing = [r.level for r in self.eq336 if r.difference is None]
+        unknown = [p for p in self.points if p.delta_mu is None]
+        out = []
+        spread = [L for L in missing if any(p.j > L for p in unknown)]
+        if spread:
+            out.append(f"no value at {_levels_phrase(spread)}: delta-mu(M_j) is unknown for "
+                       f"{', '.join(p.subtask for p in unknown)} (fewer than two operators with observed manual "
+                       "modules)")
+        fit = [L for L in missing if L not in spread]
+        if fit:
+            out.append(f"no value at {_levels_phrase(fit)}: the fit f_H is not positive there, so ln(f_H) is "
+                       "undefined")
+        return "; ".join(out)
+
     def fit_at(self, x) -> np.ndarray:
         """The fitted f_H at ``x`` (values of mu(A))."""
         return np.polyval(np.asarray(self.fit_coefficients), np.asarray(x, float))
@@ -179,7 +202,8 @@ class Diagnostics:
             "spread": self.spread, "spread_source": self.spread_source,
             "eq_3_36": {"rows": [{"level": r.level, "subtask": r.subtask, "mu_prime": r.mu_prime, "rhs": r.rhs,
                                   "difference": r.difference} for r in self.eq336],
-                        "closest_level": self.eq336_level, "mu_prime_monotone": self.mu_prime_monotone},
+                        "closest_level": self.eq336_level, "closest_level_unknown": self.eq336_unknown,
+                        "mu_prime_monotone": self.mu_prime_monotone},
             "robustness": {"plan_cost": self.plan_cost,
                            "rows": [{"j": r.j, "subtask": r.subtask, "mu_M": r.mu_m, "odds": _j(r.odds),
                                      "ratio": _j(r.ratio), "holds": r.holds} for r in self.robustness],
@@ -192,6 +216,10 @@ class Diagnostics:
             "greedy_gap": self.greedy_gap,
             "disagreements": list(self.disagreements),
         }
+
+
+def _levels_phrase(levels: Sequence[int]) -> str:
+    return f"level{'s' if len(levels) > 1 else ''} {', '.join(map(str, levels))}"
 
 
 def _j(x):

@@ -38,21 +38,27 @@ def _fmt(x) -> str:
 
 
 def _add_dask(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("scale-out (Dask)")
+    g = p.add_argument_group("scale-out (Dask)", "Without these options the jobs run in this process, one after "
+                             "the other (no Dask start-up); any of them runs them on Dask.")
     g.add_argument("--scheduler", metavar="ADDRESS",
-                   help="run the jobs on an existing Dask cluster (e.g. tcp://10.0.0.5:8786); default: local")
-    g.add_argument("--local", choices=("threads", "processes", "sync"), default="threads",
-                   help="local Dask scheduler when no --scheduler is given (default threads; sync: the jobs "
-                        "one after the other on one core)")
-    g.add_argument("--workers", type=int, default=None, help="local workers (default: one per core)")
-
-
-def _run(args, progress=None) -> dict:
-    return {"scheduler": args.scheduler, "local": args.local, "workers": args.workers, "progress": progress}
+                   help="run the jobs on an existing Dask cluster (e.g. tcp://10.0.0.5:8786)")
+    g.add_argument("--local", choices=("threads", "processes", "sync"), default=None,
+                   help="run the jobs on a local Dask cluster of threads or processes, or sync: one after "
+                        "the other on one core (default: in this process, without Dask; threads with "
+                        "--workers)")
+    g.add_argument("--workers", type=int, default=None,
+                   help="local Dask workers (default one per core when --local is given)")
 
 
 def _dask_requested(args) -> bool:
-    return bool(args.scheduler) or args.local != "threads" or args.workers is not None
+    return bool(args.scheduler) or args.local is not None or args.workers is not None
+
+
+def _run(args, progress=None) -> dict:
+    """The scale-out options of :mod:`vaplan.analysis.sweep` for the parsed arguments (``local=None``:
+    in this process)."""
+    local = (args.local or "threads") if _dask_requested(args) else None
+    return {"scheduler": args.scheduler, "local": local, "workers": args.workers, "progress": progress}
 
 
 class _Bar:
@@ -239,8 +245,8 @@ def print_diagnostics(diag, con) -> None:
         mark = " *" if diag.eq336_level == r.level else ""
         t.add_row(str(r.level), r.subtask, _fmt(r.mu_prime), _fmt(r.rhs), _fmt(r.difference) + mark)
     con.print(t)
-    con.print(f"mu' monotone: {'yes' if diag.mu_prime_monotone else 'no'}; closest to equality at level "
-              f"{diag.eq336_level if diag.eq336_level is not None else '- (no operator spread)'}")
+    closest = diag.eq336_level if diag.eq336_level is not None else f"- ({diag.eq336_unknown})"
+    con.print(f"mu' monotone: {'yes' if diag.mu_prime_monotone else 'no'}; closest to equality at level {closest}")
     t = Table(title=f"robustness, Eq. 3.44/3.45 (Table 5.6 layout; mu(P) = {_fmt(diag.plan_cost)})")
     for c in ("j", "subtask", "mu(M_j)", "(1 - r_j)/r_j", "sum mu(M)/mu(P)", "Eq. 3.44"):
         t.add_column(c, justify="right")
@@ -274,7 +280,7 @@ def _report(args) -> int:
     if args.store and "://" not in args.store and not pathlib.Path(args.store).exists():
         raise InputError("no such trial store", source=args.store, place="--store")
     task = _load(args.file)
-    run = {"scheduler": args.scheduler, "local": args.local, "workers": args.workers}
+    run = {k: v for k, v in _run(args).items() if k != "progress"}
     with _Bar("report", len(STEPS)) as bar:
         res = write_report(task, out, store=args.store, samples=args.samples, seed=args.seed, top=args.top,
                            progress=lambda step: bar.advance(f"report: {step}"), run=run)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
 from vaplan._checks import check_level
@@ -142,7 +141,8 @@ def register(sub) -> None:
                    help="simulated operators with skill and learning (default 0: the file's numbers exactly)")
     p.add_argument("--store", required=True, metavar="S", help="trial store: a SQLite file or sqlite:///path")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--workers", type=_positive, default=None, help="worker processes (default: CPU count)")
+    p.add_argument("--workers", type=_positive, default=None, help="worker processes (default: one per core, at most one per 500 trials: "
+                        "up to 500 trials run in this process)")
     p.add_argument("--scheduler", metavar="ADDRESS", default=None,
                    help="run the trial chunks on an existing Dask cluster (e.g. tcp://10.0.0.5:8786)")
     p.add_argument("--duration", choices=("gamma", "exponential", "lognormal", "fixed"), default="gamma",
