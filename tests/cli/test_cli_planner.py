@@ -26,6 +26,7 @@ def test_levels_json_is_the_api_dict(capsys, examples_dir):
     best = vaplan.optimum(task)
     assert doc == {**ladder.to_dict(), "global_optimum": best.to_dict(),
                    "greedy_gap": ladder.optimal.expected_cost - best.expected_cost}
+    assert doc == vaplan.levels(task, with_optimum="auto").to_dict()
 
 
 def test_levels_table_and_plot(capsys, examples_dir, tmp_path):
@@ -41,8 +42,11 @@ def test_cost_json(capsys, examples_dir):
     code, out, _ = run(capsys, "cost", f, "--autonomous", "P4,P5", "--json")
     d = json.loads(out)
     task = vaplan.load_task(f)
-    assert code == 0 and list(d) == ["expected_cost", "success_probability", "nodes"]
+    assert code == 0 and list(d)[:3] == ["expected_cost", "success_probability", "nodes"]  # additions only
     assert set(d["nodes"]) == set(task.nodes)
+    assert d["autonomous"] == ["P4", "P5"] and d["units"] == task.units
+    assert d["node_modes"]["S"] == {"subtask": None, "mode": "fixed"}
+    assert {d["node_modes"][n]["mode"] for n in task.nodes_of["P4"]} == {"autonomous"}
     assert d["expected_cost"] == pytest.approx(vaplan.expected_cost(task, ["P4", "P5"]).expected_cost)
 
 
@@ -74,7 +78,12 @@ nodes:
 def test_optimum_json_and_methods(capsys, examples_dir):
     f = str(examples_dir / "bin_picking_cluttered.yaml")
     d = json.loads(run(capsys, "optimum", f, "--json")[1])
-    assert list(d) == ["autonomous", "expected_cost", "success_probability", "method"] and d["method"] == "branch_and_bound"
+    assert list(d)[:4] == ["autonomous", "expected_cost", "success_probability", "method"]  # additions only
+    assert d["method"] == "branch_and_bound"
+    ladder = vaplan.levels(vaplan.load_task(f))
+    assert d["vap_optimal_level"] == ladder.optimal_level
+    assert d["vap_optimal_cost"] == pytest.approx(ladder.optimal.expected_cost)
+    assert d["greedy_gap"] == pytest.approx(ladder.optimal.expected_cost - d["expected_cost"], abs=1e-9)
     e = json.loads(run(capsys, "optimum", f, "--json", "--method", "exhaustive")[1])
     assert e["expected_cost"] == pytest.approx(d["expected_cost"])
     code, _, err = run(capsys, "optimum", f, "--method", "bellman")
@@ -118,8 +127,8 @@ def test_bad_arguments_are_exit_2(capsys, examples_dir):
 
 
 def test_levels_skips_a_costly_global_optimum(capsys, examples_dir, monkeypatch):
-    from vaplan.cli import planner
+    from vaplan.planners import vapplus
 
-    monkeypatch.setattr(planner, "LEVELS_OPTIMUM_MAX_REPEATED", 1)  # bin picking repeats P2 and P4
+    monkeypatch.setattr(vapplus, "OPTIMUM_MAX_REPEATED", 1)  # bin picking repeats P2 and P4
     code, out, _ = run(capsys, "levels", str(examples_dir / "bin_picking_cluttered.yaml"))
     assert code == 0 and "run `vaplan optimum`" in out

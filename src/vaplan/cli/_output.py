@@ -16,7 +16,8 @@ from typing import Any
 
 from vaplan._files import check_output
 
-__all__ = ["IMAGE_EXTS", "check_outputs", "dumps", "print_json", "escape", "print_table"]
+__all__ = ["IMAGE_EXTS", "check_outputs", "dumps", "print_json", "escape", "console", "add_wide", "print_table",
+           "print_rows", "plural", "written"]
 
 #: Image formats the plots can be written in (matplotlib's Agg, PDF, SVG and PS back ends).
 IMAGE_EXTS = (".png", ".pdf", ".svg", ".svgz", ".jpg", ".jpeg", ".eps", ".ps", ".tif", ".tiff", ".webp")
@@ -93,21 +94,47 @@ def escape(text: Any) -> str:
     return _escape(str(text))
 
 
+def console(*, wide: bool = False):
+    """The rich console a command prints its text on (stdout).
+
+    In a pipe, or with ``--wide``, nothing is wrapped or cut: lines and tables print at their
+    natural width (``soft_wrap`` is set, which :func:`print_table` reads). On a terminal long lines
+    wrap, a table too wide for it is split into column blocks, and a cell cut to fit ends in "…"
+    (the command then says that ``--wide`` prints it in full).
+    """
+    from rich.console import Console
+
+    con = Console(highlight=False)
+    if wide or not con.is_terminal:
+        con.soft_wrap = True
+    return con
+
+
+def add_wide(p) -> None:
+    """The ``--wide`` option of every command that prints tables."""
+    p.add_argument("--wide", action="store_true",
+                   help="on a terminal too, print tables at their full width, nothing cut (in a pipe they always are)")
+
+
 def print_table(console, make_table, n_columns: int) -> None:
     """Print a table of ``n_columns`` data columns without ever dropping one.
 
     ``make_table(lo, hi)`` builds a rich table of data columns ``lo..hi-1`` (plus any label
-    columns). In a pipe (not a terminal) the whole table is printed at its natural width; on a
-    terminal too narrow for it, it is printed as consecutive tables of as many columns as fit,
-    each saying which columns it holds.
+    columns). In a pipe or with ``--wide`` (``console.soft_wrap``) the whole table is printed at
+    its natural width, without trailing blanks; on a terminal too narrow for it, it is printed as
+    consecutive tables of as many columns as fit, each saying which columns it holds.
     """
+    import io
+
     from rich.console import Console
     from rich.measure import Measurement
 
-    if not console.is_terminal:
-        wide = Console(file=console.file, width=100_000, highlight=False, color_system=None,
-                       force_terminal=False, soft_wrap=False)
+    if console.soft_wrap or not console.is_terminal:
+        buf = io.StringIO()
+        wide = Console(file=buf, width=100_000, highlight=False, color_system=None, force_terminal=False,
+                       soft_wrap=False)
         wide.print(make_table(0, n_columns), crop=False)
+        console.file.write("".join(line.rstrip() + "\n" for line in buf.getvalue().splitlines()))
         return
 
     def fits(lo, hi):
@@ -126,3 +153,41 @@ def print_table(console, make_table, n_columns: int) -> None:
         t.caption = f"columns {lo + 1}-{hi} of {n_columns}"
         console.print(t)
         lo = hi
+
+
+def print_rows(console, title: str, header, rows, *, labels: int = 1, left=None) -> None:
+    """A table of text cells through :func:`print_table`, its title on a line of its own.
+
+    The first ``labels`` columns repeat in every column block, the others are split across blocks
+    on a narrow terminal. ``header`` names the columns, ``rows`` holds the cells (printed as text,
+    rich markup is not interpreted); the columns whose indices are in ``left`` (default: the label
+    columns) are left-aligned, the others right-aligned.
+    """
+    from rich.table import Table
+    from rich.text import Text
+
+    header = list(header)
+    left = set(range(labels)) if left is None else set(left)
+
+    def make(lo, hi):
+        t = Table()
+        cols = list(range(labels)) + list(range(labels + lo, labels + hi))
+        for c in cols:
+            t.add_column(Text(header[c]), justify="left" if c in left else "right")
+        for r in rows:
+            t.add_row(*[Text(str(r[c])) for c in cols])
+        return t
+
+    console.print(Text(title))
+    print_table(console, make, len(header) - labels)
+
+
+def plural(n: int, noun: str, many: str | None = None) -> str:
+    """``"1 trial"``, ``"2 trials"``: a count with its noun in agreement (``many``: an irregular plural)."""
+    return f"{n} {noun if n == 1 else (many or noun + 's')}"
+
+
+def written(path, what: str = "") -> None:
+    """Say on stderr that a file was written: ``<what> written to <path>`` (stdout stays the
+    command's output, JSON with ``--json``)."""
+    print(f"{what + ' ' if what else ''}written to {path}", file=sys.stderr)

@@ -8,6 +8,7 @@ import os
 import sys
 
 from vaplan._checks import check_level
+from vaplan.cli._output import add_wide, escape, plural, written
 from vaplan.errors import InputError, PlanError, VaplanError
 
 __all__ = ["register"]
@@ -20,13 +21,10 @@ def _load(path: str):
     return load_task(path)
 
 
-def _console():
-    from rich.console import Console
+def _console(args):
+    from vaplan.cli._output import console
 
-    con = Console(highlight=False)
-    if not con.is_terminal:  # in a pipe: lines are never wrapped (tables print at full width)
-        con.soft_wrap = True
-    return con
+    return console(wide=getattr(args, "wide", False))
 
 
 def _print_json(obj) -> None:
@@ -48,50 +46,40 @@ def _subtask_list(task, text: str | None, path: str, flag: str) -> list[str]:
     return names
 
 
-def _gap(a: float, b: float) -> str:
-    """The greedy gap ``a - b`` (0 when both plans never finish)."""
-    return _fmt(0.0 if a == b else a - b)
+def _unit(task) -> str:
+    return f" {escape(task.units)}" if task.units else ""
 
 
-def _fmt(x: float) -> str:
+def json_number(x: float | None) -> float | None:
+    """A number for JSON: ``None`` for None and non-finite values (never finishes)."""
+    import math
+
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def _fmt(x: float | None) -> str:
     """A cost for the tables: ``+inf`` (a plan that may never finish) is "never finishes"."""
+    if x is None:
+        return "-"
     if x == float("inf"):
         return "never finishes"
     return f"{x:.4g}" if abs(x) < 1e5 else f"{x:.6g}"
 
 
 # -- levels ----------------------------------------------------------------------------------------
-#: ``levels`` shows the global optimum beside the ladder unless more subtasks than this repeat at
-#: several switchable nodes (branch and bound is exact but can then take long; ``vaplan optimum`` runs it).
-LEVELS_OPTIMUM_MAX_REPEATED = 16
-
-
-def _global_optimum(task):
-    from vaplan.engine import compile_task
-    from vaplan.planners import optimum
-    from vaplan.planners.optimum import repeated_subtasks
-
-    if len(repeated_subtasks(compile_task(task))) > LEVELS_OPTIMUM_MAX_REPEATED:
-        return None
-    return optimum(task)
-
-
 def _levels(args) -> int:
     from vaplan.planners import levels
 
     task = _load(args.file)
-    res = levels(task)
-    best = _global_optimum(task)
+    res = levels(task, with_optimum="auto")  # the global optimum beside the ladder, unless costly
+    best = res.global_optimum
     if args.plot:
         from vaplan.plots import plot_levels
 
         plot_levels(res, best, args.plot)
+        written(args.plot, "cost curve")
     if args.json:
-        doc = res.to_dict()
-        # everything the text shows: the global optimum beside the ladder and the greedy gap
-        doc["global_optimum"] = None if best is None else best.to_dict()
-        doc["greedy_gap"] = None if best is None else res.optimal.expected_cost - best.expected_cost
-        _print_json(doc)
+        _print_json(res.to_dict())
         return 0
     from rich import box
     from rich.markup import escape
@@ -101,9 +89,11 @@ def _levels(args) -> int:
 
     units = f" ({task.units})" if task.units else ""
     unit = f" {task.units}" if task.units else ""
-    con = _console()
+    con = _console(args)
     cell = max(len(_fmt(lv.expected_cost)) for lv in res.levels)
-    name_w = max(12, min(40, max(len(f"{s} {task.subtasks[s]}".strip()) for s in task.subtasks)))
+    longest = max(len(f"{s} {task.subtasks[s]}".strip()) for s in task.subtasks)
+    # on a terminal a long description is cut to fit (marked "…"); in a pipe or with --wide never
+    name_w = None if con.soft_wrap else max(12, min(40, longest))
     rows = []
     for s in task.subtasks:
         if s in task.switchable:
@@ -130,8 +120,7 @@ def _levels(args) -> int:
 
     print_table(con, make_table, len(res.levels))
     if best is not None:
-        glob = (f"global optimum E = {_fmt(best.expected_cost)} ({best.method}), "
-                f"greedy gap {_gap(res.optimal.expected_cost, best.expected_cost)}")
+        glob = f"global optimum E = {_fmt(best.expected_cost)} ({best.method}), greedy gap {_fmt(res.greedy_gap)}"
     else:
         glob = "global optimum not computed here (many repeated subtasks): run `vaplan optimum`"
     con.print(
@@ -139,43 +128,42 @@ def _levels(args) -> int:
         f"curve {'convex' if res.convex else '[yellow]not convex[/]'}; {glob}"
     )
     con.print("A/M: autonomous/manual at that level; a/m: fixed (not switchable) subtasks.")
-    if args.plot:
-        con.print(f"cost curve written to {args.plot}")
+    if name_w is not None and longest > name_w:
+        con.print(f"subtask descriptions cut to {name_w} characters (…): --wide prints them in full")
     return 0
 
 
 # -- cost ------------------------------------------------------------------------------------------
+def _modes(task, autonomous) -> dict[str, str]:
+    """Node id -> the mode the plan runs there (``goal`` at goals, ``fixed`` at fixed steps)."""
+    out = {}
+    for nid, n in task.nodes.items():
+        if n.is_goal:
+            out[nid] = "goal"
+        elif n.switchable:
+            out[nid] = "autonomous" if n.subtask in autonomous else "manual"
+        else:
+            out[nid] = next(iter(n.modes))
+    return out
+
+
 def _cost(args) -> int:
     from vaplan.engine import expected_cost
 
     task = _load(args.file)
     auto = _resolve_plan(task, args)
     res = expected_cost(task, auto)
-    if args.json:
-        _print_json(res.to_dict())
+    modes = _modes(task, res.autonomous)
+    if args.json:  # everything the table shows: the plan, the units, each node's subtask and mode
+        _print_json({**res.to_dict(), "autonomous": list(res.autonomous), "units": task.units,
+                     "node_modes": {nid: {"subtask": task.nodes[nid].subtask, "mode": m} for nid, m in modes.items()}})
         return 0
-    from rich.markup import escape
-    from rich.table import Table
+    rows = [(nid, task.nodes[nid].subtask or "", modes[nid], _fmt(val)) for nid, val in res.nodes.items()]
+    con = _console(args)
+    from vaplan.cli._output import print_rows
 
-    t = Table(title=escape(f"{task.name}: E(node) for autonomous = [{', '.join(res.autonomous)}]"),
-              title_justify="left")
-    t.add_column("node")
-    t.add_column("subtask")
-    t.add_column("mode")
-    t.add_column("E", justify="right")
-    for nid, val in res.nodes.items():
-        n = task.nodes[nid]
-        if n.is_goal:
-            mode = "goal"
-        elif n.switchable:
-            mode = "autonomous" if n.subtask in res.autonomous else "manual"
-        else:
-            mode = next(iter(n.modes))
-        t.add_row(escape(nid), escape(n.subtask or ""), mode, _fmt(val))
-    con = _console()
-    from vaplan.cli._output import print_table
-
-    print_table(con, lambda lo, hi: t, 1)
+    print_rows(con, f"{task.name}: E(node) for autonomous = [{', '.join(res.autonomous)}]",
+               ("node", "subtask", "mode", f"E{f' ({task.units})' if task.units else ''}"), rows, left=(0, 1, 2))
     unit = f" {task.units}" if task.units and res.finishes else ""
     con.print(f"expected cost E(start) = [bold]{_fmt(res.expected_cost)}[/]{unit}; "
               f"success probability {res.success_probability:.6g}")
@@ -191,19 +179,23 @@ def _optimum(args) -> int:
         best = optimum(task, method=args.method)
     except PlanError as exc:
         raise InputError(str(exc), source=args.file, place="--method") from None
+    import dataclasses
+
+    res = dataclasses.replace(levels(task), global_optimum=best)  # the VAP+ optimal level beside it
     if args.json:
-        _print_json(best.to_dict())
+        _print_json({**best.to_dict(), "units": task.units, "vap_optimal_level": res.optimal_level,
+                     "vap_optimal_cost": json_number(res.optimal.expected_cost),
+                     "greedy_gap": json_number(res.greedy_gap)})
         return 0
-    res = levels(task)
-    con = _console()
+    con = _console(args)
     from rich.markup import escape
 
     con.print(f"[bold]{escape(task.name)}[/]: global optimum by {best.method}")
     con.print(escape(f"  autonomous: {', '.join(best.autonomous) or '(none)'}"))
-    con.print(f"  expected cost: [bold]{_fmt(best.expected_cost)}[/] {task.units or ''}")
+    con.print(f"  expected cost: [bold]{_fmt(best.expected_cost)}[/]{_unit(task)}")
     con.print(f"  success probability: {best.success_probability:.6g}")
-    con.print(f"  VAP+ optimal level {res.optimal_level}: {_fmt(res.optimal.expected_cost)} "
-              f"(gap {_gap(res.optimal.expected_cost, best.expected_cost)})")
+    con.print(f"  VAP+ optimal level {res.optimal_level}: {_fmt(res.optimal.expected_cost)}{_unit(task)} "
+              f"(greedy gap {_fmt(res.greedy_gap)})")
     return 0
 
 
@@ -216,16 +208,12 @@ def _vap(args) -> int:
     if args.json:
         _print_json(res.to_dict())
         return 0
-    from rich.markup import escape
-    from rich.table import Table
+    from vaplan.cli._output import print_rows
 
-    t = Table(title=escape(f"{task.name}: VAP levels (ranking: {', '.join(res.ranking)})"), title_justify="left")
-    for col in ("A_L", "autonomous", "P(goal) (2.6)", "total cost (2.7)", "E(start)"):
-        t.add_column(col, justify="right" if col != "autonomous" else "left")
-    for lv in res.levels:
-        t.add_row(str(lv.level), ", ".join(lv.autonomous) or "-", f"{lv.success_probability:.4f}",
-                  _fmt(lv.total_cost), _fmt(lv.expected_cost))
-    _console().print(t)
+    rows = [(str(lv.level), ", ".join(lv.autonomous) or "-", f"{lv.success_probability:.4f}", _fmt(lv.total_cost),
+             _fmt(lv.expected_cost)) for lv in res.levels]
+    print_rows(_console(args), f"{task.name}: VAP levels (ranking: {', '.join(res.ranking)})",
+               ("A_L", "autonomous", "P(goal) (2.6)", "total cost (2.7)", "E(start)"), rows, left=(1,))
     return 0
 
 
@@ -257,6 +245,7 @@ def _check(args) -> int:
         "task": task.name,
         "units": task.units,
         "nodes": len(task.nodes),
+        "start": task.start,
         "goals": list(task.goals),
         "outcomes": n_out,
         "subtasks": len(task.subtasks),
@@ -269,12 +258,14 @@ def _check(args) -> int:
     if args.json:
         _print_json(summary)
         return 0
-    con = _console()
+    con = _console(args)
     from rich.markup import escape
 
-    con.print(f"[green]ok[/] {escape(f'{args.file}: {task.name!r}')}")
-    con.print(f"  {len(task.nodes)} nodes ({len(task.goals)} goal), {n_out} outcomes, start {task.start!r}", markup=False)
-    con.print(f"  {len(task.subtasks)} subtasks; K = {len(task.switchable)} switchable: {', '.join(task.switchable) or '-'}", markup=False)
+    con.print(f"[green]ok[/] {escape(f'{args.file}: {task.name}')}")
+    con.print(f"  {plural(len(task.nodes), 'node')} ({plural(len(task.goals), 'goal')}), {plural(n_out, 'outcome')}, "
+              f"start {task.start}", markup=False)
+    con.print(f"  {plural(len(task.subtasks), 'subtask')}; K = {len(task.switchable)} switchable: "
+              f"{', '.join(task.switchable) or '-'}", markup=False)
     if task.fixed_subtasks:
         con.print("  fixed: " + ", ".join(f"{s} ({k})" for s, k in task.fixed_subtasks.items()), markup=False)
     if rep:
@@ -371,10 +362,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = add("levels", "VAP+ ladder of autonomy levels (Alg. 3.1) and the optimal level", _levels)
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--plot", metavar="PNG", help="write the cost curve over the levels")
+    add_wide(p)
 
     p = add("cost", "expected cost E(start) of one plan (Eq. 3.8-3.15), and E at every node", _cost)
     _plan_options(p)
     p.add_argument("--json", action="store_true", help="print the result as JSON")
+    add_wide(p)
 
     p = add("optimum", "exact global optimum over all 2^K plans", _optimum)
     p.add_argument("--method", default="auto", help="auto | bellman | branch_and_bound | exhaustive")
@@ -382,6 +375,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = add("vap", "VAP levels of a sequential task (Ch. 2, Eq. 2.5-2.7)", _vap)
     p.add_argument("--json", action="store_true", help="print the result as JSON")
+    add_wide(p)
 
     p = add("check", "validate a task file and summarise it", _check)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")

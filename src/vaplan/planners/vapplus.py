@@ -6,6 +6,7 @@ import dataclasses
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -20,7 +21,15 @@ from vaplan.engine import (
 from vaplan.engine import kernels as K
 from vaplan.model import Task
 
-__all__ = ["Level", "LevelsResult", "levels", "ladder", "is_convex", "optimal_level", "affected_sets"]
+if TYPE_CHECKING:  # pragma: no cover
+    from vaplan.planners.optimum import OptimumResult
+
+__all__ = ["Level", "LevelsResult", "levels", "ladder", "is_convex", "optimal_level", "affected_sets",
+           "OPTIMUM_MAX_REPEATED"]
+
+#: ``levels(with_optimum="auto")`` computes the global optimum unless more subtasks than this repeat
+#: at several switchable nodes (branch and bound is exact but can then take long).
+OPTIMUM_MAX_REPEATED = 16
 
 #: ``levels(method="incremental")`` scores candidates by their regions unless those cover more than this
 #: fraction of (candidates x nodes); then full evaluations in parallel are cheaper.
@@ -89,6 +98,8 @@ class LevelsResult:
         The level with the lowest expected cost.
     convex : bool
         Whether the expected cost falls then rises along the ladder (one minimum).
+    global_optimum : OptimumResult or None
+        The exact optimum over all 2^K plans, when :func:`levels` was asked for it.
     """
 
     task: str
@@ -98,6 +109,16 @@ class LevelsResult:
     levels: tuple[Level, ...]
     optimal_level: int
     convex: bool
+    global_optimum: OptimumResult | None = dataclasses.field(default=None, repr=False)
+
+    @property
+    def greedy_gap(self) -> float | None:
+        """E of the optimal level minus the global optimum's (0 when they are equal, also when both
+        plans never finish); None without :attr:`global_optimum`."""
+        if self.global_optimum is None:
+            return None
+        a, b = self.optimal.expected_cost, self.global_optimum.expected_cost
+        return 0.0 if a == b else a - b
 
     @property
     def costs(self) -> np.ndarray:
@@ -114,8 +135,11 @@ class LevelsResult:
         -------
         dict
             Keys ``task``, ``units``, ``subtasks``, ``fixed``, ``levels`` (a list of
-            :meth:`Level.to_dict`), ``optimal_level`` and ``convex``.
+            :meth:`Level.to_dict`), ``optimal_level``, ``convex``, ``global_optimum``
+            (:meth:`OptimumResult.to_dict`, ``null`` when not computed) and ``greedy_gap`` (``null``
+            when not computed, or when the plans' costs cannot be subtracted).
         """
+        gap = self.greedy_gap
         return {
             "task": self.task,
             "units": self.units,
@@ -124,6 +148,8 @@ class LevelsResult:
             "levels": [lv.to_dict() for lv in self.levels],
             "optimal_level": self.optimal_level,
             "convex": self.convex,
+            "global_optimum": None if self.global_optimum is None else self.global_optimum.to_dict(),
+            "greedy_gap": None if gap is None or not np.isfinite(gap) else float(gap),
         }
 
     def __repr__(self) -> str:
@@ -238,7 +264,7 @@ def _score_full(args: KernelArrays, plan, cand, start, bufs, out) -> None:
         out[ix] = o
 
 
-def levels(task: Task, *, method: str = "incremental") -> LevelsResult:
+def levels(task: Task, *, method: str = "incremental", with_optimum: bool | str = False) -> LevelsResult:
     """Build all K+1 VAP+ levels (Alg. 3.1).
 
     Level 0 runs every switchable subtask manually. Level L+1 switches to autonomous the still-manual
@@ -252,12 +278,17 @@ def levels(task: Task, *, method: str = "incremental") -> LevelsResult:
     method : {"incremental", "naive"}, default "incremental"
         ``incremental`` re-evaluates only the nodes a candidate's switch can affect; ``naive``
         re-evaluates the whole graph for every candidate (the plain reading of Alg. 3.1).
+    with_optimum : bool or "auto", default False
+        Also compute the exact global optimum (:func:`vaplan.optimum`) for
+        :attr:`LevelsResult.global_optimum` and the greedy gap; ``"auto"`` does so unless more than
+        :data:`OPTIMUM_MAX_REPEATED` subtasks repeat at several switchable nodes (what ``vaplan
+        levels`` does).
 
     Returns
     -------
     LevelsResult
-        The K+1 levels, the optimal level and whether the curve is convex; ``to_dict()`` is the
-        JSON of ``vaplan levels --json``.
+        The K+1 levels, the optimal level and whether the curve is convex; with
+        ``with_optimum="auto"``, ``to_dict()`` is the JSON of ``vaplan levels --json``.
 
     Examples
     --------
@@ -275,7 +306,18 @@ def levels(task: Task, *, method: str = "incremental") -> LevelsResult:
     # ancestors have single-group modes) or re-evaluated on their ancestor sets, or, when those regions
     # cover most of the graph, by full evaluations over threads; the winner's level cost is always
     # re-evaluated, never extrapolated.
-    return _result(task, ladder(compile_task(task), method=method))
+    if with_optimum not in (True, False, "auto"):
+        from vaplan.errors import PlanError
+
+        raise PlanError(f"with_optimum must be True, False or 'auto', got {with_optimum!r}")
+    ct = compile_task(task)
+    res = _result(task, ladder(ct, method=method))
+    if with_optimum:
+        from vaplan.planners.optimum import optimum, repeated_subtasks
+
+        if with_optimum is True or len(repeated_subtasks(ct)) <= OPTIMUM_MAX_REPEATED:
+            res = dataclasses.replace(res, global_optimum=optimum(task))
+    return res
 
 
 def ladder(ct: CompiledTask, *, method: str = "incremental") -> list[Level]:
