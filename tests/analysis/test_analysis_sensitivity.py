@@ -76,15 +76,16 @@ def test_sensitivity_cli_json(capsys, tmp_path):
     doc = json.loads(capsys.readouterr().out)
     assert set(doc) == {"plan", "optimal_level", "parameters", "expected_cost", "success_probability"}
     assert doc["plan"] == list(vaplan.optimum(vaplan.load_task(EXAMPLES / "disinfection.yaml")).autonomous)
-    assert all(set(p) == {"path", "value", "low", "high", "stops_finishing_low", "stops_finishing_high"}
-               for p in doc["parameters"])
+    added = {"low_end", "high_end", "margin", "relative_margin", "defaulted"}  # additions, nothing removed
+    assert all(set(p) - {"flips_to"} == {"path", "value", "low", "high", "stops_finishing_low", "stops_finishing_high"}
+               | added for p in doc["parameters"])
     # an acyclic file keeps its JSON as it was
     flat = tmp_path / "flat.yaml"
     vaplan.write_task(random_task(8, 3, seed=4), flat)
     assert main(["sensitivity", str(flat), "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert set(doc) == {"plan", "optimal_level", "parameters"}
-    assert all(set(p) == {"path", "value", "low", "high"} for p in doc["parameters"])
+    assert all(set(p) - {"flips_to"} == {"path", "value", "low", "high"} | added for p in doc["parameters"])
 
 
 def test_sensitivity_cli_bad_file(tmp_path, capsys):

@@ -7,6 +7,7 @@ from vaplan.analysis.sensitivity import (
     ParamInterval,
     SensitivityResult,
     Threshold,
+    flip_plans,
     handover_threshold,
     sensitivity,
     tornado_plot,
@@ -15,5 +16,6 @@ from vaplan.analysis.uncertainty import UncertaintyResult, uncertainty
 
 __all__ = [
     "OnlinePlanner", "UncertaintyResult", "uncertainty",
-    "ParamInterval", "SensitivityResult", "Threshold", "sensitivity", "handover_threshold", "tornado_plot",
+    "ParamInterval", "SensitivityResult", "Threshold", "sensitivity", "handover_threshold", "flip_plans",
+    "tornado_plot",
 ]

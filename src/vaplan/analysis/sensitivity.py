@@ -62,7 +62,8 @@ from vaplan.planners import levels as _levels
 from vaplan.planners import optimum as _optimum
 from vaplan.planners.optimum import METHODS, repeated_subtasks
 
-__all__ = ["ParamInterval", "SensitivityResult", "Threshold", "sensitivity", "handover_threshold", "tornado_plot"]
+__all__ = ["ParamInterval", "SensitivityResult", "Threshold", "sensitivity", "handover_threshold", "flip_plans",
+           "tornado_plot"]
 
 UNBOUNDED_SPAN = 1e9
 MAX_STEPS = 200
@@ -102,11 +103,31 @@ class ParamInterval:
     def relative_margin(self) -> float:
         return self.margin / max(abs(self.value), 1e-12)
 
+    @property
+    def flips(self) -> bool:
+        """Whether some value in range flips the plan (at ``low`` or at ``high``)."""
+        return self.flips_low or self.flips_high
+
+    def end(self, side: str) -> str:
+        """What happens at the ``"low"`` or ``"high"`` end: ``"flip"`` (another plan is optimal
+        beyond it), ``"stops finishing"`` (the plan no longer ends with probability 1 there),
+        ``"unbounded"`` or ``"range end"`` (the format's limit, e.g. a cost of 0 or a p of 1)."""
+        if self.flips_low if side == "low" else self.flips_high:
+            return "flip"
+        if self.stops_finishing_low if side == "low" else self.stops_finishing_high:
+            return "stops finishing"
+        return "unbounded" if side == "high" and math.isinf(self.high) else "range end"
+
     def to_dict(self) -> dict:
         """JSON-ready: an unbounded ``high`` (``inf`` here) becomes ``None`` (JSON ``null``), so the
-        output is strict JSON (``Infinity`` is not)."""
+        output is strict JSON (``Infinity`` is not). ``low_end`` / ``high_end`` say what each end
+        is (:meth:`end`); ``margin`` is the smallest move that flips the plan (``null``: none
+        does) and ``relative_margin`` that move over ``|value|`` (``null`` also at a value of 0)."""
         high = None if math.isinf(self.high) else self.high
-        out = {"path": self.path, "value": self.value, "low": self.low, "high": high}
+        margin = None if math.isinf(self.margin) else self.margin
+        out = {"path": self.path, "value": self.value, "low": self.low, "high": high,
+               "low_end": self.end("low"), "high_end": self.end("high"), "margin": margin,
+               "relative_margin": None if margin is None or self.value == 0 else self.relative_margin}
         if self.stops_finishing_low or self.stops_finishing_high:
             out["stops_finishing_low"] = self.stops_finishing_low
             out["stops_finishing_high"] = self.stops_finishing_high
@@ -579,6 +600,43 @@ def _handover_loops(task: Task, path: str, subtask: str | None, direction: int |
             return Threshold(path, subtask, value, end, auto)
         u = nxt
     return Threshold(path, subtask, value, None, None)  # pragma: no cover
+
+
+def flip_plans(task: Task, interval: ParamInterval) -> dict[str, tuple[str, ...] | None]:
+    """The plans the optimum flips to just past each end of ``interval`` that is a flip.
+
+    Parameters
+    ----------
+    task : Task
+        The task the interval was computed on.
+    interval : ParamInterval
+        One parameter's optimality interval (:func:`sensitivity`).
+
+    Returns
+    -------
+    dict
+        ``{"low": plan, "high": plan}`` for the ends that flip: the exact optimum's autonomous
+        subtasks with the parameter a small step past that end (the first of steps of 1e-7, 1e-5 and
+        1e-3 relative that gives another plan; None if none does, e.g. a tie holds on).
+    """
+    best = set(_optimum(task).autonomous)
+    out: dict[str, tuple[str, ...] | None] = {}
+    for side, bound, sign, flips in (("low", interval.low, -1.0, interval.flips_low),
+                                     ("high", interval.high, 1.0, interval.flips_high)):
+        if not flips:
+            continue
+        out[side] = None
+        for step in (1e-7, 1e-5, 1e-3):
+            theta = bound + sign * step * max(1.0, abs(bound))
+            try:
+                moved = task.with_values({interval.path: theta})
+            except PlanError:  # past the format's range
+                break
+            plan = _optimum(moved).autonomous
+            if set(plan) != best:
+                out[side] = tuple(plan)
+                break
+    return out
 
 
 def tornado_plot(result: SensitivityResult, *, top: int = 15, ax=None):

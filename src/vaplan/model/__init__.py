@@ -7,6 +7,7 @@ import os
 
 from vaplan.errors import TaskFormatError
 from vaplan.model._ending import ending_nodes, never_ending_loops, trapped_plan
+from vaplan.model._given import given_parameters
 from vaplan.model._read import MAX_FILE_BYTES, MAX_YAML_BYTES, parse_text, read_document
 from vaplan.model._task import AUTONOMOUS, FIXED, MANUAL, Group, Mode, Node, Outcome, Task
 from vaplan.model._validate import ANNOTATIONS, FORMAT, SCHEMA, lint, validate
@@ -17,7 +18,7 @@ __all__ = [
     "MAX_FILE_BYTES", "MAX_YAML_BYTES",
     "Outcome", "Group", "Mode", "Node", "Task",
     "load_task", "parse_task", "loads_task", "lint", "task_to_dict", "dump_task", "write_task",
-    "ending_nodes", "never_ending_loops", "trapped_plan",
+    "ending_nodes", "never_ending_loops", "trapped_plan", "given_parameters",
 ]
 
 
