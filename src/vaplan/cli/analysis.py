@@ -8,6 +8,7 @@ import math
 import sys
 
 from vaplan._checks import check_int
+from vaplan.cli._output import add_wide, plural, print_rows, written
 from vaplan.errors import InputError
 
 __all__ = ["register"]
@@ -23,10 +24,10 @@ def _print_json(obj) -> None:
     sys.stdout.write(json.dumps(obj, indent=2) + "\n")
 
 
-def _console():
-    from rich.console import Console
+def _console(args):
+    from vaplan.cli._output import console
 
-    return Console(highlight=False)
+    return console(wide=getattr(args, "wide", False))
 
 
 def _fmt(x) -> str:
@@ -133,19 +134,54 @@ def _sensitivity(args) -> int:
 
         save_figure(fig, args.plot, dpi=120)
         plt.close(fig)
-    if args.json:
-        _print_json(res.to_dict())
-        return 0
-    from rich.table import Table
+        written(args.plot, "tornado plot")
+    from vaplan.analysis.sensitivity import flip_plans
+    from vaplan.model import given_parameters
 
-    con = _console()
-    con.print(f"optimal plan (exact): {', '.join(res.plan) or '(all manual)'}; VAP+ optimal level {res.optimal_level}")
-    table = Table(title="most sensitive parameters (smallest relative change that flips the plan)")
-    for col in ("parameter", "value", "low", "high", "margin"):
-        table.add_column(col, justify="left" if col == "parameter" else "right")
-    for p in res.ranking()[: args.top]:
-        table.add_row(p.path, _fmt(p.value), _fmt(p.low), _fmt(p.high), f"{100 * p.relative_margin:.3g} %")
-    con.print(table)
+    given = given_parameters(args.file)
+    shown = res.ranking()[: args.top]
+    flips = {p.path: flip_plans(task, p) for p in shown}
+    if args.json:  # the table's columns too: what each end is, the margin, the plans a flip leads to
+        doc = res.to_dict()
+        for p in doc["parameters"]:
+            p["defaulted"] = p["path"] not in given
+            if p["path"] in flips:
+                p["flips_to"] = {side: None if plan is None else list(plan) for side, plan in flips[p["path"]].items()}
+        _print_json(doc)
+        return 0
+    con = _console(args)
+
+    def end(p, side):
+        kind = p.end(side)
+        if kind != "flip":
+            return kind
+        plan = flips[p.path][side]
+        return "flip: ?" if plan is None else f"flip to {', '.join(plan) or '(all manual)'}"
+
+    def margin(p):
+        rel = "" if p.value == 0 else f" ({100 * p.relative_margin:.3g} %)"
+        return f"{_fmt(p.margin)}{rel}"
+
+    con.print(f"optimal plan (exact): {', '.join(res.plan) or '(all manual)'}; VAP+ optimal level {res.optimal_level}",
+              markup=False)
+    rows = [(p.path + (" (default)" if p.path not in given else ""), _fmt(p.value), _fmt(p.low), end(p, "low"),
+             _fmt(p.high), end(p, "high"), margin(p)) for p in shown]
+    print_rows(con, "most sensitive parameters: the smallest change that flips the exact optimum (relative to the "
+                    "value; absolute for a value of 0)",
+               ("parameter", "value", "low", "at low", "high", "at high", "margin"), rows, left=(0, 3, 5))
+    can = len(res.ranking())
+    never = len(res.parameters) - can
+    notes = []
+    if can > len(shown):
+        notes.append(f"{len(shown)} of the {plural(can, 'parameter')} that can flip the plan shown (--top N for more)")
+    if never:
+        notes.append(f"{plural(never, 'parameter')} never flip{'s' if never == 1 else ''} the plan within "
+                     f"{'its' if never == 1 else 'their'} range and {'is' if never == 1 else 'are'} not shown "
+                     "(all are in --json)")
+    if any(p.path not in given for p in shown):
+        notes.append("(default): not written in the file, the format's default value")
+    for note in notes:
+        con.print(note, markup=False)
     return 0
 
 
@@ -218,42 +254,37 @@ def _diagnostics(args) -> int:
                        degree=args.degree, direction=args.direction)
     if args.plot:
         plot_fh(diag, args.plot)
+        written(args.plot, "f_H plot")
     if args.json:
         _print_json(diag.to_dict())
         return 0
-    print_diagnostics(diag, _console())
+    print_diagnostics(diag, _console(args))
     return 0
 
 
 def print_diagnostics(diag, con) -> None:
     """Tables 5.5 and 5.6 (layouts of the thesis) and the verdicts, on a rich console."""
-    from rich.table import Table
+    from rich.markup import escape
 
-    con.print(f"[b]{diag.task}[/b]: the thesis' optimality heuristics (Ch. 3.4); greedy order "
-              f"{' '.join(diag.order)}; delta-mu from {diag.spread_source} ({diag.spread})")
-    t = Table(title="f_H points (Eq. 3.26/3.31), envelope f'_H and reductions r_j (Eq. 3.37-3.39)")
-    for c in ("j", "subtask", "mu(A_j)", "mu(M_j)", "fit f_H", "delta-mu(M_j)", "operators", "f'_H", "r_j"):
-        t.add_column(c, justify="right")
-    for p in diag.points:
-        t.add_row(str(p.j), p.subtask, _fmt(p.mu_a), _fmt(p.mu_m), _fmt(p.fit), _fmt(p.delta_mu), str(p.operators),
-                  _fmt(p.envelope), _fmt(p.r))
-    con.print(t)
-    t = Table(title="Eq. 3.36 per level (Table 5.5 layout)")
-    for c in ("A_L", "subtask", "mu'", "mu ln(f_H) int delta-mu", "difference"):
-        t.add_column(c, justify="right")
-    for r in diag.eq336:
-        mark = " *" if diag.eq336_level == r.level else ""
-        t.add_row(str(r.level), r.subtask, _fmt(r.mu_prime), _fmt(r.rhs), _fmt(r.difference) + mark)
-    con.print(t)
+    con.print(f"[b]{escape(diag.task)}[/b]: the thesis' optimality heuristics (Ch. 3.4); greedy order "
+              f"{escape(' '.join(diag.order))}; delta-mu from {diag.spread_source} ({diag.spread})")
+    print_rows(con, "f_H points (Eq. 3.26/3.31), envelope f'_H and reductions r_j (Eq. 3.37-3.39)",
+               ("j", "subtask", "mu(A_j)", "mu(M_j)", "fit f_H", "delta-mu(M_j)", "operators", "f'_H", "r_j"),
+               [(p.j, p.subtask, _fmt(p.mu_a), _fmt(p.mu_m), _fmt(p.fit), _fmt(p.delta_mu), p.operators,
+                 _fmt(p.envelope), _fmt(p.r)) for p in diag.points], labels=2, left=())
+    print_rows(con, "Eq. 3.36 per level (Table 5.5 layout)",
+               ("A_L", "subtask", "mu'", "mu ln(f_H) int delta-mu", "difference"),
+               [(r.level, r.subtask, _fmt(r.mu_prime), _fmt(r.rhs),
+                 _fmt(r.difference) + (" *" if diag.eq336_level == r.level else "")) for r in diag.eq336],
+               labels=2, left=())
     closest = diag.eq336_level if diag.eq336_level is not None else f"- ({diag.eq336_unknown})"
-    con.print(f"mu' monotone: {'yes' if diag.mu_prime_monotone else 'no'}; closest to equality at level {closest}")
-    t = Table(title=f"robustness, Eq. 3.44/3.45 (Table 5.6 layout; mu(P) = {_fmt(diag.plan_cost)})")
-    for c in ("j", "subtask", "mu(M_j)", "(1 - r_j)/r_j", "sum mu(M)/mu(P)", "Eq. 3.44"):
-        t.add_column(c, justify="right")
-    for r in diag.robustness:
-        t.add_row(str(r.j), r.subtask, _fmt(r.mu_m), _fmt(r.odds), _fmt(r.ratio),
-                  "-" if r.holds is None else ("holds" if r.holds else "fails"))
-    con.print(t)
+    con.print(f"mu' monotone: {'yes' if diag.mu_prime_monotone else 'no'}; closest to equality at level "
+              f"{escape(str(closest))}{' (*)' if diag.eq336_level is not None else ''}")
+    print_rows(con, f"robustness, Eq. 3.44/3.45 (Table 5.6 layout; mu(P) = {_fmt(diag.plan_cost)})",
+               ("j", "subtask", "mu(M_j)", "(1 - r_j)/r_j", "sum mu(M)/mu(P)", "Eq. 3.44"),
+               [(r.j, r.subtask, _fmt(r.mu_m), _fmt(r.odds), _fmt(r.ratio),
+                 "-" if r.holds is None else ("holds" if r.holds else "fails")) for r in diag.robustness],
+               labels=2, left=())
     if diag.reductions:
         con.print(f"Eq. 3.45: {_fmt(diag.lhs_345)} < {_fmt(diag.rhs_345)} ? {diag.verdict} "
                   f"({diag.reductions} reduction(s), envelope {diag.direction})")
@@ -287,6 +318,7 @@ def _report(args) -> int:
     print(res.html)
     for img in res.images:
         print(img)
+    written(res.html, f"report (with {plural(len(res.images), 'figure')} beside it)")
     return 0
 
 
@@ -363,6 +395,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--top", type=int, default=15, help="rows in the table and the plot (default 15)")
     p.add_argument("--handover", metavar="PATH",
                    help="how far must this parameter improve before the optimum runs its subtask autonomously?")
+    add_wide(p)
     _add_dask(p)
     p.set_defaults(handler=_sensitivity)
 
@@ -391,6 +424,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="monotonicity the envelope f'_H enforces")
     d.add_argument("--json", action="store_true", help="print the diagnostics as JSON")
     d.add_argument("--plot", metavar="PNG", help="write the f_H plot (Fig. 5.2 style)")
+    add_wide(d)
     d.set_defaults(handler=_diagnostics)
 
     r = sub.add_parser("report", help="one self-contained HTML report (levels, bands, f_H, Tables 5.5/5.6, tornado)",
