@@ -88,13 +88,19 @@ def check_output(path: str | os.PathLike, *, exts: Iterable[str] | None = None, 
     exts : iterable of str, optional
         Accepted extensions (lower case, with the dot); ``None`` accepts any.
     directory : bool
-        The output is a directory (created if missing; its parent must exist).
+        The output is a directory: created with any missing parents by its writer, so only the
+        nearest existing ancestor must be a directory. A file's own directory must exist.
     """
     p = os.fspath(path)
     if not p:
         raise InputError("empty output path", place=place)
     parent = os.path.dirname(os.path.abspath(p))
-    if not os.path.isdir(parent):
+    if directory:
+        while not os.path.lexists(parent) and os.path.dirname(parent) != parent:
+            parent = os.path.dirname(parent)
+        if not os.path.isdir(parent):
+            raise InputError(f"{parent!r} is not a directory", source=p, place=place)
+    elif not os.path.isdir(parent):
         raise InputError(f"directory {os.path.dirname(p) or parent!r} does not exist", source=p, place=place)
     try:
         st = os.stat(p)

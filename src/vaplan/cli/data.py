@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 
+from vaplan.cli._output import plural, print_json, written
 from vaplan.errors import InputError
 
 __all__ = ["register"]
@@ -93,14 +93,16 @@ def _cmd_import(args) -> int:
             s = import_file(st, f, task=task, fmt=args.format, topic=args.topic, progress=True,
                             task_id=args.task_id)
             summaries.append(s)
+    written(redact_url(args.store), plural(sum(s.added for s in summaries), 'event'))
     if args.json:
-        print(json.dumps({"imports": [s.to_dict() for s in summaries]}, indent=1))
+        print_json({"imports": [s.to_dict() for s in summaries]})
     else:
         for s in summaries:
             if s.skipped:
                 print(f"{s.file}: already imported (same content); nothing added")
                 continue
-            print(f"{s.file}: {s.rows} rows read, {s.added} added, {s.duplicates} duplicates, {s.rejected} rejected ({s.format})")
+            print(f"{s.file}: {plural(s.rows, 'row')} read, {s.added} added, {plural(s.duplicates, 'duplicate')}, "
+                  f"{s.rejected} rejected ({s.format})")
             for r in s.rejects[: args.show_rejects]:
                 print(f"  {r.file}: row {r.row}: {r.reason}")
             if len(s.rejects) > args.show_rejects:
@@ -120,7 +122,7 @@ def _cmd_export(args) -> int:
     with open_store(args.store, create=False) as st:
         tb = st.events(where=_where(args.where))
     n = write_events(tb, args.output, fmt=args.format)
-    print(f"{args.output}: {n} events", file=sys.stderr)
+    written(args.output, plural(n, "event"))
     return 0
 
 
@@ -155,10 +157,10 @@ def _cmd_synth(args) -> int:
     if args.store:
         with open_store(args.store) as st:
             s = st.add_table(tb, file=f"<synth {os.path.basename(args.task)} seed={args.seed}>", format="synth")
-        print(f"{redact_url(args.store)}: {s.added} events added ({tb.num_rows} generated)", file=sys.stderr)
+        written(redact_url(args.store), f"{plural(s.added, 'event')} (of {tb.num_rows} generated)")
     if args.output:
         write_events(tb, args.output)
-        print(f"{args.output}: {tb.num_rows} events from {args.trials} trials", file=sys.stderr)
+        written(args.output, f"{plural(tb.num_rows, 'event')} from {plural(args.trials, 'trial')}")
     if not args.store and not args.output:
         raise InputError("give -o FILE and/or --store S", place="trials synth")
     return 0
@@ -209,10 +211,13 @@ def _cmd_fit(args) -> int:
             write_task(group.task, path, header=header + f"\ngroup: {name}")
             files[name] = path
         out = {"output": args.output, "files": files}
-    if args.json:
-        print(json.dumps(out, indent=1))
+    if args.by:
+        for path in out["files"].values():
+            written(path, f"fitted task (from {plural(tb.num_rows, 'event')})")
     else:
-        print(f"{args.output}: fitted from {tb.num_rows} events", file=sys.stderr)
+        written(args.output, f"fitted task (from {plural(tb.num_rows, 'event')})")
+    if args.json:
+        print_json(out)
     return 0
 
 
@@ -250,8 +255,9 @@ def _cmd_compare(args) -> int:
                          "compare per level", source=redact_url(args.store))
     if args.plot:
         plot_compare(res, args.plot)
+        written(args.plot, "cost curves")
     if args.json:
-        print(json.dumps(res.to_dict(), indent=1))
+        print_json(res.to_dict())
         return 0
     u = f" ({task.units})" if task.units else ""
     print(f"{task.name}: predicted vs measured cost per autonomy level{u}")

@@ -4,6 +4,7 @@ the simulated cells."""
 from __future__ import annotations
 
 import json
+import os
 import sys
 
 __all__ = ["register"]
@@ -64,17 +65,15 @@ def _disinfection(args) -> int:
 def _print_summary(args, s: dict, label: str) -> int:
     """An experiment's summary: its JSON with ``--json``, else the optimal level, the average error and
     one line per level."""
-    if args.json:
-        from vaplan.cli._output import print_json
+    from vaplan.cli._output import plain, print_json, written
 
+    written(os.path.join(args.out, ""), "summary.json, report.html and the run's data")
+    if args.json:
         print_json(json.loads(json.dumps(s, default=float)))
         return 0
     err = s["average_error"]
     print(f"{label}: optimal level {s['optimal_level']}, average error "
-          f"{'n/a' if err is None else f'{100 * err:+.1f}%'}; wrote {args.out}/summary.json and report.html")
+          f"{'n/a' if err is None else f'{100 * err:+.1f}%'}")
     for row in s["levels"]:
-        if isinstance(row, dict):
-            print("  " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()))
-        else:
-            print(f"  {row}")
+        print("  " + "; ".join(f"{k} {plain(v)}" for k, v in row.items()) if isinstance(row, dict) else f"  {plain(row)}")
     return 0

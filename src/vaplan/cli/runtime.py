@@ -85,6 +85,10 @@ def _simulate(args) -> int:
                            progress=lambda n: bar.advance(job, n), scheduler=args.scheduler)
     finally:
         rec.close()
+    from vaplan.cli._output import plural, written
+    from vaplan.data.store import redact_url
+
+    written(redact_url(args.store), f"{plural(res.trials, 'trial')} (run {res.run_id})")
     if args.json:
         from vaplan.cli._output import print_json
 
@@ -97,12 +101,12 @@ def _simulate(args) -> int:
     plan = ", ".join(res.plan) or "none"
     print(f"{task.name}: {res.policy}{lv}; autonomous: {plan}; seed {args.seed}")
     capped = f", aborted at a cap {res.aborted}" if res.aborted else ""
-    print(f"  trials {res.trials} (success {res.successes}, fault {res.faults}{capped}), {res.n_events} "
-          f"executions in {res.seconds:.2f} s")
+    print(f"  trials {res.trials} (success {res.successes}, fault {res.faults}{capped}), "
+          f"{plural(res.n_events, 'execution')} in {res.seconds:.2f} s")
     if res.measured is not None:
         print(f"  measured mean trial cost {res.mean_cost:.4g}{unit} +- {res.stderr:.2g} (standard error)")
     elif res.finishes:
-        print(f"  measured mean trial cost unknown: {res.aborted} trial(s) did not finish within the caps "
+        print(f"  measured mean trial cost unknown: {plural(res.aborted, 'trial')} did not finish within the caps "
               "(--max-failures)")
     else:
         print("  measured mean trial cost never finishes")
@@ -111,9 +115,6 @@ def _simulate(args) -> int:
         print(f"  z = {res.z:+.2f}                a sampling statistic, (measured - predicted) / s.e.: "
               f"two-sided p = {res.z_p_value:.2g} under the model")
     print(f"  success probability      {res.success_probability:.4g} predicted, {res.measured_success:.4g} measured")
-    from vaplan.data.store import redact_url
-
-    print(f"  recorded in {redact_url(args.store)} (run {res.run_id})")
     return 0
 
 

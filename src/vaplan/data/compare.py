@@ -42,7 +42,8 @@ class LevelComparison:
     def to_dict(self) -> dict:
         """One entry of ``levels`` in ``vaplan compare --json`` (``predicted`` ``null``: never finishes)."""
         return {"level": self.level, "predicted": _finite_or_none(self.predicted), "measured": self.measured,
-                "n": self.n, "stderr": self.stderr}
+                "n": self.n, "stderr": self.stderr, "success_probability": self.success_probability,
+                "measured_success": self.measured_success}
 
 
 def _finite_or_none(x: float) -> float | None:
@@ -79,9 +80,11 @@ class CompareResult:
         Returns
         -------
         dict
-            Keys ``levels`` (a list of :meth:`LevelComparison.to_dict`) and ``average_error``.
+            Keys ``levels`` (a list of :meth:`LevelComparison.to_dict`), ``average_error``, ``task``
+            and ``units``.
         """
-        return {"levels": [lv.to_dict() for lv in self.levels], "average_error": self.average_error}
+        return {"levels": [lv.to_dict() for lv in self.levels], "average_error": self.average_error,
+                "task": self.task, "units": self.units}
 
 
 def trial_costs(task, events) -> dict[str, tuple[float, int | None, str]]:
