@@ -15,9 +15,10 @@ import sys
 from typing import Any
 
 from vaplan._files import check_output
+from vaplan._text import plain, plural
 
 __all__ = ["IMAGE_EXTS", "check_outputs", "dumps", "print_json", "escape", "console", "add_wide", "print_table",
-           "print_rows", "plural", "written"]
+           "print_rows", "plain", "plural", "written"]
 
 #: Image formats the plots can be written in (matplotlib's Agg, PDF, SVG and PS back ends).
 IMAGE_EXTS = (".png", ".pdf", ".svg", ".svgz", ".jpg", ".jpeg", ".eps", ".ps", ".tif", ".tiff", ".webp")
@@ -180,11 +181,6 @@ def print_rows(console, title: str, header, rows, *, labels: int = 1, left=None)
 
     console.print(Text(title))
     print_table(console, make, len(header) - labels)
-
-
-def plural(n: int, noun: str, many: str | None = None) -> str:
-    """``"1 trial"``, ``"2 trials"``: a count with its noun in agreement (``many``: an irregular plural)."""
-    return f"{n} {noun if n == 1 else (many or noun + 's')}"
 
 
 def written(path, what: str = "") -> None:

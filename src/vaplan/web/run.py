@@ -25,6 +25,7 @@ from typing import Any
 
 import vaplan
 from vaplan._checks import check_int, check_level, check_number
+from vaplan._text import plain, plural
 from vaplan.errors import InputError, NotAChainError, VaplanError
 from vaplan.model import Task
 from vaplan.runtime import (
@@ -297,7 +298,7 @@ class RunController:
             self._thread = threading.Thread(target=self._run, args=(ex, trials, operator_id, condition),
                                             name="vaplan-console-executive", daemon=True)
             self._thread.start()
-        self._log("run", f"started {trials} trial(s) of {task.name!r}, policy {policy.name}, "
+        self._log("run", f"started {plural(trials, 'trial')} of {task.name}, policy {policy.name}, "
                          f"{'A_L' if policy.name == 'vap' else 'level'} {a_l}")
         self._push()
         return self.snapshot()
@@ -581,7 +582,8 @@ class _Tap:
         if self.inner is not None:
             self.inner.begin_trial(trial)
         self.c._trial_begun(trial["trial_id"])
-        self.c._log("trial", f"trial {trial['trial_id']} started (policy {trial['policy']}, level {trial['level']})")
+        level = "" if trial.get("level") is None else f", level {trial['level']}"
+        self.c._log("trial", f"trial {trial['trial_id']} started (policy {trial['policy']}{level})")
 
     def add_event(self, event):
         if self.inner is not None:
@@ -605,8 +607,8 @@ class _Tap:
             self.c._log("level", f"A_L {payload.get('from')} -> {payload.get('to')} at {payload.get('node')}")
         elif kind in ("hold", "resume", "stop"):
             self.c._log(kind, f"{kind}: the robot {'holds still' if kind != 'resume' else 'resumes'}")
-        else:
-            self.c._log(kind, f"{kind}: {payload}")
+        else:  # key value pairs, never a Python repr
+            self.c._log(kind, f"{kind}: {plain(payload)}")
 
 
 def _predicted(task: Task, vap: bool) -> list[dict[str, Any]]:

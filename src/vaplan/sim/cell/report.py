@@ -5,6 +5,8 @@ from __future__ import annotations
 import html
 import math
 
+from vaplan._text import plural
+
 __all__ = ["write_report", "svg_curves"]
 
 
@@ -104,7 +106,7 @@ def write_report(summary: dict, path: str) -> None:
 <style>body{{font-family:sans-serif;max-width:60em;margin:1em auto}}table{{border-collapse:collapse;margin:.5em 0}}
 td,th{{border:1px solid #999;padding:2px 8px;text-align:right}}</style></head><body>
 <h1>Simulated bin picking, {html.escape(s['condition'])}</h1>
-<p>{s['operators']} simulated operators, {s['trials']} trials each per phase, seed {s['seed']}.
+<p>{plural(s['operators'], 'simulated operator')}, {plural(s['trials'], 'trial')} each per phase, seed {s['seed']}.
 Optimal level {s['optimal_level']} (optimum: {html.escape(', '.join(s['optimum']['autonomous']) or 'all manual')},
 E = {_fmt(s['optimum']['expected_cost'])} s).</p>
 <h2>Module performance (Tables 6.1/6.2 layout)</h2>

@@ -5,6 +5,7 @@ from __future__ import annotations
 import html
 import math
 
+from vaplan._text import plural
 from vaplan.sim.cell.report import svg_curves
 
 __all__ = ["write_report"]
@@ -40,7 +41,7 @@ def _tables(s: dict, title: str) -> str:
                         "measured": [(r["level"], r["measured"]) for r in levels]},
                        xlabel="level", ylabel="trial time, s")
     return f"""<h2>{html.escape(title)}</h2>
-<p>{s['operators']} simulated operators. Optimal level {s['optimal_level']}; optimum
+<p>{plural(s['operators'], 'simulated operator')}. Optimal level {s['optimal_level']}; optimum
 {html.escape(', '.join(s['optimum']['autonomous']) or 'all manual')} (E = {_f(s['optimum']['expected_cost'])} s).
 Average error {'n/a' if err is None else f'{100 * err:+.1f}%'}; mean coverage {_f(100 * (s['coverage']['mean'] or 0))}%.</p>
 <table border="1"><caption>Module success and time (Table 5.1 layout), n autonomous/manual</caption>

@@ -1,0 +1,28 @@
+"""The console's run log reads as text: no Python reprs of the executive's log payloads."""
+
+from __future__ import annotations
+
+from vaplan.web.run import _Tap
+
+
+class _Console:
+    def __init__(self):
+        self.lines: list[tuple[str, str]] = []
+
+    def _log(self, kind, text, **data):
+        self.lines.append((kind, text))
+
+    def _trial_begun(self, trial_id):
+        pass
+
+
+def test_log_payloads_and_trials_are_text_not_reprs():
+    c = _Console()
+    tap = _Tap(None, c)
+    tap.begin_trial({"trial_id": "t1", "policy": "plan", "level": None})
+    tap.log("t1", "failure-transition", {"node": "take", "to": "S", "count": 2, "reason": None}, wall=0.0, mono=0.0)
+    tap.log("t1", "note", ["a", "b"], wall=0.0, mono=0.0)
+    assert c.lines == [("trial", "trial t1 started (policy plan)"),
+                       ("failure-transition", "failure-transition: node take, to S, count 2, reason -"),
+                       ("note", "note: a, b")]
+    assert not any(ch in text for _, text in c.lines for ch in "{}[]'")
