@@ -116,7 +116,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from vaplan.cli._output import check_outputs
 
         check_outputs(args)  # output paths first: a bad one costs nothing and leaves nothing behind
-        code = args.handler(args)
+        from vaplan.cli._firstrun import compile_notice
+
+        with compile_notice():
+            code = args.handler(args)
     except VaplanError as exc:
         print(f"vaplan: error: {exc}", file=sys.stderr)
         return 2
