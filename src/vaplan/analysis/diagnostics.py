@@ -171,7 +171,7 @@ class Diagnostics:
         if not self.eq336:
             return "no switchable subtask"
         if self.spread_source == "none":
-            return "no operator spread (give a trial store or one task file per operator)"
+            return "no operator spread: give a trial store or one task file per operator"
         missing = [r.level for r in self.eq336 if r.difference is None]
         unknown = [p for p in self.points if p.delta_mu is None]
         out = []

@@ -59,14 +59,8 @@ def compile_notice(stream=None, *, enabled: bool | None = None):
             if event is None or _loaded("numba") is None:
                 continue
 
-            class Notice(event.Listener):
-                def on_start(self, ev):
-                    say()
-
-                def on_end(self, ev):
-                    pass
-
-            listener = Notice()
+            listener = type("Notice", (event.Listener,), {"on_start": lambda self, ev: say(),
+                                                           "on_end": lambda self, ev: None})()
             event.register("numba:compile", listener)
             installed.append((event, listener))
             return

@@ -346,6 +346,7 @@ def _export(args) -> int:
         from vaplan._files import atomic_write
 
         atomic_write(args.output, text)
+        written(args.output, "PRISM model" if args.to == "prism" else "behavior tree")
     else:
         sys.stdout.write(text)
     return 0
