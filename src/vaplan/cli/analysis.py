@@ -362,9 +362,10 @@ def _sweep(args) -> int:
         return 0
     for key, val in out.items():
         if key in ("plans", "operators"):
-            print(f"{'task' if key == 'plans' else 'operator':<24} level  E(level)    optimum E   optimum plan")
+            w = max([24, *(len(r["name"]) for r in val)])  # names are never cut
+            print(f"{'task' if key == 'plans' else 'operator':<{w}} level  E(level)    optimum E   optimum plan")
             for r in val:
-                print(f"{r['name']:<24} {r['optimal_level']:>5}  {_fmt(r['level_cost']):>9}  "
+                print(f"{r['name']:<{w}} {r['optimal_level']:>5}  {_fmt(r['level_cost']):>9}  "
                       f"{_fmt(r['optimum_cost']):>10}   {', '.join(r['optimum_plan']) or '(all manual)'}")
         elif key == "grid":
             for f, rows in val.items():
