@@ -121,16 +121,19 @@ def import_breakdown(argv: list[str]) -> dict[str, float]:
     return dict(sorted(out.items(), key=lambda kv: -kv[1]))
 
 
-def _print_imports() -> None:
+def _print_imports(repeats: int = 3) -> None:
     exe = _vaplan()
     ex = EXAMPLES / "disinfection.yaml"
     for label, argv in (("--help", [*exe, "--help"]), ("check", [*exe, "check", str(ex)]),
                         ("levels", [*exe, "levels", str(ex)]), ("cost", [*exe, "cost", str(ex)]),
                         ("optimum", [*exe, "optimum", str(ex)])):
-        got = import_breakdown(argv)
+        runs = [import_breakdown(argv) for _ in range(repeats)]
+        keys = set().union(*runs)
+        got = {k: statistics.median(r.get(k, 0.0) for r in runs) for k in keys}
+        got = dict(sorted(got.items(), key=lambda kv: -kv[1]))
         total = sum(got.values())
-        top = ", ".join(f"{k} {1000 * v:.0f}" for k, v in list(got.items())[:12])
-        print(f"{label:8} imports {1000 * total:.0f} ms: {top}")
+        top = ", ".join(f"{k} {1000 * v:.0f} ({100 * v / total:.0f} %)" for k, v in list(got.items())[:12])
+        print(f"{label:8} imports {1000 * total:.0f} ms (medians of {repeats}): {top}")
 
 
 if __name__ == "__main__":

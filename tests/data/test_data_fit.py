@@ -139,7 +139,8 @@ def test_cli_fit_by_where_and_compare_json(tmp_path, chain_path, chain_task, cap
     capsys.readouterr()
     assert main(["compare", chain_path, "--store", db, "--json", "--plot", str(tmp_path / "c.png")]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert set(out) == {"levels", "average_error"}
-    assert set(out["levels"][0]) == {"level", "predicted", "measured", "n", "stderr"}
+    assert set(out) == {"levels", "average_error", "task", "units"}  # keys are only ever added
+    assert set(out["levels"][0]) == {"level", "predicted", "measured", "n", "stderr", "success_probability",
+                                     "measured_success"}
     assert sum(lv["n"] for lv in out["levels"]) == 300 and (tmp_path / "c.png").stat().st_size > 1000
     assert main(["fit", chain_path, "--store", db, "--where", "colour=red", "-o", str(tmp_path / "x.yaml")]) == 2

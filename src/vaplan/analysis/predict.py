@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vaplan._text import plural
 from vaplan.errors import InputError, require
 from vaplan.model import Task
 
@@ -152,7 +153,7 @@ class Predictor:
             labels = [y for _, y in data]
             if len(data) < min_rows or len(set(labels)) < 2:
                 notes.append(f"nodes.{node}.{mode}: {len(data)} executions with features, "
-                             f"{len(set(labels))} outcome(s); no model")
+                             f"{plural(len(set(labels)), 'outcome')}; no model")
                 continue
             names = tuple(sorted({k for f, _ in data for k in f}))
             X = np.array([[f.get(k, math.nan) for k in names] for f, _ in data], float)

@@ -287,7 +287,7 @@ def print_diagnostics(diag, con) -> None:
                labels=2, left=())
     if diag.reductions:
         con.print(f"Eq. 3.45: {_fmt(diag.lhs_345)} < {_fmt(diag.rhs_345)} ? {diag.verdict} "
-                  f"({diag.reductions} reduction(s), envelope {diag.direction})")
+                  f"({plural(diag.reductions, 'reduction')}, envelope {diag.direction})")
     else:
         con.print(f"f_H is monotone ({diag.direction}); no reduction needed")
     lv = diag.levels

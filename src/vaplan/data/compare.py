@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vaplan._text import plural
 from vaplan.data.schema import RECOVERY
 from vaplan.errors import InputError, VaplanWarning, require
 
@@ -183,7 +184,7 @@ def compare(task, events) -> CompareResult:
             continue
         per.setdefault(level, []).append((total, reached))
     if off:
-        warnings.warn(f"{off} trial(s) ran a level or plan not on the task's ladder; left out", VaplanWarning, stacklevel=2)
+        warnings.warn(f"{plural(off, 'trial')} ran a level or plan not on the task's ladder; left out", VaplanWarning, stacklevel=2)
     rows = []
     for lv in sorted(per):
         x = np.asarray([c for c, _ in per[lv]])

@@ -42,6 +42,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from vaplan._text import plural
 from vaplan.data.schema import MODES, RECOVERY
 from vaplan.errors import InputError, VaplanWarning, require
 
@@ -278,7 +279,7 @@ def fit(
         node, mode, res, nxt, trial, dur = (a[order] for a in (node, mode, res, nxt, trial, dur))
         unknown = int((node < 0).sum())
         if unknown:
-            notes.append(f"{unknown} event(s) name nodes the skeleton does not have; ignored")
+            notes.append(f"{plural(unknown, 'event')} name{'s' if unknown == 1 else ''} nodes the skeleton does not have; ignored")
     else:
         node = mode = res = nxt = trial = np.zeros(0, dtype=np.int64)
         dur = np.zeros(0)
@@ -292,7 +293,7 @@ def fit(
     okrec = (prev >= 0)
     okrec[okrec] &= (trial[prev[okrec]] == trial[rec_idx[okrec]]) & (res[prev[okrec]] == 2) & (node[prev[okrec]] == node[rec_idx[okrec]])
     if len(rec_idx) and (~okrec).any():
-        notes.append(f"{int((~okrec).sum())} recovery row(s) do not follow a fault at their node; ignored")
+        notes.append(f"{plural(int((~okrec).sum()), 'recovery row')} not following a fault at their node; ignored")
     rec_key = np.where(okrec, node[prev.clip(0)] * len(MODES) + mode[prev.clip(0)], -1) if len(rec_idx) else rec_idx
     rec_dur = dur[rec_idx]
 
@@ -391,7 +392,7 @@ def fit(
                 if len(rec):
                     fc = float(rec.mean())
                     fci = _mean_ci(rec, level, n_boot, rng)
-                    gann.update({"failure_cost_ci": [_r(fci[0]), _r(fci[1])], "x-failure-cost": f"measured from {len(rec)} recovery row(s)"})
+                    gann.update({"failure_cost_ci": [_r(fci[0]), _r(fci[1])], "x-failure-cost": f"measured from {plural(len(rec), 'recovery row')}"})
                 else:
                     fc, fci = g.failure_cost, None
                     gann["x-failure-cost"] = "skeleton (no recovery rows)"
@@ -432,7 +433,7 @@ def fit(
     fitted = parse_task(task_to_dict(fitted), source=task.source or "<fit>", warn=False)
     where = f" [{label}]" if label else ""
     if unobserved:
-        notes.append(f"{len(unobserved)} mode(s) never observed, skeleton values kept{where}: {', '.join(unobserved)}")
+        notes.append(f"{plural(len(unobserved), 'mode')} never observed, skeleton values kept{where}: {', '.join(unobserved)}")
     if thin:
         notes.append(f"thin data (n < {min_n}){where}: {', '.join(thin)}")
     if warn:
