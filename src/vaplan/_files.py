@@ -92,7 +92,8 @@ def check_output(path: str | os.PathLike, *, exts: Iterable[str] | None = None, 
     exts : iterable of str, optional
         Accepted extensions (lower case, with the dot); ``None`` accepts any.
     directory : bool
-        The output is a directory (created if missing; its parent must exist).
+        The output is a directory: created with any missing parents by its writer, so only the
+        nearest existing ancestor must be a directory. A file's own directory must exist.
     """
     p = os.fspath(path)
     if not p:
@@ -100,7 +101,12 @@ def check_output(path: str | os.PathLike, *, exts: Iterable[str] | None = None, 
     if not directory and p.endswith((os.sep, "/")):
         raise InputError("names a directory (it ends with '/'); give a file name", source=p, place=place)
     parent = os.path.dirname(os.path.abspath(p))
-    if not os.path.isdir(parent):
+    if directory:
+        while not os.path.lexists(parent) and os.path.dirname(parent) != parent:
+            parent = os.path.dirname(parent)
+        if not os.path.isdir(parent):
+            raise InputError(f"{parent!r} is not a directory", source=p, place=place)
+    elif not os.path.isdir(parent):
         raise InputError(f"directory {os.path.dirname(p) or parent!r} does not exist", source=p, place=place)
     try:
         st = os.stat(p)

@@ -6,6 +6,8 @@ import math
 import os
 
 from vaplan.errors import TaskFormatError
+from vaplan.model._ending import ending_nodes, never_ending_loops, trapped_plan
+from vaplan.model._given import given_parameters
 from vaplan.model._read import (
     MAX_FILE_BYTES,
     MAX_YAML_BYTES,
@@ -22,6 +24,7 @@ __all__ = [
     "MAX_FILE_BYTES", "MAX_YAML_BYTES", "MAX_YAML_EVENTS",
     "Outcome", "Group", "Mode", "Node", "Task",
     "load_task", "parse_task", "loads_task", "lint", "task_to_dict", "dump_task", "write_task",
+    "ending_nodes", "never_ending_loops", "trapped_plan", "given_parameters",
 ]
 
 
