@@ -18,6 +18,9 @@ Where the jobs run (``scheduler`` / ``local``):
   goes into the compiled kernels (all ``nogil``), not into Python.
 - ``local="sync"``: the jobs one after the other in this thread, numba on one thread (the
   sequential reference: one core, as each worker runs them).
+- ``local=None``: no Dask at all, the jobs one after the other in this thread with numba's threads
+  as they are (what the CLI does without ``--scheduler``, ``--local`` or ``--workers``: a small
+  sweep must not pay a cluster's start-up).
 
 The parts:
 

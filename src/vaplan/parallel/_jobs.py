@@ -1,5 +1,5 @@
 """The job helpers: :func:`imap` and :func:`run_jobs` run ``func(shared, job)`` for every job, in
-this thread (``local="sync"``) or as Dask tasks batched from their measured cost."""
+this thread (``local="sync"`` or None) or as Dask tasks batched from their measured cost."""
 
 from __future__ import annotations
 
@@ -128,7 +128,7 @@ def _on_cluster(c, func: Callable, jobs: list, shared: Shared | None, window: in
 
 
 def imap(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = None, scheduler: str | None = None,
-         local: str = "threads", workers: int | None = None, progress: Callable[[int], None] | None = None,
+         local: str | None = "threads", workers: int | None = None, progress: Callable[[int], None] | None = None,
          window: int | None = None) -> Iterator[tuple[int, Any]]:
     """Yield ``(i, func(shared.value(), jobs[i]))`` (or ``func(jobs[i])`` without ``shared``) as
     jobs finish.
@@ -150,10 +150,11 @@ def imap(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = None, s
         Data every job needs, shipped once per worker (passed as ``func``'s first argument).
     scheduler : str or None, default None
         A Dask scheduler address (see :func:`client`).
-    local : {"threads", "processes", "sync"}, default "threads"
+    local : {"threads", "processes", "sync"} or None, default "threads"
         The local cluster's kind when there is no ``scheduler``; ``"sync"`` runs the jobs one after
         the other in this thread, numba on one thread (the sequential reference: one core, as each
-        worker runs them).
+        worker runs them); None runs them in this thread too, with numba's threads as they are (no
+        Dask at all: a small sweep pays no cluster start-up).
     workers : int or None, default None
         Local workers.
     progress : callable or None, default None
@@ -169,18 +170,18 @@ def imap(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = None, s
     jobs = list(jobs)
     if not jobs:
         return
-    if not scheduler and local not in LOCAL:
+    if not scheduler and local is not None and local not in LOCAL:
         raise InputError(f"local scheduler must be one of {', '.join(LOCAL)}, got {local!r}", place="--local")
-    if not scheduler and (local == "sync" or len(jobs) == 1):
+    if not scheduler and (local in (None, "sync") or len(jobs) == 1):
         # a lone job of the other modes keeps numba's threads
         yield from _in_this_thread(func, jobs, shared, COMPUTE_THREADS if local == "sync" else None, progress)
         return
-    with client(scheduler, local, workers) as c:
+    with client(scheduler, local or "threads", workers) as c:
         yield from _on_cluster(c, func, jobs, shared, window, progress)
 
 
 def run_jobs(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = None, scheduler: str | None = None,
-             local: str = "threads", workers: int | None = None, progress: Callable[[int], None] | None = None
+             local: str | None = "threads", workers: int | None = None, progress: Callable[[int], None] | None = None
              ) -> list:
     """``[func(job) for job in jobs]`` (``func(shared.value(), job)`` with ``shared``) on Dask.
 
@@ -194,8 +195,8 @@ def run_jobs(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = Non
         Data every job needs (see :func:`imap`).
     scheduler : str or None, default None
         A Dask scheduler address.
-    local : {"threads", "processes", "sync"}, default "threads"
-        The local cluster's kind.
+    local : {"threads", "processes", "sync"} or None, default "threads"
+        The local cluster's kind (see :func:`imap`).
     workers : int or None, default None
         Local workers.
     progress : callable or None, default None

@@ -2,7 +2,15 @@
 
 from vaplan.parallel import register_warmup
 from vaplan.planners.optimum import METHODS, OptimumResult, optimum, repeated_subtasks
-from vaplan.planners.vap import VapLevel, VapResult, chain, select_module, vap
+from vaplan.planners.vap import (
+    VapLevel,
+    VapResult,
+    chain,
+    mislabel_probability,
+    select_module,
+    success_posterior,
+    vap,
+)
 from vaplan.planners.vapplus import (
     Level,
     LevelsResult,
@@ -16,7 +24,7 @@ from vaplan.planners.vapplus import (
 __all__ = [
     "Level", "LevelsResult", "levels", "ladder", "is_convex", "optimal_level", "affected_sets",
     "OptimumResult", "optimum", "METHODS", "repeated_subtasks",
-    "VapLevel", "VapResult", "vap", "chain", "select_module",
+    "VapLevel", "VapResult", "vap", "chain", "select_module", "mislabel_probability", "success_posterior",
 ]
 
 
