@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from vaplan._checks import check_choice, check_int, check_level, check_number, check_probability
@@ -77,3 +77,53 @@ def test_source_place_and_long_values():
         check_int(10**5000, "trials", high=10)
     with pytest.raises(PlanError, match=r"^trials must be an integer >= 1, got 0$"):  # no place on a PlanError
         check_int(0, "trials", low=1, error=PlanError, place="--trials")
+
+
+# -- probabilities at the API ------------------------------------------------------------------------
+@given(st.floats(allow_nan=False, allow_infinity=True))
+def test_clamp_probability_clips_into_the_unit_interval(x):
+    from vaplan._checks import clamp_probability
+
+    c = clamp_probability(x)
+    assert 0.0 <= c <= 1.0 and (c == x or (x > 1 and c == 1.0) or (x < 0 and c == 0.0))
+
+
+def test_clamp_probability_keeps_nan():
+    from vaplan._checks import clamp_probability
+
+    assert math.isnan(clamp_probability(math.nan))
+
+
+def _api_probabilities(task):
+    """Every success probability the planning API returns for ``task``."""
+    import vaplan
+    from vaplan.analysis import OnlinePlanner
+
+    ladder = vaplan.levels(task)
+    out = [lv.success_probability for lv in ladder.levels]
+    out.append(vaplan.optimum(task).success_probability)
+    res = vaplan.expected_cost(task, task.switchable)
+    out.append(res.success_probability)
+    out.extend(res.node_success.values())
+    out.append(OnlinePlanner(task).optimum().success_probability)
+    return out
+
+
+def test_the_examples_report_probabilities_in_the_unit_interval(examples_dir):
+    """The disinfection examples sum restart probabilities to 1.0000000000000004 in floating point;
+    the API reports 1.0."""
+    import vaplan
+
+    for path in sorted(examples_dir.glob("*.yaml")):
+        ps = _api_probabilities(vaplan.load_task(path))
+        assert all(0.0 <= p <= 1.0 for p in ps), (path.name, max(ps))
+
+
+@settings(deadline=None, max_examples=60)
+@given(tasks_with_loops=st.data())
+def test_random_tasks_report_probabilities_in_the_unit_interval(tasks_with_loops):
+    from vaplan.testing import tasks
+
+    task = tasks_with_loops.draw(tasks(loop_prob=0.3))
+    ps = _api_probabilities(task)
+    assert all(0.0 <= p <= 1.0 for p in ps), max(ps)

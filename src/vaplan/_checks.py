@@ -24,6 +24,7 @@ __all__ = [
     "check_number",
     "check_probability",
     "check_choice",
+    "clamp_probability",
     "nearest",
     "short",
 ]
@@ -153,6 +154,17 @@ def check_probability(
     """A probability in ``(0, 1]`` (``[0, 1]`` with ``zero=True``)."""
     return check_number(value, name, low=0.0, high=1.0, low_open=not zero, error=error, place=place,
                         source=source)
+
+
+def clamp_probability(p: float) -> float:
+    """``p`` clipped into [0, 1] (a probability summed in floating point may land at
+    ``1.0000000000000004``); NaN stays NaN, so a bug still shows.
+
+    >>> clamp_probability(1.0000000000000004), clamp_probability(-1e-17), clamp_probability(0.25)
+    (1.0, 0.0, 0.25)
+    """
+    p = float(p)
+    return 1.0 if p > 1.0 else 0.0 if p < 0.0 else p
 
 
 def nearest(word: str, choices: Iterable[str]) -> str:

@@ -44,6 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vaplan._checks import clamp_probability
 from vaplan.analysis import _loops
 from vaplan.analysis._params import (
     COST,
@@ -123,6 +124,10 @@ class SensitivityResult:
     parameters: tuple[ParamInterval, ...]
     success_probability: float | None = None
     loops: bool = False
+
+    def __post_init__(self) -> None:
+        if self.success_probability is not None:
+            object.__setattr__(self, "success_probability", clamp_probability(self.success_probability))
 
     def ranking(self) -> list[ParamInterval]:
         """Parameters that can flip the plan, smallest relative change first."""

@@ -224,9 +224,9 @@ class UncertaintyResult:
     @property
     def success_bands(self) -> np.ndarray | None:
         """Per level (2.5 %, 50 %, 97.5 %) quantiles of the plan's success probability."""
-        if self.level_success is None:
-            return self.success_summary
-        return np.quantile(self.level_success, [0.025, 0.5, 0.975], axis=0).T
+        bands = self.success_summary if self.level_success is None else np.quantile(
+            self.level_success, [0.025, 0.5, 0.975], axis=0).T
+        return None if bands is None else np.clip(bands, 0.0, 1.0)
 
     @property
     def p_finishes(self) -> np.ndarray:

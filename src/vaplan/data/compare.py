@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vaplan._checks import clamp_probability
 from vaplan.data.schema import RECOVERY
 from vaplan.errors import InputError, VaplanWarning, require
 
@@ -38,6 +39,9 @@ class LevelComparison:
     stderr: float | None
     success_probability: float = 1.0
     measured_success: float | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "success_probability", clamp_probability(self.success_probability))
 
     def to_dict(self) -> dict:
         """One entry of ``levels`` in ``vaplan compare --json`` (``predicted`` ``null``: never finishes)."""

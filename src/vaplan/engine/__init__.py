@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vaplan._checks import clamp_probability
 from vaplan.engine import _kernels as K
 from vaplan.engine._compiled import CompiledTask, KernelArrays, compile_task
 from vaplan.engine._traps import never_ending_loops, trapped_plan
@@ -251,6 +252,11 @@ class CostResult:
     _order: tuple[str, ...] = field(repr=False, default=())
     success_probability: float = 1.0
     success_values: np.ndarray | None = field(repr=False, default=None)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "success_probability", clamp_probability(self.success_probability))
+        if self.success_values is not None:  # P at every node, clipped as the scalar is
+            object.__setattr__(self, "success_values", np.clip(self.success_values, 0.0, 1.0))
 
     @property
     def finishes(self) -> bool:

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
+from vaplan._checks import clamp_probability
 from vaplan.engine import CompiledTask, compile_task, evaluate_plan, json_number, ties
 from vaplan.engine import kernels as K
 from vaplan.errors import PlanError
@@ -61,6 +62,9 @@ class OptimumResult:
     method: str
     nodes_explored: int = 1
     success_probability: float = 1.0  # P(reach a goal) under the plan
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "success_probability", clamp_probability(self.success_probability))
 
     def to_dict(self) -> dict:
         """The JSON of ``vaplan optimum --json``.

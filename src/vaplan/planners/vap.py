@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from vaplan._checks import check_level
+from vaplan._checks import check_level, clamp_probability
 from vaplan.engine import expected_cost, json_number
 from vaplan.errors import NotAChainError, PlanError
 from vaplan.model import AUTONOMOUS, MANUAL, Node, Task
@@ -41,6 +41,9 @@ class VapLevel:
     success_probability: float  # P(reach a goal); Eq. 2.6 on a chain without loops
     total_cost: float  # Eq. 2.7
     expected_cost: float  # E(start), Eq. 3.13-3.15
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "success_probability", clamp_probability(self.success_probability))
 
     def to_dict(self) -> dict:
         """One entry of ``levels`` in ``vaplan vap --json``.

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vaplan._checks import clamp_probability
 from vaplan.engine import (
     CompiledTask,
     KernelArrays,
@@ -50,6 +51,9 @@ class Level:
     autonomous: tuple[str, ...]  # switchable subtasks run autonomously, declaration order
     expected_cost: float  # E(start); inf when the level's plan may never finish
     success_probability: float = 1.0  # P(reach a goal) under the level's plan
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "success_probability", clamp_probability(self.success_probability))
 
     def to_dict(self) -> dict:
         """One entry of ``levels`` in ``vaplan levels --json``.

@@ -25,7 +25,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from vaplan._checks import check_int
+from vaplan._checks import check_int, clamp_probability
 from vaplan.engine import expected_cost
 from vaplan.errors import PlanError
 from vaplan.model import Task, parse_task
@@ -140,6 +140,9 @@ class SimulationResult:
     costs: tuple[float, ...] = field(repr=False, default=())
     success_probability: float = 1.0  # predicted P(reach a goal) of the plan
     aborted: int = 0  # trials ended by a per-trial cap of FailureHandling
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "success_probability", clamp_probability(self.success_probability))
 
     @property
     def finishes(self) -> bool:
