@@ -122,12 +122,10 @@ def test_behaviortree_xml_follows_the_plan(name):
             sub = trees.get(bt_id(s))
             if sub is None:
                 continue  # subtask only at nodes unreachable from start
-            fb = sub.find("Fallback")
-            sw = fb.find("Switch2")
+            assert [c.tag for c in sub] == ["Switch2"]  # the plan's module only: no fallback
+            sw = sub.find("Switch2")
             assert sw.get("variable") == f"{{{bt_id(s)}_mode}}"
             assert [c.tag for c in sw] == [f"{bt_id(s)}Autonomous", f"{bt_id(s)}Manual", "AlwaysFailure"]
-            fallback = [c.tag for c in fb][1:]
-            assert fallback == ([f"{bt_id(s)}Manual"] if s in lv.autonomous else [])
         declared = {a.get("ID") for a in root.find("TreeNodesModel")}
         used = {el.tag for t in trees.values() for el in t.iter()
                 if el.tag.endswith(("Autonomous", "Manual")) or el.tag.startswith("Fixed_")}

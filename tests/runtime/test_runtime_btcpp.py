@@ -91,15 +91,26 @@ def test_exported_trees_load_and_tick_in_behaviortree_cpp(name):
         assert calls == plan_path(task, lv.autonomous)
 
 
-def test_a_failing_autonomous_module_falls_back_to_the_operator():
-    task = vaplan.load_task(EXAMPLES / "pick_and_place_vap.yaml")
-    first = task.switchable[0]
-    aid = f"{bt_id(first)}Autonomous"
-    status, calls = run_tree(to_behaviortree_xml(task, autonomous=[first]), lambda a, k: a != aid)
-    assert status == btcpp.NodeStatus.SUCCESS
-    manual = f"{bt_id(first)}Manual"
-    want = [x for a in plan_path(task, [first]) for x in ([a, manual] if a == aid else [a])]
-    assert calls == want
+def test_a_failing_autonomous_module_is_not_handed_to_the_operator():
+    """The plan prices an autonomous failure as its group says (here: an abort, no failure_to):
+    the tree fails there; it does not try the manual module (a plan that was never priced)."""
+    task = vaplan.loads_task(ABORTS)
+    status, calls = run_tree(to_behaviortree_xml(task, autonomous=["P1"]), lambda a, k: a != "P1Autonomous")
+    assert status == btcpp.NodeStatus.FAILURE
+    assert calls == ["P1Autonomous"]
+
+
+ABORTS = """
+name: aborts
+start: a
+subtasks: {P1: find, P2: grasp}
+nodes:
+  a: {subtask: P1, autonomous: {cost: 2, next: [{to: b, p: 0.9}], failure_cost: 1},
+      manual: {cost: 5, next: [{to: b, p: 0.99}], failure_cost: 1}}
+  b: {subtask: P2, autonomous: {cost: 1, next: [{to: g, p: 0.7}], failure_cost: 3},
+      manual: {cost: 4, next: [{to: g, p: 0.95}], failure_cost: 3}}
+  g: {goal: true}
+"""
 
 
 LOOPS = """

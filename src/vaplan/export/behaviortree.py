@@ -4,11 +4,11 @@ Layout:
 
 - the main tree sets one blackboard entry per switchable subtask, ``<S>_mode`` = ``autonomous`` |
   ``manual`` as the plan says (a ``Script`` node), then runs the start node's subtree;
-- each subtask ``S`` is a subtree ``S``: a ``Fallback`` whose first child is a ``Switch2`` on
-  ``{S_mode}`` between the actions ``SAutonomous`` and ``SManual`` (so changing the blackboard entry
-  re-plans without reloading the XML), followed by the operator fallback: the subtask's other modules
-  ordered by estimated success probability, highest first (the priority fallback). A subtask run
-  manually by the plan has no fallback;
+- each subtask ``S`` is a subtree ``S``: a ``Switch2`` on ``{S_mode}`` between the actions
+  ``SAutonomous`` and ``SManual`` (so changing the blackboard entry re-plans without reloading the
+  XML); a subtask that is not switchable is its one action. A module's failure is what its outcome
+  group says and nothing else -- a retry, a restart, or an abort -- so the tree runs the plan
+  whose expected cost was computed (no other module is tried after a failure);
 - each graph node ``n`` is a subtree ``node_n``: a ``Sequence`` of its subtask (or its fixed step,
   action ``Fixed_n``) and its successors. Several successors (alternative outcomes) become a
   ``Fallback`` ordered by their outcome probability under the plan, highest first; a goal is
@@ -21,9 +21,10 @@ tree's structure allows it:
 - ``failure_to`` the start node, or an outcome back to the start node (a restart): the start
   node's subtree runs inside a root ``RetryUntilSuccessful``; the back edge is an ``AlwaysFailure``
   leaf (``restart``) after the node's other successors, so the tree restarts when they fail (a
-  tree cannot see which outcome a module reached). Terminal failures (groups without ``failure_to``, and retries past their
-  cap) then set the blackboard entry ``vaplan_abort`` (``_onFailure``), and the retried body
-  fails at once while it is set (``_failureIf``), so an abort is not restarted;
+  tree cannot see which outcome a module reached). Terminal failures (groups without ``failure_to``,
+  and retries past their cap) then set the blackboard entry ``vaplan_abort`` (``_onFailure``); the
+  retried body then ends the restarts at once (``_successIf``) and a ``ScriptCondition`` after the
+  restart decorator fails the tree, so an abort is never restarted (also with unbounded attempts);
 - any other loop (``failure_to`` or an outcome to an intermediate earlier node) has no decorator
   form in a tree without jumps: the XML says so in a comment at that node, the exporter warns
   (:class:`~vaplan.errors.VaplanWarning`), and the tree treats that transition as a failure.
@@ -183,8 +184,10 @@ def to_behaviortree_xml(task: Task, autonomous: Iterable[str] = (), *, max_attem
     if restarts:
         retry = ET.SubElement(seq, "RetryUntilSuccessful", num_attempts=attempts,
                               name=f"restart from {start} on a failure that restarts")
-        body = ET.SubElement(retry, "Sequence", name="attempt", _failureIf=ABORT_KEY)
+        body = ET.SubElement(retry, "Sequence", name="attempt", _successIf=ABORT_KEY)
     ET.SubElement(body, "SubTree", ID=f"node_{bt_id(start)}", _autoremap="true")
+    if restarts:  # an abort ended the restarts (the attempt "succeeded" at once): the tree fails
+        ET.SubElement(seq, "ScriptCondition", name="not aborted", code=f"{ABORT_KEY} == false")
 
     used_subtasks: list[str] = []
     for nid in order:
@@ -252,24 +255,20 @@ def to_behaviortree_xml(task: Task, autonomous: Iterable[str] = (), *, max_attem
 
 
 def _subtask_tree(root, task: Task, s: str, auto: set[str], groups, actions: list[str]) -> None:
-    """The subtree of subtask ``s``: the plan's switch between its modules, then the operator fallback."""
+    """The subtree of subtask ``s``: the plan's switch between its modules (no fallback: a failure
+    is handled as its outcome group says, by the node's subtree)."""
     sid = bt_id(s)
     tree = ET.SubElement(root, "BehaviorTree", ID=sid)
     offered = sorted({m for nid in task.nodes_of[s] for m in task.nodes[nid].modes})
-    fb = ET.SubElement(tree, "Fallback", name=f"{s}: {task.subtasks[s]}")
     names = {AUTONOMOUS: f"{sid}Autonomous", MANUAL: f"{sid}Manual"}
     for m in offered:
         actions.append(names[m])
     if s in task.switchable:
-        sw = ET.SubElement(fb, "Switch2", variable=f"{{{sid}_mode}}", case_1=AUTONOMOUS, case_2=MANUAL)
+        sw = ET.SubElement(tree, "Switch2", name=f"{s}: {task.subtasks[s]}", variable=f"{{{sid}_mode}}",
+                           case_1=AUTONOMOUS, case_2=MANUAL)
         for m in (AUTONOMOUS, MANUAL):
             ET.SubElement(sw, names[m], name=f"{names[m]} (p={_success(task, s, m, groups):.3g})")
         ET.SubElement(sw, "AlwaysFailure", name="unknown mode")
-        chosen = AUTONOMOUS if s in auto else MANUAL
     else:
-        chosen = offered[0]
-        ET.SubElement(fb, names[chosen], name=f"{names[chosen]} (p={_success(task, s, chosen, groups):.3g})")
-    if chosen == AUTONOMOUS:
-        rest = sorted((m for m in offered if m != chosen), key=lambda m: -_success(task, s, m, groups))
-        for m in rest:
-            ET.SubElement(fb, names[m], name=f"operator fallback (p={_success(task, s, m, groups):.3g})")
+        m = offered[0]
+        ET.SubElement(tree, names[m], name=f"{s}: {task.subtasks[s]} (p={_success(task, s, m, groups):.3g})")
