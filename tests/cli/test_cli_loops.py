@@ -85,15 +85,22 @@ nodes:
 """
 
 
-def test_every_plan_never_finishing(capsys, tmp_path):
+COMMANDS = [["check"], ["levels"], ["levels", "--json"], ["optimum"], ["optimum", "--json"], ["cost"],
+            ["vap"], ["export", "--to", "prism"], ["export", "--to", "behaviortree"], ["sensitivity"],
+            ["uncertainty", "--samples", "10"], ["diagnostics"], ["report", "--out", "r.html"], ["simulate", "--optimal", "--trials", "1", "--store", "s.db"],
+            ["trials", "synth", "--trials", "1", "-o", "x.csv"]]
+
+
+def test_every_command_refuses_what_check_refuses(capsys, tmp_path, monkeypatch):
+    """A loop no plan leaves: every command gives check's one line (exit 2), none plans or runs it."""
+    monkeypatch.chdir(tmp_path)
     f = _file(tmp_path, NEVER)
-    code, out, _ = run(capsys, "optimum", f, "--json")
-    d = json.loads(out)
-    assert code == 0 and d["expected_cost"] is None and d["success_probability"] == 0.0
-    code, out, _ = run(capsys, "optimum", f)
-    assert code == 0 and "never finishes" in out and "nan" not in out
-    code, _, err = run(capsys, "check", f)
-    assert code == 2 and "no plan ever leaves" in err and "nodes.c" in err
+    want = f"vaplan: error: {f}: nodes.c: a loop that no plan ever leaves (no goal or abort reachable): c"
+    for argv in COMMANDS:
+        where = 2 if argv[0] == "trials" else 1
+        code, out, err = run(capsys, *argv[:where], f, *argv[where:])
+        assert (code, err.strip(), out) == (2, want, ""), argv
+    assert not (tmp_path / "x.csv").exists()
 
 
 def test_check_warns_about_a_loop_that_traps_a_plan(capsys, tmp_path):
@@ -101,7 +108,10 @@ def test_check_warns_about_a_loop_that_traps_a_plan(capsys, tmp_path):
     code, out, _ = run(capsys, "check", f, "--json")
     d = json.loads(out)
     assert code == 0 and d["cyclic"] is True
-    assert any("autonomous=[P1, P2] may never finish" in w or "may never finish" in w for w in d["warnings"])
+    # every plan running P2 autonomously is trapped in a <-> b (P1 does not matter): one class
+    assert [w for w in d["warnings"] if w.startswith("loops:")] == [
+        "loops: plans running P2 autonomously never leave the loop a, b once there "
+        "(e.g. autonomous=[P2] may never finish)"]
 
 
 def test_vap_on_a_restarting_chain(capsys, tmp_path):

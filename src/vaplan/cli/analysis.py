@@ -14,9 +14,9 @@ __all__ = ["register"]
 
 
 def _load(path: str):
-    from vaplan.model import load_task
+    from vaplan.cli._tasks import load_task_file
 
-    return load_task(path)
+    return load_task_file(path)
 
 
 def _print_json(obj) -> None:

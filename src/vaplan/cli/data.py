@@ -77,9 +77,9 @@ def _add_task_choice(p) -> None:
 def _task(path: str | None):
     if path is None:
         return None
-    from vaplan.model import load_task
+    from vaplan.cli._tasks import load_task_file
 
-    return load_task(path)
+    return load_task_file(path)
 
 
 def _cmd_import(args) -> int:

@@ -15,9 +15,9 @@ __all__ = ["register"]
 
 # -- shared helpers --------------------------------------------------------------------------------
 def _load(path: str):
-    from vaplan.model import load_task
+    from vaplan.cli._tasks import load_task_file
 
-    return load_task(path)
+    return load_task_file(path)
 
 
 def _console():
@@ -233,30 +233,21 @@ def _vap(args) -> int:
 def _check(args) -> int:
     import warnings
 
+    from vaplan.cli._tasks import load_task_file
     from vaplan.errors import VaplanWarning
-    from vaplan.model import lint, load_task
+    from vaplan.model import lint
     from vaplan.planners.optimum import repeated_subtasks
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", VaplanWarning)
-        task = load_task(args.file)
-    from vaplan.engine import compile_task, never_ending_loops, trapped_plan
-    from vaplan.errors import TaskFormatError
+        task = load_task_file(args.file)
+    from vaplan.engine import compile_task, trapping_loops
 
-    loops = never_ending_loops(task)
-    if loops:
-        nodes = loops[0]
-        raise TaskFormatError(f"a loop that no plan ever leaves (no goal or abort reachable): {', '.join(nodes)}",
-                              source=args.file, place=f"nodes.{nodes[0]}")
     ct = compile_task(task)
     n_out = int(len(ct.out_to) - (ct.fail_out >= 0).sum())
     rep = [ct.switchable[i] for i in repeated_subtasks(ct)]
     findings = lint(task)
-    trap = trapped_plan(task)
-    if trap is not None:
-        auto, where = trap
-        findings.append(f"loops: the plan autonomous=[{', '.join(auto)}] may never finish "
-                        f"(trapped in a loop at {', '.join(where[:8])}{', ...' if len(where) > 8 else ''})")
+    findings.extend(f"loops: {trap.describe()}" for trap in trapping_loops(task))
     summary = {
         "file": args.file,
         "task": task.name,

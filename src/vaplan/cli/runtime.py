@@ -56,7 +56,7 @@ def policy_spec(args, task):
 
 
 def _simulate(args) -> int:
-    from vaplan.model import load_task
+    from vaplan.cli._tasks import load_task_file as load_task
     from vaplan.planners import levels
     from vaplan.runtime import FailureHandling, open_recorder
     from vaplan.sim import simulate

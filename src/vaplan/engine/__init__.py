@@ -24,13 +24,19 @@ import numpy as np
 from vaplan._checks import clamp_probability
 from vaplan.engine import _kernels as K
 from vaplan.engine._compiled import CompiledTask, KernelArrays, compile_task
-from vaplan.engine._traps import never_ending_loops, trapped_plan
+from vaplan.engine._traps import (
+    Trap,
+    never_ending_loops,
+    refuse_never_ending_loops,
+    trapped_plan,
+    trapping_loops,
+)
 from vaplan.errors import PlanError
 from vaplan.model import Task
 
 __all__ = ["CostResult", "expected_cost", "compile_task", "CompiledTask", "plan_vector", "evaluate_vector", "ties",
            "evaluate_plan", "cheapest_group", "chosen_groups", "REL_TIE", "json_number",
-           "never_ending_loops", "trapped_plan", "KernelArrays"]
+           "never_ending_loops", "refuse_never_ending_loops", "trapped_plan", "trapping_loops", "Trap", "KernelArrays"]
 
 REL_TIE = K.REL_TIE
 

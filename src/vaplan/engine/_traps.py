@@ -1,17 +1,67 @@
-"""Loops that never end: the checks of ``vaplan check``.
+"""Loops that never end: the checks of ``vaplan check``, and the refusal of every other command.
 
 - A loop from which no goal and no abort can be reached under *any* plan (any mode, any group) is an
-  error: every plan that reaches it never finishes.
-- A loop that traps *some* plans is a warning naming one: checked on the all-manual and
-  all-autonomous plans and on every plan one switch away from them (``2 K + 2`` plans), each by the
-  engine (E(start) infinite = the plan may never finish).
+  error (:func:`never_ending_loops`, :func:`refuse_never_ending_loops`): every plan that reaches it
+  never finishes, so no command plans or runs such a file.
+- A loop that traps *some* plans is a warning naming the class of plans it traps
+  (:func:`trapping_loops`): a :class:`Trap` is a loop (a closed set of nodes from which no goal and
+  no abort is reachable, listed alone: the nodes that lead into it are not part of it) and the modes
+  that close it -- every plan running those subtasks in those modes never leaves the loop once
+  there, whatever it does elsewhere. With at most :data:`ENUMERATE_MAX` switchable subtasks every
+  plan is searched (so every trapped plan is in a reported class); with more, the all-manual and
+  all-autonomous plans, every plan one switch away from them (``2 K + 2``), and, for every strongly
+  connected part of the graph whose nodes carry at most :data:`ENUMERATE_MAX` switchable subtasks,
+  every assignment of those subtasks (the others all manual, then all autonomous). A plan is
+  counted as trapped only when the engine says it may never finish (E(start) infinite).
 """
 
 from __future__ import annotations
 
-from vaplan.model import Task
+from dataclasses import dataclass
+from itertools import product
 
-__all__ = ["never_ending_loops", "trapped_plan"]
+from vaplan.errors import TaskFormatError
+from vaplan.model import AUTONOMOUS, MANUAL, Task
+
+__all__ = ["never_ending_loops", "refuse_never_ending_loops", "trapped_plan", "trapping_loops", "Trap",
+           "ENUMERATE_MAX"]
+
+#: Switchable subtasks up to which every plan (or, past it, every assignment of one strongly
+#: connected part's subtasks) is searched for traps.
+ENUMERATE_MAX = 8
+
+
+@dataclass(frozen=True)
+class Trap:
+    """A loop some plans never leave, and the plans it traps.
+
+    Attributes
+    ----------
+    modes : tuple of (str, str)
+        ``(subtask, mode)`` pairs that close the loop: a plan running each of these subtasks in its
+        mode never leaves the loop once there (other subtasks do not matter).
+    loop : tuple of str
+        The loop's nodes (declaration order): a closed set without a goal or an abort.
+    example : tuple of str
+        The autonomous subtasks of one such plan that reaches the loop (so it may never finish; of
+        the plans searched, one with the fewest).
+    """
+
+    modes: tuple[tuple[str, str], ...]
+    loop: tuple[str, ...]
+    example: tuple[str, ...]
+
+    def describe(self, max_nodes: int = 8) -> str:
+        """One line, e.g. ``plans running b autonomously never leave the loop a, b once there
+        (e.g. autonomous=[a, b] may never finish)``."""
+        by_mode: dict[str, list[str]] = {}
+        for s, m in self.modes:
+            by_mode.setdefault(m, []).append(s)
+        parts = [f"{', '.join(subs)} {'autonomously' if m == AUTONOMOUS else 'manually'}"
+                 for m, subs in sorted(by_mode.items())]
+        nodes = ", ".join(self.loop[:max_nodes]) + (", ..." if len(self.loop) > max_nodes else "")
+        return (f"plans running {' and '.join(parts)} never leave the loop {nodes} once there "
+                f"(e.g. autonomous=[{', '.join(self.example)}] may never finish)")
 
 
 def _abort_possible(g) -> bool:
@@ -115,8 +165,177 @@ def _sccs(nodes: list[str], succ: dict[str, list[str]]) -> list[list[str]]:
     return out
 
 
+def refuse_never_ending_loops(task: Task, *, source: str | None = None) -> None:
+    """Raise :class:`~vaplan.errors.TaskFormatError` when ``task`` has a loop that no plan leaves.
+
+    The one error every command gives for such a file (``vaplan check`` and the commands that plan
+    or run it alike), naming the loop's nodes and, as its place, the first of them.
+
+    Parameters
+    ----------
+    task : Task
+        The task.
+    source : str, optional
+        The file it came from (named in the message).
+    """
+    loops = never_ending_loops(task)
+    if loops:
+        nodes = loops[0]
+        raise TaskFormatError(f"a loop that no plan ever leaves (no goal or abort reachable): {', '.join(nodes)}",
+                              source=source, place=f"nodes.{nodes[0]}")
+
+
+def _plan_graph(task: Task, auto: frozenset[str]):
+    """Under the plan: each node's successors (every group of its mode) and the nodes that end."""
+    succ: dict[str, list[str]] = {}
+    ends: set[str] = set()
+    for nid, node in task.nodes.items():
+        if node.is_goal:
+            ends.add(nid)
+            succ[nid] = []
+            continue
+        m = node.mode_for(node.subtask in auto)
+        out: list[str] = []
+        for g in m.groups if m is not None else ():
+            if _abort_possible(g):
+                ends.add(nid)
+            out.extend(o.to for o in g.outcomes)
+            if g.failure_to is not None and g.failure_probability > 0.0:
+                out.append(g.failure_to)
+        succ[nid] = out
+    return succ, ends
+
+
+def _reach(start: str, succ: dict[str, list[str]]) -> set[str]:
+    seen, stack = {start}, [start]
+    while stack:
+        for t in succ[stack.pop()]:
+            if t not in seen:
+                seen.add(t)
+                stack.append(t)
+    return seen
+
+
+def _stays(task: Task, nid: str, mode: str, inside: set[str]) -> bool:
+    """Whether every group of the node's mode stays inside ``inside`` (no abort, no way out)."""
+    for g in task.nodes[nid].modes[mode].groups:
+        if _abort_possible(g) or any(o.to not in inside for o in g.outcomes):
+            return False
+        if g.failure_to is not None and g.failure_probability > 0.0 and g.failure_to not in inside:
+            return False
+    return True
+
+
+def _traps_of(task: Task, auto: frozenset[str]) -> list[Trap]:
+    """The loops the plan ``auto`` is trapped in (reachable from the start), each with its class."""
+    succ, ends = _plan_graph(task, auto)
+    preds: dict[str, list[str]] = {nid: [] for nid in task.nodes}
+    for u, ts in succ.items():
+        for t in ts:
+            preds[t].append(u)
+    can_end, stack = set(ends), list(ends)
+    while stack:
+        for u in preds[stack.pop()]:
+            if u not in can_end:
+                can_end.add(u)
+                stack.append(u)
+    reach = _reach(task.start, succ)
+    doomed = [nid for nid in task.nodes if nid in reach and nid not in can_end]
+    if not doomed:
+        return []
+    dset = set(doomed)
+    inner = {nid: [t for t in succ[nid] if t in dset] for nid in doomed}
+    comps = _sccs(doomed, inner)
+    where = {nid: k for k, comp in enumerate(comps) for nid in comp}
+    example = tuple(s for s in task.switchable if s in auto)
+    out = []
+    for k, comp in enumerate(comps):
+        if any(where[t] != k for nid in comp for t in inner[nid]):
+            continue  # not a bottom part: it leads into a loop, it is not one
+        inside = set(comp)
+        pinned = []
+        for s in task.switchable:
+            at = [nid for nid in comp if task.nodes[nid].subtask == s and task.nodes[nid].switchable]
+            if not at:
+                continue
+            other = MANUAL if s in auto else AUTONOMOUS
+            if not all(_stays(task, nid, other, inside) for nid in at):
+                pinned.append((s, AUTONOMOUS if s in auto else MANUAL))
+        out.append(Trap(tuple(pinned), tuple(comp), example))
+    return out
+
+
+def _candidates(task: Task) -> list[frozenset[str]]:
+    sw = list(task.switchable)
+    if len(sw) <= ENUMERATE_MAX:  # every plan
+        return [frozenset(s for s, on in zip(sw, bits, strict=True) if on)
+                for bits in product((False, True), repeat=len(sw))]
+    plans: list[frozenset[str]] = [frozenset(), frozenset(sw)]
+    for s in sw:
+        plans.append(frozenset((s,)))
+        plans.append(frozenset(x for x in sw if x != s))
+    everything: dict[str, list[str]] = {nid: _successors(task, nid) for nid in task.nodes}
+    for comp in _sccs(list(task.nodes), everything):
+        subs = list(dict.fromkeys(task.nodes[n].subtask for n in comp
+                                  if task.nodes[n].switchable and task.nodes[n].subtask is not None))
+        if not subs or len(subs) > ENUMERATE_MAX:
+            continue
+        rest = [x for x in sw if x not in subs]
+        for bits in product((False, True), repeat=len(subs)):
+            chosen = {s for s, on in zip(subs, bits, strict=True) if on}
+            plans.append(frozenset(chosen))
+            plans.append(frozenset(chosen | set(rest)))
+    return list(dict.fromkeys(plans))
+
+
+def trapping_loops(task: Task) -> list[Trap]:
+    """The loops that trap some plans, each with the class of plans it traps (module docstring).
+
+    Parameters
+    ----------
+    task : Task
+        The task.
+
+    Returns
+    -------
+    list of Trap
+        One per (loop, modes) found, ordered by the loop's first node; empty on an acyclic task or
+        when every searched plan finishes.
+
+    Examples
+    --------
+    >>> import vaplan
+    >>> t = vaplan.loads_task('''
+    ... name: trap
+    ... start: a
+    ... subtasks: {P1: pick, P2: place}
+    ... nodes:
+    ...   a: {subtask: P1, autonomous: {next: [{to: b, p: 1}]}, manual: {cost: 5, next: [{to: b, p: 1}]}}
+    ...   b: {subtask: P2, autonomous: {next: [{to: a, p: 1}]}, manual: {cost: 2, next: [{to: g, p: 1}]}}
+    ...   g: {goal: true}
+    ... ''')
+    >>> [trap.describe() for trap in trapping_loops(t)]
+    ['plans running P2 autonomously never leave the loop a, b once there (e.g. autonomous=[P2] may never finish)']
+    """
+    if not task.cyclic:
+        return []
+    from vaplan.engine import expected_cost
+
+    found: dict[tuple, Trap] = {}
+    for auto in _candidates(task):
+        traps = _traps_of(task, auto)
+        if not traps or expected_cost(task, sorted(auto)).finishes:
+            continue
+        for trap in traps:  # the example with the fewest autonomous subtasks
+            key = (trap.loop, trap.modes)
+            if key not in found or len(trap.example) < len(found[key].example):
+                found[key] = trap
+    pos = {nid: i for i, nid in enumerate(task.nodes)}
+    return sorted(found.values(), key=lambda t: (pos[t.loop[0]], t.modes))
+
+
 def trapped_plan(task: Task) -> tuple[tuple[str, ...], list[str]] | None:
-    """A plan that may never finish, with the nodes where it is trapped.
+    """A plan that may never finish, with the loop it is trapped in (see :func:`trapping_loops`).
 
     Parameters
     ----------
@@ -126,46 +345,8 @@ def trapped_plan(task: Task) -> tuple[tuple[str, ...], list[str]] | None:
     Returns
     -------
     tuple of (tuple of str, list of str) or None
-        The plan's autonomous subtasks and the nodes where it is trapped (E infinite, reachable
-        from the start), or ``None`` when none of the checked plans is.
+        The plan's autonomous subtasks and the nodes of the loop it is trapped in, or ``None`` when
+        none of the searched plans is.
     """
-    if not task.cyclic:
-        return None
-    from vaplan.engine import expected_cost
-
-    sw = list(task.switchable)
-    candidates: list[tuple[str, ...]] = [(), tuple(sw)]
-    for s in sw:
-        candidates.append((s,))
-        candidates.append(tuple(x for x in sw if x != s))
-    seen = set()
-    for auto in candidates:
-        if auto in seen:
-            continue
-        seen.add(auto)
-        res = expected_cost(task, auto)
-        if res.finishes:
-            continue
-        where = [nid for nid, v in res.nodes.items() if v == float("inf") and _reachable_under(task, auto, nid)]
-        return auto, where
-    return None
-
-
-def _reachable_under(task: Task, auto, target: str) -> bool:
-    auto = set(auto)
-    seen = {task.start}
-    stack = [task.start]
-    while stack:
-        nid = stack.pop()
-        if nid == target:
-            return True
-        node = task.nodes[nid]
-        m = node.mode_for(node.subtask in auto)
-        if m is None:
-            continue
-        for g in m.groups:
-            for t in [o.to for o in g.outcomes] + ([g.failure_to] if g.failure_to and g.failure_probability > 0 else []):
-                if t not in seen:
-                    seen.add(t)
-                    stack.append(t)
-    return False
+    traps = trapping_loops(task)
+    return (traps[0].example, list(traps[0].loop)) if traps else None

@@ -123,7 +123,9 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
         if isinstance(t, Task):
             loaded.append((t, f"python: {t.name}"))
         else:
-            loaded.append((load_task(t), f"file: {os.path.basename(os.fspath(t))}"))
+            task = load_task(t)
+            vaplan.engine.refuse_never_ending_loops(task, source=os.fspath(t))  # as `vaplan check`
+            loaded.append((task, f"file: {os.path.basename(os.fspath(t))}"))
     if demo and store is not None and loaded:
         seed_demo_store(store, loaded[0][0])
     if demo and modules_factory is None:

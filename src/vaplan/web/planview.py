@@ -268,4 +268,5 @@ def load_uploaded(text: str, *, name: str) -> tuple[Task, tuple[str, ...]]:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         task = vaplan.loads_task(text, source=name, fmt=fmt)
+    vaplan.engine.refuse_never_ending_loops(task, source=name)  # what `vaplan check` refuses
     return task, tuple(str(w.message) for w in caught)
