@@ -137,3 +137,73 @@ def test_samples_and_chunk_are_checked(tmp_path, capsys):
     vaplan.write_task(task, path)
     assert main(["uncertainty", str(path), "--chunk", "0"]) == 2
     assert capsys.readouterr().err.strip().endswith(f"{path}: --chunk: chunk must be an integer >= 1, got 0")
+
+
+# -- the posterior of a group: counts, then intervals, then n ---------------------------------------
+ALWAYS = """
+name: always
+start: a
+subtasks: {P1: pick}
+nodes:
+  a:
+    subtask: P1
+    autonomous: {cost: 1, next: [{to: g, p: 1.0, {k}p_ci: [0.630, 0.997]}], failure_cost: 5, {n}}
+    manual: {cost: 4, next: [{to: g, p: 0.9}], failure_cost: 5}
+  g: {goal: true}
+"""
+
+
+def _always(counts: bool, n_only: bool = False):
+    k = "n: 7, " if counts else ""
+    n = "n: 7" if counts or n_only else "x-n: none"
+    text = ALWAYS.replace("{k}", k).replace("{n}", n)
+    if n_only:
+        text = text.replace(", p_ci: [0.630, 0.997]", "")
+    return vaplan.loads_task(text)
+
+
+def test_a_fitted_p_of_one_is_sampled_from_its_interval_not_its_point():
+    """7 successes in 7: p = 1.0 with p_ci [0.630, 0.997] (Beta(8, 1)); the success band of the
+    plan that runs the module is that interval, not 1.0 / 1.0 / 1.0."""
+    from scipy import stats
+
+    task = _always(counts=True)
+    res = uncertainty(task, samples=4000, seed=2)
+    lo, med, hi = res.success_bands[1]  # level 1: P1 autonomous
+    want = stats.beta(8, 1).ppf([0.025, 0.5, 0.975])
+    assert np.allclose([lo, med, hi], want, atol=0.02), ([lo, med, hi], want)
+    assert res.success_bands[0, 0] == res.success_bands[0, 2] == 1.0 - 0.1  # manual: no annotations
+
+
+def test_an_interval_without_counts_is_matched_around_its_midpoint():
+    task = _always(counts=False)
+    _, op, _, _ = sample_arrays(task, 8000, seed=4)
+    p = op[:, 0]  # a.autonomous' outcome
+    assert abs(p.mean() - (0.630 + 0.997) / 2) < 0.01
+    assert abs(p.std() - (0.997 - 0.630) / 3.92) < 0.01
+    band = uncertainty(task, samples=2000, seed=1).success_bands[1]
+    assert band[0] < 0.7 and band[2] < 1.0
+
+
+def test_a_count_alone_leaves_room_for_failure():
+    """n = 7 and p = 1 without intervals: Jeffreys' 0.5 on the failure, Beta(7.5, 0.5)."""
+    from scipy import stats
+
+    task = _always(counts=False, n_only=True)
+    _, op, _, _ = sample_arrays(task, 8000, seed=5)
+    want = stats.beta(7.5, 0.5).ppf([0.025, 0.5])
+    assert np.allclose(np.quantile(op[:, 0], [0.025, 0.5]), want, atol=0.02)
+
+
+@settings(max_examples=20, deadline=None)
+@given(n=st.integers(1, 60), frac=st.floats(0, 1))
+def test_count_posteriors_are_the_fits_intervals(n, frac):
+    """One outcome seen k of n times: the sampled p has the quantiles of Beta(1 + k, 1 + n - k),
+    whose equal-tailed 95 % interval is what ``vaplan fit`` writes as p_ci."""
+    from scipy import stats
+
+    k = int(round(frac * n))
+    text = ALWAYS.replace("{k}", f"n: {k}, ").replace("{n}", f"n: {n}").replace("p: 1.0", f"p: {max(k / n, 1e-6)}")
+    _, op, _, _ = sample_arrays(vaplan.loads_task(text), 6000, seed=n)
+    want = stats.beta(1 + k, 1 + n - k).ppf([0.025, 0.5, 0.975])
+    assert np.allclose(np.quantile(op[:, 0], [0.025, 0.5, 0.975]), want, atol=0.025)

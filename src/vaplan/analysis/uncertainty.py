@@ -2,13 +2,18 @@
 
 Posteriors (from the annotations a fitting tool writes, see the core format):
 
-- outcome probabilities of a group: a Dirichlet over (outcome 1, ..., outcome m, failure) with mean
-  the point values ``p`` (failure = ``1 - sum p``) and concentration ``n_eff``:
-  ``n_eff`` from the outcomes' ``p_ci`` by moment matching a Beta to each interval (a 95 % interval
-  of width ``w`` has ``sd = w / 3.92``; ``n_eff = p (1 - p) / sd^2 - 1``; the median over the group's
-  outcomes), else from the execution count ``n`` of the group or mode (``n_eff = n + 1``, Jeffreys
-  0.5 per category ... as ``alpha_i = n p_i + 0.5``), else fixed. Sampling from a Dirichlet keeps
-  every group's sum <= 1 (the failure mass absorbs the rest).
+- outcome probabilities of a group: a Dirichlet over (outcome 1, ..., outcome m, failure), the
+  first rule that applies (:func:`_group_alpha`): (1) the counts a fit writes (``n`` = k on each
+  outcome, ``n`` executions on the group or mode): ``Dirichlet(1 + k_1, ..., 1 + k_m, 1 + n - sum
+  k)``, the posterior under the uniform prior whose one-outcome marginal is the ``Beta(1 + k, 1 + n
+  - k)`` of the fit's ``p_ci``; (2) the outcomes' ``p_ci`` alone: a Beta moment-matched to each
+  interval (a 95 % interval of width ``w`` has ``sd = w / 3.92``; ``n_eff = m (1 - m) / sd^2 - 1``
+  with ``m`` the point value when it lies strictly inside its interval, else the interval's
+  midpoint; the median over the group's outcomes) around the means ``m``; (3) an execution count
+  ``n`` alone: ``alpha_i = n p_i + 0.5`` per category, failure included; else fixed. A point value
+  at the edge (a fitted ``p = 1``: every execution succeeded) is never sampled as certain when the
+  data leave room for failure. Sampling from a Dirichlet keeps every group's sum <= 1 (the failure
+  mass absorbs the rest).
 - costs (mode ``cost`` with ``cost_ci``, outcome ``cost`` with ``cost_ci``, ``failure_cost`` with
   ``failure_cost_ci``): a Gamma with mean the point value and ``sd = width / 3.92``; fixed without an
   interval.
@@ -45,6 +50,46 @@ from vaplan.planners.optimum import repeated_subtasks
 __all__ = ["UncertaintyResult", "sample_arrays", "uncertainty"]
 
 Z95 = 3.92
+
+
+def _group_alpha(g, mode) -> np.ndarray | None:
+    """Dirichlet parameters of a group's outcome probabilities (its outcomes, then its failure when
+    that category has mass), or ``None`` when nothing says how uncertain they are (module docstring).
+
+    1. Counts (what ``vaplan fit`` writes: ``n`` = k on every outcome, ``n`` on the group or mode):
+       ``Dirichlet(1 + k_1, ..., 1 + k_m, 1 + n - sum k)``, the uniform-prior posterior whose
+       one-outcome marginal is the ``Beta(1 + k, 1 + n - k)`` of the fit's ``p_ci``;
+    2. intervals (``p_ci``): a Beta moment-matched to each interval (``sd = width / 3.92``) around the
+       point value when it lies strictly inside its interval, else around the interval's midpoint
+       (a fitted ``p = 1`` with ``p_ci [0.63, 0.997]``: the interval, not the point, says where p
+       lies); concentration the median over the group's outcomes;
+    3. an execution count ``n`` alone: ``alpha = n p + 0.5`` per category (failure included).
+    """
+    ps = np.array([o.p for o in g.outcomes])
+    count = g.annotations.get("n", mode.annotations.get("n"))
+    ks = [o.annotations.get("n") for o in g.outcomes]
+    if count and all(k is not None for k in ks):
+        return np.array([1.0 + k for k in ks] + [1.0 + max(float(count) - sum(ks), 0.0)])
+    neffs, means = [], []
+    for o in g.outcomes:
+        m, ci = o.p, o.annotations.get("p_ci")
+        if ci is not None:
+            lo, hi = float(ci[0]), float(ci[1])
+            if not lo < m < hi:
+                m = 0.5 * (lo + hi)
+            sd = (hi - lo) / Z95
+            if sd > 0 and 0 < m < 1:
+                neffs.append(m * (1 - m) / sd**2 - 1)
+        means.append(m)
+    if neffs:
+        mean = np.array(means)
+        if mean.sum() > 1:
+            mean = mean / mean.sum()
+        a = np.append(mean, 1.0 - mean.sum()) * max(float(np.median(neffs)), 1e-3)
+        return a if a[-1] > 0 else a[:-1]
+    if count:
+        return np.append(ps, max(0.0, 1.0 - ps.sum())) * float(count) + 0.5
+    return None
 
 
 def _gamma_params(mean: float, ci) -> tuple[float, float]:
@@ -112,25 +157,11 @@ def _posterior(task: Task, ids) -> _Posterior:
         for g in mode.groups:
             ps = np.array([o.p for o in g.outcomes])
             fail = max(0.0, 1.0 - ps.sum())
-            neffs = []
-            for o in g.outcomes:
-                ci = o.annotations.get("p_ci")
-                if ci is not None and 0 < o.p < 1:
-                    sd = (float(ci[1]) - float(ci[0])) / Z95
-                    if sd > 0:
-                        neffs.append(o.p * (1 - o.p) / sd**2 - 1)
-            count = g.annotations.get("n", mode.annotations.get("n"))
-            a = None
-            if neffs:
-                a = np.append(ps, fail) * max(float(np.median(neffs)), 1e-3)
-            elif count:
-                a = np.append(ps, fail) * float(count) + 0.5
+            a = _group_alpha(g, mode)
             first = len(col_cat)
             if a is None:
                 col_cat.extend([-1] * len(ps))
             else:
-                if fail == 0.0:
-                    a = a[:-1]
                 c0 = len(alpha)
                 alpha.extend(np.maximum(a, 1e-6).tolist())
                 cat0.append(len(alpha))
