@@ -19,6 +19,7 @@ import pytest
 import vaplan
 from vaplan.cli import main
 from vaplan.data import open_store, synth
+from vaplan.data.store import SCHEMA_VERSION
 from vaplan.errors import InputError
 
 HEADER = "trial_id,operator,condition,trial_index,node,subtask,mode,start,end,result,next_node,level"
@@ -249,7 +250,7 @@ def test_an_old_store_migrates_in_place(tmp_path, chain_task):
     assert st.events(task=chain_task).num_rows == st.count()  # trials of unknown task are kept
     st.close()
     with sqlite3.connect(db) as c:
-        assert c.execute("SELECT value FROM meta WHERE key = 'schema'").fetchone() == ("2",)
+        assert c.execute("SELECT value FROM meta WHERE key = 'schema'").fetchone() == (str(SCHEMA_VERSION),)
         assert c.execute("SELECT name FROM sqlite_master WHERE name = 'trial_tasks'").fetchone()
 
 

@@ -57,8 +57,9 @@ def _where(items: list[str] | None) -> dict:
 
 
 def _of_task(args, task):
-    """Which trials a command uses: those of the task in hand (by name), or of ``--task-id``, or
-    all with ``--all-tasks`` (trials whose task was never recorded are always used)."""
+    """Which trials a command uses: those of the task in hand (by its identity, the structure hash),
+    or of ``--task-id``, or all with ``--all-tasks`` (trials whose task was never recorded are always
+    used)."""
     if getattr(args, "all_tasks", False):
         return None
     if getattr(args, "task_id", None):
@@ -66,11 +67,27 @@ def _of_task(args, task):
     return task
 
 
+def _task_events(st, args, task, where, **kw):
+    """The events a task command uses (:func:`_of_task`) and which trials those are (or None)."""
+    choice = _of_task(args, task)
+    if choice is None:
+        return st.events(where=where, **kw), None
+    return st.events_of_task(choice, where, **kw)
+
+
+def _say_selection(args, sel) -> None:
+    """After a command succeeded: on stderr, how many trials of other tasks it skipped."""
+    line = None if sel is None else sel.describe()
+    if line:
+        print(f"{args.command}: {line}", file=sys.stderr)
+
+
 def _add_task_choice(p) -> None:
     g = p.add_mutually_exclusive_group()
     g.add_argument("--all-tasks", action="store_true",
                    help="use the trials of every task in the store (default: only the trials recorded as "
-                        "trials of a task of the same name, and trials of unknown task)")
+                        "trials of this task -- the same graph, whatever its numbers -- and trials of "
+                        "unknown task)")
     g.add_argument("--task-id", metavar="ID", help="use only the trials recorded with this task id")
 
 
@@ -105,6 +122,9 @@ def _cmd_import(args) -> int:
                 print(f"  {r.file}: row {r.row}: {r.reason}")
             if len(s.rejects) > args.show_rejects:
                 print(f"  ... {len(s.rejects) - args.show_rejects} more in the store's rejects table")
+    if task is None and args.task_id is None and any(s.added for s in summaries):
+        print("note: imported without --task: these trials are recorded as of unknown task, which fit and "
+              "compare use for any task (import with --task TASK.yaml to record it)", file=sys.stderr)
     rejected = sum(s.rejected for s in summaries)
     if args.strict and rejected:
         raise InputError(f"{rejected} row(s) rejected (the valid rows were imported; the rejects are in the "
@@ -154,7 +174,8 @@ def _cmd_synth(args) -> int:
     )
     if args.store:
         with open_store(args.store) as st:
-            s = st.add_table(tb, file=f"<synth {os.path.basename(args.task)} seed={args.seed}>", format="synth")
+            s = st.add_table(tb, file=f"<synth {os.path.basename(args.task)} seed={args.seed}>", format="synth",
+                             task=task)
         print(f"{redact_url(args.store)}: {s.added} events added ({tb.num_rows} generated)", file=sys.stderr)
     if args.output:
         write_events(tb, args.output)
@@ -180,7 +201,7 @@ def _cmd_fit(args) -> int:
     # a bar on a terminal for long loads and fits (stages: loading, fitting [groups])
     with open_store(args.store, create=False) as st, stages(True, rows=st.count(where))[0] as bar:
         bar.stage(f"loading events from {os.path.basename(redact_url(args.store))}")
-        tb = st.events(where=where, columns=columns, task=_of_task(args, task))
+        tb, sel = _task_events(st, args, task, where, columns=columns)
         if tb.num_rows == 0:
             what = f"no events match --where {' '.join(args.where)}" if args.where else "the store holds no events"
             raise InputError(f"{what}: nothing to fit from", source=redact_url(args.store))
@@ -209,10 +230,13 @@ def _cmd_fit(args) -> int:
             write_task(group.task, path, header=header + f"\ngroup: {name}")
             files[name] = path
         out = {"output": args.output, "files": files}
+    if sel is not None:
+        out["trials"] = sel.to_dict()
     if args.json:
         print(json.dumps(out, indent=1))
     else:
         print(f"{args.output}: fitted from {tb.num_rows} events", file=sys.stderr)
+    _say_selection(args, sel)
     return 0
 
 
@@ -242,7 +266,7 @@ def _cmd_compare(args) -> int:
 
     task = _task(args.task)
     with open_store(args.store, create=False) as st:
-        tb = st.events(where=_where(args.where), task=_of_task(args, task))
+        tb, sel = _task_events(st, args, task, _where(args.where))
     res = compare(task, tb)
     if not res.levels:
         why = "no events" if tb.num_rows == 0 else "no events with a recorded autonomy level (column 'level')"
@@ -250,6 +274,7 @@ def _cmd_compare(args) -> int:
                          "compare per level", source=redact_url(args.store))
     if args.plot:
         plot_compare(res, args.plot)
+    _say_selection(args, sel)
     if args.json:
         print(json.dumps(res.to_dict(), indent=1))
         return 0

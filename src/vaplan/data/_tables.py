@@ -7,8 +7,10 @@
 ``rejects``  every refused row: import, file, row number, reason, raw text.
 ``meta``     key/value: the row-hash scheme and the schema version.
 ``trial_tasks``  which task each trial ran: ``trial_id``, ``task_id`` (an explicit id, or
-             ``name#hash``), the task's name and content hash (schema version 2; older stores gain
-             the table when opened and keep their trials as "task unknown").
+             ``name#hash``), the task's name, content hash and structure hash (the task's identity,
+             :func:`~vaplan.data.store.task_structure_hash`). Schema version 2 added the table
+             (older stores gain it when opened and keep their trials as "task unknown"), version 3
+             the structure hash (older rows keep it empty and are matched by task name).
 """
 
 from __future__ import annotations
@@ -76,6 +78,7 @@ def define_tables(sa) -> tuple[Any, dict[str, Any]]:
         sa.Column("task_name", sa.Text, nullable=False),
         sa.Column("task_hash", S(64), nullable=True),
         sa.Column("recorded_at", F, nullable=False),
+        sa.Column("task_structure", S(64), nullable=True),
     )
     return md, {"imports": t_imports, "events": t_events, "rejects": t_rejects, "meta": t_meta,
                 "trial_tasks": t_trial_tasks}

@@ -36,8 +36,8 @@ from vaplan.data.progress import Stages, stages
 from vaplan.data.schema import COLUMNS, Event, Reject, arrow_schema, check_int64, normalize
 from vaplan.errors import InputError, require
 
-__all__ = ["TrialStore", "ImportSummary", "open_store", "store_url", "redact_url", "task_hash", "WHERE_KEYS",
-           "SCHEMA_VERSION"]
+__all__ = ["TrialStore", "ImportSummary", "TaskSelection", "open_store", "store_url", "redact_url", "task_hash",
+           "task_structure_hash", "WHERE_KEYS", "SCHEMA_VERSION"]
 
 #: Columns ``events(where=...)`` and ``--where`` accept.
 WHERE_KEYS: tuple[str, ...] = (
@@ -46,8 +46,45 @@ WHERE_KEYS: tuple[str, ...] = (
 )
 _INT_COLS = {"trial_index", "level"}
 CHUNK = 100_000
-#: Version of the store's tables (1: events, imports, rejects, meta; 2: + trial_tasks).
-SCHEMA_VERSION = 2
+#: Version of the store's tables (1: events, imports, rejects, meta; 2: + trial_tasks;
+#: 3: + trial_tasks.task_structure).
+SCHEMA_VERSION = 3
+
+
+@dataclass(frozen=True)
+class TaskSelection:
+    """Which trials of a store a task's commands use (:meth:`TrialStore.events_of_task`).
+
+    Attributes
+    ----------
+    of_task : int
+        Trials recorded as trials of the task (by its identity: the structure hash; rows from
+        before structure hashes were recorded, by the task's name).
+    unknown : int
+        Trials whose task was never recorded (imports without ``--task``, stores from before),
+        used as well.
+    other : int
+        Trials of other tasks: skipped.
+    """
+
+    of_task: int
+    unknown: int
+    other: int
+
+    def to_dict(self) -> dict:
+        """``{"of_task", "unknown", "skipped_other_tasks"}`` (trial counts)."""
+        return {"of_task": self.of_task, "unknown": self.unknown, "skipped_other_tasks": self.other}
+
+    def describe(self) -> str | None:
+        """One line when some trials were skipped or of unknown task, else ``None``."""
+        if not self.other and not self.unknown:
+            return None
+        used = f"{self.of_task} trial{'s' * (self.of_task != 1)} of this task"
+        if self.unknown:
+            used += f" and {self.unknown} of unknown task"
+        skipped = f"; skipped {self.other} trial{'s' * (self.other != 1)} of other tasks (--all-tasks uses them)" \
+            if self.other else ""
+        return f"used {used}{skipped}"
 
 
 @dataclass(frozen=True)
@@ -244,6 +281,7 @@ class TrialStore:
                         raise InputError(f"trial store schema {version} is newer than this vaplan's "
                                          f"({SCHEMA_VERSION}); upgrade vaplan", source=redact_url(self.url))
                     elif int(version) < SCHEMA_VERSION:
+                        self._migrate(c)
                         c.execute(t.update().where(t.c.key == "schema").values(value=str(SCHEMA_VERSION)))
                 break
             except sa.exc.IntegrityError:  # another process created the store at the same moment
@@ -255,6 +293,14 @@ class TrialStore:
                 "export it with the vaplan that wrote it and import the file into a new store",
                 source=redact_url(self.url),
             )
+
+    def _migrate(self, conn) -> None:
+        """Bring an older store's tables to :data:`SCHEMA_VERSION` in place (``create_all`` has
+        added missing tables; a missing column is added here, empty)."""
+        sa = self._sa
+        have = {c["name"] for c in sa.inspect(conn).get_columns("trial_tasks")}
+        if "task_structure" not in have:
+            conn.execute(sa.text("ALTER TABLE trial_tasks ADD COLUMN task_structure VARCHAR(64)"))
 
     # -- context management -------------------------------------------------------------------
     def close(self) -> None:
@@ -449,14 +495,13 @@ class TrialStore:
         ``where`` maps a column (:data:`WHERE_KEYS`) to a value or a list of values (any of them).
         ``columns`` picks (and orders) the columns read; fewer columns load faster. ``task`` (a
         :class:`~vaplan.model.Task`, a task name, or ``{"task_id": ...}``) keeps only the trials
-        recorded as trials of that task, plus trials whose task was never recorded.
+        recorded as trials of that task, plus trials whose task was never recorded
+        (:meth:`events_of_task` also says how many of each).
         """
         pa = require("pyarrow", "data")
         columns = tuple(columns)
         if task is not None:
-            extra = () if "trial_id" in columns else ("trial_id",)
-            table = self._of_task(self.events(where, columns=columns + extra), task)
-            return table.select(list(columns))
+            return self.events_of_task(task, where, columns=columns)[0]
         for c in columns:
             if c not in COLUMNS:
                 raise InputError(f"unknown column {c!r} (one of {', '.join(COLUMNS)})", place="columns")
@@ -475,41 +520,62 @@ class TrialStore:
     def _tag(self, conn, trial_ids: list, task, task_id: str | None) -> None:
         sa, t = self._sa, self.t_trial_tasks
         name, digest = (task.name, task_hash(task)) if task is not None else (task_id or "", None)
+        shape = task_structure_hash(task) if task is not None else None
         tid = task_id or f"{name}#{digest[:16]}"
         have = {r[0] for r in conn.execute(sa.select(t.c.trial_id).where(t.c.task_id == tid))}
         new = [x for x in dict.fromkeys(trial_ids) if x not in have]
         now = time.time()
         for lo in range(0, len(new), 10_000):
             conn.execute(t.insert(), [{"trial_id": x, "task_id": tid, "task_name": name, "task_hash": digest,
-                                       "recorded_at": now} for x in new[lo:lo + 10_000]])
+                                       "task_structure": shape, "recorded_at": now} for x in new[lo:lo + 10_000]])
 
     def trial_tasks(self) -> list[dict]:
-        """Every recorded (trial, task) pair: ``trial_id``, ``task_id``, ``task_name``, ``task_hash``."""
+        """Every recorded (trial, task) pair: ``trial_id``, ``task_id``, ``task_name``, ``task_hash``,
+        ``task_structure``."""
         sa, t = self._sa, self.t_trial_tasks
         with self.engine.connect() as conn:
-            rows = conn.execute(sa.select(t.c.trial_id, t.c.task_id, t.c.task_name, t.c.task_hash)).mappings()
+            rows = conn.execute(sa.select(t.c.trial_id, t.c.task_id, t.c.task_name, t.c.task_hash,
+                                          t.c.task_structure)).mappings()
             return [dict(r) for r in rows]
 
-    def _of_task(self, table, task):
-        """Rows of ``table`` whose trial ran ``task`` (by task name, or an explicit ``task_id``),
-        plus rows of trials whose task was never recorded (stores written before tasks were)."""
+    def events_of_task(self, task, where: Mapping[str, Any] | None = None, *,
+                       columns: Sequence[str] = COLUMNS):
+        """The events of ``task``'s trials (as :meth:`events` with ``task``) and which trials those are.
+
+        A :class:`~vaplan.model.Task` is matched by its identity, the structure hash
+        (:func:`task_structure_hash`: the same graph, whatever its numbers or its name, so a skeleton
+        and the file fitted from it are one task, and two tasks of the same name are two); trials
+        recorded before structure hashes were, by the task's name. A task name matches by name,
+        ``{"task_id": ID}`` by that id. Trials whose task was never recorded are used too.
+
+        Returns
+        -------
+        (pyarrow.Table, TaskSelection)
+        """
         pa = require("pyarrow", "data")
         pc = require("pyarrow.compute", "data")
-        if table.num_rows == 0:
-            return table
-        if isinstance(task, Mapping):
-            key, want = "task_id", str(task["task_id"])
-        else:
-            key, want = "task_name", task if isinstance(task, str) else task.name
-        pairs = self.trial_tasks()
-        if not pairs:
-            return table
-        mine = {p["trial_id"] for p in pairs if p[key] == want}
-        known = {p["trial_id"] for p in pairs}
+        columns = tuple(columns)
+        extra = () if "trial_id" in columns else ("trial_id",)
+        table = self.events(where, columns=columns + extra)
         ids = table.column("trial_id")
-        keep = pc.or_(pc.is_in(ids, value_set=pa.array(sorted(mine), pa.string())),
-                      pc.invert(pc.is_in(ids, value_set=pa.array(sorted(known), pa.string()))))
-        return table.filter(keep)
+        present = set(pc.unique(ids).to_pylist()) if table.num_rows else set()
+        pairs = [p for p in self.trial_tasks() if p["trial_id"] in present]
+        if isinstance(task, Mapping):
+            want = str(task["task_id"])
+            mine = {p["trial_id"] for p in pairs if p["task_id"] == want}
+        elif isinstance(task, str):
+            mine = {p["trial_id"] for p in pairs if p["task_name"] == task}
+        else:
+            shape = task_structure_hash(task)
+            mine = {p["trial_id"] for p in pairs if p["task_structure"] == shape
+                    or (p["task_structure"] is None and p["task_name"] == task.name)}
+        known = {p["trial_id"] for p in pairs}
+        unknown = present - known
+        if known - mine:
+            keep = pc.or_(pc.is_in(ids, value_set=pa.array(sorted(mine), pa.string())),
+                          pc.invert(pc.is_in(ids, value_set=pa.array(sorted(known), pa.string()))))
+            table = table.filter(keep)
+        return table.select(list(columns)), TaskSelection(len(mine), len(unknown), len(known - mine))
 
     def count(self, where: Mapping[str, Any] | None = None) -> int:
         sa = self._sa
@@ -579,4 +645,25 @@ def task_hash(task) -> str:
     from vaplan.model import task_to_dict
 
     doc = json.dumps(task_to_dict(task), sort_keys=True, separators=(",", ":"), ensure_ascii=False)
+    return hashlib.sha256(doc.encode("utf-8")).hexdigest()
+
+
+def task_structure_hash(task) -> str:
+    """SHA-256 of a task's structure: its identity in the trial store.
+
+    The structure is the start node, the subtask ids and, per node, its kind, its subtask and, per
+    mode it offers, each outcome group's targets; numbers (costs, probabilities), failure
+    destinations, names, descriptions, units and annotations are left out. So a skeleton and the
+    file ``vaplan fit`` writes from it (other numbers, learned ``failure_to``) are the same task,
+    and two tasks that share a name but not a graph are not.
+    """
+    import hashlib
+    import json
+
+    nodes = {}
+    for nid, n in task.nodes.items():
+        modes = {m: [sorted(o.to for o in g.outcomes) for g in md.groups] for m, md in n.modes.items()}
+        nodes[nid] = [n.kind, n.subtask, modes]
+    doc = json.dumps({"start": task.start, "subtasks": sorted(task.subtasks), "nodes": nodes},
+                     sort_keys=True, separators=(",", ":"), ensure_ascii=False)
     return hashlib.sha256(doc.encode("utf-8")).hexdigest()
