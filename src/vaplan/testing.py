@@ -321,12 +321,12 @@ nodes:
   S: {fixed: {next: [{to: find, p: 1}]}}
   find:
     subtask: locate
-    autonomous: {cost: 2, next: [{to: take, p: 0.9}], failure_cost: 15}
-    manual: {cost: 6, next: [{to: take, p: 0.99}], failure_cost: 15}
+    autonomous: {cost: 2, next: [{to: take, p: 0.9}], failure_cost: 15, failure_to: S}
+    manual: {cost: 6, next: [{to: take, p: 0.99}], failure_cost: 15, failure_to: S}
   take:
     subtask: grasp
-    autonomous: {cost: 1, next: [{to: G, p: 0.6}], failure_cost: 15}
-    manual: {cost: 5, next: [{to: G, p: 0.97}], failure_cost: 15}
+    autonomous: {cost: 1, next: [{to: G, p: 0.6}], failure_cost: 15, failure_to: S}
+    manual: {cost: 5, next: [{to: G, p: 0.97}], failure_cost: 15, failure_to: S}
   G: {goal: true}
 """,
     "chain": """\
@@ -377,7 +377,7 @@ def toy_task(name: str = "pick"):
     >>> task.switchable
     ('locate', 'grasp')
     >>> round(vaplan.expected_cost(task, autonomous=["locate"]).expected_cost, 3)
-    8.405
+    9.628
     """
     from vaplan.errors import InputError
     from vaplan.model import loads_task

@@ -131,4 +131,5 @@ def test_handover_on_a_manual_parameter_moves_in_the_robots_favour(tmp_path, cap
     f = tmp_path / "pick.yaml"
     f.write_text(TOY_TASKS["pick"])
     assert main(["sensitivity", str(f), "--handover", "nodes.take.manual.cost"]) == 0
-    assert "6.55" in capsys.readouterr().out
+    want = handover_threshold(task, "nodes.take.manual.cost").threshold
+    assert f"-> {want:.4g} " in capsys.readouterr().out

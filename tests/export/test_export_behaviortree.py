@@ -20,24 +20,9 @@ import pytest
 import vaplan
 from support import require_module
 from vaplan.export.behaviortree import bt_id, to_behaviortree_xml
+from vaplan.testing import TOY_TASKS
 
-TUTORIAL = """
-name: Pick
-units: s
-start: S
-subtasks: {locate: Find the object, grasp: Grasp and lift}
-nodes:
-  S: {fixed: {next: [{to: find, p: 1}]}}
-  find:
-    subtask: locate
-    autonomous: {cost: 2, next: [{to: take, p: 0.9}], failure_cost: 15, failure_to: S}
-    manual: {cost: 6, next: [{to: take, p: 0.99}], failure_cost: 15, failure_to: S}
-  take:
-    subtask: grasp
-    autonomous: {cost: 1, next: [{to: G, p: 0.6}], failure_cost: 15, failure_to: S}
-    manual: {cost: 5, next: [{to: G, p: 0.97}], failure_cost: 15, failure_to: S}
-  G: {goal: true}
-"""
+TUTORIAL = TOY_TASKS["pick"]  # the README tutorial: every failure restarts
 
 MIXED = """
 name: mixed
