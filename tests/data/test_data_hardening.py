@@ -266,10 +266,22 @@ def test_unknown_names_in_trial_rows_suggest_the_nearest(capsys, tmp_path, chain
 
 
 def test_degenerate_thesis_attribution_fit_is_flagged(capsys, tmp_path, examples_dir):
+    """Trials whose faults end them (the thesis' setting: the disinfection task without its failure
+    transitions): the thesis attribution blames every earlier module and E(start) collapses."""
+    from vaplan.data import write_events
+    from vaplan.model import task_to_dict, write_task
+
+    doc = task_to_dict(vaplan.load_task(examples_dir / "disinfection.yaml"))
+    for node in doc["nodes"].values():
+        for mode in node.values():
+            for g in mode.get("groups", [mode]) if isinstance(mode, dict) else ():
+                g.pop("failure_to", None)
+    task = tmp_path / "aborts.yaml"
+    write_task(vaplan.parse_task(doc), task)
+    log = tmp_path / "aborts.csv"
+    write_events(synth(vaplan.load_task(task), trials=280, operators=7, seed=2024, recovery=True), str(log))
     db = tmp_path / "t.db"
-    task = examples_dir / "disinfection.yaml"
-    code, _, err = run(capsys, "trials", "import", examples_dir / "trials" / "disinfection_trials.csv", "--store", db,
-                       "--task", task)
+    code, _, err = run(capsys, "trials", "import", log, "--store", db, "--task", task)
     assert code == 0, err
     code, _, err = run(capsys, "fit", task, "--store", db, "--attribution", "thesis", "-o", tmp_path / "t.yaml")
     assert code == 0 and "looks degenerate" in err and "--attribution local" in err

@@ -170,7 +170,7 @@ def _cmd_synth(args) -> int:
         task, trials=args.trials, operators=args.operators, seed=args.seed, levels=levels, plan=plan,
         cv=args.cv, skill_sd=args.skill_sd, learning=args.learning, retry_rate=args.retry_rate,
         recovery=args.recovery, condition=args.condition, operator_names=names, operator_tasks=op_tasks,
-        trial_prefix=args.trial_prefix,
+        trial_prefix=args.trial_prefix, decimals=args.decimals,
     )
     if args.store:
         with open_store(args.store) as st:
@@ -218,7 +218,7 @@ def _cmd_fit(args) -> int:
     )
     if args.where:
         header += f"\nwhere: {' '.join(args.where)}"
-    _check_plausible(task, res.task if not args.by else results["all"].task, args.attribution)
+    _check_plausible(task, res.task if not args.by else results["all"].task, args.attribution, tb)
     if not args.by:
         write_task(res.task, args.output, header=header)
         out = {"output": args.output, **res.to_dict()}
@@ -240,24 +240,54 @@ def _cmd_fit(args) -> int:
     return 0
 
 
-def _check_plausible(skeleton, fitted, attribution: str) -> None:
+#: ``fit`` warns when the fitted P(goal) under a plan of the skeleton's ladder is below this share of
+#: the skeleton's P(goal) under that plan.
+SUCCESS_COLLAPSE = 0.5
+
+
+def _check_plausible(skeleton, fitted, attribution: str, events=None) -> None:
     """Warn when a fit looks degenerate: its optimal expected cost is under 1 % of the skeleton's
     (e.g. the thesis attribution, blaming every earlier module for a later fault, drives success
-    probabilities towards 0 and with them E(start) towards 0)."""
+    probabilities towards 0 and with them E(start) towards 0), or its success probability under a
+    plan of the skeleton's ladder has collapsed below :data:`SUCCESS_COLLAPSE` times the skeleton's
+    (e.g. trials logged before the task file's failure transitions: their faults ended the trial,
+    so the fit learns aborts where the file restarts)."""
     import warnings
 
     import vaplan
     from vaplan.errors import VaplanWarning
 
-    before = vaplan.levels(skeleton).optimal.expected_cost
+    ladder = vaplan.levels(skeleton)
+    before = ladder.optimal.expected_cost
     after = vaplan.levels(fitted).optimal.expected_cost
-    if not (before > 0 and after < 0.01 * before):
+    if before > 0 and after < 0.01 * before:
+        low = min(((path, v) for path, v in fitted.parameters() if path.endswith(".p")), key=lambda kv: kv[1])
+        why = (" -- the thesis attribution counts every execution before a fault as failed; try "
+               "--attribution local") if attribution == "thesis" else ""
+        warnings.warn(f"the fit looks degenerate: optimal E(start) = {after:.3g} against {before:.3g} in the "
+                      f"skeleton, smallest p = {low[1]:.3g} at {low[0]}{why}", VaplanWarning, stacklevel=2)
+    worst = None
+    for lv in ladder.levels:
+        fit_p = vaplan.expected_cost(fitted, lv.autonomous).success_probability
+        if lv.success_probability > 0 and fit_p < SUCCESS_COLLAPSE * lv.success_probability:
+            if worst is None or fit_p / lv.success_probability < worst[1] / worst[2]:
+                worst = (lv.level, fit_p, lv.success_probability)
+    if worst is None:
         return
-    low = min(((path, v) for path, v in fitted.parameters() if path.endswith(".p")), key=lambda kv: kv[1])
-    why = (" -- the thesis attribution counts every execution before a fault as failed; try "
-           "--attribution local") if attribution == "thesis" else ""
-    warnings.warn(f"the fit looks degenerate: optimal E(start) = {after:.3g} against {before:.3g} in the "
-                  f"skeleton, smallest p = {low[1]:.3g} at {low[0]}{why}", VaplanWarning, stacklevel=2)
+    ended = ""
+    if events is not None and events.num_rows:
+        from vaplan.data.schema import RECOVERY
+
+        last: dict[str, str] = {}  # each trial's last execution (recovery rows are not executions)
+        cols = (events.column(c).to_pylist() for c in ("trial_id", "mode", "result"))
+        for tid, mode, res in zip(*cols, strict=True):
+            if mode != RECOVERY:
+                last[tid] = res
+        faults = sum(r == "fault" for r in last.values())
+        ended = f"; {faults} of {len(last)} trials end in a fault"
+    warnings.warn(f"the fitted success probability collapses: P(goal) = {worst[1]:.3g} at level {worst[0]} against "
+                  f"{worst[2]:.3g} in the task file{ended} -- were the trials logged with these failure "
+                  "transitions (failure_to)?", VaplanWarning, stacklevel=2)
 
 
 def _cmd_compare(args) -> int:
@@ -337,6 +367,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--recovery", action="store_true", help="log a recovery row after each fault")
     p.add_argument("--condition", default="", help="condition label of every event (default empty)")
     p.add_argument("--trial-prefix", help="trial id prefix (default s<seed>-)")
+    p.add_argument("--decimals", type=int, metavar="N",
+                   help="log start/end rounded to N decimals, a clock's resolution (default: full precision)")
     p.add_argument("-o", "--output", help="write CSV/Parquet/JSONL")
     p.add_argument("--store", help="add the events to this store")
     p.set_defaults(handler=_warnings_to_stderr(_cmd_synth))

@@ -68,6 +68,7 @@ def synth(
     trial_prefix: str | None = None,
     max_steps: int = 10_000,
     max_failures: int = 100,
+    decimals: int | None = None,
 ):
     """Sample ``trials`` synthetic trials of ``task`` as an event table (schema of the store).
 
@@ -111,6 +112,9 @@ def synth(
         Trial ids are this prefix plus a number (default ``s{seed}-``).
     max_steps, max_failures
         Per-trial caps (executions, failure transitions): a trial reaching one ends there.
+    decimals
+        Log ``start`` and ``end`` rounded to this many decimals (a log's clock resolution, e.g. 2:
+        10 ms; the trial's clock itself runs unrounded); default full precision.
 
     Returns
     -------
@@ -121,6 +125,8 @@ def synth(
     operators = check_int(operators, "operators", low=1)
     max_steps = check_int(max_steps, "max_steps", low=1)
     max_failures = check_int(max_failures, "max_failures", low=0)
+    if decimals is not None:
+        decimals = check_int(decimals, "decimals", low=0, high=9)
     if check_number(retry_rate, "retry_rate", low=0, high=1) == 1:  # every attempt a retry: no end
         raise InputError("retry_rate must be a number in [0, 1), got 1")
     cv = check_number(cv, "cv", low=0)
@@ -216,6 +222,8 @@ def synth(
         tail = (sp.level, rec_plan, None)
 
         def emit(nid, sub, mname, a, b, result, nxt, head=head, tail=tail):
+            if decimals is not None:
+                a, b = round(a, decimals), round(b, decimals)
             for col, v in zip(C, (*head, nid, sub, mname, a, b, result, nxt, *tail), strict=True):
                 col.append(v)
 
