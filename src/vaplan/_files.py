@@ -24,7 +24,8 @@ from collections.abc import Iterable, Iterator
 
 from vaplan.errors import InputError
 
-__all__ = ["check_regular", "read_regular", "check_output", "atomic_output", "atomic_write", "save_figure"]
+__all__ = ["check_regular", "read_regular", "check_output", "atomic_output", "atomic_write", "create_new",
+           "save_figure"]
 
 _SPECIAL = {stat.S_IFCHR: "a character device", stat.S_IFBLK: "a block device", stat.S_IFIFO: "a FIFO",
             stat.S_IFSOCK: "a socket", stat.S_IFDIR: "a directory"}
@@ -118,6 +119,25 @@ def check_output(path: str | os.PathLike, *, exts: Iterable[str] | None = None, 
     return p
 
 
+def _temp_beside(p: str, suffix: str | None = None) -> str:
+    """A new empty file next to ``p``, created exclusively under a random name (never through a
+    symlink), keeping ``p``'s extension unless ``suffix`` is given."""
+    d = os.path.dirname(os.path.abspath(p))
+    base = os.path.basename(p)
+    ext = suffix if suffix is not None else os.path.splitext(base)[1]
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+    for _ in range(100):
+        tmp = os.path.join(d, f".{base[:100]}.{secrets.token_hex(8)}.tmp{ext}")
+        try:
+            os.close(os.open(tmp, flags, 0o666))  # the umask applies, as for a plain open()
+            return tmp
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            raise InputError(f"cannot write: {exc.strerror or exc}", source=p) from None
+    raise InputError("cannot create a temporary file", source=p)  # pragma: no cover - 100 collisions
+
+
 @contextlib.contextmanager
 def atomic_output(path: str | os.PathLike, *, suffix: str | None = None) -> Iterator[str]:
     """Yield a fresh temporary path next to ``path``; on success it is renamed over ``path``.
@@ -128,21 +148,7 @@ def atomic_output(path: str | os.PathLike, *, suffix: str | None = None) -> Iter
     a directory, device, FIFO or socket is refused. On an exception the temporary file is removed.
     """
     p = check_output(path)
-    d = os.path.dirname(os.path.abspath(p))
-    base = os.path.basename(p)
-    ext = suffix if suffix is not None else os.path.splitext(base)[1]
-    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
-    for _ in range(100):
-        tmp = os.path.join(d, f".{base[:100]}.{secrets.token_hex(8)}.tmp{ext}")
-        try:
-            os.close(os.open(tmp, flags, 0o666))  # the umask applies, as for a plain open()
-            break
-        except FileExistsError:
-            continue
-        except OSError as exc:
-            raise InputError(f"cannot write: {exc.strerror or exc}", source=p) from None
-    else:  # pragma: no cover - 100 collisions of 64 random bits
-        raise InputError("cannot create a temporary file", source=p)
+    tmp = _temp_beside(p, suffix)
     try:
         yield tmp
         try:
@@ -164,6 +170,31 @@ def atomic_write(path: str | os.PathLike, data: str | bytes, *, encoding: str = 
         mode = "wb" if isinstance(data, bytes) else "w"
         with open(tmp, mode, **({} if isinstance(data, bytes) else {"encoding": encoding, "newline": ""})) as fh:
             fh.write(data)
+
+
+def create_new(path: str | os.PathLike, data: str, *, encoding: str = "utf-8") -> None:
+    """Write ``data`` to a *new* file ``path``: refused (one line) when anything is there already.
+
+    Written in full to a temporary file beside it (as :func:`atomic_output` does), then hard-linked
+    to ``path``, which fails if ``path`` exists (a file, a directory or a symlink, dangling or not):
+    atomic, so two writers racing for the same name never overwrite each other and a reader never
+    sees half a file.
+    """
+    p = check_output(path)
+    if os.path.lexists(p):
+        raise InputError("exists; refusing to overwrite it", source=p)
+    tmp = _temp_beside(p)
+    try:
+        with open(tmp, "w", encoding=encoding, newline="") as fh:
+            fh.write(data)
+        os.link(tmp, p)
+    except FileExistsError:
+        raise InputError("exists; refusing to overwrite it", source=p) from None
+    except OSError as exc:
+        raise InputError(f"cannot write: {exc.strerror or exc}", source=p) from None
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
 
 
 def save_figure(fig, path: str | os.PathLike, **options) -> None:

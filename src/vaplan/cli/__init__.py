@@ -25,6 +25,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "vaplan.cli.experiment",
     "vaplan.cli.web",
     "vaplan.cli.analysis",
+    "vaplan.cli.authoring",
 )
 
 

@@ -7,6 +7,7 @@ import os
 
 from vaplan.errors import TaskFormatError
 from vaplan.model._read import MAX_FILE_BYTES, MAX_YAML_BYTES, parse_text, read_document
+from vaplan.model._schema import json_schema
 from vaplan.model._task import AUTONOMOUS, FIXED, MANUAL, Group, Mode, Node, Outcome, Task
 from vaplan.model._validate import ANNOTATIONS, FORMAT, SCHEMA, lint, validate
 from vaplan.model._write import dump_task, task_to_dict, write_task
@@ -15,7 +16,7 @@ __all__ = [
     "AUTONOMOUS", "MANUAL", "FIXED", "FORMAT", "SCHEMA", "ANNOTATIONS",
     "MAX_FILE_BYTES", "MAX_YAML_BYTES",
     "Outcome", "Group", "Mode", "Node", "Task",
-    "load_task", "parse_task", "loads_task", "lint", "task_to_dict", "dump_task", "write_task",
+    "load_task", "parse_task", "loads_task", "lint", "task_to_dict", "dump_task", "write_task", "json_schema",
 ]
 
 
