@@ -9,10 +9,12 @@ import pathlib
 import shutil
 import tempfile
 
+import httpx
 import pytest
 
 import vaplan
 from support import require_module
+from vaplan.export.graph import to_svg
 from vaplan.web import create_app, start_in_thread
 
 CHROMIUM = "/usr/bin/chromium"
@@ -241,5 +243,53 @@ def test_run_page_adaptive_proposal_approve(browser, server):
     page.click("#btn-stop")
     page.wait_for_selector("#mode-indicator[data-mode='idle']", timeout=20000)
     assert console.run.executive.policy.proposals[-1][1] == "approved"
+    assert not errors
+    page.close()
+
+
+# -- the task graph under the selected level --------------------------------------------------------
+def test_the_graph_endpoint_draws_the_levels_plan(server):
+    _, server = server
+    ladder = vaplan.levels(_task())
+    with httpx.Client(base_url=server) as c:
+        task_id = c.get("/api/tasks").json()["tasks"][0]["id"]
+        for lv in ladder.levels:
+            r = c.post(f"/api/tasks/{task_id}/graph.svg", json={"level": lv.level})
+            assert r.status_code == 200 and r.headers["content-type"].startswith("image/svg+xml")
+            assert r.text == to_svg(_task(), lv.autonomous)
+        r = c.post(f"/api/tasks/{task_id}/graph.svg", json={})
+        assert r.text == to_svg(_task(), ladder.optimal.autonomous)
+        changed = {"nodes.b.autonomous.next[0].p": 0.999}  # a what-if: the optimal level moves
+        r = c.post(f"/api/tasks/{task_id}/graph.svg", json={"changes": changed})
+        moved = vaplan.levels(_task().with_values(changed))
+        assert r.text == to_svg(_task().with_values(changed), moved.optimal.autonomous)
+        r = c.post(f"/api/tasks/{task_id}/graph.svg", json={"level": 9})
+        assert r.status_code == 422 and "level must be an integer in [0, 2], got 9" in r.json()["error"]
+
+
+def _shown_level(page):
+    page.wait_for_function("document.getElementById('graph').complete && document.getElementById('graph').naturalWidth > 0")
+    return int(page.get_attribute("#graph", "data-level"))
+
+
+def test_the_plan_page_draws_the_selected_level(browser, server):
+    _, server = server
+    page, errors = _open(browser, server + "/#plan")
+    page.wait_for_selector("#graph[data-level]", timeout=20000)
+    ladder = vaplan.levels(_task())
+    assert _shown_level(page) == ladder.optimal_level
+    assert page.eval_on_selector_all("#graph-level option", "els => els.length") == len(ladder.levels)
+    page.screenshot(path=str(ART / "console-plan-graph.png"), full_page=True)
+    page.select_option("#graph-level", "2")
+    page.wait_for_selector("#graph[data-level='2']")
+    assert _shown_level(page) == 2
+    # the drawing is that level's plan: the image the page shows is the server's drawing of level 2
+    svg = page.evaluate("fetch(document.getElementById('graph').src).then(r => r.text())")
+    assert svg == to_svg(_task(), ladder.levels[2].autonomous)
+    # a click in the level table selects that level for the drawing too
+    page.click("#level-table td.c[data-l='0'][data-s='P2']")
+    page.wait_for_selector("#graph[data-level='0']")
+    assert page.input_value("#graph-level") == "0"
+    page.locator("#graph-card").screenshot(path=str(ART / "console-plan-graph-level0.png"))
     assert not errors
     page.close()

@@ -26,6 +26,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "vaplan.cli.web",
     "vaplan.cli.analysis",
     "vaplan.cli.authoring",
+    "vaplan.cli.draw",
 )
 
 

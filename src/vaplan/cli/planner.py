@@ -339,8 +339,12 @@ def _export(args) -> int:
 
         text = to_prism(task, auto, groups=args.groups or "all")
     elif args.groups is not None:
-        raise InputError("--groups applies to --to prism (a behavior tree runs the followed groups)",
-                         place="--groups")
+        runs = "a drawing shows" if args.to == "dot" else "a behavior tree runs"
+        raise InputError(f"--groups applies to --to prism ({runs} the followed groups)", place="--groups")
+    elif args.to == "dot":
+        from vaplan.export.graph import to_dot
+
+        text = to_dot(task, auto)
     else:
         try:
             from vaplan.export.behaviortree import to_behaviortree_xml
@@ -382,8 +386,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = add("check", "validate a task file and summarise it", _check)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
 
-    p = add("export", "export a plan's model (PRISM DTMC/MDP, or BehaviorTree.CPP XML)", _export)
-    p.add_argument("--to", required=True, choices=("prism", "behaviortree"), help="target format")
+    p = add("export", "export a plan's model (PRISM DTMC/MDP, BehaviorTree.CPP XML, or a Graphviz DOT drawing)",
+            _export)
+    p.add_argument("--to", required=True, choices=("prism", "behaviortree", "dot"), help="target format")
     p.add_argument("--groups", choices=("all", "followed"), default=None,
                    help="prism: every group a choice (an MDP; default) or only the group each mode "
                         "follows (a DTMC whose P=? [ F \"goal\" ] is the success probability)")

@@ -142,6 +142,25 @@ async def params(task_id: str, request: Request, q: str = "", node: str | None =
     return {"params": planview.search_parameters(entry.task, q[:200])}
 
 
+@router.post("/api/tasks/{task_id}/graph.svg")
+async def graph_svg(task_id: str, request: Request):
+    """The task graph (what-if changes applied) under the plan of ``level`` (default: the optimal
+    level), drawn as ``vaplan draw`` draws it."""
+    console = console_of(request)
+    entry = console.entry(task_id)
+    doc = await json_of(request)
+
+    def work():
+        from vaplan._checks import check_level
+        from vaplan.export.graph import to_svg
+
+        _, task, ladder, _ = console.evaluate(entry, doc.get("changes"), want_optimum=False)
+        level = doc.get("level")
+        level = ladder.optimal_level if level is None else check_level(level, len(ladder.levels) - 1, place="level")
+        return to_svg(task, ladder.levels[level].autonomous)
+    return Response(await run_in_threadpool(work), media_type="image/svg+xml")
+
+
 async def _plan_file(console, entry, changes, level):
     def work():
         checked, task, ladder, opt = console.evaluate(entry, changes, want_optimum=None)

@@ -78,7 +78,7 @@
 
   // ================================================================ PLAN
   async function openTask(id) {
-    S.planTask = id; S.changes = {}; S.params = {}; S.whySel = null;
+    S.planTask = id; S.changes = {}; S.params = {}; S.whySel = null; S.graphLevel = null;
     $("whatif-list").innerHTML = ""; $("why").innerHTML = '<p class="note">Click a cell of the level table to compare robot and operator at that subtask.</p>'; $("why-title").textContent = "";
     msg("plan-msg", "");
     try {
@@ -124,6 +124,10 @@
     tbl.dataset.rev = String((+tbl.dataset.rev || 0) + 1);
     void tbl.offsetHeight; // layout included in the measured round trip
     drawCurve(p);
+    const gl = $("graph-level");
+    if (S.graphLevel == null || S.graphLevel >= K) S.graphLevel = best;
+    gl.innerHTML = p.levels.map((l, i) => `<option value="${i}"${i === S.graphLevel ? " selected" : ""}>${i}${i === best ? " ★" : ""}</option>`).join("");
+    drawGraph();
     const units = p.units ? "(" + p.units + ")" : "";
     $("curve-units").textContent = units;
     const n = Object.keys(p.changes || {}).length;
@@ -133,6 +137,21 @@
       (p.convex ? " · convex" : " · not convex") + (n ? ` · ${n} what-if change(s)` : "") +
       (never.length ? ` · never finishes (E = ∞): level${never.length > 1 ? "s" : ""} ${never.join(", ")}` : "");
   }
+
+  // the task graph under the selected level's plan (what-if changes included), drawn by the server
+  async function drawGraph() {
+    const img = $("graph");
+    const level = S.graphLevel;
+    try {
+      const blob = await api(`/api/tasks/${encodeURIComponent(S.planTask)}/graph.svg`, { method: "POST", json: { changes: S.changes, level: level }, raw: true });
+      if (level !== S.graphLevel) return; // a newer selection is on its way
+      if (img.dataset.url) URL.revokeObjectURL(img.dataset.url);
+      img.dataset.url = URL.createObjectURL(blob);
+      img.src = img.dataset.url;
+      img.dataset.level = String(level);
+    } catch (e) { msg("plan-msg", e.message); }
+  }
+  function selectGraphLevel(level) { S.graphLevel = level; $("graph-level").value = String(level); drawGraph(); }
 
   function drawCurve(p) {
     const svg = $("curve");
@@ -259,6 +278,7 @@
 
   async function loadWhy(level, subtask, quiet) {
     S.whySel = { level: level, subtask: subtask };
+    if (S.graphLevel !== level) selectGraphLevel(level);
     document.querySelectorAll("#level-table td.sel").forEach((td) => td.classList.remove("sel"));
     const td = document.querySelector(`#level-table td.c[data-l="${level}"][data-s="${CSS.escape(subtask)}"]`);
     if (td) td.classList.add("sel");
@@ -559,6 +579,7 @@
     // plan
     $("plan-task").addEventListener("change", () => openTask($("plan-task").value));
     $("upload").addEventListener("change", (e) => { const f = e.target.files[0]; if (f) upload(f); e.target.value = ""; });
+    $("graph-level").addEventListener("change", () => selectGraphLevel(+$("graph-level").value));
     $("download").addEventListener("click", downloadPlan);
     $("param-q").addEventListener("input", searchParams);
     $("whatif-reset").addEventListener("click", () => {

@@ -1,0 +1,247 @@
+"""A picture of the task graph under a plan: Graphviz DOT, and SVG (by Graphviz ``dot`` when it is
+installed, else a built-in layered layout).
+
+Every node is drawn with its id and what the plan runs there: an assignable node's subtask and mode
+(``autonomous`` blue, ``manual`` orange), a fixed step grey, a goal green. Edges are the outcomes of
+the group the plan follows at each node (:func:`vaplan.engine.chosen_groups`, as the executive and
+the exports do), labelled with ``p``; a failure that goes somewhere (``failure_to``) is a dashed red
+edge labelled ``fail`` and its probability, a failure that ends the task an edge to an ``abort``
+node. The built-in layout puts each node in the column of its distance from the start along the
+drawn edges (nodes no edge reaches come last) and draws edges back or within a column as arcs.
+"""
+
+from __future__ import annotations
+
+import html
+import shutil
+import subprocess
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+from vaplan.engine import chosen_groups, plan_vector
+from vaplan.errors import PlanError
+from vaplan.model import AUTONOMOUS, MANUAL, Task
+
+__all__ = ["to_dot", "to_svg", "graph_of", "COLORS", "LAYOUTS"]
+
+#: Fill colours by what a node is under the plan.
+COLORS = {AUTONOMOUS: "#9ecae1", MANUAL: "#fdae6b", "fixed": "#d9d9d9", "goal": "#a1d99b", "abort": "#fc9272"}
+LAYOUTS = ("auto", "dot", "builtin")
+ABORT = "abort"  # the drawn node a failure without failure_to goes to
+
+
+@dataclass(frozen=True)
+class _Node:
+    id: str
+    kind: str  # autonomous | manual | fixed | goal | abort
+    label: str
+
+
+@dataclass(frozen=True)
+class _Edge:
+    tail: str
+    head: str
+    label: str
+    failure: bool
+
+
+def graph_of(task: Task, autonomous: Iterable[str] = ()) -> tuple[list[_Node], list[_Edge]]:
+    """The nodes and edges drawn for ``task`` under the plan ``autonomous`` (module docstring)."""
+    plan = list(autonomous)
+    plan_vector(task, plan)  # unknown subtasks -> PlanError
+    auto = {s for s in plan if s in task.switchable}
+    groups = chosen_groups(task, tuple(s for s in task.switchable if s in auto), every_mode=True)
+    nodes: list[_Node] = []
+    edges: list[_Edge] = []
+    aborts = False
+    for nid, n in task.nodes.items():
+        if n.is_goal:
+            nodes.append(_Node(nid, "goal", f"{nid}\ngoal"))
+            continue
+        if n.kind == "fixed":
+            mname, kind, label = "fixed", "fixed", f"{nid}\nfixed"
+        else:
+            mname = (AUTONOMOUS if n.subtask in auto else MANUAL) if n.switchable else next(iter(n.modes))
+            kind, label = mname, f"{nid}\n{n.subtask}: {mname}"
+        mode = n.modes[mname]
+        g = mode.groups[groups.get((nid, mname), 0)]
+        nodes.append(_Node(nid, kind, label))
+        for o in g.outcomes:
+            edges.append(_Edge(nid, o.to, f"{o.p:.3g}", False))
+        if g.failure_probability > 0:
+            aborts |= g.failure_to is None
+            edges.append(_Edge(nid, g.failure_to or ABORT, f"fail {g.failure_probability:.3g}", True))
+    if aborts:
+        nodes.append(_Node(ABORT, "abort", "abort"))
+    return nodes, edges
+
+
+def _q(text: str) -> str:
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+
+
+def to_dot(task: Task, autonomous: Iterable[str] = ()) -> str:
+    """Graphviz DOT of ``task`` under the plan ``autonomous`` (module docstring).
+
+    Parameters
+    ----------
+    task : Task
+    autonomous : iterable of str
+        The plan's autonomous subtasks.
+
+    Returns
+    -------
+    str
+        The DOT text (``dot -Tsvg`` renders it).
+
+    Examples
+    --------
+    >>> from vaplan.testing import toy_task
+    >>> dot = to_dot(toy_task("pick"), ["locate"])
+    >>> '"find" -> "take" [label="0.9"' in dot and 'locate: autonomous' in dot
+    True
+    """
+    nodes, edges = graph_of(task, autonomous)
+    plan = ", ".join(s for s in task.switchable if s in set(autonomous)) or "none"
+    out = [f"digraph {_q(task.name)} {{",
+           f"  label={_q(f'{task.name} (autonomous: {plan})')}; labelloc=t; rankdir=LR;",
+           '  node [shape=box, style="rounded,filled", fontname="Helvetica", fontsize=11];',
+           '  edge [fontname="Helvetica", fontsize=10];']
+    for nd in nodes:
+        shape = {"goal": ", shape=doublecircle", "abort": ", shape=octagon"}.get(nd.kind, "")
+        out.append(f'  {_q(nd.id)} [label={_q(nd.label)}, fillcolor="{COLORS[nd.kind]}"{shape}];')
+    for e in edges:
+        style = ', style=dashed, color="#d62728", fontcolor="#d62728"' if e.failure else ""
+        out.append(f"  {_q(e.tail)} -> {_q(e.head)} [label={_q(e.label)}{style}];")
+    out.append("}")
+    return "\n".join(out) + "\n"
+
+
+def to_svg(task: Task, autonomous: Iterable[str] = (), *, layout: str = "auto") -> str:
+    """An SVG drawing of ``task`` under the plan ``autonomous``.
+
+    Parameters
+    ----------
+    task : Task
+    autonomous : iterable of str
+        The plan's autonomous subtasks.
+    layout : {"auto", "dot", "builtin"}
+        ``dot``: Graphviz (a :class:`~vaplan.errors.PlanError` when it is not installed);
+        ``builtin``: the layered layout of this module; ``auto``: Graphviz when ``dot`` is on the
+        PATH, else the built-in one.
+
+    Returns
+    -------
+    str
+        The SVG document.
+    """
+    if layout not in LAYOUTS:
+        raise PlanError(f"layout must be one of {', '.join(LAYOUTS)}, got {layout!r}")
+    autonomous = list(autonomous)
+    dot = shutil.which("dot") if layout != "builtin" else None
+    if layout == "dot" and dot is None:
+        raise PlanError("layout 'dot' needs Graphviz's dot on the PATH (apt-get install graphviz); "
+                        "the built-in layout needs nothing")
+    if dot is not None:
+        proc = subprocess.run([dot, "-Tsvg"], input=to_dot(task, autonomous), capture_output=True,
+                              text=True, timeout=120)
+        if proc.returncode != 0:
+            raise PlanError(f"dot failed: {(proc.stderr.strip().splitlines() or ['?'])[0]}")
+        return proc.stdout
+    return _builtin_svg(task, autonomous)
+
+
+# -- the built-in layout ---------------------------------------------------------------------------
+_W, _H, _DX, _DY, _M = 150, 44, 210, 80, 30  # node box, column and row pitch, margin
+
+
+def _columns(task: Task, nodes: list[_Node], edges: list[_Edge]) -> dict[str, tuple[int, int]]:
+    """Node -> (column, row): columns by breadth-first distance from the start along the edges."""
+    succ: dict[str, list[str]] = {nd.id: [] for nd in nodes}
+    for e in edges:
+        succ[e.tail].append(e.head)
+    depth = {task.start: 0}
+    queue = [task.start]
+    for nid in queue:
+        for t in succ[nid]:
+            if t not in depth:
+                depth[t] = depth[nid] + 1
+                queue.append(t)
+    last = max(depth.values(), default=0) + 1
+    for nd in nodes:  # unreachable nodes (and the abort node if nothing reached it) after the rest
+        depth.setdefault(nd.id, last)
+    rows: dict[int, int] = {}
+    place = {}
+    for nd in sorted(nodes, key=lambda n: (depth[n.id], queue.index(n.id) if n.id in queue else len(queue))):
+        d = depth[nd.id]
+        place[nd.id] = (d, rows.get(d, 0))
+        rows[d] = rows.get(d, 0) + 1
+    return place
+
+
+def _builtin_svg(task: Task, autonomous: list[str]) -> str:
+    nodes, edges = graph_of(task, autonomous)
+    place = _columns(task, nodes, edges)
+    n_cols = max(c for c, _ in place.values()) + 1
+    n_rows = max(r for _, r in place.values()) + 1
+    seen: dict[tuple[str, str], int] = {}
+    arcs = []  # per edge: its arc's height (0: a straight line); parallel edges get higher arcs
+    for e in edges:
+        k = seen[(e.tail, e.head)] = seen.get((e.tail, e.head), -1) + 1
+        straight = place[e.head][0] > place[e.tail][0] and k == 0
+        arcs.append(0.0 if straight else 40 + 18 * k + 12 * abs(place[e.head][0] - place[e.tail][0]))
+    top0 = _M + 30 + max(arcs, default=0.0)  # room above the boxes for the arcs
+    width, height = 2 * _M + (n_cols - 1) * _DX + _W, top0 + (n_rows - 1) * _DY + _H + _M + 40
+
+    def centre(nid):
+        c, r = place[nid]
+        return _M + c * _DX + _W / 2, top0 + r * _DY + _H / 2
+
+    esc = html.escape
+    plan = ", ".join(s for s in task.switchable if s in set(autonomous)) or "none"
+    out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{width:.0f}" height="{height:.0f}" '
+           f'viewBox="0 0 {width:.0f} {height:.0f}" font-family="Helvetica, Arial, sans-serif">',
+           f"<title>{esc(task.name)} (autonomous: {esc(plan)})</title>",
+           '<defs><marker id="arrow" viewBox="0 0 10 10" refX="10" refY="5" markerWidth="7" markerHeight="7" '
+           'orient="auto-start-reverse"><path d="M0,0 L10,5 L0,10 z" fill="context-stroke"/></marker></defs>',
+           f'<text x="{width / 2:.0f}" y="{_M - 8}" text-anchor="middle" font-size="14">'
+           f"{esc(task.name)} (autonomous: {esc(plan)})</text>"]
+    goals = {nd.id for nd in nodes if nd.kind == "goal"}
+    for e, lift in zip(edges, arcs, strict=True):
+        (x1, y1), (x2, y2) = centre(e.tail), centre(e.head)
+        colour = "#d62728" if e.failure else "#444"
+        dash = ' stroke-dasharray="6 4"' if e.failure else ""
+        if not lift:  # forward: a straight line, box edge to box edge (a goal's ellipse is narrower)
+            sx, ex = x1 + _W / 2, x2 - _W / 2 + (20 if e.head in goals else 0)
+            d = f"M{sx:.1f},{y1:.1f} L{ex:.1f},{y2:.1f}"
+            lx, ly = (sx + ex) / 2, (y1 + y2) / 2 - 5
+        else:  # back, within a column, a self-loop or a second edge: an arc above the boxes
+            if e.tail == e.head:
+                sx, ex = x1 - _W / 4, x1 + _W / 4
+            else:
+                sx, ex = x1, x2
+            top = min(y1, y2) - _H / 2
+            d = f"M{sx:.1f},{top:.1f} C{sx:.1f},{top - 4 / 3 * lift:.1f} {ex:.1f},{top - 4 / 3 * lift:.1f} {ex:.1f},{top:.1f}"
+            lx, ly = (sx + ex) / 2, top - lift - 4  # the curve's apex is ``lift`` above its ends
+        out.append(f'<g class="edge{" failure" if e.failure else ""}" data-tail="{esc(e.tail)}" '
+                   f'data-head="{esc(e.head)}"><path d="{d}" fill="none" stroke="{colour}" '
+                   f'stroke-width="1.4"{dash} marker-end="url(#arrow)"/>'
+                   f'<text x="{lx:.1f}" y="{ly:.1f}" text-anchor="middle" font-size="11" fill="{colour}">'
+                   f"{esc(e.label)}</text></g>")
+    for nd in nodes:
+        x, y = centre(nd.id)
+        lines = nd.label.split("\n")
+        shape = (f'<ellipse cx="{x:.1f}" cy="{y:.1f}" rx="{_W / 2 - 20}" ry="{_H / 2}"' if nd.kind == "goal" else
+                 f'<rect x="{x - _W / 2:.1f}" y="{y - _H / 2:.1f}" width="{_W}" height="{_H}" '
+                 f'rx="{4 if nd.kind == "abort" else 10}"')
+        text = "".join(f'<tspan x="{x:.1f}" dy="{0 if i == 0 else 14}">{esc(t)}</tspan>' for i, t in enumerate(lines))
+        out.append(f'<g class="node {nd.kind}" data-node="{esc(nd.id)}">{shape} fill="{COLORS[nd.kind]}" '
+                   f'stroke="#333"/><text x="{x:.1f}" y="{y - 7 * (len(lines) - 1) + 4:.1f}" text-anchor="middle" '
+                   f'font-size="12">{text}</text></g>')
+    legend_y = height - 18
+    for i, (kind, colour) in enumerate(COLORS.items()):
+        lx = _M + i * 110
+        out.append(f'<rect x="{lx}" y="{legend_y - 10}" width="12" height="12" fill="{colour}" stroke="#333"/>'
+                   f'<text x="{lx + 17}" y="{legend_y}" font-size="11">{kind}</text>')
+    out.append("</svg>")
+    return "\n".join(out) + "\n"
