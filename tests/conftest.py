@@ -14,9 +14,6 @@ from support.postgres import ServerError, postgres_server
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 
-# Kept for tests that call it by this name: skip when missing locally, fail in CI.
-require_service = require
-
 
 @pytest.fixture(scope="session")
 def examples_dir() -> pathlib.Path:

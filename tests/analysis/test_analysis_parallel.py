@@ -4,7 +4,6 @@ worker killed mid-sweep rescheduled by Dask without losing or duplicating a resu
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import pathlib
@@ -16,7 +15,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import vaplan
-from support import require as require_service
+from support import require_module
 from vaplan import parallel as P
 from vaplan.analysis import sweep as S
 from vaplan.analysis import uncertainty
@@ -44,7 +43,7 @@ def _same(a, b):
 
 
 def _need_distributed():
-    require_service(importlib.util.find_spec("distributed") is not None, "dask.distributed")
+    require_module("distributed", hint="pip install 'vaplan[dask]'")
 
 
 @settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -6,36 +6,24 @@ compared with the path the plan takes through the task graph (a plain walk of th
 
 from __future__ import annotations
 
-import os
 import pathlib
 from xml.etree import ElementTree as ET
 
 import pytest
 
 import vaplan
+from support import require_module
 from vaplan.export.behaviortree import bt_id, to_behaviortree_xml
 from vaplan.runtime import choose_groups
 
-try:
-    import behaviortreepy as btcpp
-except ImportError:  # pragma: no cover - installed with vaplan[bt]
-    btcpp = None
+btcpp = require_module("behaviortreepy", hint="BehaviorTree.CPP v4 bindings: pip install 'vaplan[bt]'")
 
 EXAMPLES = pathlib.Path(vaplan.__file__).parent / "examples"
-
-
-def _need_btcpp():
-    if btcpp is not None:
-        return
-    if os.environ.get("VAPLAN_REQUIRE_SERVICES") == "1":
-        pytest.fail("behaviortreepy (BehaviorTree.CPP v4 bindings, vaplan[bt]) is required in CI")
-    pytest.skip("behaviortreepy not installed (pip install 'vaplan[bt]')")
 
 
 def run_tree(xml: str, script=None):
     """Load ``xml`` in BehaviorTree.CPP, tick it to the end; ``script(action_id, call_no)`` -> True
     for SUCCESS (default: always). Returns (final status, ticked action ids in order)."""
-    _need_btcpp()
     root = ET.fromstring(xml)
     factory = btcpp.BehaviorTreeFactory()
     calls: list[str] = []
@@ -124,7 +112,7 @@ def test_retries_and_restarts_tick_in_behaviortree_cpp():
     xml = to_behaviortree_xml(task, autonomous=["P1", "P2", "P3"], max_attempts=5)
     root = ET.fromstring(xml)
     assert root.find(".//RetryUntilSuccessful[@name]") is not None
-    ok = btcpp.NodeStatus.SUCCESS if btcpp else None
+    ok = btcpp.NodeStatus.SUCCESS
     # a retry of a itself (failure_to: a): two failures, then on
     status, calls = run_tree(xml, fails_first({"P1Autonomous": 2}))
     assert status == ok and calls == ["P1Autonomous"] * 3 + ["P2Autonomous", "P3Autonomous"]

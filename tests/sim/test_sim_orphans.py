@@ -6,9 +6,10 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
+
+from support import require, wait_until
 
 TASK = """
 format: vaplan/1
@@ -43,9 +44,9 @@ def _alive(pid: int) -> bool:
         return False
 
 
-@pytest.mark.skipif(not os.path.exists("/proc/self/task"), reason="needs Linux /proc")
 @pytest.mark.timeout(180)
 def test_workers_exit_when_the_parent_is_killed(tmp_path):
+    require(os.path.exists("/proc/self/task"), "Linux /proc")
     task = tmp_path / "t.yaml"
     task.write_text(TASK)
     p = subprocess.Popen([sys.executable, "-m", "vaplan", "simulate", str(task), "--optimal", "--trials",
@@ -53,17 +54,15 @@ def test_workers_exit_when_the_parent_is_killed(tmp_path):
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     workers: set[int] = set()
     try:
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and len(workers) < 2:
-            workers = {c for c in _children(p.pid) if _alive(c)}
-            time.sleep(0.1)
-        assert len(workers) >= 2, "the workers did not start"
+        def started() -> set[int]:
+            alive = {c for c in _children(p.pid) if _alive(c)}
+            return alive if len(alive) >= 2 else set()
+
+        workers = wait_until(started, timeout=120, interval=0.1, what="the two workers to start")
         os.kill(p.pid, signal.SIGKILL)
         p.wait(10)
-        deadline = time.monotonic() + 15
-        while time.monotonic() < deadline and any(_alive(w) for w in workers):
-            time.sleep(0.1)
-        assert not any(_alive(w) for w in workers), "orphaned workers are still running"
+        wait_until(lambda: not any(_alive(w) for w in workers), timeout=15, interval=0.1,
+                   what="the orphaned workers to exit")
     finally:
         if p.poll() is None:
             p.kill()

@@ -14,14 +14,11 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import pytest  # noqa: E402
 
-from support import require_module
+from support import require, require_module
 from support.console_page import start_all_manual, stop_run
 
 CHROMIUM = "/usr/bin/chromium"
-if not os.path.exists(CHROMIUM):
-    if os.environ.get("VAPLAN_REQUIRE_SERVICES") == "1":
-        raise RuntimeError(f"{CHROMIUM} is missing and VAPLAN_REQUIRE_SERVICES=1")
-    pytest.skip(f"{CHROMIUM} is not installed", allow_module_level=True)
+require(os.path.exists(CHROMIUM), f"{CHROMIUM} (apt-get install chromium)")
 sync_api = require_module("playwright.sync_api")
 require_module("fastapi")
 require_module("mujoco")
@@ -82,12 +79,13 @@ def _fresh(pg):
 
 
 def _mode(pg, want):
+    """Press m (next mode) until the HUD shows ``want``, each press waited for in the page."""
     for _ in range(5):
-        if _hud(pg)["mode"] == want:
+        mode = _hud(pg)["mode"]
+        if mode == want:
             return
         pg.keyboard.press("m")
-        pg.wait_for_function("() => document.body.dataset.mode !== undefined", timeout=5000)
-        time.sleep(0.3)
+        pg.wait_for_function("(was) => document.body.dataset.mode !== was", arg=mode, timeout=10000)
     assert _hud(pg)["mode"] == want
 
 

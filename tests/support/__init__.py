@@ -1,7 +1,9 @@
 """Test support shared by the whole suite: requirement checks, polling, services.
 
 - :func:`require` / :func:`require_module`: skip when a service or module is missing on a developer's
-  machine, fail in CI (``VAPLAN_REQUIRE_SERVICES=1``), where every test must run.
+  machine, fail in CI (``VAPLAN_REQUIRE_SERVICES=1``), where every test must run. They are the only
+  place that decides skip or fail: a test (or a module, at import) calls one of them, never
+  ``pytest.skip``, ``importorskip`` or ``skipif`` itself.
 - :func:`wait_until`: poll a condition with a deadline (for tests that drive real processes).
 - :mod:`support.thesis`: random tasks with failures that go somewhere and a plain thesis-reading
   evaluator.
@@ -31,12 +33,12 @@ def in_ci() -> bool:
 
 
 def require(available: bool, what: str) -> None:
-    """Skip when ``what`` is missing locally; fail in CI."""
+    """Skip when ``what`` is missing locally; fail in CI. Works in a test, a fixture or at module level."""
     if available:
         return
     if in_ci():
-        pytest.fail(f"{what} is required in CI but not available")
-    pytest.skip(f"{what} not available")
+        pytest.fail(f"{what} is required in CI but not available", pytrace=False)
+    pytest.skip(f"{what} not available", allow_module_level=True)
 
 
 def require_module(name: str, *, hint: str | None = None) -> ModuleType:

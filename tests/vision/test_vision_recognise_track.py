@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from skimage import data
 
+from support import require
 from vaplan.errors import InputError
 from vaplan.vision import (
     CascadeDetector,
@@ -49,11 +50,9 @@ def test_recogniser_uses_the_mask_only():
 
 
 def test_cascade_detector_finds_the_astronauts_face():
+    require(hasattr(cv2, "CascadeClassifier"),
+            f"OpenCV's CascadeClassifier (this OpenCV {cv2.__version__} has none; opencv-python-headless<5 has)")
     xml = os.path.join(os.path.dirname(cv2.__file__), "data", "haarcascade_frontalface_default.xml")
-    if not hasattr(cv2, "CascadeClassifier"):
-        with pytest.raises(InputError, match="CascadeClassifier"):
-            CascadeDetector(xml)
-        pytest.skip("this OpenCV build has no CascadeClassifier (OpenCV 5)")
     det = CascadeDetector(xml)
     found = det.detect(data.astronaut())
     assert found and all(isinstance(d, Detection) for d in found)
@@ -61,6 +60,12 @@ def test_cascade_detector_finds_the_astronauts_face():
     assert 150 < cx < 300 and 50 < cy < 200
     with pytest.raises(InputError):
         CascadeDetector("/nonexistent.xml")
+
+
+def test_cascade_detector_on_an_opencv_without_cascades_is_one_clear_error(monkeypatch):
+    monkeypatch.delattr(cv2, "CascadeClassifier", raising=False)  # as OpenCV 5 builds are
+    with pytest.raises(InputError, match="no CascadeClassifier.*RegionDetector"):
+        CascadeDetector("any.xml")
 
 
 def _moving_box_frames(n=12):

@@ -1,6 +1,7 @@
 """End-to-end tests in a real browser: Debian's chromium driven by Playwright.
 
-Skipped when /usr/bin/chromium is missing, unless VAPLAN_REQUIRE_SERVICES=1 (then they fail).
+Skipped when /usr/bin/chromium is missing, unless VAPLAN_REQUIRE_SERVICES=1 (then they fail: see
+``support.require``).
 Screenshots go to test-artifacts/ (gitignored).
 """
 
@@ -12,7 +13,7 @@ import tempfile
 import pytest
 
 import vaplan
-from support import require_module
+from support import require, require_module, wait_until
 from vaplan.web import create_app, start_in_thread
 
 CHROMIUM = "/usr/bin/chromium"
@@ -20,10 +21,7 @@ ARGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--
         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 ART = pathlib.Path(__file__).resolve().parents[2] / "test-artifacts"
 
-if not os.path.exists(CHROMIUM):
-    if os.environ.get("VAPLAN_REQUIRE_SERVICES") == "1":
-        raise RuntimeError(f"{CHROMIUM} is missing and VAPLAN_REQUIRE_SERVICES=1")
-    pytest.skip(f"{CHROMIUM} is not installed", allow_module_level=True)
+require(os.path.exists(CHROMIUM), f"{CHROMIUM} (apt-get install chromium)")
 sync_api = require_module("playwright.sync_api")
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(120)]
@@ -151,12 +149,8 @@ def test_reconnect_restores_view_and_drop_holds(browser, server):
     page.wait_for_selector("#prompt-body:not([hidden])")
     prompt = console.run.snapshot()["prompt"]
     page.close()  # the browser connection drops: the executive holds
-    import time
-
-    end = time.monotonic() + 10
-    while console.run.snapshot()["status"] != "holding" and time.monotonic() < end:
-        time.sleep(0.05)
-    assert console.run.snapshot()["status"] == "holding" and "hold" in console.run.robot.calls
+    wait_until(lambda: console.run.snapshot()["status"] == "holding", timeout=10, what="the hold on disconnect")
+    assert "hold" in console.run.robot.calls
     page2, errors = _open(browser, url + "/#run")
     page2.wait_for_selector("#hold-banner:not([hidden])")
     assert page2.get_attribute("#prompt-card", "data-prompt") == prompt["id"]
