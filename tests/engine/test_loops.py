@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 import vaplan
@@ -51,10 +51,9 @@ def test_affine_and_sparse_paths_agree_with_dense(task, data):
     """Cutting re-entry nodes (components above 1 or 2 nodes) and the sparse fallback (no cuts
     allowed) give the dense solve's values."""
     ct = compile_task(task)
+    assume(ct.cyclic)  # an acyclic task has no loop solve to cut
     plan = ct.plan_vector(_plan(task, data))
-    E0, P0 = _loops.evaluate(ct, plan) if ct.cyclic else (None, None)
-    if E0 is None:
-        return
+    E0, P0 = _loops.evaluate(ct, plan)
     for dense_max, f_max in ((1, 8), (2, 3), (1, 0)):
         E, P = _loops.evaluate(ct, plan, dense_max=dense_max, f_max=f_max)
         for a, b in zip(E, E0, strict=True):

@@ -269,10 +269,11 @@ def test_encode_parse_round_trip(dv):
 def test_unescape_inverts_escape(text):
     try:
         esc = escape(text)
-    except ValueError:
-        return
-    assert not set(esc) & set(",&\n\r\t")
-    assert unescape(esc) == text
+    except ValueError:  # only the control characters other than TAB, CR and LF cannot be carried
+        assert any((ord(c) < 0x20 and c not in "\t\r\n") or c == "\x7f" for c in text), repr(text)
+    else:
+        assert not set(esc) & set(",&\n\r\t")
+        assert unescape(esc) == text
 
 
 @settings(max_examples=200, deadline=None)
