@@ -1,8 +1,11 @@
 """An operator console in its own process, talking to a ROS executive through its topics.
 
     python operator_driver.py LEVEL   # publish A_L = LEVEL, then answer every prompt with "ok",
-                                      # holding and resuming once at the first prompt; print each
-                                      # state as a JSON line until the status is finished
+                                      # holding at the first prompt and resuming (then answering)
+                                      # once the state shows the hold; print each state as a JSON
+                                      # line until the status is finished
+
+It prints "ready" on stderr once the master lists its publishers and subscriber.
 """
 
 import json
@@ -11,6 +14,20 @@ import threading
 import time
 
 from vaplan.ros.ros1 import init_node, shutdown
+
+
+def _wait_registered(node: str, publishes, subscribes, timeout: float = 30.0) -> None:
+    """Wait until the master lists ``node`` as publisher and subscriber of those topics."""
+    import rosgraph
+
+    master = rosgraph.Master(node)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        pubs, subs, _ = master.getSystemState()
+        if all(node in dict(pubs).get(t, ()) for t in publishes) and all(node in dict(subs).get(t, ()) for t in subscribes):
+            return
+        time.sleep(0.02)
+    raise SystemExit(f"{node} is not registered with the master after {timeout:g} s")
 
 
 def main() -> int:
@@ -26,6 +43,7 @@ def main() -> int:
     done = threading.Event()
     held = [False]
     answered = set()
+    waiting = []  # the first prompt, answered once the executive has shown that it holds
 
     def on_state(s) -> None:
         print(json.dumps({"status": s.status, "node": s.node, "mode": s.mode, "level": s.level,
@@ -34,16 +52,21 @@ def main() -> int:
             answered.add((s.trial_id, s.node))
             if not held[0]:
                 held[0] = True
+                waiting.append(s.node)
                 command.publish(String("hold"))
-                time.sleep(0.3)
-                command.publish(String("resume"))
+            else:
+                answer.publish(String("ok"))
+        if s.status == "holding" and waiting:
+            waiting.clear()
+            command.publish(String("resume"))
             answer.publish(String("ok"))
         if s.status in ("finished", "stopped"):
             done.set()
 
     rospy.Subscriber("/vaplan/state", State, on_state, queue_size=100)
-    time.sleep(0.5)
     lv.publish(Int32(level))
+    _wait_registered(rospy.get_name(), ("/vaplan/autonomy_level", "/vaplan/answer", "/vaplan/command"),
+                     ("/vaplan/state",))
     print("ready", file=sys.stderr, flush=True)
     ok = done.wait(90)
     shutdown()

@@ -8,7 +8,7 @@ from __future__ import annotations
 import json
 import os
 import subprocess
-import time
+import threading
 
 import pytest
 from ros_helpers import HERE, PY, TASK, VAPLAN, stop
@@ -32,8 +32,20 @@ def test_pick_and_place_with_action_servers_recorded_and_bag_imported(module_ser
     bag = tmp_path / "events.bag"
     rec = subprocess.Popen(["rosbag", "record", "-q", "-O", str(bag), "/vaplan/events"], env=ros_env,
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    # a second subscriber beside the bag: its printed trial-end of the last trial proves that every
+    # event has been delivered to the topic's subscribers
+    listener = subprocess.Popen([PY, str(HERE / "events_listen.py")], env=ros_env, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+    heard: list[list[str]] = []
+
+    def hear() -> None:
+        for line in listener.stdout:
+            heard.append(json.loads(line))
+
+    threading.Thread(target=hear, daemon=True).start()
     try:
-        wait_until(lambda: _subscribers(rosmaster, "/vaplan/events"), what="rosbag record", timeout=20)
+        wait_until(lambda: len(_subscribers(rosmaster, "/vaplan/events")) >= 2, what="rosbag record and the listener",
+                   timeout=30)
         store = tmp_path / "trials.db"
         run = subprocess.run([*VAPLAN, "ros", "executive", str(TASK), "--optimal", "--trials", "4", "--store",
                               str(store), "--operator-id", "ana", "--condition", "ros", "--wait-subscribers", "5"],
@@ -41,8 +53,10 @@ def test_pick_and_place_with_action_servers_recorded_and_bag_imported(module_ser
         assert run.returncode == 0, run.stderr
         trials = [json.loads(line) for line in run.stdout.splitlines()]
         assert len(trials) == 4 and all(t["policy"] == "vap+" and t["plan"] == ["ID", "XY"] for t in trials)
-        time.sleep(1.0)  # the last events reach the recorder
+        wait_until(lambda: ["trial-end", trials[-1]["trial_id"]] in heard, timeout=30,
+                   what="the last trial's end on /vaplan/events")
     finally:
+        stop(listener, timeout=10)
         stop(rec, timeout=30)
     with open_store(str(store)) as st:
         tb = st.events().to_pylist()

@@ -13,6 +13,7 @@ import time
 import pytest
 
 import vaplan
+from support import wait_until
 from vaplan.errors import InputError
 from vaplan.runtime import (
     EVENT_COLUMNS,
@@ -147,11 +148,10 @@ def test_kill_9_at_an_arbitrary_moment_loses_no_completed_event(tmp_path):
     with _spawn(tmp_path, "loop") as proc:
         try:
             assert proc.stdout.readline().strip() == "GO"
-            # wait (bounded) until a few trials are done, however slow the machine, then kill at once
-            deadline = time.monotonic() + 60
-            while time.monotonic() < deadline and _finished_count(tmp_path / "t.db") < 3:
-                time.sleep(0.05)
-            time.sleep(0.137)
+            # a few trials done, however slow the machine; then kill at an arbitrary point of the next
+            wait_until(lambda: _finished_count(tmp_path / "t.db") >= 3, timeout=60, interval=0.05,
+                       what="three finished trials")
+            time.sleep(0.137)  # not a synchronisation: lands the kill somewhere inside a trial
             os.kill(proc.pid, signal.SIGKILL)
             proc.wait(10)
         finally:

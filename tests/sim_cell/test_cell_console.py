@@ -5,7 +5,6 @@ console prompt), the widget sits behind the console's token, and stop ends a wai
 from __future__ import annotations
 
 import os
-import time
 import warnings
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -58,9 +57,12 @@ def test_manual_cell_module_is_answered_through_the_teleop_widget():
         assert page.status_code == 200 and 'id="hud"' in page.text
         hud = c.get("/cell/state").json()
         assert hud["subtask"] == "P1" and hud["autonomous"] is False and hud["image"].startswith("data:image/png")
-        time.sleep(0.3)
+        # the waiting module is driven by the widget (its mode change shows in the HUD) while the run
+        # stays at xy without a console prompt: it waits for the widget, not for the console
+        assert c.post("/cell/command", json={"mode": "z"}).json()["mode"] == "z"
+        assert c.get("/cell/state").json()["mode"] == "z"
         s = c.get("/api/run").json()
-        assert s["node"] == "xy" and s["prompt"] is None  # still waiting: for the widget, not the console
+        assert s["node"] == "xy" and s["prompt"] is None
         c.post("/cell/command", json={"button": "done"}).raise_for_status()
         s = _until(c, lambda s: s["node"] not in (None, "xy", "order"))
         texts = [e["text"] for e in s["log"]]
