@@ -10,7 +10,6 @@ import sqlite3
 import subprocess
 import sys
 import threading
-import time
 
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -121,11 +120,11 @@ def test_concurrent_import_past_the_timeout_is_one_line(tmp_path, chain_task):
     holder.execute("BEGIN IMMEDIATE")
     try:
         st = open_store(db, busy_timeout=0.2)
-        t0 = time.monotonic()
+        with st.engine.connect() as con:  # the writer waits 0.2 s for the lock, not the default minute
+            assert con.exec_driver_sql("PRAGMA busy_timeout").scalar() == 200
         with pytest.raises(InputError, match="locked") as info:
             st.add_events([{"trial_id": "t", "node": "a", "subtask": "A", "mode": "manual", "start": 0,
                             "end": 1, "result": "success", "next_node": "b"}], task=chain_task)
-        assert time.monotonic() - t0 < 30
         assert "\n" not in str(info.value)
         st.close()
     finally:

@@ -107,10 +107,13 @@ def test_string_outcome_and_measured_duration(chain):
         return ctx.successors[0]
 
     ex.register("P1", manual=slow).register("P2", manual=slow).register("P3", manual=slow)
+    t0 = time.monotonic()
     r = ex.run_trial()
+    wall = time.monotonic() - t0
     assert r.result == "success"
     durs = [e["end"] - e["start"] for e in ex.recorder.events]
-    assert all(0.045 <= d < 1.0 for d in durs)
+    # measured, not the file's costs (5, 6, 4): each at least its sleep, together within the trial
+    assert all(d >= 0.045 for d in durs) and sum(durs) <= wall
 
 
 def test_exception_is_a_fault_after_hold(chain):
@@ -133,12 +136,17 @@ def test_exception_is_a_fault_after_hold(chain):
 def test_sync_timeout(chain):
     journal = []
     ex = toy(chain, robot=OrderedRobot(journal), recorder=OrderedRecorder(journal))
-    release = threading.Event()
-    ex.register("P1", autonomous=lambda ctx: release.wait(5) or "b", timeout=0.1)
-    t0 = time.monotonic()
+    release, returned = threading.Event(), threading.Event()
+
+    def blocked(ctx):
+        release.wait(30)
+        returned.set()
+        return "b"
+
+    ex.register("P1", autonomous=blocked, timeout=0.1)
     r = ex.run_trial()
+    assert not returned.is_set()  # the trial ended without waiting for the module
     release.set()
-    assert time.monotonic() - t0 < 2
     assert r.result == "fault"
     assert ex.recorder.events[0]["reason"] == "timeout after 0.1 s"
     assert journal[:2] == [("hold",), ("event", "a", "fault")]
@@ -151,8 +159,11 @@ def test_async_modules_and_timeout(chain):
         await asyncio.sleep(0.01)
         return Success("c")
 
+    finished = []
+
     async def stuck(ctx):
         await asyncio.sleep(10)
+        finished.append(True)
 
     ex.register("P2", autonomous=fine)
     r = ex.run_trial()
@@ -160,9 +171,8 @@ def test_async_modules_and_timeout(chain):
     ex.register("P3", autonomous=stuck, timeout=0.1)
     robot = RecordingRobot()
     ex.robot = robot
-    t0 = time.monotonic()
     r = ex.run_trial()
-    assert time.monotonic() - t0 < 2
+    assert not finished  # the trial ended without waiting for the coroutine
     assert r.result == "fault" and ex.recorder.events[-1]["reason"] == "timeout after 0.1 s"
     assert robot.calls == ["hold"]
     ex.close()
@@ -292,23 +302,27 @@ def test_hold_from_another_thread_blocks_the_next_module(chain):
     journal = []
     robot = OrderedRobot(journal)
     ex = toy(chain, robot=robot, recorder=OrderedRecorder(journal))
-    starts = []
+    resumed = threading.Event()
+    resumed_at_p2 = []
+
+    def release():
+        resumed.set()
+        ex.resume()
 
     def p1(ctx):
-        threading.Timer(0.3, ctx.executive.resume).start()
         ctx.executive.hold()  # e.g. the web console's hold button, mid-module
+        threading.Timer(0.3, release).start()
         journal.append(("module returns",))
         return Success("b", 1.0)
 
     def p2(ctx):
-        starts.append(time.monotonic())
+        resumed_at_p2.append(resumed.is_set())
         return Success("c", 1.0)
 
     ex.register("P1", autonomous=p1).register("P2", autonomous=p2)
-    t0 = time.monotonic()
     r = ex.run_trial()
     assert r.result == "success"
-    assert starts[0] - t0 >= 0.25
+    assert resumed_at_p2 == [True]  # P2 began only once resumed
     assert journal[0] == ("hold",) and journal[1] == ("module returns",)
 
 
@@ -325,8 +339,10 @@ def test_stop_ends_trial_without_failure_cost(chain):
 def test_stop_cancels_a_running_async_module(chain):
     ex = toy(chain)
     cancelled = []
+    started = threading.Event()
 
     async def long(ctx):
+        started.set()
         try:
             await asyncio.sleep(10)
         except asyncio.CancelledError:
@@ -334,10 +350,8 @@ def test_stop_cancels_a_running_async_module(chain):
             raise
 
     ex.register("P2", autonomous=long)
-    threading.Timer(0.2, ex.stop).start()
-    t0 = time.monotonic()
+    threading.Thread(target=lambda: started.wait(30) and ex.stop(), daemon=True).start()  # stop while P2 runs
     r = ex.run_trial()
-    assert time.monotonic() - t0 < 3
     assert r.status == "stopped" and cancelled == [True]
     assert ex.recorder.events[-1]["reason"] == "stopped by operator"
     ex.close()

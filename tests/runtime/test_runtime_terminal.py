@@ -152,10 +152,8 @@ def _pty_run(tmp_path, args, script):
 
 
 def test_pty_proposal_times_out_and_is_declined(tmp_path):
-    t0 = time.monotonic()
-    code, text = _pty_run(tmp_path, ["propose", "0.5"], [("proposes", None)])
+    code, text = _pty_run(tmp_path, ["propose", "0.5"], [("proposes", None)])  # nobody answers
     assert code == 0, text
-    assert time.monotonic() - t0 < 30
     res = _result(text.replace("\r\n", "\n"))
     assert "approve? [y/n] (0.5 s)" in text
     assert [e[1] for e in res["events"]] == ["autonomous", "autonomous"]  # declined: P2 stays autonomous

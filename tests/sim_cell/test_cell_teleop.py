@@ -164,15 +164,13 @@ def test_stop_never_waits_for_the_cell_and_ends_the_next_manual_subtask():
     """The console's stop may come while a robot module holds the cell: it returns at once, and the
     next manual subtask of the run ends with its reason; a new run forgets it."""
     import threading
-    import time
 
     s = TeleopCell(seed=SEED)
-    with s.lock:  # a robot module holds the cell
-        t0 = time.monotonic()
+    with s.lock:  # a robot module holds the cell: a cancel that waited for it would never return
         worker = threading.Thread(target=s.cancel, args=("stopped by operator",))
         worker.start()
-        worker.join(2.0)
-        assert not worker.is_alive() and time.monotonic() - t0 < 2.0
+        worker.join(30.0)
+        assert not worker.is_alive()
     assert s.wait_manual(timeout=5.0) == ("stopped by operator", None)
     assert s.wait_manual(timeout=0.05) == ("timeout", None)  # taken once
     s.cancel("stopped by operator")

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import cv2
 import numpy as np
@@ -68,9 +67,7 @@ def test_detect_on_uncluttered_scenes(frames):
     rates, errs = [], []
     for f in frames[False]:
         rgb, depth = add_sensor_noise(f, seed=0)
-        t = time.perf_counter()
-        regions = detect(rgb, depth)
-        assert time.perf_counter() - t < 1.0  # loose here; the benchmark measures it
+        regions = detect(rgb, depth)  # its speed is a `make bench` row (bench_vision)
         s = score_frame(regions, f.object_masks, f.grasp_angles)
         rates.append(s.detection_rate)
         errs += [o.angle_error_deg for o in s.objects if o.angle_error_deg is not None]
