@@ -6,6 +6,7 @@ import json
 import pathlib
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -69,9 +70,26 @@ def test_propagation_equals_engine_and_summaries():
 def test_uncertainty_cli_json(tmp_path, capsys):
     path = tmp_path / "t.yaml"
     vaplan.write_task(_annotated(), path)
-    assert main(["uncertainty", str(path), "--samples", "200", "--json"]) == 0
-    doc = json.loads(capsys.readouterr().out)
-    assert len(doc["levels"]) == len(vaplan.load_task(path).switchable) + 1
+    task = vaplan.load_task(path)
+
+    def cli(*args):
+        assert main(["uncertainty", str(path), "--samples", "200", "--json", *args]) == 0
+        return json.loads(capsys.readouterr().out)
+
+    doc = cli()
+    assert doc["samples"] == 200
+    ladder = vaplan.levels(task).levels
+    assert [row["level"] for row in doc["levels"]] == list(range(len(task.switchable) + 1)) == list(range(len(ladder)))
+    for row, level in zip(doc["levels"], ladder, strict=True):
+        assert sorted(row["autonomous"]) == sorted(level.autonomous)
+        point = vaplan.expected_cost(task, level.autonomous).expected_cost  # inside its own 95 % band
+        assert row["low"] <= row["median"] <= row["high"] and row["low"] <= point <= row["high"], (row, point)
+        assert row["p_finishes"] == 1.0  # no loops: every plan finishes
+    assert sum(row["p_optimal"] for row in doc["levels"]) == pytest.approx(1.0)
+    # the printed result is the library's for the given --samples and --seed (the default seed is 0)
+    assert doc == json.loads(json.dumps(uncertainty(task, samples=200, seed=0).to_dict()))
+    other = cli("--seed", "1")
+    assert other != doc and other == json.loads(json.dumps(uncertainty(task, samples=200, seed=1).to_dict()))
     assert main(["uncertainty", str(path), "--samples", "0"]) == 2
 
 

@@ -25,13 +25,21 @@ def test_figure_4_13_parses():
 
 
 def test_four_blocks_of_fourteen():
+    """Thesis 4.1.13: four sensor blocks of 14 readings, 56 in all. Each block here has its own layout
+    (Fig. 4.13's types rotated), so a block that took another's types, or types read as anything but
+    the integer codes, shows."""
+    thesis = (2, 2, 2, 2, 2, 2, 2, 0, 0, 0, 0, 0, 0, 2)
+    layouts = {f"block_{i}": thesis[i:] + thesis[:i] for i in range(1, 5)}
     text = SERIAL + "".join(
-        f"<PERIP>\n<PERIP_NAME>block_{i}\n<NUM_READINGS>14\n<DATA_TYPES>2,2,2,2,2,2,2,0,0,0,0,0,0,2\n"
-        for i in range(1, 5)
+        f"<PERIP>\n<PERIP_NAME>{name}\n<NUM_READINGS>14\n<DATA_TYPES>{','.join(map(str, types))}\n"
+        for name, types in layouts.items()
     )
     cfg = parse_config(text)
-    assert [d.name for d in cfg.peripherals] == ["block_1", "block_2", "block_3", "block_4"]
-    assert sum(d.number_members for d in cfg.peripherals) == 56  # thesis 4.1.13
+    assert [d.name for d in cfg.peripherals] == list(layouts) and cfg.controls == ()
+    for d in cfg.peripherals:
+        assert d.kind == "peripheral" and d.number_members == 14
+        assert d.data_types == layouts[d.name] and all(type(t) is int for t in d.data_types), d
+    assert sum(d.number_members for d in cfg.peripherals) == 56
 
 
 def test_tags_with_space_and_continued_types():

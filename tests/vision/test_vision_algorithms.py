@@ -7,7 +7,7 @@ import math
 import cv2
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from vaplan.errors import InputError
@@ -59,11 +59,27 @@ def test_localized_gamma_constant_image_is_x_to_one_minus_x():
         np.testing.assert_allclose(out, v ** (1 - v), rtol=1e-4)
 
 
+def _box_blur(a: np.ndarray, k: int) -> np.ndarray:
+    """A k x k mean, the border mirrored without repeating the edge pixel (cv2.blur's default)."""
+    r = k // 2
+    p = np.pad(a, r, mode="reflect")
+    return sum(p[i : i + a.shape[0], j : j + a.shape[1]] for i in range(k) for j in range(k)) / (k * k)
+
+
 def test_localized_gamma_brightens_dark_pixels_in_bright_surroundings():
+    """Against a plain Alg. 4.1: three 5 x 5 blurs of the grey image give each pixel its exponent
+    1 - C_blur. The dark patch in bright surroundings is lifted well above the x ** (1 - x) an
+    unblurred exponent would give it."""
     img = np.full((40, 40, 3), 0.9, np.float32)
     img[18:22, 18:22] = 0.2
+    blur = img[..., 0].astype(np.float64)
+    for _ in range(3):
+        blur = _box_blur(blur, 5)
+    want = img[..., 0] ** (1.0 - blur)
     out = localized_gamma(img)
-    assert out[20, 20, 0] > 0.2 and out[0, 0, 0] >= 0.9 - 1e-6
+    for c in range(3):
+        np.testing.assert_allclose(out[..., c], want, rtol=1e-4, atol=1e-6)
+    assert out[20, 20, 0] > 0.2 ** (1 - 0.2) + 0.1 and out[0, 0, 0] >= 0.9 - 1e-6
 
 
 # --- Alg. 4.2 ---------------------------------------------------------------------------------
@@ -194,8 +210,7 @@ def test_contact_points_of_axis_aligned_box_run_around_it():
 @given(st.lists(st.tuples(st.floats(0, 100), st.floats(0, 100)), min_size=3, max_size=60))
 def test_min_area_box_matches_cv2_minarearect(points):
     p = np.array(points, np.float64)
-    if len(convex_hull(p)) < 3:
-        return
+    assume(len(convex_hull(p)) >= 3)  # collinear points: no area to compare with cv2
     box = min_area_box(p)
     (_, _), (cw, ch), _ = cv2.minAreaRect(p.astype(np.float32))
     assert box.w * box.h == pytest.approx(cw * ch, rel=1e-3, abs=1e-2)

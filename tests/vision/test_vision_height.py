@@ -265,6 +265,15 @@ def test_invalid_pixels_away_from_objects_do_not_change_detections(seed, fractio
 
 
 def test_height_options_scale_with_the_image():
-    rgb, depth, masks = scene([(40, 40, 52, 52, 0.03)])  # 169 px: kept at 320 x 240 (min_area scales)
-    assert len(detect(rgb, depth)) == 1
-    assert detect(rgb, depth, options=HeightOptions(min_area=2000)) == []
+    """``min_area`` counts pixels at 640 x 480: the same box at 320 x 240 (169 px) and at 640 x 480
+    (every pixel doubled, 676 px) is kept and dropped at the same option values."""
+    rgb, depth, _ = scene([(40, 40, 52, 52, 0.03)])
+
+    def doubled(a):
+        return np.repeat(np.repeat(a, 2, axis=0), 2, axis=1)
+
+    for r, d, area in ((rgb, depth, 169), (doubled(rgb), doubled(depth), 676)):
+        (region,) = detect(r, d)
+        assert region.mask.sum() == area
+        assert len(detect(r, d, options=HeightOptions(min_area=600))) == 1  # 150 px at 320 x 240
+        assert detect(r, d, options=HeightOptions(min_area=720)) == []  # 180 px at 320 x 240
