@@ -6,16 +6,18 @@ import os
 import signal
 import subprocess
 import sys
-import time
+from pathlib import Path
 
 import pyarrow as pa
 import pyarrow.csv as pcsv
 import pytest
 
 import vaplan
+from support import wait_until
 from vaplan.testing import TOY_TASKS
 
 CHAIN = TOY_TASKS["chain"]
+HERE = Path(__file__).resolve().parent
 
 
 @pytest.fixture
@@ -35,9 +37,9 @@ def chain_path(tmp_path):
 
 @pytest.fixture
 def kill_mid_import(tmp_path):
-    """``check(store, task)``: import a 1-row file, then kill -9 a CLI import of 120,000 rows after
-    its first chunk went in (test hook VAPLAN_TEST_PAUSE_AFTER_CHUNK); the store must hold the one
-    row and one import, and importing the big file again must add all of it."""
+    """``check(store, task)``: import a 1-row file, then kill -9 an import of 120,000 rows in another
+    process after its first chunk went in (``paused_import.py``: the store's ``on_chunk``); the store
+    must hold the one row and one import, and importing the big file again must add all of it."""
     from vaplan.data import import_file, open_store
 
     def check(store: str, task) -> None:
@@ -55,15 +57,11 @@ def kill_mid_import(tmp_path):
         })
         pcsv.write_csv(big, str(tmp_path / "big.csv"))
         marker = tmp_path / "paused"
-        env = {**os.environ, "VAPLAN_TEST_PAUSE_AFTER_CHUNK": str(marker)}
-        proc = subprocess.Popen([sys.executable, "-c", "import sys; from vaplan.cli import main; sys.exit(main(sys.argv[1:]))",
-                                 "trials", "import", str(tmp_path / "big.csv"), "--store", store], env=env)
+        proc = subprocess.Popen([sys.executable, str(HERE / "paused_import.py"), store, str(tmp_path / "big.csv"),
+                                 str(marker)])
         try:
-            for _ in range(600):
-                if marker.exists() or proc.poll() is not None:
-                    break
-                time.sleep(0.05)
-            assert marker.exists(), "import never reached the pause point"
+            wait_until(lambda: marker.exists() or proc.poll() is not None, timeout=60, what="the import's first chunk")
+            assert marker.exists(), f"the import ended (exit {proc.returncode}) before its first chunk was loaded"
             os.kill(proc.pid, signal.SIGKILL)
             proc.wait(timeout=10)
         finally:

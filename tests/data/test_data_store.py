@@ -133,6 +133,30 @@ def test_kill_mid_import_leaves_store_unchanged(tmp_path, chain_task, kill_mid_i
     kill_mid_import(str(tmp_path / "s.db"), chain_task)
 
 
+def test_on_chunk_sees_each_chunk_before_the_commit(tmp_path, chain_task, monkeypatch):
+    from vaplan.data import store as store_module
+
+    monkeypatch.setattr(store_module, "CHUNK", 2)
+    path = _csv(tmp_path, [f"t{i},ana,c,1,S,,fixed,0,1,success,a" for i in range(5)])
+    seen = []
+
+    class Interrupted(Exception):
+        pass
+
+    def stop_at_the_second(loaded, total):
+        seen.append((loaded, total))
+        if len(seen) == 2:
+            raise Interrupted
+
+    with open_store(tmp_path / "s.db") as st:
+        with pytest.raises(Interrupted):
+            import_file(st, path, task=chain_task, on_chunk=stop_at_the_second)
+        assert seen == [(2, 5), (4, 5)] and st.count() == 0 and len(st.imports()) == 0  # rolled back
+        seen.clear()
+        s = import_file(st, path, task=chain_task, on_chunk=lambda loaded, total: seen.append((loaded, total)))
+        assert s.added == 5 and seen == [(2, 5), (4, 5), (5, 5)] and st.count() == 5
+
+
 def test_cli_import_export_summary(tmp_path, chain_path, capsys):
     db = str(tmp_path / "s.db")
     path = _csv(tmp_path, [GOOD, "t1,ana,c,1,S,,fixed,5,1,success,a"])

@@ -11,6 +11,7 @@ import hashlib
 import io
 import json
 import os
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -344,6 +345,7 @@ def import_file(
     topic: str = DEFAULT_TOPIC,
     progress: bool | Stages = False,
     task_id: str | None = None,
+    on_chunk: Callable[[int, int], None] | None = None,
 ) -> ImportSummary:
     """Import one log file into ``store`` in one transaction (idempotent by the file's content hash).
 
@@ -366,6 +368,9 @@ def import_file(
         ``True`` shows a bar (reading, hashing, inserting) on a terminal for long files.
     task_id : str, optional
         The task id the trials are recorded under (instead of, or besides, ``task``).
+    on_chunk : callable, optional
+        ``on_chunk(loaded, total)`` after each chunk of rows is loaded, before the commit
+        (:meth:`TrialStore.add_table`).
 
     Returns
     -------
@@ -390,7 +395,7 @@ def import_file(
         table, rejects, n_read, fmt = read_events(path, fmt=fmt, task=task, topic=topic)
         return store.add_table(
             table, file=path, file_hash=digest, format=fmt, rows_read=n_read, rejects=rejects, task=task,
-            task_id=task_id,
+            task_id=task_id, on_chunk=on_chunk,
             progress=bar if bar.enabled else progress,  # the row count decides when the size did not
         )
     finally:

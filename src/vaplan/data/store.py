@@ -25,7 +25,7 @@ from __future__ import annotations
 import contextlib
 import os
 import time
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -284,6 +284,7 @@ class TrialStore:
         progress: bool | Stages = False,
         task=None,
         task_id: str | None = None,
+        on_chunk: Callable[[int, int], None] | None = None,
     ) -> ImportSummary:
         """Insert a validated event table (from :func:`~vaplan.data.schema.normalize`) in one
         transaction, skipping rows already stored (by content hash) and recording ``rejects``.
@@ -291,7 +292,9 @@ class TrialStore:
         With ``file_hash`` set, a second call with the same hash adds nothing (``skipped=True``).
         ``progress=True`` shows a bar on a terminal for long tables. With ``task`` (a
         :class:`~vaplan.model.Task`) and/or ``task_id``, every trial of the table is recorded as a
-        trial of that task (:meth:`tag_trials`), in the same transaction.
+        trial of that task (:meth:`tag_trials`), in the same transaction. ``on_chunk(loaded, total)``
+        is called after each chunk of :data:`CHUNK` rows is loaded, inside the transaction (nothing
+        is committed before the last): a place to watch a long import, or to interrupt one.
         """
         sa = self._sa
         t0 = time.perf_counter()
@@ -302,7 +305,6 @@ class TrialStore:
         bar, owned = stages(progress, rows=n)
         bar.stage(f"hashing {os.path.basename(file)}")
         hashes = row_hashes(table, COLUMNS)
-        pause = os.environ.get("VAPLAN_TEST_PAUSE_AFTER_CHUNK")  # test hook: kill-mid-import test
         bar.stage(f"inserting {os.path.basename(file)}", total=n)
         added = 0
         try:
@@ -319,10 +321,8 @@ class TrialStore:
                     hi = min(n, lo + CHUNK)
                     added += loader.load(table.slice(lo, hi - lo), hashes[lo:hi], lo)
                     bar.advance(hi - lo)
-                    if pause and lo == 0:
-                        with open(pause, "w") as fh:
-                            fh.write(str(os.getpid()))
-                        time.sleep(120)
+                    if on_chunk is not None:
+                        on_chunk(hi, n)
                 bar.stage("merging into the store")
                 added += loader.finish()
                 bar.stage("committing")
