@@ -29,7 +29,7 @@ SRC = ROOT / "src" / "vaplan"
 #: planners; the rest of its names load lazily).
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("errors",),
-    ("_checks", "_files", "_process"),
+    ("_checks", "_files", "_json", "_process", "_urls"),
     ("model", "vision", "control", "rosfuse", "plots"),
     ("engine", "testing"),
     ("planners",),
