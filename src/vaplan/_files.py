@@ -24,7 +24,7 @@ import contextlib
 import os
 import secrets
 import stat
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 
 from vaplan.errors import InputError
 
@@ -40,7 +40,7 @@ def _kind(mode: int) -> str | None:
 
 
 def check_regular(path: str | os.PathLike, *, source: str | None = None, allow_dir: bool = False,
-                  error: type[InputError] = InputError) -> int:
+                  error: Callable[..., Exception] = InputError) -> int:
     """Refuse anything but a regular file (symlinks followed); returns its size in bytes.
 
     Raises :class:`~vaplan.errors.InputError` naming ``source`` (default ``path``).
@@ -59,7 +59,7 @@ def check_regular(path: str | os.PathLike, *, source: str | None = None, allow_d
 
 
 def read_regular(path: str | os.PathLike, *, limit: int, source: str | None = None,
-                 what: str = "file", error: type[InputError] = InputError) -> bytes:
+                 what: str = "file", error: Callable[..., Exception] = InputError) -> bytes:
     """The bytes of a regular file of at most ``limit`` bytes (checked before and while reading).
 
     The file is opened with ``O_NONBLOCK`` so a FIFO swapped in after the check cannot block the
@@ -212,9 +212,12 @@ def _keep_mode(tmp: str, st: os.stat_result) -> None:
 def atomic_write(path: str | os.PathLike, data: str | bytes, *, encoding: str = "utf-8") -> None:
     """Write ``data`` to ``path`` atomically (:func:`atomic_output`)."""
     with atomic_output(path) as tmp:
-        mode = "wb" if isinstance(data, bytes) else "w"
-        with open(tmp, mode, **({} if isinstance(data, bytes) else {"encoding": encoding, "newline": ""})) as fh:
-            fh.write(data)
+        if isinstance(data, bytes):
+            with open(tmp, "wb") as fh:
+                fh.write(data)
+        else:
+            with open(tmp, "w", encoding=encoding, newline="") as fh:
+                fh.write(data)
 
 
 def save_figure(fig, path: str | os.PathLike, **options) -> None:

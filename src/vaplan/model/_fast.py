@@ -202,6 +202,24 @@ class _Arrays:
     __slots__ = ("ids", "kind", "sub_ids", "node_sub", "node_auto", "node_man", "node_m0", "mode_cost",
                  "grouped", "mode_g0", "group_fc", "group_o0", "out_to", "out_p", "out_cost", "index", "order")
 
+    ids: list[str]
+    kind: np.ndarray
+    sub_ids: list[str]
+    node_sub: np.ndarray
+    node_auto: np.ndarray
+    node_man: np.ndarray
+    node_m0: np.ndarray
+    mode_cost: np.ndarray
+    grouped: np.ndarray
+    mode_g0: np.ndarray
+    group_fc: np.ndarray
+    group_o0: np.ndarray
+    out_to: np.ndarray
+    out_p: np.ndarray
+    out_cost: np.ndarray
+    index: dict[str, int]  # node id -> evaluation position
+    order: np.ndarray  # declaration index per evaluation position
+
     def __init__(self, *values):
         for name, v in zip(self.__slots__, values, strict=False):
             setattr(self, name, v)
@@ -304,9 +322,9 @@ class LazyNodes(Mapping):
             lab = a.node_sub >= 0
             auto = np.bincount(a.node_sub[lab & (a.node_auto >= 0)], minlength=k) > 0
             man = np.bincount(a.node_sub[lab & (a.node_man >= 0)], minlength=k) > 0
-            out = {}
+            fixed: dict[str, str] = {}
             for j in np.flatnonzero((auto | man) & ~sw).tolist():
-                out[a.sub_ids[j]] = "mixed" if auto[j] and man[j] else (AUTONOMOUS if auto[j] else MANUAL)
-            return MappingProxyType(out)
+                fixed[a.sub_ids[j]] = "mixed" if auto[j] and man[j] else (AUTONOMOUS if auto[j] else MANUAL)
+            return MappingProxyType(fixed)
         return None
 

@@ -43,6 +43,10 @@ class Raw(str):
 
     __slots__ = ("value", "tag", "line")
 
+    value: Any
+    tag: str
+    line: int | None
+
     def __new__(cls, text: str, value: Any, tag: str, line: int | None):
         s = super().__new__(cls, text)
         s.value, s.tag, s.line = value, tag, line
@@ -320,7 +324,7 @@ def parse_yaml(text: str, source: str, *, deadline: float | None = None,
     yaml.version = (1, 2)
     yaml.Parser = _budget_parser()
     limit = MAX_YAML_EVENTS if max_events is None else max_events
-    yaml.vaplan_budget = [limit, limit, deadline]
+    yaml.vaplan_budget = [limit, limit, deadline]  # type: ignore[attr-defined]  # read by BudgetParser
     try:
         root = yaml.compose(text)
     except _YamlError as exc:

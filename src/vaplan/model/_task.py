@@ -387,7 +387,8 @@ class Task:
                     g = replace(g, failure_cost=value)
                 else:
                     outs = list(g.outcomes)
-                    outs[oi] = replace(outs[oi], **{fld: value})
+                    change: dict[str, Any] = {fld: value}
+                    outs[oi] = replace(outs[oi], **change)
                     g = replace(g, outcomes=tuple(outs))
                     if fld == "p":
                         touched[(node, mode, gidx)] = path

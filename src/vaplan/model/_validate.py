@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 import warnings
 from types import MappingProxyType
-from typing import Any
+from typing import Any, NoReturn
 
 from vaplan._checks import did_you_mean
 from vaplan.errors import TaskFormatError, VaplanWarning
@@ -57,7 +57,7 @@ class _V:
         self.problems: list[TaskFormatError] = []
         self.count = 0
 
-    def fail(self, place: str, msg: str):
+    def fail(self, place: str, msg: str) -> NoReturn:
         raise TaskFormatError(msg, source=self.source, place=place or None)
 
     def note(self, exc: TaskFormatError) -> None:

@@ -114,7 +114,7 @@ def dump_task(task: Task, *, fmt: str = "yaml", header: str | None = None) -> st
     yaml = YAML(typ="safe", pure=True)
     yaml.default_flow_style = None
     yaml.width = 100
-    yaml.sort_base_mapping_type_on_output = False
+    yaml.sort_base_mapping_type_on_output = False  # type: ignore[assignment]  # ruamel declares it None
     buf = io.StringIO()
     if header:
         for line in header.splitlines():
