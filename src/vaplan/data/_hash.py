@@ -14,6 +14,8 @@ hash (the only way a new row could be taken for a stored one) has probability ab
 
 from __future__ import annotations
 
+from typing import Any
+
 import numba as nb
 import numpy as np
 
@@ -24,7 +26,7 @@ __all__ = ["HASH_VERSION", "canonical_rows", "murmur3_128", "row_hashes"]
 #: Bumped whenever the encoding or the hash changes (stored in the store's ``meta`` table).
 HASH_VERSION = "murmur3_128/v1"
 
-_JIT = {"cache": True, "nogil": True, "boundscheck": False}
+_JIT: dict[str, Any] = {"cache": True, "nogil": True, "boundscheck": False}
 
 
 @nb.njit(inline="always", **_JIT)

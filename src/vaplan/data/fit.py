@@ -365,8 +365,9 @@ def fit(
             gsucc = np.array([sum(counts[node_ids.index(o.to)] for o in g.outcomes if owner[o.to] == gi) for gi, g in enumerate(md.groups)])
             share = gsucc / gsucc.sum() if gsucc.sum() > 0 else np.ones(len(md.groups))
             new_groups = []
-            gfits = []
-            fcosts, fcis = [], []
+            gfits: list[tuple[OutcomeFit, ...]] = []
+            fcosts: list[float] = []
+            fcis: list[tuple[float, float] | None] = []
             for gi, g in enumerate(md.groups):
                 ng = gsucc[gi] + n_fail * share[gi]
                 ks = np.array([counts[node_ids.index(o.to)] if owner[o.to] == gi else 0.0 for o in g.outcomes])

@@ -19,6 +19,7 @@ import json
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -68,7 +69,7 @@ def file_hash(path: str) -> str:
     for p in paths:
         check_regular(p)  # never hash /dev/zero or wait on a FIFO
         with open(p, "rb") as fh:
-            for block in iter(lambda fh=fh: fh.read(1 << 20), b""):
+            for block in iter(partial(fh.read, 1 << 20), b""):
                 h.update(block)
     return h.hexdigest()
 
@@ -250,8 +251,8 @@ def _read_parquet(path: str):
         elif c in ("trial_index", "level") and pa.types.is_floating(t):
             v = a.to_numpy(zero_copy_only=False)
             bad = ~np.isnan(v) & (v != np.floor(v))
-            for i in np.flatnonzero(bad):
-                type_errors.setdefault(int(i), f"{c}: must be an integer, got {v[i]!r}")
+            for i in np.flatnonzero(bad).tolist():
+                type_errors.setdefault(i, f"{c}: must be an integer, got {v[i]!r}")
             a = pa.array(np.where(np.isnan(v) | bad, 0, v).astype(np.int64), mask=np.isnan(v) | bad)
         cols[c] = a
     n = tbl.num_rows
@@ -281,7 +282,7 @@ def _read_rosbag1(path: str, topic: str):
                 if conn.msgtype not in ("vaplan_msgs/msg/Event", "std_msgs/msg/String"):
                     raise InputError(f"topic {topic} carries {conn.msgtype}, not vaplan_msgs/Event or "
                                      "std_msgs/String", source=path)
-                msg = reader.deserialize(data, conn.msgtype)
+                msg: Any = reader.deserialize(data, conn.msgtype)
                 if conn.msgtype == "std_msgs/msg/String":
                     texts.append(msg.data)
                 elif msg.kind == "execution":
@@ -314,7 +315,7 @@ def _read_rosbag(path: str, topic: str = DEFAULT_TOPIC):
             for conn, _t, data in reader.messages(connections=conns):
                 if conn.msgtype != "std_msgs/msg/String":
                     raise InputError(f"topic {topic} carries {conn.msgtype}, not std_msgs/msg/String", source=path)
-                msg = typestore.deserialize_cdr(data, conn.msgtype)
+                msg: Any = typestore.deserialize_cdr(data, conn.msgtype)
                 texts.append(msg.data)
     except InputError:
         raise
@@ -350,11 +351,10 @@ def read_events(path: str, *, fmt: str | None = None, task=None, topic: str = DE
     fmt = fmt or detect_format(path)
     if fmt not in FORMATS:
         raise InputError(f"unknown format {fmt!r} (one of {', '.join(FORMATS)})", source=path)
-    reader = {"csv": _read_csv, "jsonl": _read_jsonl, "parquet": _read_parquet}.get(fmt)
     if fmt == "rosbag":
         cols, rows, te, raw = _read_rosbag(path, topic)
     else:
-        cols, rows, te, raw = reader(path)
+        cols, rows, te, raw = {"csv": _read_csv, "jsonl": _read_jsonl, "parquet": _read_parquet}[fmt](path)
     table, rejects = normalize(cols, rows=rows, task=task, source=path, type_errors=te, raw_text=raw)
     return table, rejects, len(rows), fmt
 

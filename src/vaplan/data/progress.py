@@ -7,6 +7,7 @@ the work is long and stderr is a terminal) or a :class:`Stages` object shared by
 from __future__ import annotations
 
 import sys
+from typing import Any
 
 __all__ = ["Stages", "stages", "LONG_ROWS"]
 
@@ -19,8 +20,8 @@ class Stages:
     ``inserting``...). ``total=None`` shows an indeterminate bar. Disabled: every call is a no-op."""
 
     def __init__(self, enabled: bool):
-        self._p = None
-        self._task = None
+        self._p: Any = None  # a rich Progress when enabled
+        self._task: Any = None  # its current task id
         if enabled:
             from rich.console import Console
             from rich.progress import (

@@ -235,7 +235,7 @@ def _trim(pc, arr):
     return pc.utf8_trim(arr, characters=_BLANKS)
 
 
-def _strings(pa, pc, arr, *, numeric: bool = False) -> tuple[np.ndarray, Any]:
+def _strings(pa, pc, arr, *, numeric: bool = False) -> tuple[np.ndarray | None, Any]:
     """(is_empty mask, string array with nulls as "") for a column; numbers and timestamps are not
     cast to text (their readers use them as they are): their mask is the nulls, the text None."""
     if arr is None:
@@ -302,7 +302,7 @@ def normalize(
         if c not in columns:
             R.flag(np.ones(n, dtype=bool), f"missing field '{c}' (no such column)")
     S: dict[str, Any] = {}
-    E: dict[str, np.ndarray] = {}
+    E: dict[str, Any] = {}  # the is-empty masks (None for a column given as None)
     for c in COLUMNS:
         if c in columns:
             E[c], S[c] = _strings(pa, pc, columns[c], numeric=c in _NUMERIC)
@@ -394,18 +394,18 @@ def normalize(
     if has_feat.any():
         ftxt = feat.to_numpy(zero_copy_only=False)
         badf = np.zeros(n, dtype=bool)
-        why: dict[int, str] = {}
-        for i in np.flatnonzero(has_feat):
+        feat_why: dict[int, str] = {}
+        for j in np.flatnonzero(has_feat).tolist():
             try:
-                obj = json.loads(ftxt[i])
+                obj = json.loads(ftxt[j])
             except (ValueError, RecursionError) as exc:
-                badf[i] = True
-                why[int(i)] = f"features: bad JSON ({exc.__class__.__name__}: {str(exc).splitlines()[0]})"
+                badf[j] = True
+                feat_why[j] = f"features: bad JSON ({exc.__class__.__name__}: {str(exc).splitlines()[0]})"
                 continue
             if not isinstance(obj, dict):
-                badf[i] = True
-                why[int(i)] = f"features: must be a JSON object, got {type(obj).__name__}"
-        R.flag(badf, lambda i: why[i])
+                badf[j] = True
+                feat_why[j] = f"features: must be a JSON object, got {type(obj).__name__}"
+        R.flag(badf, lambda i: feat_why[i])
 
     # -- against the skeleton ------------------------------------------------------------------------
     if task is not None:

@@ -480,8 +480,13 @@ class TrialStore:
 
     def _tag(self, conn, trial_ids: list, task, task_id: str | None) -> None:
         sa, t = self._sa, self.t_trial_tasks
-        name, digest = (task.name, task_hash(task)) if task is not None else (task_id or "", None)
-        tid = task_id or f"{name}#{digest[:16]}"
+        if task is not None:
+            name, digest = task.name, task_hash(task)
+            tid = task_id or f"{name}#{digest[:16]}"
+        elif task_id:
+            name, digest, tid = task_id, None, task_id
+        else:
+            raise TypeError("trials are tagged with a task or a task_id")
         have = {r[0] for r in conn.execute(sa.select(t.c.trial_id).where(t.c.task_id == tid))}
         new = [x for x in dict.fromkeys(trial_ids) if x not in have]
         now = time.time()

@@ -24,12 +24,16 @@ from __future__ import annotations
 import itertools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from vaplan._checks import check_int, check_number
 from vaplan.data.schema import RECOVERY, arrow_schema
 from vaplan.errors import InputError, require
+
+if TYPE_CHECKING:
+    from vaplan.model import Task
 
 __all__ = ["synth", "SynthPlan"]
 
@@ -64,7 +68,7 @@ def synth(
     recovery: bool = False,
     condition: str = "",
     operator_names: Sequence[str] | None = None,
-    operator_tasks: Mapping[str, object] | None = None,
+    operator_tasks: Mapping[str, Task] | None = None,
     trial_prefix: str | None = None,
     max_steps: int = 10_000,
     max_failures: int = 100,
@@ -149,7 +153,7 @@ def synth(
         from vaplan.planners import levels as ladder_of
 
         ladder = ladder_of(task).levels
-        want = [x.level for x in ladder] if levels == "all" else list(levels)
+        want: list[Any] = [x.level for x in ladder] if levels == "all" else list(levels)
         by = {x.level: x for x in ladder}
         for w in want:
             if w not in by:

@@ -56,7 +56,7 @@ class Backend:
         schema = arrow_schema()
         stmt = sa.select(*[store.t_events.c[c] for c in columns]).where(*store._where(where)).order_by(store.t_events.c.id)
         data = conn.execute(stmt).fetchall()
-        tr = list(zip(*data, strict=True)) if data else [[] for _ in columns]
+        tr: list[Sequence[Any]] = list(zip(*data, strict=True)) if data else [[] for _ in columns]
         return pa.table({c: pa.array(v, schema.field(c).type) for c, v in zip(columns, tr, strict=True)})
 
 

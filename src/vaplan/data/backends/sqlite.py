@@ -192,14 +192,14 @@ def _read_sqlite(raw, items: list[tuple[str, list]], columns: Sequence[str]):
                     continue
                 ids = np.asarray(_split_ints(row[1], m))
                 out: dict[str, Any] = {}
-                k = 2
+                at = 2  # the next column of row
                 for c in text:
-                    data = row[k]
-                    k += 1
+                    data = row[at]
+                    at += 1
                     isnull = None
                     if c in nullable:
-                        isnull = np.frombuffer(row[k].encode("ascii"), dtype=np.uint8) == ord("1")
-                        k += 1
+                        isnull = np.frombuffer(row[at].encode("ascii"), dtype=np.uint8) == ord("1")
+                        at += 1
                     arr = _split_text(data, m)
                     if arr is None:  # some value contains char(31): fetch the byte lengths instead
                         v = f"coalesce(\"{c}\", '')"
@@ -214,8 +214,8 @@ def _read_sqlite(raw, items: list[tuple[str, list]], columns: Sequence[str]):
                         arr = pc.if_else(pa.array(isnull), pa.scalar(None, arr.type), arr)
                     out[c] = arr.cast(pa.string())
                 for c in ints:
-                    out[c] = _split_ints(row[k], m)
-                    k += 1
+                    out[c] = _split_ints(row[at], m)
+                    at += 1
                 if floats:
                     fr = cur.execute(f"SELECT {_q(floats)} FROM events WHERE {cond} ORDER BY id", wp).fetchall()
                     fa = np.fromiter(itertools.chain.from_iterable(fr), np.float64, m * len(floats)).reshape(m, len(floats))
