@@ -9,9 +9,11 @@ import numpy as np
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from vaplan.sim.disinfection import modules as M  # noqa: E402
 from vaplan.sim.disinfection.coverage import DOSE_S, coverage_path  # noqa: E402
-from vaplan.sim.disinfection.world import DoorCell, generate_door_scene  # noqa: E402
+from vaplan.sim.disinfection.door_autonomous import AUTONOMOUS  # noqa: E402
+from vaplan.sim.disinfection.door_motion import follow  # noqa: E402
+from vaplan.sim.disinfection.door_state import TrialState  # noqa: E402
+from vaplan.sim.disinfection.door_world import SPRAY_STANDOFF, DoorCell, generate_door_scene  # noqa: E402
 
 
 def unrolled(kind, dose):
@@ -32,18 +34,18 @@ def main():
     hud = None
     for k, kind in enumerate(("lever", "knob", "bar")):
         cell = DoorCell(generate_door_scene(kind, seed=11 + k), seed=k)
-        st = M.TrialState("pictures", cell)
+        st = TrialState("pictures", cell)
         rng = np.random.default_rng(k)
         for sub in ("P1", "P2", "P3", "P4", "P5", "P6"):
-            M._AUTO[sub](st, rng)
+            AUTONOMOUS[sub](st, rng)
             cell.hold()
             cell.advance(2)
-        pos, aims = coverage_path(st.centre, st.half, st.model, standoff=M.SPRAY_STANDOFF)
-        M._follow(st, pos[:20], aims[:20], speed=0.06)
+        pos, aims = coverage_path(st.centre, st.half, st.model, standoff=SPRAY_STANDOFF)
+        follow(st, pos[:20], aims[:20], speed=0.06)
         view = cell.overview(azimuth=25 + 10 * k, elevation=-18)
         if k == 0:
             hud = cell.frame().rgb
-        M._follow(st, pos[19:], aims[19:], speed=0.06)
+        follow(st, pos[19:], aims[19:], speed=0.06)
         axes[0, k].imshow(view)
         axes[0, k].set_title(f"{kind}: the cell during P7")
         axes[0, k].axis("off")
