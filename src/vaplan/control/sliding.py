@@ -9,7 +9,7 @@ Reading of the thesis (documented choices where the printed equations are ambigu
   numbers give a usable controller.
 * **Eq. 4.14's term order** ``V_LIM [σX ex, σY ey, σZ, σθ ez, eθ]`` is read as Eq. 4.25 prints it:
   ``[σX ex, σY ey, σZ ez, σθ eθ]``.
-* **Eq. 4.13 (angular).** ``σθ`` is 10 deg/s (|eθ| > 15 deg) or 5 deg/s (|eθ| <= 15 deg): a
+* **Eq. 4.13 (angular).** ``σθ`` is 10 deg/s (``|eθ| > 15 deg``) or 5 deg/s (``|eθ| <= 15 deg``): a
   switching angular rate ``θ̇ = σθ sat(eθ / φ)`` with a boundary layer ``φ`` (2 deg, ours) inside
   which it is proportional, so it does not chatter.
 * **Eq. 4.11's negative sign** is the camera's y axis pointing against the arm's y axis

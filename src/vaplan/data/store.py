@@ -1,16 +1,16 @@
 """The trial store: SQLite (WAL) by default, PostgreSQL by URL, through SQLAlchemy 2 Core.
 
-Tables
-------
-``events``   one row per validated execution (the :data:`~vaplan.data.schema.COLUMNS`), plus
-             ``row_hash`` (unique, 16 bytes: the row's content hash, MurmurHash3 x64 128 of its
-             canonical encoding, see :mod:`vaplan.data._hash`; the same row never lands twice),
-             ``import_id`` and an autoincrement ``id`` (insertion order).
-``imports``  one row per import: file name, ``file_hash`` (unique: the same file twice adds
-             nothing), format, counts (rows read, added, duplicates, rejected), time.
-``rejects``  every refused row: import, file, row number, reason, raw text.
-``meta``     key/value: the row-hash scheme (a store written under another scheme is refused,
-             since its hashes would not match and dedup would silently stop working).
+The tables:
+
+- ``events``: one row per validated execution (the :data:`~vaplan.data.schema.COLUMNS`), plus
+  ``row_hash`` (unique, 16 bytes: the row's content hash, MurmurHash3 x64 128 of its canonical
+  encoding, see :mod:`vaplan.data._hash`; the same row never lands twice), ``import_id`` and an
+  autoincrement ``id`` (insertion order);
+- ``imports``: one row per import: file name, ``file_hash`` (unique: the same file twice adds
+  nothing), format, counts (rows read, added, duplicates, rejected), time;
+- ``rejects``: every refused row: import, file, row number, reason, raw text;
+- ``meta``: key/value: the row-hash scheme (a store written under another scheme is refused, since
+  its hashes would not match and dedup would silently stop working).
 
 This module is the store's API (:class:`TrialStore`, :func:`open_store`, :class:`TrialRecorder`);
 the tables are defined in :mod:`vaplan.data._tables` and the per-database bulk paths (SQLite's

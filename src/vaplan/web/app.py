@@ -2,23 +2,23 @@
 
 HTTP API (JSON; with a token every call needs ``Authorization: Bearer`` or ``X-Vaplan-Token``):
 
-=====================================  ==========================================================
-``GET  /``                              the single-page console (Plan, Run, Data)
-``GET  /api/info``                      version, tasks, limits, whether a store / executive exist
-``GET|POST /api/tasks``                 list / upload a task (raw body or multipart ``file``)
-``GET  /api/tasks/{id}``                the level table and cost curve of the loaded task
-``POST /api/tasks/{id}/plan``           the same under what-if ``changes`` ``{path: value}``
-``POST /api/tasks/{id}/why``            robot vs operator at a cell (``level``, ``subtask``)
-``POST /api/tasks/{id}/optimum``        force the global optimum (branch and bound)
-``GET  /api/tasks/{id}/params?q=``      search editable parameters
-``GET|POST /api/tasks/{id}/plan.json``  the plan document (attachment)
-``GET  /api/run``                       the run snapshot; ``POST /api/run/start|hold|resume|stop|
-                                        level|answer`` drive the executive
+===============================================  =========================================================
+``GET  /``                                       the single-page console (Plan, Run, Data)
+``GET  /api/info``                               version, tasks, limits, whether a store / executive exist
+``GET|POST /api/tasks``                          list / upload a task (raw body or multipart ``file``)
+``GET  /api/tasks/{id}``                         the level table and cost curve of the loaded task
+``POST /api/tasks/{id}/plan``                    the same under what-if ``changes`` ``{path: value}``
+``POST /api/tasks/{id}/why``                     robot vs operator at a cell (``level``, ``subtask``)
+``POST /api/tasks/{id}/optimum``                 force the global optimum (branch and bound)
+``GET  /api/tasks/{id}/params?q=``               search editable parameters
+``GET|POST /api/tasks/{id}/plan.json``           the plan document (attachment)
+``GET  /api/run``                                the run snapshot; ``POST /api/run/start|hold|resume|stop|
+                                                 level|answer`` drive the executive
 ``GET  /api/data/trials|fit|operators|compare``  the Data page
-``WS   /ws``                            push (``hello``, ``state``, ``log``) and what-if re-plans
-``GET  /cell/``, ``/cell/state``,       with ``--cell``: the teleop widget + HUD, its state, its
-``POST /cell/command``                  stick / button / click commands (routers.teleop)
-=====================================  ==========================================================
+``WS   /ws``                                     push (``hello``, ``state``, ``log``) and what-if re-plans
+``GET  /cell/``, ``/cell/state``,                with ``--cell``: the teleop widget + HUD, its state, its
+``POST /cell/command``                           stick / button / click commands (routers.teleop)
+===============================================  =========================================================
 
 The routes live in :mod:`vaplan.web.routers` (one module per page), the guard, body limits and
 multipart parsing in :mod:`vaplan.web._http`, the shared state in :mod:`vaplan.web.console`.

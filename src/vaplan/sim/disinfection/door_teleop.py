@@ -12,10 +12,10 @@ P2    base: arrows forward/back and sideways,      until the left and right read
       ``q`` / ``e`` turn                           centre shows the stand-off
 P3    base (as P2); a click marks the handle       the handle on the HUD's centre line
 P4    two clicks: the handle's box corners;        the box becomes the kinematic bounds; naming the
-      ``l`` / ``k`` / ``b`` names the model         model too is the manual P4 -> P6 path
-P5    ``l`` / ``k`` / ``b``: lever, knob, bar        the coverage model
+      ``l`` / ``k`` / ``b`` names the model        model too is the manual P4 -> P6 path
+P5    ``l`` / ``k`` / ``b``: lever, knob, bar       the coverage model
 P6    arm: arrows left/right and up/down,          the tool reticle onto the start marker, the
-      ``w`` / ``s`` towards / away from the door    range readout at 0; the tool keeps aiming at
+      ``w`` / ``s`` towards / away from the door   range readout at 0; the tool keeps aiming at
                                                    the bounds' centre (Fig. 4.8)
 P7    space: spray on/off; hold the up arrow to    the nozzle along the bounded coverage loop; the
       move along the coverage loop                 HUD shows the coverage %

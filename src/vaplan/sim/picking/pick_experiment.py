@@ -22,6 +22,7 @@ prices ``home`` from those times. After the return the workspace is laid out aga
 the condition, as an experimenter resets the items after a hard fault), so restarted picks are
 independent attempts, the assumption of the geometric restart the model makes. A trial that reaches :data:`MAX_RESTARTS` failures ends as an
 abort (counted in the summary's ``capped``).
+
 5. **compare** (:func:`vaplan.data.compare`): predicted vs measured per level, Tables 6.3/6.4;
 6. **Ch. 2**: the chain form of the task under VAP (Alg. 2.1) with fixed A_L (Tables 2.1, 2.2)
    against operators choosing A_L between trials by the observed rule (Table 2.3; see
