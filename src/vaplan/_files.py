@@ -24,7 +24,7 @@ import contextlib
 import os
 import secrets
 import stat
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 
 from vaplan.errors import InputError
 
@@ -41,7 +41,7 @@ def _kind(mode: int) -> str | None:
 
 
 def check_regular(path: str | os.PathLike, *, source: str | None = None, allow_dir: bool = False,
-                  error: type[InputError] = InputError) -> int:
+                  error: Callable[..., Exception] = InputError) -> int:
     """Refuse anything but a regular file (symlinks followed); returns its size in bytes.
 
     Raises :class:`~vaplan.errors.InputError` naming ``source`` (default ``path``).
@@ -60,7 +60,7 @@ def check_regular(path: str | os.PathLike, *, source: str | None = None, allow_d
 
 
 def read_regular(path: str | os.PathLike, *, limit: int, source: str | None = None,
-                 what: str = "file", error: type[InputError] = InputError) -> bytes:
+                 what: str = "file", error: Callable[..., Exception] = InputError) -> bytes:
     """The bytes of a regular file of at most ``limit`` bytes (checked before and while reading).
 
     The file is opened with ``O_NONBLOCK`` so a FIFO swapped in after the check cannot block the
@@ -93,7 +93,8 @@ def check_output(path: str | os.PathLike, *, exts: Iterable[str] | None = None, 
     exts : iterable of str, optional
         Accepted extensions (lower case, with the dot); ``None`` accepts any.
     directory : bool
-        The output is a directory (created if missing; its parent must exist).
+        The output is a directory: created with any missing parents by its writer, so only the
+        nearest existing ancestor must be a directory. A file's own directory must exist.
     """
     p = os.fspath(path)
     if not p:
@@ -101,7 +102,12 @@ def check_output(path: str | os.PathLike, *, exts: Iterable[str] | None = None, 
     if not directory and p.endswith((os.sep, "/")):
         raise InputError("names a directory (it ends with '/'); give a file name", source=p, place=place)
     parent = os.path.dirname(os.path.abspath(p))
-    if not os.path.isdir(parent):
+    if directory:
+        while not os.path.lexists(parent) and os.path.dirname(parent) != parent:
+            parent = os.path.dirname(parent)
+        if not os.path.isdir(parent):
+            raise InputError(f"{parent!r} is not a directory", source=p, place=place)
+    elif not os.path.isdir(parent):
         raise InputError(f"directory {os.path.dirname(p) or parent!r} does not exist", source=p, place=place)
     try:
         st = os.stat(p)
@@ -218,9 +224,12 @@ def _keep_mode(tmp: str, st: os.stat_result) -> None:
 def atomic_write(path: str | os.PathLike, data: str | bytes, *, encoding: str = "utf-8") -> None:
     """Write ``data`` to ``path`` atomically (:func:`atomic_output`)."""
     with atomic_output(path) as tmp:
-        mode = "wb" if isinstance(data, bytes) else "w"
-        with open(tmp, mode, **({} if isinstance(data, bytes) else {"encoding": encoding, "newline": ""})) as fh:
-            fh.write(data)
+        if isinstance(data, bytes):
+            with open(tmp, "wb") as fh:
+                fh.write(data)
+        else:
+            with open(tmp, "w", encoding=encoding, newline="") as fh:
+                fh.write(data)
 
 
 def create_new(path: str | os.PathLike, data: str, *, encoding: str = "utf-8") -> None:

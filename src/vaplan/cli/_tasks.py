@@ -12,8 +12,7 @@ __all__ = ["load_task_file"]
 def load_task_file(path: str):
     """The :class:`~vaplan.model.Task` in ``path``, refused (one line, exit 2) as ``vaplan check``
     refuses it."""
-    from vaplan.engine import refuse_never_ending_loops
-    from vaplan.model import load_task
+    from vaplan.model import load_task, refuse_never_ending_loops
 
     task = load_task(path)
     refuse_never_ending_loops(task, source=path)

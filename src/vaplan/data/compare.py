@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vaplan._checks import clamp_probability
+from vaplan._text import plural
 from vaplan.data.schema import RECOVERY
 from vaplan.errors import InputError, VaplanWarning, require
 
@@ -46,7 +47,8 @@ class LevelComparison:
     def to_dict(self) -> dict:
         """One entry of ``levels`` in ``vaplan compare --json`` (``predicted`` ``null``: never finishes)."""
         return {"level": self.level, "predicted": _finite_or_none(self.predicted), "measured": self.measured,
-                "n": self.n, "stderr": self.stderr}
+                "n": self.n, "stderr": self.stderr, "success_probability": self.success_probability,
+                "measured_success": self.measured_success}
 
 
 def _finite_or_none(x: float) -> float | None:
@@ -83,9 +85,11 @@ class CompareResult:
         Returns
         -------
         dict
-            Keys ``levels`` (a list of :meth:`LevelComparison.to_dict`) and ``average_error``.
+            Keys ``levels`` (a list of :meth:`LevelComparison.to_dict`), ``average_error``, ``task``
+            and ``units``.
         """
-        return {"levels": [lv.to_dict() for lv in self.levels], "average_error": self.average_error}
+        return {"levels": [lv.to_dict() for lv in self.levels], "average_error": self.average_error,
+                "task": self.task, "units": self.units}
 
 
 def trial_costs(task, events) -> dict[str, tuple[float, int | None, str]]:
@@ -184,7 +188,7 @@ def compare(task, events) -> CompareResult:
             continue
         per.setdefault(level, []).append((total, reached))
     if off:
-        warnings.warn(f"{off} trial(s) ran a level or plan not on the task's ladder; left out", VaplanWarning, stacklevel=2)
+        warnings.warn(f"{plural(off, 'trial')} ran a level or plan not on the task's ladder; left out", VaplanWarning, stacklevel=2)
     rows = []
     for lv in sorted(per):
         x = np.asarray([c for c, _ in per[lv]])

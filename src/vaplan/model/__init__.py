@@ -6,6 +6,16 @@ import math
 import os
 
 from vaplan.errors import TaskFormatError
+from vaplan.model._ending import (
+    ENUMERATE_MAX,
+    Trap,
+    ending_nodes,
+    never_ending_loops,
+    refuse_never_ending_loops,
+    trapped_plan,
+    trapping_loops,
+)
+from vaplan.model._given import given_parameters
 from vaplan.model._read import (
     MAX_FILE_BYTES,
     MAX_YAML_BYTES,
@@ -23,6 +33,9 @@ __all__ = [
     "MAX_FILE_BYTES", "MAX_YAML_BYTES", "MAX_YAML_EVENTS",
     "Outcome", "Group", "Mode", "Node", "Task",
     "load_task", "parse_task", "loads_task", "lint", "task_to_dict", "dump_task", "write_task", "json_schema",
+    "ending_nodes", "never_ending_loops", "refuse_never_ending_loops", "trapped_plan", "trapping_loops", "Trap",
+    "ENUMERATE_MAX",
+    "given_parameters",
 ]
 
 
