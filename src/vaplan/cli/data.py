@@ -57,8 +57,9 @@ def _where(items: list[str] | None) -> dict:
 
 
 def _of_task(args, task):
-    """Which trials a command uses: those of the task in hand (by name), or of ``--task-id``, or
-    all with ``--all-tasks`` (trials whose task was never recorded are always used)."""
+    """Which trials a command uses: those of the task in hand (by its identity, the structure hash),
+    or of ``--task-id``, or all with ``--all-tasks`` (trials whose task was never recorded are always
+    used)."""
     if getattr(args, "all_tasks", False):
         return None
     if getattr(args, "task_id", None):
@@ -66,20 +67,36 @@ def _of_task(args, task):
     return task
 
 
+def _task_events(st, args, task, where, **kw):
+    """The events a task command uses (:func:`_of_task`) and which trials those are (or None)."""
+    choice = _of_task(args, task)
+    if choice is None:
+        return st.events(where=where, **kw), None
+    return st.events_of_task(choice, where, **kw)
+
+
+def _say_selection(args, sel) -> None:
+    """After a command succeeded: on stderr, how many trials of other tasks it skipped."""
+    line = None if sel is None else sel.describe()
+    if line:
+        print(f"{args.command}: {line}", file=sys.stderr)
+
+
 def _add_task_choice(p) -> None:
     g = p.add_mutually_exclusive_group()
     g.add_argument("--all-tasks", action="store_true",
                    help="use the trials of every task in the store (default: only the trials recorded as "
-                        "trials of a task of the same name, and trials of unknown task)")
+                        "trials of this task -- the same graph, whatever its numbers -- and trials of "
+                        "unknown task)")
     g.add_argument("--task-id", metavar="ID", help="use only the trials recorded with this task id")
 
 
 def _task(path: str | None):
     if path is None:
         return None
-    from vaplan.model import load_task
+    from vaplan.cli._tasks import load_task_file
 
-    return load_task(path)
+    return load_task_file(path)
 
 
 def _cmd_import(args) -> int:
@@ -105,6 +122,9 @@ def _cmd_import(args) -> int:
                 print(printable(f"  {r.file}: row {r.row}: {r.reason}"))
             if len(s.rejects) > args.show_rejects:
                 print(f"  ... {len(s.rejects) - args.show_rejects} more" + ("" if args.strict else " in the store's rejects table"))
+    if task is None and args.task_id is None and any(s.added for s in summaries):
+        print("note: imported without --task: these trials are recorded as of unknown task, which fit and "
+              "compare use for any task (import with --task TASK.yaml to record it)", file=sys.stderr)
     rejected = sum(s.rejected for s in summaries)
     if args.strict and rejected:
         before = sum(s.rejected for s in summaries if s.skipped)
@@ -153,11 +173,12 @@ def _cmd_synth(args) -> int:
         task, trials=args.trials, operators=args.operators, seed=args.seed, levels=levels, plan=plan,
         cv=args.cv, skill_sd=args.skill_sd, learning=args.learning, retry_rate=args.retry_rate,
         recovery=args.recovery, condition=args.condition, operator_names=names, operator_tasks=op_tasks,
-        trial_prefix=args.trial_prefix,
+        trial_prefix=args.trial_prefix, decimals=args.decimals,
     )
     if args.store:
         with open_store(args.store) as st:
-            s = st.add_table(tb, file=f"<synth {os.path.basename(args.task)} seed={args.seed}>", format="synth")
+            s = st.add_table(tb, file=f"<synth {os.path.basename(args.task)} seed={args.seed}>", format="synth",
+                             task=task)
         written(redact_url(args.store), f"{plural(s.added, 'event')} (of {tb.num_rows} generated)")
     if args.output:
         write_events(tb, args.output)
@@ -183,7 +204,7 @@ def _cmd_fit(args) -> int:
     # a bar on a terminal for long loads and fits (stages: loading, fitting [groups])
     with open_store(args.store, create=False) as st, stages(True, rows=st.count(where))[0] as bar:
         bar.stage(f"loading events from {os.path.basename(redact_url(args.store))}")
-        tb = st.events(where=where, columns=columns, task=_of_task(args, task))
+        tb, sel = _task_events(st, args, task, where, columns=columns)
         if tb.num_rows == 0:
             what = f"no events match --where {' '.join(args.where)}" if args.where else "the store holds no events"
             raise InputError(f"{what}: nothing to fit from", source=redact_url(args.store))
@@ -200,7 +221,7 @@ def _cmd_fit(args) -> int:
     )
     if args.where:
         header += f"\nwhere: {' '.join(args.where)}"
-    _check_plausible(task, res.task if not args.by else results["all"].task, args.attribution)
+    _check_plausible(task, res.task if not args.by else results["all"].task, args.attribution, tb)
     if not args.by:
         write_task(res.task, args.output, header=header)
         out = {"output": args.output, **res.to_dict()}
@@ -212,6 +233,8 @@ def _cmd_fit(args) -> int:
             write_task(group.task, path, header=header + f"\ngroup: {name}")
             files[name] = path
         out = {"output": args.output, "files": files}
+    if sel is not None:
+        out["trials"] = sel.to_dict()
     if args.by:
         for path in out["files"].values():
             written(path, f"fitted task (from {plural(tb.num_rows, 'event')})")
@@ -219,27 +242,58 @@ def _cmd_fit(args) -> int:
         written(args.output, f"fitted task (from {plural(tb.num_rows, 'event')})")
     if args.json:
         print_json(out)
+    _say_selection(args, sel)
     return 0
 
 
-def _check_plausible(skeleton, fitted, attribution: str) -> None:
+#: ``fit`` warns when the fitted P(goal) under a plan of the skeleton's ladder is below this share of
+#: the skeleton's P(goal) under that plan.
+SUCCESS_COLLAPSE = 0.5
+
+
+def _check_plausible(skeleton, fitted, attribution: str, events=None) -> None:
     """Warn when a fit looks degenerate: its optimal expected cost is under 1 % of the skeleton's
     (e.g. the thesis attribution, blaming every earlier module for a later fault, drives success
-    probabilities towards 0 and with them E(start) towards 0)."""
+    probabilities towards 0 and with them E(start) towards 0), or its success probability under a
+    plan of the skeleton's ladder has collapsed below :data:`SUCCESS_COLLAPSE` times the skeleton's
+    (e.g. trials logged before the task file's failure transitions: their faults ended the trial,
+    so the fit learns aborts where the file restarts)."""
     import warnings
 
     import vaplan
     from vaplan.errors import VaplanWarning
 
-    before = vaplan.levels(skeleton).optimal.expected_cost
+    ladder = vaplan.levels(skeleton)
+    before = ladder.optimal.expected_cost
     after = vaplan.levels(fitted).optimal.expected_cost
-    if not (before > 0 and after < 0.01 * before):
+    if before > 0 and after < 0.01 * before:
+        low = min(((path, v) for path, v in fitted.parameters() if path.endswith(".p")), key=lambda kv: kv[1])
+        why = (" -- the thesis attribution counts every execution before a fault as failed; try "
+               "--attribution local") if attribution == "thesis" else ""
+        warnings.warn(f"the fit looks degenerate: optimal E(start) = {after:.3g} against {before:.3g} in the "
+                      f"skeleton, smallest p = {low[1]:.3g} at {low[0]}{why}", VaplanWarning, stacklevel=2)
+    worst = None
+    for lv in ladder.levels:
+        fit_p = vaplan.expected_cost(fitted, lv.autonomous).success_probability
+        if lv.success_probability > 0 and fit_p < SUCCESS_COLLAPSE * lv.success_probability:
+            if worst is None or fit_p / lv.success_probability < worst[1] / worst[2]:
+                worst = (lv.level, fit_p, lv.success_probability)
+    if worst is None:
         return
-    low = min(((path, v) for path, v in fitted.parameters() if path.endswith(".p")), key=lambda kv: kv[1])
-    why = (" -- the thesis attribution counts every execution before a fault as failed; try "
-           "--attribution local") if attribution == "thesis" else ""
-    warnings.warn(f"the fit looks degenerate: optimal E(start) = {after:.3g} against {before:.3g} in the "
-                  f"skeleton, smallest p = {low[1]:.3g} at {low[0]}{why}", VaplanWarning, stacklevel=2)
+    ended = ""
+    if events is not None and events.num_rows:
+        from vaplan.data.schema import RECOVERY
+
+        last: dict[str, str] = {}  # each trial's last execution (recovery rows are not executions)
+        cols = (events.column(c).to_pylist() for c in ("trial_id", "mode", "result"))
+        for tid, mode, res in zip(*cols, strict=True):
+            if mode != RECOVERY:
+                last[tid] = res
+        faults = sum(r == "fault" for r in last.values())
+        ended = f"; {faults} of {len(last)} trials end in a fault"
+    warnings.warn(f"the fitted success probability collapses: P(goal) = {worst[1]:.3g} at level {worst[0]} against "
+                  f"{worst[2]:.3g} in the task file{ended} -- were the trials logged with these failure "
+                  "transitions (failure_to)?", VaplanWarning, stacklevel=2)
 
 
 def _cmd_compare(args) -> int:
@@ -248,7 +302,7 @@ def _cmd_compare(args) -> int:
 
     task = _task(args.task)
     with open_store(args.store, create=False) as st:
-        tb = st.events(where=_where(args.where), task=_of_task(args, task))
+        tb, sel = _task_events(st, args, task, _where(args.where))
     res = compare(task, tb)
     if not res.levels:
         why = "no events" if tb.num_rows == 0 else "no events with a recorded autonomy level (column 'level')"
@@ -257,6 +311,7 @@ def _cmd_compare(args) -> int:
     if args.plot:
         plot_compare(res, args.plot)
         written(args.plot, "cost curves")
+    _say_selection(args, sel)
     if args.json:
         print_json(res.to_dict())
         return 0
@@ -321,6 +376,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--recovery", action="store_true", help="log a recovery row after each fault")
     p.add_argument("--condition", default="", help="condition label of every event (default empty)")
     p.add_argument("--trial-prefix", help="trial id prefix (default s<seed>-)")
+    p.add_argument("--decimals", type=int, metavar="N",
+                   help="log start/end rounded to N decimals, a clock's resolution (default: full precision)")
     p.add_argument("-o", "--output", help="write CSV/Parquet/JSONL")
     p.add_argument("--store", help="add the events to this store")
     p.set_defaults(handler=_warnings_to_stderr(_cmd_synth))

@@ -16,9 +16,9 @@ __all__ = ["register"]
 
 # -- shared helpers --------------------------------------------------------------------------------
 def _load(path: str):
-    from vaplan.model import load_task
+    from vaplan.cli._tasks import load_task_file
 
-    return load_task(path)
+    return load_task_file(path)
 
 
 def _console(args):
@@ -248,23 +248,15 @@ def _vap(args) -> int:
 def _check(args) -> int:
     import warnings
 
-    from vaplan.errors import TaskFormatError, VaplanWarning
-    from vaplan.model import lint, load_task, never_ending_loops, trapped_plan
+    from vaplan.errors import VaplanWarning
+    from vaplan.model import lint, load_task, refuse_never_ending_loops, trapping_loops
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", VaplanWarning)
         task = load_task(args.file)
     findings = lint(task)
-    loops = never_ending_loops(task)
-    if loops:
-        nodes = loops[0]
-        raise TaskFormatError(f"a loop that no plan ever leaves (no goal or abort reachable): {', '.join(nodes)}",
-                              source=args.file, place=f"nodes.{nodes[0]}")
-    trap = trapped_plan(task)
-    if trap is not None:
-        auto, where = trap
-        findings.append(f"loops: the plan autonomous=[{', '.join(auto)}] may never finish "
-                        f"(trapped in a loop at {', '.join(where[:8])}{', ...' if len(where) > 8 else ''})")
+    refuse_never_ending_loops(task, source=args.file)
+    findings.extend(f"loops: {trap.describe()}" for trap in trapping_loops(task))
     n_out = sum(len(g.outcomes) for n in task.nodes.values() for m in n.modes.values() for g in m.groups)
     rep = [s for s in task.switchable if sum(task.nodes[n].switchable for n in task.nodes_of[s]) > 1]
     summary = {
@@ -365,8 +357,12 @@ def _export(args) -> int:
 
         text = to_prism(task, auto, groups=args.groups or "all")
     elif args.groups is not None:
-        raise InputError("--groups applies to --to prism (a behavior tree runs the followed groups)",
-                         place="--groups")
+        runs = "a drawing shows" if args.to == "dot" else "a behavior tree runs"
+        raise InputError(f"--groups applies to --to prism ({runs} the followed groups)", place="--groups")
+    elif args.to == "dot":
+        from vaplan.export.graph import to_dot
+
+        text = to_dot(task, auto)
     else:
         try:
             from vaplan.export.behaviortree import to_behaviortree_xml
@@ -435,8 +431,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = add("check", "validate a task file and summarise it", _check)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
 
-    p = add("export", "export a plan's model (PRISM DTMC/MDP, or BehaviorTree.CPP XML)", _export)
-    p.add_argument("--to", required=True, choices=("prism", "behaviortree"), help="target format")
+    p = add("export", "export a plan's model (PRISM DTMC/MDP, BehaviorTree.CPP XML, or a Graphviz DOT drawing)",
+            _export)
+    p.add_argument("--to", required=True, choices=("prism", "behaviortree", "dot"), help="target format")
     p.add_argument("--groups", choices=("all", "followed"), default=None,
                    help="prism: every group a choice (an MDP; default) or only the group each mode "
                         "follows (a DTMC whose P=? [ F \"goal\" ] is the success probability)")

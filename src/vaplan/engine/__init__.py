@@ -21,14 +21,22 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vaplan._checks import clamp_probability
 from vaplan.engine import _kernels as K
 from vaplan.engine._compiled import CompiledTask, KernelArrays, compile_task
 from vaplan.errors import PlanError
-from vaplan.model import Task, never_ending_loops, trapped_plan
+from vaplan.model import (
+    Task,
+    Trap,
+    never_ending_loops,
+    refuse_never_ending_loops,
+    trapped_plan,
+    trapping_loops,
+)
 
 __all__ = ["CostResult", "expected_cost", "compile_task", "CompiledTask", "plan_vector", "evaluate_vector", "ties",
            "evaluate_plan", "cheapest_group", "chosen_groups", "REL_TIE", "json_number",
-           "never_ending_loops", "trapped_plan", "KernelArrays"]
+           "never_ending_loops", "refuse_never_ending_loops", "trapped_plan", "trapping_loops", "Trap", "KernelArrays"]
 
 REL_TIE = K.REL_TIE
 
@@ -253,6 +261,11 @@ class CostResult:
     success_probability: float = 1.0
     success_values: np.ndarray | None = field(repr=False, default=None)
     semantics: str = "finish"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "success_probability", clamp_probability(self.success_probability))
+        if self.success_values is not None:  # P at every node, clipped as the scalar is
+            object.__setattr__(self, "success_values", np.clip(self.success_values, 0.0, 1.0))
 
     @property
     def finishes(self) -> bool:

@@ -42,6 +42,28 @@ class TaskArrays:
               "mode_g0", "group_fc", "group_to", "group_o0", "out_to", "out_p", "out_cost", "notes")
     __slots__ = (*FIELDS, "group_fail", "index", "order", "reach")
 
+    ids: list[str]
+    kind: np.ndarray
+    sub_ids: list[str]
+    node_sub: np.ndarray
+    node_auto: np.ndarray
+    node_man: np.ndarray
+    node_m0: np.ndarray
+    mode_cost: np.ndarray
+    grouped: np.ndarray
+    mode_g0: np.ndarray
+    group_fc: np.ndarray
+    group_to: np.ndarray
+    group_o0: np.ndarray
+    out_to: np.ndarray
+    out_p: np.ndarray
+    out_cost: np.ndarray
+    notes: dict
+    group_fail: np.ndarray
+    index: EvalIndex
+    order: np.ndarray
+    reach: np.ndarray
+
     def __init__(self, **values):
         self.notes: dict = {}
         for name, v in values.items():
@@ -95,10 +117,20 @@ def _build_arrays(task: Task) -> TaskArrays:
     ids = list(task.nodes)
     pos = {nid: d for d, nid in enumerate(ids)}
     sub_pos = {s: j for j, s in enumerate(task.subtasks)}
-    kind, node_sub, node_auto, node_man, node_m0 = [], [], [], [], [0]
-    mode_cost, grouped, mode_g0 = [], [], [0]
-    group_fc, group_to, group_o0 = [], [], [0]
-    out_to, out_p, out_cost = [], [], []
+    kind: list[int] = []
+    node_sub: list[int] = []
+    node_auto: list[int] = []
+    node_man: list[int] = []
+    node_m0 = [0]
+    mode_cost: list[float] = []
+    grouped: list[bool] = []
+    mode_g0 = [0]
+    group_fc: list[float] = []
+    group_to: list[int] = []
+    group_o0 = [0]
+    out_to: list[int] = []
+    out_p: list[float] = []
+    out_cost: list[float] = []
     notes: dict = {}
 
     def keep(kind_: str, i: int, ann) -> None:
@@ -107,7 +139,7 @@ def _build_arrays(task: Task) -> TaskArrays:
 
     for d, node in enumerate(task.nodes.values()):
         kind.append({"goal": GOAL, "fixed": FIXED_STEP}.get(node.kind, ASSIGNABLE))
-        node_sub.append(sub_pos[node.subtask] if node.kind == "assignable" else -1)
+        node_sub.append(sub_pos[node.subtask] if node.subtask is not None and node.kind == "assignable" else -1)
         keep("node", d, node.annotations)
         slots = {AUTONOMOUS: -1, MANUAL: -1}
         for name, m in node.modes.items():
@@ -379,9 +411,9 @@ class LazyNodes(Mapping):
             lab = a.node_sub >= 0
             auto = np.bincount(a.node_sub[lab & (a.node_auto >= 0)], minlength=k) > 0
             man = np.bincount(a.node_sub[lab & (a.node_man >= 0)], minlength=k) > 0
-            out = {}
+            fixed: dict[str, str] = {}
             for j in np.flatnonzero((auto | man) & ~sw).tolist():
-                out[a.sub_ids[j]] = "mixed" if auto[j] and man[j] else (AUTONOMOUS if auto[j] else MANUAL)
-            return MappingProxyType(out)
+                fixed[a.sub_ids[j]] = "mixed" if auto[j] and man[j] else (AUTONOMOUS if auto[j] else MANUAL)
+            return MappingProxyType(fixed)
         return None
 

@@ -22,17 +22,17 @@ for the engine, so the model imports nothing of the engine.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numba as nb
 import numpy as np
 
 from vaplan.model._arrays import ASSIGNABLE, FIXED_STEP, GOAL
 
-_JIT = {"cache": True, "nogil": True, "boundscheck": False}
+_JIT: dict[str, Any] = {"cache": True, "nogil": True, "boundscheck": False}
 #: the reader's helpers allocate nothing: without reference counting their array arguments, each
 #: call is a plain call (with it, every call pays atomic increments on every array it is given)
-_NO_NRT = {**_JIT, "_nrt": False}
+_NO_NRT: dict[str, Any] = {**_JIT, "_nrt": False}
 
 _FNV_OFFSET = np.uint64(14695981039346656037)
 _FNV_PRIME = np.uint64(1099511628211)
@@ -201,7 +201,7 @@ class ParseArrays(NamedTuple):
     out_sp: np.ndarray
     out_f: np.ndarray
     deferred: np.ndarray
-    count: np.ndarray
+    count: np.ndarray  # type: ignore[assignment]  # the field, not tuple.count (numba reads it by name)
 
 
 def parse_arrays(n_objects: int, n_members: int, n_deferred: int) -> ParseArrays:

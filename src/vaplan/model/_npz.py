@@ -134,7 +134,8 @@ def write_npz(task: Task, path: str | os.PathLike) -> None:
     from vaplan._files import atomic_output
 
     with atomic_output(path) as tmp, open(tmp, "wb") as fh:
-        np.savez(fh, **{k: np.ascontiguousarray(v, MEMBERS[k]) for k, v in members.items()})
+        arrays: dict[str, Any] = {k: np.ascontiguousarray(v, MEMBERS[k]) for k, v in members.items()}
+        np.savez(fh, **arrays)
 
 
 # -- reading ----------------------------------------------------------------------------------------
