@@ -137,7 +137,7 @@ class Diagnostics:
     """Everything of Ch. 3.4 / Tables 5.5-5.6 for one task, plus the exact optimum to compare."""
 
     task: str
-    units: str
+    units: str | None
     order: tuple[str, ...]
     points: tuple[FHPoint, ...]
     fit_coefficients: tuple[float, ...]
@@ -276,7 +276,7 @@ def diagnostics(task: Task, *, operators: Mapping[str, Task] | None = None, stor
     lv = _levels(task)
     best = _optimum(task)
     K = len(lv.levels) - 1
-    order = tuple(lv.levels[j].switched for j in range(1, K + 1))
+    order = tuple(s for j in range(1, K + 1) if (s := lv.levels[j].switched) is not None)  # every level > 0 switches one
     plans = [lv.levels[j].autonomous for j in range(K + 1)]
     mu_a = np.array([module_cost(task, s, AUTONOMOUS, plans[j + 1]) or 0.0 for j, s in enumerate(order)])
     mu_m = np.array([module_cost(task, s, MANUAL, plans[j]) or 0.0 for j, s in enumerate(order)])
@@ -318,11 +318,11 @@ def diagnostics(task: Task, *, operators: Mapping[str, Task] | None = None, stor
         tail = deltas[L:]
         rhs = None
         if op_tasks and all(d is not None for d in tail) and fitted[L - 1] > 0:
-            rhs = float(mu_a[L - 1] * math.log(fitted[L - 1]) * sum(tail))
+            rhs = float(mu_a[L - 1] * math.log(fitted[L - 1]) * sum(d for d in tail if d is not None))
         diff = None if rhs is None else abs(float(mu_prime[L - 1]) - rhs)
         rows.append(Eq336Row(L, order[L - 1], float(mu_prime[L - 1]), rhs, diff))
     diffs = [r.difference for r in rows]
-    eq_level = None if not rows or any(d is None for d in diffs) else 1 + int(np.argmin(diffs))
+    eq_level = None if not rows or any(d is None for d in diffs) else 1 + int(np.argmin(np.array(diffs, float)))
 
     # envelope and reductions (Eq. 3.37-3.39)
     env, used_dir = _envelope(mu_m, direction) if K else (np.zeros(0), "non-increasing")

@@ -123,7 +123,8 @@ class OnlinePlanner:
             self._C = np.full((max(k, 1), max(k, 1)), np.inf)
             self._scratch = np.empty(n)
         self._costs = np.empty(k + 1)
-        self._meta = None
+        # the greedy order's bytes and, per level, (the subtask it switches, the autonomous subtasks)
+        self._meta: tuple[bytes, list[tuple[str | None, tuple[str, ...]]]] | None = None
         self._cyclic = bool(ct0.cyclic)
         self._subtasks = tuple(task.subtasks)
         self._fixed = dict(task.fixed_subtasks)
@@ -302,13 +303,13 @@ class OnlinePlanner:
             AK.relaxed_subset(args, D, self._relaxed_E, self._choice)
             if self._opt_plan is not None:
                 K.evaluate_subset(args, self._opt_plan, D, self._opt_E)
-        if prev is not None:
+        if prev is not None and (plan := self._opt_plan) is not None:
             c, lb = float(self._opt_E[ct.start]), float(self._relaxed_E[ct.start])
             if c <= lb or ties(c, lb):
                 self.optimum_stats["bound"] += 1
-                auto = tuple(s for s, on in zip(ct.switchable, self._opt_plan, strict=True) if on)
+                auto = tuple(s for s, on in zip(ct.switchable, plan, strict=True) if on)
                 res = OptimumResult(auto, c, "branch_and_bound", 1,
-                                    float(evaluate_plan(ct, self._opt_plan)[1][ct.start]))
+                                    float(evaluate_plan(ct, plan)[1][ct.start]))
                 self._optimum_prev = res
                 return res
         res = optimum(self._snapshot(), "branch_and_bound", incumbent=self._opt_plan)
@@ -369,14 +370,15 @@ class OnlinePlanner:
         ct = self._ct
         k = self._k
         key = order.tobytes()
-        if self._meta is None or self._meta[0] != key:
+        cached = self._meta
+        if cached is None or cached[0] != key:
             plan = np.zeros(k, np.int8)
-            meta = [(None, ())]
+            meta: list[tuple[str | None, tuple[str, ...]]] = [(None, ())]
             for L in range(k):
                 s = int(order[L])
                 plan[s] = 1
                 meta.append((ct.switchable[s], tuple(ct.switchable[i] for i in range(k) if plan[i])))
-            self._meta = (key, meta)
+            cached = self._meta = (key, meta)
         if success is None:
             success = []
             plan = np.zeros(k, np.int8)
@@ -385,7 +387,7 @@ class OnlinePlanner:
                     plan[int(order[L - 1])] = 1
                 success.append(float(evaluate_plan(ct, plan)[1][ct.start]))
         return self._result([Level(L, sw, auto, c, p)
-                             for L, ((sw, auto), c, p) in enumerate(zip(self._meta[1], costs, success, strict=True))])
+                             for L, ((sw, auto), c, p) in enumerate(zip(cached[1], costs, success, strict=True))])
 
     def _result(self, levels) -> LevelsResult:
         task = self._task0

@@ -26,6 +26,7 @@ import json
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -65,7 +66,7 @@ class ModulePredictor:
     classes: tuple[str, ...]
     paths: Mapping[str, tuple[str, ...]]  # class (target) -> outcome p paths of that target
     groups: tuple[tuple[str, ...], ...]  # outcome p paths per group (for the sum check)
-    model: object
+    model: Any  # a fitted scikit-learn classifier (predict_proba, classes_)
     calibration: Calibration
 
     def vector(self, features: Mapping[str, float]) -> np.ndarray:
@@ -231,8 +232,7 @@ class Predictor:
             probs = mp.probabilities(features)
             vals = {}
             for target, paths in mp.paths.items():
-                p = max(P_FLOOR, probs.get(target, 0.0))
-                vals[paths[0]] = p
+                vals[paths[0]] = max(P_FLOOR, probs.get(target, 0.0))
             for gp in mp.groups:
                 s = sum(vals.get(p, 0.0) for p in gp)
                 if s > 1.0:

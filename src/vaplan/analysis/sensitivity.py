@@ -41,6 +41,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -138,9 +139,9 @@ class SensitivityResult:
         """The JSON of ``vaplan sensitivity --json``: ``plan``, ``optimal_level``, ``parameters``
         (one :meth:`ParamInterval.to_dict` each); on a task with loops also ``expected_cost``
         (``null`` when no plan finishes) and ``success_probability``."""
-        out = {"plan": list(self.plan), "optimal_level": self.optimal_level,
-               "parameters": [p.to_dict() for p in self.parameters]}
-        if self.loops:  # acyclic files keep their JSON as it was
+        out: dict[str, Any] = {"plan": list(self.plan), "optimal_level": self.optimal_level,
+                               "parameters": [p.to_dict() for p in self.parameters]}
+        if self.loops:  # the loop-only keys (an acyclic task's JSON has none of them)
             out["expected_cost"] = None if math.isinf(self.expected_cost) else self.expected_cost
             out["success_probability"] = self.success_probability
             for p in out["parameters"]:
@@ -417,7 +418,7 @@ def _loop_setup(task: Task):
     params = _loops.loop_params(task)
     per_subtask: dict[str, int] = {}
     for node in task.nodes.values():
-        if node.switchable:
+        if node.switchable and node.subtask is not None:
             per_subtask[node.subtask] = per_subtask.get(node.subtask, 0) + 1
     repeated = any(c > 1 for c in per_subtask.values())
     return lm, params, repeated
@@ -571,9 +572,10 @@ def _handover_loops(task: Task, path: str, subtask: str | None, direction: int |
             return Threshold(path, subtask, value, None, None)
         t_u = task.with_values({path: nxt})
         lm_u = _loops.build(t_u)
-        plan = _loops.best_plan(lm_u, repeated)
-        if plan is None:
+        found = _loops.best_plan(lm_u, repeated)
+        if found is None:
             return Threshold(path, subtask, value, None, None)
+        plan = found
         if plan[s_idx]:
             auto = tuple(s for s, on in zip(lm.switchable, plan, strict=True) if on)
             return Threshold(path, subtask, value, end, auto)

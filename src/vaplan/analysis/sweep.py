@@ -14,6 +14,7 @@ import itertools
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -125,18 +126,21 @@ def monte_carlo(task: Task, *, samples: int, chunk: int = 2000, seed: int = 0, k
     chunk = check_int(chunk, "chunk", low=1, place="--chunk")
     sizes = [min(chunk, samples - i) for i in range(0, samples, chunk)]
     starts = np.concatenate([[0], np.cumsum(sizes)])
-    C = S = None
-    levels = None
-    plans: dict[int, dict | None] = {}
-    regrets: dict[int, float | None] = {}
+    C: np.ndarray | None = None
+    S: np.ndarray | None = None
+    levels: Any = None
+    plans: dict[int, Any] = {}  # per chunk: its plan shares, or None (a task that is not decomposable)
+    regrets: dict[int, Any] = {}
     for i, part in imap(_mc_job, [(m, seed + i) for i, m in enumerate(sizes)], shared=task_shared(task), **run):
-        if C is None:
+        if C is None or S is None:
             C = np.empty((samples, part["level_costs"].shape[1]))
             S = np.empty_like(C)
             levels = part["levels"]
         C[starts[i]: starts[i + 1]] = part["level_costs"]
         S[starts[i]: starts[i + 1]] = part["level_success"]
         plans[i], regrets[i] = part["plans"], part["regret"]
+    if C is None or S is None:  # pragma: no cover - samples >= 1 makes one chunk at least
+        raise RuntimeError("no Monte Carlo chunk came back")
     winners = C.shape[1] - 1 - np.argmin(C[:, ::-1], axis=1)
     p_level = np.bincount(winners, minlength=C.shape[1]) / samples
     bands = np.quantile(C, [0.025, 0.5, 0.975], axis=0).T
@@ -150,10 +154,11 @@ def monte_carlo(task: Task, *, samples: int, chunk: int = 2000, seed: int = 0, k
         regret = float(sum(regrets[i] * m for i, m in enumerate(sizes)) / samples)
     finishes = np.isfinite(C).mean(axis=0)
     summary = np.quantile(S, [0.025, 0.5, 0.975], axis=0).T
+    kept: np.ndarray | None = S
     if not keep_samples:
         C = np.empty((0, C.shape[1]))
-        S = None
-    return UncertaintyResult(samples, levels, bands, p_level, p_plan, regret, C, S, finishes=finishes,
+        kept = None
+    return UncertaintyResult(samples, levels, bands, p_level, p_plan, regret, C, kept, finishes=finishes,
                              success_summary=summary)
 
 

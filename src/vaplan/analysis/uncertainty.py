@@ -391,7 +391,7 @@ def _uncertainty_loops(task: Task, *, samples: int, seed: int, chunk: int) -> Un
     plans.append(vec(best.autonomous))
     per_subtask: dict[str, int] = {}
     for node in task.nodes.values():
-        if node.switchable:
+        if node.switchable and node.subtask is not None:
             per_subtask[node.subtask] = per_subtask.get(node.subtask, 0) + 1
     decomposable = all(c == 1 for c in per_subtask.values())
     ids = compile_task(task).ids  # the draws of sample_arrays, whatever the task
@@ -423,7 +423,7 @@ def _uncertainty_loops(task: Task, *, samples: int, seed: int, chunk: int) -> Un
     p_plan = regret = None
     if decomposable:
         ok = np.isfinite(R)
-        keys, counts = np.unique(CH[ok], axis=0, return_counts=True) if ok.any() else (np.zeros((0, k)), [])
+        keys, counts = np.unique(CH[ok], axis=0, return_counts=True) if ok.any() else (np.zeros((0, k)), np.zeros(0))
         p_plan = {tuple(s for s, on in zip(lm.switchable, key, strict=True) if on): float(c) / samples
                   for key, c in sorted(zip(np.asarray(keys).tolist(), counts, strict=True), key=lambda kc: -kc[1])}
         gaps = C[ok, -1] - R[ok]

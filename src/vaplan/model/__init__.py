@@ -64,7 +64,7 @@ def load_task(path: str | os.PathLike, *, warn: bool = True) -> Task:
     return _finite_costs(validate(read_document(path, source=source), source=source, warn=warn), source)
 
 
-def _finite_costs(task: Task, source: str) -> Task:
+def _finite_costs(task: Task, source: str | None) -> Task:
     """Refuse a task whose costs add up past the largest float: its expected costs could overflow
     to infinity (each E is at most the sum of the costs on its paths in an acyclic task)."""
     if not math.isfinite(task.total_cost):
@@ -142,15 +142,15 @@ def loads_task(text: str, *, source: str = "<string>", fmt: str = "yaml", warn: 
     return _finite_costs(validate(doc, source=source, warn=warn), source)
 
 
-def parse_task(doc: dict, *, source: str = "<dict>", warn: bool = True) -> Task:
+def parse_task(doc: dict, *, source: str | None = "<dict>", warn: bool = True) -> Task:
     """Validate an already-parsed mapping (e.g. from :func:`task_to_dict`) into a task.
 
     Parameters
     ----------
     doc : dict
         A ``vaplan/1`` document as plain Python data.
-    source : str, default "<dict>"
-        The name error messages give the document.
+    source : str or None, default "<dict>"
+        The name error messages give the document (and the task's ``source``).
     warn : bool, default True
         Warn about unreachable nodes and unused subtasks.
 

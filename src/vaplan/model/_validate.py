@@ -52,7 +52,7 @@ ANNOTATIONS: dict[str, str] = {
 
 
 class _V:
-    def __init__(self, source: str):
+    def __init__(self, source: str | None):
         self.source = source
         self.problems: list[TaskFormatError] = []
         self.count = 0
@@ -250,7 +250,7 @@ def _join(place: str, key: str) -> str:
 
 
 # -- the document ----------------------------------------------------------------------------------
-def validate(doc: Any, *, source: str = "<task>", warn: bool = True) -> Task:
+def validate(doc: Any, *, source: str | None = "<task>", warn: bool = True) -> Task:
     """Validate a parsed document and build the frozen task (the ``vaplan/1`` rules).
 
     Raises :class:`~vaplan.errors.TaskFormatError` standing for every problem found (see the
