@@ -45,8 +45,7 @@ from xml.etree import ElementTree as ET
 from vaplan._checks import check_int
 from vaplan.engine import chosen_groups, plan_vector
 from vaplan.errors import PlanError, VaplanWarning
-from vaplan.model import AUTONOMOUS, MANUAL, Task
-from vaplan.runtime.policies import modes_for_plan
+from vaplan.model import AUTONOMOUS, MANUAL, Task, modes_for_plan
 
 __all__ = ["to_behaviortree_xml", "bt_id", "ABORT_KEY"]
 

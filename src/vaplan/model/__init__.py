@@ -6,6 +6,7 @@ import math
 import os
 
 from vaplan.errors import TaskFormatError
+from vaplan.model._plan import modes_for_plan
 from vaplan.model._read import (
     MAX_FILE_BYTES,
     MAX_YAML_BYTES,
@@ -18,7 +19,7 @@ from vaplan.model._validate import ANNOTATIONS, FORMAT, SCHEMA, lint, validate
 from vaplan.model._write import dump_task, task_to_dict, write_task
 
 __all__ = [
-    "AUTONOMOUS", "MANUAL", "FIXED", "FORMAT", "SCHEMA", "ANNOTATIONS",
+    "AUTONOMOUS", "MANUAL", "FIXED", "modes_for_plan", "FORMAT", "SCHEMA", "ANNOTATIONS",
     "MAX_FILE_BYTES", "MAX_YAML_BYTES", "MAX_YAML_EVENTS",
     "Outcome", "Group", "Mode", "Node", "Task",
     "load_task", "parse_task", "loads_task", "lint", "task_to_dict", "dump_task", "write_task",

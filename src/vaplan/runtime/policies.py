@@ -25,7 +25,7 @@ import vaplan
 from vaplan._checks import check_choice, check_level
 from vaplan.engine import expected_cost, plan_vector
 from vaplan.errors import PlanError
-from vaplan.model import AUTONOMOUS, FIXED, MANUAL, Task
+from vaplan.model import Task, modes_for_plan
 
 if TYPE_CHECKING:  # pragma: no cover
     from vaplan.runtime.executive import Executive
@@ -34,38 +34,6 @@ __all__ = [
     "Policy", "FixedPlan", "VapThreshold", "VapPlus", "OperatorLevel", "Adaptive", "Proposal",
     "Planner", "RecomputePlanner", "default_planner", "modes_for_plan",
 ]
-
-
-def modes_for_plan(task: Task, plan: Iterable[str]) -> dict[str, str]:
-    """Node id -> mode name under ``plan``.
-
-    Switchable nodes are autonomous iff their subtask is in the plan, fixed steps ``fixed``,
-    single-mode nodes their only mode. Goals are left out.
-
-    Parameters
-    ----------
-    task : Task
-        The task.
-    plan : iterable of str
-        The autonomous subtasks.
-
-    Returns
-    -------
-    dict of str to str
-        The mode each non-goal node runs.
-    """
-    auto = set(plan)
-    out: dict[str, str] = {}
-    for nid, n in task.nodes.items():
-        if n.is_goal:
-            continue
-        if n.kind == "fixed":
-            out[nid] = FIXED
-        elif n.switchable:
-            out[nid] = AUTONOMOUS if n.subtask in auto else MANUAL
-        else:
-            out[nid] = next(iter(n.modes))
-    return out
 
 
 def _declared(task: Task, plan: Iterable[str]) -> tuple[str, ...]:
