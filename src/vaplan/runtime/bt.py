@@ -18,7 +18,7 @@ from vaplan.model import Task
 
 __all__ = ["PlanSwitch", "plan_reader", "task_sequence"]
 
-py_trees = require("py_trees", "bt")
+py_trees: Any = require("py_trees", "bt")  # an optional extra: its classes are untyped here
 
 
 def plan_reader(source: Any) -> Callable[[], frozenset[str]]:
@@ -55,6 +55,8 @@ class PlanSwitch(py_trees.composites.Composite):
     >>> plan.clear(); sw.tick_once(); sw.current_child.name
     'human'
     """
+
+    status: Any  # py_trees' Status of this behaviour
 
     def __init__(self, subtask: str, autonomous, manual, plan: Any, *, name: str | None = None) -> None:
         super().__init__(name=name or subtask, children=[autonomous, manual])
@@ -105,9 +107,10 @@ def task_sequence(task: Task, behaviours: Mapping[str, Any], plan: Any, *, name:
                 raise PlanError(f"no behaviour for fixed step {nid!r}")
             children.append(behaviours[nid])
             continue
-        pair = behaviours.get(n.subtask)
-        if not isinstance(pair, Iterable) or len(tuple(pair)) != 2:
-            raise PlanError(f"behaviours[{n.subtask!r}] must be an (autonomous, manual) pair")
+        s = n.subtask  # an assignable node's, never None
+        pair = behaviours.get(s) if s is not None else None
+        if s is None or not isinstance(pair, Iterable) or len(tuple(pair)) != 2:
+            raise PlanError(f"behaviours[{s!r}] must be an (autonomous, manual) pair")
         a, m = pair
-        children.append(PlanSwitch(n.subtask, a, m, plan, name=f"{n.subtask}: {task.subtasks[n.subtask]}"))
+        children.append(PlanSwitch(s, a, m, plan, name=f"{s}: {task.subtasks[s]}"))
     return py_trees.composites.Sequence(name=name or task.name, memory=True, children=children)

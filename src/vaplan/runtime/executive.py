@@ -247,6 +247,8 @@ class _TrialState:
                  "visits", "failures", "handovers", "override", "cost", "cursor", "n_events", "status", "result",
                  "reason")
 
+    policy_name: str  # set by _begin, once the policy has started the trial
+
     def __init__(self, tid, operator_id, condition, trial_index, node, task, table, plan_s):
         self.tid = tid
         self.operator_id = operator_id
@@ -341,7 +343,7 @@ class Executive:
                 self._add(key, mode, fn, None)
                 self._recovers |= mode == RECOVERY
         self._resolved: dict[tuple[str, str], _Entry | None] = {}
-        self._tables: dict[int, dict] = {}
+        self._tables: dict[int, tuple[dict, Task]] = {}
         self._groups_cache: dict[tuple[int, tuple[str, ...]], dict] = {}
         self._multi = any(len(md.groups) > 1 for n in task.nodes.values() for md in n.modes.values())
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -479,19 +481,19 @@ class Executive:
     def _table(self, task: Task) -> dict:
         """(node, mode, group) -> :class:`_Row`, per task version."""
         key = id(task)
-        t = self._tables.get(key)
-        if t is None:
-            t = {}
-            for nid, n in task.nodes.items():
-                for m, md in n.modes.items():
-                    for gi, g in enumerate(md.groups):
-                        t[(nid, m, gi)] = _Row(tuple(o.to for o in g.outcomes), {o.to: o.cost for o in g.outcomes},
-                                               g.failure_cost, g.failure_to)
-            if len(self._tables) > 64:
-                self._tables.clear()
-            self._tables[key] = (t, task)  # keep the task alive so id() stays unique
-            return t
-        return t[0]
+        cached = self._tables.get(key)
+        if cached is not None:
+            return cached[0]
+        t: dict = {}
+        for nid, n in task.nodes.items():
+            for m, md in n.modes.items():
+                for gi, g in enumerate(md.groups):
+                    t[(nid, m, gi)] = _Row(tuple(o.to for o in g.outcomes), {o.to: o.cost for o in g.outcomes},
+                                           g.failure_cost, g.failure_to)
+        if len(self._tables) > 64:
+            self._tables.clear()
+        self._tables[key] = (t, task)  # keep the task alive so id() stays unique
+        return t
 
     def _group(self, task: Task, node: str, mode: str) -> int:
         if not self._multi:
@@ -658,6 +660,7 @@ class Executive:
         w0 = _wall()
         m0 = _mono()
         robot = self.robot
+        out: Any  # the module's answer: a Success, Retry or Fault, or a bare successor id
         if entry is None:
             robot.hold()
             out = Fault(f"no {ctx.mode} module registered for node {ctx.node!r}")

@@ -130,7 +130,7 @@ class MemoryRecorder:
 
     def __init__(self) -> None:
         self.trials: dict[str, dict[str, Any]] = {}
-        self.events: list[dict[str, Any]] = []
+        self.events: list[Mapping[str, Any]] = []
         self.logs: list[dict[str, Any]] = []
 
     def begin_trial(self, trial: Mapping[str, Any]) -> None:
@@ -228,6 +228,7 @@ class SQLiteRecorder:
         self.path = sqlite_path(path)
         self.durability = durability
         self.forward = forward
+        self._owns_forward = False  # close() closes forward (open_journal opened it)
         self._lock = threading.Lock()
         try:
             self._db = sqlite3.connect(self.path, check_same_thread=False, timeout=30.0)
@@ -239,7 +240,7 @@ class SQLiteRecorder:
             raise InputError(f"cannot open the trial store: {exc}", source=self.path) from exc
         self._host = socket.gethostname()
         self._counts: dict[str, int] = {}
-        self._pending: list[tuple[int, Mapping[str, Any]]] = []  # journaled, not yet forwarded
+        self._pending: list[tuple[int | None, Mapping[str, Any]]] = []  # journaled (seq), not yet forwarded
         self._tasks: dict[str, Any] = {}  # trial id -> the Task it ran (recorded with its events)
         self.forward_error: str | None = None  # the last forwarding failure (kept for retry)
         self._fkey = hashlib.sha256(_url_key(str(getattr(forward, "url", "store"))).encode()).hexdigest()[:16]
@@ -407,7 +408,8 @@ class SQLiteRecorder:
 
     def events(self, trial_id: str | None = None) -> list[dict[str, Any]]:
         cols = ", ".join(f'"{c}"' for c in _ALL_EVENT)
-        q, args = f"SELECT {cols} FROM runtime_events", ()
+        q = f"SELECT {cols} FROM runtime_events"
+        args: tuple = ()
         if trial_id is not None:
             q, args = q + " WHERE trial_id = ?", (trial_id,)
         with self._lock:
@@ -415,7 +417,8 @@ class SQLiteRecorder:
         return [dict(zip(_ALL_EVENT, r, strict=True)) for r in rows]
 
     def logs(self, trial_id: str | None = None) -> list[dict[str, Any]]:
-        q, args = "SELECT trial_id, kind, wall, mono, payload FROM runtime_log", ()
+        q = "SELECT trial_id, kind, wall, mono, payload FROM runtime_log"
+        args: tuple = ()
         if trial_id is not None:
             q, args = q + " WHERE trial_id = ?", (trial_id,)
         with self._lock:
@@ -429,7 +432,7 @@ class SQLiteRecorder:
         with self._lock:
             self._db.commit()
             self._db.close()
-        if getattr(self, "_owns_forward", False):
+        if self._owns_forward:
             self.forward.close()
 
     def __enter__(self) -> SQLiteRecorder:
@@ -498,8 +501,7 @@ def open_recorder(url: str | os.PathLike, *, durability: str = "event", forward:
         except ImportError:
             if not sqlite:
                 raise
-            open_store = None
-        if open_store is not None:
+        else:
             store, owned = open_store(s), True
     elif forward is False and not sqlite:
         raise InputError("forward=False needs a SQLite store: a PostgreSQL store only receives events by "
@@ -509,7 +511,7 @@ def open_recorder(url: str | os.PathLike, *, durability: str = "event", forward:
     try:
         rec = SQLiteRecorder(journal, durability=durability, forward=store, recover=recover)
     except BaseException:
-        if owned:
+        if owned and store is not None:
             store.close()
         raise
     rec._owns_forward = owned

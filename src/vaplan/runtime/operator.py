@@ -144,8 +144,8 @@ class _Lines:
         while b"\n" not in self.buf:
             if self.eof:
                 if self.buf:
-                    line, self.buf = self.buf, b""
-                    return line.decode(errors="replace").rstrip("\r")
+                    rest, self.buf = self.buf, b""
+                    return rest.decode(errors="replace").rstrip("\r")
                 raise EOFError
             wait = None if deadline is None else max(0.0, deadline - time.monotonic())
             ready, _, _ = select.select([self.fd], [], [], wait)
@@ -155,8 +155,8 @@ class _Lines:
             if not chunk:
                 self.eof = True
             self.buf += chunk
-        line, self.buf = self.buf.split(b"\n", 1)
-        return line.decode(errors="replace").rstrip("\r")
+        raw, self.buf = self.buf.split(b"\n", 1)
+        return raw.decode(errors="replace").rstrip("\r")
 
     def unread(self, line: str) -> None:
         """Put a line back: an answer typed ahead belongs to the next prompt."""

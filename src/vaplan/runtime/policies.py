@@ -28,6 +28,7 @@ from vaplan.errors import PlanError
 from vaplan.model import Task, modes_for_plan
 
 if TYPE_CHECKING:  # pragma: no cover
+    from vaplan.planners import LevelsResult, VapResult
     from vaplan.runtime.executive import Executive
 
 __all__ = [
@@ -115,20 +116,22 @@ class VapPlus(Policy):
     def __init__(self, level: int | str = "optimal") -> None:
         super().__init__()
         self._want = level
-        self._ladder = None
+        self._ladder: LevelsResult | None = None  # the bound task's ladder
 
     def _initial(self, task):
-        self._ladder = vaplan.levels(task)
+        ladder = self._ladder = vaplan.levels(task)
         if isinstance(self._want, str):
             check_choice(self._want, "level", ["optimal"], error=PlanError)
-            lv = self._ladder.optimal_level
+            lv = ladder.optimal_level
         else:
             lv = self._check_level(self._want)
-        return self._ladder.levels[lv].autonomous, lv
+        return ladder.levels[lv].autonomous, lv
 
     @property
     def maximum(self) -> int:
         """The highest level of the bound task's ladder."""
+        if self._ladder is None:
+            raise PlanError("no task bound yet: the ladder is read when a trial starts")
         return len(self._ladder.levels) - 1
 
     def _check_level(self, lv: Any) -> int:
@@ -179,9 +182,11 @@ class VapThreshold(Policy):
     def __init__(self, a_l: int) -> None:
         super().__init__()
         self.a_l = a_l
-        self._vap = None
+        self._vap: VapResult | None = None  # the bound task's VAP levels
 
     def _plan_of(self, a_l: int) -> tuple[str, ...]:
+        if self._vap is None:
+            raise PlanError("no task bound yet: the VAP ranking is read when a trial starts")
         return tuple(self._vap.ranking[:a_l])
 
     def _initial(self, task):
@@ -368,10 +373,13 @@ class Adaptive(Policy):
         self.proposals: list[tuple[Proposal, str]] = []  # (proposal, "approved"|"declined"|"timeout-applied"|...)
 
     def _planned(self) -> tuple[tuple[str, ...], int | None]:
+        planner = self.planner
+        if planner is None:
+            raise PlanError("no task bound yet: the planner is made when a trial starts")
         if self.target == "optimum":
-            return tuple(self.planner.optimum().autonomous), None
-        ladder = self.planner.levels()
-        lv = ladder.optimal_level if self.target == "optimal" else self.target
+            return tuple(planner.optimum().autonomous), None
+        ladder = planner.levels()
+        lv = ladder.optimal_level if isinstance(self.target, str) else self.target  # the str left is "optimal"
         if not 0 <= lv < len(ladder.levels):
             raise PlanError(f"level {lv} is not in [0, {len(ladder.levels) - 1}]")
         return tuple(ladder.levels[lv].autonomous), lv
