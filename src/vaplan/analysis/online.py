@@ -123,8 +123,9 @@ class OnlinePlanner:
             self._C = np.full((max(k, 1), max(k, 1)), np.inf)
             self._scratch = np.empty(n)
         self._costs = np.empty(k + 1)
-        # the greedy order's bytes and, per level, (the subtask it switches, the autonomous subtasks)
-        self._meta: tuple[bytes, list[tuple[str | None, tuple[str, ...]]]] | None = None
+        # the greedy order's bytes (None: no order yet) and, per level, (the subtask it switches, the
+        # autonomous subtasks)
+        self._meta: tuple[bytes | None, list[tuple[str | None, tuple[str, ...]]]] = (None, [])
         self._cyclic = bool(ct0.cyclic)
         self._subtasks = tuple(task.subtasks)
         self._fixed = dict(task.fixed_subtasks)
@@ -370,15 +371,14 @@ class OnlinePlanner:
         ct = self._ct
         k = self._k
         key = order.tobytes()
-        cached = self._meta
-        if cached is None or cached[0] != key:
+        if self._meta[0] != key:
             plan = np.zeros(k, np.int8)
             meta: list[tuple[str | None, tuple[str, ...]]] = [(None, ())]
             for L in range(k):
                 s = int(order[L])
                 plan[s] = 1
                 meta.append((ct.switchable[s], tuple(ct.switchable[i] for i in range(k) if plan[i])))
-            cached = self._meta = (key, meta)
+            self._meta = (key, meta)
         if success is None:
             success = []
             plan = np.zeros(k, np.int8)
@@ -387,7 +387,7 @@ class OnlinePlanner:
                     plan[int(order[L - 1])] = 1
                 success.append(float(evaluate_plan(ct, plan)[1][ct.start]))
         return self._result([Level(L, sw, auto, c, p)
-                             for L, ((sw, auto), c, p) in enumerate(zip(cached[1], costs, success, strict=True))])
+                             for L, ((sw, auto), c, p) in enumerate(zip(self._meta[1], costs, success, strict=True))])
 
     def _result(self, levels) -> LevelsResult:
         task = self._task0
