@@ -583,6 +583,7 @@ def _handover_loops(task: Task, path: str, subtask: str | None, direction: int |
     lo_b, hi_b = _loops.param_range(task, par, value)
     bound = hi_b if sdir > 0 else lo_b
     s_idx = lm.switchable.index(subtask)
+    plan: np.ndarray | None  # the optimal plan of each interval (best_plan: None when no plan finishes)
     auto, plan = _loop_optimum(task, lm, repeated)
     if plan[s_idx]:
         return Threshold(path, subtask, value, value, auto)
@@ -598,10 +599,9 @@ def _handover_loops(task: Task, path: str, subtask: str | None, direction: int |
             return Threshold(path, subtask, value, None, None)
         t_u = task.with_values({path: nxt})
         lm_u = _loops.build(t_u)
-        found = _loops.best_plan(lm_u, repeated)
-        if found is None:
+        plan = _loops.best_plan(lm_u, repeated)
+        if plan is None:
             return Threshold(path, subtask, value, None, None)
-        plan = found
         if plan[s_idx]:
             auto = tuple(s for s, on in zip(lm.switchable, plan, strict=True) if on)
             return Threshold(path, subtask, value, end, auto)
