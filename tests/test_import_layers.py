@@ -29,7 +29,7 @@ SRC = ROOT / "src" / "vaplan"
 #: planners; the rest of its names load lazily).
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("errors",),
-    ("_checks", "_files", "_json", "_process", "_urls"),
+    ("_checks", "_files", "_json", "_process", "_text", "_urls"),
     ("model", "vision", "control", "rosfuse", "plots"),
     ("engine", "testing"),
     ("planners",),
@@ -42,6 +42,12 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("cli",),
     ("__main__",),
 )
+
+#: Modules that belong to another unit, each: why they are separate files.
+PART_OF: dict[str, tuple[str, str]] = {
+    "_dask_plugins": ("parallel", "parallel's Dask worker plugins subclass distributed's WorkerPlugin, so "
+                                  "they load with Dask, not with vaplan.parallel"),
+}
 
 #: Known violations, each (importing unit, imported unit): why. Empty it as they are fixed; an entry
 #: that no longer occurs fails the test, so the list never outlives its reason.
@@ -77,9 +83,12 @@ def module_name(path: pathlib.Path) -> str:
 
 
 def unit(module: str) -> str:
-    """``vaplan.engine._loops`` -> ``engine``; ``vaplan`` -> ``vaplan``."""
+    """``vaplan.engine._loops`` -> ``engine``; ``vaplan`` -> ``vaplan``; a module of :data:`PART_OF`
+    -> the unit it belongs to."""
     parts = module.split(".")
-    return parts[1] if len(parts) > 1 else parts[0]
+    if len(parts) == 1:
+        return parts[0]
+    return PART_OF[parts[1]][0] if parts[1] in PART_OF else parts[1]
 
 
 def _sources() -> dict[str, pathlib.Path]:

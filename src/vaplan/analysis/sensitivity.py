@@ -41,6 +41,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -165,9 +166,9 @@ class SensitivityResult:
         """The JSON of ``vaplan sensitivity --json``: ``plan``, ``optimal_level``, ``parameters``
         (one :meth:`ParamInterval.to_dict` each); on a task with loops also ``expected_cost``
         (``null`` when no plan finishes) and ``success_probability``."""
-        out = {"plan": list(self.plan), "optimal_level": self.optimal_level,
-               "parameters": [p.to_dict() for p in self.parameters]}
-        if self.loops:  # acyclic files keep their JSON as it was
+        out: dict[str, Any] = {"plan": list(self.plan), "optimal_level": self.optimal_level,
+                               "parameters": [p.to_dict() for p in self.parameters]}
+        if self.loops:  # the loop-only keys (an acyclic task's JSON has none of them)
             out["expected_cost"] = None if math.isinf(self.expected_cost) else self.expected_cost
             out["success_probability"] = self.success_probability
             for p in out["parameters"]:
@@ -444,7 +445,7 @@ def _loop_setup(task: Task):
     params = _loops.loop_params(task)
     per_subtask: dict[str, int] = {}
     for node in task.nodes.values():
-        if node.switchable:
+        if node.switchable and node.subtask is not None:
             per_subtask[node.subtask] = per_subtask.get(node.subtask, 0) + 1
     repeated = any(c > 1 for c in per_subtask.values())
     return lm, params, repeated
@@ -583,6 +584,7 @@ def _handover_loops(task: Task, path: str, subtask: str | None, direction: int |
     lo_b, hi_b = _loops.param_range(task, par, value)
     bound = hi_b if sdir > 0 else lo_b
     s_idx = lm.switchable.index(subtask)
+    plan: np.ndarray | None  # the optimal plan of each interval (best_plan: None when no plan finishes)
     auto, plan = _loop_optimum(task, lm, repeated)
     if plan[s_idx]:
         return Threshold(path, subtask, value, value, auto)

@@ -16,6 +16,7 @@ from vaplan.model._ending import (
     trapping_loops,
 )
 from vaplan.model._given import given_parameters
+from vaplan.model._plan import modes_for_plan
 from vaplan.model._read import (
     MAX_FILE_BYTES,
     MAX_YAML_BYTES,
@@ -29,7 +30,7 @@ from vaplan.model._validate import ANNOTATIONS, FORMAT, SCHEMA, lint, validate
 from vaplan.model._write import dump_task, task_to_dict, write_task
 
 __all__ = [
-    "AUTONOMOUS", "MANUAL", "FIXED", "FORMAT", "SCHEMA", "ANNOTATIONS",
+    "AUTONOMOUS", "MANUAL", "FIXED", "modes_for_plan", "FORMAT", "SCHEMA", "ANNOTATIONS",
     "MAX_FILE_BYTES", "MAX_YAML_BYTES", "MAX_YAML_EVENTS",
     "Outcome", "Group", "Mode", "Node", "Task",
     "load_task", "parse_task", "loads_task", "lint", "task_to_dict", "dump_task", "write_task", "json_schema",
@@ -84,7 +85,7 @@ def load_task(path: str | os.PathLike, *, warn: bool = True) -> Task:
     return _finite_costs(validate(read_document(path, source=source), source=source, warn=warn), source)
 
 
-def _finite_costs(task: Task, source: str) -> Task:
+def _finite_costs(task: Task, source: str | None) -> Task:
     """Refuse a task whose costs add up past the largest float: its expected costs could overflow
     to infinity (each E is at most the sum of the costs on its paths in an acyclic task)."""
     if not math.isfinite(task.total_cost):
@@ -162,15 +163,15 @@ def loads_task(text: str, *, source: str = "<string>", fmt: str = "yaml", warn: 
     return _finite_costs(validate(doc, source=source, warn=warn), source)
 
 
-def parse_task(doc: dict, *, source: str = "<dict>", warn: bool = True) -> Task:
+def parse_task(doc: dict, *, source: str | None = "<dict>", warn: bool = True) -> Task:
     """Validate an already-parsed mapping (e.g. from :func:`task_to_dict`) into a task.
 
     Parameters
     ----------
     doc : dict
         A ``vaplan/1`` document as plain Python data.
-    source : str, default "<dict>"
-        The name error messages give the document.
+    source : str or None, default "<dict>"
+        The name error messages give the document (and the task's ``source``).
     warn : bool, default True
         Warn about unreachable nodes and unused subtasks.
 

@@ -25,7 +25,7 @@ from vaplan.model import Task
 
 __all__ = ["PlanSwitch", "FailureTransition", "plan_reader", "task_sequence"]
 
-py_trees = require("py_trees", "bt")
+py_trees: Any = require("py_trees", "bt")  # an optional extra: its classes are untyped here
 
 
 def plan_reader(source: Any) -> Callable[[], frozenset[str]]:
@@ -62,6 +62,8 @@ class PlanSwitch(py_trees.composites.Composite):
     >>> plan.clear(); sw.tick_once(); sw.current_child.name
     'human'
     """
+
+    status: Any  # py_trees' Status of this behaviour
 
     def __init__(self, subtask: str, autonomous, manual, plan: Any, *, name: str | None = None) -> None:
         super().__init__(name=name or subtask, children=[autonomous, manual])
@@ -188,7 +190,7 @@ def task_sequence(task: Task, behaviours: Mapping[str, Any], plan: Any, *, name:
         return where
 
     def wrap(nid: str, mode: str, child):
-        tos = {g.failure_to for g in task.nodes[nid].modes[mode].groups} - {None, nid, task.start}
+        tos = {g.failure_to for g in task.nodes[nid].modes[mode].groups if g.failure_to is not None} - {nid, task.start}
         if tos:
             raise PlanError(f"node {nid!r} ({mode}): a failure transition to {sorted(tos)[0]!r} has no "
                             "sequence form (only retries of the node and restarts from the start do): run "
@@ -209,15 +211,16 @@ def task_sequence(task: Task, behaviours: Mapping[str, Any], plan: Any, *, name:
                 raise PlanError(f"no behaviour for fixed step {nid!r}")
             children.append(wrap(nid, next(iter(n.modes)), behaviours[nid]))
             continue
-        pair = behaviours.get(n.subtask)
-        if not isinstance(pair, Iterable) or len(tuple(pair)) != 2:
-            raise PlanError(f"behaviours[{n.subtask!r}] must be an (autonomous, manual) pair")
+        s = n.subtask  # an assignable node's, never None
+        pair = behaviours.get(s) if s is not None else None
+        if s is None or not isinstance(pair, Iterable) or len(tuple(pair)) != 2:
+            raise PlanError(f"behaviours[{s!r}] must be an (autonomous, manual) pair")
         a, m = pair
         if len(n.modes) == 2:
             a, m = wrap(nid, "autonomous", a), wrap(nid, "manual", m)
         else:
             only = next(iter(n.modes))
             a, m = (wrap(nid, only, a), m) if only == "autonomous" else (a, wrap(nid, only, m))
-        children.append(PlanSwitch(n.subtask, a, m, plan, name=f"{n.subtask}: {task.subtasks[n.subtask]}"))
+        children.append(PlanSwitch(s, a, m, plan, name=f"{s}: {task.subtasks[s]}"))
     seq = py_trees.composites.Sequence(name=name or task.name, memory=True, children=children)
     return _Restarts(seq, run, name=f"restart {task.name}") if restarts else seq
