@@ -60,6 +60,39 @@ def test_local_attribution_counts(chain_task):
     assert t.nodes["a"].modes["manual"].groups[0].failure_cost == 10  # no recovery: skeleton
 
 
+def _with_holds(rows, after, seconds):
+    """``rows`` with a hold row of ``seconds`` after each row index in ``after`` (later rows of the
+    trial shifted by it, as the executive lays them out)."""
+    out, shift = [], {}
+    for i, r in enumerate(rows):
+        d = shift.get(r["trial_id"], 0.0)
+        r = dict(r, start=r["start"] + d, end=r["end"] + d)
+        out.append(r)
+        if i in after:
+            out.append(dict(trial_id=r["trial_id"], node=r["node"], subtask=r.get("subtask", ""), mode="hold",
+                            start=r["end"], end=r["end"] + seconds, result="success", level=1, plan="A"))
+            shift[r["trial_id"]] = d + seconds
+    return out
+
+
+def test_hold_rows_are_not_module_time(chain_task):
+    # held 22 s after a's retry, after b's fault (before its recovery row) and mid-trial 2: the fit
+    # and the measured trial costs are those of the log without them
+    plain = [dict(r, level=1, plan="A") for r in LOG]
+    held = _with_holds(plain, {1, 3, 6}, 22.0)
+    assert sum(r["mode"] == "hold" for r in held) == 3
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", VaplanWarning)
+        for opts in ({}, {"attribution": "thesis"}, {"retry_as_failure": True}):
+            want, got = fit(chain_task, _events(plain), **opts), fit(chain_task, _events(held), **opts)
+            assert (got.events, want.events) == (11, 8)  # rows read
+            assert dict(got.to_dict(), events=8) == want.to_dict(), opts
+    assert _mode(got, "nodes.b.manual").failure_cost == (7.0,)  # the recovery row still follows its fault
+    from vaplan.data.compare import trial_costs
+
+    assert trial_costs(chain_task, _events(held)) == trial_costs(chain_task, _events(plain))
+
+
 def test_retry_as_failure_and_thesis(chain_task):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", VaplanWarning)

@@ -38,6 +38,9 @@ def _csv(tmp_path, lines, name="log.csv", header=HEADER):
         ("t1,ana,c,x,a,A,manual,0,1,success,b", "trial_index: must be a non-negative integer"),
         ("t1,ana,c,1,a,A,manual,zero,1,success,b", "start: not a number of seconds or an ISO-8601"),
         ("t1,ana,c,1,a,A,manual,0,1,success", "wrong number of fields"),
+        ("t1,ana,c,1,a,A,hold,0,1,success,b", "a hold row has no next_node"),
+        ("t1,ana,c,1,a,A,hold,0,1,fault,", "a hold row's result is success"),
+        ("t1,ana,c,1,G,,hold,0,1,success,", "is a goal"),
     ],
 )
 def test_each_rejection_case(tmp_path, chain_task, row, reason):
@@ -48,6 +51,15 @@ def test_each_rejection_case(tmp_path, chain_task, row, reason):
         (rej,) = st.rejects()
         assert rej.row == 2 and rej.file == path and reason in rej.reason, rej.reason
         assert st.count() == 1
+
+
+def test_hold_rows_are_kept_at_any_node(tmp_path, chain_task):
+    held = ["t1,ana,c,1,S,,hold,1,23,success,", "t1,ana,c,1,a,A,manual,23,26,success,b",
+            "t1,ana,c,1,a,A,hold,26,30,success,"]
+    with open_store(tmp_path / "s.db") as st:
+        s = import_file(st, _csv(tmp_path, [GOOD, *held]), task=chain_task)
+        assert (s.added, s.rejected) == (4, 0)
+        assert st.events().column("mode").to_pylist().count("hold") == 2
 
 
 def test_bad_features_json_and_wrong_types(tmp_path, chain_task):

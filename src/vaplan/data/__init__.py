@@ -37,6 +37,7 @@ from vaplan.data.fit import FitResult, ModeFit, fit, fit_groups
 from vaplan.data.io import import_file, read_events, write_events, write_rosbag  # noqa: I001
 from vaplan.data.schema import (
     COLUMNS,
+    HOLD,
     MODES,
     OPTIONAL,
     RECOVERY,
@@ -57,7 +58,7 @@ from vaplan.data.store import (
 from vaplan.data.synth import synth
 
 __all__ = [
-    "COLUMNS", "REQUIRED", "OPTIONAL", "MODES", "RESULTS", "RECOVERY", "WHERE_KEYS",
+    "COLUMNS", "REQUIRED", "OPTIONAL", "MODES", "RESULTS", "RECOVERY", "HOLD", "WHERE_KEYS",
     "Event", "Reject", "normalize",
     "TrialStore", "TrialRecorder", "ImportSummary", "open_store", "store_url",
     "import_file", "read_events", "write_events", "write_rosbag",

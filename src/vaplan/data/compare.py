@@ -1,6 +1,7 @@
 """Predicted vs measured cost per autonomy level (thesis Tables 6.3 and 6.4, "Av. Error").
 
-A trial's measured cost is the sum of its execution durations (retries and recovery rows included)
+A trial's measured cost is the sum of its execution durations (retries and recovery rows included;
+hold rows, time the robot was held, left out)
 and the outcome costs of the transitions it took, plus the failure cost of every fault it paid for:
 the fault that ended it and each fault its group continues from (``failure_to``: restarts, loops
 back), unless a recovery row logged that recovery (then its time is already in the sum). A fault
@@ -20,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vaplan.data.schema import RECOVERY
+from vaplan.data.schema import HOLD, RECOVERY
 from vaplan.errors import InputError, VaplanWarning, require
 
 __all__ = ["LevelComparison", "CompareResult", "compare", "trial_costs", "plot_compare"]
@@ -121,6 +122,7 @@ def _trials(task, events) -> dict[str, tuple[float, int | None, str, bool]]:
 
 def _trial_cost(task, rs: list[dict], chosen) -> tuple[float, bool]:
     """The measured cost of one trial's rows (in time order) and whether it reached a goal."""
+    rs = [r for r in rs if r["mode"] != HOLD]  # time held is not module time
     total = 0.0
     last_exec = max((i for i, r in enumerate(rs) if r["mode"] != RECOVERY), default=-1)
     for i, r in enumerate(rs):

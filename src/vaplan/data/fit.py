@@ -18,7 +18,8 @@ Uncertainty: each outcome's ``p`` has the equal-tailed credible interval of its 
 a uniform Beta(1, 1) prior, ``Beta(1 + k, 1 + n - k)``; a cost has a percentile bootstrap interval
 of the mean (``n_boot`` resamples; for n > 1000 the normal approximation of the mean is used).
 Failure costs are measured from *recovery rows* (``mode = recovery`` right after a fault of the
-same trial and node: the recovery time); otherwise they are kept from the skeleton.
+same trial and node: the recovery time); otherwise they are kept from the skeleton. *Hold rows*
+(``mode = hold``: the robot held still) are not module time and are left out entirely.
 
 Failure destinations: after a ``fault`` the process went to the node of the trial's next execution
 (recovery rows skipped); a fault that is the trial's last execution was terminal (an abort). Per
@@ -42,7 +43,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from vaplan.data.schema import MODES, RECOVERY
+from vaplan.data.schema import HOLD, MODES, RECOVERY
 from vaplan.errors import InputError, VaplanWarning, require
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -275,6 +276,7 @@ def fit(
         start = np.asarray(pc.fill_null(events.column("start"), 0.0))
         dur = np.asarray(pc.fill_null(events.column("end"), 0.0)) - start
         order = np.lexsort((np.arange(N), start, trial))
+        order = order[mode[order] != MODES.index(HOLD)]  # time held is not module time
         node, mode, res, nxt, trial, dur = (a[order] for a in (node, mode, res, nxt, trial, dur))
         unknown = int((node < 0).sum())
         if unknown:

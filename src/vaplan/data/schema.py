@@ -5,9 +5,10 @@ One event is one module execution. Columns (CSV names are exactly these)::
     trial_id operator condition trial_index node subtask mode start end result next_node
     level plan features
 
-``level``, ``plan`` and ``features`` are optional. ``mode`` is ``autonomous``, ``manual``, ``fixed`` or
-``recovery`` (a *recovery row*: the time spent recovering from the fault just before it, see
-docs/trials.md); ``result`` is ``success``, ``retry`` or ``fault``.
+``level``, ``plan`` and ``features`` are optional. ``mode`` is ``autonomous``, ``manual``, ``fixed``,
+``recovery`` (a *recovery row*: the time spent recovering from the fault just before it) or ``hold`` (a
+*hold row*: time the robot was held, which is no module's time; see docs/trials.md); ``result`` is
+``success``, ``retry`` or ``fault``.
 
 Validation works on whole columns (pyarrow/numpy), so a million rows validate in about a second.
 Each rejected row keeps its row number (data rows counted from 1) and the first reason found.
@@ -34,6 +35,8 @@ __all__ = [
     "MODES",
     "RESULTS",
     "RECOVERY",
+    "HOLD",
+    "NOT_EXECUTIONS",
     "Event",
     "Reject",
     "arrow_schema",
@@ -49,7 +52,12 @@ OPTIONAL: tuple[str, ...] = ("level", "plan", "features")
 COLUMNS: tuple[str, ...] = REQUIRED + OPTIONAL
 
 RECOVERY = "recovery"
-MODES: tuple[str, ...] = ("autonomous", "manual", "fixed", RECOVERY)
+#: A hold row: the robot held still (operator hold, a dropped console) at ``node`` from ``start`` to
+#: ``end``. Not module time: fitting and measured costs leave hold rows out.
+HOLD = "hold"
+MODES: tuple[str, ...] = ("autonomous", "manual", "fixed", RECOVERY, HOLD)
+#: Modes whose rows are not executions of a module (no ``next_node``; never counted as one).
+NOT_EXECUTIONS: tuple[str, ...] = (RECOVERY, HOLD)
 RESULTS: tuple[str, ...] = ("success", "retry", "fault")
 
 #: Columns that must be non-empty on every row (``next_node`` too, on a ``success``).
@@ -70,7 +78,7 @@ class Event:
     node : str
         The node executed.
     mode : str
-        ``autonomous``, ``manual``, ``fixed`` or ``recovery``.
+        ``autonomous``, ``manual``, ``fixed``, ``recovery`` or ``hold``.
     start, end : float
         Start and end time (seconds).
     result : str
@@ -300,14 +308,16 @@ def normalize(
             R.flag(E[c], f"missing field '{c}'")
     res = S["result"]
     is_success = np.asarray(pc.equal(res, "success"))
-    is_rec = np.asarray(pc.equal(pc.utf8_trim_whitespace(S["mode"]), RECOVERY))
+    is_rec = np.asarray(pc.is_in(pc.utf8_trim_whitespace(S["mode"]), value_set=pa.array(NOT_EXECUTIONS)))
     R.flag(is_success & ~is_rec & E["next_node"], "missing field 'next_node' (required on a success)")
+    is_hold = np.asarray(pc.equal(pc.utf8_trim_whitespace(S["mode"]), HOLD))
+    R.flag(is_hold & ~is_success & ~E["result"], "a hold row's result is success")
 
     # -- categorical fields ----------------------------------------------------------------------
     mode_np = S["mode"].to_numpy(zero_copy_only=False)
     res_np = res.to_numpy(zero_copy_only=False)
     bad_mode = ~np.asarray(pc.is_in(S["mode"], value_set=pa.array(MODES)))
-    R.flag(bad_mode, lambda i: f"unknown mode {mode_np[i]!r} (autonomous, manual, fixed or recovery)")
+    R.flag(bad_mode, lambda i: f"unknown mode {mode_np[i]!r} (autonomous, manual, fixed, recovery or hold)")
     bad_res = ~np.asarray(pc.is_in(res, value_set=pa.array(RESULTS)))
     R.flag(bad_res, lambda i: f"unknown result {res_np[i]!r} (success, retry or fault)")
 
@@ -461,14 +471,15 @@ def _check_task(pa, pc, np, task, S, E, R, mode_np, is_success, n):
             else f"subtask {sub_np[i]!r} does not match node {node_np[i]!r} (subtask {expect[ni[i]] or '(none)'!r})"
         ),
     )
-    # mode offered by the node (recovery rows are allowed at any non-goal node)
+    # mode offered by the node (recovery and hold rows are allowed at any non-goal node)
     mcode = np.asarray(pc.fill_null(pc.index_in(pc.utf8_trim_whitespace(S["mode"]), value_set=pa.array(MODES)), 0))
     offered = np.zeros((len(node_ids) + 1, len(MODES)), dtype=bool)
     for k, nd in task.nodes.items():
         for m in nd.modes:
             offered[nidx[k], MODES.index(m)] = True
         if not nd.is_goal:
-            offered[nidx[k], MODES.index(RECOVERY)] = True
+            for m in NOT_EXECUTIONS:
+                offered[nidx[k], MODES.index(m)] = True
     R.flag(
         ~offered[ni, mcode] & (ni >= 0),
         lambda i: f"node {node_np[i]!r} has no {mode_np[i]} mode (offers {', '.join(task.nodes[node_np[i]].modes)})",
@@ -485,8 +496,8 @@ def _check_task(pa, pc, np, task, S, E, R, mode_np, is_success, n):
     has_next = ~E["next_node"]
     R.flag(has_next & (xi < 0), lambda i: f"unknown next_node {nxt_np[i]!r}{_nearest(nxt_np[i], node_ids)}")
     R.flag(
-        has_next & (mcode == MODES.index(RECOVERY)),
-        lambda i: "a recovery row has no next_node",
+        has_next & np.isin(mcode, [MODES.index(m) for m in NOT_EXECUTIONS]),
+        lambda i: f"a {mode_np[i]} row has no next_node",
     )
     R.flag(
         has_next & ~allowed[ni, mcode, xi],
