@@ -25,6 +25,12 @@ Semantics (what the expected-cost model assumes, Eq. 3.13-3.15, with failure tra
 
 The measured trial cost is the sum of the execution durations, the outcome costs of the successors
 taken and the failure costs charged: the time to finish, restarts included, whose mean is E(start).
+
+Time held (``hold`` to ``resume`` or ``stop``) is not module time: it is recorded as *hold rows*
+(mode ``hold``, one per held span, right after the execution it interrupted or before the node it
+delayed) and left out of the execution's duration when the executive measures that duration itself.
+A module that reports its own ``duration`` reports module time (a paced or simulated module's clock
+stops while the robot holds). Hold rows never add to the trial cost.
 """
 
 from __future__ import annotations
@@ -32,6 +38,7 @@ from __future__ import annotations
 import asyncio
 import inspect
 import itertools
+import math
 import threading
 import time
 import uuid
@@ -40,7 +47,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from vaplan._checks import check_int
-from vaplan.data.schema import RECOVERY
+from vaplan.data.schema import HOLD, RECOVERY
 from vaplan.engine import chosen_groups
 from vaplan.errors import PlanError
 from vaplan.model import MANUAL, Task
@@ -269,6 +276,54 @@ class _TrialState:
         self.reason: str | None = None
 
 
+class _Holds:
+    """The executive's held spans, taken window by window in time order: each execution takes the
+    held time inside it, each step first takes what was held since the last window, so every held
+    second is recorded once. Thread-safe: ``begin`` / ``end`` come from any thread, ``take`` from
+    the executive's."""
+
+    __slots__ = ("_lock", "_open", "_closed", "_mark", "pending")
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._open: tuple[float, float, str | None] | None = None  # (mono, wall, reason)
+        self._closed: list[tuple[float, float, float, str | None]] = []  # (mono0, mono1, wall0, reason)
+        self._mark = -math.inf  # the end of the last window taken
+        self.pending = False  # a span is open or not yet taken (a plain flag, read without the lock)
+
+    def begin(self, reason: str | None) -> None:
+        with self._lock:
+            if self._open is None:
+                self._open = (_mono(), _wall(), reason)
+                self.pending = True
+
+    def end(self) -> None:
+        with self._lock:
+            if self._open is not None:
+                m0, w0, why = self._open
+                self._closed.append((m0, _mono(), w0, why))
+                self._open = None
+
+    def take(self, a: float, b: float) -> list[tuple[float, float, float, float, str | None]]:
+        """The held pieces inside the monotonic window ``[a, b]`` not taken before: ``(mono0, mono1,
+        wall0, wall1, reason)`` (an open span counts up to ``b``)."""
+        with self._lock:
+            a = max(a, self._mark)
+            self._mark = max(self._mark, b)
+            spans = list(self._closed)
+            if self._open is not None:
+                m0, w0, why = self._open
+                spans.append((m0, b, w0, why))
+            out = []
+            for m0, m1, w0, why in spans:
+                lo, hi = max(a, m0), min(b, m1)
+                if hi > lo:
+                    out.append((lo, hi, w0 + (lo - m0), w0 + (hi - m0), why))
+            self._closed = [sp for sp in self._closed if sp[1] > b]
+            self.pending = self._open is not None or bool(self._closed)
+            return out
+
+
 class _Entry:
     __slots__ = ("fn", "is_async", "timeout", "fast")
 
@@ -347,6 +402,7 @@ class Executive:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._holding = False  # plain flags: set from any thread, read every step (cheap)
         self._stopping = False
+        self._holds = _Holds()
         self._ids = (uuid.uuid4().hex[:12], itertools.count(1))
         self._polls = type(self.operator).poll is not OperatorInterface.poll
         self.trial_id: str | None = None
@@ -435,22 +491,33 @@ class Executive:
         return e
 
     # -- control (thread-safe) -----------------------------------------------------------------
-    def command(self, word: str) -> None:
-        """``hold`` / ``resume`` / ``stop`` from any thread; hold and stop tell the robot first."""
+    def command(self, word: str, *, reason: str | None = None) -> None:
+        """``hold`` / ``resume`` / ``stop`` from any thread; hold and stop tell the robot first.
+
+        A hold lasts until ``resume`` or ``stop``; its span is recorded as hold rows (``reason``,
+        e.g. ``"console disconnected"``, goes into their ``reason``), never as module time."""
         if word == "hold":
             self.robot.hold()
             self._holding = True
+            self._holds.begin(reason)
         elif word == "stop":
             self.robot.hold()
             self._stopping = True
+            self._holds.end()
         elif word == "resume":
+            self._holds.end()
             self._holding = False
             resume = getattr(self.robot, "resume", None)
             if resume is not None:
                 resume()
         else:
             raise PlanError(f"unknown command {word!r}; use hold, resume or stop")
-        self.log(word, {})
+        self.log(word, {"reason": reason} if reason else {})
+
+    @property
+    def holding(self) -> bool:
+        """Whether a ``hold`` is in force (until ``resume`` or ``stop``)."""
+        return self._holding and not self._stopping
 
     def hold(self) -> None:
         self.command("hold")
@@ -613,9 +680,11 @@ class Executive:
             return False
         if self._polls or self._holding or self._stopping:
             self._control()
-            if self._stopping:
-                st.status = st.result = "stopped"
-                return False
+        if self._holds.pending:  # held since the last execution: hold rows at the node it delayed
+            self._record_holds(st, node, n.subtask, self._holds.take(-math.inf, _mono()))
+        if self._stopping:
+            st.status = st.result = "stopped"
+            return False
         policy = self.policy
         if policy.dynamic:
             policy.before_node(self, node)
@@ -788,9 +857,14 @@ class Executive:
         return reason
 
     def _record(self, st: _TrialState, ctx: ExecutionContext, duration, times, res, nxt, reason, oc, fc) -> None:
-        """Write one execution's event (on the trial's timeline) and tell the observers."""
+        """Write one execution's event (on the trial's timeline) and tell the observers; the time
+        held during it follows as hold rows, outside the execution's measured duration."""
         w0, w1, m0, m1 = times
-        dur = duration if duration is not None else m1 - m0
+        held = self._holds.take(m0, m1) if self._holds.pending else ()
+        if duration is not None:
+            dur = duration
+        else:
+            dur = max(0.0, m1 - m0 - sum(p[1] - p[0] for p in held))
         start = st.cursor
         st.cursor = end = start + dur
         st.cost += dur
@@ -805,8 +879,26 @@ class Executive:
         }
         self.recorder.add_event(event)
         st.n_events += 1
+        if held:
+            self._record_holds(st, ctx.node, ctx.subtask, held)
         if self._observers:
             self._notify(2, ctx, event)
+
+    def _record_holds(self, st: _TrialState, node: str, subtask: str | None, pieces) -> None:
+        """Write a hold row per held piece on the trial's timeline (never charged to the cost)."""
+        policy = self.policy
+        for m0, m1, w0, w1, why in pieces:
+            start = st.cursor
+            st.cursor = end = start + (m1 - m0)
+            self.recorder.add_event({
+                "trial_id": st.tid, "operator": st.operator_id, "condition": st.condition,
+                "trial_index": st.trial_index, "node": node, "subtask": subtask, "mode": HOLD,
+                "start": start, "end": end, "result": SUCCESS, "next_node": None, "level": policy.level,
+                "plan": st.plan_s, "features": None, "policy": st.policy_name, "attempt": st.attempt,
+                "group_index": None, "reason": why, "wall_start": w0, "wall_end": w1, "mono_start": m0,
+                "mono_end": m1, "outcome_cost": None, "failure_cost": None,
+            })
+            st.n_events += 1
 
     async def arun_trial(self, **kwargs) -> TrialResult:
         """:meth:`run_trial` from inside a running event loop (runs in a worker thread)."""
