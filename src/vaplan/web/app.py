@@ -34,7 +34,7 @@ from typing import Any
 from vaplan.errors import InputError, require
 from vaplan.model import Task
 from vaplan.web._http import DEFAULT_MAX_UPLOAD, MAX_JSON, STATIC, Guard, install_errors
-from vaplan.web.console import Console, demo_tasks, recorder_for, seed_demo_store
+from vaplan.web.console import Console, demo_tasks, file_labels, recorder_for, seed_demo_store
 from vaplan.web.run import Hub, RunController
 from vaplan.web.security import check_bind, check_token
 
@@ -109,7 +109,10 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
             raise InputError("cell and modules_factory are exclusive", place="--cell")
         from vaplan.web.cellview import cell_setup
 
-        cell_parts = cell_setup(cell, seed=cell_seed)
+        def held() -> bool:  # ``run`` is bound below, before the app serves a request
+            return run.holding
+
+        cell_parts = cell_setup(cell, seed=cell_seed, paused=held)
         task_list = [cell_parts["task"], *task_list]
         modules_factory = cell_parts["modules_factory"]
         if speed is None:
@@ -119,11 +122,12 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
     if demo and store is None:
         store = os.path.join(tempfile.mkdtemp(prefix="vaplan-demo-"), "demo.db")
     loaded: list[tuple[Task, str]] = []
+    files = iter(file_labels([t for t in task_list if not isinstance(t, Task)]))
     for t in task_list:
         if isinstance(t, Task):
             loaded.append((t, f"python: {t.name}"))
         else:
-            loaded.append((load_task(t), f"file: {os.path.basename(os.fspath(t))}"))
+            loaded.append((load_task(t), f"file: {next(files)}"))
     if demo and store is not None and loaded:
         seed_demo_store(store, loaded[0][0])
     if demo and modules_factory is None:

@@ -60,8 +60,11 @@ class LiveCellModules:
         session.clear_cancel()  # a stop of an earlier run ends none of this run's subtasks
         if condition == "disinfection":
             from vaplan.sim.disinfection.teleop import LiveDoorModules
+            from vaplan.sim.disinfection.world import facing_handle, generate_door_scene
 
-            self.inner = LiveDoorModules(session, seed=seed, live_timeout=live_timeout)
+            door = self.inner = LiveDoorModules(session, seed=seed, live_timeout=live_timeout)
+            # each trial's random layout, the robot starting with the handle in view
+            door.scenes = lambda trial_id: facing_handle(generate_door_scene(seed=door.layout_seed(trial_id)))
         else:
             from vaplan.sim.cell import CellModules
 
@@ -98,10 +101,11 @@ def cell_task(condition: str):
 
 
 def cell_setup(condition: str, *, seed: int = 0, live_timeout: float | None = 600.0,
-               n_clutter: int | None = None, scene: Any = None) -> dict[str, Any]:
+               n_clutter: int | None = None, scene: Any = None, paused: Any = None) -> dict[str, Any]:
     """What :func:`vaplan.web.create_app` needs for ``--cell``: the task, a modules factory, the
-    teleop router (mounted at :data:`CELL_PREFIX`) and the session. ``n_clutter`` (picking) and
-    ``scene`` (the door cell's stand-alone layout) are for tests."""
+    teleop router (mounted at :data:`CELL_PREFIX`) and the session. ``paused`` (a callable, true
+    while the run is held) stops the session's clock; ``n_clutter`` (picking) and ``scene`` (the
+    door cell's stand-alone layout) are for tests."""
     from vaplan.errors import require
 
     task = cell_task(condition)
@@ -121,4 +125,4 @@ def cell_setup(condition: str, *, seed: int = 0, live_timeout: float | None = 60
     def factory(_task):
         return LiveCellModules(session, condition=condition, seed=seed, live_timeout=live_timeout)
 
-    return {"task": task, "modules_factory": factory, "router": router(session), "session": session}
+    return {"task": task, "modules_factory": factory, "router": router(session, paused=paused), "session": session}

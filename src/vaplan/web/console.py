@@ -6,6 +6,7 @@ The routers (:mod:`vaplan.web.routers`) reach it as ``request.app.state.console`
 from __future__ import annotations
 
 import math
+import os
 import threading
 from importlib import resources
 from pathlib import Path
@@ -17,7 +18,7 @@ from vaplan.web import dataview, planview
 from vaplan.web._http import NotFound
 from vaplan.web.run import Hub, RunController
 
-__all__ = ["Console", "demo_tasks", "seed_demo_store", "recorder_for"]
+__all__ = ["Console", "demo_tasks", "seed_demo_store", "recorder_for", "file_labels"]
 
 
 class Console:
@@ -45,7 +46,14 @@ class Console:
         self._lock = threading.Lock()
 
     def add_task(self, task: Task, *, origin: str, warnings_: tuple[str, ...] = ()) -> planview.TaskEntry:
-        entry = planview.TaskEntry(task, origin=origin, warnings_=warnings_)
+        """Load ``task``; its ``origin`` label (``file: ...``, ``upload: ...``) is made unique among the
+        loaded tasks (`` (2)``, ...), so the task selectors never show two identical entries."""
+        with self._lock:
+            taken = {e.origin for e in self.tasks.values()}
+            label, n = origin, 2
+            while label in taken:
+                label, n = f"{origin} ({n})", n + 1
+        entry = planview.TaskEntry(task, origin=label, warnings_=warnings_)
         with self._lock:
             if len(self.tasks) >= self.max_tasks:  # forget the oldest upload
                 oldest = next((k for k, e in self.tasks.items() if e.origin.startswith("upload")), None)
@@ -100,6 +108,24 @@ class Console:
         # the level table needs only the structure: the base task (no with_values per slider move)
         checked, task, ladder, opt = self.evaluate(entry, changes, want_optimum=want_optimum, need_task=False)
         return planview.plan_view(task, ladder, opt, entry_id=entry.id, changes=checked)
+
+
+def file_labels(paths) -> list[str]:
+    """The shortest trailing part of each path that tells it apart from the other (different) paths:
+    ``disinfection.yaml``, or ``examples/disinfection.yaml`` beside ``copy/disinfection.yaml``.
+
+    >>> file_labels(["/a/x.yaml", "/b/x.yaml", "/b/y.yaml"])
+    ['a/x.yaml', 'b/x.yaml', 'y.yaml']
+    """
+    parts = [Path(os.path.abspath(os.fspath(p))).parts for p in paths]
+    out = []
+    for mine in parts:
+        others = [p for p in parts if p != mine]
+        k = 1
+        while k < len(mine) and any(p[-k:] == mine[-k:] for p in others):
+            k += 1
+        out.append("/".join(mine[-k:]))
+    return out
 
 
 def demo_tasks() -> list[Path]:

@@ -13,6 +13,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import vaplan
+from vaplan.data.schema import NOT_EXECUTIONS
 from vaplan.errors import InputError
 from vaplan.model import Task
 
@@ -62,11 +63,11 @@ def _events(store, where: Mapping[str, Any], task: Task | None = None):
 
 
 def _trial_results(table) -> dict[str, str]:
-    """trial_id -> result of its last non-recovery row (success at a goal, fault, ...)."""
+    """trial_id -> result of its last execution row (success at a goal, fault, ...)."""
     out: dict[str, str] = {}
     for tid, mode, res in zip(table.column("trial_id").to_pylist(), table.column("mode").to_pylist(),
                               table.column("result").to_pylist(), strict=True):
-        if mode != "recovery":
+        if mode not in NOT_EXECUTIONS:
             out[tid] = res
     return out
 
@@ -97,7 +98,7 @@ def trials_view(store, task: Task | None, where: Mapping[str, Any], *, limit: in
         m = cols["mode"][i]
         if m in ("manual", "autonomous"):
             r[m] += 1
-        if m != "recovery":
+        if m not in NOT_EXECUTIONS:
             r["result"] = cols["result"][i]
         if r["level"] is None and cols["level"][i] is not None:
             r["level"] = cols["level"][i]

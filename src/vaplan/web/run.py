@@ -25,6 +25,7 @@ from typing import Any
 
 import vaplan
 from vaplan._checks import check_int, check_level, check_number
+from vaplan.data.schema import HOLD
 from vaplan.errors import InputError, NotAChainError, VaplanError
 from vaplan.model import Task
 from vaplan.runtime import (
@@ -39,7 +40,7 @@ from vaplan.runtime import (
     VapThreshold,
 )
 
-__all__ = ["Hub", "BrowserOperator", "RunController", "PacedModules", "OUTCOMES", "answers_manual"]
+__all__ = ["Hub", "BrowserOperator", "RunController", "PacedModules", "OUTCOMES", "answers_manual", "run_levels"]
 
 #: What an operator may report for a manual module.
 OUTCOMES = ("success", "retry", "fault")
@@ -402,7 +403,7 @@ class RunController:
         if word == "stop":
             self._stop.set()
             self._cancel_live()
-        ex.command(word)  # tells the robot to hold first (hold / stop)
+        ex.command(word, reason="operator hold" if word == "hold" else None)  # the robot holds first
         status = {"hold": "holding", "resume": "running", "stop": "stopping"}[word]
         self._push(status=status)
         return self.snapshot()
@@ -448,11 +449,17 @@ class RunController:
         """A console went away; with none left, hold the executive (the robot holds still)."""
         if remaining == 0 and self.active and self.state["status"] == "running":
             try:
-                self.executive.command("hold")
+                self.executive.command("hold", reason="console disconnected")
             except Exception:  # noqa: BLE001 - never let a disconnect crash the server
                 return
             self._log("hold", "console disconnected: holding until an operator resumes")
             self._push(status="holding")
+
+    @property
+    def holding(self) -> bool:
+        """Whether the running executive is held (a live teleop session's clock stops meanwhile)."""
+        ex = self.executive
+        return ex is not None and self.active and ex.holding
 
     def wait(self, timeout: float = 10.0) -> bool:
         """Wait for the worker thread to finish (tests)."""
@@ -586,6 +593,11 @@ class _Tap:
     def add_event(self, event):
         if self.inner is not None:
             self.inner.add_event(event)
+        if event["mode"] == HOLD:
+            why = f" ({event['reason']})" if event.get("reason") else ""
+            self.c._log("hold", f"{event['node']}: held {event['end'] - event['start']:.2f} s{why}, "
+                                "recorded as a hold row (not module time)")
+            return
         res = event["result"]
         nxt = f" -> {event['next_node']}" if event.get("next_node") else ""
         why = f" ({event['reason']})" if event.get("reason") else ""
@@ -616,10 +628,25 @@ def _predicted(task: Task, vap: bool) -> list[dict[str, Any]]:
         levels = vaplan.vap(task).levels if vap else vaplan.levels(task).levels
     except VaplanError:
         return []
-    out = []
-    for lv in levels:
-        e = lv.expected_cost
-        sp = getattr(lv, "success_probability", None)
-        out.append({"level": lv.level, "expected_cost": None if e is None or not math.isfinite(e) else float(e),
-                    "success_probability": None if sp is None else float(sp)})
-    return out
+    return [_level_row(lv) for lv in levels]
+
+
+def _level_row(lv) -> dict[str, Any]:
+    e = lv.expected_cost
+    sp = getattr(lv, "success_probability", None)
+    return {"level": lv.level, "expected_cost": None if e is None or not math.isfinite(e) else float(e),
+            "success_probability": None if sp is None else float(sp)}
+
+
+def run_levels(task: Task) -> dict[str, Any]:
+    """What the Run page's level slider chooses between for ``task`` before a run starts: the
+    policy the ``vap`` choice runs (``"vap"``, VAP's A_L on a chain, or ``"vap+"``, the operator's
+    ladder level), each level's predicted E(start) and P(success) (as the run state's
+    ``predicted``) and the cheapest level (``best_level``, ``None`` when none finishes)."""
+    try:
+        rows, policy = [_level_row(lv) for lv in vaplan.vap(task).levels], "vap"
+    except NotAChainError:
+        rows, policy = [_level_row(lv) for lv in vaplan.levels(task).levels], "vap+"
+    finite = [r for r in rows if r["expected_cost"] is not None]
+    best = min(finite, key=lambda r: (r["expected_cost"], r["level"]))["level"] if finite else None
+    return {"policy": policy, "levels": rows, "best_level": best, "units": task.units}

@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 import os
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -44,6 +44,7 @@ __all__ = [
     "DoorFrame",
     "DoorCell",
     "generate_door_scene",
+    "facing_handle",
     "door_xml",
 ]
 
@@ -95,6 +96,13 @@ def generate_door_scene(handle: str | None = None, *, seed: int | None = None) -
              float(math.radians(rng.uniform(-20, 20))))
     return DoorScene(kind, float(rng.uniform(-0.25, 0.25)), float(rng.uniform(0.92, 1.08)), door, finish,
                      light, start, seed)
+
+
+def facing_handle(scene: DoorScene) -> DoorScene:
+    """``scene`` with the robot's start yaw turned so the mast camera looks at the handle (its
+    position unchanged): a live operator's first view is the door, not the wall beside it."""
+    x, y, _ = scene.start
+    return replace(scene, start=(x, y, math.atan2(scene.handle_y - y, DOOR_X - x)))
 
 
 def _rgba(c) -> str:

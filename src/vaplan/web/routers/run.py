@@ -7,6 +7,7 @@ from starlette.concurrency import run_in_threadpool
 
 from vaplan.errors import InputError
 from vaplan.web._http import NotFound, console_of, json_of
+from vaplan.web.run import run_levels
 
 __all__ = ["router"]
 
@@ -16,6 +17,13 @@ router = APIRouter()
 @router.get("/api/run")
 async def run_state(request: Request):
     return console_of(request).run.snapshot()
+
+
+@router.get("/api/run/levels")
+async def levels(request: Request, task: str = ""):
+    """The levels the slider chooses between for ``task`` (policy, predicted E per level, best level)."""
+    entry = console_of(request).entry(task)
+    return await run_in_threadpool(run_levels, entry.task)
 
 
 @router.post("/api/run/start")

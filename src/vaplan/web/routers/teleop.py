@@ -9,6 +9,7 @@ stand-alone app for it.
 """
 
 import asyncio
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Protocol
 
@@ -57,13 +58,17 @@ def page() -> str:
     return (STATIC / "teleop.html").read_text(encoding="utf-8")
 
 
-def router(session: TeleopSession | None = None, **options: Any):
+def router(session: TeleopSession | None = None, *, paused: Callable[[], bool] | None = None, **options: Any):
     """A FastAPI ``APIRouter`` with the teleop widget (``/``), ``/state`` and ``/command``.
 
     Parameters
     ----------
     session : TeleopSession, optional
         The live session; default a new picking-cell ``TeleopCell(**options)``.
+    paused : callable, optional
+        ``True`` while the executive holds: the session's simulated clock stops (``/state`` shows
+        the HUD, marked ``held``, without advancing the physics) and ``/command`` answers 409, so
+        time held never becomes a manual module's duration.
     """
     require("fastapi", "web")
     from fastapi import APIRouter, HTTPException, Request
@@ -88,9 +93,14 @@ def router(session: TeleopSession | None = None, **options: Any):
     async def widget():
         return html
 
+    def held() -> bool:
+        return paused is not None and bool(paused())
+
     @r.get("/state")
     async def state():
         def work():
+            if held():
+                return dict(sess.hud(), held=True)
             sess.tick()
             return sess.hud()
 
@@ -104,6 +114,8 @@ def router(session: TeleopSession | None = None, **options: Any):
             raise HTTPException(413 if isinstance(exc, TooLarge) else 400, str(exc)) from None
         if not isinstance(body, dict):
             raise HTTPException(400, "expected a JSON object")
+        if held():
+            raise HTTPException(409, "the robot holds: resume the run first")
         inputs = {k: body[k] for k in sess.inputs if body.get(k) is not None}
 
         def work():
