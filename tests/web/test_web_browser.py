@@ -157,6 +157,7 @@ def test_reconnect_restores_view_and_drop_holds(browser, server):
     while console.run.snapshot()["status"] != "holding" and time.monotonic() < end:
         time.sleep(0.05)
     assert console.run.snapshot()["status"] == "holding" and "hold" in console.run.robot.calls
+    held_seen = time.monotonic()
     page2, errors = _open(browser, url + "/#run")
     page2.wait_for_selector("#hold-banner:not([hidden])")
     assert page2.get_attribute("#prompt-card", "data-prompt") == prompt["id"]
@@ -164,14 +165,126 @@ def test_reconnect_restores_view_and_drop_holds(browser, server):
     page3, _ = _open(browser, url + "/#run")  # a second tab sees the same state
     page3.wait_for_selector("#hold-banner:not([hidden])")
     page2.screenshot(path=str(ART / "console-run-holding.png"), full_page=True)
+    held_at_least = time.monotonic() - held_seen
     page2.click("#btn-resume")
     page3.wait_for_selector("#hold-banner", state="hidden")
+    page2.click("#btn-success")  # the manual module the hold interrupted ends: its time excludes the hold
+    page2.wait_for_function("document.getElementById('prompt-text').textContent.includes('P2')")
+    page2.wait_for_function("document.getElementById('log').textContent.includes('not module time')")
     page2.click("#btn-stop")
     page3.wait_for_selector("#mode-indicator[data-mode='idle']", timeout=10000)
     assert console.run.snapshot()["last_result"]["status"] == "stopped"
+    ev = console.run.recorder.events(prompt["trial_id"])
+    (manual,) = [e for e in ev if e["node"] == "a" and e["mode"] == "manual"]
+    (hold,) = [e for e in ev if e["mode"] == "hold"]
+    held = hold["end"] - hold["start"]
+    assert hold["node"] == "a" and hold["reason"] == "console disconnected" and held >= held_at_least
+    assert manual["end"] - manual["start"] == pytest.approx(manual["mono_end"] - manual["mono_start"] - held, abs=1e-6)
+    assert manual["end"] == hold["start"]  # the hold row follows the execution it interrupted
     assert not errors
     page2.close()
     page3.close()
+
+
+# -- the console at 1400 px with seven subtasks, two tasks of one name, a wide chain ----------------
+WIDE = 24  # subtasks of a chain wider than the level table's card
+
+
+def _wide_chain():
+    subs = ", ".join(f"Q{i}: step {i}" for i in range(WIDE))
+    nodes = "".join(f"  n{i}: {{subtask: Q{i}, autonomous: {{cost: {1 + i % 3}, next: [{{to: n{i + 1}, p: 0.95}}]}}, "
+                    f"manual: {{cost: {2 + i % 2}, next: [{{to: n{i + 1}, p: 0.99}}]}}}}\n" for i in range(WIDE))
+    return vaplan.loads_task(f"name: wide chain\nunits: s\nstart: n0\nsubtasks: {{{subs}}}\nnodes:\n{nodes}"
+                             f"  n{WIDE}: {{goal: true}}\n", source="wide.yaml")
+
+
+@pytest.fixture(scope="module")
+def seven(tmp_path_factory):
+    from vaplan.sim import SimulatedModules
+
+    mine = pathlib.Path(vaplan.__file__).parent / "examples" / "disinfection.yaml"
+    other = tmp_path_factory.mktemp("copy") / "other" / "disinfection.yaml"  # same file and task name
+    other.parent.mkdir()
+    other.write_text(mine.read_text())
+    app = create_app(tasks=[str(mine), str(other), _wide_chain()], warm=False, speed=0.05,
+                     modules_factory=lambda task: SimulatedModules(task, seed=2), allowed_hosts=["127.0.0.1"])
+    srv, url = start_in_thread(app, host="127.0.0.1", port=0)
+    yield app.app.state.console, url
+    app.app.state.console.run.shutdown()
+    srv.should_exit = True
+    srv.thread.join(10)
+
+
+def _box(page, selector):
+    return page.eval_on_selector(selector, "e => { const r = e.getBoundingClientRect(); "
+                                           "return {l: r.left, r: r.right, t: r.top, b: r.bottom, w: r.width}; }")
+
+
+def test_console_at_1400px_with_seven_subtasks(browser, seven):
+    console, url = seven
+    page, errors = _open(browser, url + "/#plan")
+    page.wait_for_selector("#level-table td.c")
+    # two tasks with the same name: the selector shows their files
+    labels = page.eval_on_selector_all("#plan-task option", "els => els.map(e => e.textContent)")
+    assert len(set(labels)) == 3
+    assert "file: examples/disinfection.yaml" in labels[0] and "file: other/disinfection.yaml" in labels[1]
+    # the G column fits in the table's card at 1400 px
+    wrap = _box(page, ".levels-wrap")
+    g = _box(page, "#level-table thead th.gopt")
+    assert g["r"] <= wrap["r"] + 0.5 and page.eval_on_selector(".levels-wrap", "e => e.scrollWidth <= e.clientWidth")
+    # one huge level (1077 s beside ~280 s) is clipped with a marker, not flattening the others
+    want = vaplan.levels(vaplan.load_task(vaplan.__file__.replace("__init__.py", "examples/disinfection.yaml")))
+    costs = [lv.expected_cost for lv in want.levels]
+    assert max(costs) > 3 * min(costs)
+    top = costs.index(max(costs))
+    assert f"{max(costs):.1f}" in page.text_content(f"#curve .clip[data-level='{top}'] text")
+    ys = page.eval_on_selector_all("#curve circle.pt", "els => els.map(e => +e.getAttribute('cy'))")
+    assert len(ys) == len(costs) - 1 and max(ys) - min(ys) > 100  # the rest use the plot's height
+    assert "above the scale" in page.inner_text("#curve-note")
+    page.screenshot(path=str(ART / "console-plan-seven.png"), full_page=True)
+    page.check("#curve-log")  # the log scale shows every level
+    page.wait_for_selector("#curve[data-scale='log']")
+    assert page.locator("#curve .clip").count() == 0 and page.locator("#curve circle.pt").count() == len(costs)
+    assert "1000" in page.eval_on_selector_all("#curve text.ytick", "els => els.map(e => e.textContent)")
+    page.locator("#curve").screenshot(path=str(ART / "console-curve-log.png"))
+    page.uncheck("#curve-log")
+    # a table wider than its card scrolls, visibly, and keeps G in view
+    wide = console.tasks[page.eval_on_selector("#plan-task option:nth-child(3)", "e => e.value")]
+    page.select_option("#plan-task", wide.id)
+    page.wait_for_selector(".levels-wrap.scrolls")
+    wrap, g = _box(page, ".levels-wrap"), _box(page, "#level-table thead th.gopt")
+    assert wrap["l"] < g["l"] and g["r"] <= wrap["r"] + 0.5
+    assert page.is_visible(".scroll-hint")
+    # the Run page runs the task the Plan page shows, and the other way round
+    page.click("a[data-page='run']")
+    assert page.eval_on_selector("#run-task", "e => e.value") == wide.id
+    assert page.inner_text("#run-policy-kind option[value='vap']") == "VAP: A_L threshold (Alg. 2.1)"
+    disinf = page.eval_on_selector("#run-task option:nth-child(2)", "e => e.value")
+    page.select_option("#run-task", disinf)
+    assert page.eval_on_selector("#plan-task", "e => e.value") == disinf
+    page.wait_for_function("document.querySelector(\"#run-policy-kind option[value='vap']\").textContent.startsWith('VAP+')")
+    # the Trials input stays inside its card
+    card, trials = _box(page, ".controls"), _box(page, "#run-trials")
+    assert trials["r"] <= card["r"] - 12
+    # choosing a level far above the best one warns, and says by how much
+    best = min(range(len(costs)), key=lambda i: costs[i])
+    page.eval_on_selector("#al-slider", f"el => {{ el.value = {top}; el.dispatchEvent(new Event('input')); }}")
+    page.wait_for_selector(f"#al-warn.warn[data-level='{top}']")
+    text = page.inner_text("#al-warn")
+    assert f"{costs[top] / costs[best]:.1f}× the best level {best}" in text and f"+{costs[top] - costs[best]:.1f} s" in text
+    page.eval_on_selector("#al-slider", f"el => {{ el.value = {best}; el.dispatchEvent(new Event('input')); }}")
+    page.wait_for_function("document.getElementById('al-warn').textContent.includes('cheapest')")
+    page.eval_on_selector("#al-slider", f"el => {{ el.value = {top}; el.dispatchEvent(new Event('input')); }}")
+    page.screenshot(path=str(ART / "console-run-level-warning.png"), full_page=True)
+    # the status names the policy as the selector does
+    page.click("#btn-start")
+    page.wait_for_function("document.getElementById('run-policy').textContent !== '–'")
+    assert page.inner_text("#run-policy") == page.inner_text("#run-policy-kind option[value='vap']")
+    assert page.is_disabled("#run-task")
+    page.click("#btn-stop")
+    page.wait_for_selector("#mode-indicator[data-mode='idle']", timeout=20000)
+    assert not errors
+    page.close()
 
 
 def test_data_page(browser, server):

@@ -35,6 +35,7 @@ from vaplan.web import start_in_thread  # noqa: E402
 from vaplan.web.routers.teleop import create_app  # noqa: E402
 
 pytestmark = [pytest.mark.timeout(240)]
+ART = os.path.join(os.path.dirname(__file__), "..", "..", "test-artifacts")
 ARGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-background-networking"]
 
 
@@ -83,16 +84,23 @@ def test_keys_drive_the_base_and_a_click_marks_the_handle(browser):
         srv.thread.join(10)
 
 
-def test_console_run_page_hands_a_door_module_to_the_widget(browser):
+def _box(loc):
+    b = loc.bounding_box()
+    return b["x"], b["y"], b["x"] + b["width"], b["y"] + b["height"]
+
+
+def test_console_run_page_hands_a_door_module_to_the_widget(browser, tmp_path):
     from vaplan.cli import build_parser
     from vaplan.cli.web import app_options
+    from vaplan.sim.disinfection.teleop import CONTROLS
     from vaplan.web import create_app as console_app
 
     token = "s3cret"
     args = build_parser().parse_args(["serve", "--cell", "disinfection", "--port", "0", "--demo-speed", "0",
-                                      "--token", token])
-    srv, url = start_in_thread(console_app(**app_options(args), warm=False), host="127.0.0.1", port=args.port,
-                               token=token)
+                                      "--token", token, "--store", str(tmp_path / "trials.db")])
+    app = console_app(**app_options(args), warm=False)
+    session, run = app.app.state.cell, app.app.state.console.run
+    srv, url = start_in_thread(app, host="127.0.0.1", port=args.port, token=token)
     pg = browser.new_page()
     pg.set_viewport_size({"width": 1400, "height": 1000})
     try:
@@ -102,14 +110,41 @@ def test_console_run_page_hands_a_door_module_to_the_widget(browser):
         assert frame.locator("#auto").inner_text().startswith("MANUAL P2")
         assert pg.get_attribute("#teleop-slot", "data-node") == "align"
         assert pg.is_hidden("#prompt-body")  # the console does not prompt: the widget answers
+        assert pg.is_hidden("#prompt-empty")  # ... nor says that no manual module is waiting
+        # the key hint is the door cell's, for this subtask, and nothing of the widget is cut off
+        pg.wait_for_function("document.getElementById('teleop-keys').textContent.includes('q / e')")
+        assert pg.inner_text("#teleop-keys") == CONTROLS["P2"]["help"]
+        fx0, fy0, fx1, fy1 = _box(pg.locator("#teleop-frame"))
+        cx0, cy0, cx1, cy1 = _box(frame.locator("#cam"))
+        assert cx1 - cx0 >= 700 and fx0 <= cx0 and cx1 <= fx1 + 0.5  # a large camera view, whole
+        inner = frame.locator("body").evaluate("b => b.getBoundingClientRect().height")
+        assert fy1 - fy0 >= inner and _box(frame.locator("#readouts"))[3] <= fy1
+        # the robot starts looking at the door: the handle is in the first manual view
+        handle, _ = door._patches(session._seen().rgb)
+        assert handle.sum() > 20
+        pg.screenshot(path=os.path.join(ART, "console-run-door-teleop.png"), full_page=True)
+        # a hold during the manual module: the cell's clock stops and the hold is its own row
+        pg.click("#btn-hold")
+        frame.locator("body[data-held='1']").wait_for(timeout=20000)
+        t_held = session.cell.time
+        frame.locator("#ov").click(position={"x": 5, "y": 5})
+        frame.locator("body").press("ArrowUp")  # ignored while held
+        pg.wait_for_timeout(800)
+        assert session.cell.time == t_held
+        pg.click("#btn-resume")
+        frame.locator("body[data-held='0']").wait_for(timeout=20000)
         frame.locator("#ov").click(position={"x": 5, "y": 5})  # focus the widget
         frame.locator("body").press("d")  # subtask done
 
-        def logged():
-            s = httpx.get(url + "/api/run", headers={"Authorization": "Bearer " + token}, timeout=30).json()
-            return any(e["text"].startswith("align manual: ") for e in s["log"])
+        def recorded():
+            return [e for e in run.recorder.events() if e["node"] == "align"]
 
-        wait_until(logged, timeout=60, interval=0.2, what="the manual P2 recorded")
+        rows = wait_until(lambda: len(recorded()) >= 2 and recorded(), timeout=60, interval=0.2,
+                          what="the manual P2 recorded")
+        manual, hold = rows[0], rows[1]
+        assert (manual["mode"], hold["mode"], hold["reason"]) == ("manual", "hold", "operator hold")
+        held = hold["end"] - hold["start"]
+        assert held >= 0.8 and manual["end"] - manual["start"] < (manual["mono_end"] - manual["mono_start"]) - 0.8 + 0.3
         stop_run(pg, errors)
     finally:
         pg.close()

@@ -70,10 +70,28 @@
     if (S.page === "data" && !S.dataLoaded) loadData();
   }
 
+  // a task's label in every selector: its name and where it came from (two tasks may share a name)
+  const taskLabel = (t) => `${t.name} · ${t.origin} (${t.subtasks} subtasks, ${t.nodes} nodes)`;
   function fillTaskSelect(sel, keep) {
     const cur = keep || sel.value;
-    sel.innerHTML = S.tasks.map((t) => `<option value="${esc(t.id)}">${esc(t.name)} (${t.subtasks} subtasks, ${t.nodes} nodes)</option>`).join("");
+    sel.innerHTML = S.tasks.map((t) => `<option value="${esc(t.id)}" title="${esc(taskLabel(t))}">${esc(taskLabel(t))}</option>`).join("");
     if (cur && S.tasks.some((t) => t.id === cur)) sel.value = cur;
+  }
+
+  // one task selection shared by the Plan, Run and Data pages (kept for this tab across reloads);
+  // the Run page shows the running task while a run is active
+  async function selectTask(id) {
+    if (!S.tasks.some((t) => t.id === id)) return;
+    S.task = id;
+    sessionStorage.setItem("vaplan-task", id);
+    $("plan-task").value = id; $("data-task").value = id;
+    const running = S.run && S.run.status !== "idle";
+    if (!running) $("run-task").value = id;
+    const jobs = [];
+    if (S.planTask !== id) jobs.push(openTask(id));
+    if (!running) jobs.push(loadRunLevels(id));
+    if (S.dataLoaded) jobs.push(loadData());
+    await Promise.all(jobs);
   }
 
   // ================================================================ PLAN
@@ -123,7 +141,8 @@
     tbl.innerHTML = out.join("");
     tbl.dataset.rev = String((+tbl.dataset.rev || 0) + 1);
     void tbl.offsetHeight; // layout included in the measured round trip
-    drawCurve(p);
+    markOverflow();
+    const clipNote = drawCurve(p);
     const units = p.units ? "(" + p.units + ")" : "";
     $("curve-units").textContent = units;
     const n = Object.keys(p.changes || {}).length;
@@ -131,9 +150,47 @@
     $("curve-note").textContent = `Optimal level ${best}: E = ${fmtE(p.levels[best].expected_cost)}` +
       (p.optimum ? ` · global optimum E = ${fmtE(p.optimum.expected_cost)} (${p.optimum.method}${p.optimum.on_ladder ? ", on the ladder" : ", off the ladder"})` : " · " + (p.optimum_note || "")) +
       (p.convex ? " · convex" : " · not convex") + (n ? ` · ${n} what-if change(s)` : "") +
-      (never.length ? ` · never finishes (E = ∞): level${never.length > 1 ? "s" : ""} ${never.join(", ")}` : "");
+      (never.length ? ` · never finishes (E = ∞): level${never.length > 1 ? "s" : ""} ${never.join(", ")}` : "") + clipNote;
   }
 
+  // a level table wider than its card scrolls (the G column stays in view); say so
+  function markOverflow() {
+    const wrap = $("level-table").parentElement;
+    wrap.classList.toggle("scrolls", wrap.scrollWidth > wrap.clientWidth + 1);
+  }
+
+  // the y scale of the cost curve: linear (one level far above the rest is clipped to the top
+  // edge with a marker, so it does not flatten the others) or log; returns {y, ticks, clipAt}
+  const CLIP_SHARE = 0.25;
+  function clipLimit(vals) {
+    // the top values that alone make the others use less than CLIP_SHARE of the height
+    const v = vals.slice().sort((a, b) => a - b);
+    let cut = v.length;
+    while (cut > 2 && cut > Math.ceil(v.length / 2)) {
+      const full = v[cut - 1] - v[0], rest = v[cut - 2] - v[0];
+      if (full > 0 && rest < CLIP_SHARE * full) cut--; else break;
+    }
+    return cut < v.length ? v[cut - 1] : null;
+  }
+  function curveScale(ys, log, top, bottom) {
+    if (log) {
+      let lo = Math.min.apply(null, ys), hi = Math.max.apply(null, ys);
+      if (hi / lo < 1.0001) { hi *= 1.5; lo /= 1.5; }
+      const l0 = Math.log10(lo) - 0.04 * Math.log10(hi / lo), l1 = Math.log10(hi) + 0.04 * Math.log10(hi / lo);
+      const y = (v) => top + (bottom - top) * (1 - (Math.log10(Math.max(v, 1e-300)) - l0) / (l1 - l0));
+      const ticks = [];
+      const ms = l1 - l0 < 1.2 ? [1, 2, 3, 4, 5, 6, 7, 8, 9] : [1, 2, 5];  // within a decade: every digit
+      for (let k = Math.floor(l0); k <= Math.ceil(l1); k++) ms.forEach((m) => { const t = m * Math.pow(10, k); if (Math.log10(t) >= l0 && Math.log10(t) <= l1) ticks.push(t); });
+      return { y: y, ticks: ticks, clipAt: null };
+    }
+    const clipAt = clipLimit(ys);
+    const shown = clipAt == null ? ys : ys.filter((v) => v <= clipAt);
+    let lo = Math.min.apply(null, shown), hi = Math.max.apply(null, shown);
+    if (hi - lo < 1e-9) { hi += 1; lo -= 1; }
+    const pad = (hi - lo) * 0.08; lo = Math.max(0, lo - pad); hi += pad;
+    const y = (v) => Math.max(top, top + (bottom - top) * (1 - (v - lo) / (hi - lo)));
+    return { y: y, ticks: niceTicks(lo, hi, 5), clipAt: clipAt };
+  }
   function drawCurve(p) {
     const svg = $("curve");
     const W = 520, H = 260, L = 56, R = 16, T = 16, B = 34;
@@ -141,21 +198,25 @@
     const ys = p.levels.map((l) => l.expected_cost).filter(fin);
     if (p.optimum && fin(p.optimum.expected_cost)) ys.push(p.optimum.expected_cost);
     if (!ys.length) ys.push(0, 1);
-    let lo = Math.min.apply(null, ys), hi = Math.max.apply(null, ys);
-    if (hi - lo < 1e-9) { hi += 1; lo -= 1; }
-    const pad = (hi - lo) * 0.08; lo = Math.max(0, lo - pad); hi += pad;
+    const logOk = ys.every((v) => v > 0);
+    $("curve-log").disabled = !logOk;
+    $("curve-log").parentElement.title = logOk ? "logarithmic cost axis" : "a cost of 0: no log scale";
+    const log = logOk && $("curve-log").checked;
+    const sc = curveScale(ys, log, T, H - B);
+    const y = sc.y;
+    const above = (v) => sc.clipAt != null && v > sc.clipAt;
+    svg.dataset.scale = log ? "log" : "linear";
     const n = p.levels.length;
     const x = (i) => L + (n === 1 ? (W - L - R) / 2 : (i * (W - L - R)) / (n - 1));
-    const y = (v) => T + (H - T - B) * (1 - (v - lo) / (hi - lo));
     const o = [];
-    const ticks = niceTicks(lo, hi, 5);
-    ticks.forEach((t) => o.push(`<line class="gridline" x1="${L}" x2="${W - R}" y1="${y(t)}" y2="${y(t)}"/><text x="${L - 6}" y="${y(t) + 4}" text-anchor="end">${+t.toFixed(2)}</text>`));
+    sc.ticks.forEach((t) => o.push(`<line class="gridline" x1="${L}" x2="${W - R}" y1="${y(t)}" y2="${y(t)}"/><text class="ytick" x="${L - 6}" y="${y(t) + 4}" text-anchor="end">${+t.toFixed(2)}</text>`));
     o.push(`<line class="axis" x1="${L}" x2="${W - R}" y1="${H - B}" y2="${H - B}"/><line class="axis" x1="${L}" x2="${L}" y1="${T}" y2="${H - B}"/>`);
+    if (sc.clipAt != null) o.push(`<path class="axisbreak" d="M${L - 5} ${T + 7} l10 -4 M${L - 5} ${T + 11} l10 -4"/>`);
     const step = Math.max(1, Math.ceil(n / 16));
     for (let i = 0; i < n; i += step) o.push(`<text x="${x(i)}" y="${H - B + 15}" text-anchor="middle">${i}</text>`);
     o.push(`<text x="${(L + W - R) / 2}" y="${H - 3}" text-anchor="middle">autonomy level</text>`);
-    o.push(`<text x="12" y="${(T + H - B) / 2}" text-anchor="middle" transform="rotate(-90 12 ${(T + H - B) / 2})">E(start)${p.units ? " [" + esc(p.units) + "]" : ""}</text>`);
-    if (p.optimum && fin(p.optimum.expected_cost)) {
+    o.push(`<text x="12" y="${(T + H - B) / 2}" text-anchor="middle" transform="rotate(-90 12 ${(T + H - B) / 2})">E(start)${p.units ? " [" + esc(p.units) + "]" : ""}${log ? ", log" : ""}</text>`);
+    if (p.optimum && fin(p.optimum.expected_cost) && !above(p.optimum.expected_cost)) {
       const gy = y(p.optimum.expected_cost);
       o.push(`<line class="gline" x1="${L}" x2="${W - R}" y1="${gy}" y2="${gy}"/><text class="glabel" x="${W - R - 4}" y="${gy - 5}" text-anchor="end">global optimum ${fmt(p.optimum.expected_cost)}</text>`);
     }
@@ -168,12 +229,20 @@
     const r = n > 40 ? 2 : 4;
     p.levels.forEach((l, i) => {
       if (!fin(l.expected_cost)) { o.push(`<text class="never" x="${x(i)}" y="${T + 10}" text-anchor="middle">∞<title>level ${i}: never finishes</title></text>`); return; }
-      o.push(`<circle class="pt${i === p.optimal_level ? " best" : ""}" cx="${x(i)}" cy="${y(l.expected_cost)}" r="${i === p.optimal_level ? r + 2.5 : r}"><title>level ${i}: ${fmt(l.expected_cost)}${l.success_probability != null ? ", P(success) " + fmtS(l.success_probability) : ""}</title></circle>`);
+      const tip = `<title>level ${i}: ${fmt(l.expected_cost)}${l.success_probability != null ? ", P(success) " + fmtS(l.success_probability) : ""}${above(l.expected_cost) ? " (above the scale)" : ""}</title>`;
+      if (above(l.expected_cost)) {  // clipped: a marker at the top edge with its value
+        const xi = x(i), anchor = xi > W - R - 30 ? "end" : xi < L + 30 ? "start" : "middle";
+        o.push(`<g class="clip" data-level="${i}"><path d="M${xi - 6} ${T + 8} L${xi} ${T - 2} L${xi + 6} ${T + 8} Z"/><text class="cliplabel" x="${xi + (anchor === "end" ? -8 : anchor === "start" ? 8 : 0)}" y="${T + 20}" text-anchor="${anchor}">${fmt(l.expected_cost, 1)} ↑</text>${tip}</g>`);
+        return;
+      }
+      o.push(`<circle class="pt${i === p.optimal_level ? " best" : ""}" data-level="${i}" cx="${x(i)}" cy="${y(l.expected_cost)}" r="${i === p.optimal_level ? r + 2.5 : r}">${tip}</circle>`);
     });
     const b = p.optimal_level;
-    const by = fin(p.levels[b].expected_cost) ? y(p.levels[b].expected_cost) + 20 : T + 24;
+    const by = fin(p.levels[b].expected_cost) ? Math.min(H - B - 4, y(p.levels[b].expected_cost) + 20) : T + 24;
     o.push(`<text class="blabel" x="${x(b)}" y="${by}" text-anchor="middle">★ level ${b}: ${fmtE(p.levels[b].expected_cost)}</text>`);
     svg.innerHTML = o.join("");
+    const clipped = p.levels.filter((l) => fin(l.expected_cost) && above(l.expected_cost));
+    return clipped.length ? ` · above the scale: ${clipped.map((l) => `level ${l.level} (E = ${fmt(l.expected_cost, 1)})`).join(", ")}, marked ↑; the log scale shows every level` : "";
   }
   function niceTicks(lo, hi, n) {
     const span = hi - lo, raw = span / n, mag = Math.pow(10, Math.floor(Math.log10(raw)));
@@ -305,8 +374,7 @@
     try {
       const t = await api("/api/tasks?name=" + encodeURIComponent(file.name), { method: "POST", body: file, headers: { "Content-Type": "application/octet-stream" } });
       await refreshTasks();
-      $("plan-task").value = t.id;
-      await openTask(t.id);
+      await selectTask(t.id);
       msg("plan-msg", `Opened ${file.name}`, "info");
     } catch (e) { msg("plan-msg", e.message); }
   }
@@ -347,7 +415,11 @@
     $("btn-resume").disabled = !holding;
     $("btn-stop").disabled = !active;
     if (!s.available) msg("run-msg", "No executive attached. Start the console with --demo for a simulated robot.", "info");
-    $("run-policy").textContent = s.policy ? `${s.policy}${s.policy === "vap" ? " (Alg. 2.1 threshold)" : s.policy === "adaptive" ? " (re-plans; proposals need your approval)" : " (operator-chosen VAP+ level)"}` : "–";
+    $("run-policy").textContent = s.policy ? policyName(s.policy) : "–";
+    const rt = $("run-task");
+    rt.disabled = active;
+    if (active && s.task && rt.value !== s.task) rt.value = s.task;
+    else if (!active && S.task && rt.value !== S.task) { rt.value = S.task; loadRunLevels(S.task); }
     $("run-trial").textContent = s.trial_id ? `${s.trial_id} (${s.trial}/${s.trials})` : "–";
     $("run-last").textContent = s.last_result ? `${s.last_result.result}, cost ${fmt(s.last_result.cost)}` : "–";
     // A_L
@@ -367,7 +439,7 @@
     }
     // prompt
     const p = s.prompt;
-    $("prompt-body").hidden = !p; $("prompt-empty").hidden = !!p;
+    $("prompt-body").hidden = !p; $("prompt-empty").hidden = !!p || !!(s.status !== "idle" && s.teleop);
     $("prompt-card").classList.toggle("waiting", !!p);
     if (p) {
       $("prompt-text").innerHTML = `Perform <b>${esc(p.subtask || p.node)}</b>${p.description ? " – " + esc(p.description) : ""} at node <code>${esc(p.node)}</code>${p.retry ? ` (retry ${p.retry})` : ""}, then report.`;
@@ -394,25 +466,44 @@
     teleopUrl = url;
     const seq = ++teleopSeq;
     slot.dataset.active = url ? "1" : "0";
+    document.querySelector(".run-grid").classList.toggle("teleop-on", !!url);
+    $("prompt-empty").hidden = !!url || !!(S.run && S.run.prompt);
     if (!url) { slot.innerHTML = '<span class="note">Teleoperation widget slot (none plugged in)</span>'; return; }
     slot.innerHTML = '<span class="note">loading the teleoperation widget…</span>';
     let html;
     try { html = await api(url); } catch (e) { if (seq === teleopSeq) slot.innerHTML = `<span class="note">teleop widget: ${esc(e.message)}</span>`; return; }
     if (seq !== teleopSeq) return;
     const base = url.replace(/\/$/, "");
-    const boot = `<script>window.VAPLAN_CELL_BASE=${JSON.stringify(base)};window.VAPLAN_TOKEN=${JSON.stringify(TOKEN || "")};<\/script>`;
+    const boot = `<script>window.VAPLAN_CELL_BASE=${JSON.stringify(base)};window.VAPLAN_TOKEN=${JSON.stringify(TOKEN || "")};window.VAPLAN_EMBEDDED=true;<\/script>`;
     const fr = document.createElement("iframe");
     fr.id = "teleop-frame"; fr.className = "teleop-frame"; fr.title = "teleoperation widget";
     fr.srcdoc = String(html).replace(/<head>/i, "<head>" + boot);
-    slot.innerHTML = `<div class="note">Manual module up: do it with the widget (click it, then arrows / m / space / h; <b>d</b> done, <b>r</b> re-attempt; P3: click the object).</div>`;
+    slot.innerHTML = `<div class="note teleop-hint">Manual module up: click the camera image to give the widget the keyboard. Keys: <span id="teleop-keys" class="teleop-keys">…</span></div>`;
     slot.appendChild(fr);
-    fr.addEventListener("load", () => { try { fr.contentWindow.focus(); } catch (e) { /* ignore */ } });
+    fr.addEventListener("load", () => { try { fr.contentWindow.focus(); } catch (e) { /* ignore */ } followWidget(fr); });
+  }
+  // the widget's own page (same origin): its key help comes from the cell's HUD state
+  // (controls.help of the subtask); shown above the frame, and the frame is as tall as its page
+  function followWidget(fr) {
+    let doc, win;
+    try { doc = fr.contentDocument; win = fr.contentWindow; } catch (e) { return; }
+    if (!doc || !doc.body) return;
+    const sync = () => {
+      const help = doc.getElementById("help"), keys = $("teleop-keys");
+      if (keys && help) keys.textContent = help.textContent || "…";
+      fr.style.height = Math.ceil(doc.body.getBoundingClientRect().height) + 2 + "px";
+    };
+    new win.MutationObserver(sync).observe(doc.body, { childList: true, subtree: true, characterData: true });
+    new win.ResizeObserver(sync).observe(doc.body);
+    sync();
   }
   function alText() {
     const s = S.run || {};
     const v = +$("al-slider").value;
     const active = s.status && s.status !== "idle";
-    if (!active) { $("al-text").innerHTML = `A<sub>L</sub> for the next run: <b>${v}</b>`; return; }
+    levelWarning();
+    const ladder = S.runLevels && S.runLevels.policy === "vap+";
+    if (!active) { $("al-text").innerHTML = `${ladder ? "Ladder level" : "A<sub>L</sub>"} for the next run: <b>${v}</b>`; return; }
     const pend = s.a_l_pending != null && s.a_l_pending !== s.a_l ? ` <span class="pending">→ ${s.a_l_pending} from the next subtask</span>` : "";
     const pr = (s.predicted || []).find((r) => r.level === s.a_l);
     const pred = pr ? ` <span class="pred">predicted E ${esc(fmtE(pr.expected_cost))}${pr.success_probability != null ? ", P(success) " + fmtS(pr.success_probability) : ""}</span>` : "";
@@ -439,12 +530,59 @@
     try { const s = await api("/api/run/" + path, { method: "POST", json: body || {} }); applyRun(s, false); }
     catch (e) { msg("run-msg", e.message); }
   }
-  function runTaskChanged() {
-    const t = S.tasks.find((x) => x.id === $("run-task").value);
-    if (!t || (S.run && S.run.status !== "idle")) return;
-    const sl = $("al-slider"); sl.max = t.subtasks; $("al-max").textContent = t.subtasks;
-    if (+sl.value > t.subtasks) sl.value = t.subtasks;
+  // the levels the slider chooses between for the selected task (before a run: GET /api/run/levels;
+  // during one: the run state's predicted levels), and one name per policy, used by the Policy
+  // selector and the status alike
+  const POLICY = {
+    "vap": "VAP: A_L threshold (Alg. 2.1)",
+    "vap+": "VAP+: ladder level (Alg. 3.1)",
+    "adaptive": "Adaptive: planner proposes, you approve",
+    "fixed": "Fixed plan",
+  };
+  const policyName = (name) => POLICY[name] || name;
+  async function loadRunLevels(id) {
+    let r;
+    try { r = await api("/api/run/levels?task=" + encodeURIComponent(id)); } catch (e) { r = null; }
+    if (id !== $("run-task").value) return;
+    S.runLevels = r;
+    const opt = $("run-policy-kind").querySelector("option[value='vap']");
+    opt.textContent = policyName(r ? r.policy : "vap");
+    $("al-scope").textContent = r && r.policy === "vap+" ? "the VAP+ ladder level; applies from the next subtask (Alg. 3.1)" : "applies from the next subtask (Alg. 2.1)";
+    if (r && !(S.run && S.run.status !== "idle")) {
+      const k = r.levels.length - 1, sl = $("al-slider");
+      sl.max = k; $("al-max").textContent = k;
+      if (+sl.value > k) sl.value = k;
+    }
     alText();
+  }
+  // how much the chosen level costs beyond the cheapest one: a warning from WARN_RATIO times on
+  const WARN_RATIO = 1.5;
+  function levelWarning() {
+    const s = S.run || {};
+    const active = s.status && s.status !== "idle";
+    const rows = active ? (s.predicted || []) : ((S.runLevels && S.runLevels.levels) || []);
+    const el = $("al-warn");
+    const policy = active ? s.policy : $("run-policy-kind").value;
+    const chosen = active ? (s.a_l_pending != null ? s.a_l_pending : s.a_l) : +$("al-slider").value;
+    const row = rows.find((r) => r.level === chosen);
+    const fin = rows.filter((r) => r.expected_cost != null);
+    if (policy === "adaptive" || !row || !fin.length) { el.textContent = ""; el.className = "al-warn"; return; }
+    const best = fin.reduce((a, b) => (b.expected_cost < a.expected_cost ? b : a));
+    const t = S.tasks.find((x) => x.id === (active ? s.task : $("run-task").value));
+    const u = t && t.units ? " " + t.units : "";
+    let text, warn;
+    if (row.expected_cost == null) { text = `Level ${chosen} never finishes (E = ∞); the best level is ${best.level} (E = ${fmt(best.expected_cost, 1)}${u}).`; warn = true; }
+    else if (row.level === best.level || row.expected_cost <= best.expected_cost) { text = `Level ${chosen} is the cheapest level (E = ${fmt(row.expected_cost, 1)}${u}).`; warn = false; }
+    else {
+      const ratio = row.expected_cost / best.expected_cost, extra = row.expected_cost - best.expected_cost;
+      warn = ratio >= WARN_RATIO;
+      text = `Level ${chosen} is expected to cost ${fmt(row.expected_cost, 1)}${u}: ` +
+        (warn ? `${ratio.toFixed(1)}× the best level ${best.level}` : `${(100 * (ratio - 1)).toFixed(0)} % more than the best level ${best.level}`) +
+        ` (${fmt(best.expected_cost, 1)}${u}), +${fmt(extra, 1)}${u} per trial.`;
+    }
+    el.textContent = (warn ? "⚠ " : "") + text;
+    el.className = "al-warn" + (warn ? " warn" : "");
+    el.dataset.level = String(chosen);
   }
 
   // ================================================================ DATA
@@ -552,15 +690,17 @@
   }
   async function boot() {
     window.addEventListener("hashchange", showPage);
+    window.addEventListener("resize", markOverflow);
     try {
       S.info = await api("/api/info");
       await refreshTasks();
     } catch (e) { msg("plan-msg", e.message); return; }
     // plan
-    $("plan-task").addEventListener("change", () => openTask($("plan-task").value));
+    $("plan-task").addEventListener("change", () => selectTask($("plan-task").value));
     $("upload").addEventListener("change", (e) => { const f = e.target.files[0]; if (f) upload(f); e.target.value = ""; });
     $("download").addEventListener("click", downloadPlan);
     $("param-q").addEventListener("input", searchParams);
+    $("curve-log").addEventListener("change", () => { if (S.plan) renderPlan(S.plan); });
     $("whatif-reset").addEventListener("click", () => {
       S.changes = {};
       document.querySelectorAll("#whatif-list .param").forEach((row) => { const p = S.params[row.dataset.path]; row.querySelector("input").value = S.base[p.path]; row.querySelector("output").textContent = fmtVal(p, S.base[p.path]); row.classList.remove("changed"); });
@@ -575,7 +715,8 @@
     const sl = $("al-slider");
     sl.addEventListener("input", () => { S.draggingAL = true; alText(); });
     sl.addEventListener("change", () => { S.draggingAL = false; if (S.run && S.run.status !== "idle") runCmd("level", { a_l: +sl.value }); else alText(); });
-    $("run-task").addEventListener("change", runTaskChanged);
+    $("run-task").addEventListener("change", () => selectTask($("run-task").value));
+    $("run-policy-kind").addEventListener("change", alText);
     const answer = (outcome) => { const p = S.run && S.run.prompt; if (!p) return; runCmd("answer", { prompt: p.id, outcome: outcome, successor: $("prompt-successor").value, reason: $("fault-reason").value }); $("fault-reason").value = ""; };
     $("btn-success").addEventListener("click", () => answer("success"));
     $("btn-retry").addEventListener("click", () => answer("retry"));
@@ -585,13 +726,13 @@
     $("btn-decline").addEventListener("click", () => decide(false));
     // data
     $("data-refresh").addEventListener("click", loadData);
-    $("data-task").addEventListener("change", loadData);
+    $("data-task").addEventListener("change", () => selectTask($("data-task").value));
     $("cmp-by").addEventListener("change", loadData);
     $("cmp-refit").addEventListener("change", loadData);
     // initial
-    const chain = S.tasks.find((t) => /vap|chain/i.test(t.name)) || S.tasks[0];
-    if (chain) { $("run-task").value = chain.id; runTaskChanged(); }
-    if (S.tasks.length) await openTask($("plan-task").value);
+    const kept = sessionStorage.getItem("vaplan-task");
+    const first = S.tasks.find((t) => t.id === kept) || S.tasks[0];
+    if (first) await selectTask(first.id);
     showPage();
     connect();
     document.body.dataset.ready = "1";
