@@ -4,11 +4,8 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import subprocess
 import sys
-
-os.environ.setdefault("MUJOCO_GL", "egl")
 
 import pytest  # noqa: E402
 
@@ -20,7 +17,7 @@ require_module("pyarrow")
 import vaplan  # noqa: E402
 import vaplan.data  # noqa: E402
 from vaplan.sim.disinfection import skeleton  # noqa: E402
-from vaplan.sim.disinfection.experiment import DATA_PLANS, RunningFit, run_experiment  # noqa: E402
+from vaplan.sim.disinfection.door_experiment import DATA_PLANS, RunningFit, run_experiment  # noqa: E402
 
 PICKING_KEYS = {"optimal_level", "levels", "average_error", "autonomous_success", "manual_success",
                 "autonomous_time", "manual_time", "module_n", "optimum", "faults", "timing"}
@@ -127,10 +124,37 @@ def test_out_that_is_a_file_is_one_line_exit_2(tmp_path):
 
 def test_perturbed_provider_still_recovers():
     """Under --perturb the executive must still run the cell's recovery (a reset drives back)."""
-    from vaplan.sim.disinfection.experiment import _Perturbed
-    from vaplan.sim.disinfection.modules import DoorModules
+    from vaplan.sim.disinfection.door_modules import DoorModules
 
-    mods = DoorModules(seed=1)
-    wrapped = _Perturbed(mods, "kinematics")
-    assert getattr(wrapped, "provides_recovery", False) is True
-    assert wrapped.module_for("kinematics", "recovery") == mods.recover
+    mods = DoorModules(seed=1, glare_node="kinematics", node_glare=0.6)
+    assert mods.provides_recovery is True
+    assert mods.module_for("kinematics", "recovery") == mods.recover
+
+
+def test_p5_to_p7_are_split_by_the_mode_of_p4():
+    t = skeleton()
+    after = {m: {o.to for g in t.nodes["kinematics"].modes[m].groups for o in g.outcomes} for m in ("autonomous", "manual")}
+    assert after == {"autonomous": {"tracking_mode"}, "manual": {"tracking_mode_mb", "placement_mb"}}
+    for a, b in (("tracking_mode", "placement"), ("placement", "coverage"), ("tracking_mode_mb", "placement_mb"),
+                 ("placement_mb", "coverage_mb")):
+        assert int(t.nodes[b].subtask[1:]) == int(t.nodes[a].subtask[1:]) + 1  # P5 -> P6 -> P7
+        assert {o.to for md in t.nodes[a].modes.values() for g in md.groups for o in g.outcomes} == {b}
+    # a failed coverage goes back to the placement of the same bounds
+    assert {g.failure_to for md in t.nodes["coverage_mb"].modes.values() for g in md.groups} == {"placement_mb"}
+    assert {g.failure_to for md in t.nodes["coverage"].modes.values() for g in md.groups} == {"placement"}
+
+
+def test_the_data_plans_run_every_module_after_both_modes_of_its_predecessor():
+    from vaplan.sim.disinfection.door_experiment import plan_transitions, uncovered_transitions
+
+    t = skeleton()
+    assert uncovered_transitions(t, DATA_PLANS.values()) == set()
+    for name in DATA_PLANS:  # none is redundant
+        assert uncovered_transitions(t, [p for k, p in DATA_PLANS.items() if k != name]), name
+    # the three plans of a skeleton without the split leave, e.g., P6 after a manual P5 unsampled
+    old = [("P1", "P2", "P3", "P4", "P5", "P6", "P7"), (), ("P2",)]
+    assert ("tracking_mode", "manual", "placement", "autonomous") in uncovered_transitions(t, old)
+    # a plain reference: the all-manual plan's path, by hand
+    assert ("kinematics", "manual", "placement_mb", "manual") in plan_transitions(t, ())
+    assert ("align", "manual", "track", "manual") in plan_transitions(t, ())
+    assert not any(a == "target_id" for a, *_ in plan_transitions(t, ()))

@@ -94,10 +94,9 @@ def _levels(args) -> int:
         _print_json(doc)
         return 0
     from rich import box
-    from rich.markup import escape
     from rich.table import Table
 
-    from vaplan.cli._output import print_table
+    from vaplan.cli._output import escape, print_table
 
     units = f" ({task.units})" if task.units else ""
     unit = f" {task.units}" if task.units else ""
@@ -161,8 +160,9 @@ def _cost(args) -> int:
             doc["failure_costs"] = [c.to_dict() for c in constants]
         _print_json(doc)
         return 0
-    from rich.markup import escape
     from rich.table import Table
+
+    from vaplan.cli._output import escape
 
     t = Table(title=escape(f"{task.name}: E(node) for autonomous = [{', '.join(res.autonomous)}]"),
               title_justify="left")
@@ -217,7 +217,7 @@ def _optimum(args) -> int:
         return 0
     res = levels(task, semantics=args.semantics)
     con = _console()
-    from rich.markup import escape
+    from vaplan.cli._output import escape
 
     reading = " (thesis reading)" if args.semantics == "thesis" else ""
     con.print(f"[bold]{escape(task.name)}[/]: global optimum by {best.method}{reading}")
@@ -238,8 +238,9 @@ def _vap(args) -> int:
     if args.json:
         _print_json(res.to_dict())
         return 0
-    from rich.markup import escape
     from rich.table import Table
+
+    from vaplan.cli._output import escape
 
     reading = "P(goal) thesis" if res.semantics == "thesis" else "P(goal) finish"
     t = Table(title=escape(f"{task.name}: VAP levels (ranking: {', '.join(res.ranking)})"), title_justify="left")
@@ -305,7 +306,7 @@ def _check(args) -> int:
         _print_json(summary)
         return 0
     con = _console()
-    from rich.markup import escape
+    from vaplan.cli._output import escape
 
     con.print(f"[green]ok[/] {escape(f'{args.file}: {task.name!r}')}")
     con.print(f"  {len(task.nodes)} nodes ({len(task.goals)} goal), {n_out} outcomes, start {task.start!r}", markup=False)
