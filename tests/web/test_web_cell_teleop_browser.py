@@ -8,6 +8,7 @@ import os
 import shutil
 import sys
 import tempfile
+import time
 from dataclasses import replace
 
 import numpy as np  # noqa: E402
@@ -91,7 +92,7 @@ def _box(loc):
 def test_console_run_page_hands_a_door_module_to_the_widget(browser, tmp_path):
     from vaplan.cli import build_parser
     from vaplan.cli.web import app_options
-    from vaplan.sim.disinfection.teleop import CONTROLS
+    from vaplan.sim.disinfection.door_teleop import CONTROLS
     from vaplan.web import create_app as console_app
 
     token = "s3cret"
@@ -119,17 +120,24 @@ def test_console_run_page_hands_a_door_module_to_the_widget(browser, tmp_path):
         inner = frame.locator("body").evaluate("b => b.getBoundingClientRect().height")
         assert fy1 - fy0 >= inner and _box(frame.locator("#readouts"))[3] <= fy1
         # the robot starts looking at the door: the handle is in the first manual view
-        handle, _ = door._patches(session._seen().rgb)
-        assert handle.sum() > 20
+        cell = session.cell
+        col, row, depth = cell.project(cell.handle_center())
+        assert depth > 0 and abs(col - (cell.width - 1) / 2) < cell.width / 6 and 0 <= row < cell.height
+        handle, _ = patches(session._seen().rgb)
+        assert handle.any()  # and a person sees it there
         pg.screenshot(path=os.path.join(ART, "console-run-door-teleop.png"), full_page=True)
         # a hold during the manual module: the cell's clock stops and the hold is its own row
+        def polls():  # the widget's POST /cell/state answers (each one a tick when not held)
+            return int(frame.locator("body").get_attribute("data-polls"))
+
         pg.click("#btn-hold")
         frame.locator("body[data-held='1']").wait_for(timeout=20000)
-        t_held = session.cell.time
+        t0, t_held, seen = time.monotonic(), session.cell.time, polls()
         frame.locator("#ov").click(position={"x": 5, "y": 5})
-        frame.locator("body").press("ArrowUp")  # ignored while held
-        pg.wait_for_timeout(800)
-        assert session.cell.time == t_held
+        frame.locator("body").press("ArrowUp")  # refused while held (409)
+        wait_until(lambda: polls() >= seen + 10, timeout=30, interval=0.05, what="ten polls while held")
+        assert session.cell.time == t_held and run.holding
+        held_at_least = time.monotonic() - t0
         pg.click("#btn-resume")
         frame.locator("body[data-held='0']").wait_for(timeout=20000)
         frame.locator("#ov").click(position={"x": 5, "y": 5})  # focus the widget
@@ -143,7 +151,9 @@ def test_console_run_page_hands_a_door_module_to_the_widget(browser, tmp_path):
         manual, hold = rows[0], rows[1]
         assert (manual["mode"], hold["mode"], hold["reason"]) == ("manual", "hold", "operator hold")
         held = hold["end"] - hold["start"]
-        assert held >= 0.8 and manual["end"] - manual["start"] < (manual["mono_end"] - manual["mono_start"]) - 0.8 + 0.3
+        assert held >= held_at_least and hold["mono_end"] - hold["mono_start"] == pytest.approx(held)
+        # the manual module's time is the cell's simulated time, which stood still while held
+        assert manual["end"] - manual["start"] <= (manual["mono_end"] - manual["mono_start"]) - held_at_least + 1e-6
         stop_run(pg, errors)
     finally:
         pg.close()

@@ -331,16 +331,17 @@ class TeleopDoor:
                 self._end(JUDGE.collision(self.state))
                 break
 
-    def tick(self) -> None:
+    def tick(self, *, paused: bool = False) -> None:
         """Step the physics by the wall time since the last tick (at most 0.25 s) while a person has it
-        (nothing while a robot module holds the cell)."""
+        (nothing while a robot module holds the cell); ``paused`` (the robot holds): that time passes
+        unsimulated."""
         if not self._lock.acquire(blocking=False):
             return
         try:
             now = time.monotonic()
             dt = min(0.25, now - self._last)
             self._last = now
-            if not self.autonomous and self._answer is None:
+            if not paused and not self.autonomous and self._answer is None:
                 self.step(dt)
         finally:
             self._lock.release()

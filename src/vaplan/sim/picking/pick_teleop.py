@@ -185,12 +185,14 @@ class TeleopCell:
             self._carry -= n * CONTROL_DT
             c.advance(n)
 
-    def tick(self) -> None:
+    def tick(self, *, paused: bool = False) -> None:
+        """Step the physics by the wall time since the last tick (at most 0.25 s); ``paused`` (the
+        robot holds): that time passes unsimulated."""
         with self._lock:
             now = time.monotonic()
             dt = min(0.25, now - self._last)
             self._last = now
-            if not self.autonomous:  # an autonomous module steps the cell itself
+            if not paused and not self.autonomous:  # an autonomous module steps the cell itself
                 self.step(dt)
 
     def _outcome(self) -> str | None:

@@ -68,14 +68,15 @@ class TeleopSession(Protocol):
     body), ``pad`` (gamepad button i -> command body), ``click`` (``"point"``, ``"box"`` or
     ``None``), ``help``; optionally ``marks`` (overlay shapes in image pixels: ``point``,
     ``target``, ``box``, ``vline``) and ``readouts`` (text lines). ``command(**inputs, live=True)``
-    takes the ``POST /command`` keys listed in ``inputs``; ``status()`` is its reply.
+    takes the ``POST /command`` keys listed in ``inputs``; ``status()`` is its reply. ``tick()``
+    simulates the wall time since its last call (``paused=True``: lets it pass unsimulated).
     """
 
     inputs: tuple[str, ...]
 
     def reset(self, seed: int) -> None: ...
 
-    def tick(self) -> None: ...
+    def tick(self, *, paused: bool = False) -> None: ...
 
     def hud(self, *, image: bool = True) -> dict[str, Any]: ...
 
@@ -142,10 +143,9 @@ def router(session: TeleopSession | None = None, *, paused: Callable[[], bool] |
     @r.post("/state")
     async def advance():
         def work():
-            if held():  # the clock stands still while the robot holds
-                return dict(sess.hud(), held=True)
-            sess.tick()
-            return dict(sess.hud(), held=False)
+            paused = held()  # the clock stands still while the robot holds
+            sess.tick(paused=paused)
+            return dict(sess.hud(), held=paused)
 
         return await in_sim_thread(work)
 
