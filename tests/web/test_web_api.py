@@ -1,6 +1,7 @@
 """API tests of the console (starlette TestClient against the real app; no mocks)."""
 
 import json
+import pathlib
 import subprocess
 import sys
 import warnings
@@ -342,3 +343,22 @@ def test_run_adaptive_proposals_approve_and_timeout(tmp_path):
         c.post("/api/run/stop")
         assert run.wait(10)
         assert c.post("/api/run/start", json={"task": tid, "policy": "greedy"}).status_code == 422
+
+
+def test_run_levels_name_the_policy_and_the_best_level():
+    """``GET /api/run/levels``: on a chain VAP's levels and cheapest A_L, on another task the
+    ladder with the Plan page's optimal level; the same rows the run state carries once started."""
+    disinfection = vaplan.load_task(pathlib.Path(vaplan.__file__).parent / "examples" / "disinfection.yaml")
+    app = create_app(tasks=[_task(), disinfection], warm=False)
+    with TestClient(app) as c:
+        chain_id, other_id = [t["id"] for t in c.get("/api/tasks").json()["tasks"]]
+        got = json.loads(c.get("/api/run/levels", params={"task": chain_id}).text)
+        v = vaplan.vap(_task())
+        assert got["policy"] == "vap" and [r["level"] for r in got["levels"]] == [lv.level for lv in v.levels]
+        assert got["best_level"] == min(v.levels, key=lambda lv: (lv.expected_cost, lv.level)).level
+        assert [r["expected_cost"] for r in got["levels"]] == pytest.approx([lv.expected_cost for lv in v.levels])
+        got = json.loads(c.get("/api/run/levels", params={"task": other_id}).text)
+        ladder = vaplan.levels(disinfection)
+        assert got["policy"] == "vap+" and got["best_level"] == ladder.optimal_level and got["units"] == "s"
+        assert [r["expected_cost"] for r in got["levels"]] == pytest.approx([lv.expected_cost for lv in ladder.levels])
+        assert c.get("/api/run/levels", params={"task": "nope"}).status_code == 404

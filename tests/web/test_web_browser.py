@@ -186,8 +186,21 @@ def test_reconnect_restores_view_and_drop_holds(browser, server):
     page3.close()
 
 
-# -- the console at 1400 px with seven subtasks, two tasks of one name, a wide chain ----------------
+# -- the console at 1400 px: seven subtasks, two tasks of one name, a wide chain, a steep chain -----
 WIDE = 24  # subtasks of a chain wider than the level table's card
+STEEP = """
+name: steep chain
+units: s
+start: a
+subtasks: {P1: find, P2: grasp}
+nodes:
+  a: {subtask: P1, autonomous: {cost: 2, next: [{to: b, p: 0.9}], failure_cost: 10},
+      manual: {cost: 5, next: [{to: b, p: 0.99}], failure_cost: 10}}
+  b: {subtask: P2, autonomous: {cost: 400, next: [{to: g, p: 0.9}], failure_cost: 20},
+      manual: {cost: 6, next: [{to: g, p: 0.99}], failure_cost: 20}}
+  g: {goal: true}
+"""
+DISINFECTION = pathlib.Path(vaplan.__file__).parent / "examples" / "disinfection.yaml"
 
 
 def _wide_chain():
@@ -200,17 +213,21 @@ def _wide_chain():
 
 @pytest.fixture(scope="module")
 def seven(tmp_path_factory):
+    """A console with the seven-subtask disinfection task, a copy of it elsewhere (same file name and
+    task name), a chain wider than the level table's card and a chain whose top level costs > 10x
+    its best. Yields the console, the URL and the task ids in that order."""
     from vaplan.sim import SimulatedModules
 
-    mine = pathlib.Path(vaplan.__file__).parent / "examples" / "disinfection.yaml"
-    other = tmp_path_factory.mktemp("copy") / "other" / "disinfection.yaml"  # same file and task name
+    other = tmp_path_factory.mktemp("copy") / "other" / "disinfection.yaml"
     other.parent.mkdir()
-    other.write_text(mine.read_text())
-    app = create_app(tasks=[str(mine), str(other), _wide_chain()], warm=False, speed=0.05,
-                     modules_factory=lambda task: SimulatedModules(task, seed=2), allowed_hosts=["127.0.0.1"])
+    other.write_text(DISINFECTION.read_text())
+    app = create_app(tasks=[str(DISINFECTION), str(other), _wide_chain(), vaplan.loads_task(STEEP, source="steep.yaml")],
+                     warm=False, speed=0.05, modules_factory=lambda task: SimulatedModules(task, seed=2),
+                     allowed_hosts=["127.0.0.1"])
     srv, url = start_in_thread(app, host="127.0.0.1", port=0)
-    yield app.app.state.console, url
-    app.app.state.console.run.shutdown()
+    console = app.app.state.console
+    yield console, url, list(console.tasks)
+    console.run.shutdown()
     srv.should_exit = True
     srv.thread.join(10)
 
@@ -220,67 +237,145 @@ def _box(page, selector):
                                            "return {l: r.left, r: r.right, t: r.top, b: r.bottom, w: r.width}; }")
 
 
-def test_console_at_1400px_with_seven_subtasks(browser, seven):
-    console, url = seven
+def _plan(browser, url, task_id=None):
     page, errors = _open(browser, url + "/#plan")
     page.wait_for_selector("#level-table td.c")
-    # two tasks with the same name: the selector shows their files
-    labels = page.eval_on_selector_all("#plan-task option", "els => els.map(e => e.textContent)")
-    assert len(set(labels)) == 3
-    assert "file: examples/disinfection.yaml" in labels[0] and "file: other/disinfection.yaml" in labels[1]
-    # the G column fits in the table's card at 1400 px
-    wrap = _box(page, ".levels-wrap")
-    g = _box(page, "#level-table thead th.gopt")
+    if task_id is not None:
+        page.select_option("#plan-task", task_id)
+        page.wait_for_selector(f"#level-table[data-task='{task_id}'] td.c")
+    return page, errors
+
+
+def _slide(page, level):
+    page.eval_on_selector("#al-slider", f"el => {{ el.value = {level}; el.dispatchEvent(new Event('input')); }}")
+
+
+def test_level_table_keeps_the_G_column_in_view_at_1400px(browser, seven):
+    console, url, ids = seven
+    page, errors = _plan(browser, url, ids[0])
+    assert page.viewport_size["width"] == 1400 and len(console.tasks[ids[0]].task.subtasks) == 7
+    wrap, g = _box(page, ".levels-wrap"), _box(page, "#level-table thead th.gopt")
     assert g["r"] <= wrap["r"] + 0.5 and page.eval_on_selector(".levels-wrap", "e => e.scrollWidth <= e.clientWidth")
-    # one huge level (1077 s beside ~280 s) is clipped with a marker, not flattening the others
-    want = vaplan.levels(vaplan.load_task(vaplan.__file__.replace("__init__.py", "examples/disinfection.yaml")))
-    costs = [lv.expected_cost for lv in want.levels]
-    assert max(costs) > 3 * min(costs)
+    assert page.is_hidden(".scroll-hint")
+    page.screenshot(path=str(ART / "console-plan-seven.png"), full_page=True)
+    # a table wider than its card scrolls, says so, and keeps G in view at the right edge
+    page.select_option("#plan-task", ids[2])
+    page.wait_for_selector(f"#level-table[data-task='{ids[2]}']")
+    page.wait_for_selector(".levels-wrap.scrolls")
+    wrap, g = _box(page, ".levels-wrap"), _box(page, "#level-table thead th.gopt")
+    assert wrap["l"] < g["l"] and g["r"] <= wrap["r"] + 0.5 and page.is_visible(".scroll-hint")
+    assert not errors
+    page.close()
+
+
+def test_cost_curve_clips_a_huge_level_or_shows_a_log_scale(browser, seven):
+    console, url, ids = seven
+    page, errors = _plan(browser, url, ids[0])
+    costs = [lv.expected_cost for lv in vaplan.levels(console.tasks[ids[0]].task).levels]
     top = costs.index(max(costs))
+    assert max(costs) > 3 * min(costs)  # one level far above the rest
+    # linear: the huge level is a marker at the top edge with its value; the others use the height
     assert f"{max(costs):.1f}" in page.text_content(f"#curve .clip[data-level='{top}'] text")
     ys = page.eval_on_selector_all("#curve circle.pt", "els => els.map(e => +e.getAttribute('cy'))")
-    assert len(ys) == len(costs) - 1 and max(ys) - min(ys) > 100  # the rest use the plot's height
-    assert "above the scale" in page.inner_text("#curve-note")
-    page.screenshot(path=str(ART / "console-plan-seven.png"), full_page=True)
-    page.check("#curve-log")  # the log scale shows every level
+    assert len(ys) == len(costs) - 1 and max(ys) - min(ys) > 100
+    assert f"level {top} (E = {max(costs):.1f})" in page.inner_text("#curve-note")
+    page.locator("#curve").screenshot(path=str(ART / "console-curve-clipped.png"))
+    # log: every level is a point, on decade ticks
+    page.check("#curve-log")
     page.wait_for_selector("#curve[data-scale='log']")
     assert page.locator("#curve .clip").count() == 0 and page.locator("#curve circle.pt").count() == len(costs)
     assert "1000" in page.eval_on_selector_all("#curve text.ytick", "els => els.map(e => e.textContent)")
     page.locator("#curve").screenshot(path=str(ART / "console-curve-log.png"))
-    page.uncheck("#curve-log")
-    # a table wider than its card scrolls, visibly, and keeps G in view
-    wide = console.tasks[page.eval_on_selector("#plan-task option:nth-child(3)", "e => e.value")]
-    page.select_option("#plan-task", wide.id)
-    page.wait_for_selector(".levels-wrap.scrolls")
-    wrap, g = _box(page, ".levels-wrap"), _box(page, "#level-table thead th.gopt")
-    assert wrap["l"] < g["l"] and g["r"] <= wrap["r"] + 0.5
-    assert page.is_visible(".scroll-hint")
-    # the Run page runs the task the Plan page shows, and the other way round
+    assert not errors
+    page.close()
+
+
+def test_tasks_of_one_name_show_their_files(browser, seven):
+    console, url, ids = seven
+    name = console.tasks[ids[0]].task.name
+    assert console.tasks[ids[1]].task.name == name
+    page, errors = _plan(browser, url)
+    for sel in ("#plan-task", "#run-task", "#data-task"):
+        labels = page.eval_on_selector_all(f"{sel} option", "els => els.map(e => e.textContent)")
+        assert len(labels) == len(set(labels)) == len(ids)
+        assert labels[0].startswith(f"{name} · file: examples/disinfection.yaml (7 subtasks")
+        assert labels[1].startswith(f"{name} · file: other/disinfection.yaml (7 subtasks")
+    assert not errors
+    page.close()
+
+
+def test_run_page_runs_the_task_the_plan_page_shows(browser, seven):
+    _, url, ids = seven
+    page, errors = _plan(browser, url)
+    page.select_option("#plan-task", ids[2])
     page.click("a[data-page='run']")
-    assert page.eval_on_selector("#run-task", "e => e.value") == wide.id
-    assert page.inner_text("#run-policy-kind option[value='vap']") == "VAP: A_L threshold (Alg. 2.1)"
-    disinf = page.eval_on_selector("#run-task option:nth-child(2)", "e => e.value")
-    page.select_option("#run-task", disinf)
-    assert page.eval_on_selector("#plan-task", "e => e.value") == disinf
-    page.wait_for_function("document.querySelector(\"#run-policy-kind option[value='vap']\").textContent.startsWith('VAP+')")
-    # the Trials input stays inside its card
-    card, trials = _box(page, ".controls"), _box(page, "#run-trials")
-    assert trials["r"] <= card["r"] - 12
-    # choosing a level far above the best one warns, and says by how much
-    best = min(range(len(costs)), key=lambda i: costs[i])
-    page.eval_on_selector("#al-slider", f"el => {{ el.value = {top}; el.dispatchEvent(new Event('input')); }}")
-    page.wait_for_selector(f"#al-warn.warn[data-level='{top}']")
-    text = page.inner_text("#al-warn")
-    assert f"{costs[top] / costs[best]:.1f}× the best level {best}" in text and f"+{costs[top] - costs[best]:.1f} s" in text
-    page.eval_on_selector("#al-slider", f"el => {{ el.value = {best}; el.dispatchEvent(new Event('input')); }}")
-    page.wait_for_function("document.getElementById('al-warn').textContent.includes('cheapest')")
-    page.eval_on_selector("#al-slider", f"el => {{ el.value = {top}; el.dispatchEvent(new Event('input')); }}")
-    page.screenshot(path=str(ART / "console-run-level-warning.png"), full_page=True)
-    # the status names the policy as the selector does
+    assert page.eval_on_selector("#run-task", "e => e.value") == ids[2]
+    page.select_option("#run-task", ids[1])  # and the other way round
+    assert page.eval_on_selector("#plan-task", "e => e.value") == ids[1]
+    page.reload()  # kept for this tab
+    page.wait_for_selector("body[data-ready='1']")
+    assert page.eval_on_selector("#run-task", "e => e.value") == ids[1] == page.eval_on_selector("#plan-task", "e => e.value")
+    assert not errors
+    page.close()
+
+
+def test_trials_input_stays_inside_its_card(browser, seven):
+    _, url, _ = seven
+    page, errors = _open(browser, url + "/#run")
+    card, trials, op = _box(page, ".controls"), _box(page, "#run-trials"), _box(page, "#run-operator")
+    assert card["l"] < trials["l"] and trials["r"] <= card["r"] - 12 and op["r"] < trials["l"]
+    page.locator(".controls").screenshot(path=str(ART / "console-run-controls.png"))
+    assert not errors
+    page.close()
+
+
+@pytest.mark.parametrize(("index", "policy", "label"), [(2, "vap", "VAP: A_L threshold (Alg. 2.1)"),
+                                                        (0, "vap+", "VAP+: ladder level (Alg. 3.1)")])
+def test_policy_selector_names_the_policy_as_the_status_does(browser, seven, index, policy, label):
+    console, url, ids = seven
+    page, errors = _plan(browser, url, ids[index])
+    page.click("a[data-page='run']")
+    page.wait_for_function(f"document.querySelector(\"#run-policy-kind option[value='vap']\").textContent === {label!r}")
     page.click("#btn-start")
     page.wait_for_function("document.getElementById('run-policy').textContent !== '–'")
-    assert page.inner_text("#run-policy") == page.inner_text("#run-policy-kind option[value='vap']")
-    assert page.is_disabled("#run-task")
+    assert console.run.snapshot()["policy"] == policy
+    assert page.inner_text("#run-policy") == label and page.is_disabled("#run-task")
+    page.click("#btn-stop")
+    page.wait_for_selector("#mode-indicator[data-mode='idle']", timeout=20000)
+    assert not errors
+    page.close()
+
+
+def test_a_level_far_above_the_best_warns(browser, seven):
+    console, url, ids = seven
+    page, errors = _plan(browser, url, ids[3])
+    page.click("a[data-page='run']")
+    costs = [lv.expected_cost for lv in vaplan.vap(console.tasks[ids[3]].task).levels]
+    best, top = costs.index(min(costs)), costs.index(max(costs))
+    assert costs[top] >= 10 * costs[best]
+    page.wait_for_function(f"document.getElementById('al-slider').max === '{len(costs) - 1}'")
+    _slide(page, top)
+    page.wait_for_selector(f"#al-warn.warn[data-level='{top}']")
+    text = page.inner_text("#al-warn")
+    assert text.startswith("⚠") and f"{costs[top] / costs[best]:.1f}× the best level {best}" in text
+    assert f"+{costs[top] - costs[best]:.1f} s per trial" in text
+    page.locator(".al-card").screenshot(path=str(ART / "console-run-level-warning.png"))
+    _slide(page, best)
+    page.wait_for_selector(f"#al-warn:not(.warn):not(.caution)[data-level='{best}']")
+    assert "cheapest" in page.inner_text("#al-warn")
+    # between 1.5x and 10x: a caution, no warning sign (the disinfection task's top level)
+    page.select_option("#run-task", ids[0])
+    d = [lv.expected_cost for lv in vaplan.levels(console.tasks[ids[0]].task).levels]
+    dt, db = d.index(max(d)), d.index(min(d))
+    assert 1.5 <= d[dt] / d[db] < 10
+    page.wait_for_function(f"document.getElementById('al-slider').max === '{len(d) - 1}'")
+    _slide(page, dt)
+    page.wait_for_selector(f"#al-warn.caution[data-level='{dt}']")
+    assert not page.inner_text("#al-warn").startswith("⚠")
+    # while a run is going the warning follows the level it runs at
+    page.click("#btn-start")
+    page.wait_for_function("document.getElementById('run-policy').textContent !== '–'")
+    page.wait_for_selector(f"#al-warn.caution[data-level='{dt}']")
     page.click("#btn-stop")
     page.wait_for_selector("#mode-indicator[data-mode='idle']", timeout=20000)
     assert not errors

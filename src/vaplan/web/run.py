@@ -223,7 +223,7 @@ class RunController:
             "policy": None, "a_l": None, "a_l_pending": None, "a_l_max": None, "ranking": [],
             "trial_id": None, "trial": 0, "trials": 0, "node": None, "subtask": None, "description": None,
             "mode": None, "attempt": None, "prompt": None, "last_result": None, "operator": None, "error": None,
-            "proposal": None, "teleop": None, "predicted": [],
+            "proposal": None, "teleop": None, "predicted": [], "best_level": None,
         }
         self._inner: Any = None
         self._proposal: dict[str, Any] | None = None
@@ -301,11 +301,12 @@ class RunController:
             ex = Executive(task, policy, modules=provider, operator=self.operator, robot=self.robot, recorder=rec)
             ex.add_observer(module_started=self._module_started, module_finished=self._module_finished)
             self.executive = ex
+            rows, best = _levels_of(task, policy.name == "vap")
             self.state.update(status="running", task=task_id, task_name=task.name, policy=policy.name,
                               a_l=policy.level, a_l_pending=a_l, a_l_max=maximum, ranking=list(ranking), trial=0,
                               trials=trials, node=None, subtask=None, description=None, mode=None, prompt=None,
                               last_result=None, operator=operator_id, error=None, proposal=None, teleop=None,
-                              predicted=_predicted(task, policy.name == "vap"))
+                              predicted=rows, best_level=best)
             self._thread = threading.Thread(target=self._run, args=(ex, trials, operator_id, condition),
                                             name="vaplan-console-executive", daemon=True)
             self._thread.start()
@@ -635,11 +636,23 @@ class _Tap:
 def _predicted(task: Task, vap: bool) -> list[dict[str, Any]]:
     """Per level (A_L for VAP, the VAP+ level otherwise) the planner's E(start) -- ``None`` when the
     plan never finishes (E = +inf) -- and its success probability P(reach a goal), for the Run page."""
+    return _levels_of(task, vap)[0]
+
+
+def _levels_of(task: Task, vap: bool) -> tuple[list[dict[str, Any]], int | None]:
+    """:func:`_predicted`'s rows and the best level: VAP's cheapest A_L (the lowest of equals, the
+    level a run starts at by default), or the ladder's optimal level (the Plan page's ★); ``None``
+    when no level finishes. ``([], None)`` when the planner refuses the task."""
     try:
-        levels = vaplan.vap(task).levels if vap else vaplan.levels(task).levels
+        if vap:
+            rows = [_level_row(lv) for lv in vaplan.vap(task).levels]
+            finite = [r for r in rows if r["expected_cost"] is not None]
+            return rows, (min(finite, key=lambda r: (r["expected_cost"], r["level"]))["level"] if finite else None)
+        ladder = vaplan.levels(task)
     except VaplanError:
-        return []
-    return [_level_row(lv) for lv in levels]
+        return [], None
+    rows = [_level_row(lv) for lv in ladder.levels]
+    return rows, ladder.optimal_level if rows[ladder.optimal_level]["expected_cost"] is not None else None
 
 
 def _level_row(lv) -> dict[str, Any]:
@@ -653,11 +666,14 @@ def run_levels(task: Task) -> dict[str, Any]:
     """What the Run page's level slider chooses between for ``task`` before a run starts: the
     policy the ``vap`` choice runs (``"vap"``, VAP's A_L on a chain, or ``"vap+"``, the operator's
     ladder level), each level's predicted E(start) and P(success) (as the run state's
-    ``predicted``) and the cheapest level (``best_level``, ``None`` when none finishes)."""
+    ``predicted``) and the best level (``best_level``, as the run state's; ``None`` when none
+    finishes)."""
+    from vaplan.planners.vap import chain
+
     try:
-        rows, policy = [_level_row(lv) for lv in vaplan.vap(task).levels], "vap"
+        chain(task)
+        policy = "vap"
     except NotAChainError:
-        rows, policy = [_level_row(lv) for lv in vaplan.levels(task).levels], "vap+"
-    finite = [r for r in rows if r["expected_cost"] is not None]
-    best = min(finite, key=lambda r: (r["expected_cost"], r["level"]))["level"] if finite else None
+        policy = "vap+"
+    rows, best = _levels_of(task, policy == "vap")
     return {"policy": policy, "levels": rows, "best_level": best, "units": task.units}

@@ -140,6 +140,7 @@
     const tbl = $("level-table");
     tbl.innerHTML = out.join("");
     tbl.dataset.rev = String((+tbl.dataset.rev || 0) + 1);
+    tbl.dataset.task = p.task || "";
     void tbl.offsetHeight; // layout included in the measured round trip
     markOverflow();
     const clipNote = drawCurve(p);
@@ -555,8 +556,9 @@
     }
     alText();
   }
-  // how much the chosen level costs beyond the cheapest one: a warning from WARN_RATIO times on
-  const WARN_RATIO = 1.5;
+  // how much the chosen level costs beyond the cheapest one: a caution from CAUTION_RATIO times the
+  // best level's E on, a warning from WARN_RATIO times (or a level that never finishes)
+  const CAUTION_RATIO = 1.5, WARN_RATIO = 10;
   function levelWarning() {
     const s = S.run || {};
     const active = s.status && s.status !== "idle";
@@ -566,22 +568,24 @@
     const chosen = active ? (s.a_l_pending != null ? s.a_l_pending : s.a_l) : +$("al-slider").value;
     const row = rows.find((r) => r.level === chosen);
     const fin = rows.filter((r) => r.expected_cost != null);
-    if (policy === "adaptive" || !row || !fin.length) { el.textContent = ""; el.className = "al-warn"; return; }
-    const best = fin.reduce((a, b) => (b.expected_cost < a.expected_cost ? b : a));
+    if (policy === "adaptive" || !row || !fin.length) { el.textContent = ""; el.className = "al-warn"; delete el.dataset.level; return; }
+    const bestLevel = active ? s.best_level : (S.runLevels && S.runLevels.best_level);  // the server's, as the Plan page's ★
+    const best = fin.find((r) => r.level === bestLevel) || fin.reduce((a, b) => (b.expected_cost < a.expected_cost ? b : a));
     const t = S.tasks.find((x) => x.id === (active ? s.task : $("run-task").value));
     const u = t && t.units ? " " + t.units : "";
-    let text, warn;
-    if (row.expected_cost == null) { text = `Level ${chosen} never finishes (E = ∞); the best level is ${best.level} (E = ${fmt(best.expected_cost, 1)}${u}).`; warn = true; }
-    else if (row.level === best.level || row.expected_cost <= best.expected_cost) { text = `Level ${chosen} is the cheapest level (E = ${fmt(row.expected_cost, 1)}${u}).`; warn = false; }
+    const bestText = `the best level ${best.level} (E = ${fmt(best.expected_cost, 1)}${u})`;
+    let text, tier = "";
+    if (row.expected_cost == null) { text = `Level ${chosen} never finishes (E = ∞); ${bestText}.`; tier = "warn"; }
+    else if (row.expected_cost <= best.expected_cost) { text = `Level ${chosen} is the cheapest level (E = ${fmt(row.expected_cost, 1)}${u}).`; }
     else {
       const ratio = row.expected_cost / best.expected_cost, extra = row.expected_cost - best.expected_cost;
-      warn = ratio >= WARN_RATIO;
+      tier = ratio >= WARN_RATIO ? "warn" : ratio >= CAUTION_RATIO ? "caution" : "";
       text = `Level ${chosen} is expected to cost ${fmt(row.expected_cost, 1)}${u}: ` +
-        (warn ? `${ratio.toFixed(1)}× the best level ${best.level}` : `${(100 * (ratio - 1)).toFixed(0)} % more than the best level ${best.level}`) +
-        ` (${fmt(best.expected_cost, 1)}${u}), +${fmt(extra, 1)}${u} per trial.`;
+        (tier ? `${ratio.toFixed(1)}× ${bestText}` : `${(100 * (ratio - 1)).toFixed(0)} % more than ${bestText}`) +
+        `, +${fmt(extra, 1)}${u} per trial.`;
     }
-    el.textContent = (warn ? "⚠ " : "") + text;
-    el.className = "al-warn" + (warn ? " warn" : "");
+    el.textContent = (tier === "warn" ? "⚠ " : "") + text;
+    el.className = "al-warn" + (tier ? " " + tier : "");
     el.dataset.level = String(chosen);
   }
 
