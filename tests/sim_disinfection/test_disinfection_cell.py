@@ -281,3 +281,25 @@ def test_manual_tracking_looks_for_a_handle_out_of_the_picture(mujoco, side):
         assert cell.time < MODULE_TIMEOUT
     finally:
         cell.close()
+
+
+def test_a_live_trial_starts_with_the_handle_in_the_middle_of_the_view(mujoco):
+    """The console's live door cell (``live_modules``): each trial's random layout with the robot's
+    start turned to the handle, so the person's first camera view is the door. The plain layouts
+    of the same trials start where they were (same place), some with the handle far off centre."""
+    from vaplan.sim.disinfection import live_modules
+
+    live, plain = live_modules(None, seed=0), DoorModules(seed=0)
+    off = []
+    for k in range(6):
+        tid = f"live-{k}"
+        a, b = live.new_trial(tid).cell, plain.new_trial(tid).cell
+        try:
+            assert a.scene.start[:2] == b.scene.start[:2] and a.scene.handle == b.scene.handle
+            col, row, depth = a.project(a.handle_center())
+            assert depth > 0 and abs(col - (a.width - 1) / 2) < a.width / 10 and 0 <= row < a.height
+            off.append(abs(b.project(b.handle_center())[0] - (b.width - 1) / 2))
+        finally:
+            a.close()
+            b.close()
+    assert max(off) > a.width / 10
