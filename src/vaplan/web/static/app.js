@@ -239,7 +239,8 @@
       o.push(`<circle class="pt${i === p.optimal_level ? " best" : ""}" data-level="${i}" cx="${x(i)}" cy="${y(l.expected_cost)}" r="${i === p.optimal_level ? r + 2.5 : r}">${tip}</circle>`);
     });
     const b = p.optimal_level;
-    const by = fin(p.levels[b].expected_cost) ? Math.min(H - B - 4, y(p.levels[b].expected_cost) + 20) : T + 24;
+    const yb = fin(p.levels[b].expected_cost) ? y(p.levels[b].expected_cost) : null;
+    const by = yb == null ? T + 24 : yb + 20 <= H - B - 4 ? yb + 20 : yb - 12;  // below the point, or above it near the axis
     o.push(`<text class="blabel" x="${x(b)}" y="${by}" text-anchor="middle">★ level ${b}: ${fmtE(p.levels[b].expected_cost)}</text>`);
     svg.innerHTML = o.join("");
     const clipped = p.levels.filter((l) => fin(l.expected_cost) && above(l.expected_cost));
