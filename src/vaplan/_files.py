@@ -24,11 +24,12 @@ import contextlib
 import os
 import secrets
 import stat
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 
 from vaplan.errors import InputError
 
-__all__ = ["check_regular", "read_regular", "check_output", "atomic_output", "atomic_write", "save_figure"]
+__all__ = ["check_regular", "read_regular", "check_output", "atomic_output", "atomic_write", "create_new",
+           "save_figure"]
 
 _SPECIAL = {stat.S_IFCHR: "a character device", stat.S_IFBLK: "a block device", stat.S_IFIFO: "a FIFO",
             stat.S_IFSOCK: "a socket", stat.S_IFDIR: "a directory"}
@@ -40,7 +41,7 @@ def _kind(mode: int) -> str | None:
 
 
 def check_regular(path: str | os.PathLike, *, source: str | None = None, allow_dir: bool = False,
-                  error: type[InputError] = InputError) -> int:
+                  error: Callable[..., Exception] = InputError) -> int:
     """Refuse anything but a regular file (symlinks followed); returns its size in bytes.
 
     Raises :class:`~vaplan.errors.InputError` naming ``source`` (default ``path``).
@@ -59,7 +60,7 @@ def check_regular(path: str | os.PathLike, *, source: str | None = None, allow_d
 
 
 def read_regular(path: str | os.PathLike, *, limit: int, source: str | None = None,
-                 what: str = "file", error: type[InputError] = InputError) -> bytes:
+                 what: str = "file", error: Callable[..., Exception] = InputError) -> bytes:
     """The bytes of a regular file of at most ``limit`` bytes (checked before and while reading).
 
     The file is opened with ``O_NONBLOCK`` so a FIFO swapped in after the check cannot block the
@@ -92,7 +93,8 @@ def check_output(path: str | os.PathLike, *, exts: Iterable[str] | None = None, 
     exts : iterable of str, optional
         Accepted extensions (lower case, with the dot); ``None`` accepts any.
     directory : bool
-        The output is a directory (created if missing; its parent must exist).
+        The output is a directory: created with any missing parents by its writer, so only the
+        nearest existing ancestor must be a directory. A file's own directory must exist.
     """
     p = os.fspath(path)
     if not p:
@@ -100,7 +102,12 @@ def check_output(path: str | os.PathLike, *, exts: Iterable[str] | None = None, 
     if not directory and p.endswith((os.sep, "/")):
         raise InputError("names a directory (it ends with '/'); give a file name", source=p, place=place)
     parent = os.path.dirname(os.path.abspath(p))
-    if not os.path.isdir(parent):
+    if directory:
+        while not os.path.lexists(parent) and os.path.dirname(parent) != parent:
+            parent = os.path.dirname(parent)
+        if not os.path.isdir(parent):
+            raise InputError(f"{parent!r} is not a directory", source=p, place=place)
+    elif not os.path.isdir(parent):
         raise InputError(f"directory {os.path.dirname(p) or parent!r} does not exist", source=p, place=place)
     try:
         st = os.stat(p)
@@ -124,6 +131,26 @@ def check_output(path: str | os.PathLike, *, exts: Iterable[str] | None = None, 
     return p
 
 
+def _temp_beside(p: str, suffix: str | None = None) -> str:
+    """A new empty file next to ``p``, created exclusively under a random name (never through a
+    symlink), keeping ``p``'s extension unless ``suffix`` is given."""
+    d = os.path.dirname(os.path.abspath(p))
+    base = os.path.basename(p)
+    ext = suffix if suffix is not None else os.path.splitext(base)[1]
+    prefix, ext = _temporary_parts(d, base, ext)
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+    for _ in range(100):
+        tmp = os.path.join(d, f".{prefix}.{secrets.token_hex(8)}.tmp{ext}")
+        try:
+            os.close(os.open(tmp, flags, 0o666))  # the umask applies, as for a plain open()
+            return tmp
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            raise InputError(f"cannot write: {exc.strerror or exc}", source=p) from None
+    raise InputError("cannot create a temporary file", source=p)  # pragma: no cover - 100 collisions
+
+
 @contextlib.contextmanager
 def atomic_output(path: str | os.PathLike, *, suffix: str | None = None) -> Iterator[str]:
     """Yield a fresh temporary path next to ``path``; on success it is renamed over ``path``.
@@ -134,22 +161,7 @@ def atomic_output(path: str | os.PathLike, *, suffix: str | None = None) -> Iter
     a directory, device, FIFO or socket is refused. On an exception the temporary file is removed.
     """
     p = check_output(path)
-    d = os.path.dirname(os.path.abspath(p))
-    base = os.path.basename(p)
-    ext = suffix if suffix is not None else os.path.splitext(base)[1]
-    prefix, ext = _temporary_parts(d, base, ext)
-    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
-    for _ in range(100):
-        tmp = os.path.join(d, f".{prefix}.{secrets.token_hex(8)}.tmp{ext}")
-        try:
-            os.close(os.open(tmp, flags, 0o666))  # the umask applies, as for a plain open()
-            break
-        except FileExistsError:
-            continue
-        except OSError as exc:
-            raise InputError(f"cannot write: {exc.strerror or exc}", source=p) from None
-    else:  # pragma: no cover - 100 collisions of 64 random bits
-        raise InputError("cannot create a temporary file", source=p)
+    tmp = _temp_beside(p, suffix)
     try:
         yield tmp
         try:
@@ -212,9 +224,37 @@ def _keep_mode(tmp: str, st: os.stat_result) -> None:
 def atomic_write(path: str | os.PathLike, data: str | bytes, *, encoding: str = "utf-8") -> None:
     """Write ``data`` to ``path`` atomically (:func:`atomic_output`)."""
     with atomic_output(path) as tmp:
-        mode = "wb" if isinstance(data, bytes) else "w"
-        with open(tmp, mode, **({} if isinstance(data, bytes) else {"encoding": encoding, "newline": ""})) as fh:
+        if isinstance(data, bytes):
+            with open(tmp, "wb") as fh:
+                fh.write(data)
+        else:
+            with open(tmp, "w", encoding=encoding, newline="") as fh:
+                fh.write(data)
+
+
+def create_new(path: str | os.PathLike, data: str, *, encoding: str = "utf-8") -> None:
+    """Write ``data`` to a *new* file ``path``: refused (one line) when anything is there already.
+
+    Written in full to a temporary file beside it (as :func:`atomic_output` does), then hard-linked
+    to ``path``, which fails if ``path`` exists (a file, a directory or a symlink, dangling or not):
+    atomic, so two writers racing for the same name never overwrite each other and a reader never
+    sees half a file.
+    """
+    p = check_output(path)
+    if os.path.lexists(p):
+        raise InputError("exists; refusing to overwrite it", source=p)
+    tmp = _temp_beside(p)
+    try:
+        with open(tmp, "w", encoding=encoding, newline="") as fh:
             fh.write(data)
+        os.link(tmp, p)
+    except FileExistsError:
+        raise InputError("exists; refusing to overwrite it", source=p) from None
+    except OSError as exc:
+        raise InputError(f"cannot write: {exc.strerror or exc}", source=p) from None
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
 
 
 def save_figure(fig, path: str | os.PathLike, **options) -> None:

@@ -128,7 +128,9 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
         if isinstance(t, Task):
             loaded.append((t, f"python: {t.name}"))
         else:
-            loaded.append((load_task(t), f"file: {next(files)}"))
+            task = load_task(t)
+            vaplan.engine.refuse_never_ending_loops(task, source=os.fspath(t))  # as `vaplan check`
+            loaded.append((task, f"file: {next(files)}"))
     if demo and store is not None and loaded:
         seed_demo_store(store, loaded[0][0])
     if demo and modules_factory is None:

@@ -269,4 +269,5 @@ def load_uploaded(text: str, *, name: str, deadline: float | None = None) -> tup
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         task = vaplan.loads_task(text, source=name, fmt=fmt, deadline=deadline)
+    vaplan.engine.refuse_never_ending_loops(task, source=name)  # what `vaplan check` refuses
     return task, tuple(str(w.message) for w in caught)
