@@ -14,6 +14,7 @@ HTTP API (JSON; with a token every call needs ``Authorization: Bearer`` or ``X-V
 ``GET|POST /api/tasks/{id}/plan.json``           the plan document (attachment)
 ``GET  /api/run``                                the run snapshot; ``POST /api/run/start|hold|resume|stop|
                                                  level|answer`` drive the executive
+``GET  /api/run/levels?task=``                   the Run page's levels: policy, E per level, best level
 ``GET  /api/data/trials|fit|operators|compare``  the Data page
 ``WS   /ws``                                     push (``hello``, ``state``, ``log``) and what-if re-plans
 ``GET  /cell/``, ``/cell/state``,                with ``--cell``: the teleop widget + HUD, its state, its
