@@ -14,6 +14,7 @@ HTTP API (JSON; with a token every call needs ``Authorization: Bearer`` or ``X-V
 ``GET|POST /api/tasks/{id}/plan.json``           the plan document (attachment)
 ``GET  /api/run``                                the run snapshot; ``POST /api/run/start|hold|resume|stop|
                                                  level|answer`` drive the executive
+``GET  /api/run/levels?task=``                   the Run page's levels: policy, E per level, best level
 ``GET  /api/data/trials|fit|operators|compare``  the Data page
 ``WS   /ws``                                     push (``hello``, ``state``, ``log``) and what-if re-plans
 ``GET  /cell/``, ``/cell/state``,                with ``--cell``: the teleop widget + HUD, its state, its
@@ -35,7 +36,7 @@ from typing import Any
 from vaplan.errors import InputError, require
 from vaplan.model import Task
 from vaplan.web._http import DEFAULT_MAX_UPLOAD, MAX_JSON, STATIC, Guard, install_errors
-from vaplan.web.console import Console, demo_tasks, recorder_for, seed_demo_store
+from vaplan.web.console import Console, demo_tasks, file_labels, recorder_for, seed_demo_store
 from vaplan.web.run import Hub, RunController
 from vaplan.web.security import check_bind, check_token
 
@@ -110,7 +111,10 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
             raise InputError("cell and modules_factory are exclusive", place="--cell")
         from vaplan.web.cellview import cell_setup
 
-        cell_parts = cell_setup(cell, seed=cell_seed)
+        def held() -> bool:  # ``run`` is bound below, before the app serves a request
+            return run.holding
+
+        cell_parts = cell_setup(cell, seed=cell_seed, paused=held)
         task_list = [cell_parts["task"], *task_list]
         modules_factory = cell_parts["modules_factory"]
         if speed is None:
@@ -120,13 +124,14 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
     if demo and store is None:
         store = os.path.join(tempfile.mkdtemp(prefix="vaplan-demo-"), "demo.db")
     loaded: list[tuple[Task, str]] = []
+    files = iter(file_labels([t for t in task_list if not isinstance(t, Task)]))
     for t in task_list:
         if isinstance(t, Task):
             loaded.append((t, f"python: {t.name}"))
         else:
             task = load_task(t)
             vaplan.engine.refuse_never_ending_loops(task, source=os.fspath(t))  # as `vaplan check`
-            loaded.append((task, f"file: {os.path.basename(os.fspath(t))}"))
+            loaded.append((task, f"file: {next(files)}"))
     if demo and store is not None and loaded:
         seed_demo_store(store, loaded[0][0])
     if demo and modules_factory is None:

@@ -77,13 +77,13 @@ def cell_task(condition: str):
 
 
 def cell_setup(condition: str, *, seed: int = 0, live_timeout: float | None = 600.0,
-               n_clutter: int | None = None, scene: Any = None) -> dict[str, Any]:
+               n_clutter: int | None = None, scene: Any = None, paused: Any = None) -> dict[str, Any]:
     """What :func:`vaplan.web.create_app` needs for ``--cell``: the task, a modules factory, the
-    teleop router (mounted at :data:`CELL_PREFIX`) and the session. ``n_clutter`` (picking) and
-    ``scene`` (the door cell's stand-alone layout) are for tests."""
+    teleop router (mounted at :data:`CELL_PREFIX`) and the session. ``paused`` (a callable, true
+    while the run is held) stops the session's clock; ``n_clutter`` (picking) and ``scene`` (the
+    door cell's stand-alone layout) are for tests."""
     from vaplan.errors import require
     from vaplan.sim.cells import cell_entry  # importing vaplan.sim sets MUJOCO_GL
-
 
     entry = cell_entry(condition)
     task = entry.task()
@@ -96,4 +96,4 @@ def cell_setup(condition: str, *, seed: int = 0, live_timeout: float | None = 60
     def factory(_task):
         return LiveCellModules(session, condition=condition, seed=seed, live_timeout=live_timeout)
 
-    return {"task": task, "modules_factory": factory, "router": router(session), "session": session}
+    return {"task": task, "modules_factory": factory, "router": router(session, paused=paused), "session": session}

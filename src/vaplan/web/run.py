@@ -29,6 +29,7 @@ from typing import Any
 import vaplan
 from vaplan._checks import check_int, check_level, check_number
 from vaplan._text import plain, plural
+from vaplan.data.schema import HOLD
 from vaplan.errors import InputError, NotAChainError, VaplanError
 from vaplan.model import Task
 from vaplan.runtime import (
@@ -43,7 +44,7 @@ from vaplan.runtime import (
     VapThreshold,
 )
 
-__all__ = ["Hub", "BrowserOperator", "RunController", "PacedModules", "OUTCOMES", "answers_manual"]
+__all__ = ["Hub", "BrowserOperator", "RunController", "PacedModules", "OUTCOMES", "answers_manual", "run_levels"]
 
 #: What an operator may report for a manual module.
 OUTCOMES = ("success", "retry", "fault")
@@ -223,7 +224,7 @@ class RunController:
             "policy": None, "a_l": None, "a_l_pending": None, "a_l_max": None, "ranking": [],
             "trial_id": None, "trial": 0, "trials": 0, "node": None, "subtask": None, "description": None,
             "mode": None, "attempt": None, "prompt": None, "last_result": None, "operator": None, "error": None,
-            "proposal": None, "teleop": None, "predicted": [],
+            "proposal": None, "teleop": None, "predicted": [], "best_level": None,
         }
         self._inner: Any = None
         self._proposal: dict[str, Any] | None = None
@@ -301,11 +302,12 @@ class RunController:
             ex = Executive(task, policy, modules=provider, operator=self.operator, robot=self.robot, recorder=rec)
             ex.add_observer(module_started=self._module_started, module_finished=self._module_finished)
             self.executive = ex
+            rows, best = _levels_of(task, policy.name == "vap")
             self.state.update(status="running", task=task_id, task_name=task.name, policy=policy.name,
                               a_l=policy.level, a_l_pending=a_l, a_l_max=maximum, ranking=list(ranking), trial=0,
                               trials=trials, node=None, subtask=None, description=None, mode=None, prompt=None,
                               last_result=None, operator=operator_id, error=None, proposal=None, teleop=None,
-                              predicted=_predicted(task, policy.name == "vap"))
+                              predicted=rows, best_level=best)
             self._thread = threading.Thread(target=self._run, args=(ex, trials, operator_id, condition),
                                             name="vaplan-console-executive", daemon=True)
             self._thread.start()
@@ -414,7 +416,7 @@ class RunController:
         if word == "stop":
             self._stop.set()
             self._cancel_live()
-        ex.command(word)  # tells the robot to hold first (hold / stop)
+        ex.command(word, reason="operator hold" if word == "hold" else None)  # the robot holds first
         status = {"hold": "holding", "resume": "running", "stop": "stopping"}[word]
         self._push(status=status)
         return self.snapshot()
@@ -460,11 +462,17 @@ class RunController:
         """A console went away; with none left, hold the executive (the robot holds still)."""
         if remaining == 0 and self.active and self.state["status"] == "running":
             try:
-                self.executive.command("hold")
+                self.executive.command("hold", reason="console disconnected")
             except Exception:  # noqa: BLE001 - never let a disconnect crash the server
                 return
             self._log("hold", "console disconnected: holding until an operator resumes")
             self._push(status="holding")
+
+    @property
+    def holding(self) -> bool:
+        """Whether the running executive is held (a live teleop session's clock stops meanwhile)."""
+        ex = self.executive
+        return ex is not None and self.active and ex.holding
 
     def wait(self, timeout: float = 10.0) -> bool:
         """Wait for the worker thread to finish (tests)."""
@@ -599,6 +607,11 @@ class _Tap:
     def add_event(self, event):
         if self.inner is not None:
             self.inner.add_event(event)
+        if event["mode"] == HOLD:
+            why = f" ({event['reason']})" if event.get("reason") else ""
+            self.c._log("hold", f"{event['node']}: held {event['end'] - event['start']:.2f} s{why}, "
+                                "recorded as a hold row (not module time)")
+            return
         res = event["result"]
         nxt = f" -> {event['next_node']}" if event.get("next_node") else ""
         why = f" ({event['reason']})" if event.get("reason") else ""
@@ -625,14 +638,44 @@ class _Tap:
 def _predicted(task: Task, vap: bool) -> list[dict[str, Any]]:
     """Per level (A_L for VAP, the VAP+ level otherwise) the planner's E(start) -- ``None`` when the
     plan never finishes (E = +inf) -- and its success probability P(reach a goal), for the Run page."""
+    return _levels_of(task, vap)[0]
+
+
+def _levels_of(task: Task, vap: bool) -> tuple[list[dict[str, Any]], int | None]:
+    """:func:`_predicted`'s rows and the best level: VAP's cheapest A_L (the lowest of equals, the
+    level a run starts at by default), or the ladder's optimal level (the Plan page's ★); ``None``
+    when no level finishes. ``([], None)`` when the planner refuses the task."""
     try:
-        levels = vaplan.vap(task).levels if vap else vaplan.levels(task).levels
+        if vap:
+            rows = [_level_row(lv) for lv in vaplan.vap(task).levels]
+            finite = [r for r in rows if r["expected_cost"] is not None]
+            return rows, (min(finite, key=lambda r: (r["expected_cost"], r["level"]))["level"] if finite else None)
+        ladder = vaplan.levels(task)
     except VaplanError:
-        return []
-    out = []
-    for lv in levels:
-        e = lv.expected_cost
-        sp = getattr(lv, "success_probability", None)
-        out.append({"level": lv.level, "expected_cost": None if e is None or not math.isfinite(e) else float(e),
-                    "success_probability": None if sp is None else float(sp)})
-    return out
+        return [], None
+    rows = [_level_row(lv) for lv in ladder.levels]
+    return rows, ladder.optimal_level if rows[ladder.optimal_level]["expected_cost"] is not None else None
+
+
+def _level_row(lv) -> dict[str, Any]:
+    e = lv.expected_cost
+    sp = getattr(lv, "success_probability", None)
+    return {"level": lv.level, "expected_cost": None if e is None or not math.isfinite(e) else float(e),
+            "success_probability": None if sp is None else float(sp)}
+
+
+def run_levels(task: Task) -> dict[str, Any]:
+    """What the Run page's level slider chooses between for ``task`` before a run starts: the
+    policy the ``vap`` choice runs (``"vap"``, VAP's A_L on a chain, or ``"vap+"``, the operator's
+    ladder level), each level's predicted E(start) and P(success) (as the run state's
+    ``predicted``) and the best level (``best_level``, as the run state's; ``None`` when none
+    finishes)."""
+    from vaplan.planners.vap import chain
+
+    try:
+        chain(task)
+        policy = "vap"
+    except NotAChainError:
+        policy = "vap+"
+    rows, best = _levels_of(task, policy == "vap")
+    return {"policy": policy, "levels": rows, "best_level": best, "units": task.units}

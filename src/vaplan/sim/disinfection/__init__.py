@@ -37,10 +37,15 @@ def teleop_session(*, seed: int = 0, scene=None):
 
 
 def live_modules(session, *, seed: int = 0, live_timeout: float | None = 600.0):
-    """The cell's modules with the manual ones done by the person in ``session`` (:data:`vaplan.sim.CELLS`)."""
+    """The cell's modules with the manual ones done by the person in ``session`` (:data:`vaplan.sim.CELLS`):
+    each trial has its random layout with the robot starting turned to the handle, so the person's
+    first camera view is the door."""
     from vaplan.sim.disinfection.door_modules import DoorModules
+    from vaplan.sim.disinfection.door_world import facing_handle, generate_door_scene
 
-    return DoorModules(seed=seed, live=session, live_timeout=live_timeout)
+    modules = DoorModules(seed=seed, live=session, live_timeout=live_timeout)
+    modules.scenes = lambda trial_id: facing_handle(generate_door_scene(seed=modules.layout_seed(trial_id)))
+    return modules
 
 
 def __getattr__(name):

@@ -10,6 +10,7 @@ stand-alone app for it.
 """
 
 import asyncio
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Protocol
 
@@ -67,14 +68,15 @@ class TeleopSession(Protocol):
     body), ``pad`` (gamepad button i -> command body), ``click`` (``"point"``, ``"box"`` or
     ``None``), ``help``; optionally ``marks`` (overlay shapes in image pixels: ``point``,
     ``target``, ``box``, ``vline``) and ``readouts`` (text lines). ``command(**inputs, live=True)``
-    takes the ``POST /command`` keys listed in ``inputs``; ``status()`` is its reply.
+    takes the ``POST /command`` keys listed in ``inputs``; ``status()`` is its reply. ``tick()``
+    simulates the wall time since its last call (``paused=True``: lets it pass unsimulated).
     """
 
     inputs: tuple[str, ...]
 
     def reset(self, seed: int) -> None: ...
 
-    def tick(self) -> None: ...
+    def tick(self, *, paused: bool = False) -> None: ...
 
     def hud(self, *, image: bool = True) -> dict[str, Any]: ...
 
@@ -94,7 +96,7 @@ def page() -> str:
     return (STATIC / "teleop.html").read_text(encoding="utf-8")
 
 
-def router(session: TeleopSession | None = None, **options: Any):
+def router(session: TeleopSession | None = None, *, paused: Callable[[], bool] | None = None, **options: Any):
     """A FastAPI ``APIRouter`` with the teleop widget (``/``), ``/state`` and ``/command``.
 
     Parameters
@@ -102,6 +104,10 @@ def router(session: TeleopSession | None = None, **options: Any):
     session : TeleopSession, optional
         The live session; default a new one of the cell ``options["cell"]`` (a name of
         :data:`vaplan.sim.CELLS`, default ``uncluttered``) with the rest of ``options``.
+    paused : callable, optional
+        ``True`` while the executive holds: the session's simulated clock stops (``POST /state``
+        shows the HUD, with ``held`` true, without advancing the physics) and ``/command`` answers
+        409, so time held never becomes a manual module's duration.
     """
     require("fastapi", "web")
     from fastapi import APIRouter, HTTPException, Request
@@ -127,15 +133,19 @@ def router(session: TeleopSession | None = None, **options: Any):
     async def widget():
         return html
 
+    def held() -> bool:
+        return paused is not None and bool(paused())
+
     @r.get("/state")
     async def state():
-        return await in_sim_thread(sess.hud)
+        return dict(await in_sim_thread(sess.hud), held=held())
 
     @r.post("/state")
     async def advance():
         def work():
-            sess.tick()
-            return sess.hud()
+            paused = held()  # the clock stands still while the robot holds
+            sess.tick(paused=paused)
+            return dict(sess.hud(), held=paused)
 
         return await in_sim_thread(work)
 
@@ -149,6 +159,8 @@ def router(session: TeleopSession | None = None, **options: Any):
             inputs = check_command(body, sess.inputs)
         except ValueError as exc:
             raise HTTPException(400, f"command: {exc}") from None
+        if held():
+            raise HTTPException(409, "the robot holds: resume the run first")
 
         def work():
             if "reset" in body:
