@@ -67,8 +67,9 @@ def test_retry_as_failure_and_thesis(chain_task):
         th = fit(chain_task, _events(LOG), attribution="thesis")
     a = _mode(r, "nodes.a.manual")
     assert a.n == 3 and a.groups[0][0].k == 2 and a.cost == pytest.approx(14 / 3)
-    # thesis: trial 1 faulted, so S, a (both rows) and b of trial 1 all count as failures
-    assert _mode(th, "nodes.S.fixed").groups[0][0].k == 1 and _mode(th, "nodes.S.fixed").n == 2
+    # thesis: trial 1 faulted, so the modules run before it, a (both rows) and b, count as failures;
+    # S is a fixed step, not a module, and keeps its successes
+    assert _mode(th, "nodes.S.fixed").groups[0][0].k == 2 and _mode(th, "nodes.S.fixed").n == 2
     ta = _mode(th, "nodes.a.manual")
     assert ta.n == 3 and ta.groups[0][0].k == 1
     assert _mode(th, "nodes.b.manual").groups[0][0].k == 1

@@ -10,6 +10,7 @@ import sys
 import pytest  # noqa: E402
 
 from support import require_module  # noqa: E402
+from support.counting import check_thesis_counting  # noqa: E402
 
 require_module("mujoco", hint="pip install 'vaplan[sim]'")
 require_module("pyarrow")
@@ -34,7 +35,8 @@ def run(tmp_path_factory):
 def test_summary_has_the_picking_keys_and_the_chapter_5_ones(run):
     res, out = run
     s = json.loads((out / "summary.json").read_text())
-    assert set(s) >= PICKING_KEYS | {"coverage", "table_5_5", "table_5_6", "low_performer"}
+    assert set(s) >= PICKING_KEYS | {"coverage", "table_5_5", "table_5_6", "low_performer", "thesis_counting"}
+    check_thesis_counting(s)
     assert (out / "report.html").read_text().startswith("<!doctype html>")
     fitted = vaplan.load_task(out / "fitted.yaml")
     ladder = vaplan.levels(fitted)

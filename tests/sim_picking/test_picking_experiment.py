@@ -9,6 +9,7 @@ import sys
 import pytest  # noqa: E402
 
 from support import require_module
+from support.counting import check_thesis_counting
 
 require_module("mujoco")
 require_module("cv2")
@@ -94,6 +95,24 @@ def test_experiment_writes_summary_report_and_store(run):
         faults = [r for r in mine if r["result"] == "fault"]
         assert len(homes) >= len(faults) - 1
     assert s["capped"] >= 0 and s["restarts"]["levels"] >= 0
+    check_thesis_counting(s)
+    # the thesis' measure: a first pass ends at the first grasp outcome or fault, so it takes no
+    # longer than the trial, and one pass is predicted no dearer than finishing
+    for r in s["levels"]:
+        assert 0 < r["first_pass"] <= r["measured"] + 1e-9
+        assert 0 <= r["first_pass_success"] <= 1
+        assert 0 < r["predicted_first_pass"] <= r["predicted"] + 1e-9
+        assert 0 < r["predicted_first_pass_success"] <= 1
+    errs = [(r["first_pass"] - r["predicted_first_pass"]) / r["first_pass"] for r in s["levels"]]
+    assert s["first_pass_average_error"] == pytest.approx(sum(errs) / len(errs))
+    # learning: one round here, whose cumulative fit is the main fit
+    assert [e["round"] for e in s["learning"]] == [1]
+    assert s["learning"][0]["trials"] == 6
+    for key in ("autonomous_success", "manual_success", "autonomous_time", "manual_time", "module_n"):
+        assert s["learning"][0]["cumulative"][key] == s[key]
+        assert s["learning"][0]["this_round"][key] == s[key]
+    assert s["learning_stable_from"] == {"this_round": 1, "cumulative": 1}
+    assert "thesis</th>" in html and "first pass" in html and "Learning" in html
     assert s["home_time"] is not None and s["home_time"] >= 0
     assert s["timing"]["sim_seconds"] > 0
 

@@ -9,10 +9,16 @@ Counting rules (``attribution``):
     trial: its time is added to that execution's cost, so ``p`` is the probability that a *visit*
     eventually succeeds. With ``retry_as_failure`` every row is an execution and a retry is a failed
     one, so ``p`` is the per-*attempt* success probability and ``cost`` the mean attempt time.
-``thesis`` (sections 5.2 and 6.2 as published)
-    Every row is an execution; a ``retry`` is a failed execution of that module; a ``fault`` ends
-    the trial and every execution of the trial up to and including it counts as failed. This blames
-    earlier modules for later faults, biasing their ``p`` downwards.
+``thesis`` (sections 5.2 and 6.2 as published: "a failure instance is recorded for all modules",
+"applies an error count to all modules used up to the time of the fault"; a manual re-try is "a
+failure state for that specific subtask module")
+    Every row is an execution; a ``retry`` is a failed execution of that module; a ``fault`` is a
+    failed execution where it happened and charges every *module* (an ``autonomous`` or ``manual``
+    execution; fixed steps are not modules) run before it in the same trial with a failure too. A
+    trial that goes on after a fault (a restart) and faults again charges the modules of the new
+    pass: a module counts as failed when any fault of its trial comes after it. ``cost`` is the
+    mean time of an attempt (a retry is one). This blames earlier modules for later faults, biasing
+    their ``p`` downwards.
 
 Uncertainty: each outcome's ``p`` has the equal-tailed credible interval of its Beta posterior under
 a uniform Beta(1, 1) prior, ``Beta(1 + k, 1 + n - k)``; a cost has a percentile bootstrap interval
@@ -319,11 +325,7 @@ def fit(
         cost_w = chain_cost[chain]
         weight = (~folded).astype(float)
     elif attribution == "thesis" and M:
-        fault_pos = np.where(res == 2, np.arange(M), M)
-        first_fault = np.full(trial.max() + 1 if M else 0, M)
-        np.minimum.at(first_fault, trial, fault_pos)
-        ff = first_fault[trial]
-        fail = fail | ((ff < M) & (np.arange(M) <= ff))  # every execution up to the fault fails
+        fail = fail | _charged_by_faults(trial, mode, res)
     key = node * len(MODES) + mode
     fitted_modes: list[ModeFit] = []
     new_nodes = dict(task.nodes)
@@ -439,6 +441,20 @@ def fit(
         for msg in notes:
             warnings.warn(msg, VaplanWarning, stacklevel=2)
     return FitResult(fitted, tuple(fitted_modes), attribution, retry_as_failure, N, tuple(notes))
+
+
+def _charged_by_faults(trial: np.ndarray, mode: np.ndarray, res: np.ndarray) -> np.ndarray:
+    """The executions the thesis' counting charges with a later fault: every module (autonomous or
+    manual execution) run before a fault of the same trial (rows in trial order, codes of
+    :data:`MODES` and ``success, retry, fault``). A trial that restarts after a fault and faults
+    again charges the modules of its new pass too, so a module is charged when any fault of its
+    trial comes after it: when it is before the trial's *last* fault."""
+    M = len(trial)
+    pos = np.arange(M)
+    last_fault = np.full(int(trial.max()) + 1, -1)
+    np.maximum.at(last_fault, trial, np.where(res == 2, pos, -1))
+    module = (mode == MODES.index("autonomous")) | (mode == MODES.index("manual"))
+    return module & (pos <= last_fault[trial])
 
 
 def _destinations(counts: np.ndarray, node_ids: Sequence[str], skeleton: str | None, level: float):

@@ -20,7 +20,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 __all__ = ["ExperimentResult", "Validation", "fit_and_validate", "pool_by_subtask", "module_numbers", "mean",
-           "variance", "trial_outcomes", "write_summary", "print_progress", "is_dispatch"]
+           "variance", "trial_outcomes", "write_summary", "print_progress", "is_dispatch", "MODULE_KEYS",
+           "module_table", "fit_modules", "thesis_counting", "ladder_rows", "one_pass", "first_pass"]
 
 
 @dataclass(frozen=True)
@@ -207,6 +208,203 @@ def module_numbers(task, mode: str, pooled: dict, *, placeholders: bool = False)
     return rate, tm
 
 
+#: The keys of a module table (Tables 5.1/6.2): per subtask the success probability and time of
+#: each mode's module, and the executions each was fitted from (``"P1/autonomous": n``).
+MODULE_KEYS = ("autonomous_success", "manual_success", "autonomous_time", "manual_time", "module_n")
+
+
+def module_table(fitted, pooled: dict, subtasks, *, placeholders: bool = False) -> dict:
+    """A fitted task's module table (Tables 5.1/6.2 layout): :data:`MODULE_KEYS`.
+
+    Parameters
+    ----------
+    fitted : Task
+        The fitted task, pooled (:func:`pool_by_subtask`).
+    pooled : dict
+        :func:`pool_by_subtask`'s pooled numbers.
+    subtasks : sequence of str
+        The subtasks listed in ``module_n``.
+    placeholders : bool, default False
+        Unmeasured modules listed with the task's numbers (:func:`module_numbers`).
+
+    Returns
+    -------
+    dict
+    """
+    auto_rate, auto_time = module_numbers(fitted, "autonomous", pooled, placeholders=placeholders)
+    man_rate, man_time = module_numbers(fitted, "manual", pooled, placeholders=placeholders)
+    return {"autonomous_success": auto_rate, "manual_success": man_rate, "autonomous_time": auto_time,
+            "manual_time": man_time,
+            "module_n": {f"{s}/{m}": pooled.get((s, m), {"n": 0})["n"] for s in subtasks
+                         for m in ("autonomous", "manual")}}
+
+
+def fit_modules(skeleton, events, *, attribution: str = "local", placeholders: bool = False):
+    """Fit ``skeleton`` to ``events`` under ``attribution`` and pool it per subtask: the fitted
+    task, the pooled numbers and its module table (Tables 5.1/6.2).
+
+    ``attribution="local"`` is vaplan's counting, ``"thesis"`` the thesis' (sections 5.2, 6.2: a
+    fault charges every module run before it in its trial, a manual re-try is a failure of its
+    module); see :mod:`vaplan.data.fit`.
+
+    Parameters
+    ----------
+    skeleton : Task
+        The cell's task graph.
+    events : pyarrow.Table
+        The data phase's events.
+    attribution : {"local", "thesis"}, default "local"
+        The counting rule.
+    placeholders : bool, default False
+        Unmeasured modules listed with the skeleton's numbers.
+
+    Returns
+    -------
+    tuple of (Task, dict, dict)
+        The pooled fitted task, ``{(subtask, mode): {"n", "p", "cost"}}`` and the module table
+        (:data:`MODULE_KEYS`).
+
+    Examples
+    --------
+    >>> import vaplan
+    >>> from vaplan.data import synth
+    >>> from vaplan.testing import TOY_TASKS
+    >>> task = vaplan.loads_task(TOY_TASKS["chain"])
+    >>> events = synth(task, trials=20, seed=1)
+    >>> _, _, local = fit_modules(task, events)
+    >>> _, _, thesis = fit_modules(task, events, attribution="thesis")
+    >>> all(thesis["manual_success"][s] <= local["manual_success"][s] for s in local["manual_success"])
+    True
+    """
+    from vaplan.data import fit
+
+    fr = fit(skeleton, events, attribution=attribution, warn=False)
+    fitted, pooled = pool_by_subtask(fr.task, fr)
+    return fitted, pooled, module_table(fitted, pooled, skeleton.switchable, placeholders=placeholders)
+
+
+def ladder_rows(ladder) -> list[dict]:
+    """A VAP+ ladder as ``summary.json`` rows: ``level``, ``switched``, ``autonomous``, ``expected_cost``.
+
+    Parameters
+    ----------
+    ladder : vaplan.planners.Levels
+
+    Returns
+    -------
+    list of dict
+    """
+    return [{"level": lv.level, "switched": lv.switched, "autonomous": list(lv.autonomous),
+             "expected_cost": lv.expected_cost} for lv in ladder.levels]
+
+
+def thesis_counting(skeleton, events, *, placeholders: bool = False) -> dict:
+    """The data phase fitted under the thesis' counting (``attribution="thesis"``): its module table
+    (:data:`MODULE_KEYS`, Tables 5.1/6.2 as the thesis counts) and what VAP+ makes of it
+    (``optimal_level``, ``optimum``, ``ladder``).
+
+    Parameters
+    ----------
+    skeleton : Task
+        The cell's task graph.
+    events : pyarrow.Table
+        The data phase's events.
+    placeholders : bool, default False
+        Unmeasured modules listed with the skeleton's numbers.
+
+    Returns
+    -------
+    dict
+    """
+    import vaplan
+
+    fitted, _pooled, table = fit_modules(skeleton, events, attribution="thesis", placeholders=placeholders)
+    # a zero-cost dispatch into another subtask's node is routing, not a module: the thesis would
+    # not have charged it, so it keeps the skeleton's p (the fit charged it like any row)
+    keep = {f"nodes.{nid}.{m}.next[0].p": node.modes[m].groups[0].outcomes[0].p
+            for nid, node in skeleton.nodes.items() for m in node.modes if is_dispatch(skeleton, nid, m)}
+    if keep:
+        fitted = fitted.with_values(keep)
+    ladder = vaplan.levels(fitted)
+    best = vaplan.optimum(fitted)
+    return {"attribution": "thesis", **table, "optimal_level": ladder.optimal_level,
+            "optimum": {"autonomous": list(best.autonomous), "expected_cost": best.expected_cost},
+            "ladder": ladder_rows(ladder)}
+
+
+def one_pass(task):
+    """``task`` with every failure ending the task where it happens, at no cost: its expected cost
+    is the expected time of one pass (up to the first outcome of the last module or the first
+    fault, as the thesis' Ch. 6 trials end, section 6.2) and its P(goal) the pass' success
+    probability.
+
+    Parameters
+    ----------
+    task : Task
+
+    Returns
+    -------
+    Task
+
+    Examples
+    --------
+    >>> import vaplan
+    >>> t = vaplan.parse_task({"format": "vaplan/1", "name": "retry", "start": "a", "subtasks": {"A": "a"}, "nodes": {
+    ...     "a": {"subtask": "A", "manual": {"cost": 2, "next": [{"to": "G", "p": 0.5}], "failure_to": "a"}},
+    ...     "G": {"goal": True}}})
+    >>> vaplan.expected_cost(t).expected_cost, vaplan.expected_cost(one_pass(t)).expected_cost
+    (4.0, 2.0)
+    """
+    from dataclasses import replace
+    from types import MappingProxyType
+
+    from vaplan.model import parse_task, task_to_dict
+
+    nodes = {}
+    for nid, node in task.nodes.items():
+        modes = {m: replace(md, groups=tuple(replace(g, failure_to=None, failure_cost=0.0) for g in md.groups))
+                 for m, md in node.modes.items()}
+        nodes[nid] = replace(node, modes=MappingProxyType(modes))
+    return parse_task(task_to_dict(replace(task, nodes=MappingProxyType(nodes), _cache={})), source=task.source or
+                      "<one pass>", warn=False)
+
+
+def first_pass(events: list[dict], goals) -> tuple[float, bool]:
+    """The first pass of a trial's events (in order): its time, from the first execution's start
+    to the end of the first fault or of the first success into a goal in ``goals``, and whether it
+    reached the goal (the thesis' Ch. 6 trial, section 6.2: it ends at the first grasp outcome or
+    hard fault; a re-try stays in the pass).
+
+    Parameters
+    ----------
+    events : list of dict
+        The trial's events (``start``, ``end``, ``result``, ``next_node``).
+    goals : collection of str
+        The task's goal nodes.
+
+    Returns
+    -------
+    tuple of (float, bool)
+
+    Examples
+    --------
+    >>> ev = [{"start": 0, "end": 2, "result": "retry", "next_node": ""},
+    ...       {"start": 2, "end": 5, "result": "fault", "next_node": ""},
+    ...       {"start": 5, "end": 6, "result": "success", "next_node": "G"}]
+    >>> first_pass(ev, {"G"}), first_pass(ev[2:], {"G"})
+    ((5.0, False), (1.0, True))
+    """
+    if not events:
+        return 0.0, False
+    t0 = float(events[0]["start"])
+    for e in events:
+        if e["result"] == "fault":
+            return float(e["end"]) - t0, False
+        if e["result"] == "success" and e.get("next_node") in goals:
+            return float(e["end"]) - t0, True
+    return float(events[-1]["end"]) - t0, False
+
+
 @dataclass(frozen=True)
 class Validation:
     """The fitted task, its ladder and optimum, and every level's validation trials.
@@ -257,21 +455,13 @@ class Validation:
         -------
         dict
         """
-        auto_rate, auto_time = module_numbers(self.fitted, "autonomous", self.pooled, placeholders=placeholders)
-        man_rate, man_time = module_numbers(self.fitted, "manual", self.pooled, placeholders=placeholders)
         return {
             "optimal_level": self.ladder.optimal_level,
             "levels": self.rows() if rows is None else rows,
             "average_error": self.comparison.average_error,
-            "autonomous_success": auto_rate,
-            "manual_success": man_rate,
-            "autonomous_time": auto_time,
-            "manual_time": man_time,
-            "module_n": {f"{s}/{m}": self.pooled.get((s, m), {"n": 0})["n"] for s in skeleton.switchable
-                         for m in ("autonomous", "manual")},
+            **module_table(self.fitted, self.pooled, skeleton.switchable, placeholders=placeholders),
             "optimum": {"autonomous": list(self.best.autonomous), "expected_cost": self.best.expected_cost},
-            "ladder": [{"level": lv.level, "switched": lv.switched, "autonomous": list(lv.autonomous),
-                        "expected_cost": lv.expected_cost} for lv in self.ladder.levels],
+            "ladder": ladder_rows(self.ladder),
         }
 
 
@@ -306,11 +496,10 @@ def fit_and_validate(runner, store, skeleton, data_events, ids: Callable[[str], 
     Validation
     """
     import vaplan
-    from vaplan.data import compare, fit
+    from vaplan.data import compare
     from vaplan.sim.trial_runner import events_of
 
-    fr = fit(skeleton, data_events, warn=False)
-    fitted, pooled = pool_by_subtask(fr.task, fr)
+    fitted, pooled, _table = fit_modules(skeleton, data_events)
     if fitted_path is not None:
         vaplan.write_task(fitted, fitted_path, header=header)
     ladder = vaplan.levels(fitted)

@@ -1,5 +1,5 @@
 """The experiments' HTML reports: number formatting, inline SVG curves, the predicted and measured
-cost per level.
+cost per level, the module tables under both counting rules.
 
 Each cell lays out its own tables (the thesis' Tables 5.x or 6.x); what they draw with is here.
 """
@@ -9,7 +9,7 @@ from __future__ import annotations
 import html
 import math
 
-__all__ = ["fmt", "svg_curves", "level_curves"]
+__all__ = ["fmt", "svg_curves", "level_curves", "module_rows", "MODULE_HEAD"]
 
 
 def fmt(x, d: int = 1) -> str:
@@ -105,3 +105,44 @@ def level_curves(levels: list[dict], *, xlabel: str, ylabel: str) -> str:
     """
     return svg_curves({"predicted": [(r["level"], r["predicted"]) for r in levels],
                        "measured": [(r["level"], r["measured"]) for r in levels]}, xlabel=xlabel, ylabel=ylabel)
+
+
+#: The header of :func:`module_rows`' table: the local fit's four columns, then the thesis-counted fit's.
+MODULE_HEAD = ('<tr><th rowspan="2">Module</th><th colspan="4">local (ours)</th><th colspan="4">thesis</th>{n}</tr>'
+               '<tr>' + '<th>A prob.</th><th>A time (s)</th><th>M prob.</th><th>M time (s)</th>' * 2 + '</tr>')
+
+
+def module_rows(local: dict, thesis: dict | None, *, names: dict | None = None, with_n: bool = False) -> str:
+    """Table 5.1/6.2 rows: per subtask the local fit's success probability and time of each mode,
+    then the thesis-counted fit's (``summary.json``'s top level and its ``thesis_counting``).
+
+    Parameters
+    ----------
+    local : dict
+        The local fit's module table (``autonomous_success``, ``manual_success``,
+        ``autonomous_time``, ``manual_time``, ``module_n``).
+    thesis : dict or None
+        The thesis-counted fit's (``n/a`` cells without it).
+    names : dict, optional
+        A label after each subtask.
+    with_n : bool, default False
+        End each row with the executions ``n`` autonomous/manual, local then thesis.
+
+    Returns
+    -------
+    str
+        ``<tr>`` rows.
+    """
+    subs = sorted(set(local["autonomous_success"]) | set(local["manual_success"]))
+    out = []
+    for k in subs:
+        cells = []
+        for t in (local, thesis or {}):
+            cells += [fmt(t.get("autonomous_success", {}).get(k), 2), fmt(t.get("autonomous_time", {}).get(k)),
+                      fmt(t.get("manual_success", {}).get(k), 2), fmt(t.get("manual_time", {}).get(k))]
+        if with_n:
+            cells += ["{}/{}".format(t.get("module_n", {}).get(f"{k}/autonomous", 0),
+                                     t.get("module_n", {}).get(f"{k}/manual", 0)) for t in (local, thesis or {})]
+        label = html.escape(f"{k} {(names or {}).get(k, '')}".strip())
+        out.append(f"<tr><td>{label}</td>" + "".join(f"<td>{c}</td>" for c in cells) + "</tr>")
+    return "".join(out)

@@ -10,7 +10,11 @@
    (``failure_to``) until the trial reaches the goal or a per-trial cap (:data:`MAX_FAILURES`)
    aborts it;
 2. **fit** (:func:`vaplan.data.fit`, local attribution; the failure destinations are learned too),
-   then per subtask and mode the nodes labelling the same module are pooled for Table 5.1;
+   then per subtask and mode the nodes labelling the same module are pooled for Table 5.1; the same
+   data fitted again under the thesis' counting (``attribution="thesis"``: a fault charges every
+   module run before it in its trial, a manual re-try is a failure) gives Table 5.1 as the thesis
+   counts, and its VAP+ ladder (``summary.json`` ``thesis_counting``; the plans run are the local
+   fit's);
 3. **plan**: the VAP+ ladder (Alg. 3.1) and the optimum of the fitted task;
 4. **validate**: every level's plan run ``N`` times by each operator (Table 5.2);
 5. **compare** (:func:`vaplan.data.compare`) predicted vs measured per level; the thesis'
@@ -42,6 +46,7 @@ from vaplan.sim.phases import (
     fit_and_validate,
     mean,
     print_progress,
+    thesis_counting,
     trial_outcomes,
     write_summary,
 )
@@ -360,7 +365,8 @@ def run_experiment(*, operators: int, trials: int, out: str | os.PathLike, opera
 
 
 _CORE = ("optimal_level", "levels", "average_error", "autonomous_success", "manual_success", "autonomous_time",
-         "manual_time", "module_n", "optimum", "faults", "coverage", "table_5_5", "table_5_6", "operators")
+         "manual_time", "module_n", "optimum", "faults", "coverage", "table_5_5", "table_5_6", "operators",
+         "thesis_counting")
 
 
 def _phases(runner, store, sk, prefix: str, *, operators: int, trials: int, out: str | None):
@@ -392,6 +398,7 @@ def _phases(runner, store, sk, prefix: str, *, operators: int, trials: int, out:
         "table_5_6": diag["robustness"],
         "diagnostics_disagreements": diag["disagreements"],
         "data_trials": {name: trial_outcomes(rs) for name, rs in data.items()},
+        "thesis_counting": thesis_counting(sk, data_events),
         "operators": operators,
         "trials": trials,
     })

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import html
 
+from vaplan.sim.reporting import MODULE_HEAD, level_curves, module_rows
 from vaplan.sim.reporting import fmt as _f
-from vaplan.sim.reporting import level_curves
 
 __all__ = ["write_report"]
 
@@ -15,10 +15,8 @@ _NAMES = {"P1": "Target Id", "P2": "Alignment", "P3": "Object track", "P4": "Kin
 
 def _tables(s: dict, title: str) -> str:
     subs = sorted(set(s["autonomous_success"]) | set(s["manual_success"]))
-    t51 = "".join(f"<tr><td>{k} {_NAMES.get(k, '')}</td><td>{_f(s['autonomous_success'].get(k), 2)}</td>"
-                  f"<td>{_f(s['autonomous_time'].get(k))}</td><td>{_f(s['manual_success'].get(k), 2)}</td>"
-                  f"<td>{_f(s['manual_time'].get(k))}</td><td>{s['module_n'].get(f'{k}/autonomous', 0)}/"
-                  f"{s['module_n'].get(f'{k}/manual', 0)}</td></tr>" for k in subs)
+    tc = s.get("thesis_counting") or {}
+    t51 = module_rows(s, s.get("thesis_counting"), names=_NAMES, with_n=True)
     levels = s["levels"]
     head = "".join(f"<th>{r['level']}</th>" for r in levels)
     t52 = "".join("<tr><td>{}</td>{}</tr>".format(k, "".join(
@@ -37,8 +35,12 @@ def _tables(s: dict, title: str) -> str:
 <p>{s['operators']} simulated operators. Optimal level {s['optimal_level']}; optimum
 {html.escape(', '.join(s['optimum']['autonomous']) or 'all manual')} (E = {_f(s['optimum']['expected_cost'])} s).
 Average error {'n/a' if err is None else f'{100 * err:+.1f}%'}; mean coverage {_f(100 * (s['coverage']['mean'] or 0))}%.</p>
-<table border="1"><caption>Module success and time (Table 5.1 layout), n autonomous/manual</caption>
-<tr><th>Module</th><th>A prob.</th><th>A time</th><th>M prob.</th><th>M time</th><th>n</th></tr>{t51}</table>
+<table border="1"><caption>Module success and time (Table 5.1 layout) under our counting and the thesis'
+(a fault charges every module run before it in its trial, a re-try is a failure), n autonomous/manual</caption>
+{MODULE_HEAD.format(n='<th rowspan="2">n local</th><th rowspan="2">n thesis</th>')}{t51}</table>
+<p>Under the thesis' counting VAP+ chooses level {tc.get('optimal_level')}
+({html.escape(', '.join(tc.get('optimum', {}).get('autonomous', [])) or 'all manual')} optimal,
+E = {_f(tc.get('optimum', {}).get('expected_cost'))} s); the plans run are the local fit's.</p>
 <table border="1"><caption>Level plans, predicted and measured cost (Table 5.2 layout)</caption>
 <tr><th>Module</th>{head}</tr>{t52}</table>
 {curve}

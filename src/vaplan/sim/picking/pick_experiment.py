@@ -10,7 +10,12 @@
    store (``DIR/trials.db``);
 2. **fit** (:func:`vaplan.data.fit`, local attribution), then per subtask and mode the nodes that
    label the same module (P2/P4 before or after each other) are pooled, n-weighted (Tables 6.1/6.2
-   give one number per module);
+   give one number per module); the same data fitted under the thesis' counting
+   (``attribution="thesis"``: a hard fault charges every module run before it in its trial, a
+   manual re-try is a failure) gives Table 6.2 as the thesis counts (``thesis_counting``), and the
+   learning analysis (section 6.2, Figs. 6.3/6.4) fits after each data round, from that round's
+   trials and from every round so far (``learning``, ``learning_stable_from``: the round from which
+   the VAP+ choice no longer changes);
 3. **plan**: the VAP+ ladder (Alg. 3.1) and the optimum of the fitted task;
 4. **validate**: every level's plan run ``N`` times by each operator;
 
@@ -22,7 +27,11 @@ prices ``home`` from those times. After the return the workspace is laid out aga
 the condition, as an experimenter resets the items after a hard fault), so restarted picks are
 independent attempts, the assumption of the geometric restart the model makes. A trial that reaches :data:`MAX_RESTARTS` failures ends as an
 abort (counted in the summary's ``capped``).
-5. **compare** (:func:`vaplan.data.compare`): predicted vs measured per level, Tables 6.3/6.4;
+5. **compare** (:func:`vaplan.data.compare`): predicted vs measured per level, Tables 6.3/6.4; beside
+   the time to finish, each level's *first pass* in the thesis' measure (its Ch. 6 trials end at the
+   first grasp outcome or hard fault: "a success is registered, otherwise a failure, and the
+   trial is complete"): the measured time to the end of the first pass and the share that picked,
+   against the fitted task's one-pass prediction (:func:`vaplan.sim.phases.one_pass`);
 6. **Ch. 2**: the chain form of the task under VAP (Alg. 2.1) with fixed A_L (Tables 2.1, 2.2)
    against operators choosing A_L between trials by the observed rule (Table 2.3; see
    :class:`LoseShiftOperator`).
@@ -43,11 +52,16 @@ from dataclasses import dataclass
 from vaplan._checks import check_int
 from vaplan.errors import InputError
 from vaplan.sim.phases import (
+    MODULE_KEYS,
     ExperimentResult,
+    first_pass,
     fit_and_validate,
+    fit_modules,
     mean,
+    one_pass,
     pool_by_subtask,
     print_progress,
+    thesis_counting,
     trial_outcomes,
     variance,
     write_summary,
@@ -55,7 +69,7 @@ from vaplan.sim.phases import (
 from vaplan.sim.trial_runner import TrialBatch, TrialRunner, events_of, open_run
 
 __all__ = ["run_experiment", "ExperimentResult", "pool_by_subtask", "LoseShiftOperator", "FAILURE_COST",
-           "MAX_RESTARTS", "PickingBatch", "print_progress"]
+           "MAX_RESTARTS", "PickingBatch", "print_progress", "learning", "stable_from", "LEARNING_WINDOWS"]
 
 #: The Ch. 2 chain's flat failure cost (its trials end at a fault; Tables 2.1-2.3 count them).
 FAILURE_COST = 10.0
@@ -121,7 +135,7 @@ class PickingBatch(TrialBatch):
         ops = {o.name: o for o in make_cell_operators(self.operators, seed=self.seed)}
         return CellModules(self.condition or "uncluttered", seed=self.seed, operators=ops)
 
-    def policy(self, task):
+    def _policy(self, task):
         if not self.rule:
             return super().policy(task)
         import vaplan
@@ -134,8 +148,13 @@ class PickingBatch(TrialBatch):
     def operator_interface(self, task):
         return _make_rule_interface(self._rule) if self.rule else None
 
+    def policy(self, task):
+        self._goals = frozenset(n for n, node in task.nodes.items() if node.is_goal)
+        return self._policy(task)
+
     def result(self, provider, trial, run, events):
         out = super().result(provider, trial, run, events)
+        out["first_pass"], out["first_pass_success"] = first_pass(events, self._goals)
         last = events[-1] if events else None
         fault_mode = last["mode"] if last is not None and run.result in ("fault", "aborted") else None
         out.update(a_l=self._a_l, fault_mode=fault_mode, fault_subtask=last["subtask"] if fault_mode else None,
@@ -258,7 +277,13 @@ def _phases(runner, store, sk, ids, *, condition, operators, trials, seed, out, 
     v = fit_and_validate(runner, store, sk, events_of(store, "data-"), ids, fitted_path=os.path.join(out, "fitted.yaml"),
                          header=f"Fitted from the simulated cell, condition {condition}, M={operators}, N={trials}")
     level_results = v.level_results
-    summary = {"condition": condition, **v.summary(sk, placeholders=True)}
+    summary = {"condition": condition, **v.summary(sk, placeholders=True, rows=_first_pass_rows(v))}
+    summary["first_pass_average_error"] = _average_error([(r["predicted_first_pass"], r["first_pass"])
+                                                          for r in summary["levels"]])
+    summary["thesis_counting"] = thesis_counting(sk, events_of(store, "data-"), placeholders=True)
+    summary["learning"] = learning(sk, events_of(store, "data-"), trials)
+    summary["learning_stable_from"] = {w: stable_from([e[w]["choice"] for e in summary["learning"]])
+                                       for w in LEARNING_WINDOWS}
     summary.update({
         "operators": operators,
         "trials": trials,
@@ -281,6 +306,105 @@ def _phases(runner, store, sk, ids, *, condition, operators, trials, seed, out, 
         chosen = runner.run("VAP operator-chosen A_L", chain, ("vap", k), ids("vapop"), per_operator=True, rule=True)
         summary["chapter2"] = _chapter2(vap, fixed, chosen)
     return summary
+
+
+def _first_pass_rows(v) -> list[dict]:
+    """The ``levels`` rows with the thesis' measure beside time to finish: the measured first pass
+    (``first_pass``: mean time to the first grasp outcome or hard fault; ``first_pass_success``:
+    the share of passes that picked) and what the fitted task predicts for one pass
+    (``predicted_first_pass``, ``predicted_first_pass_success``: :func:`~vaplan.sim.phases.one_pass`)."""
+    import vaplan
+
+    single = one_pass(v.fitted)
+    rows = []
+    for r in v.rows():
+        rs = v.level_results[r["level"]]
+        pred = vaplan.expected_cost(single, r["autonomous"])
+        rows.append({**r, "first_pass": mean([x["first_pass"] for x in rs]),
+                     "first_pass_success": mean([float(x["first_pass_success"]) for x in rs]),
+                     "predicted_first_pass": pred.expected_cost,
+                     "predicted_first_pass_success": pred.success_probability})
+    return rows
+
+
+def _average_error(pairs: list[tuple[float | None, float | None]]) -> float | None:
+    """The mean relative error (measured - predicted) / measured over the pairs with a measured
+    value (as :func:`vaplan.data.compare`'s ``average_error``)."""
+    errs = [(m - p) / m for p, m in pairs if p is not None and m]
+    return mean(errs)
+
+
+#: The data of a learning round: that round's trials only (the thesis' per-trial columns, Tables
+#: 6.1-6.4) or every round up to it.
+LEARNING_WINDOWS = ("this_round", "cumulative")
+
+
+def learning(sk, events, rounds: int) -> list[dict]:
+    """Ch. 6's learning analysis (section 6.2, Tables 6.1-6.4, Figs. 6.3/6.4): the data phase fitted
+    after each round ``k = 1..rounds`` (trial index k of every operator), from round k's trials
+    alone (``this_round``) and from rounds 1..k (``cumulative``), each with its module table
+    (:data:`~vaplan.sim.phases.MODULE_KEYS`), the VAP+ ladder's predicted cost per level
+    (``predicted``), its optimal level and that level's autonomous subtasks (``choice``).
+
+    Parameters
+    ----------
+    sk : Task
+        The skeleton.
+    events : pyarrow.Table
+        The data phase's events.
+    rounds : int
+        The rounds (trials per operator).
+
+    Returns
+    -------
+    list of dict
+        One entry per round: ``round``, ``trials`` (data trials in the round) and one dict per
+        window of :data:`LEARNING_WINDOWS`.
+    """
+    import pyarrow.compute as pc
+
+    import vaplan
+
+    idx = events.column("trial_index")
+    out = []
+    for k in range(1, rounds + 1):
+        entry: dict = {"round": k}
+        for window, sel in (("this_round", pc.equal(idx, k)), ("cumulative", pc.less_equal(idx, k))):
+            ev = events.filter(sel)
+            if window == "this_round":
+                entry["trials"] = len(set(ev.column("trial_id").to_pylist()))
+            fitted, _pooled, table = fit_modules(sk, ev, placeholders=True)
+            ladder = vaplan.levels(fitted)
+            entry[window] = {**{k2: table[k2] for k2 in MODULE_KEYS}, "optimal_level": ladder.optimal_level,
+                             "choice": list(ladder.levels[ladder.optimal_level].autonomous),
+                             "predicted": [lv.expected_cost for lv in ladder.levels]}
+        out.append(entry)
+    return out
+
+
+def stable_from(choices: list[list[str]]) -> int | None:
+    """The first round from which the VAP+ choice no longer changes (1-based; None without rounds).
+
+    Parameters
+    ----------
+    choices : list of list of str
+        Per round, the optimal level's autonomous subtasks.
+
+    Returns
+    -------
+    int or None
+
+    Examples
+    --------
+    >>> stable_from([["P1"], ["P1", "P2"], ["P1"], ["P1"]])
+    3
+    """
+    if not choices:
+        return None
+    k = len(choices)
+    while k > 1 and sorted(choices[k - 2]) == sorted(choices[-1]):
+        k -= 1
+    return k
 
 
 def _home_time(task) -> float | None:

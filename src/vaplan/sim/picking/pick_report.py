@@ -1,11 +1,12 @@
-"""The experiment's HTML report: Tables 6.3/6.4 and 2.1-2.3 layouts and the cost curves (inline SVG)."""
+"""The experiment's HTML report: Tables 6.1-6.4 and 2.1-2.3 layouts (module tables under both counting
+rules), the cost curves and the learning rounds (inline SVG)."""
 
 from __future__ import annotations
 
 import html
 
+from vaplan.sim.reporting import MODULE_HEAD, level_curves, module_rows, svg_curves
 from vaplan.sim.reporting import fmt as _fmt
-from vaplan.sim.reporting import level_curves, svg_curves
 
 __all__ = ["write_report"]
 
@@ -15,19 +16,44 @@ def _restarts(s: dict) -> str:
     return f"{r.get('data', 0)} in the data phase, {r.get('levels', 0)} in the level trials"
 
 
+def _learning(s: dict) -> str:
+    """The learning analysis: per round the predicted cost curves and the VAP+ choice."""
+    rounds = s.get("learning") or []
+    if not rounds:
+        return ""
+    stable = s.get("learning_stable_from") or {}
+    parts = ["<h2>Learning: the fit after each data round (section 6.2, Figs. 6.3/6.4 layout)</h2>"]
+    for window, title in (("this_round", "from that round's trials"), ("cumulative", "from every round so far")):
+        curves = {f"trial {e['round']}": list(enumerate(e[window]["predicted"])) for e in rounds}
+        rows = "".join(
+            f"<tr><td>{e['round']}</td><td>{e[window]['optimal_level']}</td>"
+            f"<td>{html.escape(', '.join(e[window]['choice']) or 'all manual')}</td>"
+            + "".join(f"<td>{_fmt(e[window]['manual_success'].get(k), 2)} / {_fmt(e[window]['manual_time'].get(k))}</td>"
+                      for k in sorted(e[window]["manual_success"]))
+            + "</tr>" for e in rounds)
+        subs = sorted(rounds[0][window]["manual_success"])
+        head = "".join(f"<th>{k} manual p / s</th>" for k in subs)
+        parts.append(f"<h3>Fitted {title}; the choice stops changing at trial {stable.get(window)}</h3>"
+                     f"<table><tr><th>Trial</th><th>Optimal level</th><th>VAP+ choice</th>{head}</tr>{rows}</table>"
+                     + svg_curves(curves, xlabel="autonomy level (VAP+ ladder)", ylabel="predicted cost (s)"))
+    return "\n".join(parts)
+
+
 def write_report(summary: dict, path: str) -> None:
     """Write the HTML report of one condition's :func:`~vaplan.sim.picking.pick_experiment.run_experiment`."""
     s = summary
     rows = "".join(
         f"<tr><td>{r['level']}</td><td>{html.escape(', '.join(r['autonomous']) or '-')}</td>"
-        f"<td>{_fmt(r['predicted'])}</td><td>{_fmt(r['measured'])}</td><td>{r['n']}</td></tr>"
+        f"<td>{_fmt(r['predicted'])}</td><td>{_fmt(r['measured'])}</td>"
+        f"<td>{_fmt(r.get('predicted_first_pass'))}</td><td>{_fmt(r.get('first_pass'))}</td>"
+        f"<td>{_fmt(r.get('predicted_first_pass_success'), 2)}</td><td>{_fmt(r.get('first_pass_success'), 2)}</td>"
+        f"<td>{r['n']}</td></tr>"
         for r in s["levels"])
     err = s.get("average_error")
-    mods = "".join(
-        f"<tr><td>{k}</td><td>{_fmt(s['autonomous_success'].get(k), 2)}</td><td>{_fmt(s['autonomous_time'].get(k))}</td>"
-        f"<td>{_fmt(s['manual_success'].get(k), 2)}</td><td>{_fmt(s['manual_time'].get(k))}</td></tr>"
-        for k in sorted(set(s["autonomous_success"]) | set(s["manual_success"])))
+    ferr = s.get("first_pass_average_error")
+    mods = module_rows(s, s.get("thesis_counting"))
     curve = level_curves(s["levels"], xlabel="autonomy level (VAP+ ladder)", ylabel="cost (s)")
+    learn = _learning(s)
     ch2 = ""
     c2 = s.get("chapter2")
     if c2:
@@ -57,15 +83,24 @@ td,th{{border:1px solid #999;padding:2px 8px;text-align:right}}</style></head><b
 <p>{s['operators']} simulated operators, {s['trials']} trials each per phase, seed {s['seed']}.
 Optimal level {s['optimal_level']} (optimum: {html.escape(', '.join(s['optimum']['autonomous']) or 'all manual')},
 E = {_fmt(s['optimum']['expected_cost'])} s).</p>
-<h2>Module performance (Tables 6.1/6.2 layout)</h2>
-<table><tr><th>Module</th><th>Auto prob.</th><th>Auto time (s)</th><th>Manual prob.</th><th>Manual time (s)</th></tr>{mods}</table>
+<h2>Module performance (Tables 6.1/6.2 layout), under our counting and the thesis'</h2>
+<table>{MODULE_HEAD.format(n="")}{mods}</table>
+<p>Local: a fault is a failure of the module where it happened, a re-try is folded into the attempt
+that follows it. Thesis (section 6.2): a hard fault charges every module run before it in its trial,
+a re-try is a failed attempt of its module.</p>
 <h2>Predicted and measured cost per autonomy level (Tables 6.3/6.4 layout)</h2>
-<table><tr><th>Level</th><th>Autonomous</th><th>Pred.</th><th>Meas.</th><th>n</th></tr>{rows}
-<tr><td colspan="3">Av. Error</td><td>{'n/a' if err is None else f'{100 * err:+.1f}%'}</td><td></td></tr></table>
-<p>Measured = time to finish: every trial ran until the pick succeeded, a hard fault sending the arm
+<table><tr><th rowspan="2">Level</th><th rowspan="2">Autonomous</th><th colspan="2">time to finish (s)</th>
+<th colspan="2">first pass (s)</th><th colspan="2">first pass picks</th><th rowspan="2">n</th></tr>
+<tr><th>Pred.</th><th>Meas.</th><th>Pred.</th><th>Meas.</th><th>Pred.</th><th>Meas.</th></tr>{rows}
+<tr><td colspan="3">Av. Error</td><td>{'n/a' if err is None else f'{100 * err:+.1f}%'}</td><td></td>
+<td>{'n/a' if ferr is None else f'{100 * ferr:+.1f}%'}</td><td colspan="3"></td></tr></table>
+<p>Time to finish: every trial ran until the pick succeeded, a hard fault sending the arm
 back to the imaging pose (fitted {_fmt(s.get('home_time'))} s) and restarting; restarts: {_restarts(s)};
-trials that hit the restart cap (an abort): {s.get('capped', 0)}.</p>
+trials that hit the restart cap (an abort): {s.get('capped', 0)}. First pass (the thesis' measure,
+section 6.2): the time to the first grasp outcome or hard fault, against the fitted task's expected
+time of one pass (a failure ends it).</p>
 {curve}
+{learn}
 {ch2}
 <p>Simulated {_fmt(tm.get('sim_seconds'), 0)} s in {_fmt(tm.get('worker_seconds'), 0)} s of worker time
 ({_fmt(tm.get('real_time_factor'), 1)}x real time), {tm.get('frames')} camera frames.</p>
