@@ -15,7 +15,7 @@ require_module("scipy")
 
 import vaplan  # noqa: E402
 from vaplan.data import fit  # noqa: E402
-from vaplan.sim.phases import MODULE_KEYS, first_pass, fit_modules, one_pass  # noqa: E402
+from vaplan.sim.phases import MODULE_KEYS, first_pass, fit_modules, one_pass, plan_summary  # noqa: E402
 from vaplan.sim.picking.pick_experiment import stable_from  # noqa: E402
 
 # S (fixed) -> a (subtask A) -> b_auto after an autonomous a, b_man after a manual one (both subtask
@@ -213,3 +213,16 @@ def _trial(tid: str) -> list[dict]:
 ])
 def test_stable_from(choices, want):
     assert stable_from(choices) == want
+
+
+def test_a_fit_no_plan_can_price_says_so():
+    """A module charged with nearly every fault leaves a restart loop no trial leaves in double
+    precision: the plan summary has no plan and the planner's reason."""
+    task = vaplan.loads_task(TASK)
+    hopeless = task.with_values({f"nodes.{n}.{m}.next[0].p": 1e-18 for n in ("a", "b_auto", "b_man")
+                                 for m in ("autonomous", "manual")})
+    got = plan_summary(hopeless)
+    assert got["ladder"] is None and got["optimal_level"] is None and "singular" in got["plan_error"]
+    fine = plan_summary(task)
+    assert "plan_error" not in fine and len(fine["ladder"]) == 3
+    assert fine["optimum"]["expected_cost"] == pytest.approx(vaplan.optimum(task).expected_cost)

@@ -19,5 +19,8 @@ def check_thesis_counting(s: dict) -> None:
             continue
         assert tc["module_n"][key] >= n_local, key
         assert tc[f"{mode}_success"][sub] <= s[f"{mode}_success"][sub] + 1e-5, key
+    if tc["ladder"] is None:  # every pass charged: no plan has a finite expected cost
+        assert tc["optimal_level"] is None and tc["optimum"] is None and tc["plan_error"]
+        return
     assert [r["level"] for r in tc["ladder"]] == list(range(len(tc["ladder"])))
     assert 0 <= tc["optimal_level"] < len(tc["ladder"])

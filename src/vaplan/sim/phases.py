@@ -21,7 +21,7 @@ from typing import Any
 
 __all__ = ["ExperimentResult", "Validation", "fit_and_validate", "pool_by_subtask", "module_numbers", "mean",
            "variance", "trial_outcomes", "write_summary", "print_progress", "is_dispatch", "MODULE_KEYS",
-           "module_table", "fit_modules", "thesis_counting", "ladder_rows", "one_pass", "first_pass"]
+           "module_table", "fit_modules", "thesis_counting", "ladder_rows", "one_pass", "first_pass", "plan_summary"]
 
 
 @dataclass(frozen=True)
@@ -301,7 +301,9 @@ def ladder_rows(ladder) -> list[dict]:
 def thesis_counting(skeleton, events, *, placeholders: bool = False) -> dict:
     """The data phase fitted under the thesis' counting (``attribution="thesis"``): its module table
     (:data:`MODULE_KEYS`, Tables 5.1/6.2 as the thesis counts) and what VAP+ makes of it
-    (``optimal_level``, ``optimum``, ``ladder``).
+    (:func:`plan_summary`: ``optimal_level``, ``optimum``, ``ladder``; with trials that run to the
+    finish, a module charged with every later fault can leave no plan with a finite cost, and
+    ``plan_error`` says so).
 
     Parameters
     ----------
@@ -316,8 +318,6 @@ def thesis_counting(skeleton, events, *, placeholders: bool = False) -> dict:
     -------
     dict
     """
-    import vaplan
-
     fitted, _pooled, table = fit_modules(skeleton, events, attribution="thesis", placeholders=placeholders)
     # a zero-cost dispatch into another subtask's node is routing, not a module: the thesis would
     # not have charged it, so it keeps the skeleton's p (the fit charged it like any row)
@@ -325,9 +325,31 @@ def thesis_counting(skeleton, events, *, placeholders: bool = False) -> dict:
             for nid, node in skeleton.nodes.items() for m in node.modes if is_dispatch(skeleton, nid, m)}
     if keep:
         fitted = fitted.with_values(keep)
-    ladder = vaplan.levels(fitted)
-    best = vaplan.optimum(fitted)
-    return {"attribution": "thesis", **table, "optimal_level": ladder.optimal_level,
+    return {"attribution": "thesis", **table, **plan_summary(fitted)}
+
+
+def plan_summary(fitted) -> dict:
+    """What VAP+ makes of a fitted task: ``optimal_level``, ``optimum`` and ``ladder``, or, when no
+    plan of it can be priced (a fit whose loops almost never let a trial finish: the expected cost
+    exceeds double precision), those keys None and ``plan_error`` saying why.
+
+    Parameters
+    ----------
+    fitted : Task
+
+    Returns
+    -------
+    dict
+    """
+    import vaplan
+    from vaplan.errors import PlanError
+
+    try:
+        ladder = vaplan.levels(fitted)
+        best = vaplan.optimum(fitted)
+    except PlanError as exc:
+        return {"optimal_level": None, "optimum": None, "ladder": None, "plan_error": str(exc)}
+    return {"optimal_level": ladder.optimal_level,
             "optimum": {"autonomous": list(best.autonomous), "expected_cost": best.expected_cost},
             "ladder": ladder_rows(ladder)}
 

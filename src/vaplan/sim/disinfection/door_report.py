@@ -13,6 +13,15 @@ _NAMES = {"P1": "Target Id", "P2": "Alignment", "P3": "Object track", "P4": "Kin
           "P6": "Placement", "P7": "Coverage"}
 
 
+def _thesis_plan(tc: dict) -> str:
+    """What VAP+ makes of the thesis-counted fit, in a sentence."""
+    best = tc.get("optimum")
+    if not best:
+        return html.escape(f"Under the thesis' counting no plan can be priced: {tc.get('plan_error', 'no fit')}.")
+    return (f"Under the thesis' counting VAP+ chooses level {tc.get('optimal_level')} (optimum "
+            f"{html.escape(', '.join(best['autonomous']) or 'all manual')}, E = {_f(best['expected_cost'])} s).")
+
+
 def _tables(s: dict, title: str) -> str:
     subs = sorted(set(s["autonomous_success"]) | set(s["manual_success"]))
     tc = s.get("thesis_counting") or {}
@@ -38,9 +47,7 @@ Average error {'n/a' if err is None else f'{100 * err:+.1f}%'}; mean coverage {_
 <table border="1"><caption>Module success and time (Table 5.1 layout) under our counting and the thesis'
 (a fault charges every module run before it in its trial, a re-try is a failure), n autonomous/manual</caption>
 {MODULE_HEAD.format(n='<th rowspan="2">n local</th><th rowspan="2">n thesis</th>')}{t51}</table>
-<p>Under the thesis' counting VAP+ chooses level {tc.get('optimal_level')}
-({html.escape(', '.join(tc.get('optimum', {}).get('autonomous', [])) or 'all manual')} optimal,
-E = {_f(tc.get('optimum', {}).get('expected_cost'))} s); the plans run are the local fit's.</p>
+<p>{_thesis_plan(tc)} The plans run are the local fit's.</p>
 <table border="1"><caption>Level plans, predicted and measured cost (Table 5.2 layout)</caption>
 <tr><th>Module</th>{head}</tr>{t52}</table>
 {curve}

@@ -59,6 +59,7 @@ from vaplan.sim.phases import (
     fit_modules,
     mean,
     one_pass,
+    plan_summary,
     pool_by_subtask,
     print_progress,
     thesis_counting,
@@ -363,8 +364,6 @@ def learning(sk, events, rounds: int) -> list[dict]:
     """
     import pyarrow.compute as pc
 
-    import vaplan
-
     idx = events.column("trial_index")
     out = []
     for k in range(1, rounds + 1):
@@ -374,21 +373,24 @@ def learning(sk, events, rounds: int) -> list[dict]:
             if window == "this_round":
                 entry["trials"] = len(set(ev.column("trial_id").to_pylist()))
             fitted, _pooled, table = fit_modules(sk, ev, placeholders=True)
-            ladder = vaplan.levels(fitted)
-            entry[window] = {**{k2: table[k2] for k2 in MODULE_KEYS}, "optimal_level": ladder.optimal_level,
-                             "choice": list(ladder.levels[ladder.optimal_level].autonomous),
-                             "predicted": [lv.expected_cost for lv in ladder.levels]}
+            plan = plan_summary(fitted)
+            ladder = plan["ladder"]
+            entry[window] = {**{k2: table[k2] for k2 in MODULE_KEYS}, "optimal_level": plan["optimal_level"],
+                             "choice": None if ladder is None else ladder[plan["optimal_level"]]["autonomous"],
+                             "predicted": None if ladder is None else [lv["expected_cost"] for lv in ladder]}
+            if "plan_error" in plan:
+                entry[window]["plan_error"] = plan["plan_error"]
         out.append(entry)
     return out
 
 
-def stable_from(choices: list[list[str]]) -> int | None:
+def stable_from(choices: list[list[str] | None]) -> int | None:
     """The first round from which the VAP+ choice no longer changes (1-based; None without rounds).
 
     Parameters
     ----------
-    choices : list of list of str
-        Per round, the optimal level's autonomous subtasks.
+    choices : list of (list of str or None)
+        Per round, the optimal level's autonomous subtasks (None: no plan could be priced).
 
     Returns
     -------
@@ -401,8 +403,11 @@ def stable_from(choices: list[list[str]]) -> int | None:
     """
     if not choices:
         return None
+    def key(c):
+        return None if c is None else sorted(c)
+
     k = len(choices)
-    while k > 1 and sorted(choices[k - 2]) == sorted(choices[-1]):
+    while k > 1 and key(choices[k - 2]) == key(choices[-1]):
         k -= 1
     return k
 

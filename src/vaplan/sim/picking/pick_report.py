@@ -16,6 +16,12 @@ def _restarts(s: dict) -> str:
     return f"{r.get('data', 0)} in the data phase, {r.get('levels', 0)} in the level trials"
 
 
+def _choice(fit: dict) -> str:
+    if fit.get("choice") is None:
+        return html.escape(f"none: {fit.get('plan_error', 'no plan')}")
+    return html.escape(", ".join(fit["choice"]) or "all manual")
+
+
 def _learning(s: dict) -> str:
     """The learning analysis: per round the predicted cost curves and the VAP+ choice."""
     rounds = s.get("learning") or []
@@ -24,10 +30,11 @@ def _learning(s: dict) -> str:
     stable = s.get("learning_stable_from") or {}
     parts = ["<h2>Learning: the fit after each data round (section 6.2, Figs. 6.3/6.4 layout)</h2>"]
     for window, title in (("this_round", "from that round's trials"), ("cumulative", "from every round so far")):
-        curves = {f"trial {e['round']}": list(enumerate(e[window]["predicted"])) for e in rounds}
+        curves = {f"trial {e['round']}": list(enumerate(e[window]["predicted"])) for e in rounds
+                  if e[window]["predicted"] is not None}
         rows = "".join(
             f"<tr><td>{e['round']}</td><td>{e[window]['optimal_level']}</td>"
-            f"<td>{html.escape(', '.join(e[window]['choice']) or 'all manual')}</td>"
+            f"<td>{_choice(e[window])}</td>"
             + "".join(f"<td>{_fmt(e[window]['manual_success'].get(k), 2)} / {_fmt(e[window]['manual_time'].get(k))}</td>"
                       for k in sorted(e[window]["manual_success"]))
             + "</tr>" for e in rounds)
