@@ -17,7 +17,9 @@ import hashlib
 import io
 import json
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -67,7 +69,7 @@ def file_hash(path: str) -> str:
     for p in paths:
         check_regular(p)  # never hash /dev/zero or wait on a FIFO
         with open(p, "rb") as fh:
-            for block in iter(lambda fh=fh: fh.read(1 << 20), b""):
+            for block in iter(partial(fh.read, 1 << 20), b""):
                 h.update(block)
     return h.hexdigest()
 
@@ -249,8 +251,8 @@ def _read_parquet(path: str):
         elif c in ("trial_index", "level") and pa.types.is_floating(t):
             v = a.to_numpy(zero_copy_only=False)
             bad = ~np.isnan(v) & (v != np.floor(v))
-            for i in np.flatnonzero(bad):
-                type_errors.setdefault(int(i), f"{c}: must be an integer, got {v[i]!r}")
+            for i in np.flatnonzero(bad).tolist():
+                type_errors.setdefault(i, f"{c}: must be an integer, got {v[i]!r}")
             a = pa.array(np.where(np.isnan(v) | bad, 0, v).astype(np.int64), mask=np.isnan(v) | bad)
         cols[c] = a
     n = tbl.num_rows
@@ -280,7 +282,7 @@ def _read_rosbag1(path: str, topic: str):
                 if conn.msgtype not in ("vaplan_msgs/msg/Event", "std_msgs/msg/String"):
                     raise InputError(f"topic {topic} carries {conn.msgtype}, not vaplan_msgs/Event or "
                                      "std_msgs/String", source=path)
-                msg = reader.deserialize(data, conn.msgtype)
+                msg: Any = reader.deserialize(data, conn.msgtype)
                 if conn.msgtype == "std_msgs/msg/String":
                     texts.append(msg.data)
                 elif msg.kind == "execution":
@@ -313,7 +315,7 @@ def _read_rosbag(path: str, topic: str = DEFAULT_TOPIC):
             for conn, _t, data in reader.messages(connections=conns):
                 if conn.msgtype != "std_msgs/msg/String":
                     raise InputError(f"topic {topic} carries {conn.msgtype}, not std_msgs/msg/String", source=path)
-                msg = typestore.deserialize_cdr(data, conn.msgtype)
+                msg: Any = typestore.deserialize_cdr(data, conn.msgtype)
                 texts.append(msg.data)
     except InputError:
         raise
@@ -349,11 +351,10 @@ def read_events(path: str, *, fmt: str | None = None, task=None, topic: str = DE
     fmt = fmt or detect_format(path)
     if fmt not in FORMATS:
         raise InputError(f"unknown format {fmt!r} (one of {', '.join(FORMATS)})", source=path)
-    reader = {"csv": _read_csv, "jsonl": _read_jsonl, "parquet": _read_parquet}.get(fmt)
     if fmt == "rosbag":
         cols, rows, te, raw = _read_rosbag(path, topic)
     else:
-        cols, rows, te, raw = reader(path)
+        cols, rows, te, raw = {"csv": _read_csv, "jsonl": _read_jsonl, "parquet": _read_parquet}[fmt](path)
     table, rejects = normalize(cols, rows=rows, task=task, source=path, type_errors=te, raw_text=raw)
     return table, rejects, len(rows), fmt
 
@@ -368,6 +369,7 @@ def import_file(
     progress: bool | Stages = False,
     task_id: str | None = None,
     strict: bool = False,
+    on_chunk: Callable[[int, int], None] | None = None,
 ) -> ImportSummary:
     """Import one log file into ``store`` in one transaction (idempotent by the file's content hash).
 
@@ -393,6 +395,9 @@ def import_file(
     strict : bool, default False
         All or nothing: with any rejected row nothing is written (the summary lists the rejects,
         ``added`` is 0 and the file is not recorded, so importing it again finds them again).
+    on_chunk : callable, optional
+        ``on_chunk(loaded, total)`` after each chunk of rows is loaded, before the commit
+        (:meth:`TrialStore.add_table`).
 
     Returns
     -------
@@ -406,7 +411,7 @@ def import_file(
         For an unknown format or an unreadable file.
     """
     return import_files(store, [path], task=task, fmt=fmt, topic=topic, progress=progress, task_id=task_id,
-                        strict=strict)[0]
+                        strict=strict, on_chunk=on_chunk)[0]
 
 
 def import_files(
@@ -419,6 +424,7 @@ def import_files(
     progress: bool | Stages = False,
     task_id: str | None = None,
     strict: bool = False,
+    on_chunk: Callable[[int, int], None] | None = None,
 ) -> list[ImportSummary]:
     """Import log files into ``store`` (:func:`import_file` for each, one transaction per file).
 
@@ -448,7 +454,7 @@ def import_files(
         try:
             out.append(store.add_table(
                 r.table, file=r.path, file_hash=r.digest, format=r.fmt, rows_read=r.rows, rejects=r.rejects,
-                task=task, task_id=task_id,
+                task=task, task_id=task_id, on_chunk=on_chunk,
                 progress=r.bar if r.bar.enabled else progress,  # the row count decides when the size did not
             ))
         finally:
