@@ -27,6 +27,7 @@ prices ``home`` from those times. After the return the workspace is laid out aga
 the condition, as an experimenter resets the items after a hard fault), so restarted picks are
 independent attempts, the assumption of the geometric restart the model makes. A trial that reaches :data:`MAX_RESTARTS` failures ends as an
 abort (counted in the summary's ``capped``).
+
 5. **compare** (:func:`vaplan.data.compare`): predicted vs measured per level, Tables 6.3/6.4; beside
    the time to finish, each level's *first pass* in the thesis' measure (its Ch. 6 trials end at the
    first grasp outcome or hard fault: "a success is registered, otherwise a failure, and the
