@@ -17,7 +17,7 @@ import pytest
 
 import vaplan
 from vaplan.cli import main
-from vaplan.data import open_store, synth
+from vaplan.data import fit, open_store, synth
 from vaplan.data.store import SCHEMA_VERSION
 from vaplan.errors import InputError
 
@@ -267,27 +267,38 @@ def test_unknown_names_in_trial_rows_suggest_the_nearest(capsys, tmp_path, chain
 
 
 def test_degenerate_thesis_attribution_fit_is_flagged(capsys, tmp_path, examples_dir):
+    """The shipped disinfection log: its trials go on after every fault until they finish, so the
+    thesis attribution charges every module of every failed pass and E(start) collapses (flagged)."""
+    db = tmp_path / "t.db"
+    task = examples_dir / "disinfection.yaml"
+    code, _, err = run(capsys, "trials", "import", examples_dir / "trials" / "disinfection_trials.csv", "--store", db,
+                       "--task", task)
+    assert code == 0, err
+    code, _, err = run(capsys, "fit", task, "--store", db, "--attribution", "thesis", "-o", tmp_path / "t.yaml")
+    assert code == 0 and "looks degenerate" in err and "--attribution local" in err
+    code, _, err = run(capsys, "fit", task, "--store", db, "-o", tmp_path / "l.yaml")
+    assert code == 0 and "looks degenerate" not in err
+
+
+def test_thesis_attribution_collapses_e_on_trials_that_end_at_a_fault(tmp_path, examples_dir):
     """Trials whose faults end them (the thesis' setting: the disinfection task without its failure
-    transitions): the thesis attribution blames every earlier module and E(start) collapses."""
-    from vaplan.data import write_events
-    from vaplan.model import task_to_dict, write_task
+    transitions): the thesis attribution blames every earlier module (the fixed start is not a
+    module and keeps p = 1), and E(start) falls to a few per cent of the skeleton's."""
+    from vaplan.model import task_to_dict
 
     doc = task_to_dict(vaplan.load_task(examples_dir / "disinfection.yaml"))
     for node in doc["nodes"].values():
         for mode in node.values():
             for g in mode.get("groups", [mode]) if isinstance(mode, dict) else ():
                 g.pop("failure_to", None)
-    task = tmp_path / "aborts.yaml"
-    write_task(vaplan.parse_task(doc), task)
-    log = tmp_path / "aborts.csv"
-    write_events(synth(vaplan.load_task(task), trials=280, operators=7, seed=2024, recovery=True), str(log))
-    db = tmp_path / "t.db"
-    code, _, err = run(capsys, "trials", "import", log, "--store", db, "--task", task)
-    assert code == 0, err
-    code, _, err = run(capsys, "fit", task, "--store", db, "--attribution", "thesis", "-o", tmp_path / "t.yaml")
-    assert code == 0 and "looks degenerate" in err and "--attribution local" in err
-    code, _, err = run(capsys, "fit", task, "--store", db, "-o", tmp_path / "l.yaml")
-    assert code == 0 and "looks degenerate" not in err
+    task = vaplan.parse_task(doc)
+    ev = synth(task, trials=280, operators=7, seed=2024, recovery=True)
+    local = fit(task, ev, warn=False).task
+    thesis = fit(task, ev, attribution="thesis", warn=False).task
+    e0 = vaplan.optimum(task).expected_cost
+    assert 0.5 * e0 < vaplan.optimum(local).expected_cost < 2 * e0
+    assert vaplan.optimum(thesis).expected_cost < 0.1 * e0
+    assert thesis.nodes["S"].modes["fixed"].groups[0].outcomes[0].p == 1
 
 
 @pytest.mark.parametrize("kw, error", [
