@@ -30,10 +30,10 @@ SRC = ROOT / "src" / "vaplan"
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("errors",),
     ("_checks", "_files", "_json", "_process", "_text", "_urls"),
-    ("model", "vision", "control", "rosfuse", "plots"),
+    ("model", "vision", "control", "rosfuse", "plots", "parallel"),
     ("engine", "testing"),
     ("planners",),
-    ("vaplan", "parallel"),
+    ("vaplan",),
     ("data",),
     ("analysis",),
     ("runtime",),
@@ -44,19 +44,11 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 )
 
 #: Modules that belong to another unit, each: why they are separate files.
-PART_OF: dict[str, tuple[str, str]] = {
-    "_dask_plugins": ("parallel", "parallel's Dask worker plugins subclass distributed's WorkerPlugin, so "
-                                  "they load with Dask, not with vaplan.parallel"),
-}
+PART_OF: dict[str, tuple[str, str]] = {}
 
 #: Known violations, each (importing unit, imported unit): why. Empty it as they are fixed; an entry
 #: that no longer occurs fails the test, so the list never outlives its reason.
-KNOWN: dict[tuple[str, str], str] = {
-    # parallel.warm_up loads the compiled kernels of analysis (sensitivity, uncertainty) and the
-    # executive's modules of sim.runner in each worker, lazily; analysis.sweep and sim import parallel.
-    ("parallel", "analysis"): "parallel.warm_up runs the analysis kernels once per worker (cycle with analysis.sweep)",
-    ("parallel", "sim"): "parallel.warm_up imports sim.runner for simulate's jobs (cycle with sim)",
-}
+KNOWN: dict[tuple[str, str], str] = {}
 
 
 @dataclass(frozen=True)

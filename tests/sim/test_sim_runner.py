@@ -6,6 +6,7 @@ import json
 import math
 import os
 import pathlib
+import re
 
 import numpy as np
 import pytest
@@ -128,11 +129,13 @@ def test_cli_simulate_json_and_store(tmp_path, capsys):
     assert out["level"] == 2 and out["trials"] == 400 and abs(out["z"]) <= 4.5
     assert out["predicted"] == pytest.approx(vaplan.levels(vaplan.load_task(f)).levels[2].expected_cost)
     code = main(["simulate", f, "--optimal", "--trials", "50", "--operators", "2", "--store", str(db)])
-    text = capsys.readouterr().out
+    cap = capsys.readouterr()
+    text = cap.out
     assert code == 0 and "predicted E(start)" in text and "measured mean trial cost" in text
+    run_id = re.search(r"\(run ([^)]+)\) written to ", cap.err).group(1)
     with SQLiteRecorder(db) as rec:
         assert len(rec.trials()) == 450
-        assert {e["operator"] for e in rec.events() if e["trial_id"].startswith("sim-" + text.split("run ")[-1][:10])} \
+        assert {e["operator"] for e in rec.events() if e["trial_id"].startswith("sim-" + run_id[:10])} \
             == {"op1", "op2"}
     from vaplan.data import open_store
 

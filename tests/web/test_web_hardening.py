@@ -13,7 +13,9 @@ import vaplan
 from vaplan.errors import InputError
 from vaplan.web import create_app
 
-OTHER = CHAIN.replace("name: chain", "name: other")
+#: Another task: its own name and graph (the goal is node ``done``), so the store tells their trials apart.
+OTHER = CHAIN.replace("name: chain", "name: other").replace("to: g,", "to: done,").replace("  g: {goal: true}",
+                                                                                          "  done: {goal: true}")
 
 
 def _task(text=CHAIN):
