@@ -80,3 +80,38 @@ def test_unreadable_and_non_utf8(tmp_path):
     p.write_bytes(b"<SERIAL>\n<COM>/dev/\xff\n")
     with pytest.raises(InputError, match=r"bad.cfg: line 2: not valid UTF-8"):
         load_config(p)
+
+
+PERIP = "<PERIP>\n<PERIP_NAME>b\n<NUM_READINGS>{}\n<DATA_TYPES>2\n"
+CONTROL = "<CONTROL>\n<DEVICE_NAME>r\n<NUM_PARAMETERS>{}\n<DATA_TYPES>2\n"
+
+
+@pytest.mark.parametrize("digits", [11, 4301, 5000])
+@pytest.mark.parametrize("text, line, key", [
+    ("<SERIAL>\n<COM>/dev/x\n<BAUD>{}\n", 3, "<BAUD>"),
+    (SERIAL + PERIP, 6, "<NUM_READINGS>"),
+    (SERIAL + CONTROL, 6, "<NUM_PARAMETERS>"),
+])
+def test_integers_of_any_length_are_one_short_error(text, line, key, digits):
+    value = "9" * digits
+    with pytest.raises(InputError) as info:
+        parse_config(text.format(value), source="robot.cfg")
+    msg = str(info.value)
+    assert msg.startswith(f"robot.cfg: line {line}: {key} must be") and "\n" not in msg, msg
+    assert len(msg) < 200, msg  # the value is shown cut, not echoed whole
+
+
+def test_leading_zeros_and_the_largest_values_still_parse():
+    cfg = parse_config(f"<SERIAL>\n<COM>/dev/x\n<BAUD>{'0' * 5000}{2**31 - 1}\n" + PERIP.format("0032").replace(
+        "<DATA_TYPES>2", "<DATA_TYPES>" + ",".join("2" * 32)))
+    assert cfg.serial.baud == 2**31 - 1 and len(cfg.peripherals[0].data_types) == 32
+
+
+def test_the_cli_says_one_line_for_a_huge_count(tmp_path, capsys):
+    from vaplan.cli import main
+
+    p = tmp_path / "robot.cfg"
+    p.write_text(SERIAL + PERIP.format("1" * 5000))
+    assert main(["rosfuse", "send", str(p), "--control", "x", "1"]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith(f"vaplan: error: {p}: line 6: <NUM_READINGS> must be"), err

@@ -36,6 +36,8 @@ from vaplan.rosfuse.protocol import MAX_MEMBERS, NAME_RE, TYPE_NAMES, Declaratio
 
 #: Largest configuration file read (bytes).
 MAX_CONFIG_BYTES = 1 << 20
+#: Largest ``<BAUD>`` accepted (a C ``int``, what serial port APIs take).
+MAX_BAUD = 2**31 - 1
 
 __all__ = ["SerialConfig", "Config", "parse_config", "load_config"]
 
@@ -106,6 +108,25 @@ class _Section:
     last_key: str | None = None
 
 
+def _integer(text: str, lo: int, hi: int) -> int | None:
+    """``text`` as a decimal integer in ``[lo, hi]``, else None -- decided on the digits, so a value
+    of any length is refused without converting it (Python refuses past 4,300 digits)."""
+    digits = text.strip()
+    if not re.fullmatch(r"[0-9]+", digits):
+        return None
+    digits = digits.lstrip("0") or "0"
+    if len(digits) > len(str(hi)):
+        return None
+    value = int(digits)
+    return value if lo <= value <= hi else None
+
+
+def _shown(text: str, limit: int = 40) -> str:
+    """``text`` for an error message: stripped, quoted and cut to ``limit`` characters."""
+    text = text.strip()
+    return repr(text) if len(text) <= limit else f"{text[:limit]!r}... ({len(text):,} characters)"
+
+
 def _split_list(value: str) -> list[str]:
     return [p.strip() for p in value.split(",")] if value.strip() else []
 
@@ -122,18 +143,20 @@ def _finish(sec: _Section, source: str) -> tuple[str, SerialConfig | tuple[Decla
         if not port.strip():
             raise err("<COM> is empty", port_line)
         baud_line, baud = sec.keys["BAUD"]
-        if not re.fullmatch(r"[0-9]+", baud.strip()) or int(baud) <= 0:
-            raise err(f"<BAUD> must be a positive integer, got {baud.strip()!r}", baud_line)
-        return "SERIAL", SerialConfig(port.strip(), int(baud))
+        rate = _integer(baud, 1, MAX_BAUD)
+        if rate is None:
+            raise err(f"<BAUD> must be a positive integer up to {MAX_BAUD}, got {_shown(baud)}", baud_line)
+        return "SERIAL", SerialConfig(port.strip(), rate)
     name_key, num_key = ("DEVICE_NAME", "NUM_PARAMETERS") if sec.kind == "CONTROL" else ("PERIP_NAME", "NUM_READINGS")
     name_line, name = sec.keys[name_key]
     name = name.strip()
     if not NAME_RE.match(name):
         raise err(f"<{name_key}> {name!r} must match [A-Za-z_][A-Za-z0-9_]* (at most 31 characters)", name_line)
     num_line, num = sec.keys[num_key]
-    if not re.fullmatch(r"[0-9]+", num.strip()) or not 1 <= int(num) <= MAX_MEMBERS:
-        raise err(f"<{num_key}> must be an integer from 1 to {MAX_MEMBERS}, got {num.strip()!r}", num_line)
-    n = int(num)
+    count = _integer(num, 1, MAX_MEMBERS)
+    if count is None:
+        raise err(f"<{num_key}> must be an integer from 1 to {MAX_MEMBERS}, got {_shown(num)}", num_line)
+    n = count
     types_line, types_text = sec.keys["DATA_TYPES"]
     codes = _split_list(types_text)
     for c in codes:
