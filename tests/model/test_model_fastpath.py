@@ -307,3 +307,17 @@ def test_costs_adding_up_past_the_largest_float_are_refused_on_the_fast_path(tmp
     assert fast is not None and fast.total_cost == float("inf")  # the compiled reader took it
     with pytest.raises(TaskFormatError, match="add up past the largest float"):
         vaplan.load_task(path)
+
+
+@pytest.mark.parametrize("literal", ["9" * 400, "-" + "9" * 400, "9" * 5000, "1e400"])
+def test_numbers_past_the_float_range_in_a_large_file_are_one_line(tmp_path, capsys, literal):
+    from vaplan.cli import main
+
+    text = GOOD.replace('"cost": 5', f'"cost": {literal}', 1)
+    assert text != GOOD
+    path = tmp_path / "big.json"
+    path.write_text(text + " " * _fast.MIN_BYTES)  # past the size where the fast reader is tried
+    assert main(["check", str(path)]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and f"{path}: nodes.a.manual.cost: must be a finite number, got " in err[0], err
+    assert len(err[0]) < 300
