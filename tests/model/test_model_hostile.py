@@ -204,3 +204,18 @@ def test_control_characters_never_reach_the_terminal(tmp_path, capsys):
         out = got.out + got.err
         assert "owned" in out or "orphan" in out, (cmd, out)
         assert "\x1b" not in out and "\u202e" not in out, (cmd, out)
+
+
+def test_a_reused_anchor_is_plain_yaml_and_prints_nothing(tmp_path, capsys):
+    import warnings
+
+    # YAML lets an anchor be defined again; an alias names the latest one (no warning from the parser)
+    text = GOOD.replace("cost: 2,", "cost: &c 7,").replace("cost: 5,", "cost: &c 2,").replace("cost: 1,", "cost: *c,")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        task = vaplan.loads_task(text, warn=False)
+    assert task.nodes["b"].modes["autonomous"].cost == 2
+    code, err = _check(tmp_path, capsys, text)
+    assert code == 0 and err == [], err
+    code, err = _check(tmp_path, capsys, "&a <<: *a\n&a " + GOOD)  # what a fuzzer found
+    assert code == 2 and len(err) == 1 and err[0].startswith("vaplan: error: ") and "line 1" in err[0], err

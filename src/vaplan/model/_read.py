@@ -319,6 +319,7 @@ def parse_yaml(text: str, source: str, *, deadline: float | None = None,
     yaml = YAML(typ="safe", pure=True)
     yaml.version = (1, 2)
     yaml.Parser = _budget_parser()
+    yaml.composer.warn_double_anchors = False  # YAML allows it: an alias names the latest anchor
     limit = MAX_YAML_EVENTS if max_events is None else max_events
     yaml.vaplan_budget = [limit, limit, deadline]
     try:
