@@ -13,6 +13,7 @@ import sys
 
 import pytest
 
+from support import require
 from vaplan.cli import main
 
 PICK = os.path.join(os.path.dirname(__file__), "..", "..", "examples", "pick_and_place_vap.yaml")
@@ -79,6 +80,32 @@ def test_a_write_that_fails_half_way_is_one_line_and_leaves_nothing(tmp_path, st
     one_line(p.returncode, p.stderr, "cannot write: File too large")
     assert os.path.basename(args[-1]) in p.stderr
     assert list(out.iterdir()) == []  # neither the target nor a temporary file
+
+
+#: ``sh -c SMALL_DISK DIR CMD...``: mounts a 64 KiB tmpfs on DIR in a mount namespace of its own
+#: (nothing outside sees it), runs CMD, then lists what is left in DIR after a ``--left--`` line.
+SMALL_DISK = 'mount -t tmpfs -o size=64k vaplan-full "$0" || exit 99; "$@"; rc=$?; echo --left--; ls -A "$0"; exit $rc'
+
+
+def _on_small_disk(where, *cmd: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["unshare", "-rm", "sh", "-c", SMALL_DISK, str(where), *cmd], capture_output=True,
+                          text=True, timeout=300)
+
+
+@pytest.mark.parametrize("argv", [
+    ["trials", "export", "--store", "{store}", "-o", "{out}/events.csv"],
+    ["trials", "export", "--store", "{store}", "-o", "{out}/events.parquet"],
+    ["trials", "synth", PICK, "--trials", "2000", "-o", "{out}/synth.jsonl"],
+])
+def test_a_full_disk_is_one_line_and_leaves_nothing(tmp_path, store, argv):
+    out = tmp_path / "disk"
+    out.mkdir()
+    require(_on_small_disk(out, "true").returncode == 0, "a private tmpfs mount (unshare -rm)")
+    args = [a.format(store=store, out=out) for a in argv]
+    p = _on_small_disk(out, sys.executable, "-m", "vaplan", *args)
+    one_line(p.returncode, p.stderr, "cannot write: No space left on device")
+    assert os.path.basename(args[-1]) in p.stderr
+    assert p.stdout.split("--left--\n")[-1] == ""  # neither the target nor a temporary file
 
 
 @pytest.mark.parametrize("name", [
