@@ -248,3 +248,21 @@ def test_formula_like_cells_are_quoted_on_export_and_round_trip(capsys, tmp_path
         again = st.events().to_pylist()
     key = ("trial_id", "operator", "condition", "node", "mode", "start", "end", "result")
     assert [tuple(e[k] for k in key) for e in again] == [tuple(e[k] for k in key) for e in stored]
+
+
+# -- control characters in trial fields and file names ----------------------------------------------------------
+def test_control_characters_in_trial_fields_never_reach_the_terminal(capsys, tmp_path):
+    import re
+
+    raw = re.compile("[\x00-\x08\x0b-\x1f\x7f-\x9f\u2028\u2029\u202a-\u202e]")
+    f = _csv(tmp_path, [GOOD_ROW, "t2,ana,c,1,a,A,\x1b[2Jmanual,0,1,success,b,1",
+                        "t3,\u202eana,c,1,a,A,manual,0,1,success,b,1"], "a\nb\x1b[31m.csv")
+    db = tmp_path / "s.db"
+    code, out, err = run(capsys, "trials", "import", f, "--store", db)
+    assert code == 0 and "2 added" in out and "1 rejected" in out, (out, err)
+    assert "unknown mode '\\x1b[2Jmanual'" in out and "a\\nb\\x1b[31m.csv" in out, out
+    code, out2, err2 = run(capsys, "trials", "import", f, "--store", db)  # already imported
+    code, out3, err3 = run(capsys, "trials", "export", "--store", db, "-o", tmp_path / "e\x1b[2J.csv")
+    assert code == 0 and "e\\x1b[2J.csv: 2 events" in err3, err3
+    for text in (out, err, out2, err2, out3, err3):
+        assert not raw.search(text.replace("\n", "")), repr(text)
