@@ -9,13 +9,11 @@ import pathlib
 
 import pytest
 
+import vaplan.sim  # noqa: F401 - sets MUJOCO_GL (offscreen rendering) before any test imports MuJoCo
 from support import require
 from support.postgres import ServerError, postgres_server
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
-
-# Kept for tests that call it by this name: skip when missing locally, fail in CI.
-require_service = require
 
 
 @pytest.fixture(scope="session")

@@ -4,7 +4,6 @@ worker killed mid-sweep rescheduled by Dask without losing or duplicating a resu
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import pathlib
@@ -16,7 +15,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import vaplan
-from support import require as require_service
+from support import require_module
 from vaplan import parallel as P
 from vaplan.analysis import sweep as S
 from vaplan.analysis import uncertainty
@@ -44,7 +43,7 @@ def _same(a, b):
 
 
 def _need_distributed():
-    require_service(importlib.util.find_spec("distributed") is not None, "dask.distributed")
+    require_module("distributed", hint="pip install 'vaplan[dask]'")
 
 
 @settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -99,7 +98,7 @@ from vaplan import parallel
 def faults():
     f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
     for _ in range(50):
-        a = np.ones(1 << 19)  # 4 MB, freed again
+        a = np.ones(1 << 18)  # 2 MB, freed again (under numpy's 4 MB huge-page threshold)
         del a
     return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0
 before = faults()
@@ -111,8 +110,10 @@ print(json.dumps([before, restored, faults()]))
 
 @pytest.mark.parametrize("env", ["65536", None])
 def test_restore_malloc_undoes_dasks_trim_threshold(env):
-    """With Dask's MALLOC_TRIM_THRESHOLD_ every 4 MB array faults its pages in again; after
-    restore_malloc (which warm_up calls on every worker) a reused one does not."""
+    """With Dask's MALLOC_TRIM_THRESHOLD_ every 2 MB array faults its pages in again; after
+    restore_malloc (which warm_up calls on every worker) a reused one does not. (Arrays of 4 MB and
+    more get huge pages when the mapping happens to be aligned, which depends on what else the
+    process has mapped, so they would make the count a matter of luck.)"""
     import subprocess
     import sys
 
@@ -123,7 +124,7 @@ def test_restore_malloc_undoes_dasks_trim_threshold(env):
     before, restored, after = json.loads(out.stdout)
     assert restored is (env is not None)
     if env is not None:
-        assert before > 10_000  # 50 x 1,024 pages
+        assert before > 10_000  # 50 x 512 pages
     assert after < 100
 
 

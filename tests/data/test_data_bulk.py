@@ -214,7 +214,7 @@ def test_progress_bars_on_a_terminal_only(tmp_path, chain_path):
     # not a terminal: no bar, only the summary
     p = subprocess.run([sys.executable, "-m", "vaplan", "fit", chain_path, "--store", db, "-o", "f2.yaml"],
                        cwd=tmp_path, capture_output=True, text=True)
-    assert p.returncode == 0 and "loading events" not in p.stderr and "fitted from 60000 events" in p.stderr
+    assert p.returncode == 0 and "loading events" not in p.stderr and "fitted task (from 60000 events) written to f2.yaml" in p.stderr
 
 
 @settings(max_examples=25, deadline=None)

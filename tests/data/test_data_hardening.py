@@ -10,7 +10,6 @@ import sqlite3
 import subprocess
 import sys
 import threading
-import time
 
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -19,6 +18,7 @@ import pytest
 import vaplan
 from vaplan.cli import main
 from vaplan.data import open_store, synth
+from vaplan.data.store import SCHEMA_VERSION
 from vaplan.errors import InputError
 
 HEADER = "trial_id,operator,condition,trial_index,node,subtask,mode,start,end,result,next_node,level"
@@ -123,11 +123,11 @@ def test_concurrent_import_past_the_timeout_is_one_line(tmp_path, chain_task):
     holder.execute("BEGIN IMMEDIATE")
     try:
         st = open_store(db, busy_timeout=0.2)
-        t0 = time.monotonic()
+        with st.engine.connect() as con:  # the writer waits 0.2 s for the lock, not the default minute
+            assert con.exec_driver_sql("PRAGMA busy_timeout").scalar() == 200
         with pytest.raises(InputError, match="locked") as info:
             st.add_events([{"trial_id": "t", "node": "a", "subtask": "A", "mode": "manual", "start": 0,
                             "end": 1, "result": "success", "next_node": "b"}], task=chain_task)
-        assert time.monotonic() - t0 < 30
         assert "\n" not in str(info.value)
         st.close()
     finally:
@@ -251,7 +251,7 @@ def test_an_old_store_migrates_in_place(tmp_path, chain_task):
     assert st.events(task=chain_task).num_rows == st.count()  # trials of unknown task are kept
     st.close()
     with sqlite3.connect(db) as c:
-        assert c.execute("SELECT value FROM meta WHERE key = 'schema'").fetchone() == ("2",)
+        assert c.execute("SELECT value FROM meta WHERE key = 'schema'").fetchone() == (str(SCHEMA_VERSION),)
         assert c.execute("SELECT name FROM sqlite_master WHERE name = 'trial_tasks'").fetchone()
 
 
@@ -267,10 +267,22 @@ def test_unknown_names_in_trial_rows_suggest_the_nearest(capsys, tmp_path, chain
 
 
 def test_degenerate_thesis_attribution_fit_is_flagged(capsys, tmp_path, examples_dir):
+    """Trials whose faults end them (the thesis' setting: the disinfection task without its failure
+    transitions): the thesis attribution blames every earlier module and E(start) collapses."""
+    from vaplan.data import write_events
+    from vaplan.model import task_to_dict, write_task
+
+    doc = task_to_dict(vaplan.load_task(examples_dir / "disinfection.yaml"))
+    for node in doc["nodes"].values():
+        for mode in node.values():
+            for g in mode.get("groups", [mode]) if isinstance(mode, dict) else ():
+                g.pop("failure_to", None)
+    task = tmp_path / "aborts.yaml"
+    write_task(vaplan.parse_task(doc), task)
+    log = tmp_path / "aborts.csv"
+    write_events(synth(vaplan.load_task(task), trials=280, operators=7, seed=2024, recovery=True), str(log))
     db = tmp_path / "t.db"
-    task = examples_dir / "disinfection.yaml"
-    code, _, err = run(capsys, "trials", "import", examples_dir / "trials" / "disinfection_trials.csv", "--store", db,
-                       "--task", task)
+    code, _, err = run(capsys, "trials", "import", log, "--store", db, "--task", task)
     assert code == 0, err
     code, _, err = run(capsys, "fit", task, "--store", db, "--attribution", "thesis", "-o", tmp_path / "t.yaml")
     assert code == 0 and "looks degenerate" in err and "--attribution local" in err

@@ -1,6 +1,7 @@
 """End-to-end tests in a real browser: Debian's chromium driven by Playwright.
 
-Skipped when /usr/bin/chromium is missing, unless VAPLAN_REQUIRE_SERVICES=1 (then they fail).
+Skipped when /usr/bin/chromium is missing, unless VAPLAN_REQUIRE_SERVICES=1 (then they fail: see
+``support.require``).
 Screenshots go to test-artifacts/ (gitignored).
 """
 
@@ -9,10 +10,12 @@ import pathlib
 import shutil
 import tempfile
 
+import httpx
 import pytest
 
 import vaplan
-from support import require_module
+from support import require, require_module, wait_until
+from vaplan.export.graph import to_svg
 from vaplan.web import create_app, start_in_thread
 
 CHROMIUM = "/usr/bin/chromium"
@@ -20,10 +23,7 @@ ARGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--
         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 ART = pathlib.Path(__file__).resolve().parents[2] / "test-artifacts"
 
-if not os.path.exists(CHROMIUM):
-    if os.environ.get("VAPLAN_REQUIRE_SERVICES") == "1":
-        raise RuntimeError(f"{CHROMIUM} is missing and VAPLAN_REQUIRE_SERVICES=1")
-    pytest.skip(f"{CHROMIUM} is not installed", allow_module_level=True)
+require(os.path.exists(CHROMIUM), f"{CHROMIUM} (apt-get install chromium)")
 sync_api = require_module("playwright.sync_api")
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(120)]
@@ -151,12 +151,8 @@ def test_reconnect_restores_view_and_drop_holds(browser, server):
     page.wait_for_selector("#prompt-body:not([hidden])")
     prompt = console.run.snapshot()["prompt"]
     page.close()  # the browser connection drops: the executive holds
-    import time
-
-    end = time.monotonic() + 10
-    while console.run.snapshot()["status"] != "holding" and time.monotonic() < end:
-        time.sleep(0.05)
-    assert console.run.snapshot()["status"] == "holding" and "hold" in console.run.robot.calls
+    wait_until(lambda: console.run.snapshot()["status"] == "holding", timeout=10, what="the hold on disconnect")
+    assert "hold" in console.run.robot.calls
     page2, errors = _open(browser, url + "/#run")
     page2.wait_for_selector("#hold-banner:not([hidden])")
     assert page2.get_attribute("#prompt-card", "data-prompt") == prompt["id"]
@@ -241,5 +237,53 @@ def test_run_page_adaptive_proposal_approve(browser, server):
     page.click("#btn-stop")
     page.wait_for_selector("#mode-indicator[data-mode='idle']", timeout=20000)
     assert console.run.executive.policy.proposals[-1][1] == "approved"
+    assert not errors
+    page.close()
+
+
+# -- the task graph under the selected level --------------------------------------------------------
+def test_the_graph_endpoint_draws_the_levels_plan(server):
+    _, server = server
+    ladder = vaplan.levels(_task())
+    with httpx.Client(base_url=server) as c:
+        task_id = c.get("/api/tasks").json()["tasks"][0]["id"]
+        for lv in ladder.levels:
+            r = c.post(f"/api/tasks/{task_id}/graph.svg", json={"level": lv.level})
+            assert r.status_code == 200 and r.headers["content-type"].startswith("image/svg+xml")
+            assert r.text == to_svg(_task(), lv.autonomous)
+        r = c.post(f"/api/tasks/{task_id}/graph.svg", json={})
+        assert r.text == to_svg(_task(), ladder.optimal.autonomous)
+        changed = {"nodes.b.autonomous.next[0].p": 0.999}  # a what-if: the optimal level moves
+        r = c.post(f"/api/tasks/{task_id}/graph.svg", json={"changes": changed})
+        moved = vaplan.levels(_task().with_values(changed))
+        assert r.text == to_svg(_task().with_values(changed), moved.optimal.autonomous)
+        r = c.post(f"/api/tasks/{task_id}/graph.svg", json={"level": 9})
+        assert r.status_code == 422 and "level must be an integer in [0, 2], got 9" in r.json()["error"]
+
+
+def _shown_level(page):
+    page.wait_for_function("document.getElementById('graph').complete && document.getElementById('graph').naturalWidth > 0")
+    return int(page.get_attribute("#graph", "data-level"))
+
+
+def test_the_plan_page_draws_the_selected_level(browser, server):
+    _, server = server
+    page, errors = _open(browser, server + "/#plan")
+    page.wait_for_selector("#graph[data-level]", timeout=20000)
+    ladder = vaplan.levels(_task())
+    assert _shown_level(page) == ladder.optimal_level
+    assert page.eval_on_selector_all("#graph-level option", "els => els.length") == len(ladder.levels)
+    page.screenshot(path=str(ART / "console-plan-graph.png"), full_page=True)
+    page.select_option("#graph-level", "2")
+    page.wait_for_selector("#graph[data-level='2']")
+    assert _shown_level(page) == 2
+    # the drawing is that level's plan: the image the page shows is the server's drawing of level 2
+    svg = page.evaluate("fetch(document.getElementById('graph').src).then(r => r.text())")
+    assert svg == to_svg(_task(), ladder.levels[2].autonomous)
+    # a click in the level table selects that level for the drawing too
+    page.click("#level-table td.c[data-l='0'][data-s='P2']")
+    page.wait_for_selector("#graph[data-level='0']")
+    assert page.input_value("#graph-level") == "0"
+    page.locator("#graph-card").screenshot(path=str(ART / "console-plan-graph-level0.png"))
     assert not errors
     page.close()

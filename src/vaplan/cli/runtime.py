@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
 from vaplan._checks import check_level
@@ -56,7 +55,7 @@ def policy_spec(args, task):
 
 
 def _simulate(args) -> int:
-    from vaplan.model import load_task
+    from vaplan.cli._tasks import load_task_file as load_task
     from vaplan.planners import levels
     from vaplan.runtime import FailureHandling, open_recorder
     from vaplan.sim import simulate
@@ -86,8 +85,14 @@ def _simulate(args) -> int:
                            progress=lambda n: bar.advance(job, n), scheduler=args.scheduler)
     finally:
         rec.close()
+    from vaplan.cli._output import plural, written
+    from vaplan.data.store import redact_url
+
+    written(redact_url(args.store), f"{plural(res.trials, 'trial')} (run {res.run_id})")
     if args.json:
-        sys.stdout.write(json.dumps(res.to_dict(), indent=2) + "\n")
+        from vaplan.cli._output import print_json
+
+        print_json(res.to_dict())
         return 0
     unit = f" {task.units}" if task.units else ""
     lv = "" if res.level is None else f" level {res.level}"
@@ -96,24 +101,22 @@ def _simulate(args) -> int:
     plan = ", ".join(res.plan) or "none"
     from vaplan.cli._output import printable
 
-    print(printable(f"{task.name}: {res.policy}{lv}; autonomous: {plan}"))
+    print(printable(f"{task.name}: {res.policy}{lv}; autonomous: {plan}; seed {args.seed}"))
     capped = f", aborted at a cap {res.aborted}" if res.aborted else ""
-    print(f"  trials {res.trials} (success {res.successes}, fault {res.faults}{capped}), {res.n_events} "
-          f"executions in {res.seconds:.2f} s")
+    print(f"  trials {res.trials} (success {res.successes}, fault {res.faults}{capped}), "
+          f"{plural(res.n_events, 'execution')} in {res.seconds:.2f} s")
     if res.measured is not None:
         print(f"  measured mean trial cost {res.mean_cost:.4g}{unit} +- {res.stderr:.2g} (standard error)")
     elif res.finishes:
-        print(f"  measured mean trial cost unknown: {res.aborted} trial(s) did not finish within the caps "
+        print(f"  measured mean trial cost unknown: {plural(res.aborted, 'trial')} did not finish within the caps "
               "(--max-failures)")
     else:
         print("  measured mean trial cost never finishes")
-    pred = f"{res.predicted:.4g}{unit}   z = {res.z:+.2f}" if res.z is not None else (
-        f"{res.predicted:.4g}{unit}" if res.finishes else "never finishes")
-    print(f"  predicted E(start)       {pred}")
+    print(f"  predicted E(start)       {f'{res.predicted:.4g}{unit}' if res.finishes else 'never finishes'}")
+    if res.z is not None:
+        print(f"  z = {res.z:+.2f}                a sampling statistic, (measured - predicted) / s.e.: "
+              f"two-sided p = {res.z_p_value:.2g} under the model")
     print(f"  success probability      {res.success_probability:.4g} predicted, {res.measured_success:.4g} measured")
-    from vaplan.data.store import redact_url
-
-    print(printable(f"  recorded in {redact_url(args.store)} (run {res.run_id})"))
     return 0
 
 
@@ -141,7 +144,8 @@ def register(sub) -> None:
                    help="simulated operators with skill and learning (default 0: the file's numbers exactly)")
     p.add_argument("--store", required=True, metavar="S", help="trial store: a SQLite file or sqlite:///path")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--workers", type=_positive, default=None, help="worker processes (default: CPU count)")
+    p.add_argument("--workers", type=_positive, default=None, help="worker processes (default: one per core, at most one per 500 trials: "
+                        "up to 500 trials run in this process)")
     p.add_argument("--scheduler", metavar="ADDRESS", default=None,
                    help="run the trial chunks on an existing Dask cluster (e.g. tcp://10.0.0.5:8786)")
     p.add_argument("--duration", choices=("gamma", "exponential", "lognormal", "fixed"), default="gamma",

@@ -6,9 +6,11 @@ import dataclasses
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from vaplan._checks import clamp_probability
 from vaplan.engine import (
     CompiledTask,
     KernelArrays,
@@ -18,9 +20,18 @@ from vaplan.engine import (
     ties,
 )
 from vaplan.engine import kernels as K
+from vaplan.engine.thesis import reading
 from vaplan.model import Task
 
-__all__ = ["Level", "LevelsResult", "levels", "ladder", "is_convex", "optimal_level", "affected_sets"]
+if TYPE_CHECKING:  # pragma: no cover
+    from vaplan.planners.optimum import OptimumResult
+
+__all__ = ["Level", "LevelsResult", "levels", "ladder", "is_convex", "optimal_level", "affected_sets",
+           "OPTIMUM_MAX_REPEATED"]
+
+#: ``levels(with_optimum="auto")`` computes the global optimum unless more subtasks than this repeat
+#: at several switchable nodes (branch and bound is exact but can then take long).
+OPTIMUM_MAX_REPEATED = 16
 
 #: ``levels(method="incremental")`` scores candidates by their regions unless those cover more than this
 #: fraction of (candidates x nodes); then full evaluations in parallel are cheaper.
@@ -50,6 +61,9 @@ class Level:
     autonomous: tuple[str, ...]  # switchable subtasks run autonomously, declaration order
     expected_cost: float  # E(start); inf when the level's plan may never finish
     success_probability: float = 1.0  # P(reach a goal) under the level's plan
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "success_probability", clamp_probability(self.success_probability))
 
     def to_dict(self) -> dict:
         """One entry of ``levels`` in ``vaplan levels --json``.
@@ -89,6 +103,10 @@ class LevelsResult:
         The level with the lowest expected cost.
     convex : bool
         Whether the expected cost falls then rises along the ladder (one minimum).
+    semantics : {"finish", "thesis"}
+        The reading of the task file that produced it (:mod:`vaplan.engine.thesis`).
+    global_optimum : OptimumResult or None
+        The exact optimum over all 2^K plans, when :func:`levels` was asked for it.
     """
 
     task: str
@@ -98,6 +116,17 @@ class LevelsResult:
     levels: tuple[Level, ...]
     optimal_level: int
     convex: bool
+    semantics: str = "finish"
+    global_optimum: OptimumResult | None = dataclasses.field(default=None, repr=False)
+
+    @property
+    def greedy_gap(self) -> float | None:
+        """E of the optimal level minus the global optimum's (0 when they are equal, also when both
+        plans never finish); None without :attr:`global_optimum`."""
+        if self.global_optimum is None:
+            return None
+        a, b = self.optimal.expected_cost, self.global_optimum.expected_cost
+        return 0.0 if a == b else a - b
 
     @property
     def costs(self) -> np.ndarray:
@@ -114,8 +143,11 @@ class LevelsResult:
         -------
         dict
             Keys ``task``, ``units``, ``subtasks``, ``fixed``, ``levels`` (a list of
-            :meth:`Level.to_dict`), ``optimal_level`` and ``convex``.
+            :meth:`Level.to_dict`), ``optimal_level``, ``convex``, ``semantics``, ``global_optimum``
+            (:meth:`OptimumResult.to_dict`, ``null`` when not computed) and ``greedy_gap`` (``null``
+            when not computed, or when the plans' costs cannot be subtracted).
         """
+        gap = self.greedy_gap
         return {
             "task": self.task,
             "units": self.units,
@@ -124,6 +156,9 @@ class LevelsResult:
             "levels": [lv.to_dict() for lv in self.levels],
             "optimal_level": self.optimal_level,
             "convex": self.convex,
+            "semantics": self.semantics,
+            "global_optimum": None if self.global_optimum is None else self.global_optimum.to_dict(),
+            "greedy_gap": None if gap is None or not np.isfinite(gap) else float(gap),
         }
 
     def __repr__(self) -> str:
@@ -238,7 +273,8 @@ def _score_full(args: KernelArrays, plan, cand, start, bufs, out) -> None:
         out[ix] = o
 
 
-def levels(task: Task, *, method: str = "incremental") -> LevelsResult:
+def levels(task: Task, *, method: str = "incremental", semantics: str = "finish",
+           with_optimum: bool | str = False) -> LevelsResult:
     """Build all K+1 VAP+ levels (Alg. 3.1).
 
     Level 0 runs every switchable subtask manually. Level L+1 switches to autonomous the still-manual
@@ -252,12 +288,20 @@ def levels(task: Task, *, method: str = "incremental") -> LevelsResult:
     method : {"incremental", "naive"}, default "incremental"
         ``incremental`` re-evaluates only the nodes a candidate's switch can affect; ``naive``
         re-evaluates the whole graph for every candidate (the plain reading of Alg. 3.1).
+    semantics : {"finish", "thesis"}, default "finish"
+        The reading of the file (see :func:`vaplan.expected_cost`): ``thesis`` ends every failure
+        at a constant cost, as Eq. 3.11-3.15 are printed (:mod:`vaplan.engine.thesis`).
+    with_optimum : bool or "auto", default False
+        Also compute the exact global optimum (:func:`vaplan.optimum`) for
+        :attr:`LevelsResult.global_optimum` and the greedy gap; ``"auto"`` does so unless more than
+        :data:`OPTIMUM_MAX_REPEATED` subtasks repeat at several switchable nodes (what ``vaplan
+        levels`` does).
 
     Returns
     -------
     LevelsResult
-        The K+1 levels, the optimal level and whether the curve is convex; ``to_dict()`` is the
-        JSON of ``vaplan levels --json``.
+        The K+1 levels, the optimal level and whether the curve is convex; with
+        ``with_optimum="auto"``, ``to_dict()`` is the JSON of ``vaplan levels --json``.
 
     Examples
     --------
@@ -275,7 +319,20 @@ def levels(task: Task, *, method: str = "incremental") -> LevelsResult:
     # ancestors have single-group modes) or re-evaluated on their ancestor sets, or, when those regions
     # cover most of the graph, by full evaluations over threads; the winner's level cost is always
     # re-evaluated, never extrapolated.
-    return _result(task, ladder(compile_task(task), method=method))
+    if with_optimum not in (True, False, "auto"):
+        from vaplan.errors import PlanError
+
+        raise PlanError(f"with_optimum must be True, False or 'auto', got {with_optimum!r}")
+    given = task
+    task = reading(task, semantics)
+    ct = compile_task(task)
+    res = _result(task, ladder(ct, method=method), semantics)
+    if with_optimum:
+        from vaplan.planners.optimum import optimum, repeated_subtasks
+
+        if with_optimum is True or len(repeated_subtasks(ct)) <= OPTIMUM_MAX_REPEATED:
+            res = dataclasses.replace(res, global_optimum=optimum(given, semantics=semantics))
+    return res
 
 
 def ladder(ct: CompiledTask, *, method: str = "incremental") -> list[Level]:
@@ -575,7 +632,7 @@ def _ladder_loops(ct: CompiledTask) -> list[Level]:
     return result
 
 
-def _result(task: Task, result: list[Level]) -> LevelsResult:
+def _result(task: Task, result: list[Level], semantics: str = "finish") -> LevelsResult:
     costs = [r.expected_cost for r in result]
     return LevelsResult(
         task=task.name,
@@ -585,4 +642,5 @@ def _result(task: Task, result: list[Level]) -> LevelsResult:
         levels=tuple(result),
         optimal_level=optimal_level(costs),
         convex=is_convex(costs),
+        semantics=semantics,
     )

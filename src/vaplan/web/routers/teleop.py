@@ -1,8 +1,8 @@
 """A cell's teleop widget over HTTP: the page (``GET /``), the HUD state (``POST /state`` advances the
 simulation by the wall time since the last call, at most 0.25 s, and returns it; ``GET /state`` only
 reads it: no GET changes anything) and commands (``POST /command``: each input checked, a
-non-finite or malformed one is a 400) of one live teleop session -- the picking cell's :class:`vaplan.sim.cell.teleop.TeleopCell` or the
-disinfection cell's :class:`vaplan.sim.disinfection.teleop.TeleopDoor`, both :class:`TeleopSession`.
+non-finite or malformed one is a 400) of one live teleop session -- the picking cell's :class:`vaplan.sim.picking.pick_teleop.TeleopCell` or the
+disinfection cell's :class:`vaplan.sim.disinfection.door_teleop.TeleopDoor`, both :class:`TeleopSession`.
 
 Mount :func:`router` into any FastAPI app -- the console does, under ``/cell`` inside its token
 guard (``app.include_router(router(session), prefix="/cell")``); :func:`create_app` is a
@@ -100,7 +100,8 @@ def router(session: TeleopSession | None = None, **options: Any):
     Parameters
     ----------
     session : TeleopSession, optional
-        The live session; default a new picking-cell ``TeleopCell(**options)``.
+        The live session; default a new one of the cell ``options["cell"]`` (a name of
+        :data:`vaplan.sim.CELLS`, default ``uncluttered``) with the rest of ``options``.
     """
     require("fastapi", "web")
     from fastapi import APIRouter, HTTPException, Request
@@ -110,9 +111,10 @@ def router(session: TeleopSession | None = None, **options: Any):
     from vaplan.web._http import TooLarge, body_of, parse_json
 
     if session is None:
-        from vaplan.sim.cell.teleop import TeleopCell
+        from vaplan.sim.cells import cell_entry
 
-        session = TeleopCell(**options)
+        name = options.pop("cell", None) or options.pop("condition", "uncluttered")
+        session = cell_entry(name).session(**options)
     sess = session
     html = page()
     r = APIRouter()
