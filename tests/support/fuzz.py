@@ -215,25 +215,16 @@ _CONTROL = re.compile("[\x00-\x08\x0b-\x1f\x7f-\x9f\u2028\u2029\u202a-\u202e\u20
 _COUNT = re.compile(r"^vaplan: error: .*: \d+ problems( \(the first \d+ shown\))?$")
 
 
-_PARSER: list = []
-
-
 def _run(argv: list[str]) -> tuple[int, str, str]:
-    """``vaplan.cli.main(argv)`` with its output captured. The argument parser is built once and
-    reused (building it is most of a call's time; it is not what is under test here)."""
+    """``vaplan.cli.main(argv)`` with its output captured and RuntimeWarnings (numbers escaping
+    the checks) raised."""
     from vaplan import cli
 
-    if not _PARSER:
-        _PARSER.append(cli.build_parser())
     out, err = io.StringIO(), io.StringIO()
-    build, cli.build_parser = cli.build_parser, lambda: _PARSER[0]
-    try:
-        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), warnings.catch_warnings():
-            warnings.simplefilter("default")
-            warnings.filterwarnings("error", category=RuntimeWarning)  # numbers escaping the checks
-            code = cli.main(argv)
-    finally:
-        cli.build_parser = build
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), warnings.catch_warnings():
+        warnings.simplefilter("default")
+        warnings.filterwarnings("error", category=RuntimeWarning)
+        code = cli.main(argv)
     return code, out.getvalue(), err.getvalue()
 
 
