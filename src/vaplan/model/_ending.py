@@ -116,7 +116,7 @@ def never_ending_loops(task: Task) -> list[list[str]]:
 
 
 def _successors(task: Task, nid: str) -> list[str]:
-    out = []
+    out: list[str] = []
     for m in task.nodes[nid].modes.values():
         for g in m.groups:
             out.extend(o.to for o in g.outcomes)
@@ -424,8 +424,8 @@ def _candidates(task: Task) -> list[frozenset[str]]:
         plans.append(frozenset(x for x in sw if x != s))
     everything: dict[str, list[str]] = {nid: _successors(task, nid) for nid in task.nodes}
     for comp in _sccs(list(task.nodes), everything):
-        subs = list(dict.fromkeys(task.nodes[n].subtask for n in comp
-                                  if task.nodes[n].switchable and task.nodes[n].subtask is not None))
+        subs: list[str] = list(dict.fromkeys(s for s in (task.nodes[n].subtask for n in comp
+                                                         if task.nodes[n].switchable) if s is not None))
         if not subs or len(subs) > ENUMERATE_MAX:
             continue
         rest = [x for x in sw if x not in subs]
