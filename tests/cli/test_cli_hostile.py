@@ -61,11 +61,16 @@ def test_an_output_ending_in_a_slash_is_refused_before_any_work(capsys, tmp_path
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.db"]
 
 
-@pytest.mark.parametrize("argv", [
+#: Commands that write an output file, one per writer (CSV, JSON Lines, Parquet; export and synth).
+WRITES = [
     ["trials", "export", "--store", "{store}", "-o", "{out}/events.csv"],
     ["trials", "export", "--store", "{store}", "-o", "{out}/events.jsonl"],
-    ["trials", "synth", PICK, "--trials", "2000", "-o", "{out}/synth.parquet"],
-])
+    ["trials", "export", "--store", "{store}", "-o", "{out}/events.parquet"],
+    ["trials", "synth", PICK, "--trials", "2000", "-o", "{out}/synth.jsonl"],
+]
+
+
+@pytest.mark.parametrize("argv", WRITES)
 def test_a_write_that_fails_half_way_is_one_line_and_leaves_nothing(tmp_path, store, argv):
     out = tmp_path / "out"
     out.mkdir()
@@ -92,11 +97,7 @@ def _on_small_disk(where, *cmd: str) -> subprocess.CompletedProcess:
                           text=True, timeout=300)
 
 
-@pytest.mark.parametrize("argv", [
-    ["trials", "export", "--store", "{store}", "-o", "{out}/events.csv"],
-    ["trials", "export", "--store", "{store}", "-o", "{out}/events.parquet"],
-    ["trials", "synth", PICK, "--trials", "2000", "-o", "{out}/synth.jsonl"],
-])
+@pytest.mark.parametrize("argv", WRITES)
 def test_a_full_disk_is_one_line_and_leaves_nothing(tmp_path, store, argv):
     out = tmp_path / "disk"
     out.mkdir()

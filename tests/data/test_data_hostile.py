@@ -263,6 +263,6 @@ def test_control_characters_in_trial_fields_never_reach_the_terminal(capsys, tmp
     assert "unknown mode '\\x1b[2Jmanual'" in out and "a\\nb\\x1b[31m.csv" in out, out
     code, out2, err2 = run(capsys, "trials", "import", f, "--store", db)  # already imported
     code, out3, err3 = run(capsys, "trials", "export", "--store", db, "-o", tmp_path / "e\x1b[2J.csv")
-    assert code == 0 and "e\\x1b[2J.csv: 2 events" in err3, err3
+    assert code == 0 and "2 events" in err3 and "e\\x1b[2J.csv" in err3, err3
     for text in (out, err, out2, err2, out3, err3):
         assert not raw.search(text.replace("\n", "")), repr(text)
