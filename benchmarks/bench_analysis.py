@@ -8,6 +8,8 @@ import numpy as np
 
 
 def _online(n_nodes: int, k: int, *, one: bool, updates: int = 200) -> dict:
+    import dataclasses
+
     import vaplan
     from vaplan.analysis import OnlinePlanner
     from vaplan.analysis.synth import random_task
@@ -30,8 +32,7 @@ def _online(n_nodes: int, k: int, *, one: bool, updates: int = 200) -> dict:
     base = []
     for _ in range(5):
         t0 = time.perf_counter()
-        t = planner.task
-        t._cache.clear()
+        t = dataclasses.replace(planner.task)  # a copy keeps no derived values: compiled afresh
         vaplan.levels(t)
         if one:
             vaplan.optimum(t)
@@ -362,7 +363,7 @@ def _online_restarts(n_nodes: int = 1000, k: int = 30, updates: int = 60) -> dic
             dataclasses.replace(g, failure_to=task.start) if rng.random() < 0.01 else g for g in m.groups))
             for name, m in node.modes.items()}
         nodes[nid] = dataclasses.replace(node, modes=MappingProxyType(modes))
-    task = dataclasses.replace(task, nodes=MappingProxyType(nodes), _cache={})
+    task = dataclasses.replace(task, nodes=MappingProxyType(nodes))
     planner = OnlinePlanner(task)
     paths = [p for p, _ in task.parameters()]
     times = []

@@ -93,7 +93,7 @@ def _restarting(task: vaplan.Task, *, to: str | None = "start", cost: float | No
                            for g in m.groups)
             modes[name] = dataclasses.replace(m, groups=groups)
         nodes[nid] = dataclasses.replace(node, modes=MappingProxyType(modes))
-    return dataclasses.replace(task, nodes=MappingProxyType(nodes), _cache={})
+    return dataclasses.replace(task, nodes=MappingProxyType(nodes))
 
 
 def test_failing_fast_is_never_optimal_once_failure_restarts(examples_dir):

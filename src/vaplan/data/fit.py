@@ -424,7 +424,7 @@ def fit(
             fitted_modes.append(ModeFit(nid, mname, n, True, cost, cost_ci, tuple(gfits), tuple(fcosts), tuple(fcis),
                                         int(len(rec)), MappingProxyType(dests), fto if dests else md.groups[0].failure_to))
         new_nodes[nid] = replace(nd, modes=MappingProxyType(new_modes))
-    fitted = replace(task, nodes=MappingProxyType(new_nodes), _cache={})
+    fitted = replace(task, nodes=MappingProxyType(new_nodes))
     if label is not None:
         fitted = replace(fitted, name=f"{task.name} ({label})")
     from vaplan.model import parse_task, task_to_dict

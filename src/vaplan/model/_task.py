@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import re
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field, replace
 from types import MappingProxyType
 from typing import Any
@@ -217,19 +217,52 @@ class Task:
     units: str | None = None
     source: str | None = None
     annotations: Mapping[str, Any] = field(default_factory=_empty)
-    _cache: dict = field(default_factory=dict, repr=False, compare=False, hash=False)
+    # values derived from the task, by key (see :meth:`cached`); a ``replace`` copy starts empty
+    _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False, hash=False)
 
     # -- derived structure -------------------------------------------------------------------
-    def _cached(self, key: str, fn):
+    def cached(self, key: str, compute: Callable[[], Any] | None = None) -> Any:
+        """A value derived from the task, computed once and kept with it (the task is immutable, so
+        it never goes stale; a copy made by :meth:`with_values` or ``dataclasses.replace`` starts
+        without).
+
+        Parameters
+        ----------
+        key : str
+            The value's name, e.g. ``"compiled"`` (the engine's arrays); packages name theirs.
+        compute : callable, optional
+            Called without arguments when the value is not kept yet; its result is kept. Without it,
+            a missing value is ``None``.
+
+        Returns
+        -------
+        object
+            The kept value.
+
+        Examples
+        --------
+        >>> from vaplan.testing import toy_task
+        >>> task = toy_task()
+        >>> task.cached("n_modes", lambda: sum(len(n.modes) for n in task.nodes.values()))
+        5
+        >>> task.cached("n_modes")
+        5
+        """
         try:
             return self._cache[key]
         except KeyError:
-            derived = getattr(self.nodes, "_derived", None)  # the fast JSON reader's lazy nodes
-            value = derived(key) if derived is not None else None
-            if value is None:
-                value = fn()
-            self._cache[key] = value
-            return value
+            pass
+        derived = getattr(self.nodes, "_derived", None)  # the fast JSON reader's lazy nodes
+        value = derived(key) if derived is not None else None
+        if value is None:
+            if compute is None:
+                return None
+            value = compute()
+        self._cache[key] = value
+        return value
+
+    def _cached(self, key: str, fn):
+        return self.cached(key, fn)
 
     @property
     def switchable(self) -> tuple[str, ...]:
@@ -279,17 +312,35 @@ class Task:
 
         On a graph with loops this is the reverse depth-first post-order: every node comes before its
         successors except along the loops' back edges."""
-        return self._cached("topo", lambda: tuple(_topological_order(self.nodes)))
+        return self._ordered()[0]
 
     @property
     def cyclic(self) -> bool:
-        """Whether the graph has a loop (an outcome or ``failure_to`` back to an earlier node)."""
+        """Whether the graph has a loop: an outcome or a ``failure_to`` back to the node itself or to a
+        node before it in :attr:`topological_order`. This is the one
+        definition of a loop in vaplan (the engine's compiled arrays take it from here)."""
+        return self._ordered()[1]
+
+    def _ordered(self) -> tuple[tuple[str, ...], bool]:
+        cyclic = self._cache.get("cyclic")
+        topo = self.cached("topo")
+        if topo is not None and cyclic is not None:
+            return topo, cyclic
+        order, found = _topological_order(self.nodes)
+        self._cache.setdefault("topo", tuple(order))
+        self._cache.setdefault("cyclic", found)
+        return self._cache["topo"], self._cache["cyclic"]
+
+    @property
+    def continues_after_failure(self) -> bool:
+        """Whether some group names a ``failure_to`` (its failure goes on there rather than ending the
+        task)."""
 
         def compute():
-            pos = {nid: i for i, nid in enumerate(self.topological_order)}
-            return any(pos[t] <= pos[nid] for nid in pos for t in self.nodes[nid].successors())
+            return any(g.failure_to is not None for n in self.nodes.values() for m in n.modes.values()
+                       for g in m.groups)
 
-        return self._cached("cyclic", compute)
+        return self.cached("continues_after_failure", compute)
 
     @property
     def goals(self) -> tuple[str, ...]:
@@ -402,7 +453,7 @@ class Task:
         for (node, mode, gidx), path in touched.items():
             if sum(o.p for o in nodes[node].modes[mode].groups[gidx].outcomes) > 1 + 1e-9:
                 raise PlanError(f"{path}: the group's probabilities would sum to more than 1")
-        return replace(self, nodes=MappingProxyType(nodes), _cache={})
+        return replace(self, nodes=MappingProxyType(nodes))
 
     def _locate(self, path: str) -> tuple[str, str, int | None, int | None, str]:
         from vaplan.errors import PlanError
@@ -432,10 +483,12 @@ class Task:
         return node, mode, gi, oi, fld
 
 
-def _topological_order(nodes: Mapping[str, Node]) -> list[str]:
-    """DFS post-order reversed (a topological order when the graph is acyclic); all targets present."""
+def _topological_order(nodes: Mapping[str, Node]) -> tuple[list[str], bool]:
+    """DFS post-order reversed (a topological order when the graph is acyclic; all targets present),
+    and whether the search met a loop (an edge back to a node still on its path)."""
     order: list[str] = []
     state: dict[str, int] = {}
+    cyclic = False
     for root in nodes:
         if root in state:
             continue
@@ -444,13 +497,16 @@ def _topological_order(nodes: Mapping[str, Node]) -> list[str]:
         while stack:
             nid, it = stack[-1]
             for t in it:
-                if t not in state:
+                seen = state.get(t)
+                if seen is None:
                     state[t] = 1
                     stack.append((t, iter(nodes[t].successors())))
                     break
+                if seen == 1:
+                    cyclic = True
             else:
                 stack.pop()
                 state[nid] = 2
                 order.append(nid)
     order.reverse()
-    return order
+    return order, cyclic
