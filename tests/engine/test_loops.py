@@ -8,12 +8,12 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 import vaplan
 from support.storm import storm_value
-from vaplan.engine import _loops, compile_task
+from vaplan.engine import _ssp, compile_task
 from vaplan.engine.reference import reference_values
 from vaplan.testing import random_task_dict, tasks
 
@@ -52,11 +52,10 @@ def test_affine_and_sparse_paths_agree_with_dense(task, data):
     allowed) give the dense solve's values."""
     ct = compile_task(task)
     plan = ct.plan_vector(_plan(task, data))
-    E0, P0 = _loops.evaluate(ct, plan) if ct.cyclic else (None, None)
-    if E0 is None:
-        return
+    assume(ct.cyclic)
+    E0, P0 = _ssp.evaluate(ct, plan)
     for dense_max, f_max in ((1, 8), (2, 3), (1, 0)):
-        E, P = _loops.evaluate(ct, plan, dense_max=dense_max, f_max=f_max)
+        E, P = _ssp.evaluate(ct, plan, structure=_ssp.loop_structure(ct, dense_max=dense_max, f_max=f_max))
         for a, b in zip(E, E0, strict=True):
             assert _close(a, b, 1e-8)
         for a, b in zip(P, P0, strict=True):
@@ -188,7 +187,7 @@ def test_storm_agrees_on_random_cyclic_chains(seed, tmp_path):
 
 
 def test_the_dense_limits_are_sane():
-    assert _loops.DENSE_MAX >= 2 and _loops.F_MAX >= 1
+    assert _ssp.DENSE_MAX >= 2 and _ssp.F_MAX >= 1
     assert np.isfinite(vaplan.expected_cost(_restart(0.3, 1.0)).expected_cost)
 
 

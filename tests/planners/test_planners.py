@@ -49,13 +49,13 @@ def reference_optimum(task) -> float:
 @SETTINGS
 @given(task=tasks(max_nodes=10, max_subtasks=5))
 def test_ladder_matches_plain_alg_3_1(task, dense_fraction):
-    from vaplan.planners import vapplus
+    from vaplan.engine import _scorer
 
-    old, vapplus.DENSE_FRACTION = vapplus.DENSE_FRACTION, dense_fraction
+    old, _scorer.DENSE_FRACTION = _scorer.DENSE_FRACTION, dense_fraction
     try:
         res = vaplan.levels(task)
     finally:
-        vapplus.DENSE_FRACTION = old
+        _scorer.DENSE_FRACTION = old
     ref = reference_ladder(task)
     assert len(res.levels) == len(task.switchable) + 1
     for lv, (sw, c) in zip(res.levels, ref, strict=True):

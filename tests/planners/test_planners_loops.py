@@ -183,7 +183,7 @@ def test_ladder_with_restarts_and_retries_matches_plain_alg_3_1(seed, n, k):
     """Restarts to the start and retries in place: the ladder's cut-at-the-start scoring."""
     import numpy as np
 
-    from vaplan.planners.vapplus import restart_cut
+    from vaplan.engine.kernels import restart_cut
 
     doc = random_task_dict(seed, n_nodes=n, n_subtasks=k, group_prob=0.0)
     rng = np.random.default_rng(seed)
@@ -193,15 +193,15 @@ def test_ladder_with_restarts_and_retries_matches_plain_alg_3_1(seed, n, k):
                 node[key]["failure_to"] = doc["start"] if rng.random() < 0.6 else nid
     task = vaplan.parse_task(doc, warn=False)
     assert restart_cut(compile_task(task)) is not None or not task.cyclic
-    from vaplan.planners import vapplus
+    from vaplan.engine import _scorer
 
     expect = reference_ladder(task)
-    for dense in (0.0, float("inf")):  # full-evaluation scoring (both x in one sweep), region scoring
-        old, vapplus.DENSE_FRACTION = vapplus.DENSE_FRACTION, dense
+    for dense in (0.0, float("inf")):  # every candidate in one sweep, region scoring
+        old, _scorer.DENSE_FRACTION = _scorer.DENSE_FRACTION, dense
         try:
             res = vaplan.levels(task)
         finally:
-            vapplus.DENSE_FRACTION = old
+            _scorer.DENSE_FRACTION = old
         for lv, (sw, c, p) in zip(res.levels, expect, strict=True):
             assert lv.switched == sw
             assert _same(lv.expected_cost, c) and _same(lv.success_probability, p)

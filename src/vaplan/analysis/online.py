@@ -21,7 +21,7 @@ recomputed in full (by the core's method, on the patched arrays) when asked for,
 
 Loops. When the only loops are restarts to the start and retries in place, every subtask labels one
 switchable node and every mode has one group, the ladder is kept on the graph cut at the start
-(:func:`vaplan.planners.vapplus.restart_cut`, probability-0 outcomes kept so the layout survives
+(:func:`vaplan.engine.kernels.restart_cut`, probability-0 outcomes kept so the layout survives
 updates): per level ``L`` the node values ``a`` (the restart node worth 0), the restart
 probabilities ``b`` and the reach probabilities ``d`` under ``plan_L``. E(start) is affine in
 ``x = E(start)``, so a plan costs ``a / (1 - b)``; each candidate (switchable node ``w``) is scored by
@@ -45,7 +45,6 @@ import numpy as np
 
 from vaplan.analysis._params import OUT_P, ParamIndex, check_value, group_const, predecessors
 from vaplan.engine import REL_TIE, CompiledTask, compile_task, evaluate_plan, ties
-from vaplan.engine import kernels as AK
 from vaplan.engine import kernels as K
 from vaplan.errors import PlanError
 from vaplan.model import Task
@@ -61,7 +60,6 @@ from vaplan.planners import (
     optimum,
     repeated_subtasks,
 )
-from vaplan.planners.vapplus import restart_cut, restart_layout
 
 __all__ = ["OnlinePlanner"]
 
@@ -145,7 +143,7 @@ class OnlinePlanner:
         self._build_ladder(0, full=True)
         self._relaxed_E = np.empty(n)
         self._choice = np.empty(n, np.int8)
-        AK.relaxed_subset(self._ct.arrays, np.arange(n, dtype=np.int64), self._relaxed_E, self._choice)
+        K.relaxed_subset(self._ct.arrays, np.arange(n, dtype=np.int64), self._relaxed_E, self._choice)
         # repeated subtasks: the last optimum (plan and its node values) warm-starts branch and bound
         self._reach_any = np.zeros(n, np.int8)
         K.reachable_any(ct0.mode_auto, ct0.mode_man, ct0.mode_g0, ct0.group_o0, ct0.out_to, ct0.start, self._reach_any)
@@ -267,7 +265,7 @@ class OnlinePlanner:
                 if self._pending_opt:
                     D = self._dirty(self._pending_opt)
                     self._pending_opt.clear()
-                    AK.relaxed_subset(self._ct.arrays, D, self._relaxed_E, self._choice)
+                    K.relaxed_subset(self._ct.arrays, D, self._relaxed_E, self._choice)
                 ct = self._ct
                 plan = np.zeros(self._k, np.int8)
                 plan[ct.switch[self._sw_nodes]] = self._choice[self._sw_nodes]
@@ -299,7 +297,7 @@ class OnlinePlanner:
         if pending:
             D = self._dirty(pending)
             pending.clear()
-            AK.relaxed_subset(args, D, self._relaxed_E, self._choice)
+            K.relaxed_subset(args, D, self._relaxed_E, self._choice)
             if self._opt_plan is not None:
                 K.evaluate_subset(args, self._opt_plan, D, self._opt_E)
         if prev is not None:
@@ -325,30 +323,30 @@ class OnlinePlanner:
 
     def _dirty(self, nodes: set[int]) -> np.ndarray:
         seeds = np.fromiter(nodes, np.int64, len(nodes))
-        return AK.ancestors(self._pred_ptr, self._pred_idx, seeds, self._mark)
+        return K.ancestors(self._pred_ptr, self._pred_idx, seeds, self._mark)
 
     def _build_ladder(self, L0: int, *, full: bool = False) -> None:
         args = self._ct.arrays
         if self._keep_rows:
-            AK.ladder_rows_build(args, L0, self._order, self._ST, self._plan_T, self._all_nodes, self._ct.start,
+            K.ladder_rows_build(args, L0, self._order, self._ST, self._plan_T, self._all_nodes, self._ct.start,
                                  self._va, self._vm, self._gt)
             return
         if full:
             K.evaluate(args, np.zeros(self._k, np.int8), self._E[0])
         if self._k:
-            AK.ladder_build_lean(args, L0, self._order, self._E, self._aff_ptr, self._aff_nodes, self._ct.start,
+            K.ladder_build_lean(args, L0, self._order, self._E, self._aff_ptr, self._aff_nodes, self._ct.start,
                                  self._C, self._scratch)
 
     def _refresh_ladder(self, D: np.ndarray) -> None:
         args = self._ct.arrays
         if self._keep_rows:
-            AK.ladder_rows_update(args, self._order, self._ST, self._plan_T, D, self._all_nodes, self._ct.start,
+            K.ladder_rows_update(args, self._order, self._ST, self._plan_T, D, self._all_nodes, self._ct.start,
                                   self._va, self._vm, self._gt)
             return
         if self._k == 0:
             K.evaluate_subset(args, np.zeros(0, np.int8), D, self._E[0])
             return
-        changed = AK.ladder_update_lean(args, self._order, self._E, D, self._aff_ptr, self._aff_nodes,
+        changed = K.ladder_update_lean(args, self._order, self._E, D, self._aff_ptr, self._aff_nodes,
                                         self._ct.start, self._C, self._scratch)
         if changed < self._k:
             # level `changed` is current (E and candidates); its choice and everything above is new
@@ -356,7 +354,7 @@ class OnlinePlanner:
 
     def _level_costs(self) -> list[float]:
         if self._keep_rows:
-            AK.ladder_rows_costs(self._ST, self._order, self._ct.start, self._costs)
+            K.ladder_rows_costs(self._ST, self._order, self._ct.start, self._costs)
             return self._costs.tolist()
         return self._E[:, self._ct.start].tolist()
 
@@ -416,13 +414,13 @@ class _RestartLadder:
     @classmethod
     def build(cls, ct: CompiledTask) -> _RestartLadder | None:
         """The state for ``ct``, or ``None`` when its loops, groups or subtasks do not allow it."""
-        layout = restart_layout(ct, drop_zero=False)
+        layout = K.restart_layout(ct, drop_zero=False)
         if layout is None:
             return None
         counts = np.bincount(ct.switch[ct.switch >= 0], minlength=len(ct.switchable))
         if (counts != 1).any():
             return None
-        cut = restart_cut(ct, drop_zero=False)
+        cut = K.restart_cut(ct, drop_zero=False)
         return None if cut is None else cls(ct, cut, layout)
 
     def __init__(self, ct: CompiledTask, cut: CompiledTask, layout: tuple):
@@ -470,7 +468,7 @@ class _RestartLadder:
         self.stale = True
 
     def _patch(self, nodes: set[int]) -> None:
-        """The cut's values at ``nodes`` (of ``ct``) from ``ct``'s: :func:`restart_values`, group by group."""
+        """The cut's values at ``nodes`` (of ``ct``) from ``ct``'s: :func:`vaplan.engine.kernels.restart_values`, group by group."""
         ct, cut = self.ct, self.cut
         mc, gc, p = ct.mode_cost, ct.group_const, ct.out_p
         for v in nodes:
@@ -504,11 +502,11 @@ class _RestartLadder:
             return True
         if seeds:
             cut_seeds = [v + 1 for v in seeds] + [self.shadow_of[v] for v in seeds if v in self.shadow_of]
-            D = AK.ancestors(self.pred_ptr, self.pred_idx, np.asarray(cut_seeds, np.int64), self.mark)
+            D = K.ancestors(self.pred_ptr, self.pred_idx, np.asarray(cut_seeds, np.int64), self.mark)
             cols = self.k + 1
-            AK.eval_rows(self.args, self.V, D, 0, cols, self.plan_T, self.va, self.vm, self.gt)
+            K.eval_rows(self.args, self.V, D, 0, cols, self.plan_T, self.va, self.vm, self.gt)
             if p_changed:
-                AK.eval_rows(self.args_r, self.R, D, 0, cols, self.plan_T, self.va, self.vm, self.gt)
+                K.eval_rows(self.args_r, self.R, D, 0, cols, self.plan_T, self.va, self.vm, self.gt)
                 for L in range(cols):
                     self._reach(L)
         self._choose(rebuild=False)
@@ -541,8 +539,8 @@ class _RestartLadder:
         plan[:] = 0
         plan[self.order[:L]] = 1
         self.plan_T[:, L] = plan
-        AK.eval_rows(self.args, self.V, self.nodes, L, L + 1, self.plan_T, self.va, self.vm, self.gt)
-        AK.eval_rows(self.args_r, self.R, self.nodes, L, L + 1, self.plan_T, self.va, self.vm, self.gt)
+        K.eval_rows(self.args, self.V, self.nodes, L, L + 1, self.plan_T, self.va, self.vm, self.gt)
+        K.eval_rows(self.args_r, self.R, self.nodes, L, L + 1, self.plan_T, self.va, self.vm, self.gt)
         self._reach(L)
 
     def _scores(self, l0: int, l1: int) -> np.ndarray:

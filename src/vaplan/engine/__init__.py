@@ -5,13 +5,16 @@ With loops the plan is an absorbing Markov chain (a stochastic shortest-path pro
 several groups); E is ``+inf`` at every node from which the task may never end (see
 :mod:`vaplan.engine.reference` for the exact definitions).
 
-The engine owns the compiled cost kernels (the optimum's branch-and-bound search in
+The engine owns the cost kernels (the optimum's branch-and-bound search in
 :mod:`vaplan.planners.optimum` is built on them): ``_compiled`` lays the task out as flat arrays
-(:class:`CompiledTask`), ``_kernels`` holds the acyclic sweeps and the group rule, ``_batch`` the
-analysis kernels, ``_loops`` the loop solver and ``_traps`` the never-ending-loop checks; the
-planners and the analysis package reach them through :mod:`vaplan.engine.kernels`, everything else
-through the names below. :mod:`vaplan.engine.reference` is the plain evaluator they are tested
-against.
+(:class:`CompiledTask`), ``_kernels`` holds the acyclic sweeps, the group and tie rules and the
+ladder's scorers, ``_batch`` the analysis kernels, ``_ssp`` the loop solver, ``_cut`` the graph cut at
+the start (restarts and retries in closed form), ``_scorer`` the ladder's candidate scores on any
+graph and ``_traps`` the never-ending-loop checks; the planners and the analysis package reach them
+through :mod:`vaplan.engine.kernels`, everything else through the names below. ``_jit`` runs the
+kernels compiled by Numba on big tasks and as plain Python on small ones, where Numba is not even
+imported (:func:`kernel_mode`). :mod:`vaplan.engine.reference` is the plain evaluator they are
+tested against.
 """
 
 from __future__ import annotations
@@ -23,40 +26,18 @@ import numpy as np
 
 from vaplan.engine import _kernels as K
 from vaplan.engine._compiled import CompiledTask, KernelArrays, compile_task
+from vaplan.engine._jit import kernel_mode
 from vaplan.engine._traps import never_ending_loops, trapped_plan
 from vaplan.errors import PlanError
 from vaplan.model import Task
 
 __all__ = ["CostResult", "expected_cost", "compile_task", "CompiledTask", "plan_vector", "evaluate_vector", "ties",
-           "evaluate_plan", "cheapest_group", "chosen_groups", "REL_TIE", "json_number",
-           "never_ending_loops", "trapped_plan", "KernelArrays"]
+           "evaluate_plan", "evaluate_costs", "cheapest_group", "chosen_groups", "REL_TIE", "json_number",
+           "never_ending_loops", "trapped_plan", "KernelArrays", "kernel_mode"]
 
 REL_TIE = K.REL_TIE
-
-
-def ties(a: float, b: float) -> bool:
-    """Whether two costs tie: ``|a - b| <= 1e-9 * max(|a|, |b|)``; ``inf`` ties only itself.
-
-    Parameters
-    ----------
-    a, b : float
-        The costs to compare.
-
-    Returns
-    -------
-    bool
-        True when the costs are equal up to the relative tolerance :data:`REL_TIE`.
-
-    Examples
-    --------
-    >>> from vaplan.engine import ties
-    >>> ties(1.0, 1.0 + 1e-12), ties(1.0, 1.001), ties(float("inf"), 1e300)
-    (True, False, False)
-    """
-    if a == b:
-        return True
-    d = abs(a - b)
-    return d != np.inf and d <= REL_TIE * max(abs(a), abs(b))
+#: The tie rule (:func:`vaplan.engine._kernels.ties`, the plain function: the kernels compile the same one).
+ties = K.ties.py
 
 
 def plan_vector(task: Task, autonomous: Iterable[str]) -> np.ndarray:
@@ -109,7 +90,35 @@ def evaluate_vector(task: Task, plan: np.ndarray) -> np.ndarray:
         The expected cost until the task ends at every node, in the compiled evaluation order
         (``inf`` where it may never end).
     """
-    return evaluate_plan(compile_task(task), plan, task=task)[0]
+    return evaluate_costs(compile_task(task), plan)
+
+
+def evaluate_costs(ct: CompiledTask, plan: np.ndarray) -> np.ndarray:
+    """E at every node (evaluation order) for a 0/1 plan vector, without P (Eq. 3.8).
+
+    What :func:`evaluate_plan` computes first, for callers that need no success probabilities
+    (candidate scores, bounds): one sweep on a graph without loops, one chain solve with loops.
+
+    Parameters
+    ----------
+    ct : CompiledTask
+        The compiled task (:func:`compile_task`).
+    plan : numpy.ndarray
+        A 0/1 vector over the switchable subtasks.
+
+    Returns
+    -------
+    numpy.ndarray
+        The expected cost until the task ends (``inf`` where it may never end).
+    """
+    plan = np.ascontiguousarray(plan, dtype=np.int8)
+    if ct.cyclic:
+        from vaplan.engine import _ssp
+
+        return _ssp.evaluate(ct, plan, success=False)[0]
+    E = np.empty(ct.n_nodes)
+    K.evaluate(ct.arrays, plan, E)
+    return E
 
 
 def evaluate_plan(ct: CompiledTask, plan: np.ndarray, *, task: Task | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -122,7 +131,7 @@ def evaluate_plan(ct: CompiledTask, plan: np.ndarray, *, task: Task | None = Non
     plan : numpy.ndarray
         A 0/1 vector over the switchable subtasks.
     task : Task or None, default None
-        The task ``ct`` was compiled from; needed only for graphs with loops.
+        Not needed (kept for callers that pass it).
 
     Returns
     -------
@@ -132,14 +141,16 @@ def evaluate_plan(ct: CompiledTask, plan: np.ndarray, *, task: Task | None = Non
         The probability of reaching a goal.
     """
     plan = np.ascontiguousarray(plan, dtype=np.int8)
+    if ct.cyclic:
+        from vaplan.engine import _ssp
+
+        E, P = _ssp.evaluate(ct, plan)
+        assert P is not None
+        return E, P
     E = np.empty(ct.n_nodes)
     P = np.empty(ct.n_nodes)
-    if not ct.cyclic:
-        K.evaluate_success(ct.arrays, plan, E, P)
-        return E, P
-    from vaplan.engine import _loops
-
-    return _loops.evaluate(ct, plan)
+    K.evaluate_success(ct.arrays, plan, E, P)
+    return E, P
 
 
 def cheapest_group(values) -> int:

@@ -11,21 +11,20 @@ computed here is bit-for-bit the value a full recomputation by the core engine g
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 
-from vaplan.engine._kernels import _mode_value, _rescore_subset, evaluate_subset, ties
+from vaplan.engine._jit import kernel, prange
+from vaplan.engine._kernels import (
+    _mode_vec,
+    _rescore_subset,
+    evaluate_subset,
+    evaluate_success,
+    relaxed_nodes,
+    ties,
+)
 
-_JIT = {"cache": True, "nogil": True, "boundscheck": False}
-REL_TIE = 1e-9
 
-
-@nb.njit(**_JIT)
-def _ties(a, b):
-    return abs(a - b) <= REL_TIE * max(abs(a), abs(b))
-
-
-@nb.njit(**_JIT)
+@kernel
 def ancestors(pred_ptr, pred_idx, seeds, mark):
     """Indices (ascending = evaluation order) of ``seeds`` and all their ancestors.
 
@@ -66,7 +65,7 @@ def ancestors(pred_ptr, pred_idx, seeds, mark):
     return out
 
 
-@nb.njit(**_JIT)
+@kernel
 def _argmin_candidates(C, L, plan, K):
     """The lead's tie rule: first (lowest index) remaining candidate unless a later one is
     lower by more than the relative tie tolerance."""
@@ -76,48 +75,12 @@ def _argmin_candidates(C, L, plan, K):
             continue
         if best < 0:
             best = c
-        elif C[L, c] < C[L, best] and not _ties(C[L, c], C[L, best]):
+        elif C[L, c] < C[L, best] and not ties(C[L, c], C[L, best]):
             best = c
     return best
 
 
-@nb.njit(**_JIT)
-def _mode_vec(m, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, ST, r0, r1, out, gt):
-    """``_mode_value`` for the rows ``r0:r1`` of the transposed value matrix ``ST`` (N x R) at once,
-    with the same operations in the same order per row (so the same bits)."""
-    g0, g1 = mode_g0[m], mode_g0[m + 1]
-    mc = mode_cost[m]
-    if g1 - g0 == 1:  # one group: best = v, no minimum to take
-        c = group_const[g0]
-        for r in range(r0, r1):
-            out[r] = c
-        for o in range(group_o0[g0], group_o0[g0 + 1]):
-            p = out_p[o]
-            src = ST[out_to[o]]  # a row view: lets LLVM vectorise the loop
-            for r in range(r0, r1):
-                out[r] += p * src[r]
-        for r in range(r0, r1):
-            out[r] = mc + out[r]
-        return
-    for r in range(r0, r1):
-        out[r] = np.inf
-    for g in range(g0, g1):
-        c = group_const[g]
-        for r in range(r0, r1):
-            gt[r] = c
-        for o in range(group_o0[g], group_o0[g + 1]):
-            p = out_p[o]
-            src = ST[out_to[o]]
-            for r in range(r0, r1):
-                gt[r] += p * src[r]
-        for r in range(r0, r1):
-            if gt[r] < out[r]:
-                out[r] = gt[r]
-    for r in range(r0, r1):
-        out[r] = mc + out[r]
-
-
-@nb.njit(**_JIT)
+@kernel
 def eval_rows(t, ST, nodes, r0, r1, plan_T, va, vm, gt):
     """Recompute ``ST[u, r0:r1]`` for every ``u`` in ``nodes`` (ascending); row ``r`` runs subtask
     ``s`` autonomously when ``plan_T[s, r] == 1``."""
@@ -141,13 +104,13 @@ def eval_rows(t, ST, nodes, r0, r1, plan_T, va, vm, gt):
                 row[r] = va[r] if bits[r] == 1 else vm[r]
 
 
-@nb.njit(**_JIT)
+@kernel
 def _level_rows(L, K):
     """First row of level ``L``'s candidates (row 0 is level 0's plan)."""
     return 1 + L * K - (L * (L - 1)) // 2
 
 
-@nb.njit(**_JIT)
+@kernel
 def _setup_level(L, K, order, plan_T):
     """Row plans of level ``L``: ``plan_L`` (order[:L] autonomous) plus one remaining candidate each."""
     r0 = _level_rows(L, K)
@@ -172,19 +135,19 @@ def _setup_level(L, K, order, plan_T):
     return r0, r1, cand
 
 
-@nb.njit(**_JIT)
+@kernel
 def _choose(ST, start, r0, cand):
     """The lead's tie rule over candidates in ascending subtask order; returns the position."""
     best = 0
     for j in range(1, cand.shape[0]):
         a = ST[start, r0 + j]
         b = ST[start, r0 + best]
-        if a < b and not _ties(a, b):
+        if a < b and not ties(a, b):
             best = j
     return best
 
 
-@nb.njit(**_JIT)
+@kernel
 def ladder_rows_build(t, L0, order, ST, plan_T, all_nodes, start, va, vm, gt):
     """(Re)build the ladder (Alg. 3.1) from level ``L0`` up, given ``order[:L0]``: for each level, all
     candidate rows over every node, then the greedy choice (Eq. 3.25)."""
@@ -197,7 +160,7 @@ def ladder_rows_build(t, L0, order, ST, plan_T, all_nodes, start, va, vm, gt):
         order[L] = cand[_choose(ST, start, r0, cand)]
 
 
-@nb.njit(**_JIT)
+@kernel
 def ladder_rows_update(t, order, ST, plan_T, D, all_nodes, start, va, vm, gt):
     """After parameter changes affecting nodes ``D`` (changed nodes and ancestors): recompute ``D`` in
     every row, re-take each level's choice, and rebuild above the first level whose choice changed."""
@@ -223,7 +186,7 @@ def ladder_rows_update(t, order, ST, plan_T, D, all_nodes, start, va, vm, gt):
     return K
 
 
-@nb.njit(**_JIT)
+@kernel
 def ladder_rows_costs(ST, order, start, out):
     """E(start) of every level: level 0 is row 0, level L+1 the chosen candidate row of level L."""
     K = order.shape[0]
@@ -238,7 +201,7 @@ def ladder_rows_costs(ST, order, start, out):
         used[order[L]] = 1
 
 
-@nb.njit(**_JIT)
+@kernel
 def ladder_update_lean(t, order, E, D, aff_ptr, aff_nodes, start, C, scratch):
     """As :func:`ladder_update` without candidate rows (for ladders too big to keep ``S``): each
     candidate is re-evaluated over its affected set in ``scratch``. Returns the first changed level."""
@@ -260,7 +223,7 @@ def ladder_update_lean(t, order, E, D, aff_ptr, aff_nodes, start, C, scratch):
     return K
 
 
-@nb.njit(**_JIT)
+@kernel
 def ladder_build_lean(t, L0, order, E, aff_ptr, aff_nodes, start, C, scratch):
     """:func:`ladder_build` without candidate rows."""
     K = order.shape[0]
@@ -280,32 +243,9 @@ def ladder_build_lean(t, L0, order, E, aff_ptr, aff_nodes, start, C, scratch):
         evaluate_subset(t, plan, aff_nodes[aff_ptr[best]:aff_ptr[best + 1]], E[L + 1])
 
 
-@nb.njit(**_JIT)
-def relaxed_subset(t, nodes, E, choice):
-    """The core's per-node relaxation (every switchable node takes its cheaper mode, manual on ties),
-    recomputed only at ``nodes`` (ascending)."""
-    mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p = t
-    for k in range(nodes.shape[0]):
-        i = nodes[k]
-        s = switch[i]
-        if s < 0:
-            m = mode_man[i]
-            E[i] = 0.0 if m < 0 else _mode_value(m, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, E)
-            choice[i] = -1
-        else:
-            va = _mode_value(mode_auto[i], mode_cost, mode_g0, group_const, group_o0, out_to, out_p, E)
-            vm = _mode_value(mode_man[i], mode_cost, mode_g0, group_const, group_o0, out_to, out_p, E)
-            if va < vm:
-                E[i] = va
-                choice[i] = 1
-            else:
-                E[i] = vm
-                choice[i] = 0
-
-
 # -- value and directional derivative in one parameter (sensitivity) --------------------------------
 
-@nb.njit(**_JIT)
+@kernel
 def _mode_value_dir(m, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, E, Dv,
                     pm, pg, po, dconst, sdir):
     """(value, directional derivative) of mode ``m``; among groups tying in value the one with the
@@ -320,10 +260,10 @@ def _mode_value_dir(m, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
             d += out_p[o] * Dv[out_to[o]]
             if o == po:
                 d += sdir * E[out_to[o]]
-        if g == mode_g0[m] or (v < best and not _ties(v, best)):
+        if g == mode_g0[m] or (v < best and not ties(v, best)):
             best = v
             bestd = d
-        elif _ties(v, best):
+        elif ties(v, best):
             if v < best:
                 best = v
             if d < bestd:
@@ -333,7 +273,7 @@ def _mode_value_dir(m, mode_cost, mode_g0, group_const, group_o0, out_to, out_p,
     return mode_cost[m] + best, bestd
 
 
-@nb.njit(**_JIT)
+@kernel
 def eval_dir(t, plan, relaxed, nodes, E, Dv, pm, pg, po, dconst, sdir, start):
     """E(start) and its derivative in direction ``sdir`` (+1/-1) of one parameter, recomputing only
     ``nodes`` (the parameter's node and its ancestors, ascending) in the scratch ``E``/``Dv``.
@@ -360,7 +300,7 @@ def eval_dir(t, plan, relaxed, nodes, E, Dv, pm, pg, po, dconst, sdir, start):
                                      Dv, pm, pg, po, dconst, sdir)
             vm, dm = _mode_value_dir(mode_man[i], mode_cost, mode_g0, group_const, group_o0, out_to, out_p, E,
                                      Dv, pm, pg, po, dconst, sdir)
-            if _ties(va, vm):
+            if ties(va, vm):
                 v = min(va, vm)
                 d = min(da, dm)
             elif va < vm:
@@ -374,7 +314,7 @@ def eval_dir(t, plan, relaxed, nodes, E, Dv, pm, pg, po, dconst, sdir, start):
 
 # -- batch evaluation over parameter samples (uncertainty) -------------------------------------------
 
-@nb.njit(parallel=True, cache=True, nogil=True, boundscheck=False)
+@kernel(parallel=True)
 def sample_costs(t, plans, start, n_nodes, out, best_relaxed, relaxed_choice, success_out):
     """For every sample ``s`` (``t`` is a :class:`~vaplan.engine.KernelArrays` whose ``mode_cost``,
     ``group_const`` and ``out_p`` hold one row per sample): E(start) of
@@ -385,77 +325,33 @@ def sample_costs(t, plans, start, n_nodes, out, best_relaxed, relaxed_choice, su
     mode_auto, mode_man, switch, mode_cost_s, mode_g0, group_const_s, group_o0, out_to, out_p_s = t
     S = mode_cost_s.shape[0]
     P = plans.shape[0]
-    for s in nb.prange(S):
+    free = np.full(max(1, relaxed_choice.shape[1]), -1, np.int8)
+    every = np.arange(n_nodes)
+    for s in prange(S):
         E = np.empty(n_nodes)
         Pr = np.empty(n_nodes)
         mc = mode_cost_s[s]
         gc = group_const_s[s]
         op = out_p_s[s]
+        ts = (mode_auto, mode_man, switch, mc, mode_g0, gc, group_o0, out_to, op)
         for j in range(P):
-            plan = plans[j]
-            # E and P in one pass, each node following its chosen group (chosen_group's rule, written
-            # out: calling _mode_value and chosen_group per node made this loop 2.7x slower, measured)
-            for i in range(n_nodes):
-                sw = switch[i]
-                m = mode_auto[i] if (sw >= 0 and plan[sw] == 1) else mode_man[i]
-                if m < 0:
-                    E[i] = 0.0
-                    Pr[i] = 1.0
-                    continue
-                g0, g1 = mode_g0[m], mode_g0[m + 1]
-                if g1 - g0 == 1:
-                    v = gc[g0]
-                    pr = 0.0
-                    for o in range(group_o0[g0], group_o0[g0 + 1]):
-                        v += op[o] * E[out_to[o]]
-                        pr += op[o] * Pr[out_to[o]]
-                    E[i] = mc[m] + v
-                    Pr[i] = pr
-                    continue
-                best = np.inf
-                for g in range(g0, g1):
-                    v = gc[g]
-                    for o in range(group_o0[g], group_o0[g + 1]):
-                        v += op[o] * E[out_to[o]]
-                    if v < best:
-                        best = v
-                E[i] = mc[m] + best
-                pr = 0.0
-                for g in range(g0, g1):
-                    v = gc[g]
-                    for o in range(group_o0[g], group_o0[g + 1]):
-                        v += op[o] * E[out_to[o]]
-                    if ties(v, best):
-                        for o in range(group_o0[g], group_o0[g + 1]):
-                            pr += op[o] * Pr[out_to[o]]
-                        break
-                Pr[i] = pr
+            evaluate_success(ts, plans[j], E, Pr)
             out[s, j] = E[start]
             success_out[s, j] = min(1.0, max(0.0, Pr[start]))
+        choice = np.empty(n_nodes, np.int8)
+        relaxed_nodes(ts, free, every, E, choice)
         for i in range(n_nodes):
-            sw = switch[i]
-            if mode_man[i] < 0:
-                E[i] = 0.0
-            elif sw < 0:
-                E[i] = _mode_value(mode_man[i], mc, mode_g0, gc, group_o0, out_to, op, E)
-            else:
-                va = _mode_value(mode_auto[i], mc, mode_g0, gc, group_o0, out_to, op, E)
-                vm = _mode_value(mode_man[i], mc, mode_g0, gc, group_o0, out_to, op, E)
-                if va < vm:
-                    E[i] = va
-                    relaxed_choice[s, sw] = 1
-                else:
-                    E[i] = vm
-                    relaxed_choice[s, sw] = 0
+            if switch[i] >= 0:
+                relaxed_choice[s, switch[i]] = choice[i]
         best_relaxed[s] = E[start]
 
 
-@nb.njit(parallel=True, cache=True, nogil=True, boundscheck=False)
+@kernel(parallel=True)
 def group_constants(out_p_s, out_cost_s, group_fail_s, group_o0, out):
     """``const_g = sum_o p_o c_o + max(0, 1 - sum_o p_o) * failure_cost`` per sample and group."""
     S = out_p_s.shape[0]
     G = group_o0.shape[0] - 1
-    for s in nb.prange(S):
+    for s in prange(S):
         for g in range(G):
             psum = 0.0
             c = 0.0

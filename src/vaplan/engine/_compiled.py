@@ -13,9 +13,9 @@ Layout (all int64 / float64 NumPy arrays):
 - outcomes: ``out_to`` (node index), ``out_p``; a group with ``failure_to`` has one more outcome at
   the end of its range, its failure transition (``p`` = the failure mass, ``fail_out[g]`` its index;
   ``-1`` for groups whose failure ends the task);
-- ``cyclic``: whether some outcome goes to a node at or after its own index (a loop); the evaluation
-  order is then the reverse depth-first post-order, and the sweeps of :mod:`vaplan.engine._kernels`
-  do not apply (the loop solver of :mod:`vaplan.engine._loops` does).
+- ``cyclic``: whether the graph has a loop (:attr:`vaplan.model.Task.cyclic`: some outcome goes to a
+  node at or after its own index); the sweeps of :mod:`vaplan.engine._kernels` then do not apply
+  (the loop solver of :mod:`vaplan.engine._ssp` does).
 
 The kernels take the nine arrays as one :class:`KernelArrays` (:attr:`CompiledTask.arrays`).
 """
@@ -24,11 +24,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
 from vaplan.model import AUTONOMOUS, MANUAL, Task
+
+if TYPE_CHECKING:
+    from vaplan.engine._ssp import LoopStructure
 
 __all__ = ["CompiledTask", "KernelArrays", "compile_task"]
 
@@ -94,6 +97,28 @@ class CompiledTask:
         return len(self.ids)
 
     @cached_property
+    def loops(self) -> LoopStructure:
+        """The graph's strongly connected components as the loop solver's units
+        (:func:`vaplan.engine._ssp.loop_structure`), computed on first use."""
+        from vaplan.engine._ssp import loop_structure
+
+        return loop_structure(self)
+
+    @cached_property
+    def single_group(self) -> bool:
+        """Whether every mode has one outcome group (Model III)."""
+        return bool((np.diff(self.mode_g0) == 1).all())
+
+    @cached_property
+    def predecessors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(ptr, outcomes, out_group)``: per node the outcomes leading to it (CSR), and each
+        outcome's group (what the loop solver's proper set walks back along)."""
+        from vaplan.engine._ssp import out_predecessors
+
+        ptr, pred = out_predecessors(self.n_nodes, self.out_to)
+        return ptr, pred, np.repeat(np.arange(len(self.group_const), dtype=np.int64), np.diff(self.group_o0))
+
+    @cached_property
     def arrays(self) -> KernelArrays:
         """The arrays the kernels take, the fields of the same names (the same array objects, so
         in-place updates show; a ``dataclasses.replace`` copy gives its own)."""
@@ -113,7 +138,7 @@ class CompiledTask:
 def compile_task(task: Task) -> CompiledTask:
     """Flatten ``task`` into the arrays the engine's kernels evaluate (Eq. 3.8).
 
-    The result is cached on the task: the model is immutable.
+    The result is kept with the task (:meth:`vaplan.model.Task.cached`): the model is immutable.
 
     Parameters
     ----------
@@ -135,66 +160,18 @@ def compile_task(task: Task) -> CompiledTask:
     >>> compile_task(task).n_nodes == len(task.nodes)
     True
     """
-    try:
-        return task._cache["compiled"]
-    except KeyError:
-        pass
-    fast = task._cache.get("fast_arrays")
+    return task.cached("compiled", lambda: _compile(task))
+
+
+def _compile(task: Task) -> CompiledTask:
+    fast = task.cached("fast_arrays")
     if fast is not None:
-        ct = task._cache["compiled"] = _compile_fast(fast)
-        return ct
+        return _compile_fast(fast, cyclic=task.cyclic)
     order = task.topological_order[::-1]
     index = {nid: i for i, nid in enumerate(order)}
-    sw_pos = {s: i for i, s in enumerate(task.switchable)}
-    n = len(order)
-    mode_auto = np.full(n, -1, np.int64)
-    mode_man = np.full(n, -1, np.int64)
-    switch = np.full(n, -1, np.int64)
-    mode_cost: list[float] = []
-    mode_g0: list[int] = [0]
-    group_const: list[float] = []
-    group_o0: list[int] = [0]
-    out_to: list[int] = []
-    out_p: list[float] = []
-    fail_out: list[int] = []
-
-    def add_mode(m) -> int:
-        for g in m.groups:
-            psum = 0.0
-            const = 0.0
-            for o in g.outcomes:
-                out_to.append(index[o.to])
-                out_p.append(o.p)
-                psum += o.p
-                const += o.p * o.cost
-            fail = max(0.0, 1.0 - psum)
-            const += fail * g.failure_cost
-            if g.failure_to is None:
-                fail_out.append(-1)
-            else:
-                fail_out.append(len(out_to))
-                out_to.append(index[g.failure_to])
-                out_p.append(fail)
-            group_const.append(const)
-            group_o0.append(len(out_to))
-        mode_cost.append(m.cost)
-        mode_g0.append(len(group_const))
-        return len(mode_cost) - 1
-
-    for i, nid in enumerate(order):
-        node = task.nodes[nid]
-        if node.kind == "goal":
-            continue
-        if node.switchable:
-            mode_auto[i] = add_mode(node.modes[AUTONOMOUS])
-            mode_man[i] = add_mode(node.modes[MANUAL])
-            switch[i] = sw_pos[node.subtask]
-        else:
-            mode_auto[i] = mode_man[i] = add_mode(next(iter(node.modes.values())))
-    out_to_a = np.asarray(out_to, np.int64)
-    group_o0_a = np.asarray(group_o0, np.int64)
-    mode_g0_a = np.asarray(mode_g0, np.int64)
-    ct = CompiledTask(
+    flat = _FlatModes(index)
+    mode_auto, mode_man, switch = _lay_out_nodes(task, order, flat)
+    return CompiledTask(
         ids=tuple(order),
         index=index,
         start=index[task.start],
@@ -202,37 +179,82 @@ def compile_task(task: Task) -> CompiledTask:
         mode_auto=mode_auto,
         mode_man=mode_man,
         switch=switch,
-        mode_cost=np.asarray(mode_cost, np.float64),
-        mode_g0=mode_g0_a,
-        group_const=np.asarray(group_const, np.float64),
-        group_o0=group_o0_a,
-        out_to=out_to_a,
-        out_p=np.asarray(out_p, np.float64),
-        fail_out=np.asarray(fail_out, np.int64),
-        cyclic=has_loop(mode_auto, mode_man, mode_g0_a, group_o0_a, out_to_a),
+        **flat.arrays(),
+        cyclic=task.cyclic,
     )
-    task._cache["compiled"] = ct
-    return ct
 
 
-def has_loop(mode_auto, mode_man, mode_g0, group_o0, out_to) -> bool:
-    """Whether some node's mode reaches a node at or after its own index (in evaluation order)."""
-    if not len(out_to):
-        return False
-    src = np.full(len(out_to), -1, np.int64)
-    for modes in (mode_auto, mode_man):
-        live = np.flatnonzero(modes >= 0)
-        m = modes[live]
-        o0 = group_o0[mode_g0[m]]
-        o1 = group_o0[mode_g0[m + 1]]
-        counts = o1 - o0
-        rows = np.repeat(live, counts)
-        offs = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
-        src[np.repeat(o0, counts) + offs] = rows
-    return bool((out_to >= src).any())
+def _lay_out_nodes(task: Task, order, flat: _FlatModes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``mode_auto``, ``mode_man`` and ``switch`` per node in evaluation ``order``, each mode appended
+    to ``flat`` as it is met."""
+    sw_pos = {s: i for i, s in enumerate(task.switchable)}
+    n = len(order)
+    mode_auto = np.full(n, -1, np.int64)
+    mode_man = np.full(n, -1, np.int64)
+    switch = np.full(n, -1, np.int64)
+    for i, nid in enumerate(order):
+        node = task.nodes[nid]
+        if node.kind == "goal":
+            continue
+        if node.switchable:
+            mode_auto[i] = flat.add(node.modes[AUTONOMOUS])
+            mode_man[i] = flat.add(node.modes[MANUAL])
+            switch[i] = sw_pos[node.subtask]
+        else:
+            mode_auto[i] = mode_man[i] = flat.add(next(iter(node.modes.values())))
+    return mode_auto, mode_man, switch
 
 
-def _compile_fast(f) -> CompiledTask:
+class _FlatModes:
+    """Modes, their groups and outcomes appended one mode at a time: the flat arrays of a
+    :class:`CompiledTask` (a group's constant folds in its outcome and failure costs, Eq. 3.13-3.15; a
+    group with ``failure_to`` gets its failure transition as a last outcome)."""
+
+    def __init__(self, index: dict[str, int]):
+        self.index = index
+        self.mode_cost: list[float] = []
+        self.mode_g0: list[int] = [0]
+        self.group_const: list[float] = []
+        self.group_o0: list[int] = [0]
+        self.out_to: list[int] = []
+        self.out_p: list[float] = []
+        self.fail_out: list[int] = []
+
+    def add(self, mode) -> int:
+        """Append ``mode``; its index."""
+        for g in mode.groups:
+            self._add_group(g)
+        self.mode_cost.append(mode.cost)
+        self.mode_g0.append(len(self.group_const))
+        return len(self.mode_cost) - 1
+
+    def _add_group(self, g) -> None:
+        psum = 0.0
+        const = 0.0
+        for o in g.outcomes:
+            self.out_to.append(self.index[o.to])
+            self.out_p.append(o.p)
+            psum += o.p
+            const += o.p * o.cost
+        fail = max(0.0, 1.0 - psum)
+        const += fail * g.failure_cost
+        if g.failure_to is None:
+            self.fail_out.append(-1)
+        else:
+            self.fail_out.append(len(self.out_to))
+            self.out_to.append(self.index[g.failure_to])
+            self.out_p.append(fail)
+        self.group_const.append(const)
+        self.group_o0.append(len(self.out_to))
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {"mode_cost": np.asarray(self.mode_cost, np.float64), "mode_g0": np.asarray(self.mode_g0, np.int64),
+                "group_const": np.asarray(self.group_const, np.float64),
+                "group_o0": np.asarray(self.group_o0, np.int64), "out_to": np.asarray(self.out_to, np.int64),
+                "out_p": np.asarray(self.out_p, np.float64), "fail_out": np.asarray(self.fail_out, np.int64)}
+
+
+def _compile_fast(f, *, cyclic: bool) -> CompiledTask:
     """Compile the fast JSON reader's raw arrays (:class:`vaplan.model._fast.FastArrays`): the same
     arrays, in the same evaluation order and float arithmetic, as :func:`compile_task` builds."""
     from vaplan.engine._kernels import compile_arrays
@@ -260,4 +282,4 @@ def _compile_fast(f) -> CompiledTask:
                         start=int(np.flatnonzero(order == f.start)[0]), switchable=switchable,
                         mode_auto=mode_auto, mode_man=mode_man, switch=switch, mode_cost=mode_cost,
                         mode_g0=mode_g0, group_const=group_const, group_o0=group_o0, out_to=out_to,
-                        out_p=out_p, fail_out=np.full(n_groups, -1, np.int64), cyclic=False)
+                        out_p=out_p, fail_out=np.full(n_groups, -1, np.int64), cyclic=cyclic)

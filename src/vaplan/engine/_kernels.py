@@ -1,4 +1,6 @@
-"""Compiled (Numba) kernels over :class:`~vaplan.engine._compiled.CompiledTask` arrays.
+"""The acyclic sweeps, the group and tie rules and the ladder's scorers, over the flat arrays of a
+:class:`~vaplan.engine._compiled.CompiledTask` (kernels: compiled by Numba for big tasks, plain Python
+for small ones, :mod:`vaplan.engine._jit`).
 
 Each is a plain loop over nodes in evaluation order (successors first), so each node is visited once:
 ``E_g(n) = mu + const_g + sum_o p_o E(o.to)``, ``E(n) = min_g E_g(n)`` (Eq. 3.13-3.15).
@@ -9,13 +11,48 @@ unpack it first; the small helpers take only the arrays they read.
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 
-_JIT = {"cache": True, "nogil": True, "boundscheck": False}
+from vaplan.engine._jit import array_work, kernel
+
+#: The relative tolerance within which two costs tie (:func:`ties`).
+REL_TIE = 1e-9
 
 
-@nb.njit(**_JIT)
+@kernel
+def ties(a, b):
+    """Whether two costs tie: ``|a - b| <= 1e-9 * max(|a|, |b|)``; ``inf`` ties only itself.
+
+    The one tie rule of vaplan (the greedy choice, the group a mode follows, policy iteration).
+
+    Parameters
+    ----------
+    a, b : float
+        The costs to compare.
+
+    Returns
+    -------
+    bool
+        True when the costs are equal up to the relative tolerance :data:`REL_TIE`.
+
+    Examples
+    --------
+    >>> from vaplan.engine import ties
+    >>> ties(1.0, 1.0 + 1e-12), ties(1.0, 1.001), ties(float("inf"), 1e300), ties(float("inf"), float("inf"))
+    (True, False, False, True)
+    """
+    if a == b:
+        return True
+    d = abs(a - b)
+    return d != np.inf and d <= REL_TIE * max(abs(a), abs(b))
+
+
+def _per_candidate_work(args: tuple) -> float:
+    """A candidate scorer's work: the task's arrays once per candidate (``args[2]`` the candidates)."""
+    return array_work(args[:1]) * max(1, args[2].shape[0])
+
+
+@kernel
 def _mode_value(m, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, E):
     best = np.inf
     for g in range(mode_g0[m], mode_g0[m + 1]):
@@ -27,7 +64,7 @@ def _mode_value(m, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, E):
     return mode_cost[m] + best
 
 
-@nb.njit(**_JIT)
+@kernel
 def evaluate(t, plan, E):
     """Fill ``E`` (length N) for the plan vector ``plan`` (1 = autonomous per switchable subtask)."""
     mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p = t
@@ -40,7 +77,7 @@ def evaluate(t, plan, E):
             E[i] = _mode_value(m, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, E)
 
 
-@nb.njit(**_JIT)
+@kernel
 def evaluate_subset(t, plan, nodes, E):
     """Recompute ``E`` only at ``nodes`` (ascending indices); the other entries are taken as given."""
     mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p = t
@@ -54,7 +91,7 @@ def evaluate_subset(t, plan, nodes, E):
             E[i] = _mode_value(m, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, E)
 
 
-@nb.njit(**_JIT)
+@kernel
 def _rescore_subset(t, plan, s, aff_ptr, aff_nodes, start, E, scratch):
     """E(start) with subtask ``s`` switched to autonomous, recomputing only its affected nodes
     ``aff_nodes[aff_ptr[s]:aff_ptr[s+1]]`` (its nodes and their ancestors reachable from start,
@@ -71,14 +108,15 @@ def _rescore_subset(t, plan, s, aff_ptr, aff_nodes, start, E, scratch):
     return value
 
 
-@nb.njit(**_JIT)
-def relaxed(t, decided, E, choice):
-    """Lower bound: decided switches (0/1) fixed, undecided (-1) chosen per node (min over modes).
-
-    ``choice[i]`` gets the mode used at switchable node ``i`` (1 autonomous, 0 manual; manual on ties).
-    """
+@kernel
+def relaxed_nodes(t, decided, nodes, E, choice):
+    """The per-node relaxation recomputed at ``nodes`` (ascending; the other entries of ``E`` are taken
+    as given): decided switches (0/1) fixed, each node of an undecided one (-1) taking its cheaper mode
+    (manual on ties). ``choice[i]`` gets the mode used at switchable node ``i`` (1 autonomous, 0
+    manual), -1 at nodes without a switch."""
     mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p = t
-    for i in range(E.shape[0]):
+    for k in range(nodes.shape[0]):
+        i = nodes[k]
         s = switch[i]
         if s < 0:
             m = mode_man[i]
@@ -99,7 +137,21 @@ def relaxed(t, decided, E, choice):
                 choice[i] = 0
 
 
-@nb.njit(**_JIT)
+@kernel
+def relaxed(t, decided, E, choice):
+    """Lower bound (:func:`relaxed_nodes` over every node): decided switches (0/1) fixed, undecided
+    (-1) chosen per node (min over modes). ``choice[i]`` gets the mode used at switchable node ``i``
+    (1 autonomous, 0 manual; manual on ties)."""
+    relaxed_nodes(t, decided, np.arange(E.shape[0]), E, choice)
+
+
+@kernel
+def relaxed_subset(t, nodes, E, choice):
+    """:func:`relaxed_nodes` with every switch free."""
+    relaxed_nodes(t, np.full(max(1, t.switch.shape[0]), -1, np.int8), nodes, E, choice)
+
+
+@kernel
 def reachable(mode_auto, mode_man, switch, mode_g0, group_o0, out_to, choice, start, reach):
     """Mark nodes reachable from ``start`` through the modes ``choice`` picks (all their groups)."""
     reach[:] = 0
@@ -115,7 +167,7 @@ def reachable(mode_auto, mode_man, switch, mode_g0, group_o0, out_to, choice, st
                 reach[out_to[o]] = 1
 
 
-@nb.njit(**_JIT)
+@kernel(work=lambda args: array_work(args[:1]) * 2.0 ** args[1])
 def exhaustive(t, K, start, E):
     """Evaluate all 2^K plans; return (best cost, best mask, first in mask order among ties)."""
     plan = np.zeros(K, np.int8)
@@ -132,7 +184,7 @@ def exhaustive(t, K, start, E):
     return best, best_mask
 
 
-@nb.njit(**_JIT)
+@kernel
 def reachable_any(mode_auto, mode_man, mode_g0, group_o0, out_to, start, reach):
     """Mark nodes reachable from ``start`` through any mode and any group."""
     reach[:] = 0
@@ -148,7 +200,7 @@ def reachable_any(mode_auto, mode_man, mode_g0, group_o0, out_to, start, reach):
                     reach[out_to[o]] = 1
 
 
-@nb.njit(**_JIT)
+@kernel
 def affected_csr(mode_auto, mode_man, switch, mode_g0, group_o0, out_to, reach, k):
     """Per switchable subtask ``s``: its switchable nodes and their ancestors among ``reach``ed nodes,
     ascending (CSR: ``ptr[s]:ptr[s+1]`` into ``nodes``)."""
@@ -190,7 +242,7 @@ def affected_csr(mode_auto, mode_man, switch, mode_g0, group_o0, out_to, reach, 
     return counts, nodes
 
 
-@nb.njit(**_JIT)
+@kernel
 def visit_probabilities(mode_auto, mode_man, switch, mode_g0, group_o0, out_to, out_p, plan, start, d):
     """Probability of reaching each node from ``start`` under the plan (first group of each mode;
     only used where every ancestor has single-group modes, so the choice is the only one)."""
@@ -209,7 +261,7 @@ def visit_probabilities(mode_auto, mode_man, switch, mode_g0, group_o0, out_to, 
             d[out_to[o]] += di * out_p[o]
 
 
-@nb.njit(**_JIT)
+@kernel
 def between_csr(mode_auto, mode_man, switch, mode_g0, group_o0, out_to, aff_ptr, aff_nodes, k):
     """Per subtask ``s``: the nodes both reachable from and leading to its switchable nodes
     (descendants-or-self of them within their ancestors-or-self set), in start-to-goal order, and
@@ -261,7 +313,7 @@ def between_csr(mode_auto, mode_man, switch, mode_g0, group_o0, out_to, aff_ptr,
     return counts, nodes, eligible
 
 
-@nb.njit(**_JIT)
+@kernel(work=_per_candidate_work)
 def ladder_step_fast(t, plan, cand, aff_ptr, aff_nodes, b_ptr, b_nodes, eligible, start, E, scratch, d, dd, inb, out):
     """E(start) for each candidate switch, by the performance-difference identity where it is exact.
 
@@ -315,7 +367,43 @@ def ladder_step_fast(t, plan, cand, aff_ptr, aff_nodes, b_ptr, b_nodes, eligible
         out[c] = E[start] + total
 
 
-@nb.njit(**_JIT)
+@kernel
+def _mode_vec(m, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, ST, r0, r1, out, gt):
+    """``_mode_value`` for the rows ``r0:r1`` of the transposed value matrix ``ST`` (N x R) at once,
+    with the same operations in the same order per row (so the same bits)."""
+    g0, g1 = mode_g0[m], mode_g0[m + 1]
+    mc = mode_cost[m]
+    if g1 - g0 == 1:  # one group: best = v, no minimum to take
+        c = group_const[g0]
+        for r in range(r0, r1):
+            out[r] = c
+        for o in range(group_o0[g0], group_o0[g0 + 1]):
+            p = out_p[o]
+            src = ST[out_to[o]]  # a row view: lets LLVM vectorise the loop
+            for r in range(r0, r1):
+                out[r] += p * src[r]
+        for r in range(r0, r1):
+            out[r] = mc + out[r]
+        return
+    for r in range(r0, r1):
+        out[r] = np.inf
+    for g in range(g0, g1):
+        c = group_const[g]
+        for r in range(r0, r1):
+            gt[r] = c
+        for o in range(group_o0[g], group_o0[g + 1]):
+            p = out_p[o]
+            src = ST[out_to[o]]
+            for r in range(r0, r1):
+                gt[r] += p * src[r]
+        for r in range(r0, r1):
+            if gt[r] < out[r]:
+                out[r] = gt[r]
+    for r in range(r0, r1):
+        out[r] = mc + out[r]
+
+
+@kernel(work=_per_candidate_work)
 def score_candidates_full(t, plan, cand, start, E, out):
     """E(start) for each candidate switch by a full evaluation into ``E`` (``plan`` left unchanged).
     Releases the GIL, so callers spread candidates over threads (no OpenMP: fork stays safe)."""
@@ -327,19 +415,48 @@ def score_candidates_full(t, plan, cand, start, E, out):
         p[cand[c]] = 0
 
 
-REL_TIE = 1e-9
+@kernel(work=_per_candidate_work)
+def score_batch(t, plan, cand, start, ST, out, gt):
+    """E(start) of ``plan`` with each candidate ``cand[r]`` switched to autonomous, all candidates in one
+    sweep: column ``r`` of ``ST`` (N x R) gets that plan's values, computed with the operations of
+    :func:`evaluate` in the same order (so the same bits), a whole row of candidates at a time."""
+    mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p = t
+    R = cand.shape[0]
+    col = np.full(plan.shape[0], -1, np.int64)
+    for r in range(R):
+        col[cand[r]] = r
+    for i in range(ST.shape[0]):
+        row = ST[i]
+        m = mode_man[i]
+        if m < 0:
+            for r in range(R):
+                row[r] = 0.0
+            continue
+        s = switch[i]
+        if s >= 0 and plan[s] == 1:
+            m = mode_auto[i]
+        _mode_vec(m, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, ST, 0, R, row, gt)
+        if s >= 0 and plan[s] == 0 and col[s] >= 0:
+            r = col[s]
+            row[r] = _mode_value_col(mode_auto[i], mode_cost, mode_g0, group_const, group_o0, out_to, out_p, ST, r)
+    for r in range(R):
+        out[r] = ST[start, r]
 
 
-@nb.njit(**_JIT)
-def ties(a, b):
-    """The tie rule: ``|a - b| <= 1e-9 * max(|a|, |b|)``; an infinite value ties only itself."""
-    if a == b:
-        return True
-    d = abs(a - b)
-    return d != np.inf and d <= REL_TIE * max(abs(a), abs(b))
+@kernel
+def _mode_value_col(m, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, ST, r):
+    """:func:`_mode_value` over column ``r`` of ``ST``."""
+    best = np.inf
+    for g in range(mode_g0[m], mode_g0[m + 1]):
+        v = group_const[g]
+        for o in range(group_o0[g], group_o0[g + 1]):
+            v += out_p[o] * ST[out_to[o], r]
+        if v < best:
+            best = v
+    return mode_cost[m] + best
 
 
-@nb.njit(**_JIT)
+@kernel
 def group_value(g, group_const, group_o0, out_to, out_p, E):
     """The value of group ``g`` without the mode cost: ``const_g + sum_o p_o E(o.to)``."""
     v = group_const[g]
@@ -350,7 +467,7 @@ def group_value(g, group_const, group_o0, out_to, out_p, E):
     return v
 
 
-@nb.njit(**_JIT)
+@kernel
 def chosen_group(m, mode_g0, group_const, group_o0, out_to, out_p, E):
     """The group mode ``m`` follows: the first whose value ties the minimum (relative ``1e-9``)."""
     g0, g1 = mode_g0[m], mode_g0[m + 1]
@@ -368,7 +485,7 @@ def chosen_group(m, mode_g0, group_const, group_o0, out_to, out_p, E):
     return g0
 
 
-@nb.njit(**_JIT)
+@kernel
 def success(mode_auto, mode_man, switch, mode_g0, group_const, group_o0, out_to, out_p, plan, E, P):
     """Fill ``P`` (length N), the probability of reaching a goal, for the plan vector ``plan``, each
     node following its :func:`chosen_group` under the values ``E`` (acyclic graphs)."""
@@ -385,16 +502,41 @@ def success(mode_auto, mode_man, switch, mode_g0, group_const, group_o0, out_to,
         P[i] = v
 
 
-@nb.njit(**_JIT)
+@kernel
 def evaluate_success(t, plan, E, P):
-    """:func:`evaluate` then :func:`success`: ``E`` and ``P`` for ``plan`` in one call (Eq. 3.8)."""
+    """``E`` (as :func:`evaluate`) and ``P`` (as :func:`success`, along the group :func:`chosen_group`
+    picks) for ``plan`` in one sweep (Eq. 3.8). Written out: as fast as ``evaluate`` for
+    single-group modes (a helper returning both values made the sweep 3.5x slower, measured)."""
     mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p = t
-    evaluate(t, plan, E)
-    success(mode_auto, mode_man, switch, mode_g0, group_const, group_o0, out_to, out_p, plan, E, P)
+    for i in range(E.shape[0]):
+        s = switch[i]
+        m = mode_auto[i] if (s >= 0 and plan[s] == 1) else mode_man[i]
+        if m < 0:
+            E[i] = 0.0
+            P[i] = 1.0
+            continue
+        g = mode_g0[m]
+        if mode_g0[m + 1] - g == 1:
+            v = group_const[g]
+            pr = 0.0
+            for o in range(group_o0[g], group_o0[g + 1]):
+                q = out_p[o]
+                to = out_to[o]
+                v += q * E[to]
+                pr += q * P[to]
+            E[i] = mode_cost[m] + v
+            P[i] = pr
+            continue
+        E[i] = _mode_value(m, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, E)
+        g = chosen_group(m, mode_g0, group_const, group_o0, out_to, out_p, E)
+        pr = 0.0
+        for o in range(group_o0[g], group_o0[g + 1]):
+            pr += out_p[o] * P[out_to[o]]
+        P[i] = pr
 
 
 # -- the fast JSON reader's raw arrays, laid out in evaluation order --------------------------------
-@nb.njit(**_JIT)
+@kernel
 def compile_arrays(order, node_m0, node_auto, node_man, node_sub, sw_pos, mode_cost, mode_g0, group_fc,
                    group_o0, out_to, out_p, out_cost, c_mode_auto, c_mode_man, c_switch, c_mode_cost,
                    c_mode_g0, c_group_const, c_group_o0, c_out_to, c_out_p):
@@ -453,37 +595,3 @@ def compile_arrays(order, node_m0, node_auto, node_man, node_sub, sw_pos, mode_c
             if which == 1 or not both:
                 c_mode_man[i] = nm - 1
         c_switch[i] = sw_pos[node_sub[d]] if both else -1
-
-
-@nb.njit(**_JIT)
-def score_candidates_pair(t, plan, cand, start, X, E0, E1, out0, out1):
-    """:func:`score_candidates_full` on a graph cut at the start (node 0 stands for ``x = E(start)``,
-    single-group modes only): each candidate's E(start) for ``x = 0`` and ``x = X`` in one sweep
-    (``plan`` left unchanged)."""
-    mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p = t
-    p = plan.copy()
-    n = E0.shape[0]
-    for c in range(cand.shape[0]):
-        p[cand[c]] = 1
-        E0[0] = 0.0
-        E1[0] = X
-        for i in range(1, n):
-            s = switch[i]
-            m = mode_auto[i] if (s >= 0 and p[s] == 1) else mode_man[i]
-            if m < 0:
-                E0[i] = 0.0
-                E1[i] = 0.0
-                continue
-            g = mode_g0[m]
-            v0 = group_const[g]
-            v1 = v0
-            for o in range(group_o0[g], group_o0[g + 1]):
-                q = out_p[o]
-                to = out_to[o]
-                v0 += q * E0[to]
-                v1 += q * E1[to]
-            E0[i] = mode_cost[m] + v0
-            E1[i] = mode_cost[m] + v1
-        out0[c] = E0[start]
-        out1[c] = E1[start]
-        p[cand[c]] = 0

@@ -25,11 +25,18 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import numba as nb
 import numpy as np
 
-from vaplan.engine import CompiledTask, compile_task, evaluate_plan, json_number, ties
+from vaplan.engine import (
+    CompiledTask,
+    compile_task,
+    evaluate_costs,
+    evaluate_plan,
+    json_number,
+    ties,
+)
 from vaplan.engine import kernels as K
+from vaplan.engine.kernels import array_work, kernel
 from vaplan.errors import PlanError
 from vaplan.model import Task
 
@@ -136,7 +143,7 @@ def _exhaustive(ct: CompiledTask) -> OptimumResult:
         best, best_mask = np.inf, 0
         for mask in range(1 << k):
             plan = np.array([(mask >> i) & 1 for i in range(k)], np.int8)
-            v = float(evaluate_plan(ct, plan)[0][ct.start])
+            v = float(evaluate_costs(ct, plan)[ct.start])
             if mask == 0 or (v < best and not ties(v, best)):
                 best, best_mask = v, mask
         plan = np.array([(best_mask >> i) & 1 for i in range(k)], np.int8)
@@ -147,7 +154,7 @@ def _exhaustive(ct: CompiledTask) -> OptimumResult:
     return _result(ct, plan, "exhaustive", 1 << k)
 
 
-@nb.njit(cache=True, nogil=True, boundscheck=False)
+@kernel(work=lambda args: array_work(args[:1]) * max(1, args[1]) ** 2)
 def _bb_kernel(t, k, start, sw_nodes, best_plan, best_val):
     """Depth-first branch and bound over the repeated subtasks (see :func:`_branch_and_bound`).
 
@@ -205,7 +212,7 @@ def _bb_kernel(t, k, start, sw_nodes, best_plan, best_val):
     return best_val, explored
 
 
-@nb.njit(cache=True, nogil=True, boundscheck=False)
+@kernel(work=lambda args: array_work(args[:1]) * (4 * args[2].shape[0] + 4) * args[2].shape[0])
 def _local_search(t, start, plan):
     """Improve ``plan`` in place by single flips (best improvement beyond the tie rule); returns its cost."""
     n = t.mode_auto.shape[0]
@@ -287,7 +294,7 @@ def _branch_and_bound_loops(ct: CompiledTask, *, incumbent=None) -> OptimumResul
         best_plan = _incumbent_vector(ct, incumbent).copy()
     else:
         best_plan = np.zeros(k, np.int8)
-    best_val = float(evaluate_plan(ct, best_plan)[0][ct.start])
+    best_val = float(evaluate_costs(ct, best_plan)[ct.start])
     stack = [np.full(k, -1, np.int8)]
     explored = 0
     while stack:
