@@ -12,9 +12,9 @@ def _online(n_nodes: int, k: int, *, one: bool, updates: int = 200) -> dict:
 
     import vaplan
     from vaplan.analysis import OnlinePlanner
-    from vaplan.analysis.synth import random_task
+    from vaplan.testing import random_chain_task
 
-    task = random_task(n_nodes, k, seed=2, one_node_per_subtask=one)
+    task = random_chain_task(n_nodes, k, seed=2, one_node_per_subtask=one)
     planner = OnlinePlanner(task)
     rng = np.random.default_rng(0)
     paths = [p for p, _ in task.parameters()]
@@ -48,10 +48,10 @@ def _online(n_nodes: int, k: int, *, one: bool, updates: int = 200) -> dict:
 
 def _sensitivity() -> dict:
     from vaplan.analysis import sensitivity
-    from vaplan.analysis.synth import random_task
+    from vaplan.testing import random_chain_task
 
-    task = random_task(200, 10, seed=1, one_node_per_subtask=True, grouped_fraction=0.2)
-    sensitivity(random_task(10, 3, seed=0))  # warm the compiled kernels
+    task = random_chain_task(200, 10, seed=1, one_node_per_subtask=True, grouped_fraction=0.2)
+    sensitivity(random_chain_task(10, 3, seed=0))  # warm the compiled kernels
     t0 = time.perf_counter()
     res = sensitivity(task)
     dt = time.perf_counter() - t0
@@ -61,9 +61,9 @@ def _sensitivity() -> dict:
 
 def _uncertainty() -> dict:
     from vaplan.analysis import uncertainty
-    from vaplan.analysis.synth import annotated, random_task
+    from vaplan.testing import annotated, random_chain_task
 
-    task = annotated(random_task(1000, 30, seed=1, one_node_per_subtask=True))
+    task = annotated(random_chain_task(1000, 30, seed=1, one_node_per_subtask=True))
     uncertainty(task, samples=50)
     t0 = time.perf_counter()
     uncertainty(task, samples=10_000)
@@ -74,10 +74,10 @@ def _uncertainty() -> dict:
 
 def _diagnostics() -> dict:
     from vaplan.analysis.diagnostics import diagnostics
-    from vaplan.analysis.synth import random_task
+    from vaplan.testing import random_chain_task
 
-    task = random_task(200, 20, seed=3, one_node_per_subtask=True)
-    ops = {f"op{i}": random_task(200, 20, seed=3, one_node_per_subtask=True, scale=1 + 0.05 * i) for i in range(10)}
+    task = random_chain_task(200, 20, seed=3, one_node_per_subtask=True)
+    ops = {f"op{i}": random_chain_task(200, 20, seed=3, one_node_per_subtask=True, scale=1 + 0.05 * i) for i in range(10)}
     times = []
     for _ in range(3):
         t0 = time.perf_counter()
@@ -96,9 +96,9 @@ def _scale() -> float:
 
 def _big_task():
     """3,000 nodes, 20 subtasks on many nodes (repeated subtasks), fitted-looking annotations."""
-    from vaplan.analysis.synth import annotated, random_task
+    from vaplan.testing import annotated, random_chain_task
 
-    return annotated(random_task(3000, 20, seed=1))
+    return annotated(random_chain_task(3000, 20, seed=1))
 
 
 def _timed(fn):
@@ -204,7 +204,7 @@ def _sweep() -> list[dict]:
 
     from vaplan import parallel
     from vaplan.analysis import sweep, uncertainty
-    from vaplan.analysis.synth import random_task
+    from vaplan.testing import random_chain_task
 
     load = os.getloadavg()[0]
     task = _big_task()
@@ -266,7 +266,7 @@ def _sweep() -> list[dict]:
                  "target": "<= 2 s", "baseline": None, "ratio": None,
                  "note": "a fresh 1-process LocalCluster: spawn, imports, kernel warm-up, first job"})
     parallel.shutdown()
-    stask = random_task(200, 10, seed=1, one_node_per_subtask=True, grouped_fraction=0.2)
+    stask = random_chain_task(200, 10, seed=1, one_node_per_subtask=True, grouped_fraction=0.2)
     s_seq, a = _timed(lambda: sweep.sensitivity_sweep(stask, chunk=64, local="sync"))
     s_par, b = _timed(lambda: sweep.sensitivity_sweep(stask, chunk=64, local="processes", workers=2))
     parallel.shutdown()
@@ -353,9 +353,9 @@ def _online_restarts(n_nodes: int = 1000, k: int = 30, updates: int = 60) -> dic
     from types import MappingProxyType
 
     from vaplan.analysis import OnlinePlanner
-    from vaplan.analysis.synth import random_task
+    from vaplan.testing import random_chain_task
 
-    task = random_task(n_nodes, k, seed=2, one_node_per_subtask=True)
+    task = random_chain_task(n_nodes, k, seed=2, one_node_per_subtask=True)
     rng = np.random.default_rng(1)
     nodes = {}
     for nid, node in task.nodes.items():

@@ -1,15 +1,19 @@
 """Random task graphs for tests and benchmarks (like ``numpy.testing``: public, but not the core API).
 
-:func:`random_task_dict` builds a ``vaplan/1`` mapping of a random DAG; :func:`random_layered_dict` a
-layered graph at scale; :func:`tasks` is a Hypothesis strategy of small random tasks; :func:`toy_task`
-is a small named task for examples and docstrings (the README's pick, a three-step chain).
+:func:`random_task_dict` builds a ``vaplan/1`` mapping of a random DAG (with loops on request);
+:func:`random_layered_dict` a layered graph at scale (:func:`write_layered_json` streams one to a
+file); :func:`random_chain_task` a chain-like task with a chosen subtask layout and
+:func:`annotated` fitted-looking annotations on it (for the analysis tools); :func:`tasks` is a
+Hypothesis strategy of small random tasks; :func:`toy_task` is a small named task for examples and
+docstrings (the README's pick, a three-step chain).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["random_task_dict", "random_layered_dict", "tasks", "toy_task", "TOY_TASKS"]
+__all__ = ["random_task_dict", "random_layered_dict", "random_chain_task", "annotated", "tasks", "toy_task",
+           "TOY_TASKS"]
 
 
 def _outcomes(rng: np.random.Generator, targets: list[str], k: int, *, full: bool) -> list[dict]:
@@ -243,15 +247,17 @@ def tasks(*, max_nodes: int = 9, max_subtasks: int = 4, group_prob: float = 0.2,
 
 def write_layered_json(path, *, n_nodes: int, width: int = 1000, n_subtasks: int = 100,
                        out_degree: float = 4.5, seed: int = 0, nodes_per_subtask: int | None = None,
-                       band: int = 3) -> dict:
+                       band: int = 3, groups: int = 1) -> dict:
     """Stream a :func:`random_layered_dict`-shaped task straight to a JSON file (for graphs of a
     million nodes, where building the dict first is slow). Returns a small summary.
 
     By default every node is assignable and labelled by a random subtask. With
     ``nodes_per_subtask=k``, each subtask labels ``k`` nodes placed within ``band`` consecutive layers
     (a subtask applicable at a few nearby stages, as in thesis Fig. 6.2) and every other node is a
-    fixed step.
+    fixed step. With ``groups > 1`` every mode has that many outcome groups (Models I/II): the first
+    is the one-group task's, the others drawn alike (to other targets, failure costs 10-50).
     """
+    extra = np.random.default_rng([seed, 7])
     rng = np.random.default_rng(seed)
     n_layers = max(2, n_nodes // width)
     n_real = (n_layers - 1) * width
@@ -296,7 +302,18 @@ def write_layered_json(path, *, n_nodes: int, width: int = 1000, n_subtasks: int
                         outs = ",".join(f'{{"to":"v{li + 1}_{t}","p":{p:.9f}}}' for t, p in zip(tos[pos:pos + kk], ps, strict=True))
                     pos += kk
                     n_out += kk
-                    parts.append(f'"{mname}":{{"cost":{costs[idx, mi]},"next":[{outs}],"failure_cost":30}}')
+                    if groups == 1:
+                        parts.append(f'"{mname}":{{"cost":{costs[idx, mi]},"next":[{outs}],"failure_cost":30}}')
+                        continue
+                    gs = [f'{{"next":[{outs}],"failure_cost":30}}']
+                    for _ in range(groups - 1):
+                        ps2 = extra.dirichlet(np.ones(kk)) * extra.uniform(0.5, 0.99)
+                        t2 = extra.integers(0, width, size=kk)
+                        outs2 = ",".join(f'{{"to":"{"goal" if last else f"v{li + 1}_{t}"}","p":{p:.9f}}}'
+                                         for t, p in zip(t2, ps2, strict=True))
+                        gs.append(f'{{"next":[{outs2}],"failure_cost":{round(float(extra.uniform(10, 50)), 3)}}}')
+                        n_out += kk
+                    parts.append(f'"{mname}":{{"cost":{costs[idx, mi]},"groups":[{",".join(gs)}]}}')
                 if sub[idx] < 0:
                     fh.write(f',"v{li}_{j}":{{"fixed":{parts[0].split(":", 1)[1]}}}')
                 else:
@@ -304,6 +321,133 @@ def write_layered_json(path, *, n_nodes: int, width: int = 1000, n_subtasks: int
                 idx += 1
         fh.write(',"goal":{"goal":true}}}\n')
     return {"nodes": n_real + 2, "outcomes": n_out + width}
+
+
+def _chain_mode(rng: np.random.Generator, i: int, n: int, window: int, grouped: bool, scale: float) -> dict:
+    def next_list() -> list[dict]:
+        targets = [f"n{i + 1}" if i + 1 < n else "G"]
+        for _ in range(int(rng.integers(0, 3))):
+            j = int(rng.integers(i + 1, min(i + window, n) + 1))
+            t = f"n{j}" if j < n else "G"
+            if t not in targets:
+                targets.append(t)
+        ps = rng.dirichlet(np.ones(len(targets) + 1))
+        succ = float(rng.uniform(0.3, 0.98))
+        ps = ps[:-1] / ps[:-1].sum() * succ
+        return [{"to": t, "p": round(float(p), 6) or 1e-6, "cost": round(float(rng.uniform(0, 1) * scale), 4)}
+                for t, p in zip(targets, ps, strict=True)]
+
+    cost = round(float(rng.uniform(1, 10) * scale), 4)
+    if grouped:
+        return {"cost": cost, "groups": [{"next": next_list(), "failure_cost": round(float(rng.uniform(5, 60) * scale), 4)}
+                                         for _ in range(2)]}
+    return {"cost": cost, "next": next_list(), "failure_cost": round(float(rng.uniform(5, 60) * scale), 4)}
+
+
+def random_chain_task(n_nodes: int, k: int, *, seed: int = 0, window: int = 5, switchable_fraction: float = 1.0,
+                      one_node_per_subtask: bool = False, grouped_fraction: float = 0.0, scale: float = 1.0):
+    """A random chain-like task with ``n_nodes`` non-goal nodes and ``k`` switchable subtasks.
+
+    Node ``n{i}`` always reaches ``n{i+1}`` (so every node is reachable from ``n0``) and may reach up
+    to two more nodes within ``window`` positions ahead; the last nodes reach the goal ``G``.
+    Switchable nodes carry one of ``k`` subtasks; the others are fixed steps. The task is a pure
+    function of the arguments, validated by :func:`vaplan.parse_task`.
+
+    Parameters
+    ----------
+    n_nodes, k : int
+        Size. ``k <= n_nodes``.
+    seed : int
+        Seed of the NumPy generator (the task is a pure function of the arguments).
+    window : int
+        How far ahead (in node index) an outcome may jump.
+    switchable_fraction : float
+        Fraction of nodes offering both modes (at least ``k``); the rest are fixed steps.
+    one_node_per_subtask : bool
+        Give each subtask exactly one switchable node (the Bellman-decomposable case of
+        :func:`vaplan.optimum`); otherwise subtasks label several nodes.
+    grouped_fraction : float
+        Fraction of modes written with two outcome ``groups`` (Models I/II).
+    scale : float
+        Every cost multiplied by this (e.g. one operator slower than another).
+
+    Returns
+    -------
+    Task
+        The validated task.
+
+    Examples
+    --------
+    >>> from vaplan.testing import random_chain_task
+    >>> len(random_chain_task(8, 3, seed=1).switchable)
+    3
+    """
+    from vaplan.model import parse_task
+
+    if not 1 <= k <= n_nodes:
+        raise ValueError("need 1 <= k <= n_nodes")
+    rng = np.random.default_rng(seed)
+    n_sw = k if one_node_per_subtask else max(k, int(round(switchable_fraction * n_nodes)))
+    sw_nodes = set(rng.choice(n_nodes, size=n_sw, replace=False).tolist())
+    labels = list(range(k)) + ([] if one_node_per_subtask else rng.integers(0, k, n_sw - k).tolist())
+    rng.shuffle(labels)
+    label_of = dict(zip(sorted(sw_nodes), labels, strict=True))
+    nodes: dict[str, dict] = {}
+    for i in range(n_nodes):
+        g = lambda: bool(rng.random() < grouped_fraction)  # noqa: E731
+        if i in label_of:
+            nodes[f"n{i}"] = {
+                "subtask": f"P{label_of[i]}",
+                "autonomous": _chain_mode(rng, i, n_nodes, window, g(), scale),
+                "manual": _chain_mode(rng, i, n_nodes, window, g(), scale),
+            }
+        else:
+            nodes[f"n{i}"] = {"fixed": _chain_mode(rng, i, n_nodes, window, g(), scale)}
+    nodes["G"] = {"goal": True}
+    doc = {
+        "format": "vaplan/1",
+        "name": f"random {n_nodes} nodes, K={k}, seed {seed}",
+        "units": "s",
+        "start": "n0",
+        "subtasks": {f"P{j}": f"subtask {j}" for j in range(k)},
+        "nodes": nodes,
+    }
+    return parse_task(doc, source=f"<random_chain_task seed={seed}>")
+
+
+def annotated(task, *, n: int = 20, spread: float = 0.2):
+    """``task`` with fitted-looking annotations on every mode.
+
+    Parameters
+    ----------
+    task : Task
+        The task.
+    n : int, default 20
+        The execution count written on every mode.
+    spread : float, default 0.2
+        The ``cost_ci`` written around every cost: ``cost * (1 -+ spread)``.
+
+    Returns
+    -------
+    Task
+        The annotated task (what :func:`vaplan.analysis.uncertainty` samples).
+
+    Examples
+    --------
+    >>> from vaplan.testing import annotated, toy_task
+    >>> annotated(toy_task()).nodes["find"].modes["manual"].annotations["n"]
+    20
+    """
+    from vaplan.model import parse_task, task_to_dict
+
+    d = task_to_dict(task)
+    for node in d["nodes"].values():
+        for m in node.values():
+            if isinstance(m, dict) and ("next" in m or "groups" in m):
+                c = m.get("cost", 0)
+                m["n"] = n
+                m["cost_ci"] = [c * (1 - spread), c * (1 + spread)]
+    return parse_task(d, source=task.source)
 
 
 #: The YAML text of each toy task, by name (``pick``: the README tutorial; ``chain``: three steps,

@@ -15,8 +15,8 @@ from hypothesis import strategies as st
 
 import vaplan
 from vaplan.analysis.diagnostics import _envelope, diagnostics, module_cost, robustness_condition
-from vaplan.analysis.synth import random_task
 from vaplan.cli import main
+from vaplan.testing import random_chain_task
 
 EXAMPLES = pathlib.Path(vaplan.__file__).parent / "examples"
 
@@ -145,7 +145,7 @@ def test_robustness_arithmetic_reproduces_table_5_6():
 
 
 def test_disagreement_with_exact_optimum_is_reported():
-    task = random_task(10, 4, seed=183, one_node_per_subtask=False)
+    task = random_chain_task(10, 4, seed=183, one_node_per_subtask=False)
     d = diagnostics(task)
     lv, best = vaplan.levels(task), vaplan.optimum(task)
     gap = lv.levels[lv.optimal_level].expected_cost - best.expected_cost

@@ -10,9 +10,9 @@ from hypothesis import strategies as st
 
 import vaplan
 from vaplan.analysis import OnlinePlanner
-from vaplan.analysis.synth import random_task
 from vaplan.engine import ties
 from vaplan.errors import PlanError
+from vaplan.testing import random_chain_task
 
 EXAMPLES = pathlib.Path(vaplan.__file__).parent / "examples"
 
@@ -45,7 +45,7 @@ def _new_value(path: str, old: float, factor: float) -> float:
     steps=st.lists(st.tuples(st.integers(0, 10_000), st.floats(0.2, 1.8), st.integers(1, 3)), min_size=1, max_size=8),
 )
 def test_online_equals_full_recomputation(seed, one, grouped, keep, steps):
-    task = random_task(25, 5, seed=seed, one_node_per_subtask=one, grouped_fraction=grouped)
+    task = random_chain_task(25, 5, seed=seed, one_node_per_subtask=one, grouped_fraction=grouped)
     planner = OnlinePlanner(task, keep_rows=keep)
     paths = [p for p, _ in task.parameters()]
     for pick, factor, batch in steps:
@@ -86,7 +86,7 @@ def test_online_example_and_errors():
 
 
 def test_online_branch_and_bound_task_matches():
-    task = random_task(30, 4, seed=11, one_node_per_subtask=False)
+    task = random_chain_task(30, 4, seed=11, one_node_per_subtask=False)
     planner = OnlinePlanner(task)
     planner.update([("nodes.n3.fixed.cost", 9.0)] if "n3" in task.nodes and task.nodes["n3"].kind == "fixed"
                    else [(next(p for p, _ in task.parameters()), 2.0)])
@@ -99,7 +99,7 @@ def test_online_repeated_optimum_skips_bounds_and_searches():
     incremental paths are counted (here the warm-started search does the work)."""
     import numpy as np
 
-    task = random_task(40, 6, seed=5, one_node_per_subtask=False, switchable_fraction=0.5)
+    task = random_chain_task(40, 6, seed=5, one_node_per_subtask=False, switchable_fraction=0.5)
     planner = OnlinePlanner(task)
     paths = [p for p, _ in task.parameters()]
     rng = np.random.default_rng(1)

@@ -80,9 +80,9 @@ def assert_same_ladder(got, want, rel=1e-12):
 def test_online_restarts_follow_updates(seed, n, k, restart, retry, steps):
     """Restarts to the start and retries in place: the ladder kept on the cut graph equals a fresh
     vaplan.levels after every update (and the optimum, recomputed, a fresh vaplan.optimum)."""
-    from vaplan.analysis.synth import random_task
+    from vaplan.testing import random_chain_task
 
-    task = _with_restarts(random_task(n, min(k, n), seed=seed, one_node_per_subtask=True), seed, restart, retry)
+    task = _with_restarts(random_chain_task(n, min(k, n), seed=seed, one_node_per_subtask=True), seed, restart, retry)
     planner = OnlinePlanner(task)
     assert planner._restart is not None or not task.cyclic  # the incremental path, not the fallback
     assert_same_ladder(planner.levels(), vaplan.levels(task))

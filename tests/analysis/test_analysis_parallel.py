@@ -20,8 +20,8 @@ from support import require as require_service
 from vaplan import parallel as P
 from vaplan.analysis import sweep as S
 from vaplan.analysis import uncertainty
-from vaplan.analysis.synth import annotated
 from vaplan.sim import PolicySpec, simulate
+from vaplan.testing import annotated
 
 EXAMPLES = pathlib.Path(vaplan.__file__).parent / "examples"
 

@@ -11,8 +11,8 @@ import pytest
 
 import vaplan
 from vaplan.analysis import handover_threshold, sensitivity
-from vaplan.analysis.synth import random_task
 from vaplan.cli import main
+from vaplan.testing import random_chain_task
 
 EXAMPLES = pathlib.Path(vaplan.__file__).parent / "examples"
 
@@ -44,7 +44,7 @@ def _check(task):
 
 @pytest.mark.parametrize("seed,one,grouped", [(0, True, 0.0), (1, False, 0.4), (2, True, 0.4), (5, False, 0.0)])
 def test_sensitivity_matches_brute_force_random(seed, one, grouped):
-    _check(random_task(10, 3, seed=seed, one_node_per_subtask=one, grouped_fraction=grouped))
+    _check(random_chain_task(10, 3, seed=seed, one_node_per_subtask=one, grouped_fraction=grouped))
 
 
 def test_sensitivity_disinfection_and_ranking():
@@ -80,7 +80,7 @@ def test_sensitivity_cli_json(capsys, tmp_path):
                for p in doc["parameters"])
     # an acyclic file keeps its JSON as it was
     flat = tmp_path / "flat.yaml"
-    vaplan.write_task(random_task(8, 3, seed=4), flat)
+    vaplan.write_task(random_chain_task(8, 3, seed=4), flat)
     assert main(["sensitivity", str(flat), "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert set(doc) == {"plan", "optimal_level", "parameters"}

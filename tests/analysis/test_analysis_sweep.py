@@ -13,8 +13,8 @@ import vaplan
 from support import require_module
 from vaplan.analysis import sensitivity, uncertainty
 from vaplan.analysis import sweep as S
-from vaplan.analysis.synth import annotated
 from vaplan.cli import main
+from vaplan.testing import annotated
 
 EXAMPLES = pathlib.Path(vaplan.__file__).parent / "examples"
 
