@@ -102,10 +102,10 @@ def _success_reference(ct, mc, gc, op, plan):
 @given(seed=st.integers(0, 10_000), grouped=st.sampled_from([0.0, 0.5]))
 def test_success_bands_match_a_plain_per_sample_pass(seed, grouped):
     """Each sample's success probability per level equals a plain pass over that sample's arrays."""
-    from vaplan.analysis.synth import annotated, random_task
     from vaplan.engine import kernels as AK
+    from vaplan.testing import annotated, random_chain_task
 
-    task = annotated(random_task(30, 4, seed=seed, grouped_fraction=grouped))
+    task = annotated(random_chain_task(30, 4, seed=seed, grouped_fraction=grouped))
     res = uncertainty(task, samples=12, seed=seed % 7, chunk=5)
     ct = vaplan.engine.compile_task(task)
     lv = vaplan.levels(task)
@@ -113,7 +113,7 @@ def test_success_bands_match_a_plain_per_sample_pass(seed, grouped):
     for sub, (lo, hi) in enumerate([(0, 5), (5, 10), (10, 12)]):
         mc, op, oc, gf = sample_arrays(task, hi - lo, seed=(seed % 7) * 1_000_003 + sub)
         gc = np.empty((hi - lo, len(ct.group_const)))
-        AK.group_constants(op, oc, gf, ct.group_o0, gc)
+        AK.group_constants(op, oc, gf, ct.group_o0, ct.fail_out, gc)
         for s in range(hi - lo):
             got.append([_success_reference(ct, mc[s], gc[s], op[s], ct.plan_vector(level.autonomous))
                         for level in lv.levels])

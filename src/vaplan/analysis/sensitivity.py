@@ -26,7 +26,7 @@ geometric restart gives ``E = c / p``. Under a fixed choice of mode and group at
 every node is a ratio of affine functions of the parameter (Sherman-Morrison on the one row it
 enters), with no pole inside the parameter's range; the optimum switches choice only where a
 Bellman gap - a quadratic over a positive denominator - changes sign. The exact method
-(:mod:`vaplan.analysis._loops`) walks from root to root of those quadratics (parametric policy
+(:mod:`vaplan.analysis._parametric`) walks from root to root of those quadratics (parametric policy
 iteration), for the plan (its modes fixed, groups free) and for the optimum over plans (every mode
 free when each subtask labels one switchable node; else every plan, walked one by one, once the
 relaxation shows a possible flip), and ends the interval where the optimum drops below the plan
@@ -44,7 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vaplan.analysis import _loops
+from vaplan.analysis import _parametric
 from vaplan.analysis._params import (
     COST,
     FAILURE,
@@ -391,7 +391,7 @@ def sensitivity(task: Task, *, paths: list[str] | None = None) -> SensitivityRes
     >>> bool(p.low <= p.value <= p.high)
     True
     """
-    if _loops.has_loops(task):
+    if _parametric.needs_loop_analysis(task):
         return _sensitivity_loops(task, paths)
     probe = _Probe(task)
     best = _optimum(task)
@@ -413,8 +413,8 @@ def sensitivity(task: Task, *, paths: list[str] | None = None) -> SensitivityRes
 
 
 def _loop_setup(task: Task):
-    lm = _loops.build(task)
-    params = _loops.loop_params(task)
+    lm = _parametric.build(task)
+    params = _parametric.loop_params(task)
     per_subtask: dict[str, int] = {}
     for node in task.nodes.values():
         if node.switchable:
@@ -444,7 +444,7 @@ def _sensitivity_loops(task: Task, paths: list[str] | None) -> SensitivityResult
     """:func:`sensitivity` on a task with loops (module docstring, last paragraph)."""
     lm, params, repeated = _loop_setup(task)
     auto, plan = _loop_optimum(task, lm, repeated)
-    e0, succ = _loops.plan_value(lm, plan)
+    e0, succ = _parametric.plan_value(compile_task(task), plan)
     level = _levels(task).optimal_level
     if not math.isfinite(e0):
         return SensitivityResult(auto, level, math.inf, (), succ, True)
@@ -453,9 +453,9 @@ def _sensitivity_loops(task: Task, paths: list[str] | None) -> SensitivityResult
     for path in order:
         par = _loop_param(task, params, path)
         value = float(task.get(path))
-        lo_b, hi_b = _loops.param_range(task, par, value)
-        hi, fh, ih = _loops.interval_end(task, lm, par, value, plan, 1.0, hi_b, repeated)
-        lo, fl, il = _loops.interval_end(task, lm, par, value, plan, -1.0, lo_b, repeated)
+        lo_b, hi_b = _parametric.param_range(task, par, value)
+        hi, fh, ih = _parametric.interval_end(task, lm, par, value, plan, 1.0, hi_b, repeated)
+        lo, fl, il = _parametric.interval_end(task, lm, par, value, plan, -1.0, lo_b, repeated)
         out.append(ParamInterval(path, value, max(lo, lo_b), min(hi, hi_b), fl, fh, il, ih))
     return SensitivityResult(auto, level, e0, tuple(out), succ, True)
 
@@ -466,11 +466,12 @@ def _loop_optimum(task: Task, lm, repeated: bool) -> tuple[tuple[str, ...], np.n
     is optimal)."""
     best = _optimum(task)
     plan = _plan_vec(lm, best.autonomous)
-    mine = _loops.best_plan(lm, repeated)
+    ct = compile_task(task)
+    mine = _parametric.best_plan(ct, repeated)
     if mine is not None:
-        e, _ = _loops.plan_value(lm, plan)
-        e_star, _ = _loops.plan_value(lm, mine)
-        if _loops.cheaper(e_star, e):
+        e, _ = _parametric.plan_value(ct, plan)
+        e_star, _ = _parametric.plan_value(ct, mine)
+        if _parametric.cheaper(e_star, e):
             plan = mine
             return tuple(s for s, on in zip(lm.switchable, plan, strict=True) if on), plan
     return best.autonomous, plan
@@ -508,7 +509,7 @@ def handover_threshold(task: Task, path: str, *, subtask: str | None = None,
     """
     if direction is None and ".manual." in path:
         direction = -1 if path.endswith(".p") else 1
-    if _loops.has_loops(task):
+    if _parametric.needs_loop_analysis(task):
         return _handover_loops(task, path, subtask, direction)
     probe = _Probe(task)
     par = probe.index[path]
@@ -545,7 +546,7 @@ def handover_threshold(task: Task, path: str, *, subtask: str | None = None,
 
 def _handover_loops(task: Task, path: str, subtask: str | None, direction: int | None) -> Threshold:
     """:func:`handover_threshold` on a task with loops: the same chain of optimal plans, each
-    interval from the exact walk of :func:`_loops.interval_end`."""
+    interval from the exact walk of :func:`_parametric.interval_end`."""
     lm, params, repeated = _loop_setup(task)
     par = _loop_param(task, params, path)
     subtask = subtask or task.nodes[par.node].subtask
@@ -553,7 +554,7 @@ def _handover_loops(task: Task, path: str, subtask: str | None, direction: int |
         raise PlanError(f"{path}: its node has no switchable subtask; name one with subtask=")
     sdir = float(direction if direction is not None else (1 if par.kind == "p" else -1))
     value = float(task.get(path))
-    lo_b, hi_b = _loops.param_range(task, par, value)
+    lo_b, hi_b = _parametric.param_range(task, par, value)
     bound = hi_b if sdir > 0 else lo_b
     s_idx = lm.switchable.index(subtask)
     auto, plan = _loop_optimum(task, lm, repeated)
@@ -561,7 +562,7 @@ def _handover_loops(task: Task, path: str, subtask: str | None, direction: int |
         return Threshold(path, subtask, value, value, auto)
     u, t_u, lm_u = value, task, lm
     for _ in range(MAX_STEPS):
-        end, flipped, _stops = _loops.interval_end(t_u, lm_u, par, u, plan, sdir, bound, repeated)
+        end, flipped, _stops = _parametric.interval_end(t_u, lm_u, par, u, plan, sdir, bound, repeated)
         if not flipped:
             return Threshold(path, subtask, value, None, None)
         nxt = end + sdir * 1e-9 * max(1.0, abs(end))
@@ -570,8 +571,8 @@ def _handover_loops(task: Task, path: str, subtask: str | None, direction: int |
         if nxt <= 0.0 and par.kind == "p":
             return Threshold(path, subtask, value, None, None)
         t_u = task.with_values({path: nxt})
-        lm_u = _loops.build(t_u)
-        plan = _loops.best_plan(lm_u, repeated)
+        lm_u = _parametric.build(t_u)
+        plan = _parametric.best_plan(compile_task(t_u), repeated)
         if plan is None:
             return Threshold(path, subtask, value, None, None)
         if plan[s_idx]:

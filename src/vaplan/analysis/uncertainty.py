@@ -15,9 +15,9 @@ Posteriors (from the annotations a fitting tool writes, see the core format):
 
 Every sample is evaluated by a compiled kernel over all nodes (parallel over samples).
 
-Tasks with loops (a cycle or a ``failure_to``): each sample is solved exactly as a stochastic
-shortest-path problem (:mod:`vaplan.analysis._loops`: policy iteration, dense solves), per level
-plan and for the relaxed optimum. A sample in which a plan never finishes gives it E = +inf; the
+Tasks with loops (a cycle or a ``failure_to``): each sample's arrays take the compiled task's place
+and the engine's loop solver solves it exactly (a stochastic shortest-path problem), per level plan
+and for the relaxed optimum. A sample in which a plan never finishes gives it E = +inf; the
 bands are then the quantiles of the extended numbers (an infinite quantile is JSON ``null``),
 ``p_finishes`` is the share of samples in which the level's plan finishes with probability 1 and a
 sample in which no level finishes counts for no level (``p_level_optimal`` sums to less than 1).
@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vaplan._checks import check_int
-from vaplan.analysis import _loops
+from vaplan.analysis import _parametric
 from vaplan.analysis._params import sampled_modes
 from vaplan.engine import compile_task
 from vaplan.engine import kernels as AK
@@ -93,10 +93,11 @@ BATCH_BYTES = 4 << 20
 
 
 def _posterior(task: Task, ids) -> _Posterior:
-    """The task's :class:`_Posterior` over the nodes in ``ids`` order (cached on the task)."""
-    key = ("posterior", tuple(ids))
-    if key in task._cache:
-        return task._cache[key]
+    """The task's :class:`_Posterior` over the nodes in ``ids`` order (kept with the task)."""
+    return task.cached(("posterior", tuple(ids)), lambda: _build_posterior(task, ids))
+
+
+def _build_posterior(task: Task, ids) -> _Posterior:
     alpha: list[float] = []
     cat0 = [0]
     col_cat: list[int] = []
@@ -152,12 +153,10 @@ def _posterior(task: Task, ids) -> _Posterior:
         return np.ascontiguousarray(arr[:, 0]), np.ascontiguousarray(arr[:, 1])
 
     cat0_a, col_cat_a = np.array(cat0, np.int64), np.array(col_cat, np.int64)
-    post = _Posterior(np.array(alpha), cat0_a, col_cat_a, np.array(col_p),
+    return _Posterior(np.array(alpha), cat0_a, col_cat_a, np.array(col_p),
                       np.array(fail_cols, np.int64), np.array(fail_g0, np.int64), np.array(fail_g1, np.int64),
                       pair(mc), pair(oc), pair(gf), np.repeat(np.arange(len(cat0_a) - 1), np.diff(cat0_a)),
                       col_cat_a >= 0)
-    task._cache[key] = post
-    return post
 
 
 def _draw_costs(rng, params: tuple[np.ndarray, np.ndarray], n: int) -> np.ndarray:
@@ -290,7 +289,7 @@ def uncertainty(task: Task, *, samples: int = 1000, seed: int = 0, chunk: int = 
     """
     samples = check_int(samples, "samples", low=1)
     chunk = check_int(chunk, "chunk", low=1)
-    if _loops.has_loops(task):
+    if _parametric.needs_loop_analysis(task):
         return _uncertainty_loops(task, samples=samples, seed=seed, chunk=chunk)
     ct = compile_task(task)
     lv, plans = _point_plans(task, ct)
@@ -304,7 +303,7 @@ def uncertainty(task: Task, *, samples: int = 1000, seed: int = 0, chunk: int = 
         m = min(chunk, samples - done)
         mc, op, oc, gf = _draw(task, ct.ids, m, seed * 1_000_003 + sub)
         gc = np.empty((m, len(ct.group_const)))
-        AK.group_constants(op, oc, gf, ct.group_o0, gc)
+        AK.group_constants(op, oc, gf, ct.group_o0, ct.fail_out, gc)
         out = np.empty((m, plans.shape[0]))
         rel = np.empty(m)
         ch = np.zeros((m, k), np.int8)
@@ -338,14 +337,15 @@ def uncertainty(task: Task, *, samples: int = 1000, seed: int = 0, chunk: int = 
 def _point_plans(task: Task, ct):
     """The point-estimate ladder and its plan vectors, the exact optimum's plan last (cached on the
     immutable task: a sweep calls :func:`uncertainty` once per chunk on the same task)."""
-    if "uncertainty_plans" not in task._cache:
+    def compute():
         lv = _levels(task)
         plans = np.zeros((len(lv.levels) + 1, len(ct.switchable)), np.int8)
         for i, level in enumerate(lv.levels):
             plans[i] = ct.plan_vector(level.autonomous)
         plans[-1] = ct.plan_vector(_optimum(task).autonomous)
-        task._cache["uncertainty_plans"] = (lv, plans)
-    return task._cache["uncertainty_plans"]
+        return lv, plans
+
+    return task.cached("uncertainty_plans", compute)
 
 
 def _num(x) -> float | None:
@@ -373,29 +373,14 @@ def _quantiles(x: np.ndarray, qs) -> np.ndarray:
 
 
 def _uncertainty_loops(task: Task, *, samples: int, seed: int, chunk: int) -> UncertaintyResult:
-    """:func:`uncertainty` on a task with loops (module docstring)."""
-    lm = _loops.build(task)
+    """:func:`uncertainty` on a task with loops (module docstring): each sample's arrays in the
+    compiled task's place, every plan solved by the engine's loop solver."""
+    ct = compile_task(task)
     lv = _levels(task)
-    k = len(lm.switchable)
-    pos = {s: i for i, s in enumerate(lm.switchable)}
-
-    def vec(auto):
-        v = np.zeros(k, np.int8)
-        for s in auto:
-            if s in pos:
-                v[pos[s]] = 1
-        return v
-
-    plans = [vec(level.autonomous) for level in lv.levels]
-    best = _optimum(task)
-    plans.append(vec(best.autonomous))
-    per_subtask: dict[str, int] = {}
-    for node in task.nodes.values():
-        if node.switchable:
-            per_subtask[node.subtask] = per_subtask.get(node.subtask, 0) + 1
-    decomposable = all(c == 1 for c in per_subtask.values())
-    ids = compile_task(task).ids  # the draws of sample_arrays, whatever the task
-    rep = _loops.Repricer(task, lm, ids)
+    k = len(ct.switchable)
+    plans = [ct.plan_vector(level.autonomous) for level in lv.levels]
+    plans.append(ct.plan_vector(_optimum(task).autonomous))
+    decomposable = not repeated_subtasks(ct)
     C = np.empty((samples, len(plans)))
     S = np.empty((samples, len(plans)))
     R = np.empty(samples)
@@ -403,14 +388,16 @@ def _uncertainty_loops(task: Task, *, samples: int, seed: int, chunk: int) -> Un
     done = sub = 0
     while done < samples:
         m = min(chunk, samples - done)
-        mc, op, oc, gf = _draw(task, ids, m, seed * 1_000_003 + sub)
+        mc, op, oc, gf = _draw(task, ct.ids, m, seed * 1_000_003 + sub)
+        gc = np.empty((m, len(ct.group_const)))
+        AK.group_constants(op, oc, gf, ct.group_o0, ct.fail_out, gc)
         for r in range(m):
-            lm_s = rep.model(mc[r], op[r], oc[r], gf[r])
+            ct_s = ct.repriced(mode_cost=mc[r], group_const=gc[r], out_p=op[r])
             for j, plan in enumerate(plans):
-                C[done + r, j], S[done + r, j] = _loops.plan_value(lm_s, plan)
+                C[done + r, j], S[done + r, j] = _parametric.plan_value(ct_s, plan)
             if decomposable:
-                choice = _loops.best_plan(lm_s, False)
-                R[done + r] = _loops.plan_value(lm_s, None)[0]
+                choice = _parametric.best_plan(ct_s, False)
+                R[done + r] = _parametric.relaxed_value(ct_s)
                 if choice is not None:
                     CH[done + r] = choice
         done += m
@@ -424,7 +411,7 @@ def _uncertainty_loops(task: Task, *, samples: int, seed: int, chunk: int) -> Un
     if decomposable:
         ok = np.isfinite(R)
         keys, counts = np.unique(CH[ok], axis=0, return_counts=True) if ok.any() else (np.zeros((0, k)), [])
-        p_plan = {tuple(s for s, on in zip(lm.switchable, key, strict=True) if on): float(c) / samples
+        p_plan = {tuple(s for s, on in zip(ct.switchable, key, strict=True) if on): float(c) / samples
                   for key, c in sorted(zip(np.asarray(keys).tolist(), counts, strict=True), key=lambda kc: -kc[1])}
         gaps = C[ok, -1] - R[ok]
         regret = float(np.mean(gaps)) if gaps.size else None

@@ -347,15 +347,19 @@ def sample_costs(t, plans, start, n_nodes, out, best_relaxed, relaxed_choice, su
 
 
 @kernel(parallel=True)
-def group_constants(out_p_s, out_cost_s, group_fail_s, group_o0, out):
-    """``const_g = sum_o p_o c_o + max(0, 1 - sum_o p_o) * failure_cost`` per sample and group."""
+def group_constants(out_p_s, out_cost_s, group_fail_s, group_o0, fail_out, out):
+    """``const_g = sum_o p_o c_o + max(0, 1 - sum_o p_o) * failure_cost`` per sample and group, the
+    sums over the group's outcomes but its failure transition ``fail_out[g]`` (``-1``: none), as
+    :func:`vaplan.engine.compile_task` folds them."""
     S = out_p_s.shape[0]
     G = group_o0.shape[0] - 1
     for s in prange(S):
         for g in range(G):
             psum = 0.0
             c = 0.0
+            fo = fail_out[g]
             for o in range(group_o0[g], group_o0[g + 1]):
-                psum += out_p_s[s, o]
-                c += out_p_s[s, o] * out_cost_s[s, o]
+                if o != fo:
+                    psum += out_p_s[s, o]
+                    c += out_p_s[s, o] * out_cost_s[s, o]
             out[s, g] = c + max(0.0, 1.0 - psum) * group_fail_s[s, g]

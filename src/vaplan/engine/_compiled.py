@@ -22,7 +22,7 @@ The kernels take the nine arrays as one :class:`KernelArrays` (:attr:`CompiledTa
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -123,6 +123,19 @@ class CompiledTask:
         """The arrays the kernels take, the fields of the same names (the same array objects, so
         in-place updates show; a ``dataclasses.replace`` copy gives its own)."""
         return KernelArrays(*(getattr(self, name) for name in KernelArrays._fields))
+
+    def repriced(self, *, mode_cost: np.ndarray | None = None, group_const: np.ndarray | None = None,
+                 out_p: np.ndarray | None = None) -> CompiledTask:
+        """The same graph with other numbers (e.g. one posterior sample): a copy with the given arrays
+        in place of its own, sharing the structure derived from the graph alone (:attr:`loops`,
+        :attr:`predecessors`, :attr:`single_group`)."""
+        new = replace(self, **{k: np.ascontiguousarray(v, dtype=np.float64) for k, v in
+                               (("mode_cost", mode_cost), ("group_const", group_const), ("out_p", out_p))
+                               if v is not None})
+        for key in ("loops", "predecessors", "single_group"):
+            if key in self.__dict__:
+                new.__dict__[key] = self.__dict__[key]
+        return new
 
     def plan_vector(self, autonomous) -> np.ndarray:
         """A 0/1 vector over :attr:`switchable` (1 = autonomous) from subtask ids."""

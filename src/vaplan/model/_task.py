@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import re
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Callable, Hashable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field, replace
 from types import MappingProxyType
 from typing import Any
@@ -221,14 +221,14 @@ class Task:
     _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False, hash=False)
 
     # -- derived structure -------------------------------------------------------------------
-    def cached(self, key: str, compute: Callable[[], Any] | None = None) -> Any:
+    def cached(self, key: Hashable, compute: Callable[[], Any] | None = None) -> Any:
         """A value derived from the task, computed once and kept with it (the task is immutable, so
         it never goes stale; a copy made by :meth:`with_values` or ``dataclasses.replace`` starts
         without).
 
         Parameters
         ----------
-        key : str
+        key : hashable
             The value's name, e.g. ``"compiled"`` (the engine's arrays); packages name theirs.
         compute : callable, optional
             Called without arguments when the value is not kept yet; its result is kept. Without it,

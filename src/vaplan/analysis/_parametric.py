@@ -2,8 +2,9 @@
 
 Under a plan a task with loops is a stochastic shortest-path problem (SSP): at every node the plan
 fixes the mode, the node takes the outcome group that minimises E, and a choice that may loop
-forever counts as E = +inf. This module holds a small dense reference of that model and the exact
-*parametric* analysis that sensitivity and uncertainty need on it.
+forever counts as E = +inf. The engine solves it for given numbers (:mod:`vaplan.engine`, its loop
+solver); this module holds the *parametric* analysis that sensitivity needs on it: how E(start)
+moves with one parameter, exactly, over the parameter's whole range.
 
 The model (:class:`LoopModel`)
     Transient nodes ``0..n-1`` (goals are absorbing with E = 0). An *action* at node ``v`` is one
@@ -14,9 +15,9 @@ The model (:class:`LoopModel`)
 
 Where E is finite
     A node can *finish* (reach a goal or an abort with probability 1) under some choice of actions
-    iff it lies in the almost-sure region ``W`` (:func:`winning_region`); outside it E = +inf. Only
-    actions whose support stays in ``W`` can be part of a finite-cost policy; among those, policy
-    iteration started from a proper policy stays proper (costs are >= 0) and reaches the optimum.
+    iff it lies in the almost-sure region ``W`` (:func:`winning_region`) of the transition pattern
+    the parameter gives inside its stretch; outside it E = +inf. Only actions whose support stays in
+    ``W`` can be part of a finite-cost policy.
 
 One parameter, exactly
     A parameter ``theta`` (a mode cost, an outcome's ``p`` or ``cost``, a ``failure_cost``) enters
@@ -33,6 +34,9 @@ One parameter, exactly
     second derivative), and returns ``E(start)`` as exact pieces of Moebius functions. ``E`` of a
     plan and the optimum over plans are both such piecewise functions; the plan is optimal where
     they tie.
+
+A plan's value and the best plan at given numbers come from the engine (:func:`plan_value`,
+:func:`best_plan`), which owns the one loop solver.
 """
 
 from __future__ import annotations
@@ -42,9 +46,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vaplan.engine import ties
+from vaplan.engine import CompiledTask, evaluate_plan, ties
+from vaplan.engine import kernels as K
 
-__all__ = ["LoopModel", "build", "has_loops", "solve", "walk", "Piece", "Moebius", "first_flip"]
+__all__ = ["LoopModel", "build", "needs_loop_analysis", "plan_value", "best_plan", "walk", "Piece", "Moebius",
+           "first_flip"]
 
 REL = 1e-9
 MAX_STEPS = 10_000
@@ -63,45 +69,11 @@ def _failure_to(group) -> str | None:
     return getattr(group, "failure_to", None)
 
 
-def has_loops(task) -> bool:
-    """Whether ``task`` has a cycle or a ``failure_to`` (the cases the acyclic engine cannot do)."""
-    cached = task._cache.get("has_loops") if hasattr(task, "_cache") else None
-    if cached is not None:
-        return cached
-    succ: dict[str, set[str]] = {}
-    found = False
-    for nid, node in task.nodes.items():
-        s = set()
-        for m in node.modes.values():
-            for g in m.groups:
-                if _failure_to(g) is not None:
-                    found = True
-                for o in g.outcomes:
-                    s.add(o.to)
-        succ[nid] = s
-    if not found:
-        state: dict[str, int] = {}
-        for root in succ:
-            if root in state:
-                continue
-            stack = [(root, iter(succ[root]))]
-            state[root] = 1
-            while stack and not found:
-                v, it = stack[-1]
-                w = next(it, None)
-                if w is None:
-                    state[v] = 2
-                    stack.pop()
-                elif state.get(w) == 1:
-                    found = True
-                elif w not in state and w in succ:
-                    state[w] = 1
-                    stack.append((w, iter(succ[w])))
-            if found:
-                break
-    if hasattr(task, "_cache"):
-        task._cache["has_loops"] = found
-    return found
+def needs_loop_analysis(task) -> bool:
+    """Whether ``task`` needs this module's analysis: it has a loop (:attr:`vaplan.model.Task.cyclic`)
+    or a ``failure_to`` (:attr:`~vaplan.model.Task.continues_after_failure`), which the acyclic
+    sensitivity and Monte Carlo kernels do not model."""
+    return task.cyclic or task.continues_after_failure
 
 
 @dataclass(eq=False)
@@ -264,66 +236,6 @@ def proper_policy(lm: LoopModel, W: np.ndarray, ok: np.ndarray, support: np.ndar
                 placed[v] = True
                 pol[v] = a
     return pol
-
-
-def _evaluate(lm: LoopModel, pol: np.ndarray, W: np.ndarray, c: np.ndarray | None = None):
-    """E and P(goal) under ``pol`` on ``W`` (inf / 0 elsewhere)."""
-    idx = np.flatnonzero(W)
-    E = np.full(lm.n, math.inf)
-    S = np.zeros(lm.n)
-    if idx.size == 0:
-        return E, S
-    acts = pol[idx]
-    A = np.eye(idx.size) - lm.P[np.ix_(acts, idx)]
-    cc = (lm.c if c is None else c)[acts]
-    sol = np.linalg.solve(A, np.column_stack([cc, lm.goal[acts]]))
-    E[idx] = sol[:, 0]
-    S[idx] = np.clip(sol[:, 1], 0.0, 1.0)
-    return E, S
-
-
-@dataclass(frozen=True)
-class Solution:
-    """The SSP optimum under one allowed-action set: E and P(goal) per node, the policy."""
-
-    E: np.ndarray
-    success: np.ndarray
-    policy: np.ndarray
-    W: np.ndarray
-
-
-def solve(lm: LoopModel, plan: np.ndarray | None = None, *, c: np.ndarray | None = None) -> Solution:
-    """Optimal E at every node when the plan fixes the modes (``plan=None``: every node takes its
-    cheapest mode too); +inf where no choice finishes with probability 1.
-
-    Policy iteration from a proper policy; a switch needs a strict (non-tying) improvement, so ties
-    keep the earlier action (the group declared first).
-    """
-    allowed = lm.mask(plan)
-    W, ok = winning_region(lm, allowed)
-    pol = proper_policy(lm, W, ok)
-    cc = lm.c if c is None else c
-    okidx = np.flatnonzero(ok)
-    for _ in range(MAX_STEPS):
-        E, S = _evaluate(lm, pol, W, cc)
-        Ew = np.where(W, E, 0.0)
-        Q = cc[okidx] + lm.P[okidx] @ Ew
-        changed = False
-        best = {}
-        for a, q in zip(okidx, Q, strict=True):
-            v = lm.node[a]
-            cur = E[v]
-            b = best.get(v)
-            ref = cur if b is None else b[1]
-            if cheaper(q, ref):
-                best[v] = (a, q)
-        for v, (a, _) in best.items():
-            if pol[v] != a:
-                pol[v] = a
-                changed = True
-        if not changed:
-            return Solution(E, S, pol, W)
-    raise RuntimeError("policy iteration did not converge")  # pragma: no cover
 
 
 # -- one parameter ------------------------------------------------------------------------------
@@ -747,93 +659,34 @@ def interval_end(task, lm: LoopModel, par: LoopParam, value: float, plan: np.nda
     return bound, False, False
 
 
-def plan_value(lm: LoopModel, plan: np.ndarray | None, *, c: np.ndarray | None = None) -> tuple[float, float]:
-    """``(E(start), P(goal))`` of a plan (groups free; ``plan=None``: the relaxation)."""
-    if lm.start == GOAL:
-        return 0.0, 1.0
-    sol = solve(lm, plan, c=c)
-    return float(sol.E[lm.start]), float(sol.success[lm.start])
+def plan_value(ct: CompiledTask, plan: np.ndarray) -> tuple[float, float]:
+    """``(E(start), P(goal))`` of a plan (the engine's loop solver)."""
+    E, P = evaluate_plan(ct, plan)
+    return float(E[ct.start]), float(P[ct.start])
 
 
-def best_plan(lm: LoopModel, repeated: bool) -> np.ndarray | None:
+def relaxed_value(ct: CompiledTask) -> float:
+    """E(start) of the per-node relaxation: every switchable node takes its cheaper mode."""
+    E, _, _ = K.loop_relaxed(ct, np.full(len(ct.switchable), -1, np.int8))
+    return float(E[ct.start])
+
+
+def best_plan(ct: CompiledTask, repeated: bool) -> np.ndarray | None:
     """An optimal plan (0/1 over ``switchable``), ``None`` when no plan finishes. Without repeated
     subtasks the relaxation's choice at each switchable node (manual where it does not matter);
     with them, the cheapest of all plans (the first in binary order on ties)."""
-    k = len(lm.switchable)
+    k = len(ct.switchable)
     if not repeated:
-        sol = solve(lm, None)
-        if lm.start != GOAL and not math.isfinite(sol.E[lm.start]):
+        E, choice, _ = K.loop_relaxed(ct, np.full(k, -1, np.int8))
+        if not math.isfinite(E[ct.start]):
             return None
         plan = np.zeros(k, np.int8)
-        for v in range(lm.n):
-            a = sol.policy[v]
-            if a >= 0 and lm.sw[a] >= 0 and lm.auto[a] == 1:
-                plan[lm.sw[a]] = 1
+        sw = np.flatnonzero(ct.switch >= 0)
+        plan[ct.switch[sw]] = choice[sw]
         return plan
     best, best_e = None, math.inf
     for q in all_plans(k):
-        e, _ = plan_value(lm, q)
+        e, _ = plan_value(ct, q)
         if cheaper(e, best_e):
             best, best_e = q, e
     return best
-
-
-# -- re-pricing from sampled parameter arrays (uncertainty) ----------------------------------------
-
-class Repricer:
-    """Maps the sampler's columns (mode costs, outcome p and cost, failure costs, in the order of
-    ``ids`` with the autonomous mode first) onto a :class:`LoopModel`'s actions."""
-
-    def __init__(self, task, lm: LoopModel, ids):
-        from vaplan.analysis._params import sampled_modes
-
-        out_act, out_to, grp_act, grp_to, keep = [], [], [], [], []
-        act_mode = np.zeros(len(lm.node), np.int64)
-        for col, (nid, name, md) in enumerate(sampled_modes(task, ids)):
-            for gi, g in enumerate(md.groups):
-                a = lm.where[(nid, name, gi)]
-                act_mode[a] = col
-                for o in g.outcomes:
-                    out_act.append(a)
-                    out_to.append(_target(task, lm.index, o.to))
-                    keep.append(True)
-                if _failure_to(g) is not None:  # the sampler's failure column: derived, skipped
-                    out_act.append(a)
-                    out_to.append(ABORT)
-                    keep.append(False)
-                grp_act.append(a)
-                grp_to.append(_target(task, lm.index, _failure_to(g)))
-        self.lm = lm
-        self.act_mode = act_mode
-        self.out_act = np.asarray(out_act, np.int64)
-        self.out_to = np.asarray(out_to, np.int64)
-        self.grp_act = np.asarray(grp_act, np.int64)
-        self.grp_to = np.asarray(grp_to, np.int64)
-        self.keep = np.asarray(keep, bool)
-        self.out_act, self.out_to = self.out_act[self.keep], self.out_to[self.keep]
-
-    def model(self, mc: np.ndarray, op: np.ndarray, oc: np.ndarray, gf: np.ndarray) -> LoopModel:
-        """The model with one sample's numbers (1-D arrays in the sampler's column order)."""
-        import dataclasses
-
-        lm = self.lm
-        na = len(lm.node)
-        op, oc = op[self.keep], oc[self.keep]
-        psum = np.bincount(self.out_act, weights=op, minlength=na)
-        pc = np.bincount(self.out_act, weights=op * oc, minlength=na)
-        fail = np.maximum(0.0, 1.0 - psum)
-        fc = np.zeros(na)
-        fc[self.grp_act] = gf
-        ft = np.full(na, ABORT, np.int64)
-        ft[self.grp_act] = self.grp_to
-        c = mc[self.act_mode] + pc + fail * fc
-        P = np.zeros((na, lm.n))
-        goal = np.zeros(na)
-        tr = self.out_to >= 0
-        np.add.at(P, (self.out_act[tr], self.out_to[tr]), op[tr])
-        np.add.at(goal, self.out_act[self.out_to == GOAL], op[self.out_to == GOAL])
-        back = ft >= 0
-        P[np.flatnonzero(back), ft[back]] += fail[back]
-        goal += np.where(ft == GOAL, fail, 0.0)
-        abort = np.where(ft == ABORT, fail, 0.0)
-        return dataclasses.replace(lm, c=c, P=P, goal=goal, abort=abort)
