@@ -7,6 +7,9 @@ compiles (loops, scalar arithmetic, ``np.empty``...). :func:`kernel` wraps it in
   the kernel's ``work`` function says) is below :data:`SMALL_WORK` runs the function as plain Python
   while the compiled version is not loaded yet, so a small task never imports Numba; a bigger call
   compiles it (or loads it from Numba's on-disk cache) and from then on every call runs compiled.
+  Once the process has spent :data:`PYTHON_BUDGET` CPU seconds in kernels run as Python (many small
+  calls: a sweep over samples, an online planner), loading them compiled has paid for itself, and
+  every kernel runs compiled from then on.
 - ``"python"``: always plain Python; ``"compiled"``: always compiled (what the warm-up uses, so it
   loads every kernel signature).
 
@@ -22,6 +25,7 @@ from __future__ import annotations
 
 import os
 import threading
+import time
 import types
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -29,12 +33,17 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Kernel", "kernel", "prange", "kernel_mode", "array_work", "SMALL_WORK", "MODES"]
+__all__ = ["Kernel", "kernel", "prange", "kernel_mode", "array_work", "SMALL_WORK", "PYTHON_BUDGET", "MODES"]
 
 #: A kernel call on fewer array elements than this runs as Python until the kernel is compiled:
 #: below it, plain Python finishes before Numba would have loaded (importing Numba and loading a
 #: kernel from its cache cost ~0.3-0.5 s; measured in docs/planners.md, "Small tasks").
 SMALL_WORK = 4000
+
+#: CPU seconds spent in kernels run as Python after which ``auto`` runs every kernel compiled: about
+#: what importing Numba and loading the kernels from its cache costs, so a process never spends more
+#: than twice what the better choice would have (the ski-rental rule).
+PYTHON_BUDGET = 0.5
 
 MODES = ("auto", "python", "compiled")
 
@@ -44,6 +53,7 @@ prange = range
 _JIT_DEFAULTS = {"cache": True, "nogil": True, "boundscheck": False}
 _local = threading.local()
 _lock = threading.RLock()
+_spent = [0.0]  # seconds in kernels run as Python, this process
 _mode = os.environ.get("VAPLAN_KERNELS", "auto")
 if _mode not in MODES:  # pragma: no cover - a bad environment setting
     _mode = "auto"
@@ -123,14 +133,17 @@ class Kernel:
             return self.py(*args)
         jit = self._jit
         mode = _mode
-        if mode == "compiled" or (mode == "auto" and (jit is not None or self.work(args) >= SMALL_WORK)):
+        if mode == "compiled" or (mode == "auto" and (jit is not None or _spent[0] > PYTHON_BUDGET
+                                                      or self.work(args) >= SMALL_WORK)):
             return (jit or self.compiled())(*args)
         _local.python = True
+        t0 = time.thread_time()
         try:
             with np.errstate(all="ignore"):
                 return self.py(*args)
         finally:
             _local.python = False
+            _spent[0] += time.thread_time() - t0
 
 
 def kernel(fn: Callable | None = None, *, work: Callable[[tuple], float] | None = None, **opts) -> Any:

@@ -503,12 +503,14 @@ def success(mode_auto, mode_man, switch, mode_g0, group_const, group_o0, out_to,
 
 
 @kernel
-def evaluate_success(t, plan, E, P):
+def evaluate_success_nodes(t, plan, nodes, E, P):
     """``E`` (as :func:`evaluate`) and ``P`` (as :func:`success`, along the group :func:`chosen_group`
-    picks) for ``plan`` in one sweep (Eq. 3.8). Written out: as fast as ``evaluate`` for
-    single-group modes (a helper returning both values made the sweep 3.5x slower, measured)."""
+    picks) for ``plan``, recomputed at ``nodes`` (ascending; the other entries are taken as given) in
+    one sweep (Eq. 3.8). Written out: as fast as ``evaluate`` for single-group modes (a helper
+    returning both values made the sweep 3.5x slower, measured)."""
     mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p = t
-    for i in range(E.shape[0]):
+    for k in range(nodes.shape[0]):
+        i = nodes[k]
         s = switch[i]
         m = mode_auto[i] if (s >= 0 and plan[s] == 1) else mode_man[i]
         if m < 0:
@@ -533,6 +535,12 @@ def evaluate_success(t, plan, E, P):
         for o in range(group_o0[g], group_o0[g + 1]):
             pr += out_p[o] * P[out_to[o]]
         P[i] = pr
+
+
+@kernel
+def evaluate_success(t, plan, E, P):
+    """:func:`evaluate_success_nodes` over every node: ``E`` and ``P`` of ``plan`` in one sweep."""
+    evaluate_success_nodes(t, plan, np.arange(E.shape[0]), E, P)
 
 
 # -- the fast JSON reader's raw arrays, laid out in evaluation order --------------------------------

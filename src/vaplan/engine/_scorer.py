@@ -65,6 +65,19 @@ def _thread_pool() -> ThreadPoolExecutor:
     return _POOL[1]
 
 
+def _spans(ct: CompiledTask) -> int:
+    """The sum over switchable subtasks of the span of evaluation indices their nodes cover: a bound on
+    the nodes the incremental scorer's regions hold (a region lies between its subtask's nodes)."""
+    sw = np.flatnonzero(ct.switch >= 0)
+    k = len(ct.switchable)
+    lo = np.full(k, ct.n_nodes, np.int64)
+    hi = np.full(k, -1, np.int64)
+    np.minimum.at(lo, ct.switch[sw], sw)
+    np.maximum.at(hi, ct.switch[sw], sw)
+    used = hi >= 0
+    return int((hi[used] - lo[used] + 1).sum())
+
+
 class LadderScorer:
     """Alg. 3.1's candidate scores on one compiled task, kept current as the plan grows."""
 
@@ -116,17 +129,22 @@ class _AcyclicScorer(LadderScorer):
         self.P = np.empty(ct.n_nodes)
         self.dense = False
         if method == "incremental":
-            self.ptr, self.flat = affected_sets(ct)
-            self.b_ptr, self.b_nodes, self.eligible = K.between_csr(
-                ct.mode_auto, ct.mode_man, ct.switch, ct.mode_g0, ct.group_o0, ct.out_to, self.ptr, self.flat, k)
-            self.scratch = self.E.copy()
-            self.d = np.zeros(ct.n_nodes)
-            self.dd = np.zeros(ct.n_nodes)
-            self.inb = np.zeros(ct.n_nodes, np.int8)
             # When the candidates' regions cover most of the graph (subtasks labelling nodes all over it),
-            # scoring by region costs more than one sweep over every candidate at once.
-            work = np.where(self.eligible == 1, np.diff(self.b_ptr), np.diff(self.ptr)).sum() if k else 0
-            self.dense = bool(work > DENSE_FRACTION * k * ct.n_nodes)
+            # scoring by region costs more than one sweep over every candidate at once. A region lies
+            # between its subtask's first and last node in the evaluation order: when those spans
+            # already cover most of the graph, the regions are not worth building.
+            limit = DENSE_FRACTION * k * ct.n_nodes
+            self.dense = k > 0 and _spans(ct) > limit
+            if not self.dense:
+                self.ptr, self.flat = affected_sets(ct)
+                self.b_ptr, self.b_nodes, self.eligible = K.between_csr(
+                    ct.mode_auto, ct.mode_man, ct.switch, ct.mode_g0, ct.group_o0, ct.out_to, self.ptr, self.flat, k)
+                work = np.where(self.eligible == 1, np.diff(self.b_ptr), np.diff(self.ptr)).sum() if k else 0
+                self.dense = bool(work > limit)
+                self.scratch = self.E.copy()
+                self.d = np.zeros(ct.n_nodes)
+                self.dd = np.zeros(ct.n_nodes)
+                self.inb = np.zeros(ct.n_nodes, np.int8)
             if self.dense:
                 self.parts = max(1, min(_threads(), k // 4))
                 width = -(-k // self.parts)
@@ -170,7 +188,7 @@ class _AcyclicScorer(LadderScorer):
             f.result()
 
     def commit(self, plan: np.ndarray, s: int) -> None:
-        if self.method == "incremental":
+        if self.method == "incremental" and not self.dense:
             K.evaluate_subset(self.args, plan, self.flat[self.ptr[s]:self.ptr[s + 1]], self.E)
             self.scratch[:] = self.E
         else:
