@@ -9,12 +9,12 @@ The engine owns the cost kernels (the optimum's branch-and-bound search in
 :mod:`vaplan.planners.optimum` is built on them): ``_compiled`` lays the task out as flat arrays
 (:class:`CompiledTask`), ``_kernels`` holds the acyclic sweeps, the group and tie rules and the
 ladder's scorers, ``_batch`` the analysis kernels, ``_ssp`` the loop solver, ``_cut`` the graph cut at
-the start (restarts and retries in closed form), ``_scorer`` the ladder's candidate scores on any
-graph and ``_traps`` the never-ending-loop checks; the planners and the analysis package reach them
-through :mod:`vaplan.engine.kernels`, everything else through the names below. ``_jit`` runs the
-kernels compiled by Numba on big tasks and as plain Python on small ones, where Numba is not even
-imported (:func:`kernel_mode`). :mod:`vaplan.engine.reference` is the plain evaluator they are
-tested against.
+the start (restarts and retries in closed form) and ``_scorer`` the ladder's candidate scores on any
+graph (the never-ending-loop checks are the model's, :mod:`vaplan.model._ending`, re-exported
+here); the planners and the analysis package reach them through :mod:`vaplan.engine.kernels`,
+everything else through the names below. ``_jit`` runs the kernels compiled by Numba on big tasks
+and as plain Python on small ones, where Numba is not even imported (:func:`kernel_mode`).
+:mod:`vaplan.engine.reference` is the plain evaluator they are tested against.
 """
 
 from __future__ import annotations
@@ -27,9 +27,8 @@ import numpy as np
 from vaplan.engine import _kernels as K
 from vaplan.engine._compiled import CompiledTask, KernelArrays, compile_task
 from vaplan.engine._jit import kernel_mode
-from vaplan.engine._traps import never_ending_loops, trapped_plan
 from vaplan.errors import PlanError
-from vaplan.model import Task
+from vaplan.model import Task, never_ending_loops, trapped_plan
 
 __all__ = ["CostResult", "expected_cost", "compile_task", "CompiledTask", "plan_vector", "evaluate_vector", "ties",
            "evaluate_plan", "evaluate_costs", "cheapest_group", "chosen_groups", "REL_TIE", "json_number",
@@ -253,6 +252,8 @@ class CostResult:
         E at every node, in evaluation order (see :attr:`nodes` for ids).
     success_probability : float
         P(reach a goal) from the start under the plan.
+    semantics : {"finish", "thesis"}
+        The reading of the task file that produced it (:mod:`vaplan.engine.thesis`).
     """
 
     autonomous: tuple[str, ...]
@@ -262,6 +263,7 @@ class CostResult:
     _order: tuple[str, ...] = field(repr=False, default=())
     success_probability: float = 1.0
     success_values: np.ndarray | None = field(repr=False, default=None)
+    semantics: str = "finish"
 
     @property
     def finishes(self) -> bool:
@@ -285,10 +287,11 @@ class CostResult:
         """The JSON of ``vaplan cost --json``; an infinite E (never finishes) is ``null``."""
         return {"expected_cost": json_number(self.expected_cost),
                 "success_probability": float(self.success_probability),
-                "nodes": {k: json_number(v) for k, v in self.nodes.items()}}
+                "nodes": {k: json_number(v) for k, v in self.nodes.items()},
+                "semantics": self.semantics}
 
 
-def expected_cost(task: Task, autonomous: Iterable[str] = ()) -> CostResult:
+def expected_cost(task: Task, autonomous: Iterable[str] = (), *, semantics: str = "finish") -> CostResult:
     """Expected cost of the plan that runs ``autonomous`` subtasks autonomously, the rest manually.
 
     Parameters
@@ -298,6 +301,10 @@ def expected_cost(task: Task, autonomous: Iterable[str] = ()) -> CostResult:
     autonomous : iterable of str, default ()
         Subtask ids to run autonomously. Other switchable subtasks run manually; naming a
         non-switchable subtask changes nothing; an undeclared subtask is a :class:`PlanError`.
+    semantics : {"finish", "thesis"}, default "finish"
+        The reading of the file: ``finish``, a failure with ``failure_to`` continues there (E is the
+        expected cost to finish); ``thesis``, every failure ends the task at a constant cost
+        (Eq. 3.11-3.15 as printed; :mod:`vaplan.engine.thesis`).
 
     Returns
     -------
@@ -320,8 +327,14 @@ def expected_cost(task: Task, autonomous: Iterable[str] = ()) -> CostResult:
     >>> vaplan.expected_cost(t, autonomous=["P1"]).expected_cost
     7.0
     """
+    names = tuple(task.nodes)  # a reading may add nodes of its own: the result shows the file's
+    if semantics != "finish":
+        from vaplan.engine.thesis import reading
+
+        task = reading(task, semantics)
     ct = compile_task(task)
     vec = plan_vector(task, autonomous)
     E, P = evaluate_plan(ct, vec, task=task)
     auto = tuple(s for s, on in zip(ct.switchable, vec, strict=True) if on)
-    return CostResult(auto, float(E[ct.start]), E, ct.ids, tuple(task.nodes), float(P[ct.start]), P)
+    return CostResult(auto, float(E[ct.start]), E, ct.ids, names, float(P[ct.start]), P,
+                      semantics=semantics)

@@ -6,7 +6,10 @@
   handed to the policy at the next subtask (thesis Alg. 2.1 step 4); hold / resume / stop go straight
   to the executive, which tells the robot to hold still first (Sec. 4.1.18).
 - :class:`RunController` starts trials, keeps the snapshot a reconnecting tab restores, and holds
-  the executive when the last console disconnects.
+  the executive when the last console disconnects. So that the hold can engage at all, a run starts
+  only while a console is connected (its WebSocket, ``/ws``); ``unattended=True`` starts one
+  without, on purpose (a script driving the API): then nothing holds the robot until a console has
+  connected and gone again.
 - For tasks VAP cannot rank (not a chain) the policy is :class:`vaplan.runtime.OperatorLevel`: the
   operator picks a VAP+ ladder level (Alg. 3.1), again applied from the next subtask.
 """
@@ -25,6 +28,7 @@ from typing import Any
 
 import vaplan
 from vaplan._checks import check_int, check_level, check_number
+from vaplan._text import plain, plural
 from vaplan.errors import InputError, NotAChainError, VaplanError
 from vaplan.model import Task
 from vaplan.runtime import (
@@ -258,12 +262,14 @@ class RunController:
     # -- commands from the console -------------------------------------------------------------
     def start(self, task: Task, *, task_id: str, a_l: int | None = None, trials: int = 1,
               operator_id: str | None = None, condition: str | None = None, policy: str = "vap",
-              proposal_timeout: float | None = 30.0, on_timeout: str = "decline") -> dict[str, Any]:
+              proposal_timeout: float | None = 30.0, on_timeout: str = "decline",
+              unattended: bool = False) -> dict[str, Any]:
         """Start ``trials`` trials. ``policy="vap"`` (default: VAP with the A_L slider, or the
         operator's ladder level for a non-chain task) or ``"adaptive"`` (Sec. 5.1 re-planning with
         mixed initiative: each plan change the planner proposes after :meth:`update` is shown with
         Approve / Decline; unanswered after ``proposal_timeout`` seconds it is declined, or applied
-        with ``on_timeout="apply"``)."""
+        with ``on_timeout="apply"``). With no console connected the start is refused
+        (:class:`~vaplan.web._http.Conflict`) unless ``unattended`` (see the module docstring)."""
         if self.modules_factory is None:
             raise InputError("no executive attached: start the console with --demo (simulated robot) or pass "
                              "modules to vaplan.web.create_app", place="run")
@@ -277,6 +283,12 @@ class RunController:
                 policy, ranking, maximum, a_l = self._policy(task, a_l)
             else:
                 raise InputError(f"policy must be 'vap' or 'adaptive', got {policy!r}", place="policy")
+            if self.hub.count == 0 and not unattended:  # the request is good, but nothing could hold the robot
+                from vaplan.web._http import Conflict
+
+                raise Conflict("run: no console is connected, so the safety hold (the robot holds still when "
+                               "the last console goes away) could not engage; open the console first, or start "
+                               'with "unattended": true to run without it')
             self._stop.clear()
             self._proposal = None
             self._answered.clear()
@@ -297,7 +309,7 @@ class RunController:
             self._thread = threading.Thread(target=self._run, args=(ex, trials, operator_id, condition),
                                             name="vaplan-console-executive", daemon=True)
             self._thread.start()
-        self._log("run", f"started {trials} trial(s) of {task.name!r}, policy {policy.name}, "
+        self._log("run", f"started {plural(trials, 'trial')} of {task.name}, policy {policy.name}, "
                          f"{'A_L' if policy.name == 'vap' else 'level'} {a_l}")
         self._push()
         return self.snapshot()
@@ -581,7 +593,8 @@ class _Tap:
         if self.inner is not None:
             self.inner.begin_trial(trial)
         self.c._trial_begun(trial["trial_id"])
-        self.c._log("trial", f"trial {trial['trial_id']} started (policy {trial['policy']}, level {trial['level']})")
+        level = "" if trial.get("level") is None else f", level {trial['level']}"
+        self.c._log("trial", f"trial {trial['trial_id']} started (policy {trial['policy']}{level})")
 
     def add_event(self, event):
         if self.inner is not None:
@@ -605,8 +618,8 @@ class _Tap:
             self.c._log("level", f"A_L {payload.get('from')} -> {payload.get('to')} at {payload.get('node')}")
         elif kind in ("hold", "resume", "stop"):
             self.c._log(kind, f"{kind}: the robot {'holds still' if kind != 'resume' else 'resumes'}")
-        else:
-            self.c._log(kind, f"{kind}: {payload}")
+        else:  # key value pairs, never a Python repr
+            self.c._log(kind, f"{kind}: {plain(payload)}")
 
 
 def _predicted(task: Task, vap: bool) -> list[dict[str, Any]]:
