@@ -71,6 +71,11 @@ S_BUDGET = 32_000_000
 #: loop solver instead.
 CUT_MARGIN = 1e-3
 
+#: A planner on a task of at least this many nodes runs its kernels compiled from the start (an
+#: update runs several; as Python they cost milliseconds each at 1,000 nodes, compiled microseconds,
+#: and loading them from Numba's cache is paid once).
+COMPILED_NODES = 200
+
 
 class OnlinePlanner:
     """A planner whose ladder and optimum follow parameter updates incrementally.
@@ -96,6 +101,8 @@ class OnlinePlanner:
 
     def __init__(self, task: Task, *, keep_rows: bool | None = None):
         ct0 = compile_task(task)
+        if ct0.n_nodes >= COMPILED_NODES:
+            K.prefer_compiled(K)
         self._task0 = task
         self._index = ParamIndex(task, ct0)
         self._ct = dataclasses.replace(ct0, mode_cost=ct0.mode_cost.copy(), group_const=ct0.group_const.copy(),
@@ -137,6 +144,10 @@ class OnlinePlanner:
         # restarts and retries in place: the ladder on the cut graph; other loops: each result from
         # the planners on the patched arrays
         self._restart = _RestartLadder.build(self._ct) if self._cyclic else None
+        # per-level E and P rows for the levels' P(goal), when they fit (else each level in full)
+        self._succ: tuple[np.ndarray, np.ndarray] | None = None
+        self._succ_order = np.zeros(k, np.int64)
+        self._succ_nodes: np.ndarray | None = None if 2 * (k + 1) * n > S_BUDGET else np.zeros(0, np.int64)
         if self._cyclic:
             self.optimum_stats = {"skipped": 0, "bound": 0, "searched": 0}
             return
@@ -246,6 +257,8 @@ class OnlinePlanner:
                 D = self._dirty(self._pending_ladder)
                 self._pending_ladder.clear()
                 self._refresh_ladder(D)
+                if self._succ_nodes is not None:  # the success rows are current but at D
+                    self._succ_nodes = D if not self._succ_nodes.size else np.union1d(self._succ_nodes, D)
             self._levels = self._levels_result()
         return self._levels
 
@@ -375,15 +388,35 @@ class OnlinePlanner:
                 plan[s] = 1
                 meta.append((ct.switchable[s], tuple(ct.switchable[i] for i in range(k) if plan[i])))
             self._meta = (key, meta)
-        if success is None:
+        if success is None and (self._cyclic or self._succ_nodes is None):
             success = []
             plan = np.zeros(k, np.int8)
             for L in range(k + 1):
                 if L:
                     plan[int(order[L - 1])] = 1
                 success.append(float(evaluate_plan(ct, plan)[1][ct.start]))
+        elif success is None:
+            success = self._ladder_success(order)
         return self._result([Level(L, sw, auto, c, p)
                              for L, ((sw, auto), c, p) in enumerate(zip(self._meta[1], costs, success, strict=True))])
+
+    def _ladder_success(self, order: np.ndarray) -> list[float]:
+        """Each level's P(goal) from rows kept per level: recomputed at the nodes changed since the last
+        call (their ancestors included) where the level's plan is the same, in full where it is new."""
+        ct = self._ct
+        k, n = self._k, ct.n_nodes
+        order = np.ascontiguousarray(order, np.int64)
+        if self._succ is None:
+            self._succ = (np.empty((k + 1, n)), np.empty((k + 1, n)))
+            first = 0
+        else:
+            diff = np.flatnonzero(order != self._succ_order)
+            first = int(diff[0]) + 1 if diff.size else k + 1
+        out = np.empty(k + 1)
+        K.ladder_success(ct.arrays, order, ct.start, self._succ_nodes, first, self._succ[0], self._succ[1], out)
+        self._succ_order = order.copy()
+        self._succ_nodes = np.zeros(0, np.int64)
+        return out.tolist()
 
     def _result(self, levels) -> LevelsResult:
         task = self._task0

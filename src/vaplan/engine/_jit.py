@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Kernel", "kernel", "prange", "kernel_mode", "array_work", "SMALL_WORK", "PYTHON_BUDGET", "MODES"]
+__all__ = ["Kernel", "kernel", "prange", "kernel_mode", "prefer_compiled", "array_work", "SMALL_WORK", "PYTHON_BUDGET", "MODES"]
 
 #: A kernel call on fewer array elements than this runs as Python until the kernel is compiled:
 #: below it, plain Python finishes before Numba would have loaded (importing Numba and loading a
@@ -156,6 +156,16 @@ def kernel(fn: Callable | None = None, *, work: Callable[[tuple], float] | None 
         return Kernel(f, options, work)
 
     return wrap if fn is None else wrap(fn)
+
+
+def prefer_compiled(namespace) -> None:
+    """In ``auto`` mode, run the kernels of ``namespace`` (a module, e.g. :mod:`vaplan.engine.kernels`)
+    compiled from now on, whatever a call's size: for an object that calls them many times on one
+    task (an online planner), where loading them once costs less than running every call as Python.
+    Creating the dispatchers compiles nothing yet; each loads from Numba's cache on its first call."""
+    for obj in list(vars(namespace).values()):
+        if isinstance(obj, Kernel):
+            obj.compiled()
 
 
 @contextmanager

@@ -543,6 +543,23 @@ def evaluate_success(t, plan, E, P):
     evaluate_success_nodes(t, plan, np.arange(E.shape[0]), E, P)
 
 
+@kernel
+def ladder_success(t, order, start, nodes, first, E, P, out):
+    """``P(goal)`` at ``start`` of every level of a greedy ladder (level ``L`` runs ``order[:L]``
+    autonomously), kept in per-level rows ``E[L]``, ``P[L]`` as :func:`evaluate_success` gives them:
+    levels below ``first`` are recomputed only at ``nodes`` (ascending: the nodes whose values may
+    have changed, every ancestor of a changed node), the others in full (their plan is new)."""
+    k = order.shape[0]
+    n = E.shape[1]
+    every = np.arange(n)
+    plan = np.zeros(k, np.int8)
+    for L in range(k + 1):
+        if L > 0:
+            plan[order[L - 1]] = 1
+        evaluate_success_nodes(t, plan, nodes if L < first else every, E[L], P[L])
+        out[L] = P[L, start]
+
+
 # -- the fast JSON reader's raw arrays, laid out in evaluation order --------------------------------
 @kernel
 def compile_arrays(order, node_m0, node_auto, node_man, node_sub, sw_pos, mode_cost, mode_g0, group_fc,

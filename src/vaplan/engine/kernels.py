@@ -39,7 +39,7 @@ from vaplan.engine._batch import (  # noqa: F401
 )
 from vaplan.engine._compiled import CompiledTask, KernelArrays, compile_task  # noqa: F401
 from vaplan.engine._cut import restart_cut, restart_layout, restart_values  # noqa: F401
-from vaplan.engine._jit import array_work, kernel, kernel_mode, prange  # noqa: F401
+from vaplan.engine._jit import array_work, kernel, kernel_mode, prange, prefer_compiled  # noqa: F401
 from vaplan.engine._kernels import (  # noqa: F401
     REL_TIE,
     affected_csr,
@@ -51,6 +51,7 @@ from vaplan.engine._kernels import (  # noqa: F401
     exhaustive,
     group_value,
     ladder_step_fast,
+    ladder_success,
     reachable,
     reachable_any,
     relaxed,
