@@ -12,6 +12,7 @@ $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[all,test]'
+	$(VENV)/bin/vaplan warm-up  # compile every kernel the commands use into Numba's cache, once
 	touch $(STAMP)
 
 install: $(STAMP)

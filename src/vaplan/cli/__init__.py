@@ -38,6 +38,7 @@ COMMANDS: dict[str, str] = {
     "vap": "vaplan.cli.planner",
     "check": "vaplan.cli.planner",
     "export": "vaplan.cli.planner",
+    "warm-up": "vaplan.cli.planner",
     "trials": "vaplan.cli.data",
     "fit": "vaplan.cli.data",
     "compare": "vaplan.cli.data",

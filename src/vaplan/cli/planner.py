@@ -392,6 +392,19 @@ def _semantics_option(p) -> None:
                         "(default: finish)")
 
 
+def _warm_up(args) -> int:
+    from vaplan.cli._warmup import warm_up
+
+    report = (lambda line: print(line, file=sys.stderr)) if args.verbose else None
+    res = warm_up(report)
+    if args.json:
+        _print_json(res)
+    else:
+        print(f"kernels ready: {plural(res['signatures'], 'compiled signature')} from {plural(res['tasks'], 'task')} "
+              f"in {res['seconds']:.1f} s")
+    return 0
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     def add(name: str, help: str, handler):
         p = sub.add_parser(name, help=help, description=help)
@@ -432,3 +445,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     _plan_options(p)
     p.add_argument("-o", "--output", metavar="FILE", help="write here instead of stdout")
     _semantics_option(p)
+
+    help = ("compile every kernel the commands use into Numba's cache (once after installing; "
+            "make install runs it)")
+    p = sub.add_parser("warm-up", help=help, description=help)
+    p.set_defaults(handler=_warm_up)
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("-v", "--verbose", action="store_true", help="one line per warm-up task on stderr")
+
