@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -382,8 +383,70 @@ def _online_restarts(n_nodes: int = 1000, k: int = 30, updates: int = 60) -> dic
                     "ancestors"}
 
 
+def _with_loops(task, *, restart: float, retry: float, seed: int = 1):
+    """``task`` with a share of its outcome groups failing back to the start (``restart``) or to their
+    own node (``retry``)."""
+    import dataclasses
+    from types import MappingProxyType
+
+    rng = np.random.default_rng(seed)
+
+    def group(g, nid):
+        r = rng.random()
+        if r < restart:
+            return dataclasses.replace(g, failure_to=task.start)
+        if r < restart + retry:
+            return dataclasses.replace(g, failure_to=nid)
+        return g
+
+    nodes = {nid: dataclasses.replace(node, modes=MappingProxyType(
+        {name: dataclasses.replace(m, groups=tuple(group(g, nid) for g in m.groups)) for name, m in node.modes.items()}))
+        for nid, node in task.nodes.items()}
+    return dataclasses.replace(task, nodes=MappingProxyType(nodes))
+
+
+def _online_levels(updates: int = 200) -> list[dict]:
+    """OnlinePlanner update + levels() on the 1,000-node task, acyclic and with restarts (5 % of the
+    groups) and retries (5 %), against a fresh vaplan.levels of the same task in the same run."""
+    import dataclasses
+
+    import vaplan
+    from vaplan.analysis import OnlinePlanner
+    from vaplan.testing import random_chain_task
+
+    base = random_chain_task(1000, 30, seed=2, one_node_per_subtask=True)
+    rows = []
+    for label, task in (("acyclic", base), ("restarts 5 % + retries 5 %", _with_loops(base, restart=0.05, retry=0.05))):
+        planner = OnlinePlanner(task)
+        rng = np.random.default_rng(0)
+        paths = [p for p, _ in task.parameters()]
+        times = []
+        for i in range(updates + 20):
+            path = paths[rng.integers(len(paths))]
+            value = planner.get(path) * 0.9
+            t0 = time.perf_counter()
+            planner.update({path: value})
+            planner.levels()
+            if i >= 20:  # the first updates load the kernels
+                times.append(time.perf_counter() - t0)
+        base_t = []
+        for _ in range(5):
+            t = dataclasses.replace(planner.task)  # compiled afresh
+            t0 = time.perf_counter()
+            vaplan.levels(t)
+            base_t.append(time.perf_counter() - t0)
+        same = planner.levels() == vaplan.levels(planner.task)
+        med, bmed = float(np.median(times)), float(np.median(base_t))
+        rows.append({"benchmark": f"online update + levels(), 1,000 nodes, K=30, {label}", "median_s": med,
+                     "target": "<= 0.5 ms", "baseline": "vaplan.levels from scratch", "ratio": bmed / med,
+                     "note": f"{updates} random single-parameter updates; fresh levels {bmed * 1e3:.3g} ms; "
+                             f"equal after the last: {same}; load {os.getloadavg()[0]:.1f}"})
+    return rows
+
+
 def run() -> list[dict]:
     return [
+        *_online_levels(),
         _online_restarts(),
         _online(1000, 30, one=True),
         _online(1000, 30, one=False),

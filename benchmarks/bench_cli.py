@@ -101,6 +101,62 @@ def run(repeats: int = REPEATS) -> list[dict]:
                      "baseline": "python -c 'import numpy'", "ratio": t / t_numpy,
                      "note": f"{t - t_pass:.3f} s over python -c pass; cpu {cpu[name]:.3f} s"
                              + ("" if t <= target or not on_example else "; OVER TARGET")})
+    return rows + fresh_environment_rows()
+
+
+# -- a fresh environment: Numba's cache empty, then filled by `vaplan warm-up` -----------------------
+def task_2000() -> pathlib.Path:
+    """A random 2,000-node task with 30 subtasks at one node each (big enough for compiled kernels)."""
+    from vaplan.model import write_task
+    from vaplan.testing import random_chain_task
+
+    CACHE.mkdir(exist_ok=True)
+    path = CACHE / "cli_task_2000.json"
+    if not path.exists():
+        write_task(random_chain_task(2000, 30, seed=4, one_node_per_subtask=True, grouped_fraction=0.2), path)
+    return path
+
+
+def first_calls(cache_dir: str, *, warm_up: bool) -> dict[str, tuple[float, float]]:
+    """``command -> (first, second)`` whole-process seconds of ``levels``, ``optimum`` and ``cost`` on
+    :func:`task_2000` with Numba's cache in ``cache_dir`` (empty), after ``vaplan warm-up`` when asked
+    (its own time under ``"warm-up"``)."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
+    exe = _vaplan()
+    path = str(task_2000())
+    out: dict[str, tuple[float, float]] = {}
+
+    def timed(argv) -> float:
+        t = time.perf_counter()
+        subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, check=True)
+        return time.perf_counter() - t
+
+    if warm_up:
+        out["warm-up"] = (timed([*exe, "warm-up"]), 0.0)
+    for cmd in ("levels", "optimum", "cost"):
+        out[cmd] = (timed([*exe, cmd, path]), timed([*exe, cmd, path]))
+    return out
+
+
+def fresh_environment_rows() -> list[dict]:
+    """The first ``levels``, ``optimum``, ``cost`` of a fresh environment, without and with ``vaplan
+    warm-up``, each against its own second run (warm) in the same run."""
+    import tempfile
+
+    rows = []
+    for warm in (False, True):
+        with tempfile.TemporaryDirectory() as tmp:
+            got = first_calls(tmp, warm_up=warm)
+        if warm:
+            rows.append({"benchmark": "cli: vaplan warm-up, empty Numba cache", "median_s": got.pop("warm-up")[0],
+                         "target": "once, at install", "baseline": None, "ratio": None,
+                         "note": "compiles every kernel signature the commands use (make install runs it)"})
+        for cmd, (first, second) in got.items():
+            rows.append({"benchmark": f"cli: first {cmd} of a 2,000-node task, "
+                                      f"{'after vaplan warm-up' if warm else 'empty Numba cache'}",
+                         "median_s": first, "target": "<= 2x warm" if warm else None,
+                         "baseline": "the same command again (warm)", "ratio": first / second,
+                         "note": f"warm {second:.3g} s; one run each; load {os.getloadavg()[0]:.1f}"})
     return rows
 
 

@@ -1,15 +1,16 @@
 """Core planner benchmarks: engine, loader, greedy ladder, exact optimum.
 
 Targets on the 2-core machine:
-- one E(start) on a layered random graph of 1,000,000 nodes (~4.5 outcomes each) <= 0.2 s, and >= 10x
-  faster than Storm's build + solve on the same graph (stormpy, same run);
+- one E(start) on a layered random graph of 1,000,000 nodes (~4.5 outcomes each) <= 5x a NumPy pass
+  over the same arrays and >= 50x faster than Storm's build + solve on the same graph with Storm's
+  fastest solver setting that agrees to 1e-9 (stormpy, same run); E and P together <= 1.3x E alone;
 - loading that graph from JSON <= 10 s, peak memory <= 4 GB (measured in a child process);
 - the greedy ladder on 10,000 nodes with K = 100 subtasks repeated at several (4) nodes <= 1 s, with
   the ratio to the naive Alg. 3.1 (every candidate re-evaluated on the whole graph);
 - exact optimum: K = 40 unique subtasks on 1,000 nodes <= 0.1 s; K = 24 repeated subtasks on 200 nodes
   <= 10 s (ratio to exhaustive search);
 - loops: E(start) on 1,000,000 nodes with retry loops at ~10 % of the nodes and restarts to the start
-  at another ~10 %, >= 10x faster than Storm's build + solve of the same chain, same value to 1e-9 rel;
+  at another ~10 %, >= 10x faster than Storm's fastest agreeing build + solve of the same chain;
   the VAP+ ladder on 10,000 nodes / K = 100 with restarts <= 2x the acyclic ladder's time.
 
 ``VAPLAN_BENCH_NODES`` shrinks the million-node graph for a quick run. Generated graphs are cached
@@ -99,9 +100,92 @@ def _drn(ct) -> str:
     return "\n".join(lines) + "\n"
 
 
+def numpy_pass(ct, E: np.ndarray) -> np.ndarray:
+    """One vectorised NumPy pass over the arrays an evaluation reads: every outcome's ``p * E(to)``
+    summed per group, plus the group constants and the mode costs (the floor a sweep is measured
+    against; not an evaluation, which must go in order)."""
+    v = ct.out_p * E[ct.out_to]
+    g = np.add.reduceat(v, ct.group_o0[:-1]) + ct.group_const
+    return ct.mode_cost + g[ct.mode_g0[:-1]]
+
+
+#: Storm's solver settings tried for the E rows: (name, linear equation solver, precision or None
+#: for Storm's default). The row reports the fastest that agrees with ours to 1e-9 (relative).
+STORM_SETTINGS = (("default (gmm++)", None, None), ("topological", "TOPOLOGICAL", None),
+                  ("acyclic", "ACYCLIC", None), ("native 1e-12", "NATIVE", "1e-12"),
+                  ("topological 1e-12", "TOPOLOGICAL", "1e-12"))
+
+
+def storm_fastest(ct, value: float, *, acyclic: bool) -> tuple[float, str, list[str]]:
+    """Storm's build (DRN) + solve of the all-manual plan under each of :data:`STORM_SETTINGS`
+    (median of 2): ``(seconds, setting, notes)`` of the fastest that agrees with ``value`` to 1e-9;
+    ``(nan, "none", notes)`` when none does."""
+    import stormpy
+    from stormpy.environments import Environment, EquationSolverType
+
+    notes = []
+    best = (float("nan"), "none")
+    with tempfile.TemporaryDirectory() as tmp:
+        drn = pathlib.Path(tmp) / "m.drn"
+        drn.write_text(_drn(ct))
+        prop = stormpy.parse_properties('R{"cost"}=? [ F "done" ]')
+        for name, solver, precision in STORM_SETTINGS:
+            if solver == "ACYCLIC" and not acyclic:
+                continue
+            env = Environment()
+            if solver is not None:
+                env.solver().set_linear_equation_solver_type(getattr(EquationSolverType, solver))
+            if precision is not None:
+                env.solver().native().precision = stormpy.Rational(precision)
+                env.solver().min_max().precision = stormpy.Rational(precision)
+
+            def storm(env=env):
+                model = stormpy.build_model_from_drn(str(drn))
+                res = stormpy.model_checking(model, prop[0], environment=env)
+                return res.get_value(model.initial_states[0])
+
+            ts = []
+            for _ in range(2):
+                t0 = time.perf_counter()
+                got = storm()
+                ts.append(time.perf_counter() - t0)
+            t = statistics.median(ts)
+            rel = abs(got - value) / max(1.0, abs(value))
+            notes.append(f"{name} {t:.3g} s (rel {rel:.1g})")
+            if rel <= 1e-9 and not t >= best[0]:
+                best = (t, name)
+    return best[0], best[1], notes
+
+
+def _e_rows(label: str, ct, *, acyclic: bool, repeats: int) -> list[dict]:
+    """E-only, E and P fused, a NumPy pass, and Storm's fastest agreeing setting on one graph."""
+    from vaplan.engine import evaluate_costs, evaluate_plan
+
+    plan = np.zeros(len(ct.switchable), np.int8)
+    E, P = evaluate_plan(ct, plan)  # warm the compiled kernels
+    evaluate_costs(ct, plan)
+    e_only = _median(lambda: evaluate_costs(ct, plan), repeats)
+    fused = _median(lambda: evaluate_plan(ct, plan), repeats)
+    finite = np.where(np.isfinite(E), E, 0.0)
+    floor = _median(lambda: numpy_pass(ct, finite), repeats)
+    rows = [_row(f"E(start) only, {label}", e_only, "<= 5x a NumPy pass" if acyclic else ">= 10x Storm's fastest",
+                 "NumPy pass over the same arrays", e_only / floor, f"NumPy pass {floor:.3g} s; E = {E[ct.start]:.10g}"),
+            _row(f"E and P(goal) fused, {label}", fused, "<= 1.3x E only", "E only", fused / e_only,
+                 f"P(goal) = {P[ct.start]:.3g}")]
+    try:
+        import stormpy  # noqa: F401
+    except ImportError:  # pragma: no cover
+        return rows
+    storm_s, setting, notes = storm_fastest(ct, float(E[ct.start]), acyclic=acyclic)
+    rows.append(_row(f"Storm build (DRN) + solve, {label}, fastest setting agreeing to 1e-9", storm_s,
+                     ">= 50x our E only" if acyclic else ">= 10x our E only", "our E only", storm_s / e_only,
+                     f"fastest: {setting}; " + "; ".join(notes)))
+    return rows
+
+
 def bench_engine_and_load() -> list[dict]:
     import vaplan
-    from vaplan.engine import compile_task, evaluate_vector
+    from vaplan.engine import compile_task
 
     path = _big_graph()
     size = path.stat().st_size
@@ -113,33 +197,7 @@ def bench_engine_and_load() -> list[dict]:
         warnings.simplefilter("ignore")
         task = vaplan.load_task(path)
     ct = compile_task(task)
-    plan = np.zeros(len(task.switchable), np.int8)
-    evaluate_vector(task, plan)  # warm the compiled kernel
-    ours = _median(lambda: evaluate_vector(task, plan), 7)
-    rows.append(_row(f"E(start), {ct.n_nodes:,} nodes, {len(ct.out_to):,} outcomes", ours, "<= 0.2 s"))
-    try:
-        import stormpy
-    except ImportError:  # pragma: no cover
-        return rows
-    with tempfile.TemporaryDirectory() as tmp:
-        drn = pathlib.Path(tmp) / "m.drn"
-        drn.write_text(_drn(ct))
-        prop = stormpy.parse_properties('R{"cost"}=? [ F "done" ]')
-
-        def storm():
-            model = stormpy.build_model_from_drn(str(drn))
-            res = stormpy.model_checking(model, prop[0])
-            return res.get_value(model.initial_states[0])
-
-        t0 = time.perf_counter()
-        value = storm()
-        storm_s = time.perf_counter() - t0
-        storm_s = statistics.median([storm_s] + [_median(storm, 1) for _ in range(2)])
-    E = evaluate_vector(task, plan)
-    agree = abs(value - E[ct.start]) <= 1e-6 * max(1, abs(value))
-    rows.append(_row("Storm build (DRN) + solve, same graph", storm_s, ">= 10x slower than ours", "ours",
-                     storm_s / ours, f"values agree: {agree} ({value:.6g} vs {E[ct.start]:.6g})"))
-    return rows
+    return rows + _e_rows(f"{ct.n_nodes:,} nodes acyclic, {len(ct.out_to):,} outcomes", ct, acyclic=True, repeats=7)
 
 
 def bench_ladder() -> list[dict]:
@@ -278,42 +336,10 @@ def loop_chain(n_nodes: int, *, width: int = 1000, seed: int = 5, retry: float =
 
 
 def bench_loops() -> list[dict]:
-    from vaplan.engine import evaluate_plan
-
     ct = loop_chain(BIG)
-    plan = np.zeros(0, np.int8)
-    E, P = evaluate_plan(ct, plan)  # warm the compiled kernels
-    ours = _median(lambda: evaluate_plan(ct, plan), 5)
     n_loops = int((ct.fail_out >= 0).sum())
-    rows = [_row(f"E(start) with loops, {ct.n_nodes:,} nodes ({n_loops:,} retry/restart failures)", ours,
-                 ">= 10x faster than Storm", None, None, f"E = {E[ct.start]:.10g}, P(goal) = {P[ct.start]:.3g}")]
-    try:
-        import stormpy
-        from stormpy.environments import Environment, EquationSolverType
-    except ImportError:  # pragma: no cover
-        return rows
-    with tempfile.TemporaryDirectory() as tmp:
-        drn = pathlib.Path(tmp) / "m.drn"
-        drn.write_text(_drn(ct))
-        prop = stormpy.parse_properties('R{"cost"}=? [ F "done" ]')
-        env = Environment()  # Storm's default (gmm++, 1e-6) is too coarse to compare to 1e-9
-        env.solver().set_linear_equation_solver_type(EquationSolverType.NATIVE)
-        env.solver().native().precision = stormpy.Rational("1e-12")
-
-        def storm():
-            model = stormpy.build_model_from_drn(str(drn))
-            res = stormpy.model_checking(model, prop[0], environment=env)
-            return res.get_value(model.initial_states[0])
-
-        ts = []
-        for _ in range(2):
-            t0 = time.perf_counter()
-            value = storm()
-            ts.append(time.perf_counter() - t0)
-        storm_s = statistics.median(ts)
-    rel = abs(value - E[ct.start]) / max(1.0, abs(value))
-    rows.append(_row("Storm build (DRN) + solve, same chain with loops", storm_s, ">= 10x slower than ours", "ours",
-                     storm_s / ours, f"relative difference {rel:.2g} (target <= 1e-9)"))
+    rows = _e_rows(f"{ct.n_nodes:,} nodes with loops ({n_loops:,} retry/restart failures)", ct, acyclic=False,
+                   repeats=5)
     # the ladder with restarts against the acyclic ladder on the same graph
     import vaplan
     from vaplan.testing import random_layered_dict
