@@ -19,6 +19,7 @@ import contextlib
 import time
 import warnings
 from collections.abc import Callable, Iterator
+from typing import Any
 
 __all__ = ["warm_up", "warm_up_tasks", "compiled_signatures"]
 
@@ -35,8 +36,9 @@ def warm_up_tasks() -> Iterator[tuple[str, object]]:
     examples = pathlib.Path(vaplan.__file__).parent / "examples"
     for path in sorted(examples.glob("*.yaml")):
         yield path.name, vaplan.load_task(path, warn=False)
-    for seed, kw in enumerate(({}, {"group_prob": 0.5}, {"loop_prob": 0.3}, {"loop_prob": 0.6, "group_prob": 0.4},
-                               {"n_subtasks": 2, "fixed_prob": 0.4})):
+    shapes: tuple[dict[str, Any], ...] = ({}, {"group_prob": 0.5}, {"loop_prob": 0.3},
+                                          {"loop_prob": 0.6, "group_prob": 0.4}, {"n_subtasks": 2, "fixed_prob": 0.4})
+    for seed, kw in enumerate(shapes):
         doc = random_task_dict(seed, n_nodes=14, **kw)
         yield f"random {seed}", vaplan.parse_task(doc, warn=False)
     chain = random_chain_task(30, 6, seed=1, one_node_per_subtask=True, grouped_fraction=0.3)
@@ -56,12 +58,13 @@ def warm_up_tasks() -> Iterator[tuple[str, object]]:
     yield "chain with restarts and retries", vaplan.parse_task(d, warn=False)
 
 
-def _quietly(fn: Callable[[], object]) -> None:
-    """Run ``fn``; a task a method does not apply to raises a VaplanError, which is fine here."""
+def _quietly(fn: Callable[..., object], *args: Any, **kwargs: Any) -> None:
+    """Run ``fn(*args, **kwargs)``; a task a method does not apply to raises a VaplanError, which is
+    fine here."""
     from vaplan.errors import VaplanError
 
     with contextlib.suppress(VaplanError):
-        fn()
+        fn(*args, **kwargs)
 
 
 def _exercise(task) -> None:
@@ -72,14 +75,14 @@ def _exercise(task) -> None:
     from vaplan.analysis import OnlinePlanner, sensitivity, uncertainty
 
     for semantics in ("finish", "thesis"):
-        _quietly(lambda s=semantics: vaplan.levels(task, semantics=s, with_optimum="auto"))
-        _quietly(lambda s=semantics: vaplan.expected_cost(task, task.switchable[:1], semantics=s))
-        _quietly(lambda s=semantics: vaplan.vap(task, semantics=s))
-    _quietly(lambda: vaplan.levels(task, method="naive"))
+        _quietly(vaplan.levels, task, semantics=semantics, with_optimum="auto")
+        _quietly(vaplan.expected_cost, task, task.switchable[:1], semantics=semantics)
+        _quietly(vaplan.vap, task, semantics=semantics)
+    _quietly(vaplan.levels, task, method="naive")
     for method in ("auto", "bellman", "branch_and_bound", "exhaustive"):
-        _quietly(lambda m=method: vaplan.optimum(task, method=m))
-    _quietly(lambda: sensitivity(task))
-    _quietly(lambda: uncertainty(task, samples=8, chunk=4))
+        _quietly(vaplan.optimum, task, method=method)
+    _quietly(sensitivity, task)
+    _quietly(uncertainty, task, samples=8, chunk=4)
 
     def online() -> None:
         planner = OnlinePlanner(task)
@@ -100,7 +103,7 @@ def _fast_reader(task) -> None:
     from vaplan.model._fast import fast_load_json
 
     data = json.dumps(task_to_dict(task)).encode()
-    _quietly(lambda: fast_load_json(data, source="<warm-up>", warn=False))
+    _quietly(fast_load_json, data, source="<warm-up>", warn=False)
 
 
 def compiled_signatures() -> int:
