@@ -435,12 +435,16 @@ def _online_levels(updates: int = 200) -> list[dict]:
             t0 = time.perf_counter()
             vaplan.levels(t)
             base_t.append(time.perf_counter() - t0)
-        same = planner.levels() == vaplan.levels(planner.task)
+        got, want = planner.levels(), vaplan.levels(planner.task)
+        same = [lv.switched for lv in got.levels] == [lv.switched for lv in want.levels]
+        rel = max(abs(a.expected_cost - b.expected_cost) / max(1.0, abs(b.expected_cost))
+                  for a, b in zip(got.levels, want.levels, strict=True))
         med, bmed = float(np.median(times)), float(np.median(base_t))
         rows.append({"benchmark": f"online update + levels(), 1,000 nodes, K=30, {label}", "median_s": med,
                      "target": "<= 0.5 ms", "baseline": "vaplan.levels from scratch", "ratio": bmed / med,
                      "note": f"{updates} random single-parameter updates; fresh levels {bmed * 1e3:.3g} ms; "
-                             f"equal after the last: {same}; load {os.getloadavg()[0]:.1f}"})
+                             f"after the last: same ladder {same}, costs within {rel:.1g} rel; "
+                             f"load {os.getloadavg()[0]:.1f}"})
     return rows
 
 

@@ -145,10 +145,14 @@ def storm_fastest(ct, value: float, *, acyclic: bool) -> tuple[float, str, list[
                 return res.get_value(model.initial_states[0])
 
             ts = []
-            for _ in range(2):
-                t0 = time.perf_counter()
-                got = storm()
-                ts.append(time.perf_counter() - t0)
+            try:
+                for _ in range(2):
+                    t0 = time.perf_counter()
+                    got = storm()
+                    ts.append(time.perf_counter() - t0)
+            except RuntimeError as exc:  # a solver that refuses the model (e.g. acyclic: goal self-loops)
+                notes.append(f"{name} refused ({str(exc).splitlines()[0][:60]})")
+                continue
             t = statistics.median(ts)
             rel = abs(got - value) / max(1.0, abs(value))
             notes.append(f"{name} {t:.3g} s (rel {rel:.1g})")
@@ -206,9 +210,10 @@ def bench_ladder() -> list[dict]:
 
     CACHE.mkdir(exist_ok=True)
     rows = []
-    for label, kw in (("4 nodes each, nearby stages", {"nodes_per_subtask": 4}),
-                      ("every node labelled, random (worst case)", {})):
-        path = CACHE / f"ladder_{'banded' if kw else 'random'}.json"
+    for label, kw, name in (("4 nodes each, nearby stages", {"nodes_per_subtask": 4}, "banded"),
+                            ("every node labelled, random (worst case)", {}, "random"),
+                            ("every node labelled, random, 2 groups per mode", {"groups": 2}, "random_groups")):
+        path = CACHE / f"ladder_{name}.json"
         if not path.exists():
             write_layered_json(path, n_nodes=10_000, width=100, n_subtasks=100, seed=2, **kw)
         with warnings.catch_warnings():
@@ -220,7 +225,7 @@ def bench_ladder() -> list[dict]:
         naive = _median(lambda t=task: vaplan.levels(t, method="naive"), 3)
         a, b = vaplan.levels(task), vaplan.levels(task, method="naive")
         same = [lv.switched for lv in a.levels] == [lv.switched for lv in b.levels]
-        rows.append(_row(f"VAP+ ladder, 10k nodes, K=100 ({label})", inc, "<= 1 s", "naive Alg. 3.1",
+        rows.append(_row(f"VAP+ ladder, 10k nodes, K=100 ({label})", inc, "<= 0.5 s", "naive Alg. 3.1",
                          naive / inc, f"naive {naive:.3g} s; same ladder: {same}"))
     return rows
 

@@ -282,12 +282,14 @@ def warm_up() -> None:
         restore_malloc()
         from vaplan.analysis.sensitivity import sensitivity
         from vaplan.analysis.uncertainty import uncertainty
+        from vaplan.engine import kernel_mode
         from vaplan.model import loads_task
         from vaplan.planners import levels, optimum
         from vaplan.sim import runner  # noqa: F401 - the executive's modules, for simulate's jobs
 
         t = loads_task(_TINY, source="<warm-up>")
-        with _compute_threads(COMPUTE_THREADS):
+        # compiled: a tiny task would otherwise run the kernels as Python and load none of them
+        with _compute_threads(COMPUTE_THREADS), kernel_mode("compiled"):
             levels(t)
             optimum(t)
             uncertainty(t, samples=4)
