@@ -75,7 +75,7 @@ def test_a_password_in_the_query_shows_nowhere_and_keeps_the_journal(capsys, tmp
     monkeypatch.setenv("VAPLAN_JOURNAL_DIR", str(tmp_path / "journal"))
     code, out, err = run(capsys, "simulate", chain_path, "--optimal", "--trials", "3", "--store", url)
     assert code == 0, err
-    assert "recorded in" in out and SECRET not in out + err and "password=***" in out
+    assert "written to" in err and SECRET not in out + err and "password=***" in err
     code, out, err = run(capsys, "fit", chain_path, "--store", url, "-o", tmp_path / "fit.yaml")
     assert code == 0, err
     text = (tmp_path / "fit.yaml").read_text()

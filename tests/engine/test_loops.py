@@ -51,8 +51,8 @@ def test_affine_and_sparse_paths_agree_with_dense(task, data):
     """Cutting re-entry nodes (components above 1 or 2 nodes) and the sparse fallback (no cuts
     allowed) give the dense solve's values."""
     ct = compile_task(task)
+    assume(ct.cyclic)  # an acyclic task has no loop solve to cut
     plan = ct.plan_vector(_plan(task, data))
-    assume(ct.cyclic)
     E0, P0 = _ssp.evaluate(ct, plan)
     for dense_max, f_max in ((1, 8), (2, 3), (1, 0)):
         E, P = _ssp.evaluate(ct, plan, structure=_ssp.loop_structure(ct, dense_max=dense_max, f_max=f_max))

@@ -52,6 +52,9 @@ COMMANDS: dict[str, str] = {
     "diagnostics": "vaplan.cli.analysis",
     "report": "vaplan.cli.analysis",
     "sweep": "vaplan.cli.analysis",
+    "init": "vaplan.cli.authoring",
+    "schema": "vaplan.cli.authoring",
+    "draw": "vaplan.cli.draw",
 }
 #: The command modules, in help order.
 COMMAND_MODULES: tuple[str, ...] = tuple(dict.fromkeys(COMMANDS.values()))

@@ -24,12 +24,16 @@ from __future__ import annotations
 import itertools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from vaplan._checks import check_int, check_number
 from vaplan.data.schema import RECOVERY, arrow_schema
 from vaplan.errors import InputError, require
+
+if TYPE_CHECKING:
+    from vaplan.model import Task
 
 __all__ = ["synth", "SynthPlan"]
 
@@ -64,10 +68,11 @@ def synth(
     recovery: bool = False,
     condition: str = "",
     operator_names: Sequence[str] | None = None,
-    operator_tasks: Mapping[str, object] | None = None,
+    operator_tasks: Mapping[str, Task] | None = None,
     trial_prefix: str | None = None,
     max_steps: int = 10_000,
     max_failures: int = 100,
+    decimals: int | None = None,
 ):
     """Sample ``trials`` synthetic trials of ``task`` as an event table (schema of the store).
 
@@ -111,6 +116,9 @@ def synth(
         Trial ids are this prefix plus a number (default ``s{seed}-``).
     max_steps, max_failures
         Per-trial caps (executions, failure transitions): a trial reaching one ends there.
+    decimals
+        Log ``start`` and ``end`` rounded to this many decimals (a log's clock resolution, e.g. 2:
+        10 ms; the trial's clock itself runs unrounded); default full precision.
 
     Returns
     -------
@@ -121,6 +129,8 @@ def synth(
     operators = check_int(operators, "operators", low=1)
     max_steps = check_int(max_steps, "max_steps", low=1)
     max_failures = check_int(max_failures, "max_failures", low=0)
+    if decimals is not None:
+        decimals = check_int(decimals, "decimals", low=0, high=9)
     if check_number(retry_rate, "retry_rate", low=0, high=1) == 1:  # every attempt a retry: no end
         raise InputError("retry_rate must be a number in [0, 1), got 1")
     cv = check_number(cv, "cv", low=0)
@@ -149,7 +159,7 @@ def synth(
         from vaplan.planners import levels as ladder_of
 
         ladder = ladder_of(task).levels
-        want = [x.level for x in ladder] if levels == "all" else list(levels)
+        want: list[Any] = [x.level for x in ladder] if levels == "all" else list(levels)
         by = {x.level: x for x in ladder}
         for w in want:
             if w not in by:
@@ -216,6 +226,8 @@ def synth(
         tail = (sp.level, rec_plan, None)
 
         def emit(nid, sub, mname, a, b, result, nxt, head=head, tail=tail):
+            if decimals is not None:
+                a, b = round(a, decimals), round(b, decimals)
             for col, v in zip(C, (*head, nid, sub, mname, a, b, result, nxt, *tail), strict=True):
                 col.append(v)
 

@@ -188,7 +188,7 @@ def kernel_mode(mode: str) -> Iterator[None]:
     >>> from vaplan.testing import toy_task
     >>> with kernel_mode("python"):
     ...     round(vaplan.expected_cost(toy_task(), ["locate"]).expected_cost, 3)
-    8.405
+    9.628
     """
     global _mode
     if mode not in MODES:

@@ -6,7 +6,15 @@ import math
 import os
 
 from vaplan.errors import TaskFormatError
-from vaplan.model._ending import ending_nodes, never_ending_loops, trapped_plan
+from vaplan.model._ending import (
+    ENUMERATE_MAX,
+    Trap,
+    ending_nodes,
+    never_ending_loops,
+    refuse_never_ending_loops,
+    trapped_plan,
+    trapping_loops,
+)
 from vaplan.model._given import given_parameters
 from vaplan.model._read import (
     MAX_FILE_BYTES,
@@ -15,6 +23,7 @@ from vaplan.model._read import (
     parse_text,
     read_document,
 )
+from vaplan.model._schema import json_schema
 from vaplan.model._task import AUTONOMOUS, FIXED, MANUAL, Group, Mode, Node, Outcome, Task
 from vaplan.model._validate import ANNOTATIONS, FORMAT, SCHEMA, lint, validate
 from vaplan.model._write import dump_task, task_to_dict, write_task
@@ -23,8 +32,10 @@ __all__ = [
     "AUTONOMOUS", "MANUAL", "FIXED", "FORMAT", "SCHEMA", "ANNOTATIONS",
     "MAX_FILE_BYTES", "MAX_YAML_BYTES", "MAX_YAML_EVENTS",
     "Outcome", "Group", "Mode", "Node", "Task",
-    "load_task", "parse_task", "loads_task", "lint", "task_to_dict", "dump_task", "write_task",
-    "ending_nodes", "never_ending_loops", "trapped_plan", "given_parameters",
+    "load_task", "parse_task", "loads_task", "lint", "task_to_dict", "dump_task", "write_task", "json_schema",
+    "ending_nodes", "never_ending_loops", "refuse_never_ending_loops", "trapped_plan", "trapping_loops", "Trap",
+    "ENUMERATE_MAX",
+    "given_parameters",
 ]
 
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vaplan._checks import check_level
+from vaplan._checks import check_level, clamp_probability
 from vaplan.engine import expected_cost, json_number
 from vaplan.engine.thesis import reading
 from vaplan.errors import NotAChainError, PlanError
@@ -56,6 +56,9 @@ class VapLevel:
     total_cost: float  # Eq. 2.7
     expected_cost: float  # E(start), Eq. 3.13-3.15
     one_pass_probability: float = 1.0  # Eq. 2.6
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "success_probability", clamp_probability(self.success_probability))
 
     def to_dict(self) -> dict:
         """One entry of ``levels`` in ``vaplan vap --json``.
