@@ -9,7 +9,7 @@ It runs the commands' computations with every kernel compiled (:func:`vaplan.eng
 on a set of small tasks that reach every path the commands take: the bundled examples (groups,
 repeated subtasks, a restart loop), random tasks with and without loops (retries in place, restarts
 to the start, general cycles), each plan search method, both readings of the file, the sensitivity,
-uncertainty and online analyses, and the compiled JSON reader. Kernel signatures depend on argument
+uncertainty and online analyses, the compiled JSON reader and the trial store's row hash. Kernel signatures depend on argument
 types only, never on sizes, so a small task compiles what a big one uses.
 """
 
@@ -106,6 +106,15 @@ def _fast_reader(task) -> None:
     _quietly(fast_load_json, data, source="<warm-up>", warn=False)
 
 
+def _row_hash() -> None:
+    """The trial store's row hash (``trials``, ``fit``: every imported row is hashed)."""
+    import numpy as np
+
+    from vaplan.data._hash import murmur3_128
+
+    murmur3_128(b"warm-up row", np.array([0, 4, 11], np.int64))
+
+
 def compiled_signatures() -> int:
     """How many compiled signatures the kernels loaded in this process hold (engine kernels and the
     JSON reader's)."""
@@ -154,6 +163,7 @@ def warm_up(report: Callable[[str], None] | None = None) -> dict:
             _exercise(task)
             if name == "chain":
                 _fast_reader(task)
+                _row_hash()
             n += 1
             if report is not None:
                 report(f"{name}: {time.perf_counter() - t:.2f} s")

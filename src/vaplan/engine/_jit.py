@@ -37,7 +37,7 @@ __all__ = ["Kernel", "kernel", "prange", "kernel_mode", "prefer_compiled", "arra
 
 #: A kernel call on fewer array elements than this runs as Python until the kernel is compiled:
 #: below it, plain Python finishes before Numba would have loaded (importing Numba and loading a
-#: kernel from its cache cost ~0.3-0.5 s; measured in docs/planners.md, "Small tasks").
+#: kernel from its cache cost ~0.3-0.5 s on a quiet machine; docs/planners.md, "Start-up").
 SMALL_WORK = 4000
 
 #: CPU seconds spent in kernels run as Python after which ``auto`` runs every kernel compiled: about
