@@ -6,6 +6,10 @@ in the same run (the runs are interleaved, so the machine's noise falls on all o
 Targets (warm caches, quiet machine): ``--help`` <= 0.15 s, ``check`` <= 0.25 s, ``levels`` /
 ``cost`` / ``optimum`` on a bundled example <= 0.4 s.
 
+A fresh environment (:func:`fresh_environment_rows`): the first and second ``levels``, ``optimum``,
+``cost`` of a 2,000-node task with Numba's cache empty, and again after ``vaplan warm-up`` (target:
+first <= 2x second); it compiles every kernel twice, so it takes minutes.
+
 ``python -m benchmarks.bench_cli --imports`` prints where each command's start-up goes instead:
 ``python -X importtime`` summed per top-level package (self time of every module under it).
 """
