@@ -2,17 +2,20 @@
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
 
 
 def _online(n_nodes: int, k: int, *, one: bool, updates: int = 200) -> dict:
+    import dataclasses
+
     import vaplan
     from vaplan.analysis import OnlinePlanner
-    from vaplan.analysis.synth import random_task
+    from vaplan.testing import random_chain_task
 
-    task = random_task(n_nodes, k, seed=2, one_node_per_subtask=one)
+    task = random_chain_task(n_nodes, k, seed=2, one_node_per_subtask=one)
     planner = OnlinePlanner(task)
     rng = np.random.default_rng(0)
     paths = [p for p, _ in task.parameters()]
@@ -30,8 +33,7 @@ def _online(n_nodes: int, k: int, *, one: bool, updates: int = 200) -> dict:
     base = []
     for _ in range(5):
         t0 = time.perf_counter()
-        t = planner.task
-        t._cache.clear()
+        t = dataclasses.replace(planner.task)  # a copy keeps no derived values: compiled afresh
         vaplan.levels(t)
         if one:
             vaplan.optimum(t)
@@ -47,10 +49,10 @@ def _online(n_nodes: int, k: int, *, one: bool, updates: int = 200) -> dict:
 
 def _sensitivity() -> dict:
     from vaplan.analysis import sensitivity
-    from vaplan.analysis.synth import random_task
+    from vaplan.testing import random_chain_task
 
-    task = random_task(200, 10, seed=1, one_node_per_subtask=True, grouped_fraction=0.2)
-    sensitivity(random_task(10, 3, seed=0))  # warm the compiled kernels
+    task = random_chain_task(200, 10, seed=1, one_node_per_subtask=True, grouped_fraction=0.2)
+    sensitivity(random_chain_task(10, 3, seed=0))  # warm the compiled kernels
     t0 = time.perf_counter()
     res = sensitivity(task)
     dt = time.perf_counter() - t0
@@ -60,9 +62,9 @@ def _sensitivity() -> dict:
 
 def _uncertainty() -> dict:
     from vaplan.analysis import uncertainty
-    from vaplan.analysis.synth import annotated, random_task
+    from vaplan.testing import annotated, random_chain_task
 
-    task = annotated(random_task(1000, 30, seed=1, one_node_per_subtask=True))
+    task = annotated(random_chain_task(1000, 30, seed=1, one_node_per_subtask=True))
     uncertainty(task, samples=50)
     t0 = time.perf_counter()
     uncertainty(task, samples=10_000)
@@ -73,10 +75,10 @@ def _uncertainty() -> dict:
 
 def _diagnostics() -> dict:
     from vaplan.analysis.diagnostics import diagnostics
-    from vaplan.analysis.synth import random_task
+    from vaplan.testing import random_chain_task
 
-    task = random_task(200, 20, seed=3, one_node_per_subtask=True)
-    ops = {f"op{i}": random_task(200, 20, seed=3, one_node_per_subtask=True, scale=1 + 0.05 * i) for i in range(10)}
+    task = random_chain_task(200, 20, seed=3, one_node_per_subtask=True)
+    ops = {f"op{i}": random_chain_task(200, 20, seed=3, one_node_per_subtask=True, scale=1 + 0.05 * i) for i in range(10)}
     times = []
     for _ in range(3):
         t0 = time.perf_counter()
@@ -95,9 +97,9 @@ def _scale() -> float:
 
 def _big_task():
     """3,000 nodes, 20 subtasks on many nodes (repeated subtasks), fitted-looking annotations."""
-    from vaplan.analysis.synth import annotated, random_task
+    from vaplan.testing import annotated, random_chain_task
 
-    return annotated(random_task(3000, 20, seed=1))
+    return annotated(random_chain_task(3000, 20, seed=1))
 
 
 def _timed(fn):
@@ -211,7 +213,7 @@ def _sweep() -> list[dict]:
 
     from vaplan import parallel
     from vaplan.analysis import sweep, uncertainty
-    from vaplan.analysis.synth import random_task
+    from vaplan.testing import random_chain_task
 
     load = os.getloadavg()[0]
     task = _big_task()
@@ -266,7 +268,7 @@ def _sweep() -> list[dict]:
                  "note": f"one {chunk}-sample chunk ~ {seq / samples * chunk:.2f} s: "
                          f"{100 * per_job / (seq / samples * chunk):.2f} % overhead"})
     parallel.shutdown()
-    stask = random_task(200, 10, seed=1, one_node_per_subtask=True, grouped_fraction=0.2)
+    stask = random_chain_task(200, 10, seed=1, one_node_per_subtask=True, grouped_fraction=0.2)
     s_seq, a = _timed(lambda: sweep.sensitivity_sweep(stask, chunk=64, local="sync"))
     s_par, b = _timed(lambda: sweep.sensitivity_sweep(stask, chunk=64, local="processes", workers=2))
     parallel.shutdown()
@@ -466,9 +468,9 @@ def _online_restarts(n_nodes: int = 1000, k: int = 30, updates: int = 60) -> dic
     from types import MappingProxyType
 
     from vaplan.analysis import OnlinePlanner
-    from vaplan.analysis.synth import random_task
+    from vaplan.testing import random_chain_task
 
-    task = random_task(n_nodes, k, seed=2, one_node_per_subtask=True)
+    task = random_chain_task(n_nodes, k, seed=2, one_node_per_subtask=True)
     rng = np.random.default_rng(1)
     nodes = {}
     for nid, node in task.nodes.items():
@@ -476,7 +478,7 @@ def _online_restarts(n_nodes: int = 1000, k: int = 30, updates: int = 60) -> dic
             dataclasses.replace(g, failure_to=task.start) if rng.random() < 0.01 else g for g in m.groups))
             for name, m in node.modes.items()}
         nodes[nid] = dataclasses.replace(node, modes=MappingProxyType(modes))
-    task = dataclasses.replace(task, nodes=MappingProxyType(nodes), _cache={})
+    task = dataclasses.replace(task, nodes=MappingProxyType(nodes))
     planner = OnlinePlanner(task)
     paths = [p for p, _ in task.parameters()]
     times = []
@@ -495,8 +497,74 @@ def _online_restarts(n_nodes: int = 1000, k: int = 30, updates: int = 60) -> dic
                     "ancestors"}
 
 
+def _with_loops(task, *, restart: float, retry: float, seed: int = 1):
+    """``task`` with a share of its outcome groups failing back to the start (``restart``) or to their
+    own node (``retry``)."""
+    import dataclasses
+    from types import MappingProxyType
+
+    rng = np.random.default_rng(seed)
+
+    def group(g, nid):
+        r = rng.random()
+        if r < restart:
+            return dataclasses.replace(g, failure_to=task.start)
+        if r < restart + retry:
+            return dataclasses.replace(g, failure_to=nid)
+        return g
+
+    nodes = {nid: dataclasses.replace(node, modes=MappingProxyType(
+        {name: dataclasses.replace(m, groups=tuple(group(g, nid) for g in m.groups)) for name, m in node.modes.items()}))
+        for nid, node in task.nodes.items()}
+    return dataclasses.replace(task, nodes=MappingProxyType(nodes))
+
+
+def _online_levels(updates: int = 200) -> list[dict]:
+    """OnlinePlanner update + levels() on the 1,000-node task, acyclic and with restarts (5 % of the
+    groups) and retries (5 %), against a fresh vaplan.levels of the same task in the same run."""
+    import dataclasses
+
+    import vaplan
+    from vaplan.analysis import OnlinePlanner
+    from vaplan.testing import random_chain_task
+
+    base = random_chain_task(1000, 30, seed=2, one_node_per_subtask=True)
+    rows = []
+    for label, task in (("acyclic", base), ("restarts 5 % + retries 5 %", _with_loops(base, restart=0.05, retry=0.05))):
+        planner = OnlinePlanner(task)
+        rng = np.random.default_rng(0)
+        paths = [p for p, _ in task.parameters()]
+        times = []
+        for i in range(updates + 20):
+            path = paths[rng.integers(len(paths))]
+            value = planner.get(path) * 0.9
+            t0 = time.perf_counter()
+            planner.update({path: value})
+            planner.levels()
+            if i >= 20:  # the first updates load the kernels
+                times.append(time.perf_counter() - t0)
+        base_t = []
+        for _ in range(5):
+            t = dataclasses.replace(planner.task)  # compiled afresh
+            t0 = time.perf_counter()
+            vaplan.levels(t)
+            base_t.append(time.perf_counter() - t0)
+        got, want = planner.levels(), vaplan.levels(planner.task)
+        same = [lv.switched for lv in got.levels] == [lv.switched for lv in want.levels]
+        rel = max(abs(a.expected_cost - b.expected_cost) / max(1.0, abs(b.expected_cost))
+                  for a, b in zip(got.levels, want.levels, strict=True))
+        med, bmed = float(np.median(times)), float(np.median(base_t))
+        rows.append({"benchmark": f"online update + levels(), 1,000 nodes, K=30, {label}", "median_s": med,
+                     "target": "<= 0.5 ms", "baseline": "vaplan.levels from scratch", "ratio": bmed / med,
+                     "note": f"{updates} random single-parameter updates; fresh levels {bmed * 1e3:.3g} ms; "
+                             f"after the last: same ladder {same}, costs within {rel:.1g} rel; "
+                             f"load {os.getloadavg()[0]:.1f}"})
+    return rows
+
+
 def run() -> list[dict]:
     return [
+        *_online_levels(),
         _online_restarts(),
         _online(1000, 30, one=True),
         _online(1000, 30, one=False),

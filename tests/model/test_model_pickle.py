@@ -12,7 +12,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import vaplan
-from vaplan.analysis import _loops
 from vaplan.engine import compile_task, expected_cost
 from vaplan.model import _fast, parse_task
 from vaplan.model._arrays import LazyNodes
@@ -63,6 +62,11 @@ def _same(a, b) -> None:
         assert x.dtype == y.dtype and np.array_equal(x, y), f
 
 
+def _has_loops(task):
+    """A loop in the graph, or a failure that goes on somewhere (the loop solver's case)."""
+    return task.cyclic or task.continues_after_failure
+
+
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 12), k=st.integers(1, 4),
        group_prob=st.sampled_from([0.0, 0.3]), loop_prob=st.sampled_from([0.0, 0.3]), notes=st.booleans())
@@ -74,7 +78,7 @@ def test_a_parsed_task_unpickles_equal(seed, n, k, group_prob, loop_prob, notes)
     back = pickle.loads(pickle.dumps(task))
     assert isinstance(back.nodes, LazyNodes)
     _same(task, back)
-    assert _loops.has_loops(back) == _loops.has_loops(parse_task(doc, warn=False))
+    assert _has_loops(back) == _has_loops(parse_task(doc, warn=False))
     for plan in ([], list(task.switchable)):
         x, y = expected_cost(task, plan), expected_cost(back, plan)
         assert x.expected_cost == y.expected_cost and x.nodes == y.nodes
@@ -93,7 +97,7 @@ def test_the_fast_readers_task_unpickles_equal(tmp_path, monkeypatch):
     assert isinstance(task.nodes, LazyNodes)
     back = pickle.loads(pickle.dumps(task))
     _same(task, back)
-    assert _loops.has_loops(back) and _loops.has_loops(task)
+    assert _has_loops(back) and _has_loops(task)
 
 
 @pytest.mark.parametrize("loop_prob", [0.0, 0.3])
@@ -101,8 +105,8 @@ def test_has_loops_of_the_arrays_matches_the_walk_over_the_nodes(loop_prob):
     for seed in range(30):
         doc = random_task_dict(seed, n_nodes=10, n_subtasks=3, loop_prob=loop_prob)
         task = parse_task(doc, warn=False)
-        walked = _loops.has_loops(task)  # the parsed task: its walk over the nodes
-        assert _loops.has_loops(pickle.loads(pickle.dumps(task))) == walked  # the arrays' answer
+        walked = _has_loops(task)  # the parsed task: its walk over the nodes
+        assert _has_loops(pickle.loads(pickle.dumps(task))) == walked  # the arrays' answer
 
 
 def test_unpickling_checks_the_numbers():

@@ -49,13 +49,13 @@ def reference_optimum(task) -> float:
 @SETTINGS
 @given(task=tasks(max_nodes=10, max_subtasks=5))
 def test_ladder_matches_plain_alg_3_1(task, dense_fraction):
-    from vaplan.planners import vapplus
+    from vaplan.engine import _scorer
 
-    old, vapplus.DENSE_FRACTION = vapplus.DENSE_FRACTION, dense_fraction
+    old, _scorer.DENSE_FRACTION = _scorer.DENSE_FRACTION, dense_fraction
     try:
         res = vaplan.levels(task)
     finally:
-        vapplus.DENSE_FRACTION = old
+        _scorer.DENSE_FRACTION = old
     ref = reference_ladder(task)
     assert len(res.levels) == len(task.switchable) + 1
     for lv, (sw, c) in zip(res.levels, ref, strict=True):
@@ -135,8 +135,10 @@ nodes:
 def test_levels_json_shape(examples_dir):
     task = vaplan.load_task(examples_dir / "bin_picking_cluttered.yaml")
     d = vaplan.levels(task).to_dict()
-    assert list(d) == ["task", "units", "subtasks", "fixed", "levels", "optimal_level", "convex", "semantics"]
+    assert list(d) == ["task", "units", "subtasks", "fixed", "levels", "optimal_level", "convex", "semantics",
+                     "global_optimum", "greedy_gap"]
     assert d["semantics"] == "finish"
+    assert d["global_optimum"] is None and d["greedy_gap"] is None  # levels() computes no optimum unless asked
     assert d["subtasks"] == ["P1", "P2", "P3", "P4", "P5"]
     assert d["levels"][0] == {"level": 0, "switched": None, "autonomous": [], "expected_cost": d["levels"][0]["expected_cost"],
                               "success_probability": vaplan.expected_cost(task).success_probability}

@@ -21,7 +21,7 @@ recomputed in full (by the core's method, on the patched arrays) when asked for,
 
 Loops. When the only loops are restarts to the start and retries in place, every subtask labels one
 switchable node and every mode has one group, the ladder is kept on the graph cut at the start
-(:func:`vaplan.planners.vapplus.restart_cut`, probability-0 outcomes kept so the layout survives
+(:func:`vaplan.engine.kernels.restart_cut`, probability-0 outcomes kept so the layout survives
 updates): per level ``L`` the node values ``a`` (the restart node worth 0), the restart
 probabilities ``b`` and the reach probabilities ``d`` under ``plan_L``. E(start) is affine in
 ``x = E(start)``, so a plan costs ``a / (1 - b)``; each candidate (switchable node ``w``) is scored by
@@ -45,7 +45,6 @@ import numpy as np
 
 from vaplan.analysis._params import OUT_P, ParamIndex, check_value, group_const, predecessors
 from vaplan.engine import REL_TIE, CompiledTask, compile_task, evaluate_plan, ties
-from vaplan.engine import kernels as AK
 from vaplan.engine import kernels as K
 from vaplan.errors import PlanError
 from vaplan.model import Task
@@ -61,7 +60,6 @@ from vaplan.planners import (
     optimum,
     repeated_subtasks,
 )
-from vaplan.planners.vapplus import restart_cut, restart_layout
 
 __all__ = ["OnlinePlanner"]
 
@@ -72,6 +70,11 @@ S_BUDGET = 32_000_000
 #: (relative); a level with ``1 - b`` below this takes its cost and success probability from the
 #: loop solver instead.
 CUT_MARGIN = 1e-3
+
+#: A planner on a task of at least this many nodes runs its kernels compiled from the start (an
+#: update runs several; as Python they cost milliseconds each at 1,000 nodes, compiled microseconds,
+#: and loading them from Numba's cache is paid once).
+COMPILED_NODES = 200
 
 
 class OnlinePlanner:
@@ -98,6 +101,8 @@ class OnlinePlanner:
 
     def __init__(self, task: Task, *, keep_rows: bool | None = None):
         ct0 = compile_task(task)
+        if ct0.n_nodes >= COMPILED_NODES:
+            K.prefer_compiled(K)
         self._task0 = task
         self._index = ParamIndex(task, ct0)
         self._ct = dataclasses.replace(ct0, mode_cost=ct0.mode_cost.copy(), group_const=ct0.group_const.copy(),
@@ -141,13 +146,17 @@ class OnlinePlanner:
         # restarts and retries in place: the ladder on the cut graph; other loops: each result from
         # the planners on the patched arrays
         self._restart = _RestartLadder.build(self._ct) if self._cyclic else None
+        # per-level E and P rows for the levels' P(goal), when they fit (else each level in full)
+        self._succ: tuple[np.ndarray, np.ndarray] | None = None
+        self._succ_order = np.zeros(k, np.int64)
+        self._succ_nodes: np.ndarray | None = None if 2 * (k + 1) * n > S_BUDGET else np.zeros(0, np.int64)
         if self._cyclic:
             self.optimum_stats = {"skipped": 0, "bound": 0, "searched": 0}
             return
         self._build_ladder(0, full=True)
         self._relaxed_E = np.empty(n)
         self._choice = np.empty(n, np.int8)
-        AK.relaxed_subset(self._ct.arrays, np.arange(n, dtype=np.int64), self._relaxed_E, self._choice)
+        K.relaxed_subset(self._ct.arrays, np.arange(n, dtype=np.int64), self._relaxed_E, self._choice)
         # repeated subtasks: the last optimum (plan and its node values) warm-starts branch and bound
         self._reach_any = np.zeros(n, np.int8)
         K.reachable_any(ct0.mode_auto, ct0.mode_man, ct0.mode_g0, ct0.group_o0, ct0.out_to, ct0.start, self._reach_any)
@@ -250,6 +259,8 @@ class OnlinePlanner:
                 D = self._dirty(self._pending_ladder)
                 self._pending_ladder.clear()
                 self._refresh_ladder(D)
+                if self._succ_nodes is not None:  # the success rows are current but at D
+                    self._succ_nodes = D if not self._succ_nodes.size else np.union1d(self._succ_nodes, D)
             self._levels = self._levels_result()
         return self._levels
 
@@ -269,7 +280,7 @@ class OnlinePlanner:
                 if self._pending_opt:
                     D = self._dirty(self._pending_opt)
                     self._pending_opt.clear()
-                    AK.relaxed_subset(self._ct.arrays, D, self._relaxed_E, self._choice)
+                    K.relaxed_subset(self._ct.arrays, D, self._relaxed_E, self._choice)
                 ct = self._ct
                 plan = np.zeros(self._k, np.int8)
                 plan[ct.switch[self._sw_nodes]] = self._choice[self._sw_nodes]
@@ -301,7 +312,7 @@ class OnlinePlanner:
         if pending:
             D = self._dirty(pending)
             pending.clear()
-            AK.relaxed_subset(args, D, self._relaxed_E, self._choice)
+            K.relaxed_subset(args, D, self._relaxed_E, self._choice)
             if self._opt_plan is not None:
                 K.evaluate_subset(args, self._opt_plan, D, self._opt_E)
         if prev is not None and (plan := self._opt_plan) is not None:
@@ -327,30 +338,30 @@ class OnlinePlanner:
 
     def _dirty(self, nodes: set[int]) -> np.ndarray:
         seeds = np.fromiter(nodes, np.int64, len(nodes))
-        return AK.ancestors(self._pred_ptr, self._pred_idx, seeds, self._mark)
+        return K.ancestors(self._pred_ptr, self._pred_idx, seeds, self._mark)
 
     def _build_ladder(self, L0: int, *, full: bool = False) -> None:
         args = self._ct.arrays
         if self._keep_rows:
-            AK.ladder_rows_build(args, L0, self._order, self._ST, self._plan_T, self._all_nodes, self._ct.start,
+            K.ladder_rows_build(args, L0, self._order, self._ST, self._plan_T, self._all_nodes, self._ct.start,
                                  self._va, self._vm, self._gt)
             return
         if full:
             K.evaluate(args, np.zeros(self._k, np.int8), self._E[0])
         if self._k:
-            AK.ladder_build_lean(args, L0, self._order, self._E, self._aff_ptr, self._aff_nodes, self._ct.start,
+            K.ladder_build_lean(args, L0, self._order, self._E, self._aff_ptr, self._aff_nodes, self._ct.start,
                                  self._C, self._scratch)
 
     def _refresh_ladder(self, D: np.ndarray) -> None:
         args = self._ct.arrays
         if self._keep_rows:
-            AK.ladder_rows_update(args, self._order, self._ST, self._plan_T, D, self._all_nodes, self._ct.start,
+            K.ladder_rows_update(args, self._order, self._ST, self._plan_T, D, self._all_nodes, self._ct.start,
                                   self._va, self._vm, self._gt)
             return
         if self._k == 0:
             K.evaluate_subset(args, np.zeros(0, np.int8), D, self._E[0])
             return
-        changed = AK.ladder_update_lean(args, self._order, self._E, D, self._aff_ptr, self._aff_nodes,
+        changed = K.ladder_update_lean(args, self._order, self._E, D, self._aff_ptr, self._aff_nodes,
                                         self._ct.start, self._C, self._scratch)
         if changed < self._k:
             # level `changed` is current (E and candidates); its choice and everything above is new
@@ -358,7 +369,7 @@ class OnlinePlanner:
 
     def _level_costs(self) -> list[float]:
         if self._keep_rows:
-            AK.ladder_rows_costs(self._ST, self._order, self._ct.start, self._costs)
+            K.ladder_rows_costs(self._ST, self._order, self._ct.start, self._costs)
             return self._costs.tolist()
         return self._E[:, self._ct.start].tolist()
 
@@ -379,15 +390,35 @@ class OnlinePlanner:
                 plan[s] = 1
                 meta.append((ct.switchable[s], tuple(ct.switchable[i] for i in range(k) if plan[i])))
             self._meta = (key, meta)
-        if success is None:
+        if success is None and (self._cyclic or self._succ_nodes is None):
             success = []
             plan = np.zeros(k, np.int8)
             for L in range(k + 1):
                 if L:
                     plan[int(order[L - 1])] = 1
                 success.append(float(evaluate_plan(ct, plan)[1][ct.start]))
+        elif success is None:
+            success = self._ladder_success(order)
         return self._result([Level(L, sw, auto, c, p)
                              for L, ((sw, auto), c, p) in enumerate(zip(self._meta[1], costs, success, strict=True))])
+
+    def _ladder_success(self, order: np.ndarray) -> list[float]:
+        """Each level's P(goal) from rows kept per level: recomputed at the nodes changed since the last
+        call (their ancestors included) where the level's plan is the same, in full where it is new."""
+        ct = self._ct
+        k, n = self._k, ct.n_nodes
+        order = np.ascontiguousarray(order, np.int64)
+        if self._succ is None:
+            self._succ = (np.empty((k + 1, n)), np.empty((k + 1, n)))
+            first = 0
+        else:
+            diff = np.flatnonzero(order != self._succ_order)
+            first = int(diff[0]) + 1 if diff.size else k + 1
+        out = np.empty(k + 1)
+        K.ladder_success(ct.arrays, order, ct.start, self._succ_nodes, first, self._succ[0], self._succ[1], out)
+        self._succ_order = order.copy()
+        self._succ_nodes = np.zeros(0, np.int64)
+        return out.tolist()
 
     def _result(self, levels) -> LevelsResult:
         task = self._task0
@@ -418,13 +449,13 @@ class _RestartLadder:
     @classmethod
     def build(cls, ct: CompiledTask) -> _RestartLadder | None:
         """The state for ``ct``, or ``None`` when its loops, groups or subtasks do not allow it."""
-        layout = restart_layout(ct, drop_zero=False)
+        layout = K.restart_layout(ct, drop_zero=False)
         if layout is None:
             return None
         counts = np.bincount(ct.switch[ct.switch >= 0], minlength=len(ct.switchable))
         if (counts != 1).any():
             return None
-        cut = restart_cut(ct, drop_zero=False)
+        cut = K.restart_cut(ct, drop_zero=False)
         return None if cut is None else cls(ct, cut, layout)
 
     def __init__(self, ct: CompiledTask, cut: CompiledTask, layout: tuple):
@@ -472,7 +503,7 @@ class _RestartLadder:
         self.stale = True
 
     def _patch(self, nodes: set[int]) -> None:
-        """The cut's values at ``nodes`` (of ``ct``) from ``ct``'s: :func:`restart_values`, group by group."""
+        """The cut's values at ``nodes`` (of ``ct``) from ``ct``'s: :func:`vaplan.engine.kernels.restart_values`, group by group."""
         ct, cut = self.ct, self.cut
         mc, gc, p = ct.mode_cost, ct.group_const, ct.out_p
         for v in nodes:
@@ -506,11 +537,11 @@ class _RestartLadder:
             return True
         if seeds:
             cut_seeds = [v + 1 for v in seeds] + [self.shadow_of[v] for v in seeds if v in self.shadow_of]
-            D = AK.ancestors(self.pred_ptr, self.pred_idx, np.asarray(cut_seeds, np.int64), self.mark)
+            D = K.ancestors(self.pred_ptr, self.pred_idx, np.asarray(cut_seeds, np.int64), self.mark)
             cols = self.k + 1
-            AK.eval_rows(self.args, self.V, D, 0, cols, self.plan_T, self.va, self.vm, self.gt)
+            K.eval_rows(self.args, self.V, D, 0, cols, self.plan_T, self.va, self.vm, self.gt)
             if p_changed:
-                AK.eval_rows(self.args_r, self.R, D, 0, cols, self.plan_T, self.va, self.vm, self.gt)
+                K.eval_rows(self.args_r, self.R, D, 0, cols, self.plan_T, self.va, self.vm, self.gt)
                 for L in range(cols):
                     self._reach(L)
         self._choose(rebuild=False)
@@ -543,8 +574,8 @@ class _RestartLadder:
         plan[:] = 0
         plan[self.order[:L]] = 1
         self.plan_T[:, L] = plan
-        AK.eval_rows(self.args, self.V, self.nodes, L, L + 1, self.plan_T, self.va, self.vm, self.gt)
-        AK.eval_rows(self.args_r, self.R, self.nodes, L, L + 1, self.plan_T, self.va, self.vm, self.gt)
+        K.eval_rows(self.args, self.V, self.nodes, L, L + 1, self.plan_T, self.va, self.vm, self.gt)
+        K.eval_rows(self.args_r, self.R, self.nodes, L, L + 1, self.plan_T, self.va, self.vm, self.gt)
         self._reach(L)
 
     def _scores(self, l0: int, l1: int) -> np.ndarray:

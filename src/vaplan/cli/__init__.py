@@ -39,6 +39,7 @@ COMMANDS: dict[str, str] = {
     "check": "vaplan.cli.planner",
     "export": "vaplan.cli.planner",
     "convert": "vaplan.cli.planner",
+    "warm-up": "vaplan.cli.planner",
     "trials": "vaplan.cli.data",
     "fit": "vaplan.cli.data",
     "compare": "vaplan.cli.data",

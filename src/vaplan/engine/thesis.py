@@ -188,15 +188,13 @@ def thesis_task(task: Task) -> Task:
     """
     from vaplan.engine import compile_task
 
-    cached = task._cache.get("thesis_task")
-    if cached is not None:
-        return cached
-    ct = compile_task(task)
-    if not ct.cyclic and not (ct.fail_out >= 0).any():
-        return task  # no failure goes anywhere and no loop: both readings agree
-    out = _without_costed_destinations(task)
-    task._cache["thesis_task"] = out  # the model is immutable, as compile_task's cache assumes
-    return out
+    def compute() -> Task:
+        ct = compile_task(task)
+        if not ct.cyclic and not (ct.fail_out >= 0).any():
+            return task  # no failure goes anywhere and no loop: both readings agree
+        return _without_costed_destinations(task)
+
+    return task.cached("thesis_task", compute)
 
 
 def _without_costed_destinations(task: Task) -> Task:
@@ -220,7 +218,7 @@ def _without_costed_destinations(task: Task) -> Task:
     nodes = {nid: _map_groups(n, thesis_group) for nid, n in task.nodes.items()}
     for nid, cid in copy.items():
         nodes[cid] = _finish_copy(task.nodes[nid], cid, copy)
-    return replace(task, nodes=MappingProxyType(nodes), _cache={})
+    return replace(task, nodes=MappingProxyType(nodes))
 
 
 def _finish_copy_ids(task: Task, roots: list[str]) -> dict[str, str]:

@@ -246,8 +246,8 @@ def build_task(a: TaskArrays, *, name: str, start: int, units: str | None, subta
     task._cache["switchable"] = sw
     task._cache["fast_arrays"] = fast
     task._cache["cyclic"] = cyclic
-    # analysis' has_loops from the arrays (its walk over the lazy nodes would build every Node object)
-    task._cache["has_loops"] = cyclic or bool((a.group_to >= 0).any())
+    # Task.continues_after_failure from the arrays (its walk over the lazy nodes would build every Node object)
+    task._cache["continues_after_failure"] = bool((a.group_to >= 0).any())
     # Task.total_cost from the arrays (iterating the lazy nodes would build every Node object)
     with np.errstate(over="ignore"):  # an infinite total is refused by the caller, with its message
         task._cache["total_cost"] = float(a.mode_cost.sum() + a.group_fc.sum() + a.out_cost.sum())

@@ -74,13 +74,17 @@ def import_warmups(names: Iterable[str]) -> None:
 
 def warm_up() -> None:
     """Run every registered warm-up not yet run in this process (numba on
-    :data:`COMPUTE_THREADS` threads, as each job runs), after :func:`restore_malloc`."""
+    :data:`COMPUTE_THREADS` threads, as each job runs, the kernels compiled), after
+    :func:`restore_malloc`."""
     with _LOCK:
         todo = [(name, fn) for name, fn in _REGISTRY.items() if name not in _DONE]
         if not todo:
             return
         restore_malloc()
-        with compute_threads(COMPUTE_THREADS):
+        from vaplan.engine import kernel_mode  # lazy: parallel imports nothing above errors
+
+        # compiled: the warm-ups' tiny tasks would otherwise run the kernels as Python and load none
+        with compute_threads(COMPUTE_THREADS), kernel_mode("compiled"):
             for name, fn in todo:
                 fn()
                 _DONE.append(name)
