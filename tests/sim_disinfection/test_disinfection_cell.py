@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from support import require_module
@@ -57,12 +57,14 @@ def mujoco():
     return require_module("mujoco")
 
 
-def _cell(kind="lever", seed=0, distance=1.6, **kw):
+def _cell(kind="lever", seed=0, distance=1.6, realistic=False, **kw):
+    """An easy scene: straight in front of a clean door (no clutter, a calibrated robot), with the
+    idealised depth camera unless ``realistic``."""
     from vaplan.sim.disinfection.door_world import DOOR_X, DoorCell, generate_door_scene
 
-    sc = generate_door_scene(kind, seed=seed)
+    sc = generate_door_scene(kind, seed=seed).clean()
     sc = replace(sc, start=(DOOR_X - distance, 0.0, 0.0), **{"handle_y": 0.0, **kw})  # straight in front: easy
-    return DoorCell(sc, seed=seed)
+    return DoorCell(sc, seed=seed, realistic=realistic)
 
 
 def test_dose_map_reaches_only_what_the_spray_sees(mujoco):
@@ -88,8 +90,8 @@ def test_perception_measures_plane_yaw_and_finds_the_handle(mujoco):
     from vaplan.sim.disinfection.door_world import DOOR_X, DoorCell, generate_door_scene
 
     for seed, yaw in ((1, 0.15), (2, -0.1), (3, 0.0)):
-        sc = replace(generate_door_scene("bar", seed=seed), start=(DOOR_X - 1.5, 0.0, yaw), handle_y=0.0)
-        cell = DoorCell(sc, seed=seed)
+        sc = replace(generate_door_scene("bar", seed=seed).clean(), start=(DOOR_X - 1.5, 0.0, yaw), handle_y=0.0)
+        cell = DoorCell(sc, seed=seed, realistic=False)
         f = cell.frame()
         plane = vis.door_plane(f.depth, f.focal)
         assert plane is not None and abs(plane.yaw + yaw) < math.radians(1.0)
@@ -199,9 +201,9 @@ def test_executive_runs_the_skeleton_and_recovers_through_failure_transitions(mu
 
     def scenes(tid):
         # a knob the default P5 rule reads right, and a start the camera sees
-        return replace(generate_door_scene("knob", seed=7), start=(DOOR_X - 1.6, 0.0, 0.0), handle_y=0.0)
+        return replace(generate_door_scene("knob", seed=7).clean(), start=(DOOR_X - 1.6, 0.0, 0.0), handle_y=0.0)
 
-    mods = DoorModules(seed=3, scenes=scenes)
+    mods = DoorModules(seed=3, scenes=scenes, realistic=False)
     rec = MemoryRecorder()
     ex = Executive(task, FixedPlan(task.switchable), modules=mods, recorder=rec,
                    failure=FailureHandling(max_failures=6))
@@ -222,8 +224,10 @@ def test_executive_runs_the_skeleton_and_recovers_through_failure_transitions(mu
 @given(big=st.tuples(st.integers(30, 120), st.integers(30, 90)), small=st.tuples(st.integers(160, 280), st.integers(130, 180)),
        look=st.tuples(st.floats(0, 319), st.floats(0, 239)))
 def test_handle_patch_is_the_largest_or_the_one_nearest_the_look(big, small, look):
-    """Two compact patches on a plain door: without a look the larger one is the handle, with one
-    the patch whose centre is nearest the look (a plain distance comparison)."""
+    """Two compact patches on a plain door: without a look the handle is the one of larger area
+    weighted by the person's prior that a handle is at hand height (the picture's middle band, a
+    Gaussian of 0.15 of the height), with one the patch whose centre is nearest the look (a plain
+    distance comparison)."""
     require_module("scipy")
 
     img = np.full((240, 320, 3), (140, 150, 115), np.uint8)
@@ -231,7 +235,16 @@ def test_handle_patch_is_the_largest_or_the_one_nearest_the_look(big, small, loo
     for (c, r), half in spots.values():
         img[r - half:r + half + 1, c - half:c + half + 1] = (190, 190, 200)
     handle, _ = patches(img)
-    assert handle[big[1], big[0]] and not handle[small[1], small[0]]
+
+    def weight(k):
+        (_c, r), half = spots[k]
+        return (2 * half + 1) ** 2 * math.exp(-0.5 * ((r + 0.5 - 120) / (0.15 * 240)) ** 2)
+
+    first, other = sorted(spots, key=weight, reverse=True)
+    assume(weight(first) > 1.01 * weight(other))
+    (c, r), _ = spots[first]
+    (c2, r2), _ = spots[other]
+    assert handle[r, c] and not handle[r2, c2]
     handle, _ = patches(img, near=look)
     nearest = min(spots, key=lambda k: math.hypot(spots[k][0][0] - look[0], spots[k][0][1] - look[1]))
     (c, r), _ = spots[nearest]
@@ -241,19 +254,20 @@ def test_handle_patch_is_the_largest_or_the_one_nearest_the_look(big, small, loo
 def test_manual_tracking_does_not_fail_the_same_way_again(mujoco):
     """A layout of the measured run where manual P3 timed out on every attempt (the robot's arm in
     the picture taken for the handle, the knob small): after P1 and P2, repeated manual P3
-    attempts (a reset between them) reach the judge's arm line, and the operator counts them."""
+    attempts (a reset between them) reach the judge's arm line, and the operator counts them (that
+    run's world: a clean door, the idealised sensor)."""
     from vaplan.sim.disinfection.door_world import DoorCell, generate_door_scene
 
     op = make_disinfection_operators(3, seed=0)[2]
     seed = DoorModules(seed=0).layout_seed("datamixed-op3-002")
-    cell = DoorCell(generate_door_scene(seed=seed), seed=seed)
+    cell = DoorCell(generate_door_scene(seed=seed).clean(), seed=seed, realistic=False)  # that run's world
     st_ = TrialState("t", cell)
     verdicts = []
     try:
         for k in range(3):
             rng = np.random.default_rng(k)
             assert manual_target(st_, rng, op)[0] == "ok" and JUDGE.after(st_, "P1") is None
-            assert AUTONOMOUS["P2"](st_, rng)[0] == "ok" and JUDGE.after(st_, "P2") is None
+            AUTONOMOUS["P2"](st_, rng)  # a failed alignment goes on at P3 too (Model III)
             verdict, _ = manual_track(st_, rng, op)
             verdicts.append(JUDGE.after(st_, "P3") if verdict == "ok" else verdict)
             reset(st_)
@@ -271,8 +285,9 @@ def test_manual_tracking_looks_for_a_handle_out_of_the_picture(mujoco, side):
     from vaplan.sim.disinfection.door_world import DOOR_X, STANDOFF, DoorCell, generate_door_scene
 
     op = make_disinfection_operators(3, seed=0)[1]
-    sc = replace(generate_door_scene("knob", seed=9), start=(DOOR_X - STANDOFF, -0.39 * side, 0.0), handle_y=0.13 * side)
-    cell = DoorCell(sc, seed=9)
+    sc = replace(generate_door_scene("knob", seed=9).clean(), start=(DOOR_X - STANDOFF, -0.39 * side, 0.0),
+                 handle_y=0.13 * side)
+    cell = DoorCell(sc, seed=9, realistic=False)
     st_ = TrialState("t", cell)
     try:
         assert not JUDGE.in_view(st_)

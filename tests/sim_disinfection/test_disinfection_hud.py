@@ -43,7 +43,7 @@ def mujoco():
 def _cell(kind="knob", seed=0, yaw=0.0):
     from vaplan.sim.disinfection.door_world import DOOR_X, DoorCell, generate_door_scene
 
-    sc = replace(generate_door_scene(kind, seed=seed), start=(DOOR_X - 1.2, 0.1, yaw))
+    sc = replace(generate_door_scene(kind, seed=seed).clean(), start=(DOOR_X - 1.2, 0.1, yaw))
     return DoorCell(sc, seed=seed)
 
 

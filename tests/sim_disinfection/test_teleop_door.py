@@ -33,7 +33,7 @@ pytestmark = [pytest.mark.timeout(240)]
 
 
 def _easy(kind="lever", distance=1.6):
-    sc = generate_door_scene(kind, seed=4)
+    sc = generate_door_scene(kind, seed=4).clean()  # a clean door, a calibrated robot
     return replace(sc, start=(DOOR_X - distance, 0.0, 0.0), handle_y=0.0)  # straight in front of the handle
 
 
@@ -191,9 +191,10 @@ def test_a_trial_through_the_executive_robot_modules_and_a_person_at_p5():
     from vaplan.sim.disinfection import skeleton
 
     task = skeleton()
-    s = TeleopDoor(scene=_easy("knob"))
-    mods = DoorModules(live=s, seed=3, scenes=lambda _tid: replace(generate_door_scene("knob", seed=7),
-                                                                  start=(DOOR_X - 1.6, 0.0, 0.0), handle_y=0.0))
+    s = TeleopDoor(scene=_easy("knob"), realistic=False)
+    mods = DoorModules(live=s, seed=3, realistic=False,
+                       scenes=lambda _tid: replace(generate_door_scene("knob", seed=7).clean(),
+                                                   start=(DOOR_X - 1.6, 0.0, 0.0), handle_y=0.0))
     seen: set[tuple[str | None, bool]] = set()
     done = threading.Event()
 
@@ -241,8 +242,8 @@ def _mark(hud: dict, label: str) -> np.ndarray | None:
 
 
 def test_a_person_brings_the_handle_onto_the_centre_line_and_re_marks_it():
-    sc = replace(generate_door_scene("lever", seed=4), start=(DOOR_X - 1.6, 0.0, 0.0), handle_y=0.12)
-    s = TeleopDoor(scene=sc)
+    sc = replace(generate_door_scene("lever", seed=4).clean(), start=(DOOR_X - 1.6, 0.0, 0.0), handle_y=0.12)
+    s = TeleopDoor(scene=sc, realistic=False)  # the robot's P1, P2 on an idealised sensor
     st = s.state
     _robot_does(s, "P1", "P2")
     assert JUDGE.after(st, "P3") is not None  # the handle is off the arm's line
@@ -274,7 +275,7 @@ def test_a_person_brings_the_handle_onto_the_centre_line_and_re_marks_it():
 
 
 def test_a_person_puts_the_tool_reticle_on_the_start_marker():
-    s = TeleopDoor(scene=_easy("knob"))
+    s = TeleopDoor(scene=_easy("knob"), realistic=False)  # the robot's P1-P5 on an idealised sensor
     st = s.state
     _robot_does(s, "P1", "P2", "P3", "P4", "P5")
     assert JUDGE.after(st, "P6") is not None  # the nozzle is not at the start yet

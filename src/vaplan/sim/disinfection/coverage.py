@@ -133,8 +133,8 @@ class DoseMap:
 
     def exposed(self, cell) -> np.ndarray:
         """Which points the spray reaches from the nozzle's current pose (boolean mask)."""
-        p0 = cell.nozzle
-        a = cell.nozzle_axis
+        p0 = cell.nozzle_true
+        a = cell.nozzle_axis_true
         w = self.points - p0
         dist = np.linalg.norm(w, axis=1)
         u = w / np.maximum(dist, 1e-9)[:, None]

@@ -20,10 +20,14 @@ from vaplan.sim.disinfection.door_motion import cam_to_world, follow, run_for, s
 from vaplan.sim.disinfection.door_state import MODULE_TIMEOUT, TrialState
 from vaplan.sim.disinfection.door_world import CAMERA_STANDOFF, SPRAY_STANDOFF
 
-__all__ = ["AUTONOMOUS", "PROCESS_S", "look"]
+__all__ = ["AUTONOMOUS", "PROCESS_S", "BOUNDS_FRAMES", "look", "auto_target_haar"]
 
-#: Robot processing time per analysed frame, seconds.
-PROCESS_S = 0.15
+#: Robot processing time per analysed frame, seconds (docs/disinfection_cell.md, "Time"): the
+#: world goes on under the last command while a frame is analysed, so a closed loop runs at
+#: this period.
+PROCESS_S = 0.5
+#: Frames P4 pools at least.
+BOUNDS_FRAMES = 4
 
 
 def look(st: TrialState):
@@ -51,13 +55,48 @@ def auto_target(st: TrialState, rng):
     extra = 0.0
     for _ in range(3):
         f, plane, det = look(st)
-        extra += PROCESS_S
+        run_for(st, PROCESS_S)
         if det is not None:
             cen, _ = vis.handle_bounds(det)
             st.target = cam_to_world(st.cell, cen)
             return "ok", extra
-        run_for(st, 0.3)
     return "target not found", extra
+
+_CASCADE = None
+
+
+def auto_target_haar(st: TrialState, rng, cascade=None):
+    """P1 by the thesis' method (section 4.1.7): the Haar cascade
+    (:mod:`~vaplan.sim.disinfection.door_haar`) on the grey colour image, the strongest box in up to
+    three frames; the target is the near side of the depth in the box's middle (30th percentile
+    of its valid depth)."""
+    global _CASCADE
+    from vaplan.sim.disinfection.door_haar import grey, load_cascade
+
+    if cascade is None:
+        if _CASCADE is None:
+            _CASCADE = load_cascade()
+        cascade = _CASCADE
+    c = st.cell
+    for _ in range(3):
+        f = c.frame()
+        run_for(st, PROCESS_S)
+        boxes = cascade.detect(grey(f.rgb), max_size=min(c.height, c.width) // 2)
+        if not boxes:
+            continue
+        c0, r0, c1, r1 = boxes[0][1]
+        m0, m1 = (3 * c0 + c1) // 4, (c0 + 3 * c1) // 4
+        n0, n1 = (3 * r0 + r1) // 4, (r0 + 3 * r1) // 4
+        win = f.depth[max(0, n0):n1 + 1, max(0, m0):m1 + 1]
+        z = win[np.isfinite(win) & (win > 0.05)]
+        if z.size == 0:
+            continue
+        d = float(np.percentile(z, 30))
+        col, row = (c0 + c1) / 2, (r0 + r1) / 2
+        cx, cy = (c.width - 1) / 2, (c.height - 1) / 2
+        st.target = cam_to_world(c, [(col - cx) / f.focal * d, (cy - row) / f.focal * d, d])
+        return "ok", 0.0
+    return "target not found", 0.0
 
 def auto_align(st: TrialState, rng):
     """P2: align the base parallel to the door at the stand-off (Eq. 4.15-4.19, 4.24)."""
@@ -66,9 +105,8 @@ def auto_align(st: TrialState, rng):
     ctl = DisinfectionBaseController(moving_mass=3.0)
     c = st.cell
     extra = 0.0
-    for _ in range(int(MODULE_TIMEOUT / 0.2)):
+    for _ in range(int(MODULE_TIMEOUT / PROCESS_S)):
         f, plane, det = look(st)
-        extra += PROCESS_S * 0.3
         if plane is None:
             return "door plane lost", extra
         if det is not None:
@@ -83,7 +121,7 @@ def auto_align(st: TrialState, rng):
         if abs(ey) < 0.25 and abs(plane.yaw) > math.radians(1.0) and abs(yaw_rate) < 0.02:
             yaw_rate = 0.02 * math.copysign(1.0, plane.yaw)
         c.drive(fwd, -cmd.vx, yaw_rate)
-        c.advance(4)
+        run_for(st, PROCESS_S)  # until the next frame is analysed
         if c.collisions:
             return JUDGE.collision(st), extra
     return "alignment timeout", extra
@@ -93,15 +131,14 @@ def auto_track(st: TrialState, rng):
     c = st.cell
     extra = 0.0
     lost = 0
-    for _ in range(int(MODULE_TIMEOUT / 0.2)):
+    for _ in range(int(MODULE_TIMEOUT / PROCESS_S)):
         f, plane, det = look(st)
-        extra += PROCESS_S * 0.3
         if det is None:
             lost += 1
             if lost >= 5:
                 return "tracking lost", extra
             c.hold()
-            c.advance(4)
+            run_for(st, PROCESS_S)
             continue
         lost = 0
         cen, _ = vis.handle_bounds(det)
@@ -114,26 +151,33 @@ def auto_track(st: TrialState, rng):
             return "ok", extra
         c.drive(float(np.clip(1.2 * e_fwd, -0.15, 0.15)), float(np.clip(1.2 * e_lat, -0.15, 0.15)),
                 float(np.clip(0.8 * yaw, -0.1, 0.1)))
-        c.advance(4)
+        run_for(st, PROCESS_S)
         if c.collisions:
             return JUDGE.collision(st), extra
     return "tracking timeout", extra
 
 def auto_bounds(st: TrialState, rng):
-    """P4: the handle's extent and pose from the depth region (two frames, pooled)."""
+    """P4: the handle's extent and pose from the depth region, pooled over frames until the
+    estimate is steady (its centre moving less than 5 mm as a frame is added, at least
+    :data:`BOUNDS_FRAMES` frames, at most four times as many)."""
     pts = []
-    for _ in range(2):
+    last = None
+    for _ in range(4 * BOUNDS_FRAMES):
         f, plane, det = look(st)
+        run_for(st, PROCESS_S)
         if det is not None:
             pts.append(det.points)
-        run_for(st, 0.1)
+            cen, _ = vis.handle_bounds(vis.HandleDetection((0.0, 0.0), (0, 0, 0, 0), 0, np.concatenate(pts)))
+            if last is not None and len(pts) >= BOUNDS_FRAMES and np.linalg.norm(cen - last) < 0.005:
+                break
+            last = cen
     if not pts:
-        return "handle not found for bounds", 2 * PROCESS_S
+        return "handle not found for bounds", 0.0
     det = vis.HandleDetection((0.0, 0.0), (0, 0, 0, 0), 0, np.concatenate(pts))
     cen, half = vis.handle_bounds(det)
     st.centre = cam_to_world(st.cell, cen)
     st.half = np.array([half[2], half[0], half[1]])  # world x (depth), y (width), z (height)
-    return "ok", 2 * PROCESS_S
+    return "ok", 0.0
 
 def auto_mode(st: TrialState, rng):
     """P5: the coverage model by the bounds' aspect ratio."""

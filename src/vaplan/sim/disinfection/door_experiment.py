@@ -235,8 +235,8 @@ class DoorBatch(TrialBatch):
             # the scene depends on the operator and trial number only: paired across policies
             key = trial_id.split("-", 1)[1] if self.paired else trial_id
             sc = generate_door_scene(seed=mods.layout_seed(key))
-            if self.scenes == "easy":  # straight in front of the door, the handle centred
-                sc = replace(sc, start=(DOOR_X - 1.6, 0.0, 0.0), handle_y=0.0)
+            if self.scenes == "easy":  # straight in front of a clean door, the handle centred, calibrated
+                sc = replace(sc.clean(), start=(DOOR_X - 1.6, 0.0, 0.0), handle_y=0.0)
             return sc
 
         mods.scenes = scene

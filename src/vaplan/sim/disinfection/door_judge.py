@@ -72,7 +72,7 @@ class Judge:
                 return f"coverage model {st.model} for a {c.scene.handle}"
         elif sub == "P6":
             start = self.start_point(st)
-            if start is None or np.linalg.norm(c.nozzle - start) > self.MAX_START:
+            if start is None or np.linalg.norm(c.nozzle_true - start) > self.MAX_START:
                 return "nozzle not at the coverage start"
         elif sub == "P7":
             cov = st.cell.dose.coverage()

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 
+from vaplan.errors import InputError
 from vaplan.runtime import Success
 from vaplan.sim.disinfection.door_autonomous import AUTONOMOUS, PROCESS_S
 from vaplan.sim.disinfection.door_judge import JUDGE
@@ -55,6 +56,12 @@ class DoorModules(CellProvider):
         ``--perturb`` condition).
     node_glare : float
         That glare (0: none).
+    realistic : bool
+        The depth camera's realism (:class:`~vaplan.sim.disinfection.door_world.DoorCell`); False:
+        the idealised sensor.
+    p1 : {"depth", "haar"}
+        The autonomous P1: the depth-region detector, or the thesis' Haar cascade on the colour
+        image (:mod:`~vaplan.sim.disinfection.door_haar`, the trained cascade of this package).
     **options
         :class:`~vaplan.sim.CellProvider`'s ``operators``, ``scenes``, ``width``, ``height``,
         ``live``, ``live_timeout``.
@@ -65,8 +72,12 @@ class DoorModules(CellProvider):
                                      tolerance_angle=math.radians(2.0), think=2.0)
 
     def __init__(self, *, seed: int = 0, glare: float = 0.0, glare_node: str | None = None, node_glare: float = 0.0,
-                 **options) -> None:
+                 realistic: bool = True, p1: str = "depth", **options) -> None:
+        if p1 not in ("depth", "haar"):
+            raise InputError(f"unknown P1 detector {p1!r}; expected depth or haar", place="p1")
         super().__init__(seed=seed, **options)
+        self.realistic = realistic
+        self.p1 = p1
         self.glare = glare
         self.glare_node = glare_node
         self.node_glare = node_glare
@@ -75,7 +86,8 @@ class DoorModules(CellProvider):
     def new_trial(self, trial_id: str) -> TrialState:
         seed = self.layout_seed(trial_id)
         sc: DoorScene = self.scenes(trial_id) if self.scenes is not None else generate_door_scene(seed=seed)
-        return TrialState(trial_id, DoorCell(sc, width=self.width, height=self.height, seed=seed, glare=self.glare))
+        return TrialState(trial_id, DoorCell(sc, width=self.width, height=self.height, seed=seed, glare=self.glare,
+                                             realistic=self.realistic))
 
     def finish(self, st) -> None:
         if st.coverage:
@@ -94,12 +106,15 @@ class DoorModules(CellProvider):
         return None
 
     def autonomous_module(self, st, ctx, rng):
+        module = AUTONOMOUS[ctx.subtask]
+        if ctx.subtask == "P1" and self.p1 == "haar":
+            from vaplan.sim.disinfection.door_autonomous import auto_target_haar as module
         if ctx.node != self.glare_node or self.node_glare <= 0:
-            return AUTONOMOUS[ctx.subtask](st, rng)
+            return module(st, rng)
         before = st.cell.glare
         st.cell.glare = max(before, self.node_glare)
         try:
-            return AUTONOMOUS[ctx.subtask](st, rng)
+            return module(st, rng)
         finally:
             st.cell.glare = before
 

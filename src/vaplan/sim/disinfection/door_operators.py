@@ -102,7 +102,10 @@ def patches(rgb: np.ndarray, near=None):
         area = float(mask.sum())
         if area < 6 or max(bh, bw) > 20 * max(1, min(bh, bw)):  # a pull bar near is 13:1
             continue
-        score = area
+        # a person knows where a handle is: at hand height, which in this camera (1.0 m up,
+        # level) is the picture's middle band; a sign above or a closer at the top is not it
+        pr_mid = (r0 + r1) / 2
+        score = area * math.exp(-0.5 * ((pr_mid - h / 2) / (0.15 * h)) ** 2)
         if near is not None:
             pr, pc = np.nonzero(mask)
             score = -math.hypot(pc.mean() + c0 - near[0], pr.mean() + r0 - near[1])
@@ -174,6 +177,6 @@ def click_to_world(st: TrialState, col: float, row: float) -> np.ndarray | None:
     ok = np.isfinite(win) & (win > 0.05)
     if not ok.any():
         return None
-    z = float(np.min(win[ok]))
+    z = float(np.percentile(win[ok], 20))  # the near side (the handle), robust to the depth noise
     cx, cy = (c.width - 1) / 2, (c.height - 1) / 2
     return cam_to_world(c, [(col - cx) / c.focal * z, (cy - row) / c.focal * z, z])

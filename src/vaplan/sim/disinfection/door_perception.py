@@ -119,6 +119,10 @@ def find_handle(depth: np.ndarray, focal: float, plane: Plane | None = None, *, 
     if n == 0:
         return None
     sizes = ndimage.sum(mask, lab, index=np.arange(1, n + 1))
+    # a handle is compact and inside the picture: a region cut by the frame's side or top edge
+    # is a wall, a door frame, a closer
+    edge = np.unique(np.concatenate([lab[0, :], lab[:, 0], lab[:, -1]]))
+    sizes[edge[edge > 0] - 1] = 0
     k = int(np.argmax(sizes)) + 1
     if sizes[k - 1] < min_area:
         return None

@@ -139,8 +139,10 @@ class TeleopDoor:
     #: The router's ``POST /command`` keys this session takes.
     inputs = INPUTS
 
-    def __init__(self, *, seed: int = 0, scene=None, width: int = 320, height: int = 240) -> None:
+    def __init__(self, *, seed: int = 0, scene=None, width: int = 320, height: int = 240,
+                 realistic: bool = True) -> None:
         self._scene = scene
+        self.realistic = realistic
         self.size = (width, height)
         self._lock = threading.RLock()
         self._changed = threading.Condition(self._lock)
@@ -163,7 +165,8 @@ class TeleopDoor:
             sc = self._scene if self._scene is not None else generate_door_scene(seed=seed)
             w, h = self.size
             self.seed = seed
-            self.state = TrialState(f"teleop-{seed}", DoorCell(sc, width=w, height=h, seed=seed))
+            self.state = TrialState(f"teleop-{seed}", DoorCell(sc, width=w, height=h, seed=seed,
+                                                               realistic=self.realistic))
             self.subtask: str | None = None
             self.autonomous = False
             self._fresh()

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -64,6 +64,33 @@ CAMERA_HEIGHT = 1.0
 SHOULDER_Z, UPPER, FORE, TOOL = 0.55, 0.40, 0.36, 0.12
 #: The lever's grip centre beside its spindle (m, towards the door's hinge side).
 LEVER_OFFSET = 0.055
+#: Deployment difficulty (docs/disinfection_cell.md, "What makes the robot fail"): the chance of
+#: each object on a trial's door besides the handle.
+CLUTTER_P = {"lock": 0.6, "closer": 0.4, "plate": 0.4, "sign": 0.5, "hook": 0.3}
+CLUTTER_KINDS = tuple(CLUTTER_P)
+#: Extrinsic calibration error of the mast camera (standard deviations: per axis, deg and m).
+CAMERA_ANGLE_ERROR_DEG, CAMERA_OFFSET_ERROR = 1.0, 0.003
+#: The door's set-back in its frame: the wall's face this far (m, uniform) in front of the door's.
+DOOR_RECESS = (0.0, 0.06)
+#: Arm joint encoder offsets (standard deviation, deg).
+JOINT_OFFSET_DEG = 1.0
+#: White balance error (standard deviation of the red/blue gain).
+WHITE_BALANCE_SD = 0.06
+#: The depth camera is an active stereo pair (RealSense D4xx-like): depth noise
+#: ``sigma_z = z^2 * STEREO_SUBPIXEL / (focal_px * STEREO_BASELINE)``, correlated over the
+#: matcher's window (:data:`STEREO_WINDOW` pixels); no depth where the RGB is saturated (the
+#: projector's pattern drowned in a highlight) or dark (absorbed), nor under motion blur.
+STEREO_SUBPIXEL, STEREO_BASELINE, STEREO_WINDOW = 0.08, 0.055, 4
+SATURATED, DARK = 250, 14
+#: The door's and the walls' satin paint (MuJoCo's default specular is 0.5: glossy, under these
+#: lamps half the door clipped white).
+PAINT_SPECULAR = 0.15
+#: The ceiling lamp's specular intensity (MuJoCo's default 0.3): a bare lamp's highlight on a
+#: metal handle.
+LAMP_SPECULAR = 2.0
+#: Auto exposure: the gain that brings the frame's mean luminance to EXPOSURE_TARGET, within
+#: EXPOSURE_RANGE; the exposure time (s) sets the motion blur.
+EXPOSURE_TARGET, EXPOSURE_RANGE, EXPOSURE_S = 118.0, (0.8, 3.0), 1 / 30
 _ROBOT, _ENV = 2, 1  # contype bits: robot geoms collide with the environment only
 _HOME = np.array([0.0, -1.2, 2.4, -1.2, 0.0, 0.0])  # ready pose: nozzle forward, below the camera
 
@@ -80,6 +107,22 @@ class DoorScene:
     light: tuple[float, float, float]
     start: tuple[float, float, float]  # base x, y, yaw
     seed: int | None = None
+    #: Objects on the door besides the handle: ``(kind, y, z)``, kind in :data:`CLUTTER_KINDS`.
+    clutter: tuple[tuple[str, float, float], ...] = ()
+    #: The mast camera's mounting error against its nominal pose (this robot's extrinsic
+    #: calibration error): yaw, pitch, roll (rad), x, y, z (m).
+    camera_error: tuple[float, float, float, float, float, float] = (0.0,) * 6
+    #: The arm's joint encoder offsets (rad): the robot's forward kinematics reads ``q + offset``.
+    joint_offsets: tuple[float, ...] = (0.0,) * 6
+    #: The camera's white balance error: red and blue channel gains ``(1 + wb, 1, 1 - wb)``.
+    white_balance: float = 0.0
+    #: How far the wall stands proud of the door's face (m): the door is set back in its frame.
+    recess: float = 0.0
+
+    def clean(self) -> DoorScene:
+        """This layout without clutter or calibration errors (a lab door and a calibrated robot)."""
+        return replace(self, clutter=(), camera_error=(0.0,) * 6, joint_offsets=(0.0,) * 6, white_balance=0.0,
+                       recess=0.0)
 
 
 def generate_door_scene(handle: str | None = None, *, seed: int | None = None) -> DoorScene:
@@ -96,8 +139,30 @@ def generate_door_scene(handle: str | None = None, *, seed: int | None = None) -
     light = (float(rng.uniform(-1.0, 1.0)), float(rng.uniform(-1.0, 1.0)), float(rng.uniform(0.35, 0.6)))
     start = (float(DOOR_X - rng.uniform(1.5, 2.1)), float(rng.uniform(-0.25, 0.25)),
              float(math.radians(rng.uniform(-20, 20))))
-    return DoorScene(kind, float(rng.uniform(-0.25, 0.25)), float(rng.uniform(0.92, 1.08)), door, finish,
-                     light, start, seed)
+    hy, hz = float(rng.uniform(-0.25, 0.25)), float(rng.uniform(0.92, 1.08))
+    # the deployment's difficulty, from its own stream (the layouts above stay what they were)
+    real = np.random.default_rng(None if seed is None else [int(seed), 7])
+    clutter = []
+    for kind_c, p in CLUTTER_P.items():
+        if real.random() < p:
+            if kind_c == "lock":  # a deadbolt / thumb-turn above the handle, on its spindle line
+                cy, cz = hy + float(real.normal(0, 0.01)), hz + float(real.uniform(0.12, 0.22))
+            elif kind_c == "closer":  # a door closer's body along the door's top
+                cy, cz = float(real.uniform(-0.2, 0.2)), float(real.uniform(1.85, 1.93))
+            elif kind_c == "plate":  # a steel push plate above the handle
+                cy, cz = hy + float(real.normal(0, 0.02)), hz + float(real.uniform(0.28, 0.40))
+            elif kind_c == "sign":  # a sign / sticker at eye level
+                cy, cz = float(real.uniform(-0.25, 0.25)), float(real.uniform(1.45, 1.6))
+            else:  # a coat hook: a second handle-like object
+                cy, cz = float(real.uniform(-0.3, 0.3)), float(real.uniform(1.5, 1.7))
+            clutter.append((kind_c, float(cy), float(cz)))
+    cam = tuple(float(v) for v in np.concatenate([real.normal(0.0, math.radians(CAMERA_ANGLE_ERROR_DEG), 3),
+                                                   real.normal(0.0, CAMERA_OFFSET_ERROR, 3)]))
+    joints = tuple(float(v) for v in real.normal(0.0, math.radians(JOINT_OFFSET_DEG), 6))
+    wb = float(real.normal(0.0, WHITE_BALANCE_SD))
+    recess = float(real.uniform(*DOOR_RECESS))
+    return DoorScene(kind, hy, hz, door, finish, light, start, seed, tuple(clutter), cam, joints, wb,  # type: ignore[arg-type]
+                     recess)
 
 
 def _rgba(c) -> str:
@@ -128,6 +193,50 @@ def _handle_geoms(scene: DoorScene) -> str:
     return "".join(out)
 
 
+def _clutter_geoms(scene: DoorScene) -> str:
+    """The other objects on the door (named ``clutter_*``: the robot collides with them, the
+    judge does not take them for the handle)."""
+    x = DOOR_X
+    env = f'contype="0" conaffinity="{_ROBOT}"'
+    out = []
+    for k, (kind, y, z) in enumerate(scene.clutter):
+        n = f"clutter_{kind}{k}"
+        if kind == "lock":
+            rgba = _rgba(scene.handle_rgb)
+            out.append(f'<geom name="{n}" type="cylinder" size="0.022 0.005" pos="{x - 0.005:.4f} {y:.4f} {z:.4f}" '
+                       f'zaxis="1 0 0" rgba="{rgba}" material="metal" {env}/>')
+            out.append(f'<geom name="{n}t" type="box" size="0.009 0.016 0.006" pos="{x - 0.019:.4f} {y:.4f} {z:.4f}" '
+                       f'rgba="{rgba}" material="metal" {env}/>')
+        elif kind == "closer":
+            out.append(f'<geom name="{n}" type="box" size="0.03 0.14 0.03" pos="{x - 0.03:.4f} {y:.4f} {z:.4f}" '
+                       f'rgba="0.6 0.6 0.62 1" material="metal" {env}/>')
+        elif kind == "plate":
+            out.append(f'<geom name="{n}" type="box" size="0.0015 0.05 0.14" pos="{x - 0.0015:.4f} {y:.4f} {z:.4f}" '
+                       f'rgba="0.82 0.82 0.85 1" material="metal" {env}/>')
+        elif kind == "sign":
+            out.append(f'<geom name="{n}" type="box" size="0.0015 0.12 0.07" pos="{x - 0.0015:.4f} {y:.4f} {z:.4f}" '
+                       f'rgba="0.95 0.95 0.92 1" {env}/>')
+            out.append(f'<geom name="{n}t" type="box" size="0.0005 0.08 0.012" pos="{x - 0.0035:.4f} {y:.4f} {z + 0.02:.4f}" '
+                       f'rgba="0.8 0.1 0.1 1" {env}/>')
+        else:  # hook
+            out.append(f'<geom name="{n}" type="capsule" size="0.008 0.025" pos="{x - 0.03:.4f} {y:.4f} {z:.4f}" '
+                       f'zaxis="1 0 0" rgba="0.2 0.2 0.22 1" material="metal" {env}/>')
+            out.append(f'<geom name="{n}t" type="capsule" size="0.008 0.02" pos="{x - 0.055:.4f} {y:.4f} {z + 0.02:.4f}" '
+                       f'rgba="0.2 0.2 0.22 1" material="metal" {env}/>')
+    return "".join(out)
+
+
+def _camera_pose(scene: DoorScene) -> str:
+    """The mast camera's ``pos`` and ``xyaxes`` in the base frame, with its mounting error."""
+    yaw, pitch, roll, dx, dy, dz = scene.camera_error
+    cz, sz, cy, sy, cx, sx = math.cos(yaw), math.sin(yaw), math.cos(pitch), math.sin(pitch), math.cos(roll), math.sin(roll)
+    R = (np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]]) @ np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+         @ np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]]))
+    xa, ya = R @ np.array([0.0, -1.0, 0.0]), R @ np.array([0.0, 0.0, 1.0])
+    return (f'pos="{0.09 + dx:.5f} {dy:.5f} {CAMERA_HEIGHT + dz:.5f}" '
+            f'xyaxes="{xa[0]:.6f} {xa[1]:.6f} {xa[2]:.6f} {ya[0]:.6f} {ya[1]:.6f} {ya[2]:.6f}"')
+
+
 def door_xml(scene: DoorScene) -> str:
     """MJCF of the cell for ``scene``."""
     lx, ly, lz = scene.light
@@ -138,27 +247,30 @@ def door_xml(scene: DoorScene) -> str:
   <compiler angle="radian"/>
   <option timestep="{TIMESTEP}" integrator="implicitfast" gravity="0 0 -9.81"/>
   <visual><global offwidth="640" offheight="480"/><map znear="0.02" zfar="6"/>
-    <headlight ambient="0.35 0.35 0.35" diffuse="0.35 0.35 0.35" specular="0 0 0"/></visual>
+    <headlight ambient="0.2 0.2 0.2" diffuse="0.2 0.2 0.2" specular="0 0 0"/></visual>
   <asset>
-    <material name="metal" specular="0.6" shininess="0.7"/>
+    <material name="metal" specular="1.0" shininess="0.25"/>
+    <material name="paint" specular="{PAINT_SPECULAR}" shininess="0.3"/>
     <texture name="floor" type="2d" builtin="checker" rgb1="0.55 0.55 0.52" rgb2="0.48 0.48 0.46" width="64" height="64"/>
     <material name="floor" texture="floor" texrepeat="8 8"/>
   </asset>
   <worldbody>
-    <light pos="{DOOR_X - 1.5 + lx:.3f} {ly:.3f} 2.6" dir="{1.5 - lx:.3f} {-ly:.3f} -1.6" diffuse="{lz:.3f} {lz:.3f} {lz:.3f}" castshadow="false"/>
+    <light pos="{DOOR_X - 1.5 + lx:.3f} {ly:.3f} 2.6" dir="{1.5 - lx:.3f} {-ly:.3f} -1.6" diffuse="{lz:.3f} {lz:.3f} {lz:.3f}" specular="{LAMP_SPECULAR} {LAMP_SPECULAR} {LAMP_SPECULAR}" castshadow="false"/>
+    <light pos="{DOOR_X - 2.4:.3f} {-0.6 * ly:.3f} 2.6" dir="2.4 {0.6 * ly:.3f} -1.6" diffuse="{0.5 * lz:.3f} {0.5 * lz:.3f} {0.5 * lz:.3f}" specular="{LAMP_SPECULAR} {LAMP_SPECULAR} {LAMP_SPECULAR}" castshadow="false"/>
     <geom name="floor" type="plane" size="5 5 0.05" material="floor" contype="0" conaffinity="0"/>
-    <geom name="door" type="box" size="0.02 0.45 1.0" pos="{DOOR_X + 0.02} 0 1.0" rgba="{door}" {env}/>
-    <geom name="wall_l" type="box" size="0.05 1.5 1.2" pos="{DOOR_X + 0.05} 1.95 1.2" rgba="0.88 0.87 0.84 1" {env}/>
-    <geom name="wall_r" type="box" size="0.05 1.5 1.2" pos="{DOOR_X + 0.05} -1.95 1.2" rgba="0.88 0.87 0.84 1" {env}/>
-    <geom name="lintel" type="box" size="0.05 0.45 0.1" pos="{DOOR_X + 0.05} 0 2.1" rgba="0.88 0.87 0.84 1" {env}/>
+    <geom name="door" type="box" size="0.02 0.45 1.0" pos="{DOOR_X + 0.02} 0 1.0" rgba="{door}" material="paint" {env}/>
+    <geom name="wall_l" material="paint" type="box" size="0.05 1.5 1.2" pos="{DOOR_X + 0.05 - scene.recess:.4f} 1.95 1.2" rgba="0.88 0.87 0.84 1" {env}/>
+    <geom name="wall_r" material="paint" type="box" size="0.05 1.5 1.2" pos="{DOOR_X + 0.05 - scene.recess:.4f} -1.95 1.2" rgba="0.88 0.87 0.84 1" {env}/>
+    <geom name="lintel" material="paint" type="box" size="0.05 0.45 0.1" pos="{DOOR_X + 0.05 - scene.recess:.4f} 0 2.1" rgba="0.88 0.87 0.84 1" {env}/>
     {_handle_geoms(scene)}
+    {_clutter_geoms(scene)}
     <body name="base" pos="0 0 0">
       <joint name="bx" type="slide" axis="1 0 0" range="-1 {DOOR_X}" damping="50" armature="5"/>
       <joint name="by" type="slide" axis="0 1 0" range="-2 2" damping="50" armature="5"/>
       <joint name="byaw" type="hinge" axis="0 0 1" range="-3.2 3.2" damping="20" armature="2"/>
       <geom name="chassis" type="box" size="0.30 0.24 0.15" pos="0 0 0.17" rgba="0.25 0.3 0.35 1" mass="40" {rob}/>
       <geom name="mast" type="box" size="0.03 0.03 0.45" pos="0.05 0 0.77" rgba="0.3 0.3 0.3 1" mass="2" {rob}/>
-      <camera name="rgbd" pos="0.09 0 {CAMERA_HEIGHT}" xyaxes="0 -1 0 0 0 1" fovy="{FOVY}"/>
+      <camera name="rgbd" {_camera_pose(scene)} fovy="{FOVY}"/>
       <body name="shoulder" pos="0.2 -0.22 {SHOULDER_Z}" gravcomp="1">
         <joint name="j1" type="hinge" axis="0 0 1" range="-1.6 1.6" damping="3" armature="0.1"/>
         <geom name="turret" type="cylinder" size="0.05 0.04" rgba="0.2 0.2 0.22 1" mass="1" contype="0" conaffinity="0"/>
@@ -227,7 +339,7 @@ class DoorCell:
     """
 
     def __init__(self, scene: DoorScene, *, width: int = WIDTH, height: int = HEIGHT,
-                 dropout: float = 0.02, glare: float = 0.0, seed: int = 0) -> None:
+                 dropout: float = 0.02, glare: float = 0.0, seed: int = 0, realistic: bool = True) -> None:
         self.mujoco = mj = require("mujoco", "sim")
         self.scene = scene
         self.model = mj.MjModel.from_xml_string(door_xml(scene))
@@ -235,16 +347,21 @@ class DoorCell:
         self.width, self.height = width, height
         self.dropout = dropout
         self.glare = glare
+        #: The sensor's realism (stereo noise, saturation / dark holes, auto exposure, motion blur);
+        #: False: the idealised depth camera (Gaussian noise, edge and random holes only).
+        self.realistic = realistic
         self.rng = np.random.default_rng(seed)
         m = self.model
         J, G, S = mj.mjtObj.mjOBJ_JOINT, mj.mjtObj.mjOBJ_GEOM, mj.mjtObj.mjOBJ_SITE
         self._qadr = {n: int(m.jnt_qposadr[mj.mj_name2id(m, J, n)]) for n in ("bx", "by", "byaw", "j1", "j2", "j3", "j4", "j5", "j6")}
         self._dof = {n: int(m.jnt_dofadr[mj.mj_name2id(m, J, n)]) for n in ("j1", "j2", "j3", "j4", "j5", "j6")}
+        self._dof_base = [int(m.jnt_dofadr[mj.mj_name2id(m, J, n)]) for n in ("bx", "by", "byaw")]
         self._site = mj.mj_name2id(m, S, "nozzle")
         self._cam = mj.mj_name2id(m, mj.mjtObj.mjOBJ_CAMERA, "rgbd")
         names = [mj.mj_id2name(m, G, g) for g in range(m.ngeom)]
         self.handle_geoms = {g for g, n in enumerate(names) if n and n.startswith("handle_")}
-        self._env = {g for g, n in enumerate(names) if n in ("door", "wall_l", "wall_r", "lintel")} | self.handle_geoms
+        self._env = ({g for g, n in enumerate(names) if n in ("door", "wall_l", "wall_r", "lintel")} | self.handle_geoms
+                     | {g for g, n in enumerate(names) if n and n.startswith("clutter_")})
         self._robot = {g for g, n in enumerate(names) if n in ("chassis", "mast", "upper", "fore", "nozzle")}
         self._names = names
         self.focal = 0.5 * height / math.tan(math.radians(FOVY) / 2)
@@ -267,6 +384,8 @@ class DoorCell:
         self.time0 = float(d.time)
         self._renderer = None
         self._thread = None
+        self._fk = None
+        self._fk_time = -1.0
         from vaplan.sim.disinfection.coverage import DoseMap
 
         self.dose = DoseMap.for_cell(self)
@@ -282,14 +401,39 @@ class DoorCell:
         q = self.data.qpos
         return np.array([q[self._qadr["bx"]], q[self._qadr["by"]], q[self._qadr["byaw"]]])
 
+    def _belief(self):
+        """The robot's forward kinematics: the joints as its encoders read them (``q + offset``)."""
+        if not any(self.scene.joint_offsets):
+            return self.data
+        if self._fk_time != self.data.time or self._fk is None:
+            mj = self.mujoco
+            if self._fk is None:
+                self._fk = mj.MjData(self.model)
+            self._fk.qpos[:] = self.data.qpos
+            for k, n in enumerate(("j1", "j2", "j3", "j4", "j5", "j6")):
+                self._fk.qpos[self._qadr[n]] += self.scene.joint_offsets[k]
+            mj.mj_kinematics(self.model, self._fk)
+            self._fk_time = self.data.time
+        return self._fk
+
     @property
     def nozzle(self) -> np.ndarray:
-        """Nozzle tip, world coordinates (forward kinematics)."""
-        return self.data.site_xpos[self._site].copy()
+        """Nozzle tip, world coordinates, as the robot's forward kinematics puts it (its encoders'
+        offsets included; :attr:`nozzle_true` is where it is)."""
+        return self._belief().site_xpos[self._site].copy()
 
     @property
     def nozzle_axis(self) -> np.ndarray:
-        """Unit spray direction, world coordinates."""
+        """Unit spray direction, world coordinates (the robot's forward kinematics)."""
+        return self._belief().site_xmat[self._site].reshape(3, 3)[:, 0].copy()
+
+    @property
+    def nozzle_true(self) -> np.ndarray:
+        """Nozzle tip, world coordinates (simulator ground truth: the spray, the judge)."""
+        return self.data.site_xpos[self._site].copy()
+
+    @property
+    def nozzle_axis_true(self) -> np.ndarray:
         return self.data.site_xmat[self._site].reshape(3, 3)[:, 0].copy()
 
     def to_base(self, p_world) -> np.ndarray:
@@ -424,17 +568,50 @@ class DoorCell:
             self._thread = threading.get_ident()
         r = renderer if renderer is not None else self._renderer
         r.update_scene(self.data, camera="rgbd")
-        img = r.render().copy() if rgb or self.glare > 0 else None
+        want_rgb = rgb or self.glare > 0 or (depth and self.realistic)
+        img = r.render().copy() if want_rgb else None
+        blur = self._blur_px()
+        if img is not None and self.realistic:
+            img = self._expose(img, blur)
         z = None
         if depth or self.glare > 0:
             r.enable_depth_rendering()
             raw = r.render().astype(np.float32)
             r.disable_depth_rendering()
-            z = self._artefacts(raw)
+            z = self._artefacts(raw, img if self.realistic else None, blur)
         self.frames_rendered += 1
         if self.glare > 0:
             self._apply_glare(r, img, z)
         return DoorFrame(img if rgb else None, z if depth else None, self.time, self.focal)
+
+    def _blur_px(self) -> float:
+        """Motion blur (pixels) of a frame taken now: the camera's sweep during the exposure, from
+        the base's true velocity (turning and sideways motion; the distance to the door sets how
+        far a sideways motion moves the image)."""
+        q = self.data.qvel
+        yaw_rate = abs(float(q[self._dof_base[2]]))
+        yaw = self.base_pose[2]
+        vx, vy = float(q[self._dof_base[0]]), float(q[self._dof_base[1]])
+        lateral = abs(-math.sin(yaw) * vx + math.cos(yaw) * vy)
+        dist = max(0.3, DOOR_X - self.base_pose[0] - 0.09)
+        return EXPOSURE_S * self.focal * (yaw_rate + lateral / dist)
+
+    def _expose(self, img: np.ndarray, blur: float) -> np.ndarray:
+        """The camera's auto exposure (gain to a target mean luminance: a dark scene is brightened
+        and its highlights saturate), white balance error and motion blur along the image rows."""
+        f = img.astype(np.float32)
+        clipped = img.max(axis=2) >= 254  # the renderer's full scale: a highlight beyond it stays clipped
+        lum = float(f.mean())
+        gain = float(np.clip(EXPOSURE_TARGET / max(lum, 1.0), *EXPOSURE_RANGE))
+        wb = self.scene.white_balance
+        f *= np.array([gain * (1 + wb), gain, gain * (1 - wb)], np.float32)
+        f[clipped] = 255.0
+        n = int(round(blur))
+        if n >= 2:
+            from scipy import ndimage
+
+            f = ndimage.uniform_filter1d(f, n, axis=1, mode="nearest")
+        return np.clip(f, 0, 255).astype(np.uint8)
 
     def depth_at(self, cols, rows) -> np.ndarray:
         """The depth camera at pixels ``(cols, rows)`` without rendering a frame: optical-axis
@@ -453,7 +630,8 @@ class DoorCell:
         mj.mj_multiRay(self.model, self.data, self.data.cam_xpos[self._cam].copy(), np.ascontiguousarray(dirs).ravel(),
                        None, 1, -1, geomid, dist, None, len(cols), 6.0)
         z = np.where(geomid >= 0, dist / n, 0.0)
-        z = z + self.rng.normal(0.0, 1.0, z.shape) * (0.002 * z * z)
+        sig = STEREO_SUBPIXEL / (self.focal * STEREO_BASELINE) if self.realistic else 0.002
+        z = z + self.rng.normal(0.0, 1.0, z.shape) * (sig * z * z)
         z[(geomid < 0) | (z >= 5.9)] = 0.0
         return z.astype(np.float32)
 
@@ -472,10 +650,19 @@ class DoorCell:
         w = min(0.85, 1.5 * self.glare)
         rgb[on] = (rgb[on] * (1 - w) + 255 * w).astype(np.uint8)
 
-    def _artefacts(self, depth: np.ndarray) -> np.ndarray:
+    def _artefacts(self, depth: np.ndarray, img: np.ndarray | None = None, blur: float = 0.0) -> np.ndarray:
         rng = self.rng
         z = depth.copy()
-        z += rng.normal(0.0, 1.0, z.shape).astype(np.float32) * (0.002 * z * z)
+        if self.realistic:
+            # active stereo: sigma_z = z^2 * d_sigma / (f * B), correlated over the matching window
+            k = STEREO_WINDOW
+            h, w = z.shape
+            coarse = rng.normal(0.0, 1.0, (h // k + 1, w // k + 1)).astype(np.float32)
+            corr = np.repeat(np.repeat(coarse, k, axis=0), k, axis=1)[:h, :w]
+            sig = STEREO_SUBPIXEL / (self.focal * STEREO_BASELINE)
+            z += (0.8 * corr + 0.6 * rng.normal(0.0, 1.0, z.shape).astype(np.float32)) * (sig * z * z)
+        else:
+            z += rng.normal(0.0, 1.0, z.shape).astype(np.float32) * (0.002 * z * z)
         gy, gx = np.gradient(depth)
         edge = np.hypot(gx, gy) > 0.05
         z[edge & (rng.random(z.shape) < 0.6)] = 0.0
@@ -485,6 +672,14 @@ class DoorCell:
             cols = rng.integers(0, z.shape[1], n)
             for rr, cc in zip(rows, cols, strict=True):
                 z[max(0, rr - 2):rr + 3, max(0, cc - 3):cc + 3] = 0.0
+        if img is not None:
+            from scipy import ndimage
+
+            sat = img.max(axis=2) >= SATURATED
+            dark = img.mean(axis=2) <= DARK
+            z[ndimage.binary_dilation(sat, iterations=1) | dark] = 0.0
+            if blur > 1.0:  # the matcher finds no texture in a smeared image
+                z[rng.random(z.shape) < min(0.8, 0.08 * (blur - 1.0))] = 0.0
         z[depth >= 5.9] = 0.0  # beyond the sensor's range
         return z
 
