@@ -8,8 +8,8 @@ several groups); E is ``+inf`` at every node from which the task may never end (
 The engine owns the compiled cost kernels (the optimum's branch-and-bound search in
 :mod:`vaplan.planners.optimum` is built on them): ``_compiled`` lays the task out as flat arrays
 (:class:`CompiledTask`), ``_kernels`` holds the acyclic sweeps and the group rule, ``_batch`` the
-analysis kernels, ``_loops`` the loop solver and ``_traps`` the never-ending-loop checks; the
-planners and the analysis package reach them through :mod:`vaplan.engine.kernels`, everything else
+analysis kernels, ``_loops`` the loop solver (the never-ending-loop checks are the model's,
+:mod:`vaplan.model._ending`, re-exported here); the planners and the analysis package reach them through :mod:`vaplan.engine.kernels`, everything else
 through the names below. :mod:`vaplan.engine.reference` is the plain evaluator they are tested
 against.
 """
@@ -21,15 +21,22 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vaplan._checks import clamp_probability
 from vaplan.engine import _kernels as K
 from vaplan.engine._compiled import CompiledTask, KernelArrays, compile_task
-from vaplan.engine._traps import never_ending_loops, trapped_plan
 from vaplan.errors import PlanError
-from vaplan.model import Task
+from vaplan.model import (
+    Task,
+    Trap,
+    never_ending_loops,
+    refuse_never_ending_loops,
+    trapped_plan,
+    trapping_loops,
+)
 
 __all__ = ["CostResult", "expected_cost", "compile_task", "CompiledTask", "plan_vector", "evaluate_vector", "ties",
            "evaluate_plan", "cheapest_group", "chosen_groups", "REL_TIE", "json_number",
-           "never_ending_loops", "trapped_plan", "KernelArrays"]
+           "never_ending_loops", "refuse_never_ending_loops", "trapped_plan", "trapping_loops", "Trap", "KernelArrays"]
 
 REL_TIE = K.REL_TIE
 
@@ -254,6 +261,11 @@ class CostResult:
     success_probability: float = 1.0
     success_values: np.ndarray | None = field(repr=False, default=None)
     semantics: str = "finish"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "success_probability", clamp_probability(self.success_probability))
+        if self.success_values is not None:  # P at every node, clipped as the scalar is
+            object.__setattr__(self, "success_values", np.clip(self.success_values, 0.0, 1.0))
 
     @property
     def finishes(self) -> bool:
