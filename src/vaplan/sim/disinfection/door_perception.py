@@ -9,7 +9,7 @@ masked, never filled.
   perpendicular distance and the yaw of the plane relative to the image plane (the alignment
   error of P2).
 - :func:`find_handle`: pixels standing 1.5-15 cm proud of the door plane, largest connected
-  region (P1 target identification, P3 tracking).
+  region not cut by the picture's side or top edge (P1 target identification, P3 tracking).
 - :func:`handle_bounds`: the region's 3D extent (P4 kinematic bounds) and
   :func:`classify_handle` the coverage model by aspect ratio (P5).
 - :func:`hud_distances`: the left / centre / right distance readouts of the operator's HUD

@@ -13,6 +13,13 @@ Model (ARNA, section 4.1; numbers ours where the thesis gives none):
 - **Door** with a **handle** of one of three types (:data:`HANDLE_TYPES`: lever, knob, pull bar) in a
   wall; door colour, handle finish and the light are randomised; the robot starts 1.5-2.1 m away,
   "facing towards the target" (5.1.1) within +-20 deg and +-25 cm.
+- **A deployment's difficulty** (docs/disinfection_cell.md, "What makes the robot fail"): an
+  active stereo depth camera (range noise growing with the square of the distance, correlated
+  over the matcher's window; no depth on clipped highlights, dark finishes or under motion blur),
+  auto exposure and white balance, clutter on the door (lock, closer, push plate, sign, hook), the
+  door set back in its frame, and per trial a camera extrinsic error and arm encoder offsets the
+  robot does not know (:meth:`DoorScene.clean` removes the scene's part, ``realistic=False`` the
+  sensor's).
 - **Faults from the physics**: any contact between a robot geom and the door, wall or handle is a
   collision (:attr:`DoorCell.collisions`); the spray dose is accumulated on sample points of the
   handle's surface by ray casts from the nozzle (:mod:`vaplan.sim.disinfection.coverage`).

@@ -1,0 +1,107 @@
+"""The disinfection cell's deployment difficulty: the stereo noise law, no depth on clipped or
+dark pixels, the per-trial calibration errors the robot does not know, the door's clutter."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from vaplan.sim.disinfection.door_world import (
+    CLUTTER_KINDS,
+    DARK,
+    DOOR_X,
+    SATURATED,
+    STEREO_BASELINE,
+    STEREO_SUBPIXEL,
+    DoorCell,
+    generate_door_scene,
+)
+
+pytestmark = pytest.mark.timeout(300)
+
+
+@pytest.fixture(scope="module")
+def cell():
+    pytest.importorskip("mujoco")
+    c = DoorCell(generate_door_scene("knob", seed=3).clean(), seed=3)
+    yield c
+    c.close()
+
+
+@pytest.mark.parametrize("z0", [0.8, 2.0])
+def test_stereo_noise_grows_with_the_square_of_the_distance(cell, z0):
+    raw = np.full((240, 320), z0, np.float32)
+    z = cell._artefacts(raw)
+    ok = z > 0
+    want = STEREO_SUBPIXEL / (cell.focal * STEREO_BASELINE) * z0 * z0  # 0.8 correlated + 0.6 white: sd 1.0
+    assert np.std(z[ok] - z0) == pytest.approx(want, rel=0.15)
+    assert 0.005 < 1 - ok.mean() < 0.06  # the random holes, about 2 % of the frame
+
+
+def test_clipped_and_dark_pixels_return_no_depth(cell):
+    raw = np.full((240, 320), 1.0, np.float32)
+    img = np.full((240, 320, 3), 120, np.uint8)
+    img[50:60, 50:60] = SATURATED
+    img[150:160, 200:210] = DARK
+    z = cell._artefacts(raw, img)
+    assert np.all(z[49:61, 50:60] == 0) and np.all(z[50:60, 49:61] == 0)  # the highlight, a pixel round it
+    assert np.all(z[150:160, 200:210] == 0)
+    assert (z[100:140, 100:180] > 0).mean() > 0.9  # the rest keeps its depth
+
+
+def test_a_still_camera_has_no_motion_blur_a_turning_one_has(cell):
+    cell.hold()
+    cell.advance(4)
+    assert cell._blur_px() < 0.2
+    cell.drive(0.0, 0.0, 0.5)
+    cell.advance(6)
+    assert cell._blur_px() == pytest.approx(0.5 / 30 * cell.focal, rel=0.3)
+    cell.hold()
+    cell.advance(10)
+
+
+def test_calibration_errors_move_what_the_camera_and_the_encoders_report():
+    pytest.importorskip("mujoco")
+    sc = replace(generate_door_scene("lever", seed=5), start=(DOOR_X - 1.2, 0.0, 0.0))
+    assert sc.clutter or any(sc.camera_error) and any(sc.joint_offsets)
+    real, clean = DoorCell(sc, seed=5), DoorCell(sc.clean(), seed=5)
+    try:
+        # the encoders' offsets: the robot's forward kinematics is off the nozzle's true place
+        gap = float(np.linalg.norm(real.nozzle - real.nozzle_true))
+        assert 1e-4 < gap < 0.08
+        assert np.allclose(clean.nozzle, clean.nozzle_true)
+        # the camera's mounting error: the rendered camera is off its nominal pose
+        m, d = real.model, real.data
+        cam = real._cam
+        m2, d2 = clean.model, clean.data
+        ang = math.degrees(math.acos(np.clip(np.dot(d.cam_xmat[cam].reshape(3, 3)[:, 2],
+                                                    d2.cam_xmat[clean._cam].reshape(3, 3)[:, 2]), -1, 1)))
+        yaw, pitch, roll = sc.camera_error[:3]
+        assert ang == pytest.approx(math.degrees(math.hypot(yaw, pitch)), abs=0.3)
+        assert m.ncam == m2.ncam == 1
+    finally:
+        real.close()
+        clean.close()
+
+
+def test_clutter_is_drawn_per_layout_is_environment_and_clean_removes_it():
+    pytest.importorskip("mujoco")
+    seen = set()
+    for seed in range(30):
+        sc = generate_door_scene(seed=seed)
+        assert sc == generate_door_scene(seed=seed)  # a layout is its seed
+        seen |= {k for k, _y, _z in sc.clutter}
+        assert 0.0 <= sc.recess <= 0.06
+        assert sc.clean().clutter == () and not any(sc.clean().camera_error) and sc.clean().recess == 0
+    assert seen == set(CLUTTER_KINDS)
+    sc = next(generate_door_scene(seed=s) for s in range(30) if generate_door_scene(seed=s).clutter)
+    c = DoorCell(sc, seed=0)
+    try:
+        names = {c._names[g] for g in c._env}
+        assert any(n.startswith("clutter_") for n in names)
+        assert not any(c._names[g].startswith("clutter_") for g in c.handle_geoms)
+    finally:
+        c.close()
