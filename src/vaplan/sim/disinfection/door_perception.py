@@ -9,7 +9,7 @@ masked, never filled.
   perpendicular distance and the yaw of the plane relative to the image plane (the alignment
   error of P2).
 - :func:`find_handle`: pixels standing 1.5-15 cm proud of the door plane, largest connected
-  region (P1 target identification, P3 tracking).
+  region not cut by the picture's side or top edge (P1 target identification, P3 tracking).
 - :func:`handle_bounds`: the region's 3D extent (P4 kinematic bounds) and
   :func:`classify_handle` the coverage model by aspect ratio (P5).
 - :func:`hud_distances`: the left / centre / right distance readouts of the operator's HUD
@@ -119,6 +119,10 @@ def find_handle(depth: np.ndarray, focal: float, plane: Plane | None = None, *, 
     if n == 0:
         return None
     sizes = ndimage.sum(mask, lab, index=np.arange(1, n + 1))
+    # a handle is compact and inside the picture: a region cut by the frame's side or top edge
+    # is a wall, a door frame, a closer
+    edge = np.unique(np.concatenate([lab[0, :], lab[:, 0], lab[:, -1]]))
+    sizes[edge[edge > 0] - 1] = 0
     k = int(np.argmax(sizes)) + 1
     if sizes[k - 1] < min_area:
         return None
