@@ -133,7 +133,11 @@ def build(task, values: dict | None = None) -> LoopModel:
     index = {nid: i for i, nid in enumerate(ids)}
     sw_pos = {s: i for i, s in enumerate(task.switchable)}
     n = len(ids)
-    rows_node, rows_mode, rows_group, rows_sw, rows_auto = [], [], [], [], []
+    rows_node: list[int] = []
+    rows_mode: list[int] = []
+    rows_group: list[int] = []
+    rows_sw: list[int] = []
+    rows_auto: list[int] = []
     c, P, goal, abort = [], [], [], []
     actions_of: list[list[int]] = [[] for _ in range(n)]
     where = {}
@@ -187,7 +191,7 @@ def build(task, values: dict | None = None) -> LoopModel:
 # -- finite-cost region and policy iteration -----------------------------------------------------
 
 def winning_region(lm: LoopModel, allowed: np.ndarray, support: np.ndarray | None = None,
-                   exits: np.ndarray | None = None) -> np.ndarray:
+                   exits: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Nodes that can finish with probability 1 using ``allowed`` actions (``support``: the
     transition pattern to use, default ``P > 0``; ``exits``: the actions that end the trial with
     positive probability there, default ``goal + abort > 0``), and the actions that stay inside

@@ -442,7 +442,7 @@ def _uncertainty_loops(task: Task, *, samples: int, seed: int, chunk: int) -> Un
     p_plan = regret = None
     if decomposable:
         ok = np.isfinite(R)
-        keys, counts = np.unique(CH[ok], axis=0, return_counts=True) if ok.any() else (np.zeros((0, k)), [])
+        keys, counts = np.unique(CH[ok], axis=0, return_counts=True) if ok.any() else (np.zeros((0, k)), np.zeros(0))
         p_plan = {tuple(s for s, on in zip(ct.switchable, key, strict=True) if on): float(c) / samples
                   for key, c in sorted(zip(np.asarray(keys).tolist(), counts, strict=True), key=lambda kc: -kc[1])}
         gaps = C[ok, -1] - R[ok]
