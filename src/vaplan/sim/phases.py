@@ -387,7 +387,7 @@ def one_pass(task):
         modes = {m: replace(md, groups=tuple(replace(g, failure_to=None, failure_cost=0.0) for g in md.groups))
                  for m, md in node.modes.items()}
         nodes[nid] = replace(node, modes=MappingProxyType(modes))
-    return parse_task(task_to_dict(replace(task, nodes=MappingProxyType(nodes), _cache={})), source=task.source or
+    return parse_task(task_to_dict(replace(task, nodes=MappingProxyType(nodes))), source=task.source or
                       "<one pass>", warn=False)
 
 
