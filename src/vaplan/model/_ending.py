@@ -70,6 +70,14 @@ class Trap:
 
 
 
+def _arrays(task: Task):
+    """The task's flat arrays when a fast reader (JSON, npz, unpickling) made it, else ``None``: the
+    checks then run on them in compiled code, for the common answer, instead of on a million Node
+    objects built for the purpose."""
+    fast = task._cache.get("fast_arrays")
+    return None if fast is None else fast.arrays
+
+
 def _abort_possible(g) -> bool:
     return g.failure_to is None and g.failure_probability > 0.0
 
@@ -87,6 +95,12 @@ def never_ending_loops(task: Task) -> list[list[str]]:
     list of list of str
         Each loop as its node ids (declaration order): a strongly connected part of those nodes.
     """
+    a = _arrays(task)
+    if a is not None:
+        from vaplan.model import _fastkernels as K
+
+        if K.can_end(a.kind, a.node_m0, a.mode_g0, a.group_o0, a.out_to, a.group_to, a.group_fail).all():
+            return []  # the usual answer, without building a Node object per node
     preds: dict[str, set[str]] = {nid: set() for nid in task.nodes}
     ends: set[str] = set()
     for nid, node in task.nodes.items():
@@ -471,6 +485,13 @@ def trapping_loops(task: Task) -> list[Trap]:
     """
     if not task.cyclic:
         return []
+    a = _arrays(task)
+    if a is not None:
+        from vaplan.model import _fastkernels as K
+
+        if not K.may_loop_forever(a.kind, a.node_m0, a.mode_g0, a.group_o0, a.out_to, a.out_p, a.group_to,
+                                  a.group_fail):
+            return []  # as _may_loop_forever below, on the arrays
     moves = _all_moves(task)
     if not _may_loop_forever(task, moves):
         return []

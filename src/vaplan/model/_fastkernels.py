@@ -890,3 +890,126 @@ def lookup_ids(buf, table, q_sp, out):
                 unknown += 1
         out[q] = t
     return unknown
+
+
+# -- loops that never end (vaplan.model._ending), on the arrays ------------------------------------
+@nb.njit(**_JIT)
+def can_end(kind, node_m0, mode_g0, group_o0, out_to, group_to, group_fail):
+    """Per node: whether some mode and group lead, with positive probability, to the end (a goal,
+    or a group's failure mass without ``failure_to``): backward reachability from the end over every
+    outcome and every ``failure_to`` with failure mass."""
+    n = len(kind)
+    ends = np.zeros(n, np.bool_)
+    pred_0 = np.zeros(n + 1, np.int64)
+    for d in range(n):
+        if kind[d] == GOAL:
+            ends[d] = True
+        for m in range(node_m0[d], node_m0[d + 1]):
+            for g in range(mode_g0[m], mode_g0[m + 1]):
+                if group_fail[g] > 0.0:
+                    if group_to[g] < 0:
+                        ends[d] = True
+                    else:
+                        pred_0[group_to[g] + 1] += 1
+                for o in range(group_o0[g], group_o0[g + 1]):
+                    pred_0[out_to[o] + 1] += 1
+    for d in range(n):
+        pred_0[d + 1] += pred_0[d]
+    pred = np.empty(pred_0[n], np.int64)
+    fill = pred_0[:-1].copy()
+    for d in range(n):
+        for m in range(node_m0[d], node_m0[d + 1]):
+            for g in range(mode_g0[m], mode_g0[m + 1]):
+                if group_fail[g] > 0.0 and group_to[g] >= 0:
+                    pred[fill[group_to[g]]] = d
+                    fill[group_to[g]] += 1
+                for o in range(group_o0[g], group_o0[g + 1]):
+                    pred[fill[out_to[o]]] = d
+                    fill[out_to[o]] += 1
+    stack = np.empty(n, np.int64)
+    top = 0
+    for d in range(n):
+        if ends[d]:
+            stack[top] = d
+            top += 1
+    while top:
+        top -= 1
+        t = stack[top]
+        for k in range(pred_0[t], pred_0[t + 1]):
+            u = pred[k]
+            if not ends[u]:
+                ends[u] = True
+                stack[top] = u
+                top += 1
+    return ends
+
+
+@nb.njit(**_JIT)
+def may_loop_forever(kind, node_m0, mode_g0, group_o0, out_to, out_p, group_to, group_fail):
+    """Whether some choice of mode and group at every node closes a loop that never ends: the greatest
+    set of nodes each with a group that cannot abort and stays in the set (its successors: outcomes
+    with p > 0, the ``failure_to`` with failure mass) is not empty."""
+    n = len(kind)
+    n_g = len(group_to)
+    owner = np.full(n_g, -1, np.int64)
+    stays = np.zeros(n_g, np.bool_)
+    count = np.zeros(n, np.int64)
+    users_0 = np.zeros(n + 1, np.int64)
+    for d in range(n):
+        for m in range(node_m0[d], node_m0[d + 1]):
+            for g in range(mode_g0[m], mode_g0[m + 1]):
+                if group_fail[g] > 0.0 and group_to[g] < 0:
+                    continue  # it may abort
+                owner[g] = d
+                ok = True
+                if group_fail[g] > 0.0 and kind[group_to[g]] == GOAL:
+                    ok = False
+                for o in range(group_o0[g], group_o0[g + 1]):
+                    if out_p[o] > 0.0 and kind[out_to[o]] == GOAL:
+                        ok = False
+                if ok:
+                    stays[g] = True
+                    count[d] += 1
+                    if group_fail[g] > 0.0:
+                        users_0[group_to[g] + 1] += 1
+                    for o in range(group_o0[g], group_o0[g + 1]):
+                        if out_p[o] > 0.0:
+                            users_0[out_to[o] + 1] += 1
+    for d in range(n):
+        users_0[d + 1] += users_0[d]
+    users = np.empty(users_0[n], np.int64)
+    fill = users_0[:-1].copy()
+    for g in range(n_g):
+        if stays[g]:
+            if group_fail[g] > 0.0:
+                users[fill[group_to[g]]] = g
+                fill[group_to[g]] += 1
+            for o in range(group_o0[g], group_o0[g + 1]):
+                if out_p[o] > 0.0:
+                    users[fill[out_to[o]]] = g
+                    fill[out_to[o]] += 1
+    removed = np.zeros(n, np.bool_)
+    stack = np.empty(n, np.int64)
+    top = 0
+    n_removed = 0
+    for d in range(n):
+        if count[d] == 0:
+            removed[d] = True
+            n_removed += 1
+            stack[top] = d
+            top += 1
+    while top:
+        top -= 1
+        t = stack[top]
+        for k in range(users_0[t], users_0[t + 1]):
+            g = users[k]
+            if stays[g]:
+                stays[g] = False
+                u = owner[g]
+                count[u] -= 1
+                if count[u] == 0 and not removed[u]:
+                    removed[u] = True
+                    n_removed += 1
+                    stack[top] = u
+                    top += 1
+    return n_removed < n
