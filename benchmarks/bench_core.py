@@ -3,7 +3,8 @@
 Targets on the 2-core machine:
 - one E(start) on a layered random graph of 1,000,000 nodes (~4.5 outcomes each) <= 0.2 s, and >= 10x
   faster than Storm's build + solve on the same graph (stormpy, same run);
-- loading that graph from JSON <= 10 s, peak memory <= 4 GB (measured in a child process);
+- loading that graph from JSON <= 5 s, peak memory <= 4 GB (measured in a child process; bench_load has
+  the rows with baselines, loops and the binary form);
 - the greedy ladder on 10,000 nodes with K = 100 subtasks repeated at several (4) nodes <= 1 s, with
   the ratio to the naive Alg. 3.1 (every candidate re-evaluated on the whole graph);
 - exact optimum: K = 40 unique subtasks on 1,000 nodes <= 0.1 s; K = 24 repeated subtasks on 200 nodes
@@ -107,7 +108,7 @@ def bench_engine_and_load() -> list[dict]:
     size = path.stat().st_size
     out = subprocess.run([sys.executable, "-c", _LOAD_CHILD, str(path)], capture_output=True, text=True, check=True)
     load_s, rss = (float(x) for x in out.stdout.split())
-    rows = [_row(f"load JSON {BIG:,} nodes ({size / 1e6:.0f} MB)", load_s, "<= 10 s, <= 4 GB", None, None,
+    rows = [_row(f"load JSON {BIG:,} nodes ({size / 1e6:.0f} MB)", load_s, "<= 5 s, <= 4 GB", None, None,
                  f"peak RSS {rss / 2**30:.2f} GB (child process, one run)")]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

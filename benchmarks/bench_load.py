@@ -14,7 +14,7 @@ reader's first use included, as ``vaplan check FILE`` feels it) and reports its 
 of the JSON rows is the standard library's ``json.loads`` of the same bytes (a parse that checks
 nothing and builds Python objects), of the npz row the JSON load of the same task, each in the same
 run; the npz rows also check that the task read gives the same E(start) as the JSON file (plan: no
-subtask switched). YAML (out of scope at this size) is timed at 20,000 nodes. ``VAPLAN_BENCH_NODES``
+subtask switched). YAML (out of scope at this size) is timed at 10,000 nodes. ``VAPLAN_BENCH_NODES``
 shrinks the graphs for a quick run; generated files are cached in ``bench-results/`` (gitignored).
 """
 
@@ -124,12 +124,14 @@ def bench_big_files() -> list[dict]:
 
 
 def bench_yaml() -> list[dict]:
-    """YAML at 20,000 nodes (the big-file readers are JSON and npz), against the same task as JSON."""
+    """YAML at 10,000 nodes (the big-file readers are JSON and npz; a YAML file is refused past
+    :data:`vaplan.model.MAX_YAML_EVENTS` parser events, ~15,000 nodes of this graph), against the same
+    task as JSON."""
     import vaplan
     from vaplan.model import write_task
     from vaplan.testing import write_layered_json
 
-    n = min(20_000, BIG)
+    n = min(10_000, BIG)
     CACHE.mkdir(exist_ok=True)
     src = CACHE / f"layered_{n}.json"
     if not src.exists():
