@@ -9,10 +9,10 @@ Counting rules (``attribution``):
     trial: its time is added to that execution's cost, so ``p`` is the probability that a *visit*
     eventually succeeds. With ``retry_as_failure`` every row is an execution and a retry is a failed
     one, so ``p`` is the per-*attempt* success probability and ``cost`` the mean attempt time.
-``thesis`` (sections 5.2 and 6.2 as published: "a failure instance is recorded for all modules",
-"applies an error count to all modules used up to the time of the fault"; a manual re-try is "a
-failure state for that specific subtask module")
-    Every row is an execution; a ``retry`` is a failed execution of that module; a ``fault`` is a
+``thesis`` (sections 5.2 and 6.2 as published)
+    "A failure instance is recorded for all modules", "applies an error count to all modules used
+    up to the time of the fault"; a manual re-try is "a failure state for that specific subtask
+    module". Every row is an execution; a ``retry`` is a failed execution of that module; a ``fault`` is a
     failed execution where it happened and charges every *module* (an ``autonomous`` or ``manual``
     execution; fixed steps are not modules) run before it in the same trial with a failure too. A
     trial that goes on after a fault (a restart) and faults again charges the modules of the new
