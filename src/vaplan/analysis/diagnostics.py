@@ -294,7 +294,7 @@ def diagnostics(task: Task, *, operators: Mapping[str, Task] | None = None, stor
     >>> from vaplan.analysis.diagnostics import diagnostics
     >>> d = diagnostics(vaplan.load_task(pathlib.Path(vaplan.__file__).parent / "examples" / "disinfection.yaml"))
     >>> d.order[0], d.verdict in ("monotone", "holds", "fails")
-    ('P6', True)
+    ('P1', True)
     """
     if spread not in SPREADS:
         raise InputError(f"spread must be one of {', '.join(SPREADS)}, got {spread!r}", place="--spread")

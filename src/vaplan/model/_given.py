@@ -33,7 +33,7 @@ def given_parameters(path: str | os.PathLike) -> frozenset[str]:
     >>> f = pathlib.Path(vaplan.__file__).parent / "examples" / "disinfection.yaml"
     >>> task = vaplan.load_task(f)
     >>> sorted(p for p, _ in task.parameters() if p not in given_parameters(f))[:1]
-    ['nodes.S.fixed.next[0].cost']
+    ['nodes.S.fixed.failure_cost']
     """
     doc = _plain(read_document(path, source=os.fspath(path)))
     out: set[str] = set()

@@ -1,6 +1,6 @@
 """A boosted cascade of Haar-like features (Viola-Jones) for the door handle: the thesis' P1
 method (section 4.1.7, "a Haar cascade classifier to perform single-item target tracking"), in
-numpy (OpenCV 5 has no ``CascadeClassifier``).
+numpy (the OpenCV wheels ship no cascade trainer; OpenCV 5 has no ``CascadeClassifier``).
 
 - :func:`integral`: the integral image (a zero row and column in front), so any rectangle's
   sum is four look-ups.
