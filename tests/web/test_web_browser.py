@@ -330,21 +330,24 @@ def test_trials_input_stays_inside_its_card(browser, seven):
                                                         (0, "vap+", "VAP+: ladder level (Alg. 3.1)")])
 def test_policy_selector_names_the_policy_as_the_status_does(browser, seven, index, policy, label):
     console, url, ids = seven
+    assert console.run.wait(20)  # no run of an earlier test still ending (its state would show)
     page, errors = _plan(browser, url, ids[index])
     page.click("a[data-page='run']")
     page.wait_for_function(f"document.querySelector(\"#run-policy-kind option[value='vap']\").textContent === {label!r}")
     page.click("#btn-start")
-    page.wait_for_function("document.getElementById('run-policy').textContent !== '–'")
+    page.wait_for_function(f"document.getElementById('run-policy').textContent === {label!r}")
     assert console.run.snapshot()["policy"] == policy
     assert page.inner_text("#run-policy") == label and page.is_disabled("#run-task")
     page.click("#btn-stop")
     page.wait_for_selector("#mode-indicator[data-mode='idle']", timeout=20000)
+    assert console.run.wait(20)
     assert not errors
     page.close()
 
 
 def test_a_level_far_above_the_best_warns(browser, seven):
     console, url, ids = seven
+    assert console.run.wait(20)  # no run of an earlier test still ending (the Run page would follow it)
     page, errors = _plan(browser, url, ids[3])
     page.click("a[data-page='run']")
     costs = [lv.expected_cost for lv in vaplan.vap(console.tasks[ids[3]].task).levels]
@@ -375,6 +378,7 @@ def test_a_level_far_above_the_best_warns(browser, seven):
     page.wait_for_selector(f"#al-warn.caution[data-level='{dt}']")
     page.click("#btn-stop")
     page.wait_for_selector("#mode-indicator[data-mode='idle']", timeout=20000)
+    assert console.run.wait(20)
     assert not errors
     page.close()
 
