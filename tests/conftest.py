@@ -5,15 +5,22 @@ Helpers for tests live in ``tests/support`` (``from support import require_modul
 
 from __future__ import annotations
 
+import os
 import pathlib
 
 import pytest
+from hypothesis import settings
 
 import vaplan.sim  # noqa: F401 - sets MUJOCO_GL (offscreen rendering) before any test imports MuJoCo
 from support import require
 from support.postgres import ServerError, postgres_server
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
+
+# ``HYPOTHESIS_PROFILE=ci`` (what .ci/run sets): the same examples on every run, so a red CI is
+# reproducible; the default profile draws new examples each run.
+settings.register_profile("ci", derandomize=True, print_blob=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
 
 
 @pytest.fixture(scope="session")

@@ -124,3 +124,37 @@ def test_a_loop_no_plan_leaves_is_refused_by_name():
         task = vaplan.loads_task(stuck, source="t.yaml")
     with pytest.raises(TaskFormatError, match=r"^t.yaml: nodes.c: a loop that no plan ever leaves .*: c, d$"):
         refuse_never_ending_loops(task, source="t.yaml")
+
+
+ROUNDING = """
+name: rounding
+start: n0
+subtasks: {s0: pick}
+nodes:
+  n0: {subtask: s0, autonomous: {cost: 18.5, next: [{to: n1, p: 0.621882}], failure_cost: 21.4, failure_to: n0},
+       manual: {cost: 1.0, next: [{to: n0, p: 0.927376}, {to: n0, p: 0.058178}, {to: n0, p: 0.014446}],
+                failure_cost: 32.8}}
+  n1: {goal: true}
+"""
+
+
+def test_probabilities_summing_to_one_in_decimal_are_not_a_failure():
+    # 0.927376 + 0.058178 + 0.014446 is 1 - 1.1e-16 in binary: that rounding is no way out of the loop
+    task = vaplan.loads_task(ROUNDING)
+    assert task.nodes["n0"].modes["manual"].groups[0].failure_probability == 0.0
+    assert [(t.modes, t.loop) for t in trapping_loops(task)] == [((("s0", "manual"),), ("n0",))]
+    assert not vaplan.expected_cost(task, []).finishes
+    auto = vaplan.expected_cost(task, ["s0"])
+    assert auto.finishes and auto.expected_cost == pytest.approx(18.5 / 0.621882 + 21.4 * (1 - 0.621882) / 0.621882)
+
+
+def test_a_rounding_self_loop_group_is_passed_over_for_the_group_that_leaves():
+    grouped = ROUNDING.replace(
+        "manual: {cost: 1.0, next: [{to: n0, p: 0.927376}, {to: n0, p: 0.058178}, {to: n0, p: 0.014446}],\n"
+        "                failure_cost: 32.8}",
+        "manual: {cost: 1.0, groups: [{next: [{to: n0, p: 0.927376}, {to: n0, p: 0.058178}, {to: n0, p: 0.014446}],"
+        " failure_cost: 32.8}, {next: [{to: n1, p: 0.5}], failure_cost: 2}]}")
+    task = vaplan.loads_task(grouped)
+    assert trapping_loops(task) == []
+    got = vaplan.expected_cost(task, [])
+    assert got.finishes and got.expected_cost == pytest.approx(1.0 + 0.5 * 2)

@@ -22,6 +22,7 @@ from vaplan.engine._kernels import (
     relaxed_nodes,
     ties,
 )
+from vaplan.model._task import PROB_TOL
 
 
 @kernel
@@ -362,4 +363,5 @@ def group_constants(out_p_s, out_cost_s, group_fail_s, group_o0, fail_out, out):
                 if o != fo:
                     psum += out_p_s[s, o]
                     c += out_p_s[s, o] * out_cost_s[s, o]
-            out[s, g] = c + max(0.0, 1.0 - psum) * group_fail_s[s, g]
+            miss = 1.0 - psum
+            out[s, g] = c + (miss if miss > PROB_TOL else 0.0) * group_fail_s[s, g]

@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 
 from vaplan.model import AUTONOMOUS, MANUAL, Task
+from vaplan.model._task import missing_mass
 
 if TYPE_CHECKING:
     from vaplan.engine._ssp import LoopStructure
@@ -249,7 +250,7 @@ class _FlatModes:
             self.out_p.append(o.p)
             psum += o.p
             const += o.p * o.cost
-        fail = max(0.0, 1.0 - psum)
+        fail = missing_mass(psum)
         const += fail * g.failure_cost
         if g.failure_to is None:
             self.fail_out.append(-1)

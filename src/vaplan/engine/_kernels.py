@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from vaplan.engine._jit import array_work, kernel
+from vaplan.model._task import PROB_TOL
 
 #: The relative tolerance within which two costs tie (:func:`ties`).
 REL_TIE = 1e-9
@@ -606,7 +607,7 @@ def compile_arrays(order, node_m0, node_auto, node_man, node_sub, sw_pos, mode_c
                     psum += p
                     const += p * out_cost[o]
                 miss = 1.0 - psum
-                if miss < 0.0:
+                if miss <= PROB_TOL:
                     miss = 0.0
                 const += miss * group_fc[g]
                 c_group_const[ng] = const

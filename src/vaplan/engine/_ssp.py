@@ -36,6 +36,7 @@ from vaplan.engine._compiled import CompiledTask
 from vaplan.engine._jit import kernel
 from vaplan.engine._kernels import ties
 from vaplan.errors import PlanError
+from vaplan.model._task import PROB_TOL
 
 __all__ = ["evaluate", "evaluate_full", "relaxed", "proper_set", "solve_chain", "loop_structure", "LoopStructure",
            "DENSE_MAX", "F_MAX"]
@@ -91,7 +92,8 @@ def _abort_mass(g, group_o0, out_p, fail_out):
     s = 0.0
     for o in range(group_o0[g], group_o0[g + 1]):
         s += out_p[o]
-    return max(0.0, 1.0 - s)
+    m = 1.0 - s
+    return m if m > PROB_TOL else 0.0
 
 
 # -- the loop structure ----------------------------------------------------------------------------
@@ -447,7 +449,7 @@ def chain_ends(st, modes, gsel, group_o0, out_to, out_p, fail_out, ce):
                         psum += p
                         if ce[out_to[o]] == 1:
                             hit = True
-                if hit or (fail_out[g] < 0 and psum < 1.0):
+                if hit or (fail_out[g] < 0 and 1.0 - psum > PROB_TOL):
                     ce[v] = 1
                     changed = True
                 else:

@@ -65,7 +65,7 @@ def _actions(task: Task, auto: set[str]) -> dict[str, list[tuple[float, dict[str
             trans: dict[str, float] = {}
             for o in g.outcomes:
                 trans[o.to] = trans.get(o.to, 0.0) + o.p
-            fail = max(0.0, 1.0 - sum(o.p for o in g.outcomes))
+            fail = g.failure_probability
             cost = mode.cost + sum(o.p * o.cost for o in g.outcomes) + fail * g.failure_cost
             abort = fail
             if g.failure_to is not None and fail > 0.0:
@@ -229,8 +229,7 @@ def reference_expected_costs(task: Task, autonomous: Iterable[str] = ()) -> dict
         else:
             options = []
             for g in mode.groups:
-                success = sum(o.p for o in g.outcomes)
-                fail = max(0.0, 1.0 - success)
+                fail = g.failure_probability
                 after = E(g.failure_to) if g.failure_to is not None else 0.0
                 options.append(sum(o.p * (o.cost + E(o.to)) for o in g.outcomes) + fail * (g.failure_cost + after))
             value = mode.cost + min(options)

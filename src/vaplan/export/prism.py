@@ -28,6 +28,7 @@ from collections.abc import Iterable
 from vaplan._checks import check_choice
 from vaplan.engine import chosen_groups
 from vaplan.model import Task
+from vaplan.model._task import missing_mass
 
 __all__ = ["to_prism", "prism_property"]
 
@@ -126,9 +127,12 @@ def to_prism(task: Task, autonomous: Iterable[str] = (), *, groups: str = "all")
             if total > 1.0:
                 probs = {k: v / total for k, v in probs.items()}
                 total = 1.0
-            if 1.0 - total > 0.0:
+            miss = missing_mass(total)
+            if miss > 0.0:
                 dest = fail if g.failure_to is None else idx[g.failure_to]
-                probs[dest] = probs.get(dest, 0.0) + (1.0 - total)
+                probs[dest] = probs.get(dest, 0.0) + miss
+            elif total < 1.0:  # rounding short of 1 (no failure): the exact distribution
+                probs = {k: v / total for k, v in probs.items()}
             upd = " + ".join(f"{_num(p)} : (s'={t})" for t, p in probs.items())
             action = f"n{i}g{gi}"
             mark = " // followed" if mdp and len(mode.groups) > 1 and gi == chosen else ""

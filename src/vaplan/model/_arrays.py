@@ -20,7 +20,18 @@ from typing import Any
 
 import numpy as np
 
-from vaplan.model._task import AUTONOMOUS, EMPTY, FIXED, MANUAL, Group, Mode, Node, Outcome, Task
+from vaplan.model._task import (
+    AUTONOMOUS,
+    EMPTY,
+    FIXED,
+    MANUAL,
+    PROB_TOL,
+    Group,
+    Mode,
+    Node,
+    Outcome,
+    Task,
+)
 
 __all__ = ["TaskArrays", "FastArrays", "EvalIndex", "LazyNodes", "arrays_of", "check_values", "build_task",
            "GOAL", "FIXED_STEP", "ASSIGNABLE"]
@@ -205,7 +216,8 @@ def check_values(a: TaskArrays, prob_tol: float) -> tuple[str, str] | None:
     if bad.any():
         g = int(np.flatnonzero(bad)[0])
         return _group_place(a, g) + ".next", f"probabilities sum to {float(psum[g]):.12g}, over 1"
-    a.group_fail = np.maximum(0.0, 1.0 - psum)
+    miss = 1.0 - psum
+    a.group_fail = np.where(miss > PROB_TOL, miss, 0.0)
     return None
 
 

@@ -26,6 +26,20 @@ FIXED = "fixed"
 
 EMPTY: Mapping[str, Any] = MappingProxyType({})
 
+#: How far a group's probabilities may sum over 1, and the missing mass that counts as none:
+#: ``p`` that sum to 1 in decimal may sum to ``1 - 1.1e-16`` in binary, which is not a failure.
+PROB_TOL = 1e-9
+
+
+def missing_mass(psum: float) -> float:
+    """A group's failure mass ``1 - sum(p)``: ``0`` when it is at most :data:`PROB_TOL` (rounding).
+
+    >>> missing_mass(0.355647 + 0.361069 + 0.283284), missing_mass(0.9)
+    (0.0, 0.09999999999999998)
+    """
+    m = 1.0 - psum
+    return m if m > PROB_TOL else 0.0
+
 
 def _empty() -> Mapping[str, Any]:
     return EMPTY
@@ -60,7 +74,8 @@ class Outcome:
 
 @dataclass(frozen=True, slots=True)
 class Group:
-    """An outcome group: outcomes whose missing mass ``1 - sum(p)`` fails at ``failure_cost``.
+    """An outcome group: outcomes whose missing mass ``1 - sum(p)`` fails at ``failure_cost``
+    (a mass of at most :data:`PROB_TOL` is rounding, not a failure).
 
     Without ``failure_to`` a failure ends the task (an abort that costs ``failure_cost``); with it,
     the failure mass pays ``failure_cost`` (the recovery itself) and then continues at the node
@@ -89,7 +104,7 @@ class Group:
 
     @property
     def failure_probability(self) -> float:
-        return max(0.0, 1.0 - sum(o.p for o in self.outcomes))
+        return missing_mass(sum(o.p for o in self.outcomes))
 
 
 @dataclass(frozen=True, slots=True)

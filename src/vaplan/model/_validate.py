@@ -21,12 +21,11 @@ from typing import Any, NoReturn
 from vaplan._checks import did_you_mean
 from vaplan.errors import TaskFormatError, VaplanWarning
 from vaplan.model._read import Dup, NonFinite, Raw
-from vaplan.model._task import AUTONOMOUS, FIXED, MANUAL, Group, Mode, Node, Outcome, Task
+from vaplan.model._task import AUTONOMOUS, FIXED, MANUAL, PROB_TOL, Group, Mode, Node, Outcome, Task
 
 __all__ = ["SCHEMA", "ANNOTATIONS", "FORMAT", "PROB_TOL", "validate"]
 
 FORMAT = "vaplan/1"
-PROB_TOL = 1e-9
 
 #: Keys each object may carry (besides annotations).
 SCHEMA: dict[str, tuple[str, ...]] = {
