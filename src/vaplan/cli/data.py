@@ -282,7 +282,7 @@ def _check_plausible(skeleton, fitted, attribution: str, events=None) -> None:
         return
     ended = ""
     if events is not None and events.num_rows:
-        from vaplan.data.schema import RECOVERY
+        from vaplan.model import RECOVERY
 
         last: dict[str, str] = {}  # each trial's last execution (recovery rows are not executions)
         cols = (events.column(c).to_pylist() for c in ("trial_id", "mode", "result"))

@@ -23,8 +23,8 @@ import numpy as np
 
 from vaplan._checks import clamp_probability
 from vaplan._text import plural
-from vaplan.data.schema import HOLD, RECOVERY
 from vaplan.errors import InputError, VaplanWarning, require
+from vaplan.model import HOLD, RECOVERY
 
 __all__ = ["LevelComparison", "CompareResult", "compare", "trial_costs", "plot_compare"]
 

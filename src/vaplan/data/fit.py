@@ -50,8 +50,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from vaplan._text import plural
-from vaplan.data.schema import HOLD, MODES, RECOVERY
 from vaplan.errors import InputError, VaplanWarning, require
+from vaplan.model import HOLD, RECOVERY, ROW_MODES
 
 if TYPE_CHECKING:  # pragma: no cover
     from vaplan.model import Task
@@ -276,14 +276,14 @@ def fit(
     rng = np.random.default_rng(seed)
     if N:
         node = _codes(events.column("node"), node_ids)
-        mode = _codes(events.column("mode"), MODES)
+        mode = _codes(events.column("mode"), ROW_MODES)
         res = _codes(events.column("result"), ("success", "retry", "fault"))
         nxt = _codes(events.column("next_node"), node_ids)
         trial = np.asarray(pc.dictionary_encode(events.column("trial_id")).combine_chunks().indices).astype(np.int64)
         start = np.asarray(pc.fill_null(events.column("start"), 0.0))
         dur = np.asarray(pc.fill_null(events.column("end"), 0.0)) - start
         order = np.lexsort((np.arange(N), start, trial))
-        order = order[mode[order] != MODES.index(HOLD)]  # time held is not module time
+        order = order[mode[order] != ROW_MODES.index(HOLD)]  # time held is not module time
         node, mode, res, nxt, trial, dur = (a[order] for a in (node, mode, res, nxt, trial, dur))
         unknown = int((node < 0).sum())
         if unknown:
@@ -291,7 +291,7 @@ def fit(
     else:
         node = mode = res = nxt = trial = np.zeros(0, dtype=np.int64)
         dur = np.zeros(0)
-    REC = MODES.index(RECOVERY)
+    REC = ROW_MODES.index(RECOVERY)
     is_rec = mode == REC
     pos = np.arange(len(node))
     # recovery rows: attach to the last non-recovery row before them in the same trial
@@ -302,7 +302,7 @@ def fit(
     okrec[okrec] &= (trial[prev[okrec]] == trial[rec_idx[okrec]]) & (res[prev[okrec]] == 2) & (node[prev[okrec]] == node[rec_idx[okrec]])
     if len(rec_idx) and (~okrec).any():
         notes.append(f"{plural(int((~okrec).sum()), 'recovery row')} not following a fault at their node; ignored")
-    rec_key = np.where(okrec, node[prev.clip(0)] * len(MODES) + mode[prev.clip(0)], -1) if len(rec_idx) else rec_idx
+    rec_key = np.where(okrec, node[prev.clip(0)] * len(ROW_MODES) + mode[prev.clip(0)], -1) if len(rec_idx) else rec_idx
     rec_dur = dur[rec_idx]
 
     ex = ~is_rec & (node >= 0)
@@ -329,7 +329,7 @@ def fit(
         weight = (~folded).astype(float)
     elif attribution == "thesis" and M:
         fail = fail | _charged_by_faults(trial, mode, res)
-    key = node * len(MODES) + mode
+    key = node * len(ROW_MODES) + mode
     fitted_modes: list[ModeFit] = []
     new_nodes = dict(task.nodes)
     thin: list[str] = []
@@ -340,7 +340,7 @@ def fit(
         ni = node_ids.index(nid)
         new_modes = dict(nd.modes)
         for mname, md in nd.modes.items():
-            kk = ni * len(MODES) + MODES.index(mname)
+            kk = ni * len(ROW_MODES) + ROW_MODES.index(mname)
             sel = (key == kk) & (weight > 0)
             n = int(sel.sum())
             rsel = rec_key == kk
@@ -450,14 +450,14 @@ def fit(
 def _charged_by_faults(trial: np.ndarray, mode: np.ndarray, res: np.ndarray) -> np.ndarray:
     """The executions the thesis' counting charges with a later fault: every module (autonomous or
     manual execution) run before a fault of the same trial (rows in trial order, codes of
-    :data:`MODES` and ``success, retry, fault``). A trial that restarts after a fault and faults
+    :data:`~vaplan.model.ROW_MODES` and ``success, retry, fault``). A trial that restarts after a fault and faults
     again charges the modules of its new pass too, so a module is charged when any fault of its
     trial comes after it: when it is before the trial's *last* fault."""
     M = len(trial)
     pos = np.arange(M)
     last_fault = np.full(int(trial.max()) + 1, -1)
     np.maximum.at(last_fault, trial, np.where(res == 2, pos, -1))
-    module = (mode == MODES.index("autonomous")) | (mode == MODES.index("manual"))
+    module = (mode == ROW_MODES.index("autonomous")) | (mode == ROW_MODES.index("manual"))
     return module & (pos <= last_fault[trial])
 
 

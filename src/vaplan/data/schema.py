@@ -30,6 +30,7 @@ import numpy as np
 
 from vaplan._checks import did_you_mean, short
 from vaplan.errors import require
+from vaplan.model import HOLD, NOT_EXECUTIONS, RECOVERY, ROW_MODES
 
 __all__ = [
     "COLUMNS",
@@ -54,13 +55,9 @@ REQUIRED: tuple[str, ...] = (
 OPTIONAL: tuple[str, ...] = ("level", "plan", "features")
 COLUMNS: tuple[str, ...] = REQUIRED + OPTIONAL
 
-RECOVERY = "recovery"
-#: A hold row: the robot held still (operator hold, a dropped console) at ``node`` from ``start`` to
-#: ``end``. Not module time: fitting and measured costs leave hold rows out.
-HOLD = "hold"
-MODES: tuple[str, ...] = ("autonomous", "manual", "fixed", RECOVERY, HOLD)
-#: Modes whose rows are not executions of a module (no ``next_node``; never counted as one).
-NOT_EXECUTIONS: tuple[str, ...] = (RECOVERY, HOLD)
+#: The modes a row may have (:data:`vaplan.model.ROW_MODES`, which owns them with
+#: :data:`~vaplan.model.RECOVERY`, :data:`~vaplan.model.HOLD` and :data:`~vaplan.model.NOT_EXECUTIONS`).
+MODES: tuple[str, ...] = ROW_MODES
 RESULTS: tuple[str, ...] = ("success", "retry", "fault")
 
 #: Columns that must be non-empty on every row (``next_node`` too, on a ``success``).

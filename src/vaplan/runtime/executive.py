@@ -47,10 +47,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from vaplan._checks import check_int
-from vaplan.data.schema import HOLD, RECOVERY
 from vaplan.engine import chosen_groups
 from vaplan.errors import PlanError
-from vaplan.model import MANUAL, Task
+from vaplan.model import HOLD, MANUAL, RECOVERY, Task
 from vaplan.runtime.journal import MemoryRecorder, Recorder
 from vaplan.runtime.operator import OperatorInterface
 from vaplan.runtime.outcomes import ABORTED, FAULT, RETRY_RESULT, SUCCESS, Fault, Retry, Success
