@@ -54,7 +54,7 @@ from vaplan.errors import InputError, VaplanWarning, require
 from vaplan.model import HOLD, RECOVERY, ROW_MODES
 
 if TYPE_CHECKING:  # pragma: no cover
-    from vaplan.model import Task
+    from vaplan.model import Group, Mode, Outcome, Task
 
 __all__ = ["ModeFit", "OutcomeFit", "FitResult", "fit", "fit_groups", "group_file_name", "ATTRIBUTIONS", "FIT_COLUMNS"]
 
@@ -265,71 +265,17 @@ def fit(
         ``.task`` is the fitted task (validated ``vaplan/1``) with annotations ``n``, ``p_ci``,
         ``cost_ci``, ``failure_cost_ci``, ``observed``, ``source`` and ``note``.
     """
-    pc = require("pyarrow.compute", "data")
     if attribution not in ATTRIBUTIONS:
         raise InputError(f"unknown attribution {attribution!r} (local or thesis)", place="--attribution")
     if not 0 < level < 1:
         raise InputError(f"credible level must be in (0, 1), got {level}")
     node_ids = list(task.nodes)
-    N = events.num_rows
     notes: list[str] = []
-    rng = np.random.default_rng(seed)
-    if N:
-        node = _codes(events.column("node"), node_ids)
-        mode = _codes(events.column("mode"), ROW_MODES)
-        res = _codes(events.column("result"), ("success", "retry", "fault"))
-        nxt = _codes(events.column("next_node"), node_ids)
-        trial = np.asarray(pc.dictionary_encode(events.column("trial_id")).combine_chunks().indices).astype(np.int64)
-        start = np.asarray(pc.fill_null(events.column("start"), 0.0))
-        dur = np.asarray(pc.fill_null(events.column("end"), 0.0)) - start
-        order = np.lexsort((np.arange(N), start, trial))
-        order = order[mode[order] != ROW_MODES.index(HOLD)]  # time held is not module time
-        node, mode, res, nxt, trial, dur = (a[order] for a in (node, mode, res, nxt, trial, dur))
-        unknown = int((node < 0).sum())
-        if unknown:
-            notes.append(f"{plural(unknown, 'event')} name{'s' if unknown == 1 else ''} nodes the skeleton does not have; ignored")
-    else:
-        node = mode = res = nxt = trial = np.zeros(0, dtype=np.int64)
-        dur = np.zeros(0)
-    REC = ROW_MODES.index(RECOVERY)
-    is_rec = mode == REC
-    pos = np.arange(len(node))
-    # recovery rows: attach to the last non-recovery row before them in the same trial
-    last_exec = np.maximum.accumulate(np.where(~is_rec, pos, -1)) if len(pos) else pos
-    rec_idx = np.flatnonzero(is_rec)
-    prev = last_exec[rec_idx] if len(rec_idx) else rec_idx
-    okrec = (prev >= 0)
-    okrec[okrec] &= (trial[prev[okrec]] == trial[rec_idx[okrec]]) & (res[prev[okrec]] == 2) & (node[prev[okrec]] == node[rec_idx[okrec]])
-    if len(rec_idx) and (~okrec).any():
-        notes.append(f"{plural(int((~okrec).sum()), 'recovery row')} not following a fault at their node; ignored")
-    rec_key = np.where(okrec, node[prev.clip(0)] * len(ROW_MODES) + mode[prev.clip(0)], -1) if len(rec_idx) else rec_idx
-    rec_dur = dur[rec_idx]
-
-    ex = ~is_rec & (node >= 0)
-    node, mode, res, nxt, trial, dur = (a[ex] for a in (node, mode, res, nxt, trial, dur))
-    M = len(node)
-    # where each execution's trial went next (-1: the trial ended there)
-    after = np.full(M, -1, dtype=np.int64)
-    if M > 1:
-        after[:-1] = np.where(trial[1:] == trial[:-1], node[1:], -1)
-    is_fault = res == 2
-    fail = res != 0  # retry or fault
-    cost_w = dur.copy()
-    weight = np.ones(M)  # rows that are executions
-    if attribution == "local" and not retry_as_failure and M:
-        same_next = np.zeros(M, dtype=bool)
-        same_next[:-1] = (trial[1:] == trial[:-1]) & (node[1:] == node[:-1]) & (mode[1:] == mode[:-1])
-        folded = (res == 1) & same_next  # a retry followed by its re-attempt
-        # chain ids: a row starts a new chain unless the previous row is a folded retry
-        starts = np.ones(M, dtype=bool)
-        starts[1:] = ~folded[:-1]
-        chain = np.cumsum(starts) - 1
-        chain_cost = np.bincount(chain, weights=dur)
-        cost_w = chain_cost[chain]
-        weight = (~folded).astype(float)
-    elif attribution == "thesis" and M:
-        fail = fail | _charged_by_faults(trial, mode, res)
-    key = node * len(ROW_MODES) + mode
+    rows = _decode(events, node_ids, notes)
+    executions, recoveries = _split_recoveries(rows, notes)
+    evidence = _evidence(executions, recoveries, node_ids, attribution, retry_as_failure)
+    estimate = _Estimate(level, n_boot, np.random.default_rng(seed), min_n,
+                         f"measured ({attribution}{', retry as failure' if retry_as_failure else ''})")
     fitted_modes: list[ModeFit] = []
     new_nodes = dict(task.nodes)
     thin: list[str] = []
@@ -337,105 +283,16 @@ def fit(
     for nid, nd in task.nodes.items():
         if nd.is_goal:
             continue
-        ni = node_ids.index(nid)
         new_modes = dict(nd.modes)
         for mname, md in nd.modes.items():
-            kk = ni * len(ROW_MODES) + ROW_MODES.index(mname)
-            sel = (key == kk) & (weight > 0)
-            n = int(sel.sum())
-            rsel = rec_key == kk
-            rec = rec_dur[rsel] if len(rec_idx) else np.zeros(0)
-            path = f"nodes.{nid}.{mname}"
-            if n == 0:
-                unobserved.append(path)
-                ann = dict(md.annotations)
-                ann.update(n=0, observed=False, source="skeleton (no executions in the data)")
-                new_modes[mname] = replace(md, annotations=MappingProxyType(ann))
-                fitted_modes.append(ModeFit(nid, mname, 0, False, md.cost, None, (), tuple(g.failure_cost for g in md.groups), (None,) * len(md.groups), 0))
-                continue
-            dest_counts = np.bincount(after[(key == kk) & is_fault] + 1, minlength=len(node_ids) + 1)
-            fto, dest_ann, dest_note = _destinations(dest_counts, node_ids, md.groups[0].failure_to, level)
-            costs = cost_w[sel]
-            cost = float(costs.mean())
-            cost_ci = _mean_ci(costs, level, n_boot, rng)
-            succ_next = nxt[sel & ~fail]
-            n_fail = n - len(succ_next)
-            counts = np.bincount(succ_next[succ_next >= 0], minlength=len(node_ids)).astype(float)
-            # a success to a target counts for the first group holding it; failures are shared
-            # among groups in proportion to their successes (all groups if none succeeded)
-            owner: dict[str, int] = {}
-            for gi, g in enumerate(md.groups):
-                for o in g.outcomes:
-                    owner.setdefault(o.to, gi)
-            gsucc = np.array([sum(counts[node_ids.index(o.to)] for o in g.outcomes if owner[o.to] == gi) for gi, g in enumerate(md.groups)])
-            share = gsucc / gsucc.sum() if gsucc.sum() > 0 else np.ones(len(md.groups))
-            new_groups = []
-            gfits: list[tuple[OutcomeFit, ...]] = []
-            fcosts: list[float] = []
-            fcis: list[tuple[float, float] | None] = []
-            for gi, g in enumerate(md.groups):
-                ng = gsucc[gi] + n_fail * share[gi]
-                ks = np.array([counts[node_ids.index(o.to)] if owner[o.to] == gi else 0.0 for o in g.outcomes])
-                if ng <= 0:
-                    new_groups.append(replace(g, annotations=MappingProxyType({**g.annotations, "note": "no executions attributed to this group; skeleton values kept"})))
-                    gfits.append(())
-                    fcosts.append(g.failure_cost)
-                    fcis.append(None)
-                    continue
-                ps = ks / ng
-                lo, hi = _beta_ci(ks, np.full(len(ks), ng), level)
-                ps = _floor_probs(ps)
-                outs = []
-                ofits = []
-                for o, p, k, a, b in zip(g.outcomes, ps, ks, lo, hi, strict=True):
-                    oann = {**o.annotations, "n": int(round(k)), "p_ci": [_r(a), _r(b)]}
-                    if k == 0:
-                        oann["note"] = f"never taken in {ng:g} executions; p set to {P_FLOOR:g} (the format needs p > 0)"
-                    outs.append(replace(o, p=float(p), annotations=MappingProxyType(oann)))
-                    ofits.append(OutcomeFit(o.to, float(k), float(p), (float(a), float(b))))
-                gann = dict(g.annotations)
-                if len(rec):
-                    fc = float(rec.mean())
-                    fci = _mean_ci(rec, level, n_boot, rng)
-                    gann.update({"failure_cost_ci": [_r(fci[0]), _r(fci[1])], "x-failure-cost": f"measured from {plural(len(rec), 'recovery row')}"})
-                else:
-                    fc, fci = g.failure_cost, None
-                    gann["x-failure-cost"] = "skeleton (no recovery rows)"
-                if md.grouped:
-                    gann["n"] = int(round(ng))
-                g_to = g.failure_to
-                if dest_ann:
-                    g_to = fto
-                    if md.grouped:  # a single-group mode keeps them on the mode (as the file writes them)
-                        gann["x-failure-destinations"] = dest_ann
-                        if dest_note:
-                            gann["note"] = f"{gann['note']}; {dest_note}" if gann.get("note") else dest_note
-                new_groups.append(replace(g, outcomes=tuple(outs), failure_cost=_r(fc, 3), failure_to=g_to,
-                                          annotations=MappingProxyType(gann)))
-                gfits.append(tuple(ofits))
-                fcosts.append(fc)
-                fcis.append(fci)
-            ann = dict(md.annotations)
-            ann.update(n=n, cost_ci=[_r(max(0.0, cost_ci[0]), 3), _r(cost_ci[1], 3)], observed=True,
-                       source=f"measured ({attribution}{', retry as failure' if retry_as_failure else ''})")
-            if n < min_n:
-                thin.append(f"{path} (n={n})")
-                ann["note"] = f"thin data: only {n} executions (< {min_n}); the estimates are rough"
-            if dest_ann and not md.grouped:
-                ann["x-failure-destinations"] = dest_ann
-                if dest_note:
-                    ann["note"] = f"{ann['note']}; {dest_note}" if ann.get("note") else dest_note
-            new_modes[mname] = replace(md, cost=_r(cost, 3), groups=tuple(new_groups), annotations=MappingProxyType(ann))
-            dests = {None if i == 0 else node_ids[i - 1]: int(k) for i, k in enumerate(dest_counts) if k > 0}
-            fitted_modes.append(ModeFit(nid, mname, n, True, cost, cost_ci, tuple(gfits), tuple(fcosts), tuple(fcis),
-                                        int(len(rec)), MappingProxyType(dests), fto if dests else md.groups[0].failure_to))
+            new_modes[mname], mode_fit = _fit_mode(nid, mname, md, evidence, estimate)
+            fitted_modes.append(mode_fit)
+            if not mode_fit.observed:
+                unobserved.append(mode_fit.path)
+            elif mode_fit.n < min_n:
+                thin.append(f"{mode_fit.path} (n={mode_fit.n})")
         new_nodes[nid] = replace(nd, modes=MappingProxyType(new_modes))
-    fitted = replace(task, nodes=MappingProxyType(new_nodes))
-    if label is not None:
-        fitted = replace(fitted, name=f"{task.name} ({label})")
-    from vaplan.model import parse_task, task_to_dict
-
-    fitted = parse_task(task_to_dict(fitted), source=task.source or "<fit>", warn=False)
+    fitted = _revalidated(replace(task, nodes=MappingProxyType(new_nodes)), task, label)
     where = f" [{label}]" if label else ""
     if unobserved:
         notes.append(f"{plural(len(unobserved), 'mode')} never observed, skeleton values kept{where}: {', '.join(unobserved)}")
@@ -444,7 +301,251 @@ def fit(
     if warn:
         for msg in notes:
             warnings.warn(msg, VaplanWarning, stacklevel=2)
-    return FitResult(fitted, tuple(fitted_modes), attribution, retry_as_failure, N, tuple(notes))
+    return FitResult(fitted, tuple(fitted_modes), attribution, retry_as_failure, events.num_rows, tuple(notes))
+
+
+@dataclass(frozen=True)
+class _Rows:
+    """Rows of a trial log as code arrays (node and next node: index in the skeleton, -1 unknown;
+    mode: index in :data:`~vaplan.model.ROW_MODES`; result: success 0, retry 1, fault 2; trial:
+    a number per trial id; dur: end - start)."""
+
+    node: np.ndarray
+    mode: np.ndarray
+    res: np.ndarray
+    nxt: np.ndarray
+    trial: np.ndarray
+    dur: np.ndarray
+
+    def take(self, sel: np.ndarray) -> _Rows:
+        return _Rows(*(a[sel] for a in (self.node, self.mode, self.res, self.nxt, self.trial, self.dur)))
+
+
+@dataclass(frozen=True)
+class _Recoveries:
+    """The recovery rows: per row, the key (``node * len(ROW_MODES) + mode``) of the faulted
+    execution it follows (-1: it follows none), and its duration."""
+
+    key: np.ndarray
+    dur: np.ndarray
+
+
+@dataclass(frozen=True)
+class _Evidence:
+    """The executions, counted by the attribution rule, and the recovery rows; an execution's key
+    is ``node * len(ROW_MODES) + mode``."""
+
+    node_ids: list[str]
+    key: np.ndarray
+    weight: np.ndarray  # 1 for a row that is an execution, 0 for a retry folded into the next one
+    fail: np.ndarray  # counted as a failed execution
+    is_fault: np.ndarray
+    cost: np.ndarray  # the time an execution stands for (its folded retries' time included)
+    nxt: np.ndarray
+    after: np.ndarray  # the node the trial ran next (-1: it ended there)
+    recoveries: _Recoveries
+
+
+@dataclass(frozen=True)
+class _Estimate:
+    """How the estimates are made: interval level, bootstrap size and generator, the thin-data
+    threshold, and the ``source`` annotation of a measured mode."""
+
+    level: float
+    n_boot: int
+    rng: np.random.Generator
+    min_n: int
+    source: str
+
+
+def _decode(events, node_ids: Sequence[str], notes: list[str]) -> _Rows:
+    """The rows of ``events`` as codes in trial order (then start time, then row order), hold rows
+    left out (time held is not module time); a note counts rows naming unknown nodes."""
+    pc = require("pyarrow.compute", "data")
+    N = events.num_rows
+    if not N:
+        empty = np.zeros(0, dtype=np.int64)
+        return _Rows(empty, empty, empty, empty, empty, np.zeros(0))
+    mode = _codes(events.column("mode"), ROW_MODES)
+    trial = np.asarray(pc.dictionary_encode(events.column("trial_id")).combine_chunks().indices).astype(np.int64)
+    start = np.asarray(pc.fill_null(events.column("start"), 0.0))
+    rows = _Rows(_codes(events.column("node"), node_ids), mode,
+                 _codes(events.column("result"), ("success", "retry", "fault")),
+                 _codes(events.column("next_node"), node_ids), trial,
+                 np.asarray(pc.fill_null(events.column("end"), 0.0)) - start)
+    order = np.lexsort((np.arange(N), start, trial))
+    rows = rows.take(order[mode[order] != ROW_MODES.index(HOLD)])
+    unknown = int((rows.node < 0).sum())
+    if unknown:
+        notes.append(f"{plural(unknown, 'event')} name{'s' if unknown == 1 else ''} nodes the skeleton does not have; ignored")
+    return rows
+
+
+def _split_recoveries(rows: _Rows, notes: list[str]) -> tuple[_Rows, _Recoveries]:
+    """The executions at known nodes, and the recovery rows, each attached to the last execution
+    before it when that is a fault at its node in its trial (a note counts the others, ignored)."""
+    is_rec = rows.mode == ROW_MODES.index(RECOVERY)
+    pos = np.arange(len(rows.node))
+    last_exec = np.maximum.accumulate(np.where(~is_rec, pos, -1)) if len(pos) else pos
+    rec_idx = np.flatnonzero(is_rec)
+    prev = last_exec[rec_idx] if len(rec_idx) else rec_idx
+    okrec = (prev >= 0)
+    okrec[okrec] &= ((rows.trial[prev[okrec]] == rows.trial[rec_idx[okrec]]) & (rows.res[prev[okrec]] == 2)
+                     & (rows.node[prev[okrec]] == rows.node[rec_idx[okrec]]))
+    if len(rec_idx) and (~okrec).any():
+        notes.append(f"{plural(int((~okrec).sum()), 'recovery row')} not following a fault at their node; ignored")
+    rec_key = (np.where(okrec, rows.node[prev.clip(0)] * len(ROW_MODES) + rows.mode[prev.clip(0)], -1)
+               if len(rec_idx) else rec_idx)
+    return rows.take(~is_rec & (rows.node >= 0)), _Recoveries(rec_key, rows.dur[rec_idx])
+
+
+def _evidence(ex: _Rows, recoveries: _Recoveries, node_ids: list[str], attribution: str,
+              retry_as_failure: bool) -> _Evidence:
+    """The executions counted by the attribution rule (see the module docstring): which count as
+    failed, the time each stands for, and which are executions at all."""
+    M = len(ex.node)
+    after = np.full(M, -1, dtype=np.int64)
+    if M > 1:
+        after[:-1] = np.where(ex.trial[1:] == ex.trial[:-1], ex.node[1:], -1)
+    fail = ex.res != 0  # retry or fault
+    cost = ex.dur.copy()
+    weight = np.ones(M)
+    if attribution == "local" and not retry_as_failure and M:
+        cost, weight = _fold_retries(ex)
+    elif attribution == "thesis" and M:
+        fail = fail | _charged_by_faults(ex.trial, ex.mode, ex.res)
+    return _Evidence(node_ids, ex.node * len(ROW_MODES) + ex.mode, weight, fail, ex.res == 2, cost, ex.nxt,
+                     after, recoveries)
+
+
+def _fold_retries(ex: _Rows) -> tuple[np.ndarray, np.ndarray]:
+    """Each retry folded into the attempt that follows it at the same node and mode in the same
+    trial: per row, the time of its chain of attempts, and its weight (0 for a folded retry)."""
+    M = len(ex.node)
+    same_next = np.zeros(M, dtype=bool)
+    same_next[:-1] = (ex.trial[1:] == ex.trial[:-1]) & (ex.node[1:] == ex.node[:-1]) & (ex.mode[1:] == ex.mode[:-1])
+    folded = (ex.res == 1) & same_next  # a retry followed by its re-attempt
+    # chain ids: a row starts a new chain unless the previous row is a folded retry
+    starts = np.ones(M, dtype=bool)
+    starts[1:] = ~folded[:-1]
+    chain = np.cumsum(starts) - 1
+    chain_cost = np.bincount(chain, weights=ex.dur)
+    return chain_cost[chain], (~folded).astype(float)
+
+
+def _fit_mode(nid: str, mname: str, md: Mode, ev: _Evidence, est: _Estimate) -> tuple[Mode, ModeFit]:
+    """One mode fitted from its executions: the new mode (annotated) and its :class:`ModeFit`; a
+    mode without executions keeps the skeleton's values."""
+    node_ids = ev.node_ids
+    kk = node_ids.index(nid) * len(ROW_MODES) + ROW_MODES.index(mname)
+    sel = (ev.key == kk) & (ev.weight > 0)
+    n = int(sel.sum())
+    rec = ev.recoveries.dur[ev.recoveries.key == kk] if len(ev.recoveries.key) else np.zeros(0)
+    if n == 0:
+        ann = dict(md.annotations)
+        ann.update(n=0, observed=False, source="skeleton (no executions in the data)")
+        return (replace(md, annotations=MappingProxyType(ann)),
+                ModeFit(nid, mname, 0, False, md.cost, None, (), tuple(g.failure_cost for g in md.groups),
+                        (None,) * len(md.groups), 0))
+    dest_counts = np.bincount(ev.after[(ev.key == kk) & ev.is_fault] + 1, minlength=len(node_ids) + 1)
+    fto, dest_ann, dest_note = _destinations(dest_counts, node_ids, md.groups[0].failure_to, est.level)
+    costs = ev.cost[sel]
+    cost = float(costs.mean())
+    cost_ci = _mean_ci(costs, est.level, est.n_boot, est.rng)
+    succ_next = ev.nxt[sel & ~ev.fail]
+    n_fail = n - len(succ_next)
+    counts = np.bincount(succ_next[succ_next >= 0], minlength=len(node_ids)).astype(float)
+    # a success to a target counts for the first group holding it; failures are shared
+    # among groups in proportion to their successes (all groups if none succeeded)
+    owner: dict[str, int] = {}
+    for gi, g in enumerate(md.groups):
+        for o in g.outcomes:
+            owner.setdefault(o.to, gi)
+    gsucc = np.array([sum(counts[node_ids.index(o.to)] for o in g.outcomes if owner[o.to] == gi) for gi, g in enumerate(md.groups)])
+    share = gsucc / gsucc.sum() if gsucc.sum() > 0 else np.ones(len(md.groups))
+    new_groups = []
+    gfits: list[tuple[OutcomeFit, ...]] = []
+    fcosts: list[float] = []
+    fcis: list[tuple[float, float] | None] = []
+    for gi, g in enumerate(md.groups):
+        attributed = gsucc[gi] + n_fail * share[gi]
+        successes = np.array([counts[node_ids.index(o.to)] if owner[o.to] == gi else 0.0 for o in g.outcomes])
+        if attributed <= 0:
+            new_groups.append(replace(g, annotations=MappingProxyType({**g.annotations, "note": "no executions attributed to this group; skeleton values kept"})))
+            gfits.append(())
+            fcosts.append(g.failure_cost)
+            fcis.append(None)
+            continue
+        outcomes, ofits = _fit_outcomes(g, successes, attributed, est.level)
+        group_ann = dict(g.annotations)
+        fc, fc_ci = _failure_cost(g, rec, est, group_ann)
+        if md.grouped:
+            group_ann["n"] = int(round(attributed))
+        g_to = g.failure_to
+        if dest_ann:
+            g_to = fto
+            if md.grouped:  # a single-group mode keeps them on the mode (as the file writes them)
+                _annotate_destinations(group_ann, dest_ann, dest_note)
+        new_groups.append(replace(g, outcomes=outcomes, failure_cost=_r(fc, 3), failure_to=g_to,
+                                  annotations=MappingProxyType(group_ann)))
+        gfits.append(ofits)
+        fcosts.append(fc)
+        fcis.append(fc_ci)
+    ann = dict(md.annotations)
+    ann.update(n=n, cost_ci=[_r(max(0.0, cost_ci[0]), 3), _r(cost_ci[1], 3)], observed=True, source=est.source)
+    if n < est.min_n:
+        ann["note"] = f"thin data: only {n} executions (< {est.min_n}); the estimates are rough"
+    if dest_ann and not md.grouped:
+        _annotate_destinations(ann, dest_ann, dest_note)
+    dests = {None if i == 0 else node_ids[i - 1]: int(k) for i, k in enumerate(dest_counts) if k > 0}
+    return (replace(md, cost=_r(cost, 3), groups=tuple(new_groups), annotations=MappingProxyType(ann)),
+            ModeFit(nid, mname, n, True, cost, cost_ci, tuple(gfits), tuple(fcosts), tuple(fcis),
+                    int(len(rec)), MappingProxyType(dests), fto if dests else md.groups[0].failure_to))
+
+
+def _fit_outcomes(g: Group, successes: np.ndarray, attributed: float,
+                  level: float) -> tuple[tuple[Outcome, ...], tuple[OutcomeFit, ...]]:
+    """A group's outcomes with ``p`` = successes / attributed executions (floored, Beta intervals
+    and counts as annotations), and their :class:`OutcomeFit`."""
+    lo, hi = _beta_ci(successes, np.full(len(successes), attributed), level)
+    ps = _floor_probs(successes / attributed)
+    outs = []
+    ofits = []
+    for o, p, k, a, b in zip(g.outcomes, ps, successes, lo, hi, strict=True):
+        out_ann = {**o.annotations, "n": int(round(k)), "p_ci": [_r(a), _r(b)]}
+        if k == 0:
+            out_ann["note"] = f"never taken in {attributed:g} executions; p set to {P_FLOOR:g} (the format needs p > 0)"
+        outs.append(replace(o, p=float(p), annotations=MappingProxyType(out_ann)))
+        ofits.append(OutcomeFit(o.to, float(k), float(p), (float(a), float(b))))
+    return tuple(outs), tuple(ofits)
+
+
+def _failure_cost(g: Group, rec: np.ndarray, est: _Estimate, ann: dict) -> tuple[float, tuple[float, float] | None]:
+    """A group's failure cost: the mean of its recovery rows with a bootstrap interval, else the
+    skeleton's; ``ann`` gets the interval and where the value came from."""
+    if not len(rec):
+        ann["x-failure-cost"] = "skeleton (no recovery rows)"
+        return g.failure_cost, None
+    ci = _mean_ci(rec, est.level, est.n_boot, est.rng)
+    ann.update({"failure_cost_ci": [_r(ci[0]), _r(ci[1])], "x-failure-cost": f"measured from {plural(len(rec), 'recovery row')}"})
+    return float(rec.mean()), ci
+
+
+def _annotate_destinations(ann: dict, destinations: dict, note: str | None) -> None:
+    """``ann`` gets the ``x-failure-destinations`` annotation, and the note appended to its own."""
+    ann["x-failure-destinations"] = destinations
+    if note:
+        ann["note"] = f"{ann['note']}; {note}" if ann.get("note") else note
+
+
+def _revalidated(fitted: Task, skeleton: Task, label: str | None) -> Task:
+    """The fitted task named after its group's label, re-read as ``vaplan/1`` (checked, with the
+    skeleton's source)."""
+    from vaplan.model import parse_task, task_to_dict
+
+    if label is not None:
+        fitted = replace(fitted, name=f"{skeleton.name} ({label})")
+    return parse_task(task_to_dict(fitted), source=skeleton.source or "<fit>", warn=False)
 
 
 def _charged_by_faults(trial: np.ndarray, mode: np.ndarray, res: np.ndarray) -> np.ndarray:
