@@ -21,16 +21,19 @@ its own task file (e.g. a low performer's manual values, thesis Table 5.3).
 
 from __future__ import annotations
 
+import bisect
 import itertools
-from collections.abc import Mapping, Sequence
+import random
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from vaplan._checks import check_int, check_number
-from vaplan.data.schema import RECOVERY, arrow_schema
+from vaplan.data.schema import arrow_schema
 from vaplan.errors import InputError, require
+from vaplan.model import RECOVERY
 
 if TYPE_CHECKING:
     from vaplan.model import Task
@@ -135,78 +138,16 @@ def synth(
         raise InputError("retry_rate must be a number in [0, 1), got 1")
     cv = check_number(cv, "cv", low=0)
     rng = np.random.default_rng(seed)
-    names = list(operator_names) if operator_names else [f"op{j + 1}" for j in range(operators)]
-    if len(names) < operators:
-        names += [f"op{j + 1}" for j in range(len(names), operators)]
-    names = names[:operators]
+    names = _operator_names(operator_names, operators)
     skill = np.exp(rng.normal(0.0, skill_sd, operators)) if skill_sd > 0 else np.ones(operators)
     tasks = {nm: (operator_tasks or {}).get(nm, task) for nm in names}
     prefix = trial_prefix if trial_prefix is not None else f"s{seed}-"
-
-    sw = task.switchable
-    ladder = None
-    plans: list[SynthPlan] | None = None
-    if plan is not None:
-        bad = [s for s in plan if s not in task.subtasks]
-        if bad:
-            raise InputError(f"plan names unknown subtask(s): {', '.join(bad)}")
-        a = frozenset(plan)
-        from vaplan.planners import levels as ladder_of
-
-        lv = next((x.level for x in ladder_of(task).levels if frozenset(x.autonomous) == a & set(sw)), None)
-        plans = [SynthPlan(a, lv)]
-    elif levels is not None:
-        from vaplan.planners import levels as ladder_of
-
-        ladder = ladder_of(task).levels
-        want: list[Any] = [x.level for x in ladder] if levels == "all" else list(levels)
-        by = {x.level: x for x in ladder}
-        for w in want:
-            if w not in by:
-                raise InputError(f"no autonomy level {w} (levels 0..{len(ladder) - 1})")
-        plans = [SynthPlan(frozenset(by[w].autonomous), w) for w in want]
-    import bisect
-    import random
-
-    prng = random.Random(seed)
-    shape = 1.0 / cv**2 if cv > 0 else None
-    gamma, uniform = prng.gammavariate, prng.random
-
-    def dur(mean: float) -> float:
-        if mean <= 0:
-            return 0.0
-        if shape is None:
-            return float(mean)
-        return gamma(shape, mean / shape)
-
+    plans = _plans(task, plan, levels)
+    draws = _Draws(seed, cv)
+    rules = _Rules(retry_rate, learning, recovery, max_steps, max_failures)
     steps_cache: dict[tuple[str, frozenset], tuple[dict, bool]] = {}
-
-    def steps_for(op: str, auto: frozenset) -> tuple[dict, bool]:
-        """Per node: what the executive does under this plan (mode, group, outcome table)."""
-        t = tasks[op]
-        chosen = _chosen_groups(t, auto)
-        steps = {}
-        uses_manual = False
-        for nid, nd in t.nodes.items():
-            if nd.is_goal:
-                continue
-            if nd.kind == "fixed":
-                mname = "fixed"
-            elif nd.switchable:
-                mname = "autonomous" if nd.subtask in auto else "manual"
-            else:
-                mname = next(iter(nd.modes))
-            uses_manual |= mname == "manual"
-            m = nd.modes[mname]
-            g = m.groups[chosen[(nid, mname)]]
-            ps = [o.p for o in g.outcomes]
-            steps[nid] = (mname, nd.subtask or "", m.cost, mname == "manual", ps,
-                          [(o.to, o.cost) for o in g.outcomes], g.failure_cost, g.failure_to)
-        return steps, uses_manual
-
     cols: dict[str, list] = {c: [] for c in arrow_schema().names}
-    C = [cols[c] for c in arrow_schema().names]  # noqa: N806
-
+    columns = [cols[c] for c in arrow_schema().names]
     for k in range(trials):
         j = k % operators
         op = names[j]
@@ -214,59 +155,160 @@ def synth(
         if plans is not None:
             sp = plans[k % len(plans)]
         else:
-            sp = SynthPlan(frozenset(s for s in sw if prng.random() < 0.5))
+            sp = SynthPlan(frozenset(s for s in task.switchable if draws.uniform() < 0.5))
         key = (op, sp.autonomous)
         if key not in steps_cache:
-            steps_cache[key] = steps_for(op, sp.autonomous)
+            steps_cache[key] = _plan_steps(tasks[op], sp.autonomous)
         steps, uses_manual = steps_cache[key]
-        operator = op if uses_manual else ""
         learn = 1.0 + learning * 0.5 ** (tindex - 1)
         rec_plan = ",".join(s for s in task.subtasks if s in sp.autonomous) if plans is not None else ""
-        head = (f"{prefix}{k + 1}", operator, condition, tindex)
-        tail = (sp.level, rec_plan, None)
-
-        def emit(nid, sub, mname, a, b, result, nxt, head=head, tail=tail):
-            if decimals is not None:
-                a, b = round(a, decimals), round(b, decimals)
-            for col, v in zip(C, (*head, nid, sub, mname, a, b, result, nxt, *tail), strict=True):
-                col.append(v)
-
-        clock = 0.0
-        nid = tasks[op].start
-        failures = 0
-        for _ in range(max_steps):
-            st = steps.get(nid)
-            if st is None:  # a goal
-                break
-            mname, sub, cost, manual, ps, outs, fcost, fto = st
-            mean = cost * (skill[j] * learn if manual else 1.0)
-            while manual and retry_rate > 0 and uniform() < retry_rate:
-                d = dur(mean)
-                emit(nid, sub, mname, clock, clock + d, "retry", "")
-                clock += d
-            if manual and learning > 0:
-                f = max(0.0, 1.0 - sum(ps))
-                f2 = min(1.0, f * learn)
-                ps = [p * ((1.0 - f2) / (1.0 - f)) for p in ps] if f < 1 else ps
-            cum = list(itertools.accumulate(ps))
-            idx = bisect.bisect_right(cum, uniform())
-            d = dur(mean)
-            if idx < len(ps):
-                to, ocost = outs[idx]
-                emit(nid, sub, mname, clock, clock + d, "success", to)
-                clock += d + ocost
-                nid = to
-            else:
-                emit(nid, sub, mname, clock, clock + d, "fault", "")
-                clock += d
-                if recovery:
-                    r = dur(fcost)
-                    emit(nid, sub, RECOVERY, clock, clock + r, "success", "")
-                    clock += r
-                elif fto is not None:
-                    clock += fcost
-                if fto is None or failures >= max_failures:
-                    break
-                failures += 1
-                nid = fto
+        emit = _emitter(columns, (f"{prefix}{k + 1}", op if uses_manual else "", condition, tindex),
+                        (sp.level, rec_plan, None), decimals)
+        _walk_trial(steps, tasks[op].start, emit, draws, rules, manual_scale=skill[j] * learn, learn=learn)
     return pa.table({c: pa.array(v, arrow_schema().field(c).type) for c, v in cols.items()}, schema=arrow_schema())
+
+
+def _operator_names(given: Sequence[str] | None, operators: int) -> list[str]:
+    """The ``operators`` operators' names: the given ones, then ``op<j>`` for the rest."""
+    names = list(given) if given else [f"op{j + 1}" for j in range(operators)]
+    if len(names) < operators:
+        names += [f"op{j + 1}" for j in range(len(names), operators)]
+    return names[:operators]
+
+
+def _plans(task: Task, plan: Sequence[str] | None, levels: Sequence[int] | str | None) -> list[SynthPlan] | None:
+    """The plans the trials cycle through: the one ``plan`` (with its ladder level, if on the
+    ladder), the ladder's ``levels``, or ``None`` (a random plan per trial)."""
+    if plan is not None:
+        bad = [s for s in plan if s not in task.subtasks]
+        if bad:
+            raise InputError(f"plan names unknown subtask(s): {', '.join(bad)}")
+        a = frozenset(plan)
+        from vaplan.planners import levels as ladder_of
+
+        sw = set(task.switchable)
+        lv = next((x.level for x in ladder_of(task).levels if frozenset(x.autonomous) == a & sw), None)
+        return [SynthPlan(a, lv)]
+    if levels is None:
+        return None
+    from vaplan.planners import levels as ladder_of
+
+    ladder = ladder_of(task).levels
+    want: list[Any] = [x.level for x in ladder] if levels == "all" else list(levels)
+    by = {x.level: x for x in ladder}
+    for w in want:
+        if w not in by:
+            raise InputError(f"no autonomy level {w} (levels 0..{len(ladder) - 1})")
+    return [SynthPlan(frozenset(by[w].autonomous), w) for w in want]
+
+
+def _plan_steps(task: Task, auto: frozenset) -> tuple[dict, bool]:
+    """Per node, what the executive does under this plan (mode, subtask, cost, whether manual, the
+    chosen group's outcome probabilities and (target, cost) pairs, failure cost and failure_to), and
+    whether the plan runs any manual mode."""
+    chosen = _chosen_groups(task, auto)
+    steps = {}
+    uses_manual = False
+    for nid, nd in task.nodes.items():
+        if nd.is_goal:
+            continue
+        if nd.kind == "fixed":
+            mname = "fixed"
+        elif nd.switchable:
+            mname = "autonomous" if nd.subtask in auto else "manual"
+        else:
+            mname = next(iter(nd.modes))
+        uses_manual |= mname == "manual"
+        m = nd.modes[mname]
+        g = m.groups[chosen[(nid, mname)]]
+        ps = [o.p for o in g.outcomes]
+        steps[nid] = (mname, nd.subtask or "", m.cost, mname == "manual", ps,
+                      [(o.to, o.cost) for o in g.outcomes], g.failure_cost, g.failure_to)
+    return steps, uses_manual
+
+
+class _Draws:
+    """The trials' random draws, all from one ``random.Random(seed)``: uniforms, and Gamma
+    durations of a given mean with coefficient of variation ``cv`` (0: the mean exactly)."""
+
+    def __init__(self, seed: int, cv: float) -> None:
+        prng = random.Random(seed)
+        self.uniform = prng.random
+        self._gamma = prng.gammavariate
+        self._shape = 1.0 / cv**2 if cv > 0 else None
+
+    def duration(self, mean: float) -> float:
+        if mean <= 0:
+            return 0.0
+        if self._shape is None:
+            return float(mean)
+        return self._gamma(self._shape, mean / self._shape)
+
+
+@dataclass(frozen=True)
+class _Rules:
+    """How a trial runs beyond the file's numbers (see :func:`synth`)."""
+
+    retry_rate: float
+    learning: float
+    recovery: bool
+    max_steps: int
+    max_failures: int
+
+
+def _emitter(columns: list[list], head: tuple, tail: tuple, decimals: int | None) -> Callable[..., None]:
+    """``emit(node, subtask, mode, start, end, result, next_node)``: one row appended to the
+    columns, between the trial's leading (``head``) and trailing (``tail``) values."""
+
+    def emit(nid, sub, mname, a, b, result, nxt):
+        if decimals is not None:
+            a, b = round(a, decimals), round(b, decimals)
+        for col, v in zip(columns, (*head, nid, sub, mname, a, b, result, nxt, *tail), strict=True):
+            col.append(v)
+
+    return emit
+
+
+def _walk_trial(steps: dict, nid: str, emit: Callable[..., None], draws: _Draws, rules: _Rules, *,
+                manual_scale: float, learn: float) -> None:
+    """One trial from ``nid`` to a goal, an end after a fault, or a cap: each execution (and its
+    retries and recovery) emitted on the trial's clock. Manual durations are scaled by
+    ``manual_scale`` (skill and learning) and manual failure by ``learn``."""
+    dur, uniform = draws.duration, draws.uniform
+    clock = 0.0
+    failures = 0
+    for _ in range(rules.max_steps):
+        step = steps.get(nid)
+        if step is None:  # a goal
+            break
+        mname, sub, cost, manual, ps, outs, fcost, fto = step
+        mean = cost * (manual_scale if manual else 1.0)
+        while manual and rules.retry_rate > 0 and uniform() < rules.retry_rate:
+            d = dur(mean)
+            emit(nid, sub, mname, clock, clock + d, "retry", "")
+            clock += d
+        if manual and rules.learning > 0:
+            f = max(0.0, 1.0 - sum(ps))
+            f2 = min(1.0, f * learn)
+            ps = [p * ((1.0 - f2) / (1.0 - f)) for p in ps] if f < 1 else ps
+        cum = list(itertools.accumulate(ps))
+        idx = bisect.bisect_right(cum, uniform())
+        d = dur(mean)
+        if idx < len(ps):
+            to, ocost = outs[idx]
+            emit(nid, sub, mname, clock, clock + d, "success", to)
+            clock += d + ocost
+            nid = to
+        else:
+            emit(nid, sub, mname, clock, clock + d, "fault", "")
+            clock += d
+            if rules.recovery:
+                r = dur(fcost)
+                emit(nid, sub, RECOVERY, clock, clock + r, "success", "")
+                clock += r
+            elif fto is not None:
+                clock += fcost
+            if fto is None or failures >= rules.max_failures:
+                break
+            failures += 1
+            nid = fto
