@@ -140,47 +140,13 @@ def fit_plane(
         threshold = 4.0 if integer else 0.004
     d = raw.astype(np.float32, copy=False)
     h, w = d.shape
-    ok = valid_depth(d)
-    n_ok = int(ok.sum())
-    if n_ok < 3:
-        raise InputError("no valid depth reading (all non-finite or <= 0)", source="depth")
-    step = max(1, int(math.sqrt(n_ok / sample)))
-    rows, cols = np.nonzero(ok[::step, ::step])
-    rows, cols = rows * step, cols * step
-    z = d[rows, cols].astype(np.float64)
-    u = cols - (w - 1) / 2.0
-    v = rows - (h - 1) / 2.0
+    u, v, z = _grid_sample(d, sample)
     inv = 1.0 / z
     ref = 500.0 if integer else 0.5  # depth noise grows with Z^2 beyond 0.5 m
     tol = threshold * np.maximum(1.0, (z / ref) ** 2)
     tol_inv = tol / (z * z)
-    rng = np.random.default_rng(seed)
-    n = z.size
-    best = None
-    if n >= 3:
-        idx = rng.integers(0, n, size=(hypotheses, 3))
-        A = np.stack([u[idx], v[idx], np.ones_like(u[idx])], axis=-1)  # (k, 3, 3)
-        det = np.linalg.det(A)
-        good = np.abs(det) > 1e-6 * (w * h)
-        if good.any():
-            coefs = np.linalg.solve(A[good], inv[idx[good]][..., None])[..., 0]  # (k', 3)
-            pred = coefs[:, 0:1] * u[None] + coefs[:, 1:2] * v[None] + coefs[:, 2:3]
-            inl = np.abs(pred - inv[None]) < tol_inv[None]
-            counts = inl.sum(axis=1)
-            k = int(np.argmax(counts))
-            best = inl[k]
-    if best is None or best.sum() < 3:
-        best = np.ones(n, bool)
-    coef = None
-    for _ in range(3):  # least-squares refinement on the inliers
-        sol = _solve(u[best], v[best], inv[best])
-        if sol is None:
-            break
-        coef = sol
-        nb = np.abs(coef[0] * u + coef[1] * v + coef[2] - inv) < tol_inv
-        if nb.sum() < 3 or np.array_equal(nb, best):
-            break
-        best = nb
+    best = _ransac(u, v, inv, tol_inv, hypotheses=hypotheses, rng=np.random.default_rng(seed), area=w * h)
+    coef, best = _refine(u, v, inv, tol_inv, best)
     if coef is None or coef[2] <= 0:
         raise InputError("no plane found in the depth image", source="depth")
     a, b, c = (float(x) for x in coef)
@@ -196,6 +162,62 @@ def fit_plane(
         shape=(h, w),
         method="ransac",
     )
+
+
+def _grid_sample(d: np.ndarray, sample: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """About ``sample`` valid readings of ``d`` on a regular grid: their pixel coordinates from the
+    image centre (``u`` right, ``v`` down) and depths ``z``."""
+    h, w = d.shape
+    ok = valid_depth(d)
+    n_ok = int(ok.sum())
+    if n_ok < 3:
+        raise InputError("no valid depth reading (all non-finite or <= 0)", source="depth")
+    step = max(1, int(math.sqrt(n_ok / sample)))
+    rows, cols = np.nonzero(ok[::step, ::step])
+    rows, cols = rows * step, cols * step
+    z = d[rows, cols].astype(np.float64)
+    return cols - (w - 1) / 2.0, rows - (h - 1) / 2.0, z
+
+
+def _ransac(u: np.ndarray, v: np.ndarray, inv: np.ndarray, tol_inv: np.ndarray, *, hypotheses: int,
+            rng: np.random.Generator, area: int) -> np.ndarray:
+    """The inliers of the best of ``hypotheses`` planes through random triples (inverse depth
+    ``inv`` affine in ``u, v``; nearly collinear triples skipped); all points when no plane has
+    3 inliers."""
+    n = inv.size
+    best = None
+    if n >= 3:
+        idx = rng.integers(0, n, size=(hypotheses, 3))
+        A = np.stack([u[idx], v[idx], np.ones_like(u[idx])], axis=-1)  # (k, 3, 3)
+        det = np.linalg.det(A)
+        good = np.abs(det) > 1e-6 * area
+        if good.any():
+            coefs = np.linalg.solve(A[good], inv[idx[good]][..., None])[..., 0]  # (k', 3)
+            pred = coefs[:, 0:1] * u[None] + coefs[:, 1:2] * v[None] + coefs[:, 2:3]
+            inl = np.abs(pred - inv[None]) < tol_inv[None]
+            counts = inl.sum(axis=1)
+            k = int(np.argmax(counts))
+            best = inl[k]
+    if best is None or best.sum() < 3:
+        best = np.ones(n, bool)
+    return best
+
+
+def _refine(u: np.ndarray, v: np.ndarray, inv: np.ndarray, tol_inv: np.ndarray,
+            best: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
+    """Least squares on the inliers, re-selecting them, up to three times (until they settle):
+    the coefficients ``(a, b, c)`` (None if no solve succeeded) and the final inliers."""
+    coef = None
+    for _ in range(3):
+        sol = _solve(u[best], v[best], inv[best])
+        if sol is None:
+            break
+        coef = sol
+        nb = np.abs(coef[0] * u + coef[1] * v + coef[2] - inv) < tol_inv
+        if nb.sum() < 3 or np.array_equal(nb, best):
+            break
+        best = nb
+    return coef, best
 
 
 def height_map(depth: np.ndarray, plane: PlaneFit) -> np.ndarray:
