@@ -65,12 +65,12 @@ def test_module_costs_by_hand_and_order():
     # the fit is the least-squares polynomial through the points (3 points, degree 2: exact)
     assert np.allclose(d.fit_at([p.mu_a for p in d.points]), [p.mu_m for p in d.points])
     # mu' is numpy's discrete derivative of mu(A_j) in the greedy order
-    assert [r.mu_prime for r in d.eq336] == pytest.approx(np.gradient([p.mu_a for p in d.points]).tolist())
+    assert [r.mu_prime for r in d.balance] == pytest.approx(np.gradient([p.mu_a for p in d.points]).tolist())
     # without operator data the Eq. 3.36 right-hand side is unknown, not made up
-    assert d.spread_source == "none" and all(r.rhs is None for r in d.eq336) and d.eq336_level is None
+    assert d.spread_source == "none" and all(r.rhs is None for r in d.balance) and d.closest_level is None
 
 
-def test_eq336_with_operator_files_matches_formula():
+def test_balance_with_operator_files_matches_formula():
     task = _chain()
     ops = {"ana": _chain(6, 5, 3), "bo": _chain(9, 4, 3.5), "cy": _chain(7, 8, 2)}
     d = diagnostics(task, operators=ops)
@@ -81,13 +81,13 @@ def test_eq336_with_operator_files_matches_formula():
         vals = [module_cost(t, s, "manual", lv.levels[j].autonomous) for t in ops.values()]
         deltas.append(float(np.std(vals, ddof=1)))
         assert d.points[j].delta_mu == pytest.approx(deltas[-1])
-    for L, row in enumerate(d.eq336, start=1):
+    for L, row in enumerate(d.balance, start=1):
         fit = float(d.fit_at(d.points[L - 1].mu_a))
         rhs = d.points[L - 1].mu_a * math.log(fit) * sum(deltas[L:])
         assert row.rhs == pytest.approx(rhs)
         assert row.difference == pytest.approx(abs(row.mu_prime - rhs))
-    assert d.eq336[K - 1].rhs == 0.0  # empty sum at L = K
-    assert d.eq336_level == 1 + int(np.argmin([r.difference for r in d.eq336]))
+    assert d.balance[K - 1].rhs == 0.0  # empty sum at L = K
+    assert d.closest_level == 1 + int(np.argmin([r.difference for r in d.balance]))
     rng = diagnostics(task, operators=ops, spread="range")
     vals0 = [module_cost(t, d.order[0], "manual", ()) for t in ops.values()]
     assert rng.points[0].delta_mu == pytest.approx(max(vals0) - min(vals0))

@@ -62,7 +62,7 @@ from vaplan.planners import LevelsResult, OptimumResult
 from vaplan.planners import levels as _levels
 from vaplan.planners import optimum as _optimum
 
-__all__ = ["FHPoint", "Eq336Row", "RobustnessRow", "Diagnostics", "diagnostics", "module_cost", "plot_fh",
+__all__ = ["FHPoint", "BalanceRow", "RobustnessRow", "Diagnostics", "diagnostics", "module_cost", "plot_fh",
            "robustness_condition", "SPREADS", "DIRECTIONS"]
 
 SPREADS = ("std", "range")
@@ -109,14 +109,19 @@ class FHPoint:
 
 
 @dataclass(frozen=True)
-class Eq336Row:
-    """Table 5.5 row: level ``L``, ``mu'``, ``mu ln(f_H) int delta-mu`` and ``|difference|``."""
+class BalanceRow:
+    """Table 5.5 row, Eq. 3.36 at level ``L``: ``mu'``, ``mu ln(f_H) int delta-mu`` and their
+    ``|difference|`` (the level where they balance best is :attr:`Diagnostics.closest_level`)."""
 
     level: int
     subtask: str
     mu_prime: float
     rhs: float | None
     difference: float | None
+
+
+#: :class:`BalanceRow` under its equation number, for callers written against it.
+Eq336Row = BalanceRow
 
 
 @dataclass(frozen=True)
@@ -134,7 +139,12 @@ class RobustnessRow:
 
 @dataclass(frozen=True)
 class Diagnostics:
-    """Everything of Ch. 3.4 / Tables 5.5-5.6 for one task, plus the exact optimum to compare."""
+    """Everything of Ch. 3.4 / Tables 5.5-5.6 for one task, plus the exact optimum to compare.
+
+    ``balance`` holds Eq. 3.36 per level (Table 5.5) and ``closest_level`` the level where its two
+    sides are closest; ``robustness`` holds Eq. 3.44 per point (Table 5.6) and ``robustness_lhs`` <
+    ``robustness_rhs`` is Eq. 3.45.
+    """
 
     task: str
     units: str | None
@@ -143,16 +153,16 @@ class Diagnostics:
     fit_coefficients: tuple[float, ...]
     spread: str
     spread_source: str
-    eq336: tuple[Eq336Row, ...]
-    eq336_level: int | None
+    balance: tuple[BalanceRow, ...]
+    closest_level: int | None
     mu_prime_monotone: bool
     direction: str
     fh_monotone: bool
     plan_cost: float
     robustness: tuple[RobustnessRow, ...]
     reductions: int
-    lhs_345: float | None
-    rhs_345: float | None
+    robustness_lhs: float | None
+    robustness_rhs: float | None
     verdict: str
     levels: LevelsResult = field(repr=False)
     optimum: OptimumResult = field(repr=False)
@@ -164,15 +174,15 @@ class Diagnostics:
         return self.levels.optimal_level
 
     @property
-    def eq336_unknown(self) -> str | None:
-        """Why :attr:`eq336_level` is None, in words (None when it is known)."""
-        if self.eq336_level is not None:
+    def closest_level_unknown(self) -> str | None:
+        """Why :attr:`closest_level` is None, in words (None when it is known)."""
+        if self.closest_level is not None:
             return None
-        if not self.eq336:
+        if not self.balance:
             return "no switchable subtask"
         if self.spread_source == "none":
             return "no operator spread: give a trial store or one task file per operator"
-        missing = [r.level for r in self.eq336 if r.difference is None]
+        missing = [r.level for r in self.balance if r.difference is None]
         unknown = [p for p in self.points if p.delta_mu is None]
         out = []
         spread = [L for L in missing if any(p.j > L for p in unknown)]
@@ -185,6 +195,13 @@ class Diagnostics:
             out.append(f"no value at {_levels_phrase(fit)}: the fit f_H is not positive there, so ln(f_H) is "
                        "undefined")
         return "; ".join(out)
+
+    # The thesis' equation-number names of the fields above, for callers written against them.
+    eq336 = property(lambda self: self.balance)
+    eq336_level = property(lambda self: self.closest_level)
+    eq336_unknown = property(lambda self: self.closest_level_unknown)
+    lhs_345 = property(lambda self: self.robustness_lhs)
+    rhs_345 = property(lambda self: self.robustness_rhs)
 
     def fit_at(self, x) -> np.ndarray:
         """The fitted f_H at ``x`` (values of mu(A))."""
@@ -201,13 +218,13 @@ class Diagnostics:
                     "monotone": self.fh_monotone},
             "spread": self.spread, "spread_source": self.spread_source,
             "eq_3_36": {"rows": [{"level": r.level, "subtask": r.subtask, "mu_prime": r.mu_prime, "rhs": r.rhs,
-                                  "difference": r.difference} for r in self.eq336],
-                        "closest_level": self.eq336_level, "closest_level_unknown": self.eq336_unknown,
+                                  "difference": r.difference} for r in self.balance],
+                        "closest_level": self.closest_level, "closest_level_unknown": self.closest_level_unknown,
                         "mu_prime_monotone": self.mu_prime_monotone},
             "robustness": {"plan_cost": self.plan_cost,
                            "rows": [{"j": r.j, "subtask": r.subtask, "mu_M": r.mu_m, "odds": _j(r.odds),
                                      "ratio": _j(r.ratio), "holds": r.holds} for r in self.robustness],
-                           "reductions": self.reductions, "lhs": _j(self.lhs_345), "rhs": _j(self.rhs_345),
+                           "reductions": self.reductions, "lhs": _j(self.robustness_lhs), "rhs": _j(self.robustness_rhs),
                            "verdict": self.verdict},
             "vap_optimal_level": self.levels.optimal_level,
             "vap_optimal_cost": self.levels.levels[self.levels.optimal_level].expected_cost,
@@ -348,7 +365,7 @@ def diagnostics(task: Task, *, operators: Mapping[str, Task] | None = None, stor
         if op_tasks and all(d is not None for d in tail) and fitted[L - 1] > 0:
             rhs = float(mu_a[L - 1] * math.log(fitted[L - 1]) * sum(d for d in tail if d is not None))
         diff = None if rhs is None else abs(float(mu_prime[L - 1]) - rhs)
-        rows.append(Eq336Row(L, order[L - 1], float(mu_prime[L - 1]), rhs, diff))
+        rows.append(BalanceRow(L, order[L - 1], float(mu_prime[L - 1]), rhs, diff))
     diffs = [r.difference for r in rows]
     eq_level = None if not rows or any(d is None for d in diffs) else 1 + int(np.argmin(np.array(diffs, float)))
 

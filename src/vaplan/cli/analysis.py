@@ -276,18 +276,18 @@ def print_diagnostics(diag, con) -> None:
     print_rows(con, "Eq. 3.36 per level (Table 5.5 layout)",
                ("A_L", "subtask", "mu'", "mu ln(f_H) int delta-mu", "difference"),
                [(r.level, r.subtask, _fmt(r.mu_prime), _fmt(r.rhs),
-                 _fmt(r.difference) + (" *" if diag.eq336_level == r.level else "")) for r in diag.eq336],
+                 _fmt(r.difference) + (" *" if diag.closest_level == r.level else "")) for r in diag.balance],
                labels=2, left=())
-    closest = diag.eq336_level if diag.eq336_level is not None else f"- ({diag.eq336_unknown})"
+    closest = diag.closest_level if diag.closest_level is not None else f"- ({diag.closest_level_unknown})"
     con.print(f"mu' monotone: {'yes' if diag.mu_prime_monotone else 'no'}; closest to equality at level "
-              f"{escape(str(closest))}{' (*)' if diag.eq336_level is not None else ''}")
+              f"{escape(str(closest))}{' (*)' if diag.closest_level is not None else ''}")
     print_rows(con, f"robustness, Eq. 3.44/3.45 (Table 5.6 layout; mu(P) = {_fmt(diag.plan_cost)})",
                ("j", "subtask", "mu(M_j)", "(1 - r_j)/r_j", "sum mu(M)/mu(P)", "Eq. 3.44"),
                [(r.j, r.subtask, _fmt(r.mu_m), _fmt(r.odds), _fmt(r.ratio),
                  "-" if r.holds is None else ("holds" if r.holds else "fails")) for r in diag.robustness],
                labels=2, left=())
     if diag.reductions:
-        con.print(f"Eq. 3.45: {_fmt(diag.lhs_345)} < {_fmt(diag.rhs_345)} ? {diag.verdict} "
+        con.print(f"Eq. 3.45: {_fmt(diag.robustness_lhs)} < {_fmt(diag.robustness_rhs)} ? {diag.verdict} "
                   f"({plural(diag.reductions, 'reduction')}, envelope {diag.direction})")
     else:
         con.print(f"f_H is monotone ({diag.direction}); no reduction needed")
