@@ -75,8 +75,7 @@ def write_report(task: Task, out, *, store=None, samples: int = 2000, seed: int 
 
     step = progress or (lambda s: None)
     out = pathlib.Path(out)
-    stem = out.with_suffix("")
-    images: list[str] = []
+    stem = os.fspath(out.with_suffix(""))
     units = f" ({task.units})" if task.units else ""
 
     lv = levels(task)
@@ -84,33 +83,51 @@ def write_report(task: Task, out, *, store=None, samples: int = 2000, seed: int 
     step("levels")
     unc = uncertainty(task, samples=samples, seed=seed)
     step("uncertainty")
-    curve = os.fspath(stem) + "_levels.png"
+    curve = stem + "_levels.png"
     plot_levels(lv, best, curve, band=(unc.bands[:, 0], unc.bands[:, 2]))
-    images.append(curve)
 
     diag = diagnostics(task, store=store)
-    fh = os.fspath(stem) + "_fh.png"
+    fh = stem + "_fh.png"
     plot_fh(diag, fh)
-    images.append(fh)
     step("diagnostics")
 
     sens = sensitivity(task)
     plt = pyplot()
     fig = tornado_plot(sens, top=top)
-    tornado = os.fspath(stem) + "_tornado.png"
+    tornado = stem + "_tornado.png"
     fig.savefig(tornado, dpi=110)
     plt.close(fig)
-    images.append(tornado)
     step("sensitivity")
 
     ops = operator_plans(task, store, **(run or {})) if store is not None else []
     step("operators")
 
+    parts = [_heading(task)]
+    parts += _levels_section(task, lv, best, unc, curve, samples=samples, units=units)
+    parts += _diagnostics_section(diag, fh)
+    parts += _sensitivity_section(sens, tornado, top=top)
+    if store is not None:
+        parts += _operators_section(ops, units=units)
+    page = (f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(task.name)}</title>"
+            f"<style>{CSS}</style></head><body>{''.join(parts)}</body></html>\n")
+    from vaplan._files import atomic_write
+
+    atomic_write(out, page)
+    step("page")
+    return ReportResult(os.fspath(out), (curve, fh, tornado))
+
+
+def _heading(task: Task) -> str:
+    """The title and the line saying when, from what, and how big."""
+    return (f"<h1>{html.escape(task.name)}</h1>"
+            f"<p>vaplan report, {_dt.datetime.now(_dt.UTC).strftime('%Y-%m-%d %H:%M UTC')}; source "
+            f"{html.escape(str(task.source or ''))}; {len(task.nodes)} nodes, {len(task.switchable)} switchable subtasks.</p>")
+
+
+def _levels_section(task: Task, lv, best, unc, curve: str, *, samples: int, units: str) -> list[str]:
+    """The VAP+ levels with their credible bands, the optimal level against the global optimum,
+    and the cost curve."""
     subtasks = list(task.switchable)
-    parts = [f"<h1>{html.escape(task.name)}</h1>",
-             f"<p>vaplan report, {_dt.datetime.now(_dt.UTC).strftime('%Y-%m-%d %H:%M UTC')}; source "
-             f"{html.escape(str(task.source or ''))}; {len(task.nodes)} nodes, {len(subtasks)} switchable subtasks.</p>"]
-    # levels
     head = ["level", "switched"] + subtasks + [f"E(start){units}", "2.5 %", "97.5 %", "P(optimal)"]
     rows = []
     for L, level in enumerate(lv.levels):
@@ -119,9 +136,9 @@ def write_report(task: Task, out, *, store=None, samples: int = 2000, seed: int 
         rows.append([f"{L}{mark}", _f(level.switched)] + ["A" if s in auto else "M" for s in subtasks]
                     + [_f(level.expected_cost), _f(float(unc.bands[L, 0])), _f(float(unc.bands[L, 2])),
                        _f(float(unc.p_level_optimal[L]))])
-    parts.append("<h2>VAP+ autonomy levels (Alg. 3.1)</h2>")
-    parts.append(_table(head, rows, f"A/M: autonomous/manual; credible bands from {samples} posterior samples "
-                                    "(fitted annotations; parameters without them are fixed)"))
+    parts = ["<h2>VAP+ autonomy levels (Alg. 3.1)</h2>",
+             _table(head, rows, f"A/M: autonomous/manual; credible bands from {samples} posterior samples "
+                                "(fitted annotations; parameters without them are fixed)")]
     gap = lv.levels[lv.optimal_level].expected_cost - best.expected_cost
     parts.append(f"<p>Optimal level {lv.optimal_level} (E = {_f(lv.levels[lv.optimal_level].expected_cost)}); "
                  f"global optimum E = {_f(best.expected_cost)} ({html.escape(best.method)}), autonomous "
@@ -131,47 +148,50 @@ def write_report(task: Task, out, *, store=None, samples: int = 2000, seed: int 
         parts.append(f" Expected regret of the point-estimate optimum: {_f(unc.expected_regret)}.")
     parts.append("</p>")
     parts.append(_img(curve, "Cost curve over the autonomy levels with 95 % credible band and the global optimum"))
-    # diagnostics
-    parts.append("<h2>Thesis diagnostics (Ch. 3.4; heuristics, not the exact test)</h2>")
-    parts.append(f"<p>Greedy order {html.escape(' '.join(diag.order))}; delta-mu from "
-                 f"{html.escape(diag.spread_source)} ({diag.spread}). Definitions: docs/analysis.md.</p>")
-    parts.append(_img(fh, "f_H: manual vs autonomous module cost in the greedy order, fit and envelope (Fig. 5.2 style)"))
-    parts.append(_table(["j", "subtask", "mu(A_j)", "mu(M_j)", "fit", "delta-mu(M_j)", "f'_H", "r_j"],
-                        [[p.j, p.subtask, _f(p.mu_a), _f(p.mu_m), _f(p.fit), _f(p.delta_mu), _f(p.envelope), _f(p.r)]
-                         for p in diag.points], "f_H points, envelope and reductions (Eq. 3.26, 3.31, 3.37-3.39)"))
-    parts.append(_table(["A_L", "subtask", "mu'", "mu ln(f_H) int delta-mu", "difference"],
-                        [[r.level, r.subtask, _f(r.mu_prime), _f(r.rhs),
-                          _f(r.difference) + (" &#9733;" if r.level == diag.eq336_level else "")] for r in diag.eq336],
-                        "Eq. 3.36 per level (Table 5.5 layout)"))
-    parts.append(_table(["j", "subtask", "mu(M_j)", "(1 - r_j)/r_j", "sum mu(M)/mu(P)", "Eq. 3.44"],
-                        [[r.j, r.subtask, _f(r.mu_m), _f(r.odds), _f(r.ratio),
-                          "&ndash;" if r.holds is None else ("holds" if r.holds else "fails")] for r in diag.robustness],
-                        f"Robustness (Table 5.6 layout), mu(P) = {diag.plan_cost:.4g}"))
-    verdict = (f"Eq. 3.45: {_f(diag.lhs_345)} &lt; {_f(diag.rhs_345)}: <b>{diag.verdict}</b>" if diag.reductions
+    return parts
+
+
+def _diagnostics_section(diag, fh: str) -> list[str]:
+    """The thesis diagnostics: f_H, the Eq. 3.36 table per level, robustness and the verdict."""
+    parts = ["<h2>Thesis diagnostics (Ch. 3.4; heuristics, not the exact test)</h2>",
+             f"<p>Greedy order {html.escape(' '.join(diag.order))}; delta-mu from "
+             f"{html.escape(diag.spread_source)} ({diag.spread}). Definitions: docs/analysis.md.</p>",
+             _img(fh, "f_H: manual vs autonomous module cost in the greedy order, fit and envelope (Fig. 5.2 style)"),
+             _table(["j", "subtask", "mu(A_j)", "mu(M_j)", "fit", "delta-mu(M_j)", "f'_H", "r_j"],
+                    [[p.j, p.subtask, _f(p.mu_a), _f(p.mu_m), _f(p.fit), _f(p.delta_mu), _f(p.envelope), _f(p.r)]
+                     for p in diag.points], "f_H points, envelope and reductions (Eq. 3.26, 3.31, 3.37-3.39)"),
+             _table(["A_L", "subtask", "mu'", "mu ln(f_H) int delta-mu", "difference"],
+                    [[r.level, r.subtask, _f(r.mu_prime), _f(r.rhs),
+                      _f(r.difference) + (" &#9733;" if r.level == diag.closest_level else "")] for r in diag.balance],
+                    "Eq. 3.36 per level (Table 5.5 layout)"),
+             _table(["j", "subtask", "mu(M_j)", "(1 - r_j)/r_j", "sum mu(M)/mu(P)", "Eq. 3.44"],
+                    [[r.j, r.subtask, _f(r.mu_m), _f(r.odds), _f(r.ratio),
+                      "&ndash;" if r.holds is None else ("holds" if r.holds else "fails")] for r in diag.robustness],
+                    f"Robustness (Table 5.6 layout), mu(P) = {diag.plan_cost:.4g}")]
+    verdict = (f"Eq. 3.45: {_f(diag.robustness_lhs)} &lt; {_f(diag.robustness_rhs)}: <b>{diag.verdict}</b>" if diag.reductions
                else "f_H is monotone: no reduction needed")
     parts.append(f"<p>{verdict}; mu' monotone: {_f(diag.mu_prime_monotone)}.</p>")
     for note in diag.disagreements:
         parts.append(f'<p class="note">Disagreement with the exact optimum: {html.escape(note)}</p>')
-    # sensitivity
-    parts.append("<h2>Sensitivity of the optimal plan (thesis 7.3)</h2>")
-    parts.append(_img(tornado, "Tornado: relative room of each parameter before the optimal plan changes"))
-    parts.append(_table(["parameter", "value", "low", "high", "margin"],
-                        [[html.escape(p.path), _f(p.value), _f(p.low), _f(p.high), f"{100 * p.relative_margin:.3g} %"]
-                         for p in sens.ranking()[:top]], "Most sensitive parameters"))
-    # operators
-    if store is not None:
-        parts.append("<h2>Per-operator plans (fitted per operator from the trial store)</h2>")
-        parts.append(_table(["operator", "optimal level", f"E{units}", "level plan", f"optimum E{units}",
-                             "optimum plan"],
-                            [[html.escape(r.name), r.optimal_level, _f(r.level_cost),
-                              html.escape(", ".join(r.level_plan) or "(all manual)"), _f(r.optimum_cost),
-                              html.escape(", ".join(r.optimum_plan) or "(all manual)")] for r in ops]))
-        if not ops:
-            parts.append("<p>The store has no operator data.</p>")
-    page = (f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(task.name)}</title>"
-            f"<style>{CSS}</style></head><body>{''.join(parts)}</body></html>\n")
-    from vaplan._files import atomic_write
+    return parts
 
-    atomic_write(out, page)
-    step("page")
-    return ReportResult(os.fspath(out), tuple(images))
+
+def _sensitivity_section(sens, tornado: str, *, top: int) -> list[str]:
+    """The tornado plot and the ``top`` most sensitive parameters."""
+    return ["<h2>Sensitivity of the optimal plan (thesis 7.3)</h2>",
+            _img(tornado, "Tornado: relative room of each parameter before the optimal plan changes"),
+            _table(["parameter", "value", "low", "high", "margin"],
+                   [[html.escape(p.path), _f(p.value), _f(p.low), _f(p.high), f"{100 * p.relative_margin:.3g} %"]
+                    for p in sens.ranking()[:top]], "Most sensitive parameters")]
+
+
+def _operators_section(ops, *, units: str) -> list[str]:
+    """Each operator's optimal level and global optimum, fitted from the trial store."""
+    parts = ["<h2>Per-operator plans (fitted per operator from the trial store)</h2>",
+             _table(["operator", "optimal level", f"E{units}", "level plan", f"optimum E{units}", "optimum plan"],
+                    [[html.escape(r.name), r.optimal_level, _f(r.level_cost),
+                      html.escape(", ".join(r.level_plan) or "(all manual)"), _f(r.optimum_cost),
+                      html.escape(", ".join(r.optimum_plan) or "(all manual)")] for r in ops])]
+    if not ops:
+        parts.append("<p>The store has no operator data.</p>")
+    return parts
