@@ -190,52 +190,52 @@ def build(task, values: dict | None = None) -> LoopModel:
 
 # -- finite-cost region and policy iteration -----------------------------------------------------
 
-def winning_region(lm: LoopModel, allowed: np.ndarray, support: np.ndarray | None = None,
+def winning_region(loop_model: LoopModel, allowed: np.ndarray, support: np.ndarray | None = None,
                    exits: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Nodes that can finish with probability 1 using ``allowed`` actions (``support``: the
     transition pattern to use, default ``P > 0``; ``exits``: the actions that end the trial with
     positive probability there, default ``goal + abort > 0``), and the actions that stay inside
     (bool pair)."""
-    n = lm.n
-    sup = (lm.P > 0) if support is None else support
-    exits = ((lm.goal + lm.abort) > 0) if exits is None else exits
+    n = loop_model.n
+    sup = (loop_model.P > 0) if support is None else support
+    exits = ((loop_model.goal + loop_model.abort) > 0) if exits is None else exits
     inside = np.ones(n, bool)
     while True:
         ok = allowed & ~np.any(sup & ~inside[None, :], axis=1)
         reach = np.zeros(n, bool)
         frontier = ok & exits
-        reach[lm.node[frontier]] = True
+        reach[loop_model.node[frontier]] = True
         changed = True
         while changed:
-            hit = ok & ~reach[lm.node] & np.any(sup & reach[None, :], axis=1)
+            hit = ok & ~reach[loop_model.node] & np.any(sup & reach[None, :], axis=1)
             changed = bool(hit.any())
-            reach[lm.node[hit]] = True
+            reach[loop_model.node[hit]] = True
         if np.array_equal(reach, inside):
-            return inside, ok & inside[lm.node]
+            return inside, ok & inside[loop_model.node]
         inside = reach
 
 
-def proper_policy(lm: LoopModel, W: np.ndarray, ok: np.ndarray, support: np.ndarray | None = None,
+def proper_policy(loop_model: LoopModel, W: np.ndarray, ok: np.ndarray, support: np.ndarray | None = None,
                   exits: np.ndarray | None = None) -> np.ndarray:
     """A proper policy on ``W`` (action per node, -1 outside): each node takes an action that
     reaches an exit or an earlier-placed node with positive probability (an attractor order);
     ``support`` and ``exits`` as :func:`winning_region`."""
-    sup = (lm.P > 0) if support is None else support
-    pol = np.full(lm.n, -1, np.int64)
-    placed = np.zeros(lm.n, bool)
-    exits = ((lm.goal + lm.abort) > 0) if exits is None else exits
+    sup = (loop_model.P > 0) if support is None else support
+    pol = np.full(loop_model.n, -1, np.int64)
+    placed = np.zeros(loop_model.n, bool)
+    exits = ((loop_model.goal + loop_model.abort) > 0) if exits is None else exits
     frontier = ok & exits
     for a in np.flatnonzero(frontier):
-        v = lm.node[a]
+        v = loop_model.node[a]
         if not placed[v]:
             placed[v] = True
             pol[v] = a
     while True:
-        hit = np.flatnonzero(ok & ~placed[lm.node] & np.any(sup & placed[None, :], axis=1))
+        hit = np.flatnonzero(ok & ~placed[loop_model.node] & np.any(sup & placed[None, :], axis=1))
         if hit.size == 0:
             break
         for a in hit:
-            v = lm.node[a]
+            v = loop_model.node[a]
             if not placed[v]:
                 placed[v] = True
                 pol[v] = a
@@ -255,16 +255,16 @@ class Derivative:
     node: int
 
 
-def derivative(lm: LoopModel, task, kind: str, nid: str, mode: str, group: int | None, outcome: int | None) -> Derivative:
+def derivative(loop_model: LoopModel, task, kind: str, nid: str, mode: str, group: int | None, outcome: int | None) -> Derivative:
     """The :class:`Derivative` of one parameter (``kind`` as :mod:`vaplan.analysis._params`)."""
     node = task.nodes[nid]
     md = node.modes[mode]
     groups = range(len(md.groups)) if group is None else [group]
     acts, dc, dP = [], [], []
     for gi in groups:
-        a = lm.where[(nid, mode, gi)]
+        a = loop_model.where[(nid, mode, gi)]
         g = md.groups[gi]
-        row = np.zeros(lm.n)
+        row = np.zeros(loop_model.n)
         if kind == "cost":
             d = 1.0
         elif kind == "failure_cost":
@@ -274,17 +274,17 @@ def derivative(lm: LoopModel, task, kind: str, nid: str, mode: str, group: int |
         else:  # p: the failure mass absorbs the move
             o = g.outcomes[outcome]
             d = o.cost - g.failure_cost
-            t = _target(task, lm.index, o.to)
+            t = _target(task, loop_model.index, o.to)
             if t >= 0:
                 row[t] += 1.0
-            ft = _target(task, lm.index, _failure_to(g))
+            ft = _target(task, loop_model.index, _failure_to(g))
             if ft >= 0:
                 row[ft] -= 1.0
         acts.append(a)
         dc.append(d)
         dP.append(row)
-    return Derivative(np.asarray(acts, np.int64), np.asarray(dc), np.asarray(dP).reshape(len(acts), lm.n),
-                      lm.index[nid])
+    return Derivative(np.asarray(acts, np.int64), np.asarray(dc), np.asarray(dP).reshape(len(acts), loop_model.n),
+                      loop_model.index[nid])
 
 
 @dataclass(frozen=True)
@@ -323,15 +323,15 @@ class Piece:
     policy: tuple[int, ...]
 
 
-def _patched(lm: LoopModel, der: Derivative, t: float):
+def _patched(loop_model: LoopModel, der: Derivative, t: float):
     """Costs, transient transitions and the actions that can end the trial with the parameter moved
     by ``t``: what the parameter moves into the transient rows comes out of (or goes into) the
     goal and abort mass, so an action can start or stop ending the trial (a p moving off 1)."""
-    c = lm.c.copy()
-    P = lm.P.copy()
+    c = loop_model.c.copy()
+    P = loop_model.P.copy()
     c[der.acts] += t * der.dc
     P[der.acts] += t * der.dP
-    ending = lm.goal + lm.abort
+    ending = loop_model.goal + loop_model.abort
     ending[der.acts] -= t * der.dP.sum(axis=1)
     return c, P, ending > 0
 
@@ -351,39 +351,39 @@ def _sign_after(n0: float, n1: float, n2: float, s: float, scale: float) -> int:
 class _Walker:
     """Parametric policy iteration in one parameter (module docstring)."""
 
-    def __init__(self, lm: LoopModel, der: Derivative, theta0: float, allowed: np.ndarray, support: np.ndarray,
+    def __init__(self, loop_model: LoopModel, der: Derivative, theta0: float, allowed: np.ndarray, support: np.ndarray,
                  exits: np.ndarray | None = None):
-        self.lm = lm
+        self.loop_model = loop_model
         self.der = der
         self.theta0 = theta0
-        self.W, self.ok = winning_region(lm, allowed, support, exits)
+        self.W, self.ok = winning_region(loop_model, allowed, support, exits)
         self.okidx = np.flatnonzero(self.ok)
         self.support = support
-        self.dc = np.zeros(len(lm.node))
-        self.dP = np.zeros_like(lm.P)
+        self.dc = np.zeros(len(loop_model.node))
+        self.dP = np.zeros_like(loop_model.P)
         self.dc[der.acts] = der.dc
         self.dP[der.acts] = der.dP
         self.widx = np.flatnonzero(self.W)
 
     def _system(self, pol: np.ndarray, theta: float):
-        lm = self.lm
+        loop_model = self.loop_model
         t = theta - self.theta0
         idx = self.widx
         acts = pol[idx]
-        c = lm.c[acts] + t * self.dc[acts]
-        P = lm.P[np.ix_(acts, idx)] + t * self.dP[np.ix_(acts, idx)]
+        c = loop_model.c[acts] + t * self.dc[acts]
+        P = loop_model.P[np.ix_(acts, idx)] + t * self.dP[np.ix_(acts, idx)]
         return idx, acts, c, P
 
     def expand(self, pol: np.ndarray, base: float):
         """``x``, ``y``, ``k``, ``h`` of ``pol`` at ``theta = base`` (full-length vectors)."""
-        lm = self.lm
+        loop_model = self.loop_model
         idx, acts, c, P = self._system(pol, base)
         A = np.eye(idx.size) - P
         i = self.der.node
         ei = (idx == i).astype(float)
         sol = np.linalg.solve(A, np.column_stack([c, ei]))
-        x = np.zeros(lm.n)
-        y = np.zeros(lm.n)
+        x = np.zeros(loop_model.n)
+        y = np.zeros(loop_model.n)
         x[idx] = sol[:, 0]
         y[idx] = sol[:, 1]
         ai = pol[i] if self.W[i] else -1
@@ -398,12 +398,12 @@ class _Walker:
     def gaps(self, pol: np.ndarray, base: float, x, y, k, h):
         """Quadratic numerators (n0, n1, n2) in ``t = theta - base`` of every allowed action's gap,
         and a value scale per action."""
-        lm = self.lm
+        loop_model = self.loop_model
         a = self.okidx
         t0 = base - self.theta0
-        v = lm.node[a]
-        Pa = lm.P[a] + t0 * self.dP[a]
-        ca = lm.c[a] + t0 * self.dc[a]
+        v = loop_model.node[a]
+        Pa = loop_model.P[a] + t0 * self.dP[a]
+        ca = loop_model.c[a] + t0 * self.dc[a]
         alpha0 = ca + Pa @ x - x[v]
         alpha1 = Pa @ y - y[v]
         gamma = self.dc[a] + self.dP[a] @ x
@@ -435,7 +435,7 @@ def _roots(n0: float, n1: float, n2: float) -> list[float]:
     return sorted(out)
 
 
-def walk(lm: LoopModel, der: Derivative, theta0: float, s: float, bound: float, *,
+def walk(loop_model: LoopModel, der: Derivative, theta0: float, s: float, bound: float, *,
          plan: np.ndarray | None, support_at: float) -> list[Piece]:
     """E(start) as exact Moebius pieces from ``theta0`` towards ``bound`` (direction ``s``) when the
     plan fixes the modes (``plan=None``: the relaxation, every mode free).
@@ -443,17 +443,17 @@ def walk(lm: LoopModel, der: Derivative, theta0: float, s: float, bound: float, 
     ``support_at`` is a ``theta`` strictly inside the open stretch (the transition pattern there
     is that of the whole stretch). A stretch where the start cannot finish is one infinite piece.
     """
-    allowed = lm.mask(plan)
-    c, P, exits = _patched(lm, der, support_at - theta0)
+    allowed = loop_model.mask(plan)
+    c, P, exits = _patched(loop_model, der, support_at - theta0)
     support = P > 0
-    wk = _Walker(lm, der, theta0, allowed, support, exits)
-    start = lm.start
+    wk = _Walker(loop_model, der, theta0, allowed, support, exits)
+    start = loop_model.start
     if start == GOAL:
         return [Piece(theta0, bound, Moebius(theta0, 0.0, 0.0, 0.0), ())]
     if not wk.W[start]:
         return [Piece(theta0, bound, Moebius(theta0, math.inf, 0.0, 0.0, finite=False), ())]
     # a proper policy, then optimal just past theta0; the expansion base is an interior point
-    pol = proper_policy(lm, wk.W, wk.ok, support, exits)
+    pol = proper_policy(loop_model, wk.W, wk.ok, support, exits)
     pieces: list[Piece] = []
     u = theta0
     for _ in range(MAX_STEPS):
@@ -624,27 +624,27 @@ def all_plans(k: int):
         yield np.array([(bits >> j) & 1 for j in range(k)], np.int8)
 
 
-def interval_end(task, lm: LoopModel, par: LoopParam, value: float, plan: np.ndarray, s: float, bound: float,
+def interval_end(task, loop_model: LoopModel, par: LoopParam, value: float, plan: np.ndarray, s: float, bound: float,
                  repeated: bool):
     """How far ``par`` moves from ``value`` in direction ``s`` (towards ``bound``) while ``plan``
     stays optimal. Returns ``(end, flipped, stops_finishing)``: ``flipped`` when another plan
     becomes cheaper there, ``stops_finishing`` when the plan's E becomes +inf there."""
     if bound == value:
         return value, False, False
-    der = derivative(lm, task, par.kind, par.node, par.mode, par.group, par.outcome)
+    der = derivative(loop_model, task, par.kind, par.node, par.mode, par.group, par.outcome)
     inside = value + s * (0.5 * abs(bound - value) if math.isfinite(bound) else 1.0)
-    A = walk(lm, der, value, s, bound, plan=plan, support_at=inside)
+    A = walk(loop_model, der, value, s, bound, plan=plan, support_at=inside)
     if not A[0].f.finite:
         return value, True, True
-    R = walk(lm, der, value, s, bound, plan=None, support_at=inside)
+    R = walk(loop_model, der, value, s, bound, plan=None, support_at=inside)
     hit = first_flip(A, R, s, value, bound)
     if hit is not None and repeated:
         # the relaxation is only a lower bound when a subtask labels several nodes: the plans
         best = None
-        for q in all_plans(len(lm.switchable)):
+        for q in all_plans(len(loop_model.switchable)):
             if np.array_equal(q, plan):
                 continue
-            B = walk(lm, der, value, s, bound, plan=q, support_at=inside)
+            B = walk(loop_model, der, value, s, bound, plan=q, support_at=inside)
             h = first_flip(A, B, s, value, bound)
             if h is not None and (best is None or s * (h[0] - best[0]) < 0):
                 best = h
@@ -663,34 +663,34 @@ def interval_end(task, lm: LoopModel, par: LoopParam, value: float, plan: np.nda
     return bound, False, False
 
 
-def plan_value(ct: CompiledTask, plan: np.ndarray) -> tuple[float, float]:
+def plan_value(compiled: CompiledTask, plan: np.ndarray) -> tuple[float, float]:
     """``(E(start), P(goal))`` of a plan (the engine's loop solver)."""
-    E, P = evaluate_plan(ct, plan)
-    return float(E[ct.start]), float(P[ct.start])
+    E, P = evaluate_plan(compiled, plan)
+    return float(E[compiled.start]), float(P[compiled.start])
 
 
-def relaxed_value(ct: CompiledTask) -> float:
+def relaxed_value(compiled: CompiledTask) -> float:
     """E(start) of the per-node relaxation: every switchable node takes its cheaper mode."""
-    E, _, _ = K.loop_relaxed(ct, np.full(len(ct.switchable), -1, np.int8))
-    return float(E[ct.start])
+    E, _, _ = K.loop_relaxed(compiled, np.full(len(compiled.switchable), -1, np.int8))
+    return float(E[compiled.start])
 
 
-def best_plan(ct: CompiledTask, repeated: bool) -> np.ndarray | None:
+def best_plan(compiled: CompiledTask, repeated: bool) -> np.ndarray | None:
     """An optimal plan (0/1 over ``switchable``), ``None`` when no plan finishes. Without repeated
     subtasks the relaxation's choice at each switchable node (manual where it does not matter);
     with them, the cheapest of all plans (the first in binary order on ties)."""
-    k = len(ct.switchable)
+    k = len(compiled.switchable)
     if not repeated:
-        E, choice, _ = K.loop_relaxed(ct, np.full(k, -1, np.int8))
-        if not math.isfinite(E[ct.start]):
+        E, choice, _ = K.loop_relaxed(compiled, np.full(k, -1, np.int8))
+        if not math.isfinite(E[compiled.start]):
             return None
         plan = np.zeros(k, np.int8)
-        sw = np.flatnonzero(ct.switch >= 0)
-        plan[ct.switch[sw]] = choice[sw]
+        sw = np.flatnonzero(compiled.switch >= 0)
+        plan[compiled.switch[sw]] = choice[sw]
         return plan
     best, best_e = None, math.inf
     for q in all_plans(k):
-        e, _ = plan_value(ct, q)
+        e, _ = plan_value(compiled, q)
         if cheaper(e, best_e):
             best, best_e = q, e
     return best

@@ -37,14 +37,14 @@ class Param:
 class ParamIndex:
     """Path -> :class:`Param`, plus the outcome costs and failure costs the compiled arrays fold away."""
 
-    def __init__(self, task: Task, ct: CompiledTask | None = None):
-        ct = ct or compile_task(task)
-        self.ct = ct
+    def __init__(self, task: Task, compiled: CompiledTask | None = None):
+        compiled = compiled or compile_task(task)
+        self.compiled = compiled
         params: dict[str, Param] = {}
-        out_cost = np.zeros(len(ct.out_p), np.float64)  # 0 for the failure transitions (failure_to)
+        out_cost = np.zeros(len(compiled.out_p), np.float64)  # 0 for the failure transitions (failure_to)
         group_fail: list[float] = []
         m_idx = 0
-        for i, nid in enumerate(ct.ids):
+        for i, nid in enumerate(compiled.ids):
             node = task.nodes[nid]
             if node.kind == "goal":
                 continue
@@ -57,10 +57,10 @@ class ParamIndex:
                 base = f"nodes.{nid}.{name}"
                 params[f"{base}.cost"] = Param(f"{base}.cost", COST, i, m_idx, -1, -1)
                 for gi, g in enumerate(mode.groups):
-                    gidx = int(ct.mode_g0[m_idx]) + gi
+                    gidx = int(compiled.mode_g0[m_idx]) + gi
                     gbase = f"{base}.groups[{gi}]" if mode.grouped else base
                     for oi, o in enumerate(g.outcomes):
-                        oidx = int(ct.group_o0[gidx]) + oi
+                        oidx = int(compiled.group_o0[gidx]) + oi
                         params[f"{gbase}.next[{oi}].p"] = Param(f"{gbase}.next[{oi}].p", OUT_P, i, m_idx, gidx, oidx)
                         params[f"{gbase}.next[{oi}].cost"] = Param(f"{gbase}.next[{oi}].cost", OUT_COST, i, m_idx,
                                                                   gidx, oidx)
@@ -121,17 +121,17 @@ def check_value(path: str, kind: str, value: float) -> float:
     return value
 
 
-def predecessors(ct: CompiledTask) -> tuple[np.ndarray, np.ndarray]:
+def predecessors(compiled: CompiledTask) -> tuple[np.ndarray, np.ndarray]:
     """CSR predecessor lists over every mode (an edge u -> v when some mode of u reaches v)."""
-    n = ct.n_nodes
+    n = compiled.n_nodes
     src: list[int] = []
     dst: list[int] = []
     for i in range(n):
-        for m in {int(ct.mode_auto[i]), int(ct.mode_man[i])} - {-1}:
-            for g in range(ct.mode_g0[m], ct.mode_g0[m + 1]):
-                for o in range(ct.group_o0[g], ct.group_o0[g + 1]):
+        for m in {int(compiled.mode_auto[i]), int(compiled.mode_man[i])} - {-1}:
+            for g in range(compiled.mode_g0[m], compiled.mode_g0[m + 1]):
+                for o in range(compiled.group_o0[g], compiled.group_o0[g + 1]):
                     src.append(i)
-                    dst.append(int(ct.out_to[o]))
+                    dst.append(int(compiled.out_to[o]))
     src_a = np.asarray(src, np.int64)
     dst_a = np.asarray(dst, np.int64)
     order = np.argsort(dst_a, kind="stable")

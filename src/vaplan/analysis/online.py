@@ -199,7 +199,7 @@ class OnlinePlanner:
         items = list(values.items() if isinstance(values, Mapping) else values)
         if not items:
             return
-        ct = self._ct
+        compiled = self._ct
         # validate against a private copy of the touched outcome probabilities first (atomic)
         staged: list[tuple] = []
         p_view: dict[int, float] = {}
@@ -209,20 +209,20 @@ class OnlinePlanner:
             if par.kind == OUT_P:
                 p_view[par.outcome] = v
                 g = par.group
-                total = sum(p_view.get(o, float(ct.out_p[o])) for o in range(int(ct.group_o0[g]), int(ct.group_o0[g + 1]))
-                            if o != ct.fail_out[g])
+                total = sum(p_view.get(o, float(compiled.out_p[o])) for o in range(int(compiled.group_o0[g]), int(compiled.group_o0[g + 1]))
+                            if o != compiled.fail_out[g])
                 if total > 1 + 1e-9:
                     raise PlanError(f"{path}: the group's probabilities would sum to more than 1")
             staged.append((path, par, v))
         touched_groups: set[int] = set()
         for path, par, v in staged:
             if par.kind == "cost":
-                ct.mode_cost[par.mode] = v
+                compiled.mode_cost[par.mode] = v
             elif par.kind == "failure_cost":
                 self._fail[par.group] = v
                 touched_groups.add(par.group)
             elif par.kind == OUT_P:
-                ct.out_p[par.outcome] = v
+                compiled.out_p[par.outcome] = v
                 touched_groups.add(par.group)
                 self._pending_p = True
             else:
@@ -232,8 +232,8 @@ class OnlinePlanner:
             self._pending_ladder.add(par.node)
             self._pending_opt.add(par.node)
         for g in touched_groups:
-            ct.group_const[g] = group_const(ct.group_o0, ct.out_p, self._out_cost, float(self._fail[g]), g,
-                                            ct.fail_out)
+            compiled.group_const[g] = group_const(compiled.group_o0, compiled.out_p, self._out_cost, float(self._fail[g]), g,
+                                            compiled.fail_out)
         self._task_cache = None
         self._levels = None
         self._optimum = None
@@ -281,12 +281,12 @@ class OnlinePlanner:
                     D = self._dirty(self._pending_opt)
                     self._pending_opt.clear()
                     K.relaxed_subset(self._ct.arrays, D, self._relaxed_E, self._choice)
-                ct = self._ct
+                compiled = self._ct
                 plan = np.zeros(self._k, np.int8)
-                plan[ct.switch[self._sw_nodes]] = self._choice[self._sw_nodes]
-                auto = tuple(s for s, on in zip(ct.switchable, plan, strict=True) if on)
-                self._optimum = OptimumResult(auto, float(self._relaxed_E[ct.start]), "bellman", 1,
-                                              float(evaluate_plan(ct, plan)[1][ct.start]))
+                plan[compiled.switch[self._sw_nodes]] = self._choice[self._sw_nodes]
+                auto = tuple(s for s, on in zip(compiled.switchable, plan, strict=True) if on)
+                self._optimum = OptimumResult(auto, float(self._relaxed_E[compiled.start]), "bellman", 1,
+                                              float(evaluate_plan(compiled, plan)[1][compiled.start]))
         return self._optimum
 
     # -- internals -----------------------------------------------------------------------------
@@ -301,8 +301,8 @@ class OnlinePlanner:
            cost ties or is below the bound it is still optimal;
         4. else branch and bound runs with that plan as the incumbent.
         """
-        ct = self._ct
-        args = ct.arrays
+        compiled = self._ct
+        args = compiled.arrays
         pending = self._pending_opt
         prev = self._optimum_prev if self._opt_plan is not None else None
         if prev is not None and pending and not any(self._reach_any[v] for v in pending):
@@ -316,25 +316,25 @@ class OnlinePlanner:
             if self._opt_plan is not None:
                 K.evaluate_subset(args, self._opt_plan, D, self._opt_E)
         if prev is not None and (plan := self._opt_plan) is not None:
-            c, lb = float(self._opt_E[ct.start]), float(self._relaxed_E[ct.start])
+            c, lb = float(self._opt_E[compiled.start]), float(self._relaxed_E[compiled.start])
             if c <= lb or ties(c, lb):
                 self.optimum_stats["bound"] += 1
-                auto = tuple(s for s, on in zip(ct.switchable, plan, strict=True) if on)
+                auto = tuple(s for s, on in zip(compiled.switchable, plan, strict=True) if on)
                 res = OptimumResult(auto, c, "branch_and_bound", 1,
-                                    float(evaluate_plan(ct, plan)[1][ct.start]))
+                                    float(evaluate_plan(compiled, plan)[1][compiled.start]))
                 self._optimum_prev = res
                 return res
         res = optimum(self._snapshot(), "branch_and_bound", incumbent=self._opt_plan)
         self.optimum_stats["searched"] += 1
-        self._opt_plan = ct.plan_vector(res.autonomous)
+        self._opt_plan = compiled.plan_vector(res.autonomous)
         K.evaluate(args, self._opt_plan, self._opt_E)
         self._optimum_prev = res
         return res
 
     def _snapshot(self) -> CompiledTask:
-        ct = self._ct
-        return dataclasses.replace(ct, mode_cost=ct.mode_cost.copy(), group_const=ct.group_const.copy(),
-                                   out_p=ct.out_p.copy())
+        compiled = self._ct
+        return dataclasses.replace(compiled, mode_cost=compiled.mode_cost.copy(), group_const=compiled.group_const.copy(),
+                                   out_p=compiled.out_p.copy())
 
     def _dirty(self, nodes: set[int]) -> np.ndarray:
         seeds = np.fromiter(nodes, np.int64, len(nodes))
@@ -379,7 +379,7 @@ class OnlinePlanner:
     def _ladder_levels(self, order: np.ndarray, costs: list[float], success: list[float] | None) -> LevelsResult:
         """The levels of the greedy ``order`` with their costs; ``success`` (per level) when known,
         else each level's plan is evaluated for it."""
-        ct = self._ct
+        compiled = self._ct
         k = self._k
         key = order.tobytes()
         if self._meta[0] != key:
@@ -388,7 +388,7 @@ class OnlinePlanner:
             for L in range(k):
                 s = int(order[L])
                 plan[s] = 1
-                meta.append((ct.switchable[s], tuple(ct.switchable[i] for i in range(k) if plan[i])))
+                meta.append((compiled.switchable[s], tuple(compiled.switchable[i] for i in range(k) if plan[i])))
             self._meta = (key, meta)
         if success is None and (self._cyclic or self._succ_nodes is None):
             success = []
@@ -396,7 +396,7 @@ class OnlinePlanner:
             for L in range(k + 1):
                 if L:
                     plan[int(order[L - 1])] = 1
-                success.append(float(evaluate_plan(ct, plan)[1][ct.start]))
+                success.append(float(evaluate_plan(compiled, plan)[1][compiled.start]))
         elif success is None:
             success = self._ladder_success(order)
         return self._result([Level(L, sw, auto, c, p)
@@ -405,8 +405,8 @@ class OnlinePlanner:
     def _ladder_success(self, order: np.ndarray) -> list[float]:
         """Each level's P(goal) from rows kept per level: recomputed at the nodes changed since the last
         call (their ancestors included) where the level's plan is the same, in full where it is new."""
-        ct = self._ct
-        k, n = self._k, ct.n_nodes
+        compiled = self._ct
+        k, n = self._k, compiled.n_nodes
         order = np.ascontiguousarray(order, np.int64)
         if self._succ is None:
             self._succ = (np.empty((k + 1, n)), np.empty((k + 1, n)))
@@ -415,7 +415,7 @@ class OnlinePlanner:
             diff = np.flatnonzero(order != self._succ_order)
             first = int(diff[0]) + 1 if diff.size else k + 1
         out = np.empty(k + 1)
-        K.ladder_success(ct.arrays, order, ct.start, self._succ_nodes, first, self._succ[0], self._succ[1], out)
+        K.ladder_success(compiled.arrays, order, compiled.start, self._succ_nodes, first, self._succ[0], self._succ[1], out)
         self._succ_order = order.copy()
         self._succ_nodes = np.zeros(0, np.int64)
         return out.tolist()
@@ -436,7 +436,7 @@ class OnlinePlanner:
 
 class _RestartLadder:
     """The ladder of a graph whose only loops are restarts to the start and retries in place, kept on
-    the graph cut at the start (see the module docstring; ``ct`` is the planner's patched arrays).
+    the graph cut at the start (see the module docstring; ``compiled`` is the planner's patched arrays).
 
     Columns ``L = 0..K`` of ``V`` (node values, restart node 0 worth 0) and ``R`` (probability of
     reaching the restart node) and rows of ``d`` (reach probabilities from the start) belong to
@@ -447,20 +447,20 @@ class _RestartLadder:
     """
 
     @classmethod
-    def build(cls, ct: CompiledTask) -> _RestartLadder | None:
-        """The state for ``ct``, or ``None`` when its loops, groups or subtasks do not allow it."""
-        layout = K.restart_layout(ct, drop_zero=False)
+    def build(cls, compiled: CompiledTask) -> _RestartLadder | None:
+        """The state for ``compiled``, or ``None`` when its loops, groups or subtasks do not allow it."""
+        layout = K.restart_layout(compiled, drop_zero=False)
         if layout is None:
             return None
-        counts = np.bincount(ct.switch[ct.switch >= 0], minlength=len(ct.switchable))
+        counts = np.bincount(compiled.switch[compiled.switch >= 0], minlength=len(compiled.switchable))
         if (counts != 1).any():
             return None
-        cut = K.restart_cut(ct, drop_zero=False)
-        return None if cut is None else cls(ct, cut, layout)
+        cut = K.restart_cut(compiled, drop_zero=False)
+        return None if cut is None else cls(compiled, cut, layout)
 
-    def __init__(self, ct: CompiledTask, cut: CompiledTask, layout: tuple):
+    def __init__(self, compiled: CompiledTask, cut: CompiledTask, layout: tuple):
         owner, retry, keep = layout
-        self.k = k = len(ct.switchable)
+        self.k = k = len(compiled.switchable)
         n0 = cut.n_nodes
         # each subtask's switchable node (cut index), and its autonomous stand-in at n0 + subtask
         self.w = np.argsort(np.where(cut.switch >= 0, cut.switch, k), kind="stable")[:k]
@@ -471,7 +471,7 @@ class _RestartLadder:
             cut, ids=cut.ids + tuple(f"<autonomous {s}>" for s in cut.switchable),
             mode_auto=np.append(cut.mode_auto, auto), mode_man=np.append(cut.mode_man, auto),
             switch=np.append(cut.switch, np.full(k, -1, np.int64)))
-        self.ct, self.cut = ct, cut
+        self.compiled, self.cut = compiled, cut
         n = cut.n_nodes
         self.args = cut.arrays
         # the restart probability: no costs, the restart node worth 1 (its row is set below)
@@ -481,11 +481,11 @@ class _RestartLadder:
         self.mark = np.zeros(n, np.int8)
         self.nodes = np.arange(1, n, dtype=np.int64)  # all but the restart node, whose values are fixed
         self.shadow_of = dict(zip((self.w - 1).tolist(), self.shadow.tolist(), strict=True))
-        # per group of ct: its mode, retry outcomes and kept outcomes (ct index, cut index)
+        # per group of compiled: its mode, retry outcomes and kept outcomes (compiled index, cut index)
         pos = np.full(len(owner), -1, np.int64)
         pos[keep] = np.arange(int(keep.sum()))
-        self.g_mode = np.repeat(np.arange(len(ct.mode_cost)), np.diff(ct.mode_g0)).tolist()
-        o0 = ct.group_o0.tolist()
+        self.g_mode = np.repeat(np.arange(len(compiled.mode_cost)), np.diff(compiled.mode_g0)).tolist()
+        o0 = compiled.group_o0.tolist()
         retry_l, pos_l = retry.tolist(), pos.tolist()
         self.g_retry = [[o for o in range(o0[g], o0[g + 1]) if retry_l[o]] for g in range(len(o0) - 1)]
         self.g_keep = [[(o, pos_l[o]) for o in range(o0[g], o0[g + 1]) if pos_l[o] >= 0] for g in range(len(o0) - 1)]
@@ -503,13 +503,13 @@ class _RestartLadder:
         self.stale = True
 
     def _patch(self, nodes: set[int]) -> None:
-        """The cut's values at ``nodes`` (of ``ct``) from ``ct``'s: :func:`vaplan.engine.kernels.restart_values`, group by group."""
-        ct, cut = self.ct, self.cut
-        mc, gc, p = ct.mode_cost, ct.group_const, ct.out_p
+        """The cut's values at ``nodes`` (of ``compiled``) from ``compiled``'s: :func:`vaplan.engine.kernels.restart_values`, group by group."""
+        compiled, cut = self.compiled, self.cut
+        mc, gc, p = compiled.mode_cost, compiled.group_const, compiled.out_p
         for v in nodes:
-            for m in {int(ct.mode_auto[v]), int(ct.mode_man[v])} - {-1}:
+            for m in {int(compiled.mode_auto[v]), int(compiled.mode_man[v])} - {-1}:
                 cut.mode_cost[m] = mc[m]
-                for g in range(int(ct.mode_g0[m]), int(ct.mode_g0[m + 1])):
+                for g in range(int(compiled.mode_g0[m]), int(compiled.mode_g0[m + 1])):
                     s = 0.0
                     for o in self.g_retry[g]:
                         s += float(p[o])
@@ -524,7 +524,7 @@ class _RestartLadder:
                         cut.out_p[j] = float(p[o]) * scale
 
     def refresh(self, seeds: set[int], p_changed: bool) -> bool:
-        """Bring the state up to date after changes at the nodes ``seeds`` (of ``ct``); ``False`` when
+        """Bring the state up to date after changes at the nodes ``seeds`` (of ``compiled``); ``False`` when
         a group only retries itself (no cut: the caller recomputes, and the state is rebuilt once the
         cut exists again)."""
         self._patch(seeds)
@@ -558,9 +558,9 @@ class _RestartLadder:
                 costs.append(aL / (1.0 - bL))
                 success.append(gL / (1.0 - bL))
             else:  # (nearly) never finishes: the loop solver decides, exactly
-                E, P = evaluate_plan(self.ct, self.plans[L])
-                costs.append(float(E[self.ct.start]))
-                success.append(float(P[self.ct.start]))
+                E, P = evaluate_plan(self.compiled, self.plans[L])
+                costs.append(float(E[self.compiled.start]))
+                success.append(float(P[self.compiled.start]))
         return costs, success
 
     def _reach(self, L: int) -> None:

@@ -207,7 +207,7 @@ class _Probe:
         ct0 = compile_task(task)
         self.task = task
         self.index = ParamIndex(task, ct0)
-        self.ct = dataclasses.replace(ct0, mode_cost=ct0.mode_cost.copy(), group_const=ct0.group_const.copy(),
+        self.compiled = dataclasses.replace(ct0, mode_cost=ct0.mode_cost.copy(), group_const=ct0.group_const.copy(),
                                       out_p=ct0.out_p.copy())
         self.out_cost = self.index.out_cost.copy()
         self.fail = self.index.group_fail.copy()
@@ -224,12 +224,12 @@ class _Probe:
 
     # full evaluation at the unpatched values (E of a plan, or the relaxation)
     def _full(self, plan: np.ndarray | None) -> np.ndarray:
-        n = self.ct.n_nodes
+        n = self.compiled.n_nodes
         E = np.empty(n)
         D = np.zeros(n)
         p = np.zeros(self.k, np.int8) if plan is None else plan
-        AK.eval_dir(self.ct.arrays, p, 1 if plan is None else 0, np.arange(n, dtype=np.int64), E, D,
-                    -1, -1, -1, 0.0, 1.0, self.ct.start)
+        AK.eval_dir(self.compiled.arrays, p, 1 if plan is None else 0, np.arange(n, dtype=np.int64), E, D,
+                    -1, -1, -1, 0.0, 1.0, self.compiled.start)
         return E
 
     def plan_base(self, plan: np.ndarray) -> np.ndarray:
@@ -244,61 +244,61 @@ class _Probe:
         return AK.ancestors(self.pred_ptr, self.pred_idx, np.array([par.node], np.int64), self.mark)
 
     def patch(self, par: Param, theta: float):
-        ct = self.ct
+        compiled = self.compiled
         if par.kind == COST:
-            old = float(ct.mode_cost[par.mode])
-            ct.mode_cost[par.mode] = theta
-            return lambda: ct.mode_cost.__setitem__(par.mode, old)
+            old = float(compiled.mode_cost[par.mode])
+            compiled.mode_cost[par.mode] = theta
+            return lambda: compiled.mode_cost.__setitem__(par.mode, old)
         g = par.group
-        oldc = float(ct.group_const[g])
+        oldc = float(compiled.group_const[g])
         if par.kind == FAILURE:
             old = float(self.fail[g])
             self.fail[g] = theta
             arr, idx = self.fail, g
         elif par.kind == OUT_P:
-            old = float(ct.out_p[par.outcome])
-            ct.out_p[par.outcome] = theta
-            arr, idx = ct.out_p, par.outcome
+            old = float(compiled.out_p[par.outcome])
+            compiled.out_p[par.outcome] = theta
+            arr, idx = compiled.out_p, par.outcome
         else:
             old = float(self.out_cost[par.outcome])
             self.out_cost[par.outcome] = theta
             arr, idx = self.out_cost, par.outcome
-        ct.group_const[g] = group_const(ct.group_o0, ct.out_p, self.out_cost, float(self.fail[g]), g)
+        compiled.group_const[g] = group_const(compiled.group_o0, compiled.out_p, self.out_cost, float(self.fail[g]), g)
 
         def restore():
             arr[idx] = old
-            ct.group_const[g] = oldc
+            compiled.group_const[g] = oldc
 
         return restore
 
     def dconst(self, par: Param) -> float:
-        ct = self.ct
+        compiled = self.compiled
         if par.kind == COST:
             return 0.0
         g = par.group
-        o0, o1 = int(ct.group_o0[g]), int(ct.group_o0[g + 1])
-        psum = float(ct.out_p[o0:o1].sum())
+        o0, o1 = int(compiled.group_o0[g]), int(compiled.group_o0[g + 1])
+        psum = float(compiled.out_p[o0:o1].sum())
         if par.kind == FAILURE:
             return max(0.0, 1.0 - psum)
         if par.kind == OUT_P:
             return float(self.out_cost[par.outcome]) - float(self.fail[g])
-        return float(ct.out_p[par.outcome])
+        return float(compiled.out_p[par.outcome])
 
     def _eval(self, par: Param, nodes: np.ndarray, theta: float, sdir: float, plan: np.ndarray | None):
         restore = self.patch(par, theta)
         try:
             base = self.relaxed_base if plan is None else self.plan_base(plan)
-            k = int(np.searchsorted(nodes, self.ct.start))
-            if k >= nodes.shape[0] or nodes[k] != self.ct.start:
-                return float(base[self.ct.start]), 0.0
+            k = int(np.searchsorted(nodes, self.compiled.start))
+            if k >= nodes.shape[0] or nodes[k] != self.compiled.start:
+                return float(base[self.compiled.start]), 0.0
             E, D = self.scratch_E, self.scratch_D
             np.copyto(E, base)
             pm = par.mode if par.kind == COST else -1
             pg = -1 if par.kind == COST else par.group
             po = par.outcome if par.kind == OUT_P else -1
             p = np.zeros(self.k, np.int8) if plan is None else plan
-            v, d = AK.eval_dir(self.ct.arrays, p, 1 if plan is None else 0, nodes, E, D, pm, pg, po,
-                               self.dconst(par), sdir, self.ct.start)
+            v, d = AK.eval_dir(self.compiled.arrays, p, 1 if plan is None else 0, nodes, E, D, pm, pg, po,
+                               self.dconst(par), sdir, self.compiled.start)
             D[nodes] = 0.0
             return float(v), float(d)
         finally:
@@ -316,21 +316,21 @@ class _Probe:
     def opt_plan(self, par: Param, theta: float) -> np.ndarray:
         restore = self.patch(par, theta)
         try:
-            ct = self.ct
+            compiled = self.compiled
             if self.repeated:
-                res = METHODS["branch_and_bound"](dataclasses.replace(ct))
+                res = METHODS["branch_and_bound"](dataclasses.replace(compiled))
             else:
-                res = METHODS["bellman"](dataclasses.replace(ct))
-            return ct.plan_vector(res.autonomous)
+                res = METHODS["bellman"](dataclasses.replace(compiled))
+            return compiled.plan_vector(res.autonomous)
         finally:
             restore()
 
 
 def _range(probe: _Probe, par: Param, value: float) -> tuple[float, float]:
     if par.kind == OUT_P:
-        ct = probe.ct
+        compiled = probe.compiled
         g = par.group
-        others = sum(float(ct.out_p[o]) for o in range(int(ct.group_o0[g]), int(ct.group_o0[g + 1])) if o != par.outcome)
+        others = sum(float(compiled.out_p[o]) for o in range(int(compiled.group_o0[g]), int(compiled.group_o0[g + 1])) if o != par.outcome)
         return 0.0, max(value, 1.0 - others)
     return 0.0, math.inf
 
@@ -423,14 +423,14 @@ def sensitivity(task: Task, *, paths: list[str] | None = None) -> SensitivityRes
         return _sensitivity_loops(task, paths)
     probe = _Probe(task)
     best = _optimum(task)
-    plan = probe.ct.plan_vector(best.autonomous)
+    plan = probe.compiled.plan_vector(best.autonomous)
     out = []
     for path in (probe.index.order if paths is None else paths):
         par = probe.index[path]
         value = probe.index.task.get(path)
         lo_b, hi_b = _range(probe, par, value)
         nodes = probe.nodes(par)
-        if not np.any(nodes == probe.ct.start):
+        if not np.any(nodes == probe.compiled.start):
             out.append(ParamInterval(path, value, lo_b, hi_b, False, False))
             continue
         hi, fh = _walk(probe, par, nodes, plan, value, 1.0, hi_b)
@@ -441,14 +441,14 @@ def sensitivity(task: Task, *, paths: list[str] | None = None) -> SensitivityRes
 
 
 def _loop_setup(task: Task):
-    lm = _parametric.build(task)
+    loop_model = _parametric.build(task)
     params = _parametric.loop_params(task)
     per_subtask: dict[str, int] = {}
     for node in task.nodes.values():
         if node.switchable and node.subtask is not None:
             per_subtask[node.subtask] = per_subtask.get(node.subtask, 0) + 1
     repeated = any(c > 1 for c in per_subtask.values())
-    return lm, params, repeated
+    return loop_model, params, repeated
 
 
 def _loop_param(task: Task, params: dict, path: str):
@@ -459,9 +459,9 @@ def _loop_param(task: Task, params: dict, path: str):
         raise PlanError(f"{path}: not a parameter of this task") from None
 
 
-def _plan_vec(lm, autonomous) -> np.ndarray:
-    pos = {s: i for i, s in enumerate(lm.switchable)}
-    v = np.zeros(len(lm.switchable), np.int8)
+def _plan_vec(loop_model, autonomous) -> np.ndarray:
+    pos = {s: i for i, s in enumerate(loop_model.switchable)}
+    v = np.zeros(len(loop_model.switchable), np.int8)
     for s in autonomous:
         if s in pos:
             v[pos[s]] = 1
@@ -470,8 +470,8 @@ def _plan_vec(lm, autonomous) -> np.ndarray:
 
 def _sensitivity_loops(task: Task, paths: list[str] | None) -> SensitivityResult:
     """:func:`sensitivity` on a task with loops (module docstring, last paragraph)."""
-    lm, params, repeated = _loop_setup(task)
-    auto, plan = _loop_optimum(task, lm, repeated)
+    loop_model, params, repeated = _loop_setup(task)
+    auto, plan = _loop_optimum(task, loop_model, repeated)
     e0, succ = _parametric.plan_value(compile_task(task), plan)
     level = _levels(task).optimal_level
     if not math.isfinite(e0):
@@ -482,26 +482,26 @@ def _sensitivity_loops(task: Task, paths: list[str] | None) -> SensitivityResult
         par = _loop_param(task, params, path)
         value = float(task.get(path))
         lo_b, hi_b = _parametric.param_range(task, par, value)
-        hi, fh, ih = _parametric.interval_end(task, lm, par, value, plan, 1.0, hi_b, repeated)
-        lo, fl, il = _parametric.interval_end(task, lm, par, value, plan, -1.0, lo_b, repeated)
+        hi, fh, ih = _parametric.interval_end(task, loop_model, par, value, plan, 1.0, hi_b, repeated)
+        lo, fl, il = _parametric.interval_end(task, loop_model, par, value, plan, -1.0, lo_b, repeated)
         out.append(ParamInterval(path, value, max(lo, lo_b), min(hi, hi_b), fl, fh, il, ih))
     return SensitivityResult(auto, level, e0, tuple(out), succ, True)
 
 
-def _loop_optimum(task: Task, lm, repeated: bool) -> tuple[tuple[str, ...], np.ndarray]:
+def _loop_optimum(task: Task, loop_model, repeated: bool) -> tuple[tuple[str, ...], np.ndarray]:
     """The exact optimum's plan, checked on the loop model: :func:`vaplan.optimum`'s when it is
     optimal there (ties included), else the model's own (so the intervals are those of a plan that
     is optimal)."""
     best = _optimum(task)
-    plan = _plan_vec(lm, best.autonomous)
-    ct = compile_task(task)
-    mine = _parametric.best_plan(ct, repeated)
+    plan = _plan_vec(loop_model, best.autonomous)
+    compiled = compile_task(task)
+    mine = _parametric.best_plan(compiled, repeated)
     if mine is not None:
-        e, _ = _parametric.plan_value(ct, plan)
-        e_star, _ = _parametric.plan_value(ct, mine)
+        e, _ = _parametric.plan_value(compiled, plan)
+        e_star, _ = _parametric.plan_value(compiled, mine)
         if _parametric.cheaper(e_star, e):
             plan = mine
-            return tuple(s for s, on in zip(lm.switchable, plan, strict=True) if on), plan
+            return tuple(s for s, on in zip(loop_model.switchable, plan, strict=True) if on), plan
     return best.autonomous, plan
 
 
@@ -541,17 +541,17 @@ def handover_threshold(task: Task, path: str, *, subtask: str | None = None,
         return _handover_loops(task, path, subtask, direction)
     probe = _Probe(task)
     par = probe.index[path]
-    node = task.nodes[probe.ct.ids[par.node]]
+    node = task.nodes[probe.compiled.ids[par.node]]
     subtask = subtask or node.subtask
-    if subtask is None or subtask not in probe.ct.switchable:
+    if subtask is None or subtask not in probe.compiled.switchable:
         raise PlanError(f"{path}: its node has no switchable subtask; name one with subtask=")
     sdir = float(direction if direction is not None else (1 if par.kind == OUT_P else -1))
     value = task.get(path)
     lo_b, hi_b = _range(probe, par, value)
     bound = hi_b if sdir > 0 else lo_b
-    s_idx = probe.ct.switchable.index(subtask)
+    s_idx = probe.compiled.switchable.index(subtask)
     best = _optimum(task)
-    plan = probe.ct.plan_vector(best.autonomous)
+    plan = probe.compiled.plan_vector(best.autonomous)
     if plan[s_idx]:
         return Threshold(path, subtask, value, value, best.autonomous)
     nodes = probe.nodes(par)
@@ -566,7 +566,7 @@ def handover_threshold(task: Task, path: str, *, subtask: str | None = None,
             nxt = bound
         plan = probe.opt_plan(par, nxt)
         if plan[s_idx]:
-            auto = tuple(s for s, on in zip(probe.ct.switchable, plan, strict=True) if on)
+            auto = tuple(s for s, on in zip(probe.compiled.switchable, plan, strict=True) if on)
             return Threshold(path, subtask, value, end, auto)
         u = nxt
     return Threshold(path, subtask, value, None, None)  # pragma: no cover
@@ -575,21 +575,21 @@ def handover_threshold(task: Task, path: str, *, subtask: str | None = None,
 def _handover_loops(task: Task, path: str, subtask: str | None, direction: int | None) -> Threshold:
     """:func:`handover_threshold` on a task with loops: the same chain of optimal plans, each
     interval from the exact walk of :func:`_parametric.interval_end`."""
-    lm, params, repeated = _loop_setup(task)
+    loop_model, params, repeated = _loop_setup(task)
     par = _loop_param(task, params, path)
     subtask = subtask or task.nodes[par.node].subtask
-    if subtask is None or subtask not in lm.switchable:
+    if subtask is None or subtask not in loop_model.switchable:
         raise PlanError(f"{path}: its node has no switchable subtask; name one with subtask=")
     sdir = float(direction if direction is not None else (1 if par.kind == "p" else -1))
     value = float(task.get(path))
     lo_b, hi_b = _parametric.param_range(task, par, value)
     bound = hi_b if sdir > 0 else lo_b
-    s_idx = lm.switchable.index(subtask)
+    s_idx = loop_model.switchable.index(subtask)
     plan: np.ndarray | None  # the optimal plan of each interval (best_plan: None when no plan finishes)
-    auto, plan = _loop_optimum(task, lm, repeated)
+    auto, plan = _loop_optimum(task, loop_model, repeated)
     if plan[s_idx]:
         return Threshold(path, subtask, value, value, auto)
-    u, t_u, lm_u = value, task, lm
+    u, t_u, lm_u = value, task, loop_model
     for _ in range(MAX_STEPS):
         end, flipped, _stops = _parametric.interval_end(t_u, lm_u, par, u, plan, sdir, bound, repeated)
         if not flipped:
@@ -605,7 +605,7 @@ def _handover_loops(task: Task, path: str, subtask: str | None, direction: int |
         if plan is None:
             return Threshold(path, subtask, value, None, None)
         if plan[s_idx]:
-            auto = tuple(s for s, on in zip(lm.switchable, plan, strict=True) if on)
+            auto = tuple(s for s, on in zip(loop_model.switchable, plan, strict=True) if on)
             return Threshold(path, subtask, value, end, auto)
         u = nxt
     return Threshold(path, subtask, value, None, None)  # pragma: no cover

@@ -68,9 +68,9 @@ def _group_alpha(g, mode) -> np.ndarray | None:
     """
     ps = np.array([o.p for o in g.outcomes])
     count = g.annotations.get("n", mode.annotations.get("n"))
-    ks = [o.annotations.get("n") for o in g.outcomes]
-    if count and all(k is not None for k in ks):
-        return np.array([1.0 + k for k in ks] + [1.0 + max(float(count) - sum(ks), 0.0)])
+    outcome_counts = [o.annotations.get("n") for o in g.outcomes]
+    if count and all(k is not None for k in outcome_counts):
+        return np.array([1.0 + k for k in outcome_counts] + [1.0 + max(float(count) - sum(outcome_counts), 0.0)])
     neffs, means = [], []
     for o in g.outcomes:
         m, ci = o.p, o.annotations.get("p_ci")
@@ -323,24 +323,24 @@ def uncertainty(task: Task, *, samples: int = 1000, seed: int = 0, chunk: int = 
     chunk = check_int(chunk, "chunk", low=1)
     if _parametric.needs_loop_analysis(task):
         return _uncertainty_loops(task, samples=samples, seed=seed, chunk=chunk)
-    ct = compile_task(task)
-    lv, plans = _point_plans(task, ct)
-    k = len(ct.switchable)
-    decomposable = not repeated_subtasks(ct)
+    compiled = compile_task(task)
+    lv, plans = _point_plans(task, compiled)
+    k = len(compiled.switchable)
+    decomposable = not repeated_subtasks(compiled)
     costs, relaxed, choices, succ = [], [], [], []
     done = 0
     sub = 0
-    chunk = max(1, min(chunk, BATCH_BYTES // (8 * _posterior(task, ct.ids).width)))
+    chunk = max(1, min(chunk, BATCH_BYTES // (8 * _posterior(task, compiled.ids).width)))
     while done < samples:
         m = min(chunk, samples - done)
-        mc, op, oc, gf = _draw(task, ct.ids, m, seed * 1_000_003 + sub)
-        gc = np.empty((m, len(ct.group_const)))
-        AK.group_constants(op, oc, gf, ct.group_o0, ct.fail_out, gc)
+        mc, op, oc, gf = _draw(task, compiled.ids, m, seed * 1_000_003 + sub)
+        gc = np.empty((m, len(compiled.group_const)))
+        AK.group_constants(op, oc, gf, compiled.group_o0, compiled.fail_out, gc)
         out = np.empty((m, plans.shape[0]))
         rel = np.empty(m)
         ch = np.zeros((m, k), np.int8)
         sp = np.empty((m, plans.shape[0]))
-        AK.sample_costs(ct.arrays._replace(mode_cost=mc, group_const=gc, out_p=op), plans, ct.start, ct.n_nodes,
+        AK.sample_costs(compiled.arrays._replace(mode_cost=mc, group_const=gc, out_p=op), plans, compiled.start, compiled.n_nodes,
                         out, rel, ch, sp)
         costs.append(out)
         succ.append(sp[:, :-1])
@@ -359,22 +359,22 @@ def uncertainty(task: Task, *, samples: int = 1000, seed: int = 0, chunk: int = 
         R = np.concatenate(relaxed)
         CH = np.vstack(choices)
         keys, counts = np.unique(CH, axis=0, return_counts=True)
-        p_plan = {tuple(s for s, on in zip(ct.switchable, key, strict=True) if on): float(c) / samples
+        p_plan = {tuple(s for s, on in zip(compiled.switchable, key, strict=True) if on): float(c) / samples
                   for key, c in sorted(zip(keys.tolist(), counts, strict=True), key=lambda kc: -kc[1])}
         regret = float(np.mean(C[:, -1] - R))
     return UncertaintyResult(samples, tuple(level.autonomous for level in lv.levels), bands, p_level, p_plan,
                              regret, level_costs, np.vstack(succ))
 
 
-def _point_plans(task: Task, ct):
+def _point_plans(task: Task, compiled):
     """The point-estimate ladder and its plan vectors, the exact optimum's plan last (cached on the
     immutable task: a sweep calls :func:`uncertainty` once per chunk on the same task)."""
     def compute():
         lv = _levels(task)
-        plans = np.zeros((len(lv.levels) + 1, len(ct.switchable)), np.int8)
+        plans = np.zeros((len(lv.levels) + 1, len(compiled.switchable)), np.int8)
         for i, level in enumerate(lv.levels):
-            plans[i] = ct.plan_vector(level.autonomous)
-        plans[-1] = ct.plan_vector(_optimum(task).autonomous)
+            plans[i] = compiled.plan_vector(level.autonomous)
+        plans[-1] = compiled.plan_vector(_optimum(task).autonomous)
         return lv, plans
 
     return task.cached("uncertainty_plans", compute)
@@ -407,12 +407,12 @@ def _quantiles(x: np.ndarray, qs) -> np.ndarray:
 def _uncertainty_loops(task: Task, *, samples: int, seed: int, chunk: int) -> UncertaintyResult:
     """:func:`uncertainty` on a task with loops (module docstring): each sample's arrays in the
     compiled task's place, every plan solved by the engine's loop solver."""
-    ct = compile_task(task)
+    compiled = compile_task(task)
     lv = _levels(task)
-    k = len(ct.switchable)
-    plans = [ct.plan_vector(level.autonomous) for level in lv.levels]
-    plans.append(ct.plan_vector(_optimum(task).autonomous))
-    decomposable = not repeated_subtasks(ct)
+    k = len(compiled.switchable)
+    plans = [compiled.plan_vector(level.autonomous) for level in lv.levels]
+    plans.append(compiled.plan_vector(_optimum(task).autonomous))
+    decomposable = not repeated_subtasks(compiled)
     C = np.empty((samples, len(plans)))
     S = np.empty((samples, len(plans)))
     R = np.empty(samples)
@@ -420,11 +420,11 @@ def _uncertainty_loops(task: Task, *, samples: int, seed: int, chunk: int) -> Un
     done = sub = 0
     while done < samples:
         m = min(chunk, samples - done)
-        mc, op, oc, gf = _draw(task, ct.ids, m, seed * 1_000_003 + sub)
-        gc = np.empty((m, len(ct.group_const)))
-        AK.group_constants(op, oc, gf, ct.group_o0, ct.fail_out, gc)
+        mc, op, oc, gf = _draw(task, compiled.ids, m, seed * 1_000_003 + sub)
+        gc = np.empty((m, len(compiled.group_const)))
+        AK.group_constants(op, oc, gf, compiled.group_o0, compiled.fail_out, gc)
         for r in range(m):
-            ct_s = ct.repriced(mode_cost=mc[r], group_const=gc[r], out_p=op[r])
+            ct_s = compiled.repriced(mode_cost=mc[r], group_const=gc[r], out_p=op[r])
             for j, plan in enumerate(plans):
                 C[done + r, j], S[done + r, j] = _parametric.plan_value(ct_s, plan)
             if decomposable:
@@ -443,7 +443,7 @@ def _uncertainty_loops(task: Task, *, samples: int, seed: int, chunk: int) -> Un
     if decomposable:
         ok = np.isfinite(R)
         keys, counts = np.unique(CH[ok], axis=0, return_counts=True) if ok.any() else (np.zeros((0, k)), np.zeros(0))
-        p_plan = {tuple(s for s, on in zip(ct.switchable, key, strict=True) if on): float(c) / samples
+        p_plan = {tuple(s for s, on in zip(compiled.switchable, key, strict=True) if on): float(c) / samples
                   for key, c in sorted(zip(np.asarray(keys).tolist(), counts, strict=True), key=lambda kc: -kc[1])}
         gaps = C[ok, -1] - R[ok]
         regret = float(np.mean(gaps)) if gaps.size else None

@@ -125,8 +125,7 @@ def simulate_arm(
         M.append(e)
         V.append(cmd.speed)
         E.append(cmd.kinetic_energy)
-    st = np.array(S)
-    return Trajectory(np.array(T), st, np.array(U), np.array(M), np.array(V), np.array(E), tgt)
+    return Trajectory(np.array(T), np.array(S), np.array(U), np.array(M), np.array(V), np.array(E), tgt)
 
 
 def simulate_base(

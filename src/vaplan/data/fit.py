@@ -437,17 +437,17 @@ def _fit_mode(nid: str, mname: str, md: Mode, ev: _Evidence, est: _Estimate) -> 
     """One mode fitted from its executions: the new mode (annotated) and its :class:`ModeFit`; a
     mode without executions keeps the skeleton's values."""
     node_ids = ev.node_ids
-    kk = node_ids.index(nid) * len(ROW_MODES) + ROW_MODES.index(mname)
-    sel = (ev.key == kk) & (ev.weight > 0)
+    mode_key = node_ids.index(nid) * len(ROW_MODES) + ROW_MODES.index(mname)
+    sel = (ev.key == mode_key) & (ev.weight > 0)
     n = int(sel.sum())
-    rec = ev.recoveries.dur[ev.recoveries.key == kk] if len(ev.recoveries.key) else np.zeros(0)
+    rec = ev.recoveries.dur[ev.recoveries.key == mode_key] if len(ev.recoveries.key) else np.zeros(0)
     if n == 0:
         ann = dict(md.annotations)
         ann.update(n=0, observed=False, source="skeleton (no executions in the data)")
         return (replace(md, annotations=MappingProxyType(ann)),
                 ModeFit(nid, mname, 0, False, md.cost, None, (), tuple(g.failure_cost for g in md.groups),
                         (None,) * len(md.groups), 0))
-    dest_counts = np.bincount(ev.after[(ev.key == kk) & ev.is_fault] + 1, minlength=len(node_ids) + 1)
+    dest_counts = np.bincount(ev.after[(ev.key == mode_key) & ev.is_fault] + 1, minlength=len(node_ids) + 1)
     fto, dest_ann, dest_note = _destinations(dest_counts, node_ids, md.groups[0].failure_to, est.level)
     costs = ev.cost[sel]
     cost = float(costs.mean())
