@@ -23,9 +23,9 @@ from vaplan.vision.color import color_segmentation, histogram_thresholds, locali
 from vaplan.vision.depth import depth_segmentation
 from vaplan.vision.fusion import UnionFind, fuse, neighbourhood
 from vaplan.vision.grasp import (
+    box_from_contacts,
     contact_points,
     convex_hull,
-    eq49_angle,
     grasp_from_box,
     min_area_box,
 )
@@ -188,9 +188,9 @@ def test_fuse_joins_same_depth_mode_and_keeps_different_apart():
 @given(
     st.floats(20, 200), st.floats(20, 200), st.floats(-math.pi, math.pi), st.floats(-50, 50), st.floats(-50, 50)
 )
-def test_eq49_recovers_box_rotation_and_short_side(w, h, a, cx, cy):
+def test_box_from_contacts_recovers_box_rotation_and_short_side(w, h, a, cx, cy):
     c = rect_corners(cx, cy, w, h, a)
-    bw, bh, theta = eq49_angle(c)
+    bw, bh, theta = box_from_contacts(c)
     assert sorted((bw, bh)) == pytest.approx(sorted((w, h)), rel=1e-6, abs=1e-6)
     folded = abs(wrap_half_pi(a))
     assert theta == pytest.approx(min(folded, math.pi / 2 - folded), abs=1e-5)

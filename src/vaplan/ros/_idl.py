@@ -32,7 +32,7 @@ def _string(out: bytearray, s: str) -> None:
     out.append(0)
 
 
-def _encode_fig412(m) -> bytes:
+def _encode_peripheral(m) -> bytes:
     """XCDR1 little-endian bytes of a Fig. 4.12 message, with ``struct`` (several times faster than
     cyclonedds' generic serializer; the tests check both give the same bytes)."""
     out = bytearray(struct.pack("<iI", m.header.stamp.sec, m.header.stamp.nanosec))
@@ -56,8 +56,8 @@ def _read_string(data: bytes, pos: int) -> tuple[str, int]:
     return data[pos + 4:pos + 3 + n].decode(), pos + 4 + n
 
 
-def _decode_fig412(cls, data: bytes):
-    """The inverse of :func:`_encode_fig412` (``data`` with its 4-byte encapsulation header)."""
+def _decode_peripheral(cls, data: bytes):
+    """The inverse of :func:`_encode_peripheral` (``data`` with its 4-byte encapsulation header)."""
     body = memoryview(data)[4:].tobytes()
     sec, nsec = struct.unpack_from("<iI", body, 0)
     frame, pos = _read_string(body, 8)
@@ -86,13 +86,13 @@ def _decode_fig412(cls, data: bytes):
 
 def _deserialize(cls, data: bytes, has_header: bool = True, use_version_2=None):
     if has_header and not use_version_2 and data[:2] == b"\x00\x01":
-        return _decode_fig412(cls, data)
+        return _decode_peripheral(cls, data)
     return IdlStruct.deserialize.__func__(cls, data, has_header=has_header, use_version_2=use_version_2)
 
 
 def _serialize(self, buffer=None, endianness=None, use_version_2=None) -> bytes:
     if buffer is None and endianness is None and not use_version_2:
-        return _encode_fig412(self)
+        return _encode_peripheral(self)
     return IdlStruct.serialize(self, buffer=buffer, endianness=endianness, use_version_2=use_version_2)
 
 

@@ -22,7 +22,7 @@ __all__ = [
     "convex_hull",
     "min_area_box",
     "contact_points",
-    "eq49_angle",
+    "box_from_contacts",
     "grasp_from_box",
     "grasp_angle",
     "mask_points",
@@ -191,7 +191,7 @@ def contact_points(corners: np.ndarray) -> dict[str, tuple[float, float]]:
     return {n: (float(p[0]), float(p[1])) for n, p in zip(("left", "bottom", "right", "top"), seq, strict=True)}
 
 
-def eq49_angle(corners: np.ndarray) -> tuple[float, float, float]:
+def box_from_contacts(corners: np.ndarray) -> tuple[float, float, float]:
     """Eq. 4.3-4.9: side lengths and rotation of the minimal box from its contact points.
 
     With ``P1, P3`` the x bounds and ``q1, q4`` the y bounds of the axis-aligned box, and the
@@ -224,6 +224,10 @@ def eq49_angle(corners: np.ndarray) -> tuple[float, float, float]:
     return w, h, theta
 
 
+#: :func:`box_from_contacts` under its equation number (Eq. 4.9), for callers written against it.
+eq49_angle = box_from_contacts
+
+
 def grasp_from_box(corners: np.ndarray) -> float:
     """Grasp angle (along the short side) of a rotated box via Eq. 4.3-4.9.
 
@@ -234,7 +238,7 @@ def grasp_from_box(corners: np.ndarray) -> float:
     ``alpha - pi/2``. The short side's direction is the grasp.
     """
     c = np.asarray(corners, np.float64)
-    w, h, theta = eq49_angle(c)
+    w, h, theta = box_from_contacts(c)
     cp = contact_points(c)
     p1 = c[:, 0].min()
     q4 = c[:, 1].max()
