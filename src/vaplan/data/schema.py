@@ -398,13 +398,15 @@ def _integers(raw: _Raw, c: str) -> np.ndarray:
     ok = np.asarray(pc.match_substring_regex(s, _INT_RE))
     txt = s.to_numpy(zero_copy_only=False)
     R.flag(~ok & ~E[c], lambda i: f"{c}: must be a non-negative integer, got {short(txt[i])}")
-    digits = pc.utf8_ltrim(pc.utf8_ltrim(s, "+"), "0")
+    # what the pattern allows around the digits (a sign, any white space) is not what the cast reads
+    plain = pc.utf8_ltrim(pc.utf8_trim_whitespace(s), "+")
+    digits = pc.utf8_ltrim(plain, "0")
     n_dig = np.asarray(pc.utf8_length(digits))
     big = ok & ((n_dig > 19) | ((n_dig == 19) & np.asarray(pc.greater(digits, str(INT64_MAX)))))
     R.flag(big, lambda i: f"{c}: {short(txt[i])} is past the 64-bit integer range")
     ok = ok & ~big
     if ok.any():
-        out = np.asarray(pc.cast(pc.if_else(pa.array(ok), s, "0"), pa.int64()))
+        out = np.asarray(pc.cast(pc.if_else(pa.array(ok), plain, "0"), pa.int64()))
     return out
 
 
