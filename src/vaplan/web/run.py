@@ -24,7 +24,7 @@ import time
 import uuid
 from collections import deque
 from collections.abc import Callable
-from typing import Any
+from typing import Any, cast
 
 import vaplan
 from vaplan._checks import check_int, check_level, check_number
@@ -279,9 +279,9 @@ class RunController:
             if self.active:
                 raise InputError("a run is already active; stop it first", place="run")
             if policy == "adaptive":
-                policy, ranking, maximum, a_l = self._adaptive(task, a_l, proposal_timeout, on_timeout)
+                chosen, ranking, maximum, a_l = self._adaptive(task, a_l, proposal_timeout, on_timeout)
             elif policy == "vap":
-                policy, ranking, maximum, a_l = self._policy(task, a_l)
+                chosen, ranking, maximum, a_l = self._policy(task, a_l)
             else:
                 raise InputError(f"policy must be 'vap' or 'adaptive', got {policy!r}", place="policy")
             if self.hub.count == 0 and not unattended:  # the request is good, but nothing could hold the robot
@@ -299,20 +299,20 @@ class RunController:
             self._inner = self.modules_factory(task)
             provider = PacedModules(self._inner, self, speed=self.speed)
             rec = _Tap(self.recorder, self) if self.recorder is not None else _Tap(None, self)
-            ex = Executive(task, policy, modules=provider, operator=self.operator, robot=self.robot, recorder=rec)
+            ex = Executive(task, chosen, modules=provider, operator=self.operator, robot=self.robot, recorder=rec)
             ex.add_observer(module_started=self._module_started, module_finished=self._module_finished)
             self.executive = ex
-            rows, best = _levels_of(task, policy.name == "vap")
-            self.state.update(status="running", task=task_id, task_name=task.name, policy=policy.name,
-                              a_l=policy.level, a_l_pending=a_l, a_l_max=maximum, ranking=list(ranking), trial=0,
+            rows, best = _levels_of(task, chosen.name == "vap")
+            self.state.update(status="running", task=task_id, task_name=task.name, policy=chosen.name,
+                              a_l=chosen.level, a_l_pending=a_l, a_l_max=maximum, ranking=list(ranking), trial=0,
                               trials=trials, node=None, subtask=None, description=None, mode=None, prompt=None,
                               last_result=None, operator=operator_id, error=None, proposal=None, teleop=None,
                               predicted=rows, best_level=best)
             self._thread = threading.Thread(target=self._run, args=(ex, trials, operator_id, condition),
                                             name="vaplan-console-executive", daemon=True)
             self._thread.start()
-        self._log("run", f"started {plural(trials, 'trial')} of {task.name}, policy {policy.name}, "
-                         f"{'A_L' if policy.name == 'vap' else 'level'} {a_l}")
+        self._log("run", f"started {plural(trials, 'trial')} of {task.name}, policy {chosen.name}, "
+                         f"{'A_L' if chosen.name == 'vap' else 'level'} {a_l}")
         self._push()
         return self.snapshot()
 
@@ -357,7 +357,7 @@ class RunController:
         if not isinstance(changes, dict) or not changes:
             raise InputError("changes must be a non-empty object {parameter path: value}", place="changes")
         try:
-            ex.policy.task.with_values(changes)  # range and path check before it reaches the planner
+            cast(Task, ex.policy.task).with_values(changes)  # range and path check before it reaches the planner
         except (KeyError, TypeError, ValueError, VaplanError) as exc:
             raise InputError(f"bad changes: {exc}", place="changes") from None
         ex.policy.update(changes)
@@ -446,7 +446,7 @@ class RunController:
                     successor = succ[0]
                 if successor not in succ:
                     raise InputError(f"successor must be one of {', '.join(succ)}", place="successor")
-                self._answer = Success(successor)
+                self._answer = Success(cast(str, successor))
             elif outcome == "retry":
                 self._answer = RETRY
             else:
@@ -462,7 +462,7 @@ class RunController:
         """A console went away; with none left, hold the executive (the robot holds still)."""
         if remaining == 0 and self.active and self.state["status"] == "running":
             try:
-                self.executive.command("hold", reason="console disconnected")
+                cast(Executive, self.executive).command("hold", reason="console disconnected")
             except Exception:  # noqa: BLE001 - never let a disconnect crash the server
                 return
             self._log("hold", "console disconnected: holding until an operator resumes")
@@ -495,7 +495,7 @@ class RunController:
             self._stop.set()
             self._cancel_live()
             try:
-                self.executive.command("stop")
+                cast(Executive, self.executive).command("stop")
             except Exception:  # noqa: BLE001
                 pass
             self.wait(5.0)

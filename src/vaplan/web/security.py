@@ -20,6 +20,7 @@ import hmac
 import ipaddress
 import socket
 from collections.abc import Mapping
+from typing import cast
 
 from vaplan.errors import InputError
 
@@ -65,7 +66,7 @@ def is_loopback(host: str) -> bool:
         infos = socket.getaddrinfo(h, None)
     except OSError:
         return False
-    addrs = {i[4][0] for i in infos}
+    addrs = {cast(str, i[4][0]) for i in infos}
     return bool(addrs) and all(ipaddress.ip_address(a.split("%")[0]).is_loopback for a in addrs)
 
 
