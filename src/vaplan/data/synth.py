@@ -228,21 +228,24 @@ def _plan_steps(task: Task, auto: frozenset) -> tuple[dict, bool]:
 
 
 class _Draws:
-    """The trials' random draws, all from one ``random.Random(seed)``: uniforms, and Gamma
-    durations of a given mean with coefficient of variation ``cv`` (0: the mean exactly)."""
+    """The trials' random draws, all from one ``random.Random(seed)``: ``uniform()``, and
+    ``duration(mean)``, a Gamma duration of that mean with coefficient of variation ``cv`` (0: the
+    mean exactly)."""
 
     def __init__(self, seed: int, cv: float) -> None:
         prng = random.Random(seed)
-        self.uniform = prng.random
-        self._gamma = prng.gammavariate
-        self._shape = 1.0 / cv**2 if cv > 0 else None
+        gamma = prng.gammavariate
+        shape = 1.0 / cv**2 if cv > 0 else None
 
-    def duration(self, mean: float) -> float:
-        if mean <= 0:
-            return 0.0
-        if self._shape is None:
-            return float(mean)
-        return self._gamma(self._shape, mean / self._shape)
+        def duration(mean: float) -> float:  # a closure: it runs once per execution
+            if mean <= 0:
+                return 0.0
+            if shape is None:
+                return float(mean)
+            return gamma(shape, mean / shape)
+
+        self.uniform = prng.random
+        self.duration = duration
 
 
 @dataclass(frozen=True)
@@ -260,7 +263,7 @@ def _emitter(columns: list[list], head: tuple, tail: tuple, decimals: int | None
     """``emit(node, subtask, mode, start, end, result, next_node)``: one row appended to the
     columns, between the trial's leading (``head``) and trailing (``tail``) values."""
 
-    def emit(nid, sub, mname, a, b, result, nxt):
+    def emit(nid, sub, mname, a, b, result, nxt, columns=columns, head=head, tail=tail, decimals=decimals):
         if decimals is not None:
             a, b = round(a, decimals), round(b, decimals)
         for col, v in zip(columns, (*head, nid, sub, mname, a, b, result, nxt, *tail), strict=True):
@@ -275,6 +278,7 @@ def _walk_trial(steps: dict, nid: str, emit: Callable[..., None], draws: _Draws,
     retries and recovery) emitted on the trial's clock. Manual durations are scaled by
     ``manual_scale`` (skill and learning) and manual failure by ``learn``."""
     dur, uniform = draws.duration, draws.uniform
+    retry_rate, learning, recovery, max_failures = rules.retry_rate, rules.learning, rules.recovery, rules.max_failures
     clock = 0.0
     failures = 0
     for _ in range(rules.max_steps):
@@ -283,11 +287,11 @@ def _walk_trial(steps: dict, nid: str, emit: Callable[..., None], draws: _Draws,
             break
         mname, sub, cost, manual, ps, outs, fcost, fto = step
         mean = cost * (manual_scale if manual else 1.0)
-        while manual and rules.retry_rate > 0 and uniform() < rules.retry_rate:
+        while manual and retry_rate > 0 and uniform() < retry_rate:
             d = dur(mean)
             emit(nid, sub, mname, clock, clock + d, "retry", "")
             clock += d
-        if manual and rules.learning > 0:
+        if manual and learning > 0:
             f = max(0.0, 1.0 - sum(ps))
             f2 = min(1.0, f * learn)
             ps = [p * ((1.0 - f2) / (1.0 - f)) for p in ps] if f < 1 else ps
@@ -302,13 +306,13 @@ def _walk_trial(steps: dict, nid: str, emit: Callable[..., None], draws: _Draws,
         else:
             emit(nid, sub, mname, clock, clock + d, "fault", "")
             clock += d
-            if rules.recovery:
+            if recovery:
                 r = dur(fcost)
                 emit(nid, sub, RECOVERY, clock, clock + r, "success", "")
                 clock += r
             elif fto is not None:
                 clock += fcost
-            if fto is None or failures >= rules.max_failures:
+            if fto is None or failures >= max_failures:
                 break
             failures += 1
             nid = fto
