@@ -75,10 +75,10 @@ class _Bar:
             TimeElapsedColumn,
         )
 
-        con = Console(stderr=True)
-        self.enabled = con.is_terminal if enabled is None else enabled
+        console = Console(stderr=True)
+        self.enabled = console.is_terminal if enabled is None else enabled
         self.progress = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                                 TimeElapsedColumn(), console=con, disable=not self.enabled, transient=True)
+                                 TimeElapsedColumn(), console=console, disable=not self.enabled, transient=True)
         self.label, self.total = label, total
 
     def __enter__(self):
@@ -103,7 +103,7 @@ def _sensitivity(args) -> int:
     task = _load(args.file)
     if args.handover:
         try:
-            th = handover_threshold(task, args.handover)
+            handover = handover_threshold(task, args.handover)
         except Exception as exc:
             from vaplan.errors import VaplanError
 
@@ -111,14 +111,14 @@ def _sensitivity(args) -> int:
                 raise InputError(str(exc), source=args.file, place="--handover") from None
             raise
         if args.json:
-            _print_json(th.to_dict())
+            _print_json(handover.to_dict())
         else:
-            if th.threshold is None:
-                print(printable(f"{th.path}: no value in range makes the optimum run {th.subtask} autonomously"))
+            if handover.threshold is None:
+                print(printable(f"{handover.path}: no value in range makes the optimum run {handover.subtask} autonomously"))
             else:
-                print(printable(f"{th.path}: {_fmt(th.value)} -> {_fmt(th.threshold)} (change {_fmt(th.change)}) "
-                                f"before {th.subtask} runs autonomously; plan then: "
-                                f"{', '.join(th.plan or ()) or '(all manual)'}"))
+                print(printable(f"{handover.path}: {_fmt(handover.value)} -> {_fmt(handover.threshold)} (change {_fmt(handover.change)}) "
+                                f"before {handover.subtask} runs autonomously; plan then: "
+                                f"{', '.join(handover.plan or ()) or '(all manual)'}"))
         return 0
     if _dask_requested(args):
         from vaplan.analysis.sweep import sensitivity_jobs, sensitivity_sweep
@@ -150,7 +150,7 @@ def _sensitivity(args) -> int:
                 p["flips_to"] = {side: None if plan is None else list(plan) for side, plan in flips[p["path"]].items()}
         _print_json(doc)
         return 0
-    con = _console(args)
+    console = _console(args)
 
     def end(p, side):
         kind = p.end(side)
@@ -163,11 +163,11 @@ def _sensitivity(args) -> int:
         rel = "" if p.value == 0 else f" ({100 * p.relative_margin:.3g} %)"
         return f"{_fmt(p.margin)}{rel}"
 
-    con.print(f"optimal plan (exact): {', '.join(res.plan) or '(all manual)'}; VAP+ optimal level {res.optimal_level}",
+    console.print(f"optimal plan (exact): {', '.join(res.plan) or '(all manual)'}; VAP+ optimal level {res.optimal_level}",
               markup=False)
     rows = [(p.path + (" (default)" if p.path not in given else ""), _fmt(p.value), _fmt(p.low), end(p, "low"),
              _fmt(p.high), end(p, "high"), margin(p)) for p in shown]
-    print_rows(con, "most sensitive parameters: the smallest change that flips the exact optimum (relative to the "
+    print_rows(console, "most sensitive parameters: the smallest change that flips the exact optimum (relative to the "
                     "value; absolute for a value of 0)",
                ("parameter", "value", "low", "at low", "high", "at high", "margin"), rows, left=(0, 3, 5))
     can = len(res.ranking())
@@ -182,7 +182,7 @@ def _sensitivity(args) -> int:
     if any(p.path not in given for p in shown):
         notes.append("(default): not written in the file, the format's default value")
     for note in notes:
-        con.print(note, markup=False)
+        console.print(note, markup=False)
     return 0
 
 
@@ -263,40 +263,40 @@ def _diagnostics(args) -> int:
     return 0
 
 
-def print_diagnostics(diag, con) -> None:
+def print_diagnostics(diag, console) -> None:
     """Tables 5.5 and 5.6 (layouts of the thesis) and the verdicts, on a rich console."""
     from vaplan.cli._output import escape
 
-    con.print(f"[b]{escape(diag.task)}[/b]: the thesis' optimality heuristics (Ch. 3.4); greedy order "
+    console.print(f"[b]{escape(diag.task)}[/b]: the thesis' optimality heuristics (Ch. 3.4); greedy order "
               f"{escape(' '.join(diag.order))}; delta-mu from {diag.spread_source} ({diag.spread})")
-    print_rows(con, "f_H points (Eq. 3.26/3.31), envelope f'_H and reductions r_j (Eq. 3.37-3.39)",
+    print_rows(console, "f_H points (Eq. 3.26/3.31), envelope f'_H and reductions r_j (Eq. 3.37-3.39)",
                ("j", "subtask", "mu(A_j)", "mu(M_j)", "fit f_H", "delta-mu(M_j)", "operators", "f'_H", "r_j"),
                [(p.j, p.subtask, _fmt(p.mu_a), _fmt(p.mu_m), _fmt(p.fit), _fmt(p.delta_mu), p.operators,
                  _fmt(p.envelope), _fmt(p.r)) for p in diag.points], labels=2, left=())
-    print_rows(con, "Eq. 3.36 per level (Table 5.5 layout)",
+    print_rows(console, "Eq. 3.36 per level (Table 5.5 layout)",
                ("A_L", "subtask", "mu'", "mu ln(f_H) int delta-mu", "difference"),
                [(r.level, r.subtask, _fmt(r.mu_prime), _fmt(r.rhs),
                  _fmt(r.difference) + (" *" if diag.closest_level == r.level else "")) for r in diag.balance],
                labels=2, left=())
     closest = diag.closest_level if diag.closest_level is not None else f"- ({diag.closest_level_unknown})"
-    con.print(f"mu' monotone: {'yes' if diag.mu_prime_monotone else 'no'}; closest to equality at level "
+    console.print(f"mu' monotone: {'yes' if diag.mu_prime_monotone else 'no'}; closest to equality at level "
               f"{escape(str(closest))}{' (*)' if diag.closest_level is not None else ''}")
-    print_rows(con, f"robustness, Eq. 3.44/3.45 (Table 5.6 layout; mu(P) = {_fmt(diag.plan_cost)})",
+    print_rows(console, f"robustness, Eq. 3.44/3.45 (Table 5.6 layout; mu(P) = {_fmt(diag.plan_cost)})",
                ("j", "subtask", "mu(M_j)", "(1 - r_j)/r_j", "sum mu(M)/mu(P)", "Eq. 3.44"),
                [(r.j, r.subtask, _fmt(r.mu_m), _fmt(r.odds), _fmt(r.ratio),
                  "-" if r.holds is None else ("holds" if r.holds else "fails")) for r in diag.robustness],
                labels=2, left=())
     if diag.reductions:
-        con.print(f"Eq. 3.45: {_fmt(diag.robustness_lhs)} < {_fmt(diag.robustness_rhs)} ? {diag.verdict} "
+        console.print(f"Eq. 3.45: {_fmt(diag.robustness_lhs)} < {_fmt(diag.robustness_rhs)} ? {diag.verdict} "
                   f"({plural(diag.reductions, 'reduction')}, envelope {diag.direction})")
     else:
-        con.print(f"f_H is monotone ({diag.direction}); no reduction needed")
+        console.print(f"f_H is monotone ({diag.direction}); no reduction needed")
     lv = diag.levels
-    con.print(f"VAP+ optimal level {lv.optimal_level} (E = {_fmt(lv.levels[lv.optimal_level].expected_cost)}); "
+    console.print(f"VAP+ optimal level {lv.optimal_level} (E = {_fmt(lv.levels[lv.optimal_level].expected_cost)}); "
               f"exact optimum E = {_fmt(diag.optimum.expected_cost)} ({diag.optimum.method}), greedy gap "
               f"{_fmt(diag.greedy_gap)}")
     for note in diag.disagreements:
-        con.print(f"[yellow]disagreement:[/yellow] {escape(note)}")
+        console.print(f"[yellow]disagreement:[/yellow] {escape(note)}")
 
 
 # -- report ---------------------------------------------------------------------------------------

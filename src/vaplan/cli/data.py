@@ -67,17 +67,17 @@ def _of_task(args, task):
     return task
 
 
-def _task_events(st, args, task, where, **kw):
+def _task_events(store, args, task, where, **kw):
     """The events a task command uses (:func:`_of_task`) and which trials those are (or None)."""
     choice = _of_task(args, task)
     if choice is None:
-        return st.events(where=where, **kw), None
-    return st.events_of_task(choice, where, **kw)
+        return store.events(where=where, **kw), None
+    return store.events_of_task(choice, where, **kw)
 
 
-def _say_selection(args, sel) -> None:
+def _say_selection(args, selection) -> None:
     """After a command succeeded: on stderr, how many trials of other tasks it skipped."""
-    line = None if sel is None else sel.describe()
+    line = None if selection is None else selection.describe()
     if line:
         print(f"{args.command}: {line}", file=sys.stderr)
 
@@ -104,8 +104,8 @@ def _cmd_import(args) -> int:
     from vaplan.data.io import import_files
 
     task = _task(args.task)
-    with open_store(args.store) as st:
-        summaries = import_files(st, args.files, task=task, fmt=args.format, topic=args.topic, progress=True,
+    with open_store(args.store) as store:
+        summaries = import_files(store, args.files, task=task, fmt=args.format, topic=args.topic, progress=True,
                                  task_id=args.task_id, strict=args.strict)
     written(redact_url(args.store), plural(sum(s.added for s in summaries), 'event'))
     if args.json:
@@ -140,9 +140,9 @@ def _cmd_export(args) -> int:
     from vaplan.data import open_store
     from vaplan.data.io import write_events
 
-    with open_store(args.store, create=False) as st:
-        tb = st.events(where=_where(args.where))
-    n = write_events(tb, args.output, fmt=args.format)
+    with open_store(args.store, create=False) as store:
+        events = store.events(where=_where(args.where))
+    n = write_events(events, args.output, fmt=args.format)
     written(args.output, plural(n, "event"))
     return 0
 
@@ -169,20 +169,20 @@ def _cmd_synth(args) -> int:
             except ValueError:
                 raise InputError(f"expected 'all' or level numbers like 0,2,3, got {args.levels!r}", place="--levels") from None
     plan = [s.strip() for s in args.plan.split(",") if s.strip()] if args.plan is not None else None
-    tb = synth(
+    events = synth(
         task, trials=args.trials, operators=args.operators, seed=args.seed, levels=levels, plan=plan,
         cv=args.cv, skill_sd=args.skill_sd, learning=args.learning, retry_rate=args.retry_rate,
         recovery=args.recovery, condition=args.condition, operator_names=names, operator_tasks=op_tasks,
         trial_prefix=args.trial_prefix, decimals=args.decimals,
     )
     if args.store:
-        with open_store(args.store) as st:
-            s = st.add_table(tb, file=f"<synth {os.path.basename(args.task)} seed={args.seed}>", format="synth",
-                             task=task)
-        written(redact_url(args.store), f"{plural(s.added, 'event')} (of {tb.num_rows} generated)")
+        with open_store(args.store) as store:
+            s = store.add_table(events, file=f"<synth {os.path.basename(args.task)} seed={args.seed}>", format="synth",
+                                task=task)
+        written(redact_url(args.store), f"{plural(s.added, 'event')} (of {events.num_rows} generated)")
     if args.output:
-        write_events(tb, args.output)
-        written(args.output, f"{plural(tb.num_rows, 'event')} from {plural(args.trials, 'trial')}")
+        write_events(events, args.output)
+        written(args.output, f"{plural(events.num_rows, 'event')} from {plural(args.trials, 'trial')}")
     if not args.store and not args.output:
         raise InputError("give -o FILE and/or --store S", place="trials synth")
     return 0
@@ -202,26 +202,26 @@ def _cmd_fit(args) -> int:
     if args.by and os.path.exists(args.output) and not os.path.isdir(args.output):
         raise InputError("with --by, -o must be a directory", source=args.output)
     # a bar on a terminal for long loads and fits (stages: loading, fitting [groups])
-    with open_store(args.store, create=False) as st, stages(True, rows=st.count(where))[0] as bar:
+    with open_store(args.store, create=False) as store, stages(True, rows=store.count(where))[0] as bar:
         bar.stage(f"loading events from {os.path.basename(redact_url(args.store))}")
-        tb, sel = _task_events(st, args, task, where, columns=columns)
-        if tb.num_rows == 0:
+        events, selection = _task_events(store, args, task, where, columns=columns)
+        if events.num_rows == 0:
             what = f"no events match --where {' '.join(args.where)}" if args.where else "the store holds no events"
             raise InputError(f"{what}: nothing to fit from", source=redact_url(args.store))
         if not args.by:
             bar.stage("fitting")
-            res = fit(task, tb, **opts)
+            res = fit(task, events, **opts)
         else:
-            results = fit_groups(task, tb, by=args.by, progress=bar, **opts)
+            results = fit_groups(task, events, by=args.by, progress=bar, **opts)
     header = (
-        f"Fitted by vaplan fit from {redact_url(args.store)} ({tb.num_rows} events; attribution {args.attribution}"
+        f"Fitted by vaplan fit from {redact_url(args.store)} ({events.num_rows} events; attribution {args.attribution}"
         f"{', retry as failure' if args.retry_as_failure else ''}).\n"
         "p_ci: equal-tailed credible interval of the Beta(1 + k, 1 + n - k) posterior (uniform prior);\n"
         "cost_ci: percentile bootstrap of the mean; observed: false = skeleton value kept."
     )
     if args.where:
         header += f"\nwhere: {' '.join(args.where)}"
-    _check_plausible(task, res.task if not args.by else results["all"].task, args.attribution, tb)
+    _check_plausible(task, res.task if not args.by else results["all"].task, args.attribution, events)
     if not args.by:
         write_task(res.task, args.output, header=header)
         out = {"output": args.output, **res.to_dict()}
@@ -233,16 +233,16 @@ def _cmd_fit(args) -> int:
             write_task(group.task, path, header=header + f"\ngroup: {name}")
             files[name] = path
         out = {"output": args.output, "files": files}
-    if sel is not None:
-        out["trials"] = sel.to_dict()
+    if selection is not None:
+        out["trials"] = selection.to_dict()
     if args.by:
         for path in out["files"].values():
-            written(path, f"fitted task (from {plural(tb.num_rows, 'event')})")
+            written(path, f"fitted task (from {plural(events.num_rows, 'event')})")
     else:
-        written(args.output, f"fitted task (from {plural(tb.num_rows, 'event')})")
+        written(args.output, f"fitted task (from {plural(events.num_rows, 'event')})")
     if args.json:
         print_json(out)
-    _say_selection(args, sel)
+    _say_selection(args, selection)
     return 0
 
 
@@ -301,17 +301,17 @@ def _cmd_compare(args) -> int:
     from vaplan.data.compare import compare, plot_compare
 
     task = _task(args.task)
-    with open_store(args.store, create=False) as st:
-        tb, sel = _task_events(st, args, task, _where(args.where))
-    res = compare(task, tb)
+    with open_store(args.store, create=False) as store:
+        events, selection = _task_events(store, args, task, _where(args.where))
+    res = compare(task, events)
     if not res.levels:
-        why = "no events" if tb.num_rows == 0 else "no events with a recorded autonomy level (column 'level')"
-        raise InputError(f"{why}{' matching --where' if args.where and tb.num_rows == 0 else ''}: nothing to "
+        why = "no events" if events.num_rows == 0 else "no events with a recorded autonomy level (column 'level')"
+        raise InputError(f"{why}{' matching --where' if args.where and events.num_rows == 0 else ''}: nothing to "
                          "compare per level", source=redact_url(args.store))
     if args.plot:
         plot_compare(res, args.plot)
         written(args.plot, "cost curves")
-    _say_selection(args, sel)
+    _say_selection(args, selection)
     if args.json:
         print_json(res.to_dict())
         return 0
@@ -319,10 +319,10 @@ def _cmd_compare(args) -> int:
     print(printable(f"{task.name}: predicted vs measured cost per autonomy level{u}"))
     print(f"{'level':>5}  {'pred.':>9}  {'meas.':>9}  {'n':>6}  {'s.e.':>7}  {'P(goal) pred./meas.':>19}")
     for r in res.levels:
-        se = "-" if r.stderr is None else f"{r.stderr:.2f}"
+        stderr_text = "-" if r.stderr is None else f"{r.stderr:.2f}"
         pred = f"{r.predicted:>9.2f}" if r.predicted != float("inf") else f"{'never':>9}"
-        ps = f"{r.success_probability:.3f}/{r.measured_success:.3f}"
-        print(f"{r.level:>5}  {pred}  {r.measured:>9.2f}  {r.n:>6}  {se:>7}  {ps:>19}")
+        success_text = f"{r.success_probability:.3f}/{r.measured_success:.3f}"
+        print(f"{r.level:>5}  {pred}  {r.measured:>9.2f}  {r.n:>6}  {stderr_text:>7}  {success_text:>19}")
     err = "n/a" if res.average_error is None else f"{100 * res.average_error:+.1f}%"
     print(f"Av. error: {err}   (mean of (measured - predicted) / measured)")
     if any(r.predicted == float("inf") for r in res.levels):
@@ -331,8 +331,8 @@ def _cmd_compare(args) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    tp = sub.add_parser("trials", help="import, export and synthesise trial logs", description="Trial logs and the trial store.")
-    tsub = tp.add_subparsers(dest="trials_command", metavar="SUBCOMMAND")
+    trials_parser = sub.add_parser("trials", help="import, export and synthesise trial logs", description="Trial logs and the trial store.")
+    tsub = trials_parser.add_subparsers(dest="trials_command", metavar="SUBCOMMAND")
     tsub.required = True
 
     p = tsub.add_parser("import", help="import trial logs (CSV, JSON Lines, Parquet, ROS 1/ROS 2 bags) into a store")

@@ -88,11 +88,11 @@ def _levels(args) -> int:
 
     units = f" ({task.units})" if task.units else ""
     unit = f" {task.units}" if task.units else ""
-    con = _console(args)
+    console = _console(args)
     cell = max(len(_fmt(lv.expected_cost)) for lv in res.levels)
     longest = max(len(f"{s} {task.subtasks[s]}".strip()) for s in task.subtasks)
     # on a terminal a long description is cut to fit (marked "…"); in a pipe or with --wide never
-    name_w = None if con.soft_wrap else max(12, min(40, longest))
+    name_w = None if console.soft_wrap else max(12, min(40, longest))
     rows = []
     for s in task.subtasks:
         if s in task.switchable:
@@ -118,18 +118,18 @@ def _levels(args) -> int:
         t.add_row("P(goal)", *[f"{lv.success_probability:.3g}" for lv in res.levels[lo:hi]])
         return t
 
-    print_table(con, make_table, len(res.levels))
+    print_table(console, make_table, len(res.levels))
     if best is not None:
         glob = f"global optimum E = {_fmt(best.expected_cost)} ({best.method}), greedy gap {_fmt(res.greedy_gap)}"
     else:
         glob = "global optimum not computed here (many repeated subtasks): run `vaplan optimum`"
-    con.print(
+    console.print(
         f"optimal level: [bold]{res.optimal_level}[/] (E = {_fmt(res.optimal.expected_cost)}{unit}); "
         f"curve {'convex' if res.convex else '[yellow]not convex[/]'}; {glob}"
     )
-    con.print("A/M: autonomous/manual at that level; a/m: fixed (not switchable) subtasks.")
+    console.print("A/M: autonomous/manual at that level; a/m: fixed (not switchable) subtasks.")
     if name_w is not None and longest > name_w:
-        con.print(f"subtask descriptions cut to {name_w} characters (…): --wide prints them in full")
+        console.print(f"subtask descriptions cut to {name_w} characters (…): --wide prints them in full")
     return 0
 
 
@@ -165,20 +165,20 @@ def _cost(args) -> int:
         _print_json(doc)
         return 0
     rows = [(nid, task.nodes[nid].subtask or "", modes[nid], _fmt(val)) for nid, val in res.nodes.items()]
-    con = _console(args)
+    console = _console(args)
     from vaplan.cli._output import print_rows
 
-    print_rows(con, f"{task.name}: E(node) for autonomous = [{', '.join(res.autonomous)}]",
+    print_rows(console, f"{task.name}: E(node) for autonomous = [{', '.join(res.autonomous)}]",
                ("node", "subtask", "mode", f"E{f' ({task.units})' if task.units else ''}"), rows, left=(0, 1, 2))
     unit = f" {task.units}" if task.units and res.finishes else ""
     if constants:
         where = {"given": "the file's failure_cost", "abort": "no failure cost: an abort",
                  "forward": "E({to}), ahead: the feedforward cost", "back": "E({to}), back: the cost to go from there"}
-        print_rows(con, "failure costs C_F of the thesis reading (each failure ends the task)",
+        print_rows(console, "failure costs C_F of the thesis reading (each failure ends the task)",
                    ("group", "P(fail)", "C_F", "from"),
                    [(c.path, f"{c.failure_probability:.4g}", _fmt(c.cost), where[c.rule].format(to=c.to))
                     for c in constants], left=(0, 3))
-    con.print(f"expected cost E(start) = [bold]{_fmt(res.expected_cost)}[/]{unit}; "
+    console.print(f"expected cost E(start) = [bold]{_fmt(res.expected_cost)}[/]{unit}; "
               f"success probability {res.success_probability:.6g}"
               + ("; thesis reading" if args.semantics == "thesis" else ""))
     return 0
@@ -205,15 +205,15 @@ def _optimum(args) -> int:
                      "vap_optimal_cost": json_number(res.optimal.expected_cost),
                      "greedy_gap": json_number(res.greedy_gap)})
         return 0
-    con = _console(args)
+    console = _console(args)
     from vaplan.cli._output import escape
 
     reading = " (thesis reading)" if args.semantics == "thesis" else ""
-    con.print(f"[bold]{escape(task.name)}[/]: global optimum by {best.method}{reading}")
-    con.print(escape(f"  autonomous: {', '.join(best.autonomous) or '(none)'}"))
-    con.print(f"  expected cost: [bold]{_fmt(best.expected_cost)}[/]{_unit(task)}")
-    con.print(f"  success probability: {best.success_probability:.6g}")
-    con.print(f"  VAP+ optimal level {res.optimal_level}: {_fmt(res.optimal.expected_cost)}{_unit(task)} "
+    console.print(f"[bold]{escape(task.name)}[/]: global optimum by {best.method}{reading}")
+    console.print(escape(f"  autonomous: {', '.join(best.autonomous) or '(none)'}"))
+    console.print(f"  expected cost: [bold]{_fmt(best.expected_cost)}[/]{_unit(task)}")
+    console.print(f"  success probability: {best.success_probability:.6g}")
+    console.print(f"  VAP+ optimal level {res.optimal_level}: {_fmt(res.optimal.expected_cost)}{_unit(task)} "
               f"(greedy gap {_fmt(res.greedy_gap)})")
     return 0
 
@@ -232,15 +232,15 @@ def _vap(args) -> int:
     reading = "P(goal) thesis" if res.semantics == "thesis" else "P(goal) finish"
     rows = [(str(lv.level), ", ".join(lv.autonomous) or "-", f"{lv.one_pass_probability:.4f}",
              f"{lv.success_probability:.4f}", _fmt(lv.total_cost), _fmt(lv.expected_cost)) for lv in res.levels]
-    con = _console(args)
-    print_rows(con, f"{task.name}: VAP levels (ranking: {', '.join(res.ranking)})",
+    console = _console(args)
+    print_rows(console, f"{task.name}: VAP levels (ranking: {', '.join(res.ranking)})",
                ("A_L", "autonomous", "P(goal) (2.6)", reading, "total cost (2.7)", "E(start)"), rows, left=(1,))
-    con.print("P(goal) (2.6): one pass through the subtasks succeeds (the product of the modules' p); "
+    console.print("P(goal) (2.6): one pass through the subtasks succeeds (the product of the modules' p); "
               f"{reading}: P(reach the goal) in the {res.semantics} reading.", markup=False)
     if res.mislabel:
         pairs = ", ".join(f"{a} > {b}: {'n/a' if p is None else f'{p:.3g}'}"
                           for a, b, p in zip(res.ranking, res.ranking[1:], res.mislabel, strict=False))
-        con.print(escape(f"P(adjacent pair ranked wrong) (2.4): {pairs}"))
+        console.print(escape(f"P(adjacent pair ranked wrong) (2.4): {pairs}"))
     return 0
 
 
@@ -277,20 +277,20 @@ def _check(args) -> int:
     if args.json:
         _print_json(summary)
         return 0
-    con = _console(args)
+    console = _console(args)
     from vaplan.cli._output import escape
 
-    con.print(f"[green]ok[/] {escape(f'{args.file}: {task.name}')}")
-    con.print(f"  {plural(len(task.nodes), 'node')} ({plural(len(task.goals), 'goal')}), {plural(n_out, 'outcome')}, "
+    console.print(f"[green]ok[/] {escape(f'{args.file}: {task.name}')}")
+    console.print(f"  {plural(len(task.nodes), 'node')} ({plural(len(task.goals), 'goal')}), {plural(n_out, 'outcome')}, "
               f"start {task.start}", markup=False)
-    con.print(f"  {plural(len(task.subtasks), 'subtask')}; K = {len(task.switchable)} switchable: "
+    console.print(f"  {plural(len(task.subtasks), 'subtask')}; K = {len(task.switchable)} switchable: "
               f"{', '.join(task.switchable) or '-'}", markup=False)
     if task.fixed_subtasks:
-        con.print("  fixed: " + ", ".join(f"{s} ({k})" for s, k in task.fixed_subtasks.items()), markup=False)
+        console.print("  fixed: " + ", ".join(f"{s} ({k})" for s, k in task.fixed_subtasks.items()), markup=False)
     if rep:
-        con.print(f"  repeated at several switchable nodes: {', '.join(rep)} (optimum: branch_and_bound)", markup=False)
+        console.print(f"  repeated at several switchable nodes: {', '.join(rep)} (optimum: branch_and_bound)", markup=False)
     for w in findings:
-        con.print(f"  [yellow]warning[/]: {escape(str(w))}")
+        console.print(f"  [yellow]warning[/]: {escape(str(w))}")
     return 0
 
 

@@ -56,7 +56,7 @@ def _executive(args: argparse.Namespace) -> int:
     import time
 
     from vaplan.cli._tasks import load_task_file as load_task
-    from vaplan.ros.executive import ActionModules, RosExecutive, RosOperator
+    from vaplan.ros.executive_node import ActionModules, RosExecutive, RosOperator
     from vaplan.ros.ros1 import init_node, shutdown
     from vaplan.runtime import Executive, FailureHandling, open_recorder
     from vaplan.sim.runner import make_policy

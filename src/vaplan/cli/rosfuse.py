@@ -116,8 +116,8 @@ def _echo(args: argparse.Namespace) -> int:
                     stop.set()
                     break
             out.flush()
-        st = bridge.stats()
-        out.write(json.dumps({"packets": st.packets, "malformed": st.malformed}) + "\n")
+        stats = bridge.stats()
+        out.write(json.dumps({"packets": stats.packets, "malformed": stats.malformed}) + "\n")
         out.flush()
     finally:
         for s, h in old.items():
@@ -192,8 +192,8 @@ def _bridge(args: argparse.Namespace) -> int:
                 bus.advertise(peripheral_topic(d.name))
             print(f"vaplan rosfuse bridge: {bridge.port} <-> {where}", file=sys.stderr, flush=True)
             bridge.run(stop)
-            st = bridge.stats()
-            print(json.dumps({"packets": st.packets, "malformed": st.malformed}), flush=True)
+            stats = bridge.stats()
+            print(json.dumps({"packets": stats.packets, "malformed": stats.malformed}), flush=True)
         finally:
             bridge.close()
     finally:

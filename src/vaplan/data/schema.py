@@ -30,7 +30,7 @@ import numpy as np
 
 from vaplan._checks import check_int, did_you_mean, short
 from vaplan.errors import require
-from vaplan.model import HOLD, NOT_EXECUTIONS, RECOVERY, ROW_MODES
+from vaplan.model import HOLD, NOT_EXECUTIONS, RECOVERY, ROW_COLUMNS, ROW_MODES, ROW_OPTIONAL, ROW_REQUIRED
 
 __all__ = [
     "COLUMNS",
@@ -48,12 +48,11 @@ __all__ = [
     "parse_time",
 ]
 
-REQUIRED: tuple[str, ...] = (
-    "trial_id", "operator", "condition", "trial_index", "node", "subtask", "mode",
-    "start", "end", "result", "next_node",
-)
-OPTIONAL: tuple[str, ...] = ("level", "plan", "features")
-COLUMNS: tuple[str, ...] = REQUIRED + OPTIONAL
+#: The columns (:data:`vaplan.model.ROW_REQUIRED`, :data:`~vaplan.model.ROW_OPTIONAL` and
+#: :data:`~vaplan.model.ROW_COLUMNS`, which the model owns: the runtime writes them too).
+REQUIRED: tuple[str, ...] = ROW_REQUIRED
+OPTIONAL: tuple[str, ...] = ROW_OPTIONAL
+COLUMNS: tuple[str, ...] = ROW_COLUMNS
 
 #: The modes a row may have (:data:`vaplan.model.ROW_MODES`, which owns them with
 #: :data:`~vaplan.model.RECOVERY`, :data:`~vaplan.model.HOLD` and :data:`~vaplan.model.NOT_EXECUTIONS`).

@@ -24,6 +24,7 @@ from vaplan.model._read import (
     parse_text,
     read_document,
 )
+from vaplan.model._row_columns import ROW_COLUMNS, ROW_OPTIONAL, ROW_REQUIRED
 from vaplan.model._row_modes import HOLD, NOT_EXECUTIONS, RECOVERY, ROW_MODES
 from vaplan.model._schema import json_schema
 from vaplan.model._task import AUTONOMOUS, FIXED, MANUAL, Group, Mode, Node, Outcome, Task
@@ -31,7 +32,8 @@ from vaplan.model._validate import ANNOTATIONS, FORMAT, SCHEMA, lint, validate
 from vaplan.model._write import dump_task, task_to_dict, write_task
 
 __all__ = [
-    "AUTONOMOUS", "MANUAL", "FIXED", "RECOVERY", "HOLD", "ROW_MODES", "NOT_EXECUTIONS", "modes_for_plan", "FORMAT", "SCHEMA", "ANNOTATIONS",
+    "AUTONOMOUS", "MANUAL", "FIXED", "RECOVERY", "HOLD", "ROW_MODES", "NOT_EXECUTIONS", "ROW_COLUMNS", "ROW_REQUIRED", "ROW_OPTIONAL",
+    "modes_for_plan", "FORMAT", "SCHEMA", "ANNOTATIONS",
     "MAX_FILE_BYTES", "MAX_YAML_BYTES", "MAX_YAML_EVENTS",
     "Outcome", "Group", "Mode", "Node", "Task",
     "load_task", "parse_task", "loads_task", "lint", "task_to_dict", "dump_task", "write_task", "json_schema",

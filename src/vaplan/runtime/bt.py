@@ -179,13 +179,13 @@ def task_sequence(task: Task, behaviours: Mapping[str, Any], plan: Any, *, name:
     run = _Run()
 
     def destination(nid: str, mode: str) -> Callable[[], str]:
-        md = task.nodes[nid].modes[mode]
+        spec = task.nodes[nid].modes[mode]
 
         def where() -> str:
             auto = read_plan() & set(task.switchable)
             if auto not in groups_of:
                 groups_of[auto] = chosen_groups(task, sorted(auto), every_mode=True)
-            to = md.groups[groups_of[auto].get((nid, mode), 0)].failure_to
+            to = spec.groups[groups_of[auto].get((nid, mode), 0)].failure_to
             return "abort" if to is None else "retry" if to == nid else "restart"
         return where
 
@@ -205,7 +205,7 @@ def task_sequence(task: Task, behaviours: Mapping[str, Any], plan: Any, *, name:
         n = task.nodes[nid]
         if n.is_goal:
             continue
-        restarts |= any(g.failure_to == task.start for md in n.modes.values() for g in md.groups)
+        restarts |= any(g.failure_to == task.start for spec in n.modes.values() for g in spec.groups)
         if n.kind == "fixed":
             if nid not in behaviours:
                 raise PlanError(f"no behaviour for fixed step {nid!r}")

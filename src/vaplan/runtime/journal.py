@@ -1,6 +1,6 @@
 """The runtime journal: recording executions crash-safely and forwarding them to the trial store.
 
-Every module execution becomes one event row in the trial-data schema (:data:`vaplan.data.schema.COLUMNS`:
+Every module execution becomes one event row in the trial-data schema (:data:`vaplan.model.ROW_COLUMNS`:
 ``trial_id``, ``operator``, ``condition``, ``trial_index``, ``node``, ``subtask``, ``mode``, ``start``,
 ``end``, ``result``, ``next_node``, ``level``, ``plan``, ``features``) plus runtime columns: ``policy``,
 ``attempt``, ``group_index`` (the outcome group followed, Models I/II), ``reason`` (of a fault or
@@ -40,8 +40,8 @@ from collections.abc import Iterable, Mapping, Sequence
 from typing import Any, Protocol, runtime_checkable
 
 from vaplan._urls import redact_url
-from vaplan.data.schema import COLUMNS
 from vaplan.errors import InputError
+from vaplan.model import ROW_COLUMNS
 
 __all__ = [
     "EVENT_COLUMNS",
@@ -58,7 +58,7 @@ __all__ = [
 ]
 
 #: The trial-event columns, in order (the CSV column names): the trial store's schema.
-EVENT_COLUMNS: tuple[str, ...] = COLUMNS
+EVENT_COLUMNS: tuple[str, ...] = ROW_COLUMNS
 #: Extra columns the runtime journal keeps per event.
 RUNTIME_COLUMNS: tuple[str, ...] = (
     "policy", "attempt", "group_index", "reason", "wall_start", "wall_end", "mono_start", "mono_end",
@@ -152,19 +152,19 @@ class MemoryRecorder:
 
 def is_sqlite_url(url: str | os.PathLike) -> bool:
     """True for a plain path or a ``sqlite:///path`` URL (a file the journal can live in)."""
-    s = os.fspath(url)
-    return "://" not in s or s.startswith("sqlite:///")
+    location = os.fspath(url)
+    return "://" not in location or location.startswith("sqlite:///")
 
 
 def sqlite_path(url: str | os.PathLike) -> str:
     """The file of a ``sqlite:///path`` URL or a plain path."""
-    s = os.fspath(url)
-    if s.startswith("sqlite:///"):
-        return s[len("sqlite:///"):]
-    if "://" in s:
+    location = os.fspath(url)
+    if location.startswith("sqlite:///"):
+        return location[len("sqlite:///"):]
+    if "://" in location:
         raise InputError("the runtime journal needs a SQLite file (a path or sqlite:///path); for another "
-                         "store use open_recorder(url), which journals locally and forwards", source=s)
-    return s
+                         "store use open_recorder(url), which journals locally and forwards", source=location)
+    return location
 
 
 def _url_key(url: str) -> str:
@@ -186,7 +186,7 @@ def journal_path(url: str, *, directory: str | os.PathLike | None = None) -> str
         directory = os.environ.get("VAPLAN_JOURNAL_DIR") or os.path.join(
             os.environ.get("XDG_STATE_HOME") or os.path.join(os.path.expanduser("~"), ".local", "state"), "vaplan")
     name = clean.rsplit("/", 1)[-1].split("?", 1)[0] or "store"
-    name = "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in name)[:40]
+    name = "".join(char if char.isalnum() or char in "-_" else "_" for char in name)[:40]
     digest = hashlib.sha256(clean.encode()).hexdigest()[:12]
     return os.path.join(os.fspath(directory), f"journal-{name}-{digest}.db")
 
@@ -323,10 +323,10 @@ class SQLiteRecorder:
         if tag is None:
             return
         by_task: dict[int, tuple[Any, list[str]]] = {}
-        for tid in trial_ids:
-            task = self._tasks.pop(tid, None)  # tagged once, with the trial's first forwarded events
+        for trial_id in trial_ids:
+            task = self._tasks.pop(trial_id, None)  # tagged once, with the trial's first forwarded events
             if task is not None:
-                by_task.setdefault(id(task), (task, []))[1].append(tid)
+                by_task.setdefault(id(task), (task, []))[1].append(trial_id)
         for task, ids in by_task.values():
             try:
                 tag(ids, task)
@@ -383,46 +383,46 @@ class SQLiteRecorder:
         with self._lock:
             rows = self._db.execute(
                 "SELECT trial_id, pid, host FROM runtime_trials WHERE status = 'running'").fetchall()
-            dead = [tid for tid, pid, host in rows
+            dead = [trial_id for trial_id, pid, host in rows
                     if host == self._host and pid is not None and pid != os.getpid() and not _pid_alive(pid)]
-            for tid in dead:
-                n = self._db.execute("SELECT COUNT(*) FROM runtime_events WHERE trial_id = ?", (tid,)).fetchone()[0]
+            for trial_id in dead:
+                n = self._db.execute("SELECT COUNT(*) FROM runtime_events WHERE trial_id = ?", (trial_id,)).fetchone()[0]
                 self._db.execute("UPDATE runtime_trials SET status = 'incomplete', n_events = ? WHERE trial_id = ?",
-                                 (n, tid))
+                                 (n, trial_id))
             self._db.commit()
         if dead and self.forward is not None and hasattr(self.forward, "mark_incomplete"):
-            for tid in dead:
-                self.forward.mark_incomplete(tid)
+            for trial_id in dead:
+                self.forward.mark_incomplete(trial_id)
         return dead
 
     # -- reading -------------------------------------------------------------------------------
     def trials(self, *, status: str | None = None) -> list[dict[str, Any]]:
-        q = f"SELECT {', '.join(TRIAL_COLUMNS)} FROM runtime_trials"
+        query = f"SELECT {', '.join(TRIAL_COLUMNS)} FROM runtime_trials"
         args: tuple = ()
         if status is not None:
-            q += " WHERE status = ?"
+            query += " WHERE status = ?"
             args = (status,)
         with self._lock:
-            rows = self._db.execute(q + " ORDER BY rowid", args).fetchall()
+            rows = self._db.execute(query + " ORDER BY rowid", args).fetchall()
         return [dict(zip(TRIAL_COLUMNS, r, strict=True)) for r in rows]
 
     def events(self, trial_id: str | None = None) -> list[dict[str, Any]]:
         cols = ", ".join(f'"{c}"' for c in _ALL_EVENT)
-        q = f"SELECT {cols} FROM runtime_events"
+        query = f"SELECT {cols} FROM runtime_events"
         args: tuple = ()
         if trial_id is not None:
-            q, args = q + " WHERE trial_id = ?", (trial_id,)
+            query, args = query + " WHERE trial_id = ?", (trial_id,)
         with self._lock:
-            rows = self._db.execute(q + " ORDER BY seq", args).fetchall()
+            rows = self._db.execute(query + " ORDER BY seq", args).fetchall()
         return [dict(zip(_ALL_EVENT, r, strict=True)) for r in rows]
 
     def logs(self, trial_id: str | None = None) -> list[dict[str, Any]]:
-        q = "SELECT trial_id, kind, wall, mono, payload FROM runtime_log"
+        query = "SELECT trial_id, kind, wall, mono, payload FROM runtime_log"
         args: tuple = ()
         if trial_id is not None:
-            q, args = q + " WHERE trial_id = ?", (trial_id,)
+            query, args = query + " WHERE trial_id = ?", (trial_id,)
         with self._lock:
-            rows = self._db.execute(q + " ORDER BY seq", args).fetchall()
+            rows = self._db.execute(query + " ORDER BY seq", args).fetchall()
         return [{"trial_id": t, "kind": k, "wall": w, "mono": m, "payload": json.loads(p)} for t, k, w, m, p in rows]
 
     def close(self) -> None:
@@ -487,13 +487,13 @@ def open_recorder(url: str | os.PathLike, *, durability: str = "event", forward:
     >>> rec.trials()
     []
     """
-    s = os.fspath(url)
-    sqlite = is_sqlite_url(s)
+    location = os.fspath(url)
+    sqlite = is_sqlite_url(location)
     if journal is None:
-        journal = sqlite_path(s) if sqlite else journal_path(s)
-    jdir = os.path.dirname(os.path.abspath(os.fspath(journal)))
-    if not sqlite and journal_path(s) == os.fspath(journal):
-        os.makedirs(jdir, exist_ok=True)
+        journal = sqlite_path(location) if sqlite else journal_path(location)
+    journal_dir = os.path.dirname(os.path.abspath(os.fspath(journal)))
+    if not sqlite and journal_path(location) == os.fspath(journal):
+        os.makedirs(journal_dir, exist_ok=True)
     store, owned = None, False
     if forward is True:
         try:
@@ -502,10 +502,10 @@ def open_recorder(url: str | os.PathLike, *, durability: str = "event", forward:
             if not sqlite:
                 raise
         else:
-            store, owned = open_store(s), True
+            store, owned = open_store(location), True
     elif forward is False and not sqlite:
         raise InputError("forward=False needs a SQLite store: a PostgreSQL store only receives events by "
-                         "forwarding", source=redact_url(s))
+                         "forwarding", source=redact_url(location))
     elif forward:
         store = forward
     try:

@@ -130,7 +130,7 @@ class ActionModules:
         client.send_goal(goal, feedback_cb=on_feedback)
         ex = ctx.executive
         while not client.wait_for_result(rospy.Duration(0.02)):
-            if ex is not None and ex._stopping:
+            if ex is not None and ex.stopping:
                 client.cancel_goal()
                 client.wait_for_result(rospy.Duration(2.0))
                 return Fault("stopped by operator")
@@ -217,7 +217,7 @@ class RosOperator(OperatorInterface):
             self.on_prompt(f"perform {where} at node {ctx.node}, then report", succ)
         try:
             while True:
-                if ctx.executive is not None and ctx.executive._stopping:
+                if ctx.executive is not None and ctx.executive.stopping:
                     return Fault("stopped by operator")
                 try:
                     ans = self.answers.get(timeout=0.05)
@@ -320,7 +320,7 @@ class RosExecutive:
 
     Examples
     --------
-    >>> from vaplan.ros.executive import ActionModules, RosExecutive, RosOperator  # doctest: +SKIP
+    >>> from vaplan.ros.executive_node import ActionModules, RosExecutive, RosOperator  # doctest: +SKIP
     >>> op = RosOperator()                                                          # doctest: +SKIP
     >>> ex = Executive(task, VapPlus("optimal"), modules=ActionModules(task), operator=op,
     ...                recorder=open_recorder("trials.db"))                        # doctest: +SKIP
@@ -359,7 +359,7 @@ class RosExecutive:
                 rospy.Subscriber(f"{self.ns}/answer", String, lambda m: op.answers.put(m.data)),
                 rospy.Subscriber(f"{self.ns}/proposal_answer", Bool, lambda m: op.verdicts.put(bool(m.data))),
             ]
-        provider = getattr(executive, "_provider", None)
+        provider = executive.provider
         if isinstance(provider, ActionModules):
             provider.prepare()
             if provider.progress is None:
