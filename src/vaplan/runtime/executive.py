@@ -5,6 +5,12 @@ node the policy says whether the robot (autonomous module) or the operator (manu
 the module reports the successor it reached, and the loop moves on until a goal. The executive owns
 that loop; modules are small callables; the recorder and the operator interface attach to it.
 
+The :class:`Executive` holds its parts, one job each: the module table (``_module_table``), calling
+a module under its timeout (``_module_calls``), hold / resume / stop and the time held
+(``_control``), the observers (``_observers``), the successors and costs per (node, mode, group)
+(``_transitions``); a running trial is a ``_trial.TrialRun`` (the step loop), whose faults and caps
+are ``_faults`` and whose recorded rows are ``_trial_rows``.
+
 Semantics (what the expected-cost model assumes, Eq. 3.13-3.15, with failure transitions):
 
 - A module returns a successor (success), a retry (re-run, soft error) or a fault (hard fault).
