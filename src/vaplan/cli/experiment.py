@@ -1,5 +1,5 @@
-"""``vaplan experiment bin-picking`` and ``disinfection``: the thesis' Ch. 6 and Ch. 5 experiments in
-the simulated cells."""
+"""``vaplan experiment bin-picking``, ``disinfection`` and ``chapter2``: the thesis' Ch. 6, Ch. 5 and
+Ch. 2 experiments in the simulated cells."""
 
 from __future__ import annotations
 
@@ -41,6 +41,19 @@ def register(subparsers) -> None:
     d.add_argument("--quiet", action="store_true", help="no progress bars (they are drawn only on a terminal)")
     d.add_argument("--json", action="store_true", help="print the summary as JSON on stdout (default: text)")
     d.set_defaults(handler=_disinfection)
+    c = sub.add_parser("chapter2", help="Ch. 2 VAP picking: single, multi and cluttered scenarios, six hand-set "
+                                         "levels, operators choosing A_L (Tables 2.1-2.3)")
+    c.add_argument("--operators", type=int, default=2, metavar="M", help="simulated operators (default 2)")
+    c.add_argument("--trials", type=int, default=2, metavar="N",
+                   help="trials per operator at each level, and chosen-level trials per operator (default 2)")
+    c.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    c.add_argument("--scenarios", default="single,multi,cluttered", metavar="LIST",
+                   help="comma-separated scenarios (default single,multi,cluttered)")
+    c.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    c.add_argument("--workers", type=int, default=None, help="worker processes (default min(2, CPUs))")
+    c.add_argument("--quiet", action="store_true", help="no progress bar (it is drawn only on a terminal)")
+    c.add_argument("--json", action="store_true", help="print the summary as JSON on stdout (default: the tables)")
+    c.set_defaults(handler=_chapter2)
 
 
 def _bin_picking(args) -> int:
@@ -60,6 +73,33 @@ def _disinfection(args) -> int:
                          seed=args.seed, workers=args.workers, perturb=args.perturb,
                          progress=None if args.quiet or not sys.stderr.isatty() else print_progress)
     return _print_summary(args, res.summary, f"disinfection ({res.summary['operator_set']})")
+
+
+def _chapter2(args) -> int:
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    from vaplan.cli._output import print_json, written
+    from vaplan.sim.picking.ch2_experiment import run_chapter2
+    from vaplan.sim.picking.ch2_report import chapter2_tables
+
+    scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
+    show = not args.quiet and sys.stderr.isatty()
+    with Progress(TextColumn("{task.description:<34}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  TimeRemainingColumn(), console=Console(stderr=True), disable=not show, transient=True) as bar:
+        job = bar.add_task("trials", total=None)
+
+        def progress(label, done, total):
+            bar.update(job, description=label, completed=done, total=total)
+
+        res = run_chapter2(operators=args.operators, trials=args.trials, out=args.out, scenarios=scenarios,
+                           seed=args.seed, workers=args.workers, progress=progress)
+    written(os.path.join(args.out, ""), "summary.json, chapter2.png and trials.db")
+    if args.json:
+        print_json(json.loads(json.dumps(res.summary, default=float)))
+        return 0
+    print(chapter2_tables(res.summary))
+    return 0
 
 
 def _print_summary(args, s: dict, label: str) -> int:
