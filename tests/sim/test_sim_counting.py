@@ -226,3 +226,29 @@ def test_a_fit_no_plan_can_price_says_so():
     fine = plan_summary(task)
     assert "plan_error" not in fine and len(fine["ladder"]) == 3
     assert fine["optimum"]["expected_cost"] == pytest.approx(vaplan.optimum(task).expected_cost)
+
+
+def test_learning_rounds_are_fitted_under_both_counting_rules():
+    """Rounds of the hand-made log (t1, t2 in round 1; t3, t4 in round 2): round 1's manual A under
+    each rule by hand, and the cumulative round 2 is the whole log's Table 5.1 under each rule."""
+    import pyarrow as pa
+
+    from vaplan.sim.picking.pick_experiment import learning
+
+    task = vaplan.loads_task(TASK)
+    log = _log()
+    idx = [1 if t in ("t1", "t2") else 2 for t in log.column("trial_id").to_pylist()]
+    log = log.set_column(log.schema.get_field_index("trial_index"), "trial_index", pa.array(idx, pa.int64()))
+    got = learning(task, log, 2)
+    assert [e["round"] for e in got] == [1, 2] and [e["trials"] for e in got] == [2, 2]
+    one = got[0]
+    # round 1, manual A: local t1 ok (3 + 5), t2 ok 4; thesis t1 F 3, t1 F 5 (b_man's fault after them), t2 ok 4
+    assert one["this_round"]["module_n"]["A/manual"] == 2
+    assert one["this_round"]["manual_success"]["A"] == pytest.approx(1.0, abs=2e-6)
+    assert one["thesis_counting"]["this_round"]["module_n"]["A/manual"] == 3
+    assert one["thesis_counting"]["this_round"]["manual_success"]["A"] == pytest.approx(1 / 3, abs=2e-6)
+    for rule, fit_of in (("local", lambda e: e["cumulative"]), ("thesis", lambda e: e["thesis_counting"]["cumulative"])):
+        for key, want in BY_HAND[rule].items():
+            have = fit_of(got[1])[key]
+            assert have == pytest.approx(want, abs=2e-6), (rule, key)
+        assert fit_of(got[1])["choice"] is not None and len(fit_of(got[1])["predicted"]) == 3

@@ -37,6 +37,13 @@ def test_summary_has_the_picking_keys_and_the_chapter_5_ones(run):
     s = json.loads((out / "summary.json").read_text())
     assert set(s) >= PICKING_KEYS | {"coverage", "table_5_5", "table_5_6", "low_performer", "thesis_counting"}
     check_thesis_counting(s)
+    # one data round: its cumulative fit under each rule is the main fit under that rule
+    assert [e["round"] for e in s["learning"]] == [1]
+    for key in ("autonomous_success", "manual_success", "module_n"):
+        assert s["learning"][0]["cumulative"][key] == s[key]
+        assert s["learning"][0]["thesis_counting"]["this_round"][key] == s["thesis_counting"][key]
+    assert s["learning_stable_from"] == {"this_round": 1, "cumulative": 1,
+                                         "thesis_counting": {"this_round": 1, "cumulative": 1}}
     assert (out / "report.html").read_text().startswith("<!doctype html>")
     fitted = vaplan.load_task(out / "fitted.yaml")
     ladder = vaplan.levels(fitted)

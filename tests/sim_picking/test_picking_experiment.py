@@ -111,7 +111,10 @@ def test_experiment_writes_summary_report_and_store(run):
     for key in ("autonomous_success", "manual_success", "autonomous_time", "manual_time", "module_n"):
         assert s["learning"][0]["cumulative"][key] == s[key]
         assert s["learning"][0]["this_round"][key] == s[key]
-    assert s["learning_stable_from"] == {"this_round": 1, "cumulative": 1}
+    assert s["learning_stable_from"] == {"this_round": 1, "cumulative": 1,
+                                         "thesis_counting": {"this_round": 1, "cumulative": 1}}
+    for key in ("autonomous_success", "manual_success", "module_n"):
+        assert s["learning"][0]["thesis_counting"]["cumulative"][key] == s["thesis_counting"][key]
     assert "thesis</th>" in html and "first pass" in html and "Learning" in html
     assert s["home_time"] is not None and s["home_time"] >= 0
     assert s["timing"]["sim_seconds"] > 0

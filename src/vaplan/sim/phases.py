@@ -21,7 +21,8 @@ from typing import Any
 
 __all__ = ["ExperimentResult", "Validation", "fit_and_validate", "pool_by_subtask", "module_numbers", "mean",
            "variance", "trial_outcomes", "write_summary", "print_progress", "is_dispatch", "MODULE_KEYS",
-           "module_table", "fit_modules", "thesis_counting", "ladder_rows", "one_pass", "first_pass", "plan_summary"]
+           "module_table", "fit_modules", "thesis_counting", "ladder_rows", "one_pass", "first_pass", "plan_summary",
+           "LEARNING_WINDOWS", "learning", "learning_stable_from", "stable_from"]
 
 
 @dataclass(frozen=True)
@@ -428,6 +429,114 @@ def first_pass(events: list[dict], goals) -> tuple[float, bool]:
 
 
 @dataclass(frozen=True)
+#: The data of a learning round: that round's trials only (the thesis' per-trial columns, Tables
+#: 6.1-6.4) or every round up to it.
+LEARNING_WINDOWS = ("this_round", "cumulative")
+
+
+def learning(sk, events, rounds: int) -> list[dict]:
+    """Ch. 6's learning analysis (section 6.2, Tables 6.1-6.4, Figs. 6.3/6.4): the data phase fitted
+    after each round ``k = 1..rounds`` (trial index k of every operator), from round k's trials
+    alone (``this_round``) and from rounds 1..k (``cumulative``), each with its module table
+    (:data:`~vaplan.sim.phases.MODULE_KEYS`), the VAP+ ladder's predicted cost per level
+    (``predicted``), its optimal level and that level's autonomous subtasks (``choice``).
+
+    Parameters
+    ----------
+    sk : Task
+        The skeleton.
+    events : pyarrow.Table
+        The data phase's events.
+    rounds : int
+        The rounds (trials per operator).
+
+    Returns
+    -------
+    list of dict
+        One entry per round: ``round``, ``trials`` (data trials in the round), one dict per
+        window of :data:`LEARNING_WINDOWS` (vaplan's counting, ``attribution="local"``) and
+        ``thesis_counting``, the same windows fitted under the thesis' counting
+        (``attribution="thesis"``, :func:`~vaplan.sim.phases.thesis_counting`).
+    """
+    import pyarrow.compute as pc
+
+    idx = events.column("trial_index")
+    out = []
+    for k in range(1, rounds + 1):
+        entry: dict = {"round": k, "thesis_counting": {}}
+        for window, sel in (("this_round", pc.equal(idx, k)), ("cumulative", pc.less_equal(idx, k))):
+            ev = events.filter(sel)
+            if window == "this_round":
+                entry["trials"] = len(set(ev.column("trial_id").to_pylist()))
+            entry[window] = _round_fit(sk, ev, "local")
+            entry["thesis_counting"][window] = _round_fit(sk, ev, "thesis")
+        out.append(entry)
+    return out
+
+
+def _round_fit(sk, ev, attribution: str) -> dict:
+    """One learning round's fit under ``attribution``: the module table, the optimal level, its
+    choice and the ladder's predicted costs."""
+    if attribution == "thesis":
+        got = thesis_counting(sk, ev, placeholders=True)
+    else:
+        fitted, _pooled, table = fit_modules(sk, ev, placeholders=True)
+        got = {**table, **plan_summary(fitted)}
+    ladder = got.get("ladder")
+    fit = {**{k: got[k] for k in MODULE_KEYS}, "optimal_level": got.get("optimal_level"),
+           "choice": None if ladder is None else ladder[got["optimal_level"]]["autonomous"],
+           "predicted": None if ladder is None else [lv["expected_cost"] for lv in ladder]}
+    if "plan_error" in got:
+        fit["plan_error"] = got["plan_error"]
+    return fit
+
+
+def learning_stable_from(rounds: list[dict]) -> dict:
+    """Per window of :data:`LEARNING_WINDOWS`, and the same under ``thesis_counting``, the round
+    from which :func:`learning`'s choice no longer changes (:func:`stable_from`).
+
+    Parameters
+    ----------
+    rounds : list of dict
+        :func:`learning`'s entries.
+
+    Returns
+    -------
+    dict
+    """
+    return {**{w: stable_from([e[w]["choice"] for e in rounds]) for w in LEARNING_WINDOWS},
+            "thesis_counting": {w: stable_from([e["thesis_counting"][w]["choice"] for e in rounds])
+                                for w in LEARNING_WINDOWS}}
+
+
+def stable_from(choices: list[list[str] | None]) -> int | None:
+    """The first round from which the VAP+ choice no longer changes (1-based; None without rounds).
+
+    Parameters
+    ----------
+    choices : list of (list of str or None)
+        Per round, the optimal level's autonomous subtasks (None: no plan could be priced).
+
+    Returns
+    -------
+    int or None
+
+    Examples
+    --------
+    >>> stable_from([["P1"], ["P1", "P2"], ["P1"], ["P1"]])
+    3
+    """
+    if not choices:
+        return None
+    def key(c):
+        return None if c is None else sorted(c)
+
+    k = len(choices)
+    while k > 1 and key(choices[k - 2]) == key(choices[-1]):
+        k -= 1
+    return k
+
+
 class Validation:
     """The fitted task, its ladder and optimum, and every level's validation trials.
 

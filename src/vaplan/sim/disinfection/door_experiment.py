@@ -14,7 +14,8 @@
    data fitted again under the thesis' counting (``attribution="thesis"``: a fault charges every
    module run before it in its trial, a manual re-try is a failure) gives Table 5.1 as the thesis
    counts, and its VAP+ ladder (``summary.json`` ``thesis_counting``; the plans run are the local
-   fit's);
+   fit's); the learning analysis fits after each data round under both rules (``learning``,
+   ``learning_stable_from``: :func:`vaplan.sim.phases.learning`);
 3. **plan**: the VAP+ ladder (Alg. 3.1) and the optimum of the fitted task;
 4. **validate**: every level's plan run ``N`` times by each operator (Table 5.2);
 5. **compare** (:func:`vaplan.data.compare`) predicted vs measured per level; the thesis'
@@ -44,6 +45,8 @@ from vaplan.errors import InputError
 from vaplan.sim.phases import (
     ExperimentResult,
     fit_and_validate,
+    learning,
+    learning_stable_from,
     mean,
     print_progress,
     thesis_counting,
@@ -366,7 +369,7 @@ def run_experiment(*, operators: int, trials: int, out: str | os.PathLike, opera
 
 _CORE = ("optimal_level", "levels", "average_error", "autonomous_success", "manual_success", "autonomous_time",
          "manual_time", "module_n", "optimum", "faults", "coverage", "table_5_5", "table_5_6", "operators",
-         "thesis_counting")
+         "thesis_counting", "learning", "learning_stable_from")
 
 
 def _phases(runner, store, sk, prefix: str, *, operators: int, trials: int, out: str | None):
@@ -399,9 +402,11 @@ def _phases(runner, store, sk, prefix: str, *, operators: int, trials: int, out:
         "diagnostics_disagreements": diag["disagreements"],
         "data_trials": {name: trial_outcomes(rs) for name, rs in data.items()},
         "thesis_counting": thesis_counting(sk, data_events),
+        "learning": learning(sk, data_events, trials),
         "operators": operators,
         "trials": trials,
     })
+    summary["learning_stable_from"] = learning_stable_from(summary["learning"])
     return summary, v.fitted, v.ladder, ids
 
 

@@ -53,16 +53,17 @@ from dataclasses import dataclass
 from vaplan._checks import check_int
 from vaplan.errors import InputError
 from vaplan.sim.phases import (
-    MODULE_KEYS,
+    LEARNING_WINDOWS,
     ExperimentResult,
     first_pass,
     fit_and_validate,
-    fit_modules,
+    learning,
+    learning_stable_from,
     mean,
     one_pass,
-    plan_summary,
     pool_by_subtask,
     print_progress,
+    stable_from,
     thesis_counting,
     trial_outcomes,
     variance,
@@ -284,8 +285,7 @@ def _phases(runner, store, sk, ids, *, condition, operators, trials, seed, out, 
                                                           for r in summary["levels"]])
     summary["thesis_counting"] = thesis_counting(sk, events_of(store, "data-"), placeholders=True)
     summary["learning"] = learning(sk, events_of(store, "data-"), trials)
-    summary["learning_stable_from"] = {w: stable_from([e[w]["choice"] for e in summary["learning"]])
-                                       for w in LEARNING_WINDOWS}
+    summary["learning_stable_from"] = learning_stable_from(summary["learning"])
     summary.update({
         "operators": operators,
         "trials": trials,
@@ -334,83 +334,6 @@ def _average_error(pairs: list[tuple[float | None, float | None]]) -> float | No
     value (as :func:`vaplan.data.compare`'s ``average_error``)."""
     errs = [(m - p) / m for p, m in pairs if p is not None and m]
     return mean(errs)
-
-
-#: The data of a learning round: that round's trials only (the thesis' per-trial columns, Tables
-#: 6.1-6.4) or every round up to it.
-LEARNING_WINDOWS = ("this_round", "cumulative")
-
-
-def learning(sk, events, rounds: int) -> list[dict]:
-    """Ch. 6's learning analysis (section 6.2, Tables 6.1-6.4, Figs. 6.3/6.4): the data phase fitted
-    after each round ``k = 1..rounds`` (trial index k of every operator), from round k's trials
-    alone (``this_round``) and from rounds 1..k (``cumulative``), each with its module table
-    (:data:`~vaplan.sim.phases.MODULE_KEYS`), the VAP+ ladder's predicted cost per level
-    (``predicted``), its optimal level and that level's autonomous subtasks (``choice``).
-
-    Parameters
-    ----------
-    sk : Task
-        The skeleton.
-    events : pyarrow.Table
-        The data phase's events.
-    rounds : int
-        The rounds (trials per operator).
-
-    Returns
-    -------
-    list of dict
-        One entry per round: ``round``, ``trials`` (data trials in the round) and one dict per
-        window of :data:`LEARNING_WINDOWS`.
-    """
-    import pyarrow.compute as pc
-
-    idx = events.column("trial_index")
-    out = []
-    for k in range(1, rounds + 1):
-        entry: dict = {"round": k}
-        for window, sel in (("this_round", pc.equal(idx, k)), ("cumulative", pc.less_equal(idx, k))):
-            ev = events.filter(sel)
-            if window == "this_round":
-                entry["trials"] = len(set(ev.column("trial_id").to_pylist()))
-            fitted, _pooled, table = fit_modules(sk, ev, placeholders=True)
-            plan = plan_summary(fitted)
-            ladder = plan["ladder"]
-            entry[window] = {**{k2: table[k2] for k2 in MODULE_KEYS}, "optimal_level": plan["optimal_level"],
-                             "choice": None if ladder is None else ladder[plan["optimal_level"]]["autonomous"],
-                             "predicted": None if ladder is None else [lv["expected_cost"] for lv in ladder]}
-            if "plan_error" in plan:
-                entry[window]["plan_error"] = plan["plan_error"]
-        out.append(entry)
-    return out
-
-
-def stable_from(choices: list[list[str] | None]) -> int | None:
-    """The first round from which the VAP+ choice no longer changes (1-based; None without rounds).
-
-    Parameters
-    ----------
-    choices : list of (list of str or None)
-        Per round, the optimal level's autonomous subtasks (None: no plan could be priced).
-
-    Returns
-    -------
-    int or None
-
-    Examples
-    --------
-    >>> stable_from([["P1"], ["P1", "P2"], ["P1"], ["P1"]])
-    3
-    """
-    if not choices:
-        return None
-    def key(c):
-        return None if c is None else sorted(c)
-
-    k = len(choices)
-    while k > 1 and key(choices[k - 2]) == key(choices[-1]):
-        k -= 1
-    return k
 
 
 def _home_time(task) -> float | None:

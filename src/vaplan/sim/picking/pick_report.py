@@ -30,18 +30,24 @@ def _learning(s: dict) -> str:
         return ""
     stable = s.get("learning_stable_from") or {}
     parts = ["<h2>Learning: the fit after each data round (section 6.2, Figs. 6.3/6.4 layout)</h2>"]
-    for window, title in (("this_round", "from that round's trials"), ("cumulative", "from every round so far")):
-        curves = {f"trial {e['round']}": list(enumerate(e[window]["predicted"])) for e in rounds
-                  if e[window]["predicted"] is not None}
+    views = [(w, t, lambda e, w=w: e[w], stable.get(w)) for w, t in
+             (("this_round", "from that round's trials"), ("cumulative", "from every round so far"))]
+    if all("thesis_counting" in e for e in rounds):
+        ts = stable.get("thesis_counting") or {}
+        views += [(w, t + ", the thesis' counting", lambda e, w=w: e["thesis_counting"][w], ts.get(w)) for w, t in
+                  (("this_round", "from that round's trials"), ("cumulative", "from every round so far"))]
+    for _window, title, fit_of, stable_at in views:
+        curves = {f"trial {e['round']}": list(enumerate(fit_of(e)["predicted"])) for e in rounds
+                  if fit_of(e)["predicted"] is not None}
         rows = "".join(
-            f"<tr><td>{e['round']}</td><td>{e[window]['optimal_level']}</td>"
-            f"<td>{_choice(e[window])}</td>"
-            + "".join(f"<td>{_fmt(e[window]['manual_success'].get(k), 2)} / {_fmt(e[window]['manual_time'].get(k))}</td>"
-                      for k in sorted(e[window]["manual_success"]))
+            f"<tr><td>{e['round']}</td><td>{fit_of(e)['optimal_level']}</td>"
+            f"<td>{_choice(fit_of(e))}</td>"
+            + "".join(f"<td>{_fmt(fit_of(e)['manual_success'].get(k), 2)} / {_fmt(fit_of(e)['manual_time'].get(k))}</td>"
+                      for k in sorted(fit_of(e)["manual_success"]))
             + "</tr>" for e in rounds)
-        subs = sorted(rounds[0][window]["manual_success"])
+        subs = sorted(fit_of(rounds[0])["manual_success"])
         head = "".join(f"<th>{k} manual p / s</th>" for k in subs)
-        parts.append(f"<h3>Fitted {title}; the choice stops changing at trial {stable.get(window)}</h3>"
+        parts.append(f"<h3>Fitted {title}; the choice stops changing at trial {stable_at}</h3>"
                      f"<table><tr><th>Trial</th><th>Optimal level</th><th>VAP+ choice</th>{head}</tr>{rows}</table>"
                      + svg_curves(curves, xlabel="autonomy level (VAP+ ladder)", ylabel="predicted cost (s)"))
     return "\n".join(parts)
