@@ -232,3 +232,38 @@ def test_the_illustrative_examples(examples_dir, name, finish_convex, thesis_con
     assert th.optimal_level == len(th.levels) - 1
     for res, sem in ((fin, "finish"), (th, "thesis")):
         assert vaplan.optimum(task, semantics=sem).expected_cost == pytest.approx(res.optimal.expected_cost)
+
+
+def _readme_row(start: str) -> list[str]:
+    import pathlib
+
+    text = (pathlib.Path(__file__).resolve().parent.parent / "README.md").read_text(encoding="utf-8")
+    line = next(ln for ln in text.splitlines() if ln.startswith(f"| {start}"))
+    return [c.strip() for c in line.strip("|").split("|")]
+
+
+def test_readme_counting_rows_quote_the_published_tables():
+    """README, "Counted the thesis' way": the published columns are Table 6.2 as the uncluttered
+    example file has it, and Tables 2.1-2.3 as the Ch. 2 experiment's PUBLISHED has them, whose
+    fixed-mode optima the operators' rule finds."""
+    import re
+
+    from vaplan.sim.picking.ch2_experiment import PUBLISHED, choose
+
+    cells = _readme_row("Table 6.2, uncluttered")
+    auto, manual = (re.findall(r"\d\.\d+", part) for part in cells[1].split(";"))
+    import pathlib
+
+    task = vaplan.load_task(pathlib.Path(__file__).resolve().parent.parent / "examples" / "bin_picking_uncluttered.yaml")
+    nodes = {"P1": ("xy_auto", "xy"), "P2": ("roll_first",) * 2, "P3": ("select",) * 2, "P4": ("height_second",) * 2,
+             "P5": ("grasp",) * 2}
+    for i, (a, m) in enumerate(nodes.values()):
+        assert float(auto[i]) == task.nodes[a].modes["autonomous"].groups[0].outcomes[0].p
+        assert float(manual[i]) == task.nodes[m].modes["manual"].groups[0].outcomes[0].p
+    cells = _readme_row("Tables 2.1-2.3")
+    optima, faults = cells[1].split(";")
+    order = ("single", "multi", "cluttered")
+    assert [int(x) for x in re.findall(r"\d+", optima.replace("A_L", ""))] == [PUBLISHED[s]["favoured"] for s in order]
+    assert [float(x) / 100 for x in re.findall(r"\d+", faults)] == [PUBLISHED[s]["vap_faults"] for s in order]
+    assert [choose({a + 1: (PUBLISHED[s]["failure"][a], PUBLISHED[s]["time"][a]) for a in range(6)}, tolerance=0.0)
+            for s in order] == [PUBLISHED[s]["favoured"] for s in order]

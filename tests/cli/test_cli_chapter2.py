@@ -17,17 +17,28 @@ require_module("cv2")
 require_module("pyarrow")
 
 import vaplan  # noqa: E402
-from vaplan.cli import main  # noqa: E402
 from vaplan.sim.phases import mean, variance  # noqa: E402
-from vaplan.sim.picking.ch2_experiment import LEVELS, choose  # noqa: E402
+from vaplan.sim.picking.ch2_experiment import LEVELS, choose, run_chapter2  # noqa: E402
+from vaplan.sim.picking.ch2_report import chapter2_tables  # noqa: E402
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("ch2")
-    code = main(["experiment", "chapter2", "--operators", "1", "--trials", "1", "--scenarios", "single,cluttered",
-                 "--out", str(out), "--seed", "4", "--quiet"])
-    return code, out
+    seen = []
+    res = run_chapter2(operators=1, trials=1, scenarios=("cluttered", "single"), out=out, seed=4, workers=2,
+                       progress=lambda label, done, total: seen.append((label, done, total)))
+    return 0, out, res, seen
+
+
+def test_progress_counts_every_trial_once(run):
+    _code, _out, _res, seen = run
+    assert {t for _, _, t in seen} == {14}
+    done = [d for _, d, _ in seen]
+    assert done == sorted(done) and done[-1] == 14
+    # the single scenario runs first (the thesis' order), then the cluttered one
+    labels = [lb for lb, _, _ in seen]
+    assert labels[0].startswith("single: A_L 1") and labels[-1].startswith("cluttered: chosen A_L")
 
 
 def _trials(out):
@@ -43,7 +54,7 @@ def _trials(out):
 
 
 def test_tables_agree_with_the_trial_store(run):
-    code, out = run
+    code, out, _res, _seen = run
     assert code == 0
     s = json.loads((out / "summary.json").read_text())
     assert list(s["scenarios"]) == ["single", "cluttered"]
@@ -84,17 +95,34 @@ def test_tables_agree_with_the_trial_store(run):
     assert (out / "chapter2.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_text_output_has_the_three_tables(tmp_path):
+def test_the_tables_in_the_thesis_layout(run):
+    _code, _out, res, _seen = run
+    text = chapter2_tables(res.summary)
+    lines = text.splitlines()
+    for head in ("Table 2.1", "Table 2.2", "Table 2.3", "VAP ranking"):
+        assert sum(line.startswith(head) for line in lines) == 1
+    s = res.summary["scenarios"]
+    i = lines.index(next(line for line in lines if line.startswith("Table 2.3")))
+    row = lines[i + 2].split()
+    t23 = s["single"]["table_2_3"]
+    assert row[0] == "Single" and row[3:7] == [str(t23["favoured_a_l"]), str(s["single"]["fixed_optimum"]),
+                                               str(s["single"]["vap"]["local"]["choice"]),
+                                               str(s["single"]["vap"]["thesis"]["choice"])]
+    assert lines[i + 3].split()[:4] == ["thesis", "0%", "50s", "3"]
+    i = lines.index(next(line for line in lines if line.startswith("Table 2.2")))
+    assert lines[i + 2].split() == ["Single"] + [f"{100 * s['single']['table_2_2'][str(a)]:.0f}%" for a in range(1, 7)]
+    assert lines[i + 3].split() == ["thesis", "10%", "5%", "0%", "5%", "0%", "0%"]
+
+
+def test_json_output_is_the_summary(tmp_path):
     out = tmp_path / "o"
     p = subprocess.run([sys.executable, "-m", "vaplan", "experiment", "chapter2", "--operators", "1", "--trials", "1",
-                        "--scenarios", "single", "--out", str(out), "--seed", "1"], capture_output=True, text=True,
-                       timeout=300)
+                        "--scenarios", "multi", "--out", str(out), "--seed", "1", "--json"], capture_output=True,
+                       text=True, timeout=300)
     assert p.returncode == 0, p.stderr
-    for head in ("Table 2.1", "Table 2.2", "Table 2.3", "VAP ranking"):
-        assert head in p.stdout
-    s = json.loads((out / "summary.json").read_text())
-    row = next(line for line in p.stdout.splitlines() if line.startswith("Single") and "%" in line and "s " in line)
-    assert str(s["scenarios"]["single"]["table_2_3"]["favoured_a_l"]) in row.split()
+    got = json.loads(p.stdout)
+    assert got == json.loads((out / "summary.json").read_text())
+    assert list(got["scenarios"]) == ["multi"] and got["scenarios"]["multi"]["table_2_3"]["n"] == 1
 
 
 @pytest.mark.parametrize("argv, place", [

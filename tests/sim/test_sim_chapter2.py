@@ -26,7 +26,12 @@ from vaplan.sim.picking.ch2_experiment import (  # noqa: E402
     hand_set_level,
     vap_ladder,
 )
-from vaplan.sim.picking.ch2_worlds import SCENARIOS, ScenarioModules, check_scenarios, scenario_scene  # noqa: E402
+from vaplan.sim.picking.ch2_worlds import (  # noqa: E402
+    SCENARIOS,
+    ScenarioModules,
+    check_scenarios,
+    scenario_scene,
+)
 
 
 def test_scenarios_lay_out_one_four_and_eight_objects():

@@ -77,7 +77,14 @@ def _disinfection(args) -> int:
 
 def _chapter2(args) -> int:
     from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     from vaplan.cli._output import print_json, written
     from vaplan.sim.picking.ch2_experiment import run_chapter2

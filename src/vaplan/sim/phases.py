@@ -428,7 +428,6 @@ def first_pass(events: list[dict], goals) -> tuple[float, bool]:
     return float(events[-1]["end"]) - t0, False
 
 
-@dataclass(frozen=True)
 #: The data of a learning round: that round's trials only (the thesis' per-trial columns, Tables
 #: 6.1-6.4) or every round up to it.
 LEARNING_WINDOWS = ("this_round", "cumulative")
@@ -537,6 +536,7 @@ def stable_from(choices: list[list[str] | None]) -> int | None:
     return k
 
 
+@dataclass(frozen=True)
 class Validation:
     """The fitted task, its ladder and optimum, and every level's validation trials.
 

@@ -74,8 +74,8 @@ def chapter2_tables(summary: dict) -> str:
 
 
 def plot_chapter2(summary: dict, path: str | os.PathLike) -> str:
-    """Fig. 2.9's layout: completion time (left axis, error bars the standard deviation) and failure
-    rate (right axis) over A_L, one colour per scenario, the thesis' published curves dotted.
+    """Fig. 2.9's content: completion time (left panel, error bars the standard deviation) and
+    failure rate (right panel) over A_L, one colour per scenario, the thesis' published values dotted.
 
     Parameters
     ----------
@@ -96,27 +96,26 @@ def plot_chapter2(summary: dict, path: str | os.PathLike) -> str:
     plt = pyplot()
     colours = {"single": "tab:red", "multi": "tab:green", "cluttered": "tab:blue"}
     xs = list(range(1, 7))
-    fig, ax = plt.subplots(figsize=(7.2, 4.2), dpi=120)
-    ax2 = ax.twinx()
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(9.6, 4.0), dpi=110)
     for sc, got in summary["scenarios"].items():
         c = colours[sc]
         t = [got["table_2_1"][str(a)]["time"] for a in xs]
         sd = [(got["table_2_1"][str(a)]["variance"] or 0.0) ** 0.5 for a in xs]
-        ax.errorbar(xs, t, yerr=sd, fmt="o-", color=c, capsize=3, label=f"{SCENARIO_NAMES[sc]} time")
-        ax2.plot(xs, [100 * got["table_2_2"][str(a)] for a in xs], "s--", color=c, alpha=0.7,
-                 label=f"{SCENARIO_NAMES[sc]} failures")
-        ax.plot(xs, summary["published"][sc]["time"], ":", color=c, alpha=0.5)
-        ax2.plot(xs, [100 * f for f in summary["published"][sc]["failure"]], ":", color=c, alpha=0.35)
-    ax.set_xlabel("A_L (1 full autonomy ... 6 the user sets XY and yaw)")
-    ax.set_ylabel("completion time (s)")
-    ax2.set_ylabel("failure rate (%)")
-    ax.set_xticks(xs)
-    ax.set_title(f"Ch. 2 fixed-mode trials, simulated cell (M={summary['operators']}, N={summary['trials']}); "
-                 "dotted: thesis", fontsize=9)
-    h1, l1 = ax.get_legend_handles_labels()
-    h2, l2 = ax2.get_legend_handles_labels()
-    ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="upper left", ncol=2)
-    ax.grid(alpha=0.3)
+        ax.errorbar(xs, t, yerr=sd, fmt="o-", color=c, capsize=3, label=f"{SCENARIO_NAMES[sc]}")
+        ax.plot(xs, summary["published"][sc]["time"], "x:", color=c, alpha=0.6, label=f"{SCENARIO_NAMES[sc]}, thesis")
+        ax2.plot(xs, [100 * got["table_2_2"][str(a)] for a in xs], "o-", color=c, label=f"{SCENARIO_NAMES[sc]}")
+        ax2.plot(xs, [100 * f for f in summary["published"][sc]["failure"]], "x:", color=c, alpha=0.6,
+                 label=f"{SCENARIO_NAMES[sc]}, thesis")
+    for a, title, unit in ((ax, "Table 2.1: completion time (error bars: s.d.)", "completion time (s)"),
+                           (ax2, "Table 2.2: failure rate", "failure rate (%)")):
+        a.set_xlabel("A_L (1 full autonomy ... 6 the user sets XY and yaw)")
+        a.set_ylabel(unit)
+        a.set_xticks(xs)
+        a.set_title(title, fontsize=9)
+        a.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    fig.suptitle(f"Ch. 2 fixed-mode trials in the simulated cell (M={summary['operators']}, N={summary['trials']}; "
+                 "crosses, dotted: the thesis)", fontsize=9)
     fig.tight_layout()
     save_figure(fig, path)
     plt.close(fig)
