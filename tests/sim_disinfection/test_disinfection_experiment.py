@@ -44,7 +44,8 @@ def test_summary_has_the_picking_keys_and_the_chapter_5_ones(run):
         assert s["learning"][0]["thesis_counting"]["this_round"][key] == s["thesis_counting"][key]
     assert s["learning_stable_from"] == {"this_round": 1, "cumulative": 1,
                                          "thesis_counting": {"this_round": 1, "cumulative": 1}}
-    assert (out / "report.html").read_text().startswith("<!doctype html>")
+    report = (out / "report.html").read_text()
+    assert report.startswith("<!doctype html>") and report.count("<h3>Fitted from") == 4
     fitted = vaplan.load_task(out / "fitted.yaml")
     ladder = vaplan.levels(fitted)
     assert s["optimal_level"] == ladder.optimal_level

@@ -116,6 +116,7 @@ def test_experiment_writes_summary_report_and_store(run):
     for key in ("autonomous_success", "manual_success", "module_n"):
         assert s["learning"][0]["thesis_counting"]["cumulative"][key] == s["thesis_counting"][key]
     assert "thesis</th>" in html and "first pass" in html and "Learning" in html
+    assert html.count("<h3>Fitted from") == 4 and "every round so far, the thesis' counting" in html
     assert s["home_time"] is not None and s["home_time"] >= 0
     assert s["timing"]["sim_seconds"] > 0
 

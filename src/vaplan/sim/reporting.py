@@ -9,7 +9,7 @@ from __future__ import annotations
 import html
 import math
 
-__all__ = ["fmt", "svg_curves", "level_curves", "module_rows", "MODULE_HEAD"]
+__all__ = ["fmt", "svg_curves", "level_curves", "module_rows", "MODULE_HEAD", "learning_section"]
 
 
 def fmt(x, d: int = 1) -> str:
@@ -146,3 +146,51 @@ def module_rows(local: dict, thesis: dict | None, *, names: dict | None = None, 
         label = html.escape(f"{k} {(names or {}).get(k, '')}".strip())
         out.append(f"<tr><td>{label}</td>" + "".join(f"<td>{c}</td>" for c in cells) + "</tr>")
     return "".join(out)
+
+
+def _choice(fit: dict) -> str:
+    if fit.get("choice") is None:
+        return html.escape(f"none: {fit.get('plan_error', 'no plan')}")
+    return html.escape(", ".join(fit["choice"]) or "all manual")
+
+
+def learning_section(s: dict) -> str:
+    """An experiment's learning analysis (``summary["learning"]``, :func:`vaplan.sim.phases.learning`)
+    as HTML: per window and counting rule, a table of each round's VAP+ choice and manual modules,
+    and the predicted cost curves, one per round (empty without rounds).
+
+    Parameters
+    ----------
+    s : dict
+        The summary.
+
+    Returns
+    -------
+    str
+    """
+    rounds = s.get("learning") or []
+    if not rounds:
+        return ""
+    stable = s.get("learning_stable_from") or {}
+    parts = ["<h2>Learning: the fit after each data round (the layout of Figs. 6.3/6.4)</h2>"]
+    views = [(w, t, lambda e, w=w: e[w], stable.get(w)) for w, t in
+             (("this_round", "from that round's trials"), ("cumulative", "from every round so far"))]
+    if all("thesis_counting" in e for e in rounds):
+        ts = stable.get("thesis_counting") or {}
+        views += [(w, t + ", the thesis' counting", lambda e, w=w: e["thesis_counting"][w], ts.get(w)) for w, t in
+                  (("this_round", "from that round's trials"), ("cumulative", "from every round so far"))]
+    for _window, title, fit_of, stable_at in views:
+        curves = {f"trial {e['round']}": list(enumerate(fit_of(e)["predicted"])) for e in rounds
+                  if fit_of(e)["predicted"] is not None}
+        rows = "".join(
+            f"<tr><td>{e['round']}</td><td>{fit_of(e)['optimal_level']}</td>"
+            f"<td>{_choice(fit_of(e))}</td>"
+            + "".join(f"<td>{fmt(fit_of(e)['manual_success'].get(k), 2)} / {fmt(fit_of(e)['manual_time'].get(k))}</td>"
+                      for k in sorted(fit_of(e)["manual_success"]))
+            + "</tr>" for e in rounds)
+        subs = sorted(fit_of(rounds[0])["manual_success"])
+        head = "".join(f"<th>{k} manual p / s</th>" for k in subs)
+        parts.append(f"<h3>Fitted {title}; the choice stops changing at trial {stable_at}</h3>"
+                     f"<table><tr><th>Trial</th><th>Optimal level</th><th>VAP+ choice</th>{head}</tr>{rows}</table>"
+                     + svg_curves(curves, xlabel="autonomy level (VAP+ ladder)", ylabel="predicted cost (s)"))
+    return "\n".join(parts)

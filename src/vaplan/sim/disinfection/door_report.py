@@ -5,7 +5,7 @@ from __future__ import annotations
 import html
 
 from vaplan._text import plural
-from vaplan.sim.reporting import MODULE_HEAD, level_curves, module_rows
+from vaplan.sim.reporting import MODULE_HEAD, learning_section, level_curves, module_rows
 from vaplan.sim.reporting import fmt as _f
 
 __all__ = ["write_report"]
@@ -62,7 +62,7 @@ Average error {'n/a' if err is None else f'{100 * err:+.1f}%'}; mean coverage {_
 def write_report(summary: dict, path: str) -> None:
     """Write the HTML report of a ``summary.json`` dict to ``path``."""
     s = summary
-    parts = [_tables(s, f"Operator set: {s.get('operator_set', 'average')}")]
+    parts = [_tables(s, f"Operator set: {s.get('operator_set', 'average')}"), learning_section(s)]
     low = s.get("low_performer")
     if low and low is not s and "levels" in low and s.get("operator_set") != "low":
         parts.append(_tables(low, "Low performer (Tables 5.3, 5.4)"))

@@ -6,7 +6,13 @@ from __future__ import annotations
 import html
 
 from vaplan._text import plural
-from vaplan.sim.reporting import MODULE_HEAD, level_curves, module_rows, svg_curves
+from vaplan.sim.reporting import (
+    MODULE_HEAD,
+    learning_section,
+    level_curves,
+    module_rows,
+    svg_curves,
+)
 from vaplan.sim.reporting import fmt as _fmt
 
 __all__ = ["write_report"]
@@ -15,42 +21,6 @@ __all__ = ["write_report"]
 def _restarts(s: dict) -> str:
     r = s.get("restarts") or {}
     return f"{r.get('data', 0)} in the data phase, {r.get('levels', 0)} in the level trials"
-
-
-def _choice(fit: dict) -> str:
-    if fit.get("choice") is None:
-        return html.escape(f"none: {fit.get('plan_error', 'no plan')}")
-    return html.escape(", ".join(fit["choice"]) or "all manual")
-
-
-def _learning(s: dict) -> str:
-    """The learning analysis: per round the predicted cost curves and the VAP+ choice."""
-    rounds = s.get("learning") or []
-    if not rounds:
-        return ""
-    stable = s.get("learning_stable_from") or {}
-    parts = ["<h2>Learning: the fit after each data round (section 6.2, Figs. 6.3/6.4 layout)</h2>"]
-    views = [(w, t, lambda e, w=w: e[w], stable.get(w)) for w, t in
-             (("this_round", "from that round's trials"), ("cumulative", "from every round so far"))]
-    if all("thesis_counting" in e for e in rounds):
-        ts = stable.get("thesis_counting") or {}
-        views += [(w, t + ", the thesis' counting", lambda e, w=w: e["thesis_counting"][w], ts.get(w)) for w, t in
-                  (("this_round", "from that round's trials"), ("cumulative", "from every round so far"))]
-    for _window, title, fit_of, stable_at in views:
-        curves = {f"trial {e['round']}": list(enumerate(fit_of(e)["predicted"])) for e in rounds
-                  if fit_of(e)["predicted"] is not None}
-        rows = "".join(
-            f"<tr><td>{e['round']}</td><td>{fit_of(e)['optimal_level']}</td>"
-            f"<td>{_choice(fit_of(e))}</td>"
-            + "".join(f"<td>{_fmt(fit_of(e)['manual_success'].get(k), 2)} / {_fmt(fit_of(e)['manual_time'].get(k))}</td>"
-                      for k in sorted(fit_of(e)["manual_success"]))
-            + "</tr>" for e in rounds)
-        subs = sorted(fit_of(rounds[0])["manual_success"])
-        head = "".join(f"<th>{k} manual p / s</th>" for k in subs)
-        parts.append(f"<h3>Fitted {title}; the choice stops changing at trial {stable_at}</h3>"
-                     f"<table><tr><th>Trial</th><th>Optimal level</th><th>VAP+ choice</th>{head}</tr>{rows}</table>"
-                     + svg_curves(curves, xlabel="autonomy level (VAP+ ladder)", ylabel="predicted cost (s)"))
-    return "\n".join(parts)
 
 
 def write_report(summary: dict, path: str) -> None:
@@ -67,7 +37,7 @@ def write_report(summary: dict, path: str) -> None:
     ferr = s.get("first_pass_average_error")
     mods = module_rows(s, s.get("thesis_counting"))
     curve = level_curves(s["levels"], xlabel="autonomy level (VAP+ ladder)", ylabel="cost (s)")
-    learn = _learning(s)
+    learn = learning_section(s)
     ch2 = ""
     c2 = s.get("chapter2")
     if c2:
