@@ -411,3 +411,33 @@ def test_arun_trial_inside_a_loop(chain):
     ex = toy(chain)
     r = asyncio.run(ex.arun_trial(trial_id="x"))
     assert r.result == "success" and r.trial_id == "x"
+
+
+def test_a_module_sees_the_stop_through_executive_stopping(chain):
+    """A long-running module ends on ``stop`` by reading ``ctx.executive.stopping``; the next trial
+    starts with it cleared."""
+    ex = toy(chain)
+    seen = []
+
+    def until_stopped(ctx):
+        seen.append(ctx.executive.stopping)
+        ctx.executive.stop()  # what the console or a ROS topic does from another thread
+        seen.append(ctx.executive.stopping)
+        return Fault("stopped by operator")
+
+    ex.register("P2", autonomous=until_stopped)
+    r = ex.run_trial()
+    assert (r.status, r.node, seen) == ("stopped", "b", [False, True])
+    assert ex.stopping  # in force until the next trial begins
+    ex.register("P2", autonomous=ok("c", 3.0))
+    assert ex.run_trial().result == "success" and not ex.stopping
+
+
+def test_provider_is_the_module_provider_given():
+    task = vaplan.loads_task(CHAIN, source="chain.yaml")
+    from vaplan.sim import SimulatedModules
+
+    provider = SimulatedModules(task, seed=1)
+    assert Executive(task, FixedPlan([]), modules=provider).provider is provider
+    mapped = Executive(task, FixedPlan([]), modules={("P1", "manual"): ok("b")})
+    assert mapped.provider is None and Executive(task, FixedPlan([])).provider is None

@@ -24,29 +24,29 @@ def register(subparsers) -> None:
     sub = p.add_subparsers(dest="ros_command", metavar="ACTION")
     sub.required = True
 
-    e = sub.add_parser("executive", help="run trials with actionlib modules, state and events on ROS 1")
-    e.add_argument("file", metavar="TASK", help="a vaplan/1 task file")
-    add_policy_args(e)
-    e.add_argument("--trials", type=_positive, default=1, metavar="N", help="trials to run (default 1)")
-    e.add_argument("--store", metavar="S", help="trial store to record into (SQLite path or URL)")
-    e.add_argument("--namespace", default="/vaplan", help="topics' namespace (default /vaplan)")
-    e.add_argument("--modules", default="/vaplan/modules", metavar="NS",
-                   help="namespace of the module actions (default /vaplan/modules)")
-    e.add_argument("--manual", choices=("action", "operator"), default="action",
-                   help="manual modes: actions like the others (default), or answered by the operator "
-                        "on <namespace>/answer")
-    e.add_argument("--server-timeout", type=float, default=10.0, metavar="S",
-                   help="how long a module waits for its action server (default 10 s)")
-    e.add_argument("--operator-id", default=None, help="operator recorded with every event")
-    e.add_argument("--condition", default=None, help="condition label recorded with every event")
-    e.add_argument("--on-fault", choices=("end", "reset", "operator"), default="end",
-                   help="what a hard fault without a failure transition does (default end)")
-    e.add_argument("--node", default="vaplan_executive", help="ROS node name")
-    e.add_argument("--wait-subscribers", type=float, default=1.0, metavar="S",
-                   help="wait up to S seconds for a subscriber of the state or events (default 1)")
-    e.add_argument("--linger", type=float, default=0.5, metavar="S",
-                   help="keep the node up this long after the last trial (latched state; default 0.5 s)")
-    e.set_defaults(handler=_executive)
+    executive_parser = sub.add_parser("executive", help="run trials with actionlib modules, state and events on ROS 1")
+    executive_parser.add_argument("file", metavar="TASK", help="a vaplan/1 task file")
+    add_policy_args(executive_parser)
+    executive_parser.add_argument("--trials", type=_positive, default=1, metavar="N", help="trials to run (default 1)")
+    executive_parser.add_argument("--store", metavar="S", help="trial store to record into (SQLite path or URL)")
+    executive_parser.add_argument("--namespace", default="/vaplan", help="topics' namespace (default /vaplan)")
+    executive_parser.add_argument("--modules", default="/vaplan/modules", metavar="NS",
+                                  help="namespace of the module actions (default /vaplan/modules)")
+    executive_parser.add_argument("--manual", choices=("action", "operator"), default="action",
+                                  help="manual modes: actions like the others (default), or answered by the operator "
+                                       "on <namespace>/answer")
+    executive_parser.add_argument("--server-timeout", type=float, default=10.0, metavar="S",
+                                  help="how long a module waits for its action server (default 10 s)")
+    executive_parser.add_argument("--operator-id", default=None, help="operator recorded with every event")
+    executive_parser.add_argument("--condition", default=None, help="condition label recorded with every event")
+    executive_parser.add_argument("--on-fault", choices=("end", "reset", "operator"), default="end",
+                                  help="what a hard fault without a failure transition does (default end)")
+    executive_parser.add_argument("--node", default="vaplan_executive", help="ROS node name")
+    executive_parser.add_argument("--wait-subscribers", type=float, default=1.0, metavar="S",
+                                  help="wait up to S seconds for a subscriber of the state or events (default 1)")
+    executive_parser.add_argument("--linger", type=float, default=0.5, metavar="S",
+                                  help="keep the node up this long after the last trial (latched state; default 0.5 s)")
+    executive_parser.set_defaults(handler=_executive)
 
     v = sub.add_parser("env", help="print export lines so rostopic/rosbag decode vaplan's messages")
     v.set_defaults(handler=_env)

@@ -212,10 +212,10 @@ class TerminalOperator(OperatorInterface):
         if len(succ) > 1:
             self._say("  successors: " + ", ".join(f"{i + 1}={s}" for i, s in enumerate(succ)))
         while True:
-            ans = self._ask("  ok [successor] | retry | fault REASON | hold | stop > ")
-            if ans is None:
+            answer = self._ask("  ok [successor] | retry | fault REASON | hold | stop > ")
+            if answer is None:
                 continue
-            word, _, rest = ans.partition(" ")
+            word, _, rest = answer.partition(" ")
             word = word.lower()
             rest = rest.strip()
             if word in ("", "ok", "s", "success", "done"):
@@ -240,22 +240,22 @@ class TerminalOperator(OperatorInterface):
                 self._command("stop")
                 return Fault("stopped by operator")
             else:
-                self._say(f"  not understood: {ans!r}")
+                self._say(f"  not understood: {answer!r}")
 
     def autonomy_level(self, current, *, maximum, subtask=None):
         if not self.ask_level:
             return None
         while True:
-            ans = self._ask(f"A_L for {subtask or 'next subtask'} [{current}] (0-{maximum}, Enter keeps) > ")
-            if not ans:
+            answer = self._ask(f"A_L for {subtask or 'next subtask'} [{current}] (0-{maximum}, Enter keeps) > ")
+            if not answer:
                 return None
-            if ans in COMMANDS:
-                self._command(ans)
-                if ans == "stop":
+            if answer in COMMANDS:
+                self._command(answer)
+                if answer == "stop":
                     return None
                 continue
             try:
-                return check_level(int(ans) if ans.isascii() and ans.isdigit() else ans, maximum, name="A_L")
+                return check_level(int(answer) if answer.isascii() and answer.isdigit() else answer, maximum, name="A_L")
             except InputError as exc:
                 self._say(f"  {exc}")
 
@@ -265,16 +265,16 @@ class TerminalOperator(OperatorInterface):
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
             left = None if deadline is None else max(0.0, deadline - time.monotonic())
-            ans = self._ask(f"  approve? [y/n]{limit} > ", left)
-            if ans is None:
+            answer = self._ask(f"  approve? [y/n]{limit} > ", left)
+            if answer is None:
                 self._say("")
                 return None
-            if ans.lower() in ("y", "yes"):
+            if answer.lower() in ("y", "yes"):
                 return True
-            if ans.lower() in ("n", "no"):
+            if answer.lower() in ("n", "no"):
                 return False
-            if ans in COMMANDS:
-                self._command(ans)
+            if answer in COMMANDS:
+                self._command(answer)
 
     def poll(self):
         if self._pending:
