@@ -30,7 +30,15 @@ import numpy as np
 
 from vaplan._checks import check_int, did_you_mean, short
 from vaplan.errors import require
-from vaplan.model import HOLD, NOT_EXECUTIONS, RECOVERY, ROW_COLUMNS, ROW_MODES, ROW_OPTIONAL, ROW_REQUIRED
+from vaplan.model import (
+    HOLD,
+    NOT_EXECUTIONS,
+    RECOVERY,
+    ROW_COLUMNS,
+    ROW_MODES,
+    ROW_OPTIONAL,
+    ROW_REQUIRED,
+)
 
 __all__ = [
     "COLUMNS",
