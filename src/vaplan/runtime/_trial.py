@@ -27,7 +27,7 @@ __all__ = ["TrialRun"]
 class TrialRun:
     """The mutable state of one running trial, and its steps."""
 
-    __slots__ = ("executive", "trial_id", "operator_id", "condition", "trial_index", "policy_name", "node", "task",
+    __slots__ = ("executive", "control", "observers", "trial_id", "operator_id", "condition", "trial_index", "policy_name", "node", "task",
                  "transitions", "plan_text", "attempt", "visits", "failures", "handovers", "override", "cost",
                  "cursor", "n_events", "status", "result", "reason")
 
@@ -35,6 +35,8 @@ class TrialRun:
                  trial_index: int | None) -> None:
         task, policy = executive.task, executive.policy
         self.executive = executive
+        self.control = executive._control  # the executive's parts the steps use most
+        self.observers = executive._observers
         self.trial_id = trial_id
         self.operator_id = operator_id
         self.condition = condition
@@ -67,7 +69,7 @@ class TrialRun:
         node = executive.task.nodes[node_id]
         if node.kind == "goal":
             return False
-        control = executive._control
+        control = self.control
         if control.polls or control.holding or control.stopping:
             control.wait(executive.operator, executive.command)
         if control.spans.pending:  # held since the last execution: hold rows at the node it delayed
@@ -89,7 +91,7 @@ class TrialRun:
         visit = self.visits.get(node_id, 0) + 1
         self.visits[node_id] = visit
         max_retries = executive.failure.max_retries
-        observers = executive._observers
+        observers = self.observers
         retries = 0
         while True:
             ctx = ExecutionContext(executive, self.task, self.trial_id, node_id, node.subtask,
@@ -123,7 +125,7 @@ class TrialRun:
                                  f"{self.executive.failure.max_visits} times in this trial")
         record_execution(self, ctx, out.duration, times, SUCCESS, next_node, reason, outcome_cost, None)
         self.cost += outcome_cost
-        if self.executive._control.stopping:
+        if self.control.stopping:
             return self._stopped()
         if reason is not None:
             return False

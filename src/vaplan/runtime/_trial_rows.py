@@ -51,7 +51,7 @@ def record_execution(trial: TrialRun, ctx: ExecutionContext, duration: float | N
     held during it follows as hold rows, outside the execution's measured duration."""
     executive = trial.executive
     wall0, wall1, mono0, mono1 = times
-    spans = executive._control.spans
+    spans = trial.control.spans
     held = spans.take(mono0, mono1) if spans.pending else ()
     if duration is None:
         duration = max(0.0, mono1 - mono0 - sum(piece[1] - piece[0] for piece in held))
@@ -71,7 +71,7 @@ def record_execution(trial: TrialRun, ctx: ExecutionContext, duration: float | N
     trial.n_events += 1
     if held:
         record_holds(trial, ctx.node, ctx.subtask, held)
-    observers = executive._observers
+    observers = trial.observers
     if observers.handles:
         observers.finished(ctx, event)
 
