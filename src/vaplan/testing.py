@@ -13,7 +13,11 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["random_task_dict", "random_layered_dict", "random_chain_task", "annotated", "tasks", "toy_task",
-           "TOY_TASKS"]
+           "TOY_TASKS", "random_modes_dict", "modes_tasks", "GRADED_MODES"]
+
+#: The modes :func:`random_modes_dict` declares by default: two degrees shared by two modes each, so
+#: the nearest-degree rule meets ties.
+GRADED_MODES = {"manual": 0.0, "assisted": 0.5, "confirm": 0.5, "autonomous": 1.0, "autonomous_b": 1.0}
 
 
 def _outcomes(rng: np.random.Generator, targets: list[str], k: int, *, full: bool) -> list[dict]:
@@ -123,10 +127,49 @@ def random_task_dict(
             "subtasks": {s: f"subtask {s}" for s in subs}, "nodes": nodes}
 
 
-def _add_loops(rng: np.random.Generator, ids: list[str], nodes: dict, loop_prob: float) -> None:
+def random_modes_dict(seed: int | np.random.Generator, *, modes: dict[str, float] | None = None,
+                      n_nodes: int = 10, n_subtasks: int = 4, max_out: int = 3, group_prob: float = 0.2,
+                      fixed_prob: float = 0.1, loop_prob: float = 0.0) -> dict:
+    """A random ``vaplan/1`` task with modes of its own (``modes``, default :data:`GRADED_MODES`):
+    each assignable node offers a random non-empty subset of them (the graph as
+    :func:`random_task_dict` draws it).
+
+    Examples
+    --------
+    >>> from vaplan.model import parse_task
+    >>> from vaplan.testing import random_modes_dict
+    >>> parse_task(random_modes_dict(0), warn=False).multimode
+    True
+    """
+    rng = np.random.default_rng(seed)
+    modes = dict(GRADED_MODES if modes is None else modes)
+    doc = random_task_dict(rng, n_nodes=n_nodes, n_subtasks=n_subtasks, max_out=max_out, group_prob=group_prob,
+                           single_mode_prob=0.0, fixed_prob=fixed_prob)
+    ids = list(doc["nodes"])
+    names = list(modes)
+    for i, nid in enumerate(ids):
+        node = doc["nodes"][nid]
+        if "subtask" not in node:
+            continue
+        later = ids[i + 1:]
+        k = int(rng.integers(1, len(names) + 1))
+        offered = sorted(rng.choice(len(names), size=k, replace=False).tolist())
+        for key in ("autonomous", "manual"):
+            node.pop(key)
+        for j in offered:
+            node[names[j]] = _mode(rng, later, max_out=max_out, group_prob=group_prob)
+    if loop_prob > 0:
+        _add_loops(np.random.default_rng([int(rng.integers(2**32)), 1]), ids, doc["nodes"], loop_prob,
+                   keys=("fixed", *names))
+    doc["modes"] = modes
+    return doc
+
+
+def _add_loops(rng: np.random.Generator, ids: list[str], nodes: dict, loop_prob: float,
+               keys: tuple[str, ...] = ("fixed", "autonomous", "manual")) -> None:
     for i, nid in enumerate(ids):
         node = nodes[nid]
-        for key in ("fixed", "autonomous", "manual"):
+        for key in keys:
             m = node.get(key)
             if m is None:
                 continue
@@ -241,6 +284,31 @@ def tasks(*, max_nodes: int = 9, max_subtasks: int = 4, group_prob: float = 0.2,
         k = draw(st.integers(1, max_subtasks))
         doc = random_task_dict(seed, n_nodes=n, n_subtasks=k, group_prob=group_prob, loop_prob=loop_prob)
         return parse_task(doc, source=f"random(seed={seed}, n={n}, k={k})", warn=False)
+
+    return build()
+
+
+def modes_tasks(*, max_nodes: int = 8, max_subtasks: int = 3, group_prob: float = 0.2, loop_prob: float = 0.0,
+                modes: dict[str, float] | None = None):
+    """Hypothesis strategy of small random tasks with modes of their own (:func:`random_modes_dict`).
+
+    Returns
+    -------
+    hypothesis.strategies.SearchStrategy
+        A strategy drawing :class:`~vaplan.model.Task` objects.
+    """
+    from hypothesis import strategies as st
+
+    from vaplan.model import parse_task
+
+    @st.composite
+    def build(draw):
+        seed = draw(st.integers(0, 2**32 - 1))
+        n = draw(st.integers(2, max_nodes))
+        k = draw(st.integers(1, max_subtasks))
+        doc = random_modes_dict(seed, modes=modes, n_nodes=n, n_subtasks=k, group_prob=group_prob,
+                                loop_prob=loop_prob)
+        return parse_task(doc, source=f"random_modes(seed={seed}, n={n}, k={k})", warn=False)
 
     return build()
 

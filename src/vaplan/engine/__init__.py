@@ -20,6 +20,7 @@ and as plain Python on small ones, where Numba is not even imported (:func:`kern
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -263,6 +264,8 @@ class CostResult:
         P(reach a goal) from the start under the plan.
     semantics : {"finish", "thesis"}
         The reading of the task file that produced it (:mod:`vaplan.engine.thesis`).
+    modes : Mapping of str to str
+        The plan as subtask -> mode, over the subtasks with a choice (:func:`vaplan.model.choices`).
     """
 
     autonomous: tuple[str, ...]
@@ -273,6 +276,7 @@ class CostResult:
     success_probability: float = 1.0
     success_values: np.ndarray | None = field(repr=False, default=None)
     semantics: str = "finish"
+    modes: Mapping[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "success_probability", clamp_probability(self.success_probability))
@@ -302,11 +306,15 @@ class CostResult:
         return {"expected_cost": json_number(self.expected_cost),
                 "success_probability": float(self.success_probability),
                 "nodes": {k: json_number(v) for k, v in self.nodes.items()},
-                "semantics": self.semantics}
+                "semantics": self.semantics,
+                "autonomous": list(self.autonomous),
+                "modes": dict(self.modes)}
 
 
-def expected_cost(task: Task, autonomous: Iterable[str] = (), *, semantics: str = "finish") -> CostResult:
-    """Expected cost of the plan that runs ``autonomous`` subtasks autonomously, the rest manually.
+def expected_cost(task: Task, autonomous: Iterable[str] = (), *, semantics: str = "finish",
+                  modes: Mapping[str, str] | None = None) -> CostResult:
+    """Expected cost of the plan that runs ``autonomous`` subtasks autonomously, the rest manually
+    (or of the modes plan ``modes``).
 
     Parameters
     ----------
@@ -319,6 +327,12 @@ def expected_cost(task: Task, autonomous: Iterable[str] = (), *, semantics: str 
         The reading of the file: ``finish``, a failure with ``failure_to`` continues there (E is the
         expected cost to finish); ``thesis``, every failure ends the task at a constant cost
         (Eq. 3.11-3.15 as printed; :mod:`vaplan.engine.thesis`).
+    modes : mapping of str to str, optional
+        A modes plan (subtask -> one of the task's :attr:`~vaplan.model.Task.modes`) in place of
+        ``autonomous``: each node runs the plan's mode of its subtask, or the offered mode nearest in
+        degree (:func:`vaplan.model.resolve`); a subtask the plan does not name runs its lowest-degree
+        mode. ``autonomous`` means the listed subtasks at the highest-degree mode (declared first),
+        the others at the lowest.
 
     Returns
     -------
@@ -342,6 +356,15 @@ def expected_cost(task: Task, autonomous: Iterable[str] = (), *, semantics: str 
     7.0
     """
     names = tuple(task.nodes)  # a reading may add nodes of its own: the result shows the file's
+    from vaplan.model import check_modes_plan, fixed_view, modes_of_autonomous, plan_autonomous
+
+    if modes is not None:
+        if list(autonomous):
+            raise PlanError("give autonomous or modes, not both")
+        plan = check_modes_plan(task, modes)
+        res = expected_cost(fixed_view(task, plan), semantics=semantics)
+        return dataclasses.replace(res, autonomous=plan_autonomous(task, plan), modes=plan)
+    autonomous = list(autonomous)
     if semantics != "finish":
         from vaplan.engine.thesis import reading
 
@@ -351,4 +374,4 @@ def expected_cost(task: Task, autonomous: Iterable[str] = (), *, semantics: str 
     E, P = evaluate_plan(ct, vec, task=task)
     auto = tuple(s for s, on in zip(ct.switchable, vec, strict=True) if on)
     return CostResult(auto, float(E[ct.start]), E, ct.ids, names, float(P[ct.start]), P,
-                      semantics=semantics)
+                      semantics=semantics, modes=modes_of_autonomous(task, auto))

@@ -178,6 +178,8 @@ def compile_task(task: Task) -> CompiledTask:
 
 
 def _compile(task: Task) -> CompiledTask:
+    if task.multimode:  # --autonomous on a task with modes of its own: its two-mode view
+        return compile_task(task.two_mode)
     fast = task.cached("fast_arrays")
     if fast is not None:
         return _compile_fast(fast, cyclic=task.cyclic)

@@ -16,6 +16,18 @@ from vaplan.model._ending import (
     trapping_loops,
 )
 from vaplan.model._given import given_parameters
+from vaplan.model._modes import (
+    check_modes_plan,
+    choices,
+    fixed_view,
+    lowest_mode,
+    modes_of_autonomous,
+    node_modes,
+    plan_autonomous,
+    resolve,
+    top_mode,
+    two_mode_view,
+)
 from vaplan.model._plan import modes_for_plan
 from vaplan.model._read import (
     MAX_FILE_BYTES,
@@ -25,14 +37,16 @@ from vaplan.model._read import (
     read_document,
 )
 from vaplan.model._schema import json_schema
-from vaplan.model._task import AUTONOMOUS, FIXED, MANUAL, Group, Mode, Node, Outcome, Task
+from vaplan.model._task import AUTONOMOUS, DEFAULT_MODES, FIXED, MANUAL, Context, Group, Mode, Node, Outcome, Task
 from vaplan.model._validate import ANNOTATIONS, FORMAT, SCHEMA, lint, validate
 from vaplan.model._write import dump_task, task_to_dict, write_task
 
 __all__ = [
     "AUTONOMOUS", "MANUAL", "FIXED", "modes_for_plan", "FORMAT", "SCHEMA", "ANNOTATIONS",
     "MAX_FILE_BYTES", "MAX_YAML_BYTES", "MAX_YAML_EVENTS",
-    "Outcome", "Group", "Mode", "Node", "Task",
+    "Outcome", "Group", "Mode", "Node", "Task", "Context", "DEFAULT_MODES",
+    "resolve", "choices", "lowest_mode", "top_mode", "node_modes", "two_mode_view", "fixed_view",
+    "modes_of_autonomous", "check_modes_plan", "plan_autonomous",
     "load_task", "parse_task", "loads_task", "lint", "task_to_dict", "dump_task", "write_task", "json_schema",
     "ending_nodes", "never_ending_loops", "refuse_never_ending_loops", "trapped_plan", "trapping_loops", "Trap",
     "ENUMERATE_MAX",

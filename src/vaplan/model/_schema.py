@@ -18,7 +18,7 @@ from __future__ import annotations
 from typing import Any
 
 from vaplan.model._task import AUTONOMOUS, MANUAL
-from vaplan.model._validate import ANNOTATIONS, FORMAT, SCHEMA
+from vaplan.model._validate import ANNOTATIONS, FORMAT, MODE_NAME, NODE_KEYWORDS, SCHEMA
 
 __all__ = ["json_schema", "VALUES", "SCHEMA_URI"]
 
@@ -43,6 +43,13 @@ VALUES: dict[str, dict[str, dict]] = {
         "format": {"const": FORMAT, "description": "the format's version"},
         "name": {**_TEXT, "description": "the task's name"},
         "units": {"type": ["string", "number", "null"], "description": "cost-unit label, e.g. s"},
+        "modes": {"type": "object", "minProperties": 1,
+                  "propertyNames": {"pattern": MODE_NAME.pattern, "not": {"enum": [*NODE_KEYWORDS, "fixed"]}},
+                  "additionalProperties": {"type": "number", "minimum": 0, "maximum": 1},
+                  "description": "mode name -> autonomy degree in [0, 1]; declaration order is the tie order "
+                                 "(default {manual: 0, autonomous: 1})"},
+        "contexts": {"type": "object", "minProperties": 1, "additionalProperties": _ref("context"),
+                     "description": "scene name -> its probability and parameter changes; the p sum to 1"},
         "start": {**_ID, "description": "the start node's id"},
         "subtasks": {"type": "object", "additionalProperties": {"type": ["string", "number", "null"]},
                      "description": "subtask id -> description; declaration order is the tie-break order"},
@@ -74,6 +81,11 @@ VALUES: dict[str, dict[str, dict]] = {
         "to": {**_ID, "description": "the successor node"},
         "p": {"type": "number", "exclusiveMinimum": 0, "maximum": 1, "description": "probability, in (0, 1]"},
         "cost": {**_COST, "description": "paid when this outcome is taken (default 0)"},
+    },
+    "context": {
+        "p": {"type": "number", "minimum": 0, "maximum": 1, "description": "the scene's probability"},
+        "changes": {"type": "object", "additionalProperties": {"type": "number"},
+                    "description": "parameter path (e.g. nodes.a.autonomous.next[0].p) -> its value in this scene"},
     },
     "annotation": {
         "count": {"type": "integer", "minimum": 0},
@@ -116,18 +128,22 @@ def json_schema() -> dict:
     --------
     >>> s = json_schema()
     >>> s["required"], sorted(s["$defs"])
-    (['name', 'start', 'subtasks', 'nodes'], ['group', 'mode', 'node', 'outcome'])
+    (['name', 'start', 'subtasks', 'nodes'], ['context', 'group', 'mode', 'node', 'outcome'])
     """
     unknown = set(ANNOTATIONS.values()) - set(VALUES["annotation"])
     if unknown:
         raise RuntimeError(f"annotation kinds without a JSON Schema value: {sorted(unknown)}")
     task = _object("task", {"note": "text"})
     node = _object("node", {"note": "text"})
+    # the modes a file declares in ``modes:`` are further keys of an assignable node (any identifier
+    # here: the validator checks that each is declared)
+    keywords = "|".join((*SCHEMA["node"], "note"))
+    other = f"^(?!({keywords})$){MODE_NAME.pattern.lstrip('^')}"
+    node["patternProperties"][other] = {**_ref("mode"), "description": "a mode the file declares"}
     node["oneOf"] = [
         {"required": ["goal"], **_none_of("fixed", "subtask", AUTONOMOUS, MANUAL)},
         {"required": ["fixed"], **_none_of("goal", "subtask", AUTONOMOUS, MANUAL)},
-        {"required": ["subtask"], "anyOf": [{"required": [AUTONOMOUS]}, {"required": [MANUAL]}],
-         **_none_of("goal", "fixed")},
+        {"required": ["subtask"], "minProperties": 2, **_none_of("goal", "fixed")},
     ]
     mode = _object("mode", ANNOTATIONS)
     mode["oneOf"] = [
@@ -138,6 +154,8 @@ def json_schema() -> dict:
     group["required"] = ["next"]
     outcome = _object("outcome", ANNOTATIONS)
     outcome["required"] = ["to", "p"]
+    context = _object("context", {})
+    context["required"] = ["p"]
     return {
         "$schema": SCHEMA_URI,
         "title": f"{FORMAT} task file",
@@ -145,5 +163,5 @@ def json_schema() -> dict:
                        "cannot: ids that name declared nodes and subtasks, probabilities summing to at most 1.",
         **task,
         "required": ["name", "start", "subtasks", "nodes"],
-        "$defs": {"node": node, "mode": mode, "group": group, "outcome": outcome},
+        "$defs": {"node": node, "mode": mode, "group": group, "outcome": outcome, "context": context},
     }

@@ -18,6 +18,8 @@ __all__ = [
     "Mode",
     "Node",
     "Task",
+    "Context",
+    "DEFAULT_MODES",
 ]
 
 AUTONOMOUS = "autonomous"
@@ -25,6 +27,9 @@ MANUAL = "manual"
 FIXED = "fixed"
 
 EMPTY: Mapping[str, Any] = MappingProxyType({})
+
+#: The modes of a file without ``modes:``: name -> autonomy degree, in tie order.
+DEFAULT_MODES: Mapping[str, float] = MappingProxyType({MANUAL: 0.0, AUTONOMOUS: 1.0})
 
 #: How far a group's probabilities may sum over 1, and the missing mass that counts as none:
 #: ``p`` that sum to 1 in decimal may sum to ``1 - 1.1e-16`` in binary, which is not a failure.
@@ -141,6 +146,22 @@ class Mode:
 
 
 @dataclass(frozen=True, slots=True)
+class Context:
+    """One scene of a task's ``contexts:``: its probability and the parameters it changes.
+
+    Attributes
+    ----------
+    p : float
+        The probability of the scene, in [0, 1] (a task's contexts sum to 1).
+    changes : Mapping of str to float
+        Parameter path (:meth:`Task.parameters`) -> its value in this scene.
+    """
+
+    p: float
+    changes: Mapping[str, float] = field(default_factory=_empty)
+
+
+@dataclass(frozen=True, slots=True)
 class Node:
     """A node of the task graph: a goal, a fixed step, or an assignable subtask node.
 
@@ -153,7 +174,8 @@ class Node:
     subtask : str or None
         The subtask an assignable node belongs to.
     modes : Mapping of str to Mode
-        ``autonomous`` and ``manual`` (assignable), ``fixed`` (a fixed step); empty for a goal.
+        The modes an assignable node offers (of the task's :attr:`Task.modes`; by default
+        ``autonomous`` and ``manual``), ``fixed`` (a fixed step); empty for a goal.
     annotations : Mapping
         Extra keys of the file (``x-...``, fit annotations), carried through unchanged.
     """
@@ -161,7 +183,7 @@ class Node:
     id: str
     kind: str  # "goal" | "fixed" | "assignable"
     subtask: str | None = None
-    modes: Mapping[str, Mode] = field(default_factory=_empty)  # "autonomous"/"manual" (assignable) or "fixed"
+    modes: Mapping[str, Mode] = field(default_factory=_empty)  # offered modes (assignable) or "fixed"
     annotations: Mapping[str, Any] = field(default_factory=_empty)
 
     @property
@@ -170,7 +192,9 @@ class Node:
 
     @property
     def switchable(self) -> bool:
-        """Whether a plan can choose here: an assignable node offering both modes."""
+        """Whether a plan can choose here: an assignable node offering both ``autonomous`` and
+        ``manual`` (in a task with other :attr:`Task.modes`, :attr:`Task.switchable` says which
+        subtasks ``--autonomous`` switches)."""
         return AUTONOMOUS in self.modes and MANUAL in self.modes
 
     def mode_for(self, autonomous: bool) -> Mode | None:
@@ -193,7 +217,7 @@ class Node:
 
 
 _PATH_RE = re.compile(
-    r"^nodes\.(?P<node>.+)\.(?P<mode>autonomous|manual|fixed)"
+    r"^nodes\.(?P<node>.+)\.(?P<mode>[A-Za-z_][A-Za-z0-9_]*)"
     r"(?:\.groups\[(?P<group>\d+)\])?"
     r"(?:\.next\[(?P<outcome>\d+)\])?"
     r"\.(?P<field>cost|p|failure_cost)$"
@@ -223,6 +247,12 @@ class Task:
         Where the task was read from (error messages name it).
     annotations : Mapping
         Extra keys of the file (``x-...``, fit annotations), carried through unchanged.
+    modes : Mapping of str to float
+        Mode name -> autonomy degree in [0, 1], in declaration (tie) order; by default
+        ``{manual: 0, autonomous: 1}`` (:data:`DEFAULT_MODES`).
+    contexts : Mapping of str to Context
+        The file's ``contexts:`` (scenes with their probabilities and parameter changes), empty
+        when it has none.
     """
 
     name: str
@@ -232,12 +262,19 @@ class Task:
     units: str | None = None
     source: str | None = None
     annotations: Mapping[str, Any] = field(default_factory=_empty)
+    modes: Mapping[str, float] = field(default_factory=lambda: DEFAULT_MODES)
+    contexts: Mapping[str, Context] = field(default_factory=_empty)
     # values derived from the task, by key (see :meth:`cached`); a ``replace`` copy starts empty
     _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False, hash=False)
 
     def __reduce__(self):
         # as arrays (:func:`vaplan.model._arrays.reduce_task`): the read-only mappings do not pickle,
-        # and a million small objects would pickle slowly
+        # and a million small objects would pickle slowly; a task with modes or contexts of its own
+        # as its document
+        if self.multimode or self.contexts:
+            from vaplan.model._modes import reduce_as_document
+
+            return reduce_as_document(self)
         from vaplan.model._arrays import reduce_task
 
         return reduce_task(self)
@@ -287,8 +324,29 @@ class Task:
         return self.cached(key, fn)
 
     @property
+    def multimode(self) -> bool:
+        """Whether the task declares modes other than ``{manual: 0, autonomous: 1}``."""
+        return dict(self.modes) != dict(DEFAULT_MODES)
+
+    @property
+    def two_mode(self) -> Task:
+        """The task as ``--autonomous`` plans it: each assignable node's ``manual`` the mode it runs
+        when its subtask is at the lowest degree, its ``autonomous`` the mode at the highest
+        (:func:`vaplan.model.two_mode_view`); the task itself when it has the default modes."""
+        if not self.multimode:
+            return self
+        from vaplan.model._modes import two_mode_view
+
+        return self.cached("two_mode", lambda: two_mode_view(self))
+
+    @property
     def switchable(self) -> tuple[str, ...]:
-        """Subtasks with at least one node offering both modes, in declaration order (the K of Alg. 3.1)."""
+        """Subtasks with at least one node offering both modes, in declaration order (the K of Alg. 3.1).
+
+        With other :attr:`modes`, the subtasks whose lowest- and highest-degree plans differ at some
+        node (what ``--autonomous`` switches; :func:`vaplan.model.choices` lists every choice)."""
+        if self.multimode:
+            return self.two_mode.switchable
 
         def compute():
             used = {n.subtask for n in self.nodes.values() if n.switchable}
@@ -299,6 +357,8 @@ class Task:
     @property
     def fixed_subtasks(self) -> Mapping[str, str]:
         """Non-switchable subtasks used by some node -> ``autonomous`` | ``manual`` | ``mixed``."""
+        if self.multimode:
+            return self.two_mode.fixed_subtasks
 
         def compute():
             sw = set(self.switchable)

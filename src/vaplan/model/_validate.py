@@ -15,13 +15,28 @@ from __future__ import annotations
 
 import math
 import warnings
+from dataclasses import replace
 from types import MappingProxyType
 from typing import Any, NoReturn
 
 from vaplan._checks import did_you_mean
 from vaplan.errors import TaskFormatError, VaplanWarning
 from vaplan.model._read import Dup, NonFinite, Raw
-from vaplan.model._task import AUTONOMOUS, FIXED, MANUAL, PROB_TOL, Group, Mode, Node, Outcome, Task
+import re
+
+from vaplan.model._task import (
+    AUTONOMOUS,
+    DEFAULT_MODES,
+    FIXED,
+    MANUAL,
+    PROB_TOL,
+    Context,
+    Group,
+    Mode,
+    Node,
+    Outcome,
+    Task,
+)
 
 __all__ = ["SCHEMA", "ANNOTATIONS", "FORMAT", "PROB_TOL", "validate"]
 
@@ -29,12 +44,17 @@ FORMAT = "vaplan/1"
 
 #: Keys each object may carry (besides annotations).
 SCHEMA: dict[str, tuple[str, ...]] = {
-    "task": ("format", "name", "units", "start", "subtasks", "nodes"),
+    "task": ("format", "name", "units", "modes", "contexts", "start", "subtasks", "nodes"),
     "node": ("goal", "fixed", "subtask", AUTONOMOUS, MANUAL),
     "mode": ("cost", "next", "failure_cost", "failure_to", "groups"),
     "group": ("next", "failure_cost", "failure_to"),
     "outcome": ("to", "p", "cost"),
+    "context": ("p", "changes"),
 }
+
+#: The node keys a mode name must not be (``modes:``); a mode name is an identifier.
+NODE_KEYWORDS = ("goal", "fixed", "subtask", "note")
+MODE_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
 #: Standard annotations: optional, validated, ignored by the planners. They may appear on a mode,
 #: a group or an outcome (and ``note`` anywhere). Any key starting with ``x-`` is a free-form
@@ -126,10 +146,12 @@ class _V:
             self.fail(place, f"must be a string, got {_kind(x)}")
         return str(x)
 
-    def keys(self, d: dict, kind: str, place: str) -> dict[str, Any]:
-        """Check a mapping's keys against :data:`SCHEMA` (each unknown key or bad annotation is a
-        problem of its own); return its annotations."""
-        allowed = SCHEMA[kind]
+    def keys(self, d: dict, kind: str, place: str, allowed: tuple[str, ...] | None = None,
+             modes: tuple[str, ...] = ()) -> dict[str, Any]:
+        """Check a mapping's keys against :data:`SCHEMA` (or ``allowed``; each unknown key or bad
+        annotation is a problem of its own); return its annotations. With ``modes`` (a node of a
+        file that declares its own), an unknown key is an undeclared mode."""
+        allowed = SCHEMA[kind] if allowed is None else allowed
         extra_ok = ANNOTATIONS if kind in ("mode", "group", "outcome") else {"note": "text"}
         notes: dict[str, Any] = {}
         for k, v in d.items():
@@ -143,6 +165,9 @@ class _V:
                 if key in extra_ok:
                     notes[key] = self.annotation(v, extra_ok[key], _join(place, key))
                     continue
+                if modes:
+                    self.fail(_join(place, _cut(key, 100)),
+                              f"undeclared mode (modes: {', '.join(modes)}){did_you_mean(key, [*allowed, *extra_ok])}")
                 self.fail(_join(place, _cut(key, 100)), f"unknown key{did_you_mean(key, [*allowed, *extra_ok])}")
             except TaskFormatError as exc:
                 self.note(exc)
@@ -270,6 +295,8 @@ def validate(doc: Any, *, source: str | None = "<task>", warn: bool = True) -> T
     if "units" in top and _unraw(top["units"]) is not None:
         units = _try(v, lambda: v.text(top["units"], "units"))
     subtasks = _subtasks(v, top["subtasks"]) if "subtasks" in top else None
+    modes = _modes(v, top["modes"]) if "modes" in top else None
+    mode_names = tuple(modes) if modes else (MANUAL, AUTONOMOUS)
     nodes: dict[str, Node] = {}
     known: set[str] = set()
     raw_nodes = _try(v, lambda: v.mapping(top["nodes"], "nodes")) if "nodes" in top else None
@@ -281,7 +308,8 @@ def validate(doc: Any, *, source: str | None = "<task>", warn: bool = True) -> T
         for nid, raw in zip(ids, raw_nodes.values(), strict=True):
             if nid is None:
                 continue
-            node = _try(v, lambda nid=nid, raw=raw: _node(v, nid, raw, known, subtasks))
+            node = _try(v, lambda nid=nid, raw=raw: _node(v, nid, raw, known, subtasks, mode_names,
+                                                          modes is not None))
             if node is not None:
                 nodes[nid] = node
     start = _try(v, lambda: v.ident(top["start"], "start")) if "start" in top else None
@@ -297,7 +325,12 @@ def validate(doc: Any, *, source: str | None = "<task>", warn: bool = True) -> T
         units=units,
         source=source,
         annotations=MappingProxyType(notes) if notes else MappingProxyType({}),
+        modes=MappingProxyType(modes) if modes else DEFAULT_MODES,
     )
+    if "contexts" in top:
+        contexts = _contexts(v, top["contexts"], task)
+        v.raise_problems()
+        task = replace(task, contexts=MappingProxyType(contexts))
     if warn:
         for msg in lint(task):
             warnings.warn(f"{source}: {msg}", VaplanWarning, stacklevel=3)
@@ -353,11 +386,13 @@ def lint(task: Task) -> list[str]:
     return out
 
 
-def _node(v: _V, nid: str, raw: Any, known: set[str], subtasks: dict[str, str] | None) -> Node:
+def _node(v: _V, nid: str, raw: Any, known: set[str], subtasks: dict[str, str] | None,
+          mode_names: tuple[str, ...] = (MANUAL, AUTONOMOUS), declared: bool = False) -> Node:
     place = f"nodes.{_cut(nid, 100)}"
     d = v.mapping(raw, place)
-    notes = v.keys(d, "node", place)
-    has = {k for k in ("goal", "fixed", "subtask", AUTONOMOUS, MANUAL) if k in d}
+    notes = v.keys(d, "node", place, allowed=("goal", "fixed", "subtask", *mode_names),
+                   modes=mode_names if declared else ())
+    has = {k for k in ("goal", "fixed", "subtask", *mode_names) if k in d}
     if "goal" in has:
         if has - {"goal"}:
             v.fail(place, f"a goal node must not also have {', '.join(sorted(has - {'goal'}))}")
@@ -378,14 +413,96 @@ def _node(v: _V, nid: str, raw: Any, known: set[str], subtasks: dict[str, str] |
     if sid is not None and subtasks is not None and sid not in subtasks:
         v.error(f"{place}.subtask", f"unknown subtask {_cut(sid)!r}{did_you_mean(sid, subtasks)}")
     modes = {}
-    for mname in (AUTONOMOUS, MANUAL):
+    if set(mode_names) == {AUTONOMOUS, MANUAL}:
+        order: tuple[str, ...] = (AUTONOMOUS, MANUAL)
+    else:  # as the node writes them
+        pos = {str(k): i for i, k in enumerate(d)}
+        order = tuple(sorted((m for m in mode_names if m in pos), key=pos.__getitem__))
+    for mname in order:
         if mname in d:
             m = _try(v, lambda mname=mname: _mode(v, d[mname], f"{place}.{mname}", known))
             if m is not None:
                 modes[mname] = m
-    if not (has & {AUTONOMOUS, MANUAL}):
-        v.fail(place, "an assignable node needs at least one of autonomous, manual")
+    if not (has & set(mode_names)):
+        v.fail(place, f"an assignable node needs at least one of {', '.join(mode_names)}")
     return Node(nid, "assignable", subtask=sid or "", modes=MappingProxyType(modes), annotations=MappingProxyType(notes))
+
+
+def _modes(v: _V, raw: Any) -> dict[str, float] | None:
+    """The ``modes`` mapping: name -> autonomy degree in [0, 1] (``None`` when it is broken)."""
+    d = _try(v, lambda: v.mapping(raw, "modes"))
+    if d is None:
+        return None
+    if not d:
+        v.error("modes", "must declare at least one mode")
+        return None
+    out: dict[str, float] = {}
+    for k, deg in d.items():
+        place = f"modes.{_cut(str(k), 100)}"
+        name = _try(v, lambda k=k, place=place: v.ident(k, place))
+        if name is None:
+            continue
+        if not MODE_NAME.match(name):
+            v.error(place, "a mode name must be an identifier (letters, digits, _; not starting with a digit)")
+            continue
+        if name in NODE_KEYWORDS or name == FIXED:
+            v.error(place, f"{name!r} is a node keyword, not a mode name")
+            continue
+        got = _try(v, lambda deg=deg, place=place: v.number(deg, place, hi=1.0))
+        if got is not None:
+            out[name] = got
+    return out if len(out) == len(d) else None
+
+
+def _contexts(v: _V, raw: Any, task: Task) -> dict[str, Context]:
+    """The ``contexts`` mapping: name -> ``{p, changes: {PARAMETER_PATH: value}}``, the ``p``
+    summing to 1 and each change a parameter path of the task with a valid value."""
+    from vaplan.errors import PlanError
+
+    d = _try(v, lambda: v.mapping(raw, "contexts"))
+    if d is None:
+        return {}
+    if not d:
+        v.error("contexts", "must declare at least one context")
+    out: dict[str, Context] = {}
+    total = 0.0
+    for k, c in d.items():
+        place = f"contexts.{_cut(str(k), 100)}"
+        name = _try(v, lambda k=k, place=place: v.ident(k, place))
+        body = _try(v, lambda c=c, place=place: v.mapping(c, place)) if name is not None else None
+        if body is None:
+            continue
+        v.keys(body, "context", place)
+        if "p" not in body:
+            v.error(f"{place}.p", "required key is missing")
+            continue
+        p = _try(v, lambda body=body, place=place: v.number(body["p"], f"{place}.p", hi=1.0))
+        changes: dict[str, float] = {}
+        if "changes" in body:
+            ch = _try(v, lambda body=body, place=place: v.mapping(body["changes"], f"{place}.changes"))
+            for path, val in (ch or {}).items():
+                at = f"{place}.changes.{_cut(str(path), 100)}"
+                x = _try(v, lambda val=val, at=at: v.number(val, at, lo=-math.inf))
+                if x is None:
+                    continue
+                try:
+                    task.with_values({str(path): x})
+                except PlanError as exc:
+                    msg = str(exc)
+                    v.error(at, msg.split(": ", 1)[1] if msg.startswith(f"{path}: ") else msg)
+                    continue
+                changes[str(path)] = x
+        if p is not None:
+            total += p
+            out[name] = Context(p, MappingProxyType(changes))
+    if out and len(out) == len(d) and abs(total - 1.0) > PROB_TOL:
+        v.error("contexts", f"the contexts' p sum to {total:.12g}, not 1")
+    for name, ctx in out.items():  # the changes together (several p of one group may move at once)
+        try:
+            task.with_values(ctx.changes)
+        except PlanError as exc:
+            v.error(f"contexts.{_cut(name, 100)}.changes", str(exc))
+    return out
 
 
 def _number(v: _V, d: dict, key: str, place: str) -> float:

@@ -75,6 +75,10 @@ def task_to_dict(task: Task) -> dict:
     d: dict[str, Any] = {"format": "vaplan/1", "name": task.name}
     if task.units is not None:
         d["units"] = task.units
+    if task.multimode:
+        d["modes"] = {m: float(deg) for m, deg in task.modes.items()}
+    if task.contexts:
+        d["contexts"] = {name: {"p": c.p, "changes": dict(c.changes)} for name, c in task.contexts.items()}
     d["start"] = task.start
     d["subtasks"] = dict(task.subtasks)
     d["nodes"] = {nid: _node(n) for nid, n in task.nodes.items()}

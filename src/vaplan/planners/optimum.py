@@ -23,7 +23,7 @@ all-manual plan is returned with ``inf``.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,6 +66,8 @@ class OptimumResult:
         The probability of reaching a goal under the plan.
     semantics : {"finish", "thesis"}
         The reading of the task file that produced it (:mod:`vaplan.engine.thesis`).
+    modes : Mapping of str to str
+        The plan as subtask -> mode (every subtask with a choice).
     """
 
     autonomous: tuple[str, ...]
@@ -74,6 +76,7 @@ class OptimumResult:
     nodes_explored: int = 1
     success_probability: float = 1.0  # P(reach a goal) under the plan
     semantics: str = "finish"
+    modes: Mapping[str, str] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "success_probability", clamp_probability(self.success_probability))
@@ -85,11 +88,11 @@ class OptimumResult:
         -------
         dict
             Keys ``autonomous``, ``expected_cost`` (``null`` when infinite), ``success_probability``,
-            ``method`` and ``semantics``.
+            ``method``, ``semantics`` and ``modes`` (subtask -> mode).
         """
         return {"autonomous": list(self.autonomous), "expected_cost": json_number(self.expected_cost),
                 "success_probability": self.success_probability, "method": self.method,
-                "semantics": self.semantics}
+                "semantics": self.semantics, "modes": dict(self.modes)}
 
 
 def repeated_subtasks(ct: CompiledTask) -> list[int]:
@@ -374,6 +377,14 @@ def optimum(task: Task | CompiledTask, method: str = "auto", *, incumbent=None,
     >>> best.expected_cost <= min(lv.expected_cost for lv in vaplan.levels(task).levels) + 1e-9
     True
     """
+    if isinstance(task, Task) and task.multimode:
+        from vaplan.planners.modes import mode_optimum
+
+        if check_semantics(semantics) != FINISH:
+            return dataclasses.replace(optimum(reading(task, semantics), method), semantics=semantics)
+        got = mode_optimum(task, method)
+        return OptimumResult(got["autonomous"], got["expected_cost"], got["method"], got["nodes_explored"],
+                             got["success_probability"], modes=got["modes"])
     if check_semantics(semantics) != FINISH:
         if isinstance(task, CompiledTask):
             raise PlanError("semantics 'thesis' reads a task file: pass the Task, not its compiled arrays")
@@ -387,5 +398,9 @@ def optimum(task: Task | CompiledTask, method: str = "auto", *, incumbent=None,
     except KeyError:
         raise PlanError(f"unknown optimum method {method!r}; choose from 'auto', {', '.join(map(repr, METHODS))}") from None
     if incumbent is not None and method == "branch_and_bound":
-        return _branch_and_bound(ct, incumbent=incumbent)
-    return fn(ct)
+        res = _branch_and_bound(ct, incumbent=incumbent)
+    else:
+        res = fn(ct)
+    from vaplan.model import AUTONOMOUS, MANUAL
+
+    return dataclasses.replace(res, modes={s: AUTONOMOUS if s in res.autonomous else MANUAL for s in ct.switchable})

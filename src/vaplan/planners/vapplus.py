@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -40,6 +41,10 @@ class Level:
         E(start) of the level's plan (``inf``: it may never finish).
     success_probability : float
         The probability of reaching a goal under the plan.
+    modes : Mapping of str to str
+        The level's plan as subtask -> mode (every subtask with a choice).
+    mode : str or None
+        The mode ``switched`` moved to (None at level 0).
     """
 
     level: int
@@ -47,6 +52,8 @@ class Level:
     autonomous: tuple[str, ...]  # switchable subtasks run autonomously, declaration order
     expected_cost: float  # E(start); inf when the level's plan may never finish
     success_probability: float = 1.0  # P(reach a goal) under the level's plan
+    modes: Mapping[str, str] = dataclasses.field(default_factory=dict)
+    mode: str | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "success_probability", clamp_probability(self.success_probability))
@@ -57,8 +64,9 @@ class Level:
         Returns
         -------
         dict
-            Keys ``level``, ``switched``, ``autonomous``, ``expected_cost`` (``null`` when infinite)
-            and ``success_probability``.
+            Keys ``level``, ``switched``, ``autonomous``, ``expected_cost`` (``null`` when infinite),
+            ``success_probability``, ``modes`` (subtask -> mode) and ``mode`` (where ``switched``
+            moved to).
         """
         return {
             "level": self.level,
@@ -66,6 +74,8 @@ class Level:
             "autonomous": list(self.autonomous),
             "expected_cost": json_number(self.expected_cost),
             "success_probability": self.success_probability,
+            "modes": dict(self.modes),
+            "mode": self.mode,
         }
 
 
@@ -274,8 +284,17 @@ def levels(task: Task, *, method: str = "incremental", semantics: str = "finish"
         raise PlanError(f"with_optimum must be True, False or 'auto', got {with_optimum!r}")
     given = task
     task = reading(task, semantics)
+    if task.multimode:
+        from vaplan.planners.modes import mode_ladder
+
+        res = _result(task, mode_ladder(task, method=method), semantics)
+        if with_optimum:
+            from vaplan.planners.optimum import optimum
+
+            res = dataclasses.replace(res, global_optimum=optimum(given, semantics=semantics))
+        return res
     ct = compile_task(task)
-    res = _result(task, ladder(ct, method=method), semantics)
+    res = _result(task, _with_modes(task, ladder(ct, method=method)), semantics)
     if with_optimum:
         from vaplan.planners.optimum import optimum, repeated_subtasks
 
@@ -319,6 +338,14 @@ def ladder(ct: CompiledTask, *, method: str = "incremental") -> list[Level]:
         auto = tuple(ct.switchable[i] for i in range(k) if plan[i])
         result.append(Level(lv, ct.switchable[s], auto, *sc.level(plan)))
     return result
+
+
+def _with_modes(task: Task, result: list[Level]) -> list[Level]:
+    """The levels with their plans as modes (``autonomous``/``manual`` per switchable subtask)."""
+    from vaplan.model import AUTONOMOUS, MANUAL
+
+    return [dataclasses.replace(lv, modes={s: AUTONOMOUS if s in lv.autonomous else MANUAL for s in task.switchable},
+                                mode=None if lv.switched is None else AUTONOMOUS) for lv in result]
 
 
 def _first_lowest(out) -> int:
