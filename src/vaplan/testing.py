@@ -134,6 +134,20 @@ def random_modes_dict(seed: int | np.random.Generator, *, modes: dict[str, float
     each assignable node offers a random non-empty subset of them (the graph as
     :func:`random_task_dict` draws it).
 
+    Parameters
+    ----------
+    seed : int or numpy.random.Generator
+        The seed or generator.
+    modes : dict of str to float, optional
+        The declared modes (default :data:`GRADED_MODES`).
+    n_nodes, n_subtasks, max_out, group_prob, fixed_prob, loop_prob : int or float
+        As :func:`random_task_dict`.
+
+    Returns
+    -------
+    dict
+        A document :func:`vaplan.model.parse_task` accepts.
+
     Examples
     --------
     >>> from vaplan.model import parse_task
@@ -291,6 +305,13 @@ def tasks(*, max_nodes: int = 9, max_subtasks: int = 4, group_prob: float = 0.2,
 def modes_tasks(*, max_nodes: int = 8, max_subtasks: int = 3, group_prob: float = 0.2, loop_prob: float = 0.0,
                 modes: dict[str, float] | None = None):
     """Hypothesis strategy of small random tasks with modes of their own (:func:`random_modes_dict`).
+
+    Parameters
+    ----------
+    max_nodes, max_subtasks, group_prob, loop_prob : float
+        As :func:`tasks`.
+    modes : dict of str to float, optional
+        As :func:`random_modes_dict`.
 
     Returns
     -------

@@ -141,7 +141,8 @@ def test_levels_json_shape(examples_dir):
     assert d["global_optimum"] is None and d["greedy_gap"] is None  # levels() computes no optimum unless asked
     assert d["subtasks"] == ["P1", "P2", "P3", "P4", "P5"]
     assert d["levels"][0] == {"level": 0, "switched": None, "autonomous": [], "expected_cost": d["levels"][0]["expected_cost"],
-                              "success_probability": vaplan.expected_cost(task).success_probability}
+                              "success_probability": vaplan.expected_cost(task).success_probability,
+                              "modes": {s: "manual" for s in task.switchable}}
 
 
 # -- VAP (Ch. 2) -------------------------------------------------------------------------------

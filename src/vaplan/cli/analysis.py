@@ -99,8 +99,12 @@ class _Bar:
 # -- sensitivity ----------------------------------------------------------------------------------
 def _sensitivity(args) -> int:
     from vaplan.analysis.sensitivity import handover_threshold, sensitivity, tornado_plot
+    from vaplan.cli.planner import _in_context
 
-    task = _load(args.file)
+    task = _in_context(_load(args.file), args)
+    if task.multimode:
+        raise InputError(f"sensitivity handles files with the modes autonomous and manual only; this one declares "
+                         f"{', '.join(task.modes)}", source=args.file, place="modes")
     if args.handover:
         try:
             th = handover_threshold(task, args.handover)
@@ -395,6 +399,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help='print {"plan", "optimal_level", "parameters"} as JSON')
     p.add_argument("--plot", metavar="PNG", help="write a tornado plot")
     p.add_argument("--top", type=int, default=15, help="rows in the table and the plot (default 15)")
+    p.add_argument("--context", metavar="NAME",
+                   help="under one of the file's contexts (its parameter changes; default: the file's values)")
     p.add_argument("--handover", metavar="PATH",
                    help="how far must this parameter improve before the optimum runs its subtask autonomously?")
     add_wide(p)

@@ -23,7 +23,12 @@ def _draw(args) -> int:
     if args.output:
         check_output(args.output, exts=DRAW_EXTS, place="--output")
     task = _load(args.file)
+    if task.multimode:
+        raise InputError(f"draw handles files with the modes autonomous and manual only; this one declares "
+                         f"{', '.join(task.modes)}", source=args.file, place="modes")
     auto = _resolve_plan(task, args)
+    if isinstance(auto, dict):  # subtask=mode on a two-mode file
+        auto = [s for s, m in auto.items() if m == "autonomous"]
     dot = bool(args.output) and os.path.splitext(args.output)[1].lower() in (".dot", ".gv")
     try:
         text = to_dot(task, auto) if dot else to_svg(task, auto, layout=args.layout)

@@ -46,6 +46,37 @@ def _subtask_list(task, text: str | None, path: str, flag: str) -> list[str]:
     return names
 
 
+def _in_context(task, args):
+    """The task under ``--context NAME`` (the file's values without it)."""
+    name = getattr(args, "context", None)
+    if name is None:
+        return task
+    from vaplan.model import in_context
+
+    try:
+        return in_context(task, name)
+    except PlanError as exc:
+        raise InputError(str(exc), source=args.file, place="--context") from None
+
+
+def _context_option(p) -> None:
+    p.add_argument("--context", metavar="NAME",
+                   help="plan under one of the file's contexts (its parameter changes; default: the file's values)")
+
+
+def _given_plan(task, args) -> dict | None:
+    """``--autonomous``/``--plan`` on levels and optimum: that plan's E and P beside the result."""
+    if getattr(args, "autonomous", None) is None and getattr(args, "plan", None) is None:
+        return None
+    from vaplan.engine import expected_cost
+
+    auto = _resolve_plan(task, args)
+    res = (expected_cost(task, modes=auto, semantics=args.semantics) if isinstance(auto, dict)
+           else expected_cost(task, auto, semantics=args.semantics))
+    return {"autonomous": list(res.autonomous), "modes": dict(res.modes),
+            "expected_cost": json_number(res.expected_cost), "success_probability": res.success_probability}
+
+
 def _unit(task) -> str:
     return f" {escape(task.units)}" if task.units else ""
 
@@ -70,16 +101,20 @@ def _fmt(x: float | None) -> str:
 def _levels(args) -> int:
     from vaplan.planners import levels
 
-    task = _load(args.file)
+    task = _in_context(_load(args.file), args)
     res = levels(task, semantics=args.semantics, with_optimum="auto")  # the global optimum beside the ladder, unless costly
     best = res.global_optimum
+    given = _given_plan(task, args)
     if args.plot:
         from vaplan.plots import plot_levels
 
         plot_levels(res, best, args.plot)
         written(args.plot, "cost curve")
     if args.json:
-        _print_json(res.to_dict())
+        doc = res.to_dict()
+        if given is not None:
+            doc["plan"] = given
+        _print_json(doc)
         return 0
     from rich import box
     from rich.table import Table
@@ -94,8 +129,13 @@ def _levels(args) -> int:
     # on a terminal a long description is cut to fit (marked "…"); in a pipe or with --wide never
     name_w = None if con.soft_wrap else max(12, min(40, longest))
     rows = []
+    from vaplan.model import choices
+
+    letters = _mode_letters(task) if task.multimode else {}
     for s in task.subtasks:
-        if s in task.switchable:
+        if letters and s in choices(task):
+            cells = [letters[lv.modes[s]] for lv in res.levels]
+        elif s in task.switchable:
             cells = ["A" if s in lv.autonomous else "M" for lv in res.levels]
         elif s in task.fixed_subtasks:
             kind = task.fixed_subtasks[s]
@@ -127,15 +167,43 @@ def _levels(args) -> int:
         f"optimal level: [bold]{res.optimal_level}[/] (E = {_fmt(res.optimal.expected_cost)}{unit}); "
         f"curve {'convex' if res.convex else '[yellow]not convex[/]'}; {glob}"
     )
-    con.print("A/M: autonomous/manual at that level; a/m: fixed (not switchable) subtasks.")
+    if letters:
+        con.print(escape("; ".join(f"{c}: {m} ({task.modes[m]:g})" for m, c in letters.items())
+                         + " at that level; a/m: fixed subtasks."))
+    else:
+        con.print("A/M: autonomous/manual at that level; a/m: fixed (not switchable) subtasks.")
+    if given is not None:
+        con.print(f"the given plan: E = {_fmt(given['expected_cost'])}{unit}, P(goal) {given['success_probability']:.6g}")
     if name_w is not None and longest > name_w:
         con.print(f"subtask descriptions cut to {name_w} characters (…): --wide prints them in full")
     return 0
 
 
+def _mode_letters(task) -> dict[str, str]:
+    """A letter (or a few) per declared mode for the level table: its first letter in capitals,
+    made unique with more of its name or a number."""
+    out: dict[str, str] = {}
+    used: set[str] = set()
+    for m in task.modes:
+        for n in range(1, len(m) + 1):
+            c = m[:n].upper()
+            if c not in used:
+                break
+        else:
+            c = f"{m[:1].upper()}{len(used)}"
+        used.add(c)
+        out[m] = c
+    return out
+
+
 # -- cost ------------------------------------------------------------------------------------------
 def _modes(task, autonomous) -> dict[str, str]:
     """Node id -> the mode the plan runs there (``goal`` at goals, ``fixed`` at fixed steps)."""
+    if task.multimode or isinstance(autonomous, dict):
+        from vaplan.model import modes_for_plan
+
+        got = modes_for_plan(task, autonomous)
+        return {nid: got.get(nid, "goal") for nid in task.nodes}
     out = {}
     for nid, n in task.nodes.items():
         if n.is_goal:
@@ -151,12 +219,17 @@ def _cost(args) -> int:
     from vaplan.engine import expected_cost
 
     task = _load(args.file)
+    task = _in_context(task, args)
     auto = _resolve_plan(task, args)
-    res = expected_cost(task, auto, semantics=args.semantics)
+    if isinstance(auto, dict):
+        res = expected_cost(task, modes=auto, semantics=args.semantics)
+        auto = list(res.autonomous)
+    else:
+        res = expected_cost(task, auto, semantics=args.semantics)
     from vaplan.engine.thesis import thesis_failure_costs
 
-    constants = thesis_failure_costs(task, auto) if args.semantics == "thesis" else ()
-    modes = _modes(task, res.autonomous)
+    constants = thesis_failure_costs(task, auto) if args.semantics == "thesis" and not task.multimode else ()
+    modes = _modes(task, res.modes if task.multimode else res.autonomous)
     if args.json:  # everything the table shows: the plan, the units, each node's subtask and mode
         doc = {**res.to_dict(), "autonomous": list(res.autonomous), "units": task.units,
                "node_modes": {nid: {"subtask": task.nodes[nid].subtask, "mode": m} for nid, m in modes.items()}}
@@ -168,7 +241,9 @@ def _cost(args) -> int:
     con = _console(args)
     from vaplan.cli._output import print_rows
 
-    print_rows(con, f"{task.name}: E(node) for autonomous = [{', '.join(res.autonomous)}]",
+    title = (f"modes {', '.join(f'{k}={v}' for k, v in res.modes.items())}" if task.multimode
+             else f"autonomous = [{', '.join(res.autonomous)}]")
+    print_rows(con, f"{task.name}: E(node) for {title}",
                ("node", "subtask", "mode", f"E{f' ({task.units})' if task.units else ''}"), rows, left=(0, 1, 2))
     unit = f" {task.units}" if task.units and res.finishes else ""
     if constants:
@@ -188,7 +263,7 @@ def _cost(args) -> int:
 def _optimum(args) -> int:
     from vaplan.planners import levels, optimum
 
-    task = _load(args.file)
+    task = _in_context(_load(args.file), args)
     from vaplan.engine import thesis
 
     thesis.reading(task, args.semantics)  # a file with no thesis reading is refused as itself, not as --method
@@ -200,10 +275,13 @@ def _optimum(args) -> int:
 
     # the VAP+ optimal level beside it
     res = dataclasses.replace(levels(task, semantics=args.semantics), global_optimum=best)
+    given = _given_plan(task, args)
     if args.json:
-        _print_json({**best.to_dict(), "units": task.units, "vap_optimal_level": res.optimal_level,
-                     "vap_optimal_cost": json_number(res.optimal.expected_cost),
-                     "greedy_gap": json_number(res.greedy_gap)})
+        doc = {**best.to_dict(), "units": task.units, "vap_optimal_level": res.optimal_level,
+               "vap_optimal_cost": json_number(res.optimal.expected_cost), "greedy_gap": json_number(res.greedy_gap)}
+        if given is not None:
+            doc["plan"] = given
+        _print_json(doc)
         return 0
     con = _console(args)
     from vaplan.cli._output import escape
@@ -211,10 +289,49 @@ def _optimum(args) -> int:
     reading = " (thesis reading)" if args.semantics == "thesis" else ""
     con.print(f"[bold]{escape(task.name)}[/]: global optimum by {best.method}{reading}")
     con.print(escape(f"  autonomous: {', '.join(best.autonomous) or '(none)'}"))
+    if task.multimode:
+        con.print(escape(f"  modes: {', '.join(f'{k}={v}' for k, v in best.modes.items()) or '(no choice)'}"))
     con.print(f"  expected cost: [bold]{_fmt(best.expected_cost)}[/]{_unit(task)}")
     con.print(f"  success probability: {best.success_probability:.6g}")
     con.print(f"  VAP+ optimal level {res.optimal_level}: {_fmt(res.optimal.expected_cost)}{_unit(task)} "
               f"(greedy gap {_fmt(res.greedy_gap)})")
+    if given is not None:
+        con.print(f"  the given plan: {_fmt(given['expected_cost'])}{_unit(task)}")
+    return 0
+
+
+# -- contexts --------------------------------------------------------------------------------------
+def _contexts(args) -> int:
+    from vaplan.planners import contexts
+
+    task = _load(args.file)
+    if not task.contexts:
+        raise InputError("the task declares no contexts (a top-level contexts: mapping)", source=args.file,
+                         place="contexts")
+    if args.accuracy is not None and not 0.0 <= args.accuracy <= 1.0:
+        raise InputError(f"must be in [0, 1], got {args.accuracy:g}", source=args.file, place="--accuracy")
+    res = contexts(task, accuracy=args.accuracy)
+    if args.json:
+        _print_json(res.to_dict())
+        return 0
+    from vaplan.cli._output import print_rows
+
+    con = _console(args)
+    unit = _unit(task)
+
+    def plan(modes) -> str:
+        return ", ".join(f"{k}={v}" for k, v in modes.items()) or "-"
+
+    rows = [(c.name, f"{c.p:.4g}", plan(c.modes), _fmt(c.expected_cost)) for c in res.contexts]
+    rows.append(("blind (one plan for all)", "1", plan(res.blind.modes), _fmt(res.blind.expected_cost)))
+    print_rows(con, f"{task.name}: the optimal plan per context", ("context", "p", "plan", "E"), rows, left=(0, 2))
+    con.print(f"context-aware (each context its own plan): E = {_fmt(res.aware_expected_cost)}{unit}", markup=False)
+    con.print(f"value of scene analysis (blind - aware): {_fmt(res.value_of_scene_analysis)}{unit} per trial",
+              markup=False)
+    if res.accuracy is not None:
+        con.print(f"with a classifier right with probability {res.accuracy:g}: E = "
+                  f"{_fmt(res.expected_cost_at_accuracy)}{unit}, value {_fmt(res.value_at_accuracy)}{unit} per trial",
+                  markup=False)
     return 0
 
 
@@ -300,15 +417,45 @@ def _plan_options(p) -> None:
     g = p.add_mutually_exclusive_group()
     g.add_argument("--autonomous", metavar="A,B,...",
                    help="subtasks run autonomously, the others manually (default: all manual)")
-    g.add_argument("--plan", help="a,b,... | optimum | optimal-level | level:N | plan.json")
+    g.add_argument("--plan", help="subtask=mode,... | a,b,... | optimum | optimal-level | level:N | plan.json")
     g.add_argument("--level", type=int, metavar="L", help="the plan of VAP+ ladder level L (Alg. 3.1)")
     g.add_argument("--optimal", action="store_true", help="the plan of the optimal VAP+ level")
 
 
-def _resolve_plan(task, args) -> list[str]:
+def _modes_plan(task, spec: str, path: str) -> dict[str, str]:
+    """``--plan subtask=mode,...``: a modes plan; an unknown subtask or undeclared mode is an error
+    naming the file, the flag and the nearest name."""
+    from vaplan.model import check_modes_plan
+
+    plan: dict[str, str] = {}
+    for item in (x.strip() for x in spec.split(",")):
+        if not item:
+            continue
+        s, sep, m = (x.strip() for x in item.partition("="))
+        if not sep or not s or not m:
+            raise InputError(f"{item!r}: give subtask=mode pairs, e.g. P1=assisted,P2=autonomous",
+                             source=path, place="--plan")
+        if s in plan:
+            raise InputError(f"subtask {s!r} given twice", source=path, place="--plan")
+        plan[s] = m
+    try:
+        return check_modes_plan(task, plan, where=spec)
+    except PlanError as exc:
+        raise InputError(str(exc).split(": ", 1)[1], source=path, place="--plan") from None
+
+
+def _given_plan_options(p) -> None:
+    """``--autonomous``/``--plan`` on levels and optimum: a plan evaluated beside the result."""
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--autonomous", metavar="A,B,...", help="also evaluate this plan (subtasks run autonomously)")
+    g.add_argument("--plan", metavar="S=MODE,...", help="also evaluate this plan (subtask=mode pairs, or as cost's)")
+
+
+def _resolve_plan(task, args) -> list[str] | dict[str, str]:
     """``--autonomous a,b``, ``--level L``, ``--optimal`` or ``--plan`` (a comma list, ``optimum``,
-    ``optimal-level``, ``level:N``, or a JSON file with an ``autonomous`` list, such as ``vaplan
-    optimum --json`` writes)."""
+    ``optimal-level``, ``level:N``, ``subtask=mode,...`` (a modes plan), or a JSON file with an
+    ``autonomous`` list or a ``modes`` mapping, such as ``vaplan optimum --json`` writes). A modes plan
+    comes back as a dict, every other plan as the autonomous subtasks."""
     flag = "--plan"
     if getattr(args, "level", None) is not None:
         args.plan, flag = f"level:{args.level}", "--level"
@@ -319,24 +466,33 @@ def _resolve_plan(task, args) -> list[str]:
     if args.plan is None:
         return _subtask_list(task, args.autonomous, args.file, "--autonomous")
     spec = args.plan.strip()
+    if "=" in spec:
+        return _modes_plan(task, spec, args.file)
     from vaplan.planners import levels, optimum
 
     semantics = getattr(args, "semantics", "finish")
+    multi = task.multimode
     if spec == "optimum":
-        return list(optimum(task, semantics=semantics).autonomous)
+        best = optimum(task, semantics=semantics)
+        return dict(best.modes) if multi else list(best.autonomous)
     if spec == "optimal-level":
-        return list(levels(task, semantics=semantics).optimal.autonomous)
+        opt = levels(task, semantics=semantics).optimal
+        return dict(opt.modes) if multi else list(opt.autonomous)
     if spec.startswith("level:"):
         res = levels(task, semantics=semantics)
         try:
             value: object = int(spec[6:])
         except ValueError:
             value = spec[6:]
-        return list(res.levels[check_level(value, len(res.levels) - 1, source=args.file, place=flag)].autonomous)
+        lv = res.levels[check_level(value, len(res.levels) - 1, source=args.file, place=flag)]
+        return dict(lv.modes) if multi else list(lv.autonomous)
     if os.path.isfile(spec):
         try:
             with open(spec, encoding="utf-8") as fh:
                 data = json.load(fh)
+            if multi and isinstance(data, dict) and isinstance(data.get("modes"), dict):
+                pairs = ",".join(f"{k}={v}" for k, v in data["modes"].items())
+                return _modes_plan(task, pairs, spec) if pairs else {}
             names = data["autonomous"]
             if not isinstance(names, list) or not all(isinstance(s, str) for s in names):
                 raise TypeError
@@ -350,7 +506,12 @@ def _export(args) -> int:
     from vaplan.engine.thesis import reading
 
     task = _load(args.file)
+    if task.multimode:
+        raise InputError(f"export handles files with the modes autonomous and manual only; this one declares "
+                         f"{', '.join(task.modes)}", source=args.file, place="modes")
     auto = _resolve_plan(task, args)
+    if isinstance(auto, dict):  # subtask=mode on a two-mode file
+        auto = [s for s, m in auto.items() if m == "autonomous"]
     task = reading(task, args.semantics)  # the thesis reading exports the task whose failures end there
     if args.to == "prism":
         from vaplan.export import to_prism
@@ -423,18 +584,30 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--plot", metavar="PNG", help="write the cost curve over the levels")
     _semantics_option(p)
+    _context_option(p)
+    _given_plan_options(p)
     add_wide(p)
 
     p = add("cost", "expected cost E(start) of one plan (Eq. 3.8-3.15), and E at every node", _cost)
     _plan_options(p)
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     _semantics_option(p)
+    _context_option(p)
     add_wide(p)
 
-    p = add("optimum", "exact global optimum over all 2^K plans", _optimum)
+    p = add("optimum", "exact global optimum over all plans (2^K, or the product of the modes)", _optimum)
     p.add_argument("--method", default="auto", help="auto | bellman | branch_and_bound | exhaustive")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     _semantics_option(p)
+    _context_option(p)
+    _given_plan_options(p)
+
+    p = add("contexts", "the optimal plan per context, the best single plan, and the value of scene analysis",
+            _contexts)
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--accuracy", type=float, metavar="A",
+                   help="also the value with a scene classifier right with probability A")
+    add_wide(p)
 
     p = add("vap", "VAP levels of a sequential task (Ch. 2, Eq. 2.3-2.7)", _vap)
     p.add_argument("--json", action="store_true", help="print the result as JSON")

@@ -16,6 +16,7 @@ from vaplan.model._ending import (
     trapping_loops,
 )
 from vaplan.model._given import given_parameters
+from vaplan.model._contexts import DEFAULT_CONTEXT, in_context
 from vaplan.model._modes import (
     check_modes_plan,
     choices,
@@ -46,7 +47,7 @@ __all__ = [
     "MAX_FILE_BYTES", "MAX_YAML_BYTES", "MAX_YAML_EVENTS",
     "Outcome", "Group", "Mode", "Node", "Task", "Context", "DEFAULT_MODES",
     "resolve", "choices", "lowest_mode", "top_mode", "node_modes", "two_mode_view", "fixed_view",
-    "modes_of_autonomous", "check_modes_plan", "plan_autonomous",
+    "modes_of_autonomous", "check_modes_plan", "plan_autonomous", "in_context", "DEFAULT_CONTEXT",
     "load_task", "parse_task", "loads_task", "lint", "task_to_dict", "dump_task", "write_task", "json_schema",
     "ending_nodes", "never_ending_loops", "refuse_never_ending_loops", "trapped_plan", "trapping_loops", "Trap",
     "ENUMERATE_MAX",

@@ -211,6 +211,7 @@ def ending_nodes(task: Task, autonomous=()) -> set[str]:
     >>> sorted(ending_nodes(toy_task())) == sorted(toy_task().nodes)
     True
     """
+    task = task.two_mode  # a task with modes of its own: the plans --autonomous names
     return _ending(task, _plan_moves(task, _all_moves(task), set(autonomous)))
 
 
@@ -483,6 +484,7 @@ def trapping_loops(task: Task) -> list[Trap]:
     >>> [trap.describe() for trap in trapping_loops(t)]
     ['plans running P2 autonomously never leave the loop a, b once there (e.g. autonomous=[P2] may never finish)']
     """
+    task = task.two_mode  # a task with modes of its own: the plans --autonomous names
     if not task.cyclic:
         return []
     a = _arrays(task)
@@ -522,5 +524,6 @@ def trapped_plan(task: Task) -> tuple[tuple[str, ...], list[str]] | None:
         The plan's autonomous subtasks and the nodes of the loop it is trapped in, or ``None`` when
         none of the searched plans is.
     """
+    task = task.two_mode  # a task with modes of its own: the plans --autonomous names
     traps = trapping_loops(task)
     return (traps[0].example, list(traps[0].loop)) if traps else None

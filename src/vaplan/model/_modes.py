@@ -24,13 +24,35 @@ __all__ = ["resolve", "choices", "lowest_mode", "top_mode", "node_modes", "two_m
 
 
 def lowest_mode(task: Task) -> str:
-    """The first declared mode of the lowest degree (the level-0 mode of every subtask)."""
+    """The first declared mode of the lowest degree (the level-0 mode of every subtask).
+
+    Parameters
+    ----------
+    task : Task
+        The task.
+
+    Returns
+    -------
+    str
+        The mode's name.
+    """
     low = min(task.modes.values())
     return next(m for m, d in task.modes.items() if d == low)
 
 
 def top_mode(task: Task) -> str:
-    """The first declared mode of the highest degree (what ``--autonomous`` runs)."""
+    """The first declared mode of the highest degree (what ``--autonomous`` runs).
+
+    Parameters
+    ----------
+    task : Task
+        The task.
+
+    Returns
+    -------
+    str
+        The mode's name.
+    """
     high = max(task.modes.values())
     return next(m for m, d in task.modes.items() if d == high)
 
@@ -84,6 +106,16 @@ def choices(task: Task) -> Mapping[str, tuple[str, ...]]:
     """Subtask -> the modes a plan can choose between, in declaration order (module docstring);
     subtasks without a choice are left out. Declaration order of the subtasks.
 
+    Parameters
+    ----------
+    task : Task
+        The task.
+
+    Returns
+    -------
+    Mapping of str to tuple of str
+        Subtask -> its choices.
+
     Examples
     --------
     >>> from vaplan.testing import toy_task
@@ -105,7 +137,22 @@ def choices(task: Task) -> Mapping[str, tuple[str, ...]]:
 def check_modes_plan(task: Task, plan: Mapping[str, str], *, where: str = "plan") -> dict[str, str]:
     """``plan`` completed: every subtask with choices mapped to a mode (the lowest-degree one when
     the plan does not name it); undeclared subtasks or modes are a :class:`PlanError` naming the
-    nearest."""
+    nearest.
+
+    Parameters
+    ----------
+    task : Task
+        The task.
+    plan : mapping of str to str
+        Subtask -> mode.
+    where : str, default "plan"
+        What error messages name.
+
+    Returns
+    -------
+    dict of str to str
+        The plan over every subtask with choices.
+    """
     from vaplan._checks import did_you_mean
 
     for s, m in plan.items():
@@ -120,20 +167,59 @@ def check_modes_plan(task: Task, plan: Mapping[str, str], *, where: str = "plan"
 
 def modes_of_autonomous(task: Task, autonomous: Iterable[str]) -> dict[str, str]:
     """The modes plan ``--autonomous`` means: the listed subtasks at :func:`top_mode`, the others at
-    :func:`lowest_mode` (every subtask with choices)."""
+    :func:`lowest_mode` (every subtask with choices).
+
+    Parameters
+    ----------
+    task : Task
+        The task.
+    autonomous : iterable of str
+        The subtasks run autonomously.
+
+    Returns
+    -------
+    dict of str to str
+        The modes plan.
+    """
     auto = set(autonomous)
     hi, lo = top_mode(task), lowest_mode(task)
     return {s: (hi if s in auto else lo) for s in choices(task)}
 
 
 def plan_autonomous(task: Task, plan: Mapping[str, str]) -> tuple[str, ...]:
-    """The subtasks a modes plan runs at degree 1, in declaration order (the results' ``autonomous``)."""
+    """The subtasks a modes plan runs at degree 1, in declaration order (the results' ``autonomous``).
+
+    Parameters
+    ----------
+    task : Task
+        The task.
+    plan : mapping of str to str
+        A modes plan.
+
+    Returns
+    -------
+    tuple of str
+        The subtasks at degree 1.
+    """
     return tuple(s for s in task.subtasks if s in plan and task.modes[plan[s]] == 1.0)
 
 
 def node_modes(task: Task, plan: Mapping[str, str]) -> dict[str, str]:
     """Node id -> the mode it runs under the modes ``plan`` (goals left out; a subtask the plan does
-    not name at :func:`lowest_mode`)."""
+    not name at :func:`lowest_mode`).
+
+    Parameters
+    ----------
+    task : Task
+        The task.
+    plan : mapping of str to str
+        A modes plan.
+
+    Returns
+    -------
+    dict of str to str
+        Node id -> mode name.
+    """
     low = lowest_mode(task)
     out: dict[str, str] = {}
     for nid, n in task.nodes.items():
@@ -145,7 +231,20 @@ def node_modes(task: Task, plan: Mapping[str, str]) -> dict[str, str]:
 
 def fixed_view(task: Task, plan: Mapping[str, str]) -> Task:
     """A two-mode task in which every assignable node offers only the mode it runs under ``plan``
-    (as ``manual``): its all-manual plan is ``plan`` (what evaluates a modes plan on the engine)."""
+    (as ``manual``): its all-manual plan is ``plan`` (what evaluates a modes plan on the engine).
+
+    Parameters
+    ----------
+    task : Task
+        The task.
+    plan : mapping of str to str
+        A modes plan.
+
+    Returns
+    -------
+    Task
+        The task that runs only ``plan``.
+    """
     chosen = node_modes(task, plan)
     nodes = {}
     for nid, n in task.nodes.items():
@@ -159,7 +258,18 @@ def two_mode_view(task: Task) -> Task:
     """The task as ``--autonomous`` plans it (:attr:`Task.two_mode`): each assignable node's
     ``manual`` is the mode it runs at :func:`lowest_mode`, its ``autonomous`` the mode at
     :func:`top_mode` (a node where both are the same offers that one alone, under ``autonomous``
-    when its degree is the highest, else ``manual``)."""
+    when its degree is the highest, else ``manual``).
+
+    Parameters
+    ----------
+    task : Task
+        The task.
+
+    Returns
+    -------
+    Task
+        A task with the modes ``autonomous`` and ``manual`` only.
+    """
     lo, hi = lowest_mode(task), top_mode(task)
     top = task.modes[hi]
     nodes = {}

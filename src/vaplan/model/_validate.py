@@ -297,6 +297,8 @@ def validate(doc: Any, *, source: str | None = "<task>", warn: bool = True) -> T
     subtasks = _subtasks(v, top["subtasks"]) if "subtasks" in top else None
     modes = _modes(v, top["modes"]) if "modes" in top else None
     mode_names = tuple(modes) if modes else (MANUAL, AUTONOMOUS)
+    if "modes" in top and modes is None:
+        mode_names = ()  # broken modes (reported): each node's identifier keys taken as its modes
     nodes: dict[str, Node] = {}
     known: set[str] = set()
     raw_nodes = _try(v, lambda: v.mapping(top["nodes"], "nodes")) if "nodes" in top else None
@@ -309,7 +311,7 @@ def validate(doc: Any, *, source: str | None = "<task>", warn: bool = True) -> T
             if nid is None:
                 continue
             node = _try(v, lambda nid=nid, raw=raw: _node(v, nid, raw, known, subtasks, mode_names,
-                                                          modes is not None))
+                                                          "modes" in top))
             if node is not None:
                 nodes[nid] = node
     start = _try(v, lambda: v.ident(top["start"], "start")) if "start" in top else None
@@ -390,6 +392,9 @@ def _node(v: _V, nid: str, raw: Any, known: set[str], subtasks: dict[str, str] |
           mode_names: tuple[str, ...] = (MANUAL, AUTONOMOUS), declared: bool = False) -> Node:
     place = f"nodes.{_cut(nid, 100)}"
     d = v.mapping(raw, place)
+    if not mode_names:
+        mode_names = tuple(str(k) for k in d if isinstance(k, str) and MODE_NAME.match(str(k))
+                           and str(k) not in (*NODE_KEYWORDS, FIXED))
     notes = v.keys(d, "node", place, allowed=("goal", "fixed", "subtask", *mode_names),
                    modes=mode_names if declared else ())
     has = {k for k in ("goal", "fixed", "subtask", *mode_names) if k in d}

@@ -1,6 +1,8 @@
 """Planners: VAP+ levels (Alg. 3.1), the exact optimum, VAP (Alg. 2.1)."""
 
 from vaplan.parallel import register_warmup
+from vaplan.planners.contexts import ContextPlan, ContextsResult, contexts, mixture_task
+from vaplan.planners.modes import mode_ladder, mode_optimum
 from vaplan.planners.optimum import METHODS, OptimumResult, optimum, repeated_subtasks
 from vaplan.planners.vap import (
     VapLevel,
@@ -24,6 +26,7 @@ from vaplan.planners.vapplus import (
 __all__ = [
     "Level", "LevelsResult", "levels", "ladder", "is_convex", "optimal_level", "affected_sets",
     "OptimumResult", "optimum", "METHODS", "repeated_subtasks",
+    "mode_ladder", "mode_optimum", "contexts", "ContextsResult", "ContextPlan", "mixture_task",
     "VapLevel", "VapResult", "vap", "chain", "select_module", "mislabel_probability", "success_posterior",
 ]
 

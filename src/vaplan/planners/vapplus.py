@@ -65,8 +65,7 @@ class Level:
         -------
         dict
             Keys ``level``, ``switched``, ``autonomous``, ``expected_cost`` (``null`` when infinite),
-            ``success_probability``, ``modes`` (subtask -> mode) and ``mode`` (where ``switched``
-            moved to).
+            ``success_probability`` and ``modes`` (subtask -> mode).
         """
         return {
             "level": self.level,
@@ -75,7 +74,6 @@ class Level:
             "expected_cost": json_number(self.expected_cost),
             "success_probability": self.success_probability,
             "modes": dict(self.modes),
-            "mode": self.mode,
         }
 
 
