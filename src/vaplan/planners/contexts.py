@@ -69,6 +69,13 @@ class ContextsResult:
         return d
 
 
+def _difference(a: float, b: float) -> float:
+    """``a - b``, 0 when the two tie (the tie rule: the same value summed in another order)."""
+    from vaplan.engine import ties
+
+    return 0.0 if a == b or ties(a, b) else a - b
+
+
 def _number(x: float | None) -> float | None:
     import math
 
@@ -170,7 +177,7 @@ def contexts(task: Task, *, accuracy: float | None = None) -> ContextsResult:
     blind_modes = dict(blind_best.modes)
     blind_e = sum(c.p * _cost(scenes[c.name], blind_modes) for c in per if c.p > 0)
     aware = sum(c.p * c.expected_cost for c in per if c.p > 0)
-    value = blind_e - aware if blind_e != aware else 0.0
+    value = _difference(blind_e, aware)
     res = ContextsResult(tuple(per), ContextPlan(None, 1.0, blind_modes, blind_e), aware, value)
     if accuracy is None:
         return res
@@ -186,4 +193,4 @@ def contexts(task: Task, *, accuracy: float | None = None) -> ContextsResult:
         wrong = sum(_cost(scenes[c.name], o.modes) for o in per if o.name != c.name) / (n - 1)
         e_acc += c.p * (accuracy * right + (1.0 - accuracy) * wrong if accuracy < 1 else right)
     return replace(res, accuracy=float(accuracy), expected_cost_at_accuracy=e_acc,
-                   value_at_accuracy=blind_e - e_acc if blind_e != e_acc else 0.0)
+                   value_at_accuracy=_difference(blind_e, e_acc))
