@@ -12,7 +12,10 @@ Targets on the 2-core machine:
   <= 10 s (ratio to exhaustive search);
 - loops: E(start) on 1,000,000 nodes with retry loops at ~10 % of the nodes and restarts to the start
   at another ~10 %, >= 10x faster than Storm's fastest agreeing build + solve of the same chain;
-  the VAP+ ladder on 10,000 nodes / K = 100 with restarts <= 2x the acyclic ladder's time.
+  the VAP+ ladder on 10,000 nodes / K = 100 with restarts <= 2x the acyclic ladder's time;
+- several modes: the generalised ladder on 10,000 nodes / K = 100 with three modes (manual,
+  assisted, autonomous at every assignable node) within 2x the two-mode ladder on the same graph
+  without the assisted modes, same run.
 
 ``VAPLAN_BENCH_NODES`` shrinks the million-node graph for a quick run. Generated graphs are cached
 in ``bench-results/`` (gitignored).
@@ -368,8 +371,39 @@ def bench_loops() -> list[dict]:
     return rows
 
 
+def three_modes_dict(doc: dict, seed: int = 9) -> dict:
+    """``doc`` (a two-mode layered task) with an ``assisted`` mode (degree 0.5) at every assignable
+    node: the manual module's outcomes at a cost between the two modules'."""
+    import copy
+
+    rng = np.random.default_rng(seed)
+    out = copy.deepcopy(doc)
+    out["modes"] = {"manual": 0, "assisted": 0.5, "autonomous": 1}
+    for node in out["nodes"].values():
+        if "subtask" in node:
+            a, m = node["autonomous"], node["manual"]
+            node["assisted"] = {"cost": round((a["cost"] + m["cost"]) / 2 * float(rng.uniform(0.8, 1.2)), 3),
+                                "next": [dict(o) for o in m["next"]], "failure_cost": 30.0}
+    return out
+
+
+def bench_modes() -> list[dict]:
+    import vaplan
+    from vaplan.testing import random_layered_dict
+
+    doc = random_layered_dict(7, n_nodes=10_000, width=100, n_subtasks=100)
+    two = vaplan.parse_task(doc, warn=False)
+    three = vaplan.parse_task(three_modes_dict(doc), warn=False)
+    a, b = vaplan.levels(two), vaplan.levels(three)
+    t_two = _median(lambda: vaplan.levels(two), 3)
+    t_three = _median(lambda: vaplan.levels(three), 3)
+    return [_row("generalised ladder, 10k nodes, K=100, 3 modes", t_three, "<= 2x the two-mode ladder",
+                 "two-mode ladder, same graph", t_three / t_two,
+                 f"two-mode {t_two:.3g} s, {len(a.levels)} levels; 3 modes {len(b.levels)} levels")]
+
+
 def run() -> list[dict]:
-    return bench_ladder() + bench_optimum() + bench_engine_and_load() + bench_loops()
+    return bench_ladder() + bench_optimum() + bench_engine_and_load() + bench_loops() + bench_modes()
 
 
 if __name__ == "__main__":

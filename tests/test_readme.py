@@ -83,3 +83,57 @@ def test_the_tutorial_file_is_the_toy_pick_task():
     _, blocks = tutorial()
     (yaml,) = [body for lang, body in blocks if lang == "yaml"]
     assert task_to_dict(vaplan.loads_task(yaml)) == task_to_dict(vaplan.loads_task(TOY_TASKS["pick"]))
+
+
+def _section(title: str) -> list[tuple[str, str]]:
+    text = README.read_text(encoding="utf-8")
+    start = text.index(f"## {title}")
+    end = text.index("\n## ", start + 1)
+    return re.findall(r"^```(\w+)\n(.*?)^```", text[start:end], re.S | re.M)
+
+
+def _run_section(title: str, tmp_path, capsys) -> list[str]:
+    """A section's YAML files written, its ``vaplan`` lines run (in-process), their outputs."""
+    import shlex
+
+    from vaplan.cli import main
+
+    outs = []
+    for lang, body in _section(title):
+        if lang == "yaml":
+            name = re.match(r"# (\S+)\n", body)
+            assert name, "a YAML block starts with '# FILE'"
+            (tmp_path / name.group(1)).write_text(body, encoding="utf-8")
+            continue
+        assert lang == "sh"
+        for line in body.strip().splitlines():
+            argv = shlex.split(line)
+            assert argv[0] == "vaplan"
+            argv = [str(tmp_path / a) if (tmp_path / a).is_file() else a for a in argv[1:]]
+            assert main(argv) == 0, line
+            outs.append(capsys.readouterr().out)
+    return outs
+
+
+def test_the_modes_section_runs_and_its_numbers_hold(tmp_path, capsys):
+    levels, auto, plan = _run_section("More than two modes", tmp_path, capsys)
+    task = vaplan.load_task(tmp_path / "graded.yaml")
+    res = vaplan.levels(task)
+    assert [lv.expected_cost for lv in res.levels] == [9.0, 6.6, 4.8]
+    assert [(lv.switched, lv.mode) for lv in res.levels] == [(None, None), ("P1", "autonomous"), ("P6", "assisted")]
+    assert "optimal level: 2 (E = 4.8 s)" in levels
+    assert "expected cost E(start) = 4.8 s" in auto and "assisted" in auto
+    assert "expected cost E(start) = 7 s" in plan
+
+
+def test_the_contexts_section_runs_and_its_numbers_hold(tmp_path, capsys):
+    report, glare = _run_section("Contexts", tmp_path, capsys)
+    from vaplan.planners import contexts
+
+    res = contexts(vaplan.load_task(tmp_path / "scenes.yaml"), accuracy=0.8)
+    assert [c.expected_cost for c in res.contexts] == [4.8, 7.0]
+    assert res.blind.expected_cost == 7.0
+    assert abs(res.aware_expected_cost - 5.46) < 1e-12 and abs(res.value_of_scene_analysis - 1.54) < 1e-12
+    assert abs(res.value_at_accuracy - 0.824) < 1e-12
+    assert "value of scene analysis (blind - aware): 1.54 s" in report and "value 0.824 s" in report
+    assert "expected cost E(start) = 14.6 s" in glare

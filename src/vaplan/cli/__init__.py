@@ -35,6 +35,7 @@ COMMANDS: dict[str, str] = {
     "levels": "vaplan.cli.planner",
     "cost": "vaplan.cli.planner",
     "optimum": "vaplan.cli.planner",
+    "contexts": "vaplan.cli.planner",
     "vap": "vaplan.cli.planner",
     "check": "vaplan.cli.planner",
     "export": "vaplan.cli.planner",

@@ -83,19 +83,29 @@ class ModesCompiled:
         col = np.where(self.node_sub >= 0, index[np.maximum(self.node_sub, 0)], 0)
         return self.table[np.arange(self.table.shape[0]), col]
 
-    def compiled(self, manual: np.ndarray, autonomous: np.ndarray | None = None) -> CompiledTask:
+    def compiled(self, manual: np.ndarray, autonomous: np.ndarray | None = None,
+                 among: np.ndarray | None = None) -> CompiledTask:
         """The two-mode compiled task whose all-manual plan is the plan ``manual`` and whose subtask
         ``s`` switched runs ``autonomous``'s mode at ``s``'s nodes (switchable over :attr:`subtasks`
-        at the nodes where the two differ)."""
+        at the nodes where the two differ; with ``among``, over those subtask indices only, in that
+        order)."""
         man = self.node_modes(manual)
         if autonomous is None:
             auto = man
             switch = np.full(len(man), -1, np.int64)
+            names = self.subtasks
         else:
             auto = self.node_modes(autonomous)
-            switch = np.where(auto != man, self.node_sub, -1).astype(np.int64)
+            sub = self.node_sub
+            names = self.subtasks
+            if among is not None:
+                pos = np.full(self.k + 1, -1, np.int64)
+                pos[np.asarray(among, np.int64)] = np.arange(len(among))
+                sub = pos[np.where(sub >= 0, sub, self.k)]
+                names = tuple(self.subtasks[int(i)] for i in among)
+            switch = np.where(auto != man, sub, -1).astype(np.int64)
         ct = dataclasses.replace(self.base, mode_auto=man if autonomous is None else auto, mode_man=man,
-                                 switch=switch, switchable=self.subtasks)
+                                 switch=switch, switchable=names)
         if self.base.cyclic:  # the solve units of the graph of every mode (as a two-mode task's are)
             ct.__dict__["loops"] = self.loops
         return ct

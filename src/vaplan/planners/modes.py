@@ -87,7 +87,6 @@ def mode_ladder(task: Task, *, method: str = "incremental"):
         plan = mc.plan_of(cur)
         return Level(lv, s, plan_autonomous(task, plan), e, p, modes=plan, mode=mode)
 
-    zero = np.zeros(mc.k, np.int8)
     out: list[Level] = []
     while True:
         higher = [[j for j in np.flatnonzero(mc.offers[s]) if mc.degree[j] > mc.degree[cur[s]]]
@@ -102,18 +101,21 @@ def mode_ladder(task: Task, *, method: str = "incremental"):
             cand = [s for s in range(mc.k) if len(higher[s]) > r]
             for s in cand:
                 alt[s] = higher[s][r]
-            sc = K.ladder_scorer(mc.compiled(cur, alt), method)
-            scorers.append(sc)
+            # the scorer over this rank's candidates only (switchable = cand, in order)
+            sc = K.ladder_scorer(mc.compiled(cur, alt, np.asarray(cand, np.int64)), method)
+            scorers.append((sc, cand))
+            none = np.zeros(len(cand), np.int8)
             if not out:  # level 0, as the scorer of its plan values it (Alg. 3.1's level values)
-                out.append(level(0, None, None, *sc.level(zero.copy())))
-            vals = sc.scores(zero.copy(), np.asarray(cand, np.int64))
+                out.append(level(0, None, None, *sc.level(none.copy())))
+            vals = sc.scores(none, np.arange(len(cand), dtype=np.int64))
             scored.extend((s, int(alt[s]), float(v), r) for s, v in zip(cand, vals, strict=True))
         scored.sort(key=lambda t: (t[0], t[1]))
         s, j, _, r = scored[_first_lowest([t[2] for t in scored])]
-        sc = scorers[r]
-        plan = zero.copy()
-        plan[s] = 1
-        sc.commit(plan, s)
+        sc, cand = scorers[r]
+        plan = np.zeros(len(cand), np.int8)
+        c = cand.index(s)
+        plan[c] = 1
+        sc.commit(plan, c)
         cur[s] = j
         out.append(level(len(out), mc.subtasks[s], mc.modes[j], *sc.level(plan)))
     if not out:
