@@ -11,7 +11,15 @@ from hypothesis import HealthCheck, given, settings
 
 import vaplan
 from vaplan.errors import TaskFormatError
-from vaplan.model import DEFAULT_MODES, choices, dump_task, json_schema, loads_task, parse_task, task_to_dict
+from vaplan.model import (
+    DEFAULT_MODES,
+    choices,
+    dump_task,
+    json_schema,
+    loads_task,
+    parse_task,
+    task_to_dict,
+)
 from vaplan.testing import modes_tasks, random_modes_dict
 
 GRADED = """

@@ -19,8 +19,8 @@ and as plain Python on small ones, where Numba is not even imported (:func:`kern
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
 import dataclasses
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np

@@ -6,6 +6,7 @@ import math
 import os
 
 from vaplan.errors import TaskFormatError
+from vaplan.model._contexts import DEFAULT_CONTEXT, in_context
 from vaplan.model._ending import (
     ENUMERATE_MAX,
     Trap,
@@ -16,7 +17,6 @@ from vaplan.model._ending import (
     trapping_loops,
 )
 from vaplan.model._given import given_parameters
-from vaplan.model._contexts import DEFAULT_CONTEXT, in_context
 from vaplan.model._modes import (
     check_modes_plan,
     choices,
@@ -38,7 +38,18 @@ from vaplan.model._read import (
     read_document,
 )
 from vaplan.model._schema import json_schema
-from vaplan.model._task import AUTONOMOUS, DEFAULT_MODES, FIXED, MANUAL, Context, Group, Mode, Node, Outcome, Task
+from vaplan.model._task import (
+    AUTONOMOUS,
+    DEFAULT_MODES,
+    FIXED,
+    MANUAL,
+    Context,
+    Group,
+    Mode,
+    Node,
+    Outcome,
+    Task,
+)
 from vaplan.model._validate import ANNOTATIONS, FORMAT, SCHEMA, lint, validate
 from vaplan.model._write import dump_task, task_to_dict, write_task
 

@@ -14,6 +14,7 @@ Suggestions for a misspelt name ignore case (``failure_to: s`` -> ``'S'``).
 from __future__ import annotations
 
 import math
+import re
 import warnings
 from dataclasses import replace
 from types import MappingProxyType
@@ -22,8 +23,6 @@ from typing import Any, NoReturn
 from vaplan._checks import did_you_mean
 from vaplan.errors import TaskFormatError, VaplanWarning
 from vaplan.model._read import Dup, NonFinite, Raw
-import re
-
 from vaplan.model._task import (
     AUTONOMOUS,
     DEFAULT_MODES,

@@ -32,9 +32,21 @@ __all__ = ["ContextPlan", "ContextsResult", "contexts", "mixture_task"]
 
 @dataclass(frozen=True)
 class ContextPlan:
-    """A plan and its expected cost (in one scene, or over the mixture)."""
+    """A plan and its expected cost (in one scene, or over the mixture: the name ``blind``).
 
-    name: str | None
+    Attributes
+    ----------
+    name : str
+        The scene (``blind`` for the mixture).
+    p : float
+        Its probability (1 for the mixture).
+    modes : dict of str to str
+        The plan.
+    expected_cost : float
+        Its expected cost in the scene (over the mixture).
+    """
+
+    name: str
     p: float
     modes: dict[str, str]
     expected_cost: float
@@ -175,10 +187,10 @@ def contexts(task: Task, *, accuracy: float | None = None) -> ContextsResult:
         per.append(ContextPlan(name, ctx.p, dict(best.modes), best.expected_cost))
     blind_best = optimum(mix)
     blind_modes = dict(blind_best.modes)
-    blind_e = sum(c.p * _cost(scenes[c.name], blind_modes) for c in per if c.p > 0)
+    blind_e: float = sum(c.p * _cost(scenes[c.name], blind_modes) for c in per if c.p > 0)
     aware = sum(c.p * c.expected_cost for c in per if c.p > 0)
     value = _difference(blind_e, aware)
-    res = ContextsResult(tuple(per), ContextPlan(None, 1.0, blind_modes, blind_e), aware, value)
+    res = ContextsResult(tuple(per), ContextPlan("blind", 1.0, blind_modes, blind_e), aware, value)
     if accuracy is None:
         return res
     n = len(per)
@@ -190,7 +202,7 @@ def contexts(task: Task, *, accuracy: float | None = None) -> ContextsResult:
         if n == 1:
             e_acc += c.p * right
             continue
-        wrong = sum(_cost(scenes[c.name], o.modes) for o in per if o.name != c.name) / (n - 1)
+        wrong: float = sum(_cost(scenes[c.name], o.modes) for o in per if o.name != c.name) / (n - 1)
         e_acc += c.p * (accuracy * right + (1.0 - accuracy) * wrong if accuracy < 1 else right)
     return replace(res, accuracy=float(accuracy), expected_cost_at_accuracy=e_acc,
                    value_at_accuracy=_difference(blind_e, e_acc))

@@ -21,10 +21,11 @@ the product of the modes (docs/planners.md, "More than two modes").
 from __future__ import annotations
 
 import itertools
+
 import numpy as np
 
-from vaplan.engine import ties
 from vaplan.engine import kernels as K
+from vaplan.engine import ties
 from vaplan.engine._modes import ModesCompiled, compile_modes
 from vaplan.errors import PlanError
 from vaplan.model import Task, plan_autonomous
