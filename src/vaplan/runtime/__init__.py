@@ -43,6 +43,7 @@ from vaplan.runtime.operator import (
 from vaplan.runtime.outcomes import ABORTED, RETRY, Fault, Retry, Success, fault
 from vaplan.runtime.policies import (
     Adaptive,
+    ContextAware,
     FixedPlan,
     OperatorLevel,
     Planner,
@@ -59,7 +60,7 @@ from vaplan.runtime.robot import NullRobot, RecordingRobot, Robot, SimRobot
 __all__ = [
     "Executive", "ExecutionContext", "FailureHandling", "TrialResult", "Module", "choose_groups",
     "Success", "Retry", "Fault", "RETRY", "fault", "ABORTED",
-    "Policy", "FixedPlan", "VapThreshold", "VapPlus", "OperatorLevel", "Adaptive", "Proposal", "Planner",
+    "Policy", "FixedPlan", "ContextAware", "VapThreshold", "VapPlus", "OperatorLevel", "Adaptive", "Proposal", "Planner",
     "RecomputePlanner", "default_planner", "modes_for_plan",
     "OperatorInterface", "TerminalOperator", "ScriptedOperator", "operator_module", "COMMANDS",
     "Robot", "NullRobot", "RecordingRobot", "SimRobot",

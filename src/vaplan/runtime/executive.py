@@ -453,8 +453,10 @@ class Executive:
     # -- registration --------------------------------------------------------------------------
     def register(self, key: str, *, autonomous: Module | None = None, manual: Module | None = None,
                  fixed: Module | None = None, recovery: Module | None = None,
-                 timeout: float | None = None) -> Executive:
+                 timeout: float | None = None, **modes: Module) -> Executive:
         """Register the implementations of a subtask (all its nodes) or of one node (overrides).
+
+        A task with modes of its own takes its other modes by name (``assisted=...``).
 
         ``recovery`` runs after a fault the task charges a failure cost for (a failure transition or
         a terminal failure), e.g. returning the arm to the imaging pose: its measured time (or the
@@ -463,7 +465,13 @@ class Executive:
         """
         if key not in self.task.subtasks and key not in self.task.nodes:
             raise PlanError(f"{key!r} is neither a subtask nor a node of {self.task.name!r}")
-        for mode, fn in (("autonomous", autonomous), ("manual", manual), ("fixed", fixed), (RECOVERY, recovery)):
+        for mode in modes:
+            if mode not in self.task.modes:
+                from vaplan._checks import did_you_mean
+
+                raise PlanError(f"{mode!r} is not a mode of {self.task.name!r}{did_you_mean(mode, self.task.modes)}")
+        for mode, fn in (("autonomous", autonomous), ("manual", manual), ("fixed", fixed), (RECOVERY, recovery),
+                         *modes.items()):
             if fn is not None:
                 self._add(key, mode, fn, timeout)
         if recovery is not None:

@@ -32,7 +32,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from vaplan.runtime.executive import Executive
 
 __all__ = [
-    "Policy", "FixedPlan", "VapThreshold", "VapPlus", "OperatorLevel", "Adaptive", "Proposal",
+    "Policy", "FixedPlan", "ContextAware", "VapThreshold", "VapPlus", "OperatorLevel", "Adaptive", "Proposal",
     "Planner", "RecomputePlanner", "default_planner", "modes_for_plan",
 ]
 
@@ -80,26 +80,110 @@ class Policy:
 
 
 class FixedPlan(Policy):
-    """Run ``autonomous`` subtasks autonomously, the rest manually, for the whole run.
+    """Run ``autonomous`` subtasks autonomously, the rest manually, for the whole run (or a modes
+    plan, subtask -> mode, each node running its mode or the offered one nearest in degree).
 
     Parameters
     ----------
-    autonomous : iterable of str, default ()
-        The plan's autonomous subtasks.
+    autonomous : iterable of str, or mapping of str to str, default ()
+        The plan's autonomous subtasks, or a modes plan.
     level : int or None, default None
         The ladder level this plan is, recorded with the trials.
     """
 
     name = "fixed"
 
-    def __init__(self, autonomous: Iterable[str] = (), *, level: int | None = None) -> None:
+    def __init__(self, autonomous: Iterable[str] | Mapping[str, str] = (), *, level: int | None = None) -> None:
         super().__init__()
-        self._auto = tuple(autonomous)
+        self._given: dict[str, str] | None = dict(autonomous) if isinstance(autonomous, Mapping) else None
+        self._auto = () if self._given is not None else tuple(autonomous)
         self._level = level
 
     def _initial(self, task):
+        if self._given is not None:
+            return (), self._level
         plan_vector(task, self._auto)  # unknown subtasks -> PlanError
         return self._auto, self._level
+
+    def bind(self, task: Task) -> None:
+        super().bind(task)
+        if self._given is not None:
+            _set_modes(self, task, self._given)
+
+
+def _set_modes(policy: Policy, task: Task, plan: Mapping[str, str]) -> None:
+    """Run the modes plan ``plan`` (``plan``: its subtasks at degree 1, as results report them)."""
+    from vaplan.model import check_modes_plan, plan_autonomous
+
+    full = check_modes_plan(task, plan)
+    policy.modes = modes_for_plan(task, full)
+    policy.plan = plan_autonomous(task, full)
+    policy.modes_plan = full  # type: ignore[attr-defined]
+
+
+class ContextAware(Policy):
+    """Run the optimal plan of the scene a classifier names, chosen once per trial, at its start.
+
+    Before each trial ``classify(observation)`` names one of the task's contexts, ``observation``
+    being ``observe(executive)`` (default: the executive itself); the trial runs that context's plan:
+    ``plans[name]``, by default its exact optimum (:func:`vaplan.planners.contexts`). Once per trial
+    because a scene (the light, the clutter) holds for a trial, and a plan changed mid-trial would run
+    modules chosen for two scenes. The named contexts are kept (``history``).
+
+    Parameters
+    ----------
+    classify : callable
+        ``classify(observation) -> context name``.
+    observe : callable, optional
+        ``observe(executive) -> observation`` (e.g. a camera image's saturated-pixel fraction).
+    plans : mapping of str to mapping of str to str, optional
+        Context name -> modes plan, in place of the per-context optima.
+    """
+
+    name = "context-aware"
+
+    def __init__(self, classify: Callable[[Any], str], *, observe: Callable[[Any], Any] | None = None,
+                 plans: Mapping[str, Mapping[str, str]] | None = None) -> None:
+        super().__init__()
+        self.classify = classify
+        self.observe = observe
+        self._plans_given = plans
+        self.plans: dict[str, dict[str, str]] = {}
+        self.context: str | None = None
+        self.history: list[str] = []
+
+    def _initial(self, task):
+        if self._plans_given is not None:
+            unknown = [c for c in self._plans_given if c not in task.contexts]
+            if unknown:
+                raise PlanError(f"plans: {unknown[0]!r} is not a context of {task.name!r}")
+            self.plans = {c: dict(p) for c, p in self._plans_given.items()}
+        else:
+            from vaplan.planners import contexts
+
+            self.plans = {c.name: dict(c.modes) for c in contexts(task).contexts}
+        return (), None
+
+    def bind(self, task: Task) -> None:
+        super().bind(task)
+        first = next(iter(self.plans), None)
+        if first is not None:
+            _set_modes(self, task, self.plans[first])
+
+    def start_trial(self, ex: Executive) -> None:
+        assert self.task is not None
+        name = self.classify(self.observe(ex) if self.observe is not None else ex)
+        if name not in self.plans:
+            from vaplan._checks import did_you_mean
+
+            raise PlanError(f"the classifier named {name!r}, not a context with a plan"
+                            f"{did_you_mean(str(name), self.plans)} (contexts: {', '.join(self.plans)})")
+        self.context = name
+        self.history.append(name)
+        _set_modes(self, self.task, self.plans[name])
+
+    def describe(self) -> dict[str, Any]:
+        return {**super().describe(), "context": self.context}
 
 
 class VapPlus(Policy):
