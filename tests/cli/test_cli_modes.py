@@ -112,7 +112,9 @@ BAD = [
     (("cost", "--context", "glar"), "--context: unknown context 'glar'; did you mean 'glare'?"),
     (("levels", "--context", "fog"), "--context: unknown context 'fog'"),
     (("contexts", "--accuracy", "2"), "--accuracy: must be in [0, 1], got 2"),
-    (("export", "--to", "prism"), "modes: export handles files with the modes autonomous and manual only"),
+    (("export", "--to", "dot"), "modes: --to dot handles files with the modes autonomous and manual only"),
+    (("export", "--to", "behaviortree"), "modes: --to behaviortree handles files with the modes autonomous"),
+    (("draw",), "modes: draw handles files with the modes autonomous and manual only"),
     (("sensitivity",), "modes: sensitivity handles files with the modes autonomous and manual only"),
 ]
 
@@ -139,3 +141,21 @@ def test_the_scenes_example(capsys, examples_dir):
     assert [c["name"] for c in doc["contexts"]] == list(task.contexts)
     assert doc["contexts"][0]["modes"]["P6"] == "assisted" and doc["contexts"][1]["modes"]["P6"] == "manual"
     assert doc["value_of_scene_analysis"] > 0 and 0 < doc["value_at_accuracy"] < doc["value_of_scene_analysis"]
+
+
+def test_prism_exports_a_modes_plan_with_its_modes_named(capsys, graded):
+    from vaplan.export import to_prism
+    from vaplan.model import fixed_view
+
+    code, out, _ = run(capsys, "export", graded, "--to", "prism", "--plan", "P1=autonomous,P6=autonomous")
+    assert code == 0
+    assert "// plan: modes P1=autonomous, P6=assisted" in out  # b runs assisted, the nearest to 1
+    assert "(P6: assisted)" in out and "(P1: autonomous)" in out
+    # the same chain as the plan's two-mode view (every node's one mode as manual), names aside
+    task = vaplan.load_task(graded)
+    plain = to_prism(fixed_view(task, {"P1": "autonomous", "P6": "autonomous"}), [])
+
+    def chain(text):
+        return [ln for ln in text.splitlines() if ln.startswith("  [") or ln.startswith("rewards")]
+
+    assert chain(out) == chain(plain)

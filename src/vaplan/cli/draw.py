@@ -16,7 +16,7 @@ DRAW_EXTS = (".svg", ".dot", ".gv")
 
 def _draw(args) -> int:
     from vaplan._files import atomic_write, check_output
-    from vaplan.cli.planner import _load, _resolve_plan
+    from vaplan.cli.planner import _load, _resolve_plan, plan_for_export
     from vaplan.errors import PlanError
     from vaplan.export.graph import to_dot, to_svg
 
@@ -26,9 +26,7 @@ def _draw(args) -> int:
     if task.multimode:
         raise InputError(f"draw handles files with the modes autonomous and manual only; this one declares "
                          f"{', '.join(task.modes)}", source=args.file, place="modes")
-    auto = _resolve_plan(task, args)
-    if isinstance(auto, dict):  # subtask=mode on a two-mode file
-        auto = [s for s, m in auto.items() if m == "autonomous"]
+    task, auto = plan_for_export(task, _resolve_plan(task, args))
     dot = bool(args.output) and os.path.splitext(args.output)[1].lower() in (".dot", ".gv")
     try:
         text = to_dot(task, auto) if dot else to_svg(task, auto, layout=args.layout)

@@ -502,16 +502,28 @@ def _resolve_plan(task, args) -> list[str] | dict[str, str]:
     return _subtask_list(task, spec, args.file, "--plan")
 
 
+def plan_for_export(task, plan):
+    """``(task, autonomous)`` an export or drawing shows for ``plan``: on a task with modes of its
+    own, the task whose nodes offer only the mode the plan runs there (under its name) with no
+    autonomous subtasks; a ``subtask=mode`` plan on a two-mode file as its autonomous subtasks."""
+    if task.multimode:
+        from vaplan.model import fixed_view, modes_of_autonomous
+
+        modes = plan if isinstance(plan, dict) else modes_of_autonomous(task, plan)
+        return fixed_view(task, modes, keep_names=True), []
+    if isinstance(plan, dict):
+        return task, [s for s, m in plan.items() if m == "autonomous"]
+    return task, plan
+
+
 def _export(args) -> int:
     from vaplan.engine.thesis import reading
 
     task = _load(args.file)
-    if task.multimode:
-        raise InputError(f"export handles files with the modes autonomous and manual only; this one declares "
-                         f"{', '.join(task.modes)}", source=args.file, place="modes")
-    auto = _resolve_plan(task, args)
-    if isinstance(auto, dict):  # subtask=mode on a two-mode file
-        auto = [s for s, m in auto.items() if m == "autonomous"]
+    if task.multimode and args.to != "prism":
+        raise InputError(f"--to {args.to} handles files with the modes autonomous and manual only (--to prism "
+                         f"takes any); this one declares {', '.join(task.modes)}", source=args.file, place="modes")
+    task, auto = plan_for_export(task, _resolve_plan(task, args))
     task = reading(task, args.semantics)  # the thesis reading exports the task whose failures end there
     if args.to == "prism":
         from vaplan.export import to_prism

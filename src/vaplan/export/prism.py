@@ -100,7 +100,7 @@ def to_prism(task: Task, autonomous: Iterable[str] = (), *, groups: str = "all")
     followed = chosen_groups(task, sorted(auto & set(task.switchable))) if several else {}
     lines = [
         f"// vaplan export of {task.name!r}" + (f" (units: {task.units})" if task.units else ""),
-        f"// plan: autonomous = [{', '.join(s for s in task.subtasks if s in auto)}]",
+        _plan_line(task, auto),
         f"// check: {prism_property(task, auto, groups=groups)}",
         "mdp" if mdp else "dtmc",
         "",
@@ -153,6 +153,20 @@ def to_prism(task: Task, autonomous: Iterable[str] = (), *, groups: str = "all")
     lines.extend(rewards)
     lines.append("endrewards")
     return "\n".join(lines) + "\n"
+
+
+def _plan_line(task: Task, auto: set[str]) -> str:
+    if task.multimode:  # a modes plan's view: every node offers the one mode it runs
+        runs: dict[str, list[str]] = {}
+        for n in task.nodes.values():
+            if n.kind == "assignable":
+                runs.setdefault(n.subtask or "", [])
+                for m in n.modes:
+                    if m not in runs[n.subtask or ""]:
+                        runs[n.subtask or ""].append(m)
+        pairs = ", ".join(s + "=" + "/".join(ms) for s, ms in runs.items())
+        return f"// plan: modes {pairs}"
+    return f"// plan: autonomous = [{', '.join(s for s in task.subtasks if s in auto)}]"
 
 
 def _which(node, auto: set[str]) -> str:

@@ -229,9 +229,11 @@ def node_modes(task: Task, plan: Mapping[str, str]) -> dict[str, str]:
     return out
 
 
-def fixed_view(task: Task, plan: Mapping[str, str]) -> Task:
+def fixed_view(task: Task, plan: Mapping[str, str], *, keep_names: bool = False) -> Task:
     """A two-mode task in which every assignable node offers only the mode it runs under ``plan``
     (as ``manual``): its all-manual plan is ``plan`` (what evaluates a modes plan on the engine).
+    With ``keep_names``, each node's one mode keeps its name and the task its modes (what the
+    exports and drawings of a modes plan show: every node runs its only mode).
 
     Parameters
     ----------
@@ -239,6 +241,8 @@ def fixed_view(task: Task, plan: Mapping[str, str]) -> Task:
         The task.
     plan : mapping of str to str
         A modes plan.
+    keep_names : bool, default False
+        Keep the modes' names (see above).
 
     Returns
     -------
@@ -249,8 +253,10 @@ def fixed_view(task: Task, plan: Mapping[str, str]) -> Task:
     nodes = {}
     for nid, n in task.nodes.items():
         if n.kind == "assignable":
-            n = replace(n, modes=MappingProxyType({MANUAL: n.modes[chosen[nid]]}))
+            n = replace(n, modes=MappingProxyType({chosen[nid] if keep_names else MANUAL: n.modes[chosen[nid]]}))
         nodes[nid] = n
+    if keep_names:
+        return replace(task, nodes=MappingProxyType(nodes), contexts=MappingProxyType({}))
     return replace(task, nodes=MappingProxyType(nodes), modes=_default(), contexts=MappingProxyType({}))
 
 
