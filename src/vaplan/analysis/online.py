@@ -100,6 +100,9 @@ class OnlinePlanner:
     """
 
     def __init__(self, task: Task, *, keep_rows: bool | None = None):
+        from vaplan.model._modes import refuse_several_modes
+
+        refuse_several_modes(task, "the online planner")
         ct0 = compile_task(task)
         if ct0.n_nodes >= COMPILED_NODES:
             K.prefer_compiled(K)

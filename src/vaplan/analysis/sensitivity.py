@@ -419,6 +419,9 @@ def sensitivity(task: Task, *, paths: list[str] | None = None) -> SensitivityRes
     >>> bool(p.low <= p.value <= p.high)
     True
     """
+    from vaplan.model._modes import refuse_several_modes
+
+    refuse_several_modes(task, 'sensitivity')
     if _parametric.needs_loop_analysis(task):
         return _sensitivity_loops(task, paths)
     probe = _Probe(task)
@@ -535,6 +538,9 @@ def handover_threshold(task: Task, path: str, *, subtask: str | None = None,
     "Improving" is in the robot's favour: an autonomous module's ``p`` up or cost down, a manual
     module's ``p`` down or cost up (the operator slower or less sure hands the subtask over).
     """
+    from vaplan.model._modes import refuse_several_modes
+
+    refuse_several_modes(task, 'handover_threshold')
     if direction is None and ".manual." in path:
         direction = -1 if path.endswith(".p") else 1
     if _parametric.needs_loop_analysis(task):

@@ -319,6 +319,9 @@ def uncertainty(task: Task, *, samples: int = 1000, seed: int = 0, chunk: int = 
     >>> bool(abs(res.p_level_optimal.sum() - 1) < 1e-9)
     True
     """
+    from vaplan.model._modes import refuse_several_modes
+
+    refuse_several_modes(task, 'uncertainty')
     samples = check_int(samples, "samples", low=1)
     chunk = check_int(chunk, "chunk", low=1)
     if _parametric.needs_loop_analysis(task):

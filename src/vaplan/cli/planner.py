@@ -375,7 +375,8 @@ def _check(args) -> int:
     refuse_never_ending_loops(task, source=args.file)
     findings.extend(f"loops: {trap.describe()}" for trap in trapping_loops(task))
     n_out = sum(len(g.outcomes) for n in task.nodes.values() for m in n.modes.values() for g in m.groups)
-    rep = [s for s in task.switchable if sum(task.nodes[n].switchable for n in task.nodes_of[s]) > 1]
+    view = task.two_mode  # the nodes as --autonomous switches them (a task with modes of its own)
+    rep = [s for s in task.switchable if sum(view.nodes[n].switchable for n in task.nodes_of[s]) > 1]
     summary = {
         "file": args.file,
         "task": task.name,

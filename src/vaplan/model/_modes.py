@@ -297,6 +297,13 @@ def _default():
     return DEFAULT_MODES
 
 
+def refuse_several_modes(task: Task, what: str) -> None:
+    """Raise :class:`PlanError` when ``task`` has modes of its own and ``what`` plans over two only."""
+    if task.multimode:
+        raise PlanError(f"{what} handles tasks with the modes autonomous and manual only; {task.name!r} declares "
+                        f"{', '.join(task.modes)}")
+
+
 def reduce_as_document(task: Task) -> tuple:
     """``Task.__reduce__`` for a task with modes or contexts of its own: its document, read back."""
     from vaplan.model._write import task_to_dict
