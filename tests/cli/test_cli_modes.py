@@ -159,3 +159,15 @@ def test_prism_exports_a_modes_plan_with_its_modes_named(capsys, graded):
         return [ln for ln in text.splitlines() if ln.startswith("  [") or ln.startswith("rewards")]
 
     assert chain(out) == chain(plain)
+
+
+def test_convert_keeps_modes_and_contexts_in_json_and_refuses_the_binary_form(capsys, graded, tmp_path):
+    out = tmp_path / "g.json"
+    code, _, _ = run(capsys, "convert", graded, str(out))
+    assert code == 0
+    a, b = vaplan.load_task(out), vaplan.load_task(graded)
+    assert (a.nodes, dict(a.modes), dict(a.contexts)) == (b.nodes, dict(b.modes), dict(b.contexts))
+    npz = tmp_path / "g.vaplan.npz"
+    code, _, err = run(capsys, "convert", graded, str(npz))
+    assert code == 2 and f"{npz}: the binary form holds tasks with the modes autonomous and manual" in err
+    assert not npz.exists()

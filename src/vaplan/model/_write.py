@@ -148,6 +148,12 @@ def write_task(task: Task, path: str | os.PathLike, *, header: str | None = None
     if path.lower().endswith(".npz"):
         from vaplan.model._npz import write_npz
 
+        if task.multimode or task.contexts:
+            from vaplan.errors import InputError
+
+            raise InputError("the binary form holds tasks with the modes autonomous and manual and no contexts; "
+                             "write .json or .yaml", source=path)
+
         write_npz(task, path)
         return
     text = dump_task(task, fmt="json" if path.lower().endswith(".json") else "yaml", header=header)
