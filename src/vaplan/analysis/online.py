@@ -265,14 +265,27 @@ class OnlinePlanner:
                 if self._succ_nodes is not None:  # the success rows are current but at D
                     self._succ_nodes = D if not self._succ_nodes.size else np.union1d(self._succ_nodes, D)
             self._levels = self._levels_result()
+        if self._levels.levels and not self._levels.levels[0].modes and self._k:
+            from vaplan.planners.vapplus import _with_modes
+
+            self._levels = dataclasses.replace(self._levels, levels=tuple(_with_modes(self._task0,
+                                                                                      list(self._levels.levels))))
         return self._levels
+
+    def _with_modes(self, res: OptimumResult) -> OptimumResult:
+        """``res`` with its plan as modes (``autonomous``/``manual`` per switchable subtask), as
+        :func:`vaplan.optimum` reports it."""
+        if res.modes or not self._k:
+            return res
+        auto = set(res.autonomous)
+        return dataclasses.replace(res, modes={s: "autonomous" if s in auto else "manual" for s in self._ct.switchable})
 
     def optimum(self, method: str = "auto") -> OptimumResult:
         """The exact optimum of the current task (equal to ``vaplan.optimum(planner.task, method)``)."""
         if method != "auto":
             if method not in METHODS:
                 raise PlanError(f"unknown optimum method {method!r}; choose from 'auto', {', '.join(map(repr, METHODS))}")
-            return METHODS[method](self._snapshot())
+            return self._with_modes(METHODS[method](self._snapshot()))
         if self._optimum is None and self._cyclic:
             self._pending_opt.clear()
             self._optimum = optimum(self._snapshot())
@@ -290,6 +303,7 @@ class OnlinePlanner:
                 auto = tuple(s for s, on in zip(ct.switchable, plan, strict=True) if on)
                 self._optimum = OptimumResult(auto, float(self._relaxed_E[ct.start]), "bellman", 1,
                                               float(evaluate_plan(ct, plan)[1][ct.start]))
+        self._optimum = self._with_modes(self._optimum)
         return self._optimum
 
     # -- internals -----------------------------------------------------------------------------
