@@ -37,6 +37,7 @@ from vaplan.model._read import (
     parse_text,
     read_document,
 )
+from vaplan.model._row_modes import HOLD, NOT_EXECUTIONS, RECOVERY, ROW_MODES
 from vaplan.model._schema import json_schema
 from vaplan.model._task import (
     AUTONOMOUS,
@@ -54,7 +55,7 @@ from vaplan.model._validate import ANNOTATIONS, FORMAT, SCHEMA, lint, validate
 from vaplan.model._write import dump_task, task_to_dict, write_task
 
 __all__ = [
-    "AUTONOMOUS", "MANUAL", "FIXED", "modes_for_plan", "FORMAT", "SCHEMA", "ANNOTATIONS",
+    "AUTONOMOUS", "MANUAL", "FIXED", "RECOVERY", "HOLD", "ROW_MODES", "NOT_EXECUTIONS", "modes_for_plan", "FORMAT", "SCHEMA", "ANNOTATIONS",
     "MAX_FILE_BYTES", "MAX_YAML_BYTES", "MAX_YAML_EVENTS",
     "Outcome", "Group", "Mode", "Node", "Task", "Context", "DEFAULT_MODES",
     "resolve", "choices", "lowest_mode", "top_mode", "node_modes", "two_mode_view", "fixed_view",
