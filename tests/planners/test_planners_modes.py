@@ -133,6 +133,7 @@ def test_a_modes_plan_costs_what_its_nodes_run_by_hand():
     assert res.expected_cost == 4.5 and res.success_probability == 1.0
     assert res.modes == {"P1": "assisted", "P2": "autonomous_b"}
     assert res.autonomous == ("P2",)  # the subtasks at degree 1
+    assert vaplan.expected_cost(task, {"P1": "assisted", "P2": "autonomous_b"}).expected_cost == 4.5  # positional
     # P1 autonomous (a runs autonomous_b: 2 + 0.5 (b) + 0.5 * 10), P2 unnamed: its lowest mode (manual, 4)
     res = vaplan.expected_cost(task, modes={"P1": "autonomous"})
     assert res.expected_cost == 2 + 0.5 * 4 + 0.5 * 10

@@ -322,7 +322,8 @@ def expected_cost(task: Task, autonomous: Iterable[str] = (), *, semantics: str 
         The task.
     autonomous : iterable of str, default ()
         Subtask ids to run autonomously. Other switchable subtasks run manually; naming a
-        non-switchable subtask changes nothing; an undeclared subtask is a :class:`PlanError`.
+        non-switchable subtask changes nothing; an undeclared subtask is a :class:`PlanError`. A
+        mapping here is a modes plan (as ``modes``).
     semantics : {"finish", "thesis"}, default "finish"
         The reading of the file: ``finish``, a failure with ``failure_to`` continues there (E is the
         expected cost to finish); ``thesis``, every failure ends the task at a constant cost
@@ -358,6 +359,8 @@ def expected_cost(task: Task, autonomous: Iterable[str] = (), *, semantics: str 
     names = tuple(task.nodes)  # a reading may add nodes of its own: the result shows the file's
     from vaplan.model import check_modes_plan, fixed_view, modes_of_autonomous, plan_autonomous
 
+    if modes is None and isinstance(autonomous, Mapping):  # a modes plan given in autonomous's place
+        modes, autonomous = autonomous, ()
     if modes is not None:
         if list(autonomous):
             raise PlanError("give autonomous or modes, not both")
