@@ -428,7 +428,8 @@ def _node(v: _V, nid: str, raw: Any, known: set[str], subtasks: dict[str, str] |
             if m is not None:
                 modes[mname] = m
     if not (has & set(mode_names)):
-        v.fail(place, f"an assignable node needs at least one of {', '.join(mode_names)}")
+        named = (AUTONOMOUS, MANUAL) if set(mode_names) == {AUTONOMOUS, MANUAL} else mode_names
+        v.fail(place, f"an assignable node needs at least one of {', '.join(named)}")
     return Node(nid, "assignable", subtask=sid or "", modes=MappingProxyType(modes), annotations=MappingProxyType(notes))
 
 
