@@ -105,7 +105,10 @@ def _api_probabilities(task):
     res = vaplan.expected_cost(task, task.switchable)
     out.append(res.success_probability)
     out.extend(res.node_success.values())
-    out.append(OnlinePlanner(task).optimum().success_probability)
+    if task.multimode:  # the online planner plans over two modes: the modes plans instead
+        out.append(vaplan.expected_cost(task, modes=dict(vaplan.optimum(task).modes)).success_probability)
+    else:
+        out.append(OnlinePlanner(task).optimum().success_probability)
     return out
 
 
