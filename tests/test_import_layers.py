@@ -38,6 +38,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("analysis",),
     ("runtime",),
     ("export", "sim", "ros"),
+    ("study",),
     ("web",),
     ("cli",),
     ("__main__",),

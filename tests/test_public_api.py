@@ -20,7 +20,7 @@ import inspect  # noqa: E402
 DOCUMENTED_PACKAGES = (
     "vaplan", "vaplan.model", "vaplan.engine", "vaplan.planners", "vaplan.analysis", "vaplan.data",
     "vaplan.runtime", "vaplan.sim", "vaplan.vision", "vaplan.control", "vaplan.rosfuse", "vaplan.ros",
-    "vaplan.export", "vaplan.web", "vaplan.parallel", "vaplan.testing", "vaplan.errors",
+    "vaplan.export", "vaplan.study", "vaplan.web", "vaplan.parallel", "vaplan.testing", "vaplan.errors",
 )
 
 

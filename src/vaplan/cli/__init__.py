@@ -47,6 +47,7 @@ COMMANDS: dict[str, str] = {
     "ros": "vaplan.cli.ros",
     "simulate": "vaplan.cli.runtime",
     "experiment": "vaplan.cli.experiment",
+    "study": "vaplan.cli.study",
     "serve": "vaplan.cli.web",
     "sensitivity": "vaplan.cli.analysis",
     "uncertainty": "vaplan.cli.analysis",

@@ -1,0 +1,89 @@
+"""The questionnaires a protocol asks after a block: the NASA-TLX workload form (built in) and the
+protocol's own Likert items.
+
+NASA-TLX (Hart & Staveland 1988): six subscales, each rated 0..100 in steps of 5 (the paper form's
+21 marks); ``performance`` runs from 0 = perfect to 100 = failure, so on every subscale higher is
+more workload. The score stored and reported is the *raw TLX* (RTLX, Hart 2006): the unweighted mean
+of the six ratings (the pairwise weighting is left out, as most HRI studies do).
+"""
+
+from __future__ import annotations
+
+from vaplan.errors import InputError
+
+__all__ = ["TLX_SUBSCALES", "TLX_LABELS", "raw_tlx", "check_answers", "form_items"]
+
+TLX_SUBSCALES = ("mental", "physical", "temporal", "performance", "effort", "frustration")
+#: Each subscale's question and its two ends.
+TLX_LABELS = {
+    "mental": ("Mental demand: how mentally demanding was the task?", "very low", "very high"),
+    "physical": ("Physical demand: how physically demanding was the task?", "very low", "very high"),
+    "temporal": ("Temporal demand: how hurried or rushed was the pace of the task?", "very low", "very high"),
+    "performance": ("Performance: how successful were you in accomplishing what you were asked to do?",
+                    "perfect", "failure"),
+    "effort": ("Effort: how hard did you have to work to accomplish your level of performance?",
+               "very low", "very high"),
+    "frustration": ("Frustration: how insecure, discouraged, irritated, stressed and annoyed were you?",
+                    "very low", "very high"),
+}
+
+
+def raw_tlx(ratings: dict[str, float]) -> float:
+    """The raw TLX: the mean of the six subscale ratings.
+
+    Parameters
+    ----------
+    ratings : dict
+        Subscale -> rating 0..100.
+
+    Returns
+    -------
+    float
+
+    Examples
+    --------
+    >>> raw_tlx({"mental": 50, "physical": 10, "temporal": 40, "performance": 20, "effort": 60, "frustration": 30})
+    35.0
+    """
+    return sum(float(ratings[s]) for s in TLX_SUBSCALES) / len(TLX_SUBSCALES)
+
+
+def form_items(protocol, form: str) -> list[tuple[str, str, int, int]]:
+    """The items of ``form``: ``(item, text, low, high)``."""
+    if form == "nasa-tlx":
+        return [(s, TLX_LABELS[s][0], 0, 100) for s in TLX_SUBSCALES]
+    if form == "likert":
+        return [(it.id, it.text, 1, it.scale) for it in protocol.likert]
+    raise InputError(f"unknown form {form!r} (nasa-tlx or likert)", place="form")
+
+
+def check_answers(protocol, form: str, values: dict) -> dict[str, float]:
+    """``values`` checked against the form: every item answered, in range (TLX: multiples of 5),
+    nothing else; the NASA-TLX answers get their ``raw_tlx``.
+
+    Raises
+    ------
+    vaplan.errors.InputError
+        One line naming the item.
+    """
+    items = form_items(protocol, form)
+    names = {i[0] for i in items}
+    for k in values:
+        if k not in names and not (form == "nasa-tlx" and k == "raw_tlx"):
+            raise InputError(f"unknown item {k!r} (the form's are {', '.join(sorted(names))})", place=f"{form}.{k}")
+    out: dict[str, float] = {}
+    for name, _text, low, high in items:
+        v = values.get(name)
+        if v is None or v == "":
+            raise InputError("not answered", place=f"{form}.{name}")
+        try:
+            x = float(v)
+        except (TypeError, ValueError):
+            raise InputError(f"must be a number, got {v!r}", place=f"{form}.{name}") from None
+        if not low <= x <= high or (form == "nasa-tlx" and x % 5) or (form == "likert" and x != int(x)):
+            step = "a multiple of 5 " if form == "nasa-tlx" else "an integer "
+            raise InputError(f"must be {step}in [{low}, {high}], got {v!r}", place=f"{form}.{name}")
+        out[name] = x
+    if form == "nasa-tlx":
+        out["raw_tlx"] = raw_tlx(out)
+    return out

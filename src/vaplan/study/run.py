@@ -1,0 +1,189 @@
+"""Running a study's trials: one slot through the real executive (:func:`run_slot`), and the pilot
+(:func:`pilot`): the whole protocol with simulated operators on the simulated cell.
+
+A slot runs the protocol's task under its plan's fixed subtasks (training, data) or the fitted task
+under VAP+ at the slot's level (validation), recorded into ``DIR/trials.db`` with the slot's run id,
+operator, condition and trial index (the store's ``level`` and ``plan`` columns are the executive's);
+the ledger marks the attempt ``done`` only once the trial is in the store.
+
+The pilot's operators are the cell's simulated operators (``op1..opN`` of the cell's operator model,
+the i-th standing for the protocol's i-th id): :class:`~vaplan.sim.picking.pick_experiment.PickingBatch`'s
+and :class:`~vaplan.sim.disinfection.door_experiment.DoorBatch`'s providers on the MuJoCo cells;
+on ``cell: sampled``, :class:`~vaplan.sim.sampled.SimulatedModules` drawing from the task file's
+own numbers with :func:`~vaplan.sim.sampled.make_operators`. It runs phase by phase over all
+operators (the pooled fit needs every operator's data before validation), skips the questionnaires
+(no simulated answers are made up) and resumes like a session: attempts left ``running`` are marked
+``interrupted`` and their slots run again.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+from vaplan.errors import InputError
+from vaplan.study.schedule import Slot
+
+__all__ = ["run_slot", "pilot", "simulated_modules", "failure_caps", "PilotResult"]
+
+
+def failure_caps(cell: str) -> tuple[int, int]:
+    """``(max_retries, max_failures)`` of the cell's experiments (the sampled cell: 3, 30)."""
+    if cell in ("uncluttered", "cluttered"):
+        from vaplan.sim.picking.pick_experiment import MAX_RESTARTS, MAX_RETRIES
+
+        return MAX_RETRIES, MAX_RESTARTS
+    if cell == "disinfection":
+        from vaplan.sim.disinfection.door_experiment import MAX_FAILURES, MAX_RETRIES
+
+        return MAX_RETRIES, MAX_FAILURES
+    return 3, 30
+
+
+def simulated_modules(protocol, *, seed: int):
+    """The pilot's module provider: the cell's simulated operators under the protocol's ids.
+
+    Parameters
+    ----------
+    protocol : Protocol
+    seed : int
+        Seeds the operators' skills and the layouts.
+
+    Returns
+    -------
+    module provider
+    """
+    cell, task, ids = protocol.cell, protocol.task, protocol.operators
+    n = len(ids)
+    if cell == "ros1":
+        raise InputError("a pilot runs simulated operators on a simulated cell; this protocol runs a ROS 1 robot",
+                         source=protocol.source, place="cell")
+    if cell in ("uncluttered", "cluttered"):
+        from vaplan.sim.picking.pick_experiment import PickingBatch
+
+        mods = PickingBatch(seed=seed, operators=n, condition=cell).provider(task)
+    elif cell == "disinfection":
+        from vaplan.sim.disinfection.door_experiment import DoorBatch
+
+        mods = DoorBatch(seed=seed, operators=n).provider(task)
+    else:
+        from vaplan.sim.sampled import SimulatedModules, make_operators
+
+        mods = SimulatedModules(task, seed=seed, operators={f"op{i + 1}": o for i, o in
+                                                            enumerate(make_operators(n, seed=seed))})
+    sim_ops = mods.operators
+    mods.operators = {op: sim_ops[f"op{i + 1}"] for i, op in enumerate(ids)}
+    return mods
+
+
+def run_slot(study, slot: Slot, modules, recorder, *, stop: Callable[[Any], None] | None = None) -> dict:
+    """Run ``slot`` once through the executive into ``recorder`` and mark it in the ledger.
+
+    Parameters
+    ----------
+    study : Study
+    slot : Slot
+    modules : module provider
+    recorder : Recorder
+        The study's trial store (``open_recorder(DIR/trials.db, durability="trial")``).
+    stop : callable, optional
+        Given the executive before the trial starts (a console keeps it to stop the trial).
+
+    Returns
+    -------
+    dict
+        ``run_id``, ``cost``, ``outcome``, ``level``, ``plan`` and ``wall`` (seconds).
+    """
+    from vaplan.runtime import Executive, FailureHandling
+    from vaplan.sim.trial_runner import TrialBatch
+
+    task, spec, auto = study.trial_spec(slot)
+    retries, failures = failure_caps(study.protocol.cell)
+    run_id = study.begin(slot, auto)
+    t0 = time.perf_counter()
+    try:
+        ex = Executive(task, TrialBatch(spec=spec).policy(task), modules=modules, recorder=recorder,
+                       failure=FailureHandling(max_retries=retries, max_failures=failures))
+        if stop is not None:
+            stop(ex)
+        r = ex.run_trial(trial_id=run_id, operator_id=slot.operator, condition=study.protocol.condition,
+                         trial_index=slot.trial_index)
+        ex.close()
+    except BaseException:
+        study.interrupt(run_id)
+        raise
+    outcome = "stopped" if r.result == "stopped" else r.result
+    study.finish(run_id, cost=r.cost, outcome=outcome)
+    return {"run_id": run_id, "cost": r.cost, "outcome": outcome, "level": r.level, "plan": list(r.plan),
+            "wall": time.perf_counter() - t0}
+
+
+class PilotResult(dict):
+    """The pilot's numbers: ``trials`` (run now), ``skipped`` (done before), ``interrupted`` (attempts
+    found cut short), ``wall_seconds``, ``session_seconds`` (per operator: the sum of their trials'
+    times)."""
+
+
+def pilot(study, *, seed: int | None = None, progress: Callable[[str, int, int], None] | None = None,
+          limit: int | None = None) -> PilotResult:
+    """Run every unrun slot of ``study`` with simulated operators (see the module docstring).
+
+    Parameters
+    ----------
+    study : Study
+    seed : int, optional
+        Default: the protocol's seed.
+    progress : callable, optional
+        ``progress(label, done, total)`` after each trial.
+    limit : int, optional
+        Stop after this many trials (a pilot cut short, resumable).
+
+    Returns
+    -------
+    PilotResult
+    """
+    from vaplan.runtime import open_recorder
+    from vaplan.study.session import STORE
+
+    proto = study.protocol
+    seed = proto.seed if seed is None else seed
+    interrupted = study.interrupt_running()
+    mods = simulated_modules(proto, seed=seed)
+    rec = open_recorder(study.path(STORE), durability="trial")
+    t0 = time.perf_counter()
+    ran = skipped = 0
+    total = sum(len(ss) for ss in study.slots.values())
+    try:
+        for ph in proto.phases:
+            for op in proto.operators:
+                for slot in study.slots[op]:
+                    if slot.phase != ph.name:
+                        continue
+                    if slot.trial_id in study.done():
+                        skipped += 1
+                        continue
+                    if limit is not None and ran >= limit:
+                        raise _Limit
+                    if slot.phase == "validation" and study.fit_for(op) is None:
+                        study.fit()
+                    run_slot(study, slot, mods, rec)
+                    ran += 1
+                    if progress:
+                        progress(f"{ph.name} {op}", ran + skipped, total)
+    except _Limit:
+        pass
+    finally:
+        close = getattr(mods, "close", None)
+        if close is not None:
+            close()
+        rec.close()
+    done = study.done()
+    sessions = {op: sum(done[s.trial_id]["cost"] for s in ss if s.trial_id in done)
+                for op, ss in study.slots.items()}
+    return PilotResult(trials=ran, skipped=skipped, interrupted=interrupted, wall_seconds=time.perf_counter() - t0,
+                       session_seconds=sessions)
+
+
+class _Limit(Exception):
+    pass

@@ -1,0 +1,348 @@
+"""A study directory's state: the ledger ``DIR/study.db`` beside the trial store ``DIR/trials.db``.
+
+The ledger has one row per *attempt* of a slot (:class:`~vaplan.study.schedule.Slot`): its run id
+(the slot's trial id; ``<trial id>~<k>`` for the k-th attempt), operator, phase, plan, level, trial
+index, condition and state -- ``running`` while it runs, ``done`` once its trial is in the store,
+``interrupted`` when it was cut short (a crash, a closed browser, a stop). Only ``done`` attempts
+count: the next trial of an operator is their first slot without one, so a study resumes where it
+stopped, and an interrupted attempt stays in the ledger, marked, its events (if any reached the
+store) never read. Questionnaire answers and consents are stored beside the attempts.
+
+Fitting between phases (:meth:`Study.fit`): when the data phase is done (every operator's, for the
+``pooled`` and ``both`` rules; the operator's own for ``per_operator``) the data attempts' events
+are fitted (:func:`vaplan.sim.phases.fit_modules`: local attribution, pooled per subtask and mode)
+and the VAP+ ladder of the fitted task gives each validation level's plan; ``DIR/fit.json`` and
+``DIR/fitted.yaml`` (``DIR/fitted-<operator>.yaml`` per operator) are written.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sqlite3
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from vaplan.errors import InputError
+from vaplan.study.protocol import Protocol, load_protocol
+from vaplan.study.schedule import Slot, schedules
+
+__all__ = ["Study", "open_study", "LEDGER", "STORE", "FIT_FILE", "NextTrial"]
+
+LEDGER = "study.db"
+STORE = "trials.db"
+FIT_FILE = "fit.json"
+
+_SCHEMA = """
+create table if not exists attempts (
+  run_id text primary key, trial_id text not null, attempt integer not null, operator text not null,
+  phase text not null, plan text not null, level integer, trial_index integer not null, seq integer not null,
+  block text not null, condition text, autonomous text, state text not null, started real, ended real,
+  cost real, outcome text);
+create table if not exists answers (
+  operator text not null, block text not null, form text not null, item text not null, value real not null,
+  answered real not null, primary key (operator, block, form, item));
+create table if not exists consents (operator text primary key, given real not null);
+"""
+
+
+@dataclass(frozen=True)
+class NextTrial:
+    """What an operator does next.
+
+    Attributes
+    ----------
+    slot : Slot or None
+        The next unrun trial (None: the operator is done or must wait).
+    waiting : str or None
+        Why the operator waits (the fit needs the other operators' data phase).
+    questionnaires : tuple of str
+        Forms still to answer for the block just finished (asked before the next trial).
+    block : str or None
+        That block.
+    """
+
+    slot: Slot | None
+    waiting: str | None = None
+    questionnaires: tuple[str, ...] = ()
+    block: str | None = None
+
+
+class Study:
+    """An open study directory (use :func:`open_study`).
+
+    Attributes
+    ----------
+    directory : str
+    protocol : Protocol
+    slots : dict of str to list of Slot
+        Every operator's schedule.
+    """
+
+    def __init__(self, directory: str, protocol: Protocol) -> None:
+        self.directory = directory
+        self.protocol = protocol
+        self.slots = schedules(protocol)
+        self._by_id = {s.trial_id: s for ss in self.slots.values() for s in ss}
+        self.db = sqlite3.connect(os.path.join(directory, LEDGER), timeout=30, isolation_level=None,
+                                  check_same_thread=False)
+        self.db.executescript(_SCHEMA)
+        self.db.execute("pragma journal_mode=wal")
+
+    # -- files --------------------------------------------------------------------------------------
+    def path(self, name: str) -> str:
+        """``DIR/name``."""
+        return os.path.join(self.directory, name)
+
+    def close(self) -> None:
+        """Close the ledger."""
+        self.db.close()
+
+    def __enter__(self) -> Study:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- attempts -----------------------------------------------------------------------------------
+    def done(self) -> dict[str, dict]:
+        """The ``done`` attempts by trial id (the last one when a slot was somehow done twice)."""
+        cur = self.db.execute("select run_id, trial_id, cost, outcome, ended from attempts where state = 'done' "
+                              "order by rowid")
+        return {r[1]: {"run_id": r[0], "cost": r[2], "outcome": r[3], "ended": r[4]} for r in cur}
+
+    def attempts(self) -> list[dict]:
+        """Every attempt, in the order they were begun."""
+        cur = self.db.execute("select * from attempts order by rowid")
+        names = [d[0] for d in cur.description]
+        return [dict(zip(names, r, strict=True)) for r in cur]
+
+    def interrupt_running(self) -> int:
+        """Mark every ``running`` attempt ``interrupted`` (a session that did not end); how many."""
+        return self.db.execute("update attempts set state = 'interrupted', ended = ? where state = 'running'",
+                               (time.time(),)).rowcount
+
+    def begin(self, slot: Slot, autonomous: tuple[str, ...] | None = None) -> str:
+        """Open an attempt of ``slot``; its run id (the trial id the store records).
+
+        An earlier ``running`` attempt of the slot is marked ``interrupted``; a slot already done is
+        refused.
+        """
+        if slot.trial_id in self.done():
+            raise InputError(f"trial {slot.trial_id} is already done", place=slot.operator)
+        self.db.execute("update attempts set state = 'interrupted', ended = ? where trial_id = ? and "
+                        "state = 'running'", (time.time(), slot.trial_id))
+        k = self.db.execute("select count(*) from attempts where trial_id = ?", (slot.trial_id,)).fetchone()[0] + 1
+        run_id = slot.trial_id if k == 1 else f"{slot.trial_id}~{k}"
+        self.db.execute("insert into attempts (run_id, trial_id, attempt, operator, phase, plan, level, "
+                        "trial_index, seq, block, condition, autonomous, state, started) values "
+                        "(?,?,?,?,?,?,?,?,?,?,?,?, 'running', ?)",
+                        (run_id, slot.trial_id, k, slot.operator, slot.phase, slot.plan, slot.level,
+                         slot.trial_index, slot.seq, slot.block, self.protocol.condition,
+                         None if autonomous is None else ",".join(autonomous), time.time()))
+        return run_id
+
+    def finish(self, run_id: str, *, cost: float, outcome: str) -> None:
+        """Mark the attempt ``done`` (its trial is in the store) with its cost and outcome; an
+        outcome ``stopped`` (the experimenter stopped it) marks it ``interrupted`` instead."""
+        state = "interrupted" if outcome == "stopped" else "done"
+        n = self.db.execute("update attempts set state = ?, ended = ?, cost = ?, outcome = ? where run_id = ? "
+                            "and state = 'running'", (state, time.time(), float(cost), outcome, run_id)).rowcount
+        if n != 1:
+            raise InputError(f"attempt {run_id} is not running", place="ledger")
+
+    def interrupt(self, run_id: str) -> None:
+        """Mark the running attempt ``run_id`` ``interrupted``."""
+        self.db.execute("update attempts set state = 'interrupted', ended = ? where run_id = ? and "
+                        "state = 'running'", (time.time(), run_id))
+
+    # -- answers and consent ------------------------------------------------------------------------
+    def sign_in(self, operator: str, *, consent: bool) -> None:
+        """Sign ``operator`` in; refused for an unknown id or, when the protocol requires it, without consent."""
+        if operator not in self.protocol.operators:
+            raise InputError(f"unknown operator {operator!r} (the protocol's are "
+                             f"{', '.join(self.protocol.operators)})", place="operator")
+        if self.protocol.consent and not consent and not self.consented(operator):
+            raise InputError("the protocol requires the operator's consent", place="consent")
+        if consent and not self.consented(operator):
+            self.db.execute("insert into consents values (?, ?)", (operator, time.time()))
+
+    def consented(self, operator: str) -> bool:
+        """Whether ``operator`` gave consent."""
+        return self.db.execute("select 1 from consents where operator = ?", (operator,)).fetchone() is not None
+
+    def answer(self, operator: str, block: str, form: str, values: dict[str, float]) -> None:
+        """Store one questionnaire's answers (``values``: item -> number), replacing earlier ones."""
+        from vaplan.study.questionnaires import check_answers
+
+        values = check_answers(self.protocol, form, values)
+        now = time.time()
+        self.db.executemany("insert or replace into answers values (?,?,?,?,?,?)",
+                            [(operator, block, form, k, float(v), now) for k, v in values.items()])
+
+    def answers(self) -> list[dict]:
+        """Every stored answer: ``operator``, ``block``, ``form``, ``item``, ``value``, ``answered``."""
+        cur = self.db.execute("select operator, block, form, item, value, answered from answers "
+                              "order by operator, block, form, item")
+        return [dict(zip(("operator", "block", "form", "item", "value", "answered"), r, strict=True)) for r in cur]
+
+    def answered(self, operator: str, block: str, form: str) -> bool:
+        """Whether the form was answered for the block."""
+        return self.db.execute("select 1 from answers where operator = ? and block = ? and form = ?",
+                               (operator, block, form)).fetchone() is not None
+
+    # -- where an operator is ---------------------------------------------------------------------
+    def next_trial(self, operator: str) -> NextTrial:
+        """The operator's next step: questionnaires owed, the next unrun slot, or why they wait."""
+        done = self.done()
+        slots = self.slots[operator]
+        phases = {p.name: p for p in self.protocol.phases}
+        for s in slots:
+            if s.trial_id in done:
+                if s.last_of_block:
+                    owed = tuple(q for q in phases[s.phase].questionnaires if not self.answered(operator, s.block, q))
+                    if owed:
+                        return NextTrial(None, questionnaires=owed, block=s.block)
+                continue
+            if s.phase == "validation" and self.fit_for(operator) is None:
+                why = self._fit_waits(operator)
+                if why is None:
+                    self.fit()
+                else:
+                    return NextTrial(None, waiting=why)
+            return NextTrial(s)
+        return NextTrial(None)
+
+    def _fit_waits(self, operator: str) -> str | None:
+        """Why the fit for ``operator`` cannot be made yet (None: it can)."""
+        done = self.done()
+        ops = [operator] if self.protocol.fit == "per_operator" else list(self.protocol.operators)
+        left = [op for op in ops if any(s.phase == "data" and s.trial_id not in done for s in self.slots[op])]
+        if left:
+            return f"the fit waits for the data phase of {', '.join(left)}"
+        return None
+
+    def status(self) -> dict:
+        """``{"complete": bool, "operators": [{"id", "trials_done", "trials_planned"}, ...]}``."""
+        done = self.done()
+        ops = [{"id": op, "trials_done": sum(s.trial_id in done for s in ss), "trials_planned": len(ss)}
+               for op, ss in self.slots.items()]
+        return {"complete": all(o["trials_done"] == o["trials_planned"] for o in ops), "operators": ops}
+
+    # -- fitting between phases -------------------------------------------------------------------
+    def data_events(self, operators=None):
+        """The events of the done data attempts (of ``operators``, default all) from the store."""
+        return self.events(phase="data", operators=operators)
+
+    def events(self, *, phase: str | None = None, operators=None):
+        """The store's events of the done attempts (of a phase, of operators), in store order."""
+        import pyarrow as pa
+        import pyarrow.compute as pc
+
+        from vaplan.data import open_store
+
+        want = {d["run_id"] for tid, d in self.done().items()
+                if (phase is None or self._by_id[tid].phase == phase)
+                and (operators is None or self._by_id[tid].operator in operators)}
+        if not os.path.exists(self.path(STORE)):
+            from vaplan.data.schema import arrow_schema
+
+            return arrow_schema().empty_table()
+        with open_store(self.path(STORE), create=False) as st:
+            ev = st.events()
+        return ev.filter(pc.is_in(ev.column("trial_id"), value_set=pa.array(sorted(want), pa.string())))
+
+    def fit_for(self, operator: str) -> dict | None:
+        """The fit pricing ``operator``'s validation levels (None before it is made): ``levels`` (per
+        level ``level``, ``autonomous``, ``expected_cost``), ``optimal_level``, ``task`` (the fitted
+        task's file)."""
+        doc = self._fit_doc()
+        if doc is None:
+            return None
+        if self.protocol.fit == "per_operator":
+            return doc.get("operators", {}).get(operator)
+        return doc.get("pooled")
+
+    def _fit_doc(self) -> dict | None:
+        try:
+            with open(self.path(FIT_FILE), encoding="utf-8") as fh:
+                return json.load(fh)
+        except FileNotFoundError:
+            return None
+
+    def fit(self) -> dict:
+        """Fit what the data phase has so far and write ``fit.json`` / ``fitted*.yaml`` (see the module
+        docstring); the fit document."""
+        import vaplan
+        from vaplan._files import atomic_write
+        from vaplan.sim.phases import fit_modules
+
+        task = self.protocol.task
+        doc: dict[str, Any] = {"rule": self.protocol.fit, "fitted_at": time.time()}
+        old = self._fit_doc() or {}
+
+        def one(ops, name):
+            ev = self.data_events(ops)
+            fitted, pooled, table = fit_modules(task, ev)
+            ladder = vaplan.levels(fitted)
+            vaplan.write_task(fitted, self.path(name), header=f"Fitted from the study's data phase ({len(ops)} "
+                                                              f"operator(s): {', '.join(ops)})")
+            return {"task": name, "optimal_level": ladder.optimal_level, "trials": len(set(ev.column("trial_id")
+                                                                                           .to_pylist())),
+                    "levels": [{"level": lv.level, "autonomous": list(lv.autonomous),
+                                "expected_cost": lv.expected_cost} for lv in ladder.levels],
+                    "modules": {f"{s}/{m}": v for (s, m), v in pooled.items()}}
+
+        rule = self.protocol.fit
+        done = self.done()
+        # a fit once made keeps pricing the validation it started (more data does not move its levels)
+        if rule in ("pooled", "both"):
+            doc["pooled"] = old.get("pooled")
+            if doc["pooled"] is None and self._fit_waits(self.protocol.operators[0]) is None:
+                doc["pooled"] = one(list(self.protocol.operators), "fitted.yaml")
+        doc["operators"] = dict(old.get("operators", {}))
+        if rule in ("per_operator", "both"):
+            for op in self.protocol.operators:
+                if op not in doc["operators"] and all(s.trial_id in done for s in self.slots[op]
+                                                      if s.phase == "data"):
+                    doc["operators"][op] = one([op], f"fitted-{op}.yaml")
+        atomic_write(self.path(FIT_FILE), json.dumps(doc, indent=2, default=float))
+        return doc
+
+    def validation_task(self, operator: str):
+        """The fitted task the operator's validation trials run (its levels' plans)."""
+        from vaplan.model import load_task
+
+        f = self.fit_for(operator)
+        if f is None:
+            raise InputError(f"no fit yet for {operator}: {self._fit_waits(operator) or 'run vaplan study fit'}",
+                             place="validation")
+        return load_task(self.path(f["task"]))
+
+    def trial_spec(self, slot: Slot) -> tuple[Any, tuple, tuple[str, ...]]:
+        """What ``slot`` runs: ``(task, policy spec, autonomous subtasks)`` -- the protocol's task and
+        the plan's fixed subtasks, or the fitted task and ``("level", k)``."""
+        if slot.phase == "validation":
+            task = self.validation_task(slot.operator)
+            f = self.fit_for(slot.operator)
+            assert f is not None
+            auto = tuple(f["levels"][slot.level]["autonomous"])
+            return task, ("level", slot.level), auto
+        auto = self.protocol.plans[slot.plan]
+        return self.protocol.task, ("plan", auto), auto
+
+
+def open_study(directory: str | os.PathLike) -> Study:
+    """Open the study in ``directory`` (its ``study.yaml`` validated).
+
+    Parameters
+    ----------
+    directory : path
+
+    Returns
+    -------
+    Study
+    """
+    d = os.fspath(directory)
+    return Study(d, load_protocol(d))
