@@ -20,7 +20,7 @@ import sys
 PACKAGES = [
     "vaplan", "vaplan.errors", "vaplan.model", "vaplan.engine", "vaplan.planners", "vaplan.analysis",
     "vaplan.data", "vaplan.runtime", "vaplan.export", "vaplan.sim", "vaplan.parallel", "vaplan.vision",
-    "vaplan.control", "vaplan.rosfuse", "vaplan.ros", "vaplan.web", "vaplan.plots", "vaplan.testing",
+    "vaplan.control", "vaplan.rosfuse", "vaplan.ros", "vaplan.study", "vaplan.web", "vaplan.plots", "vaplan.testing",
 ]
 
 
