@@ -13,12 +13,13 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import vaplan
+from support import require_module
 from vaplan.cli import main
 from vaplan.study import open_study
 from vaplan.study.report import TRIAL_COLUMNS, n_for_power, power, wilson
 
-pa = pytest.importorskip("pyarrow")
-pq = pytest.importorskip("pyarrow.parquet")
+pa = require_module("pyarrow")
+pq = require_module("pyarrow.parquet")
 
 
 @pytest.fixture

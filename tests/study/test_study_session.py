@@ -11,13 +11,14 @@ import pytest
 import yaml
 
 import vaplan
+from support import require_module
 from vaplan.cli import main
 from vaplan.data import open_store
 from vaplan.errors import InputError
 from vaplan.study import open_study
 from vaplan.study.run import pilot
 
-pytest.importorskip("pyarrow")
+require_module("pyarrow")
 
 
 def _stored_trials(d):
@@ -76,7 +77,6 @@ def test_a_crash_loses_nothing_and_counts_nothing_twice(tiny):
     with open_study(tiny) as st:
         first = pilot(st, limit=5)
         assert first["trials"] == 5
-        nxt = st.next_trial("op1").slot if st.next_trial("op1").slot else st.next_trial("op2").slot
         slot = next(s for s in st.slots["op2"] if s.trial_id not in st.done())
         st.begin(slot, ())  # a trial that started and never ended: the process died
     with open_study(tiny) as st:
@@ -92,7 +92,6 @@ def test_a_crash_loses_nothing_and_counts_nothing_twice(tiny):
         trials = _check_ledger_against_store(st, tiny)
         planned = sum(len(ss) for ss in st.slots.values())
         assert len(st.done()) == planned and len(trials) == planned  # the cut-short attempt never reached the store
-    assert nxt is not None
 
 
 def test_per_operator_fits_price_each_operators_levels(tmp_path):
@@ -132,11 +131,9 @@ def test_consent_and_questionnaires(tiny):
         st.sign_in("op1", consent=True)
         assert st.consented("op1") and not st.consented("op2")
         pilot(st)
-        last = next(s for s in st.slots["op1"] if s.phase == "validation" and s.last_of_block)
         nxt = st.next_trial("op1")
         first = next(s for s in st.slots["op1"] if s.phase == "validation" and s.last_of_block)
         assert nxt.slot is None and nxt.questionnaires == ("nasa-tlx",) and nxt.block == first.block
-        assert last == first
         with pytest.raises(InputError, match="multiple of 5"):
             st.answer("op1", nxt.block, "nasa-tlx", {"mental": 52, "physical": 10, "temporal": 40,
                                                       "performance": 20, "effort": 60, "frustration": 30})

@@ -190,5 +190,6 @@ def _report(args) -> int:
     for name in out["written"]:
         written(os.path.join(args.dir, name))
     if out.get("pdf_engine") is None:
-        print("report.pdf not written: no PDF engine (weasyprint or wkhtmltopdf) is installed", file=sys.stderr)
+        print("report.pdf not written: no PDF engine (WeasyPrint, wkhtmltopdf, Chromium or Chrome; VAPLAN_PDF=none "
+              "skips it)", file=sys.stderr)
     return 0

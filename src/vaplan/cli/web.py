@@ -45,6 +45,12 @@ def app_options(args) -> dict:
         opts.update(cell=args.cell, cell_seed=args.cell_seed)
     if getattr(args, "ros1", False):
         opts["ros1"] = True
+    if getattr(args, "study", None):
+        if not os.path.isfile(os.path.join(args.study, "study.yaml")):
+            raise InputError("no study.yaml (create one with vaplan study init)", source=args.study, place="--study")
+        if args.cell:
+            raise InputError("--study runs the protocol's cell; leave --cell out", place="--study")
+        opts["study"] = args.study
     return opts
 
 
@@ -80,6 +86,9 @@ def register(subparsers) -> None:
     p.add_argument("--ros1", action="store_true",
                    help="show and drive a running ROS 1 executive (vaplan ros executive; ROS_MASTER_URI) "
                         "under /ros/")
+    p.add_argument("--study", metavar="DIR", default=None,
+                   help="a study directory (vaplan study init): the Study page under /study/ signs operators in "
+                        "and runs the protocol's trials (docs/study.md)")
     p.add_argument("--cell-seed", type=int, default=0, metavar="N", help="layout seed of the cell (default 0)")
     p.add_argument("--max-upload", type=int, default=2 * 1024 * 1024, metavar="BYTES",
                    help="largest task upload (default 2 MiB)")

@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import os
 import sqlite3
+import threading
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -45,6 +46,45 @@ create table if not exists answers (
   answered real not null, primary key (operator, block, form, item));
 create table if not exists consents (operator text primary key, given real not null);
 """
+
+
+class _Rows:
+    """A statement's rows, read whole (the connection is shared by threads under a lock)."""
+
+    def __init__(self, cur) -> None:
+        self.rows = cur.fetchall() if cur.description else []
+        self.rowcount = cur.rowcount
+        self.description = cur.description
+
+    def __iter__(self):
+        return iter(self.rows)
+
+    def fetchone(self):
+        return self.rows[0] if self.rows else None
+
+
+class _Ledger:
+    """``study.db``: one SQLite connection, every statement under one lock (the console's page and
+    its trial thread share it)."""
+
+    def __init__(self, path: str) -> None:
+        self.conn = sqlite3.connect(path, timeout=30, isolation_level=None, check_same_thread=False)
+        self.lock = threading.RLock()
+        with self.lock:
+            self.conn.executescript(_SCHEMA)
+            self.conn.execute("pragma journal_mode=wal")
+
+    def execute(self, sql: str, args: tuple = ()) -> _Rows:
+        with self.lock:
+            return _Rows(self.conn.execute(sql, args))
+
+    def executemany(self, sql: str, rows: list) -> None:
+        with self.lock:
+            self.conn.executemany(sql, rows)
+
+    def close(self) -> None:
+        with self.lock:
+            self.conn.close()
 
 
 @dataclass(frozen=True)
@@ -85,10 +125,7 @@ class Study:
         self.protocol = protocol
         self.slots = schedules(protocol)
         self._by_id = {s.trial_id: s for ss in self.slots.values() for s in ss}
-        self.db = sqlite3.connect(os.path.join(directory, LEDGER), timeout=30, isolation_level=None,
-                                  check_same_thread=False)
-        self.db.executescript(_SCHEMA)
-        self.db.execute("pragma journal_mode=wal")
+        self.db = _Ledger(os.path.join(directory, LEDGER))
 
     # -- files --------------------------------------------------------------------------------------
     def path(self, name: str) -> str:
@@ -115,7 +152,7 @@ class Study:
     def attempts(self) -> list[dict]:
         """Every attempt, in the order they were begun."""
         cur = self.db.execute("select * from attempts order by rowid")
-        names = [d[0] for d in cur.description]
+        names = [d[0] for d in cur.description or ()]
         return [dict(zip(names, r, strict=True)) for r in cur]
 
     def interrupt_running(self) -> int:

@@ -48,7 +48,7 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
                modules_factory: Callable[[Task], Any] | None = None, recorder: Any = None,
                speed: float | None = None, max_upload: int = DEFAULT_MAX_UPLOAD,
                allowed_hosts: Iterable[str] | None = None, robot: Any = None, warm: bool = True,
-               cell: str | None = None, cell_seed: int = 0, ros1: bool = False):
+               cell: str | None = None, cell_seed: int = 0, ros1: bool = False, study: str | None = None):
     """Build the console app.
 
     Parameters
@@ -86,6 +86,9 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
         Layout seed of the cell.
     ros1 : bool
         Show and drive a running ROS 1 executive under ``/ros/`` (:mod:`vaplan.web.rosview`).
+    study : str, optional
+        A study directory (``vaplan study init``): the Study page under ``/study/``
+        (:mod:`vaplan.web.studyview`).
 
     Returns
     -------
@@ -162,6 +165,8 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
             threading.Thread(target=_warm, name="vaplan-console-warm", daemon=True).start()
         yield
         run.shutdown()
+        if study_parts is not None:
+            study_parts["desk"].close()
 
     app = FastAPI(title="vaplan console", version=vaplan.__version__, docs_url=None, redoc_url=None,
                   openapi_url=None, lifespan=lifespan)
@@ -172,6 +177,14 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
 
         app.include_router(cell_parts["router"], prefix=CELL_PREFIX)  # inside the guard: same token rules
         app.state.cell = cell_parts["session"]
+    study_parts = None
+    if study is not None:
+        from vaplan.web.studyview import STUDY_PREFIX, study_setup
+
+        study_parts = study_setup(study, cell_router=cell_parts is None)
+        app.include_router(study_parts["router"], prefix=STUDY_PREFIX)  # inside the guard: same token rules
+        if study_parts["cell_router"] is not None:
+            app.include_router(study_parts["cell_router"], prefix="/cell")
     if ros1:
         from vaplan.web import rosview
 
@@ -281,7 +294,8 @@ def serve(*, host: str = "127.0.0.1", port: int = 8000, token: str | None = None
         raise
     h = f"[{host}]" if ":" in host else host
     print_fn(f"vaplan console on http://{h}:{sock.getsockname()[1]}/" + (" (token required)" if token else "")
-             + (" -- demo: simulated robot" if demo else ""))
+             + (" -- demo: simulated robot" if demo else "")
+             + (f" -- study page: http://{h}:{sock.getsockname()[1]}/study/" if options.get("study") else ""))
     config = uvicorn.Config(app, host=host, port=port, log_level="warning", ws_max_size=MAX_JSON,
                             lifespan="on", access_log=False)
     uvicorn.Server(config).run(sockets=[sock])
