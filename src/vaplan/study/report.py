@@ -200,7 +200,7 @@ def _module_rows(task, events, fitted_pooled: dict) -> list[dict]:
                              "time": None, "time_ci": [None, None]})
                 continue
             n = int(got["n"])
-            lo, hi = wilson(got["p"] * n, n)
+            lo, hi = wilson(round(got["p"] * n), n)  # the fit keeps p off 0 (1e-6): the count is whole
             sd = _sd(durs.get((s, m), []))
             half = None if sd is None else _Z * sd / math.sqrt(n)
             rows.append({"subtask": s, "mode": m, "n": n, "success": got["p"], "success_ci": [lo, hi],

@@ -19,6 +19,7 @@ HTTP API (JSON; with a token every call needs ``Authorization: Bearer`` or ``X-V
 ``WS   /ws``                                     push (``hello``, ``state``, ``log``) and what-if re-plans
 ``GET  /cell/``, ``/cell/state``,                with ``--cell``: the teleop widget + HUD, its state, its
 ``POST /cell/command``                           stick / button / click commands (routers.teleop)
+``GET  /study/``, ``/study/api/...``              with ``--study``: the Study page and its API (studyview)
 ===============================================  =========================================================
 
 The routes live in :mod:`vaplan.web.routers` (one module per page), the guard, body limits and
