@@ -153,3 +153,52 @@ def test_a_ros_protocol_refuses_the_pilot(tiny, capsys):
     assert main(["study", "pilot", str(tiny)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "ROS 1" in err and "cell" in err
+
+
+def test_the_both_rule_runs_the_pooled_plans_and_fits_every_operator(tmp_path, capsys):
+    from conftest import init_study
+
+    d = init_study(tmp_path, "--training", "0", "--rounds", "1", "--validation-trials", "1", "--fit", "both")
+    with open_study(d) as st:
+        pilot(st)
+        doc = json.loads((d / "fit.json").read_text())
+        assert doc["pooled"] is not None and sorted(doc["operators"]) == ["op1", "op2"]
+        for a in st.attempts():
+            if a["phase"] == "validation":
+                assert (a["autonomous"] or "").split(",") == (doc["pooled"]["levels"][a["level"]]["autonomous"] or [""])
+    capsys.readouterr()
+    assert main(["study", "fit", str(d)]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith(f"pooled: optimal level {doc['pooled']['optimal_level']}") and "op2: optimal level" in out
+
+
+def test_likert_items_are_asked_and_checked(tiny):
+    doc = yaml.safe_load((tiny / "study.yaml").read_text())
+    doc["likert"] = [{"id": "trust", "text": "I trusted the robot.", "scale": 5}]
+    doc["phases"][0]["questionnaires"] = ["likert"]  # after the training block
+    (tiny / "study.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
+    with open_study(tiny) as st:
+        pilot(st, limit=2)
+        nxt = st.next_trial("op1")
+        assert nxt.slot is None and nxt.questionnaires == ("likert",) and nxt.block == "training"
+        with pytest.raises(InputError, match=r"likert.trust: must be an integer in \[1, 5\]"):
+            st.answer("op1", "training", "likert", {"trust": 6})
+        with pytest.raises(InputError, match="unknown item 'mood'"):
+            st.answer("op1", "training", "likert", {"trust": 4, "mood": 2})
+        st.answer("op1", "training", "likert", {"trust": 4})
+        assert st.next_trial("op1").slot.phase == "data"
+        assert [(a["form"], a["item"], a["value"]) for a in st.answers()] == [("likert", "trust", 4.0)]
+
+
+def test_init_takes_a_bundled_example_and_keeps_an_existing_protocol(tmp_path, capsys):
+    d = tmp_path / "s"
+    args = ["study", "init", str(d), "--task", "bin_picking_uncluttered", "--cell", "uncluttered", "--operators", "3"]
+    assert main(args) == 0
+    doc = yaml.safe_load((d / "study.yaml").read_text())
+    assert doc["condition"] == "uncluttered" and doc["operators"] == ["op1", "op2", "op3"]
+    assert doc["phases"][2]["levels"] == "all" or doc["phases"][2]["levels"] == list(range(6))
+    capsys.readouterr()
+    assert main(args) == 2
+    assert "already has a study.yaml" in capsys.readouterr().err
+    assert main([*args, "--force", "--rounds", "2"]) == 0
+    assert yaml.safe_load((d / "study.yaml").read_text())["phases"][1]["rounds"] == 2
