@@ -222,6 +222,10 @@ class StudyDesk:
                     s = nxt.slot
                     phase = [x for x in slots if x.phase == s.phase]
                     later = next((x for x in slots if x.seq > s.seq), None)
+                    before = next((x for x in reversed(slots) if x.seq < s.seq), None)
+                    brk = (before is not None and before.phase != s.phase
+                           and next(p for p in proto.phases if p.name == before.phase).break_after)
+                    out["break"] = f"a break after the {before.phase} phase" if brk and before else None
                     out["next"] = {**s.to_dict(), "of_phase": len(phase), "in_phase": phase.index(s) + 1,
                                    "autonomous": None, "then": None if later is None else
                                    f"{later.phase} {later.plan} trial {later.trial_index}"}
