@@ -87,6 +87,7 @@ class StudyDesk:
         self.last: dict | None = None
         self.error: str | None = None
         self.executive: Any = None
+        self.modules: Any = None
         self.prompt: dict | None = None
         self._answer: tuple[str, str | None] | None = None
         self._cv = threading.Condition(self.lock)
@@ -144,6 +145,7 @@ class StudyDesk:
                                                  else "the operator is done"), place="start")
             slot = nxt.slot
             mods = self.modules_factory(self)
+            self.modules = mods
             self.running = slot.to_dict()
             self.error = None
 
@@ -177,12 +179,15 @@ class StudyDesk:
     def stop(self) -> None:
         """Stop the running trial (its attempt is marked interrupted)."""
         with self._cv:
-            ex = self.executive
+            ex, mods = self.executive, self.modules
             if self.prompt is not None:
                 self._answer = ("stop", None)
                 self._cv.notify_all()
         if ex is not None:
             ex.stop()
+        cancel = getattr(mods, "cancel", None)  # a manual subtask waiting in the teleop widget
+        if ex is not None and cancel is not None:
+            cancel()
 
     def answer_form(self, form: str, values: dict) -> None:
         """Store the signed-in operator's answers to the form their last block owes."""
