@@ -101,3 +101,20 @@ def test_stop_marks_the_attempt_and_the_trial_comes_again(client):
 
     with open_study(c.study_dir) as st:
         assert [(a["trial_id"], a["state"]) for a in st.attempts()] == [(first, "interrupted")]
+
+
+def test_the_study_page_is_behind_the_console_token(tmp_path, capsys):
+    task = tmp_path / "pick.yaml"
+    task.write_text(TOY_TASKS["pick"])
+    d = tmp_path / "s"
+    assert main(["study", "init", str(d), "--task", str(task), "--cell", "sampled", "--operators", "1"]) == 0
+    capsys.readouterr()
+    token = "t0ken-for-the-study-page-test"
+    with TestClient(create_app(study=str(d), warm=False, token=token)) as c:
+        assert c.get("/study/api/state").status_code == 401
+        assert c.post("/study/api/signin", json={"operator": "op1", "consent": True}).status_code == 401
+        page = c.get("/study/", headers={"Accept": "text/html"})
+        assert "protected by a token" in page.text and "/study/" in page.text  # the token page loads the Study page
+        ok = c.get("/study/api/state", headers={"X-Vaplan-Token": token})
+        assert ok.status_code == 200 and ok.json()["operators"] == ["op1"]
+        assert "Sign in" in c.get("/study/", headers={"Authorization": f"Bearer {token}"}).text

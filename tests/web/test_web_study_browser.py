@@ -45,9 +45,9 @@ def browser():
 class Server:
     """``vaplan serve --study DIR`` in its own process (killed with SIGKILL: a crash)."""
 
-    def __init__(self, d):
+    def __init__(self, d, *extra):
         env = dict(os.environ, PYTHONPATH=os.path.abspath(SRC) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-        self.proc = subprocess.Popen([sys.executable, "-m", "vaplan", "serve", "--study", str(d), "--port", "0"],
+        self.proc = subprocess.Popen([sys.executable, "-m", "vaplan", "serve", "--study", str(d), "--port", "0", *extra],
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
         line = ""
         deadline = time.monotonic() + 60
@@ -186,3 +186,23 @@ def test_a_killed_server_resumes_the_study_with_nothing_lost_or_doubled(browser,
     assert stored == {a["run_id"] for a in done}  # every done trial once; the cut-short one never
     tlx = [a for a in answers if a["form"] == "nasa-tlx" and a["item"] == "raw_tlx"]
     assert len(tlx) == 4 and all(a["value"] == 50.0 for a in tlx)
+
+
+def test_with_a_token_the_token_page_opens_the_study_page(browser, tmp_path, capsys):
+    task = tmp_path / "pick.yaml"
+    task.write_text(TOY_TASKS["pick"])
+    d = tmp_path / "study"
+    assert main(["study", "init", str(d), "--task", str(task), "--cell", "sampled", "--operators", "1"]) == 0
+    capsys.readouterr()
+    srv = Server(d, "--token", "a-study-token-0123")
+    pg = browser.new_page()
+    try:
+        pg.goto(srv.url)
+        pg.fill("#tok", "a-study-token-0123")
+        pg.click("button[type=submit]")
+        pg.wait_for_selector("body[data-ready='1']", timeout=20000)
+        _sign_in(pg, "op1")
+        assert _data(pg, "next") == "op1-training-001"
+    finally:
+        pg.close()
+        srv.stop()

@@ -244,7 +244,7 @@ class Guard:
             return
         status, text = problem
         path = scope.get("path", "")
-        if status == 401 and scope.get("method") == "GET" and path in ("/", "/index.html") \
+        if status == 401 and scope.get("method") == "GET" and path in ("/", "/index.html", "/study/") \
                 and "text/html" in headers.get("accept", ""):
             body, ctype = self._token_page(), b"text/html; charset=utf-8"
         else:
