@@ -20,6 +20,12 @@ def init_study(tmp_path, *extra: str, operators: int = 2, name: str = "s"):
 
 
 @pytest.fixture
+def make_study(tmp_path):
+    """:func:`init_study` in this test's temporary directory."""
+    return lambda *extra, **kw: init_study(tmp_path, *extra, **kw)
+
+
+@pytest.fixture
 def tiny(tmp_path, capsys):
     """A two-operator study: one training trial, one data round, two validation trials of levels 0 and 2."""
     d = init_study(tmp_path, "--training", "1", "--rounds", "1", "--validation-trials", "2", "--levels", "0,2")

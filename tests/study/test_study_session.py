@@ -94,10 +94,8 @@ def test_a_crash_loses_nothing_and_counts_nothing_twice(tiny):
         assert len(st.done()) == planned and len(trials) == planned  # the cut-short attempt never reached the store
 
 
-def test_per_operator_fits_price_each_operators_levels(tmp_path):
-    from conftest import init_study
-
-    d = init_study(tmp_path, "--training", "0", "--rounds", "1", "--validation-trials", "1", "--fit", "per_operator")
+def test_per_operator_fits_price_each_operators_levels(make_study):
+    d = make_study("--training", "0", "--rounds", "1", "--validation-trials", "1", "--fit", "per_operator")
     with open_study(d) as st:
         pilot(st)
         doc = json.loads((d / "fit.json").read_text())
@@ -155,10 +153,8 @@ def test_a_ros_protocol_refuses_the_pilot(tiny, capsys):
     assert len(err.splitlines()) == 1 and "ROS 1" in err and "cell" in err
 
 
-def test_the_both_rule_runs_the_pooled_plans_and_fits_every_operator(tmp_path, capsys):
-    from conftest import init_study
-
-    d = init_study(tmp_path, "--training", "0", "--rounds", "1", "--validation-trials", "1", "--fit", "both")
+def test_the_both_rule_runs_the_pooled_plans_and_fits_every_operator(make_study, capsys):
+    d = make_study("--training", "0", "--rounds", "1", "--validation-trials", "1", "--fit", "both")
     with open_study(d) as st:
         pilot(st)
         doc = json.loads((d / "fit.json").read_text())

@@ -341,7 +341,11 @@ def study_numbers(study) -> dict:
     # power per adjacent level pair
     val = proto.phase("validation")
     pw = []
-    pred_doc = fit_doc.get("pooled") or next(iter(fit_doc.get("operators", {}).values()), None)
+    # the predicted differences: the fit that priced the levels when it is pooled, else the
+    # report's own pooled fit of the data phase
+    pred_doc = fit_doc.get("pooled")
+    if pred_doc is None and pooled_fit is not None:
+        pred_doc = {"levels": [{"expected_cost": lv.expected_cost} for lv in vaplan.levels(pooled_fit).levels]}
     if val is not None and pred_doc is not None:
         lv = sorted(val.items)
         for a, b in zip(lv, lv[1:], strict=False):
