@@ -99,8 +99,12 @@ class _Bar:
 # -- sensitivity ----------------------------------------------------------------------------------
 def _sensitivity(args) -> int:
     from vaplan.analysis.sensitivity import handover_threshold, sensitivity, tornado_plot
+    from vaplan.cli.planner import _in_context
 
-    task = _load(args.file)
+    task = _in_context(_load(args.file), args)
+    if task.multimode:
+        raise InputError(f"sensitivity handles files with the modes autonomous and manual only; this one declares "
+                         f"{', '.join(task.modes)}", source=args.file, place="modes")
     if args.handover:
         try:
             handover = handover_threshold(task, args.handover)
@@ -164,7 +168,7 @@ def _sensitivity(args) -> int:
         return f"{_fmt(p.margin)}{rel}"
 
     console.print(f"optimal plan (exact): {', '.join(res.plan) or '(all manual)'}; VAP+ optimal level {res.optimal_level}",
-              markup=False)
+                  markup=False)
     rows = [(p.path + (" (default)" if p.path not in given else ""), _fmt(p.value), _fmt(p.low), end(p, "low"),
              _fmt(p.high), end(p, "high"), margin(p)) for p in shown]
     print_rows(console, "most sensitive parameters: the smallest change that flips the exact optimum (relative to the "
@@ -268,7 +272,7 @@ def print_diagnostics(diag, console) -> None:
     from vaplan.cli._output import escape
 
     console.print(f"[b]{escape(diag.task)}[/b]: the thesis' optimality heuristics (Ch. 3.4); greedy order "
-              f"{escape(' '.join(diag.order))}; delta-mu from {diag.spread_source} ({diag.spread})")
+                  f"{escape(' '.join(diag.order))}; delta-mu from {diag.spread_source} ({diag.spread})")
     print_rows(console, "f_H points (Eq. 3.26/3.31), envelope f'_H and reductions r_j (Eq. 3.37-3.39)",
                ("j", "subtask", "mu(A_j)", "mu(M_j)", "fit f_H", "delta-mu(M_j)", "operators", "f'_H", "r_j"),
                [(p.j, p.subtask, _fmt(p.mu_a), _fmt(p.mu_m), _fmt(p.fit), _fmt(p.delta_mu), p.operators,
@@ -280,7 +284,7 @@ def print_diagnostics(diag, console) -> None:
                labels=2, left=())
     closest = diag.closest_level if diag.closest_level is not None else f"- ({diag.closest_level_unknown})"
     console.print(f"mu' monotone: {'yes' if diag.mu_prime_monotone else 'no'}; closest to equality at level "
-              f"{escape(str(closest))}{' (*)' if diag.closest_level is not None else ''}")
+                  f"{escape(str(closest))}{' (*)' if diag.closest_level is not None else ''}")
     print_rows(console, f"robustness, Eq. 3.44/3.45 (Table 5.6 layout; mu(P) = {_fmt(diag.plan_cost)})",
                ("j", "subtask", "mu(M_j)", "(1 - r_j)/r_j", "sum mu(M)/mu(P)", "Eq. 3.44"),
                [(r.j, r.subtask, _fmt(r.mu_m), _fmt(r.odds), _fmt(r.ratio),
@@ -288,13 +292,13 @@ def print_diagnostics(diag, console) -> None:
                labels=2, left=())
     if diag.reductions:
         console.print(f"Eq. 3.45: {_fmt(diag.robustness_lhs)} < {_fmt(diag.robustness_rhs)} ? {diag.verdict} "
-                  f"({plural(diag.reductions, 'reduction')}, envelope {diag.direction})")
+                      f"({plural(diag.reductions, 'reduction')}, envelope {diag.direction})")
     else:
         console.print(f"f_H is monotone ({diag.direction}); no reduction needed")
     lv = diag.levels
     console.print(f"VAP+ optimal level {lv.optimal_level} (E = {_fmt(lv.levels[lv.optimal_level].expected_cost)}); "
-              f"exact optimum E = {_fmt(diag.optimum.expected_cost)} ({diag.optimum.method}), greedy gap "
-              f"{_fmt(diag.greedy_gap)}")
+                  f"exact optimum E = {_fmt(diag.optimum.expected_cost)} ({diag.optimum.method}), greedy gap "
+                  f"{_fmt(diag.greedy_gap)}")
     for note in diag.disagreements:
         console.print(f"[yellow]disagreement:[/yellow] {escape(note)}")
 
@@ -395,6 +399,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help='print {"plan", "optimal_level", "parameters"} as JSON')
     p.add_argument("--plot", metavar="PNG", help="write a tornado plot")
     p.add_argument("--top", type=int, default=15, help="rows in the table and the plot (default 15)")
+    p.add_argument("--context", metavar="NAME",
+                   help="under one of the file's contexts (its parameter changes; default: the file's values)")
     p.add_argument("--handover", metavar="PATH",
                    help="how far must this parameter improve before the optimum runs its subtask autonomously?")
     add_wide(p)

@@ -9,9 +9,10 @@ mode. Lookups are cached until the next registration.
 from __future__ import annotations
 
 import inspect
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
+from vaplan._checks import did_you_mean
 from vaplan.errors import PlanError
 from vaplan.model import RECOVERY, Task
 
@@ -55,11 +56,17 @@ class ModuleTable:
         self.recovers |= mode == RECOVERY
         self._resolved.clear()
 
-    def register(self, key: str, modes: dict[str, Any], timeout: float | None) -> None:
-        """Register the modules of ``modes`` (``mode -> callable or None``) for a subtask or a node."""
+    def register(self, key: str, modes: dict[str, Any], timeout: float | None, *,
+                 named: Mapping[str, Any] | None = None) -> None:
+        """Register the modules of ``modes`` (``mode -> callable or None``) for a subtask or a node,
+        then those of ``named``, the task's own modes by name."""
         if key not in self.task.subtasks and key not in self.task.nodes:
             raise PlanError(f"{key!r} is neither a subtask nor a node of {self.task.name!r}")
-        for mode, fn in modes.items():
+        named = named or {}
+        for mode in named:
+            if mode not in self.task.modes:
+                raise PlanError(f"{mode!r} is not a mode of {self.task.name!r}{did_you_mean(mode, self.task.modes)}")
+        for mode, fn in (*modes.items(), *named.items()):
             if fn is not None:
                 self.add(key, mode, fn, timeout)
 

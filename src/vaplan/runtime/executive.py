@@ -251,8 +251,10 @@ class Executive:
     # -- registration --------------------------------------------------------------------------
     def register(self, key: str, *, autonomous: Module | None = None, manual: Module | None = None,
                  fixed: Module | None = None, recovery: Module | None = None,
-                 timeout: float | None = None) -> Executive:
+                 timeout: float | None = None, **modes: Module) -> Executive:
         """Register the implementations of a subtask (all its nodes) or of one node (overrides).
+
+        A task with modes of its own takes its other modes by name (``assisted=...``).
 
         ``recovery`` runs after a fault the task charges a failure cost for (a failure transition or
         a terminal failure), e.g. returning the arm to the imaging pose: its measured time (or the
@@ -260,7 +262,7 @@ class Executive:
         ``failure_cost``; a recovery returning :class:`Fault` or raising ends the trial.
         """
         self._modules.register(key, {"autonomous": autonomous, "manual": manual, "fixed": fixed,
-                                     RECOVERY: recovery}, timeout)
+                                     RECOVERY: recovery}, timeout, named=modes)
         return self
 
     # -- control (thread-safe) -----------------------------------------------------------------
