@@ -48,6 +48,7 @@ import numpy as np
 
 from vaplan.engine import CompiledTask, evaluate_plan, ties
 from vaplan.engine import kernels as K
+from vaplan.model._task import missing_mass
 
 __all__ = ["LoopModel", "build", "needs_loop_analysis", "plan_value", "best_plan", "walk", "Piece", "Moebius",
            "first_flip"]
@@ -158,7 +159,7 @@ def build(task, values: dict | None = None) -> LoopModel:
                         gmass += o.p
                     else:
                         row[t] += o.p
-                f = max(0.0, 1.0 - psum)
+                f = missing_mass(psum)
                 const += f * g.failure_cost
                 ft = _target(task, index, _failure_to(g))
                 am = 0.0
@@ -268,7 +269,7 @@ def derivative(loop_model: LoopModel, task, kind: str, nid: str, mode: str, grou
         if kind == "cost":
             d = 1.0
         elif kind == "failure_cost":
-            d = max(0.0, 1.0 - sum(o.p for o in g.outcomes))
+            d = g.failure_probability
         elif kind == "outcome_cost":
             d = g.outcomes[outcome].p
         else:  # p: the failure mass absorbs the move

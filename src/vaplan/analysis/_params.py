@@ -15,6 +15,7 @@ import numpy as np
 from vaplan.engine import CompiledTask, compile_task
 from vaplan.errors import PlanError
 from vaplan.model import AUTONOMOUS, MANUAL, Task
+from vaplan.model._task import missing_mass
 
 __all__ = ["Param", "ParamIndex", "COST", "FAILURE", "OUT_COST", "OUT_P", "sampled_modes"]
 
@@ -102,7 +103,7 @@ def group_const(ct_group_o0: np.ndarray, out_p: np.ndarray, out_cost: np.ndarray
         p = float(out_p[o])
         psum += p
         const += p * float(out_cost[o])
-    miss = max(0.0, 1.0 - psum)
+    miss = missing_mass(psum)
     const += miss * fail
     if fo >= 0:
         out_p[fo] = miss

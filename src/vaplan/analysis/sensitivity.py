@@ -60,6 +60,7 @@ from vaplan.engine import compile_task, ties
 from vaplan.engine import kernels as AK
 from vaplan.errors import PlanError
 from vaplan.model import Task
+from vaplan.model._task import missing_mass
 from vaplan.parallel import register_warmup
 from vaplan.planners import levels as _levels
 from vaplan.planners import optimum as _optimum
@@ -279,7 +280,7 @@ class _Probe:
         o0, o1 = int(compiled.group_o0[g]), int(compiled.group_o0[g + 1])
         psum = float(compiled.out_p[o0:o1].sum())
         if par.kind == FAILURE:
-            return max(0.0, 1.0 - psum)
+            return missing_mass(psum)
         if par.kind == OUT_P:
             return float(self.out_cost[par.outcome]) - float(self.fail[g])
         return float(compiled.out_p[par.outcome])

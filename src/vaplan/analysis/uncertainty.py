@@ -43,6 +43,7 @@ from vaplan.analysis._params import sampled_modes
 from vaplan.engine import compile_task
 from vaplan.engine import kernels as AK
 from vaplan.model import Task
+from vaplan.model._task import PROB_TOL, missing_mass
 from vaplan.parallel import register_warmup
 from vaplan.planners import levels as _levels
 from vaplan.planners import optimum as _optimum
@@ -158,7 +159,7 @@ def _build_posterior(task: Task, ids) -> _Posterior:
         mc.append(_gamma_params(mode.cost, mode.annotations.get("cost_ci")))
         for g in mode.groups:
             ps = np.array([o.p for o in g.outcomes])
-            fail = max(0.0, 1.0 - ps.sum())
+            fail = missing_mass(float(ps.sum()))
             a = _group_alpha(g, mode)
             first = len(col_cat)
             if a is None:
@@ -228,7 +229,8 @@ def _draw(task: Task, ids, n: int, seed: int):
         out_p[:, rand] = np.where(ok[:, cats], D[:, cats], post.col_p[rand])
     if len(post.fail_cols):
         csum = np.concatenate([np.zeros((n, 1)), np.cumsum(out_p, axis=1)], axis=1)
-        out_p[:, post.fail_cols] = np.maximum(0.0, 1.0 - (csum[:, post.fail_g1] - csum[:, post.fail_g0]))
+        miss = 1.0 - (csum[:, post.fail_g1] - csum[:, post.fail_g0])
+        out_p[:, post.fail_cols] = np.where(miss > PROB_TOL, miss, 0.0)
     return (_draw_costs(rng, post.mode_cost, n), out_p, _draw_costs(rng, post.out_cost, n),
             _draw_costs(rng, post.group_fail, n))
 
