@@ -15,7 +15,7 @@ def _child(q):
 
 
 def test_levels_in_a_forked_child(monkeypatch):
-    monkeypatch.setattr(_scorer, "DENSE_FRACTION", 0.0)  # force the threaded scoring path
+    monkeypatch.setattr(_scorer, "DENSE_FRACTION", 0.0)  # force the dense scoring path
     task = vaplan.parse_task(random_task_dict(7, n_nodes=40, n_subtasks=12, group_prob=0.0), warn=False)
     here = vaplan.levels(task).costs.tolist()  # creates the pool in this process
     ctx = mp.get_context("fork")

@@ -30,8 +30,8 @@ batch ladder's scorer computes for such candidates). An update recomputes ``a`` 
 changed, ``b`` and ``d``) at the changed nodes' ancestors on the cut graph in every level; choices
 and the rebuild above a changed one are as without loops. The results are those of
 ``vaplan.levels`` up to rounding (same greedy order; costs and success probabilities to ~1e-12
-relative), not bit for bit; a level within :data:`CUT_MARGIN` of never finishing takes its cost and
-success probability from the loop solver. Other loops, repeated subtasks on such graphs and a group
+relative), not bit for bit; a level within :data:`~vaplan.engine.kernels.CUT_MARGIN` of never
+finishing takes its cost and success probability from the loop solver. Other loops, repeated subtasks on such graphs and a group
 that only retries itself recompute the ladder on the patched arrays (:func:`vaplan.planners.ladder`);
 ``optimum()`` on any graph with loops is recomputed by :func:`vaplan.optimum`.
 """
@@ -46,6 +46,7 @@ import numpy as np
 from vaplan.analysis._params import OUT_P, ParamIndex, check_value, group_const, predecessors
 from vaplan.engine import REL_TIE, CompiledTask, compile_task, evaluate_plan, ties
 from vaplan.engine import kernels as K
+from vaplan.engine.kernels import CUT_MARGIN
 from vaplan.errors import PlanError
 from vaplan.model import Task
 from vaplan.planners import (
@@ -65,11 +66,6 @@ __all__ = ["OnlinePlanner"]
 
 #: Keep the candidate rows ``S`` (K(K+1)/2 x N floats) up to this many floats (~256 MB).
 S_BUDGET = 32_000_000
-
-#: On a graph cut at the start a level costs ``a / (1 - b)``, which loses about ``eps / (1 - b)``
-#: (relative); a level with ``1 - b`` below this takes its cost and success probability from the
-#: loop solver instead.
-CUT_MARGIN = 1e-3
 
 #: A planner on a task of at least this many nodes runs its kernels compiled from the start (an
 #: update runs several; as Python they cost milliseconds each at 1,000 nodes, compiled microseconds,

@@ -16,7 +16,11 @@ import numpy as np
 
 from vaplan.engine._compiled import CompiledTask
 
-__all__ = ["restart_layout", "restart_values", "restart_cut"]
+__all__ = ["restart_layout", "restart_values", "restart_cut", "CUT_MARGIN"]
+
+#: On the cut graph a plan costs ``a / (1 - b)``, which loses about ``eps / (1 - b)`` (relative); a
+#: plan with ``1 - b`` below this takes its cost and success probability from the loop solver instead.
+CUT_MARGIN = 1e-3
 
 
 def _group_nodes(ct: CompiledTask) -> np.ndarray:

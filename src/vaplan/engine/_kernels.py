@@ -416,45 +416,81 @@ def score_candidates_full(t, plan, cand, start, E, out):
         p[cand[c]] = 0
 
 
-@kernel(work=_per_candidate_work)
-def score_batch(t, plan, cand, start, ST, out, gt):
-    """E(start) of ``plan`` with each candidate ``cand[r]`` switched to autonomous, all candidates in one
-    sweep: column ``r`` of ``ST`` (N x R) gets that plan's values, computed with the operations of
-    :func:`evaluate` in the same order (so the same bits), a whole row of candidates at a time."""
+@kernel
+def batch_rows(t, plan, colof, width, copies, pin, rows, ST, acc, gt):
+    """The columns ``0:width`` of ``ST`` (N x C) recomputed at ``rows`` (ascending; the other rows are
+    taken as given), a whole row of columns at a time, with the operations of :func:`evaluate` in the
+    same order per column (so the same bits). Column ``j * copies + q`` holds the values of ``plan``
+    with the candidate ``s`` of ``colof[s] == j`` switched to autonomous; with ``pin`` (length
+    ``copies``, else empty) node 0 is worth ``pin[q]`` in copy ``q`` (the cut graph's restart node).
+    ``acc`` and ``gt`` are scratch rows (length >= ``width``). Written out in one loop, indexing ``ST``
+    by row and column: row views cost a reference count each, 3x the sweep's time on 10,000 nodes
+    (measured)."""
     mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p = t
-    R = cand.shape[0]
-    col = np.full(plan.shape[0], -1, np.int64)
-    for r in range(R):
-        col[cand[r]] = r
-    for i in range(ST.shape[0]):
-        row = ST[i]
+    pinned = pin.shape[0] > 0
+    for k in range(rows.shape[0]):
+        i = rows[k]
+        if pinned and i == 0:
+            for c in range(width):
+                ST[i, c] = pin[c % copies]
+            continue
         m = mode_man[i]
         if m < 0:
-            for r in range(R):
-                row[r] = 0.0
+            for c in range(width):
+                ST[i, c] = 0.0
             continue
         s = switch[i]
         if s >= 0 and plan[s] == 1:
             m = mode_auto[i]
-        _mode_vec(m, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, ST, 0, R, row, gt)
-        if s >= 0 and plan[s] == 0 and col[s] >= 0:
-            r = col[s]
-            row[r] = _mode_value_col(mode_auto[i], mode_cost, mode_g0, group_const, group_o0, out_to, out_p, ST, r)
-    for r in range(R):
-        out[r] = ST[start, r]
-
-
-@kernel
-def _mode_value_col(m, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, ST, r):
-    """:func:`_mode_value` over column ``r`` of ``ST``."""
-    best = np.inf
-    for g in range(mode_g0[m], mode_g0[m + 1]):
-        v = group_const[g]
-        for o in range(group_o0[g], group_o0[g + 1]):
-            v += out_p[o] * ST[out_to[o], r]
-        if v < best:
-            best = v
-    return mode_cost[m] + best
+        g0 = mode_g0[m]
+        g1 = mode_g0[m + 1]
+        if g1 - g0 == 1:  # one group: its value is the mode's, no minimum to take
+            v = group_const[g0]
+            for c in range(width):
+                acc[c] = v
+            for o in range(group_o0[g0], group_o0[g0 + 1]):
+                p = out_p[o]
+                to = out_to[o]
+                for c in range(width):
+                    acc[c] += p * ST[to, c]
+        else:
+            for c in range(width):
+                acc[c] = np.inf
+            for g in range(g0, g1):
+                v = group_const[g]
+                for c in range(width):
+                    gt[c] = v
+                for o in range(group_o0[g], group_o0[g + 1]):
+                    p = out_p[o]
+                    to = out_to[o]
+                    for c in range(width):
+                        gt[c] += p * ST[to, c]
+                for c in range(width):
+                    if gt[c] < acc[c]:
+                        acc[c] = gt[c]
+        mc = mode_cost[m]
+        for c in range(width):
+            ST[i, c] = mc + acc[c]
+        if s >= 0 and plan[s] == 0 and colof[s] >= 0:  # the candidate's own columns: its autonomous mode
+            m = mode_auto[i]
+            c0 = colof[s] * copies
+            for q in range(copies):
+                acc[q] = np.inf
+            for g in range(mode_g0[m], mode_g0[m + 1]):
+                v = group_const[g]
+                for q in range(copies):
+                    gt[q] = v
+                for o in range(group_o0[g], group_o0[g + 1]):
+                    p = out_p[o]
+                    to = out_to[o]
+                    for q in range(copies):
+                        gt[q] += p * ST[to, c0 + q]
+                for q in range(copies):
+                    if gt[q] < acc[q]:
+                        acc[q] = gt[q]
+            mc = mode_cost[m]
+            for q in range(copies):
+                ST[i, c0 + q] = mc + acc[q]
 
 
 @kernel
@@ -474,6 +510,17 @@ def chosen_group(m, mode_g0, group_const, group_o0, out_to, out_p, E):
     g0, g1 = mode_g0[m], mode_g0[m + 1]
     if g1 - g0 == 1:
         return g0
+    if g1 - g0 == 2:  # each value once (the rule below, written out)
+        v0 = group_value(g0, group_const, group_o0, out_to, out_p, E)
+        v1 = group_value(g0 + 1, group_const, group_o0, out_to, out_p, E)
+        best = np.inf
+        if v0 < best:
+            best = v0
+        if v1 < best:
+            best = v1
+        if ties(v0, best):
+            return g0
+        return g0 + 1 if ties(v1, best) else g0
     best = np.inf
     for g in range(g0, g1):
         v = group_value(g, group_const, group_o0, out_to, out_p, E)
@@ -487,10 +534,12 @@ def chosen_group(m, mode_g0, group_const, group_o0, out_to, out_p, E):
 
 
 @kernel
-def success(mode_auto, mode_man, switch, mode_g0, group_const, group_o0, out_to, out_p, plan, E, P):
-    """Fill ``P`` (length N), the probability of reaching a goal, for the plan vector ``plan``, each
-    node following its :func:`chosen_group` under the values ``E`` (acyclic graphs)."""
-    for i in range(P.shape[0]):
+def success_nodes(mode_auto, mode_man, switch, mode_g0, group_const, group_o0, out_to, out_p, plan, nodes, E, P):
+    """``P``, the probability of reaching a goal, for the plan vector ``plan``, recomputed at ``nodes``
+    (ascending; the other entries are taken as given), each node following its :func:`chosen_group`
+    under the values ``E`` (acyclic graphs)."""
+    for k in range(nodes.shape[0]):
+        i = nodes[k]
         s = switch[i]
         m = mode_auto[i] if (s >= 0 and plan[s] == 1) else mode_man[i]
         if m < 0:
@@ -501,6 +550,13 @@ def success(mode_auto, mode_man, switch, mode_g0, group_const, group_o0, out_to,
         for o in range(group_o0[g], group_o0[g + 1]):
             v += out_p[o] * P[out_to[o]]
         P[i] = v
+
+
+@kernel
+def success(mode_auto, mode_man, switch, mode_g0, group_const, group_o0, out_to, out_p, plan, E, P):
+    """Fill ``P`` (length N): :func:`success_nodes` over every node."""
+    success_nodes(mode_auto, mode_man, switch, mode_g0, group_const, group_o0, out_to, out_p, plan,
+                  np.arange(P.shape[0]), E, P)
 
 
 @kernel

@@ -8,7 +8,7 @@ Each runs compiled by Numba on big tasks and as plain Python on small ones, with
 
 - the acyclic sweeps (``evaluate``, ``evaluate_subset``, ``relaxed``, ``relaxed_subset``,
   ``success``, both at once ``evaluate_success``, the ladder's ``ladder_step_fast`` /
-  ``score_candidates_full`` / ``score_batch`` / ``affected_csr`` / ``between_csr``, ...), and the
+  ``score_candidates_full`` / ``batch_rows`` / ``affected_csr`` / ``between_csr``, ...), and the
   group rule ``chosen_group`` / ``ties`` (one tie tolerance, ``REL_TIE``);
 - the analysis kernels (the online ladder rows, directional derivatives, batch sampling);
 - the loop solver: ``loop_evaluate`` (E, P and the group followed, on graphs with loops) and
@@ -38,11 +38,12 @@ from vaplan.engine._batch import (  # noqa: F401
     sample_costs,
 )
 from vaplan.engine._compiled import CompiledTask, KernelArrays, compile_task  # noqa: F401
-from vaplan.engine._cut import restart_cut, restart_layout, restart_values  # noqa: F401
+from vaplan.engine._cut import CUT_MARGIN, restart_cut, restart_layout, restart_values  # noqa: F401
 from vaplan.engine._jit import array_work, kernel, kernel_mode, prange, prefer_compiled  # noqa: F401
 from vaplan.engine._kernels import (  # noqa: F401
     REL_TIE,
     affected_csr,
+    batch_rows,
     between_csr,
     chosen_group,
     evaluate,
@@ -56,9 +57,9 @@ from vaplan.engine._kernels import (  # noqa: F401
     reachable_any,
     relaxed,
     relaxed_subset,
-    score_batch,
     score_candidates_full,
     success,
+    success_nodes,
     ties,
     visit_probabilities,
 )
