@@ -6,7 +6,9 @@ two modes per node, :func:`vaplan.testing.write_layered_json`):
 - the acyclic JSON file <= 5 s;
 - the same graph with loops (10 % of the modes retry, 10 % restart at the start: ``failure_to``)
   <= 10 s and <= 4 GB peak memory, like the acyclic file;
-- the ``.vaplan.npz`` of the acyclic graph (``vaplan convert``) <= 2 s.
+- the ``.vaplan.npz`` of the acyclic graph (``vaplan convert``) <= 2 s;
+- ``vaplan check`` on the JSON file with loops (load, lint, the loop checks, the summary) within the
+  load's limits, <= 10 s and <= 4 GB (its baseline: the load alone).
 
 Each load runs in a fresh child process (``import vaplan`` done before the clock starts, the compiled
 reader's first use included, as ``vaplan check FILE`` feels it) and reports its CPU seconds and peak RSS
@@ -49,6 +51,12 @@ else:
     task = vaplan.load_task(path)
     dt, cpu = time.perf_counter() - t, time.process_time() - c
     value = expected_cost(task, []).expected_cost if mode == "check" else None
+    if mode == "cli-check":  # `vaplan check FILE` after the load (lint, loop checks, the summary)
+        import contextlib, io
+        from vaplan.cli import main
+        with contextlib.redirect_stdout(io.StringIO()):
+            main(["check", "--json", path])
+        dt, cpu = time.perf_counter() - t, time.process_time() - c
 rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 print(json.dumps({"seconds": dt, "cpu": cpu, "rss": rss, "value": value}))
 """
@@ -112,6 +120,12 @@ def bench_big_files() -> list[dict]:
                          f"{cpu:.2f} CPU s, peak RSS {rss / 2**30:.2f} GB (json.loads {base:.2f} s, {base_cpu:.2f} "
                          f"CPU s, {base_rss / 2**30:.2f} GB){extra}; {min(ts):.2f}-{max(ts):.2f} s over {REPEATS} "
                          f"fresh processes; load average {load:.1f}"))
+    check = _timed("cli-check", files["loops"], REPEATS)
+    med, rss, ts, cpu = check
+    rows.append(_row(f"vaplan check, {BIG:,} nodes with loops (JSON)", med, "<= 10 s, <= 4 GB (as the load)",
+                     "the load alone, same file", med / times["loops"][0],
+                     f"{cpu:.2f} CPU s, peak RSS {rss / 2**30:.2f} GB (lint, the loop checks and the summary from "
+                     f"the arrays); {min(ts):.2f}-{max(ts):.2f} s over {REPEATS} fresh processes"))
     for name in ("acyclic", "loops"):
         key = f"{name}-npz"
         med, rss, ts, cpu = times[key]

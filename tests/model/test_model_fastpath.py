@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 import vaplan
 from vaplan.engine import compile_task, expected_cost
 from vaplan.errors import TaskFormatError
-from vaplan.model import _fast, validate
+from vaplan.model import _fast, lint, validate
 from vaplan.model._fast import LazyNodes, fast_load_json
 from vaplan.model._read import parse_json
 from vaplan.testing import random_task_dict
@@ -265,6 +265,14 @@ def test_random_tasks_fast_equals_slow(tmp_path, seed, n, k, group_prob, indent,
     slow, slow_warn = _slow(text, str(path))
     fast, fast_warn = _fast_file(path)
     assert isinstance(fast.nodes, LazyNodes)
+    # what `vaplan check` asks comes from the arrays, without building the lazy nodes
+    assert lint(fast) == lint(slow)
+    assert fast.goals == slow.goals
+    assert fast.cached("n_outcomes") == sum(len(g.outcomes) for nd in slow.nodes.values() for m in nd.modes.values()
+                                            for g in m.groups)
+    assert list(fast.cached("repeated")) == [s for s in slow.switchable
+                                             if sum(slow.nodes[n].switchable for n in slow.nodes_of[s]) > 1]
+    assert repr(fast.nodes).endswith(", 0 built>")
     _same_task(fast, slow)
     assert fast_warn == slow_warn
     rng = np.random.default_rng(seed)

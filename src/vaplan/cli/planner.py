@@ -257,8 +257,11 @@ def _check(args) -> int:
     findings = lint(task)
     refuse_never_ending_loops(task, source=args.file)
     findings.extend(f"loops: {trap.describe()}" for trap in trapping_loops(task))
-    n_out = sum(len(g.outcomes) for n in task.nodes.values() for m in n.modes.values() for g in m.groups)
-    rep = [s for s in task.switchable if sum(task.nodes[n].switchable for n in task.nodes_of[s]) > 1]
+    # counted from the arrays when the fast readers built the task (walking its nodes would build them all)
+    n_out = task.cached("n_outcomes", lambda: sum(len(g.outcomes) for n in task.nodes.values()
+                                                  for m in n.modes.values() for g in m.groups))
+    rep = list(task.cached("repeated", lambda: tuple(
+        s for s in task.switchable if sum(task.nodes[n].switchable for n in task.nodes_of[s]) > 1)))
     summary = {
         "file": args.file,
         "task": task.name,

@@ -408,6 +408,16 @@ class LazyNodes(Mapping):
         a = self._a
         if key == "topo":
             return a.index.ids[::-1]
+        if key == "lint":
+            return _notes(a, a.reach)
+        if key == "goals":
+            return tuple(a.ids[d] for d in np.flatnonzero(a.kind == GOAL).tolist())
+        if key == "n_outcomes":
+            return len(a.out_to)
+        if key == "repeated":
+            both = (a.node_auto >= 0) & (a.node_man >= 0)
+            many = np.bincount(a.node_sub[both], minlength=len(a.sub_ids)) > 1
+            return tuple(a.sub_ids[j] for j in np.flatnonzero(many).tolist())
         if key == "reachable":
             return frozenset(a.ids[d] for d in np.flatnonzero(a.reach).tolist())
         if key == "nodes_of":

@@ -366,7 +366,8 @@ class Task:
 
     @property
     def goals(self) -> tuple[str, ...]:
-        return tuple(n.id for n in self.nodes.values() if n.is_goal)
+        """The goal nodes' ids, in declaration order."""
+        return self._cached("goals", lambda: tuple(n.id for n in self.nodes.values() if n.is_goal))
 
     def reachable(self) -> set[str]:
         """Ids of the nodes reachable from ``start`` through any mode."""

@@ -341,6 +341,10 @@ def lint(task: Task) -> list[str]:
     list of str
         One message per finding (empty when there is none).
     """
+    return list(task.cached("lint", lambda: _lint(task)))  # a task read by the fast readers: from its arrays
+
+
+def _lint(task: Task) -> list[str]:
     out = []
     reach = task.reachable()
     unreachable = [n for n in task.nodes if n not in reach]
