@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from functools import cached_property
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple, cast
 
 import numpy as np
 
@@ -130,9 +130,10 @@ class CompiledTask:
         """The same graph with other numbers (e.g. one posterior sample): a copy with the given arrays
         in place of its own, sharing the structure derived from the graph alone (:attr:`loops`,
         :attr:`predecessors`, :attr:`single_group`)."""
-        new = replace(self, **{k: np.ascontiguousarray(v, dtype=np.float64) for k, v in
-                               (("mode_cost", mode_cost), ("group_const", group_const), ("out_p", out_p))
-                               if v is not None})
+        given: dict[str, Any] = {k: np.ascontiguousarray(v, dtype=np.float64) for k, v in
+                                 (("mode_cost", mode_cost), ("group_const", group_const), ("out_p", out_p))
+                                 if v is not None}
+        new = replace(self, **given)
         for key in ("loops", "predecessors", "single_group"):
             if key in self.__dict__:
                 new.__dict__[key] = self.__dict__[key]
@@ -213,7 +214,7 @@ def _lay_out_nodes(task: Task, order, flat: _FlatModes) -> tuple[np.ndarray, np.
         if node.switchable:
             mode_auto[i] = flat.add(node.modes[AUTONOMOUS])
             mode_man[i] = flat.add(node.modes[MANUAL])
-            switch[i] = sw_pos[node.subtask]
+            switch[i] = sw_pos[cast(str, node.subtask)]  # a switchable node has a subtask
         else:
             mode_auto[i] = mode_man[i] = flat.add(next(iter(node.modes.values())))
     return mode_auto, mode_man, switch

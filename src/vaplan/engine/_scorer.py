@@ -250,7 +250,7 @@ class _AcyclicScorer(LadderScorer):
 
     def level(self, plan: np.ndarray) -> tuple[float, float]:
         ct = self.ct
-        if self.p_rows is not None and np.array_equal(plan, self.p_next):
+        if self.p_rows is not None and self.p_next is not None and np.array_equal(plan, self.p_next):
             K.success_nodes(ct.mode_auto, ct.mode_man, ct.switch, ct.mode_g0, ct.group_const, ct.group_o0,
                             ct.out_to, ct.out_p, plan, self.p_rows, self.E, self.P)
         else:
