@@ -416,6 +416,37 @@ def score_candidates_full(t, plan, cand, start, E, out):
         p[cand[c]] = 0
 
 
+@kernel(inline="always")
+def _mode_row(m, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, ST, i, c0, c1, acc, gt):
+    """``ST[i, c0:c1]``: mode ``m``'s value in each column ``c0:c1``, from those columns of its
+    successors' rows (:func:`_mode_value` per column, the same operations in the same order; one
+    group takes no minimum). ``acc`` and ``gt`` are scratch (length >= ``c1 - c0``)."""
+    g0 = mode_g0[m]
+    g1 = mode_g0[m + 1]
+    w = c1 - c0
+    one = g1 - g0 == 1
+    dst = acc if one else gt
+    if not one:
+        for c in range(w):
+            acc[c] = np.inf
+    for g in range(g0, g1):
+        v = group_const[g]
+        for c in range(w):
+            dst[c] = v
+        for o in range(group_o0[g], group_o0[g + 1]):
+            p = out_p[o]
+            to = out_to[o]
+            for c in range(w):
+                dst[c] += p * ST[to, c0 + c]
+        if not one:
+            for c in range(w):
+                if gt[c] < acc[c]:
+                    acc[c] = gt[c]
+    mc = mode_cost[m]
+    for c in range(w):
+        ST[i, c0 + c] = mc + acc[c]
+
+
 @kernel
 def batch_rows(t, plan, colof, width, copies, pin, rows, ST, acc, gt):
     """The columns ``0:width`` of ``ST`` (N x C) recomputed at ``rows`` (ascending; the other rows are
@@ -423,8 +454,8 @@ def batch_rows(t, plan, colof, width, copies, pin, rows, ST, acc, gt):
     same order per column (so the same bits). Column ``j * copies + q`` holds the values of ``plan``
     with the candidate ``s`` of ``colof[s] == j`` switched to autonomous; with ``pin`` (length
     ``copies``, else empty) node 0 is worth ``pin[q]`` in copy ``q`` (the cut graph's restart node).
-    ``acc`` and ``gt`` are scratch rows (length >= ``width``). Written out in one loop, indexing ``ST``
-    by row and column: row views cost a reference count each, 3x the sweep's time on 10,000 nodes
+    ``acc`` and ``gt`` are scratch rows (length >= ``width``). ``ST`` is indexed by row and column,
+    not through row views: a view costs a reference count, 3x the sweep's time on 10,000 nodes
     (measured)."""
     mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p = t
     pinned = pin.shape[0] > 0
@@ -442,55 +473,11 @@ def batch_rows(t, plan, colof, width, copies, pin, rows, ST, acc, gt):
         s = switch[i]
         if s >= 0 and plan[s] == 1:
             m = mode_auto[i]
-        g0 = mode_g0[m]
-        g1 = mode_g0[m + 1]
-        if g1 - g0 == 1:  # one group: its value is the mode's, no minimum to take
-            v = group_const[g0]
-            for c in range(width):
-                acc[c] = v
-            for o in range(group_o0[g0], group_o0[g0 + 1]):
-                p = out_p[o]
-                to = out_to[o]
-                for c in range(width):
-                    acc[c] += p * ST[to, c]
-        else:
-            for c in range(width):
-                acc[c] = np.inf
-            for g in range(g0, g1):
-                v = group_const[g]
-                for c in range(width):
-                    gt[c] = v
-                for o in range(group_o0[g], group_o0[g + 1]):
-                    p = out_p[o]
-                    to = out_to[o]
-                    for c in range(width):
-                        gt[c] += p * ST[to, c]
-                for c in range(width):
-                    if gt[c] < acc[c]:
-                        acc[c] = gt[c]
-        mc = mode_cost[m]
-        for c in range(width):
-            ST[i, c] = mc + acc[c]
+        _mode_row(m, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, ST, i, 0, width, acc, gt)
         if s >= 0 and plan[s] == 0 and colof[s] >= 0:  # the candidate's own columns: its autonomous mode
-            m = mode_auto[i]
             c0 = colof[s] * copies
-            for q in range(copies):
-                acc[q] = np.inf
-            for g in range(mode_g0[m], mode_g0[m + 1]):
-                v = group_const[g]
-                for q in range(copies):
-                    gt[q] = v
-                for o in range(group_o0[g], group_o0[g + 1]):
-                    p = out_p[o]
-                    to = out_to[o]
-                    for q in range(copies):
-                        gt[q] += p * ST[to, c0 + q]
-                for q in range(copies):
-                    if gt[q] < acc[q]:
-                        acc[q] = gt[q]
-            mc = mode_cost[m]
-            for q in range(copies):
-                ST[i, c0 + q] = mc + acc[q]
+            _mode_row(mode_auto[i], mode_cost, mode_g0, group_const, group_o0, out_to, out_p, ST, i, c0, c0 + copies,
+                      acc, gt)
 
 
 @kernel
