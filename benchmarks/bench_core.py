@@ -6,8 +6,10 @@ Targets on the 2-core machine:
   fastest solver setting that agrees to 1e-9 (stormpy, same run); E and P together <= 1.3x E alone;
 - loading that graph from JSON <= 5 s, peak memory <= 4 GB (measured in a child process; bench_load has
   the rows with baselines, loops and the binary form);
-- the greedy ladder on 10,000 nodes with K = 100 subtasks repeated at several (4) nodes <= 1 s, with
-  the ratio to the naive Alg. 3.1 (every candidate re-evaluated on the whole graph);
+- the greedy ladder on 10,000 nodes with K = 100 <= 0.5 s warm, for subtasks repeated at 4 nearby
+  nodes, for every node labelled by a random subtask and for that with 2 outcome groups per mode,
+  with the ratio to the naive Alg. 3.1 (every candidate re-evaluated on the whole graph, same run)
+  and the CPU seconds (what the machine's load changes least);
 - exact optimum: K = 40 unique subtasks on 1,000 nodes <= 0.1 s; K = 24 repeated subtasks on 200 nodes
   <= 10 s (ratio to exhaustive search);
 - loops: E(start) on 1,000,000 nodes with retry loops at ~10 % of the nodes and restarts to the start
@@ -38,12 +40,18 @@ BIG = int(os.environ.get("VAPLAN_BENCH_NODES", "1000000"))
 
 
 def _median(fn, repeats: int = 5) -> float:
-    ts = []
+    return _median_cpu(fn, repeats)[0]
+
+
+def _median_cpu(fn, repeats: int = 5) -> tuple[float, float]:
+    """Median wall and median CPU seconds (this process, all threads) of ``repeats`` calls."""
+    ts, cs = [], []
     for _ in range(repeats):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         fn()
         ts.append(time.perf_counter() - t)
-    return statistics.median(ts)
+        cs.append(time.process_time() - c)
+    return statistics.median(ts), statistics.median(cs)
 
 
 def _row(name, median, target, baseline=None, ratio=None, note=""):
@@ -222,12 +230,13 @@ def bench_ladder() -> list[dict]:
             task = vaplan.load_task(path)
         vaplan.levels(task)
         vaplan.levels(task, method="naive")
-        inc = _median(lambda t=task: vaplan.levels(t), 5)
-        naive = _median(lambda t=task: vaplan.levels(t, method="naive"), 3)
+        inc, inc_cpu = _median_cpu(lambda t=task: vaplan.levels(t), 5)
+        naive, naive_cpu = _median_cpu(lambda t=task: vaplan.levels(t, method="naive"), 3)
         a, b = vaplan.levels(task), vaplan.levels(task, method="naive")
         same = [lv.switched for lv in a.levels] == [lv.switched for lv in b.levels]
         rows.append(_row(f"VAP+ ladder, 10k nodes, K=100 ({label})", inc, "<= 0.5 s", "naive Alg. 3.1",
-                         naive / inc, f"naive {naive:.3g} s; same ladder: {same}"))
+                         naive / inc, f"{inc_cpu:.3g} CPU s; naive {naive:.3g} s ({naive_cpu:.3g} CPU s); same "
+                                      f"ladder: {same}; load average {os.getloadavg()[0]:.1f}"))
     return rows
 
 
@@ -346,7 +355,11 @@ def bench_loops() -> list[dict]:
     n_loops = int((ct.fail_out >= 0).sum())
     rows = _e_rows(f"{ct.n_nodes:,} nodes with loops ({n_loops:,} retry/restart failures)", ct, acyclic=False,
                    repeats=5)
-    # the ladder with restarts against the acyclic ladder on the same graph
+    return rows + bench_ladder_restarts()
+
+
+def bench_ladder_restarts() -> list[dict]:
+    """The ladder with restarts against the acyclic ladder on the same graph (alternating, median of 5)."""
     import vaplan
     from vaplan.testing import random_layered_dict
 
@@ -361,11 +374,16 @@ def bench_loops() -> list[dict]:
     loops = vaplan.parse_task(doc, warn=False)
     vaplan.levels(flat)
     vaplan.levels(loops)
-    t_flat = _median(lambda: vaplan.levels(flat), 3)
-    t_loops = _median(lambda: vaplan.levels(loops), 3)
-    rows.append(_row("VAP+ ladder, 10k nodes, K=100, restarts at 20 % of modes", t_loops, "<= 2x the acyclic ladder",
-                     "same graph without restarts", t_loops / t_flat, f"acyclic {t_flat:.3g} s"))
-    return rows
+    got: dict[str, list[tuple[float, float]]] = {"flat": [], "loops": []}
+    for _ in range(5):  # alternating: the machine's load falls on both alike
+        got["flat"].append(_median_cpu(lambda: vaplan.levels(flat), 1))
+        got["loops"].append(_median_cpu(lambda: vaplan.levels(loops), 1))
+    (t_flat, c_flat), (t_loops, c_loops) = ((statistics.median(w for w, _ in got[k]), statistics.median(c for _, c in got[k]))
+                                            for k in ("flat", "loops"))
+    return [_row("VAP+ ladder, 10k nodes, K=100, restarts at 20 % of modes", t_loops, "<= 2x the acyclic ladder",
+                 "same graph without restarts", t_loops / t_flat,
+                 f"acyclic {t_flat:.3g} s; CPU {c_loops:.3g} s vs {c_flat:.3g} s ({c_loops / c_flat:.2f}x); "
+                 f"load average {os.getloadavg()[0]:.1f}")]
 
 
 def run() -> list[dict]:

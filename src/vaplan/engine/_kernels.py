@@ -20,7 +20,7 @@ from vaplan.model._task import PROB_TOL
 REL_TIE = 1e-9
 
 
-@kernel
+@kernel(inline="always")
 def ties(a, b):
     """Whether two costs tie: ``|a - b| <= 1e-9 * max(|a|, |b|)``; ``inf`` ties only itself.
 
@@ -480,7 +480,7 @@ def batch_rows(t, plan, colof, width, copies, pin, rows, ST, acc, gt):
                       acc, gt)
 
 
-@kernel
+@kernel(inline="always")
 def group_value(g, group_const, group_o0, out_to, out_p, E):
     """The value of group ``g`` without the mode cost: ``const_g + sum_o p_o E(o.to)``."""
     v = group_const[g]
@@ -491,7 +491,7 @@ def group_value(g, group_const, group_o0, out_to, out_p, E):
     return v
 
 
-@kernel
+@kernel(inline="always")
 def chosen_group(m, mode_g0, group_const, group_o0, out_to, out_p, E):
     """The group mode ``m`` follows: the first whose value ties the minimum (relative ``1e-9``)."""
     g0, g1 = mode_g0[m], mode_g0[m + 1]
