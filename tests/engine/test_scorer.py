@@ -20,17 +20,22 @@ def _full(ct, plan) -> float:
     return float(E[ct.start])
 
 
+def _dense(ct):
+    """The scorer with every candidate kept as columns, whatever their regions cover."""
+    old, _scorer.DENSE_FRACTION = _scorer.DENSE_FRACTION, 0.0
+    try:
+        return _scorer.ladder_scorer(ct)
+    finally:
+        _scorer.DENSE_FRACTION = old
+
+
 @SETTINGS
 @given(task=tasks(max_nodes=12, max_subtasks=5, group_prob=0.4), order=st.randoms(use_true_random=False))
 def test_dense_scores_and_levels_are_full_evaluations(task, order):
     ct = compile_task(task)
     if ct.cyclic or not ct.switchable:
         return
-    old, _scorer.DENSE_FRACTION = _scorer.DENSE_FRACTION, 0.0
-    try:
-        sc = _scorer.ladder_scorer(ct)
-    finally:
-        _scorer.DENSE_FRACTION = old
+    sc = _dense(ct)
     assert sc.dense
     k = len(ct.switchable)
     plan = np.zeros(k, np.int8)
@@ -60,11 +65,7 @@ def test_dense_scores_out_of_order_are_rebuilt(task):
     ct = compile_task(task)
     if ct.cyclic or len(ct.switchable) < 2:
         return
-    old, _scorer.DENSE_FRACTION = _scorer.DENSE_FRACTION, 0.0
-    try:
-        sc = _scorer.ladder_scorer(ct)
-    finally:
-        _scorer.DENSE_FRACTION = old
+    sc = _dense(ct)
     k = len(ct.switchable)
     plan = np.zeros(k, np.int8)
     sc.scores(plan, np.arange(k, dtype=np.int64))
