@@ -123,11 +123,11 @@ def _levels(args) -> int:
 
     units = f" ({task.units})" if task.units else ""
     unit = f" {task.units}" if task.units else ""
-    con = _console(args)
+    console = _console(args)
     cell = max(len(_fmt(lv.expected_cost)) for lv in res.levels)
     longest = max(len(f"{s} {task.subtasks[s]}".strip()) for s in task.subtasks)
     # on a terminal a long description is cut to fit (marked "…"); in a pipe or with --wide never
-    name_w = None if con.soft_wrap else max(12, min(40, longest))
+    name_w = None if console.soft_wrap else max(12, min(40, longest))
     rows = []
     from vaplan.model import choices
 
@@ -158,24 +158,24 @@ def _levels(args) -> int:
         t.add_row("P(goal)", *[f"{lv.success_probability:.3g}" for lv in res.levels[lo:hi]])
         return t
 
-    print_table(con, make_table, len(res.levels))
+    print_table(console, make_table, len(res.levels))
     if best is not None:
         glob = f"global optimum E = {_fmt(best.expected_cost)} ({best.method}), greedy gap {_fmt(res.greedy_gap)}"
     else:
         glob = "global optimum not computed here (many repeated subtasks): run `vaplan optimum`"
-    con.print(
+    console.print(
         f"optimal level: [bold]{res.optimal_level}[/] (E = {_fmt(res.optimal.expected_cost)}{unit}); "
         f"curve {'convex' if res.convex else '[yellow]not convex[/]'}; {glob}"
     )
     if letters:
-        con.print(escape("; ".join(f"{c}: {m} ({task.modes[m]:g})" for m, c in letters.items())
+        console.print(escape("; ".join(f"{c}: {m} ({task.modes[m]:g})" for m, c in letters.items())
                          + " at that level; a/m: fixed subtasks."))
     else:
-        con.print("A/M: autonomous/manual at that level; a/m: fixed (not switchable) subtasks.")
+        console.print("A/M: autonomous/manual at that level; a/m: fixed (not switchable) subtasks.")
     if given is not None:
-        con.print(f"the given plan: E = {_fmt(given['expected_cost'])}{unit}, P(goal) {given['success_probability']:.6g}")
+        console.print(f"the given plan: E = {_fmt(given['expected_cost'])}{unit}, P(goal) {given['success_probability']:.6g}")
     if name_w is not None and longest > name_w:
-        con.print(f"subtask descriptions cut to {name_w} characters (…): --wide prints them in full")
+        console.print(f"subtask descriptions cut to {name_w} characters (…): --wide prints them in full")
     return 0
 
 
@@ -238,24 +238,24 @@ def _cost(args) -> int:
         _print_json(doc)
         return 0
     rows = [(nid, task.nodes[nid].subtask or "", modes[nid], _fmt(val)) for nid, val in res.nodes.items()]
-    con = _console(args)
+    console = _console(args)
     from vaplan.cli._output import print_rows
 
     title = (f"modes {', '.join(f'{k}={v}' for k, v in res.modes.items())}" if task.multimode
              else f"autonomous = [{', '.join(res.autonomous)}]")
-    print_rows(con, f"{task.name}: E(node) for {title}",
+    print_rows(console, f"{task.name}: E(node) for {title}",
                ("node", "subtask", "mode", f"E{f' ({task.units})' if task.units else ''}"), rows, left=(0, 1, 2))
     unit = f" {task.units}" if task.units and res.finishes else ""
     if constants:
         where = {"given": "the file's failure_cost", "abort": "no failure cost: an abort",
                  "forward": "E({to}), ahead: the feedforward cost", "back": "E({to}), back: the cost to go from there"}
-        print_rows(con, "failure costs C_F of the thesis reading (each failure ends the task)",
+        print_rows(console, "failure costs C_F of the thesis reading (each failure ends the task)",
                    ("group", "P(fail)", "C_F", "from"),
                    [(c.path, f"{c.failure_probability:.4g}", _fmt(c.cost), where[c.rule].format(to=c.to))
                     for c in constants], left=(0, 3))
-    con.print(f"expected cost E(start) = [bold]{_fmt(res.expected_cost)}[/]{unit}; "
-              f"success probability {res.success_probability:.6g}"
-              + ("; thesis reading" if args.semantics == "thesis" else ""))
+    console.print(f"expected cost E(start) = [bold]{_fmt(res.expected_cost)}[/]{unit}; "
+                  f"success probability {res.success_probability:.6g}"
+                  + ("; thesis reading" if args.semantics == "thesis" else ""))
     return 0
 
 
@@ -283,20 +283,20 @@ def _optimum(args) -> int:
             doc["plan"] = given
         _print_json(doc)
         return 0
-    con = _console(args)
+    console = _console(args)
     from vaplan.cli._output import escape
 
     reading = " (thesis reading)" if args.semantics == "thesis" else ""
-    con.print(f"[bold]{escape(task.name)}[/]: global optimum by {best.method}{reading}")
-    con.print(escape(f"  autonomous: {', '.join(best.autonomous) or '(none)'}"))
+    console.print(f"[bold]{escape(task.name)}[/]: global optimum by {best.method}{reading}")
+    console.print(escape(f"  autonomous: {', '.join(best.autonomous) or '(none)'}"))
     if task.multimode:
-        con.print(escape(f"  modes: {', '.join(f'{k}={v}' for k, v in best.modes.items()) or '(no choice)'}"))
-    con.print(f"  expected cost: [bold]{_fmt(best.expected_cost)}[/]{_unit(task)}")
-    con.print(f"  success probability: {best.success_probability:.6g}")
-    con.print(f"  VAP+ optimal level {res.optimal_level}: {_fmt(res.optimal.expected_cost)}{_unit(task)} "
-              f"(greedy gap {_fmt(res.greedy_gap)})")
+        console.print(escape(f"  modes: {', '.join(f'{k}={v}' for k, v in best.modes.items()) or '(no choice)'}"))
+    console.print(f"  expected cost: [bold]{_fmt(best.expected_cost)}[/]{_unit(task)}")
+    console.print(f"  success probability: {best.success_probability:.6g}")
+    console.print(f"  VAP+ optimal level {res.optimal_level}: {_fmt(res.optimal.expected_cost)}{_unit(task)} "
+                  f"(greedy gap {_fmt(res.greedy_gap)})")
     if given is not None:
-        con.print(f"  the given plan: {_fmt(given['expected_cost'])}{_unit(task)}")
+        console.print(f"  the given plan: {_fmt(given['expected_cost'])}{_unit(task)}")
     return 0
 
 
@@ -316,7 +316,7 @@ def _contexts(args) -> int:
         return 0
     from vaplan.cli._output import print_rows
 
-    con = _console(args)
+    console = _console(args)
     unit = _unit(task)
 
     def plan(modes) -> str:
@@ -324,14 +324,14 @@ def _contexts(args) -> int:
 
     rows = [(c.name, f"{c.p:.4g}", plan(c.modes), _fmt(c.expected_cost)) for c in res.contexts]
     rows.append(("blind (one plan for all)", "1", plan(res.blind.modes), _fmt(res.blind.expected_cost)))
-    print_rows(con, f"{task.name}: the optimal plan per context", ("context", "p", "plan", "E"), rows, left=(0, 2))
-    con.print(f"context-aware (each context its own plan): E = {_fmt(res.aware_expected_cost)}{unit}", markup=False)
-    con.print(f"value of scene analysis (blind - aware): {_fmt(res.value_of_scene_analysis)}{unit} per trial",
-              markup=False)
-    if res.accuracy is not None:
-        con.print(f"with a classifier right with probability {res.accuracy:g}: E = "
-                  f"{_fmt(res.expected_cost_at_accuracy)}{unit}, value {_fmt(res.value_at_accuracy)}{unit} per trial",
+    print_rows(console, f"{task.name}: the optimal plan per context", ("context", "p", "plan", "E"), rows, left=(0, 2))
+    console.print(f"context-aware (each context its own plan): E = {_fmt(res.aware_expected_cost)}{unit}", markup=False)
+    console.print(f"value of scene analysis (blind - aware): {_fmt(res.value_of_scene_analysis)}{unit} per trial",
                   markup=False)
+    if res.accuracy is not None:
+        console.print(f"with a classifier right with probability {res.accuracy:g}: E = "
+                      f"{_fmt(res.expected_cost_at_accuracy)}{unit}, value {_fmt(res.value_at_accuracy)}{unit} per trial",
+                      markup=False)
     return 0
 
 
@@ -349,15 +349,15 @@ def _vap(args) -> int:
     reading = "P(goal) thesis" if res.semantics == "thesis" else "P(goal) finish"
     rows = [(str(lv.level), ", ".join(lv.autonomous) or "-", f"{lv.one_pass_probability:.4f}",
              f"{lv.success_probability:.4f}", _fmt(lv.total_cost), _fmt(lv.expected_cost)) for lv in res.levels]
-    con = _console(args)
-    print_rows(con, f"{task.name}: VAP levels (ranking: {', '.join(res.ranking)})",
+    console = _console(args)
+    print_rows(console, f"{task.name}: VAP levels (ranking: {', '.join(res.ranking)})",
                ("A_L", "autonomous", "P(goal) (2.6)", reading, "total cost (2.7)", "E(start)"), rows, left=(1,))
-    con.print("P(goal) (2.6): one pass through the subtasks succeeds (the product of the modules' p); "
-              f"{reading}: P(reach the goal) in the {res.semantics} reading.", markup=False)
+    console.print("P(goal) (2.6): one pass through the subtasks succeeds (the product of the modules' p); "
+                  f"{reading}: P(reach the goal) in the {res.semantics} reading.", markup=False)
     if res.mislabel:
         pairs = ", ".join(f"{a} > {b}: {'n/a' if p is None else f'{p:.3g}'}"
                           for a, b, p in zip(res.ranking, res.ranking[1:], res.mislabel, strict=False))
-        con.print(escape(f"P(adjacent pair ranked wrong) (2.4): {pairs}"))
+        console.print(escape(f"P(adjacent pair ranked wrong) (2.4): {pairs}"))
     return 0
 
 
@@ -398,20 +398,20 @@ def _check(args) -> int:
     if args.json:
         _print_json(summary)
         return 0
-    con = _console(args)
+    console = _console(args)
     from vaplan.cli._output import escape
 
-    con.print(f"[green]ok[/] {escape(f'{args.file}: {task.name}')}")
-    con.print(f"  {plural(len(task.nodes), 'node')} ({plural(len(task.goals), 'goal')}), {plural(n_out, 'outcome')}, "
-              f"start {task.start}", markup=False)
-    con.print(f"  {plural(len(task.subtasks), 'subtask')}; K = {len(task.switchable)} switchable: "
-              f"{', '.join(task.switchable) or '-'}", markup=False)
+    console.print(f"[green]ok[/] {escape(f'{args.file}: {task.name}')}")
+    console.print(f"  {plural(len(task.nodes), 'node')} ({plural(len(task.goals), 'goal')}), {plural(n_out, 'outcome')}, "
+                  f"start {task.start}", markup=False)
+    console.print(f"  {plural(len(task.subtasks), 'subtask')}; K = {len(task.switchable)} switchable: "
+                  f"{', '.join(task.switchable) or '-'}", markup=False)
     if task.fixed_subtasks:
-        con.print("  fixed: " + ", ".join(f"{s} ({k})" for s, k in task.fixed_subtasks.items()), markup=False)
+        console.print("  fixed: " + ", ".join(f"{s} ({k})" for s, k in task.fixed_subtasks.items()), markup=False)
     if rep:
-        con.print(f"  repeated at several switchable nodes: {', '.join(rep)} (optimum: branch_and_bound)", markup=False)
+        console.print(f"  repeated at several switchable nodes: {', '.join(rep)} (optimum: branch_and_bound)", markup=False)
     for w in findings:
-        con.print(f"  [yellow]warning[/]: {escape(str(w))}")
+        console.print(f"  [yellow]warning[/]: {escape(str(w))}")
     return 0
 
 
