@@ -29,11 +29,12 @@ from vaplan.errors import InputError
 from vaplan.study.protocol import Protocol, load_protocol
 from vaplan.study.schedule import Slot, schedules
 
-__all__ = ["Study", "open_study", "LEDGER", "STORE", "FIT_FILE", "NextTrial"]
+__all__ = ["Study", "open_study", "LEDGER", "STORE", "FIT_FILE", "LOCK_FILE", "NextTrial", "ServeLock"]
 
 LEDGER = "study.db"
 STORE = "trials.db"
 FIT_FILE = "fit.json"
+LOCK_FILE = "serve.lock"
 
 _SCHEMA = """
 create table if not exists attempts (
@@ -368,6 +369,46 @@ class Study:
             return task, ("level", slot.level), auto
         auto = self.protocol.plans[slot.plan]
         return self.protocol.task, ("plan", auto), auto
+
+
+class ServeLock:
+    """The lock that lets one server run a study directory at a time: an exclusive ``flock`` on
+    ``DIR/serve.lock`` (which holds the holder's process id), held until :meth:`release` or the
+    process ends -- the kernel drops the lock of a killed server, so a stale lock file is taken
+    over by the next server.
+
+    Parameters
+    ----------
+    directory : path
+        The study directory.
+
+    Raises
+    ------
+    vaplan.errors.InputError
+        When another process holds the lock (the message names its process id).
+    """
+
+    def __init__(self, directory: str | os.PathLike) -> None:
+        import fcntl
+
+        self.path = os.path.join(os.fspath(directory), LOCK_FILE)
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = os.read(fd, 32).decode("ascii", "replace").strip() or "unknown"
+            os.close(fd)
+            raise InputError(f"another vaplan serve runs this study (pid {holder}); stop it first",
+                             source=os.fspath(directory), place="--study") from None
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode("ascii"))
+        self.fd: int | None = fd
+
+    def release(self) -> None:
+        """Drop the lock (the file stays; it is free)."""
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
 
 
 def open_study(directory: str | os.PathLike) -> Study:

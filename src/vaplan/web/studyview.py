@@ -11,7 +11,9 @@ clock. The questionnaires a block owes (NASA-TLX, the protocol's Likert items) a
 operator's next trial.
 
 A server that dies mid-trial loses nothing: on start every attempt left ``running`` is marked
-``interrupted`` (one server runs a study at a time), and the operator's next trial is that slot again.
+``interrupted``, and the operator's next trial is that slot again. One server runs a study at a time
+(:class:`vaplan.study.session.ServeLock`, taken before anything is marked; a killed server's lock
+is taken over).
 
 JSON API under ``/study/api``: ``GET state``, ``POST signin {operator, consent}``, ``POST start``,
 ``POST manual {result: "success"|"failure", to?}``, ``POST answer {form, values}``, ``POST stop``.
@@ -75,8 +77,14 @@ class StudyDesk:
 
     def __init__(self, directory: str, modules=None) -> None:
         from vaplan.study import open_study
+        from vaplan.study.session import ServeLock
 
         self.study = open_study(directory)
+        try:  # before anything is marked: a second server must not touch the first one's trial
+            self.serve_lock = ServeLock(directory)
+        except InputError:
+            self.study.close()
+            raise
         self.lock = threading.RLock()
         self.interrupted_on_start = self.study.interrupt_running()
         self.modules_factory = modules or (lambda desk: PersonModules(desk.study.protocol.task, desk,
@@ -252,6 +260,7 @@ class StudyDesk:
         if self.thread is not None:
             self.thread.join(timeout=10)
         self.study.close()
+        self.serve_lock.release()
 
 
 def study_setup(directory: str | os.PathLike, *, cell_router: bool = True) -> dict[str, Any]:
