@@ -105,3 +105,49 @@ def test_clutter_is_drawn_per_layout_is_environment_and_clean_removes_it():
         assert not any(c._names[g].startswith("clutter_") for g in c.handle_geoms)
     finally:
         c.close()
+
+
+def test_wheel_slip_parts_the_odometry_from_the_true_pose_and_clean_removes_it():
+    pytest.importorskip("mujoco")
+    sc = generate_door_scene("knob", seed=11)
+    assert any(abs(s) > 1e-3 for s in sc.wheel_slip) and sc.odometry_noise > 0
+    assert sc.clean().wheel_slip == (0.0, 0.0, 0.0) and sc.clean().odometry_noise == 0
+    gaps = {}
+    for name, scene in (("real", sc), ("clean", sc.clean())):
+        c = DoorCell(scene, seed=11)
+        try:
+            c.drive(0.15, 0.10, 0.1)
+            c.advance(60)  # 3 s: 45 cm forward, 30 cm sideways, 17 deg
+            c.hold()
+            c.advance(4)
+            odo, true = c.base_pose, c.base_pose_true
+            gaps[name] = (float(np.hypot(*(odo[:2] - true[:2]))), abs(float(odo[2] - true[2])))
+            assert true[0] - scene.start[0] > 0.3  # it did drive
+            # the robot's nozzle estimate is in the odometry's world, the truth in the simulator's
+            assert np.linalg.norm(c.to_base(c.nozzle) - c.to_base(c.nozzle_true, true=True)) < 0.06
+        finally:
+            c.close()
+    assert gaps["clean"][0] < 2e-3 and gaps["clean"][1] < 1e-3
+    assert gaps["real"][0] > 5e-3  # centimetres of drift from 3 s of driving on a slippery floor
+
+
+def test_the_trackers_range_aware_threshold_leaves_the_far_noise_out():
+    """At the start pose (1.7 m) the stereo noise (2 cm) lifts hundreds of patches 1.5 cm proud
+    of the door; P3's threshold of 2.5 range-noise deviations leaves a handful."""
+    pytest.importorskip("mujoco")
+    from vaplan.sim.disinfection import door_perception as vis
+    from vaplan.sim.disinfection.door_autonomous import TRACK_SIGMAS, range_noise
+
+    sc = replace(generate_door_scene("knob", seed=2), start=(DOOR_X - 1.8, 0.0, 0.0))
+    c = DoorCell(sc, seed=2)
+    try:
+        f = c.frame()
+        plane = vis.door_plane(f.depth, f.focal)
+        assert plane is not None and 1.6 < plane.distance < 1.8
+        loose = vis.handle_candidates(f.depth, f.focal, plane)
+        tight = vis.handle_candidates(f.depth, f.focal, plane,
+                                      proud=(TRACK_SIGMAS * range_noise(c, plane.distance), 0.15))
+        assert len(loose) > 50
+        assert len(tight) < len(loose) / 5
+    finally:
+        c.close()

@@ -30,13 +30,28 @@ PROCESS_S = 0.5
 BOUNDS_FRAMES = 4
 
 
-def look(st: TrialState):
-    """The robot's analysis of a fresh frame: (frame, plane, handle detection)."""
+def look(st: TrialState, *, every: bool = False, sigmas: float = 0.0):
+    """The robot's analysis of a fresh frame: (frame, plane, handle detection), the detection the
+    largest region (``every``: the list of every region, largest first). ``sigmas`` > 0: a
+    region must stand that many of the depth camera's range noise (its datasheet's law at the
+    door plane's distance, :func:`range_noise`) proud of the door, and at least 1.5 cm."""
     c = st.cell
     f = c.frame()
     plane = vis.door_plane(f.depth, f.focal)
-    det = vis.find_handle(f.depth, f.focal, plane) if plane is not None else None
-    return f, plane, det
+    proud = (max(0.015, sigmas * range_noise(c, plane.distance)) if plane is not None else 0.015, 0.15)
+    found = vis.handle_candidates(f.depth, f.focal, plane, proud=proud, limit=None if every else 1) \
+        if plane is not None else []
+    if every:
+        return f, plane, found
+    return f, plane, (found[0] if found else None)
+
+def range_noise(cell, z: float) -> float:
+    """The depth camera's range noise (m, one standard deviation) at distance ``z``, as its
+    datasheet gives it: ``z^2 * subpixel / (focal * baseline)``."""
+    from vaplan.sim.disinfection.door_world import STEREO_BASELINE, STEREO_SUBPIXEL
+
+    return z * z * STEREO_SUBPIXEL / (cell.focal * STEREO_BASELINE)
+
 
 def base_errors(st: TrialState, f, plane):
     """Thesis base-controller errors (m): lateral offset of the target (right positive), the
@@ -126,35 +141,95 @@ def auto_align(st: TrialState, rng):
             return JUDGE.collision(st), extra
     return "alignment timeout", extra
 
+#: The tracker's handle prior (P3): door hardware is mounted 0.86-1.22 m above the floor (the
+#: ADA Standards' 34-48 in, section 404.2.7), widened by the robot's calibration error; a grip
+#: region is 3-40 cm across on its long side.
+HANDLE_HEIGHT, HANDLE_SIZE = (0.80, 1.28), (0.03, 0.40)
+#: P3's detection threshold: a region stands this many range-noise deviations proud of the door.
+TRACK_SIGMAS = 2.5
+#: P3's association gate (m): a region this near the track continues it.
+TRACK_GATE = 0.10
+#: Frames a track needs before the robot drives on it, and frames without it that lose it.
+TRACK_CONFIRM, TRACK_LOST = 2, 4
+#: Beyond this camera distance to the door (m) an unconfirmed tracker creeps towards the door
+#: (the stereo noise falls with the square of the distance).
+TRACK_APPROACH = 1.2
+
+
+def _track_candidates(st: TrialState, found) -> list[tuple[np.ndarray, int]]:
+    """P3's candidate regions as ``(world centre, pixels)``, those fitting the handle prior."""
+    out = []
+    for det in found:
+        cen, half = vis.handle_bounds(det)
+        long_side = 2 * float(max(half[0], half[1]))
+        w = cam_to_world(st.cell, cen)
+        if HANDLE_SIZE[0] <= long_side <= HANDLE_SIZE[1] and HANDLE_HEIGHT[0] <= w[2] <= HANDLE_HEIGHT[1]:
+            out.append((w, det.area))
+    return out
+
+
 def auto_track(st: TrialState, rng):
-    """P3: centre the handle on the arm's line at the working distance."""
+    """P3: correct the tracking and centre the handle on the arm's line at the working distance.
+
+    A tracker over the frames: the regions fitting a handle's size and mounting height
+    (:data:`HANDLE_SIZE`, :data:`HANDLE_HEIGHT`) are candidates; the track starts on the one
+    nearest P1's estimate (within 25 cm) or else the largest, a region standing
+    :data:`TRACK_SIGMAS` range-noise deviations proud of the door, continues on the candidate nearest
+    it (within :data:`TRACK_GATE`), and is confirmed after :data:`TRACK_CONFIRM` frames; an
+    unconfirmed track is dropped after a miss. Unconfirmed far from the door, the robot creeps
+    towards it, squaring up to the door plane; confirmed, it drives the track onto the arm's
+    line. The track is lost (the fault) after :data:`TRACK_LOST` frames without it: the blur of
+    the base's motion, the highlights' holes, the handle leaving the picture."""
     c = st.cell
-    extra = 0.0
-    lost = 0
+    track: np.ndarray | None = None
+    hits = misses = 0
     for _ in range(int(MODULE_TIMEOUT / PROCESS_S)):
-        f, plane, det = look(st)
-        if det is None:
-            lost += 1
-            if lost >= 5:
-                return "tracking lost", extra
-            c.hold()
-            run_for(st, PROCESS_S)
-            continue
-        lost = 0
-        cen, _ = vis.handle_bounds(det)
-        st.target = cam_to_world(c, cen)
-        b = c.to_base(st.target)
-        e_lat = float(b[1])
-        e_fwd = float(plane.distance - CAMERA_STANDOFF) if plane is not None else 0.0
+        f, plane, found = look(st, every=True, sigmas=TRACK_SIGMAS)
+        cands = _track_candidates(st, found)
+        near = None
+        if track is not None and cands:
+            d = [float(np.linalg.norm(w - track)) for w, _ in cands]
+            k = int(np.argmin(d))
+            if d[k] < TRACK_GATE:
+                near = cands[k][0]
+        if near is not None:
+            track = 0.5 * (track + near) if hits >= TRACK_CONFIRM else near
+            hits, misses = hits + 1, 0
+        else:
+            misses += 1
+            if hits >= TRACK_CONFIRM:
+                if misses >= TRACK_LOST:
+                    return "tracking lost", 0.0
+            else:
+                track, hits = None, 0
+                if cands:
+                    seed = st.target
+                    pick = None
+                    if seed is not None:
+                        d = [float(np.linalg.norm(w - seed)) for w, _ in cands]
+                        if min(d) < 0.25:
+                            pick = cands[int(np.argmin(d))][0]
+                    track, hits, misses = (pick if pick is not None else cands[0][0]), 1, 0
         yaw = plane.yaw if plane is not None else 0.0
+        e_fwd = float(plane.distance - CAMERA_STANDOFF) if plane is not None else 0.0
+        if track is None or hits < TRACK_CONFIRM:
+            far = plane is not None and plane.distance > TRACK_APPROACH
+            c.drive(0.10 if far else 0.0, 0.0, float(np.clip(0.8 * yaw, -0.1, 0.1)))
+            run_for(st, PROCESS_S)
+            if c.collisions:
+                return JUDGE.collision(st), 0.0
+            continue
+        st.target = track
+        e_lat = float(c.to_base(track)[1])
         if abs(e_lat) < 0.015 and abs(e_fwd) < 0.02:
-            return "ok", extra
+            c.hold()
+            return "ok", 0.0
         c.drive(float(np.clip(1.2 * e_fwd, -0.15, 0.15)), float(np.clip(1.2 * e_lat, -0.15, 0.15)),
                 float(np.clip(0.8 * yaw, -0.1, 0.1)))
         run_for(st, PROCESS_S)
         if c.collisions:
-            return JUDGE.collision(st), extra
-    return "tracking timeout", extra
+            return JUDGE.collision(st), 0.0
+    return "tracking timeout", 0.0
 
 def auto_bounds(st: TrialState, rng):
     """P4: the handle's extent and pose from the depth region, pooled over frames until the

@@ -37,7 +37,7 @@ class Judge:
     @staticmethod
     def in_view(st: TrialState) -> bool:
         c = st.cell
-        col, row, z = c.project(c.handle_center())
+        col, row, z = c.project(c.handle_center(), true=True)
         return z > 0 and 4 <= col <= c.width - 5 and 4 <= row <= c.height - 5
 
     def after(self, st: TrialState, sub: str) -> str | None:
@@ -50,29 +50,32 @@ class Judge:
         if sub in ("P1", "P2", "P3") and not self.in_view(st):
             return "tracking lost: handle out of view"
         if sub == "P1":
-            if st.target is None or np.linalg.norm(st.target - truth) > 0.08:
+            # the estimate where the robot believes it is against the handle where the robot is
+            if st.target is None or np.linalg.norm(c.to_base(st.target) - c.to_base(truth, true=True)) > 0.08:
                 return "wrong target"
         elif sub == "P2":
-            x, y, yaw = c.base_pose
+            x, y, yaw = c.base_pose_true
             if abs(yaw) > self.MAX_YAW:
                 return f"misaligned: base {math.degrees(yaw):+.1f} deg to the door"
             if abs((DOOR_X - x) - STANDOFF) > 0.10:
                 return "misaligned: not at the stand-off"
         elif sub == "P3":
-            b = c.to_base(truth)
+            b = c.to_base(truth, true=True)
             if abs(b[1]) > self.MAX_LATERAL:
                 return f"tracking: handle {100 * b[1]:+.0f} cm off the arm's line"
-            if abs((DOOR_X - c.base_pose[0]) - STANDOFF) > self.MAX_DISTANCE:
+            if abs((DOOR_X - c.base_pose_true[0]) - STANDOFF) > self.MAX_DISTANCE:
                 return "tracking: not at the working distance"
         elif sub == "P4":
-            if st.centre is None or np.linalg.norm(st.centre[1:] - truth[1:]) > self.MAX_CENTRE:
+            # in the base frame: the odometry's drift is the robot's, not the bounds' error
+            if st.centre is None or np.linalg.norm(c.to_base(st.centre)[1:] - c.to_base(truth, true=True)[1:]) \
+                    > self.MAX_CENTRE:
                 return "kinematic bounds off the handle"
         elif sub == "P5":
             if st.model != c.scene.handle:
                 return f"coverage model {st.model} for a {c.scene.handle}"
         elif sub == "P6":
             start = self.start_point(st)
-            if start is None or np.linalg.norm(c.nozzle_true - start) > self.MAX_START:
+            if start is None or np.linalg.norm(c.to_base(c.nozzle_true, true=True) - c.to_base(start)) > self.MAX_START:
                 return "nozzle not at the coverage start"
         elif sub == "P7":
             cov = st.cell.dose.coverage()

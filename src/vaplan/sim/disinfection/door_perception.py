@@ -9,7 +9,8 @@ masked, never filled.
   perpendicular distance and the yaw of the plane relative to the image plane (the alignment
   error of P2).
 - :func:`find_handle`: pixels standing 1.5-15 cm proud of the door plane, largest connected
-  region not cut by the picture's side or top edge (P1 target identification, P3 tracking).
+  region not cut by the picture's side or top edge (P1 target identification, P4), and
+  :func:`handle_candidates` every such region (P3's tracker chooses among them).
 - :func:`handle_bounds`: the region's 3D extent (P4 kinematic bounds) and
   :func:`classify_handle` the coverage model by aspect ratio (P5).
 - :func:`hud_distances`: the left / centre / right distance readouts of the operator's HUD
@@ -23,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Plane", "HandleDetection", "door_plane", "find_handle", "handle_bounds", "classify_handle",
+__all__ = ["Plane", "HandleDetection", "door_plane", "find_handle", "handle_candidates", "handle_bounds", "classify_handle",
            "hud_distances", "hud_window_pixels", "HUD_WINDOWS", "camera_points"]
 
 
@@ -97,11 +98,20 @@ def door_plane(depth: np.ndarray, focal: float, *, iterations: int = 4, keep: fl
 def find_handle(depth: np.ndarray, focal: float, plane: Plane | None = None, *, proud=(0.015, 0.15),
                 min_area: int = 12) -> HandleDetection | None:
     """The largest region standing ``proud`` (m) in front of the door plane, or None."""
+    found = handle_candidates(depth, focal, plane, proud=proud, min_area=min_area, limit=1)
+    return found[0] if found else None
+
+
+def handle_candidates(depth: np.ndarray, focal: float, plane: Plane | None = None, *, proud=(0.015, 0.15),
+                      min_area: int = 12, limit: int | None = None) -> list[HandleDetection]:
+    """Every region standing ``proud`` (m) in front of the door plane and not cut by the
+    picture's side or top edge, of at least ``min_area`` pixels, largest first (the first
+    ``limit`` of them)."""
     from scipy import ndimage
 
     plane = plane or door_plane(depth, focal)
     if plane is None:
-        return None
+        return []
     h, w = depth.shape
     ok = _valid(depth)
     rows, cols = np.mgrid[0:h, 0:w]
@@ -112,25 +122,33 @@ def find_handle(depth: np.ndarray, focal: float, plane: Plane | None = None, *, 
     with np.errstate(invalid="ignore"):
         front = (plane.a * X + plane.b * Y + plane.c) - z
         mask = ok & (front > proud[0]) & (front < proud[1])
-    mask[int(h * 0.8):, :] = False  # the arm and the floor in the bottom of the frame
-    mask = ndimage.binary_opening(mask, iterations=1) | (mask & ndimage.binary_dilation(
-        ndimage.binary_opening(mask, iterations=1), iterations=2))
+    top = int(h * 0.8)
+    mask[top:, :] = False  # the arm and the floor in the bottom of the frame
+    m = mask[:top + 3]  # the morphology on the rows that can hold a region (three rows of margin)
+    opened = ndimage.binary_opening(m, iterations=1)
+    mask[:top + 3] = opened | (m & ndimage.binary_dilation(opened, iterations=2))
     lab, n = ndimage.label(mask)
     if n == 0:
-        return None
+        return []
     sizes = ndimage.sum(mask, lab, index=np.arange(1, n + 1))
     # a handle is compact and inside the picture: a region cut by the frame's side or top edge
     # is a wall, a door frame, a closer
     edge = np.unique(np.concatenate([lab[0, :], lab[:, 0], lab[:, -1]]))
     sizes[edge[edge > 0] - 1] = 0
-    k = int(np.argmax(sizes)) + 1
-    if sizes[k - 1] < min_area:
-        return None
-    region = lab == k
-    rr, cc = np.nonzero(region)
-    pts = camera_points(depth, focal, region)
-    return HandleDetection((float(cc.mean()), float(rr.mean())), (int(cc.min()), int(rr.min()), int(cc.max()), int(rr.max())),
-                           int(region.sum()), pts)
+    out = []
+    slices = ndimage.find_objects(lab)
+    for k in np.argsort(-sizes, kind="stable"):
+        if sizes[k] < min_area or (limit is not None and len(out) >= limit):
+            break
+        sl = slices[k]
+        sub = lab[sl] == k + 1
+        rr, cc = np.nonzero(sub)
+        rr, cc = rr + sl[0].start, cc + sl[1].start
+        zz = z[rr, cc]
+        pts = np.stack([(cc - cx) / focal * zz, (cy - rr) / focal * zz, zz], axis=1)
+        out.append(HandleDetection((float(cc.mean()), float(rr.mean())),
+                                   (int(cc.min()), int(rr.min()), int(cc.max()), int(rr.max())), int(sub.sum()), pts))
+    return out
 
 
 def handle_bounds(det: HandleDetection) -> tuple[np.ndarray, np.ndarray]:

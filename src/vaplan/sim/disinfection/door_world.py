@@ -84,6 +84,13 @@ DOOR_RECESS = (0.0, 0.06)
 JOINT_OFFSET_DEG = 1.0
 #: White balance error (standard deviation of the red/blue gain).
 WHITE_BALANCE_SD = 0.06
+#: Wheel slip on the floor: per trial, the base's true motion is the commanded one scaled by
+#: ``1 + s`` per axis (forward, sideways, yaw), ``s ~ N(0, WHEEL_SLIP_SD)`` (a holonomic base's
+#: rollers slip most sideways); the odometry integrates the command.
+WHEEL_SLIP_SD = (0.03, 0.08, 0.05)
+#: Odometry noise: per control period, the true motion's relative error (white, per axis),
+#: so the odometry's drift grows with the square root of the distance driven.
+ODOMETRY_NOISE = 0.05
 #: The depth camera is an active stereo pair (RealSense D4xx-like): depth noise
 #: ``sigma_z = z^2 * STEREO_SUBPIXEL / (focal_px * STEREO_BASELINE)``, correlated over the
 #: matcher's window (:data:`STEREO_WINDOW` pixels); no depth where the RGB is saturated (the
@@ -126,11 +133,17 @@ class DoorScene:
     white_balance: float = 0.0
     #: How far the wall stands proud of the door's face (m): the door is set back in its frame.
     recess: float = 0.0
+    #: The wheels' slip: the true base motion is the command scaled by ``1 + s`` (forward,
+    #: sideways, yaw); the odometry does not know it.
+    wheel_slip: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    #: Odometry noise: the true motion's relative error per control period (white, per axis).
+    odometry_noise: float = 0.0
 
     def clean(self) -> DoorScene:
-        """This layout without clutter or calibration errors (a lab door and a calibrated robot)."""
+        """This layout without clutter, calibration errors or wheel slip (a lab door and a
+        calibrated robot on a grippy floor)."""
         return replace(self, clutter=(), camera_error=(0.0,) * 6, joint_offsets=(0.0,) * 6, white_balance=0.0,
-                       recess=0.0)
+                       recess=0.0, wheel_slip=(0.0, 0.0, 0.0), odometry_noise=0.0)
 
 
 def generate_door_scene(handle: str | None = None, *, seed: int | None = None) -> DoorScene:
@@ -169,8 +182,9 @@ def generate_door_scene(handle: str | None = None, *, seed: int | None = None) -
     joints = tuple(float(v) for v in real.normal(0.0, math.radians(JOINT_OFFSET_DEG), 6))
     wb = float(real.normal(0.0, WHITE_BALANCE_SD))
     recess = float(real.uniform(*DOOR_RECESS))
+    slip = tuple(float(v) for v in real.normal(0.0, WHEEL_SLIP_SD))
     return DoorScene(kind, hy, hz, door, finish, light, start, seed, tuple(clutter), cam, joints, wb,  # type: ignore[arg-type]
-                     recess)
+                     recess, slip, ODOMETRY_NOISE)  # type: ignore[arg-type]
 
 
 def facing_handle(scene: DoorScene) -> DoorScene:
@@ -327,6 +341,11 @@ def door_xml(scene: DoorScene) -> str:
 </mujoco>"""
 
 
+def _channel_max(img: np.ndarray) -> np.ndarray:
+    """The brightest channel per pixel (``img.max(axis=2)``, several times faster on uint8)."""
+    return np.maximum(np.maximum(img[..., 0], img[..., 1]), img[..., 2])
+
+
 @dataclass(frozen=True)
 class DoorFrame:
     """An RGB-D frame of the mast camera: RGB (uint8), depth (m along the optical axis, float32,
@@ -381,6 +400,9 @@ class DoorCell:
         self._names = names
         self.focal = 0.5 * height / math.tan(math.radians(FOVY) / 2)
         self.base_set = np.array(scene.start, float)
+        #: The robot's odometry: the commanded base motion integrated (the true pose is
+        #: :attr:`base_pose_true`; they part with the wheels' slip and the odometry noise).
+        self.odom = np.array(scene.start, float)
         self.arm_set = _HOME.copy()
         self.base_vel = np.zeros(3)
         self.nozzle_vel = np.zeros(3)
@@ -412,7 +434,13 @@ class DoorCell:
 
     @property
     def base_pose(self) -> np.ndarray:
-        """Base ``(x, y, yaw)`` in the world (odometry)."""
+        """Base ``(x, y, yaw)`` in the world as the robot's odometry has it (what the robot and
+        the operator act on; :attr:`base_pose_true` is where it is)."""
+        return self.odom.copy()
+
+    @property
+    def base_pose_true(self) -> np.ndarray:
+        """Base ``(x, y, yaw)`` in the world (simulator ground truth: the judge, the renderer)."""
         q = self.data.qpos
         return np.array([q[self._qadr["bx"]], q[self._qadr["by"]], q[self._qadr["byaw"]]])
 
@@ -433,14 +461,20 @@ class DoorCell:
 
     @property
     def nozzle(self) -> np.ndarray:
-        """Nozzle tip, world coordinates, as the robot's forward kinematics puts it (its encoders'
-        offsets included; :attr:`nozzle_true` is where it is)."""
-        return self._belief().site_xpos[self._site].copy()
+        """Nozzle tip, world coordinates, as the robot's forward kinematics and odometry put it
+        (its encoders' offsets included; :attr:`nozzle_true` is where it is)."""
+        return self.to_world(self.to_base(self._belief().site_xpos[self._site], true=True))
 
     @property
     def nozzle_axis(self) -> np.ndarray:
-        """Unit spray direction, world coordinates (the robot's forward kinematics)."""
-        return self._belief().site_xmat[self._site].reshape(3, 3)[:, 0].copy()
+        """Unit spray direction, world coordinates (the robot's forward kinematics and odometry)."""
+        return self._turn(self._belief().site_xmat[self._site].reshape(3, 3)[:, 0], self.odom[2] - self.base_pose_true[2])
+
+    @staticmethod
+    def _turn(v, angle: float) -> np.ndarray:
+        """``v`` turned by ``angle`` about the vertical."""
+        c, s = math.cos(angle), math.sin(angle)
+        return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]])
 
     @property
     def nozzle_true(self) -> np.ndarray:
@@ -451,16 +485,18 @@ class DoorCell:
     def nozzle_axis_true(self) -> np.ndarray:
         return self.data.site_xmat[self._site].reshape(3, 3)[:, 0].copy()
 
-    def to_base(self, p_world) -> np.ndarray:
-        """A world point in the base frame (x forward, y left, z up)."""
-        x, y, yaw = self.base_pose
+    def to_base(self, p_world, *, true: bool = False) -> np.ndarray:
+        """A world point in the base frame (x forward, y left, z up), by the odometry (``true``:
+        by the true pose, the judge's)."""
+        x, y, yaw = self.base_pose_true if true else self.odom
         p = np.asarray(p_world, float)
         c, s = math.cos(yaw), math.sin(yaw)
         dx, dy = p[0] - x, p[1] - y
         return np.array([c * dx + s * dy, -s * dx + c * dy, p[2]])
 
     def to_world(self, p_base) -> np.ndarray:
-        x, y, yaw = self.base_pose
+        """A base-frame point in the world, by the odometry."""
+        x, y, yaw = self.odom
         p = np.asarray(p_base, float)
         c, s = math.cos(yaw), math.sin(yaw)
         return np.array([x + c * p[0] - s * p[1], y + s * p[0] + c * p[1], p[2]])
@@ -509,7 +545,7 @@ class DoorCell:
         jacr = np.zeros((3, m.nv))
         mj.mj_jacSite(m, d, jacp, jacr, self._site)
         cols = [self._dof[n] for n in ("j1", "j2", "j3", "j4", "j5", "j6")]
-        yaw = self.base_pose[2]
+        yaw = self.base_pose_true[2]  # the Jacobian is in the simulator's world
         c, s = math.cos(yaw), math.sin(yaw)
         v = self.nozzle_vel
         v_world = np.array([c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]])
@@ -520,8 +556,8 @@ class DoorCell:
             want = self.aim - self.nozzle
             n = float(np.linalg.norm(want))
             if n > 1e-6:
-                err = np.cross(axis, want / n)  # rotation that turns the axis onto the aim
-                rate = 1.5 * err
+                err = np.cross(axis, want / n)  # rotation that turns the axis onto the aim (odometry world)
+                rate = 1.5 * self._turn(err, yaw - self.odom[2])
                 rn = float(np.linalg.norm(rate))
                 if rn > 0.6:
                     rate *= 0.6 / rn
@@ -539,11 +575,21 @@ class DoorCell:
         sub = int(round(CONTROL_DT / TIMESTEP))
         lo = np.array([-1.6, -2.2, -2.6, -2.2, -2.8, -3.1])
         hi = np.array([1.6, 1.2, 2.6, 2.2, 2.8, 3.1])
+        slip = np.asarray(self.scene.wheel_slip, float)
+        noise = self.scene.odometry_noise
         for _ in range(periods):
-            yaw = self.base_set[2]
-            c, s = math.cos(yaw), math.sin(yaw)
             f, lft, w = self.base_vel
-            self.base_set = self.base_set + CONTROL_DT * np.array([c * f - s * lft, s * f + c * lft, w])
+            if f or lft or w:
+                yaw = self.odom[2]
+                c, s = math.cos(yaw), math.sin(yaw)
+                self.odom = self.odom + CONTROL_DT * np.array([c * f - s * lft, s * f + c * lft, w])
+                true = self.base_vel * (1.0 + slip)
+                if noise > 0:
+                    true = true * (1.0 + noise * self.rng.standard_normal(3))
+                f, lft, w = true
+                yaw = self.base_set[2]
+                c, s = math.cos(yaw), math.sin(yaw)
+                self.base_set = self.base_set + CONTROL_DT * np.array([c * f - s * lft, s * f + c * lft, w])
             if np.any(self.nozzle_vel) or self.aim is not None:
                 self.arm_set = np.clip(self.arm_set + CONTROL_DT * self._arm_rates(), lo, hi)
             self._apply()
@@ -605,17 +651,18 @@ class DoorCell:
         far a sideways motion moves the image)."""
         q = self.data.qvel
         yaw_rate = abs(float(q[self._dof_base[2]]))
-        yaw = self.base_pose[2]
+        pose = self.base_pose_true
+        yaw = pose[2]
         vx, vy = float(q[self._dof_base[0]]), float(q[self._dof_base[1]])
         lateral = abs(-math.sin(yaw) * vx + math.cos(yaw) * vy)
-        dist = max(0.3, DOOR_X - self.base_pose[0] - 0.09)
+        dist = max(0.3, DOOR_X - pose[0] - 0.09)
         return EXPOSURE_S * self.focal * (yaw_rate + lateral / dist)
 
     def _expose(self, img: np.ndarray, blur: float) -> np.ndarray:
         """The camera's auto exposure (gain to a target mean luminance: a dark scene is brightened
         and its highlights saturate), white balance error and motion blur along the image rows."""
         f = img.astype(np.float32)
-        clipped = img.max(axis=2) >= 254  # the renderer's full scale: a highlight beyond it stays clipped
+        clipped = _channel_max(img) >= 254  # the renderer's full scale: a highlight beyond it stays clipped
         lum = float(f.mean())
         gain = float(np.clip(EXPOSURE_TARGET / max(lum, 1.0), *EXPOSURE_RANGE))
         wb = self.scene.white_balance
@@ -672,15 +719,15 @@ class DoorCell:
             # active stereo: sigma_z = z^2 * d_sigma / (f * B), correlated over the matching window
             k = STEREO_WINDOW
             h, w = z.shape
-            coarse = rng.normal(0.0, 1.0, (h // k + 1, w // k + 1)).astype(np.float32)
+            coarse = rng.standard_normal((h // k + 1, w // k + 1), dtype=np.float32)
             corr = np.repeat(np.repeat(coarse, k, axis=0), k, axis=1)[:h, :w]
             sig = STEREO_SUBPIXEL / (self.focal * STEREO_BASELINE)
-            z += (0.8 * corr + 0.6 * rng.normal(0.0, 1.0, z.shape).astype(np.float32)) * (sig * z * z)
+            z += (0.8 * corr + 0.6 * rng.standard_normal(z.shape, dtype=np.float32)) * (np.float32(sig) * z * z)
         else:
-            z += rng.normal(0.0, 1.0, z.shape).astype(np.float32) * (0.002 * z * z)
+            z += rng.standard_normal(z.shape, dtype=np.float32) * (np.float32(0.002) * z * z)
         gy, gx = np.gradient(depth)
-        edge = np.hypot(gx, gy) > 0.05
-        z[edge & (rng.random(z.shape) < 0.6)] = 0.0
+        edge = np.flatnonzero(gx * gx + gy * gy > 0.05 ** 2)
+        z.flat[edge[rng.random(edge.size, dtype=np.float32) < 0.6]] = 0.0
         if self.dropout > 0:
             n = max(1, int(self.dropout * z.size / 30))
             rows = rng.integers(0, z.shape[0], n)
@@ -690,11 +737,13 @@ class DoorCell:
         if img is not None:
             from scipy import ndimage
 
-            sat = img.max(axis=2) >= SATURATED
-            dark = img.mean(axis=2) <= DARK
-            z[ndimage.binary_dilation(sat, iterations=1) | dark] = 0.0
+            sat = _channel_max(img) >= SATURATED
+            dark = img.sum(axis=2, dtype=np.int16) <= 3 * DARK
+            if sat.any():
+                sat = ndimage.binary_dilation(sat, iterations=1)
+            z[sat | dark] = 0.0
             if blur > 1.0:  # the matcher finds no texture in a smeared image
-                z[rng.random(z.shape) < min(0.8, 0.08 * (blur - 1.0))] = 0.0
+                z[rng.random(z.shape, dtype=np.float32) < min(0.8, 0.08 * (blur - 1.0))] = 0.0
         z[depth >= 5.9] = 0.0  # beyond the sensor's range
         return z
 
@@ -706,7 +755,7 @@ class DoorCell:
         try:
             cam = mj.MjvCamera()
             cam.type = mj.mjtCamera.mjCAMERA_FREE
-            x, y, _ = self.base_pose
+            x, y, _ = self.base_pose_true
             cam.lookat[:] = [(x + DOOR_X) / 2, 0.5 * (y + self.scene.handle_y), 0.8]
             cam.azimuth, cam.elevation, cam.distance = azimuth, elevation, distance
             r.update_scene(self.data, camera=cam)
@@ -714,9 +763,10 @@ class DoorCell:
         finally:
             r.close()
 
-    def project(self, p_world) -> tuple[float, float, float]:
-        """Image ``(col, row)`` and depth of a world point in the mast camera (pinhole)."""
-        b = self.to_base(p_world)
+    def project(self, p_world, *, true: bool = False) -> tuple[float, float, float]:
+        """Image ``(col, row)`` and depth of a world point in the nominal mast camera (pinhole),
+        by the odometry (``true``: by the true base pose, the judge's)."""
+        b = self.to_base(p_world, true=true)
         xc = b[0] - 0.09
         if xc <= 1e-6:
             return (math.nan, math.nan, xc)
