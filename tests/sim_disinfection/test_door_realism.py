@@ -151,3 +151,34 @@ def test_the_trackers_range_aware_threshold_leaves_the_far_noise_out():
         assert len(tight) < len(loose) / 5
     finally:
         c.close()
+
+
+@pytest.mark.parametrize("sigmas", [0.0, None])
+def test_p3_corrects_a_failed_p1_because_it_sees_past_the_range_noise(sigmas, monkeypatch):
+    """From the start pose (1.5-2.1 m out) the autonomous P1 takes a noise patch for the handle
+    ("wrong target", Model III: the task goes on at P3). P3's tracker, with its threshold at 2.5
+    range-noise deviations, creeps towards the door until the handle stands out, and brings it
+    onto the arm's line; with the fixed 1.5 cm threshold (``sigmas`` 0) the far frames are a sea
+    of noise patches and the track is lost or on the wrong object."""
+    pytest.importorskip("mujoco")
+    from vaplan.sim.disinfection import door_autonomous as auto
+    from vaplan.sim.disinfection.door_judge import JUDGE
+    from vaplan.sim.disinfection.door_state import TrialState
+
+    if sigmas is not None:
+        monkeypatch.setattr(auto, "TRACK_SIGMAS", sigmas)
+    good = 0
+    for seed in (0, 1, 2):
+        c = DoorCell(generate_door_scene(seed=seed), seed=seed)
+        try:
+            st = TrialState(f"t{seed}", c)
+            auto.auto_target(st, None)
+            assert JUDGE.after(st, "P1") == "wrong target"
+            verdict, _ = auto.auto_track(st, None)
+            good += verdict == "ok" and JUDGE.after(st, "P3") is None
+        finally:
+            c.close()
+    if sigmas is None:
+        assert good >= 2
+    else:
+        assert good <= 1
