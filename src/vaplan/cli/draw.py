@@ -16,14 +16,17 @@ DRAW_EXTS = (".svg", ".dot", ".gv")
 
 def _draw(args) -> int:
     from vaplan._files import atomic_write, check_output
-    from vaplan.cli.planner import _load, _resolve_plan
+    from vaplan.cli.planner import _load, _resolve_plan, plan_for_export
     from vaplan.errors import PlanError
     from vaplan.export.graph import to_dot, to_svg
 
     if args.output:
         check_output(args.output, exts=DRAW_EXTS, place="--output")
     task = _load(args.file)
-    auto = _resolve_plan(task, args)
+    if task.multimode:
+        raise InputError(f"draw handles files with the modes autonomous and manual only; this one declares "
+                         f"{', '.join(task.modes)}", source=args.file, place="modes")
+    task, auto = plan_for_export(task, _resolve_plan(task, args))
     dot = bool(args.output) and os.path.splitext(args.output)[1].lower() in (".dot", ".gv")
     try:
         text = to_dot(task, auto) if dot else to_svg(task, auto, layout=args.layout)
