@@ -1,5 +1,5 @@
-"""The analyses that plan over two modes refuse a task with modes of its own, by name (not a silent
-answer for its two-mode view)."""
+"""The analyses that plan over two modes (the handover threshold, uncertainty, the online planner)
+refuse a task with modes of its own, by name (not a silent answer for its two-mode view)."""
 
 from __future__ import annotations
 
@@ -15,11 +15,10 @@ def scenes(examples_dir):
 
 
 @pytest.mark.parametrize("call, what", [
-    (lambda t: sensitivity(t), "sensitivity"),
     (lambda t: handover_threshold(t, "nodes.track.autonomous.cost"), "handover_threshold"),
     (lambda t: uncertainty(t, samples=10), "uncertainty"),
     (lambda t: OnlinePlanner(t), "the online planner"),
-], ids=["sensitivity", "handover", "uncertainty", "online"])
+], ids=["handover", "uncertainty", "online"])
 def test_two_mode_analyses_refuse_several_modes(scenes, call, what):
     with pytest.raises(vaplan.PlanError, match=f"^{what} handles tasks with the modes autonomous and manual only"):
         call(scenes)

@@ -112,10 +112,12 @@ BAD = [
     (("cost", "--context", "glar"), "--context: unknown context 'glar'; did you mean 'glare'?"),
     (("levels", "--context", "fog"), "--context: unknown context 'fog'"),
     (("contexts", "--accuracy", "2"), "--accuracy: must be in [0, 1], got 2"),
-    (("export", "--to", "dot"), "modes: --to dot handles files with the modes autonomous and manual only"),
-    (("export", "--to", "behaviortree"), "modes: --to behaviortree handles files with the modes autonomous"),
-    (("draw",), "modes: draw handles files with the modes autonomous and manual only"),
-    (("sensitivity",), "modes: sensitivity handles files with the modes autonomous and manual only"),
+    (("export", "--to", "dot", "--plan", "P6=asisted"), "--plan: P6=asisted: undeclared mode; did you mean 'assisted'?"),
+    (("export", "--to", "behaviortree", "--plan", "P9=manual"), "--plan: unknown subtask 'P9'"),
+    (("draw", "--plan", "P1=autonomus"), "--plan: P1=autonomus: undeclared mode; did you mean 'autonomous'?"),
+    (("sensitivity", "--handover", "nodes.a.autonomous.cost"),
+     "--handover: --handover handles files with the modes autonomous and manual only"),
+    (("sensitivity", "--plot", "x.png"), "--plot: --plot handles files with the modes autonomous and manual only"),
 ]
 
 

@@ -47,6 +47,7 @@ import numpy as np
 
 from vaplan._checks import clamp_probability
 from vaplan.analysis import _parametric
+from vaplan.analysis._modes_sensitivity import ModesSensitivityResult, modes_sensitivity
 from vaplan.analysis._params import (
     COST,
     FAILURE,
@@ -394,7 +395,7 @@ def _walk(probe: _Probe, par: Param, nodes: np.ndarray, plan: np.ndarray, theta0
     return u, True  # pragma: no cover
 
 
-def sensitivity(task: Task, *, paths: list[str] | None = None) -> SensitivityResult:
+def sensitivity(task: Task, *, paths: list[str] | None = None) -> SensitivityResult | ModesSensitivityResult:
     """Optimality intervals of the exact optimum for every parameter (or the given ``paths``).
 
     Parameters
@@ -405,9 +406,11 @@ def sensitivity(task: Task, *, paths: list[str] | None = None) -> SensitivityRes
 
     Returns
     -------
-    SensitivityResult
+    SensitivityResult or ModesSensitivityResult
         ``plan`` (the optimum's autonomous subtasks), ``optimal_level`` (VAP+, Alg. 3.1) and one
         :class:`ParamInterval` per parameter; see the module docstring for the exact definition.
+        On a task with modes of its own: every level's and the optimum's slopes
+        (:func:`vaplan.analysis._modes_sensitivity.modes_sensitivity`).
 
     Examples
     --------
@@ -419,9 +422,8 @@ def sensitivity(task: Task, *, paths: list[str] | None = None) -> SensitivityRes
     >>> bool(p.low <= p.value <= p.high)
     True
     """
-    from vaplan.model._modes import refuse_several_modes
-
-    refuse_several_modes(task, 'sensitivity')
+    if task.multimode:
+        return modes_sensitivity(task, paths=paths)
     if _parametric.needs_loop_analysis(task):
         return _sensitivity_loops(task, paths)
     probe = _Probe(task)

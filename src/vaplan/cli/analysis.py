@@ -103,8 +103,7 @@ def _sensitivity(args) -> int:
 
     task = _in_context(_load(args.file), args)
     if task.multimode:
-        raise InputError(f"sensitivity handles files with the modes autonomous and manual only; this one declares "
-                         f"{', '.join(task.modes)}", source=args.file, place="modes")
+        return _modes_sensitivity(args, task)
     if args.handover:
         try:
             handover = handover_threshold(task, args.handover)
@@ -187,6 +186,46 @@ def _sensitivity(args) -> int:
         notes.append("(default): not written in the file, the format's default value")
     for note in notes:
         console.print(note, markup=False)
+    return 0
+
+
+def _modes_sensitivity(args, task) -> int:
+    """``vaplan sensitivity`` on a file with modes of its own: every level's and the optimum's slopes."""
+    from vaplan.analysis._modes_sensitivity import modes_sensitivity
+    from vaplan.errors import VaplanError
+
+    for flag, given in (("--handover", args.handover), ("--plot", args.plot), ("--dask", _dask_requested(args))):
+        if given:
+            raise InputError(f"{flag} handles files with the modes autonomous and manual only; this one declares "
+                             f"{', '.join(task.modes)}", source=args.file, place=flag)
+    try:
+        res = modes_sensitivity(task)
+    except VaplanError as exc:
+        raise InputError(str(exc), source=args.file, place="modes") from None
+    if args.json:
+        _print_json(res.to_dict())
+        return 0
+    console = _console(args)
+    plan = res.optimum.modes
+    console.print(f"optimal plan (exact): {', '.join(f'{s}={m}' for s, m in plan.items()) or '(no choice)'}; "
+                  f"optimal level {res.optimal_level}", markup=False)
+
+    def slope(ps):
+        if math.isclose(ps.slope_low, ps.slope_high, rel_tol=1e-9, abs_tol=1e-12) or not math.isfinite(ps.slope_high):
+            return _fmt(ps.slope_high)
+        return f"{_fmt(ps.slope_low)} / {_fmt(ps.slope_high)}"
+
+    order = sorted(range(len(res.optimum.parameters)),
+                   key=lambda i: -max(max(abs(p.parameters[i].slope_low), abs(p.parameters[i].slope_high))
+                                      for p in res.plans))
+    shown = [i for i in order if any(p.parameters[i].slope_low or p.parameters[i].slope_high for p in res.plans)]
+    rows = [(res.optimum.parameters[i].path, _fmt(res.optimum.parameters[i].value),
+             *(slope(p.parameters[i]) for p in res.plans)) for i in shown[: args.top]]
+    print_rows(console, "dE/dparameter of each plan (left / right where they differ), steepest first",
+               ("parameter", "value", *(p.name for p in res.plans)), rows, left=(0,))
+    if len(shown) > args.top:
+        console.print(f"{args.top} of the {plural(len(shown), 'parameter')} with a slope shown (--top N for more)",
+                      markup=False)
     return 0
 
 

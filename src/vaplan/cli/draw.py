@@ -16,20 +16,19 @@ DRAW_EXTS = (".svg", ".dot", ".gv")
 
 def _draw(args) -> int:
     from vaplan._files import atomic_write, check_output
-    from vaplan.cli.planner import _load, _resolve_plan, plan_for_export
+    from vaplan.cli.planner import _load, _resolve_plan, export_modes, plan_for_export
     from vaplan.errors import PlanError
     from vaplan.export.graph import to_dot, to_svg
 
     if args.output:
         check_output(args.output, exts=DRAW_EXTS, place="--output")
     task = _load(args.file)
-    if task.multimode:
-        raise InputError(f"draw handles files with the modes autonomous and manual only; this one declares "
-                         f"{', '.join(task.modes)}", source=args.file, place="modes")
-    task, auto = plan_for_export(task, _resolve_plan(task, args))
+    plan = _resolve_plan(task, args)
+    modes = export_modes(task, plan)  # every mode a node offers is drawn
+    task, auto = (task, []) if modes is not None else plan_for_export(task, plan)
     dot = bool(args.output) and os.path.splitext(args.output)[1].lower() in (".dot", ".gv")
     try:
-        text = to_dot(task, auto) if dot else to_svg(task, auto, layout=args.layout)
+        text = to_dot(task, auto, modes=modes) if dot else to_svg(task, auto, layout=args.layout, modes=modes)
     except PlanError as exc:
         raise InputError(str(exc), source=args.file, place="--layout") from None
     if not args.output:

@@ -517,14 +517,23 @@ def plan_for_export(task, plan):
     return task, plan
 
 
+def export_modes(task, plan) -> dict | None:
+    """The modes plan a drawing or a behavior tree of a task with modes of its own runs (``None`` on
+    a two-mode task: ``plan_for_export``'s autonomous subtasks)."""
+    if not task.multimode:
+        return None
+    from vaplan.model import modes_of_autonomous
+
+    return dict(plan) if isinstance(plan, dict) else modes_of_autonomous(task, plan)
+
+
 def _export(args) -> int:
     from vaplan.engine.thesis import reading
 
     task = _load(args.file)
-    if task.multimode and args.to != "prism":
-        raise InputError(f"--to {args.to} handles files with the modes autonomous and manual only (--to prism "
-                         f"takes any); this one declares {', '.join(task.modes)}", source=args.file, place="modes")
-    task, auto = plan_for_export(task, _resolve_plan(task, args))
+    plan = _resolve_plan(task, args)
+    modes = export_modes(task, plan)  # a drawing and a tree show every mode a node offers
+    task, auto = (task, []) if modes is not None and args.to != "prism" else plan_for_export(task, plan)
     task = reading(task, args.semantics)  # the thesis reading exports the task whose failures end there
     if args.to == "prism":
         from vaplan.export import to_prism
@@ -536,13 +545,13 @@ def _export(args) -> int:
     elif args.to == "dot":
         from vaplan.export.graph import to_dot
 
-        text = to_dot(task, auto)
+        text = to_dot(task, auto, modes=modes)
     else:
         try:
             from vaplan.export.behaviortree import to_behaviortree_xml
         except ImportError as exc:  # pragma: no cover - the runtime package ships with vaplan
             raise VaplanError(f"behaviortree export is unavailable: {exc}") from None
-        text = to_behaviortree_xml(task, autonomous=auto)
+        text = to_behaviortree_xml(task, autonomous=auto, modes=modes)
     if args.output:
         from vaplan._files import atomic_write
 

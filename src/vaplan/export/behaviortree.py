@@ -34,21 +34,27 @@ tree's structure allows it:
 
 Outcome groups (Models I/II) follow the group the planner takes (:func:`vaplan.engine.chosen_groups`).
 Every action ID is declared in ``TreeNodesModel`` (Groot loads the file as is).
+
+A task with modes of its own runs a *modes plan* (subtask -> mode): each assignable node's step is
+the action of the mode it runs under the plan (:func:`vaplan.model.resolve`, the nearest degree),
+``<S><Mode>`` (:func:`action_id`, e.g. ``P1AutonomousCascade``), with no switch and no blackboard
+entries for the plan (a node whose subtask's mode it does not offer runs another mode than its
+neighbours, so one switch per subtask would not say what runs).
 """
 
 from __future__ import annotations
 
 import re
 import warnings
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from xml.etree import ElementTree as ET
 
 from vaplan._checks import check_int
 from vaplan.engine import chosen_groups, plan_vector
 from vaplan.errors import PlanError, VaplanWarning
-from vaplan.model import AUTONOMOUS, MANUAL, Task, modes_for_plan
+from vaplan.model import AUTONOMOUS, MANUAL, Task, check_modes_plan, fixed_view, modes_for_plan, modes_of_autonomous
 
-__all__ = ["to_behaviortree_xml", "bt_id", "ABORT_KEY"]
+__all__ = ["to_behaviortree_xml", "bt_id", "action_id", "ABORT_KEY"]
 
 #: The blackboard entry a terminal failure sets when the tree restarts on other failures.
 ABORT_KEY = "vaplan_abort"
@@ -69,6 +75,41 @@ def bt_id(text: str) -> str:
     """
     s = re.sub(r"[^0-9A-Za-z_]", "_", text)
     return s if s and not s[0].isdigit() else f"_{s}"
+
+
+def action_id(subtask: str, mode: str) -> str:
+    """The action ID of ``subtask`` run in ``mode``: :func:`bt_id` of the subtask, then the mode's
+    words capitalised and joined (``P1``, ``autonomous_cascade`` -> ``P1AutonomousCascade``).
+
+    Parameters
+    ----------
+    subtask, mode : str
+        A subtask id and a mode name.
+
+    Returns
+    -------
+    str
+        The identifier.
+    """
+    return bt_id(subtask) + "".join(w[:1].upper() + w[1:] for w in re.split(r"[^0-9A-Za-z]+", mode))
+
+
+def _modes_plan(task: Task, autonomous: Iterable[str], modes: Mapping[str, str] | None):
+    """``(node -> mode, (node, mode) -> group)`` of a modes plan on a task with modes of its own."""
+    plan = check_modes_plan(task, modes) if modes is not None else modes_of_autonomous(task, autonomous)
+    runs = modes_for_plan(task, plan)
+    ids: dict[str, tuple[str, str]] = {}
+    for nid, n in task.nodes.items():
+        if n.kind == "assignable":
+            sub = n.subtask
+            assert sub is not None
+            aid = action_id(sub, runs[nid])
+            if ids.setdefault(aid, (sub, runs[nid])) != (sub, runs[nid]):
+                other = ids[aid]
+                raise PlanError(f"behaviortree export: {sub}={runs[nid]} and {other[0]}={other[1]} have the same "
+                                f"action ID {aid}; rename one")
+    view = chosen_groups(fixed_view(task, plan), (), every_mode=True)
+    return runs, {(nid, runs[nid]): gi for (nid, _), gi in view.items()}, plan
 
 
 def _success(task: Task, subtask: str, mode: str, groups) -> float:
@@ -121,14 +162,19 @@ def _walk(task: Task, followed) -> tuple[list[str], set[tuple[str, str]]]:
     return order, back
 
 
-def to_behaviortree_xml(task: Task, autonomous: Iterable[str] = (), *, max_attempts: int = 100) -> str:
+def to_behaviortree_xml(task: Task, autonomous: Iterable[str] = (), *, max_attempts: int = 100,
+                        modes: Mapping[str, str] | None = None) -> str:
     """BehaviorTree.CPP v4 XML running ``task`` under the plan ``autonomous`` (see module docstring).
 
     Parameters
     ----------
     task : Task
     autonomous : iterable of str
-        The plan's autonomous subtasks.
+        The plan's autonomous subtasks (on a task with modes of its own: the first mode of degree 1
+        for these, the lowest-degree mode for the rest).
+    modes : mapping of str to str, optional
+        A modes plan (subtask -> mode) instead of ``autonomous`` on a task with modes of its own;
+        on a two-mode task its ``autonomous`` subtasks.
     max_attempts : int
         ``num_attempts`` of the retry and restart decorators (``-1``: unbounded).
 
@@ -156,12 +202,19 @@ def to_behaviortree_xml(task: Task, autonomous: Iterable[str] = (), *, max_attem
     attempts_cap = check_int(max_attempts, "max_attempts", error=PlanError)
     if attempts_cap != -1:  # -1: unbounded
         check_int(attempts_cap, "max_attempts other than -1 (unbounded)", low=1, error=PlanError)
-    plan = list(autonomous)
-    plan_vector(task, plan)  # unknown subtasks -> PlanError
-    auto = set(plan)
-    modes = modes_for_plan(task, plan)
-    groups = chosen_groups(task, tuple(s for s in task.switchable if s in auto))
-    followed = _followed(task, modes, groups)
+    multi = task.multimode
+    if modes is not None and not multi:
+        autonomous = [s for s, m in check_modes_plan(task, modes).items() if m == AUTONOMOUS]
+    if multi:
+        runs, groups, mplan = _modes_plan(task, autonomous, modes)
+        auto: set[str] = set()
+    else:
+        plan = list(autonomous)
+        plan_vector(task, plan)  # unknown subtasks -> PlanError
+        auto = set(plan)
+        runs = modes_for_plan(task, plan)
+        groups = chosen_groups(task, tuple(s for s in task.switchable if s in auto))
+    followed = _followed(task, runs, groups)
     order, back = _walk(task, followed)
     start = task.start
     restarts = any(t == start for _, t in back) or any(
@@ -173,8 +226,13 @@ def to_behaviortree_xml(task: Task, autonomous: Iterable[str] = (), *, max_attem
     root = ET.Element("root", BTCPP_format="4", main_tree_to_execute=main_id)
     actions: list[str] = []
     main = ET.SubElement(root, "BehaviorTree", ID=main_id)
-    seq = ET.SubElement(main, "Sequence", name=f"{task.name} (autonomous: {', '.join(s for s in task.switchable if s in auto) or 'none'})")
-    code = [f"{bt_id(s)}_mode:='{AUTONOMOUS if s in auto else MANUAL}'" for s in task.switchable]
+    if multi:
+        title = f"{task.name} (modes: {', '.join(f'{s}={m}' for s, m in mplan.items()) or 'none'})"
+        code = []
+    else:
+        title = f"{task.name} (autonomous: {', '.join(s for s in task.switchable if s in auto) or 'none'})"
+        code = [f"{bt_id(s)}_mode:='{AUTONOMOUS if s in auto else MANUAL}'" for s in task.switchable]
+    seq = ET.SubElement(main, "Sequence", name=title)
     if restarts:
         code.append(f"{ABORT_KEY}:=false")
     if code:
@@ -205,6 +263,13 @@ def to_behaviortree_xml(task: Task, autonomous: Iterable[str] = (), *, max_attem
             aid = f"Fixed_{bt_id(nid)}"
             actions.append(aid)
             step = ET.SubElement(parent, aid, name=f"fixed step {nid}")
+        elif multi:
+            sub = n.subtask
+            assert sub is not None
+            aid = action_id(sub, runs[nid])
+            actions.append(aid)
+            step = ET.SubElement(parent, aid, name=f"{sub}: {task.subtasks[sub]} ({runs[nid]}, "
+                                                    f"p={g.success_probability:.3g})")
         else:
             sub = n.subtask
             assert sub is not None  # an assignable node always names its subtask

@@ -8,6 +8,11 @@ the exports do), labelled with ``p``; a failure that goes somewhere (``failure_t
 edge labelled ``fail`` and its probability, a failure that ends the task an edge to an ``abort``
 node. The built-in layout puts each node in the column of its distance from the start along the
 drawn edges (nodes no edge reaches come last) and draws edges back or within a column as arcs.
+
+A task with modes of its own is drawn under a *modes plan* (subtask -> mode): an assignable node
+shows the mode it runs (:func:`vaplan.model.resolve`, the nearest degree), coloured by that mode
+(``autonomous`` and ``manual`` as above, the other modes from :data:`EXTRA_COLORS` in declaration
+order), and, when it offers several, every mode it offers; the legend lists the task's modes.
 """
 
 from __future__ import annotations
@@ -15,17 +20,19 @@ from __future__ import annotations
 import html
 import shutil
 import subprocess
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
 from vaplan.engine import chosen_groups, plan_vector
 from vaplan.errors import PlanError
-from vaplan.model import AUTONOMOUS, MANUAL, Task
+from vaplan.model import AUTONOMOUS, MANUAL, Task, check_modes_plan, fixed_view, modes_for_plan, modes_of_autonomous
 
-__all__ = ["to_dot", "to_svg", "graph_of", "COLORS", "LAYOUTS"]
+__all__ = ["to_dot", "to_svg", "graph_of", "mode_colors", "plan_runs", "COLORS", "EXTRA_COLORS", "LAYOUTS"]
 
 #: Fill colours by what a node is under the plan.
 COLORS = {AUTONOMOUS: "#9ecae1", MANUAL: "#fdae6b", "fixed": "#d9d9d9", "goal": "#a1d99b", "abort": "#fc9272"}
+#: Fill colours of the modes other than ``autonomous`` and ``manual``, in declaration order (cycled).
+EXTRA_COLORS = ("#bcbddc", "#fdd0a2", "#c6dbef", "#fa9fb5", "#ffffb3", "#d4b9da")
 LAYOUTS = ("auto", "dot", "builtin")
 ABORT = "abort"  # the drawn node a failure without failure_to goes to
 
@@ -33,8 +40,9 @@ ABORT = "abort"  # the drawn node a failure without failure_to goes to
 @dataclass(frozen=True)
 class _Node:
     id: str
-    kind: str  # autonomous | manual | fixed | goal | abort
+    kind: str  # autonomous | manual | fixed | goal | abort, or the mode it runs
     label: str
+    fill: str = ""
 
 
 @dataclass(frozen=True)
@@ -45,8 +53,63 @@ class _Edge:
     failure: bool
 
 
-def graph_of(task: Task, autonomous: Iterable[str] = ()) -> tuple[list[_Node], list[_Edge]]:
-    """The nodes and edges drawn for ``task`` under the plan ``autonomous`` (module docstring)."""
+def mode_colors(task: Task) -> dict[str, str]:
+    """Fill colour per kind of drawn node: :data:`COLORS` on a two-mode task; on a task with modes
+    of its own each declared mode (``autonomous`` and ``manual`` as :data:`COLORS`, the others from
+    :data:`EXTRA_COLORS`), then ``fixed``, ``goal``, ``abort``.
+
+    Parameters
+    ----------
+    task : Task
+        The task.
+
+    Returns
+    -------
+    dict of str to str
+        Kind -> colour, in legend order.
+    """
+    if not task.multimode:
+        return dict(COLORS)
+    out: dict[str, str] = {}
+    extra = 0
+    for m in task.modes:
+        if m in (AUTONOMOUS, MANUAL):
+            out[m] = COLORS[m]
+        else:
+            out[m] = EXTRA_COLORS[extra % len(EXTRA_COLORS)]
+            extra += 1
+    out.update({k: COLORS[k] for k in ("fixed", "goal", "abort")})
+    return out
+
+
+def plan_runs(task: Task, autonomous: Iterable[str] = (), modes: Mapping[str, str] | None = None):
+    """``(node -> mode, (node, mode) -> group, modes plan)`` of a plan on a task with modes of its
+    own: ``modes`` (completed by :func:`vaplan.model.check_modes_plan`), else the plan ``autonomous``
+    means (:func:`vaplan.model.modes_of_autonomous`); the groups those the plan follows."""
+    plan = check_modes_plan(task, modes) if modes is not None else modes_of_autonomous(task, list(autonomous))
+    runs = modes_for_plan(task, plan)
+    view = chosen_groups(fixed_view(task, plan), (), every_mode=True)
+    return runs, {(nid, runs[nid]): gi for (nid, _), gi in view.items()}, plan
+
+
+def _title(task: Task, autonomous: Iterable[str], modes: Mapping[str, str] | None) -> str:
+    if task.multimode:
+        plan = plan_runs(task, autonomous, modes)[2]
+        return f"{task.name} (modes: {', '.join(f'{s}={m}' for s, m in plan.items()) or 'none'})"
+    if modes is not None:
+        autonomous = [s for s, m in check_modes_plan(task, modes).items() if m == AUTONOMOUS]
+    plan = ", ".join(s for s in task.switchable if s in set(autonomous)) or "none"
+    return f"{task.name} (autonomous: {plan})"
+
+
+def graph_of(task: Task, autonomous: Iterable[str] = (), *,
+             modes: Mapping[str, str] | None = None) -> tuple[list[_Node], list[_Edge]]:
+    """The nodes and edges drawn for ``task`` under the plan ``autonomous`` (module docstring), or
+    the modes plan ``modes``."""
+    if task.multimode:
+        return _graph_of_modes(task, autonomous, modes)
+    if modes is not None:
+        autonomous = [s for s, m in check_modes_plan(task, modes).items() if m == AUTONOMOUS]
     plan = list(autonomous)
     plan_vector(task, plan)  # unknown subtasks -> PlanError
     auto = {s for s in plan if s in task.switchable}
@@ -56,7 +119,7 @@ def graph_of(task: Task, autonomous: Iterable[str] = ()) -> tuple[list[_Node], l
     aborts = False
     for nid, n in task.nodes.items():
         if n.is_goal:
-            nodes.append(_Node(nid, "goal", f"{nid}\ngoal"))
+            nodes.append(_Node(nid, "goal", f"{nid}\ngoal", COLORS["goal"]))
             continue
         if n.kind == "fixed":
             mname, kind, label = "fixed", "fixed", f"{nid}\nfixed"
@@ -65,14 +128,44 @@ def graph_of(task: Task, autonomous: Iterable[str] = ()) -> tuple[list[_Node], l
             kind, label = mname, f"{nid}\n{n.subtask}: {mname}"
         mode = n.modes[mname]
         g = mode.groups[groups.get((nid, mname), 0)]
-        nodes.append(_Node(nid, kind, label))
-        for o in g.outcomes:
-            edges.append(_Edge(nid, o.to, f"{o.p:.3g}", False))
-        if g.failure_probability > 0:
-            aborts |= g.failure_to is None
-            edges.append(_Edge(nid, g.failure_to or ABORT, f"fail {g.failure_probability:.3g}", True))
+        nodes.append(_Node(nid, kind, label, COLORS[kind]))
+        aborts |= _edges(edges, nid, g)
     if aborts:
-        nodes.append(_Node(ABORT, "abort", "abort"))
+        nodes.append(_Node(ABORT, "abort", "abort", COLORS["abort"]))
+    return nodes, edges
+
+
+def _edges(edges: list[_Edge], nid: str, g) -> bool:
+    """Append the followed group's edges; whether a failure there ends the task."""
+    for o in g.outcomes:
+        edges.append(_Edge(nid, o.to, f"{o.p:.3g}", False))
+    if g.failure_probability > 0:
+        edges.append(_Edge(nid, g.failure_to or ABORT, f"fail {g.failure_probability:.3g}", True))
+        return g.failure_to is None
+    return False
+
+
+def _graph_of_modes(task: Task, autonomous: Iterable[str], modes: Mapping[str, str] | None):
+    runs, groups, _ = plan_runs(task, autonomous, modes)
+    colors = mode_colors(task)
+    nodes: list[_Node] = []
+    edges: list[_Edge] = []
+    aborts = False
+    for nid, n in task.nodes.items():
+        if n.is_goal:
+            nodes.append(_Node(nid, "goal", f"{nid}\ngoal", colors["goal"]))
+            continue
+        mname = runs[nid]
+        if n.kind == "fixed":
+            nodes.append(_Node(nid, "fixed", f"{nid}\nfixed", colors["fixed"]))
+        else:
+            label = f"{nid}\n{n.subtask}: {mname}"
+            if len(n.modes) > 1:
+                label += f"\noffers {', '.join(m for m in task.modes if m in n.modes)}"
+            nodes.append(_Node(nid, mname, label, colors[mname]))
+        aborts |= _edges(edges, nid, n.modes[mname].groups[groups.get((nid, mname), 0)])
+    if aborts:
+        nodes.append(_Node(ABORT, "abort", "abort", colors["abort"]))
     return nodes, edges
 
 
@@ -80,7 +173,7 @@ def _q(text: str) -> str:
     return '"' + text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
 
 
-def to_dot(task: Task, autonomous: Iterable[str] = ()) -> str:
+def to_dot(task: Task, autonomous: Iterable[str] = (), *, modes: Mapping[str, str] | None = None) -> str:
     """Graphviz DOT of ``task`` under the plan ``autonomous`` (module docstring).
 
     Parameters
@@ -88,6 +181,8 @@ def to_dot(task: Task, autonomous: Iterable[str] = ()) -> str:
     task : Task
     autonomous : iterable of str
         The plan's autonomous subtasks.
+    modes : mapping of str to str, optional
+        A modes plan (subtask -> mode) instead of ``autonomous``.
 
     Returns
     -------
@@ -101,15 +196,15 @@ def to_dot(task: Task, autonomous: Iterable[str] = ()) -> str:
     >>> '"find" -> "take" [label="0.9"' in dot and 'locate: autonomous' in dot
     True
     """
-    nodes, edges = graph_of(task, autonomous)
-    plan = ", ".join(s for s in task.switchable if s in set(autonomous)) or "none"
+    autonomous = list(autonomous)
+    nodes, edges = graph_of(task, autonomous, modes=modes)
     out = [f"digraph {_q(task.name)} {{",
-           f"  label={_q(f'{task.name} (autonomous: {plan})')}; labelloc=t; rankdir=LR;",
+           f"  label={_q(_title(task, autonomous, modes))}; labelloc=t; rankdir=LR;",
            '  node [shape=box, style="rounded,filled", fontname="Helvetica", fontsize=11];',
            '  edge [fontname="Helvetica", fontsize=10];']
     for nd in nodes:
         shape = {"goal": ", shape=doublecircle", "abort": ", shape=octagon"}.get(nd.kind, "")
-        out.append(f'  {_q(nd.id)} [label={_q(nd.label)}, fillcolor="{COLORS[nd.kind]}"{shape}];')
+        out.append(f'  {_q(nd.id)} [label={_q(nd.label)}, fillcolor="{nd.fill}"{shape}];')
     for e in edges:
         style = ', style=dashed, color="#d62728", fontcolor="#d62728"' if e.failure else ""
         out.append(f"  {_q(e.tail)} -> {_q(e.head)} [label={_q(e.label)}{style}];")
@@ -117,7 +212,8 @@ def to_dot(task: Task, autonomous: Iterable[str] = ()) -> str:
     return "\n".join(out) + "\n"
 
 
-def to_svg(task: Task, autonomous: Iterable[str] = (), *, layout: str = "auto") -> str:
+def to_svg(task: Task, autonomous: Iterable[str] = (), *, layout: str = "auto",
+           modes: Mapping[str, str] | None = None) -> str:
     """An SVG drawing of ``task`` under the plan ``autonomous``.
 
     Parameters
@@ -125,6 +221,8 @@ def to_svg(task: Task, autonomous: Iterable[str] = (), *, layout: str = "auto") 
     task : Task
     autonomous : iterable of str
         The plan's autonomous subtasks.
+    modes : mapping of str to str, optional
+        A modes plan (subtask -> mode) instead of ``autonomous``.
     layout : {"auto", "dot", "builtin"}
         ``dot``: Graphviz (a :class:`~vaplan.errors.PlanError` when it is not installed);
         ``builtin``: the layered layout of this module; ``auto``: Graphviz when ``dot`` is on the
@@ -143,12 +241,12 @@ def to_svg(task: Task, autonomous: Iterable[str] = (), *, layout: str = "auto") 
         raise PlanError("layout 'dot' needs Graphviz's dot on the PATH (apt-get install graphviz); "
                         "the built-in layout needs nothing")
     if dot is not None:
-        proc = subprocess.run([dot, "-Tsvg"], input=to_dot(task, autonomous), capture_output=True,
+        proc = subprocess.run([dot, "-Tsvg"], input=to_dot(task, autonomous, modes=modes), capture_output=True,
                               text=True, timeout=120)
         if proc.returncode != 0:
             raise PlanError(f"dot failed: {(proc.stderr.strip().splitlines() or ['?'])[0]}")
         return proc.stdout
-    return _builtin_svg(task, autonomous)
+    return _builtin_svg(task, autonomous, modes)
 
 
 # -- the built-in layout ---------------------------------------------------------------------------
@@ -179,8 +277,8 @@ def _columns(task: Task, nodes: list[_Node], edges: list[_Edge]) -> dict[str, tu
     return place
 
 
-def _builtin_svg(task: Task, autonomous: list[str]) -> str:
-    nodes, edges = graph_of(task, autonomous)
+def _builtin_svg(task: Task, autonomous: list[str], modes: Mapping[str, str] | None) -> str:
+    nodes, edges = graph_of(task, autonomous, modes=modes)
     place = _columns(task, nodes, edges)
     n_cols = max(c for c, _ in place.values()) + 1
     n_rows = max(r for _, r in place.values()) + 1
@@ -198,14 +296,14 @@ def _builtin_svg(task: Task, autonomous: list[str]) -> str:
         return _M + c * _DX + _W / 2, top0 + r * _DY + _H / 2
 
     esc = html.escape
-    plan = ", ".join(s for s in task.switchable if s in set(autonomous)) or "none"
+    title = esc(_title(task, autonomous, modes))
     out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{width:.0f}" height="{height:.0f}" '
            f'viewBox="0 0 {width:.0f} {height:.0f}" font-family="Helvetica, Arial, sans-serif">',
-           f"<title>{esc(task.name)} (autonomous: {esc(plan)})</title>",
+           f"<title>{title}</title>",
            '<defs><marker id="arrow" viewBox="0 0 10 10" refX="10" refY="5" markerWidth="7" markerHeight="7" '
            'orient="auto-start-reverse"><path d="M0,0 L10,5 L0,10 z" fill="context-stroke"/></marker></defs>',
            f'<text x="{width / 2:.0f}" y="{_M - 8}" text-anchor="middle" font-size="14">'
-           f"{esc(task.name)} (autonomous: {esc(plan)})</text>"]
+           f"{title}</text>"]
     goals = {nd.id for nd in nodes if nd.kind == "goal"}
     for e, lift in zip(edges, arcs, strict=True):
         (x1, y1), (x2, y2) = centre(e.tail), centre(e.head)
@@ -235,11 +333,11 @@ def _builtin_svg(task: Task, autonomous: list[str]) -> str:
                  f'<rect x="{x - _W / 2:.1f}" y="{y - _H / 2:.1f}" width="{_W}" height="{_H}" '
                  f'rx="{4 if nd.kind == "abort" else 10}"')
         text = "".join(f'<tspan x="{x:.1f}" dy="{0 if i == 0 else 14}">{esc(t)}</tspan>' for i, t in enumerate(lines))
-        out.append(f'<g class="node {nd.kind}" data-node="{esc(nd.id)}">{shape} fill="{COLORS[nd.kind]}" '
+        out.append(f'<g class="node {nd.kind}" data-node="{esc(nd.id)}">{shape} fill="{nd.fill}" '
                    f'stroke="#333"/><text x="{x:.1f}" y="{y - 7 * (len(lines) - 1) + 4:.1f}" text-anchor="middle" '
                    f'font-size="12">{text}</text></g>')
     legend_y = height - 18
-    for i, (kind, colour) in enumerate(COLORS.items()):
+    for i, (kind, colour) in enumerate(mode_colors(task).items()):
         lx = _M + i * 110
         out.append(f'<rect x="{lx}" y="{legend_y - 10}" width="12" height="12" fill="{colour}" stroke="#333"/>'
                    f'<text x="{lx + 17}" y="{legend_y}" font-size="11">{kind}</text>')
