@@ -67,7 +67,7 @@ def write_report(task: Task, out, *, store=None, samples: int = 2000, seed: int 
     ``progress(step)`` is called after each of :data:`STEPS`; ``run`` passes Dask options
     (``scheduler``, ``local``, ``workers``) to the per-operator sweep."""
     from vaplan.analysis.diagnostics import diagnostics, plot_fh
-    from vaplan.analysis.sensitivity import sensitivity, tornado_plot
+    from vaplan.analysis.sensitivity import SensitivityResult, sensitivity, tornado_plot
     from vaplan.analysis.sweep import operator_plans
     from vaplan.analysis.uncertainty import uncertainty
     from vaplan.planners import levels, optimum
@@ -92,6 +92,7 @@ def write_report(task: Task, out, *, store=None, samples: int = 2000, seed: int 
     step("diagnostics")
 
     sens = sensitivity(task)
+    assert isinstance(sens, SensitivityResult)  # uncertainty above takes two-mode tasks only
     plt = pyplot()
     fig = tornado_plot(sens, top=top)
     tornado = stem + "_tornado.png"

@@ -52,7 +52,15 @@ from xml.etree import ElementTree as ET
 from vaplan._checks import check_int
 from vaplan.engine import chosen_groups, plan_vector
 from vaplan.errors import PlanError, VaplanWarning
-from vaplan.model import AUTONOMOUS, MANUAL, Task, check_modes_plan, fixed_view, modes_for_plan, modes_of_autonomous
+from vaplan.model import (
+    AUTONOMOUS,
+    MANUAL,
+    Task,
+    check_modes_plan,
+    fixed_view,
+    modes_for_plan,
+    modes_of_autonomous,
+)
 
 __all__ = ["to_behaviortree_xml", "bt_id", "action_id", "ABORT_KEY"]
 

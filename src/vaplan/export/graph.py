@@ -25,7 +25,15 @@ from dataclasses import dataclass
 
 from vaplan.engine import chosen_groups, plan_vector
 from vaplan.errors import PlanError
-from vaplan.model import AUTONOMOUS, MANUAL, Task, check_modes_plan, fixed_view, modes_for_plan, modes_of_autonomous
+from vaplan.model import (
+    AUTONOMOUS,
+    MANUAL,
+    Task,
+    check_modes_plan,
+    fixed_view,
+    modes_for_plan,
+    modes_of_autonomous,
+)
 
 __all__ = ["to_dot", "to_svg", "graph_of", "mode_colors", "plan_runs", "COLORS", "EXTRA_COLORS", "LAYOUTS"]
 
