@@ -10,6 +10,7 @@ import itertools
 import math
 import pathlib
 import random
+import re
 from xml.etree import ElementTree as ET
 
 import pytest
@@ -150,6 +151,8 @@ def test_dot_and_the_drawing_show_every_offered_mode(graded):
     assert "<title>graded (modes: P1=autonomous, P2=manual, P3=assisted)</title>" in svg
     assert '<g class="node assisted" data-node="c"><rect' in svg and 'fill="#bcbddc"' in svg
     assert ">offers manual, assisted</tspan>" in svg
+    widths = {float(w) for w in re.findall(r'<rect x="[^"]+" y="[^"]+" width="([0-9.]+)" height="56"', svg)}
+    assert widths and min(widths) >= 7 * len("offers manual, assisted, autonomous")  # the longest line fits
     for m in graded.modes:  # the legend
         assert f'font-size="11">{m}</text>' in svg
 

@@ -285,8 +285,20 @@ def _columns(task: Task, nodes: list[_Node], edges: list[_Edge]) -> dict[str, tu
     return place
 
 
+def _box(task: Task, nodes: list[_Node]) -> tuple[int, int, int, int]:
+    """Box width and height, column and row pitch: the module's on a two-mode task; on a task with
+    modes of its own wide and tall enough for the longest label line and three lines."""
+    if not task.multimode:
+        return _W, _H, _DX, _DY
+    longest = max((len(line) for nd in nodes for line in nd.label.split("\n")), default=0)
+    w = max(_W, 7 * longest + 16)
+    h = _H + 12
+    return w, h, _DX + (w - _W), _DY + (h - _H)
+
+
 def _builtin_svg(task: Task, autonomous: list[str], modes: Mapping[str, str] | None) -> str:
     nodes, edges = graph_of(task, autonomous, modes=modes)
+    bw, bh, dx, dy = _box(task, nodes)
     place = _columns(task, nodes, edges)
     n_cols = max(c for c, _ in place.values()) + 1
     n_rows = max(r for _, r in place.values()) + 1
@@ -297,11 +309,11 @@ def _builtin_svg(task: Task, autonomous: list[str], modes: Mapping[str, str] | N
         straight = place[e.head][0] > place[e.tail][0] and k == 0
         arcs.append(0.0 if straight else 40 + 18 * k + 12 * abs(place[e.head][0] - place[e.tail][0]))
     top0 = _M + 30 + max(arcs, default=0.0)  # room above the boxes for the arcs
-    width, height = 2 * _M + (n_cols - 1) * _DX + _W, top0 + (n_rows - 1) * _DY + _H + _M + 40
+    width, height = 2 * _M + (n_cols - 1) * dx + bw, top0 + (n_rows - 1) * dy + bh + _M + 40
 
     def centre(nid):
         c, r = place[nid]
-        return _M + c * _DX + _W / 2, top0 + r * _DY + _H / 2
+        return _M + c * dx + bw / 2, top0 + r * dy + bh / 2
 
     esc = html.escape
     title = esc(_title(task, autonomous, modes))
@@ -318,15 +330,15 @@ def _builtin_svg(task: Task, autonomous: list[str], modes: Mapping[str, str] | N
         colour = "#d62728" if e.failure else "#444"
         dash = ' stroke-dasharray="6 4"' if e.failure else ""
         if not lift:  # forward: a straight line, box edge to box edge (a goal's ellipse is narrower)
-            sx, ex = x1 + _W / 2, x2 - _W / 2 + (20 if e.head in goals else 0)
+            sx, ex = x1 + bw / 2, x2 - bw / 2 + (20 if e.head in goals else 0)
             d = f"M{sx:.1f},{y1:.1f} L{ex:.1f},{y2:.1f}"
             lx, ly = (sx + ex) / 2, (y1 + y2) / 2 - 5
         else:  # back, within a column, a self-loop or a second edge: an arc above the boxes
             if e.tail == e.head:
-                sx, ex = x1 - _W / 4, x1 + _W / 4
+                sx, ex = x1 - bw / 4, x1 + bw / 4
             else:
                 sx, ex = x1, x2
-            top = min(y1, y2) - _H / 2
+            top = min(y1, y2) - bh / 2
             d = f"M{sx:.1f},{top:.1f} C{sx:.1f},{top - 4 / 3 * lift:.1f} {ex:.1f},{top - 4 / 3 * lift:.1f} {ex:.1f},{top:.1f}"
             lx, ly = (sx + ex) / 2, top - lift - 4  # the curve's apex is ``lift`` above its ends
         out.append(f'<g class="edge{" failure" if e.failure else ""}" data-tail="{esc(e.tail)}" '
@@ -337,8 +349,8 @@ def _builtin_svg(task: Task, autonomous: list[str], modes: Mapping[str, str] | N
     for nd in nodes:
         x, y = centre(nd.id)
         lines = nd.label.split("\n")
-        shape = (f'<ellipse cx="{x:.1f}" cy="{y:.1f}" rx="{_W / 2 - 20}" ry="{_H / 2}"' if nd.kind == "goal" else
-                 f'<rect x="{x - _W / 2:.1f}" y="{y - _H / 2:.1f}" width="{_W}" height="{_H}" '
+        shape = (f'<ellipse cx="{x:.1f}" cy="{y:.1f}" rx="{bw / 2 - 20}" ry="{bh / 2}"' if nd.kind == "goal" else
+                 f'<rect x="{x - bw / 2:.1f}" y="{y - bh / 2:.1f}" width="{bw}" height="{bh}" '
                  f'rx="{4 if nd.kind == "abort" else 10}"')
         text = "".join(f'<tspan x="{x:.1f}" dy="{0 if i == 0 else 14}">{esc(t)}</tspan>' for i, t in enumerate(lines))
         out.append(f'<g class="node {nd.kind}" data-node="{esc(nd.id)}">{shape} fill="{nd.fill}" '
