@@ -2,7 +2,7 @@
 talks to the robot "over ROS topic and service systems").
 
 :class:`RosLink` is a rospy node inside the console's process: it keeps the latest latched
-``/vaplan/state`` and the recent ``/vaplan/events`` of a :class:`vaplan.ros.executive.RosExecutive`
+``/vaplan/state`` and the recent ``/vaplan/events`` of a :class:`vaplan.ros.executive_node.RosExecutive`
 (``vaplan ros executive``) and publishes the operator's input on its topics (``/vaplan/command``,
 ``/vaplan/autonomy_level``, ``/vaplan/answer``, ``/vaplan/proposal_answer``). :func:`router` serves
 it under :data:`ROS_PREFIX`, inside the console's token guard:
