@@ -48,7 +48,7 @@ from vaplan.engine import REL_TIE, CompiledTask, compile_task, evaluate_plan, ti
 from vaplan.engine import kernels as K
 from vaplan.engine.kernels import CUT_MARGIN
 from vaplan.errors import PlanError
-from vaplan.model import Task
+from vaplan.model import AUTONOMOUS, MANUAL, Task
 from vaplan.planners import (
     METHODS,
     Level,
@@ -130,6 +130,7 @@ class OnlinePlanner:
         # the greedy order's bytes (None: no order yet) and, per level, (the subtask it switches, the
         # autonomous subtasks)
         self._meta: tuple[bytes | None, list[tuple[str | None, tuple[str, ...]]]] = (None, [])
+        self._meta_modes: tuple[object, list[Mapping[str, str]]] | None = None  # each level's modes, per _meta
         self._cyclic = bool(ct0.cyclic)
         self._subtasks = tuple(task.subtasks)
         self._fixed = dict(task.fixed_subtasks)
@@ -412,7 +413,13 @@ class OnlinePlanner:
                 success.append(float(evaluate_plan(compiled, plan)[1][compiled.start]))
         elif success is None:
             success = self._ladder_success(order)
-        return self._result([Level(L, sw, auto, c, p)
+        if self._meta_modes is None or self._meta_modes[0] is not self._meta:
+            switchable = self._task0.switchable
+            self._meta_modes = (self._meta, [
+                {s: AUTONOMOUS if s in set(auto) else MANUAL for s in switchable}
+                for _sw, auto in self._meta[1]])
+        modes = self._meta_modes[1]
+        return self._result([Level(L, sw, auto, c, p, modes=modes[L], mode=None if sw is None else AUTONOMOUS)
                              for L, ((sw, auto), c, p) in enumerate(zip(self._meta[1], costs, success, strict=True))])
 
     def _ladder_success(self, order: np.ndarray) -> list[float]:

@@ -342,8 +342,14 @@ def _with_modes(task: Task, result: list[Level]) -> list[Level]:
     """The levels with their plans as modes (``autonomous``/``manual`` per switchable subtask)."""
     from vaplan.model import AUTONOMOUS, MANUAL
 
-    return [dataclasses.replace(lv, modes={s: AUTONOMOUS if s in lv.autonomous else MANUAL for s in task.switchable},
-                                mode=None if lv.switched is None else AUTONOMOUS) for lv in result]
+    switchable = task.switchable
+    out = []
+    for lv in result:
+        auto = set(lv.autonomous)
+        out.append(Level(lv.level, lv.switched, lv.autonomous, lv.expected_cost, lv.success_probability,
+                         modes={s: AUTONOMOUS if s in auto else MANUAL for s in switchable},
+                         mode=None if lv.switched is None else AUTONOMOUS))
+    return out
 
 
 def _first_lowest(out) -> int:
