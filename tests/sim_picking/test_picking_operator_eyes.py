@@ -13,13 +13,14 @@ from vaplan.sim import OperatorModel  # noqa: E402
 from vaplan.sim.picking import pick_judge as judge  # noqa: E402
 from vaplan.sim.picking.pick_operators import HumanEyes, Sight, colour_blobs  # noqa: E402
 from vaplan.sim.picking.pick_perception import hud_frame, item_colours  # noqa: E402
-from vaplan.sim.picking.pick_world import FINGER_LENGTH, Cell, generate_cell_scene  # noqa: E402
+from vaplan.sim.picking.pick_world import CLEAN, FINGER_LENGTH, Cell, generate_cell_scene  # noqa: E402
 
 
 @pytest.fixture(scope="module")
 def cell():
     require_service(importlib.util.find_spec("mujoco") is not None, "mujoco (the sim extra)")
-    c = Cell(generate_cell_scene("uncluttered", seed=1000, n_clutter=0))
+    # the clean world: with the ring light the bin's highlight takes the centre readout away
+    c = Cell(generate_cell_scene("uncluttered", seed=1000, n_clutter=0, realism=CLEAN))
     yield c
     c.close()
 

@@ -69,10 +69,12 @@ from vaplan.sim.phases import (
     variance,
     write_summary,
 )
+from vaplan.sim.picking.pick_world import REALISM, Realism
 from vaplan.sim.trial_runner import TrialBatch, TrialRunner, events_of, open_run
 
 __all__ = ["run_experiment", "ExperimentResult", "pool_by_subtask", "LoseShiftOperator", "FAILURE_COST",
-           "MAX_RESTARTS", "PickingBatch", "print_progress", "learning", "stable_from", "LEARNING_WINDOWS"]
+           "MAX_RESTARTS", "PickingBatch", "print_progress", "learning", "stable_from", "LEARNING_WINDOWS",
+           "autonomous_modules"]
 
 #: The Ch. 2 chain's flat failure cost (its trials end at a fault; Tables 2.1-2.3 count them).
 FAILURE_COST = 10.0
@@ -130,13 +132,16 @@ class PickingBatch(TrialBatch):
     rule: bool = False
     max_retries: int = MAX_RETRIES
     max_failures: int = MAX_RESTARTS
+    realism: Realism = REALISM
+    specified: bool = True
 
     def provider(self, task):
         from vaplan.sim.picking.pick_modules import CellModules
         from vaplan.sim.picking.pick_operators import make_cell_operators
 
         ops = {o.name: o for o in make_cell_operators(self.operators, seed=self.seed)}
-        return CellModules(self.condition or "uncluttered", seed=self.seed, operators=ops)
+        return CellModules(self.condition or "uncluttered", seed=self.seed, operators=ops, realism=self.realism,
+                           specified=self.specified)
 
     def _policy(self, task):
         if not self.rule:
@@ -158,6 +163,8 @@ class PickingBatch(TrialBatch):
     def result(self, provider, trial, run, events):
         out = super().result(provider, trial, run, events)
         out["first_pass"], out["first_pass_success"] = first_pass(events, self._goals)
+        out["fault_at"] = [f"{e.get('subtask')}: {e['reason']}" for e in events
+                           if e["result"] == "fault" and e.get("reason")]
         last = events[-1] if events else None
         fault_mode = last["mode"] if last is not None and run.result in ("fault", "aborted") else None
         out.update(a_l=self._a_l, fault_mode=fault_mode, fault_subtask=last["subtask"] if fault_mode else None,
@@ -255,6 +262,77 @@ def run_experiment(condition: str, *, operators: int, trials: int, out: str | os
     if store is not None and hasattr(store, "close"):
         store.close()
     return ExperimentResult(summary, out, seconds, runner.sim_seconds)
+
+
+def autonomous_modules(condition: str, *, trials: int, out: str | os.PathLike, seed: int = 0,
+                       workers: int | None = None, max_restarts: int = MAX_RESTARTS,
+                       realism: Realism = REALISM, specified: bool = True,
+                       progress: Callable[[str, int, int], None] | None = None) -> dict:
+    """The robot alone: ``trials`` autonomous-only trials of ``condition`` (half P2 first, half P4
+    first), each run to the finish, and its module table (Table 6.2's autonomous columns) under both
+    counting rules.
+
+    Parameters
+    ----------
+    condition : {"uncluttered", "cluttered"}
+        The cell's condition.
+    trials : int
+        Trials (>= 1); trial ``k`` of order ``o`` has the id ``auto-<o>-op1-<k>``.
+    out : path
+        Output directory (``trials.db``).
+    seed : int, default 0
+        The experiment's seed (layouts, targets and sensor noise derive from it and the trial id).
+    workers : int or None
+        Worker processes (default ``min(2, CPUs)``).
+    max_restarts : int
+        Restarts per trial before it ends as an abort.
+    realism : Realism
+        The world's sources of failure (:data:`~vaplan.sim.picking.pick_world.REALISM`).
+    specified : bool, default True
+        Each trial asks for one item (:class:`~vaplan.sim.picking.CellModules`).
+    progress : callable, optional
+        ``progress(label, done, total)``.
+
+    Returns
+    -------
+    dict
+        ``condition``, ``trials``, ``local`` and ``thesis`` (each ``autonomous_success``,
+        ``autonomous_time`` and ``module_n`` per subtask), ``faults`` (hard faults, ``"subtask: reason"``),
+        ``passes`` (pick attempts) and ``first_pass_success``.
+    """
+    from vaplan.sim.phases import fit_modules
+    from vaplan.sim.picking import skeleton
+    from vaplan.sim.picking.pick_world import CONDITIONS
+
+    if condition not in CONDITIONS:
+        raise InputError(f"unknown condition {condition!r}; expected uncluttered or cluttered", place="--condition")
+    trials = check_int(trials, "trials", low=1, place="--trials")
+    out, rec = open_run(out)
+    workers = workers if workers is not None else max(1, min(2, os.cpu_count() or 1))
+    batch = PickingBatch(seed=seed, operators=1, condition=condition, max_failures=max_restarts, realism=realism,
+                         specified=specified)
+    runner = TrialRunner(rec, batch=batch, workers=workers, progress=progress, chunk=8)
+    sk = skeleton()
+    results = []
+    for order, tag, k in (("roll_first", "p2first", (trials + 1) // 2), ("height_first", "p4first", trials // 2)):
+        if k:
+            results += runner.run(f"autonomous-only ({order.replace('_', ' ')})", _order_variant(sk, order),
+                                  ("plan", _AUTO_ALL), [(f"auto-{tag}-op1-{i:03d}", "op1", i) for i in range(1, k + 1)])
+    events = events_of(rec.forward, "auto-")
+    table = {}
+    for rule in ("local", "thesis"):
+        _, _, t = fit_modules(sk, events, attribution=rule)
+        table[rule] = {key: t[key] for key in ("autonomous_success", "autonomous_time") if key in t}
+        table[rule]["module_n"] = {k.split("/")[0]: v for k, v in t.get("module_n", {}).items()
+                                   if k.endswith("/autonomous")}
+    faults = Counter(x for r in results for x in r["fault_at"])
+    rec.close()
+    return {"condition": condition, "trials": trials, "seed": seed, **table,
+            "faults": dict(sorted(faults.items())),
+            "passes": sum(1 + r["restarts"] for r in results),
+            "first_pass_success": mean([float(r["first_pass_success"]) for r in results]),
+            "capped": sum(r["result"] == "aborted" for r in results),
+            "sim_seconds": runner.sim_seconds, "worker_seconds": runner.wall}
 
 
 def _phases(runner, store, sk, ids, *, condition, operators, trials, seed, out, chapter2) -> dict:

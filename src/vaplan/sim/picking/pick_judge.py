@@ -7,7 +7,11 @@ After each module (section 6.2; Ch. 2's failure definition):
 - **target lost from view**: the picked object's centre projects outside the wrist camera image
   after an approach subtask (P1, P2, P4);
 - **wrong object**: the selected region is not (mostly) one target item (P3 / a track taken after a
-  manual P1), or another object than the target came up (P5);
+  manual P1), or it is not the *specified* item (``state.wanted``), or another object than the
+  target came up (P5);
+- **tracking lost** (counted as "target lost from view"): after P1, P2 or P4 the robot's track has
+  left the target: its estimate lies more than :data:`TRACK_SLIP` from the target and nearer
+  another object (the tracker followed a neighbour or a reflection);
 - **failed grasp**: after P5 the target did not rise 5 cm; **drop**: it rose but is no longer held;
 - **success** (P5): the target is more than 5 cm above where it lay and touches a finger after the
   0.5 s hold.
@@ -29,6 +33,8 @@ __all__ = ["check", "object_of_region", "world_grasp_angle", "object_top", "LIFT
 LIFT = 0.05
 #: A non-target touched and moved more than this (metres) is a collision.
 DISPLACED = 0.01
+#: A robot's track this far (metres) from its target and nearer another object has left the target.
+TRACK_SLIP = 0.02
 FAULTS = ("collision with the table", "collision with a non-target", "target lost from view",
           "wrong object selected", "wrong object", "failed grasp", "drop")
 
@@ -80,9 +86,13 @@ def check(state, subtask: str) -> str | None:
         if idx != state.target and displaced(c, idx):
             return "collision with a non-target"
     t = state.target
+    if t is not None and state.wanted is not None and t != state.wanted:
+        return "wrong object selected"
     if subtask in ("P1", "P2", "P4") and t is not None:
-        col, row, _ = c.project(c.object_position(t))
+        col, row, _ = c.project(c.object_position(t), true_camera=True)
         if not (math.isfinite(col) and 0 <= col < c.width and 0 <= row < c.height):
+            return "target lost from view"
+        if state.estimate is not None and track_left(c, t, state.estimate.xy):
             return "target lost from view"
     if subtask == "P5":
         if t is None:
@@ -96,6 +106,13 @@ def check(state, subtask: str) -> str | None:
                 return "wrong object"
         return "drop" if rise > 0.02 else "failed grasp"
     return None
+
+
+def track_left(cell, t: int, xy) -> bool:
+    """The robot's estimate ``xy`` of target ``t`` lies more than :data:`TRACK_SLIP` from it and
+    nearer another object's centre."""
+    d = [float(np.hypot(*(cell.object_position(i)[:2] - xy))) for i in range(len(cell.scene.objects))]
+    return d[t] > TRACK_SLIP and min(d) < d[t]
 
 
 def displaced(cell, i: int, tol: float = DISPLACED) -> bool:

@@ -62,7 +62,7 @@ def _think(st: TrialState, op: OperatorModel, rng) -> None:
 
 def _choose(st: TrialState, eyes: HumanEyes):
     """The operator picks their target on the HUD; the judge learns which object it is."""
-    got = eyes.choose(hud_frame(st.cell, eyes.rng, depth=False))
+    got = eyes.choose(hud_frame(st.cell, eyes.rng, depth=False), item=st.wanted)
     if got is None:
         return None
     sight, mask = got
@@ -180,7 +180,7 @@ def nearest_to_centre(cell) -> int | None:
     """The target object whose projection is nearest the image centre (outcome detection only)."""
     best, bd = None, 1e9
     for i in range(cell.scene.n_targets):
-        col, row, _ = cell.project(cell.object_position(i))
+        col, row, _ = cell.project(cell.object_position(i), true_camera=True)
         d = math.hypot(col - (cell.width - 1) / 2, row - (cell.height - 1) / 2)
         if math.isfinite(d) and d < bd:
             best, bd = i, d

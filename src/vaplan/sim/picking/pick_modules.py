@@ -37,7 +37,13 @@ from vaplan.sim.picking.pick_autonomous import (
 from vaplan.sim.picking.pick_manual import MANUAL, nearest_to_centre, select_at
 from vaplan.sim.picking.pick_perception import RobotPerception, recogniser
 from vaplan.sim.picking.pick_state import Estimate, TrialState
-from vaplan.sim.picking.pick_world import Cell, generate_cell_scene
+from vaplan.sim.picking.pick_world import (
+    REALISM,
+    Cell,
+    Realism,
+    extrinsic_error,
+    generate_cell_scene,
+)
 from vaplan.sim.provider import CellProvider
 from vaplan.sim.seeds import seed_of
 
@@ -57,22 +63,43 @@ class CellModules(CellProvider):
         The layouts' condition.
     seed : int
         Layouts, sensor noise and operator noise derive from ``(seed, trial_id)``, so a trial is
-        reproducible whatever else ran before it.
+        reproducible whatever else ran before it; the robot's camera-to-gripper error from ``seed``
+        alone (one robot per experiment).
+    specified : bool, default True (False with ``live=``)
+        Each trial asks for one of the four items (drawn from ``(seed, trial_id)``, the same
+        after a restart): the robot and the operators look for that item, and picking another one
+        is a "wrong object selected" fault. ``False``: any of the four will do.
+    realism : Realism
+        The world's and the sensors' sources of failure (:data:`~vaplan.sim.picking.pick_world.REALISM`).
     **options
         :class:`~vaplan.sim.CellProvider`'s ``operators``, ``scenes``, ``width``, ``height``,
         ``live``, ``live_timeout``.
     """
 
-    def __init__(self, condition: str = "uncluttered", *, seed: int = 0, **options) -> None:
+    def __init__(self, condition: str = "uncluttered", *, seed: int = 0, specified: bool | None = None,
+                 realism: Realism = REALISM, **options) -> None:
         super().__init__(seed=seed, **options)
         self.condition = condition
+        self.realism = realism
+        self.specified = (self.live is None) if specified is None else bool(specified)
+        self.extrinsic = extrinsic_error(seed, realism)
         self.eyes = RobotPerception(self.width, self.height)
         self.homes: dict[str, int] = {}
 
+    def wanted_item(self, trial_id: str, n_targets: int) -> int | None:
+        """The item trial ``trial_id`` asks for (``None`` unless :attr:`specified`)."""
+        if not self.specified or n_targets < 1:
+            return None
+        return seed_of(self.seed, trial_id, "item") % n_targets
+
+    def cell(self, scene) -> Cell:
+        """A cell of ``scene`` seen through this robot's camera."""
+        return Cell(scene, width=self.width, height=self.height, extrinsic=self.extrinsic)
+
     def new_trial(self, trial_id: str) -> TrialState:
         sc = (self.scenes(trial_id) if self.scenes is not None else
-              generate_cell_scene(self.condition, seed=self.layout_seed(trial_id)))
-        return TrialState(trial_id, Cell(sc, width=self.width, height=self.height))
+              generate_cell_scene(self.condition, seed=self.layout_seed(trial_id), realism=self.realism))
+        return TrialState(trial_id, self.cell(sc), wanted=self.wanted_item(trial_id, sc.n_targets))
 
     def autonomous_module(self, st, ctx, rng):
         return AUTONOMOUS[ctx.subtask](self, st, ctx, rng)
@@ -113,8 +140,10 @@ class CellModules(CellProvider):
         took = return_to_imaging_pose(st)
         ctx.features.update(clock=[round(t0, 4), round(t0 + took, 4)], processing=0.0)
         self.finish(st)
-        scene = generate_cell_scene(self.condition, seed=seed_of(self.seed, ctx.trial_id, "restart", k) % 2**31)
-        self.state = TrialState(ctx.trial_id, Cell(scene, width=self.width, height=self.height), clock0=t0 + took)
+        scene = generate_cell_scene(self.condition, seed=seed_of(self.seed, ctx.trial_id, "restart", k) % 2**31,
+                                    realism=self.realism)
+        # the request stands: the restarted pick looks for the same item
+        self.state = TrialState(ctx.trial_id, self.cell(scene), wanted=st.wanted, clock0=t0 + took)
         return Success(ctx.successors[0], took)
 
     def record(self, ctx, st, t0, extra):

@@ -143,12 +143,13 @@ class HumanEyes:
         self._err = rho * self._err + math.sqrt(1 - rho * rho) * self.rng.normal(0.0, 1.0, 3) * sd
         return self._err
 
-    def choose(self, hud) -> tuple[Sight, np.ndarray] | None:
-        """The item blob nearest the image centre: ``(sight, blob mask)`` or ``None``."""
+    def choose(self, hud, *, item: int | None = None) -> tuple[Sight, np.ndarray] | None:
+        """The item blob nearest the image centre (of item ``item``'s colour only, when the operator
+        was asked for that item): ``(sight, blob mask)`` or ``None``."""
         h, w = hud.rgb.shape[:2]
         best, bd = None, math.inf
         ch = _chroma(hud.rgb)
-        for c in self.items:
+        for c in (self.items if item is None else [self.items[item]]):
             for lab, k, _, (col, row) in colour_blobs(hud.rgb, c, image_chroma=ch):
                 d = math.hypot(col - (w - 1) / 2, row - (h - 1) / 2) + self.rng.normal(0.0, 4 * self.op.px_noise)
                 if d < bd:

@@ -23,10 +23,16 @@ from vaplan.sim.picking.pick_state import Estimate, TrialState
 from vaplan.sim.picking.pick_world import Cell, generate_cell_scene
 
 __all__ = ["camera_artefacts", "hud_frame", "HudFrame", "recogniser", "item_colours", "RobotPerception", "DEPTH_STD",
-           "DROPOUT", "RGB_STD"]
+           "DROPOUT", "RGB_STD", "SATURATED", "DARK_LEVEL", "DARK_DROPOUT"]
 
 #: Depth noise at 0.5 m (metres), RGB noise (grey levels), share of dropped depth readings.
 DEPTH_STD, RGB_STD, DROPOUT = 0.0015, 2.0, 0.002
+#: A pixel this bright in every channel is saturated (a specular highlight): the depth camera's
+#: IR pattern is washed out there too, so it has no depth reading.
+SATURATED = 245
+#: Below this mean grey level a surface returns too little IR: its depth readings drop out with
+#: probability :data:`DARK_DROPOUT` (active-stereo depth on dark plastic).
+DARK_LEVEL, DARK_DROPOUT = 45, 0.6
 
 
 @lru_cache(maxsize=8)
@@ -44,13 +50,23 @@ def _noise(shape, rng) -> np.ndarray:
 
 
 def camera_artefacts(rgb: np.ndarray, depth: np.ndarray, rng) -> tuple[np.ndarray, np.ndarray]:
-    """The wrist camera's artefacts on a rendered frame: ``(rgb, depth)``; an empty depth stays empty."""
+    """The wrist camera's artefacts on a rendered frame: ``(rgb, depth)``; an empty depth stays empty.
+
+    RGB noise; depth noise growing with the square of the distance; dropped readings: a few
+    everywhere (:data:`DROPOUT`), none where the colour image is saturated (:data:`SATURATED`,
+    specular highlights) and many on dark surfaces (:data:`DARK_LEVEL`, :data:`DARK_DROPOUT`)."""
     out_rgb = np.clip(rgb + RGB_STD * _noise(rgb.shape, rng), 0, 255).astype(np.uint8)
     if depth.size == 0:
         return out_rgb, depth
     scale = (depth / np.float32(0.5)) ** 2
     d = depth + DEPTH_STD * scale * _noise(depth.shape, rng)
-    d[rng.random(depth.shape, dtype=np.float32) < DROPOUT] = 0.0
+    u = rng.random(depth.shape, dtype=np.float32)
+    drop = u < DROPOUT
+    if rgb.shape[:2] == depth.shape:
+        drop |= rgb.min(axis=2) >= SATURATED
+        dark = rgb.sum(axis=2, dtype=np.int32) < 3 * DARK_LEVEL
+        drop |= dark & (u < DARK_DROPOUT)
+    d[drop] = 0.0
     return out_rgb, d.astype(np.float32)
 
 
@@ -94,17 +110,29 @@ def hud_frame(cell: Cell, rng, *, depth: bool = True) -> HudFrame:
 def recogniser(width: int, height: int):
     """The Ch. 2 histogram recogniser trained on the four target items (rendered once per process
     from three reference layouts; the robot knows its four items, as the thesis' module did)."""
-    from vaplan.vision import HistogramRecogniser
+    from dataclasses import replace
 
-    rec = HistogramRecogniser(max_distance=0.6)
-    for seed in (101, 102, 103):
-        cell = Cell(generate_cell_scene("uncluttered", seed=seed, n_clutter=0), width=width, height=height)
+    from vaplan.sim.picking.pick_world import REALISM
+    from vaplan.vision import HistogramRecogniser
+    from vaplan.vision.recognise import hs_histogram
+
+    rec = HistogramRecogniser(bins=(16, 4), max_distance=0.6)
+    # trained on the camera's own images (its noise included) under the ring light off and on;
+    # 4 saturation bins, not the default 8: the items' saturations (about 200-230 of 255) straddle
+    # the default's bin edge at 224, and the yellow item, at 217, matched only now and then
+    hists: dict[str, list] = {}
+    views = [(seed, ring) for ring in (0.0, REALISM.ring_light) for seed in (101, 102, 103)]
+    for seed, ring in views:
+        sc = replace(generate_cell_scene("uncluttered", seed=seed, n_clutter=0), ring_light=ring)
+        cell = Cell(sc, width=width, height=height)
         f = cell.frame()
+        rgb, _ = camera_artefacts(f.rgb, f.depth, np.random.default_rng(seed))
         for i in range(cell.scene.n_targets):
             mask = f.segmentation == i
             if mask.sum() >= 20:
-                rec.add(f"target{i}", f.rgb, mask)
+                hists.setdefault(f"target{i}", []).append(hs_histogram(rgb, mask, bins=rec.bins))
         cell.close()
+    rec.models.update({name: np.mean(hs, axis=0).astype(np.float32) for name, hs in hists.items()})
     return rec
 
 
@@ -218,11 +246,13 @@ class RobotPerception:
 
     def select_nearest(self, st: TrialState, rng, *, near=None, segmentation: bool = True):
         """The recognised target region nearest the image centre (or ``near``): the Ch. 6
-        autonomous selection rule. Returns ``(region, name, frame, depth)`` or ``None``."""
+        autonomous selection rule; with a specified item (``st.wanted``) only the regions
+        recognised as that item count. Returns ``(region, name, frame, depth)`` or ``None``."""
         f, depth, regions = self.perceive(st, rng, segmentation=segmentation)
         c = st.cell
         px = near if near is not None else ((c.width - 1) / 2, (c.height - 1) / 2)
-        cands = [(r, n) for r, n in regions if n is not None]
+        want = None if st.wanted is None else f"target{st.wanted}"
+        cands = [(r, n) for r, n in regions if n is not None and (want is None or n == want)]
         if not cands:
             return None
         r, n = min(cands, key=lambda rn: math.hypot(rn[0].centroid[0] - px[0], rn[0].centroid[1] - px[1]))

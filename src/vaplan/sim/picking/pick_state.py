@@ -28,13 +28,15 @@ class TrialState(_TrialState):
     """What persists between the modules of one trial (``cell``: its
     :class:`~vaplan.sim.picking.pick_world.Cell`).
 
-    ``target`` is the object being picked as the *judge* knows it (a ground-truth index, set by
+    ``wanted`` is the specified item (the index of one of the four targets, which the operator asked
+    for; ``None``: any of the four will do); ``target`` is the object being picked as the *judge* knows it (a ground-truth index, set by
     the outcome detector from what the robot or the operator selected); ``estimate`` is the
     robot's track; ``operator`` the simulated operator's memory of their target (what it looks
     like and where they last saw it, :class:`vaplan.sim.picking.pick_operators.Sight`); ``clock0`` the
     trial's simulated time when this cell was laid out (the cells before it, restarts included), so
     ``clock0 + cell.time`` is the trial's simulated clock."""
 
+    wanted: int | None = None
     target: int | None = None
     estimate: Estimate | None = None
     operator: object | None = None

@@ -36,6 +36,10 @@ __all__ = [
     "IMAGING_HEIGHT",
     "FINGER_LENGTH",
     "CellScene",
+    "Realism",
+    "REALISM",
+    "CLEAN",
+    "extrinsic_error",
     "CameraFrame",
     "Cell",
     "generate_cell_scene",
@@ -59,19 +63,93 @@ WIDTH, HEIGHT, FOVY = 320, 240, 58.0
 N_TARGETS = 4
 
 _ROBOT_GROUP = 3
+#: Clear (transparent) objects' geom group: in the colour image, not in the depth image.
+_CLEAR_GROUP = 5
 #: The fingers' geom group: hidden from the robot's perception (which knows its own gripper), shown
 #: in the operator's HUD image (:meth:`Cell.frame` with ``gripper=True``).
 _FINGER_GROUP = 4
 
 
 @dataclass(frozen=True)
+class Realism:
+    """What makes the cell as hard as a real one: the world's and the sensors' sources of failure.
+
+    Every value is a physical property of the scene, the robot or the camera; none sets a failure
+    rate. docs/picking_cell.md ("Sources of failure") gives each one's measured effect.
+
+    Attributes
+    ----------
+    extrinsic_mm : float
+        Standard deviation (mm, per horizontal axis) of the camera's offset from the gripper axis,
+        one draw per robot (per experiment seed): the robot's perception assumes the co-linear
+        mounting of Fig. 4.15, the camera is not quite there.
+    extrinsic_deg : float
+        Standard deviation (degrees) of the camera's yaw about the gripper axis, one draw per robot.
+    bin_specular : float
+        Specular reflectance of the bin floor (MuJoCo material ``specular``; shininess 1): the
+        wrist's ring light shows as a highlight under the camera.
+    ring_light : float
+        Specular intensity of the light at the camera (MuJoCo's headlight).
+    dark_share, transparent_share : float
+        Chance that a clutter object is dark (albedo x 0.15) or clear plastic (alpha 0.3, invisible to
+        the depth camera: an active-IR depth sensor reads the surface behind it).
+    friction : tuple of float
+        Range of the items' sliding friction coefficient (uniform; smooth plastic to rubber).
+    mass : tuple of float
+        Range of the items' mass, kg (uniform); a heavy, slippery item slides out of the grasp.
+    stack_share : float
+        Cluttered: chance that an object is dropped onto one dropped before it (stacked; one on
+        each, never a tower).
+    mixed_clutter : bool
+        The clutter's colours are a random draw from the clutter palette (orange, pink and brown,
+        look-alikes of the yellow and red items, among them); ``False``: always the first ones.
+    """
+
+    extrinsic_mm: float = 4.0
+    extrinsic_deg: float = 1.0
+    bin_specular: float = 0.5
+    ring_light: float = 0.4
+    dark_share: float = 0.25
+    transparent_share: float = 0.4
+    friction: tuple[float, float] = (0.35, 1.2)
+    mass: tuple[float, float] = (0.05, 0.25)
+    stack_share: float = 0.15
+    mixed_clutter: bool = True
+
+
+#: The default world (docs/picking_cell.md, "Sources of failure").
+REALISM = Realism()
+#: A cell without the added sources of failure (the co-linear camera, a matt bin, no ring light,
+#: no dark or clear clutter, rubbery light items, nothing stacked): the world before them.
+CLEAN = Realism(extrinsic_mm=0.0, extrinsic_deg=0.0, bin_specular=0.0, ring_light=0.0, dark_share=0.0,
+                transparent_share=0.0, friction=(1.2, 1.2), mass=(0.08, 0.08), stack_share=0.0,
+                mixed_clutter=False)
+
+
+def extrinsic_error(seed: int, realism: Realism = REALISM) -> tuple[float, float, float]:
+    """One robot's camera-to-gripper error ``(dx, dy, dyaw)`` (metres, radians; in the wrist frame),
+    drawn from ``seed`` (the experiment's: the same robot in every trial)."""
+    rng = np.random.default_rng([int(seed) % 2**32, 31])
+    dx, dy = rng.normal(0.0, realism.extrinsic_mm / 1000.0, 2)
+    return float(dx), float(dy), float(rng.normal(0.0, math.radians(realism.extrinsic_deg)))
+
+
+@dataclass(frozen=True)
 class CellScene:
-    """A cell layout: ``objects[:n_targets]`` are the targets, the rest clutter."""
+    """A cell layout: ``objects[:n_targets]`` are the targets, the rest clutter.
+
+    ``alpha``, ``friction`` and ``mass`` are per object (empty: opaque, friction 1.2, 0.08 kg);
+    ``bin_specular`` and ``ring_light`` are the layout's lighting (:class:`Realism`)."""
 
     objects: tuple[SceneObject, ...]
     condition: str
     n_targets: int = N_TARGETS
     seed: int | None = None
+    alpha: tuple[float, ...] = ()
+    friction: tuple[float, ...] = ()
+    mass: tuple[float, ...] = ()
+    bin_specular: float = 0.0
+    ring_light: float = 0.0
 
     @property
     def targets(self) -> tuple[SceneObject, ...]:
@@ -82,13 +160,17 @@ class CellScene:
         return self.objects[self.n_targets:]
 
 
-def generate_cell_scene(condition: str = "uncluttered", *, seed: int | None = None, n_clutter: int | None = None) -> CellScene:
+def generate_cell_scene(condition: str = "uncluttered", *, seed: int | None = None, n_clutter: int | None = None,
+                        realism: Realism = REALISM) -> CellScene:
     """Random layout for ``condition`` (``uncluttered`` | ``cluttered``), reusing
     :func:`vaplan.sim.scenes.generate_scene` (classic object sizes) for shapes, sizes, colours and poses.
 
     Uncluttered: 4 targets + 2 clutter objects on a jittered grid (+-22 cm), separated.
     Cluttered: 4 targets + 4 clutter objects dropped at staggered heights into a +-12 cm square
-    (the vision generator's +-6 cm square scaled by 2), settled by :meth:`Cell.reset`.
+    (the vision generator's +-6 cm square scaled by 2), a share of them (``realism.stack_share``)
+    onto an object dropped before them, settled by physics when the :class:`Cell` is built.
+    ``realism`` also draws the clutter's dark and clear objects and every item's friction and mass
+    (from a stream of their own: the layout's shapes and poses do not depend on them).
     """
     if condition not in CONDITIONS:
         raise InputError(f"unknown condition {condition!r}; expected uncluttered or cluttered", place="--condition")
@@ -104,7 +186,35 @@ def generate_cell_scene(condition: str = "uncluttered", *, seed: int | None = No
         if cluttered:
             pos = (2.0 * pos[0], 2.0 * pos[1], pos[2])
         objs.append(replace(o, name=name, pos=pos))
-    return CellScene(tuple(objs), condition, N_TARGETS, seed)
+    mrng = np.random.default_rng([0 if seed is None else int(seed) % 2**32, 17])
+    if realism.mixed_clutter and len(objs) > N_TARGETS:
+        # the clutter's colours drawn from the clutter palette, look-alikes of the items included
+        # (orange beside the yellow and red items, pink beside the red one)
+        pick = mrng.permutation(np.arange(N_TARGETS, len(PALETTE)))[: len(objs) - N_TARGETS]
+        objs[N_TARGETS:] = [replace(o, rgb=PALETTE[int(k)]) for o, k in zip(objs[N_TARGETS:], pick, strict=True)]
+    alpha = []
+    stacked: set[int] = set()  # dropped onto another (one on each, never a tower)
+    under: set[int] = set()
+    for i, o in enumerate(objs):
+        u = mrng.random()
+        a = 1.0
+        if i >= N_TARGETS and u < realism.transparent_share:
+            a = 0.3
+        elif i >= N_TARGETS and u < realism.transparent_share + realism.dark_share:
+            objs[i] = replace(o, rgb=tuple(0.15 * c for c in o.rgb))
+        alpha.append(a)
+        free = [j for j in range(i) if j not in stacked and j not in under]
+        if cluttered and free and mrng.random() < realism.stack_share:
+            j = free[int(mrng.integers(0, len(free)))]
+            below = objs[j]
+            jit = mrng.normal(0.0, 0.01, 2)
+            objs[i] = replace(objs[i], pos=(below.pos[0] + jit[0], below.pos[1] + jit[1], objs[i].pos[2]))
+            stacked.add(i)
+            under.add(j)
+    fr = tuple(float(v) for v in mrng.uniform(*realism.friction, len(objs)))
+    ms = tuple(float(v) for v in mrng.uniform(*realism.mass, len(objs)))
+    return CellScene(tuple(objs), condition, N_TARGETS, seed, tuple(alpha), fr, ms,
+                     realism.bin_specular, realism.ring_light)
 
 
 def cell_xml(scene: CellScene) -> str:
@@ -126,11 +236,13 @@ def cell_xml(scene: CellScene) -> str:
   <option timestep="{TIMESTEP}" integrator="implicitfast" cone="elliptic" impratio="10" gravity="0 0 -9.81"/>
   <visual><global offwidth="{WIDTH}" offheight="{HEIGHT}"/><map znear="0.01" zfar="3"/>
     <headlight ambient="0.4 0.4 0.4" diffuse="0.45 0.45 0.45" specular="0 0 0"/></visual>
-  <asset><material name="plastic" specular="0.2" shininess="0.3"/></asset>
+  <asset><material name="plastic" specular="0.2" shininess="0.3"/>
+    <material name="bin" specular="0" shininess="1"/></asset>
   <default><geom solref="0.02 1" solimp="0.9 0.95 0.001"/></default>
   <worldbody>
     <light pos="0.1 -0.1 1.2" dir="-0.1 0.1 -1" diffuse="0.45 0.45 0.45" castshadow="false"/>
-    <geom name="table" type="plane" size="1 1 0.05" rgba="0.78 0.76 0.72 1" friction="1 0.01 0.001"/>
+    <geom name="table" type="plane" size="1 1 0.05" rgba="0.78 0.76 0.72 1" friction="1 0.01 0.001"
+          material="bin"/>
     <body name="carriage" pos="0 0 0" gravcomp="1">
       <joint name="x" type="slide" axis="1 0 0" range="-0.3 0.3" damping="20" armature="1"/>
       <joint name="y" type="slide" axis="0 1 0" range="-0.3 0.3" damping="20" armature="1"/>
@@ -191,7 +303,8 @@ class Cell:
     pose (:attr:`pose`, the robot's own odometry), :attr:`time`.
     """
 
-    def __init__(self, scene: CellScene, *, width: int = WIDTH, height: int = HEIGHT, settle: float = 1.0) -> None:
+    def __init__(self, scene: CellScene, *, width: int = WIDTH, height: int = HEIGHT, settle: float = 1.0,
+                 extrinsic: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
         self.mujoco = require("mujoco", "sim")
         mj = self.mujoco
         self.scene = scene
@@ -216,8 +329,24 @@ class Cell:
         self.frames_rendered = 0
         self.steps = 0
         self.held_still = False
-        # this layout's sizes and poses into the shared model (same geom types at each index)
-        for o, g, j in zip(scene.objects, self._obj_geoms, sh["obj_qadr"], strict=True):
+        #: the camera's true offset from the gripper axis (dx, dy, dyaw in the wrist frame): the
+        #: robot's perception assumes zero (Fig. 4.15's co-linear mounting)
+        self.extrinsic = tuple(float(v) for v in extrinsic)
+        dx, dy, dyaw = self.extrinsic
+        m.cam_pos[sh["camera"]] = (dx, dy, 0.0)
+        m.cam_quat[sh["camera"]] = (math.cos(dyaw / 2), 0.0, 0.0, math.sin(dyaw / 2))
+        m.mat_specular[sh["bin_material"]] = scene.bin_specular
+        m.vis.headlight.specular[:] = scene.ring_light
+        self.clear = {i for i, a in enumerate(scene.alpha) if a < 1.0}
+        # this layout's sizes, poses and materials into the shared model (same geom types at each index)
+        for i, (o, g, j) in enumerate(zip(scene.objects, self._obj_geoms, sh["obj_qadr"], strict=True)):
+            m.geom_rgba[g] = (*o.rgb, scene.alpha[i] if scene.alpha else 1.0)
+            m.geom_group[g] = _CLEAR_GROUP if i in self.clear else 0
+            m.geom_friction[g][0] = scene.friction[i] if scene.friction else 1.2
+            b = self._obj_bodies[i]
+            mass = scene.mass[i] if scene.mass else 0.08
+            m.body_mass[b] = mass
+            m.body_inertia[b] = sh["inertia"][i] * (mass / sh["mass"][i])
             size = np.zeros(3)
             size[: len(o.size)] = o.size
             m.geom_size[g] = size
@@ -229,6 +358,7 @@ class Cell:
             self.data.qpos[j + 3:j + 7] = o.quat
         # imaging pose, objects settled with the arm parked above them
         d = self.data
+        mj.mj_setConst(m, d)  # the masses changed: the solver's scalings with them
         d.qpos[self._qadr["z"]] = IMAGING_HEIGHT
         d.qpos[self._qadr["fl"]] = d.qpos[self._qadr["fr"]] = FINGER_OPEN
         self._apply_setpoint()
@@ -348,7 +478,7 @@ class Cell:
         rgb = r.render().copy()
         if depth:
             r.enable_depth_rendering()
-            r.update_scene(self.data, camera="wrist", scene_option=opt)
+            r.update_scene(self.data, camera="wrist", scene_option=self._shared["opt_depth"])
             d = r.render().astype(np.float32)
             r.disable_depth_rendering()
         else:
@@ -367,9 +497,16 @@ class Cell:
             seg[is_geom & (ids == g)] = i
         return CameraFrame(rgb, d, seg, self.time, self.focal)
 
-    def project(self, world_xyz) -> tuple[float, float, float]:
-        """Image position ``(col, row)`` and depth of a world point in the wrist camera (pinhole)."""
+    def project(self, world_xyz, *, true_camera: bool = False) -> tuple[float, float, float]:
+        """Image position ``(col, row)`` and depth of a world point in the wrist camera (pinhole).
+
+        By default the camera is where the robot believes it is (on the gripper axis, Fig. 4.15);
+        ``true_camera=True`` uses where it is (:attr:`extrinsic`): the outcome detector's view."""
         x, y, z, r = self.pose
+        if true_camera and any(self.extrinsic):
+            ex, ey, eyaw = self.extrinsic
+            x, y = x + math.cos(r) * ex - math.sin(r) * ey, y + math.sin(r) * ex + math.cos(r) * ey
+            r = r + eyaw
         p = np.asarray(world_xyz, float)
         dx, dy = p[0] - x, p[1] - y
         c, s = math.cos(r), math.sin(r)
@@ -418,9 +555,16 @@ def _shared_model(scene: CellScene, width: int, height: int):
     opt = mj.MjvOption()
     opt.geomgroup[_ROBOT_GROUP] = 0
     opt.geomgroup[_FINGER_GROUP] = 0
+    opt.geomgroup[_CLEAR_GROUP] = 1
     opt_hud = mj.MjvOption()
     opt_hud.geomgroup[_ROBOT_GROUP] = 0
     opt_hud.geomgroup[_FINGER_GROUP] = 1
+    opt_hud.geomgroup[_CLEAR_GROUP] = 1
+    # the depth camera sees through clear objects and never sees the robot's own geoms
+    opt_depth = mj.MjvOption()
+    opt_depth.geomgroup[_ROBOT_GROUP] = 0
+    opt_depth.geomgroup[_FINGER_GROUP] = 0
+    opt_depth.geomgroup[_CLEAR_GROUP] = 0
     sh = {
         "qadr": {n: int(m.jnt_qposadr[j]) for n, j in jid.items()},
         "obj_geoms": obj_geoms,
@@ -432,6 +576,11 @@ def _shared_model(scene: CellScene, width: int, height: int):
         "robot": fingers | {mj.mj_name2id(m, G, "palm")},
         "opt": opt,
         "opt_hud": opt_hud,
+        "opt_depth": opt_depth,
+        "camera": mj.mj_name2id(m, mj.mjtObj.mjOBJ_CAMERA, "wrist"),
+        "bin_material": mj.mj_name2id(m, mj.mjtObj.mjOBJ_MATERIAL, "bin"),
+        "mass": [float(m.body_mass[b]) for b in obj_bodies],
+        "inertia": [m.body_inertia[b].copy() for b in obj_bodies],
     }
     if len(_SHARED) > 16:
         _SHARED.clear()
