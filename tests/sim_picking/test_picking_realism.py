@@ -155,3 +155,19 @@ def test_robot_and_operator_look_for_the_specified_item(wanted):
     sight, mask = eyes.choose(hud_frame(c, rng, depth=False), item=wanted)
     seg = c.frame(segmentation=True, gripper=True, depth=False)
     assert judge.object_of_region(seg, mask, purity=0.5, coverage=0.2) == wanted
+
+
+def test_autonomous_modules_tables_under_both_countings(tmp_path):
+    from vaplan.sim.picking.pick_experiment import autonomous_modules
+
+    r = autonomous_modules("cluttered", trials=2, seed=3, out=tmp_path, workers=1, max_restarts=2)
+    assert r["condition"] == "cluttered" and r["trials"] == 2
+    assert 2 <= r["passes"] <= 2 * 3
+    for rule in ("local", "thesis"):
+        assert set(r[rule]["autonomous_success"]) == {"P1", "P2", "P3", "P4", "P5"}
+    # the thesis' rule charges a fault to every module run before it too: never a higher success
+    for s, p in r["local"]["autonomous_success"].items():
+        assert r["thesis"]["autonomous_success"][s] <= p + 1e-9
+    assert sum(r["faults"].values()) >= r["passes"] - r["trials"]  # every restart follows a hard fault
+    assert all(k.split(":")[0] in {"P1", "P2", "P3", "P4", "P5"} for k in r["faults"])
+    assert (tmp_path / "trials.db").exists()
