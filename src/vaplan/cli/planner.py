@@ -124,7 +124,7 @@ def _levels(args) -> int:
     units = f" ({task.units})" if task.units else ""
     unit = f" {task.units}" if task.units else ""
     console = _console(args)
-    cell = max(len(_fmt(lv.expected_cost)) for lv in res.levels)
+    cell = max(len(_fmt(level.expected_cost)) for level in res.levels)
     longest = max(len(f"{s} {task.subtasks[s]}".strip()) for s in task.subtasks)
     # on a terminal a long description is cut to fit (marked "…"); in a pipe or with --wide never
     name_w = None if console.soft_wrap else max(12, min(40, longest))
@@ -134,9 +134,9 @@ def _levels(args) -> int:
     letters = _mode_letters(task) if task.multimode else {}
     for s in task.subtasks:
         if letters and s in choices(task):
-            cells = [letters[lv.modes[s]] for lv in res.levels]
+            cells = [letters[level.modes[s]] for level in res.levels]
         elif s in task.switchable:
-            cells = ["A" if s in lv.autonomous else "M" for lv in res.levels]
+            cells = ["A" if s in level.autonomous else "M" for level in res.levels]
         elif s in task.fixed_subtasks:
             kind = task.fixed_subtasks[s]
             cells = [{"autonomous": "a", "manual": "m"}.get(kind, "·")] * len(res.levels)
@@ -149,13 +149,13 @@ def _levels(args) -> int:
         t = Table(title=escape(f"{task.name}: VAP+ autonomy levels{reading}"), title_justify="left",
                   box=box.SIMPLE_HEAD, pad_edge=False)
         t.add_column("subtask", no_wrap=True, max_width=name_w, overflow="ellipsis")
-        for lv in res.levels[lo:hi]:
-            style = "bold green" if lv.level == res.optimal_level else None
-            t.add_column(str(lv.level), justify="center", header_style=style, min_width=cell, no_wrap=True)
+        for level in res.levels[lo:hi]:
+            style = "bold green" if level.level == res.optimal_level else None
+            t.add_column(str(level.level), justify="center", header_style=style, min_width=cell, no_wrap=True)
         for name, cells in rows:
             t.add_row(name, *cells[lo:hi])
-        t.add_row(escape(f"E(start){units}"), *[_fmt(lv.expected_cost) for lv in res.levels[lo:hi]], style="bold")
-        t.add_row("P(goal)", *[f"{lv.success_probability:.3g}" for lv in res.levels[lo:hi]])
+        t.add_row(escape(f"E(start){units}"), *[_fmt(level.expected_cost) for level in res.levels[lo:hi]], style="bold")
+        t.add_row("P(goal)", *[f"{level.success_probability:.3g}" for level in res.levels[lo:hi]])
         return t
 
     print_table(console, make_table, len(res.levels))
@@ -347,8 +347,8 @@ def _vap(args) -> int:
     from vaplan.cli._output import escape, print_rows
 
     reading = "P(goal) thesis" if res.semantics == "thesis" else "P(goal) finish"
-    rows = [(str(lv.level), ", ".join(lv.autonomous) or "-", f"{lv.one_pass_probability:.4f}",
-             f"{lv.success_probability:.4f}", _fmt(lv.total_cost), _fmt(lv.expected_cost)) for lv in res.levels]
+    rows = [(str(level.level), ", ".join(level.autonomous) or "-", f"{level.one_pass_probability:.4f}",
+             f"{level.success_probability:.4f}", _fmt(level.total_cost), _fmt(level.expected_cost)) for level in res.levels]
     console = _console(args)
     print_rows(console, f"{task.name}: VAP levels (ranking: {', '.join(res.ranking)})",
                ("A_L", "autonomous", "P(goal) (2.6)", reading, "total cost (2.7)", "E(start)"), rows, left=(1,))
@@ -488,8 +488,8 @@ def _resolve_plan(task, args) -> list[str] | dict[str, str]:
             value: object = int(spec[6:])
         except ValueError:
             value = spec[6:]
-        lv = res.levels[check_level(value, len(res.levels) - 1, source=args.file, place=flag)]
-        return dict(lv.modes) if multi else list(lv.autonomous)
+        level = res.levels[check_level(value, len(res.levels) - 1, source=args.file, place=flag)]
+        return dict(level.modes) if multi else list(level.autonomous)
     if os.path.isfile(spec):
         try:
             with open(spec, encoding="utf-8") as fh:

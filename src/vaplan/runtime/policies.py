@@ -206,10 +206,10 @@ class VapPlus(Policy):
         ladder = self._ladder = vaplan.levels(task)
         if isinstance(self._want, str):
             check_choice(self._want, "level", ["optimal"], error=PlanError)
-            lv = ladder.optimal_level
+            level = ladder.optimal_level
         else:
-            lv = self._check_level(self._want)
-        return ladder.levels[lv].autonomous, lv
+            level = self._check_level(self._want)
+        return ladder.levels[level].autonomous, level
 
     @property
     def maximum(self) -> int:
@@ -218,8 +218,8 @@ class VapPlus(Policy):
             raise PlanError("no task bound yet: the ladder is read when a trial starts")
         return len(self._ladder.levels) - 1
 
-    def _check_level(self, lv: Any) -> int:
-        return check_level(lv, self.maximum, error=PlanError)
+    def _check_level(self, level: Any) -> int:
+        return check_level(level, self.maximum, error=PlanError)
 
 
 class OperatorLevel(VapPlus):
@@ -393,8 +393,8 @@ class Proposal:
     node: str | None = None
 
     def describe(self) -> str:
-        lv = "" if self.proposed_level is None else f"level {self.current_level} -> {self.proposed_level}, "
-        return (f"{lv}autonomous {{{', '.join(self.current_plan)}}} -> {{{', '.join(self.proposed_plan)}}}, "
+        change = "" if self.proposed_level is None else f"level {self.current_level} -> {self.proposed_level}, "
+        return (f"{change}autonomous {{{', '.join(self.current_plan)}}} -> {{{', '.join(self.proposed_plan)}}}, "
                 f"E {self.current_cost:.4g} -> {self.proposed_cost:.4g}")
 
     def to_dict(self) -> dict[str, Any]:
@@ -463,10 +463,10 @@ class Adaptive(Policy):
         if self.target == "optimum":
             return tuple(planner.optimum().autonomous), None
         ladder = planner.levels()
-        lv = ladder.optimal_level if isinstance(self.target, str) else self.target  # the str left is "optimal"
-        if not 0 <= lv < len(ladder.levels):
-            raise PlanError(f"level {lv} is not in [0, {len(ladder.levels) - 1}]")
-        return tuple(ladder.levels[lv].autonomous), lv
+        level = ladder.optimal_level if isinstance(self.target, str) else self.target  # the str left is "optimal"
+        if not 0 <= level < len(ladder.levels):
+            raise PlanError(f"level {level} is not in [0, {len(ladder.levels) - 1}]")
+        return tuple(ladder.levels[level].autonomous), level
 
     def _initial(self, task):
         p = self._planner_arg
