@@ -110,18 +110,6 @@ def group_const(ct_group_o0: np.ndarray, out_p: np.ndarray, out_cost: np.ndarray
     return const
 
 
-def check_value(path: str, kind: str, value: float) -> float:
-    """The range rules of :meth:`vaplan.model.Task.with_values` (same messages)."""
-    value = float(value)
-    if value != value or value in (float("inf"), float("-inf")):
-        raise PlanError(f"{path}: must be a finite number, got {value}")
-    if kind == OUT_P and not 0.0 < value <= 1.0:
-        raise PlanError(f"{path}: must be in (0, 1], got {value:g}")
-    if kind != OUT_P and value < 0:
-        raise PlanError(f"{path}: must be >= 0, got {value:g}")
-    return value
-
-
 def predecessors(compiled: CompiledTask) -> tuple[np.ndarray, np.ndarray]:
     """CSR predecessor lists over every mode (an edge u -> v when some mode of u reaches v)."""
     n = compiled.n_nodes

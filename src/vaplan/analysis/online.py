@@ -43,12 +43,12 @@ from collections.abc import Iterable, Mapping
 
 import numpy as np
 
-from vaplan.analysis._params import OUT_P, ParamIndex, check_value, group_const, predecessors
+from vaplan.analysis._params import OUT_P, ParamIndex, group_const, predecessors
 from vaplan.engine import REL_TIE, CompiledTask, compile_task, evaluate_plan, ties
 from vaplan.engine import kernels as K
 from vaplan.engine.kernels import CUT_MARGIN
 from vaplan.errors import PlanError
-from vaplan.model import AUTONOMOUS, MANUAL, Task
+from vaplan.model import AUTONOMOUS, MANUAL, Task, check_parameter
 from vaplan.planners import (
     METHODS,
     Level,
@@ -205,7 +205,7 @@ class OnlinePlanner:
         p_view: dict[int, float] = {}
         for path, value in items:
             par = self._index[path]
-            v = check_value(path, par.kind, value)
+            v = check_parameter(path, par.kind, value)
             if par.kind == OUT_P:
                 p_view[par.outcome] = v
                 g = par.group

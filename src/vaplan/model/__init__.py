@@ -51,6 +51,7 @@ from vaplan.model._task import (
     Node,
     Outcome,
     Task,
+    check_parameter,
 )
 from vaplan.model._validate import ANNOTATIONS, FORMAT, SCHEMA, lint, validate
 from vaplan.model._write import dump_task, task_to_dict, write_task
@@ -65,7 +66,7 @@ __all__ = [
     "load_task", "parse_task", "loads_task", "lint", "task_to_dict", "dump_task", "write_task", "json_schema",
     "ending_nodes", "never_ending_loops", "refuse_never_ending_loops", "trapped_plan", "trapping_loops", "Trap",
     "ENUMERATE_MAX",
-    "given_parameters",
+    "given_parameters", "check_parameter",
 ]
 
 

@@ -20,6 +20,7 @@ __all__ = [
     "Task",
     "Context",
     "DEFAULT_MODES",
+    "check_parameter",
 ]
 
 AUTONOMOUS = "autonomous"
@@ -44,6 +45,43 @@ def missing_mass(psum: float) -> float:
     """
     m = 1.0 - psum
     return m if m > PROB_TOL else 0.0
+
+
+def check_parameter(path: str, field: str, value: Any) -> float:
+    """``value`` as a float if it may be the parameter at ``path``, else :class:`~vaplan.errors.PlanError`.
+
+    The range rules of a parameter (:meth:`Task.with_values`, the online planner's updates): every
+    value finite, a probability (``field == "p"``) in ``(0, 1]``, any other field (a cost, a
+    failure cost) ``>= 0``. The message starts with ``path``.
+
+    Parameters
+    ----------
+    path : str
+        The parameter's key path (``nodes.n1.autonomous.next[0].p``), named in the message.
+    field : str
+        ``"p"`` for an outcome probability; any other name is a cost.
+    value : float
+        The new value.
+
+    Examples
+    --------
+    >>> check_parameter("nodes.a.manual.cost", "cost", 2)
+    2.0
+    >>> check_parameter("nodes.a.manual.next[0].p", "p", 1.2)
+    Traceback (most recent call last):
+    ...
+    vaplan.errors.PlanError: nodes.a.manual.next[0].p: must be in (0, 1], got 1.2
+    """
+    from vaplan.errors import PlanError
+
+    value = float(value)
+    if value != value or value in (float("inf"), float("-inf")):
+        raise PlanError(f"{path}: must be a finite number, got {value}")
+    if field == "p" and not 0.0 < value <= 1.0:
+        raise PlanError(f"{path}: must be in (0, 1], got {value:g}")
+    if field != "p" and value < 0:
+        raise PlanError(f"{path}: must be >= 0, got {value:g}")
+    return value
 
 
 def _empty() -> Mapping[str, Any]:
@@ -497,7 +535,8 @@ class Task:
     def with_values(self, values: Mapping[str, float] | Iterable[tuple[str, float]]) -> Task:
         """A new task with the parameters at the given key paths replaced.
 
-        Each value is range-checked (a ``p`` in ``(0, 1]``, costs ``>= 0``, finite); each touched
+        Each value is range-checked (:func:`check_parameter`: a ``p`` in ``(0, 1]``, costs ``>= 0``,
+        finite); each touched
         group's sum must stay within ``1 + 1e-9`` once the whole batch is applied.
         """
         from vaplan.errors import PlanError
@@ -507,13 +546,7 @@ class Task:
         touched: dict[tuple[str, str, int], str] = {}
         for path, value in items:
             node, mode, gi, oi, fld = self._locate(path)
-            value = float(value)
-            if value != value or value in (float("inf"), float("-inf")):
-                raise PlanError(f"{path}: must be a finite number, got {value}")
-            if fld == "p" and not 0.0 < value <= 1.0:
-                raise PlanError(f"{path}: must be in (0, 1], got {value:g}")
-            if fld != "p" and value < 0:
-                raise PlanError(f"{path}: must be >= 0, got {value:g}")
+            value = check_parameter(path, fld, value)
             n = nodes[node]
             m = n.modes[mode]
             if gi is None and oi is None and fld == "cost":
