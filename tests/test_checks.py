@@ -130,3 +130,40 @@ def test_random_tasks_report_probabilities_in_the_unit_interval(tasks_with_loops
     task = tasks_with_loops.draw(tasks(loop_prob=0.3))
     ps = _api_probabilities(task)
     assert all(0.0 <= p <= 1.0 for p in ps), max(ps)
+
+
+@given(st.floats(allow_nan=True, allow_infinity=True), st.booleans(), st.booleans())
+def test_check_number_open_ends_against_a_plain_reference(x, low_open, high_open):
+    ok = math.isfinite(x) and (x > 0 if low_open else x >= 0) and (x < 1 if high_open else x <= 1)
+    text = f"{'(' if low_open else '['}0, 1{')' if high_open else ']'}"
+    if ok:
+        assert check_number(x, "f", low=0, high=1, low_open=low_open, high_open=high_open) == x
+    else:
+        with pytest.raises(InputError) as err:
+            check_number(x, "f", low=0, high=1, low_open=low_open, high_open=high_open)
+        assert str(err.value) == f"f must be a number in {text}, got {x}"
+    if not (math.isfinite(x) and (x < 1 if high_open else x <= 1)):
+        with pytest.raises(InputError, match=rf"^f must be a number {'<' if high_open else '<='} 1, got "):
+            check_number(x, "f", high=1, high_open=high_open)
+
+
+def test_reject_callable_and_the_nameless_form():
+    import argparse
+
+    from vaplan._checks import check_callable, problem, reject
+
+    with pytest.raises(PlanError) as err:
+        reject(None, "behaviours['P1']", "an (autonomous, manual) pair", error=PlanError)
+    assert str(err.value) == "behaviours['P1'] must be an (autonomous, manual) pair, got None"
+    with pytest.raises(InputError) as err:
+        reject("out.csv", "", "a directory with --by", shown="a file", source="out.csv", place="-o")
+    assert str(err.value) == "out.csv: -o: must be a directory with --by, got a file"
+    assert (err.value.source, err.value.place) == ("out.csv", "-o")
+    with pytest.raises(argparse.ArgumentTypeError, match=r"^must be a port number in \[0, 65535\], got 'x'$"):
+        reject("x", "", "a port number in [0, 65535]", error=argparse.ArgumentTypeError)
+    with pytest.raises(InputError, match=r"^--count: must be an integer >= 1, got 0$"):
+        check_int(0, "", low=1, place="--count")
+    assert check_callable(len, "fn") is len
+    with pytest.raises(PlanError, match=r"^the manual module of 'P1' must be callable, got int$"):
+        check_callable(3, "the manual module of 'P1'", error=PlanError)
+    assert problem("x", "an integer", "'a'") == "x must be an integer, got 'a'"

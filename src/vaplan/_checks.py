@@ -6,6 +6,12 @@ also takes ``place=`` and ``source=``) with the message ``"<name> must be <const
 <value>"``, e.g. ``A_L must be an integer in [0, 7], got 9``. Booleans are never integers here, and
 an integral float such as ``3.0`` is accepted as ``3`` (JSON numbers often arrive that way). The
 value is echoed cut to 40 characters (:func:`short`): a 5,000-digit number is not echoed whole.
+
+A check no helper covers raises through :func:`reject` (the same message, any constraint text).
+An empty ``name`` gives ``"must be <constraint>, got <value>"``, for a message whose place already
+names the argument (``--accuracy: must be a number in [0, 1], got 2``; an ``argparse`` type
+function, whose error argparse prefixes with the option). ``error`` may also be a plain exception
+class taking one message, such as :class:`argparse.ArgumentTypeError`.
 """
 
 from __future__ import annotations
@@ -16,7 +22,7 @@ import numbers
 from collections.abc import Iterable
 from typing import Any, Literal, NoReturn, overload
 
-from vaplan.errors import InputError, VaplanError
+from vaplan.errors import InputError
 
 __all__ = [
     "check_int",
@@ -24,6 +30,9 @@ __all__ = [
     "check_number",
     "check_probability",
     "check_choice",
+    "check_callable",
+    "reject",
+    "problem",
     "clamp_probability",
     "closest",
     "did_you_mean",
@@ -41,12 +50,39 @@ def short(value: Any, limit: int = 40) -> str:
     return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
 
 
+def problem(name: str, constraint: str, shown: str) -> str:
+    """The one message format: ``"<name> must be <constraint>, got <shown>"`` (no name: from
+    ``"must be"`` on).
+
+    >>> problem("trials", "an integer >= 1", "0"), problem("", "a port number", "'x'")
+    ('trials must be an integer >= 1, got 0', "must be a port number, got 'x'")
+    """
+    return f"{name + ' ' if name else ''}must be {constraint}, got {shown}"
+
+
 def _raise(
-    error: type[VaplanError], message: str, place: str | None, source: str | None,
+    error: type[Exception], message: str, place: str | None, source: str | None,
 ) -> NoReturn:
     if (place is not None or source is not None) and issubclass(error, InputError):
         raise error(message, source=source, place=place)
     raise error(message)
+
+
+def reject(
+    value: Any, name: str, constraint: str, *, shown: str | None = None,
+    error: type[Exception] = InputError, place: str | None = None, source: str | None = None,
+) -> NoReturn:
+    """Raise ``error`` with the message ``"<name> must be <constraint>, got <value>"``.
+
+    For a rule no other check here covers. ``shown`` replaces the echo of ``value`` when its text
+    says less than a description (``"int"`` for a value that should be callable, ``"a file"``).
+
+    >>> reject((3, 0), "box", "(x, y, w, h) with w, h > 0")
+    Traceback (most recent call last):
+    ...
+    vaplan.errors.InputError: box must be (x, y, w, h) with w, h > 0, got (3, 0)
+    """
+    _raise(error, problem(name, constraint, short(value) if shown is None else shown), place, source)
 
 
 def _range_text(low: float | None, high: float | None) -> str:
@@ -62,7 +98,7 @@ def _range_text(low: float | None, high: float | None) -> str:
 @overload
 def check_int(
     value: Any, name: str, *, low: int | None = ..., high: int | None = ...,
-    allow_none: Literal[False] = ..., error: type[VaplanError] = ..., place: str | None = ...,
+    allow_none: Literal[False] = ..., error: type[Exception] = ..., place: str | None = ...,
     source: str | None = ...,
 ) -> int: ...
 
@@ -70,7 +106,7 @@ def check_int(
 @overload
 def check_int(
     value: Any, name: str, *, low: int | None = ..., high: int | None = ..., allow_none: bool,
-    error: type[VaplanError] = ..., place: str | None = ..., source: str | None = ...,
+    error: type[Exception] = ..., place: str | None = ..., source: str | None = ...,
 ) -> int | None: ...
 
 
@@ -81,7 +117,7 @@ def check_int(
     low: int | None = None,
     high: int | None = None,
     allow_none: bool = False,
-    error: type[VaplanError] = InputError,
+    error: type[Exception] = InputError,
     place: str | None = None,
     source: str | None = None,
 ) -> int | None:
@@ -109,11 +145,11 @@ def check_int(
         ivalue, ok = int(value), True
     if ok and (low is None or ivalue >= low) and (high is None or ivalue <= high):
         return ivalue
-    _raise(error, f"{name} must be {constraint}, got {short(value)}", place, source)
+    reject(value, name, constraint, error=error, place=place, source=source)
 
 
 def check_level(
-    value: Any, maximum: int, *, name: str = "level", error: type[VaplanError] = InputError,
+    value: Any, maximum: int, *, name: str = "level", error: type[Exception] = InputError,
     place: str | None = None, source: str | None = None,
 ) -> int:
     """An autonomy level (or A_L) in ``[0, maximum]``."""
@@ -127,30 +163,40 @@ def check_number(
     low: float | None = None,
     high: float | None = None,
     low_open: bool = False,
-    error: type[VaplanError] = InputError,
+    high_open: bool = False,
+    error: type[Exception] = InputError,
     place: str | None = None,
     source: str | None = None,
 ) -> float:
-    """A finite real number in the given range (``low_open``: ``value > low``)."""
+    """A finite real number in the given range (``low_open``: ``value > low``; ``high_open``:
+    ``value < high``).
+
+    >>> check_number(0.25, "test_fraction", low=0, high=1, high_open=True)
+    0.25
+    >>> check_number(1, "test_fraction", low=0, high=1, high_open=True)
+    Traceback (most recent call last):
+    ...
+    vaplan.errors.InputError: test_fraction must be a number in [0, 1), got 1
+    """
     if low is not None and high is not None:
-        constraint = f"in {'(' if low_open else '['}{low:g}, {high:g}]"
+        constraint = f"in {'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
     elif low is not None:
         constraint = f"{'>' if low_open else '>='} {low:g}"
     elif high is not None:
-        constraint = f"<= {high:g}"
+        constraint = f"{'<' if high_open else '<='} {high:g}"
     else:
         constraint = "finite"
     constraint = "a number" + (f" {constraint}" if constraint != "finite" else " (finite)")
     if isinstance(value, numbers.Real) and not isinstance(value, bool):
         x = float(value)
         if (math.isfinite(x) and (low is None or (x > low if low_open else x >= low))
-                and (high is None or x <= high)):
+                and (high is None or (x < high if high_open else x <= high))):
             return x
-    _raise(error, f"{name} must be {constraint}, got {short(value)}", place, source)
+    reject(value, name, constraint, error=error, place=place, source=source)
 
 
 def check_probability(
-    value: Any, name: str, *, zero: bool = False, error: type[VaplanError] = InputError,
+    value: Any, name: str, *, zero: bool = False, error: type[Exception] = InputError,
     place: str | None = None, source: str | None = None,
 ) -> float:
     """A probability in ``(0, 1]`` (``[0, 1]`` with ``zero=True``)."""
@@ -203,12 +249,30 @@ def nearest(word: str, choices: Iterable[str]) -> str:
 
 
 def check_choice(
-    value: Any, name: str, choices: Iterable[str], *, error: type[VaplanError] = InputError,
+    value: Any, name: str, choices: Iterable[str], *, error: type[Exception] = InputError,
     place: str | None = None, source: str | None = None,
 ) -> str:
     """One of ``choices``; the error suggests the nearest and lists them."""
     options = list(choices)
     if isinstance(value, str) and value in options:
         return value
-    _raise(error, f"{name} must be one of {', '.join(map(repr, options))}, got {short(value)}"
-           f"{nearest(str(value), options)}", place, source)
+    reject(value, name, f"one of {', '.join(map(repr, options))}",
+           shown=short(value) + nearest(str(value), options), error=error, place=place, source=source)
+
+
+def check_callable(
+    value: Any, name: str, *, error: type[Exception] = InputError, place: str | None = None,
+    source: str | None = None,
+) -> Any:
+    """A callable (a module, a callback); the error names the type it got.
+
+    >>> check_callable(print, "module") is print
+    True
+    >>> check_callable(3, "the manual module of 'P1'")
+    Traceback (most recent call last):
+    ...
+    vaplan.errors.InputError: the manual module of 'P1' must be callable, got int
+    """
+    if callable(value):
+        return value
+    reject(value, name, "callable", shown=type(value).__name__, error=error, place=place, source=source)

@@ -111,7 +111,7 @@ BAD = [
     (("cost", "--plan", "P1="), "--plan: 'P1=': give subtask=mode pairs"),
     (("cost", "--context", "glar"), "--context: unknown context 'glar'; did you mean 'glare'?"),
     (("levels", "--context", "fog"), "--context: unknown context 'fog'"),
-    (("contexts", "--accuracy", "2"), "--accuracy: must be in [0, 1], got 2"),
+    (("contexts", "--accuracy", "2"), "--accuracy: must be a number in [0, 1], got 2.0"),
     (("export", "--to", "dot", "--plan", "P6=asisted"), "--plan: P6=asisted: undeclared mode; did you mean 'assisted'?"),
     (("export", "--to", "behaviortree", "--plan", "P9=manual"), "--plan: unknown subtask 'P9'"),
     (("draw", "--plan", "P1=autonomus"), "--plan: P1=autonomus: undeclared mode; did you mean 'autonomous'?"),

@@ -306,8 +306,8 @@ def test_thesis_attribution_collapses_e_on_trials_that_end_at_a_fault(tmp_path, 
     ({"trials": 2.5}, "trials must be an integer >= 0, got 2.5"),
     ({"operators": 0}, "operators must be an integer >= 1, got 0"),
     ({"max_steps": 0}, "max_steps must be an integer >= 1, got 0"),
-    ({"retry_rate": 1.0}, "retry_rate must be a number in [0, 1), got 1"),
-    ({"retry_rate": -0.1}, "retry_rate must be a number in [0, 1], got -0.1"),
+    ({"retry_rate": 1.0}, "retry_rate must be a number in [0, 1), got 1.0"),
+    ({"retry_rate": -0.1}, "retry_rate must be a number in [0, 1), got -0.1"),
     ({"cv": float("nan")}, "cv must be a number >= 0, got nan"),
 ])
 def test_synth_arguments_are_checked(chain_task, kw, error):

@@ -141,7 +141,7 @@ def test_link_is_refused_over_a_file_and_replaces_a_stale_link(tmp_path):
 
 @pytest.mark.parametrize("args, words", [(["--rate", "0"], "--rate: the rate must be in (0, 10000]"),
                                          (["--rate", "nan"], "--rate: the rate must be in (0, 10000]"),
-                                         (["--count", "0"], "--count: --count must be at least 1")])
+                                         (["--count", "0"], "--count: must be an integer >= 1, got 0")])
 def test_bad_options_are_one_line(tmp_path, args, words):
     cfg = write_config(tmp_path, "/dev/null-not-used")
     res = subprocess.run([*VAPLAN, "rosfuse", "fake-device", str(cfg), *args], capture_output=True, text=True,

@@ -54,7 +54,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vaplan._checks import check_int
+from vaplan._checks import check_choice, check_int
 from vaplan.engine import expected_cost, ties
 from vaplan.errors import InputError
 from vaplan.model import AUTONOMOUS, MANUAL, Task
@@ -313,10 +313,8 @@ def diagnostics(task: Task, *, operators: Mapping[str, Task] | None = None, stor
     >>> d.order[0], d.verdict in ("monotone", "holds", "fails")
     ('P1', True)
     """
-    if spread not in SPREADS:
-        raise InputError(f"spread must be one of {', '.join(SPREADS)}, got {spread!r}", place="--spread")
-    if direction not in DIRECTIONS:
-        raise InputError(f"direction must be one of {', '.join(DIRECTIONS)}, got {direction!r}", place="--direction")
+    check_choice(spread, "spread", SPREADS, place="--spread")
+    check_choice(direction, "direction", DIRECTIONS, place="--direction")
     degree = check_int(degree, "degree", low=0, place="--degree")
     lv = _levels(task)
     best = _optimum(task)

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from vaplan._checks import check_number
 from vaplan._text import plural
 from vaplan.errors import InputError, require
 from vaplan.model import Task
@@ -129,8 +130,7 @@ class Predictor:
 
         from vaplan.analysis._store import events_of
 
-        if not 0 <= test_fraction < 1:
-            raise InputError(f"test_fraction must be in [0, 1), got {test_fraction}")
+        check_number(test_fraction, "test_fraction", low=0, high=1, high_open=True)
         table = events_of(source)
         cols = {c: table.column(c).to_pylist() for c in ("node", "mode", "result", "next_node", "features")}
         rows: dict[tuple[str, str], list[tuple[dict, str]]] = {}

@@ -6,6 +6,7 @@ import argparse
 import os
 import sys
 
+from vaplan._checks import reject
 from vaplan.cli._output import plural, print_json, printable, written
 from vaplan.errors import InputError
 
@@ -200,7 +201,7 @@ def _cmd_fit(args) -> int:
     opts = dict(attribution=args.attribution, retry_as_failure=args.retry_as_failure, min_n=args.min_n,
                 level=args.credible, n_boot=args.bootstrap, seed=args.seed)
     if args.by and os.path.exists(args.output) and not os.path.isdir(args.output):
-        raise InputError("with --by, -o must be a directory", source=args.output)
+        reject(args.output, "", "a directory with --by", shown="a file", source=args.output, place="-o")
     # a bar on a terminal for long loads and fits (stages: loading, fitting [groups])
     with open_store(args.store, create=False) as store, stages(True, rows=store.count(where))[0] as bar:
         bar.stage(f"loading events from {os.path.basename(redact_url(args.store))}")

@@ -6,8 +6,9 @@ import argparse
 import json
 import os
 import sys
+from typing import NoReturn
 
-from vaplan._checks import check_level
+from vaplan._checks import check_level, check_number, reject
 from vaplan.cli._output import add_wide, escape, plural, written
 from vaplan.errors import InputError, PlanError, VaplanError
 
@@ -308,8 +309,8 @@ def _contexts(args) -> int:
     if not task.contexts:
         raise InputError("the task declares no contexts (a top-level contexts: mapping)", source=args.file,
                          place="contexts")
-    if args.accuracy is not None and not 0.0 <= args.accuracy <= 1.0:
-        raise InputError(f"must be in [0, 1], got {args.accuracy:g}", source=args.file, place="--accuracy")
+    if args.accuracy is not None:
+        check_number(args.accuracy, "", low=0, high=1, source=args.file, place="--accuracy")
     res = contexts(task, accuracy=args.accuracy)
     if args.json:
         _print_json(res.to_dict())
@@ -455,6 +456,10 @@ def _given_plan_options(p) -> None:
     g.add_argument("--plan", metavar="S=MODE,...", help="also evaluate this plan (subtask=mode pairs, or as cost's)")
 
 
+def _bad_plan_file(spec: str, shown: str) -> NoReturn:
+    reject(spec, "a plan file", "JSON with an 'autonomous' list of subtask ids", shown=shown, source=spec)
+
+
 def _resolve_plan(task, args) -> list[str] | dict[str, str]:
     """``--autonomous a,b``, ``--level L``, ``--optimal`` or ``--plan`` (a comma list, ``optimum``,
     ``optimal-level``, ``level:N``, ``subtask=mode,...`` (a modes plan), or a JSON file with an
@@ -494,14 +499,16 @@ def _resolve_plan(task, args) -> list[str] | dict[str, str]:
         try:
             with open(spec, encoding="utf-8") as fh:
                 data = json.load(fh)
-            if multi and isinstance(data, dict) and isinstance(data.get("modes"), dict):
-                pairs = ",".join(f"{k}={v}" for k, v in data["modes"].items())
-                return _modes_plan(task, pairs, spec) if pairs else {}
-            names = data["autonomous"]
-            if not isinstance(names, list) or not all(isinstance(s, str) for s in names):
-                raise TypeError
-        except (OSError, ValueError, KeyError, TypeError):
-            raise InputError("a plan file must be JSON with an 'autonomous' list of subtask ids", source=spec) from None
+        except OSError as exc:
+            _bad_plan_file(spec, f"a file that cannot be read ({exc.strerror or exc})")
+        except ValueError:  # not JSON, or not UTF-8
+            _bad_plan_file(spec, "text that is not JSON")
+        if multi and isinstance(data, dict) and isinstance(data.get("modes"), dict):
+            pairs = ",".join(f"{k}={v}" for k, v in data["modes"].items())
+            return _modes_plan(task, pairs, spec) if pairs else {}
+        names = data.get("autonomous") if isinstance(data, dict) else None
+        if not isinstance(names, list) or not all(isinstance(s, str) for s in names):
+            _bad_plan_file(spec, "JSON without an 'autonomous' list of strings")
         return _subtask_list(task, ",".join(names), spec, "autonomous")
     return _subtask_list(task, spec, args.file, "--plan")
 

@@ -24,6 +24,7 @@ import threading
 import time
 from typing import TYPE_CHECKING
 
+from vaplan._checks import check_int
 from vaplan.errors import InputError
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -93,8 +94,8 @@ def _echo(args: argparse.Namespace) -> int:
     from vaplan.rosfuse.config import load_config
 
     cfg = load_config(args.config)
-    if args.count is not None and args.count < 1:
-        raise InputError("--count must be at least 1", place="--count")
+    if args.count is not None:
+        check_int(args.count, "", low=1, place="--count")
     decls = {d.name: d for d in cfg.peripherals}
     bus = None
     if args.zenoh_listen:
@@ -133,8 +134,8 @@ def _fake_device(args: argparse.Namespace) -> int:
     from vaplan.rosfuse.fake import FakeDevice
 
     cfg = load_config(args.config)
-    if args.count is not None and args.count < 1:
-        raise InputError("--count must be at least 1", place="--count")
+    if args.count is not None:
+        check_int(args.count, "", low=1, place="--count")
     controls = {d.name: d for d in cfg.controls}
     stop = threading.Event()
     old = _signals(stop)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from vaplan._checks import check_level
+from vaplan._checks import check_level, reject
 from vaplan.errors import InputError
 
 __all__ = ["register"]
@@ -20,7 +20,7 @@ def _int_at_least(lo: int):
         except ValueError:
             v = lo - 1
         if v < lo:
-            raise argparse.ArgumentTypeError(f"must be {word}, got {text!r}")
+            reject(text, "", word, error=argparse.ArgumentTypeError)
         return v
 
     return parse

@@ -13,12 +13,14 @@ _CELLS = ("uncluttered", "cluttered", "disinfection", "sampled", "ros1")
 def _levels(text: str) -> list[int]:
     import argparse
 
+    from vaplan._checks import reject
+
     try:
         out = [int(x) for x in text.split(",") if x.strip()]
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be levels separated by commas (0,2,...), got {text!r}") from None
+        out = []
     if not out:
-        raise argparse.ArgumentTypeError("must name at least one level")
+        reject(text, "", "levels separated by commas (0,2,...)", error=argparse.ArgumentTypeError)
     return out
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from vaplan._checks import check_int
+from vaplan._checks import check_int, reject
 from vaplan.errors import InputError
 
 __all__ = ["register", "app_options"]
@@ -17,7 +17,7 @@ def _port(text: str) -> int:
     except ValueError:
         v = -1
     if not 0 <= v <= 65535:
-        raise argparse.ArgumentTypeError(f"must be a port number in [0, 65535], got {text!r}")
+        reject(text, "", "a port number in [0, 65535]", error=argparse.ArgumentTypeError)
     return v
 
 

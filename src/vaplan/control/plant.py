@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vaplan._checks import check_number
 from vaplan.control.sliding import BinPickingController, DisinfectionBaseController
-from vaplan.errors import InputError
 
 __all__ = ["Trajectory", "RGBD_NOISE", "simulate_arm", "simulate_base"]
 
@@ -76,6 +76,12 @@ def _disturb(d, t: float, n: int) -> np.ndarray:
     return np.asarray(d, np.float64)
 
 
+def _check_times(dt: float, duration: float, latency: float, place: str) -> None:
+    check_number(dt, "dt", low=0, low_open=True, place=place)
+    check_number(duration, "duration", low=0, low_open=True, place=place)
+    check_number(latency, "latency", low=0, place=place)
+
+
 def simulate_arm(
     controller: BinPickingController,
     *,
@@ -98,8 +104,7 @@ def simulate_arm(
     noise : standard deviations ``{"xy", "z", "theta"}`` (default none); see :data:`RGBD_NOISE`.
     disturbance : velocity added to the plant each step, (4,) or a function of time.
     """
-    if dt <= 0 or duration <= 0 or latency < 0:
-        raise InputError("dt and duration must be positive and latency >= 0", place="simulate_arm")
+    _check_times(dt, duration, latency, "simulate_arm")
     rng = np.random.default_rng(seed)
     nz = noise or {}
     sd = np.array([nz.get("xy", 0.0), nz.get("xy", 0.0), nz.get("z", 0.0), nz.get("theta", 0.0)])
@@ -149,8 +154,7 @@ def simulate_base(
     Commands move the base: ``x += vx dt``, ``d -= vy dt``, ``phi -= wz dt``. The target state is
     ``(0, standoff, 0)``. ``noise`` keys: ``"x"``, ``"depth"`` (per depth reading), metres.
     """
-    if dt <= 0 or duration <= 0 or latency < 0:
-        raise InputError("dt and duration must be positive and latency >= 0", place="simulate_base")
+    _check_times(dt, duration, latency, "simulate_base")
     rng = np.random.default_rng(seed)
     nz = noise or {}
     s = np.asarray(start, np.float64).copy()

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vaplan._checks import check_number
 from vaplan.errors import InputError
 
 __all__ = [
@@ -102,8 +103,8 @@ def check_kinetic_energy(mass: float, v_lim: float = V_LIM, limit: float = INJUR
     vaplan.errors.InputError
         When the energy is not below ``limit``.
     """
-    if mass <= 0 or v_lim <= 0:
-        raise InputError(f"mass and v_lim must be positive, got {mass}, {v_lim}", place="moving_mass")
+    check_number(mass, "mass", low=0, low_open=True, place="moving_mass")
+    check_number(v_lim, "v_lim", low=0, low_open=True, place="moving_mass")
     e = 0.5 * mass * v_lim * v_lim
     if e >= limit:
         raise InputError(
@@ -213,9 +214,9 @@ class BinPickingController:
 
     def command(self, ex: float, ey: float, ez: float, etheta: float) -> ArmCommand:
         """Eq. 4.14: the arm velocity for camera-frame errors (m, m, m, rad)."""
-        for name, v in (("ex", ex), ("ey", ey), ("ez", ez), ("etheta", etheta)):
-            if not math.isfinite(v):
-                raise InputError(f"{name} must be finite, got {v}", place=name)
+        if not (math.isfinite(ex) and math.isfinite(ey) and math.isfinite(ez) and math.isfinite(etheta)):
+            for name, v in (("ex", ex), ("ey", ey), ("ez", ez), ("etheta", etheta)):
+                check_number(v, name, place=f"{type(self).__name__}.command")
         lin = np.array(
             [
                 _sat(self.sigma_x(ex) * ex * _CM),
@@ -285,9 +286,9 @@ class DisinfectionBaseController:
 
     def command(self, ex: float, ey: float, ey1: float, ey2: float) -> BaseCommand:
         """Eq. 4.24: base velocity for the measured errors (m)."""
-        for name, v in (("ex", ex), ("ey", ey), ("ey1", ey1), ("ey2", ey2)):
-            if not math.isfinite(v):
-                raise InputError(f"{name} must be finite, got {v}", place=name)
+        if not (math.isfinite(ex) and math.isfinite(ey) and math.isfinite(ey1) and math.isfinite(ey2)):
+            for name, v in (("ex", ex), ("ey", ey), ("ey1", ey1), ("ey2", ey2)):
+                check_number(v, name, place=f"{type(self).__name__}.command")
         lin = np.array(
             [
                 max(-self.v_lim, min(self.v_lim, self.sigma_x(ex, ey) * ex * _CM)),

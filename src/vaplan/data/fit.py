@@ -49,6 +49,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from vaplan._checks import check_number
 from vaplan._text import plural
 from vaplan.errors import InputError, VaplanWarning, require
 from vaplan.model import HOLD, RECOVERY, ROW_MODES
@@ -267,8 +268,7 @@ def fit(
     """
     if attribution not in ATTRIBUTIONS:
         raise InputError(f"unknown attribution {attribution!r} (local or thesis)", place="--attribution")
-    if not 0 < level < 1:
-        raise InputError(f"credible level must be in (0, 1), got {level}")
+    check_number(level, "credible level", low=0, high=1, low_open=True, high_open=True)
     node_ids = list(task.nodes)
     notes: list[str] = []
     rows = _decode(events, node_ids, notes)

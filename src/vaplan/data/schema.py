@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from vaplan._checks import check_int, did_you_mean, short
+from vaplan._checks import check_int, did_you_mean, reject, short
 from vaplan.errors import require
 from vaplan.model import (
     HOLD,
@@ -204,7 +204,7 @@ def check_int64(value: Any, *, name: str, place: str | None = None) -> int:
         if not text.lstrip("+-").isdigit() or len(digits) > 19:
             if text.lstrip("+-").isdigit():
                 raise InputError(f"{name}: {short(text)} is past the 64-bit integer range", place=place)
-            raise InputError(f"{name} must be an integer, got {short(text)}", place=place)
+            reject(text, name, "an integer", place=place)
         v = int(text)
     if not -INT64_MAX - 1 <= v <= INT64_MAX:
         raise InputError(f"{name}: {short(v)} is past the 64-bit integer range", place=place)

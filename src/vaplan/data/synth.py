@@ -134,8 +134,7 @@ def synth(
     max_failures = check_int(max_failures, "max_failures", low=0)
     if decimals is not None:
         decimals = check_int(decimals, "decimals", low=0, high=9)
-    if check_number(retry_rate, "retry_rate", low=0, high=1) == 1:  # every attempt a retry: no end
-        raise InputError("retry_rate must be a number in [0, 1), got 1")
+    check_number(retry_rate, "retry_rate", low=0, high=1, high_open=True)  # 1: every attempt a retry, no end
     cv = check_number(cv, "cv", low=0)
     rng = np.random.default_rng(seed)
     names = _operator_names(operator_names, operators)

@@ -11,7 +11,7 @@ import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from vaplan._checks import check_int
+from vaplan._checks import check_choice, check_int
 from vaplan.errors import PlanError
 from vaplan.model import MANUAL, RECOVERY, Node
 from vaplan.runtime._context import ExecutionContext
@@ -64,8 +64,7 @@ class FailureHandling:
     max_visits: int | None = 1000
 
     def __post_init__(self) -> None:
-        if self.on_fault not in _FAULT_MODES:
-            raise PlanError(f"on_fault must be one of {', '.join(_FAULT_MODES)}, got {self.on_fault!r}")
+        check_choice(self.on_fault, "on_fault", _FAULT_MODES, error=PlanError)
         for name, low, allow_none in (("max_attempts", 1, False), ("max_retries", 0, True),
                                       ("max_failures", 0, True), ("max_visits", 1, True)):
             value = check_int(getattr(self, name), name, low=low, allow_none=allow_none, error=PlanError)

@@ -12,7 +12,7 @@ import inspect
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from vaplan._checks import did_you_mean
+from vaplan._checks import check_callable, did_you_mean
 from vaplan.errors import PlanError
 from vaplan.model import RECOVERY, Task
 
@@ -50,8 +50,7 @@ class ModuleTable:
 
     def add(self, key: str, mode: str, fn: Any, timeout: float | None) -> None:
         """Register ``fn`` as the ``mode`` module of ``key`` (a subtask or a node)."""
-        if not callable(fn):
-            raise PlanError(f"the {mode} module of {key!r} must be callable, got {type(fn).__name__}")
+        check_callable(fn, f"the {mode} module of {key!r}", error=PlanError)
         self._registered[(key, mode)] = ModuleEntry(fn, timeout)
         self.recovers |= mode == RECOVERY
         self._resolved.clear()

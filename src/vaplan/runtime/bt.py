@@ -20,6 +20,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from typing import Any
 
+from vaplan._checks import reject
 from vaplan.errors import PlanError, require
 from vaplan.model import Task
 
@@ -214,7 +215,7 @@ def task_sequence(task: Task, behaviours: Mapping[str, Any], plan: Any, *, name:
         s = n.subtask  # an assignable node's, never None
         pair = behaviours.get(s) if s is not None else None
         if s is None or not isinstance(pair, Iterable) or len(tuple(pair)) != 2:
-            raise PlanError(f"behaviours[{s!r}] must be an (autonomous, manual) pair")
+            reject(pair, f"behaviours[{s!r}]", "an (autonomous, manual) pair", error=PlanError)
         a, m = pair
         if len(n.modes) == 2:
             a, m = wrap(nid, "autonomous", a), wrap(nid, "manual", m)

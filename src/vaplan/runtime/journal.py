@@ -39,6 +39,7 @@ import threading
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any, Protocol, runtime_checkable
 
+from vaplan._checks import check_choice
 from vaplan._urls import redact_url
 from vaplan.errors import InputError
 from vaplan.model import ROW_COLUMNS
@@ -223,8 +224,7 @@ class SQLiteRecorder:
 
     def __init__(self, path: str | os.PathLike, *, durability: str = "event", forward: Any = None,
                  recover: bool = True) -> None:
-        if durability not in ("event", "trial"):
-            raise InputError(f"durability must be 'event' or 'trial', got {durability!r}")
+        check_choice(durability, "durability", ("event", "trial"))
         self.path = sqlite_path(path)
         self.durability = durability
         self.forward = forward

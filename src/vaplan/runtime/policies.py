@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import vaplan
-from vaplan._checks import check_choice, check_level
+from vaplan._checks import check_choice, check_level, reject
 from vaplan.engine import expected_cost, plan_vector
 from vaplan.errors import PlanError
 from vaplan.model import Task, modes_for_plan
@@ -440,10 +440,9 @@ class Adaptive(Policy):
                  on_timeout: str = "decline", estimator: Callable[[Executive, str], Mapping[str, float] | None] | None = None,
                  min_gain: float = 0.0) -> None:
         super().__init__()
-        if on_timeout not in ("apply", "decline"):
-            raise PlanError(f"on_timeout must be 'apply' or 'decline', got {on_timeout!r}")
+        check_choice(on_timeout, "on_timeout", ("apply", "decline"), error=PlanError)
         if target not in ("optimal", "optimum") and (isinstance(target, bool) or not isinstance(target, int)):
-            raise PlanError(f"target must be 'optimal', 'optimum' or a level number, got {target!r}")
+            reject(target, "target", "'optimal', 'optimum' or a level number", error=PlanError)
         self.target = target
         self._planner_arg = planner
         self.planner: Planner | None = None

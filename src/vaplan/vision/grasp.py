@@ -13,7 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vaplan.errors import InputError, require
+from vaplan._checks import reject
+from vaplan.errors import require
 
 __all__ = [
     "RotatedBox",
@@ -107,7 +108,8 @@ def mask_points(mask: np.ndarray) -> np.ndarray:
     cv2 = require("cv2", "vision")
     m = np.ascontiguousarray(mask, dtype=np.uint8)
     if m.ndim != 2 or not m.any():
-        raise InputError("mask must be a non-empty H x W boolean image", source="mask")
+        reject(mask, "mask", "a non-empty H x W boolean image", source="mask",
+               shown=f"shape {m.shape}" if m.ndim != 2 else f"an empty {m.shape[0]} x {m.shape[1]} image")
     contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     pts = np.concatenate([c.reshape(-1, 2) for c in contours]).astype(np.float64)
     off = np.array([[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]])

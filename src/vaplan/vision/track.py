@@ -23,6 +23,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from vaplan._checks import reject
 from vaplan.errors import InputError, require
 
 __all__ = [
@@ -155,7 +156,7 @@ class SingleTargetTracker:
         """Start tracking the target inside ``box`` = (x, y, w, h)."""
         x, y, w, h = (int(v) for v in box)
         if w <= 0 or h <= 0:
-            raise InputError(f"box must have positive size, got {box}", source="box")
+            reject(box, "box", "(x, y, w, h) with w, h > 0", source="box")
         self.box = (x, y, w, h)
         self.velocity = (0.0, 0.0)
         self.template = self._crop(rgb, self.box)
