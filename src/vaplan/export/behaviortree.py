@@ -47,6 +47,7 @@ from __future__ import annotations
 import re
 import warnings
 from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
 from xml.etree import ElementTree as ET
 
 from vaplan._checks import check_int
@@ -207,93 +208,146 @@ def to_behaviortree_xml(task: Task, autonomous: Iterable[str] = (), *, max_attem
     >>> "P1_mode:=&apos;autonomous&apos;" in xml or "P1_mode:='autonomous'" in xml
     True
     """
+    attempts = _attempts(max_attempts)
+    plan = _plan_of(task, autonomous, modes)
+    build = _Build(task, plan, attempts)
+    build.main_tree()
+    for nid in build.order:
+        if not task.nodes[nid].is_goal:
+            build.node_tree(nid)
+    for s in build.used_subtasks:
+        _subtask_tree(build.root, task, s, plan.auto, plan.groups, build.actions)
+    model = ET.SubElement(build.root, "TreeNodesModel")
+    for aid in dict.fromkeys(build.actions):
+        ET.SubElement(model, "Action", ID=aid)
+    ET.indent(build.root, space="  ")
+    for msg in build.notes:
+        warnings.warn(f"behaviortree export: {msg}", VaplanWarning, stacklevel=2)
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(build.root, encoding="unicode") + "\n"
+
+
+def _attempts(max_attempts: int) -> str:
+    """``num_attempts`` of the retry and restart decorators: an integer >= 1, or -1 (unbounded)."""
     attempts_cap = check_int(max_attempts, "max_attempts", error=PlanError)
     if attempts_cap != -1:  # -1: unbounded
         check_int(attempts_cap, "max_attempts other than -1 (unbounded)", low=1, error=PlanError)
-    multi = task.multimode
-    if modes is not None and not multi:
-        autonomous = [s for s, m in check_modes_plan(task, modes).items() if m == AUTONOMOUS]
-    if multi:
+    return str(attempts_cap)
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """What the tree runs: ``runs`` node -> mode, ``groups`` (node, mode) -> the followed group;
+    ``auto`` the autonomous subtasks of a two-mode plan (empty on a task with modes), ``title`` the
+    main sequence's name and ``code`` the plan's blackboard assignments."""
+
+    multi: bool
+    runs: Mapping[str, str]
+    groups: Mapping
+    auto: set[str]
+    title: str
+    code: tuple[str, ...]
+
+
+def _plan_of(task: Task, autonomous: Iterable[str], modes: Mapping[str, str] | None) -> _Plan:
+    """The plan checked and resolved (a modes plan, or the autonomous subtasks of a two-mode one)."""
+    if task.multimode:
         runs, groups, mplan = _modes_plan(task, autonomous, modes)
-        auto: set[str] = set()
-    else:
-        plan = list(autonomous)
-        plan_vector(task, plan)  # unknown subtasks -> PlanError
-        auto = set(plan)
-        runs = modes_for_plan(task, plan)
-        groups = chosen_groups(task, tuple(s for s in task.switchable if s in auto))
-    followed = _followed(task, runs, groups)
-    order, back = _walk(task, followed)
-    start = task.start
-    restarts = any(t == start for _, t in back) or any(
-        nid != start and followed[nid].failure_to == start for nid in order if nid in followed)
-    notes: list[str] = []
-    attempts = str(attempts_cap)
-
-    main_id = bt_id(task.name)
-    root = ET.Element("root", BTCPP_format="4", main_tree_to_execute=main_id)
-    actions: list[str] = []
-    main = ET.SubElement(root, "BehaviorTree", ID=main_id)
-    if multi:
         title = f"{task.name} (modes: {', '.join(f'{s}={m}' for s, m in mplan.items()) or 'none'})"
-        code = []
-    else:
-        title = f"{task.name} (autonomous: {', '.join(s for s in task.switchable if s in auto) or 'none'})"
-        code = [f"{bt_id(s)}_mode:='{AUTONOMOUS if s in auto else MANUAL}'" for s in task.switchable]
-    seq = ET.SubElement(main, "Sequence", name=title)
-    if restarts:
-        code.append(f"{ABORT_KEY}:=false")
-    if code:
-        ET.SubElement(seq, "Script", name="plan", code="; ".join(code))
-    body = seq
-    if restarts:
-        retry = ET.SubElement(seq, "RetryUntilSuccessful", num_attempts=attempts,
-                              name=f"restart from {start} on a failure that restarts")
-        body = ET.SubElement(retry, "Sequence", name="attempt", _successIf=ABORT_KEY)
-    ET.SubElement(body, "SubTree", ID=f"node_{bt_id(start)}", _autoremap="true")
-    if restarts:  # an abort ended the restarts (the attempt "succeeded" at once): the tree fails
-        ET.SubElement(seq, "ScriptCondition", name="not aborted", code=f"{ABORT_KEY} == false")
+        return _Plan(True, runs, groups, set(), title, ())
+    if modes is not None:
+        autonomous = [s for s, m in check_modes_plan(task, modes).items() if m == AUTONOMOUS]
+    plan = list(autonomous)
+    plan_vector(task, plan)  # unknown subtasks -> PlanError
+    auto = set(plan)
+    runs = modes_for_plan(task, plan)
+    groups = chosen_groups(task, tuple(s for s in task.switchable if s in auto))
+    title = f"{task.name} (autonomous: {', '.join(s for s in task.switchable if s in auto) or 'none'})"
+    code = tuple(f"{bt_id(s)}_mode:='{AUTONOMOUS if s in auto else MANUAL}'" for s in task.switchable)
+    return _Plan(False, runs, groups, auto, title, code)
 
-    used_subtasks: list[str] = []
-    for nid in order:
-        n = task.nodes[nid]
-        if n.is_goal:
-            continue
-        tree = ET.SubElement(root, "BehaviorTree", ID=f"node_{bt_id(nid)}")
+
+class _Build:
+    """The XML tree being built: the main tree, then one subtree per reached node (the order of
+    :func:`_walk`), collecting the action IDs, the subtasks used and the notes to warn about."""
+
+    def __init__(self, task: Task, plan: _Plan, attempts: str) -> None:
+        self.task, self.plan, self.attempts = task, plan, attempts
+        self.followed = _followed(task, plan.runs, plan.groups)
+        self.order, self.back = _walk(task, self.followed)
+        start = task.start
+        self.restarts = any(t == start for _, t in self.back) or any(
+            nid != start and self.followed[nid].failure_to == start for nid in self.order if nid in self.followed)
+        self.root = ET.Element("root", BTCPP_format="4", main_tree_to_execute=bt_id(task.name))
+        self.notes: list[str] = []
+        self.actions: list[str] = []
+        self.used_subtasks: list[str] = []
+
+    def main_tree(self) -> None:
+        """The plan's blackboard entries, then the start node's subtree (inside the restart
+        decorator when some failure restarts)."""
+        start, restarts = self.task.start, self.restarts
+        main = ET.SubElement(self.root, "BehaviorTree", ID=bt_id(self.task.name))
+        seq = ET.SubElement(main, "Sequence", name=self.plan.title)
+        code = [*self.plan.code, *([f"{ABORT_KEY}:=false"] if restarts else [])]
+        if code:
+            ET.SubElement(seq, "Script", name="plan", code="; ".join(code))
+        body = seq
+        if restarts:
+            retry = ET.SubElement(seq, "RetryUntilSuccessful", num_attempts=self.attempts,
+                                  name=f"restart from {start} on a failure that restarts")
+            body = ET.SubElement(retry, "Sequence", name="attempt", _successIf=ABORT_KEY)
+        ET.SubElement(body, "SubTree", ID=f"node_{bt_id(start)}", _autoremap="true")
+        if restarts:  # an abort ended the restarts (the attempt "succeeded" at once): the tree fails
+            ET.SubElement(seq, "ScriptCondition", name="not aborted", code=f"{ABORT_KEY} == false")
+
+    def node_tree(self, nid: str) -> None:
+        """The subtree ``node_<nid>``: the node's step (in its retry decorator when it fails into
+        itself), then its successors."""
+        start = self.task.start
+        tree = ET.SubElement(self.root, "BehaviorTree", ID=f"node_{bt_id(nid)}")
         node_seq = ET.SubElement(tree, "Sequence", name=nid)
-        g = followed[nid]
+        g = self.followed[nid]
         dest = g.failure_to
         parent = node_seq
         if dest == nid:
-            parent = ET.SubElement(node_seq, "RetryUntilSuccessful", num_attempts=attempts,
+            parent = ET.SubElement(node_seq, "RetryUntilSuccessful", num_attempts=self.attempts,
                                    name=f"retry {nid} (failure_to itself, failure cost {g.failure_cost:g})")
-        if n.kind == "fixed":
-            aid = f"Fixed_{bt_id(nid)}"
-            actions.append(aid)
-            step = ET.SubElement(parent, aid, name=f"fixed step {nid}")
-        elif multi:
-            sub = n.subtask
-            assert sub is not None
-            aid = action_id(sub, runs[nid])
-            actions.append(aid)
-            step = ET.SubElement(parent, aid, name=f"{sub}: {task.subtasks[sub]} ({runs[nid]}, "
-                                                    f"p={g.success_probability:.3g})")
-        else:
-            sub = n.subtask
-            assert sub is not None  # an assignable node always names its subtask
-            if sub not in used_subtasks:
-                used_subtasks.append(sub)
-            step = ET.SubElement(parent, "SubTree", ID=bt_id(sub), _autoremap="true")
+        step = self._step(parent, nid, g)
         terminal = step if parent is node_seq else parent
         if dest is not None and dest != nid and dest != start:
             msg = (f"{nid}: the failure transition to {dest} (failure_to) has no decorator form here "
                    f"(only retries of the node itself and restarts from {start} do); this tree treats "
                    f"that failure as terminal")
-            notes.append(msg)
+            self.notes.append(msg)
             node_seq.insert(0, ET.Comment(f" vaplan: {msg} "))
-        if restarts and (dest != start or dest == nid):  # terminal here: do not restart
+        if self.restarts and (dest != start or dest == nid):  # terminal here: do not restart
             terminal.set("_onFailure", f"{ABORT_KEY}:=true")
-        # successors by probability; loops back come last (a leaf that fails: the tree cannot jump)
+        self._successors(node_seq, nid, g)
+
+    def _step(self, parent: ET.Element, nid: str, g) -> ET.Element:
+        """The node's own step: its fixed action, its mode's action (a modes plan) or its
+        subtask's subtree (a two-mode plan)."""
+        task, n = self.task, self.task.nodes[nid]
+        if n.kind == "fixed":
+            aid = f"Fixed_{bt_id(nid)}"
+            self.actions.append(aid)
+            return ET.SubElement(parent, aid, name=f"fixed step {nid}")
+        sub = n.subtask
+        assert sub is not None  # an assignable node always names its subtask
+        if self.plan.multi:
+            mode = self.plan.runs[nid]
+            aid = action_id(sub, mode)
+            self.actions.append(aid)
+            return ET.SubElement(parent, aid, name=f"{sub}: {task.subtasks[sub]} ({mode}, "
+                                                   f"p={g.success_probability:.3g})")
+        if sub not in self.used_subtasks:
+            self.used_subtasks.append(sub)
+        return ET.SubElement(parent, "SubTree", ID=bt_id(sub), _autoremap="true")
+
+    def _successors(self, node_seq: ET.Element, nid: str, g) -> None:
+        """The followed group's outcomes by probability (a ``Fallback`` when several); loops back
+        come last (a leaf that fails: the tree cannot jump)."""
+        task, start, back = self.task, self.task.start, self.back
         outs = sorted(g.outcomes, key=lambda o: ((nid, o.to) in back, -o.p))
         succ = node_seq
         if len(outs) > 1:
@@ -305,7 +359,7 @@ def to_behaviortree_xml(task: Task, autonomous: Iterable[str] = (), *, max_attem
                 else:
                     msg = (f"{nid}: the outcome back to {o.to} (a loop) has no decorator form here "
                            f"(only restarts from {start} do); this tree treats it as a failure")
-                    notes.append(msg)
+                    self.notes.append(msg)
                     succ.append(ET.Comment(f" vaplan: {msg} "))
                     ET.SubElement(succ, "AlwaysFailure", name=f"loop back to {o.to} (p={o.p:.3g}): not expressible")
             elif task.nodes[o.to].is_goal:
@@ -313,17 +367,6 @@ def to_behaviortree_xml(task: Task, autonomous: Iterable[str] = (), *, max_attem
             else:
                 ET.SubElement(succ, "SubTree", ID=f"node_{bt_id(o.to)}", _autoremap="true",
                               name=f"{o.to} (p={o.p:.3g})")
-
-    for s in used_subtasks:
-        _subtask_tree(root, task, s, auto, groups, actions)
-
-    model = ET.SubElement(root, "TreeNodesModel")
-    for aid in dict.fromkeys(actions):
-        ET.SubElement(model, "Action", ID=aid)
-    ET.indent(root, space="  ")
-    for msg in notes:
-        warnings.warn(f"behaviortree export: {msg}", VaplanWarning, stacklevel=2)
-    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 
 
 def _subtask_tree(root, task: Task, s: str, auto: set[str], groups, actions: list[str]) -> None:
