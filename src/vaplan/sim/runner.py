@@ -299,62 +299,84 @@ def simulate(task: Task, policy: PolicySpec | Policy, *, trials: int, operators:
     operators = check_int(operators, "operators", low=0, error=PlanError)
     chunk = check_int(chunk, "chunk", low=1, error=PlanError)
     workers = check_int(workers, "workers", low=1, allow_none=True, error=PlanError)
-    failure = failure or FailureHandling()
-    probe = make_policy(policy if isinstance(policy, PolicySpec) else policy)
-    if isinstance(policy, PolicySpec):
-        probe.bind(task)
-    elif probe.task is None:
-        probe.bind(task)
+    probe = _bound_policy(task, policy)
     pred = expected_cost(task, probe.plan)
-    predicted = float(pred.expected_cost)
     run_id = uuid.uuid4().hex[:10]
-    ops = make_operators(operators, seed=seed)
     base = {"spec": policy, "seed": seed, "duration": duration, "cv": cv, "retry_p": retry_p,
-            "failure": failure, "operators": ops, "run_id": run_id, "condition": condition,
-            "record": recorder is not None}
-    n_chunks = math.ceil(trials / chunk)
+            "failure": failure or FailureHandling(), "operators": make_operators(operators, seed=seed),
+            "run_id": run_id, "condition": condition, "record": recorder is not None}
+    ranges = _chunk_ranges(trials, chunk)
     if workers is None:
-        workers = 1 if n_chunks < 2 else min(os.cpu_count() or 1, n_chunks)
+        workers = 1 if len(ranges) < 2 else min(os.cpu_count() or 1, len(ranges))
     parallel = (workers > 1 or scheduler is not None) and isinstance(policy, PolicySpec)
-    ranges = [(c * chunk, min(trials, (c + 1) * chunk)) for c in range(n_chunks)]
+    collect = _Collector(task, recorder, progress)
     t0 = time.perf_counter()
-    results: dict[int, dict] = {}
+    if parallel:
+        for _, res in imap(_sim_job, [(base, k0, k1) for k0, k1 in ranges], shared=task_shared(task),
+                           scheduler=scheduler, local="processes", workers=workers):
+            collect.take(res)
+    else:
+        for k0, k1 in ranges:
+            collect.take(_run_chunk(dict(base, task=task, k0=k0, k1=k1)))
+    seconds = time.perf_counter() - t0
+    return collect.result(task, probe, pred, seconds=seconds, run_id=run_id, seed=seed)
 
-    def take(res: dict) -> None:
+
+def _bound_policy(task: Task, policy: PolicySpec | Policy) -> Policy:
+    """The policy the run's trials follow, bound to ``task`` (so its plan and level are known)."""
+    probe = make_policy(policy if isinstance(policy, PolicySpec) else policy)
+    if isinstance(policy, PolicySpec) or probe.task is None:
+        probe.bind(task)
+    return probe
+
+
+def _chunk_ranges(trials: int, chunk: int) -> list[tuple[int, int]]:
+    """The trials' ``[k0, k1)`` ranges, ``chunk`` trials each (the last one shorter)."""
+    return [(c * chunk, min(trials, (c + 1) * chunk)) for c in range(math.ceil(trials / chunk))]
+
+
+class _Collector:
+    """Takes the finished chunks (in any order): keeps their costs and counts by first trial,
+    writes their rows to ``recorder`` (one ``write_batch`` each when it has one) and reports
+    progress."""
+
+    def __init__(self, task: Task, recorder: Any, progress: Callable[[int], None] | None) -> None:
+        self.task, self.recorder, self.progress = task, recorder, progress
+        self.results: dict[int, dict] = {}
+
+    def take(self, res: dict) -> None:
         n = res["n_events"] if "n_events" in res else len(res["events"])
-        results[res["k0"]] = {"costs": res["costs"], "successes": res["successes"], "aborted": res["aborted"],
-                              "n": n}
+        self.results[res["k0"]] = {"costs": res["costs"], "successes": res["successes"], "aborted": res["aborted"],
+                                   "n": n}
+        recorder = self.recorder
         if recorder is not None:
             if hasattr(recorder, "write_batch"):
-                recorder.write_batch(res["trials"], res["events"], res["logs"], task=task)
+                recorder.write_batch(res["trials"], res["events"], res["logs"], task=self.task)
             else:
                 for t in res["trials"]:
                     recorder.trials[t["trial_id"]] = t
                 recorder.events.extend(res["events"])
                 recorder.logs.extend(res["logs"])
-        if progress is not None:
-            progress(len(res["costs"]))
+        if self.progress is not None:
+            self.progress(len(res["costs"]))
 
-    if parallel:
-        for _, res in imap(_sim_job, [(base, k0, k1) for k0, k1 in ranges], shared=task_shared(task),
-                           scheduler=scheduler, local="processes", workers=workers):
-            take(res)
-    else:
-        for k0, k1 in ranges:
-            take(_run_chunk(dict(base, task=task, k0=k0, k1=k1)))
-    seconds = time.perf_counter() - t0
-    costs = [c for k in sorted(results) for c in results[k]["costs"]]
-    n = len(costs)
-    mean = math.fsum(costs) / n
-    var = math.fsum((c - mean) ** 2 for c in costs) / (n - 1) if n > 1 else 0.0
-    succ = sum(r["successes"] for r in results.values())
-    aborted = sum(r["aborted"] for r in results.values())
-    return SimulationResult(task=task.name, policy=probe.name, level=probe.level, plan=probe.plan, trials=n,
-                            successes=succ, faults=n - succ - aborted, n_events=sum(r["n"] for r in results.values()),
-                            mean_cost=mean, stderr=math.sqrt(var / n), predicted=predicted, seconds=seconds,
-                            run_id=run_id, costs=tuple(costs),
-                            success_probability=float(getattr(pred, "success_probability", 1.0)), aborted=aborted,
-                            seed=seed)
+    def result(self, task: Task, probe: Policy, pred: Any, *, seconds: float, run_id: str,
+               seed: int) -> SimulationResult:
+        """The run's summary: the costs in trial order, their mean and standard error."""
+        results = self.results
+        costs = [c for k in sorted(results) for c in results[k]["costs"]]
+        n = len(costs)
+        mean = math.fsum(costs) / n
+        var = math.fsum((c - mean) ** 2 for c in costs) / (n - 1) if n > 1 else 0.0
+        succ = sum(r["successes"] for r in results.values())
+        aborted = sum(r["aborted"] for r in results.values())
+        return SimulationResult(task=task.name, policy=probe.name, level=probe.level, plan=probe.plan, trials=n,
+                                successes=succ, faults=n - succ - aborted,
+                                n_events=sum(r["n"] for r in results.values()), mean_cost=mean,
+                                stderr=math.sqrt(var / n), predicted=float(pred.expected_cost), seconds=seconds,
+                                run_id=run_id, costs=tuple(costs),
+                                success_probability=float(getattr(pred, "success_probability", 1.0)),
+                                aborted=aborted, seed=seed)
 
 
 def summarize_store(rows: list[Mapping[str, Any]]) -> dict[tuple, tuple[int, float, float]]:
