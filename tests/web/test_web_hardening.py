@@ -110,7 +110,8 @@ def test_concurrent_uploads_are_limited(client):
 
 def test_fault_reason_and_log_entries_are_cut_once(tmp_path):
     from vaplan.sim import SimulatedModules
-    from vaplan.web.run import MAX_LOG_TEXT, MAX_REASON
+    from vaplan.web.hub import MAX_LOG_TEXT
+    from vaplan.web.operator_desk import MAX_REASON
 
     app = create_app(tasks=[_task()], modules_factory=lambda t: SimulatedModules(t, seed=1), speed=0.0, warm=False)
     with TestClient(app) as c:

@@ -78,9 +78,9 @@ def test_why_on_a_never_finishing_cell_is_null_not_nan(client):
 
 
 def test_run_page_predictions_mark_never_finishing_levels():
-    from vaplan.web.run import _predicted
+    from vaplan.web.run_levels import levels_of
 
-    rows = _predicted(_task(), False)
+    rows = levels_of(_task(), False)[0]
     ladder = vaplan.levels(_task())
     assert [r["level"] for r in rows] == [lv.level for lv in ladder.levels]
     for r, lv in zip(rows, ladder.levels, strict=True):

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from vaplan.web.run import _Tap
+from vaplan.web.run_thread import ConsoleRecorder
 
 
 class _Console:
@@ -18,7 +18,7 @@ class _Console:
 
 def test_log_payloads_and_trials_are_text_not_reprs():
     c = _Console()
-    tap = _Tap(None, c)
+    tap = ConsoleRecorder(None, c._log, c._trial_begun)
     tap.begin_trial({"trial_id": "t1", "policy": "plan", "level": None})
     tap.log("t1", "failure-transition", {"node": "take", "to": "S", "count": 2, "reason": None}, wall=0.0, mono=0.0)
     tap.log("t1", "note", ["a", "b"], wall=0.0, mono=0.0)

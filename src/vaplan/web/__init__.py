@@ -23,7 +23,9 @@ from vaplan.web.app import (
     serve,
     start_in_thread,
 )
-from vaplan.web.run import BrowserOperator, Hub, RunController
+from vaplan.web.hub import Hub
+from vaplan.web.operator_desk import BrowserOperator
+from vaplan.web.run_controller import RunController
 from vaplan.web.security import check_bind, encode_subprotocol, is_loopback
 
 __all__ = [

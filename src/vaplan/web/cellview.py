@@ -11,7 +11,7 @@ manual ones done in one :class:`vaplan.sim.disinfection.door_teleop.TeleopDoor` 
 Either session is served by the same router and widget (:mod:`vaplan.web.routers.teleop`: the HUD
 and the subtask's controls), mounted under :data:`CELL_PREFIX` behind the console's own access rules
 (the token guard wraps every route of the app). The provider says so with ``answers_manual = True``
-(:func:`vaplan.web.run.answers_manual`), so the console does not prompt; it shows the widget in
+(:func:`vaplan.web.paced_modules.answers_manual`), so the console does not prompt; it shows the widget in
 ``#teleop-slot`` while a manual cell module is up (``state.teleop``).
 """
 

@@ -16,7 +16,8 @@ from vaplan.errors import InputError
 from vaplan.model import Task
 from vaplan.web import dataview, planview
 from vaplan.web._http import NotFound
-from vaplan.web.run import Hub, RunController
+from vaplan.web.hub import Hub
+from vaplan.web.run_controller import RunController
 
 __all__ = ["Console", "demo_tasks", "seed_demo_store", "recorder_for", "file_labels"]
 

@@ -1,4 +1,4 @@
-"""The Run page's routes: ``/api/run`` and its commands (:class:`vaplan.web.run.RunController`)."""
+"""The Run page's routes: ``/api/run`` and its commands (:class:`vaplan.web.run_controller.RunController`)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from starlette.concurrency import run_in_threadpool
 
 from vaplan.errors import InputError
 from vaplan.web._http import NotFound, console_of, json_of
-from vaplan.web.run import run_levels
+from vaplan.web.run_levels import run_levels
 
 __all__ = ["router"]
 
