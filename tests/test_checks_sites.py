@@ -21,12 +21,12 @@ def _arm():
 
 
 def _cases():
+    import vaplan
     from vaplan.analysis.diagnostics import diagnostics
     from vaplan.control import sliding
     from vaplan.runtime._faults import FailureHandling
     from vaplan.runtime.journal import SQLiteRecorder
     from vaplan.runtime.policies import Adaptive
-    import vaplan
 
     task = vaplan.load_task(pathlib.Path(vaplan.__file__).parent / "examples" / "disinfection.yaml")
     arm = _arm()

@@ -38,7 +38,8 @@ from vaplan.errors import InputError, require
 from vaplan.model import Task
 from vaplan.web._http import DEFAULT_MAX_UPLOAD, MAX_JSON, STATIC, Guard, install_errors
 from vaplan.web.console import Console, demo_tasks, file_labels, recorder_for, seed_demo_store
-from vaplan.web.run import Hub, RunController
+from vaplan.web.hub import Hub
+from vaplan.web.run_controller import RunController
 from vaplan.web.security import check_bind, check_token
 
 __all__ = ["create_app", "serve", "start_in_thread", "Console", "DEFAULT_MAX_UPLOAD", "demo_tasks"]
@@ -101,24 +102,13 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
     from fastapi.staticfiles import StaticFiles
 
     import vaplan
-    from vaplan.model import load_task
-    from vaplan.web.routers import data as data_routes
-    from vaplan.web.routers import run as run_routes
-    from vaplan.web.routers import tasks as task_routes
-    from vaplan.web.routers import ws as ws_routes
 
     check_token(token)
     task_list = list(tasks)
+    runs: list[RunController] = []  # the run controller, made below, before the app serves a request
     cell_parts = None
     if cell is not None:
-        if modules_factory is not None:
-            raise InputError("cell and modules_factory are exclusive", place="--cell")
-        from vaplan.web.cellview import cell_setup
-
-        def held() -> bool:  # ``run`` is bound below, before the app serves a request
-            return run.holding
-
-        cell_parts = cell_setup(cell, seed=cell_seed, paused=held)
+        cell_parts = _cell_parts(cell, cell_seed, modules_factory, held=lambda: runs[0].holding)
         task_list = [cell_parts["task"], *task_list]
         modules_factory = cell_parts["modules_factory"]
         if speed is None:
@@ -127,6 +117,42 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
         task_list = list(demo_tasks())
     if demo and store is None:
         store = os.path.join(tempfile.mkdtemp(prefix="vaplan-demo-"), "demo.db")
+    loaded = _load_tasks(task_list)
+    if demo:
+        modules_factory = _demo_modules(store, loaded, modules_factory)
+    if speed is None:
+        speed = 0.15 if demo else None
+    console, run = _console(loaded, token=token, max_upload=max_upload, store=store, demo=demo, cell=cell,
+                            modules_factory=modules_factory, recorder=recorder, speed=speed, robot=robot)
+    runs.append(run)
+    parts: dict[str, Any] = {"study": None}  # what the lifespan closes (the Study page's desk)
+    app = FastAPI(title="vaplan console", version=vaplan.__version__, docs_url=None, redoc_url=None,
+                  openapi_url=None, lifespan=_lifespan(console, run, warm, parts))
+    app.state.console = console
+    install_errors(app)
+    parts["study"] = _include_routes(app, cell_parts, study, ros1)
+    app.mount("/static", StaticFiles(directory=str(STATIC)), name="static")
+    return Guard(app, token=token, allowed_hosts=frozenset(h.lower() for h in allowed_hosts)
+                 if allowed_hosts is not None else None)
+
+
+def _cell_parts(cell: str, seed: int, modules_factory: Any, *, held: Callable[[], bool]) -> dict[str, Any]:
+    """The simulated cell's task, modules, teleop router and session (``held``: whether the run
+    holds, so the cell's clock stops)."""
+    if modules_factory is not None:
+        raise InputError("cell and modules_factory are exclusive", place="--cell")
+    from vaplan.web.cellview import cell_setup
+
+    return cell_setup(cell, seed=seed, paused=held)
+
+
+def _load_tasks(task_list: Iterable[Task | str | os.PathLike]) -> list[tuple[Task, str]]:
+    """Each task with its origin label; a file is loaded and refused as ``vaplan check`` refuses
+    a never-ending loop."""
+    import vaplan
+    from vaplan.model import load_task
+
+    task_list = list(task_list)
     loaded: list[tuple[Task, str]] = []
     files = iter(file_labels([t for t in task_list if not isinstance(t, Task)]))
     for t in task_list:
@@ -136,15 +162,26 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
             task = load_task(t)
             vaplan.engine.refuse_never_ending_loops(task, source=os.fspath(t))  # as `vaplan check`
             loaded.append((task, f"file: {next(files)}"))
-    if demo and store is not None and loaded:
+    return loaded
+
+
+def _demo_modules(store: str | None, loaded: list[tuple[Task, str]], modules_factory: Any) -> Any:
+    """The demo: its store pre-filled with synthetic trials of the first task, and simulated
+    modules unless others are given."""
+    if store is not None and loaded:
         seed_demo_store(store, loaded[0][0])
-    if demo and modules_factory is None:
+    if modules_factory is None:
         from vaplan.sim import SimulatedModules
 
         def modules_factory(task):
             return SimulatedModules(task)
-    if speed is None:
-        speed = 0.15 if demo else None
+    return modules_factory
+
+
+def _console(loaded: list[tuple[Task, str]], *, token: str | None, max_upload: int, store: str | None,
+             demo: bool, cell: str | None, modules_factory: Any, recorder: Any, speed: float | None,
+             robot: Any) -> tuple[Console, RunController]:
+    """The shared state of the app (its tasks, store, run controller and hub)."""
     if recorder is None:
         recorder = recorder_for(store)
     hub = Hub()
@@ -155,6 +192,12 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
         run.on_trial = lambda trial_id, task: console.store().tag_trials([trial_id], task)
     for t, origin in loaded:
         console.add_task(t, origin=origin)
+    return console, run
+
+
+def _lifespan(console: Console, run: RunController, warm: bool, parts: dict[str, Any]):
+    """The app's lifespan: warm the planners up at start (``warm``); stop the run and close the
+    Study page's desk at shutdown."""
 
     @contextlib.asynccontextmanager
     async def lifespan(app):
@@ -166,13 +209,20 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
             threading.Thread(target=_warm, name="vaplan-console-warm", daemon=True).start()
         yield
         run.shutdown()
-        if study_parts is not None:
-            study_parts["desk"].close()
+        if parts["study"] is not None:
+            parts["study"]["desk"].close()
 
-    app = FastAPI(title="vaplan console", version=vaplan.__version__, docs_url=None, redoc_url=None,
-                  openapi_url=None, lifespan=lifespan)
-    app.state.console = console
-    install_errors(app)
+    return lifespan
+
+
+def _include_routes(app: Any, cell_parts: dict[str, Any] | None, study: str | None, ros1: bool) -> dict | None:
+    """The pages' routers, in matching order: the cell's teleop, the Study page, the ROS view, then
+    tasks, run, data and the WebSocket. Returns the Study page's parts (or ``None``)."""
+    from vaplan.web.routers import data as data_routes
+    from vaplan.web.routers import run as run_routes
+    from vaplan.web.routers import tasks as task_routes
+    from vaplan.web.routers import ws as ws_routes
+
     if cell_parts is not None:
         from vaplan.web.cellview import CELL_PREFIX
 
@@ -192,9 +242,7 @@ def create_app(*, tasks: Iterable[Task | str | os.PathLike] = (), store: str | N
         app.include_router(rosview.router(), prefix=rosview.ROS_PREFIX)  # inside the guard: same token rules
     for routes in (task_routes, run_routes, data_routes, ws_routes):
         app.include_router(routes.router)
-    app.mount("/static", StaticFiles(directory=str(STATIC)), name="static")
-    return Guard(app, token=token, allowed_hosts=frozenset(h.lower() for h in allowed_hosts)
-                 if allowed_hosts is not None else None)
+    return study_parts
 
 
 def _loopback_names(host: str) -> frozenset[str] | None:
