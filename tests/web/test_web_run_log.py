@@ -26,3 +26,26 @@ def test_log_payloads_and_trials_are_text_not_reprs():
                        ("failure-transition", "failure-transition: node take, to S, count 2, reason -"),
                        ("note", "note: a, b")]
     assert not any(ch in text for _, text in c.lines for ch in "{}[]'")
+
+
+def test_console_command_checks_name_the_field_the_rule_and_the_value():
+    import pathlib
+
+    import pytest
+
+    import vaplan
+    from vaplan.errors import InputError
+    from vaplan.web import Hub, RunController
+
+    task = vaplan.load_task(pathlib.Path(vaplan.__file__).parent / "examples" / "pick_with_resets.yaml")
+    run = RunController(Hub(), modules_factory=lambda t: None)
+    with pytest.raises(InputError) as err:
+        run.answer_proposal("p1", "yes")
+    assert str(err.value) == "approve: approve must be true or false, got 'yes'"
+    with pytest.raises(InputError) as err:
+        run.start(task, task_id="t", policy="vapp", unattended=True)
+    assert str(err.value) == "policy: policy must be one of 'vap', 'adaptive', got 'vapp' (did you mean 'vap'?)"
+    with pytest.raises(InputError) as err:
+        run.start(task, task_id="t", policy="adaptive", on_timeout="accept", unattended=True)
+    assert str(err.value).startswith("on_timeout: on_timeout must be one of 'apply', 'decline', got 'accept'")
+    assert not run.active

@@ -132,7 +132,7 @@ class OperatorDesk:
     def answer_proposal(self, proposal_id: str, approve: Any) -> None:
         """Approve (``True``) or decline (``False``) the open proposal."""
         if not isinstance(approve, bool):
-            raise InputError("approve must be true or false", place="approve")
+            reject(approve, "approve", "true or false", place="approve")
         with self.board.lock:
             p = self._proposal
             if p is None or p["id"] != proposal_id:

@@ -24,7 +24,7 @@ from collections.abc import Callable
 from typing import Any, cast
 
 import vaplan
-from vaplan._checks import check_choice, check_int, check_level, check_number
+from vaplan._checks import check_choice, check_int, check_level, check_number, reject
 from vaplan._text import plural
 from vaplan.errors import InputError, NotAChainError, VaplanError
 from vaplan.model import Task
@@ -203,7 +203,7 @@ class RunController:
         if ex is None or not self.active or not isinstance(ex.policy, Adaptive):
             raise InputError("no adaptive run is active (start one with policy 'adaptive')", place="update")
         if not isinstance(changes, dict) or not changes:
-            raise InputError("changes must be a non-empty object {parameter path: value}", place="changes")
+            reject(changes, "changes", "a non-empty object {parameter path: value}", place="changes")
         try:
             cast(Task, ex.policy.task).with_values(changes)  # range and path check before it reaches the planner
         except (KeyError, TypeError, ValueError, VaplanError) as exc:
