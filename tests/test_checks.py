@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from vaplan._checks import check_choice, check_int, check_level, check_number, check_probability
@@ -132,7 +132,10 @@ def test_random_tasks_report_probabilities_in_the_unit_interval(tasks_with_loops
     assert all(0.0 <= p <= 1.0 for p in ps), max(ps)
 
 
-@given(st.floats(allow_nan=True, allow_infinity=True), st.booleans(), st.booleans())
+@given(st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.sampled_from([0.0, 1.0, -0.0])),
+       st.booleans(), st.booleans())
+@example(1.0, False, True)
+@example(0.0, True, False)
 def test_check_number_open_ends_against_a_plain_reference(x, low_open, high_open):
     ok = math.isfinite(x) and (x > 0 if low_open else x >= 0) and (x < 1 if high_open else x <= 1)
     text = f"{'(' if low_open else '['}0, 1{')' if high_open else ']'}"
