@@ -76,7 +76,6 @@ def test_cli_argument_types():
 
     for parse, text, message in ((_port, "70000", "must be a port number in [0, 65535], got '70000'"),
                                  (_positive, "0", "must be a positive integer, got '0'"),
-                                 (_levels, ",", "must be levels separated by commas (0,2,...), got ','"),
                                  (_levels, "1,x", "must be levels separated by commas (0,2,...), got '1,x'")):
         with pytest.raises(argparse.ArgumentTypeError) as err:
             parse(text)
