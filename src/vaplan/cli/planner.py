@@ -6,8 +6,9 @@ import argparse
 import json
 import os
 import sys
+from typing import NoReturn
 
-from vaplan._checks import check_level
+from vaplan._checks import check_level, check_number, reject
 from vaplan.cli._output import add_wide, escape, plural, written
 from vaplan.errors import InputError, PlanError, VaplanError
 
@@ -124,7 +125,7 @@ def _levels(args) -> int:
     units = f" ({task.units})" if task.units else ""
     unit = f" {task.units}" if task.units else ""
     console = _console(args)
-    cell = max(len(_fmt(lv.expected_cost)) for lv in res.levels)
+    cell = max(len(_fmt(level.expected_cost)) for level in res.levels)
     longest = max(len(f"{s} {task.subtasks[s]}".strip()) for s in task.subtasks)
     # on a terminal a long description is cut to fit (marked "…"); in a pipe or with --wide never
     name_w = None if console.soft_wrap else max(12, min(40, longest))
@@ -134,9 +135,9 @@ def _levels(args) -> int:
     letters = _mode_letters(task) if task.multimode else {}
     for s in task.subtasks:
         if letters and s in choices(task):
-            cells = [letters[lv.modes[s]] for lv in res.levels]
+            cells = [letters[level.modes[s]] for level in res.levels]
         elif s in task.switchable:
-            cells = ["A" if s in lv.autonomous else "M" for lv in res.levels]
+            cells = ["A" if s in level.autonomous else "M" for level in res.levels]
         elif s in task.fixed_subtasks:
             kind = task.fixed_subtasks[s]
             cells = [{"autonomous": "a", "manual": "m"}.get(kind, "·")] * len(res.levels)
@@ -149,13 +150,13 @@ def _levels(args) -> int:
         t = Table(title=escape(f"{task.name}: VAP+ autonomy levels{reading}"), title_justify="left",
                   box=box.SIMPLE_HEAD, pad_edge=False)
         t.add_column("subtask", no_wrap=True, max_width=name_w, overflow="ellipsis")
-        for lv in res.levels[lo:hi]:
-            style = "bold green" if lv.level == res.optimal_level else None
-            t.add_column(str(lv.level), justify="center", header_style=style, min_width=cell, no_wrap=True)
+        for level in res.levels[lo:hi]:
+            style = "bold green" if level.level == res.optimal_level else None
+            t.add_column(str(level.level), justify="center", header_style=style, min_width=cell, no_wrap=True)
         for name, cells in rows:
             t.add_row(name, *cells[lo:hi])
-        t.add_row(escape(f"E(start){units}"), *[_fmt(lv.expected_cost) for lv in res.levels[lo:hi]], style="bold")
-        t.add_row("P(goal)", *[f"{lv.success_probability:.3g}" for lv in res.levels[lo:hi]])
+        t.add_row(escape(f"E(start){units}"), *[_fmt(level.expected_cost) for level in res.levels[lo:hi]], style="bold")
+        t.add_row("P(goal)", *[f"{level.success_probability:.3g}" for level in res.levels[lo:hi]])
         return t
 
     print_table(console, make_table, len(res.levels))
@@ -308,8 +309,8 @@ def _contexts(args) -> int:
     if not task.contexts:
         raise InputError("the task declares no contexts (a top-level contexts: mapping)", source=args.file,
                          place="contexts")
-    if args.accuracy is not None and not 0.0 <= args.accuracy <= 1.0:
-        raise InputError(f"must be in [0, 1], got {args.accuracy:g}", source=args.file, place="--accuracy")
+    if args.accuracy is not None:
+        check_number(args.accuracy, "", low=0, high=1, source=args.file, place="--accuracy")
     res = contexts(task, accuracy=args.accuracy)
     if args.json:
         _print_json(res.to_dict())
@@ -347,8 +348,8 @@ def _vap(args) -> int:
     from vaplan.cli._output import escape, print_rows
 
     reading = "P(goal) thesis" if res.semantics == "thesis" else "P(goal) finish"
-    rows = [(str(lv.level), ", ".join(lv.autonomous) or "-", f"{lv.one_pass_probability:.4f}",
-             f"{lv.success_probability:.4f}", _fmt(lv.total_cost), _fmt(lv.expected_cost)) for lv in res.levels]
+    rows = [(str(level.level), ", ".join(level.autonomous) or "-", f"{level.one_pass_probability:.4f}",
+             f"{level.success_probability:.4f}", _fmt(level.total_cost), _fmt(level.expected_cost)) for level in res.levels]
     console = _console(args)
     print_rows(console, f"{task.name}: VAP levels (ranking: {', '.join(res.ranking)})",
                ("A_L", "autonomous", "P(goal) (2.6)", reading, "total cost (2.7)", "E(start)"), rows, left=(1,))
@@ -455,6 +456,10 @@ def _given_plan_options(p) -> None:
     g.add_argument("--plan", metavar="S=MODE,...", help="also evaluate this plan (subtask=mode pairs, or as cost's)")
 
 
+def _bad_plan_file(spec: str, shown: str) -> NoReturn:
+    reject(spec, "a plan file", "JSON with an 'autonomous' list of subtask ids", shown=shown, source=spec)
+
+
 def _resolve_plan(task, args) -> list[str] | dict[str, str]:
     """``--autonomous a,b``, ``--level L``, ``--optimal`` or ``--plan`` (a comma list, ``optimum``,
     ``optimal-level``, ``level:N``, ``subtask=mode,...`` (a modes plan), or a JSON file with an
@@ -488,20 +493,22 @@ def _resolve_plan(task, args) -> list[str] | dict[str, str]:
             value: object = int(spec[6:])
         except ValueError:
             value = spec[6:]
-        lv = res.levels[check_level(value, len(res.levels) - 1, source=args.file, place=flag)]
-        return dict(lv.modes) if multi else list(lv.autonomous)
+        level = res.levels[check_level(value, len(res.levels) - 1, source=args.file, place=flag)]
+        return dict(level.modes) if multi else list(level.autonomous)
     if os.path.isfile(spec):
         try:
             with open(spec, encoding="utf-8") as fh:
                 data = json.load(fh)
-            if multi and isinstance(data, dict) and isinstance(data.get("modes"), dict):
-                pairs = ",".join(f"{k}={v}" for k, v in data["modes"].items())
-                return _modes_plan(task, pairs, spec) if pairs else {}
-            names = data["autonomous"]
-            if not isinstance(names, list) or not all(isinstance(s, str) for s in names):
-                raise TypeError
-        except (OSError, ValueError, KeyError, TypeError):
-            raise InputError("a plan file must be JSON with an 'autonomous' list of subtask ids", source=spec) from None
+        except OSError as exc:
+            _bad_plan_file(spec, f"a file that cannot be read ({exc.strerror or exc})")
+        except ValueError:  # not JSON, or not UTF-8
+            _bad_plan_file(spec, "text that is not JSON")
+        if multi and isinstance(data, dict) and isinstance(data.get("modes"), dict):
+            pairs = ",".join(f"{k}={v}" for k, v in data["modes"].items())
+            return _modes_plan(task, pairs, spec) if pairs else {}
+        names = data.get("autonomous") if isinstance(data, dict) else None
+        if not isinstance(names, list) or not all(isinstance(s, str) for s in names):
+            _bad_plan_file(spec, "JSON without an 'autonomous' list of strings")
         return _subtask_list(task, ",".join(names), spec, "autonomous")
     return _subtask_list(task, spec, args.file, "--plan")
 
