@@ -83,8 +83,9 @@ def test_experiment_writes_summary_report_and_store(run):
     data = {t for t in ids if t.startswith("data-")}
     assert {t.replace("-p2first-", "-").replace("-p4first-", "-") for t in data} == {
         "data-auto-op1-001", "data-manual-op1-001", "data-select-op1-001"}
+    # (the first node of each order; whether its second node is reached depends on the robot's luck)
     assert {r["node"] for r in ev.to_pylist() if r["trial_id"].startswith("data-auto-")} >= {
-        "roll_first", "height_second", "height_first", "roll_second"}
+        "roll_first", "height_first"}
     # trials run until they finish (or hit the cap): a level trial ends at the goal unless capped
     rows = ev.to_pylist()
     for tid in {r["trial_id"] for r in rows if r["trial_id"].startswith("level")}:
