@@ -19,8 +19,7 @@ from vaplan.sim.picking.pick_world import CLEAN, FINGER_LENGTH, Cell, generate_c
 @pytest.fixture(scope="module")
 def cell():
     require_service(importlib.util.find_spec("mujoco") is not None, "mujoco (the sim extra)")
-    # the clean world: with the ring light the bin's highlight takes the centre readout away
-    c = Cell(generate_cell_scene("uncluttered", seed=1000, n_clutter=0, realism=CLEAN))
+    c = Cell(generate_cell_scene("uncluttered", seed=1000, n_clutter=0))
     yield c
     c.close()
 
@@ -30,7 +29,9 @@ def _eyes(cell, **kw):
     return HumanEyes(op, np.random.default_rng(0), item_colours(cell.width, cell.height), finger_length=FINGER_LENGTH)
 
 
-def test_hud_frame_shows_the_fingers_the_robot_does_not_see(cell):
+def test_hud_frame_shows_the_fingers_the_robot_does_not_see():
+    # the clean world: with the ring light the bin's highlight takes the centre readout away
+    cell = Cell(generate_cell_scene("uncluttered", seed=1000, n_clutter=0, realism=CLEAN))
     hud = hud_frame(cell, np.random.default_rng(0))
     robot = cell.frame(segmentation=False)
     h, w = robot.depth.shape
