@@ -17,6 +17,7 @@ from vaplan.engine import compile_task, ties
 from vaplan.engine.reference import reference_values
 from vaplan.model import DEFAULT_MODES, MANUAL, parse_task, task_to_dict
 from vaplan.planners import levels, optimum
+from vaplan.engine._modes import compile_modes
 from vaplan.planners.modes import mode_ladder, mode_optimum
 from vaplan.planners.vapplus import ladder
 from vaplan.testing import modes_tasks, random_task_dict, tasks
@@ -284,3 +285,71 @@ def test_the_ladder_of_the_graded_example_by_hand():
     assert lv.global_optimum.expected_cost == 4.5 and lv.greedy_gap == 0.0
     assert lv.to_dict()["levels"][2]["modes"] == {"P1": "confirm", "P2": "autonomous"}
     assert np.isfinite(lv.costs).all()
+
+
+# -- the kept candidate columns: the bits of a full evaluation per candidate -----------------------
+def engine_greedy(task) -> list[tuple[dict[str, str], float, float]]:
+    """The generalised ladder read plainly on the engine: every candidate pair's plan evaluated in
+    full (:meth:`ModesCompiled.evaluate`) at every level, the engine's tie rule."""
+    mc = compile_modes(task)
+    deg = mc.degree
+    cur = np.array([min(np.flatnonzero(mc.offers[s]), key=lambda j: (deg[j], j)) for s in range(mc.k)], np.int64)
+    out = [(mc.plan_of(cur), *mc.evaluate(cur))]
+    while True:
+        best, best_v = None, None
+        for s in range(mc.k):
+            for j in np.flatnonzero(mc.offers[s]):
+                if deg[j] > deg[cur[s]]:
+                    alt = cur.copy()
+                    alt[s] = j
+                    v = mc.evaluate(alt, success=False)[0]
+                    if best_v is None or (v < best_v and not ties(v, best_v)):
+                        best, best_v = (s, j), v
+        if best is None:
+            return out
+        cur[best[0]] = best[1]
+        out.append((mc.plan_of(cur), *mc.evaluate(cur)))
+
+
+def _bits_match(task) -> None:
+    got = mode_ladder(task)
+    want = engine_greedy(task)
+    assert [lv.modes for lv in got] == [plan for plan, _, _ in want]
+    assert [lv.expected_cost for lv in got] == [e for _, e, _ in want]  # the same bits
+    assert [lv.success_probability for lv in got] == [p for _, _, p in want]
+
+
+@SETTINGS
+@given(modes_tasks(group_prob=0.3, max_nodes=12, max_subtasks=4))
+def test_the_kept_columns_score_every_pair_with_the_bits_of_a_full_evaluation(task):
+    _bits_match(task)
+
+
+@pytest.mark.parametrize("seed", [3, 11])
+def test_the_kept_columns_on_a_compiled_size_task(seed):
+    """A task big enough for the kernels to run compiled: the same bits as full evaluations, and as
+    the same kernels run as plain Python."""
+    from vaplan.engine import kernel_mode
+
+    task = parse_task(random_modes_dict_big(seed), warn=False)
+    _bits_match(task)
+    with kernel_mode("python"):
+        slow = mode_ladder(task)
+    with kernel_mode("compiled"):
+        fast = mode_ladder(task)
+    assert [(lv.modes, lv.expected_cost, lv.success_probability) for lv in slow] == \
+        [(lv.modes, lv.expected_cost, lv.success_probability) for lv in fast]
+
+
+def random_modes_dict_big(seed: int) -> dict:
+    from vaplan.testing import random_modes_dict
+
+    return random_modes_dict(seed, n_nodes=160, n_subtasks=6, group_prob=0.3, max_out=5)
+
+
+@SETTINGS
+@given(modes_tasks(group_prob=0.3, max_nodes=10))
+def test_the_naive_ladder_over_modes_is_the_incremental_one(task):
+    a, b = mode_ladder(task), mode_ladder(task, method="naive")
+    assert [(lv.modes, lv.expected_cost, lv.success_probability) for lv in a] == \
+        [(lv.modes, lv.expected_cost, lv.success_probability) for lv in b]

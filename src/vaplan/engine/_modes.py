@@ -19,10 +19,13 @@ from functools import cached_property
 
 import numpy as np
 
+from vaplan.engine import _kernels as K
 from vaplan.engine._compiled import CompiledTask, _FlatModes
+from vaplan.engine._jit import kernel
+from vaplan.engine._kernels import _mode_row
 from vaplan.model import Task, choices, lowest_mode, resolve
 
-__all__ = ["ModesCompiled", "compile_modes"]
+__all__ = ["ModesCompiled", "PairColumns", "compile_modes"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -196,3 +199,230 @@ def _compile_modes(task: Task) -> ModesCompiled:
                         mode_auto=man, mode_man=man.copy(), switch=np.full(n, -1, np.int64), **flat.arrays(),
                         cyclic=task.cyclic)
     return ModesCompiled(base, table, node_sub, subtasks, names, degree, offers)
+
+
+# -- the generalised ladder's candidate columns ------------------------------------------------------
+@kernel
+def _union_reach(lo, hi, mode_g0, group_o0, out_to, start, reach):
+    """Mark the nodes reachable from ``start`` through any mode of any node (node ``i``'s modes are
+    the flat modes ``lo[i]..hi[i]``, ``lo[i] < 0`` at goals): a superset of every plan's."""
+    reach[:] = 0
+    reach[start] = 1
+    for i in range(start, -1, -1):
+        if reach[i] == 0 or lo[i] < 0:
+            continue
+        for g in range(mode_g0[lo[i]], mode_g0[hi[i] + 1]):
+            for o in range(group_o0[g], group_o0[g + 1]):
+                reach[out_to[o]] = 1
+
+
+@kernel
+def _changed_rows(lo, hi, mode_g0, group_o0, out_to, reach, changed, mark):
+    """The reached nodes whose values may change when the nodes with ``changed[i] == 1`` change:
+    those nodes and their ancestors through any mode, ascending (``mark`` is scratch)."""
+    n = changed.shape[0]
+    total = 0
+    for i in range(n):
+        hit = 0
+        if reach[i] == 1:
+            if changed[i] == 1:
+                hit = 1
+            elif lo[i] >= 0:
+                for g in range(mode_g0[lo[i]], mode_g0[hi[i] + 1]):
+                    for o in range(group_o0[g], group_o0[g + 1]):
+                        if mark[out_to[o]] == 1:
+                            hit = 1
+                            break
+                    if hit:
+                        break
+        mark[i] = hit
+        total += hit
+    rows = np.empty(total, np.int64)
+    j = 0
+    for i in range(n):
+        if mark[i] == 1:
+            rows[j] = i
+            j += 1
+    return rows
+
+
+@kernel(inline="always")
+def _pair_row(m, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, ST, i, c0, c1, acc, gt):
+    """``ST[i, c0:c1]``: mode ``m``'s value in each column, from those columns of its successors'
+    rows, with the operations of :func:`~vaplan.engine._kernels._mode_value` in the same order (so
+    the same bits). A single-group mode with up to three outcomes is one pass over the columns
+    (``mu + ((const + p0 E0) + p1 E1) ...`` written out), more outcomes take two passes more than
+    that; several groups go through :func:`~vaplan.engine._kernels._mode_row`."""
+    g0 = mode_g0[m]
+    if mode_g0[m + 1] - g0 != 1:
+        _mode_row(m, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, ST, i, c0, c1, acc, gt)
+        return
+    v = group_const[g0]
+    o0, o1 = group_o0[g0], group_o0[g0 + 1]
+    mc = mode_cost[m]
+    n = o1 - o0
+    if n == 0:
+        for c in range(c0, c1):
+            ST[i, c] = mc + v
+    elif n == 1:
+        p0, t0 = out_p[o0], out_to[o0]
+        for c in range(c0, c1):
+            ST[i, c] = mc + (v + p0 * ST[t0, c])
+    elif n == 2:
+        p0, t0, p1, t1 = out_p[o0], out_to[o0], out_p[o0 + 1], out_to[o0 + 1]
+        for c in range(c0, c1):
+            ST[i, c] = mc + ((v + p0 * ST[t0, c]) + p1 * ST[t1, c])
+    elif n == 3:
+        p0, t0, p1, t1 = out_p[o0], out_to[o0], out_p[o0 + 1], out_to[o0 + 1]
+        p2, t2 = out_p[o0 + 2], out_to[o0 + 2]
+        for c in range(c0, c1):
+            ST[i, c] = mc + (((v + p0 * ST[t0, c]) + p1 * ST[t1, c]) + p2 * ST[t2, c])
+    else:
+        p0, t0, p1, t1 = out_p[o0], out_to[o0], out_p[o0 + 1], out_to[o0 + 1]
+        for c in range(c0, c1):
+            acc[c - c0] = (v + p0 * ST[t0, c]) + p1 * ST[t1, c]
+        for o in range(o0 + 2, o1 - 1):
+            p, t = out_p[o], out_to[o]
+            for c in range(c0, c1):
+                acc[c - c0] += p * ST[t, c]
+        p, t = out_p[o1 - 1], out_to[o1 - 1]
+        for c in range(c0, c1):
+            ST[i, c] = mc + (acc[c - c0] + p * ST[t, c])
+
+
+@kernel
+def _pair_rows(t, node_sub, table, colof, width, rows, ST, acc, gt):
+    """The columns ``0:width`` of ``ST`` (N x C) recomputed at ``rows`` (ascending; the other rows
+    taken as given), a row of columns at a time with the operations of a full evaluation in the same
+    order per column (so the same bits; :func:`~vaplan.engine._kernels.batch_rows` for two modes).
+    ``t``'s ``mode_man`` is the flat mode each node runs under the current plan; column ``c`` holds
+    the values of that plan with the subtask ``s`` of ``colof[s, j] == c`` at declared mode ``j``
+    (its nodes running ``table[i, j]``)."""
+    mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p = t
+    n_modes = table.shape[1]
+    for k in range(rows.shape[0]):
+        i = rows[k]
+        m = mode_man[i]
+        if m < 0:
+            for c in range(width):
+                ST[i, c] = 0.0
+            continue
+        _pair_row(m, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, ST, i, 0, width, acc, gt)
+        s = node_sub[i]
+        if s < 0:
+            continue
+        for j in range(n_modes):
+            c = colof[s, j]
+            if c >= 0 and table[i, j] != m:  # the pair's own column: its mode at this node
+                _pair_row(table[i, j], mode_cost, mode_g0, group_const, group_o0, out_to, out_p, ST, i, c, c + 1,
+                          acc, gt)
+
+
+class PairColumns:
+    """The generalised ladder's candidates on a graph without loops, every one's values kept at once.
+
+    A candidate is a pair (subtask ``s``, declared mode ``j`` of higher degree than ``s``'s current
+    mode); column ``c`` of ``ST`` (N x pairs) holds the values of the current plan with the pair of
+    slot ``c`` applied. Built once over every row; :meth:`commit` applies the winner: its column
+    becomes the plan's values, the pairs of its subtask at or below its new degree leave (the others
+    keep their columns: applying them gives the same plan as before), and the remaining columns are
+    recomputed only at the rows the move can change (the nodes of the subtask whose flat mode changes,
+    and their ancestors through any mode). Every value is computed with the operations of a full
+    evaluation of its plan (:func:`_pair_rows`), so each score has the bits of re-evaluating that plan.
+    """
+
+    def __init__(self, mc: ModesCompiled, cur: np.ndarray):
+        b = mc.base
+        n, k, nm = b.n_nodes, mc.k, len(mc.modes)
+        self.mc, self.cur = mc, cur.copy()
+        self.man = mc.node_modes(self.cur).astype(np.int64)
+        self.noswitch = np.full(n, -1, np.int64)
+        a = b.arrays
+        self.args = a._replace(mode_auto=self.man, mode_man=self.man, switch=self.noswitch)
+        self.none = np.zeros(0, np.int8)
+        self.lo = np.where(mc.table[:, 0] >= 0, mc.table.min(axis=1), -1).astype(np.int64)
+        self.hi = np.where(mc.table[:, 0] >= 0, mc.table.max(axis=1), -1).astype(np.int64)
+        self.reach = np.zeros(n, np.int8)
+        _union_reach(self.lo, self.hi, b.mode_g0, b.group_o0, b.out_to, b.start, self.reach)
+        self.mark = np.zeros(n, np.int8)
+        self.colof = np.full((k, nm), -1, np.int64)
+        pairs = [(s, j) for s in range(k) for j in range(nm)
+                 if mc.offers[s, j] and mc.degree[j] > mc.degree[self.cur[s]]]
+        self.R = len(pairs)
+        self.slot_s = np.empty(self.R, np.int64)
+        self.slot_j = np.empty(self.R, np.int64)
+        for c, (s, j) in enumerate(pairs):
+            self.colof[s, j] = c
+            self.slot_s[c], self.slot_j[c] = s, j
+        self.ST = np.empty((n, max(self.R, 1)))
+        self.acc, self.gt = np.empty(max(self.R, 1)), np.empty(max(self.R, 1))
+        self.E = np.empty(n)
+        self.P = np.empty(n)
+        K.evaluate(self.args, self.none, self.E)
+        self.rows: np.ndarray | None = None  # the rows the last commit changed (None: every row)
+        if self.R:
+            self._rows(np.arange(n, dtype=np.int64))
+
+    @staticmethod
+    def fits(mc: ModesCompiled) -> bool:
+        """Whether the columns (nodes x pairs doubles) stay within the dense scorer's memory bound."""
+        from vaplan.engine._scorer import DENSE_MAX_BYTES
+
+        pairs = int(mc.offers.sum())  # at least the pairs of the first level
+        return mc.base.n_nodes * pairs * 8 <= DENSE_MAX_BYTES
+
+    def _rows(self, rows: np.ndarray) -> None:
+        _pair_rows(self.args, self.mc.node_sub, self.mc.table, self.colof, self.R, rows, self.ST, self.acc, self.gt)
+
+    def scores(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(subtasks, modes, E(start))`` of every candidate pair, in (subtask, mode) order."""
+        R = self.R
+        key = self.slot_s[:R] * self.colof.shape[1] + self.slot_j[:R]
+        order = np.argsort(key, kind="stable")
+        return self.slot_s[order], self.slot_j[order], self.ST[self.mc.base.start, :R][order]
+
+    def commit(self, s: int, j: int) -> None:
+        """Move subtask ``s`` to declared mode ``j`` (a candidate pair)."""
+        mc = self.mc
+        c = int(self.colof[s, j])
+        assert c >= 0
+        self.E[:] = self.ST[:, c]
+        old = int(self.cur[s])
+        self.cur[s] = j
+        at = np.flatnonzero(mc.node_sub == s)
+        new_modes = mc.table[at, j]
+        changed = np.zeros(mc.base.n_nodes, np.int8)
+        changed[at[new_modes != mc.table[at, old]]] = 1
+        self.man[at] = new_modes
+        for jj in range(len(mc.modes)):  # the pairs of s at or below its new degree leave
+            cc = int(self.colof[s, jj])
+            if cc >= 0 and mc.degree[jj] <= mc.degree[j]:
+                self._drop(cc)
+        b = mc.base
+        self.rows = _changed_rows(self.lo, self.hi, b.mode_g0, b.group_o0, b.out_to, self.reach, changed, self.mark)
+        if self.R:
+            self._rows(self.rows)
+
+    def _drop(self, c: int) -> None:
+        last = self.R - 1
+        s, j = int(self.slot_s[c]), int(self.slot_j[c])
+        if c != last:
+            self.ST[:, c] = self.ST[:, last]
+            ls, lj = int(self.slot_s[last]), int(self.slot_j[last])
+            self.slot_s[c], self.slot_j[c] = ls, lj
+            self.colof[ls, lj] = c
+        self.colof[s, j] = -1
+        self.R = last
+
+    def level(self) -> tuple[float, float]:
+        """``(E(start), P(reach a goal))`` of the current plan, with the operations of a full
+        evaluation (P recomputed at the rows the last commit changed)."""
+        b = self.mc.base
+        a = self.args
+        if self.rows is None:
+            K.success(a.mode_auto, a.mode_man, a.switch, b.mode_g0, b.group_const, b.group_o0, b.out_to, b.out_p,
+                      self.none, self.E, self.P)
+        else:
+            K.success_nodes(a.mode_auto, a.mode_man, a.switch, b.mode_g0, b.group_const, b.group_o0, b.out_to,
+                            b.out_p, self.none, self.rows, self.E, self.P)
+        return float(self.E[b.start]), float(self.P[b.start])

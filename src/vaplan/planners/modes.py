@@ -26,7 +26,7 @@ import numpy as np
 
 from vaplan.engine import kernels as K
 from vaplan.engine import ties
-from vaplan.engine._modes import ModesCompiled, compile_modes
+from vaplan.engine._modes import ModesCompiled, PairColumns, compile_modes
 from vaplan.errors import PlanError
 from vaplan.model import Task, plan_autonomous
 
@@ -89,6 +89,17 @@ def mode_ladder(task: Task, *, method: str = "incremental"):
         return Level(lv, s, plan_autonomous(task, plan), e, p, modes=plan, mode=mode)
 
     out: list[Level] = []
+    if method == "incremental" and not mc.base.cyclic and PairColumns.fits(mc):
+        cols = PairColumns(mc, cur)
+        out.append(level(0, None, None, *cols.level()))
+        while cols.R:
+            subs, modes, vals = cols.scores()
+            b = _first_lowest(vals)
+            s, j = int(subs[b]), int(modes[b])
+            cols.commit(s, j)
+            cur[s] = j
+            out.append(level(len(out), mc.subtasks[s], mc.modes[j], *cols.level()))
+        return out
     while True:
         higher = [[j for j in np.flatnonzero(mc.offers[s]) if mc.degree[j] > mc.degree[cur[s]]]
                   for s in range(mc.k)]
