@@ -406,18 +406,30 @@ def three_modes_dict(doc: dict, seed: int = 9) -> dict:
 
 
 def bench_modes() -> list[dict]:
+    """The generalised ladder (three modes) against the two-mode ladder on the same graph: the runs
+    alternate (so a change of the machine's load falls on both), the ratio is of CPU seconds (what the
+    load changes least), the wall times are in the note."""
     import vaplan
     from vaplan.testing import random_layered_dict
 
     doc = random_layered_dict(7, n_nodes=10_000, width=100, n_subtasks=100)
     two = vaplan.parse_task(doc, warn=False)
     three = vaplan.parse_task(three_modes_dict(doc), warn=False)
-    a, b = vaplan.levels(two), vaplan.levels(three)
-    t_two = _median(lambda: vaplan.levels(two), 3)
-    t_three = _median(lambda: vaplan.levels(three), 3)
-    return [_row("generalised ladder, 10k nodes, K=100, 3 modes", t_three, "<= 2x the two-mode ladder",
-                 "two-mode ladder, same graph", t_three / t_two,
-                 f"two-mode {t_two:.3g} s, {len(a.levels)} levels; 3 modes {len(b.levels)} levels")]
+    a, b = vaplan.levels(two), vaplan.levels(three)  # warm: compiled kernels loaded, layouts cached
+    walls: dict[str, list[float]] = {"two": [], "three": []}
+    cpus: dict[str, list[float]] = {"two": [], "three": []}
+    for _ in range(5):
+        for name, task in (("two", two), ("three", three)):
+            w, c = _median_cpu(lambda task=task: vaplan.levels(task), 1)
+            walls[name].append(w)
+            cpus[name].append(c)
+    w2, w3 = statistics.median(walls["two"]), statistics.median(walls["three"])
+    c2, c3 = statistics.median(cpus["two"]), statistics.median(cpus["three"])
+    return [_row("generalised ladder, 10k nodes, K=100, 3 modes", w3, "<= 2x the two-mode ladder",
+                 "two-mode ladder, same graph (CPU seconds)", c3 / c2,
+                 f"3 modes {c3:.3g} CPU s ({w3:.3g} s wall), {len(b.levels)} levels; two-mode {c2:.3g} CPU s "
+                 f"({w2:.3g} s wall), {len(a.levels)} levels; wall ratio {w3 / w2:.2f}; "
+                 f"load average {os.getloadavg()[0]:.1f}")]
 
 
 def run() -> list[dict]:

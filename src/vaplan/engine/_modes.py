@@ -394,20 +394,23 @@ class PairColumns:
         changed = np.zeros(mc.base.n_nodes, np.int8)
         changed[at[new_modes != mc.table[at, old]]] = 1
         self.man[at] = new_modes
+        b = mc.base
+        self.rows = _changed_rows(self.lo, self.hi, b.mode_g0, b.group_o0, b.out_to, self.reach, changed, self.mark)
+        # a column moved into a leaving one's slot keeps its values at the rows the move cannot change
+        # (the others are recomputed below; rows no mode reaches are never read)
+        keep = np.flatnonzero((self.mark == 0) & (self.reach == 1))
         for jj in range(len(mc.modes)):  # the pairs of s at or below its new degree leave
             cc = int(self.colof[s, jj])
             if cc >= 0 and mc.degree[jj] <= mc.degree[j]:
-                self._drop(cc)
-        b = mc.base
-        self.rows = _changed_rows(self.lo, self.hi, b.mode_g0, b.group_o0, b.out_to, self.reach, changed, self.mark)
+                self._drop(cc, keep)
         if self.R:
             self._rows(self.rows)
 
-    def _drop(self, c: int) -> None:
+    def _drop(self, c: int, keep: np.ndarray) -> None:
         last = self.R - 1
         s, j = int(self.slot_s[c]), int(self.slot_j[c])
         if c != last:
-            self.ST[:, c] = self.ST[:, last]
+            self.ST[keep, c] = self.ST[keep, last]
             ls, lj = int(self.slot_s[last]), int(self.slot_j[last])
             self.slot_s[c], self.slot_j[c] = ls, lj
             self.colof[ls, lj] = c
