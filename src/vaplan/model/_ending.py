@@ -54,10 +54,22 @@ class Trap:
     modes: tuple[tuple[str, str], ...]
     loop: tuple[str, ...]
     example: tuple[str, ...]
+    plan: tuple[tuple[str, str], ...] = ()
 
     def describe(self, max_nodes: int = 8) -> str:
         """One line, e.g. ``plans running b autonomously never leave the loop a, b once there
-        (e.g. autonomous=[a, b] may never finish)``."""
+        (e.g. autonomous=[a, b] may never finish)``; on a task with modes of its own, e.g.
+        ``plans running b assisted/autonomous never leave the loop a, b once there (e.g. --plan
+        a=manual,b=assisted may never finish)``."""
+        nodes = ", ".join(self.loop[:max_nodes]) + (", ..." if len(self.loop) > max_nodes else "")
+        if self.plan:
+            by_sub: dict[str, list[str]] = {}
+            for s, m in self.modes:
+                by_sub.setdefault(s, []).append(m)
+            parts = [f"{s} {'/'.join(ms)}" for s, ms in by_sub.items()]
+            closes = f"plans running {' and '.join(parts)}" if parts else "every plan reaching it"
+            return (f"{closes} never leave the loop {nodes} once there "
+                    f"(e.g. --plan {','.join(f'{s}={m}' for s, m in self.plan)} may never finish)")
         by_mode: dict[str, list[str]] = {}
         for s, m in self.modes:
             by_mode.setdefault(m, []).append(s)
@@ -484,7 +496,8 @@ def trapping_loops(task: Task) -> list[Trap]:
     >>> [trap.describe() for trap in trapping_loops(t)]
     ['plans running P2 autonomously never leave the loop a, b once there (e.g. autonomous=[P2] may never finish)']
     """
-    task = task.two_mode  # a task with modes of its own: the plans --autonomous names
+    if task.multimode:
+        return _modes_trapping_loops(task) if task.cyclic else []
     if not task.cyclic:
         return []
     a = _arrays(task)
@@ -524,6 +537,136 @@ def trapped_plan(task: Task) -> tuple[tuple[str, ...], list[str]] | None:
         The plan's autonomous subtasks and the nodes of the loop it is trapped in, or ``None`` when
         none of the searched plans is.
     """
-    task = task.two_mode  # a task with modes of its own: the plans --autonomous names
     traps = trapping_loops(task)
     return (traps[0].example, list(traps[0].loop)) if traps else None
+
+
+# -- tasks with modes of their own: the same search over modes plans -----------------------------------
+#: On a task with modes of its own, every plan of the product of the subtasks' choices is searched up
+#: to this many plans (as many as :data:`ENUMERATE_MAX` two-mode subtasks have).
+PLANS_MAX = 2 ** ENUMERATE_MAX
+
+
+def _modes_candidates(task: Task, ch) -> list[tuple[tuple[str, str], ...]]:
+    """The modes plans searched (module docstring): every plan up to :data:`PLANS_MAX`; past it the
+    lowest and the highest plan, every plan one subtask's choice away from either, and for every
+    strongly connected part whose subtasks have at most :data:`PLANS_MAX` assignments, each of those
+    with the other subtasks at their lowest, then at their highest choice."""
+    subs = list(ch)
+    deg = task.modes
+    n_plans = 1
+    for s in subs:
+        n_plans *= len(ch[s])
+    if n_plans <= PLANS_MAX:
+        return [tuple(zip(subs, combo, strict=True)) for combo in product(*(ch[s] for s in subs))]
+    low = {s: min(ch[s], key=lambda m: deg[m]) for s in subs}  # min/max: the first declared on ties
+    high = {s: max(ch[s], key=lambda m: (deg[m], -list(task.modes).index(m))) for s in subs}
+    plans: list[dict[str, str]] = [dict(low), dict(high)]
+    for base in (low, high):
+        for s in subs:
+            for m in ch[s]:
+                plans.append({**base, s: m})
+    everything: dict[str, list[str]] = {nid: _successors(task, nid) for nid in task.nodes}
+    for comp in _sccs(list(task.nodes), everything):
+        part: list[str] = []
+        for n in comp:
+            sub = task.nodes[n].subtask
+            if sub in ch and sub not in part:
+                part.append(sub)
+        size = 1
+        for s in part:
+            size *= len(ch[s])
+        if not part or size > PLANS_MAX:
+            continue
+        for combo in product(*(ch[s] for s in part)):
+            for base in (low, high):
+                plans.append({**base, **dict(zip(part, combo, strict=True))})
+    return list(dict.fromkeys(tuple((s, p[s]) for s in subs) for p in plans))
+
+
+def _modes_node_modes(task: Task, plan: dict[str, str]) -> dict[str, str]:
+    """The mode each non-goal node runs under the modes plan (the nearest-degree rule)."""
+    from vaplan.model._modes import lowest_mode, resolve
+
+    low = lowest_mode(task)
+    return {nid: resolve(task, node, plan.get(node.subtask or "", low))
+            for nid, node in task.nodes.items() if not node.is_goal}
+
+
+def _modes_traps_of(task: Task, plan: dict[str, str], ch, moves: _Moves) -> list[Trap]:
+    """As :func:`_traps_of` for a modes plan: a subtask is in a trap's class with the choices under
+    which all of its nodes in the loop stay inside it (left out when every choice does)."""
+    from vaplan.model._modes import plan_autonomous, resolve
+
+    run = _modes_node_modes(task, plan)
+    if task.start in _ending(task, {nid: moves[nid][m] for nid, m in run.items()}):
+        return []
+    succ: dict[str, list[str]] = {}
+    ends: set[str] = set()
+    for nid, node in task.nodes.items():
+        succ[nid] = []
+        if node.is_goal:
+            ends.add(nid)
+            continue
+        for g in node.modes[run[nid]].groups:
+            if _abort_possible(g):
+                ends.add(nid)
+            succ[nid].extend(o.to for o in g.outcomes)
+            if g.failure_to is not None and g.failure_probability > 0.0:
+                succ[nid].append(g.failure_to)
+    preds: dict[str, list[str]] = {nid: [] for nid in task.nodes}
+    for u, ts in succ.items():
+        for t in ts:
+            preds[t].append(u)
+    can_end, stack = set(ends), list(ends)
+    while stack:
+        for u in preds[stack.pop()]:
+            if u not in can_end:
+                can_end.add(u)
+                stack.append(u)
+    reach = _reach(task.start, succ)
+    doomed = [nid for nid in task.nodes if nid in reach and nid not in can_end]
+    dset = set(doomed)
+    inner = {nid: [t for t in succ[nid] if t in dset] for nid in doomed}
+    comps = _sccs(doomed, inner)
+    where = {nid: k for k, comp in enumerate(comps) for nid in comp}
+    plan_t = tuple((s, plan[s]) for s in ch)
+    example = plan_autonomous(task, dict(plan_t))
+    out = []
+    for k, comp in enumerate(comps):
+        if any(where[t] != k for nid in comp for t in inner[nid]):
+            continue  # not a bottom part: it leads into a loop, it is not one
+        inside = set(comp)
+        pinned: list[tuple[str, str]] = []
+        for s in ch:
+            at = [nid for nid in comp if task.nodes[nid].subtask == s and len(task.nodes[nid].modes) > 1]
+            if not at:
+                continue
+            stay = [m for m in ch[s] if all(_stays(task, nid, resolve(task, task.nodes[nid], m), inside) for nid in at)]
+            if len(stay) < len(ch[s]):
+                pinned.extend((s, m) for m in stay)
+        out.append(Trap(tuple(pinned), tuple(comp), example, plan_t))
+    return out
+
+
+def _modes_trapping_loops(task: Task) -> list[Trap]:
+    """:func:`trapping_loops` on a task with modes of its own: the plans of
+    :func:`_modes_candidates`; each example the searched plan of the class with the fewest subtasks
+    above their lowest choice (then the first searched)."""
+    from vaplan.model._modes import choices
+
+    moves = _all_moves(task)
+    if not _may_loop_forever(task, moves):
+        return []
+    ch = choices(task)
+    low = {s: min(ch[s], key=lambda m: task.modes[m]) for s in ch}
+    found: dict[tuple, tuple[int, Trap]] = {}
+    for plan_t in _modes_candidates(task, ch):
+        plan = dict(plan_t)
+        raised = sum(plan[s] != low[s] for s in ch)
+        for trap in _modes_traps_of(task, plan, ch, moves):
+            key = (trap.loop, trap.modes)
+            if key not in found or raised < found[key][0]:
+                found[key] = (raised, trap)
+    pos = {nid: i for i, nid in enumerate(task.nodes)}
+    return sorted((t for _, t in found.values()), key=lambda t: (pos[t.loop[0]], t.modes))
