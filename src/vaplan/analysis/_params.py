@@ -38,7 +38,9 @@ class Param:
 class ParamIndex:
     """Path -> :class:`Param`, plus the outcome costs and failure costs the compiled arrays fold away."""
 
-    def __init__(self, task: Task, compiled: CompiledTask | None = None):
+    def __init__(self, task: Task, compiled: CompiledTask | None = None, *, every_mode: bool = False):
+        """``every_mode``: ``compiled`` lays out every mode of every node in the node's own order
+        (:func:`vaplan.engine._modes.compile_modes`'s ``base``, a task with modes of its own)."""
         compiled = compiled or compile_task(task)
         self.compiled = compiled
         params: dict[str, Param] = {}
@@ -49,7 +51,9 @@ class ParamIndex:
             node = task.nodes[nid]
             if node.kind == "goal":
                 continue
-            if node.switchable:
+            if every_mode:
+                names = list(node.modes)
+            elif node.switchable:
                 names = [AUTONOMOUS, MANUAL]
             else:
                 names = [next(iter(node.modes))]

@@ -96,9 +96,10 @@ class OnlinePlanner:
     """
 
     def __init__(self, task: Task, *, keep_rows: bool | None = None):
-        from vaplan.model._modes import refuse_several_modes
-
-        refuse_several_modes(task, "the online planner")
+        self._modes = None
+        if task.multimode:
+            self._init_modes(task)
+            return
         ct0 = compile_task(task)
         if ct0.n_nodes >= COMPILED_NODES:
             K.prefer_compiled(K)
@@ -163,6 +164,41 @@ class OnlinePlanner:
         self._opt_plan: np.ndarray | None = None
         self._opt_E = np.empty(n)
         self.optimum_stats = {"skipped": 0, "bound": 0, "searched": 0}
+
+    def _init_modes(self, task: Task) -> None:
+        """A task with modes of its own: every mode of every node laid out once
+        (:func:`~vaplan.engine._modes.compile_modes`), patched in place by :meth:`update`; each result
+        is the generalised ladder or optimum on the patched arrays (module docstring)."""
+        from vaplan.engine._modes import compile_modes
+
+        mc = compile_modes(task)
+        if mc.base.n_nodes >= COMPILED_NODES:
+            K.prefer_compiled(K)
+        self._task0 = task
+        self._modes = mc
+        self._index = ParamIndex(task, mc.base, every_mode=True)
+        self._ct = dataclasses.replace(mc.base, mode_cost=mc.base.mode_cost.copy(),
+                                       group_const=mc.base.group_const.copy(), out_p=mc.base.out_p.copy())
+        self._out_cost = self._index.out_cost.copy()
+        self._fail = self._index.group_fail.copy()
+        self._overrides = {}
+        self._task_cache = task
+        self._k = mc.k
+        self._cyclic = bool(mc.base.cyclic)
+        self._pending_ladder = set()
+        self._pending_opt = set()
+        self._pending_p = False
+        self._levels = None
+        self._optimum = None
+        self.optimum_stats = {"skipped": 0, "bound": 0, "searched": 0}
+
+    def _modes_now(self):
+        """The task's modes with the current numbers (the patched arrays, copied)."""
+        mc = self._modes
+        now = dataclasses.replace(mc, base=self._snapshot())
+        if self._cyclic:  # the loop structure is the graph's alone
+            now.__dict__["loops"] = mc.loops
+        return now
 
     # -- state ---------------------------------------------------------------------------------
     @property
@@ -244,7 +280,16 @@ class OnlinePlanner:
 
         On a graph whose loops are restarts and retries in place it is kept on the cut graph (equal up
         to rounding, see the module docstring); on other loops it is recomputed on the current arrays
-        by :func:`vaplan.planners.ladder`."""
+        by :func:`vaplan.planners.ladder`. On a task with modes of its own it is the generalised
+        ladder on the current arrays (:func:`vaplan.planners.modes.ladder_of`)."""
+        if self._modes is not None:
+            if self._levels is None:
+                from vaplan.planners.modes import ladder_of
+                from vaplan.planners.vapplus import _result
+
+                self._pending_ladder.clear()
+                self._levels = _result(self._task0, ladder_of(self._task0, self._modes_now()))
+            return self._levels
         if self._levels is None and self._cyclic:
             rl = self._restart
             if rl is not None and rl.refresh(self._pending_ladder, self._pending_p):
@@ -279,6 +324,18 @@ class OnlinePlanner:
 
     def optimum(self, method: str = "auto") -> OptimumResult:
         """The exact optimum of the current task (equal to ``vaplan.optimum(planner.task, method)``)."""
+        if self._modes is not None:
+            if method != "auto" or self._optimum is None:
+                from vaplan.planners.modes import optimum_of
+
+                got = optimum_of(self._task0, self._modes_now(), method)
+                res = OptimumResult(got["autonomous"], got["expected_cost"], got["method"], got["nodes_explored"],
+                                    got["success_probability"], modes=got["modes"])
+                if method != "auto":
+                    return res
+                self._pending_opt.clear()
+                self._optimum = res
+            return self._optimum
         if method != "auto":
             if method not in METHODS:
                 raise PlanError(f"unknown optimum method {method!r}; choose from 'auto', {', '.join(map(repr, METHODS))}")

@@ -30,7 +30,7 @@ from vaplan.engine._modes import ModesCompiled, PairColumns, compile_modes
 from vaplan.errors import PlanError
 from vaplan.model import Task, plan_autonomous
 
-__all__ = ["mode_ladder", "mode_optimum", "EXHAUSTIVE_MAX_PLANS", "MODE_METHODS"]
+__all__ = ["mode_ladder", "mode_optimum", "ladder_of", "optimum_of", "EXHAUSTIVE_MAX_PLANS", "MODE_METHODS"]
 
 #: ``mode_optimum(method="auto")`` evaluates every plan up to this many, else branches and bounds;
 #: ``exhaustive`` refuses more than :data:`EXHAUSTIVE_LIMIT`.
@@ -79,9 +79,14 @@ def mode_ladder(task: Task, *, method: str = "incremental"):
     >>> [lv.switched for lv in mode_ladder(toy_task())]
     [None, 'locate', 'grasp']
     """
+    return ladder_of(task, compile_modes(task), method)
+
+
+def ladder_of(task: Task, mc: ModesCompiled, method: str = "incremental"):
+    """:func:`mode_ladder` on ``task``'s modes laid out as ``mc`` (e.g. with other numbers: the
+    online planner's patched arrays); ``task`` names the subtasks and modes."""
     from vaplan.planners.vapplus import Level
 
-    mc = compile_modes(task)
     cur = _lowest_choice(mc)
 
     def level(lv: int, s: str | None, mode: str | None, e: float, p: float) -> Level:
@@ -176,10 +181,14 @@ def mode_optimum(task: Task, method: str = "auto") -> dict:
         first in the product order (subtasks in declaration order, each from its lowest degree up)
         for ``exhaustive``.
     """
+    return optimum_of(task, compile_modes(task), method)
+
+
+def optimum_of(task: Task, mc: ModesCompiled, method: str = "auto") -> dict:
+    """:func:`mode_optimum` on ``task``'s modes laid out as ``mc`` (see :func:`ladder_of`)."""
     if method not in MODE_METHODS:
         raise PlanError(f"unknown optimum method {method!r} for a task with several modes; "
                         f"choose from {', '.join(map(repr, MODE_METHODS))}")
-    mc = compile_modes(task)
     order = [sorted(np.flatnonzero(mc.offers[s]).tolist(), key=lambda j: (mc.degree[j], j)) for s in range(mc.k)]
     n_plans = int(np.prod([len(o) for o in order])) if order else 1
     if method == "auto":
@@ -206,7 +215,7 @@ def mode_optimum(task: Task, method: str = "auto") -> dict:
 
 
 def _branch_and_bound(task: Task, mc: ModesCompiled, order: list[list[int]]) -> tuple[np.ndarray, int]:
-    ladder = mode_ladder(task)
+    ladder = ladder_of(task, mc)
     start = min(ladder, key=lambda lv: lv.expected_cost)
     best_plan = mc.plan_index(start.modes)
     best = mc.evaluate(best_plan, success=False)[0]
