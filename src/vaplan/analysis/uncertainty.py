@@ -139,12 +139,22 @@ class _Posterior:
 BATCH_BYTES = 4 << 20
 
 
-def _posterior(task: Task, ids) -> _Posterior:
-    """The task's :class:`_Posterior` over the nodes in ``ids`` order (kept with the task)."""
-    return task.cached(("posterior", tuple(ids)), lambda: _build_posterior(task, ids))
+def _posterior(task: Task, ids, every_mode: bool = False) -> _Posterior:
+    """The task's :class:`_Posterior` over the nodes in ``ids`` order (kept with the task); with
+    ``every_mode``, over every mode of every node in the node's own order (a task with modes of its
+    own, laid out as :func:`vaplan.engine._modes.compile_modes` does)."""
+    return task.cached(("posterior", tuple(ids), every_mode), lambda: _build_posterior(task, ids, every_mode))
 
 
-def _build_posterior(task: Task, ids) -> _Posterior:
+def _every_mode(task: Task, ids):
+    for nid in ids:
+        node = task.nodes[nid]
+        if node.kind != "goal":
+            for name, mode in node.modes.items():
+                yield nid, name, mode
+
+
+def _build_posterior(task: Task, ids, every_mode: bool = False) -> _Posterior:
     alpha: list[float] = []
     cat0 = [0]
     col_cat: list[int] = []
@@ -155,7 +165,7 @@ def _build_posterior(task: Task, ids) -> _Posterior:
     mc: list[tuple[float, float]] = []
     oc: list[tuple[float, float]] = []
     gf: list[tuple[float, float]] = []
-    for _nid, _name, mode in sampled_modes(task, ids):
+    for _nid, _name, mode in (_every_mode(task, ids) if every_mode else sampled_modes(task, ids)):
         mc.append(_gamma_params(mode.cost, mode.annotations.get("cost_ci")))
         for g in mode.groups:
             ps = np.array([o.p for o in g.outcomes])
@@ -210,11 +220,11 @@ def sample_arrays(task: Task, n: int, *, seed: int = 0):
     return _draw(task, compile_task(task).ids, n, seed)
 
 
-def _draw(task: Task, ids, n: int, seed: int):
+def _draw(task: Task, ids, n: int, seed: int, every_mode: bool = False):
     """:func:`sample_arrays` over the nodes in ``ids`` order: a Dirichlet per group as normalised
     Gamma variates, every sample of every array drawn in one call each (a sample whose Gamma
     variates all underflow to 0 keeps the point values)."""
-    post = _posterior(task, ids)
+    post = _posterior(task, ids, every_mode)
     rng = np.random.default_rng(seed)
     out_p = np.empty((n, len(post.col_cat)))
     out_p[:] = post.col_p
@@ -253,6 +263,8 @@ class UncertaintyResult:
     level_success: np.ndarray | None = None
     finishes: np.ndarray | None = None  # p_finishes, kept when the samples are not (summary only)
     success_summary: np.ndarray | None = None  # success_bands, kept when the samples are not
+    level_modes: tuple[dict, ...] | None = None  # each level's modes plan (a task with modes of its own)
+    autonomous_of: object = None  # a modes plan -> its autonomous subtasks (p_plan_optimal's keys are modes plans)
 
     @property
     def success_bands(self) -> np.ndarray | None:
@@ -281,12 +293,21 @@ class UncertaintyResult:
                    "p_optimal": float(p), "p_finishes": float(fin[L])}
             row["success_probability"] = None if sb is None else {
                 "low": float(sb[L, 0]), "median": float(sb[L, 1]), "high": float(sb[L, 2])}
+            if self.level_modes is not None:
+                row["modes"] = dict(self.level_modes[L])
             levels.append(row)
+        if self.p_plan_optimal is None:
+            plans = None
+        elif self.level_modes is not None:
+            auto = self.autonomous_of
+            assert callable(auto)
+            plans = [{"autonomous": list(auto(k)), "modes": dict(k), "p_optimal": v} for k, v in self.p_plan_optimal.items()]
+        else:
+            plans = [{"autonomous": list(k), "p_optimal": v} for k, v in self.p_plan_optimal.items()]
         return {
             "samples": self.samples,
             "levels": levels,
-            "plans": None if self.p_plan_optimal is None else [
-                {"autonomous": list(k), "p_optimal": v} for k, v in self.p_plan_optimal.items()],
+            "plans": plans,
             "expected_regret": None if self.expected_regret is None else _num(self.expected_regret),
         }
 
@@ -321,11 +342,12 @@ def uncertainty(task: Task, *, samples: int = 1000, seed: int = 0, chunk: int = 
     >>> bool(abs(res.p_level_optimal.sum() - 1) < 1e-9)
     True
     """
-    from vaplan.model._modes import refuse_several_modes
-
-    refuse_several_modes(task, 'uncertainty')
     samples = check_int(samples, "samples", low=1)
     chunk = check_int(chunk, "chunk", low=1)
+    if task.multimode:
+        from vaplan.analysis.uncertainty_modes import uncertainty_modes
+
+        return uncertainty_modes(task, samples=samples, seed=seed, chunk=chunk)
     if _parametric.needs_loop_analysis(task):
         return _uncertainty_loops(task, samples=samples, seed=seed, chunk=chunk)
     compiled = compile_task(task)

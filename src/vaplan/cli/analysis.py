@@ -259,6 +259,10 @@ def _uncertainty(args) -> int:
     if plans is None:
         print("P(plan optimal): not computed (subtasks label several nodes; the exact optimum per sample is skipped)")
     for plan in plans or []:
+        if "modes" in plan:  # a task with modes of its own
+            print(f"P(plan optimal) {plan['p_optimal']:.3f}: "
+                  f"{', '.join(f'{s}={m}' for s, m in plan['modes'].items())}")
+            continue
         auto = ", ".join(plan["autonomous"]) or "(all manual)"
         print(f"P(plan optimal) {plan['p_optimal']:.3f}: autonomous {{{auto}}}")
     if res.expected_regret is not None:
