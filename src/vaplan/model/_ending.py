@@ -12,6 +12,13 @@ the graph alone (no numbers solved).
   all-autonomous plans, every plan one switch away from them (``2 K + 2``), and, for every strongly
   connected part of the graph whose nodes carry at most :data:`ENUMERATE_MAX` switchable subtasks,
   every assignment of those subtasks (the others all manual, then all autonomous).
+- On a task with modes of its own the same search runs over modes plans (each node running the
+  mode :func:`vaplan.model.resolve` gives it): a class is a loop and, per subtask with nodes in it,
+  the choices under which they all stay inside (a subtask every choice keeps inside is left out);
+  the example is a ``--plan``. Up to :data:`PLANS_MAX` plans every plan is searched, so every plan
+  the ladder or the optimum can produce is covered; past it the lowest and highest plans, every plan
+  one choice away from either, and each strongly connected part's assignments (up to
+  :data:`PLANS_MAX`) with the others at their lowest, then at their highest choice.
 
 Whether a plan may never finish is qualitative: E(n) is finite exactly at the nodes from which some
 choice of groups ends the task (a goal or an abort) with probability 1 (:func:`ending_nodes`, the
@@ -28,7 +35,7 @@ from vaplan.errors import TaskFormatError
 from vaplan.model._task import AUTONOMOUS, MANUAL, Task
 
 __all__ = ["ending_nodes", "never_ending_loops", "refuse_never_ending_loops", "trapped_plan", "trapping_loops",
-           "Trap", "ENUMERATE_MAX"]
+           "Trap", "ENUMERATE_MAX", "PLANS_MAX"]
 
 #: Switchable subtasks up to which every plan (or, past it, every assignment of one strongly
 #: connected part's subtasks) is searched for traps.
@@ -43,12 +50,17 @@ class Trap:
     ----------
     modes : tuple of (str, str)
         ``(subtask, mode)`` pairs that close the loop: a plan running each of these subtasks in its
-        mode never leaves the loop once there (other subtasks do not matter).
+        mode never leaves the loop once there (other subtasks do not matter). On a task with modes
+        of its own a subtask may appear with several modes: any of them closes the loop.
     loop : tuple of str
         The loop's nodes (declaration order): a closed set without a goal or an abort.
     example : tuple of str
         The autonomous subtasks of one such plan that reaches the loop (so it may never finish; of
         the plans searched, one with the fewest).
+    plan : tuple of (str, str)
+        On a task with modes of its own: that plan as ``(subtask, mode)`` for every subtask with a
+        choice (of the plans searched, one with the fewest subtasks above their lowest choice);
+        empty on a two-mode task.
     """
 
     modes: tuple[tuple[str, str], ...]
