@@ -14,10 +14,10 @@ from hypothesis import HealthCheck, given, settings
 
 import vaplan
 from vaplan.engine import compile_task, ties
+from vaplan.engine._modes import compile_modes
 from vaplan.engine.reference import reference_values
 from vaplan.model import DEFAULT_MODES, MANUAL, parse_task, task_to_dict
 from vaplan.planners import levels, optimum
-from vaplan.engine._modes import compile_modes
 from vaplan.planners.modes import mode_ladder, mode_optimum
 from vaplan.planners.vapplus import ladder
 from vaplan.testing import modes_tasks, random_task_dict, tasks

@@ -34,12 +34,19 @@ relative), not bit for bit; a level within :data:`~vaplan.engine.kernels.CUT_MAR
 finishing takes its cost and success probability from the loop solver. Other loops, repeated subtasks on such graphs and a group
 that only retries itself recompute the ladder on the patched arrays (:func:`vaplan.planners.ladder`);
 ``optimum()`` on any graph with loops is recomputed by :func:`vaplan.optimum`.
+
+Several modes. On a task with modes of its own every mode of every node is laid out once
+(:func:`vaplan.engine._modes.compile_modes`) and an update patches those arrays; ``levels()`` and
+``optimum()`` are the generalised ladder and the optimum over the product of the modes on them
+(:func:`vaplan.planners.modes.ladder_of`, :func:`~vaplan.planners.modes.optimum_of`), recomputed
+when asked after an update (not incrementally), bit for bit those of the updated task.
 """
 
 from __future__ import annotations
 
 import dataclasses
 from collections.abc import Iterable, Mapping
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -61,6 +68,9 @@ from vaplan.planners import (
     optimum,
     repeated_subtasks,
 )
+
+if TYPE_CHECKING:
+    from vaplan.engine._modes import ModesCompiled
 
 __all__ = ["OnlinePlanner"]
 
@@ -96,7 +106,7 @@ class OnlinePlanner:
     """
 
     def __init__(self, task: Task, *, keep_rows: bool | None = None):
-        self._modes = None
+        self._modes: ModesCompiled | None = None
         if task.multimode:
             self._init_modes(task)
             return

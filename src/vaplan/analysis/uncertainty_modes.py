@@ -81,8 +81,14 @@ def _sample_relaxed(mode_cost_s, group_const_s, out_p_s, mode_g0, group_o0, out_
 
 def uncertainty_modes(task: Task, *, samples: int, seed: int, chunk: int):
     """:func:`vaplan.analysis.uncertainty` on a task with modes of its own (module docstring)."""
-    from vaplan.analysis.uncertainty import BATCH_BYTES, UncertaintyResult, _draw, _posterior, _quantiles
     from vaplan.analysis._parametric import plan_value
+    from vaplan.analysis.uncertainty import (
+        BATCH_BYTES,
+        UncertaintyResult,
+        _draw,
+        _posterior,
+        _quantiles,
+    )
     from vaplan.engine._modes import compile_modes
     from vaplan.planners.modes import mode_ladder, mode_optimum
 
@@ -98,7 +104,8 @@ def uncertainty_modes(task: Task, *, samples: int, seed: int, chunk: int):
     decomposable = not base.cyclic and all(len(at) == 1 for at in one_node)
     if decomposable:  # per node, its flat modes in tie order (degree, then declaration)
         rank = {m: (task.modes[m], j) for j, m in enumerate(task.modes)}
-        ptr, flat = [0], []
+        ptr: list[int] = [0]
+        flat: list[int] = []
         for i, nid in enumerate(base.ids):
             node = task.nodes[nid]
             if mc.table[i, 0] >= 0:
@@ -111,9 +118,9 @@ def uncertainty_modes(task: Task, *, samples: int, seed: int, chunk: int):
         flat_mode = {}  # flat mode at a subtask's node -> the declared mode it is
         for s, at in enumerate(one_node):
             i = int(at[0])
-            for j, m in enumerate(mc.modes):
-                if mc.offers[s, j] and mc.table[i, j] >= 0 and m in task.nodes[base.ids[i]].modes:
-                    flat_mode[int(mc.table[i, j])] = m
+            for j, name in enumerate(mc.modes):
+                if mc.offers[s, j] and mc.table[i, j] >= 0 and name in task.nodes[base.ids[i]].modes:
+                    flat_mode[int(mc.table[i, j])] = name
     C = np.empty((samples, n_plans))
     SP = np.empty((samples, n_plans))
     R = np.empty(samples)

@@ -583,7 +583,7 @@ def _modes_candidates(task: Task, ch) -> list[tuple[tuple[str, str], ...]]:
         part: list[str] = []
         for n in comp:
             sub = task.nodes[n].subtask
-            if sub in ch and sub not in part:
+            if sub is not None and sub in ch and sub not in part:
                 part.append(sub)
         size = 1
         for s in part:
