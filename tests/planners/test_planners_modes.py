@@ -319,18 +319,28 @@ def _bits_match(task) -> None:
     assert [lv.success_probability for lv in got] == [p for _, _, p in want]
 
 
-@SETTINGS
-@given(modes_tasks(group_prob=0.3, max_nodes=12, max_subtasks=4))
-def test_the_kept_columns_score_every_pair_with_the_bits_of_a_full_evaluation(task):
+#: BLOCK_FRACTION values forcing each scorer: 0 = blocks of columns scored afresh every level,
+#: 2 = every candidate's column kept across levels.
+SCORERS = pytest.mark.parametrize("fraction", [0.0, 2.0], ids=["blocks", "kept-columns"])
+
+
+@SCORERS
+@settings(max_examples=60, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(task=modes_tasks(group_prob=0.3, max_nodes=12, max_subtasks=4))
+def test_the_pair_scorers_score_every_pair_with_the_bits_of_a_full_evaluation(task, fraction, monkeypatch):
+    monkeypatch.setattr("vaplan.planners.modes.BLOCK_FRACTION", fraction)  # the same for every example
     _bits_match(task)
 
 
+@SCORERS
 @pytest.mark.parametrize("seed", [3, 11])
-def test_the_kept_columns_on_a_compiled_size_task(seed):
+def test_the_pair_scorers_on_a_compiled_size_task(seed, fraction, monkeypatch):
     """A task big enough for the kernels to run compiled: the same bits as full evaluations, and as
     the same kernels run as plain Python."""
     from vaplan.engine import kernel_mode
 
+    monkeypatch.setattr("vaplan.planners.modes.BLOCK_FRACTION", fraction)
     task = parse_task(random_modes_dict_big(seed), warn=False)
     _bits_match(task)
     with kernel_mode("python"):

@@ -25,7 +25,7 @@ from vaplan.engine._jit import kernel
 from vaplan.engine._kernels import _mode_row
 from vaplan.model import Task, choices, lowest_mode, resolve
 
-__all__ = ["ModesCompiled", "PairColumns", "compile_modes"]
+__all__ = ["ModesCompiled", "PairBlocks", "PairColumns", "compile_modes"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -246,55 +246,12 @@ def _changed_rows(lo, hi, mode_g0, group_o0, out_to, reach, changed, mark):
     return rows
 
 
-@kernel(inline="always")
-def _pair_row(m, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, ST, i, c0, c1, acc, gt):
-    """``ST[i, c0:c1]``: mode ``m``'s value in each column, from those columns of its successors'
-    rows, with the operations of :func:`~vaplan.engine._kernels._mode_value` in the same order (so
-    the same bits). A single-group mode with up to three outcomes is one pass over the columns
-    (``mu + ((const + p0 E0) + p1 E1) ...`` written out), more outcomes take two passes more than
-    that; several groups go through :func:`~vaplan.engine._kernels._mode_row`."""
-    g0 = mode_g0[m]
-    if mode_g0[m + 1] - g0 != 1:
-        _mode_row(m, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, ST, i, c0, c1, acc, gt)
-        return
-    v = group_const[g0]
-    o0, o1 = group_o0[g0], group_o0[g0 + 1]
-    mc = mode_cost[m]
-    n = o1 - o0
-    if n == 0:
-        for c in range(c0, c1):
-            ST[i, c] = mc + v
-    elif n == 1:
-        p0, t0 = out_p[o0], out_to[o0]
-        for c in range(c0, c1):
-            ST[i, c] = mc + (v + p0 * ST[t0, c])
-    elif n == 2:
-        p0, t0, p1, t1 = out_p[o0], out_to[o0], out_p[o0 + 1], out_to[o0 + 1]
-        for c in range(c0, c1):
-            ST[i, c] = mc + ((v + p0 * ST[t0, c]) + p1 * ST[t1, c])
-    elif n == 3:
-        p0, t0, p1, t1 = out_p[o0], out_to[o0], out_p[o0 + 1], out_to[o0 + 1]
-        p2, t2 = out_p[o0 + 2], out_to[o0 + 2]
-        for c in range(c0, c1):
-            ST[i, c] = mc + (((v + p0 * ST[t0, c]) + p1 * ST[t1, c]) + p2 * ST[t2, c])
-    else:
-        p0, t0, p1, t1 = out_p[o0], out_to[o0], out_p[o0 + 1], out_to[o0 + 1]
-        for c in range(c0, c1):
-            acc[c - c0] = (v + p0 * ST[t0, c]) + p1 * ST[t1, c]
-        for o in range(o0 + 2, o1 - 1):
-            p, t = out_p[o], out_to[o]
-            for c in range(c0, c1):
-                acc[c - c0] += p * ST[t, c]
-        p, t = out_p[o1 - 1], out_to[o1 - 1]
-        for c in range(c0, c1):
-            ST[i, c] = mc + (acc[c - c0] + p * ST[t, c])
-
-
 @kernel
 def _pair_rows(t, node_sub, table, colof, width, rows, ST, acc, gt):
     """The columns ``0:width`` of ``ST`` (N x C) recomputed at ``rows`` (ascending; the other rows
     taken as given), a row of columns at a time with the operations of a full evaluation in the same
-    order per column (so the same bits; :func:`~vaplan.engine._kernels.batch_rows` for two modes).
+    order per column (so the same bits; :func:`~vaplan.engine._kernels.batch_rows` for two modes; the rows' modes by
+    :func:`~vaplan.engine._kernels._mode_row`).
     ``t``'s ``mode_man`` is the flat mode each node runs under the current plan; column ``c`` holds
     the values of that plan with the subtask ``s`` of ``colof[s, j] == c`` at declared mode ``j``
     (its nodes running ``table[i, j]``)."""
@@ -307,15 +264,129 @@ def _pair_rows(t, node_sub, table, colof, width, rows, ST, acc, gt):
             for c in range(width):
                 ST[i, c] = 0.0
             continue
-        _pair_row(m, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, ST, i, 0, width, acc, gt)
+        _mode_row(m, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, ST, i, 0, width, acc, gt)
         s = node_sub[i]
         if s < 0:
             continue
         for j in range(n_modes):
             c = colof[s, j]
             if c >= 0 and table[i, j] != m:  # the pair's own column: its mode at this node
-                _pair_row(table[i, j], mode_cost, mode_g0, group_const, group_o0, out_to, out_p, ST, i, c, c + 1,
+                _mode_row(table[i, j], mode_cost, mode_g0, group_const, group_o0, out_to, out_p, ST, i, c, c + 1,
                           acc, gt)
+
+
+@kernel
+def _pair_blocks(t, node_sub, table, colof, width, rows, start, buf, acc, gt, out):
+    """E(start) of every candidate column ``0:width`` (:func:`_pair_rows`'s columns) into ``out``,
+    computed afresh over ``rows`` (every row some mode reaches, ascending) in blocks of
+    ``buf.shape[1]`` columns: a block's values (N x block doubles) stay in the CPU's cache, where
+    stored columns of every candidate would stream through memory at every level. The operations
+    of a full evaluation per column, in the same order (the same bits)."""
+    mode_auto, mode_man, switch, mode_cost, mode_g0, group_const, group_o0, out_to, out_p = t
+    n_modes = table.shape[1]
+    B = buf.shape[1]
+    for c0 in range(0, width, B):
+        c1 = min(width, c0 + B)
+        w = c1 - c0
+        for k in range(rows.shape[0]):
+            i = rows[k]
+            m = mode_man[i]
+            if m < 0:
+                for c in range(w):
+                    buf[i, c] = 0.0
+                continue
+            _mode_row(m, mode_cost, mode_g0, group_const, group_o0, out_to, out_p, buf, i, 0, w, acc, gt)
+            s = node_sub[i]
+            if s < 0:
+                continue
+            for j in range(n_modes):
+                c = colof[s, j]
+                if c >= c0 and c < c1 and table[i, j] != m:
+                    _mode_row(table[i, j], mode_cost, mode_g0, group_const, group_o0, out_to, out_p, buf, i, c - c0,
+                              c - c0 + 1, acc, gt)
+        for c in range(w):
+            out[c0 + c] = buf[start, c]
+
+
+#: Bytes of one block of candidate columns (:func:`_pair_blocks`): about what stays in the CPU's
+#: cache while a block is swept (measured: 32 columns of 10,000 rows, 2.5 MB, 2.4-5x faster per
+#: column-row than stored columns at load 23-25).
+BLOCK_BYTES = 3 << 20
+
+
+class PairBlocks:
+    """The generalised ladder's candidates on a graph without loops, scored afresh at every level
+    in cache-sized blocks of columns (:func:`_pair_blocks`), for graphs where a step changes most
+    rows (so stored columns, :class:`PairColumns`, would save little and stream every column through
+    memory). The plan's own E and P are kept: a step recomputes them at the rows it can change."""
+
+    def __init__(self, mc: ModesCompiled, cur: np.ndarray):
+        b = mc.base
+        n, k, nm = b.n_nodes, mc.k, len(mc.modes)
+        self.mc, self.cur = mc, cur.copy()
+        self.man = mc.node_modes(self.cur).astype(np.int64)
+        self.args = b.arrays._replace(mode_auto=self.man, mode_man=self.man, switch=np.full(n, -1, np.int64))
+        self.none = np.zeros(0, np.int8)
+        self.lo = np.where(mc.table[:, 0] >= 0, mc.table.min(axis=1), -1).astype(np.int64)
+        self.hi = np.where(mc.table[:, 0] >= 0, mc.table.max(axis=1), -1).astype(np.int64)
+        self.reach = np.zeros(n, np.int8)
+        _union_reach(self.lo, self.hi, b.mode_g0, b.group_o0, b.out_to, b.start, self.reach)
+        self.all_rows = np.flatnonzero(self.reach).astype(np.int64)
+        self.mark = np.zeros(n, np.int8)
+        self.colof = np.full((k, nm), -1, np.int64)
+        pairs = [(s, j) for s in range(k) for j in range(nm)
+                 if mc.offers[s, j] and mc.degree[j] > mc.degree[self.cur[s]]]
+        self.R = len(pairs)
+        self.slot_s = np.empty(self.R, np.int64)
+        self.slot_j = np.empty(self.R, np.int64)
+        for c, (s, j) in enumerate(pairs):
+            self.colof[s, j] = c
+            self.slot_s[c], self.slot_j[c] = s, j
+        block = int(max(4, min(max(self.R, 1), BLOCK_BYTES // max(8 * n, 1))))
+        self.buf = np.empty((n, block))
+        self.acc, self.gt = np.empty(block), np.empty(block)
+        self.out = np.empty(max(self.R, 1))
+        self.E = np.empty(n)
+        self.P = np.empty(n)
+        K.evaluate_success(self.args, self.none, self.E, self.P)
+
+    def scores(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(subtasks, modes, E(start))`` of every candidate pair, in (subtask, mode) order."""
+        R = self.R
+        _pair_blocks(self.args, self.mc.node_sub, self.mc.table, self.colof, R, self.all_rows, self.mc.base.start,
+                     self.buf, self.acc, self.gt, self.out)
+        key = self.slot_s[:R] * self.colof.shape[1] + self.slot_j[:R]
+        order = np.argsort(key, kind="stable")
+        return self.slot_s[order], self.slot_j[order], self.out[:R][order]
+
+    def commit(self, s: int, j: int) -> None:
+        """Move subtask ``s`` to declared mode ``j`` (a candidate pair)."""
+        mc = self.mc
+        old = int(self.cur[s])
+        self.cur[s] = j
+        at = np.flatnonzero(mc.node_sub == s)
+        new_modes = mc.table[at, j]
+        changed = np.zeros(mc.base.n_nodes, np.int8)
+        changed[at[new_modes != mc.table[at, old]]] = 1
+        self.man[at] = new_modes
+        for jj in range(len(mc.modes)):  # the pairs of s at or below its new degree leave
+            c = int(self.colof[s, jj])
+            if c >= 0 and mc.degree[jj] <= mc.degree[j]:
+                last = self.R - 1
+                if c != last:
+                    ls, lj = int(self.slot_s[last]), int(self.slot_j[last])
+                    self.slot_s[c], self.slot_j[c] = ls, lj
+                    self.colof[ls, lj] = c
+                self.colof[s, jj] = -1
+                self.R = last
+        b = mc.base
+        rows = _changed_rows(self.lo, self.hi, b.mode_g0, b.group_o0, b.out_to, self.reach, changed, self.mark)
+        K.evaluate_success_nodes(self.args, self.none, rows, self.E, self.P)
+
+    def level(self) -> tuple[float, float]:
+        """``(E(start), P(reach a goal))`` of the current plan (the operations of a full evaluation)."""
+        st = self.mc.base.start
+        return float(self.E[st]), float(self.P[st])
 
 
 class PairColumns:

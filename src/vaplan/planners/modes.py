@@ -26,7 +26,7 @@ import numpy as np
 
 from vaplan.engine import kernels as K
 from vaplan.engine import ties
-from vaplan.engine._modes import ModesCompiled, PairColumns, compile_modes
+from vaplan.engine._modes import ModesCompiled, PairBlocks, PairColumns, compile_modes
 from vaplan.errors import PlanError
 from vaplan.model import Task, plan_autonomous
 
@@ -94,8 +94,8 @@ def ladder_of(task: Task, mc: ModesCompiled, method: str = "incremental"):
         return Level(lv, s, plan_autonomous(task, plan), e, p, modes=plan, mode=mode)
 
     out: list[Level] = []
-    if method == "incremental" and not mc.base.cyclic and PairColumns.fits(mc):
-        cols = PairColumns(mc, cur)
+    cols = _pair_scorer(mc, cur) if method == "incremental" and not mc.base.cyclic else None
+    if cols is not None:
         out.append(level(0, None, None, *cols.level()))
         while cols.R:
             subs, modes, vals = cols.scores()
@@ -138,6 +138,37 @@ def ladder_of(task: Task, mc: ModesCompiled, method: str = "incremental"):
     if not out:
         out.append(level(0, None, None, *mc.evaluate(cur)))
     return out
+
+
+#: The generalised ladder scores its candidates afresh in cache-sized blocks (:class:`PairBlocks`)
+#: when a step changes on average more than this fraction of the rows some mode reaches, else keeps
+#: every candidate's column (:class:`PairColumns`, when it fits).
+BLOCK_FRACTION = 0.3
+
+
+def _pair_scorer(mc: ModesCompiled, cur: np.ndarray) -> PairBlocks | PairColumns | None:
+    """The candidates' scorer on a graph without loops: :class:`PairBlocks` when a subtask's move
+    changes most rows (its nodes' ancestors, averaged over the subtasks), else :class:`PairColumns`
+    when its columns fit, else None (one engine scorer per rank, built at every level)."""
+    from vaplan.engine._modes import _changed_rows, _union_reach
+
+    b = mc.base
+    n = b.n_nodes
+    lo = np.where(mc.table[:, 0] >= 0, mc.table.min(axis=1), -1).astype(np.int64)
+    hi = np.where(mc.table[:, 0] >= 0, mc.table.max(axis=1), -1).astype(np.int64)
+    reach = np.zeros(n, np.int8)
+    _union_reach(lo, hi, b.mode_g0, b.group_o0, b.out_to, b.start, reach)
+    reached = max(int(reach.sum()), 1)
+    mark = np.zeros(n, np.int8)
+    changed = np.zeros(n, np.int8)
+    total = 0
+    for s in range(mc.k):
+        changed[:] = 0
+        changed[mc.node_sub == s] = 1
+        total += len(_changed_rows(lo, hi, b.mode_g0, b.group_o0, b.out_to, reach, changed, mark))
+    if mc.k and total > BLOCK_FRACTION * mc.k * reached:
+        return PairBlocks(mc, cur)
+    return PairColumns(mc, cur) if PairColumns.fits(mc) else None
 
 
 def _relaxed(mc: ModesCompiled, allowed: list[np.ndarray]) -> float:
