@@ -8,6 +8,11 @@ flat mode per node: :meth:`ModesCompiled.compiled` makes the two-mode compiled t
 modes are one plan and whose autonomous modes are another, which the engine's evaluators and ladder
 scorer take as they are (its all-manual plan is the first, switching subtask ``s`` gives the
 second's mode at ``s``'s nodes).
+
+The generalised ladder's candidates (a subtask and a mode of higher degree) are scored on graphs
+without loops by :class:`PairBlocks` (every candidate afresh each level, in blocks of columns that
+stay in the CPU's cache) or :class:`PairColumns` (every candidate's column kept across levels,
+recomputed at the rows a step changes), with the operations of a full evaluation per candidate.
 """
 
 from __future__ import annotations

@@ -6,10 +6,14 @@ the product of the modes (docs/planners.md, "More than two modes").
   ``(subtask, mode)`` pair whose plan has the lowest E(start), the first in (subtask, mode)
   declaration order unless a later one is lower beyond the tie rule. It ends when no subtask can go
   higher. On a file with only ``autonomous`` and ``manual`` it is Alg. 3.1's ladder, number for
-  number. The candidates of a step are scored by the engine's ladder scorer
-  (:func:`vaplan.engine.kernels.ladder_scorer`), one scorer per rank of candidate mode: the
-  compiled task whose manual modes are the current plan and whose autonomous modes are each
-  subtask's r-th higher mode.
+  number. On a graph without loops every candidate pair of a level is scored at once, with the
+  bits of a full evaluation of its plan: afresh in cache-sized blocks of columns
+  (:class:`~vaplan.engine._modes.PairBlocks`) when a step changes most rows
+  (:data:`BLOCK_FRACTION`), else from columns kept across levels
+  (:class:`~vaplan.engine._modes.PairColumns`). With loops (and ``method="naive"``) by the engine's
+  ladder scorer (:func:`vaplan.engine.kernels.ladder_scorer`), one scorer per rank of candidate
+  mode: the compiled task whose manual modes are the current plan and whose autonomous modes are
+  each subtask's r-th higher mode.
 - **Optimum.** ``exhaustive`` evaluates every plan of the product of the subtasks' choices;
   ``branch_and_bound`` (graphs without loops) decides subtasks in declaration order, bounding each
   subtree by the per-node relaxation (every node of an undecided subtask takes the cheapest of the
