@@ -115,3 +115,17 @@ def test_a_loop_only_the_middle_mode_closes_is_warned_of():
     assert [(t.loop, t.modes) for t in traps] == [(("a", "b"), (("P2", "assisted"),))]
     assert traps[0].describe() == ("plans running P2 assisted never leave the loop a, b once there "
                                    "(e.g. --plan P1=manual,P2=assisted may never finish)")
+
+
+def test_vaplan_check_warns_of_the_middle_mode_loop(capsys, tmp_path):
+    import json
+
+    from vaplan.cli import main
+
+    f = tmp_path / "graded_trap.yaml"
+    f.write_text(GRADED_TRAP)
+    assert main(["check", str(f), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert [w for w in d["warnings"] if w.startswith("loops:")] == [
+        "loops: plans running P2 assisted never leave the loop a, b once there "
+        "(e.g. --plan P1=manual,P2=assisted may never finish)"]
