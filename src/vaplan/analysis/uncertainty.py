@@ -431,6 +431,15 @@ def _quantiles(x: np.ndarray, qs) -> np.ndarray:
     return out
 
 
+def _level_stats(level_costs: np.ndarray, samples: int) -> tuple[np.ndarray, np.ndarray]:
+    """P(level optimal) (ties to the highest level; a sample in which no level finishes counts for
+    none) and the 2.5/50/97.5 % bands (exact on +inf) of per-sample level costs."""
+    finite_any = np.isfinite(level_costs).any(axis=1)
+    winners = level_costs.shape[1] - 1 - np.argmin(level_costs[:, ::-1], axis=1)
+    p_level = np.bincount(winners[finite_any], minlength=level_costs.shape[1]) / samples
+    return p_level, _quantiles(level_costs, [0.025, 0.5, 0.975])
+
+
 def _uncertainty_loops(task: Task, *, samples: int, seed: int, chunk: int) -> UncertaintyResult:
     """:func:`uncertainty` on a task with loops (module docstring): each sample's arrays in the
     compiled task's place, every plan solved by the engine's loop solver."""
@@ -462,10 +471,7 @@ def _uncertainty_loops(task: Task, *, samples: int, seed: int, chunk: int) -> Un
         done += m
         sub += 1
     level_costs = C[:, :-1]
-    finite_any = np.isfinite(level_costs).any(axis=1)
-    winners = level_costs.shape[1] - 1 - np.argmin(level_costs[:, ::-1], axis=1)
-    p_level = np.bincount(winners[finite_any], minlength=level_costs.shape[1]) / samples
-    bands = _quantiles(level_costs, [0.025, 0.5, 0.975])
+    p_level, bands = _level_stats(level_costs, samples)
     p_plan = regret = None
     if decomposable:
         ok = np.isfinite(R)

@@ -86,8 +86,8 @@ def uncertainty_modes(task: Task, *, samples: int, seed: int, chunk: int):
         BATCH_BYTES,
         UncertaintyResult,
         _draw,
+        _level_stats,
         _posterior,
-        _quantiles,
     )
     from vaplan.engine._modes import compile_modes
     from vaplan.planners.modes import mode_ladder, mode_optimum
@@ -149,10 +149,7 @@ def uncertainty_modes(task: Task, *, samples: int, seed: int, chunk: int):
         done += m
         sub += 1
     level_costs = C[:, :-1]
-    finite_any = np.isfinite(level_costs).any(axis=1)
-    winners = level_costs.shape[1] - 1 - np.argmin(level_costs[:, ::-1], axis=1)
-    p_level = np.bincount(winners[finite_any], minlength=level_costs.shape[1]) / samples
-    bands = _quantiles(level_costs, [0.025, 0.5, 0.975])
+    p_level, bands = _level_stats(level_costs, samples)
     p_plan = regret = None
     if decomposable:
         H = np.vstack(CH)

@@ -319,11 +319,11 @@ def _pair_blocks(t, node_sub, table, colof, width, rows, start, buf, acc, gt, ou
 BLOCK_BYTES = 3 << 20
 
 
-class PairBlocks:
-    """The generalised ladder's candidates on a graph without loops, scored afresh at every level
-    in cache-sized blocks of columns (:func:`_pair_blocks`), for graphs where a step changes most
-    rows (so stored columns, :class:`PairColumns`, would save little and stream every column through
-    memory). The plan's own E and P are kept: a step recomputes them at the rows it can change."""
+class _Pairs:
+    """What both pair scorers keep: the current plan (its flat mode per node), the candidate pairs
+    in slots ``0..R-1`` (``colof[s, j]``: the slot of pair ``(s, j)``, ``-1`` when not a candidate),
+    the reach of every mode from the start, and the plan's E and P (a step recomputes them at the
+    rows it can change, with the operations of a full evaluation)."""
 
     def __init__(self, mc: ModesCompiled, cur: np.ndarray):
         b = mc.base
@@ -336,7 +336,6 @@ class PairBlocks:
         self.hi = np.where(mc.table[:, 0] >= 0, mc.table.max(axis=1), -1).astype(np.int64)
         self.reach = np.zeros(n, np.int8)
         _union_reach(self.lo, self.hi, b.mode_g0, b.group_o0, b.out_to, b.start, self.reach)
-        self.all_rows = np.flatnonzero(self.reach).astype(np.int64)
         self.mark = np.zeros(n, np.int8)
         self.colof = np.full((k, nm), -1, np.int64)
         pairs = [(s, j) for s in range(k) for j in range(nm)
@@ -347,95 +346,96 @@ class PairBlocks:
         for c, (s, j) in enumerate(pairs):
             self.colof[s, j] = c
             self.slot_s[c], self.slot_j[c] = s, j
-        block = int(max(4, min(max(self.R, 1), BLOCK_BYTES // max(8 * n, 1))))
-        self.buf = np.empty((n, block))
-        self.acc, self.gt = np.empty(block), np.empty(block)
-        self.out = np.empty(max(self.R, 1))
         self.E = np.empty(n)
         self.P = np.empty(n)
         K.evaluate_success(self.args, self.none, self.E, self.P)
 
-    def scores(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(subtasks, modes, E(start))`` of every candidate pair, in (subtask, mode) order."""
+    def _ordered(self, values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(subtasks, modes, values)`` of the slots ``0..R-1`` in (subtask, mode) order."""
         R = self.R
-        _pair_blocks(self.args, self.mc.node_sub, self.mc.table, self.colof, R, self.all_rows, self.mc.base.start,
-                     self.buf, self.acc, self.gt, self.out)
-        key = self.slot_s[:R] * self.colof.shape[1] + self.slot_j[:R]
-        order = np.argsort(key, kind="stable")
-        return self.slot_s[order], self.slot_j[order], self.out[:R][order]
+        order = np.argsort(self.slot_s[:R] * self.colof.shape[1] + self.slot_j[:R], kind="stable")
+        return self.slot_s[order], self.slot_j[order], values[:R][order]
 
-    def commit(self, s: int, j: int) -> None:
-        """Move subtask ``s`` to declared mode ``j`` (a candidate pair)."""
-        mc = self.mc
+    def _move(self, s: int, j: int) -> np.ndarray:
+        """Subtask ``s`` to declared mode ``j``: the plan, the candidates (the pairs of ``s`` at or
+        below ``d(j)`` leave, through :meth:`_drop`) and E and P updated; the rows the move can
+        change (ascending)."""
+        mc, b = self.mc, self.mc.base
         old = int(self.cur[s])
         self.cur[s] = j
         at = np.flatnonzero(mc.node_sub == s)
         new_modes = mc.table[at, j]
-        changed = np.zeros(mc.base.n_nodes, np.int8)
+        changed = np.zeros(b.n_nodes, np.int8)
         changed[at[new_modes != mc.table[at, old]]] = 1
         self.man[at] = new_modes
-        for jj in range(len(mc.modes)):  # the pairs of s at or below its new degree leave
+        rows = _changed_rows(self.lo, self.hi, b.mode_g0, b.group_o0, b.out_to, self.reach, changed, self.mark)
+        for jj in range(len(mc.modes)):
             c = int(self.colof[s, jj])
             if c >= 0 and mc.degree[jj] <= mc.degree[j]:
                 last = self.R - 1
                 if c != last:
+                    self._drop(c, last)
                     ls, lj = int(self.slot_s[last]), int(self.slot_j[last])
                     self.slot_s[c], self.slot_j[c] = ls, lj
                     self.colof[ls, lj] = c
                 self.colof[s, jj] = -1
                 self.R = last
-        b = mc.base
-        rows = _changed_rows(self.lo, self.hi, b.mode_g0, b.group_o0, b.out_to, self.reach, changed, self.mark)
         K.evaluate_success_nodes(self.args, self.none, rows, self.E, self.P)
+        return rows
+
+    def _drop(self, c: int, last: int) -> None:
+        """The pair in slot ``last`` moves to the leaving slot ``c``."""
 
     def level(self) -> tuple[float, float]:
-        """``(E(start), P(reach a goal))`` of the current plan (the operations of a full evaluation)."""
+        """``(E(start), P(reach a goal))`` of the current plan."""
         st = self.mc.base.start
         return float(self.E[st]), float(self.P[st])
 
 
-class PairColumns:
+class PairBlocks(_Pairs):
+    """The generalised ladder's candidates on a graph without loops, scored afresh at every level
+    in cache-sized blocks of columns (:func:`_pair_blocks`), for graphs where a step changes most
+    rows (so stored columns, :class:`PairColumns`, would save little and stream every column through
+    memory)."""
+
+    def __init__(self, mc: ModesCompiled, cur: np.ndarray):
+        super().__init__(mc, cur)
+        n = mc.base.n_nodes
+        self.all_rows = np.flatnonzero(self.reach).astype(np.int64)
+        block = int(max(4, min(max(self.R, 1), BLOCK_BYTES // max(8 * n, 1))))
+        self.buf = np.empty((n, block))
+        self.acc, self.gt = np.empty(block), np.empty(block)
+        self.out = np.empty(max(self.R, 1))
+
+    def scores(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(subtasks, modes, E(start))`` of every candidate pair, in (subtask, mode) order."""
+        _pair_blocks(self.args, self.mc.node_sub, self.mc.table, self.colof, self.R, self.all_rows, self.mc.base.start,
+                     self.buf, self.acc, self.gt, self.out)
+        return self._ordered(self.out)
+
+    def commit(self, s: int, j: int) -> None:
+        """Move subtask ``s`` to declared mode ``j`` (a candidate pair)."""
+        self._move(s, j)
+
+
+class PairColumns(_Pairs):
     """The generalised ladder's candidates on a graph without loops, every one's values kept at once.
 
-    A candidate is a pair (subtask ``s``, declared mode ``j`` of higher degree than ``s``'s current
-    mode); column ``c`` of ``ST`` (N x pairs) holds the values of the current plan with the pair of
-    slot ``c`` applied. Built once over every row; :meth:`commit` applies the winner: its column
-    becomes the plan's values, the pairs of its subtask at or below its new degree leave (the others
-    keep their columns: applying them gives the same plan as before), and the remaining columns are
-    recomputed only at the rows the move can change (the nodes of the subtask whose flat mode changes,
-    and their ancestors through any mode). Every value is computed with the operations of a full
-    evaluation of its plan (:func:`_pair_rows`), so each score has the bits of re-evaluating that plan.
+    Column ``c`` of ``ST`` (N x pairs) holds the values of the current plan with the pair of slot
+    ``c`` applied. Built once over every row; :meth:`commit` applies the winner: the pairs of its
+    subtask at or below its new degree leave (the others keep their columns: applying them gives the
+    same plan as before), and the remaining columns are recomputed only at the rows the move can
+    change (the nodes of the subtask whose flat mode changes, and their ancestors through any mode).
+    Every value is computed with the operations of a full evaluation of its plan (:func:`_pair_rows`),
+    so each score has the bits of re-evaluating that plan.
     """
 
     def __init__(self, mc: ModesCompiled, cur: np.ndarray):
-        b = mc.base
-        n, k, nm = b.n_nodes, mc.k, len(mc.modes)
-        self.mc, self.cur = mc, cur.copy()
-        self.man = mc.node_modes(self.cur).astype(np.int64)
-        self.noswitch = np.full(n, -1, np.int64)
-        a = b.arrays
-        self.args = a._replace(mode_auto=self.man, mode_man=self.man, switch=self.noswitch)
-        self.none = np.zeros(0, np.int8)
-        self.lo = np.where(mc.table[:, 0] >= 0, mc.table.min(axis=1), -1).astype(np.int64)
-        self.hi = np.where(mc.table[:, 0] >= 0, mc.table.max(axis=1), -1).astype(np.int64)
-        self.reach = np.zeros(n, np.int8)
-        _union_reach(self.lo, self.hi, b.mode_g0, b.group_o0, b.out_to, b.start, self.reach)
-        self.mark = np.zeros(n, np.int8)
-        self.colof = np.full((k, nm), -1, np.int64)
-        pairs = [(s, j) for s in range(k) for j in range(nm)
-                 if mc.offers[s, j] and mc.degree[j] > mc.degree[self.cur[s]]]
-        self.R = len(pairs)
-        self.slot_s = np.empty(self.R, np.int64)
-        self.slot_j = np.empty(self.R, np.int64)
-        for c, (s, j) in enumerate(pairs):
-            self.colof[s, j] = c
-            self.slot_s[c], self.slot_j[c] = s, j
+        super().__init__(mc, cur)
+        n = mc.base.n_nodes
         self.ST = np.empty((n, max(self.R, 1)))
         self.acc, self.gt = np.empty(max(self.R, 1)), np.empty(max(self.R, 1))
-        self.E = np.empty(n)
-        self.P = np.empty(n)
-        K.evaluate(self.args, self.none, self.E)
-        self.rows: np.ndarray | None = None  # the rows the last commit changed (None: every row)
+        self.keep = np.zeros(0, np.int64)
         if self.R:
             self._rows(np.arange(n, dtype=np.int64))
 
@@ -452,56 +452,16 @@ class PairColumns:
 
     def scores(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(subtasks, modes, E(start))`` of every candidate pair, in (subtask, mode) order."""
-        R = self.R
-        key = self.slot_s[:R] * self.colof.shape[1] + self.slot_j[:R]
-        order = np.argsort(key, kind="stable")
-        return self.slot_s[order], self.slot_j[order], self.ST[self.mc.base.start, :R][order]
+        return self._ordered(self.ST[self.mc.base.start])
 
     def commit(self, s: int, j: int) -> None:
         """Move subtask ``s`` to declared mode ``j`` (a candidate pair)."""
-        mc = self.mc
-        c = int(self.colof[s, j])
-        assert c >= 0
-        self.E[:] = self.ST[:, c]
-        old = int(self.cur[s])
-        self.cur[s] = j
-        at = np.flatnonzero(mc.node_sub == s)
-        new_modes = mc.table[at, j]
-        changed = np.zeros(mc.base.n_nodes, np.int8)
-        changed[at[new_modes != mc.table[at, old]]] = 1
-        self.man[at] = new_modes
-        b = mc.base
-        self.rows = _changed_rows(self.lo, self.hi, b.mode_g0, b.group_o0, b.out_to, self.reach, changed, self.mark)
-        # a column moved into a leaving one's slot keeps its values at the rows the move cannot change
-        # (the others are recomputed below; rows no mode reaches are never read)
-        keep = np.flatnonzero((self.mark == 0) & (self.reach == 1))
-        for jj in range(len(mc.modes)):  # the pairs of s at or below its new degree leave
-            cc = int(self.colof[s, jj])
-            if cc >= 0 and mc.degree[jj] <= mc.degree[j]:
-                self._drop(cc, keep)
+        rows = self._move(s, j)
         if self.R:
-            self._rows(self.rows)
+            self._rows(rows)
 
-    def _drop(self, c: int, keep: np.ndarray) -> None:
-        last = self.R - 1
-        s, j = int(self.slot_s[c]), int(self.slot_j[c])
-        if c != last:
-            self.ST[keep, c] = self.ST[keep, last]
-            ls, lj = int(self.slot_s[last]), int(self.slot_j[last])
-            self.slot_s[c], self.slot_j[c] = ls, lj
-            self.colof[ls, lj] = c
-        self.colof[s, j] = -1
-        self.R = last
-
-    def level(self) -> tuple[float, float]:
-        """``(E(start), P(reach a goal))`` of the current plan, with the operations of a full
-        evaluation (P recomputed at the rows the last commit changed)."""
-        b = self.mc.base
-        a = self.args
-        if self.rows is None:
-            K.success(a.mode_auto, a.mode_man, a.switch, b.mode_g0, b.group_const, b.group_o0, b.out_to, b.out_p,
-                      self.none, self.E, self.P)
-        else:
-            K.success_nodes(a.mode_auto, a.mode_man, a.switch, b.mode_g0, b.group_const, b.group_o0, b.out_to,
-                            b.out_p, self.none, self.rows, self.E, self.P)
-        return float(self.E[b.start]), float(self.P[b.start])
+    def _drop(self, c: int, last: int) -> None:
+        # the moved column keeps its values at the rows the move cannot change (the others are
+        # recomputed by commit; rows no mode reaches are never read)
+        keep = np.flatnonzero((self.mark == 0) & (self.reach == 1))
+        self.ST[keep, c] = self.ST[keep, last]

@@ -374,23 +374,54 @@ def refuse_never_ending_loops(task: Task, *, source: str | None = None) -> None:
 
 def _plan_graph(task: Task, auto: frozenset[str]):
     """Under the plan: each node's successors (every group of its mode) and the nodes that end."""
+    return _graph_under(task, {nid: node.mode_for(node.subtask in auto) for nid, node in task.nodes.items()
+                               if not node.is_goal})
+
+
+def _graph_under(task: Task, run: dict):
+    """Each node's successors (every group of the Mode ``run[nid]`` it runs) and the nodes that end
+    (goals, and nodes whose mode may abort)."""
     succ: dict[str, list[str]] = {}
     ends: set[str] = set()
     for nid, node in task.nodes.items():
+        succ[nid] = []
         if node.is_goal:
             ends.add(nid)
-            succ[nid] = []
             continue
-        m = node.mode_for(node.subtask in auto)
-        out: list[str] = []
+        m = run.get(nid)
         for g in m.groups if m is not None else ():
             if _abort_possible(g):
                 ends.add(nid)
-            out.extend(o.to for o in g.outcomes)
+            succ[nid].extend(o.to for o in g.outcomes)
             if g.failure_to is not None and g.failure_probability > 0.0:
-                out.append(g.failure_to)
-        succ[nid] = out
+                succ[nid].append(g.failure_to)
     return succ, ends
+
+
+def _bottom_loops(task: Task, succ: dict[str, list[str]], ends: set[str]):
+    """The loops a plan (its graph ``succ``, its ending nodes ``ends``) is trapped in: the bottom
+    strongly connected parts of the nodes it reaches from the start and cannot end from, with each
+    doomed node's successors among them."""
+    preds: dict[str, list[str]] = {nid: [] for nid in task.nodes}
+    for u, ts in succ.items():
+        for t in ts:
+            preds[t].append(u)
+    can_end, stack = set(ends), list(ends)
+    while stack:
+        for u in preds[stack.pop()]:
+            if u not in can_end:
+                can_end.add(u)
+                stack.append(u)
+    reach = _reach(task.start, succ)
+    doomed = [nid for nid in task.nodes if nid in reach and nid not in can_end]
+    if not doomed:
+        return []
+    dset = set(doomed)
+    inner = {nid: [t for t in succ[nid] if t in dset] for nid in doomed}
+    comps = _sccs(doomed, inner)
+    where = {nid: k for k, comp in enumerate(comps) for nid in comp}
+    # a part that leads into another is not a loop the plan stays in
+    return [comp for k, comp in enumerate(comps) if all(where[t] == k for nid in comp for t in inner[nid])]
 
 
 def _reach(start: str, succ: dict[str, list[str]]) -> set[str]:
@@ -415,30 +446,9 @@ def _stays(task: Task, nid: str, mode: str, inside: set[str]) -> bool:
 
 def _traps_of(task: Task, auto: frozenset[str]) -> list[Trap]:
     """The loops the plan ``auto`` is trapped in (reachable from the start), each with its class."""
-    succ, ends = _plan_graph(task, auto)
-    preds: dict[str, list[str]] = {nid: [] for nid in task.nodes}
-    for u, ts in succ.items():
-        for t in ts:
-            preds[t].append(u)
-    can_end, stack = set(ends), list(ends)
-    while stack:
-        for u in preds[stack.pop()]:
-            if u not in can_end:
-                can_end.add(u)
-                stack.append(u)
-    reach = _reach(task.start, succ)
-    doomed = [nid for nid in task.nodes if nid in reach and nid not in can_end]
-    if not doomed:
-        return []
-    dset = set(doomed)
-    inner = {nid: [t for t in succ[nid] if t in dset] for nid in doomed}
-    comps = _sccs(doomed, inner)
-    where = {nid: k for k, comp in enumerate(comps) for nid in comp}
     example = tuple(s for s in task.switchable if s in auto)
     out = []
-    for k, comp in enumerate(comps):
-        if any(where[t] != k for nid in comp for t in inner[nid]):
-            continue  # not a bottom part: it leads into a loop, it is not one
+    for comp in _bottom_loops(task, *_plan_graph(task, auto)):
         inside = set(comp)
         pinned = []
         for s in task.switchable:
@@ -613,41 +623,10 @@ def _modes_traps_of(task: Task, plan: dict[str, str], ch, moves: _Moves) -> list
     run = _modes_node_modes(task, plan)
     if task.start in _ending(task, {nid: moves[nid][m] for nid, m in run.items()}):
         return []
-    succ: dict[str, list[str]] = {}
-    ends: set[str] = set()
-    for nid, node in task.nodes.items():
-        succ[nid] = []
-        if node.is_goal:
-            ends.add(nid)
-            continue
-        for g in node.modes[run[nid]].groups:
-            if _abort_possible(g):
-                ends.add(nid)
-            succ[nid].extend(o.to for o in g.outcomes)
-            if g.failure_to is not None and g.failure_probability > 0.0:
-                succ[nid].append(g.failure_to)
-    preds: dict[str, list[str]] = {nid: [] for nid in task.nodes}
-    for u, ts in succ.items():
-        for t in ts:
-            preds[t].append(u)
-    can_end, stack = set(ends), list(ends)
-    while stack:
-        for u in preds[stack.pop()]:
-            if u not in can_end:
-                can_end.add(u)
-                stack.append(u)
-    reach = _reach(task.start, succ)
-    doomed = [nid for nid in task.nodes if nid in reach and nid not in can_end]
-    dset = set(doomed)
-    inner = {nid: [t for t in succ[nid] if t in dset] for nid in doomed}
-    comps = _sccs(doomed, inner)
-    where = {nid: k for k, comp in enumerate(comps) for nid in comp}
     plan_t = tuple((s, plan[s]) for s in ch)
     example = plan_autonomous(task, dict(plan_t))
     out = []
-    for k, comp in enumerate(comps):
-        if any(where[t] != k for nid in comp for t in inner[nid]):
-            continue  # not a bottom part: it leads into a loop, it is not one
+    for comp in _bottom_loops(task, *_graph_under(task, {nid: task.nodes[nid].modes[m] for nid, m in run.items()})):
         inside = set(comp)
         pinned: list[tuple[str, str]] = []
         for s in ch:
