@@ -15,6 +15,7 @@ import numpy as np
 
 from vaplan.sim.disinfection import door_perception as vis
 from vaplan.sim.disinfection.coverage import coverage_path
+from vaplan.sim.disinfection.door_arm import move_arm, solve_ik
 from vaplan.sim.disinfection.door_judge import JUDGE, Judge
 from vaplan.sim.disinfection.door_motion import cam_to_world, follow, run_for, servo_nozzle
 from vaplan.sim.disinfection.door_state import MODULE_TIMEOUT, TrialState
@@ -28,19 +29,34 @@ __all__ = ["AUTONOMOUS", "PROCESS_S", "BOUNDS_FRAMES", "look", "auto_target_haar
 PROCESS_S = 0.5
 #: Frames P4 pools at least.
 BOUNDS_FRAMES = 4
+#: P4's region: the colour image's clipped highlights bridge it (a metal grip's highlight has no
+#: depth), and it keeps the pixels standing at least this fraction of its 90th percentile proud
+#: of the door (a lock or a plate touching the grip in the picture is not the grip).
+BOUNDS_BRIDGE, BOUNDS_SPLIT = True, 0.5
 
 
-def look(st: TrialState, *, every: bool = False, sigmas: float = 0.0):
+def look(st: TrialState, *, every: bool = False, sigmas: float = 0.0, highlights: bool = False, split: float = 0.0):
     """The robot's analysis of a fresh frame: (frame, plane, handle detection), the detection the
     largest region (``every``: the list of every region, largest first). ``sigmas`` > 0: a
     region must stand that many of the depth camera's range noise (its datasheet's law at the
-    door plane's distance, :func:`range_noise`) proud of the door, and at least 1.5 cm."""
+    door plane's distance, :func:`range_noise`) proud of the door, and at least 1.5 cm.
+    ``highlights``: the colour image's clipped pixels without depth bridge a region
+    (:func:`~vaplan.sim.disinfection.door_perception.handle_candidates`' ``bridge``); ``split``:
+    its ``split``."""
     c = st.cell
     f = c.frame()
     plane = vis.door_plane(f.depth, f.focal)
     proud = (max(0.015, sigmas * range_noise(c, plane.distance)) if plane is not None else 0.015, 0.15)
-    found = vis.handle_candidates(f.depth, f.focal, plane, proud=proud, limit=None if every else 1) \
-        if plane is not None else []
+    bridge = None
+    if highlights and f.rgb is not None:
+        from scipy import ndimage
+
+        from vaplan.sim.disinfection.door_world import SATURATED
+
+        # a highlight and the pixel around it (the depth camera loses both) bridge a region
+        bridge = ndimage.binary_dilation(f.rgb.max(axis=2) >= SATURATED, iterations=2)
+    found = vis.handle_candidates(f.depth, f.focal, plane, proud=proud, limit=None if every else 1, bridge=bridge,
+                                  split=split) if plane is not None else []
     if every:
         return f, plane, found
     return f, plane, (found[0] if found else None)
@@ -159,11 +175,13 @@ TRACK_APPROACH = 1.2
 def _track_candidates(st: TrialState, found) -> list[tuple[np.ndarray, int]]:
     """P3's candidate regions as ``(world centre, pixels)``, those fitting the handle prior."""
     out = []
-    for det in found:
-        cen, half = vis.handle_bounds(det)
+    cens, halves = vis.regions_bounds(found)
+    for det, cen, half in zip(found, cens, halves, strict=True):
         long_side = 2 * float(max(half[0], half[1]))
+        if not HANDLE_SIZE[0] <= long_side <= HANDLE_SIZE[1]:
+            continue
         w = cam_to_world(st.cell, cen)
-        if HANDLE_SIZE[0] <= long_side <= HANDLE_SIZE[1] and HANDLE_HEIGHT[0] <= w[2] <= HANDLE_HEIGHT[1]:
+        if HANDLE_HEIGHT[0] <= w[2] <= HANDLE_HEIGHT[1]:
             out.append((w, det.area))
     return out
 
@@ -238,7 +256,7 @@ def auto_bounds(st: TrialState, rng):
     pts = []
     last = None
     for _ in range(4 * BOUNDS_FRAMES):
-        f, plane, det = look(st)
+        f, plane, det = look(st, highlights=BOUNDS_BRIDGE, split=BOUNDS_SPLIT)
         run_for(st, PROCESS_S)
         if det is not None:
             pts.append(det.points)
@@ -254,19 +272,43 @@ def auto_bounds(st: TrialState, rng):
     st.half = np.array([half[2], half[0], half[1]])  # world x (depth), y (width), z (height)
     return "ok", 0.0
 
+#: P5's approach pose: the nozzle this far (m) back from the coverage start, towards the robot,
+#: aimed at the handle (the selected mode's tool orientation; P6 closes the rest).
+APPROACH_CLEARANCE = 0.15
+
+
+def _planned_reach(st: TrialState, goal, aim) -> bool:
+    """The arm to the joint positions that put the nozzle at ``goal`` aimed at ``aim`` (the
+    robot's inverse kinematics), planned, executed and settled (:func:`move_arm`)."""
+    q = solve_ik(st.cell, goal, aim)
+    return move_arm(st, q).ok
+
+
 def auto_mode(st: TrialState, rng):
-    """P5: the coverage model by the bounds' aspect ratio."""
+    """P5: the coverage model by the bounds' aspect ratio (a frame's analysis), then the arm into
+    the model's approach pose (:data:`APPROACH_CLEARANCE` before its start, aimed at the handle)."""
     if st.half is None:
         return "no kinematic bounds", PROCESS_S
     st.model = vis.classify_handle(st.half[1], st.half[2])
+    start = Judge.start_point(st)
+    if start is not None and st.centre is not None:
+        yaw = st.cell.base_pose[2]
+        back = start - APPROACH_CLEARANCE * np.array([math.cos(yaw), math.sin(yaw), 0.0])
+        _planned_reach(st, back, st.centre)
+        if st.cell.collisions:
+            return JUDGE.collision(st), PROCESS_S
     return "ok", PROCESS_S
 
 def auto_place(st: TrialState, rng):
-    """P6: the nozzle to the coverage start, aimed at the handle."""
+    """P6: the nozzle to the coverage start, aimed at the handle: a planned arm motion there, then
+    Eq. 4.25's near-region servo on the rest."""
     start = Judge.start_point(st)
     if start is None:
         return "no coverage plan", 0.0
     aim = st.centre
+    _planned_reach(st, start, aim)
+    if st.cell.collisions:
+        return JUDGE.collision(st), PROCESS_S
     ok = servo_nozzle(st, start, aim, timeout=20.0)
     if st.cell.collisions:
         return JUDGE.collision(st), PROCESS_S

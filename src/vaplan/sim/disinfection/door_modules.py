@@ -32,7 +32,7 @@ from vaplan.runtime import Success
 from vaplan.sim.disinfection.door_autonomous import AUTONOMOUS, PROCESS_S
 from vaplan.sim.disinfection.door_judge import JUDGE
 from vaplan.sim.disinfection.door_manual import MANUAL
-from vaplan.sim.disinfection.door_motion import back_off, reset
+from vaplan.sim.disinfection.door_motion import back_off, ready_arm, reset
 from vaplan.sim.disinfection.door_state import MODULE_TIMEOUT, TrialState
 from vaplan.sim.disinfection.door_world import DoorCell, DoorScene, generate_door_scene
 from vaplan.sim.operator_model import OperatorModel
@@ -86,8 +86,12 @@ class DoorModules(CellProvider):
     def new_trial(self, trial_id: str) -> TrialState:
         seed = self.layout_seed(trial_id)
         sc: DoorScene = self.scenes(trial_id) if self.scenes is not None else generate_door_scene(seed=seed)
-        return TrialState(trial_id, DoorCell(sc, width=self.width, height=self.height, seed=seed, glare=self.glare,
-                                             realistic=self.realistic))
+        st = TrialState(trial_id, DoorCell(sc, width=self.width, height=self.height, seed=seed, glare=self.glare,
+                                           realistic=self.realistic))
+        if self.live is None:  # the arm travels stowed; a person's console session starts it ready
+            st.cell.stow_arm()
+            st.stowed = True
+        return st
 
     def finish(self, st) -> None:
         if st.coverage:
@@ -106,6 +110,7 @@ class DoorModules(CellProvider):
         return None
 
     def autonomous_module(self, st, ctx, rng):
+        ready_arm(st)
         module = AUTONOMOUS[ctx.subtask]
         if ctx.subtask == "P1" and self.p1 == "haar":
             from vaplan.sim.disinfection.door_autonomous import auto_target_haar as module
@@ -119,6 +124,7 @@ class DoorModules(CellProvider):
             st.cell.glare = before
 
     def manual_module(self, st, ctx, rng, operator):
+        ready_arm(st)
         return MANUAL[ctx.subtask](st, rng, operator)
 
     def judge(self, st, subtask):

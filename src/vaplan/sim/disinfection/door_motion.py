@@ -13,7 +13,7 @@ from vaplan.control import V_LIM
 from vaplan.sim.disinfection.door_state import MODULE_TIMEOUT, TrialState
 from vaplan.sim.disinfection.door_world import CAMERA_HEIGHT, DoorCell
 
-__all__ = ["reset", "back_off", "servo_nozzle", "follow", "turn_base", "run_for", "cam_to_world", "JOY_BASE", "JOY_YAW",
+__all__ = ["reset", "back_off", "ready_arm", "servo_nozzle", "follow", "turn_base", "run_for", "cam_to_world", "JOY_BASE", "JOY_YAW",
            "JOY_ARM"]
 
 #: The operators' joystick at full deflection: base m/s and rad/s, nozzle m/s.
@@ -21,13 +21,19 @@ JOY_BASE, JOY_YAW, JOY_ARM = 0.25, math.radians(20.0), 0.08
 
 
 def reset(st: TrialState) -> float:
-    """Park the arm and drive back to the trial's start pose (simulated); return the seconds."""
+    """Park the arm in its travel pose (planned, executed and settled:
+    :func:`~vaplan.sim.disinfection.door_arm.move_arm`) and drive back to the trial's start pose;
+    return the seconds."""
+    from vaplan.sim.disinfection.door_arm import STOW, move_arm
+
     c = st.cell
     t0 = c.time
     c.hold()
     c.advance(10)  # 0.5 s: stop, spray off
-    c.home_arm()
-    extra = 2.0  # the arm's parking motion
+    c.collisions.clear()
+    if not move_arm(st, STOW).ok:
+        c.stow_arm()  # no way found, or a contact on the way: the arm is parked by hand
+    st.stowed = True
     sx, sy, syaw = c.scene.start
     for _ in range(int(MODULE_TIMEOUT / 0.05)):
         x, y, yaw = c.base_pose
@@ -41,7 +47,19 @@ def reset(st: TrialState) -> float:
     c.collisions.clear()
     st.target = st.centre = st.half = None
     st.model = None
-    return c.time - t0 + extra
+    return c.time - t0
+
+def ready_arm(st: TrialState) -> None:
+    """Unfold a stowed arm to its ready pose (nozzle forward below the camera), planned, executed
+    and settled: the first module of a trial, and the first after a reset, begins so."""
+    from vaplan.sim.disinfection.door_arm import move_arm
+    from vaplan.sim.disinfection.door_world import READY
+
+    if not st.stowed:
+        return
+    st.stowed = False
+    if not move_arm(st, READY).ok:
+        st.cell.home_arm()
 
 def back_off(st: TrialState) -> float:
     """Stop the spray and pull the nozzle 8 cm back from the door (the recovery of a failure that

@@ -29,3 +29,4 @@ class TrialState(_TrialState):
     hud: DoorFrame | None = None  # the HUD image the operator looked at last
     hud_pose: np.ndarray | None = None  # the robot's joint positions when it was rendered
     tracks: int = 0  # manual P3 attempts so far in this trial (the operator remembers a failure)
+    stowed: bool = False  # the arm in its travel pose (a trial's start, after a reset)

@@ -42,6 +42,7 @@ __all__ = [
     "HANDLE_TYPES",
     "DOOR_X",
     "CONTROL_DT",
+    "READY",
     "TIMESTEP",
     "STANDOFF",
     "CAMERA_STANDOFF",
@@ -108,6 +109,8 @@ LAMP_SPECULAR = 2.0
 EXPOSURE_TARGET, EXPOSURE_RANGE, EXPOSURE_S = 118.0, (0.8, 3.0), 1 / 30
 _ROBOT, _ENV = 2, 1  # contype bits: robot geoms collide with the environment only
 _HOME = np.array([0.0, -1.2, 2.4, -1.2, 0.0, 0.0])  # ready pose: nozzle forward, below the camera
+#: The arm's ready pose (joint positions, rad): the nozzle forward, below the camera.
+READY = _HOME
 
 
 @dataclass(frozen=True)
@@ -533,6 +536,25 @@ class DoorCell:
         self.aim = None
         self.mujoco.mj_forward(self.model, self.data)
 
+    def stow_arm(self) -> None:
+        """Put the arm in its travel pose (:data:`~vaplan.sim.disinfection.door_arm.STOW`: folded
+        beside the mast, out of the camera's picture) at once: a trial's start."""
+        from vaplan.sim.disinfection.door_arm import STOW
+
+        self.arm_set = STOW.copy()
+        for k, n in enumerate(("j1", "j2", "j3", "j4", "j5", "j6")):
+            self.data.qpos[self._qadr[n]] = STOW[k]
+            self.data.qvel[self._dof[n]] = 0.0
+        self.aim = None
+        self.mujoco.mj_forward(self.model, self.data)
+
+    def nozzle_speed_true(self) -> float:
+        """The nozzle's true linear speed (m/s, simulator ground truth: the settling check)."""
+        mj = self.mujoco
+        v = np.zeros(6)
+        mj.mj_objectVelocity(self.model, self.data, mj.mjtObj.mjOBJ_SITE, self._site, v, 0)
+        return float(np.linalg.norm(v[3:]))
+
     def _apply(self) -> None:
         c = self.data.ctrl
         c[0:3] = self.base_set
@@ -620,25 +642,33 @@ class DoorCell:
         if renderer is None and (self._renderer is None or self._thread != threading.get_ident()):
             # no multisampling: a camera's pixels are not anti-aliased, and software GL renders
             # a multisampled buffer at twice the cost
+            from vaplan.sim.disinfection.door_render import CameraRenderer
+
             q = self.model.vis.quality
             samples, q.offsamples = q.offsamples, 0
-            try:
-                self._renderer = mj.Renderer(self.model, self.height, self.width)
+            try:  # the render context is shared with this thread's other cells (door_render)
+                self._renderer = CameraRenderer(self.model, self.height, self.width)
             finally:
                 q.offsamples = samples
             self._thread = threading.get_ident()
         r = renderer if renderer is not None else self._renderer
         r.update_scene(self.data, camera="rgbd")
         want_rgb = rgb or self.glare > 0 or (depth and self.realistic)
-        img = r.render().copy() if want_rgb else None
+        want_depth = depth or self.glare > 0
+        raw = None
+        if want_rgb and want_depth and hasattr(r, "render_rgbd"):
+            img, raw = r.render_rgbd()  # one pass for both images
+        else:
+            img = r.render().copy() if want_rgb else None
         blur = self._blur_px()
         if img is not None and self.realistic:
             img = self._expose(img, blur)
         z = None
-        if depth or self.glare > 0:
-            r.enable_depth_rendering()
-            raw = r.render().astype(np.float32)
-            r.disable_depth_rendering()
+        if want_depth:
+            if raw is None:
+                r.enable_depth_rendering()
+                raw = r.render().astype(np.float32)
+                r.disable_depth_rendering()
             z = self._artefacts(raw, img if self.realistic else None, blur)
         self.frames_rendered += 1
         if self.glare > 0:
