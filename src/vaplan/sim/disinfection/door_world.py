@@ -344,6 +344,17 @@ def door_xml(scene: DoorScene) -> str:
 </mujoco>"""
 
 
+_BLOCKS: dict[tuple[int, int], np.ndarray] = {}
+
+
+def _block_index(n: int, k: int) -> np.ndarray:
+    """``i // k`` for ``i < n`` (kept: the stereo noise's window grid of a resolution)."""
+    got = _BLOCKS.get((n, k))
+    if got is None:
+        got = _BLOCKS[(n, k)] = np.arange(n) // k
+    return got
+
+
 def _channel_max(img: np.ndarray) -> np.ndarray:
     """The brightest channel per pixel (``img.max(axis=2)``, several times faster on uint8)."""
     return np.maximum(np.maximum(img[..., 0], img[..., 1]), img[..., 2])
@@ -750,7 +761,7 @@ class DoorCell:
             k = STEREO_WINDOW
             h, w = z.shape
             coarse = rng.standard_normal((h // k + 1, w // k + 1), dtype=np.float32)
-            corr = np.repeat(np.repeat(coarse, k, axis=0), k, axis=1)[:h, :w]
+            corr = coarse[_block_index(h, k)[:, None], _block_index(w, k)[None, :]]  # each k x k block one draw
             sig = STEREO_SUBPIXEL / (self.focal * STEREO_BASELINE)
             z += (0.8 * corr + 0.6 * rng.standard_normal(z.shape, dtype=np.float32)) * (np.float32(sig) * z * z)
         else:
@@ -765,12 +776,12 @@ class DoorCell:
             for rr, cc in zip(rows, cols, strict=True):
                 z[max(0, rr - 2):rr + 3, max(0, cc - 3):cc + 3] = 0.0
         if img is not None:
-            from scipy import ndimage
+            from vaplan.sim.disinfection.door_perception import _dilate
 
             sat = _channel_max(img) >= SATURATED
-            dark = img.sum(axis=2, dtype=np.int16) <= 3 * DARK
+            dark = (img[..., 0].astype(np.int16) + img[..., 1] + img[..., 2]) <= 3 * DARK
             if sat.any():
-                sat = ndimage.binary_dilation(sat, iterations=1)
+                sat = _dilate(sat)  # scipy.ndimage.binary_dilation's cross, one step
             z[sat | dark] = 0.0
             if blur > 1.0:  # the matcher finds no texture in a smeared image
                 z[rng.random(z.shape, dtype=np.float32) < min(0.8, 0.08 * (blur - 1.0))] = 0.0
