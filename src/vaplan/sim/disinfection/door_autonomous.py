@@ -33,6 +33,9 @@ BOUNDS_FRAMES = 4
 #: depth), and it keeps the pixels standing at least this fraction of its 90th percentile proud
 #: of the door (a lock or a plate touching the grip in the picture is not the grip).
 BOUNDS_BRIDGE, BOUNDS_SPLIT = True, 0.5
+#: The bridge: a clipped pixel and this many pixels around it (the depth camera loses a clipped
+#: pixel and its neighbours: ``door_world``'s saturation holes, dilated one pixel).
+BRIDGE_PX = 1
 
 
 def look(st: TrialState, *, every: bool = False, sigmas: float = 0.0, highlights: bool = False, split: float = 0.0):
@@ -53,8 +56,8 @@ def look(st: TrialState, *, every: bool = False, sigmas: float = 0.0, highlights
 
         from vaplan.sim.disinfection.door_world import SATURATED
 
-        # a highlight and the pixel around it (the depth camera loses both) bridge a region
-        bridge = ndimage.binary_dilation(f.rgb.max(axis=2) >= SATURATED, iterations=2)
+        # a highlight and the pixels the depth camera loses around it bridge a region
+        bridge = ndimage.binary_dilation(f.rgb.max(axis=2) >= SATURATED, iterations=BRIDGE_PX)
     found = vis.handle_candidates(f.depth, f.focal, plane, proud=proud, limit=None if every else 1, bridge=bridge,
                                   split=split) if plane is not None else []
     if every:

@@ -344,17 +344,6 @@ def door_xml(scene: DoorScene) -> str:
 </mujoco>"""
 
 
-_BLOCKS: dict[tuple[int, int], np.ndarray] = {}
-
-
-def _block_index(n: int, k: int) -> np.ndarray:
-    """``i // k`` for ``i < n`` (kept: the stereo noise's window grid of a resolution)."""
-    got = _BLOCKS.get((n, k))
-    if got is None:
-        got = _BLOCKS[(n, k)] = np.arange(n) // k
-    return got
-
-
 def _channel_max(img: np.ndarray) -> np.ndarray:
     """The brightest channel per pixel (``img.max(axis=2)``, several times faster on uint8)."""
     return np.maximum(np.maximum(img[..., 0], img[..., 1]), img[..., 2])
@@ -649,7 +638,6 @@ class DoorCell:
         field is None): a reader that needs one of them pays for one render. ``renderer``: a
         ``mujoco.Renderer`` of this model to use instead of the cell's own (a viewer rendering
         from another thread, e.g. a live HUD)."""
-        mj = self.mujoco
         if renderer is None and (self._renderer is None or self._thread != threading.get_ident()):
             # no multisampling: a camera's pixels are not anti-aliased, and software GL renders
             # a multisampled buffer at twice the cost
@@ -761,7 +749,7 @@ class DoorCell:
             k = STEREO_WINDOW
             h, w = z.shape
             coarse = rng.standard_normal((h // k + 1, w // k + 1), dtype=np.float32)
-            corr = coarse[_block_index(h, k)[:, None], _block_index(w, k)[None, :]]  # each k x k block one draw
+            corr = np.repeat(np.repeat(coarse, k, axis=0), k, axis=1)[:h, :w]
             sig = STEREO_SUBPIXEL / (self.focal * STEREO_BASELINE)
             z += (0.8 * corr + 0.6 * rng.standard_normal(z.shape, dtype=np.float32)) * (np.float32(sig) * z * z)
         else:
