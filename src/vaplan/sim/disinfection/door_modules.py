@@ -123,6 +123,11 @@ class DoorModules(CellProvider):
         finally:
             st.cell.glare = before
 
+    def live_manual(self, st, ctx, rng):
+        with self.locked():
+            ready_arm(st)  # after a reset the person's arm is unfolded first, as the robot's is
+        return super().live_manual(st, ctx, rng)
+
     def manual_module(self, st, ctx, rng, operator):
         ready_arm(st)
         return MANUAL[ctx.subtask](st, rng, operator)
