@@ -20,7 +20,9 @@ cost is measured, not assumed.
 
 Durations are simulated seconds: physics time plus the robot's per-frame processing
 (:data:`~vaplan.sim.disinfection.door_autonomous.PROCESS_S`) or the operator's decision and
-reaction times.
+reaction times. The arm travels folded (:data:`~vaplan.sim.disinfection.door_arm.STOW`): the first
+module of a trial, and the first after a reset, begins by unfolding it, a planned motion
+(:func:`~vaplan.sim.disinfection.door_arm.move_arm`) whose time is that module's.
 """
 
 from __future__ import annotations

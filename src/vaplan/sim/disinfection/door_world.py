@@ -528,22 +528,20 @@ class DoorCell:
         self.spraying = False
 
     def home_arm(self) -> None:
-        """Park the arm (tucked) at once: used by resets, whose time the reset module accounts."""
-        self.arm_set = _HOME.copy()
-        for k, n in enumerate(("j1", "j2", "j3", "j4", "j5", "j6")):
-            self.data.qpos[self._qadr[n]] = _HOME[k]
-            self.data.qvel[self._dof[n]] = 0.0
-        self.aim = None
-        self.mujoco.mj_forward(self.model, self.data)
+        """Put the arm in its ready pose (:data:`READY`) at once (no motion, no time)."""
+        self._place_arm(_HOME)
 
     def stow_arm(self) -> None:
         """Put the arm in its travel pose (:data:`~vaplan.sim.disinfection.door_arm.STOW`: folded
         beside the mast, out of the camera's picture) at once: a trial's start."""
         from vaplan.sim.disinfection.door_arm import STOW
 
-        self.arm_set = STOW.copy()
+        self._place_arm(STOW)
+
+    def _place_arm(self, q: np.ndarray) -> None:
+        self.arm_set = np.array(q, float)
         for k, n in enumerate(("j1", "j2", "j3", "j4", "j5", "j6")):
-            self.data.qpos[self._qadr[n]] = STOW[k]
+            self.data.qpos[self._qadr[n]] = q[k]
             self.data.qvel[self._dof[n]] = 0.0
         self.aim = None
         self.mujoco.mj_forward(self.model, self.data)
