@@ -118,3 +118,26 @@ def test_ik_puts_the_robots_nozzle_on_the_goal_aimed_at_the_handle(cell):
     axis = cell.nozzle_axis
     want = (aim - cell.nozzle) / np.linalg.norm(aim - cell.nozzle)
     assert float(axis @ want) > 0.98
+
+
+def test_a_trial_starts_stowed_its_first_module_unfolds_the_arm_and_a_reset_parks_it():
+    pytest.importorskip("mujoco")
+    from vaplan.sim.disinfection.door_modules import DoorModules
+    from vaplan.sim.disinfection.door_motion import ready_arm, reset
+
+    mods = DoorModules(seed=0)
+    st_ = mods.new_trial("arm-0")
+    c = st_.cell
+    try:
+        assert st_.stowed and np.allclose(c.arm_set, arm.STOW)
+        t0 = c.time
+        ready_arm(st_)
+        assert not st_.stowed and np.allclose(c.arm_set, READY)
+        assert c.time - t0 == pytest.approx(arm.PLAN_OVERHEAD_S + arm.trajectory_time(READY - arm.STOW), abs=0.5)
+        ready_arm(st_)  # ready already: nothing moves
+        t1 = c.time
+        assert c.time == t1
+        reset(st_)
+        assert st_.stowed and np.allclose(c.arm_set, arm.STOW)
+    finally:
+        c.close()
