@@ -48,8 +48,8 @@ def _trials(plan, n: int, seed: int) -> tuple[float, float, float]:
     t0 = time.perf_counter()
     for k in range(n):
         task_s += ex.run_trial(trial_id=f"b{seed}-{k}", operator_id=f"op{k % 2 + 1}", trial_index=k // 2 + 1).cost
+    mods.close()  # finishes the last trial: its frames count
     _FRAMES[0] += mods.frames
-    mods.close()
     ex.close()
     return task_s, mods.sim_seconds, time.perf_counter() - t0
 
