@@ -42,6 +42,7 @@ __all__ = [
     "HANDLE_TYPES",
     "DOOR_X",
     "CONTROL_DT",
+    "READY",
     "TIMESTEP",
     "STANDOFF",
     "CAMERA_STANDOFF",
@@ -108,6 +109,8 @@ LAMP_SPECULAR = 2.0
 EXPOSURE_TARGET, EXPOSURE_RANGE, EXPOSURE_S = 118.0, (0.8, 3.0), 1 / 30
 _ROBOT, _ENV = 2, 1  # contype bits: robot geoms collide with the environment only
 _HOME = np.array([0.0, -1.2, 2.4, -1.2, 0.0, 0.0])  # ready pose: nozzle forward, below the camera
+#: The arm's ready pose (joint positions, rad): the nozzle forward, below the camera.
+READY = _HOME
 
 
 @dataclass(frozen=True)
@@ -525,13 +528,30 @@ class DoorCell:
         self.spraying = False
 
     def home_arm(self) -> None:
-        """Park the arm (tucked) at once: used by resets, whose time the reset module accounts."""
-        self.arm_set = _HOME.copy()
+        """Put the arm in its ready pose (:data:`READY`) at once (no motion, no time)."""
+        self._place_arm(_HOME)
+
+    def stow_arm(self) -> None:
+        """Put the arm in its travel pose (:data:`~vaplan.sim.disinfection.door_arm.STOW`: folded
+        beside the mast, out of the camera's picture) at once: a trial's start."""
+        from vaplan.sim.disinfection.door_arm import STOW
+
+        self._place_arm(STOW)
+
+    def _place_arm(self, q: np.ndarray) -> None:
+        self.arm_set = np.array(q, float)
         for k, n in enumerate(("j1", "j2", "j3", "j4", "j5", "j6")):
-            self.data.qpos[self._qadr[n]] = _HOME[k]
+            self.data.qpos[self._qadr[n]] = q[k]
             self.data.qvel[self._dof[n]] = 0.0
         self.aim = None
         self.mujoco.mj_forward(self.model, self.data)
+
+    def nozzle_speed_true(self) -> float:
+        """The nozzle's true linear speed (m/s, simulator ground truth: the settling check)."""
+        mj = self.mujoco
+        v = np.zeros(6)
+        mj.mj_objectVelocity(self.model, self.data, mj.mjtObj.mjOBJ_SITE, self._site, v, 0)
+        return float(np.linalg.norm(v[3:]))
 
     def _apply(self) -> None:
         c = self.data.ctrl
@@ -616,29 +636,36 @@ class DoorCell:
         field is None): a reader that needs one of them pays for one render. ``renderer``: a
         ``mujoco.Renderer`` of this model to use instead of the cell's own (a viewer rendering
         from another thread, e.g. a live HUD)."""
-        mj = self.mujoco
         if renderer is None and (self._renderer is None or self._thread != threading.get_ident()):
             # no multisampling: a camera's pixels are not anti-aliased, and software GL renders
             # a multisampled buffer at twice the cost
+            from vaplan.sim.disinfection.door_render import CameraRenderer
+
             q = self.model.vis.quality
             samples, q.offsamples = q.offsamples, 0
-            try:
-                self._renderer = mj.Renderer(self.model, self.height, self.width)
+            try:  # the render context is shared with this thread's other cells (door_render)
+                self._renderer = CameraRenderer(self.model, self.height, self.width)
             finally:
                 q.offsamples = samples
             self._thread = threading.get_ident()
         r = renderer if renderer is not None else self._renderer
         r.update_scene(self.data, camera="rgbd")
         want_rgb = rgb or self.glare > 0 or (depth and self.realistic)
-        img = r.render().copy() if want_rgb else None
+        want_depth = depth or self.glare > 0
+        raw = None
+        if want_rgb and want_depth and hasattr(r, "render_rgbd"):
+            img, raw = r.render_rgbd()  # one pass for both images
+        else:
+            img = r.render().copy() if want_rgb else None
         blur = self._blur_px()
         if img is not None and self.realistic:
             img = self._expose(img, blur)
         z = None
-        if depth or self.glare > 0:
-            r.enable_depth_rendering()
-            raw = r.render().astype(np.float32)
-            r.disable_depth_rendering()
+        if want_depth:
+            if raw is None:
+                r.enable_depth_rendering()
+                raw = r.render().astype(np.float32)
+                r.disable_depth_rendering()
             z = self._artefacts(raw, img if self.realistic else None, blur)
         self.frames_rendered += 1
         if self.glare > 0:
@@ -735,12 +762,12 @@ class DoorCell:
             for rr, cc in zip(rows, cols, strict=True):
                 z[max(0, rr - 2):rr + 3, max(0, cc - 3):cc + 3] = 0.0
         if img is not None:
-            from scipy import ndimage
+            from vaplan.sim.disinfection.door_perception import _dilate
 
             sat = _channel_max(img) >= SATURATED
-            dark = img.sum(axis=2, dtype=np.int16) <= 3 * DARK
+            dark = (img[..., 0].astype(np.int16) + img[..., 1] + img[..., 2]) <= 3 * DARK
             if sat.any():
-                sat = ndimage.binary_dilation(sat, iterations=1)
+                sat = _dilate(sat)  # scipy.ndimage.binary_dilation's cross, one step
             z[sat | dark] = 0.0
             if blur > 1.0:  # the matcher finds no texture in a smeared image
                 z[rng.random(z.shape, dtype=np.float32) < min(0.8, 0.08 * (blur - 1.0))] = 0.0
