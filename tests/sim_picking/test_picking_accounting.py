@@ -14,10 +14,11 @@ from vaplan.sim import OperatorModel  # noqa: E402
 from vaplan.sim.picking import make_cell_operators, skeleton  # noqa: E402
 from vaplan.sim.picking.pick_experiment import _order_variant  # noqa: E402
 from vaplan.sim.picking.pick_modules import CellModules  # noqa: E402
+from vaplan.sim.picking.pick_world import CLEAN  # noqa: E402
 
 
-def _trials(task, plan, ids, *, operators, failure, seed=2):
-    mods = CellModules("uncluttered", seed=seed, operators={o.name: o for o in operators})
+def _trials(task, plan, ids, *, operators, failure, seed=2, **options):
+    mods = CellModules("uncluttered", seed=seed, operators={o.name: o for o in operators}, **options)
     rec = MemoryRecorder()
     ex = Executive(task, FixedPlan(plan), modules=mods, recorder=rec, failure=failure)
     names = [o.name for o in operators]
@@ -50,14 +51,15 @@ def test_durations_cover_the_trial_clock_restarts_included():
 
 
 def test_a_manual_module_takes_as_long_after_an_autonomous_one():
-    # the same scenes and noise seeds; only the mode of P4 before the manual P2 differs
+    # the same scenes and noise seeds; only the mode of P4 before the manual P2 differs. The clean
+    # world, any item a success: what is tested is the time accounting, not the world's difficulty
     ops = make_cell_operators(2, seed=0)
     task = _order_variant(skeleton(), "height_first")
-    ids = [f"p-{k}" for k in range(3)]
+    ids = [f"p-{k}" for k in range(6)]
     fh = FailureHandling(max_retries=3, max_failures=0)
 
     def roll_times(plan):
-        _, events = _trials(task, plan, ids, operators=ops, failure=fh, seed=0)
+        _, events = _trials(task, plan, ids, operators=ops, failure=fh, seed=0, realism=CLEAN, specified=False)
         out = dict.fromkeys(ids, 0.0)
         for e in events:
             if e["node"] == "roll_second" and e["mode"] == "manual":
@@ -65,6 +67,7 @@ def test_a_manual_module_takes_as_long_after_an_autonomous_one():
         return out
 
     after_manual, after_auto = roll_times(()), roll_times(("P4",))
-    assert all(after_manual.values()) and all(after_auto.values())
-    same = sum(abs(after_manual[t] - after_auto[t]) < 0.05 for t in ids)
-    assert same >= 2, (after_manual, after_auto)
+    reached = [t for t in ids if after_manual[t] and after_auto[t]]  # a trial may fault before P2
+    assert len(reached) >= 2, (after_manual, after_auto)
+    same = sum(abs(after_manual[t] - after_auto[t]) < 0.05 for t in reached)
+    assert same >= max(2, len(reached) - 1), (after_manual, after_auto)
