@@ -104,7 +104,12 @@ def test_the_report_tables_match_a_fit_made_from_the_store(reported):
         assert r["n"] == len(costs) == 4 and r["measured"] == pytest.approx(sum(costs) / len(costs))
         assert r["predicted"] == pytest.approx(fit["levels"][r["level"]]["expected_cost"])
     level = int(block.removeprefix("validation-level"))
-    assert n["workload"][str(level)]["nasa-tlx:raw_tlx"] == {"mean": 35.0, "sd": None, "n": 1}
+    with open_study(d) as stu:
+        tlx = [a["value"] for a in stu.answers() if a["item"] == "raw_tlx"
+               and a["block"] == f"validation-level{level}"]
+    assert 35.0 in tlx and len(tlx) == 2  # op1's answer replaced the pilot's; op2's is the pilot's
+    got = n["workload"][str(level)]["nasa-tlx:raw_tlx"]
+    assert got["n"] == 2 and got["mean"] == pytest.approx(sum(tlx) / 2)
     (pw,) = n["power"]
     assert pw["levels"] == [0, 2] and pw["n"] == [4, 4]
     for op, s in n["session"]["operators"].items():

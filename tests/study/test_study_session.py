@@ -9,6 +9,8 @@ import json
 
 import pytest
 import yaml
+from hypothesis import given, settings
+from hypothesis import strategies as hst
 
 import vaplan
 from support import require_module
@@ -128,7 +130,7 @@ def test_consent_and_questionnaires(tiny):
             st.sign_in("op9", consent=True)
         st.sign_in("op1", consent=True)
         assert st.consented("op1") and not st.consented("op2")
-        pilot(st)
+        pilot(st, answers=False)
         nxt = st.next_trial("op1")
         first = next(s for s in st.slots["op1"] if s.phase == "validation" and s.last_of_block)
         assert nxt.slot is None and nxt.questionnaires == ("nasa-tlx",) and nxt.block == first.block
@@ -174,7 +176,7 @@ def test_likert_items_are_asked_and_checked(tiny):
     doc["phases"][0]["questionnaires"] = ["likert"]  # after the training block
     (tiny / "study.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
     with open_study(tiny) as st:
-        pilot(st, limit=2)
+        pilot(st, limit=2, answers=False)
         nxt = st.next_trial("op1")
         assert nxt.slot is None and nxt.questionnaires == ("likert",) and nxt.block == "training"
         with pytest.raises(InputError, match=r"likert.trust: must be an integer in \[1, 5\]"):
@@ -198,3 +200,41 @@ def test_init_takes_a_bundled_example_and_keeps_an_existing_protocol(tmp_path, c
     assert "already has a study.yaml" in capsys.readouterr().err
     assert main([*args, "--force", "--rounds", "2"]) == 0
     assert yaml.safe_load((d / "study.yaml").read_text())["phases"][1]["rounds"] == 2
+
+
+def test_the_pilot_answers_every_owed_form_with_the_workload_model(tiny):
+    with open_study(tiny) as st:
+        pilot(st, limit=7)  # cut short, then resumed: every finished block answered once
+        pilot(st)
+        blocks = {(s.operator, s.block) for ss in st.slots.values() for s in ss if s.phase == "validation"}
+        got = {}
+        for a in st.answers():
+            got.setdefault((a["operator"], a["block"]), {})[a["item"]] = a["value"]
+        assert set(got) == blocks
+        for items in got.values():
+            assert len(items) == 7 and items["raw_tlx"] == pytest.approx(
+                sum(v for k, v in items.items() if k != "raw_tlx") / 6)
+        assert all(st.next_trial(op).slot is None and not st.next_trial(op).questionnaires for op in st.slots)
+    from vaplan.study.report import write_report
+
+    with open_study(tiny) as st:
+        rep = write_report(st, pdf=False)
+    assert set(rep["numbers"]["workload"]) == {"0", "2"}
+
+
+@settings(max_examples=30, deadline=None)
+@given(hst.floats(0, 1), hst.floats(0, 1), hst.floats(0.2, 3), hst.floats(0, 1), hst.integers(0, 10**6))
+def test_the_workload_model_rises_with_the_manual_share(m1, m2, r, f, seed):
+    import random
+
+    from vaplan.study.questionnaires import raw_tlx, simulated_answers
+
+    lo, hi = sorted((m1, m2))
+
+    def mean_tlx(m):
+        rng = random.Random(seed)
+        return sum(raw_tlx(simulated_answers(None, "nasa-tlx", operator="op1", manual_share=m, time_ratio=r,
+                                             failure_share=f, rng=rng)) for _ in range(40)) / 40
+
+    # the centre rises 50 points over the share (minus the noise's 5-point steps and clipping)
+    assert mean_tlx(hi) >= mean_tlx(lo) - 3

@@ -11,9 +11,11 @@ the i-th standing for the protocol's i-th id): :class:`~vaplan.sim.picking.pick_
 and :class:`~vaplan.sim.disinfection.door_experiment.DoorBatch`'s providers on the MuJoCo cells;
 on ``cell: sampled``, :class:`~vaplan.sim.sampled.SimulatedModules` drawing from the task file's
 own numbers with :func:`~vaplan.sim.sampled.make_operators`. It runs phase by phase over all
-operators (the pooled fit needs every operator's data before validation), skips the questionnaires
-(no simulated answers are made up) and resumes like a session: attempts left ``running`` are marked
-``interrupted`` and their slots run again.
+operators (the pooled fit needs every operator's data before validation), answers each block's
+questionnaires with :func:`~vaplan.study.questionnaires.simulated_answers` (a seeded workload model:
+raw TLX rising with the block's manual share, its time and its failures; stored like a person's
+answers) and resumes like a session: attempts left ``running`` are marked ``interrupted`` and their
+slots run again.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from typing import Any
 from vaplan.errors import InputError
 from vaplan.study.schedule import Slot
 
-__all__ = ["run_slot", "pilot", "simulated_modules", "failure_caps", "PilotResult"]
+__all__ = ["run_slot", "pilot", "simulated_modules", "failure_caps", "PilotResult", "answer_block"]
 
 
 def failure_caps(cell: str) -> tuple[int, int]:
@@ -119,6 +121,49 @@ def run_slot(study, slot: Slot, modules, recorder, *, stop: Callable[[Any], None
             "wall": time.perf_counter() - t0}
 
 
+def answer_block(study, slot: Slot, *, seed: int) -> int:
+    """Answer the questionnaires ``slot``'s block owes with the simulated operator (the block is done
+    when ``slot`` is its last trial and done); how many forms were answered.
+
+    Parameters
+    ----------
+    study : Study
+    slot : Slot
+        A block's last slot.
+    seed : int
+        Seeds the answers' noise (with the block and the form).
+
+    Returns
+    -------
+    int
+    """
+    import random
+
+    from vaplan.study.questionnaires import simulated_answers
+
+    phase = study.protocol.phase(slot.phase)
+    done = study.done()
+    if phase is None or not phase.questionnaires or not slot.last_of_block or slot.trial_id not in done:
+        return 0
+    owed = [q for q in phase.questionnaires if not study.answered(slot.operator, slot.block, q)]
+    if not owed:
+        return 0
+    mine = [s for s in study.slots[slot.operator] if s.trial_id in done]
+    block = [s for s in mine if s.block == slot.block]
+    n_sw = max(1, len(study.protocol.task.switchable))
+    manual = sum(1 - len(study.trial_spec(s)[2]) / n_sw for s in block) / len(block)
+    mean_all = sum(done[s.trial_id]["cost"] for s in mine) / len(mine)
+    mean_block = sum(done[s.trial_id]["cost"] for s in block) / len(block)
+    failed = sum(done[s.trial_id]["outcome"] != "success" for s in block) / len(block)
+    for form in owed:
+        rng = random.Random(f"vaplan-pilot-answers-{seed}-{slot.operator}-{slot.block}-{form}")
+        study.answer(slot.operator, slot.block, form,
+                     simulated_answers(study.protocol, form, operator=slot.operator, manual_share=manual,
+                                       time_ratio=mean_block / mean_all if mean_all > 0 else 1.0,
+                                       failure_share=failed, rng=rng))
+    return len(owed)
+
+
 class PilotResult(dict):
     """The pilot's numbers: ``trials`` (run now), ``skipped`` (done before), ``interrupted`` (attempts
     found cut short), ``wall_seconds``, ``session_seconds`` (per operator: the sum of their trials'
@@ -126,7 +171,7 @@ class PilotResult(dict):
 
 
 def pilot(study, *, seed: int | None = None, progress: Callable[[str, int, int], None] | None = None,
-          limit: int | None = None) -> PilotResult:
+          limit: int | None = None, answers: bool = True) -> PilotResult:
     """Run every unrun slot of ``study`` with simulated operators (see the module docstring).
 
     Parameters
@@ -138,6 +183,9 @@ def pilot(study, *, seed: int | None = None, progress: Callable[[str, int, int],
         ``progress(label, done, total)`` after each trial.
     limit : int, optional
         Stop after this many trials (a pilot cut short, resumable).
+    answers : bool, default True
+        Answer the blocks' questionnaires with the simulated operators (False: leave them owed, as
+        for a person to fill).
 
     Returns
     -------
@@ -162,12 +210,16 @@ def pilot(study, *, seed: int | None = None, progress: Callable[[str, int, int],
                         continue
                     if slot.trial_id in study.done():
                         skipped += 1
+                        if answers:
+                            answer_block(study, slot, seed=seed)
                         continue
                     if limit is not None and ran >= limit:
                         raise _Limit
                     if slot.phase == "validation" and study.fit_for(op) is None:
                         study.fit()
                     run_slot(study, slot, mods, rec)
+                    if answers:
+                        answer_block(study, slot, seed=seed)
                     ran += 1
                     if progress:
                         progress(f"{ph.name} {op}", ran + skipped, total)
