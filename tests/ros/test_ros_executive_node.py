@@ -115,6 +115,8 @@ def test_operator_over_topics_sets_level_answers_and_holds(module_server, ros_en
 @pytest.mark.parametrize("argv, words", [
     (["ros", "executive", str(TASK), "--plan", "NOPE"], "unknown subtask 'NOPE'"),
     (["ros", "executive", str(TASK), "--level", "9"], "--level: level must be an integer in [0, 3], got 9"),
+    (["ros", "executive", str(TASK)], "give one of --level, --optimal, --vap, --plan or --requests"),
+    (["ros", "executive", str(TASK), "--requests", "--optimal"], "give one of --level"),
 ])
 def test_executive_bad_input_is_one_line(argv, words, msgs_dir):
     r = subprocess.run([*VAPLAN, *argv], capture_output=True, text=True, timeout=60,

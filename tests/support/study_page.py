@@ -64,9 +64,10 @@ def server_env() -> dict[str, str]:
 class Server:
     """``vaplan serve --study DIR`` in its own process (killed with SIGKILL: a crash)."""
 
-    def __init__(self, d, *extra, timeout: float = 60):
+    def __init__(self, d, *extra, timeout: float = 60, env: dict | None = None):
         self.proc = subprocess.Popen([sys.executable, "-m", "vaplan", "serve", "--study", str(d), "--port", "0", *extra],
-                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=server_env())
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                     env=env or server_env())
         line = ""
         deadline = time.monotonic() + timeout
         while "study page" not in line:

@@ -4,6 +4,9 @@
   [--store S]`` runs trials whose modules are actionlib actions ``/vaplan/modules/<subtask>/<mode>``,
   publishing ``/vaplan/state`` and ``/vaplan/events`` and taking operator input on ``/vaplan/...``
   topics (``docs/ros.md``); prints one JSON line per trial.
+* ``vaplan ros executive TASK --requests --store S`` instead runs the trials it is sent on
+  ``/vaplan/trial`` (the plan, the trial's id, operator, condition, phase and index; the Study page of
+  ``vaplan serve --study`` sends them) until SIGINT / SIGTERM.
 * ``vaplan ros env`` prints ``export ROS_PACKAGE_PATH=...`` so ``rostopic echo`` and ``rosbag``
   decode ``rosfuse_msgs`` and ``vaplan_msgs``.
 """
@@ -26,8 +29,12 @@ def register(subparsers) -> None:
 
     executive_parser = sub.add_parser("executive", help="run trials with actionlib modules, state and events on ROS 1")
     executive_parser.add_argument("file", metavar="TASK", help="a vaplan/1 task file")
-    add_policy_args(executive_parser)
-    executive_parser.add_argument("--trials", type=_positive, default=1, metavar="N", help="trials to run (default 1)")
+    add_policy_args(executive_parser, required=False)
+    executive_parser.add_argument("--requests", action="store_true",
+                                  help="instead of a policy: run the trial requests sent on <namespace>/trial (the "
+                                       "Study page's), until stopped")
+    executive_parser.add_argument("--trials", type=_positive, default=None, metavar="N",
+                                  help="trials to run (default 1; with --requests: no limit)")
     executive_parser.add_argument("--store", metavar="S", help="trial store to record into (SQLite path or URL)")
     executive_parser.add_argument("--namespace", default="/vaplan", help="topics' namespace (default /vaplan)")
     executive_parser.add_argument("--modules", default="/vaplan/modules", metavar="NS",
@@ -61,8 +68,14 @@ def _executive(args: argparse.Namespace) -> int:
     from vaplan.runtime import Executive, FailureHandling, open_recorder
     from vaplan.sim.runner import make_policy
 
+    from vaplan.errors import InputError
+    from vaplan.runtime import FixedPlan
+
+    given = args.level is not None or args.optimal or args.vap is not None or args.plan is not None
+    if given == args.requests:
+        raise InputError("give one of --level, --optimal, --vap, --plan or --requests", place="ros executive")
     task = load_task(args.file)
-    policy = make_policy(policy_spec(args, task))
+    policy = FixedPlan(()) if args.requests else make_policy(policy_spec(args, task))
     stop = threading.Event()
     op = RosOperator()
     rec = open_recorder(args.store) if args.store else None
@@ -78,9 +91,13 @@ def _executive(args: argparse.Namespace) -> int:
     try:
         if not init_node(args.node, stop=stop):
             return 0
-        node = RosExecutive(ex, namespace=args.namespace)
+        node = RosExecutive(ex, namespace=args.namespace, requests=args.requests)
         node.wait_for_subscribers(args.wait_subscribers)
-        for i in range(args.trials):
+        if args.requests:
+            print("serving trial requests", flush=True)
+            node.serve(stop, limit=args.trials,
+                       on_result=lambda req, r: print(json.dumps({"request": req, **r.to_dict()}), flush=True))
+        for i in range(0 if args.requests else args.trials or 1):
             if stop.is_set():
                 break
             r = node.run_trial(operator_id=args.operator_id, condition=args.condition, trial_index=i + 1)

@@ -120,9 +120,10 @@ def _simulate(args) -> int:
     return 0
 
 
-def add_policy_args(p) -> None:
-    """``--level L | --optimal | --vap A_L | --plan P1,P2`` (one required); see :func:`policy_spec`."""
-    pol = p.add_mutually_exclusive_group(required=True)
+def add_policy_args(p, *, required: bool = True) -> None:
+    """``--level L | --optimal | --vap A_L | --plan P1,P2`` (one, required unless ``required`` is
+    False); see :func:`policy_spec`."""
+    pol = p.add_mutually_exclusive_group(required=required)
     pol.add_argument("--level", type=_nonneg, metavar="L", help="VAP+ autonomy level L (Alg. 3.1)")
     pol.add_argument("--optimal", action="store_true", help="the optimal VAP+ level")
     pol.add_argument("--vap", type=_nonneg, metavar="A_L", help="VAP threshold A_L (Alg. 2.1; sequential tasks)")

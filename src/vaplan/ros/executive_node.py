@@ -10,7 +10,10 @@ systems"; Sec. 2.2: the planner augments the robot's state machine).
   arrive on topics (see :data:`TOPICS`).
 * :class:`RosExecutive` - wires an :class:`~vaplan.runtime.Executive` to ROS: the state on
   ``/vaplan/state`` (latched ``vaplan_msgs/State``), every journal entry on ``/vaplan/events``
-  (``vaplan_msgs/Event``), the recorder still writing the trial store.
+  (``vaplan_msgs/Event``), the recorder still writing the trial store. With ``requests=True`` it
+  also takes *trial requests* on ``/vaplan/trial`` (:func:`parse_trial_request`: the plan and the
+  trial's id, operator, condition, phase and index; the Study page of ``vaplan serve --study``
+  sends them) and :meth:`RosExecutive.serve` runs them one at a time, in the order they came.
 
 The policy decides (any :class:`~vaplan.runtime.policies.Policy`); the robot's modules are action
 servers written by the user: :class:`vaplan.ros.modules.ModuleServer` and
@@ -31,7 +34,8 @@ from vaplan.ros.msgs import ros1_messages
 from vaplan.runtime.operator import COMMANDS, OperatorInterface
 from vaplan.runtime.outcomes import RETRY, Fault, Retry, Success
 
-__all__ = ["ActionModules", "RosOperator", "RosExecutive", "TOPICS", "action_name"]
+__all__ = ["ActionModules", "RosOperator", "RosExecutive", "TOPICS", "action_name", "parse_trial_request",
+           "REQUEST_KEYS"]
 
 #: Topic -> (ROS type, direction, meaning). Names are under the node's namespace (default ``/vaplan``).
 TOPICS = {
@@ -43,7 +47,75 @@ TOPICS = {
     "answer": ("std_msgs/String", "in", "a manual module's report: ok [successor|number] | retry | "
                "fault REASON"),
     "proposal_answer": ("std_msgs/Bool", "in", "approve (true) or decline (false) the pending proposal"),
+    "trial": ("std_msgs/String", "in", "a trial request (JSON, parse_trial_request): trial_id, operator, "
+              "condition, phase, trial_index, autonomous, level; only with requests=True"),
 }
+
+#: A trial request's keys (``trial_id`` and ``autonomous`` required).
+REQUEST_KEYS = ("trial_id", "operator", "condition", "phase", "trial_index", "autonomous", "level")
+
+
+def parse_trial_request(text: str, task) -> dict[str, Any]:
+    """A trial request (the JSON text of a ``/vaplan/trial`` message), checked against ``task``.
+
+    ``{"trial_id": ID, "operator": OP, "condition": C, "phase": P, "trial_index": K,
+    "autonomous": [subtasks], "level": L}``: the trial runs the fixed plan ``autonomous`` (the
+    task's other subtasks manual), recorded with the id, operator, condition and index (and ``level``,
+    the ladder level the plan is, when given); ``phase`` is published with the request's event.
+
+    Parameters
+    ----------
+    text : str
+    task : Task
+        The task the node runs.
+
+    Returns
+    -------
+    dict
+        The request with every key of :data:`REQUEST_KEYS` (None where not given).
+
+    Raises
+    ------
+    vaplan.errors.InputError
+        One line naming the key.
+
+    Examples
+    --------
+    >>> import vaplan
+    >>> from vaplan.testing import TOY_TASKS
+    >>> t = vaplan.loads_task(TOY_TASKS["chain"])
+    >>> parse_trial_request('{"trial_id": "op1-data-001", "autonomous": ["A"], "trial_index": 1}', t)["autonomous"]
+    ['A']
+    """
+    from vaplan.errors import InputError
+
+    try:
+        doc = json.loads(text)
+    except ValueError:
+        raise InputError("a trial request must be a JSON object", place="trial") from None
+    if not isinstance(doc, dict):
+        raise InputError("a trial request must be a JSON object", place="trial")
+    for k in doc:
+        if k not in REQUEST_KEYS:
+            raise InputError(f"unknown key (the keys are {', '.join(REQUEST_KEYS)})", place=f"trial.{k}")
+    tid = doc.get("trial_id")
+    if not isinstance(tid, str) or not tid.strip():
+        raise InputError(f"must be a non-empty text, got {tid!r}", place="trial.trial_id")
+    auto = doc.get("autonomous")
+    if not isinstance(auto, list) or not all(isinstance(x, str) for x in auto):
+        raise InputError(f"must be a list of subtasks, got {auto!r}", place="trial.autonomous")
+    for x in auto:
+        if x not in task.switchable:
+            raise InputError(f"unknown subtask {x!r} (the task's are {', '.join(task.switchable)})",
+                             place="trial.autonomous")
+    for k in ("operator", "condition", "phase"):
+        if doc.get(k) is not None and not isinstance(doc[k], str):
+            raise InputError(f"must be a text, got {doc[k]!r}", place=f"trial.{k}")
+    for k, low in (("trial_index", 1), ("level", 0)):
+        v = doc.get(k)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < low):
+            raise InputError(f"must be an integer >= {low}, got {v!r}", place=f"trial.{k}")
+    return {k: doc.get(k) for k in REQUEST_KEYS}
 
 
 def action_name(task, node: str, mode: str, namespace: str = "/vaplan/modules") -> str:
@@ -328,7 +400,7 @@ class RosExecutive:
     >>> node.run_trial(operator_id="ana")                                          # doctest: +SKIP
     """
 
-    def __init__(self, executive, *, namespace: str = "/vaplan"):
+    def __init__(self, executive, *, namespace: str = "/vaplan", requests: bool = False):
         enable()
         ros1_messages()
         import rospy
@@ -359,6 +431,10 @@ class RosExecutive:
                 rospy.Subscriber(f"{self.ns}/answer", String, lambda m: op.answers.put(m.data)),
                 rospy.Subscriber(f"{self.ns}/proposal_answer", Bool, lambda m: op.verdicts.put(bool(m.data))),
             ]
+        self._requests: queue.Queue[dict[str, Any]] = queue.Queue()
+        self._requested: set[str] = set()
+        if requests:
+            self._subs.append(rospy.Subscriber(f"{self.ns}/trial", String, lambda m: self._request_in(m.data)))
         provider = executive.provider
         if isinstance(provider, ActionModules):
             provider.prepare()
@@ -411,6 +487,57 @@ class RosExecutive:
             setattr(msg, k, "" if v is None else str(v))
         msg.json = json.dumps({k: _jsonable(v) for k, v in row.items()}, default=str)
         self._event_pub.publish(msg)
+
+    # -- trial requests --
+    def _request_in(self, text: str) -> None:
+        from vaplan.errors import InputError
+
+        try:
+            req = parse_trial_request(text, self.executive.task)
+        except InputError as exc:
+            self._event("request-error", {"error": str(exc)})
+            return
+        with self._lock:
+            if req["trial_id"] in self._requested:  # a sender repeats a request until it sees it begin
+                return
+            self._requested.add(req["trial_id"])
+        self._requests.put(req)
+
+    def serve(self, stop: threading.Event, *, limit: int | None = None, on_result=None) -> int:
+        """Run the trial requests as they come (one at a time, in order) until ``stop`` is set or
+        ``limit`` trials ran; how many ran. Each runs :class:`~vaplan.runtime.FixedPlan` of its
+        ``autonomous`` subtasks; the ``request`` event (the request itself, its phase with it)
+        comes before the trial's own events.
+
+        Parameters
+        ----------
+        stop : threading.Event
+        limit : int, optional
+        on_result : callable, optional
+            ``on_result(request, TrialResult)`` after each trial.
+
+        Returns
+        -------
+        int
+        """
+        from vaplan.runtime import FixedPlan
+
+        n = 0
+        while not stop.is_set() and (limit is None or n < limit):
+            try:
+                req = self._requests.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            policy = FixedPlan(tuple(req["autonomous"]), level=req["level"])
+            policy.bind(self.executive.task)
+            self.executive.policy = policy
+            self._event("request", req)
+            r = self.run_trial(trial_id=req["trial_id"], operator_id=req["operator"], condition=req["condition"],
+                               trial_index=req["trial_index"])
+            n += 1
+            if on_result is not None:
+                on_result(req, r)
+        return n
 
     # -- running --
     def run_trial(self, **kwargs: Any):

@@ -181,6 +181,10 @@ class Study:
                          None if autonomous is None else ",".join(autonomous), time.time()))
         return run_id
 
+    def condition_of(self, slot: Slot) -> str:
+        """The condition ``slot`` runs under (recorded with its trial)."""
+        return getattr(slot, "condition", None) or self.protocol.condition
+
     def finish(self, run_id: str, *, cost: float, outcome: str) -> None:
         """Mark the attempt ``done`` (its trial is in the store) with its cost and outcome; an
         outcome ``stopped`` (the experimenter stopped it) marks it ``interrupted`` instead."""

@@ -4,7 +4,8 @@ talks to the robot "over ROS topic and service systems").
 :class:`RosLink` is a rospy node inside the console's process: it keeps the latest latched
 ``/vaplan/state`` and the recent ``/vaplan/events`` of a :class:`vaplan.ros.executive_node.RosExecutive`
 (``vaplan ros executive``) and publishes the operator's input on its topics (``/vaplan/command``,
-``/vaplan/autonomy_level``, ``/vaplan/answer``, ``/vaplan/proposal_answer``). :func:`router` serves
+``/vaplan/autonomy_level``, ``/vaplan/answer``, ``/vaplan/proposal_answer``; the Study page's trial
+requests on ``/vaplan/trial``). :func:`router` serves
 it under :data:`ROS_PREFIX`, inside the console's token guard:
 
 ========================  ==================================================================
@@ -60,8 +61,10 @@ class RosLink:
             "autonomy_level": rospy.Publisher(f"{self.ns}/autonomy_level", Int32, queue_size=1, latch=True),
             "answer": rospy.Publisher(f"{self.ns}/answer", String, queue_size=10),
             "proposal_answer": rospy.Publisher(f"{self.ns}/proposal_answer", Bool, queue_size=10),
+            "trial": rospy.Publisher(f"{self.ns}/trial", String, queue_size=10),
         }
-        self._types = {"command": String, "autonomy_level": Int32, "answer": String, "proposal_answer": Bool}
+        self._types = {"command": String, "autonomy_level": Int32, "answer": String, "proposal_answer": Bool,
+                       "trial": String}
         rospy.Subscriber(f"{self.ns}/state", State, self._on_state, queue_size=10)
         rospy.Subscriber(f"{self.ns}/events", Event, self._on_event, queue_size=1000)
         self.up = True
@@ -86,6 +89,12 @@ class RosLink:
     def recent(self, after: int = 0) -> list[dict[str, Any]]:
         with self._lock:
             return [e for e in self.events if e["seq"] > after]
+
+    def listeners(self, topic: str) -> int:
+        """How many subscribers ``<namespace>/<topic>`` has (0 before the node is up)."""
+        if not self.up or not hasattr(self, "_pubs"):
+            return 0
+        return self._pubs[topic].get_num_connections()
 
     def send(self, topic: str, value: Any) -> None:
         """Publish ``value`` on ``<namespace>/<topic>`` (InputError when the node is not up yet)."""

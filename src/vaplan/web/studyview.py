@@ -7,7 +7,8 @@ right plan (:func:`vaplan.study.run.run_slot`, in a worker thread; one trial at 
 modules: on a MuJoCo cell they go to the cell's teleop widget (served under ``/cell/`` as with
 ``--cell``, shown in the page while a trial runs); on ``cell: sampled`` the page asks the person to
 do the subtask and to say how it went (a button per successor, or *failed*), timed by the wall
-clock. The questionnaires a block owes (NASA-TLX, the protocol's Likert items) are asked before the
+clock; on ``cell: ros1`` each trial is sent to the robot's executive node
+(:mod:`vaplan.web.studyros`) and its manual prompts are answered the same way. The questionnaires a block owes (NASA-TLX, the protocol's Likert items) are asked before the
 operator's next trial.
 
 A server that dies mid-trial loses nothing: on start every attempt left ``running`` is marked
@@ -97,6 +98,7 @@ class StudyDesk:
         self.executive: Any = None
         self.modules: Any = None
         self.prompt: dict | None = None
+        self.runner: Any = None  # a RosSlotRunner on a ROS 1 protocol (study_setup)
         self._answer: tuple[str, str | None] | None = None
         self._cv = threading.Condition(self.lock)
 
@@ -128,6 +130,25 @@ class StudyDesk:
             self._answer = (result, to)
             self._cv.notify_all()
 
+    # -- the robot's manual prompts (ROS 1: vaplan.web.studyros) --------------------------------------
+    def show_prompt(self, prompt: dict) -> None:
+        """Show ``prompt`` (the robot's executive asks the person), unless one is up already."""
+        with self._cv:
+            if self.prompt is None:
+                self._answer = None
+                self.prompt = prompt
+
+    def take_answer(self) -> tuple[str, str | None] | None:
+        """The person's answer to the prompt shown, once (None: none yet)."""
+        with self._cv:
+            got, self._answer = self._answer, None
+            return got
+
+    def clear_prompt(self) -> None:
+        """Take the prompt down."""
+        with self._cv:
+            self.prompt = None
+
     # -- sessions ----------------------------------------------------------------------------------
     def sign_in(self, operator: str, consent: bool) -> None:
         """Sign ``operator`` in (refused while a trial runs)."""
@@ -152,7 +173,7 @@ class StudyDesk:
                 raise InputError(nxt.waiting or (f"answer {', '.join(nxt.questionnaires)} first" if nxt.questionnaires
                                                  else "the operator is done"), place="start")
             slot = nxt.slot
-            mods = self.modules_factory(self)
+            mods = None if self.runner is not None else self.modules_factory(self)
             self.modules = mods
             self.running = slot.to_dict()
             self.error = None
@@ -166,8 +187,11 @@ class StudyDesk:
 
             rec = None
             try:  # the recorder is opened in the thread that records (its SQLite connections are this thread's)
-                rec = open_recorder(self.study.path(STORE), durability="trial")
-                res = run_slot(self.study, slot, mods, rec, stop=keep)
+                if self.runner is not None:  # the robot's executive records into the study's store
+                    res = self.runner.run(slot, self)
+                else:
+                    rec = open_recorder(self.study.path(STORE), durability="trial")
+                    res = run_slot(self.study, slot, mods, rec, stop=keep)
                 with self.lock:
                     self.last = {**slot.to_dict(), **res}
             except Exception as exc:  # shown on the page; the attempt is marked interrupted
@@ -191,6 +215,8 @@ class StudyDesk:
             if self.prompt is not None:
                 self._answer = ("stop", None)
                 self._cv.notify_all()
+        if self.runner is not None and self.running is not None:
+            self.runner.stop()
         if ex is not None:
             ex.stop()
         cancel = getattr(mods, "cancel", None)  # a manual subtask waiting in the teleop widget
@@ -286,9 +312,10 @@ def study_setup(directory: str | os.PathLike, *, cell_router: bool = True) -> di
     proto = desk.study.protocol
     out: dict[str, Any] = {"desk": desk, "router": router(desk), "cell_router": None, "session": None}
     if proto.cell == "ros1":
-        desk.close()
-        raise InputError("the Study page runs simulated cells; a ROS 1 protocol is not supported here yet",
-                         source=proto.source, place="cell")
+        from vaplan.web.rosview import RosLink
+        from vaplan.web.studyros import RosSlotRunner
+
+        desk.runner = RosSlotRunner(desk.study, RosLink(node="vaplan_study"))
     if proto.cell in _MUJOCO and cell_router:
         from vaplan.web.cellview import LiveCellModules, cell_setup
 
