@@ -22,6 +22,15 @@ def _levels(text: str) -> list[int]:
     return out
 
 
+def _names(text: str) -> list[str]:
+    import argparse
+
+    out = [x.strip() for x in text.split(",") if x.strip()]
+    if not out:
+        raise argparse.ArgumentTypeError("must name at least one condition")
+    return out
+
+
 def register(subparsers) -> None:
     p = subparsers.add_parser("study", help="run the thesis' study with people: protocol, sessions, pilot, report")
     sub = p.add_subparsers(dest="study", metavar="STEP", required=True)
@@ -42,6 +51,9 @@ def register(subparsers) -> None:
                    help="the validation levels (default every VAP+ level)")
     i.add_argument("--fit", choices=("pooled", "per_operator", "both"), default="pooled",
                    help="which fit prices the validation levels (default pooled)")
+    i.add_argument("--conditions", type=_names, default=None, metavar="A,B",
+                   help="several conditions (e.g. uncluttered,cluttered): every operator runs the phases under each, "
+                        "the conditions' order counterbalanced (default one: the cell's)")
     i.add_argument("--seed", type=int, default=0, help="seed of the random orders and the pilot (default 0)")
     i.add_argument("--force", action="store_true", help="overwrite an existing study.yaml (never its trials)")
     i.set_defaults(handler=_init)
@@ -99,9 +111,10 @@ def _init(args) -> int:
     try:
         proto = make_protocol(task, "task.yaml", cell=args.cell, operators=args.operators, training=args.training,
                               rounds=args.rounds, validation_trials=args.validation_trials, levels=args.levels,
-                              seed=args.seed, fit=args.fit)
+                              seed=args.seed, fit=args.fit, conditions=args.conditions)
     except InputError as exc:
-        place = "--levels" if exc.place and "levels" in exc.place else exc.place
+        place = ("--levels" if exc.place and "levels" in exc.place else
+                 "--conditions" if exc.place and "condition" in exc.place else exc.place)
         raise InputError(exc.message, place=place) from None
     try:
         os.makedirs(d, exist_ok=True)
@@ -112,8 +125,9 @@ def _init(args) -> int:
     path = write_protocol(proto, d)
     written(path, "the protocol")
     n = sum(len(ss) for ss in _schedules(proto).values())
+    conds = f"; conditions {', '.join(proto.conditions)}" if len(proto.conditions) > 1 else ""
     print(f"{len(proto.operators)} operators, {n // len(proto.operators)} trials each; "
-          f"data plans {', '.join(proto.plans)}")
+          f"data plans {', '.join(proto.plans)}{conds}")
     return 0
 
 
@@ -168,7 +182,12 @@ def _fit(args) -> int:
 
     with open_study(args.dir) as st:
         doc = st.fit()
-    fits = ([("pooled", doc["pooled"])] if doc.get("pooled") else []) + sorted(doc.get("operators", {}).items())
+    sections = doc["conditions"].items() if "conditions" in doc else [(None, doc)]
+    fits = []
+    for cond, sec in sections:
+        at = "" if cond is None else f"{cond} "
+        fits += ([(f"{at}pooled", sec["pooled"])] if sec.get("pooled") else []) + \
+            [(f"{at}{op}", f) for op, f in sorted((sec.get("operators") or {}).items())]
     if not fits:
         print("no fit yet: the data phase is not done")
         return 0

@@ -6,7 +6,9 @@ The file::
     format: vaplan-study/1
     task: task.yaml            # the task graph, relative to DIR
     cell: uncluttered          # uncluttered | cluttered | disinfection | sampled | ros1
-    condition: uncluttered     # recorded with every trial
+    condition: uncluttered     # recorded with every trial; or several:
+    # conditions: [uncluttered, cluttered]   # each operator runs every phase under each, in turn
+    # condition_order: latin   # latin | random: the order of the conditions per operator
     seed: 0
     consent: true              # an operator signs in only with the consent box ticked
     fit: pooled                # pooled | per_operator | both
@@ -58,7 +60,7 @@ FIT_RULES = ("pooled", "per_operator", "both")
 ORDERS = ("latin", "random")
 PHASES = ("training", "data", "validation")
 QUESTIONNAIRES = ("nasa-tlx", "likert")
-_TOP = ("format", "task", "cell", "condition", "seed", "consent", "fit", "operators", "plans", "phases", "likert")
+_TOP = ("format", "task", "cell", "condition", "conditions", "condition_order", "seed", "consent", "fit", "operators", "plans", "phases", "likert")
 _PHASE_KEYS = {"training": ("name", "plans", "trials", "order", "break_after", "questionnaires"),
                "data": ("name", "plans", "rounds", "order", "break_after", "questionnaires"),
                "validation": ("name", "levels", "trials", "order", "break_after", "questionnaires")}
@@ -113,8 +115,10 @@ class Protocol:
         The task graph's file as written (relative to the study directory).
     task : Task
         The task graph.
-    cell, condition : str
-        Where the trials run; the condition recorded with each.
+    cell : str
+        Where the trials run.
+    condition : str
+        The first condition (the only one of a one-condition study).
     seed : int
         Seeds the random counterbalancing and the pilot.
     consent : bool
@@ -129,6 +133,11 @@ class Protocol:
     likert : tuple of LikertItem
     source : str
         The file the protocol was read from.
+    conditions : tuple of str
+        Every condition, in the protocol's order; an operator runs every phase under each
+        (:mod:`vaplan.study.schedule`), fitted and reported apart.
+    condition_order : {"latin", "random"}
+        The counterbalancing of the conditions across operators.
     """
 
     task_file: str
@@ -143,6 +152,19 @@ class Protocol:
     phases: tuple[Phase, ...]
     likert: tuple[LikertItem, ...] = ()
     source: str = PROTOCOL_FILE
+    conditions: tuple[str, ...] = ()
+    condition_order: str = "latin"
+
+    def __post_init__(self) -> None:
+        if not self.conditions:
+            object.__setattr__(self, "conditions", (self.condition,))
+
+    def cell_of(self, condition: str) -> str:
+        """The simulated cell a condition runs on: on a picking cell a condition named
+        ``uncluttered`` or ``cluttered`` is that layout; otherwise the protocol's cell."""
+        if self.cell in ("uncluttered", "cluttered") and condition in ("uncluttered", "cluttered"):
+            return condition
+        return self.cell
 
     def phase(self, name: str) -> Phase | None:
         """The phase called ``name`` (None when the protocol has none)."""
@@ -165,8 +187,9 @@ class Protocol:
             if p.questionnaires:
                 d["questionnaires"] = list(p.questionnaires)
             phases.append(d)
-        out = {"format": FORMAT, "task": self.task_file, "cell": self.cell, "condition": self.condition,
-               "seed": self.seed, "consent": self.consent, "fit": self.fit, "operators": list(self.operators),
+        cond: dict[str, Any] = ({"condition": self.condition} if len(self.conditions) == 1 else
+                                {"conditions": list(self.conditions), "condition_order": self.condition_order})
+        out = {"format": FORMAT, "task": self.task_file, "cell": self.cell, **cond, "seed": self.seed, "consent": self.consent, "fit": self.fit, "operators": list(self.operators),
                "plans": {k: list(v) for k, v in self.plans.items()}, "phases": phases}
         if self.likert:
             out["likert"] = [{"id": i.id, "text": i.text, "scale": i.scale} for i in self.likert]
@@ -241,9 +264,19 @@ def parse_protocol(doc: Any, *, source: str = PROTOCOL_FILE, base: str = ".", ta
         except VaplanError as exc:
             raise _err(source, "task", f"{task_file}: {exc}") from None
     cell = _choice(doc.get("cell"), CELLS, source, "cell")
-    condition = doc.get("condition", cell)
-    if not isinstance(condition, str) or not condition:
-        raise _err(source, "condition", f"must be a non-empty text, got {condition!r}")
+    if "condition" in doc and "conditions" in doc:
+        raise _err(source, "conditions", "give condition (one) or conditions (several), not both")
+    conds = doc.get("conditions", [doc.get("condition", cell)])
+    if "conditions" in doc and (not isinstance(conds, list) or not conds):
+        raise _err(source, "conditions", f"must be a non-empty list of conditions, got {conds!r}")
+    for j, c in enumerate(conds):
+        at = f"conditions[{j}]" if "conditions" in doc else "condition"
+        if not isinstance(c, str) or not c:
+            raise _err(source, at, f"must be a non-empty text, got {c!r}")
+        if c in conds[:j]:
+            raise _err(source, at, f"condition {c!r} twice")
+    condition = conds[0]
+    condition_order = _choice(doc.get("condition_order", "latin"), ORDERS, source, "condition_order")
     seed = _int(doc.get("seed", 0), source, "seed", low=0)
     consent = doc.get("consent", True)
     if not isinstance(consent, bool):
@@ -356,7 +389,7 @@ def parse_protocol(doc: Any, *, source: str = PROTOCOL_FILE, base: str = ".", ta
     if any("likert" in p.questionnaires for p in phases) and not likert:
         raise _err(source, "likert", "a phase asks the likert form but the protocol lists no items")
     return Protocol(task_file, task, cell, condition, seed, consent, fit, tuple(ops), plans, tuple(phases),
-                    tuple(likert), source)
+                    tuple(likert), source, tuple(conds), condition_order)
 
 
 def load_protocol(directory: str | os.PathLike) -> Protocol:
@@ -489,7 +522,7 @@ def data_plans(task, *, max_subsets: int = 4096) -> list[tuple[str, ...]]:
 
 def make_protocol(task, task_file: str, *, cell: str, operators: int, training: int = 1, rounds: int = 3,
                   validation_trials: int = 3, levels: list[int] | None = None, seed: int = 0,
-                  fit: str = "pooled") -> Protocol:
+                  fit: str = "pooled", conditions: list[str] | None = None) -> Protocol:
     """The protocol ``vaplan study init`` writes: operators ``op1..opN``; training (``training``
     free trials of the all-manual plan, none when 0), the data phase (:func:`data_plans`,
     ``rounds`` rounds, a balanced Latin square), validation (``levels``, default every VAP+ level,
@@ -508,6 +541,9 @@ def make_protocol(task, task_file: str, *, cell: str, operators: int, training: 
     levels : list of int, optional
     seed : int, default 0
     fit : str, default "pooled"
+    conditions : list of str, optional
+        Several conditions (each operator runs the phases under each, Latin-square order); default
+        one: the picking cell's layout, else the task's name.
 
     Returns
     -------
@@ -520,9 +556,13 @@ def make_protocol(task, task_file: str, *, cell: str, operators: int, training: 
     phases.append({"name": "data", "plans": list(plans), "rounds": rounds, "order": "latin", "break_after": True})
     phases.append({"name": "validation", "levels": "all" if levels is None else list(levels),
                    "trials": validation_trials, "order": "random", "questionnaires": ["nasa-tlx"]})
-    doc = {"format": FORMAT, "task": task_file, "cell": cell,
-           "condition": cell if cell in ("uncluttered", "cluttered") else task.name or cell,
-           "seed": seed, "consent": True, "fit": fit,
+    if not conditions:
+        cond: dict[str, Any] = {"condition": cell if cell in ("uncluttered", "cluttered") else task.name or cell}
+    elif len(conditions) == 1:
+        cond = {"condition": conditions[0]}
+    else:
+        cond = {"conditions": list(conditions)}
+    doc = {"format": FORMAT, "task": task_file, "cell": cell, **cond, "seed": seed, "consent": True, "fit": fit,
            "operators": [f"op{i + 1}" for i in range(operators)],
            "plans": {k: list(v) for k, v in plans.items()}, "phases": phases}
     return parse_protocol(doc, source=PROTOCOL_FILE, task=task)

@@ -49,7 +49,7 @@ __all__ = ["TRIAL_COLUMNS", "ANSWER_COLUMNS", "study_numbers", "write_report", "
 #: The columns of ``trials.csv`` / ``trials.parquet``, in order.
 TRIAL_COLUMNS = ("operator", "phase", "plan", "level", "trial_index", "cost", "outcome", "condition")
 #: The columns of ``answers.csv`` / ``answers.parquet``.
-ANSWER_COLUMNS = ("operator", "block", "level", "form", "item", "value")
+ANSWER_COLUMNS = ("operator", "block", "level", "form", "item", "value", "condition")
 _Z = 1.959963984540054
 _Z80 = 0.8416212335729143
 
@@ -68,18 +68,19 @@ One row per trial that ran to its end (an attempt cut short is not a row; the le
 | `trial_index` | integer | the trial's number of its plan or level for the operator in the phase (the data round; 1..trials of a level; 1..K in training) |
 | `cost` | number | the trial's cost in the task's units ({units}): its executions' time plus the failure costs the task charges |
 | `outcome` | text | `success` (the goal), `fault` (a terminal fault) or `aborted` (a per-trial cap) |
-| `condition` | text | the condition recorded with the trial (`study.yaml` `condition`) |
+| `condition` | text | the condition the trial ran under (`study.yaml` `condition`, or one of its `conditions`) |
 
 # answers.csv / answers.parquet: the questionnaires
 
 | column | type | meaning |
 |---|---|---|
 | `operator` | text | the operator's id |
-| `block` | text | the block the form followed (`validation-level<k>`, `data-r<k>`, `training`) |
+| `block` | text | the block the form followed (`validation-level<k>`, `data-r<k>`, `training`; `<condition>:` before it when the study has several conditions) |
 | `level` | integer, empty outside validation | the level of that block |
 | `form` | text | `nasa-tlx` or `likert` |
 | `item` | text | a NASA-TLX subscale (`mental`, `physical`, `temporal`, `performance`, `effort`, `frustration`; 0..100, higher is more workload) or `raw_tlx` (their mean), or a Likert item's id (1..scale) |
 | `value` | number | the answer |
+| `condition` | text | the condition of that block |
 
 The events of every trial (one row per module execution) are in `trials.db` (`vaplan trials export`).
 """
@@ -210,7 +211,9 @@ def _module_rows(task, events, fitted_pooled: dict) -> list[dict]:
 
 
 def study_numbers(study) -> dict:
-    """Every number of the report (see the module docstring), JSON-able.
+    """Every number of the report (see the module docstring), JSON-able. With several conditions:
+    ``trials``, ``answers`` and the progress over every condition, and ``by_condition`` (condition ->
+    the numbers of that condition's trials alone, fitted apart).
 
     Parameters
     ----------
@@ -220,6 +223,21 @@ def study_numbers(study) -> dict:
     -------
     dict
     """
+    proto = study.protocol
+    if len(proto.conditions) == 1:
+        return _numbers(study, None)
+    parts = {c: _numbers(study, c) for c in proto.conditions}
+    trials = sorted((t for n in parts.values() for t in n["trials"]),
+                    key=lambda t: (proto.operators.index(t["operator"]), t["seq"]))
+    return {"task": proto.task.name, "units": proto.task.units, "cell": proto.cell,
+            "condition": ", ".join(proto.conditions), "conditions": list(proto.conditions), "fit_rule": proto.fit,
+            "operators": list(proto.operators), "status": study.status(),
+            "interrupted": sum(a["state"] == "interrupted" for a in study.attempts()),
+            "trials": trials, "answers": [a for n in parts.values() for a in n["answers"]], "by_condition": parts}
+
+
+def _numbers(study, condition: str | None) -> dict:
+    """The report's numbers of ``condition``'s trials (None: every trial; a one-condition study)."""
     import vaplan
     from vaplan.data import compare
     from vaplan.sim.phases import fit_modules
@@ -227,17 +245,18 @@ def study_numbers(study) -> dict:
     proto = study.protocol
     task = proto.task
     done = study.done()
-    atts = [a for a in study.attempts() if a["state"] == "done"]
+    atts = [a for a in study.attempts() if a["state"] == "done" and (condition is None or a["condition"] == condition)]
     by_op = {op: [a for a in atts if a["operator"] == op] for op in proto.operators}
     trials = [{"operator": a["operator"], "phase": a["phase"], "plan": a["plan"], "level": a["level"],
                "trial_index": a["trial_index"], "cost": a["cost"], "outcome": a["outcome"],
-               "condition": a["condition"]} for a in sorted(atts, key=lambda a: (proto.operators.index(a["operator"]),
+               "condition": a["condition"], "seq": a["seq"]} for a in sorted(atts, key=lambda a: (proto.operators.index(a["operator"]),
                                                                                  a["seq"]))]
-    out: dict[str, Any] = {"task": task.name, "units": task.units, "cell": proto.cell, "condition": proto.condition,
+    out: dict[str, Any] = {"task": task.name, "units": task.units, "cell": proto.cell,
+                           "condition": condition or proto.condition,
                            "fit_rule": proto.fit, "operators": list(proto.operators), "status": study.status(),
                            "interrupted": sum(a["state"] == "interrupted" for a in study.attempts()),
                            "trials": trials}
-    data_ev = study.data_events()
+    data_ev = study.data_events(None, condition)
     # modules, pooled and per operator (Table 5.1 / 6.2)
     fits: dict[str, Any] = {}
     modules: dict[str, list] = {}
@@ -246,7 +265,7 @@ def study_numbers(study) -> dict:
         fits["pooled"] = fitted
         modules["pooled"] = _module_rows(task, data_ev, pooled)
     for op in proto.operators:
-        ev = study.data_events([op])
+        ev = study.data_events([op], condition)
         if ev.num_rows:
             f, pooled, _ = fit_modules(task, ev)
             fits[op] = f
@@ -269,15 +288,15 @@ def study_numbers(study) -> dict:
     out["learning"] = learning
     # the levels: predicted (by the fit that priced them) against measured (Table 5.2 / 6.3)
     levels: dict[str, Any] = {}
-    val_ev = study.events(phase="validation")
-    fit_doc = study._fit_doc() or {}
+    val_ev = study.events(phase="validation", condition=condition)
+    fit_doc = study.fit_section(condition) or {}
     if val_ev.num_rows:
         if fit_doc.get("pooled"):
             ft = vaplan.load_task(study.path(fit_doc["pooled"]["task"]))
             levels["pooled"] = compare(ft, val_ev).to_dict()
         for op in proto.operators:
-            f = study.fit_for(op)
-            ev = study.events(phase="validation", operators=[op])
+            f = study.fit_for(op, condition)
+            ev = study.events(phase="validation", operators=[op], condition=condition)
             if f is not None and ev.num_rows:
                 levels[op] = compare(vaplan.load_task(study.path(f["task"])), ev).to_dict()
     out["levels"] = levels
@@ -315,9 +334,11 @@ def study_numbers(study) -> dict:
         except (VaplanError, ValueError) as exc:
             out["diagnostics"] = {"error": str(exc)}
     # workload
-    answers = study.answers()
     level_of = {s.block: s.level for ss in study.slots.values() for s in ss}
+    cond_of = {s.block: s.condition for ss in study.slots.values() for s in ss}
+    answers = [a for a in study.answers() if condition is None or cond_of.get(a["block"]) == condition]
     out["answers"] = [{"operator": a["operator"], "block": a["block"], "level": level_of.get(a["block"]),
+                       "condition": cond_of.get(a["block"]) or proto.condition,
                        "form": a["form"], "item": a["item"], "value": a["value"]} for a in answers]
     work: dict[str, dict] = {}
     for a in out["answers"]:
@@ -398,8 +419,6 @@ def render_html(n: dict) -> str:
     -------
     str
     """
-    from vaplan.sim.reporting import svg_curves
-
     u = n["units"] or "s"
     parts = [f"<h1>Study report: {html.escape(n['task'])}</h1>",
              f"<p>Cell {html.escape(n['cell'])}, condition {html.escape(n['condition'])}, fit rule "
@@ -409,6 +428,26 @@ def render_html(n: dict) -> str:
     st = n["status"]["operators"]
     parts.append(_table(["operator", "trials done", "planned"], [[o["id"], o["trials_done"], o["trials_planned"]]
                                                                  for o in st], "Progress"))
+    if "by_condition" in n:
+        for c, part in n["by_condition"].items():
+            parts.append(f"<h2 class='condition'>Condition {html.escape(c)}</h2>")
+            parts += _sections(part, u, "h3")
+    else:
+        parts += _sections(n, u, "h2")
+    parts.append("<p>Data: trials.csv / trials.parquet, answers.csv / answers.parquet (trials.md describes "
+                 "them), every number: report.json.</p>")
+    css = ("body{font-family:system-ui,sans-serif;margin:2em auto;max-width:70em;color:#222}"
+           "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:.25em .6em;"
+           "text-align:right}th{background:#f3f3f3}caption{font-weight:600;text-align:left;padding:.3em 0}")
+    return (f"<!doctype html><html><head><meta charset='utf-8'><title>Study report</title><style>{css}</style>"
+            f"</head><body>{''.join(parts)}</body></html>")
+
+
+def _sections(n: dict, u: str, h: str) -> list[str]:
+    """The report's sections of one condition's numbers (headings ``h``)."""
+    from vaplan.sim.reporting import svg_curves
+
+    parts = []
     parts.append("<h2>Modules (Table 5.1 / 6.2 layout)</h2>")
     for who, rows in n["modules"].items():
         parts.append(_table(["subtask", "mode", "n", "success", "95% CI", f"time ({u})", "95% CI"],
@@ -480,13 +519,7 @@ def render_html(n: dict) -> str:
                           "&ndash;" if r["power"] is None else f"{100 * r['power']:.0f}%", _f(r["n_for_80"])]
                          for r in n["power"]],
                         "Two-sided two-sample test, alpha 0.05, normal approximation"))
-    parts.append("<p>Data: trials.csv / trials.parquet, answers.csv / answers.parquet (trials.md describes "
-                 "them), every number: report.json.</p>")
-    css = ("body{font-family:system-ui,sans-serif;margin:2em auto;max-width:70em;color:#222}"
-           "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:.25em .6em;"
-           "text-align:right}th{background:#f3f3f3}caption{font-weight:600;text-align:left;padding:.3em 0}")
-    return (f"<!doctype html><html><head><meta charset='utf-8'><title>Study report</title><style>{css}</style>"
-            f"</head><body>{''.join(parts)}</body></html>")
+    return [x.replace("<h2>", f"<{h}>").replace("</h2>", f"</{h}>") for x in parts]
 
 
 def pdf_engine() -> tuple[str, list[str]] | None:

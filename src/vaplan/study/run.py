@@ -43,7 +43,13 @@ def failure_caps(cell: str) -> tuple[int, int]:
     return 3, 30
 
 
-def simulated_modules(protocol, *, seed: int):
+def _refuse_robot(protocol) -> None:
+    if protocol.cell == "ros1":
+        raise InputError("a pilot runs simulated operators on a simulated cell; this protocol runs a ROS 1 robot",
+                         source=protocol.source, place="cell")
+
+
+def simulated_modules(protocol, *, seed: int, condition: str | None = None):
     """The pilot's module provider: the cell's simulated operators under the protocol's ids.
 
     Parameters
@@ -51,16 +57,17 @@ def simulated_modules(protocol, *, seed: int):
     protocol : Protocol
     seed : int
         Seeds the operators' skills and the layouts.
+    condition : str, optional
+        The condition's cell (:meth:`Protocol.cell_of`; default the protocol's cell).
 
     Returns
     -------
     module provider
     """
-    cell, task, ids = protocol.cell, protocol.task, protocol.operators
+    cell = protocol.cell if condition is None else protocol.cell_of(condition)
+    task, ids = protocol.task, protocol.operators
     n = len(ids)
-    if cell == "ros1":
-        raise InputError("a pilot runs simulated operators on a simulated cell; this protocol runs a ROS 1 robot",
-                         source=protocol.source, place="cell")
+    _refuse_robot(protocol)
     if cell in ("uncluttered", "cluttered"):
         from vaplan.sim.picking.pick_experiment import PickingBatch
 
@@ -109,7 +116,7 @@ def run_slot(study, slot: Slot, modules, recorder, *, stop: Callable[[Any], None
                        failure=FailureHandling(max_retries=retries, max_failures=failures))
         if stop is not None:
             stop(ex)
-        r = ex.run_trial(trial_id=run_id, operator_id=slot.operator, condition=study.protocol.condition,
+        r = ex.run_trial(trial_id=run_id, operator_id=slot.operator, condition=study.condition_of(slot),
                          trial_index=slot.trial_index)
         ex.close()
     except BaseException:
@@ -196,8 +203,9 @@ def pilot(study, *, seed: int | None = None, progress: Callable[[str, int, int],
 
     proto = study.protocol
     seed = proto.seed if seed is None else seed
+    _refuse_robot(proto)
     interrupted = study.interrupt_running()
-    mods = simulated_modules(proto, seed=seed)
+    providers: dict[str, Any] = {}  # one per simulated cell the conditions run on
     rec = open_recorder(study.path(STORE), durability="trial")
     t0 = time.perf_counter()
     ran = skipped = 0
@@ -215,9 +223,12 @@ def pilot(study, *, seed: int | None = None, progress: Callable[[str, int, int],
                         continue
                     if limit is not None and ran >= limit:
                         raise _Limit
-                    if slot.phase == "validation" and study.fit_for(op) is None:
+                    if slot.phase == "validation" and study.fit_for(op, slot.condition) is None:
                         study.fit()
-                    run_slot(study, slot, mods, rec)
+                    cell = proto.cell_of(study.condition_of(slot))
+                    if cell not in providers:
+                        providers[cell] = simulated_modules(proto, seed=seed, condition=study.condition_of(slot))
+                    run_slot(study, slot, providers[cell], rec)
                     if answers:
                         answer_block(study, slot, seed=seed)
                     ran += 1
@@ -226,9 +237,10 @@ def pilot(study, *, seed: int | None = None, progress: Callable[[str, int, int],
     except _Limit:
         pass
     finally:
-        close = getattr(mods, "close", None)
-        if close is not None:
-            close()
+        for mods in providers.values():
+            close = getattr(mods, "close", None)
+            if close is not None:
+                close()
         rec.close()
     done = study.done()
     sessions = {op: sum(done[s.trial_id]["cost"] for s in ss if s.trial_id in done)

@@ -10,6 +10,11 @@ phase's items per operator with a seed of its own (the protocol's seed, the phas
 plans taken in turn), every data round (each plan once, in the operator's order), and every
 validation level's block of trials. A slot's trial id is ``<operator>-<phase>-<seq>`` with ``seq``
 its place in the operator's session (1-based, three digits).
+
+A protocol with several conditions runs the phases once per condition, the conditions in the
+operator's order (a balanced Latin square over the conditions, or seeded random: the protocol's
+``condition_order``), each condition's phases in the protocol's order; its blocks are named
+``<condition>:<block>`` and every slot carries its condition.
 """
 
 from __future__ import annotations
@@ -111,6 +116,8 @@ class Slot:
         questionnaires are asked at a block's end.
     last_of_block : bool
         The block's last trial.
+    condition : str or None
+        The condition the slot runs under.
     """
 
     trial_id: str
@@ -122,12 +129,13 @@ class Slot:
     seq: int
     block: str
     last_of_block: bool
+    condition: str | None = None
 
     def to_dict(self) -> dict:
         """The slot as a mapping (its fields)."""
         return {"trial_id": self.trial_id, "operator": self.operator, "phase": self.phase, "plan": self.plan,
                 "level": self.level, "trial_index": self.trial_index, "seq": self.seq, "block": self.block,
-                "last_of_block": self.last_of_block}
+                "last_of_block": self.last_of_block, "condition": self.condition}
 
 
 def schedule(protocol, operator: str) -> list[Slot]:
@@ -144,25 +152,32 @@ def schedule(protocol, operator: str) -> list[Slot]:
     list of Slot
     """
     i = protocol.operators.index(operator)
-    raw: list[tuple[str, str, int | None, int, str]] = []
-    for ph in protocol.phases:
-        order = phase_order(ph.items, ph.order, operator_index=i, operator=operator, phase=ph.name,
-                            seed=protocol.seed)
-        if ph.name == "training":
-            for k in range(ph.repeats):
-                raw.append(("training", order[k % len(order)], None, k + 1, "training"))
-        elif ph.name == "data":
-            for r in range(1, ph.repeats + 1):
-                for plan in order:
-                    raw.append(("data", plan, None, r, f"data-r{r}"))
-        else:
-            for lv in order:
-                for k in range(1, ph.repeats + 1):
-                    raw.append(("validation", f"level{lv}", lv, k, f"validation-level{lv}"))
+    conds = tuple(protocol.conditions)
+    several = len(conds) > 1
+    if several:
+        conds = tuple(phase_order(conds, protocol.condition_order, operator_index=i, operator=operator,
+                                  phase="conditions", seed=protocol.seed))
+    raw: list[tuple[str, str, int | None, int, str, str]] = []
+    for c in conds:
+        pre = f"{c}:" if several else ""
+        for ph in protocol.phases:
+            order = phase_order(ph.items, ph.order, operator_index=i, operator=operator,
+                                phase=f"{c}/{ph.name}" if several else ph.name, seed=protocol.seed)
+            if ph.name == "training":
+                for k in range(ph.repeats):
+                    raw.append(("training", order[k % len(order)], None, k + 1, f"{pre}training", c))
+            elif ph.name == "data":
+                for r in range(1, ph.repeats + 1):
+                    for plan in order:
+                        raw.append(("data", plan, None, r, f"{pre}data-r{r}", c))
+            else:
+                for lv in order:
+                    for k in range(1, ph.repeats + 1):
+                        raw.append(("validation", f"level{lv}", lv, k, f"{pre}validation-level{lv}", c))
     out = []
-    for j, (phase, plan, level, idx, block) in enumerate(raw):
+    for j, (phase, plan, level, idx, block, c) in enumerate(raw):
         last = j + 1 == len(raw) or raw[j + 1][4] != block
-        out.append(Slot(f"{operator}-{phase}-{j + 1:03d}", operator, phase, plan, level, idx, j + 1, block, last))
+        out.append(Slot(f"{operator}-{phase}-{j + 1:03d}", operator, phase, plan, level, idx, j + 1, block, last, c))
     return out
 
 

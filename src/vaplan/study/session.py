@@ -12,7 +12,11 @@ Fitting between phases (:meth:`Study.fit`): when the data phase is done (every o
 ``pooled`` and ``both`` rules; the operator's own for ``per_operator``) the data attempts' events
 are fitted (:func:`vaplan.sim.phases.fit_modules`: local attribution, pooled per subtask and mode)
 and the VAP+ ladder of the fitted task gives each validation level's plan; ``DIR/fit.json`` and
-``DIR/fitted.yaml`` (``DIR/fitted-<operator>.yaml`` per operator) are written.
+``DIR/fitted.yaml`` (``DIR/fitted-<operator>.yaml`` per operator) are written. A protocol with
+several conditions is fitted per condition (its own data phase's trials): ``fit.json`` then holds
+``{"rule", "conditions": {condition: {"pooled", "operators"}}}`` and the files are
+``fitted-<condition>.yaml`` and ``fitted-<condition>-<operator>.yaml``. While a condition's fit waits
+for the other operators, an operator goes on with their next condition.
 """
 
 from __future__ import annotations
@@ -177,13 +181,13 @@ class Study:
                         "trial_index, seq, block, condition, autonomous, state, started) values "
                         "(?,?,?,?,?,?,?,?,?,?,?,?, 'running', ?)",
                         (run_id, slot.trial_id, k, slot.operator, slot.phase, slot.plan, slot.level,
-                         slot.trial_index, slot.seq, slot.block, self.protocol.condition,
+                         slot.trial_index, slot.seq, slot.block, self.condition_of(slot),
                          None if autonomous is None else ",".join(autonomous), time.time()))
         return run_id
 
     def condition_of(self, slot: Slot) -> str:
         """The condition ``slot`` runs under (recorded with its trial)."""
-        return getattr(slot, "condition", None) or self.protocol.condition
+        return slot.condition or self.protocol.condition
 
     def finish(self, run_id: str, *, cost: float, outcome: str) -> None:
         """Mark the attempt ``done`` (its trial is in the store) with its cost and outcome; an
@@ -240,6 +244,8 @@ class Study:
         done = self.done()
         slots = self.slots[operator]
         phases = {p.name: p for p in self.protocol.phases}
+        waiting: str | None = None
+        blocked: set[str | None] = set()  # conditions whose fit waits: their later slots wait too
         for s in slots:
             if s.trial_id in done:
                 if s.last_of_block:
@@ -247,23 +253,34 @@ class Study:
                     if owed:
                         return NextTrial(None, questionnaires=owed, block=s.block)
                 continue
-            if s.phase == "validation" and self.fit_for(operator) is None:
-                why = self._fit_waits(operator)
+            if s.condition in blocked:
+                continue
+            if s.phase == "validation" and self.fit_for(operator, s.condition) is None:
+                why = self._fit_waits(operator, s.condition)
                 if why is None:
                     self.fit()
                 else:
-                    return NextTrial(None, waiting=why)
+                    waiting = waiting or why
+                    blocked.add(s.condition)
+                    continue
             return NextTrial(s)
-        return NextTrial(None)
+        return NextTrial(None, waiting=waiting)
 
-    def _fit_waits(self, operator: str) -> str | None:
-        """Why the fit for ``operator`` cannot be made yet (None: it can)."""
+    def _fit_waits(self, operator: str, condition: str | None = None) -> str | None:
+        """Why the fit for ``operator`` (under ``condition``) cannot be made yet (None: it can)."""
         done = self.done()
         ops = [operator] if self.protocol.fit == "per_operator" else list(self.protocol.operators)
-        left = [op for op in ops if any(s.phase == "data" and s.trial_id not in done for s in self.slots[op])]
+        cond = self._cond(condition)
+        left = [op for op in ops if any(s.phase == "data" and s.trial_id not in done and s.condition == cond
+                                        for s in self.slots[op])]
         if left:
-            return f"the fit waits for the data phase of {', '.join(left)}"
+            where = f" under {cond}" if len(self.protocol.conditions) > 1 else ""
+            return f"the fit waits for the data phase of {', '.join(left)}{where}"
         return None
+
+    def _cond(self, condition: str | None) -> str:
+        """``condition``, or the protocol's first."""
+        return condition if condition is not None else self.protocol.conditions[0]
 
     def status(self) -> dict:
         """``{"complete": bool, "operators": [{"id", "trials_done", "trials_planned"}, ...]}``."""
@@ -273,12 +290,13 @@ class Study:
         return {"complete": all(o["trials_done"] == o["trials_planned"] for o in ops), "operators": ops}
 
     # -- fitting between phases -------------------------------------------------------------------
-    def data_events(self, operators=None):
-        """The events of the done data attempts (of ``operators``, default all) from the store."""
-        return self.events(phase="data", operators=operators)
+    def data_events(self, operators=None, condition: str | None = None):
+        """The events of the done data attempts (of ``operators``, default all; of ``condition``,
+        default every one) from the store."""
+        return self.events(phase="data", operators=operators, condition=condition)
 
-    def events(self, *, phase: str | None = None, operators=None):
-        """The store's events of the done attempts (of a phase, of operators), in store order."""
+    def events(self, *, phase: str | None = None, operators=None, condition: str | None = None):
+        """The store's events of the done attempts (of a phase, of operators, of a condition), in store order."""
         import pyarrow as pa
         import pyarrow.compute as pc
 
@@ -286,7 +304,8 @@ class Study:
 
         want = {d["run_id"] for tid, d in self.done().items()
                 if (phase is None or self._by_id[tid].phase == phase)
-                and (operators is None or self._by_id[tid].operator in operators)}
+                and (operators is None or self._by_id[tid].operator in operators)
+                and (condition is None or self._by_id[tid].condition == condition)}
         if not os.path.exists(self.path(STORE)):
             from vaplan.data.schema import arrow_schema
 
@@ -295,16 +314,23 @@ class Study:
             ev = st.events()
         return ev.filter(pc.is_in(ev.column("trial_id"), value_set=pa.array(sorted(want), pa.string())))
 
-    def fit_for(self, operator: str) -> dict | None:
-        """The fit pricing ``operator``'s validation levels (None before it is made): ``levels`` (per
-        level ``level``, ``autonomous``, ``expected_cost``), ``optimal_level``, ``task`` (the fitted
-        task's file)."""
-        doc = self._fit_doc()
+    def fit_for(self, operator: str, condition: str | None = None) -> dict | None:
+        """The fit pricing ``operator``'s validation levels under ``condition`` (default the first;
+        None before it is made): ``levels`` (per level ``level``, ``autonomous``, ``expected_cost``),
+        ``optimal_level``, ``task`` (the fitted task's file)."""
+        doc = self.fit_section(condition)
         if doc is None:
             return None
         if self.protocol.fit == "per_operator":
-            return doc.get("operators", {}).get(operator)
+            return (doc.get("operators") or {}).get(operator)
         return doc.get("pooled")
+
+    def fit_section(self, condition: str | None = None) -> dict | None:
+        """The part of ``fit.json`` of ``condition`` (``pooled``, ``operators``); None before any fit."""
+        doc = self._fit_doc()
+        if doc is None or len(self.protocol.conditions) == 1:
+            return doc
+        return (doc.get("conditions") or {}).get(self._cond(condition))
 
     def _fit_doc(self) -> dict | None:
         try:
@@ -316,20 +342,32 @@ class Study:
     def fit(self) -> dict:
         """Fit what the data phase has so far and write ``fit.json`` / ``fitted*.yaml`` (see the module
         docstring); the fit document."""
-        import vaplan
         from vaplan._files import atomic_write
+
+        doc: dict[str, Any] = {"rule": self.protocol.fit, "fitted_at": time.time()}
+        conds = self.protocol.conditions
+        if len(conds) == 1:
+            doc.update(self._fit_condition(conds[0], self._fit_doc() or {}, ""))
+        else:
+            old = (self._fit_doc() or {}).get("conditions") or {}
+            doc["conditions"] = {c: self._fit_condition(c, old.get(c) or {}, f"{c}-") for c in conds}
+        atomic_write(self.path(FIT_FILE), json.dumps(doc, indent=2, default=float))
+        return doc
+
+    def _fit_condition(self, condition: str, old: dict, prefix: str) -> dict:
+        """One condition's ``pooled`` and ``operators`` fits (those made before are kept)."""
+        import vaplan
         from vaplan.sim.phases import fit_modules
 
         task = self.protocol.task
-        doc: dict[str, Any] = {"rule": self.protocol.fit, "fitted_at": time.time()}
-        old = self._fit_doc() or {}
 
         def one(ops, name):
-            ev = self.data_events(ops)
+            ev = self.data_events(ops, condition)
             fitted, pooled, table = fit_modules(task, ev)
             ladder = vaplan.levels(fitted)
-            vaplan.write_task(fitted, self.path(name), header=f"Fitted from the study's data phase ({len(ops)} "
-                                                              f"operator(s): {', '.join(ops)})")
+            where = f" under {condition}" if prefix else ""
+            vaplan.write_task(fitted, self.path(name), header=f"Fitted from the study's data phase{where} "
+                                                              f"({len(ops)} operator(s): {', '.join(ops)})")
             return {"task": name, "optimal_level": ladder.optimal_level, "trials": len(set(ev.column("trial_id")
                                                                                            .to_pylist())),
                     "levels": [{"level": lv.level, "autonomous": list(lv.autonomous),
@@ -338,36 +376,36 @@ class Study:
 
         rule = self.protocol.fit
         done = self.done()
+        out: dict[str, Any] = {}
         # a fit once made keeps pricing the validation it started (more data does not move its levels)
         if rule in ("pooled", "both"):
-            doc["pooled"] = old.get("pooled")
-            if doc["pooled"] is None and self._fit_waits(self.protocol.operators[0]) is None:
-                doc["pooled"] = one(list(self.protocol.operators), "fitted.yaml")
-        doc["operators"] = dict(old.get("operators", {}))
+            out["pooled"] = old.get("pooled")
+            if out["pooled"] is None and self._fit_waits(self.protocol.operators[0], condition) is None:
+                out["pooled"] = one(list(self.protocol.operators), f"fitted{'-' + condition if prefix else ''}.yaml")
+        out["operators"] = dict(old.get("operators") or {})
         if rule in ("per_operator", "both"):
             for op in self.protocol.operators:
-                if op not in doc["operators"] and all(s.trial_id in done for s in self.slots[op]
-                                                      if s.phase == "data"):
-                    doc["operators"][op] = one([op], f"fitted-{op}.yaml")
-        atomic_write(self.path(FIT_FILE), json.dumps(doc, indent=2, default=float))
-        return doc
+                if op not in out["operators"] and all(s.trial_id in done for s in self.slots[op]
+                                                      if s.phase == "data" and s.condition == condition):
+                    out["operators"][op] = one([op], f"fitted-{prefix}{op}.yaml")
+        return out
 
-    def validation_task(self, operator: str):
-        """The fitted task the operator's validation trials run (its levels' plans)."""
+    def validation_task(self, operator: str, condition: str | None = None):
+        """The fitted task the operator's validation trials under ``condition`` run (its levels' plans)."""
         from vaplan.model import load_task
 
-        f = self.fit_for(operator)
+        f = self.fit_for(operator, condition)
         if f is None:
-            raise InputError(f"no fit yet for {operator}: {self._fit_waits(operator) or 'run vaplan study fit'}",
-                             place="validation")
+            why = self._fit_waits(operator, condition) or "run vaplan study fit"
+            raise InputError(f"no fit yet for {operator}: {why}", place="validation")
         return load_task(self.path(f["task"]))
 
     def trial_spec(self, slot: Slot) -> tuple[Any, tuple, tuple[str, ...]]:
         """What ``slot`` runs: ``(task, policy spec, autonomous subtasks)`` -- the protocol's task and
         the plan's fixed subtasks, or the fitted task and ``("level", k)``."""
         if slot.phase == "validation":
-            task = self.validation_task(slot.operator)
-            f = self.fit_for(slot.operator)
+            task = self.validation_task(slot.operator, slot.condition)
+            f = self.fit_for(slot.operator, slot.condition)
             assert f is not None
             auto = tuple(f["levels"][slot.level]["autonomous"])
             return task, ("level", slot.level), auto

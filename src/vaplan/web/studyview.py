@@ -99,6 +99,7 @@ class StudyDesk:
         self.modules: Any = None
         self.prompt: dict | None = None
         self.runner: Any = None  # a RosSlotRunner on a ROS 1 protocol (study_setup)
+        self.condition: str | None = None  # the condition of the trial started last
         self._answer: tuple[str, str | None] | None = None
         self._cv = threading.Condition(self.lock)
 
@@ -173,6 +174,7 @@ class StudyDesk:
                 raise InputError(nxt.waiting or (f"answer {', '.join(nxt.questionnaires)} first" if nxt.questionnaires
                                                  else "the operator is done"), place="start")
             slot = nxt.slot
+            self.condition = slot.condition
             mods = None if self.runner is not None else self.modules_factory(self)
             self.modules = mods
             self.running = slot.to_dict()
@@ -269,7 +271,7 @@ class StudyDesk:
                                    "autonomous": None, "then": None if later is None else
                                    f"{later.phase} {later.plan} trial {later.trial_index}"}
                     if s.phase == "validation":
-                        f = st.fit_for(self.operator)
+                        f = st.fit_for(self.operator, s.condition)
                         out["fit"] = f and {"levels": f["levels"], "optimal_level": f["optimal_level"],
                                             "trials": f["trials"], "rule": proto.fit}
                         if f:
@@ -321,6 +323,7 @@ def study_setup(directory: str | os.PathLike, *, cell_router: bool = True) -> di
 
         parts = cell_setup(proto.cell, seed=proto.seed)
         session = parts["session"]
-        desk.modules_factory = lambda _desk: LiveCellModules(session, condition=proto.cell, seed=proto.seed)
+        desk.modules_factory = lambda d: LiveCellModules(session, condition=proto.cell_of(d.condition or proto.condition),
+                                                         seed=proto.seed)
         out.update(cell_router=parts["router"], session=session)
     return out
