@@ -63,13 +63,11 @@ def _executive(args: argparse.Namespace) -> int:
     import time
 
     from vaplan.cli._tasks import load_task_file as load_task
+    from vaplan.errors import InputError
     from vaplan.ros.executive_node import ActionModules, RosExecutive, RosOperator
     from vaplan.ros.ros1 import init_node, shutdown
-    from vaplan.runtime import Executive, FailureHandling, open_recorder
+    from vaplan.runtime import Executive, FailureHandling, FixedPlan, open_recorder
     from vaplan.sim.runner import make_policy
-
-    from vaplan.errors import InputError
-    from vaplan.runtime import FixedPlan
 
     given = args.level is not None or args.optimal or args.vap is not None or args.plan is not None
     if given == args.requests:

@@ -290,15 +290,21 @@ def _numbers(study, condition: str | None) -> dict:
     levels: dict[str, Any] = {}
     val_ev = study.events(phase="validation", condition=condition)
     fit_doc = study.fit_section(condition) or {}
+    loaded: dict[str, Any] = {}  # a fitted task file read once (with the pooled rule every operator's is one)
+
+    def fitted_task(name: str):
+        if name not in loaded:
+            loaded[name] = vaplan.load_task(study.path(name))
+        return loaded[name]
+
     if val_ev.num_rows:
         if fit_doc.get("pooled"):
-            ft = vaplan.load_task(study.path(fit_doc["pooled"]["task"]))
-            levels["pooled"] = compare(ft, val_ev).to_dict()
+            levels["pooled"] = compare(fitted_task(fit_doc["pooled"]["task"]), val_ev).to_dict()
         for op in proto.operators:
             f = study.fit_for(op, condition)
             ev = study.events(phase="validation", operators=[op], condition=condition)
             if f is not None and ev.num_rows:
-                levels[op] = compare(vaplan.load_task(study.path(f["task"])), ev).to_dict()
+                levels[op] = compare(fitted_task(f["task"]), ev).to_dict()
     out["levels"] = levels
     # per-operator optimum and low performers
     ops_out = []

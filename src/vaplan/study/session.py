@@ -310,9 +310,21 @@ class Study:
             from vaplan.data.schema import arrow_schema
 
             return arrow_schema().empty_table()
+        ev = self._all_events(open_store)
+        return ev.filter(pc.is_in(ev.column("trial_id"), value_set=pa.array(sorted(want), pa.string())))
+
+    def _all_events(self, open_store):
+        """Every event of the store, read again only when the store's files changed (a report asks
+        for many subsets)."""
+        key = tuple((os.stat(p).st_mtime_ns, os.stat(p).st_size) if os.path.exists(p) else None
+                    for p in (self.path(STORE), self.path(STORE) + "-wal"))
+        got = getattr(self, "_events_cache", None)
+        if got is not None and got[0] == key:
+            return got[1]
         with open_store(self.path(STORE), create=False) as st:
             ev = st.events()
-        return ev.filter(pc.is_in(ev.column("trial_id"), value_set=pa.array(sorted(want), pa.string())))
+        self._events_cache = (key, ev)
+        return ev
 
     def fit_for(self, operator: str, condition: str | None = None) -> dict | None:
         """The fit pricing ``operator``'s validation levels under ``condition`` (default the first;
