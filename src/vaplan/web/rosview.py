@@ -73,6 +73,7 @@ class RosLink:
         s = {k: getattr(msg, k) for k in _STATE_FIELDS}
         s["plan"], s["successors"] = list(s["plan"]), list(s["successors"])
         s["proposals"] = [json.loads(p) for p in msg.proposals]
+        s["stamp"] = msg.header.stamp.to_sec()  # the executive's clock, as the events' stamps
         with self._lock:
             self.state = s
 

@@ -13,7 +13,8 @@ study's own trial store. For each slot :class:`RosSlotRunner`
    every half second until the executive's ``request`` event for the run id comes back (the node
    drops repeats);
 4. shows the executive's manual prompts (``/vaplan/state``) on the Study page and sends the
-   person's answer on ``/vaplan/answer``; a stop goes out as ``stop`` on ``/vaplan/command``;
+   person's answer on ``/vaplan/answer`` (a prompt counts once its state is newer than the
+   execution event that ended the last answered one: state and events come on two topics); a stop goes out as ``stop`` on ``/vaplan/command``;
 5. on the trial's ``trial-end`` event waits for its row in ``DIR/trials.db`` and marks the attempt
    ``done`` with the stored cost and result (``stopped``: ``interrupted``). A trial the study's store
    never gets (the executive records elsewhere) is an error, the attempt ``interrupted``.
@@ -184,21 +185,24 @@ class RosSlotRunner:
 
     def _follow(self, run_id: str, desk, after: int) -> dict[str, Any]:
         """Relay prompts and answers until the trial's ``trial-end`` event; its row."""
-        executed, answered_at, stop_sent = 0, -1, 0.0
+        # a prompt is shown only when the state saying so is newer than the execution that ended the
+        # last answered one (state and events come on two topics: an old prompt may still show)
+        fresh_after, answered, stop_sent = 0.0, False, 0.0
         while True:
             after, evs = self._events(after)
             for e in evs:
                 if e["row"].get("trial_id") != run_id:
                     continue
-                if e["kind"] == "execution":
-                    executed += 1
+                if e["kind"] == "execution" and answered:
+                    fresh_after, answered = e["stamp"], False
                 elif e["kind"] == "trial-end":
                     return e["row"]
             if self._stop and time.monotonic() - stop_sent > 0.5 and self.link.listeners("command") > 0:
                 self.link.send("command", "stop")  # again until the trial ends (a message to a new link is lost)
                 stop_sent = time.monotonic()
             s = self.link.snapshot()
-            if s.get("trial_id") == run_id and s.get("prompt") and executed > answered_at and not self._stop:
+            if (s.get("trial_id") == run_id and s.get("prompt") and not answered and not self._stop
+                    and s.get("stamp", 0.0) > fresh_after):
                 desk.show_prompt({"trial": run_id, "node": s.get("node"), "subtask": s.get("subtask") or None,
                                   "description": s.get("prompt"), "successors": list(s.get("successors") or ()),
                                   "since": time.time()})
@@ -210,6 +214,6 @@ class RosSlotRunner:
                     self.link.send("answer", f"ok {to if to in succ else succ[0]}" if succ else "ok")
                 elif result == "failure":
                     self.link.send("answer", "fault the operator reported a failure")
-                answered_at = executed
+                answered = True
                 desk.clear_prompt()
             time.sleep(0.05)
