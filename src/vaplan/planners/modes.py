@@ -6,10 +6,14 @@ the product of the modes (docs/planners.md, "More than two modes").
   ``(subtask, mode)`` pair whose plan has the lowest E(start), the first in (subtask, mode)
   declaration order unless a later one is lower beyond the tie rule. It ends when no subtask can go
   higher. On a file with only ``autonomous`` and ``manual`` it is Alg. 3.1's ladder, number for
-  number. The candidates of a step are scored by the engine's ladder scorer
-  (:func:`vaplan.engine.kernels.ladder_scorer`), one scorer per rank of candidate mode: the
-  compiled task whose manual modes are the current plan and whose autonomous modes are each
-  subtask's r-th higher mode.
+  number. On a graph without loops every candidate pair of a level is scored at once, with the
+  bits of a full evaluation of its plan: afresh in cache-sized blocks of columns
+  (:class:`~vaplan.engine._modes.PairBlocks`) when a step changes most rows
+  (:data:`BLOCK_FRACTION`), else from columns kept across levels
+  (:class:`~vaplan.engine._modes.PairColumns`). With loops (and ``method="naive"``) by the engine's
+  ladder scorer (:func:`vaplan.engine.kernels.ladder_scorer`), one scorer per rank of candidate
+  mode: the compiled task whose manual modes are the current plan and whose autonomous modes are
+  each subtask's r-th higher mode.
 - **Optimum.** ``exhaustive`` evaluates every plan of the product of the subtasks' choices;
   ``branch_and_bound`` (graphs without loops) decides subtasks in declaration order, bounding each
   subtree by the per-node relaxation (every node of an undecided subtask takes the cheapest of the
@@ -26,11 +30,11 @@ import numpy as np
 
 from vaplan.engine import kernels as K
 from vaplan.engine import ties
-from vaplan.engine._modes import ModesCompiled, compile_modes
+from vaplan.engine._modes import ModesCompiled, PairBlocks, PairColumns, compile_modes
 from vaplan.errors import PlanError
 from vaplan.model import Task, plan_autonomous
 
-__all__ = ["mode_ladder", "mode_optimum", "EXHAUSTIVE_MAX_PLANS", "MODE_METHODS"]
+__all__ = ["mode_ladder", "mode_optimum", "ladder_of", "optimum_of", "EXHAUSTIVE_MAX_PLANS", "MODE_METHODS"]
 
 #: ``mode_optimum(method="auto")`` evaluates every plan up to this many, else branches and bounds;
 #: ``exhaustive`` refuses more than :data:`EXHAUSTIVE_LIMIT`.
@@ -79,9 +83,14 @@ def mode_ladder(task: Task, *, method: str = "incremental"):
     >>> [lv.switched for lv in mode_ladder(toy_task())]
     [None, 'locate', 'grasp']
     """
+    return ladder_of(task, compile_modes(task), method)
+
+
+def ladder_of(task: Task, mc: ModesCompiled, method: str = "incremental"):
+    """:func:`mode_ladder` on ``task``'s modes laid out as ``mc`` (e.g. with other numbers: the
+    online planner's patched arrays); ``task`` names the subtasks and modes."""
     from vaplan.planners.vapplus import Level
 
-    mc = compile_modes(task)
     cur = _lowest_choice(mc)
 
     def level(lv: int, s: str | None, mode: str | None, e: float, p: float) -> Level:
@@ -89,6 +98,17 @@ def mode_ladder(task: Task, *, method: str = "incremental"):
         return Level(lv, s, plan_autonomous(task, plan), e, p, modes=plan, mode=mode)
 
     out: list[Level] = []
+    cols = _pair_scorer(mc, cur) if method == "incremental" and not mc.base.cyclic else None
+    if cols is not None:
+        out.append(level(0, None, None, *cols.level()))
+        while cols.R:
+            subs, modes, vals = cols.scores()
+            b = _first_lowest(vals)
+            s, j = int(subs[b]), int(modes[b])
+            cols.commit(s, j)
+            cur[s] = j
+            out.append(level(len(out), mc.subtasks[s], mc.modes[j], *cols.level()))
+        return out
     while True:
         higher = [[j for j in np.flatnonzero(mc.offers[s]) if mc.degree[j] > mc.degree[cur[s]]]
                   for s in range(mc.k)]
@@ -122,6 +142,37 @@ def mode_ladder(task: Task, *, method: str = "incremental"):
     if not out:
         out.append(level(0, None, None, *mc.evaluate(cur)))
     return out
+
+
+#: The generalised ladder scores its candidates afresh in cache-sized blocks (:class:`PairBlocks`)
+#: when a step changes on average more than this fraction of the rows some mode reaches, else keeps
+#: every candidate's column (:class:`PairColumns`, when it fits).
+BLOCK_FRACTION = 0.3
+
+
+def _pair_scorer(mc: ModesCompiled, cur: np.ndarray) -> PairBlocks | PairColumns | None:
+    """The candidates' scorer on a graph without loops: :class:`PairBlocks` when a subtask's move
+    changes most rows (its nodes' ancestors, averaged over the subtasks), else :class:`PairColumns`
+    when its columns fit, else None (one engine scorer per rank, built at every level)."""
+    from vaplan.engine._modes import _changed_rows, _union_reach
+
+    b = mc.base
+    n = b.n_nodes
+    lo = np.where(mc.table[:, 0] >= 0, mc.table.min(axis=1), -1).astype(np.int64)
+    hi = np.where(mc.table[:, 0] >= 0, mc.table.max(axis=1), -1).astype(np.int64)
+    reach = np.zeros(n, np.int8)
+    _union_reach(lo, hi, b.mode_g0, b.group_o0, b.out_to, b.start, reach)
+    reached = max(int(reach.sum()), 1)
+    mark = np.zeros(n, np.int8)
+    changed = np.zeros(n, np.int8)
+    total = 0
+    for s in range(mc.k):
+        changed[:] = 0
+        changed[mc.node_sub == s] = 1
+        total += len(_changed_rows(lo, hi, b.mode_g0, b.group_o0, b.out_to, reach, changed, mark))
+    if mc.k and total > BLOCK_FRACTION * mc.k * reached:
+        return PairBlocks(mc, cur)
+    return PairColumns(mc, cur) if PairColumns.fits(mc) else None
 
 
 def _relaxed(mc: ModesCompiled, allowed: list[np.ndarray]) -> float:
@@ -165,10 +216,14 @@ def mode_optimum(task: Task, method: str = "auto") -> dict:
         first in the product order (subtasks in declaration order, each from its lowest degree up)
         for ``exhaustive``.
     """
+    return optimum_of(task, compile_modes(task), method)
+
+
+def optimum_of(task: Task, mc: ModesCompiled, method: str = "auto") -> dict:
+    """:func:`mode_optimum` on ``task``'s modes laid out as ``mc`` (see :func:`ladder_of`)."""
     if method not in MODE_METHODS:
         raise PlanError(f"unknown optimum method {method!r} for a task with several modes; "
                         f"choose from {', '.join(map(repr, MODE_METHODS))}")
-    mc = compile_modes(task)
     order = [sorted(np.flatnonzero(mc.offers[s]).tolist(), key=lambda j: (mc.degree[j], j)) for s in range(mc.k)]
     n_plans = int(np.prod([len(o) for o in order])) if order else 1
     if method == "auto":
@@ -195,7 +250,7 @@ def mode_optimum(task: Task, method: str = "auto") -> dict:
 
 
 def _branch_and_bound(task: Task, mc: ModesCompiled, order: list[list[int]]) -> tuple[np.ndarray, int]:
-    ladder = mode_ladder(task)
+    ladder = ladder_of(task, mc)
     start = min(ladder, key=lambda lv: lv.expected_cost)
     best_plan = mc.plan_index(start.modes)
     best = mc.evaluate(best_plan, success=False)[0]
