@@ -152,3 +152,37 @@ def test_object_of_region_rejects_merged_and_partial_regions():
     part = np.zeros_like(m0)
     part[ys[: len(ys) // 5], xs[: len(xs) // 5]] = True
     assert judge.object_of_region(f, part) is None  # too little of the object
+
+
+@pytest.mark.parametrize("condition", ["uncluttered", "cluttered"])
+def test_a_reused_model_is_the_freshly_compiled_one(condition):
+    # the compiled model is shared between layouts of the same object types: every array of it must
+    # be what compiling this layout would give, whatever layout the model was compiled for
+    from vaplan.sim.picking import pick_world
+
+    def arrays(model):
+        out = {}
+        for name in dir(model):
+            if not name.startswith("_"):
+                value = getattr(model, name, None)
+                if isinstance(value, np.ndarray):
+                    out[name] = value.copy()
+        return out
+
+    for seed in range(3):
+        scene = generate_cell_scene(condition, seed=seed)
+        pick_world._SHARED.clear()
+        fresh = Cell(scene)
+        want, qpos = arrays(fresh.model), fresh.data.qpos.copy()
+        fresh.close()
+        pick_world._SHARED.clear()
+        other = Cell(generate_cell_scene(condition, seed=500 + seed, realism=pick_world.CLEAN))
+        again = Cell(scene)
+        if again.model is not other.model:  # different object types: nothing was shared
+            continue
+        got = arrays(again.model)
+        for name, value in want.items():
+            assert np.allclose(got[name], value, rtol=1e-9, atol=1e-12), (seed, name)
+        assert np.array_equal(again.data.qpos, qpos), seed
+        other.close()
+        again.close()

@@ -346,7 +346,7 @@ class Cell:
             b = self._obj_bodies[i]
             mass = scene.mass[i] if scene.mass else 0.08
             m.body_mass[b] = mass
-            m.body_inertia[b] = sh["inertia"][i] * (mass / sh["mass"][i])
+            m.body_inertia[b] = _inertia(o.kind, o.size, mass)
             size = np.zeros(3)
             size[: len(o.size)] = o.size
             m.geom_size[g] = size
@@ -356,6 +356,11 @@ class Cell:
             m.geom_aabb[g] = np.concatenate([np.zeros(3), ext])
             self.data.qpos[j:j + 3] = o.pos
             self.data.qpos[j + 3:j + 7] = o.quat
+            # the compiled layout's reference pose too: mj_setConst computes the solver's weights
+            # there, so without it the physics would depend on which layout compiled the model
+            m.body_pos[b], m.body_quat[b] = o.pos, o.quat
+            m.qpos0[j:j + 3] = m.qpos_spring[j:j + 3] = o.pos
+            m.qpos0[j + 3:j + 7] = m.qpos_spring[j + 3:j + 7] = o.quat
         # imaging pose, objects settled with the arm parked above them
         d = self.data
         mj.mj_setConst(m, d)  # the masses changed: the solver's scalings with them
@@ -525,6 +530,25 @@ class Cell:
 _SHARED: dict[tuple, tuple] = {}
 
 
+def _inertia(kind: str, size, mass: float) -> np.ndarray:
+    """Principal moments of a uniform solid ``kind`` of MuJoCo ``size`` and ``mass`` (MuJoCo's own
+    formulas, so a reused model has the inertia a freshly compiled one would)."""
+    if kind == "box":
+        a, b, c = (float(v) for v in size[:3])
+        return mass / 3.0 * np.array([b * b + c * c, a * a + c * c, a * a + b * b])
+    r, height = float(size[0]), 2.0 * float(size[1])
+    if kind == "cylinder":
+        side = mass * (3 * r * r + height * height) / 12.0
+        return np.array([side, side, mass * r * r / 2.0])
+    if kind == "capsule":  # a cylinder and two hemispheres, masses by volume
+        sphere = mass * 4 * r / (4 * r + 3 * height)
+        cyl = mass - sphere
+        side = cyl * (3 * r * r + height * height) / 12.0 + 2 * sphere * r * r / 5.0 \
+            + sphere * height * (3 * r + 2 * height) / 8.0
+        return np.array([side, side, cyl * r * r / 2.0 + 2 * sphere * r * r / 5.0])
+    raise ValueError(f"no inertia for geom kind {kind!r}")
+
+
 def _half_extents(kind: str, size: np.ndarray) -> np.ndarray:
     if kind == "box":
         return np.array(size[:3], float)
@@ -579,8 +603,6 @@ def _shared_model(scene: CellScene, width: int, height: int):
         "opt_depth": opt_depth,
         "camera": mj.mj_name2id(m, mj.mjtObj.mjOBJ_CAMERA, "wrist"),
         "bin_material": mj.mj_name2id(m, mj.mjtObj.mjOBJ_MATERIAL, "bin"),
-        "mass": [float(m.body_mass[b]) for b in obj_bodies],
-        "inertia": [m.body_inertia[b].copy() for b in obj_bodies],
     }
     if len(_SHARED) > 16:
         _SHARED.clear()
