@@ -21,12 +21,16 @@ __all__ = ["skeleton", "DoorCell", "DoorScene", "generate_door_scene", "DoorModu
            "teleop_session", "live_modules"]
 
 
-def skeleton():
-    """The shipped ``vaplan/1`` task graph of the cell (disinfection_skeleton.yaml)."""
+def skeleton(*, modes: bool = False):
+    """The shipped ``vaplan/1`` task graph of the cell: disinfection_skeleton.yaml (the thesis'
+    ``autonomous`` and ``manual``), or with ``modes`` disinfection_modes.yaml, the same graph with
+    the modes ``manual``, ``assisted`` (P6), ``autonomous`` and ``autonomous_cascade`` (P1) and the
+    contexts ``clear`` and ``glare`` (docs/disinfection_cell.md, "Several modes and scenes")."""
     import vaplan
 
-    text = resources.files(__package__).joinpath("disinfection_skeleton.yaml").read_text()
-    return vaplan.loads_task(text, source="disinfection_skeleton.yaml")
+    name = "disinfection_modes.yaml" if modes else "disinfection_skeleton.yaml"
+    text = resources.files(__package__).joinpath(name).read_text()
+    return vaplan.loads_task(text, source=name)
 
 
 def teleop_session(*, seed: int = 0, scene=None):

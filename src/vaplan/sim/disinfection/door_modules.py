@@ -62,6 +62,10 @@ class DoorModules(CellProvider):
     p1 : {"depth", "haar"}
         The autonomous P1: the depth-region detector, or the thesis' Haar cascade on the colour
         image (:mod:`~vaplan.sim.disinfection.door_haar`, the trained cascade of this package).
+        The mode ``autonomous_cascade`` (``skeleton(modes=True)``) always runs the cascade.
+    glare_of : callable, optional
+        ``glare_of(trial_id) -> glare`` of the trial's scene (a context: glare in every frame of
+        the trial, on top of ``glare``).
     **options
         :class:`~vaplan.sim.CellProvider`'s ``operators``, ``scenes``, ``width``, ``height``,
         ``live``, ``live_timeout``.
@@ -72,7 +76,7 @@ class DoorModules(CellProvider):
                                      tolerance_angle=math.radians(2.0), think=2.0)
 
     def __init__(self, *, seed: int = 0, glare: float = 0.0, glare_node: str | None = None, node_glare: float = 0.0,
-                 realistic: bool = True, p1: str = "depth", **options) -> None:
+                 realistic: bool = True, p1: str = "depth", glare_of=None, **options) -> None:
         if p1 not in ("depth", "haar"):
             raise InputError(f"unknown P1 detector {p1!r}; expected depth or haar", place="p1")
         super().__init__(seed=seed, **options)
@@ -81,12 +85,15 @@ class DoorModules(CellProvider):
         self.glare = glare
         self.glare_node = glare_node
         self.node_glare = node_glare
+        self.glare_of = glare_of
+        self._start: tuple | None = None
         self.coverages: list[float] = []
 
     def new_trial(self, trial_id: str) -> TrialState:
         seed = self.layout_seed(trial_id)
         sc: DoorScene = self.scenes(trial_id) if self.scenes is not None else generate_door_scene(seed=seed)
-        return TrialState(trial_id, DoorCell(sc, width=self.width, height=self.height, seed=seed, glare=self.glare,
+        glare = max(self.glare, self.glare_of(trial_id)) if self.glare_of is not None else self.glare
+        return TrialState(trial_id, DoorCell(sc, width=self.width, height=self.height, seed=seed, glare=glare,
                                              realistic=self.realistic))
 
     def finish(self, st) -> None:
@@ -105,9 +112,29 @@ class DoorModules(CellProvider):
             return Success(succ[0], 0.0)  # autonomous alignment needs the target first (section 5.2)
         return None
 
+    def execute(self, ctx, mode):
+        if mode == "assisted":
+            from vaplan.sim.disinfection.door_assisted import run_assisted
+
+            return run_assisted(self, ctx, mode)
+        return super().execute(ctx, mode)
+
+    def start_frame(self, trial_id: str):
+        """The colour frame of trial ``trial_id``'s world before its first module (the scene
+        classifier's observation, :mod:`~vaplan.sim.disinfection.door_scene`); builds the trial.
+        Rendered once per trial (its sensor noise is drawn once, whoever asks)."""
+        from types import SimpleNamespace
+
+        if self._start is not None and self._start[0] == trial_id:
+            return self._start[1]
+        with self.locked():
+            rgb = self.trial(SimpleNamespace(trial_id=trial_id)).cell.frame(depth=False).rgb
+        self._start = (trial_id, rgb)
+        return rgb
+
     def autonomous_module(self, st, ctx, rng):
         module = AUTONOMOUS[ctx.subtask]
-        if ctx.subtask == "P1" and self.p1 == "haar":
+        if ctx.subtask == "P1" and (self.p1 == "haar" or (st.last is not None and st.last[1] == "autonomous_cascade")):
             from vaplan.sim.disinfection.door_autonomous import auto_target_haar as module
         if ctx.node != self.glare_node or self.node_glare <= 0:
             return module(st, rng)

@@ -19,6 +19,9 @@ P6    arm: arrows left/right and up/down,          the tool reticle onto the sta
                                                    the bounds' centre (Fig. 4.8)
 P7    space: spray on/off; hold the up arrow to    the nozzle along the bounded coverage loop; the
       move along the coverage loop                 HUD shows the coverage %
+P6    assisted (mode ``assisted``): click the      the robot moves the bounds to the mark and
+      coverage start, the handle's left end        servos the nozzle to the coverage start
+      half-way up                                  (:mod:`~vaplan.sim.disinfection.door_assisted`)
 ====  ==========================================  =============================================
 
 Every subtask ends with ``d`` (done) or ``r`` (a re-attempt); P1 ends on its click and P5 on the
@@ -90,6 +93,10 @@ CONTROLS: dict[str | None, dict[str, Any]] = {
                    "range 0; d: done"},
     "P7": {"hold": {"ArrowUp": [0, 1]}, "keys": {**_DONE, " ": {"button": "spray"}}, "click": None,
            "help": "space: spray on/off; hold the up arrow: along the coverage loop; d: done"},
+    # the assisted P6 (mode ``assisted``, door_assisted.py): a click, then the robot servos
+    "P6/assisted": {"hold": {}, "keys": _DONE, "click": "point",
+                    "help": "click where the coverage starts: the handle's left end, half-way up; the robot "
+                            "servos the nozzle there; r: re-attempt"},
 }
 for _sub, _c in CONTROLS.items():  # a gamepad's buttons 0 and 1 (its stick is the arrows' axes)
     _c["pad"] = [{"button": "spray"}, _DONE["d"]] if _sub == "P7" else [_DONE["d"], _DONE["r"]]
@@ -175,6 +182,7 @@ class TeleopDoor:
         self.axes = (0.0, 0.0, 0.0)
         self.spraying = False
         self.corner: tuple[float, float] | None = None
+        self.mark: tuple[float, float] | None = None  # an assisted P6's click
         self.loop: _Loop | None = None
         self._answer: str | None = None
         self._frame: DoorFrame | None = None
@@ -201,7 +209,7 @@ class TeleopDoor:
             self.attach(state, subtask=sub, autonomous=False)
             if sub == "P4":
                 state.model = None  # named while bounding, or left to P5 (the successor follows it)
-            if sub in ("P6", "P7") and Judge.start_point(state) is None:
+            if sub in ("P6", "P7", "P6/assisted") and Judge.start_point(state) is None:
                 self.autonomous = True
                 return "no coverage plan", 0.0
             deadline = None if timeout is None else time.monotonic() + timeout
@@ -278,6 +286,9 @@ class TeleopDoor:
                     self.corner = (col, row)
                 else:
                     box, self.corner = (*self.corner, col, row), None
+            elif sub == "P6/assisted":
+                self.mark = (col, row)
+                self._end("ok")
             elif sub in ("P1", "P3", None):
                 p = click_to_world(st, col, row)
                 if p is not None:
@@ -407,7 +418,9 @@ class TeleopDoor:
                 marks.append({"kind": "box", "at": [*a, *b], "label": "bounds"})
         if st.model is not None:
             readouts.append(f"model {st.model}")
-        start = Judge.start_point(st) if sub in ("P6", "P7") else None
+        start = Judge.start_point(st) if sub in ("P6", "P7", "P6/assisted") else None
+        if sub == "P6/assisted" and start is not None and self._pixel(start) is not None:
+            marks.append({"kind": "target", "at": self._pixel(start), "label": "planned start"})
         if sub == "P6" and start is not None:
             at = self._pixel(start)
             if at is not None:
