@@ -10,7 +10,10 @@ their motions :mod:`~vaplan.sim.disinfection.door_motion`), the judge
 (:mod:`~vaplan.sim.disinfection.door_judge`), the simulated operators and their perception of the
 HUD (:mod:`~vaplan.sim.disinfection.door_operators`), live teleoperation
 (:mod:`~vaplan.sim.disinfection.door_teleop`) and the experiment
-(:mod:`~vaplan.sim.disinfection.door_experiment`). See docs/disinfection_cell.md.
+(:mod:`~vaplan.sim.disinfection.door_experiment`). With several modes and scenes
+(``skeleton(modes=True)``): the assisted P6 (:mod:`~vaplan.sim.disinfection.door_assisted`), the
+glare classifier (:mod:`~vaplan.sim.disinfection.door_scene`) and the contexts experiment
+(:mod:`~vaplan.sim.disinfection.door_contexts`). See docs/disinfection_cell.md.
 """
 
 from __future__ import annotations
