@@ -13,7 +13,7 @@ from vaplan.sim import OperatorModel  # noqa: E402
 from vaplan.sim.picking import pick_judge as judge  # noqa: E402
 from vaplan.sim.picking.pick_operators import HumanEyes, Sight, colour_blobs  # noqa: E402
 from vaplan.sim.picking.pick_perception import hud_frame, item_colours  # noqa: E402
-from vaplan.sim.picking.pick_world import FINGER_LENGTH, Cell, generate_cell_scene  # noqa: E402
+from vaplan.sim.picking.pick_world import CLEAN, FINGER_LENGTH, Cell, generate_cell_scene  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +29,9 @@ def _eyes(cell, **kw):
     return HumanEyes(op, np.random.default_rng(0), item_colours(cell.width, cell.height), finger_length=FINGER_LENGTH)
 
 
-def test_hud_frame_shows_the_fingers_the_robot_does_not_see(cell):
+def test_hud_frame_shows_the_fingers_the_robot_does_not_see():
+    # the clean world: with the ring light the bin's highlight takes the centre readout away
+    cell = Cell(generate_cell_scene("uncluttered", seed=1000, n_clutter=0, realism=CLEAN))
     hud = hud_frame(cell, np.random.default_rng(0))
     robot = cell.frame(segmentation=False)
     h, w = robot.depth.shape

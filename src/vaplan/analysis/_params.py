@@ -38,7 +38,9 @@ class Param:
 class ParamIndex:
     """Path -> :class:`Param`, plus the outcome costs and failure costs the compiled arrays fold away."""
 
-    def __init__(self, task: Task, compiled: CompiledTask | None = None):
+    def __init__(self, task: Task, compiled: CompiledTask | None = None, *, every_mode: bool = False):
+        """``every_mode``: ``compiled`` lays out every mode of every node in the node's own order
+        (:func:`vaplan.engine._modes.compile_modes`'s ``base``, a task with modes of its own)."""
         compiled = compiled or compile_task(task)
         self.compiled = compiled
         params: dict[str, Param] = {}
@@ -49,7 +51,9 @@ class ParamIndex:
             node = task.nodes[nid]
             if node.kind == "goal":
                 continue
-            if node.switchable:
+            if every_mode:
+                names = list(node.modes)
+            elif node.switchable:
                 names = [AUTONOMOUS, MANUAL]
             else:
                 names = [next(iter(node.modes))]
@@ -108,18 +112,6 @@ def group_const(ct_group_o0: np.ndarray, out_p: np.ndarray, out_cost: np.ndarray
     if fo >= 0:
         out_p[fo] = miss
     return const
-
-
-def check_value(path: str, kind: str, value: float) -> float:
-    """The range rules of :meth:`vaplan.model.Task.with_values` (same messages)."""
-    value = float(value)
-    if value != value or value in (float("inf"), float("-inf")):
-        raise PlanError(f"{path}: must be a finite number, got {value}")
-    if kind == OUT_P and not 0.0 < value <= 1.0:
-        raise PlanError(f"{path}: must be in (0, 1], got {value:g}")
-    if kind != OUT_P and value < 0:
-        raise PlanError(f"{path}: must be >= 0, got {value:g}")
-    return value
 
 
 def predecessors(compiled: CompiledTask) -> tuple[np.ndarray, np.ndarray]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from vaplan._checks import check_level
+from vaplan._checks import check_level, reject
 from vaplan.errors import InputError
 
 __all__ = ["register"]
@@ -20,7 +20,7 @@ def _int_at_least(lo: int):
         except ValueError:
             v = lo - 1
         if v < lo:
-            raise argparse.ArgumentTypeError(f"must be {word}, got {text!r}")
+            reject(text, "", word, error=argparse.ArgumentTypeError)
         return v
 
     return parse
@@ -120,9 +120,10 @@ def _simulate(args) -> int:
     return 0
 
 
-def add_policy_args(p) -> None:
-    """``--level L | --optimal | --vap A_L | --plan P1,P2`` (one required); see :func:`policy_spec`."""
-    pol = p.add_mutually_exclusive_group(required=True)
+def add_policy_args(p, *, required: bool = True) -> None:
+    """``--level L | --optimal | --vap A_L | --plan P1,P2`` (one, required unless ``required`` is
+    False); see :func:`policy_spec`."""
+    pol = p.add_mutually_exclusive_group(required=required)
     pol.add_argument("--level", type=_nonneg, metavar="L", help="VAP+ autonomy level L (Alg. 3.1)")
     pol.add_argument("--optimal", action="store_true", help="the optimal VAP+ level")
     pol.add_argument("--vap", type=_nonneg, metavar="A_L", help="VAP threshold A_L (Alg. 2.1; sequential tasks)")

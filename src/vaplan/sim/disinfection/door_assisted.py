@@ -27,7 +27,7 @@ import numpy as np
 from vaplan.runtime import Fault
 from vaplan.sim.disinfection.door_autonomous import PROCESS_S
 from vaplan.sim.disinfection.door_judge import JUDGE, Judge
-from vaplan.sim.disinfection.door_motion import cam_to_world, servo_nozzle
+from vaplan.sim.disinfection.door_motion import cam_to_world, ready_arm, servo_nozzle
 from vaplan.sim.disinfection.door_operators import seen_handle, think
 from vaplan.sim.disinfection.door_state import TrialState
 from vaplan.sim.operator_model import OperatorModel
@@ -142,6 +142,7 @@ def run_assisted(mods, ctx, mode: str = ASSISTED):
         if ctx.subtask != "P6":
             return Fault(f"no assisted module for {ctx.subtask}", 0.0)
         st = mods.trial(ctx)
+        ready_arm(st)  # a stowed arm is unfolded first, as before every module
         rng = np.random.default_rng(seed_of(mods.seed, *mods.noise_parts(ctx, mode)))
         t0 = st.cell.time
         st.cell.collisions.clear()
