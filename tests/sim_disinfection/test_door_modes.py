@@ -141,6 +141,8 @@ def _bounded(seed=3, kind="lever"):
         assert AUTONOMOUS[sub](st_, rng)[0] == "ok", sub
         st_.cell.hold()
         st_.cell.advance(2)
+    st_.cell.stow_arm()  # the arm out of the picture: the person sees the handle
+    st_.cell.advance(20)
     return st_
 
 

@@ -50,15 +50,16 @@ def operator_mark(st: TrialState, rng, op: OperatorModel) -> tuple[tuple[float, 
     start = Judge.start_point(st)
     if start is None:
         return None, extra
-    _f, _centre, box = seen_handle(st, op, rng)
-    if box is None:
-        return None, extra
-    centre = ((box[0] + box[2]) / 2, (box[1] + box[3]) / 2)  # the middle of the handle they see
     c = st.cell
     s_col, s_row, s_z = c.project(start)
     c_col, c_row, c_z = c.project(st.centre)
     if s_z <= 0 or c_z <= 0:
         return None, extra
+    # they look for the handle at the bounds' box the HUD draws (not at the arm in the picture)
+    _f, _centre, box = seen_handle(st, op, rng, near=(c_col, c_row))
+    if box is None:
+        return None, extra
+    centre = ((box[0] + box[2]) / 2, (box[1] + box[3]) / 2)  # the middle of the handle they see
     return (float(centre[0] + s_col - c_col), float(centre[1] + s_row - c_row)), extra
 
 
