@@ -37,7 +37,7 @@ SATURATED_LEVEL = 215
 CLIP_LEVEL = 250
 #: The washed-out share of a frame from which the classifier says ``"glare"`` (:func:`calibrate`
 #: on seeds 0-39, docs/disinfection_cell.md "Scene analysis").
-GLARE_THRESHOLD = 0.000208
+GLARE_THRESHOLD = 0.000254
 #: The glare of the ``glare`` context: the share of the handle's pixels without depth, its colour
 #: washed out (:class:`~vaplan.sim.disinfection.door_world.DoorCell`).
 GLARE = 0.6
@@ -99,7 +99,8 @@ def classify_glare(observation, *, threshold: float = GLARE_THRESHOLD) -> str:
 
 def scene_frames(seeds, *, glare: float = GLARE, width: int = 320, height: int = 240):
     """Start frames of the random layouts ``seeds``, each clear and under ``glare``: yields
-    ``(seed, clear rgb, glare rgb)`` (the robot at its start pose, the cell's realistic camera).
+    ``(seed, clear rgb, glare rgb)`` (the robot at its start pose, its arm stowed, the cell's
+    realistic camera).
 
     Parameters
     ----------
@@ -117,6 +118,7 @@ def scene_frames(seeds, *, glare: float = GLARE, width: int = 320, height: int =
         out = []
         for g in (0.0, glare):
             cell = DoorCell(sc, width=width, height=height, seed=int(s), glare=g)
+            cell.stow_arm()  # as a trial starts (DoorModules.new_trial)
             try:
                 out.append(cell.frame(depth=False).rgb)
             finally:
