@@ -534,6 +534,8 @@ def _export(args) -> int:
     from vaplan.engine.thesis import reading
 
     task = _load(args.file)
+    if args.modes == "all":
+        return _export_choice(task, args)
     plan = _resolve_plan(task, args)
     modes = export_modes(task, plan)  # a drawing and a tree show every mode a node offers
     task, auto = (task, []) if modes is not None and args.to != "prism" else plan_for_export(task, plan)
@@ -560,6 +562,33 @@ def _export(args) -> int:
 
         atomic_write(args.output, text)
         written(args.output, "PRISM model" if args.to == "prism" else "behavior tree")
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+def _export_choice(task, args) -> int:
+    """``export --to prism --modes all``: the whole task as an MDP whose choices are the plans."""
+    from vaplan.engine.thesis import reading
+    from vaplan.export.prism import to_prism_choice
+
+    if args.to != "prism":
+        raise InputError("--modes all applies to --to prism (a drawing and a tree show one plan)",
+                         source=args.file, place="--modes")
+    if args.groups == "followed":
+        raise InputError("--groups followed needs one plan (with --modes all the group a mode follows depends "
+                         "on the plan chosen)", source=args.file, place="--groups")
+    given = next((f for f, v in (("--autonomous", args.autonomous), ("--plan", args.plan), ("--level", args.level),
+                                 ("--optimal", args.optimal or None)) if v is not None), None)
+    if given is not None:
+        raise InputError(f"give {given} or --modes all, not both (--modes all makes every plan a choice)",
+                         source=args.file, place="--modes")
+    text = to_prism_choice(reading(task, args.semantics), groups=args.groups or "all")
+    if args.output:
+        from vaplan._files import atomic_write
+
+        atomic_write(args.output, text)
+        written(args.output, "PRISM model")
     else:
         sys.stdout.write(text)
     return 0
@@ -648,6 +677,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--groups", choices=("all", "followed"), default=None,
                    help="prism: every group a choice (an MDP; default) or only the group each mode "
                         "follows (a DTMC whose P=? [ F \"goal\" ] is the success probability)")
+    p.add_argument("--modes", choices=("plan", "all"), default="plan",
+                   help="prism: the plan's modes (default) or every subtask's mode a choice made at the start "
+                        "(an MDP whose R{\"cost\"}min is the optimum over every plan)")
     _plan_options(p)
     p.add_argument("-o", "--output", metavar="FILE", help="write here instead of stdout")
     _semantics_option(p)

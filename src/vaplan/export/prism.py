@@ -30,7 +30,7 @@ from vaplan.engine import chosen_groups
 from vaplan.model import Task
 from vaplan.model._task import missing_mass
 
-__all__ = ["to_prism", "prism_property"]
+__all__ = ["to_prism", "prism_property", "to_prism_choice"]
 
 
 def _num(x: float) -> str:
@@ -120,39 +120,144 @@ def to_prism(task: Task, autonomous: Iterable[str] = (), *, groups: str = "all")
         for gi, g in enumerate(mode.groups):
             if not mdp and gi != chosen:
                 continue
-            probs: dict[int, float] = {}
-            for o in g.outcomes:
-                probs[idx[o.to]] = probs.get(idx[o.to], 0.0) + o.p
-            total = sum(probs.values())
-            if total > 1.0:
-                probs = {k: v / total for k, v in probs.items()}
-                total = 1.0
-            miss = missing_mass(total)
-            if miss > 0.0:
-                dest = fail if g.failure_to is None else idx[g.failure_to]
-                probs[dest] = probs.get(dest, 0.0) + miss
-            elif total < 1.0:  # rounding short of 1 (no failure): the exact distribution
-                probs = {k: v / total for k, v in probs.items()}
-            upd = " + ".join(f"{_num(p)} : (s'={t})" for t, p in probs.items())
             action = f"n{i}g{gi}"
             mark = " // followed" if mdp and len(mode.groups) > 1 and gi == chosen else ""
+            upd, step = _group(g, mode.cost, idx, fail)
             lines.append(f"  [{action}] s={i} -> {upd};{mark}")
-            step = mode.cost + sum(o.p * o.cost for o in g.outcomes) + g.failure_probability * g.failure_cost
             rewards.append(f"  [{action}] true : {_num(step)};")
     lines.append(f"  // {fail}: failure (absorbing)")
     lines.append(f"  [] s={fail} -> 1 : (s'={fail});")
     lines.append("endmodule")
-    lines.append("")
-    goals = [str(idx[g]) for g in task.goals]
-    goal_expr = " | ".join(f"s={g}" for g in goals) or "false"
-    lines.append(f'label "goal" = {goal_expr};')
-    lines.append(f'label "failed" = s={fail};')
-    lines.append(f'label "done" = {goal_expr} | s={fail};')
-    lines.append("")
-    lines.append('rewards "cost"')
-    lines.extend(rewards)
-    lines.append("endrewards")
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines + _labels_and_rewards(task, idx, fail, rewards))
+
+
+def _labels_and_rewards(task: Task, idx: dict[str, int], fail: int, rewards: list[str]) -> list[str]:
+    goal_expr = " | ".join(f"s={idx[g]}" for g in task.goals) or "false"
+    return ["", f'label "goal" = {goal_expr};', f'label "failed" = s={fail};',
+            f'label "done" = {goal_expr} | s={fail};', "", 'rewards "cost"', *rewards, "endrewards", ""]
+
+
+def _group(g, mode_cost: float, idx: dict[str, int], fail: int) -> tuple[str, float]:
+    """One group's PRISM update (its failure mass to ``failure_to`` or the failure state) and its
+    expected one-step cost."""
+    probs: dict[int, float] = {}
+    for o in g.outcomes:
+        probs[idx[o.to]] = probs.get(idx[o.to], 0.0) + o.p
+    total = sum(probs.values())
+    if total > 1.0:
+        probs = {k: v / total for k, v in probs.items()}
+        total = 1.0
+    miss = missing_mass(total)
+    if miss > 0.0:
+        dest = fail if g.failure_to is None else idx[g.failure_to]
+        probs[dest] = probs.get(dest, 0.0) + miss
+    elif total < 1.0:  # rounding short of 1 (no failure): the exact distribution
+        probs = {k: v / total for k, v in probs.items()}
+    upd = " + ".join(f"{_num(p)} : (s'={t})" for t, p in probs.items())
+    step = mode_cost + sum(o.p * o.cost for o in g.outcomes) + g.failure_probability * g.failure_cost
+    return upd, step
+
+
+def to_prism_choice(task: Task, *, groups: str = "all") -> str:
+    """The whole task as a PRISM MDP in which every subtask's mode is a choice (the module docstring).
+
+    A module ``plan`` first chooses each subtask's mode, one subtask after another (``k`` counts the
+    subtasks chosen; ``m<j>`` holds subtask ``j``'s choice, an index into its choices in declaration
+    order, :func:`vaplan.model.choices`), before the task's first step; every node of a subtask then
+    runs the mode the nearest-degree rule gives it under that choice (:func:`vaplan.model.resolve`),
+    each outcome group a choice as in :func:`to_prism`. The choice is made once, before any outcome
+    is drawn, because a plan is fixed for the trial: a choice at a subtask's first visit would let a
+    scheduler pick the mode from the path that led there, which no plan can. So the MDP's minimum
+    expected reward ``R{"cost"}min=? [ F "done" ]`` is the exact optimum over every plan,
+    ``vaplan.optimum(task).expected_cost``, and a minimising scheduler's ``pick`` actions name an
+    optimal plan. The reachable states are at most (plans x nodes): for small and medium tasks.
+
+    Parameters
+    ----------
+    task : Task
+        The task (two modes or several).
+    groups : {"all"}, default "all"
+        Every group of a mode a choice, as in :func:`to_prism`. ``"followed"`` is refused: the group
+        a mode follows depends on the whole plan, which here is a choice.
+
+    Returns
+    -------
+    str
+        A PRISM MDP whose ``R{"cost"}min=? [ F "done" ]`` is the optimum's E(start) (Eq. 3.8).
+
+    Examples
+    --------
+    >>> from vaplan.testing import toy_task
+    >>> text = to_prism_choice(toy_task())
+    >>> text.splitlines()[3]
+    'mdp'
+    >>> "[pick0_autonomous] k=0 -> 1 : (m0'=1) & (k'=1);" in text
+    True
+    """
+    from vaplan.errors import InputError
+    from vaplan.model import choices, resolve
+
+    if check_choice(groups, "groups", GROUPS) == "followed":
+        raise InputError("groups 'followed' needs one plan: with every mode a choice, the group a mode "
+                         "follows depends on the plan chosen", place="--groups")
+    ch = choices(task)
+    col = {s: j for j, s in enumerate(ch)}
+    K = len(ch)
+    ids = list(task.nodes)
+    idx = {nid: i for i, nid in enumerate(ids)}
+    fail = len(ids)
+    ready = f"k={K} & " if K else ""
+    picks = ", ".join(f"{s} in {{{', '.join(ms)}}}" for s, ms in ch.items()) or "none"
+    lines = [
+        f"// vaplan export of {task.name!r}" + (f" (units: {task.units})" if task.units else ""),
+        f"// plan: every subtask's mode a choice made at the start: {picks}",
+        f"// check: {PROPERTY_MIN}",
+        "mdp",
+        "",
+    ]
+    if K:
+        lines += ["module plan", f"  k : [0..{K}] init 0;"]
+        for s, j in col.items():
+            names = ", ".join(f"{v} {m}" for v, m in enumerate(ch[s]))
+            lines.append(f"  m{j} : [0..{len(ch[s]) - 1}] init 0; // {s}: {names}")
+        for s, j in col.items():
+            for v, m in enumerate(ch[s]):
+                upd = (f"(m{j}'={v}) & " if v else "") + f"(k'={j + 1})"
+                lines.append(f"  [pick{j}_{m}] k={j} -> 1 : {upd};")
+        lines += ["endmodule", ""]
+    lines += ["module task", f"  s : [0..{fail}] init {idx[task.start]};"]
+    rewards: list[str] = []
+    for nid in ids:
+        i = idx[nid]
+        node = task.nodes[nid]
+        lines.append(f"  // {i}: {nid}" + (f" ({node.subtask})" if node.subtask else ""))
+        if node.is_goal:
+            lines.append(f"  [] {ready}s={i} -> 1 : (s'={i});")
+            continue
+        runs: dict[str, list[int]] = {}  # the mode run -> the choice indices that run it
+        if node.subtask in col:
+            for v, m in enumerate(ch[node.subtask]):
+                runs.setdefault(resolve(task, node, m), []).append(v)
+        else:
+            runs[next(iter(node.modes))] = []
+        for name, values in runs.items():
+            mode = node.modes[name]
+            when = ""
+            if values and len(values) < len(ch[node.subtask or ""]):
+                j = col[node.subtask or ""]
+                when = " & (" + " | ".join(f"m{j}={v}" for v in values) + ")"
+            for gi, g in enumerate(mode.groups):
+                action = f"n{i}_{name}_g{gi}"
+                upd, step = _group(g, mode.cost, idx, fail)
+                lines.append(f"  [{action}] {ready}s={i}{when} -> {upd};")
+                rewards.append(f"  [{action}] true : {_num(step)};")
+    lines.append(f"  // {fail}: failure (absorbing)")
+    lines.append(f"  [] {ready}s={fail} -> 1 : (s'={fail});")
+    lines.append("endmodule")
+    return "\n".join(lines + _labels_and_rewards(task, idx, fail, rewards))
+
+
+PROPERTY_MIN = 'R{"cost"}min=? [ F "done" ]'
 
 
 def _plan_line(task: Task, auto: set[str]) -> str:
