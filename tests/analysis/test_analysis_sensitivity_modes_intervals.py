@@ -133,3 +133,46 @@ nodes:
     assert math.isclose(iv.interval.low, 7 / 9, rel_tol=1e-8) and iv.interval.high == 1.0
     h = modes_handover(task, "nodes.b.assisted.cost")  # P6 has no degree-1 mode at b: never
     assert h["threshold"] is None
+
+
+GRADED = """
+name: graded
+units: s
+modes: {manual: 0, assisted: 0.5, autonomous: 1}
+start: a
+subtasks: {P1: detect, P6: cover}
+nodes:
+  a: {subtask: P1, autonomous: {cost: 1, next: [{to: b, p: 0.9}], failure_cost: 20, failure_to: a},
+      manual: {cost: 5, next: [{to: b, p: 1}]}}
+  b: {subtask: P6, manual: {cost: 4, next: [{to: g, p: 1}]}, assisted: {cost: 2, next: [{to: g, p: 1}]},
+      autonomous: {cost: 3, next: [{to: g, p: 0.8}], failure_cost: 1, failure_to: b}}
+  g: {goal: true}
+"""
+
+
+def test_the_cli_on_a_modes_file_intervals_handover_plot_and_dask(capsys, tmp_path):
+    import json
+
+    from vaplan.cli import main
+
+    f = tmp_path / "graded.yaml"
+    f.write_text(GRADED)
+    task = vaplan.load_task(str(f))
+    assert main(["sensitivity", str(f), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    want = [iv.to_dict() for iv in modes_intervals(task)]
+    assert doc["parameters"] == json.loads(json.dumps(want)) and doc["modes_plans"]
+    assert main(["sensitivity", str(f), "--json", "--local", "sync"]) == 0  # the jobs on Dask: the same
+    assert json.loads(capsys.readouterr().out) == doc
+    png = tmp_path / "t.png"
+    assert main(["sensitivity", str(f), "--plot", str(png)]) == 0
+    out = capsys.readouterr().out
+    assert png.stat().st_size > 1000 and "flips the exact optimum over every plan" in out
+    path = "nodes.b.autonomous.cost"
+    assert main(["sensitivity", str(f), "--handover", path, "--json"]) == 0
+    h = json.loads(capsys.readouterr().out)
+    assert h == json.loads(json.dumps(modes_handover(task, path)))
+    assert h["threshold"] is not None and h["modes"]["P6"] == "autonomous" and h["threshold"] < 3
+    assert main(["sensitivity", str(f), "--handover", "nodes.b.autonomus.cost"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"vaplan: error: {f}: --handover: ") and err.count("\n") == 1

@@ -115,9 +115,7 @@ BAD = [
     (("export", "--to", "dot", "--plan", "P6=asisted"), "--plan: P6=asisted: undeclared mode; did you mean 'assisted'?"),
     (("export", "--to", "behaviortree", "--plan", "P9=manual"), "--plan: unknown subtask 'P9'"),
     (("draw", "--plan", "P1=autonomus"), "--plan: P1=autonomus: undeclared mode; did you mean 'autonomous'?"),
-    (("sensitivity", "--handover", "nodes.a.autonomous.cost"),
-     "--handover: --handover handles files with the modes autonomous and manual only"),
-    (("sensitivity", "--plot", "x.png"), "--plot: --plot handles files with the modes autonomous and manual only"),
+    (("sensitivity", "--handover", "nodes.a.autonomus.cost"), "--handover: nodes.a.autonomus.cost: no such node or mode"),
 ]
 
 

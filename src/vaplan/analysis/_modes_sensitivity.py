@@ -28,7 +28,7 @@ from vaplan.model import MANUAL, Task
 from vaplan.model._modes import fixed_view, node_modes
 
 __all__ = ["ParamSlope", "PlanSlopes", "ModesSensitivityResult", "ModesInterval", "modes_sensitivity",
-           "modes_intervals", "modes_handover"]
+           "modes_intervals", "modes_handover", "modes_sensitivity_sweep"]
 
 
 @dataclass(frozen=True)
@@ -662,3 +662,29 @@ def modes_handover(task: Task, path: str, *, subtask: str | None = None, directi
             return answer(end, nxt)
         cur, u = nxt, end
     return answer(None, None)  # pragma: no cover - each step moves to another plan
+
+
+def _sweep_job(task: Task, paths: tuple[str, ...]):
+    return modes_sensitivity(task, paths=list(paths))
+
+
+def modes_sweep_jobs(task: Task, *, chunk: int = 16) -> list[tuple[str, ...]]:
+    """The jobs of :func:`modes_sensitivity_sweep`: ``chunk`` parameter paths a job, in order."""
+    paths = [p for p, _ in task.parameters()]
+    return [tuple(paths[i: i + chunk]) for i in range(0, len(paths), chunk)] or [()]
+
+
+def modes_sensitivity_sweep(task: Task, *, chunk: int = 16, **run) -> ModesSensitivityResult:
+    """:func:`modes_sensitivity` with the parameters split into jobs of ``chunk`` paths
+    (:func:`vaplan.parallel.run_jobs`: in this process, or on Dask with ``run``'s options), merged in
+    the task's parameter order: the same result as one call."""
+    from dataclasses import replace
+
+    from vaplan.parallel import run_jobs, task_shared
+
+    jobs = modes_sweep_jobs(task, chunk=chunk)
+    parts = run_jobs(_sweep_job, jobs, shared=task_shared(task), **run)
+    plans = tuple(replace(pl, parameters=tuple(x for part in parts for x in part.plans[k].parameters))
+                  for k, pl in enumerate(parts[0].plans))
+    ivs = None if parts[0].intervals is None else tuple(x for part in parts for x in part.intervals or ())
+    return replace(parts[0], plans=plans, intervals=ivs)

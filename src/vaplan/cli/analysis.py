@@ -194,14 +194,45 @@ def _modes_sensitivity(args, task) -> int:
     from vaplan.analysis._modes_sensitivity import modes_sensitivity
     from vaplan.errors import VaplanError
 
-    for flag, given in (("--handover", args.handover), ("--plot", args.plot), ("--dask", _dask_requested(args))):
-        if given:
-            raise InputError(f"{flag} handles files with the modes autonomous and manual only; this one declares "
-                             f"{', '.join(task.modes)}", source=args.file, place=flag)
+    from vaplan.analysis._modes_sensitivity import modes_handover
+
+    if args.handover:
+        try:
+            h = modes_handover(task, args.handover)
+        except VaplanError as exc:
+            raise InputError(str(exc), source=args.file, place="--handover") from None
+        if args.json:
+            _print_json(h)
+        elif h["threshold"] is None:
+            print(printable(f"{h['path']}: no value in range makes the optimum run {h['subtask']} at degree 1"))
+        else:
+            print(printable(f"{h['path']}: {_fmt(h['value'])} -> {_fmt(h['threshold'])} (change {_fmt(h['change'])}) "
+                            f"before {h['subtask']} runs at degree 1; plan then: "
+                            f"{', '.join(f'{k}={v}' for k, v in h['modes'].items())}"))
+        return 0
     try:
-        res = modes_sensitivity(task)
+        if _dask_requested(args):
+            from vaplan.analysis._modes_sensitivity import modes_sensitivity_sweep, modes_sweep_jobs
+
+            with _Bar("sensitivity", len(modes_sweep_jobs(task))) as bar:
+                res = modes_sensitivity_sweep(task, **_run(args, bar))
+        else:
+            res = modes_sensitivity(task)
     except VaplanError as exc:
         raise InputError(str(exc), source=args.file, place="modes") from None
+    if args.plot:
+        if res.intervals is None:
+            raise InputError("--plot draws the optimality intervals, and this file has too many plans for them",
+                             source=args.file, place="--plot")
+        import matplotlib.pyplot as plt
+
+        from vaplan._files import save_figure
+        from vaplan.analysis.sensitivity import tornado_plot
+
+        fig = tornado_plot(res, top=args.top)
+        save_figure(fig, args.plot, dpi=120)
+        plt.close(fig)
+        written(args.plot, "tornado plot")
     if args.json:
         _print_json(res.to_dict())
         return 0
@@ -226,6 +257,22 @@ def _modes_sensitivity(args, task) -> int:
     if len(shown) > args.top:
         console.print(f"{args.top} of the {plural(len(shown), 'parameter')} with a slope shown (--top N for more)",
                       markup=False)
+    if res.intervals is None:
+        console.print("optimality intervals: not computed (more plans than the intervals compare)", markup=False)
+        return 0
+
+    def end(p, side):
+        kind = p.end(side)
+        if kind != "flip":
+            return kind
+        to = res.flips_to(p.path).get(side)
+        return "flip: ?" if to is None else "flip to " + ", ".join(f"{k}={v}" for k, v in to.items() if plan.get(k) != v)
+
+    ranked = res.ranking()[: args.top]
+    rows = [(p.path, _fmt(p.value), _fmt(p.low), end(p, "low"), _fmt(p.high), end(p, "high"), _fmt(p.margin))
+            for p in ranked]
+    print_rows(console, "most sensitive parameters: the smallest change that flips the exact optimum over every plan",
+               ("parameter", "value", "low", "at low", "high", "at high", "margin"), rows, left=(0, 3, 5))
     return 0
 
 
