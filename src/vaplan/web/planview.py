@@ -112,7 +112,44 @@ def check_changes(task: Task, changes: Any) -> dict[str, float]:
 def _cheap_optimum(task: Task) -> bool:
     from vaplan.planners.optimum import repeated_subtasks
 
+    if task.multimode:
+        from vaplan.model import choices
+
+        return math.prod(len(v) for v in choices(task).values()) <= OPTIMUM_MODES_MAX
+
     return not repeated_subtasks(compile_task(task)) or len(task.switchable) <= OPTIMUM_AUTO_MAX
+
+
+#: On a task with modes of its own the optimum is computed with the plan when there are at most
+#: this many plans (the exhaustive search's limit), else on request.
+OPTIMUM_MODES_MAX = 4096
+
+
+def mode_letters(task: Task) -> dict[str, str]:
+    """One letter per declared mode for the level table: ``A`` for ``autonomous`` and ``M`` for
+    ``manual`` (as on two-mode files), each other mode the first of its words' initials, then of its
+    letters, that no earlier mode took (a digit when none is left)."""
+    out: dict[str, str] = {}
+    taken = {"A"} if "autonomous" in task.modes else set()
+    taken |= {"M"} if "manual" in task.modes else set()
+    for m in task.modes:
+        if m in ("autonomous", "manual"):
+            out[m] = m[0].upper()
+            continue
+        words = [w for w in m.split("_") if w]
+        tries = [w[0].upper() for w in words] + [c.upper() for c in m if c.isalpha()]
+        letter = next((c for c in tries if c not in taken), None)
+        if letter is None:
+            letter = next(str(d) for d in range(10) if str(d) not in taken)
+        out[m] = letter
+        taken.add(letter)
+    return out
+
+
+def _mode_legend(task: Task) -> list[dict[str, Any]]:
+    letters = mode_letters(task)
+    return [{"mode": m, "letter": letters[m], "degree": d,
+             "kind": "A" if d == 1.0 else "M" if d == 0.0 else "X"} for m, d in task.modes.items()]
 
 
 class TaskEntry:
@@ -143,6 +180,11 @@ class TaskEntry:
 
     def evaluate(self, changes: Mapping[str, float], *, want_optimum: bool | None = None, need_task: bool = True):
         want = self.cheap_optimum if want_optimum is None else want_optimum
+        if self.task.multimode:  # several modes: the ladder and the optimum of the changed task
+            from vaplan.planners import levels, optimum
+
+            task = self.task.with_values(changes) if changes else self.task
+            return task, levels(task), optimum(task) if want else None
         with self._lock:
             planner = self._get_planner()
             delta = {p: v for p, v in changes.items() if self._applied.get(p) != v}
@@ -187,21 +229,38 @@ def plan_view(task: Task, ladder, opt, *, entry_id: str = "", changes: Mapping[s
 
     Per level ``cost`` is E(start) (``None`` when the plan never finishes: E = +inf), ``finishes``
     says which, and ``success_probability`` is P(reach a goal) under the plan."""
-    subs = [{"id": s, "description": task.subtasks.get(s, "")} for s in task.switchable]
+    multi = task.multimode
+    if multi:
+        from vaplan.model import choices
+
+        ids = list(choices(task))
+    else:
+        ids = list(task.switchable)
+    subs = [{"id": s, "description": task.subtasks.get(s, "")} for s in ids]
     levels = [{"level": lv.level, "switched": lv.switched, "autonomous": list(lv.autonomous),
                "expected_cost": _cost(lv.expected_cost), "finishes": _cost(lv.expected_cost) is not None,
                "success_probability": _success(lv)} for lv in ladder.levels]
+    if multi:  # a modes file: each level's mode per subtask, and the legend of the letters
+        for row, lv in zip(levels, ladder.levels, strict=True):
+            row["modes"] = dict(lv.modes)
     out: dict[str, Any] = {
         "task": entry_id, "name": task.name, "units": task.units, "n_nodes": len(task.nodes),
         "subtasks": subs, "levels": levels, "optimal_level": ladder.optimal_level,
         "convex": bool(ladder.convex), "changes": dict(changes or {}),
         "optimum": None, "optimum_note": None,
     }
+    if multi:
+        out["modes"] = _mode_legend(task)
     if opt is not None:
         out["optimum"] = {"autonomous": list(opt.autonomous), "expected_cost": _cost(opt.expected_cost), "method": opt.method,
                           "finishes": _cost(opt.expected_cost) is not None,
                           "success_probability": _success(opt),
                           "on_ladder": any(set(lv.autonomous) == set(opt.autonomous) for lv in ladder.levels)}
+        if multi:
+            out["optimum"]["modes"] = dict(opt.modes)
+            out["optimum"]["on_ladder"] = any(dict(lv.modes) == dict(opt.modes) for lv in ladder.levels)
+    elif multi:
+        out["optimum_note"] = "more plans than the exhaustive search's limit: compute the optimum on request"
     else:
         out["optimum_note"] = (f"{len(task.switchable)} subtasks labelling several nodes: the global optimum "
                                "needs branch and bound; compute it on request")
@@ -222,6 +281,8 @@ def why_cell(task: Task, ladder, level: int, subtask: str, *, base: Task | None 
     """Why a cell of the level table reads A or M: robot vs operator success probability and cost at
     each node of ``subtask``, and the expected cost (Eq. 3.13-3.15) if the cell were switched."""
     level = check_level(level, len(ladder.levels) - 1, place="level")
+    if task.multimode:
+        return _why_modes(task, ladder, level, subtask, base=base)
     if subtask not in task.switchable:
         raise InputError(f"{subtask!r} is not a switchable subtask of {task.name!r}", place="subtask")
     plan = set(ladder.levels[level].autonomous)
@@ -245,6 +306,39 @@ def why_cell(task: Task, ladder, level: int, subtask: str, *, base: Task | None 
             "units": task.units}
 
 
+def _why_modes(task: Task, ladder, level: int, subtask: str, *, base: Task | None = None) -> dict[str, Any]:
+    """:func:`why_cell` on a task with modes of its own: every mode the subtask offers, with E(start)
+    if the level's plan ran the subtask in it (the other subtasks as the level has them), and each
+    node's offered modes and the mode it runs under each choice (the nearest-degree rule)."""
+    from vaplan.model import choices, resolve
+
+    ch = choices(task)
+    if subtask not in ch:
+        raise InputError(f"{subtask!r} is not a subtask with a choice of modes in {task.name!r}", place="subtask")
+    lv = ladder.levels[level]
+    plan = dict(lv.modes)
+    now = plan[subtask]
+    letters = mode_letters(task)
+    e_now = lv.expected_cost
+    options = []
+    for m in ch[subtask]:
+        e = e_now if m == now else expected_cost(task, modes={**plan, subtask: m}).expected_cost
+        options.append({"mode": m, "letter": letters[m], "degree": task.modes[m], "current": m == now,
+                        "expected_cost": _cost(e),
+                        "delta": _cost(e - e_now) if math.isfinite(e) and math.isfinite(e_now) else None})
+    nodes = []
+    for nid in task.nodes_of[subtask]:
+        n = task.nodes[nid]
+        if not n.modes:
+            continue
+        nodes.append({"node": nid, "modes": {m: _mode_summary(task, nid, m) for m in n.modes},
+                      "runs": {m: resolve(task, n, m) for m in ch[subtask]},
+                      "params": parameters_of(task, nid, base=base)})
+    return {"level": level, "subtask": subtask, "description": task.subtasks.get(subtask, ""),
+            "mode": letters[now], "mode_name": now, "expected_cost": _cost(e_now), "options": options,
+            "nodes": nodes, "units": task.units}
+
+
 def plan_document(task: Task, ladder, opt, *, level: int | None, changes: Mapping[str, float], origin: str) -> dict[str, Any]:
     """The downloadable plan: chosen level (default the optimal one), its autonomous/manual subtasks,
     E(start), the whole ladder and the global optimum, plus the what-if changes it was made under."""
@@ -255,6 +349,7 @@ def plan_document(task: Task, ladder, opt, *, level: int | None, changes: Mappin
         "format": "vaplan-plan/1", "task": task.name, "origin": origin, "units": task.units,
         "level": lv, "autonomous": list(chosen.autonomous),
         "manual": [s for s in task.switchable if s not in set(chosen.autonomous)],
+        **({"modes": dict(chosen.modes)} if task.multimode else {}),
         "expected_cost": _cost(chosen.expected_cost), "success_probability": _success(chosen),
         "optimal_level": ladder.optimal_level,
         "changes": dict(changes), "levels": ladder.to_dict(),

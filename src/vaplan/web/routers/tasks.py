@@ -171,7 +171,8 @@ async def graph_svg(task_id: str, request: Request):
         _, task, ladder, _ = console.evaluate(entry, doc.get("changes"), want_optimum=False)
         level = doc.get("level")
         level = ladder.optimal_level if level is None else check_level(level, len(ladder.levels) - 1, place="level")
-        return to_svg(task, ladder.levels[level].autonomous)
+        lv = ladder.levels[level]
+        return to_svg(task, lv.autonomous, modes=dict(lv.modes) if task.multimode else None)
     return Response(await run_in_threadpool(work), media_type="image/svg+xml")
 
 

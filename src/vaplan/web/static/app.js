@@ -114,7 +114,15 @@
     const best = p.optimal_level;
     const opt = p.optimum ? new Set(p.optimum.autonomous) : null;
     const sets = p.levels.map((l) => new Set(l.autonomous));
+    // a file with modes of its own: a letter per mode (the legend below the table), coloured by degree
+    const legend = p.modes ? Object.fromEntries(p.modes.map((m) => [m.mode, m])) : null;
+    const cellOf = (modes, sid, a) => {
+      if (!legend) return { cls: a ? "A" : "M", text: a ? "A" : "M", title: "" };
+      const m = legend[modes[sid]];
+      return { cls: m.kind, text: esc(m.letter), title: ` title="${esc(m.mode)} (degree ${m.degree})" data-mode="${esc(m.mode)}"` };
+    };
     const out = [];
+    if (legend) out.push(`<caption class="mode-legend" id="mode-legend">${p.modes.map((m) => `<span class="cell ${m.kind}">${esc(m.letter)}</span> ${esc(m.mode)} (${m.degree})`).join(" · ")}</caption>`);
     out.push("<thead><tr><th class=\"sub\">Subtask</th>");
     for (let i = 0; i < K; i++) out.push(`<th class="${i === best ? "optcol" : ""}" title="level ${i}">${i}${i === best ? ' <span class="star">★</span>' : ""}</th>`);
     if (opt) out.push('<th class="gopt" title="global optimum">G</th>');
@@ -122,11 +130,14 @@
     p.subtasks.forEach((s) => {
       out.push(`<tr><th class="sub" title="${esc(s.description)}">${esc(s.id)}${s.description ? "<small>" + esc(s.description) + "</small>" : ""}</th>`);
       for (let i = 0; i < K; i++) {
-        const a = sets[i].has(s.id);
+        const c = cellOf(p.levels[i].modes, s.id, sets[i].has(s.id));
         const sel = S.whySel && S.whySel.level === i && S.whySel.subtask === s.id ? " sel" : "";
-        out.push(`<td class="c ${a ? "A" : "M"}${i === best ? " optcol" : ""}${sel}" data-l="${i}" data-s="${esc(s.id)}">${a ? "A" : "M"}</td>`);
+        out.push(`<td class="c ${c.cls}${i === best ? " optcol" : ""}${sel}" data-l="${i}" data-s="${esc(s.id)}"${c.title}>${c.text}</td>`);
       }
-      if (opt) out.push(`<td class="gopt"><span class="cell ${opt.has(s.id) ? "A" : "M"}">${opt.has(s.id) ? "A" : "M"}</span></td>`);
+      if (opt) {
+        const c = cellOf(p.optimum.modes, s.id, opt.has(s.id));
+        out.push(`<td class="gopt"><span class="cell ${c.cls}"${c.title}>${c.text}</span></td>`);
+      }
       out.push("</tr>");
     });
     out.push('<tr class="cost"><th class="sub">Cost E</th>');
@@ -363,6 +374,7 @@
     $("why-title").textContent = `${w.subtask} at level ${w.level}`;
     const u = w.units ? " " + esc(w.units) : "";
     const o = [];
+    if (w.options) { renderWhyModes(w, u, o); whyParams(w, quiet, o); return; }
     o.push(`<div><b>${esc(w.subtask)}</b> ${esc(w.description)} runs <span class="cell ${w.mode}">${w.mode === "A" ? "autonomously" : "manually"}</span> at level ${w.level}.</div>`);
     w.nodes.forEach((n) => {
       o.push(`<h3>node ${esc(n.node)}</h3><table><thead><tr><th></th><th>robot (A)</th><th>operator (M)</th></tr></thead><tbody>`);
@@ -378,6 +390,30 @@
     } else {
       o.push(`<div class="verdict">E now ${fmt(w.expected_cost)}${u}; switching to <b>${w.switch_to === "A" ? "autonomous" : "manual"}</b> gives ${fmt(w.expected_cost_switched)}${u}: <span class="${better ? "better" : "worse"}">${w.delta >= 0 ? "+" : ""}${fmt(w.delta)}${u}</span> ${Math.abs(w.delta) < 1e-9 ? "(no change: the node is not reached under this plan)" : better ? "(better)" : "(worse)"}.</div>`);
     }
+    whyParams(w, quiet, o);
+  }
+  // a subtask of a file with modes of its own: every mode it offers, E(start) if the level ran it
+  // there, and per node what each mode costs and which mode the node runs under each choice
+  function renderWhyModes(w, u, o) {
+    const cur = w.options.find((x) => x.current);
+    o.push(`<div><b>${esc(w.subtask)}</b> ${esc(w.description)} runs <span class="cell ${cur.degree === 1 ? "A" : cur.degree === 0 ? "M" : "X"}">${esc(cur.letter)}</span> ${esc(w.mode_name)} at level ${w.level}.</div>`);
+    o.push('<table class="why-modes"><thead><tr><th>mode</th><th>degree</th><th>E if chosen</th><th>change</th></tr></thead><tbody>');
+    w.options.forEach((x) => {
+      const d = x.delta == null ? "–" : x.current ? "(now)" : `<span class="${x.delta < 0 ? "better" : "worse"}">${x.delta >= 0 ? "+" : ""}${fmt(x.delta)}${u}</span>`;
+      o.push(`<tr data-mode="${esc(x.mode)}"${x.current ? ' class="now"' : ""}><td><span class="cell ${x.degree === 1 ? "A" : x.degree === 0 ? "M" : "X"}">${esc(x.letter)}</span> ${esc(x.mode)}</td><td>${x.degree}</td><td>${fmtE(x.expected_cost)}${x.expected_cost == null ? "" : u}</td><td>${d}</td></tr>`);
+    });
+    o.push("</tbody></table>");
+    w.nodes.forEach((n) => {
+      const names = Object.keys(n.modes);
+      o.push(`<h3>node ${esc(n.node)}</h3><table><thead><tr><th></th>${names.map((m) => `<th>${esc(m)}</th>`).join("")}</tr></thead><tbody>`);
+      o.push(`<tr><td>success p</td>${names.map((m) => `<td>${fmtP(n.modes[m].p)}</td>`).join("")}</tr>`);
+      o.push(`<tr><td>cost</td>${names.map((m) => `<td>${fmt(n.modes[m].cost)}</td>`).join("")}</tr>`);
+      o.push(`<tr><td>failure cost</td>${names.map((m) => `<td>${n.modes[m].groups.map((g) => fmt(g.failure_cost)).join(" / ")}</td>`).join("")}</tr></tbody></table>`);
+      const other = Object.entries(n.runs).filter(([c, r]) => c !== r);
+      if (other.length) o.push(`<div class="note">Not offered here, so the nearest in degree runs: ${other.map(([c, r]) => `${esc(c)} → ${esc(r)}`).join(", ")}.</div>`);
+    });
+  }
+  function whyParams(w, quiet, o) {
     o.push('<div class="note">Edit these parameters (what-if):</div><div class="row" id="why-params"></div>');
     $("why").innerHTML = o.join("");
     const box = $("why-params");
