@@ -20,12 +20,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from vaplan.errors import PlanError, VaplanError
 from vaplan.model import MANUAL, Task
 from vaplan.model._modes import fixed_view, node_modes
+
+if TYPE_CHECKING:  # sensitivity imports this module: the interval type only for the checker
+    from vaplan.analysis.sensitivity import ParamInterval
 
 __all__ = ["ParamSlope", "PlanSlopes", "ModesSensitivityResult", "ModesInterval", "modes_sensitivity",
            "modes_intervals", "modes_handover", "modes_sensitivity_sweep"]
@@ -76,7 +80,7 @@ class ModesInterval:
     """An optimality interval over every modes plan: the two-mode :class:`ParamInterval` and the
     plans just past each end that flips (``flips_to``: ``{"low"/"high": {subtask: mode}}``)."""
 
-    interval: object
+    interval: ParamInterval
     flips_to: dict
 
     def to_dict(self) -> dict:
@@ -301,7 +305,7 @@ class _Family:
 
     def values(self, path: str | None, theta: float | None, which) -> np.ndarray:
         """E of the policies ``which`` with ``path`` at ``theta`` (+inf where one never finishes)."""
-        moved = self.task if path is None else self.task.with_values({path: theta})
+        moved = self.task if path is None or theta is None else self.task.with_values({path: theta})
         return _policy_values(moved, [self.policies[k] for k in which], self.runs)
 
 
@@ -450,7 +454,7 @@ class _Curves:
         with np.errstate(invalid="ignore", divide="ignore"):
             out = (c[:, 0] + c[:, 1] * t) / (c[:, 2] + c[:, 3] * t)
         out = np.where(np.isinf(c[:, 0]), math.inf, out)
-        plans = np.full(out.shape[:-1] + (len(self.fam.plans),), math.inf)
+        plans = np.full((*out.shape[:-1], len(self.fam.plans)), math.inf)
         for k in range(plans.shape[-1]):
             plans[..., k] = np.min(out[..., self.fam.plan_of == k], axis=-1, initial=math.inf)
         return plans
@@ -629,8 +633,8 @@ def modes_handover(task: Task, path: str, *, subtask: str | None = None, directi
     if subtask is None or subtask not in choices(task):
         raise PlanError(f"{path}: its node has no subtask with a choice of modes; name one with subtask=")
     if direction is None:
-        top = task.modes.get(mode, 1.0) == 1.0
-        direction = (1 if fld == "p" else -1) * (1 if top else -1)
+        robot = task.modes.get(mode, 1.0) == 1.0
+        direction = (1 if fld == "p" else -1) * (1 if robot else -1)
     s = float(direction)
     fam = _Family(task)
     value = float(task.get(path))

@@ -657,14 +657,14 @@ def flip_plans(task: Task, interval: ParamInterval) -> dict[str, tuple[str, ...]
     return out
 
 
-def tornado_plot(result: SensitivityResult, *, top: int = 15, ax=None):
+def tornado_plot(result: SensitivityResult | ModesSensitivityResult, *, top: int = 15, ax=None):
     """Tornado chart: for the ``top`` parameters that can flip the plan, the relative room
     ``(low - value)/|value|`` and ``(high - value)/|value|`` (capped at +-100 %), smallest first.
 
     Parameters
     ----------
-    result : SensitivityResult
-        What :func:`sensitivity` returned.
+    result : SensitivityResult or ModesSensitivityResult
+        What :func:`sensitivity` returned (on a modes file: the optimum's intervals over every plan).
     top : int, default 15
         How many parameters to draw (the most sensitive first).
     ax : matplotlib Axes, optional

@@ -191,10 +191,8 @@ def _sensitivity(args) -> int:
 
 def _modes_sensitivity(args, task) -> int:
     """``vaplan sensitivity`` on a file with modes of its own: every level's and the optimum's slopes."""
-    from vaplan.analysis._modes_sensitivity import modes_sensitivity
+    from vaplan.analysis._modes_sensitivity import modes_handover, modes_sensitivity
     from vaplan.errors import VaplanError
-
-    from vaplan.analysis._modes_sensitivity import modes_handover
 
     if args.handover:
         try:
