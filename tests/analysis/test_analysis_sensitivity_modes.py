@@ -12,7 +12,7 @@ from hypothesis import HealthCheck, given, settings
 
 import vaplan
 from vaplan.analysis import sensitivity
-from vaplan.analysis._modes_sensitivity import ModesSensitivityResult
+from vaplan.analysis._modes_sensitivity import ModesSensitivityResult, modes_sensitivity
 from vaplan.analysis.sensitivity import SensitivityResult
 from vaplan.cli import main
 from vaplan.errors import PlanError
@@ -52,7 +52,7 @@ def close(slope: float, fd: float) -> bool:
 
 
 def check(task):
-    res = sensitivity(task)
+    res = modes_sensitivity(task, intervals=False)  # the slopes (the intervals: their own tests)
     assert isinstance(res, ModesSensitivityResult)
     ladder = mode_ladder(task)
     assert [p.modes for p in res.plans[:-1]] == [dict(lv.modes) for lv in ladder]

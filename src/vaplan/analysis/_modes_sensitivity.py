@@ -258,7 +258,9 @@ def modes_sensitivity(task: Task, *, paths: list[str] | None = None, intervals: 
 #: The intervals compare every plan (the product of the modes); above this many they are refused.
 MAX_PLANS = 4096
 #: ... and every policy (a plan and a group at each mode with several): at most this many.
-MAX_POLICIES = 16384
+MAX_POLICIES = 4096
+#: Probe points compared at once (each against every policy).
+CHUNK = 256
 
 
 class _Family:
@@ -292,6 +294,8 @@ class _Family:
                     raise PlanError(f"more than {MAX_POLICIES} policies (plans x outcome groups): optimality "
                                     "intervals and the handover threshold over several modes compare every one")
         self.plan_of = np.array([i for i, _ in self.policies], np.int64)
+        self.starts = np.searchsorted(self.plan_of, np.arange(len(self.plans)))  # every plan has a policy
+        self.rows = _Rows(task, self.policies, self.runs)
         self.E = self.values(None, None, range(len(self.policies)))
 
     def index(self, plan: dict[str, str]) -> int:
@@ -299,18 +303,45 @@ class _Family:
 
     def plan_values(self, pol_values: np.ndarray) -> np.ndarray:
         """Each plan's E: the least of its policies'."""
-        out = np.full(len(self.plans), math.inf)
-        np.minimum.at(out, self.plan_of, pol_values)
-        return out
+        return np.minimum.reduceat(pol_values, self.starts, axis=-1)
 
     def values(self, path: str | None, theta: float | None, which) -> np.ndarray:
         """E of the policies ``which`` with ``path`` at ``theta`` (+inf where one never finishes)."""
         moved = self.task if path is None or theta is None else self.task.with_values({path: theta})
-        return _policy_values(moved, [self.policies[k] for k in which], self.runs)
+        return self.rows.values(moved, which)
 
 
-def _policy_values(task: Task, policies: list, runs: list) -> np.ndarray:
-    """E(start) of each ``(plan index, {(node, mode): group})`` policy: one batched linear solve.
+class _Rows:
+    """The policies' rows: each policy's (node -> its mode's group) as indices into a table of the
+    distinct ``(node, mode, group)`` rows, built once; :meth:`values` fills the table from a task
+    (the family's, or one with a parameter moved) and solves every policy at once."""
+
+    def __init__(self, task: Task, policies: list, runs: list):
+        self.ids = list(task.nodes)
+        self.idx = {nid: i for i, nid in enumerate(self.ids)}
+        self.keys: list[tuple[str, str, int] | None] = [None]  # row 0: a goal's (no move, no cost)
+        where: dict[tuple[str, str, int], int] = {}
+        self.rows = np.zeros((len(policies), len(self.ids)), np.int64)
+        for k, (i, used) in enumerate(policies):
+            for j, nid in enumerate(self.ids):
+                if task.nodes[nid].is_goal:
+                    continue
+                m = runs[i][nid]
+                key = (nid, m, used.get((nid, m), 0))
+                if key not in where:
+                    where[key] = len(self.keys)
+                    self.keys.append(key)
+                self.rows[k, j] = where[key]
+        self.goal = np.array([task.nodes[x].is_goal for x in self.ids])
+        self.start = self.idx[task.start]
+
+    def values(self, task: Task, which) -> np.ndarray:
+        """E(start) of the policies ``which`` on ``task`` (module docstring of :func:`_policy_values`)."""
+        return _policy_values(task, self, np.asarray(list(which), np.int64))
+
+
+def _policy_values(task: Task, rows: _Rows, which: np.ndarray) -> np.ndarray:
+    """E(start) of the policies ``which``: one batched linear solve.
 
     Each node's row is its mode's group under the policy, with the engine's conventions (a group's
     probabilities summing past 1 rescaled; its missing mass failing, to ``failure_to`` or out of the
@@ -320,58 +351,42 @@ def _policy_values(task: Task, policies: list, runs: list) -> np.ndarray:
     """
     from vaplan.model._task import missing_mass
 
-    ids = list(task.nodes)
-    idx = {nid: i for i, nid in enumerate(ids)}
-    n = len(ids)
-    table: dict[tuple[str, str, int], int] = {}
-    R: list[np.ndarray] = []
-    C: list[float] = []
-
-    def row(nid: str, mode: str, gi: int) -> int:
-        key = (nid, mode, gi)
-        if key not in table:
-            md = task.nodes[nid].modes[mode]
-            g = md.groups[gi]
-            r = np.zeros(n + 1)
-            for o in g.outcomes:
-                r[idx[o.to]] += o.p
-            total = float(r.sum())
-            if total > 1.0:
-                r /= total
-                total = 1.0
-            miss = missing_mass(total)
-            if miss > 0.0:
-                r[n if g.failure_to is None else idx[g.failure_to]] += miss
-            elif 0.0 < total < 1.0:
-                r /= total
-            table[key] = len(R)
-            R.append(r)
-            C.append(md.cost + sum(o.p * o.cost for o in g.outcomes) + g.failure_probability * g.failure_cost)
-        return table[key]
-
-    goal = len(R)
-    R.append(np.zeros(n + 1))
-    C.append(0.0)
-    rows = np.empty((len(policies), n), np.int64)
-    for k, (i, used) in enumerate(policies):
-        for j, nid in enumerate(ids):
-            node = task.nodes[nid]
-            if node.is_goal:
-                rows[k, j] = goal
-            else:
-                m = runs[i][nid]
-                rows[k, j] = row(nid, m, used.get((nid, m), 0))
-    P = np.array(R)[rows]  # (policies, n, n + 1)
-    c = np.array(C)[rows]
+    n = len(rows.ids)
+    idx = rows.idx
+    R = np.zeros((len(rows.keys), n + 1))
+    C = np.zeros(len(rows.keys))
+    for r, key in enumerate(rows.keys):
+        if key is None:
+            continue
+        nid, mode, gi = key
+        md = task.nodes[nid].modes[mode]
+        g = md.groups[gi]
+        for o in g.outcomes:
+            R[r, idx[o.to]] += o.p
+        total = float(R[r].sum())
+        if total > 1.0:
+            R[r] /= total
+            total = 1.0
+        miss = missing_mass(total)
+        if miss > 0.0:
+            R[r, n if g.failure_to is None else idx[g.failure_to]] += miss
+        elif 0.0 < total < 1.0:
+            R[r] /= total
+        C[r] = md.cost + sum(o.p * o.cost for o in g.outcomes) + g.failure_probability * g.failure_cost
+    if len(which) == 0:
+        return np.zeros(0)
+    sel = rows.rows[which]
+    P = R[sel]  # (policies, n, n + 1)
+    c = C[sel]
     A = P[:, :, :n] > 0.0
-    out = (P[:, :, n] > 0.0) | np.array([task.nodes[x].is_goal for x in ids])[None, :]
+    out = (P[:, :, n] > 0.0) | rows.goal[None, :]
     for _ in range(n):  # which nodes can reach a goal or a failure
         nxt = out | np.any(A & out[:, None, :], axis=2)
         if np.array_equal(nxt, out):
             break
         out = nxt
-    reach = np.zeros((len(policies), n), bool)
-    reach[:, idx[task.start]] = True
+    reach = np.zeros((len(which), n), bool)
+    reach[:, rows.start] = True
     for _ in range(n):
         nxt = reach | np.any(A & reach[:, :, None], axis=1)
         if np.array_equal(nxt, reach):
@@ -381,7 +396,7 @@ def _policy_values(task: Task, policies: list, runs: list) -> np.ndarray:
     stuck = ~out
     M[stuck] = np.eye(n)[np.nonzero(stuck)[1]]
     c[stuck] = 0.0
-    E = np.linalg.solve(M, c[:, :, None])[:, idx[task.start], 0]
+    E = np.linalg.solve(M, c[:, :, None])[:, rows.start, 0]
     E[np.any(reach & stuck, axis=1)] = math.inf
     return E
 
@@ -454,10 +469,7 @@ class _Curves:
         with np.errstate(invalid="ignore", divide="ignore"):
             out = (c[:, 0] + c[:, 1] * t) / (c[:, 2] + c[:, 3] * t)
         out = np.where(np.isinf(c[:, 0]), math.inf, out)
-        plans = np.full((*out.shape[:-1], len(self.fam.plans)), math.inf)
-        for k in range(plans.shape[-1]):
-            plans[..., k] = np.min(out[..., self.fam.plan_of == k], axis=-1, initial=math.inf)
-        return plans
+        return np.minimum.reduceat(out, self.fam.starts, axis=-1)  # the policies come plan by plan
 
     def first_cheaper(self, plan: int, u: float, s: float, bound: float) -> tuple[float, bool]:
         """From ``u`` towards ``bound``: the first value past which some plan is cheaper than
@@ -465,10 +477,20 @@ class _Curves:
         stops finishing at ``end``)."""
         coef = self.coef
         finite = ~np.isinf(coef[:, 0])
+        mine = np.flatnonzero(self.fam.plan_of == plan)
+        # the rivals: the other plans' moving policies and the cheapest constant one (the other
+        # constant ones never undercut it)
+        other = self.fam.plan_of != plan
+        moving = np.zeros(len(coef), bool)
+        moving[self.moving] = True
+        rivals = np.flatnonzero(other & moving & finite)
+        still = np.flatnonzero(other & ~moving & finite)
+        if len(still):
+            rivals = np.append(rivals, still[np.argmin(coef[still, 0])])
         cands = [np.array([u, bound])]
-        for k1 in np.flatnonzero((self.fam.plan_of == plan) & finite):
+        for k1 in mine[finite[mine]]:
             a1, b1, d1, c1 = coef[k1]
-            a2, b2, d2, c2 = coef[finite].T
+            a2, b2, d2, c2 = coef[rivals].T
             # (a2 + b2 t)(d1 + c1 t) - (a1 + b1 t)(d2 + c2 t) = qa t^2 + qb t + qc = 0
             qa, qb, qc = b2 * c1 - b1 * c2, a2 * c1 + b2 * d1 - a1 * c2 - b1 * d2, a2 * d1 - a1 * d2
             with np.errstate(invalid="ignore", divide="ignore"):
@@ -477,14 +499,37 @@ class _Curves:
                 r1, r2 = (-qb + disc) / (2 * qa), (-qb - disc) / (2 * qa)
             quad = np.abs(qa) > 1e-14 * (np.abs(qb) + np.abs(qc) + 1e-300)
             cands += [lin[~quad], r1[quad], r2[quad]]
-        t = np.concatenate(cands)
+        t = np.unique(np.concatenate(cands))
         t = t[np.isfinite(t)]
         t = t[((t - u) * s > 0) & ((bound - t) * s > 0)]
-        pts = np.concatenate([[u], np.sort(t) if s > 0 else -np.sort(-t), [bound]])
+        pts = np.concatenate([[u], t if s > 0 else t[::-1], [bound]])
         if math.isinf(bound):  # the unbounded end: a point past the last root
             pts[-1] = pts[-2] + s * UNBOUNDED_SPAN * max(1.0, abs(pts[-2]))
         mids = 0.5 * (pts[:-1] + pts[1:])
-        for j in np.flatnonzero(_bad(self.at(mids), plan)):
+        self._pair = (mine, rivals)
+        for j0 in range(0, len(mids), CHUNK):  # in chunks: rows x policies stays small
+            j = self._first_bad(pts, mids, j0, plan)
+            if j is not None:
+                return j
+        return bound, False
+
+    def _pair_bad(self, theta: np.ndarray) -> np.ndarray:
+        """At each ``theta``: is the plan not optimal (a rival cheaper beyond the tie rule) or
+        never finishing, from the fitted functions of its policies and its rivals'."""
+        mine, rivals = self._pair
+        c = self.coef
+        t = theta[:, None]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            em = np.where(np.isinf(c[mine, 0]), math.inf, (c[mine, 0] + c[mine, 1] * t) / (c[mine, 2] + c[mine, 3] * t))
+            er = np.where(np.isinf(c[rivals, 0]), math.inf,
+                          (c[rivals, 0] + c[rivals, 1] * t) / (c[rivals, 2] + c[rivals, 3] * t))
+        m = np.min(em, axis=1)
+        r = np.min(er, axis=1, initial=math.inf)
+        tie = np.abs(m - r) <= REL_TIE * np.maximum(np.abs(m), np.abs(r))
+        return ~np.isfinite(m) | ((r < m) & ~tie)
+
+    def _first_bad(self, pts: np.ndarray, mids: np.ndarray, j0: int, plan: int):
+        for j in j0 + np.flatnonzero(self._pair_bad(mids[j0: j0 + CHUNK])):
             # the fitted functions place the end; the evaluated ones fix it (rounding in a fit)
             a, b = float(pts[j]), float(mids[j])
             state = self.true_state(b, plan)
@@ -492,6 +537,10 @@ class _Curves:
                 continue
             if self.true_state(a, plan) != "ok":
                 return a, state == "flip"
+            near = a + (b - a) * min(1.0, 1e-12 * max(1.0, abs(a)) / abs(b - a))
+            st = self.true_state(near, plan)
+            if st != "ok":  # the fitted end is the end
+                return a, st == "flip"
             for _ in range(60):
                 if abs(b - a) <= 1e-13 * max(1.0, abs(a)):
                     break
@@ -502,7 +551,7 @@ class _Curves:
                 else:
                     b, state = m, st
             return a, state == "flip"
-        return bound, False
+        return None
 
     def true_state(self, t: float, plan: int) -> str:
         """``"ok"`` (``plan`` optimal at ``t`` up to the tie rule), ``"flip"`` or ``"stops"``
