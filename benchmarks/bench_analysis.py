@@ -298,10 +298,16 @@ def main():
     if mode == "inprocess":
         uncertainty(task, samples=samples, chunk=chunk, seed=0)
         summary = None
+    elif mode == "here":  # the jobs in this process, numba's threads (the CLI without Dask options)
+        summary = sweep.monte_carlo(task, local=None, **run).to_dict()
     else:
         local = "sync" if mode == "one-core" else "processes"
-        summary = sweep.monte_carlo(task, local=local, workers=2, **run).to_dict()
-    print(json.dumps({"seconds": time.perf_counter() - t0, "summary": summary}))
+        start = "auto" if mode == "auto" else "now"
+        summary = sweep.monte_carlo(task, local=local, workers=2, start=start, **run).to_dict()
+    from vaplan.parallel import _cluster
+
+    print(json.dumps({"seconds": time.perf_counter() - t0, "summary": summary,
+                      "started": ("processes", 2) in _cluster._CLUSTERS}))
 
 
 if __name__ == "__main__":
@@ -314,7 +320,11 @@ def _per_core() -> list[dict]:
     same script in fresh processes, on one core (``taskset -c 0``, one numba thread, ``local=sync``)
     against two local process workers on both cores (cluster start-up included, and on a cluster
     started before), and the in-process ``uncertainty()`` call on both cores (numba's threads);
-    alternating, median of 3. Timed from the loaded task to the summary."""
+    then the user's commands end to end (``vaplan sweep`` with and without ``--local processes
+    --workers 2``: Python, the task's load and the workers' start-up counted), and ``start="auto"``
+    (what the CLI runs) beside the jobs in this process at 2,000 and at 16,000 samples; alternating,
+    median of 3 (the 16,000-sample pair once). Timed from the loaded task to the summary unless
+    said."""
     import json
     import os
     import pathlib
@@ -323,6 +333,7 @@ def _per_core() -> list[dict]:
     import subprocess
     import sys
     import tempfile
+    import time as _time
 
     from vaplan.model import write_task
 
@@ -331,14 +342,22 @@ def _per_core() -> list[dict]:
     if not path.exists():
         write_task(_big_task(), path)
     samples, chunk = max(250, int(2000 * _scale())), 250
+    big = max(1000, int(16_000 * _scale()))
+    cli = [sys.executable, "-m", "vaplan", "sweep", str(path), "--samples", str(samples), "--chunk", str(chunk),
+           "--json"]
     with tempfile.TemporaryDirectory() as tmp:
         child = pathlib.Path(tmp) / "per_core_child.py"
         child.write_text(_PER_CORE_CHILD)
         taskset = shutil.which("taskset")
 
-        def run(mode: str) -> dict:
+        def run(mode: str, n: int = samples) -> dict:
             env = dict(os.environ)
-            cmd = [sys.executable, str(child), mode, str(path), str(samples), str(chunk)]
+            if mode.startswith("cli"):
+                cmd = cli + (["--local", "processes", "--workers", "2"] if mode == "cli-processes" else [])
+                t0 = _time.perf_counter()
+                out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True, timeout=1800)
+                return {"seconds": _time.perf_counter() - t0, "summary": json.loads(out.stdout)["monte_carlo"][str(path)]}
+            cmd = [sys.executable, str(child), mode, str(path), str(n), str(chunk)]
             if mode == "one-core":
                 env["NUMBA_NUM_THREADS"] = "1"
                 if taskset:
@@ -346,27 +365,44 @@ def _per_core() -> list[dict]:
             out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True, timeout=1800)
             return json.loads(out.stdout.strip().splitlines()[-1])
 
-        modes = ("one-core", "fresh", "started", "inprocess")
+        modes = ("one-core", "fresh", "started", "inprocess", "here", "auto", "cli", "cli-processes")
         got: dict[str, list[dict]] = {m: [] for m in modes}
         load = os.getloadavg()[0]
         for _ in range(3):
             for m in modes:
                 got[m].append(run(m))
+        big_here, big_auto = run("here", big), run("auto", big)
+        load_end = os.getloadavg()[0]
     med = {m: statistics.median(r["seconds"] for r in got[m]) for m in modes}
     ref = got["one-core"][0]["summary"]
-    same = all(r["summary"] == ref for m in ("one-core", "fresh", "started") for r in got[m])
+    same = all(r["summary"] == ref for m in modes if m != "inprocess" for r in got[m])
+    started = sum(r["started"] for r in got["auto"])
     what = f"per-core scaling, sweep --samples {samples} --chunk {chunk}, 3,000 nodes, K=20 (repeated)"
     note = (f"one core {med['one-core']:.2f} s (taskset -c 0{'' if taskset else ' unavailable'}, 1 numba "
             f"thread), in-process uncertainty() on both cores {med['inprocess']:.2f} s; identical summaries: "
-            f"{same}; median of 3 alternating fresh processes; load average {load:.1f} at start")
+            f"{same}; median of 3 alternating fresh processes; load average {load:.1f} at start, "
+            f"{load_end:.1f} at the end")
     return [
         {"benchmark": f"{what}: 2 process workers, cluster started before", "median_s": med["started"],
          "target": ">= 1.7x one core", "baseline": "one core (taskset)", "ratio": med["one-core"] / med["started"],
          "note": note + f"; {med['inprocess'] / med['started']:.2f}x the in-process run on both cores"},
-        {"benchmark": f"{what}: 2 process workers, cluster start-up included", "median_s": med["fresh"],
-         "target": "never slower than the sequential run on both cores", "baseline": "in-process uncertainty()",
-         "ratio": med["inprocess"] / med["fresh"],
-         "note": f"{med['one-core'] / med['fresh']:.2f}x one core"},
+        {"benchmark": f"{what}: 2 process workers started at once (start='now'), start-up counted",
+         "median_s": med["fresh"], "target": "(for reference)", "baseline": "in-process uncertainty()",
+         "ratio": med["inprocess"] / med["fresh"], "note": f"{med['one-core'] / med['fresh']:.2f}x one core"},
+        {"benchmark": f"{what}: start='auto' (what --local processes runs), start-up counted",
+         "median_s": med["auto"], "target": "never slower than the sequential run on both cores",
+         "baseline": "the jobs in this process (no Dask options)", "ratio": med["here"] / med["auto"],
+         "note": f"workers started in {started} of 3 runs; in this process {med['here']:.2f} s, "
+                 f"{med['inprocess'] / med['auto']:.2f}x the in-process uncertainty()"},
+        {"benchmark": f"{what}: the user's command `vaplan sweep ... --local processes --workers 2`, end to end",
+         "median_s": med["cli-processes"], "target": "never slower than the sequential run on both cores",
+         "baseline": "`vaplan sweep ...` without Dask options", "ratio": med["cli"] / med["cli-processes"],
+         "note": "wall time of the whole command: Python, imports, the task's load, start-up, exit"},
+        {"benchmark": f"sweep --samples {big} --chunk {chunk}, 3,000 nodes, K=20: start='auto', start-up counted",
+         "median_s": big_auto["seconds"], "target": "faster than the jobs in this process once workers pay off",
+         "baseline": "the jobs in this process (no Dask options)", "ratio": big_here["seconds"] / big_auto["seconds"],
+         "note": f"workers started: {big_auto['started']}; identical summaries: "
+                 f"{big_auto['summary'] == big_here['summary']}; one run each"},
     ]
 
 

@@ -46,7 +46,8 @@ def _add_dask(p: argparse.ArgumentParser) -> None:
     g.add_argument("--local", choices=("threads", "processes", "sync"), default=None,
                    help="run the jobs on a local Dask cluster of threads or processes, or sync: one after "
                         "the other on one core (default: in this process, without Dask; threads with "
-                        "--workers)")
+                        "--workers); processes start only when the jobs measured here say they pay off, "
+                        "and this process computes while they start")
     g.add_argument("--workers", type=int, default=None,
                    help="local Dask workers (default one per core when --local is given)")
 
@@ -57,9 +58,11 @@ def _dask_requested(args) -> bool:
 
 def _run(args, progress=None) -> dict:
     """The scale-out options of :mod:`vaplan.analysis.sweep` for the parsed arguments (``local=None``:
-    in this process)."""
+    in this process). Local process workers start only when they pay off, and this process computes
+    while they start (``start="auto"``, :func:`vaplan.parallel.imap`)."""
     local = (args.local or "threads") if _dask_requested(args) else None
-    return {"scheduler": args.scheduler, "local": local, "workers": args.workers, "progress": progress}
+    return {"scheduler": args.scheduler, "local": local, "workers": args.workers, "progress": progress,
+            "start": "auto"}
 
 
 class _Bar:

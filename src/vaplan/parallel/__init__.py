@@ -18,6 +18,9 @@ Where the jobs run (``scheduler`` / ``local``):
   goes into the compiled kernels (all ``nogil``), not into Python.
 - ``local="sync"``: the jobs one after the other in this thread, numba on one thread (the
   sequential reference: one core, as each worker runs them).
+- ``local="processes"`` with ``start="share"`` or ``"auto"`` (the CLI's ``--local processes``):
+  work-sharing while the workers start, and with ``"auto"`` workers only when they pay off (see
+  :func:`imap` and :func:`pays_off`).
 - ``local=None``: no Dask at all, the jobs one after the other in this thread with numba's threads
   as they are (what the CLI does without ``--scheduler``, ``--local`` or ``--workers``: a small
   sweep must not pay a cluster's start-up).
@@ -49,7 +52,7 @@ worker count), every chunk is seeded from its index, and results are combined in
 from __future__ import annotations
 
 from vaplan.parallel._cluster import LEAN, LOCAL, LoopbackCluster, client, shutdown
-from vaplan.parallel._jobs import TASK_SECONDS, imap, run_jobs
+from vaplan.parallel._jobs import START, TASK_SECONDS, WORKER_START_CPU, imap, pays_off, run_jobs
 from vaplan.parallel._shared import RECEIVED, Shared, cpu_seconds, received, task_shared
 from vaplan.parallel._warm import (
     COMPUTE_THREADS,
@@ -63,7 +66,8 @@ from vaplan.parallel._warm import (
 
 __all__ = ["LOCAL", "Shared", "task_shared", "imap", "run_jobs", "client", "WarmUp", "warm_up", "shutdown",
            "received", "cpu_seconds", "LoopbackCluster", "dask_setup", "restore_malloc", "COMPUTE_THREADS",
-           "TASK_SECONDS", "RECEIVED", "register_warmup", "registered", "warmed", "LEAN"]
+           "TASK_SECONDS", "RECEIVED", "register_warmup", "registered", "warmed", "LEAN", "START", "pays_off",
+           "WORKER_START_CPU"]
 
 
 def __getattr__(name: str):

@@ -11,7 +11,7 @@ from typing import Any
 
 from vaplan.errors import InputError, require
 
-__all__ = ["LOCAL", "LEAN", "client", "shutdown", "slots", "LoopbackCluster"]
+__all__ = ["LOCAL", "LEAN", "client", "shutdown", "slots", "running_local", "joined", "cores", "LoopbackCluster"]
 
 #: the local modes of :func:`vaplan.parallel.imap`
 LOCAL = ("threads", "processes", "sync")
@@ -38,8 +38,12 @@ def _default_workers() -> int:
     return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
 
 
-def _local_client(local: str, workers: int | None):
-    """A client of this session's local cluster of that kind and size (started on first use)."""
+def _local_client(local: str, workers: int | None, *, wait: bool = True):
+    """A client of this session's local cluster of that kind and size (started on first use).
+
+    ``wait=False`` returns as soon as the scheduler runs: the worker processes start in the
+    background and join as they come up (the registered plugins reach each one before its first
+    job), so the caller can compute meanwhile (see :func:`vaplan.parallel.imap`'s ``start``)."""
     distributed = require("distributed", "dask")
     import logging
 
@@ -50,6 +54,8 @@ def _local_client(local: str, workers: int | None):
         hit = _CLUSTERS.get((local, n))
         if hit is not None and hit.status == "running":
             hit.register_plugin(WarmUp())  # warm-ups registered since it started
+            if wait and local == "processes":
+                hit.wait_for_workers(n)
             return hit
         # no dashboard; the scheduler's HTTP endpoint on a free loopback port (not 8787)
         quiet = {"dashboard_address": None, "silence_logs": logging.ERROR,
@@ -58,8 +64,16 @@ def _local_client(local: str, workers: int | None):
 
         with dask.config.set(LEAN):
             if local == "processes":
-                cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                                   host="127.0.0.1", **quiet)
+                # the scheduler first, the workers below, once the plugins are registered: every
+                # worker gets DieWithParent and WarmUp when it joins, before any job
+                from distributed.worker_memory import parse_memory_limit
+
+                from vaplan.parallel._plugins import LeanNanny
+
+                cluster = distributed.LocalCluster(n_workers=0, threads_per_worker=1, processes=True,
+                                                   host="127.0.0.1", worker_class=LeanNanny,
+                                                   memory_limit=parse_memory_limit("auto", 1, n, logger=logging.getLogger("distributed")),
+                                                   **quiet)
             else:
                 cluster = distributed.LocalCluster(n_workers=1, threads_per_worker=n, processes=False,
                                                    **quiet)
@@ -74,7 +88,36 @@ def _local_client(local: str, workers: int | None):
             atexit.unregister(_at_exit)
             atexit.register(_at_exit)  # closes the clusters at exit, before distributed's own handlers
         _CLUSTERS[(local, n)] = c
-        return c
+        if local == "processes":
+            cluster.scale(n)  # returns at once; the workers start in the cluster's event loop
+    if wait and local == "processes":
+        c.wait_for_workers(n)
+    return c
+
+
+def running_local(local: str, workers: int | None):
+    """The client of this session's local cluster of that kind and size if it runs with all its
+    workers, else None (nothing is started)."""
+    n = workers or _default_workers()
+    with _CLUSTER_LOCK:
+        hit = _CLUSTERS.get((local, n))
+    if hit is None or hit.status != "running" or (local == "processes" and joined(hit) < n):
+        return None
+    return hit
+
+
+def joined(c) -> int:
+    """The workers registered with the client's local scheduler so far (no round trip)."""
+    cluster = getattr(c, "_vaplan_cluster", None)
+    scheduler = getattr(cluster, "scheduler", None)
+    if scheduler is None:  # pragma: no cover - a local cluster always runs its scheduler here
+        return len(c.nthreads())
+    return len(scheduler.workers)
+
+
+def cores() -> int:
+    """The CPUs this process may use."""
+    return _default_workers()
 
 
 def shutdown() -> None:

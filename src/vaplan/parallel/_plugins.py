@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import hashlib
 
+from distributed import Nanny
 from distributed.diagnostics.plugin import WorkerPlugin
 
 from vaplan.parallel import _shared, _warm
 
-__all__ = ["WarmUp", "Install", "DieWithParent"]
+__all__ = ["WarmUp", "Install", "DieWithParent", "LeanNanny"]
 
 
 class WarmUp(WorkerPlugin):
@@ -71,3 +72,21 @@ class DieWithParent(WorkerPlugin):
             from vaplan._process import die_with_parent
 
             die_with_parent(self.parent_pid)
+
+
+class LeanNanny(Nanny):
+    """The local process clusters' nanny: its worker gets :data:`~vaplan.parallel.LEAN`'s Dask
+    settings and environment, also when it spawns the worker after the settings are restored
+    here (the workers start in the background, see :func:`vaplan.parallel.imap`'s ``start``)."""
+
+    def __init__(self, *args, **kwargs):
+        import copy
+
+        import dask
+
+        from vaplan.parallel._cluster import LEAN
+
+        with dask.config.set(LEAN):
+            super().__init__(*args, **kwargs)
+            # a shallow merge of the global settings: copied, or restoring them would undo LEAN
+            self.config = copy.deepcopy(self.config)
