@@ -315,6 +315,10 @@ if __name__ == "__main__":
 """
 
 
+#: the larger sweep of :func:`_per_core`'s start='auto' pair (where the workers pay off)
+PER_CORE_BIG = 16_000
+
+
 def _per_core() -> list[dict]:
     """Per-core scaling of a 2,000-sample sweep of the 3,000-node task with 20 repeated subtasks: the
     same script in fresh processes, on one core (``taskset -c 0``, one numba thread, ``local=sync``)
@@ -342,7 +346,7 @@ def _per_core() -> list[dict]:
     if not path.exists():
         write_task(_big_task(), path)
     samples, chunk = max(250, int(2000 * _scale())), 250
-    big = max(1000, int(16_000 * _scale()))
+    big = max(1000, int(PER_CORE_BIG * _scale()))
     cli = [sys.executable, "-m", "vaplan", "sweep", str(path), "--samples", str(samples), "--chunk", str(chunk),
            "--json"]
     with tempfile.TemporaryDirectory() as tmp:
