@@ -44,55 +44,77 @@ def _local_client(local: str, workers: int | None, *, wait: bool = True):
     ``wait=False`` returns as soon as the scheduler runs: the worker processes start in the
     background and join as they come up (the registered plugins reach each one before its first
     job), so the caller can compute meanwhile (see :func:`vaplan.parallel.imap`'s ``start``)."""
-    distributed = require("distributed", "dask")
-    import logging
-
-    from vaplan.parallel._plugins import DieWithParent, WarmUp
+    require("distributed", "dask")
+    from vaplan.parallel._plugins import WarmUp
 
     n = workers or _default_workers()
     with _CLUSTER_LOCK:
-        hit = _CLUSTERS.get((local, n))
-        if hit is not None and hit.status == "running":
-            hit.register_plugin(WarmUp())  # warm-ups registered since it started
-            if wait and local == "processes":
-                hit.wait_for_workers(n)
-            return hit
-        # no dashboard; the scheduler's HTTP endpoint on a free loopback port (not 8787)
-        quiet = {"dashboard_address": None, "silence_logs": logging.ERROR,
-                 "scheduler_kwargs": {"dashboard": False, "dashboard_address": "127.0.0.1:0"}}
-        import dask
-
-        with dask.config.set(LEAN):
-            if local == "processes":
-                # the scheduler first, the workers below, once the plugins are registered: every
-                # worker gets DieWithParent and WarmUp when it joins, before any job
-                from distributed.worker_memory import parse_memory_limit
-
-                from vaplan.parallel._plugins import LeanNanny
-
-                cluster = distributed.LocalCluster(n_workers=0, threads_per_worker=1, processes=True,
-                                                   host="127.0.0.1", worker_class=LeanNanny,
-                                                   memory_limit=parse_memory_limit("auto", 1, n, logger=logging.getLogger("distributed")),
-                                                   **quiet)
-            else:
-                cluster = distributed.LocalCluster(n_workers=1, threads_per_worker=n, processes=False,
-                                                   **quiet)
-        c = distributed.Client(cluster, set_as_default=False)
-        if local == "processes":
-            import os
-
-            c.register_plugin(DieWithParent(os.getpid()))
-        c.register_plugin(WarmUp())
-        c._vaplan_cluster = cluster
-        if not _CLUSTERS:
-            atexit.unregister(_at_exit)
-            atexit.register(_at_exit)  # closes the clusters at exit, before distributed's own handlers
-        _CLUSTERS[(local, n)] = c
-        if local == "processes":
-            cluster.scale(n)  # returns at once; the workers start in the cluster's event loop
+        c = _CLUSTERS.get((local, n))
+        if c is not None and c.status == "running":
+            c.register_plugin(WarmUp())  # warm-ups registered since it started
+        else:
+            c = _start(local, n)
     if wait and local == "processes":
-        c.wait_for_workers(n)
+        _wait_for(c, n)
     return c
+
+
+def _start(local: str, n: int):
+    """Start this session's local cluster (under the lock): the scheduler, its plugins, and for
+    processes the ``n`` workers in the cluster's event loop (not waited for)."""
+    import logging
+
+    import dask
+    import distributed
+
+    from vaplan.parallel._plugins import DieWithParent, WarmUp
+
+    # no dashboard; the scheduler's HTTP endpoint on a free loopback port (not 8787)
+    quiet = {"dashboard_address": None, "silence_logs": logging.ERROR,
+             "scheduler_kwargs": {"dashboard": False, "dashboard_address": "127.0.0.1:0"}}
+    with dask.config.set(LEAN):
+        if local == "processes":
+            from distributed.worker_memory import parse_memory_limit
+
+            from vaplan.parallel._plugins import LeanNanny
+
+            # the scheduler first, the workers below, once the plugins are registered: every
+            # worker gets DieWithParent and WarmUp when it joins, before any job
+            cluster = distributed.LocalCluster(n_workers=0, threads_per_worker=1, processes=True,
+                                               host="127.0.0.1", worker_class=LeanNanny,
+                                               memory_limit=parse_memory_limit(
+                                                   "auto", 1, n, logger=logging.getLogger("distributed")),
+                                               **quiet)
+        else:
+            cluster = distributed.LocalCluster(n_workers=1, threads_per_worker=n, processes=False, **quiet)
+    c = distributed.Client(cluster, set_as_default=False)
+    if local == "processes":
+        import os
+
+        c.register_plugin(DieWithParent(os.getpid()))
+    c.register_plugin(WarmUp())
+    c._vaplan_cluster = cluster
+    if not _CLUSTERS:
+        atexit.unregister(_at_exit)
+        atexit.register(_at_exit)  # closes the clusters at exit, before distributed's own handlers
+    _CLUSTERS[(local, n)] = c
+    if local == "processes":
+        cluster.scale(n)  # returns at once; the workers start in the cluster's event loop
+    return c
+
+
+#: seconds :func:`client` waits for a local process cluster's workers before giving up
+START_TIMEOUT = 300.0
+
+
+def _wait_for(c, n: int) -> None:
+    """Wait until ``n`` workers joined (a worker that cannot start, e.g. a script without the
+    ``if __name__ == "__main__":`` guard, is an error after :data:`START_TIMEOUT`, not a hang)."""
+    try:
+        c.wait_for_workers(n, timeout=START_TIMEOUT)
+    except TimeoutError:
+        raise RuntimeError(f"{n - joined(c)} of {n} local Dask workers did not start within {START_TIMEOUT:.0f} s "
+                           "(their errors are logged above)") from None
 
 
 def running_local(local: str, workers: int | None):
