@@ -11,7 +11,7 @@ from typing import Any
 
 from vaplan.errors import InputError, require
 
-__all__ = ["LOCAL", "LEAN", "client", "shutdown", "slots", "LoopbackCluster"]
+__all__ = ["LOCAL", "LEAN", "client", "shutdown", "slots", "running_local", "joined", "cores", "LoopbackCluster"]
 
 #: the local modes of :func:`vaplan.parallel.imap`
 LOCAL = ("threads", "processes", "sync")
@@ -38,43 +38,108 @@ def _default_workers() -> int:
     return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
 
 
-def _local_client(local: str, workers: int | None):
-    """A client of this session's local cluster of that kind and size (started on first use)."""
-    distributed = require("distributed", "dask")
-    import logging
+def _local_client(local: str, workers: int | None, *, wait: bool = True):
+    """A client of this session's local cluster of that kind and size (started on first use).
 
-    from vaplan.parallel._plugins import DieWithParent, WarmUp
+    ``wait=False`` returns as soon as the scheduler runs: the worker processes start in the
+    background and join as they come up (the registered plugins reach each one before its first
+    job), so the caller can compute meanwhile (see :func:`vaplan.parallel.imap`'s ``start``)."""
+    require("distributed", "dask")
+    from vaplan.parallel._plugins import WarmUp
 
     n = workers or _default_workers()
     with _CLUSTER_LOCK:
-        hit = _CLUSTERS.get((local, n))
-        if hit is not None and hit.status == "running":
-            hit.register_plugin(WarmUp())  # warm-ups registered since it started
-            return hit
-        # no dashboard; the scheduler's HTTP endpoint on a free loopback port (not 8787)
-        quiet = {"dashboard_address": None, "silence_logs": logging.ERROR,
-                 "scheduler_kwargs": {"dashboard": False, "dashboard_address": "127.0.0.1:0"}}
-        import dask
+        c = _CLUSTERS.get((local, n))
+        if c is not None and c.status == "running":
+            c.register_plugin(WarmUp())  # warm-ups registered since it started
+        else:
+            c = _start(local, n)
+    if wait and local == "processes":
+        _wait_for(c, n)
+    return c
 
-        with dask.config.set(LEAN):
-            if local == "processes":
-                cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                                   host="127.0.0.1", **quiet)
-            else:
-                cluster = distributed.LocalCluster(n_workers=1, threads_per_worker=n, processes=False,
-                                                   **quiet)
-        c = distributed.Client(cluster, set_as_default=False)
+
+def _start(local: str, n: int):
+    """Start this session's local cluster (under the lock): the scheduler, its plugins, and for
+    processes the ``n`` workers in the cluster's event loop (not waited for)."""
+    import logging
+
+    import dask
+    import distributed
+
+    from vaplan.parallel._plugins import DieWithParent, WarmUp
+
+    # no dashboard; the scheduler's HTTP endpoint on a free loopback port (not 8787)
+    quiet = {"dashboard_address": None, "silence_logs": logging.ERROR,
+             "scheduler_kwargs": {"dashboard": False, "dashboard_address": "127.0.0.1:0"}}
+    with dask.config.set(LEAN):
         if local == "processes":
-            import os
+            from distributed.worker_memory import parse_memory_limit
 
-            c.register_plugin(DieWithParent(os.getpid()))
-        c.register_plugin(WarmUp())
-        c._vaplan_cluster = cluster
-        if not _CLUSTERS:
-            atexit.unregister(_at_exit)
-            atexit.register(_at_exit)  # closes the clusters at exit, before distributed's own handlers
-        _CLUSTERS[(local, n)] = c
-        return c
+            from vaplan.parallel._plugins import LeanNanny
+
+            # the scheduler first, the workers below, once the plugins are registered: every
+            # worker gets DieWithParent and WarmUp when it joins, before any job
+            cluster = distributed.LocalCluster(n_workers=0, threads_per_worker=1, processes=True,
+                                               host="127.0.0.1", worker_class=LeanNanny,
+                                               memory_limit=parse_memory_limit(
+                                                   "auto", 1, n, logger=logging.getLogger("distributed")),
+                                               **quiet)
+        else:
+            cluster = distributed.LocalCluster(n_workers=1, threads_per_worker=n, processes=False, **quiet)
+    c = distributed.Client(cluster, set_as_default=False)
+    if local == "processes":
+        import os
+
+        c.register_plugin(DieWithParent(os.getpid()))
+    c.register_plugin(WarmUp())
+    c._vaplan_cluster = cluster
+    if not _CLUSTERS:
+        atexit.unregister(_at_exit)
+        atexit.register(_at_exit)  # closes the clusters at exit, before distributed's own handlers
+    _CLUSTERS[(local, n)] = c
+    if local == "processes":
+        cluster.scale(n)  # returns at once; the workers start in the cluster's event loop
+    return c
+
+
+#: seconds :func:`client` waits for a local process cluster's workers before giving up
+START_TIMEOUT = 300.0
+
+
+def _wait_for(c, n: int) -> None:
+    """Wait until ``n`` workers joined (a worker that cannot start, e.g. a script without the
+    ``if __name__ == "__main__":`` guard, is an error after :data:`START_TIMEOUT`, not a hang)."""
+    try:
+        c.wait_for_workers(n, timeout=START_TIMEOUT)
+    except TimeoutError:
+        raise RuntimeError(f"{n - joined(c)} of {n} local Dask workers did not start within {START_TIMEOUT:.0f} s "
+                           "(their errors are logged above)") from None
+
+
+def running_local(local: str, workers: int | None):
+    """The client of this session's local cluster of that kind and size if it runs with all its
+    workers, else None (nothing is started)."""
+    n = workers or _default_workers()
+    with _CLUSTER_LOCK:
+        hit = _CLUSTERS.get((local, n))
+    if hit is None or hit.status != "running" or (local == "processes" and joined(hit) < n):
+        return None
+    return hit
+
+
+def joined(c) -> int:
+    """The workers registered with the client's local scheduler so far (no round trip)."""
+    cluster = getattr(c, "_vaplan_cluster", None)
+    scheduler = getattr(cluster, "scheduler", None)
+    if scheduler is None:  # pragma: no cover - a local cluster always runs its scheduler here
+        return len(c.nthreads())
+    return len(scheduler.workers)
+
+
+def cores() -> int:
+    """The CPUs this process may use."""
+    return _default_workers()
 
 
 def shutdown() -> None:
