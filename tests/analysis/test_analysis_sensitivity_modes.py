@@ -36,15 +36,30 @@ def moved(task, path, value):
 
 
 def finite_difference(task, plan, path, value, side: float) -> float | None:
-    """(E(value + side h) - E(value)) / (side h), None when value + side h is out of range."""
+    """The one-sided derivative of the plan's E at ``value``, from difference quotients
+    q(h) = (E(value + side h) - E(value)) / (side h): the step is halved until q(h) and q(h/2) agree
+    (a larger step can straddle a kink, where the group a mode follows changes, or be too coarse near
+    a pole of E, as loops make), then extrapolated to h -> 0 (Richardson, 2 q(h/2) - q(h)). None when
+    value + side h is out of range or the quotients never settle."""
+    e0 = plan_e(task, plan)
+    if not math.isfinite(e0):
+        return None
+
+    def quotient(step: float) -> float | None:
+        other = moved(task, path, value + side * step)
+        e1 = None if other is None else plan_e(other, plan)
+        return None if e1 is None or not math.isfinite(e1) else (e1 - e0) / (side * step)
+
     h = H * max(1.0, abs(value))
-    other = moved(task, path, value + side * h)
-    if other is None:
-        return None
-    e0, e1 = plan_e(task, plan), plan_e(other, plan)
-    if not (math.isfinite(e0) and math.isfinite(e1)):
-        return None
-    return (e1 - e0) / (side * h)
+    q = quotient(h)
+    for _ in range(10):
+        half = quotient(h / 2)
+        if q is None or half is None:
+            return None
+        if abs(q - half) <= 1e-6 * (1.0 + abs(half)):
+            return 2.0 * half - q
+        h, q = h / 2, half
+    return None
 
 
 def close(slope: float, fd: float) -> bool:
