@@ -71,12 +71,14 @@ def test_vision_and_data_checks():
 
 def test_cli_argument_types():
     from vaplan.cli.runtime import _positive
-    from vaplan.cli.study import _levels
+    from vaplan.cli.study import _levels, _names
     from vaplan.cli.web import _port
 
     for parse, text, message in ((_port, "70000", "must be a port number in [0, 65535], got '70000'"),
                                  (_positive, "0", "must be a positive integer, got '0'"),
-                                 (_levels, "1,x", "must be levels separated by commas (0,2,...), got '1,x'")):
+                                 (_levels, "1,x", "must be levels separated by commas (0,2,...), got '1,x'"),
+                                 (_levels, ",", "must be at least one level (0,2,...), got ','"),
+                                 (_names, " , ", "must be at least one condition (a,b,...), got ' , '")):
         with pytest.raises(argparse.ArgumentTypeError) as err:
             parse(text)
         assert str(err.value) == message

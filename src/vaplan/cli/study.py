@@ -13,21 +13,25 @@ _CELLS = ("uncluttered", "cluttered", "disinfection", "sampled", "ros1")
 def _levels(text: str) -> list[int]:
     import argparse
 
+    from vaplan._checks import reject
+
     try:
         out = [int(x) for x in text.split(",") if x.strip()]
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be levels separated by commas (0,2,...), got {text!r}") from None
+        reject(text, "", "levels separated by commas (0,2,...)", error=argparse.ArgumentTypeError)
     if not out:
-        raise argparse.ArgumentTypeError("must name at least one level")
+        reject(text, "", "at least one level (0,2,...)", error=argparse.ArgumentTypeError)
     return out
 
 
 def _names(text: str) -> list[str]:
     import argparse
 
+    from vaplan._checks import reject
+
     out = [x.strip() for x in text.split(",") if x.strip()]
     if not out:
-        raise argparse.ArgumentTypeError("must name at least one condition")
+        reject(text, "", "at least one condition (a,b,...)", error=argparse.ArgumentTypeError)
     return out
 
 
@@ -141,13 +145,13 @@ def _status(args) -> int:
     from vaplan.cli._output import print_json
     from vaplan.study import open_study
 
-    with open_study(args.dir) as st:
-        s = st.status()
+    with open_study(args.dir) as study:
+        s = study.status()
         if args.json:
             print_json(s)
             return 0
         for o in s["operators"]:
-            nxt = st.next_trial(o["id"]) if o["trials_done"] < o["trials_planned"] else None
+            nxt = study.next_trial(o["id"]) if o["trials_done"] < o["trials_planned"] else None
             where = "done" if nxt is None else (
                 f"next {nxt.slot.phase} {nxt.slot.plan} trial {nxt.slot.trial_index} ({nxt.slot.trial_id})"
                 if nxt.slot is not None else (f"owes {', '.join(nxt.questionnaires)} for {nxt.block}"
@@ -165,10 +169,10 @@ def _pilot(args) -> int:
 
     check_int(args.seed, "seed", low=0, allow_none=True, place="--seed")
     check_int(args.limit, "limit", low=0, allow_none=True, place="--limit")
-    with open_study(args.dir) as st:
-        res = pilot(st, seed=args.seed, limit=args.limit,
+    with open_study(args.dir) as study:
+        res = pilot(study, seed=args.seed, limit=args.limit,
                     progress=None if args.quiet or not sys.stderr.isatty() else print_progress)
-        status = st.status()
+        status = study.status()
     lengths = list(res["session_seconds"].values())
     print(f"pilot: {res['trials']} trials run, {res['skipped']} done before, {res['interrupted']} interrupted "
           f"attempt(s) found; {res['wall_seconds']:.1f} s")
@@ -180,8 +184,8 @@ def _pilot(args) -> int:
 def _fit(args) -> int:
     from vaplan.study import open_study
 
-    with open_study(args.dir) as st:
-        doc = st.fit()
+    with open_study(args.dir) as study:
+        doc = study.fit()
     sections = doc["conditions"].items() if "conditions" in doc else [(None, doc)]
     fits = []
     for cond, sec in sections:
@@ -204,8 +208,8 @@ def _report(args) -> int:
     from vaplan.study import open_study
     from vaplan.study.report import write_report
 
-    with open_study(args.dir) as st:
-        out = write_report(st)
+    with open_study(args.dir) as study:
+        out = write_report(study)
     for name in out["written"]:
         written(os.path.join(args.dir, name))
     if out.get("pdf_engine") is None:
