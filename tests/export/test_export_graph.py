@@ -91,7 +91,7 @@ def test_layouts_and_their_errors(monkeypatch):
     assert "data-node" in to_svg(task, ["locate"])  # auto without dot: the built-in layout
     with pytest.raises(PlanError, match="needs Graphviz's dot"):
         to_svg(task, ["locate"], layout="dot")
-    with pytest.raises(PlanError, match="layout must be one of auto, dot, builtin"):
+    with pytest.raises(PlanError, match="layout must be one of 'auto', 'dot', 'builtin', got"):
         to_svg(task, [], layout="neato")
     with pytest.raises(PlanError, match="unknown subtask"):
         to_dot(task, ["fly"])

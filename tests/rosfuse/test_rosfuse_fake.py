@@ -139,8 +139,8 @@ def test_link_is_refused_over_a_file_and_replaces_a_stale_link(tmp_path):
     assert not stale.is_symlink()
 
 
-@pytest.mark.parametrize("args, words", [(["--rate", "0"], "--rate: the rate must be in (0, 10000]"),
-                                         (["--rate", "nan"], "--rate: the rate must be in (0, 10000]"),
+@pytest.mark.parametrize("args, words", [(["--rate", "0"], "--rate: the rate must be a number in (0, 10000]"),
+                                         (["--rate", "nan"], "--rate: the rate must be a number in (0, 10000]"),
                                          (["--count", "0"], "--count: must be an integer >= 1, got 0")])
 def test_bad_options_are_one_line(tmp_path, args, words):
     cfg = write_config(tmp_path, "/dev/null-not-used")

@@ -23,6 +23,7 @@ import subprocess
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
+from vaplan._checks import check_choice
 from vaplan.engine import chosen_groups, plan_vector
 from vaplan.errors import PlanError
 from vaplan.model import (
@@ -242,7 +243,7 @@ def to_svg(task: Task, autonomous: Iterable[str] = (), *, layout: str = "auto",
         The SVG document.
     """
     if layout not in LAYOUTS:
-        raise PlanError(f"layout must be one of {', '.join(LAYOUTS)}, got {layout!r}")
+        check_choice(layout, "layout", LAYOUTS, error=PlanError)
     autonomous = list(autonomous)
     dot = shutil.which("dot") if layout != "builtin" else None
     if layout == "dot" and dot is None:

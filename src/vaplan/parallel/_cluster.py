@@ -9,6 +9,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
+from vaplan._checks import check_choice
 from vaplan.errors import InputError, require
 
 __all__ = ["LOCAL", "LEAN", "client", "shutdown", "slots", "running_local", "joined", "cores", "LoopbackCluster"]
@@ -205,7 +206,7 @@ def client(scheduler: str | None = None, local: str = "threads", workers: int | 
             c.close()
         return
     if local not in ("threads", "processes"):
-        raise InputError(f"local scheduler must be one of {', '.join(LOCAL)}, got {local!r}", place="--local")
+        check_choice(local, "local scheduler", LOCAL, place="--local")
     yield _local_client(local, workers)
 
 

@@ -8,6 +8,7 @@ import uuid
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
+from vaplan._checks import check_choice
 from vaplan.errors import InputError, require
 from vaplan.parallel._cluster import (
     LOCAL,
@@ -440,7 +441,7 @@ def imap(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = None, s
     if not jobs:
         return
     if not scheduler and local is not None and local not in LOCAL:
-        raise InputError(f"local scheduler must be one of {', '.join(LOCAL)}, got {local!r}", place="--local")
+        check_choice(local, "local scheduler", LOCAL, place="--local")
     if start not in START:
         raise InputError(f"start must be one of {', '.join(START)}, got {start!r}", place="start")
     if not scheduler and (local in (None, "sync") or len(jobs) == 1):

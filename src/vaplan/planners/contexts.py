@@ -22,6 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from types import MappingProxyType
 
+from vaplan._checks import check_number
 from vaplan.engine import expected_cost, json_number
 from vaplan.errors import PlanError
 from vaplan.model import Mode, Node, Outcome, Task, in_context
@@ -175,8 +176,8 @@ def contexts(task: Task, *, accuracy: float | None = None) -> ContextsResult:
     """
     from vaplan.planners.optimum import optimum
 
-    if accuracy is not None and not 0.0 <= accuracy <= 1.0:
-        raise PlanError(f"accuracy must be in [0, 1], got {accuracy:g}")
+    if accuracy is not None:
+        accuracy = check_number(accuracy, "accuracy", low=0, high=1, error=PlanError)
     mix = mixture_task(task)
     per: list[ContextPlan] = []
     scenes = {}

@@ -277,9 +277,10 @@ def levels(task: Task, *, method: str = "incremental", semantics: str = "finish"
 
         raise PlanError(f"unknown levels method {method!r}; choose from 'incremental', 'naive'")
     if with_optimum not in (True, False, "auto"):
+        from vaplan._checks import reject
         from vaplan.errors import PlanError
 
-        raise PlanError(f"with_optimum must be True, False or 'auto', got {with_optimum!r}")
+        reject(with_optimum, "with_optimum", "True, False or 'auto'", shown=repr(with_optimum), error=PlanError)
     given = task
     task = reading(task, semantics)
     if task.multimode:

@@ -26,6 +26,7 @@ import tty
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from vaplan._checks import check_number
 from vaplan.errors import InputError
 from vaplan.rosfuse.config import Config
 from vaplan.rosfuse.protocol import FLOAT, INT, Declaration, Message, PacketStream, encode
@@ -88,8 +89,7 @@ class FakeDevice:
     """
 
     def __init__(self, config: Config, *, rate: float = 10.0, link: str | None = None):
-        if not 0 < rate <= 10_000:
-            raise InputError(f"the rate must be in (0, 10000] rounds per second, got {rate:g}", place="--rate")
+        rate = check_number(rate, "the rate", low=0, high=10_000, low_open=True, place="--rate")
         self.config = config
         self.rate = rate
         self.stream = PacketStream(config.controls)

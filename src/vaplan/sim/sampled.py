@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from vaplan._checks import check_number, reject
 from vaplan.errors import PlanError
 from vaplan.model import MANUAL, Task
 from vaplan.runtime.outcomes import Fault, Retry, Success
@@ -128,7 +129,7 @@ def duration_sampler(kind: str, cv: float, rng: np.random.Generator) -> Callable
     if kind == "exponential":
         return _stream(lambda n: rng.exponential(1.0, n)).__next__
     if not (isinstance(cv, int | float) and cv > 0 and math.isfinite(cv)):
-        raise PlanError(f"cv must be a positive number for {kind} durations, got {cv!r}")
+        reject(cv, "cv", f"a positive number for {kind} durations", shown=repr(cv), error=PlanError)
     if kind == "gamma":
         k = 1.0 / (cv * cv)
         return _stream(lambda n: rng.gamma(k, 1.0 / k, n)).__next__
@@ -167,8 +168,7 @@ class SimulatedModules:
         self.sample = duration_sampler(duration, cv, self.rng)
         self.uniform = _stream(self.rng.random).__next__
         self.operators = dict(operators or {})
-        if not 0.0 <= retry_p < 1.0:
-            raise PlanError(f"retry_p must be in [0, 1), got {retry_p!r}")
+        check_number(retry_p, "retry_p", low=0, high=1, high_open=True, error=PlanError)
         self.retry_p = retry_p
 
     def module_for(self, node: str, mode: str):

@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vaplan._checks import check_int, check_number
 from vaplan.errors import InputError, require
 
 __all__ = [
@@ -279,8 +280,7 @@ def generate_scene(
     >>> len(s.objects), 0.4 <= s.camera_height <= 0.7, s.table in TABLES
     (5, True, True)
     """
-    if not 1 <= n_objects <= len(PALETTE):
-        raise InputError(f"n_objects must be in [1, {len(PALETTE)}], got {n_objects}", place="n_objects")
+    n_objects = check_int(n_objects, "", low=1, high=len(PALETTE), place="n_objects")
     if table is not None and table not in TABLES:
         raise InputError(f"unknown table {table!r}; expected one of {TABLES}", place="table")
     rng = np.random.default_rng(seed)
@@ -533,8 +533,7 @@ def add_sensor_noise(
             raise InputError(f"unknown artefact level {invalid!r}; choose from {', '.join(ARTEFACT_LEVELS)}",
                              place="invalid")
         invalid = ARTEFACT_LEVELS[invalid]
-    if not 0.0 <= float(invalid) <= 0.5:
-        raise InputError(f"invalid must be in [0, 0.5], got {invalid}", place="invalid")
+    invalid = check_number(invalid, "", low=0, high=0.5, place="invalid")
     rng = np.random.default_rng(seed)
     d0 = frame.depth
     h, w = d0.shape

@@ -22,6 +22,8 @@ from __future__ import annotations
 import random
 from dataclasses import dataclass
 
+from vaplan._checks import check_int
+
 __all__ = ["balanced_latin_square", "phase_order", "Slot", "schedule", "schedules"]
 
 
@@ -45,8 +47,7 @@ def balanced_latin_square(n: int) -> list[list[int]]:
     >>> len(balanced_latin_square(3))
     6
     """
-    if n < 1:
-        raise ValueError(f"n must be >= 1, got {n}")
+    check_int(n, "n", low=1, error=ValueError)
     first, lo, hi = [0], 1, n - 1
     while len(first) < n:
         first.append(lo)

@@ -26,6 +26,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from vaplan._checks import check_int
 from vaplan.errors import InputError, require
 from vaplan.sim.scenes import PALETTE, Scene, SceneObject, generate_scene
 
@@ -176,8 +177,7 @@ def generate_cell_scene(condition: str = "uncluttered", *, seed: int | None = No
         raise InputError(f"unknown condition {condition!r}; expected uncluttered or cluttered", place="--condition")
     cluttered = condition == "cluttered"
     k = n_clutter if n_clutter is not None else (4 if cluttered else 2)
-    if not 0 <= k <= len(PALETTE) - N_TARGETS:
-        raise InputError(f"n_clutter must be in [0, {len(PALETTE) - N_TARGETS}], got {k}", place="n_clutter")
+    k = check_int(k, "", low=0, high=len(PALETTE) - N_TARGETS, place="n_clutter")
     sc: Scene = generate_scene(N_TARGETS + k, cluttered=cluttered, seed=seed, spread=0.22, heights=None)
     objs = []
     for i, o in enumerate(sc.objects):
