@@ -49,7 +49,7 @@ def test_console_shows_and_drives_the_ros_executive(module_server, ros_env, tmp_
         wait_until(up, timeout=60, what="the console")
         assert "ROS executive" in urllib.request.urlopen(base, timeout=10).read().decode()
         code, doc = _post(base, "command", {"command": "jump"})
-        assert code == 422 and "command must be one of hold, resume, stop" in doc["error"]
+        assert code == 422 and "command must be one of 'hold', 'resume', 'stop'" in doc["error"]
         code, doc = _post(base, "level", {"level": -1})
         assert code == 422 and "level must be an integer >= 0" in doc["error"]
         ex = subprocess.Popen([*VAPLAN, "ros", "executive", str(TASK), "--vap", "0", "--manual", "operator",

@@ -13,8 +13,8 @@ from collections.abc import Mapping
 from typing import Any
 
 import vaplan
+from vaplan._checks import check_choice
 from vaplan.data.schema import NOT_EXECUTIONS
-from vaplan.errors import InputError
 from vaplan.model import Task
 
 __all__ = ["FILTER_KEYS", "GROUP_KEYS", "trials_view", "fit_view", "operator_plans", "compare_view", "parse_filters"]
@@ -154,8 +154,7 @@ def fit_view(store, task: Task, where: Mapping[str, Any], *, attribution: str = 
     """Fitted ``p`` (Beta credible intervals) and ``cost`` (bootstrap intervals) of every mode."""
     from vaplan.data import fit
 
-    if attribution not in ("local", "thesis"):
-        raise InputError("attribution must be 'local' or 'thesis'", place="attribution")
+    check_choice(attribution, "attribution", ("local", "thesis"), place="attribution")
     table = _events(store, where, task)
     fr, warn = _caught(fit, task, table, attribution=attribution, n_boot=300)
     return {"attribution": attribution, "events": table.num_rows, "modes": _mode_rows(fr),
@@ -192,8 +191,7 @@ def compare_view(store, task: Task, where: Mapping[str, Any], *, by: str = "tria
     """
     from vaplan.data import compare, fit
 
-    if by not in GROUP_KEYS:
-        raise InputError(f"by must be one of {', '.join(GROUP_KEYS)}", place="by")
+    check_choice(by, "by", GROUP_KEYS, place="by")
     import pyarrow.compute as pc
 
     table = _events(store, where, task)

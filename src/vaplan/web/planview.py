@@ -15,7 +15,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import vaplan
-from vaplan._checks import check_level
+from vaplan._checks import check_level, reject
 from vaplan.engine import compile_task, expected_cost
 from vaplan.errors import InputError, PlanError, VaplanError
 from vaplan.model import Task
@@ -86,7 +86,7 @@ def check_changes(task: Task, changes: Any) -> dict[str, float]:
     if changes is None:
         return {}
     if not isinstance(changes, Mapping):
-        raise InputError("changes must be an object {key path: number}", place="changes")
+        reject(changes, "changes", "an object {key path: number}", shown=type(changes).__name__, place="changes")
     if len(changes) > MAX_CHANGES:
         raise InputError(f"at most {MAX_CHANGES} changes per request", place="changes")
     out: dict[str, float] = {}
@@ -104,7 +104,7 @@ def check_changes(task: Task, changes: Any) -> dict[str, float]:
             number = math.inf
         if number is None or not math.isfinite(number):
             text = repr(value) if not isinstance(value, int) or abs(value) < 10**40 else "an integer past the float range"
-            raise InputError(f"value must be a finite number, got {text}", place=f"changes.{shown}")
+            reject(value, "value", "a finite number", shown=text, place=f"changes.{shown}")
         out[path] = number
     return out
 

@@ -24,7 +24,7 @@ import json
 import threading
 from typing import Any
 
-from vaplan._checks import check_int
+from vaplan._checks import check_choice, check_int, reject
 from vaplan.errors import InputError, require
 from vaplan.runtime.operator import COMMANDS
 
@@ -169,8 +169,7 @@ def router(link: RosLink | None = None, **options: Any):
     @r.post("/command")
     async def command(request: Request):
         word = await body(request, "command")
-        if word not in COMMANDS:
-            raise InputError(f"command must be one of {', '.join(COMMANDS)}, got {word!r}", place="command")
+        check_choice(word, "command", COMMANDS, place="command")
         ln.send("command", word)
         return {"sent": word}
 
@@ -192,7 +191,7 @@ def router(link: RosLink | None = None, **options: Any):
     async def proposal(request: Request):
         v = await body(request, "approve")
         if not isinstance(v, bool):
-            raise InputError(f"approve must be true or false, got {v!r}", place="approve")
+            reject(v, "approve", "true or false", shown=repr(v), place="approve")
         ln.send("proposal_answer", v)
         return {"sent": v}
 

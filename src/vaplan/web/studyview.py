@@ -27,6 +27,7 @@ import threading
 import time
 from typing import Any
 
+from vaplan._checks import check_choice
 from vaplan.errors import InputError
 
 __all__ = ["STUDY_PREFIX", "StudyDesk", "PersonModules", "study_setup"]
@@ -123,8 +124,7 @@ class StudyDesk:
 
     def answer_manual(self, result: str, to: str | None = None) -> None:
         """The page's answer to the manual prompt."""
-        if result not in ("success", "failure"):
-            raise InputError(f"must be success or failure, got {result!r}", place="result")
+        check_choice(result, "", ("success", "failure"), place="result")
         with self._cv:
             if self.prompt is None:
                 raise InputError("no manual subtask is waiting", place="manual")

@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter, Request
 from starlette.concurrency import run_in_threadpool
 
-from vaplan.errors import InputError
+from vaplan._checks import reject
 from vaplan.web._http import NotFound, console_of, json_of
 from vaplan.web.run_levels import run_levels
 
@@ -35,10 +35,10 @@ async def run_start(request: Request):
     cond = doc.get("condition") or None
     for k, v in (("operator", op), ("condition", cond)):
         if v is not None and (not isinstance(v, str) or len(v) > 100):
-            raise InputError(f"{k} must be text of at most 100 characters", place=k)
+            reject(v, k, "text of at most 100 characters", place=k)
     unattended = doc.get("unattended", False)
     if not isinstance(unattended, bool):
-        raise InputError("unattended must be true or false", place="unattended")
+        reject(unattended, "unattended", "true or false", shown=repr(unattended), place="unattended")
     return await run_in_threadpool(lambda: console.run.start(
         entry.task, task_id=entry.id, a_l=doc.get("a_l"), trials=doc.get("trials", 1), operator_id=op,
         condition=cond, policy=str(doc.get("policy") or "vap"), proposal_timeout=doc.get("proposal_timeout", 30.0),
@@ -57,7 +57,7 @@ async def run_command(word: str, request: Request):
         succ = doc.get("successor")
         reason = doc.get("reason")
         if reason is not None and not isinstance(reason, str):
-            raise InputError("reason must be text", place="reason")
+            reject(reason, "reason", "text", place="reason")
         return run.answer(str(doc.get("prompt", "")), str(doc.get("outcome", "")),
                           successor=succ if isinstance(succ, str) else None, reason=reason)
     if word == "update":
