@@ -40,7 +40,7 @@ def test_cli_parses_the_disinfection_cell():
     with pytest.raises(Exception, match="exclusive"):
         app_options(args)
     assert cellview.cell_task("disinfection").name == "ARNA disinfection (average operator)"
-    with pytest.raises(ValueError, match=r"--cell: must be one of uncluttered, cluttered, disinfection"):
+    with pytest.raises(ValueError, match=r"--cell: must be one of 'uncluttered', 'cluttered', 'disinfection'"):
         cellview.cell_task("kitchen")
 
 

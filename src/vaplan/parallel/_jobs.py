@@ -9,7 +9,7 @@ from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 from vaplan._checks import check_choice
-from vaplan.errors import InputError, require
+from vaplan.errors import require
 from vaplan.parallel._cluster import (
     LOCAL,
     _local_client,
@@ -443,7 +443,7 @@ def imap(func: Callable, jobs: Sequence[Any], *, shared: Shared | None = None, s
     if not scheduler and local is not None and local not in LOCAL:
         check_choice(local, "local scheduler", LOCAL, place="--local")
     if start not in START:
-        raise InputError(f"start must be one of {', '.join(START)}, got {start!r}", place="start")
+        check_choice(start, "start", START, place="start")
     if not scheduler and (local in (None, "sync") or len(jobs) == 1):
         # a lone job of the other modes keeps numba's threads
         yield from _in_this_thread(func, jobs, shared, COMPUTE_THREADS if local == "sync" else None, progress)

@@ -14,7 +14,7 @@ import importlib
 from dataclasses import dataclass, field
 from typing import Any
 
-from vaplan.errors import InputError
+from vaplan._checks import check_choice
 
 __all__ = ["CellEntry", "CELLS", "register_cell", "cell_entry"]
 
@@ -125,7 +125,7 @@ def cell_entry(name: str) -> CellEntry:
     """
     got = CELLS.get(name)
     if got is None:
-        raise InputError(f"must be one of {', '.join(CELLS)}, got {name!r}", place="--cell")
+        check_choice(name, "", CELLS, place="--cell")
     return got
 
 

@@ -19,6 +19,7 @@ scale plus normal noise (sd 1), rounded and clipped: the model does not know wha
 
 from __future__ import annotations
 
+from vaplan._checks import reject
 from vaplan.errors import InputError
 
 __all__ = ["TLX_SUBSCALES", "TLX_LABELS", "raw_tlx", "check_answers", "form_items", "simulated_answers"]
@@ -89,10 +90,10 @@ def check_answers(protocol, form: str, values: dict) -> dict[str, float]:
         try:
             x = float(v)
         except (TypeError, ValueError):
-            raise InputError(f"must be a number, got {v!r}", place=f"{form}.{name}") from None
+            reject(v, "", "a number", shown=repr(v), place=f"{form}.{name}")
         if not low <= x <= high or (form == "nasa-tlx" and x % 5) or (form == "likert" and x != int(x)):
             step = "a multiple of 5 " if form == "nasa-tlx" else "an integer "
-            raise InputError(f"must be {step}in [{low}, {high}], got {v!r}", place=f"{form}.{name}")
+            reject(v, "", f"{step}in [{low}, {high}]", shown=repr(v), place=f"{form}.{name}")
         out[name] = x
     if form == "nasa-tlx":
         out["raw_tlx"] = raw_tlx(out)

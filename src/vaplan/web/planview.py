@@ -92,7 +92,7 @@ def check_changes(task: Task, changes: Any) -> dict[str, float]:
     out: dict[str, float] = {}
     for path, value in changes.items():
         if not isinstance(path, str):
-            raise InputError("a key path must be text", place="changes")
+            reject(path, "a key path", "text", place="changes")
         shown = path if len(path) <= 120 else path[:120] + "..."
         try:
             task.get(path)

@@ -183,7 +183,7 @@ def router(link: RosLink | None = None, **options: Any):
     async def answer(request: Request):
         v = await body(request, "answer")
         if not isinstance(v, str) or len(v) > 200:
-            raise InputError("answer must be a string of at most 200 characters", place="answer")
+            reject(v, "answer", "a string of at most 200 characters", place="answer")
         ln.send("answer", v)
         return {"sent": v}
 

@@ -45,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from vaplan._checks import check_choice
 from vaplan.control import V_LIM
 from vaplan.sim.disinfection import door_perception as vis
 from vaplan.sim.disinfection.coverage import coverage_path
@@ -274,8 +275,7 @@ class TeleopDoor:
             ax = [max(-1.0, min(1.0, float(a))) for a in list(axes)[:3]]
             self.axes = tuple(ax + [0.0] * (3 - len(ax)))  # type: ignore[assignment]
         if choice is not None:
-            if choice not in HANDLE_TYPES:
-                raise ValueError(f"choice must be one of {', '.join(HANDLE_TYPES)}, got {choice!r}")
+            check_choice(choice, "choice", HANDLE_TYPES, error=ValueError)
             st.model = choice
             if sub == "P5":
                 self._end("ok")

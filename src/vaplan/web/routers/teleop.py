@@ -14,6 +14,7 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Protocol
 
+from vaplan._checks import reject
 from vaplan.errors import require
 
 __all__ = ["router", "create_app", "page", "check_command", "MAX_COMMAND", "TeleopSession"]
@@ -45,16 +46,16 @@ def check_command(body: Any, inputs: tuple[str, ...]) -> dict[str, Any]:
                 isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) for x in v))
             if not ok:
                 n = f"{lo}" if lo == hi else f"{lo} to {hi}"
-                raise ValueError(f"{k}: must be a list of {n} finite numbers")
+                reject(v, k, f"a list of {n} finite numbers", error=ValueError)
             out[k] = [float(x) for x in v]
         elif not isinstance(v, str) or len(v) > MAX_NAME:
-            raise ValueError(f"{k}: must be a name of at most {MAX_NAME} characters")
+            reject(v, k, f"a name of at most {MAX_NAME} characters", error=ValueError)
         else:
             out[k] = v
     if "reset" in body:
         seed = body["reset"]
         if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32:
-            raise ValueError("reset: must be an integer seed in [0, 2**32)")
+            reject(seed, "reset", "an integer seed in [0, 2**32)", error=ValueError)
     return out
 
 
