@@ -169,8 +169,8 @@ def paired_interval(a: list[float], b: list[float], *, level: float = 0.95) -> d
 
     Examples
     --------
-    >>> paired_interval([3.0, 5.0, 4.0], [1.0, 2.0, 2.0])["mean"]
-    2.333333333333333
+    >>> round(paired_interval([3.0, 5.0, 4.0], [1.0, 2.0, 2.0])["mean"], 9)
+    2.333333333
     """
     if len(a) != len(b):
         raise ValueError(f"paired samples of different lengths: {len(a)} and {len(b)}")
